@@ -1,0 +1,266 @@
+//! The `automoma` command line: parses arguments, calls the library, maps outcomes to exit codes
+//! (0 success, 1 some artefact failed, 2 bad input or usage).
+
+use anyhow::Context as _;
+use automoma::cache::{self, Access, Cache};
+use automoma::exec::{self, Plan, RunOptions, Status};
+use automoma::graph::Graph;
+use automoma::pipeline::{Spec, project_root_of};
+use automoma::plan;
+use automoma::progress::Progress;
+use automoma::stage::Registry;
+use clap::{Parser, Subcommand, ValueEnum};
+use std::collections::HashSet;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(name = "automoma", version, about = "Whole-body mobile-manipulation trajectory datasets, built as a content-hashed graph")]
+struct Cli {
+    /// Cache directory (default: `cache/` in the pipeline's project).
+    #[arg(long, global = true, env = "AUTOMOMA_CACHE")]
+    cache: Option<PathBuf>,
+    /// No progress bars or per-artefact lines.
+    #[arg(long, short, global = true)]
+    quiet: bool,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Build every artefact of a pipeline that the cache lacks.
+    Run {
+        pipeline: PathBuf,
+        /// Worker threads (default: all cores).
+        #[arg(long, short)]
+        jobs: Option<usize>,
+        /// Write a JSON report of every artefact to this file.
+        #[arg(long)]
+        report: Option<PathBuf>,
+    },
+    /// What would be built, and why, without building.
+    Status {
+        pipeline: PathBuf,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+    /// For each stale artefact (or the one named), every reason it would be rebuilt.
+    Explain { pipeline: PathBuf, artefact: Option<String> },
+    /// Print the artefact graph.
+    Dag {
+        pipeline: PathBuf,
+        #[arg(long, value_enum, default_value_t = DagFormat::Text)]
+        format: DagFormat,
+    },
+    /// Remove cache entries that no listed pipeline reaches (oldest first down to --max-size).
+    Gc {
+        /// Pipelines whose current artefacts are kept.
+        #[arg(long, num_args = 1..)]
+        keep_pipelines: Vec<PathBuf>,
+        /// Evict until the blob store is at most this many bytes.
+        #[arg(long)]
+        max_size: Option<u64>,
+    },
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum DagFormat {
+    Dot,
+    Text,
+}
+
+/// An error caused by the user's input: exit code 2.
+#[derive(Debug)]
+struct BadInput(String);
+impl std::fmt::Display for BadInput {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+impl std::error::Error for BadInput {}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match dispatch(cli) {
+        Ok(code) => code,
+        Err(e) => {
+            if e.downcast_ref::<BadInput>().is_some() {
+                eprintln!("error: {e}");
+                ExitCode::from(2)
+            } else {
+                eprintln!("error: {e:#}");
+                ExitCode::from(1)
+            }
+        }
+    }
+}
+
+fn load(pipeline: &Path) -> anyhow::Result<(Spec, Graph)> {
+    let spec = Spec::load(pipeline).map_err(|e| BadInput(e.to_string()))?;
+    let graph = plan::expand(&spec).map_err(|e| BadInput(e.to_string()))?;
+    Ok((spec, graph))
+}
+
+fn cache_dir(cli_cache: &Option<PathBuf>, spec: Option<&Spec>) -> PathBuf {
+    match (cli_cache, spec) {
+        (Some(c), _) => c.clone(),
+        (None, Some(s)) => s.project_root.join("cache"),
+        (None, None) => PathBuf::from("cache"),
+    }
+}
+
+fn open_cache(dir: &Path, access: Access) -> anyhow::Result<Cache> {
+    Cache::open(dir, access).map_err(|e| match e {
+        cache::CacheError::Format { .. } => anyhow::Error::new(BadInput(e.to_string())),
+        other => anyhow::Error::new(other),
+    })
+}
+
+fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
+    let registry = Registry::builtin();
+    match &cli.command {
+        Command::Run { pipeline, jobs, report } => {
+            let (spec, graph) = load(pipeline)?;
+            let cache = open_cache(&cache_dir(&cli.cache, Some(&spec)), Access::Build)?;
+            let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
+            let progress = Progress::new(cli.quiet);
+            let rep = exec::run(&graph, &registry, &cache, &RunOptions { jobs, export_to: Some(&spec.output) }, &progress)?;
+            progress.finish();
+            if let Some(path) = report {
+                let text = serde_json::to_string_pretty(&rep)?;
+                std::fs::write(path, text).with_context(|| format!("writing report {}", path.display()))?;
+            }
+            for a in rep.artefacts.iter().filter(|a| a.status == Status::Failed) {
+                // Lead with root causes; descendants only say which input failed.
+                if !a.error.as_deref().unwrap_or("").starts_with("input `") {
+                    eprintln!("failed: {}: {}", a.id, a.error.as_deref().unwrap_or("unknown error"));
+                }
+            }
+            let s = &rep.summary;
+            if !cli.quiet {
+                eprintln!("{}: {} built, {} cached, {} cutoff, {} failed", spec.name, s.built, s.cached, s.cutoff, s.failed);
+            }
+            Ok(if s.failed > 0 { ExitCode::from(1) } else { ExitCode::SUCCESS })
+        }
+        Command::Status { pipeline, json } => {
+            let (spec, graph) = load(pipeline)?;
+            let cache = open_cache(&cache_dir(&cli.cache, Some(&spec)), Access::ReadOnly)?;
+            let lines = exec::status(&graph, &registry, &cache);
+            if *json {
+                println!("{}", serde_json::to_string_pretty(&lines)?);
+            } else {
+                let mut out = String::new();
+                let (mut cached, mut stale, mut pending, mut broken) = (0, 0, 0, 0);
+                for l in &lines {
+                    let (word, why) = match &l.plan {
+                        Plan::Cached => {
+                            cached += 1;
+                            ("cached ", String::new())
+                        }
+                        Plan::Stale { reasons } => {
+                            stale += 1;
+                            ("build  ", reasons.first().cloned().unwrap_or_default())
+                        }
+                        Plan::Pending { reasons } => {
+                            pending += 1;
+                            ("maybe  ", reasons.first().cloned().unwrap_or_default())
+                        }
+                        Plan::Broken { reason } => {
+                            broken += 1;
+                            ("broken ", reason.clone())
+                        }
+                    };
+                    out.push_str(word);
+                    out.push_str(&l.id);
+                    if !why.is_empty() {
+                        out.push_str("  (");
+                        out.push_str(&why);
+                        out.push(')');
+                    }
+                    out.push('\n');
+                }
+                print!("{out}");
+                println!("{}: {} artefacts: {cached} cached, {stale} to build, {pending} after their inputs, {broken} broken", spec.name, lines.len());
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Explain { pipeline, artefact } => {
+            let (spec, graph) = load(pipeline)?;
+            if let Some(id) = artefact
+                && graph.find(id).is_none()
+            {
+                return Err(BadInput(format!("{}: no artefact `{id}` (see `automoma dag`)", pipeline.display())).into());
+            }
+            let cache = open_cache(&cache_dir(&cli.cache, Some(&spec)), Access::ReadOnly)?;
+            let lines = exec::status(&graph, &registry, &cache);
+            let mut any = false;
+            for l in lines.iter().filter(|l| artefact.as_ref().is_none_or(|a| a == &l.id)) {
+                let reasons = match &l.plan {
+                    Plan::Cached => {
+                        if artefact.is_some() {
+                            println!("{}: up to date", l.id);
+                        }
+                        continue;
+                    }
+                    Plan::Stale { reasons } | Plan::Pending { reasons } => reasons.clone(),
+                    Plan::Broken { reason } => vec![reason.clone()],
+                };
+                any = true;
+                if artefact.is_some() {
+                    println!("{}:", l.id);
+                    for r in reasons {
+                        println!("  {r}");
+                    }
+                } else {
+                    println!("{}: {}", l.id, reasons.first().cloned().unwrap_or_default());
+                }
+            }
+            if !any && artefact.is_none() {
+                println!("{}: everything is up to date", spec.name);
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Dag { pipeline, format } => {
+            let (_, graph) = load(pipeline)?;
+            match format {
+                DagFormat::Dot => print!("{}", graph.to_dot()),
+                DagFormat::Text => print!("{}", graph.to_text()),
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Gc { keep_pipelines, max_size } => {
+            let mut dir = cli.cache.clone();
+            let mut keep = HashSet::new();
+            for p in keep_pipelines {
+                let (spec, graph) = load(p)?;
+                let d = cache_dir(&cli.cache, Some(&spec));
+                match &dir {
+                    None => dir = Some(d.clone()),
+                    Some(prev) if cli.cache.is_none() && prev != &d => {
+                        return Err(BadInput(format!("{} uses the cache {}, another listed pipeline uses {}; pass --cache", p.display(), d.display(), prev.display())).into());
+                    }
+                    _ => {}
+                }
+                let cache = open_cache(&d, Access::ReadOnly)?;
+                keep.extend(exec::status(&graph, &registry, &cache).into_iter().filter(|l| l.plan == Plan::Cached).filter_map(|l| l.key));
+            }
+            let dir = dir.unwrap_or_else(|| project_root_of(&std::env::current_dir().unwrap_or_default().join("x")).join("cache"));
+            if keep_pipelines.is_empty() && max_size.is_none() {
+                return Err(BadInput("gc: name --keep-pipelines, --max-size, or both (gc with neither would empty the cache)".into()).into());
+            }
+            let keep = (!keep_pipelines.is_empty()).then_some(&keep);
+            let summary = cache::gc(&dir, keep, *max_size)?;
+            println!(
+                "{}: removed {} entries and {} blobs ({} bytes); {} bytes kept",
+                dir.display(),
+                summary.entries_removed,
+                summary.blobs_removed,
+                summary.bytes_removed,
+                summary.bytes_kept
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}

@@ -1,0 +1,873 @@
+//! The pipeline file: a typed TOML schema, its validation and the expansion of task matrices.
+//!
+//! A pipeline names robots, objects, scenes and tasks, plus one settings table per stage. It is
+//! parsed with serde (`deny_unknown_fields` everywhere), then checked: every name a task uses
+//! exists, every path exists and stays inside the project or the shared assets folder, and the
+//! task matrices expand into distinct task ids. Every error names the file, line and column and
+//! says what was expected.
+//!
+//! Invariants:
+//! - Paths in a pipeline are relative to the pipeline file. After loading, every path is absolute
+//!   and canonical, and carries a *label*: the path relative to the project root (or
+//!   `shared/...` under the shared assets root). Labels, never absolute paths, enter keys, so a
+//!   clone in another folder reuses nothing it should not and rebuilds nothing it need not.
+//! - Units are SI: metres, radians, seconds. Setting names carry their unit (`voxel_size_m`).
+//! - Loading reads only the pipeline file and the file system's metadata; it runs no stage.
+
+use serde::de::{self, IntoDeserializer, Visitor};
+use serde::{Deserialize, Deserializer, Serialize};
+use std::collections::{BTreeMap, HashSet};
+use std::fmt;
+use std::marker::PhantomData;
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+use toml::Spanned;
+
+/// Errors in a pipeline file.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum PipelineError {
+    #[error("{file}: cannot read: {source}")]
+    Read { file: PathBuf, source: std::io::Error },
+    /// A problem at a place in the file.
+    #[error("{file}:{line}:{column}: {message}\n{snippet}")]
+    At { file: PathBuf, line: usize, column: usize, message: String, snippet: String },
+}
+
+impl PipelineError {
+    /// The 1-based (line, column) of an [`PipelineError::At`].
+    pub fn location(&self) -> Option<(usize, usize)> {
+        match self {
+            PipelineError::At { line, column, .. } => Some((*line, *column)),
+            PipelineError::Read { .. } => None,
+        }
+    }
+}
+
+/// A list written either as one value or as an array (`scene = "k1"` or `scene = ["k1", "k2"]`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct OneOrMany<T>(pub Vec<T>);
+
+impl<'de, T: Deserialize<'de>> Deserialize<'de> for OneOrMany<T> {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V<T>(PhantomData<T>);
+        impl<'de, T: Deserialize<'de>> Visitor<'de> for V<T> {
+            type Value = OneOrMany<T>;
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str("a value or an array of values")
+            }
+            fn visit_seq<A: de::SeqAccess<'de>>(self, mut seq: A) -> Result<Self::Value, A::Error> {
+                let mut v = Vec::new();
+                while let Some(x) = seq.next_element()? {
+                    v.push(x);
+                }
+                if v.is_empty() {
+                    return Err(de::Error::custom("the array is empty; give at least one value"));
+                }
+                Ok(OneOrMany(v))
+            }
+            fn visit_str<E: de::Error>(self, s: &str) -> Result<Self::Value, E> {
+                T::deserialize(s.into_deserializer()).map(|x| OneOrMany(vec![x]))
+            }
+            fn visit_i64<E: de::Error>(self, x: i64) -> Result<Self::Value, E> {
+                T::deserialize(x.into_deserializer()).map(|x| OneOrMany(vec![x]))
+            }
+            fn visit_u64<E: de::Error>(self, x: u64) -> Result<Self::Value, E> {
+                T::deserialize(x.into_deserializer()).map(|x| OneOrMany(vec![x]))
+            }
+            fn visit_f64<E: de::Error>(self, x: f64) -> Result<Self::Value, E> {
+                T::deserialize(x.into_deserializer()).map(|x| OneOrMany(vec![x]))
+            }
+        }
+        d.deserialize_any(V(PhantomData))
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// The file as written.
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawPipeline {
+    pipeline: RawHeader,
+    #[serde(default)]
+    robots: BTreeMap<String, Spanned<RawRobot>>,
+    #[serde(default)]
+    objects: BTreeMap<String, Spanned<RawObject>>,
+    #[serde(default)]
+    scenes: BTreeMap<String, Spanned<RawScene>>,
+    #[serde(default)]
+    tasks: Vec<Spanned<RawTask>>,
+    #[serde(default)]
+    spheres: SpheresSettings,
+    #[serde(default)]
+    esdf: EsdfSettings,
+    #[serde(default)]
+    ik: IkSettings,
+    #[serde(default)]
+    trajopt: TrajoptSettings,
+    #[serde(default)]
+    render: RenderSettings,
+    #[serde(default)]
+    dataset: DatasetSettings,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawHeader {
+    name: Spanned<String>,
+    #[serde(default)]
+    seed: u64,
+    output: Option<Spanned<String>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawRobot {
+    /// The robot's description TOML (see `assets/robots/`).
+    description: Spanned<String>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawObject {
+    urdf: Option<Spanned<String>>,
+    from: Option<Spanned<String>>,
+    scale: Option<Spanned<f64>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawScene {
+    file: Spanned<String>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawTask {
+    name: Option<Spanned<String>>,
+    kind: TaskKind,
+    robot: Spanned<OneOrMany<String>>,
+    object: Spanned<OneOrMany<String>>,
+    scene: Spanned<OneOrMany<String>>,
+    /// The object joint the task actuates.
+    joint: String,
+    /// The object link the gripper holds.
+    handle: String,
+    /// Start state of `joint` (rad or m).
+    start: Option<Spanned<f64>>,
+    /// Goal state(s) of `joint` (rad or m); a list expands the matrix.
+    goal: Spanned<OneOrMany<f64>>,
+}
+
+/// What a task does to its object.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TaskKind {
+    /// Move an articulated joint from `start` to `goal` (open a door, pull a drawer).
+    Open,
+    /// The same motion back towards closed.
+    Close,
+}
+
+impl TaskKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            TaskKind::Open => "open",
+            TaskKind::Close => "close",
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Per-stage settings. Each table becomes part of its stage's parameters, so editing `[ik]`
+// rebuilds IK and what depends on it, nothing upstream.
+
+/// `[spheres]`: collision-sphere fitting.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SpheresSettings {
+    /// Voxel edge used to fit spheres, metres.
+    pub voxel_size_m: f64,
+    /// Inward offset of the surface before fitting, metres (keeps the fit conservative).
+    pub shrink_m: f64,
+    /// How far a sphere may stick out of its link's mesh, metres.
+    pub tolerance_m: f64,
+    /// Upper bound on spheres per link.
+    pub max_per_link: u32,
+    /// Configurations sampled to select self-collision pairs.
+    pub self_collision_samples: u32,
+}
+
+impl Default for SpheresSettings {
+    fn default() -> Self {
+        SpheresSettings {
+            voxel_size_m: 0.02,
+            shrink_m: 0.002,
+            tolerance_m: 0.01,
+            max_per_link: 32,
+            self_collision_samples: 1000,
+        }
+    }
+}
+
+/// `[esdf]`: the scene's signed distance field.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EsdfSettings {
+    /// Voxel edge, metres (the paper's code: 0.02).
+    pub voxel_size_m: f64,
+    /// Margin around the box spanned by the object's start and goal states, metres.
+    pub crop_margin_m: f64,
+}
+
+impl Default for EsdfSettings {
+    fn default() -> Self {
+        EsdfSettings { voxel_size_m: 0.02, crop_margin_m: 1.5 }
+    }
+}
+
+/// `[ik]`: batched inverse kinematics and clustering.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct IkSettings {
+    /// Random seeds per state.
+    pub seeds: u32,
+    /// Clusters kept per state.
+    pub clusters: u32,
+    pub max_iterations: u32,
+    pub position_tolerance_m: f64,
+    pub rotation_tolerance_rad: f64,
+}
+
+impl Default for IkSettings {
+    fn default() -> Self {
+        IkSettings { seeds: 2000, clusters: 16, max_iterations: 100, position_tolerance_m: 0.005, rotation_tolerance_rad: 0.05 }
+    }
+}
+
+/// Compute backend for the planner.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Backend {
+    Auto,
+    Cpu,
+    Gpu,
+}
+
+/// `[trajopt]`: trajectory optimisation and post-processing.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrajoptSettings {
+    /// Waypoints per trajectory (the paper: 32).
+    pub steps: u32,
+    /// Noisy straight-line seeds per start/goal pair.
+    pub seeds_per_pair: u32,
+    /// Upper bound on start/goal pairs per task.
+    pub max_pairs: u32,
+    pub iterations: u32,
+    /// Time step after time-parameterisation, seconds.
+    pub dt_s: f64,
+    /// Safety margin to obstacles, metres.
+    pub collision_margin_m: f64,
+    /// Post-processing: largest translational deviation of the object tip, metres.
+    pub max_tip_translation_m: f64,
+    /// Post-processing: largest rotational deviation of the object tip, radians.
+    pub max_tip_rotation_rad: f64,
+    pub backend: Backend,
+}
+
+impl Default for TrajoptSettings {
+    fn default() -> Self {
+        TrajoptSettings {
+            steps: 32,
+            seeds_per_pair: 4,
+            max_pairs: 64,
+            iterations: 100,
+            dt_s: 0.05,
+            collision_margin_m: 0.01,
+            max_tip_translation_m: 0.01,
+            max_tip_rotation_rad: 0.05,
+            backend: Backend::Auto,
+        }
+    }
+}
+
+/// `[render]`: cameras and images.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RenderSettings {
+    pub enabled: bool,
+    pub width: u32,
+    pub height: u32,
+    /// Points kept per cloud after farthest-point sampling.
+    pub points: u32,
+}
+
+impl Default for RenderSettings {
+    fn default() -> Self {
+        RenderSettings { enabled: true, width: 320, height: 240, points: 4096 }
+    }
+}
+
+/// Output formats of the dataset.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Format {
+    Parquet,
+    Lerobot,
+    Mcap,
+}
+
+/// `[dataset]`: what the dataset stage writes.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DatasetSettings {
+    pub formats: Vec<Format>,
+    /// Frames per second of exported episodes.
+    pub fps: f64,
+}
+
+impl Default for DatasetSettings {
+    fn default() -> Self {
+        DatasetSettings { formats: vec![Format::Parquet], fps: 20.0 }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// The checked spec.
+
+/// A checked path: canonical, inside an allowed root, with its key label.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct SourcePath {
+    pub label: String,
+    pub path: PathBuf,
+}
+
+/// A place in the pipeline file.
+pub type Place = crate::graph::Origin;
+
+#[derive(Clone, Debug)]
+pub struct Robot {
+    pub name: String,
+    pub description: SourcePath,
+    pub place: Place,
+}
+
+#[derive(Clone, Debug)]
+pub enum ObjectSource {
+    Urdf(SourcePath),
+    /// Derived from another object of the pipeline (its scaled output is this one's input).
+    From(String),
+}
+
+#[derive(Clone, Debug)]
+pub struct Object {
+    pub name: String,
+    pub source: ObjectSource,
+    /// Uniform scale factor (dimensionless).
+    pub scale: f64,
+    pub place: Place,
+}
+
+#[derive(Clone, Debug)]
+pub struct Scene {
+    pub name: String,
+    pub file: SourcePath,
+    pub place: Place,
+}
+
+/// One task after matrix expansion.
+#[derive(Clone, Debug)]
+pub struct Task {
+    /// Unique id: `<name>/<robot>/<object>/<scene>/<goal>`.
+    pub id: String,
+    pub kind: TaskKind,
+    pub robot: String,
+    pub object: String,
+    pub scene: String,
+    pub joint: String,
+    pub handle: String,
+    /// Joint state at start and goal, radians (revolute) or metres (prismatic).
+    pub start: f64,
+    pub goal: f64,
+    pub place: Place,
+}
+
+/// All stage settings.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Settings {
+    pub spheres: SpheresSettings,
+    pub esdf: EsdfSettings,
+    pub ik: IkSettings,
+    pub trajopt: TrajoptSettings,
+    pub render: RenderSettings,
+    pub dataset: DatasetSettings,
+}
+
+/// A loaded, checked pipeline.
+#[derive(Clone, Debug)]
+pub struct Spec {
+    pub file: PathBuf,
+    pub project_root: PathBuf,
+    pub shared_root: Option<PathBuf>,
+    pub name: String,
+    pub seed: u64,
+    /// Where exported artefacts (the dataset) are written.
+    pub output: PathBuf,
+    pub robots: BTreeMap<String, Robot>,
+    pub objects: BTreeMap<String, Object>,
+    pub scenes: BTreeMap<String, Scene>,
+    pub tasks: Vec<Task>,
+    pub settings: Settings,
+}
+
+/// The project root of a pipeline file: the nearest folder at or above the file's folder that
+/// holds `Cargo.toml`, `.git`, `pipelines/` or `automoma.project`; else the file's folder.
+pub fn project_root_of(file: &Path) -> PathBuf {
+    let dir = file.parent().unwrap_or(Path::new("."));
+    for d in dir.ancestors() {
+        if ["Cargo.toml", ".git", "pipelines", "automoma.project"].iter().any(|m| d.join(m).exists()) {
+            return d.to_path_buf();
+        }
+    }
+    dir.to_path_buf()
+}
+
+/// The shared assets root: `$AUTOMOMA_SHARED`, else `<project>/../shared`, else `<project>/shared`.
+pub fn shared_root_of(project: &Path) -> Option<PathBuf> {
+    if let Some(p) = std::env::var_os("AUTOMOMA_SHARED") {
+        return std::fs::canonicalize(p).ok();
+    }
+    [project.join("../shared"), project.join("shared")].into_iter().find_map(|p| std::fs::canonicalize(p).ok())
+}
+
+struct Ctx<'a> {
+    file: &'a Path,
+    text: &'a str,
+    dir: PathBuf,
+    project_root: PathBuf,
+    shared_root: Option<PathBuf>,
+}
+
+impl Ctx<'_> {
+    fn place(&self, span: &Range<usize>) -> Place {
+        let (line, column) = line_col(self.text, span.start);
+        Place { line, column }
+    }
+
+    fn err(&self, span: Range<usize>, message: impl Into<String>) -> PipelineError {
+        let (line, column) = line_col(self.text, span.start);
+        PipelineError::At {
+            file: self.file.to_path_buf(),
+            line,
+            column,
+            message: message.into(),
+            snippet: snippet(self.text, line, column),
+        }
+    }
+
+    fn path(&self, field: &str, p: &Spanned<String>) -> Result<SourcePath, PipelineError> {
+        let raw = Path::new(p.get_ref());
+        if raw.is_absolute() {
+            return Err(self.err(p.span(), format!("{field}: expected a path relative to the pipeline file, found absolute path `{}`", raw.display())));
+        }
+        let joined = self.dir.join(raw);
+        let canon = std::fs::canonicalize(&joined)
+            .map_err(|e| self.err(p.span(), format!("{field}: file `{}` not found ({e})", joined.display())))?;
+        if !canon.is_file() {
+            return Err(self.err(p.span(), format!("{field}: `{}` is not a file", joined.display())));
+        }
+        label_of(&canon, &self.project_root, self.shared_root.as_deref()).map(|label| SourcePath { label, path: canon }).ok_or_else(|| {
+            self.err(
+                p.span(),
+                format!(
+                    "{field}: `{}` is outside the project ({}) and the shared assets folder ({}); refusing it",
+                    p.get_ref(),
+                    self.project_root.display(),
+                    self.shared_root.as_deref().map(|s| s.display().to_string()).unwrap_or_else(|| "none".into())
+                ),
+            )
+        })
+    }
+}
+
+/// The key label of a canonical path, if it lies under an allowed root.
+pub fn label_of(canon: &Path, project_root: &Path, shared_root: Option<&Path>) -> Option<String> {
+    let slash = |p: &Path| p.components().map(|c| c.as_os_str().to_string_lossy().into_owned()).collect::<Vec<_>>().join("/");
+    if let Ok(rel) = canon.strip_prefix(project_root) {
+        return Some(slash(rel));
+    }
+    if let Some(s) = shared_root
+        && let Ok(rel) = canon.strip_prefix(s)
+    {
+        return Some(format!("shared/{}", slash(rel)));
+    }
+    None
+}
+
+fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let offset = offset.min(text.len());
+    let before = &text[..offset];
+    let line = before.matches('\n').count() + 1;
+    let col = before.rsplit('\n').next().map(|l| l.chars().count()).unwrap_or(0) + 1;
+    (line, col)
+}
+
+fn snippet(text: &str, line: usize, column: usize) -> String {
+    let l = text.lines().nth(line - 1).unwrap_or("");
+    format!("  {line:>4} | {l}\n       | {}^", " ".repeat(column.saturating_sub(1)))
+}
+
+fn check_name(ctx: &Ctx<'_>, what: &str, name: &str, span: Range<usize>) -> Result<(), PipelineError> {
+    let ok = !name.is_empty() && name.chars().all(|c| c.is_ascii_alphanumeric() || "_-.".contains(c));
+    if ok { Ok(()) } else { Err(ctx.err(span, format!("{what} name `{name}`: expected letters, digits, `_`, `-` or `.`"))) }
+}
+
+fn fmt_state(x: f64) -> String {
+    let s = format!("{x}");
+    if s.contains('.') || s.contains('e') { s } else { format!("{s}.0") }
+}
+
+impl Spec {
+    /// Loads and checks a pipeline file.
+    pub fn load(file: &Path) -> Result<Spec, PipelineError> {
+        let text = std::fs::read_to_string(file).map_err(|e| PipelineError::Read { file: file.to_path_buf(), source: e })?;
+        Spec::parse(file, &text)
+    }
+
+    /// Checks pipeline `text` as if read from `file` (which locates relative paths).
+    pub fn parse(file: &Path, text: &str) -> Result<Spec, PipelineError> {
+        let abs_file = std::path::absolute(file).unwrap_or_else(|_| file.to_path_buf());
+        let dir = abs_file.parent().map(Path::to_path_buf).unwrap_or_default();
+        let dir = std::fs::canonicalize(&dir).unwrap_or(dir);
+        let project_root = project_root_of(&dir.join("x"));
+        let shared_root = shared_root_of(&project_root);
+        let ctx = Ctx { file, text, dir: dir.clone(), project_root: project_root.clone(), shared_root: shared_root.clone() };
+
+        let raw: RawPipeline = toml::from_str(text).map_err(|e| {
+            let span = e.span().unwrap_or(0..0);
+            ctx.err(span, e.message().trim().to_string())
+        })?;
+
+        let name = raw.pipeline.name.get_ref().clone();
+        check_name(&ctx, "pipeline", &name, raw.pipeline.name.span())?;
+        let output = match &raw.pipeline.output {
+            Some(o) => {
+                let p = Path::new(o.get_ref());
+                if p.is_absolute() || p.components().any(|c| matches!(c, std::path::Component::ParentDir)) {
+                    return Err(ctx.err(o.span(), "pipeline.output: expected a relative path inside the project, without `..`"));
+                }
+                dir.join(p)
+            }
+            None => project_root.join("out").join(&name),
+        };
+
+        let mut robots = BTreeMap::new();
+        for (n, r) in &raw.robots {
+            check_name(&ctx, "robot", n, r.span())?;
+            let description = ctx.path(&format!("robots.{n}.description"), &r.get_ref().description)?;
+            robots.insert(n.clone(), Robot { name: n.clone(), description, place: ctx.place(&r.span()) });
+        }
+
+        let mut objects = BTreeMap::new();
+        for (n, o) in &raw.objects {
+            check_name(&ctx, "object", n, o.span())?;
+            let ro = o.get_ref();
+            let source = match (&ro.urdf, &ro.from) {
+                (Some(u), None) => ObjectSource::Urdf(ctx.path(&format!("objects.{n}.urdf"), u)?),
+                (None, Some(f)) => {
+                    if !raw.objects.contains_key(f.get_ref()) {
+                        return Err(ctx.err(f.span(), format!("objects.{n}.from: no object named `{}`", f.get_ref())));
+                    }
+                    ObjectSource::From(f.get_ref().clone())
+                }
+                (Some(_), Some(f)) => return Err(ctx.err(f.span(), format!("objects.{n}: give either `urdf` or `from`, not both"))),
+                (None, None) => return Err(ctx.err(o.span(), format!("objects.{n}: expected `urdf = \"...\"` or `from = \"<object>\"`"))),
+            };
+            let scale = match &ro.scale {
+                Some(s) => {
+                    let v = *s.get_ref();
+                    if !(v.is_finite() && v > 0.0) {
+                        return Err(ctx.err(s.span(), format!("objects.{n}.scale: expected a finite number > 0, found {v}")));
+                    }
+                    v
+                }
+                None => 1.0,
+            };
+            objects.insert(n.clone(), Object { name: n.clone(), source, scale, place: ctx.place(&o.span()) });
+        }
+
+        let mut scenes = BTreeMap::new();
+        for (n, s) in &raw.scenes {
+            check_name(&ctx, "scene", n, s.span())?;
+            let file = ctx.path(&format!("scenes.{n}.file"), &s.get_ref().file)?;
+            scenes.insert(n.clone(), Scene { name: n.clone(), file, place: ctx.place(&s.span()) });
+        }
+
+        let settings = Settings {
+            spheres: raw.spheres,
+            esdf: raw.esdf,
+            ik: raw.ik,
+            trajopt: raw.trajopt,
+            render: raw.render,
+            dataset: raw.dataset,
+        };
+        check_settings(&ctx, &settings)?;
+
+        let mut tasks = Vec::new();
+        let mut ids = HashSet::new();
+        for (ti, t) in raw.tasks.iter().enumerate() {
+            let span = t.span();
+            let t = t.get_ref();
+            let base = match &t.name {
+                Some(n) => {
+                    check_name(&ctx, "task", n.get_ref(), n.span())?;
+                    n.get_ref().clone()
+                }
+                None => format!("{}-{}", t.kind.name(), t.joint),
+            };
+            let check_refs = |field: &str, list: &Spanned<OneOrMany<String>>, known: &dyn Fn(&str) -> bool, defined: Vec<&String>| {
+                for v in &list.get_ref().0 {
+                    if !known(v) {
+                        let defined: Vec<&str> = defined.iter().map(|s| s.as_str()).collect();
+                        return Err(ctx.err(
+                            list.span(),
+                            format!(
+                                "tasks[{ti}].{field}: no {field} named `{v}` (defined: {})",
+                                if defined.is_empty() { "none".to_string() } else { defined.join(", ") }
+                            ),
+                        ));
+                    }
+                }
+                Ok(())
+            };
+            check_refs("robot", &t.robot, &|v| robots.contains_key(v), robots.keys().collect())?;
+            check_refs("object", &t.object, &|v| objects.contains_key(v), objects.keys().collect())?;
+            check_refs("scene", &t.scene, &|v| scenes.contains_key(v), scenes.keys().collect())?;
+            let start = t.start.as_ref().map(|s| *s.get_ref()).unwrap_or(0.0);
+            if let Some(s) = &t.start
+                && !start.is_finite()
+            {
+                return Err(ctx.err(s.span(), format!("tasks[{ti}].start: expected a finite number")));
+            }
+            for g in &t.goal.get_ref().0 {
+                if !g.is_finite() {
+                    return Err(ctx.err(t.goal.span(), format!("tasks[{ti}].goal: expected finite numbers")));
+                }
+            }
+            let place = ctx.place(&span);
+            for r in &t.robot.get_ref().0 {
+                for o in &t.object.get_ref().0 {
+                    for s in &t.scene.get_ref().0 {
+                        for &g in &t.goal.get_ref().0 {
+                            let id = format!("{base}/{r}/{o}/{s}/{}", fmt_state(g));
+                            if !ids.insert(id.clone()) {
+                                return Err(ctx.err(span.clone(), format!("tasks[{ti}]: task `{id}` is already defined by an earlier entry")));
+                            }
+                            tasks.push(Task {
+                                id,
+                                kind: t.kind,
+                                robot: r.clone(),
+                                object: o.clone(),
+                                scene: s.clone(),
+                                joint: t.joint.clone(),
+                                handle: t.handle.clone(),
+                                start,
+                                goal: g,
+                                place,
+                            });
+                        }
+                    }
+                }
+            }
+        }
+
+        Ok(Spec {
+            file: abs_file,
+            project_root,
+            shared_root,
+            name,
+            seed: raw.pipeline.seed,
+            output,
+            robots,
+            objects,
+            scenes,
+            tasks,
+            settings,
+        })
+    }
+}
+
+fn check_settings(ctx: &Ctx<'_>, s: &Settings) -> Result<(), PipelineError> {
+    // Settings tables have no spans of their own (they deserialise with defaults); point at the
+    // table header, found by text search, when a value is out of range.
+    let at = |table: &str| {
+        let needle = format!("[{table}]");
+        let off = ctx.text.find(&needle).unwrap_or(0);
+        off..off + needle.len()
+    };
+    let positive = |table: &str, field: &str, v: f64| {
+        if v.is_finite() && v > 0.0 { Ok(()) } else { Err(ctx.err(at(table), format!("{table}.{field}: expected a finite number > 0, found {v}"))) }
+    };
+    positive("spheres", "voxel_size_m", s.spheres.voxel_size_m)?;
+    positive("spheres", "tolerance_m", s.spheres.tolerance_m)?;
+    positive("esdf", "voxel_size_m", s.esdf.voxel_size_m)?;
+    positive("ik", "position_tolerance_m", s.ik.position_tolerance_m)?;
+    positive("ik", "rotation_tolerance_rad", s.ik.rotation_tolerance_rad)?;
+    positive("trajopt", "dt_s", s.trajopt.dt_s)?;
+    positive("trajopt", "max_tip_translation_m", s.trajopt.max_tip_translation_m)?;
+    positive("trajopt", "max_tip_rotation_rad", s.trajopt.max_tip_rotation_rad)?;
+    positive("dataset", "fps", s.dataset.fps)?;
+    for (t, f, v) in [("spheres", "shrink_m", s.spheres.shrink_m), ("esdf", "crop_margin_m", s.esdf.crop_margin_m), ("trajopt", "collision_margin_m", s.trajopt.collision_margin_m)] {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(ctx.err(at(t), format!("{t}.{f}: expected a finite number >= 0, found {v}")));
+        }
+    }
+    if s.trajopt.steps < 2 {
+        return Err(ctx.err(at("trajopt"), "trajopt.steps: expected at least 2 waypoints"));
+    }
+    if s.render.width == 0 || s.render.height == 0 {
+        return Err(ctx.err(at("render"), "render.width and render.height: expected at least 1 pixel"));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn project() -> tempfile::TempDir {
+        let d = tempfile::tempdir().unwrap();
+        std::fs::create_dir_all(d.path().join("pipelines")).unwrap();
+        std::fs::create_dir_all(d.path().join("assets")).unwrap();
+        std::fs::write(d.path().join("assets/door.urdf"), "<robot name=\"door\"/>").unwrap();
+        std::fs::write(d.path().join("assets/robot.toml"), "").unwrap();
+        std::fs::write(d.path().join("assets/scene.toml"), "").unwrap();
+        d
+    }
+
+    const GOOD: &str = r#"
+[pipeline]
+name = "t"
+seed = 3
+
+[robots.r]
+description = "../assets/robot.toml"
+
+[objects.door]
+urdf = "../assets/door.urdf"
+scale = 0.8
+
+[objects.small]
+from = "door"
+scale = 0.5
+
+[scenes.k1]
+file = "../assets/scene.toml"
+[scenes.k2]
+file = "../assets/scene.toml"
+
+[[tasks]]
+name = "open"
+kind = "open"
+robot = "r"
+object = ["door", "small"]
+scene = ["k1", "k2"]
+joint = "hinge"
+handle = "handle"
+goal = [1.0, 1.5]
+
+[ik]
+seeds = 10
+"#;
+
+    fn parse(d: &tempfile::TempDir, text: &str) -> Result<Spec, PipelineError> {
+        Spec::parse(&d.path().join("pipelines/t.toml"), text)
+    }
+
+    #[test]
+    fn matrix_expands_to_the_cartesian_product() {
+        let d = project();
+        let s = parse(&d, GOOD).unwrap();
+        assert_eq!(s.tasks.len(), 8);
+        assert_eq!(s.tasks[0].id, "open/r/door/k1/1.0");
+        assert_eq!(s.settings.ik.seeds, 10);
+        assert_eq!(s.settings.ik.clusters, IkSettings::default().clusters);
+        assert_eq!(s.objects["door"].scale, 0.8);
+        let ObjectSource::Urdf(u) = &s.objects["door"].source else { panic!() };
+        assert_eq!(u.label, "assets/door.urdf");
+    }
+
+    fn err_at(d: &tempfile::TempDir, text: &str) -> (usize, usize, String) {
+        let e = parse(d, text).err().expect("an error");
+        let (l, c) = e.location().expect("a place");
+        (l, c, e.to_string())
+    }
+
+    #[test]
+    fn unknown_keys_are_errors_with_a_place() {
+        let d = project();
+        let text = GOOD.replace("seeds = 10", "seeds = 10\nsede = 1");
+        let (line, _, msg) = err_at(&d, &text);
+        assert_eq!(text.lines().nth(line - 1).unwrap(), "sede = 1");
+        assert!(msg.contains("unknown field `sede`"), "{msg}");
+    }
+
+    #[test]
+    fn wrong_types_name_what_was_expected() {
+        let d = project();
+        let (_, _, msg) = err_at(&d, &GOOD.replace("scale = 0.8", "scale = \"big\""));
+        assert!(msg.contains("t.toml:"), "{msg}");
+        assert!(msg.contains("expected"), "{msg}");
+    }
+
+    #[test]
+    fn dangling_names_and_missing_files_point_at_the_value() {
+        let d = project();
+        let text = GOOD.replace("scene = [\"k1\", \"k2\"]", "scene = [\"k1\", \"k9\"]");
+        let (line, col, msg) = err_at(&d, &text);
+        assert!(msg.contains("no scene named `k9` (defined: k1, k2)"), "{msg}");
+        assert_eq!(text.lines().nth(line - 1).unwrap(), "scene = [\"k1\", \"k9\"]");
+        assert_eq!(col, 9);
+        let (_, _, msg) = err_at(&d, &GOOD.replace("assets/door.urdf", "assets/nope.urdf"));
+        assert!(msg.contains("objects.door.urdf: file") && msg.contains("not found"), "{msg}");
+        let (_, _, msg) = err_at(&d, &GOOD.replace("from = \"door\"", "from = \"ghost\""));
+        assert!(msg.contains("no object named `ghost`"), "{msg}");
+    }
+
+    #[test]
+    fn paths_may_not_escape_the_project() {
+        let d = project();
+        let outside = tempfile::tempdir().unwrap();
+        std::fs::write(outside.path().join("x.urdf"), "").unwrap();
+        let rel = format!("../../{}/x.urdf", outside.path().file_name().unwrap().to_string_lossy());
+        let (_, _, msg) = err_at(&d, &GOOD.replace("../assets/door.urdf", &rel));
+        assert!(msg.contains("outside the project"), "{msg}");
+        let (_, _, msg) = err_at(&d, &GOOD.replace("seed = 3", "seed = 3\noutput = \"../../x\""));
+        assert!(msg.contains("pipeline.output"), "{msg}");
+    }
+
+    #[test]
+    fn bad_values_and_duplicates_are_refused() {
+        let d = project();
+        let (_, _, msg) = err_at(&d, &GOOD.replace("scale = 0.8", "scale = -1.0"));
+        assert!(msg.contains("expected a finite number > 0"), "{msg}");
+        let (_, _, msg) = err_at(&d, &GOOD.replace("goal = [1.0, 1.5]", "goal = [1.0, 1.0]"));
+        assert!(msg.contains("already defined"), "{msg}");
+        let (_, _, msg) = err_at(&d, &GOOD.replace("[ik]\nseeds = 10", "[esdf]\nvoxel_size_m = 0.0"));
+        assert!(msg.contains("esdf.voxel_size_m"), "{msg}");
+        let (_, _, msg) = err_at(&d, "[pipeline\nname = 1");
+        assert!(msg.contains("t.toml:1:"), "{msg}");
+    }
+
+    #[test]
+    fn one_value_or_many() {
+        let d = project();
+        let s = parse(&d, &GOOD.replace("object = [\"door\", \"small\"]", "object = \"door\"").replace("goal = [1.0, 1.5]", "goal = 2")).unwrap();
+        assert_eq!(s.tasks.len(), 2);
+        assert_eq!(s.tasks[0].goal, 2.0);
+        let (_, _, msg) = err_at(&d, &GOOD.replace("goal = [1.0, 1.5]", "goal = []"));
+        assert!(msg.contains("empty"), "{msg}");
+    }
+}

@@ -1,0 +1,312 @@
+//! Expansion of a checked pipeline [`Spec`] into the artefact [`Graph`].
+//!
+//! This module is the one place that knows which stage consumes what:
+//!
+//! ```text
+//! object URDF + meshes ─> scale_object/<object> ─┬─> akr/<robot>/<object>/<handle> ─> spheres/akr/...
+//! robot TOML + URDFs + meshes ─> spheres/robot/<robot>       │
+//! scene file(s) + scale_object ─> esdf/<scene>/<object>/<joint>/<start>..<goal>
+//! akr + spheres + esdf ─> ik/<task> ─> trajectories/<task> ─> render/<task> ─> dataset
+//! ```
+//!
+//! Invariants:
+//! - Expansion is deterministic: the same spec gives the same node order, ids and parameters.
+//! - Parameters hold only what changes a stage's bytes: names of robots, objects and scenes are
+//!   *not* parameters (renaming does not rebuild), settings tables and seeds are.
+//! - Source files are found by scanning what a source references (URDF `filename=` attributes,
+//!   string values of TOML files that name existing files), so editing a mesh rebuilds what
+//!   uses it. Referenced files that do not exist are left to the stage to report.
+
+use crate::graph::{Graph, GraphBuilder, GraphError, InputRef, Origin};
+use crate::pipeline::{ObjectSource, SourcePath, Spec, Task, label_of};
+use crate::stage::StageKind;
+use serde_json::{Value, json};
+use std::collections::{BTreeSet, HashMap};
+use std::path::{Path, PathBuf};
+
+/// Why a spec could not be expanded.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum PlanError {
+    #[error("{}: {source}", file.display())]
+    Graph { file: PathBuf, source: GraphError },
+    #[error("{}: {message}", file.display())]
+    Source { file: PathBuf, message: String },
+}
+
+/// Expands a spec into its graph.
+pub fn expand(spec: &Spec) -> Result<Graph, PlanError> {
+    let mut ex = Expander { spec, b: GraphBuilder::new(), scanned: HashMap::new() };
+    ex.all()?;
+    ex.b.build().map_err(|source| PlanError::Graph { file: spec.file.clone(), source })
+}
+
+struct Expander<'a> {
+    spec: &'a Spec,
+    b: GraphBuilder,
+    scanned: HashMap<PathBuf, Vec<(String, InputRef)>>,
+}
+
+fn to_value<T: serde::Serialize>(t: &T) -> Value {
+    serde_json::to_value(t).expect("settings serialise")
+}
+
+/// A per-task seed: the pipeline seed mixed with the task id, so tasks differ and a new pipeline
+/// seed changes every stochastic stage.
+pub fn task_seed(pipeline_seed: u64, task_id: &str) -> u64 {
+    let mut h = blake3::Hasher::new();
+    h.update(b"automoma-task-seed");
+    h.update(&pipeline_seed.to_le_bytes());
+    h.update(task_id.as_bytes());
+    u64::from_le_bytes(h.finalize().as_bytes()[..8].try_into().expect("8 bytes"))
+}
+
+fn state(x: f64) -> String {
+    let s = format!("{x}");
+    if s.contains('.') || s.contains('e') { s } else { format!("{s}.0") }
+}
+
+impl Expander<'_> {
+    fn add(&mut self, id: String, kind: StageKind, params: Value, inputs: Vec<(String, InputRef)>, export: bool, origin: Origin) -> Result<String, PlanError> {
+        self.b
+            .artefact(id.clone(), kind, params, inputs, export, Some(origin))
+            .map_err(|source| PlanError::Graph { file: self.spec.file.clone(), source })?;
+        Ok(id)
+    }
+
+    fn source(&self, sp: &SourcePath, role: &str) -> (String, InputRef) {
+        (role.to_string(), InputRef::Source { label: sp.label.clone(), path: sp.path.clone() })
+    }
+
+    /// A source file plus every file it references, transitively, as graph inputs.
+    fn source_set(&mut self, root: &SourcePath, role: &str) -> Result<Vec<(String, InputRef)>, PlanError> {
+        if let Some(v) = self.scanned.get(&root.path) {
+            let mut v = v.clone();
+            v[0].0 = role.to_string();
+            return Ok(v);
+        }
+        let mut seen = BTreeSet::new();
+        let mut out = vec![self.source(root, role)];
+        seen.insert(root.path.clone());
+        let mut stack = vec![root.path.clone()];
+        while let Some(p) = stack.pop() {
+            for r in references(&p)? {
+                let Ok(canon) = std::fs::canonicalize(&r) else { continue };
+                if !canon.is_file() || !seen.insert(canon.clone()) {
+                    continue;
+                }
+                let label = label_of(&canon, &self.spec.project_root, self.spec.shared_root.as_deref()).ok_or_else(|| PlanError::Source {
+                    file: p.clone(),
+                    message: format!("references `{}`, which is outside the project and the shared assets folder", canon.display()),
+                })?;
+                let role = match canon.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
+                    Some("urdf") => "urdf",
+                    Some("toml" | "json") => "description",
+                    _ => "mesh",
+                };
+                out.push((role.to_string(), InputRef::Source { label, path: canon.clone() }));
+                stack.push(canon);
+            }
+        }
+        // Keep the root first and the rest in label order, so keys do not depend on scan order.
+        out[1..].sort_by(|a, b| label_key(&a.1).cmp(label_key(&b.1)));
+        self.scanned.insert(root.path.clone(), out.clone());
+        Ok(out)
+    }
+
+    fn object(&mut self, name: &str) -> Result<String, PlanError> {
+        let id = format!("{}/{name}", StageKind::ScaleObject.name());
+        if self.b.contains(&id) {
+            return Ok(id);
+        }
+        let o = self.spec.objects[name].clone();
+        let inputs = match &o.source {
+            ObjectSource::Urdf(u) => self.source_set(u, "urdf")?,
+            // The base object is declared on its own turn; a `from` cycle shows as a graph cycle.
+            ObjectSource::From(base) => vec![("object".to_string(), InputRef::Artefact(format!("{}/{base}", StageKind::ScaleObject.name())))],
+        };
+        self.add(id, StageKind::ScaleObject, json!({ "scale": o.scale }), inputs, false, o.place)
+    }
+
+    fn robot_sources(&mut self, robot: &str) -> Result<Vec<(String, InputRef)>, PlanError> {
+        let r = self.spec.robots[robot].description.clone();
+        self.source_set(&r, "robot")
+    }
+
+    fn robot_spheres(&mut self, robot: &str) -> Result<String, PlanError> {
+        let id = format!("spheres/robot/{robot}");
+        if self.b.contains(&id) {
+            return Ok(id);
+        }
+        let inputs = self.robot_sources(robot)?;
+        let params = json!({ "of": "robot", "settings": to_value(&self.spec.settings.spheres) });
+        self.add(id, StageKind::Spheres, params, inputs, false, self.spec.robots[robot].place)
+    }
+
+    fn akr(&mut self, t: &Task) -> Result<(String, String), PlanError> {
+        let id = format!("akr/{}/{}/{}", t.robot, t.object, t.handle);
+        let sid = format!("spheres/akr/{}/{}/{}", t.robot, t.object, t.handle);
+        if self.b.contains(&id) {
+            return Ok((id, sid));
+        }
+        let object = self.object(&t.object)?;
+        let mut inputs = self.robot_sources(&t.robot)?;
+        inputs.push(("object".into(), InputRef::Artefact(object)));
+        self.add(id.clone(), StageKind::Akr, json!({ "handle": t.handle }), inputs, false, t.place)?;
+        let params = json!({ "of": "akr", "settings": to_value(&self.spec.settings.spheres) });
+        self.add(sid.clone(), StageKind::Spheres, params, vec![("akr".into(), InputRef::Artefact(id.clone()))], false, t.place)?;
+        Ok((id, sid))
+    }
+
+    fn esdf(&mut self, t: &Task) -> Result<String, PlanError> {
+        let id = format!("esdf/{}/{}/{}/{}..{}", t.scene, t.object, t.joint, state(t.start), state(t.goal));
+        if self.b.contains(&id) {
+            return Ok(id);
+        }
+        let scene = self.spec.scenes[&t.scene].file.clone();
+        let mut inputs = self.source_set(&scene, "scene")?;
+        inputs.push(("object".into(), InputRef::Artefact(self.object(&t.object)?)));
+        let params = json!({
+            "joint": t.joint, "start": t.start, "goal": t.goal,
+            "settings": to_value(&self.spec.settings.esdf),
+        });
+        self.add(id, StageKind::Esdf, params, inputs, false, t.place)
+    }
+
+    fn task(&mut self, t: &Task) -> Result<Vec<String>, PlanError> {
+        let (akr, akr_spheres) = self.akr(t)?;
+        let robot_spheres = self.robot_spheres(&t.robot)?;
+        let esdf = self.esdf(t)?;
+        let seed = task_seed(self.spec.seed, &t.id);
+        let art = |role: &str, id: &str| (role.to_string(), InputRef::Artefact(id.to_string()));
+        let planning_inputs = vec![art("akr", &akr), art("robot_spheres", &robot_spheres), art("akr_spheres", &akr_spheres), art("esdf", &esdf)];
+        let ik_params = json!({
+            "kind": t.kind.name(), "joint": t.joint, "start": t.start, "goal": t.goal, "seed": seed,
+            "settings": to_value(&self.spec.settings.ik),
+        });
+        let ik = self.add(format!("ik/{}", t.id), StageKind::Ik, ik_params, planning_inputs.clone(), false, t.place)?;
+        let mut traj_inputs = vec![art("ik", &ik)];
+        traj_inputs.extend(planning_inputs);
+        let traj_params = json!({ "seed": seed, "settings": to_value(&self.spec.settings.trajopt) });
+        let traj = self.add(format!("trajectories/{}", t.id), StageKind::Trajectories, traj_params, traj_inputs, false, t.place)?;
+        let mut outs = vec![traj.clone()];
+        if self.spec.settings.render.enabled {
+            let scene = self.spec.scenes[&t.scene].file.clone();
+            let mut inputs = vec![art("trajectories", &traj), art("akr", &akr)];
+            inputs.extend(self.source_set(&scene, "scene")?);
+            let params = json!({ "seed": seed, "settings": to_value(&self.spec.settings.render) });
+            outs.push(self.add(format!("render/{}", t.id), StageKind::Render, params, inputs, false, t.place)?);
+        }
+        Ok(outs)
+    }
+
+    fn all(&mut self) -> Result<(), PlanError> {
+        // Objects first, in name order, so `from` chains are declared whatever their order.
+        let names: Vec<String> = self.spec.objects.keys().cloned().collect();
+        for n in &names {
+            self.object(n)?;
+        }
+        let mut dataset_inputs = Vec::new();
+        for t in &self.spec.tasks {
+            for id in self.task(t)? {
+                let role = id.split('/').next().unwrap_or("input").to_string();
+                dataset_inputs.push((role, InputRef::Artefact(id)));
+            }
+        }
+        if !dataset_inputs.is_empty() {
+            let params = json!({ "pipeline": self.spec.name, "seed": self.spec.seed, "settings": to_value(&self.spec.settings.dataset) });
+            self.add("dataset".into(), StageKind::Dataset, params, dataset_inputs, true, Origin { line: 1, column: 1 })?;
+        }
+        Ok(())
+    }
+}
+
+fn label_key(r: &InputRef) -> &str {
+    match r {
+        InputRef::Source { label, .. } => label,
+        InputRef::Artefact(id) => id,
+    }
+}
+
+/// Files a source file references, resolved against its folder (existence not checked).
+fn references(p: &Path) -> Result<Vec<PathBuf>, PlanError> {
+    let ext = p.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+    let dir = p.parent().unwrap_or(Path::new("."));
+    let read = || std::fs::read_to_string(p).map_err(|e| PlanError::Source { file: p.to_path_buf(), message: e.to_string() });
+    let mut out = Vec::new();
+    match ext.as_deref() {
+        Some("urdf" | "xacro" | "xml") => {
+            let text = read()?;
+            for part in text.split("filename=").skip(1) {
+                let Some(q) = part.chars().next().filter(|c| *c == '"' || *c == '\'') else { continue };
+                let Some(end) = part[1..].find(q) else { continue };
+                let raw = &part[1..1 + end];
+                let raw = raw.strip_prefix("file://").unwrap_or(raw);
+                if raw.starts_with("package://") {
+                    continue; // package URIs are resolved by the kinematics loader, not here
+                }
+                out.push(dir.join(raw));
+            }
+        }
+        Some("toml") => {
+            let text = read()?;
+            if let Ok(v) = text.parse::<toml::Table>() {
+                collect_toml_paths(&toml::Value::Table(v), dir, &mut out);
+            }
+        }
+        Some("json") => {
+            let text = read()?;
+            if let Ok(v) = serde_json::from_str::<Value>(&text) {
+                collect_json_paths(&v, dir, &mut out);
+            }
+        }
+        _ => {}
+    }
+    Ok(out)
+}
+
+fn looks_like_file(s: &str) -> bool {
+    let lower = s.to_ascii_lowercase();
+    [".urdf", ".stl", ".obj", ".dae", ".mtl", ".toml", ".json", ".glb", ".gltf", ".png", ".npy"].iter().any(|e| lower.ends_with(e))
+}
+
+fn collect_toml_paths(v: &toml::Value, dir: &Path, out: &mut Vec<PathBuf>) {
+    match v {
+        toml::Value::String(s) if looks_like_file(s) && !Path::new(s).is_absolute() => out.push(dir.join(s)),
+        toml::Value::Array(a) => a.iter().for_each(|x| collect_toml_paths(x, dir, out)),
+        toml::Value::Table(t) => t.values().for_each(|x| collect_toml_paths(x, dir, out)),
+        _ => {}
+    }
+}
+
+fn collect_json_paths(v: &Value, dir: &Path, out: &mut Vec<PathBuf>) {
+    match v {
+        Value::String(s) if looks_like_file(s) && !Path::new(s).is_absolute() => out.push(dir.join(s)),
+        Value::Array(a) => a.iter().for_each(|x| collect_json_paths(x, dir, out)),
+        Value::Object(m) => m.values().for_each(|x| collect_json_paths(x, dir, out)),
+        _ => {}
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn task_seeds_differ_by_task_and_pipeline_seed() {
+        assert_ne!(task_seed(1, "a"), task_seed(1, "b"));
+        assert_ne!(task_seed(1, "a"), task_seed(2, "a"));
+        assert_eq!(task_seed(1, "a"), task_seed(1, "a"));
+    }
+
+    #[test]
+    fn urdf_references_are_found() {
+        let d = tempfile::tempdir().unwrap();
+        let u = d.path().join("x.urdf");
+        std::fs::write(&u, r#"<robot><link><visual><geometry><mesh filename="meshes/a.stl"/></geometry></visual>
+            <collision><geometry><mesh filename='b.obj' scale="1 1 1"/></geometry></collision></link></robot>"#)
+            .unwrap();
+        let r = references(&u).unwrap();
+        assert_eq!(r, vec![d.path().join("meshes/a.stl"), d.path().join("b.obj")]);
+    }
+}
