@@ -506,6 +506,21 @@ pub fn label_of(canon: &Path, project_root: &Path, shared_root: Option<&Path>) -
     None
 }
 
+/// Removes `.` and folds `..` without touching the file system.
+fn normalise(p: &Path) -> PathBuf {
+    let mut out = PathBuf::new();
+    for c in p.components() {
+        match c {
+            std::path::Component::CurDir => {}
+            std::path::Component::ParentDir => {
+                out.pop();
+            }
+            other => out.push(other),
+        }
+    }
+    out
+}
+
 fn line_col(text: &str, offset: usize) -> (usize, usize) {
     let offset = offset.min(text.len());
     let before = &text[..offset];
@@ -555,10 +570,14 @@ impl Spec {
         let output = match &raw.pipeline.output {
             Some(o) => {
                 let p = Path::new(o.get_ref());
-                if p.is_absolute() || p.components().any(|c| matches!(c, std::path::Component::ParentDir)) {
-                    return Err(ctx.err(o.span(), "pipeline.output: expected a relative path inside the project, without `..`"));
+                let joined = normalise(&dir.join(p));
+                if p.is_absolute() || !joined.starts_with(&project_root) || joined == project_root {
+                    return Err(ctx.err(
+                        o.span(),
+                        format!("pipeline.output: expected a relative path to a folder inside the project ({}), found `{}`", project_root.display(), o.get_ref()),
+                    ));
                 }
-                dir.join(p)
+                joined
             }
             None => project_root.join("out").join(&name),
         };
@@ -846,6 +865,8 @@ seeds = 10
         assert!(msg.contains("outside the project"), "{msg}");
         let (_, _, msg) = err_at(&d, &GOOD.replace("seed = 3", "seed = 3\noutput = \"../../x\""));
         assert!(msg.contains("pipeline.output"), "{msg}");
+        let s = parse(&d, &GOOD.replace("seed = 3", "seed = 3\noutput = \"../out/t\"")).unwrap();
+        assert_eq!(s.output, s.project_root.join("out/t"));
     }
 
     #[test]

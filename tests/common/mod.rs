@@ -1,0 +1,184 @@
+//! Shared fixtures for the end-to-end tests: a throw-away project with small real files, and
+//! test stages (allowed here, in `tests/` only) that stand in for stages still to land.
+#![allow(dead_code)]
+
+use automoma::cache::{Access, Cache};
+use automoma::exec::{self, Report, RunOptions, Silent};
+use automoma::pipeline::Spec;
+use automoma::plan;
+use automoma::stage::{Job, OutputDir, Registry, Stage, StageError, StageKind};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+pub const PIPELINE: &str = r#"
+[pipeline]
+name = "fixture"
+seed = 7
+output = "../out"
+
+[robots.bot]
+description = "../assets/bot.toml"
+
+[objects.door]
+urdf = "../assets/door.urdf"
+scale = 1.0
+
+[objects.drawer]
+urdf = "../assets/drawer.urdf"
+
+[scenes.k1]
+file = "../assets/k1.toml"
+[scenes.k2]
+file = "../assets/k2.toml"
+
+[[tasks]]
+name = "open"
+kind = "open"
+robot = "bot"
+object = ["door", "drawer"]
+scene = ["k1", "k2"]
+joint = "hinge"
+handle = "handle"
+goal = [1.0, 1.5]
+"#;
+
+pub struct Project {
+    pub dir: tempfile::TempDir,
+}
+
+impl Project {
+    pub fn new() -> Project {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path();
+        for d in ["pipelines", "assets/meshes"] {
+            std::fs::create_dir_all(p.join(d)).unwrap();
+        }
+        std::fs::write(p.join("assets/bot.toml"), "urdf = \"bot.urdf\"\n").unwrap();
+        std::fs::write(p.join("assets/bot.urdf"), "<robot name=\"bot\"><link name=\"base\"><visual><geometry><mesh filename=\"meshes/base.stl\"/></geometry></visual></link></robot>\n").unwrap();
+        std::fs::write(p.join("assets/meshes/base.stl"), "solid base\nendsolid base\n").unwrap();
+        std::fs::write(p.join("assets/door.urdf"), "<robot name=\"door\">\n<!-- a door -->\n<link name=\"handle\"/>\n</robot>\n").unwrap();
+        std::fs::write(p.join("assets/drawer.urdf"), "<robot name=\"drawer\"><link name=\"handle\"/></robot>\n").unwrap();
+        std::fs::write(p.join("assets/k1.toml"), "floor = 1\n").unwrap();
+        std::fs::write(p.join("assets/k2.toml"), "floor = 2\n").unwrap();
+        let proj = Project { dir };
+        proj.write_pipeline(PIPELINE);
+        proj
+    }
+
+    pub fn root(&self) -> &Path {
+        self.dir.path()
+    }
+
+    pub fn pipeline(&self) -> PathBuf {
+        self.root().join("pipelines/p.toml")
+    }
+
+    pub fn cache(&self) -> PathBuf {
+        self.root().join("cache")
+    }
+
+    pub fn output(&self) -> PathBuf {
+        self.root().join("out")
+    }
+
+    pub fn write_pipeline(&self, text: &str) {
+        std::fs::write(self.pipeline(), text).unwrap();
+    }
+
+    pub fn edit(&self, rel: &str, from: &str, to: &str) {
+        let p = self.root().join(rel);
+        let s = std::fs::read_to_string(&p).unwrap();
+        assert!(s.contains(from), "{rel} lacks {from:?}");
+        std::fs::write(&p, s.replacen(from, to, 1)).unwrap();
+    }
+}
+
+/// A stand-in stage: writes a JSON summary of its parameters and its inputs' *normalised*
+/// contents (XML comments dropped), so a comment edit upstream yields identical bytes (cutoff).
+/// A `scale` of 0.123 makes it fail; `AUTOMOMA_TEST_SLEEP_MS` slows it down.
+pub struct Echo(pub StageKind);
+
+fn normalise(bytes: &[u8]) -> String {
+    let s = String::from_utf8_lossy(bytes);
+    let mut out = String::new();
+    let mut rest = &s[..];
+    while let Some(a) = rest.find("<!--") {
+        out.push_str(&rest[..a]);
+        match rest[a..].find("-->") {
+            Some(b) => rest = &rest[a + b + 3..],
+            None => rest = "",
+        }
+    }
+    out.push_str(rest);
+    out.lines().filter(|l| !l.trim().is_empty()).collect::<Vec<_>>().join("\n")
+}
+
+impl Stage for Echo {
+    fn kind(&self) -> StageKind {
+        self.0
+    }
+    fn version(&self) -> u32 {
+        1
+    }
+    fn device_bound(&self) -> bool {
+        self.0 == StageKind::Trajectories
+    }
+    fn run(&self, job: &Job<'_>, out: &OutputDir) -> Result<(), StageError> {
+        if let Some(ms) = std::env::var("AUTOMOMA_TEST_SLEEP_MS").ok().and_then(|v| v.parse().ok()) {
+            std::thread::sleep(std::time::Duration::from_millis(ms));
+        }
+        if job.params.get("scale").and_then(|s| s.as_f64()) == Some(0.123) {
+            return Err(StageError::Failed("planted failure for scale 0.123".into()));
+        }
+        let mut inputs = Vec::new();
+        for i in job.inputs {
+            let mut files = Vec::new();
+            for (name, _) in &i.files {
+                files.push(serde_json::json!({ "name": name, "text": normalise(&i.read(name)?) }));
+            }
+            inputs.push(serde_json::json!({ "role": i.role, "label": i.label, "files": files }));
+        }
+        let doc = serde_json::json!({ "stage": self.0.name(), "id": job.id, "params": job.params, "inputs": inputs });
+        let name = if self.0 == StageKind::Dataset { "dataset.json" } else { "out.json" };
+        out.write(name, serde_json::to_string_pretty(&doc).unwrap().as_bytes())?;
+        if self.0 == StageKind::Dataset {
+            out.write("episodes/count.txt", format!("{}", job.inputs.len()).as_bytes())?;
+        }
+        Ok(())
+    }
+}
+
+pub fn registry() -> Registry {
+    let mut r = Registry::empty();
+    for k in StageKind::ALL {
+        r.insert(Arc::new(Echo(k)));
+    }
+    r
+}
+
+/// One in-process run of the project's pipeline.
+pub fn run_in(pipeline: &Path, cache_dir: &Path, jobs: usize) -> Report {
+    let spec = Spec::load(pipeline).unwrap();
+    let graph = plan::expand(&spec).unwrap();
+    let cache = Cache::open(cache_dir, Access::Build).unwrap();
+    exec::run(&graph, &registry(), &cache, &RunOptions { jobs, export_to: Some(&spec.output) }, &Silent).unwrap()
+}
+
+/// Every file under `dir`, relative name -> bytes.
+pub fn tree(dir: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
+    let mut out = std::collections::BTreeMap::new();
+    fn walk(root: &Path, d: &Path, out: &mut std::collections::BTreeMap<String, Vec<u8>>) {
+        for e in std::fs::read_dir(d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                walk(root, &p, out);
+            } else {
+                out.insert(p.strip_prefix(root).unwrap().display().to_string(), std::fs::read(&p).unwrap());
+            }
+        }
+    }
+    if dir.exists() {
+        walk(dir, dir, &mut out);
+    }
+    out
+}
