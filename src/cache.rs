@@ -26,7 +26,8 @@
 
 use crate::key::{Digest, KeyParts};
 use serde::{Deserialize, Serialize};
-use std::collections::{BTreeMap, HashMap};
+use rustc_hash::FxHashMap as HashMap;
+use std::collections::BTreeMap;
 use std::fs::{self, File, OpenOptions};
 use std::io::{self, Read, Write};
 use std::path::{Path, PathBuf};
@@ -225,6 +226,11 @@ impl Cache {
         Some(entry.output_digest)
     }
 
+    /// Like [`Cache::lookup`] but consults only the in-memory index (no file system access).
+    pub fn lookup_fast(&self, key: &Digest) -> Option<Digest> {
+        self.index.read().unwrap().get(key).copied()
+    }
+
     fn ac_path(&self, key: &Digest) -> PathBuf {
         let h = key.to_hex();
         self.root.join("ac").join(&h[..2]).join(format!("{h}.json"))
@@ -326,14 +332,19 @@ impl Cache {
         serde_json::from_slice::<IdRecord>(&bytes).ok().filter(|r| r.id == id)
     }
 
+    /// Whether `key` is already recorded as the last build of artefact `id`.
+    pub fn is_recorded(&self, id: &str, key: &Digest) -> bool {
+        self.ids.read().unwrap().get(&Digest::of(id.as_bytes())) == Some(key)
+    }
+
     /// Records that artefact `id` now has the key of `parts` (last writer wins). Cheap when
     /// nothing changed: the index remembers each id's last key.
     pub fn record_build(&self, id: &str, parts: &KeyParts) -> Result<(), CacheError> {
         let key = parts.key();
-        let idh = Digest::of(id.as_bytes());
-        if self.ids.read().unwrap().get(&idh) == Some(&key) {
+        if self.is_recorded(id, &key) {
             return Ok(());
         }
+        let idh = Digest::of(id.as_bytes());
         let rec = IdRecord { id: id.to_string(), key, parts: parts.clone() };
         let bytes = serde_json::to_vec(&rec).expect("records serialise");
         self.write_atomic(&self.id_path(id), &bytes, false)?;
@@ -452,7 +463,7 @@ pub fn gc(root: &Path, keep: Option<&std::collections::HashSet<Digest>>, max_siz
     let mut removed_keys = std::collections::HashSet::new();
     // Size each blob by how many entries still reference it, so eviction stops as soon as the
     // store fits.
-    let mut refs: HashMap<Digest, usize> = HashMap::new();
+    let mut refs: HashMap<Digest, usize> = HashMap::default();
     for e in &entries {
         for o in &e.outputs {
             *refs.entry(o.digest).or_default() += 1;
@@ -509,7 +520,7 @@ pub fn gc(root: &Path, keep: Option<&std::collections::HashSet<Digest>>, max_siz
 }
 
 fn list_blobs(cas: &Path) -> Result<HashMap<Digest, u64>, CacheError> {
-    let mut out = HashMap::new();
+    let mut out = HashMap::default();
     let Ok(rd) = fs::read_dir(cas) else { return Ok(out) };
     for d in rd {
         let d = d.map_err(io_err(cas))?;

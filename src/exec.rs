@@ -17,7 +17,7 @@
 
 use crate::cache::{ActionEntry, Cache, CacheError};
 use crate::graph::{Graph, Node};
-use crate::key::{Digest, KeyInput, KeyParts};
+use crate::key::{Digest, KeyInput, KeyParts, key_of};
 use crate::stage::{InputArtefact, Job, OutputDir, Registry, StageError, StageKind};
 use petgraph::graph::NodeIndex;
 use serde::Serialize;
@@ -142,20 +142,27 @@ pub fn run(graph: &Graph, registry: &Registry, cache: &Cache, opts: &RunOptions<
         registry,
         cache,
         slots: (0..n).map(|_| Slot::default()).collect(),
-        pending: graph.g.node_indices().map(|i| AtomicUsize::new(graph.g.neighbors_directed(i, petgraph::Direction::Incoming).count())).collect(),
+        pending: graph.g.node_indices().map(|_| AtomicUsize::new(0)).collect(),
         device: Mutex::new(()),
         observer,
     };
     observer.begin(graph.artefact_count());
+    fast_pass(&ctx);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(opts.jobs.max(1))
         .thread_name(|i| format!("automoma-{i}"))
         .build()
         .map_err(|e| ExecError::Pool { jobs: opts.jobs, message: e.to_string() })?;
+    // Whatever the fast pass could not settle runs here, each node as soon as its inputs are done.
+    let unsettled = |i: NodeIndex| ctx.slots[i.index()].digest.get().is_none() && ctx.slots[i.index()].failed.get().is_none();
+    for i in graph.g.node_indices() {
+        let waiting = graph.g.neighbors_directed(i, petgraph::Direction::Incoming).filter(|&n| unsettled(n)).count();
+        ctx.pending[i.index()].store(waiting, Ordering::Relaxed);
+    }
     pool.install(|| {
         rayon::scope(|s| {
             for i in graph.g.node_indices() {
-                if ctx.pending[i.index()].load(Ordering::Relaxed) == 0 {
+                if unsettled(i) && ctx.pending[i.index()].load(Ordering::Relaxed) == 0 {
                     let c = &ctx;
                     s.spawn(move |s| visit(c, i, s));
                 }
@@ -199,6 +206,66 @@ pub fn run(graph: &Graph, registry: &Registry, cache: &Cache, opts: &RunOptions<
     Ok(Report { artefacts, summary, exported })
 }
 
+/// Settles, without threads or locks, every node whose key is already in the cache: sources are
+/// hashed (in parallel), then artefacts are checked in graph order. A no-op run ends here.
+fn fast_pass(ctx: &Ctx<'_>) {
+    use rayon::prelude::*;
+    let sources: Vec<NodeIndex> = ctx.graph.g.node_indices().filter(|&i| matches!(ctx.graph.node(i), Node::Source(_))).collect();
+    sources.par_iter().for_each(|&i| {
+        if let Node::Source(src) = ctx.graph.node(i) {
+            match ctx.cache.hash_source(&src.path) {
+                Ok(d) => {
+                    let _ = ctx.slots[i.index()].digest.set(d);
+                }
+                Err(e) => {
+                    let _ = ctx.slots[i.index()].failed.set(format!("source {}: {e}", src.label));
+                }
+            }
+        }
+    });
+    for &i in ctx.graph.topo() {
+        let Node::Artefact(a) = ctx.graph.node(i) else { continue };
+        let known = a.inputs.iter().all(|(_, n)| ctx.slots[n.index()].digest.get().is_some());
+        if !known {
+            continue;
+        }
+        let stage = ctx.registry.get(a.kind).expect("checked before the run");
+        let backend = stage.backend();
+        let key = key_of(
+            a.kind.name(),
+            stage.version(),
+            &a.params,
+            a.inputs.iter().map(|(_, n)| (ctx.graph.node(*n).name(), ctx.slots[n.index()].digest.get().expect("known"))),
+            backend.as_deref(),
+        );
+        if let Some(d) = ctx.cache.lookup_fast(&key) {
+            let slot = &ctx.slots[i.index()];
+            let _ = slot.key.set(key);
+            let _ = slot.digest.set(d);
+            let _ = slot.built.set(false);
+            let mut report = ArtefactReport {
+                stage: a.kind.name().into(),
+                id: a.id.clone(),
+                key: Some(key.to_hex()),
+                status: Status::Cached,
+                seconds: 0.0,
+                reason: None,
+                error: None,
+            };
+            if !ctx.cache.is_recorded(&a.id, &key)
+                && let Some(parts) = parts_of(ctx.graph, ctx.registry, i, |n| ctx.slots[n.index()].digest.get().copied())
+                && let Err(e) = ctx.cache.record_build(&a.id, &parts)
+            {
+                report.status = Status::Failed;
+                report.error = Some(e.to_string());
+                let _ = slot.failed.set(e.to_string());
+            }
+            ctx.observer.finished(&report);
+            let _ = slot.report.set(report);
+        }
+    }
+}
+
 fn visit<'s>(ctx: &'s Ctx<'s>, i: NodeIndex, s: &rayon::Scope<'s>) {
     match ctx.graph.node(i) {
         Node::Source(src) => match ctx.cache.hash_source(&src.path) {
@@ -233,7 +300,7 @@ fn parts_of(graph: &Graph, registry: &Registry, i: NodeIndex, digest: impl Fn(No
     for (_, n) in &a.inputs {
         inputs.push(KeyInput { label: graph.node(*n).name().to_string(), digest: digest(*n)? });
     }
-    Some(KeyParts { stage: a.kind.name().to_string(), version: stage.version(), params: a.params.clone(), inputs, backend: stage.backend() })
+    Some(KeyParts { stage: a.kind.name().to_string(), version: stage.version(), params: a.params.to_value(), inputs, backend: stage.backend() })
 }
 
 fn build_one(ctx: &Ctx<'_>, i: NodeIndex) -> ArtefactReport {
@@ -244,16 +311,26 @@ fn build_one(ctx: &Ctx<'_>, i: NodeIndex) -> ArtefactReport {
         return report;
     }
     let slot = |n: NodeIndex| &ctx.slots[n.index()];
-    let parts = parts_of(ctx.graph, ctx.registry, i, |n| slot(n).digest.get().copied()).expect("inputs are known");
-    let key = parts.key();
+    let stage = ctx.registry.get(a.kind).expect("checked before the run");
+    let backend = stage.backend();
+    let key = key_of(
+        a.kind.name(),
+        stage.version(),
+        &a.params,
+        a.inputs.iter().map(|(_, n)| (ctx.graph.node(*n).name(), slot(*n).digest.get().expect("inputs are known"))),
+        backend.as_deref(),
+    );
     report.key = Some(key.to_hex());
     let _ = slot(i).key.set(key);
     let any_input_built = a.inputs.iter().any(|(_, n)| slot(*n).built.get() == Some(&true));
+    let parts = || parts_of(ctx.graph, ctx.registry, i, |n| slot(n).digest.get().copied()).expect("inputs are known");
     let cached = |d: Digest, report: &mut ArtefactReport| {
         let _ = slot(i).digest.set(d);
         let _ = slot(i).built.set(false);
         report.status = if any_input_built { Status::Cutoff } else { Status::Cached };
-        if let Err(e) = ctx.cache.record_build(&a.id, &parts) {
+        if !ctx.cache.is_recorded(&a.id, &key)
+            && let Err(e) = ctx.cache.record_build(&a.id, &parts())
+        {
             report.status = Status::Failed;
             report.error = Some(e.to_string());
         }
@@ -268,15 +345,16 @@ fn build_one(ctx: &Ctx<'_>, i: NodeIndex) -> ArtefactReport {
         if ctx.cache.lookup(&key).is_some() {
             return Ok(None);
         }
+        let parts = parts();
         let reason = ctx.cache.last_build(&a.id).map(|last| parts.diff(&last.parts)).and_then(|d| d.into_iter().next());
         report.reason = Some(reason.unwrap_or_else(|| "not in cache".into()));
         let inputs = gather_inputs(ctx, i).map_err(|e| e.to_string())?;
-        let stage = ctx.registry.get(a.kind).expect("checked before the run");
         let scratch = ctx.cache.scratch().map_err(|e| e.to_string())?;
         ctx.observer.started(&a.id, a.kind);
         let _device = stage.device_bound().then(|| ctx.device.lock().unwrap_or_else(|p| p.into_inner()));
         let t0 = Instant::now();
-        let job = Job { id: &a.id, params: &a.params, inputs: &inputs };
+        let params = a.params.to_value();
+        let job = Job { id: &a.id, params: &params, inputs: &inputs };
         stage.run(&job, &OutputDir::new(scratch.dir.clone())).map_err(|e: StageError| e.to_string())?;
         let seconds = t0.elapsed().as_secs_f64();
         let entry = ctx.cache.commit(&parts, scratch, seconds).map_err(|e| e.to_string())?;
@@ -312,7 +390,7 @@ fn gather_inputs(ctx: &Ctx<'_>, i: NodeIndex) -> Result<Vec<InputArtefact>, Cach
         let input = match ctx.graph.node(*n) {
             Node::Source(src) => {
                 let name = src.path.file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default();
-                InputArtefact { role: role.clone(), label: src.label.clone(), stage: None, digest, files: vec![(name, src.path.clone())] }
+                InputArtefact { role: role.to_string(), label: src.label.clone(), stage: None, digest, files: vec![(name, src.path.clone())] }
             }
             Node::Artefact(up) => {
                 let key = slot.key.get().expect("input finished");
@@ -324,7 +402,7 @@ fn gather_inputs(ctx: &Ctx<'_>, i: NodeIndex) -> Result<Vec<InputArtefact>, Cach
                 if let Some((name, p)) = files.iter().find(|(_, p)| !p.exists()) {
                     return Err(CacheError::Corrupt { path: p.clone(), message: format!("blob of `{}` file `{name}` is missing", up.id) });
                 }
-                InputArtefact { role: role.clone(), label: up.id.clone(), stage: Some(up.kind), digest, files }
+                InputArtefact { role: role.to_string(), label: up.id.clone(), stage: Some(up.kind), digest, files }
             }
         };
         out.push(input);
@@ -419,7 +497,7 @@ pub fn status(graph: &Graph, registry: &Registry, cache: &Cache) -> Vec<PlanLine
             {
                 let mut now = last.parts.clone();
                 now.version = stage.version();
-                now.params = a.params.clone();
+                now.params = a.params.to_value();
                 now.backend = stage.backend();
                 let mut own = now.diff(&last.parts);
                 own.append(&mut reasons);

@@ -12,10 +12,11 @@
 //! - A built `Graph` is acyclic; `topo` lists every node after all of its inputs, and its order
 //!   depends only on the order nodes were declared in (deterministic).
 
+use crate::key::Params;
 use crate::stage::StageKind;
+use rustc_hash::FxHashMap as HashMap;
 use petgraph::graph::{DiGraph, NodeIndex};
 use petgraph::visit::EdgeRef;
-use std::collections::HashMap;
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
@@ -42,9 +43,9 @@ pub struct ArtefactNode {
     pub id: String,
     pub kind: StageKind,
     /// Canonical parameters (part of the key).
-    pub params: serde_json::Value,
+    pub params: Params,
     /// Ordered inputs: (role, node).
-    pub inputs: Vec<(String, NodeIndex)>,
+    pub inputs: Vec<(&'static str, NodeIndex)>,
     /// Whether the executor copies this artefact's files to the pipeline's output directory.
     pub export: bool,
     pub origin: Option<Origin>,
@@ -71,9 +72,13 @@ impl Node {
 pub enum InputRef {
     /// An artefact by id.
     Artefact(String),
-    /// A source file by its canonical path (label, path).
-    Source { label: String, path: PathBuf },
+    /// A source file registered with [`GraphBuilder::source`].
+    Source(SourceId),
 }
+
+/// A registered source file.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct SourceId(usize);
 
 /// Why a graph could not be built.
 #[derive(Debug, thiserror::Error)]
@@ -94,8 +99,8 @@ fn show_path(p: &[String]) -> String {
 struct Pending {
     id: String,
     kind: StageKind,
-    params: serde_json::Value,
-    inputs: Vec<(String, InputRef)>,
+    params: Params,
+    inputs: Vec<(&'static str, InputRef)>,
     export: bool,
     origin: Option<Origin>,
 }
@@ -105,11 +110,32 @@ struct Pending {
 pub struct GraphBuilder {
     pending: Vec<Pending>,
     by_id: HashMap<String, usize>,
+    sources: Vec<SourceNode>,
+    source_by_path: HashMap<PathBuf, usize>,
 }
 
 impl GraphBuilder {
     pub fn new() -> GraphBuilder {
         GraphBuilder::default()
+    }
+
+    /// Registers a source file (once per path) and returns a reference to it.
+    pub fn source(&mut self, label: &str, path: &std::path::Path) -> InputRef {
+        if let Some(&i) = self.source_by_path.get(path) {
+            return InputRef::Source(SourceId(i));
+        }
+        let i = self.sources.len();
+        self.sources.push(SourceNode { label: label.to_string(), path: path.to_path_buf() });
+        self.source_by_path.insert(path.to_path_buf(), i);
+        InputRef::Source(SourceId(i))
+    }
+
+    /// The label of a source reference or the id of an artefact reference.
+    pub fn label<'s>(&'s self, r: &'s InputRef) -> &'s str {
+        match r {
+            InputRef::Source(SourceId(i)) => &self.sources[*i].label,
+            InputRef::Artefact(id) => id,
+        }
     }
 
     /// Whether an artefact with this id was already declared.
@@ -123,8 +149,8 @@ impl GraphBuilder {
         &mut self,
         id: String,
         kind: StageKind,
-        params: serde_json::Value,
-        inputs: Vec<(String, InputRef)>,
+        params: Params,
+        inputs: Vec<(&'static str, InputRef)>,
         export: bool,
         origin: Option<Origin>,
     ) -> Result<(), GraphError> {
@@ -142,49 +168,39 @@ impl GraphBuilder {
 
     /// Resolves references, adds edges, and checks for dangling inputs and cycles.
     pub fn build(self) -> Result<Graph, GraphError> {
-        let mut g: DiGraph<Node, ()> = DiGraph::with_capacity(self.pending.len() * 2, self.pending.len() * 4);
-        let mut sources: HashMap<PathBuf, NodeIndex> = HashMap::new();
-        // Artefact nodes first, in declaration order, so indices are stable.
-        let mut art_idx = Vec::with_capacity(self.pending.len());
-        for p in &self.pending {
-            art_idx.push(g.add_node(Node::Artefact(ArtefactNode {
-                id: p.id.clone(),
-                kind: p.kind,
-                params: p.params.clone(),
-                inputs: Vec::new(),
-                export: p.export,
-                origin: p.origin,
-            })));
+        let GraphBuilder { pending, by_id, sources, .. } = self;
+        let mut g: DiGraph<Node, ()> = DiGraph::with_capacity(pending.len() + sources.len(), pending.len() * 4);
+        // Artefacts first, in declaration order, then sources, so indices are stable.
+        let mut inputs_of = Vec::with_capacity(pending.len());
+        for p in pending {
+            inputs_of.push(p.inputs);
+            g.add_node(Node::Artefact(ArtefactNode { id: p.id, kind: p.kind, params: p.params, inputs: Vec::new(), export: p.export, origin: p.origin }));
         }
-        for (pi, p) in self.pending.iter().enumerate() {
-            let mut resolved = Vec::with_capacity(p.inputs.len());
-            for (role, r) in &p.inputs {
+        let n_art = inputs_of.len();
+        for s in sources {
+            g.add_node(Node::Source(s));
+        }
+        for (pi, inputs) in inputs_of.into_iter().enumerate() {
+            let mut resolved = Vec::with_capacity(inputs.len());
+            for (role, r) in inputs {
                 let n = match r {
-                    InputRef::Artefact(id) => match self.by_id.get(id) {
-                        Some(&j) => art_idx[j],
+                    InputRef::Artefact(id) => match by_id.get(&id) {
+                        Some(&j) => NodeIndex::new(j),
                         None => {
-                            return Err(GraphError::Dangling {
-                                path: vec![p.id.clone(), id.clone()],
-                                role: role.clone(),
-                                missing: id.clone(),
-                            });
+                            return Err(GraphError::Dangling { path: vec![g[NodeIndex::new(pi)].name().to_string(), id.clone()], role: role.to_string(), missing: id });
                         }
                     },
-                    InputRef::Source { label, path } => *sources.entry(path.clone()).or_insert_with(|| {
-                        g.add_node(Node::Source(SourceNode { label: label.clone(), path: path.clone() }))
-                    }),
+                    InputRef::Source(SourceId(si)) => NodeIndex::new(n_art + si),
                 };
-                g.add_edge(n, art_idx[pi], ());
-                resolved.push((role.clone(), n));
+                g.add_edge(n, NodeIndex::new(pi), ());
+                resolved.push((role, n));
             }
-            if let Node::Artefact(a) = &mut g[art_idx[pi]] {
+            if let Node::Artefact(a) = &mut g[NodeIndex::new(pi)] {
                 a.inputs = resolved;
             }
         }
-        let topo = topo_order(&g).map_err(|cycle| GraphError::Cycle {
-            path: cycle.iter().map(|&n| g[n].name().to_string()).collect(),
-        })?;
-        let by_id = self.by_id.iter().map(|(id, &i)| (id.clone(), art_idx[i])).collect();
+        let topo = topo_order(&g).map_err(|cycle| GraphError::Cycle { path: cycle.iter().map(|&n| g[n].name().to_string()).collect() })?;
+        let by_id = by_id.into_iter().map(|(id, i)| (id, NodeIndex::new(i))).collect();
         Ok(Graph { g, by_id, topo })
     }
 }
@@ -215,7 +231,7 @@ fn topo_order(g: &DiGraph<Node, ()>) -> Result<Vec<NodeIndex>, Vec<NodeIndex>> {
     }
     // Walk backwards along inputs among the nodes left over until a node repeats: that is a cycle.
     let start = g.node_indices().find(|i| indeg[i.index()] > 0).expect("a node is left");
-    let mut seen: HashMap<NodeIndex, usize> = HashMap::new();
+    let mut seen: HashMap<NodeIndex, usize> = HashMap::default();
     let mut walk = vec![start];
     let mut cur = start;
     loop {
@@ -311,8 +327,8 @@ mod tests {
         b.artefact(
             id.into(),
             StageKind::ScaleObject,
-            json!({}),
-            inputs.iter().map(|i| ("in".to_string(), InputRef::Artefact(i.to_string()))).collect(),
+            Params::new(json!({}), None),
+            inputs.iter().map(|i| ("in", InputRef::Artefact(i.to_string()))).collect(),
             false,
             None,
         )

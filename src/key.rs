@@ -7,14 +7,16 @@
 //!
 //! Invariants:
 //! - `key` knows nothing about files or the cache; it only hashes bytes and compares parts.
-//! - Parameters are canonical JSON: object keys sorted (serde_json's default `Map` is a
-//!   `BTreeMap`), floats written in shortest round-trip form, NaN and infinities refused at the
-//!   pipeline boundary. Two equal parameter sets therefore always encode to equal bytes.
+//! - Parameters are JSON values hashed by a structural walk: object keys sorted (serde_json's
+//!   default `Map` is a `BTreeMap`), floats by bit pattern, NaN and infinities refused at the
+//!   pipeline boundary. Two equal parameter sets therefore always hash alike.
 //! - Explanations are derived from the very parts that were hashed (n2's "manifest implemented
 //!   twice" idea), so `explain` can never disagree with what the key saw.
 
 use serde::{Deserialize, Serialize};
+use serde_json::{Map, Value};
 use std::fmt;
+use std::sync::Arc;
 
 /// A 32-byte blake3 digest of content (a blob, a manifest, a source file).
 #[derive(Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -73,6 +75,63 @@ impl<'de> Deserialize<'de> for Digest {
     }
 }
 
+/// A stage instance's parameters: its own values plus an optional settings table shared by many
+/// instances (one `Arc`, not one copy per artefact). It means, hashes and compares exactly as the
+/// single JSON object `{ ...own, "settings": settings }`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Params {
+    own: Map<String, Value>,
+    settings: Option<Arc<Value>>,
+}
+
+impl Params {
+    /// `own` must be a JSON object without a `settings` key.
+    pub fn new(own: Value, settings: Option<Arc<Value>>) -> Params {
+        let Value::Object(own) = own else { panic!("parameters are a JSON object") };
+        assert!(!own.contains_key("settings") || settings.is_none(), "`settings` is given twice");
+        Params { own, settings }
+    }
+
+    /// One parameter (`settings` names the shared table).
+    pub fn get(&self, name: &str) -> Option<&Value> {
+        match (name, &self.settings) {
+            ("settings", Some(s)) => Some(s),
+            _ => self.own.get(name),
+        }
+    }
+
+    /// The parameters as one JSON object.
+    pub fn to_value(&self) -> Value {
+        let mut m = self.own.clone();
+        if let Some(s) = &self.settings {
+            m.insert("settings".into(), (**s).clone());
+        }
+        Value::Object(m)
+    }
+
+    fn hash_into(&self, buf: &mut Vec<u8>) {
+        let Some(settings) = &self.settings else { return encode_map(buf, &self.own) };
+        // The same bytes as `encode_value` of the merged object: keys in order, `settings` in its
+        // sorted place.
+        buf.push(b'o');
+        buf.extend_from_slice(&(self.own.len() as u64 + 1).to_le_bytes());
+        let mut placed = false;
+        for (k, v) in &self.own {
+            if !placed && k.as_str() > "settings" {
+                put_buf(buf, b"settings");
+                encode_value(buf, settings);
+                placed = true;
+            }
+            put_buf(buf, k.as_bytes());
+            encode_value(buf, v);
+        }
+        if !placed {
+            put_buf(buf, b"settings");
+            encode_value(buf, settings);
+        }
+    }
+}
+
 /// One input of an artefact as it enters the key: a label people understand (the source path
 /// relative to the project, or the upstream artefact id) and the content digest.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -96,28 +155,11 @@ pub struct KeyParts {
 const KEY_DOMAIN: &[u8] = b"automoma-artefact-key-v1";
 
 impl KeyParts {
-    /// The artefact key: blake3 over a length-prefixed encoding of every part.
+    /// The artefact key: see [`key_of`].
     pub fn key(&self) -> Digest {
-        let mut h = blake3::Hasher::new();
-        put(&mut h, KEY_DOMAIN);
-        put(&mut h, self.stage.as_bytes());
-        h.update(&self.version.to_le_bytes());
-        put(&mut h, canonical_json(&self.params).as_bytes());
-        h.update(&(self.inputs.len() as u64).to_le_bytes());
-        for input in &self.inputs {
-            put(&mut h, input.label.as_bytes());
-            h.update(&input.digest.0);
-        }
-        match &self.backend {
-            None => {
-                h.update(&[0]);
-            }
-            Some(b) => {
-                h.update(&[1]);
-                put(&mut h, b.as_bytes());
-            }
-        }
-        h.finalize().into()
+        let mut buf = Vec::with_capacity(256);
+        encode_value(&mut buf, &self.params);
+        key_from_encoded(&self.stage, self.version, &buf, self.inputs.iter().map(|i| (i.label.as_str(), &i.digest)), self.backend.as_deref())
     }
 
     /// Why `self` (now) differs from `before` (the last build of the same artefact id), as plain
@@ -152,6 +194,103 @@ impl KeyParts {
         }
         out
     }
+}
+
+/// The artefact key from borrowed parts: blake3 over a length-prefixed encoding of the stage
+/// name, version, parameters (a structural encoding: type tags, sorted keys, floats by bit
+/// pattern), each input's label and digest, and the backend fingerprint.
+pub fn key_of<'a>(
+    stage: &str,
+    version: u32,
+    params: &Params,
+    inputs: impl ExactSizeIterator<Item = (&'a str, &'a Digest)>,
+    backend: Option<&str>,
+) -> Digest {
+    thread_local! {
+        static BUF: std::cell::RefCell<Vec<u8>> = const { std::cell::RefCell::new(Vec::new()) };
+    }
+    BUF.with_borrow_mut(|buf| {
+        buf.clear();
+        params.hash_into(buf);
+        key_from_encoded(stage, version, buf, inputs, backend)
+    })
+}
+
+fn key_from_encoded<'a>(
+    stage: &str,
+    version: u32,
+    encoded_params: &[u8],
+    inputs: impl ExactSizeIterator<Item = (&'a str, &'a Digest)>,
+    backend: Option<&str>,
+) -> Digest {
+    let mut h = blake3::Hasher::new();
+    put(&mut h, KEY_DOMAIN);
+    put(&mut h, stage.as_bytes());
+    h.update(&version.to_le_bytes());
+    put(&mut h, encoded_params);
+    h.update(&(inputs.len() as u64).to_le_bytes());
+    for (label, digest) in inputs {
+        put(&mut h, label.as_bytes());
+        h.update(&digest.0);
+    }
+    match backend {
+        None => {
+            h.update(&[0]);
+        }
+        Some(b) => {
+            h.update(&[1]);
+            put(&mut h, b.as_bytes());
+        }
+    }
+    h.finalize().into()
+}
+
+/// Writes a JSON value unambiguously: a type tag, then a length-prefixed body. Object keys come
+/// sorted (serde_json's `Map` is a `BTreeMap`); numbers by their exact representation (integers
+/// as integers, floats by bit pattern), so 1 and 1.0 differ as they do in JSON.
+fn encode_value(buf: &mut Vec<u8>, v: &Value) {
+    match v {
+        Value::Null => buf.push(b'n'),
+        Value::Bool(b) => buf.push(if *b { b't' } else { b'f' }),
+        Value::Number(n) => {
+            if let Some(i) = n.as_i64() {
+                buf.push(b'i');
+                buf.extend_from_slice(&i.to_le_bytes());
+            } else if let Some(u) = n.as_u64() {
+                buf.push(b'u');
+                buf.extend_from_slice(&u.to_le_bytes());
+            } else {
+                buf.push(b'd');
+                buf.extend_from_slice(&n.as_f64().unwrap_or(f64::NAN).to_bits().to_le_bytes());
+            }
+        }
+        Value::String(s) => {
+            buf.push(b's');
+            put_buf(buf, s.as_bytes());
+        }
+        Value::Array(a) => {
+            buf.push(b'a');
+            buf.extend_from_slice(&(a.len() as u64).to_le_bytes());
+            for x in a {
+                encode_value(buf, x);
+            }
+        }
+        Value::Object(m) => encode_map(buf, m),
+    }
+}
+
+fn encode_map(buf: &mut Vec<u8>, m: &Map<String, Value>) {
+    buf.push(b'o');
+    buf.extend_from_slice(&(m.len() as u64).to_le_bytes());
+    for (k, x) in m {
+        put_buf(buf, k.as_bytes());
+        encode_value(buf, x);
+    }
+}
+
+fn put_buf(buf: &mut Vec<u8>, bytes: &[u8]) {
+    buf.extend_from_slice(&(bytes.len() as u64).to_le_bytes());
+    buf.extend_from_slice(bytes);
 }
 
 fn put(h: &mut blake3::Hasher, bytes: &[u8]) {
@@ -234,6 +373,28 @@ mod tests {
         let mut s = base.clone();
         s.stage = "akr".into();
         assert_ne!(k, s.key());
+    }
+
+    #[test]
+    fn parameter_structure_is_unambiguous() {
+        let k = |p: serde_json::Value| key_of("s", 1, &Params::new(p, None), std::iter::empty(), None);
+        assert_ne!(k(json!({"a": "bc"})), k(json!({"ab": "c"})));
+        assert_ne!(k(json!({"x": [["a"], "b"]})), k(json!({"x": [["a", "b"]]})));
+        assert_ne!(k(json!({"x": 1})), k(json!({"x": 1.0})));
+        assert_ne!(k(json!({"x": 0.1})), k(json!({"x": 0.1000001})));
+        assert_eq!(k(json!({"x": 0.1, "y": [1, 2]})), k(json!({"y": [1, 2], "x": 0.1})));
+    }
+
+    #[test]
+    fn shared_settings_hash_as_if_merged() {
+        let settings = Arc::new(json!({"steps": 32, "dt_s": 0.05}));
+        for own in [json!({}), json!({"a": 1}), json!({"seed": 9, "a": 1}), json!({"zz": 1, "a": [1, 2]})] {
+            let p = Params::new(own.clone(), Some(settings.clone()));
+            let merged = p.to_value();
+            assert_eq!(merged["settings"]["steps"], 32);
+            let parts = KeyParts { stage: "s".into(), version: 1, params: merged, inputs: vec![], backend: None };
+            assert_eq!(key_of("s", 1, &p, std::iter::empty(), None), parts.key(), "{own}");
+        }
     }
 
     #[test]

@@ -18,6 +18,8 @@
 //!   uses it. Referenced files that do not exist are left to the stage to report.
 
 use crate::graph::{Graph, GraphBuilder, GraphError, InputRef, Origin};
+use crate::key::Params;
+use std::sync::Arc;
 use crate::pipeline::{ObjectSource, SourcePath, Spec, Task, label_of};
 use crate::stage::StageKind;
 use serde_json::{Value, json};
@@ -36,7 +38,16 @@ pub enum PlanError {
 
 /// Expands a spec into its graph.
 pub fn expand(spec: &Spec) -> Result<Graph, PlanError> {
-    let mut ex = Expander { spec, b: GraphBuilder::new(), scanned: HashMap::new() };
+    let st = &spec.settings;
+    let values = SettingsValues {
+        spheres: to_value(&st.spheres),
+        esdf: to_value(&st.esdf),
+        ik: to_value(&st.ik),
+        trajopt: to_value(&st.trajopt),
+        render: to_value(&st.render),
+        dataset: to_value(&st.dataset),
+    };
+    let mut ex = Expander { spec, b: GraphBuilder::new(), scanned: HashMap::new(), values };
     ex.all()?;
     ex.b.build().map_err(|source| PlanError::Graph { file: spec.file.clone(), source })
 }
@@ -44,11 +55,22 @@ pub fn expand(spec: &Spec) -> Result<Graph, PlanError> {
 struct Expander<'a> {
     spec: &'a Spec,
     b: GraphBuilder,
-    scanned: HashMap<PathBuf, Vec<(String, InputRef)>>,
+    scanned: HashMap<PathBuf, Vec<(&'static str, InputRef)>>,
+    values: SettingsValues,
 }
 
-fn to_value<T: serde::Serialize>(t: &T) -> Value {
-    serde_json::to_value(t).expect("settings serialise")
+/// Settings tables as JSON values, converted once per expansion.
+struct SettingsValues {
+    spheres: Arc<Value>,
+    esdf: Arc<Value>,
+    ik: Arc<Value>,
+    trajopt: Arc<Value>,
+    render: Arc<Value>,
+    dataset: Arc<Value>,
+}
+
+fn to_value<T: serde::Serialize>(t: &T) -> Arc<Value> {
+    Arc::new(serde_json::to_value(t).expect("settings serialise"))
 }
 
 /// A per-task seed: the pipeline seed mixed with the task id, so tasks differ and a new pipeline
@@ -67,22 +89,22 @@ fn state(x: f64) -> String {
 }
 
 impl Expander<'_> {
-    fn add(&mut self, id: String, kind: StageKind, params: Value, inputs: Vec<(String, InputRef)>, export: bool, origin: Origin) -> Result<String, PlanError> {
+    fn add(&mut self, id: String, kind: StageKind, params: Params, inputs: Vec<(&'static str, InputRef)>, export: bool, origin: Origin) -> Result<String, PlanError> {
         self.b
             .artefact(id.clone(), kind, params, inputs, export, Some(origin))
             .map_err(|source| PlanError::Graph { file: self.spec.file.clone(), source })?;
         Ok(id)
     }
 
-    fn source(&self, sp: &SourcePath, role: &str) -> (String, InputRef) {
-        (role.to_string(), InputRef::Source { label: sp.label.clone(), path: sp.path.clone() })
+    fn source(&mut self, sp: &SourcePath, role: &'static str) -> (&'static str, InputRef) {
+        (role, self.b.source(&sp.label, &sp.path))
     }
 
     /// A source file plus every file it references, transitively, as graph inputs.
-    fn source_set(&mut self, root: &SourcePath, role: &str) -> Result<Vec<(String, InputRef)>, PlanError> {
+    fn source_set(&mut self, root: &SourcePath, role: &'static str) -> Result<Vec<(&'static str, InputRef)>, PlanError> {
         if let Some(v) = self.scanned.get(&root.path) {
             let mut v = v.clone();
-            v[0].0 = role.to_string();
+            v[0].0 = role;
             return Ok(v);
         }
         let mut seen = BTreeSet::new();
@@ -104,12 +126,13 @@ impl Expander<'_> {
                     Some("toml" | "json") => "description",
                     _ => "mesh",
                 };
-                out.push((role.to_string(), InputRef::Source { label, path: canon.clone() }));
+                out.push((role, self.b.source(&label, &canon)));
                 stack.push(canon);
             }
         }
         // Keep the root first and the rest in label order, so keys do not depend on scan order.
-        out[1..].sort_by(|a, b| label_key(&a.1).cmp(label_key(&b.1)));
+        let b = &self.b;
+        out[1..].sort_by(|x, y| b.label(&x.1).cmp(b.label(&y.1)));
         self.scanned.insert(root.path.clone(), out.clone());
         Ok(out)
     }
@@ -123,12 +146,12 @@ impl Expander<'_> {
         let inputs = match &o.source {
             ObjectSource::Urdf(u) => self.source_set(u, "urdf")?,
             // The base object is declared on its own turn; a `from` cycle shows as a graph cycle.
-            ObjectSource::From(base) => vec![("object".to_string(), InputRef::Artefact(format!("{}/{base}", StageKind::ScaleObject.name())))],
+            ObjectSource::From(base) => vec![("object", InputRef::Artefact(format!("{}/{base}", StageKind::ScaleObject.name())))],
         };
-        self.add(id, StageKind::ScaleObject, json!({ "scale": o.scale }), inputs, false, o.place)
+        self.add(id, StageKind::ScaleObject, Params::new(json!({ "scale": o.scale }), None), inputs, false, o.place)
     }
 
-    fn robot_sources(&mut self, robot: &str) -> Result<Vec<(String, InputRef)>, PlanError> {
+    fn robot_sources(&mut self, robot: &str) -> Result<Vec<(&'static str, InputRef)>, PlanError> {
         let r = self.spec.robots[robot].description.clone();
         self.source_set(&r, "robot")
     }
@@ -139,7 +162,7 @@ impl Expander<'_> {
             return Ok(id);
         }
         let inputs = self.robot_sources(robot)?;
-        let params = json!({ "of": "robot", "settings": to_value(&self.spec.settings.spheres) });
+        let params = Params::new(json!({ "of": "robot" }), Some(self.values.spheres.clone()));
         self.add(id, StageKind::Spheres, params, inputs, false, self.spec.robots[robot].place)
     }
 
@@ -151,10 +174,10 @@ impl Expander<'_> {
         }
         let object = self.object(&t.object)?;
         let mut inputs = self.robot_sources(&t.robot)?;
-        inputs.push(("object".into(), InputRef::Artefact(object)));
-        self.add(id.clone(), StageKind::Akr, json!({ "handle": t.handle }), inputs, false, t.place)?;
-        let params = json!({ "of": "akr", "settings": to_value(&self.spec.settings.spheres) });
-        self.add(sid.clone(), StageKind::Spheres, params, vec![("akr".into(), InputRef::Artefact(id.clone()))], false, t.place)?;
+        inputs.push(("object", InputRef::Artefact(object)));
+        self.add(id.clone(), StageKind::Akr, Params::new(json!({ "handle": t.handle }), None), inputs, false, t.place)?;
+        let params = Params::new(json!({ "of": "akr" }), Some(self.values.spheres.clone()));
+        self.add(sid.clone(), StageKind::Spheres, params, vec![("akr", InputRef::Artefact(id.clone()))], false, t.place)?;
         Ok((id, sid))
     }
 
@@ -165,11 +188,10 @@ impl Expander<'_> {
         }
         let scene = self.spec.scenes[&t.scene].file.clone();
         let mut inputs = self.source_set(&scene, "scene")?;
-        inputs.push(("object".into(), InputRef::Artefact(self.object(&t.object)?)));
-        let params = json!({
-            "joint": t.joint, "start": t.start, "goal": t.goal,
-            "settings": to_value(&self.spec.settings.esdf),
-        });
+        let object = self.object(&t.object)?;
+        inputs.push(("object", InputRef::Artefact(object)));
+        let params = Params::new(json!({
+            "joint": t.joint, "start": t.start, "goal": t.goal }), Some(self.values.esdf.clone()));
         self.add(id, StageKind::Esdf, params, inputs, false, t.place)
     }
 
@@ -178,23 +200,21 @@ impl Expander<'_> {
         let robot_spheres = self.robot_spheres(&t.robot)?;
         let esdf = self.esdf(t)?;
         let seed = task_seed(self.spec.seed, &t.id);
-        let art = |role: &str, id: &str| (role.to_string(), InputRef::Artefact(id.to_string()));
+        let art = |role: &'static str, id: &str| (role, InputRef::Artefact(id.to_string()));
         let planning_inputs = vec![art("akr", &akr), art("robot_spheres", &robot_spheres), art("akr_spheres", &akr_spheres), art("esdf", &esdf)];
-        let ik_params = json!({
-            "kind": t.kind.name(), "joint": t.joint, "start": t.start, "goal": t.goal, "seed": seed,
-            "settings": to_value(&self.spec.settings.ik),
-        });
+        let ik_params = Params::new(json!({
+            "kind": t.kind.name(), "joint": t.joint, "start": t.start, "goal": t.goal, "seed": seed }), Some(self.values.ik.clone()));
         let ik = self.add(format!("ik/{}", t.id), StageKind::Ik, ik_params, planning_inputs.clone(), false, t.place)?;
         let mut traj_inputs = vec![art("ik", &ik)];
         traj_inputs.extend(planning_inputs);
-        let traj_params = json!({ "seed": seed, "settings": to_value(&self.spec.settings.trajopt) });
+        let traj_params = Params::new(json!({ "seed": seed }), Some(self.values.trajopt.clone()));
         let traj = self.add(format!("trajectories/{}", t.id), StageKind::Trajectories, traj_params, traj_inputs, false, t.place)?;
         let mut outs = vec![traj.clone()];
         if self.spec.settings.render.enabled {
             let scene = self.spec.scenes[&t.scene].file.clone();
             let mut inputs = vec![art("trajectories", &traj), art("akr", &akr)];
             inputs.extend(self.source_set(&scene, "scene")?);
-            let params = json!({ "seed": seed, "settings": to_value(&self.spec.settings.render) });
+            let params = Params::new(json!({ "seed": seed }), Some(self.values.render.clone()));
             outs.push(self.add(format!("render/{}", t.id), StageKind::Render, params, inputs, false, t.place)?);
         }
         Ok(outs)
@@ -209,22 +229,15 @@ impl Expander<'_> {
         let mut dataset_inputs = Vec::new();
         for t in &self.spec.tasks {
             for id in self.task(t)? {
-                let role = id.split('/').next().unwrap_or("input").to_string();
+                let role = StageKind::from_name(id.split('/').next().unwrap_or("")).map(StageKind::name).unwrap_or("input");
                 dataset_inputs.push((role, InputRef::Artefact(id)));
             }
         }
         if !dataset_inputs.is_empty() {
-            let params = json!({ "pipeline": self.spec.name, "seed": self.spec.seed, "settings": to_value(&self.spec.settings.dataset) });
+            let params = Params::new(json!({ "pipeline": self.spec.name, "seed": self.spec.seed }), Some(self.values.dataset.clone()));
             self.add("dataset".into(), StageKind::Dataset, params, dataset_inputs, true, Origin { line: 1, column: 1 })?;
         }
         Ok(())
-    }
-}
-
-fn label_key(r: &InputRef) -> &str {
-    match r {
-        InputRef::Source { label, .. } => label,
-        InputRef::Artefact(id) => id,
     }
 }
 
