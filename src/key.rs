@@ -19,6 +19,13 @@ use std::fmt;
 use std::sync::Arc;
 
 /// A 32-byte blake3 digest of content (a blob, a manifest, a source file).
+///
+/// ```
+/// use automoma::key::Digest;
+/// let d = Digest::of(b"door");
+/// assert_eq!(Digest::from_hex(&d.to_hex()), Some(d));
+/// assert_eq!(d.short().len(), 12);
+/// ```
 #[derive(Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub struct Digest(pub [u8; 32]);
 
@@ -156,6 +163,19 @@ const KEY_DOMAIN: &[u8] = b"automoma-artefact-key-v1";
 
 impl KeyParts {
     /// The artefact key: see [`key_of`].
+    ///
+    /// ```
+    /// use automoma::key::{Digest, KeyInput, KeyParts};
+    /// let parts = |scale: f64| KeyParts {
+    ///     stage: "scale_object".into(),
+    ///     version: 1,
+    ///     params: serde_json::json!({ "scale": scale }),
+    ///     inputs: vec![KeyInput { label: "assets/door.urdf".into(), digest: Digest::of(b"<robot/>") }],
+    ///     backend: None,
+    /// };
+    /// assert_ne!(parts(1.0).key(), parts(0.8).key());
+    /// assert_eq!(parts(0.8).diff(&parts(1.0)), ["params.scale changed 1.0 -> 0.8"]);
+    /// ```
     pub fn key(&self) -> Digest {
         let mut buf = Vec::with_capacity(256);
         encode_value(&mut buf, &self.params);

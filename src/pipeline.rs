@@ -819,7 +819,7 @@ seeds = 10
     }
 
     fn err_at(d: &tempfile::TempDir, text: &str) -> (usize, usize, String) {
-        let e = parse(d, text).err().expect("an error");
+        let e = parse(d, text).expect_err("an error");
         let (l, c) = e.location().expect("a place");
         (l, c, e.to_string())
     }

@@ -261,6 +261,15 @@ fn references(p: &Path) -> Result<Vec<PathBuf>, PlanError> {
                 out.push(dir.join(raw));
             }
         }
+        Some("obj") => {
+            // Material libraries; the OBJ is read as text only up to what it declares.
+            let text = String::from_utf8_lossy(&std::fs::read(p).map_err(|e| PlanError::Source { file: p.to_path_buf(), message: e.to_string() })?).into_owned();
+            for line in text.lines() {
+                if let Some(rest) = line.trim_start().strip_prefix("mtllib") {
+                    out.extend(rest.split_whitespace().map(|f| dir.join(f)));
+                }
+            }
+        }
         Some("toml") => {
             let text = read()?;
             if let Ok(v) = text.parse::<toml::Table>() {
