@@ -225,3 +225,52 @@ fn two_concurrent_runs_on_one_cache_both_succeed() {
     run_in(&q.pipeline(), &q.cache(), 1);
     assert_eq!(tree(&p.output()), tree(&q.output()));
 }
+
+// --- Device-bound stages run one at a time. ---------------------------------------------------
+
+static RUNNING: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+static PEAK: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+
+/// A trajectories stand-in that records how many of its instances run at once.
+struct Probe {
+    device: bool,
+}
+
+impl automoma::stage::Stage for Probe {
+    fn kind(&self) -> automoma::stage::StageKind {
+        automoma::stage::StageKind::Trajectories
+    }
+    fn version(&self) -> u32 {
+        if self.device { 1 } else { 2 }
+    }
+    fn device_bound(&self) -> bool {
+        self.device
+    }
+    fn run(&self, job: &automoma::stage::Job<'_>, out: &automoma::stage::OutputDir) -> Result<(), automoma::stage::StageError> {
+        use std::sync::atomic::Ordering::SeqCst;
+        let now = RUNNING.fetch_add(1, SeqCst) + 1;
+        PEAK.fetch_max(now, SeqCst);
+        std::thread::sleep(Duration::from_millis(30));
+        RUNNING.fetch_sub(1, SeqCst);
+        out.write("out.json", job.id.as_bytes())
+    }
+}
+
+#[test]
+fn device_bound_stages_run_one_at_a_time() {
+    use std::sync::atomic::Ordering::SeqCst;
+    let peak_with = |device: bool| {
+        let p = Project::new();
+        let spec = Spec::load(&p.pipeline()).unwrap();
+        let graph = plan::expand(&spec).unwrap();
+        let cache = Cache::open(&p.cache(), Access::Build).unwrap();
+        let reg = registry().with(std::sync::Arc::new(Probe { device }));
+        PEAK.store(0, SeqCst);
+        let r = exec::run(&graph, &reg, &cache, &exec::RunOptions { jobs: 4, export_to: None }, &exec::Silent).unwrap();
+        assert_eq!(r.summary.failed, 0);
+        PEAK.load(SeqCst)
+    };
+    // Both cases in one test: the statics are shared.
+    assert_eq!(peak_with(true), 1);
+    assert!(peak_with(false) > 1, "without the flag the 8 trajectory artefacts overlap on 4 threads");
+}
