@@ -10,6 +10,7 @@ pub mod cache;
 pub mod exec;
 pub mod graph;
 pub mod key;
+pub mod kinematics;
 pub mod pipeline;
 pub mod plan;
 pub mod progress;
