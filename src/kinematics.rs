@@ -144,6 +144,22 @@ impl Joint {
     }
 }
 
+/// A joint as declared, before the tree is checked and ordered.
+#[derive(Clone, Debug, PartialEq)]
+pub struct JointSpec {
+    pub name: String,
+    pub kind: JointKind,
+    pub parent: usize,
+    pub child: usize,
+    pub origin: Isometry3<f64>,
+    pub axis: Unit<Vector3<f64>>,
+    pub lower: f64,
+    pub upper: f64,
+    pub velocity: f64,
+    /// (leader joint name, multiplier, offset).
+    pub mimic: Option<(String, f64, f64)>,
+}
+
 /// A kinematic tree.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Model {
@@ -229,19 +245,7 @@ impl Model {
             links.push(Link { name: l.name.clone(), parent_joint: None, visuals, collisions });
         }
 
-        struct Raw {
-            name: String,
-            kind: JointKind,
-            parent: usize,
-            child: usize,
-            origin: Isometry3<f64>,
-            axis: Unit<Vector3<f64>>,
-            lower: f64,
-            upper: f64,
-            velocity: f64,
-            mimic: Option<(String, f64, f64)>,
-        }
-        let mut raws = Vec::with_capacity(robot.joints.len());
+        let mut specs = Vec::with_capacity(robot.joints.len());
         for j in &robot.joints {
             let kind = match &j.joint_type {
                 urdf_rs::JointType::Fixed => JointKind::Fixed,
@@ -269,12 +273,25 @@ impl Model {
                 _ => (j.limit.lower, j.limit.upper),
             };
             let mimic = j.mimic.as_ref().map(|m| (m.joint.clone(), m.multiplier.unwrap_or(1.0), m.offset.unwrap_or(0.0)));
-            if let Some(c) = links[child].parent_joint {
-                return Err(KinematicsError::TwoParents { file: f(), link: links[child].name.clone(), first: robot.joints[c].name.clone(), second: j.name.clone() });
-            }
-            links[child].parent_joint = Some(raws.len());
-            raws.push(Raw { name: j.name.clone(), kind, parent, child, origin: pose_from_xyz_rpy(j.origin.xyz.0, j.origin.rpy.0), axis, lower, upper, velocity: j.limit.velocity, mimic });
+            specs.push(JointSpec { name: j.name.clone(), kind, parent, child, origin: pose_from_xyz_rpy(j.origin.xyz.0, j.origin.rpy.0), axis, lower, upper, velocity: j.limit.velocity, mimic });
         }
+        Model::from_specs(robot.name, links, specs, file)
+    }
+
+    /// Builds a model from links and joints in any order: checks the tree, orders the joints
+    /// topologically and numbers the active joints in that order.
+    pub fn from_specs(name: String, mut links: Vec<Link>, specs: Vec<JointSpec>, file: &Path) -> Result<Model, KinematicsError> {
+        let f = || file.to_path_buf();
+        for l in &mut links {
+            l.parent_joint = None;
+        }
+        for (ji, r) in specs.iter().enumerate() {
+            if let Some(c) = links[r.child].parent_joint {
+                return Err(KinematicsError::TwoParents { file: f(), link: links[r.child].name.clone(), first: specs[c].name.clone(), second: r.name.clone() });
+            }
+            links[r.child].parent_joint = Some(ji);
+        }
+        let raws = specs;
         let roots: Vec<usize> = (0..links.len()).filter(|&i| links[i].parent_joint.is_none()).collect();
         if roots.len() != 1 {
             return Err(KinematicsError::Roots { file: f(), roots: roots.iter().map(|&i| links[i].name.clone()).collect() });
@@ -300,7 +317,7 @@ impl Model {
         for (n, &old) in order.iter().enumerate() {
             new_index[old] = n;
         }
-        let mut raws: Vec<Option<Raw>> = raws.into_iter().map(Some).collect();
+        let mut raws: Vec<Option<JointSpec>> = raws.into_iter().map(Some).collect();
         let mut joints: Vec<Joint> = Vec::with_capacity(order.len());
         let mut mimics = Vec::new();
         for &old in &order {
@@ -329,7 +346,7 @@ impl Model {
                 joints[ji].source = Source::Mimic { leader: q, multiplier, offset };
             }
         }
-        Ok(Model { name: robot.name, links, joints, root, active })
+        Ok(Model { name, links, joints, root, active })
     }
 
     pub fn dof(&self) -> usize {

@@ -6,6 +6,7 @@
 //! The executor ([`exec`]) builds what the cache ([`cache`]) lacks, in parallel. See
 //! `ARCHITECTURE.md` for the map and the invariants.
 
+pub mod akr;
 pub mod cache;
 pub mod exec;
 pub mod graph;

@@ -1,0 +1,410 @@
+//! The augmented kinematic representation (AKR): robot and object as one serial chain.
+//!
+//! Paper, section 3.1 and appendix A.2. The AKR of (robot, object, grasp) is one tree whose
+//! configuration is `x = [q_base, q_arm, q_object]`:
+//!
+//! ```text
+//! akr_world ─base_x (prismatic x)─> ─base_y (prismatic y)─> ─base_yaw (revolute z)─> robot root
+//!   ... robot ... tcp ─akr_grasp (fixed: T_tcp^handle)─> handle ─(inverted object tree)─> ground
+//! ```
+//!
+//! The object tree is *inverted*: re-rooted at the grasped link, so the object's ground link is
+//! the chain's tip and "the door stays on its hinge" becomes a pose constraint on the tip.
+//!
+//! Invariants:
+//! - Inversion preserves motion: with the tip held at the identity, the old root's pose for
+//!   joint values `q` is the inverse of the tip's pose in the original tree for the same `q`
+//!   (a joint that opened the door with +q still opens it with +q; no sign is flipped in `q`).
+//! - Link frames are unchanged by inversion: every original link keeps its frame, so geometry
+//!   and branches off the inverted path are carried over untouched. Each inverted joint gets a
+//!   dummy link `<joint>__inv` that holds the motion before the fixed offset back to the old
+//!   parent frame.
+//! - Units: metres, radians.
+
+use crate::kinematics::{JointKind, JointSpec, KinematicsError, Link, Model, Source};
+use nalgebra::{Isometry3, Unit, Vector3};
+use std::collections::HashMap;
+use std::path::Path;
+
+/// Errors while building an AKR.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum AkrError {
+    #[error(transparent)]
+    Kinematics(#[from] KinematicsError),
+    #[error("cannot invert `{model}` through mimic joint `{joint}`: freeze it or its leader first")]
+    MimicOnPath { model: String, joint: String },
+    #[error("robot and object both have a {what} named `{name}`")]
+    NameClash { what: &'static str, name: String },
+    #[error("object joint `{joint}` is not on the path from the grasped link `{handle}` to the object's root")]
+    NotOnPath { joint: String, handle: String },
+}
+
+/// The joint declarations of a model (mimic leaders by name), for editing and rebuilding.
+pub fn specs_of(m: &Model) -> Vec<JointSpec> {
+    m.joints
+        .iter()
+        .map(|j| JointSpec {
+            name: j.name.clone(),
+            kind: j.kind,
+            parent: j.parent,
+            child: j.child,
+            origin: j.origin,
+            axis: j.axis,
+            lower: j.lower,
+            upper: j.upper,
+            velocity: j.velocity,
+            mimic: match j.source {
+                Source::Mimic { leader, multiplier, offset } => Some((m.joints[m.active[leader]].name.clone(), multiplier, offset)),
+                _ => None,
+            },
+        })
+        .collect()
+}
+
+/// Turns every movable joint for which `keep` is false into a fixed joint at `values[name]`
+/// (0 if absent), folding its motion into the origin.
+pub fn freeze(m: &Model, keep: &dyn Fn(&str) -> bool, values: &HashMap<String, f64>) -> Result<Model, KinematicsError> {
+    let q: Vec<f64> = m.active.iter().map(|&j| values.get(&m.joints[j].name).copied().unwrap_or(0.0)).collect();
+    let mut specs = specs_of(m);
+    for (ji, s) in specs.iter_mut().enumerate() {
+        if s.kind.is_movable() && !keep(&s.name) {
+            s.origin *= m.joints[ji].motion(m.joint_value(ji, &q));
+            s.kind = JointKind::Fixed;
+            s.mimic = None;
+            s.lower = 0.0;
+            s.upper = 0.0;
+        }
+    }
+    // A kept mimic whose leader was frozen follows nothing any more: freeze it too.
+    let kept: std::collections::HashSet<String> = specs.iter().filter(|s| s.kind.is_movable()).map(|s| s.name.clone()).collect();
+    for (ji, s) in specs.iter_mut().enumerate() {
+        if let Some((leader, ..)) = &s.mimic
+            && !kept.contains(leader)
+        {
+            s.origin *= m.joints[ji].motion(m.joint_value(ji, &q));
+            s.kind = JointKind::Fixed;
+            s.mimic = None;
+        }
+    }
+    Model::from_specs(m.name.clone(), m.links.clone(), specs, Path::new(&m.name))
+}
+
+/// Re-roots `m` at link `tip`: the path from the old root to `tip` is reversed.
+pub fn invert(m: &Model, tip: usize) -> Result<Model, AkrError> {
+    let path = m.path_to(tip);
+    let on_path: std::collections::HashSet<usize> = path.iter().copied().collect();
+    let mut links = m.links.clone();
+    let mut specs = Vec::with_capacity(m.joints.len() + path.len());
+    let old = specs_of(m);
+    for (ji, s) in old.iter().enumerate() {
+        if !on_path.contains(&ji) {
+            specs.push(s.clone());
+        }
+    }
+    for &ji in path.iter().rev() {
+        let s = &old[ji];
+        if s.mimic.is_some() {
+            return Err(AkrError::MimicOnPath { model: m.name.clone(), joint: s.name.clone() });
+        }
+        if !s.kind.is_movable() {
+            specs.push(JointSpec { name: s.name.clone(), parent: s.child, child: s.parent, origin: s.origin.inverse(), ..s.clone() });
+            continue;
+        }
+        // child -> parent = M(q)^-1 * O^-1 = M_{-axis}(q) * O^-1: the motion about the negated
+        // axis into a dummy link, then the fixed offset back to the old parent's frame.
+        let dummy = links.len();
+        links.push(Link { name: format!("{}__inv", s.name), parent_joint: None, visuals: Vec::new(), collisions: Vec::new() });
+        specs.push(JointSpec {
+            name: s.name.clone(),
+            kind: s.kind,
+            parent: s.child,
+            child: dummy,
+            origin: Isometry3::identity(),
+            axis: Unit::new_unchecked(-s.axis.into_inner()),
+            lower: s.lower,
+            upper: s.upper,
+            velocity: s.velocity,
+            mimic: None,
+        });
+        specs.push(JointSpec {
+            name: format!("{}__inv_offset", s.name),
+            kind: JointKind::Fixed,
+            parent: dummy,
+            child: s.parent,
+            origin: s.origin.inverse(),
+            axis: Vector3::x_axis(),
+            lower: 0.0,
+            upper: 0.0,
+            velocity: 0.0,
+            mimic: None,
+        });
+    }
+    Ok(Model::from_specs(m.name.clone(), links, specs, Path::new(&m.name))?)
+}
+
+/// Which DoFs of an AKR's configuration are which.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Layout {
+    /// Always 3: x (m), y (m), yaw (rad).
+    pub base: usize,
+    pub arm: usize,
+    pub object: usize,
+}
+
+/// An assembled AKR.
+#[derive(Clone, Debug)]
+pub struct Akr {
+    pub model: Model,
+    pub layout: Layout,
+    /// The robot's tool-centre-point link, the grasped object link and the chain's tip (the
+    /// object's ground link), as link indices of `model`.
+    pub tcp: usize,
+    pub handle: usize,
+    pub tip: usize,
+    /// T_tcp^handle, the fixed grasp joint.
+    pub grasp: Isometry3<f64>,
+}
+
+/// Yaw limit of the virtual base, radians (a bounded revolute, as in the AutoMoMa code).
+pub const BASE_YAW_LIMIT: f64 = 2.0 * std::f64::consts::PI;
+
+impl Akr {
+    /// Assembles robot + grasp + inverted object.
+    ///
+    /// `robot` must contain only the joints to be planned as active ones (freeze the rest);
+    /// `object` likewise only the task's joints. `tcp_in_object` is the gripper's TCP pose in
+    /// the object's root frame with the object at `q_object` (its active joints' values).
+    pub fn assemble(robot: &Model, tcp: &str, object: &Model, handle: &str, tcp_in_object: &Isometry3<f64>, q_object: &[f64]) -> Result<Akr, AkrError> {
+        let tcp_r = robot.link(tcp)?;
+        let handle_o = object.link(handle)?;
+        for l in &object.links {
+            if robot.links.iter().any(|r| r.name == l.name) {
+                return Err(AkrError::NameClash { what: "link", name: l.name.clone() });
+            }
+        }
+        for j in &object.joints {
+            if robot.joints.iter().any(|r| r.name == j.name) {
+                return Err(AkrError::NameClash { what: "joint", name: j.name.clone() });
+            }
+        }
+        let handle_in_object = object.fk(q_object)?[handle_o];
+        let grasp = tcp_in_object.inverse() * handle_in_object;
+        let inverted = invert(object, handle_o)?;
+
+        let mut links: Vec<Link> = Vec::new();
+        let mut specs: Vec<JointSpec> = Vec::new();
+        let add_link = |links: &mut Vec<Link>, name: &str| {
+            links.push(Link { name: name.to_string(), parent_joint: None, visuals: Vec::new(), collisions: Vec::new() });
+            links.len() - 1
+        };
+        let world = add_link(&mut links, "akr_world");
+        let bx = add_link(&mut links, "akr_base_x");
+        let by = add_link(&mut links, "akr_base_y");
+        let off_r = links.len();
+        links.extend(robot.links.iter().cloned());
+        let off_o = links.len();
+        links.extend(inverted.links.iter().cloned());
+        let axis = |v: Vector3<f64>| Unit::new_normalize(v);
+        let virt = |name: &str, kind, parent, child, a: Vector3<f64>, lim: f64| JointSpec {
+            name: name.into(),
+            kind,
+            parent,
+            child,
+            origin: Isometry3::identity(),
+            axis: axis(a),
+            lower: -lim,
+            upper: lim,
+            velocity: 1.0,
+            mimic: None,
+        };
+        specs.push(virt("base_x", JointKind::Prismatic, world, bx, Vector3::x(), 1e3));
+        specs.push(virt("base_y", JointKind::Prismatic, bx, by, Vector3::y(), 1e3));
+        specs.push(virt("base_yaw", JointKind::Revolute, by, off_r + robot.root, Vector3::z(), BASE_YAW_LIMIT));
+        for s in specs_of(robot) {
+            specs.push(JointSpec { parent: s.parent + off_r, child: s.child + off_r, ..s });
+        }
+        specs.push(JointSpec {
+            name: "akr_grasp".into(),
+            kind: JointKind::Fixed,
+            parent: off_r + tcp_r,
+            child: off_o + inverted.root,
+            origin: grasp,
+            axis: Vector3::x_axis(),
+            lower: 0.0,
+            upper: 0.0,
+            velocity: 0.0,
+            mimic: None,
+        });
+        for s in specs_of(&inverted) {
+            specs.push(JointSpec { parent: s.parent + off_o, child: s.child + off_o, ..s });
+        }
+        let name = format!("akr_{}_{}_{}", robot.name, object.name, handle);
+        let mut model = Model::from_specs(name, links, specs, Path::new("akr"))?;
+        // Configuration order: base, then the robot's active joints in the robot's order, then
+        // the object's in its inverted order.
+        let by_name = |n: &str| model.joint(n);
+        let mut order = Vec::new();
+        for n in ["base_x", "base_y", "base_yaw"] {
+            order.push(by_name(n)?);
+        }
+        for n in robot.active_names() {
+            order.push(by_name(n)?);
+        }
+        for n in inverted.active_names() {
+            order.push(by_name(n)?);
+        }
+        debug_assert_eq!(order.len(), model.active.len());
+        let mut remap = HashMap::new();
+        for (new, &j) in order.iter().enumerate() {
+            if let Source::Active(old) = model.joints[j].source {
+                remap.insert(old, new);
+            }
+        }
+        for j in &mut model.joints {
+            j.source = match j.source {
+                Source::Active(i) => Source::Active(remap[&i]),
+                Source::Mimic { leader, multiplier, offset } => Source::Mimic { leader: remap[&leader], multiplier, offset },
+                Source::None => Source::None,
+            };
+        }
+        model.active = order;
+        let layout = Layout { base: 3, arm: robot.dof(), object: inverted.dof() };
+        let tcp = model.link(tcp)?;
+        let handle = model.link(handle)?;
+        let tip = model.link(&object.links[object.root].name)?;
+        Ok(Akr { model, layout, tcp, handle, tip, grasp })
+    }
+
+    /// Pose of the chain's tip (the object's ground link) in the world for configuration `x`.
+    pub fn tip_pose(&self, x: &[f64]) -> Result<Isometry3<f64>, KinematicsError> {
+        Ok(self.model.fk(x)?[self.tip])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::PathBuf;
+
+    fn shared(rel: &str) -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/assets").join(rel)
+    }
+
+    fn lcg(seed: &mut u64) -> f64 {
+        *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((*seed >> 11) as f64) / ((1u64 << 53) as f64)
+    }
+
+    fn within(m: &Model, seed: &mut u64) -> Vec<f64> {
+        m.active
+            .iter()
+            .map(|&j| {
+                let jt = &m.joints[j];
+                let (lo, hi) = if jt.lower.is_finite() && jt.upper > jt.lower { (jt.lower, jt.upper) } else { (-3.0, 3.0) };
+                lo + (hi - lo) * lcg(seed)
+            })
+            .collect()
+    }
+
+    fn close(a: &Isometry3<f64>, b: &Isometry3<f64>) -> bool {
+        (a.translation.vector - b.translation.vector).norm() < 1e-9 && a.rotation.angle_to(&b.rotation) < 1e-9
+    }
+
+    /// (object file, task joint, grasped link)
+    const CASES: &[(&str, &str, &str)] = &[
+        ("objects/sektion_cabinet/sektion_cabinet.urdf", "door_right_joint", "door_right_nob_link"),
+        ("objects/sektion_cabinet/sektion_cabinet.urdf", "door_left_joint", "door_left_nob_link"),
+        ("objects/sektion_cabinet/sektion_cabinet.urdf", "drawer_top_joint", "drawer_handle_top"),
+        ("objects/sektion_cabinet/sektion_cabinet.urdf", "drawer_bottom_joint", "drawer_handle_bottom"),
+        ("objects/calvin_table_A/calvin_table_A.urdf", "base__drawer", "drawer_link"),
+    ];
+
+    fn object_for(file: &str, joint: &str) -> Model {
+        let full = Model::from_urdf_file(&shared(file)).unwrap();
+        full.joint(joint).unwrap_or_else(|e| panic!("{e}; joints: {:?}", full.active_names()));
+        freeze(&full, &|n| n == joint, &HashMap::new()).unwrap()
+    }
+
+    #[test]
+    fn inversion_preserves_motion_on_real_objects() {
+        for &(file, joint, handle) in CASES {
+            let obj = object_for(file, joint);
+            let h = obj.link(handle).unwrap();
+            let inv = invert(&obj, h).unwrap();
+            assert_eq!(inv.links[inv.root].name, handle);
+            assert_eq!(inv.active_names(), vec![joint]);
+            let ground = inv.link(&obj.links[obj.root].name).unwrap();
+            let mut seed = 11;
+            for _ in 0..50 {
+                let q = within(&obj, &mut seed);
+                let fwd = obj.fk(&q).unwrap();
+                let back = inv.fk(&q).unwrap();
+                // Ground seen from the handle is the inverse of the handle seen from the ground.
+                assert!(close(&back[ground], &fwd[h].inverse()), "{file} {joint}");
+                // Every original link keeps its frame relative to the handle.
+                for (li, l) in obj.links.iter().enumerate() {
+                    let nl = inv.link(&l.name).unwrap();
+                    assert!(close(&back[nl], &(fwd[h].inverse() * fwd[li])), "{file}: link {}", l.name);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_akr_tip_matches_the_object_held_at_the_grasp() {
+        let panda = Model::from_urdf_file(&shared("franka_panda/panda.urdf")).unwrap();
+        let arm = freeze(&panda, &|n| n.starts_with("panda_joint"), &HashMap::from([("panda_finger_joint1".into(), 0.04)])).unwrap();
+        assert_eq!(arm.dof(), 7);
+        for &(file, joint, handle) in CASES {
+            let obj = object_for(file, joint);
+            let h = obj.link(handle).unwrap();
+            let mut seed = 3;
+            for trial in 0..20 {
+                // A random grasp: the TCP somewhere near the handle, at a random object state.
+                let q0 = within(&obj, &mut seed);
+                let jitter = nalgebra::Isometry3::new(
+                    Vector3::new(lcg(&mut seed) - 0.5, lcg(&mut seed) - 0.5, lcg(&mut seed) - 0.5) * 0.1,
+                    Vector3::new(lcg(&mut seed) - 0.5, lcg(&mut seed) - 0.5, lcg(&mut seed) - 0.5) * 3.0,
+                );
+                let tcp_in_object = obj.fk(&q0).unwrap()[h] * jitter;
+                let akr = Akr::assemble(&arm, "panda_hand_tcp", &obj, handle, &tcp_in_object, &q0).unwrap();
+                assert_eq!(akr.layout, Layout { base: 3, arm: 7, object: 1 });
+                let x = [
+                    vec![lcg(&mut seed) * 4.0 - 2.0, lcg(&mut seed) * 4.0 - 2.0, lcg(&mut seed) * 6.0 - 3.0],
+                    within(&arm, &mut seed),
+                    within(&obj, &mut seed),
+                ]
+                .concat();
+                // Reference: the robot's TCP in the world, the handle rigidly held, the object's
+                // ground through the original tree at the same object state.
+                let base = Isometry3::new(Vector3::new(x[0], x[1], 0.0), Vector3::new(0.0, 0.0, x[2]));
+                let tcp_world = base * arm.fk(&x[3..10]).unwrap()[arm.link("panda_hand_tcp").unwrap()];
+                let handle_world = tcp_world * akr.grasp;
+                let ground_world = handle_world * obj.fk(&x[10..]).unwrap()[h].inverse();
+                assert!(close(&akr.tip_pose(&x).unwrap(), &ground_world), "{file} {joint} trial {trial}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_akr_jacobian_matches_finite_differences() {
+        let panda = Model::from_urdf_file(&shared("franka_panda/panda.urdf")).unwrap();
+        let arm = freeze(&panda, &|n| n.starts_with("panda_joint"), &HashMap::new()).unwrap();
+        let obj = object_for(CASES[0].0, CASES[0].1);
+        let h = obj.link(CASES[0].2).unwrap();
+        let akr = Akr::assemble(&arm, "panda_hand_tcp", &obj, CASES[0].2, &obj.fk(&[0.0]).unwrap()[h], &[0.0]).unwrap();
+        let mut seed = 5;
+        let x = within(&akr.model, &mut seed);
+        let jac = akr.model.jacobian(&x, akr.tip).unwrap();
+        for c in 0..akr.model.dof() {
+            let (mut a, mut b) = (x.clone(), x.clone());
+            a[c] += 1e-6;
+            b[c] -= 1e-6;
+            let dp = (akr.tip_pose(&a).unwrap().translation.vector - akr.tip_pose(&b).unwrap().translation.vector) / 2e-6;
+            for r in 0..3 {
+                assert!((jac[(r, c)] - dp[r]).abs() < 1e-5, "col {c}");
+            }
+        }
+    }
+}
