@@ -185,8 +185,8 @@ impl Model {
 
     /// Parses URDF text as if read from `file`.
     pub fn from_urdf_str(text: &str, file: &Path) -> Result<Model, KinematicsError> {
-        // urdf-rs accepts any joint type string it knows; check the raw types first so an
-        // unsupported one is named, not reported as a generic parse error.
+        // A joint type urdf-rs does not know is a parse error (it names the file); a type it
+        // knows but we do not support (planar, floating, spherical) is named below.
         let robot = urdf_rs::read_from_string(text).map_err(|e| KinematicsError::Parse { file: file.to_path_buf(), message: e.to_string() })?;
         let dir = file.parent().unwrap_or(Path::new("."));
         let f = || file.to_path_buf();
