@@ -285,27 +285,7 @@ impl Akr {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::path::PathBuf;
-
-    fn shared(rel: &str) -> PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/assets").join(rel)
-    }
-
-    fn lcg(seed: &mut u64) -> f64 {
-        *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        ((*seed >> 11) as f64) / ((1u64 << 53) as f64)
-    }
-
-    fn within(m: &Model, seed: &mut u64) -> Vec<f64> {
-        m.active
-            .iter()
-            .map(|&j| {
-                let jt = &m.joints[j];
-                let (lo, hi) = if jt.lower.is_finite() && jt.upper > jt.lower { (jt.lower, jt.upper) } else { (-3.0, 3.0) };
-                lo + (hi - lo) * lcg(seed)
-            })
-            .collect()
-    }
+    use crate::kinematics::testing::{lcg, random_q as within, shared};
 
     fn close(a: &Isometry3<f64>, b: &Isometry3<f64>) -> bool {
         (a.translation.vector - b.translation.vector).norm() < 1e-9 && a.rotation.angle_to(&b.rotation) < 1e-9

@@ -206,6 +206,19 @@ pub fn run(graph: &Graph, registry: &Registry, cache: &Cache, opts: &RunOptions<
     Ok(Report { artefacts, summary, exported })
 }
 
+/// The key of artefact `a`, whose inputs' digests are all known.
+fn key_now(ctx: &Ctx<'_>, a: &crate::graph::ArtefactNode) -> Digest {
+    let stage = ctx.registry.get(a.kind).expect("checked before the run");
+    let backend = stage.backend();
+    key_of(
+        a.kind.name(),
+        stage.version(),
+        &a.params,
+        a.inputs.iter().map(|(_, n)| (ctx.graph.node(*n).name(), ctx.slots[n.index()].digest.get().expect("inputs are known"))),
+        backend.as_deref(),
+    )
+}
+
 /// Settles, without threads or locks, every node whose key is already in the cache: sources are
 /// hashed (in parallel), then artefacts are checked in graph order. A no-op run ends here.
 fn fast_pass(ctx: &Ctx<'_>) {
@@ -229,15 +242,7 @@ fn fast_pass(ctx: &Ctx<'_>) {
         if !known {
             continue;
         }
-        let stage = ctx.registry.get(a.kind).expect("checked before the run");
-        let backend = stage.backend();
-        let key = key_of(
-            a.kind.name(),
-            stage.version(),
-            &a.params,
-            a.inputs.iter().map(|(_, n)| (ctx.graph.node(*n).name(), ctx.slots[n.index()].digest.get().expect("known"))),
-            backend.as_deref(),
-        );
+        let key = key_now(ctx, a);
         if let Some(d) = ctx.cache.lookup_fast(&key) {
             let slot = &ctx.slots[i.index()];
             let _ = slot.key.set(key);
@@ -311,15 +316,7 @@ fn build_one(ctx: &Ctx<'_>, i: NodeIndex) -> ArtefactReport {
         return report;
     }
     let slot = |n: NodeIndex| &ctx.slots[n.index()];
-    let stage = ctx.registry.get(a.kind).expect("checked before the run");
-    let backend = stage.backend();
-    let key = key_of(
-        a.kind.name(),
-        stage.version(),
-        &a.params,
-        a.inputs.iter().map(|(_, n)| (ctx.graph.node(*n).name(), slot(*n).digest.get().expect("inputs are known"))),
-        backend.as_deref(),
-    );
+    let key = key_now(ctx, a);
     report.key = Some(key.to_hex());
     let _ = slot(i).key.set(key);
     let any_input_built = a.inputs.iter().any(|(_, n)| slot(*n).built.get() == Some(&true));
@@ -349,6 +346,7 @@ fn build_one(ctx: &Ctx<'_>, i: NodeIndex) -> ArtefactReport {
         let reason = ctx.cache.last_build(&a.id).map(|last| parts.diff(&last.parts)).and_then(|d| d.into_iter().next());
         report.reason = Some(reason.unwrap_or_else(|| "not in cache".into()));
         let inputs = gather_inputs(ctx, i).map_err(|e| e.to_string())?;
+        let stage = ctx.registry.get(a.kind).expect("checked before the run");
         let scratch = ctx.cache.scratch().map_err(|e| e.to_string())?;
         ctx.observer.started(&a.id, a.kind);
         let _device = stage.device_bound().then(|| ctx.device.lock().unwrap_or_else(|p| p.into_inner()));

@@ -445,20 +445,25 @@ impl Model {
     }
 }
 
+/// Helpers for this crate's kinematics tests: the shared assets and a seeded sampler.
 #[cfg(test)]
-mod tests {
-    use super::*;
+pub(crate) mod testing {
+    use super::Model;
+    use std::path::{Path, PathBuf};
 
-    fn shared(rel: &str) -> PathBuf {
+    /// A file under `../shared/assets`.
+    pub fn shared(rel: &str) -> PathBuf {
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/assets").join(rel)
     }
 
-    fn lcg(seed: &mut u64) -> f64 {
+    /// Uniform in [0, 1), from a 64-bit LCG (reproducible, no dependency).
+    pub fn lcg(seed: &mut u64) -> f64 {
         *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
         ((*seed >> 11) as f64) / ((1u64 << 53) as f64)
     }
 
-    fn random_q(m: &Model, seed: &mut u64) -> Vec<f64> {
+    /// A configuration within the joint limits ([-3, 3] for unbounded joints).
+    pub fn random_q(m: &Model, seed: &mut u64) -> Vec<f64> {
         m.active
             .iter()
             .map(|&j| {
@@ -468,6 +473,12 @@ mod tests {
             })
             .collect()
     }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::testing::*;
+    use super::*;
 
     #[test]
     fn the_shared_urdfs_load() {
