@@ -15,4 +15,5 @@ pub mod kinematics;
 pub mod pipeline;
 pub mod plan;
 pub mod progress;
+pub mod robot;
 pub mod stage;
