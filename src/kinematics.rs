@@ -445,6 +445,93 @@ impl Model {
     }
 }
 
+fn fmt3(v: &[f64]) -> String {
+    v.iter().map(|x| format!("{x}")).collect::<Vec<_>>().join(" ")
+}
+
+/// Roll, pitch, yaw (URDF convention: R = Rz(yaw) Ry(pitch) Rx(roll)) of a rotation, accurate
+/// near pitch = +-pi/2 too (atan2 throughout, no asin).
+pub fn rpy_of(q: &UnitQuaternion<f64>) -> [f64; 3] {
+    let m = q.to_rotation_matrix();
+    let m = m.matrix();
+    let c = m[(0, 0)].hypot(m[(1, 0)]);
+    let pitch = (-m[(2, 0)]).atan2(c);
+    if c > 1e-10 {
+        [m[(2, 1)].atan2(m[(2, 2)]), pitch, m[(1, 0)].atan2(m[(0, 0)])]
+    } else {
+        // Gimbal lock: only roll - yaw (or roll + yaw) is defined; put it all in yaw.
+        [0.0, pitch, (-m[(0, 1)]).atan2(m[(1, 1)])]
+    }
+}
+
+fn origin_xml(o: &Isometry3<f64>) -> String {
+    let t = o.translation.vector;
+    let [r, p, y] = rpy_of(&o.rotation);
+    format!("<origin xyz=\"{}\" rpy=\"{}\"/>", fmt3(&[t.x, t.y, t.z]), fmt3(&[r, p, y]))
+}
+
+fn xml_escape(s: &str) -> String {
+    s.replace('&', "&amp;").replace('"', "&quot;").replace('<', "&lt;").replace('>', "&gt;")
+}
+
+impl Model {
+    /// The model as URDF text. `mesh` maps each mesh file to the `filename` to write (e.g. a
+    /// path relative to where the URDF will live). Deterministic: the same model writes the same
+    /// bytes. Continuous joints are written as such; joint limits and mimics are kept.
+    pub fn to_urdf(&self, mesh: &dyn Fn(&Path) -> String) -> String {
+        use std::fmt::Write as _;
+        let mut s = String::new();
+        let _ = writeln!(s, "<?xml version=\"1.0\"?>\n<robot name=\"{}\">", xml_escape(&self.name));
+        let geom = |s: &mut String, tag: &str, g: &Geometry, n: usize| {
+            let _ = writeln!(s, "    <{tag}>\n      {}", origin_xml(&g.origin));
+            let shape = match &g.shape {
+                Shape::Box { size } => format!("<box size=\"{}\"/>", fmt3(size.as_slice())),
+                Shape::Cylinder { radius, length } => format!("<cylinder radius=\"{radius}\" length=\"{length}\"/>"),
+                Shape::Sphere { radius } => format!("<sphere radius=\"{radius}\"/>"),
+                Shape::Capsule { radius, length } => format!("<capsule radius=\"{radius}\" length=\"{length}\"/>"),
+                Shape::Mesh { path, scale } => format!("<mesh filename=\"{}\" scale=\"{}\"/>", xml_escape(&mesh(path)), fmt3(scale.as_slice())),
+            };
+            let _ = writeln!(s, "      <geometry>{shape}</geometry>");
+            if let Some(c) = g.rgba {
+                let _ = writeln!(s, "      <material name=\"m{n}\"><color rgba=\"{}\"/></material>", fmt3(&c));
+            }
+            let _ = writeln!(s, "    </{tag}>");
+        };
+        for l in &self.links {
+            let _ = writeln!(s, "  <link name=\"{}\">", xml_escape(&l.name));
+            for (i, g) in l.visuals.iter().enumerate() {
+                geom(&mut s, "visual", g, i);
+            }
+            for (i, g) in l.collisions.iter().enumerate() {
+                geom(&mut s, "collision", g, i);
+            }
+            let _ = writeln!(s, "  </link>");
+        }
+        for j in &self.joints {
+            let _ = writeln!(s, "  <joint name=\"{}\" type=\"{}\">", xml_escape(&j.name), j.kind.urdf_name());
+            let _ = writeln!(s, "    <parent link=\"{}\"/>\n    <child link=\"{}\"/>", xml_escape(&self.links[j.parent].name), xml_escape(&self.links[j.child].name));
+            let _ = writeln!(s, "    {}", origin_xml(&j.origin));
+            if j.kind.is_movable() {
+                let _ = writeln!(s, "    <axis xyz=\"{}\"/>", fmt3(j.axis.as_slice()));
+                match j.kind {
+                    JointKind::Continuous => {
+                        let _ = writeln!(s, "    <limit effort=\"0\" velocity=\"{}\"/>", j.velocity);
+                    }
+                    _ => {
+                        let _ = writeln!(s, "    <limit lower=\"{}\" upper=\"{}\" effort=\"0\" velocity=\"{}\"/>", j.lower, j.upper, j.velocity);
+                    }
+                }
+                if let Source::Mimic { leader, multiplier, offset } = j.source {
+                    let _ = writeln!(s, "    <mimic joint=\"{}\" multiplier=\"{multiplier}\" offset=\"{offset}\"/>", xml_escape(&self.joints[self.active[leader]].name));
+                }
+            }
+            let _ = writeln!(s, "  </joint>");
+        }
+        s.push_str("</robot>\n");
+        s
+    }
+}
+
 /// Helpers for this crate's kinematics tests: the shared assets and a seeded sampler.
 #[cfg(test)]
 pub(crate) mod testing {
@@ -563,6 +650,40 @@ mod tests {
         assert!(err(looped).contains("link `b` has two parent joints"), "{}", err(looped));
         let bogus = r#"<link name="a"/><link name="b"/><joint name="j" type="bogus"><parent link="a"/><child link="b"/></joint>"#;
         assert!(err(bogus).contains("bad.urdf"), "{}", err(bogus));
+    }
+
+    #[test]
+    fn urdf_round_trip_keeps_the_kinematics() {
+        for f in ["franka_panda/panda.urdf", "pal_tiago/tiago.urdf", "objects/sektion_cabinet/sektion_cabinet.urdf"] {
+            let m = Model::from_urdf_file(&shared(f)).unwrap();
+            let text = m.to_urdf(&|p| p.display().to_string());
+            let back = Model::from_urdf_str(&text, &shared(f)).unwrap();
+            assert_eq!(back.active_names(), m.active_names(), "{f}");
+            assert!(text == m.to_urdf(&|p| p.display().to_string()), "{f}: writing is deterministic");
+            let mut seed = 1;
+            for _ in 0..10 {
+                let q = random_q(&m, &mut seed);
+                let (a, b) = (m.fk(&q).unwrap(), back.fk(&q).unwrap());
+                for (x, y) in a.iter().zip(&b) {
+                    let (dt, dr) = ((x.translation.vector - y.translation.vector).norm(), x.rotation.angle_to(&y.rotation));
+                    assert!(dt < 1e-12 && dr < 1e-10, "{f}: {dt} m, {dr} rad");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn rpy_round_trips_even_at_gimbal_lock() {
+        let mut seed = 9;
+        for i in 0..200 {
+            let mut rpy = [lcg(&mut seed) * 6.0 - 3.0, lcg(&mut seed) * 3.0 - 1.5, lcg(&mut seed) * 6.0 - 3.0];
+            if i % 4 == 0 {
+                rpy[1] = if i % 8 == 0 { std::f64::consts::FRAC_PI_2 } else { -std::f64::consts::FRAC_PI_2 };
+            }
+            let q = UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]);
+            let [r, p, y] = rpy_of(&q);
+            assert!(q.angle_to(&UnitQuaternion::from_euler_angles(r, p, y)) < 1e-12, "{rpy:?}");
+        }
     }
 
     #[test]
