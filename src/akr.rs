@@ -19,6 +19,8 @@
 //!   and branches off the inverted path are carried over untouched. Each inverted joint gets a
 //!   dummy link `<joint>__inv` that holds the motion before the fixed offset back to the old
 //!   parent frame.
+//! - Inside an AKR the object's links and joints are named `object/<name>`, so any robot
+//!   combines with any object; the virtual base's joints are `base_x`, `base_y`, `base_yaw`.
 //! - Units: metres, radians.
 
 use crate::kinematics::{JointKind, JointSpec, KinematicsError, Link, Model, Source};
@@ -166,6 +168,9 @@ pub struct Akr {
     pub grasp: Isometry3<f64>,
 }
 
+/// Prefix of the object's link and joint names inside an AKR.
+pub const OBJECT_PREFIX: &str = "object/";
+
 /// Yaw limit of the virtual base, radians (a bounded revolute, as in the AutoMoMa code).
 pub const BASE_YAW_LIMIT: f64 = 2.0 * std::f64::consts::PI;
 
@@ -178,6 +183,16 @@ impl Akr {
     pub fn assemble(robot: &Model, tcp: &str, object: &Model, handle: &str, tcp_in_object: &Isometry3<f64>, q_object: &[f64]) -> Result<Akr, AkrError> {
         let tcp_r = robot.link(tcp)?;
         let handle_o = object.link(handle)?;
+        // Object names are prefixed so that any robot and any object combine (a mobile base and
+        // a desk both call their root `base_link`).
+        let mut object = object.clone();
+        for l in &mut object.links {
+            l.name = format!("{OBJECT_PREFIX}{}", l.name);
+        }
+        for j in &mut object.joints {
+            j.name = format!("{OBJECT_PREFIX}{}", j.name);
+        }
+        let object = &object;
         for l in &object.links {
             if robot.links.iter().any(|r| r.name == l.name) {
                 return Err(AkrError::NameClash { what: "link", name: l.name.clone() });
@@ -239,7 +254,7 @@ impl Akr {
         for s in specs_of(&inverted) {
             specs.push(JointSpec { parent: s.parent + off_o, child: s.child + off_o, ..s });
         }
-        let name = format!("akr_{}_{}_{}", robot.name, object.name, handle);
+        let name = format!("akr_{}_{}", robot.name, object.name);
         let mut model = Model::from_specs(name, links, specs, Path::new("akr"))?;
         // Configuration order: base, then the robot's active joints in the robot's order, then
         // the object's in its inverted order.
@@ -271,7 +286,7 @@ impl Akr {
         model.active = order;
         let layout = Layout { base: 3, arm: robot.dof(), object: inverted.dof() };
         let tcp = model.link(tcp)?;
-        let handle = model.link(handle)?;
+        let handle = model.link(&format!("{OBJECT_PREFIX}{handle}"))?;
         let tip = model.link(&object.links[object.root].name)?;
         Ok(Akr { model, layout, tcp, handle, tip, grasp })
     }
