@@ -345,7 +345,7 @@ fn build_one(ctx: &Ctx<'_>, i: NodeIndex) -> ArtefactReport {
         let parts = parts();
         let reason = ctx.cache.last_build(&a.id).map(|last| parts.diff(&last.parts)).and_then(|d| d.into_iter().next());
         report.reason = Some(reason.unwrap_or_else(|| "not in cache".into()));
-        let inputs = gather_inputs(ctx, i).map_err(|e| e.to_string())?;
+        let (inputs, _views) = gather_inputs(ctx, i).map_err(|e| e.to_string())?;
         let stage = ctx.registry.get(a.kind).expect("checked before the run");
         let scratch = ctx.cache.scratch().map_err(|e| e.to_string())?;
         ctx.observer.started(&a.id, a.kind);
@@ -379,9 +379,14 @@ fn build_one(ctx: &Ctx<'_>, i: NodeIndex) -> ArtefactReport {
     report
 }
 
-fn gather_inputs(ctx: &Ctx<'_>, i: NodeIndex) -> Result<Vec<InputArtefact>, CacheError> {
+/// The inputs of artefact `i` as the stage sees them. An upstream artefact's files appear under
+/// their names in a read-only view (symbolic links to the blobs in a scratch folder), so files
+/// that refer to each other by relative path (a URDF and its meshes) resolve. The views live as
+/// long as the returned guards.
+fn gather_inputs(ctx: &Ctx<'_>, i: NodeIndex) -> Result<(Vec<InputArtefact>, Vec<crate::cache::Scratch>), CacheError> {
     let Node::Artefact(a) = ctx.graph.node(i) else { unreachable!() };
     let mut out = Vec::with_capacity(a.inputs.len());
+    let mut views = Vec::new();
     for (role, n) in &a.inputs {
         let slot = &ctx.slots[n.index()];
         let digest = *slot.digest.get().expect("input finished");
@@ -396,16 +401,26 @@ fn gather_inputs(ctx: &Ctx<'_>, i: NodeIndex) -> Result<Vec<InputArtefact>, Cach
                     path: ctx.cache.root().to_path_buf(),
                     message: format!("action entry {} of `{}` is missing; run `automoma gc` and retry", key.short(), up.id),
                 })?;
-                let files: Vec<(String, PathBuf)> = entry.outputs.iter().map(|o| (o.name.clone(), ctx.cache.blob_path(&o.digest))).collect();
-                if let Some((name, p)) = files.iter().find(|(_, p)| !p.exists()) {
-                    return Err(CacheError::Corrupt { path: p.clone(), message: format!("blob of `{}` file `{name}` is missing", up.id) });
+                let view = ctx.cache.scratch()?;
+                let mut files: Vec<(String, PathBuf)> = Vec::with_capacity(entry.outputs.len());
+                for o in &entry.outputs {
+                    let blob = ctx.cache.blob_path(&o.digest);
+                    if !blob.exists() {
+                        return Err(CacheError::Corrupt { path: blob, message: format!("blob of `{}` file `{}` is missing", up.id, o.name) });
+                    }
+                    let link = view.dir.join(&o.name);
+                    let parent = link.parent().expect("a file in the view has a parent");
+                    std::fs::create_dir_all(parent).map_err(|e| CacheError::Io { path: parent.to_path_buf(), source: e })?;
+                    std::os::unix::fs::symlink(&blob, &link).map_err(|e| CacheError::Io { path: link.clone(), source: e })?;
+                    files.push((o.name.clone(), link));
                 }
+                views.push(view);
                 InputArtefact { role: role.to_string(), label: up.id.clone(), stage: Some(up.kind), digest, files }
             }
         };
         out.push(input);
     }
-    Ok(out)
+    Ok((out, views))
 }
 
 /// What a dry run says about one artefact.

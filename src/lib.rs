@@ -11,6 +11,8 @@ pub mod cache;
 pub mod exec;
 pub mod graph;
 pub mod key;
+pub mod mesh;
+pub mod object;
 pub mod kinematics;
 pub mod pipeline;
 pub mod plan;

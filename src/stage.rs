@@ -243,6 +243,7 @@ impl Registry {
         for kind in StageKind::ALL {
             r.insert(Arc::new(NotYet(kind)));
         }
+        r.insert(Arc::new(crate::object::ScaleObjectStage));
         r
     }
 

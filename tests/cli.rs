@@ -97,7 +97,7 @@ fn dag_status_and_explain_describe_the_graph() {
 }
 
 #[test]
-fn stages_that_have_not_landed_fail_the_run_with_exit_1_and_a_report() {
+fn real_stages_build_and_pending_ones_fail_the_run_with_exit_1_and_a_report() {
     let p = Project::new();
     let o = automoma(&p, &["run", "pipelines/p.toml", "--quiet", "--report", "report.json", "--jobs", "2"]);
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
@@ -109,10 +109,18 @@ fn stages_that_have_not_landed_fail_the_run_with_exit_1_and_a_report() {
         for f in ["stage", "id", "key", "status", "seconds"] {
             assert!(a.get(f).is_some(), "{a}");
         }
-        assert_eq!(a["status"], "failed");
+        // scale_object has landed: the fixture's objects scale; everything downstream of a
+        // pending stage fails, and the failure names the stage or the input.
+        let expected = if a["stage"] == "scale_object" { "built" } else { "failed" };
+        assert_eq!(a["status"], expected, "{a}");
     }
-    assert_eq!(r["summary"]["failed"].as_u64().unwrap() as usize, arts.len());
-    assert_eq!(r["summary"]["built"], 0);
+    assert_eq!(r["summary"]["built"], 2);
+    assert_eq!(r["summary"]["failed"].as_u64().unwrap() as usize, arts.len() - 2);
+    // The built artefacts are kept: a second run finds them cached.
+    automoma(&p, &["run", "pipelines/p.toml", "--quiet", "--report", "report2.json"]);
+    let r2: serde_json::Value = serde_json::from_slice(&std::fs::read(p.root().join("report2.json")).unwrap()).unwrap();
+    assert_eq!(r2["summary"]["cached"], 2);
+    assert_eq!(r2["summary"]["built"], 0);
 }
 
 #[test]

@@ -1,0 +1,290 @@
+//! Triangle meshes: loading (STL, OBJ, COLLADA through mesh-loader), URDF primitives as meshes,
+//! merging, transforming, and writing OBJ (+ MTL) deterministically.
+//!
+//! Invariants:
+//! - Coordinates are metres in the frame the mesh was placed in; `TriMesh` stores f64.
+//! - Every triangle carries a material index into `materials` (diffuse RGBA); a mesh loaded
+//!   without materials gets one default grey material.
+//! - COLLADA `<up_axis>` is ignored (vertex data is taken as already in the link frame, as ROS
+//!   tools do); URDF mesh `scale` is applied per axis on load.
+//! - `write_obj` gives the same bytes for the same mesh (floats in shortest round-trip form).
+
+use nalgebra::{Isometry3, Point3, Vector3};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// Errors reading meshes.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum MeshError {
+    #[error("{}: cannot load mesh: {source}", path.display())]
+    Load { path: PathBuf, source: std::io::Error },
+    #[error("{}: unsupported mesh format (expected .stl, .obj or .dae)", path.display())]
+    Format { path: PathBuf },
+    #[error("{}: mesh has no triangles", path.display())]
+    Empty { path: PathBuf },
+}
+
+/// Diffuse colour, RGBA in [0, 1].
+pub type Rgba = [f32; 4];
+
+pub const DEFAULT_RGBA: Rgba = [0.7, 0.7, 0.7, 1.0];
+
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct TriMesh {
+    pub vertices: Vec<Point3<f64>>,
+    pub triangles: Vec<[u32; 3]>,
+    /// Material index of each triangle.
+    pub material: Vec<u32>,
+    pub materials: Vec<Rgba>,
+}
+
+impl TriMesh {
+    pub fn is_empty(&self) -> bool {
+        self.triangles.is_empty()
+    }
+
+    /// Loads a mesh file, scaling each axis by `scale`.
+    pub fn load(path: &Path, scale: Vector3<f64>) -> Result<TriMesh, MeshError> {
+        let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+        let loader = mesh_loader::Loader::default();
+        let scene = match ext.as_deref() {
+            Some("stl") => loader.load_stl(path),
+            Some("obj") => loader.load_obj(path),
+            Some("dae") => loader.load_collada(path),
+            _ => return Err(MeshError::Format { path: path.to_path_buf() }),
+        }
+        .map_err(|e| MeshError::Load { path: path.to_path_buf(), source: e })?;
+        let mut out = TriMesh::default();
+        for (i, m) in scene.meshes.iter().enumerate() {
+            let rgba = scene.materials.get(i).and_then(|mat| mat.color.diffuse).unwrap_or(DEFAULT_RGBA);
+            let mi = out.material_index(rgba);
+            let base = out.vertices.len() as u32;
+            out.vertices.extend(m.vertices.iter().map(|v| Point3::new(v[0] as f64 * scale.x, v[1] as f64 * scale.y, v[2] as f64 * scale.z)));
+            for f in &m.faces {
+                out.triangles.push([base + f[0], base + f[1], base + f[2]]);
+                out.material.push(mi);
+            }
+        }
+        // A negative determinant scale mirrors the mesh: flip windings to keep normals outward.
+        if scale.x * scale.y * scale.z < 0.0 {
+            for t in &mut out.triangles {
+                t.swap(1, 2);
+            }
+        }
+        if out.is_empty() {
+            return Err(MeshError::Empty { path: path.to_path_buf() });
+        }
+        Ok(out)
+    }
+
+    fn material_index(&mut self, rgba: Rgba) -> u32 {
+        match self.materials.iter().position(|m| *m == rgba) {
+            Some(i) => i as u32,
+            None => {
+                self.materials.push(rgba);
+                (self.materials.len() - 1) as u32
+            }
+        }
+    }
+
+    /// An axis-aligned box centred at the origin.
+    pub fn cuboid(size: Vector3<f64>, rgba: Rgba) -> TriMesh {
+        let h = size / 2.0;
+        let mut m = TriMesh { materials: vec![rgba], ..TriMesh::default() };
+        for i in 0..8 {
+            m.vertices.push(Point3::new(if i & 1 == 0 { -h.x } else { h.x }, if i & 2 == 0 { -h.y } else { h.y }, if i & 4 == 0 { -h.z } else { h.z }));
+        }
+        // Two outward-facing triangles per face.
+        let quads = [[0, 2, 3, 1], [4, 5, 7, 6], [0, 1, 5, 4], [2, 6, 7, 3], [0, 4, 6, 2], [1, 3, 7, 5]];
+        for q in quads {
+            m.triangles.push([q[0], q[1], q[2]]);
+            m.triangles.push([q[0], q[2], q[3]]);
+        }
+        m.material = vec![0; m.triangles.len()];
+        m
+    }
+
+    /// A cylinder along z, centred at the origin, with `segments` sides.
+    pub fn cylinder(radius: f64, length: f64, segments: u32, rgba: Rgba) -> TriMesh {
+        let n = segments.max(3);
+        let mut m = TriMesh { materials: vec![rgba], ..TriMesh::default() };
+        for z in [-length / 2.0, length / 2.0] {
+            for i in 0..n {
+                let a = std::f64::consts::TAU * i as f64 / n as f64;
+                m.vertices.push(Point3::new(radius * a.cos(), radius * a.sin(), z));
+            }
+        }
+        let bottom = m.vertices.len() as u32;
+        m.vertices.push(Point3::new(0.0, 0.0, -length / 2.0));
+        m.vertices.push(Point3::new(0.0, 0.0, length / 2.0));
+        for i in 0..n {
+            let j = (i + 1) % n;
+            m.triangles.push([i, j, n + j]);
+            m.triangles.push([i, n + j, n + i]);
+            m.triangles.push([bottom, j, i]);
+            m.triangles.push([bottom + 1, n + i, n + j]);
+        }
+        m.material = vec![0; m.triangles.len()];
+        m
+    }
+
+    /// A UV sphere centred at the origin.
+    pub fn sphere(radius: f64, segments: u32, rgba: Rgba) -> TriMesh {
+        let (nu, nv) = (segments.max(3), (segments / 2).max(2));
+        let mut m = TriMesh { materials: vec![rgba], ..TriMesh::default() };
+        m.vertices.push(Point3::new(0.0, 0.0, -radius));
+        for v in 1..nv {
+            let phi = std::f64::consts::PI * v as f64 / nv as f64 - std::f64::consts::FRAC_PI_2;
+            for u in 0..nu {
+                let th = std::f64::consts::TAU * u as f64 / nu as f64;
+                m.vertices.push(Point3::new(radius * phi.cos() * th.cos(), radius * phi.cos() * th.sin(), radius * phi.sin()));
+            }
+        }
+        m.vertices.push(Point3::new(0.0, 0.0, radius));
+        let top = m.vertices.len() as u32 - 1;
+        let ring = |v: u32, u: u32| 1 + (v - 1) * nu + (u % nu);
+        for u in 0..nu {
+            m.triangles.push([0, ring(1, u + 1), ring(1, u)]);
+            m.triangles.push([top, ring(nv - 1, u), ring(nv - 1, u + 1)]);
+        }
+        for v in 1..nv - 1 {
+            for u in 0..nu {
+                m.triangles.push([ring(v, u), ring(v, u + 1), ring(v + 1, u + 1)]);
+                m.triangles.push([ring(v, u), ring(v + 1, u + 1), ring(v + 1, u)]);
+            }
+        }
+        m.material = vec![0; m.triangles.len()];
+        m
+    }
+
+    /// Applies a rigid transform to every vertex.
+    pub fn transform(&mut self, iso: &Isometry3<f64>) {
+        for v in &mut self.vertices {
+            *v = iso * *v;
+        }
+    }
+
+    /// Scales every vertex uniformly about the origin.
+    pub fn scale(&mut self, s: f64) {
+        for v in &mut self.vertices {
+            v.coords *= s;
+        }
+    }
+
+    /// Appends `other`, merging identical materials.
+    pub fn append(&mut self, other: &TriMesh) {
+        let base = self.vertices.len() as u32;
+        self.vertices.extend_from_slice(&other.vertices);
+        let remap: Vec<u32> = other.materials.iter().map(|&c| self.material_index(c)).collect();
+        for (t, &mi) in other.triangles.iter().zip(&other.material) {
+            self.triangles.push([base + t[0], base + t[1], base + t[2]]);
+            self.material.push(remap[mi as usize]);
+        }
+    }
+
+    /// Axis-aligned bounds (min, max); `None` when empty.
+    pub fn bounds(&self) -> Option<(Point3<f64>, Point3<f64>)> {
+        let first = *self.vertices.first()?;
+        Some(self.vertices.iter().fold((first, first), |(lo, hi), v| (lo.inf(v), hi.sup(v))))
+    }
+
+    /// Surface area, square metres.
+    pub fn area(&self) -> f64 {
+        self.triangles.iter().map(|t| self.triangle(t).2).sum()
+    }
+
+    fn triangle(&self, t: &[u32; 3]) -> (Point3<f64>, Vector3<f64>, f64) {
+        let (a, b, c) = (self.vertices[t[0] as usize], self.vertices[t[1] as usize], self.vertices[t[2] as usize]);
+        let n = (b - a).cross(&(c - a));
+        (Point3::from((a.coords + b.coords + c.coords) / 3.0), n, n.norm() / 2.0)
+    }
+
+    /// Area-weighted centroid of the surface (`None` when the area is zero).
+    pub fn surface_centroid(&self) -> Option<Point3<f64>> {
+        let (mut sum, mut area) = (Vector3::zeros(), 0.0);
+        for t in &self.triangles {
+            let (c, _, a) = self.triangle(t);
+            sum += c.coords * a;
+            area += a;
+        }
+        (area > 0.0).then(|| Point3::from(sum / area))
+    }
+
+    /// OBJ text (and the MTL text it references as `mtl_name`, if it has materials).
+    pub fn write_obj(&self, mtl_name: &str) -> (String, String) {
+        let mut obj = String::with_capacity(self.vertices.len() * 40 + self.triangles.len() * 20);
+        let mut mtl = String::new();
+        let _ = writeln!(obj, "# automoma mesh: {} vertices, {} triangles (metres)", self.vertices.len(), self.triangles.len());
+        let _ = writeln!(obj, "mtllib {mtl_name}");
+        for v in &self.vertices {
+            let _ = writeln!(obj, "v {} {} {}", v.x, v.y, v.z);
+        }
+        for (mi, c) in self.materials.iter().enumerate() {
+            let _ = writeln!(mtl, "newmtl m{mi}\nKd {} {} {}\nd {}\n", c[0], c[1], c[2], c[3]);
+            let _ = writeln!(obj, "usemtl m{mi}");
+            for (t, _) in self.triangles.iter().zip(&self.material).filter(|(_, m)| **m as usize == mi) {
+                let _ = writeln!(obj, "f {} {} {}", t[0] + 1, t[1] + 1, t[2] + 1);
+            }
+        }
+        (obj, mtl)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn shared(rel: &str) -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/assets").join(rel)
+    }
+
+    #[test]
+    fn real_meshes_of_every_format_load() {
+        for f in ["franka_panda/meshes/collision/link1.stl", "franka_panda/meshes/visual/link1.dae", "objects/sektion_cabinet/meshes/door_right.obj"] {
+            let m = TriMesh::load(&shared(f), Vector3::repeat(1.0)).unwrap_or_else(|e| panic!("{e}"));
+            let (lo, hi) = m.bounds().unwrap();
+            let size = hi - lo;
+            assert!(size.norm() > 0.05 && size.norm() < 2.0, "{f}: {size}");
+        }
+        let door = TriMesh::load(&shared("objects/sektion_cabinet/meshes/door_right.obj"), Vector3::repeat(1.0)).unwrap();
+        assert!(door.materials.iter().any(|c| *c != DEFAULT_RGBA), "the MTL colour is read");
+        assert!(matches!(TriMesh::load(Path::new("/x.ply"), Vector3::repeat(1.0)), Err(MeshError::Format { .. })));
+    }
+
+    #[test]
+    fn primitives_have_the_right_size_and_area() {
+        let b = TriMesh::cuboid(Vector3::new(1.0, 2.0, 3.0), DEFAULT_RGBA);
+        assert!((b.area() - 22.0).abs() < 1e-12);
+        let (lo, hi) = b.bounds().unwrap();
+        assert_eq!(hi - lo, Vector3::new(1.0, 2.0, 3.0));
+        let c = TriMesh::cylinder(0.5, 2.0, 256, DEFAULT_RGBA);
+        let exact = 2.0 * std::f64::consts::PI * 0.5 * 2.0 + 2.0 * std::f64::consts::PI * 0.25;
+        assert!((c.area() - exact).abs() / exact < 1e-3);
+        let s = TriMesh::sphere(1.0, 128, DEFAULT_RGBA);
+        assert!((s.area() - 4.0 * std::f64::consts::PI).abs() / (4.0 * std::f64::consts::PI) < 2e-3);
+        // Outward normals: the signed volume is positive.
+        for m in [&b, &c, &s] {
+            let vol: f64 = m.triangles.iter().map(|t| {
+                let (a, bb, cc) = (m.vertices[t[0] as usize].coords, m.vertices[t[1] as usize].coords, m.vertices[t[2] as usize].coords);
+                a.dot(&bb.cross(&cc)) / 6.0
+            }).sum();
+            assert!(vol > 0.0);
+        }
+    }
+
+    #[test]
+    fn obj_output_is_deterministic_and_reloads() {
+        let mut m = TriMesh::cuboid(Vector3::new(0.1, 0.2, 0.3), [1.0, 0.0, 0.0, 1.0]);
+        m.append(&TriMesh::cylinder(0.05, 0.1, 12, DEFAULT_RGBA));
+        let (obj, mtl) = m.write_obj("x.mtl");
+        assert_eq!((obj.clone(), mtl.clone()), m.write_obj("x.mtl"));
+        let d = tempfile::tempdir().unwrap();
+        std::fs::write(d.path().join("x.obj"), &obj).unwrap();
+        std::fs::write(d.path().join("x.mtl"), &mtl).unwrap();
+        let back = TriMesh::load(&d.path().join("x.obj"), Vector3::repeat(1.0)).unwrap();
+        assert_eq!(back.triangles.len(), m.triangles.len());
+        assert!((back.area() - m.area()).abs() < 1e-6);
+        assert_eq!(back.materials.len(), 2);
+    }
+}
