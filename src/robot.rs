@@ -198,7 +198,7 @@ impl Robot {
         let mut velocity = p.base_velocity.to_vec();
         for j in &p.joints {
             let v = full.joints[full.joint(j)?].velocity;
-            if !(v > 0.0) {
+            if v.is_nan() || v <= 0.0 {
                 return Err(schema(format!("planning.joints: `{j}` has no positive velocity limit in its URDF")));
             }
             velocity.push(v * p.velocity_scale);
