@@ -403,3 +403,136 @@ mod tests {
         }
     }
 }
+
+// ---------------------------------------------------------------------------------------------
+// The `akr` stage.
+
+/// What `akr.json` records beside the AKR URDFs: joint order, DoF groups, limits, grasps.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize, PartialEq)]
+pub struct AkrRecord {
+    pub robot: String,
+    pub handle: String,
+    /// Configuration order: base (3), arm, object.
+    pub joints: Vec<String>,
+    pub base: usize,
+    pub arm: usize,
+    pub object: usize,
+    pub tcp_link: String,
+    pub handle_link: String,
+    pub tip_link: String,
+    /// Per DoF: lower and upper limits (rad or m), velocity (per s) and acceleration (per s^2)
+    /// limits, weights.
+    pub lower: Vec<f64>,
+    pub upper: Vec<f64>,
+    pub velocity: Vec<f64>,
+    pub acceleration: Vec<f64>,
+    pub weights: Vec<f64>,
+    /// One entry per AKR file `akr_<i>.urdf`: the TCP pose in the handle's frame,
+    /// `[x, y, z, qw, qx, qy, qz]` (metres, unit quaternion).
+    pub grasps: Vec<[f64; 7]>,
+}
+
+/// Velocity limit given to object joints whose URDF has none (rad/s or m/s).
+pub const DEFAULT_OBJECT_VELOCITY: f64 = 1.0;
+/// Acceleration limit of object joints (rad/s^2 or m/s^2).
+pub const DEFAULT_OBJECT_ACCELERATION: f64 = 2.0;
+
+/// The `akr` stage: inputs role `robot` (the description TOML; its URDFs and meshes are further
+/// inputs) and `object` (a `scale_object` artefact); parameter `handle`. Writes one AKR URDF per
+/// generated grasp, their meshes, and `akr.json`.
+pub struct AkrStage;
+
+fn io_failed(e: impl std::fmt::Display) -> crate::stage::StageError {
+    crate::stage::StageError::Failed(e.to_string())
+}
+
+impl crate::stage::Stage for AkrStage {
+    fn kind(&self) -> crate::stage::StageKind {
+        crate::stage::StageKind::Akr
+    }
+    fn version(&self) -> u32 {
+        1
+    }
+    fn run(&self, job: &crate::stage::Job<'_>, out: &crate::stage::OutputDir) -> Result<(), crate::stage::StageError> {
+        use crate::stage::StageError;
+        let handle: String = job.param("handle")?;
+        let desc = job.inputs_with_role("robot").next().ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "robot description".into() })?;
+        let robot = crate::robot::Robot::load(&desc.files[0].1).map_err(io_failed)?;
+        let object_in = job.inputs_with_role("object").next().ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "object".into() })?;
+        let full = Model::from_urdf_file(object_in.file("object.urdf")?).map_err(io_failed)?;
+        let h = full.link(&handle).map_err(io_failed)?;
+        let on_path: std::collections::HashSet<String> = full.path_to(h).into_iter().map(|j| full.joints[j].name.clone()).collect();
+        let object = freeze(&full, &|n| on_path.contains(n), &HashMap::new()).map_err(io_failed)?;
+        let zero_full = vec![0.0; full.dof()];
+        let grasps = crate::grasp::handle_grasps(&full, &handle, &zero_full).map_err(|e| StageError::Failed(format!("{handle}: {e}")))?;
+        let q0 = vec![0.0; object.dof()];
+        let handle_pose = object.fk(&q0).map_err(io_failed)?[object.link(&handle).map_err(io_failed)?];
+
+        // Meshes are copied into the artefact so its URDFs are self-contained.
+        let mut names: HashMap<std::path::PathBuf, String> = HashMap::new();
+        let mut record = None;
+        for (gi, g) in grasps.iter().enumerate() {
+            let tcp_in_object = handle_pose * g.tcp_in_handle;
+            let akr = Akr::assemble(&robot.planned, &robot.tcp_link, &object, &handle, &tcp_in_object, &q0).map_err(io_failed)?;
+            for l in &akr.model.links {
+                for geom in l.visuals.iter().chain(&l.collisions) {
+                    if let crate::kinematics::Shape::Mesh { path, .. } = &geom.shape
+                        && !names.contains_key(path)
+                    {
+                        let file = path.file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default();
+                        let name = format!("meshes/{:04}_{file}", names.len());
+                        let bytes = std::fs::read(path).map_err(|e| StageError::io(path, e))?;
+                        out.write(&name, &bytes)?;
+                        // OBJ material libraries travel with their mesh.
+                        if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("obj")) {
+                            let text = String::from_utf8_lossy(&bytes);
+                            for lib in text.lines().filter_map(|l| l.trim_start().strip_prefix("mtllib")).flat_map(str::split_whitespace) {
+                                let src = path.parent().unwrap_or(Path::new(".")).join(lib);
+                                if let Ok(b) = std::fs::read(&src) {
+                                    out.write(&format!("meshes/{lib}"), &b)?;
+                                }
+                            }
+                        }
+                        names.insert(path.clone(), name);
+                    }
+                }
+            }
+            let urdf = akr.model.to_urdf(&|p: &Path| names.get(p).cloned().unwrap_or_else(|| p.display().to_string()));
+            out.write(&format!("akr_{gi}.urdf"), urdf.as_bytes())?;
+            if record.is_none() {
+                let m = &akr.model;
+                let mut velocity = robot.velocity.clone();
+                let mut acceleration = robot.acceleration.clone();
+                let mut weights = robot.weights.clone();
+                for &j in &m.active[akr.layout.base + akr.layout.arm..] {
+                    let v = m.joints[j].velocity;
+                    velocity.push(if v > 0.0 { v } else { DEFAULT_OBJECT_VELOCITY });
+                    acceleration.push(DEFAULT_OBJECT_ACCELERATION);
+                    weights.push(1.0);
+                }
+                record = Some(AkrRecord {
+                    robot: robot.name.clone(),
+                    handle: handle.clone(),
+                    joints: m.active_names().iter().map(|s| s.to_string()).collect(),
+                    base: akr.layout.base,
+                    arm: akr.layout.arm,
+                    object: akr.layout.object,
+                    tcp_link: m.links[akr.tcp].name.clone(),
+                    handle_link: m.links[akr.handle].name.clone(),
+                    tip_link: m.links[akr.tip].name.clone(),
+                    lower: m.active.iter().map(|&j| m.joints[j].lower).collect(),
+                    upper: m.active.iter().map(|&j| m.joints[j].upper).collect(),
+                    velocity,
+                    acceleration,
+                    weights,
+                    grasps: Vec::new(),
+                });
+            }
+            let t = g.tcp_in_handle.translation.vector;
+            let r = g.tcp_in_handle.rotation;
+            record.as_mut().expect("set above").grasps.push([t.x, t.y, t.z, r.w, r.i, r.j, r.k]);
+        }
+        let record = record.expect("at least one grasp");
+        out.write("akr.json", serde_json::to_string_pretty(&record).map_err(io_failed)?.as_bytes())
+    }
+}

@@ -153,6 +153,8 @@ pub enum Access {
 impl Cache {
     /// Opens (and for [`Access::Build`] creates) the cache at `root`.
     pub fn open(root: &Path, access: Access) -> Result<Cache, CacheError> {
+        // Absolute, so that paths handed to stages (and links to blobs) hold from any folder.
+        let root = &std::path::absolute(root).map_err(io_err(root))?;
         let format_path = root.join("FORMAT");
         match fs::read_to_string(&format_path) {
             Ok(s) if s == FORMAT => {}

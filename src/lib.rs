@@ -10,6 +10,7 @@ pub mod akr;
 pub mod cache;
 pub mod exec;
 pub mod graph;
+pub mod grasp;
 pub mod key;
 pub mod mesh;
 pub mod object;

@@ -423,15 +423,12 @@ pub struct Spec {
 }
 
 /// The project root of a pipeline file: the nearest folder at or above the file's folder that
-/// holds `Cargo.toml`, `.git`, `pipelines/` or `automoma.project`; else the file's folder.
+/// holds `automoma.project`, `.git` or `Cargo.toml`; failing that, the nearest that holds a
+/// `pipelines/` folder; failing that, the file's folder.
 pub fn project_root_of(file: &Path) -> PathBuf {
     let dir = file.parent().unwrap_or(Path::new("."));
-    for d in dir.ancestors() {
-        if ["Cargo.toml", ".git", "pipelines", "automoma.project"].iter().any(|m| d.join(m).exists()) {
-            return d.to_path_buf();
-        }
-    }
-    dir.to_path_buf()
+    let find = |markers: &[&str]| dir.ancestors().find(|d| markers.iter().any(|m| d.join(m).exists())).map(Path::to_path_buf);
+    find(&["automoma.project", ".git", "Cargo.toml"]).or_else(|| find(&["pipelines"])).unwrap_or_else(|| dir.to_path_buf())
 }
 
 /// The shared assets root: `$AUTOMOMA_SHARED`, else `<project>/../shared`, else `<project>/shared`.

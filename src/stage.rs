@@ -244,6 +244,7 @@ impl Registry {
             r.insert(Arc::new(NotYet(kind)));
         }
         r.insert(Arc::new(crate::object::ScaleObjectStage));
+        r.insert(Arc::new(crate::akr::AkrStage));
         r
     }
 

@@ -1,0 +1,172 @@
+//! Grasp poses for a parallel gripper, generated from a handle's geometry.
+//!
+//! The handle's bar axis is the principal axis of its mesh. Candidate approach directions are
+//! sampled around that axis; a direction is kept when the gripper's approach corridor (a
+//! segment from just outside the handle to `APPROACH_CLEARANCE_M` away, checked as a few
+//! parallel rays) hits no other part of the object at the given object state. Each kept
+//! direction gives two grasps (the hand rolled by 0 and pi about its approach axis).
+//!
+//! Gripper convention (the TCP frame): +z is the approach direction (pointing from the hand
+//! into the handle), +y is the fingers' closing direction, x = y cross z. The TCP sits at the
+//! handle's centroid. Poses are expressed in the *handle link's* frame, so a grasp moves with
+//! the handle whatever the object's state.
+
+use crate::kinematics::Model;
+use crate::mesh::TriMesh;
+use crate::object::merge;
+use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, SymmetricEigen, UnitQuaternion, Vector3};
+
+/// How far the approach corridor reaches out from the handle, metres.
+pub const APPROACH_CLEARANCE_M: f64 = 0.12;
+/// Half width of the approach corridor, metres (about a parallel gripper's half width).
+pub const CORRIDOR_HALF_WIDTH_M: f64 = 0.03;
+/// Approach directions sampled around the bar axis.
+pub const DIRECTIONS: usize = 16;
+
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum GraspError {
+    #[error("link `{0}` has no geometry to grasp")]
+    NoGeometry(String),
+    #[error("no collision-free approach to `{0}` at this object state")]
+    NoApproach(String),
+    #[error(transparent)]
+    Object(#[from] crate::object::ObjectError),
+    #[error(transparent)]
+    Kinematics(#[from] crate::kinematics::KinematicsError),
+}
+
+/// One grasp: the TCP pose in the handle link's frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Grasp {
+    pub link: String,
+    pub tcp_in_handle: Isometry3<f64>,
+}
+
+/// Möller-Trumbore: distance along `dir` (unit) at which the ray hits the triangle, if it does.
+fn ray_triangle(orig: &Point3<f64>, dir: &Vector3<f64>, a: &Point3<f64>, b: &Point3<f64>, c: &Point3<f64>) -> Option<f64> {
+    let (e1, e2) = (b - a, c - a);
+    let p = dir.cross(&e2);
+    let det = e1.dot(&p);
+    if det.abs() < 1e-12 {
+        return None;
+    }
+    let t = orig - a;
+    let u = t.dot(&p) / det;
+    if !(0.0..=1.0).contains(&u) {
+        return None;
+    }
+    let q = t.cross(&e1);
+    let v = dir.dot(&q) / det;
+    if v < 0.0 || u + v > 1.0 {
+        return None;
+    }
+    let d = e2.dot(&q) / det;
+    (d > 0.0).then_some(d)
+}
+
+fn segment_hits(mesh: &TriMesh, from: &Point3<f64>, dir: &Vector3<f64>, len: f64) -> bool {
+    mesh.triangles.iter().any(|t| {
+        let v = |i: u32| mesh.vertices[i as usize];
+        ray_triangle(from, dir, &v(t[0]), &v(t[1]), &v(t[2])).is_some_and(|d| d <= len)
+    })
+}
+
+/// The principal axes (largest variance first) and centroid of a mesh's vertices.
+fn principal_axes(m: &TriMesh) -> (Point3<f64>, [Vector3<f64>; 3]) {
+    let n = m.vertices.len() as f64;
+    let c = m.vertices.iter().fold(Vector3::zeros(), |s, v| s + v.coords) / n;
+    let mut cov = Matrix3::zeros();
+    for v in &m.vertices {
+        let d = v.coords - c;
+        cov += d * d.transpose();
+    }
+    let eig = SymmetricEigen::new(cov / n);
+    let mut idx = [0, 1, 2];
+    idx.sort_by(|&i, &j| eig.eigenvalues[j].total_cmp(&eig.eigenvalues[i]));
+    let axes = idx.map(|i| eig.eigenvectors.column(i).into_owned().normalize());
+    (Point3::from(c), axes)
+}
+
+/// Grasps of link `handle` of `object` at configuration `q` (the object's active joints).
+pub fn handle_grasps(object: &Model, handle: &str, q: &[f64]) -> Result<Vec<Grasp>, GraspError> {
+    let h = object.link(handle)?;
+    let poses = object.fk(q)?;
+    let link = &object.links[h];
+    let geoms = if link.collisions.is_empty() { &link.visuals } else { &link.collisions };
+    let handle_mesh = merge(handle, geoms)?.ok_or_else(|| GraspError::NoGeometry(handle.into()))?;
+    // Everything else of the object, in the handle's frame.
+    let to_handle = poses[h].inverse();
+    let mut rest = TriMesh::default();
+    for (li, l) in object.links.iter().enumerate() {
+        if li == h {
+            continue;
+        }
+        if let Some(mut m) = merge(&l.name, &l.collisions)? {
+            m.transform(&(to_handle * poses[li]));
+            rest.append(&m);
+        }
+    }
+    let (c, [bar, e2, _]) = principal_axes(&handle_mesh);
+    let mut grasps = Vec::new();
+    for k in 0..DIRECTIONS {
+        let ang = std::f64::consts::TAU * k as f64 / DIRECTIONS as f64;
+        let out = Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(bar), ang) * e2;
+        let side = bar.cross(&out).normalize();
+        // Corridor: rays from just beyond the handle's surface on this side, outward.
+        let reach = handle_mesh.vertices.iter().map(|v| (v - c).dot(&out)).fold(0.0, f64::max) + 0.002;
+        let blocked = [-1.0, 0.0, 1.0].iter().flat_map(|&a| [-1.0, 0.0, 1.0].map(|b| (a, b))).any(|(a, b)| {
+            let start = c + out * reach + side * (a * CORRIDOR_HALF_WIDTH_M) + bar * (b * CORRIDOR_HALF_WIDTH_M);
+            segment_hits(&rest, &start, &out, APPROACH_CLEARANCE_M)
+        });
+        if blocked {
+            continue;
+        }
+        let z = -out; // approach into the handle
+        let y = z.cross(&bar).normalize(); // close across the bar
+        let x = y.cross(&z);
+        let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_basis_unchecked(&[x, y, z]));
+        for roll in [0.0, std::f64::consts::PI] {
+            let r = rot * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), roll);
+            grasps.push(Grasp { link: handle.to_string(), tcp_in_handle: Isometry3::from_parts(c.coords.into(), r) });
+        }
+    }
+    if grasps.is_empty() {
+        return Err(GraspError::NoApproach(handle.into()));
+    }
+    Ok(grasps)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kinematics::testing::shared;
+
+    #[test]
+    fn ray_triangle_hits_inside_only() {
+        let (a, b, c) = (Point3::new(0.0, 0.0, 1.0), Point3::new(1.0, 0.0, 1.0), Point3::new(0.0, 1.0, 1.0));
+        assert!((ray_triangle(&Point3::new(0.2, 0.2, 0.0), &Vector3::z(), &a, &b, &c).unwrap() - 1.0).abs() < 1e-12);
+        assert!(ray_triangle(&Point3::new(0.8, 0.8, 0.0), &Vector3::z(), &a, &b, &c).is_none());
+        assert!(ray_triangle(&Point3::new(0.2, 0.2, 2.0), &Vector3::z(), &a, &b, &c).is_none());
+    }
+
+    #[test]
+    fn cabinet_handles_get_outward_grasps() {
+        let m = Model::from_urdf_file(&shared("objects/sektion_cabinet/sektion_cabinet.urdf")).unwrap();
+        let q = vec![0.0; m.dof()];
+        let poses = m.fk(&q).unwrap();
+        let carcass = poses[m.link("sektion").unwrap()].translation.vector;
+        for handle in ["door_right_nob_link", "door_left_nob_link", "drawer_handle_top", "drawer_handle_bottom"] {
+            let gs = handle_grasps(&m, handle, &q).unwrap();
+            assert!(!gs.is_empty() && gs.len() < 2 * DIRECTIONS, "{handle}: {} grasps (some directions must be blocked by the cabinet)", gs.len());
+            let hp = poses[m.link(handle).unwrap()];
+            for g in &gs {
+                let tcp = hp * g.tcp_in_handle;
+                let approach = tcp.rotation * Vector3::z();
+                // The hand comes from outside: its approach points back towards the carcass.
+                let to_body = (carcass - tcp.translation.vector).normalize();
+                assert!(approach.dot(&to_body) > -0.2, "{handle}: approach {approach} vs body {to_body}");
+            }
+        }
+    }
+}

@@ -1,0 +1,132 @@
+//! The real stages that have landed (`scale_object`, `akr`), run by the real binary on real
+//! assets: what they write, that it loads, and that an edit rebuilds only what it affects.
+
+use automoma::akr::AkrRecord;
+use automoma::kinematics::Model;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+/// A scratch folder inside the repository (so the pipeline's project is this repository and its
+/// paths may reach `assets/` and `../shared/assets`).
+fn scratch(name: &str) -> PathBuf {
+    let d = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/automoma-tests").join(format!("{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn pipeline(scale: f64) -> String {
+    format!(
+        r#"[pipeline]
+name = "stages"
+seed = 1
+output = "out"
+
+[robots.summit_franka]
+description = "../../../assets/robots/summit_franka.toml"
+
+[objects.sektion]
+urdf = "../../../../shared/assets/objects/sektion_cabinet/sektion_cabinet.urdf"
+scale = {scale:?}
+
+[objects.desk]
+urdf = "../../../../shared/assets/objects/calvin_table_A/calvin_table_A.urdf"
+
+[scenes.k]
+file = "../../../assets/scenes/demo_kitchen_open.toml"
+
+[[tasks]]
+name = "door"
+kind = "open"
+robot = "summit_franka"
+object = "sektion"
+scene = "k"
+joint = "door_right_joint"
+handle = "door_right_nob_link"
+goal = 1.2
+
+[[tasks]]
+name = "drawer"
+kind = "open"
+robot = "summit_franka"
+object = "desk"
+scene = "k"
+joint = "base__drawer"
+handle = "drawer_link"
+goal = 0.2
+"#
+    )
+}
+
+fn run(dir: &Path, report: &str) -> serde_json::Value {
+    let o = Command::new(env!("CARGO_BIN_EXE_automoma"))
+        .args(["run", "p.toml", "--quiet", "--cache", "cache", "--report", report])
+        .current_dir(dir)
+        .output()
+        .unwrap();
+    // Downstream stages have not landed, so the run as a whole fails (exit 1), but what can be
+    // built is built and kept.
+    assert_eq!(o.status.code(), Some(1), "{}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_slice(&std::fs::read(dir.join(report)).unwrap()).unwrap()
+}
+
+fn status_of<'a>(r: &'a serde_json::Value, id: &str) -> &'a str {
+    r["artefacts"].as_array().unwrap().iter().find(|a| a["id"] == id).unwrap_or_else(|| panic!("no {id}"))["status"].as_str().unwrap()
+}
+
+fn files_of(dir: &Path, r: &serde_json::Value, id: &str) -> PathBuf {
+    // Materialise an artefact's files from the cache, as a stage would see them.
+    let key = r["artefacts"].as_array().unwrap().iter().find(|a| a["id"] == id).unwrap()["key"].as_str().unwrap().to_string();
+    let entry: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("cache/ac").join(&key[..2]).join(format!("{key}.json"))).unwrap()).unwrap();
+    let view = dir.join("view").join(&key[..16]);
+    for o in entry["outputs"].as_array().unwrap() {
+        let d = o["digest"].as_str().unwrap();
+        let p = view.join(o["name"].as_str().unwrap());
+        std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+        std::fs::copy(dir.join("cache/cas").join(&d[..2]).join(d), &p).unwrap();
+    }
+    view
+}
+
+#[test]
+fn scale_object_and_akr_build_real_artefacts_and_rebuild_only_what_an_edit_affects() {
+    let dir = scratch("stages");
+    std::fs::write(dir.join("p.toml"), pipeline(1.0)).unwrap();
+    let r = run(&dir, "r1.json");
+    for id in ["scale_object/sektion", "scale_object/desk", "akr/summit_franka/sektion/door_right_nob_link", "akr/summit_franka/desk/drawer_link"] {
+        assert_eq!(status_of(&r, id), "built", "{id}");
+    }
+
+    let view = files_of(&dir, &r, "akr/summit_franka/sektion/door_right_nob_link");
+    let rec: AkrRecord = serde_json::from_slice(&std::fs::read(view.join("akr.json")).unwrap()).unwrap();
+    assert_eq!(rec.joints.len(), 11);
+    assert_eq!(rec.joints.last().unwrap(), "object/door_right_joint");
+    assert_eq!((rec.base, rec.arm, rec.object), (3, 7, 1));
+    assert_eq!(rec.tip_link, "object/sektion");
+    assert!(!rec.grasps.is_empty());
+    for i in 0..rec.grasps.len() {
+        let m = Model::from_urdf_file(&view.join(format!("akr_{i}.urdf"))).unwrap();
+        assert_eq!(m.active_names(), rec.joints.iter().map(String::as_str).collect::<Vec<_>>());
+    }
+
+    // A no-op run builds nothing.
+    let r2 = run(&dir, "r2.json");
+    assert_eq!(r2["summary"]["built"], 0);
+
+    // Scaling the cabinet rebuilds its scale_object and AKR, not the desk's.
+    std::fs::write(dir.join("p.toml"), pipeline(0.9)).unwrap();
+    let r3 = run(&dir, "r3.json");
+    assert_eq!(status_of(&r3, "scale_object/sektion"), "built");
+    assert_eq!(status_of(&r3, "akr/summit_franka/sektion/door_right_nob_link"), "built");
+    assert_eq!(status_of(&r3, "scale_object/desk"), "cached");
+    assert_eq!(status_of(&r3, "akr/summit_franka/desk/drawer_link"), "cached");
+    assert_eq!(r3["summary"]["built"], 2);
+
+    // The scaled door hinge sits 0.9 times as far from the carcass.
+    let v1 = files_of(&dir, &r, "scale_object/sektion");
+    let v3 = files_of(&dir, &r3, "scale_object/sektion");
+    let (a, b) = (Model::from_urdf_file(&v1.join("object.urdf")).unwrap(), Model::from_urdf_file(&v3.join("object.urdf")).unwrap());
+    let hinge = |m: &Model| m.fk(&vec![0.0; m.dof()]).unwrap()[m.link("door_right_link").unwrap()].translation.vector;
+    assert!((hinge(&a) * 0.9 - hinge(&b)).norm() < 1e-12, "{} vs {}", hinge(&a), hinge(&b));
+    let _ = std::fs::remove_dir_all(&dir);
+}
