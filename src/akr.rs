@@ -145,6 +145,42 @@ pub fn invert(m: &Model, tip: usize) -> Result<Model, AkrError> {
     Ok(Model::from_specs(m.name.clone(), links, specs, Path::new(&m.name))?)
 }
 
+/// The robot on a virtual planar base: `akr_world -base_x-> akr_base_x -base_y-> akr_base_y
+/// -base_yaw-> robot root`, configuration `[x, y, yaw, robot's active joints in order]`.
+pub fn mobile_base(robot: &Model) -> Result<Model, KinematicsError> {
+    let mut links: Vec<Link> = ["akr_world", "akr_base_x", "akr_base_y"]
+        .iter()
+        .map(|n| Link { name: n.to_string(), parent_joint: None, visuals: Vec::new(), collisions: Vec::new() })
+        .collect();
+    let off = links.len();
+    links.extend(robot.links.iter().cloned());
+    let virt = |name: &str, kind, parent, child, a: Vector3<f64>, lim: f64| JointSpec {
+        name: name.into(),
+        kind,
+        parent,
+        child,
+        origin: Isometry3::identity(),
+        axis: Unit::new_normalize(a),
+        lower: -lim,
+        upper: lim,
+        velocity: 1.0,
+        mimic: None,
+    };
+    let mut specs = vec![
+        virt("base_x", JointKind::Prismatic, 0, 1, Vector3::x(), BASE_TRANSLATION_LIMIT),
+        virt("base_y", JointKind::Prismatic, 1, 2, Vector3::y(), BASE_TRANSLATION_LIMIT),
+        virt("base_yaw", JointKind::Revolute, 2, off + robot.root, Vector3::z(), BASE_YAW_LIMIT),
+    ];
+    specs.extend(specs_of(robot).into_iter().map(|s| JointSpec { parent: s.parent + off, child: s.child + off, ..s }));
+    let mut m = Model::from_specs(format!("{}_mobile", robot.name), links, specs, Path::new(&robot.name))?;
+    let order: Vec<&str> = ["base_x", "base_y", "base_yaw"].into_iter().chain(robot.active_names()).collect();
+    m.reorder_active(&order)?;
+    Ok(m)
+}
+
+/// Travel limit of the virtual base's prismatic joints, metres (effectively unbounded).
+pub const BASE_TRANSLATION_LIMIT: f64 = 1e3;
+
 /// Which DoFs of an AKR's configuration are which.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Layout {
@@ -207,42 +243,16 @@ impl Akr {
         let grasp = tcp_in_object.inverse() * handle_in_object;
         let inverted = invert(object, handle_o)?;
 
-        let mut links: Vec<Link> = Vec::new();
-        let mut specs: Vec<JointSpec> = Vec::new();
-        let add_link = |links: &mut Vec<Link>, name: &str| {
-            links.push(Link { name: name.to_string(), parent_joint: None, visuals: Vec::new(), collisions: Vec::new() });
-            links.len() - 1
-        };
-        let world = add_link(&mut links, "akr_world");
-        let bx = add_link(&mut links, "akr_base_x");
-        let by = add_link(&mut links, "akr_base_y");
-        let off_r = links.len();
-        links.extend(robot.links.iter().cloned());
-        let off_o = links.len();
+        let base = mobile_base(robot)?;
+        let tcp_b = base.link(&robot.links[tcp_r].name)?;
+        let off_o = base.links.len();
+        let mut links = base.links.clone();
         links.extend(inverted.links.iter().cloned());
-        let axis = |v: Vector3<f64>| Unit::new_normalize(v);
-        let virt = |name: &str, kind, parent, child, a: Vector3<f64>, lim: f64| JointSpec {
-            name: name.into(),
-            kind,
-            parent,
-            child,
-            origin: Isometry3::identity(),
-            axis: axis(a),
-            lower: -lim,
-            upper: lim,
-            velocity: 1.0,
-            mimic: None,
-        };
-        specs.push(virt("base_x", JointKind::Prismatic, world, bx, Vector3::x(), 1e3));
-        specs.push(virt("base_y", JointKind::Prismatic, bx, by, Vector3::y(), 1e3));
-        specs.push(virt("base_yaw", JointKind::Revolute, by, off_r + robot.root, Vector3::z(), BASE_YAW_LIMIT));
-        for s in specs_of(robot) {
-            specs.push(JointSpec { parent: s.parent + off_r, child: s.child + off_r, ..s });
-        }
+        let mut specs = specs_of(&base);
         specs.push(JointSpec {
             name: "akr_grasp".into(),
             kind: JointKind::Fixed,
-            parent: off_r + tcp_r,
+            parent: tcp_b,
             child: off_o + inverted.root,
             origin: grasp,
             axis: Vector3::x_axis(),
@@ -258,32 +268,8 @@ impl Akr {
         let mut model = Model::from_specs(name, links, specs, Path::new("akr"))?;
         // Configuration order: base, then the robot's active joints in the robot's order, then
         // the object's in its inverted order.
-        let by_name = |n: &str| model.joint(n);
-        let mut order = Vec::new();
-        for n in ["base_x", "base_y", "base_yaw"] {
-            order.push(by_name(n)?);
-        }
-        for n in robot.active_names() {
-            order.push(by_name(n)?);
-        }
-        for n in inverted.active_names() {
-            order.push(by_name(n)?);
-        }
-        debug_assert_eq!(order.len(), model.active.len());
-        let mut remap = HashMap::new();
-        for (new, &j) in order.iter().enumerate() {
-            if let Source::Active(old) = model.joints[j].source {
-                remap.insert(old, new);
-            }
-        }
-        for j in &mut model.joints {
-            j.source = match j.source {
-                Source::Active(i) => Source::Active(remap[&i]),
-                Source::Mimic { leader, multiplier, offset } => Source::Mimic { leader: remap[&leader], multiplier, offset },
-                Source::None => Source::None,
-            };
-        }
-        model.active = order;
+        let order: Vec<&str> = base.active_names().into_iter().chain(inverted.active_names()).collect();
+        model.reorder_active(&order)?;
         let layout = Layout { base: 3, arm: robot.dof(), object: inverted.dof() };
         let tcp = model.link(tcp)?;
         let handle = model.link(&format!("{OBJECT_PREFIX}{handle}"))?;

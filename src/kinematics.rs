@@ -366,6 +366,29 @@ impl Model {
         self.active.iter().map(|&j| self.joints[j].name.as_str()).collect()
     }
 
+    /// Puts the active joints in the given order; every active joint must be named once.
+    pub fn reorder_active(&mut self, order: &[&str]) -> Result<(), KinematicsError> {
+        let new: Vec<usize> = order.iter().map(|n| self.joint(n)).collect::<Result<_, _>>()?;
+        let mut remap = HashMap::new();
+        for (ni, &j) in new.iter().enumerate() {
+            if let Source::Active(old) = self.joints[j].source {
+                remap.insert(old, ni);
+            }
+        }
+        if remap.len() != self.active.len() || new.len() != self.active.len() {
+            return Err(KinematicsError::Dof { model: self.name.clone(), expected: self.active.len(), found: new.len() });
+        }
+        for j in &mut self.joints {
+            j.source = match j.source {
+                Source::Active(i) => Source::Active(remap[&i]),
+                Source::Mimic { leader, multiplier, offset } => Source::Mimic { leader: remap[&leader], multiplier, offset },
+                Source::None => Source::None,
+            };
+        }
+        self.active = new;
+        Ok(())
+    }
+
     /// The value joint `j` takes in configuration `q`.
     pub fn joint_value(&self, j: usize, q: &[f64]) -> f64 {
         match self.joints[j].source {

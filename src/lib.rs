@@ -9,6 +9,7 @@
 pub mod akr;
 pub mod cache;
 pub mod exec;
+pub mod fk;
 pub mod graph;
 pub mod grasp;
 pub mod key;

@@ -186,7 +186,7 @@ impl Robot {
         let planned_set: std::collections::HashSet<&str> = p.joints.iter().map(String::as_str).collect();
         let values: HashMap<String, f64> = p.fixed.iter().map(|(k, v)| (k.clone(), *v)).collect();
         let mut planned = freeze(&full, &|n| planned_set.contains(n), &values)?;
-        reorder_active(&mut planned, &p.joints)?;
+        planned.reorder_active(&p.joints.iter().map(String::as_str).collect::<Vec<_>>())?;
         let dof = 3 + p.joints.len();
         let weights = p.weights.clone().unwrap_or_else(|| vec![1.0; dof]);
         if weights.len() != dof || weights.iter().any(|w| !(w.is_finite() && *w > 0.0)) {
@@ -256,27 +256,6 @@ pub fn mount(base: &Model, arm: &Model, mount_link: &str, mount: nalgebra::Isome
         mimic: None,
     });
     Model::from_specs(name.to_string(), links, specs, Path::new(name)).map_err(|e| e.to_string())
-}
-
-/// Puts the active joints in the given order (every active joint must be named).
-fn reorder_active(m: &mut Model, order: &[String]) -> Result<(), KinematicsError> {
-    use crate::kinematics::Source;
-    let new: Vec<usize> = order.iter().map(|n| m.joint(n)).collect::<Result<_, _>>()?;
-    let mut remap = HashMap::new();
-    for (ni, &j) in new.iter().enumerate() {
-        if let Source::Active(old) = m.joints[j].source {
-            remap.insert(old, ni);
-        }
-    }
-    for j in &mut m.joints {
-        j.source = match j.source {
-            Source::Active(i) => Source::Active(remap[&i]),
-            Source::Mimic { leader, multiplier, offset } => Source::Mimic { leader: remap[&leader], multiplier, offset },
-            Source::None => Source::None,
-        };
-    }
-    m.active = new;
-    Ok(())
 }
 
 #[cfg(test)]
