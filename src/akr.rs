@@ -332,6 +332,52 @@ mod tests {
         }
     }
 
+    /// A hand-written object whose grasped link sits two movable joints from the root (a door on
+    /// a tilted hinge, a lever handle on the door) with a branch off the path (a second door).
+    const LEVER_DOOR: &str = r#"<robot name="lever_door">
+      <link name="frame"><collision><geometry><box size="0.05 0.8 1.0"/></geometry></collision></link>
+      <link name="door"><collision><origin xyz="0 -0.4 0"/><geometry><box size="0.02 0.8 1.0"/></geometry></collision></link>
+      <link name="lever"><collision><origin xyz="0.03 0 0"/><geometry><cylinder radius="0.01" length="0.12"/></geometry></collision></link>
+      <link name="other_door"/>
+      <joint name="hinge" type="revolute"><parent link="frame"/><child link="door"/>
+        <origin xyz="0.03 0.4 0.1" rpy="0.1 -0.05 0.3"/><axis xyz="0.05 0 1"/><limit lower="-1.6" upper="0.2" effort="1" velocity="1"/></joint>
+      <joint name="lever_joint" type="revolute"><parent link="door"/><child link="lever"/>
+        <origin xyz="0.04 -0.7 0.0" rpy="0 1.5707963 0"/><axis xyz="1 0 0"/><limit lower="-0.8" upper="0.8" effort="1" velocity="1"/></joint>
+      <joint name="slide" type="prismatic"><parent link="frame"/><child link="other_door"/>
+        <origin xyz="0 -0.5 0"/><axis xyz="0 1 0"/><limit lower="0" upper="0.4" effort="1" velocity="1"/></joint>
+    </robot>"#;
+
+    #[test]
+    fn inverting_through_two_joints_keeps_motion_and_branches() {
+        let m = Model::from_urdf_str(LEVER_DOOR, Path::new("/tmp/lever_door.urdf")).unwrap();
+        let lever = m.link("lever").unwrap();
+        let inv = invert(&m, lever).unwrap();
+        assert_eq!(inv.links[inv.root].name, "lever");
+        let mut seed = 21;
+        for _ in 0..100 {
+            let q = within(&m, &mut seed);
+            // Same joint names, same values: the inverted model's configuration is in its own order.
+            let qi: Vec<f64> = inv.active_names().iter().map(|n| q[m.active_names().iter().position(|x| x == n).unwrap()]).collect();
+            let (fwd, back) = (m.fk(&q).unwrap(), inv.fk(&qi).unwrap());
+            for (li, l) in m.links.iter().enumerate() {
+                let nl = inv.link(&l.name).unwrap();
+                assert!(close(&back[nl], &(fwd[lever].inverse() * fwd[li])), "link {}", l.name);
+            }
+        }
+        // Each inverted joint moves the object the way the original did: +q on the hinge turns
+        // the frame about the hinge axis the same way relative to the door.
+        let base: Vec<f64> = vec![0.0; m.dof()];
+        let mut plus = base.clone();
+        plus[m.active_names().iter().position(|n| *n == "hinge").unwrap()] = 0.3;
+        let rel = |mm: &Model, q: &[f64]| {
+            let p = mm.fk(q).unwrap();
+            p[mm.link("door").unwrap()].inverse() * p[mm.link("frame").unwrap()]
+        };
+        let order = |q: &[f64]| -> Vec<f64> { inv.active_names().iter().map(|n| q[m.active_names().iter().position(|x| x == n).unwrap()]).collect() };
+        assert!(close(&rel(&m, &plus), &rel(&inv, &order(&plus))));
+        assert!(!close(&rel(&m, &plus), &rel(&m, &base)));
+    }
+
     #[test]
     fn the_akr_tip_matches_the_object_held_at_the_grasp() {
         let panda = Model::from_urdf_file(&shared("franka_panda/panda.urdf")).unwrap();
