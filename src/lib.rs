@@ -8,6 +8,7 @@
 
 pub mod akr;
 pub mod cache;
+pub mod esdf;
 pub mod exec;
 pub mod fk;
 pub mod graph;
@@ -20,4 +21,5 @@ pub mod pipeline;
 pub mod plan;
 pub mod progress;
 pub mod robot;
+pub mod scene;
 pub mod stage;

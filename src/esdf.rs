@@ -1,0 +1,431 @@
+//! Euclidean signed distance fields of scenes on a voxel grid, and the batched queries the
+//! planner makes of them.
+//!
+//! Build: (1) mark *surface* voxels, those whose centre lies within half a voxel diagonal of a
+//! triangle; (2) an exact Euclidean distance transform of the surface voxels (Felzenszwalb and
+//! Huttenlocher's lower envelope of parabolas, one pass per axis, linear in the voxel count,
+//! lines in parallel); (3) the sign from ray parity along z through each voxel column, with
+//! triangles binned by their xy bounds and the ray nudged off lattice lines so shared edges are
+//! not counted twice. Distances are to the nearest surface-voxel centre, so they are within one
+//! voxel of the exact distance to the mesh.
+//!
+//! Conventions: metres; negative inside solids; voxel `(i, j, k)` has its centre at
+//! `origin + (i + 0.5, j + 0.5, k + 0.5) * voxel`; values are stored x fastest
+//! (`(k * ny + j) * nx + i`). Lookups are trilinear between voxel centres and clamp to the grid;
+//! the gradient is that of the trilinear interpolant.
+
+use crate::mesh::TriMesh;
+use nalgebra::{Point3, Vector3};
+use rayon::prelude::*;
+
+/// A voxel grid's placement.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Grid {
+    /// Minimum corner of voxel (0, 0, 0), metres.
+    pub origin: Point3<f64>,
+    /// Voxel edge, metres.
+    pub voxel: f64,
+    pub dims: [usize; 3],
+}
+
+impl Grid {
+    /// The smallest grid of `voxel`-sized cells covering `[lo, hi]`.
+    pub fn covering(lo: Point3<f64>, hi: Point3<f64>, voxel: f64) -> Grid {
+        let dims = [0, 1, 2].map(|a| (((hi[a] - lo[a]) / voxel).ceil() as usize).max(1));
+        Grid { origin: lo, voxel, dims }
+    }
+
+    pub fn len(&self) -> usize {
+        self.dims[0] * self.dims[1] * self.dims[2]
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    pub fn index(&self, i: usize, j: usize, k: usize) -> usize {
+        (k * self.dims[1] + j) * self.dims[0] + i
+    }
+
+    pub fn centre(&self, i: usize, j: usize, k: usize) -> Point3<f64> {
+        self.origin + Vector3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5) * self.voxel
+    }
+
+    pub fn max(&self) -> Point3<f64> {
+        self.origin + Vector3::new(self.dims[0] as f64, self.dims[1] as f64, self.dims[2] as f64) * self.voxel
+    }
+}
+
+/// A signed distance field.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Esdf {
+    pub grid: Grid,
+    /// Signed distance at each voxel centre, metres.
+    pub dist: Vec<f32>,
+}
+
+/// Squared distance from `p` to triangle `abc` (Ericson, Real-Time Collision Detection 5.1.5).
+pub fn point_triangle_dist2(p: &Point3<f64>, a: &Point3<f64>, b: &Point3<f64>, c: &Point3<f64>) -> f64 {
+    let (ab, ac, ap) = (b - a, c - a, p - a);
+    let (d1, d2) = (ab.dot(&ap), ac.dot(&ap));
+    if d1 <= 0.0 && d2 <= 0.0 {
+        return ap.norm_squared();
+    }
+    let bp = p - b;
+    let (d3, d4) = (ab.dot(&bp), ac.dot(&bp));
+    if d3 >= 0.0 && d4 <= d3 {
+        return bp.norm_squared();
+    }
+    let vc = d1 * d4 - d3 * d2;
+    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
+        let v = d1 / (d1 - d3);
+        return (p - (a + ab * v)).norm_squared();
+    }
+    let cp = p - c;
+    let (d5, d6) = (ab.dot(&cp), ac.dot(&cp));
+    if d6 >= 0.0 && d5 <= d6 {
+        return cp.norm_squared();
+    }
+    let vb = d5 * d2 - d1 * d6;
+    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
+        let w = d2 / (d2 - d6);
+        return (p - (a + ac * w)).norm_squared();
+    }
+    let va = d3 * d6 - d5 * d4;
+    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
+        let w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
+        return (p - (b + (c - b) * w)).norm_squared();
+    }
+    let denom = 1.0 / (va + vb + vc);
+    let (v, w) = (vb * denom, vc * denom);
+    (p - (a + ab * v + ac * w)).norm_squared()
+}
+
+/// 1-D squared distance transform (Felzenszwalb-Huttenlocher) of `f` in place; `v`, `z` scratch.
+fn edt_1d(f: &mut [f32], v: &mut Vec<usize>, z: &mut Vec<f32>, d: &mut Vec<f32>) {
+    let n = f.len();
+    v.clear();
+    z.clear();
+    d.clear();
+    d.extend_from_slice(f);
+    // Only finite entries are parabola roots.
+    let mut k: isize = -1;
+    for q in 0..n {
+        if !d[q].is_finite() {
+            continue;
+        }
+        loop {
+            if k < 0 {
+                k = 0;
+                v.push(q);
+                z.push(f32::NEG_INFINITY);
+                z.push(f32::INFINITY);
+                break;
+            }
+            let p = v[k as usize];
+            let s = ((d[q] + (q * q) as f32) - (d[p] + (p * p) as f32)) / (2.0 * (q as f32 - p as f32));
+            if s <= z[k as usize] {
+                v.pop();
+                z.pop();
+                k -= 1;
+                continue;
+            }
+            k += 1;
+            v.push(q);
+            z[k as usize] = s;
+            z.push(f32::INFINITY);
+            break;
+        }
+    }
+    if k < 0 {
+        return; // no finite entry: the line stays at infinity
+    }
+    let mut j = 0usize;
+    for (q, out) in f.iter_mut().enumerate() {
+        while z[j + 1] < q as f32 {
+            j += 1;
+        }
+        let p = v[j];
+        let dq = q as f32 - p as f32;
+        *out = dq * dq + d[p];
+    }
+}
+
+impl Esdf {
+    /// Builds the field of `meshes` (in one frame) on `grid`. Each mesh is one closed solid;
+    /// solids may overlap.
+    pub fn build(meshes: &[&TriMesh], grid: Grid) -> Esdf {
+        let [nx, ny, nz] = grid.dims;
+        let h = grid.voxel;
+        let tris: Vec<[Point3<f64>; 3]> = meshes
+            .iter()
+            .flat_map(|m| m.triangles.iter().map(|t| [m.vertices[t[0] as usize], m.vertices[t[1] as usize], m.vertices[t[2] as usize]]))
+            .collect();
+        let solid_of: Vec<u32> = meshes.iter().enumerate().flat_map(|(s, m)| std::iter::repeat_n(s as u32, m.triangles.len())).collect();
+
+        // (1) Surface voxels, per z slab in parallel.
+        let reach2 = 0.75 * h * h; // (half the voxel diagonal)^2
+        let cell = |x: f64, a: usize| (((x - grid.origin[a]) / h).floor().max(0.0) as usize).min(grid.dims[a] - 1);
+        let mut surface = vec![false; grid.len()];
+        surface.par_chunks_mut(nx * ny).enumerate().for_each(|(k, slab)| {
+            let zc = grid.origin.z + (k as f64 + 0.5) * h;
+            for t in &tris {
+                let (lo, hi) = (t[0].inf(&t[1]).inf(&t[2]), t[0].sup(&t[1]).sup(&t[2]));
+                let r = h * 0.87;
+                if zc < lo.z - r || zc > hi.z + r {
+                    continue;
+                }
+                let (i0, i1) = (cell(lo.x - r, 0), cell(hi.x + r, 0));
+                let (j0, j1) = (cell(lo.y - r, 1), cell(hi.y + r, 1));
+                for j in j0..=j1 {
+                    for i in i0..=i1 {
+                        let c = grid.centre(i, j, k);
+                        if !slab[j * nx + i] && point_triangle_dist2(&c, &t[0], &t[1], &t[2]) <= reach2 {
+                            slab[j * nx + i] = true;
+                        }
+                    }
+                }
+            }
+        });
+
+        // (2) Sign by ray parity along +z per column and per solid (a point is inside when it is
+        // inside any solid, so overlapping solids are fine), triangles binned by xy.
+        let (bx, by) = (nx.div_ceil(16), ny.div_ceil(16));
+        let mut bins: Vec<Vec<usize>> = vec![Vec::new(); bx * by];
+        for (ti, t) in tris.iter().enumerate() {
+            let (lo, hi) = (t[0].inf(&t[1]).inf(&t[2]), t[0].sup(&t[1]).sup(&t[2]));
+            if hi.x < grid.origin.x || hi.y < grid.origin.y || lo.x > grid.max().x || lo.y > grid.max().y {
+                continue;
+            }
+            let (i0, i1) = (cell(lo.x, 0) / 16, cell(hi.x, 0) / 16);
+            let (j0, j1) = (cell(lo.y, 1) / 16, cell(hi.y, 1) / 16);
+            for bj in j0..=j1 {
+                for bi in i0..=i1 {
+                    bins[bj * bx + bi].push(ti);
+                }
+            }
+        }
+        // A nudge off the lattice (irrational fractions of a voxel) so rays miss shared edges.
+        let (ex, ey) = (h * 1.234_567e-4, h * 7.654_321e-5);
+        let inside: Vec<Vec<bool>> = (0..nx * ny)
+            .into_par_iter()
+            .map(|col| {
+                let (i, j) = (col % nx, col / nx);
+                let (x, y) = (grid.origin.x + (i as f64 + 0.5) * h + ex, grid.origin.y + (j as f64 + 0.5) * h + ey);
+                let mut hits: Vec<(f64, u32)> = Vec::new();
+                for &ti in &bins[(j / 16) * bx + i / 16] {
+                    let [a, b, c] = &tris[ti];
+                    // Barycentric test in xy, then the plane's z at (x, y).
+                    let det = (b.y - c.y) * (a.x - c.x) + (c.x - b.x) * (a.y - c.y);
+                    if det.abs() < 1e-18 {
+                        continue; // vertical triangle: parallel to the ray
+                    }
+                    let l1 = ((b.y - c.y) * (x - c.x) + (c.x - b.x) * (y - c.y)) / det;
+                    let l2 = ((c.y - a.y) * (x - c.x) + (a.x - c.x) * (y - c.y)) / det;
+                    let l3 = 1.0 - l1 - l2;
+                    if l1 >= 0.0 && l2 >= 0.0 && l3 >= 0.0 {
+                        hits.push((l1 * a.z + l2 * b.z + l3 * c.z, solid_of[ti]));
+                    }
+                }
+                hits.sort_by(|p, q| p.0.total_cmp(&q.0));
+                let mut odd = vec![false; meshes.len()];
+                let mut odd_count = 0usize;
+                let mut flags = vec![false; nz];
+                let mut crossed = 0usize;
+                for (k, f) in flags.iter_mut().enumerate() {
+                    let zc = grid.origin.z + (k as f64 + 0.5) * h;
+                    while crossed < hits.len() && hits[crossed].0 < zc {
+                        let s = hits[crossed].1 as usize;
+                        odd[s] = !odd[s];
+                        if odd[s] { odd_count += 1 } else { odd_count -= 1 }
+                        crossed += 1;
+                    }
+                    *f = odd_count > 0;
+                }
+                flags
+            })
+            .collect();
+        // Seeds are surface voxels on the union's boundary: a surface voxel deep inside the union
+        // (it and its six neighbours inside) is an internal face of overlapping solids.
+        let inside_at = |i: usize, j: usize, k: usize| inside[j * nx + i][k];
+        let surface: Vec<bool> = (0..grid.len())
+            .into_par_iter()
+            .map(|idx| {
+                if !surface[idx] {
+                    return false;
+                }
+                let (i, j, k) = (idx % nx, (idx / nx) % ny, idx / (nx * ny));
+                if !inside_at(i, j, k) {
+                    return true;
+                }
+                let nb = [(i.wrapping_sub(1), j, k), (i + 1, j, k), (i, j.wrapping_sub(1), k), (i, j + 1, k), (i, j, k.wrapping_sub(1)), (i, j, k + 1)];
+                nb.iter().any(|&(a, b, c)| a < nx && b < ny && c < nz && !inside_at(a, b, c))
+            })
+            .collect();
+
+        // (3) Exact squared EDT to surface-voxel centres, axis by axis.
+        let mut d2: Vec<f32> = surface.iter().map(|&s| if s { 0.0 } else { f32::INFINITY }).collect();
+        // x lines are contiguous.
+        d2.par_chunks_mut(nx).for_each_init(|| (Vec::new(), Vec::new(), Vec::new()), |(v, z, d), line| edt_1d(line, v, z, d));
+        // y and z lines: gather, transform, scatter (per z slab for y; per y row for z).
+        d2.par_chunks_mut(nx * ny).for_each_init(
+            || (Vec::new(), Vec::new(), Vec::new(), vec![0.0f32; ny]),
+            |(v, z, d, line), slab| {
+                for i in 0..nx {
+                    for j in 0..ny {
+                        line[j] = slab[j * nx + i];
+                    }
+                    edt_1d(line, v, z, d);
+                    for j in 0..ny {
+                        slab[j * nx + i] = line[j];
+                    }
+                }
+            },
+        );
+        {
+            let cols: Vec<(usize, usize)> = (0..ny).flat_map(|j| (0..nx).map(move |i| (i, j))).collect();
+            let results: Vec<Vec<f32>> = cols
+                .par_iter()
+                .map_init(
+                    || (Vec::new(), Vec::new(), Vec::new()),
+                    |(v, z, d), &(i, j)| {
+                        let mut line: Vec<f32> = (0..nz).map(|k| d2[(k * ny + j) * nx + i]).collect();
+                        edt_1d(&mut line, v, z, d);
+                        line
+                    },
+                )
+                .collect();
+            for ((i, j), line) in cols.iter().zip(results) {
+                for (k, x) in line.into_iter().enumerate() {
+                    d2[(k * ny + j) * nx + i] = x;
+                }
+            }
+        }
+
+        let mut dist = vec![0.0f32; grid.len()];
+        dist.par_chunks_mut(nx * ny).enumerate().for_each(|(k, slab)| {
+            for j in 0..ny {
+                for i in 0..nx {
+                    let idx = j * nx + i;
+                    let d = d2[(k * ny + j) * nx + i].sqrt() * h as f32;
+                    slab[idx] = if inside[j * nx + i][k] { -d } else { d };
+                }
+            }
+        });
+        Esdf { grid, dist }
+    }
+
+    /// Signed distance and its gradient at `p` (trilinear between voxel centres, clamped).
+    pub fn sample(&self, p: &Point3<f64>) -> (f64, Vector3<f64>) {
+        let g = &self.grid;
+        let mut base = [0usize; 3];
+        let mut frac = [0.0f64; 3];
+        for a in 0..3 {
+            let u = ((p[a] - g.origin[a]) / g.voxel - 0.5).clamp(0.0, (g.dims[a] - 1) as f64);
+            let i = (u.floor() as usize).min(g.dims[a].saturating_sub(2));
+            base[a] = i;
+            frac[a] = if g.dims[a] > 1 { u - i as f64 } else { 0.0 };
+        }
+        let at = |di: usize, dj: usize, dk: usize| {
+            let i = (base[0] + di).min(g.dims[0] - 1);
+            let j = (base[1] + dj).min(g.dims[1] - 1);
+            let k = (base[2] + dk).min(g.dims[2] - 1);
+            self.dist[g.index(i, j, k)] as f64
+        };
+        let [fx, fy, fz] = frac;
+        let c = [[[at(0, 0, 0), at(0, 0, 1)], [at(0, 1, 0), at(0, 1, 1)]], [[at(1, 0, 0), at(1, 0, 1)], [at(1, 1, 0), at(1, 1, 1)]]];
+        let lerp = |a: f64, b: f64, t: f64| a + (b - a) * t;
+        let cx = |j: usize, k: usize| lerp(c[0][j][k], c[1][j][k], fx);
+        let v = lerp(lerp(cx(0, 0), cx(1, 0), fy), lerp(cx(0, 1), cx(1, 1), fy), fz);
+        let dx = lerp(lerp(c[1][0][0] - c[0][0][0], c[1][1][0] - c[0][1][0], fy), lerp(c[1][0][1] - c[0][0][1], c[1][1][1] - c[0][1][1], fy), fz);
+        let dy = lerp(cx(1, 0) - cx(0, 0), cx(1, 1) - cx(0, 1), fz);
+        let dz = lerp(cx(0, 1), cx(1, 1), fy) - lerp(cx(0, 0), cx(1, 0), fy);
+        (v, Vector3::new(dx, dy, dz) / g.voxel)
+    }
+
+    /// Batched sphere query: for sphere `s` with centre `centres[3s..3s+3]` and radius
+    /// `radii[s]`, `out[s]` = signed distance from the sphere's surface to the scene (negative
+    /// when it penetrates) and `grad[3s..3s+3]` its gradient with respect to the centre.
+    pub fn spheres(&self, centres: &[f32], radii: &[f32], out: &mut [f32], grad: &mut [f32]) {
+        let n = radii.len();
+        assert!(centres.len() == 3 * n && out.len() == n && grad.len() == 3 * n);
+        for s in 0..n {
+            let p = Point3::new(centres[3 * s] as f64, centres[3 * s + 1] as f64, centres[3 * s + 2] as f64);
+            let (d, g) = self.sample(&p);
+            out[s] = (d - radii[s] as f64) as f32;
+            grad[3 * s] = g.x as f32;
+            grad[3 * s + 1] = g.y as f32;
+            grad[3 * s + 2] = g.z as f32;
+        }
+    }
+}
+
+/// Batched sphere-sphere self-collision: for each pair `(a, b)` of `pairs`, the signed gap
+/// `|c_a - c_b| - r_a - r_b` (metres; negative when they overlap).
+pub fn sphere_pair_gaps(centres: &[f32], radii: &[f32], pairs: &[(u32, u32)], out: &mut [f32]) {
+    assert_eq!(out.len(), pairs.len());
+    for (o, &(a, b)) in out.iter_mut().zip(pairs) {
+        let (a, b) = (a as usize, b as usize);
+        let d = [0, 1, 2].map(|k| centres[3 * a + k] - centres[3 * b + k]);
+        *o = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() - radii[a] - radii[b];
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::DEFAULT_RGBA;
+    use nalgebra::Isometry3;
+
+    fn boxes(specs: &[([f64; 3], [f64; 3])]) -> TriMesh {
+        let mut m = TriMesh::default();
+        for (c, s) in specs {
+            let mut b = TriMesh::cuboid(Vector3::from(*s), DEFAULT_RGBA);
+            b.transform(&Isometry3::translation(c[0], c[1], c[2]));
+            m.append(&b);
+        }
+        m
+    }
+
+    #[test]
+    fn edt_1d_is_exact() {
+        let mut f = vec![f32::INFINITY, 0.0, f32::INFINITY, f32::INFINITY, f32::INFINITY, 0.0, f32::INFINITY];
+        edt_1d(&mut f, &mut Vec::new(), &mut Vec::new(), &mut Vec::new());
+        assert_eq!(f, vec![1.0, 0.0, 1.0, 4.0, 1.0, 0.0, 1.0]);
+        let mut none = vec![f32::INFINITY; 4];
+        edt_1d(&mut none, &mut Vec::new(), &mut Vec::new(), &mut Vec::new());
+        assert!(none.iter().all(|x| x.is_infinite()));
+    }
+
+    #[test]
+    fn a_box_field_has_the_right_sign_and_distance() {
+        let m = boxes(&[([0.0, 0.0, 0.5], [1.0, 1.0, 1.0])]);
+        let grid = Grid::covering(Point3::new(-1.0, -1.0, -0.5), Point3::new(1.0, 1.0, 1.5), 0.02);
+        let e = Esdf::build(&[&m], grid);
+        let (inside, _) = e.sample(&Point3::new(0.0, 0.0, 0.5));
+        // Within one voxel (0.02 m) of the exact distance, as the module promises.
+        assert!((inside + 0.5).abs() <= 0.0201, "{inside}");
+        let (outside, g) = e.sample(&Point3::new(0.8, 0.0, 0.5));
+        assert!((outside - 0.3).abs() <= 0.0201, "{outside}");
+        assert!((g - Vector3::x()).norm() < 0.1, "{g}");
+        let mut out = [0.0f32];
+        let mut grad = [0.0f32; 3];
+        e.spheres(&[0.8, 0.0, 0.5], &[0.1], &mut out, &mut grad);
+        assert!((out[0] - 0.2).abs() <= 0.0201);
+    }
+
+    #[test]
+    fn overlapping_solids_stay_inside() {
+        let a = boxes(&[([0.0, 0.0, 0.5], [1.0, 1.0, 1.0])]);
+        let b = boxes(&[([0.4, 0.0, 0.5], [1.0, 1.0, 1.0])]);
+        let e = Esdf::build(&[&a, &b], Grid::covering(Point3::new(-1.0, -1.0, -0.5), Point3::new(1.5, 1.0, 1.5), 0.02));
+        assert!(e.sample(&Point3::new(0.2, 0.0, 0.5)).0 < -0.3);
+    }
+
+    #[test]
+    fn sphere_pairs() {
+        let mut out = [0.0f32; 1];
+        sphere_pair_gaps(&[0.0, 0.0, 0.0, 1.0, 0.0, 0.0], &[0.2, 0.3], &[(0, 1)], &mut out);
+        assert!((out[0] - 0.5).abs() < 1e-6);
+    }
+}
