@@ -429,3 +429,98 @@ mod tests {
         assert!((out[0] - 0.5).abs() < 1e-6);
     }
 }
+
+// ---------------------------------------------------------------------------------------------
+// Files and the `esdf` stage.
+
+/// `esdf.json`: the grid beside the raw values in `esdf.f32` (little-endian f32, x fastest).
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize, PartialEq)]
+pub struct EsdfHeader {
+    pub origin_m: [f64; 3],
+    pub voxel_m: f64,
+    pub dims: [usize; 3],
+    /// The articulated object's bounds over its start and goal states (world frame, metres),
+    /// before the crop margin.
+    pub object_bounds_m: [[f64; 3]; 2],
+}
+
+impl Esdf {
+    /// The raw values as little-endian bytes.
+    pub fn to_bytes(&self) -> Vec<u8> {
+        self.dist.iter().flat_map(|v| v.to_le_bytes()).collect()
+    }
+
+    /// Reads the field back from its header and raw values.
+    pub fn from_parts(header: &EsdfHeader, bytes: &[u8]) -> Option<Esdf> {
+        let grid = Grid { origin: Point3::from(header.origin_m), voxel: header.voxel_m, dims: header.dims };
+        if bytes.len() != grid.len() * 4 {
+            return None;
+        }
+        let dist = bytes.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes"))).collect();
+        Some(Esdf { grid, dist })
+    }
+}
+
+/// The `esdf` stage: inputs role `scene` (the scene file first, then the files it uses) and
+/// `object` (a `scale_object` artefact); parameters `placement` (the object's name in the scene),
+/// `joint`, `start`, `goal` and `settings` (`voxel_size_m`, `crop_margin_m`). The field covers
+/// the box spanned by the object at its start and goal states plus the margin; the object itself
+/// is not in it (the planner sees it through the AKR).
+pub struct EsdfStage;
+
+impl crate::stage::Stage for EsdfStage {
+    fn kind(&self) -> crate::stage::StageKind {
+        crate::stage::StageKind::Esdf
+    }
+    fn version(&self) -> u32 {
+        1
+    }
+    fn run(&self, job: &crate::stage::Job<'_>, out: &crate::stage::OutputDir) -> Result<(), crate::stage::StageError> {
+        use crate::stage::StageError;
+        let failed = |e: &dyn std::fmt::Display| StageError::Failed(e.to_string());
+        let placement: String = job.param("placement")?;
+        let joint: String = job.param("joint")?;
+        let (start, goal): (f64, f64) = (job.param("start")?, job.param("goal")?);
+        let settings: crate::pipeline::EsdfSettings = job.param("settings")?;
+        let scene_in = job.inputs_with_role("scene").next().ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "scene".into() })?;
+        let scene = crate::scene::Scene::load(&scene_in.files[0].1).map_err(|e| failed(&e))?;
+        let object_in = job.inputs_with_role("object").next().ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "object".into() })?;
+        let object = crate::kinematics::Model::from_urdf_file(object_in.file("object.urdf")?).map_err(|e| failed(&e))?;
+        let place = *scene.placement(&placement).ok_or_else(|| StageError::Failed(format!("scene `{}` places no object `{placement}`", scene.name)))?;
+        let ji = object.joint(&joint).map_err(|e| failed(&e))?;
+        let crate::kinematics::Source::Active(qi) = object.joints[ji].source else {
+            return Err(StageError::Failed(format!("joint `{joint}` of `{}` is not a movable joint", object.name)));
+        };
+        let mut lo = Point3::new(f64::INFINITY, f64::INFINITY, f64::INFINITY);
+        let mut hi = -lo;
+        for state in [start, goal] {
+            let mut q = vec![0.0; object.dof()];
+            q[qi] = state;
+            let poses = object.fk(&q).map_err(|e| failed(&e))?;
+            for (li, l) in object.links.iter().enumerate() {
+                if let Some(mut m) = crate::object::merge(&l.name, &l.collisions).map_err(|e| failed(&e))? {
+                    m.transform(&(place * poses[li]));
+                    if let Some((a, b)) = m.bounds() {
+                        lo = lo.inf(&a);
+                        hi = hi.sup(&b);
+                    }
+                }
+            }
+        }
+        if !lo.x.is_finite() {
+            return Err(StageError::Failed(format!("object `{}` has no collision geometry", object.name)));
+        }
+        let margin = Vector3::repeat(settings.crop_margin_m);
+        let grid = Grid::covering(lo - margin, hi + margin, settings.voxel_size_m);
+        let solids: Vec<&TriMesh> = scene.solids.iter().map(|s| &s.mesh).collect();
+        let field = Esdf::build(&solids, grid);
+        let header = EsdfHeader {
+            origin_m: field.grid.origin.coords.into(),
+            voxel_m: field.grid.voxel,
+            dims: field.grid.dims,
+            object_bounds_m: [lo.coords.into(), hi.coords.into()],
+        };
+        out.write("esdf.json", serde_json::to_string_pretty(&header).map_err(|e| failed(&e))?.as_bytes())?;
+        out.write("esdf.f32", &field.to_bytes())
+    }
+}

@@ -12,7 +12,8 @@
 //! Invariants:
 //! - Expansion is deterministic: the same spec gives the same node order, ids and parameters.
 //! - Parameters hold only what changes a stage's bytes: names of robots, objects and scenes are
-//!   *not* parameters (renaming does not rebuild), settings tables and seeds are.
+//!   *not* parameters (renaming does not rebuild), settings tables and seeds are. The one
+//!   exception is `esdf`'s `placement`: the object's name is how a scene file says where it stands.
 //! - Source files are found by scanning what a source references (URDF `filename=` attributes,
 //!   string values of TOML files that name existing files), so editing a mesh rebuilds what
 //!   uses it. Referenced files that do not exist are left to the stage to report.
@@ -190,8 +191,10 @@ impl Expander<'_> {
         let mut inputs = self.source_set(&scene, "scene")?;
         let object = self.object(&t.object)?;
         inputs.push(("object", InputRef::Artefact(object)));
-        let params = Params::new(json!({
-            "joint": t.joint, "start": t.start, "goal": t.goal }), Some(self.values.esdf.clone()));
+        let params = Params::new(
+            json!({ "placement": t.object, "joint": t.joint, "start": t.start, "goal": t.goal }),
+            Some(self.values.esdf.clone()),
+        );
         self.add(id, StageKind::Esdf, params, inputs, false, t.place)
     }
 

@@ -33,7 +33,7 @@ scale = {scale:?}
 urdf = "../../../../shared/assets/objects/calvin_table_A/calvin_table_A.urdf"
 
 [scenes.k]
-file = "../../../assets/scenes/demo_kitchen_open.toml"
+file = "scene.toml"
 
 [[tasks]]
 name = "door"
@@ -92,6 +92,9 @@ fn files_of(dir: &Path, r: &serde_json::Value, id: &str) -> PathBuf {
 fn scale_object_and_akr_build_real_artefacts_and_rebuild_only_what_an_edit_affects() {
     let dir = scratch("stages");
     std::fs::write(dir.join("p.toml"), pipeline(1.0)).unwrap();
+    // The demo kitchen with the desk placed too.
+    let kitchen = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenes/demo_kitchen_open.toml")).unwrap();
+    std::fs::write(dir.join("scene.toml"), format!("{kitchen}\n[[object]]\nname = \"desk\"\nxyz = [-1.5, 2.6, 0.0]\nrpy = [0.0, 0.0, 0.0]\n")).unwrap();
     let r = run(&dir, "r1.json");
     for id in ["scale_object/sektion", "scale_object/desk", "akr/summit_franka/sektion/door_right_nob_link", "akr/summit_franka/desk/drawer_link"] {
         assert_eq!(status_of(&r, id), "built", "{id}");
@@ -109,6 +112,18 @@ fn scale_object_and_akr_build_real_artefacts_and_rebuild_only_what_an_edit_affec
         assert_eq!(m.active_names(), rec.joints.iter().map(String::as_str).collect::<Vec<_>>());
     }
 
+    // The scene's distance field around the cabinet: negative in the floor, positive in the air
+    // above it, and the crop contains the door's sweep.
+    let id = "esdf/k/sektion/door_right_joint/0.0..1.2";
+    assert_eq!(status_of(&r, id), "built");
+    let ev = files_of(&dir, &r, id);
+    let header: automoma::esdf::EsdfHeader = serde_json::from_slice(&std::fs::read(ev.join("esdf.json")).unwrap()).unwrap();
+    let field = automoma::esdf::Esdf::from_parts(&header, &std::fs::read(ev.join("esdf.f32")).unwrap()).unwrap();
+    let [lo, hi] = header.object_bounds_m;
+    let mid = nalgebra::Point3::new((lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0 - 0.6, 0.0);
+    assert!(field.sample(&nalgebra::Point3::new(mid.x, mid.y, -0.05)).0 < 0.0);
+    assert!((field.sample(&nalgebra::Point3::new(mid.x, mid.y, 0.5)).0 - 0.5).abs() < 0.03);
+
     // A no-op run builds nothing.
     let r2 = run(&dir, "r2.json");
     assert_eq!(r2["summary"]["built"], 0);
@@ -120,7 +135,10 @@ fn scale_object_and_akr_build_real_artefacts_and_rebuild_only_what_an_edit_affec
     assert_eq!(status_of(&r3, "akr/summit_franka/sektion/door_right_nob_link"), "built");
     assert_eq!(status_of(&r3, "scale_object/desk"), "cached");
     assert_eq!(status_of(&r3, "akr/summit_franka/desk/drawer_link"), "cached");
-    assert_eq!(r3["summary"]["built"], 2);
+    // ... and the ESDF around it (the crop follows the object), not the desk's.
+    assert_eq!(status_of(&r3, id), "built");
+    assert_eq!(status_of(&r3, "esdf/k/desk/base__drawer/0.0..0.2"), "cached");
+    assert_eq!(r3["summary"]["built"], 3);
 
     // The scaled door hinge sits 0.9 times as far from the carcass.
     let v1 = files_of(&dir, &r, "scale_object/sektion");
