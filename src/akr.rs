@@ -459,6 +459,8 @@ pub struct AkrRecord {
     pub velocity: Vec<f64>,
     pub acceleration: Vec<f64>,
     pub weights: Vec<f64>,
+    /// Rest configuration: base at the origin, the robot's home, the object at zero.
+    pub home: Vec<f64>,
     /// One entry per AKR file `akr_<i>.urdf`: the TCP pose in the handle's frame,
     /// `[x, y, z, qw, qx, qy, qz]` (metres, unit quaternion).
     pub grasps: Vec<[f64; 7]>,
@@ -483,7 +485,7 @@ impl crate::stage::Stage for AkrStage {
         crate::stage::StageKind::Akr
     }
     fn version(&self) -> u32 {
-        1
+        2
     }
     fn run(&self, job: &crate::stage::Job<'_>, out: &crate::stage::OutputDir) -> Result<(), crate::stage::StageError> {
         use crate::stage::StageError;
@@ -557,6 +559,7 @@ impl crate::stage::Stage for AkrStage {
                     velocity,
                     acceleration,
                     weights,
+                    home: [vec![0.0; 3], robot.home.clone(), vec![0.0; akr.layout.object]].concat(),
                     grasps: Vec::new(),
                 });
             }

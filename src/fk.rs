@@ -94,12 +94,13 @@ pub struct BatchFk<T> {
     dof: usize,
     /// For each link, the joints from the root to it (indices into `rows`).
     paths: Vec<Vec<usize>>,
-    /// Whether the AVX2 copy of the kernel may run here.
+    /// Whether the AVX2 and AVX-512 copies of the kernel may run here.
     avx2: bool,
+    avx512: bool,
 }
 
 /// Configurations per block: the lanes that one pass of the kernels processes together.
-pub const LANES: usize = 8;
+pub const LANES: usize = 16;
 
 impl<T: Real> BatchFk<T> {
     pub fn new(m: &Model) -> BatchFk<T> {
@@ -130,9 +131,11 @@ impl<T: Real> BatchFk<T> {
         let paths = (0..m.links.len()).map(|l| m.path_to(l)).collect();
         #[cfg(target_arch = "x86_64")]
         let avx2 = std::is_x86_feature_detected!("avx2");
+        #[cfg(target_arch = "x86_64")]
+        let avx512 = std::is_x86_feature_detected!("avx512f");
         #[cfg(not(target_arch = "x86_64"))]
-        let avx2 = false;
-        BatchFk { rows, links: m.links.len(), root: m.root, dof: m.dof(), paths, avx2 }
+        let (avx2, avx512) = (false, false);
+        BatchFk { rows, links: m.links.len(), root: m.root, dof: m.dof(), paths, avx2, avx512 }
     }
 
     pub fn dof(&self) -> usize {
@@ -199,10 +202,22 @@ impl<T: Real> BatchFk<T> {
     #[inline]
     fn fk_block(&self, q: &[T], poses: &mut [T]) {
         #[cfg(target_arch = "x86_64")]
-        if self.avx2 {
-            // SAFETY: `avx2` is set only when the running processor supports AVX2.
-            return unsafe { self.fk_block_avx2(q, poses) };
+        {
+            if self.avx512 {
+                // SAFETY: `avx512` is set only when the running processor supports AVX-512F.
+                return unsafe { self.fk_block_avx512(q, poses) };
+            }
+            if self.avx2 {
+                // SAFETY: `avx2` is set only when the running processor supports AVX2.
+                return unsafe { self.fk_block_avx2(q, poses) };
+            }
         }
+        self.fk_block_portable(q, poses)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    fn fk_block_avx512(&self, q: &[T], poses: &mut [T]) {
         self.fk_block_portable(q, poses)
     }
 
@@ -409,13 +424,14 @@ impl<T: Real> BatchFk<T> {
         let per = self.links * 12 * LANES;
         poses.par_chunks_mut(per).zip(packed.par_chunks(self.dof * LANES)).for_each(|(p, qb)| self.fk_block(qb, p));
         let mut out = vec![T::default(); n * self.links * 12];
-        for i in 0..n {
-            for l in 0..self.links {
-                for k in 0..12 {
-                    out[(i * self.links + l) * 12 + k] = self.pose_value(&poses, i, l, k);
+        let row = self.links * 12;
+        out.par_chunks_mut(row * LANES).zip(poses.par_chunks(per)).for_each(|(o, block)| {
+            for (lane, cfg) in o.chunks_mut(row).enumerate() {
+                for (lk, v) in cfg.iter_mut().enumerate() {
+                    *v = block[lk * LANES + lane];
                 }
             }
-        }
+        });
         out
     }
 }

@@ -22,4 +22,5 @@ pub mod plan;
 pub mod progress;
 pub mod robot;
 pub mod scene;
+pub mod spheres;
 pub mod stage;

@@ -211,6 +211,54 @@ impl TriMesh {
         (area > 0.0).then(|| Point3::from(sum / area))
     }
 
+    /// The mesh split into connected pieces (triangles joined through shared vertex positions,
+    /// compared to a micrometre), in order of first triangle. Real collision meshes are often
+    /// several closed shells that overlap; each piece is then one solid.
+    pub fn shells(&self) -> Vec<TriMesh> {
+        let key = |p: &Point3<f64>| [p.x, p.y, p.z].map(|x| (x * 1e6).round() as i64);
+        let mut id_of = std::collections::HashMap::new();
+        let vid: Vec<usize> = self.vertices.iter().map(|v| {
+            let n = id_of.len();
+            *id_of.entry(key(v)).or_insert(n)
+        }).collect();
+        let mut parent: Vec<usize> = (0..id_of.len()).collect();
+        fn find(p: &mut [usize], mut x: usize) -> usize {
+            while p[x] != x {
+                p[x] = p[p[x]];
+                x = p[x];
+            }
+            x
+        }
+        for t in &self.triangles {
+            let a = find(&mut parent, vid[t[0] as usize]);
+            for &v in &t[1..] {
+                let b = find(&mut parent, vid[v as usize]);
+                if a != b {
+                    parent[b] = a;
+                }
+            }
+        }
+        let mut order: Vec<usize> = Vec::new();
+        let mut piece_of_root = std::collections::HashMap::new();
+        let mut pieces: Vec<TriMesh> = Vec::new();
+        for (ti, t) in self.triangles.iter().enumerate() {
+            let root = find(&mut parent, vid[t[0] as usize]);
+            let pi = *piece_of_root.entry(root).or_insert_with(|| {
+                order.push(root);
+                pieces.push(TriMesh { materials: self.materials.clone(), ..TriMesh::default() });
+                pieces.len() - 1
+            });
+            let p = &mut pieces[pi];
+            let base = p.vertices.len() as u32;
+            for &v in t {
+                p.vertices.push(self.vertices[v as usize]);
+            }
+            p.triangles.push([base, base + 1, base + 2]);
+            p.material.push(self.material[ti]);
+        }
+        pieces
+    }
+
     /// OBJ text (and the MTL text it references as `mtl_name`, if it has materials).
     pub fn write_obj(&self, mtl_name: &str) -> (String, String) {
         let mut obj = String::with_capacity(self.vertices.len() * 40 + self.triangles.len() * 20);
@@ -271,6 +319,18 @@ mod tests {
             }).sum();
             assert!(vol > 0.0);
         }
+    }
+
+    #[test]
+    fn shells_separate_disjoint_pieces() {
+        let mut m = TriMesh::cuboid(Vector3::repeat(1.0), DEFAULT_RGBA);
+        let mut other = TriMesh::cuboid(Vector3::repeat(0.5), DEFAULT_RGBA);
+        other.transform(&Isometry3::translation(0.3, 0.0, 0.0));
+        m.append(&other);
+        let shells = m.shells();
+        assert_eq!(shells.len(), 2);
+        assert_eq!(shells.iter().map(|s| s.triangles.len()).sum::<usize>(), 24);
+        assert!((shells[0].area() - 6.0).abs() < 1e-9);
     }
 
     #[test]

@@ -204,8 +204,8 @@ impl Default for SpheresSettings {
         SpheresSettings {
             voxel_size_m: 0.02,
             shrink_m: 0.002,
-            tolerance_m: 0.01,
-            max_per_link: 32,
+            tolerance_m: 0.03,
+            max_per_link: 256,
             self_collision_samples: 1000,
         }
     }

@@ -23,6 +23,7 @@
 //! base_acceleration = [1.0, 1.0, 2.0] # m/s^2, m/s^2, rad/s^2
 //! acceleration = 5.0                  # planned joints, rad/s^2 or m/s^2 (one value or one each)
 //! velocity_scale = 1.0                # multiplies the URDF velocity limits
+//! home = [0.0, 0.0]                   # rest configuration of the planned joints (default: mid-range)
 //! [spheres]
 //! source = "fitted"                   # or "given" with file = "spheres.toml"
 //! ```
@@ -93,6 +94,8 @@ struct RawPlanning {
     acceleration: Option<OneOrList>,
     #[serde(default = "one")]
     velocity_scale: f64,
+    /// Rest configuration of the planned joints (default: mid-range).
+    home: Option<Vec<f64>>,
 }
 
 fn one() -> f64 {
@@ -140,6 +143,8 @@ pub struct Robot {
     pub acceleration: Vec<f64>,
     /// Values of the held joints.
     pub fixed: BTreeMap<String, f64>,
+    /// Rest configuration of the planned joints (without the virtual base).
+    pub home: Vec<f64>,
     pub spheres: SphereSource,
     /// Every file the description read (for provenance).
     pub files: Vec<PathBuf>,
@@ -221,7 +226,12 @@ impl Robot {
             }
             (s, f) => return Err(schema(format!("spheres: expected source = \"fitted\", or source = \"given\" with a file; found source {s:?}, file {f:?}"))),
         };
-        Ok(Robot { name: raw.name, full, planned, tcp_link: p.tcp_link.clone(), weights, velocity, acceleration, fixed: p.fixed.clone(), spheres, files })
+        let home = match &p.home {
+            Some(h) if h.len() == p.joints.len() && h.iter().all(|x| x.is_finite()) => h.clone(),
+            Some(h) => return Err(schema(format!("planning.home: expected {} finite values, found {:?}", p.joints.len(), h))),
+            None => planned.neutral(),
+        };
+        Ok(Robot { name: raw.name, full, planned, tcp_link: p.tcp_link.clone(), weights, velocity, acceleration, fixed: p.fixed.clone(), home, spheres, files })
     }
 
     /// Number of planned DoFs including the virtual base.

@@ -246,6 +246,7 @@ impl Registry {
         r.insert(Arc::new(crate::object::ScaleObjectStage));
         r.insert(Arc::new(crate::akr::AkrStage));
         r.insert(Arc::new(crate::esdf::EsdfStage));
+        r.insert(Arc::new(crate::spheres::SpheresStage));
         r
     }
 

@@ -97,11 +97,15 @@ fn dag_status_and_explain_describe_the_graph() {
 }
 
 #[test]
-fn real_stages_build_and_pending_ones_fail_the_run_with_exit_1_and_a_report() {
+fn failures_name_their_cause_exit_1_and_keep_what_was_built() {
+    // The fixture's robot description and scenes are stand-ins the real stages refuse; its
+    // objects are real enough to scale.
     let p = Project::new();
     let o = automoma(&p, &["run", "pipelines/p.toml", "--quiet", "--report", "report.json", "--jobs", "2"]);
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
-    assert!(stderr(&o).contains("not implemented"), "{}", stderr(&o));
+    let e = stderr(&o);
+    assert!(e.contains("failed: spheres/robot/bot:") && e.contains("bot.toml"), "{e}");
+    assert!(e.contains("failed: esdf/k1/") && e.contains("k1.toml") && e.contains("missing field `format`"), "{e}");
     let r: serde_json::Value = serde_json::from_slice(&std::fs::read(p.root().join("report.json")).unwrap()).unwrap();
     let arts = r["artefacts"].as_array().unwrap();
     assert!(!arts.is_empty());
@@ -109,8 +113,7 @@ fn real_stages_build_and_pending_ones_fail_the_run_with_exit_1_and_a_report() {
         for f in ["stage", "id", "key", "status", "seconds"] {
             assert!(a.get(f).is_some(), "{a}");
         }
-        // scale_object has landed: the fixture's objects scale; everything downstream of a
-        // pending stage fails, and the failure names the stage or the input.
+        // The objects scale; everything else fails, by its own error or its input's.
         let expected = if a["stage"] == "scale_object" { "built" } else { "failed" };
         assert_eq!(a["status"], expected, "{a}");
     }
