@@ -1,5 +1,6 @@
-//! The real stages that have landed (`scale_object`, `akr`), run by the real binary on real
-//! assets: what they write, that it loads, and that an edit rebuilds only what it affects.
+//! The real stages that have landed (`scale_object`, `akr`, `esdf`, `spheres`), run by the real
+//! binary on real assets: what they write, that it loads, and that an edit rebuilds only what it
+//! affects.
 
 use automoma::akr::AkrRecord;
 use automoma::kinematics::Model;
@@ -96,7 +97,14 @@ fn scale_object_and_akr_build_real_artefacts_and_rebuild_only_what_an_edit_affec
     let kitchen = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenes/demo_kitchen_open.toml")).unwrap();
     std::fs::write(dir.join("scene.toml"), format!("{kitchen}\n[[object]]\nname = \"desk\"\nxyz = [-1.5, 2.6, 0.0]\nrpy = [0.0, 0.0, 0.0]\n")).unwrap();
     let r = run(&dir, "r1.json");
-    for id in ["scale_object/sektion", "scale_object/desk", "akr/summit_franka/sektion/door_right_nob_link", "akr/summit_franka/desk/drawer_link"] {
+    for id in [
+        "scale_object/sektion",
+        "scale_object/desk",
+        "akr/summit_franka/sektion/door_right_nob_link",
+        "akr/summit_franka/desk/drawer_link",
+        "spheres/robot/summit_franka",
+        "spheres/akr/summit_franka/sektion/door_right_nob_link",
+    ] {
         assert_eq!(status_of(&r, id), "built", "{id}");
     }
 
@@ -111,6 +119,14 @@ fn scale_object_and_akr_build_real_artefacts_and_rebuild_only_what_an_edit_affec
         let m = Model::from_urdf_file(&view.join(format!("akr_{i}.urdf"))).unwrap();
         assert_eq!(m.active_names(), rec.joints.iter().map(String::as_str).collect::<Vec<_>>());
     }
+
+    // The AKR's spheres cover the robot's and the object's links, with pairs per grasp.
+    let sv = files_of(&dir, &r, "spheres/akr/summit_franka/sektion/door_right_nob_link");
+    let set: automoma::spheres::SphereSet = serde_json::from_slice(&std::fs::read(sv.join("spheres.json")).unwrap()).unwrap();
+    assert!(set.links.iter().any(|l| l.link == "object/door_right_link"));
+    assert!(set.links.iter().any(|l| l.link == "panda_hand"));
+    assert_eq!(set.pairs.len(), rec.grasps.len());
+    assert!(set.pairs[0].iter().any(|(a, b)| a.starts_with("object/") != b.starts_with("object/")), "object-robot pairs are selected");
 
     // The scene's distance field around the cabinet: negative in the floor, positive in the air
     // above it, and the crop contains the door's sweep.
@@ -138,7 +154,12 @@ fn scale_object_and_akr_build_real_artefacts_and_rebuild_only_what_an_edit_affec
     // ... and the ESDF around it (the crop follows the object), not the desk's.
     assert_eq!(status_of(&r3, id), "built");
     assert_eq!(status_of(&r3, "esdf/k/desk/base__drawer/0.0..0.2"), "cached");
-    assert_eq!(r3["summary"]["built"], 3);
+    // Exactly the cabinet's artefacts rebuilt; the robot's spheres and the desk's are kept.
+    let built: std::collections::BTreeSet<&str> = r3["artefacts"].as_array().unwrap().iter().filter(|a| a["status"] == "built").map(|a| a["id"].as_str().unwrap()).collect();
+    let expected: std::collections::BTreeSet<&str> =
+        ["scale_object/sektion", "akr/summit_franka/sektion/door_right_nob_link", "spheres/akr/summit_franka/sektion/door_right_nob_link", id].into_iter().collect();
+    assert_eq!(built, expected);
+    assert_eq!(status_of(&r3, "spheres/robot/summit_franka"), "cached");
 
     // The scaled door hinge sits 0.9 times as far from the carcass.
     let v1 = files_of(&dir, &r, "scale_object/sektion");
