@@ -215,6 +215,14 @@ impl Cache {
         Ok(digest)
     }
 
+    /// The memoised digest of a source file whose (size, mtime, inode) has not changed since it
+    /// was hashed; `None` when it must be hashed (again).
+    pub fn memoised_source(&self, path: &Path) -> Result<Option<Digest>, CacheError> {
+        let meta = fs::metadata(path).map_err(io_err(path))?;
+        let stamp = stamp_of(&meta);
+        Ok(self.memo.read().unwrap().get(path).filter(|m| m.stamp == stamp).map(|m| m.digest))
+    }
+
     /// The output digest stored for `key`, if the key was built.
     pub fn lookup(&self, key: &Digest) -> Option<Digest> {
         if let Some(d) = self.index.read().unwrap().get(key) {

@@ -40,10 +40,10 @@ pub enum Status {
 /// One artefact's line in the report.
 #[derive(Clone, Debug, Serialize)]
 pub struct ArtefactReport {
-    pub stage: String,
+    pub stage: &'static str,
     pub id: String,
-    /// Key in hex; absent when it could not be computed (an input failed).
-    pub key: Option<String>,
+    /// The key (written as hex); absent when it could not be computed (an input failed).
+    pub key: Option<Digest>,
     pub status: Status,
     /// Seconds spent building (0 for cached).
     pub seconds: f64,
@@ -223,8 +223,20 @@ fn key_now(ctx: &Ctx<'_>, a: &crate::graph::ArtefactNode) -> Digest {
 /// hashed (in parallel), then artefacts are checked in graph order. A no-op run ends here.
 fn fast_pass(ctx: &Ctx<'_>) {
     use rayon::prelude::*;
-    let sources: Vec<NodeIndex> = ctx.graph.g.node_indices().filter(|&i| matches!(ctx.graph.node(i), Node::Source(_))).collect();
-    sources.par_iter().for_each(|&i| {
+    // Unchanged sources cost one stat each, done in order (parallel stats of one folder contend
+    // in the kernel); only files that changed are hashed, in parallel.
+    let mut changed: Vec<NodeIndex> = Vec::new();
+    for i in ctx.graph.g.node_indices() {
+        if let Node::Source(src) = ctx.graph.node(i) {
+            match ctx.cache.memoised_source(&src.path) {
+                Ok(Some(d)) => {
+                    let _ = ctx.slots[i.index()].digest.set(d);
+                }
+                _ => changed.push(i),
+            }
+        }
+    }
+    changed.par_iter().for_each(|&i| {
         if let Node::Source(src) = ctx.graph.node(i) {
             match ctx.cache.hash_source(&src.path) {
                 Ok(d) => {
@@ -249,9 +261,9 @@ fn fast_pass(ctx: &Ctx<'_>) {
             let _ = slot.digest.set(d);
             let _ = slot.built.set(false);
             let mut report = ArtefactReport {
-                stage: a.kind.name().into(),
+                stage: a.kind.name(),
                 id: a.id.clone(),
-                key: Some(key.to_hex()),
+                key: Some(key),
                 status: Status::Cached,
                 seconds: 0.0,
                 reason: None,
@@ -310,14 +322,14 @@ fn parts_of(graph: &Graph, registry: &Registry, i: NodeIndex, digest: impl Fn(No
 
 fn build_one(ctx: &Ctx<'_>, i: NodeIndex) -> ArtefactReport {
     let Node::Artefact(a) = ctx.graph.node(i) else { unreachable!("artefacts only") };
-    let mut report = ArtefactReport { stage: a.kind.name().into(), id: a.id.clone(), key: None, status: Status::Failed, seconds: 0.0, reason: None, error: None };
+    let mut report = ArtefactReport { stage: a.kind.name(), id: a.id.clone(), key: None, status: Status::Failed, seconds: 0.0, reason: None, error: None };
     if let Some((_, failed)) = a.inputs.iter().find(|(_, n)| ctx.slots[n.index()].failed.get().is_some()) {
         report.error = Some(format!("input `{}` failed", ctx.graph.node(*failed).name()));
         return report;
     }
     let slot = |n: NodeIndex| &ctx.slots[n.index()];
     let key = key_now(ctx, a);
-    report.key = Some(key.to_hex());
+    report.key = Some(key);
     let _ = slot(i).key.set(key);
     let any_input_built = a.inputs.iter().any(|(_, n)| slot(*n).built.get() == Some(&true));
     let parts = || parts_of(ctx.graph, ctx.registry, i, |n| slot(n).digest.get().copied()).expect("inputs are known");
