@@ -124,7 +124,7 @@ fn outputs_do_not_depend_on_the_thread_count() {
     std::fs::remove_dir_all(p.output()).unwrap();
     let b = run_in(&p.pipeline(), &p.root().join("cache-b"), 4);
     assert_eq!(out_a, tree(&p.output()));
-    let keys = |r: &exec::Report| r.artefacts.iter().map(|x| (x.id.clone(), x.key.clone())).collect::<Vec<_>>();
+    let keys = |r: &exec::Report| r.artefacts.iter().map(|x| (x.id.clone(), x.key)).collect::<Vec<_>>();
     assert_eq!(keys(&a), keys(&b));
 }
 
