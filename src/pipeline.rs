@@ -536,7 +536,9 @@ fn check_name(ctx: &Ctx<'_>, what: &str, name: &str, span: Range<usize>) -> Resu
     if ok { Ok(()) } else { Err(ctx.err(span, format!("{what} name `{name}`: expected letters, digits, `_`, `-` or `.`"))) }
 }
 
-fn fmt_state(x: f64) -> String {
+/// A joint state as it appears in ids: shortest round-trip form, always with a decimal point
+/// (`1.0`, `0.35`).
+pub fn fmt_state(x: f64) -> String {
     let s = format!("{x}");
     if s.contains('.') || s.contains('e') { s } else { format!("{s}.0") }
 }

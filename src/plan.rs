@@ -21,7 +21,7 @@
 use crate::graph::{Graph, GraphBuilder, GraphError, InputRef, Origin};
 use crate::key::Params;
 use std::sync::Arc;
-use crate::pipeline::{ObjectSource, SourcePath, Spec, Task, label_of};
+use crate::pipeline::{ObjectSource, SourcePath, Spec, Task, fmt_state, label_of};
 use crate::stage::StageKind;
 use serde_json::{Value, json};
 use std::collections::{BTreeSet, HashMap};
@@ -82,11 +82,6 @@ pub fn task_seed(pipeline_seed: u64, task_id: &str) -> u64 {
     h.update(&pipeline_seed.to_le_bytes());
     h.update(task_id.as_bytes());
     u64::from_le_bytes(h.finalize().as_bytes()[..8].try_into().expect("8 bytes"))
-}
-
-fn state(x: f64) -> String {
-    let s = format!("{x}");
-    if s.contains('.') || s.contains('e') { s } else { format!("{s}.0") }
 }
 
 impl Expander<'_> {
@@ -183,7 +178,7 @@ impl Expander<'_> {
     }
 
     fn esdf(&mut self, t: &Task) -> Result<String, PlanError> {
-        let id = format!("esdf/{}/{}/{}/{}..{}", t.scene, t.object, t.joint, state(t.start), state(t.goal));
+        let id = format!("esdf/{}/{}/{}/{}..{}", t.scene, t.object, t.joint, fmt_state(t.start), fmt_state(t.goal));
         if self.b.contains(&id) {
             return Ok(id);
         }
