@@ -286,6 +286,26 @@ impl Cache {
         Ok(Scratch { dir })
     }
 
+    /// A read-only view of an artefact's files under their names: a scratch folder of symbolic
+    /// links to the blobs (removed when the returned guard drops), so files that refer to each
+    /// other by relative path resolve. `label` names the artefact in errors.
+    pub fn view(&self, entry: &ActionEntry, label: &str) -> Result<(Scratch, Vec<(String, PathBuf)>), CacheError> {
+        let view = self.scratch()?;
+        let mut files = Vec::with_capacity(entry.outputs.len());
+        for o in &entry.outputs {
+            let blob = self.blob_path(&o.digest);
+            if !blob.exists() {
+                return Err(CacheError::Corrupt { path: blob, message: format!("blob of `{label}` file `{}` is missing", o.name) });
+            }
+            let link = view.dir.join(&o.name);
+            let parent = link.parent().expect("a file in the view has a parent");
+            fs::create_dir_all(parent).map_err(io_err(parent))?;
+            std::os::unix::fs::symlink(&blob, &link).map_err(io_err(&link))?;
+            files.push((o.name.clone(), link));
+        }
+        Ok((view, files))
+    }
+
     /// Moves everything the stage wrote into the store and records the action entry. The
     /// scratch directory is consumed.
     pub fn commit(&self, parts: &KeyParts, scratch: Scratch, seconds: f64) -> Result<ActionEntry, CacheError> {

@@ -21,7 +21,7 @@ use crate::key::{Digest, KeyInput, KeyParts, key_of};
 use crate::stage::{InputArtefact, Job, OutputDir, Registry, StageError, StageKind};
 use petgraph::graph::NodeIndex;
 use serde::Serialize;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Mutex, OnceLock};
 use std::time::Instant;
@@ -413,19 +413,7 @@ fn gather_inputs(ctx: &Ctx<'_>, i: NodeIndex) -> Result<(Vec<InputArtefact>, Vec
                     path: ctx.cache.root().to_path_buf(),
                     message: format!("action entry {} of `{}` is missing; run `automoma gc` and retry", key.short(), up.id),
                 })?;
-                let view = ctx.cache.scratch()?;
-                let mut files: Vec<(String, PathBuf)> = Vec::with_capacity(entry.outputs.len());
-                for o in &entry.outputs {
-                    let blob = ctx.cache.blob_path(&o.digest);
-                    if !blob.exists() {
-                        return Err(CacheError::Corrupt { path: blob, message: format!("blob of `{}` file `{}` is missing", up.id, o.name) });
-                    }
-                    let link = view.dir.join(&o.name);
-                    let parent = link.parent().expect("a file in the view has a parent");
-                    std::fs::create_dir_all(parent).map_err(|e| CacheError::Io { path: parent.to_path_buf(), source: e })?;
-                    std::os::unix::fs::symlink(&blob, &link).map_err(|e| CacheError::Io { path: link.clone(), source: e })?;
-                    files.push((o.name.clone(), link));
-                }
+                let (view, files) = ctx.cache.view(&entry, &up.id)?;
                 views.push(view);
                 InputArtefact { role: role.to_string(), label: up.id.clone(), stage: Some(up.kind), digest, files }
             }
