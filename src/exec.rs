@@ -206,6 +206,25 @@ pub fn run(graph: &Graph, registry: &Registry, cache: &Cache, opts: &RunOptions<
     Ok(Report { artefacts, summary, exported })
 }
 
+/// Settles artefact `i` as found in the cache under `key` with output digest `d`: its slot,
+/// its id's last-build record (written only when it changed), and its report with `status`
+/// (cached or cutoff; failed with the error if the record cannot be written).
+fn settle_cached(ctx: &Ctx<'_>, i: NodeIndex, key: Digest, d: Digest, status: Status) -> ArtefactReport {
+    let Node::Artefact(a) = ctx.graph.node(i) else { unreachable!("artefacts only") };
+    let slot = &ctx.slots[i.index()];
+    let _ = slot.digest.set(d);
+    let _ = slot.built.set(false);
+    let mut report = ArtefactReport { stage: a.kind.name(), id: a.id.clone(), key: Some(key), status, seconds: 0.0, reason: None, error: None };
+    if !ctx.cache.is_recorded(&a.id, &key)
+        && let Some(parts) = parts_of(ctx.graph, ctx.registry, i, |n| ctx.slots[n.index()].digest.get().copied())
+        && let Err(e) = ctx.cache.record_build(&a.id, &parts)
+    {
+        report.status = Status::Failed;
+        report.error = Some(e.to_string());
+    }
+    report
+}
+
 /// The key of artefact `a`, whose inputs' digests are all known.
 fn key_now(ctx: &Ctx<'_>, a: &crate::graph::ArtefactNode) -> Digest {
     let stage = ctx.registry.get(a.kind).expect("checked before the run");
@@ -258,24 +277,9 @@ fn fast_pass(ctx: &Ctx<'_>) {
         if let Some(d) = ctx.cache.lookup_fast(&key) {
             let slot = &ctx.slots[i.index()];
             let _ = slot.key.set(key);
-            let _ = slot.digest.set(d);
-            let _ = slot.built.set(false);
-            let mut report = ArtefactReport {
-                stage: a.kind.name(),
-                id: a.id.clone(),
-                key: Some(key),
-                status: Status::Cached,
-                seconds: 0.0,
-                reason: None,
-                error: None,
-            };
-            if !ctx.cache.is_recorded(&a.id, &key)
-                && let Some(parts) = parts_of(ctx.graph, ctx.registry, i, |n| ctx.slots[n.index()].digest.get().copied())
-                && let Err(e) = ctx.cache.record_build(&a.id, &parts)
-            {
-                report.status = Status::Failed;
-                report.error = Some(e.to_string());
-                let _ = slot.failed.set(e.to_string());
+            let report = settle_cached(ctx, i, key, d, Status::Cached);
+            if let Some(e) = &report.error {
+                let _ = slot.failed.set(e.clone());
             }
             ctx.observer.finished(&report);
             let _ = slot.report.set(report);
@@ -332,21 +336,10 @@ fn build_one(ctx: &Ctx<'_>, i: NodeIndex) -> ArtefactReport {
     report.key = Some(key);
     let _ = slot(i).key.set(key);
     let any_input_built = a.inputs.iter().any(|(_, n)| slot(*n).built.get() == Some(&true));
+    let cached_status = if any_input_built { Status::Cutoff } else { Status::Cached };
     let parts = || parts_of(ctx.graph, ctx.registry, i, |n| slot(n).digest.get().copied()).expect("inputs are known");
-    let cached = |d: Digest, report: &mut ArtefactReport| {
-        let _ = slot(i).digest.set(d);
-        let _ = slot(i).built.set(false);
-        report.status = if any_input_built { Status::Cutoff } else { Status::Cached };
-        if !ctx.cache.is_recorded(&a.id, &key)
-            && let Err(e) = ctx.cache.record_build(&a.id, &parts())
-        {
-            report.status = Status::Failed;
-            report.error = Some(e.to_string());
-        }
-    };
     if let Some(d) = ctx.cache.lookup(&key) {
-        cached(d, &mut report);
-        return report;
+        return settle_cached(ctx, i, key, d, cached_status);
     }
     // Not cached: build it under the key's lock, unless another process did meanwhile.
     let result = (|| -> Result<Option<ActionEntry>, String> {
@@ -380,8 +373,7 @@ fn build_one(ctx: &Ctx<'_>, i: NodeIndex) -> ArtefactReport {
         }
         Ok(None) => {
             let d = ctx.cache.lookup(&key).expect("found under the lock");
-            report.reason = None;
-            cached(d, &mut report);
+            report = settle_cached(ctx, i, key, d, cached_status);
         }
         Err(e) => {
             report.status = Status::Failed;
