@@ -535,20 +535,16 @@ impl crate::stage::Stage for SpheresStage {
             "akr" => {
                 let akr = job.inputs_with_role("akr").next().ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "akr".into() })?;
                 let rec: crate::akr::AkrRecord = serde_json::from_slice(&akr.read("akr.json")?).map_err(|e| failed(&e))?;
-                let mut links = None;
-                let mut all_pairs = Vec::new();
-                for g in 0..rec.grasps.len() {
-                    let m = Model::from_urdf_file(akr.file(&format!("akr_{g}.urdf"))?).map_err(|e| failed(&e))?;
-                    // Links are the same in every grasp file; fit them once.
-                    if links.is_none() {
-                        links = Some(fit_model(&m, &settings, STAGE_SEED).map_err(|e| failed(&e))?);
-                    }
-                    let fits = links.as_ref().expect("fitted above");
-                    let pairs = select_pairs(&m, &flatten(fits), &rec.home, n, STAGE_SEED);
-                    all_pairs.push(named(&m, &pairs));
-                }
+                // Links are the same in every grasp file: fit them once, on the first.
                 let m0 = Model::from_urdf_file(akr.file("akr_0.urdf")?).map_err(|e| failed(&e))?;
-                SphereSet { links: set_of(&m0, links.as_ref().expect("at least one grasp")), pairs: all_pairs }
+                let fits = fit_model(&m0, &settings, STAGE_SEED).map_err(|e| failed(&e))?;
+                let spheres = flatten(&fits);
+                let mut all_pairs = vec![named(&m0, &select_pairs(&m0, &spheres, &rec.home, n, STAGE_SEED))];
+                for g in 1..rec.grasps.len() {
+                    let m = Model::from_urdf_file(akr.file(&format!("akr_{g}.urdf"))?).map_err(|e| failed(&e))?;
+                    all_pairs.push(named(&m, &select_pairs(&m, &spheres, &rec.home, n, STAGE_SEED)));
+                }
+                SphereSet { links: set_of(&m0, &fits), pairs: all_pairs }
             }
             other => return Err(StageError::Param { name: "of".into(), message: format!("expected `robot` or `akr`, found `{other}`") }),
         };
