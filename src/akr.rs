@@ -485,7 +485,8 @@ impl crate::stage::Stage for AkrStage {
         crate::stage::StageKind::Akr
     }
     fn version(&self) -> u32 {
-        2
+        // 3: knobs are also grasped end-on.
+        3
     }
     fn run(&self, job: &crate::stage::Job<'_>, out: &crate::stage::OutputDir) -> Result<(), crate::stage::StageError> {
         use crate::stage::StageError;

@@ -315,6 +315,33 @@ impl Esdf {
         Esdf { grid, dist }
     }
 
+    /// Signed distance at `p` (the value of [`Esdf::sample`] without the gradient).
+    pub fn value(&self, p: &Point3<f64>) -> f64 {
+        let g = &self.grid;
+        let mut base = [0usize; 3];
+        let mut frac = [0.0f64; 3];
+        for a in 0..3 {
+            let u = ((p[a] - g.origin[a]) / g.voxel - 0.5).clamp(0.0, (g.dims[a] - 1) as f64);
+            // u >= 0, so truncation is the floor.
+            let i = (u as usize).min(g.dims[a].saturating_sub(2));
+            base[a] = i;
+            frac[a] = if g.dims[a] > 1 { u - i as f64 } else { 0.0 };
+        }
+        let (nx, ny) = (g.dims[0], g.dims[1]);
+        let (dx, dy, dz) = (usize::from(g.dims[0] > 1), if g.dims[1] > 1 { nx } else { 0 }, if g.dims[2] > 1 { nx * ny } else { 0 });
+        let i0 = g.index(base[0], base[1], base[2]);
+        let d = &self.dist;
+        let lerp = |a: f32, b: f32, t: f64| a as f64 + (b as f64 - a as f64) * t;
+        let [fx, fy, fz] = frac;
+        let c00 = lerp(d[i0], d[i0 + dx], fx);
+        let c10 = lerp(d[i0 + dy], d[i0 + dy + dx], fx);
+        let c01 = lerp(d[i0 + dz], d[i0 + dz + dx], fx);
+        let c11 = lerp(d[i0 + dz + dy], d[i0 + dz + dy + dx], fx);
+        let c0 = c00 + (c10 - c00) * fy;
+        let c1 = c01 + (c11 - c01) * fy;
+        c0 + (c1 - c0) * fz
+    }
+
     /// Signed distance and its gradient at `p` (trilinear between voxel centres, clamped).
     pub fn sample(&self, p: &Point3<f64>) -> (f64, Vector3<f64>) {
         let g = &self.grid;
@@ -406,6 +433,9 @@ mod tests {
         // Within one voxel (0.02 m) of the exact distance, as the module promises.
         assert!((inside + 0.5).abs() <= 0.0201, "{inside}");
         let (outside, g) = e.sample(&Point3::new(0.8, 0.0, 0.5));
+        for p in [Point3::new(0.8, 0.0, 0.5), Point3::new(0.013, -0.31, 0.77), Point3::new(-5.0, 0.0, 0.5)] {
+            assert!((e.value(&p) - e.sample(&p).0).abs() < 1e-6);
+        }
         assert!((outside - 0.3).abs() <= 0.0201, "{outside}");
         assert!((g - Vector3::x()).norm() < 0.1, "{g}");
         let mut out = [0.0f32];
@@ -433,6 +463,9 @@ mod tests {
 // ---------------------------------------------------------------------------------------------
 // Files and the `esdf` stage.
 
+/// Solids whose top is at or below this height (metres) are floor slabs, left out of the field.
+pub const FLOOR_TOP_M: f64 = 1e-3;
+
 /// `esdf.json`: the grid beside the raw values in `esdf.f32` (little-endian f32, x fastest).
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize, PartialEq)]
 pub struct EsdfHeader {
@@ -442,6 +475,11 @@ pub struct EsdfHeader {
     /// The articulated object's bounds over its start and goal states (world frame, metres),
     /// before the crop margin.
     pub object_bounds_m: [[f64; 3]; 2],
+    /// The object's root pose in the world, `[x, y, z, qw, qx, qy, qz]` (metres, unit
+    /// quaternion): where the AKR's tip must stay.
+    pub placement: [f64; 7],
+    /// Object links in the field (those the task joint does not move, at their zero state).
+    pub static_links: Vec<String>,
 }
 
 impl Esdf {
@@ -464,8 +502,11 @@ impl Esdf {
 /// The `esdf` stage: inputs role `scene` (the scene file first, then the files it uses) and
 /// `object` (a `scale_object` artefact); parameters `placement` (the object's name in the scene),
 /// `joint`, `start`, `goal` and `settings` (`voxel_size_m`, `crop_margin_m`). The field covers
-/// the box spanned by the object at its start and goal states plus the margin; the object itself
-/// is not in it (the planner sees it through the AKR).
+/// the box spanned by the object at its start and goal states plus the margin. It holds the
+/// scene's solids except floor slabs (solids whose top is at or below z = 0: the planner treats
+/// the floor as the plane z = 0, which the base stands on) and the object's *static* links (those
+/// the task joint does not move, other joints at zero); the moving links are not in it (the
+/// planner sees them through the AKR's spheres).
 pub struct EsdfStage;
 
 impl crate::stage::Stage for EsdfStage {
@@ -473,7 +514,7 @@ impl crate::stage::Stage for EsdfStage {
         crate::stage::StageKind::Esdf
     }
     fn version(&self) -> u32 {
-        1
+        2
     }
     fn run(&self, job: &crate::stage::Job<'_>, out: &crate::stage::OutputDir) -> Result<(), crate::stage::StageError> {
         use crate::stage::StageError;
@@ -512,13 +553,29 @@ impl crate::stage::Stage for EsdfStage {
         }
         let margin = Vector3::repeat(settings.crop_margin_m);
         let grid = Grid::covering(lo - margin, hi + margin, settings.voxel_size_m);
-        let solids: Vec<&TriMesh> = scene.solids.iter().map(|s| &s.mesh).collect();
-        let field = Esdf::build(&solids, grid);
+        let mut solids: Vec<TriMesh> = scene.solids.iter().filter(|s| s.mesh.bounds().is_some_and(|(_, top)| top.z > FLOOR_TOP_M)).map(|s| s.mesh.clone()).collect();
+        let zero = object.fk(&vec![0.0; object.dof()]).map_err(|e| failed(&e))?;
+        let mut static_links = Vec::new();
+        for (li, l) in object.links.iter().enumerate() {
+            if object.path_to(li).contains(&ji) {
+                continue;
+            }
+            if let Some(mut m) = crate::object::merge(&l.name, &l.collisions).map_err(|e| failed(&e))? {
+                m.transform(&(place * zero[li]));
+                // Each closed shell is its own solid (the sign test assumes closed solids).
+                solids.extend(m.shells());
+                static_links.push(l.name.clone());
+            }
+        }
+        let field = Esdf::build(&solids.iter().collect::<Vec<_>>(), grid);
+        let (t, r) = (place.translation.vector, place.rotation);
         let header = EsdfHeader {
             origin_m: field.grid.origin.coords.into(),
             voxel_m: field.grid.voxel,
             dims: field.grid.dims,
             object_bounds_m: [lo.coords.into(), hi.coords.into()],
+            placement: [t.x, t.y, t.z, r.w, r.i, r.j, r.k],
+            static_links,
         };
         out.write("esdf.json", serde_json::to_string_pretty(&header).map_err(|e| failed(&e))?.as_bytes())?;
         out.write("esdf.f32", &field.to_bytes())

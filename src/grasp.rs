@@ -4,7 +4,9 @@
 //! sampled around that axis; a direction is kept when the gripper's approach corridor (a
 //! segment from just outside the handle to `APPROACH_CLEARANCE_M` away, checked as a few
 //! parallel rays) hits no other part of the object at the given object state. Each kept
-//! direction gives two grasps (the hand rolled by 0 and pi about its approach axis).
+//! direction gives two grasps (the hand rolled by 0 and pi about its approach axis). A knob
+//! (shorter than [`KNOB_MAX_LENGTH_M`] along its main axis) is also approached end-on, along
+//! that axis, with the fingers closing across either of its short axes.
 //!
 //! Gripper convention (the TCP frame): +z is the approach direction (pointing from the hand
 //! into the handle), +y is the fingers' closing direction, x = y cross z. The TCP sits at the
@@ -22,6 +24,9 @@ pub const APPROACH_CLEARANCE_M: f64 = 0.12;
 pub const CORRIDOR_HALF_WIDTH_M: f64 = 0.03;
 /// Approach directions sampled around the bar axis.
 pub const DIRECTIONS: usize = 16;
+/// A handle no longer than this along its main axis (metres) is a knob: besides the approaches
+/// around its axis, it is grasped end-on.
+pub const KNOB_MAX_LENGTH_M: f64 = 0.06;
 
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
@@ -107,12 +112,29 @@ pub fn handle_grasps(object: &Model, handle: &str, q: &[f64]) -> Result<Vec<Gras
             rest.append(&m);
         }
     }
-    let (c, [bar, e2, _]) = principal_axes(&handle_mesh);
+    let (c, [bar, e2, e3]) = principal_axes(&handle_mesh);
+    let extent = |axis: &Vector3<f64>| {
+        let (lo, hi) = handle_mesh.vertices.iter().map(|v| (v - c).dot(axis)).fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), d| (a.min(d), b.max(d)));
+        hi - lo
+    };
+    // Approach directions (outward from the handle) with the axis the fingers close across.
+    let mut candidates: Vec<(Vector3<f64>, Vector3<f64>)> = (0..DIRECTIONS)
+        .map(|k| {
+            let ang = std::f64::consts::TAU * k as f64 / DIRECTIONS as f64;
+            (Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(bar), ang) * e2, bar)
+        })
+        .collect();
+    // A knob (short along its main axis) is also taken end-on, fingers across either short axis.
+    if extent(&bar) <= KNOB_MAX_LENGTH_M {
+        for out in [bar, -bar] {
+            candidates.push((out, e2));
+            candidates.push((out, e3));
+        }
+    }
     let mut grasps = Vec::new();
-    for k in 0..DIRECTIONS {
-        let ang = std::f64::consts::TAU * k as f64 / DIRECTIONS as f64;
-        let out = Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(bar), ang) * e2;
-        let side = bar.cross(&out).normalize();
+    for (out, across) in candidates {
+        let side = across.cross(&out).normalize();
+        let bar = across;
         // Corridor: rays from just beyond the handle's surface on this side, outward.
         let reach = handle_mesh.vertices.iter().map(|v| (v - c).dot(&out)).fold(0.0, f64::max) + 0.002;
         let blocked = [-1.0, 0.0, 1.0].iter().flat_map(|&a| [-1.0, 0.0, 1.0].map(|b| (a, b))).any(|(a, b)| {

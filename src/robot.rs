@@ -26,6 +26,7 @@
 //! home = [0.0, 0.0]                   # rest configuration of the planned joints (default: mid-range)
 //! [spheres]
 //! source = "fitted"                   # or "given" with file = "spheres.toml"
+//! skip_links = ["link0_sc"]           # links given no spheres (e.g. coarse self-collision hulls)
 //! ```
 //!
 //! Invariants: every planned joint exists and is movable; the TCP link exists; list lengths
@@ -114,6 +115,8 @@ enum OneOrList {
 struct RawSpheres {
     source: Option<String>,
     file: Option<String>,
+    #[serde(default)]
+    skip_links: Vec<String>,
 }
 
 /// Where a robot's collision spheres come from.
@@ -146,6 +149,8 @@ pub struct Robot {
     /// Rest configuration of the planned joints (without the virtual base).
     pub home: Vec<f64>,
     pub spheres: SphereSource,
+    /// Links of `planned` that get no collision spheres.
+    pub sphere_skip: Vec<String>,
     /// Every file the description read (for provenance).
     pub files: Vec<PathBuf>,
 }
@@ -226,12 +231,17 @@ impl Robot {
             }
             (s, f) => return Err(schema(format!("spheres: expected source = \"fitted\", or source = \"given\" with a file; found source {s:?}, file {f:?}"))),
         };
+        for l in &raw.spheres.skip_links {
+            if planned.link(l).is_err() {
+                return Err(schema(format!("spheres.skip_links: no link `{l}` in the planning model")));
+            }
+        }
         let home = match &p.home {
             Some(h) if h.len() == p.joints.len() && h.iter().all(|x| x.is_finite()) => h.clone(),
             Some(h) => return Err(schema(format!("planning.home: expected {} finite values, found {:?}", p.joints.len(), h))),
             None => planned.neutral(),
         };
-        Ok(Robot { name: raw.name, full, planned, tcp_link: p.tcp_link.clone(), weights, velocity, acceleration, fixed: p.fixed.clone(), home, spheres, files })
+        Ok(Robot { name: raw.name, full, planned, tcp_link: p.tcp_link.clone(), weights, velocity, acceleration, fixed: p.fixed.clone(), home, spheres, sphere_skip: raw.spheres.skip_links.clone(), files })
     }
 
     /// Number of planned DoFs including the virtual base.

@@ -19,7 +19,7 @@
 //! scale = 1.0
 //! [[object]]                   # where a pipeline object stands (its root link's pose)
 //! name = "sektion"
-//! xyz = [0.0, 2.75, 0.0]
+//! xyz = [0.0, 2.70, 0.386]
 //! rpy = [0.0, 0.0, -1.5708]
 //! ```
 //!

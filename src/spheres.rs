@@ -24,6 +24,7 @@ use crate::mesh::TriMesh;
 use crate::object::{ObjectError, merge};
 use crate::pipeline::SpheresSettings;
 use nalgebra::{Point3, Vector3};
+use crate::rng::Rng;
 use serde::{Deserialize, Serialize};
 
 /// Shrunk-surface samples per square metre of a link's surface (at least `MIN_SAMPLES`, at most
@@ -57,17 +58,6 @@ pub struct LinkFit {
     pub voxel_m: f64,
 }
 
-/// A seeded xorshift generator (reproducible, no dependency).
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> f64 {
-        self.0 ^= self.0 << 13;
-        self.0 ^= self.0 >> 7;
-        self.0 ^= self.0 << 17;
-        (self.0 >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
-
 /// Area-weighted samples on a mesh's surface with their triangle's unit normal (deterministic for
 /// a seed).
 pub fn surface_samples(m: &TriMesh, n: usize, seed: u64) -> Vec<(Point3<f64>, Vector3<f64>)> {
@@ -89,11 +79,11 @@ pub fn surface_samples(m: &TriMesh, n: usize, seed: u64) -> Vec<(Point3<f64>, Ve
     let mut rng = Rng(seed | 1);
     (0..n)
         .map(|_| {
-            let u = rng.next();
+            let u = rng.next_f64();
             let ti = cdf.partition_point(|&c| c < u).min(m.triangles.len() - 1);
             let t = m.triangles[ti];
             let (a, b, c) = (m.vertices[t[0] as usize], m.vertices[t[1] as usize], m.vertices[t[2] as usize]);
-            let (mut r1, mut r2) = (rng.next(), rng.next());
+            let (mut r1, mut r2) = (rng.next_f64(), rng.next_f64());
             if r1 + r2 > 1.0 {
                 (r1, r2) = (1.0 - r1, 1.0 - r2);
             }
@@ -353,7 +343,7 @@ pub fn select_pairs(m: &Model, spheres: &[(usize, [f64; 3], f64)], home: &[f64],
                 .map(|&j| {
                     let jt = &m.joints[j];
                     let (lo, hi) = if jt.lower.is_finite() && jt.upper.is_finite() && jt.upper - jt.lower < 20.0 { (jt.lower, jt.upper) } else { (-std::f64::consts::PI, std::f64::consts::PI) };
-                    lo + (hi - lo) * rng.next()
+                    lo + (hi - lo) * rng.next_f64()
                 })
                 .collect();
             posed(&m.fk_unchecked(&q), &by_link)
@@ -516,7 +506,8 @@ impl crate::stage::Stage for SpheresStage {
         crate::stage::StageKind::Spheres
     }
     fn version(&self) -> u32 {
-        1
+        // 2: robots' `skip_links`.
+        2
     }
     fn run(&self, job: &crate::stage::Job<'_>, out: &crate::stage::OutputDir) -> Result<(), crate::stage::StageError> {
         use crate::stage::StageError;
@@ -528,7 +519,13 @@ impl crate::stage::Stage for SpheresStage {
             "robot" => {
                 let desc = job.inputs_with_role("robot").next().ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "robot description".into() })?;
                 let r = crate::robot::Robot::load(&desc.files[0].1).map_err(|e| failed(&e))?;
-                let fits = fit_model(&r.planned, &settings, STAGE_SEED).map_err(|e| failed(&e))?;
+                let mut fitted = r.planned.clone();
+                for l in &mut fitted.links {
+                    if r.sphere_skip.contains(&l.name) {
+                        l.collisions.clear();
+                    }
+                }
+                let fits = fit_model(&fitted, &settings, STAGE_SEED).map_err(|e| failed(&e))?;
                 let pairs = select_pairs(&r.planned, &flatten(&fits), &r.home, n, STAGE_SEED);
                 SphereSet { links: set_of(&r.planned, &fits), pairs: vec![named(&r.planned, &pairs)] }
             }
