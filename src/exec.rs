@@ -69,6 +69,10 @@ pub struct Report {
     pub summary: Summary,
     /// Files written to the pipeline's output directory.
     pub exported: Vec<String>,
+    /// Counts that stages tally ([`crate::stage::Stage::tally`]), by section, e.g.
+    /// `"trajectories": {"attempted": N, "valid": N, "rejected": {"reason": N}}`.
+    #[serde(flatten)]
+    pub tallies: std::collections::BTreeMap<String, serde_json::Value>,
 }
 
 impl Report {
@@ -173,9 +177,20 @@ pub fn run(graph: &Graph, registry: &Registry, cache: &Cache, opts: &RunOptions<
     let mut artefacts = Vec::with_capacity(graph.artefact_count());
     let mut summary = Summary::default();
     let mut exported = Vec::new();
+    let mut tallies = std::collections::BTreeMap::new();
     for &i in graph.topo() {
         let Node::Artefact(a) = graph.node(i) else { continue };
         let mut r = ctx.slots[i.index()].report.get().cloned().expect("every artefact is visited");
+        if let Some(section) = registry.get(a.kind).and_then(|s| s.tally())
+            && r.status != Status::Failed
+            && let Some(key) = ctx.slots[i.index()].key.get()
+            && let Ok(Some(e)) = cache.entry(key)
+            && let Some(o) = e.outputs.iter().find(|o| o.name == crate::stage::TALLY_FILE)
+            && let Ok(bytes) = std::fs::read(cache.blob_path(&o.digest))
+            && let Ok(v) = serde_json::from_slice::<serde_json::Value>(&bytes)
+        {
+            crate::stage::add_counts(tallies.entry(section.to_string()).or_insert(serde_json::Value::Null), &v);
+        }
         if a.export
             && matches!(r.status, Status::Built | Status::Cached | Status::Cutoff)
             && let Some(dir) = opts.export_to
@@ -203,7 +218,7 @@ pub fn run(graph: &Graph, registry: &Registry, cache: &Cache, opts: &RunOptions<
         artefacts.push(r);
     }
     cache.flush()?;
-    Ok(Report { artefacts, summary, exported })
+    Ok(Report { artefacts, summary, exported, tallies })
 }
 
 /// Settles artefact `i` as found in the cache under `key` with output digest `d`: its slot,

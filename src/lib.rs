@@ -8,19 +8,24 @@
 
 pub mod akr;
 pub mod cache;
+pub mod collision;
 pub mod esdf;
 pub mod exec;
 pub mod fk;
 pub mod graph;
 pub mod grasp;
+pub mod ik;
 pub mod key;
 pub mod mesh;
 pub mod object;
 pub mod kinematics;
 pub mod pipeline;
 pub mod plan;
+pub mod problem;
 pub mod progress;
+pub mod rng;
 pub mod robot;
 pub mod scene;
 pub mod spheres;
 pub mod stage;
+pub mod trajopt;

@@ -238,11 +238,13 @@ pub struct IkSettings {
     pub max_iterations: u32,
     pub position_tolerance_m: f64,
     pub rotation_tolerance_rad: f64,
+    /// Clearance every accepted solution keeps from obstacles, metres.
+    pub collision_margin_m: f64,
 }
 
 impl Default for IkSettings {
     fn default() -> Self {
-        IkSettings { seeds: 2000, clusters: 16, max_iterations: 100, position_tolerance_m: 0.005, rotation_tolerance_rad: 0.05 }
+        IkSettings { seeds: 2000, clusters: 16, max_iterations: 100, position_tolerance_m: 0.005, rotation_tolerance_rad: 0.05, collision_margin_m: 0.01 }
     }
 }
 

@@ -222,6 +222,35 @@ pub trait Stage: Send + Sync {
         None
     }
     fn run(&self, job: &Job<'_>, out: &OutputDir) -> Result<(), StageError>;
+    /// A stage that counts what it did names the section of the run report its counts go in;
+    /// it then writes [`TALLY_FILE`], a JSON object of counts that the report adds up over all
+    /// of the run's artefacts of the stage (cached ones too).
+    fn tally(&self) -> Option<&'static str> {
+        None
+    }
+}
+
+/// See [`Stage::tally`].
+pub const TALLY_FILE: &str = "tally.json";
+
+/// Adds the numbers of `b` into `a`, recursively through objects (other values: `b` wins).
+pub fn add_counts(a: &mut serde_json::Value, b: &serde_json::Value) {
+    use serde_json::Value;
+    match (a, b) {
+        (Value::Object(x), Value::Object(y)) => {
+            for (k, v) in y {
+                add_counts(x.entry(k.clone()).or_insert(Value::Null), v);
+            }
+        }
+        (a @ Value::Null, b) => *a = b.clone(),
+        (Value::Number(x), Value::Number(y)) => {
+            *x = match (x.as_u64(), y.as_u64()) {
+                (Some(p), Some(q)) => (p + q).into(),
+                _ => serde_json::Number::from_f64(x.as_f64().unwrap_or(0.0) + y.as_f64().unwrap_or(0.0)).unwrap_or_else(|| 0.into()),
+            };
+        }
+        (a, b) => *a = b.clone(),
+    }
 }
 
 /// Stage implementations by kind.
@@ -247,6 +276,8 @@ impl Registry {
         r.insert(Arc::new(crate::akr::AkrStage));
         r.insert(Arc::new(crate::esdf::EsdfStage));
         r.insert(Arc::new(crate::spheres::SpheresStage));
+        r.insert(Arc::new(crate::ik::IkStage));
+        r.insert(Arc::new(crate::trajopt::TrajectoriesStage));
         r
     }
 

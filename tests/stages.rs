@@ -1,5 +1,5 @@
-//! The real stages that have landed (`scale_object`, `akr`, `esdf`, `spheres`), run by the real
-//! binary on real assets: what they write, that it loads, and that an edit rebuilds only what it
+//! The real stages that have landed (`scale_object`, `akr`, `esdf`, `spheres`; the planner's in
+//! `tests/planner.rs`), run by the real binary on real assets: what they write, that it loads, and that an edit rebuilds only what it
 //! affects.
 
 use automoma::akr::AkrRecord;
@@ -55,6 +55,14 @@ scene = "k"
 joint = "base__drawer"
 handle = "drawer_link"
 goal = 0.2
+
+[ik]
+seeds = 60
+clusters = 2
+
+[trajopt]
+max_pairs = 1
+seeds_per_pair = 1
 "#
     )
 }
@@ -128,8 +136,9 @@ fn scale_object_and_akr_build_real_artefacts_and_rebuild_only_what_an_edit_affec
     assert_eq!(set.pairs.len(), rec.grasps.len());
     assert!(set.pairs[0].iter().any(|(a, b)| a.starts_with("object/") != b.starts_with("object/")), "object-robot pairs are selected");
 
-    // The scene's distance field around the cabinet: negative in the floor, positive in the air
-    // above it, and the crop contains the door's sweep.
+    // The scene's distance field around the cabinet: the floor slab is left out (the planner
+    // treats the floor as the plane z = 0), the cabinet's carcass is in (it does not move), and
+    // the crop contains the door's sweep.
     let id = "esdf/k/sektion/door_right_joint/0.0..1.2";
     assert_eq!(status_of(&r, id), "built");
     let ev = files_of(&dir, &r, id);
@@ -137,8 +146,12 @@ fn scale_object_and_akr_build_real_artefacts_and_rebuild_only_what_an_edit_affec
     let field = automoma::esdf::Esdf::from_parts(&header, &std::fs::read(ev.join("esdf.f32")).unwrap()).unwrap();
     let [lo, hi] = header.object_bounds_m;
     let mid = nalgebra::Point3::new((lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0 - 0.6, 0.0);
-    assert!(field.sample(&nalgebra::Point3::new(mid.x, mid.y, -0.05)).0 < 0.0);
-    assert!((field.sample(&nalgebra::Point3::new(mid.x, mid.y, 0.5)).0 - 0.5).abs() < 0.03);
+    assert!(field.sample(&nalgebra::Point3::new(mid.x, mid.y, -0.05)).0 > 0.1);
+    assert!(header.static_links.iter().any(|l| l == "sektion") && !header.static_links.iter().any(|l| l.starts_with("door_right")));
+    // The middle of the (hollow) carcass is near its panels, though 0.3 m from the wall and far
+    // from every other solid.
+    let carcass = nalgebra::Point3::new((lo[0] + hi[0]) / 2.0, hi[1] - 0.35, (lo[2] + hi[2]) / 2.0);
+    assert!(field.sample(&carcass).0 < 0.2, "inside the carcass: {}", field.sample(&carcass).0);
 
     // A no-op run builds nothing.
     let r2 = run(&dir, "r2.json");
@@ -156,8 +169,16 @@ fn scale_object_and_akr_build_real_artefacts_and_rebuild_only_what_an_edit_affec
     assert_eq!(status_of(&r3, "esdf/k/desk/base__drawer/0.0..0.2"), "cached");
     // Exactly the cabinet's artefacts rebuilt; the robot's spheres and the desk's are kept.
     let built: std::collections::BTreeSet<&str> = r3["artefacts"].as_array().unwrap().iter().filter(|a| a["status"] == "built").map(|a| a["id"].as_str().unwrap()).collect();
-    let expected: std::collections::BTreeSet<&str> =
-        ["scale_object/sektion", "akr/summit_franka/sektion/door_right_nob_link", "spheres/akr/summit_franka/sektion/door_right_nob_link", id].into_iter().collect();
+    let expected: std::collections::BTreeSet<&str> = [
+        "scale_object/sektion",
+        "akr/summit_franka/sektion/door_right_nob_link",
+        "spheres/akr/summit_franka/sektion/door_right_nob_link",
+        id,
+        "ik/door/summit_franka/sektion/k/1.2",
+        "trajectories/door/summit_franka/sektion/k/1.2",
+    ]
+    .into_iter()
+    .collect();
     assert_eq!(built, expected);
     assert_eq!(status_of(&r3, "spheres/robot/summit_franka"), "cached");
 

@@ -1,0 +1,664 @@
+//! Trajectory optimisation over an AKR, time parameterisation and post-processing.
+//!
+//! Unknowns: the interior waypoints `x[1..T-1]` of `T` waypoints (start and goal come from IK and
+//! stay put). Residuals, all squared and summed (cost (7) of the paper as least squares):
+//! - smoothness: per DoF, weighted by the AKR's weights, acceleration `x[t-1] - 2 x[t] + x[t+1]`
+//!   (roughness) and velocity `x[t+1] - x[t]` (path length);
+//! - task constraint (2) and collision at every interior waypoint and at every segment midpoint
+//!   (so a segment cannot jump through a thin obstacle), from [`crate::problem::Problem`];
+//! - limits (4) by an active set in each step (a DoF at a limit is held there).
+//!
+//! The solver is Levenberg-Marquardt. The normal equations of these residuals are banded (a
+//! waypoint only meets its two neighbours on each side), so each step is one banded Cholesky
+//! solve of size `(T-2) n` with half-bandwidth `2n`: about 0.15 M multiply-adds for T = 32
+//! and n = 11, which converges in tens of iterations where first-order methods need hundreds.
+//! Seeds: the straight line in AKR space, then the line plus smooth noise (a sine bump per DoF).
+//!
+//! After optimisation the waypoints are timed ([`retime`]): a cubic Hermite spline through them
+//! (zero velocity at both ends) is sampled at the fixed `dt`, its knot spacing stretched until
+//! every velocity and acceleration limit holds on the samples. [`check`] then re-verifies every
+//! sample (post-processing, paper 4.4) and names the first reason it fails.
+//!
+//! Units: metres, radians, seconds. Invariants: a trajectory depends only on its problem, its
+//! endpoints and its seed (no shared state), so results are identical on any thread count.
+
+// Index loops over waypoints and DoFs read more plainly than iterator chains in this numeric code.
+#![allow(clippy::needless_range_loop)]
+
+use crate::collision::Clearance;
+use crate::problem::{Gn, Posed, Problem, Scales};
+use crate::rng::Rng;
+use serde::{Deserialize, Serialize};
+
+/// Settings of one optimisation.
+#[derive(Clone, Debug)]
+pub struct TrajConfig {
+    pub steps: usize,
+    pub iterations: usize,
+    pub margin_m: f64,
+    pub dt_s: f64,
+    pub max_tip_translation_m: f64,
+    pub max_tip_rotation_rad: f64,
+}
+
+/// Residual scales of the optimisation (see the module doc).
+pub const TIP_POSITION_SCALE: f64 = 300.0;
+pub const TIP_ROTATION_SCALE: f64 = 100.0;
+pub const COLLISION_SCALE: f64 = 30.0;
+pub const ACCELERATION_SCALE: f64 = 4.0;
+pub const VELOCITY_SCALE: f64 = 1.0;
+/// Gap (m) below which sphere pairs cost in trajectory optimisation (wider than IK's: the timed
+/// spline between waypoints must stay clear too).
+pub const PAIR_ACTIVATION_M: f64 = 0.01;
+/// Optimisation stops when a step lowers the cost by less than this fraction.
+pub const REL_TOLERANCE: f64 = 1e-4;
+/// Extra clearance (m) over the margin at which world contacts start to cost.
+pub const ACTIVATION_EXTRA_M: f64 = 0.02;
+
+/// A symmetric positive definite banded matrix (lower band stored row by row).
+struct Band {
+    n: usize,
+    b: usize,
+    a: Vec<f64>,
+}
+
+impl Band {
+    fn new(n: usize, b: usize) -> Band {
+        Band { n, b, a: vec![0.0; n * (b + 1)] }
+    }
+    #[inline]
+    fn at(&mut self, i: usize, j: usize) -> &mut f64 {
+        debug_assert!(j <= i && i - j <= self.b);
+        &mut self.a[i * (self.b + 1) + (j + self.b - i)]
+    }
+    fn get(&self, i: usize, j: usize) -> f64 {
+        self.a[i * (self.b + 1) + (j + self.b - i)]
+    }
+    /// Solves `A x = rhs` in place by banded Cholesky; false if `A` is not positive definite.
+    fn solve(mut self, rhs: &mut [f64]) -> bool {
+        let (n, b) = (self.n, self.b);
+        for i in 0..n {
+            for j in i.saturating_sub(b)..=i {
+                let mut s = self.get(i, j);
+                let lo = i.saturating_sub(b).max(j.saturating_sub(b));
+                for k in lo..j {
+                    s -= self.get(i, k) * self.get(j, k);
+                }
+                if i == j {
+                    if s <= 0.0 || !s.is_finite() {
+                        return false;
+                    }
+                    *self.at(i, i) = s.sqrt();
+                } else {
+                    *self.at(i, j) = s / self.get(j, j);
+                }
+            }
+        }
+        for i in 0..n {
+            let mut s = rhs[i];
+            for k in i.saturating_sub(b)..i {
+                s -= self.get(i, k) * rhs[k];
+            }
+            rhs[i] = s / self.get(i, i);
+        }
+        for i in (0..n).rev() {
+            let mut s = rhs[i];
+            for k in i + 1..(i + b + 1).min(n) {
+                s -= self.get(k, i) * rhs[k];
+            }
+            rhs[i] = s / self.get(i, i);
+        }
+        true
+    }
+}
+
+fn scales(cfg: &TrajConfig) -> Scales {
+    Scales { tip_position: TIP_POSITION_SCALE, tip_rotation: TIP_ROTATION_SCALE, collision: COLLISION_SCALE, activation: cfg.margin_m + ACTIVATION_EXTRA_M, pair_activation: PAIR_ACTIVATION_M }
+}
+
+/// The whole cost of waypoints `w` (T x n).
+fn total_cost(p: &Problem, w: &[Vec<f64>], s: &Scales, posed: &mut Posed) -> f64 {
+    let n = p.n;
+    let t = w.len();
+    let mut c = 0.0;
+    let sw: Vec<f64> = p.record.weights.iter().map(|x| x.sqrt()).collect();
+    for i in 1..t - 1 {
+        for d in 0..n {
+            let a = (w[i - 1][d] - 2.0 * w[i][d] + w[i + 1][d]) * ACCELERATION_SCALE * sw[d];
+            c += a * a;
+        }
+        p.pose(&w[i], posed);
+        c += p.cost(posed, s);
+    }
+    let mut mid = vec![0.0; n];
+    for i in 0..t - 1 {
+        for d in 0..n {
+            let v = (w[i + 1][d] - w[i][d]) * VELOCITY_SCALE * sw[d];
+            c += v * v;
+            mid[d] = 0.5 * (w[i][d] + w[i + 1][d]);
+        }
+        p.pose(&mid, posed);
+        c += p.cost(posed, s);
+    }
+    c
+}
+
+/// Initial waypoints: the straight line from `start` to `goal`, plus for `seed > 0` a smooth
+/// bump per robot DoF (object DoFs stay on the line).
+pub fn initial(p: &Problem, start: &[f64], goal: &[f64], steps: usize, rng: Option<&mut Rng>) -> Vec<Vec<f64>> {
+    let n = p.n;
+    let mut bump = vec![0.0; n];
+    if let Some(r) = rng {
+        for (d, b) in bump.iter_mut().enumerate() {
+            let sigma = if d < 2 { 0.15 } else if d < p.object_dofs.start { 0.3 } else { 0.0 };
+            *b = sigma * r.normal();
+        }
+    }
+    (0..steps)
+        .map(|i| {
+            let u = i as f64 / (steps - 1) as f64;
+            let s = (std::f64::consts::PI * u).sin();
+            let mut x: Vec<f64> = (0..n).map(|d| start[d] + (goal[d] - start[d]) * u + bump[d] * s).collect();
+            p.clamp(&mut x);
+            x
+        })
+        .collect()
+}
+
+/// Optimises waypoints in place; returns the iterations used.
+pub fn optimise(p: &Problem, w: &mut [Vec<f64>], cfg: &TrajConfig) -> usize {
+    let n = p.n;
+    let t = w.len();
+    let m = t - 2;
+    let size = m * n;
+    let band = 2 * n;
+    let s = scales(cfg);
+    let sw2: Vec<f64> = p.record.weights.clone();
+    let mut posed = Posed::default();
+    let mut gn = Gn::new(n);
+    let mut row = Vec::new();
+    let mut cost = total_cost(p, w, &s, &mut posed);
+    let mut lambda = 1e-3;
+    let mut used = 0;
+    let mut trial: Vec<Vec<f64>> = w.to_vec();
+    let unknown = |i: usize| i >= 1 && i < t - 1;
+    while used < cfg.iterations {
+        used += 1;
+        // Assemble H (banded) and g.
+        let mut h = Band::new(size, band);
+        let mut g = vec![0.0; size];
+        let add_block = |h: &mut Band, g: &mut [f64], bi: usize, bj: usize, hh: &[f64], gg: Option<&[f64]>, f: f64| {
+            // Block (bi, bj) with bi >= bj (waypoint indices 1..t-1), scaled by f.
+            let (oi, oj) = ((bi - 1) * n, (bj - 1) * n);
+            for a in 0..n {
+                for c in 0..n {
+                    if bi == bj && c > a {
+                        continue;
+                    }
+                    let v = hh[a * n + c] * f;
+                    if v != 0.0 {
+                        *h.at(oi + a, oj + c) += v;
+                    }
+                }
+            }
+            if let Some(gg) = gg {
+                for a in 0..n {
+                    g[oi + a] += gg[a];
+                }
+            }
+        };
+        for i in 1..t - 1 {
+            gn.clear();
+            p.pose(&w[i], &mut posed);
+            p.accumulate(&posed, &s, &mut gn, 0, 1.0, &mut row);
+            add_block(&mut h, &mut g, i, i, &gn.h, Some(&gn.g), 1.0);
+        }
+        let mut mid = vec![0.0; n];
+        for i in 0..t - 1 {
+            for d in 0..n {
+                mid[d] = 0.5 * (w[i][d] + w[i + 1][d]);
+            }
+            gn.clear();
+            p.pose(&mid, &mut posed);
+            p.accumulate(&posed, &s, &mut gn, 0, 1.0, &mut row);
+            let half_g: Vec<f64> = gn.g.iter().map(|v| 0.5 * v).collect();
+            if unknown(i) {
+                add_block(&mut h, &mut g, i, i, &gn.h, Some(&half_g), 0.25);
+            }
+            if unknown(i + 1) {
+                add_block(&mut h, &mut g, i + 1, i + 1, &gn.h, Some(&half_g), 0.25);
+            }
+            if unknown(i) && unknown(i + 1) {
+                add_block(&mut h, &mut g, i + 1, i, &gn.h, None, 0.25);
+            }
+        }
+        // Smoothness: per DoF, residual r = sum_k c_k x[i_k][d] with its coefficients.
+        for d in 0..n {
+            let wa = ACCELERATION_SCALE * ACCELERATION_SCALE * sw2[d];
+            for i in 1..t - 1 {
+                let r = w[i - 1][d] - 2.0 * w[i][d] + w[i + 1][d];
+                let terms = [(i - 1, 1.0), (i, -2.0), (i + 1, 1.0)];
+                for &(ia, ca) in &terms {
+                    if !unknown(ia) {
+                        continue;
+                    }
+                    g[(ia - 1) * n + d] += wa * ca * r;
+                    for &(ib, cb) in &terms {
+                        if unknown(ib) && ib <= ia {
+                            *h.at((ia - 1) * n + d, (ib - 1) * n + d) += wa * ca * cb;
+                        }
+                    }
+                }
+            }
+            let wv = VELOCITY_SCALE * VELOCITY_SCALE * sw2[d];
+            for i in 0..t - 1 {
+                let r = w[i + 1][d] - w[i][d];
+                let terms = [(i, -1.0), (i + 1, 1.0)];
+                for &(ia, ca) in &terms {
+                    if !unknown(ia) {
+                        continue;
+                    }
+                    g[(ia - 1) * n + d] += wv * ca * r;
+                    for &(ib, cb) in &terms {
+                        if unknown(ib) && ib <= ia {
+                            *h.at((ia - 1) * n + d, (ib - 1) * n + d) += wv * ca * cb;
+                        }
+                    }
+                }
+            }
+        }
+        // Damped steps until one lowers the cost.
+        let mut improved = false;
+        for _ in 0..6 {
+            let mut hd = Band { n: h.n, b: h.b, a: h.a.clone() };
+            for i in 0..size {
+                let v = hd.get(i, i);
+                *hd.at(i, i) = v + lambda * (v + 1e-6);
+            }
+            // Active set: a DoF at a limit that the gradient pushes outward is held.
+            for i in 1..t - 1 {
+                for d in 0..n {
+                    let k = (i - 1) * n + d;
+                    let at_lo = w[i][d] <= p.lower[d] && g[k] > 0.0;
+                    let at_hi = w[i][d] >= p.upper[d] && g[k] < 0.0;
+                    if at_lo || at_hi {
+                        *hd.at(k, k) += 1e12;
+                    }
+                }
+            }
+            let mut step: Vec<f64> = g.iter().map(|v| -v).collect();
+            if !hd.solve(&mut step) {
+                lambda *= 10.0;
+                continue;
+            }
+            for i in 1..t - 1 {
+                for d in 0..n {
+                    trial[i][d] = w[i][d] + step[(i - 1) * n + d];
+                }
+                p.clamp(&mut trial[i]);
+            }
+            let c = total_cost(p, &trial, &s, &mut posed);
+            if c < cost {
+                let rel = (cost - c) / cost.max(1e-12);
+                w.clone_from_slice(&trial);
+                cost = c;
+                lambda = (lambda * 0.3).max(1e-7);
+                improved = true;
+                if rel < REL_TOLERANCE {
+                    return used;
+                }
+                break;
+            }
+            lambda *= 8.0;
+        }
+        if !improved {
+            break;
+        }
+    }
+    used
+}
+
+/// Samples of `w` at fixed `dt` (first sample = start, last = goal, all limits respected), or
+/// None if no stretch within 40 tries satisfies them.
+pub fn retime(p: &Problem, w: &[Vec<f64>], dt: f64) -> Option<Vec<Vec<f64>>> {
+    let n = p.n;
+    let t = w.len();
+    let vel = &p.record.velocity;
+    let acc = &p.record.acceleration;
+    // Lower bound on the knot spacing from the waypoints alone.
+    let mut h: f64 = dt;
+    for i in 0..t - 1 {
+        for d in 0..n {
+            h = h.max((w[i + 1][d] - w[i][d]).abs() / vel[d]);
+            if i >= 1 {
+                h = h.max(((w[i + 1][d] - 2.0 * w[i][d] + w[i - 1][d]).abs() / acc[d]).sqrt());
+            }
+        }
+    }
+    for _ in 0..40 {
+        let samples = ((t - 1) as f64 * h / dt).ceil() as usize + 1;
+        let knot = (samples - 1) as f64 * dt / (t - 1) as f64;
+        // The spline may overshoot a limit that a waypoint touches by a hair: clamp (the
+        // velocity and acceleration checks below see the clamped samples).
+        let out: Vec<Vec<f64>> = (0..samples)
+            .map(|k| {
+                let mut x = hermite(w, knot, k as f64 * dt);
+                p.clamp(&mut x);
+                x
+            })
+            .collect();
+        if within_limits(&out, dt, vel, acc) {
+            return Some(out);
+        }
+        h *= 1.15;
+    }
+    None
+}
+
+/// The cubic Hermite spline through `w` (knots every `knot` seconds, Catmull-Rom tangents,
+/// zero at the ends) at time `time`.
+fn hermite(w: &[Vec<f64>], knot: f64, time: f64) -> Vec<f64> {
+    let t = w.len();
+    let u = (time / knot).clamp(0.0, (t - 1) as f64);
+    let i = (u.floor() as usize).min(t - 2);
+    let s = u - i as f64;
+    let tangent = |k: usize, d: usize| if k == 0 || k == t - 1 { 0.0 } else { 0.5 * (w[k + 1][d] - w[k - 1][d]) };
+    let (h00, h10, h01, h11) = (2.0 * s * s * s - 3.0 * s * s + 1.0, s * s * s - 2.0 * s * s + s, -2.0 * s * s * s + 3.0 * s * s, s * s * s - s * s);
+    (0..w[0].len()).map(|d| h00 * w[i][d] + h10 * tangent(i, d) + h01 * w[i + 1][d] + h11 * tangent(i + 1, d)).collect()
+}
+
+fn within_limits(x: &[Vec<f64>], dt: f64, vel: &[f64], acc: &[f64]) -> bool {
+    let n = vel.len();
+    for k in 0..x.len() - 1 {
+        for d in 0..n {
+            if (x[k + 1][d] - x[k][d]).abs() / dt > vel[d] * (1.0 + 1e-9) {
+                return false;
+            }
+            if k >= 1 && (x[k + 1][d] - 2.0 * x[k][d] + x[k - 1][d]).abs() / (dt * dt) > acc[d] * (1.0 + 1e-9) {
+                return false;
+            }
+        }
+    }
+    true
+}
+
+/// Per-trajectory measurements (paper Fig. 4 and the post-processing checks).
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct Metrics {
+    /// Distance the base travelled, metres.
+    pub base_effort_m: f64,
+    /// Summed absolute arm joint motion, radians.
+    pub arm_effort_rad: f64,
+    pub duration_s: f64,
+    pub iterations: usize,
+    /// Seeds tried for this pair before this one was valid.
+    pub seed: usize,
+    pub max_tip_translation_m: f64,
+    pub max_tip_rotation_rad: f64,
+    /// Smallest clearance to the world over all samples and sub-steps, metres.
+    pub min_clearance_m: f64,
+}
+
+/// Why a trajectory was discarded.
+pub type Reason = &'static str;
+
+/// Post-processing: re-checks every sample of `x` (fixed `dt`) against the tip thresholds,
+/// limits, velocity and acceleration bounds, and collision (at the samples with the margin; at
+/// sub-steps of at most 1 cm of sphere motion between them without it).
+pub fn check(p: &Problem, x: &[Vec<f64>], cfg: &TrajConfig) -> Result<Metrics, Reason> {
+    let mut m = Metrics { min_clearance_m: f64::INFINITY, ..Metrics::default() };
+    let mut posed = Posed::default();
+    let horizon = cfg.margin_m + 0.05;
+    for xi in x {
+        if xi.iter().zip(&p.lower).zip(&p.upper).any(|((v, lo), hi)| *v < lo - 1e-9 || *v > hi + 1e-9) {
+            return Err("joint_limits");
+        }
+        p.pose(xi, &mut posed);
+        let e = p.tip_error(&posed);
+        m.max_tip_translation_m = m.max_tip_translation_m.max(e.position_m);
+        m.max_tip_rotation_rad = m.max_tip_rotation_rad.max(e.rotation_rad);
+        if e.position_m > cfg.max_tip_translation_m || e.rotation_rad > cfg.max_tip_rotation_rad {
+            return Err("tip_deviation");
+        }
+        let c = p.body.clearance(&posed, &p.world, horizon);
+        if c.outside {
+            return Err("outside_field");
+        }
+        if !c.ok(cfg.margin_m) {
+            return Err("collision");
+        }
+        m.min_clearance_m = m.min_clearance_m.min(c.world);
+    }
+    if !within_limits(x, cfg.dt_s, &p.record.velocity, &p.record.acceleration) {
+        return Err("velocity_acceleration");
+    }
+    // Sub-steps between samples.
+    let mut pb = Posed::default();
+    for k in 0..x.len() - 1 {
+        p.pose(&x[k], &mut posed);
+        p.pose(&x[k + 1], &mut pb);
+        let moved = posed.centres.iter().zip(&pb.centres).map(|(a, b)| (a - b).norm()).fold(0.0, f64::max);
+        let sub = (moved / SUBSTEP_M).ceil() as usize;
+        for j in 1..sub {
+            let u = j as f64 / sub as f64;
+            let xi: Vec<f64> = x[k].iter().zip(&x[k + 1]).map(|(a, b)| a + (b - a) * u).collect();
+            p.pose(&xi, &mut posed);
+            let c: Clearance = p.body.clearance(&posed, &p.world, horizon);
+            if c.world < 0.0 || c.pairs < 0.0 || c.outside {
+                return Err("collision_between_samples");
+            }
+            m.min_clearance_m = m.min_clearance_m.min(c.world);
+        }
+    }
+    for k in 0..x.len() - 1 {
+        let (a, b) = (&x[k], &x[k + 1]);
+        m.base_effort_m += ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
+        m.arm_effort_rad += (p.record.base..p.record.base + p.record.arm).map(|d| (b[d] - a[d]).abs()).sum::<f64>();
+    }
+    m.duration_s = (x.len() - 1) as f64 * cfg.dt_s;
+    Ok(m)
+}
+
+/// The checks of [`check`] that need no timing, on the optimised waypoints only.
+fn screen(p: &Problem, w: &[Vec<f64>], cfg: &TrajConfig) -> Result<(), Reason> {
+    let mut posed = Posed::default();
+    for x in w {
+        p.pose(x, &mut posed);
+        let e = p.tip_error(&posed);
+        if e.position_m > cfg.max_tip_translation_m || e.rotation_rad > cfg.max_tip_rotation_rad {
+            return Err("tip_deviation");
+        }
+        if !p.body.clearance(&posed, &p.world, cfg.margin_m + 1e-3).ok(cfg.margin_m) {
+            return Err("collision");
+        }
+    }
+    Ok(())
+}
+
+/// Largest sphere motion (m) between collision checks in [`check`].
+pub const SUBSTEP_M: f64 = 0.01;
+
+/// One planned trajectory: samples at the fixed dt.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Trajectory {
+    pub grasp: usize,
+    /// Indices of the start and goal IK clusters.
+    pub pair: [usize; 2],
+    pub positions: Vec<Vec<f64>>,
+    pub metrics: Metrics,
+}
+
+/// Plans one start/goal pair: seeds in order until one passes post-processing. Returns the
+/// trajectory or the last seed's rejection reason, with the iterations spent.
+pub fn plan_pair(p: &Problem, start: &[f64], goal: &[f64], cfg: &TrajConfig, seeds: usize, seed: u64) -> (Result<Trajectory, Reason>, usize) {
+    let mut spent = 0;
+    let mut last: Reason = "no_seed";
+    for k in 0..seeds.max(1) {
+        let mut rng = Rng::derive(seed, k as u64);
+        let mut w = initial(p, start, goal, cfg.steps, if k == 0 { None } else { Some(&mut rng) });
+        let it = optimise(p, &mut w, cfg);
+        spent += it;
+        // Cheap screen on the waypoints before timing and the fine checks.
+        if let Err(r) = screen(p, &w, cfg) {
+            last = r;
+            continue;
+        }
+        let Some(x) = retime(p, &w, cfg.dt_s) else {
+            last = "retime";
+            continue;
+        };
+        match check(p, &x, cfg) {
+            Ok(mut m) => {
+                m.iterations = spent;
+                m.seed = k;
+                return (Ok(Trajectory { grasp: p.grasp, pair: [0, 0], positions: x, metrics: m }), spent);
+            }
+            Err(r) => last = r,
+        }
+    }
+    (Err(last), spent)
+}
+
+// ---------------------------------------------------------------------------------------------
+// The `trajectories` stage.
+
+/// `trajectories.json`.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct TrajectorySet {
+    pub joints: Vec<String>,
+    pub dt_s: f64,
+    /// Start/goal pairs attempted, and those that gave a valid trajectory.
+    pub attempted: usize,
+    pub valid: usize,
+    /// Rejected pairs by the reason of their last seed.
+    pub rejected: std::collections::BTreeMap<String, usize>,
+    /// Solver iterations over all pairs and seeds (a deterministic measure of work).
+    pub iterations: usize,
+    pub trajectories: Vec<Trajectory>,
+}
+
+/// Start/goal pairs of an IK record: per grasp every start cluster with every goal cluster
+/// whose base turns by at most pi, closest first (weighted joint distance), at most `max`.
+pub fn pairs(ik: &crate::ik::IkRecord, weights: &[f64], max: usize) -> Vec<(usize, usize, usize)> {
+    let mut all: Vec<(f64, usize, usize, usize)> = Vec::new();
+    for g in &ik.grasps {
+        for (i, s) in g.start.clusters.iter().enumerate() {
+            for (j, e) in g.goal.clusters.iter().enumerate() {
+                if (s[2] - e[2]).abs() > std::f64::consts::PI {
+                    continue;
+                }
+                let d: f64 = s.iter().zip(e).zip(weights).map(|((a, b), w)| w * (a - b) * (a - b)).sum();
+                all.push((d, g.grasp, i, j));
+            }
+        }
+    }
+    all.sort_by(|a, b| a.0.total_cmp(&b.0).then((a.1, a.2, a.3).cmp(&(b.1, b.2, b.3))));
+    all.into_iter().take(max).map(|(_, g, i, j)| (g, i, j)).collect()
+}
+
+/// The `trajectories` stage: inputs role `ik` plus those of [`crate::problem::from_job`];
+/// parameters `seed` and `settings` ([`crate::pipeline::TrajoptSettings`]).
+pub struct TrajectoriesStage;
+
+impl crate::stage::Stage for TrajectoriesStage {
+    fn kind(&self) -> crate::stage::StageKind {
+        crate::stage::StageKind::Trajectories
+    }
+    fn version(&self) -> u32 {
+        1
+    }
+    fn run(&self, job: &crate::stage::Job<'_>, out: &crate::stage::OutputDir) -> Result<(), crate::stage::StageError> {
+        use crate::stage::StageError;
+        use rayon::prelude::*;
+        let failed = |e: &dyn std::fmt::Display| StageError::Failed(e.to_string());
+        let seed: u64 = job.param("seed")?;
+        let st: crate::pipeline::TrajoptSettings = job.param("settings")?;
+        let ik_in = job.inputs_with_role("ik").next().ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "ik".into() })?;
+        let ik: crate::ik::IkRecord = serde_json::from_slice(&ik_in.read("ik.json")?).map_err(|e| failed(&e))?;
+        let problems = crate::problem::from_job(job)?;
+        let cfg = TrajConfig {
+            steps: st.steps.max(3) as usize,
+            iterations: st.iterations as usize,
+            margin_m: st.collision_margin_m,
+            dt_s: st.dt_s,
+            max_tip_translation_m: st.max_tip_translation_m,
+            max_tip_rotation_rad: st.max_tip_rotation_rad,
+        };
+        let weights = problems.first().map(|p| p.record.weights.clone()).unwrap_or_default();
+        let todo = pairs(&ik, &weights, st.max_pairs as usize);
+        let results: Vec<(Result<Trajectory, Reason>, usize)> = todo
+            .par_iter()
+            .enumerate()
+            .map(|(k, &(g, i, j))| {
+                let p = &problems[g];
+                let sols = &ik.grasps.iter().find(|s| s.grasp == g).expect("pairs come from the record");
+                let (r, it) = plan_pair(p, &sols.start.clusters[i], &sols.goal.clusters[j], &cfg, st.seeds_per_pair as usize, Rng::derive(seed, k as u64).0);
+                (r.map(|mut t| {
+                    t.pair = [i, j];
+                    t
+                }), it)
+            })
+            .collect();
+        let mut set = TrajectorySet {
+            joints: ik.joints.clone(),
+            dt_s: cfg.dt_s,
+            attempted: todo.len(),
+            valid: 0,
+            rejected: Default::default(),
+            iterations: results.iter().map(|r| r.1).sum(),
+            trajectories: Vec::new(),
+        };
+        for (r, _) in results {
+            match r {
+                Ok(t) => set.trajectories.push(t),
+                Err(reason) => *set.rejected.entry(reason.to_string()).or_default() += 1,
+            }
+        }
+        set.valid = set.trajectories.len();
+        let tally = serde_json::json!({ "attempted": set.attempted, "valid": set.valid, "rejected": set.rejected });
+        out.write(crate::stage::TALLY_FILE, tally.to_string().as_bytes())?;
+        out.write("trajectories.json", serde_json::to_string(&set).map_err(|e| failed(&e))?.as_bytes())
+    }
+    fn tally(&self) -> Option<&'static str> {
+        Some("trajectories")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn banded_cholesky_matches_a_dense_solve() {
+        let n = 12;
+        let b = 3;
+        let mut band = Band::new(n, b);
+        let mut dense = nalgebra::DMatrix::<f64>::zeros(n, n);
+        let mut rng = Rng::derive(1, 2);
+        for i in 0..n {
+            for j in i.saturating_sub(b)..=i {
+                let v = if i == j { 10.0 + rng.next_f64() } else { rng.next_f64() - 0.5 };
+                *band.at(i, j) = v;
+                dense[(i, j)] = v;
+                dense[(j, i)] = v;
+            }
+        }
+        let rhs: Vec<f64> = (0..n).map(|i| i as f64 - 3.0).collect();
+        let mut x = rhs.clone();
+        assert!(band.solve(&mut x));
+        let want = dense.cholesky().unwrap().solve(&nalgebra::DVector::from_vec(rhs));
+        for i in 0..n {
+            assert!((x[i] - want[i]).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn hermite_passes_through_its_knots_and_rests_at_the_ends() {
+        let w = vec![vec![0.0], vec![1.0], vec![3.0], vec![4.0]];
+        for (i, p) in w.iter().enumerate() {
+            assert!((hermite(&w, 0.5, i as f64 * 0.5)[0] - p[0]).abs() < 1e-12);
+        }
+        let e = 1e-6;
+        assert!((hermite(&w, 0.5, e)[0] - hermite(&w, 0.5, 0.0)[0]).abs() < 1e-9);
+    }
+}

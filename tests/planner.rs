@@ -1,0 +1,180 @@
+//! The planner end to end: `ik` and `trajectories` built by the real binary for summit_franka
+//! opening the Sektion cabinet's door and pulling its drawer in the demo's open kitchen, and the
+//! result checked independently of the planner's own post-processing: through the AKR URDFs
+//! (kinematics), the robot's sphere file and the distance field as written to disk.
+
+use automoma::akr::AkrRecord;
+use automoma::esdf::{Esdf, EsdfHeader};
+use automoma::kinematics::Model;
+use automoma::spheres::SphereSet;
+use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn scratch(name: &str) -> PathBuf {
+    let d = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/automoma-tests").join(format!("{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+const PIPELINE: &str = r#"[pipeline]
+name = "planner"
+seed = 7
+output = "out"
+
+[robots.summit_franka]
+description = "../../../assets/robots/summit_franka.toml"
+
+[objects.sektion]
+urdf = "../../../../shared/assets/objects/sektion_cabinet/sektion_cabinet.urdf"
+
+[scenes.k]
+file = "../../../assets/scenes/demo_kitchen_open.toml"
+
+[[tasks]]
+name = "door"
+kind = "open"
+robot = "summit_franka"
+object = "sektion"
+scene = "k"
+joint = "door_right_joint"
+handle = "door_right_nob_link"
+goal = 1.2
+
+[[tasks]]
+name = "drawer"
+kind = "open"
+robot = "summit_franka"
+object = "sektion"
+scene = "k"
+joint = "drawer_top_joint"
+handle = "drawer_handle_top"
+goal = 0.3
+
+[ik]
+seeds = 400
+clusters = 4
+
+[trajopt]
+max_pairs = 6
+seeds_per_pair = 2
+"#;
+
+fn run(dir: &Path, cache: &str, jobs: &str) -> serde_json::Value {
+    let o = Command::new(env!("CARGO_BIN_EXE_automoma"))
+        .args(["run", "p.toml", "--quiet", "--cache", cache, "--jobs", jobs, "--report", "r.json"])
+        .current_dir(dir)
+        .output()
+        .unwrap();
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("r.json")).unwrap()).unwrap();
+    for a in report["artefacts"].as_array().unwrap() {
+        let s = a["stage"].as_str().unwrap();
+        if s != "render" && s != "dataset" {
+            assert!(a["status"] == "built" || a["status"] == "cached", "{a}\n{}", String::from_utf8_lossy(&o.stderr));
+        }
+    }
+    report
+}
+
+/// An artefact's files, read from the cache.
+fn files(dir: &Path, cache: &str, r: &serde_json::Value, id: &str) -> std::collections::BTreeMap<String, PathBuf> {
+    let key = r["artefacts"].as_array().unwrap().iter().find(|a| a["id"] == id).unwrap_or_else(|| panic!("no {id}"))["key"].as_str().unwrap().to_string();
+    let entry: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join(cache).join("ac").join(&key[..2]).join(format!("{key}.json"))).unwrap()).unwrap();
+    let view = dir.join("view").join(&key[..16]);
+    entry["outputs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|o| {
+            let d = o["digest"].as_str().unwrap();
+            let p = view.join(o["name"].as_str().unwrap());
+            std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+            std::fs::copy(dir.join(cache).join("cas").join(&d[..2]).join(d), &p).unwrap();
+            (o["name"].as_str().unwrap().to_string(), p)
+        })
+        .collect()
+}
+
+fn json<T: serde::de::DeserializeOwned>(p: &Path) -> T {
+    serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap()
+}
+
+#[test]
+fn door_and_drawer_trajectories_are_valid_and_reproducible() {
+    let dir = scratch("planner");
+    std::fs::write(dir.join("p.toml"), PIPELINE).unwrap();
+    let r = run(&dir, "cache1", "2");
+    let robot_spheres: SphereSet = json(&files(&dir, "cache1", &r, "spheres/robot/summit_franka")["spheres.json"]);
+
+    for (task, joint, handle, goal) in [("door", "door_right_joint", "door_right_nob_link", 1.2), ("drawer", "drawer_top_joint", "drawer_handle_top", 0.3)] {
+        let akr = files(&dir, "cache1", &r, &format!("akr/summit_franka/sektion/{handle}"));
+        let rec: AkrRecord = json(&akr["akr.json"]);
+        let ev = files(&dir, "cache1", &r, &format!("esdf/k/sektion/{joint}/0.0..{goal}"));
+        let header: EsdfHeader = json(&ev["esdf.json"]);
+        let field = Esdf::from_parts(&header, &std::fs::read(&ev["esdf.f32"]).unwrap()).unwrap();
+        let p = header.placement;
+        let placement = Isometry3::from_parts(Translation3::new(p[0], p[1], p[2]), UnitQuaternion::from_quaternion(Quaternion::new(p[3], p[4], p[5], p[6])));
+        let tset: serde_json::Value = json(&files(&dir, "cache1", &r, &format!("trajectories/{task}/summit_franka/sektion/k/{goal}"))["trajectories.json"]);
+        let attempted = tset["attempted"].as_u64().unwrap();
+        let valid = tset["valid"].as_u64().unwrap();
+        assert!(attempted > 0, "{task}: no start/goal pairs");
+        assert!(valid * 2 >= attempted, "{task}: {valid} of {attempted} valid ({})", tset["rejected"]);
+        let dt = tset["dt_s"].as_f64().unwrap();
+        let obj = rec.base + rec.arm;
+        for t in tset["trajectories"].as_array().unwrap() {
+            let g = t["grasp"].as_u64().unwrap() as usize;
+            let model = Model::from_urdf_file(&akr[&format!("akr_{g}.urdf")]).unwrap();
+            let tip = model.link(&rec.tip_link).unwrap();
+            let xs: Vec<Vec<f64>> = serde_json::from_value(t["positions"].clone()).unwrap();
+            // The object goes from closed to the goal state.
+            assert!(xs[0][obj].abs() < 1e-9 && (xs.last().unwrap()[obj] - goal).abs() < 1e-9, "{task}: object from {} to {}", xs[0][obj], xs.last().unwrap()[obj]);
+            for (k, x) in xs.iter().enumerate() {
+                let poses = model.fk(x).unwrap();
+                // The cabinet stays where it stands (0.01 m, 0.05 rad).
+                let dev = placement.inverse() * poses[tip];
+                assert!(dev.translation.vector.norm() <= 0.01 && dev.rotation.angle() <= 0.05, "{task} step {k}: tip moved {dev}");
+                // Every robot sphere clears the scene by the margin (the gripper, which works in
+                // contact with the object, by the margin less its slack).
+                for l in &robot_spheres.links {
+                    let li = model.link(&l.link).unwrap();
+                    let gripper = l.link.contains("hand") || l.link.contains("finger");
+                    let need = if gripper { 0.01 - automoma::collision::GRIPPER_SLACK_M } else { 0.01 } - 1e-6;
+                    for s in &l.spheres {
+                        let c = poses[li] * Point3::new(s[0], s[1], s[2]);
+                        let d = field.sample(&c).0 - s[3];
+                        assert!(d >= need, "{task} step {k}: {} sphere clearance {d}", l.link);
+                    }
+                }
+                for (i, v) in x.iter().enumerate() {
+                    assert!(*v >= rec.lower[i] - 1e-9 && *v <= rec.upper[i] + 1e-9, "{task} step {k}: joint {i} = {v} out of limits");
+                }
+                if k >= 1 {
+                    for i in 0..x.len() {
+                        let v = (x[i] - xs[k - 1][i]) / dt;
+                        assert!(v.abs() <= rec.velocity[i] * (1.0 + 1e-6), "{task} step {k}: joint {i} velocity {v}");
+                    }
+                }
+                if k >= 2 {
+                    for i in 0..x.len() {
+                        let a = (x[i] - 2.0 * xs[k - 1][i] + xs[k - 2][i]) / (dt * dt);
+                        assert!(a.abs() <= rec.acceleration[i] * (1.0 + 1e-6), "{task} step {k}: joint {i} acceleration {a}");
+                    }
+                }
+            }
+            assert!(t["metrics"]["base_effort_m"].as_f64().unwrap() >= 0.0);
+        }
+    }
+
+    // The same pipeline from an empty cache on one thread plans the same trajectories, byte
+    // for byte.
+    let r2 = run(&dir, "cache2", "1");
+    for task in ["trajectories/door/summit_franka/sektion/k/1.2", "trajectories/drawer/summit_franka/sektion/k/0.3", "ik/door/summit_franka/sektion/k/1.2"] {
+        let a = files(&dir, "cache1", &r, task);
+        let b = files(&dir, "cache2", &r2, task);
+        for (name, pa) in &a {
+            assert_eq!(std::fs::read(pa).unwrap(), std::fs::read(&b[name]).unwrap(), "{task}/{name} differs between --jobs 2 and --jobs 1");
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
