@@ -23,6 +23,9 @@ use serde::{Deserialize, Serialize};
 /// Gap (m) below which sphere pairs start to cost; accepted configurations need a gap >= 0.
 pub const PAIR_ACTIVATION_M: f64 = 0.005;
 
+/// A seed whose pose-only solution penetrates the world deeper than this (m) is abandoned.
+pub const ABANDON_DEPTH_M: f64 = 0.05;
+
 /// Solver settings of one IK run.
 #[derive(Clone, Debug)]
 pub struct IkConfig {
@@ -180,6 +183,10 @@ pub fn solve_seed(p: &Problem, cfg: &IkConfig, q_object: &[f64], mut x: Vec<f64>
     if e.position_m > 20.0 * tp || e.rotation_rad > 5.0 * tr {
         return Outcome { x, reached: false, valid: false, iterations };
     }
+    // A pose deep in collision (the base inside a counter) rarely comes free: drop it.
+    if p.body.clearance(&posed, &p.world, 0.0).world < -ABANDON_DEPTH_M {
+        return Outcome { x, reached: false, valid: false, iterations };
+    }
     let margin = cfg.margin_m;
     let clear = move |p: &Problem, posed: &Posed| reached(p, posed) && p.body.clearance(posed, &p.world, margin + 1e-3).ok(margin);
     let full = Scales { tip_position: 100.0, tip_rotation: 30.0, collision: 10.0, activation: margin + 0.01, pair_activation: PAIR_ACTIVATION_M };
@@ -314,7 +321,7 @@ impl crate::stage::Stage for IkStage {
         crate::stage::StageKind::Ik
     }
     fn version(&self) -> u32 {
-        2
+        3
     }
     fn run(&self, job: &crate::stage::Job<'_>, out: &crate::stage::OutputDir) -> Result<(), crate::stage::StageError> {
         use crate::stage::StageError;

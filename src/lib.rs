@@ -7,6 +7,7 @@
 //! `ARCHITECTURE.md` for the map and the invariants.
 
 pub mod akr;
+pub mod bench;
 pub mod cache;
 pub mod collision;
 pub mod esdf;

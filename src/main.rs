@@ -39,6 +39,21 @@ enum Command {
         #[arg(long)]
         report: Option<PathBuf>,
     },
+    /// Planning throughput per scene (the paper's Fig. 4), from a fresh cache.
+    Bench {
+        /// The benchmark pipeline.
+        #[arg(default_value = "pipelines/benchmark.toml")]
+        pipeline: PathBuf,
+        /// Worker threads (default: all cores).
+        #[arg(long, short)]
+        jobs: Option<usize>,
+        /// cpu, gpu or auto (a real GPU if present, else CPU).
+        #[arg(long, default_value = "cpu")]
+        backend: String,
+        /// Also write the results as JSON to this file.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
     /// What would be built, and why, without building.
     Status {
         pipeline: PathBuf,
@@ -143,6 +158,30 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 eprintln!("{}: {} built, {} cached, {} cutoff, {} failed", spec.name, s.built, s.cached, s.cutoff, s.failed);
             }
             Ok(if s.failed > 0 { ExitCode::from(1) } else { ExitCode::SUCCESS })
+        }
+        Command::Bench { pipeline, jobs, backend, json } => {
+            match backend.as_str() {
+                "cpu" | "auto" => {}
+                "gpu" => return Err(BadInput("--backend gpu: the planner's GPU backend is not in this build yet; use --backend cpu".into()).into()),
+                other => return Err(BadInput(format!("--backend: expected cpu, gpu or auto, found `{other}`")).into()),
+            }
+            let (spec, _) = load(pipeline)?;
+            // A fresh cache unless one is named, so nothing is a cache hit.
+            let scratch = std::env::temp_dir().join(format!("automoma-bench-{}", std::process::id()));
+            let dir = cli.cache.clone().unwrap_or_else(|| scratch.clone());
+            let cache = open_cache(&dir, Access::Build)?;
+            let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
+            let result = automoma::bench::run(&spec, &registry, &cache, jobs);
+            drop(cache);
+            if cli.cache.is_none() {
+                let _ = std::fs::remove_dir_all(&scratch);
+            }
+            let report = result?;
+            print!("{}", automoma::bench::table(&report));
+            if let Some(path) = json {
+                std::fs::write(path, serde_json::to_string_pretty(&report)?).with_context(|| format!("writing {}", path.display()))?;
+            }
+            Ok(ExitCode::SUCCESS)
         }
         Command::Status { pipeline, json } => {
             let (spec, graph) = load(pipeline)?;

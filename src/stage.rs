@@ -296,7 +296,7 @@ impl Registry {
 }
 
 /// A declared stage kind whose implementation is still to come.
-struct NotYet(StageKind);
+pub struct NotYet(pub StageKind);
 
 impl Stage for NotYet {
     fn kind(&self) -> StageKind {

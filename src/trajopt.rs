@@ -466,10 +466,10 @@ fn screen(p: &Problem, w: &[Vec<f64>], cfg: &TrajConfig) -> Result<(), Reason> {
         p.pose(x, &mut posed);
         let e = p.tip_error(&posed);
         if e.position_m > cfg.max_tip_translation_m || e.rotation_rad > cfg.max_tip_rotation_rad {
-            return Err("tip_deviation");
+            return Err("tip_deviation_at_waypoint");
         }
         if !p.body.clearance(&posed, &p.world, cfg.margin_m + 1e-3).ok(cfg.margin_m) {
-            return Err("collision");
+            return Err("collision_at_waypoint");
         }
     }
     Ok(())

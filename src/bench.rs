@@ -1,0 +1,232 @@
+//! `automoma bench`: planning throughput of a pipeline, scene by scene, as the paper's Fig. 4.
+//!
+//! Phases, all on the given cache (normally a fresh one, so nothing is a cache hit):
+//! 1. setup: everything but the planning stages (scaled objects, AKRs, sphere sets), timed
+//!    but not counted as planning;
+//! 2. per scene, in the pipeline's scene order: the scene's tasks alone (field, IK,
+//!    trajectories), timed on the wall clock with every core in use.
+//!
+//! Per scene it reports valid trajectories per second and per hour (valid / wall seconds of the
+//! scene's phase), the success ratio (valid / attempted start-goal pairs), mean and standard
+//! deviation of base translational effort (m) and arm rotational effort (rad) over the valid
+//! trajectories, IK solutions per second, and the process's peak resident memory so far.
+//! Renders and the dataset are not part of the measurement.
+
+use crate::cache::Cache;
+use crate::exec::{self, RunOptions, Silent, Status};
+use crate::pipeline::Spec;
+use crate::stage::{Registry, StageKind};
+use serde::Serialize;
+use std::time::Instant;
+
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum BenchError {
+    #[error(transparent)]
+    Plan(#[from] crate::plan::PlanError),
+    #[error(transparent)]
+    Exec(#[from] crate::exec::ExecError),
+    #[error("{id}: {message}")]
+    Failed { id: String, message: String },
+}
+
+/// Mean and standard deviation.
+#[derive(Clone, Debug, Default, Serialize, PartialEq)]
+pub struct Stat {
+    pub mean: f64,
+    pub std: f64,
+}
+
+impl Stat {
+    fn of(v: &[f64]) -> Stat {
+        if v.is_empty() {
+            return Stat::default();
+        }
+        let mean = v.iter().sum::<f64>() / v.len() as f64;
+        let var = v.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / v.len() as f64;
+        Stat { mean, std: var.sqrt() }
+    }
+}
+
+/// One scene's line.
+#[derive(Clone, Debug, Serialize)]
+pub struct SceneResult {
+    pub scene: String,
+    pub tasks: usize,
+    pub attempted: usize,
+    pub valid: usize,
+    pub seconds: f64,
+    pub valid_per_second: f64,
+    pub valid_per_hour: f64,
+    pub success_ratio: f64,
+    pub base_effort_m: Stat,
+    pub arm_effort_rad: Stat,
+    pub ik_seeds: usize,
+    pub ik_valid: usize,
+    pub ik_solutions_per_second: f64,
+    /// The process's peak resident set size after this scene, bytes.
+    pub peak_rss_bytes: u64,
+}
+
+/// The whole benchmark.
+#[derive(Clone, Debug, Serialize)]
+pub struct BenchReport {
+    pub pipeline: String,
+    pub backend: String,
+    pub jobs: usize,
+    pub setup_seconds: f64,
+    pub scenes: Vec<SceneResult>,
+    pub overall: SceneResult,
+}
+
+/// Peak resident set size of this process (bytes; 0 where /proc is absent).
+pub fn peak_rss_bytes() -> u64 {
+    let Ok(s) = std::fs::read_to_string("/proc/self/status") else { return 0 };
+    s.lines().find_map(|l| l.strip_prefix("VmHWM:")).and_then(|v| v.split_whitespace().next()?.parse::<u64>().ok()).map_or(0, |kb| kb * 1024)
+}
+
+fn read_output(cache: &Cache, key: &crate::key::Digest, name: &str) -> Option<Vec<u8>> {
+    let e = cache.entry(key).ok()??;
+    let o = e.outputs.iter().find(|o| o.name == name)?;
+    std::fs::read(cache.blob_path(&o.digest)).ok()
+}
+
+/// Runs the benchmark of `spec` on `cache` with `jobs` threads.
+pub fn run(spec: &Spec, registry: &Registry, cache: &Cache, jobs: usize) -> Result<BenchReport, BenchError> {
+    let opts = RunOptions { jobs, export_to: None };
+    let planning = [StageKind::Esdf, StageKind::Ik, StageKind::Trajectories, StageKind::Render, StageKind::Dataset];
+    // Setup: the full graph with the planning stages refused (they fail; the rest is built).
+    let mut setup_registry = registry.clone();
+    for k in planning {
+        setup_registry.insert(std::sync::Arc::new(crate::stage::NotYet(k)));
+    }
+    let t0 = Instant::now();
+    let graph = crate::plan::expand(spec)?;
+    let rep = exec::run(&graph, &setup_registry, cache, &opts, &Silent)?;
+    if let Some(a) = rep.artefacts.iter().find(|a| a.status == Status::Failed && !planning.iter().any(|k| k.name() == a.stage)) {
+        return Err(BenchError::Failed { id: a.id.clone(), message: a.error.clone().unwrap_or_default() });
+    }
+    let setup_seconds = t0.elapsed().as_secs_f64();
+
+    let mut scenes = Vec::new();
+    let (mut all_base, mut all_arm) = (Vec::new(), Vec::new());
+    let mut order: Vec<&str> = Vec::new();
+    for t in &spec.tasks {
+        if !order.contains(&t.scene.as_str()) {
+            order.push(&t.scene);
+        }
+    }
+    for scene in order {
+        let mut sub = spec.clone();
+        sub.tasks.retain(|t| t.scene == scene);
+        sub.settings.render.enabled = false;
+        let graph = crate::plan::expand(&sub)?;
+        let t = Instant::now();
+        let rep = exec::run(&graph, registry, cache, &opts, &Silent)?;
+        let seconds = t.elapsed().as_secs_f64();
+        if let Some(a) = rep.artefacts.iter().find(|a| a.status == Status::Failed && a.stage != "dataset") {
+            return Err(BenchError::Failed { id: a.id.clone(), message: a.error.clone().unwrap_or_default() });
+        }
+        let (mut attempted, mut valid, mut ik_seeds, mut ik_valid, mut ik_seconds) = (0, 0, 0, 0, 0.0);
+        let (mut base, mut arm) = (Vec::new(), Vec::new());
+        for a in &rep.artefacts {
+            let Some(key) = &a.key else { continue };
+            match a.stage {
+                "trajectories" => {
+                    let set: crate::trajopt::TrajectorySet = read_output(cache, key, "trajectories.json")
+                        .and_then(|b| serde_json::from_slice(&b).ok())
+                        .ok_or_else(|| BenchError::Failed { id: a.id.clone(), message: "unreadable trajectories.json".into() })?;
+                    attempted += set.attempted;
+                    valid += set.valid;
+                    for t in &set.trajectories {
+                        base.push(t.metrics.base_effort_m);
+                        arm.push(t.metrics.arm_effort_rad);
+                    }
+                }
+                "ik" => {
+                    let rec: crate::ik::IkRecord = read_output(cache, key, "ik.json")
+                        .and_then(|b| serde_json::from_slice(&b).ok())
+                        .ok_or_else(|| BenchError::Failed { id: a.id.clone(), message: "unreadable ik.json".into() })?;
+                    for g in &rec.grasps {
+                        ik_seeds += g.start.attempted + g.goal.attempted;
+                        ik_valid += g.start.valid + g.goal.valid;
+                    }
+                    ik_seconds += a.seconds;
+                }
+                _ => {}
+            }
+        }
+        scenes.push(SceneResult {
+            scene: scene.to_string(),
+            tasks: sub.tasks.len(),
+            attempted,
+            valid,
+            seconds,
+            valid_per_second: valid as f64 / seconds,
+            valid_per_hour: valid as f64 / seconds * 3600.0,
+            success_ratio: if attempted > 0 { valid as f64 / attempted as f64 } else { 0.0 },
+            base_effort_m: Stat::of(&base),
+            arm_effort_rad: Stat::of(&arm),
+            ik_seeds,
+            ik_valid,
+            ik_solutions_per_second: if ik_seconds > 0.0 { ik_valid as f64 / ik_seconds } else { 0.0 },
+            peak_rss_bytes: peak_rss_bytes(),
+        });
+        all_base.extend(base);
+        all_arm.extend(arm);
+    }
+    let sum = |f: &dyn Fn(&SceneResult) -> f64| scenes.iter().map(f).sum::<f64>();
+    let (attempted, valid) = (scenes.iter().map(|s| s.attempted).sum::<usize>(), scenes.iter().map(|s| s.valid).sum::<usize>());
+    let seconds = sum(&|s| s.seconds);
+    let ik_seeds = scenes.iter().map(|s| s.ik_seeds).sum();
+    let ik_valid: usize = scenes.iter().map(|s| s.ik_valid).sum();
+    let ik_rate = {
+        let secs: f64 = scenes.iter().map(|s| if s.ik_solutions_per_second > 0.0 { s.ik_valid as f64 / s.ik_solutions_per_second } else { 0.0 }).sum();
+        if secs > 0.0 { ik_valid as f64 / secs } else { 0.0 }
+    };
+    let overall = SceneResult {
+        scene: "overall".into(),
+        tasks: spec.tasks.len(),
+        attempted,
+        valid,
+        seconds,
+        valid_per_second: valid as f64 / seconds.max(1e-12),
+        valid_per_hour: valid as f64 / seconds.max(1e-12) * 3600.0,
+        success_ratio: if attempted > 0 { valid as f64 / attempted as f64 } else { 0.0 },
+        base_effort_m: Stat::of(&all_base),
+        arm_effort_rad: Stat::of(&all_arm),
+        ik_seeds,
+        ik_valid,
+        ik_solutions_per_second: ik_rate,
+        peak_rss_bytes: peak_rss_bytes(),
+    };
+    Ok(BenchReport { pipeline: spec.name.clone(), backend: "cpu".into(), jobs, setup_seconds, scenes, overall })
+}
+
+/// The report as a table for a terminal.
+pub fn table(r: &BenchReport) -> String {
+    let mut s = format!(
+        "{} on {} thread(s), backend {}; setup (objects, AKRs, spheres) {:.1} s, not counted\n\n",
+        r.pipeline, r.jobs, r.backend, r.setup_seconds
+    );
+    s.push_str("scene        valid/attempted  success  seconds  valid/s  valid/h   base effort m    arm effort rad   IK sol/s  peak RSS\n");
+    for x in r.scenes.iter().chain(std::iter::once(&r.overall)) {
+        s.push_str(&format!(
+            "{:<12} {:>7}/{:<8} {:>6.1}%  {:>7.1}  {:>7.2}  {:>7.0}   {:>5.2} ± {:<5.2}    {:>5.2} ± {:<5.2}    {:>7.0}  {:>5.0} MB\n",
+            x.scene,
+            x.valid,
+            x.attempted,
+            100.0 * x.success_ratio,
+            x.seconds,
+            x.valid_per_second,
+            x.valid_per_hour,
+            x.base_effort_m.mean,
+            x.base_effort_m.std,
+            x.arm_effort_rad.mean,
+            x.arm_effort_rad.std,
+            x.ik_solutions_per_second,
+            x.peak_rss_bytes as f64 / 1e6
+        ));
+    }
+    s
+}
