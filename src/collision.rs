@@ -223,10 +223,17 @@ impl Body {
         bounds.clear();
         for (l, set) in self.links.iter().enumerate() {
             let p = &poses[l];
-            for s in &set.spheres {
-                centres.push(p.rotation * s.centre + p.translation.vector);
+            if set.spheres.is_empty() {
+                bounds.push(p.translation.vector);
+                continue;
             }
-            bounds.push(p.rotation * set.bound.0 + p.translation.vector);
+            // One quaternion-to-matrix conversion per link, then 9 multiply-adds per sphere.
+            let r = p.rotation.to_rotation_matrix();
+            let (r, t) = (r.matrix(), p.translation.vector);
+            for s in &set.spheres {
+                centres.push(r * s.centre + t);
+            }
+            bounds.push(r * set.bound.0 + t);
         }
     }
 

@@ -371,18 +371,33 @@ impl Problem {
 /// `robot_spheres`, `esdf`).
 pub fn from_job(job: &crate::stage::Job<'_>) -> Result<Vec<Problem>, crate::stage::StageError> {
     use crate::stage::StageError;
-    let failed = |e: &dyn std::fmt::Display| StageError::Failed(e.to_string());
     let one = |role: &'static str| job.inputs_with_role(role).next().ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: role.into() });
     let akr = one("akr")?;
-    let record: AkrRecord = serde_json::from_slice(&akr.read("akr.json")?).map_err(|e| failed(&e))?;
-    let akr_spheres: SphereSet = serde_json::from_slice(&one("akr_spheres")?.read("spheres.json")?).map_err(|e| failed(&e))?;
-    let robot_spheres: SphereSet = serde_json::from_slice(&one("robot_spheres")?.read("spheres.json")?).map_err(|e| failed(&e))?;
+    let akr_dir = akr.file("akr.json")?.parent().unwrap_or(std::path::Path::new(".")).to_path_buf();
     let esdf = one("esdf")?;
-    let header: EsdfHeader = serde_json::from_slice(&esdf.read("esdf.json")?).map_err(|e| failed(&e))?;
-    let field = std::sync::Arc::new(Esdf::from_parts(&header, &esdf.read("esdf.f32")?).ok_or_else(|| StageError::Failed("esdf.f32 does not match esdf.json".into()))?);
+    from_files(&akr_dir, one("akr_spheres")?.file("spheres.json")?, one("robot_spheres")?.file("spheres.json")?, esdf.file("esdf.json")?, esdf.file("esdf.f32")?)
+}
+
+/// As [`from_job`], from the files themselves: the folder of an `akr` artefact, the two sphere
+/// sets and the field's header and values.
+pub fn from_files(
+    akr_dir: &std::path::Path,
+    akr_spheres: &std::path::Path,
+    robot_spheres: &std::path::Path,
+    esdf_json: &std::path::Path,
+    esdf_f32: &std::path::Path,
+) -> Result<Vec<Problem>, crate::stage::StageError> {
+    use crate::stage::StageError;
+    let failed = |e: &dyn std::fmt::Display| StageError::Failed(e.to_string());
+    let read = |p: &std::path::Path| std::fs::read(p).map_err(|e| StageError::io(p, e));
+    let record: AkrRecord = serde_json::from_slice(&read(&akr_dir.join("akr.json"))?).map_err(|e| failed(&e))?;
+    let akr_spheres: SphereSet = serde_json::from_slice(&read(akr_spheres)?).map_err(|e| failed(&e))?;
+    let robot_spheres: SphereSet = serde_json::from_slice(&read(robot_spheres)?).map_err(|e| failed(&e))?;
+    let header: EsdfHeader = serde_json::from_slice(&read(esdf_json)?).map_err(|e| failed(&e))?;
+    let field = std::sync::Arc::new(Esdf::from_parts(&header, &read(esdf_f32)?).ok_or_else(|| StageError::Failed("esdf.f32 does not match esdf.json".into()))?);
     (0..record.grasps.len())
         .map(|g| {
-            let model = Model::from_urdf_file(akr.file(&format!("akr_{g}.urdf"))?).map_err(|e| failed(&e))?;
+            let model = Model::from_urdf_file(&akr_dir.join(format!("akr_{g}.urdf"))).map_err(|e| failed(&e))?;
             Problem::new(model, record.clone(), g, &akr_spheres, &robot_spheres, &header, field.clone()).map_err(|e| failed(&e))
         })
         .collect()

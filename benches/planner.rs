@@ -1,0 +1,123 @@
+//! The planner's inner loop on the CPU backend, on a real task (summit_franka opens the Sektion
+//! door in the demo's open kitchen): per configuration, FK with sphere placement, the cost
+//! (tip pose, ESDF lookups, floor, self- and robot-object collision), and the cost with its
+//! Gauss-Newton terms (what each LM iteration evaluates); then one whole trajectory
+//! optimisation of a start/goal pair. Configurations are the waypoints of planned trajectories,
+//! so they sit where the planner works: near the cabinet, with contacts to evaluate.
+//! Anchor measured on this machine (issue 6): VAMP's sphere FK plus collision check for the Panda
+//! (59 spheres) takes 232 ns per configuration.
+
+use automoma::cache::{Access, Cache};
+use automoma::exec::{RunOptions, Silent};
+use automoma::pipeline::Spec;
+use automoma::problem::{Gn, Posed, Scales};
+use automoma::stage::Registry;
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use std::path::{Path, PathBuf};
+
+const PIPELINE: &str = r#"[pipeline]
+name = "planner-bench"
+seed = 3
+output = "out"
+[robots.summit_franka]
+description = "../../../assets/robots/summit_franka.toml"
+[objects.sektion]
+urdf = "../../../../shared/assets/objects/sektion_cabinet/sektion_cabinet.urdf"
+[scenes.k]
+file = "../../../assets/scenes/demo_kitchen_open.toml"
+[[tasks]]
+name = "door"
+kind = "open"
+robot = "summit_franka"
+object = "sektion"
+scene = "k"
+joint = "door_right_joint"
+handle = "door_right_nob_link"
+goal = 1.2
+[ik]
+seeds = 600
+clusters = 4
+[trajopt]
+max_pairs = 8
+seeds_per_pair = 1
+[render]
+enabled = false
+"#;
+
+fn bench(c: &mut Criterion) {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/automoma-bench/planner");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("p.toml"), PIPELINE).unwrap();
+    let spec = Spec::load(&dir.join("p.toml")).unwrap();
+    let graph = automoma::plan::expand(&spec).unwrap();
+    let cache = Cache::open(&dir.join("cache"), Access::Build).unwrap();
+    let report = automoma::exec::run(&graph, &Registry::builtin(), &cache, &RunOptions { jobs: 2, export_to: None }, &Silent).unwrap();
+    let mut views = Vec::new();
+    let mut files = |id: &str| -> PathBuf {
+        let key = report.by_id(id).and_then(|a| a.key).unwrap_or_else(|| panic!("{id} not built"));
+        let (scratch, f) = cache.view(&cache.entry(&key).unwrap().unwrap(), id).unwrap();
+        let d = f[0].1.parent().unwrap().to_path_buf();
+        views.push(scratch);
+        d
+    };
+    let akr = files("akr/summit_franka/sektion/door_right_nob_link");
+    let akr_sph = files("spheres/akr/summit_franka/sektion/door_right_nob_link");
+    let rob_sph = files("spheres/robot/summit_franka");
+    let esdf = files("esdf/k/sektion/door_right_joint/0.0..1.2");
+    let traj = files("trajectories/door/summit_franka/sektion/k/1.2");
+    let problems = automoma::problem::from_files(&akr, &akr_sph.join("spheres.json"), &rob_sph.join("spheres.json"), &esdf.join("esdf.json"), &esdf.join("esdf.f32")).unwrap();
+    let set: automoma::trajopt::TrajectorySet = serde_json::from_slice(&std::fs::read(traj.join("trajectories.json")).unwrap()).unwrap();
+    assert!(!set.trajectories.is_empty(), "the bench task planned nothing");
+    let t0 = &set.trajectories[0];
+    let p = &problems[t0.grasp];
+    let configs: Vec<Vec<f64>> = set.trajectories.iter().filter(|t| t.grasp == t0.grasp).flat_map(|t| t.positions.iter().cloned()).take(1024).collect();
+    let s = Scales { tip_position: 300.0, tip_rotation: 100.0, collision: 30.0, activation: 0.03, pair_activation: 0.01 };
+    eprintln!("{} configurations; {} spheres, {} link pairs checked", configs.len(), p.body.sphere_count(), p.body.pair_count());
+
+    let mut g = c.benchmark_group("planner_per_configuration");
+    g.throughput(Throughput::Elements(configs.len() as u64));
+    let mut posed = Posed::default();
+    g.bench_function("fk_and_spheres", |b| {
+        b.iter(|| {
+            for x in &configs {
+                p.pose(x, &mut posed);
+            }
+            posed.centres.len()
+        })
+    });
+    g.bench_function("cost", |b| b.iter(|| configs.iter().map(|x| {
+        p.pose(x, &mut posed);
+        p.cost(&posed, &s)
+    }).sum::<f64>()));
+    let mut gn = Gn::new(p.n);
+    let mut row = Vec::new();
+    g.bench_function("cost_and_gauss_newton_terms", |b| {
+        b.iter(|| {
+            for x in &configs {
+                gn.clear();
+                p.pose(x, &mut posed);
+                p.accumulate(&posed, &s, &mut gn, 0, 1.0, &mut row);
+            }
+            gn.cost
+        })
+    });
+    g.finish();
+
+    // One trajectory optimisation, straight-line seed to post-processed result.
+    let ik: automoma::ik::IkRecord = {
+        let d = files("ik/door/summit_franka/sektion/k/1.2");
+        serde_json::from_slice(&std::fs::read(d.join("ik.json")).unwrap()).unwrap()
+    };
+    let sols = ik.grasps.iter().find(|s| s.grasp == t0.grasp).unwrap();
+    let (start, goal) = (&sols.start.clusters[t0.pair[0]], &sols.goal.clusters[t0.pair[1]]);
+    let cfg = automoma::trajopt::TrajConfig { steps: 32, iterations: 100, margin_m: 0.01, dt_s: 0.05, max_tip_translation_m: 0.01, max_tip_rotation_rad: 0.05 };
+    let mut g = c.benchmark_group("planner_per_trajectory");
+    g.sample_size(20);
+    g.bench_function("plan_pair_one_thread", |b| b.iter(|| automoma::trajopt::plan_pair(p, start, goal, &cfg, 1, 1).1));
+    g.finish();
+    drop(views);
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
