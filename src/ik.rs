@@ -350,3 +350,29 @@ impl crate::stage::Stage for IkStage {
         out.write("ik.json", serde_json::to_string(&record).map_err(|e| StageError::Failed(e.to_string()))?.as_bytes())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn blobs(seed: u64) -> Vec<Vec<f64>> {
+        // Three well separated groups of 40 points in 3-D.
+        let mut rng = Rng::derive(seed, 0);
+        let centres = [[0.0, 0.0, 0.0], [5.0, 0.0, 0.0], [0.0, 5.0, 5.0]];
+        (0..120).map(|i| centres[i % 3].iter().map(|c| c + 0.3 * rng.normal()).collect()).collect()
+    }
+
+    #[test]
+    fn kmeans_picks_one_real_member_per_group_deterministically() {
+        let pts = blobs(4);
+        let w = [1.0, 1.0, 1.0];
+        let reps = kmeans_representatives(&pts, &w, 3, 11);
+        assert_eq!(reps, kmeans_representatives(&pts, &w, 3, 11), "same seed, same answer");
+        assert_eq!(reps.len(), 3);
+        let mut groups: Vec<usize> = reps.iter().map(|&i| i % 3).collect();
+        groups.sort();
+        assert_eq!(groups, vec![0, 1, 2], "one representative per group: {reps:?}");
+        // Fewer points than clusters: all of them.
+        assert_eq!(kmeans_representatives(&pts[..2], &w, 3, 1), vec![0, 1]);
+    }
+}

@@ -653,6 +653,26 @@ mod tests {
     }
 
     #[test]
+    fn pairs_share_a_grasp_turn_at_most_pi_and_come_closest_first() {
+        use crate::ik::{GraspSolutions, IkRecord, StateSolutions};
+        let sols = |c: Vec<Vec<f64>>| StateSolutions { attempted: 1, reached: 1, valid: c.len(), iterations: 0, clusters: c };
+        let rec = IkRecord {
+            joints: vec!["x".into(), "y".into(), "yaw".into()],
+            joint: "j".into(),
+            start: 0.0,
+            goal: 1.0,
+            grasps: vec![
+                GraspSolutions { grasp: 0, start: sols(vec![vec![0.0, 0.0, 0.0], vec![1.0, 0.0, 3.5]]), goal: sols(vec![vec![0.5, 0.0, 0.0]]) },
+                GraspSolutions { grasp: 1, start: sols(vec![vec![0.0, 0.0, 0.0]]), goal: sols(vec![vec![0.1, 0.0, 0.0], vec![2.0, 0.0, 0.0]]) },
+            ],
+        };
+        let p = pairs(&rec, &[1.0, 1.0, 1.0], 10);
+        // (grasp 0, start 1) turns the base by 3.5 rad: dropped. Closest first.
+        assert_eq!(p, vec![(1, 0, 0), (0, 0, 0), (1, 0, 1)]);
+        assert_eq!(pairs(&rec, &[1.0, 1.0, 1.0], 2).len(), 2);
+    }
+
+    #[test]
     fn hermite_passes_through_its_knots_and_rests_at_the_ends() {
         let w = vec![vec![0.0], vec![1.0], vec![3.0], vec![4.0]];
         for (i, p) in w.iter().enumerate() {

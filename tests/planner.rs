@@ -167,6 +167,54 @@ fn door_and_drawer_trajectories_are_valid_and_reproducible() {
         }
     }
 
+    // The planner's gradient (J^T r from its Jacobian rows) is the derivative of its cost, on the
+    // door problem at planned waypoints and at perturbed ones (which collide).
+    {
+        let akr = files(&dir, "cache1", &r, "akr/summit_franka/sektion/door_right_nob_link");
+        let sph = files(&dir, "cache1", &r, "spheres/akr/summit_franka/sektion/door_right_nob_link");
+        let rob = files(&dir, "cache1", &r, "spheres/robot/summit_franka");
+        let ev = files(&dir, "cache1", &r, "esdf/k/sektion/door_right_joint/0.0..1.2");
+        let problems = automoma::problem::from_files(akr["akr.json"].parent().unwrap(), &sph["spheres.json"], &rob["spheres.json"], &ev["esdf.json"], &ev["esdf.f32"]).unwrap();
+        let tset: automoma::trajopt::TrajectorySet = json(&files(&dir, "cache1", &r, "trajectories/door/summit_franka/sektion/k/1.2")["trajectories.json"]);
+        let t = &tset.trajectories[0];
+        let p = &problems[t.grasp];
+        let s = automoma::problem::Scales { tip_position: 300.0, tip_rotation: 100.0, collision: 30.0, activation: 0.03, pair_activation: 0.01 };
+        let mut rng = automoma::rng::Rng::derive(1, 1);
+        let (mut posed, mut gn, mut row) = (automoma::problem::Posed::default(), automoma::problem::Gn::new(p.n), Vec::new());
+        let (mut checked, mut off) = (0, 0);
+        for (k, x0) in t.positions.iter().step_by(7).enumerate() {
+            let mut x = x0.clone();
+            if k % 2 == 1 {
+                for v in x.iter_mut().take(10) {
+                    *v += 0.2 * rng.normal();
+                }
+                p.clamp(&mut x);
+            }
+            gn.clear();
+            p.pose(&x, &mut posed);
+            p.accumulate(&posed, &s, &mut gn, 0, 1.0, &mut row);
+            assert!((gn.cost - p.cost(&posed, &s)).abs() <= 1e-9 * (1.0 + gn.cost), "accumulate and cost agree");
+            for d in 0..p.n {
+                let h = 1e-7;
+                let (mut a, mut b) = (x.clone(), x.clone());
+                a[d] += h;
+                b[d] -= h;
+                p.pose(&a, &mut posed);
+                let ca = p.cost(&posed, &s);
+                p.pose(&b, &mut posed);
+                let cb = p.cost(&posed, &s);
+                // cost = sum r^2, so its derivative is 2 J^T r = 2 g.
+                let fd = (ca - cb) / (2.0 * h) / 2.0;
+                checked += 1;
+                if (fd - gn.g[d]).abs() > 1e-3 * (1.0 + gn.g[d].abs()) {
+                    off += 1;
+                }
+            }
+        }
+        // A difference quotient that straddles an ESDF cell face or a hinge's kink may differ.
+        assert!(off * 50 <= checked, "{off} of {checked} gradient components differ from finite differences");
+    }
+
     // The same pipeline from an empty cache on one thread plans the same trajectories, byte
     // for byte.
     let r2 = run(&dir, "cache2", "1");
