@@ -232,39 +232,30 @@ pub fn optimise(p: &Problem, w: &mut [Vec<f64>], cfg: &TrajConfig) -> usize {
                 add_block(&mut h, &mut g, i + 1, i, &gn.h, None, 0.25);
             }
         }
-        // Smoothness: per DoF, residual r = sum_k c_k x[i_k][d] with its coefficients.
-        for d in 0..n {
-            let wa = ACCELERATION_SCALE * ACCELERATION_SCALE * sw2[d];
-            for i in 1..t - 1 {
-                let r = w[i - 1][d] - 2.0 * w[i][d] + w[i + 1][d];
-                let terms = [(i - 1, 1.0), (i, -2.0), (i + 1, 1.0)];
-                for &(ia, ca) in &terms {
-                    if !unknown(ia) {
-                        continue;
-                    }
-                    g[(ia - 1) * n + d] += wa * ca * r;
-                    for &(ib, cb) in &terms {
-                        if unknown(ib) && ib <= ia {
-                            *h.at((ia - 1) * n + d, (ib - 1) * n + d) += wa * ca * cb;
-                        }
+        // Smoothness: per DoF, residuals r = sum_k c_k x[i_k][d] (a finite difference) with
+        // weight `wt`: g += wt c_k r and H += wt c_a c_b over the unknown waypoints.
+        let difference = |h: &mut Band, g: &mut [f64], d: usize, wt: f64, terms: &[(usize, f64)]| {
+            let r: f64 = terms.iter().map(|&(i, c)| c * w[i][d]).sum();
+            for &(ia, ca) in terms {
+                if !unknown(ia) {
+                    continue;
+                }
+                g[(ia - 1) * n + d] += wt * ca * r;
+                for &(ib, cb) in terms {
+                    if unknown(ib) && ib <= ia {
+                        *h.at((ia - 1) * n + d, (ib - 1) * n + d) += wt * ca * cb;
                     }
                 }
             }
+        };
+        for d in 0..n {
+            let wa = ACCELERATION_SCALE * ACCELERATION_SCALE * sw2[d];
+            for i in 1..t - 1 {
+                difference(&mut h, &mut g, d, wa, &[(i - 1, 1.0), (i, -2.0), (i + 1, 1.0)]);
+            }
             let wv = VELOCITY_SCALE * VELOCITY_SCALE * sw2[d];
             for i in 0..t - 1 {
-                let r = w[i + 1][d] - w[i][d];
-                let terms = [(i, -1.0), (i + 1, 1.0)];
-                for &(ia, ca) in &terms {
-                    if !unknown(ia) {
-                        continue;
-                    }
-                    g[(ia - 1) * n + d] += wv * ca * r;
-                    for &(ib, cb) in &terms {
-                        if unknown(ib) && ib <= ia {
-                            *h.at((ia - 1) * n + d, (ib - 1) * n + d) += wv * ca * cb;
-                        }
-                    }
-                }
+                difference(&mut h, &mut g, d, wv, &[(i, -1.0), (i + 1, 1.0)]);
             }
         }
         // Damped steps until one lowers the cost.
