@@ -83,6 +83,17 @@ pub struct Body {
     pairs: Vec<(usize, usize)>,
 }
 
+/// One link of [`Body::tables`]: first sphere, sphere count, world flag, bound centre, bound
+/// radius, slack.
+pub type LinkRow = (usize, usize, u32, Vector3<f64>, f64, f64);
+
+/// [`Body::tables`].
+pub struct BodyTables {
+    pub links: Vec<LinkRow>,
+    pub spheres: Vec<[f64; 4]>,
+    pub pairs: Vec<(usize, usize)>,
+}
+
 /// The scene as the planner sees it.
 #[derive(Clone, Debug)]
 pub struct World {
@@ -145,6 +156,23 @@ impl Body {
             }
         }
         Body { links, world, pairs }
+    }
+
+    /// The body as flat tables (what the GPU backend uploads): per link `(first sphere, sphere
+    /// count, world flag (0 none, 1 field, 2 field and floor), bound centre, bound radius,
+    /// slack)`, every sphere `[x, y, z, r]` in its link's frame in link order, and the pairs.
+    pub fn tables(&self) -> BodyTables {
+        let links = self
+            .links
+            .iter()
+            .enumerate()
+            .map(|(l, set)| {
+                let (flag, slack) = self.world.iter().find(|w| w.0 == l).map_or((0, 0.0), |w| (if w.1 { 2 } else { 1 }, w.2));
+                (set.offset, set.spheres.len(), flag, set.bound.0, set.bound.1, slack)
+            })
+            .collect();
+        let spheres = self.links.iter().flat_map(|l| l.spheres.iter().map(|s| [s.centre.x, s.centre.y, s.centre.z, s.radius])).collect();
+        BodyTables { links, spheres, pairs: self.pairs.clone() }
     }
 
     pub fn sphere_count(&self) -> usize {

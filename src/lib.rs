@@ -13,6 +13,7 @@ pub mod collision;
 pub mod esdf;
 pub mod exec;
 pub mod fk;
+pub mod gpu;
 pub mod graph;
 pub mod grasp;
 pub mod ik;

@@ -213,6 +213,11 @@ impl Problem {
         Ok(Problem { model, record, grasp, n, lower, upper, tip, tcp, tip_ref, target: (tip, tip_ref), constraint: Constraint::Fixed, body, world: World { field }, joints, above, object_dofs })
     }
 
+    /// The model joints above link `l` that move it (for Jacobian rows), in path order.
+    pub fn movable_joints_above(&self, l: usize) -> Vec<usize> {
+        self.above[l].iter().map(|&k| self.joints[k].joint).collect()
+    }
+
     /// Link poses and joint frames at `x`.
     pub fn pose(&self, x: &[f64], out: &mut Posed) {
         let m = &self.model;

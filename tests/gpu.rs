@@ -1,0 +1,131 @@
+//! The GPU backend's kernel against the CPU backend on a real problem (summit_franka holding the
+//! Sektion door's knob in the demo's open kitchen): cost, gradient and Gauss-Newton matrix per
+//! configuration agree to f32 tolerance. Runs on whatever adapter wgpu finds; on a machine
+//! without a GPU that is Mesa's software adapter (llvmpipe or lavapipe), which CI provides.
+
+use automoma::cache::{Access, Cache};
+use automoma::exec::{RunOptions, Silent};
+use automoma::gpu::{Evaluator, Gpu};
+use automoma::pipeline::Spec;
+use automoma::problem::{Gn, Posed, Scales};
+use automoma::stage::Registry;
+use std::path::{Path, PathBuf};
+
+const PIPELINE: &str = r#"[pipeline]
+name = "gpu-parity"
+seed = 5
+output = "out"
+[robots.summit_franka]
+description = "../../../assets/robots/summit_franka.toml"
+[objects.sektion]
+urdf = "../../../../shared/assets/objects/sektion_cabinet/sektion_cabinet.urdf"
+[scenes.k]
+file = "../../../assets/scenes/demo_kitchen_open.toml"
+[[tasks]]
+name = "door"
+kind = "open"
+robot = "summit_franka"
+object = "sektion"
+scene = "k"
+joint = "door_right_joint"
+handle = "door_right_nob_link"
+goal = 1.2
+[ik]
+seeds = 300
+clusters = 3
+[trajopt]
+max_pairs = 3
+seeds_per_pair = 1
+[render]
+enabled = false
+"#;
+
+#[test]
+fn gpu_kernel_matches_the_cpu_backend() {
+    let gpu = Gpu::new(true).expect("a wgpu adapter (CI installs Mesa's software ones)");
+    eprintln!("adapter: {}", gpu.adapter);
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/automoma-tests").join(format!("gpu-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("p.toml"), PIPELINE).unwrap();
+    let spec = Spec::load(&dir.join("p.toml")).unwrap();
+    let graph = automoma::plan::expand(&spec).unwrap();
+    let cache = Cache::open(&dir.join("cache"), Access::Build).unwrap();
+    let report = automoma::exec::run(&graph, &Registry::builtin(), &cache, &RunOptions { jobs: 2, export_to: None }, &Silent).unwrap();
+    let mut views = Vec::new();
+    let mut files = |id: &str| -> PathBuf {
+        let key = report.by_id(id).and_then(|a| a.key).unwrap_or_else(|| panic!("{id} not built"));
+        let (scratch, f) = cache.view(&cache.entry(&key).unwrap().unwrap(), id).unwrap();
+        let d = f[0].1.parent().unwrap().to_path_buf();
+        views.push(scratch);
+        d
+    };
+    let akr = files("akr/summit_franka/sektion/door_right_nob_link");
+    let akr_sph = files("spheres/akr/summit_franka/sektion/door_right_nob_link");
+    let rob_sph = files("spheres/robot/summit_franka");
+    let esdf = files("esdf/k/sektion/door_right_joint/0.0..1.2");
+    let ik = files("ik/door/summit_franka/sektion/k/1.2");
+    let problems = automoma::problem::from_files(&akr, &akr_sph.join("spheres.json"), &rob_sph.join("spheres.json"), &esdf.join("esdf.json"), &esdf.join("esdf.f32")).unwrap();
+    let rec: automoma::ik::IkRecord = serde_json::from_slice(&std::fs::read(ik.join("ik.json")).unwrap()).unwrap();
+    let sols = rec.grasps.iter().find(|g| !g.start.clusters.is_empty() && !g.goal.clusters.is_empty()).expect("IK found a grasp with solutions");
+    let p = &problems[sols.grasp];
+    // Configurations along straight lines between start and goal solutions (near the cabinet,
+    // with contacts), plus perturbed ones that collide for sure.
+    let mut configs = Vec::new();
+    let mut rng = automoma::rng::Rng::derive(9, 9);
+    for s in &sols.start.clusters {
+        for g in &sols.goal.clusters {
+            for k in 0..24 {
+                let u = k as f64 / 23.0;
+                let mut x: Vec<f64> = s.iter().zip(g).map(|(a, b)| a + (b - a) * u).collect();
+                if k % 3 == 1 {
+                    for v in x.iter_mut().take(10) {
+                        *v += 0.3 * rng.normal();
+                    }
+                    p.clamp(&mut x);
+                }
+                configs.push(x);
+            }
+        }
+    }
+    // The planner's scales (trajopt).
+    let s = Scales { tip_position: 300.0, tip_rotation: 100.0, collision: 30.0, activation: 0.03, pair_activation: 0.01 };
+    let ev = Evaluator::new(&gpu, p, &s).unwrap();
+    let got = ev.eval(&configs).unwrap();
+    assert_eq!(got.len(), configs.len());
+    let n = p.n;
+    let (mut posed, mut gn, mut row) = (Posed::default(), Gn::new(n), Vec::new());
+    let (mut worst_cost, mut worst_g, mut contacts, mut h_off) = (0.0f64, 0.0f64, 0, 0);
+    for (ci, (x, e)) in configs.iter().zip(&got).enumerate() {
+        gn.clear();
+        p.pose(x, &mut posed);
+        p.accumulate(&posed, &s, &mut gn, 0, 1.0, &mut row);
+        let scale = 1.0 + gn.cost.abs();
+        worst_cost = worst_cost.max((e.cost - gn.cost).abs() / scale);
+        let gscale = 1.0 + gn.g.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let hscale = 1.0 + gn.h.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let mut h_ok = true;
+        for a in 0..n {
+            worst_g = worst_g.max((e.g[a] - gn.g[a]).abs() / gscale);
+            for b in 0..n {
+                h_ok &= (e.h[a * n + b] - gn.h[a * n + b]).abs() / hscale < 5e-3;
+            }
+        }
+        // H = J^T J counts a contact in full however small its residual, so a clearance within
+        // float rounding of the activation distance flips it on one backend: allow a few.
+        if !h_ok {
+            h_off += 1;
+            eprintln!("config {ci}: Gauss-Newton matrices differ (a contact at the activation distance)");
+        }
+        if gn.cost > 1e-3 {
+            contacts += 1;
+        }
+    }
+    eprintln!("{} configurations ({contacts} with cost); worst relative cost error {worst_cost:.2e}, gradient {worst_g:.2e}", configs.len());
+    assert!(contacts > configs.len() / 4, "the sample exercises the contact terms ({contacts})");
+    assert!(worst_cost < 5e-3, "cost differs by {worst_cost}");
+    assert!(h_off * 20 <= configs.len(), "{h_off} of {} Gauss-Newton matrices differ", configs.len());
+    assert!(worst_g < 5e-3, "gradient differs by {worst_g}");
+    drop(views);
+    let _ = std::fs::remove_dir_all(&dir);
+}
