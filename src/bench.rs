@@ -68,6 +68,31 @@ pub struct SceneResult {
     pub peak_rss_bytes: u64,
 }
 
+impl SceneResult {
+    /// The derived rates and statistics from what a scene's (or the whole run's) planning did.
+    #[allow(clippy::too_many_arguments)]
+    fn new(scene: &str, tasks: usize, attempted: usize, valid: usize, seconds: f64, base: &[f64], arm: &[f64], ik: (usize, usize, f64)) -> SceneResult {
+        let (ik_seeds, ik_valid, ik_seconds) = ik;
+        let per_second = valid as f64 / seconds.max(1e-12);
+        SceneResult {
+            scene: scene.to_string(),
+            tasks,
+            attempted,
+            valid,
+            seconds,
+            valid_per_second: per_second,
+            valid_per_hour: per_second * 3600.0,
+            success_ratio: if attempted > 0 { valid as f64 / attempted as f64 } else { 0.0 },
+            base_effort_m: Stat::of(base),
+            arm_effort_rad: Stat::of(arm),
+            ik_seeds,
+            ik_valid,
+            ik_solutions_per_second: if ik_seconds > 0.0 { ik_valid as f64 / ik_seconds } else { 0.0 },
+            peak_rss_bytes: peak_rss_bytes(),
+        }
+    }
+}
+
 /// The whole benchmark.
 #[derive(Clone, Debug, Serialize)]
 pub struct BenchReport {
@@ -109,7 +134,7 @@ pub fn run(spec: &Spec, registry: &Registry, cache: &Cache, jobs: usize) -> Resu
     let setup_seconds = t0.elapsed().as_secs_f64();
 
     let mut scenes = Vec::new();
-    let (mut all_base, mut all_arm) = (Vec::new(), Vec::new());
+    let (mut all_base, mut all_arm, mut all_ik_seconds) = (Vec::new(), Vec::new(), 0.0);
     let mut order: Vec<&str> = Vec::new();
     for t in &spec.tasks {
         if !order.contains(&t.scene.as_str()) {
@@ -156,50 +181,16 @@ pub fn run(spec: &Spec, registry: &Registry, cache: &Cache, jobs: usize) -> Resu
                 _ => {}
             }
         }
-        scenes.push(SceneResult {
-            scene: scene.to_string(),
-            tasks: sub.tasks.len(),
-            attempted,
-            valid,
-            seconds,
-            valid_per_second: valid as f64 / seconds,
-            valid_per_hour: valid as f64 / seconds * 3600.0,
-            success_ratio: if attempted > 0 { valid as f64 / attempted as f64 } else { 0.0 },
-            base_effort_m: Stat::of(&base),
-            arm_effort_rad: Stat::of(&arm),
-            ik_seeds,
-            ik_valid,
-            ik_solutions_per_second: if ik_seconds > 0.0 { ik_valid as f64 / ik_seconds } else { 0.0 },
-            peak_rss_bytes: peak_rss_bytes(),
-        });
+        scenes.push(SceneResult::new(scene, sub.tasks.len(), attempted, valid, seconds, &base, &arm, (ik_seeds, ik_valid, ik_seconds)));
+        all_ik_seconds += ik_seconds;
         all_base.extend(base);
         all_arm.extend(arm);
     }
-    let sum = |f: &dyn Fn(&SceneResult) -> f64| scenes.iter().map(f).sum::<f64>();
-    let (attempted, valid) = (scenes.iter().map(|s| s.attempted).sum::<usize>(), scenes.iter().map(|s| s.valid).sum::<usize>());
-    let seconds = sum(&|s| s.seconds);
-    let ik_seeds = scenes.iter().map(|s| s.ik_seeds).sum();
-    let ik_valid: usize = scenes.iter().map(|s| s.ik_valid).sum();
-    let ik_rate = {
-        let secs: f64 = scenes.iter().map(|s| if s.ik_solutions_per_second > 0.0 { s.ik_valid as f64 / s.ik_solutions_per_second } else { 0.0 }).sum();
-        if secs > 0.0 { ik_valid as f64 / secs } else { 0.0 }
-    };
-    let overall = SceneResult {
-        scene: "overall".into(),
-        tasks: spec.tasks.len(),
-        attempted,
-        valid,
-        seconds,
-        valid_per_second: valid as f64 / seconds.max(1e-12),
-        valid_per_hour: valid as f64 / seconds.max(1e-12) * 3600.0,
-        success_ratio: if attempted > 0 { valid as f64 / attempted as f64 } else { 0.0 },
-        base_effort_m: Stat::of(&all_base),
-        arm_effort_rad: Stat::of(&all_arm),
-        ik_seeds,
-        ik_valid,
-        ik_solutions_per_second: ik_rate,
-        peak_rss_bytes: peak_rss_bytes(),
-    };
+    let attempted = scenes.iter().map(|s| s.attempted).sum();
+    let valid = scenes.iter().map(|s| s.valid).sum();
+    let seconds = scenes.iter().map(|s| s.seconds).sum();
+    let ik = (scenes.iter().map(|s| s.ik_seeds).sum(), scenes.iter().map(|s| s.ik_valid).sum(), all_ik_seconds);
+    let overall = SceneResult::new("overall", spec.tasks.len(), attempted, valid, seconds, &all_base, &all_arm, ik);
     Ok(BenchReport { pipeline: spec.name.clone(), backend: "cpu".into(), jobs, setup_seconds, scenes, overall })
 }
 

@@ -65,6 +65,7 @@ pub fn lm(p: &Problem, x: &mut [f64], free: usize, s: &Scales, iters: usize, don
     let mut posed = Posed::default();
     let mut row = Vec::new();
     let mut trial = x.to_vec();
+    let mut trial_posed = Posed::default();
     let mut lambda = 1e-3;
     let mut used = 0;
     p.pose(x, &mut posed);
@@ -82,12 +83,11 @@ pub fn lm(p: &Problem, x: &mut [f64], free: usize, s: &Scales, iters: usize, don
                 lambda *= 10.0;
                 continue;
             }
-            let mut tp = Posed::default();
-            p.pose(&trial, &mut tp);
-            let c = p.cost(&tp, s);
+            p.pose(&trial, &mut trial_posed);
+            let c = p.cost(&trial_posed, s);
             if c < cost {
                 x.copy_from_slice(&trial);
-                posed = tp;
+                std::mem::swap(&mut posed, &mut trial_posed);
                 cost = c;
                 lambda = (lambda * 0.3).max(1e-7);
                 improved = true;

@@ -21,7 +21,7 @@ use crate::collision::{Body, BodySpec, Sphere, World};
 use crate::esdf::{Esdf, EsdfHeader};
 use crate::kinematics::{JointKind, Model, Source};
 use crate::spheres::SphereSet;
-use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
 use std::collections::HashMap;
 
 /// Errors assembling a problem from artefacts.
@@ -196,8 +196,8 @@ impl Problem {
         let robot: Vec<bool> = (0..model.links.len()).map(|l| !is_object(l)).collect();
         let moving: Vec<bool> = (0..model.links.len()).map(|l| is_object(l) && above[l] != above[tip]).collect();
         let base_rigid: Vec<bool> = (0..model.links.len()).map(|l| robot[l] && above[l].iter().all(|&k| joints[k].col < record.base)).collect();
-        let static_in_field: std::collections::HashSet<String> = header.static_links.iter().map(|s| format!("{}{s}", crate::akr::OBJECT_PREFIX)).collect();
-        let mut spheres = spheres_by_link(&model, akr_spheres, &|l| !robot[l] && moving[l] && !static_in_field.contains(&model.links[l].name));
+        // Static object links are in the field (`header.static_links`); moving ones get spheres.
+        let mut spheres = spheres_by_link(&model, akr_spheres, &|l| moving[l]);
         spheres.extend(spheres_by_link(&model, robot_spheres, &|l| robot[l]));
         let robot_pairs = robot_spheres
             .pairs
@@ -364,11 +364,6 @@ impl Problem {
         self.pose(&x, &mut p);
         let tip_in_tcp = p.poses[self.tcp].inverse() * p.poses[self.tip];
         self.tip_ref * tip_in_tcp.inverse()
-    }
-
-    /// World position of link `l`'s origin at `posed`.
-    pub fn link_position(posed: &Posed, l: usize) -> Point3<f64> {
-        Point3::from(posed.poses[l].translation.vector)
     }
 }
 
