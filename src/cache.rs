@@ -685,6 +685,45 @@ fn read_memo(p: &Path) -> HashMap<PathBuf, MemoEntry> {
         .unwrap_or_default()
 }
 
+/// The file in an export folder that lists, per exported artefact id, the files the last
+/// export wrote.
+pub const EXPORT_LISTING: &str = ".automoma-export.json";
+
+/// After `entry` of artefact `id` was materialised into `dest`: removes the files an earlier
+/// export of `id` wrote that this one did not (so a shrunk dataset leaves no stale parts
+/// behind), then records this export's files. Only files the listing names are ever removed.
+pub fn prune_export(dest: &Path, id: &str, entry: &ActionEntry) -> Result<(), CacheError> {
+    let listing = dest.join(EXPORT_LISTING);
+    let mut all: std::collections::BTreeMap<String, Vec<String>> =
+        fs::read(&listing).ok().and_then(|b| serde_json::from_slice(&b).ok()).unwrap_or_default();
+    let now: Vec<String> = entry.outputs.iter().map(|o| o.name.clone()).collect();
+    let keep: std::collections::BTreeSet<&str> = now.iter().map(String::as_str).collect();
+    for old in all.get(id).into_iter().flatten() {
+        if keep.contains(old.as_str()) || crate::stage::check_output_name(old).is_err() {
+            continue;
+        }
+        let p = dest.join(old);
+        match fs::remove_file(&p) {
+            Ok(()) => {
+                // Drop folders the removal emptied, up to the export folder.
+                let mut d = p.parent();
+                while let Some(dir) = d.filter(|d| *d != dest) {
+                    if fs::remove_dir(dir).is_err() {
+                        break;
+                    }
+                    d = dir.parent();
+                }
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => return Err(io_err(&p)(e)),
+        }
+    }
+    all.insert(id.to_string(), now);
+    let bytes = serde_json::to_vec_pretty(&all).expect("listing serialises");
+    let tmp = dest.join(format!(".{EXPORT_LISTING}.automoma-tmp-{}", std::process::id()));
+    write_then_rename(&tmp, &listing, &bytes, false)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -723,6 +762,32 @@ mod tests {
         }
         assert_eq!(list_blobs(&dir.path().join("cas")).unwrap().len(), 3);
         assert!(c.lookup(&Digest::of(b"never")).is_none());
+    }
+
+    #[test]
+    fn exports_drop_only_their_own_stale_files() {
+        let dir = tempfile::tempdir().unwrap();
+        let c = Cache::open(&dir.path().join("c"), Access::Build).unwrap();
+        let out = dir.path().join("out");
+        let entry = |files: &[&str], n: u32| {
+            let s = c.scratch().unwrap();
+            for f in files {
+                let p = s.dir.join(f);
+                fs::create_dir_all(p.parent().unwrap()).unwrap();
+                fs::write(p, f.as_bytes()).unwrap();
+            }
+            c.commit(&parts(n), s, 0.1).unwrap()
+        };
+        let big = entry(&["a.txt", "steps/p1.parquet", "steps/p2.parquet"], 1);
+        let small = entry(&["a.txt", "steps/p1.parquet"], 2);
+        c.materialise(&big, &out).unwrap();
+        prune_export(&out, "dataset", &big).unwrap();
+        fs::write(out.join("mine.txt"), "a user's file").unwrap();
+        c.materialise(&small, &out).unwrap();
+        prune_export(&out, "dataset", &small).unwrap();
+        assert!(!out.join("steps/p2.parquet").exists(), "the stale part is gone");
+        assert!(out.join("steps/p1.parquet").exists() && out.join("a.txt").exists());
+        assert!(out.join("mine.txt").exists(), "files no export wrote are left alone");
     }
 
     #[test]

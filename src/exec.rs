@@ -199,6 +199,7 @@ pub fn run(graph: &Graph, registry: &Registry, cache: &Cache, opts: &RunOptions<
             let done = cache.entry(key).and_then(|e| {
                 let e = e.ok_or_else(|| CacheError::Corrupt { path: cache.root().to_path_buf(), message: format!("entry {key} vanished") })?;
                 cache.materialise(&e, dir)?;
+                crate::cache::prune_export(dir, &a.id, &e)?;
                 Ok(e)
             });
             match done {

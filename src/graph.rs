@@ -139,6 +139,14 @@ impl GraphBuilder {
     }
 
     /// Whether an artefact with this id was already declared.
+    /// The file of a source reference (`None` for an artefact).
+    pub fn source_path<'s>(&'s self, r: &'s InputRef) -> Option<&'s std::path::Path> {
+        match r {
+            InputRef::Source(SourceId(i)) => Some(&self.sources[*i].path),
+            InputRef::Artefact(_) => None,
+        }
+    }
+
     pub fn contains(&self, id: &str) -> bool {
         self.by_id.contains_key(id)
     }

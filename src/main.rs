@@ -54,6 +54,27 @@ enum Command {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// Build a pipeline and write its dataset as a release: every file with its blake3 digest in
+    /// `manifest.json`, beside the pipeline file and every artefact key.
+    Release {
+        pipeline: PathBuf,
+        /// The release folder (must not exist, or be empty).
+        #[arg(long)]
+        out: PathBuf,
+        /// Worker threads (default: all cores).
+        #[arg(long, short)]
+        jobs: Option<usize>,
+    },
+    /// Check a release folder against its manifest (exit 1 on any difference).
+    Verify { dir: PathBuf },
+    /// Summarise a dataset or release folder: episodes, steps, robots, objects, scenes,
+    /// validity counts, size on disk.
+    Inspect {
+        dir: PathBuf,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+    },
     /// What would be built, and why, without building.
     Status {
         pipeline: PathBuf,
@@ -180,6 +201,57 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             print!("{}", automoma::bench::table(&report));
             if let Some(path) = json {
                 std::fs::write(path, serde_json::to_string_pretty(&report)?).with_context(|| format!("writing {}", path.display()))?;
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Release { pipeline, out, jobs } => {
+            use automoma::release;
+            let (spec, graph) = load(pipeline)?;
+            let cache = open_cache(&cache_dir(&cli.cache, Some(&spec)), Access::Build)?;
+            let tmp = release::staging(out).map_err(|e| BadInput(e.to_string()))?;
+            let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
+            let progress = Progress::new(cli.quiet);
+            let rep = exec::run(&graph, &registry, &cache, &RunOptions { jobs, export_to: Some(&tmp) }, &progress);
+            progress.finish();
+            let rep = match rep {
+                Ok(r) if r.summary.failed == 0 => r,
+                other => {
+                    let _ = std::fs::remove_dir_all(&tmp);
+                    let r = other?;
+                    for a in r.artefacts.iter().filter(|a| a.status == Status::Failed) {
+                        eprintln!("failed: {}: {}", a.id, a.error.as_deref().unwrap_or("unknown error"));
+                    }
+                    eprintln!("{}: no release written ({} artefacts failed)", spec.name, r.summary.failed);
+                    return Ok(ExitCode::from(1));
+                }
+            };
+            let keys = rep.artefacts.iter().filter_map(|a| Some((a.id.clone(), a.key?.to_hex()))).collect();
+            let m = release::finish(&tmp, out, pipeline, &spec.name, spec.seed, keys)?;
+            let bytes: u64 = m.files.iter().map(|f| f.bytes).sum();
+            if !cli.quiet {
+                eprintln!("{}: released {} files ({:.1} MB) to {}", spec.name, m.files.len(), bytes as f64 / 1e6, out.display());
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Verify { dir } => {
+            let (m, problems) = automoma::release::verify(dir).map_err(|e| BadInput(e.to_string()))?;
+            for p in &problems {
+                println!("{}: {p}", dir.display());
+            }
+            if problems.is_empty() {
+                println!("{}: ok, {} files match the manifest ({}, {})", dir.display(), m.files.len(), m.pipeline, m.tool);
+                Ok(ExitCode::SUCCESS)
+            } else {
+                println!("{}: {} problems", dir.display(), problems.len());
+                Ok(ExitCode::from(1))
+            }
+        }
+        Command::Inspect { dir, json } => {
+            let s = automoma::release::inspect(dir).map_err(|e| BadInput(e.to_string()))?;
+            if *json {
+                println!("{}", serde_json::to_string_pretty(&s)?);
+            } else {
+                print!("{}", automoma::release::summary_text(&s));
             }
             Ok(ExitCode::SUCCESS)
         }

@@ -326,13 +326,17 @@ pub enum Format {
 #[serde(deny_unknown_fields, default)]
 pub struct DatasetSettings {
     pub formats: Vec<Format>,
-    /// Frames per second of exported episodes.
+    /// Frames per second of exported episodes; must be `1 / [trajopt] dt_s`.
     pub fps: f64,
+    /// Steps files roll over near this size (uncompressed estimate), megabytes.
+    pub file_target_mb: u32,
+    /// zstd level of every Parquet file (1 fastest; higher levels give smaller files slower).
+    pub zstd_level: i32,
 }
 
 impl Default for DatasetSettings {
     fn default() -> Self {
-        DatasetSettings { formats: vec![Format::Parquet], fps: 20.0 }
+        DatasetSettings { formats: vec![Format::Parquet], fps: 20.0, file_target_mb: 128, zstd_level: 1 }
     }
 }
 
@@ -394,6 +398,13 @@ pub struct Task {
     pub start: f64,
     pub goal: f64,
     pub place: Place,
+}
+
+impl Task {
+    /// The task's name in the pipeline (the first part of its id).
+    pub fn name(&self) -> &str {
+        self.id.split('/').next().unwrap_or(&self.id)
+    }
 }
 
 /// All stage settings.
@@ -739,6 +750,18 @@ fn check_settings(ctx: &Ctx<'_>, s: &Settings) -> Result<(), PipelineError> {
     positive("trajopt", "max_tip_translation_m", s.trajopt.max_tip_translation_m)?;
     positive("trajopt", "max_tip_rotation_rad", s.trajopt.max_tip_rotation_rad)?;
     positive("dataset", "fps", s.dataset.fps)?;
+    if (s.dataset.fps * s.trajopt.dt_s - 1.0).abs() > 1e-9 {
+        return Err(ctx.err(
+            at("dataset"),
+            format!("dataset.fps: expected 1 / trajopt.dt_s = {} (the dataset stores the planner's samples as they are), found {}", 1.0 / s.trajopt.dt_s, s.dataset.fps),
+        ));
+    }
+    if !(1..=22).contains(&s.dataset.zstd_level) {
+        return Err(ctx.err(at("dataset"), format!("dataset.zstd_level: expected 1 to 22, found {}", s.dataset.zstd_level)));
+    }
+    if s.dataset.file_target_mb == 0 {
+        return Err(ctx.err(at("dataset"), "dataset.file_target_mb: expected at least 1"));
+    }
     for (t, f, v) in [("spheres", "shrink_m", s.spheres.shrink_m), ("esdf", "crop_margin_m", s.esdf.crop_margin_m), ("trajopt", "collision_margin_m", s.trajopt.collision_margin_m)] {
         if !(v.is_finite() && v >= 0.0) {
             return Err(ctx.err(at(t), format!("{t}.{f}: expected a finite number >= 0, found {v}")));
@@ -879,6 +902,8 @@ seeds = 10
         assert!(msg.contains("already defined"), "{msg}");
         let (_, _, msg) = err_at(&d, &GOOD.replace("[ik]\nseeds = 10", "[esdf]\nvoxel_size_m = 0.0"));
         assert!(msg.contains("esdf.voxel_size_m"), "{msg}");
+        let (_, _, msg) = err_at(&d, &GOOD.replace("[ik]\nseeds = 10", "[dataset]\nfps = 30.0\n[ik]\nseeds = 10"));
+        assert!(msg.contains("dataset.fps: expected 1 / trajopt.dt_s = 20"), "{msg}");
         let (_, _, msg) = err_at(&d, "[pipeline\nname = 1");
         assert!(msg.contains("t.toml:1:"), "{msg}");
     }

@@ -7,6 +7,7 @@
 //! robot TOML + URDFs + meshes ─> spheres/robot/<robot>       │
 //! scene file(s) + scale_object ─> esdf/<scene>/<object>/<joint>/<start>..<goal>
 //! akr + spheres + esdf ─> ik/<task> ─> trajectories/<task> ─> render/<task> ─> dataset
+//! trajectories + akr + esdf + scale_object + robot/scene sources + licences ─> dataset
 //! ```
 //!
 //! Invariants:
@@ -224,18 +225,113 @@ impl Expander<'_> {
         for n in &names {
             self.object(n)?;
         }
-        let mut dataset_inputs = Vec::new();
+        let mut ds = DatasetInputs::default();
+        let mut tasks = Vec::new();
         for t in &self.spec.tasks {
-            for id in self.task(t)? {
+            let outs = self.task(t)?;
+            let (akr, _) = self.akr(t)?;
+            let esdf = self.esdf(t)?;
+            let object = self.object(&t.object)?;
+            for id in outs.iter().chain([&akr, &esdf, &object]) {
                 let role = StageKind::from_name(id.split('/').next().unwrap_or("")).map(StageKind::name).unwrap_or("input");
-                dataset_inputs.push((role, InputRef::Artefact(id)));
+                ds.push(role, InputRef::Artefact(id.clone()), &self.b);
             }
+            // Everything a simulator needs to replay the episodes, with the licences.
+            let robot = self.robot_sources(&t.robot)?;
+            let scene = self.source_set(&self.spec.scenes[&t.scene].file.clone(), "scene")?;
+            let robot_file = self.b.label(&robot[0].1).to_string();
+            let scene_file = self.b.label(&scene[0].1).to_string();
+            for (_, r) in robot.into_iter().chain(scene) {
+                let path = self.b.source_path(&r).map(Path::to_path_buf);
+                ds.push("asset", r, &self.b);
+                if let Some(p) = path {
+                    for l in self.licences(&p) {
+                        ds.push("licence", l, &self.b);
+                    }
+                }
+            }
+            // The object's own licence (its URDF and meshes ship as the scaled object).
+            if let Some(u) = self.object_urdf(&t.object) {
+                for l in self.licences(&u) {
+                    ds.push("licence", l, &self.b);
+                }
+            }
+            tasks.push(json!({
+                "id": t.id, "name": t.name(), "kind": t.kind.name(), "robot": t.robot, "object": t.object, "scene": t.scene,
+                "joint": t.joint, "handle": t.handle, "start": t.start, "goal": t.goal,
+                "trajectories": outs[0], "render": outs.get(1), "akr": akr, "esdf": esdf, "scaled_object": object,
+                "robot_file": robot_file, "scene_file": scene_file,
+            }));
         }
-        if !dataset_inputs.is_empty() {
-            let params = Params::new(json!({ "pipeline": self.spec.name, "seed": self.spec.seed }), Some(self.values.dataset.clone()));
-            self.add("dataset".into(), StageKind::Dataset, params, dataset_inputs, true, Origin { line: 1, column: 1 })?;
+        if !ds.inputs.is_empty() {
+            let params = Params::new(json!({ "pipeline": self.spec.name, "seed": self.spec.seed, "tasks": tasks }), Some(self.values.dataset.clone()));
+            self.add("dataset".into(), StageKind::Dataset, params, ds.inputs, true, Origin { line: 1, column: 1 })?;
         }
         Ok(())
+    }
+
+    /// The URDF an object (or the object it is derived `from`) was read from.
+    fn object_urdf(&self, name: &str) -> Option<PathBuf> {
+        let mut o = self.spec.objects.get(name)?;
+        for _ in 0..self.spec.objects.len() {
+            match &o.source {
+                ObjectSource::Urdf(u) => return Some(u.path.clone()),
+                ObjectSource::From(base) => o = self.spec.objects.get(base)?,
+            }
+        }
+        None
+    }
+
+    /// The licence and provenance files that cover source file `p`: those in the nearest folder
+    /// at or above it (inside its root) that has any.
+    fn licences(&mut self, p: &Path) -> Vec<InputRef> {
+        let roots: Vec<&Path> = [Some(self.spec.project_root.as_path()), self.spec.shared_root.as_deref()].into_iter().flatten().collect();
+        let Some(root) = roots.iter().filter(|r| p.starts_with(r)).max_by_key(|r| r.as_os_str().len()) else { return Vec::new() };
+        for dir in p.ancestors().skip(1) {
+            if !dir.starts_with(root) {
+                break;
+            }
+            let mut found: Vec<PathBuf> = std::fs::read_dir(dir)
+                .into_iter()
+                .flatten()
+                .flatten()
+                .map(|e| e.path())
+                .filter(|f| f.is_file() && is_licence(f))
+                .collect();
+            if !found.is_empty() {
+                found.sort();
+                return found
+                    .into_iter()
+                    .filter_map(|f| {
+                        let label = label_of(&f, &self.spec.project_root, self.spec.shared_root.as_deref())?;
+                        Some(self.b.source(&label, &f))
+                    })
+                    .collect();
+            }
+        }
+        Vec::new()
+    }
+}
+
+/// Whether a file name says it is a licence or provenance note (`LICENSE*`, `LICENCE*`,
+/// `COPYING*`, `SOURCE.txt`, `*_LICENSE_NOTE*`).
+fn is_licence(f: &Path) -> bool {
+    let n = f.file_name().and_then(|n| n.to_str()).unwrap_or("").to_ascii_uppercase();
+    n.starts_with("LICENSE") || n.starts_with("LICENCE") || n.starts_with("COPYING") || n == "SOURCE.TXT" || n.contains("LICENSE_NOTE")
+}
+
+/// The dataset's inputs, each once, in first-seen order.
+#[derive(Default)]
+struct DatasetInputs {
+    inputs: Vec<(&'static str, InputRef)>,
+    seen: BTreeSet<String>,
+}
+
+impl DatasetInputs {
+    fn push(&mut self, role: &'static str, r: InputRef, b: &GraphBuilder) {
+        if self.seen.insert(b.label(&r).to_string()) {
+            self.inputs.push((role, r));
+        }
     }
 }
 

@@ -278,6 +278,7 @@ impl Registry {
         r.insert(Arc::new(crate::spheres::SpheresStage));
         r.insert(Arc::new(crate::ik::IkStage));
         r.insert(Arc::new(crate::trajopt::TrajectoriesStage));
+        r.insert(Arc::new(crate::dataset::DatasetStage));
         r
     }
 

@@ -82,7 +82,8 @@ fn an_edit_that_leaves_the_output_unchanged_stops_propagation() {
     assert_eq!(ids_with(&r, Status::Built), BTreeSet::from(["scale_object/door".to_string()]));
     let cut = ids_with(&r, Status::Cutoff);
     assert!(cut.contains("akr/bot/door/handle"), "{cut:?}");
-    assert!(cut.iter().all(|id| id.contains("door")), "{cut:?}");
+    // The dataset ships the scaled object, so it consumes it directly and is cut off too.
+    assert!(cut.iter().all(|id| id.contains("door") || id == "dataset"), "{cut:?}");
     assert_eq!(r.by_id("scale_object/door").unwrap().reason.as_deref(), Some("input assets/door.urdf changed"));
 }
 

@@ -1,0 +1,732 @@
+//! The dataset: every valid trajectory of a pipeline as columnar files that DuckDB, polars and
+//! pyarrow read as they are, with the assets needed to replay them.
+//!
+//! Layout of the `dataset` artefact (exported to the pipeline's output folder):
+//!
+//! ```text
+//! dataset.json                 the card: counts, groups and joint orders, columns with units, files
+//! episodes.parquet             one row per trajectory (EPISODE_COLUMNS)
+//! steps/<group>/part-NNNNN.parquet   one row per sample (STEP_COLUMNS), whole episodes per file
+//! assets/                      robot, scene and licence sources; scaled objects; AKR URDFs
+//! lerobot/<group>/             LeRobot v3 export (crate::lerobot), when asked for
+//! mcap/<robot>_<object>_<scene>.mcap   Foxglove-schema visual logs (crate::mcap_log), when asked for
+//! ```
+//!
+//! A *group* is one robot with one AKR state size: every file of a group has the same
+//! fixed-size list columns, so its state and action are plain `FLOAT[n]`/`DOUBLE[n]` arrays.
+//!
+//! Invariants:
+//! - Bytes depend only on the stage's inputs and parameters: episodes are ordered by task (in
+//!   pipeline order) then by trajectory; nothing reads the clock, the thread count or the tool
+//!   version. Wall-clock planning time is therefore *not* a column (it is in the run report);
+//!   solver iterations are its reproducible measure.
+//! - `action[t]` is `state[t + 1]`; the last step's action is its own state (hold).
+//! - Step values are float32, what policy learners consume (a 5 m coordinate keeps 0.5 um);
+//!   timestamps and the episodes table are float64. The planner's float64 samples stay in the
+//!   `trajectories` artefacts.
+//! - Units are SI and named in each column's metadata: metres, radians, seconds. Poses are
+//!   `[x, y, z, qw, qx, qy, qz]` in the world frame (unit quaternion, scalar first).
+
+use crate::akr::AkrRecord;
+use crate::kinematics::Model;
+use crate::stage::{InputArtefact, Job, OutputDir, Stage, StageError, StageKind};
+use crate::trajopt::{Trajectory, TrajectorySet};
+use arrow_array::builder::{BooleanBuilder, Float64Builder, Int32Builder, ListBuilder, StringBuilder};
+use arrow_array::{ArrayRef, FixedSizeListArray, Float32Array, Float64Array, RecordBatch};
+use arrow_schema::{DataType, Field, Schema};
+use nalgebra::Isometry3;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// Why the dataset could not be written or read.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum DatasetError {
+    #[error("{}: {source}", path.display())]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{}: {message}", path.display())]
+    Parquet { path: PathBuf, message: String },
+    #[error("{what}: {message}")]
+    Input { what: String, message: String },
+}
+
+impl From<DatasetError> for StageError {
+    fn from(e: DatasetError) -> StageError {
+        match e {
+            DatasetError::Io { path, source } => StageError::Io { path, source },
+            e => StageError::Failed(e.to_string()),
+        }
+    }
+}
+
+/// A column: name, Parquet/Arrow type in words, unit, meaning. The one table behind the
+/// Parquet metadata, `dataset.json` and the README's schema section.
+pub type Column = (&'static str, &'static str, &'static str, &'static str);
+
+pub const EPISODE_COLUMNS: &[Column] = &[
+    ("episode_index", "int64", "", "episode id, 0-based, dataset order"),
+    ("task", "string", "", "task name in the pipeline"),
+    ("task_id", "string", "", "full task id: <name>/<robot>/<object>/<scene>/<goal>"),
+    ("task_kind", "string", "", "open | close"),
+    ("instruction", "string", "", "the task as a sentence (LeRobot's task string)"),
+    ("robot", "string", "", "robot name in the pipeline"),
+    ("object", "string", "", "object name in the pipeline"),
+    ("scene", "string", "", "scene name in the pipeline"),
+    ("group", "string", "", "steps group (robot and state size): steps/<group>/"),
+    ("joint", "string", "", "the object joint the task moves"),
+    ("handle", "string", "", "the grasped link"),
+    ("grasp_ids", "list<int32>", "", "AKR grasps used, in order"),
+    ("grasp_poses", "list<fixed_size_list<float64,7>>", "m, unit quaternion", "TCP pose in the handle frame per grasp [x,y,z,qw,qx,qy,qz]"),
+    ("object_placement", "fixed_size_list<float64,7>", "m, unit quaternion", "object root pose in the world"),
+    ("object_start", "float64", "rad or m", "object joint at the start state"),
+    ("object_goal", "float64", "rad or m", "object joint at the goal state"),
+    ("length", "int64", "steps", "number of samples"),
+    ("dt_s", "float64", "s", "time between samples"),
+    ("duration_s", "float64", "s", "(length - 1) * dt_s"),
+    ("base_effort_m", "float64", "m", "distance the base travelled"),
+    ("arm_effort_rad", "float64", "rad", "summed absolute arm joint motion"),
+    ("solver_iterations", "int64", "", "optimiser iterations over the seeds tried"),
+    ("seed_index", "int64", "", "index of the seed that gave this trajectory"),
+    ("ik_clusters", "fixed_size_list<int64,2>", "", "start and goal IK cluster indices"),
+    ("max_tip_translation_m", "float64", "m", "largest object-tip deviation from its reference"),
+    ("max_tip_rotation_rad", "float64", "rad", "largest object-tip rotation from its reference"),
+    ("min_clearance_m", "float64", "m", "smallest robot-to-world clearance over samples and sub-steps"),
+    ("valid", "bool", "", "passed every post-processing check"),
+    ("checks_passed", "list<string>", "", "the post-processing checks it passed"),
+    ("robot_description", "string", "", "dataset path of the robot description"),
+    ("akr_urdf", "string", "", "dataset path of the AKR URDF of the first grasp"),
+    ("object_urdf", "string", "", "dataset path of the scaled object URDF"),
+    ("scene_file", "string", "", "dataset path of the scene file"),
+    ("lineage_artefact", "string", "", "id of the trajectories artefact the episode came from"),
+    ("lineage_digest", "string", "", "blake3 content digest of that artefact"),
+];
+
+pub const STEP_COLUMNS: &[Column] = &[
+    ("episode_index", "int64", "", "episode id (episodes.parquet)"),
+    ("frame_index", "int64", "", "sample index within the episode, from 0"),
+    ("timestamp_s", "float64", "s", "frame_index * dt_s"),
+    ("base_x_m", "float32", "m", "virtual base x in the world"),
+    ("base_y_m", "float32", "m", "virtual base y in the world"),
+    ("base_yaw_rad", "float32", "rad", "virtual base yaw in the world"),
+    ("arm", "fixed_size_list<float32,arm>", "rad or m", "arm joints, in the group's joint order"),
+    ("gripper", "float32", "", "1 closed on the handle, 0 open"),
+    ("object_joints", "fixed_size_list<float32,object>", "rad or m", "object joints, in the group's joint order"),
+    ("state", "fixed_size_list<float32,n>", "m, rad", "full AKR state [base, arm, object]"),
+    ("action", "fixed_size_list<float32,n>", "m, rad", "next state (the last step repeats its state)"),
+    ("ee_pose", "fixed_size_list<float32,7>", "m, unit quaternion", "TCP pose in the world [x,y,z,qw,qx,qy,qz]"),
+    ("object_tip_pose", "fixed_size_list<float32,7>", "m, unit quaternion", "pose of the AKR tip (the object's ground link) in the world"),
+    ("grasp", "int32", "", "AKR grasp in use"),
+];
+
+/// Names of the post-processing checks a valid trajectory passed (crate::trajopt::check).
+pub const CHECKS: [&str; 6] = ["joint_limits", "tip_deviation", "collision", "outside_field", "velocity_acceleration", "collision_between_samples"];
+
+/// One task as the plan describes it to the dataset stage.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct TaskParam {
+    pub id: String,
+    pub name: String,
+    pub kind: String,
+    pub robot: String,
+    pub object: String,
+    pub scene: String,
+    pub joint: String,
+    pub handle: String,
+    pub start: f64,
+    pub goal: f64,
+    pub trajectories: String,
+    pub render: Option<String>,
+    pub akr: String,
+    pub esdf: String,
+    pub scaled_object: String,
+    pub robot_file: String,
+    pub scene_file: String,
+}
+
+impl TaskParam {
+    /// The task as a sentence, which is what LeRobot calls a task.
+    pub fn instruction(&self) -> String {
+        format!("{} the {} of the {} ({} from {} to {})", self.kind, self.handle, self.object, self.joint, self.start, self.goal)
+    }
+}
+
+/// What one task contributes: its description, its AKR and its trajectories.
+pub struct TaskData {
+    pub param: TaskParam,
+    pub record: AkrRecord,
+    /// The AKR's folder (its URDFs and meshes) and per grasp its model, where used.
+    pub akr_dir: PathBuf,
+    pub models: BTreeMap<usize, Model>,
+    /// The object's root pose in the world, `[x, y, z, qw, qx, qy, qz]`.
+    pub placement: [f64; 7],
+    pub set: TrajectorySet,
+    pub lineage_digest: String,
+    pub scene_path: PathBuf,
+}
+
+/// One robot with one AKR state size.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Group {
+    pub name: String,
+    pub robot: String,
+    pub joints: Vec<String>,
+    pub base: usize,
+    pub arm: usize,
+    pub object: usize,
+}
+
+/// One episode: a valid trajectory with its derived poses.
+pub struct Episode {
+    pub index: usize,
+    pub task: usize,
+    pub group: usize,
+    /// Index into the task's `set.trajectories`.
+    pub trajectory: usize,
+    pub ee: Vec<[f64; 7]>,
+    pub tip: Vec<[f64; 7]>,
+}
+
+/// Everything the writers need.
+pub struct Collected {
+    pub pipeline: String,
+    pub seed: u64,
+    pub fps: f64,
+    pub tasks: Vec<TaskData>,
+    pub groups: Vec<Group>,
+    pub episodes: Vec<Episode>,
+}
+
+impl Collected {
+    pub fn trajectory(&self, e: &Episode) -> &Trajectory {
+        &self.tasks[e.task].set.trajectories[e.trajectory]
+    }
+}
+
+/// A pose as `[x, y, z, qw, qx, qy, qz]`.
+pub fn pose7(p: &Isometry3<f64>) -> [f64; 7] {
+    let t = p.translation.vector;
+    let q = p.rotation.quaternion();
+    [t.x, t.y, t.z, q.w, q.i, q.j, q.k]
+}
+
+fn input<'a>(job: &'a Job<'_>, label: &str) -> Result<&'a InputArtefact, StageError> {
+    job.inputs.iter().find(|i| i.label == label).ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: label.into() })
+}
+
+/// Reads the tasks' artefacts and derives every episode's poses.
+pub fn collect(job: &Job<'_>) -> Result<Collected, StageError> {
+    let failed = |what: &str, e: &dyn std::fmt::Display| StageError::Failed(format!("{what}: {e}"));
+    let tasks: Vec<TaskParam> = job.param("tasks")?;
+    let settings: crate::pipeline::DatasetSettings = job.param("settings")?;
+    let mut out = Collected { pipeline: job.param("pipeline")?, seed: job.param("seed")?, fps: settings.fps, tasks: Vec::new(), groups: Vec::new(), episodes: Vec::new() };
+    for param in tasks {
+        let traj = input(job, &param.trajectories)?;
+        let set: TrajectorySet = serde_json::from_slice(&traj.read("trajectories.json")?).map_err(|e| failed(&param.trajectories, &e))?;
+        let akr = input(job, &param.akr)?;
+        let record: AkrRecord = serde_json::from_slice(&akr.read("akr.json")?).map_err(|e| failed(&param.akr, &e))?;
+        let akr_dir = akr.file("akr.json")?.parent().unwrap_or(Path::new(".")).to_path_buf();
+        let esdf = input(job, &param.esdf)?;
+        let header: crate::esdf::EsdfHeader = serde_json::from_slice(&esdf.read("esdf.json")?).map_err(|e| failed(&param.esdf, &e))?;
+        let scene = input(job, &param.scene_file)?;
+        let scene_path = scene.files.first().map(|f| f.1.clone()).ok_or_else(|| StageError::MissingInput { input: param.scene_file.clone(), file: "scene".into() })?;
+        if (set.dt_s * out.fps - 1.0).abs() > 1e-9 {
+            return Err(StageError::Param { name: "settings.fps".into(), message: format!("{} fps, but {} has dt {} s", out.fps, param.trajectories, set.dt_s) });
+        }
+        let n = record.joints.len();
+        let group = match out.groups.iter().position(|g| g.robot == param.robot && g.joints.len() == n) {
+            Some(g) => g,
+            None => {
+                out.groups.push(Group { name: String::new(), robot: param.robot.clone(), joints: record.joints.clone(), base: record.base, arm: record.arm, object: record.object });
+                out.groups.len() - 1
+            }
+        };
+        let mut models = BTreeMap::new();
+        for t in &set.trajectories {
+            if let std::collections::btree_map::Entry::Vacant(v) = models.entry(t.grasp) {
+                let f = akr_dir.join(format!("akr_{}.urdf", t.grasp));
+                v.insert(Model::from_urdf_file(&f).map_err(|e| failed(&param.akr, &e))?);
+            }
+        }
+        let task = out.tasks.len();
+        let tcp_tip = |m: &Model| -> Result<(usize, usize), StageError> {
+            Ok((m.link(&record.tcp_link).map_err(|e| failed(&param.akr, &e))?, m.link(&record.tip_link).map_err(|e| failed(&param.akr, &e))?))
+        };
+        for (k, t) in set.trajectories.iter().enumerate() {
+            let m = &models[&t.grasp];
+            let (tcp, tip) = tcp_tip(m)?;
+            let (mut ee, mut tp) = (Vec::with_capacity(t.positions.len()), Vec::with_capacity(t.positions.len()));
+            for x in &t.positions {
+                let poses = m.fk(x).map_err(|e| failed(&param.trajectories, &e))?;
+                ee.push(pose7(&poses[tcp]));
+                tp.push(pose7(&poses[tip]));
+            }
+            out.episodes.push(Episode { index: out.episodes.len(), task, group, trajectory: k, ee, tip: tp });
+        }
+        out.tasks.push(TaskData { param, record, akr_dir, models, placement: header.placement, set, lineage_digest: traj.digest.to_string(), scene_path });
+    }
+    // A robot that appears with several state sizes gets one group per size.
+    for i in 0..out.groups.len() {
+        let shared = out.groups.iter().filter(|g| g.robot == out.groups[i].robot).count() > 1;
+        out.groups[i].name = if shared { format!("{}-{}dof", out.groups[i].robot, out.groups[i].joints.len()) } else { out.groups[i].robot.clone() };
+    }
+    Ok(out)
+}
+
+// ---------------------------------------------------------------------------------------------
+// Arrow and Parquet helpers.
+
+/// A non-null float64 fixed-size list column from row-major values.
+pub fn fixed_f64(values: Vec<f64>, size: usize) -> ArrayRef {
+    let item = Arc::new(Field::new("item", DataType::Float64, false));
+    Arc::new(FixedSizeListArray::new(item, size as i32, Arc::new(Float64Array::from(values)), None))
+}
+
+/// A non-null float32 fixed-size list column from row-major values.
+pub fn fixed_f32(values: Vec<f32>, size: usize) -> ArrayRef {
+    let item = Arc::new(Field::new("item", DataType::Float32, false));
+    Arc::new(FixedSizeListArray::new(item, size as i32, Arc::new(Float32Array::from(values)), None))
+}
+
+/// The field of a column array (non-null).
+pub fn field_of(name: &str, a: &ArrayRef) -> Field {
+    Field::new(name, a.data_type().clone(), false)
+}
+
+/// A record batch from named columns.
+pub fn batch(cols: Vec<(&str, ArrayRef)>) -> RecordBatch {
+    let schema = Arc::new(Schema::new(cols.iter().map(|(n, a)| field_of(n, a)).collect::<Vec<_>>()));
+    RecordBatch::try_new(schema, cols.into_iter().map(|(_, a)| a).collect()).expect("columns of one length and their own types")
+}
+
+/// Rows per row group: large enough for scans, small enough that a reader can skip by
+/// statistics.
+pub const ROW_GROUP_ROWS: usize = 128 * 1024;
+
+/// Writes `b` as a Parquet file, zstd at `level`, with page statistics and `meta` as key-value
+/// metadata. Returns the file size in bytes.
+pub fn write_parquet(path: &Path, b: &RecordBatch, meta: Vec<(String, String)>, level: i32) -> Result<u64, DatasetError> {
+    use parquet::basic::{Compression, ZstdLevel};
+    use parquet::file::metadata::KeyValue;
+    use parquet::file::properties::{EnabledStatistics, WriterProperties};
+    let pq = |e: &dyn std::fmt::Display| DatasetError::Parquet { path: path.into(), message: e.to_string() };
+    if let Some(d) = path.parent() {
+        std::fs::create_dir_all(d).map_err(|e| DatasetError::Io { path: d.into(), source: e })?;
+    }
+    let mut props = WriterProperties::builder()
+        .set_compression(Compression::ZSTD(ZstdLevel::try_new(level).map_err(|e| pq(&e))?))
+        .set_statistics_enabled(EnabledStatistics::Page)
+        .set_max_row_group_row_count(Some(ROW_GROUP_ROWS))
+        .set_key_value_metadata(Some(meta.into_iter().map(|(k, v)| KeyValue::new(k, v)).collect()));
+    // Floats of smooth trajectories compress far better split into byte planes than as they are.
+    let descr = parquet::arrow::ArrowSchemaConverter::new().convert(&b.schema()).map_err(|e| pq(&e))?;
+    for c in descr.columns() {
+        if matches!(c.physical_type(), parquet::basic::Type::DOUBLE | parquet::basic::Type::FLOAT) {
+            props = props.set_column_encoding(c.path().clone(), parquet::basic::Encoding::BYTE_STREAM_SPLIT).set_column_dictionary_enabled(c.path().clone(), false);
+        }
+    }
+    let props = props.build();
+    let file = std::fs::File::create(path).map_err(|e| DatasetError::Io { path: path.into(), source: e })?;
+    let mut w = parquet::arrow::ArrowWriter::try_new(std::io::BufWriter::new(file), b.schema(), Some(props)).map_err(|e| pq(&e))?;
+    w.write(b).map_err(|e| pq(&e))?;
+    w.close().map_err(|e| pq(&e))?;
+    Ok(std::fs::metadata(path).map_err(|e| DatasetError::Io { path: path.into(), source: e })?.len())
+}
+
+/// The `automoma.columns` metadata value: the column table as JSON.
+pub fn columns_json(cols: &[Column]) -> String {
+    serde_json::to_string(&cols.iter().map(|(n, t, u, d)| serde_json::json!({ "name": n, "type": t, "unit": u, "description": d })).collect::<Vec<_>>())
+        .expect("strings serialise")
+}
+
+// ---------------------------------------------------------------------------------------------
+// The Parquet layout.
+
+/// Dataset paths of a task's assets.
+fn asset_paths(t: &TaskParam, grasp: usize) -> [String; 4] {
+    [source_dest(&t.robot_file), format!("assets/{}/akr_{grasp}.urdf", t.akr), format!("assets/{}/object.urdf", t.scaled_object), source_dest(&t.scene_file)]
+}
+
+/// Where a source file goes in the dataset: project files under `assets/project/`, shared
+/// ones under `assets/shared/`, so relative references between them (`../../shared/...`) hold.
+pub fn source_dest(label: &str) -> String {
+    match label.strip_prefix("shared/") {
+        Some(rest) => format!("assets/shared/{rest}"),
+        None => format!("assets/project/{label}"),
+    }
+}
+
+fn episodes_batch(c: &Collected) -> RecordBatch {
+    let n = c.episodes.len();
+    let mut strings: Vec<StringBuilder> = (0..10).map(|_| StringBuilder::new()).collect();
+    let mut paths: Vec<StringBuilder> = (0..6).map(|_| StringBuilder::new()).collect();
+    let mut grasp_ids = ListBuilder::new(Int32Builder::new()).with_field(Arc::new(Field::new("item", DataType::Int32, false)));
+    let pose_item = Arc::new(Field::new("item", DataType::Float64, false));
+    let mut grasp_poses = ListBuilder::new(arrow_array::builder::FixedSizeListBuilder::new(Float64Builder::new(), 7).with_field(pose_item.clone()))
+        .with_field(Arc::new(Field::new("item", DataType::FixedSizeList(pose_item, 7), false)));
+    let mut checks = ListBuilder::new(StringBuilder::new()).with_field(Arc::new(Field::new("item", DataType::Utf8, false)));
+    let f = |k: usize| -> Vec<f64> { Vec::with_capacity(n * k) };
+    let (mut placement, mut start, mut goal, mut dt, mut dur, mut be, mut ae) = (f(7), f(1), f(1), f(1), f(1), f(1), f(1));
+    let (mut mtt, mut mtr, mut mc) = (f(1), f(1), f(1));
+    let (mut index, mut length, mut iters, mut seed, mut clusters) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut valid = BooleanBuilder::new();
+    for e in &c.episodes {
+        let t = &c.tasks[e.task];
+        let p = &t.param;
+        let tr = c.trajectory(e);
+        for (b, v) in strings.iter_mut().zip([&p.name, &p.id, &p.kind, &p.instruction(), &p.robot, &p.object, &p.scene, &c.groups[e.group].name, &p.joint, &p.handle]) {
+            b.append_value(v);
+        }
+        let [robot, akr, object, scene] = asset_paths(p, tr.grasp);
+        for (b, v) in paths.iter_mut().zip([&robot, &akr, &object, &scene, &p.trajectories, &t.lineage_digest]) {
+            b.append_value(v);
+        }
+        grasp_ids.values().append_value(tr.grasp as i32);
+        grasp_ids.append(true);
+        let gp = t.record.grasps.get(tr.grasp).copied().unwrap_or([f64::NAN; 7]);
+        grasp_poses.values().values().append_slice(&gp);
+        grasp_poses.values().append(true);
+        grasp_poses.append(true);
+        for ch in CHECKS {
+            checks.values().append_value(ch);
+        }
+        checks.append(true);
+        index.push(e.index as i64);
+        placement.extend_from_slice(&t.placement);
+        start.push(p.start);
+        goal.push(p.goal);
+        length.push(tr.positions.len() as i64);
+        dt.push(t.set.dt_s);
+        dur.push(tr.metrics.duration_s);
+        be.push(tr.metrics.base_effort_m);
+        ae.push(tr.metrics.arm_effort_rad);
+        iters.push(tr.metrics.iterations as i64);
+        seed.push(tr.metrics.seed as i64);
+        clusters.extend([tr.pair[0] as i64, tr.pair[1] as i64]);
+        mtt.push(tr.metrics.max_tip_translation_m);
+        mtr.push(tr.metrics.max_tip_rotation_rad);
+        mc.push(tr.metrics.min_clearance_m);
+        valid.append_value(true);
+    }
+    let mut s = strings.into_iter().map(|mut b| Arc::new(b.finish()) as ArrayRef);
+    let mut pth = paths.into_iter().map(|mut b| Arc::new(b.finish()) as ArrayRef);
+    let f64a = |v: Vec<f64>| Arc::new(Float64Array::from(v)) as ArrayRef;
+    let i64a = |v: Vec<i64>| Arc::new(arrow_array::Int64Array::from(v)) as ArrayRef;
+    let item_i64 = Arc::new(Field::new("item", DataType::Int64, false));
+    let clusters: ArrayRef = Arc::new(FixedSizeListArray::new(item_i64, 2, Arc::new(arrow_array::Int64Array::from(clusters)), None));
+    let mut next = || s.next().expect("ten string columns");
+    let cols: Vec<(&str, ArrayRef)> = vec![
+        ("episode_index", i64a(index)),
+        ("task", next()),
+        ("task_id", next()),
+        ("task_kind", next()),
+        ("instruction", next()),
+        ("robot", next()),
+        ("object", next()),
+        ("scene", next()),
+        ("group", next()),
+        ("joint", next()),
+        ("handle", next()),
+        ("grasp_ids", Arc::new(grasp_ids.finish())),
+        ("grasp_poses", Arc::new(grasp_poses.finish())),
+        ("object_placement", fixed_f64(placement, 7)),
+        ("object_start", f64a(start)),
+        ("object_goal", f64a(goal)),
+        ("length", i64a(length)),
+        ("dt_s", f64a(dt)),
+        ("duration_s", f64a(dur)),
+        ("base_effort_m", f64a(be)),
+        ("arm_effort_rad", f64a(ae)),
+        ("solver_iterations", i64a(iters)),
+        ("seed_index", i64a(seed)),
+        ("ik_clusters", clusters),
+        ("max_tip_translation_m", f64a(mtt)),
+        ("max_tip_rotation_rad", f64a(mtr)),
+        ("min_clearance_m", f64a(mc)),
+        ("valid", Arc::new(valid.finish())),
+        ("checks_passed", Arc::new(checks.finish())),
+        ("robot_description", pth.next().expect("path")),
+        ("akr_urdf", pth.next().expect("path")),
+        ("object_urdf", pth.next().expect("path")),
+        ("scene_file", pth.next().expect("path")),
+        ("lineage_artefact", pth.next().expect("path")),
+        ("lineage_digest", pth.next().expect("path")),
+    ];
+    debug_assert_eq!(cols.iter().map(|c| c.0).collect::<Vec<_>>(), EPISODE_COLUMNS.iter().map(|c| c.0).collect::<Vec<_>>());
+    batch(cols)
+}
+
+/// The steps of `episodes` (all of one group) as one batch.
+pub fn steps_batch(c: &Collected, g: &Group, episodes: &[&Episode]) -> RecordBatch {
+    let rows: usize = episodes.iter().map(|e| c.trajectory(e).positions.len()).sum();
+    let n = g.joints.len();
+    let (mut ep, mut frame, mut grasp, mut ts) = (Vec::with_capacity(rows), Vec::with_capacity(rows), Vec::with_capacity(rows), Vec::with_capacity(rows));
+    let v = |k: usize| -> Vec<f32> { Vec::with_capacity(rows * k) };
+    let (mut bx, mut by, mut byaw, mut gripper) = (v(1), v(1), v(1), v(1));
+    let (mut arm, mut obj, mut state, mut action, mut ee, mut tip) = (v(g.arm), v(g.object), v(n), v(n), v(7), v(7));
+    let f32s = |out: &mut Vec<f32>, x: &[f64]| out.extend(x.iter().map(|v| *v as f32));
+    for e in episodes {
+        let tr = c.trajectory(e);
+        let dt = c.tasks[e.task].set.dt_s;
+        for (k, x) in tr.positions.iter().enumerate() {
+            ep.push(e.index as i64);
+            frame.push(k as i64);
+            ts.push(k as f64 * dt);
+            bx.push(x[0] as f32);
+            by.push(x[1] as f32);
+            byaw.push(x[2] as f32);
+            f32s(&mut arm, &x[g.base..g.base + g.arm]);
+            gripper.push(1.0);
+            f32s(&mut obj, &x[g.base + g.arm..]);
+            f32s(&mut state, x);
+            f32s(&mut action, tr.positions.get(k + 1).unwrap_or(x));
+            f32s(&mut ee, &e.ee[k]);
+            f32s(&mut tip, &e.tip[k]);
+            grasp.push(tr.grasp as i32);
+        }
+    }
+    let f32a = |v: Vec<f32>| Arc::new(Float32Array::from(v)) as ArrayRef;
+    let cols: Vec<(&str, ArrayRef)> = vec![
+        ("episode_index", Arc::new(arrow_array::Int64Array::from(ep))),
+        ("frame_index", Arc::new(arrow_array::Int64Array::from(frame))),
+        ("timestamp_s", Arc::new(Float64Array::from(ts))),
+        ("base_x_m", f32a(bx)),
+        ("base_y_m", f32a(by)),
+        ("base_yaw_rad", f32a(byaw)),
+        ("arm", fixed_f32(arm, g.arm)),
+        ("gripper", f32a(gripper)),
+        ("object_joints", fixed_f32(obj, g.object)),
+        ("state", fixed_f32(state, n)),
+        ("action", fixed_f32(action, n)),
+        ("ee_pose", fixed_f32(ee, 7)),
+        ("object_tip_pose", fixed_f32(tip, 7)),
+        ("grasp", Arc::new(arrow_array::Int32Array::from(grasp))),
+    ];
+    debug_assert_eq!(cols.iter().map(|c| c.0).collect::<Vec<_>>(), STEP_COLUMNS.iter().map(|c| c.0).collect::<Vec<_>>());
+    batch(cols)
+}
+
+/// Approximate uncompressed bytes of one step row of group `g`.
+fn row_bytes(g: &Group) -> usize {
+    4 * (2 * g.joints.len() + g.arm + g.object + 14 + 4) + 3 * 8 + 4
+}
+
+/// A file the dataset wrote, as `dataset.json` lists it.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct FileEntry {
+    pub path: String,
+    pub rows: u64,
+    pub bytes: u64,
+    /// The group (steps, lerobot) or task (mcap) the file belongs to.
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub of: String,
+}
+
+/// `dataset.json`.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Card {
+    pub format: String,
+    pub version: u32,
+    pub pipeline: String,
+    pub seed: u64,
+    pub fps: f64,
+    pub episodes: u64,
+    pub steps: u64,
+    pub robots: Vec<String>,
+    pub objects: Vec<String>,
+    pub scenes: Vec<String>,
+    /// Start/goal pairs the planner tried, those that gave valid trajectories, and the
+    /// rejections by reason, over all tasks.
+    pub validity: serde_json::Value,
+    pub groups: Vec<Group>,
+    pub pose_convention: String,
+    pub columns: serde_json::Value,
+    pub files: BTreeMap<String, Vec<FileEntry>>,
+    pub tasks: Vec<serde_json::Value>,
+}
+
+pub const CARD_FILE: &str = "dataset.json";
+pub const CARD_FORMAT: &str = "automoma-dataset";
+
+/// Writes the Parquet layout, the assets and the card (plus the exports in `formats`) into
+/// `root`.
+pub fn write(c: &Collected, job: &Job<'_>, root: &Path, settings: &crate::pipeline::DatasetSettings) -> Result<Card, StageError> {
+    let (formats, level) = (&settings.formats, settings.zstd_level);
+    let mut files: BTreeMap<String, Vec<FileEntry>> = BTreeMap::new();
+    let common = |cols: &[Column]| {
+        vec![
+            ("automoma.columns".to_string(), columns_json(cols)),
+            ("automoma.pipeline".to_string(), c.pipeline.clone()),
+            ("automoma.pose_convention".to_string(), POSE_CONVENTION.to_string()),
+        ]
+    };
+    let eb = episodes_batch(c);
+    let bytes = write_parquet(&root.join("episodes.parquet"), &eb, common(EPISODE_COLUMNS), level)?;
+    files.entry("episodes".into()).or_default().push(FileEntry { path: "episodes.parquet".into(), rows: eb.num_rows() as u64, bytes, of: String::new() });
+    let target = settings.file_target_mb as usize * 1024 * 1024;
+    for (gi, g) in c.groups.iter().enumerate() {
+        let eps: Vec<&Episode> = c.episodes.iter().filter(|e| e.group == gi).collect();
+        let mut part = 0;
+        let mut start = 0;
+        while start < eps.len() {
+            let mut end = start;
+            let mut size = 0;
+            while end < eps.len() && (end == start || size + c.trajectory(eps[end]).positions.len() * row_bytes(g) <= target) {
+                size += c.trajectory(eps[end]).positions.len() * row_bytes(g);
+                end += 1;
+            }
+            let b = steps_batch(c, g, &eps[start..end]);
+            let rel = format!("steps/{}/part-{part:05}.parquet", g.name);
+            let mut meta = common(STEP_COLUMNS);
+            meta.push(("automoma.joints".into(), serde_json::to_string(&g.joints).expect("strings")));
+            meta.push(("automoma.group".into(), serde_json::to_string(g).expect("group")));
+            let bytes = write_parquet(&root.join(&rel), &b, meta, level)?;
+            files.entry("steps".into()).or_default().push(FileEntry { path: rel, rows: b.num_rows() as u64, bytes, of: g.name.clone() });
+            part += 1;
+            start = end;
+        }
+    }
+    copy_assets(job, root)?;
+    if formats.contains(&crate::pipeline::Format::Lerobot) {
+        files.insert("lerobot".into(), crate::lerobot::write(c, &root.join("lerobot"), level)?);
+    }
+    if formats.contains(&crate::pipeline::Format::Mcap) {
+        files.insert("mcap".into(), crate::mcap_log::write(c, &root.join("mcap"))?);
+    }
+    let mut validity = serde_json::json!({});
+    let mut tasks = Vec::new();
+    for t in &c.tasks {
+        let v = serde_json::json!({ "attempted": t.set.attempted, "valid": t.set.valid, "rejected": t.set.rejected });
+        crate::stage::add_counts(&mut validity, &v);
+        tasks.push(serde_json::json!({ "id": t.param.id, "instruction": t.param.instruction(), "robot": t.param.robot, "object": t.param.object,
+            "scene": t.param.scene, "joint": t.param.joint, "start": t.param.start, "goal": t.param.goal, "validity": v }));
+    }
+    let uniq = |f: &dyn Fn(&TaskParam) -> &String| -> Vec<String> { c.tasks.iter().map(|t| f(&t.param).clone()).collect::<std::collections::BTreeSet<_>>().into_iter().collect() };
+    let cols = |t: &[Column]| serde_json::Value::Array(t.iter().map(|(n, ty, u, d)| serde_json::json!({ "name": n, "type": ty, "unit": u, "description": d })).collect());
+    let card = Card {
+        format: CARD_FORMAT.into(),
+        version: 1,
+        pipeline: c.pipeline.clone(),
+        seed: c.seed,
+        fps: c.fps,
+        episodes: c.episodes.len() as u64,
+        steps: c.episodes.iter().map(|e| c.trajectory(e).positions.len() as u64).sum(),
+        robots: uniq(&|p| &p.robot),
+        objects: uniq(&|p| &p.object),
+        scenes: uniq(&|p| &p.scene),
+        validity,
+        groups: c.groups.clone(),
+        pose_convention: POSE_CONVENTION.into(),
+        columns: serde_json::json!({ "episodes": cols(EPISODE_COLUMNS), "steps": cols(STEP_COLUMNS) }),
+        files,
+        tasks,
+    };
+    let text = serde_json::to_string_pretty(&card).map_err(|e| StageError::Failed(e.to_string()))?;
+    std::fs::write(root.join(CARD_FILE), text).map_err(|e| StageError::io(root.join(CARD_FILE), e))?;
+    Ok(card)
+}
+
+pub const POSE_CONVENTION: &str = "[x, y, z, qw, qx, qy, qz] in the world frame; metres; unit quaternion, scalar first";
+
+/// Copies every asset input into `root/assets/` (sources by label, artefacts by id).
+fn copy_assets(job: &Job<'_>, root: &Path) -> Result<(), StageError> {
+    for i in job.inputs {
+        let dest = match (i.role.as_str(), i.stage) {
+            ("asset" | "licence", None) => vec![(source_dest(&i.label), i.files.first().map(|f| f.1.clone()))],
+            (_, Some(StageKind::Akr | StageKind::ScaleObject)) => i.files.iter().map(|(n, p)| (format!("assets/{}/{n}", i.label), Some(p.clone()))).collect(),
+            _ => continue,
+        };
+        for (rel, src) in dest {
+            let Some(src) = src else { continue };
+            crate::stage::check_output_name(&rel)?;
+            let to = root.join(&rel);
+            if let Some(d) = to.parent() {
+                std::fs::create_dir_all(d).map_err(|e| StageError::io(d, e))?;
+            }
+            std::fs::copy(&src, &to).map_err(|e| StageError::io(&src, e))?;
+        }
+    }
+    Ok(())
+}
+
+/// The `dataset` stage: inputs are the tasks' `trajectories`, `akr`, `esdf` and `scale_object`
+/// artefacts and their robot and scene sources (`asset`) with licences (`licence`); parameters
+/// `pipeline`, `seed`, `tasks` ([`TaskParam`]) and `settings` ([`crate::pipeline::DatasetSettings`]).
+pub struct DatasetStage;
+
+impl Stage for DatasetStage {
+    fn kind(&self) -> StageKind {
+        StageKind::Dataset
+    }
+    fn version(&self) -> u32 {
+        1
+    }
+    fn run(&self, job: &Job<'_>, out: &OutputDir) -> Result<(), StageError> {
+        let settings: crate::pipeline::DatasetSettings = job.param("settings")?;
+        let c = collect(job)?;
+        write(&c, job, out.root(), &settings)?;
+        Ok(())
+    }
+}
+
+/// Reads a dataset's card.
+pub fn read_card(dir: &Path) -> Result<Card, DatasetError> {
+    let p = dir.join(CARD_FILE);
+    let bytes = std::fs::read(&p).map_err(|e| DatasetError::Io { path: p.clone(), source: e })?;
+    let card: Card = serde_json::from_slice(&bytes).map_err(|e| DatasetError::Input { what: p.display().to_string(), message: e.to_string() })?;
+    if card.format != CARD_FORMAT {
+        return Err(DatasetError::Input { what: p.display().to_string(), message: format!("format: expected `{CARD_FORMAT}`, found `{}`", card.format) });
+    }
+    Ok(card)
+}
+
+/// Reads a Parquet file back into record batches (for checks and `inspect`).
+pub fn read_parquet(path: &Path) -> Result<Vec<RecordBatch>, DatasetError> {
+    let pq = |e: &dyn std::fmt::Display| DatasetError::Parquet { path: path.into(), message: e.to_string() };
+    let f = std::fs::File::open(path).map_err(|e| DatasetError::Io { path: path.into(), source: e })?;
+    let r = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(f).map_err(|e| pq(&e))?.build().map_err(|e| pq(&e))?;
+    r.map(|b| b.map_err(|e| pq(&e))).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sources_keep_their_relative_layout() {
+        assert_eq!(source_dest("assets/robots/a.toml"), "assets/project/assets/robots/a.toml");
+        assert_eq!(source_dest("shared/assets/franka/x.urdf"), "assets/shared/assets/franka/x.urdf");
+        // ../../../shared from assets/project/assets/robots lands in assets/shared.
+        let from = Path::new("assets/project/assets/robots");
+        let to: PathBuf = from.join("../../../shared/assets/franka/x.urdf").components().fold(PathBuf::new(), |mut p, c| {
+            match c {
+                std::path::Component::ParentDir => {
+                    p.pop();
+                }
+                c => p.push(c),
+            }
+            p
+        });
+        assert_eq!(to, Path::new("assets/shared/assets/franka/x.urdf"));
+    }
+
+    #[test]
+    fn parquet_round_trips_with_metadata() {
+        let d = tempfile::tempdir().unwrap();
+        let b = batch(vec![("a", Arc::new(arrow_array::Int64Array::from(vec![1, 2, 3])) as ArrayRef), ("p", fixed_f64(vec![0.0; 21], 7))]);
+        let p = d.path().join("x.parquet");
+        write_parquet(&p, &b, vec![("k".into(), "v".into())], 1).unwrap();
+        let back = read_parquet(&p).unwrap();
+        assert_eq!(back.len(), 1);
+        assert_eq!(back[0].num_rows(), 3);
+        assert_eq!(back[0].column(1).data_type(), b.column(1).data_type());
+        let bytes = std::fs::read(&p).unwrap();
+        write_parquet(&p, &b, vec![("k".into(), "v".into())], 1).unwrap();
+        assert_eq!(bytes, std::fs::read(&p).unwrap(), "the writer is deterministic");
+        let r = parquet::file::serialized_reader::SerializedFileReader::new(std::fs::File::open(&p).unwrap()).unwrap();
+        use parquet::file::reader::FileReader;
+        let kv = r.metadata().file_metadata().key_value_metadata().unwrap();
+        assert!(kv.iter().any(|k| k.key == "k" && k.value.as_deref() == Some("v")));
+    }
+}

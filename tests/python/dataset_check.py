@@ -1,0 +1,128 @@
+"""Reads an automoma dataset with the tools its users have: DuckDB, polars, pyarrow, pandas,
+HF datasets (LeRobot's loader) and the mcap package. Exits non-zero on the first failed check.
+
+Usage: python3 dataset_check.py DATASET_DIR
+"""
+
+import glob
+import json
+import os
+import sys
+
+import duckdb
+import pandas as pd
+import polars as pl
+import pyarrow.parquet as pq
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+from mcap.reader import make_reader
+
+
+def check(cond, what):
+    if not cond:
+        print(f"FAILED: {what}", file=sys.stderr)
+        sys.exit(1)
+    print(f"ok: {what}")
+
+
+root = sys.argv[1]
+os.chdir(root)
+card = json.load(open("dataset.json"))
+n_eps, n_steps = card["episodes"], card["steps"]
+check(n_eps > 0, f"the card lists {n_eps} episodes and {n_steps} steps")
+
+# DuckDB: the issue's queries, on the files as they are.
+db = duckdb.connect()
+rows = db.execute("SELECT robot, count(*), avg(base_effort_m) FROM 'episodes.parquet' GROUP BY robot ORDER BY robot").fetchall()
+check(sum(r[1] for r in rows) == n_eps and all(r[2] >= 0 for r in rows), f"duckdb: episodes by robot {rows}")
+steps = "read_parquet('steps/*/*.parquet')"
+joined = db.execute(f"SELECT count(*), count(DISTINCT s.episode_index) FROM {steps} s JOIN 'episodes.parquet' e USING (episode_index)").fetchone()
+check(joined == (n_steps, n_eps), f"duckdb: steps join episodes: {joined}")
+bad = db.execute(
+    f"""SELECT count(*) FROM (
+          SELECT e.episode_index, e.length, min(s.frame_index) AS lo, max(s.frame_index) AS hi, count(*) AS n
+          FROM {steps} s JOIN 'episodes.parquet' e USING (episode_index) GROUP BY e.episode_index, e.length)
+        WHERE lo <> 0 OR hi <> n - 1 OR n <> length"""
+).fetchone()[0]
+check(bad == 0, "duckdb: every episode's steps are contiguous from 0 and as many as its length")
+mismatch = db.execute(
+    f"""SELECT count(*) FROM (
+          SELECT action, coalesce(lead(state) OVER (PARTITION BY episode_index ORDER BY frame_index), state) AS next
+          FROM {steps}) WHERE action <> next"""
+).fetchone()[0]
+check(mismatch == 0, "duckdb: every action equals the next step's state")
+dt = db.execute(f"SELECT max(abs(s.timestamp_s - s.frame_index * e.dt_s)) FROM {steps} s JOIN 'episodes.parquet' e USING (episode_index)").fetchone()[0]
+check(dt < 1e-9, "duckdb: timestamps are frame_index * dt_s")
+
+# polars: types as documented.
+ep = pl.read_parquet("episodes.parquet")
+check(ep.height == n_eps and ep["valid"].all(), "polars: episodes read, all valid")
+for f in sorted(glob.glob("steps/*/*.parquet")):
+    s = pl.read_parquet(f)
+    g = next(g for g in card["groups"] if f"steps/{g['name']}/" in f)
+    n = len(g["joints"])
+    check(s.schema["state"] == pl.Array(pl.Float32, n) and s.schema["ee_pose"] == pl.Array(pl.Float32, 7), f"polars: {f} state is Array(Float32, {n})")
+
+# pyarrow: units and joint order in the key-value metadata.
+meta = pq.read_metadata(sorted(glob.glob("steps/*/*.parquet"))[0]).metadata
+cols = {c["name"]: c for c in json.loads(meta[b"automoma.columns"])}
+check(cols["base_x_m"]["unit"] == "m" and cols["timestamp_s"]["unit"] == "s", "pyarrow: column units in the metadata")
+check(json.loads(meta[b"automoma.joints"]) == card["groups"][0]["joints"], "pyarrow: joint order in the metadata")
+
+# Assets: every path the episodes name is in the dataset.
+for col in ["robot_description", "akr_urdf", "object_urdf", "scene_file"]:
+    missing = [p for p in ep[col].unique().to_list() if not os.path.isfile(p)]
+    check(not missing, f"assets: every {col} is in the dataset")
+check(glob.glob("assets/**/LICENSE*", recursive=True), "assets: licences are shipped")
+
+# LeRobot v3: pandas restores the task strings, HF datasets loads the frames.
+if "lerobot" in card["files"]:
+    for g in card["groups"]:
+        lr = os.path.join("lerobot", g["name"])
+        info = json.load(open(os.path.join(lr, "meta/info.json")))
+        check(info["codebase_version"] == "v3.0" and info["features"]["observation.state"]["shape"] == [len(g["joints"])], f"lerobot {g['name']}: info.json")
+        tasks = pd.read_parquet(os.path.join(lr, "meta/tasks.parquet"))
+        want = sorted(set(ep.filter(pl.col("group") == g["name"])["instruction"].to_list()))
+        check(tasks.index.name == "task" and sorted(tasks.index.tolist()) == want, f"lerobot {g['name']}: tasks.parquet restores {len(want)} task strings as the pandas index")
+        import datasets
+
+        files = sorted(glob.glob(os.path.join(lr, "data/*/*.parquet")))
+        d = datasets.Dataset.from_parquet(files)
+        check(len(d) == info["total_frames"], f"lerobot {g['name']}: HF datasets loads {len(d)} frames")
+        row = d[len(d) // 2]
+        task = tasks.iloc[row["task_index"]].name  # LeRobot's own lookup
+        eps = pd.read_parquet(os.path.join(lr, "meta/episodes/chunk-000/file-000.parquet"))
+        e = eps[eps.episode_index == row["episode_index"]].iloc[0]
+        check(task == e["tasks"][0] and len(row["observation.state"]) == len(g["joints"]), f"lerobot {g['name']}: frame's task is `{task}`")
+        check(e["dataset_from_index"] <= row["index"] < e["dataset_to_index"], f"lerobot {g['name']}: episode index ranges hold the frame")
+        stats = json.load(open(os.path.join(lr, "meta/stats.json")))
+        check(len(stats["observation.state"]["mean"]) == len(g["joints"]) and stats["action"]["count"] == [info["total_frames"]], f"lerobot {g['name']}: stats.json")
+
+# MCAP: channels, counts, and every message decodes with its schema.
+if "mcap" in card["files"]:
+    total = 0
+    for entry in card["files"]["mcap"]:
+        with open(entry["path"], "rb") as fh:
+            r = make_reader(fh)
+            summary = r.get_summary()
+            topics = {c.topic: summary.statistics.channel_message_counts[i] for i, c in summary.channels.items()}
+            check(set(topics) == {"/scene", "/tf", "/joint_states"} and topics["/scene"] == 1, f"mcap {entry['path']}: channels {topics}")
+            check(sum(topics.values()) == entry["rows"], f"mcap {entry['path']}: {entry['rows']} messages as the card says")
+            classes = {}
+            for schema, channel, msg in r.iter_messages():
+                if schema.id not in classes:
+                    fds = descriptor_pb2.FileDescriptorSet.FromString(schema.data)
+                    pool = descriptor_pool.DescriptorPool()
+                    for fd in fds.file:
+                        pool.Add(fd)
+                    classes[schema.id] = message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name))
+                m = classes[schema.id].FromString(msg.data)
+                if channel.topic == "/joint_states":
+                    total += 1
+                    assert len(m.joints) == len(card["groups"][0]["joints"])
+                elif channel.topic == "/scene":
+                    assert all(e.models[0].media_type == "model/stl" and len(e.models[0].data) > 84 for e in m.entities)
+            ranges = [json.loads(md.metadata["episodes"]) for md in r.iter_metadata() if md.name == "automoma.episodes"]
+            check(ranges and all(x["start_ns"] <= x["end_ns"] for x in ranges[0]), f"mcap {entry['path']}: episode time ranges")
+    check(total == n_steps, f"mcap: {total} joint states, one per step, all decoded")
+
+print("dataset check passed")
