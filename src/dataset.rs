@@ -6,8 +6,11 @@
 //! ```text
 //! dataset.json                 the card: counts, groups and joint orders, columns with units, files
 //! episodes.parquet             one row per trajectory (EPISODE_COLUMNS)
-//! steps/<group>/part-NNNNN.parquet   one row per sample (STEP_COLUMNS), whole episodes per file
+//! steps/<group>/part-NNNNN.parquet   one row per sample (STEP_COLUMNS), whole episodes per file,
+//!                              files closed once past `[dataset] file_target_mb`
 //! assets/                      robot, scene and licence sources; scaled objects; AKR URDFs
+//! renders/<group>/part-NNNNN.parquet  rendered images and point clouds (crate::render), if rendered
+//! renders/info/<task>.json     cameras and segment ids of a task's renders
 //! lerobot/<group>/             LeRobot v3 export (crate::lerobot), when asked for
 //! mcap/<robot>_<object>_<scene>.mcap   Foxglove-schema visual logs (crate::mcap_log), when asked for
 //! ```
@@ -99,6 +102,7 @@ pub const EPISODE_COLUMNS: &[Column] = &[
     ("akr_urdf", "string", "", "dataset path of the AKR URDF of the first grasp"),
     ("object_urdf", "string", "", "dataset path of the scaled object URDF"),
     ("scene_file", "string", "", "dataset path of the scene file"),
+    ("render_info", "string", "", "dataset path of the task's render.json (cameras, segment ids); empty if not rendered"),
     ("lineage_artefact", "string", "", "id of the trajectories artefact the episode came from"),
     ("lineage_digest", "string", "", "blake3 content digest of that artefact"),
 ];
@@ -164,6 +168,33 @@ pub struct TaskData {
     pub set: TrajectorySet,
     pub lineage_digest: String,
     pub scene_path: PathBuf,
+    /// The task's renders (`render.parquet` rows and `render.json`), when rendered.
+    pub render: Option<Renders>,
+}
+
+/// A task's `render` artefact, read.
+pub struct Renders {
+    pub rows: Vec<RecordBatch>,
+    pub record: crate::render::RenderRecord,
+    pub record_bytes: Vec<u8>,
+}
+
+impl Renders {
+    /// `(trajectory, frame_index, camera, batch, row)` of every rendered image, in file order.
+    pub fn index(&self) -> Vec<(i32, i64, String, usize, usize)> {
+        let mut out = Vec::new();
+        for (bi, b) in self.rows.iter().enumerate() {
+            let tr = b.column_by_name("trajectory").and_then(|c| c.as_any().downcast_ref::<arrow_array::Int32Array>().cloned());
+            let fr = b.column_by_name("frame_index").and_then(|c| c.as_any().downcast_ref::<arrow_array::Int64Array>().cloned());
+            let cam = b.column_by_name("camera").and_then(|c| c.as_any().downcast_ref::<arrow_array::StringArray>().cloned());
+            if let (Some(tr), Some(fr), Some(cam)) = (tr, fr, cam) {
+                for r in 0..b.num_rows() {
+                    out.push((tr.value(r), fr.value(r), cam.value(r).to_string(), bi, r));
+                }
+            }
+        }
+        out
+    }
 }
 
 /// One robot with one AKR state size.
@@ -264,7 +295,17 @@ pub fn collect(job: &Job<'_>) -> Result<Collected, StageError> {
             }
             out.episodes.push(Episode { index: out.episodes.len(), task, group, trajectory: k, ee, tip: tp });
         }
-        out.tasks.push(TaskData { param, record, akr_dir, models, placement: header.placement, set, lineage_digest: traj.digest.to_string(), scene_path });
+        let render = match &param.render {
+            Some(id) => {
+                let r = input(job, id)?;
+                let rows = read_parquet(r.file("render.parquet")?).map_err(StageError::from)?;
+                let record_bytes = r.read("render.json")?;
+                let record = serde_json::from_slice(&record_bytes).map_err(|e| failed(id, &e))?;
+                Some(Renders { rows, record, record_bytes })
+            }
+            None => None,
+        };
+        out.tasks.push(TaskData { param, record, akr_dir, models, placement: header.placement, set, lineage_digest: traj.digest.to_string(), scene_path, render });
     }
     // A robot that appears with several state sizes gets one group per size.
     for i in 0..out.groups.len() {
@@ -304,34 +345,63 @@ pub fn batch(cols: Vec<(&str, ArrayRef)>) -> RecordBatch {
 /// statistics.
 pub const ROW_GROUP_ROWS: usize = 128 * 1024;
 
-/// Writes `b` as a Parquet file, zstd at `level`, with page statistics and `meta` as key-value
-/// metadata. Returns the file size in bytes.
-pub fn write_parquet(path: &Path, b: &RecordBatch, meta: Vec<(String, String)>, level: i32) -> Result<u64, DatasetError> {
-    use parquet::basic::{Compression, ZstdLevel};
-    use parquet::file::metadata::KeyValue;
-    use parquet::file::properties::{EnabledStatistics, WriterProperties};
-    let pq = |e: &dyn std::fmt::Display| DatasetError::Parquet { path: path.into(), message: e.to_string() };
-    if let Some(d) = path.parent() {
-        std::fs::create_dir_all(d).map_err(|e| DatasetError::Io { path: d.into(), source: e })?;
-    }
-    let mut props = WriterProperties::builder()
-        .set_compression(Compression::ZSTD(ZstdLevel::try_new(level).map_err(|e| pq(&e))?))
-        .set_statistics_enabled(EnabledStatistics::Page)
-        .set_max_row_group_row_count(Some(ROW_GROUP_ROWS))
-        .set_key_value_metadata(Some(meta.into_iter().map(|(k, v)| KeyValue::new(k, v)).collect()));
-    // Floats of smooth trajectories compress far better split into byte planes than as they are.
-    let descr = parquet::arrow::ArrowSchemaConverter::new().convert(&b.schema()).map_err(|e| pq(&e))?;
-    for c in descr.columns() {
-        if matches!(c.physical_type(), parquet::basic::Type::DOUBLE | parquet::basic::Type::FLOAT) {
-            props = props.set_column_encoding(c.path().clone(), parquet::basic::Encoding::BYTE_STREAM_SPLIT).set_column_dictionary_enabled(c.path().clone(), false);
+/// A Parquet file being written: zstd at `level`, page statistics, byte-stream-split floats,
+/// `meta` as key-value metadata.
+pub struct ParquetFile {
+    path: PathBuf,
+    w: parquet::arrow::ArrowWriter<std::io::BufWriter<std::fs::File>>,
+    rows: u64,
+}
+
+impl ParquetFile {
+    pub fn create(path: &Path, schema: &arrow_schema::SchemaRef, meta: Vec<(String, String)>, level: i32) -> Result<ParquetFile, DatasetError> {
+        use parquet::basic::{Compression, ZstdLevel};
+        use parquet::file::metadata::KeyValue;
+        use parquet::file::properties::{EnabledStatistics, WriterProperties};
+        let pq = |e: &dyn std::fmt::Display| DatasetError::Parquet { path: path.into(), message: e.to_string() };
+        if let Some(d) = path.parent() {
+            std::fs::create_dir_all(d).map_err(|e| DatasetError::Io { path: d.into(), source: e })?;
         }
+        let mut props = WriterProperties::builder()
+            .set_compression(Compression::ZSTD(ZstdLevel::try_new(level).map_err(|e| pq(&e))?))
+            .set_statistics_enabled(EnabledStatistics::Page)
+            .set_max_row_group_row_count(Some(ROW_GROUP_ROWS))
+            .set_key_value_metadata(Some(meta.into_iter().map(|(k, v)| KeyValue::new(k, v)).collect()));
+        // Floats of smooth trajectories compress far better split into byte planes than as they are.
+        let descr = parquet::arrow::ArrowSchemaConverter::new().convert(schema).map_err(|e| pq(&e))?;
+        for c in descr.columns() {
+            if matches!(c.physical_type(), parquet::basic::Type::DOUBLE | parquet::basic::Type::FLOAT) {
+                props = props.set_column_encoding(c.path().clone(), parquet::basic::Encoding::BYTE_STREAM_SPLIT).set_column_dictionary_enabled(c.path().clone(), false);
+            }
+        }
+        let file = std::fs::File::create(path).map_err(|e| DatasetError::Io { path: path.into(), source: e })?;
+        let w = parquet::arrow::ArrowWriter::try_new(std::io::BufWriter::new(file), schema.clone(), Some(props.build())).map_err(|e| pq(&e))?;
+        Ok(ParquetFile { path: path.into(), w, rows: 0 })
     }
-    let props = props.build();
-    let file = std::fs::File::create(path).map_err(|e| DatasetError::Io { path: path.into(), source: e })?;
-    let mut w = parquet::arrow::ArrowWriter::try_new(std::io::BufWriter::new(file), b.schema(), Some(props)).map_err(|e| pq(&e))?;
-    w.write(b).map_err(|e| pq(&e))?;
-    w.close().map_err(|e| pq(&e))?;
-    Ok(std::fs::metadata(path).map_err(|e| DatasetError::Io { path: path.into(), source: e })?.len())
+
+    pub fn write(&mut self, b: &RecordBatch) -> Result<(), DatasetError> {
+        self.rows += b.num_rows() as u64;
+        self.w.write(b).map_err(|e| DatasetError::Parquet { path: self.path.clone(), message: e.to_string() })
+    }
+
+    /// Bytes written so far plus the row group in progress (an estimate of the final size).
+    pub fn size(&self) -> u64 {
+        (self.w.bytes_written() + self.w.in_progress_size()) as u64
+    }
+
+    /// Finishes the file; returns its rows and size in bytes.
+    pub fn close(self) -> Result<(u64, u64), DatasetError> {
+        let path = self.path;
+        self.w.close().map_err(|e| DatasetError::Parquet { path: path.clone(), message: e.to_string() })?;
+        Ok((self.rows, std::fs::metadata(&path).map_err(|e| DatasetError::Io { path: path.clone(), source: e })?.len()))
+    }
+}
+
+/// Writes `b` as one Parquet file (see [`ParquetFile`]). Returns the file size in bytes.
+pub fn write_parquet(path: &Path, b: &RecordBatch, meta: Vec<(String, String)>, level: i32) -> Result<u64, DatasetError> {
+    let mut f = ParquetFile::create(path, &b.schema(), meta, level)?;
+    f.write(b)?;
+    Ok(f.close()?.1)
 }
 
 /// The `automoma.columns` metadata value: the column table as JSON.
@@ -360,7 +430,7 @@ pub fn source_dest(label: &str) -> String {
 fn episodes_batch(c: &Collected) -> RecordBatch {
     let n = c.episodes.len();
     let mut strings: Vec<StringBuilder> = (0..10).map(|_| StringBuilder::new()).collect();
-    let mut paths: Vec<StringBuilder> = (0..6).map(|_| StringBuilder::new()).collect();
+    let mut paths: Vec<StringBuilder> = (0..7).map(|_| StringBuilder::new()).collect();
     let mut grasp_ids = ListBuilder::new(Int32Builder::new()).with_field(Arc::new(Field::new("item", DataType::Int32, false)));
     let pose_item = Arc::new(Field::new("item", DataType::Float64, false));
     let mut grasp_poses = ListBuilder::new(arrow_array::builder::FixedSizeListBuilder::new(Float64Builder::new(), 7).with_field(pose_item.clone()))
@@ -379,7 +449,8 @@ fn episodes_batch(c: &Collected) -> RecordBatch {
             b.append_value(v);
         }
         let [robot, akr, object, scene] = asset_paths(p, tr.grasp);
-        for (b, v) in paths.iter_mut().zip([&robot, &akr, &object, &scene, &p.trajectories, &t.lineage_digest]) {
+        let info = if t.render.is_some() { render_info_path(&p.id) } else { String::new() };
+        for (b, v) in paths.iter_mut().zip([&robot, &akr, &object, &scene, &info, &p.trajectories, &t.lineage_digest]) {
             b.append_value(v);
         }
         grasp_ids.values().append_value(tr.grasp as i32);
@@ -450,6 +521,7 @@ fn episodes_batch(c: &Collected) -> RecordBatch {
         ("akr_urdf", pth.next().expect("path")),
         ("object_urdf", pth.next().expect("path")),
         ("scene_file", pth.next().expect("path")),
+        ("render_info", pth.next().expect("path")),
         ("lineage_artefact", pth.next().expect("path")),
         ("lineage_digest", pth.next().expect("path")),
     ];
@@ -507,10 +579,8 @@ pub fn steps_batch(c: &Collected, g: &Group, episodes: &[&Episode]) -> RecordBat
     batch(cols)
 }
 
-/// Approximate uncompressed bytes of one step row of group `g`.
-fn row_bytes(g: &Group) -> usize {
-    4 * (2 * g.joints.len() + g.arm + g.object + 14 + 4) + 3 * 8 + 4
-}
+/// Rows per batch handed to the steps writer (whole episodes, so a little more).
+const ROWS_PER_BATCH: usize = 8 * 1024;
 
 /// A file the dataset wrote, as `dataset.json` lists it.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -564,29 +634,41 @@ pub fn write(c: &Collected, job: &Job<'_>, root: &Path, settings: &crate::pipeli
     let eb = episodes_batch(c);
     let bytes = write_parquet(&root.join("episodes.parquet"), &eb, common(EPISODE_COLUMNS), level)?;
     files.entry("episodes".into()).or_default().push(FileEntry { path: "episodes.parquet".into(), rows: eb.num_rows() as u64, bytes, of: String::new() });
-    let target = settings.file_target_mb as usize * 1024 * 1024;
+    // Steps: whole episodes, written in batches of about ROWS_PER_BATCH rows; a file is closed
+    // once its size passes the target, so files stay near it.
+    let target = settings.file_target_mb as u64 * 1024 * 1024;
     for (gi, g) in c.groups.iter().enumerate() {
         let eps: Vec<&Episode> = c.episodes.iter().filter(|e| e.group == gi).collect();
+        let mut meta = common(STEP_COLUMNS);
+        meta.push(("automoma.joints".into(), serde_json::to_string(&g.joints).expect("strings")));
+        meta.push(("automoma.group".into(), serde_json::to_string(g).expect("group")));
         let mut part = 0;
+        let mut file: Option<(String, ParquetFile)> = None;
         let mut start = 0;
         while start < eps.len() {
             let mut end = start;
-            let mut size = 0;
-            while end < eps.len() && (end == start || size + c.trajectory(eps[end]).positions.len() * row_bytes(g) <= target) {
-                size += c.trajectory(eps[end]).positions.len() * row_bytes(g);
+            let mut rows = 0;
+            while end < eps.len() && (end == start || rows < ROWS_PER_BATCH) {
+                rows += c.trajectory(eps[end]).positions.len();
                 end += 1;
             }
             let b = steps_batch(c, g, &eps[start..end]);
-            let rel = format!("steps/{}/part-{part:05}.parquet", g.name);
-            let mut meta = common(STEP_COLUMNS);
-            meta.push(("automoma.joints".into(), serde_json::to_string(&g.joints).expect("strings")));
-            meta.push(("automoma.group".into(), serde_json::to_string(g).expect("group")));
-            let bytes = write_parquet(&root.join(&rel), &b, meta, level)?;
-            files.entry("steps".into()).or_default().push(FileEntry { path: rel, rows: b.num_rows() as u64, bytes, of: g.name.clone() });
-            part += 1;
+            if file.is_none() {
+                let rel = format!("steps/{}/part-{part:05}.parquet", g.name);
+                file = Some((rel.clone(), ParquetFile::create(&root.join(&rel), &b.schema(), meta.clone(), level)?));
+                part += 1;
+            }
+            let (_, f) = file.as_mut().expect("opened above");
+            f.write(&b)?;
             start = end;
+            if f.size() >= target || start == eps.len() {
+                let (rel, f) = file.take().expect("open");
+                let (rows, bytes) = f.close()?;
+                files.entry("steps".into()).or_default().push(FileEntry { path: rel, rows, bytes, of: g.name.clone() });
+            }
         }
     }
+    write_renders(c, root, target, level, &mut files)?;
     copy_assets(job, root)?;
     if formats.contains(&crate::pipeline::Format::Lerobot) {
         files.insert("lerobot".into(), crate::lerobot::write(c, &root.join("lerobot"), level)?);
@@ -618,13 +700,74 @@ pub fn write(c: &Collected, job: &Job<'_>, root: &Path, settings: &crate::pipeli
         validity,
         groups: c.groups.clone(),
         pose_convention: POSE_CONVENTION.into(),
-        columns: serde_json::json!({ "episodes": cols(EPISODE_COLUMNS), "steps": cols(STEP_COLUMNS) }),
+        columns: serde_json::json!({ "episodes": cols(EPISODE_COLUMNS), "steps": cols(STEP_COLUMNS), "renders": cols(&render_columns()) }),
         files,
         tasks,
     };
     let text = serde_json::to_string_pretty(&card).map_err(|e| StageError::Failed(e.to_string()))?;
     std::fs::write(root.join(CARD_FILE), text).map_err(|e| StageError::io(root.join(CARD_FILE), e))?;
     Ok(card)
+}
+
+/// Dataset path of a task's `render.json`.
+pub fn render_info_path(task_id: &str) -> String {
+    let clean: String = task_id.chars().map(|c| if c.is_ascii_alphanumeric() || "-.".contains(c) { c } else { '_' }).collect();
+    format!("renders/info/{clean}.json")
+}
+
+/// Columns of `renders/<group>/part-NNNNN.parquet`: the render stage's, with `episode_index`
+/// in place of the task-local `trajectory`.
+pub fn render_columns() -> Vec<Column> {
+    let mut v = vec![("episode_index", "int64", "", "episode id (episodes.parquet)")];
+    v.extend(crate::render::RENDER_COLUMNS.iter().filter(|c| c.0 != "trajectory").copied());
+    v
+}
+
+/// Every task's renders, by group, as `renders/<group>/part-NNNNN.parquet` (files closed once
+/// past `target` bytes), and each task's `render.json` under `renders/info/`.
+fn write_renders(c: &Collected, root: &Path, target: u64, level: i32, files: &mut BTreeMap<String, Vec<FileEntry>>) -> Result<(), StageError> {
+    let cols = render_columns();
+    for (gi, g) in c.groups.iter().enumerate() {
+        let mut part = 0;
+        let mut file: Option<(String, ParquetFile)> = None;
+        for (ti, t) in c.tasks.iter().enumerate() {
+            let Some(r) = &t.render else { continue };
+            if !c.episodes.iter().any(|e| e.task == ti && e.group == gi) {
+                continue;
+            }
+            let info = root.join(render_info_path(&t.param.id));
+            std::fs::create_dir_all(info.parent().expect("has a parent")).map_err(|e| StageError::io(&info, e))?;
+            std::fs::write(&info, &r.record_bytes).map_err(|e| StageError::io(&info, e))?;
+            let episode_of: BTreeMap<usize, i64> = c.episodes.iter().filter(|e| e.task == ti).map(|e| (e.trajectory, e.index as i64)).collect();
+            for b in &r.rows {
+                let tr = b.column_by_name("trajectory").and_then(|a| a.as_any().downcast_ref::<arrow_array::Int32Array>().cloned()).ok_or_else(|| StageError::Failed("render.parquet: no int32 column `trajectory`".into()))?;
+                let ep: Vec<i64> = tr.iter().map(|k| episode_of.get(&(k.unwrap_or(-1) as usize)).copied().unwrap_or(-1)).collect();
+                let mut out: Vec<(&str, ArrayRef)> = vec![("episode_index", Arc::new(arrow_array::Int64Array::from(ep)))];
+                for (name, ..) in cols.iter().skip(1) {
+                    out.push((name, b.column_by_name(name).cloned().ok_or_else(|| StageError::Failed(format!("render.parquet: no column `{name}`")))?));
+                }
+                let nb = batch(out);
+                if file.is_none() {
+                    let rel = format!("renders/{}/part-{part:05}.parquet", g.name);
+                    let meta = vec![("automoma.columns".to_string(), columns_json(&cols)), ("automoma.pipeline".to_string(), c.pipeline.clone())];
+                    file = Some((rel.clone(), ParquetFile::create(&root.join(&rel), &nb.schema(), meta, level)?));
+                    part += 1;
+                }
+                let (_, f) = file.as_mut().expect("opened above");
+                f.write(&nb)?;
+                if f.size() >= target {
+                    let (rel, f) = file.take().expect("open");
+                    let (rows, bytes) = f.close()?;
+                    files.entry("renders".into()).or_default().push(FileEntry { path: rel, rows, bytes, of: g.name.clone() });
+                }
+            }
+        }
+        if let Some((rel, f)) = file.take() {
+            let (rows, bytes) = f.close()?;
+            files.entry("renders".into()).or_default().push(FileEntry { path: rel, rows, bytes, of: g.name.clone() });
+        }
+    }
+    Ok(())
 }
 
 pub const POSE_CONVENTION: &str = "[x, y, z, qw, qx, qy, qz] in the world frame; metres; unit quaternion, scalar first";
@@ -660,7 +803,7 @@ impl Stage for DatasetStage {
         StageKind::Dataset
     }
     fn version(&self) -> u32 {
-        1
+        2
     }
     fn run(&self, job: &Job<'_>, out: &OutputDir) -> Result<(), StageError> {
         let settings: crate::pipeline::DatasetSettings = job.param("settings")?;
@@ -668,6 +811,85 @@ impl Stage for DatasetStage {
         write(&c, job, out.root(), &settings)?;
         Ok(())
     }
+}
+
+/// Re-renders a finished dataset by replaying its trajectories: the states of `steps/` through
+/// the dataset's own AKR URDFs and scene files, with the cameras of `settings`. Writes
+/// `out/<group>/part-00000.parquet` (the columns of `renders/`) and `out/info/<k>.json` (one
+/// per AKR and scene, named in the rows' `render_info`-like order). Returns the files written.
+pub fn rerender(dir: &Path, settings: &crate::pipeline::RenderSettings, seed: u64, out: &Path, gpu: &crate::gpu::Gpu) -> Result<Vec<FileEntry>, StageError> {
+    use arrow_array::{Array, Float32Array, Int64Array, ListArray, StringArray};
+    let card = read_card(dir)?;
+    let bad = |m: String| StageError::Failed(format!("{}: {m}", dir.display()));
+    let mut eps: Vec<(i64, String, String, String, usize, f64)> = Vec::new(); // index, group, akr, scene, grasp, dt
+    for b in read_parquet(&dir.join("episodes.parquet"))? {
+        let s = |n: &str| b.column_by_name(n).and_then(|c| c.as_any().downcast_ref::<StringArray>().cloned()).ok_or_else(|| bad(format!("episodes.parquet has no string column `{n}`")));
+        let (group, akr, scene) = (s("group")?, s("akr_urdf")?, s("scene_file")?);
+        let idx = b.column_by_name("episode_index").and_then(|c| c.as_any().downcast_ref::<Int64Array>().cloned()).ok_or_else(|| bad("no episode_index".into()))?;
+        let dt = b.column_by_name("dt_s").and_then(|c| c.as_any().downcast_ref::<Float64Array>().cloned()).ok_or_else(|| bad("no dt_s".into()))?;
+        let grasps = b.column_by_name("grasp_ids").and_then(|c| c.as_any().downcast_ref::<ListArray>().cloned()).ok_or_else(|| bad("no grasp_ids".into()))?;
+        for r in 0..b.num_rows() {
+            let g = grasps.value(r);
+            let g0 = g.as_any().downcast_ref::<arrow_array::Int32Array>().and_then(|a| a.iter().next().flatten()).unwrap_or(0) as usize;
+            eps.push((idx.value(r), group.value(r).to_string(), akr.value(r).to_string(), scene.value(r).to_string(), g0, dt.value(r)));
+        }
+    }
+    let mut states: BTreeMap<i64, Vec<Vec<f64>>> = BTreeMap::new();
+    for f in card.files.get("steps").into_iter().flatten() {
+        for b in read_parquet(&dir.join(&f.path))? {
+            let idx = b.column_by_name("episode_index").and_then(|c| c.as_any().downcast_ref::<Int64Array>().cloned()).ok_or_else(|| bad(format!("{}: no episode_index", f.path)))?;
+            let st = b.column_by_name("state").and_then(|c| c.as_any().downcast_ref::<FixedSizeListArray>().cloned()).ok_or_else(|| bad(format!("{}: no state", f.path)))?;
+            for r in 0..b.num_rows() {
+                let v = st.value(r);
+                let v = v.as_any().downcast_ref::<Float32Array>().ok_or_else(|| bad("state is not float32".into()))?;
+                states.entry(idx.value(r)).or_default().push(v.values().iter().map(|x| *x as f64).collect());
+            }
+        }
+    }
+    if out.exists() && std::fs::read_dir(out).map_err(|e| StageError::io(out, e))?.next().is_some() {
+        return Err(StageError::Failed(format!("{}: already exists and is not empty", out.display())));
+    }
+    let mut files = Vec::new();
+    let cols = render_columns();
+    let groups: Vec<String> = eps.iter().map(|e| e.1.clone()).collect::<std::collections::BTreeSet<_>>().into_iter().collect();
+    let mut info_no = 0;
+    for g in groups {
+        let mut combos: Vec<(String, String)> = Vec::new();
+        for e in eps.iter().filter(|e| e.1 == g) {
+            let k = (e.2.clone(), e.3.clone());
+            if !combos.contains(&k) {
+                combos.push(k);
+            }
+        }
+        let rel = format!("{g}/part-00000.parquet");
+        let mut file: Option<ParquetFile> = None;
+        for (akr, scene) in combos {
+            let members: Vec<&(i64, String, String, String, usize, f64)> = eps.iter().filter(|e| e.1 == g && e.2 == akr && e.3 == scene).collect();
+            let trajs: Vec<(usize, &[Vec<f64>])> = members.iter().map(|e| (e.4, states.get(&e.0).map(|v| v.as_slice()).unwrap_or(&[]))).collect();
+            let akr_dir = dir.join(&akr).parent().map(Path::to_path_buf).unwrap_or_default();
+            let (b, rec) = crate::render::render_trajectories(gpu, settings, seed, &akr_dir, &dir.join(&scene), &trajs, members[0].5)?;
+            let info = out.join(format!("info/{info_no:03}.json"));
+            info_no += 1;
+            std::fs::create_dir_all(info.parent().expect("parent")).map_err(|e| StageError::io(&info, e))?;
+            std::fs::write(&info, serde_json::to_vec_pretty(&serde_json::json!({ "akr_urdf": akr, "scene_file": scene, "render": rec })).expect("json")).map_err(|e| StageError::io(&info, e))?;
+            let tr = b.column_by_name("trajectory").and_then(|a| a.as_any().downcast_ref::<arrow_array::Int32Array>().cloned()).expect("render rows have trajectory");
+            let ep: Vec<i64> = tr.iter().map(|k| members[k.unwrap_or(0) as usize].0).collect();
+            let mut c2: Vec<(&str, ArrayRef)> = vec![("episode_index", Arc::new(Int64Array::from(ep)))];
+            for (name, ..) in cols.iter().skip(1) {
+                c2.push((name, b.column_by_name(name).cloned().expect("render columns")));
+            }
+            let nb = batch(c2);
+            if file.is_none() {
+                file = Some(ParquetFile::create(&out.join(&rel), &nb.schema(), vec![("automoma.columns".into(), columns_json(&cols))], 1)?);
+            }
+            file.as_mut().expect("open").write(&nb)?;
+        }
+        if let Some(f) = file {
+            let (rows, bytes) = f.close()?;
+            files.push(FileEntry { path: rel, rows, bytes, of: g.clone() });
+        }
+    }
+    Ok(files)
 }
 
 /// Reads a dataset's card.

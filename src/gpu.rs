@@ -84,6 +84,14 @@ impl Gpu {
             .map_err(|e| GpuError::Device { adapter: name.clone(), message: e.to_string() })?;
         Ok(Gpu { device, queue, adapter: name, software })
     }
+
+    pub fn device(&self) -> &wgpu::Device {
+        &self.device
+    }
+
+    pub fn queue(&self) -> &wgpu::Queue {
+        &self.queue
+    }
 }
 
 #[repr(C)]

@@ -29,6 +29,7 @@ pub mod plan;
 pub mod problem;
 pub mod progress;
 pub mod release;
+pub mod render;
 pub mod rng;
 pub mod robot;
 pub mod scene;

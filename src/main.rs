@@ -75,6 +75,20 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Re-render a finished dataset (or release) by replaying its trajectories with other
+    /// cameras: writes renders beside it, leaving the dataset as it is.
+    Render {
+        dir: PathBuf,
+        /// A TOML file with the `[render]` table's keys (`[[cameras]]`, `stride`, `points`, ...).
+        #[arg(long)]
+        cameras: PathBuf,
+        /// Output folder (default: `<DIR>/renders-<cameras file stem>`); must be new or empty.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Seed of the point clouds' sampling.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
     /// What would be built, and why, without building.
     Status {
         pipeline: PathBuf,
@@ -252,6 +266,23 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 println!("{}", serde_json::to_string_pretty(&s)?);
             } else {
                 print!("{}", automoma::release::summary_text(&s));
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Render { dir, cameras, out, seed } => {
+            let text = std::fs::read_to_string(cameras).map_err(|e| BadInput(format!("{}: {e}", cameras.display())))?;
+            let settings: automoma::pipeline::RenderSettings = toml::from_str(&text).map_err(|e| BadInput(format!("{}: {}", cameras.display(), e.to_string().trim())))?;
+            if settings.cameras.is_empty() || settings.stride == 0 || settings.points == 0 {
+                return Err(BadInput(format!("{}: expected at least one [[cameras]], stride and points at least 1", cameras.display())).into());
+            }
+            let stem = cameras.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "cameras".into());
+            let out = out.clone().unwrap_or_else(|| dir.join(format!("renders-{stem}")));
+            automoma::dataset::read_card(dir).map_err(|e| BadInput(e.to_string()))?;
+            let gpu = automoma::gpu::Gpu::new(true)?;
+            let files = automoma::dataset::rerender(dir, &settings, *seed, &out, &gpu)?;
+            let rows: u64 = files.iter().map(|f| f.rows).sum();
+            if !cli.quiet {
+                eprintln!("{}: {rows} images per camera set rendered on {} into {}", dir.display(), gpu.adapter, out.display());
             }
             Ok(ExitCode::SUCCESS)
         }

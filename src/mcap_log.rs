@@ -9,7 +9,11 @@
 //! - `/tf` (`foxglove.FrameTransforms`): parent link to child link per joint, as a tree rooted
 //!   at `world`; fixed joints (the grasp among them) at each episode's start, moving joints at
 //!   every sample;
-//! - `/joint_states` (`foxglove.JointStates`), every sample: the AKR state by joint name.
+//! - `/joint_states` (`foxglove.JointStates`), every sample: the AKR state by joint name;
+//! - per camera, at its rendered samples: `/camera/<name>/image` and `/camera/<name>/depth`
+//!   (`foxglove.CompressedImage`, PNG; depth 16-bit millimetres), `/camera/<name>/points`
+//!   (`foxglove.PointCloud`, world frame, xyz float32 + rgba), and the camera's optical frame
+//!   `camera/<name>` on `/tf`.
 //!
 //! The file's `automoma.episodes` metadata record maps each episode (and its task) to its
 //! log-time range.
@@ -157,6 +161,45 @@ pub struct SceneUpdate {
     pub entities: Vec<SceneEntity>,
 }
 
+#[derive(Clone, PartialEq, Message)]
+pub struct CompressedImage {
+    #[prost(message, optional, tag = "1")]
+    pub timestamp: Option<Timestamp>,
+    #[prost(bytes = "vec", tag = "2")]
+    pub data: Vec<u8>,
+    #[prost(string, tag = "3")]
+    pub format: String,
+    #[prost(string, tag = "4")]
+    pub frame_id: String,
+}
+
+#[derive(Clone, PartialEq, Message)]
+pub struct PackedElementField {
+    #[prost(string, tag = "1")]
+    pub name: String,
+    #[prost(fixed32, tag = "2")]
+    pub offset: u32,
+    /// foxglove.PackedElementField.NumericType: 1 UINT8, 7 FLOAT32.
+    #[prost(int32, tag = "3")]
+    pub r#type: i32,
+}
+
+#[derive(Clone, PartialEq, Message)]
+pub struct PointCloud {
+    #[prost(message, optional, tag = "1")]
+    pub timestamp: Option<Timestamp>,
+    #[prost(string, tag = "2")]
+    pub frame_id: String,
+    #[prost(message, optional, tag = "3")]
+    pub pose: Option<Pose>,
+    #[prost(fixed32, tag = "4")]
+    pub point_stride: u32,
+    #[prost(message, repeated, tag = "5")]
+    pub fields: Vec<PackedElementField>,
+    #[prost(bytes = "vec", tag = "6")]
+    pub data: Vec<u8>,
+}
+
 // Their descriptors.
 
 fn field(name: &str, number: i32, ty: Type, type_name: Option<&str>, repeated: bool) -> FieldDescriptorProto {
@@ -209,6 +252,25 @@ pub fn descriptors() -> FileDescriptorSet {
             ),
             message("SceneEntity", vec![m("timestamp", 1, ts), f("frame_id", 2, String), f("id", 3, String), f("frame_locked", 5, Bool), r("models", 14, ".foxglove.ModelPrimitive")]),
             message("SceneUpdate", vec![r("entities", 2, ".foxglove.SceneEntity")]),
+            message("CompressedImage", vec![m("timestamp", 1, ts), f("data", 2, Bytes), f("format", 3, String), f("frame_id", 4, String)]),
+            DescriptorProto {
+                name: Some("PackedElementField".into()),
+                field: vec![f("name", 1, String), f("offset", 2, Fixed32), field("type", 3, Enum, Some(".foxglove.PackedElementField.NumericType"), false)],
+                enum_type: vec![prost_types::EnumDescriptorProto {
+                    name: Some("NumericType".into()),
+                    value: ["UNKNOWN", "UINT8", "INT8", "UINT16", "INT16", "UINT32", "INT32", "FLOAT32", "FLOAT64"]
+                        .iter()
+                        .enumerate()
+                        .map(|(k, n)| prost_types::EnumValueDescriptorProto { name: Some(n.to_string()), number: Some(k as i32), options: None })
+                        .collect(),
+                    ..Default::default()
+                }],
+                ..Default::default()
+            },
+            message(
+                "PointCloud",
+                vec![m("timestamp", 1, ts), f("frame_id", 2, String), m("pose", 3, ".foxglove.Pose"), f("point_stride", 4, Fixed32), r("fields", 5, ".foxglove.PackedElementField"), f("data", 6, Bytes)],
+            ),
         ],
         syntax: Some("proto3".into()),
         ..Default::default()
@@ -263,6 +325,51 @@ fn scene_update(scene: &Path, model: &Model, ns: u64) -> Result<SceneUpdate, Dat
     Ok(SceneUpdate { entities })
 }
 
+/// The camera's frame transform and its image, depth and point-cloud messages for row `row` of
+/// a render batch.
+fn camera_messages(b: &arrow_array::RecordBatch, row: usize, frame_id: &str, ns: u64) -> Result<(FrameTransform, [Vec<u8>; 3]), String> {
+    use arrow_array::{Array, BinaryArray, FixedSizeListArray, Float32Array, Float64Array, UInt8Array};
+    let col = |n: &str| b.column_by_name(n).ok_or_else(|| format!("render rows have no `{n}`"));
+    let bin = |n: &str| -> Result<Vec<u8>, String> { Ok(col(n)?.as_any().downcast_ref::<BinaryArray>().ok_or("binary")?.value(row).to_vec()) };
+    let fsl = |n: &str| -> Result<FixedSizeListArray, String> { col(n)?.as_any().downcast_ref::<FixedSizeListArray>().cloned().ok_or_else(|| format!("`{n}` is not a fixed-size list")) };
+    let pose = fsl("camera_pose")?.value(row);
+    let p = pose.as_any().downcast_ref::<Float64Array>().ok_or("camera_pose")?.values().to_vec();
+    let tf = FrameTransform {
+        timestamp: stamp(ns),
+        parent_frame_id: WORLD.into(),
+        child_frame_id: frame_id.into(),
+        translation: Some(Vector3 { x: p[0], y: p[1], z: p[2] }),
+        rotation: Some(Quaternion { w: p[3], x: p[4], y: p[5], z: p[6] }),
+    };
+    let image = CompressedImage { timestamp: stamp(ns), data: bin("rgb_png")?, format: "png".into(), frame_id: frame_id.into() };
+    let depth = CompressedImage { timestamp: stamp(ns), data: bin("depth_png")?, format: "png".into(), frame_id: frame_id.into() };
+    let flat = |n: &str| -> Result<arrow_array::ArrayRef, String> { Ok(fsl(n)?.value(row).as_any().downcast_ref::<FixedSizeListArray>().ok_or("nested")?.values().clone()) };
+    let xyz = flat("points")?;
+    let xyz = xyz.as_any().downcast_ref::<Float32Array>().ok_or("points")?;
+    let rgb = flat("points_rgb")?;
+    let rgb = rgb.as_any().downcast_ref::<UInt8Array>().ok_or("points_rgb")?;
+    let mut data = Vec::with_capacity(xyz.len() / 3 * 16);
+    for k in 0..xyz.len() / 3 {
+        for a in 0..3 {
+            data.extend_from_slice(&xyz.value(3 * k + a).to_le_bytes());
+        }
+        data.extend_from_slice(&[rgb.value(3 * k), rgb.value(3 * k + 1), rgb.value(3 * k + 2), 255]);
+    }
+    let field = |name: &str, offset: u32, t: i32| PackedElementField { name: name.into(), offset, r#type: t };
+    let cloud = PointCloud {
+        timestamp: stamp(ns),
+        frame_id: WORLD.into(),
+        pose: Some(Pose { position: Some(Vector3::default()), orientation: Some(Quaternion { w: 1.0, ..Default::default() }) }),
+        point_stride: 16,
+        fields: vec![field("x", 0, 7), field("y", 4, 7), field("z", 8, 7), field("red", 12, 1), field("green", 13, 1), field("blue", 14, 1), field("alpha", 15, 1)],
+        data,
+    };
+    Ok((tf, [image.encode_to_vec(), depth.encode_to_vec(), cloud.encode_to_vec()]))
+}
+
+/// A task's rendered images by (trajectory, step): camera, batch and row in its render rows.
+type Shots = BTreeMap<(i32, i64), Vec<(String, usize, usize)>>;
+
 /// A file name from name parts (characters other than letters, digits, `-` and `.` become `_`).
 pub fn file_name(parts: &[&str]) -> String {
     let clean: String = parts.join("_").chars().map(|c| if c.is_ascii_alphanumeric() || "-.".contains(c) { c } else { '_' }).collect();
@@ -301,18 +408,48 @@ pub fn write(c: &Collected, dir: &Path) -> Result<Vec<FileEntry>, DatasetError> 
             w.add_channel(s, topic, "protobuf", &BTreeMap::new()).map_err(|e| mc(&e))
         };
         let (scene_ch, tf_ch, js_ch) = (channel("/scene", "foxglove.SceneUpdate")?, channel("/tf", "foxglove.FrameTransforms")?, channel("/joint_states", "foxglove.JointStates")?);
-        let mut seq = [0u32; 3];
+        let mut seq: BTreeMap<u16, u32> = BTreeMap::new();
         let mut count = 0u64;
-        let mut put = |w: &mut mcap::Writer<_>, k: usize, ch: u16, ns: u64, data: Vec<u8>| -> Result<(), DatasetError> {
-            let header = mcap::records::MessageHeader { channel_id: ch, sequence: seq[k], log_time: ns, publish_time: ns };
-            seq[k] += 1;
+        let mut put = |w: &mut mcap::Writer<_>, ch: u16, ns: u64, data: Vec<u8>| -> Result<(), DatasetError> {
+            let sq = seq.entry(ch).or_insert(0);
+            let header = mcap::records::MessageHeader { channel_id: ch, sequence: *sq, log_time: ns, publish_time: ns };
+            *sq += 1;
             count += 1;
             w.write_to_known_channel(&header, &data).map_err(|e| mc(&e))
         };
+        let mut cam_channels: BTreeMap<String, [u16; 3]> = BTreeMap::new();
+        for e in &eps {
+            if let Some(r) = &c.tasks[e.task].render {
+                for cam in &r.record.cameras {
+                    if !cam_channels.contains_key(&cam.name) {
+                        let ids = [
+                            channel(&format!("/camera/{}/image", cam.name), "foxglove.CompressedImage")?,
+                            channel(&format!("/camera/{}/depth", cam.name), "foxglove.CompressedImage")?,
+                            channel(&format!("/camera/{}/points", cam.name), "foxglove.PointCloud")?,
+                        ];
+                        cam_channels.insert(cam.name.clone(), ids);
+                    }
+                }
+            }
+        }
         let t0 = &c.tasks[eps[0].task];
-        put(&mut w, 0, scene_ch, 0, scene_update(&t0.scene_path, &t0.models[&c.trajectory(eps[0]).grasp], 0)?.encode_to_vec())?;
+        put(&mut w, scene_ch, 0, scene_update(&t0.scene_path, &t0.models[&c.trajectory(eps[0]).grasp], 0)?.encode_to_vec())?;
         let mut ranges = Vec::new();
         let mut offset_s = 0.0f64;
+        let indexes: BTreeMap<usize, Shots> = eps
+            .iter()
+            .map(|e| e.task)
+            .collect::<std::collections::BTreeSet<_>>()
+            .into_iter()
+            .filter_map(|ti| {
+                let r = c.tasks[ti].render.as_ref()?;
+                let mut m = Shots::new();
+                for (tr, fr, cam, b, row) in r.index() {
+                    m.entry((tr, fr)).or_default().push((cam, b, row));
+                }
+                Some((ti, m))
+            })
+            .collect();
         for e in &eps {
             let t = &c.tasks[e.task];
             let tr = c.trajectory(e);
@@ -330,7 +467,7 @@ pub fn write(c: &Collected, dir: &Path) -> Result<Vec<FileEntry>, DatasetError> 
             for j in model.joints.iter().filter(|j| j.kind == crate::kinematics::JointKind::Fixed) {
                 fixed.push(frame(start_ns, &model.links[j.parent].name, &model.links[j.child].name, &j.origin));
             }
-            put(&mut w, 1, tf_ch, start_ns, FrameTransforms { transforms: fixed }.encode_to_vec())?;
+            put(&mut w, tf_ch, start_ns, FrameTransforms { transforms: fixed }.encode_to_vec())?;
             for (k, x) in tr.positions.iter().enumerate() {
                 let ns = ((offset_s + k as f64 / c.fps) * 1e9).round() as u64;
                 let transforms = model
@@ -340,9 +477,20 @@ pub fn write(c: &Collected, dir: &Path) -> Result<Vec<FileEntry>, DatasetError> 
                     .filter(|(_, j)| j.kind != crate::kinematics::JointKind::Fixed)
                     .map(|(ji, j)| frame(ns, &model.links[j.parent].name, &model.links[j.child].name, &(j.origin * j.motion(model.joint_value(ji, x)))))
                     .collect();
-                put(&mut w, 1, tf_ch, ns, FrameTransforms { transforms }.encode_to_vec())?;
+                put(&mut w, tf_ch, ns, FrameTransforms { transforms }.encode_to_vec())?;
                 let joints = t.record.joints.iter().zip(x).map(|(n, v)| JointState { name: n.clone(), position: *v }).collect();
-                put(&mut w, 2, js_ch, ns, JointStates { timestamp: stamp(ns), joints }.encode_to_vec())?;
+                put(&mut w, js_ch, ns, JointStates { timestamp: stamp(ns), joints }.encode_to_vec())?;
+                let shots = indexes.get(&e.task).and_then(|m| m.get(&(e.trajectory as i32, k as i64)));
+                for (cam, b, row) in shots.into_iter().flatten() {
+                    let r = t.render.as_ref().expect("indexed renders exist");
+                    let ids = cam_channels[cam];
+                    let frame_id = format!("camera/{cam}");
+                    let (tf, msgs) = camera_messages(&r.rows[*b], *row, &frame_id, ns).map_err(|e| mc(&e))?;
+                    put(&mut w, tf_ch, ns, FrameTransforms { transforms: vec![tf] }.encode_to_vec())?;
+                    for (ch, data) in ids.iter().zip(msgs) {
+                        put(&mut w, *ch, ns, data)?;
+                    }
+                }
             }
             let end_ns = ((offset_s + (tr.positions.len() - 1) as f64 / c.fps) * 1e9).round() as u64;
             ranges.push(serde_json::json!({ "episode_index": e.index, "task": t.param.instruction(), "start_ns": start_ns, "end_ns": end_ns }));

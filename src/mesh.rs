@@ -12,6 +12,7 @@
 use nalgebra::{Isometry3, Point3, Vector3};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
+use std::collections::HashMap;
 
 /// Errors reading meshes.
 #[derive(Debug, thiserror::Error)]
@@ -184,6 +185,43 @@ impl TriMesh {
     }
 
     /// Axis-aligned bounds (min, max); `None` when empty.
+    /// A coarser copy by vertex clustering: vertices merge per cubic cell of `cell_m` metres
+    /// (to their mean), triangles whose corners fall in fewer than three cells are dropped, as
+    /// are repeats. Shapes keep their extent to within a cell; deterministic.
+    pub fn clustered(&self, cell_m: f64) -> TriMesh {
+        let mut cell_of: HashMap<[i64; 3], u32> = HashMap::new();
+        let mut sums: Vec<(Vector3<f64>, u32)> = Vec::new();
+        let remap: Vec<u32> = self
+            .vertices
+            .iter()
+            .map(|v| {
+                let key = [(v.x / cell_m).floor() as i64, (v.y / cell_m).floor() as i64, (v.z / cell_m).floor() as i64];
+                let id = *cell_of.entry(key).or_insert_with(|| {
+                    sums.push((Vector3::zeros(), 0));
+                    sums.len() as u32 - 1
+                });
+                sums[id as usize].0 += v.coords;
+                sums[id as usize].1 += 1;
+                id
+            })
+            .collect();
+        let mut out = TriMesh { vertices: sums.iter().map(|(s, n)| Point3::from(s / *n as f64)).collect(), materials: self.materials.clone(), ..TriMesh::default() };
+        let mut seen = std::collections::HashSet::new();
+        for (t, tri) in self.triangles.iter().enumerate() {
+            let [a, b, c] = tri.map(|i| remap[i as usize]);
+            if a == b || b == c || a == c {
+                continue;
+            }
+            let mut k = [a, b, c];
+            k.sort_unstable();
+            if seen.insert(k) {
+                out.triangles.push([a, b, c]);
+                out.material.push(self.material.get(t).copied().unwrap_or(0));
+            }
+        }
+        out
+    }
+
     /// Binary STL (little-endian, 50 bytes per triangle, facet normals from the winding).
     pub fn to_stl(&self) -> Vec<u8> {
         let mut out = Vec::with_capacity(84 + 50 * self.triangles.len());

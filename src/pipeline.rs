@@ -300,15 +300,65 @@ impl Default for TrajoptSettings {
 #[serde(deny_unknown_fields, default)]
 pub struct RenderSettings {
     pub enabled: bool,
+    /// Default image size of cameras that do not give their own, pixels.
     pub width: u32,
     pub height: u32,
     /// Points kept per cloud after farthest-point sampling.
     pub points: u32,
+    /// Render every `stride`-th step of each trajectory (and always its last).
+    pub stride: u32,
+    /// Optional world-frame box `[[x, y, z], [x, y, z]]` (metres) that point clouds are cropped to.
+    pub crop_m: Option<[[f64; 3]; 2]>,
+    pub cameras: Vec<CameraSettings>,
+}
+
+/// One camera (`[[render.cameras]]`): mounted on a link, posed like a ROS `camera_link` (x
+/// forward, y left, z up) by `xyz` (m) and `rpy` (rad) in that link's frame. Images use the
+/// OpenCV optical frame (x right, y down, z forward).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraSettings {
+    pub name: String,
+    /// `world`, `base` (the robot's base link), `tcp` (the tool centre point) or any AKR link.
+    pub link: String,
+    #[serde(default)]
+    pub xyz: [f64; 3],
+    #[serde(default)]
+    pub rpy: [f64; 3],
+    /// Vertical field of view, radians (when fx/fy are not given).
+    #[serde(default = "default_fov")]
+    pub fov_y_rad: f64,
+    pub width: Option<u32>,
+    pub height: Option<u32>,
+    pub fx: Option<f64>,
+    pub fy: Option<f64>,
+    pub cx: Option<f64>,
+    pub cy: Option<f64>,
+}
+
+fn default_fov() -> f64 {
+    1.0
+}
+
+impl CameraSettings {
+    fn new(name: &str, link: &str, xyz: [f64; 3], rpy: [f64; 3]) -> CameraSettings {
+        CameraSettings { name: name.into(), link: link.into(), xyz, rpy, fov_y_rad: default_fov(), width: None, height: None, fx: None, fy: None, cx: None, cy: None }
+    }
 }
 
 impl Default for RenderSettings {
     fn default() -> Self {
-        RenderSettings { enabled: true, width: 320, height: 240, points: 4096 }
+        RenderSettings {
+            enabled: true,
+            width: 320,
+            height: 240,
+            points: 4096,
+            stride: 10,
+            crop_m: None,
+            // A head camera 1.2 m above the base looking ahead and down, and a wrist camera
+            // behind the TCP looking along its approach.
+            cameras: vec![CameraSettings::new("head", "base", [0.0, 0.0, 1.2], [0.0, 0.85, 0.0]), CameraSettings::new("wrist", "tcp", [0.08, 0.0, -0.1], [0.0, -std::f64::consts::FRAC_PI_2, 0.0])],
+        }
     }
 }
 
@@ -328,7 +378,7 @@ pub struct DatasetSettings {
     pub formats: Vec<Format>,
     /// Frames per second of exported episodes; must be `1 / [trajopt] dt_s`.
     pub fps: f64,
-    /// Steps files roll over near this size (uncompressed estimate), megabytes.
+    /// Steps files are closed once their size passes this, megabytes.
     pub file_target_mb: u32,
     /// zstd level of every Parquet file (1 fastest; higher levels give smaller files slower).
     pub zstd_level: i32,
@@ -772,6 +822,28 @@ fn check_settings(ctx: &Ctx<'_>, s: &Settings) -> Result<(), PipelineError> {
     }
     if s.render.width == 0 || s.render.height == 0 {
         return Err(ctx.err(at("render"), "render.width and render.height: expected at least 1 pixel"));
+    }
+    if s.render.stride == 0 || s.render.points == 0 {
+        return Err(ctx.err(at("render"), "render.stride and render.points: expected at least 1"));
+    }
+    let mut names = std::collections::BTreeSet::new();
+    for c in &s.render.cameras {
+        let bad = |m: String| Err(ctx.err(at("render.cameras"), format!("render.cameras `{}`: {m}", c.name)));
+        if !names.insert(&c.name) {
+            return bad("a camera of that name is already defined".into());
+        }
+        if c.name.is_empty() || !c.name.chars().all(|ch| ch.is_ascii_alphanumeric() || "_-".contains(ch)) {
+            return bad("names use letters, digits, _ and -".into());
+        }
+        if !(c.fov_y_rad > 0.0 && c.fov_y_rad < std::f64::consts::PI) {
+            return bad(format!("fov_y_rad: expected (0, pi), found {}", c.fov_y_rad));
+        }
+        if c.width == Some(0) || c.height == Some(0) || [c.fx, c.fy].iter().flatten().any(|f| !(f.is_finite() && *f > 0.0)) {
+            return bad("width, height, fx and fy must be positive".into());
+        }
+        if !c.xyz.iter().chain(&c.rpy).all(|v| v.is_finite()) {
+            return bad("xyz and rpy must be finite".into());
+        }
     }
     Ok(())
 }

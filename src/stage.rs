@@ -279,6 +279,7 @@ impl Registry {
         r.insert(Arc::new(crate::ik::IkStage));
         r.insert(Arc::new(crate::trajopt::TrajectoriesStage));
         r.insert(Arc::new(crate::dataset::DatasetStage));
+        r.insert(Arc::new(crate::render::RenderStage::default()));
         r
     }
 

@@ -6,15 +6,11 @@
 use arrow_array::{Array, FixedSizeListArray, Float32Array, Float64Array, Int64Array, StringArray};
 use automoma::dataset::read_parquet;
 use automoma::kinematics::Model;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
 
-fn scratch(name: &str) -> PathBuf {
-    let d = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/automoma-tests").join(format!("{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+mod common;
+use common::scratch;
 
 const PIPELINE: &str = r#"[pipeline]
 name = "dataset"
@@ -59,7 +55,10 @@ max_pairs = 4
 seeds_per_pair = 2
 
 [render]
-enabled = false
+stride = 150
+points = 256
+width = 160
+height = 120
 
 [dataset]
 formats = ["parquet", "lerobot", "mcap"]
@@ -99,7 +98,7 @@ fn releases_are_reproducible_verifiable_and_readable() {
         assert!(x.1 == y.1, "{} differs between --jobs 2 and --jobs 1 from empty caches", x.0);
     }
     assert_eq!(std::fs::read(dir.join("rel1/manifest.json")).unwrap(), std::fs::read(dir.join("rel2/manifest.json")).unwrap());
-    for want in ["assets/shared/assets/objects/sektion_cabinet/LICENSE", "assets/shared/assets/franka_panda/LICENSE", "assets/project/assets/LICENSE", "episodes.parquet", "dataset.json", "steps/summit_franka/part-00000.parquet", "lerobot/summit_franka/meta/info.json", "mcap/summit_franka_sektion_k.mcap", "pipeline.toml"] {
+    for want in ["renders/summit_franka/part-00000.parquet", "assets/shared/assets/objects/sektion_cabinet/LICENSE", "assets/shared/assets/franka_panda/LICENSE", "assets/project/assets/LICENSE", "episodes.parquet", "dataset.json", "steps/summit_franka/part-00000.parquet", "lerobot/summit_franka/meta/info.json", "mcap/summit_franka_sektion_k.mcap", "pipeline.toml"] {
         assert!(t1.iter().any(|f| f.0 == want), "{want} is missing");
     }
 
@@ -129,6 +128,16 @@ fn releases_are_reproducible_verifiable_and_readable() {
     assert!(out.contains("episodes.parquet: blake3") && out.contains("dataset.json: missing") && out.contains("extra.txt: not in the manifest"), "{out}");
 
     check_episodes(&dir.join("rel1"), card.episodes as usize, card.steps as usize);
+    check_renders(&dir.join("rel1"), card.episodes as usize);
+
+    // Re-rendering the release with another camera leaves it intact and covers every episode.
+    std::fs::write(dir.join("cams.toml"), "stride = 400\npoints = 64\n[[cameras]]\nname = \"overview\"\nlink = \"world\"\nxyz = [0.5, 0.5, 2.0]\nrpy = [0.0, 0.9, 1.2]\nwidth = 80\nheight = 60\n").unwrap();
+    let r = automoma(&dir, &["render", "rel1", "--cameras", "cams.toml", "--out", "again"]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let rows = read_parquet(&dir.join("again/summit_franka/part-00000.parquet")).unwrap();
+    let eps: std::collections::BTreeSet<i64> = rows.iter().flat_map(|b| column::<Int64Array>(b, "episode_index").values().to_vec()).collect();
+    assert_eq!(eps.len(), card.episodes as usize);
+    assert!(automoma(&dir, &["verify", "rel1"]).status.success());
     python_checks(&dir.join("rel1"));
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -185,6 +194,82 @@ fn check_episodes(rel: &Path, episodes: usize, steps: usize) {
             row += 1;
         }
     }
+}
+
+/// Renders in the release: every episode has images from both default cameras at its first and
+/// last step, and the pixels the segmentation gives to the grasped handle's link, back-projected
+/// through their depth, lie on that link's mesh where FK puts it.
+fn check_renders(rel: &Path, episodes: usize) {
+    use arrow_array::BinaryArray;
+    let card = automoma::dataset::read_card(rel).unwrap();
+    let files = &card.files["renders"];
+    let mut seen = std::collections::BTreeSet::new();
+    let eb = &read_parquet(&rel.join("episodes.parquet")).unwrap()[0];
+    let info_paths = column::<StringArray>(eb, "render_info");
+    let urdfs = column::<StringArray>(eb, "akr_urdf");
+    let handles = column::<StringArray>(eb, "handle");
+    let steps = read_parquet(&rel.join("steps/summit_franka/part-00000.parquet")).unwrap();
+    let state_of = |ep: i64, t: i64| -> Vec<f64> {
+        for s in &steps {
+            let (e, f) = (column::<Int64Array>(s, "episode_index"), column::<Int64Array>(s, "frame_index"));
+            if let Some(r) = (0..s.num_rows()).find(|&r| e.value(r) == ep && f.value(r) == t) {
+                return rows(column::<FixedSizeListArray>(s, "state"), r);
+            }
+        }
+        panic!("no step {t} of episode {ep}");
+    };
+    let mut checked = 0;
+    for f in files {
+        for b in read_parquet(&rel.join(&f.path)).unwrap() {
+            let ep = column::<Int64Array>(&b, "episode_index");
+            let fr = column::<Int64Array>(&b, "frame_index");
+            let cam = column::<StringArray>(&b, "camera");
+            for r in 0..b.num_rows() {
+                seen.insert((ep.value(r), cam.value(r).to_string()));
+                let png = column::<BinaryArray>(&b, "segmentation_png").value(r);
+                assert_eq!(&png[..4], b"\x89PNG");
+                if cam.value(r) != "wrist" || checked >= 4 {
+                    continue;
+                }
+                // The wrist camera looks at the handle it holds.
+                let k = ep.value(r) as usize;
+                let info: automoma::render::RenderRecord = serde_json::from_slice(&std::fs::read(rel.join(info_paths.value(k))).unwrap()).unwrap();
+                let handle = format!("object/{}", handles.value(k));
+                let Some(seg) = info.segments.iter().find(|s| s.name == handle) else { continue };
+                let model = Model::from_urdf_file(&rel.join(urdfs.value(k))).unwrap();
+                let poses = model.fk(&state_of(ep.value(r), fr.value(r))).unwrap();
+                let link = model.link(&handle).unwrap();
+                let mesh = automoma::object::merge(&handle, &model.links[link].visuals).unwrap().unwrap();
+                let (lo, hi) = mesh.bounds().unwrap();
+                let pts = column::<FixedSizeListArray>(&b, "points").value(r);
+                let segs = column::<FixedSizeListArray>(&b, "points_segment").value(r);
+                let segs = segs.as_any().downcast_ref::<arrow_array::Int32Array>().unwrap();
+                let xyz = pts.as_any().downcast_ref::<FixedSizeListArray>().unwrap().values().clone();
+                let xyz = xyz.as_any().downcast_ref::<Float32Array>().unwrap();
+                let inv = poses[link].inverse();
+                let mut on = 0;
+                for p in 0..segs.len() {
+                    if segs.value(p) as u32 != seg.id {
+                        continue;
+                    }
+                    let w = nalgebra::Point3::new(xyz.value(3 * p) as f64, xyz.value(3 * p + 1) as f64, xyz.value(3 * p + 2) as f64);
+                    let l = inv * w;
+                    let inside = (0..3).all(|a| l[a] >= lo[a] - 0.01 && l[a] <= hi[a] + 0.01);
+                    assert!(inside, "a point labelled {handle} is {l:?} in its frame, outside {lo:?}..{hi:?}");
+                    on += 1;
+                }
+                if on > 0 {
+                    checked += 1;
+                }
+            }
+        }
+    }
+    for k in 0..episodes as i64 {
+        for c in ["head", "wrist"] {
+            assert!(seen.contains(&(k, c.to_string())), "episode {k} has no {c} render");
+        }
+    }
+    assert!(checked > 0, "no wrist image showed the handle");
 }
 
 /// DuckDB, polars, pyarrow, pandas, HF datasets and mcap on the release. Skipped when those

@@ -11,12 +11,8 @@ use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-fn scratch(name: &str) -> PathBuf {
-    let d = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/automoma-tests").join(format!("{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+mod common;
+use common::scratch;
 
 const PIPELINE: &str = r#"[pipeline]
 name = "planner"
@@ -59,6 +55,9 @@ clusters = 6
 [trajopt]
 max_pairs = 8
 seeds_per_pair = 2
+
+[render]
+enabled = false
 "#;
 
 fn run(dir: &Path, cache: &str, jobs: &str) -> serde_json::Value {

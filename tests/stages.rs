@@ -63,6 +63,9 @@ clusters = 2
 [trajopt]
 max_pairs = 1
 seeds_per_pair = 1
+
+[render]
+enabled = false
 "#
     )
 }
@@ -73,9 +76,7 @@ fn run(dir: &Path, report: &str) -> serde_json::Value {
         .current_dir(dir)
         .output()
         .unwrap();
-    // Downstream stages have not landed, so the run as a whole fails (exit 1), but what can be
-    // built is built and kept.
-    assert_eq!(o.status.code(), Some(1), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
     serde_json::from_slice(&std::fs::read(dir.join(report)).unwrap()).unwrap()
 }
 
@@ -176,6 +177,7 @@ fn scale_object_and_akr_build_real_artefacts_and_rebuild_only_what_an_edit_affec
         id,
         "ik/door/summit_franka/sektion/k/1.2",
         "trajectories/door/summit_franka/sektion/k/1.2",
+        "dataset",
     ]
     .into_iter()
     .collect();

@@ -53,6 +53,15 @@ check(mismatch == 0, "duckdb: every action equals the next step's state")
 dt = db.execute(f"SELECT max(abs(s.timestamp_s - s.frame_index * e.dt_s)) FROM {steps} s JOIN 'episodes.parquet' e USING (episode_index)").fetchone()[0]
 check(dt < 1e-9, "duckdb: timestamps are frame_index * dt_s")
 
+# Renders: images as PNG bytes, point clouds as fixed-size arrays, every episode covered.
+if "renders" in card["files"]:
+    renders = "read_parquet('renders/*/*.parquet')"
+    n_r, n_ep, bad_png = db.execute(f"SELECT count(*), count(DISTINCT episode_index), sum(CASE WHEN rgb_png[1:4] = '\\x89PNG'::BLOB THEN 0 ELSE 1 END) FROM {renders}").fetchone()
+    check(n_ep == n_eps and bad_png == 0, f"duckdb: {n_r} rendered images over all {n_ep} episodes, all PNG")
+    r = pl.read_parquet(sorted(glob.glob("renders/*/*.parquet"))[0])
+    dt = r.schema["points"]
+    check(isinstance(dt, pl.Array) and dt.inner == pl.Array(pl.Float32, 3), f"polars: points are {dt}")
+
 # polars: types as documented.
 ep = pl.read_parquet("episodes.parquet")
 check(ep.height == n_eps and ep["valid"].all(), "polars: episodes read, all valid")
@@ -105,7 +114,9 @@ if "mcap" in card["files"]:
             r = make_reader(fh)
             summary = r.get_summary()
             topics = {c.topic: summary.statistics.channel_message_counts[i] for i, c in summary.channels.items()}
-            check(set(topics) == {"/scene", "/tf", "/joint_states"} and topics["/scene"] == 1, f"mcap {entry['path']}: channels {topics}")
+            cams = {t for t in topics if t.startswith("/camera/")}
+            want_cams = "renders" in card["files"]
+            check({"/scene", "/tf", "/joint_states"} <= set(topics) and topics["/scene"] == 1 and bool(cams) == want_cams, f"mcap {entry['path']}: channels {topics}")
             check(sum(topics.values()) == entry["rows"], f"mcap {entry['path']}: {entry['rows']} messages as the card says")
             classes = {}
             for schema, channel, msg in r.iter_messages():
@@ -119,6 +130,10 @@ if "mcap" in card["files"]:
                 if channel.topic == "/joint_states":
                     total += 1
                     assert len(m.joints) == len(card["groups"][0]["joints"])
+                elif channel.topic.endswith("/image"):
+                    assert m.format == "png" and m.data[:4] == b"\x89PNG"
+                elif channel.topic.endswith("/points"):
+                    assert m.point_stride == 16 and len(m.data) % 16 == 0 and [f.name for f in m.fields][:3] == ["x", "y", "z"]
                 elif channel.topic == "/scene":
                     assert all(e.models[0].media_type == "model/stl" and len(e.models[0].data) > 84 for e in m.entities)
             ranges = [json.loads(md.metadata["episodes"]) for md in r.iter_metadata() if md.name == "automoma.episodes"]
