@@ -658,7 +658,7 @@ pub fn render_trajectories(
     let stride = st.stride.max(1) as usize;
     // Images are drawn one at a time (the device is one); their encoding and point clouds, the
     // larger share on a CPU, run in parallel over chunks of frames, in order.
-    let mut rows = RenderRows::default();
+    let mut rows = RenderRows { n, ..RenderRows::default() };
     let mut pending: Vec<(usize, usize, usize, Isometry3<f64>, Frame)> = Vec::new();
     let drain = |pending: &mut Vec<(usize, usize, usize, Isometry3<f64>, Frame)>, rows: &mut RenderRows| {
         use rayon::prelude::*;
@@ -672,7 +672,7 @@ pub fn render_trajectories(
             })
             .collect();
         for ((k, t, ci, cam, _), e) in pending.drain(..).zip(done) {
-            rows.push(k, t, t as f64 * dt_s, &cameras[ci].name, &cam, e, n);
+            rows.push(k, t, t as f64 * dt_s, &cameras[ci].name, &cam, e);
         }
     };
     for (k, (grasp, positions)) in trajectories.iter().enumerate() {
@@ -696,7 +696,7 @@ pub fn render_trajectories(
     drain(&mut pending, &mut rows);
     let frames = rows.trajectory.len() as u64;
     let rec = RenderRecord { adapter: gpu.adapter.clone(), stride: st.stride, points: st.points, cameras, segments, frames };
-    Ok((rows.batch(n), rec))
+    Ok((rows.batch(), rec))
 }
 
 /// Frames drawn before their encoding runs (in parallel); bounds memory at about 1 MB each.
@@ -713,6 +713,8 @@ struct Encoded {
 /// Columns of `render.parquet` as they fill.
 #[derive(Default)]
 struct RenderRows {
+    /// Points per cloud.
+    n: usize,
     trajectory: Vec<i32>,
     frame: Vec<i64>,
     ts: Vec<f64>,
@@ -729,7 +731,8 @@ struct RenderRows {
 }
 
 impl RenderRows {
-    fn push(&mut self, k: usize, t: usize, ts: f64, camera: &str, cam: &Isometry3<f64>, e: Encoded, n: usize) {
+    fn push(&mut self, k: usize, t: usize, ts: f64, camera: &str, cam: &Isometry3<f64>, e: Encoded) {
+        let n = self.n;
         self.trajectory.push(k as i32);
         self.frame.push(t as i64);
         self.ts.push(ts);
@@ -757,7 +760,8 @@ impl RenderRows {
         }
     }
 
-    fn batch(self, n: usize) -> arrow_array::RecordBatch {
+    fn batch(self) -> arrow_array::RecordBatch {
+        let n = self.n;
         use arrow_array::{Array, ArrayRef, BinaryArray, FixedSizeListArray, Float32Array, Int32Array, StringArray, UInt8Array};
         use arrow_schema::{DataType, Field};
         use std::sync::Arc;
