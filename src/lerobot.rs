@@ -8,6 +8,11 @@
 //! `observation.state`, `observation.ee_pose`, `action` (float32), `timestamp` (float32, s),
 //! `frame_index`, `episode_index`, `index`, `task_index` (int64).
 //!
+//! When every frame was rendered (`[render] stride = 1`), each camera adds the image features
+//! `observation.images.<camera>` (RGB PNG) and `observation.images.<camera>_depth` (16-bit
+//! millimetre PNG) as HF `Image` structs `{bytes, path}`; with a coarser stride the renders stay
+//! in `renders/` only, since LeRobot wants an image per frame.
+//!
 //! Invariants: episode indices restart at 0 in each group, in dataset order; the dataset-wide
 //! index is kept as `automoma_episode_index` in the episodes table. Values are the dataset's,
 //! cast to float32; units as in `dataset.json`.
@@ -70,56 +75,55 @@ fn write_group(c: &Collected, gi: usize, eps: &[&Episode], root: &Path, level: i
         })
         .collect();
 
+    // Image features: when every frame of every episode of the group was rendered by the same
+    // cameras (`[render] stride = 1`), each camera's colour and depth PNGs join as images.
+    let cams = per_frame_cameras(c, eps);
     // Data files: whole episodes, rolled over near LeRobot's file size.
-    let row_bytes = 4 * (2 * n + 7 + 1) + 8 * 4;
+    let mut row_bytes = 4 * (2 * n + 7 + 1) + 8 * 4;
     let target = DATA_FILES_SIZE_MB * 1024 * 1024;
-    let (mut s, mut ee, mut a, mut ts, mut fi, mut ei, mut ix, mut ti) = (vec![], vec![], vec![], vec![], vec![], vec![], vec![], vec![]);
+    let mut d = Data { n, images: cams.iter().flat_map(|(c, _)| [(format!("observation.images.{c}"), Vec::new()), (format!("observation.images.{c}_depth"), Vec::new())]).collect(), ..Data::default() };
     let mut ep_rows: Vec<(usize, usize, usize, usize)> = Vec::new(); // (chunk, file, from, to)
     let mut file_no = 0usize;
     let mut global = 0usize;
     let mut in_file = 0usize;
-    let mut flush = |s: &mut Vec<f32>, ee: &mut Vec<f32>, a: &mut Vec<f32>, ts: &mut Vec<f32>, fi: &mut Vec<i64>, ei: &mut Vec<i64>, ix: &mut Vec<i64>, ti: &mut Vec<i64>, file_no: usize| -> Result<(), DatasetError> {
-        if fi.is_empty() {
-            return Ok(());
-        }
-        let b = batch(vec![
-            ("observation.state", fixed_f32(std::mem::take(s), n)),
-            ("observation.ee_pose", fixed_f32(std::mem::take(ee), 7)),
-            ("action", fixed_f32(std::mem::take(a), n)),
-            ("timestamp", Arc::new(Float32Array::from(std::mem::take(ts))) as ArrayRef),
-            ("frame_index", Arc::new(Int64Array::from(std::mem::take(fi))) as ArrayRef),
-            ("episode_index", Arc::new(Int64Array::from(std::mem::take(ei))) as ArrayRef),
-            ("index", Arc::new(Int64Array::from(std::mem::take(ix))) as ArrayRef),
-            ("task_index", Arc::new(Int64Array::from(std::mem::take(ti))) as ArrayRef),
-        ]);
-        let rel = data_path(file_no);
-        let bytes = write_parquet(&root.join(&rel), &b, Vec::new(), level)?;
-        files.push(FileEntry { path: rel, rows: b.num_rows() as u64, bytes, of: g.name.clone() });
-        Ok(())
-    };
+    let mut rgb_stats: Vec<Vec<[f64; 3]>> = vec![Vec::new(); cams.len()];
     for (k, e) in eps.iter().enumerate() {
         let tr = c.trajectory(e);
         if in_file > 0 && (in_file + tr.positions.len()) * row_bytes > target {
-            flush(&mut s, &mut ee, &mut a, &mut ts, &mut fi, &mut ei, &mut ix, &mut ti, file_no)?;
+            files.push(d.flush(root, file_no, level, &g.name)?);
             file_no += 1;
             in_file = 0;
         }
         let from = global;
+        let shots = c.tasks[e.task].render.as_ref().map(|r| (r, r.index()));
         for (t, x) in tr.positions.iter().enumerate() {
-            s.extend(x.iter().map(|v| *v as f32));
-            ee.extend(e.ee[t].iter().map(|v| *v as f32));
-            a.extend(tr.positions.get(t + 1).unwrap_or(x).iter().map(|v| *v as f32));
-            ts.push((t as f64 / c.fps) as f32);
-            fi.push(t as i64);
-            ei.push(k as i64);
-            ix.push(global as i64);
-            ti.push(task_of[k] as i64);
+            d.s.extend(x.iter().map(|v| *v as f32));
+            d.ee.extend(e.ee[t].iter().map(|v| *v as f32));
+            d.a.extend(tr.positions.get(t + 1).unwrap_or(x).iter().map(|v| *v as f32));
+            d.ts.push((t as f64 / c.fps) as f32);
+            d.fi.push(t as i64);
+            d.ei.push(k as i64);
+            d.ix.push(global as i64);
+            d.ti.push(task_of[k] as i64);
+            if let Some((r, idx)) = &shots {
+                for (ci, (cam, _)) in cams.iter().enumerate() {
+                    let &(_, _, _, b, row) = idx.iter().find(|s| s.0 == e.trajectory as i32 && s.1 == t as i64 && s.2 == *cam).expect("checked by per_frame_cameras");
+                    let bin = |col: &str| r.rows[b].column_by_name(col).and_then(|a| a.as_any().downcast_ref::<arrow_array::BinaryArray>().map(|a| a.value(row).to_vec())).unwrap_or_default();
+                    let (rgb, depth) = (bin("rgb_png"), bin("depth_png"));
+                    row_bytes = row_bytes.max(4 * (2 * n + 8) + 32 + rgb.len() + depth.len());
+                    if t % 10 == 0 {
+                        rgb_stats[ci].extend(pixel_samples(&rgb));
+                    }
+                    d.images[2 * ci].1.push(rgb);
+                    d.images[2 * ci + 1].1.push(depth);
+                }
+            }
             global += 1;
         }
         in_file += tr.positions.len();
         ep_rows.push((file_no / CHUNKS_SIZE, file_no % CHUNKS_SIZE, from, global));
     }
-    flush(&mut s, &mut ee, &mut a, &mut ts, &mut fi, &mut ei, &mut ix, &mut ti, file_no)?;
+    files.push(d.flush(root, file_no, level, &g.name)?);
 
     // meta/tasks.parquet with pandas metadata naming `task` the index.
     let tb = batch(vec![
@@ -181,6 +185,18 @@ fn write_group(c: &Collected, gi: usize, eps: &[&Episode], root: &Path, level: i
         "timestamp": per(&|_: &Episode, t: usize| vec![(t as f64 / c.fps) as f32 as f64]),
         "frame_index": per(&|_: &Episode, t: usize| vec![t as f64]),
     });
+    let mut stats_json = stats_json;
+    for (ci, (cam, _)) in cams.iter().enumerate() {
+        // LeRobot's image statistics: per channel over sampled pixels of every 10th frame,
+        // values in [0, 1], shaped (3, 1, 1).
+        let s = stats(&rgb_stats[ci].iter().map(|p| p.to_vec()).collect::<Vec<_>>());
+        let mut m = serde_json::Map::new();
+        for (k, v) in s.as_object().expect("object") {
+            let shaped = if k == "count" { v.clone() } else { json!(v.as_array().expect("array").iter().map(|x| json!([[x]])).collect::<Vec<_>>()) };
+            m.insert(k.clone(), shaped);
+        }
+        stats_json[format!("observation.images.{cam}")] = Value::Object(m);
+    }
     let bytes = write_json(&root.join("meta/stats.json"), &stats_json)?;
     files.push(FileEntry { path: "meta/stats.json".into(), rows: 0, bytes, of: g.name.clone() });
 
@@ -209,9 +225,87 @@ fn write_group(c: &Collected, gi: usize, eps: &[&Episode], root: &Path, level: i
             "task_index": scalar("int64"),
         },
     });
+    let mut info = info;
+    for (cam, (w, h)) in &cams {
+        info["features"][format!("observation.images.{cam}")] = json!({ "dtype": "image", "shape": [h, w, 3], "names": ["height", "width", "channels"] });
+        info["features"][format!("observation.images.{cam}_depth")] = json!({ "dtype": "image", "shape": [h, w, 1], "names": ["height", "width", "channels"], "info": { "unit": "mm", "bits": 16 } });
+    }
     let bytes = write_json(&root.join("meta/info.json"), &info)?;
     files.push(FileEntry { path: "meta/info.json".into(), rows: 0, bytes, of: g.name.clone() });
     Ok(files)
+}
+
+/// Columns of a data file as they fill.
+#[derive(Default)]
+struct Data {
+    n: usize,
+    s: Vec<f32>,
+    ee: Vec<f32>,
+    a: Vec<f32>,
+    ts: Vec<f32>,
+    fi: Vec<i64>,
+    ei: Vec<i64>,
+    ix: Vec<i64>,
+    ti: Vec<i64>,
+    /// Image features: name and PNG bytes per frame.
+    images: Vec<(String, Vec<Vec<u8>>)>,
+}
+
+impl Data {
+    /// Writes what has filled as data file `file_no` and empties the columns.
+    fn flush(&mut self, root: &Path, file_no: usize, level: i32, group: &str) -> Result<FileEntry, DatasetError> {
+        use arrow_array::{BinaryArray, StringArray, StructArray};
+        let n = self.n;
+        let mut cols: Vec<(&str, ArrayRef)> = vec![
+            ("observation.state", fixed_f32(std::mem::take(&mut self.s), n)),
+            ("observation.ee_pose", fixed_f32(std::mem::take(&mut self.ee), 7)),
+            ("action", fixed_f32(std::mem::take(&mut self.a), n)),
+            ("timestamp", Arc::new(Float32Array::from(std::mem::take(&mut self.ts)))),
+            ("frame_index", Arc::new(Int64Array::from(std::mem::take(&mut self.fi)))),
+            ("episode_index", Arc::new(Int64Array::from(std::mem::take(&mut self.ei)))),
+            ("index", Arc::new(Int64Array::from(std::mem::take(&mut self.ix)))),
+            ("task_index", Arc::new(Int64Array::from(std::mem::take(&mut self.ti)))),
+        ];
+        let images: Vec<(String, Vec<Vec<u8>>)> = self.images.iter_mut().map(|(k, v)| (k.clone(), std::mem::take(v))).collect();
+        for (name, pngs) in &images {
+            // HF datasets' Image feature: struct {bytes, path}.
+            let rows = pngs.len();
+            let bytes: ArrayRef = Arc::new(BinaryArray::from_iter_values(pngs.iter()));
+            let path: ArrayRef = Arc::new(StringArray::from(vec![None::<&str>; rows]));
+            let s = StructArray::from(vec![(Arc::new(Field::new("bytes", DataType::Binary, true)), bytes), (Arc::new(Field::new("path", DataType::Utf8, true)), path)]);
+            cols.push((name.as_str(), Arc::new(s)));
+        }
+        let b = batch(cols);
+        let rel = data_path(file_no);
+        let bytes = write_parquet(&root.join(&rel), &b, Vec::new(), level)?;
+        Ok(FileEntry { path: rel, rows: b.num_rows() as u64, bytes, of: group.into() })
+    }
+}
+
+/// The cameras (name, (width, height)) that rendered every frame of every episode in `eps`, in
+/// the first render's camera order; empty unless all did.
+fn per_frame_cameras(c: &Collected, eps: &[&Episode]) -> Vec<(String, (u32, u32))> {
+    let Some(first) = eps.first().and_then(|e| c.tasks[e.task].render.as_ref()) else { return Vec::new() };
+    let cams: Vec<(String, (u32, u32))> = first.record.cameras.iter().map(|k| (k.name.clone(), (k.intrinsics.width, k.intrinsics.height))).collect();
+    for e in eps {
+        let Some(r) = c.tasks[e.task].render.as_ref() else { return Vec::new() };
+        let same = r.record.cameras.iter().map(|k| (k.name.clone(), (k.intrinsics.width, k.intrinsics.height))).collect::<Vec<_>>() == cams;
+        let len = c.trajectory(e).positions.len();
+        let have = r.index().iter().filter(|s| s.0 == e.trajectory as i32).count();
+        if !same || r.record.stride != 1 || have != len * cams.len() {
+            return Vec::new();
+        }
+    }
+    cams
+}
+
+/// Every 64th pixel of an RGB PNG, channels in [0, 1] (samples for the image statistics).
+fn pixel_samples(png_bytes: &[u8]) -> Vec<[f64; 3]> {
+    let Ok(mut d) = png::Decoder::new(std::io::Cursor::new(png_bytes)).read_info() else { return Vec::new() };
+    let Some(size) = d.output_buffer_size() else { return Vec::new() };
+    let mut buf = vec![0; size];
+    let Ok(info) = d.next_frame(&mut buf) else { return Vec::new() };
+    buf[..info.buffer_size()].chunks_exact(3).step_by(64).map(|p| [p[0] as f64 / 255.0, p[1] as f64 / 255.0, p[2] as f64 / 255.0]).collect()
 }
 
 fn data_path(file_no: usize) -> String {

@@ -142,6 +142,40 @@ fn releases_are_reproducible_verifiable_and_readable() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// With every frame rendered, LeRobot gets image features (HF `Image` structs) that decode to the
+/// camera's size; the Python readers check them.
+#[test]
+fn lerobot_gets_images_when_every_frame_is_rendered() {
+    let dir = scratch("lerobot-images");
+    let pipeline = PIPELINE
+        .replacen("[[tasks]]\nname = \"door\"", "[[skipped]]\nname = \"door\"", 1)
+        .replace("stride = 150\npoints = 256\nwidth = 160\nheight = 120", "stride = 1\npoints = 16\nwidth = 32\nheight = 24")
+        .replace("max_pairs = 4", "max_pairs = 1");
+    // Drop the door task (the drawer's episodes are short).
+    let start = pipeline.find("[[skipped]]").unwrap();
+    let end = start + pipeline[start..].find("[[tasks]]").unwrap();
+    let pipeline = format!("{}{}", &pipeline[..start], &pipeline[end..]);
+    std::fs::write(dir.join("p.toml"), pipeline).unwrap();
+    let o = automoma(&dir, &["run", "p.toml", "--quiet", "--cache", "c"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = dir.join("out");
+    let info: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("lerobot/summit_franka/meta/info.json")).unwrap()).unwrap();
+    for f in ["observation.images.head", "observation.images.wrist", "observation.images.wrist_depth"] {
+        assert_eq!(info["features"][f]["dtype"], "image", "{f}: {}", info["features"]);
+    }
+    assert_eq!(info["features"]["observation.images.head"]["shape"], serde_json::json!([24, 32, 3]));
+    let data = read_parquet(&out.join("lerobot/summit_franka/data/chunk-000/file-000.parquet")).unwrap();
+    let rows: usize = data.iter().map(|b| b.num_rows()).sum();
+    assert_eq!(rows as u64, info["total_frames"].as_u64().unwrap());
+    python_checks(&out);
+    // A second run builds nothing.
+    let again = automoma(&dir, &["run", "p.toml", "--quiet", "--cache", "c", "--report", "r.json"]);
+    assert!(again.status.success());
+    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("r.json")).unwrap()).unwrap();
+    assert_eq!(r["summary"]["built"], 0, "{}", r["summary"]);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// Every step checked against the dataset's own files: the end-effector and tip poses are the
 /// forward kinematics of the state through the shipped AKR URDF, the tip stays at the object's
 /// placement within the post-processing thresholds, actions are the next states.
@@ -275,11 +309,11 @@ fn check_renders(rel: &Path, episodes: usize) {
 /// DuckDB, polars, pyarrow, pandas, HF datasets and mcap on the release. Skipped when those
 /// are not installed, unless `AUTOMOMA_REQUIRE_PYTHON_CHECKS` is set (CI sets it).
 fn python_checks(rel: &Path) {
-    let mods = "import duckdb, polars, pyarrow, pandas, mcap, datasets, google.protobuf";
+    let mods = "import duckdb, polars, pyarrow, pandas, mcap, datasets, google.protobuf, PIL";
     let have = Command::new("python3").args(["-c", mods]).status().map(|s| s.success()).unwrap_or(false);
     if !have {
         assert!(std::env::var_os("AUTOMOMA_REQUIRE_PYTHON_CHECKS").is_none(), "python3 lacks one of: {mods}");
-        eprintln!("skipped the Python readers: pip install pyarrow duckdb polars mcap datasets protobuf");
+        eprintln!("skipped the Python readers: pip install pyarrow duckdb polars mcap datasets protobuf pillow");
         return;
     }
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/dataset_check.py");

@@ -103,6 +103,12 @@ if "lerobot" in card["files"]:
         e = eps[eps.episode_index == row["episode_index"]].iloc[0]
         check(task == e["tasks"][0] and len(row["observation.state"]) == len(g["joints"]), f"lerobot {g['name']}: frame's task is `{task}`")
         check(e["dataset_from_index"] <= row["index"] < e["dataset_to_index"], f"lerobot {g['name']}: episode index ranges hold the frame")
+        for key, feat in info["features"].items():
+            if feat["dtype"] != "image":
+                continue
+            img = d.cast_column(key, datasets.Image())[len(d) // 2][key]
+            h, w = feat["shape"][:2]
+            check(img.size == (w, h), f"lerobot {g['name']}: {key} decodes to {img.size[0]} x {img.size[1]} ({img.mode})")
         stats = json.load(open(os.path.join(lr, "meta/stats.json")))
         check(len(stats["observation.state"]["mean"]) == len(g["joints"]) and stats["action"]["count"] == [info["total_frames"]], f"lerobot {g['name']}: stats.json")
 
