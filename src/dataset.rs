@@ -642,8 +642,7 @@ pub fn write(c: &Collected, job: &Job<'_>, root: &Path, settings: &crate::pipeli
         let mut meta = common(STEP_COLUMNS);
         meta.push(("automoma.joints".into(), serde_json::to_string(&g.joints).expect("strings")));
         meta.push(("automoma.group".into(), serde_json::to_string(g).expect("group")));
-        let mut part = 0;
-        let mut file: Option<(String, ParquetFile)> = None;
+        let mut w = PartWriter::new(root, format!("steps/{}", g.name), meta, level, target, &g.name);
         let mut start = 0;
         while start < eps.len() {
             let mut end = start;
@@ -652,21 +651,10 @@ pub fn write(c: &Collected, job: &Job<'_>, root: &Path, settings: &crate::pipeli
                 rows += c.trajectory(eps[end]).positions.len();
                 end += 1;
             }
-            let b = steps_batch(c, g, &eps[start..end]);
-            if file.is_none() {
-                let rel = format!("steps/{}/part-{part:05}.parquet", g.name);
-                file = Some((rel.clone(), ParquetFile::create(&root.join(&rel), &b.schema(), meta.clone(), level)?));
-                part += 1;
-            }
-            let (_, f) = file.as_mut().expect("opened above");
-            f.write(&b)?;
+            w.write(&steps_batch(c, g, &eps[start..end]))?;
             start = end;
-            if f.size() >= target || start == eps.len() {
-                let (rel, f) = file.take().expect("open");
-                let (rows, bytes) = f.close()?;
-                files.entry("steps".into()).or_default().push(FileEntry { path: rel, rows, bytes, of: g.name.clone() });
-            }
         }
+        files.entry("steps".into()).or_default().extend(w.finish()?);
     }
     write_renders(c, root, target, level, &mut files)?;
     copy_assets(job, root)?;
@@ -728,8 +716,8 @@ pub fn render_columns() -> Vec<Column> {
 fn write_renders(c: &Collected, root: &Path, target: u64, level: i32, files: &mut BTreeMap<String, Vec<FileEntry>>) -> Result<(), StageError> {
     let cols = render_columns();
     for (gi, g) in c.groups.iter().enumerate() {
-        let mut part = 0;
-        let mut file: Option<(String, ParquetFile)> = None;
+        let meta = vec![("automoma.columns".to_string(), columns_json(&cols)), ("automoma.pipeline".to_string(), c.pipeline.clone())];
+        let mut w = PartWriter::new(root, format!("renders/{}", g.name), meta, level, target, &g.name);
         for (ti, t) in c.tasks.iter().enumerate() {
             let Some(r) = &t.render else { continue };
             if !c.episodes.iter().any(|e| e.task == ti && e.group == gi) {
@@ -746,28 +734,61 @@ fn write_renders(c: &Collected, root: &Path, target: u64, level: i32, files: &mu
                 for (name, ..) in cols.iter().skip(1) {
                     out.push((name, b.column_by_name(name).cloned().ok_or_else(|| StageError::Failed(format!("render.parquet: no column `{name}`")))?));
                 }
-                let nb = batch(out);
-                if file.is_none() {
-                    let rel = format!("renders/{}/part-{part:05}.parquet", g.name);
-                    let meta = vec![("automoma.columns".to_string(), columns_json(&cols)), ("automoma.pipeline".to_string(), c.pipeline.clone())];
-                    file = Some((rel.clone(), ParquetFile::create(&root.join(&rel), &nb.schema(), meta, level)?));
-                    part += 1;
-                }
-                let (_, f) = file.as_mut().expect("opened above");
-                f.write(&nb)?;
-                if f.size() >= target {
-                    let (rel, f) = file.take().expect("open");
-                    let (rows, bytes) = f.close()?;
-                    files.entry("renders".into()).or_default().push(FileEntry { path: rel, rows, bytes, of: g.name.clone() });
-                }
+                w.write(&batch(out))?;
             }
         }
-        if let Some((rel, f)) = file.take() {
-            let (rows, bytes) = f.close()?;
-            files.entry("renders".into()).or_default().push(FileEntry { path: rel, rows, bytes, of: g.name.clone() });
+        let done = w.finish()?;
+        if !done.is_empty() {
+            files.entry("renders".into()).or_default().extend(done);
         }
     }
     Ok(())
+}
+
+/// Parquet files `<prefix>/part-NNNNN.parquet` of one table: a part is closed once its size
+/// passes `target` bytes, so parts stay near it; batches are never split.
+struct PartWriter<'a> {
+    root: &'a Path,
+    prefix: String,
+    meta: Vec<(String, String)>,
+    level: i32,
+    target: u64,
+    of: String,
+    open: Option<(String, ParquetFile)>,
+    done: Vec<FileEntry>,
+}
+
+impl<'a> PartWriter<'a> {
+    fn new(root: &'a Path, prefix: String, meta: Vec<(String, String)>, level: i32, target: u64, of: &str) -> PartWriter<'a> {
+        PartWriter { root, prefix, meta, level, target, of: of.into(), open: None, done: Vec::new() }
+    }
+
+    fn write(&mut self, b: &RecordBatch) -> Result<(), DatasetError> {
+        if self.open.is_none() {
+            let rel = format!("{}/part-{:05}.parquet", self.prefix, self.done.len());
+            let f = ParquetFile::create(&self.root.join(&rel), &b.schema(), self.meta.clone(), self.level)?;
+            self.open = Some((rel, f));
+        }
+        let (_, f) = self.open.as_mut().expect("opened above");
+        f.write(b)?;
+        if f.size() >= self.target {
+            self.close()?;
+        }
+        Ok(())
+    }
+
+    fn close(&mut self) -> Result<(), DatasetError> {
+        if let Some((path, f)) = self.open.take() {
+            let (rows, bytes) = f.close()?;
+            self.done.push(FileEntry { path, rows, bytes, of: self.of.clone() });
+        }
+        Ok(())
+    }
+
+    fn finish(mut self) -> Result<Vec<FileEntry>, DatasetError> {
+        self.close()?;
+        Ok(self.done)
+    }
 }
 
 pub const POSE_CONVENTION: &str = "[x, y, z, qw, qx, qy, qz] in the world frame; metres; unit quaternion, scalar first";
