@@ -249,7 +249,8 @@ fn input<'a>(job: &'a Job<'_>, label: &str) -> Result<&'a InputArtefact, StageEr
 /// Reads the tasks' artefacts and derives every episode's poses.
 pub fn collect(job: &Job<'_>) -> Result<Collected, StageError> {
     let failed = |what: &str, e: &dyn std::fmt::Display| StageError::Failed(format!("{what}: {e}"));
-    let tasks: Vec<TaskParam> = job.param("tasks")?;
+    let text: String = job.param("tasks")?;
+    let tasks: Vec<TaskParam> = serde_json::from_str(&text).map_err(|e| StageError::Param { name: "tasks".into(), message: e.to_string() })?;
     let settings: crate::pipeline::DatasetSettings = job.param("settings")?;
     let mut out = Collected { pipeline: job.param("pipeline")?, seed: job.param("seed")?, fps: settings.fps, tasks: Vec::new(), groups: Vec::new(), episodes: Vec::new() };
     for param in tasks {
@@ -816,7 +817,8 @@ fn copy_assets(job: &Job<'_>, root: &Path) -> Result<(), StageError> {
 
 /// The `dataset` stage: inputs are the tasks' `trajectories`, `akr`, `esdf` and `scale_object`
 /// artefacts and their robot and scene sources (`asset`) with licences (`licence`); parameters
-/// `pipeline`, `seed`, `tasks` ([`TaskParam`]) and `settings` ([`crate::pipeline::DatasetSettings`]).
+/// `pipeline`, `seed`, `tasks` (a JSON text of [`TaskParam`]s) and `settings`
+/// ([`crate::pipeline::DatasetSettings`]).
 pub struct DatasetStage;
 
 impl Stage for DatasetStage {

@@ -49,7 +49,7 @@ pub fn expand(spec: &Spec) -> Result<Graph, PlanError> {
         render: to_value(&st.render),
         dataset: to_value(&st.dataset),
     };
-    let mut ex = Expander { spec, b: GraphBuilder::new(), scanned: HashMap::new(), values };
+    let mut ex = Expander { spec, b: GraphBuilder::new(), scanned: HashMap::new(), licence_memo: HashMap::new(), values };
     ex.all()?;
     ex.b.build().map_err(|source| PlanError::Graph { file: spec.file.clone(), source })
 }
@@ -58,6 +58,8 @@ struct Expander<'a> {
     spec: &'a Spec,
     b: GraphBuilder,
     scanned: HashMap<PathBuf, Vec<(&'static str, InputRef)>>,
+    /// Licence files found for a source file's folder, by folder.
+    licence_memo: HashMap<PathBuf, Vec<InputRef>>,
     values: SettingsValues,
 }
 
@@ -232,9 +234,17 @@ impl Expander<'_> {
             let (akr, _) = self.akr(t)?;
             let esdf = self.esdf(t)?;
             let object = self.object(&t.object)?;
-            for id in outs.iter().chain([&akr, &esdf, &object]) {
+            for id in outs.iter().chain([&akr, &esdf]) {
                 let role = StageKind::from_name(id.split('/').next().unwrap_or("")).map(StageKind::name).unwrap_or("input");
                 ds.push(role, InputRef::Artefact(id.clone()), &self.b);
+            }
+            // The scaled object ships, with its own licence (found once per object).
+            if ds.push(StageKind::ScaleObject.name(), InputRef::Artefact(object.clone()), &self.b)
+                && let Some(u) = self.object_urdf(&t.object)
+            {
+                for l in self.licences(&u) {
+                    ds.push("licence", l, &self.b);
+                }
             }
             // Everything a simulator needs to replay the episodes, with the licences.
             let robot = self.robot_sources(&t.robot)?;
@@ -243,27 +253,38 @@ impl Expander<'_> {
             let scene_file = self.b.label(&scene[0].1).to_string();
             for (_, r) in robot.into_iter().chain(scene) {
                 let path = self.b.source_path(&r).map(Path::to_path_buf);
-                ds.push("asset", r, &self.b);
-                if let Some(p) = path {
+                if ds.push("asset", r, &self.b)
+                    && let Some(p) = path
+                {
                     for l in self.licences(&p) {
                         ds.push("licence", l, &self.b);
                     }
                 }
             }
-            // The object's own licence (its URDF and meshes ship as the scaled object).
-            if let Some(u) = self.object_urdf(&t.object) {
-                for l in self.licences(&u) {
-                    ds.push("licence", l, &self.b);
-                }
-            }
-            tasks.push(json!({
-                "id": t.id, "name": t.name(), "kind": t.kind.name(), "robot": t.robot, "object": t.object, "scene": t.scene,
-                "joint": t.joint, "handle": t.handle, "start": t.start, "goal": t.goal,
-                "trajectories": outs[0], "render": outs.get(1), "akr": akr, "esdf": esdf, "scaled_object": object,
-                "robot_file": robot_file, "scene_file": scene_file,
-            }));
+            tasks.push(TaskRow {
+                id: &t.id,
+                name: t.name(),
+                kind: t.kind.name(),
+                robot: &t.robot,
+                object: &t.object,
+                scene: &t.scene,
+                joint: &t.joint,
+                handle: &t.handle,
+                start: t.start,
+                goal: t.goal,
+                trajectories: outs[0].clone(),
+                render: outs.get(1).cloned(),
+                akr,
+                esdf,
+                scaled_object: object,
+                robot_file,
+                scene_file,
+            });
         }
         if !ds.inputs.is_empty() {
+            // One compact JSON text rather than a tree of values: a pipeline of thousands of
+            // tasks expands (and no-ops) without building and dropping that tree.
+            let tasks = serde_json::to_string(&tasks).expect("task parameters serialise");
             let params = Params::new(json!({ "pipeline": self.spec.name, "seed": self.spec.seed, "tasks": tasks }), Some(self.values.dataset.clone()));
             self.add("dataset".into(), StageKind::Dataset, params, ds.inputs, true, Origin { line: 1, column: 1 })?;
         }
@@ -285,6 +306,16 @@ impl Expander<'_> {
     /// The licence and provenance files that cover source file `p`: those in the nearest folder
     /// at or above it (inside its root) that has any.
     fn licences(&mut self, p: &Path) -> Vec<InputRef> {
+        let dir = p.parent().unwrap_or(Path::new("")).to_path_buf();
+        if let Some(v) = self.licence_memo.get(&dir) {
+            return v.clone();
+        }
+        let v = self.find_licences(p);
+        self.licence_memo.insert(dir, v.clone());
+        v
+    }
+
+    fn find_licences(&mut self, p: &Path) -> Vec<InputRef> {
         let roots: Vec<&Path> = [Some(self.spec.project_root.as_path()), self.spec.shared_root.as_deref()].into_iter().flatten().collect();
         let Some(root) = roots.iter().filter(|r| p.starts_with(r)).max_by_key(|r| r.as_os_str().len()) else { return Vec::new() };
         for dir in p.ancestors().skip(1) {
@@ -320,18 +351,46 @@ fn is_licence(f: &Path) -> bool {
     n.starts_with("LICENSE") || n.starts_with("LICENCE") || n.starts_with("COPYING") || n == "SOURCE.TXT" || n.contains("LICENSE_NOTE")
 }
 
+/// One task as the dataset stage reads it ([`crate::dataset::TaskParam`]), borrowed from the
+/// spec where it can be.
+#[derive(serde::Serialize)]
+struct TaskRow<'a> {
+    id: &'a str,
+    name: &'a str,
+    kind: &'a str,
+    robot: &'a str,
+    object: &'a str,
+    scene: &'a str,
+    joint: &'a str,
+    handle: &'a str,
+    start: f64,
+    goal: f64,
+    trajectories: String,
+    render: Option<String>,
+    akr: String,
+    esdf: String,
+    scaled_object: String,
+    robot_file: String,
+    scene_file: String,
+}
+
 /// The dataset's inputs, each once, in first-seen order.
 #[derive(Default)]
 struct DatasetInputs {
     inputs: Vec<(&'static str, InputRef)>,
-    seen: BTreeSet<String>,
+    seen: rustc_hash::FxHashSet<String>,
 }
 
 impl DatasetInputs {
-    fn push(&mut self, role: &'static str, r: InputRef, b: &GraphBuilder) {
-        if self.seen.insert(b.label(&r).to_string()) {
-            self.inputs.push((role, r));
+    /// Adds `r` unless it is there already; says whether it was new.
+    fn push(&mut self, role: &'static str, r: InputRef, b: &GraphBuilder) -> bool {
+        let label = b.label(&r);
+        if self.seen.contains(label) {
+            return false;
         }
+        self.seen.insert(label.to_string());
+        self.inputs.push((role, r));
+        true
     }
 }
 
