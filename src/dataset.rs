@@ -177,6 +177,8 @@ pub struct Renders {
     pub rows: Vec<RecordBatch>,
     pub record: crate::render::RenderRecord,
     pub record_bytes: Vec<u8>,
+    /// `(trajectory, frame_index, camera)` to `(batch, row)` in `rows`, built once on reading.
+    pub shots: std::collections::HashMap<(i32, i64, String), (usize, usize)>,
 }
 
 impl Renders {
@@ -302,7 +304,9 @@ pub fn collect(job: &Job<'_>) -> Result<Collected, StageError> {
                 let rows = read_parquet(r.file("render.parquet")?).map_err(StageError::from)?;
                 let record_bytes = r.read("render.json")?;
                 let record = serde_json::from_slice(&record_bytes).map_err(|e| failed(id, &e))?;
-                Some(Renders { rows, record, record_bytes })
+                let mut r = Renders { rows, record, record_bytes, shots: Default::default() };
+                r.shots = r.index().into_iter().map(|(t, f, cam, b, row)| ((t, f, cam), (b, row))).collect();
+                Some(r)
             }
             None => None,
         };

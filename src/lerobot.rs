@@ -95,7 +95,7 @@ fn write_group(c: &Collected, gi: usize, eps: &[&Episode], root: &Path, level: i
             in_file = 0;
         }
         let from = global;
-        let shots = c.tasks[e.task].render.as_ref().map(|r| (r, r.index()));
+        let render = c.tasks[e.task].render.as_ref();
         for (t, x) in tr.positions.iter().enumerate() {
             d.s.extend(x.iter().map(|v| *v as f32));
             d.ee.extend(e.ee[t].iter().map(|v| *v as f32));
@@ -105,9 +105,9 @@ fn write_group(c: &Collected, gi: usize, eps: &[&Episode], root: &Path, level: i
             d.ei.push(k as i64);
             d.ix.push(global as i64);
             d.ti.push(task_of[k] as i64);
-            if let Some((r, idx)) = &shots {
+            if let Some(r) = render {
                 for (ci, (cam, _)) in cams.iter().enumerate() {
-                    let &(_, _, _, b, row) = idx.iter().find(|s| s.0 == e.trajectory as i32 && s.1 == t as i64 && s.2 == *cam).expect("checked by per_frame_cameras");
+                    let &(b, row) = r.shots.get(&(e.trajectory as i32, t as i64, cam.clone())).expect("checked by per_frame_cameras");
                     let bin = |col: &str| r.rows[b].column_by_name(col).and_then(|a| a.as_any().downcast_ref::<arrow_array::BinaryArray>().map(|a| a.value(row).to_vec())).unwrap_or_default();
                     let (rgb, depth) = (bin("rgb_png"), bin("depth_png"));
                     row_bytes = row_bytes.max(4 * (2 * n + 8) + 32 + rgb.len() + depth.len());
@@ -290,9 +290,9 @@ fn per_frame_cameras(c: &Collected, eps: &[&Episode]) -> Vec<(String, (u32, u32)
     for e in eps {
         let Some(r) = c.tasks[e.task].render.as_ref() else { return Vec::new() };
         let same = r.record.cameras.iter().map(|k| (k.name.clone(), (k.intrinsics.width, k.intrinsics.height))).collect::<Vec<_>>() == cams;
-        let len = c.trajectory(e).positions.len();
-        let have = r.index().iter().filter(|s| s.0 == e.trajectory as i32).count();
-        if !same || r.record.stride != 1 || have != len * cams.len() {
+        let len = c.trajectory(e).positions.len() as i64;
+        let all = (0..len).all(|t| cams.iter().all(|(cam, _)| r.shots.contains_key(&(e.trajectory as i32, t, cam.clone()))));
+        if !same || r.record.stride != 1 || !all {
             return Vec::new();
         }
     }
