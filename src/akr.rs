@@ -471,8 +471,17 @@ pub const DEFAULT_OBJECT_VELOCITY: f64 = 1.0;
 /// Acceleration limit of object joints (rad/s^2 or m/s^2).
 pub const DEFAULT_OBJECT_ACCELERATION: f64 = 2.0;
 
+/// The object state a task's grasps are generated for.
+#[derive(serde::Deserialize)]
+struct GraspState {
+    joint: String,
+    value: f64,
+}
+
 /// The `akr` stage: inputs role `robot` (the description TOML; its URDFs and meshes are further
-/// inputs) and `object` (a `scale_object` artefact); parameter `handle`. Writes one AKR URDF per
+/// inputs), `object` (a `scale_object` artefact) and optionally `grasps` (a grasp file that
+/// replaces the generated grasps); parameters `handle` and `state` (`joint`, `value`: the
+/// object state the grasps must hold at, the task's start). Writes one AKR URDF per
 /// generated grasp, their meshes, and `akr.json`.
 pub struct AkrStage;
 
@@ -485,8 +494,8 @@ impl crate::stage::Stage for AkrStage {
         crate::stage::StageKind::Akr
     }
     fn version(&self) -> u32 {
-        // 3: knobs are also grasped end-on.
-        3
+        // 3: knobs are also grasped end-on. 4: grasps at the task's start state, grasp files.
+        4
     }
     fn run(&self, job: &crate::stage::Job<'_>, out: &crate::stage::OutputDir) -> Result<(), crate::stage::StageError> {
         use crate::stage::StageError;
@@ -498,8 +507,19 @@ impl crate::stage::Stage for AkrStage {
         let h = full.link(&handle).map_err(io_failed)?;
         let on_path: std::collections::HashSet<String> = full.path_to(h).into_iter().map(|j| full.joints[j].name.clone()).collect();
         let object = freeze(&full, &|n| on_path.contains(n), &HashMap::new()).map_err(io_failed)?;
-        let zero_full = vec![0.0; full.dof()];
-        let grasps = crate::grasp::handle_grasps(&full, &handle, &zero_full).map_err(|e| StageError::Failed(format!("{handle}: {e}")))?;
+        // The object's state the grasps are made for (the task's start).
+        let mut q_full = vec![0.0; full.dof()];
+        if let Ok(state) = job.param::<GraspState>("state") {
+            let ji = full.joint(&state.joint).map_err(io_failed)?;
+            if let crate::kinematics::Source::Active(qi) = full.joints[ji].source {
+                q_full[qi] = state.value;
+            }
+        }
+        let grasps = match job.inputs_with_role("grasps").next() {
+            Some(file) => crate::grasp::GraspFile::load(&file.files[0].1).and_then(|g| g.at(&full, &handle, &q_full)),
+            None => crate::grasp::handle_grasps(&full, &handle, &q_full),
+        }
+        .map_err(|e| StageError::Failed(format!("{handle}: {e}")))?;
         let q0 = vec![0.0; object.dof()];
         let handle_pose = object.fk(&q0).map_err(io_failed)?[object.link(&handle).map_err(io_failed)?];
 

@@ -146,7 +146,10 @@ pub struct TaskParam {
     pub esdf: String,
     pub scaled_object: String,
     pub robot_file: String,
+    /// A source label, or the id of a `generate_scene` artefact when `scene_generated`.
     pub scene_file: String,
+    #[serde(default)]
+    pub scene_generated: bool,
 }
 
 impl TaskParam {
@@ -264,7 +267,7 @@ pub fn collect(job: &Job<'_>) -> Result<Collected, StageError> {
         let esdf = input(job, &param.esdf)?;
         let header: crate::esdf::EsdfHeader = serde_json::from_slice(&esdf.read("esdf.json")?).map_err(|e| failed(&param.esdf, &e))?;
         let scene = input(job, &param.scene_file)?;
-        let scene_path = scene.files.first().map(|f| f.1.clone()).ok_or_else(|| StageError::MissingInput { input: param.scene_file.clone(), file: "scene".into() })?;
+        let scene_path = crate::scene::Scene::input_file(scene)?.to_path_buf();
         if (set.dt_s * out.fps - 1.0).abs() > 1e-9 {
             return Err(StageError::Param { name: "settings.fps".into(), message: format!("{} fps, but {} has dt {} s", out.fps, param.trajectories, set.dt_s) });
         }
@@ -420,7 +423,8 @@ pub fn columns_json(cols: &[Column]) -> String {
 
 /// Dataset paths of a task's assets.
 fn asset_paths(t: &TaskParam, grasp: usize) -> [String; 4] {
-    [source_dest(&t.robot_file), format!("assets/{}/akr_{grasp}.urdf", t.akr), format!("assets/{}/object.urdf", t.scaled_object), source_dest(&t.scene_file)]
+    let scene = if t.scene_generated { format!("assets/{}/scene.toml", t.scene_file) } else { source_dest(&t.scene_file) };
+    [source_dest(&t.robot_file), format!("assets/{}/akr_{grasp}.urdf", t.akr), format!("assets/{}/object.urdf", t.scaled_object), scene]
 }
 
 /// Where a source file goes in the dataset: project files under `assets/project/`, shared
@@ -803,7 +807,7 @@ fn copy_assets(job: &Job<'_>, root: &Path) -> Result<(), StageError> {
     for i in job.inputs {
         let dest = match (i.role.as_str(), i.stage) {
             ("asset" | "licence", None) => vec![(source_dest(&i.label), i.files.first().map(|f| f.1.clone()))],
-            (_, Some(StageKind::Akr | StageKind::ScaleObject)) => i.files.iter().map(|(n, p)| (format!("assets/{}/{n}", i.label), Some(p.clone()))).collect(),
+            (_, Some(StageKind::Akr | StageKind::ScaleObject | StageKind::GenerateObject | StageKind::GenerateScene)) => i.files.iter().map(|(n, p)| (format!("assets/{}/{n}", i.label), Some(p.clone()))).collect(),
             _ => continue,
         };
         for (rel, src) in dest {
@@ -848,17 +852,17 @@ pub fn rerender(dir: &Path, settings: &crate::pipeline::RenderSettings, seed: u6
     use arrow_array::{Array, Float32Array, Int64Array, ListArray, StringArray};
     let card = read_card(dir)?;
     let bad = |m: String| StageError::Failed(format!("{}: {m}", dir.display()));
-    let mut eps: Vec<(i64, String, String, String, usize, f64)> = Vec::new(); // index, group, akr, scene, grasp, dt
+    let mut eps: Vec<(i64, String, String, String, usize, f64, String)> = Vec::new(); // index, group, akr, scene, grasp, dt, object
     for b in read_parquet(&dir.join("episodes.parquet"))? {
         let s = |n: &str| b.column_by_name(n).and_then(|c| c.as_any().downcast_ref::<StringArray>().cloned()).ok_or_else(|| bad(format!("episodes.parquet has no string column `{n}`")));
-        let (group, akr, scene) = (s("group")?, s("akr_urdf")?, s("scene_file")?);
+        let (group, akr, scene, object) = (s("group")?, s("akr_urdf")?, s("scene_file")?, s("object")?);
         let idx = b.column_by_name("episode_index").and_then(|c| c.as_any().downcast_ref::<Int64Array>().cloned()).ok_or_else(|| bad("no episode_index".into()))?;
         let dt = b.column_by_name("dt_s").and_then(|c| c.as_any().downcast_ref::<Float64Array>().cloned()).ok_or_else(|| bad("no dt_s".into()))?;
         let grasps = b.column_by_name("grasp_ids").and_then(|c| c.as_any().downcast_ref::<ListArray>().cloned()).ok_or_else(|| bad("no grasp_ids".into()))?;
         for r in 0..b.num_rows() {
             let g = grasps.value(r);
             let g0 = g.as_any().downcast_ref::<arrow_array::Int32Array>().and_then(|a| a.iter().next().flatten()).unwrap_or(0) as usize;
-            eps.push((idx.value(r), group.value(r).to_string(), akr.value(r).to_string(), scene.value(r).to_string(), g0, dt.value(r)));
+            eps.push((idx.value(r), group.value(r).to_string(), akr.value(r).to_string(), scene.value(r).to_string(), g0, dt.value(r), object.value(r).to_string()));
         }
     }
     let mut states: BTreeMap<i64, Vec<Vec<f64>>> = BTreeMap::new();
@@ -891,10 +895,10 @@ pub fn rerender(dir: &Path, settings: &crate::pipeline::RenderSettings, seed: u6
         let rel = format!("{g}/part-00000.parquet");
         let mut file: Option<ParquetFile> = None;
         for (akr, scene) in combos {
-            let members: Vec<&(i64, String, String, String, usize, f64)> = eps.iter().filter(|e| e.1 == g && e.2 == akr && e.3 == scene).collect();
+            let members: Vec<&(i64, String, String, String, usize, f64, String)> = eps.iter().filter(|e| e.1 == g && e.2 == akr && e.3 == scene).collect();
             let trajs: Vec<(usize, &[Vec<f64>])> = members.iter().map(|e| (e.4, states.get(&e.0).map(|v| v.as_slice()).unwrap_or(&[]))).collect();
             let akr_dir = dir.join(&akr).parent().map(Path::to_path_buf).unwrap_or_default();
-            let (b, rec) = crate::render::render_trajectories(gpu, settings, seed, &akr_dir, &dir.join(&scene), &trajs, members[0].5)?;
+            let (b, rec) = crate::render::render_trajectories(gpu, settings, seed, &akr_dir, &dir.join(&scene), &members[0].6, &trajs, members[0].5)?;
             let info = out.join(format!("info/{info_no:03}.json"));
             info_no += 1;
             std::fs::create_dir_all(info.parent().expect("parent")).map_err(|e| StageError::io(&info, e))?;

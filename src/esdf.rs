@@ -514,7 +514,8 @@ impl crate::stage::Stage for EsdfStage {
         crate::stage::StageKind::Esdf
     }
     fn version(&self) -> u32 {
-        2
+        // 3: other placed objects are obstacles; solids split into closed shells.
+        3
     }
     fn run(&self, job: &crate::stage::Job<'_>, out: &crate::stage::OutputDir) -> Result<(), crate::stage::StageError> {
         use crate::stage::StageError;
@@ -524,7 +525,7 @@ impl crate::stage::Stage for EsdfStage {
         let (start, goal): (f64, f64) = (job.param("start")?, job.param("goal")?);
         let settings: crate::pipeline::EsdfSettings = job.param("settings")?;
         let scene_in = job.inputs_with_role("scene").next().ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "scene".into() })?;
-        let scene = crate::scene::Scene::load(&scene_in.files[0].1).map_err(|e| failed(&e))?;
+        let scene = crate::scene::Scene::load(crate::scene::Scene::input_file(scene_in)?).map_err(|e| failed(&e))?;
         let object_in = job.inputs_with_role("object").next().ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "object".into() })?;
         let object = crate::kinematics::Model::from_urdf_file(object_in.file("object.urdf")?).map_err(|e| failed(&e))?;
         let place = *scene.placement(&placement).ok_or_else(|| StageError::Failed(format!("scene `{}` places no object `{placement}`", scene.name)))?;
@@ -553,7 +554,8 @@ impl crate::stage::Stage for EsdfStage {
         }
         let margin = Vector3::repeat(settings.crop_margin_m);
         let grid = Grid::covering(lo - margin, hi + margin, settings.voxel_size_m);
-        let mut solids: Vec<TriMesh> = scene.solids.iter().filter(|s| s.mesh.bounds().is_some_and(|(_, top)| top.z > FLOOR_TOP_M)).map(|s| s.mesh.clone()).collect();
+        // Other placed objects are solids too; each closed shell of a link is its own solid.
+        let mut solids: Vec<TriMesh> = scene.solids_except(&placement).filter(|s| s.mesh.bounds().is_some_and(|(_, top)| top.z > FLOOR_TOP_M)).flat_map(|s| s.mesh.shells()).collect();
         let zero = object.fk(&vec![0.0; object.dof()]).map_err(|e| failed(&e))?;
         let mut static_links = Vec::new();
         for (li, l) in object.links.iter().enumerate() {

@@ -8,6 +8,19 @@
 //! (shorter than [`KNOB_MAX_LENGTH_M`] along its main axis) is also approached end-on, along
 //! that axis, with the fingers closing across either of its short axes.
 //!
+//! A grasp file replaces the generated grasps of an object (`[objects.<name>] grasps = "..."`).
+//! Format 1 (metres, radians):
+//!
+//! ```toml
+//! format = 1
+//! [[grasp]]
+//! link = "door_handle_link"      # the link the gripper holds
+//! xyz = [0.05, 0.0, 0.0]         # the TCP in that link's frame
+//! rpy = [0.0, -1.5708, 0.0]
+//! [grasp.states]                 # optional: the grasp holds only while each joint is in range
+//! door_joint = [0.0, 0.8]
+//! ```
+//!
 //! Gripper convention (the TCP frame): +z is the approach direction (pointing from the hand
 //! into the handle), +y is the fingers' closing direction, x = y cross z. The TCP sits at the
 //! handle's centroid. Poses are expressed in the *handle link's* frame, so a grasp moves with
@@ -39,6 +52,89 @@ pub enum GraspError {
     Object(#[from] crate::object::ObjectError),
     #[error(transparent)]
     Kinematics(#[from] crate::kinematics::KinematicsError),
+    #[error("{}: {message}", file.display())]
+    File { file: std::path::PathBuf, message: String },
+}
+
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawGraspFile {
+    format: u32,
+    #[serde(default)]
+    grasp: Vec<RawGrasp>,
+}
+
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawGrasp {
+    link: String,
+    xyz: [f64; 3],
+    #[serde(default)]
+    rpy: [f64; 3],
+    #[serde(default)]
+    states: std::collections::BTreeMap<String, [f64; 2]>,
+}
+
+/// One grasp of a grasp file, with the joint ranges it holds in.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FileGrasp {
+    pub grasp: Grasp,
+    pub states: std::collections::BTreeMap<String, [f64; 2]>,
+}
+
+/// A loaded grasp file (see the module doc).
+#[derive(Clone, Debug, PartialEq)]
+pub struct GraspFile {
+    pub file: std::path::PathBuf,
+    pub grasps: Vec<FileGrasp>,
+}
+
+impl GraspFile {
+    pub fn load(file: &std::path::Path) -> Result<GraspFile, GraspError> {
+        let bad = |message: String| GraspError::File { file: file.to_path_buf(), message };
+        let text = std::fs::read_to_string(file).map_err(|e| bad(format!("cannot read: {e}")))?;
+        let raw: RawGraspFile = toml::from_str(&text).map_err(|e| bad(e.to_string().trim().to_string()))?;
+        if raw.format != 1 {
+            return Err(bad(format!("format: expected 1, found {}", raw.format)));
+        }
+        let mut grasps = Vec::new();
+        for (i, g) in raw.grasp.into_iter().enumerate() {
+            if !g.xyz.iter().chain(&g.rpy).all(|v| v.is_finite()) {
+                return Err(bad(format!("grasp[{i}]: xyz and rpy must be finite")));
+            }
+            if let Some((j, r)) = g.states.iter().find(|(_, r)| !r.iter().all(|v| v.is_finite()) || r[0] > r[1]) {
+                return Err(bad(format!("grasp[{i}].states.{j}: expected [lower, upper] with lower <= upper, found {r:?}")));
+            }
+            grasps.push(FileGrasp { grasp: Grasp { link: g.link, tcp_in_handle: crate::kinematics::pose_from_xyz_rpy(g.xyz, g.rpy) }, states: g.states });
+        }
+        Ok(GraspFile { file: file.to_path_buf(), grasps })
+    }
+
+    /// The grasps of link `handle` that hold at configuration `q` of `object`; an error when the
+    /// file names a link or joint the object lacks, or leaves no grasp.
+    pub fn at(&self, object: &Model, handle: &str, q: &[f64]) -> Result<Vec<Grasp>, GraspError> {
+        let bad = |message: String| GraspError::File { file: self.file.clone(), message };
+        let mut out = Vec::new();
+        for (i, g) in self.grasps.iter().enumerate() {
+            object.link(&g.grasp.link).map_err(|_| bad(format!("grasp[{i}]: the object has no link `{}`", g.grasp.link)))?;
+            if g.grasp.link != handle {
+                continue;
+            }
+            let mut holds = true;
+            for (j, r) in &g.states {
+                let ji = object.joint(j).map_err(|_| bad(format!("grasp[{i}].states: the object has no joint `{j}`")))?;
+                let v = object.joint_value(ji, q);
+                holds &= v >= r[0] - 1e-12 && v <= r[1] + 1e-12;
+            }
+            if holds {
+                out.push(g.grasp.clone());
+            }
+        }
+        if out.is_empty() {
+            return Err(bad(format!("no grasp of `{handle}` holds at this object state")));
+        }
+        Ok(out)
+    }
 }
 
 /// One grasp: the TCP pose in the handle link's frame.
@@ -170,6 +266,43 @@ mod tests {
         assert!((ray_triangle(&Point3::new(0.2, 0.2, 0.0), &Vector3::z(), &a, &b, &c).unwrap() - 1.0).abs() < 1e-12);
         assert!(ray_triangle(&Point3::new(0.8, 0.8, 0.0), &Vector3::z(), &a, &b, &c).is_none());
         assert!(ray_triangle(&Point3::new(0.2, 0.2, 2.0), &Vector3::z(), &a, &b, &c).is_none());
+    }
+
+    #[test]
+    fn grasp_files_filter_by_link_and_state() {
+        let m = Model::from_urdf_file(&shared("objects/sektion_cabinet/sektion_cabinet.urdf")).unwrap();
+        let d = tempfile::tempdir().unwrap();
+        let f = d.path().join("g.toml");
+        std::fs::write(&f, "format = 1\n[[grasp]]\nlink = \"door_right_nob_link\"\nxyz = [0.0, 0.0, 0.0]\n[grasp.states]\ndoor_right_joint = [0.0, 0.5]\n[[grasp]]\nlink = \"door_right_nob_link\"\nxyz = [0.01, 0.0, 0.0]\n").unwrap();
+        let gf = GraspFile::load(&f).unwrap();
+        let mut q = vec![0.0; m.dof()];
+        assert_eq!(gf.at(&m, "door_right_nob_link", &q).unwrap().len(), 2);
+        let ji = m.joint("door_right_joint").unwrap();
+        let crate::kinematics::Source::Active(qi) = m.joints[ji].source else { panic!() };
+        q[qi] = 1.0;
+        assert_eq!(gf.at(&m, "door_right_nob_link", &q).unwrap().len(), 1, "the first grasp holds only up to 0.5 rad");
+        assert!(gf.at(&m, "drawer_handle_top", &q).unwrap_err().to_string().contains("no grasp of `drawer_handle_top`"));
+        std::fs::write(&f, "format = 1\n[[grasp]]\nlink = \"nope\"\nxyz = [0.0, 0.0, 0.0]\n").unwrap();
+        let e = GraspFile::load(&f).unwrap().at(&m, "door_right_nob_link", &q).unwrap_err().to_string();
+        assert!(e.contains("g.toml") && e.contains("no link `nope`"), "{e}");
+    }
+
+    #[test]
+    fn grasps_depend_on_the_object_state() {
+        // In a stack of six shallow drawers, a closed drawer's handle has its neighbours'
+        // handles about 12 cm above and below, in the approach corridors; pulled out, it is
+        // free of them.
+        let r = crate::procgen::Params { drawers: Some(6), height_m: Some(0.8), handle: Some(crate::procgen::HandleKind::Bar), ..Default::default() }.resolve(crate::procgen::Family::DrawerUnit, 1).unwrap();
+        let d = tempfile::tempdir().unwrap();
+        crate::procgen::generate("drawers", &r).write(&crate::stage::OutputDir::new(d.path().to_path_buf())).unwrap();
+        let m = Model::from_urdf_file(&d.path().join("object.urdf")).unwrap();
+        let mut q = vec![0.0; m.dof()];
+        let closed = handle_grasps(&m, "drawer_2_handle_link", &q).unwrap();
+        let ji = m.joint("drawer_2_joint").unwrap();
+        let crate::kinematics::Source::Active(qi) = m.joints[ji].source else { panic!() };
+        q[qi] = m.joints[ji].upper;
+        let open = handle_grasps(&m, "drawer_2_handle_link", &q).unwrap();
+        assert!(open.len() > closed.len(), "an open drawer affords more grasps: {} open vs {} closed", open.len(), closed.len());
     }
 
     #[test]

@@ -311,10 +311,10 @@ fn model_entity(id: String, frame: &str, mesh: &crate::mesh::TriMesh, ns: u64, l
 
 /// The entities of one task: the scene's solids and the AKR's link meshes (visual geometry;
 /// links with none, like collision-only hulls, are not drawn).
-fn scene_update(scene: &Path, model: &Model, ns: u64) -> Result<SceneUpdate, DatasetError> {
+fn scene_update(scene: &Path, object: &str, model: &Model, ns: u64) -> Result<SceneUpdate, DatasetError> {
     let input = |e: &dyn std::fmt::Display| DatasetError::Input { what: scene.display().to_string(), message: e.to_string() };
     let s = crate::scene::Scene::load(scene).map_err(|e| input(&e))?;
-    let mut entities: Vec<SceneEntity> = s.solids.iter().map(|solid| model_entity(format!("scene/{}", solid.name), WORLD, &solid.mesh, ns, false)).collect();
+    let mut entities: Vec<SceneEntity> = s.solids_except(object).map(|solid| model_entity(format!("scene/{}", solid.name), WORLD, &solid.mesh, ns, false)).collect();
     for l in &model.links {
         if let Some(m) = crate::object::merge(&l.name, &l.visuals).map_err(|e| input(&e))?
             && !m.is_empty()
@@ -433,7 +433,7 @@ pub fn write(c: &Collected, dir: &Path) -> Result<Vec<FileEntry>, DatasetError> 
             }
         }
         let t0 = &c.tasks[eps[0].task];
-        put(&mut w, scene_ch, 0, scene_update(&t0.scene_path, &t0.models[&c.trajectory(eps[0]).grasp], 0)?.encode_to_vec())?;
+        put(&mut w, scene_ch, 0, scene_update(&t0.scene_path, &t0.param.object, &t0.models[&c.trajectory(eps[0]).grasp], 0)?.encode_to_vec())?;
         let mut ranges = Vec::new();
         let mut offset_s = 0.0f64;
         let indexes: BTreeMap<usize, Shots> = eps

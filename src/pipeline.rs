@@ -133,13 +133,36 @@ struct RawRobot {
 struct RawObject {
     urdf: Option<Spanned<String>>,
     from: Option<Spanned<String>>,
+    /// A procedural family (`crate::procgen::Family` or `crate::rigid::RigidFamily` name).
+    generator: Option<Spanned<String>>,
+    /// A user's watertight mesh, imported as a rigid object.
+    mesh: Option<Spanned<String>>,
+    /// The family's parameters.
+    params: Option<Spanned<toml::Table>>,
+    /// Seed of a generated object (member i of a family of `count` gets seed + i - 1).
+    seed: Option<u64>,
+    /// Members of a generated family: `<name>-1` ... `<name>-<count>`.
+    count: Option<Spanned<u32>>,
+    /// A grasp file that replaces the generated grasps (see `crate::grasp::GraspFile`).
+    grasps: Option<Spanned<String>>,
     scale: Option<Spanned<f64>>,
 }
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawScene {
-    file: Spanned<String>,
+    file: Option<Spanned<String>>,
+    /// `kitchen`: a procedural kitchen (`crate::kitchen`).
+    generator: Option<Spanned<String>>,
+    seed: Option<u64>,
+    /// Members: `<name>-1` ... `<name>-<count>`, seeds seed, seed + 1, ...
+    count: Option<Spanned<u32>>,
+    /// A value, or `[first, last]` spread evenly over the members.
+    confinement: Option<Spanned<OneOrMany<f64>>>,
+    /// Height of wall-mounted objects' bottoms, metres.
+    wall_mount_m: Option<f64>,
+    /// Objects (or object families) to embed and how: `floor`, `wall` or `counter`.
+    objects: Option<Spanned<BTreeMap<String, crate::kitchen::Mount>>>,
 }
 
 #[derive(Deserialize)]
@@ -415,6 +438,10 @@ pub enum ObjectSource {
     Urdf(SourcePath),
     /// Derived from another object of the pipeline (its scaled output is this one's input).
     From(String),
+    /// A procedural family member: `generator`, its `params` (checked) and `seed`.
+    Generated { generator: String, params: serde_json::Value, seed: u64 },
+    /// A user's watertight mesh, as a rigid object.
+    Mesh(SourcePath),
 }
 
 #[derive(Clone, Debug)]
@@ -423,14 +450,34 @@ pub struct Object {
     pub source: ObjectSource,
     /// Uniform scale factor (dimensionless).
     pub scale: f64,
+    /// A grasp file replacing generated grasps.
+    pub grasps: Option<SourcePath>,
     pub place: Place,
+}
+
+#[derive(Clone, Debug)]
+pub enum SceneSource {
+    File(SourcePath),
+    /// A procedural kitchen embedding `objects` (concrete object names, with their mount).
+    Kitchen { seed: u64, confinement: f64, wall_mount_m: f64, objects: Vec<(String, crate::kitchen::Mount)> },
 }
 
 #[derive(Clone, Debug)]
 pub struct Scene {
     pub name: String,
-    pub file: SourcePath,
+    pub source: SceneSource,
     pub place: Place,
+}
+
+impl Scene {
+    /// Whether the scene is known to place object `name` (a file scene may place anything; its
+    /// `esdf` stage reports a missing placement).
+    pub fn may_place(&self, name: &str) -> bool {
+        match &self.source {
+            SceneSource::File(_) => true,
+            SceneSource::Kitchen { objects, .. } => objects.iter().any(|(n, _)| n == name),
+        }
+    }
 }
 
 /// One task after matrix expansion.
@@ -481,6 +528,9 @@ pub struct Spec {
     pub robots: BTreeMap<String, Robot>,
     pub objects: BTreeMap<String, Object>,
     pub scenes: BTreeMap<String, Scene>,
+    /// Generated families by name, with their members (`<name>-1`, ...), in order.
+    pub object_families: BTreeMap<String, Vec<String>>,
+    pub scene_families: BTreeMap<String, Vec<String>>,
     pub tasks: Vec<Task>,
     pub settings: Settings,
 }
@@ -652,20 +702,23 @@ impl Spec {
         }
 
         let mut objects = BTreeMap::new();
+        let mut object_families: BTreeMap<String, Vec<String>> = BTreeMap::new();
         for (n, o) in &raw.objects {
             check_name(&ctx, "object", n, o.span())?;
             let ro = o.get_ref();
-            let source = match (&ro.urdf, &ro.from) {
-                (Some(u), None) => ObjectSource::Urdf(ctx.path(&format!("objects.{n}.urdf"), u)?),
-                (None, Some(f)) => {
-                    if !raw.objects.contains_key(f.get_ref()) {
-                        return Err(ctx.err(f.span(), format!("objects.{n}.from: no object named `{}`", f.get_ref())));
-                    }
-                    ObjectSource::From(f.get_ref().clone())
-                }
-                (Some(_), Some(f)) => return Err(ctx.err(f.span(), format!("objects.{n}: give either `urdf` or `from`, not both"))),
-                (None, None) => return Err(ctx.err(o.span(), format!("objects.{n}: expected `urdf = \"...\"` or `from = \"<object>\"`"))),
-            };
+            let given: Vec<&str> = [("urdf", ro.urdf.is_some()), ("from", ro.from.is_some()), ("generator", ro.generator.is_some()), ("mesh", ro.mesh.is_some())].into_iter().filter(|x| x.1).map(|x| x.0).collect();
+            if given.len() != 1 {
+                return Err(ctx.err(
+                    o.span(),
+                    format!("objects.{n}: expected exactly one of `urdf = \"...\"`, `from = \"<object>\"`, `generator = \"<family>\"` or `mesh = \"...\"`, found {}", if given.is_empty() { "none".into() } else { given.join(" and ") }),
+                ));
+            }
+            if let (Some(p), None) = (&ro.params, &ro.generator) {
+                return Err(ctx.err(p.span(), format!("objects.{n}.params: only a generated object (`generator = ...`) takes parameters")));
+            }
+            if let (Some(c), None) = (&ro.count, &ro.generator) {
+                return Err(ctx.err(c.span(), format!("objects.{n}.count: only a generated object (`generator = ...`) comes in families")));
+            }
             let scale = match &ro.scale {
                 Some(s) => {
                     let v = *s.get_ref();
@@ -676,14 +729,131 @@ impl Spec {
                 }
                 None => 1.0,
             };
-            objects.insert(n.clone(), Object { name: n.clone(), source, scale, place: ctx.place(&o.span()) });
+            let grasps = ro.grasps.as_ref().map(|g| ctx.path(&format!("objects.{n}.grasps"), g)).transpose()?;
+            let place = ctx.place(&o.span());
+            let mut push = |name: String, source: ObjectSource| {
+                objects.insert(name.clone(), Object { name, source, scale, grasps: grasps.clone(), place });
+            };
+            if let Some(u) = &ro.urdf {
+                push(n.clone(), ObjectSource::Urdf(ctx.path(&format!("objects.{n}.urdf"), u)?));
+            } else if let Some(m) = &ro.mesh {
+                push(n.clone(), ObjectSource::Mesh(ctx.path(&format!("objects.{n}.mesh"), m)?));
+            } else if let Some(f) = &ro.from {
+                if !raw.objects.contains_key(f.get_ref()) {
+                    return Err(ctx.err(f.span(), format!("objects.{n}.from: no object named `{}`", f.get_ref())));
+                }
+                push(n.clone(), ObjectSource::From(f.get_ref().clone()));
+            } else if let Some(g) = &ro.generator {
+                let table = ro.params.as_ref().map(|p| p.get_ref().clone()).unwrap_or_default();
+                let params_span = ro.params.as_ref().map(|p| p.span()).unwrap_or_else(|| g.span());
+                let bad_params = |e: String| ctx.err(params_span.clone(), format!("objects.{n}.params: {e}"));
+                let params = if let Ok(f) = crate::procgen::Family::from_name(g.get_ref()) {
+                    let p: crate::procgen::Params = toml::Value::Table(table).try_into().map_err(|e: toml::de::Error| bad_params(e.message().to_string()))?;
+                    p.resolve(f, ro.seed.unwrap_or(0)).map_err(|e| bad_params(e.to_string()))?;
+                    serde_json::to_value(&p).expect("params serialise")
+                } else if crate::rigid::RigidFamily::from_name(g.get_ref()).is_ok_and(|f| f != crate::rigid::RigidFamily::Mesh) {
+                    let p: crate::rigid::RigidParams = toml::Value::Table(table).try_into().map_err(|e: toml::de::Error| bad_params(e.message().to_string()))?;
+                    serde_json::to_value(&p).expect("params serialise")
+                } else {
+                    let families: Vec<&str> = crate::procgen::Family::ALL.iter().map(|f| f.name()).chain(["box", "can", "bottle", "mug", "bowl"]).collect();
+                    return Err(ctx.err(g.span(), format!("objects.{n}.generator: unknown generator `{}` (expected one of: {})", g.get_ref(), families.join(", "))));
+                };
+                let seed = ro.seed.unwrap_or(0);
+                match &ro.count {
+                    None => push(n.clone(), ObjectSource::Generated { generator: g.get_ref().clone(), params, seed }),
+                    Some(c) => {
+                        let count = *c.get_ref();
+                        if count == 0 {
+                            return Err(ctx.err(c.span(), format!("objects.{n}.count: expected at least 1")));
+                        }
+                        let mut members = Vec::new();
+                        for i in 1..=count {
+                            let m = format!("{n}-{i}");
+                            if raw.objects.contains_key(&m) {
+                                return Err(ctx.err(c.span(), format!("objects.{n}.count: member `{m}` clashes with an object of that name")));
+                            }
+                            push(m.clone(), ObjectSource::Generated { generator: g.get_ref().clone(), params: params.clone(), seed: seed.wrapping_add(i as u64 - 1) });
+                            members.push(m);
+                        }
+                        object_families.insert(n.clone(), members);
+                    }
+                }
+            }
         }
 
         let mut scenes = BTreeMap::new();
+        let mut scene_families: BTreeMap<String, Vec<String>> = BTreeMap::new();
         for (n, s) in &raw.scenes {
             check_name(&ctx, "scene", n, s.span())?;
-            let file = ctx.path(&format!("scenes.{n}.file"), &s.get_ref().file)?;
-            scenes.insert(n.clone(), Scene { name: n.clone(), file, place: ctx.place(&s.span()) });
+            let rs = s.get_ref();
+            let place = ctx.place(&s.span());
+            match (&rs.file, &rs.generator) {
+                (Some(f), None) => {
+                    for (field, set) in [("seed", rs.seed.is_some()), ("count", rs.count.is_some()), ("confinement", rs.confinement.is_some()), ("objects", rs.objects.is_some()), ("wall_mount_m", rs.wall_mount_m.is_some())] {
+                        if set {
+                            return Err(ctx.err(s.span(), format!("scenes.{n}.{field}: only a generated scene (`generator = \"kitchen\"`) takes `{field}`")));
+                        }
+                    }
+                    let file = ctx.path(&format!("scenes.{n}.file"), f)?;
+                    scenes.insert(n.clone(), Scene { name: n.clone(), source: SceneSource::File(file), place });
+                }
+                (None, Some(g)) => {
+                    if g.get_ref() != "kitchen" {
+                        return Err(ctx.err(g.span(), format!("scenes.{n}.generator: unknown scene generator `{}` (expected `kitchen`)", g.get_ref())));
+                    }
+                    let count = rs.count.as_ref().map(|c| *c.get_ref()).unwrap_or(1);
+                    if count == 0 {
+                        return Err(ctx.err(rs.count.as_ref().map(|c| c.span()).unwrap_or(s.span()), format!("scenes.{n}.count: expected at least 1")));
+                    }
+                    let (c0, c1) = match &rs.confinement {
+                        None => (0.5, 0.5),
+                        Some(c) => match c.get_ref().0.as_slice() {
+                            [v] => (*v, *v),
+                            [a, b] => (*a, *b),
+                            _ => return Err(ctx.err(c.span(), format!("scenes.{n}.confinement: expected a number or [first, last]"))),
+                        },
+                    };
+                    if ![c0, c1].iter().all(|c| (0.0..=1.0).contains(c)) {
+                        let span = rs.confinement.as_ref().map(|c| c.span()).unwrap_or(s.span());
+                        return Err(ctx.err(span, format!("scenes.{n}.confinement: expected values in [0, 1] (0 open, 1 tight), found {c0}, {c1}")));
+                    }
+                    let wall_mount_m = rs.wall_mount_m.unwrap_or(1.0);
+                    if !(0.3..=2.0).contains(&wall_mount_m) {
+                        return Err(ctx.err(s.span(), format!("scenes.{n}.wall_mount_m: expected 0.3 to 2.0 m, found {wall_mount_m}")));
+                    }
+                    let embeds: Vec<(String, crate::kitchen::Mount)> = rs.objects.as_ref().map(|o| o.get_ref().iter().map(|(k, v)| (k.clone(), *v)).collect()).unwrap_or_default();
+                    for (o, _) in &embeds {
+                        if !objects.contains_key(o) && !object_families.contains_key(o) {
+                            let span = rs.objects.as_ref().map(|o| o.span()).unwrap_or(s.span());
+                            return Err(ctx.err(span, format!("scenes.{n}.objects: no object or object family named `{o}`")));
+                        }
+                    }
+                    let seed = rs.seed.unwrap_or(0);
+                    let mut members = Vec::new();
+                    for i in 1..=count {
+                        let m = if rs.count.is_some() { format!("{n}-{i}") } else { n.clone() };
+                        let t = if count > 1 { (i - 1) as f64 / (count - 1) as f64 } else { 0.0 };
+                        // Member i of a scene family embeds member i (cyclically) of an object family.
+                        let objs = embeds
+                            .iter()
+                            .map(|(o, mount)| match object_families.get(o) {
+                                Some(ms) => (ms[(i as usize - 1) % ms.len()].clone(), *mount),
+                                None => (o.clone(), *mount),
+                            })
+                            .collect();
+                        let source = SceneSource::Kitchen { seed: seed.wrapping_add(i as u64 - 1), confinement: c0 + (c1 - c0) * t, wall_mount_m, objects: objs };
+                        if rs.count.is_some() && raw.scenes.contains_key(&m) {
+                            return Err(ctx.err(s.span(), format!("scenes.{n}.count: member `{m}` clashes with a scene of that name")));
+                        }
+                        scenes.insert(m.clone(), Scene { name: m.clone(), source, place });
+                        members.push(m);
+                    }
+                    if rs.count.is_some() {
+                        scene_families.insert(n.clone(), members);
+                    }
+                }
+                _ => return Err(ctx.err(s.span(), format!("scenes.{n}: expected exactly one of `file = \"...\"` or `generator = \"kitchen\"`"))),
+            }
         }
 
         let settings = Settings {
@@ -724,8 +894,18 @@ impl Spec {
                 Ok(())
             };
             check_refs("robot", &t.robot, &|v| robots.contains_key(v), robots.keys().collect())?;
-            check_refs("object", &t.object, &|v| objects.contains_key(v), objects.keys().collect())?;
-            check_refs("scene", &t.scene, &|v| scenes.contains_key(v), scenes.keys().collect())?;
+            // Families count as names; the error lists families, not their members.
+            let listed = |all: Vec<&String>, fams: &BTreeMap<String, Vec<String>>| -> Vec<String> {
+                let members: HashSet<&String> = fams.values().flatten().collect();
+                all.into_iter().filter(|n| !members.contains(n)).cloned().chain(fams.keys().map(|k| format!("{k} (family of {})", fams[k].len()))).collect()
+            };
+            let (obj_names, scene_names) = (listed(objects.keys().collect(), &object_families), listed(scenes.keys().collect(), &scene_families));
+            check_refs("object", &t.object, &|v| objects.contains_key(v) || object_families.contains_key(v), obj_names.iter().collect())?;
+            check_refs("scene", &t.scene, &|v| scenes.contains_key(v) || scene_families.contains_key(v), scene_names.iter().collect())?;
+            let members = |list: &OneOrMany<String>, fams: &BTreeMap<String, Vec<String>>| -> Vec<String> {
+                list.0.iter().flat_map(|n| fams.get(n).cloned().unwrap_or_else(|| vec![n.clone()])).collect()
+            };
+            let (task_objects, task_scenes) = (members(t.object.get_ref(), &object_families), members(t.scene.get_ref(), &scene_families));
             let start = t.start.as_ref().map(|s| *s.get_ref()).unwrap_or(0.0);
             if let Some(s) = &t.start
                 && !start.is_finite()
@@ -738,9 +918,11 @@ impl Spec {
                 }
             }
             let place = ctx.place(&span);
+            let before = tasks.len();
             for r in &t.robot.get_ref().0 {
-                for o in &t.object.get_ref().0 {
-                    for s in &t.scene.get_ref().0 {
+                for o in &task_objects {
+                    // A generated scene pairs only with the objects it embeds.
+                    for s in task_scenes.iter().filter(|s| scenes[*s].may_place(o)) {
                         for &g in &t.goal.get_ref().0 {
                             let id = format!("{base}/{r}/{o}/{s}/{}", fmt_state(g));
                             if !ids.insert(id.clone()) {
@@ -762,6 +944,9 @@ impl Spec {
                     }
                 }
             }
+            if tasks.len() == before {
+                return Err(ctx.err(span, format!("tasks[{ti}]: no scene of the task places any of its objects (a generated scene places the objects in its `objects` table)")));
+            }
         }
 
         Ok(Spec {
@@ -774,6 +959,8 @@ impl Spec {
             robots,
             objects,
             scenes,
+            object_families,
+            scene_families,
             tasks,
             settings,
         })

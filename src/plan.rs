@@ -22,7 +22,7 @@
 use crate::graph::{Graph, GraphBuilder, GraphError, InputRef, Origin};
 use crate::key::Params;
 use std::sync::Arc;
-use crate::pipeline::{ObjectSource, SourcePath, Spec, Task, fmt_state, label_of};
+use crate::pipeline::{ObjectSource, SceneSource, SourcePath, Spec, Task, fmt_state, label_of};
 use crate::stage::StageKind;
 use serde_json::{Value, json};
 use std::collections::{BTreeSet, HashMap};
@@ -142,12 +142,45 @@ impl Expander<'_> {
             return Ok(id);
         }
         let o = self.spec.objects[name].clone();
+        let generated = |ex: &mut Self, params: Value, inputs: Vec<(&'static str, InputRef)>| -> Result<Vec<(&'static str, InputRef)>, PlanError> {
+            // The name is a parameter here: it is written into the URDF.
+            let gid = ex.add(format!("{}/{name}", StageKind::GenerateObject.name()), StageKind::GenerateObject, Params::new(params, None), inputs, false, o.place)?;
+            Ok(vec![("object", InputRef::Artefact(gid))])
+        };
         let inputs = match &o.source {
             ObjectSource::Urdf(u) => self.source_set(u, "urdf")?,
             // The base object is declared on its own turn; a `from` cycle shows as a graph cycle.
             ObjectSource::From(base) => vec![("object", InputRef::Artefact(format!("{}/{base}", StageKind::ScaleObject.name())))],
+            ObjectSource::Generated { generator, params, seed } => generated(self, json!({ "name": name, "generator": generator, "params": params, "seed": seed }), Vec::new())?,
+            ObjectSource::Mesh(m) => {
+                let src = vec![self.source(m, "mesh")];
+                generated(self, json!({ "name": name, "generator": "mesh", "params": {}, "seed": 0 }), src)?
+            }
         };
         self.add(id, StageKind::ScaleObject, Params::new(json!({ "scale": o.scale }), None), inputs, false, o.place)
+    }
+
+    /// The `scene` inputs of a task's stages: a scene file with what it references, or the
+    /// `generate_scene` artefact of a procedural kitchen (declared on first use).
+    fn scene_inputs(&mut self, scene: &str) -> Result<Vec<(&'static str, InputRef)>, PlanError> {
+        let sc = self.spec.scenes[scene].clone();
+        match &sc.source {
+            SceneSource::File(f) => self.source_set(f, "scene"),
+            SceneSource::Kitchen { seed, confinement, wall_mount_m, objects } => {
+                let id = format!("{}/{scene}", StageKind::GenerateScene.name());
+                if !self.b.contains(&id) {
+                    let mut inputs = Vec::new();
+                    for (o, _) in objects {
+                        inputs.push(("object", InputRef::Artefact(self.object(o)?)));
+                    }
+                    let embeds: Vec<Value> = objects.iter().map(|(o, m)| json!({ "name": o, "mount": m })).collect();
+                    // Names are parameters here: the scene file names itself and its objects.
+                    let params = json!({ "name": scene, "seed": seed, "confinement": confinement, "wall_mount_m": wall_mount_m, "objects": embeds });
+                    self.add(id.clone(), StageKind::GenerateScene, Params::new(params, None), inputs, false, sc.place)?;
+                }
+                Ok(vec![("scene", InputRef::Artefact(id))])
+            }
+        }
     }
 
     fn robot_sources(&mut self, robot: &str) -> Result<Vec<(&'static str, InputRef)>, PlanError> {
@@ -166,15 +199,22 @@ impl Expander<'_> {
     }
 
     fn akr(&mut self, t: &Task) -> Result<(String, String), PlanError> {
-        let id = format!("akr/{}/{}/{}", t.robot, t.object, t.handle);
-        let sid = format!("spheres/akr/{}/{}/{}", t.robot, t.object, t.handle);
+        // Grasps depend on the object's state (a closed door affords other grasps than an open
+        // one): tasks that start away from zero get their own AKR.
+        let at = if t.start == 0.0 { String::new() } else { format!("@{}={}", t.joint, fmt_state(t.start)) };
+        let id = format!("akr/{}/{}/{}{at}", t.robot, t.object, t.handle);
+        let sid = format!("spheres/akr/{}/{}/{}{at}", t.robot, t.object, t.handle);
         if self.b.contains(&id) {
             return Ok((id, sid));
         }
         let object = self.object(&t.object)?;
         let mut inputs = self.robot_sources(&t.robot)?;
         inputs.push(("object", InputRef::Artefact(object)));
-        self.add(id.clone(), StageKind::Akr, Params::new(json!({ "handle": t.handle }), None), inputs, false, t.place)?;
+        if let Some(g) = self.spec.objects[&t.object].grasps.clone() {
+            inputs.push(self.source(&g, "grasps"));
+        }
+        let params = json!({ "handle": t.handle, "state": { "joint": t.joint, "value": t.start } });
+        self.add(id.clone(), StageKind::Akr, Params::new(params, None), inputs, false, t.place)?;
         let params = Params::new(json!({ "of": "akr" }), Some(self.values.spheres.clone()));
         self.add(sid.clone(), StageKind::Spheres, params, vec![("akr", InputRef::Artefact(id.clone()))], false, t.place)?;
         Ok((id, sid))
@@ -185,8 +225,7 @@ impl Expander<'_> {
         if self.b.contains(&id) {
             return Ok(id);
         }
-        let scene = self.spec.scenes[&t.scene].file.clone();
-        let mut inputs = self.source_set(&scene, "scene")?;
+        let mut inputs = self.scene_inputs(&t.scene)?;
         let object = self.object(&t.object)?;
         inputs.push(("object", InputRef::Artefact(object)));
         let params = Params::new(
@@ -212,10 +251,9 @@ impl Expander<'_> {
         let traj = self.add(format!("trajectories/{}", t.id), StageKind::Trajectories, traj_params, traj_inputs, false, t.place)?;
         let mut outs = vec![traj.clone()];
         if self.spec.settings.render.enabled {
-            let scene = self.spec.scenes[&t.scene].file.clone();
             let mut inputs = vec![art("trajectories", &traj), art("akr", &akr)];
-            inputs.extend(self.source_set(&scene, "scene")?);
-            let params = Params::new(json!({ "seed": seed }), Some(self.values.render.clone()));
+            inputs.extend(self.scene_inputs(&t.scene)?);
+            let params = Params::new(json!({ "seed": seed, "placement": t.object }), Some(self.values.render.clone()));
             outs.push(self.add(format!("render/{}", t.id), StageKind::Render, params, inputs, false, t.place)?);
         }
         Ok(outs)
@@ -248,9 +286,27 @@ impl Expander<'_> {
             }
             // Everything a simulator needs to replay the episodes, with the licences.
             let robot = self.robot_sources(&t.robot)?;
-            let scene = self.source_set(&self.spec.scenes[&t.scene].file.clone(), "scene")?;
+            let mut scene = self.scene_inputs(&t.scene)?;
             let robot_file = self.b.label(&robot[0].1).to_string();
             let scene_file = self.b.label(&scene[0].1).to_string();
+            let scene_generated = matches!(scene[0].1, InputRef::Artefact(_));
+            if scene_generated {
+                // A generated scene ships as an artefact, with the licences of what it embeds.
+                let id = scene.remove(0).1;
+                ds.push(StageKind::GenerateScene.name(), id, &self.b);
+                if let SceneSource::Kitchen { objects, .. } = self.spec.scenes[&t.scene].source.clone() {
+                    for (o, _) in objects {
+                        if let Some(u) = self.object_urdf(&o) {
+                            for l in self.licences(&u) {
+                                ds.push("licence", l, &self.b);
+                            }
+                        }
+                    }
+                }
+            }
+            if let Some(g) = self.generated_object(&t.object) {
+                ds.push(StageKind::GenerateObject.name(), InputRef::Artefact(g), &self.b);
+            }
             for (_, r) in robot.into_iter().chain(scene) {
                 let path = self.b.source_path(&r).map(Path::to_path_buf);
                 if ds.push("asset", r, &self.b)
@@ -279,6 +335,7 @@ impl Expander<'_> {
                 scaled_object: object,
                 robot_file,
                 scene_file,
+                scene_generated,
             });
         }
         if !ds.inputs.is_empty() {
@@ -291,16 +348,34 @@ impl Expander<'_> {
         Ok(())
     }
 
-    /// The URDF an object (or the object it is derived `from`) was read from.
-    fn object_urdf(&self, name: &str) -> Option<PathBuf> {
-        let mut o = self.spec.objects.get(name)?;
+    /// The root of an object's `from` chain.
+    fn base_object<'s>(&'s self, name: &'s str) -> Option<(&'s str, &'s crate::pipeline::Object)> {
+        let (mut n, mut o) = (name, self.spec.objects.get(name)?);
         for _ in 0..self.spec.objects.len() {
             match &o.source {
-                ObjectSource::Urdf(u) => return Some(u.path.clone()),
-                ObjectSource::From(base) => o = self.spec.objects.get(base)?,
+                ObjectSource::From(base) => {
+                    n = base;
+                    o = self.spec.objects.get(base)?;
+                }
+                _ => return Some((n, o)),
             }
         }
         None
+    }
+
+    /// The source file an object (or the object it is derived `from`) was read from: its URDF
+    /// or its mesh.
+    fn object_urdf(&self, name: &str) -> Option<PathBuf> {
+        match &self.base_object(name)?.1.source {
+            ObjectSource::Urdf(u) | ObjectSource::Mesh(u) => Some(u.path.clone()),
+            _ => None,
+        }
+    }
+
+    /// The `generate_object` artefact an object comes from, if it is generated.
+    fn generated_object(&self, name: &str) -> Option<String> {
+        let (n, o) = self.base_object(name)?;
+        matches!(o.source, ObjectSource::Generated { .. } | ObjectSource::Mesh(_)).then(|| format!("{}/{n}", StageKind::GenerateObject.name()))
     }
 
     /// The licence and provenance files that cover source file `p`: those in the nearest folder
@@ -372,6 +447,7 @@ struct TaskRow<'a> {
     scaled_object: String,
     robot_file: String,
     scene_file: String,
+    scene_generated: bool,
 }
 
 /// The dataset's inputs, each once, in first-seen order.

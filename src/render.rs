@@ -512,13 +512,14 @@ pub const RENDER_COLUMNS: &[crate::dataset::Column] = &[
 /// adapter this takes summit_franka's visuals from 206 k to about 130 k triangles.
 pub const RENDER_CELL_M: f64 = 0.003;
 
-/// The geometry of one AKR model in one scene: scene solids on frame `links.len()` (the world),
+/// The geometry of one AKR model of pipeline object `object` in one scene: scene solids (and
+/// the other objects the scene places) on frame `links.len()` (the world),
 /// link visuals (clustered to [`RENDER_CELL_M`]) on their links; segment ids in that order from 1.
-pub fn akr_geometry(model: &crate::kinematics::Model, scene: &crate::scene::Scene) -> Result<(Geometry, Vec<Segment>), String> {
+pub fn akr_geometry(model: &crate::kinematics::Model, scene: &crate::scene::Scene, object: &str) -> Result<(Geometry, Vec<Segment>), String> {
     let world = model.links.len() as u32;
     let mut parts = Vec::new();
     let mut segments = Vec::new();
-    for s in &scene.solids {
+    for s in scene.solids_except(object) {
         let id = segments.len() as u32 + 1;
         segments.push(Segment { id, name: s.name.clone(), kind: "scene".into() });
         parts.push(Part { frame: world, segment: id, mesh: s.mesh.clone() });
@@ -539,8 +540,9 @@ pub fn akr_geometry(model: &crate::kinematics::Model, scene: &crate::scene::Scen
 /// Candidates kept per requested point before farthest-point sampling.
 pub const CANDIDATES_PER_POINT: usize = 4;
 
-/// The `render` stage: inputs `trajectories`, `akr` and the scene sources (the first of role
-/// `scene` is the scene file); parameters `seed` and `settings` ([`crate::pipeline::RenderSettings`]).
+/// The `render` stage: inputs `trajectories`, `akr` and the scene (sources whose first file is
+/// the scene file, or a generated scene artefact); parameters `seed`, `placement` (the task's
+/// object in the scene) and `settings` ([`crate::pipeline::RenderSettings`]).
 /// Device-bound; its key carries the adapter (rasterisers may differ in the last bit) and the
 /// shader's digest.
 #[derive(Default)]
@@ -559,7 +561,8 @@ impl crate::stage::Stage for RenderStage {
         crate::stage::StageKind::Render
     }
     fn version(&self) -> u32 {
-        1
+        // 2: other placed objects are drawn; scene boxes carry their colours.
+        2
     }
     fn device_bound(&self) -> bool {
         true
@@ -582,10 +585,10 @@ impl crate::stage::Stage for RenderStage {
         let set: crate::trajopt::TrajectorySet = serde_json::from_slice(&one("trajectories")?.read("trajectories.json")?).map_err(|e| failed("trajectories.json", &e))?;
         let akr = one("akr")?;
         let akr_dir = akr.file("akr.json")?.parent().unwrap_or(std::path::Path::new(".")).to_path_buf();
-        let scene_in = one("scene")?;
-        let scene_path = scene_in.files.first().map(|f| f.1.clone()).ok_or_else(|| StageError::MissingInput { input: scene_in.label.clone(), file: "scene".into() })?;
+        let placement: String = job.param("placement")?;
+        let scene_path = crate::scene::Scene::input_file(one("scene")?)?.to_path_buf();
         let trajectories: Vec<(usize, &[Vec<f64>])> = set.trajectories.iter().map(|t| (t.grasp, t.positions.as_slice())).collect();
-        let (batch, rec) = render_trajectories(gpu, &st, seed, &akr_dir, &scene_path, &trajectories, set.dt_s)?;
+        let (batch, rec) = render_trajectories(gpu, &st, seed, &akr_dir, &scene_path, &placement, &trajectories, set.dt_s)?;
         let meta = vec![("automoma.columns".to_string(), crate::dataset::columns_json(RENDER_COLUMNS))];
         crate::dataset::write_parquet(&out.path("render.parquet")?, &batch, meta, 1).map_err(StageError::from)?;
         out.write("render.json", serde_json::to_string_pretty(&rec).map_err(|e| failed("render.json", &e))?.as_bytes())
@@ -593,15 +596,17 @@ impl crate::stage::Stage for RenderStage {
 }
 
 /// Renders `trajectories` (grasp, samples at `dt_s`) of the AKR in `akr_dir` (its `akr.json` and
-/// `akr_<grasp>.urdf`) in the scene file `scene_path`, every `settings.stride`-th sample and the
+/// `akr_<grasp>.urdf`) of pipeline object `object` in the scene file `scene_path`, every `settings.stride`-th sample and the
 /// last, from every camera: the rows of `render.parquet` (`trajectory` indexes `trajectories`)
 /// and `render.json`. Used by the stage and by `automoma render` on a finished dataset.
+#[allow(clippy::too_many_arguments)]
 pub fn render_trajectories(
     gpu: &Gpu,
     st: &crate::pipeline::RenderSettings,
     seed: u64,
     akr_dir: &std::path::Path,
     scene_path: &std::path::Path,
+    object: &str,
     trajectories: &[(usize, &[Vec<f64>])],
     dt_s: f64,
 ) -> Result<(arrow_array::RecordBatch, RenderRecord), crate::stage::StageError> {
@@ -645,11 +650,11 @@ pub fn render_trajectories(
         let mount = crate::kinematics::pose_from_xyz_rpy(c.xyz, c.rpy) * body_to_optical();
         cameras.push(CameraRecord { name: c.name.clone(), link, mount: crate::dataset::pose7(&mount), intrinsics: intr });
     }
-    let (_, segments) = akr_geometry(&first, &scene).map_err(|e| failed("akr", &e))?;
+    let (_, segments) = akr_geometry(&first, &scene, object).map_err(|e| failed("akr", &e))?;
     // Renderers per (grasp, camera); their geometry is the same but for the grasp's model.
     let mut renderers: std::collections::BTreeMap<(usize, usize), Renderer> = Default::default();
     for (&g, m) in &models {
-        let (geo, _) = akr_geometry(m, &scene).map_err(|e| failed("akr", &e))?;
+        let (geo, _) = akr_geometry(m, &scene, object).map_err(|e| failed("akr", &e))?;
         for (ci, c) in cameras.iter().enumerate() {
             renderers.insert((g, ci), Renderer::new(gpu, &geo, c.intrinsics).map_err(|e| failed("render", &e))?);
         }

@@ -26,6 +26,10 @@ use std::sync::Arc;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum StageKind {
+    /// Generate a procedural articulated or rigid object (URDF, meshes, provenance).
+    GenerateObject,
+    /// Generate a procedural kitchen (scene TOML, meshes, embedded objects).
+    GenerateScene,
     /// Merge, scale and re-write an object's URDF with its meshes.
     ScaleObject,
     /// Assemble the augmented kinematic representation of (robot, object, handle).
@@ -45,7 +49,9 @@ pub enum StageKind {
 }
 
 impl StageKind {
-    pub const ALL: [StageKind; 8] = [
+    pub const ALL: [StageKind; 10] = [
+        StageKind::GenerateObject,
+        StageKind::GenerateScene,
         StageKind::ScaleObject,
         StageKind::Akr,
         StageKind::Spheres,
@@ -59,6 +65,8 @@ impl StageKind {
     /// The stage's stable name, as used in artefact ids, keys and reports.
     pub fn name(self) -> &'static str {
         match self {
+            StageKind::GenerateObject => "generate_object",
+            StageKind::GenerateScene => "generate_scene",
             StageKind::ScaleObject => "scale_object",
             StageKind::Akr => "akr",
             StageKind::Spheres => "spheres",
@@ -272,6 +280,8 @@ impl Registry {
         for kind in StageKind::ALL {
             r.insert(Arc::new(NotYet(kind)));
         }
+        r.insert(Arc::new(crate::procgen::GenerateObjectStage));
+        r.insert(Arc::new(crate::kitchen::GenerateSceneStage));
         r.insert(Arc::new(crate::object::ScaleObjectStage));
         r.insert(Arc::new(crate::akr::AkrStage));
         r.insert(Arc::new(crate::esdf::EsdfStage));

@@ -191,3 +191,32 @@ pub fn scratch(name: &str) -> PathBuf {
     std::fs::create_dir_all(&d).unwrap();
     d
 }
+
+/// A pipeline built in-process with the real stages, and a way to open its artefacts.
+pub struct Built {
+    pub cache: Cache,
+    pub report: Report,
+    views: std::cell::RefCell<Vec<automoma::cache::Scratch>>,
+}
+
+impl Built {
+    /// Expands and builds pipeline `file` into the cache at `cache` with 2 jobs.
+    pub fn run(file: &Path, cache: &Path) -> Built {
+        let spec = Spec::load(file).unwrap();
+        let graph = plan::expand(&spec).unwrap();
+        let cache = Cache::open(cache, Access::Build).unwrap();
+        let report = exec::run(&graph, &Registry::builtin(), &cache, &RunOptions { jobs: 2, export_to: None }, &Silent).unwrap();
+        Built { cache, report, views: Default::default() }
+    }
+
+    /// The folder holding artefact `id`'s files (valid while `self` lives).
+    pub fn dir(&self, id: &str) -> PathBuf {
+        let key = self.report.by_id(id).and_then(|a| a.key).unwrap_or_else(|| panic!("{id} not built"));
+        let (scratch, f) = self.cache.view(&self.cache.entry(&key).unwrap().unwrap(), id).unwrap();
+        let first = &f.iter().find(|(n, _)| !n.contains('/')).unwrap_or(&f[0]);
+        // Files sit at their names under the view's root.
+        let root = first.1.ancestors().nth(first.0.matches('/').count() + 1).unwrap().to_path_buf();
+        self.views.borrow_mut().push(scratch);
+        root
+    }
+}
