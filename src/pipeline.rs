@@ -1107,6 +1107,88 @@ seeds = 10
         (l, c, e.to_string())
     }
 
+    const GENERATED: &str = r#"
+[pipeline]
+name = "g"
+
+[robots.r]
+description = "../assets/robot.toml"
+
+[objects.door]
+generator = "cabinet_door"
+count = 3
+seed = 10
+params = { hinge = "left" }
+
+[objects.dw]
+generator = "dishwasher"
+
+[scenes.kitchen]
+generator = "kitchen"
+count = 6
+confinement = [0.0, 1.0]
+objects = { door = "floor", dw = "floor" }
+
+[scenes.plain]
+file = "../assets/scene.toml"
+
+[[tasks]]
+name = "open"
+kind = "open"
+robot = "r"
+object = "door"
+scene = "kitchen"
+joint = "door_joint"
+handle = "door_handle_link"
+goal = 1.0
+"#;
+
+    #[test]
+    fn families_expand_and_pair_objects_with_the_scenes_that_embed_them() {
+        let d = project();
+        let s = parse(&d, GENERATED).unwrap();
+        assert_eq!(s.object_families["door"], ["door-1", "door-2", "door-3"]);
+        let ObjectSource::Generated { generator, seed, params } = &s.objects["door-2"].source else { panic!() };
+        assert_eq!((generator.as_str(), *seed), ("cabinet_door", 11));
+        assert_eq!(params["hinge"], "left");
+        assert_eq!(s.scene_families["kitchen"].len(), 6);
+        let SceneSource::Kitchen { confinement, objects, seed, .. } = &s.scenes["kitchen-6"].source else { panic!() };
+        assert_eq!((*confinement, *seed), (1.0, 5));
+        // Kitchen 6 embeds door member 3 (cyclically) and the one dishwasher.
+        assert_eq!(objects, &vec![("door-3".to_string(), crate::kitchen::Mount::Floor), ("dw".to_string(), crate::kitchen::Mount::Floor)]);
+        // Each kitchen pairs only with the door member it embeds: 6 tasks, not 18.
+        assert_eq!(s.tasks.len(), 6);
+        assert_eq!(s.tasks[0].id, "open/r/door-1/kitchen-1/1.0");
+        assert_eq!(s.tasks[1].id, "open/r/door-1/kitchen-4/1.0");
+        // The whole family can be planned in a file scene too (which may place anything).
+        let both = GENERATED.replace("scene = \"kitchen\"", "scene = [\"kitchen\", \"plain\"]");
+        assert_eq!(parse(&d, &both).unwrap().tasks.len(), 9);
+    }
+
+    #[test]
+    fn bad_generated_assets_are_refused_with_a_place() {
+        let d = project();
+        let cases = [
+            ("generator = \"cabinet_door\"", "generator = \"wardrobe\"", "unknown generator `wardrobe`"),
+            ("params = { hinge = \"left\" }", "params = { hinge = \"up\" }", "objects.door.params"),
+            ("params = { hinge = \"left\" }", "params = { width_m = 9.0 }", "width_m"),
+            ("params = { hinge = \"left\" }", "params = { colour = 1 }", "unknown field `colour`"),
+            ("count = 3\nseed = 10", "count = 0\nseed = 10", "count: expected at least 1"),
+            ("confinement = [0.0, 1.0]", "confinement = [0.0, 1.5]", "expected values in [0, 1]"),
+            ("objects = { door = \"floor\", dw = \"floor\" }", "objects = { door = \"floor\", fridge = \"floor\" }", "no object or object family named `fridge`"),
+            ("objects = { door = \"floor\", dw = \"floor\" }", "objects = { door = \"ceiling\" }", "unknown variant `ceiling`"),
+            ("objects = { door = \"floor\", dw = \"floor\" }", "objects = { dw = \"floor\" }", "no scene of the task places any of its objects"),
+            ("[objects.dw]\ngenerator = \"dishwasher\"", "[objects.dw]\ngenerator = \"dishwasher\"\nurdf = \"../assets/door.urdf\"", "expected exactly one of"),
+            ("[scenes.plain]\nfile = \"../assets/scene.toml\"", "[scenes.plain]\nfile = \"../assets/scene.toml\"\ncount = 2", "only a generated scene"),
+        ];
+        for (from, to, want) in cases {
+            assert!(GENERATED.contains(from), "{from}");
+            let (line, _, msg) = err_at(&d, &GENERATED.replace(from, to));
+            assert!(msg.contains(want), "{to}: {msg}");
+            assert!(line > 1, "{to}: {msg}");
+        }
+    }
+
     #[test]
     fn unknown_keys_are_errors_with_a_place() {
         let d = project();

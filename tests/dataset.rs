@@ -24,7 +24,10 @@ description = "../../../assets/robots/summit_franka.toml"
 urdf = "../../../../shared/assets/objects/sektion_cabinet/sektion_cabinet.urdf"
 
 [scenes.k]
-file = "../../../assets/scenes/demo_kitchen_open.toml"
+generator = "kitchen"
+seed = 2
+confinement = 0.3
+objects = { sektion = "floor" }
 
 [[tasks]]
 name = "door"

@@ -351,3 +351,29 @@ fps = 20.0
     }
     assert!(areas.windows(2).all(|w| w[1] < w[0]), "{areas:?}");
 }
+
+/// The benchmark's six kitchens, exactly as `pipelines/benchmark.toml` declares them: the wall
+/// cabinet's handle is reachable from collision-free standing floor in each, and the free floor
+/// shrinks from kitchen-1 to kitchen-6. The areas are printed (`--nocapture`) for the record.
+#[test]
+fn the_benchmark_kitchens_keep_the_handle_reachable_and_close_in() {
+    let spec = automoma::pipeline::Spec::load(&root().join("pipelines/benchmark.toml")).unwrap();
+    let automoma::pipeline::ObjectSource::Generated { generator, params, seed } = &spec.objects["wall_cabinet"].source else { panic!("the benchmark's cabinet is generated") };
+    let params: Params = serde_json::from_value(params.clone()).unwrap();
+    let r = params.resolve(Family::from_name(generator).unwrap(), *seed).unwrap();
+    let d = tempfile::tempdir().unwrap();
+    generate("wall_cabinet", &r).write(&OutputDir::new(d.path().to_path_buf())).unwrap();
+    let model = Model::from_urdf_file(&d.path().join("object.urdf")).unwrap();
+    let mut free = Vec::new();
+    for name in &spec.scene_families["kitchen"] {
+        let automoma::pipeline::SceneSource::Kitchen { seed, confinement, wall_mount_m, objects } = &spec.scenes[name].source else { panic!() };
+        let embed = objects.iter().map(|(o, m)| automoma::kitchen::Embed::of_model(o, *m, &model).unwrap()).collect();
+        let k = automoma::kitchen::generate(&automoma::kitchen::KitchenSpec { name: name.clone(), seed: *seed, confinement: *confinement, wall_mount_m: *wall_mount_m, embed });
+        let m = &k.metrics;
+        eprintln!("{name}: confinement {confinement:.1}, room {:.2} x {:.2} m, free floor {:.2} m2, standing {:.2} m2, handle {:?} nearest standing {:.2} m", m.room_m[0], m.room_m[1], m.free_floor_m2, m.standing_m2, m.handles[0].xyz, m.handles[0].nearest_standing_m);
+        assert!(!m.handles.is_empty() && m.handles.iter().all(|h| h.reachable), "{name}: {:?}", m.handles);
+        free.push(m.free_floor_m2);
+    }
+    assert_eq!(free.len(), 6);
+    assert!(free.windows(2).all(|w| w[1] < w[0]), "free floor must shrink from kitchen-1 to kitchen-6: {free:?}");
+}
