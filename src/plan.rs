@@ -163,7 +163,8 @@ impl Expander<'_> {
     /// The `scene` inputs of a task's stages: a scene file with what it references, or the
     /// `generate_scene` artefact of a procedural kitchen (declared on first use).
     fn scene_inputs(&mut self, scene: &str) -> Result<Vec<(&'static str, InputRef)>, PlanError> {
-        let sc = self.spec.scenes[scene].clone();
+        let spec: &Spec = self.spec;
+        let sc = &spec.scenes[scene];
         match &sc.source {
             SceneSource::File(f) => self.source_set(f, "scene"),
             SceneSource::Kitchen { seed, confinement, wall_mount_m, objects } => {
