@@ -32,7 +32,7 @@ fn collected() -> Collected {
             .collect();
         let pose = |x: &[f64]| [x[0], x[1], 0.8, 1.0, 0.0, 0.0, x[2] * 0.1];
         episodes.push(Episode { index: e, task: 0, group: 0, trajectory: e, ee: positions.iter().map(|p| pose(p)).collect(), tip: positions.iter().map(|_| [1.0, 2.0, 0.4, 1.0, 0.0, 0.0, 0.0]).collect() });
-        trajectories.push(Trajectory { grasp: 0, pair: [0, 0], positions, metrics: Metrics::default() });
+        trajectories.push(Trajectory { grasp: 0, pair: [0, 0], positions, metrics: Metrics::default(), segments: Vec::new() });
     }
     let record = AkrRecord {
         robot: "r".into(),

@@ -250,7 +250,7 @@ impl Akr {
         links.extend(inverted.links.iter().cloned());
         let mut specs = specs_of(&base);
         specs.push(JointSpec {
-            name: "akr_grasp".into(),
+            name: GRASP_JOINT.into(),
             kind: JointKind::Fixed,
             parent: tcp_b,
             child: off_o + inverted.root,
@@ -437,6 +437,54 @@ mod tests {
 }
 
 // ---------------------------------------------------------------------------------------------
+/// Name of the fixed joint that holds the grasp (TCP to handle) in every AKR.
+pub const GRASP_JOINT: &str = "akr_grasp";
+
+/// World link poses of every sample of a trajectory whose grasp may change or be let go
+/// (grasp switching): `grasps[k]` is the grasp in use at sample `k` (`None` while released).
+/// Every AKR of one (robot, object, handle) has the same links and joints, differing only in
+/// the [`GRASP_JOINT`]'s origin, so one model (`models`' first) poses them all with that origin
+/// set per sample: the held grasp's while attached, and while released the one that keeps the
+/// handle where the last held sample left it (the object stays put while the robot moves).
+pub fn trajectory_poses(models: &std::collections::BTreeMap<usize, Model>, grasps: &[Option<usize>], positions: &[Vec<f64>]) -> Result<Vec<Vec<Isometry3<f64>>>, String> {
+    let (_, m) = models.iter().next().ok_or("no AKR model")?;
+    let gj = m.joint(GRASP_JOINT).map_err(|e| e.to_string())?;
+    let (tcp, handle) = (m.joints[gj].parent, m.joints[gj].child);
+    let origin = |g: usize| -> Result<Isometry3<f64>, String> {
+        let mg = models.get(&g).ok_or_else(|| format!("no AKR model for grasp {g}"))?;
+        Ok(mg.joints[mg.joint(GRASP_JOINT).map_err(|e| e.to_string())?].origin)
+    };
+    let mut out = Vec::with_capacity(positions.len());
+    let mut held_handle: Option<Isometry3<f64>> = None;
+    for (k, x) in positions.iter().enumerate() {
+        let mut poses = vec![Isometry3::identity(); m.links.len()];
+        // The robot's links first (they do not depend on the grasp), then the grasp, then the
+        // object; joints are in topological order, so one pass with the grasp set late works.
+        let g = grasps.get(k).copied().flatten();
+        let fixed = match g {
+            Some(g) => Some(origin(g)?),
+            None => None,
+        };
+        for (ji, j) in m.joints.iter().enumerate() {
+            let o = if ji == gj {
+                match (fixed, held_handle) {
+                    (Some(o), _) => o,
+                    (None, Some(h)) => poses[tcp].inverse() * h,
+                    (None, None) => return Err(format!("sample {k} is released before any grasp held the handle")),
+                }
+            } else {
+                j.origin
+            };
+            poses[j.child] = poses[j.parent] * o * j.motion(m.joint_value(ji, x));
+        }
+        if g.is_some() {
+            held_handle = Some(poses[handle]);
+        }
+        out.push(poses);
+    }
+    Ok(out)
+}
+
 // The `akr` stage.
 
 /// What `akr.json` records beside the AKR URDFs: joint order, DoF groups, limits, grasps.

@@ -121,7 +121,7 @@ pub const STEP_COLUMNS: &[Column] = &[
     ("action", "fixed_size_list<float32,n>", "m, rad", "next state (the last step repeats its state)"),
     ("ee_pose", "fixed_size_list<float32,7>", "m, unit quaternion", "TCP pose in the world [x,y,z,qw,qx,qy,qz]"),
     ("object_tip_pose", "fixed_size_list<float32,7>", "m, unit quaternion", "pose of the AKR tip (the object's ground link) in the world"),
-    ("grasp", "int32", "", "AKR grasp in use"),
+    ("grasp", "int32", "", "AKR grasp in use; -1 while a grasp switch has let go (the object stands still)"),
 ];
 
 /// Names of the post-processing checks a valid trajectory passed (crate::trajopt::check).
@@ -280,9 +280,9 @@ pub fn collect(job: &Job<'_>) -> Result<Collected, StageError> {
             }
         };
         let mut models = BTreeMap::new();
-        for t in &set.trajectories {
-            if let std::collections::btree_map::Entry::Vacant(v) = models.entry(t.grasp) {
-                let f = akr_dir.join(format!("akr_{}.urdf", t.grasp));
+        for g in set.trajectories.iter().flat_map(|t| t.grasps_used()) {
+            if let std::collections::btree_map::Entry::Vacant(v) = models.entry(g) {
+                let f = akr_dir.join(format!("akr_{g}.urdf"));
                 v.insert(Model::from_urdf_file(&f).map_err(|e| failed(&param.akr, &e))?);
             }
         }
@@ -294,8 +294,8 @@ pub fn collect(job: &Job<'_>) -> Result<Collected, StageError> {
             let m = &models[&t.grasp];
             let (tcp, tip) = tcp_tip(m)?;
             let (mut ee, mut tp) = (Vec::with_capacity(t.positions.len()), Vec::with_capacity(t.positions.len()));
-            for x in &t.positions {
-                let poses = m.fk(x).map_err(|e| failed(&param.trajectories, &e))?;
+            // Through a grasp switch the object stands still while released.
+            for poses in crate::akr::trajectory_poses(&models, &t.grasp_per_sample(), &t.positions).map_err(|e| failed(&param.trajectories, &e))? {
                 ee.push(pose7(&poses[tcp]));
                 tp.push(pose7(&poses[tip]));
             }
@@ -462,11 +462,13 @@ fn episodes_batch(c: &Collected) -> RecordBatch {
         for (b, v) in paths.iter_mut().zip([&robot, &akr, &object, &scene, &info, &p.trajectories, &t.lineage_digest]) {
             b.append_value(v);
         }
-        grasp_ids.values().append_value(tr.grasp as i32);
+        for g in tr.grasps_used() {
+            grasp_ids.values().append_value(g as i32);
+            let gp = t.record.grasps.get(g).copied().unwrap_or([f64::NAN; 7]);
+            grasp_poses.values().values().append_slice(&gp);
+            grasp_poses.values().append(true);
+        }
         grasp_ids.append(true);
-        let gp = t.record.grasps.get(tr.grasp).copied().unwrap_or([f64::NAN; 7]);
-        grasp_poses.values().values().append_slice(&gp);
-        grasp_poses.values().append(true);
         grasp_poses.append(true);
         for ch in CHECKS {
             checks.values().append_value(ch);
@@ -550,6 +552,7 @@ pub fn steps_batch(c: &Collected, g: &Group, episodes: &[&Episode]) -> RecordBat
     for e in episodes {
         let tr = c.trajectory(e);
         let dt = c.tasks[e.task].set.dt_s;
+        let held = tr.grasp_per_sample();
         for (k, x) in tr.positions.iter().enumerate() {
             ep.push(e.index as i64);
             frame.push(k as i64);
@@ -558,13 +561,14 @@ pub fn steps_batch(c: &Collected, g: &Group, episodes: &[&Episode]) -> RecordBat
             by.push(x[1] as f32);
             byaw.push(x[2] as f32);
             f32s(&mut arm, &x[g.base..g.base + g.arm]);
-            gripper.push(1.0);
+            // Closed on the handle, or open while a grasp switch has let go.
+            gripper.push(if held[k].is_some() { 1.0 } else { 0.0 });
             f32s(&mut obj, &x[g.base + g.arm..]);
             f32s(&mut state, x);
             f32s(&mut action, tr.positions.get(k + 1).unwrap_or(x));
             f32s(&mut ee, &e.ee[k]);
             f32s(&mut tip, &e.tip[k]);
-            grasp.push(tr.grasp as i32);
+            grasp.push(held[k].map(|g| g as i32).unwrap_or(-1));
         }
     }
     let f32a = |v: Vec<f32>| Arc::new(Float32Array::from(v)) as ArrayRef;
@@ -866,14 +870,17 @@ pub fn rerender(dir: &Path, settings: &crate::pipeline::RenderSettings, seed: u6
         }
     }
     let mut states: BTreeMap<i64, Vec<Vec<f64>>> = BTreeMap::new();
+    let mut held: BTreeMap<i64, Vec<Option<usize>>> = BTreeMap::new();
     for f in card.files.get("steps").into_iter().flatten() {
         for b in read_parquet(&dir.join(&f.path))? {
             let idx = b.column_by_name("episode_index").and_then(|c| c.as_any().downcast_ref::<Int64Array>().cloned()).ok_or_else(|| bad(format!("{}: no episode_index", f.path)))?;
             let st = b.column_by_name("state").and_then(|c| c.as_any().downcast_ref::<FixedSizeListArray>().cloned()).ok_or_else(|| bad(format!("{}: no state", f.path)))?;
+            let gr = b.column_by_name("grasp").and_then(|c| c.as_any().downcast_ref::<arrow_array::Int32Array>().cloned()).ok_or_else(|| bad(format!("{}: no grasp", f.path)))?;
             for r in 0..b.num_rows() {
                 let v = st.value(r);
                 let v = v.as_any().downcast_ref::<Float32Array>().ok_or_else(|| bad("state is not float32".into()))?;
                 states.entry(idx.value(r)).or_default().push(v.values().iter().map(|x| *x as f64).collect());
+                held.entry(idx.value(r)).or_default().push(usize::try_from(gr.value(r)).ok());
             }
         }
     }
@@ -896,7 +903,7 @@ pub fn rerender(dir: &Path, settings: &crate::pipeline::RenderSettings, seed: u6
         let mut file: Option<ParquetFile> = None;
         for (akr, scene) in combos {
             let members: Vec<&(i64, String, String, String, usize, f64, String)> = eps.iter().filter(|e| e.1 == g && e.2 == akr && e.3 == scene).collect();
-            let trajs: Vec<(usize, &[Vec<f64>])> = members.iter().map(|e| (e.4, states.get(&e.0).map(|v| v.as_slice()).unwrap_or(&[]))).collect();
+            let trajs: Vec<crate::render::Replay<'_>> = members.iter().map(|e| (held.get(&e.0).cloned().unwrap_or_default(), states.get(&e.0).map(|v| v.as_slice()).unwrap_or(&[]))).collect();
             let akr_dir = dir.join(&akr).parent().map(Path::to_path_buf).unwrap_or_default();
             let (b, rec) = crate::render::render_trajectories(gpu, settings, seed, &akr_dir, &dir.join(&scene), &members[0].6, &trajs, members[0].5)?;
             let info = out.join(format!("info/{info_no:03}.json"));

@@ -38,4 +38,5 @@ pub mod robot;
 pub mod scene;
 pub mod spheres;
 pub mod stage;
+pub mod switch;
 pub mod trajopt;

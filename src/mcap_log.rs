@@ -468,15 +468,28 @@ pub fn write(c: &Collected, dir: &Path) -> Result<Vec<FileEntry>, DatasetError> 
                 fixed.push(frame(start_ns, &model.links[j.parent].name, &model.links[j.child].name, &j.origin));
             }
             put(&mut w, tf_ch, start_ns, FrameTransforms { transforms: fixed }.encode_to_vec())?;
+            // Through a grasp switch the grasp joint changes (and while released it is whatever
+            // keeps the object standing): it is published with every sample.
+            let switched = if tr.segments.is_empty() {
+                None
+            } else {
+                let gj = model.joint(crate::akr::GRASP_JOINT).map_err(|e| mc(&e))?;
+                let poses = crate::akr::trajectory_poses(&t.models, &tr.grasp_per_sample(), &tr.positions).map_err(|e| mc(&e))?;
+                Some((gj, poses))
+            };
             for (k, x) in tr.positions.iter().enumerate() {
                 let ns = ((offset_s + k as f64 / c.fps) * 1e9).round() as u64;
-                let transforms = model
+                let mut transforms: Vec<FrameTransform> = model
                     .joints
                     .iter()
                     .enumerate()
                     .filter(|(_, j)| j.kind != crate::kinematics::JointKind::Fixed)
                     .map(|(ji, j)| frame(ns, &model.links[j.parent].name, &model.links[j.child].name, &(j.origin * j.motion(model.joint_value(ji, x)))))
                     .collect();
+                if let Some((gj, poses)) = &switched {
+                    let j = &model.joints[*gj];
+                    transforms.push(frame(ns, &model.links[j.parent].name, &model.links[j.child].name, &(poses[k][j.parent].inverse() * poses[k][j.child])));
+                }
                 put(&mut w, tf_ch, ns, FrameTransforms { transforms }.encode_to_vec())?;
                 let joints = t.record.joints.iter().zip(x).map(|(n, v)| JointState { name: n.clone(), position: *v }).collect();
                 put(&mut w, js_ch, ns, JointStates { timestamp: stamp(ns), joints }.encode_to_vec())?;

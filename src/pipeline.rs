@@ -300,6 +300,8 @@ pub struct TrajoptSettings {
     /// Post-processing: largest rotational deviation of the object tip, radians.
     pub max_tip_rotation_rad: f64,
     pub backend: Backend,
+    /// Switch grasps on the way when no single grasp reaches from start to goal (paper 4.3).
+    pub grasp_switch: bool,
 }
 
 impl Default for TrajoptSettings {
@@ -314,6 +316,7 @@ impl Default for TrajoptSettings {
             max_tip_translation_m: 0.01,
             max_tip_rotation_rad: 0.05,
             backend: Backend::Auto,
+            grasp_switch: true,
         }
     }
 }

@@ -146,6 +146,8 @@ pub struct Problem {
     above: Vec<Vec<usize>>,
     /// Object DoF range in `x`.
     pub object_dofs: std::ops::Range<usize>,
+    /// Links held at fixed world poses whatever `x` is (see [`Problem::freeze`]).
+    frozen: Vec<(usize, Isometry3<f64>)>,
 }
 
 fn spheres_by_link(model: &Model, set: &SphereSet, keep: &dyn Fn(usize) -> bool) -> Vec<(usize, Vec<Sphere>)> {
@@ -210,7 +212,7 @@ impl Problem {
         let lower = record.lower.clone();
         let upper = record.upper.clone();
         let tip_ref = iso_of(&header.placement);
-        Ok(Problem { model, record, grasp, n, lower, upper, tip, tcp, tip_ref, target: (tip, tip_ref), constraint: Constraint::Fixed, body, world: World { field }, joints, above, object_dofs })
+        Ok(Problem { model, record, grasp, n, lower, upper, tip, tcp, tip_ref, target: (tip, tip_ref), constraint: Constraint::Fixed, body, world: World { field }, joints, above, object_dofs, frozen: Vec::new() })
     }
 
     /// The model joints above link `l` that move it (for Jacobian rows), in path order.
@@ -226,6 +228,9 @@ impl Problem {
         for (ji, j) in m.joints.iter().enumerate() {
             out.poses[j.child] = out.poses[j.parent] * j.origin * j.motion(m.joint_value(ji, x));
         }
+        for (l, p) in &self.frozen {
+            out.poses[*l] = *p;
+        }
         self.body.place(&out.poses, &mut out.centres, &mut out.bounds);
         out.axis.clear();
         out.anchor.clear();
@@ -235,6 +240,16 @@ impl Problem {
             out.axis.push(frame.rotation * j.axis.into_inner());
             out.anchor.push(frame.translation.vector);
         }
+    }
+
+    /// Holds the links in `frozen` (link index, world pose) where they are given, whatever `x`
+    /// is: the object left standing while the robot moves without it (grasp switching). Their
+    /// Jacobian rows are zero: no DoF moves them.
+    pub fn freeze(&mut self, frozen: Vec<(usize, Isometry3<f64>)>) {
+        for (l, _) in &frozen {
+            self.above[*l].clear();
+        }
+        self.frozen = frozen;
     }
 
     /// `row += d(g . p)/dx` for the world point `p` fixed on link `l`.

@@ -587,7 +587,7 @@ impl crate::stage::Stage for RenderStage {
         let akr_dir = akr.file("akr.json")?.parent().unwrap_or(std::path::Path::new(".")).to_path_buf();
         let placement: String = job.param("placement")?;
         let scene_path = crate::scene::Scene::input_file(one("scene")?)?.to_path_buf();
-        let trajectories: Vec<(usize, &[Vec<f64>])> = set.trajectories.iter().map(|t| (t.grasp, t.positions.as_slice())).collect();
+        let trajectories: Vec<Replay<'_>> = set.trajectories.iter().map(|t| (t.grasp_per_sample(), t.positions.as_slice())).collect();
         let (batch, rec) = render_trajectories(gpu, &st, seed, &akr_dir, &scene_path, &placement, &trajectories, set.dt_s)?;
         let meta = vec![("automoma.columns".to_string(), crate::dataset::columns_json(RENDER_COLUMNS))];
         crate::dataset::write_parquet(&out.path("render.parquet")?, &batch, meta, 1).map_err(StageError::from)?;
@@ -595,10 +595,15 @@ impl crate::stage::Stage for RenderStage {
     }
 }
 
-/// Renders `trajectories` (grasp, samples at `dt_s`) of the AKR in `akr_dir` (its `akr.json` and
+/// Renders `trajectories` (the grasp held at each sample, `None` while a grasp switch has let go;
+/// samples at `dt_s`) of the AKR in `akr_dir` (its `akr.json` and
 /// `akr_<grasp>.urdf`) of pipeline object `object` in the scene file `scene_path`, every `settings.stride`-th sample and the
 /// last, from every camera: the rows of `render.parquet` (`trajectory` indexes `trajectories`)
 /// and `render.json`. Used by the stage and by `automoma render` on a finished dataset.
+/// A trajectory to render: the grasp held at each sample (`None` while released) and the
+/// samples.
+pub type Replay<'a> = (Vec<Option<usize>>, &'a [Vec<f64>]);
+
 #[allow(clippy::too_many_arguments)]
 pub fn render_trajectories(
     gpu: &Gpu,
@@ -607,7 +612,7 @@ pub fn render_trajectories(
     akr_dir: &std::path::Path,
     scene_path: &std::path::Path,
     object: &str,
-    trajectories: &[(usize, &[Vec<f64>])],
+    trajectories: &[Replay<'_>],
     dt_s: f64,
 ) -> Result<(arrow_array::RecordBatch, RenderRecord), crate::stage::StageError> {
     use crate::stage::StageError;
@@ -616,7 +621,7 @@ pub fn render_trajectories(
     let record: crate::akr::AkrRecord = serde_json::from_slice(&std::fs::read(&record_path).map_err(|e| StageError::io(&record_path, e))?).map_err(|e| failed("akr.json", &e))?;
     let scene = crate::scene::Scene::load(scene_path).map_err(|e| failed(&scene_path.display().to_string(), &e))?;
     let mut models: std::collections::BTreeMap<usize, crate::kinematics::Model> = Default::default();
-    for (g, _) in trajectories {
+    for g in trajectories.iter().flat_map(|(held, _)| held.iter().flatten()) {
         if let std::collections::btree_map::Entry::Vacant(v) = models.entry(*g) {
             v.insert(crate::kinematics::Model::from_urdf_file(&akr_dir.join(format!("akr_{g}.urdf"))).map_err(|e| failed("akr", &e))?);
         }
@@ -652,11 +657,13 @@ pub fn render_trajectories(
     }
     let (_, segments) = akr_geometry(&first, &scene, object).map_err(|e| failed("akr", &e))?;
     // Renderers per (grasp, camera); their geometry is the same but for the grasp's model.
-    let mut renderers: std::collections::BTreeMap<(usize, usize), Renderer> = Default::default();
-    for (&g, m) in &models {
-        let (geo, _) = akr_geometry(m, &scene, object).map_err(|e| failed("akr", &e))?;
-        for (ci, c) in cameras.iter().enumerate() {
-            renderers.insert((g, ci), Renderer::new(gpu, &geo, c.intrinsics).map_err(|e| failed("render", &e))?);
+    // One renderer per camera: the AKRs of one handle differ only in the grasp joint, so their
+    // link geometry is the same and the per-frame poses carry the grasp.
+    let mut renderers: Vec<Renderer> = Vec::new();
+    if !trajectories.is_empty() {
+        let (geo, _) = akr_geometry(&first, &scene, object).map_err(|e| failed("akr", &e))?;
+        for c in &cameras {
+            renderers.push(Renderer::new(gpu, &geo, c.intrinsics).map_err(|e| failed("render", &e))?);
         }
     }
     let n = st.points as usize;
@@ -680,17 +687,18 @@ pub fn render_trajectories(
             rows.push(k, t, t as f64 * dt_s, &cameras[ci].name, &cam, e);
         }
     };
-    for (k, (grasp, positions)) in trajectories.iter().enumerate() {
-        let m = &models[grasp];
+    let camera_links: Vec<Option<usize>> = cameras.iter().map(|c| if c.link == "world" { Ok(None) } else { first.link(&c.link).map(Some) }).collect::<Result<_, _>>().map_err(|e| failed("akr", &e))?;
+    for (k, (held, positions)) in trajectories.iter().enumerate() {
         let Some(last) = positions.len().checked_sub(1) else { continue };
+        let all = crate::akr::trajectory_poses(&models, held, positions).map_err(|e| failed("akr", &e))?;
         let steps: Vec<usize> = (0..positions.len()).step_by(stride).chain((last % stride != 0).then_some(last)).collect();
         for t in steps {
-            let mut poses = m.fk(&positions[t]).map_err(|e| failed("fk", &e))?;
+            let mut poses = all[t].clone();
             poses.push(Isometry3::identity());
-            for (ci, c) in cameras.iter().enumerate() {
-                let link_pose = if c.link == "world" { Isometry3::identity() } else { poses[m.link(&c.link).map_err(|e| failed("akr", &e))?] };
-                let cam = link_pose * crate::problem::iso_of(&c.mount);
-                let f = renderers[&(*grasp, ci)].render(&poses, &cam).map_err(|e| failed("render", &e))?;
+            for (ci, _) in cameras.iter().enumerate() {
+                let link_pose = camera_links[ci].map(|l| poses[l]).unwrap_or_else(Isometry3::identity);
+                let cam = link_pose * crate::problem::iso_of(&cameras[ci].mount);
+                let f = renderers[ci].render(&poses, &cam).map_err(|e| failed("render", &e))?;
                 pending.push((k, t, ci, cam, f));
             }
             if pending.len() >= FRAMES_PER_CHUNK {

@@ -309,8 +309,8 @@ pub fn optimise(p: &Problem, w: &mut [Vec<f64>], cfg: &TrajConfig) -> usize {
     used
 }
 
-/// Samples of `w` at fixed `dt` (first sample = start, last = goal, all limits respected), or
-/// None if no stretch within 40 tries satisfies them.
+/// Samples of `w` at fixed `dt` (first sample = start, last = goal, all limits respected with
+/// the robot at rest before and after), or None if no stretch within 40 tries satisfies them.
 pub fn retime(p: &Problem, w: &[Vec<f64>], dt: f64) -> Option<Vec<Vec<f64>>> {
     let n = p.n;
     let t = w.len();
@@ -338,7 +338,7 @@ pub fn retime(p: &Problem, w: &[Vec<f64>], dt: f64) -> Option<Vec<Vec<f64>>> {
                 x
             })
             .collect();
-        if within_limits(&out, dt, vel, acc) {
+        if within_limits_at_rest(&out, dt, vel, acc) {
             return Some(out);
         }
         h *= 1.15;
@@ -358,7 +358,18 @@ fn hermite(w: &[Vec<f64>], knot: f64, time: f64) -> Vec<f64> {
     (0..w[0].len()).map(|d| h00 * w[i][d] + h10 * tangent(i, d) + h01 * w[i + 1][d] + h11 * tangent(i + 1, d)).collect()
 }
 
-fn within_limits(x: &[Vec<f64>], dt: f64, vel: &[f64], acc: &[f64]) -> bool {
+/// [`within_limits`] with the robot at rest before the first sample and after the last (each
+/// end sample held one step more): a trajectory that starts or stops may not jump.
+pub(crate) fn within_limits_at_rest(x: &[Vec<f64>], dt: f64, vel: &[f64], acc: &[f64]) -> bool {
+    let (Some(first), Some(last)) = (x.first(), x.last()) else { return true };
+    let mut padded = Vec::with_capacity(x.len() + 2);
+    padded.push(first.clone());
+    padded.extend_from_slice(x);
+    padded.push(last.clone());
+    within_limits(&padded, dt, vel, acc)
+}
+
+pub(crate) fn within_limits(x: &[Vec<f64>], dt: f64, vel: &[f64], acc: &[f64]) -> bool {
     let n = vel.len();
     for k in 0..x.len() - 1 {
         for d in 0..n {
@@ -420,7 +431,7 @@ pub fn check(p: &Problem, x: &[Vec<f64>], cfg: &TrajConfig) -> Result<Metrics, R
         }
         m.min_clearance_m = m.min_clearance_m.min(c.world);
     }
-    if !within_limits(x, cfg.dt_s, &p.record.velocity, &p.record.acceleration) {
+    if !within_limits_at_rest(x, cfg.dt_s, &p.record.velocity, &p.record.acceleration) {
         return Err("velocity_acceleration");
     }
     // Sub-steps between samples.
@@ -472,11 +483,52 @@ pub const SUBSTEP_M: f64 = 0.01;
 /// One planned trajectory: samples at the fixed dt.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct Trajectory {
+    /// The grasp at the first sample.
     pub grasp: usize,
     /// Indices of the start and goal IK clusters.
     pub pair: [usize; 2],
     pub positions: Vec<Vec<f64>>,
     pub metrics: Metrics,
+    /// For a grasp switch: the segments in order, each from its first sample on (empty: one
+    /// segment holding `grasp` throughout).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub segments: Vec<Segment>,
+}
+
+/// A stretch of a trajectory with one grasp held, or none (released: the object stays put).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Segment {
+    pub first_sample: usize,
+    pub grasp: Option<usize>,
+    /// The object's state during a released segment, and at the switch.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub object_state: Option<Vec<f64>>,
+}
+
+impl Trajectory {
+    /// The grasp held at every sample (`None` while released).
+    pub fn grasp_per_sample(&self) -> Vec<Option<usize>> {
+        if self.segments.is_empty() {
+            return vec![Some(self.grasp); self.positions.len()];
+        }
+        let mut out = Vec::with_capacity(self.positions.len());
+        for k in 0..self.positions.len() {
+            let s = self.segments.iter().rev().find(|s| s.first_sample <= k).unwrap_or(&self.segments[0]);
+            out.push(s.grasp);
+        }
+        out
+    }
+
+    /// The grasps held, in order of first use.
+    pub fn grasps_used(&self) -> Vec<usize> {
+        let mut out = vec![self.grasp];
+        for g in self.segments.iter().filter_map(|s| s.grasp) {
+            if !out.contains(&g) {
+                out.push(g);
+            }
+        }
+        out
+    }
 }
 
 /// Plans one start/goal pair: seeds in order until one passes post-processing. Returns the
@@ -502,7 +554,7 @@ pub fn plan_pair(p: &Problem, start: &[f64], goal: &[f64], cfg: &TrajConfig, see
             Ok(mut m) => {
                 m.iterations = spent;
                 m.seed = k;
-                return (Ok(Trajectory { grasp: p.grasp, pair: [0, 0], positions: x, metrics: m }), spent);
+                return (Ok(Trajectory { grasp: p.grasp, pair: [0, 0], positions: x, metrics: m, segments: Vec::new() }), spent);
             }
             Err(r) => last = r,
         }
@@ -548,7 +600,9 @@ pub fn pairs(ik: &crate::ik::IkRecord, weights: &[f64], max: usize) -> Vec<(usiz
 }
 
 /// The `trajectories` stage: inputs role `ik` plus those of [`crate::problem::from_job`];
-/// parameters `seed` and `settings` ([`crate::pipeline::TrajoptSettings`]).
+/// parameters `seed`, `ik` ([`crate::pipeline::IkSettings`], for grasp switching's IK at
+/// intermediate states) and `settings` ([`crate::pipeline::TrajoptSettings`]). When no single
+/// grasp gives a valid trajectory and `grasp_switch` is on, [`crate::switch::plan`] tries.
 pub struct TrajectoriesStage;
 
 impl crate::stage::Stage for TrajectoriesStage {
@@ -556,7 +610,8 @@ impl crate::stage::Stage for TrajectoriesStage {
         crate::stage::StageKind::Trajectories
     }
     fn version(&self) -> u32 {
-        1
+        // 2: grasp switching.
+        2
     }
     fn run(&self, job: &crate::stage::Job<'_>, out: &crate::stage::OutputDir) -> Result<(), crate::stage::StageError> {
         use crate::stage::StageError;
@@ -604,6 +659,26 @@ impl crate::stage::Stage for TrajectoriesStage {
                 Ok(t) => set.trajectories.push(t),
                 Err(reason) => *set.rejected.entry(reason.to_string()).or_default() += 1,
             }
+        }
+        // No single grasp carried the object from start to goal: switch grasps on the way.
+        if set.trajectories.is_empty() && st.grasp_switch {
+            let ik_st: crate::pipeline::IkSettings = job.param("ik")?;
+            let g = problems.len().max(1);
+            let ikcfg = crate::ik::IkConfig {
+                seeds: (ik_st.seeds as usize).div_ceil(g),
+                clusters: ik_st.clusters as usize,
+                max_iterations: ik_st.max_iterations as usize,
+                position_tolerance_m: ik_st.position_tolerance_m,
+                rotation_tolerance_rad: ik_st.rotation_tolerance_rad,
+                margin_m: ik_st.collision_margin_m,
+            };
+            let sw = crate::switch::plan(&problems, &ik, &ikcfg, &cfg, st.seeds_per_pair as usize, st.max_pairs as usize, Rng::derive(seed, 0x5717c4).0);
+            set.attempted += sw.attempted;
+            set.iterations += sw.iterations;
+            for (r, n) in sw.rejected {
+                *set.rejected.entry(r).or_default() += n;
+            }
+            set.trajectories.extend(sw.trajectories);
         }
         set.valid = set.trajectories.len();
         let tally = serde_json::json!({ "attempted": set.attempted, "valid": set.valid, "rejected": set.rejected });

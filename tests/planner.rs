@@ -99,6 +99,127 @@ fn json<T: serde::de::DeserializeOwned>(p: &Path) -> T {
     serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap()
 }
 
+const DISHWASHER: &str = r#"[pipeline]
+name = "switch"
+seed = 1
+output = "out"
+
+[robots.summit_franka]
+description = "../../../assets/robots/summit_franka.toml"
+
+[objects.dw]
+generator = "dishwasher"
+seed = 1
+
+[scenes.k]
+generator = "kitchen"
+seed = 1
+confinement = 0.7
+objects = { dw = "floor" }
+
+[[tasks]]
+name = "open"
+kind = "open"
+robot = "summit_franka"
+object = "dw"
+scene = "k"
+joint = "door_joint"
+handle = "door_handle_link"
+goal = 1.2
+
+[ik]
+seeds = 1000
+clusters = 8
+
+[trajopt]
+max_pairs = 16
+seeds_per_pair = 2
+
+[render]
+enabled = false
+"#;
+
+/// The dishwasher's bottom-hinged door, opened to 1.2 rad: no single grasp reaches both the
+/// closed and the open door (IK finds grasps for each, none for both), so the planner switches
+/// grasps on the way. Checked independently through the AKR URDFs and the field on disk.
+#[test]
+fn a_dishwasher_door_opens_with_a_grasp_switch() {
+    let dir = scratch("switch");
+    std::fs::write(dir.join("p.toml"), DISHWASHER).unwrap();
+    let r = run(&dir, "cache", "2");
+    let ik: serde_json::Value = json(&files(&dir, "cache", &r, "ik/open/summit_franka/dw/k/1.2")["ik.json"]);
+    let both = ik["grasps"].as_array().unwrap().iter().filter(|g| !g["start"]["clusters"].as_array().unwrap().is_empty() && !g["goal"]["clusters"].as_array().unwrap().is_empty()).count();
+    assert_eq!(both, 0, "a single grasp reaches start and goal: no switch needed");
+    let akr = files(&dir, "cache", &r, "akr/summit_franka/dw/door_handle_link");
+    let rec: AkrRecord = json(&akr["akr.json"]);
+    let ev = files(&dir, "cache", &r, "esdf/k/dw/door_joint/0.0..1.2");
+    let header: EsdfHeader = json(&ev["esdf.json"]);
+    let field = Esdf::from_parts(&header, &std::fs::read(&ev["esdf.f32"]).unwrap()).unwrap();
+    let p = header.placement;
+    let placement = Isometry3::from_parts(Translation3::new(p[0], p[1], p[2]), UnitQuaternion::from_quaternion(Quaternion::new(p[3], p[4], p[5], p[6])));
+    let robot_spheres: SphereSet = json(&files(&dir, "cache", &r, "spheres/robot/summit_franka")["spheres.json"]);
+    let tset: automoma::trajopt::TrajectorySet = json(&files(&dir, "cache", &r, "trajectories/open/summit_franka/dw/k/1.2")["trajectories.json"]);
+    assert!(tset.valid >= 1, "no valid switched trajectory: {:?}", tset.rejected);
+    let obj = rec.base + rec.arm;
+    let model = |g: usize| Model::from_urdf_file(&akr[&format!("akr_{g}.urdf")]).unwrap();
+    for t in &tset.trajectories {
+        let held: Vec<Option<usize>> = t.segments.iter().map(|s| s.grasp).collect();
+        let (g1, g2) = match held.as_slice() {
+            [Some(a), None, Some(b)] if a != b => (*a, *b),
+            other => panic!("expected grasp, release, other grasp; found {other:?}"),
+        };
+        let (m1, m2) = (model(g1), model(g2));
+        let (released, regrasp) = (t.segments[1].first_sample, t.segments[2].first_sample);
+        let xs = &t.positions;
+        assert!(xs[0][obj].abs() < 1e-9 && (xs.last().unwrap()[obj] - 1.2).abs() < 1e-9);
+        let handle = m1.link(&rec.handle_link).unwrap();
+        let (tcp, tip) = (m1.link(&rec.tcp_link).unwrap(), m1.link(&rec.tip_link).unwrap());
+        // Held: the dishwasher stays where it stands.
+        for (k, x) in xs.iter().enumerate().filter(|(k, _)| *k < released || *k >= regrasp) {
+            let m = if k < released { &m1 } else { &m2 };
+            let dev = placement.inverse() * m.fk(x).unwrap()[tip];
+            assert!(dev.translation.vector.norm() <= 0.01 && dev.rotation.angle() <= 0.05, "step {k}: tip moved {dev}");
+        }
+        // Released: the door stands still at the switch state while the hand backs off and
+        // comes back; the second grasp takes the handle where the first left it.
+        let state = t.segments[1].object_state.clone().unwrap();
+        let h1 = m1.fk(&xs[released - 1]).unwrap()[handle];
+        let h2 = m2.fk(&xs[regrasp]).unwrap()[handle];
+        assert!((h1.translation.vector - h2.translation.vector).norm() < 0.01 && h1.rotation.angle_to(&h2.rotation) < 0.05, "re-grasped elsewhere: {h1} vs {h2}");
+        let mut farthest: f64 = 0.0;
+        for x in &xs[released..regrasp] {
+            assert!(x[obj..].iter().zip(&state).all(|(a, b)| (a - b).abs() < 1e-12), "the door moved while released");
+            let tcp_now = m1.fk(x).unwrap()[tcp];
+            farthest = farthest.max((tcp_now.translation.vector - m1.fk(&xs[released - 1]).unwrap()[tcp].translation.vector).norm());
+        }
+        assert!(farthest >= 0.05, "the hand never let go: it moved {farthest} m");
+        // Everywhere: the robot clears the scene, limits, velocity and acceleration hold.
+        let dt = tset.dt_s;
+        for (k, x) in xs.iter().enumerate() {
+            let poses = m1.fk(x).unwrap();
+            for l in &robot_spheres.links {
+                let li = m1.link(&l.link).unwrap();
+                let gripper = l.link.contains("hand") || l.link.contains("finger");
+                let need = if gripper { 0.01 - automoma::collision::GRIPPER_SLACK_M } else { 0.01 } - 1e-6;
+                for s in &l.spheres {
+                    let d = field.sample(&(poses[li] * Point3::new(s[0], s[1], s[2]))).0 - s[3];
+                    assert!(d >= need, "step {k}: {} sphere clearance {d}", l.link);
+                }
+            }
+            for i in 0..x.len() {
+                assert!(x[i] >= rec.lower[i] - 1e-9 && x[i] <= rec.upper[i] + 1e-9);
+                if k >= 1 {
+                    assert!(((x[i] - xs[k - 1][i]) / dt).abs() <= rec.velocity[i] * (1.0 + 1e-6), "step {k}: joint {i} velocity");
+                }
+                if k >= 2 {
+                    assert!(((x[i] - 2.0 * xs[k - 1][i] + xs[k - 2][i]) / (dt * dt)).abs() <= rec.acceleration[i] * (1.0 + 1e-6), "step {k}: joint {i} acceleration");
+                }
+            }
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn door_and_drawer_trajectories_are_valid_and_reproducible() {
     let dir = scratch("planner");

@@ -1,0 +1,289 @@
+//! Grasp switching (paper 4.3): when no single grasp carries the object from its start state to
+//! its goal state, switch grasps on the way. Sample an intermediate object state, solve IK for a
+//! first grasp there (one that reaches the start) and for a second grasp there (one that
+//! reaches the goal), plan the first segment (start to the intermediate state, first grasp),
+//! a transition (release, retreat, move, approach, re-grasp; the object stands still at the
+//! intermediate state) and the last segment (intermediate state to goal, second grasp), and
+//! join them into one continuous trajectory with the grasp in use recorded per sample.
+//!
+//! Invariants:
+//! - Every sample of a switched trajectory passes the checks of its segment: the attached
+//!   segments [`crate::trajopt::check`]'s (tip, limits, velocity, acceleration, collision); the
+//!   transition the limits, velocity and acceleration bounds, and collision of the robot against
+//!   the field and against the object's links held at the intermediate state, at every sample
+//!   and at sub-steps of at most [`crate::trajopt::SUBSTEP_M`].
+//! - Segments join at rest (the planner's segments start and end at zero velocity), so the whole
+//!   is continuous in position and velocity.
+//! - Deterministic: candidates are ordered by (intermediate state, weighted joint distance of
+//!   the two grasps' configurations, indices) and each is planned from its own derived seed.
+//!
+//! Units: metres, radians, seconds.
+
+use crate::ik::{IkConfig, IkRecord, object_state, solve_state};
+use crate::problem::{Posed, Problem, Scales};
+use crate::rng::Rng;
+use crate::trajopt::{Metrics, Reason, SUBSTEP_M, Segment, TrajConfig, Trajectory, plan_pair, retime, within_limits, within_limits_at_rest};
+use nalgebra::{Isometry3, Translation3};
+use rayon::prelude::*;
+use std::collections::BTreeMap;
+
+/// Intermediate object states tried, as fractions of the way from start to goal.
+pub const FRACTIONS: [f64; 3] = [0.5, 0.35, 0.65];
+/// How far the hand backs off the handle along its approach axis before moving, metres.
+pub const RETREAT_M: f64 = 0.10;
+/// IK seeds per grasp at an intermediate state (at most the task's own per-grasp seeds).
+pub const MID_SEEDS: usize = 200;
+/// Representatives kept per grasp at an intermediate state.
+pub const MID_CLUSTERS: usize = 2;
+
+/// What the switch planner did for one task.
+#[derive(Debug, Default)]
+pub struct SwitchOutcome {
+    pub trajectories: Vec<Trajectory>,
+    pub attempted: usize,
+    pub rejected: BTreeMap<String, usize>,
+    pub iterations: usize,
+}
+
+fn dist2(a: &[f64], b: &[f64], w: &[f64], dofs: usize) -> f64 {
+    (0..dofs).map(|i| w[i] * (a[i] - b[i]) * (a[i] - b[i])).sum()
+}
+
+/// The configuration with the TCP backed off `RETREAT_M` along its approach axis from where it
+/// is at `x`, the base and the object held, or None if the arm cannot get there.
+fn retreat(p: &Problem, x: &[f64]) -> Option<Vec<f64>> {
+    let mut posed = Posed::default();
+    p.pose(x, &mut posed);
+    let mut a = p.clone();
+    a.target = (p.tcp, posed.poses[p.tcp] * Translation3::new(0.0, 0.0, -RETREAT_M));
+    // Limits pin the base where it is; the solver's active set holds DoFs at their limits.
+    let base = p.record.base;
+    a.lower[..base].copy_from_slice(&x[..base]);
+    a.upper[..base].copy_from_slice(&x[..base]);
+    let pose_only = Scales { tip_position: 1.0, tip_rotation: 0.3, collision: 0.0, activation: 0.0, pair_activation: 0.0 };
+    let done = |p: &Problem, posed: &Posed| {
+        let e = p.target_error(posed);
+        e.position_m < 0.002 && e.rotation_rad < 0.02
+    };
+    let mut y = x.to_vec();
+    crate::ik::lm(&a, &mut y, p.record.base + p.record.arm, &pose_only, 80, &done);
+    a.pose(&y, &mut posed);
+    let e = a.target_error(&posed);
+    (e.position_m < 0.005 && e.rotation_rad < 0.05 && y[..p.record.base] == x[..p.record.base]).then_some(y)
+}
+
+/// Checks a transition's samples (at the fixed dt) on a problem whose object is frozen:
+/// limits, velocity and acceleration, and collision against the field and the object.
+fn check_transition(p: &Problem, x: &[Vec<f64>], cfg: &TrajConfig) -> Result<f64, Reason> {
+    let mut posed = Posed::default();
+    let mut pb = Posed::default();
+    let horizon = cfg.margin_m + 0.05;
+    let mut min_clear = f64::INFINITY;
+    for xi in x {
+        if xi.iter().zip(&p.lower).zip(&p.upper).any(|((v, lo), hi)| *v < lo - 1e-9 || *v > hi + 1e-9) {
+            return Err("joint_limits");
+        }
+        p.pose(xi, &mut posed);
+        let c = p.body.clearance(&posed, &p.world, horizon);
+        if c.outside {
+            return Err("outside_field");
+        }
+        if !c.ok(cfg.margin_m) {
+            return Err("collision");
+        }
+        min_clear = min_clear.min(c.world);
+    }
+    if !within_limits_at_rest(x, cfg.dt_s, &p.record.velocity, &p.record.acceleration) {
+        return Err("velocity_acceleration");
+    }
+    for k in 0..x.len() - 1 {
+        p.pose(&x[k], &mut posed);
+        p.pose(&x[k + 1], &mut pb);
+        let moved = posed.centres.iter().zip(&pb.centres).map(|(a, b)| (a - b).norm()).fold(0.0, f64::max);
+        let sub = (moved / SUBSTEP_M).ceil() as usize;
+        for j in 1..sub {
+            let u = j as f64 / sub as f64;
+            let xi: Vec<f64> = x[k].iter().zip(&x[k + 1]).map(|(a, b)| a + (b - a) * u).collect();
+            p.pose(&xi, &mut posed);
+            let c = p.body.clearance(&posed, &p.world, horizon);
+            if c.world < 0.0 || c.pairs < 0.0 || c.outside {
+                return Err("collision_between_samples");
+            }
+        }
+    }
+    Ok(min_clear)
+}
+
+/// The transition from `m1` (first grasp, object at the intermediate state) to `m2` (second
+/// grasp, same state): release, back off, move, approach, grasp. The object's links are frozen
+/// where the first grasp left them and the tip constraint is off; the path through the two
+/// backed-off configurations is optimised like any trajectory (smoothness and collision, now
+/// against the standing object too), then timed at the fixed dt and checked.
+fn transition(p1: &Problem, p2: &Problem, m1: &[f64], m2: &[f64], cfg: &TrajConfig) -> Result<(Vec<Vec<f64>>, f64, usize), Reason> {
+    let r1 = retreat(p1, m1).ok_or("retreat")?;
+    let r2 = retreat(p2, m2).ok_or("approach")?;
+    let mut posed = Posed::default();
+    p1.pose(m1, &mut posed);
+    let frozen: Vec<(usize, Isometry3<f64>)> = p1.model.links.iter().enumerate().filter(|(_, l)| l.name.starts_with(crate::akr::OBJECT_PREFIX)).map(|(i, _)| (i, posed.poses[i])).collect();
+    let mut p = p2.clone();
+    p.constraint = crate::problem::Constraint::Free;
+    p.freeze(frozen);
+    // Waypoints along m1 -> r1 -> r2 -> m2, spaced by weighted joint distance.
+    let via = [m1.to_vec(), r1, r2, m2.to_vec()];
+    let w8 = &p.record.weights;
+    let len: Vec<f64> = via.windows(2).map(|v| dist2(&v[0], &v[1], w8, w8.len()).sqrt().max(1e-9)).collect();
+    let total: f64 = len.iter().sum();
+    let steps = cfg.steps.max(4);
+    let mut w: Vec<Vec<f64>> = (0..steps)
+        .map(|i| {
+            let mut s = total * i as f64 / (steps - 1) as f64;
+            let mut k = 0;
+            while k + 1 < len.len() && s > len[k] {
+                s -= len[k];
+                k += 1;
+            }
+            let u = (s / len[k]).clamp(0.0, 1.0);
+            via[k].iter().zip(&via[k + 1]).map(|(a, b)| a + (b - a) * u).collect()
+        })
+        .collect();
+    let it = crate::trajopt::optimise(&p, &mut w, cfg);
+    let x = retime(&p, &w, cfg.dt_s).ok_or("retime")?;
+    let clear = check_transition(&p, &x, cfg)?;
+    Ok((x, clear, it))
+}
+
+/// Plans grasp-switching trajectories for a task whose IK record `ik` has grasps reaching the
+/// start and (other) grasps reaching the goal: at most `max` candidates, `seeds` optimiser seeds
+/// per segment.
+pub fn plan(problems: &[Problem], ik: &IkRecord, ikcfg: &IkConfig, cfg: &TrajConfig, seeds: usize, max: usize, seed: u64) -> SwitchOutcome {
+    let mut out = SwitchOutcome::default();
+    let by_grasp = |g: usize| problems.iter().find(|p| p.grasp == g);
+    let firsts: Vec<usize> = ik.grasps.iter().filter(|g| !g.start.clusters.is_empty()).map(|g| g.grasp).collect();
+    let lasts: Vec<usize> = ik.grasps.iter().filter(|g| !g.goal.clusters.is_empty()).map(|g| g.grasp).collect();
+    if firsts.is_empty() || lasts.is_empty() || problems.is_empty() || max == 0 {
+        return out;
+    }
+    let robot_dofs = problems[0].record.base + problems[0].record.arm;
+    let weights = problems[0].record.weights.clone();
+    let mid_cfg = IkConfig { seeds: ikcfg.seeds.clamp(1, MID_SEEDS), clusters: MID_CLUSTERS, ..ikcfg.clone() };
+    // (fraction index, distance, g1, i1, g2, i2) over every intermediate state.
+    let mut candidates = Vec::new();
+    let mut mids: Vec<BTreeMap<usize, Vec<Vec<f64>>>> = Vec::new();
+    for (fi, f) in FRACTIONS.iter().enumerate() {
+        let state = ik.start + (ik.goal - ik.start) * f;
+        let mut sols: BTreeMap<usize, Vec<Vec<f64>>> = BTreeMap::new();
+        for g in firsts.iter().chain(&lasts).copied().collect::<std::collections::BTreeSet<_>>() {
+            let Some(p) = by_grasp(g) else { continue };
+            let Ok(q) = object_state(p, &ik.joint, state) else { continue };
+            let s = solve_state(p, &mid_cfg, &q, Rng::derive(seed, 0x5717c4 + (fi as u64) * 1000 + g as u64).0);
+            out.iterations += s.iterations;
+            sols.insert(g, s.clusters);
+        }
+        for &g1 in &firsts {
+            for &g2 in lasts.iter().filter(|&&g2| g2 != g1) {
+                for (i1, a) in sols.get(&g1).into_iter().flatten().enumerate() {
+                    for (i2, b) in sols.get(&g2).into_iter().flatten().enumerate() {
+                        candidates.push((fi, dist2(a, b, &weights, robot_dofs), g1, i1, g2, i2));
+                    }
+                }
+            }
+        }
+        mids.push(sols);
+    }
+    candidates.sort_by(|a, b| (a.0).cmp(&b.0).then(a.1.total_cmp(&b.1)).then((a.2, a.3, a.4, a.5).cmp(&(b.2, b.3, b.4, b.5))));
+    candidates.truncate(max);
+    out.attempted = candidates.len();
+    let nearest = |list: &[Vec<f64>], to: &[f64]| -> usize {
+        (0..list.len()).min_by(|&i, &j| dist2(&list[i], to, &weights, weights.len()).total_cmp(&dist2(&list[j], to, &weights, weights.len()))).unwrap_or(0)
+    };
+    let results: Vec<(Result<Trajectory, String>, usize)> = candidates
+        .par_iter()
+        .enumerate()
+        .map(|(k, &(fi, _, g1, i1, g2, i2))| {
+            let (p1, p2) = (by_grasp(g1).expect("grasp"), by_grasp(g2).expect("grasp"));
+            let (m1, m2) = (&mids[fi][&g1][i1], &mids[fi][&g2][i2]);
+            let s1 = ik.grasps.iter().find(|g| g.grasp == g1).expect("grasp");
+            let s2 = ik.grasps.iter().find(|g| g.grasp == g2).expect("grasp");
+            let si = nearest(&s1.start.clusters, m1);
+            let gi = nearest(&s2.goal.clusters, m2);
+            let base = Rng::derive(seed, k as u64).0;
+            let (a, ia) = plan_pair(p1, &s1.start.clusters[si], m1, cfg, seeds, base ^ 1);
+            let a = match a {
+                Ok(a) => a,
+                Err(r) => return (Err(format!("switch_first_{r}")), ia),
+            };
+            let (b, clear, ib) = match transition(p1, p2, m1, m2, cfg) {
+                Ok(b) => b,
+                Err(r) => return (Err(format!("switch_transition_{r}")), ia),
+            };
+            let (c, ic) = plan_pair(p2, m2, &s2.goal.clusters[gi], cfg, seeds, base ^ 2);
+            let c = match c {
+                Ok(c) => c,
+                Err(r) => return (Err(format!("switch_second_{r}")), ia + ib + ic),
+            };
+            (join(p1, g1, g2, [si, gi], &a, &b, &c, clear, m1, cfg).map_err(|r| format!("switch_{r}")), ia + ib + ic)
+        })
+        .collect();
+    for (r, it) in results {
+        out.iterations += it;
+        match r {
+            Ok(t) => out.trajectories.push(t),
+            Err(reason) => *out.rejected.entry(reason).or_default() += 1,
+        }
+    }
+    out
+}
+
+/// One trajectory from the three segments (each starting where the last ended). Segments
+/// meet at rest; where a segment's last step and the next one's first step together exceed an
+/// acceleration bound, the joint sample is held for one more step (a dwell), which separates
+/// them.
+#[allow(clippy::too_many_arguments)]
+fn join(p: &Problem, g1: usize, g2: usize, pair: [usize; 2], a: &Trajectory, b: &[Vec<f64>], c: &Trajectory, transition_clearance: f64, mid: &[f64], cfg: &TrajConfig) -> Result<Trajectory, Reason> {
+    let (vel, acc) = (&p.record.velocity, &p.record.acceleration);
+    let mut positions = Vec::new();
+    let mut firsts = Vec::new();
+    for (k, seg) in [a.positions.as_slice(), b, c.positions.as_slice()].into_iter().enumerate() {
+        if k == 0 {
+            positions.extend_from_slice(seg);
+            firsts.push(0);
+            continue;
+        }
+        let n = positions.len();
+        let joint_ok = within_limits(&[positions[n - 2].clone(), positions[n - 1].clone(), seg[1].clone()], cfg.dt_s, vel, acc);
+        if !joint_ok {
+            positions.push(seg[0].clone());
+        }
+        // The segment's first sample is the last one pushed; it starts there.
+        firsts.push(positions.len() - 1);
+        positions.extend_from_slice(&seg[1..]);
+    }
+    if !within_limits_at_rest(&positions, cfg.dt_s, vel, acc) {
+        return Err("junction");
+    }
+    // The release starts after the first grasp's last sample; the second grasp holds from the
+    // transition's last sample (the first of the last segment) on.
+    let released = firsts[1] + 1;
+    let regrasp = firsts[2];
+    let state = mid[p.object_dofs.clone()].to_vec();
+    let segments = vec![
+        Segment { first_sample: 0, grasp: Some(g1), object_state: None },
+        Segment { first_sample: released, grasp: None, object_state: Some(state) },
+        Segment { first_sample: regrasp, grasp: Some(g2), object_state: None },
+    ];
+    let mut m = Metrics {
+        iterations: a.metrics.iterations + c.metrics.iterations,
+        seed: a.metrics.seed,
+        max_tip_translation_m: a.metrics.max_tip_translation_m.max(c.metrics.max_tip_translation_m),
+        max_tip_rotation_rad: a.metrics.max_tip_rotation_rad.max(c.metrics.max_tip_rotation_rad),
+        min_clearance_m: a.metrics.min_clearance_m.min(c.metrics.min_clearance_m).min(transition_clearance),
+        ..Metrics::default()
+    };
+    for k in 0..positions.len() - 1 {
+        let (x, y) = (&positions[k], &positions[k + 1]);
+        m.base_effort_m += ((y[0] - x[0]).powi(2) + (y[1] - x[1]).powi(2)).sqrt();
+        m.arm_effort_rad += (p.record.base..p.record.base + p.record.arm).map(|d| (y[d] - x[d]).abs()).sum::<f64>();
+    }
+    m.duration_s = (positions.len() - 1) as f64 * cfg.dt_s;
+    Ok(Trajectory { grasp: g1, pair, positions, metrics: m, segments })
+}
