@@ -350,6 +350,24 @@ fps = 20.0
         assert_eq!(placed.len(), 4, "k-{k}: {placed:?}");
     }
     assert!(areas.windows(2).all(|w| w[1] < w[0]), "{areas:?}");
+
+    // A second build changes nothing; scaling the Sektion rebuilds it, the kitchens that embed
+    // it and what plans in them (the dishwasher's tasks see the Sektion as an obstacle), and
+    // the dataset: nothing of the dishwasher's own or the mug's.
+    let again = common::Built::run(&file, &d.path().join("cache"));
+    assert_eq!(again.report.summary.built, 0);
+    let text = std::fs::read_to_string(&file).unwrap();
+    std::fs::write(&file, text.replace("sektion_cabinet.urdf\"\n", "sektion_cabinet.urdf\"\nscale = 0.9\n")).unwrap();
+    let edited = common::Built::run(&file, &d.path().join("cache"));
+    let built: std::collections::BTreeSet<String> = edited.report.artefacts.iter().filter(|a| a.status == automoma::exec::Status::Built).map(|a| a.id.clone()).collect();
+    let mut expected: std::collections::BTreeSet<String> = ["scale_object/sektion".to_string(), "dataset".to_string()].into_iter().collect();
+    for k in 1..=3 {
+        expected.insert(format!("generate_scene/k-{k}"));
+        expected.insert(format!("esdf/k-{k}/dw/door_joint/0.0..0.6"));
+        expected.insert(format!("ik/open/summit_franka/dw/k-{k}/0.6"));
+        expected.insert(format!("trajectories/open/summit_franka/dw/k-{k}/0.6"));
+    }
+    assert_eq!(built, expected);
 }
 
 /// The benchmark's six kitchens, exactly as `pipelines/benchmark.toml` declares them: the wall
