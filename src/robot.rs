@@ -18,6 +18,8 @@
 //! joints = ["j1", "j2"]               # planned joints, in order, after the virtual base
 //! fixed = { finger = 0.04 }           # positions of joints held still (others: 0)
 //! tcp_link = "tcp"
+//! tcp_xyz = [0.0, 0.0, 0.0]           # optional: the TCP frame in tcp_link's (a link `automoma_tcp`
+//! tcp_rpy = [0.0, 0.0, 0.0]           #   is added there), so that +z approaches and +y closes
 //! weights = [2, 2, 1, 1, 1]           # per DoF: base x, y, yaw, then each planned joint
 //! base_velocity = [0.5, 0.5, 1.0]     # m/s, m/s, rad/s
 //! base_acceleration = [1.0, 1.0, 2.0] # m/s^2, m/s^2, rad/s^2
@@ -81,6 +83,9 @@ struct RawArm {
     mount_rpy: [f64; 3],
 }
 
+/// The link added for a TCP given by `tcp_xyz` / `tcp_rpy`.
+pub const TCP_LINK: &str = "automoma_tcp";
+
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawPlanning {
@@ -88,6 +93,8 @@ struct RawPlanning {
     #[serde(default)]
     fixed: BTreeMap<String, f64>,
     tcp_link: String,
+    tcp_xyz: Option<[f64; 3]>,
+    tcp_rpy: Option<[f64; 3]>,
     weights: Option<Vec<f64>>,
     base_velocity: [f64; 3],
     base_acceleration: [f64; 3],
@@ -197,6 +204,31 @@ impl Robot {
         let values: HashMap<String, f64> = p.fixed.iter().map(|(k, v)| (k.clone(), *v)).collect();
         let mut planned = freeze(&full, &|n| planned_set.contains(n), &values)?;
         planned.reorder_active(&p.joints.iter().map(String::as_str).collect::<Vec<_>>())?;
+        let mut tcp_link = p.tcp_link.clone();
+        if p.tcp_xyz.is_some() || p.tcp_rpy.is_some() {
+            // A TCP frame offset from the named link: a fixed child link, appended (the joint
+            // list stays topologically ordered).
+            let (xyz, rpy) = (p.tcp_xyz.unwrap_or_default(), p.tcp_rpy.unwrap_or_default());
+            if !xyz.iter().chain(&rpy).all(|v| v.is_finite()) {
+                return Err(schema("planning.tcp_xyz and tcp_rpy: expected finite numbers".into()));
+            }
+            let parent = planned.link(&p.tcp_link)?;
+            let child = planned.links.len();
+            planned.links.push(crate::kinematics::Link { name: TCP_LINK.into(), parent_joint: Some(planned.joints.len()), visuals: Vec::new(), collisions: Vec::new() });
+            planned.joints.push(crate::kinematics::Joint {
+                name: format!("{TCP_LINK}_joint"),
+                kind: crate::kinematics::JointKind::Fixed,
+                parent,
+                child,
+                origin: crate::kinematics::pose_from_xyz_rpy(xyz, rpy),
+                axis: nalgebra::Vector3::x_axis(),
+                lower: 0.0,
+                upper: 0.0,
+                velocity: 0.0,
+                source: crate::kinematics::Source::None,
+            });
+            tcp_link = TCP_LINK.into();
+        }
         let dof = 3 + p.joints.len();
         let weights = p.weights.clone().unwrap_or_else(|| vec![1.0; dof]);
         if weights.len() != dof || weights.iter().any(|w| !(w.is_finite() && *w > 0.0)) {
@@ -241,7 +273,7 @@ impl Robot {
             Some(h) => return Err(schema(format!("planning.home: expected {} finite values, found {:?}", p.joints.len(), h))),
             None => planned.neutral(),
         };
-        Ok(Robot { name: raw.name, full, planned, tcp_link: p.tcp_link.clone(), weights, velocity, acceleration, fixed: p.fixed.clone(), home, spheres, sphere_skip: raw.spheres.skip_links.clone(), files })
+        Ok(Robot { name: raw.name, full, planned, tcp_link, weights, velocity, acceleration, fixed: p.fixed.clone(), home, spheres, sphere_skip: raw.spheres.skip_links.clone(), files })
     }
 
     /// Number of planned DoFs including the virtual base.
@@ -285,6 +317,23 @@ mod tests {
     fn robot(name: &str) -> Robot {
         let f = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/robots").join(format!("{name}.toml"));
         Robot::load(&f).unwrap_or_else(|e| panic!("{name}: {e}"))
+    }
+
+    #[test]
+    fn tcp_offsets_put_the_approach_on_z() {
+        // TIAGo: PAL's grasping frame approaches along its x; automoma's TCP along its z.
+        let t = robot("tiago");
+        assert_eq!(t.tcp_link, TCP_LINK);
+        let q = t.planned.neutral();
+        let poses = t.planned.fk(&q).unwrap();
+        let (tcp, frame) = (poses[t.planned.link(TCP_LINK).unwrap()], poses[t.planned.link("gripper_grasping_frame").unwrap()]);
+        assert!((tcp.rotation * nalgebra::Vector3::z() - frame.rotation * nalgebra::Vector3::x()).norm() < 1e-9);
+        assert!((tcp.translation.vector - frame.translation.vector).norm() < 1e-12);
+        // ridgeback_ur5: 0.15 m out of the tool flange.
+        let r = robot("ridgeback_ur5");
+        let poses = r.planned.fk(&r.planned.neutral()).unwrap();
+        let (tcp, flange) = (poses[r.planned.link(TCP_LINK).unwrap()], poses[r.planned.link("ur_arm_tool0").unwrap()]);
+        assert!(((flange.inverse() * tcp).translation.vector - nalgebra::Vector3::new(0.0, 0.0, 0.15)).norm() < 1e-12);
     }
 
     #[test]
