@@ -7,6 +7,9 @@
 //! island an aisle's width in front of it, counters on three walls). The paper's benchmark of six
 //! scenes is `confinement = (k - 1) / 5` for k = 1..6 ([`benchmark_confinement`]).
 //!
+//! Rigid objects embedded with `surface` rest on a support surface in their preferred stable
+//! pose, clear of every solid.
+//!
 //! Layout (world frame, metres): the room spans x in [-W/2, W/2], y in [-D/2, D/2], the floor's
 //! top is z = 0, the back wall's inner face is y = D/2. Embedded objects stand (or hang) with
 //! their back against the back wall and their front (+x of the object's frame) facing -y.
@@ -62,6 +65,9 @@ pub enum Mount {
     Wall,
     /// Stands on a counter against the back wall.
     Counter,
+    /// A rigid object resting on one of the kitchen's support surfaces (counter tops, the
+    /// island, the table, the shelf), in a stable pose, clear of everything else.
+    Surface,
 }
 
 /// An object to embed: its pipeline name, mount, bounds at its zero state (object frame) and
@@ -72,6 +78,8 @@ pub struct Embed {
     pub mount: Mount,
     pub bounds: (Point3<f64>, Point3<f64>),
     pub handles: Vec<(String, Point3<f64>)>,
+    /// A rigid object's closed mesh and resting poses (needed for [`Mount::Surface`]).
+    pub rigid: Option<(TriMesh, Vec<crate::rigid::StablePose>)>,
 }
 
 impl Embed {
@@ -98,7 +106,7 @@ impl Embed {
         if !lo.x.is_finite() {
             return Err(format!("object `{name}` has no geometry"));
         }
-        Ok(Embed { name: name.into(), mount, bounds: (lo, hi), handles })
+        Ok(Embed { name: name.into(), mount, bounds: (lo, hi), handles, rigid: None })
     }
 }
 
@@ -207,7 +215,8 @@ pub fn generate(spec: &KitchenSpec) -> Kitchen {
 
     // The embedded row along the back wall, centred near the middle.
     let gap = 0.02;
-    let widths: Vec<f64> = spec.embed.iter().map(|e| e.bounds.1.y - e.bounds.0.y).collect();
+    let row_embeds: Vec<&Embed> = spec.embed.iter().filter(|e| e.mount != Mount::Surface).collect();
+    let widths: Vec<f64> = row_embeds.iter().map(|e| e.bounds.1.y - e.bounds.0.y).collect();
     let row: f64 = widths.iter().sum::<f64>() + gap * widths.len().saturating_sub(1) as f64;
     let slack = (w / 2.0 - row / 2.0 - 1.0).max(0.0) * 0.5;
     let row_lo = rng.uniform(-slack, slack) - row / 2.0;
@@ -216,12 +225,12 @@ pub fn generate(spec: &KitchenSpec) -> Kitchen {
     let mut row_depth: f64 = COUNTER_D;
     let mut embedded_boxes: Vec<(Vector3<f64>, Vector3<f64>)> = Vec::new();
     let mut surfaces = Vec::new();
-    for (e, &ew) in spec.embed.iter().zip(&widths) {
+    for (e, &ew) in row_embeds.iter().zip(&widths) {
         let (lo, hi) = e.bounds;
         let z = match e.mount {
             Mount::Floor => -lo.z,
             Mount::Wall => spec.wall_mount_m - lo.z,
-            Mount::Counter => COUNTER_H - lo.z,
+            Mount::Counter | Mount::Surface => COUNTER_H - lo.z,
         };
         // Object frame to world: rotate by FACING_ROOM (x -> -y, y -> x), back (min x) on the wall.
         let t = Vector3::new(x - lo.y, d / 2.0 + lo.x, z);
@@ -243,7 +252,7 @@ pub fn generate(spec: &KitchenSpec) -> Kitchen {
         x += ew + gap;
     }
     let row_hi = x - gap;
-    let (row_lo, row_hi) = if spec.embed.is_empty() { (-0.3, 0.3) } else { (row_lo, row_hi) };
+    let (row_lo, row_hi) = if row_embeds.is_empty() { (-0.3, 0.3) } else { (row_lo, row_hi) };
 
     // Counters along the back wall, beside the row, with an open gap next to it that closes
     // with confinement; a fridge at one end once the kitchen is not open.
@@ -344,6 +353,20 @@ pub fn generate(spec: &KitchenSpec) -> Kitchen {
         }
     }
 
+    // Rigid objects go on the surfaces, clear of every solid and of each other.
+    let mut obstacles: Vec<(Point3<f64>, Point3<f64>)> = boxes.iter().filter(|b| b.name != "floor").map(|b| (Point3::from(b.lo()), Point3::from(b.hi()))).collect();
+    obstacles.extend(meshes.iter().filter_map(|(_, m)| m.bounds()));
+    obstacles.extend(embedded_boxes.iter().map(|(a, b)| (Point3::from(*a), Point3::from(*b))));
+    for (i, e) in spec.embed.iter().enumerate().filter(|(_, e)| e.mount == Mount::Surface) {
+        let Some((mesh, stable)) = &e.rigid else { continue };
+        if let Some((_, pose)) = crate::rigid::placements_of(mesh, stable, &surfaces, &obstacles, 1, spec.seed ^ (0x5u64 << 32) ^ i as u64).into_iter().next() {
+            let mut m = mesh.clone();
+            m.transform(&pose);
+            obstacles.extend(m.bounds());
+            objects.push((e.name.clone(), pose, Mount::Surface));
+        }
+    }
+
     let mut k = Kitchen { spec_name: spec.name.clone(), seed: spec.seed, confinement: c, boxes, meshes, objects, surfaces, metrics: Metrics { room_m: [w, d], free_floor_m2: 0.0, standing_m2: 0.0, handles: Vec::new() } };
     k.metrics = k.measure(spec, &embedded_boxes);
     k
@@ -401,7 +424,8 @@ impl Kitchen {
             }
         }
         let mut handles = Vec::new();
-        for (e, (name, pose, _)) in spec.embed.iter().zip(&self.objects) {
+        for (name, pose, _) in &self.objects {
+            let Some(e) = spec.embed.iter().find(|e| &e.name == name) else { continue };
             for (link, p) in &e.handles {
                 let wp = pose * p;
                 let nearest = standing.iter().map(|(x, y)| (x - wp.x).hypot(y - wp.y)).fold(f64::INFINITY, f64::min);
@@ -486,7 +510,16 @@ impl Stage for GenerateSceneStage {
         let mut embed = Vec::new();
         for (o, i) in objects.iter().zip(&inputs) {
             let model = crate::kinematics::Model::from_urdf_file(i.file("object.urdf")?).map_err(|e| StageError::Failed(e.to_string()))?;
-            embed.push(Embed::of_model(&o.name, o.mount, &model).map_err(StageError::Failed)?);
+            let mut e = Embed::of_model(&o.name, o.mount, &model).map_err(StageError::Failed)?;
+            if o.mount == Mount::Surface {
+                if !i.files.iter().any(|(n, _)| n == "stable.json") {
+                    return Err(StageError::Failed(format!("object `{}` has no stable.json: only rigid objects (generator box, can, bottle, mug, bowl or mesh) rest on surfaces", o.name)));
+                }
+                let stable: Vec<crate::rigid::StablePose> = serde_json::from_slice(&i.read("stable.json")?).map_err(|e| StageError::Failed(format!("{}: stable.json: {e}", o.name)))?;
+                let mesh = crate::object::merge("body", &model.links[model.root].collisions).map_err(|e| StageError::Failed(e.to_string()))?.ok_or_else(|| StageError::Failed(format!("object `{}` has no collision mesh", o.name)))?;
+                e.rigid = Some((mesh, stable));
+            }
+            embed.push(e);
             for (n, p) in &i.files {
                 let bytes = std::fs::read(p).map_err(|e| StageError::io(p, e))?;
                 out.write(&format!("objects/{}/{n}", o.name), &bytes)?;
@@ -494,6 +527,11 @@ impl Stage for GenerateSceneStage {
         }
         let name: String = job.param("name")?;
         let k = generate(&KitchenSpec { name, seed, confinement, wall_mount_m, embed });
+        for o in objects.iter().filter(|o| o.mount == Mount::Surface) {
+            if !k.objects.iter().any(|(n, _, _)| n == &o.name) {
+                return Err(StageError::Failed(format!("no support surface of this kitchen has room for `{}`", o.name)));
+            }
+        }
         k.write(out)
     }
 }
@@ -513,7 +551,7 @@ mod tests {
             let (a, b) = hm.bounds().unwrap();
             (h.link.clone(), nalgebra::center(&a, &b))
         }).collect();
-        Embed { name: "wall_cabinet".into(), mount: Mount::Wall, bounds: (lo, hi), handles }
+        Embed { name: "wall_cabinet".into(), mount: Mount::Wall, bounds: (lo, hi), handles, rigid: None }
     }
 
     #[test]
@@ -528,6 +566,19 @@ mod tests {
             assert_eq!(kit.scene_toml(), generate(&spec).scene_toml());
         }
         assert!(areas.windows(2).all(|w| w[1] < w[0]), "free floor must shrink: {areas:?}");
+    }
+
+    #[test]
+    fn rigid_objects_find_a_surface_in_every_kitchen() {
+        let mug = crate::rigid::Rigid::generate("mug", crate::rigid::RigidFamily::Mug, &Default::default(), 3).unwrap();
+        let (lo, hi) = mug.mesh.bounds().unwrap();
+        let rigid = Embed { name: "mug".into(), mount: Mount::Surface, bounds: (lo, hi), handles: Vec::new(), rigid: Some((mug.mesh.clone(), mug.stable.clone())) };
+        for seed in 0..100 {
+            let c = seed as f64 / 99.0;
+            let kit = generate(&KitchenSpec { name: "k".into(), seed, confinement: c, wall_mount_m: 1.0, embed: vec![wall_cabinet(), rigid.clone()] });
+            let (_, pose, _) = kit.objects.iter().find(|o| o.0 == "mug").unwrap_or_else(|| panic!("seed {seed}, confinement {c}: no room for the mug"));
+            assert!((pose.rotation * Vector3::z()).z > 0.999);
+        }
     }
 
     #[test]

@@ -146,7 +146,9 @@ impl Scaled {
 }
 
 /// The `scale_object` stage: input role `urdf` (a source URDF; its meshes are further inputs)
-/// or `object` (an upstream `scale_object` artefact); parameter `scale`.
+/// or `object` (an upstream `scale_object` or `generate_object` artefact); parameter `scale`. A
+/// rigid object's `grasps.json` (TCP positions) and `stable.json` (heights, margins, areas)
+/// are scaled too.
 pub struct ScaleObjectStage;
 
 impl Stage for ScaleObjectStage {
@@ -154,7 +156,8 @@ impl Stage for ScaleObjectStage {
         StageKind::ScaleObject
     }
     fn version(&self) -> u32 {
-        1
+        // 2: a rigid object's grasps.json and stable.json are scaled along.
+        2
     }
     fn run(&self, job: &Job<'_>, out: &OutputDir) -> Result<(), StageError> {
         let s: f64 = job.param("scale")?;
@@ -165,7 +168,30 @@ impl Stage for ScaleObjectStage {
         };
         let model = Model::from_urdf_file(&urdf).map_err(|e| StageError::Failed(e.to_string()))?;
         let scaled = scale(&model, s).map_err(|e| StageError::Failed(format!("{}: {e}", urdf.display())))?;
-        scaled.write(out)
+        scaled.write(out)?;
+        // A rigid object's grasps and resting poses scale with it.
+        if let Some(up) = job.inputs_with_role("object").next() {
+            let bad = |f: &str, e: &dyn std::fmt::Display| StageError::Failed(format!("{}/{f}: {e}", up.label));
+            if up.files.iter().any(|(n, _)| n == "grasps.json") {
+                let mut g: serde_json::Value = serde_json::from_slice(&up.read("grasps.json")?).map_err(|e| bad("grasps.json", &e))?;
+                for grasp in g["grasps"].as_array_mut().into_iter().flatten() {
+                    for v in grasp["pose"].as_array_mut().into_iter().flatten().take(3) {
+                        *v = serde_json::json!(v.as_f64().unwrap_or(f64::NAN) * s);
+                    }
+                }
+                out.write("grasps.json", serde_json::to_string_pretty(&g).map_err(|e| bad("grasps.json", &e))?.as_bytes())?;
+            }
+            if up.files.iter().any(|(n, _)| n == "stable.json") {
+                let mut poses: Vec<crate::rigid::StablePose> = serde_json::from_slice(&up.read("stable.json")?).map_err(|e| bad("stable.json", &e))?;
+                for p in &mut poses {
+                    p.z_m *= s;
+                    p.margin_m *= s;
+                    p.area_m2 *= s * s;
+                }
+                out.write("stable.json", serde_json::to_string_pretty(&poses).map_err(|e| bad("stable.json", &e))?.as_bytes())?;
+            }
+        }
+        Ok(())
     }
 }
 

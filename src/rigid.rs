@@ -486,8 +486,7 @@ impl Rigid {
     /// The stable pose to place the object in: upright when it can stand upright (a bowl also
     /// rests on its rim, but is put down on its base), else the best supported.
     pub fn preferred_pose(&self) -> Option<&StablePose> {
-        let up = |p: &StablePose| 1.0 - 2.0 * (p.rotation[1] * p.rotation[1] + p.rotation[2] * p.rotation[2]);
-        self.stable.iter().find(|p| up(p) > 0.999).or(self.stable.first())
+        preferred_pose(&self.stable)
     }
 
     /// Mass (kg), centre of mass and inertia about it, by integrating the closed mesh.
@@ -543,6 +542,12 @@ impl Rigid {
     }
 }
 
+/// The most upright of `stable` when one is upright, else the best supported.
+pub fn preferred_pose(stable: &[StablePose]) -> Option<&StablePose> {
+    let up = |p: &StablePose| 1.0 - 2.0 * (p.rotation[1] * p.rotation[1] + p.rotation[2] * p.rotation[2]);
+    stable.iter().find(|p| up(p) > 0.999).or(stable.first())
+}
+
 /// A horizontal support surface of a scene (a counter top, a table, a shelf): an axis-aligned
 /// rectangle at height `centre[2]`, metres.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -556,9 +561,14 @@ pub struct Surface {
 /// inset from the surface's edges, clear of every box in `obstacles` (axis-aligned
 /// `(min, max)` corners). Seeded; the same inputs give the same placements.
 pub fn placements(rigid: &Rigid, surfaces: &[Surface], obstacles: &[(Point3<f64>, Point3<f64>)], n: usize, seed: u64) -> Vec<(String, Isometry3<f64>)> {
+    placements_of(&rigid.mesh, &rigid.stable, surfaces, obstacles, n, seed)
+}
+
+/// [`placements`] of a closed `mesh` with resting poses `stable` (as `stable.json` lists them).
+pub fn placements_of(mesh: &TriMesh, stable: &[StablePose], surfaces: &[Surface], obstacles: &[(Point3<f64>, Point3<f64>)], n: usize, seed: u64) -> Vec<(String, Isometry3<f64>)> {
     let mut rng = Rng::derive(seed, 0x91ace);
     let mut out = Vec::new();
-    if rigid.stable.is_empty() || surfaces.is_empty() {
+    if stable.is_empty() || surfaces.is_empty() {
         return out;
     }
     for _ in 0..n * 50 {
@@ -566,9 +576,9 @@ pub fn placements(rigid: &Rigid, surfaces: &[Surface], obstacles: &[(Point3<f64>
             break;
         }
         let s = &surfaces[(rng.next_f64() * surfaces.len() as f64) as usize % surfaces.len()];
-        let Some(sp) = rigid.preferred_pose() else { break };
+        let Some(sp) = preferred_pose(stable) else { break };
         let rot = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), rng.uniform(0.0, std::f64::consts::TAU)) * UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(sp.rotation[0], sp.rotation[1], sp.rotation[2], sp.rotation[3]));
-        let mut m = rigid.mesh.clone();
+        let mut m = mesh.clone();
         m.transform(&Isometry3::from_parts(Translation3::identity(), rot));
         let Some((lo, hi)) = m.bounds() else { continue };
         let (hx, hy) = ((hi.x - lo.x) / 2.0, (hi.y - lo.y) / 2.0);

@@ -277,12 +277,13 @@ seed = 4
 [objects.mug]
 generator = "mug"
 seed = 1
+scale = 0.5
 
 [scenes.k]
 generator = "kitchen"
 count = 3
 confinement = [0.0, 1.0]
-objects = { sektion = "floor", dw = "floor" }
+objects = { sektion = "floor", dw = "floor", mug = "surface" }
 
 [[tasks]]
 name = "open"
@@ -327,24 +328,41 @@ fps = 20.0
         mug.write(&OutputDir::new(t.path().to_path_buf())).unwrap();
         std::fs::read(t.path().join("object.urdf")).unwrap()
     });
+    // Scaling a rigid object scales its grasps and resting heights.
+    let g0: serde_json::Value = serde_json::from_slice(&std::fs::read(built.dir("generate_object/mug").join("grasps.json")).unwrap()).unwrap();
+    let g1: serde_json::Value = serde_json::from_slice(&std::fs::read(built.dir("scale_object/mug").join("grasps.json")).unwrap()).unwrap();
+    for (a, b) in g0["grasps"].as_array().unwrap().iter().zip(g1["grasps"].as_array().unwrap()) {
+        for i in 0..7 {
+            let want = a["pose"][i].as_f64().unwrap() * if i < 3 { 0.5 } else { 1.0 };
+            assert!((b["pose"][i].as_f64().unwrap() - want).abs() < 1e-12);
+        }
+    }
+    let s0: Vec<automoma::rigid::StablePose> = serde_json::from_slice(&std::fs::read(built.dir("generate_object/mug").join("stable.json")).unwrap()).unwrap();
+    let s1: Vec<automoma::rigid::StablePose> = serde_json::from_slice(&std::fs::read(built.dir("scale_object/mug").join("stable.json")).unwrap()).unwrap();
+    assert!(s0.iter().zip(&s1).all(|(a, b)| (b.z_m - 0.5 * a.z_m).abs() < 1e-12 && (b.area_m2 - 0.25 * a.area_m2).abs() < 1e-12));
     let mut areas = Vec::new();
     for k in 1..=3 {
         let dir = built.dir(&format!("generate_scene/k-{k}"));
         let scene = automoma::scene::Scene::load(&dir.join("scene.toml")).unwrap();
-        assert_eq!(scene.objects.len(), 2);
+        assert_eq!(scene.objects.len(), 3);
+        // The mug rests upright on one of the support surfaces.
+        let placed_mug = scene.objects.iter().find(|o| o.name == "mug").unwrap();
+        let (lo, hi) = placed_mug.solids[0].mesh.bounds().unwrap();
+        assert!(scene.surfaces.iter().any(|s| (lo.z - s.centre[2]).abs() < 0.002 && (lo.x - s.centre[0]).abs() <= s.size[0] / 2.0 && (hi.y - s.centre[1]).abs() <= s.size[1] / 2.0), "k-{k}: the mug floats at {lo:?}");
+        assert!((placed_mug.pose.rotation * nalgebra::Vector3::z()).z > 0.999, "k-{k}: the mug is not upright");
         for o in &scene.objects {
             assert!(!o.solids.is_empty(), "k-{k}: placed object {} has no geometry", o.name);
         }
         // A task on the dishwasher sees the Sektion as an obstacle, and not itself.
         let except_dw: Vec<&str> = scene.solids_except("dw").map(|s| s.name.as_str()).collect();
-        assert!(except_dw.iter().any(|n| n.starts_with("sektion/")) && !except_dw.iter().any(|n| n.starts_with("dw/")));
+        assert!(except_dw.iter().any(|n| n.starts_with("sektion/")) && except_dw.iter().any(|n| n.starts_with("mug/")) && !except_dw.iter().any(|n| n.starts_with("dw/")));
         assert!(!scene.surfaces.is_empty());
         let rec: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("kitchen.json")).unwrap()).unwrap();
         areas.push(rec["metrics"]["free_floor_m2"].as_f64().unwrap());
         for h in rec["metrics"]["handles"].as_array().unwrap() {
             assert!(h["reachable"].as_bool().unwrap(), "k-{k}: {h}");
         }
-        // The mug can be put down on the kitchen's surfaces, clear of every solid.
+        // Another mug can be put down on the kitchen's surfaces, clear of every solid.
         let obstacles: Vec<_> = scene.solids_except("").filter_map(|s| s.mesh.bounds()).collect();
         let placed = automoma::rigid::placements(&mug, &scene.surfaces, &obstacles, 4, k);
         assert_eq!(placed.len(), 4, "k-{k}: {placed:?}");
