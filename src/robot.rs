@@ -29,6 +29,8 @@
 //! [spheres]
 //! source = "fitted"                   # or "given" with file = "spheres.toml"
 //! skip_links = ["link0_sc"]           # links given no spheres (e.g. coarse self-collision hulls)
+//! tolerance_m = { finger = 0.01 }     # per link: how far its spheres may stick out (metres),
+//!                                     #   replacing the pipeline's [spheres] tolerance_m
 //! ```
 //!
 //! Invariants: every planned joint exists and is movable; the TCP link exists; list lengths
@@ -124,6 +126,8 @@ struct RawSpheres {
     file: Option<String>,
     #[serde(default)]
     skip_links: Vec<String>,
+    #[serde(default)]
+    tolerance_m: BTreeMap<String, f64>,
 }
 
 /// Where a robot's collision spheres come from.
@@ -158,6 +162,8 @@ pub struct Robot {
     pub spheres: SphereSource,
     /// Links of `planned` that get no collision spheres.
     pub sphere_skip: Vec<String>,
+    /// Per-link sphere fit tolerances, metres (thin links such as fingers).
+    pub sphere_tolerance: BTreeMap<String, f64>,
     /// Every file the description read (for provenance).
     pub files: Vec<PathBuf>,
 }
@@ -268,12 +274,20 @@ impl Robot {
                 return Err(schema(format!("spheres.skip_links: no link `{l}` in the planning model")));
             }
         }
+        for (l, t) in &raw.spheres.tolerance_m {
+            if planned.link(l).is_err() {
+                return Err(schema(format!("spheres.tolerance_m: no link `{l}` in the planning model")));
+            }
+            if !(t.is_finite() && *t > 0.0) {
+                return Err(schema(format!("spheres.tolerance_m.{l}: expected a positive number of metres, found {t}")));
+            }
+        }
         let home = match &p.home {
             Some(h) if h.len() == p.joints.len() && h.iter().all(|x| x.is_finite()) => h.clone(),
             Some(h) => return Err(schema(format!("planning.home: expected {} finite values, found {:?}", p.joints.len(), h))),
             None => planned.neutral(),
         };
-        Ok(Robot { name: raw.name, full, planned, tcp_link, weights, velocity, acceleration, fixed: p.fixed.clone(), home, spheres, sphere_skip: raw.spheres.skip_links.clone(), files })
+        Ok(Robot { name: raw.name, full, planned, tcp_link, weights, velocity, acceleration, fixed: p.fixed.clone(), home, spheres, sphere_skip: raw.spheres.skip_links.clone(), sphere_tolerance: raw.spheres.tolerance_m.clone(), files })
     }
 
     /// Number of planned DoFs including the virtual base.

@@ -230,6 +230,11 @@ pub fn fit_mesh(mesh: &TriMesh, s: &SpheresSettings, seed: u64) -> LinkFit {
 /// Fits every link of a model that has collision geometry, links in parallel. Returns (link
 /// index, fit) in link order; each link's result depends only on its geometry and index.
 pub fn fit_model(m: &Model, s: &SpheresSettings, seed: u64) -> Result<Vec<(usize, LinkFit)>, ObjectError> {
+    fit_model_per_link(m, s, seed, &std::collections::BTreeMap::new())
+}
+
+/// [`fit_model`] with per-link tolerances (metres) replacing `s.tolerance_m` for the links named.
+pub fn fit_model_per_link(m: &Model, s: &SpheresSettings, seed: u64, tolerance_m: &std::collections::BTreeMap<String, f64>) -> Result<Vec<(usize, LinkFit)>, ObjectError> {
     use rayon::prelude::*;
     let fitted: Vec<Option<Result<(usize, LinkFit), ObjectError>>> = m
         .links
@@ -254,7 +259,8 @@ pub fn fit_model(m: &Model, s: &SpheresSettings, seed: u64) -> Result<Vec<(usize
             }
             Some(merge(&l.name, &l.collisions).map(|mesh| {
                 let mesh = mesh.expect("collisions are not empty");
-                (li, fit_mesh(&mesh, s, seed ^ (li as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)))
+                let own = tolerance_m.get(&l.name).map(|t| SpheresSettings { tolerance_m: *t, ..s.clone() });
+                (li, fit_mesh(&mesh, own.as_ref().unwrap_or(s), seed ^ (li as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)))
             }))
         })
         .collect();
@@ -431,6 +437,23 @@ mod tests {
             assert!(fit.spheres.len() <= s.max_per_link as usize);
         }
     }
+
+    #[test]
+    fn per_link_tolerances_tighten_thin_links() {
+        // TIAGo's description fits its fingers at 8 mm instead of the pipeline's 3 cm.
+        let r = crate::robot::Robot::load(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/robots/tiago.toml")).unwrap();
+        let t = r.sphere_tolerance["gripper_left_finger_link"];
+        assert_eq!(t, 0.008);
+        let s = SpheresSettings::default();
+        let fits = fit_model_per_link(&r.planned, &s, 7, &r.sphere_tolerance).unwrap();
+        let li = r.planned.link("gripper_left_finger_link").unwrap();
+        let fit = &fits.iter().find(|(l, _)| *l == li).unwrap().1;
+        let mesh = merge("finger", &r.planned.links[li].collisions).unwrap().unwrap();
+        let tight = SpheresSettings { tolerance_m: t, ..s.clone() };
+        let (stick_out, coverage) = check(&mesh, fit, &tight);
+        assert!(stick_out <= t, "sticks out {stick_out}");
+        assert!(coverage >= 0.95, "covers {coverage}");
+    }
 }
 
 #[cfg(test)]
@@ -506,8 +529,8 @@ impl crate::stage::Stage for SpheresStage {
         crate::stage::StageKind::Spheres
     }
     fn version(&self) -> u32 {
-        // 2: robots' `skip_links`.
-        2
+        // 2: robots' `skip_links`. 3: robots' per-link `tolerance_m`.
+        3
     }
     fn run(&self, job: &crate::stage::Job<'_>, out: &crate::stage::OutputDir) -> Result<(), crate::stage::StageError> {
         use crate::stage::StageError;
@@ -525,7 +548,7 @@ impl crate::stage::Stage for SpheresStage {
                         l.collisions.clear();
                     }
                 }
-                let fits = fit_model(&fitted, &settings, STAGE_SEED).map_err(|e| failed(&e))?;
+                let fits = fit_model_per_link(&fitted, &settings, STAGE_SEED, &r.sphere_tolerance).map_err(|e| failed(&e))?;
                 let pairs = select_pairs(&r.planned, &flatten(&fits), &r.home, n, STAGE_SEED);
                 SphereSet { links: set_of(&r.planned, &fits), pairs: vec![named(&r.planned, &pairs)] }
             }
