@@ -37,6 +37,20 @@ pub struct IkConfig {
     pub margin_m: f64,
 }
 
+impl IkConfig {
+    /// The `[ik]` settings with their seeds split evenly over `grasps` grasps.
+    pub fn from_settings(st: &crate::pipeline::IkSettings, grasps: usize) -> IkConfig {
+        IkConfig {
+            seeds: (st.seeds as usize).div_ceil(grasps.max(1)),
+            clusters: st.clusters as usize,
+            max_iterations: st.max_iterations as usize,
+            position_tolerance_m: st.position_tolerance_m,
+            rotation_tolerance_rad: st.rotation_tolerance_rad,
+            margin_m: st.collision_margin_m,
+        }
+    }
+}
+
 /// What one state's IK found for one grasp.
 #[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
 pub struct StateSolutions {
@@ -330,15 +344,7 @@ impl crate::stage::Stage for IkStage {
         let seed: u64 = job.param("seed")?;
         let st: crate::pipeline::IkSettings = job.param("settings")?;
         let problems = crate::problem::from_job(job)?;
-        let g = problems.len().max(1);
-        let cfg = IkConfig {
-            seeds: (st.seeds as usize).div_ceil(g),
-            clusters: st.clusters as usize,
-            max_iterations: st.max_iterations as usize,
-            position_tolerance_m: st.position_tolerance_m,
-            rotation_tolerance_rad: st.rotation_tolerance_rad,
-            margin_m: st.collision_margin_m,
-        };
+        let cfg = IkConfig::from_settings(&st, problems.len());
         let mut grasps = Vec::new();
         for p in &problems {
             let qs = object_state(p, &joint, start).map_err(StageError::Failed)?;

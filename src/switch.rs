@@ -7,11 +7,12 @@
 //! join them into one continuous trajectory with the grasp in use recorded per sample.
 //!
 //! Invariants:
-//! - Every sample of a switched trajectory passes the checks of its segment: the attached
-//!   segments [`crate::trajopt::check`]'s (tip, limits, velocity, acceleration, collision); the
-//!   transition the limits, velocity and acceleration bounds, and collision of the robot against
-//!   the field and against the object's links held at the intermediate state, at every sample
-//!   and at sub-steps of at most [`crate::trajopt::SUBSTEP_M`].
+//! - Every sample of a switched trajectory passes [`crate::trajopt::check`]: the attached
+//!   segments on their grasp's problem (tip, limits, velocity, acceleration, collision); the
+//!   transition on a problem without the tip constraint whose object links are frozen at the
+//!   intermediate state (limits, velocity, acceleration, and collision of the robot against the
+//!   field and the standing object at every sample and at sub-steps of at most
+//!   [`crate::trajopt::SUBSTEP_M`]).
 //! - Segments join at rest (the planner's segments start and end at zero velocity), so the whole
 //!   is continuous in position and velocity.
 //! - Deterministic: candidates are ordered by (intermediate state, weighted joint distance of
@@ -22,7 +23,7 @@
 use crate::ik::{IkConfig, IkRecord, object_state, solve_state};
 use crate::problem::{Posed, Problem, Scales};
 use crate::rng::Rng;
-use crate::trajopt::{Metrics, Reason, SUBSTEP_M, Segment, TrajConfig, Trajectory, plan_pair, retime, within_limits, within_limits_at_rest};
+use crate::trajopt::{Metrics, Reason, Segment, TrajConfig, Trajectory, plan_pair, retime, within_limits, within_limits_at_rest};
 use nalgebra::{Isometry3, Translation3};
 use rayon::prelude::*;
 use std::collections::BTreeMap;
@@ -72,48 +73,6 @@ fn retreat(p: &Problem, x: &[f64]) -> Option<Vec<f64>> {
     (e.position_m < 0.005 && e.rotation_rad < 0.05 && y[..p.record.base] == x[..p.record.base]).then_some(y)
 }
 
-/// Checks a transition's samples (at the fixed dt) on a problem whose object is frozen:
-/// limits, velocity and acceleration, and collision against the field and the object.
-fn check_transition(p: &Problem, x: &[Vec<f64>], cfg: &TrajConfig) -> Result<f64, Reason> {
-    let mut posed = Posed::default();
-    let mut pb = Posed::default();
-    let horizon = cfg.margin_m + 0.05;
-    let mut min_clear = f64::INFINITY;
-    for xi in x {
-        if xi.iter().zip(&p.lower).zip(&p.upper).any(|((v, lo), hi)| *v < lo - 1e-9 || *v > hi + 1e-9) {
-            return Err("joint_limits");
-        }
-        p.pose(xi, &mut posed);
-        let c = p.body.clearance(&posed, &p.world, horizon);
-        if c.outside {
-            return Err("outside_field");
-        }
-        if !c.ok(cfg.margin_m) {
-            return Err("collision");
-        }
-        min_clear = min_clear.min(c.world);
-    }
-    if !within_limits_at_rest(x, cfg.dt_s, &p.record.velocity, &p.record.acceleration) {
-        return Err("velocity_acceleration");
-    }
-    for k in 0..x.len() - 1 {
-        p.pose(&x[k], &mut posed);
-        p.pose(&x[k + 1], &mut pb);
-        let moved = posed.centres.iter().zip(&pb.centres).map(|(a, b)| (a - b).norm()).fold(0.0, f64::max);
-        let sub = (moved / SUBSTEP_M).ceil() as usize;
-        for j in 1..sub {
-            let u = j as f64 / sub as f64;
-            let xi: Vec<f64> = x[k].iter().zip(&x[k + 1]).map(|(a, b)| a + (b - a) * u).collect();
-            p.pose(&xi, &mut posed);
-            let c = p.body.clearance(&posed, &p.world, horizon);
-            if c.world < 0.0 || c.pairs < 0.0 || c.outside {
-                return Err("collision_between_samples");
-            }
-        }
-    }
-    Ok(min_clear)
-}
-
 /// The transition from `m1` (first grasp, object at the intermediate state) to `m2` (second
 /// grasp, same state): release, back off, move, approach, grasp. The object's links are frozen
 /// where the first grasp left them and the tip constraint is off; the path through the two
@@ -148,7 +107,9 @@ fn transition(p1: &Problem, p2: &Problem, m1: &[f64], m2: &[f64], cfg: &TrajConf
         .collect();
     let it = crate::trajopt::optimise(&p, &mut w, cfg);
     let x = retime(&p, &w, cfg.dt_s).ok_or("retime")?;
-    let clear = check_transition(&p, &x, cfg)?;
+    // With the tip constraint off and the object frozen, the post-processing checks are the
+    // transition's: limits, velocity, acceleration, collision at samples and sub-steps.
+    let clear = crate::trajopt::check(&p, &x, cfg)?.min_clearance_m;
     Ok((x, clear, it))
 }
 

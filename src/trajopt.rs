@@ -663,15 +663,7 @@ impl crate::stage::Stage for TrajectoriesStage {
         // No single grasp carried the object from start to goal: switch grasps on the way.
         if set.trajectories.is_empty() && st.grasp_switch {
             let ik_st: crate::pipeline::IkSettings = job.param("ik")?;
-            let g = problems.len().max(1);
-            let ikcfg = crate::ik::IkConfig {
-                seeds: (ik_st.seeds as usize).div_ceil(g),
-                clusters: ik_st.clusters as usize,
-                max_iterations: ik_st.max_iterations as usize,
-                position_tolerance_m: ik_st.position_tolerance_m,
-                rotation_tolerance_rad: ik_st.rotation_tolerance_rad,
-                margin_m: ik_st.collision_margin_m,
-            };
+            let ikcfg = crate::ik::IkConfig::from_settings(&ik_st, problems.len());
             let sw = crate::switch::plan(&problems, &ik, &ikcfg, &cfg, st.seeds_per_pair as usize, st.max_pairs as usize, Rng::derive(seed, 0x5717c4).0);
             set.attempted += sw.attempted;
             set.iterations += sw.iterations;
