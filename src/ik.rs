@@ -306,6 +306,9 @@ pub struct IkRecord {
     pub goal: f64,
     /// Per grasp file: the start and goal solutions.
     pub grasps: Vec<GraspSolutions>,
+    /// The `[ik]` settings these were solved with (grasp switching solves more states alike).
+    #[serde(default)]
+    pub settings: crate::pipeline::IkSettings,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -335,7 +338,8 @@ impl crate::stage::Stage for IkStage {
         crate::stage::StageKind::Ik
     }
     fn version(&self) -> u32 {
-        3
+        // 4: the record carries its settings.
+        4
     }
     fn run(&self, job: &crate::stage::Job<'_>, out: &crate::stage::OutputDir) -> Result<(), crate::stage::StageError> {
         use crate::stage::StageError;
@@ -352,7 +356,7 @@ impl crate::stage::Stage for IkStage {
             let base = Rng::derive(seed, p.grasp as u64).0;
             grasps.push(GraspSolutions { grasp: p.grasp, start: solve_state(p, &cfg, &qs, base ^ 1), goal: solve_state(p, &cfg, &qg, base ^ 2) });
         }
-        let record = IkRecord { joints: problems.first().map(|p| p.record.joints.clone()).unwrap_or_default(), joint, start, goal, grasps };
+        let record = IkRecord { joints: problems.first().map(|p| p.record.joints.clone()).unwrap_or_default(), joint, start, goal, grasps, settings: st };
         out.write("ik.json", serde_json::to_string(&record).map_err(|e| StageError::Failed(e.to_string()))?.as_bytes())
     }
 }

@@ -248,7 +248,7 @@ impl Expander<'_> {
         let ik = self.add(format!("ik/{}", t.id), StageKind::Ik, ik_params, planning_inputs.clone(), false, t.place)?;
         let mut traj_inputs = vec![art("ik", &ik)];
         traj_inputs.extend(planning_inputs);
-        let traj_params = Params::new(json!({ "seed": seed, "ik": &*self.values.ik }), Some(self.values.trajopt.clone()));
+        let traj_params = Params::new(json!({ "seed": seed }), Some(self.values.trajopt.clone()));
         let traj = self.add(format!("trajectories/{}", t.id), StageKind::Trajectories, traj_params, traj_inputs, false, t.place)?;
         let mut outs = vec![traj.clone()];
         if self.spec.settings.render.enabled {

@@ -600,8 +600,8 @@ pub fn pairs(ik: &crate::ik::IkRecord, weights: &[f64], max: usize) -> Vec<(usiz
 }
 
 /// The `trajectories` stage: inputs role `ik` plus those of [`crate::problem::from_job`];
-/// parameters `seed`, `ik` ([`crate::pipeline::IkSettings`], for grasp switching's IK at
-/// intermediate states) and `settings` ([`crate::pipeline::TrajoptSettings`]). When no single
+/// parameters `seed` and `settings` ([`crate::pipeline::TrajoptSettings`]); grasp switching
+/// solves its intermediate states with the IK record's own settings. When no single
 /// grasp gives a valid trajectory and `grasp_switch` is on, [`crate::switch::plan`] tries.
 pub struct TrajectoriesStage;
 
@@ -662,8 +662,7 @@ impl crate::stage::Stage for TrajectoriesStage {
         }
         // No single grasp carried the object from start to goal: switch grasps on the way.
         if set.trajectories.is_empty() && st.grasp_switch {
-            let ik_st: crate::pipeline::IkSettings = job.param("ik")?;
-            let ikcfg = crate::ik::IkConfig::from_settings(&ik_st, problems.len());
+            let ikcfg = crate::ik::IkConfig::from_settings(&ik.settings, problems.len());
             let sw = crate::switch::plan(&problems, &ik, &ikcfg, &cfg, st.seeds_per_pair as usize, st.max_pairs as usize, Rng::derive(seed, 0x5717c4).0);
             set.attempted += sw.attempted;
             set.iterations += sw.iterations;
@@ -723,6 +722,7 @@ mod tests {
                 GraspSolutions { grasp: 0, start: sols(vec![vec![0.0, 0.0, 0.0], vec![1.0, 0.0, 3.5]]), goal: sols(vec![vec![0.5, 0.0, 0.0]]) },
                 GraspSolutions { grasp: 1, start: sols(vec![vec![0.0, 0.0, 0.0]]), goal: sols(vec![vec![0.1, 0.0, 0.0], vec![2.0, 0.0, 0.0]]) },
             ],
+            settings: Default::default(),
         };
         let p = pairs(&rec, &[1.0, 1.0, 1.0], 10);
         // (grasp 0, start 1) turns the base by 3.5 rad: dropped. Closest first.
