@@ -137,6 +137,9 @@ seeds_per_pair = 2
 
 [render]
 enabled = false
+
+[dataset]
+formats = ["parquet", "mcap"]
 "#;
 
 /// The dishwasher's bottom-hinged door, opened to 1.2 rad: no single grasp reaches both the
@@ -217,6 +220,29 @@ fn a_dishwasher_door_opens_with_a_grasp_switch() {
             }
         }
     }
+    // The dataset says it too: while the hand is off the handle the steps carry grasp -1 and an
+    // open gripper, and the door's ground link stays at its placement in every step.
+    use arrow_array::{Array, FixedSizeListArray, Float32Array, Int32Array};
+    let steps = automoma::dataset::read_parquet(&dir.join("out/steps/summit_franka/part-00000.parquet")).unwrap();
+    let (mut released, mut held) = (0, 0);
+    for b in &steps {
+        let col = |n: &str| b.column_by_name(n).unwrap_or_else(|| panic!("{n}"));
+        let grasp = col("grasp").as_any().downcast_ref::<Int32Array>().unwrap();
+        let gripper = col("gripper").as_any().downcast_ref::<Float32Array>().unwrap();
+        let tip = col("object_tip_pose").as_any().downcast_ref::<FixedSizeListArray>().unwrap();
+        for r in 0..b.num_rows() {
+            let open = grasp.value(r) < 0;
+            assert_eq!(gripper.value(r), if open { 0.0 } else { 1.0 });
+            if open { released += 1 } else { held += 1 }
+            let v = tip.value(r);
+            let v = v.as_any().downcast_ref::<Float32Array>().unwrap();
+            let d = (nalgebra::Vector3::new(v.value(0) as f64, v.value(1) as f64, v.value(2) as f64) - placement.translation.vector).norm();
+            assert!(d < 0.01, "step row {r}: the door's tip is {d} m from its placement");
+        }
+    }
+    assert!(released > 0 && held > 0, "released {released}, held {held}");
+    let mcap: Vec<_> = std::fs::read_dir(dir.join("out/mcap")).unwrap().flatten().collect();
+    assert_eq!(mcap.len(), 1, "one MCAP file for (robot, object, scene)");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
