@@ -450,10 +450,10 @@ pub fn trajectory_poses(models: &std::collections::BTreeMap<usize, Model>, grasp
     let (_, m) = models.iter().next().ok_or("no AKR model")?;
     let gj = m.joint(GRASP_JOINT).map_err(|e| e.to_string())?;
     let (tcp, handle) = (m.joints[gj].parent, m.joints[gj].child);
-    let origin = |g: usize| -> Result<Isometry3<f64>, String> {
-        let mg = models.get(&g).ok_or_else(|| format!("no AKR model for grasp {g}"))?;
-        Ok(mg.joints[mg.joint(GRASP_JOINT).map_err(|e| e.to_string())?].origin)
-    };
+    let mut origins = std::collections::BTreeMap::new();
+    for (&g, mg) in models {
+        origins.insert(g, mg.joints[mg.joint(GRASP_JOINT).map_err(|e| e.to_string())?].origin);
+    }
     let mut out = Vec::with_capacity(positions.len());
     let mut held_handle: Option<Isometry3<f64>> = None;
     for (k, x) in positions.iter().enumerate() {
@@ -462,7 +462,7 @@ pub fn trajectory_poses(models: &std::collections::BTreeMap<usize, Model>, grasp
         // object; joints are in topological order, so one pass with the grasp set late works.
         let g = grasps.get(k).copied().flatten();
         let fixed = match g {
-            Some(g) => Some(origin(g)?),
+            Some(g) => Some(*origins.get(&g).ok_or_else(|| format!("no AKR model for grasp {g}"))?),
             None => None,
         };
         for (ji, j) in m.joints.iter().enumerate() {

@@ -236,7 +236,8 @@ pub fn solve_state(p: &Problem, cfg: &IkConfig, q_object: &[f64], seed_base: u64
     }
 }
 
-fn dist2(a: &[f64], b: &[f64], w: &[f64]) -> f64 {
+/// Weighted squared distance of two configurations (missing weights count as 1).
+pub(crate) fn dist2(a: &[f64], b: &[f64], w: &[f64]) -> f64 {
     a.iter().zip(b).enumerate().map(|(i, (x, y))| w.get(i).copied().unwrap_or(1.0) * (x - y) * (x - y)).sum()
 }
 

@@ -467,9 +467,7 @@ impl Kitchen {
     pub fn write(&self, out: &OutputDir) -> Result<(), StageError> {
         out.write("scene.toml", self.scene_toml().as_bytes())?;
         for (n, m) in &self.meshes {
-            let (obj, mtl) = m.write_obj(&format!("{n}.mtl"));
-            out.write(&format!("meshes/{n}.obj"), obj.as_bytes())?;
-            out.write(&format!("meshes/{n}.mtl"), mtl.as_bytes())?;
+            crate::object::write_mesh(out, n, m)?;
         }
         let record = serde_json::json!({ "generator": "kitchen", "version": GENERATOR_VERSION, "seed": self.seed, "confinement": self.confinement,
             "objects": self.objects.iter().map(|(n, _, m)| serde_json::json!({ "name": n, "mount": m })).collect::<Vec<_>>(), "metrics": self.metrics });

@@ -134,15 +134,19 @@ impl Scaled {
             let stem = file_stem(i, &self.model.links[i].name);
             for (kind, mesh) in [("visual", vis), ("collision", col)] {
                 if let Some(mesh) = mesh {
-                    let mtl = format!("{stem}.{kind}.mtl");
-                    let (obj, mtl_text) = mesh.write_obj(&mtl);
-                    out.write(&format!("meshes/{stem}.{kind}.obj"), obj.as_bytes())?;
-                    out.write(&format!("meshes/{mtl}"), mtl_text.as_bytes())?;
+                    write_mesh(out, &format!("{stem}.{kind}"), mesh)?;
                 }
             }
         }
         Ok(())
     }
+}
+
+/// Writes `mesh` as `meshes/<stem>.obj` with its materials in `meshes/<stem>.mtl`.
+pub fn write_mesh(out: &OutputDir, stem: &str, mesh: &TriMesh) -> Result<(), StageError> {
+    let (obj, mtl) = mesh.write_obj(&format!("{stem}.mtl"));
+    out.write(&format!("meshes/{stem}.obj"), obj.as_bytes())?;
+    out.write(&format!("meshes/{stem}.mtl"), mtl.as_bytes())
 }
 
 /// The `scale_object` stage: input role `urdf` (a source URDF; its meshes are further inputs)

@@ -295,9 +295,10 @@ impl Expander<'_> {
                 // A generated scene ships as an artefact, with the licences of what it embeds.
                 let id = scene.remove(0).1;
                 ds.push(StageKind::GenerateScene.name(), id, &self.b);
-                if let SceneSource::Kitchen { objects, .. } = self.spec.scenes[&t.scene].source.clone() {
+                let spec: &Spec = self.spec;
+                if let SceneSource::Kitchen { objects, .. } = &spec.scenes[&t.scene].source {
                     for (o, _) in objects {
-                        if let Some(u) = self.object_urdf(&o) {
+                        if let Some(u) = self.object_urdf(o) {
                             for l in self.licences(&u) {
                                 ds.push("licence", l, &self.b);
                             }

@@ -525,7 +525,10 @@ impl Generated {
 
     /// Link `li`'s mesh at the zero state, in the root's frame.
     pub fn link_mesh_at_zero(&self, li: usize) -> TriMesh {
-        let o = self.zero_origins()[li];
+        self.mesh_at(li, &self.zero_origins()[li])
+    }
+
+    fn mesh_at(&self, li: usize, o: &Vector3<f64>) -> TriMesh {
         let mut m = self.link_mesh(li);
         m.transform(&Isometry3::translation(o.x, o.y, o.z));
         m
@@ -534,8 +537,8 @@ impl Generated {
     /// Every link's mesh at the zero state, merged (a static appliance in a scene).
     pub fn merged_at_zero(&self) -> TriMesh {
         let mut out = TriMesh::default();
-        for li in 0..self.links.len() {
-            out.append(&self.link_mesh_at_zero(li));
+        for (li, o) in self.zero_origins().iter().enumerate() {
+            out.append(&self.mesh_at(li, o));
         }
         out
     }
@@ -552,8 +555,8 @@ impl Generated {
         out
     }
 
-    fn mesh_file(li: usize, link: &str, kind: &str) -> String {
-        format!("meshes/{li:03}_{link}.{kind}.obj")
+    fn mesh_stem(li: usize, link: &str, kind: &str) -> String {
+        format!("{li:03}_{link}.{kind}")
     }
 
     /// The URDF text (meshes referenced as `meshes/...`, relative to it).
@@ -568,7 +571,7 @@ impl Generated {
             let _ = writeln!(s, "    <inertial>\n      <origin xyz=\"{} {} {}\" rpy=\"0 0 0\"/>\n      <mass value=\"{m}\"/>", c.x, c.y, c.z);
             let _ = writeln!(s, "      <inertia ixx=\"{}\" ixy=\"{}\" ixz=\"{}\" iyy=\"{}\" iyz=\"{}\" izz=\"{}\"/>\n    </inertial>", i[(0, 0)], i[(0, 1)], i[(0, 2)], i[(1, 1)], i[(1, 2)], i[(2, 2)]);
             for kind in ["visual", "collision"] {
-                let _ = writeln!(s, "    <{kind}>\n      <origin xyz=\"0 0 0\" rpy=\"0 0 0\"/>\n      <geometry><mesh filename=\"{}\"/></geometry>\n    </{kind}>", Self::mesh_file(li, &l.name, kind));
+                let _ = writeln!(s, "    <{kind}>\n      <origin xyz=\"0 0 0\" rpy=\"0 0 0\"/>\n      <geometry><mesh filename=\"meshes/{}.obj\"/></geometry>\n    </{kind}>", Self::mesh_stem(li, &l.name, kind));
             }
             let _ = writeln!(s, "  </link>");
         }
@@ -603,11 +606,7 @@ impl Generated {
         for (li, l) in self.links.iter().enumerate() {
             let mesh = self.link_mesh(li);
             for kind in ["visual", "collision"] {
-                let file = Self::mesh_file(li, &l.name, kind);
-                let mtl = format!("{li:03}_{}.{kind}.mtl", l.name);
-                let (obj, mtl_text) = mesh.write_obj(&mtl);
-                out.write(&file, obj.as_bytes())?;
-                out.write(&format!("meshes/{mtl}"), mtl_text.as_bytes())?;
+                crate::object::write_mesh(out, &Self::mesh_stem(li, &l.name, kind), &mesh)?;
             }
         }
         let record = serde_json::json!({ "generator": self.params.family.name(), "version": GENERATOR_VERSION, "params": self.params, "handles": self.handles() });

@@ -518,9 +518,7 @@ impl Rigid {
         );
         out.write("object.urdf", urdf.as_bytes())?;
         for kind in ["visual", "collision"] {
-            let (obj, mtl) = self.mesh.write_obj(&format!("000_body.{kind}.mtl"));
-            out.write(&format!("meshes/000_body.{kind}.obj"), obj.as_bytes())?;
-            out.write(&format!("meshes/000_body.{kind}.mtl"), mtl.as_bytes())?;
+            crate::object::write_mesh(out, &format!("000_body.{kind}"), &self.mesh)?;
         }
         let grasps: Vec<serde_json::Value> = self
             .grasps

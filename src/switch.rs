@@ -20,7 +20,7 @@
 //!
 //! Units: metres, radians, seconds.
 
-use crate::ik::{IkConfig, IkRecord, object_state, solve_state};
+use crate::ik::{IkConfig, IkRecord, dist2, object_state, solve_state};
 use crate::problem::{Posed, Problem, Scales};
 use crate::rng::Rng;
 use crate::trajopt::{Metrics, Reason, Segment, TrajConfig, Trajectory, plan_pair, retime, within_limits, within_limits_at_rest};
@@ -44,10 +44,6 @@ pub struct SwitchOutcome {
     pub attempted: usize,
     pub rejected: BTreeMap<String, usize>,
     pub iterations: usize,
-}
-
-fn dist2(a: &[f64], b: &[f64], w: &[f64], dofs: usize) -> f64 {
-    (0..dofs).map(|i| w[i] * (a[i] - b[i]) * (a[i] - b[i])).sum()
 }
 
 /// The configuration with the TCP backed off `RETREAT_M` along its approach axis from where it
@@ -90,7 +86,7 @@ fn transition(p1: &Problem, p2: &Problem, m1: &[f64], m2: &[f64], cfg: &TrajConf
     // Waypoints along m1 -> r1 -> r2 -> m2, spaced by weighted joint distance.
     let via = [m1.to_vec(), r1, r2, m2.to_vec()];
     let w8 = &p.record.weights;
-    let len: Vec<f64> = via.windows(2).map(|v| dist2(&v[0], &v[1], w8, w8.len()).sqrt().max(1e-9)).collect();
+    let len: Vec<f64> = via.windows(2).map(|v| dist2(&v[0], &v[1], w8).sqrt().max(1e-9)).collect();
     let total: f64 = len.iter().sum();
     let steps = cfg.steps.max(4);
     let mut w: Vec<Vec<f64>> = (0..steps)
@@ -144,7 +140,7 @@ pub fn plan(problems: &[Problem], ik: &IkRecord, ikcfg: &IkConfig, cfg: &TrajCon
             for &g2 in lasts.iter().filter(|&&g2| g2 != g1) {
                 for (i1, a) in sols.get(&g1).into_iter().flatten().enumerate() {
                     for (i2, b) in sols.get(&g2).into_iter().flatten().enumerate() {
-                        candidates.push((fi, dist2(a, b, &weights, robot_dofs), g1, i1, g2, i2));
+                        candidates.push((fi, dist2(&a[..robot_dofs], &b[..robot_dofs], &weights), g1, i1, g2, i2));
                     }
                 }
             }
@@ -155,7 +151,7 @@ pub fn plan(problems: &[Problem], ik: &IkRecord, ikcfg: &IkConfig, cfg: &TrajCon
     candidates.truncate(max);
     out.attempted = candidates.len();
     let nearest = |list: &[Vec<f64>], to: &[f64]| -> usize {
-        (0..list.len()).min_by(|&i, &j| dist2(&list[i], to, &weights, weights.len()).total_cmp(&dist2(&list[j], to, &weights, weights.len()))).unwrap_or(0)
+        (0..list.len()).min_by(|&i, &j| dist2(&list[i], to, &weights).total_cmp(&dist2(&list[j], to, &weights))).unwrap_or(0)
     };
     let results: Vec<(Result<Trajectory, String>, usize)> = candidates
         .par_iter()
