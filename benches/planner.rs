@@ -1,7 +1,8 @@
 //! The planner's inner loop on the CPU backend, on a real task (summit_franka opens the Sektion
 //! door in the demo's open kitchen): per configuration, FK with sphere placement, the cost
 //! (tip pose, ESDF lookups, floor, self- and robot-object collision), and the cost with its
-//! Gauss-Newton terms (what each LM iteration evaluates); then one whole trajectory
+//! Gauss-Newton terms (what each LM iteration evaluates), on the CPU and as one batch on the GPU
+//! backend's kernel; then one whole trajectory
 //! optimisation of a start/goal pair. Configurations are the waypoints of planned trajectories,
 //! so they sit where the planner works: near the cabinet, with contacts to evaluate.
 //! Anchor measured on this machine (issue 6): VAMP's sphere FK plus collision check for the Panda
@@ -102,6 +103,16 @@ fn bench(c: &mut Criterion) {
             gn.cost
         })
     });
+    // The same evaluation as one batch on the GPU backend's kernel (whatever adapter wgpu
+    // finds; on a machine without a GPU, Mesa's software one).
+    match automoma::gpu::Gpu::new(true) {
+        Ok(gpu) => {
+            eprintln!("adapter: {}", gpu.adapter);
+            let ev = automoma::gpu::Evaluator::new(&gpu, p, &s).unwrap();
+            g.bench_function("gpu_cost_and_gauss_newton_terms_batch", |b| b.iter(|| ev.eval(&configs).unwrap().len()));
+        }
+        Err(e) => eprintln!("no GPU evaluation: {e}"),
+    }
     g.finish();
 
     // One trajectory optimisation, straight-line seed to post-processed result.

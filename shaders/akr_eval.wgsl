@@ -58,6 +58,9 @@ struct Params {
 @group(0) @binding(10) var<storage, read_write> out: array<f32>;
 // Per (configuration, pair): cost, g, H.
 @group(0) @binding(11) var<storage, read_write> pair_out: array<f32>;
+// Per configuration, what `main`'s FK found, for `pairs_main`: per link rotation (9, column
+// major) and position (3), then per joint world axis (3) and anchor (3).
+@group(0) @binding(12) var<storage, read_write> poses: array<f32>;
 
 var<private> rot: array<mat3x3<f32>, MAX_LINKS>;
 var<private> pos: array<vec3<f32>, MAX_LINKS>;
@@ -118,6 +121,55 @@ fn fk(base: u32) {
             rot[child] = r0;
             pos[child] = t0;
         }
+    }
+}
+
+fn pose_base(c: u32) -> u32 {
+    return c * (12u * P.n_links + 6u * P.n_joints);
+}
+
+fn store_poses(c: u32) {
+    let o = pose_base(c);
+    for (var l = 0u; l < P.n_links; l++) {
+        for (var k = 0u; k < 3u; k++) {
+            poses[o + 12u * l + 3u * k] = rot[l][k].x;
+            poses[o + 12u * l + 3u * k + 1u] = rot[l][k].y;
+            poses[o + 12u * l + 3u * k + 2u] = rot[l][k].z;
+        }
+        poses[o + 12u * l + 9u] = pos[l].x;
+        poses[o + 12u * l + 10u] = pos[l].y;
+        poses[o + 12u * l + 11u] = pos[l].z;
+    }
+    let oj = o + 12u * P.n_links;
+    for (var j = 0u; j < P.n_joints; j++) {
+        poses[oj + 6u * j] = jaxis[j].x;
+        poses[oj + 6u * j + 1u] = jaxis[j].y;
+        poses[oj + 6u * j + 2u] = jaxis[j].z;
+        poses[oj + 6u * j + 3u] = janchor[j].x;
+        poses[oj + 6u * j + 4u] = janchor[j].y;
+        poses[oj + 6u * j + 5u] = janchor[j].z;
+    }
+}
+
+fn load_link(c: u32, l: u32) {
+    let o = pose_base(c) + 12u * l;
+    rot[l] = mat3x3<f32>(
+        vec3<f32>(poses[o], poses[o + 1u], poses[o + 2u]),
+        vec3<f32>(poses[o + 3u], poses[o + 4u], poses[o + 5u]),
+        vec3<f32>(poses[o + 6u], poses[o + 7u], poses[o + 8u]),
+    );
+    pos[l] = vec3<f32>(poses[o + 9u], poses[o + 10u], poses[o + 11u]);
+}
+
+// The world axes and anchors of the movable joints above link l.
+fn load_joints_above(c: u32, l: u32) {
+    let oj = pose_base(c) + 12u * P.n_links;
+    let o = link_u[4u * l + 3u];
+    let n = above[o];
+    for (var k = 0u; k < n; k++) {
+        let j = above[o + 1u + k];
+        jaxis[j] = vec3<f32>(poses[oj + 6u * j], poses[oj + 6u * j + 1u], poses[oj + 6u * j + 2u]);
+        janchor[j] = vec3<f32>(poses[oj + 6u * j + 3u], poses[oj + 6u * j + 4u], poses[oj + 6u * j + 5u]);
     }
 }
 
@@ -252,6 +304,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let dof = P.dof;
     let base = c * dof;
     fk(base);
+    store_poses(c);
     cost = 0.0;
     let stride = 1u + dof + dof * dof;
     rec = c * stride;
@@ -334,8 +387,10 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     out[rec] = cost;
 }
 
-// One invocation per (configuration, sphere pair of links): the pair's contacts, into its own
-// record of `pair_out` (the host adds the records of a configuration up).
+// One invocation per (configuration, sphere pair of links, chunk): the pair's contacts, into its
+// own record of `pair_out` (`reduce_main` adds the records of a configuration up). It reads the
+// two links' poses (and, at a contact, the joints above them) from `poses`, which `main` wrote
+// in an earlier dispatch, instead of running FK again.
 @compute @workgroup_size(64)
 fn pairs_main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let id = gid.x;
@@ -346,18 +401,19 @@ fn pairs_main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let k = (id / PAIR_CHUNKS) % P.n_pairs;
     let chunk = id % PAIR_CHUNKS;
     let dof = P.dof;
-    fk(c * dof);
     cost = 0.0;
     let stride = 1u + dof + dof * dof;
     rec = id * stride;
-    for (var a = 0u; a < stride; a++) {
-        pair_out[rec + a] = 0.0;
-    }
+    // The record is cleared at its first contact; without one only its cost slot is written
+    // (-1: nothing to add), which keeps memory traffic to the pairs that touch.
+    var touched = false;
     let s_c = P.scales.z;
     let pact = P.scales2.x;
     if (s_c > 0.0) {
             let la = pairs[2u * k];
             let lb = pairs[2u * k + 1u];
+            load_link(c, la);
+            load_link(c, lb);
             let ba = bound_centre(la);
             let bb = bound_centre(lb);
             let ra = link_f[8u * la + 3u];
@@ -386,6 +442,14 @@ fn pairs_main(@builtin(global_invocation_id) gid: vec3<u32>) {
                         if (dist > 1e-12) {
                             g = d / dist;
                         }
+                        if (!touched) {
+                            for (var a = 0u; a < stride; a++) {
+                                pair_out[rec + a] = 0.0;
+                            }
+                            touched = true;
+                            load_joints_above(c, la);
+                            load_joints_above(c, lb);
+                        }
                         clear_row();
                         point_row(la, ca, g, -s_c);
                         point_row(lb, cb, -g, -s_c);
@@ -394,5 +458,31 @@ fn pairs_main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 }
             }
     }
-    pair_out[rec] = cost;
+    if (touched) {
+        pair_out[rec] = cost;
+    } else {
+        pair_out[rec] = -1.0;
+    }
+}
+
+// One invocation per (configuration, record element): adds the configuration's pair records
+// into its record of `out`, so the host reads back one record per configuration.
+@compute @workgroup_size(64)
+fn reduce_main(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let stride = 1u + P.dof + P.dof * P.dof;
+    let id = gid.x;
+    if (id >= P.n_configs * stride) {
+        return;
+    }
+    let c = id / stride;
+    let e = id % stride;
+    let np = P.n_pairs * PAIR_CHUNKS;
+    var s = out[id];
+    for (var k = 0u; k < np; k++) {
+        let r = (c * np + k) * stride;
+        if (pair_out[r] >= 0.0) {
+            s += pair_out[r + e];
+        }
+    }
+    out[id] = s;
 }

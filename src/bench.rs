@@ -116,8 +116,9 @@ fn read_output(cache: &Cache, key: &crate::key::Digest, name: &str) -> Option<Ve
     std::fs::read(cache.blob_path(&o.digest)).ok()
 }
 
-/// Runs the benchmark of `spec` on `cache` with `jobs` threads.
-pub fn run(spec: &Spec, registry: &Registry, cache: &Cache, jobs: usize) -> Result<BenchReport, BenchError> {
+/// Runs the benchmark of `spec` on `cache` with `jobs` threads; `backend` names the planner's
+/// backend in the report (`registry` holds it).
+pub fn run(spec: &Spec, registry: &Registry, backend: &str, cache: &Cache, jobs: usize) -> Result<BenchReport, BenchError> {
     let opts = RunOptions { jobs, export_to: None };
     let planning = [StageKind::Esdf, StageKind::Ik, StageKind::Trajectories, StageKind::Render, StageKind::Dataset];
     // Setup: the full graph with the planning stages refused (they fail; the rest is built).
@@ -191,7 +192,7 @@ pub fn run(spec: &Spec, registry: &Registry, cache: &Cache, jobs: usize) -> Resu
     let seconds = scenes.iter().map(|s| s.seconds).sum();
     let ik = (scenes.iter().map(|s| s.ik_seeds).sum(), scenes.iter().map(|s| s.ik_valid).sum(), all_ik_seconds);
     let overall = SceneResult::new("overall", spec.tasks.len(), attempted, valid, seconds, &all_base, &all_arm, ik);
-    Ok(BenchReport { pipeline: spec.name.clone(), backend: "cpu".into(), jobs, setup_seconds, scenes, overall })
+    Ok(BenchReport { pipeline: spec.name.clone(), backend: backend.to_string(), jobs, setup_seconds, scenes, overall })
 }
 
 /// The report as a table for a terminal.

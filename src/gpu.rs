@@ -7,19 +7,22 @@
 //! software adapter is acceptable (tests: yes; `--backend auto`: no, it means a real GPU or the
 //! CPU).
 //!
-//! Two entry points share the tables: `main`, one invocation per configuration (FK, tip, world
-//! terms), and `pairs_main`, [`PAIR_CHUNKS`] invocations per (configuration, link pair), each
-//! taking every `PAIR_CHUNKS`-th sphere of the pair's first link; the host adds a
-//! configuration's records up. One invocation doing all pairs of a colliding configuration was
-//! cut short on Mesa's software adapters (it stopped partway through a 127 x 65 sphere pair),
-//! so the work is split to bound each invocation.
+//! Three entry points share the tables: `main`, one invocation per configuration (FK, tip,
+//! world terms; it stores the link poses for the next one), `pairs_main`, [`PAIR_CHUNKS`]
+//! invocations per (configuration, link pair), each taking every `PAIR_CHUNKS`-th sphere of the
+//! pair's first link, and `reduce_main`, which adds a configuration's pair records into its
+//! record. One invocation doing all pairs of a colliding configuration was cut short on Mesa's
+//! software adapters (it stopped partway through a 127 x 65 sphere pair), so the work is split
+//! to bound each invocation.
 //!
-//! Not yet: the trajectory optimiser does not call this backend (`--backend gpu` is refused);
-//! configurations are uploaded and records read back per call.
+//! [`Evaluator`] implements [`crate::trajopt::Evaluate`]: the trajectory optimiser's batches
+//! (every waypoint and midpoint of every pair in a round) run here under `--backend gpu`.
+//! Problems with frozen links (grasp switching's transitions) are refused: the CPU plans those.
 //!
 //! Invariants: the problem's tables (joints, links, spheres, pairs, the field) are uploaded once
-//! per [`Evaluator`] and stay on the device; each evaluation uploads only the configurations and
-//! reads back one record per configuration (cost, `g`, `H`). The kernel computes in f32; the CPU
+//! per [`Evaluator`] and stay on the device, as do the batch buffers (grown when a batch needs
+//! more); each evaluation uploads only the configurations and reads back one record per
+//! configuration (cost, `g`, `H`), in batches whose pair records fit `PAIR_BUDGET_BYTES`. The kernel computes in f32; the CPU
 //! backend in f64, so the two agree to float tolerance, not bit for bit. [`SHADER`]'s text is
 //! what a backend fingerprint hashes.
 
@@ -32,6 +35,8 @@ pub const SHADER: &str = include_str!("../shaders/akr_eval.wgsl");
 /// Limits compiled into the kernel.
 pub const MAX_LINKS: usize = 64;
 pub const MAX_DOF: usize = 16;
+/// Storage buffers the kernel binds.
+const STORAGE_BUFFERS: u32 = 12;
 /// Invocations per (configuration, link pair), as in the kernel.
 pub const PAIR_CHUNKS: usize = 4;
 
@@ -46,6 +51,12 @@ pub enum GpuError {
     TooLarge(String),
     #[error("reading results back: {0}")]
     Readback(String),
+}
+
+/// What identifies the planner's device results in a key: the adapter and the kernel's source
+/// (f32 results may differ between devices, never between runs on one).
+pub fn fingerprint(gpu: &Gpu) -> String {
+    format!("wgpu {} akr_eval {}", gpu.adapter, &blake3::hash(SHADER.as_bytes()).to_hex()[..16])
 }
 
 /// A device to run kernels on.
@@ -79,7 +90,10 @@ impl Gpu {
         let al = adapter.limits();
         limits.max_storage_buffer_binding_size = al.max_storage_buffer_binding_size;
         limits.max_buffer_size = al.max_buffer_size;
-        limits.max_storage_buffers_per_shader_stage = al.max_storage_buffers_per_shader_stage.max(10);
+        if al.max_storage_buffers_per_shader_stage < STORAGE_BUFFERS {
+            return Err(GpuError::Device { adapter: name, message: format!("{} storage buffers per shader stage, the kernel binds {STORAGE_BUFFERS}", al.max_storage_buffers_per_shader_stage) });
+        }
+        limits.max_storage_buffers_per_shader_stage = STORAGE_BUFFERS;
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor { label: Some("automoma"), required_limits: limits, ..Default::default() }))
             .map_err(|e| GpuError::Device { adapter: name.clone(), message: e.to_string() })?;
         Ok(Gpu { device, queue, adapter: name, software })
@@ -127,11 +141,31 @@ pub struct Evaluator<'g> {
     gpu: &'g Gpu,
     pipeline: wgpu::ComputePipeline,
     pairs_pipeline: wgpu::ComputePipeline,
+    reduce_pipeline: wgpu::ComputePipeline,
     layout: wgpu::BindGroupLayout,
     statics: Vec<wgpu::Buffer>,
     params: Params,
     dof: usize,
+    /// Most configurations per dispatch (the pair records' buffer stays within its budget).
+    batch: usize,
+    /// The per-batch buffers, kept between calls and grown when a call needs more.
+    buffers: std::sync::Mutex<Option<Buffers>>,
 }
+
+/// Buffers of one batch: configurations in, records out.
+struct Buffers {
+    capacity: usize,
+    uniform: wgpu::Buffer,
+    q: wgpu::Buffer,
+    out: wgpu::Buffer,
+    readback: wgpu::Buffer,
+    bind: wgpu::BindGroup,
+}
+
+/// Bytes the pair records of one batch may take on the device.
+const PAIR_BUDGET_BYTES: u64 = 128 << 20;
+/// Most workgroups of one dispatch (WebGPU's guaranteed limit per dimension).
+const MAX_WORKGROUPS: usize = 65_535;
 
 fn storage(device: &wgpu::Device, label: &str, bytes: &[u8]) -> wgpu::Buffer {
     // Empty bindings are not allowed: pad to one word.
@@ -169,6 +203,9 @@ impl<'g> Evaluator<'g> {
                 JointKind::Prismatic => 2,
             };
             ju.extend([j.parent as u32, j.child as u32, if col == u32::MAX { 0 } else { kind }, col]);
+        }
+        if p.has_frozen_links() {
+            return Err(GpuError::TooLarge("the problem holds frozen links (grasp switching's transitions run on the CPU backend)".into()));
         }
         let crate::collision::BodyTables { links, spheres, pairs } = p.body.tables();
         let mut lf: Vec<f32> = Vec::new();
@@ -232,6 +269,7 @@ impl<'g> Evaluator<'g> {
         }
         entries.push(entry(10, wgpu::BufferBindingType::Storage { read_only: false }));
         entries.push(entry(11, wgpu::BufferBindingType::Storage { read_only: false }));
+        entries.push(entry(12, wgpu::BufferBindingType::Storage { read_only: false }));
         let layout = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: Some("akr_eval"), entries: &entries });
         let pl = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor { label: Some("akr_eval"), bind_group_layouts: &[Some(&layout)], immediate_size: 0 });
         let pipeline = d.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
@@ -250,52 +288,94 @@ impl<'g> Evaluator<'g> {
             compilation_options: Default::default(),
             cache: None,
         });
-        Ok(Evaluator { gpu, pipeline, pairs_pipeline, layout, statics, params, dof: p.n })
+        let reduce_pipeline = d.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some("akr_eval_reduce"),
+            layout: Some(&pl),
+            module: &module,
+            entry_point: Some("reduce_main"),
+            compilation_options: Default::default(),
+            cache: None,
+        });
+        let stride = 1 + p.n + p.n * p.n;
+        let np = pairs.len().max(1) * PAIR_CHUNKS;
+        let budget = PAIR_BUDGET_BYTES.min(d.limits().max_storage_buffer_binding_size);
+        let batch = ((budget / (np * stride * 4) as u64) as usize).min(MAX_WORKGROUPS * 64 / np).min(MAX_WORKGROUPS * 64 / stride).max(1);
+        Ok(Evaluator { gpu, pipeline, pairs_pipeline, reduce_pipeline, layout, statics, params, dof: p.n, batch, buffers: std::sync::Mutex::new(None) })
     }
 
-    /// Evaluates every configuration of `configs` (each `dof` values).
-    pub fn eval(&self, configs: &[Vec<f64>]) -> Result<Vec<Eval>, GpuError> {
+    /// Most configurations one dispatch evaluates (larger calls are split).
+    pub fn batch(&self) -> usize {
+        self.batch
+    }
+
+    fn buffers(&self, need: usize) -> Buffers {
         let d = &self.gpu.device;
-        let n = configs.len();
-        if n == 0 {
-            return Ok(Vec::new());
-        }
-        let dof = self.dof;
-        let mut params = self.params;
-        params.n_configs = n as u32;
-        let ub = d.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: Some("params"), contents: bytemuck::bytes_of(&params), usage: wgpu::BufferUsages::UNIFORM });
-        let q: Vec<f32> = configs.iter().flat_map(|c| c.iter().map(|v| *v as f32)).collect();
-        let qb = storage(d, "q", bytemuck::cast_slice(&q));
-        let stride = 1 + dof + dof * dof;
-        let size = (n * stride * 4) as u64;
-        let ob = d.create_buffer(&wgpu::BufferDescriptor { label: Some("out"), size, usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC, mapped_at_creation: false });
+        let capacity = need.next_power_of_two().min(self.batch);
+        let stride = 1 + self.dof + self.dof * self.dof;
         let np = (self.params.n_pairs as usize).max(1) * PAIR_CHUNKS;
-        let psize = (n * np * stride * 4) as u64;
-        let pb = d.create_buffer(&wgpu::BufferDescriptor { label: Some("pair_out"), size: psize, usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC, mapped_at_creation: false });
-        let rb = d.create_buffer(&wgpu::BufferDescriptor { label: Some("readback"), size: size + psize, usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST, mapped_at_creation: false });
-        let mut entries = vec![wgpu::BindGroupEntry { binding: 0, resource: ub.as_entire_binding() }];
+        let buffer = |label: &str, size: usize, usage: wgpu::BufferUsages| d.create_buffer(&wgpu::BufferDescriptor { label: Some(label), size: size as u64, usage, mapped_at_creation: false });
+        let uniform = buffer("params", std::mem::size_of::<Params>(), wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST);
+        let q = buffer("q", capacity * self.dof * 4, wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST);
+        let out = buffer("out", capacity * stride * 4, wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC);
+        let pair = buffer("pair_out", capacity * np * stride * 4, wgpu::BufferUsages::STORAGE);
+        let readback = buffer("readback", capacity * stride * 4, wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST);
+        let poses = buffer("poses", capacity * (12 * self.params.n_links as usize + 6 * self.params.n_joints as usize) * 4, wgpu::BufferUsages::STORAGE);
+        let mut entries = vec![wgpu::BindGroupEntry { binding: 0, resource: uniform.as_entire_binding() }];
         for (i, b) in self.statics.iter().enumerate() {
             entries.push(wgpu::BindGroupEntry { binding: i as u32 + 1, resource: b.as_entire_binding() });
         }
-        entries.push(wgpu::BindGroupEntry { binding: 9, resource: qb.as_entire_binding() });
-        entries.push(wgpu::BindGroupEntry { binding: 10, resource: ob.as_entire_binding() });
-        entries.push(wgpu::BindGroupEntry { binding: 11, resource: pb.as_entire_binding() });
-        let bg = d.create_bind_group(&wgpu::BindGroupDescriptor { label: Some("akr_eval"), layout: &self.layout, entries: &entries });
+        entries.push(wgpu::BindGroupEntry { binding: 9, resource: q.as_entire_binding() });
+        entries.push(wgpu::BindGroupEntry { binding: 10, resource: out.as_entire_binding() });
+        entries.push(wgpu::BindGroupEntry { binding: 11, resource: pair.as_entire_binding() });
+        entries.push(wgpu::BindGroupEntry { binding: 12, resource: poses.as_entire_binding() });
+        let bind = d.create_bind_group(&wgpu::BindGroupDescriptor { label: Some("akr_eval"), layout: &self.layout, entries: &entries });
+        Buffers { capacity, uniform, q, out, readback, bind }
+    }
+
+    /// Evaluates every configuration of `configs` (each `dof` values): per batch one upload of
+    /// the configurations, three dispatches (terms, pair terms, their sum) and one readback of a
+    /// record per configuration.
+    pub fn eval(&self, configs: &[Vec<f64>]) -> Result<Vec<Eval>, GpuError> {
+        let mut out = Vec::with_capacity(configs.len());
+        for chunk in configs.chunks(self.batch) {
+            self.eval_batch(chunk, &mut out)?;
+        }
+        Ok(out)
+    }
+
+    fn eval_batch(&self, configs: &[Vec<f64>], into: &mut Vec<Eval>) -> Result<(), GpuError> {
+        let (d, queue) = (&self.gpu.device, &self.gpu.queue);
+        let n = configs.len();
+        let dof = self.dof;
+        let mut guard = self.buffers.lock().unwrap_or_else(|e| e.into_inner());
+        if guard.as_ref().is_none_or(|b| b.capacity < n) {
+            *guard = Some(self.buffers(n));
+        }
+        let b = guard.as_ref().expect("allocated above");
+        let mut params = self.params;
+        params.n_configs = n as u32;
+        queue.write_buffer(&b.uniform, 0, bytemuck::bytes_of(&params));
+        let q: Vec<f32> = configs.iter().flat_map(|c| c.iter().map(|v| *v as f32)).collect();
+        queue.write_buffer(&b.q, 0, bytemuck::cast_slice(&q));
+        let stride = 1 + dof + dof * dof;
+        let size = (n * stride * 4) as u64;
+        let np = (self.params.n_pairs as usize).max(1) * PAIR_CHUNKS;
         let mut enc = d.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("akr_eval") });
         {
             let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("akr_eval"), timestamp_writes: None });
+            pass.set_bind_group(0, &b.bind, &[]);
             pass.set_pipeline(&self.pipeline);
-            pass.set_bind_group(0, &bg, &[]);
             pass.dispatch_workgroups((n as u32).div_ceil(64), 1, 1);
             if self.params.n_pairs > 0 {
                 pass.set_pipeline(&self.pairs_pipeline);
                 pass.dispatch_workgroups(((n * np) as u32).div_ceil(64), 1, 1);
+                pass.set_pipeline(&self.reduce_pipeline);
+                pass.dispatch_workgroups(((n * stride) as u32).div_ceil(64), 1, 1);
             }
         }
-        enc.copy_buffer_to_buffer(&ob, 0, &rb, 0, size);
-        enc.copy_buffer_to_buffer(&pb, 0, &rb, size, psize);
-        self.gpu.queue.submit([enc.finish()]);
-        let slice = rb.slice(..);
+        enc.copy_buffer_to_buffer(&b.out, 0, &b.readback, 0, size);
+        queue.submit([enc.finish()]);
+        let slice = b.readback.slice(..size);
         let (tx, rx) = std::sync::mpsc::channel();
         slice.map_async(wgpu::MapMode::Read, move |r| {
             let _ = tx.send(r);
@@ -304,23 +384,24 @@ impl<'g> Evaluator<'g> {
         rx.recv().map_err(|e| GpuError::Readback(e.to_string()))?.map_err(|e| GpuError::Readback(e.to_string()))?;
         let data = slice.get_mapped_range().map_err(|e| GpuError::Readback(e.to_string()))?;
         let f: &[f32] = bytemuck::cast_slice(&data);
-        let pf = &f[n * stride..];
-        let out = (0..n)
-            .map(|c| {
-                let mut sum: Vec<f64> = f[c * stride..(c + 1) * stride].iter().map(|v| *v as f64).collect();
-                if self.params.n_pairs > 0 {
-                    for k in 0..np {
-                        let r = &pf[(c * np + k) * stride..(c * np + k + 1) * stride];
-                        for (s, v) in sum.iter_mut().zip(r) {
-                            *s += *v as f64;
-                        }
-                    }
-                }
-                Eval { cost: sum[0], g: sum[1..1 + dof].to_vec(), h: sum[1 + dof..].to_vec() }
-            })
-            .collect();
+        for c in 0..n {
+            let r = &f[c * stride..(c + 1) * stride];
+            into.push(Eval { cost: r[0] as f64, g: r[1..1 + dof].iter().map(|v| *v as f64).collect(), h: r[1 + dof..].iter().map(|v| *v as f64).collect() });
+        }
         drop(data);
-        rb.unmap();
-        Ok(out)
+        b.readback.unmap();
+        Ok(())
+    }
+}
+
+impl crate::trajopt::Evaluate for Evaluator<'_> {
+    fn costs(&self, configs: &[Vec<f64>]) -> Result<Vec<f64>, GpuError> {
+        Ok(self.eval(configs)?.into_iter().map(|e| e.cost).collect())
+    }
+    fn terms(&self, configs: &[Vec<f64>], f: &mut crate::trajopt::TermSink<'_>) -> Result<(), GpuError> {
+        for (i, e) in self.eval(configs)?.iter().enumerate() {
+            f(i, e.cost, &e.g, &e.h);
+        }
+        Ok(())
     }
 }

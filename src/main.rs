@@ -23,6 +23,10 @@ struct Cli {
     /// No progress bars or per-artefact lines.
     #[arg(long, short, global = true)]
     quiet: bool,
+    /// The planner's backend: cpu, gpu (any wgpu adapter, software ones included) or auto (a
+    /// real GPU if present, else the CPU). Default: the pipeline's `[trajopt] backend`, else cpu.
+    #[arg(long, global = true, value_enum)]
+    backend: Option<BackendArg>,
     #[command(subcommand)]
     command: Command,
 }
@@ -47,9 +51,6 @@ enum Command {
         /// Worker threads (default: all cores).
         #[arg(long, short)]
         jobs: Option<usize>,
-        /// cpu, gpu or auto (a real GPU if present, else CPU).
-        #[arg(long, default_value = "cpu")]
-        backend: String,
         /// Also write the results as JSON to this file.
         #[arg(long)]
         json: Option<PathBuf>,
@@ -116,6 +117,13 @@ enum Command {
 }
 
 #[derive(Clone, Copy, ValueEnum)]
+enum BackendArg {
+    Cpu,
+    Gpu,
+    Auto,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
 enum DagFormat {
     Dot,
     Text,
@@ -168,11 +176,38 @@ fn open_cache(dir: &Path, access: Access) -> anyhow::Result<Cache> {
     })
 }
 
+/// The stages, with the planner on the backend the command line or the pipeline asks for.
+fn registry_for(cli: &Cli, spec: Option<&Spec>) -> anyhow::Result<(Registry, String)> {
+    use automoma::pipeline::Backend;
+    let chosen = match cli.backend {
+        Some(BackendArg::Cpu) => Backend::Cpu,
+        Some(BackendArg::Gpu) => Backend::Gpu,
+        Some(BackendArg::Auto) => Backend::Auto,
+        None => spec.map_or(Backend::Cpu, |s| s.settings.trajopt.backend),
+    };
+    let gpu = match chosen {
+        Backend::Cpu => None,
+        Backend::Gpu => Some(automoma::gpu::Gpu::new(true).map_err(|e| BadInput(format!("--backend gpu: {e}")))?),
+        Backend::Auto => automoma::gpu::Gpu::new(false).ok(),
+    };
+    Ok(match gpu {
+        None => (Registry::builtin(), "cpu".to_string()),
+        Some(g) => {
+            let name = format!("gpu: {}", g.adapter);
+            if !cli.quiet {
+                eprintln!("planner backend {name}");
+            }
+            let stage = automoma::trajopt::TrajectoriesStage::on(std::sync::Arc::new(g));
+            (Registry::builtin().with(std::sync::Arc::new(stage)), name)
+        }
+    })
+}
+
 fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
-    let registry = Registry::builtin();
     match &cli.command {
         Command::Run { pipeline, jobs, report } => {
             let (spec, graph) = load(pipeline)?;
+            let (registry, _) = registry_for(&cli, Some(&spec))?;
             let cache = open_cache(&cache_dir(&cli.cache, Some(&spec)), Access::Build)?;
             let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
             let progress = Progress::new(cli.quiet);
@@ -194,19 +229,15 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             }
             Ok(if s.failed > 0 { ExitCode::from(1) } else { ExitCode::SUCCESS })
         }
-        Command::Bench { pipeline, jobs, backend, json } => {
-            match backend.as_str() {
-                "cpu" | "auto" => {}
-                "gpu" => return Err(BadInput("--backend gpu: the planner's GPU backend is not in this build yet; use --backend cpu".into()).into()),
-                other => return Err(BadInput(format!("--backend: expected cpu, gpu or auto, found `{other}`")).into()),
-            }
+        Command::Bench { pipeline, jobs, json } => {
             let (spec, _) = load(pipeline)?;
+            let (registry, backend) = registry_for(&cli, Some(&spec))?;
             // A fresh cache unless one is named, so nothing is a cache hit.
             let scratch = std::env::temp_dir().join(format!("automoma-bench-{}", std::process::id()));
             let dir = cli.cache.clone().unwrap_or_else(|| scratch.clone());
             let cache = open_cache(&dir, Access::Build)?;
             let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
-            let result = automoma::bench::run(&spec, &registry, &cache, jobs);
+            let result = automoma::bench::run(&spec, &registry, &backend, &cache, jobs);
             drop(cache);
             if cli.cache.is_none() {
                 let _ = std::fs::remove_dir_all(&scratch);
@@ -221,6 +252,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Release { pipeline, out, jobs } => {
             use automoma::release;
             let (spec, graph) = load(pipeline)?;
+            let (registry, _) = registry_for(&cli, Some(&spec))?;
             let cache = open_cache(&cache_dir(&cli.cache, Some(&spec)), Access::Build)?;
             let tmp = release::staging(out).map_err(|e| BadInput(e.to_string()))?;
             let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
@@ -288,6 +320,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
         }
         Command::Status { pipeline, json } => {
             let (spec, graph) = load(pipeline)?;
+            let (registry, _) = registry_for(&cli, Some(&spec))?;
             let cache = open_cache(&cache_dir(&cli.cache, Some(&spec)), Access::ReadOnly)?;
             let lines = exec::status(&graph, &registry, &cache);
             if *json {
@@ -330,6 +363,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
         }
         Command::Explain { pipeline, artefact } => {
             let (spec, graph) = load(pipeline)?;
+            let (registry, _) = registry_for(&cli, Some(&spec))?;
             if let Some(id) = artefact
                 && graph.find(id).is_none()
             {
@@ -377,6 +411,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             let mut keep = HashSet::new();
             for p in keep_pipelines {
                 let (spec, graph) = load(p)?;
+                let (registry, _) = registry_for(&cli, Some(&spec))?;
                 let d = cache_dir(&cli.cache, Some(&spec));
                 match &dir {
                     None => dir = Some(d.clone()),

@@ -299,6 +299,9 @@ pub struct TrajoptSettings {
     pub max_tip_translation_m: f64,
     /// Post-processing: largest rotational deviation of the object tip, radians.
     pub max_tip_rotation_rad: f64,
+    /// The planner's backend when the command line names none. Not a parameter of any
+    /// artefact: what ran enters the key as the stage's backend fingerprint instead.
+    #[serde(skip_serializing)]
     pub backend: Backend,
     /// Switch grasps on the way when no single grasp reaches from start to goal (paper 4.3).
     pub grasp_switch: bool,
@@ -315,7 +318,7 @@ impl Default for TrajoptSettings {
             collision_margin_m: 0.01,
             max_tip_translation_m: 0.01,
             max_tip_rotation_rad: 0.05,
-            backend: Backend::Auto,
+            backend: Backend::Cpu,
             grasp_switch: true,
         }
     }

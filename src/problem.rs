@@ -252,6 +252,11 @@ impl Problem {
         self.frozen = frozen;
     }
 
+    /// Whether [`Problem::freeze`] holds any link.
+    pub fn has_frozen_links(&self) -> bool {
+        !self.frozen.is_empty()
+    }
+
     /// `row += d(g . p)/dx` for the world point `p` fixed on link `l`.
     #[inline]
     pub fn point_row(&self, posed: &Posed, l: usize, p: &Vector3<f64>, g: &Vector3<f64>, row: &mut [f64]) {

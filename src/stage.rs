@@ -287,7 +287,7 @@ impl Registry {
         r.insert(Arc::new(crate::esdf::EsdfStage));
         r.insert(Arc::new(crate::spheres::SpheresStage));
         r.insert(Arc::new(crate::ik::IkStage));
-        r.insert(Arc::new(crate::trajopt::TrajectoriesStage));
+        r.insert(Arc::new(crate::trajopt::TrajectoriesStage::cpu()));
         r.insert(Arc::new(crate::dataset::DatasetStage));
         r.insert(Arc::new(crate::render::RenderStage::default()));
         r

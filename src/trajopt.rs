@@ -26,6 +26,7 @@
 #![allow(clippy::needless_range_loop)]
 
 use crate::collision::Clearance;
+use crate::gpu::GpuError;
 use crate::problem::{Gn, Posed, Problem, Scales};
 use crate::rng::Rng;
 use serde::{Deserialize, Serialize};
@@ -112,12 +113,75 @@ impl Band {
     }
 }
 
-fn scales(cfg: &TrajConfig) -> Scales {
+/// The residual scales of trajectory optimisation under `cfg`.
+pub fn scales(cfg: &TrajConfig) -> Scales {
     Scales { tip_position: TIP_POSITION_SCALE, tip_rotation: TIP_ROTATION_SCALE, collision: COLLISION_SCALE, activation: cfg.margin_m + ACTIVATION_EXTRA_M, pair_activation: PAIR_ACTIVATION_M }
 }
 
-/// The whole cost of waypoints `w` (T x n).
-fn total_cost(p: &Problem, w: &[Vec<f64>], s: &Scales, posed: &mut Posed) -> f64 {
+/// What the optimiser needs from a backend: the per-configuration terms of a [`Problem`] (tip
+/// residual, collision hinges) for a batch of configurations. [`CpuEval`] computes them in f64
+/// on the calling thread; [`crate::gpu::Evaluator`] in f32 with the problem resident on a device.
+/// Only a device can fail (the CPU backend never does).
+pub trait Evaluate {
+    /// Cost of every configuration, in order.
+    fn costs(&self, configs: &[Vec<f64>]) -> Result<Vec<f64>, GpuError>;
+    /// Cost, gradient `g` (n) and Gauss-Newton matrix `H` (n x n, row major) of every
+    /// configuration, handed to `f` in order with the configuration's index.
+    fn terms(&self, configs: &[Vec<f64>], f: &mut TermSink<'_>) -> Result<(), GpuError>;
+}
+
+/// Receives one configuration's terms: index, cost, `g`, `H`.
+pub type TermSink<'a> = dyn FnMut(usize, f64, &[f64], &[f64]) + 'a;
+
+/// A pair's outcome: its trajectory or the reason its last seed failed, and the iterations spent.
+pub type Planned = (Result<Trajectory, Reason>, usize);
+
+/// A trajectory's samples and metrics, or why it was discarded.
+type Finished = Result<(Vec<Vec<f64>>, Metrics), Reason>;
+
+/// The CPU backend: [`Problem::cost`] and [`Problem::accumulate`] per configuration.
+pub struct CpuEval<'a> {
+    pub p: &'a Problem,
+    pub s: Scales,
+}
+
+impl Evaluate for CpuEval<'_> {
+    fn costs(&self, configs: &[Vec<f64>]) -> Result<Vec<f64>, GpuError> {
+        let mut posed = Posed::default();
+        Ok(configs
+            .iter()
+            .map(|x| {
+                self.p.pose(x, &mut posed);
+                self.p.cost(&posed, &self.s)
+            })
+            .collect())
+    }
+    fn terms(&self, configs: &[Vec<f64>], f: &mut TermSink<'_>) -> Result<(), GpuError> {
+        let (mut posed, mut gn, mut row) = (Posed::default(), Gn::new(self.p.n), Vec::new());
+        for (i, x) in configs.iter().enumerate() {
+            gn.clear();
+            self.p.pose(x, &mut posed);
+            self.p.accumulate(&posed, &self.s, &mut gn, 0, 1.0, &mut row);
+            f(i, gn.cost, &gn.g, &gn.h);
+        }
+        Ok(())
+    }
+}
+
+/// The configurations whose terms enter the cost of waypoints `w`: the interior waypoints, then
+/// every segment's midpoint.
+fn evaluated(w: &[Vec<f64>], into: &mut Vec<Vec<f64>>) {
+    let t = w.len();
+    for x in &w[1..t - 1] {
+        into.push(x.clone());
+    }
+    for i in 0..t - 1 {
+        into.push(w[i].iter().zip(&w[i + 1]).map(|(a, b)| 0.5 * (a + b)).collect());
+    }
+}
+
+/// The whole cost of waypoints `w` (T x n), given the costs of its [`evaluated`] configurations.
+fn total_cost(p: &Problem, w: &[Vec<f64>], per_config: &[f64]) -> f64 {
     let n = p.n;
     let t = w.len();
     let mut c = 0.0;
@@ -127,18 +191,14 @@ fn total_cost(p: &Problem, w: &[Vec<f64>], s: &Scales, posed: &mut Posed) -> f64
             let a = (w[i - 1][d] - 2.0 * w[i][d] + w[i + 1][d]) * ACCELERATION_SCALE * sw[d];
             c += a * a;
         }
-        p.pose(&w[i], posed);
-        c += p.cost(posed, s);
+        c += per_config[i - 1];
     }
-    let mut mid = vec![0.0; n];
     for i in 0..t - 1 {
         for d in 0..n {
             let v = (w[i + 1][d] - w[i][d]) * VELOCITY_SCALE * sw[d];
             c += v * v;
-            mid[d] = 0.5 * (w[i][d] + w[i + 1][d]);
         }
-        p.pose(&mid, posed);
-        c += p.cost(posed, s);
+        c += per_config[t - 2 + i];
     }
     c
 }
@@ -165,149 +225,225 @@ pub fn initial(p: &Problem, start: &[f64], goal: &[f64], steps: usize, rng: Opti
         .collect()
 }
 
-/// Optimises waypoints in place; returns the iterations used.
-pub fn optimise(p: &Problem, w: &mut [Vec<f64>], cfg: &TrajConfig) -> usize {
+/// Optimises waypoints in place on the CPU; returns the iterations used.
+pub fn optimise(p: &Problem, w: &mut Vec<Vec<f64>>, cfg: &TrajConfig) -> usize {
+    optimise_batch(&CpuEval { p, s: scales(cfg) }, p, std::slice::from_mut(w), cfg).expect("the CPU backend does not fail")[0]
+}
+
+/// Damped steps an iteration may try before the optimisation stops.
+const MAX_ATTEMPTS: usize = 6;
+
+/// One trajectory's Levenberg-Marquardt state in [`optimise_batch`].
+struct Lm {
+    cost: f64,
+    lambda: f64,
+    used: usize,
+    attempts: usize,
+    /// The normal equations of the current waypoints, once assembled.
+    normal: Option<(Band, Vec<f64>)>,
+    trial: Vec<Vec<f64>>,
+    done: bool,
+}
+
+/// Optimises every trajectory of `ws` (each T x n, all on problem `p`) in lock step: each
+/// round evaluates the terms of every trajectory that needs its normal equations in one call of
+/// `ev`, and the trial costs of every trajectory in another, so a device sees whole batches.
+/// Each trajectory follows exactly the iteration it would follow alone. Returns the iterations
+/// used per trajectory.
+pub fn optimise_batch(ev: &dyn Evaluate, p: &Problem, ws: &mut [Vec<Vec<f64>>], cfg: &TrajConfig) -> Result<Vec<usize>, GpuError> {
     let n = p.n;
-    let t = w.len();
-    let m = t - 2;
-    let size = m * n;
-    let band = 2 * n;
-    let s = scales(cfg);
-    let sw2: Vec<f64> = p.record.weights.clone();
-    let mut posed = Posed::default();
-    let mut gn = Gn::new(n);
-    let mut row = Vec::new();
-    let mut cost = total_cost(p, w, &s, &mut posed);
-    let mut lambda = 1e-3;
-    let mut used = 0;
-    let mut trial: Vec<Vec<f64>> = w.to_vec();
-    let unknown = |i: usize| i >= 1 && i < t - 1;
-    while used < cfg.iterations {
-        used += 1;
-        // Assemble H (banded) and g.
-        let mut h = Band::new(size, band);
-        let mut g = vec![0.0; size];
-        let add_block = |h: &mut Band, g: &mut [f64], bi: usize, bj: usize, hh: &[f64], gg: Option<&[f64]>, f: f64| {
-            // Block (bi, bj) with bi >= bj (waypoint indices 1..t-1), scaled by f.
-            let (oi, oj) = ((bi - 1) * n, (bj - 1) * n);
-            for a in 0..n {
-                for c in 0..n {
-                    if bi == bj && c > a {
-                        continue;
-                    }
-                    let v = hh[a * n + c] * f;
-                    if v != 0.0 {
-                        *h.at(oi + a, oj + c) += v;
-                    }
-                }
-            }
-            if let Some(gg) = gg {
-                for a in 0..n {
-                    g[oi + a] += gg[a];
-                }
-            }
-        };
-        for i in 1..t - 1 {
-            gn.clear();
-            p.pose(&w[i], &mut posed);
-            p.accumulate(&posed, &s, &mut gn, 0, 1.0, &mut row);
-            add_block(&mut h, &mut g, i, i, &gn.h, Some(&gn.g), 1.0);
-        }
-        let mut mid = vec![0.0; n];
-        for i in 0..t - 1 {
-            for d in 0..n {
-                mid[d] = 0.5 * (w[i][d] + w[i + 1][d]);
-            }
-            gn.clear();
-            p.pose(&mid, &mut posed);
-            p.accumulate(&posed, &s, &mut gn, 0, 1.0, &mut row);
-            let half_g: Vec<f64> = gn.g.iter().map(|v| 0.5 * v).collect();
-            if unknown(i) {
-                add_block(&mut h, &mut g, i, i, &gn.h, Some(&half_g), 0.25);
-            }
-            if unknown(i + 1) {
-                add_block(&mut h, &mut g, i + 1, i + 1, &gn.h, Some(&half_g), 0.25);
-            }
-            if unknown(i) && unknown(i + 1) {
-                add_block(&mut h, &mut g, i + 1, i, &gn.h, None, 0.25);
-            }
-        }
-        // Smoothness: per DoF, residuals r = sum_k c_k x[i_k][d] (a finite difference) with
-        // weight `wt`: g += wt c_k r and H += wt c_a c_b over the unknown waypoints.
-        let difference = |h: &mut Band, g: &mut [f64], d: usize, wt: f64, terms: &[(usize, f64)]| {
-            let r: f64 = terms.iter().map(|&(i, c)| c * w[i][d]).sum();
-            for &(ia, ca) in terms {
-                if !unknown(ia) {
-                    continue;
-                }
-                g[(ia - 1) * n + d] += wt * ca * r;
-                for &(ib, cb) in terms {
-                    if unknown(ib) && ib <= ia {
-                        *h.at((ia - 1) * n + d, (ib - 1) * n + d) += wt * ca * cb;
-                    }
-                }
-            }
-        };
-        for d in 0..n {
-            let wa = ACCELERATION_SCALE * ACCELERATION_SCALE * sw2[d];
-            for i in 1..t - 1 {
-                difference(&mut h, &mut g, d, wa, &[(i - 1, 1.0), (i, -2.0), (i + 1, 1.0)]);
-            }
-            let wv = VELOCITY_SCALE * VELOCITY_SCALE * sw2[d];
-            for i in 0..t - 1 {
-                difference(&mut h, &mut g, d, wv, &[(i, -1.0), (i + 1, 1.0)]);
-            }
-        }
-        // Damped steps until one lowers the cost.
-        let mut improved = false;
-        for _ in 0..6 {
-            let mut hd = Band { n: h.n, b: h.b, a: h.a.clone() };
-            for i in 0..size {
-                let v = hd.get(i, i);
-                *hd.at(i, i) = v + lambda * (v + 1e-6);
-            }
-            // Active set: a DoF at a limit that the gradient pushes outward is held.
-            for i in 1..t - 1 {
-                for d in 0..n {
-                    let k = (i - 1) * n + d;
-                    let at_lo = w[i][d] <= p.lower[d] && g[k] > 0.0;
-                    let at_hi = w[i][d] >= p.upper[d] && g[k] < 0.0;
-                    if at_lo || at_hi {
-                        *hd.at(k, k) += 1e12;
-                    }
-                }
-            }
-            let mut step: Vec<f64> = g.iter().map(|v| -v).collect();
-            if !hd.solve(&mut step) {
-                lambda *= 10.0;
+    let mut configs = Vec::new();
+    for w in ws.iter() {
+        evaluated(w, &mut configs);
+    }
+    let per = configs.first().map(|_| configs.len() / ws.len().max(1)).unwrap_or(0);
+    let costs = ev.costs(&configs)?;
+    let mut lm: Vec<Lm> = ws
+        .iter()
+        .enumerate()
+        .map(|(k, w)| Lm { cost: total_cost(p, w, &costs[k * per..(k + 1) * per]), lambda: 1e-3, used: 0, attempts: 0, normal: None, trial: w.clone(), done: false })
+        .collect();
+    loop {
+        // Normal equations for every trajectory that moved (or starts).
+        let mut need = Vec::new();
+        configs.clear();
+        for (k, s) in lm.iter_mut().enumerate() {
+            if s.done || s.normal.is_some() {
                 continue;
             }
-            for i in 1..t - 1 {
-                for d in 0..n {
-                    trial[i][d] = w[i][d] + step[(i - 1) * n + d];
-                }
-                p.clamp(&mut trial[i]);
+            if s.used >= cfg.iterations {
+                s.done = true;
+                continue;
             }
-            let c = total_cost(p, &trial, &s, &mut posed);
-            if c < cost {
-                let rel = (cost - c) / cost.max(1e-12);
-                w.clone_from_slice(&trial);
-                cost = c;
-                lambda = (lambda * 0.3).max(1e-7);
-                improved = true;
-                if rel < REL_TOLERANCE {
-                    return used;
+            s.used += 1;
+            s.attempts = 0;
+            need.push(k);
+            evaluated(&ws[k], &mut configs);
+        }
+        if !need.is_empty() {
+            let mut terms: Vec<(Vec<f64>, Vec<f64>)> = Vec::with_capacity(configs.len());
+            ev.terms(&configs, &mut |_, _, g, h| terms.push((g.to_vec(), h.to_vec())))?;
+            for (slot, &k) in need.iter().enumerate() {
+                lm[k].normal = Some(assemble(p, &ws[k], &terms[slot * per..(slot + 1) * per]));
+            }
+        }
+        // A damped step for every trajectory still going.
+        let mut trying = Vec::new();
+        configs.clear();
+        for (k, s) in lm.iter_mut().enumerate() {
+            if s.done {
+                continue;
+            }
+            let (h, g) = s.normal.as_ref().expect("assembled above");
+            let w = &ws[k];
+            let t = w.len();
+            let mut stepped = false;
+            while s.attempts < MAX_ATTEMPTS {
+                let mut hd = Band { n: h.n, b: h.b, a: h.a.clone() };
+                for i in 0..h.n {
+                    let v = hd.get(i, i);
+                    *hd.at(i, i) = v + s.lambda * (v + 1e-6);
                 }
+                // Active set: a DoF at a limit that the gradient pushes outward is held.
+                for i in 1..t - 1 {
+                    for d in 0..n {
+                        let k = (i - 1) * n + d;
+                        let at_lo = w[i][d] <= p.lower[d] && g[k] > 0.0;
+                        let at_hi = w[i][d] >= p.upper[d] && g[k] < 0.0;
+                        if at_lo || at_hi {
+                            *hd.at(k, k) += 1e12;
+                        }
+                    }
+                }
+                let mut step: Vec<f64> = g.iter().map(|v| -v).collect();
+                if !hd.solve(&mut step) {
+                    s.lambda *= 10.0;
+                    s.attempts += 1;
+                    continue;
+                }
+                for i in 1..t - 1 {
+                    for d in 0..n {
+                        s.trial[i][d] = w[i][d] + step[(i - 1) * n + d];
+                    }
+                    p.clamp(&mut s.trial[i]);
+                }
+                stepped = true;
                 break;
             }
-            lambda *= 8.0;
+            if !stepped {
+                s.done = true;
+                continue;
+            }
+            trying.push(k);
+            evaluated(&s.trial, &mut configs);
         }
-        if !improved {
-            break;
+        if trying.is_empty() {
+            if lm.iter().all(|s| s.done) {
+                break;
+            }
+            continue;
+        }
+        let costs = ev.costs(&configs)?;
+        for (slot, &k) in trying.iter().enumerate() {
+            let s = &mut lm[k];
+            let c = total_cost(p, &s.trial, &costs[slot * per..(slot + 1) * per]);
+            if c < s.cost {
+                let rel = (s.cost - c) / s.cost.max(1e-12);
+                ws[k].clone_from_slice(&s.trial);
+                s.cost = c;
+                s.lambda = (s.lambda * 0.3).max(1e-7);
+                s.normal = None;
+                if rel < REL_TOLERANCE {
+                    s.done = true;
+                }
+            } else {
+                s.lambda *= 8.0;
+                s.attempts += 1;
+                if s.attempts >= MAX_ATTEMPTS {
+                    s.done = true;
+                }
+            }
         }
     }
-    used
+    Ok(lm.iter().map(|s| s.used).collect())
 }
+
+/// The banded normal equations `(H, g)` of waypoints `w`, given the terms `(g, H)` of its
+/// [`evaluated`] configurations.
+fn assemble(p: &Problem, w: &[Vec<f64>], terms: &[(Vec<f64>, Vec<f64>)]) -> (Band, Vec<f64>) {
+    let n = p.n;
+    let t = w.len();
+    let size = (t - 2) * n;
+    let sw2 = &p.record.weights;
+    let unknown = |i: usize| i >= 1 && i < t - 1;
+    let mut h = Band::new(size, 2 * n);
+    let mut g = vec![0.0; size];
+    let add_block = |h: &mut Band, g: &mut [f64], bi: usize, bj: usize, hh: &[f64], gg: Option<&[f64]>, f: f64| {
+        // Block (bi, bj) with bi >= bj (waypoint indices 1..t-1), scaled by f.
+        let (oi, oj) = ((bi - 1) * n, (bj - 1) * n);
+        for a in 0..n {
+            for c in 0..n {
+                if bi == bj && c > a {
+                    continue;
+                }
+                let v = hh[a * n + c] * f;
+                if v != 0.0 {
+                    *h.at(oi + a, oj + c) += v;
+                }
+            }
+        }
+        if let Some(gg) = gg {
+            for a in 0..n {
+                g[oi + a] += gg[a];
+            }
+        }
+    };
+    for i in 1..t - 1 {
+        let (tg, th) = &terms[i - 1];
+        add_block(&mut h, &mut g, i, i, th, Some(tg), 1.0);
+    }
+    for i in 0..t - 1 {
+        let (tg, th) = &terms[t - 2 + i];
+        let half_g: Vec<f64> = tg.iter().map(|v| 0.5 * v).collect();
+        if unknown(i) {
+            add_block(&mut h, &mut g, i, i, th, Some(&half_g), 0.25);
+        }
+        if unknown(i + 1) {
+            add_block(&mut h, &mut g, i + 1, i + 1, th, Some(&half_g), 0.25);
+        }
+        if unknown(i) && unknown(i + 1) {
+            add_block(&mut h, &mut g, i + 1, i, th, None, 0.25);
+        }
+    }
+    // Smoothness: per DoF, residuals r = sum_k c_k x[i_k][d] (a finite difference) with
+    // weight `wt`: g += wt c_k r and H += wt c_a c_b over the unknown waypoints.
+    let difference = |h: &mut Band, g: &mut [f64], d: usize, wt: f64, terms: &[(usize, f64)]| {
+        let r: f64 = terms.iter().map(|&(i, c)| c * w[i][d]).sum();
+        for &(ia, ca) in terms {
+            if !unknown(ia) {
+                continue;
+            }
+            g[(ia - 1) * n + d] += wt * ca * r;
+            for &(ib, cb) in terms {
+                if unknown(ib) && ib <= ia {
+                    *h.at((ia - 1) * n + d, (ib - 1) * n + d) += wt * ca * cb;
+                }
+            }
+        }
+    };
+    for d in 0..n {
+        let wa = ACCELERATION_SCALE * ACCELERATION_SCALE * sw2[d];
+        for i in 1..t - 1 {
+            difference(&mut h, &mut g, d, wa, &[(i - 1, 1.0), (i, -2.0), (i + 1, 1.0)]);
+        }
+        let wv = VELOCITY_SCALE * VELOCITY_SCALE * sw2[d];
+        for i in 0..t - 1 {
+            difference(&mut h, &mut g, d, wv, &[(i, -1.0), (i + 1, 1.0)]);
+        }
+    }
+    (h, g)
+}
+
 
 /// Samples of `w` at fixed `dt` (first sample = start, last = goal, all limits respected with
 /// the robot at rest before and after), or None if no stretch within 40 tries satisfies them.
@@ -531,27 +667,32 @@ impl Trajectory {
     }
 }
 
+/// After optimisation: the screen on the waypoints, timing and post-processing.
+fn finish(p: &Problem, w: &[Vec<f64>], cfg: &TrajConfig) -> Finished {
+    // Cheap screen on the waypoints before timing and the fine checks.
+    screen(p, w, cfg)?;
+    let x = retime(p, w, cfg.dt_s).ok_or("retime")?;
+    let m = check(p, &x, cfg)?;
+    Ok((x, m))
+}
+
+/// The seeds of a start/goal pair: the straight line, then the line plus noise from the
+/// pair's seed stream.
+fn seeded(p: &Problem, start: &[f64], goal: &[f64], cfg: &TrajConfig, seed: u64, k: usize) -> Vec<Vec<f64>> {
+    let mut rng = Rng::derive(seed, k as u64);
+    initial(p, start, goal, cfg.steps, if k == 0 { None } else { Some(&mut rng) })
+}
+
 /// Plans one start/goal pair: seeds in order until one passes post-processing. Returns the
 /// trajectory or the last seed's rejection reason, with the iterations spent.
-pub fn plan_pair(p: &Problem, start: &[f64], goal: &[f64], cfg: &TrajConfig, seeds: usize, seed: u64) -> (Result<Trajectory, Reason>, usize) {
+pub fn plan_pair(p: &Problem, start: &[f64], goal: &[f64], cfg: &TrajConfig, seeds: usize, seed: u64) -> Planned {
     let mut spent = 0;
     let mut last: Reason = "no_seed";
     for k in 0..seeds.max(1) {
-        let mut rng = Rng::derive(seed, k as u64);
-        let mut w = initial(p, start, goal, cfg.steps, if k == 0 { None } else { Some(&mut rng) });
-        let it = optimise(p, &mut w, cfg);
-        spent += it;
-        // Cheap screen on the waypoints before timing and the fine checks.
-        if let Err(r) = screen(p, &w, cfg) {
-            last = r;
-            continue;
-        }
-        let Some(x) = retime(p, &w, cfg.dt_s) else {
-            last = "retime";
-            continue;
-        };
-        match check(p, &x, cfg) {
-            Ok(mut m) => {
+        let mut w = seeded(p, start, goal, cfg, seed, k);
+        spent += optimise(p, &mut w, cfg);
+        match finish(p, &w, cfg) {
+            Ok((x, mut m)) => {
                 m.iterations = spent;
                 m.seed = k;
                 return (Ok(Trajectory { grasp: p.grasp, pair: [0, 0], positions: x, metrics: m, segments: Vec::new() }), spent);
@@ -560,6 +701,58 @@ pub fn plan_pair(p: &Problem, start: &[f64], goal: &[f64], cfg: &TrajConfig, see
         }
     }
     (Err(last), spent)
+}
+
+/// One start/goal pair to plan: its problem, endpoints and seed stream.
+pub struct PairJob<'a> {
+    pub p: &'a Problem,
+    pub start: &'a [f64],
+    pub goal: &'a [f64],
+    pub seed: u64,
+}
+
+/// [`plan_pair`] for many pairs at once on a device: per problem (grasp) and seed round, every
+/// pair still without a valid trajectory is optimised in one [`optimise_batch`] on a
+/// [`crate::gpu::Evaluator`] (the problem's tables uploaded once), then timed and checked on
+/// the CPU (rayon) in f64. Results come in the order of `jobs`.
+pub fn plan_pairs_on(gpu: &crate::gpu::Gpu, jobs: &[PairJob<'_>], cfg: &TrajConfig, seeds: usize) -> Result<Vec<Planned>, GpuError> {
+    use rayon::prelude::*;
+    let mut spent = vec![0usize; jobs.len()];
+    let mut out: Vec<Result<Trajectory, Reason>> = vec![Err("no_seed"); jobs.len()];
+    let s = scales(cfg);
+    let mut grasps: Vec<usize> = jobs.iter().map(|j| j.p.grasp).collect();
+    grasps.sort_unstable();
+    grasps.dedup();
+    for g in grasps {
+        let mut open: Vec<usize> = (0..jobs.len()).filter(|&i| jobs[i].p.grasp == g).collect();
+        let p = jobs[open[0]].p;
+        let ev = crate::gpu::Evaluator::new(gpu, p, &s)?;
+        for k in 0..seeds.max(1) {
+            if open.is_empty() {
+                break;
+            }
+            let mut ws: Vec<Vec<Vec<f64>>> = open.iter().map(|&i| seeded(p, jobs[i].start, jobs[i].goal, cfg, jobs[i].seed, k)).collect();
+            let used = optimise_batch(&ev, p, &mut ws, cfg)?;
+            let done: Vec<Finished> = ws.par_iter().map(|w| finish(p, w, cfg)).collect();
+            let mut still = Vec::new();
+            for ((&i, it), r) in open.iter().zip(used).zip(done) {
+                spent[i] += it;
+                match r {
+                    Ok((x, mut m)) => {
+                        m.iterations = spent[i];
+                        m.seed = k;
+                        out[i] = Ok(Trajectory { grasp: p.grasp, pair: [0, 0], positions: x, metrics: m, segments: Vec::new() });
+                    }
+                    Err(r) => {
+                        out[i] = Err(r);
+                        still.push(i);
+                    }
+                }
+            }
+            open = still;
+        }
+    }
+    Ok(out.into_iter().zip(spent).collect())
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -603,7 +796,25 @@ pub fn pairs(ik: &crate::ik::IkRecord, weights: &[f64], max: usize) -> Vec<(usiz
 /// parameters `seed` and `settings` ([`crate::pipeline::TrajoptSettings`]); grasp switching
 /// solves its intermediate states with the IK record's own settings. When no single
 /// grasp gives a valid trajectory and `grasp_switch` is on, [`crate::switch::plan`] tries.
-pub struct TrajectoriesStage;
+///
+/// With a device ([`TrajectoriesStage::on`]) the start/goal pairs are optimised in batches on
+/// it ([`plan_pairs_on`]) and the key carries the device's fingerprint; grasp switching's
+/// transitions (frozen object links) stay on the CPU.
+#[derive(Default)]
+pub struct TrajectoriesStage {
+    gpu: Option<std::sync::Arc<crate::gpu::Gpu>>,
+}
+
+impl TrajectoriesStage {
+    /// The CPU backend.
+    pub fn cpu() -> TrajectoriesStage {
+        TrajectoriesStage { gpu: None }
+    }
+    /// The GPU backend on `gpu`.
+    pub fn on(gpu: std::sync::Arc<crate::gpu::Gpu>) -> TrajectoriesStage {
+        TrajectoriesStage { gpu: Some(gpu) }
+    }
+}
 
 impl crate::stage::Stage for TrajectoriesStage {
     fn kind(&self) -> crate::stage::StageKind {
@@ -612,6 +823,12 @@ impl crate::stage::Stage for TrajectoriesStage {
     fn version(&self) -> u32 {
         // 2: grasp switching.
         2
+    }
+    fn device_bound(&self) -> bool {
+        self.gpu.is_some()
+    }
+    fn backend(&self) -> Option<String> {
+        self.gpu.as_ref().map(|g| crate::gpu::fingerprint(g))
     }
     fn run(&self, job: &crate::stage::Job<'_>, out: &crate::stage::OutputDir) -> Result<(), crate::stage::StageError> {
         use crate::stage::StageError;
@@ -632,19 +849,24 @@ impl crate::stage::Stage for TrajectoriesStage {
         };
         let weights = problems.first().map(|p| p.record.weights.clone()).unwrap_or_default();
         let todo = pairs(&ik, &weights, st.max_pairs as usize);
-        let results: Vec<(Result<Trajectory, Reason>, usize)> = todo
-            .par_iter()
+        let jobs: Vec<PairJob<'_>> = todo
+            .iter()
             .enumerate()
             .map(|(k, &(g, i, j))| {
-                let p = &problems[g];
                 let sols = &ik.grasps.iter().find(|s| s.grasp == g).expect("pairs come from the record");
-                let (r, it) = plan_pair(p, &sols.start.clusters[i], &sols.goal.clusters[j], &cfg, st.seeds_per_pair as usize, Rng::derive(seed, k as u64).0);
-                (r.map(|mut t| {
-                    t.pair = [i, j];
-                    t
-                }), it)
+                PairJob { p: &problems[g], start: &sols.start.clusters[i], goal: &sols.goal.clusters[j], seed: Rng::derive(seed, k as u64).0 }
             })
             .collect();
+        let seeds = st.seeds_per_pair as usize;
+        let mut results: Vec<Planned> = match &self.gpu {
+            None => jobs.par_iter().map(|j| plan_pair(j.p, j.start, j.goal, &cfg, seeds, j.seed)).collect(),
+            Some(gpu) => plan_pairs_on(gpu, &jobs, &cfg, seeds).map_err(|e| failed(&e))?,
+        };
+        for ((r, _), &(_, i, j)) in results.iter_mut().zip(&todo) {
+            if let Ok(t) = r {
+                t.pair = [i, j];
+            }
+        }
         let mut set = TrajectorySet {
             joints: ik.joints.clone(),
             dt_s: cfg.dt_s,

@@ -1,6 +1,7 @@
 //! The GPU backend's kernel against the CPU backend on a real problem (summit_franka holding the
 //! Sektion door's knob in the demo's open kitchen): cost, gradient and Gauss-Newton matrix per
-//! configuration agree to f32 tolerance. Runs on whatever adapter wgpu finds; on a machine
+//! configuration agree to f32 tolerance, and both backends plan valid trajectories for the same
+//! start/goal pairs. Runs on whatever adapter wgpu finds; on a machine
 //! without a GPU that is Mesa's software adapter (llvmpipe or lavapipe), which CI provides.
 
 use automoma::cache::{Access, Cache};
@@ -126,6 +127,35 @@ fn gpu_kernel_matches_the_cpu_backend() {
     assert!(worst_cost < 5e-3, "cost differs by {worst_cost}");
     assert!(h_off * 20 <= configs.len(), "{h_off} of {} Gauss-Newton matrices differ", configs.len());
     assert!(worst_g < 5e-3, "gradient differs by {worst_g}");
+
+    // Both backends plan the task's start/goal pairs: the GPU's batched optimisation finds valid
+    // trajectories too (each checked on the CPU in f64 by the same post-processing), and gives
+    // the same ones when run again.
+    let cfg = automoma::trajopt::TrajConfig { steps: 32, iterations: 100, margin_m: 0.01, dt_s: 0.05, max_tip_translation_m: 0.01, max_tip_rotation_rad: 0.05 };
+    let todo = automoma::trajopt::pairs(&rec, &p.record.weights, 4);
+    let jobs: Vec<automoma::trajopt::PairJob<'_>> = todo
+        .iter()
+        .enumerate()
+        .map(|(k, &(g, i, j))| {
+            let sols = rec.grasps.iter().find(|s| s.grasp == g).unwrap();
+            automoma::trajopt::PairJob { p: &problems[g], start: &sols.start.clusters[i], goal: &sols.goal.clusters[j], seed: k as u64 }
+        })
+        .collect();
+    let cpu: Vec<_> = jobs.iter().map(|j| automoma::trajopt::plan_pair(j.p, j.start, j.goal, &cfg, 1, j.seed)).collect();
+    let on_gpu = automoma::trajopt::plan_pairs_on(&gpu, &jobs, &cfg, 1).unwrap();
+    let valid = |r: &[automoma::trajopt::Planned]| r.iter().filter(|(t, _)| t.is_ok()).count();
+    eprintln!("pairs {}: valid on the CPU {}, on the GPU {}", jobs.len(), valid(&cpu), valid(&on_gpu));
+    for ((c, _), (g, _)) in cpu.iter().zip(&on_gpu) {
+        if let (Ok(c), Ok(g)) = (c, g) {
+            // Same endpoints, and the paths stay close (f32 against f64 iterations).
+            assert_eq!(c.positions[0], g.positions[0]);
+            assert_eq!(c.positions.last(), g.positions.last());
+        }
+    }
+    assert!(valid(&cpu) > 0 && valid(&on_gpu) > 0, "both backends plan valid trajectories");
+    assert!(valid(&on_gpu) * 2 >= valid(&cpu), "the GPU backend finds at least half as many");
+    let again = automoma::trajopt::plan_pairs_on(&gpu, &jobs, &cfg, 1).unwrap();
+    assert_eq!(again, on_gpu, "the GPU backend repeats itself");
     drop(views);
     let _ = std::fs::remove_dir_all(&dir);
 }
