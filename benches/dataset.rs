@@ -58,7 +58,7 @@ fn collected() -> Collected {
         "robot_file": "assets/r.toml", "scene_file": "assets/s.toml" }))
     .unwrap();
     let set = TrajectorySet { joints: joints.clone(), dt_s: 0.05, attempted: EPISODES, valid: EPISODES, rejected: BTreeMap::new(), iterations: 0, trajectories };
-    let task = TaskData { param, record, akr_dir: ".".into(), models: BTreeMap::new(), placement: [1.0, 2.0, 0.4, 1.0, 0.0, 0.0, 0.0], set, lineage_digest: String::new(), scene_path: ".".into(), render: None };
+    let task = TaskData { param, record, akr_dir: ".".into(), models: BTreeMap::new(), placement: [1.0, 2.0, 0.4, 1.0, 0.0, 0.0, 0.0], goal_placement: [1.0, 2.0, 0.4, 1.0, 0.0, 0.0, 0.0], set, lineage_digest: String::new(), scene_path: ".".into(), render: None };
     Collected { pipeline: "bench".into(), seed: 1, fps: 20.0, tasks: vec![task], groups: vec![Group { name: "r".into(), robot: "r".into(), joints, base: 3, arm: 7, object: 1 }], episodes }
 }
 

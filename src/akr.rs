@@ -445,7 +445,8 @@ pub const GRASP_JOINT: &str = "akr_grasp";
 /// Every AKR of one (robot, object, handle) has the same links and joints, differing only in
 /// the [`GRASP_JOINT`]'s origin, so one model (`models`' first) poses them all with that origin
 /// set per sample: the held grasp's while attached, and while released the one that keeps the
-/// handle where the last held sample left it (the object stays put while the robot moves).
+/// handle where the last held sample left it (the object stays put while the robot moves), or
+/// before the first grasp where that grasp takes it.
 pub fn trajectory_poses(models: &std::collections::BTreeMap<usize, Model>, grasps: &[Option<usize>], positions: &[Vec<f64>]) -> Result<Vec<Vec<Isometry3<f64>>>, String> {
     let (_, m) = models.iter().next().ok_or("no AKR model")?;
     let gj = m.joint(GRASP_JOINT).map_err(|e| e.to_string())?;
@@ -455,7 +456,17 @@ pub fn trajectory_poses(models: &std::collections::BTreeMap<usize, Model>, grasp
         origins.insert(g, mg.joints[mg.joint(GRASP_JOINT).map_err(|e| e.to_string())?].origin);
     }
     let mut out = Vec::with_capacity(positions.len());
+    // Samples released before the first grasp (a pick's approach) see the handle where that
+    // grasp takes it.
     let mut held_handle: Option<Isometry3<f64>> = None;
+    if let Some(k) = grasps.iter().position(|g| g.is_some())
+        && k > 0
+        && let (Some(g), Some(x)) = (grasps[k], positions.get(k))
+    {
+        let mut mg = m.clone();
+        mg.joints[gj].origin = *origins.get(&g).ok_or_else(|| format!("no AKR model for grasp {g}"))?;
+        held_handle = Some(mg.fk(x).map_err(|e| e.to_string())?[handle]);
+    }
     for (k, x) in positions.iter().enumerate() {
         let mut poses = vec![Isometry3::identity(); m.links.len()];
         // The robot's links first (they do not depend on the grasp), then the grasp, then the
@@ -483,6 +494,21 @@ pub fn trajectory_poses(models: &std::collections::BTreeMap<usize, Model>, grasp
         out.push(poses);
     }
     Ok(out)
+}
+
+/// The grasps of a rigid object's `grasps.json` (entries with a TCP `pose` `[x, y, z, qw, qx,
+/// qy, qz]` in the object's frame) on link `link`.
+fn rigid_grasps(bytes: &[u8], link: &str) -> Result<Vec<crate::grasp::Grasp>, String> {
+    #[derive(serde::Deserialize)]
+    struct Entry {
+        pose: [f64; 7],
+    }
+    #[derive(serde::Deserialize)]
+    struct File {
+        grasps: Vec<Entry>,
+    }
+    let f: File = serde_json::from_slice(bytes).map_err(|e| format!("grasps.json: {e}"))?;
+    Ok(f.grasps.iter().map(|g| crate::grasp::Grasp { link: link.to_string(), tcp_in_handle: crate::problem::iso_of(&g.pose) }).collect())
 }
 
 // The `akr` stage.
@@ -563,11 +589,17 @@ impl crate::stage::Stage for AkrStage {
                 q_full[qi] = state.value;
             }
         }
+        let rigid = object_in.files.iter().any(|(n, _)| n == "grasps.json") && full.dof() == 0 && handle == full.links[full.root].name;
         let grasps = match job.inputs_with_role("grasps").next() {
             Some(file) => crate::grasp::GraspFile::load(&file.files[0].1).and_then(|g| g.at(&full, &handle, &q_full)),
+            // A rigid object brings its own grasps (side, top, rim), in its frame.
+            None if rigid => Ok(rigid_grasps(&object_in.read("grasps.json")?, &handle).map_err(StageError::Failed)?),
             None => crate::grasp::handle_grasps(&full, &handle, &q_full),
         }
         .map_err(|e| StageError::Failed(format!("{handle}: {e}")))?;
+        if grasps.is_empty() {
+            return Err(StageError::Failed(format!("{handle}: no grasp")));
+        }
         let q0 = vec![0.0; object.dof()];
         let handle_pose = object.fk(&q0).map_err(io_failed)?[object.link(&handle).map_err(io_failed)?];
 

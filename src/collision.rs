@@ -13,8 +13,11 @@
 //! - every robot link against every moving object link (those the task joint moves), except pairs
 //!   that are rigid with respect to each other (the gripper and the grasped handle: their gap is a
 //!   property of the grasp, not of the motion);
-//! - not: object links against the field or each other (an object's own articulation is taken as
-//!   valid in its placement).
+//! - a *carried* object (pick and place: the rigid object rides on the grasp) against the field
+//!   and the floor like a robot link, with [`RESTING_SLACK_M`] of slack where it rests on its
+//!   support and [`CARRIED_SLACK_M`] in flight ([`Body::in_flight`]);
+//! - not: articulated object links against the field or each other (an object's own
+//!   articulation is taken as valid in its placement).
 //!
 //! Culling: each link has a bounding sphere of its spheres; a link (or link pair) whose bound
 //! clears by more than the activation distance contributes nothing, which is exact for the
@@ -28,6 +31,19 @@ use nalgebra::{Point3, Vector3};
 /// Slack (m) on the gripper's clearance to the field: a parallel gripper works in contact with
 /// the object, and its fitted spheres stand out of the fingers by up to the fitting tolerance.
 pub const GRIPPER_SLACK_M: f64 = 0.025;
+
+/// Sphere-fit tolerance (m) of a carried object's links: it flies close to surfaces, so its
+/// spheres may stand out of its mesh by at most this much (the `spheres` stage's
+/// `carried_tolerance_m`).
+pub const CARRIED_TOLERANCE_M: f64 = 0.005;
+/// Slack (m) on a carried object's clearance to the field in flight: the default 1 cm margin
+/// plus [`CARRIED_TOLERANCE_M`], so under the default margin the object's *mesh* may touch a
+/// solid (its spheres sink by at most the tolerance they stand out by) and never enter one.
+pub const CARRIED_SLACK_M: f64 = 0.01 + CARRIED_TOLERANCE_M;
+/// Slack (m) on a carried object's clearance while it rests on, lifts off or is set down on its
+/// support: [`CARRIED_SLACK_M`] plus the field's error at a surface (up to about one voxel of
+/// the default 2 cm field; 1.3 cm was seen at a counter top).
+pub const RESTING_SLACK_M: f64 = CARRIED_SLACK_M + 0.02;
 
 /// One sphere, centre in its link's frame.
 #[derive(Clone, Copy, Debug)]
@@ -81,6 +97,8 @@ pub struct Body {
     /// clearances.
     world: Vec<(usize, bool, f64)>,
     pairs: Vec<(usize, usize)>,
+    /// Carried object links (among `world`).
+    carried: Vec<usize>,
 }
 
 /// One link of [`Body::tables`]: first sphere, sphere count, world flag, bound centre, bound
@@ -118,6 +136,9 @@ pub struct BodySpec<'a> {
     pub robot: Vec<bool>,
     /// Object links the task joint moves.
     pub moving: Vec<bool>,
+    /// Object links carried by the grasp (checked against the field and floor too, with
+    /// [`RESTING_SLACK_M`]).
+    pub carried: Vec<bool>,
     /// Robot links rigid on the mobile base (no arm joint between them and the base).
     pub base_rigid: Vec<bool>,
     /// Robot links rigid with the TCP (the gripper).
@@ -146,7 +167,9 @@ impl Body {
             offset += l.spheres.len();
         }
         let has = |l: usize| !links[l].spheres.is_empty();
-        let world = (0..n).filter(|&l| spec.robot[l] && has(l)).map(|l| (l, !spec.base_rigid[l], if spec.gripper[l] { GRIPPER_SLACK_M } else { 0.0 })).collect();
+        let mut world: Vec<(usize, bool, f64)> = (0..n).filter(|&l| spec.robot[l] && has(l)).map(|l| (l, !spec.base_rigid[l], if spec.gripper[l] { GRIPPER_SLACK_M } else { 0.0 })).collect();
+        let carried: Vec<usize> = (0..n).filter(|&l| spec.carried[l] && has(l)).collect();
+        world.extend(carried.iter().map(|&l| (l, true, RESTING_SLACK_M)));
         let mut pairs: Vec<(usize, usize)> = spec.robot_pairs.iter().copied().filter(|&(a, b)| has(a) && has(b)).collect();
         for a in (0..n).filter(|&l| spec.robot[l] && has(l)) {
             for b in (0..n).filter(|&l| !spec.robot[l] && spec.moving[l] && has(l)) {
@@ -155,7 +178,19 @@ impl Body {
                 }
             }
         }
-        Body { links, world, pairs }
+        Body { links, world, pairs, carried }
+    }
+
+    /// The body with its carried links' slack at [`CARRIED_SLACK_M`]: the object off its
+    /// support, in flight.
+    pub fn in_flight(&self) -> Body {
+        let mut b = self.clone();
+        for w in &mut b.world {
+            if b.carried.contains(&w.0) {
+                w.2 = CARRIED_SLACK_M;
+            }
+        }
+        b
     }
 
     /// The body as flat tables (what the GPU backend uploads): per link `(first sphere, sphere

@@ -83,6 +83,7 @@ pub const EPISODE_COLUMNS: &[Column] = &[
     ("grasp_ids", "list<int32>", "", "AKR grasps used, in order"),
     ("grasp_poses", "list<fixed_size_list<float64,7>>", "m, unit quaternion", "TCP pose in the handle frame per grasp [x,y,z,qw,qx,qy,qz]"),
     ("object_placement", "fixed_size_list<float64,7>", "m, unit quaternion", "object root pose in the world"),
+    ("object_goal_placement", "fixed_size_list<float64,7>", "m, unit quaternion", "object root pose at the end: a pick and place's placement on its target surface, else object_placement"),
     ("object_start", "float64", "rad or m", "object joint at the start state"),
     ("object_goal", "float64", "rad or m", "object joint at the goal state"),
     ("length", "int64", "steps", "number of samples"),
@@ -140,6 +141,9 @@ pub struct TaskParam {
     pub handle: String,
     pub start: f64,
     pub goal: f64,
+    /// `pick_place`: the target surface (name or prefix) as the pipeline gives it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub to: Option<String>,
     pub trajectories: String,
     pub render: Option<String>,
     pub akr: String,
@@ -155,7 +159,10 @@ pub struct TaskParam {
 impl TaskParam {
     /// The task as a sentence, which is what LeRobot calls a task.
     pub fn instruction(&self) -> String {
-        format!("{} the {} of the {} ({} from {} to {})", self.kind, self.handle, self.object, self.joint, self.start, self.goal)
+        match &self.to {
+            Some(to) => format!("pick up the {} and place it on the {to}", self.object),
+            None => format!("{} the {} of the {} ({} from {} to {})", self.kind, self.handle, self.object, self.joint, self.start, self.goal),
+        }
     }
 }
 
@@ -168,6 +175,8 @@ pub struct TaskData {
     pub models: BTreeMap<usize, Model>,
     /// The object's root pose in the world, `[x, y, z, qw, qx, qy, qz]`.
     pub placement: [f64; 7],
+    /// Where the root ends: a pick and place's goal placement, else `placement`.
+    pub goal_placement: [f64; 7],
     pub set: TrajectorySet,
     pub lineage_digest: String,
     pub scene_path: PathBuf,
@@ -313,7 +322,7 @@ pub fn collect(job: &Job<'_>) -> Result<Collected, StageError> {
             }
             None => None,
         };
-        out.tasks.push(TaskData { param, record, akr_dir, models, placement: header.placement, set, lineage_digest: traj.digest.to_string(), scene_path, render });
+        out.tasks.push(TaskData { param, record, akr_dir, models, placement: header.placement, goal_placement: header.goal_placement.unwrap_or(header.placement), set, lineage_digest: traj.digest.to_string(), scene_path, render });
     }
     // A robot that appears with several state sizes gets one group per size.
     for i in 0..out.groups.len() {
@@ -334,8 +343,15 @@ pub fn fixed_f64(values: Vec<f64>, size: usize) -> ArrayRef {
 
 /// A non-null float32 fixed-size list column from row-major values.
 pub fn fixed_f32(values: Vec<f32>, size: usize) -> ArrayRef {
+    let rows = values.len() / size.max(1);
+    fixed_f32_rows(values, size, rows)
+}
+
+/// [`fixed_f32`] with the row count given, so that lists of size 0 (a rigid object's joints)
+/// have as many rows as the other columns.
+pub fn fixed_f32_rows(values: Vec<f32>, size: usize, rows: usize) -> ArrayRef {
     let item = Arc::new(Field::new("item", DataType::Float32, false));
-    Arc::new(FixedSizeListArray::new(item, size as i32, Arc::new(Float32Array::from(values)), None))
+    Arc::new(FixedSizeListArray::try_new_with_length(item, size as i32, Arc::new(Float32Array::from(values)), None, rows).expect("values fill the rows"))
 }
 
 /// The field of a column array (non-null).
@@ -446,7 +462,7 @@ fn episodes_batch(c: &Collected) -> RecordBatch {
         .with_field(Arc::new(Field::new("item", DataType::FixedSizeList(pose_item, 7), false)));
     let mut checks = ListBuilder::new(StringBuilder::new()).with_field(Arc::new(Field::new("item", DataType::Utf8, false)));
     let f = |k: usize| -> Vec<f64> { Vec::with_capacity(n * k) };
-    let (mut placement, mut start, mut goal, mut dt, mut dur, mut be, mut ae) = (f(7), f(1), f(1), f(1), f(1), f(1), f(1));
+    let (mut placement, mut goal_placement, mut start, mut goal, mut dt, mut dur, mut be, mut ae) = (f(7), f(7), f(1), f(1), f(1), f(1), f(1), f(1));
     let (mut mtt, mut mtr, mut mc) = (f(1), f(1), f(1));
     let (mut index, mut length, mut iters, mut seed, mut clusters) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let mut valid = BooleanBuilder::new();
@@ -476,6 +492,7 @@ fn episodes_batch(c: &Collected) -> RecordBatch {
         checks.append(true);
         index.push(e.index as i64);
         placement.extend_from_slice(&t.placement);
+        goal_placement.extend_from_slice(&t.goal_placement);
         start.push(p.start);
         goal.push(p.goal);
         length.push(tr.positions.len() as i64);
@@ -513,6 +530,7 @@ fn episodes_batch(c: &Collected) -> RecordBatch {
         ("grasp_ids", Arc::new(grasp_ids.finish())),
         ("grasp_poses", Arc::new(grasp_poses.finish())),
         ("object_placement", fixed_f64(placement, 7)),
+        ("object_goal_placement", fixed_f64(goal_placement, 7)),
         ("object_start", f64a(start)),
         ("object_goal", f64a(goal)),
         ("length", i64a(length)),
@@ -581,7 +599,7 @@ pub fn steps_batch(c: &Collected, g: &Group, episodes: &[&Episode]) -> RecordBat
         ("base_yaw_rad", f32a(byaw)),
         ("arm", fixed_f32(arm, g.arm)),
         ("gripper", f32a(gripper)),
-        ("object_joints", fixed_f32(obj, g.object)),
+        ("object_joints", fixed_f32_rows(obj, g.object, grasp.len())),
         ("state", fixed_f32(state, n)),
         ("action", fixed_f32(action, n)),
         ("ee_pose", fixed_f32(ee, 7)),
@@ -838,7 +856,8 @@ impl Stage for DatasetStage {
         StageKind::Dataset
     }
     fn version(&self) -> u32 {
-        2
+        // 3: episodes' `object_goal_placement`; pick-and-place instructions.
+        3
     }
     fn run(&self, job: &Job<'_>, out: &OutputDir) -> Result<(), StageError> {
         let settings: crate::pipeline::DatasetSettings = job.param("settings")?;

@@ -480,6 +480,19 @@ pub struct EsdfHeader {
     pub placement: [f64; 7],
     /// Object links in the field (those the task joint does not move, at their zero state).
     pub static_links: Vec<String>,
+    /// A pick-and-place task's goal: the rigid object's pose at its placement on the target
+    /// surface (`placement` is where it rests at the start). The object is then carried: it is
+    /// not in the field and its spheres are checked against it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub goal_placement: Option<[f64; 7]>,
+    /// The surface the goal placement is on.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub goal_surface: Option<String>,
+}
+
+fn pose7(p: &nalgebra::Isometry3<f64>) -> [f64; 7] {
+    let (t, r) = (p.translation.vector, p.rotation);
+    [t.x, t.y, t.z, r.w, r.i, r.j, r.k]
 }
 
 impl Esdf {
@@ -499,6 +512,64 @@ impl Esdf {
     }
 }
 
+/// The field of a pick-and-place task (parameters `placement`, `to`, `seed`): the rigid object
+/// (one link, its `stable.json` beside it) gets a goal placement on a surface of the scene named
+/// `to` or `to_<anything>`, in its preferred stable pose, clear of every solid and of where it
+/// stands; the field covers both poses plus the margin and holds every solid but the object.
+fn pick_place_field(job: &crate::stage::Job<'_>, out: &crate::stage::OutputDir, placement: &str, to: &str) -> Result<(), crate::stage::StageError> {
+    use crate::stage::StageError;
+    let failed = |e: &dyn std::fmt::Display| StageError::Failed(e.to_string());
+    let seed: u64 = job.param("seed")?;
+    let settings: crate::pipeline::EsdfSettings = job.param("settings")?;
+    let scene_in = job.inputs_with_role("scene").next().ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "scene".into() })?;
+    let scene = crate::scene::Scene::load(crate::scene::Scene::input_file(scene_in)?).map_err(|e| failed(&e))?;
+    let object_in = job.inputs_with_role("object").next().ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "object".into() })?;
+    let object = crate::kinematics::Model::from_urdf_file(object_in.file("object.urdf")?).map_err(|e| failed(&e))?;
+    if object.dof() != 0 || object.links.len() != 1 {
+        return Err(StageError::Failed(format!("pick_place: `{}` is not a rigid object (one link, no joints)", object.name)));
+    }
+    let stable: Vec<crate::rigid::StablePose> = serde_json::from_slice(&object_in.read("stable.json")?).map_err(|e| failed(&e))?;
+    let root = &object.links[object.root];
+    let mesh = crate::object::merge(&root.name, &root.collisions).map_err(|e| failed(&e))?.ok_or_else(|| StageError::Failed(format!("object `{}` has no collision geometry", object.name)))?;
+    let place = *scene.placement(placement).ok_or_else(|| StageError::Failed(format!("scene `{}` places no object `{placement}`", scene.name)))?;
+    let surfaces: Vec<crate::rigid::Surface> = scene.surfaces.iter().filter(|s| s.name == to || s.name.strip_prefix(to).is_some_and(|r| r.starts_with('_'))).cloned().collect();
+    if surfaces.is_empty() {
+        let names: Vec<&str> = scene.surfaces.iter().map(|s| s.name.as_str()).collect();
+        return Err(StageError::Failed(format!("scene `{}` has no surface `{to}` or `{to}_...` (it has: {})", scene.name, if names.is_empty() { "none".into() } else { names.join(", ") })));
+    }
+    let solids: Vec<&crate::scene::Solid> = scene.solids_except(placement).filter(|s| s.mesh.bounds().is_some_and(|(_, top)| top.z > FLOOR_TOP_M)).collect();
+    let mut at_start = mesh.clone();
+    at_start.transform(&place);
+    let start_box = at_start.bounds().ok_or_else(|| StageError::Failed("empty object mesh".into()))?;
+    // Clear of every solid and of the object where it stands, so the goal is somewhere else.
+    let mut obstacles: Vec<(Point3<f64>, Point3<f64>)> = solids.iter().filter_map(|s| s.mesh.bounds()).collect();
+    obstacles.push(start_box);
+    let (surface, goal) = crate::rigid::placements_of(&mesh, &stable, &surfaces, &obstacles, 1, seed)
+        .into_iter()
+        .next()
+        .ok_or_else(|| StageError::Failed(format!("no room for `{placement}` on surface `{to}` of scene `{}`", scene.name)))?;
+    let mut at_goal = mesh.clone();
+    at_goal.transform(&goal);
+    let goal_box = at_goal.bounds().expect("a mesh with bounds");
+    let (lo, hi) = (start_box.0.inf(&goal_box.0), start_box.1.sup(&goal_box.1));
+    let margin = Vector3::repeat(settings.crop_margin_m);
+    let grid = Grid::covering(lo - margin, hi + margin, settings.voxel_size_m);
+    let shells: Vec<TriMesh> = solids.iter().flat_map(|s| s.mesh.shells()).collect();
+    let field = Esdf::build(&shells.iter().collect::<Vec<_>>(), grid);
+    let header = EsdfHeader {
+        origin_m: field.grid.origin.coords.into(),
+        voxel_m: field.grid.voxel,
+        dims: field.grid.dims,
+        object_bounds_m: [lo.coords.into(), hi.coords.into()],
+        placement: pose7(&place),
+        static_links: Vec::new(),
+        goal_placement: Some(pose7(&goal)),
+        goal_surface: Some(surface),
+    };
+    out.write("esdf.json", serde_json::to_string_pretty(&header).map_err(|e| failed(&e))?.as_bytes())?;
+    out.write("esdf.f32", &field.to_bytes())
+}
+
 /// The `esdf` stage: inputs role `scene` (the scene file first, then the files it uses) and
 /// `object` (a `scale_object` artefact); parameters `placement` (the object's name in the scene),
 /// `joint`, `start`, `goal` and `settings` (`voxel_size_m`, `crop_margin_m`). The field covers
@@ -506,7 +577,8 @@ impl Esdf {
 /// scene's solids except floor slabs (solids whose top is at or below z = 0: the planner treats
 /// the floor as the plane z = 0, which the base stands on) and the object's *static* links (those
 /// the task joint does not move, other joints at zero); the moving links are not in it (the
-/// planner sees them through the AKR's spheres).
+/// planner sees them through the AKR's spheres). With a parameter `to` instead of `joint`, the
+/// task is a pick and place ([`pick_place_field`]).
 pub struct EsdfStage;
 
 impl crate::stage::Stage for EsdfStage {
@@ -521,6 +593,9 @@ impl crate::stage::Stage for EsdfStage {
         use crate::stage::StageError;
         let failed = |e: &dyn std::fmt::Display| StageError::Failed(e.to_string());
         let placement: String = job.param("placement")?;
+        if let Ok(to) = job.param::<String>("to") {
+            return pick_place_field(job, out, &placement, &to);
+        }
         let joint: String = job.param("joint")?;
         let (start, goal): (f64, f64) = (job.param("start")?, job.param("goal")?);
         let settings: crate::pipeline::EsdfSettings = job.param("settings")?;
@@ -570,14 +645,15 @@ impl crate::stage::Stage for EsdfStage {
             }
         }
         let field = Esdf::build(&solids.iter().collect::<Vec<_>>(), grid);
-        let (t, r) = (place.translation.vector, place.rotation);
         let header = EsdfHeader {
             origin_m: field.grid.origin.coords.into(),
             voxel_m: field.grid.voxel,
             dims: field.grid.dims,
             object_bounds_m: [lo.coords.into(), hi.coords.into()],
-            placement: [t.x, t.y, t.z, r.w, r.i, r.j, r.k],
+            placement: pose7(&place),
             static_links,
+            goal_placement: None,
+            goal_surface: None,
         };
         out.write("esdf.json", serde_json::to_string_pretty(&header).map_err(|e| failed(&e))?.as_bytes())?;
         out.write("esdf.f32", &field.to_bytes())

@@ -331,7 +331,8 @@ pub fn object_state(p: &Problem, joint: &str, state: f64) -> Result<Vec<f64>, St
 
 /// The `ik` stage: inputs as [`crate::problem::from_job`]; parameters `joint`, `start`, `goal`,
 /// `seed` and `settings` ([`crate::pipeline::IkSettings`]). Seeds are split evenly over the
-/// grasps.
+/// grasps. For a pick and place (the field has a goal placement) the start is the object where
+/// it rests and the goal the object at its placement, with no joint.
 pub struct IkStage;
 
 impl crate::stage::Stage for IkStage {
@@ -352,10 +353,17 @@ impl crate::stage::Stage for IkStage {
         let cfg = IkConfig::from_settings(&st, problems.len());
         let mut grasps = Vec::new();
         for p in &problems {
-            let qs = object_state(p, &joint, start).map_err(StageError::Failed)?;
-            let qg = object_state(p, &joint, goal).map_err(StageError::Failed)?;
             let base = Rng::derive(seed, p.grasp as u64).0;
-            grasps.push(GraspSolutions { grasp: p.grasp, start: solve_state(p, &cfg, &qs, base ^ 1), goal: solve_state(p, &cfg, &qg, base ^ 2) });
+            let (start, goal) = match p.goal_ref {
+                // Pick and place: the object where it rests, then at its goal placement.
+                Some(goal_ref) => (solve_state(p, &cfg, &[], base ^ 1), solve_state(&p.at_tip(goal_ref), &cfg, &[], base ^ 2)),
+                None => {
+                    let qs = object_state(p, &joint, start).map_err(StageError::Failed)?;
+                    let qg = object_state(p, &joint, goal).map_err(StageError::Failed)?;
+                    (solve_state(p, &cfg, &qs, base ^ 1), solve_state(p, &cfg, &qg, base ^ 2))
+                }
+            };
+            grasps.push(GraspSolutions { grasp: p.grasp, start, goal });
         }
         let record = IkRecord { joints: problems.first().map(|p| p.record.joints.clone()).unwrap_or_default(), joint, start, goal, grasps, settings: st };
         out.write("ik.json", serde_json::to_string(&record).map_err(|e| StageError::Failed(e.to_string()))?.as_bytes())

@@ -22,6 +22,7 @@ pub mod key;
 pub mod kitchen;
 pub mod mesh;
 pub mod object;
+pub mod pick;
 pub mod kinematics;
 pub mod lerobot;
 pub mod mcap_log;

@@ -173,14 +173,17 @@ struct RawTask {
     robot: Spanned<OneOrMany<String>>,
     object: Spanned<OneOrMany<String>>,
     scene: Spanned<OneOrMany<String>>,
-    /// The object joint the task actuates.
-    joint: String,
-    /// The object link the gripper holds.
-    handle: String,
+    /// The object joint the task actuates (`open`, `close`).
+    joint: Option<String>,
+    /// The object link the gripper holds (`pick_place`: `body`, the default).
+    handle: Option<String>,
     /// Start state of `joint` (rad or m).
     start: Option<Spanned<f64>>,
     /// Goal state(s) of `joint` (rad or m); a list expands the matrix.
-    goal: Spanned<OneOrMany<f64>>,
+    goal: Option<Spanned<OneOrMany<f64>>>,
+    /// `pick_place`: the support surface(s) to place the object on, by name or name prefix
+    /// (`shelf` matches `shelf_0`, `shelf_1`); a list expands the matrix.
+    to: Option<Spanned<OneOrMany<String>>>,
 }
 
 /// What a task does to its object.
@@ -191,6 +194,10 @@ pub enum TaskKind {
     Open,
     /// The same motion back towards closed.
     Close,
+    /// Relocate a rigid object: approach and grasp it where it rests, carry it (its AKR joint
+    /// is free: the object rides on the grasp) to a placement on a support surface, release
+    /// and retreat.
+    PickPlace,
 }
 
 impl TaskKind {
@@ -198,6 +205,7 @@ impl TaskKind {
         match self {
             TaskKind::Open => "open",
             TaskKind::Close => "close",
+            TaskKind::PickPlace => "pick_place",
         }
     }
 }
@@ -461,6 +469,18 @@ pub struct Object {
     pub place: Place,
 }
 
+impl Object {
+    /// Whether the object is rigid (a generated box, can, bottle, mug or bowl, or a mesh);
+    /// `from` objects take their source's answer at plan time and count as not rigid here.
+    pub fn is_rigid(&self) -> bool {
+        match &self.source {
+            ObjectSource::Mesh(_) => true,
+            ObjectSource::Generated { generator, .. } => crate::rigid::RigidFamily::from_name(generator).is_ok(),
+            _ => false,
+        }
+    }
+}
+
 #[derive(Clone, Debug)]
 pub enum SceneSource {
     File(SourcePath),
@@ -495,11 +515,15 @@ pub struct Task {
     pub robot: String,
     pub object: String,
     pub scene: String,
+    /// The actuated joint (empty for `pick_place`).
     pub joint: String,
     pub handle: String,
-    /// Joint state at start and goal, radians (revolute) or metres (prismatic).
+    /// Joint state at start and goal, radians (revolute) or metres (prismatic); 0 for
+    /// `pick_place`.
     pub start: f64,
     pub goal: f64,
+    /// `pick_place`: the support surface (name or name prefix) to place the object on.
+    pub to: Option<String>,
     pub place: Place,
 }
 
@@ -882,7 +906,33 @@ impl Spec {
                     check_name(&ctx, "task", n.get_ref(), n.span())?;
                     n.get_ref().clone()
                 }
-                None => format!("{}-{}", t.kind.name(), t.joint),
+                None => format!("{}-{}", t.kind.name(), t.joint.as_deref().unwrap_or("body")),
+            };
+            // What each kind needs, and what it may not have.
+            let (joint, handle, goals, targets): (String, String, Vec<f64>, Vec<Option<String>>) = match t.kind {
+                TaskKind::Open | TaskKind::Close => {
+                    let missing = |f: &str| ctx.err(span.clone(), format!("tasks[{ti}]: `{}` tasks need `{f}`", t.kind.name()));
+                    if let Some(to) = &t.to {
+                        return Err(ctx.err(to.span(), format!("tasks[{ti}].to: only `pick_place` tasks have a target surface")));
+                    }
+                    let goal = t.goal.as_ref().ok_or_else(|| missing("goal"))?;
+                    for g in &goal.get_ref().0 {
+                        if !g.is_finite() {
+                            return Err(ctx.err(goal.span(), format!("tasks[{ti}].goal: expected finite numbers")));
+                        }
+                    }
+                    (t.joint.clone().ok_or_else(|| missing("joint"))?, t.handle.clone().ok_or_else(|| missing("handle"))?, goal.get_ref().0.clone(), vec![None])
+                }
+                TaskKind::PickPlace => {
+                    let to = t.to.as_ref().ok_or_else(|| ctx.err(span.clone(), format!("tasks[{ti}]: `pick_place` tasks need `to` (the surface to place the object on)")))?;
+                    if t.joint.is_some() || t.goal.is_some() || t.start.is_some() {
+                        return Err(ctx.err(span.clone(), format!("tasks[{ti}]: `pick_place` tasks have no `joint`, `start` or `goal` (they move the whole object to `to`)")));
+                    }
+                    for n in &to.get_ref().0 {
+                        check_name(&ctx, "surface", n, to.span())?;
+                    }
+                    ("".into(), t.handle.clone().unwrap_or_else(|| "body".into()), vec![0.0], to.get_ref().0.iter().cloned().map(Some).collect())
+                }
             };
             let check_refs = |field: &str, list: &Spanned<OneOrMany<String>>, known: &dyn Fn(&str) -> bool, defined: Vec<&String>| {
                 for v in &list.get_ref().0 {
@@ -918,9 +968,11 @@ impl Spec {
             {
                 return Err(ctx.err(s.span(), format!("tasks[{ti}].start: expected a finite number")));
             }
-            for g in &t.goal.get_ref().0 {
-                if !g.is_finite() {
-                    return Err(ctx.err(t.goal.span(), format!("tasks[{ti}].goal: expected finite numbers")));
+            if t.kind == TaskKind::PickPlace {
+                for o in &task_objects {
+                    if !objects[o].is_rigid() {
+                        return Err(ctx.err(t.object.span(), format!("tasks[{ti}].object: `{o}` is not a rigid object (pick_place takes a generator box, can, bottle, mug or bowl, or a `mesh`)")));
+                    }
                 }
             }
             let place = ctx.place(&span);
@@ -929,8 +981,12 @@ impl Spec {
                 for o in &task_objects {
                     // A generated scene pairs only with the objects it embeds.
                     for s in task_scenes.iter().filter(|s| scenes[*s].may_place(o)) {
-                        for &g in &t.goal.get_ref().0 {
-                            let id = format!("{base}/{r}/{o}/{s}/{}", fmt_state(g));
+                        for (&g, to) in goals.iter().flat_map(|g| targets.iter().map(move |to| (g, to))) {
+                            let last = match to {
+                                Some(to) => format!("to={to}"),
+                                None => fmt_state(g),
+                            };
+                            let id = format!("{base}/{r}/{o}/{s}/{last}");
                             if !ids.insert(id.clone()) {
                                 return Err(ctx.err(span.clone(), format!("tasks[{ti}]: task `{id}` is already defined by an earlier entry")));
                             }
@@ -940,10 +996,11 @@ impl Spec {
                                 robot: r.clone(),
                                 object: o.clone(),
                                 scene: s.clone(),
-                                joint: t.joint.clone(),
-                                handle: t.handle.clone(),
+                                joint: joint.clone(),
+                                handle: handle.clone(),
                                 start,
                                 goal: g,
+                                to: to.clone(),
                                 place,
                             });
                         }
@@ -1253,6 +1310,26 @@ goal = 1.0
         assert!(msg.contains("dataset.fps: expected 1 / trajopt.dt_s = 20"), "{msg}");
         let (_, _, msg) = err_at(&d, "[pipeline\nname = 1");
         assert!(msg.contains("t.toml:1:"), "{msg}");
+    }
+
+    #[test]
+    fn pick_place_tasks_need_a_rigid_object_and_a_surface() {
+        let d = project();
+        let pick = |task: &str| GOOD.replace("[ik]\nseeds = 10", &format!("[objects.can]\ngenerator = \"can\"\n\n[[tasks]]\n{task}\n\n[ik]\nseeds = 10"));
+        let s = parse(&d, &pick("kind = \"pick_place\"\nrobot = \"r\"\nobject = \"can\"\nscene = \"k1\"\nto = [\"shelf\", \"table_top\"]")).unwrap();
+        let picks: Vec<&Task> = s.tasks.iter().filter(|t| t.kind == TaskKind::PickPlace).collect();
+        assert_eq!(picks.iter().map(|t| t.id.as_str()).collect::<Vec<_>>(), ["pick_place-body/r/can/k1/to=shelf", "pick_place-body/r/can/k1/to=table_top"]);
+        assert_eq!((picks[0].handle.as_str(), picks[0].joint.as_str(), picks[0].to.as_deref()), ("body", "", Some("shelf")));
+        let (line, _, msg) = err_at(&d, &pick("kind = \"pick_place\"\nrobot = \"r\"\nobject = \"can\"\nscene = \"k1\""));
+        assert!(msg.contains("need `to`") && line > 30, "{line}: {msg}");
+        let (_, _, msg) = err_at(&d, &pick("kind = \"pick_place\"\nrobot = \"r\"\nobject = \"door\"\nscene = \"k1\"\nto = \"shelf\""));
+        assert!(msg.contains("`door` is not a rigid object"), "{msg}");
+        let (_, _, msg) = err_at(&d, &pick("kind = \"pick_place\"\nrobot = \"r\"\nobject = \"can\"\nscene = \"k1\"\nto = \"shelf\"\ngoal = 1.0"));
+        assert!(msg.contains("have no `joint`, `start` or `goal`"), "{msg}");
+        let (_, _, msg) = err_at(&d, &GOOD.replace("goal = [1.0, 1.5]", "goal = [1.0, 1.5]\nto = \"shelf\""));
+        assert!(msg.contains("only `pick_place` tasks have a target surface"), "{msg}");
+        let (_, _, msg) = err_at(&d, &GOOD.replace("joint = \"hinge\"\n", ""));
+        assert!(msg.contains("`open` tasks need `joint`"), "{msg}");
     }
 
     #[test]

@@ -22,7 +22,7 @@
 use crate::graph::{Graph, GraphBuilder, GraphError, InputRef, Origin};
 use crate::key::Params;
 use std::sync::Arc;
-use crate::pipeline::{ObjectSource, SceneSource, SourcePath, Spec, Task, fmt_state, label_of};
+use crate::pipeline::{ObjectSource, SceneSource, SourcePath, Spec, Task, TaskKind, fmt_state, label_of};
 use crate::stage::StageKind;
 use serde_json::{Value, json};
 use std::collections::{BTreeSet, HashMap};
@@ -214,25 +214,38 @@ impl Expander<'_> {
         if let Some(g) = self.spec.objects[&t.object].grasps.clone() {
             inputs.push(self.source(&g, "grasps"));
         }
-        let params = json!({ "handle": t.handle, "state": { "joint": t.joint, "value": t.start } });
+        // A rigid object has no joint: its grasps are the object's own (`grasps.json`).
+        let params = match t.kind {
+            TaskKind::PickPlace => json!({ "handle": t.handle }),
+            _ => json!({ "handle": t.handle, "state": { "joint": t.joint, "value": t.start } }),
+        };
         self.add(id.clone(), StageKind::Akr, Params::new(params, None), inputs, false, t.place)?;
-        let params = Params::new(json!({ "of": "akr" }), Some(self.values.spheres.clone()));
+        let own = match t.kind {
+            TaskKind::PickPlace => json!({ "of": "akr", "carried_tolerance_m": crate::collision::CARRIED_TOLERANCE_M }),
+            _ => json!({ "of": "akr" }),
+        };
+        let params = Params::new(own, Some(self.values.spheres.clone()));
         self.add(sid.clone(), StageKind::Spheres, params, vec![("akr", InputRef::Artefact(id.clone()))], false, t.place)?;
         Ok((id, sid))
     }
 
     fn esdf(&mut self, t: &Task) -> Result<String, PlanError> {
-        let id = format!("esdf/{}/{}/{}/{}..{}", t.scene, t.object, t.joint, fmt_state(t.start), fmt_state(t.goal));
+        let id = match &t.to {
+            Some(to) => format!("esdf/{}/{}/to={to}", t.scene, t.object),
+            None => format!("esdf/{}/{}/{}/{}..{}", t.scene, t.object, t.joint, fmt_state(t.start), fmt_state(t.goal)),
+        };
         if self.b.contains(&id) {
             return Ok(id);
         }
         let mut inputs = self.scene_inputs(&t.scene)?;
         let object = self.object(&t.object)?;
         inputs.push(("object", InputRef::Artefact(object)));
-        let params = Params::new(
-            json!({ "placement": t.object, "joint": t.joint, "start": t.start, "goal": t.goal }),
-            Some(self.values.esdf.clone()),
-        );
+        let own = match &t.to {
+            // Where on `to` the object goes is drawn from a seed of the scene, object and surface.
+            Some(to) => json!({ "placement": t.object, "to": to, "seed": task_seed(self.spec.seed, &id) }),
+            None => json!({ "placement": t.object, "joint": t.joint, "start": t.start, "goal": t.goal }),
+        };
+        let params = Params::new(own, Some(self.values.esdf.clone()));
         self.add(id, StageKind::Esdf, params, inputs, false, t.place)
     }
 
@@ -330,6 +343,7 @@ impl Expander<'_> {
                 handle: &t.handle,
                 start: t.start,
                 goal: t.goal,
+                to: t.to.as_deref(),
                 trajectories: outs[0].clone(),
                 render: outs.get(1).cloned(),
                 akr,
@@ -442,6 +456,8 @@ struct TaskRow<'a> {
     handle: &'a str,
     start: f64,
     goal: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    to: Option<&'a str>,
     trajectories: String,
     render: Option<String>,
     akr: String,

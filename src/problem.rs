@@ -134,6 +134,8 @@ pub struct Problem {
     pub tip: usize,
     pub tcp: usize,
     pub tip_ref: Isometry3<f64>,
+    /// A pick and place's goal: the tip's (the carried object's) pose at its placement.
+    pub goal_ref: Option<Isometry3<f64>>,
     /// The link and world pose the pose residual pulls toward: the tip and its reference, or
     /// for IK with the object held still, the TCP and its target (the same constraint, better
     /// conditioned far from the solution).
@@ -196,7 +198,10 @@ impl Problem {
         // it); the others move with the task joint.
         let is_object = |l: usize| model.links[l].name.starts_with(crate::akr::OBJECT_PREFIX);
         let robot: Vec<bool> = (0..model.links.len()).map(|l| !is_object(l)).collect();
-        let moving: Vec<bool> = (0..model.links.len()).map(|l| is_object(l) && above[l] != above[tip]).collect();
+        // A pick and place carries its (rigid) object: every object link moves with the grasp.
+        let carrying = header.goal_placement.is_some();
+        let moving: Vec<bool> = (0..model.links.len()).map(|l| is_object(l) && (carrying || above[l] != above[tip])).collect();
+        let carried: Vec<bool> = (0..model.links.len()).map(|l| carrying && is_object(l)).collect();
         let base_rigid: Vec<bool> = (0..model.links.len()).map(|l| robot[l] && above[l].iter().all(|&k| joints[k].col < record.base)).collect();
         // Static object links are in the field (`header.static_links`); moving ones get spheres.
         let mut spheres = spheres_by_link(&model, akr_spheres, &|l| moving[l]);
@@ -208,11 +213,12 @@ impl Problem {
             .unwrap_or_default();
         let ancestors = above.clone();
         let gripper: Vec<bool> = (0..model.links.len()).map(|l| robot[l] && above[l] == above[tcp]).collect();
-        let body = Body::new(BodySpec { model: &model, spheres, robot, moving, base_rigid, gripper, robot_pairs, ancestors });
+        let body = Body::new(BodySpec { model: &model, spheres, robot, moving, carried, base_rigid, gripper, robot_pairs, ancestors });
         let lower = record.lower.clone();
         let upper = record.upper.clone();
         let tip_ref = iso_of(&header.placement);
-        Ok(Problem { model, record, grasp, n, lower, upper, tip, tcp, tip_ref, target: (tip, tip_ref), constraint: Constraint::Fixed, body, world: World { field }, joints, above, object_dofs, frozen: Vec::new() })
+        let goal_ref = header.goal_placement.as_ref().map(iso_of);
+        Ok(Problem { model, record, grasp, n, lower, upper, tip, tcp, tip_ref, goal_ref, target: (tip, tip_ref), constraint: Constraint::Fixed, body, world: World { field }, joints, above, object_dofs, frozen: Vec::new() })
     }
 
     /// The model joints above link `l` that move it (for Jacobian rows), in path order.
@@ -250,6 +256,16 @@ impl Problem {
             self.above[*l].clear();
         }
         self.frozen = frozen;
+    }
+
+    /// The problem with its tip reference (and pose target) at `tip_ref`, the tip constraint
+    /// fixed: IK at a pick and place's goal placement.
+    pub fn at_tip(&self, tip_ref: Isometry3<f64>) -> Problem {
+        let mut p = self.clone();
+        p.tip_ref = tip_ref;
+        p.target = (p.tip, tip_ref);
+        p.constraint = Constraint::Fixed;
+        p
     }
 
     /// Whether [`Problem::freeze`] holds any link.

@@ -557,7 +557,15 @@ impl crate::stage::Stage for SpheresStage {
                 let rec: crate::akr::AkrRecord = serde_json::from_slice(&akr.read("akr.json")?).map_err(|e| failed(&e))?;
                 // Links are the same in every grasp file: fit them once, on the first.
                 let m0 = Model::from_urdf_file(akr.file("akr_0.urdf")?).map_err(|e| failed(&e))?;
-                let fits = fit_model(&m0, &settings, STAGE_SEED).map_err(|e| failed(&e))?;
+                // A carried (rigid) object is fitted tighter than the rest.
+                let fits = match job.param::<f64>("carried_tolerance_m") {
+                    Ok(t) => {
+                        let object: std::collections::BTreeMap<String, f64> = m0.links.iter().filter(|l| l.name.starts_with(crate::akr::OBJECT_PREFIX)).map(|l| (l.name.clone(), t)).collect();
+                        fit_model_per_link(&m0, &settings, STAGE_SEED, &object)
+                    }
+                    Err(_) => fit_model(&m0, &settings, STAGE_SEED),
+                }
+                .map_err(|e| failed(&e))?;
                 let spheres = flatten(&fits);
                 let mut all_pairs = vec![named(&m0, &select_pairs(&m0, &spheres, &rec.home, n, STAGE_SEED))];
                 for g in 1..rec.grasps.len() {

@@ -48,15 +48,24 @@ pub struct SwitchOutcome {
 
 /// The configuration with the TCP backed off `RETREAT_M` along its approach axis from where it
 /// is at `x`, the base and the object held, or None if the arm cannot get there.
-fn retreat(p: &Problem, x: &[f64]) -> Option<Vec<f64>> {
+pub(crate) fn retreat(p: &Problem, x: &[f64]) -> Option<Vec<f64>> {
+    tcp_moved(p, x, true, &|tcp| tcp * Translation3::new(0.0, 0.0, -RETREAT_M))
+}
+
+/// The configuration whose TCP is at `to(TCP at x)`, reached by the arm alone when `pin_base`
+/// (else the base may move too; the object's DoFs are held), or None if it cannot get there.
+pub(crate) fn tcp_moved(p: &Problem, x: &[f64], pin_base: bool, to: &dyn Fn(Isometry3<f64>) -> Isometry3<f64>) -> Option<Vec<f64>> {
     let mut posed = Posed::default();
     p.pose(x, &mut posed);
     let mut a = p.clone();
-    a.target = (p.tcp, posed.poses[p.tcp] * Translation3::new(0.0, 0.0, -RETREAT_M));
+    a.target = (p.tcp, to(posed.poses[p.tcp]));
+    a.constraint = crate::problem::Constraint::Fixed;
     // Limits pin the base where it is; the solver's active set holds DoFs at their limits.
     let base = p.record.base;
-    a.lower[..base].copy_from_slice(&x[..base]);
-    a.upper[..base].copy_from_slice(&x[..base]);
+    if pin_base {
+        a.lower[..base].copy_from_slice(&x[..base]);
+        a.upper[..base].copy_from_slice(&x[..base]);
+    }
     let pose_only = Scales { tip_position: 1.0, tip_rotation: 0.3, collision: 0.0, activation: 0.0, pair_activation: 0.0 };
     let done = |p: &Problem, posed: &Posed| {
         let e = p.target_error(posed);
@@ -66,7 +75,7 @@ fn retreat(p: &Problem, x: &[f64]) -> Option<Vec<f64>> {
     crate::ik::lm(&a, &mut y, p.record.base + p.record.arm, &pose_only, 80, &done);
     a.pose(&y, &mut posed);
     let e = a.target_error(&posed);
-    (e.position_m < 0.005 && e.rotation_rad < 0.05 && y[..p.record.base] == x[..p.record.base]).then_some(y)
+    (e.position_m < 0.005 && e.rotation_rad < 0.05 && (!pin_base || y[..base] == x[..base])).then_some(y)
 }
 
 /// The transition from `m1` (first grasp, object at the intermediate state) to `m2` (second
@@ -77,14 +86,27 @@ fn retreat(p: &Problem, x: &[f64]) -> Option<Vec<f64>> {
 fn transition(p1: &Problem, p2: &Problem, m1: &[f64], m2: &[f64], cfg: &TrajConfig) -> Result<(Vec<Vec<f64>>, f64, usize), Reason> {
     let r1 = retreat(p1, m1).ok_or("retreat")?;
     let r2 = retreat(p2, m2).ok_or("approach")?;
+    path_through(&frozen_at(p1, p2, m1), &[m1.to_vec(), r1, r2, m2.to_vec()], cfg)
+}
+
+/// `p` (another grasp's problem, or the same) with the object's links frozen where `held`
+/// (a configuration of `held_by`) puts them and the tip constraint off: the robot moving while
+/// the object stands.
+pub(crate) fn frozen_at(held_by: &Problem, p: &Problem, held: &[f64]) -> Problem {
     let mut posed = Posed::default();
-    p1.pose(m1, &mut posed);
-    let frozen: Vec<(usize, Isometry3<f64>)> = p1.model.links.iter().enumerate().filter(|(_, l)| l.name.starts_with(crate::akr::OBJECT_PREFIX)).map(|(i, _)| (i, posed.poses[i])).collect();
-    let mut p = p2.clone();
+    held_by.pose(held, &mut posed);
+    let frozen: Vec<(usize, Isometry3<f64>)> = held_by.model.links.iter().enumerate().filter(|(_, l)| l.name.starts_with(crate::akr::OBJECT_PREFIX)).map(|(i, _)| (i, posed.poses[i])).collect();
+    let mut p = p.clone();
     p.constraint = crate::problem::Constraint::Free;
     p.freeze(frozen);
-    // Waypoints along m1 -> r1 -> r2 -> m2, spaced by weighted joint distance.
-    let via = [m1.to_vec(), r1, r2, m2.to_vec()];
+    p
+}
+
+/// A path through `via` on a problem whose object is frozen ([`frozen_at`]): waypoints spaced by
+/// weighted joint distance, optimised (CPU), timed at the fixed dt and checked (limits,
+/// velocity, acceleration, collision at samples and sub-steps). Returns the samples, their
+/// smallest world clearance and the solver iterations.
+pub(crate) fn path_through(p: &Problem, via: &[Vec<f64>], cfg: &TrajConfig) -> Result<(Vec<Vec<f64>>, f64, usize), Reason> {
     let w8 = &p.record.weights;
     let len: Vec<f64> = via.windows(2).map(|v| dist2(&v[0], &v[1], w8).sqrt().max(1e-9)).collect();
     let total: f64 = len.iter().sum();
@@ -101,11 +123,11 @@ fn transition(p1: &Problem, p2: &Problem, m1: &[f64], m2: &[f64], cfg: &TrajConf
             via[k].iter().zip(&via[k + 1]).map(|(a, b)| a + (b - a) * u).collect()
         })
         .collect();
-    let it = crate::trajopt::optimise(&p, &mut w, cfg);
-    let x = retime(&p, &w, cfg.dt_s).ok_or("retime")?;
+    let it = crate::trajopt::optimise(p, &mut w, cfg);
+    let x = retime(p, &w, cfg.dt_s).ok_or("retime")?;
     // With the tip constraint off and the object frozen, the post-processing checks are the
     // transition's: limits, velocity, acceleration, collision at samples and sub-steps.
-    let clear = crate::trajopt::check(&p, &x, cfg)?.min_clearance_m;
+    let clear = crate::trajopt::check(p, &x, cfg)?.min_clearance_m;
     Ok((x, clear, it))
 }
 
@@ -197,37 +219,8 @@ pub fn plan(problems: &[Problem], ik: &IkRecord, ikcfg: &IkConfig, cfg: &TrajCon
 /// them.
 #[allow(clippy::too_many_arguments)]
 fn join(p: &Problem, g1: usize, g2: usize, pair: [usize; 2], a: &Trajectory, b: &[Vec<f64>], c: &Trajectory, transition_clearance: f64, mid: &[f64], cfg: &TrajConfig) -> Result<Trajectory, Reason> {
-    let (vel, acc) = (&p.record.velocity, &p.record.acceleration);
-    let mut positions = Vec::new();
-    let mut firsts = Vec::new();
-    for (k, seg) in [a.positions.as_slice(), b, c.positions.as_slice()].into_iter().enumerate() {
-        if k == 0 {
-            positions.extend_from_slice(seg);
-            firsts.push(0);
-            continue;
-        }
-        let n = positions.len();
-        let joint_ok = within_limits(&[positions[n - 2].clone(), positions[n - 1].clone(), seg[1].clone()], cfg.dt_s, vel, acc);
-        if !joint_ok {
-            positions.push(seg[0].clone());
-        }
-        // The segment's first sample is the last one pushed; it starts there.
-        firsts.push(positions.len() - 1);
-        positions.extend_from_slice(&seg[1..]);
-    }
-    if !within_limits_at_rest(&positions, cfg.dt_s, vel, acc) {
-        return Err("junction");
-    }
-    // The release starts after the first grasp's last sample; the second grasp holds from the
-    // transition's last sample (the first of the last segment) on.
-    let released = firsts[1] + 1;
-    let regrasp = firsts[2];
     let state = mid[p.object_dofs.clone()].to_vec();
-    let segments = vec![
-        Segment { first_sample: 0, grasp: Some(g1), object_state: None },
-        Segment { first_sample: released, grasp: None, object_state: Some(state) },
-        Segment { first_sample: regrasp, grasp: Some(g2), object_state: None },
-    ];
+    let (positions, segments) = concat(p, &[(a.positions.as_slice(), Some(g1)), (b, None), (c.positions.as_slice(), Some(g2))], Some(state), cfg)?;
     let mut m = Metrics {
         iterations: a.metrics.iterations + c.metrics.iterations,
         seed: a.metrics.seed,
@@ -236,11 +229,51 @@ fn join(p: &Problem, g1: usize, g2: usize, pair: [usize; 2], a: &Trajectory, b: 
         min_clearance_m: a.metrics.min_clearance_m.min(c.metrics.min_clearance_m).min(transition_clearance),
         ..Metrics::default()
     };
+    effort(p, &positions, cfg, &mut m);
+    Ok(Trajectory { grasp: g1, pair, positions, metrics: m, segments })
+}
+
+/// Base and arm effort and duration of `positions` into `m`.
+pub(crate) fn effort(p: &Problem, positions: &[Vec<f64>], cfg: &TrajConfig, m: &mut Metrics) {
     for k in 0..positions.len() - 1 {
         let (x, y) = (&positions[k], &positions[k + 1]);
         m.base_effort_m += ((y[0] - x[0]).powi(2) + (y[1] - x[1]).powi(2)).sqrt();
         m.arm_effort_rad += (p.record.base..p.record.base + p.record.arm).map(|d| (y[d] - x[d]).abs()).sum::<f64>();
     }
     m.duration_s = (positions.len() - 1) as f64 * cfg.dt_s;
-    Ok(Trajectory { grasp: g1, pair, positions, metrics: m, segments })
+}
+
+/// Joins segments (each starting where the last ended, at rest) into one sample sequence with
+/// its [`Segment`] records: a junction sample belongs to the held side (a release starts after
+/// the held segment's last sample; a grasp holds from its first). Where a junction's two steps
+/// together exceed an acceleration bound, the junction sample is held one more step (a dwell).
+/// Released segments record `state` as the object's.
+pub(crate) fn concat(p: &Problem, parts: &[(&[Vec<f64>], Option<usize>)], state: Option<Vec<f64>>, cfg: &TrajConfig) -> Result<(Vec<Vec<f64>>, Vec<Segment>), Reason> {
+    let (vel, acc) = (&p.record.velocity, &p.record.acceleration);
+    let mut positions: Vec<Vec<f64>> = Vec::new();
+    let mut segments = Vec::new();
+    for (k, (seg, grasp)) in parts.iter().enumerate() {
+        let first = if k == 0 {
+            positions.extend_from_slice(seg);
+            0
+        } else {
+            let n = positions.len();
+            if n >= 2 && seg.len() >= 2 && !within_limits(&[positions[n - 2].clone(), positions[n - 1].clone(), seg[1].clone()], cfg.dt_s, vel, acc) {
+                positions.push(seg[0].clone());
+            }
+            // The segment's first sample is the last one pushed; it starts there.
+            let at = positions.len() - 1;
+            positions.extend_from_slice(&seg[1..]);
+            if grasp.is_some() { at } else { at + 1 }
+        };
+        // Consecutive parts under one grasp are one segment.
+        if k > 0 && grasp.is_some() && parts[k - 1].1 == *grasp {
+            continue;
+        }
+        segments.push(Segment { first_sample: first, grasp: *grasp, object_state: if grasp.is_none() { state.clone() } else { None } });
+    }
+    if !within_limits_at_rest(&positions, cfg.dt_s, vel, acc) {
+        return Err("junction");
+    }
+    Ok((positions, segments))
 }

@@ -849,6 +849,18 @@ impl crate::stage::Stage for TrajectoriesStage {
         };
         let weights = problems.first().map(|p| p.record.weights.clone()).unwrap_or_default();
         let todo = pairs(&ik, &weights, st.max_pairs as usize);
+        let seeds = st.seeds_per_pair as usize;
+        let carries = |jobs: &[PairJob<'_>]| -> Result<Vec<Planned>, String> {
+            match &self.gpu {
+                None => Ok(jobs.par_iter().map(|j| plan_pair(j.p, j.start, j.goal, &cfg, seeds, j.seed)).collect()),
+                Some(gpu) => plan_pairs_on(gpu, jobs, &cfg, seeds).map_err(|e| e.to_string()),
+            }
+        };
+        if problems.first().is_some_and(|p| p.goal_ref.is_some()) {
+            // Pick and place: approach, carry (on the backend), place.
+            let results = crate::pick::plan(&problems, &ik, &todo, &cfg, seed, &carries).map_err(|e| failed(&e))?;
+            return write_set(out, &ik, &cfg, todo.len(), results, None);
+        }
         let jobs: Vec<PairJob<'_>> = todo
             .iter()
             .enumerate()
@@ -857,50 +869,56 @@ impl crate::stage::Stage for TrajectoriesStage {
                 PairJob { p: &problems[g], start: &sols.start.clusters[i], goal: &sols.goal.clusters[j], seed: Rng::derive(seed, k as u64).0 }
             })
             .collect();
-        let seeds = st.seeds_per_pair as usize;
-        let mut results: Vec<Planned> = match &self.gpu {
-            None => jobs.par_iter().map(|j| plan_pair(j.p, j.start, j.goal, &cfg, seeds, j.seed)).collect(),
-            Some(gpu) => plan_pairs_on(gpu, &jobs, &cfg, seeds).map_err(|e| failed(&e))?,
-        };
+        let mut results = carries(&jobs).map_err(|e| failed(&e))?;
         for ((r, _), &(_, i, j)) in results.iter_mut().zip(&todo) {
             if let Ok(t) = r {
                 t.pair = [i, j];
             }
         }
-        let mut set = TrajectorySet {
-            joints: ik.joints.clone(),
-            dt_s: cfg.dt_s,
-            attempted: todo.len(),
-            valid: 0,
-            rejected: Default::default(),
-            iterations: results.iter().map(|r| r.1).sum(),
-            trajectories: Vec::new(),
-        };
-        for (r, _) in results {
-            match r {
-                Ok(t) => set.trajectories.push(t),
-                Err(reason) => *set.rejected.entry(reason.to_string()).or_default() += 1,
-            }
-        }
         // No single grasp carried the object from start to goal: switch grasps on the way.
-        if set.trajectories.is_empty() && st.grasp_switch {
+        let switched = if results.iter().all(|r| r.0.is_err()) && st.grasp_switch {
             let ikcfg = crate::ik::IkConfig::from_settings(&ik.settings, problems.len());
-            let sw = crate::switch::plan(&problems, &ik, &ikcfg, &cfg, st.seeds_per_pair as usize, st.max_pairs as usize, Rng::derive(seed, 0x5717c4).0);
-            set.attempted += sw.attempted;
-            set.iterations += sw.iterations;
-            for (r, n) in sw.rejected {
-                *set.rejected.entry(r).or_default() += n;
-            }
-            set.trajectories.extend(sw.trajectories);
-        }
-        set.valid = set.trajectories.len();
-        let tally = serde_json::json!({ "attempted": set.attempted, "valid": set.valid, "rejected": set.rejected });
-        out.write(crate::stage::TALLY_FILE, tally.to_string().as_bytes())?;
-        out.write("trajectories.json", serde_json::to_string(&set).map_err(|e| failed(&e))?.as_bytes())
+            Some(crate::switch::plan(&problems, &ik, &ikcfg, &cfg, seeds, st.max_pairs as usize, Rng::derive(seed, 0x5717c4).0))
+        } else {
+            None
+        };
+        write_set(out, &ik, &cfg, todo.len(), results, switched)
     }
     fn tally(&self) -> Option<&'static str> {
         Some("trajectories")
     }
+}
+
+/// Writes `trajectories.json` and the tally from the pairs' outcomes (and a grasp switch's).
+fn write_set(out: &crate::stage::OutputDir, ik: &crate::ik::IkRecord, cfg: &TrajConfig, attempted: usize, results: Vec<Planned>, switched: Option<crate::switch::SwitchOutcome>) -> Result<(), crate::stage::StageError> {
+    let failed = |e: &dyn std::fmt::Display| crate::stage::StageError::Failed(e.to_string());
+    let mut set = TrajectorySet {
+        joints: ik.joints.clone(),
+        dt_s: cfg.dt_s,
+        attempted,
+        valid: 0,
+        rejected: Default::default(),
+        iterations: results.iter().map(|r| r.1).sum(),
+        trajectories: Vec::new(),
+    };
+    for (r, _) in results {
+        match r {
+            Ok(t) => set.trajectories.push(t),
+            Err(reason) => *set.rejected.entry(reason.to_string()).or_default() += 1,
+        }
+    }
+    if let Some(sw) = switched {
+        set.attempted += sw.attempted;
+        set.iterations += sw.iterations;
+        for (r, n) in sw.rejected {
+            *set.rejected.entry(r).or_default() += n;
+        }
+        set.trajectories.extend(sw.trajectories);
+    }
+    set.valid = set.trajectories.len();
+    let tally = serde_json::json!({ "attempted": set.attempted, "valid": set.valid, "rejected": set.rejected });
+    out.write(crate::stage::TALLY_FILE, tally.to_string().as_bytes())?;
+    out.write("trajectories.json", serde_json::to_string(&set).map_err(|e| failed(&e))?.as_bytes())
 }
 
 #[cfg(test)]

@@ -99,6 +99,164 @@ fn json<T: serde::de::DeserializeOwned>(p: &Path) -> T {
     serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap()
 }
 
+/// Checked independently of the planner, at every sample of `xs` (AKR model `m`): the robot's
+/// spheres clear the field on disk by the 1 cm margin (the gripper with its slack), every joint
+/// is within its limits, and finite differences respect the velocity and acceleration bounds.
+fn robot_clear_and_within_limits(m: &Model, rec: &AkrRecord, robot_spheres: &SphereSet, field: &Esdf, xs: &[Vec<f64>], dt: f64) {
+    for (k, x) in xs.iter().enumerate() {
+        let poses = m.fk(x).unwrap();
+        for l in &robot_spheres.links {
+            let li = m.link(&l.link).unwrap();
+            let gripper = l.link.contains("hand") || l.link.contains("finger");
+            let need = if gripper { 0.01 - automoma::collision::GRIPPER_SLACK_M } else { 0.01 } - 1e-6;
+            for s in &l.spheres {
+                let d = field.sample(&(poses[li] * Point3::new(s[0], s[1], s[2]))).0 - s[3];
+                assert!(d >= need, "step {k}: {} sphere clearance {d}", l.link);
+            }
+        }
+        for i in 0..x.len() {
+            assert!(x[i] >= rec.lower[i] - 1e-9 && x[i] <= rec.upper[i] + 1e-9);
+            if k >= 1 {
+                assert!(((x[i] - xs[k - 1][i]) / dt).abs() <= rec.velocity[i] * (1.0 + 1e-6), "step {k}: joint {i} velocity");
+            }
+            if k >= 2 {
+                assert!(((x[i] - 2.0 * xs[k - 1][i] + xs[k - 2][i]) / (dt * dt)).abs() <= rec.acceleration[i] * (1.0 + 1e-6), "step {k}: joint {i} acceleration");
+            }
+        }
+    }
+}
+
+fn iso(p: &[f64; 7]) -> Isometry3<f64> {
+    Isometry3::from_parts(Translation3::new(p[0], p[1], p[2]), UnitQuaternion::from_quaternion(Quaternion::new(p[3], p[4], p[5], p[6])))
+}
+
+const PICK: &str = r#"[pipeline]
+name = "pick"
+seed = 3
+output = "out"
+[robots.summit_franka]
+description = "../../../assets/robots/summit_franka.toml"
+[objects.can]
+generator = "can"
+seed = 1
+[scenes.k]
+file = "../../../assets/scenes/pick_kitchen.toml"
+[[tasks]]
+name = "can_to_shelf"
+kind = "pick_place"
+robot = "summit_franka"
+object = "can"
+scene = "k"
+to = "shelf"
+[ik]
+seeds = 600
+clusters = 4
+[trajopt]
+max_pairs = 8
+seeds_per_pair = 2
+[render]
+enabled = false
+[dataset]
+formats = ["parquet", "mcap"]
+"#;
+
+#[test]
+fn a_can_is_picked_from_the_counter_and_placed_on_the_shelf() {
+    let dir = scratch("pick");
+    std::fs::write(dir.join("p.toml"), PICK).unwrap();
+    let r = run(&dir, "cache", "2");
+    let id = "can_to_shelf/summit_franka/can/k/to=shelf";
+    let akr = files(&dir, "cache", &r, "akr/summit_franka/can/body");
+    let rec: AkrRecord = json(&akr["akr.json"]);
+    assert_eq!(rec.object, 0, "a rigid object has no joints");
+    let ev = files(&dir, "cache", &r, "esdf/k/can/to=shelf");
+    let header: EsdfHeader = json(&ev["esdf.json"]);
+    let field = Esdf::from_parts(&header, &std::fs::read(&ev["esdf.f32"]).unwrap()).unwrap();
+    let (start, goal) = (iso(&header.placement), iso(&header.goal_placement.expect("a goal placement")));
+    // The goal stands upright on the shelf board (top 1.1 m, x 0.2..1.0, y 2.7..3.0), away from
+    // the counter.
+    assert_eq!(header.goal_surface.as_deref(), Some("shelf"));
+    let gt = goal.translation.vector;
+    assert!((gt.z - 1.1).abs() < 0.003 && gt.x > 0.2 && gt.x < 1.0 && gt.y > 2.7 && gt.y < 3.0, "goal {gt}");
+    assert!((goal.rotation * nalgebra::Vector3::z()).z > 0.999, "upright");
+    let robot_spheres: SphereSet = json(&files(&dir, "cache", &r, "spheres/robot/summit_franka")["spheres.json"]);
+    let tset: automoma::trajopt::TrajectorySet = json(&files(&dir, "cache", &r, &format!("trajectories/{id}"))["trajectories.json"]);
+    assert!(tset.valid >= 2, "valid {} of {}: {:?}", tset.valid, tset.attempted, tset.rejected);
+    // The can's collision mesh, and the scene's solid boxes (all axis-aligned here).
+    let can = Model::from_urdf_file(&files(&dir, "cache", &r, "scale_object/can")["object.urdf"]).unwrap();
+    let can_mesh = automoma::object::merge("body", &can.links[can.root].collisions).unwrap().unwrap();
+    let scene = automoma::scene::Scene::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenes/pick_kitchen.toml")).unwrap();
+    let boxes: Vec<(parry3d::math::Pose, parry3d::shape::Cuboid)> = scene
+        .solids
+        .iter()
+        .filter_map(|s| s.mesh.bounds())
+        .filter(|(_, hi)| hi.z > 1e-3)
+        .map(|(lo, hi)| {
+            let (c, h) = ((lo.coords + hi.coords) / 2.0, (hi.coords - lo.coords) / 2.0);
+            (parry3d::math::Pose::translation(c.x as f32, c.y as f32, c.z as f32), parry3d::shape::Cuboid::new(parry3d::math::Vector::new(h.x as f32, h.y as f32, h.z as f32)))
+        })
+        .collect();
+    let deepest = |at: &Isometry3<f64>| -> f64 {
+        let pts: Vec<parry3d::math::Vector> = can_mesh.vertices.iter().map(|v| at * v).map(|p| parry3d::math::Vector::new(p.x as f32, p.y as f32, p.z as f32)).collect();
+        let hull = parry3d::shape::ConvexPolyhedron::from_convex_hull(&pts).unwrap();
+        boxes.iter().filter_map(|(pose, b)| parry3d::query::contact(&parry3d::math::Pose::IDENTITY, &hull, pose, b, 0.0).unwrap()).map(|c| -c.dist as f64).fold(0.0, f64::max)
+    };
+    // The check sees penetration: the can sunk 2 cm into the counter.
+    let sunk = deepest(&(Translation3::new(0.0, 0.0, -0.02) * start));
+    assert!((sunk - 0.02).abs() < 0.003, "sunk 2 cm reads {sunk}");
+    for t in &tset.trajectories {
+        let held: Vec<Option<usize>> = t.segments.iter().map(|s| s.grasp).collect();
+        assert!(matches!(held.as_slice(), [None, Some(g), None] if *g == t.grasp), "approach, carry, place: {held:?}");
+        let m = Model::from_urdf_file(&akr[&format!("akr_{}.urdf", t.grasp)]).unwrap();
+        let (tcp, tip) = (m.link(&rec.tcp_link).unwrap(), m.link(&rec.tip_link).unwrap());
+        let xs = &t.positions;
+        let (first, last) = (t.segments[1].first_sample, t.segments[2].first_sample - 1);
+        // The hand takes the can where it rests and lets go of it at its goal.
+        let at = |k: usize| m.fk(&xs[k]).unwrap();
+        for (k, want) in [(first, &start), (last, &goal)] {
+            let d = want.inverse() * at(k)[tip];
+            assert!(d.translation.vector.norm() < 0.01 && d.rotation.angle() < 0.05, "sample {k}: the can is {d} off");
+        }
+        // Before and after, the hand stands off by at least 5 cm.
+        let off = |a: usize, b: usize| (at(a)[tcp].translation.vector - at(b)[tcp].translation.vector).norm();
+        assert!(off(0, first) >= 0.05 && off(xs.len() - 1, last) >= 0.05, "approach {} m, retreat {} m", off(0, first), off(xs.len() - 1, last));
+        // While held the can's mesh never enters a solid by more than its spheres' fit
+        // tolerance (it may graze its support as it lifts off and is set down).
+        let mut worst: f64 = 0.0;
+        for k in first..=last {
+            worst = worst.max(deepest(&at(k)[tip]));
+        }
+        eprintln!("trajectory of grasp {}: {} samples, the can enters a solid by at most {worst:.4} m", t.grasp, xs.len());
+        assert!(worst <= automoma::collision::CARRIED_TOLERANCE_M + 1e-3, "the can enters a solid by {worst} m");
+        robot_clear_and_within_limits(&m, &rec, &robot_spheres, &field, xs, tset.dt_s);
+    }
+    // The dataset's steps: released (grasp -1) at both ends, the can's pose at the start then at
+    // the goal; the episode says where it went.
+    use arrow_array::{Array, FixedSizeListArray, Float32Array, Int32Array, StringArray};
+    let steps = automoma::dataset::read_parquet(&dir.join("out/steps/summit_franka/part-00000.parquet")).unwrap();
+    let (mut at_start, mut at_goal) = (0, 0);
+    for b in &steps {
+        let grasp = b.column_by_name("grasp").unwrap().as_any().downcast_ref::<Int32Array>().unwrap();
+        let tipc = b.column_by_name("object_tip_pose").unwrap().as_any().downcast_ref::<FixedSizeListArray>().unwrap();
+        for row in 0..b.num_rows() {
+            let v = tipc.value(row);
+            let v = v.as_any().downcast_ref::<Float32Array>().unwrap();
+            let p = nalgebra::Vector3::new(v.value(0) as f64, v.value(1) as f64, v.value(2) as f64);
+            if grasp.value(row) < 0 {
+                let near = |w: &Isometry3<f64>| (p - w.translation.vector).norm() < 0.01;
+                assert!(near(&start) || near(&goal), "row {row}: released away from both placements: {p}");
+                if near(&start) { at_start += 1 } else { at_goal += 1 }
+            }
+        }
+    }
+    assert!(at_start > 0 && at_goal > 0, "released at the start {at_start}, at the goal {at_goal}");
+    let eps = automoma::dataset::read_parquet(&dir.join("out/episodes.parquet")).unwrap();
+    let instr = eps[0].column_by_name("instruction").unwrap().as_any().downcast_ref::<StringArray>().unwrap();
+    assert_eq!(instr.value(0), "pick up the can and place it on the shelf");
+    assert_eq!(std::fs::read_dir(dir.join("out/mcap")).unwrap().count(), 1);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 const DISHWASHER: &str = r#"[pipeline]
 name = "switch"
 seed = 1
@@ -197,28 +355,7 @@ fn a_dishwasher_door_opens_with_a_grasp_switch() {
         }
         assert!(farthest >= 0.05, "the hand never let go: it moved {farthest} m");
         // Everywhere: the robot clears the scene, limits, velocity and acceleration hold.
-        let dt = tset.dt_s;
-        for (k, x) in xs.iter().enumerate() {
-            let poses = m1.fk(x).unwrap();
-            for l in &robot_spheres.links {
-                let li = m1.link(&l.link).unwrap();
-                let gripper = l.link.contains("hand") || l.link.contains("finger");
-                let need = if gripper { 0.01 - automoma::collision::GRIPPER_SLACK_M } else { 0.01 } - 1e-6;
-                for s in &l.spheres {
-                    let d = field.sample(&(poses[li] * Point3::new(s[0], s[1], s[2]))).0 - s[3];
-                    assert!(d >= need, "step {k}: {} sphere clearance {d}", l.link);
-                }
-            }
-            for i in 0..x.len() {
-                assert!(x[i] >= rec.lower[i] - 1e-9 && x[i] <= rec.upper[i] + 1e-9);
-                if k >= 1 {
-                    assert!(((x[i] - xs[k - 1][i]) / dt).abs() <= rec.velocity[i] * (1.0 + 1e-6), "step {k}: joint {i} velocity");
-                }
-                if k >= 2 {
-                    assert!(((x[i] - 2.0 * xs[k - 1][i] + xs[k - 2][i]) / (dt * dt)).abs() <= rec.acceleration[i] * (1.0 + 1e-6), "step {k}: joint {i} acceleration");
-                }
-            }
-        }
+        robot_clear_and_within_limits(&m1, &rec, &robot_spheres, &field, xs, tset.dt_s);
     }
     // The dataset says it too: while the hand is off the handle the steps carry grasp -1 and an
     // open gripper, and the door's ground link stays at its placement in every step.
@@ -391,9 +528,11 @@ fn bench_reports_throughput_per_scene_from_a_fresh_cache() {
     assert_eq!(b["overall"]["valid"], k["valid"]);
     // Nothing is left behind in the working directory (the bench's cache is its own).
     assert!(!dir.join("cache").exists());
-    // The GPU backend is refused with a clear message, not silently replaced.
-    let o = Command::new(env!("CARGO_BIN_EXE_automoma")).args(["bench", "p.toml", "--backend", "gpu"]).current_dir(&dir).output().unwrap();
+    assert_eq!(b["backend"], "cpu");
+    // An unknown backend is a usage error that names the choices.
+    let o = Command::new(env!("CARGO_BIN_EXE_automoma")).args(["bench", "p.toml", "--backend", "tpu"]).current_dir(&dir).output().unwrap();
     assert_eq!(o.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("GPU backend"));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("cpu") && err.contains("gpu") && err.contains("auto"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
