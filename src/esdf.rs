@@ -552,21 +552,40 @@ fn pick_place_field(job: &crate::stage::Job<'_>, out: &crate::stage::OutputDir, 
     at_goal.transform(&goal);
     let goal_box = at_goal.bounds().expect("a mesh with bounds");
     let (lo, hi) = (start_box.0.inf(&goal_box.0), start_box.1.sup(&goal_box.1));
+    let shells: Vec<TriMesh> = solids.iter().flat_map(|s| s.mesh.shells()).collect();
+    write_field(out, &shells, (lo, hi), &settings, &place, Vec::new(), Some((goal, surface)))
+}
+
+/// Builds the field of `solids` over the object's bounds `(lo, hi)` plus the crop margin and
+/// writes it with its header (`esdf.json`, `esdf.f32`).
+fn write_field(
+    out: &crate::stage::OutputDir,
+    solids: &[TriMesh],
+    (lo, hi): (Point3<f64>, Point3<f64>),
+    settings: &crate::pipeline::EsdfSettings,
+    place: &nalgebra::Isometry3<f64>,
+    static_links: Vec<String>,
+    goal: Option<(nalgebra::Isometry3<f64>, String)>,
+) -> Result<(), crate::stage::StageError> {
     let margin = Vector3::repeat(settings.crop_margin_m);
     let grid = Grid::covering(lo - margin, hi + margin, settings.voxel_size_m);
-    let shells: Vec<TriMesh> = solids.iter().flat_map(|s| s.mesh.shells()).collect();
-    let field = Esdf::build(&shells.iter().collect::<Vec<_>>(), grid);
+    let field = Esdf::build(&solids.iter().collect::<Vec<_>>(), grid);
+    let (goal_placement, goal_surface) = match goal {
+        Some((g, s)) => (Some(pose7(&g)), Some(s)),
+        None => (None, None),
+    };
     let header = EsdfHeader {
         origin_m: field.grid.origin.coords.into(),
         voxel_m: field.grid.voxel,
         dims: field.grid.dims,
         object_bounds_m: [lo.coords.into(), hi.coords.into()],
-        placement: pose7(&place),
-        static_links: Vec::new(),
-        goal_placement: Some(pose7(&goal)),
-        goal_surface: Some(surface),
+        placement: pose7(place),
+        static_links,
+        goal_placement,
+        goal_surface,
     };
-    out.write("esdf.json", serde_json::to_string_pretty(&header).map_err(|e| failed(&e))?.as_bytes())?;
+    let json = serde_json::to_string_pretty(&header).map_err(|e| crate::stage::StageError::Failed(e.to_string()))?;
+    out.write("esdf.json", json.as_bytes())?;
     out.write("esdf.f32", &field.to_bytes())
 }
 
@@ -627,8 +646,6 @@ impl crate::stage::Stage for EsdfStage {
         if !lo.x.is_finite() {
             return Err(StageError::Failed(format!("object `{}` has no collision geometry", object.name)));
         }
-        let margin = Vector3::repeat(settings.crop_margin_m);
-        let grid = Grid::covering(lo - margin, hi + margin, settings.voxel_size_m);
         // Other placed objects are solids too; each closed shell of a link is its own solid.
         let mut solids: Vec<TriMesh> = scene.solids_except(&placement).filter(|s| s.mesh.bounds().is_some_and(|(_, top)| top.z > FLOOR_TOP_M)).flat_map(|s| s.mesh.shells()).collect();
         let zero = object.fk(&vec![0.0; object.dof()]).map_err(|e| failed(&e))?;
@@ -644,18 +661,6 @@ impl crate::stage::Stage for EsdfStage {
                 static_links.push(l.name.clone());
             }
         }
-        let field = Esdf::build(&solids.iter().collect::<Vec<_>>(), grid);
-        let header = EsdfHeader {
-            origin_m: field.grid.origin.coords.into(),
-            voxel_m: field.grid.voxel,
-            dims: field.grid.dims,
-            object_bounds_m: [lo.coords.into(), hi.coords.into()],
-            placement: pose7(&place),
-            static_links,
-            goal_placement: None,
-            goal_surface: None,
-        };
-        out.write("esdf.json", serde_json::to_string_pretty(&header).map_err(|e| failed(&e))?.as_bytes())?;
-        out.write("esdf.f32", &field.to_bytes())
+        write_field(out, &solids, (lo, hi), &settings, &place, static_links, None)
     }
 }
