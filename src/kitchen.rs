@@ -7,8 +7,9 @@
 //! island an aisle's width in front of it, counters on three walls). The paper's benchmark of six
 //! scenes is `confinement = (k - 1) / 5` for k = 1..6 ([`benchmark_confinement`]).
 //!
-//! Rigid objects embedded with `surface` rest on a support surface in their preferred stable
-//! pose, clear of every solid.
+//! Rigid objects embedded with `surface` rest on a counter-height support surface (a counter,
+//! the island or the table; [`RIGID_SURFACE_MAX_M`]) in their preferred stable pose, clear of
+//! every solid.
 //!
 //! Layout (world frame, metres): the room spans x in [-W/2, W/2], y in [-D/2, D/2], the floor's
 //! top is z = 0, the back wall's inner face is y = D/2. Embedded objects stand (or hang) with
@@ -32,7 +33,10 @@ use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 
 /// Bumped whenever a kitchen's bytes change.
-pub const GENERATOR_VERSION: u32 = 2;
+pub const GENERATOR_VERSION: u32 = 3;
+/// Highest support surface (m) a rigid object is put on: counters, the island and the table
+/// (0.75-0.9 m), not the wall shelves (1.43 m).
+pub const RIGID_SURFACE_MAX_M: f64 = 1.2;
 /// Solids whose bottom is below this height block the floor (a mobile base's height), metres.
 pub const BLOCKING_BELOW_M: f64 = 0.5;
 /// Radius of the disc a mobile base needs to stand, metres (summit_xl's half diagonal plus a
@@ -357,9 +361,11 @@ pub fn generate(spec: &KitchenSpec) -> Kitchen {
     let mut obstacles: Vec<(Point3<f64>, Point3<f64>)> = boxes.iter().filter(|b| b.name != "floor").map(|b| (Point3::from(b.lo()), Point3::from(b.hi()))).collect();
     obstacles.extend(meshes.iter().filter_map(|(_, m)| m.bounds()));
     obstacles.extend(embedded_boxes.iter().map(|(a, b)| (Point3::from(*a), Point3::from(*b))));
+    // Only counter-height surfaces: the wall shelves are out of a mobile manipulator's reach.
+    let within_reach: Vec<Surface> = surfaces.iter().filter(|s| s.centre[2] <= RIGID_SURFACE_MAX_M).cloned().collect();
     for (i, e) in spec.embed.iter().enumerate().filter(|(_, e)| e.mount == Mount::Surface) {
         let Some((mesh, stable)) = &e.rigid else { continue };
-        if let Some((_, pose)) = crate::rigid::placements_of(mesh, stable, &surfaces, &obstacles, 1, spec.seed ^ (0x5u64 << 32) ^ i as u64).into_iter().next() {
+        if let Some((_, pose)) = crate::rigid::placements_of(mesh, stable, &within_reach, &obstacles, 1, spec.seed ^ (0x5u64 << 32) ^ i as u64).into_iter().next() {
             let mut m = mesh.clone();
             m.transform(&pose);
             obstacles.extend(m.bounds());
