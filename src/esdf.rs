@@ -597,7 +597,7 @@ fn write_field(
 /// the floor as the plane z = 0, which the base stands on) and the object's *static* links (those
 /// the task joint does not move, other joints at zero); the moving links are not in it (the
 /// planner sees them through the AKR's spheres). With a parameter `to` instead of `joint`, the
-/// task is a pick and place ([`pick_place_field`]).
+/// task is a pick and place (`pick_place_field`).
 pub struct EsdfStage;
 
 impl crate::stage::Stage for EsdfStage {

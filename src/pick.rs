@@ -19,7 +19,7 @@
 //!
 //! Invariants: every sample passes [`crate::trajopt::check`] on its segment's problem (the
 //! released ones with the object frozen where it stands); segments meet at rest
-//! ([`crate::switch::concat`]); the grasp is recorded per sample (`None` while released), so
+//! (`switch::concat`); the grasp is recorded per sample (`None` while released), so
 //! the dataset poses the object at its start, on the grasp, then at its placement. Carries run
 //! on the stage's backend (batched on a GPU); approach and place on the CPU (frozen links).
 //!

@@ -19,8 +19,15 @@
 //! every velocity and acceleration limit holds on the samples. [`check`] then re-verifies every
 //! sample (post-processing, paper 4.4) and names the first reason it fails.
 //!
+//! Backends: the per-configuration terms (tip, collision) come from an [`Evaluate`]:
+//! [`CpuEval`] (f64, one pair per rayon task) or the wgpu kernel ([`crate::gpu::Evaluator`],
+//! f32, every pair of a grasp in one lock-step batch, [`plan_pairs_on`]). The banded solve,
+//! timing and post-processing are the same f64 code for both, so a trajectory either backend
+//! returns has passed the same checks.
+//!
 //! Units: metres, radians, seconds. Invariants: a trajectory depends only on its problem, its
-//! endpoints and its seed (no shared state), so results are identical on any thread count.
+//! endpoints, its seed and the backend (no shared state), so results are identical on any
+//! thread count; [`optimise_batch`] gives each trajectory the iterations it would get alone.
 
 // Index loops over waypoints and DoFs read more plainly than iterator chains in this numeric code.
 #![allow(clippy::needless_range_loop)]
