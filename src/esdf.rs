@@ -512,6 +512,30 @@ impl Esdf {
     }
 }
 
+/// What both kinds of field read: the settings, the scene, the object artefact and its model,
+/// and where the scene places the object (named `placement` there).
+struct FieldInputs<'a> {
+    settings: crate::pipeline::EsdfSettings,
+    scene: crate::scene::Scene,
+    object_in: &'a crate::stage::InputArtefact,
+    object: crate::kinematics::Model,
+    place: nalgebra::Isometry3<f64>,
+}
+
+impl<'a> FieldInputs<'a> {
+    fn read(job: &'a crate::stage::Job<'_>, placement: &str) -> Result<FieldInputs<'a>, crate::stage::StageError> {
+        use crate::stage::StageError;
+        let failed = |e: &dyn std::fmt::Display| StageError::Failed(e.to_string());
+        let settings = job.param("settings")?;
+        let scene_in = job.inputs_with_role("scene").next().ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "scene".into() })?;
+        let scene = crate::scene::Scene::load(crate::scene::Scene::input_file(scene_in)?).map_err(|e| failed(&e))?;
+        let object_in = job.inputs_with_role("object").next().ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "object".into() })?;
+        let object = crate::kinematics::Model::from_urdf_file(object_in.file("object.urdf")?).map_err(|e| failed(&e))?;
+        let place = *scene.placement(placement).ok_or_else(|| StageError::Failed(format!("scene `{}` places no object `{placement}`", scene.name)))?;
+        Ok(FieldInputs { settings, scene, object_in, object, place })
+    }
+}
+
 /// The field of a pick-and-place task (parameters `placement`, `to`, `seed`): the rigid object
 /// (one link, its `stable.json` beside it) gets a goal placement on a surface of the scene named
 /// `to` or `to_<anything>`, in its preferred stable pose, clear of every solid and of where it
@@ -520,18 +544,13 @@ fn pick_place_field(job: &crate::stage::Job<'_>, out: &crate::stage::OutputDir, 
     use crate::stage::StageError;
     let failed = |e: &dyn std::fmt::Display| StageError::Failed(e.to_string());
     let seed: u64 = job.param("seed")?;
-    let settings: crate::pipeline::EsdfSettings = job.param("settings")?;
-    let scene_in = job.inputs_with_role("scene").next().ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "scene".into() })?;
-    let scene = crate::scene::Scene::load(crate::scene::Scene::input_file(scene_in)?).map_err(|e| failed(&e))?;
-    let object_in = job.inputs_with_role("object").next().ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "object".into() })?;
-    let object = crate::kinematics::Model::from_urdf_file(object_in.file("object.urdf")?).map_err(|e| failed(&e))?;
+    let FieldInputs { settings, scene, object_in, object, place } = FieldInputs::read(job, placement)?;
     if object.dof() != 0 || object.links.len() != 1 {
         return Err(StageError::Failed(format!("pick_place: `{}` is not a rigid object (one link, no joints)", object.name)));
     }
     let stable: Vec<crate::rigid::StablePose> = serde_json::from_slice(&object_in.read("stable.json")?).map_err(|e| failed(&e))?;
     let root = &object.links[object.root];
     let mesh = crate::object::merge(&root.name, &root.collisions).map_err(|e| failed(&e))?.ok_or_else(|| StageError::Failed(format!("object `{}` has no collision geometry", object.name)))?;
-    let place = *scene.placement(placement).ok_or_else(|| StageError::Failed(format!("scene `{}` places no object `{placement}`", scene.name)))?;
     let surfaces: Vec<crate::rigid::Surface> = scene.surfaces.iter().filter(|s| s.name == to || s.name.strip_prefix(to).is_some_and(|r| r.starts_with('_'))).cloned().collect();
     if surfaces.is_empty() {
         let names: Vec<&str> = scene.surfaces.iter().map(|s| s.name.as_str()).collect();
@@ -617,12 +636,7 @@ impl crate::stage::Stage for EsdfStage {
         }
         let joint: String = job.param("joint")?;
         let (start, goal): (f64, f64) = (job.param("start")?, job.param("goal")?);
-        let settings: crate::pipeline::EsdfSettings = job.param("settings")?;
-        let scene_in = job.inputs_with_role("scene").next().ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "scene".into() })?;
-        let scene = crate::scene::Scene::load(crate::scene::Scene::input_file(scene_in)?).map_err(|e| failed(&e))?;
-        let object_in = job.inputs_with_role("object").next().ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "object".into() })?;
-        let object = crate::kinematics::Model::from_urdf_file(object_in.file("object.urdf")?).map_err(|e| failed(&e))?;
-        let place = *scene.placement(&placement).ok_or_else(|| StageError::Failed(format!("scene `{}` places no object `{placement}`", scene.name)))?;
+        let FieldInputs { settings, scene, object, place, .. } = FieldInputs::read(job, &placement)?;
         let ji = object.joint(&joint).map_err(|e| failed(&e))?;
         let crate::kinematics::Source::Active(qi) = object.joints[ji].source else {
             return Err(StageError::Failed(format!("joint `{joint}` of `{}` is not a movable joint", object.name)));

@@ -272,30 +272,19 @@ impl<'g> Evaluator<'g> {
         entries.push(entry(12, wgpu::BufferBindingType::Storage { read_only: false }));
         let layout = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: Some("akr_eval"), entries: &entries });
         let pl = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor { label: Some("akr_eval"), bind_group_layouts: &[Some(&layout)], immediate_size: 0 });
-        let pipeline = d.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some("akr_eval"),
-            layout: Some(&pl),
-            module: &module,
-            entry_point: Some("main"),
-            compilation_options: Default::default(),
-            cache: None,
-        });
-        let pairs_pipeline = d.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some("akr_eval_pairs"),
-            layout: Some(&pl),
-            module: &module,
-            entry_point: Some("pairs_main"),
-            compilation_options: Default::default(),
-            cache: None,
-        });
-        let reduce_pipeline = d.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some("akr_eval_reduce"),
-            layout: Some(&pl),
-            module: &module,
-            entry_point: Some("reduce_main"),
-            compilation_options: Default::default(),
-            cache: None,
-        });
+        let compute = |label: &str, entry: &str| {
+            d.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(label),
+                layout: Some(&pl),
+                module: &module,
+                entry_point: Some(entry),
+                compilation_options: Default::default(),
+                cache: None,
+            })
+        };
+        let pipeline = compute("akr_eval", "main");
+        let pairs_pipeline = compute("akr_eval_pairs", "pairs_main");
+        let reduce_pipeline = compute("akr_eval_reduce", "reduce_main");
         let stride = 1 + p.n + p.n * p.n;
         let np = pairs.len().max(1) * PAIR_CHUNKS;
         let budget = PAIR_BUDGET_BYTES.min(d.limits().max_storage_buffer_binding_size);

@@ -26,7 +26,7 @@
 //! Units: metres, radians, seconds.
 
 use crate::ik::IkRecord;
-use crate::problem::{Constraint, Posed, Problem, Scales};
+use crate::problem::{Constraint, Problem};
 use crate::switch::{RETREAT_M, concat, effort, frozen_at, path_through, tcp_moved};
 use crate::trajopt::{Metrics, PairJob, Planned, Reason, TrajConfig, Trajectory};
 use nalgebra::Translation3;
@@ -65,19 +65,19 @@ pub fn plan(problems: &[Problem], ik: &IkRecord, todo: &[(usize, usize, usize)],
         let s = ik.grasps.iter().find(|s| s.grasp == g).expect("pairs come from the record");
         (&s.start.clusters[i], &s.goal.clusters[j])
     };
-    let lifted: Vec<Result<Lifted, Reason>> = todo
+    let raised: Vec<Result<Lifted, Reason>> = todo
         .par_iter()
         .map(|&(g, i, j)| {
             let (s, e) = ends(g, i, j);
             Ok((lifted(&flying[g], s, cfg.margin_m).ok_or("pick_lift_ik")?, lifted(&flying[g], e, cfg.margin_m).ok_or("place_lower_ik")?))
         })
         .collect();
-    let mut out: Vec<Planned> = lifted.iter().map(|l| (Err(l.as_ref().err().copied().unwrap_or("no_seed")), 0)).collect();
-    let go: Vec<usize> = (0..todo.len()).filter(|&k| lifted[k].is_ok()).collect();
+    let mut out: Vec<Planned> = raised.iter().map(|l| (Err(l.as_ref().err().copied().unwrap_or("no_seed")), 0)).collect();
+    let go: Vec<usize> = (0..todo.len()).filter(|&k| raised[k].is_ok()).collect();
     let jobs: Vec<PairJob<'_>> = go
         .iter()
         .map(|&k| {
-            let (s, e) = lifted[k].as_ref().expect("filtered");
+            let (s, e) = raised[k].as_ref().expect("filtered");
             PairJob { p: &flying[todo[k].0], start: s, goal: e, seed: crate::rng::Rng::derive(seed, k as u64).0 }
         })
         .collect();
@@ -92,7 +92,7 @@ pub fn plan(problems: &[Problem], ik: &IkRecord, todo: &[(usize, usize, usize)],
                 Err(r) => return (k, (Err(r), it)),
             };
             let (s, e) = ends(g, i, j);
-            let (ls, le) = lifted[k].as_ref().expect("filtered");
+            let (ls, le) = raised[k].as_ref().expect("filtered");
             match around(&problems[g], &resting[g], [s, ls, le, e], &carry, cfg) {
                 Ok((mut t, more)) => {
                     t.pair = [i, j];
@@ -112,35 +112,14 @@ pub fn plan(problems: &[Problem], ik: &IkRecord, todo: &[(usize, usize, usize)],
 /// The configuration near `x` with the TCP [`LIFT_M`] higher (base and arm), clear of the world
 /// by `margin` with the object in flight (`p` is the in-flight problem), or None.
 fn lifted(p: &Problem, x: &[f64], margin: f64) -> Option<Vec<f64>> {
-    moved_clear(p, x, margin, &|tcp| Translation3::new(0.0, 0.0, LIFT_M) * tcp)
+    tcp_moved(p, x, false, Some(margin), &|tcp| Translation3::new(0.0, 0.0, LIFT_M) * tcp)
 }
 
-/// The configuration near `x` with the TCP at `to(TCP at x)` (base and arm), clear of the world
-/// by `margin` on `p`, or None: a pose-only solve, then one with the collision terms, as IK
-/// does.
-fn moved_clear(p: &Problem, x: &[f64], margin: f64, to: &dyn Fn(nalgebra::Isometry3<f64>) -> nalgebra::Isometry3<f64>) -> Option<Vec<f64>> {
-    let mut y = tcp_moved(p, x, false, to)?;
-    let mut posed = Posed::default();
-    p.pose(x, &mut posed);
-    let mut a = p.clone();
-    a.target = (p.tcp, to(posed.poses[p.tcp]));
-    a.constraint = Constraint::Fixed;
-    let near = |p: &Problem, posed: &Posed| {
-        let e = p.target_error(posed);
-        e.position_m < 0.002 && e.rotation_rad < 0.02
-    };
-    let clear = |p: &Problem, posed: &Posed| near(p, posed) && p.body.clearance(posed, &p.world, margin + 1e-3).ok(margin);
-    let full = Scales { tip_position: 100.0, tip_rotation: 30.0, collision: 10.0, activation: margin + 0.01, pair_activation: crate::trajopt::PAIR_ACTIVATION_M };
-    crate::ik::lm(&a, &mut y, p.record.base + p.record.arm, &full, 60, &clear);
-    a.pose(&y, &mut posed);
-    let e = a.target_error(&posed);
-    (e.position_m < 0.005 && e.rotation_rad < 0.05 && a.body.clearance(&posed, &a.world, margin + 1e-3).ok(margin)).then_some(y)
-}
-
-/// The configuration backed off [`RETREAT_M`] from the grasp at `x` along the approach axis,
-/// the object standing (`standing` is the problem with the object frozen), or None.
+/// The configuration backed off [`RETREAT_M`] from the grasp at `x` along the approach axis
+/// (base and arm), the object standing (`standing` is the problem with the object frozen),
+/// clear of the world by `margin`, or None.
 fn backed_off(standing: &Problem, x: &[f64], margin: f64) -> Option<Vec<f64>> {
-    moved_clear(standing, x, margin, &|tcp| tcp * Translation3::new(0.0, 0.0, -RETREAT_M))
+    tcp_moved(standing, x, false, Some(margin), &|tcp| tcp * Translation3::new(0.0, 0.0, -RETREAT_M))
 }
 
 /// The approach and lift before `carry` and the set-down and retreat after it, joined into one

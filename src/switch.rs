@@ -49,12 +49,14 @@ pub struct SwitchOutcome {
 /// The configuration with the TCP backed off `RETREAT_M` along its approach axis from where it
 /// is at `x`, the base and the object held, or None if the arm cannot get there.
 pub(crate) fn retreat(p: &Problem, x: &[f64]) -> Option<Vec<f64>> {
-    tcp_moved(p, x, true, &|tcp| tcp * Translation3::new(0.0, 0.0, -RETREAT_M))
+    tcp_moved(p, x, true, None, &|tcp| tcp * Translation3::new(0.0, 0.0, -RETREAT_M))
 }
 
 /// The configuration whose TCP is at `to(TCP at x)`, reached by the arm alone when `pin_base`
 /// (else the base may move too; the object's DoFs are held), or None if it cannot get there.
-pub(crate) fn tcp_moved(p: &Problem, x: &[f64], pin_base: bool, to: &dyn Fn(Isometry3<f64>) -> Isometry3<f64>) -> Option<Vec<f64>> {
+/// With `clear_by` a margin, a second solve with the collision terms follows (as IK does) and
+/// the result must clear the world by that margin too.
+pub(crate) fn tcp_moved(p: &Problem, x: &[f64], pin_base: bool, clear_by: Option<f64>, to: &dyn Fn(Isometry3<f64>) -> Isometry3<f64>) -> Option<Vec<f64>> {
     let mut posed = Posed::default();
     p.pose(x, &mut posed);
     let mut a = p.clone();
@@ -72,10 +74,19 @@ pub(crate) fn tcp_moved(p: &Problem, x: &[f64], pin_base: bool, to: &dyn Fn(Isom
         e.position_m < 0.002 && e.rotation_rad < 0.02
     };
     let mut y = x.to_vec();
-    crate::ik::lm(&a, &mut y, p.record.base + p.record.arm, &pose_only, 80, &done);
+    let free = p.record.base + p.record.arm;
+    crate::ik::lm(&a, &mut y, free, &pose_only, 80, &done);
     a.pose(&y, &mut posed);
-    let e = a.target_error(&posed);
-    (e.position_m < 0.005 && e.rotation_rad < 0.05 && (!pin_base || y[..base] == x[..base])).then_some(y)
+    let near = |e: crate::problem::TipError| e.position_m < 0.005 && e.rotation_rad < 0.05;
+    if !near(a.target_error(&posed)) || (pin_base && y[..base] != x[..base]) {
+        return None;
+    }
+    let Some(margin) = clear_by else { return Some(y) };
+    let clear = |p: &Problem, posed: &Posed| done(p, posed) && p.body.clearance(posed, &p.world, margin + 1e-3).ok(margin);
+    let full = Scales { tip_position: 100.0, tip_rotation: 30.0, collision: 10.0, activation: margin + 0.01, pair_activation: crate::trajopt::PAIR_ACTIVATION_M };
+    crate::ik::lm(&a, &mut y, free, &full, 60, &clear);
+    a.pose(&y, &mut posed);
+    (near(a.target_error(&posed)) && a.body.clearance(&posed, &a.world, margin + 1e-3).ok(margin) && (!pin_base || y[..base] == x[..base])).then_some(y)
 }
 
 /// The transition from `m1` (first grasp, object at the intermediate state) to `m2` (second

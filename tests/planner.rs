@@ -6,8 +6,9 @@
 use automoma::akr::AkrRecord;
 use automoma::esdf::{Esdf, EsdfHeader};
 use automoma::kinematics::Model;
+use automoma::problem::iso_of;
 use automoma::spheres::SphereSet;
-use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Point3, Translation3};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -126,10 +127,6 @@ fn robot_clear_and_within_limits(m: &Model, rec: &AkrRecord, robot_spheres: &Sph
     }
 }
 
-fn iso(p: &[f64; 7]) -> Isometry3<f64> {
-    Isometry3::from_parts(Translation3::new(p[0], p[1], p[2]), UnitQuaternion::from_quaternion(Quaternion::new(p[3], p[4], p[5], p[6])))
-}
-
 const PICK: &str = r#"[pipeline]
 name = "pick"
 seed = 3
@@ -172,7 +169,7 @@ fn a_can_is_picked_from_the_counter_and_placed_on_the_shelf() {
     let ev = files(&dir, "cache", &r, "esdf/k/can/to=shelf");
     let header: EsdfHeader = json(&ev["esdf.json"]);
     let field = Esdf::from_parts(&header, &std::fs::read(&ev["esdf.f32"]).unwrap()).unwrap();
-    let (start, goal) = (iso(&header.placement), iso(&header.goal_placement.expect("a goal placement")));
+    let (start, goal) = (iso_of(&header.placement), iso_of(&header.goal_placement.expect("a goal placement")));
     // The goal stands upright on the shelf board (top 1.1 m, x 0.2..1.0, y 2.7..3.0), away from
     // the counter.
     assert_eq!(header.goal_surface.as_deref(), Some("shelf"));
@@ -316,8 +313,7 @@ fn a_dishwasher_door_opens_with_a_grasp_switch() {
     let ev = files(&dir, "cache", &r, "esdf/k/dw/door_joint/0.0..1.2");
     let header: EsdfHeader = json(&ev["esdf.json"]);
     let field = Esdf::from_parts(&header, &std::fs::read(&ev["esdf.f32"]).unwrap()).unwrap();
-    let p = header.placement;
-    let placement = Isometry3::from_parts(Translation3::new(p[0], p[1], p[2]), UnitQuaternion::from_quaternion(Quaternion::new(p[3], p[4], p[5], p[6])));
+    let placement = iso_of(&header.placement);
     let robot_spheres: SphereSet = json(&files(&dir, "cache", &r, "spheres/robot/summit_franka")["spheres.json"]);
     let tset: automoma::trajopt::TrajectorySet = json(&files(&dir, "cache", &r, "trajectories/open/summit_franka/dw/k/1.2")["trajectories.json"]);
     assert!(tset.valid >= 1, "no valid switched trajectory: {:?}", tset.rejected);
@@ -396,8 +392,7 @@ fn door_and_drawer_trajectories_are_valid_and_reproducible() {
         let ev = files(&dir, "cache1", &r, &format!("esdf/k/sektion/{joint}/0.0..{goal}"));
         let header: EsdfHeader = json(&ev["esdf.json"]);
         let field = Esdf::from_parts(&header, &std::fs::read(&ev["esdf.f32"]).unwrap()).unwrap();
-        let p = header.placement;
-        let placement = Isometry3::from_parts(Translation3::new(p[0], p[1], p[2]), UnitQuaternion::from_quaternion(Quaternion::new(p[3], p[4], p[5], p[6])));
+        let placement = iso_of(&header.placement);
         let tset: serde_json::Value = json(&files(&dir, "cache1", &r, &format!("trajectories/{task}/summit_franka/sektion/k/{goal}"))["trajectories.json"]);
         let attempted = tset["attempted"].as_u64().unwrap();
         let valid = tset["valid"].as_u64().unwrap();
