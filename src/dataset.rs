@@ -72,20 +72,20 @@ pub const EPISODE_COLUMNS: &[Column] = &[
     ("episode_index", "int64", "", "episode id, 0-based, dataset order"),
     ("task", "string", "", "task name in the pipeline"),
     ("task_id", "string", "", "full task id: <name>/<robot>/<object>/<scene>/<goal>"),
-    ("task_kind", "string", "", "open | close"),
+    ("task_kind", "string", "", "open | close | pick_place | sequence"),
     ("instruction", "string", "", "the task as a sentence (LeRobot's task string)"),
     ("robot", "string", "", "robot name in the pipeline"),
-    ("object", "string", "", "object name in the pipeline"),
+    ("object", "string", "", "object name in the pipeline (a sequence: its steps' objects joined by +)"),
     ("scene", "string", "", "scene name in the pipeline"),
     ("group", "string", "", "steps group (robot and state size): steps/<group>/"),
-    ("joint", "string", "", "the object joint the task moves"),
-    ("handle", "string", "", "the grasped link"),
-    ("grasp_ids", "list<int32>", "", "AKR grasps used, in order"),
+    ("joint", "string", "", "the object joint the task moves (a sequence: per step, joined by +)"),
+    ("handle", "string", "", "the grasped link (a sequence: per step, joined by +)"),
+    ("grasp_ids", "list<int32>", "", "AKR grasps used, in order (a sequence: each of its step's AKR)"),
     ("grasp_poses", "list<fixed_size_list<float64,7>>", "m, unit quaternion", "TCP pose in the handle frame per grasp [x,y,z,qw,qx,qy,qz]"),
-    ("object_placement", "fixed_size_list<float64,7>", "m, unit quaternion", "object root pose in the world"),
+    ("object_placement", "fixed_size_list<float64,7>", "m, unit quaternion", "object root pose in the world (a sequence: its last step's object)"),
     ("object_goal_placement", "fixed_size_list<float64,7>", "m, unit quaternion", "object root pose at the end: a pick and place's placement on its target surface, else object_placement"),
-    ("object_start", "float64", "rad or m", "object joint at the start state"),
-    ("object_goal", "float64", "rad or m", "object joint at the goal state"),
+    ("object_start", "float64", "rad or m", "object joint at the start state (a sequence: its first step's)"),
+    ("object_goal", "float64", "rad or m", "object joint at the goal state (a sequence: its first step's)"),
     ("length", "int64", "steps", "number of samples"),
     ("dt_s", "float64", "s", "time between samples"),
     ("duration_s", "float64", "s", "(length - 1) * dt_s"),
@@ -101,6 +101,7 @@ pub const EPISODE_COLUMNS: &[Column] = &[
     ("checks_passed", "list<string>", "", "the post-processing checks it passed"),
     ("robot_description", "string", "", "dataset path of the robot description"),
     ("akr_urdf", "string", "", "dataset path of the AKR URDF of the first grasp"),
+    ("step_akr_urdfs", "list<string>", "", "per step (one for a task that is not a sequence), the dataset path of the AKR URDF of its first grasp"),
     ("object_urdf", "string", "", "dataset path of the scaled object URDF"),
     ("scene_file", "string", "", "dataset path of the scene file"),
     ("render_info", "string", "", "dataset path of the task's render.json (cameras, segment ids); empty if not rendered"),
@@ -122,7 +123,8 @@ pub const STEP_COLUMNS: &[Column] = &[
     ("action", "fixed_size_list<float32,n>", "m, rad", "next state (the last step repeats its state)"),
     ("ee_pose", "fixed_size_list<float32,7>", "m, unit quaternion", "TCP pose in the world [x,y,z,qw,qx,qy,qz]"),
     ("object_tip_pose", "fixed_size_list<float32,7>", "m, unit quaternion", "pose of the AKR tip (the object's ground link) in the world"),
-    ("grasp", "int32", "", "AKR grasp in use; -1 while a grasp switch has let go (the object stands still)"),
+    ("grasp", "int32", "", "AKR grasp in use (of the step's AKR); -1 while released (the object stands still)"),
+    ("step", "int32", "", "step of a sequence the sample belongs to (letting go ends a step, the move to the next object starts the next); 0 for other tasks"),
 ];
 
 /// Names of the post-processing checks a valid trajectory passed (crate::trajopt::check).
@@ -154,16 +156,54 @@ pub struct TaskParam {
     pub scene_file: String,
     #[serde(default)]
     pub scene_generated: bool,
+    /// A sequence's steps, in order (empty for other tasks).
+    #[serde(default)]
+    pub steps: Vec<StepParam>,
+}
+
+/// One step of a sequence as the plan describes it.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct StepParam {
+    pub kind: String,
+    pub object: String,
+    pub joint: String,
+    pub handle: String,
+    pub start: f64,
+    pub goal: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub to: Option<String>,
+    pub akr: String,
+    pub esdf: String,
+    pub scaled_object: String,
+}
+
+/// A task of one object as a sentence.
+fn sentence(kind: &str, object: &str, joint: &str, handle: &str, start: f64, goal: f64, to: Option<&str>) -> String {
+    match to {
+        Some(to) => format!("pick up the {object} and place it on the {to}"),
+        None => format!("{kind} the {handle} of the {object} ({joint} from {start} to {goal})"),
+    }
 }
 
 impl TaskParam {
-    /// The task as a sentence, which is what LeRobot calls a task.
+    /// The task as a sentence, which is what LeRobot calls a task; a sequence's steps joined by
+    /// ", then ".
     pub fn instruction(&self) -> String {
-        match &self.to {
-            Some(to) => format!("pick up the {} and place it on the {to}", self.object),
-            None => format!("{} the {} of the {} ({} from {} to {})", self.kind, self.handle, self.object, self.joint, self.start, self.goal),
+        if !self.steps.is_empty() {
+            return self.steps.iter().map(|s| sentence(&s.kind, &s.object, &s.joint, &s.handle, s.start, s.goal, s.to.as_deref())).collect::<Vec<_>>().join(", then ");
         }
+        sentence(&self.kind, &self.object, &self.joint, &self.handle, self.start, self.goal, self.to.as_deref())
     }
+}
+
+/// One step of a sequence task, read.
+pub struct StepData {
+    pub record: AkrRecord,
+    pub akr_dir: PathBuf,
+    /// Per grasp the step uses, its AKR model.
+    pub models: BTreeMap<usize, Model>,
+    pub placement: [f64; 7],
+    pub goal_placement: [f64; 7],
 }
 
 /// What one task contributes: its description, its AKR and its trajectories.
@@ -182,6 +222,9 @@ pub struct TaskData {
     pub scene_path: PathBuf,
     /// The task's renders (`render.parquet` rows and `render.json`), when rendered.
     pub render: Option<Renders>,
+    /// A sequence's steps (empty for other tasks); `record`, `akr_dir` and `models` are then
+    /// its first step's, `placement` and `goal_placement` its last step's.
+    pub steps: Vec<StepData>,
 }
 
 /// A task's `render` artefact, read.
@@ -268,6 +311,10 @@ pub fn collect(job: &Job<'_>) -> Result<Collected, StageError> {
     let settings: crate::pipeline::DatasetSettings = job.param("settings")?;
     let mut out = Collected { pipeline: job.param("pipeline")?, seed: job.param("seed")?, fps: settings.fps, tasks: Vec::new(), groups: Vec::new(), episodes: Vec::new() };
     for param in tasks {
+        if !param.steps.is_empty() {
+            collect_sequence(job, param, &mut out)?;
+            continue;
+        }
         let traj = input(job, &param.trajectories)?;
         let set: TrajectorySet = serde_json::from_slice(&traj.read("trajectories.json")?).map_err(|e| failed(&param.trajectories, &e))?;
         let akr = input(job, &param.akr)?;
@@ -322,7 +369,7 @@ pub fn collect(job: &Job<'_>) -> Result<Collected, StageError> {
             }
             None => None,
         };
-        out.tasks.push(TaskData { param, record, akr_dir, models, placement: header.placement, goal_placement: header.goal_placement.unwrap_or(header.placement), set, lineage_digest: traj.digest.to_string(), scene_path, render });
+        out.tasks.push(TaskData { param, record, akr_dir, models, placement: header.placement, goal_placement: header.goal_placement.unwrap_or(header.placement), set, lineage_digest: traj.digest.to_string(), scene_path, render, steps: Vec::new() });
     }
     // A robot that appears with several state sizes gets one group per size.
     for i in 0..out.groups.len() {
@@ -330,6 +377,80 @@ pub fn collect(job: &Job<'_>) -> Result<Collected, StageError> {
         out.groups[i].name = if shared { format!("{}-{}dof", out.groups[i].robot, out.groups[i].joints.len()) } else { out.groups[i].robot.clone() };
     }
     Ok(out)
+}
+
+/// Reads a sequence task (`param.steps`): its joined trajectories, every step's AKR and field,
+/// and derives each episode's poses, each sample through its own step's AKR.
+fn collect_sequence(job: &Job<'_>, param: TaskParam, out: &mut Collected) -> Result<(), StageError> {
+    let failed = |what: &str, e: &dyn std::fmt::Display| StageError::Failed(format!("{what}: {e}"));
+    let traj = input(job, &param.trajectories)?;
+    let set: TrajectorySet = serde_json::from_slice(&traj.read("trajectories.json")?).map_err(|e| failed(&param.trajectories, &e))?;
+    if (set.dt_s * out.fps - 1.0).abs() > 1e-9 {
+        return Err(StageError::Param { name: "settings.fps".into(), message: format!("{} fps, but {} has dt {} s", out.fps, param.trajectories, set.dt_s) });
+    }
+    if set.steps.len() != param.steps.len() {
+        return Err(failed(&param.trajectories, &format!("{} step layouts for {} steps", set.steps.len(), param.steps.len())));
+    }
+    let scene_path = crate::scene::Scene::input_file(input(job, &param.scene_file)?)?.to_path_buf();
+    let mut steps = Vec::new();
+    for (k, sp) in param.steps.iter().enumerate() {
+        let akr = input(job, &sp.akr)?;
+        let record: AkrRecord = serde_json::from_slice(&akr.read("akr.json")?).map_err(|e| failed(&sp.akr, &e))?;
+        let akr_dir = akr.file("akr.json")?.parent().unwrap_or(Path::new(".")).to_path_buf();
+        let header: crate::esdf::EsdfHeader = serde_json::from_slice(&input(job, &sp.esdf)?.read("esdf.json")?).map_err(|e| failed(&sp.esdf, &e))?;
+        let mut models = BTreeMap::new();
+        for (_, g) in set.trajectories.iter().flat_map(|t| t.grasp_uses()).filter(|u| u.0 == k) {
+            if let std::collections::btree_map::Entry::Vacant(v) = models.entry(g) {
+                v.insert(Model::from_urdf_file(&akr_dir.join(format!("akr_{g}.urdf"))).map_err(|e| failed(&sp.akr, &e))?);
+            }
+        }
+        steps.push(StepData { record, akr_dir, models, placement: header.placement, goal_placement: header.goal_placement.unwrap_or(header.placement) });
+    }
+    // The robot's joints, then each step's object joints under the object's name.
+    let joints: Vec<String> = set
+        .joints
+        .iter()
+        .map(|j| {
+            let named = j.strip_prefix("step").and_then(|r| r.split_once('/')).and_then(|(k, rest)| Some((param.steps.get(k.parse::<usize>().ok()?)?, rest)));
+            match named {
+                Some((sp, rest)) => format!("{}/{}", sp.object, rest.strip_prefix(crate::akr::OBJECT_PREFIX).unwrap_or(rest)),
+                None => j.clone(),
+            }
+        })
+        .collect();
+    let (base, arm) = (steps[0].record.base, steps[0].record.arm);
+    let n = joints.len();
+    let group = match out.groups.iter().position(|g| g.robot == param.robot && g.joints.len() == n) {
+        Some(g) => g,
+        None => {
+            out.groups.push(Group { name: String::new(), robot: param.robot.clone(), joints, base, arm, object: n - base - arm });
+            out.groups.len() - 1
+        }
+    };
+    let task = out.tasks.len();
+    for (ti, t) in set.trajectories.iter().enumerate() {
+        let (step_of, held) = (t.step_per_sample(), t.grasp_per_sample());
+        let (mut ee, mut tip) = (vec![[0.0; 7]; t.positions.len()], vec![[0.0; 7]; t.positions.len()]);
+        for (k, sd) in steps.iter().enumerate() {
+            if !step_of.contains(&k) {
+                continue;
+            }
+            let Some(m) = sd.models.values().next() else { return Err(failed(&param.trajectories, &format!("step {k} holds no grasp"))) };
+            let (tcp, tp) = (m.link(&sd.record.tcp_link).map_err(|e| failed(&param.steps[k].akr, &e))?, m.link(&sd.record.tip_link).map_err(|e| failed(&param.steps[k].akr, &e))?);
+            let grasps: Vec<Option<usize>> = (0..t.positions.len()).map(|s| if step_of[s] == k { held[s] } else { None }).collect();
+            let xs: Vec<Vec<f64>> = t.positions.iter().map(|x| set.steps[k].project(x)).collect();
+            let poses = crate::akr::trajectory_poses(&sd.models, &grasps, &xs).map_err(|e| failed(&param.trajectories, &e))?;
+            for s in (0..t.positions.len()).filter(|&s| step_of[s] == k) {
+                ee[s] = pose7(&poses[s][tcp]);
+                tip[s] = pose7(&poses[s][tp]);
+            }
+        }
+        out.episodes.push(Episode { index: out.episodes.len(), task, group, trajectory: ti, ee, tip });
+    }
+    let (first, last) = (&steps[0], steps.last().expect("steps"));
+    let (record, akr_dir, models, placement, goal_placement) = (first.record.clone(), first.akr_dir.clone(), first.models.clone(), last.placement, last.goal_placement);
+    out.tasks.push(TaskData { param, record, akr_dir, models, placement, goal_placement, set, lineage_digest: traj.digest.to_string(), scene_path, render: None, steps });
+    Ok(())
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -461,6 +582,7 @@ fn episodes_batch(c: &Collected) -> RecordBatch {
     let mut grasp_poses = ListBuilder::new(arrow_array::builder::FixedSizeListBuilder::new(Float64Builder::new(), 7).with_field(pose_item.clone()))
         .with_field(Arc::new(Field::new("item", DataType::FixedSizeList(pose_item, 7), false)));
     let mut checks = ListBuilder::new(StringBuilder::new()).with_field(Arc::new(Field::new("item", DataType::Utf8, false)));
+    let mut step_akrs = ListBuilder::new(StringBuilder::new()).with_field(Arc::new(Field::new("item", DataType::Utf8, false)));
     let f = |k: usize| -> Vec<f64> { Vec::with_capacity(n * k) };
     let (mut placement, mut goal_placement, mut start, mut goal, mut dt, mut dur, mut be, mut ae) = (f(7), f(7), f(1), f(1), f(1), f(1), f(1), f(1));
     let (mut mtt, mut mtr, mut mc) = (f(1), f(1), f(1));
@@ -478,14 +600,24 @@ fn episodes_batch(c: &Collected) -> RecordBatch {
         for (b, v) in paths.iter_mut().zip([&robot, &akr, &object, &scene, &info, &p.trajectories, &t.lineage_digest]) {
             b.append_value(v);
         }
-        for g in tr.grasps_used() {
+        let uses = tr.grasp_uses();
+        for &(step, g) in &uses {
             grasp_ids.values().append_value(g as i32);
-            let gp = t.record.grasps.get(g).copied().unwrap_or([f64::NAN; 7]);
+            let record = t.steps.get(step).map(|s| &s.record).unwrap_or(&t.record);
+            let gp = record.grasps.get(g).copied().unwrap_or([f64::NAN; 7]);
             grasp_poses.values().values().append_slice(&gp);
             grasp_poses.values().append(true);
         }
         grasp_ids.append(true);
         grasp_poses.append(true);
+        if p.steps.is_empty() {
+            step_akrs.values().append_value(&akr);
+        }
+        for (k, sp) in p.steps.iter().enumerate() {
+            let g = uses.iter().find(|u| u.0 == k).map(|u| u.1).unwrap_or(0);
+            step_akrs.values().append_value(format!("assets/{}/akr_{g}.urdf", sp.akr));
+        }
+        step_akrs.append(true);
         for ch in CHECKS {
             checks.values().append_value(ch);
         }
@@ -548,6 +680,7 @@ fn episodes_batch(c: &Collected) -> RecordBatch {
         ("checks_passed", Arc::new(checks.finish())),
         ("robot_description", pth.next().expect("path")),
         ("akr_urdf", pth.next().expect("path")),
+        ("step_akr_urdfs", Arc::new(step_akrs.finish())),
         ("object_urdf", pth.next().expect("path")),
         ("scene_file", pth.next().expect("path")),
         ("render_info", pth.next().expect("path")),
@@ -563,6 +696,7 @@ pub fn steps_batch(c: &Collected, g: &Group, episodes: &[&Episode]) -> RecordBat
     let rows: usize = episodes.iter().map(|e| c.trajectory(e).positions.len()).sum();
     let n = g.joints.len();
     let (mut ep, mut frame, mut grasp, mut ts) = (Vec::with_capacity(rows), Vec::with_capacity(rows), Vec::with_capacity(rows), Vec::with_capacity(rows));
+    let mut step = Vec::with_capacity(rows);
     let v = |k: usize| -> Vec<f32> { Vec::with_capacity(rows * k) };
     let (mut bx, mut by, mut byaw, mut gripper) = (v(1), v(1), v(1), v(1));
     let (mut arm, mut obj, mut state, mut action, mut ee, mut tip) = (v(g.arm), v(g.object), v(n), v(n), v(7), v(7));
@@ -571,6 +705,7 @@ pub fn steps_batch(c: &Collected, g: &Group, episodes: &[&Episode]) -> RecordBat
         let tr = c.trajectory(e);
         let dt = c.tasks[e.task].set.dt_s;
         let held = tr.grasp_per_sample();
+        let steps = tr.step_per_sample();
         for (k, x) in tr.positions.iter().enumerate() {
             ep.push(e.index as i64);
             frame.push(k as i64);
@@ -587,6 +722,7 @@ pub fn steps_batch(c: &Collected, g: &Group, episodes: &[&Episode]) -> RecordBat
             f32s(&mut ee, &e.ee[k]);
             f32s(&mut tip, &e.tip[k]);
             grasp.push(held[k].map(|g| g as i32).unwrap_or(-1));
+            step.push(steps[k] as i32);
         }
     }
     let f32a = |v: Vec<f32>| Arc::new(Float32Array::from(v)) as ArrayRef;
@@ -605,6 +741,7 @@ pub fn steps_batch(c: &Collected, g: &Group, episodes: &[&Episode]) -> RecordBat
         ("ee_pose", fixed_f32(ee, 7)),
         ("object_tip_pose", fixed_f32(tip, 7)),
         ("grasp", Arc::new(arrow_array::Int32Array::from(grasp))),
+        ("step", Arc::new(arrow_array::Int32Array::from(step))),
     ];
     debug_assert_eq!(cols.iter().map(|c| c.0).collect::<Vec<_>>(), STEP_COLUMNS.iter().map(|c| c.0).collect::<Vec<_>>());
     batch(cols)
@@ -856,8 +993,8 @@ impl Stage for DatasetStage {
         StageKind::Dataset
     }
     fn version(&self) -> u32 {
-        // 3: episodes' `object_goal_placement`; pick-and-place instructions.
-        3
+        // 4: sequences; the steps' `step` and the episodes' `step_akr_urdfs` columns.
+        4
     }
     fn run(&self, job: &Job<'_>, out: &OutputDir) -> Result<(), StageError> {
         let settings: crate::pipeline::DatasetSettings = job.param("settings")?;
@@ -878,11 +1015,15 @@ pub fn rerender(dir: &Path, settings: &crate::pipeline::RenderSettings, seed: u6
     let mut eps: Vec<(i64, String, String, String, usize, f64, String)> = Vec::new(); // index, group, akr, scene, grasp, dt, object
     for b in read_parquet(&dir.join("episodes.parquet"))? {
         let s = |n: &str| b.column_by_name(n).and_then(|c| c.as_any().downcast_ref::<StringArray>().cloned()).ok_or_else(|| bad(format!("episodes.parquet has no string column `{n}`")));
-        let (group, akr, scene, object) = (s("group")?, s("akr_urdf")?, s("scene_file")?, s("object")?);
+        let (group, akr, scene, object, kind) = (s("group")?, s("akr_urdf")?, s("scene_file")?, s("object")?, s("task_kind")?);
         let idx = b.column_by_name("episode_index").and_then(|c| c.as_any().downcast_ref::<Int64Array>().cloned()).ok_or_else(|| bad("no episode_index".into()))?;
         let dt = b.column_by_name("dt_s").and_then(|c| c.as_any().downcast_ref::<Float64Array>().cloned()).ok_or_else(|| bad("no dt_s".into()))?;
         let grasps = b.column_by_name("grasp_ids").and_then(|c| c.as_any().downcast_ref::<ListArray>().cloned()).ok_or_else(|| bad("no grasp_ids".into()))?;
         for r in 0..b.num_rows() {
+            // A sequence's states are no one AKR's: not replayed yet.
+            if kind.value(r) == "sequence" {
+                continue;
+            }
             let g = grasps.value(r);
             let g0 = g.as_any().downcast_ref::<arrow_array::Int32Array>().and_then(|a| a.iter().next().flatten()).unwrap_or(0) as usize;
             eps.push((idx.value(r), group.value(r).to_string(), akr.value(r).to_string(), scene.value(r).to_string(), g0, dt.value(r), object.value(r).to_string()));

@@ -520,6 +520,13 @@ struct FieldInputs<'a> {
     object_in: &'a crate::stage::InputArtefact,
     object: crate::kinematics::Model,
     place: nalgebra::Isometry3<f64>,
+    /// The names of the task's object and of its sequence's other objects: the scene's own
+    /// drawing of them is left out.
+    except: Vec<String>,
+    /// The sequence's other objects as the task finds them (parameter `others`, inputs of role
+    /// `other` in the same order): every link's closed shells at the object's state, in the
+    /// world. Empty outside sequences.
+    others: Vec<TriMesh>,
 }
 
 impl<'a> FieldInputs<'a> {
@@ -532,8 +539,63 @@ impl<'a> FieldInputs<'a> {
         let object_in = job.inputs_with_role("object").next().ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "object".into() })?;
         let object = crate::kinematics::Model::from_urdf_file(object_in.file("object.urdf")?).map_err(|e| failed(&e))?;
         let place = *scene.placement(placement).ok_or_else(|| StageError::Failed(format!("scene `{}` places no object `{placement}`", scene.name)))?;
-        Ok(FieldInputs { settings, scene, object_in, object, place })
+        let states: Vec<OtherState> = job.param_opt("others")?.unwrap_or_default();
+        let inputs: Vec<&crate::stage::InputArtefact> = job.inputs_with_role("other").collect();
+        if inputs.len() != states.len() {
+            return Err(StageError::Param { name: "others".into(), message: format!("{} object states for {} `other` inputs", states.len(), inputs.len()) });
+        }
+        let mut except = vec![placement.to_string()];
+        let mut others = Vec::new();
+        for (w, input) in states.iter().zip(inputs) {
+            let model = crate::kinematics::Model::from_urdf_file(input.file("object.urdf")?).map_err(|e| failed(&e))?;
+            let at = *scene.placement(&w.object).ok_or_else(|| StageError::Failed(format!("scene `{}` places no object `{}`", scene.name, w.object)))?;
+            let mut q = vec![0.0; model.dof()];
+            if let Some(j) = &w.joint {
+                let ji = model.joint(j).map_err(|e| failed(&e))?;
+                let crate::kinematics::Source::Active(qi) = model.joints[ji].source else {
+                    return Err(StageError::Failed(format!("joint `{j}` of `{}` is not a movable joint", w.object)));
+                };
+                q[qi] = w.state;
+            }
+            let poses = model.fk(&q).map_err(|e| failed(&e))?;
+            for (li, l) in model.links.iter().enumerate() {
+                if let Some(mut m) = crate::object::merge(&l.name, &l.collisions).map_err(|e| failed(&e))? {
+                    m.transform(&(at * poses[li]));
+                    others.extend(m.shells());
+                }
+            }
+            except.push(w.object.clone());
+        }
+        Ok(FieldInputs { settings, scene, object_in, object, place, except, others })
     }
+
+    /// The scene's solids that are obstacles (above the floor, the task's and the sequence's
+    /// objects left out) with the sequence's other objects, each closed shell its own solid.
+    fn obstacles(&self) -> Vec<TriMesh> {
+        let mut solids: Vec<TriMesh> = self.scene.solids_except_all(&self.except).filter(|s| s.mesh.bounds().is_some_and(|(_, top)| top.z > FLOOR_TOP_M)).flat_map(|s| s.mesh.shells()).collect();
+        solids.extend(self.others.iter().cloned());
+        solids
+    }
+
+    /// `(lo, hi)` grown to cover the sequence's other objects, so that a transition between
+    /// steps stays inside every step's field.
+    fn covering(&self, (mut lo, mut hi): (Point3<f64>, Point3<f64>)) -> (Point3<f64>, Point3<f64>) {
+        for m in &self.others {
+            if let Some((a, b)) = m.bounds() {
+                lo = lo.inf(&a);
+                hi = hi.sup(&b);
+            }
+        }
+        (lo, hi)
+    }
+}
+
+/// One of a sequence's other objects as a step finds it (`crate::pipeline::ObjectState`).
+#[derive(Debug, Default, serde::Deserialize)]
+struct OtherState {
+    object: String,
+    joint: Option<String>,
+    state: f64,
 }
 
 /// The field of a pick-and-place task (parameters `placement`, `to`, `seed`): the rigid object
@@ -544,7 +606,9 @@ fn pick_place_field(job: &crate::stage::Job<'_>, out: &crate::stage::OutputDir, 
     use crate::stage::StageError;
     let failed = |e: &dyn std::fmt::Display| StageError::Failed(e.to_string());
     let seed: u64 = job.param("seed")?;
-    let FieldInputs { settings, scene, object_in, object, place } = FieldInputs::read(job, placement)?;
+    let inputs = FieldInputs::read(job, placement)?;
+    let FieldInputs { settings, scene, object_in, object, place, .. } = &inputs;
+    let place = *place;
     if object.dof() != 0 || object.links.len() != 1 {
         return Err(StageError::Failed(format!("pick_place: `{}` is not a rigid object (one link, no joints)", object.name)));
     }
@@ -556,12 +620,12 @@ fn pick_place_field(job: &crate::stage::Job<'_>, out: &crate::stage::OutputDir, 
         let names: Vec<&str> = scene.surfaces.iter().map(|s| s.name.as_str()).collect();
         return Err(StageError::Failed(format!("scene `{}` has no surface `{to}` or `{to}_...` (it has: {})", scene.name, if names.is_empty() { "none".into() } else { names.join(", ") })));
     }
-    let solids: Vec<&crate::scene::Solid> = scene.solids_except(placement).filter(|s| s.mesh.bounds().is_some_and(|(_, top)| top.z > FLOOR_TOP_M)).collect();
+    let shells = inputs.obstacles();
     let mut at_start = mesh.clone();
     at_start.transform(&place);
     let start_box = at_start.bounds().ok_or_else(|| StageError::Failed("empty object mesh".into()))?;
     // Clear of every solid and of the object where it stands, so the goal is somewhere else.
-    let mut obstacles: Vec<(Point3<f64>, Point3<f64>)> = solids.iter().filter_map(|s| s.mesh.bounds()).collect();
+    let mut obstacles: Vec<(Point3<f64>, Point3<f64>)> = shells.iter().filter_map(|s| s.bounds()).collect();
     obstacles.push(start_box);
     let (surface, goal) = crate::rigid::placements_of(&mesh, &stable, &surfaces, &obstacles, 1, seed)
         .into_iter()
@@ -570,9 +634,8 @@ fn pick_place_field(job: &crate::stage::Job<'_>, out: &crate::stage::OutputDir, 
     let mut at_goal = mesh.clone();
     at_goal.transform(&goal);
     let goal_box = at_goal.bounds().expect("a mesh with bounds");
-    let (lo, hi) = (start_box.0.inf(&goal_box.0), start_box.1.sup(&goal_box.1));
-    let shells: Vec<TriMesh> = solids.iter().flat_map(|s| s.mesh.shells()).collect();
-    write_field(out, &shells, (lo, hi), &settings, &place, Vec::new(), Some((goal, surface)))
+    let bounds = inputs.covering((start_box.0.inf(&goal_box.0), start_box.1.sup(&goal_box.1)));
+    write_field(out, &shells, bounds, settings, &place, Vec::new(), Some((goal, surface)))
 }
 
 /// Builds the field of `solids` over the object's bounds `(lo, hi)` plus the crop margin and
@@ -636,7 +699,8 @@ impl crate::stage::Stage for EsdfStage {
         }
         let joint: String = job.param("joint")?;
         let (start, goal): (f64, f64) = (job.param("start")?, job.param("goal")?);
-        let FieldInputs { settings, scene, object, place, .. } = FieldInputs::read(job, &placement)?;
+        let inputs = FieldInputs::read(job, &placement)?;
+        let FieldInputs { settings, object, place, .. } = &inputs;
         let ji = object.joint(&joint).map_err(|e| failed(&e))?;
         let crate::kinematics::Source::Active(qi) = object.joints[ji].source else {
             return Err(StageError::Failed(format!("joint `{joint}` of `{}` is not a movable joint", object.name)));
@@ -661,7 +725,7 @@ impl crate::stage::Stage for EsdfStage {
             return Err(StageError::Failed(format!("object `{}` has no collision geometry", object.name)));
         }
         // Other placed objects are solids too; each closed shell of a link is its own solid.
-        let mut solids: Vec<TriMesh> = scene.solids_except(&placement).filter(|s| s.mesh.bounds().is_some_and(|(_, top)| top.z > FLOOR_TOP_M)).flat_map(|s| s.mesh.shells()).collect();
+        let mut solids = inputs.obstacles();
         let zero = object.fk(&vec![0.0; object.dof()]).map_err(|e| failed(&e))?;
         let mut static_links = Vec::new();
         for (li, l) in object.links.iter().enumerate() {
@@ -675,6 +739,6 @@ impl crate::stage::Stage for EsdfStage {
                 static_links.push(l.name.clone());
             }
         }
-        write_field(out, &solids, (lo, hi), &settings, &place, static_links, None)
+        write_field(out, &solids, inputs.covering((lo, hi)), settings, place, static_links, None)
     }
 }

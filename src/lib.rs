@@ -37,6 +37,7 @@ pub mod rigid;
 pub mod rng;
 pub mod robot;
 pub mod scene;
+pub mod sequence;
 pub mod spheres;
 pub mod stage;
 pub mod switch;

@@ -20,6 +20,9 @@
 //! Schemas are protobuf `FileDescriptorSet`s holding the fields automoma writes of Foxglove's
 //! messages (same names, numbers and types, so Foxglove's own decoders read them).
 //!
+//! Multi-step (sequence) episodes are not logged yet: each of their samples is posed through
+//! its own step's AKR, and a file here draws one AKR's links.
+//!
 //! Invariants: log time is nanoseconds from the file's first episode; messages are written in
 //! time order, single-threaded compression, so files are byte-identical run to run.
 
@@ -382,7 +385,8 @@ pub fn write(c: &Collected, dir: &Path) -> Result<Vec<FileEntry>, DatasetError> 
     let mut files = Vec::new();
     let schema = descriptors().encode_to_vec();
     let mut keys: Vec<(&str, &str, &str)> = Vec::new();
-    for t in &c.tasks {
+    // Sequences are not logged yet: their samples pose several AKRs (see the module doc).
+    for t in c.tasks.iter().filter(|t| t.steps.is_empty()) {
         let k = (t.param.robot.as_str(), t.param.object.as_str(), t.param.scene.as_str());
         if !keys.contains(&k) {
             keys.push(k);

@@ -141,7 +141,7 @@ fn around(p: &Problem, resting: &Problem, ends: [&[f64]; 4], carry: &Trajectory,
     let clear = [c1, c2, c3, c4].into_iter().fold(carry.metrics.min_clearance_m, f64::min);
     let mut m = Metrics { seed: carry.metrics.seed, min_clearance_m: clear, ..Metrics::default() };
     effort(p, &positions, cfg, &mut m);
-    Ok((Trajectory { grasp: p.grasp, pair: [0, 0], positions, metrics: m, segments }, i1 + i2 + i3 + i4))
+    Ok((Trajectory { grasp: p.grasp, pair: [0, 0], positions, metrics: m, segments, parts: Vec::new() }, i1 + i2 + i3 + i4))
 }
 
 /// Reasons are static strings: the phase, and whether timing or collision failed.

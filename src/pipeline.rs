@@ -171,8 +171,11 @@ struct RawTask {
     name: Option<Spanned<String>>,
     kind: TaskKind,
     robot: Spanned<OneOrMany<String>>,
-    object: Spanned<OneOrMany<String>>,
+    /// The task's object(s); a `sequence` names one per step instead.
+    object: Option<Spanned<OneOrMany<String>>>,
     scene: Spanned<OneOrMany<String>>,
+    /// `sequence`: the steps, in order (each an `open`, `close` or `pick_place` of one object).
+    steps: Option<Spanned<Vec<Spanned<RawStep>>>>,
     /// The object joint the task actuates (`open`, `close`).
     joint: Option<String>,
     /// The object link the gripper holds (`pick_place`: `body`, the default).
@@ -184,6 +187,19 @@ struct RawTask {
     /// `pick_place`: the support surface(s) to place the object on, by name or name prefix
     /// (`shelf` matches `shelf_0`, `shelf_1`); a list expands the matrix.
     to: Option<Spanned<OneOrMany<String>>>,
+}
+
+/// One step of a `sequence` task: a task of one object, without the matrix (single values).
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawStep {
+    kind: TaskKind,
+    object: Spanned<String>,
+    joint: Option<String>,
+    handle: Option<String>,
+    start: Option<Spanned<f64>>,
+    goal: Option<Spanned<f64>>,
+    to: Option<Spanned<String>>,
 }
 
 /// What a task does to its object.
@@ -198,6 +214,10 @@ pub enum TaskKind {
     /// is free: the object rides on the grasp) to a placement on a support surface, release
     /// and retreat.
     PickPlace,
+    /// Steps in order (open a cabinet, then pick from it): each step is planned as its own task
+    /// in a world where the earlier steps' objects stand at their goal states, and the steps'
+    /// trajectories are joined into one (`crate::sequence`).
+    Sequence,
 }
 
 impl TaskKind {
@@ -206,6 +226,7 @@ impl TaskKind {
             TaskKind::Open => "open",
             TaskKind::Close => "close",
             TaskKind::PickPlace => "pick_place",
+            TaskKind::Sequence => "sequence",
         }
     }
 }
@@ -525,6 +546,40 @@ pub struct Task {
     /// `pick_place`: the support surface (name or name prefix) to place the object on.
     pub to: Option<String>,
     pub place: Place,
+    /// A step of a sequence: the sequence's id (the step's own trajectories are not episodes).
+    pub part_of: Option<String>,
+    /// The other objects of the step's sequence, as this step finds them (earlier steps' at
+    /// their goal states, later steps' at their start states); empty outside sequences.
+    pub world: Vec<ObjectState>,
+}
+
+/// An object of a sequence as a step finds it: `joint` at `state` (radians or metres), the
+/// object's other joints at zero; a rigid object (`joint` None) where the scene places it.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ObjectState {
+    pub object: String,
+    pub joint: Option<String>,
+    pub state: f64,
+}
+
+/// A `sequence` task after matrix expansion: its steps are tasks of [`Spec::tasks`] (with
+/// `part_of` set), in order.
+#[derive(Clone, Debug)]
+pub struct Sequence {
+    /// `<name>/<robot>/<scene>`.
+    pub id: String,
+    pub robot: String,
+    pub scene: String,
+    /// Indices into [`Spec::tasks`], in step order.
+    pub steps: Vec<usize>,
+    pub place: Place,
+}
+
+impl Sequence {
+    /// The sequence's name in the pipeline (the first part of its id).
+    pub fn name(&self) -> &str {
+        self.id.split('/').next().unwrap_or(&self.id)
+    }
 }
 
 impl Task {
@@ -562,6 +617,8 @@ pub struct Spec {
     pub object_families: BTreeMap<String, Vec<String>>,
     pub scene_families: BTreeMap<String, Vec<String>>,
     pub tasks: Vec<Task>,
+    /// Multi-step tasks; their steps are in `tasks`.
+    pub sequences: Vec<Sequence>,
     pub settings: Settings,
 }
 
@@ -677,6 +734,151 @@ fn snippet(text: &str, line: usize, column: usize) -> String {
 fn check_name(ctx: &Ctx<'_>, what: &str, name: &str, span: Range<usize>) -> Result<(), PipelineError> {
     let ok = !name.is_empty() && name.chars().all(|c| c.is_ascii_alphanumeric() || "_-.".contains(c));
     if ok { Ok(()) } else { Err(ctx.err(span, format!("{what} name `{name}`: expected letters, digits, `_`, `-` or `.`"))) }
+}
+
+/// What a sequence's steps may name.
+struct Known<'a> {
+    robots: &'a BTreeMap<String, Robot>,
+    objects: &'a BTreeMap<String, Object>,
+    scenes: &'a BTreeMap<String, Scene>,
+    object_families: &'a BTreeMap<String, Vec<String>>,
+    scene_families: &'a BTreeMap<String, Vec<String>>,
+}
+
+/// One checked step of a sequence.
+struct CheckedStep {
+    kind: TaskKind,
+    object: String,
+    joint: String,
+    handle: String,
+    start: f64,
+    goal: f64,
+    to: Option<String>,
+    place: Place,
+}
+
+/// Checks and expands a `sequence` task: one sequence per robot and per scene that may place
+/// every step's object; step `k` becomes the task `<sequence id>/<k>-<kind>`.
+#[allow(clippy::too_many_arguments)]
+fn sequence(ctx: &Ctx<'_>, ti: usize, t: &RawTask, span: Range<usize>, known: &Known<'_>, tasks: &mut Vec<Task>, sequences: &mut Vec<Sequence>, ids: &mut HashSet<String>) -> Result<(), PipelineError> {
+    let here = |m: String| ctx.err(span.clone(), m);
+    if t.object.is_some() || t.joint.is_some() || t.handle.is_some() || t.start.is_some() || t.goal.is_some() || t.to.is_some() {
+        return Err(here(format!("tasks[{ti}]: a `sequence` names its objects, joints, goals and surfaces per step (`steps`), not at the top")));
+    }
+    let steps = t.steps.as_ref().ok_or_else(|| here(format!("tasks[{ti}]: `sequence` tasks need `steps` (an array of tables, one per step)")))?;
+    let n = steps.get_ref().len();
+    if n < 2 {
+        return Err(ctx.err(steps.span(), format!("tasks[{ti}].steps: a sequence has at least two steps, found {n}")));
+    }
+    let base = match &t.name {
+        Some(name) => {
+            check_name(ctx, "task", name.get_ref(), name.span())?;
+            name.get_ref().clone()
+        }
+        None => "sequence".into(),
+    };
+    let mut checked: Vec<CheckedStep> = Vec::new();
+    for (si, s) in steps.get_ref().iter().enumerate() {
+        let (sspan, s) = (s.span(), s.get_ref());
+        let at = format!("tasks[{ti}].steps[{si}]");
+        let o = s.object.get_ref();
+        if !known.objects.contains_key(o) {
+            let m = match known.object_families.get(o) {
+                Some(members) => format!("{at}.object: a step names one object; `{o}` is a family of {} (name a member, such as `{}`)", members.len(), members[0]),
+                None => format!("{at}.object: no object named `{o}` (defined: {})", known.objects.keys().cloned().collect::<Vec<_>>().join(", ")),
+            };
+            return Err(ctx.err(s.object.span(), m));
+        }
+        if checked.iter().any(|c| &c.object == o) {
+            return Err(ctx.err(s.object.span(), format!("{at}.object: `{o}` is moved by an earlier step already (each step moves a different object)")));
+        }
+        let start = s.start.as_ref().map(|v| *v.get_ref()).unwrap_or(0.0);
+        let step = match s.kind {
+            TaskKind::Open | TaskKind::Close => {
+                if let Some(to) = &s.to {
+                    return Err(ctx.err(to.span(), format!("{at}.to: only `pick_place` steps have a target surface")));
+                }
+                let missing = |f: &str| ctx.err(sspan.clone(), format!("{at}: `{}` steps need `{f}`", s.kind.name()));
+                let goal = s.goal.as_ref().ok_or_else(|| missing("goal"))?;
+                for v in [Some(goal), s.start.as_ref()].into_iter().flatten() {
+                    if !v.get_ref().is_finite() {
+                        return Err(ctx.err(v.span(), format!("{at}: expected a finite number")));
+                    }
+                }
+                CheckedStep { kind: s.kind, object: o.clone(), joint: s.joint.clone().ok_or_else(|| missing("joint"))?, handle: s.handle.clone().ok_or_else(|| missing("handle"))?, start, goal: *goal.get_ref(), to: None, place: ctx.place(&sspan) }
+            }
+            TaskKind::PickPlace => {
+                let to = s.to.as_ref().ok_or_else(|| ctx.err(sspan.clone(), format!("{at}: `pick_place` steps need `to` (the surface to place the object on)")))?;
+                if s.joint.is_some() || s.goal.is_some() || s.start.is_some() {
+                    return Err(ctx.err(sspan.clone(), format!("{at}: `pick_place` steps have no `joint`, `start` or `goal`")));
+                }
+                check_name(ctx, "surface", to.get_ref(), to.span())?;
+                if !known.objects[o].is_rigid() {
+                    return Err(ctx.err(s.object.span(), format!("{at}.object: `{o}` is not a rigid object (pick_place takes a generator box, can, bottle, mug or bowl, or a `mesh`)")));
+                }
+                // Where the object ends is drawn when its field is built, so no later step could
+                // know where it stands.
+                if si + 1 != n {
+                    return Err(ctx.err(sspan.clone(), format!("{at}: a `pick_place` step must be the sequence's last")));
+                }
+                CheckedStep { kind: s.kind, object: o.clone(), joint: String::new(), handle: s.handle.clone().unwrap_or_else(|| "body".into()), start: 0.0, goal: 0.0, to: Some(to.get_ref().clone()), place: ctx.place(&sspan) }
+            }
+            TaskKind::Sequence => return Err(ctx.err(sspan, format!("{at}.kind: a step is `open`, `close` or `pick_place`, not a `sequence`"))),
+        };
+        checked.push(step);
+    }
+    for r in &t.robot.get_ref().0 {
+        if !known.robots.contains_key(r) {
+            return Err(ctx.err(t.robot.span(), format!("tasks[{ti}].robot: no robot named `{r}` (defined: {})", known.robots.keys().cloned().collect::<Vec<_>>().join(", "))));
+        }
+    }
+    let mut scenes = Vec::new();
+    for s in &t.scene.get_ref().0 {
+        match (known.scenes.contains_key(s), known.scene_families.get(s)) {
+            (_, Some(members)) => scenes.extend(members.iter().cloned()),
+            (true, None) => scenes.push(s.clone()),
+            _ => return Err(ctx.err(t.scene.span(), format!("tasks[{ti}].scene: no scene named `{s}` (defined: {})", known.scenes.keys().cloned().collect::<Vec<_>>().join(", ")))),
+        }
+    }
+    let place = ctx.place(&span);
+    let before = sequences.len();
+    for r in &t.robot.get_ref().0 {
+        for sc in scenes.iter().filter(|sc| checked.iter().all(|c| known.scenes[*sc].may_place(&c.object))) {
+            let id = format!("{base}/{r}/{sc}");
+            if !ids.insert(id.clone()) {
+                return Err(here(format!("tasks[{ti}]: task `{id}` is already defined by an earlier entry")));
+            }
+            let first = tasks.len();
+            for (si, c) in checked.iter().enumerate() {
+                let world = checked
+                    .iter()
+                    .enumerate()
+                    .filter(|(j, _)| *j != si)
+                    .map(|(j, o)| ObjectState { object: o.object.clone(), joint: (!o.joint.is_empty()).then(|| o.joint.clone()), state: if j < si { o.goal } else { o.start } })
+                    .collect();
+                tasks.push(Task {
+                    id: format!("{id}/{si}-{}", c.kind.name()),
+                    kind: c.kind,
+                    robot: r.clone(),
+                    object: c.object.clone(),
+                    scene: sc.clone(),
+                    joint: c.joint.clone(),
+                    handle: c.handle.clone(),
+                    start: c.start,
+                    goal: c.goal,
+                    to: c.to.clone(),
+                    place: c.place,
+                    part_of: Some(id.clone()),
+                    world,
+                });
+            }
+            sequences.push(Sequence { id, robot: r.clone(), scene: sc.clone(), steps: (first..tasks.len()).collect(), place });
+        }
+    }
+    if sequences.len() == before {
+        return Err(here(format!("tasks[{ti}]: no scene of the sequence places every step's object (a generated scene places the objects in its `objects` table)")));
+    }
+    Ok(())
 }
 
 /// A joint state as it appears in ids: shortest round-trip form, always with a decimal point
@@ -897,10 +1099,20 @@ impl Spec {
         check_settings(&ctx, &settings)?;
 
         let mut tasks = Vec::new();
+        let mut sequences = Vec::new();
         let mut ids = HashSet::new();
         for (ti, t) in raw.tasks.iter().enumerate() {
             let span = t.span();
             let t = t.get_ref();
+            if t.kind == TaskKind::Sequence {
+                let known = Known { robots: &robots, objects: &objects, scenes: &scenes, object_families: &object_families, scene_families: &scene_families };
+                sequence(&ctx, ti, t, span, &known, &mut tasks, &mut sequences, &mut ids)?;
+                continue;
+            }
+            if let Some(s) = &t.steps {
+                return Err(ctx.err(s.span(), format!("tasks[{ti}].steps: only `sequence` tasks have steps")));
+            }
+            let object = t.object.as_ref().ok_or_else(|| ctx.err(span.clone(), format!("tasks[{ti}]: `{}` tasks need `object`", t.kind.name())))?;
             let base = match &t.name {
                 Some(n) => {
                     check_name(&ctx, "task", n.get_ref(), n.span())?;
@@ -933,6 +1145,7 @@ impl Spec {
                     }
                     ("".into(), t.handle.clone().unwrap_or_else(|| "body".into()), vec![0.0], to.get_ref().0.iter().cloned().map(Some).collect())
                 }
+                TaskKind::Sequence => unreachable!("sequences are expanded above"),
             };
             let check_refs = |field: &str, list: &Spanned<OneOrMany<String>>, known: &dyn Fn(&str) -> bool, defined: Vec<&String>| {
                 for v in &list.get_ref().0 {
@@ -956,12 +1169,12 @@ impl Spec {
                 all.into_iter().filter(|n| !members.contains(n)).cloned().chain(fams.keys().map(|k| format!("{k} (family of {})", fams[k].len()))).collect()
             };
             let (obj_names, scene_names) = (listed(objects.keys().collect(), &object_families), listed(scenes.keys().collect(), &scene_families));
-            check_refs("object", &t.object, &|v| objects.contains_key(v) || object_families.contains_key(v), obj_names.iter().collect())?;
+            check_refs("object", object, &|v| objects.contains_key(v) || object_families.contains_key(v), obj_names.iter().collect())?;
             check_refs("scene", &t.scene, &|v| scenes.contains_key(v) || scene_families.contains_key(v), scene_names.iter().collect())?;
             let members = |list: &OneOrMany<String>, fams: &BTreeMap<String, Vec<String>>| -> Vec<String> {
                 list.0.iter().flat_map(|n| fams.get(n).cloned().unwrap_or_else(|| vec![n.clone()])).collect()
             };
-            let (task_objects, task_scenes) = (members(t.object.get_ref(), &object_families), members(t.scene.get_ref(), &scene_families));
+            let (task_objects, task_scenes) = (members(object.get_ref(), &object_families), members(t.scene.get_ref(), &scene_families));
             let start = t.start.as_ref().map(|s| *s.get_ref()).unwrap_or(0.0);
             if let Some(s) = &t.start
                 && !start.is_finite()
@@ -971,7 +1184,7 @@ impl Spec {
             if t.kind == TaskKind::PickPlace {
                 for o in &task_objects {
                     if !objects[o].is_rigid() {
-                        return Err(ctx.err(t.object.span(), format!("tasks[{ti}].object: `{o}` is not a rigid object (pick_place takes a generator box, can, bottle, mug or bowl, or a `mesh`)")));
+                        return Err(ctx.err(object.span(), format!("tasks[{ti}].object: `{o}` is not a rigid object (pick_place takes a generator box, can, bottle, mug or bowl, or a `mesh`)")));
                     }
                 }
             }
@@ -1002,6 +1215,8 @@ impl Spec {
                                 goal: g,
                                 to: to.clone(),
                                 place,
+                                part_of: None,
+                                world: Vec::new(),
                             });
                         }
                     }
@@ -1025,6 +1240,7 @@ impl Spec {
             object_families,
             scene_families,
             tasks,
+            sequences,
             settings,
         })
     }
@@ -1330,6 +1546,39 @@ goal = 1.0
         assert!(msg.contains("only `pick_place` tasks have a target surface"), "{msg}");
         let (_, _, msg) = err_at(&d, &GOOD.replace("joint = \"hinge\"\n", ""));
         assert!(msg.contains("`open` tasks need `joint`"), "{msg}");
+    }
+
+    #[test]
+    fn a_sequence_expands_into_steps_that_see_each_other() {
+        let d = project();
+        let seq = |steps: &str| {
+            GOOD.replace("[ik]\nseeds = 10", &format!("[objects.can]\ngenerator = \"can\"\n\n[[tasks]]\nname = \"fetch\"\nkind = \"sequence\"\nrobot = \"r\"\nscene = [\"k1\", \"k2\"]\n{steps}\n\n[ik]\nseeds = 10"))
+        };
+        let open = "[[tasks.steps]]\nkind = \"open\"\nobject = \"door\"\njoint = \"hinge\"\nhandle = \"handle\"\ngoal = 1.4\n";
+        let pick = "[[tasks.steps]]\nkind = \"pick_place\"\nobject = \"can\"\nto = \"shelf\"\n";
+        let s = parse(&d, &seq(&format!("{open}{pick}"))).unwrap();
+        assert_eq!(s.sequences.iter().map(|q| q.id.as_str()).collect::<Vec<_>>(), ["fetch/r/k1", "fetch/r/k2"]);
+        let steps: Vec<&Task> = s.sequences[0].steps.iter().map(|&k| &s.tasks[k]).collect();
+        assert_eq!(steps.iter().map(|t| t.id.as_str()).collect::<Vec<_>>(), ["fetch/r/k1/0-open", "fetch/r/k1/1-pick_place"]);
+        assert!(steps.iter().all(|t| t.part_of.as_deref() == Some("fetch/r/k1")));
+        // The door step finds the can where it rests; the pick finds the door open.
+        assert_eq!(steps[0].world, [ObjectState { object: "can".into(), joint: None, state: 0.0 }]);
+        assert_eq!(steps[1].world, [ObjectState { object: "door".into(), joint: Some("hinge".into()), state: 1.4 }]);
+        assert_eq!(s.tasks.iter().filter(|t| t.part_of.is_none()).count(), 8, "the plain tasks stay as they are");
+        let (line, _, msg) = err_at(&d, &seq(&format!("{pick}{open}")));
+        assert!(msg.contains("steps[0]: a `pick_place` step must be the sequence's last") && line > 30, "{line}: {msg}");
+        let (_, _, msg) = err_at(&d, &seq(open));
+        assert!(msg.contains("at least two steps, found 1"), "{msg}");
+        let (_, _, msg) = err_at(&d, &seq(&format!("{open}{open}")));
+        assert!(msg.contains("steps[1].object: `door` is moved by an earlier step already"), "{msg}");
+        let (_, _, msg) = err_at(&d, &seq(&format!("{open}{}", pick.replace("can", "cup"))));
+        assert!(msg.contains("steps[1].object: no object named `cup`"), "{msg}");
+        let (_, _, msg) = err_at(&d, &seq(&format!("{}{pick}", open.replace("goal = 1.4\n", ""))));
+        assert!(msg.contains("steps[0]: `open` steps need `goal`"), "{msg}");
+        let (_, _, msg) = err_at(&d, &seq(&format!("object = \"door\"\n{open}{pick}")));
+        assert!(msg.contains("names its objects, joints, goals and surfaces per step"), "{msg}");
+        let (_, _, msg) = err_at(&d, &GOOD.replace("goal = [1.0, 1.5]", "goal = [1.0, 1.5]\nsteps = []"));
+        assert!(msg.contains("only `sequence` tasks have steps"), "{msg}");
     }
 
     #[test]

@@ -230,21 +230,36 @@ impl Expander<'_> {
     }
 
     fn esdf(&mut self, t: &Task) -> Result<String, PlanError> {
-        let id = match &t.to {
+        let mut id = match &t.to {
             Some(to) => format!("esdf/{}/{}/to={to}", t.scene, t.object),
             None => format!("esdf/{}/{}/{}/{}..{}", t.scene, t.object, t.joint, fmt_state(t.start), fmt_state(t.goal)),
         };
+        // A sequence's step sees the sequence's other objects as it finds them.
+        for w in &t.world {
+            match &w.joint {
+                Some(j) => id.push_str(&format!("/with={}@{j}={}", w.object, fmt_state(w.state))),
+                None => id.push_str(&format!("/with={}", w.object)),
+            }
+        }
         if self.b.contains(&id) {
             return Ok(id);
         }
         let mut inputs = self.scene_inputs(&t.scene)?;
         let object = self.object(&t.object)?;
         inputs.push(("object", InputRef::Artefact(object)));
-        let own = match &t.to {
+        for w in &t.world {
+            let o = self.object(&w.object)?;
+            inputs.push(("other", InputRef::Artefact(o)));
+        }
+        let mut own = match &t.to {
             // Where on `to` the object goes is drawn from a seed of the scene, object and surface.
             Some(to) => json!({ "placement": t.object, "to": to, "seed": task_seed(self.spec.seed, &id) }),
             None => json!({ "placement": t.object, "joint": t.joint, "start": t.start, "goal": t.goal }),
         };
+        if !t.world.is_empty() {
+            // Names are parameters here, as `placement` is: how the scene names the objects.
+            own["others"] = serde_json::to_value(&t.world).expect("object states serialise");
+        }
         let params = Params::new(own, Some(self.values.esdf.clone()));
         self.add(id, StageKind::Esdf, params, inputs, false, t.place)
     }
@@ -261,10 +276,12 @@ impl Expander<'_> {
         let ik = self.add(format!("ik/{}", t.id), StageKind::Ik, ik_params, planning_inputs.clone(), false, t.place)?;
         let mut traj_inputs = vec![art("ik", &ik)];
         traj_inputs.extend(planning_inputs);
-        let traj_params = Params::new(json!({ "seed": seed }), Some(self.values.trajopt.clone()));
+        // A sequence's step is a part, not an episode: it tallies nothing (its sequence does).
+        let own = if t.part_of.is_some() { json!({ "seed": seed, "tally": false }) } else { json!({ "seed": seed }) };
+        let traj_params = Params::new(own, Some(self.values.trajopt.clone()));
         let traj = self.add(format!("trajectories/{}", t.id), StageKind::Trajectories, traj_params, traj_inputs, false, t.place)?;
         let mut outs = vec![traj.clone()];
-        if self.spec.settings.render.enabled {
+        if self.spec.settings.render.enabled && t.part_of.is_none() {
             let mut inputs = vec![art("trajectories", &traj), art("akr", &akr)];
             inputs.extend(self.scene_inputs(&t.scene)?);
             let params = Params::new(json!({ "seed": seed, "placement": t.object }), Some(self.values.render.clone()));
@@ -283,61 +300,21 @@ impl Expander<'_> {
         let mut tasks = Vec::new();
         for t in &self.spec.tasks {
             let outs = self.task(t)?;
-            let (akr, _) = self.akr(t)?;
-            let esdf = self.esdf(t)?;
-            let object = self.object(&t.object)?;
-            for id in outs.iter().chain([&akr, &esdf]) {
+            // A sequence's steps ship with their sequence, below.
+            if t.part_of.is_some() {
+                continue;
+            }
+            for id in &outs {
                 let role = StageKind::from_name(id.split('/').next().unwrap_or("")).map(StageKind::name).unwrap_or("input");
                 ds.push(role, InputRef::Artefact(id.clone()), &self.b);
             }
-            // The scaled object ships, with its own licence (found once per object).
-            if ds.push(StageKind::ScaleObject.name(), InputRef::Artefact(object.clone()), &self.b)
-                && let Some(u) = self.object_urdf(&t.object)
-            {
-                for l in self.licences(&u) {
-                    ds.push("licence", l, &self.b);
-                }
-            }
-            // Everything a simulator needs to replay the episodes, with the licences.
-            let robot = self.robot_sources(&t.robot)?;
-            let mut scene = self.scene_inputs(&t.scene)?;
-            let robot_file = self.b.label(&robot[0].1).to_string();
-            let scene_file = self.b.label(&scene[0].1).to_string();
-            let scene_generated = matches!(scene[0].1, InputRef::Artefact(_));
-            if scene_generated {
-                // A generated scene ships as an artefact, with the licences of what it embeds.
-                let id = scene.remove(0).1;
-                ds.push(StageKind::GenerateScene.name(), id, &self.b);
-                let spec: &Spec = self.spec;
-                if let SceneSource::Kitchen { objects, .. } = &spec.scenes[&t.scene].source {
-                    for (o, _) in objects {
-                        if let Some(u) = self.object_urdf(o) {
-                            for l in self.licences(&u) {
-                                ds.push("licence", l, &self.b);
-                            }
-                        }
-                    }
-                }
-            }
-            if let Some(g) = self.generated_object(&t.object) {
-                ds.push(StageKind::GenerateObject.name(), InputRef::Artefact(g), &self.b);
-            }
-            for (_, r) in robot.into_iter().chain(scene) {
-                let path = self.b.source_path(&r).map(Path::to_path_buf);
-                if ds.push("asset", r, &self.b)
-                    && let Some(p) = path
-                {
-                    for l in self.licences(&p) {
-                        ds.push("licence", l, &self.b);
-                    }
-                }
-            }
+            let sh = self.ship(&mut ds, t)?;
             tasks.push(TaskRow {
                 id: &t.id,
                 name: t.name(),
                 kind: t.kind.name(),
                 robot: &t.robot,
-                object: &t.object,
+                object: t.object.clone(),
                 scene: &t.scene,
                 joint: &t.joint,
                 handle: &t.handle,
@@ -346,12 +323,49 @@ impl Expander<'_> {
                 to: t.to.as_deref(),
                 trajectories: outs[0].clone(),
                 render: outs.get(1).cloned(),
-                akr,
-                esdf,
-                scaled_object: object,
-                robot_file,
-                scene_file,
-                scene_generated,
+                akr: sh.akr,
+                esdf: sh.esdf,
+                scaled_object: sh.scaled_object,
+                robot_file: sh.robot_file,
+                scene_file: sh.scene_file,
+                scene_generated: sh.scene_generated,
+                steps: Vec::new(),
+            });
+        }
+        for s in &self.spec.sequences {
+            let traj = self.sequence(s)?;
+            ds.push(StageKind::Trajectories.name(), InputRef::Artefact(traj.clone()), &self.b);
+            let mut steps = Vec::new();
+            let mut shipped = Vec::new();
+            for &k in &s.steps {
+                let t = &self.spec.tasks[k];
+                let sh = self.ship(&mut ds, t)?;
+                steps.push(StepRow { kind: t.kind.name(), object: &t.object, joint: &t.joint, handle: &t.handle, start: t.start, goal: t.goal, to: t.to.as_deref(), akr: sh.akr.clone(), esdf: sh.esdf.clone(), scaled_object: sh.scaled_object.clone() });
+                shipped.push(sh);
+            }
+            let first = shipped.swap_remove(0);
+            let objects: Vec<&str> = s.steps.iter().map(|&k| self.spec.tasks[k].object.as_str()).collect();
+            tasks.push(TaskRow {
+                id: &s.id,
+                name: s.name(),
+                kind: crate::pipeline::TaskKind::Sequence.name(),
+                robot: &s.robot,
+                object: objects.join("+"),
+                scene: &s.scene,
+                joint: "",
+                handle: "",
+                start: 0.0,
+                goal: 0.0,
+                to: None,
+                trajectories: traj,
+                render: None,
+                akr: first.akr,
+                esdf: first.esdf,
+                scaled_object: first.scaled_object,
+                robot_file: first.robot_file,
+                scene_file: first.scene_file,
+                scene_generated: first.scene_generated,
+                steps,
             });
         }
         if !ds.inputs.is_empty() {
@@ -362,6 +376,78 @@ impl Expander<'_> {
             self.add("dataset".into(), StageKind::Dataset, params, ds.inputs, true, Origin { line: 1, column: 1 })?;
         }
         Ok(())
+    }
+
+    /// Adds what a task's episodes need besides its trajectories to the dataset's inputs (its
+    /// AKR, field and scaled object, the robot and scene sources, and their licences) and says
+    /// what they are.
+    fn ship(&mut self, ds: &mut DatasetInputs, t: &Task) -> Result<Shipped, PlanError> {
+        let (akr, _) = self.akr(t)?;
+        let esdf = self.esdf(t)?;
+        let object = self.object(&t.object)?;
+        for id in [&akr, &esdf] {
+            let role = StageKind::from_name(id.split('/').next().unwrap_or("")).map(StageKind::name).unwrap_or("input");
+            ds.push(role, InputRef::Artefact(id.clone()), &self.b);
+        }
+        // The scaled object ships, with its own licence (found once per object).
+        if ds.push(StageKind::ScaleObject.name(), InputRef::Artefact(object.clone()), &self.b)
+            && let Some(u) = self.object_urdf(&t.object)
+        {
+            for l in self.licences(&u) {
+                ds.push("licence", l, &self.b);
+            }
+        }
+        // Everything a simulator needs to replay the episodes, with the licences.
+        let robot = self.robot_sources(&t.robot)?;
+        let mut scene = self.scene_inputs(&t.scene)?;
+        let robot_file = self.b.label(&robot[0].1).to_string();
+        let scene_file = self.b.label(&scene[0].1).to_string();
+        let scene_generated = matches!(scene[0].1, InputRef::Artefact(_));
+        if scene_generated {
+            // A generated scene ships as an artefact, with the licences of what it embeds.
+            let id = scene.remove(0).1;
+            ds.push(StageKind::GenerateScene.name(), id, &self.b);
+            let spec: &Spec = self.spec;
+            if let SceneSource::Kitchen { objects, .. } = &spec.scenes[&t.scene].source {
+                for (o, _) in objects {
+                    if let Some(u) = self.object_urdf(o) {
+                        for l in self.licences(&u) {
+                            ds.push("licence", l, &self.b);
+                        }
+                    }
+                }
+            }
+        }
+        if let Some(g) = self.generated_object(&t.object) {
+            ds.push(StageKind::GenerateObject.name(), InputRef::Artefact(g), &self.b);
+        }
+        for (_, r) in robot.into_iter().chain(scene) {
+            let path = self.b.source_path(&r).map(Path::to_path_buf);
+            if ds.push("asset", r, &self.b)
+                && let Some(p) = path
+            {
+                for l in self.licences(&p) {
+                    ds.push("licence", l, &self.b);
+                }
+            }
+        }
+        Ok(Shipped { akr, esdf, scaled_object: object, robot_file, scene_file, scene_generated })
+    }
+
+    /// The `trajectories` artefact of a sequence: its steps' trajectories joined
+    /// (`crate::sequence`); inputs the robot's spheres and, per step in order, its trajectories,
+    /// AKR, AKR spheres and field.
+    fn sequence(&mut self, s: &crate::pipeline::Sequence) -> Result<String, PlanError> {
+        let art = |role: &'static str, id: String| (role, InputRef::Artefact(id));
+        let mut inputs = vec![art("robot_spheres", self.robot_spheres(&s.robot)?)];
+        for &k in &s.steps {
+            let t = &self.spec.tasks[k];
+            let (akr, sid) = self.akr(t)?;
+            let esdf = self.esdf(t)?;
+            inputs.extend([art("step_trajectories", format!("trajectories/{}", t.id)), art("step_akr", akr), art("step_akr_spheres", sid), art("step_esdf", esdf)]);
+        }
+        let params = Params::new(json!({ "steps": s.steps.len(), "join_version": crate::sequence::VERSION }), Some(self.values.trajopt.clone()));
+        self.add(format!("trajectories/{}", s.id), StageKind::Trajectories, params, inputs, false, s.place)
     }
 
     /// The root of an object's `from` chain.
@@ -450,7 +536,7 @@ struct TaskRow<'a> {
     name: &'a str,
     kind: &'a str,
     robot: &'a str,
-    object: &'a str,
+    object: String,
     scene: &'a str,
     joint: &'a str,
     handle: &'a str,
@@ -460,6 +546,34 @@ struct TaskRow<'a> {
     to: Option<&'a str>,
     trajectories: String,
     render: Option<String>,
+    akr: String,
+    esdf: String,
+    scaled_object: String,
+    robot_file: String,
+    scene_file: String,
+    scene_generated: bool,
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    steps: Vec<StepRow<'a>>,
+}
+
+/// One step of a sequence as the dataset stage reads it ([`crate::dataset::StepParam`]).
+#[derive(serde::Serialize)]
+struct StepRow<'a> {
+    kind: &'a str,
+    object: &'a str,
+    joint: &'a str,
+    handle: &'a str,
+    start: f64,
+    goal: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    to: Option<&'a str>,
+    akr: String,
+    esdf: String,
+    scaled_object: String,
+}
+
+/// What [`Expander::ship`] added for a task.
+struct Shipped {
     akr: String,
     esdf: String,
     scaled_object: String,

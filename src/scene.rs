@@ -200,6 +200,11 @@ impl Scene {
         self.solids.iter().chain(self.objects.iter().filter(move |p| p.name != object).flat_map(|p| p.solids.iter()))
     }
 
+    /// As [`Scene::solids_except`], leaving out every object named in `except`.
+    pub fn solids_except_all<'a>(&'a self, except: &'a [String]) -> impl Iterator<Item = &'a Solid> + 'a {
+        self.solids.iter().chain(self.objects.iter().filter(move |p| !except.contains(&p.name)).flat_map(|p| p.solids.iter()))
+    }
+
     /// The scene file of a `scene` input: a source file itself, or `scene.toml` of a generated
     /// scene artefact.
     pub fn input_file(input: &crate::stage::InputArtefact) -> Result<&Path, crate::stage::StageError> {

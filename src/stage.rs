@@ -173,6 +173,15 @@ impl Job<'_> {
         serde_json::from_value(v.clone())
             .map_err(|e| StageError::Param { name: name.into(), message: e.to_string() })
     }
+
+    /// As [`Job::param`] for a parameter that may be absent (None); present but malformed is
+    /// still an error.
+    pub fn param_opt<T: serde::de::DeserializeOwned>(&self, name: &str) -> Result<Option<T>, StageError> {
+        match self.params.get(name) {
+            None => Ok(None),
+            Some(_) => self.param(name).map(Some),
+        }
+    }
 }
 
 /// A scratch directory a stage writes its output files into; the cache commits it afterwards.

@@ -241,7 +241,7 @@ fn join(p: &Problem, g1: usize, g2: usize, pair: [usize; 2], a: &Trajectory, b: 
         ..Metrics::default()
     };
     effort(p, &positions, cfg, &mut m);
-    Ok(Trajectory { grasp: g1, pair, positions, metrics: m, segments })
+    Ok(Trajectory { grasp: g1, pair, positions, metrics: m, segments, parts: Vec::new() })
 }
 
 /// Base and arm effort and duration of `positions` into `m`.
@@ -260,10 +260,25 @@ pub(crate) fn effort(p: &Problem, positions: &[Vec<f64>], cfg: &TrajConfig, m: &
 /// together exceed an acceleration bound, the junction sample is held one more step (a dwell).
 /// Released segments record `state` as the object's.
 pub(crate) fn concat(p: &Problem, parts: &[(&[Vec<f64>], Option<usize>)], state: Option<Vec<f64>>, cfg: &TrajConfig) -> Result<(Vec<Vec<f64>>, Vec<Segment>), Reason> {
-    let (vel, acc) = (&p.record.velocity, &p.record.acceleration);
+    let parts: Vec<Part<'_>> = parts.iter().map(|&(samples, grasp)| Part { samples, grasp, step: 0 }).collect();
+    concat_parts(&p.record.velocity, &p.record.acceleration, &parts, state, cfg)
+}
+
+/// A stretch to join: samples, the grasp held (None: released) and, in a sequence, its step.
+pub(crate) struct Part<'a> {
+    pub samples: &'a [Vec<f64>],
+    pub grasp: Option<usize>,
+    pub step: usize,
+}
+
+/// [`concat`] with the velocity and acceleration limits given per DoF (a sequence's state is no
+/// one problem's); consecutive parts are one segment when they hold the same grasp in the same
+/// step.
+pub(crate) fn concat_parts(vel: &[f64], acc: &[f64], parts: &[Part<'_>], state: Option<Vec<f64>>, cfg: &TrajConfig) -> Result<(Vec<Vec<f64>>, Vec<Segment>), Reason> {
     let mut positions: Vec<Vec<f64>> = Vec::new();
-    let mut segments = Vec::new();
-    for (k, (seg, grasp)) in parts.iter().enumerate() {
+    let mut segments: Vec<Segment> = Vec::new();
+    for (k, part) in parts.iter().enumerate() {
+        let seg = part.samples;
         let first = if k == 0 {
             positions.extend_from_slice(seg);
             0
@@ -275,13 +290,13 @@ pub(crate) fn concat(p: &Problem, parts: &[(&[Vec<f64>], Option<usize>)], state:
             // The segment's first sample is the last one pushed; it starts there.
             let at = positions.len() - 1;
             positions.extend_from_slice(&seg[1..]);
-            if grasp.is_some() { at } else { at + 1 }
+            if part.grasp.is_some() { at } else { at + 1 }
         };
-        // Consecutive parts under one grasp are one segment.
-        if k > 0 && grasp.is_some() && parts[k - 1].1 == *grasp {
+        // Consecutive parts under one grasp of one step are one segment.
+        if k > 0 && segments.last().is_some_and(|s| s.grasp == part.grasp && s.step == part.step) {
             continue;
         }
-        segments.push(Segment { first_sample: first, grasp: *grasp, object_state: if grasp.is_none() { state.clone() } else { None } });
+        segments.push(Segment { first_sample: first, grasp: part.grasp, object_state: if part.grasp.is_none() { state.clone() } else { None }, step: part.step });
     }
     if !within_limits_at_rest(&positions, cfg.dt_s, vel, acc) {
         return Err("junction");

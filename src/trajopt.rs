@@ -49,6 +49,20 @@ pub struct TrajConfig {
     pub max_tip_rotation_rad: f64,
 }
 
+impl TrajConfig {
+    /// The optimisation settings of a pipeline's `[trajopt]` table.
+    pub fn from_settings(st: &crate::pipeline::TrajoptSettings) -> TrajConfig {
+        TrajConfig {
+            steps: st.steps.max(3) as usize,
+            iterations: st.iterations as usize,
+            margin_m: st.collision_margin_m,
+            dt_s: st.dt_s,
+            max_tip_translation_m: st.max_tip_translation_m,
+            max_tip_rotation_rad: st.max_tip_rotation_rad,
+        }
+    }
+}
+
 /// Residual scales of the optimisation (see the module doc).
 pub const TIP_POSITION_SCALE: f64 = 300.0;
 pub const TIP_ROTATION_SCALE: f64 = 100.0;
@@ -636,6 +650,10 @@ pub struct Trajectory {
     /// segment holding `grasp` throughout).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub segments: Vec<Segment>,
+    /// For a sequence (`crate::sequence`): per step, the index of the step's trajectory it was
+    /// joined from.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub parts: Vec<usize>,
 }
 
 /// A stretch of a trajectory with one grasp held, or none (released: the object stays put).
@@ -646,6 +664,15 @@ pub struct Segment {
     /// The object's state during a released segment, and at the switch.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub object_state: Option<Vec<f64>>,
+    /// For a sequence: the step the segment belongs to (a transition's release to the step it
+    /// ends, its move to the step it leads to); 0 otherwise. `grasp` is a grasp of that step's
+    /// AKR.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub step: usize,
+}
+
+fn is_zero(x: &usize) -> bool {
+    *x == 0
 }
 
 impl Trajectory {
@@ -658,6 +685,27 @@ impl Trajectory {
         for k in 0..self.positions.len() {
             let s = self.segments.iter().rev().find(|s| s.first_sample <= k).unwrap_or(&self.segments[0]);
             out.push(s.grasp);
+        }
+        out
+    }
+
+    /// The step of a sequence every sample belongs to (all 0 outside sequences).
+    pub fn step_per_sample(&self) -> Vec<usize> {
+        (0..self.positions.len()).map(|k| self.segments.iter().rev().find(|s| s.first_sample <= k).map(|s| s.step).unwrap_or(0)).collect()
+    }
+
+    /// The (step, grasp) pairs held, in order of first use (step 0 outside sequences).
+    pub fn grasp_uses(&self) -> Vec<(usize, usize)> {
+        if self.parts.is_empty() {
+            return self.grasps_used().into_iter().map(|g| (0, g)).collect();
+        }
+        let mut out = Vec::new();
+        for s in &self.segments {
+            if let Some(g) = s.grasp
+                && !out.contains(&(s.step, g))
+            {
+                out.push((s.step, g));
+            }
         }
         out
     }
@@ -702,7 +750,7 @@ pub fn plan_pair(p: &Problem, start: &[f64], goal: &[f64], cfg: &TrajConfig, see
             Ok((x, mut m)) => {
                 m.iterations = spent;
                 m.seed = k;
-                return (Ok(Trajectory { grasp: p.grasp, pair: [0, 0], positions: x, metrics: m, segments: Vec::new() }), spent);
+                return (Ok(Trajectory { grasp: p.grasp, pair: [0, 0], positions: x, metrics: m, segments: Vec::new(), parts: Vec::new() }), spent);
             }
             Err(r) => last = r,
         }
@@ -748,7 +796,7 @@ pub fn plan_pairs_on(gpu: &crate::gpu::Gpu, jobs: &[PairJob<'_>], cfg: &TrajConf
                     Ok((x, mut m)) => {
                         m.iterations = spent[i];
                         m.seed = k;
-                        out[i] = Ok(Trajectory { grasp: p.grasp, pair: [0, 0], positions: x, metrics: m, segments: Vec::new() });
+                        out[i] = Ok(Trajectory { grasp: p.grasp, pair: [0, 0], positions: x, metrics: m, segments: Vec::new(), parts: Vec::new() });
                     }
                     Err(r) => {
                         out[i] = Err(r);
@@ -778,6 +826,37 @@ pub struct TrajectorySet {
     /// Solver iterations over all pairs and seeds (a deterministic measure of work).
     pub iterations: usize,
     pub trajectories: Vec<Trajectory>,
+    /// For a sequence: where each step's AKR state sits in the sequence's (`joints`: the robot's
+    /// DoFs, then every step's object DoFs in step order).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub steps: Vec<StepLayout>,
+}
+
+/// A step's AKR state inside a sequence's: `[robot..., object...]` maps to the sequence's
+/// first `robot` DoFs and `object_dofs` DoFs from `object_offset`.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct StepLayout {
+    pub robot: usize,
+    pub object_offset: usize,
+    pub object_dofs: usize,
+}
+
+impl StepLayout {
+    /// The step's AKR state at a sequence state `x`.
+    pub fn project(&self, x: &[f64]) -> Vec<f64> {
+        let mut y = x[..self.robot].to_vec();
+        y.extend_from_slice(&x[self.object_offset..self.object_offset + self.object_dofs]);
+        y
+    }
+
+    /// `x` (a sequence state) with the robot and this step's object set from `y` (a state of
+    /// the step's AKR).
+    pub fn lift(&self, x: &[f64], y: &[f64]) -> Vec<f64> {
+        let mut z = x.to_vec();
+        z[..self.robot].copy_from_slice(&y[..self.robot]);
+        z[self.object_offset..self.object_offset + self.object_dofs].copy_from_slice(&y[self.robot..self.robot + self.object_dofs]);
+        z
+    }
 }
 
 /// Start/goal pairs of an IK record: per grasp every start cluster with every goal cluster
@@ -841,19 +920,18 @@ impl crate::stage::Stage for TrajectoriesStage {
         use crate::stage::StageError;
         use rayon::prelude::*;
         let failed = |e: &dyn std::fmt::Display| StageError::Failed(e.to_string());
-        let seed: u64 = job.param("seed")?;
         let st: crate::pipeline::TrajoptSettings = job.param("settings")?;
+        let cfg = TrajConfig::from_settings(&st);
+        if let Some(steps) = job.param_opt::<usize>("steps")? {
+            // A sequence: its steps' trajectories joined (on the CPU: transitions freeze links).
+            return crate::sequence::run(job, out, steps, &cfg);
+        }
+        let seed: u64 = job.param("seed")?;
+        // A sequence's step tallies nothing; its sequence does.
+        let tally = job.param_opt::<bool>("tally")?.unwrap_or(true);
         let ik_in = job.inputs_with_role("ik").next().ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "ik".into() })?;
         let ik: crate::ik::IkRecord = serde_json::from_slice(&ik_in.read("ik.json")?).map_err(|e| failed(&e))?;
         let problems = crate::problem::from_job(job)?;
-        let cfg = TrajConfig {
-            steps: st.steps.max(3) as usize,
-            iterations: st.iterations as usize,
-            margin_m: st.collision_margin_m,
-            dt_s: st.dt_s,
-            max_tip_translation_m: st.max_tip_translation_m,
-            max_tip_rotation_rad: st.max_tip_rotation_rad,
-        };
         let weights = problems.first().map(|p| p.record.weights.clone()).unwrap_or_default();
         let todo = pairs(&ik, &weights, st.max_pairs as usize);
         let seeds = st.seeds_per_pair as usize;
@@ -866,7 +944,7 @@ impl crate::stage::Stage for TrajectoriesStage {
         if problems.first().is_some_and(|p| p.goal_ref.is_some()) {
             // Pick and place: approach, carry (on the backend), place.
             let results = crate::pick::plan(&problems, &ik, &todo, &cfg, seed, &carries).map_err(|e| failed(&e))?;
-            return write_set(out, &ik, &cfg, todo.len(), results, None);
+            return write_set(out, &ik, &cfg, todo.len(), results, None, tally);
         }
         let jobs: Vec<PairJob<'_>> = todo
             .iter()
@@ -889,7 +967,7 @@ impl crate::stage::Stage for TrajectoriesStage {
         } else {
             None
         };
-        write_set(out, &ik, &cfg, todo.len(), results, switched)
+        write_set(out, &ik, &cfg, todo.len(), results, switched, tally)
     }
     fn tally(&self) -> Option<&'static str> {
         Some("trajectories")
@@ -897,8 +975,7 @@ impl crate::stage::Stage for TrajectoriesStage {
 }
 
 /// Writes `trajectories.json` and the tally from the pairs' outcomes (and a grasp switch's).
-fn write_set(out: &crate::stage::OutputDir, ik: &crate::ik::IkRecord, cfg: &TrajConfig, attempted: usize, results: Vec<Planned>, switched: Option<crate::switch::SwitchOutcome>) -> Result<(), crate::stage::StageError> {
-    let failed = |e: &dyn std::fmt::Display| crate::stage::StageError::Failed(e.to_string());
+fn write_set(out: &crate::stage::OutputDir, ik: &crate::ik::IkRecord, cfg: &TrajConfig, attempted: usize, results: Vec<Planned>, switched: Option<crate::switch::SwitchOutcome>, tally: bool) -> Result<(), crate::stage::StageError> {
     let mut set = TrajectorySet {
         joints: ik.joints.clone(),
         dt_s: cfg.dt_s,
@@ -907,6 +984,7 @@ fn write_set(out: &crate::stage::OutputDir, ik: &crate::ik::IkRecord, cfg: &Traj
         rejected: Default::default(),
         iterations: results.iter().map(|r| r.1).sum(),
         trajectories: Vec::new(),
+        steps: Vec::new(),
     };
     for (r, _) in results {
         match r {
@@ -923,9 +1001,16 @@ fn write_set(out: &crate::stage::OutputDir, ik: &crate::ik::IkRecord, cfg: &Traj
         set.trajectories.extend(sw.trajectories);
     }
     set.valid = set.trajectories.len();
-    let tally = serde_json::json!({ "attempted": set.attempted, "valid": set.valid, "rejected": set.rejected });
-    out.write(crate::stage::TALLY_FILE, tally.to_string().as_bytes())?;
-    out.write("trajectories.json", serde_json::to_string(&set).map_err(|e| failed(&e))?.as_bytes())
+    write_trajectories(out, &set, tally)
+}
+
+/// Writes `trajectories.json` and, when `tally`, the counts the run report adds up.
+pub(crate) fn write_trajectories(out: &crate::stage::OutputDir, set: &TrajectorySet, tally: bool) -> Result<(), crate::stage::StageError> {
+    if tally {
+        let counts = serde_json::json!({ "attempted": set.attempted, "valid": set.valid, "rejected": set.rejected });
+        out.write(crate::stage::TALLY_FILE, counts.to_string().as_bytes())?;
+    }
+    out.write("trajectories.json", serde_json::to_string(set).map_err(|e| crate::stage::StageError::Failed(e.to_string()))?.as_bytes())
 }
 
 #[cfg(test)]

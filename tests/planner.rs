@@ -104,11 +104,14 @@ fn json<T: serde::de::DeserializeOwned>(p: &Path) -> T {
 /// spheres clear the field on disk by the 1 cm margin (the gripper with its slack), every joint
 /// is within its limits, and finite differences respect the velocity and acceleration bounds.
 fn robot_clear_and_within_limits(m: &Model, rec: &AkrRecord, robot_spheres: &SphereSet, field: &Esdf, xs: &[Vec<f64>], dt: f64) {
+    // The gripper is every link rigid with the TCP (the same moving joints above it).
+    let moving_above = |l: usize| -> Vec<usize> { m.path_to(l).into_iter().filter(|&j| !matches!(m.joints[j].source, automoma::kinematics::Source::None)).collect() };
+    let tcp = moving_above(m.link(&rec.tcp_link).unwrap());
     for (k, x) in xs.iter().enumerate() {
         let poses = m.fk(x).unwrap();
         for l in &robot_spheres.links {
             let li = m.link(&l.link).unwrap();
-            let gripper = l.link.contains("hand") || l.link.contains("finger");
+            let gripper = moving_above(li) == tcp;
             let need = if gripper { 0.01 - automoma::collision::GRIPPER_SLACK_M } else { 0.01 } - 1e-6;
             for s in &l.spheres {
                 let d = field.sample(&(poses[li] * Point3::new(s[0], s[1], s[2]))).0 - s[3];
@@ -300,6 +303,151 @@ formats = ["parquet", "mcap"]
 /// The dishwasher's bottom-hinged door, opened to 1.2 rad: no single grasp reaches both the
 /// closed and the open door (IK finds grasps for each, none for both), so the planner switches
 /// grasps on the way. Checked independently through the AKR URDFs and the field on disk.
+const SEQUENCE: &str = r#"[pipeline]
+name = "sequence"
+seed = 5
+output = "out"
+[robots.summit_franka]
+description = "../../../assets/robots/summit_franka.toml"
+[objects.sektion]
+urdf = "../../../../shared/assets/objects/sektion_cabinet/sektion_cabinet.urdf"
+[objects.can]
+generator = "can"
+seed = 1
+[scenes.k]
+file = "../../../assets/scenes/cabinet_pick.toml"
+[[tasks]]
+name = "fetch"
+kind = "sequence"
+robot = "summit_franka"
+scene = "k"
+[[tasks.steps]]
+kind = "open"
+object = "sektion"
+joint = "door_right_joint"
+handle = "door_right_nob_link"
+goal = 1.5
+[[tasks.steps]]
+kind = "pick_place"
+object = "can"
+to = "table_top"
+[ik]
+seeds = 600
+clusters = 4
+[trajopt]
+max_pairs = 8
+seeds_per_pair = 2
+[render]
+enabled = false
+[dataset]
+formats = ["parquet"]
+"#;
+
+#[test]
+fn a_cabinet_door_is_opened_then_the_can_inside_is_picked_and_placed() {
+    let dir = scratch("sequence");
+    std::fs::write(dir.join("p.toml"), SEQUENCE).unwrap();
+    let r = run(&dir, "cache", "2");
+    let set: automoma::trajopt::TrajectorySet = json(&files(&dir, "cache", &r, "trajectories/fetch/summit_franka/k")["trajectories.json"]);
+    assert!(set.valid >= 2, "valid {} of {}: {:?}", set.valid, set.attempted, set.rejected);
+    // The report counts sequences, not their steps.
+    assert_eq!(r["trajectories"]["valid"].as_u64().unwrap() as usize, set.valid);
+    assert_eq!(set.joints.last().map(String::as_str), Some("step0/object/door_right_joint"));
+    let (door_akr, can_akr) = (files(&dir, "cache", &r, "akr/summit_franka/sektion/door_right_nob_link"), files(&dir, "cache", &r, "akr/summit_franka/can/body"));
+    let recs: [AkrRecord; 2] = [json(&door_akr["akr.json"]), json(&can_akr["akr.json"])];
+    let field = |id: &str| -> (EsdfHeader, Esdf) {
+        let f = files(&dir, "cache", &r, id);
+        let h: EsdfHeader = json(&f["esdf.json"]);
+        let e = Esdf::from_parts(&h, &std::fs::read(&f["esdf.f32"]).unwrap()).unwrap();
+        (h, e)
+    };
+    let fields = [field("esdf/k/sektion/door_right_joint/0.0..1.5/with=can"), field("esdf/k/can/to=table_top/with=sektion@door_right_joint=1.5")];
+    // The door step's field holds the can where it stands; the pick's holds the door open.
+    let sektion = Model::from_urdf_file(&files(&dir, "cache", &r, "scale_object/sektion")["object.urdf"]).unwrap();
+    let scene = automoma::scene::Scene::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenes/cabinet_pick.toml")).unwrap();
+    let door_centre = |q: f64| {
+        let mut x = vec![0.0; sektion.dof()];
+        let automoma::kinematics::Source::Active(qi) = sektion.joints[sektion.joint("door_right_joint").unwrap()].source else { panic!("the door joint moves") };
+        x[qi] = q;
+        scene.placement("sektion").unwrap() * sektion.fk(&x).unwrap()[sektion.link("door_right_link").unwrap()] * Point3::new(0.0, -0.185, 0.0)
+    };
+    let (open, closed) = (fields[1].1.sample(&door_centre(1.5)).0, fields[1].1.sample(&door_centre(0.0)).0);
+    assert!(open < 0.01 && closed > 0.05, "the pick's field at the open door {open} m, where it was closed {closed} m");
+    let can_centre = scene.placement("can").unwrap() * Point3::new(0.0, 0.0, 0.05);
+    assert!(fields[0].1.sample(&can_centre).0 < 0.0, "the can is a solid of the door step's field");
+    let robot_spheres: SphereSet = json(&files(&dir, "cache", &r, "spheres/robot/summit_franka")["spheres.json"]);
+    let (can_start, can_goal) = (iso_of(&fields[1].0.placement), iso_of(&fields[1].0.goal_placement.unwrap()));
+    let door_place = iso_of(&fields[0].0.placement);
+    let robot = recs[0].base + recs[0].arm;
+    for t in &set.trajectories {
+        let steps = t.step_per_sample();
+        let held = t.grasp_per_sample();
+        assert!(steps.windows(2).all(|w| w[0] <= w[1]) && steps[0] == 0 && *steps.last().unwrap() == 1, "steps in order");
+        // Opening holds the door, then lets go; the pick lets go of nothing it does not hold.
+        let kinds: Vec<(usize, bool)> = t.segments.iter().map(|s| (s.step, s.grasp.is_some())).collect();
+        assert_eq!(kinds, [(0, true), (0, false), (1, false), (1, true), (1, false)], "open, let go, move and approach, carry, retreat");
+        // One continuous motion: the robot's velocity and acceleration bounds hold across the
+        // junctions of the steps.
+        for k in 2..t.positions.len() {
+            let (a, b, c) = (&t.positions[k - 2], &t.positions[k - 1], &t.positions[k]);
+            for d in 0..robot {
+                assert!(((c[d] - b[d]) / set.dt_s).abs() <= recs[0].velocity[d] * (1.0 + 1e-6), "sample {k}: DoF {d} velocity");
+                assert!(((c[d] - 2.0 * b[d] + a[d]) / (set.dt_s * set.dt_s)).abs() <= recs[0].acceleration[d] * (1.0 + 1e-6), "sample {k}: DoF {d} acceleration");
+            }
+        }
+        for k in 0..2 {
+            let samples: Vec<usize> = (0..t.positions.len()).filter(|&s| steps[s] == k).collect();
+            let xs: Vec<Vec<f64>> = samples.iter().map(|&s| set.steps[k].project(&t.positions[s])).collect();
+            let g = samples.iter().find_map(|&s| held[s]).unwrap();
+            let akr = if k == 0 { &door_akr } else { &can_akr };
+            let m = Model::from_urdf_file(&akr[&format!("akr_{g}.urdf")]).unwrap();
+            let tip = m.link(&recs[k].tip_link).unwrap();
+            let held_samples: Vec<usize> = (0..samples.len()).filter(|&i| held[samples[i]].is_some()).collect();
+            let (first, last) = (held_samples[0], *held_samples.last().unwrap());
+            if k == 0 {
+                // The door opens from closed to 1.5 rad with the cabinet standing still, and
+                // stays open for the rest of the episode.
+                assert!(xs[0][robot].abs() < 1e-9 && (xs[last][robot] - 1.5).abs() < 1e-6, "door {} -> {}", xs[0][robot], xs[last][robot]);
+                for &i in &held_samples {
+                    let d = door_place.inverse() * m.fk(&xs[i]).unwrap()[tip];
+                    assert!(d.translation.vector.norm() <= 0.01 && d.rotation.angle() <= 0.05, "sample {}: the cabinet moved {d}", samples[i]);
+                }
+                assert!(t.positions.iter().skip(samples[last]).all(|x| (x[robot] - 1.5).abs() < 1e-6), "the door stays open");
+            } else {
+                // The hand takes the can where it stands and sets it down at its goal.
+                for (i, want) in [(first, &can_start), (last, &can_goal)] {
+                    let d = want.inverse() * m.fk(&xs[i]).unwrap()[tip];
+                    assert!(d.translation.vector.norm() < 0.01 && d.rotation.angle() < 0.05, "sample {}: the can is {d} off", samples[i]);
+                }
+            }
+            // Clear of its own step's world (for the pick, the open door is in it).
+            robot_clear_and_within_limits(&m, &recs[k], &robot_spheres, &fields[k].1, &xs, set.dt_s);
+        }
+    }
+    // The dataset: each episode is one sequence, its samples labelled with their step; the state
+    // is the robot's and the door's.
+    use arrow_array::{Array, Int32Array, StringArray};
+    let eps = automoma::dataset::read_parquet(&dir.join("out/episodes.parquet")).unwrap();
+    let kinds = eps[0].column_by_name("task_kind").unwrap().as_any().downcast_ref::<StringArray>().unwrap();
+    let said = eps[0].column_by_name("instruction").unwrap().as_any().downcast_ref::<StringArray>().unwrap();
+    assert_eq!(kinds.len(), set.valid);
+    assert!((0..kinds.len()).all(|i| kinds.value(i) == "sequence" && said.value(i).contains(", then pick up the can and place it on the table_top")), "{}", said.value(0));
+    let steps = automoma::dataset::read_parquet(&dir.join("out/steps/summit_franka/part-00000.parquet")).unwrap();
+    let mut seen = std::collections::BTreeSet::new();
+    for b in &steps {
+        let (st, gr) = (b.column_by_name("step").unwrap().as_any().downcast_ref::<Int32Array>().unwrap(), b.column_by_name("grasp").unwrap().as_any().downcast_ref::<Int32Array>().unwrap());
+        seen.extend((0..b.num_rows()).map(|i| (st.value(i), gr.value(i) >= 0)));
+    }
+    assert_eq!(seen.into_iter().collect::<Vec<_>>(), [(0, false), (0, true), (1, false), (1, true)]);
+    let card: serde_json::Value = json(&dir.join("out/dataset.json"));
+    assert_eq!(card["groups"][0]["joints"].as_array().unwrap().last().unwrap(), "sektion/door_right_joint");
+    // From an empty cache on one thread: the same sequences, byte for byte.
+    let r2 = run(&dir, "cache2", "1");
+    let id = "trajectories/fetch/summit_franka/k";
+    assert_eq!(std::fs::read(&files(&dir, "cache", &r, id)["trajectories.json"]).unwrap(), std::fs::read(&files(&dir, "cache2", &r2, id)["trajectories.json"]).unwrap());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn a_dishwasher_door_opens_with_a_grasp_switch() {
     let dir = scratch("switch");
