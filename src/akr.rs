@@ -496,6 +496,47 @@ pub fn trajectory_poses(models: &std::collections::BTreeMap<usize, Model>, grasp
     Ok(out)
 }
 
+/// One link of a sequence's episode: its name (the robot's links as the AKRs name them, an
+/// object's links `<object>/<link>`), the step whose AKR poses it and its index there.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SequenceLink {
+    pub name: String,
+    pub step: usize,
+    pub link: usize,
+}
+
+/// World poses of every link of a sequence's episode (crate::sequence), per sample. `steps[k]`:
+/// step `k`'s AKR models by grasp (those its samples hold) and its object's name; `step_of`,
+/// `held`: per sample its step and that step's grasp; `positions[k]`: the samples as step `k`'s
+/// AKR states. Each step's AKR poses its object over the whole episode ([`trajectory_poses`]:
+/// standing before the step's first grasp, where its last left it after); the robot's links
+/// come from the sample's own step.
+pub fn sequence_poses(steps: &[(&std::collections::BTreeMap<usize, Model>, &str)], step_of: &[usize], held: &[Option<usize>], positions: &[Vec<Vec<f64>>]) -> Result<(Vec<SequenceLink>, Vec<Vec<Isometry3<f64>>>), String> {
+    let mut links = Vec::new();
+    let mut posed = Vec::new();
+    let mut robot_at: Vec<Vec<usize>> = Vec::new();
+    let mut robot = 0;
+    for (k, (models, object)) in steps.iter().enumerate() {
+        let m = models.values().next().ok_or_else(|| format!("step {k} holds no grasp"))?;
+        if k == 0 {
+            links.extend(m.links.iter().enumerate().filter(|(_, l)| !l.name.starts_with(OBJECT_PREFIX)).map(|(i, l)| SequenceLink { name: l.name.clone(), step: 0, link: i }));
+            robot = links.len();
+        }
+        // Where this step's model has each robot link.
+        robot_at.push(links[..robot].iter().map(|l| m.link(&l.name).map_err(|e| e.to_string())).collect::<Result<_, _>>()?);
+        links.extend(m.links.iter().enumerate().filter_map(|(i, l)| l.name.strip_prefix(OBJECT_PREFIX).map(|rest| SequenceLink { name: format!("{object}/{rest}"), step: k, link: i })));
+        let grasps: Vec<Option<usize>> = step_of.iter().zip(held).map(|(&s, &g)| if s == k { g } else { None }).collect();
+        posed.push(trajectory_poses(models, &grasps, &positions[k])?);
+    }
+    let out = (0..step_of.len())
+        .map(|s| {
+            let k = step_of[s];
+            links.iter().enumerate().map(|(i, l)| if i < robot { posed[k][s][robot_at[k][i]] } else { posed[l.step][s][l.link] }).collect()
+        })
+        .collect();
+    Ok((links, out))
+}
+
 /// The grasps of a rigid object's `grasps.json` (entries with a TCP `pose` `[x, y, z, qw, qx,
 /// qy, qz]` in the object's frame) on link `link`.
 fn rigid_grasps(bytes: &[u8], link: &str) -> Result<Vec<crate::grasp::Grasp>, String> {

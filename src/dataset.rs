@@ -428,29 +428,30 @@ fn collect_sequence(job: &Job<'_>, param: TaskParam, out: &mut Collected) -> Res
         }
     };
     let task = out.tasks.len();
+    // The TCP (a robot link) and each step's tip (its object's ground link) among the
+    // episode's links.
+    let tcp_name = steps[0].record.tcp_link.clone();
+    let tips: Vec<String> = steps.iter().zip(&param.steps).map(|(sd, sp)| format!("{}/{}", sp.object, sd.record.tip_link.strip_prefix(crate::akr::OBJECT_PREFIX).unwrap_or(&sd.record.tip_link))).collect();
     for (ti, t) in set.trajectories.iter().enumerate() {
-        let (step_of, held) = (t.step_per_sample(), t.grasp_per_sample());
-        let (mut ee, mut tip) = (vec![[0.0; 7]; t.positions.len()], vec![[0.0; 7]; t.positions.len()]);
-        for (k, sd) in steps.iter().enumerate() {
-            if !step_of.contains(&k) {
-                continue;
-            }
-            let Some(m) = sd.models.values().next() else { return Err(failed(&param.trajectories, &format!("step {k} holds no grasp"))) };
-            let (tcp, tp) = (m.link(&sd.record.tcp_link).map_err(|e| failed(&param.steps[k].akr, &e))?, m.link(&sd.record.tip_link).map_err(|e| failed(&param.steps[k].akr, &e))?);
-            let grasps: Vec<Option<usize>> = (0..t.positions.len()).map(|s| if step_of[s] == k { held[s] } else { None }).collect();
-            let xs: Vec<Vec<f64>> = t.positions.iter().map(|x| set.steps[k].project(x)).collect();
-            let poses = crate::akr::trajectory_poses(&sd.models, &grasps, &xs).map_err(|e| failed(&param.trajectories, &e))?;
-            for s in (0..t.positions.len()).filter(|&s| step_of[s] == k) {
-                ee[s] = pose7(&poses[s][tcp]);
-                tip[s] = pose7(&poses[s][tp]);
-            }
-        }
+        let (links, poses) = sequence_poses(&steps, &param.steps, &set.steps, t).map_err(|e| failed(&param.trajectories, &e))?;
+        let tcp = links.iter().position(|l| l.name == tcp_name).ok_or_else(|| failed(&param.trajectories, &format!("no link `{tcp_name}`")))?;
+        let tip_at: Vec<usize> = tips.iter().map(|n| links.iter().position(|l| &l.name == n).ok_or_else(|| failed(&param.trajectories, &format!("no link `{n}`")))).collect::<Result<_, _>>()?;
+        let step_of = t.step_per_sample();
+        let ee = poses.iter().map(|p| pose7(&p[tcp])).collect();
+        let tip = poses.iter().zip(&step_of).map(|(p, &k)| pose7(&p[tip_at[k]])).collect();
         out.episodes.push(Episode { index: out.episodes.len(), task, group, trajectory: ti, ee, tip });
     }
     let (first, last) = (&steps[0], steps.last().expect("steps"));
     let (record, akr_dir, models, placement, goal_placement) = (first.record.clone(), first.akr_dir.clone(), first.models.clone(), last.placement, last.goal_placement);
     out.tasks.push(TaskData { param, record, akr_dir, models, placement, goal_placement, set, lineage_digest: traj.digest.to_string(), scene_path, render: None, steps });
     Ok(())
+}
+
+/// Every link of a sequence's episode posed per sample ([`crate::akr::sequence_poses`]).
+pub fn sequence_poses(steps: &[StepData], params: &[StepParam], layouts: &[crate::trajopt::StepLayout], t: &Trajectory) -> Result<(Vec<crate::akr::SequenceLink>, Vec<Vec<Isometry3<f64>>>), String> {
+    let by_step: Vec<(&BTreeMap<usize, Model>, &str)> = steps.iter().zip(params).map(|(s, p)| (&s.models, p.object.as_str())).collect();
+    let positions: Vec<Vec<Vec<f64>>> = layouts.iter().map(|l| t.positions.iter().map(|x| l.project(x)).collect()).collect();
+    crate::akr::sequence_poses(&by_step, &t.step_per_sample(), &t.grasp_per_sample(), &positions)
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -20,8 +20,10 @@
 //! Schemas are protobuf `FileDescriptorSet`s holding the fields automoma writes of Foxglove's
 //! messages (same names, numbers and types, so Foxglove's own decoders read them).
 //!
-//! Multi-step (sequence) episodes are not logged yet: each of their samples is posed through
-//! its own step's AKR, and a file here draws one AKR's links.
+//! A sequence's file (its objects joined by `_`: `summit_franka_sektion_can_<scene>.mcap`) draws every link of its
+//! episodes (the robot's and each step's object's, named `<object>/<link>`) and publishes each
+//! link's world pose at every sample on `/tf` (each step's AKR poses its own object), and the
+//! sequence state on `/joint_states`.
 //!
 //! Invariants: log time is nanoseconds from the file's first episode; messages are written in
 //! time order, single-threaded compression, so files are byte-identical run to run.
@@ -328,6 +330,25 @@ fn scene_update(scene: &Path, object: &str, model: &Model, ns: u64) -> Result<Sc
     Ok(SceneUpdate { entities })
 }
 
+/// A sequence's `/scene`: the scene's solids but the sequence's objects, and every link of its
+/// episodes (the robot's, then each step's object's, named `<object>/<link>`) on its own frame.
+fn sequence_scene_update(t: &crate::dataset::TaskData, tr: &crate::trajopt::Trajectory, ns: u64) -> Result<SceneUpdate, DatasetError> {
+    let input = |e: &dyn std::fmt::Display| DatasetError::Input { what: t.scene_path.display().to_string(), message: e.to_string() };
+    let s = crate::scene::Scene::load(&t.scene_path).map_err(|e| input(&e))?;
+    let objects: Vec<String> = t.param.steps.iter().map(|p| p.object.clone()).collect();
+    let mut entities: Vec<SceneEntity> = s.solids_except_all(&objects).map(|solid| model_entity(format!("scene/{}", solid.name), WORLD, &solid.mesh, ns, false)).collect();
+    let (links, _) = crate::dataset::sequence_poses(&t.steps, &t.param.steps, &t.set.steps, tr).map_err(|e| input(&e))?;
+    for l in links {
+        let m = t.steps[l.step].models.values().next().ok_or_else(|| input(&"a step without its AKR"))?;
+        if let Some(mesh) = crate::object::merge(&l.name, &m.links[l.link].visuals).map_err(|e| input(&e))?
+            && !mesh.is_empty()
+        {
+            entities.push(model_entity(format!("link/{}", l.name), &l.name, &mesh, ns, true));
+        }
+    }
+    Ok(SceneUpdate { entities })
+}
+
 /// The camera's frame transform and its image, depth and point-cloud messages for row `row` of
 /// a render batch.
 fn camera_messages(b: &arrow_array::RecordBatch, row: usize, frame_id: &str, ns: u64) -> Result<(FrameTransform, [Vec<u8>; 3]), String> {
@@ -385,8 +406,7 @@ pub fn write(c: &Collected, dir: &Path) -> Result<Vec<FileEntry>, DatasetError> 
     let mut files = Vec::new();
     let schema = descriptors().encode_to_vec();
     let mut keys: Vec<(&str, &str, &str)> = Vec::new();
-    // Sequences are not logged yet: their samples pose several AKRs (see the module doc).
-    for t in c.tasks.iter().filter(|t| t.steps.is_empty()) {
+    for t in &c.tasks {
         let k = (t.param.robot.as_str(), t.param.object.as_str(), t.param.scene.as_str());
         if !keys.contains(&k) {
             keys.push(k);
@@ -437,7 +457,8 @@ pub fn write(c: &Collected, dir: &Path) -> Result<Vec<FileEntry>, DatasetError> 
             }
         }
         let t0 = &c.tasks[eps[0].task];
-        put(&mut w, scene_ch, 0, scene_update(&t0.scene_path, &t0.param.object, &t0.models[&c.trajectory(eps[0]).grasp], 0)?.encode_to_vec())?;
+        let first = if t0.steps.is_empty() { scene_update(&t0.scene_path, &t0.param.object, &t0.models[&c.trajectory(eps[0]).grasp], 0)? } else { sequence_scene_update(t0, c.trajectory(eps[0]), 0)? };
+        put(&mut w, scene_ch, 0, first.encode_to_vec())?;
         let mut ranges = Vec::new();
         let mut offset_s = 0.0f64;
         let indexes: BTreeMap<usize, Shots> = eps
@@ -457,8 +478,28 @@ pub fn write(c: &Collected, dir: &Path) -> Result<Vec<FileEntry>, DatasetError> 
         for e in &eps {
             let t = &c.tasks[e.task];
             let tr = c.trajectory(e);
-            let model = &t.models[&tr.grasp];
             let start_ns = (offset_s * 1e9).round() as u64;
+            if !t.steps.is_empty() {
+                // A sequence: every link's world pose at every sample (its steps' AKRs pose it).
+                let (links, poses) = crate::dataset::sequence_poses(&t.steps, &t.param.steps, &t.set.steps, tr).map_err(|e| mc(&e))?;
+                let names = &c.groups[e.group].joints;
+                for (k, x) in tr.positions.iter().enumerate() {
+                    let ns = ((offset_s + k as f64 / c.fps) * 1e9).round() as u64;
+                    let transforms = links
+                        .iter()
+                        .zip(&poses[k])
+                        .map(|(l, p)| FrameTransform { timestamp: stamp(ns), parent_frame_id: WORLD.into(), child_frame_id: l.name.clone(), translation: v3(&p.translation.vector), rotation: quat(&p.rotation) })
+                        .collect();
+                    put(&mut w, tf_ch, ns, FrameTransforms { transforms }.encode_to_vec())?;
+                    let joints = names.iter().zip(x).map(|(n, v)| JointState { name: n.clone(), position: *v }).collect();
+                    put(&mut w, js_ch, ns, JointStates { timestamp: stamp(ns), joints }.encode_to_vec())?;
+                }
+                let end_ns = ((offset_s + (tr.positions.len() - 1) as f64 / c.fps) * 1e9).round() as u64;
+                ranges.push(serde_json::json!({ "episode_index": e.index, "task": t.param.instruction(), "start_ns": start_ns, "end_ns": end_ns }));
+                offset_s += (tr.positions.len() - 1) as f64 / c.fps + EPISODE_GAP_S;
+                continue;
+            }
+            let model = &t.models[&tr.grasp];
             let frame = |ns: u64, parent: &str, child: &str, p: &nalgebra::Isometry3<f64>| FrameTransform {
                 timestamp: stamp(ns),
                 parent_frame_id: parent.into(),

@@ -10,7 +10,7 @@ use std::path::Path;
 use std::process::{Command, Output};
 
 mod common;
-use common::scratch;
+use common::{python_checks, scratch};
 
 const PIPELINE: &str = r#"[pipeline]
 name = "dataset"
@@ -309,18 +309,3 @@ fn check_renders(rel: &Path, episodes: usize) {
     assert!(checked > 0, "no wrist image showed the handle");
 }
 
-/// DuckDB, polars, pyarrow, pandas, HF datasets and mcap on the release. Skipped when those
-/// are not installed, unless `AUTOMOMA_REQUIRE_PYTHON_CHECKS` is set (CI sets it).
-fn python_checks(rel: &Path) {
-    let mods = "import duckdb, polars, pyarrow, pandas, mcap, datasets, google.protobuf, PIL";
-    let have = Command::new("python3").args(["-c", mods]).status().map(|s| s.success()).unwrap_or(false);
-    if !have {
-        assert!(std::env::var_os("AUTOMOMA_REQUIRE_PYTHON_CHECKS").is_none(), "python3 lacks one of: {mods}");
-        eprintln!("skipped the Python readers: pip install pyarrow duckdb polars mcap datasets protobuf pillow");
-        return;
-    }
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/dataset_check.py");
-    let hf = rel.parent().unwrap().join("hf-cache");
-    let o = Command::new("python3").arg(script).arg(rel).env("HF_HOME", &hf).env("HF_DATASETS_CACHE", &hf).output().unwrap();
-    assert!(o.status.success(), "{}\n{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
-}

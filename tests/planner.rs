@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 mod common;
-use common::scratch;
+use common::{python_checks, scratch};
 
 const PIPELINE: &str = r#"[pipeline]
 name = "planner"
@@ -340,7 +340,7 @@ seeds_per_pair = 2
 [render]
 enabled = false
 [dataset]
-formats = ["parquet"]
+formats = ["parquet", "lerobot", "mcap"]
 "#;
 
 #[test]
@@ -441,6 +441,10 @@ fn a_cabinet_door_is_opened_then_the_can_inside_is_picked_and_placed() {
     assert_eq!(seen.into_iter().collect::<Vec<_>>(), [(0, false), (0, true), (1, false), (1, true)]);
     let card: serde_json::Value = json(&dir.join("out/dataset.json"));
     assert_eq!(card["groups"][0]["joints"].as_array().unwrap().last().unwrap(), "sektion/door_right_joint");
+    // The readers users have read it all: DuckDB, polars, pyarrow, LeRobot's loader, and the
+    // MCAP log (one joint state per step, every message decoding).
+    assert!(dir.join("out/mcap/summit_franka_sektion_can_k.mcap").is_file());
+    python_checks(&dir.join("out"));
     // From an empty cache on one thread: the same sequences, byte for byte.
     let r2 = run(&dir, "cache2", "1");
     let id = "trajectories/fetch/summit_franka/k";
