@@ -505,26 +505,44 @@ pub struct SequenceLink {
     pub link: usize,
 }
 
+/// The links of a sequence's episodes: the robot's (as the first step's AKR names them, none
+/// of them with a `/`), then each step's object links as `<object>/<link>`. `steps` as in
+/// [`sequence_poses`].
+pub fn sequence_links(steps: &[(&std::collections::BTreeMap<usize, Model>, &str)]) -> Result<Vec<SequenceLink>, String> {
+    let mut links = Vec::new();
+    for (k, (models, object)) in steps.iter().enumerate() {
+        let m = models.values().next().ok_or_else(|| format!("step {k} holds no grasp"))?;
+        if k == 0 {
+            for (i, l) in m.links.iter().enumerate().filter(|(_, l)| !l.name.starts_with(OBJECT_PREFIX)) {
+                if l.name.contains('/') {
+                    return Err(format!("robot link `{}` has a `/` in its name, which a sequence's object links use", l.name));
+                }
+                links.push(SequenceLink { name: l.name.clone(), step: 0, link: i });
+            }
+        }
+        links.extend(m.links.iter().enumerate().filter_map(|(i, l)| l.name.strip_prefix(OBJECT_PREFIX).map(|rest| SequenceLink { name: format!("{object}/{rest}"), step: k, link: i })));
+    }
+    Ok(links)
+}
+
+/// A sequence episode's links and, per sample, their world poses (in the links' order).
+pub type SequencePoses = (Vec<SequenceLink>, Vec<Vec<Isometry3<f64>>>);
+
 /// World poses of every link of a sequence's episode (crate::sequence), per sample. `steps[k]`:
 /// step `k`'s AKR models by grasp (those its samples hold) and its object's name; `step_of`,
 /// `held`: per sample its step and that step's grasp; `positions[k]`: the samples as step `k`'s
 /// AKR states. Each step's AKR poses its object over the whole episode ([`trajectory_poses`]:
 /// standing before the step's first grasp, where its last left it after); the robot's links
 /// come from the sample's own step.
-pub fn sequence_poses(steps: &[(&std::collections::BTreeMap<usize, Model>, &str)], step_of: &[usize], held: &[Option<usize>], positions: &[Vec<Vec<f64>>]) -> Result<(Vec<SequenceLink>, Vec<Vec<Isometry3<f64>>>), String> {
-    let mut links = Vec::new();
+pub fn sequence_poses(steps: &[(&std::collections::BTreeMap<usize, Model>, &str)], step_of: &[usize], held: &[Option<usize>], positions: &[Vec<Vec<f64>>]) -> Result<SequencePoses, String> {
+    let links = sequence_links(steps)?;
+    let robot = links.iter().take_while(|l| l.step == 0 && !l.name.contains('/')).count();
     let mut posed = Vec::new();
     let mut robot_at: Vec<Vec<usize>> = Vec::new();
-    let mut robot = 0;
-    for (k, (models, object)) in steps.iter().enumerate() {
+    for (k, (models, _)) in steps.iter().enumerate() {
         let m = models.values().next().ok_or_else(|| format!("step {k} holds no grasp"))?;
-        if k == 0 {
-            links.extend(m.links.iter().enumerate().filter(|(_, l)| !l.name.starts_with(OBJECT_PREFIX)).map(|(i, l)| SequenceLink { name: l.name.clone(), step: 0, link: i }));
-            robot = links.len();
-        }
         // Where this step's model has each robot link.
         robot_at.push(links[..robot].iter().map(|l| m.link(&l.name).map_err(|e| e.to_string())).collect::<Result<_, _>>()?);
-        links.extend(m.links.iter().enumerate().filter_map(|(i, l)| l.name.strip_prefix(OBJECT_PREFIX).map(|rest| SequenceLink { name: format!("{object}/{rest}"), step: k, link: i })));
         let grasps: Vec<Option<usize>> = step_of.iter().zip(held).map(|(&s, &g)| if s == k { g } else { None }).collect();
         posed.push(trajectory_poses(models, &grasps, &positions[k])?);
     }

@@ -357,18 +357,7 @@ pub fn collect(job: &Job<'_>) -> Result<Collected, StageError> {
             }
             out.episodes.push(Episode { index: out.episodes.len(), task, group, trajectory: k, ee, tip: tp });
         }
-        let render = match &param.render {
-            Some(id) => {
-                let r = input(job, id)?;
-                let rows = read_parquet(r.file("render.parquet")?).map_err(StageError::from)?;
-                let record_bytes = r.read("render.json")?;
-                let record = serde_json::from_slice(&record_bytes).map_err(|e| failed(id, &e))?;
-                let mut r = Renders { rows, record, record_bytes, shots: Default::default() };
-                r.shots = r.index().into_iter().map(|(t, f, cam, b, row)| ((t, f, cam), (b, row))).collect();
-                Some(r)
-            }
-            None => None,
-        };
+        let render = read_renders(job, &param)?;
         out.tasks.push(TaskData { param, record, akr_dir, models, placement: header.placement, goal_placement: header.goal_placement.unwrap_or(header.placement), set, lineage_digest: traj.digest.to_string(), scene_path, render, steps: Vec::new() });
     }
     // A robot that appears with several state sizes gets one group per size.
@@ -377,6 +366,18 @@ pub fn collect(job: &Job<'_>) -> Result<Collected, StageError> {
         out.groups[i].name = if shared { format!("{}-{}dof", out.groups[i].robot, out.groups[i].joints.len()) } else { out.groups[i].robot.clone() };
     }
     Ok(out)
+}
+
+/// A task's `render` artefact, when it was rendered.
+fn read_renders(job: &Job<'_>, param: &TaskParam) -> Result<Option<Renders>, StageError> {
+    let Some(id) = &param.render else { return Ok(None) };
+    let r = input(job, id)?;
+    let rows = read_parquet(r.file("render.parquet")?).map_err(StageError::from)?;
+    let record_bytes = r.read("render.json")?;
+    let record = serde_json::from_slice(&record_bytes).map_err(|e| StageError::Failed(format!("{id}: {e}")))?;
+    let mut r = Renders { rows, record, record_bytes, shots: Default::default() };
+    r.shots = r.index().into_iter().map(|(t, f, cam, b, row)| ((t, f, cam), (b, row))).collect();
+    Ok(Some(r))
 }
 
 /// Reads a sequence task (`param.steps`): its joined trajectories, every step's AKR and field,
@@ -443,12 +444,13 @@ fn collect_sequence(job: &Job<'_>, param: TaskParam, out: &mut Collected) -> Res
     }
     let (first, last) = (&steps[0], steps.last().expect("steps"));
     let (record, akr_dir, models, placement, goal_placement) = (first.record.clone(), first.akr_dir.clone(), first.models.clone(), last.placement, last.goal_placement);
-    out.tasks.push(TaskData { param, record, akr_dir, models, placement, goal_placement, set, lineage_digest: traj.digest.to_string(), scene_path, render: None, steps });
+    let render = read_renders(job, &param)?;
+    out.tasks.push(TaskData { param, record, akr_dir, models, placement, goal_placement, set, lineage_digest: traj.digest.to_string(), scene_path, render, steps });
     Ok(())
 }
 
 /// Every link of a sequence's episode posed per sample ([`crate::akr::sequence_poses`]).
-pub fn sequence_poses(steps: &[StepData], params: &[StepParam], layouts: &[crate::trajopt::StepLayout], t: &Trajectory) -> Result<(Vec<crate::akr::SequenceLink>, Vec<Vec<Isometry3<f64>>>), String> {
+pub fn sequence_poses(steps: &[StepData], params: &[StepParam], layouts: &[crate::trajopt::StepLayout], t: &Trajectory) -> Result<crate::akr::SequencePoses, String> {
     let by_step: Vec<(&BTreeMap<usize, Model>, &str)> = steps.iter().zip(params).map(|(s, p)| (&s.models, p.object.as_str())).collect();
     let positions: Vec<Vec<Vec<f64>>> = layouts.iter().map(|l| t.positions.iter().map(|x| l.project(x)).collect()).collect();
     crate::akr::sequence_poses(&by_step, &t.step_per_sample(), &t.grasp_per_sample(), &positions)

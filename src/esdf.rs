@@ -577,6 +577,13 @@ impl<'a> FieldInputs<'a> {
         solids
     }
 
+    /// The bounding boxes of [`FieldInputs::obstacles`]: one per scene solid (not per shell),
+    /// then one per shell of the sequence's other objects.
+    fn obstacle_boxes(&self) -> Vec<(Point3<f64>, Point3<f64>)> {
+        let scene = self.scene.solids_except_all(&self.except).filter_map(|s| s.mesh.bounds()).filter(|(_, top)| top.z > FLOOR_TOP_M);
+        scene.chain(self.others.iter().filter_map(|m| m.bounds())).collect()
+    }
+
     /// `(lo, hi)` grown to cover the sequence's other objects, so that a transition between
     /// steps stays inside every step's field.
     fn covering(&self, (mut lo, mut hi): (Point3<f64>, Point3<f64>)) -> (Point3<f64>, Point3<f64>) {
@@ -625,7 +632,7 @@ fn pick_place_field(job: &crate::stage::Job<'_>, out: &crate::stage::OutputDir, 
     at_start.transform(&place);
     let start_box = at_start.bounds().ok_or_else(|| StageError::Failed("empty object mesh".into()))?;
     // Clear of every solid and of the object where it stands, so the goal is somewhere else.
-    let mut obstacles: Vec<(Point3<f64>, Point3<f64>)> = shells.iter().filter_map(|s| s.bounds()).collect();
+    let mut obstacles = inputs.obstacle_boxes();
     obstacles.push(start_box);
     let (surface, goal) = crate::rigid::placements_of(&mesh, &stable, &surfaces, &obstacles, 1, seed)
         .into_iter()

@@ -479,27 +479,6 @@ pub fn write(c: &Collected, dir: &Path) -> Result<Vec<FileEntry>, DatasetError> 
             let t = &c.tasks[e.task];
             let tr = c.trajectory(e);
             let start_ns = (offset_s * 1e9).round() as u64;
-            if !t.steps.is_empty() {
-                // A sequence: every link's world pose at every sample (its steps' AKRs pose it).
-                let (links, poses) = crate::dataset::sequence_poses(&t.steps, &t.param.steps, &t.set.steps, tr).map_err(|e| mc(&e))?;
-                let names = &c.groups[e.group].joints;
-                for (k, x) in tr.positions.iter().enumerate() {
-                    let ns = ((offset_s + k as f64 / c.fps) * 1e9).round() as u64;
-                    let transforms = links
-                        .iter()
-                        .zip(&poses[k])
-                        .map(|(l, p)| FrameTransform { timestamp: stamp(ns), parent_frame_id: WORLD.into(), child_frame_id: l.name.clone(), translation: v3(&p.translation.vector), rotation: quat(&p.rotation) })
-                        .collect();
-                    put(&mut w, tf_ch, ns, FrameTransforms { transforms }.encode_to_vec())?;
-                    let joints = names.iter().zip(x).map(|(n, v)| JointState { name: n.clone(), position: *v }).collect();
-                    put(&mut w, js_ch, ns, JointStates { timestamp: stamp(ns), joints }.encode_to_vec())?;
-                }
-                let end_ns = ((offset_s + (tr.positions.len() - 1) as f64 / c.fps) * 1e9).round() as u64;
-                ranges.push(serde_json::json!({ "episode_index": e.index, "task": t.param.instruction(), "start_ns": start_ns, "end_ns": end_ns }));
-                offset_s += (tr.positions.len() - 1) as f64 / c.fps + EPISODE_GAP_S;
-                continue;
-            }
-            let model = &t.models[&tr.grasp];
             let frame = |ns: u64, parent: &str, child: &str, p: &nalgebra::Isometry3<f64>| FrameTransform {
                 timestamp: stamp(ns),
                 parent_frame_id: parent.into(),
@@ -507,36 +486,52 @@ pub fn write(c: &Collected, dir: &Path) -> Result<Vec<FileEntry>, DatasetError> 
                 translation: v3(&p.translation.vector),
                 rotation: quat(&p.rotation),
             };
-            // Fixed joints (the grasp among them) once per episode, moving joints every sample.
-            let mut fixed = vec![frame(start_ns, WORLD, &model.links[model.root].name, &nalgebra::Isometry3::identity())];
-            for j in model.joints.iter().filter(|j| j.kind == crate::kinematics::JointKind::Fixed) {
-                fixed.push(frame(start_ns, &model.links[j.parent].name, &model.links[j.child].name, &j.origin));
-            }
-            put(&mut w, tf_ch, start_ns, FrameTransforms { transforms: fixed }.encode_to_vec())?;
-            // Through a grasp switch the grasp joint changes (and while released it is whatever
-            // keeps the object standing): it is published with every sample.
-            let switched = if tr.segments.is_empty() {
-                None
+            // A sequence publishes every link's world pose (its steps' AKRs pose it); a task its
+            // AKR's joint tree.
+            let (sequence, model) = if t.steps.is_empty() {
+                (None, Some(&t.models[&tr.grasp]))
             } else {
-                let gj = model.joint(crate::akr::GRASP_JOINT).map_err(|e| mc(&e))?;
-                let poses = crate::akr::trajectory_poses(&t.models, &tr.grasp_per_sample(), &tr.positions).map_err(|e| mc(&e))?;
-                Some((gj, poses))
+                (Some(crate::dataset::sequence_poses(&t.steps, &t.param.steps, &t.set.steps, tr).map_err(|e| mc(&e))?), None)
             };
+            let names = if t.steps.is_empty() { &t.record.joints } else { &c.groups[e.group].joints };
+            let mut switched = None;
+            if let Some(model) = model {
+                // Fixed joints (the grasp among them) once per episode, moving joints every sample.
+                let mut fixed = vec![frame(start_ns, WORLD, &model.links[model.root].name, &nalgebra::Isometry3::identity())];
+                for j in model.joints.iter().filter(|j| j.kind == crate::kinematics::JointKind::Fixed) {
+                    fixed.push(frame(start_ns, &model.links[j.parent].name, &model.links[j.child].name, &j.origin));
+                }
+                put(&mut w, tf_ch, start_ns, FrameTransforms { transforms: fixed }.encode_to_vec())?;
+                // Through a grasp switch the grasp joint changes (and while released it is
+                // whatever keeps the object standing): it is published with every sample.
+                if !tr.segments.is_empty() {
+                    let gj = model.joint(crate::akr::GRASP_JOINT).map_err(|e| mc(&e))?;
+                    let poses = crate::akr::trajectory_poses(&t.models, &tr.grasp_per_sample(), &tr.positions).map_err(|e| mc(&e))?;
+                    switched = Some((gj, poses));
+                }
+            }
             for (k, x) in tr.positions.iter().enumerate() {
                 let ns = ((offset_s + k as f64 / c.fps) * 1e9).round() as u64;
-                let mut transforms: Vec<FrameTransform> = model
-                    .joints
-                    .iter()
-                    .enumerate()
-                    .filter(|(_, j)| j.kind != crate::kinematics::JointKind::Fixed)
-                    .map(|(ji, j)| frame(ns, &model.links[j.parent].name, &model.links[j.child].name, &(j.origin * j.motion(model.joint_value(ji, x)))))
-                    .collect();
-                if let Some((gj, poses)) = &switched {
-                    let j = &model.joints[*gj];
-                    transforms.push(frame(ns, &model.links[j.parent].name, &model.links[j.child].name, &(poses[k][j.parent].inverse() * poses[k][j.child])));
-                }
+                let transforms: Vec<FrameTransform> = match (&sequence, model) {
+                    (Some((links, poses)), _) => links.iter().zip(&poses[k]).map(|(l, p)| frame(ns, WORLD, &l.name, p)).collect(),
+                    (None, Some(model)) => {
+                        let mut v: Vec<FrameTransform> = model
+                            .joints
+                            .iter()
+                            .enumerate()
+                            .filter(|(_, j)| j.kind != crate::kinematics::JointKind::Fixed)
+                            .map(|(ji, j)| frame(ns, &model.links[j.parent].name, &model.links[j.child].name, &(j.origin * j.motion(model.joint_value(ji, x)))))
+                            .collect();
+                        if let Some((gj, poses)) = &switched {
+                            let j = &model.joints[*gj];
+                            v.push(frame(ns, &model.links[j.parent].name, &model.links[j.child].name, &(poses[k][j.parent].inverse() * poses[k][j.child])));
+                        }
+                        v
+                    }
+                    (None, None) => unreachable!("a task has its model"),
+                };
                 put(&mut w, tf_ch, ns, FrameTransforms { transforms }.encode_to_vec())?;
-                let joints = t.record.joints.iter().zip(x).map(|(n, v)| JointState { name: n.clone(), position: *v }).collect();
+                let joints = names.iter().zip(x).map(|(n, v)| JointState { name: n.clone(), position: *v }).collect();
                 put(&mut w, js_ch, ns, JointStates { timestamp: stamp(ns), joints }.encode_to_vec())?;
                 let shots = indexes.get(&e.task).and_then(|m| m.get(&(e.trajectory as i32, k as i64)));
                 for (cam, b, row) in shots.into_iter().flatten() {

@@ -335,6 +335,10 @@ impl Expander<'_> {
         for s in &self.spec.sequences {
             let traj = self.sequence(s)?;
             ds.push(StageKind::Trajectories.name(), InputRef::Artefact(traj.clone()), &self.b);
+            let render = self.sequence_render(s, &traj)?;
+            if let Some(r) = &render {
+                ds.push(StageKind::Render.name(), InputRef::Artefact(r.clone()), &self.b);
+            }
             let mut steps = Vec::new();
             let mut shipped = Vec::new();
             for &k in &s.steps {
@@ -358,7 +362,7 @@ impl Expander<'_> {
                 goal: 0.0,
                 to: None,
                 trajectories: traj,
-                render: None,
+                render,
                 akr: first.akr,
                 esdf: first.esdf,
                 scaled_object: first.scaled_object,
@@ -448,6 +452,26 @@ impl Expander<'_> {
         }
         let params = Params::new(json!({ "steps": s.steps.len(), "join_version": crate::sequence::VERSION }), Some(self.values.trajopt.clone()));
         self.add(format!("trajectories/{}", s.id), StageKind::Trajectories, params, inputs, false, s.place)
+    }
+
+    /// The `render` artefact of a sequence (when rendering is on): its joined trajectories, each
+    /// step's AKR (role `step_akr`, in order) and the scene.
+    fn sequence_render(&mut self, s: &crate::pipeline::Sequence, traj: &str) -> Result<Option<String>, PlanError> {
+        if !self.spec.settings.render.enabled {
+            return Ok(None);
+        }
+        let mut inputs = vec![("trajectories", InputRef::Artefact(traj.to_string()))];
+        let mut objects = Vec::new();
+        for &k in &s.steps {
+            let t = &self.spec.tasks[k];
+            let (akr, _) = self.akr(t)?;
+            inputs.push(("step_akr", InputRef::Artefact(akr)));
+            objects.push(t.object.clone());
+        }
+        inputs.extend(self.scene_inputs(&s.scene)?);
+        // Names are parameters here, as a task's `placement` is: how the scene names the objects.
+        let params = Params::new(json!({ "seed": task_seed(self.spec.seed, &s.id), "placements": objects }), Some(self.values.render.clone()));
+        Ok(Some(self.add(format!("render/{}", s.id), StageKind::Render, params, inputs, false, s.place)?))
     }
 
     /// The root of an object's `from` chain.

@@ -516,25 +516,44 @@ pub const RENDER_CELL_M: f64 = 0.003;
 /// the other objects the scene places) on frame `links.len()` (the world),
 /// link visuals (clustered to [`RENDER_CELL_M`]) on their links; segment ids in that order from 1.
 pub fn akr_geometry(model: &crate::kinematics::Model, scene: &crate::scene::Scene, object: &str) -> Result<(Geometry, Vec<Segment>), String> {
-    let world = model.links.len() as u32;
+    let links = model
+        .links
+        .iter()
+        .map(|l| {
+            let kind = if l.name.starts_with(crate::akr::OBJECT_PREFIX) { "object" } else { "robot" };
+            Ok(RigLink { name: l.name.clone(), mesh: crate::object::merge(&l.name, &l.visuals).map_err(|e| e.to_string())?, kind })
+        })
+        .collect::<Result<Vec<_>, String>>()?;
+    Ok(rig_geometry(&links, scene, &[object.to_string()]))
+}
+
+/// A frame a render draws: its name, its merged visual mesh (if any) and its segment kind
+/// (`robot` or `object`).
+pub struct RigLink {
+    pub name: String,
+    pub mesh: Option<crate::mesh::TriMesh>,
+    pub kind: &'static str,
+}
+
+/// The scene's solids but the placed objects named in `except` (in the world frame, the last
+/// frame), then every link with a mesh on its own frame (the link's index), a segment each.
+pub fn rig_geometry(links: &[RigLink], scene: &crate::scene::Scene, except: &[String]) -> (Geometry, Vec<Segment>) {
+    let world = links.len() as u32;
     let mut parts = Vec::new();
     let mut segments = Vec::new();
-    for s in scene.solids_except(object) {
+    for s in scene.solids_except_all(except) {
         let id = segments.len() as u32 + 1;
         segments.push(Segment { id, name: s.name.clone(), kind: "scene".into() });
         parts.push(Part { frame: world, segment: id, mesh: s.mesh.clone() });
     }
-    for (li, l) in model.links.iter().enumerate() {
-        if let Some(m) = crate::object::merge(&l.name, &l.visuals).map_err(|e| e.to_string())?
-            && !m.is_empty()
-        {
+    for (li, l) in links.iter().enumerate() {
+        if let Some(m) = l.mesh.as_ref().filter(|m| !m.is_empty()) {
             let id = segments.len() as u32 + 1;
-            let kind = if l.name.starts_with(crate::akr::OBJECT_PREFIX) { "object" } else { "robot" };
-            segments.push(Segment { id, name: l.name.clone(), kind: kind.into() });
+            segments.push(Segment { id, name: l.name.clone(), kind: l.kind.into() });
             parts.push(Part { frame: li as u32, segment: id, mesh: m.clustered(RENDER_CELL_M) });
         }
     }
-    Ok((Geometry { frames: model.links.len() + 1, parts }, segments))
+    (Geometry { frames: links.len() + 1, parts }, segments)
 }
 
 /// Candidates kept per requested point before farthest-point sampling.
@@ -542,7 +561,9 @@ pub const CANDIDATES_PER_POINT: usize = 4;
 
 /// The `render` stage: inputs `trajectories`, `akr` and the scene (sources whose first file is
 /// the scene file, or a generated scene artefact); parameters `seed`, `placement` (the task's
-/// object in the scene) and `settings` ([`crate::pipeline::RenderSettings`]).
+/// object in the scene) and `settings` ([`crate::pipeline::RenderSettings`]). A sequence's
+/// render has `placements` (its steps' objects) instead of `placement`, and per step an input
+/// of role `step_akr` instead of `akr` ([`render_sequence`]).
 /// Device-bound; its key carries the adapter (rasterisers may differ in the last bit) and the
 /// shader's digest.
 #[derive(Default)]
@@ -583,12 +604,21 @@ impl crate::stage::Stage for RenderStage {
         let st: crate::pipeline::RenderSettings = job.param("settings")?;
         let one = |role: &'static str| job.inputs_with_role(role).next().ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: role.into() });
         let set: crate::trajopt::TrajectorySet = serde_json::from_slice(&one("trajectories")?.read("trajectories.json")?).map_err(|e| failed("trajectories.json", &e))?;
-        let akr = one("akr")?;
-        let akr_dir = akr.file("akr.json")?.parent().unwrap_or(std::path::Path::new(".")).to_path_buf();
-        let placement: String = job.param("placement")?;
         let scene_path = crate::scene::Scene::input_file(one("scene")?)?.to_path_buf();
-        let trajectories: Vec<Replay<'_>> = set.trajectories.iter().map(|t| (t.grasp_per_sample(), t.positions.as_slice())).collect();
-        let (batch, rec) = render_trajectories(gpu, &st, seed, &akr_dir, &scene_path, &placement, &trajectories, set.dt_s)?;
+        let (batch, rec) = match job.param_opt::<Vec<String>>("placements")? {
+            // A sequence: its steps' AKRs (role `step_akr`, in order) and objects.
+            Some(objects) => {
+                let dirs: Vec<std::path::PathBuf> = job.inputs_with_role("step_akr").map(|a| Ok(a.file("akr.json")?.parent().unwrap_or(std::path::Path::new(".")).to_path_buf())).collect::<Result<_, StageError>>()?;
+                render_sequence(gpu, &st, seed, &dirs, &objects, &scene_path, &set)?
+            }
+            None => {
+                let akr = one("akr")?;
+                let akr_dir = akr.file("akr.json")?.parent().unwrap_or(std::path::Path::new(".")).to_path_buf();
+                let placement: String = job.param("placement")?;
+                let trajectories: Vec<Replay<'_>> = set.trajectories.iter().map(|t| (t.grasp_per_sample(), t.positions.as_slice())).collect();
+                render_trajectories(gpu, &st, seed, &akr_dir, &scene_path, &placement, &trajectories, set.dt_s)?
+            }
+        };
         let meta = vec![("automoma.columns".to_string(), crate::dataset::columns_json(RENDER_COLUMNS))];
         crate::dataset::write_parquet(&out.path("render.parquet")?, &batch, meta, 1).map_err(StageError::from)?;
         out.write("render.json", serde_json::to_string_pretty(&rec).map_err(|e| failed("render.json", &e))?.as_bytes())
@@ -634,6 +664,105 @@ pub fn render_trajectories(
         let j = first.joint(&record.joints[record.base.saturating_sub(1)]).map_err(|e| failed("akr", &e))?;
         first.links[first.joints[j].child].name.clone()
     };
+    // The AKRs of one handle differ only in the grasp joint, so their link geometry is the same
+    // and the per-frame poses carry the grasp.
+    let (geometry, segments) = akr_geometry(&first, &scene, object).map_err(|e| failed("akr", &e))?;
+    let names: Vec<String> = first.links.iter().map(|l| l.name.clone()).collect();
+    let rig = Rig { names: &names, base_link: &base_link, tcp_link: &record.tcp_link, geometry, segments };
+    let poses = |k: usize| crate::akr::trajectory_poses(&models, &trajectories[k].0, trajectories[k].1).map_err(|e| failed("akr", &e));
+    let lengths: Vec<usize> = trajectories.iter().map(|t| t.1.len()).collect();
+    render_rig(gpu, st, seed, rig, &lengths, &poses, dt_s)
+}
+
+/// Renders a sequence's trajectories (`set`, the sequence's `trajectories.json`): `akr_dirs`
+/// and `objects` per step (its AKR folder, its object's name in the scene), every link posed by
+/// [`crate::akr::sequence_poses`]; the scene drawn without the sequence's objects.
+pub fn render_sequence(
+    gpu: &Gpu,
+    st: &crate::pipeline::RenderSettings,
+    seed: u64,
+    akr_dirs: &[std::path::PathBuf],
+    objects: &[String],
+    scene_path: &std::path::Path,
+    set: &crate::trajopt::TrajectorySet,
+) -> Result<(arrow_array::RecordBatch, RenderRecord), crate::stage::StageError> {
+    use crate::stage::StageError;
+    let failed = |what: &str, e: &dyn std::fmt::Display| StageError::Failed(format!("{what}: {e}"));
+    if akr_dirs.len() != objects.len() || set.steps.len() != objects.len() {
+        return Err(failed("sequence", &format!("{} AKRs, {} objects and {} step layouts", akr_dirs.len(), objects.len(), set.steps.len())));
+    }
+    let scene = crate::scene::Scene::load(scene_path).map_err(|e| failed(&scene_path.display().to_string(), &e))?;
+    let mut records = Vec::new();
+    let mut models: Vec<std::collections::BTreeMap<usize, crate::kinematics::Model>> = Vec::new();
+    for (k, dir) in akr_dirs.iter().enumerate() {
+        let path = dir.join("akr.json");
+        records.push(serde_json::from_slice::<crate::akr::AkrRecord>(&std::fs::read(&path).map_err(|e| StageError::io(&path, e))?).map_err(|e| failed("akr.json", &e))?);
+        let mut by_grasp = std::collections::BTreeMap::new();
+        // The grasps the step holds, or its first AKR to draw with when nothing was planned.
+        let mut used: Vec<usize> = set.trajectories.iter().flat_map(|t| t.grasp_uses()).filter(|u| u.0 == k).map(|u| u.1).collect();
+        if used.is_empty() {
+            used.push(0);
+        }
+        for g in used {
+            if let std::collections::btree_map::Entry::Vacant(v) = by_grasp.entry(g) {
+                v.insert(crate::kinematics::Model::from_urdf_file(&dir.join(format!("akr_{g}.urdf"))).map_err(|e| failed("akr", &e))?);
+            }
+        }
+        models.push(by_grasp);
+    }
+    let steps: Vec<(&std::collections::BTreeMap<usize, crate::kinematics::Model>, &str)> = models.iter().zip(objects).map(|(m, o)| (m, o.as_str())).collect();
+    let links = crate::akr::sequence_links(&steps).map_err(|e| failed("akr", &e))?;
+    let rig_links = links
+        .iter()
+        .map(|l| {
+            let m = steps[l.step].0.values().next().expect("a model per step");
+            let link = &m.links[l.link];
+            let kind = if l.name.contains('/') { "object" } else { "robot" };
+            Ok(RigLink { name: l.name.clone(), mesh: crate::object::merge(&link.name, &link.visuals).map_err(|e| failed("akr", &e))?, kind })
+        })
+        .collect::<Result<Vec<_>, StageError>>()?;
+    let (geometry, segments) = rig_geometry(&rig_links, &scene, objects);
+    let first = steps[0].0.values().next().expect("a model per step");
+    let base_link = {
+        let r = &records[0];
+        let j = first.joint(&r.joints[r.base.saturating_sub(1)]).map_err(|e| failed("akr", &e))?;
+        first.links[first.joints[j].child].name.clone()
+    };
+    let names: Vec<String> = links.iter().map(|l| l.name.clone()).collect();
+    let rig = Rig { names: &names, base_link: &base_link, tcp_link: &records[0].tcp_link, geometry, segments };
+    let poses = |k: usize| {
+        let t = &set.trajectories[k];
+        let positions: Vec<Vec<Vec<f64>>> = set.steps.iter().map(|l| t.positions.iter().map(|x| l.project(x)).collect()).collect();
+        crate::akr::sequence_poses(&steps, &t.step_per_sample(), &t.grasp_per_sample(), &positions).map(|(_, p)| p).map_err(|e| failed("akr", &e))
+    };
+    let lengths: Vec<usize> = set.trajectories.iter().map(|t| t.positions.len()).collect();
+    render_rig(gpu, st, seed, rig, &lengths, &poses, set.dt_s)
+}
+
+/// What [`render_rig`] draws: the frames' names (cameras mount on them by name), the links that
+/// `base` and `tcp` cameras use, and the geometry with its segments.
+pub struct Rig<'a> {
+    pub names: &'a [String],
+    pub base_link: &'a str,
+    pub tcp_link: &'a str,
+    pub geometry: Geometry,
+    pub segments: Vec<Segment>,
+}
+
+/// Renders trajectories of `rig` (`lengths[k]` samples each; `poses(k)`: per sample every
+/// frame's world pose) every `st.stride`-th sample and the last, from every camera.
+pub fn render_rig(
+    gpu: &Gpu,
+    st: &crate::pipeline::RenderSettings,
+    seed: u64,
+    rig: Rig<'_>,
+    lengths: &[usize],
+    poses: &dyn Fn(usize) -> Result<Vec<Vec<Isometry3<f64>>>, crate::stage::StageError>,
+    dt_s: f64,
+) -> Result<(arrow_array::RecordBatch, RenderRecord), crate::stage::StageError> {
+    use crate::stage::StageError;
+    let failed = |what: &str, e: &dyn std::fmt::Display| StageError::Failed(format!("{what}: {e}"));
+    let link = |l: &str| rig.names.iter().position(|n| n == l);
     let mut cameras = Vec::new();
     for c in &st.cameras {
         let w = c.width.unwrap_or(st.width);
@@ -645,25 +774,21 @@ pub fn render_trajectories(
         intr.cy = c.cy.unwrap_or(intr.cy);
         let link = match c.link.as_str() {
             "world" => "world".to_string(),
-            "base" => base_link.clone(),
-            "tcp" => record.tcp_link.clone(),
+            "base" => rig.base_link.to_string(),
+            "tcp" => rig.tcp_link.to_string(),
             l => {
-                first.link(l).map_err(|_| StageError::Param { name: format!("cameras.{}.link", c.name), message: format!("`{l}` is not a link of the AKR (nor world, base, tcp)") })?;
+                link(l).ok_or_else(|| StageError::Param { name: format!("cameras.{}.link", c.name), message: format!("`{l}` is not a link of the AKR (nor world, base, tcp)") })?;
                 l.to_string()
             }
         };
         let mount = crate::kinematics::pose_from_xyz_rpy(c.xyz, c.rpy) * body_to_optical();
         cameras.push(CameraRecord { name: c.name.clone(), link, mount: crate::dataset::pose7(&mount), intrinsics: intr });
     }
-    let (_, segments) = akr_geometry(&first, &scene, object).map_err(|e| failed("akr", &e))?;
-    // Renderers per (grasp, camera); their geometry is the same but for the grasp's model.
-    // One renderer per camera: the AKRs of one handle differ only in the grasp joint, so their
-    // link geometry is the same and the per-frame poses carry the grasp.
+    // One renderer per camera.
     let mut renderers: Vec<Renderer> = Vec::new();
-    if !trajectories.is_empty() {
-        let (geo, _) = akr_geometry(&first, &scene, object).map_err(|e| failed("akr", &e))?;
+    if !lengths.is_empty() {
         for c in &cameras {
-            renderers.push(Renderer::new(gpu, &geo, c.intrinsics).map_err(|e| failed("render", &e))?);
+            renderers.push(Renderer::new(gpu, &rig.geometry, c.intrinsics).map_err(|e| failed("render", &e))?);
         }
     }
     let n = st.points as usize;
@@ -687,11 +812,14 @@ pub fn render_trajectories(
             rows.push(k, t, t as f64 * dt_s, &cameras[ci].name, &cam, e);
         }
     };
-    let camera_links: Vec<Option<usize>> = cameras.iter().map(|c| if c.link == "world" { Ok(None) } else { first.link(&c.link).map(Some) }).collect::<Result<_, _>>().map_err(|e| failed("akr", &e))?;
-    for (k, (held, positions)) in trajectories.iter().enumerate() {
-        let Some(last) = positions.len().checked_sub(1) else { continue };
-        let all = crate::akr::trajectory_poses(&models, held, positions).map_err(|e| failed("akr", &e))?;
-        let steps: Vec<usize> = (0..positions.len()).step_by(stride).chain((last % stride != 0).then_some(last)).collect();
+    let camera_links: Vec<Option<usize>> = cameras
+        .iter()
+        .map(|c| if c.link == "world" { Ok(None) } else { link(&c.link).map(Some).ok_or_else(|| failed("akr", &format!("no link named `{}`", c.link))) })
+        .collect::<Result<_, _>>()?;
+    for (k, &len) in lengths.iter().enumerate() {
+        let Some(last) = len.checked_sub(1) else { continue };
+        let all = poses(k)?;
+        let steps: Vec<usize> = (0..len).step_by(stride).chain((last % stride != 0).then_some(last)).collect();
         for t in steps {
             let mut poses = all[t].clone();
             poses.push(Isometry3::identity());
@@ -708,7 +836,7 @@ pub fn render_trajectories(
     }
     drain(&mut pending, &mut rows);
     let frames = rows.trajectory.len() as u64;
-    let rec = RenderRecord { adapter: gpu.adapter.clone(), stride: st.stride, points: st.points, cameras, segments, frames };
+    let rec = RenderRecord { adapter: gpu.adapter.clone(), stride: st.stride, points: st.points, cameras, segments: rig.segments, frames };
     Ok((rows.batch(), rec))
 }
 

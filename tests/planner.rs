@@ -338,7 +338,10 @@ clusters = 4
 max_pairs = 8
 seeds_per_pair = 2
 [render]
-enabled = false
+width = 64
+height = 48
+stride = 400
+points = 64
 [dataset]
 formats = ["parquet", "lerobot", "mcap"]
 "#;
@@ -441,6 +444,12 @@ fn a_cabinet_door_is_opened_then_the_can_inside_is_picked_and_placed() {
     assert_eq!(seen.into_iter().collect::<Vec<_>>(), [(0, false), (0, true), (1, false), (1, true)]);
     let card: serde_json::Value = json(&dir.join("out/dataset.json"));
     assert_eq!(card["groups"][0]["joints"].as_array().unwrap().last().unwrap(), "sektion/door_right_joint");
+    // Rendered: the cabinet and the can are drawn by their steps' AKRs, so they move.
+    let rec: serde_json::Value = json(&files(&dir, "cache", &r, "render/fetch/summit_franka/k")["render.json"]);
+    let segs: Vec<&str> = rec["segments"].as_array().unwrap().iter().map(|s| s["name"].as_str().unwrap()).collect();
+    assert!(segs.contains(&"can/body") && segs.contains(&"sektion/door_right_link") && segs.contains(&"panda_hand"), "{segs:?}");
+    assert!(!segs.iter().any(|s| s.starts_with("object/")), "{segs:?}");
+    assert!(rec["frames"].as_u64().unwrap() >= 2 * set.valid as u64 * 4, "{}", rec["frames"]);
     // The readers users have read it all: DuckDB, polars, pyarrow, LeRobot's loader, and the
     // MCAP log (one joint state per step, every message decoding).
     assert!(dir.join("out/mcap/summit_franka_sektion_can_k.mcap").is_file());
