@@ -311,7 +311,7 @@ output = "out"
 description = "../../../assets/robots/summit_franka.toml"
 [objects.sektion]
 urdf = "../../../../shared/assets/objects/sektion_cabinet/sektion_cabinet.urdf"
-[objects.can]
+[objects.soup_can]
 generator = "can"
 seed = 1
 [scenes.k]
@@ -329,7 +329,7 @@ handle = "door_right_nob_link"
 goal = 1.5
 [[tasks.steps]]
 kind = "pick_place"
-object = "can"
+object = "soup_can"
 to = "table_top"
 [ik]
 seeds = 600
@@ -356,7 +356,7 @@ fn a_cabinet_door_is_opened_then_the_can_inside_is_picked_and_placed() {
     // The report counts sequences, not their steps.
     assert_eq!(r["trajectories"]["valid"].as_u64().unwrap() as usize, set.valid);
     assert_eq!(set.joints.last().map(String::as_str), Some("step0/object/door_right_joint"));
-    let (door_akr, can_akr) = (files(&dir, "cache", &r, "akr/summit_franka/sektion/door_right_nob_link"), files(&dir, "cache", &r, "akr/summit_franka/can/body"));
+    let (door_akr, can_akr) = (files(&dir, "cache", &r, "akr/summit_franka/sektion/door_right_nob_link"), files(&dir, "cache", &r, "akr/summit_franka/soup_can/body"));
     let recs: [AkrRecord; 2] = [json(&door_akr["akr.json"]), json(&can_akr["akr.json"])];
     let field = |id: &str| -> (EsdfHeader, Esdf) {
         let f = files(&dir, "cache", &r, id);
@@ -364,7 +364,7 @@ fn a_cabinet_door_is_opened_then_the_can_inside_is_picked_and_placed() {
         let e = Esdf::from_parts(&h, &std::fs::read(&f["esdf.f32"]).unwrap()).unwrap();
         (h, e)
     };
-    let fields = [field("esdf/k/sektion/door_right_joint/0.0..1.5/with=can"), field("esdf/k/can/to=table_top/with=sektion@door_right_joint=1.5")];
+    let fields = [field("esdf/k/sektion/door_right_joint/0.0..1.5/with=soup_can"), field("esdf/k/soup_can/to=table_top/with=sektion@door_right_joint=1.5")];
     // The door step's field holds the can where it stands; the pick's holds the door open.
     let sektion = Model::from_urdf_file(&files(&dir, "cache", &r, "scale_object/sektion")["object.urdf"]).unwrap();
     let scene = automoma::scene::Scene::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenes/cabinet_pick.toml")).unwrap();
@@ -376,7 +376,7 @@ fn a_cabinet_door_is_opened_then_the_can_inside_is_picked_and_placed() {
     };
     let (open, closed) = (fields[1].1.sample(&door_centre(1.5)).0, fields[1].1.sample(&door_centre(0.0)).0);
     assert!(open < 0.01 && closed > 0.05, "the pick's field at the open door {open} m, where it was closed {closed} m");
-    let can_centre = scene.placement("can").unwrap() * Point3::new(0.0, 0.0, 0.05);
+    let can_centre = scene.placement("soup_can").unwrap() * Point3::new(0.0, 0.0, 0.05);
     assert!(fields[0].1.sample(&can_centre).0 < 0.0, "the can is a solid of the door step's field");
     let robot_spheres: SphereSet = json(&files(&dir, "cache", &r, "spheres/robot/summit_franka")["spheres.json"]);
     let (can_start, can_goal) = (iso_of(&fields[1].0.placement), iso_of(&fields[1].0.goal_placement.unwrap()));
@@ -434,7 +434,7 @@ fn a_cabinet_door_is_opened_then_the_can_inside_is_picked_and_placed() {
     let kinds = eps[0].column_by_name("task_kind").unwrap().as_any().downcast_ref::<StringArray>().unwrap();
     let said = eps[0].column_by_name("instruction").unwrap().as_any().downcast_ref::<StringArray>().unwrap();
     assert_eq!(kinds.len(), set.valid);
-    assert!((0..kinds.len()).all(|i| kinds.value(i) == "sequence" && said.value(i).contains(", then pick up the can and place it on the table_top")), "{}", said.value(0));
+    assert!((0..kinds.len()).all(|i| kinds.value(i) == "sequence" && said.value(i).contains(", then pick up the soup_can and place it on the table_top")), "{}", said.value(0));
     let steps = automoma::dataset::read_parquet(&dir.join("out/steps/summit_franka/part-00000.parquet")).unwrap();
     let mut seen = std::collections::BTreeSet::new();
     for b in &steps {
@@ -447,12 +447,12 @@ fn a_cabinet_door_is_opened_then_the_can_inside_is_picked_and_placed() {
     // Rendered: the cabinet and the can are drawn by their steps' AKRs, so they move.
     let rec: serde_json::Value = json(&files(&dir, "cache", &r, "render/fetch/summit_franka/k")["render.json"]);
     let segs: Vec<&str> = rec["segments"].as_array().unwrap().iter().map(|s| s["name"].as_str().unwrap()).collect();
-    assert!(segs.contains(&"can/body") && segs.contains(&"sektion/door_right_link") && segs.contains(&"panda_hand"), "{segs:?}");
+    assert!(segs.contains(&"soup_can/body") && segs.contains(&"sektion/door_right_link") && segs.contains(&"panda_hand"), "{segs:?}");
     assert!(!segs.iter().any(|s| s.starts_with("object/")), "{segs:?}");
     assert!(rec["frames"].as_u64().unwrap() >= 2 * set.valid as u64 * 4, "{}", rec["frames"]);
     // The readers users have read it all: DuckDB, polars, pyarrow, LeRobot's loader, and the
     // MCAP log (one joint state per step, every message decoding).
-    assert!(dir.join("out/mcap/summit_franka_sektion_can_k.mcap").is_file());
+    assert!(dir.join("out/mcap/summit_franka_sektion_soup_can_k.mcap").is_file());
     python_checks(&dir.join("out"));
     // From an empty cache on one thread: the same sequences, byte for byte.
     let r2 = run(&dir, "cache2", "1");
