@@ -8,13 +8,15 @@
 //! scene file(s) + scale_object ─> esdf/<scene>/<object>/<joint>/<start>..<goal>
 //! akr + spheres + esdf ─> ik/<task> ─> trajectories/<task> ─> render/<task> ─> dataset
 //! trajectories + akr + esdf + scale_object + robot/scene sources + licences ─> dataset
+//! per step of a sequence: trajectories + akr + spheres + esdf ─> trajectories/<sequence> ─> render/<sequence>
 //! ```
 //!
 //! Invariants:
 //! - Expansion is deterministic: the same spec gives the same node order, ids and parameters.
 //! - Parameters hold only what changes a stage's bytes: names of robots, objects and scenes are
-//!   *not* parameters (renaming does not rebuild), settings tables and seeds are. The one
-//!   exception is `esdf`'s `placement`: the object's name is how a scene file says where it stands.
+//!   *not* parameters (renaming does not rebuild), settings tables and seeds are. The
+//!   exceptions are `esdf`'s `placement` and `others` and `render`'s `placement(s)`: an object's
+//!   name is how a scene file says where it stands.
 //! - Source files are found by scanning what a source references (URDF `filename=` attributes,
 //!   string values of TOML files that name existing files), so editing a mesh rebuilds what
 //!   uses it. Referenced files that do not exist are left to the stage to report.
