@@ -634,7 +634,11 @@ fn pick_place_field(job: &crate::stage::Job<'_>, out: &crate::stage::OutputDir, 
     // Clear of every solid and of the object where it stands, so the goal is somewhere else.
     let mut obstacles = inputs.obstacle_boxes();
     obstacles.push(start_box);
-    let (surface, goal) = crate::rigid::placements_of(&mesh, &stable, &surfaces, &obstacles, 1, seed)
+    // The object keeps its heading (its yaw where it rests): the grasps that reach it from the
+    // robot's side where it stands (through a cabinet's door, say) face the robot's side at the
+    // goal too, where a random yaw would ask the hand to turn the object on the way.
+    let heading = place.rotation.euler_angles().2;
+    let (surface, goal) = crate::rigid::placements_heading(&mesh, &stable, &surfaces, &obstacles, 1, seed, Some(heading))
         .into_iter()
         .next()
         .ok_or_else(|| StageError::Failed(format!("no room for `{placement}` on surface `{to}` of scene `{}`", scene.name)))?;
@@ -694,8 +698,8 @@ impl crate::stage::Stage for EsdfStage {
         crate::stage::StageKind::Esdf
     }
     fn version(&self) -> u32 {
-        // 3: other placed objects are obstacles; solids split into closed shells.
-        3
+        // 4: a pick and place's goal keeps the object's heading.
+        4
     }
     fn run(&self, job: &crate::stage::Job<'_>, out: &crate::stage::OutputDir) -> Result<(), crate::stage::StageError> {
         use crate::stage::StageError;

@@ -564,6 +564,12 @@ pub fn placements(rigid: &Rigid, surfaces: &[Surface], obstacles: &[(Point3<f64>
 
 /// [`placements`] of a closed `mesh` with resting poses `stable` (as `stable.json` lists them).
 pub fn placements_of(mesh: &TriMesh, stable: &[StablePose], surfaces: &[Surface], obstacles: &[(Point3<f64>, Point3<f64>)], n: usize, seed: u64) -> Vec<(String, Isometry3<f64>)> {
+    placements_heading(mesh, stable, surfaces, obstacles, n, seed, None)
+}
+
+/// [`placements_of`], with every placement turned to `yaw` (radians about the world z axis,
+/// applied after the stable pose) instead of a random one when given.
+pub fn placements_heading(mesh: &TriMesh, stable: &[StablePose], surfaces: &[Surface], obstacles: &[(Point3<f64>, Point3<f64>)], n: usize, seed: u64, yaw: Option<f64>) -> Vec<(String, Isometry3<f64>)> {
     let mut rng = Rng::derive(seed, 0x91ace);
     let mut out = Vec::new();
     if stable.is_empty() || surfaces.is_empty() {
@@ -575,7 +581,9 @@ pub fn placements_of(mesh: &TriMesh, stable: &[StablePose], surfaces: &[Surface]
         }
         let s = &surfaces[(rng.next_f64() * surfaces.len() as f64) as usize % surfaces.len()];
         let Some(sp) = preferred_pose(stable) else { break };
-        let rot = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), rng.uniform(0.0, std::f64::consts::TAU)) * UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(sp.rotation[0], sp.rotation[1], sp.rotation[2], sp.rotation[3]));
+        // The draw happens either way, so a given heading moves no other draw.
+        let drawn = rng.uniform(0.0, std::f64::consts::TAU);
+        let rot = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw.unwrap_or(drawn)) * UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(sp.rotation[0], sp.rotation[1], sp.rotation[2], sp.rotation[3]));
         let mut m = mesh.clone();
         m.transform(&Isometry3::from_parts(Translation3::identity(), rot));
         let Some((lo, hi)) = m.bounds() else { continue };
