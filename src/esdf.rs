@@ -607,8 +607,9 @@ struct OtherState {
 
 /// The field of a pick-and-place task (parameters `placement`, `to`, `seed`): the rigid object
 /// (one link, its `stable.json` beside it) gets a goal placement on a surface of the scene named
-/// `to` or `to_<anything>`, in its preferred stable pose, clear of every solid and of where it
-/// stands; the field covers both poses plus the margin and holds every solid but the object.
+/// `to` or `to_<anything>`, in its preferred stable pose turned to its heading where it rests,
+/// clear of every solid and of where it stands; the field covers both poses plus the margin and
+/// holds every solid but the object.
 fn pick_place_field(job: &crate::stage::Job<'_>, out: &crate::stage::OutputDir, placement: &str, to: &str) -> Result<(), crate::stage::StageError> {
     use crate::stage::StageError;
     let failed = |e: &dyn std::fmt::Display| StageError::Failed(e.to_string());
