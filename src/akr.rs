@@ -496,6 +496,23 @@ pub fn trajectory_poses(models: &std::collections::BTreeMap<usize, Model>, grasp
     Ok(out)
 }
 
+/// The AKR models `akr_<g>.urdf` in `dir` of every grasp `g` in `grasps` (each loaded once).
+pub fn load_models(dir: &Path, grasps: impl IntoIterator<Item = usize>) -> Result<std::collections::BTreeMap<usize, Model>, KinematicsError> {
+    let mut models = std::collections::BTreeMap::new();
+    for g in grasps {
+        if let std::collections::btree_map::Entry::Vacant(v) = models.entry(g) {
+            v.insert(Model::from_urdf_file(&dir.join(format!("akr_{g}.urdf")))?);
+        }
+    }
+    Ok(models)
+}
+
+/// The name in a sequence of an AKR's object link or joint `akr_name` (`object/<x>`) whose
+/// object is `object`: `<object>/<x>`.
+pub fn sequence_name(object: &str, akr_name: &str) -> String {
+    format!("{object}/{}", akr_name.strip_prefix(OBJECT_PREFIX).unwrap_or(akr_name))
+}
+
 /// One link of a sequence's episode: its name (the robot's links as the AKRs name them, an
 /// object's links `<object>/<link>`), the step whose AKR poses it and its index there.
 #[derive(Clone, Debug, PartialEq)]
@@ -520,7 +537,7 @@ pub fn sequence_links(steps: &[(&std::collections::BTreeMap<usize, Model>, &str)
                 links.push(SequenceLink { name: l.name.clone(), step: 0, link: i });
             }
         }
-        links.extend(m.links.iter().enumerate().filter_map(|(i, l)| l.name.strip_prefix(OBJECT_PREFIX).map(|rest| SequenceLink { name: format!("{object}/{rest}"), step: k, link: i })));
+        links.extend(m.links.iter().enumerate().filter(|(_, l)| l.name.starts_with(OBJECT_PREFIX)).map(|(i, l)| SequenceLink { name: sequence_name(object, &l.name), step: k, link: i }));
     }
     Ok(links)
 }

@@ -290,6 +290,24 @@ impl Collected {
     pub fn trajectory(&self, e: &Episode) -> &Trajectory {
         &self.tasks[e.task].set.trajectories[e.trajectory]
     }
+
+    /// The group of `robot` with `joints.len()` state DoFs (base `base`, arm `arm`, the rest the
+    /// object's), added with these joint names if there is none yet.
+    fn group(&mut self, robot: &str, joints: &[String], base: usize, arm: usize) -> usize {
+        if let Some(g) = self.groups.iter().position(|g| g.robot == robot && g.joints.len() == joints.len()) {
+            return g;
+        }
+        self.groups.push(Group { name: String::new(), robot: robot.to_string(), joints: joints.to_vec(), base, arm, object: joints.len() - base - arm });
+        self.groups.len() - 1
+    }
+
+    /// The dataset's `fps` must be 1 / the trajectories' `dt_s` (`id`'s set).
+    fn check_fps(&self, id: &str, set: &TrajectorySet) -> Result<(), StageError> {
+        if (set.dt_s * self.fps - 1.0).abs() > 1e-9 {
+            return Err(StageError::Param { name: "settings.fps".into(), message: format!("{} fps, but {id} has dt {} s", self.fps, set.dt_s) });
+        }
+        Ok(())
+    }
 }
 
 /// A pose as `[x, y, z, qw, qx, qy, qz]`.
@@ -324,24 +342,9 @@ pub fn collect(job: &Job<'_>) -> Result<Collected, StageError> {
         let header: crate::esdf::EsdfHeader = serde_json::from_slice(&esdf.read("esdf.json")?).map_err(|e| failed(&param.esdf, &e))?;
         let scene = input(job, &param.scene_file)?;
         let scene_path = crate::scene::Scene::input_file(scene)?.to_path_buf();
-        if (set.dt_s * out.fps - 1.0).abs() > 1e-9 {
-            return Err(StageError::Param { name: "settings.fps".into(), message: format!("{} fps, but {} has dt {} s", out.fps, param.trajectories, set.dt_s) });
-        }
-        let n = record.joints.len();
-        let group = match out.groups.iter().position(|g| g.robot == param.robot && g.joints.len() == n) {
-            Some(g) => g,
-            None => {
-                out.groups.push(Group { name: String::new(), robot: param.robot.clone(), joints: record.joints.clone(), base: record.base, arm: record.arm, object: record.object });
-                out.groups.len() - 1
-            }
-        };
-        let mut models = BTreeMap::new();
-        for g in set.trajectories.iter().flat_map(|t| t.grasps_used()) {
-            if let std::collections::btree_map::Entry::Vacant(v) = models.entry(g) {
-                let f = akr_dir.join(format!("akr_{g}.urdf"));
-                v.insert(Model::from_urdf_file(&f).map_err(|e| failed(&param.akr, &e))?);
-            }
-        }
+        out.check_fps(&param.trajectories, &set)?;
+        let group = out.group(&param.robot, &record.joints, record.base, record.arm);
+        let models = crate::akr::load_models(&akr_dir, set.trajectories.iter().flat_map(|t| t.grasps_used())).map_err(|e| failed(&param.akr, &e))?;
         let task = out.tasks.len();
         let tcp_tip = |m: &Model| -> Result<(usize, usize), StageError> {
             Ok((m.link(&record.tcp_link).map_err(|e| failed(&param.akr, &e))?, m.link(&record.tip_link).map_err(|e| failed(&param.akr, &e))?))
@@ -386,9 +389,7 @@ fn collect_sequence(job: &Job<'_>, param: TaskParam, out: &mut Collected) -> Res
     let failed = |what: &str, e: &dyn std::fmt::Display| StageError::Failed(format!("{what}: {e}"));
     let traj = input(job, &param.trajectories)?;
     let set: TrajectorySet = serde_json::from_slice(&traj.read("trajectories.json")?).map_err(|e| failed(&param.trajectories, &e))?;
-    if (set.dt_s * out.fps - 1.0).abs() > 1e-9 {
-        return Err(StageError::Param { name: "settings.fps".into(), message: format!("{} fps, but {} has dt {} s", out.fps, param.trajectories, set.dt_s) });
-    }
+    out.check_fps(&param.trajectories, &set)?;
     if set.steps.len() != param.steps.len() {
         return Err(failed(&param.trajectories, &format!("{} step layouts for {} steps", set.steps.len(), param.steps.len())));
     }
@@ -399,12 +400,7 @@ fn collect_sequence(job: &Job<'_>, param: TaskParam, out: &mut Collected) -> Res
         let record: AkrRecord = serde_json::from_slice(&akr.read("akr.json")?).map_err(|e| failed(&sp.akr, &e))?;
         let akr_dir = akr.file("akr.json")?.parent().unwrap_or(Path::new(".")).to_path_buf();
         let header: crate::esdf::EsdfHeader = serde_json::from_slice(&input(job, &sp.esdf)?.read("esdf.json")?).map_err(|e| failed(&sp.esdf, &e))?;
-        let mut models = BTreeMap::new();
-        for (_, g) in set.trajectories.iter().flat_map(|t| t.grasp_uses()).filter(|u| u.0 == k) {
-            if let std::collections::btree_map::Entry::Vacant(v) = models.entry(g) {
-                v.insert(Model::from_urdf_file(&akr_dir.join(format!("akr_{g}.urdf"))).map_err(|e| failed(&sp.akr, &e))?);
-            }
-        }
+        let models = crate::akr::load_models(&akr_dir, crate::sequence::grasps_of_step(&set, k)).map_err(|e| failed(&sp.akr, &e))?;
         steps.push(StepData { record, akr_dir, models, placement: header.placement, goal_placement: header.goal_placement.unwrap_or(header.placement) });
     }
     // The robot's joints, then each step's object joints under the object's name.
@@ -414,25 +410,17 @@ fn collect_sequence(job: &Job<'_>, param: TaskParam, out: &mut Collected) -> Res
         .map(|j| {
             let named = j.strip_prefix("step").and_then(|r| r.split_once('/')).and_then(|(k, rest)| Some((param.steps.get(k.parse::<usize>().ok()?)?, rest)));
             match named {
-                Some((sp, rest)) => format!("{}/{}", sp.object, rest.strip_prefix(crate::akr::OBJECT_PREFIX).unwrap_or(rest)),
+                Some((sp, rest)) => crate::akr::sequence_name(&sp.object, rest),
                 None => j.clone(),
             }
         })
         .collect();
-    let (base, arm) = (steps[0].record.base, steps[0].record.arm);
-    let n = joints.len();
-    let group = match out.groups.iter().position(|g| g.robot == param.robot && g.joints.len() == n) {
-        Some(g) => g,
-        None => {
-            out.groups.push(Group { name: String::new(), robot: param.robot.clone(), joints, base, arm, object: n - base - arm });
-            out.groups.len() - 1
-        }
-    };
+    let group = out.group(&param.robot, &joints, steps[0].record.base, steps[0].record.arm);
     let task = out.tasks.len();
     // The TCP (a robot link) and each step's tip (its object's ground link) among the
     // episode's links.
     let tcp_name = steps[0].record.tcp_link.clone();
-    let tips: Vec<String> = steps.iter().zip(&param.steps).map(|(sd, sp)| format!("{}/{}", sp.object, sd.record.tip_link.strip_prefix(crate::akr::OBJECT_PREFIX).unwrap_or(&sd.record.tip_link))).collect();
+    let tips: Vec<String> = steps.iter().zip(&param.steps).map(|(sd, sp)| crate::akr::sequence_name(&sp.object, &sd.record.tip_link)).collect();
     for (ti, t) in set.trajectories.iter().enumerate() {
         let (links, poses) = sequence_poses(&steps, &param.steps, &set.steps, t).map_err(|e| failed(&param.trajectories, &e))?;
         let tcp = links.iter().position(|l| l.name == tcp_name).ok_or_else(|| failed(&param.trajectories, &format!("no link `{tcp_name}`")))?;
@@ -451,9 +439,12 @@ fn collect_sequence(job: &Job<'_>, param: TaskParam, out: &mut Collected) -> Res
 
 /// Every link of a sequence's episode posed per sample ([`crate::akr::sequence_poses`]).
 pub fn sequence_poses(steps: &[StepData], params: &[StepParam], layouts: &[crate::trajopt::StepLayout], t: &Trajectory) -> Result<crate::akr::SequencePoses, String> {
-    let by_step: Vec<(&BTreeMap<usize, Model>, &str)> = steps.iter().zip(params).map(|(s, p)| (&s.models, p.object.as_str())).collect();
-    let positions: Vec<Vec<Vec<f64>>> = layouts.iter().map(|l| t.positions.iter().map(|x| l.project(x)).collect()).collect();
-    crate::akr::sequence_poses(&by_step, &t.step_per_sample(), &t.grasp_per_sample(), &positions)
+    crate::sequence::episode_poses(&by_step(steps, params), layouts, t)
+}
+
+/// Each step's AKR models and object name, as [`crate::akr::sequence_poses`] takes them.
+pub fn by_step<'a>(steps: &'a [StepData], params: &'a [StepParam]) -> Vec<(&'a BTreeMap<usize, Model>, &'a str)> {
+    steps.iter().zip(params).map(|(s, p)| (&s.models, p.object.as_str())).collect()
 }
 
 // ---------------------------------------------------------------------------------------------

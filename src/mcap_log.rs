@@ -317,14 +317,20 @@ fn model_entity(id: String, frame: &str, mesh: &crate::mesh::TriMesh, ns: u64, l
 /// The entities of one task: the scene's solids and the AKR's link meshes (visual geometry;
 /// links with none, like collision-only hulls, are not drawn).
 fn scene_update(scene: &Path, object: &str, model: &Model, ns: u64) -> Result<SceneUpdate, DatasetError> {
+    scene_entities(scene, &[object.to_string()], model.links.iter().map(|l| (l.name.as_str(), l)), ns)
+}
+
+/// The scene's solids but the placed objects in `except`, then each link with visual geometry
+/// as an entity on the frame `name` (its name in the file).
+fn scene_entities<'a>(scene: &Path, except: &[String], links: impl Iterator<Item = (&'a str, &'a crate::kinematics::Link)>, ns: u64) -> Result<SceneUpdate, DatasetError> {
     let input = |e: &dyn std::fmt::Display| DatasetError::Input { what: scene.display().to_string(), message: e.to_string() };
     let s = crate::scene::Scene::load(scene).map_err(|e| input(&e))?;
-    let mut entities: Vec<SceneEntity> = s.solids_except(object).map(|solid| model_entity(format!("scene/{}", solid.name), WORLD, &solid.mesh, ns, false)).collect();
-    for l in &model.links {
+    let mut entities: Vec<SceneEntity> = s.solids_except_all(except).map(|solid| model_entity(format!("scene/{}", solid.name), WORLD, &solid.mesh, ns, false)).collect();
+    for (name, l) in links {
         if let Some(m) = crate::object::merge(&l.name, &l.visuals).map_err(|e| input(&e))?
             && !m.is_empty()
         {
-            entities.push(model_entity(format!("link/{}", l.name), &l.name, &m, ns, true));
+            entities.push(model_entity(format!("link/{name}"), name, &m, ns, true));
         }
     }
     Ok(SceneUpdate { entities })
@@ -332,21 +338,14 @@ fn scene_update(scene: &Path, object: &str, model: &Model, ns: u64) -> Result<Sc
 
 /// A sequence's `/scene`: the scene's solids but the sequence's objects, and every link of its
 /// episodes (the robot's, then each step's object's, named `<object>/<link>`) on its own frame.
-fn sequence_scene_update(t: &crate::dataset::TaskData, tr: &crate::trajopt::Trajectory, ns: u64) -> Result<SceneUpdate, DatasetError> {
+fn sequence_scene_update(t: &crate::dataset::TaskData, ns: u64) -> Result<SceneUpdate, DatasetError> {
     let input = |e: &dyn std::fmt::Display| DatasetError::Input { what: t.scene_path.display().to_string(), message: e.to_string() };
-    let s = crate::scene::Scene::load(&t.scene_path).map_err(|e| input(&e))?;
+    let steps = crate::dataset::by_step(&t.steps, &t.param.steps);
+    let links = crate::akr::sequence_links(&steps).map_err(|e| input(&e))?;
     let objects: Vec<String> = t.param.steps.iter().map(|p| p.object.clone()).collect();
-    let mut entities: Vec<SceneEntity> = s.solids_except_all(&objects).map(|solid| model_entity(format!("scene/{}", solid.name), WORLD, &solid.mesh, ns, false)).collect();
-    let (links, _) = crate::dataset::sequence_poses(&t.steps, &t.param.steps, &t.set.steps, tr).map_err(|e| input(&e))?;
-    for l in links {
-        let m = t.steps[l.step].models.values().next().ok_or_else(|| input(&"a step without its AKR"))?;
-        if let Some(mesh) = crate::object::merge(&l.name, &m.links[l.link].visuals).map_err(|e| input(&e))?
-            && !mesh.is_empty()
-        {
-            entities.push(model_entity(format!("link/{}", l.name), &l.name, &mesh, ns, true));
-        }
-    }
-    Ok(SceneUpdate { entities })
+    // Every step in `links` has a model (sequence_links checked it).
+    let model = |l: &crate::akr::SequenceLink| steps[l.step].0.values().next().expect("a model per step");
+    scene_entities(&t.scene_path, &objects, links.iter().map(|l| (l.name.as_str(), &model(l).links[l.link])), ns)
 }
 
 /// The camera's frame transform and its image, depth and point-cloud messages for row `row` of
@@ -457,7 +456,7 @@ pub fn write(c: &Collected, dir: &Path) -> Result<Vec<FileEntry>, DatasetError> 
             }
         }
         let t0 = &c.tasks[eps[0].task];
-        let first = if t0.steps.is_empty() { scene_update(&t0.scene_path, &t0.param.object, &t0.models[&c.trajectory(eps[0]).grasp], 0)? } else { sequence_scene_update(t0, c.trajectory(eps[0]), 0)? };
+        let first = if t0.steps.is_empty() { scene_update(&t0.scene_path, &t0.param.object, &t0.models[&c.trajectory(eps[0]).grasp], 0)? } else { sequence_scene_update(t0, 0)? };
         put(&mut w, scene_ch, 0, first.encode_to_vec())?;
         let mut ranges = Vec::new();
         let mut offset_s = 0.0f64;

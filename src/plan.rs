@@ -307,8 +307,7 @@ impl Expander<'_> {
                 continue;
             }
             for id in &outs {
-                let role = StageKind::from_name(id.split('/').next().unwrap_or("")).map(StageKind::name).unwrap_or("input");
-                ds.push(role, InputRef::Artefact(id.clone()), &self.b);
+                ds.push(role_of(id), InputRef::Artefact(id.clone()), &self.b);
             }
             let sh = self.ship(&mut ds, t)?;
             tasks.push(TaskRow {
@@ -342,14 +341,15 @@ impl Expander<'_> {
                 ds.push(StageKind::Render.name(), InputRef::Artefact(r.clone()), &self.b);
             }
             let mut steps = Vec::new();
-            let mut shipped = Vec::new();
+            let mut first = None;
             for &k in &s.steps {
                 let t = &self.spec.tasks[k];
                 let sh = self.ship(&mut ds, t)?;
                 steps.push(StepRow { kind: t.kind.name(), object: &t.object, joint: &t.joint, handle: &t.handle, start: t.start, goal: t.goal, to: t.to.as_deref(), akr: sh.akr.clone(), esdf: sh.esdf.clone(), scaled_object: sh.scaled_object.clone() });
-                shipped.push(sh);
+                first.get_or_insert(sh);
             }
-            let first = shipped.swap_remove(0);
+            // The episodes' single-valued columns name the first step's files.
+            let first = first.expect("a sequence has steps");
             let objects: Vec<&str> = s.steps.iter().map(|&k| self.spec.tasks[k].object.as_str()).collect();
             tasks.push(TaskRow {
                 id: &s.id,
@@ -392,8 +392,7 @@ impl Expander<'_> {
         let esdf = self.esdf(t)?;
         let object = self.object(&t.object)?;
         for id in [&akr, &esdf] {
-            let role = StageKind::from_name(id.split('/').next().unwrap_or("")).map(StageKind::name).unwrap_or("input");
-            ds.push(role, InputRef::Artefact(id.clone()), &self.b);
+            ds.push(role_of(id), InputRef::Artefact(id.clone()), &self.b);
         }
         // The scaled object ships, with its own licence (found once per object).
         if ds.push(StageKind::ScaleObject.name(), InputRef::Artefact(object.clone()), &self.b)
@@ -545,6 +544,11 @@ impl Expander<'_> {
         }
         Vec::new()
     }
+}
+
+/// A dataset input's role: the stage kind its id starts with.
+fn role_of(id: &str) -> &'static str {
+    StageKind::from_name(id.split('/').next().unwrap_or("")).map(StageKind::name).unwrap_or("input")
 }
 
 /// Whether a file name says it is a licence or provenance note (`LICENSE*`, `LICENCE*`,

@@ -650,20 +650,12 @@ pub fn render_trajectories(
     let record_path = akr_dir.join("akr.json");
     let record: crate::akr::AkrRecord = serde_json::from_slice(&std::fs::read(&record_path).map_err(|e| StageError::io(&record_path, e))?).map_err(|e| failed("akr.json", &e))?;
     let scene = crate::scene::Scene::load(scene_path).map_err(|e| failed(&scene_path.display().to_string(), &e))?;
-    let mut models: std::collections::BTreeMap<usize, crate::kinematics::Model> = Default::default();
-    for g in trajectories.iter().flat_map(|(held, _)| held.iter().flatten()) {
-        if let std::collections::btree_map::Entry::Vacant(v) = models.entry(*g) {
-            v.insert(crate::kinematics::Model::from_urdf_file(&akr_dir.join(format!("akr_{g}.urdf"))).map_err(|e| failed("akr", &e))?);
-        }
-    }
+    let models = crate::akr::load_models(akr_dir, trajectories.iter().flat_map(|(held, _)| held.iter().flatten().copied())).map_err(|e| failed("akr", &e))?;
     let first = match models.values().next() {
         Some(m) => m.clone(),
         None => crate::kinematics::Model::from_urdf_file(&akr_dir.join("akr_0.urdf")).map_err(|e| failed("akr", &e))?,
     };
-    let base_link = {
-        let j = first.joint(&record.joints[record.base.saturating_sub(1)]).map_err(|e| failed("akr", &e))?;
-        first.links[first.joints[j].child].name.clone()
-    };
+    let base_link = base_link(&first, &record).map_err(|e| failed("akr", &e))?;
     // The AKRs of one handle differ only in the grasp joint, so their link geometry is the same
     // and the per-frame poses carry the grasp.
     let (geometry, segments) = akr_geometry(&first, &scene, object).map_err(|e| failed("akr", &e))?;
@@ -697,18 +689,12 @@ pub fn render_sequence(
     for (k, dir) in akr_dirs.iter().enumerate() {
         let path = dir.join("akr.json");
         records.push(serde_json::from_slice::<crate::akr::AkrRecord>(&std::fs::read(&path).map_err(|e| StageError::io(&path, e))?).map_err(|e| failed("akr.json", &e))?);
-        let mut by_grasp = std::collections::BTreeMap::new();
         // The grasps the step holds, or its first AKR to draw with when nothing was planned.
-        let mut used: Vec<usize> = set.trajectories.iter().flat_map(|t| t.grasp_uses()).filter(|u| u.0 == k).map(|u| u.1).collect();
+        let mut used: Vec<usize> = crate::sequence::grasps_of_step(set, k).collect();
         if used.is_empty() {
             used.push(0);
         }
-        for g in used {
-            if let std::collections::btree_map::Entry::Vacant(v) = by_grasp.entry(g) {
-                v.insert(crate::kinematics::Model::from_urdf_file(&dir.join(format!("akr_{g}.urdf"))).map_err(|e| failed("akr", &e))?);
-            }
-        }
-        models.push(by_grasp);
+        models.push(crate::akr::load_models(dir, used).map_err(|e| failed("akr", &e))?);
     }
     let steps: Vec<(&std::collections::BTreeMap<usize, crate::kinematics::Model>, &str)> = models.iter().zip(objects).map(|(m, o)| (m, o.as_str())).collect();
     let links = crate::akr::sequence_links(&steps).map_err(|e| failed("akr", &e))?;
@@ -723,20 +709,18 @@ pub fn render_sequence(
         .collect::<Result<Vec<_>, StageError>>()?;
     let (geometry, segments) = rig_geometry(&rig_links, &scene, objects);
     let first = steps[0].0.values().next().expect("a model per step");
-    let base_link = {
-        let r = &records[0];
-        let j = first.joint(&r.joints[r.base.saturating_sub(1)]).map_err(|e| failed("akr", &e))?;
-        first.links[first.joints[j].child].name.clone()
-    };
+    let base_link = base_link(first, &records[0]).map_err(|e| failed("akr", &e))?;
     let names: Vec<String> = links.iter().map(|l| l.name.clone()).collect();
     let rig = Rig { names: &names, base_link: &base_link, tcp_link: &records[0].tcp_link, geometry, segments };
-    let poses = |k: usize| {
-        let t = &set.trajectories[k];
-        let positions: Vec<Vec<Vec<f64>>> = set.steps.iter().map(|l| t.positions.iter().map(|x| l.project(x)).collect()).collect();
-        crate::akr::sequence_poses(&steps, &t.step_per_sample(), &t.grasp_per_sample(), &positions).map(|(_, p)| p).map_err(|e| failed("akr", &e))
-    };
+    let poses = |k: usize| crate::sequence::episode_poses(&steps, &set.steps, &set.trajectories[k]).map(|(_, p)| p).map_err(|e| failed("akr", &e));
     let lengths: Vec<usize> = set.trajectories.iter().map(|t| t.positions.len()).collect();
     render_rig(gpu, st, seed, rig, &lengths, &poses, set.dt_s)
+}
+
+/// The link the virtual base's last joint moves (where `base` cameras mount).
+fn base_link(model: &crate::kinematics::Model, record: &crate::akr::AkrRecord) -> Result<String, crate::kinematics::KinematicsError> {
+    let j = model.joint(&record.joints[record.base.saturating_sub(1)])?;
+    Ok(model.links[model.joints[j].child].name.clone())
 }
 
 /// What [`render_rig`] draws: the frames' names (cameras mount on them by name), the links that

@@ -253,6 +253,18 @@ pub fn join(steps: &[Step], vel: &[f64], acc: &[f64], cfg: &TrajConfig) -> Outco
     out
 }
 
+/// The grasps of step `k` that `set`'s trajectories hold (with repeats).
+pub fn grasps_of_step(set: &TrajectorySet, k: usize) -> impl Iterator<Item = usize> + '_ {
+    set.trajectories.iter().flat_map(|t| t.grasp_uses()).filter(move |u| u.0 == k).map(|u| u.1)
+}
+
+/// Every link of a sequence's trajectory `t` posed per sample: `steps` each step's AKR models and
+/// object name, `layouts` where each step's state sits in the sequence's.
+pub fn episode_poses(steps: &[(&std::collections::BTreeMap<usize, crate::kinematics::Model>, &str)], layouts: &[StepLayout], t: &Trajectory) -> Result<crate::akr::SequencePoses, String> {
+    let positions: Vec<Vec<Vec<f64>>> = layouts.iter().map(|l| t.positions.iter().map(|x| l.project(x)).collect()).collect();
+    crate::akr::sequence_poses(steps, &t.step_per_sample(), &t.grasp_per_sample(), &positions)
+}
+
 /// The `trajectories` stage of a sequence (parameter `steps`: how many): inputs role
 /// `robot_spheres`, then per step in order `step_trajectories`, `step_akr`, `step_akr_spheres`
 /// and `step_esdf`. Writes `trajectories.json` (a [`TrajectorySet`] whose `steps` give the
