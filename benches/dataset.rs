@@ -31,8 +31,22 @@ fn collected() -> Collected {
             })
             .collect();
         let pose = |x: &[f64]| [x[0], x[1], 0.8, 1.0, 0.0, 0.0, x[2] * 0.1];
-        episodes.push(Episode { index: e, task: 0, group: 0, trajectory: e, ee: positions.iter().map(|p| pose(p)).collect(), tip: positions.iter().map(|_| [1.0, 2.0, 0.4, 1.0, 0.0, 0.0, 0.0]).collect() });
-        trajectories.push(Trajectory { grasp: 0, pair: [0, 0], positions, metrics: Metrics::default(), segments: Vec::new(), parts: Vec::new() });
+        episodes.push(Episode {
+            index: e,
+            task: 0,
+            group: 0,
+            trajectory: e,
+            ee: positions.iter().map(|p| pose(p)).collect(),
+            tip: positions.iter().map(|_| [1.0, 2.0, 0.4, 1.0, 0.0, 0.0, 0.0]).collect(),
+        });
+        trajectories.push(Trajectory {
+            grasp: 0,
+            pair: [0, 0],
+            positions,
+            metrics: Metrics::default(),
+            segments: Vec::new(),
+            parts: Vec::new(),
+        });
     }
     let record = AkrRecord {
         robot: "r".into(),
@@ -57,9 +71,37 @@ fn collected() -> Collected {
         "start": 0.0, "goal": 1.0, "trajectories": "trajectories/t", "render": null, "akr": "akr/r/o/h", "esdf": "esdf/s", "scaled_object": "scale_object/o",
         "robot_file": "assets/r.toml", "scene_file": "assets/s.toml" }))
     .unwrap();
-    let set = TrajectorySet { joints: joints.clone(), dt_s: 0.05, attempted: EPISODES, valid: EPISODES, rejected: BTreeMap::new(), iterations: 0, trajectories, steps: Vec::new() };
-    let task = TaskData { steps: Vec::new(), param, record, akr_dir: ".".into(), models: BTreeMap::new(), placement: [1.0, 2.0, 0.4, 1.0, 0.0, 0.0, 0.0], goal_placement: [1.0, 2.0, 0.4, 1.0, 0.0, 0.0, 0.0], set, lineage_digest: String::new(), scene_path: ".".into(), render: None };
-    Collected { pipeline: "bench".into(), seed: 1, fps: 20.0, tasks: vec![task], groups: vec![Group { name: "r".into(), robot: "r".into(), joints, base: 3, arm: 7, object: 1 }], episodes }
+    let set = TrajectorySet {
+        joints: joints.clone(),
+        dt_s: 0.05,
+        attempted: EPISODES,
+        valid: EPISODES,
+        rejected: BTreeMap::new(),
+        iterations: 0,
+        trajectories,
+        steps: Vec::new(),
+    };
+    let task = TaskData {
+        steps: Vec::new(),
+        param,
+        record,
+        akr_dir: ".".into(),
+        models: BTreeMap::new(),
+        placement: [1.0, 2.0, 0.4, 1.0, 0.0, 0.0, 0.0],
+        goal_placement: [1.0, 2.0, 0.4, 1.0, 0.0, 0.0, 0.0],
+        set,
+        lineage_digest: String::new(),
+        scene_path: ".".into(),
+        render: None,
+    };
+    Collected {
+        pipeline: "bench".into(),
+        seed: 1,
+        fps: 20.0,
+        tasks: vec![task],
+        groups: vec![Group { name: "r".into(), robot: "r".into(), joints, base: 3, arm: 7, object: 1 }],
+        episodes,
+    }
 }
 
 fn bench(c: &mut Criterion) {

@@ -26,7 +26,10 @@ fn kitchen() -> Vec<TriMesh> {
     b([1.5, 4.75, 1.8], [3.0, 0.35, 0.7]); // wall cabinets
     b([2.6, 2.2, 0.45], [1.6, 0.8, 0.9]); // island
     b([4.5, 1.0, 0.9], [0.7, 0.7, 1.8]); // fridge
-    let cab = Model::from_urdf_file(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/assets/objects/sektion_cabinet/sektion_cabinet.urdf")).unwrap();
+    let cab = Model::from_urdf_file(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/assets/objects/sektion_cabinet/sektion_cabinet.urdf"),
+    )
+    .unwrap();
     let place = pose_from_xyz_rpy([3.8, 4.5, 0.4], [0.0, 0.0, -std::f64::consts::FRAC_PI_2]);
     for g in &cab.links[cab.link("sektion").unwrap()].collisions {
         let mut m = geometry_mesh(g).unwrap();
@@ -40,7 +43,13 @@ fn bench(c: &mut Criterion) {
     let solids = kitchen();
     let refs: Vec<&TriMesh> = solids.iter().collect();
     let grid = Grid::covering(Point3::new(0.0, 0.0, 0.0), Point3::new(5.0, 5.0, 2.5), 0.02);
-    eprintln!("kitchen: {} solids, {} triangles, grid {:?} = {} voxels", solids.len(), solids.iter().map(|s| s.triangles.len()).sum::<usize>(), grid.dims, grid.len());
+    eprintln!(
+        "kitchen: {} solids, {} triangles, grid {:?} = {} voxels",
+        solids.len(),
+        solids.iter().map(|s| s.triangles.len()).sum::<usize>(),
+        grid.dims,
+        grid.len()
+    );
     let mut g = c.benchmark_group("esdf");
     g.sample_size(10);
     g.bench_function("kitchen_5x5x2.5m_2cm", |b| b.iter(|| Esdf::build(&refs, grid.clone())));

@@ -24,11 +24,18 @@ fn configs(m: &automoma::kinematics::Model, n: usize) -> Vec<f64> {
         seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
         ((seed >> 11) as f64) / ((1u64 << 53) as f64)
     };
-    (0..n).flat_map(|_| m.active.iter().map(|&j| {
-        let jt = &m.joints[j];
-        let (lo, hi) = if jt.upper - jt.lower < 10.0 { (jt.lower, jt.upper) } else { (-2.0, 2.0) };
-        lo + (hi - lo) * next()
-    }).collect::<Vec<_>>()).collect()
+    (0..n)
+        .flat_map(|_| {
+            m.active
+                .iter()
+                .map(|&j| {
+                    let jt = &m.joints[j];
+                    let (lo, hi) = if jt.upper - jt.lower < 10.0 { (jt.lower, jt.upper) } else { (-2.0, 2.0) };
+                    lo + (hi - lo) * next()
+                })
+                .collect::<Vec<_>>()
+        })
+        .collect()
 }
 
 fn pinocchio_reference(m: &automoma::kinematics::Model) {
@@ -37,8 +44,12 @@ fn pinocchio_reference(m: &automoma::kinematics::Model) {
     std::fs::write(&urdf, m.to_urdf(&|p: &Path| p.display().to_string())).unwrap();
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/pinocchio_fk.py");
     match std::process::Command::new("python3").arg(&script).arg(&urdf).arg("panda_hand_tcp").output() {
-        Ok(o) if o.status.success() => eprintln!("pinocchio (same machine, same run): {}", String::from_utf8_lossy(&o.stdout).trim()),
-        Ok(o) => eprintln!("pinocchio not measured: {}", String::from_utf8_lossy(&o.stderr).lines().last().unwrap_or("")),
+        Ok(o) if o.status.success() => {
+            eprintln!("pinocchio (same machine, same run): {}", String::from_utf8_lossy(&o.stdout).trim())
+        }
+        Ok(o) => {
+            eprintln!("pinocchio not measured: {}", String::from_utf8_lossy(&o.stderr).lines().last().unwrap_or(""))
+        }
         Err(e) => eprintln!("pinocchio not measured: {e}"),
     }
 }
@@ -68,11 +79,17 @@ fn bench(c: &mut Criterion) {
         let mut p64 = vec![0.0f64; f64k.pose_len(n)];
         let mut p32 = vec![0.0f32; f32k.pose_len(n)];
         g.throughput(Throughput::Elements(n as u64));
-        g.bench_with_input(BenchmarkId::new("batch_f32_1_thread", n), &n, |b, _| b.iter(|| f32k.fk(black_box(&q32), &mut p32)));
-        g.bench_with_input(BenchmarkId::new("batch_f64_1_thread", n), &n, |b, _| b.iter(|| f64k.fk(black_box(&q64), &mut p64)));
+        g.bench_with_input(BenchmarkId::new("batch_f32_1_thread", n), &n, |b, _| {
+            b.iter(|| f32k.fk(black_box(&q32), &mut p32))
+        });
+        g.bench_with_input(BenchmarkId::new("batch_f64_1_thread", n), &n, |b, _| {
+            b.iter(|| f64k.fk(black_box(&q64), &mut p64))
+        });
         let mut jac = vec![0.0f32; BatchFk::<f32>::blocks(n) * 6 * m.dof() * automoma::fk::LANES];
         f32k.fk(&q32, &mut p32);
-        g.bench_with_input(BenchmarkId::new("batch_f32_jacobian_tcp", n), &n, |b, _| b.iter(|| f32k.jacobian(black_box(&p32), tcp, &mut jac)));
+        g.bench_with_input(BenchmarkId::new("batch_f32_jacobian_tcp", n), &n, |b, _| {
+            b.iter(|| f32k.jacobian(black_box(&p32), tcp, &mut jac))
+        });
     }
     let n = 16384;
     let aos32: Vec<f32> = configs(&m, n).into_iter().map(|x| x as f32).collect();

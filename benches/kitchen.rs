@@ -36,13 +36,26 @@ fn walk(d: &Path) -> Vec<PathBuf> {
 
 fn bench(c: &mut Criterion) {
     let tmp = tempfile::tempdir().unwrap();
-    let sektion = Model::from_urdf_file(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/assets/objects/sektion_cabinet/sektion_cabinet.urdf")).unwrap();
+    let sektion = Model::from_urdf_file(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/assets/objects/sektion_cabinet/sektion_cabinet.urdf"),
+    )
+    .unwrap();
     let objects = [
-        object(tmp.path(), "sektion", |o| automoma::object::scale(&sektion, 1.0).unwrap().write(o).unwrap(), Mount::Floor),
-        object(tmp.path(), "dishwasher", |o| {
-            let r = automoma::procgen::Params::default().resolve(automoma::procgen::Family::Dishwasher, 1).unwrap();
-            automoma::procgen::generate("dishwasher", &r).write(o).unwrap()
-        }, Mount::Floor),
+        object(
+            tmp.path(),
+            "sektion",
+            |o| automoma::object::scale(&sektion, 1.0).unwrap().write(o).unwrap(),
+            Mount::Floor,
+        ),
+        object(
+            tmp.path(),
+            "dishwasher",
+            |o| {
+                let r = automoma::procgen::Params::default().resolve(automoma::procgen::Family::Dishwasher, 1).unwrap();
+                automoma::procgen::generate("dishwasher", &r).write(o).unwrap()
+            },
+            Mount::Floor,
+        ),
     ];
     let mut g = c.benchmark_group("kitchen");
     g.sample_size(10);
@@ -58,7 +71,13 @@ fn bench(c: &mut Criterion) {
                         od.write(&format!("objects/{}/{n}", e.name), &std::fs::read(p).unwrap()).unwrap();
                     }
                 }
-                let spec = KitchenSpec { name: format!("k-{i}"), seed: i, confinement: i as f64 / (KITCHENS - 1) as f64, wall_mount_m: 1.0, embed: objects.iter().map(|o| o.0.clone()).collect() };
+                let spec = KitchenSpec {
+                    name: format!("k-{i}"),
+                    seed: i,
+                    confinement: i as f64 / (KITCHENS - 1) as f64,
+                    wall_mount_m: 1.0,
+                    embed: objects.iter().map(|o| o.0.clone()).collect(),
+                };
                 generate(&spec).write(&od).unwrap();
             });
             std::fs::remove_dir_all(&out).unwrap();

@@ -32,7 +32,9 @@ fn project(scenes: usize, goals: usize) -> tempfile::TempDir {
     std::fs::create_dir_all(p.join("assets")).unwrap();
     std::fs::write(p.join("assets/bot.toml"), "urdf = \"bot.urdf\"\n").unwrap();
     std::fs::write(p.join("assets/bot.urdf"), "<robot name=\"bot\"/>\n").unwrap();
-    let mut t = String::from("[pipeline]\nname = \"bench\"\nseed = 1\n\n[robots.bot]\ndescription = \"../assets/bot.toml\"\n\n");
+    let mut t = String::from(
+        "[pipeline]\nname = \"bench\"\nseed = 1\n\n[robots.bot]\ndescription = \"../assets/bot.toml\"\n\n",
+    );
     let objects = 5;
     for o in 0..objects {
         std::fs::write(p.join(format!("assets/obj{o}.urdf")), format!("<robot name=\"o{o}\"/>\n")).unwrap();
@@ -68,7 +70,8 @@ fn noop(c: &mut Criterion) {
         let spec = Spec::load(&pipeline).unwrap();
         let graph = plan::expand(&spec).unwrap();
         let cache = Cache::open(&cache_dir, Access::Build).unwrap();
-        let r = exec::run(&graph, &registry, &cache, &RunOptions { jobs, export_to: Some(&spec.output) }, &Silent).unwrap();
+        let r =
+            exec::run(&graph, &registry, &cache, &RunOptions { jobs, export_to: Some(&spec.output) }, &Silent).unwrap();
         (graph.artefact_count(), r.summary)
     };
     let (n, first) = build();

@@ -53,7 +53,9 @@ fn bench(c: &mut Criterion) {
     let spec = Spec::load(&dir.join("p.toml")).unwrap();
     let graph = automoma::plan::expand(&spec).unwrap();
     let cache = Cache::open(&dir.join("cache"), Access::Build).unwrap();
-    let report = automoma::exec::run(&graph, &Registry::builtin(), &cache, &RunOptions { jobs: 2, export_to: None }, &Silent).unwrap();
+    let report =
+        automoma::exec::run(&graph, &Registry::builtin(), &cache, &RunOptions { jobs: 2, export_to: None }, &Silent)
+            .unwrap();
     let mut views = Vec::new();
     let mut files = |id: &str| -> PathBuf {
         let key = report.by_id(id).and_then(|a| a.key).unwrap_or_else(|| panic!("{id} not built"));
@@ -67,14 +69,34 @@ fn bench(c: &mut Criterion) {
     let rob_sph = files("spheres/robot/summit_franka");
     let esdf = files("esdf/k/sektion/door_right_joint/0.0..1.2");
     let traj = files("trajectories/door/summit_franka/sektion/k/1.2");
-    let problems = automoma::problem::from_files(&akr, &akr_sph.join("spheres.json"), &rob_sph.join("spheres.json"), &esdf.join("esdf.json"), &esdf.join("esdf.f32")).unwrap();
-    let set: automoma::trajopt::TrajectorySet = serde_json::from_slice(&std::fs::read(traj.join("trajectories.json")).unwrap()).unwrap();
+    let problems = automoma::problem::from_files(
+        &akr,
+        &akr_sph.join("spheres.json"),
+        &rob_sph.join("spheres.json"),
+        &esdf.join("esdf.json"),
+        &esdf.join("esdf.f32"),
+    )
+    .unwrap();
+    let set: automoma::trajopt::TrajectorySet =
+        serde_json::from_slice(&std::fs::read(traj.join("trajectories.json")).unwrap()).unwrap();
     assert!(!set.trajectories.is_empty(), "the bench task planned nothing");
     let t0 = &set.trajectories[0];
     let p = &problems[t0.grasp];
-    let configs: Vec<Vec<f64>> = set.trajectories.iter().filter(|t| t.grasp == t0.grasp).flat_map(|t| t.positions.iter().cloned()).take(1024).collect();
-    let s = Scales { tip_position: 300.0, tip_rotation: 100.0, collision: 30.0, activation: 0.03, pair_activation: 0.01 };
-    eprintln!("{} configurations; {} spheres, {} link pairs checked", configs.len(), p.body.sphere_count(), p.body.pair_count());
+    let configs: Vec<Vec<f64>> = set
+        .trajectories
+        .iter()
+        .filter(|t| t.grasp == t0.grasp)
+        .flat_map(|t| t.positions.iter().cloned())
+        .take(1024)
+        .collect();
+    let s =
+        Scales { tip_position: 300.0, tip_rotation: 100.0, collision: 30.0, activation: 0.03, pair_activation: 0.01 };
+    eprintln!(
+        "{} configurations; {} spheres, {} link pairs checked",
+        configs.len(),
+        p.body.sphere_count(),
+        p.body.pair_count()
+    );
 
     let mut g = c.benchmark_group("planner_per_configuration");
     g.throughput(Throughput::Elements(configs.len() as u64));
@@ -87,10 +109,17 @@ fn bench(c: &mut Criterion) {
             posed.centres.len()
         })
     });
-    g.bench_function("cost", |b| b.iter(|| configs.iter().map(|x| {
-        p.pose(x, &mut posed);
-        p.cost(&posed, &s)
-    }).sum::<f64>()));
+    g.bench_function("cost", |b| {
+        b.iter(|| {
+            configs
+                .iter()
+                .map(|x| {
+                    p.pose(x, &mut posed);
+                    p.cost(&posed, &s)
+                })
+                .sum::<f64>()
+        })
+    });
     let mut gn = Gn::new(p.n);
     let mut row = Vec::new();
     g.bench_function("cost_and_gauss_newton_terms", |b| {
@@ -122,7 +151,14 @@ fn bench(c: &mut Criterion) {
     };
     let sols = ik.grasps.iter().find(|s| s.grasp == t0.grasp).unwrap();
     let (start, goal) = (&sols.start.clusters[t0.pair[0]], &sols.goal.clusters[t0.pair[1]]);
-    let cfg = automoma::trajopt::TrajConfig { steps: 32, iterations: 100, margin_m: 0.01, dt_s: 0.05, max_tip_translation_m: 0.01, max_tip_rotation_rad: 0.05 };
+    let cfg = automoma::trajopt::TrajConfig {
+        steps: 32,
+        iterations: 100,
+        margin_m: 0.01,
+        dt_s: 0.05,
+        max_tip_translation_m: 0.01,
+        max_tip_rotation_rad: 0.05,
+    };
     let mut g = c.benchmark_group("planner_per_trajectory");
     g.sample_size(20);
     g.bench_function("plan_pair_one_thread", |b| b.iter(|| automoma::trajopt::plan_pair(p, start, goal, &cfg, 1, 1).1));

@@ -8,7 +8,10 @@
 
 use automoma::gpu::Gpu;
 use automoma::kinematics::{Model, pose_from_xyz_rpy};
-use automoma::render::{Geometry, Intrinsics, Part, Renderer, back_project, body_to_optical, depth_png, farthest_points, rgb_png, segment_png};
+use automoma::render::{
+    Geometry, Intrinsics, Part, Renderer, back_project, body_to_optical, depth_png, farthest_points, rgb_png,
+    segment_png,
+};
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use nalgebra::Isometry3;
 use std::path::Path;
@@ -16,7 +19,8 @@ use std::path::Path;
 fn geometry() -> (Geometry, Vec<Isometry3<f64>>) {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let robot = automoma::robot::Robot::load(&root.join("assets/robots/summit_franka.toml")).unwrap();
-    let object = Model::from_urdf_file(&root.join("../shared/assets/objects/sektion_cabinet/sektion_cabinet.urdf")).unwrap();
+    let object =
+        Model::from_urdf_file(&root.join("../shared/assets/objects/sektion_cabinet/sektion_cabinet.urdf")).unwrap();
     let scene = automoma::scene::Scene::load(&root.join("assets/scenes/demo_kitchen_open.toml")).unwrap();
     let mut parts = Vec::new();
     let mut poses = Vec::new();
@@ -24,7 +28,11 @@ fn geometry() -> (Geometry, Vec<Isometry3<f64>>) {
         let fk = m.fk(q).unwrap();
         for (l, p) in m.links.iter().zip(&fk) {
             if let Some(mesh) = automoma::object::merge(&l.name, &l.visuals).unwrap() {
-                parts.push(Part { frame: poses.len() as u32, segment: parts.len() as u32 + 1, mesh: mesh.clustered(automoma::render::RENDER_CELL_M) });
+                parts.push(Part {
+                    frame: poses.len() as u32,
+                    segment: parts.len() as u32 + 1,
+                    mesh: mesh.clustered(automoma::render::RENDER_CELL_M),
+                });
                 poses.push(at * p);
             }
         }

@@ -17,7 +17,9 @@ fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("spheres");
     g.sample_size(10);
     g.bench_function("fit_summit_franka", |b| b.iter(|| fit_model(&r.planned, &s, 1).unwrap()));
-    g.bench_function("select_pairs_summit_franka_1000", |b| b.iter(|| select_pairs(&r.planned, &spheres, &r.home, 1000, 5)));
+    g.bench_function("select_pairs_summit_franka_1000", |b| {
+        b.iter(|| select_pairs(&r.planned, &spheres, &r.home, 1000, 5))
+    });
     g.finish();
 }
 

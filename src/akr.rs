@@ -57,7 +57,9 @@ pub fn specs_of(m: &Model) -> Vec<JointSpec> {
             upper: j.upper,
             velocity: j.velocity,
             mimic: match j.source {
-                Source::Mimic { leader, multiplier, offset } => Some((m.joints[m.active[leader]].name.clone(), multiplier, offset)),
+                Source::Mimic { leader, multiplier, offset } => {
+                    Some((m.joints[m.active[leader]].name.clone(), multiplier, offset))
+                }
                 _ => None,
             },
         })
@@ -79,7 +81,8 @@ pub fn freeze(m: &Model, keep: &dyn Fn(&str) -> bool, values: &HashMap<String, f
         }
     }
     // A kept mimic whose leader was frozen follows nothing any more: freeze it too.
-    let kept: std::collections::HashSet<String> = specs.iter().filter(|s| s.kind.is_movable()).map(|s| s.name.clone()).collect();
+    let kept: std::collections::HashSet<String> =
+        specs.iter().filter(|s| s.kind.is_movable()).map(|s| s.name.clone()).collect();
     for (ji, s) in specs.iter_mut().enumerate() {
         if let Some((leader, ..)) = &s.mimic
             && !kept.contains(leader)
@@ -110,13 +113,24 @@ pub fn invert(m: &Model, tip: usize) -> Result<Model, AkrError> {
             return Err(AkrError::MimicOnPath { model: m.name.clone(), joint: s.name.clone() });
         }
         if !s.kind.is_movable() {
-            specs.push(JointSpec { name: s.name.clone(), parent: s.child, child: s.parent, origin: s.origin.inverse(), ..s.clone() });
+            specs.push(JointSpec {
+                name: s.name.clone(),
+                parent: s.child,
+                child: s.parent,
+                origin: s.origin.inverse(),
+                ..s.clone()
+            });
             continue;
         }
         // child -> parent = M(q)^-1 * O^-1 = M_{-axis}(q) * O^-1: the motion about the negated
         // axis into a dummy link, then the fixed offset back to the old parent's frame.
         let dummy = links.len();
-        links.push(Link { name: format!("{}__inv", s.name), parent_joint: None, visuals: Vec::new(), collisions: Vec::new() });
+        links.push(Link {
+            name: format!("{}__inv", s.name),
+            parent_joint: None,
+            visuals: Vec::new(),
+            collisions: Vec::new(),
+        });
         specs.push(JointSpec {
             name: s.name.clone(),
             kind: s.kind,
@@ -216,7 +230,14 @@ impl Akr {
     /// `robot` must contain only the joints to be planned as active ones (freeze the rest);
     /// `object` likewise only the task's joints. `tcp_in_object` is the gripper's TCP pose in
     /// the object's root frame with the object at `q_object` (its active joints' values).
-    pub fn assemble(robot: &Model, tcp: &str, object: &Model, handle: &str, tcp_in_object: &Isometry3<f64>, q_object: &[f64]) -> Result<Akr, AkrError> {
+    pub fn assemble(
+        robot: &Model,
+        tcp: &str,
+        object: &Model,
+        handle: &str,
+        tcp_in_object: &Isometry3<f64>,
+        q_object: &[f64],
+    ) -> Result<Akr, AkrError> {
         let tcp_r = robot.link(tcp)?;
         let handle_o = object.link(handle)?;
         // Object names are prefixed so that any robot and any object combine (a mobile base and
@@ -357,7 +378,8 @@ mod tests {
         for _ in 0..100 {
             let q = within(&m, &mut seed);
             // Same joint names, same values: the inverted model's configuration is in its own order.
-            let qi: Vec<f64> = inv.active_names().iter().map(|n| q[m.active_names().iter().position(|x| x == n).unwrap()]).collect();
+            let qi: Vec<f64> =
+                inv.active_names().iter().map(|n| q[m.active_names().iter().position(|x| x == n).unwrap()]).collect();
             let (fwd, back) = (m.fk(&q).unwrap(), inv.fk(&qi).unwrap());
             for (li, l) in m.links.iter().enumerate() {
                 let nl = inv.link(&l.name).unwrap();
@@ -373,7 +395,9 @@ mod tests {
             let p = mm.fk(q).unwrap();
             p[mm.link("door").unwrap()].inverse() * p[mm.link("frame").unwrap()]
         };
-        let order = |q: &[f64]| -> Vec<f64> { inv.active_names().iter().map(|n| q[m.active_names().iter().position(|x| x == n).unwrap()]).collect() };
+        let order = |q: &[f64]| -> Vec<f64> {
+            inv.active_names().iter().map(|n| q[m.active_names().iter().position(|x| x == n).unwrap()]).collect()
+        };
         assert!(close(&rel(&m, &plus), &rel(&inv, &order(&plus))));
         assert!(!close(&rel(&m, &plus), &rel(&m, &base)));
     }
@@ -381,7 +405,9 @@ mod tests {
     #[test]
     fn the_akr_tip_matches_the_object_held_at_the_grasp() {
         let panda = Model::from_urdf_file(&shared("franka_panda/panda.urdf")).unwrap();
-        let arm = freeze(&panda, &|n| n.starts_with("panda_joint"), &HashMap::from([("panda_finger_joint1".into(), 0.04)])).unwrap();
+        let arm =
+            freeze(&panda, &|n| n.starts_with("panda_joint"), &HashMap::from([("panda_finger_joint1".into(), 0.04)]))
+                .unwrap();
         assert_eq!(arm.dof(), 7);
         for &(file, joint, handle) in CASES {
             let obj = object_for(file, joint);
@@ -428,7 +454,8 @@ mod tests {
             let (mut a, mut b) = (x.clone(), x.clone());
             a[c] += 1e-6;
             b[c] -= 1e-6;
-            let dp = (akr.tip_pose(&a).unwrap().translation.vector - akr.tip_pose(&b).unwrap().translation.vector) / 2e-6;
+            let dp =
+                (akr.tip_pose(&a).unwrap().translation.vector - akr.tip_pose(&b).unwrap().translation.vector) / 2e-6;
             for r in 0..3 {
                 assert!((jac[(r, c)] - dp[r]).abs() < 1e-5, "col {c}");
             }
@@ -447,7 +474,11 @@ pub const GRASP_JOINT: &str = "akr_grasp";
 /// set per sample: the held grasp's while attached, and while released the one that keeps the
 /// handle where the last held sample left it (the object stays put while the robot moves), or
 /// before the first grasp where that grasp takes it.
-pub fn trajectory_poses(models: &std::collections::BTreeMap<usize, Model>, grasps: &[Option<usize>], positions: &[Vec<f64>]) -> Result<Vec<Vec<Isometry3<f64>>>, String> {
+pub fn trajectory_poses(
+    models: &std::collections::BTreeMap<usize, Model>,
+    grasps: &[Option<usize>],
+    positions: &[Vec<f64>],
+) -> Result<Vec<Vec<Isometry3<f64>>>, String> {
     let (_, m) = models.iter().next().ok_or("no AKR model")?;
     let gj = m.joint(GRASP_JOINT).map_err(|e| e.to_string())?;
     let (tcp, handle) = (m.joints[gj].parent, m.joints[gj].child);
@@ -497,7 +528,10 @@ pub fn trajectory_poses(models: &std::collections::BTreeMap<usize, Model>, grasp
 }
 
 /// The AKR models `akr_<g>.urdf` in `dir` of every grasp `g` in `grasps` (each loaded once).
-pub fn load_models(dir: &Path, grasps: impl IntoIterator<Item = usize>) -> Result<std::collections::BTreeMap<usize, Model>, KinematicsError> {
+pub fn load_models(
+    dir: &Path,
+    grasps: impl IntoIterator<Item = usize>,
+) -> Result<std::collections::BTreeMap<usize, Model>, KinematicsError> {
     let mut models = std::collections::BTreeMap::new();
     for g in grasps {
         if let std::collections::btree_map::Entry::Vacant(v) = models.entry(g) {
@@ -525,19 +559,30 @@ pub struct SequenceLink {
 /// The links of a sequence's episodes: the robot's (as the first step's AKR names them, none
 /// of them with a `/`), then each step's object links as `<object>/<link>`. `steps` as in
 /// [`sequence_poses`].
-pub fn sequence_links(steps: &[(&std::collections::BTreeMap<usize, Model>, &str)]) -> Result<Vec<SequenceLink>, String> {
+pub fn sequence_links(
+    steps: &[(&std::collections::BTreeMap<usize, Model>, &str)],
+) -> Result<Vec<SequenceLink>, String> {
     let mut links = Vec::new();
     for (k, (models, object)) in steps.iter().enumerate() {
         let m = models.values().next().ok_or_else(|| format!("step {k} holds no grasp"))?;
         if k == 0 {
             for (i, l) in m.links.iter().enumerate().filter(|(_, l)| !l.name.starts_with(OBJECT_PREFIX)) {
                 if l.name.contains('/') {
-                    return Err(format!("robot link `{}` has a `/` in its name, which a sequence's object links use", l.name));
+                    return Err(format!(
+                        "robot link `{}` has a `/` in its name, which a sequence's object links use",
+                        l.name
+                    ));
                 }
                 links.push(SequenceLink { name: l.name.clone(), step: 0, link: i });
             }
         }
-        links.extend(m.links.iter().enumerate().filter(|(_, l)| l.name.starts_with(OBJECT_PREFIX)).map(|(i, l)| SequenceLink { name: sequence_name(object, &l.name), step: k, link: i }));
+        links.extend(
+            m.links.iter().enumerate().filter(|(_, l)| l.name.starts_with(OBJECT_PREFIX)).map(|(i, l)| SequenceLink {
+                name: sequence_name(object, &l.name),
+                step: k,
+                link: i,
+            }),
+        );
     }
     Ok(links)
 }
@@ -551,7 +596,12 @@ pub type SequencePoses = (Vec<SequenceLink>, Vec<Vec<Isometry3<f64>>>);
 /// AKR states. Each step's AKR poses its object over the whole episode ([`trajectory_poses`]:
 /// standing before the step's first grasp, where its last left it after); the robot's links
 /// come from the sample's own step.
-pub fn sequence_poses(steps: &[(&std::collections::BTreeMap<usize, Model>, &str)], step_of: &[usize], held: &[Option<usize>], positions: &[Vec<Vec<f64>>]) -> Result<SequencePoses, String> {
+pub fn sequence_poses(
+    steps: &[(&std::collections::BTreeMap<usize, Model>, &str)],
+    step_of: &[usize],
+    held: &[Option<usize>],
+    positions: &[Vec<Vec<f64>>],
+) -> Result<SequencePoses, String> {
     let links = sequence_links(steps)?;
     let robot = links.iter().take_while(|l| l.step == 0 && !l.name.contains('/')).count();
     let mut posed = Vec::new();
@@ -559,14 +609,20 @@ pub fn sequence_poses(steps: &[(&std::collections::BTreeMap<usize, Model>, &str)
     for (k, (models, _)) in steps.iter().enumerate() {
         let m = models.values().next().ok_or_else(|| format!("step {k} holds no grasp"))?;
         // Where this step's model has each robot link.
-        robot_at.push(links[..robot].iter().map(|l| m.link(&l.name).map_err(|e| e.to_string())).collect::<Result<_, _>>()?);
-        let grasps: Vec<Option<usize>> = step_of.iter().zip(held).map(|(&s, &g)| if s == k { g } else { None }).collect();
+        robot_at
+            .push(links[..robot].iter().map(|l| m.link(&l.name).map_err(|e| e.to_string())).collect::<Result<_, _>>()?);
+        let grasps: Vec<Option<usize>> =
+            step_of.iter().zip(held).map(|(&s, &g)| if s == k { g } else { None }).collect();
         posed.push(trajectory_poses(models, &grasps, &positions[k])?);
     }
     let out = (0..step_of.len())
         .map(|s| {
             let k = step_of[s];
-            links.iter().enumerate().map(|(i, l)| if i < robot { posed[k][s][robot_at[k][i]] } else { posed[l.step][s][l.link] }).collect()
+            links
+                .iter()
+                .enumerate()
+                .map(|(i, l)| if i < robot { posed[k][s][robot_at[k][i]] } else { posed[l.step][s][l.link] })
+                .collect()
         })
         .collect();
     Ok((links, out))
@@ -584,7 +640,10 @@ fn rigid_grasps(bytes: &[u8], link: &str) -> Result<Vec<crate::grasp::Grasp>, St
         grasps: Vec<Entry>,
     }
     let f: File = serde_json::from_slice(bytes).map_err(|e| format!("grasps.json: {e}"))?;
-    Ok(f.grasps.iter().map(|g| crate::grasp::Grasp { link: link.to_string(), tcp_in_handle: crate::problem::iso_of(&g.pose) }).collect())
+    Ok(f.grasps
+        .iter()
+        .map(|g| crate::grasp::Grasp { link: link.to_string(), tcp_in_handle: crate::problem::iso_of(&g.pose) })
+        .collect())
 }
 
 // The `akr` stage.
@@ -650,12 +709,19 @@ impl crate::stage::Stage for AkrStage {
     fn run(&self, job: &crate::stage::Job<'_>, out: &crate::stage::OutputDir) -> Result<(), crate::stage::StageError> {
         use crate::stage::StageError;
         let handle: String = job.param("handle")?;
-        let desc = job.inputs_with_role("robot").next().ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "robot description".into() })?;
+        let desc = job
+            .inputs_with_role("robot")
+            .next()
+            .ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "robot description".into() })?;
         let robot = crate::robot::Robot::load(&desc.files[0].1).map_err(io_failed)?;
-        let object_in = job.inputs_with_role("object").next().ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "object".into() })?;
+        let object_in = job
+            .inputs_with_role("object")
+            .next()
+            .ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "object".into() })?;
         let full = Model::from_urdf_file(object_in.file("object.urdf")?).map_err(io_failed)?;
         let h = full.link(&handle).map_err(io_failed)?;
-        let on_path: std::collections::HashSet<String> = full.path_to(h).into_iter().map(|j| full.joints[j].name.clone()).collect();
+        let on_path: std::collections::HashSet<String> =
+            full.path_to(h).into_iter().map(|j| full.joints[j].name.clone()).collect();
         let object = freeze(&full, &|n| on_path.contains(n), &HashMap::new()).map_err(io_failed)?;
         // The object's state the grasps are made for (the task's start).
         let mut q_full = vec![0.0; full.dof()];
@@ -665,7 +731,9 @@ impl crate::stage::Stage for AkrStage {
                 q_full[qi] = state.value;
             }
         }
-        let rigid = object_in.files.iter().any(|(n, _)| n == "grasps.json") && full.dof() == 0 && handle == full.links[full.root].name;
+        let rigid = object_in.files.iter().any(|(n, _)| n == "grasps.json")
+            && full.dof() == 0
+            && handle == full.links[full.root].name;
         let grasps = match job.inputs_with_role("grasps").next() {
             Some(file) => crate::grasp::GraspFile::load(&file.files[0].1).and_then(|g| g.at(&full, &handle, &q_full)),
             // A rigid object brings its own grasps (side, top, rim), in its frame.
@@ -684,7 +752,8 @@ impl crate::stage::Stage for AkrStage {
         let mut record = None;
         for (gi, g) in grasps.iter().enumerate() {
             let tcp_in_object = handle_pose * g.tcp_in_handle;
-            let akr = Akr::assemble(&robot.planned, &robot.tcp_link, &object, &handle, &tcp_in_object, &q0).map_err(io_failed)?;
+            let akr = Akr::assemble(&robot.planned, &robot.tcp_link, &object, &handle, &tcp_in_object, &q0)
+                .map_err(io_failed)?;
             for l in &akr.model.links {
                 for geom in l.visuals.iter().chain(&l.collisions) {
                     if let crate::kinematics::Shape::Mesh { path, .. } = &geom.shape
@@ -697,7 +766,11 @@ impl crate::stage::Stage for AkrStage {
                         // OBJ material libraries travel with their mesh.
                         if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("obj")) {
                             let text = String::from_utf8_lossy(&bytes);
-                            for lib in text.lines().filter_map(|l| l.trim_start().strip_prefix("mtllib")).flat_map(str::split_whitespace) {
+                            for lib in text
+                                .lines()
+                                .filter_map(|l| l.trim_start().strip_prefix("mtllib"))
+                                .flat_map(str::split_whitespace)
+                            {
                                 let src = path.parent().unwrap_or(Path::new(".")).join(lib);
                                 if let Ok(b) = std::fs::read(&src) {
                                     out.write(&format!("meshes/{lib}"), &b)?;

@@ -71,7 +71,16 @@ pub struct SceneResult {
 impl SceneResult {
     /// The derived rates and statistics from what a scene's (or the whole run's) planning did.
     #[allow(clippy::too_many_arguments)]
-    fn new(scene: &str, tasks: usize, attempted: usize, valid: usize, seconds: f64, base: &[f64], arm: &[f64], ik: (usize, usize, f64)) -> SceneResult {
+    fn new(
+        scene: &str,
+        tasks: usize,
+        attempted: usize,
+        valid: usize,
+        seconds: f64,
+        base: &[f64],
+        arm: &[f64],
+        ik: (usize, usize, f64),
+    ) -> SceneResult {
         let (ik_seeds, ik_valid, ik_seconds) = ik;
         let per_second = valid as f64 / seconds.max(1e-12);
         SceneResult {
@@ -107,7 +116,10 @@ pub struct BenchReport {
 /// Peak resident set size of this process (bytes; 0 where /proc is absent).
 pub fn peak_rss_bytes() -> u64 {
     let Ok(s) = std::fs::read_to_string("/proc/self/status") else { return 0 };
-    s.lines().find_map(|l| l.strip_prefix("VmHWM:")).and_then(|v| v.split_whitespace().next()?.parse::<u64>().ok()).map_or(0, |kb| kb * 1024)
+    s.lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .and_then(|v| v.split_whitespace().next()?.parse::<u64>().ok())
+        .map_or(0, |kb| kb * 1024)
 }
 
 fn read_output(cache: &Cache, key: &crate::key::Digest, name: &str) -> Option<Vec<u8>> {
@@ -118,7 +130,13 @@ fn read_output(cache: &Cache, key: &crate::key::Digest, name: &str) -> Option<Ve
 
 /// Runs the benchmark of `spec` on `cache` with `jobs` threads; `backend` names the planner's
 /// backend in the report (`registry` holds it).
-pub fn run(spec: &Spec, registry: &Registry, backend: &str, cache: &Cache, jobs: usize) -> Result<BenchReport, BenchError> {
+pub fn run(
+    spec: &Spec,
+    registry: &Registry,
+    backend: &str,
+    cache: &Cache,
+    jobs: usize,
+) -> Result<BenchReport, BenchError> {
     let opts = RunOptions { jobs, export_to: None };
     let planning = [StageKind::Esdf, StageKind::Ik, StageKind::Trajectories, StageKind::Render, StageKind::Dataset];
     // Setup: the full graph with the planning stages refused (they fail; the rest is built).
@@ -129,7 +147,9 @@ pub fn run(spec: &Spec, registry: &Registry, backend: &str, cache: &Cache, jobs:
     let t0 = Instant::now();
     let graph = crate::plan::expand(spec)?;
     let rep = exec::run(&graph, &setup_registry, cache, &opts, &Silent)?;
-    if let Some(a) = rep.artefacts.iter().find(|a| a.status == Status::Failed && !planning.iter().any(|k| k.name() == a.stage)) {
+    if let Some(a) =
+        rep.artefacts.iter().find(|a| a.status == Status::Failed && !planning.iter().any(|k| k.name() == a.stage))
+    {
         return Err(BenchError::Failed { id: a.id.clone(), message: a.error.clone().unwrap_or_default() });
     }
     let setup_seconds = t0.elapsed().as_secs_f64();
@@ -161,7 +181,10 @@ pub fn run(spec: &Spec, registry: &Registry, backend: &str, cache: &Cache, jobs:
                 "trajectories" => {
                     let set: crate::trajopt::TrajectorySet = read_output(cache, key, "trajectories.json")
                         .and_then(|b| serde_json::from_slice(&b).ok())
-                        .ok_or_else(|| BenchError::Failed { id: a.id.clone(), message: "unreadable trajectories.json".into() })?;
+                        .ok_or_else(|| BenchError::Failed {
+                            id: a.id.clone(),
+                            message: "unreadable trajectories.json".into(),
+                        })?;
                     attempted += set.attempted;
                     valid += set.valid;
                     for t in &set.trajectories {
@@ -182,7 +205,16 @@ pub fn run(spec: &Spec, registry: &Registry, backend: &str, cache: &Cache, jobs:
                 _ => {}
             }
         }
-        scenes.push(SceneResult::new(scene, sub.tasks.len(), attempted, valid, seconds, &base, &arm, (ik_seeds, ik_valid, ik_seconds)));
+        scenes.push(SceneResult::new(
+            scene,
+            sub.tasks.len(),
+            attempted,
+            valid,
+            seconds,
+            &base,
+            &arm,
+            (ik_seeds, ik_valid, ik_seconds),
+        ));
         all_ik_seconds += ik_seconds;
         all_base.extend(base);
         all_arm.extend(arm);

@@ -25,8 +25,8 @@
 //!   a lock so concurrent runs never lose each other's entries.
 
 use crate::key::{Digest, KeyParts};
-use serde::{Deserialize, Serialize};
 use rustc_hash::FxHashMap as HashMap;
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::fs::{self, File, OpenOptions};
 use std::io::{self, Read, Write};
@@ -260,9 +260,7 @@ impl Cache {
             Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(None),
             Err(e) => return Err(CacheError::Io { path: p, source: e }),
         };
-        serde_json::from_slice(&bytes)
-            .map(Some)
-            .map_err(|e| CacheError::Corrupt { path: p, message: e.to_string() })
+        serde_json::from_slice(&bytes).map(Some).map_err(|e| CacheError::Corrupt { path: p, message: e.to_string() })
     }
 
     /// Takes the build lock of `key` (blocks while another process builds it).
@@ -295,7 +293,10 @@ impl Cache {
         for o in &entry.outputs {
             let blob = self.blob_path(&o.digest);
             if !blob.exists() {
-                return Err(CacheError::Corrupt { path: blob, message: format!("blob of `{label}` file `{}` is missing", o.name) });
+                return Err(CacheError::Corrupt {
+                    path: blob,
+                    message: format!("blob of `{label}` file `{}` is missing", o.name),
+                });
             }
             let link = view.dir.join(&o.name);
             let parent = link.parent().expect("a file in the view has a parent");
@@ -398,7 +399,8 @@ impl Cache {
             return Ok(());
         }
         let lock_path = self.root.join("index.lock");
-        let lock = OpenOptions::new().create(true).truncate(false).write(true).open(&lock_path).map_err(io_err(&lock_path))?;
+        let lock =
+            OpenOptions::new().create(true).truncate(false).write(true).open(&lock_path).map_err(io_err(&lock_path))?;
         lock.lock().map_err(io_err(&lock_path))?;
         if !added.is_empty() || !ids_added.is_empty() {
             let p = self.root.join("index.bin");
@@ -477,9 +479,14 @@ pub struct GcSummary {
 /// Removes action entries that are not in `keep` (all of them may go when `keep` is `None`),
 /// oldest first, until the blob store is at most `max_size` bytes (no limit: all candidates go),
 /// then every blob no remaining entry references, and all temp files. Needs the cache to itself.
-pub fn gc(root: &Path, keep: Option<&std::collections::HashSet<Digest>>, max_size: Option<u64>) -> Result<GcSummary, CacheError> {
+pub fn gc(
+    root: &Path,
+    keep: Option<&std::collections::HashSet<Digest>>,
+    max_size: Option<u64>,
+) -> Result<GcSummary, CacheError> {
     let lock_path = root.join("gc.lock");
-    let lock = OpenOptions::new().create(true).truncate(false).write(true).open(&lock_path).map_err(io_err(&lock_path))?;
+    let lock =
+        OpenOptions::new().create(true).truncate(false).write(true).open(&lock_path).map_err(io_err(&lock_path))?;
     if lock.try_lock().is_err() {
         return Err(CacheError::Busy { path: root.to_path_buf() });
     }
@@ -575,7 +582,11 @@ fn unix_now() -> u64 {
 
 fn stamp_of(meta: &fs::Metadata) -> Stamp {
     use std::os::unix::fs::MetadataExt;
-    Stamp { size: meta.len(), mtime_ns: meta.mtime() as i128 * 1_000_000_000 + meta.mtime_nsec() as i128, ino: meta.ino() }
+    Stamp {
+        size: meta.len(),
+        mtime_ns: meta.mtime() as i128 * 1_000_000_000 + meta.mtime_nsec() as i128,
+        ino: meta.ino(),
+    }
 }
 
 /// blake3 of a file's bytes, streamed.
@@ -619,7 +630,10 @@ fn write_then_rename(tmp: &Path, dest: &Path, bytes: &[u8], sync: bool) -> Resul
     }
     drop(f);
     fs::rename(tmp, dest).map_err(io_err(dest))?;
-    if sync && let Some(dir) = dest.parent() && let Ok(d) = File::open(dir) {
+    if sync
+        && let Some(dir) = dest.parent()
+        && let Ok(d) = File::open(dir)
+    {
         let _ = d.sync_all();
     }
     Ok(())
@@ -666,7 +680,10 @@ fn read_index(p: &Path) -> Result<(DigestMap, DigestMap), CacheError> {
         at += 8;
         let rows = bytes.get(at..at + n * 64).ok_or_else(|| corrupt("truncated table"))?;
         at += n * 64;
-        Ok(rows.chunks_exact(64).map(|c| (Digest(c[..32].try_into().expect("32")), Digest(c[32..].try_into().expect("32")))).collect())
+        Ok(rows
+            .chunks_exact(64)
+            .map(|c| (Digest(c[..32].try_into().expect("32")), Digest(c[32..].try_into().expect("32"))))
+            .collect())
     };
     let keys = table()?;
     let ids = table()?;

@@ -167,10 +167,14 @@ impl Body {
             offset += l.spheres.len();
         }
         let has = |l: usize| !links[l].spheres.is_empty();
-        let mut world: Vec<(usize, bool, f64)> = (0..n).filter(|&l| spec.robot[l] && has(l)).map(|l| (l, !spec.base_rigid[l], if spec.gripper[l] { GRIPPER_SLACK_M } else { 0.0 })).collect();
+        let mut world: Vec<(usize, bool, f64)> = (0..n)
+            .filter(|&l| spec.robot[l] && has(l))
+            .map(|l| (l, !spec.base_rigid[l], if spec.gripper[l] { GRIPPER_SLACK_M } else { 0.0 }))
+            .collect();
         let carried: Vec<usize> = (0..n).filter(|&l| spec.carried[l] && has(l)).collect();
         world.extend(carried.iter().map(|&l| (l, true, RESTING_SLACK_M)));
-        let mut pairs: Vec<(usize, usize)> = spec.robot_pairs.iter().copied().filter(|&(a, b)| has(a) && has(b)).collect();
+        let mut pairs: Vec<(usize, usize)> =
+            spec.robot_pairs.iter().copied().filter(|&(a, b)| has(a) && has(b)).collect();
         for a in (0..n).filter(|&l| spec.robot[l] && has(l)) {
             for b in (0..n).filter(|&l| !spec.robot[l] && spec.moving[l] && has(l)) {
                 if spec.ancestors[a] != spec.ancestors[b] {
@@ -202,11 +206,16 @@ impl Body {
             .iter()
             .enumerate()
             .map(|(l, set)| {
-                let (flag, slack) = self.world.iter().find(|w| w.0 == l).map_or((0, 0.0), |w| (if w.1 { 2 } else { 1 }, w.2));
+                let (flag, slack) =
+                    self.world.iter().find(|w| w.0 == l).map_or((0, 0.0), |w| (if w.1 { 2 } else { 1 }, w.2));
                 (set.offset, set.spheres.len(), flag, set.bound.0, set.bound.1, slack)
             })
             .collect();
-        let spheres = self.links.iter().flat_map(|l| l.spheres.iter().map(|s| [s.centre.x, s.centre.y, s.centre.z, s.radius])).collect();
+        let spheres = self
+            .links
+            .iter()
+            .flat_map(|l| l.spheres.iter().map(|s| [s.centre.x, s.centre.y, s.centre.z, s.radius]))
+            .collect();
         BodyTables { links, spheres, pairs: self.pairs.clone() }
     }
 
@@ -220,16 +229,37 @@ impl Body {
 
     /// Calls `f` for every clearance to the world below `activation` and every sphere-pair gap
     /// below `pair_activation` (metres) at configuration `posed`.
-    pub fn contacts(&self, posed: &Posed, world: &World, activation: f64, pair_activation: f64, f: impl FnMut(Contact)) {
+    pub fn contacts(
+        &self,
+        posed: &Posed,
+        world: &World,
+        activation: f64,
+        pair_activation: f64,
+        f: impl FnMut(Contact),
+    ) {
         self.contacts_impl::<true>(posed, world, activation, pair_activation, f)
     }
 
     /// As [`Body::contacts`], with the gradients of world contacts left zero (cheaper).
-    pub fn contacts_value(&self, posed: &Posed, world: &World, activation: f64, pair_activation: f64, f: impl FnMut(Contact)) {
+    pub fn contacts_value(
+        &self,
+        posed: &Posed,
+        world: &World,
+        activation: f64,
+        pair_activation: f64,
+        f: impl FnMut(Contact),
+    ) {
         self.contacts_impl::<false>(posed, world, activation, pair_activation, f)
     }
 
-    fn contacts_impl<const GRAD: bool>(&self, posed: &Posed, world: &World, activation: f64, pair_activation: f64, mut f: impl FnMut(Contact)) {
+    fn contacts_impl<const GRAD: bool>(
+        &self,
+        posed: &Posed,
+        world: &World,
+        activation: f64,
+        pair_activation: f64,
+        mut f: impl FnMut(Contact),
+    ) {
         debug_assert_eq!(posed.centres.len(), self.sphere_count(), "posed without this body's spheres");
         for &(l, floor, slack) in &self.world {
             let set = &self.links[l];
@@ -243,7 +273,8 @@ impl Body {
             for (s, c) in set.spheres.iter().zip(&posed.centres[set.offset..]) {
                 if check_field {
                     let pc = Point3::from(*c);
-                    let (d, g) = if GRAD { world.field.sample(&pc) } else { (world.field.value(&pc), Vector3::zeros()) };
+                    let (d, g) =
+                        if GRAD { world.field.sample(&pc) } else { (world.field.value(&pc), Vector3::zeros()) };
                     let d = d + slack;
                     if d - s.radius < activation {
                         f(Contact { clearance: d - s.radius, a: (l, *c, g), b: None });
@@ -281,7 +312,12 @@ impl Body {
 
     /// World positions of every sphere centre and every link's bound centre at link poses
     /// `poses` (what [`Body::contacts`] reads from a [`Posed`]).
-    pub fn place(&self, poses: &[nalgebra::Isometry3<f64>], centres: &mut Vec<Vector3<f64>>, bounds: &mut Vec<Vector3<f64>>) {
+    pub fn place(
+        &self,
+        poses: &[nalgebra::Isometry3<f64>],
+        centres: &mut Vec<Vector3<f64>>,
+        bounds: &mut Vec<Vector3<f64>>,
+    ) {
         centres.clear();
         bounds.clear();
         for (l, set) in self.links.iter().enumerate() {
@@ -319,5 +355,4 @@ impl Body {
         }
         Clearance { world: w, pairs: p, outside }
     }
-
 }

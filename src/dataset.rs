@@ -81,9 +81,24 @@ pub const EPISODE_COLUMNS: &[Column] = &[
     ("joint", "string", "", "the object joint the task moves (a sequence: per step, joined by +)"),
     ("handle", "string", "", "the grasped link (a sequence: per step, joined by +)"),
     ("grasp_ids", "list<int32>", "", "AKR grasps used, in order (a sequence: each of its step's AKR)"),
-    ("grasp_poses", "list<fixed_size_list<float64,7>>", "m, unit quaternion", "TCP pose in the handle frame per grasp [x,y,z,qw,qx,qy,qz]"),
-    ("object_placement", "fixed_size_list<float64,7>", "m, unit quaternion", "object root pose in the world (a sequence: its last step's object)"),
-    ("object_goal_placement", "fixed_size_list<float64,7>", "m, unit quaternion", "object root pose at the end: a pick and place's placement on its target surface, else object_placement"),
+    (
+        "grasp_poses",
+        "list<fixed_size_list<float64,7>>",
+        "m, unit quaternion",
+        "TCP pose in the handle frame per grasp [x,y,z,qw,qx,qy,qz]",
+    ),
+    (
+        "object_placement",
+        "fixed_size_list<float64,7>",
+        "m, unit quaternion",
+        "object root pose in the world (a sequence: its last step's object)",
+    ),
+    (
+        "object_goal_placement",
+        "fixed_size_list<float64,7>",
+        "m, unit quaternion",
+        "object root pose at the end: a pick and place's placement on its target surface, else object_placement",
+    ),
     ("object_start", "float64", "rad or m", "object joint at the start state (a sequence: its first step's)"),
     ("object_goal", "float64", "rad or m", "object joint at the goal state (a sequence: its first step's)"),
     ("length", "int64", "steps", "number of samples"),
@@ -101,10 +116,20 @@ pub const EPISODE_COLUMNS: &[Column] = &[
     ("checks_passed", "list<string>", "", "the post-processing checks it passed"),
     ("robot_description", "string", "", "dataset path of the robot description"),
     ("akr_urdf", "string", "", "dataset path of the AKR URDF of the first grasp"),
-    ("step_akr_urdfs", "list<string>", "", "per step (one for a task that is not a sequence), the dataset path of the AKR URDF of its first grasp"),
+    (
+        "step_akr_urdfs",
+        "list<string>",
+        "",
+        "per step (one for a task that is not a sequence), the dataset path of the AKR URDF of its first grasp",
+    ),
     ("object_urdf", "string", "", "dataset path of the scaled object URDF"),
     ("scene_file", "string", "", "dataset path of the scene file"),
-    ("render_info", "string", "", "dataset path of the task's render.json (cameras, segment ids); empty if not rendered"),
+    (
+        "render_info",
+        "string",
+        "",
+        "dataset path of the task's render.json (cameras, segment ids); empty if not rendered",
+    ),
     ("lineage_artefact", "string", "", "id of the trajectories artefact the episode came from"),
     ("lineage_digest", "string", "", "blake3 content digest of that artefact"),
 ];
@@ -122,13 +147,30 @@ pub const STEP_COLUMNS: &[Column] = &[
     ("state", "fixed_size_list<float32,n>", "m, rad", "full AKR state [base, arm, object]"),
     ("action", "fixed_size_list<float32,n>", "m, rad", "next state (the last step repeats its state)"),
     ("ee_pose", "fixed_size_list<float32,7>", "m, unit quaternion", "TCP pose in the world [x,y,z,qw,qx,qy,qz]"),
-    ("object_tip_pose", "fixed_size_list<float32,7>", "m, unit quaternion", "pose of the AKR tip (the object's ground link) in the world"),
+    (
+        "object_tip_pose",
+        "fixed_size_list<float32,7>",
+        "m, unit quaternion",
+        "pose of the AKR tip (the object's ground link) in the world",
+    ),
     ("grasp", "int32", "", "AKR grasp in use (of the step's AKR); -1 while released (the object stands still)"),
-    ("step", "int32", "", "step of a sequence the sample belongs to (letting go ends a step, the move to the next object starts the next); 0 for other tasks"),
+    (
+        "step",
+        "int32",
+        "",
+        "step of a sequence the sample belongs to (letting go ends a step, the move to the next object starts the next); 0 for other tasks",
+    ),
 ];
 
 /// Names of the post-processing checks a valid trajectory passed (crate::trajopt::check).
-pub const CHECKS: [&str; 6] = ["joint_limits", "tip_deviation", "collision", "outside_field", "velocity_acceleration", "collision_between_samples"];
+pub const CHECKS: [&str; 6] = [
+    "joint_limits",
+    "tip_deviation",
+    "collision",
+    "outside_field",
+    "velocity_acceleration",
+    "collision_between_samples",
+];
 
 /// One task as the plan describes it to the dataset stage.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -190,7 +232,12 @@ impl TaskParam {
     /// ", then ".
     pub fn instruction(&self) -> String {
         if !self.steps.is_empty() {
-            return self.steps.iter().map(|s| sentence(&s.kind, &s.object, &s.joint, &s.handle, s.start, s.goal, s.to.as_deref())).collect::<Vec<_>>().join(", then ");
+            return self
+                .steps
+                .iter()
+                .map(|s| sentence(&s.kind, &s.object, &s.joint, &s.handle, s.start, s.goal, s.to.as_deref()))
+                .collect::<Vec<_>>()
+                .join(", then ");
         }
         sentence(&self.kind, &self.object, &self.joint, &self.handle, self.start, self.goal, self.to.as_deref())
     }
@@ -241,9 +288,14 @@ impl Renders {
     pub fn index(&self) -> Vec<(i32, i64, String, usize, usize)> {
         let mut out = Vec::new();
         for (bi, b) in self.rows.iter().enumerate() {
-            let tr = b.column_by_name("trajectory").and_then(|c| c.as_any().downcast_ref::<arrow_array::Int32Array>().cloned());
-            let fr = b.column_by_name("frame_index").and_then(|c| c.as_any().downcast_ref::<arrow_array::Int64Array>().cloned());
-            let cam = b.column_by_name("camera").and_then(|c| c.as_any().downcast_ref::<arrow_array::StringArray>().cloned());
+            let tr = b
+                .column_by_name("trajectory")
+                .and_then(|c| c.as_any().downcast_ref::<arrow_array::Int32Array>().cloned());
+            let fr = b
+                .column_by_name("frame_index")
+                .and_then(|c| c.as_any().downcast_ref::<arrow_array::Int64Array>().cloned());
+            let cam =
+                b.column_by_name("camera").and_then(|c| c.as_any().downcast_ref::<arrow_array::StringArray>().cloned());
             if let (Some(tr), Some(fr), Some(cam)) = (tr, fr, cam) {
                 for r in 0..b.num_rows() {
                     out.push((tr.value(r), fr.value(r), cam.value(r).to_string(), bi, r));
@@ -297,14 +349,24 @@ impl Collected {
         if let Some(g) = self.groups.iter().position(|g| g.robot == robot && g.joints.len() == joints.len()) {
             return g;
         }
-        self.groups.push(Group { name: String::new(), robot: robot.to_string(), joints: joints.to_vec(), base, arm, object: joints.len() - base - arm });
+        self.groups.push(Group {
+            name: String::new(),
+            robot: robot.to_string(),
+            joints: joints.to_vec(),
+            base,
+            arm,
+            object: joints.len() - base - arm,
+        });
         self.groups.len() - 1
     }
 
     /// The dataset's `fps` must be 1 / the trajectories' `dt_s` (`id`'s set).
     fn check_fps(&self, id: &str, set: &TrajectorySet) -> Result<(), StageError> {
         if (set.dt_s * self.fps - 1.0).abs() > 1e-9 {
-            return Err(StageError::Param { name: "settings.fps".into(), message: format!("{} fps, but {id} has dt {} s", self.fps, set.dt_s) });
+            return Err(StageError::Param {
+                name: "settings.fps".into(),
+                message: format!("{} fps, but {id} has dt {} s", self.fps, set.dt_s),
+            });
         }
         Ok(())
     }
@@ -318,55 +380,90 @@ pub fn pose7(p: &Isometry3<f64>) -> [f64; 7] {
 }
 
 fn input<'a>(job: &'a Job<'_>, label: &str) -> Result<&'a InputArtefact, StageError> {
-    job.inputs.iter().find(|i| i.label == label).ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: label.into() })
+    job.inputs
+        .iter()
+        .find(|i| i.label == label)
+        .ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: label.into() })
 }
 
 /// Reads the tasks' artefacts and derives every episode's poses.
 pub fn collect(job: &Job<'_>) -> Result<Collected, StageError> {
     let failed = |what: &str, e: &dyn std::fmt::Display| StageError::Failed(format!("{what}: {e}"));
     let text: String = job.param("tasks")?;
-    let tasks: Vec<TaskParam> = serde_json::from_str(&text).map_err(|e| StageError::Param { name: "tasks".into(), message: e.to_string() })?;
+    let tasks: Vec<TaskParam> =
+        serde_json::from_str(&text).map_err(|e| StageError::Param { name: "tasks".into(), message: e.to_string() })?;
     let settings: crate::pipeline::DatasetSettings = job.param("settings")?;
-    let mut out = Collected { pipeline: job.param("pipeline")?, seed: job.param("seed")?, fps: settings.fps, tasks: Vec::new(), groups: Vec::new(), episodes: Vec::new() };
+    let mut out = Collected {
+        pipeline: job.param("pipeline")?,
+        seed: job.param("seed")?,
+        fps: settings.fps,
+        tasks: Vec::new(),
+        groups: Vec::new(),
+        episodes: Vec::new(),
+    };
     for param in tasks {
         if !param.steps.is_empty() {
             collect_sequence(job, param, &mut out)?;
             continue;
         }
         let traj = input(job, &param.trajectories)?;
-        let set: TrajectorySet = serde_json::from_slice(&traj.read("trajectories.json")?).map_err(|e| failed(&param.trajectories, &e))?;
+        let set: TrajectorySet =
+            serde_json::from_slice(&traj.read("trajectories.json")?).map_err(|e| failed(&param.trajectories, &e))?;
         let akr = input(job, &param.akr)?;
         let record: AkrRecord = serde_json::from_slice(&akr.read("akr.json")?).map_err(|e| failed(&param.akr, &e))?;
         let akr_dir = akr.file("akr.json")?.parent().unwrap_or(Path::new(".")).to_path_buf();
         let esdf = input(job, &param.esdf)?;
-        let header: crate::esdf::EsdfHeader = serde_json::from_slice(&esdf.read("esdf.json")?).map_err(|e| failed(&param.esdf, &e))?;
+        let header: crate::esdf::EsdfHeader =
+            serde_json::from_slice(&esdf.read("esdf.json")?).map_err(|e| failed(&param.esdf, &e))?;
         let scene = input(job, &param.scene_file)?;
         let scene_path = crate::scene::Scene::input_file(scene)?.to_path_buf();
         out.check_fps(&param.trajectories, &set)?;
         let group = out.group(&param.robot, &record.joints, record.base, record.arm);
-        let models = crate::akr::load_models(&akr_dir, set.trajectories.iter().flat_map(|t| t.grasps_used())).map_err(|e| failed(&param.akr, &e))?;
+        let models = crate::akr::load_models(&akr_dir, set.trajectories.iter().flat_map(|t| t.grasps_used()))
+            .map_err(|e| failed(&param.akr, &e))?;
         let task = out.tasks.len();
         let tcp_tip = |m: &Model| -> Result<(usize, usize), StageError> {
-            Ok((m.link(&record.tcp_link).map_err(|e| failed(&param.akr, &e))?, m.link(&record.tip_link).map_err(|e| failed(&param.akr, &e))?))
+            Ok((
+                m.link(&record.tcp_link).map_err(|e| failed(&param.akr, &e))?,
+                m.link(&record.tip_link).map_err(|e| failed(&param.akr, &e))?,
+            ))
         };
         for (k, t) in set.trajectories.iter().enumerate() {
             let m = &models[&t.grasp];
             let (tcp, tip) = tcp_tip(m)?;
             let (mut ee, mut tp) = (Vec::with_capacity(t.positions.len()), Vec::with_capacity(t.positions.len()));
             // Through a grasp switch the object stands still while released.
-            for poses in crate::akr::trajectory_poses(&models, &t.grasp_per_sample(), &t.positions).map_err(|e| failed(&param.trajectories, &e))? {
+            for poses in crate::akr::trajectory_poses(&models, &t.grasp_per_sample(), &t.positions)
+                .map_err(|e| failed(&param.trajectories, &e))?
+            {
                 ee.push(pose7(&poses[tcp]));
                 tp.push(pose7(&poses[tip]));
             }
             out.episodes.push(Episode { index: out.episodes.len(), task, group, trajectory: k, ee, tip: tp });
         }
         let render = read_renders(job, &param)?;
-        out.tasks.push(TaskData { param, record, akr_dir, models, placement: header.placement, goal_placement: header.goal_placement.unwrap_or(header.placement), set, lineage_digest: traj.digest.to_string(), scene_path, render, steps: Vec::new() });
+        out.tasks.push(TaskData {
+            param,
+            record,
+            akr_dir,
+            models,
+            placement: header.placement,
+            goal_placement: header.goal_placement.unwrap_or(header.placement),
+            set,
+            lineage_digest: traj.digest.to_string(),
+            scene_path,
+            render,
+            steps: Vec::new(),
+        });
     }
     // A robot that appears with several state sizes gets one group per size.
     for i in 0..out.groups.len() {
         let shared = out.groups.iter().filter(|g| g.robot == out.groups[i].robot).count() > 1;
-        out.groups[i].name = if shared { format!("{}-{}dof", out.groups[i].robot, out.groups[i].joints.len()) } else { out.groups[i].robot.clone() };
+        out.groups[i].name = if shared {
+            format!("{}-{}dof", out.groups[i].robot, out.groups[i].joints.len())
+        } else {
+            out.groups[i].robot.clone()
+        };
     }
     Ok(out)
 }
@@ -388,10 +485,14 @@ fn read_renders(job: &Job<'_>, param: &TaskParam) -> Result<Option<Renders>, Sta
 fn collect_sequence(job: &Job<'_>, param: TaskParam, out: &mut Collected) -> Result<(), StageError> {
     let failed = |what: &str, e: &dyn std::fmt::Display| StageError::Failed(format!("{what}: {e}"));
     let traj = input(job, &param.trajectories)?;
-    let set: TrajectorySet = serde_json::from_slice(&traj.read("trajectories.json")?).map_err(|e| failed(&param.trajectories, &e))?;
+    let set: TrajectorySet =
+        serde_json::from_slice(&traj.read("trajectories.json")?).map_err(|e| failed(&param.trajectories, &e))?;
     out.check_fps(&param.trajectories, &set)?;
     if set.steps.len() != param.steps.len() {
-        return Err(failed(&param.trajectories, &format!("{} step layouts for {} steps", set.steps.len(), param.steps.len())));
+        return Err(failed(
+            &param.trajectories,
+            &format!("{} step layouts for {} steps", set.steps.len(), param.steps.len()),
+        ));
     }
     let scene_path = crate::scene::Scene::input_file(input(job, &param.scene_file)?)?.to_path_buf();
     let mut steps = Vec::new();
@@ -399,16 +500,27 @@ fn collect_sequence(job: &Job<'_>, param: TaskParam, out: &mut Collected) -> Res
         let akr = input(job, &sp.akr)?;
         let record: AkrRecord = serde_json::from_slice(&akr.read("akr.json")?).map_err(|e| failed(&sp.akr, &e))?;
         let akr_dir = akr.file("akr.json")?.parent().unwrap_or(Path::new(".")).to_path_buf();
-        let header: crate::esdf::EsdfHeader = serde_json::from_slice(&input(job, &sp.esdf)?.read("esdf.json")?).map_err(|e| failed(&sp.esdf, &e))?;
-        let models = crate::akr::load_models(&akr_dir, crate::sequence::grasps_of_step(&set, k)).map_err(|e| failed(&sp.akr, &e))?;
-        steps.push(StepData { record, akr_dir, models, placement: header.placement, goal_placement: header.goal_placement.unwrap_or(header.placement) });
+        let header: crate::esdf::EsdfHeader =
+            serde_json::from_slice(&input(job, &sp.esdf)?.read("esdf.json")?).map_err(|e| failed(&sp.esdf, &e))?;
+        let models = crate::akr::load_models(&akr_dir, crate::sequence::grasps_of_step(&set, k))
+            .map_err(|e| failed(&sp.akr, &e))?;
+        steps.push(StepData {
+            record,
+            akr_dir,
+            models,
+            placement: header.placement,
+            goal_placement: header.goal_placement.unwrap_or(header.placement),
+        });
     }
     // The robot's joints, then each step's object joints under the object's name.
     let joints: Vec<String> = set
         .joints
         .iter()
         .map(|j| {
-            let named = j.strip_prefix("step").and_then(|r| r.split_once('/')).and_then(|(k, rest)| Some((param.steps.get(k.parse::<usize>().ok()?)?, rest)));
+            let named = j
+                .strip_prefix("step")
+                .and_then(|r| r.split_once('/'))
+                .and_then(|(k, rest)| Some((param.steps.get(k.parse::<usize>().ok()?)?, rest)));
             match named {
                 Some((sp, rest)) => crate::akr::sequence_name(&sp.object, rest),
                 None => j.clone(),
@@ -420,25 +532,59 @@ fn collect_sequence(job: &Job<'_>, param: TaskParam, out: &mut Collected) -> Res
     // The TCP (a robot link) and each step's tip (its object's ground link) among the
     // episode's links.
     let tcp_name = steps[0].record.tcp_link.clone();
-    let tips: Vec<String> = steps.iter().zip(&param.steps).map(|(sd, sp)| crate::akr::sequence_name(&sp.object, &sd.record.tip_link)).collect();
+    let tips: Vec<String> = steps
+        .iter()
+        .zip(&param.steps)
+        .map(|(sd, sp)| crate::akr::sequence_name(&sp.object, &sd.record.tip_link))
+        .collect();
     for (ti, t) in set.trajectories.iter().enumerate() {
-        let (links, poses) = sequence_poses(&steps, &param.steps, &set.steps, t).map_err(|e| failed(&param.trajectories, &e))?;
-        let tcp = links.iter().position(|l| l.name == tcp_name).ok_or_else(|| failed(&param.trajectories, &format!("no link `{tcp_name}`")))?;
-        let tip_at: Vec<usize> = tips.iter().map(|n| links.iter().position(|l| &l.name == n).ok_or_else(|| failed(&param.trajectories, &format!("no link `{n}`")))).collect::<Result<_, _>>()?;
+        let (links, poses) =
+            sequence_poses(&steps, &param.steps, &set.steps, t).map_err(|e| failed(&param.trajectories, &e))?;
+        let tcp = links
+            .iter()
+            .position(|l| l.name == tcp_name)
+            .ok_or_else(|| failed(&param.trajectories, &format!("no link `{tcp_name}`")))?;
+        let tip_at: Vec<usize> = tips
+            .iter()
+            .map(|n| {
+                links
+                    .iter()
+                    .position(|l| &l.name == n)
+                    .ok_or_else(|| failed(&param.trajectories, &format!("no link `{n}`")))
+            })
+            .collect::<Result<_, _>>()?;
         let step_of = t.step_per_sample();
         let ee = poses.iter().map(|p| pose7(&p[tcp])).collect();
         let tip = poses.iter().zip(&step_of).map(|(p, &k)| pose7(&p[tip_at[k]])).collect();
         out.episodes.push(Episode { index: out.episodes.len(), task, group, trajectory: ti, ee, tip });
     }
     let (first, last) = (&steps[0], steps.last().expect("steps"));
-    let (record, akr_dir, models, placement, goal_placement) = (first.record.clone(), first.akr_dir.clone(), first.models.clone(), last.placement, last.goal_placement);
+    let (record, akr_dir, models, placement, goal_placement) =
+        (first.record.clone(), first.akr_dir.clone(), first.models.clone(), last.placement, last.goal_placement);
     let render = read_renders(job, &param)?;
-    out.tasks.push(TaskData { param, record, akr_dir, models, placement, goal_placement, set, lineage_digest: traj.digest.to_string(), scene_path, render, steps });
+    out.tasks.push(TaskData {
+        param,
+        record,
+        akr_dir,
+        models,
+        placement,
+        goal_placement,
+        set,
+        lineage_digest: traj.digest.to_string(),
+        scene_path,
+        render,
+        steps,
+    });
     Ok(())
 }
 
 /// Every link of a sequence's episode posed per sample ([`crate::akr::sequence_poses`]).
-pub fn sequence_poses(steps: &[StepData], params: &[StepParam], layouts: &[crate::trajopt::StepLayout], t: &Trajectory) -> Result<crate::akr::SequencePoses, String> {
+pub fn sequence_poses(
+    steps: &[StepData],
+    params: &[StepParam],
+    layouts: &[crate::trajopt::StepLayout],
+    t: &Trajectory,
+) -> Result<crate::akr::SequencePoses, String> {
     crate::sequence::episode_poses(&by_step(steps, params), layouts, t)
 }
 
@@ -466,7 +612,10 @@ pub fn fixed_f32(values: Vec<f32>, size: usize) -> ArrayRef {
 /// have as many rows as the other columns.
 pub fn fixed_f32_rows(values: Vec<f32>, size: usize, rows: usize) -> ArrayRef {
     let item = Arc::new(Field::new("item", DataType::Float32, false));
-    Arc::new(FixedSizeListArray::try_new_with_length(item, size as i32, Arc::new(Float32Array::from(values)), None, rows).expect("values fill the rows"))
+    Arc::new(
+        FixedSizeListArray::try_new_with_length(item, size as i32, Arc::new(Float32Array::from(values)), None, rows)
+            .expect("values fill the rows"),
+    )
 }
 
 /// The field of a column array (non-null).
@@ -477,7 +626,8 @@ pub fn field_of(name: &str, a: &ArrayRef) -> Field {
 /// A record batch from named columns.
 pub fn batch(cols: Vec<(&str, ArrayRef)>) -> RecordBatch {
     let schema = Arc::new(Schema::new(cols.iter().map(|(n, a)| field_of(n, a)).collect::<Vec<_>>()));
-    RecordBatch::try_new(schema, cols.into_iter().map(|(_, a)| a).collect()).expect("columns of one length and their own types")
+    RecordBatch::try_new(schema, cols.into_iter().map(|(_, a)| a).collect())
+        .expect("columns of one length and their own types")
 }
 
 /// Rows per row group: large enough for scans, small enough that a reader can skip by
@@ -493,7 +643,12 @@ pub struct ParquetFile {
 }
 
 impl ParquetFile {
-    pub fn create(path: &Path, schema: &arrow_schema::SchemaRef, meta: Vec<(String, String)>, level: i32) -> Result<ParquetFile, DatasetError> {
+    pub fn create(
+        path: &Path,
+        schema: &arrow_schema::SchemaRef,
+        meta: Vec<(String, String)>,
+        level: i32,
+    ) -> Result<ParquetFile, DatasetError> {
         use parquet::basic::{Compression, ZstdLevel};
         use parquet::file::metadata::KeyValue;
         use parquet::file::properties::{EnabledStatistics, WriterProperties};
@@ -510,11 +665,15 @@ impl ParquetFile {
         let descr = parquet::arrow::ArrowSchemaConverter::new().convert(schema).map_err(|e| pq(&e))?;
         for c in descr.columns() {
             if matches!(c.physical_type(), parquet::basic::Type::DOUBLE | parquet::basic::Type::FLOAT) {
-                props = props.set_column_encoding(c.path().clone(), parquet::basic::Encoding::BYTE_STREAM_SPLIT).set_column_dictionary_enabled(c.path().clone(), false);
+                props = props
+                    .set_column_encoding(c.path().clone(), parquet::basic::Encoding::BYTE_STREAM_SPLIT)
+                    .set_column_dictionary_enabled(c.path().clone(), false);
             }
         }
         let file = std::fs::File::create(path).map_err(|e| DatasetError::Io { path: path.into(), source: e })?;
-        let w = parquet::arrow::ArrowWriter::try_new(std::io::BufWriter::new(file), schema.clone(), Some(props.build())).map_err(|e| pq(&e))?;
+        let w =
+            parquet::arrow::ArrowWriter::try_new(std::io::BufWriter::new(file), schema.clone(), Some(props.build()))
+                .map_err(|e| pq(&e))?;
         Ok(ParquetFile { path: path.into(), w, rows: 0 })
     }
 
@@ -537,7 +696,12 @@ impl ParquetFile {
 }
 
 /// Writes `b` as one Parquet file (see [`ParquetFile`]). Returns the file size in bytes.
-pub fn write_parquet(path: &Path, b: &RecordBatch, meta: Vec<(String, String)>, level: i32) -> Result<u64, DatasetError> {
+pub fn write_parquet(
+    path: &Path,
+    b: &RecordBatch,
+    meta: Vec<(String, String)>,
+    level: i32,
+) -> Result<u64, DatasetError> {
     let mut f = ParquetFile::create(path, &b.schema(), meta, level)?;
     f.write(b)?;
     Ok(f.close()?.1)
@@ -545,8 +709,13 @@ pub fn write_parquet(path: &Path, b: &RecordBatch, meta: Vec<(String, String)>, 
 
 /// The `automoma.columns` metadata value: the column table as JSON.
 pub fn columns_json(cols: &[Column]) -> String {
-    serde_json::to_string(&cols.iter().map(|(n, t, u, d)| serde_json::json!({ "name": n, "type": t, "unit": u, "description": d })).collect::<Vec<_>>())
-        .expect("strings serialise")
+    serde_json::to_string(
+        &cols
+            .iter()
+            .map(|(n, t, u, d)| serde_json::json!({ "name": n, "type": t, "unit": u, "description": d }))
+            .collect::<Vec<_>>(),
+    )
+    .expect("strings serialise")
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -554,8 +723,14 @@ pub fn columns_json(cols: &[Column]) -> String {
 
 /// Dataset paths of a task's assets.
 fn asset_paths(t: &TaskParam, grasp: usize) -> [String; 4] {
-    let scene = if t.scene_generated { format!("assets/{}/scene.toml", t.scene_file) } else { source_dest(&t.scene_file) };
-    [source_dest(&t.robot_file), format!("assets/{}/akr_{grasp}.urdf", t.akr), format!("assets/{}/object.urdf", t.scaled_object), scene]
+    let scene =
+        if t.scene_generated { format!("assets/{}/scene.toml", t.scene_file) } else { source_dest(&t.scene_file) };
+    [
+        source_dest(&t.robot_file),
+        format!("assets/{}/akr_{grasp}.urdf", t.akr),
+        format!("assets/{}/object.urdf", t.scaled_object),
+        scene,
+    ]
 }
 
 /// Where a source file goes in the dataset: project files under `assets/project/`, shared
@@ -571,22 +746,40 @@ fn episodes_batch(c: &Collected) -> RecordBatch {
     let n = c.episodes.len();
     let mut strings: Vec<StringBuilder> = (0..10).map(|_| StringBuilder::new()).collect();
     let mut paths: Vec<StringBuilder> = (0..7).map(|_| StringBuilder::new()).collect();
-    let mut grasp_ids = ListBuilder::new(Int32Builder::new()).with_field(Arc::new(Field::new("item", DataType::Int32, false)));
+    let mut grasp_ids =
+        ListBuilder::new(Int32Builder::new()).with_field(Arc::new(Field::new("item", DataType::Int32, false)));
     let pose_item = Arc::new(Field::new("item", DataType::Float64, false));
-    let mut grasp_poses = ListBuilder::new(arrow_array::builder::FixedSizeListBuilder::new(Float64Builder::new(), 7).with_field(pose_item.clone()))
-        .with_field(Arc::new(Field::new("item", DataType::FixedSizeList(pose_item, 7), false)));
-    let mut checks = ListBuilder::new(StringBuilder::new()).with_field(Arc::new(Field::new("item", DataType::Utf8, false)));
-    let mut step_akrs = ListBuilder::new(StringBuilder::new()).with_field(Arc::new(Field::new("item", DataType::Utf8, false)));
+    let mut grasp_poses = ListBuilder::new(
+        arrow_array::builder::FixedSizeListBuilder::new(Float64Builder::new(), 7).with_field(pose_item.clone()),
+    )
+    .with_field(Arc::new(Field::new("item", DataType::FixedSizeList(pose_item, 7), false)));
+    let mut checks =
+        ListBuilder::new(StringBuilder::new()).with_field(Arc::new(Field::new("item", DataType::Utf8, false)));
+    let mut step_akrs =
+        ListBuilder::new(StringBuilder::new()).with_field(Arc::new(Field::new("item", DataType::Utf8, false)));
     let f = |k: usize| -> Vec<f64> { Vec::with_capacity(n * k) };
-    let (mut placement, mut goal_placement, mut start, mut goal, mut dt, mut dur, mut be, mut ae) = (f(7), f(7), f(1), f(1), f(1), f(1), f(1), f(1));
+    let (mut placement, mut goal_placement, mut start, mut goal, mut dt, mut dur, mut be, mut ae) =
+        (f(7), f(7), f(1), f(1), f(1), f(1), f(1), f(1));
     let (mut mtt, mut mtr, mut mc) = (f(1), f(1), f(1));
-    let (mut index, mut length, mut iters, mut seed, mut clusters) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut index, mut length, mut iters, mut seed, mut clusters) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let mut valid = BooleanBuilder::new();
     for e in &c.episodes {
         let t = &c.tasks[e.task];
         let p = &t.param;
         let tr = c.trajectory(e);
-        for (b, v) in strings.iter_mut().zip([&p.name, &p.id, &p.kind, &p.instruction(), &p.robot, &p.object, &p.scene, &c.groups[e.group].name, &p.joint, &p.handle]) {
+        for (b, v) in strings.iter_mut().zip([
+            &p.name,
+            &p.id,
+            &p.kind,
+            &p.instruction(),
+            &p.robot,
+            &p.object,
+            &p.scene,
+            &c.groups[e.group].name,
+            &p.joint,
+            &p.handle,
+        ]) {
             b.append_value(v);
         }
         let [robot, akr, object, scene] = asset_paths(p, tr.grasp);
@@ -639,7 +832,8 @@ fn episodes_batch(c: &Collected) -> RecordBatch {
     let f64a = |v: Vec<f64>| Arc::new(Float64Array::from(v)) as ArrayRef;
     let i64a = |v: Vec<i64>| Arc::new(arrow_array::Int64Array::from(v)) as ArrayRef;
     let item_i64 = Arc::new(Field::new("item", DataType::Int64, false));
-    let clusters: ArrayRef = Arc::new(FixedSizeListArray::new(item_i64, 2, Arc::new(arrow_array::Int64Array::from(clusters)), None));
+    let clusters: ArrayRef =
+        Arc::new(FixedSizeListArray::new(item_i64, 2, Arc::new(arrow_array::Int64Array::from(clusters)), None));
     let mut next = || s.next().expect("ten string columns");
     let cols: Vec<(&str, ArrayRef)> = vec![
         ("episode_index", i64a(index)),
@@ -681,7 +875,10 @@ fn episodes_batch(c: &Collected) -> RecordBatch {
         ("lineage_artefact", pth.next().expect("path")),
         ("lineage_digest", pth.next().expect("path")),
     ];
-    debug_assert_eq!(cols.iter().map(|c| c.0).collect::<Vec<_>>(), EPISODE_COLUMNS.iter().map(|c| c.0).collect::<Vec<_>>());
+    debug_assert_eq!(
+        cols.iter().map(|c| c.0).collect::<Vec<_>>(),
+        EPISODE_COLUMNS.iter().map(|c| c.0).collect::<Vec<_>>()
+    );
     batch(cols)
 }
 
@@ -689,7 +886,8 @@ fn episodes_batch(c: &Collected) -> RecordBatch {
 pub fn steps_batch(c: &Collected, g: &Group, episodes: &[&Episode]) -> RecordBatch {
     let rows: usize = episodes.iter().map(|e| c.trajectory(e).positions.len()).sum();
     let n = g.joints.len();
-    let (mut ep, mut frame, mut grasp, mut ts) = (Vec::with_capacity(rows), Vec::with_capacity(rows), Vec::with_capacity(rows), Vec::with_capacity(rows));
+    let (mut ep, mut frame, mut grasp, mut ts) =
+        (Vec::with_capacity(rows), Vec::with_capacity(rows), Vec::with_capacity(rows), Vec::with_capacity(rows));
     let mut step = Vec::with_capacity(rows);
     let v = |k: usize| -> Vec<f32> { Vec::with_capacity(rows * k) };
     let (mut bx, mut by, mut byaw, mut gripper) = (v(1), v(1), v(1), v(1));
@@ -737,7 +935,10 @@ pub fn steps_batch(c: &Collected, g: &Group, episodes: &[&Episode]) -> RecordBat
         ("grasp", Arc::new(arrow_array::Int32Array::from(grasp))),
         ("step", Arc::new(arrow_array::Int32Array::from(step))),
     ];
-    debug_assert_eq!(cols.iter().map(|c| c.0).collect::<Vec<_>>(), STEP_COLUMNS.iter().map(|c| c.0).collect::<Vec<_>>());
+    debug_assert_eq!(
+        cols.iter().map(|c| c.0).collect::<Vec<_>>(),
+        STEP_COLUMNS.iter().map(|c| c.0).collect::<Vec<_>>()
+    );
     batch(cols)
 }
 
@@ -783,7 +984,12 @@ pub const CARD_FORMAT: &str = "automoma-dataset";
 
 /// Writes the Parquet layout, the assets and the card (plus the exports in `formats`) into
 /// `root`.
-pub fn write(c: &Collected, job: &Job<'_>, root: &Path, settings: &crate::pipeline::DatasetSettings) -> Result<Card, StageError> {
+pub fn write(
+    c: &Collected,
+    job: &Job<'_>,
+    root: &Path,
+    settings: &crate::pipeline::DatasetSettings,
+) -> Result<Card, StageError> {
     let (formats, level) = (&settings.formats, settings.zstd_level);
     let mut files: BTreeMap<String, Vec<FileEntry>> = BTreeMap::new();
     let common = |cols: &[Column]| {
@@ -795,7 +1001,12 @@ pub fn write(c: &Collected, job: &Job<'_>, root: &Path, settings: &crate::pipeli
     };
     let eb = episodes_batch(c);
     let bytes = write_parquet(&root.join("episodes.parquet"), &eb, common(EPISODE_COLUMNS), level)?;
-    files.entry("episodes".into()).or_default().push(FileEntry { path: "episodes.parquet".into(), rows: eb.num_rows() as u64, bytes, of: String::new() });
+    files.entry("episodes".into()).or_default().push(FileEntry {
+        path: "episodes.parquet".into(),
+        rows: eb.num_rows() as u64,
+        bytes,
+        of: String::new(),
+    });
     // Steps: whole episodes, written in batches of about ROWS_PER_BATCH rows; a file is closed
     // once its size passes the target, so files stay near it.
     let target = settings.file_target_mb as u64 * 1024 * 1024;
@@ -834,8 +1045,16 @@ pub fn write(c: &Collected, job: &Job<'_>, root: &Path, settings: &crate::pipeli
         tasks.push(serde_json::json!({ "id": t.param.id, "instruction": t.param.instruction(), "robot": t.param.robot, "object": t.param.object,
             "scene": t.param.scene, "joint": t.param.joint, "start": t.param.start, "goal": t.param.goal, "validity": v }));
     }
-    let uniq = |f: &dyn Fn(&TaskParam) -> &String| -> Vec<String> { c.tasks.iter().map(|t| f(&t.param).clone()).collect::<std::collections::BTreeSet<_>>().into_iter().collect() };
-    let cols = |t: &[Column]| serde_json::Value::Array(t.iter().map(|(n, ty, u, d)| serde_json::json!({ "name": n, "type": ty, "unit": u, "description": d })).collect());
+    let uniq = |f: &dyn Fn(&TaskParam) -> &String| -> Vec<String> {
+        c.tasks.iter().map(|t| f(&t.param).clone()).collect::<std::collections::BTreeSet<_>>().into_iter().collect()
+    };
+    let cols = |t: &[Column]| {
+        serde_json::Value::Array(
+            t.iter()
+                .map(|(n, ty, u, d)| serde_json::json!({ "name": n, "type": ty, "unit": u, "description": d }))
+                .collect(),
+        )
+    };
     let card = Card {
         format: CARD_FORMAT.into(),
         version: 1,
@@ -861,7 +1080,8 @@ pub fn write(c: &Collected, job: &Job<'_>, root: &Path, settings: &crate::pipeli
 
 /// Dataset path of a task's `render.json`.
 pub fn render_info_path(task_id: &str) -> String {
-    let clean: String = task_id.chars().map(|c| if c.is_ascii_alphanumeric() || "-.".contains(c) { c } else { '_' }).collect();
+    let clean: String =
+        task_id.chars().map(|c| if c.is_ascii_alphanumeric() || "-.".contains(c) { c } else { '_' }).collect();
     format!("renders/info/{clean}.json")
 }
 
@@ -875,10 +1095,19 @@ pub fn render_columns() -> Vec<Column> {
 
 /// Every task's renders, by group, as `renders/<group>/part-NNNNN.parquet` (files closed once
 /// past `target` bytes), and each task's `render.json` under `renders/info/`.
-fn write_renders(c: &Collected, root: &Path, target: u64, level: i32, files: &mut BTreeMap<String, Vec<FileEntry>>) -> Result<(), StageError> {
+fn write_renders(
+    c: &Collected,
+    root: &Path,
+    target: u64,
+    level: i32,
+    files: &mut BTreeMap<String, Vec<FileEntry>>,
+) -> Result<(), StageError> {
     let cols = render_columns();
     for (gi, g) in c.groups.iter().enumerate() {
-        let meta = vec![("automoma.columns".to_string(), columns_json(&cols)), ("automoma.pipeline".to_string(), c.pipeline.clone())];
+        let meta = vec![
+            ("automoma.columns".to_string(), columns_json(&cols)),
+            ("automoma.pipeline".to_string(), c.pipeline.clone()),
+        ];
         let mut w = PartWriter::new(root, format!("renders/{}", g.name), meta, level, target, &g.name);
         for (ti, t) in c.tasks.iter().enumerate() {
             let Some(r) = &t.render else { continue };
@@ -888,13 +1117,24 @@ fn write_renders(c: &Collected, root: &Path, target: u64, level: i32, files: &mu
             let info = root.join(render_info_path(&t.param.id));
             std::fs::create_dir_all(info.parent().expect("has a parent")).map_err(|e| StageError::io(&info, e))?;
             std::fs::write(&info, &r.record_bytes).map_err(|e| StageError::io(&info, e))?;
-            let episode_of: BTreeMap<usize, i64> = c.episodes.iter().filter(|e| e.task == ti).map(|e| (e.trajectory, e.index as i64)).collect();
+            let episode_of: BTreeMap<usize, i64> =
+                c.episodes.iter().filter(|e| e.task == ti).map(|e| (e.trajectory, e.index as i64)).collect();
             for b in &r.rows {
-                let tr = b.column_by_name("trajectory").and_then(|a| a.as_any().downcast_ref::<arrow_array::Int32Array>().cloned()).ok_or_else(|| StageError::Failed("render.parquet: no int32 column `trajectory`".into()))?;
-                let ep: Vec<i64> = tr.iter().map(|k| episode_of.get(&(k.unwrap_or(-1) as usize)).copied().unwrap_or(-1)).collect();
-                let mut out: Vec<(&str, ArrayRef)> = vec![("episode_index", Arc::new(arrow_array::Int64Array::from(ep)))];
+                let tr = b
+                    .column_by_name("trajectory")
+                    .and_then(|a| a.as_any().downcast_ref::<arrow_array::Int32Array>().cloned())
+                    .ok_or_else(|| StageError::Failed("render.parquet: no int32 column `trajectory`".into()))?;
+                let ep: Vec<i64> =
+                    tr.iter().map(|k| episode_of.get(&(k.unwrap_or(-1) as usize)).copied().unwrap_or(-1)).collect();
+                let mut out: Vec<(&str, ArrayRef)> =
+                    vec![("episode_index", Arc::new(arrow_array::Int64Array::from(ep)))];
                 for (name, ..) in cols.iter().skip(1) {
-                    out.push((name, b.column_by_name(name).cloned().ok_or_else(|| StageError::Failed(format!("render.parquet: no column `{name}`")))?));
+                    out.push((
+                        name,
+                        b.column_by_name(name)
+                            .cloned()
+                            .ok_or_else(|| StageError::Failed(format!("render.parquet: no column `{name}`")))?,
+                    ));
                 }
                 w.write(&batch(out))?;
             }
@@ -921,7 +1161,14 @@ struct PartWriter<'a> {
 }
 
 impl<'a> PartWriter<'a> {
-    fn new(root: &'a Path, prefix: String, meta: Vec<(String, String)>, level: i32, target: u64, of: &str) -> PartWriter<'a> {
+    fn new(
+        root: &'a Path,
+        prefix: String,
+        meta: Vec<(String, String)>,
+        level: i32,
+        target: u64,
+        of: &str,
+    ) -> PartWriter<'a> {
         PartWriter { root, prefix, meta, level, target, of: of.into(), open: None, done: Vec::new() }
     }
 
@@ -960,7 +1207,10 @@ fn copy_assets(job: &Job<'_>, root: &Path) -> Result<(), StageError> {
     for i in job.inputs {
         let dest = match (i.role.as_str(), i.stage) {
             ("asset" | "licence", None) => vec![(source_dest(&i.label), i.files.first().map(|f| f.1.clone()))],
-            (_, Some(StageKind::Akr | StageKind::ScaleObject | StageKind::GenerateObject | StageKind::GenerateScene)) => i.files.iter().map(|(n, p)| (format!("assets/{}/{n}", i.label), Some(p.clone()))).collect(),
+            (
+                _,
+                Some(StageKind::Akr | StageKind::ScaleObject | StageKind::GenerateObject | StageKind::GenerateScene),
+            ) => i.files.iter().map(|(n, p)| (format!("assets/{}/{n}", i.label), Some(p.clone()))).collect(),
             _ => continue,
         };
         for (rel, src) in dest {
@@ -1002,34 +1252,75 @@ impl Stage for DatasetStage {
 /// the dataset's own AKR URDFs and scene files, with the cameras of `settings`. Writes
 /// `out/<group>/part-00000.parquet` (the columns of `renders/`) and `out/info/<k>.json` (one
 /// per AKR and scene, named in the rows' `render_info`-like order). Returns the files written.
-pub fn rerender(dir: &Path, settings: &crate::pipeline::RenderSettings, seed: u64, out: &Path, gpu: &crate::gpu::Gpu) -> Result<Vec<FileEntry>, StageError> {
+pub fn rerender(
+    dir: &Path,
+    settings: &crate::pipeline::RenderSettings,
+    seed: u64,
+    out: &Path,
+    gpu: &crate::gpu::Gpu,
+) -> Result<Vec<FileEntry>, StageError> {
     use arrow_array::{Array, Float32Array, Int64Array, ListArray, StringArray};
     let card = read_card(dir)?;
     let bad = |m: String| StageError::Failed(format!("{}: {m}", dir.display()));
     let mut eps: Vec<(i64, String, String, String, usize, f64, String)> = Vec::new(); // index, group, akr, scene, grasp, dt, object
     for b in read_parquet(&dir.join("episodes.parquet"))? {
-        let s = |n: &str| b.column_by_name(n).and_then(|c| c.as_any().downcast_ref::<StringArray>().cloned()).ok_or_else(|| bad(format!("episodes.parquet has no string column `{n}`")));
-        let (group, akr, scene, object, kind) = (s("group")?, s("akr_urdf")?, s("scene_file")?, s("object")?, s("task_kind")?);
-        let idx = b.column_by_name("episode_index").and_then(|c| c.as_any().downcast_ref::<Int64Array>().cloned()).ok_or_else(|| bad("no episode_index".into()))?;
-        let dt = b.column_by_name("dt_s").and_then(|c| c.as_any().downcast_ref::<Float64Array>().cloned()).ok_or_else(|| bad("no dt_s".into()))?;
-        let grasps = b.column_by_name("grasp_ids").and_then(|c| c.as_any().downcast_ref::<ListArray>().cloned()).ok_or_else(|| bad("no grasp_ids".into()))?;
+        let s = |n: &str| {
+            b.column_by_name(n)
+                .and_then(|c| c.as_any().downcast_ref::<StringArray>().cloned())
+                .ok_or_else(|| bad(format!("episodes.parquet has no string column `{n}`")))
+        };
+        let (group, akr, scene, object, kind) =
+            (s("group")?, s("akr_urdf")?, s("scene_file")?, s("object")?, s("task_kind")?);
+        let idx = b
+            .column_by_name("episode_index")
+            .and_then(|c| c.as_any().downcast_ref::<Int64Array>().cloned())
+            .ok_or_else(|| bad("no episode_index".into()))?;
+        let dt = b
+            .column_by_name("dt_s")
+            .and_then(|c| c.as_any().downcast_ref::<Float64Array>().cloned())
+            .ok_or_else(|| bad("no dt_s".into()))?;
+        let grasps = b
+            .column_by_name("grasp_ids")
+            .and_then(|c| c.as_any().downcast_ref::<ListArray>().cloned())
+            .ok_or_else(|| bad("no grasp_ids".into()))?;
         for r in 0..b.num_rows() {
             // A sequence's states are no one AKR's: not replayed yet.
             if kind.value(r) == "sequence" {
                 continue;
             }
             let g = grasps.value(r);
-            let g0 = g.as_any().downcast_ref::<arrow_array::Int32Array>().and_then(|a| a.iter().next().flatten()).unwrap_or(0) as usize;
-            eps.push((idx.value(r), group.value(r).to_string(), akr.value(r).to_string(), scene.value(r).to_string(), g0, dt.value(r), object.value(r).to_string()));
+            let g0 = g
+                .as_any()
+                .downcast_ref::<arrow_array::Int32Array>()
+                .and_then(|a| a.iter().next().flatten())
+                .unwrap_or(0) as usize;
+            eps.push((
+                idx.value(r),
+                group.value(r).to_string(),
+                akr.value(r).to_string(),
+                scene.value(r).to_string(),
+                g0,
+                dt.value(r),
+                object.value(r).to_string(),
+            ));
         }
     }
     let mut states: BTreeMap<i64, Vec<Vec<f64>>> = BTreeMap::new();
     let mut held: BTreeMap<i64, Vec<Option<usize>>> = BTreeMap::new();
     for f in card.files.get("steps").into_iter().flatten() {
         for b in read_parquet(&dir.join(&f.path))? {
-            let idx = b.column_by_name("episode_index").and_then(|c| c.as_any().downcast_ref::<Int64Array>().cloned()).ok_or_else(|| bad(format!("{}: no episode_index", f.path)))?;
-            let st = b.column_by_name("state").and_then(|c| c.as_any().downcast_ref::<FixedSizeListArray>().cloned()).ok_or_else(|| bad(format!("{}: no state", f.path)))?;
-            let gr = b.column_by_name("grasp").and_then(|c| c.as_any().downcast_ref::<arrow_array::Int32Array>().cloned()).ok_or_else(|| bad(format!("{}: no grasp", f.path)))?;
+            let idx = b
+                .column_by_name("episode_index")
+                .and_then(|c| c.as_any().downcast_ref::<Int64Array>().cloned())
+                .ok_or_else(|| bad(format!("{}: no episode_index", f.path)))?;
+            let st = b
+                .column_by_name("state")
+                .and_then(|c| c.as_any().downcast_ref::<FixedSizeListArray>().cloned())
+                .ok_or_else(|| bad(format!("{}: no state", f.path)))?;
+            let gr = b
+                .column_by_name("grasp")
+                .and_then(|c| c.as_any().downcast_ref::<arrow_array::Int32Array>().cloned())
+                .ok_or_else(|| bad(format!("{}: no grasp", f.path)))?;
             for r in 0..b.num_rows() {
                 let v = st.value(r);
                 let v = v.as_any().downcast_ref::<Float32Array>().ok_or_else(|| bad("state is not float32".into()))?;
@@ -1043,7 +1334,8 @@ pub fn rerender(dir: &Path, settings: &crate::pipeline::RenderSettings, seed: u6
     }
     let mut files = Vec::new();
     let cols = render_columns();
-    let groups: Vec<String> = eps.iter().map(|e| e.1.clone()).collect::<std::collections::BTreeSet<_>>().into_iter().collect();
+    let groups: Vec<String> =
+        eps.iter().map(|e| e.1.clone()).collect::<std::collections::BTreeSet<_>>().into_iter().collect();
     let mut info_no = 0;
     for g in groups {
         let mut combos: Vec<(String, String)> = Vec::new();
@@ -1056,15 +1348,38 @@ pub fn rerender(dir: &Path, settings: &crate::pipeline::RenderSettings, seed: u6
         let rel = format!("{g}/part-00000.parquet");
         let mut file: Option<ParquetFile> = None;
         for (akr, scene) in combos {
-            let members: Vec<&(i64, String, String, String, usize, f64, String)> = eps.iter().filter(|e| e.1 == g && e.2 == akr && e.3 == scene).collect();
-            let trajs: Vec<crate::render::Replay<'_>> = members.iter().map(|e| (held.get(&e.0).cloned().unwrap_or_default(), states.get(&e.0).map(|v| v.as_slice()).unwrap_or(&[]))).collect();
+            let members: Vec<&(i64, String, String, String, usize, f64, String)> =
+                eps.iter().filter(|e| e.1 == g && e.2 == akr && e.3 == scene).collect();
+            let trajs: Vec<crate::render::Replay<'_>> = members
+                .iter()
+                .map(|e| {
+                    (held.get(&e.0).cloned().unwrap_or_default(), states.get(&e.0).map(|v| v.as_slice()).unwrap_or(&[]))
+                })
+                .collect();
             let akr_dir = dir.join(&akr).parent().map(Path::to_path_buf).unwrap_or_default();
-            let (b, rec) = crate::render::render_trajectories(gpu, settings, seed, &akr_dir, &dir.join(&scene), &members[0].6, &trajs, members[0].5)?;
+            let (b, rec) = crate::render::render_trajectories(
+                gpu,
+                settings,
+                seed,
+                &akr_dir,
+                &dir.join(&scene),
+                &members[0].6,
+                &trajs,
+                members[0].5,
+            )?;
             let info = out.join(format!("info/{info_no:03}.json"));
             info_no += 1;
             std::fs::create_dir_all(info.parent().expect("parent")).map_err(|e| StageError::io(&info, e))?;
-            std::fs::write(&info, serde_json::to_vec_pretty(&serde_json::json!({ "akr_urdf": akr, "scene_file": scene, "render": rec })).expect("json")).map_err(|e| StageError::io(&info, e))?;
-            let tr = b.column_by_name("trajectory").and_then(|a| a.as_any().downcast_ref::<arrow_array::Int32Array>().cloned()).expect("render rows have trajectory");
+            std::fs::write(
+                &info,
+                serde_json::to_vec_pretty(&serde_json::json!({ "akr_urdf": akr, "scene_file": scene, "render": rec }))
+                    .expect("json"),
+            )
+            .map_err(|e| StageError::io(&info, e))?;
+            let tr = b
+                .column_by_name("trajectory")
+                .and_then(|a| a.as_any().downcast_ref::<arrow_array::Int32Array>().cloned())
+                .expect("render rows have trajectory");
             let ep: Vec<i64> = tr.iter().map(|k| members[k.unwrap_or(0) as usize].0).collect();
             let mut c2: Vec<(&str, ArrayRef)> = vec![("episode_index", Arc::new(Int64Array::from(ep)))];
             for (name, ..) in cols.iter().skip(1) {
@@ -1072,7 +1387,12 @@ pub fn rerender(dir: &Path, settings: &crate::pipeline::RenderSettings, seed: u6
             }
             let nb = batch(c2);
             if file.is_none() {
-                file = Some(ParquetFile::create(&out.join(&rel), &nb.schema(), vec![("automoma.columns".into(), columns_json(&cols))], 1)?);
+                file = Some(ParquetFile::create(
+                    &out.join(&rel),
+                    &nb.schema(),
+                    vec![("automoma.columns".into(), columns_json(&cols))],
+                    1,
+                )?);
             }
             file.as_mut().expect("open").write(&nb)?;
         }
@@ -1088,9 +1408,13 @@ pub fn rerender(dir: &Path, settings: &crate::pipeline::RenderSettings, seed: u6
 pub fn read_card(dir: &Path) -> Result<Card, DatasetError> {
     let p = dir.join(CARD_FILE);
     let bytes = std::fs::read(&p).map_err(|e| DatasetError::Io { path: p.clone(), source: e })?;
-    let card: Card = serde_json::from_slice(&bytes).map_err(|e| DatasetError::Input { what: p.display().to_string(), message: e.to_string() })?;
+    let card: Card = serde_json::from_slice(&bytes)
+        .map_err(|e| DatasetError::Input { what: p.display().to_string(), message: e.to_string() })?;
     if card.format != CARD_FORMAT {
-        return Err(DatasetError::Input { what: p.display().to_string(), message: format!("format: expected `{CARD_FORMAT}`, found `{}`", card.format) });
+        return Err(DatasetError::Input {
+            what: p.display().to_string(),
+            message: format!("format: expected `{CARD_FORMAT}`, found `{}`", card.format),
+        });
     }
     Ok(card)
 }
@@ -1099,7 +1423,10 @@ pub fn read_card(dir: &Path) -> Result<Card, DatasetError> {
 pub fn read_parquet(path: &Path) -> Result<Vec<RecordBatch>, DatasetError> {
     let pq = |e: &dyn std::fmt::Display| DatasetError::Parquet { path: path.into(), message: e.to_string() };
     let f = std::fs::File::open(path).map_err(|e| DatasetError::Io { path: path.into(), source: e })?;
-    let r = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(f).map_err(|e| pq(&e))?.build().map_err(|e| pq(&e))?;
+    let r = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(f)
+        .map_err(|e| pq(&e))?
+        .build()
+        .map_err(|e| pq(&e))?;
     r.map(|b| b.map_err(|e| pq(&e))).collect()
 }
 
@@ -1113,22 +1440,26 @@ mod tests {
         assert_eq!(source_dest("shared/assets/franka/x.urdf"), "assets/shared/assets/franka/x.urdf");
         // ../../../shared from assets/project/assets/robots lands in assets/shared.
         let from = Path::new("assets/project/assets/robots");
-        let to: PathBuf = from.join("../../../shared/assets/franka/x.urdf").components().fold(PathBuf::new(), |mut p, c| {
-            match c {
-                std::path::Component::ParentDir => {
-                    p.pop();
+        let to: PathBuf =
+            from.join("../../../shared/assets/franka/x.urdf").components().fold(PathBuf::new(), |mut p, c| {
+                match c {
+                    std::path::Component::ParentDir => {
+                        p.pop();
+                    }
+                    c => p.push(c),
                 }
-                c => p.push(c),
-            }
-            p
-        });
+                p
+            });
         assert_eq!(to, Path::new("assets/shared/assets/franka/x.urdf"));
     }
 
     #[test]
     fn parquet_round_trips_with_metadata() {
         let d = tempfile::tempdir().unwrap();
-        let b = batch(vec![("a", Arc::new(arrow_array::Int64Array::from(vec![1, 2, 3])) as ArrayRef), ("p", fixed_f64(vec![0.0; 21], 7))]);
+        let b = batch(vec![
+            ("a", Arc::new(arrow_array::Int64Array::from(vec![1, 2, 3])) as ArrayRef),
+            ("p", fixed_f64(vec![0.0; 21], 7)),
+        ]);
         let p = d.path().join("x.parquet");
         write_parquet(&p, &b, vec![("k".into(), "v".into())], 1).unwrap();
         let back = read_parquet(&p).unwrap();

@@ -159,9 +159,14 @@ impl Esdf {
         let h = grid.voxel;
         let tris: Vec<[Point3<f64>; 3]> = meshes
             .iter()
-            .flat_map(|m| m.triangles.iter().map(|t| [m.vertices[t[0] as usize], m.vertices[t[1] as usize], m.vertices[t[2] as usize]]))
+            .flat_map(|m| {
+                m.triangles
+                    .iter()
+                    .map(|t| [m.vertices[t[0] as usize], m.vertices[t[1] as usize], m.vertices[t[2] as usize]])
+            })
             .collect();
-        let solid_of: Vec<u32> = meshes.iter().enumerate().flat_map(|(s, m)| std::iter::repeat_n(s as u32, m.triangles.len())).collect();
+        let solid_of: Vec<u32> =
+            meshes.iter().enumerate().flat_map(|(s, m)| std::iter::repeat_n(s as u32, m.triangles.len())).collect();
 
         // (1) Surface voxels, per z slab in parallel.
         let reach2 = 0.75 * h * h; // (half the voxel diagonal)^2
@@ -237,7 +242,11 @@ impl Esdf {
                     while crossed < hits.len() && hits[crossed].0 < zc {
                         let s = hits[crossed].1 as usize;
                         odd[s] = !odd[s];
-                        if odd[s] { odd_count += 1 } else { odd_count -= 1 }
+                        if odd[s] {
+                            odd_count += 1
+                        } else {
+                            odd_count -= 1
+                        }
                         crossed += 1;
                     }
                     *f = odd_count > 0;
@@ -258,7 +267,14 @@ impl Esdf {
                 if !inside_at(i, j, k) {
                     return true;
                 }
-                let nb = [(i.wrapping_sub(1), j, k), (i + 1, j, k), (i, j.wrapping_sub(1), k), (i, j + 1, k), (i, j, k.wrapping_sub(1)), (i, j, k + 1)];
+                let nb = [
+                    (i.wrapping_sub(1), j, k),
+                    (i + 1, j, k),
+                    (i, j.wrapping_sub(1), k),
+                    (i, j + 1, k),
+                    (i, j, k.wrapping_sub(1)),
+                    (i, j, k + 1),
+                ];
                 nb.iter().any(|&(a, b, c)| a < nx && b < ny && c < nz && !inside_at(a, b, c))
             })
             .collect();
@@ -266,7 +282,8 @@ impl Esdf {
         // (3) Exact squared EDT to surface-voxel centres, axis by axis.
         let mut d2: Vec<f32> = surface.iter().map(|&s| if s { 0.0 } else { f32::INFINITY }).collect();
         // x lines are contiguous.
-        d2.par_chunks_mut(nx).for_each_init(|| (Vec::new(), Vec::new(), Vec::new()), |(v, z, d), line| edt_1d(line, v, z, d));
+        d2.par_chunks_mut(nx)
+            .for_each_init(|| (Vec::new(), Vec::new(), Vec::new()), |(v, z, d), line| edt_1d(line, v, z, d));
         // y and z lines: gather, transform, scatter (per z slab for y; per y row for z).
         d2.par_chunks_mut(nx * ny).for_each_init(
             || (Vec::new(), Vec::new(), Vec::new(), vec![0.0f32; ny]),
@@ -328,7 +345,8 @@ impl Esdf {
             frac[a] = if g.dims[a] > 1 { u - i as f64 } else { 0.0 };
         }
         let (nx, ny) = (g.dims[0], g.dims[1]);
-        let (dx, dy, dz) = (usize::from(g.dims[0] > 1), if g.dims[1] > 1 { nx } else { 0 }, if g.dims[2] > 1 { nx * ny } else { 0 });
+        let (dx, dy, dz) =
+            (usize::from(g.dims[0] > 1), if g.dims[1] > 1 { nx } else { 0 }, if g.dims[2] > 1 { nx * ny } else { 0 });
         let i0 = g.index(base[0], base[1], base[2]);
         let d = &self.dist;
         let lerp = |a: f32, b: f32, t: f64| a as f64 + (b as f64 - a as f64) * t;
@@ -360,11 +378,18 @@ impl Esdf {
             self.dist[g.index(i, j, k)] as f64
         };
         let [fx, fy, fz] = frac;
-        let c = [[[at(0, 0, 0), at(0, 0, 1)], [at(0, 1, 0), at(0, 1, 1)]], [[at(1, 0, 0), at(1, 0, 1)], [at(1, 1, 0), at(1, 1, 1)]]];
+        let c = [
+            [[at(0, 0, 0), at(0, 0, 1)], [at(0, 1, 0), at(0, 1, 1)]],
+            [[at(1, 0, 0), at(1, 0, 1)], [at(1, 1, 0), at(1, 1, 1)]],
+        ];
         let lerp = |a: f64, b: f64, t: f64| a + (b - a) * t;
         let cx = |j: usize, k: usize| lerp(c[0][j][k], c[1][j][k], fx);
         let v = lerp(lerp(cx(0, 0), cx(1, 0), fy), lerp(cx(0, 1), cx(1, 1), fy), fz);
-        let dx = lerp(lerp(c[1][0][0] - c[0][0][0], c[1][1][0] - c[0][1][0], fy), lerp(c[1][0][1] - c[0][0][1], c[1][1][1] - c[0][1][1], fy), fz);
+        let dx = lerp(
+            lerp(c[1][0][0] - c[0][0][0], c[1][1][0] - c[0][1][0], fy),
+            lerp(c[1][0][1] - c[0][0][1], c[1][1][1] - c[0][1][1], fy),
+            fz,
+        );
         let dy = lerp(cx(1, 0) - cx(0, 0), cx(1, 1) - cx(0, 1), fz);
         let dz = lerp(cx(0, 1), cx(1, 1), fy) - lerp(cx(0, 0), cx(1, 0), fy);
         (v, Vector3::new(dx, dy, dz) / g.voxel)
@@ -534,21 +559,35 @@ impl<'a> FieldInputs<'a> {
         use crate::stage::StageError;
         let failed = |e: &dyn std::fmt::Display| StageError::Failed(e.to_string());
         let settings = job.param("settings")?;
-        let scene_in = job.inputs_with_role("scene").next().ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "scene".into() })?;
+        let scene_in = job
+            .inputs_with_role("scene")
+            .next()
+            .ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "scene".into() })?;
         let scene = crate::scene::Scene::load(crate::scene::Scene::input_file(scene_in)?).map_err(|e| failed(&e))?;
-        let object_in = job.inputs_with_role("object").next().ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "object".into() })?;
-        let object = crate::kinematics::Model::from_urdf_file(object_in.file("object.urdf")?).map_err(|e| failed(&e))?;
-        let place = *scene.placement(placement).ok_or_else(|| StageError::Failed(format!("scene `{}` places no object `{placement}`", scene.name)))?;
+        let object_in = job
+            .inputs_with_role("object")
+            .next()
+            .ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "object".into() })?;
+        let object =
+            crate::kinematics::Model::from_urdf_file(object_in.file("object.urdf")?).map_err(|e| failed(&e))?;
+        let place = *scene
+            .placement(placement)
+            .ok_or_else(|| StageError::Failed(format!("scene `{}` places no object `{placement}`", scene.name)))?;
         let states: Vec<OtherState> = job.param_opt("others")?.unwrap_or_default();
         let inputs: Vec<&crate::stage::InputArtefact> = job.inputs_with_role("other").collect();
         if inputs.len() != states.len() {
-            return Err(StageError::Param { name: "others".into(), message: format!("{} object states for {} `other` inputs", states.len(), inputs.len()) });
+            return Err(StageError::Param {
+                name: "others".into(),
+                message: format!("{} object states for {} `other` inputs", states.len(), inputs.len()),
+            });
         }
         let mut except = vec![placement.to_string()];
         let mut others = Vec::new();
         for (w, input) in states.iter().zip(inputs) {
             let model = crate::kinematics::Model::from_urdf_file(input.file("object.urdf")?).map_err(|e| failed(&e))?;
-            let at = *scene.placement(&w.object).ok_or_else(|| StageError::Failed(format!("scene `{}` places no object `{}`", scene.name, w.object)))?;
+            let at = *scene
+                .placement(&w.object)
+                .ok_or_else(|| StageError::Failed(format!("scene `{}` places no object `{}`", scene.name, w.object)))?;
             let mut q = vec![0.0; model.dof()];
             if let Some(j) = &w.joint {
                 let ji = model.joint(j).map_err(|e| failed(&e))?;
@@ -572,7 +611,12 @@ impl<'a> FieldInputs<'a> {
     /// The scene's solids that are obstacles (above the floor, the task's and the sequence's
     /// objects left out) with the sequence's other objects, each closed shell its own solid.
     fn obstacles(&self) -> Vec<TriMesh> {
-        let mut solids: Vec<TriMesh> = self.scene.solids_except_all(&self.except).filter(|s| s.mesh.bounds().is_some_and(|(_, top)| top.z > FLOOR_TOP_M)).flat_map(|s| s.mesh.shells()).collect();
+        let mut solids: Vec<TriMesh> = self
+            .scene
+            .solids_except_all(&self.except)
+            .filter(|s| s.mesh.bounds().is_some_and(|(_, top)| top.z > FLOOR_TOP_M))
+            .flat_map(|s| s.mesh.shells())
+            .collect();
         solids.extend(self.others.iter().cloned());
         solids
     }
@@ -580,7 +624,11 @@ impl<'a> FieldInputs<'a> {
     /// The bounding boxes of [`FieldInputs::obstacles`]: one per scene solid (not per shell),
     /// then one per shell of the sequence's other objects.
     fn obstacle_boxes(&self) -> Vec<(Point3<f64>, Point3<f64>)> {
-        let scene = self.scene.solids_except_all(&self.except).filter_map(|s| s.mesh.bounds()).filter(|(_, top)| top.z > FLOOR_TOP_M);
+        let scene = self
+            .scene
+            .solids_except_all(&self.except)
+            .filter_map(|s| s.mesh.bounds())
+            .filter(|(_, top)| top.z > FLOOR_TOP_M);
         scene.chain(self.others.iter().filter_map(|m| m.bounds())).collect()
     }
 
@@ -610,7 +658,12 @@ struct OtherState {
 /// `to` or `to_<anything>`, in its preferred stable pose turned to its heading where it rests,
 /// clear of every solid and of where it stands; the field covers both poses plus the margin and
 /// holds every solid but the object.
-fn pick_place_field(job: &crate::stage::Job<'_>, out: &crate::stage::OutputDir, placement: &str, to: &str) -> Result<(), crate::stage::StageError> {
+fn pick_place_field(
+    job: &crate::stage::Job<'_>,
+    out: &crate::stage::OutputDir,
+    placement: &str,
+    to: &str,
+) -> Result<(), crate::stage::StageError> {
     use crate::stage::StageError;
     let failed = |e: &dyn std::fmt::Display| StageError::Failed(e.to_string());
     let seed: u64 = job.param("seed")?;
@@ -618,15 +671,30 @@ fn pick_place_field(job: &crate::stage::Job<'_>, out: &crate::stage::OutputDir, 
     let FieldInputs { settings, scene, object_in, object, place, .. } = &inputs;
     let place = *place;
     if object.dof() != 0 || object.links.len() != 1 {
-        return Err(StageError::Failed(format!("pick_place: `{}` is not a rigid object (one link, no joints)", object.name)));
+        return Err(StageError::Failed(format!(
+            "pick_place: `{}` is not a rigid object (one link, no joints)",
+            object.name
+        )));
     }
-    let stable: Vec<crate::rigid::StablePose> = serde_json::from_slice(&object_in.read("stable.json")?).map_err(|e| failed(&e))?;
+    let stable: Vec<crate::rigid::StablePose> =
+        serde_json::from_slice(&object_in.read("stable.json")?).map_err(|e| failed(&e))?;
     let root = &object.links[object.root];
-    let mesh = crate::object::merge(&root.name, &root.collisions).map_err(|e| failed(&e))?.ok_or_else(|| StageError::Failed(format!("object `{}` has no collision geometry", object.name)))?;
-    let surfaces: Vec<crate::rigid::Surface> = scene.surfaces.iter().filter(|s| s.name == to || s.name.strip_prefix(to).is_some_and(|r| r.starts_with('_'))).cloned().collect();
+    let mesh = crate::object::merge(&root.name, &root.collisions)
+        .map_err(|e| failed(&e))?
+        .ok_or_else(|| StageError::Failed(format!("object `{}` has no collision geometry", object.name)))?;
+    let surfaces: Vec<crate::rigid::Surface> = scene
+        .surfaces
+        .iter()
+        .filter(|s| s.name == to || s.name.strip_prefix(to).is_some_and(|r| r.starts_with('_')))
+        .cloned()
+        .collect();
     if surfaces.is_empty() {
         let names: Vec<&str> = scene.surfaces.iter().map(|s| s.name.as_str()).collect();
-        return Err(StageError::Failed(format!("scene `{}` has no surface `{to}` or `{to}_...` (it has: {})", scene.name, if names.is_empty() { "none".into() } else { names.join(", ") })));
+        return Err(StageError::Failed(format!(
+            "scene `{}` has no surface `{to}` or `{to}_...` (it has: {})",
+            scene.name,
+            if names.is_empty() { "none".into() } else { names.join(", ") }
+        )));
     }
     let shells = inputs.obstacles();
     let mut at_start = mesh.clone();
@@ -639,10 +707,13 @@ fn pick_place_field(job: &crate::stage::Job<'_>, out: &crate::stage::OutputDir, 
     // robot's side where it stands (through a cabinet's door, say) face the robot's side at the
     // goal too, where a random yaw would ask the hand to turn the object on the way.
     let heading = place.rotation.euler_angles().2;
-    let (surface, goal) = crate::rigid::placements_heading(&mesh, &stable, &surfaces, &obstacles, 1, seed, Some(heading))
-        .into_iter()
-        .next()
-        .ok_or_else(|| StageError::Failed(format!("no room for `{placement}` on surface `{to}` of scene `{}`", scene.name)))?;
+    let (surface, goal) =
+        crate::rigid::placements_heading(&mesh, &stable, &surfaces, &obstacles, 1, seed, Some(heading))
+            .into_iter()
+            .next()
+            .ok_or_else(|| {
+                StageError::Failed(format!("no room for `{placement}` on surface `{to}` of scene `{}`", scene.name))
+            })?;
     let mut at_goal = mesh.clone();
     at_goal.transform(&goal);
     let goal_box = at_goal.bounds().expect("a mesh with bounds");

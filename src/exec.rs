@@ -132,7 +132,13 @@ struct Ctx<'a> {
 }
 
 /// Builds every artefact of `graph` that is not in the cache.
-pub fn run(graph: &Graph, registry: &Registry, cache: &Cache, opts: &RunOptions<'_>, observer: &dyn Observer) -> Result<Report, ExecError> {
+pub fn run(
+    graph: &Graph,
+    registry: &Registry,
+    cache: &Cache,
+    opts: &RunOptions<'_>,
+    observer: &dyn Observer,
+) -> Result<Report, ExecError> {
     for &i in graph.topo() {
         if let Node::Artefact(a) = graph.node(i)
             && registry.get(a.kind).is_none()
@@ -158,7 +164,8 @@ pub fn run(graph: &Graph, registry: &Registry, cache: &Cache, opts: &RunOptions<
         .build()
         .map_err(|e| ExecError::Pool { jobs: opts.jobs, message: e.to_string() })?;
     // Whatever the fast pass could not settle runs here, each node as soon as its inputs are done.
-    let unsettled = |i: NodeIndex| ctx.slots[i.index()].digest.get().is_none() && ctx.slots[i.index()].failed.get().is_none();
+    let unsettled =
+        |i: NodeIndex| ctx.slots[i.index()].digest.get().is_none() && ctx.slots[i.index()].failed.get().is_none();
     for i in graph.g.node_indices() {
         let waiting = graph.g.neighbors_directed(i, petgraph::Direction::Incoming).filter(|&n| unsettled(n)).count();
         ctx.pending[i.index()].store(waiting, Ordering::Relaxed);
@@ -197,7 +204,10 @@ pub fn run(graph: &Graph, registry: &Registry, cache: &Cache, opts: &RunOptions<
         {
             let key = ctx.slots[i.index()].key.get().expect("a finished artefact has a key");
             let done = cache.entry(key).and_then(|e| {
-                let e = e.ok_or_else(|| CacheError::Corrupt { path: cache.root().to_path_buf(), message: format!("entry {key} vanished") })?;
+                let e = e.ok_or_else(|| CacheError::Corrupt {
+                    path: cache.root().to_path_buf(),
+                    message: format!("entry {key} vanished"),
+                })?;
                 cache.materialise(&e, dir)?;
                 crate::cache::prune_export(dir, &a.id, &e)?;
                 Ok(e)
@@ -230,7 +240,15 @@ fn settle_cached(ctx: &Ctx<'_>, i: NodeIndex, key: Digest, d: Digest, status: St
     let slot = &ctx.slots[i.index()];
     let _ = slot.digest.set(d);
     let _ = slot.built.set(false);
-    let mut report = ArtefactReport { stage: a.kind.name(), id: a.id.clone(), key: Some(key), status, seconds: 0.0, reason: None, error: None };
+    let mut report = ArtefactReport {
+        stage: a.kind.name(),
+        id: a.id.clone(),
+        key: Some(key),
+        status,
+        seconds: 0.0,
+        reason: None,
+        error: None,
+    };
     if !ctx.cache.is_recorded(&a.id, &key)
         && let Some(parts) = parts_of(ctx.graph, ctx.registry, i, |n| ctx.slots[n.index()].digest.get().copied())
         && let Err(e) = ctx.cache.record_build(&a.id, &parts)
@@ -249,7 +267,9 @@ fn key_now(ctx: &Ctx<'_>, a: &crate::graph::ArtefactNode) -> Digest {
         a.kind.name(),
         stage.version(),
         &a.params,
-        a.inputs.iter().map(|(_, n)| (ctx.graph.node(*n).name(), ctx.slots[n.index()].digest.get().expect("inputs are known"))),
+        a.inputs
+            .iter()
+            .map(|(_, n)| (ctx.graph.node(*n).name(), ctx.slots[n.index()].digest.get().expect("inputs are known"))),
         backend.as_deref(),
     )
 }
@@ -330,19 +350,38 @@ fn visit<'s>(ctx: &'s Ctx<'s>, i: NodeIndex, s: &rayon::Scope<'s>) {
 }
 
 /// Key parts of artefact `i`, given that its inputs' digests are known.
-fn parts_of(graph: &Graph, registry: &Registry, i: NodeIndex, digest: impl Fn(NodeIndex) -> Option<Digest>) -> Option<KeyParts> {
+fn parts_of(
+    graph: &Graph,
+    registry: &Registry,
+    i: NodeIndex,
+    digest: impl Fn(NodeIndex) -> Option<Digest>,
+) -> Option<KeyParts> {
     let Node::Artefact(a) = graph.node(i) else { return None };
     let stage = registry.get(a.kind)?;
     let mut inputs = Vec::with_capacity(a.inputs.len());
     for (_, n) in &a.inputs {
         inputs.push(KeyInput { label: graph.node(*n).name().to_string(), digest: digest(*n)? });
     }
-    Some(KeyParts { stage: a.kind.name().to_string(), version: stage.version(), params: a.params.to_value(), inputs, backend: stage.backend() })
+    Some(KeyParts {
+        stage: a.kind.name().to_string(),
+        version: stage.version(),
+        params: a.params.to_value(),
+        inputs,
+        backend: stage.backend(),
+    })
 }
 
 fn build_one(ctx: &Ctx<'_>, i: NodeIndex) -> ArtefactReport {
     let Node::Artefact(a) = ctx.graph.node(i) else { unreachable!("artefacts only") };
-    let mut report = ArtefactReport { stage: a.kind.name(), id: a.id.clone(), key: None, status: Status::Failed, seconds: 0.0, reason: None, error: None };
+    let mut report = ArtefactReport {
+        stage: a.kind.name(),
+        id: a.id.clone(),
+        key: None,
+        status: Status::Failed,
+        seconds: 0.0,
+        reason: None,
+        error: None,
+    };
     if let Some((_, failed)) = a.inputs.iter().find(|(_, n)| ctx.slots[n.index()].failed.get().is_some()) {
         report.error = Some(format!("input `{}` failed", ctx.graph.node(*failed).name()));
         return report;
@@ -413,13 +452,23 @@ fn gather_inputs(ctx: &Ctx<'_>, i: NodeIndex) -> Result<(Vec<InputArtefact>, Vec
         let input = match ctx.graph.node(*n) {
             Node::Source(src) => {
                 let name = src.path.file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default();
-                InputArtefact { role: role.to_string(), label: src.label.clone(), stage: None, digest, files: vec![(name, src.path.clone())] }
+                InputArtefact {
+                    role: role.to_string(),
+                    label: src.label.clone(),
+                    stage: None,
+                    digest,
+                    files: vec![(name, src.path.clone())],
+                }
             }
             Node::Artefact(up) => {
                 let key = slot.key.get().expect("input finished");
                 let entry = ctx.cache.entry(key)?.ok_or_else(|| CacheError::Corrupt {
                     path: ctx.cache.root().to_path_buf(),
-                    message: format!("action entry {} of `{}` is missing; run `automoma gc` and retry", key.short(), up.id),
+                    message: format!(
+                        "action entry {} of `{}` is missing; run `automoma gc` and retry",
+                        key.short(),
+                        up.id
+                    ),
                 })?;
                 let (view, files) = ctx.cache.view(&entry, &up.id)?;
                 views.push(view);
@@ -471,7 +520,9 @@ pub fn status(graph: &Graph, registry: &Registry, cache: &Cache) -> Vec<PlanLine
             .collect::<Vec<_>>()
             .into_par_iter()
             .filter_map(|i| match graph.node(i) {
-                Node::Source(s) => Some((i, cache.hash_source(&s.path).map_err(|e| format!("source {}: {e}", s.label)))),
+                Node::Source(s) => {
+                    Some((i, cache.hash_source(&s.path).map_err(|e| format!("source {}: {e}", s.label))))
+                }
                 Node::Artefact(_) => None,
             })
             .collect();

@@ -21,7 +21,18 @@ use crate::kinematics::{JointKind, Model, Source};
 use rayon::prelude::*;
 
 /// Floating-point types the batch kernels run in.
-pub trait Real: Copy + Send + Sync + Default + PartialOrd + std::ops::Add<Output = Self> + std::ops::Sub<Output = Self> + std::ops::Mul<Output = Self> + std::ops::Neg<Output = Self> + 'static {
+pub trait Real:
+    Copy
+    + Send
+    + Sync
+    + Default
+    + PartialOrd
+    + std::ops::Add<Output = Self>
+    + std::ops::Sub<Output = Self>
+    + std::ops::Mul<Output = Self>
+    + std::ops::Neg<Output = Self>
+    + 'static
+{
     fn from_f64(x: f64) -> Self;
     fn to_f64(self) -> f64;
     fn sin_cos_fast(self) -> (Self, Self);
@@ -114,14 +125,27 @@ impl<T: Real> BatchFk<T> {
                 Row {
                     parent: j.parent,
                     child: j.child,
-                    rot: [r[(0, 0)], r[(0, 1)], r[(0, 2)], r[(1, 0)], r[(1, 1)], r[(1, 2)], r[(2, 0)], r[(2, 1)], r[(2, 2)]].map(T::from_f64),
+                    rot: [
+                        r[(0, 0)],
+                        r[(0, 1)],
+                        r[(0, 2)],
+                        r[(1, 0)],
+                        r[(1, 1)],
+                        r[(1, 2)],
+                        r[(2, 0)],
+                        r[(2, 1)],
+                        r[(2, 2)],
+                    ]
+                    .map(T::from_f64),
                     trans: [t.x, t.y, t.z].map(T::from_f64),
                     axis: [j.axis.x, j.axis.y, j.axis.z].map(T::from_f64),
                     kind: j.kind,
                     src: match j.source {
                         Source::None => None,
                         Source::Active(i) => Some((i, T::from_f64(1.0), T::from_f64(0.0))),
-                        Source::Mimic { leader, multiplier, offset } => Some((leader, T::from_f64(multiplier), T::from_f64(offset))),
+                        Source::Mimic { leader, multiplier, offset } => {
+                            Some((leader, T::from_f64(multiplier), T::from_f64(offset)))
+                        }
                     },
                     z_axis: j.axis.x == 0.0 && j.axis.y == 0.0 && j.axis.z == 1.0,
                     identity_rot: j.origin.rotation == nalgebra::UnitQuaternion::identity(),
@@ -282,14 +306,17 @@ impl<T: Real> BatchFk<T> {
                         for r in 0..3 {
                             for c in 0..3 {
                                 for lane in 0..LANES {
-                                    local[r * 3 + c][lane] = o[r * 3] * m[c][lane] + o[r * 3 + 1] * m[3 + c][lane] + o[r * 3 + 2] * m[6 + c][lane];
+                                    local[r * 3 + c][lane] = o[r * 3] * m[c][lane]
+                                        + o[r * 3 + 1] * m[3 + c][lane]
+                                        + o[r * 3 + 2] * m[6 + c][lane];
                                 }
                             }
                         }
                     }
                 }
                 (JointKind::Prismatic, Some((qi, mul, off))) => {
-                    let d = [0, 1, 2].map(|r| o[r * 3] * row.axis[0] + o[r * 3 + 1] * row.axis[1] + o[r * 3 + 2] * row.axis[2]);
+                    let d = [0, 1, 2]
+                        .map(|r| o[r * 3] * row.axis[0] + o[r * 3 + 1] * row.axis[1] + o[r * 3 + 2] * row.axis[2]);
                     let qs = &q[qi * LANES..(qi + 1) * LANES];
                     for r in 0..3 {
                         for lane in 0..LANES {
@@ -333,9 +360,15 @@ impl<T: Real> BatchFk<T> {
                         let [ax, ay, az] = row.axis;
                         let u = one - c;
                         let m = [
-                            c + u * ax * ax, u * ax * ay - s * az, u * ax * az + s * ay,
-                            u * ax * ay + s * az, c + u * ay * ay, u * ay * az - s * ax,
-                            u * ax * az - s * ay, u * ay * az + s * ax, c + u * az * az,
+                            c + u * ax * ax,
+                            u * ax * ay - s * az,
+                            u * ax * az + s * ay,
+                            u * ax * ay + s * az,
+                            c + u * ay * ay,
+                            u * ay * az - s * ax,
+                            u * ax * az - s * ay,
+                            u * ay * az + s * ax,
+                            c + u * az * az,
                         ];
                         for a in 0..3 {
                             for b in 0..3 {
@@ -347,7 +380,8 @@ impl<T: Real> BatchFk<T> {
                 (JointKind::Prismatic, Some((qi, mul, off))) => {
                     let v = q[qi] * mul + off;
                     for k in 0..3 {
-                        t[k] = t[k] + (o[k * 3] * row.axis[0] + o[k * 3 + 1] * row.axis[1] + o[k * 3 + 2] * row.axis[2]) * v;
+                        t[k] = t[k]
+                            + (o[k * 3] * row.axis[0] + o[k * 3 + 1] * row.axis[1] + o[k * 3 + 2] * row.axis[2]) * v;
                     }
                 }
                 _ => {}
@@ -378,7 +412,11 @@ impl<T: Real> BatchFk<T> {
                 for lane in 0..LANES {
                     // The child's rotation maps the axis like the joint frame does (the axis is
                     // invariant under its own motion); a revolute joint keeps the frame's origin.
-                    let a = [0, 1, 2].map(|r| pose(row.child, r * 3, lane) * row.axis[0] + pose(row.child, r * 3 + 1, lane) * row.axis[1] + pose(row.child, r * 3 + 2, lane) * row.axis[2]);
+                    let a = [0, 1, 2].map(|r| {
+                        pose(row.child, r * 3, lane) * row.axis[0]
+                            + pose(row.child, r * 3 + 1, lane) * row.axis[1]
+                            + pose(row.child, r * 3 + 2, lane) * row.axis[2]
+                    });
                     let (lin, ang) = match row.kind {
                         JointKind::Prismatic => (a, [T::from_f64(0.0); 3]),
                         _ => {
@@ -407,7 +445,8 @@ impl<T: Real> BatchFk<T> {
                 for r in 0..3 {
                     for lane in 0..LANES {
                         let v = |k: usize| poses[base + k * LANES + lane];
-                        out[((b * spheres.len() + s) * 3 + r) * LANES + lane] = v(r * 3) * c[0] + v(r * 3 + 1) * c[1] + v(r * 3 + 2) * c[2] + v(9 + r);
+                        out[((b * spheres.len() + s) * 3 + r) * LANES + lane] =
+                            v(r * 3) * c[0] + v(r * 3 + 1) * c[1] + v(r * 3 + 2) * c[2] + v(9 + r);
                     }
                 }
             }
@@ -460,7 +499,10 @@ fn translate<T: Real>(parent: &[T; 12 * LANES], child: &mut [T; 12 * LANES], t: 
     let mut out = rows;
     for r in 0..3 {
         for lane in 0..LANES {
-            out[9 + r][lane] = rows[r * 3][lane] * t[0] + rows[r * 3 + 1][lane] * t[1] + rows[r * 3 + 2][lane] * t[2] + rows[9 + r][lane];
+            out[9 + r][lane] = rows[r * 3][lane] * t[0]
+                + rows[r * 3 + 1][lane] * t[1]
+                + rows[r * 3 + 2][lane] * t[2]
+                + rows[9 + r][lane];
         }
     }
     for (k, r) in out.iter().enumerate() {
@@ -479,11 +521,16 @@ fn compose<T: Real>(parent: &[T; 12 * LANES], child: &mut [T; 12 * LANES], local
     for row in 0..3 {
         for col in 0..3 {
             for lane in 0..LANES {
-                out[row * 3 + col][lane] = p[row * 3][lane] * local[col][lane] + p[row * 3 + 1][lane] * local[3 + col][lane] + p[row * 3 + 2][lane] * local[6 + col][lane];
+                out[row * 3 + col][lane] = p[row * 3][lane] * local[col][lane]
+                    + p[row * 3 + 1][lane] * local[3 + col][lane]
+                    + p[row * 3 + 2][lane] * local[6 + col][lane];
             }
         }
         for lane in 0..LANES {
-            out[9 + row][lane] = p[row * 3][lane] * local[9][lane] + p[row * 3 + 1][lane] * local[10][lane] + p[row * 3 + 2][lane] * local[11][lane] + p[9 + row][lane];
+            out[9 + row][lane] = p[row * 3][lane] * local[9][lane]
+                + p[row * 3 + 1][lane] * local[10][lane]
+                + p[row * 3 + 2][lane] * local[11][lane]
+                + p[9 + row][lane];
         }
     }
     for (k, r) in out.iter().enumerate() {
@@ -498,7 +545,9 @@ mod tests {
     use crate::robot::Robot;
 
     fn summit_franka() -> Model {
-        Robot::load(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/robots/summit_franka.toml")).unwrap().planned
+        Robot::load(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/robots/summit_franka.toml"))
+            .unwrap()
+            .planned
     }
 
     #[test]
@@ -519,7 +568,11 @@ mod tests {
 
     #[test]
     fn batches_match_the_reference_fk_and_jacobians() {
-        for m in [summit_franka(), Model::from_urdf_file(&shared("pal_tiago/tiago.urdf")).unwrap(), Model::from_urdf_file(&shared("objects/sektion_cabinet/sektion_cabinet.urdf")).unwrap()] {
+        for m in [
+            summit_franka(),
+            Model::from_urdf_file(&shared("pal_tiago/tiago.urdf")).unwrap(),
+            Model::from_urdf_file(&shared("objects/sektion_cabinet/sektion_cabinet.urdf")).unwrap(),
+        ] {
             let n = 37; // not a multiple of LANES: the last block is padded
             let mut seed = 3;
             let qs: Vec<Vec<f64>> = (0..n).map(|_| random_q(&m, &mut seed)).collect();
@@ -536,7 +589,20 @@ mod tests {
                 for (l, pose) in m.fk(q).unwrap().iter().enumerate() {
                     let r = pose.rotation.to_rotation_matrix();
                     let t = pose.translation.vector;
-                    let want = [r[(0, 0)], r[(0, 1)], r[(0, 2)], r[(1, 0)], r[(1, 1)], r[(1, 2)], r[(2, 0)], r[(2, 1)], r[(2, 2)], t.x, t.y, t.z];
+                    let want = [
+                        r[(0, 0)],
+                        r[(0, 1)],
+                        r[(0, 2)],
+                        r[(1, 0)],
+                        r[(1, 1)],
+                        r[(1, 2)],
+                        r[(2, 0)],
+                        r[(2, 1)],
+                        r[(2, 2)],
+                        t.x,
+                        t.y,
+                        t.z,
+                    ];
                     for (k, w) in want.iter().enumerate() {
                         e64 = e64.max((fk64.pose_value(&p64, i, l, k) - w).abs());
                         e32 = e32.max((fk32.pose_value(&p32, i, l, k) as f64 - w).abs());

@@ -91,11 +91,21 @@ impl Gpu {
         limits.max_storage_buffer_binding_size = al.max_storage_buffer_binding_size;
         limits.max_buffer_size = al.max_buffer_size;
         if al.max_storage_buffers_per_shader_stage < STORAGE_BUFFERS {
-            return Err(GpuError::Device { adapter: name, message: format!("{} storage buffers per shader stage, the kernel binds {STORAGE_BUFFERS}", al.max_storage_buffers_per_shader_stage) });
+            return Err(GpuError::Device {
+                adapter: name,
+                message: format!(
+                    "{} storage buffers per shader stage, the kernel binds {STORAGE_BUFFERS}",
+                    al.max_storage_buffers_per_shader_stage
+                ),
+            });
         }
         limits.max_storage_buffers_per_shader_stage = STORAGE_BUFFERS;
-        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor { label: Some("automoma"), required_limits: limits, ..Default::default() }))
-            .map_err(|e| GpuError::Device { adapter: name.clone(), message: e.to_string() })?;
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("automoma"),
+            required_limits: limits,
+            ..Default::default()
+        }))
+        .map_err(|e| GpuError::Device { adapter: name.clone(), message: e.to_string() })?;
         Ok(Gpu { device, queue, adapter: name, software })
     }
 
@@ -170,7 +180,11 @@ const MAX_WORKGROUPS: usize = 65_535;
 fn storage(device: &wgpu::Device, label: &str, bytes: &[u8]) -> wgpu::Buffer {
     // Empty bindings are not allowed: pad to one word.
     let data: &[u8] = if bytes.is_empty() { &[0; 4] } else { bytes };
-    device.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: Some(label), contents: data, usage: wgpu::BufferUsages::STORAGE })
+    device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: Some(label),
+        contents: data,
+        usage: wgpu::BufferUsages::STORAGE,
+    })
 }
 
 impl<'g> Evaluator<'g> {
@@ -178,7 +192,11 @@ impl<'g> Evaluator<'g> {
     pub fn new(gpu: &'g Gpu, p: &Problem, s: &Scales) -> Result<Evaluator<'g>, GpuError> {
         let m = &p.model;
         if m.links.len() > MAX_LINKS || p.n > MAX_DOF {
-            return Err(GpuError::TooLarge(format!("{} links (at most {MAX_LINKS}), {} DoF (at most {MAX_DOF})", m.links.len(), p.n)));
+            return Err(GpuError::TooLarge(format!(
+                "{} links (at most {MAX_LINKS}), {} DoF (at most {MAX_DOF})",
+                m.links.len(),
+                p.n
+            )));
         }
         let mut jf: Vec<f32> = Vec::with_capacity(m.joints.len() * 20);
         let mut ju: Vec<u32> = Vec::with_capacity(m.joints.len() * 4);
@@ -205,7 +223,9 @@ impl<'g> Evaluator<'g> {
             ju.extend([j.parent as u32, j.child as u32, if col == u32::MAX { 0 } else { kind }, col]);
         }
         if p.has_frozen_links() {
-            return Err(GpuError::TooLarge("the problem holds frozen links (grasp switching's transitions run on the CPU backend)".into()));
+            return Err(GpuError::TooLarge(
+                "the problem holds frozen links (grasp switching's transitions run on the CPU backend)".into(),
+            ));
         }
         let crate::collision::BodyTables { links, spheres, pairs } = p.body.tables();
         let mut lf: Vec<f32> = Vec::new();
@@ -256,7 +276,10 @@ impl<'g> Evaluator<'g> {
             storage(d, "pairs", bytemuck::cast_slice(&pr)),
             storage(d, "field", bytemuck::cast_slice(&field.dist)),
         ];
-        let module = d.create_shader_module(wgpu::ShaderModuleDescriptor { label: Some("akr_eval"), source: wgpu::ShaderSource::Wgsl(SHADER.into()) });
+        let module = d.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("akr_eval"),
+            source: wgpu::ShaderSource::Wgsl(SHADER.into()),
+        });
         let entry = |binding: u32, ty: wgpu::BufferBindingType| wgpu::BindGroupLayoutEntry {
             binding,
             visibility: wgpu::ShaderStages::COMPUTE,
@@ -270,8 +293,13 @@ impl<'g> Evaluator<'g> {
         entries.push(entry(10, wgpu::BufferBindingType::Storage { read_only: false }));
         entries.push(entry(11, wgpu::BufferBindingType::Storage { read_only: false }));
         entries.push(entry(12, wgpu::BufferBindingType::Storage { read_only: false }));
-        let layout = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: Some("akr_eval"), entries: &entries });
-        let pl = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor { label: Some("akr_eval"), bind_group_layouts: &[Some(&layout)], immediate_size: 0 });
+        let layout =
+            d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: Some("akr_eval"), entries: &entries });
+        let pl = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("akr_eval"),
+            bind_group_layouts: &[Some(&layout)],
+            immediate_size: 0,
+        });
         let compute = |label: &str, entry: &str| {
             d.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
                 label: Some(label),
@@ -288,8 +316,22 @@ impl<'g> Evaluator<'g> {
         let stride = 1 + p.n + p.n * p.n;
         let np = pairs.len().max(1) * PAIR_CHUNKS;
         let budget = PAIR_BUDGET_BYTES.min(d.limits().max_storage_buffer_binding_size);
-        let batch = ((budget / (np * stride * 4) as u64) as usize).min(MAX_WORKGROUPS * 64 / np).min(MAX_WORKGROUPS * 64 / stride).max(1);
-        Ok(Evaluator { gpu, pipeline, pairs_pipeline, reduce_pipeline, layout, statics, params, dof: p.n, batch, buffers: std::sync::Mutex::new(None) })
+        let batch = ((budget / (np * stride * 4) as u64) as usize)
+            .min(MAX_WORKGROUPS * 64 / np)
+            .min(MAX_WORKGROUPS * 64 / stride)
+            .max(1);
+        Ok(Evaluator {
+            gpu,
+            pipeline,
+            pairs_pipeline,
+            reduce_pipeline,
+            layout,
+            statics,
+            params,
+            dof: p.n,
+            batch,
+            buffers: std::sync::Mutex::new(None),
+        })
     }
 
     /// Most configurations one dispatch evaluates (larger calls are split).
@@ -302,13 +344,26 @@ impl<'g> Evaluator<'g> {
         let capacity = need.next_power_of_two().min(self.batch);
         let stride = 1 + self.dof + self.dof * self.dof;
         let np = (self.params.n_pairs as usize).max(1) * PAIR_CHUNKS;
-        let buffer = |label: &str, size: usize, usage: wgpu::BufferUsages| d.create_buffer(&wgpu::BufferDescriptor { label: Some(label), size: size as u64, usage, mapped_at_creation: false });
-        let uniform = buffer("params", std::mem::size_of::<Params>(), wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST);
+        let buffer = |label: &str, size: usize, usage: wgpu::BufferUsages| {
+            d.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size: size as u64,
+                usage,
+                mapped_at_creation: false,
+            })
+        };
+        let uniform =
+            buffer("params", std::mem::size_of::<Params>(), wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST);
         let q = buffer("q", capacity * self.dof * 4, wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST);
         let out = buffer("out", capacity * stride * 4, wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC);
         let pair = buffer("pair_out", capacity * np * stride * 4, wgpu::BufferUsages::STORAGE);
-        let readback = buffer("readback", capacity * stride * 4, wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST);
-        let poses = buffer("poses", capacity * (12 * self.params.n_links as usize + 6 * self.params.n_joints as usize) * 4, wgpu::BufferUsages::STORAGE);
+        let readback =
+            buffer("readback", capacity * stride * 4, wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST);
+        let poses = buffer(
+            "poses",
+            capacity * (12 * self.params.n_links as usize + 6 * self.params.n_joints as usize) * 4,
+            wgpu::BufferUsages::STORAGE,
+        );
         let mut entries = vec![wgpu::BindGroupEntry { binding: 0, resource: uniform.as_entire_binding() }];
         for (i, b) in self.statics.iter().enumerate() {
             entries.push(wgpu::BindGroupEntry { binding: i as u32 + 1, resource: b.as_entire_binding() });
@@ -317,7 +372,11 @@ impl<'g> Evaluator<'g> {
         entries.push(wgpu::BindGroupEntry { binding: 10, resource: out.as_entire_binding() });
         entries.push(wgpu::BindGroupEntry { binding: 11, resource: pair.as_entire_binding() });
         entries.push(wgpu::BindGroupEntry { binding: 12, resource: poses.as_entire_binding() });
-        let bind = d.create_bind_group(&wgpu::BindGroupDescriptor { label: Some("akr_eval"), layout: &self.layout, entries: &entries });
+        let bind = d.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("akr_eval"),
+            layout: &self.layout,
+            entries: &entries,
+        });
         Buffers { capacity, uniform, q, out, readback, bind }
     }
 
@@ -351,7 +410,8 @@ impl<'g> Evaluator<'g> {
         let np = (self.params.n_pairs as usize).max(1) * PAIR_CHUNKS;
         let mut enc = d.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("akr_eval") });
         {
-            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("akr_eval"), timestamp_writes: None });
+            let mut pass = enc
+                .begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("akr_eval"), timestamp_writes: None });
             pass.set_bind_group(0, &b.bind, &[]);
             pass.set_pipeline(&self.pipeline);
             pass.dispatch_workgroups((n as u32).div_ceil(64), 1, 1);
@@ -375,7 +435,11 @@ impl<'g> Evaluator<'g> {
         let f: &[f32] = bytemuck::cast_slice(&data);
         for c in 0..n {
             let r = &f[c * stride..(c + 1) * stride];
-            into.push(Eval { cost: r[0] as f64, g: r[1..1 + dof].iter().map(|v| *v as f64).collect(), h: r[1 + dof..].iter().map(|v| *v as f64).collect() });
+            into.push(Eval {
+                cost: r[0] as f64,
+                g: r[1..1 + dof].iter().map(|v| *v as f64).collect(),
+                h: r[1 + dof..].iter().map(|v| *v as f64).collect(),
+            });
         }
         drop(data);
         b.readback.unmap();

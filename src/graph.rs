@@ -14,9 +14,9 @@
 
 use crate::key::Params;
 use crate::stage::StageKind;
-use rustc_hash::FxHashMap as HashMap;
 use petgraph::graph::{DiGraph, NodeIndex};
 use petgraph::visit::EdgeRef;
+use rustc_hash::FxHashMap as HashMap;
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
@@ -182,7 +182,14 @@ impl GraphBuilder {
         let mut inputs_of = Vec::with_capacity(pending.len());
         for p in pending {
             inputs_of.push(p.inputs);
-            g.add_node(Node::Artefact(ArtefactNode { id: p.id, kind: p.kind, params: p.params, inputs: Vec::new(), export: p.export, origin: p.origin }));
+            g.add_node(Node::Artefact(ArtefactNode {
+                id: p.id,
+                kind: p.kind,
+                params: p.params,
+                inputs: Vec::new(),
+                export: p.export,
+                origin: p.origin,
+            }));
         }
         let n_art = inputs_of.len();
         for s in sources {
@@ -195,7 +202,11 @@ impl GraphBuilder {
                     InputRef::Artefact(id) => match by_id.get(&id) {
                         Some(&j) => NodeIndex::new(j),
                         None => {
-                            return Err(GraphError::Dangling { path: vec![g[NodeIndex::new(pi)].name().to_string(), id.clone()], role: role.to_string(), missing: id });
+                            return Err(GraphError::Dangling {
+                                path: vec![g[NodeIndex::new(pi)].name().to_string(), id.clone()],
+                                role: role.to_string(),
+                                missing: id,
+                            });
                         }
                     },
                     InputRef::Source(SourceId(si)) => NodeIndex::new(n_art + si),
@@ -207,7 +218,8 @@ impl GraphBuilder {
                 a.inputs = resolved;
             }
         }
-        let topo = topo_order(&g).map_err(|cycle| GraphError::Cycle { path: cycle.iter().map(|&n| g[n].name().to_string()).collect() })?;
+        let topo = topo_order(&g)
+            .map_err(|cycle| GraphError::Cycle { path: cycle.iter().map(|&n| g[n].name().to_string()).collect() })?;
         let by_id = by_id.into_iter().map(|(id, i)| (id, NodeIndex::new(i))).collect();
         Ok(Graph { g, by_id, topo })
     }
@@ -220,8 +232,7 @@ fn topo_order(g: &DiGraph<Node, ()>) -> Result<Vec<NodeIndex>, Vec<NodeIndex>> {
     for e in g.edge_references() {
         indeg[e.target().index()] += 1;
     }
-    let mut ready: std::collections::VecDeque<NodeIndex> =
-        g.node_indices().filter(|i| indeg[i.index()] == 0).collect();
+    let mut ready: std::collections::VecDeque<NodeIndex> = g.node_indices().filter(|i| indeg[i.index()] == 0).collect();
     let mut order = Vec::with_capacity(n);
     while let Some(i) = ready.pop_front() {
         order.push(i);

@@ -103,9 +103,14 @@ impl GraspFile {
                 return Err(bad(format!("grasp[{i}]: xyz and rpy must be finite")));
             }
             if let Some((j, r)) = g.states.iter().find(|(_, r)| !r.iter().all(|v| v.is_finite()) || r[0] > r[1]) {
-                return Err(bad(format!("grasp[{i}].states.{j}: expected [lower, upper] with lower <= upper, found {r:?}")));
+                return Err(bad(format!(
+                    "grasp[{i}].states.{j}: expected [lower, upper] with lower <= upper, found {r:?}"
+                )));
             }
-            grasps.push(FileGrasp { grasp: Grasp { link: g.link, tcp_in_handle: crate::kinematics::pose_from_xyz_rpy(g.xyz, g.rpy) }, states: g.states });
+            grasps.push(FileGrasp {
+                grasp: Grasp { link: g.link, tcp_in_handle: crate::kinematics::pose_from_xyz_rpy(g.xyz, g.rpy) },
+                states: g.states,
+            });
         }
         Ok(GraspFile { file: file.to_path_buf(), grasps })
     }
@@ -116,13 +121,16 @@ impl GraspFile {
         let bad = |message: String| GraspError::File { file: self.file.clone(), message };
         let mut out = Vec::new();
         for (i, g) in self.grasps.iter().enumerate() {
-            object.link(&g.grasp.link).map_err(|_| bad(format!("grasp[{i}]: the object has no link `{}`", g.grasp.link)))?;
+            object
+                .link(&g.grasp.link)
+                .map_err(|_| bad(format!("grasp[{i}]: the object has no link `{}`", g.grasp.link)))?;
             if g.grasp.link != handle {
                 continue;
             }
             let mut holds = true;
             for (j, r) in &g.states {
-                let ji = object.joint(j).map_err(|_| bad(format!("grasp[{i}].states: the object has no joint `{j}`")))?;
+                let ji =
+                    object.joint(j).map_err(|_| bad(format!("grasp[{i}].states: the object has no joint `{j}`")))?;
                 let v = object.joint_value(ji, q);
                 holds &= v >= r[0] - 1e-12 && v <= r[1] + 1e-12;
             }
@@ -145,7 +153,13 @@ pub struct Grasp {
 }
 
 /// Möller-Trumbore: distance along `dir` (unit) at which the ray hits the triangle, if it does.
-fn ray_triangle(orig: &Point3<f64>, dir: &Vector3<f64>, a: &Point3<f64>, b: &Point3<f64>, c: &Point3<f64>) -> Option<f64> {
+fn ray_triangle(
+    orig: &Point3<f64>,
+    dir: &Vector3<f64>,
+    a: &Point3<f64>,
+    b: &Point3<f64>,
+    c: &Point3<f64>,
+) -> Option<f64> {
     let (e1, e2) = (b - a, c - a);
     let p = dir.cross(&e2);
     let det = e1.dot(&p);
@@ -210,7 +224,11 @@ pub fn handle_grasps(object: &Model, handle: &str, q: &[f64]) -> Result<Vec<Gras
     }
     let (c, [bar, e2, e3]) = principal_axes(&handle_mesh);
     let extent = |axis: &Vector3<f64>| {
-        let (lo, hi) = handle_mesh.vertices.iter().map(|v| (v - c).dot(axis)).fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), d| (a.min(d), b.max(d)));
+        let (lo, hi) = handle_mesh
+            .vertices
+            .iter()
+            .map(|v| (v - c).dot(axis))
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), d| (a.min(d), b.max(d)));
         hi - lo
     };
     // Approach directions (outward from the handle) with the axis the fingers close across.
@@ -281,7 +299,9 @@ mod tests {
         let crate::kinematics::Source::Active(qi) = m.joints[ji].source else { panic!() };
         q[qi] = 1.0;
         assert_eq!(gf.at(&m, "door_right_nob_link", &q).unwrap().len(), 1, "the first grasp holds only up to 0.5 rad");
-        assert!(gf.at(&m, "drawer_handle_top", &q).unwrap_err().to_string().contains("no grasp of `drawer_handle_top`"));
+        assert!(
+            gf.at(&m, "drawer_handle_top", &q).unwrap_err().to_string().contains("no grasp of `drawer_handle_top`")
+        );
         std::fs::write(&f, "format = 1\n[[grasp]]\nlink = \"nope\"\nxyz = [0.0, 0.0, 0.0]\n").unwrap();
         let e = GraspFile::load(&f).unwrap().at(&m, "door_right_nob_link", &q).unwrap_err().to_string();
         assert!(e.contains("g.toml") && e.contains("no link `nope`"), "{e}");
@@ -292,7 +312,14 @@ mod tests {
         // In a stack of six shallow drawers, a closed drawer's handle has its neighbours'
         // handles about 12 cm above and below, in the approach corridors; pulled out, it is
         // free of them.
-        let r = crate::procgen::Params { drawers: Some(6), height_m: Some(0.8), handle: Some(crate::procgen::HandleKind::Bar), ..Default::default() }.resolve(crate::procgen::Family::DrawerUnit, 1).unwrap();
+        let r = crate::procgen::Params {
+            drawers: Some(6),
+            height_m: Some(0.8),
+            handle: Some(crate::procgen::HandleKind::Bar),
+            ..Default::default()
+        }
+        .resolve(crate::procgen::Family::DrawerUnit, 1)
+        .unwrap();
         let d = tempfile::tempdir().unwrap();
         crate::procgen::generate("drawers", &r).write(&crate::stage::OutputDir::new(d.path().to_path_buf())).unwrap();
         let m = Model::from_urdf_file(&d.path().join("object.urdf")).unwrap();
@@ -302,7 +329,12 @@ mod tests {
         let crate::kinematics::Source::Active(qi) = m.joints[ji].source else { panic!() };
         q[qi] = m.joints[ji].upper;
         let open = handle_grasps(&m, "drawer_2_handle_link", &q).unwrap();
-        assert!(open.len() > closed.len(), "an open drawer affords more grasps: {} open vs {} closed", open.len(), closed.len());
+        assert!(
+            open.len() > closed.len(),
+            "an open drawer affords more grasps: {} open vs {} closed",
+            open.len(),
+            closed.len()
+        );
     }
 
     #[test]
@@ -313,7 +345,11 @@ mod tests {
         let carcass = poses[m.link("sektion").unwrap()].translation.vector;
         for handle in ["door_right_nob_link", "door_left_nob_link", "drawer_handle_top", "drawer_handle_bottom"] {
             let gs = handle_grasps(&m, handle, &q).unwrap();
-            assert!(!gs.is_empty() && gs.len() < 2 * DIRECTIONS, "{handle}: {} grasps (some directions must be blocked by the cabinet)", gs.len());
+            assert!(
+                !gs.is_empty() && gs.len() < 2 * DIRECTIONS,
+                "{handle}: {} grasps (some directions must be blocked by the cabinet)",
+                gs.len()
+            );
             let hp = poses[m.link(handle).unwrap()];
             for g in &gs {
                 let tcp = hp * g.tcp_in_handle;

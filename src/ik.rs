@@ -73,7 +73,14 @@ pub struct Outcome {
 }
 
 /// One Levenberg-Marquardt run over the free DoFs `0..free`; returns iterations used.
-pub fn lm(p: &Problem, x: &mut [f64], free: usize, s: &Scales, iters: usize, done: &dyn Fn(&Problem, &Posed) -> bool) -> usize {
+pub fn lm(
+    p: &Problem,
+    x: &mut [f64],
+    free: usize,
+    s: &Scales,
+    iters: usize,
+    done: &dyn Fn(&Problem, &Posed) -> bool,
+) -> usize {
     let n = p.n;
     let mut gn = Gn::new(n);
     let mut posed = Posed::default();
@@ -189,7 +196,8 @@ pub fn solve_seed(p: &Problem, cfg: &IkConfig, q_object: &[f64], mut x: Vec<f64>
         let e = p.target_error(posed);
         e.position_m < tp / 4.0 && e.rotation_rad < tr / 4.0
     };
-    let pose_only = Scales { tip_position: 1.0, tip_rotation: 0.3, collision: 0.0, activation: 0.0, pair_activation: 0.0 };
+    let pose_only =
+        Scales { tip_position: 1.0, tip_rotation: 0.3, collision: 0.0, activation: 0.0, pair_activation: 0.0 };
     let mut iterations = lm(p, &mut x, free, &pose_only, cfg.max_iterations.min(25), &reached);
     let mut posed = Posed::default();
     p.pose(&x, &mut posed);
@@ -202,8 +210,16 @@ pub fn solve_seed(p: &Problem, cfg: &IkConfig, q_object: &[f64], mut x: Vec<f64>
         return Outcome { x, reached: false, valid: false, iterations };
     }
     let margin = cfg.margin_m;
-    let clear = move |p: &Problem, posed: &Posed| reached(p, posed) && p.body.clearance(posed, &p.world, margin + 1e-3).ok(margin);
-    let full = Scales { tip_position: 100.0, tip_rotation: 30.0, collision: 10.0, activation: margin + 0.01, pair_activation: PAIR_ACTIVATION_M };
+    let clear = move |p: &Problem, posed: &Posed| {
+        reached(p, posed) && p.body.clearance(posed, &p.world, margin + 1e-3).ok(margin)
+    };
+    let full = Scales {
+        tip_position: 100.0,
+        tip_rotation: 30.0,
+        collision: 10.0,
+        activation: margin + 0.01,
+        pair_activation: PAIR_ACTIVATION_M,
+    };
     iterations += lm(p, &mut x, free, &full, cfg.max_iterations.saturating_sub(iterations).max(1), &clear);
     debug_assert!(x[p.object_dofs.clone()] == *q_object);
     p.pose(&x, &mut posed);
@@ -248,7 +264,8 @@ pub fn kmeans_representatives(points: &[Vec<f64>], w: &[f64], k: usize, seed: u6
         return (0..points.len()).collect();
     }
     let mut rng = Rng::derive(seed, 0);
-    let mut centres: Vec<Vec<f64>> = vec![points[(rng.next_f64() * points.len() as f64) as usize % points.len()].clone()];
+    let mut centres: Vec<Vec<f64>> =
+        vec![points[(rng.next_f64() * points.len() as f64) as usize % points.len()].clone()];
     let mut d: Vec<f64> = points.iter().map(|p| dist2(p, &centres[0], w)).collect();
     while centres.len() < k {
         let total: f64 = d.iter().sum();
@@ -273,12 +290,15 @@ pub fn kmeans_representatives(points: &[Vec<f64>], w: &[f64], k: usize, seed: u6
     for _ in 0..25 {
         let mut changed = false;
         for (i, p) in points.iter().enumerate() {
-            let best = (0..centres.len()).min_by(|&a, &b| dist2(p, &centres[a], w).total_cmp(&dist2(p, &centres[b], w))).expect("k >= 1");
+            let best = (0..centres.len())
+                .min_by(|&a, &b| dist2(p, &centres[a], w).total_cmp(&dist2(p, &centres[b], w)))
+                .expect("k >= 1");
             changed |= assign[i] != best;
             assign[i] = best;
         }
         for (c, centre) in centres.iter_mut().enumerate() {
-            let members: Vec<&Vec<f64>> = points.iter().zip(&assign).filter(|(_, a)| **a == c).map(|(p, _)| p).collect();
+            let members: Vec<&Vec<f64>> =
+                points.iter().zip(&assign).filter(|(_, a)| **a == c).map(|(p, _)| p).collect();
             if members.is_empty() {
                 continue;
             }
@@ -291,7 +311,14 @@ pub fn kmeans_representatives(points: &[Vec<f64>], w: &[f64], k: usize, seed: u6
         }
     }
     (0..centres.len())
-        .filter_map(|c| points.iter().enumerate().filter(|(i, _)| assign[*i] == c).min_by(|a, b| dist2(a.1, &centres[c], w).total_cmp(&dist2(b.1, &centres[c], w))).map(|(i, _)| i))
+        .filter_map(|c| {
+            points
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| assign[*i] == c)
+                .min_by(|a, b| dist2(a.1, &centres[c], w).total_cmp(&dist2(b.1, &centres[c], w)))
+                .map(|(i, _)| i)
+        })
         .collect()
 }
 
@@ -323,7 +350,10 @@ pub struct GraspSolutions {
 pub fn object_state(p: &Problem, joint: &str, state: f64) -> Result<Vec<f64>, String> {
     let names = &p.record.joints[p.object_dofs.clone()];
     let want = format!("{}{joint}", crate::akr::OBJECT_PREFIX);
-    let i = names.iter().position(|n| *n == want).ok_or_else(|| format!("the AKR has no object joint `{joint}` (it has {names:?})"))?;
+    let i = names
+        .iter()
+        .position(|n| *n == want)
+        .ok_or_else(|| format!("the AKR has no object joint `{joint}` (it has {names:?})"))?;
     let mut q = vec![0.0; names.len()];
     q[i] = state;
     Ok(q)
@@ -356,7 +386,9 @@ impl crate::stage::Stage for IkStage {
             let base = Rng::derive(seed, p.grasp as u64).0;
             let (start, goal) = match p.goal_ref {
                 // Pick and place: the object where it rests, then at its goal placement.
-                Some(goal_ref) => (solve_state(p, &cfg, &[], base ^ 1), solve_state(&p.at_tip(goal_ref), &cfg, &[], base ^ 2)),
+                Some(goal_ref) => {
+                    (solve_state(p, &cfg, &[], base ^ 1), solve_state(&p.at_tip(goal_ref), &cfg, &[], base ^ 2))
+                }
                 None => {
                     let qs = object_state(p, &joint, start).map_err(StageError::Failed)?;
                     let qg = object_state(p, &joint, goal).map_err(StageError::Failed)?;
@@ -365,7 +397,14 @@ impl crate::stage::Stage for IkStage {
             };
             grasps.push(GraspSolutions { grasp: p.grasp, start, goal });
         }
-        let record = IkRecord { joints: problems.first().map(|p| p.record.joints.clone()).unwrap_or_default(), joint, start, goal, grasps, settings: st };
+        let record = IkRecord {
+            joints: problems.first().map(|p| p.record.joints.clone()).unwrap_or_default(),
+            joint,
+            start,
+            goal,
+            grasps,
+            settings: st,
+        };
         out.write("ik.json", serde_json::to_string(&record).map_err(|e| StageError::Failed(e.to_string()))?.as_bytes())
     }
 }

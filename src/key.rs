@@ -179,7 +179,13 @@ impl KeyParts {
     pub fn key(&self) -> Digest {
         let mut buf = Vec::with_capacity(256);
         encode_value(&mut buf, &self.params);
-        key_from_encoded(&self.stage, self.version, &buf, self.inputs.iter().map(|i| (i.label.as_str(), &i.digest)), self.backend.as_deref())
+        key_from_encoded(
+            &self.stage,
+            self.version,
+            &buf,
+            self.inputs.iter().map(|i| (i.label.as_str(), &i.digest)),
+            self.backend.as_deref(),
+        )
     }
 
     /// Why `self` (now) differs from `before` (the last build of the same artefact id), as plain

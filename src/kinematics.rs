@@ -16,7 +16,7 @@
 //! - Loading checks the tree: exactly one root, no link with two parents, every joint's links
 //!   exist, every number finite, every mesh file present. Errors name the file and the element.
 
-use nalgebra::{Isometry3, Matrix6xX, Translation3, UnitQuaternion, Unit, Vector3};
+use nalgebra::{Isometry3, Matrix6xX, Translation3, Unit, UnitQuaternion, Vector3};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
@@ -92,12 +92,25 @@ pub enum Source {
 /// A collision or visual shape in its link's frame.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Shape {
-    Box { size: Vector3<f64> },
-    Cylinder { radius: f64, length: f64 },
-    Sphere { radius: f64 },
-    Capsule { radius: f64, length: f64 },
+    Box {
+        size: Vector3<f64>,
+    },
+    Cylinder {
+        radius: f64,
+        length: f64,
+    },
+    Sphere {
+        radius: f64,
+    },
+    Capsule {
+        radius: f64,
+        length: f64,
+    },
     /// A mesh file (resolved, absolute) with a per-axis scale.
-    Mesh { path: PathBuf, scale: Vector3<f64> },
+    Mesh {
+        path: PathBuf,
+        scale: Vector3<f64>,
+    },
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -138,8 +151,12 @@ impl Joint {
     pub fn motion(&self, v: f64) -> Isometry3<f64> {
         match self.kind {
             JointKind::Fixed => Isometry3::identity(),
-            JointKind::Revolute | JointKind::Continuous => Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_axis_angle(&self.axis, v)),
-            JointKind::Prismatic => Isometry3::from_parts(Translation3::from(self.axis.into_inner() * v), UnitQuaternion::identity()),
+            JointKind::Revolute | JointKind::Continuous => {
+                Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_axis_angle(&self.axis, v))
+            }
+            JointKind::Prismatic => {
+                Isometry3::from_parts(Translation3::from(self.axis.into_inner() * v), UnitQuaternion::identity())
+            }
         }
     }
 }
@@ -173,13 +190,17 @@ pub struct Model {
 }
 
 pub fn pose_from_xyz_rpy(xyz: [f64; 3], rpy: [f64; 3]) -> Isometry3<f64> {
-    Isometry3::from_parts(Translation3::new(xyz[0], xyz[1], xyz[2]), UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]))
+    Isometry3::from_parts(
+        Translation3::new(xyz[0], xyz[1], xyz[2]),
+        UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]),
+    )
 }
 
 impl Model {
     /// Loads a URDF file; mesh paths resolve relative to its folder.
     pub fn from_urdf_file(file: &Path) -> Result<Model, KinematicsError> {
-        let text = std::fs::read_to_string(file).map_err(|e| KinematicsError::Read { file: file.to_path_buf(), source: e })?;
+        let text =
+            std::fs::read_to_string(file).map_err(|e| KinematicsError::Read { file: file.to_path_buf(), source: e })?;
         Model::from_urdf_str(&text, file)
     }
 
@@ -187,12 +208,15 @@ impl Model {
     pub fn from_urdf_str(text: &str, file: &Path) -> Result<Model, KinematicsError> {
         // A joint type urdf-rs does not know is a parse error (it names the file); a type it
         // knows but we do not support (planar, floating, spherical) is named below.
-        let robot = urdf_rs::read_from_string(text).map_err(|e| KinematicsError::Parse { file: file.to_path_buf(), message: e.to_string() })?;
+        let robot = urdf_rs::read_from_string(text)
+            .map_err(|e| KinematicsError::Parse { file: file.to_path_buf(), message: e.to_string() })?;
         let dir = file.parent().unwrap_or(Path::new("."));
         let f = || file.to_path_buf();
         let finite = |element: &str, field: &'static str, vals: &[f64]| -> Result<(), KinematicsError> {
             match vals.iter().find(|v| !v.is_finite()) {
-                Some(&value) => Err(KinematicsError::NotFinite { file: f(), element: element.to_string(), field, value }),
+                Some(&value) => {
+                    Err(KinematicsError::NotFinite { file: f(), element: element.to_string(), field, value })
+                }
                 None => Ok(()),
             }
         };
@@ -200,7 +224,11 @@ impl Model {
         let mut links = Vec::with_capacity(robot.links.len());
         for (i, l) in robot.links.iter().enumerate() {
             link_index.insert(l.name.clone(), i);
-            let geom = |origin: &urdf_rs::Pose, g: &urdf_rs::Geometry, rgba: Option<[f64; 4]>, what: &str| -> Result<Geometry, KinematicsError> {
+            let geom = |origin: &urdf_rs::Pose,
+                        g: &urdf_rs::Geometry,
+                        rgba: Option<[f64; 4]>,
+                        what: &str|
+             -> Result<Geometry, KinematicsError> {
                 let element = format!("link `{}` {what}", l.name);
                 finite(&element, "origin", &[origin.xyz.0, origin.rpy.0].concat())?;
                 let shape = match g {
@@ -224,7 +252,12 @@ impl Model {
                         let raw = filename.strip_prefix("file://").unwrap_or(filename);
                         let resolved = dir.join(raw);
                         if raw.starts_with("package://") || !resolved.is_file() {
-                            return Err(KinematicsError::MissingMesh { file: f(), link: l.name.clone(), mesh: filename.clone(), resolved });
+                            return Err(KinematicsError::MissingMesh {
+                                file: f(),
+                                link: l.name.clone(),
+                                mesh: filename.clone(),
+                                resolved,
+                            });
                         }
                         let s = scale.as_ref().map(|s| s.0).unwrap_or([1.0; 3]);
                         finite(&element, "scale", &s)?;
@@ -252,9 +285,21 @@ impl Model {
                 urdf_rs::JointType::Revolute => JointKind::Revolute,
                 urdf_rs::JointType::Continuous => JointKind::Continuous,
                 urdf_rs::JointType::Prismatic => JointKind::Prismatic,
-                other => return Err(KinematicsError::UnsupportedJoint { file: f(), joint: j.name.clone(), kind: format!("{other:?}").to_lowercase() }),
+                other => {
+                    return Err(KinematicsError::UnsupportedJoint {
+                        file: f(),
+                        joint: j.name.clone(),
+                        kind: format!("{other:?}").to_lowercase(),
+                    });
+                }
             };
-            let find = |name: &str| link_index.get(name).copied().ok_or_else(|| KinematicsError::UnknownLink { file: f(), joint: j.name.clone(), link: name.to_string() });
+            let find = |name: &str| {
+                link_index.get(name).copied().ok_or_else(|| KinematicsError::UnknownLink {
+                    file: f(),
+                    joint: j.name.clone(),
+                    link: name.to_string(),
+                })
+            };
             let parent = find(&j.parent.link)?;
             let child = find(&j.child.link)?;
             let element = format!("joint `{}`", j.name);
@@ -263,7 +308,8 @@ impl Model {
             finite(&element, "limit", &[j.limit.lower, j.limit.upper, j.limit.velocity])?;
             let axis = Vector3::from(j.axis.xyz.0);
             let axis = if kind.is_movable() {
-                Unit::try_new(axis, 1e-12).ok_or_else(|| KinematicsError::ZeroAxis { file: f(), joint: j.name.clone() })?
+                Unit::try_new(axis, 1e-12)
+                    .ok_or_else(|| KinematicsError::ZeroAxis { file: f(), joint: j.name.clone() })?
             } else {
                 Unit::try_new(axis, 1e-12).unwrap_or(Vector3::x_axis())
             };
@@ -272,29 +318,54 @@ impl Model {
                 JointKind::Fixed => (0.0, 0.0),
                 _ => (j.limit.lower, j.limit.upper),
             };
-            let mimic = j.mimic.as_ref().map(|m| (m.joint.clone(), m.multiplier.unwrap_or(1.0), m.offset.unwrap_or(0.0)));
-            specs.push(JointSpec { name: j.name.clone(), kind, parent, child, origin: pose_from_xyz_rpy(j.origin.xyz.0, j.origin.rpy.0), axis, lower, upper, velocity: j.limit.velocity, mimic });
+            let mimic =
+                j.mimic.as_ref().map(|m| (m.joint.clone(), m.multiplier.unwrap_or(1.0), m.offset.unwrap_or(0.0)));
+            specs.push(JointSpec {
+                name: j.name.clone(),
+                kind,
+                parent,
+                child,
+                origin: pose_from_xyz_rpy(j.origin.xyz.0, j.origin.rpy.0),
+                axis,
+                lower,
+                upper,
+                velocity: j.limit.velocity,
+                mimic,
+            });
         }
         Model::from_specs(robot.name, links, specs, file)
     }
 
     /// Builds a model from links and joints in any order: checks the tree, orders the joints
     /// topologically and numbers the active joints in that order.
-    pub fn from_specs(name: String, mut links: Vec<Link>, specs: Vec<JointSpec>, file: &Path) -> Result<Model, KinematicsError> {
+    pub fn from_specs(
+        name: String,
+        mut links: Vec<Link>,
+        specs: Vec<JointSpec>,
+        file: &Path,
+    ) -> Result<Model, KinematicsError> {
         let f = || file.to_path_buf();
         for l in &mut links {
             l.parent_joint = None;
         }
         for (ji, r) in specs.iter().enumerate() {
             if let Some(c) = links[r.child].parent_joint {
-                return Err(KinematicsError::TwoParents { file: f(), link: links[r.child].name.clone(), first: specs[c].name.clone(), second: r.name.clone() });
+                return Err(KinematicsError::TwoParents {
+                    file: f(),
+                    link: links[r.child].name.clone(),
+                    first: specs[c].name.clone(),
+                    second: r.name.clone(),
+                });
             }
             links[r.child].parent_joint = Some(ji);
         }
         let raws = specs;
         let roots: Vec<usize> = (0..links.len()).filter(|&i| links[i].parent_joint.is_none()).collect();
         if roots.len() != 1 {
-            return Err(KinematicsError::Roots { file: f(), roots: roots.iter().map(|&i| links[i].name.clone()).collect() });
+            return Err(KinematicsError::Roots {
+                file: f(),
+                roots: roots.iter().map(|&i| links[i].name.clone()).collect(),
+            });
         }
         let root = roots[0];
         // Topological order: breadth first from the root, children in declaration order.
@@ -326,7 +397,18 @@ impl Model {
             if let Some(m) = r.mimic.clone() {
                 mimics.push((joints.len(), m));
             }
-            joints.push(Joint { name: r.name, kind: r.kind, parent: r.parent, child: r.child, origin: r.origin, axis: r.axis, lower: r.lower, upper: r.upper, velocity: r.velocity, source: Source::None });
+            joints.push(Joint {
+                name: r.name,
+                kind: r.kind,
+                parent: r.parent,
+                child: r.child,
+                origin: r.origin,
+                axis: r.axis,
+                lower: r.lower,
+                upper: r.upper,
+                velocity: r.velocity,
+                source: Source::None,
+            });
         }
         let _ = new_index;
         let mimic_set: std::collections::HashSet<usize> = mimics.iter().map(|(j, _)| *j).collect();
@@ -354,11 +436,17 @@ impl Model {
     }
 
     pub fn link(&self, name: &str) -> Result<usize, KinematicsError> {
-        self.links.iter().position(|l| l.name == name).ok_or_else(|| KinematicsError::NoLink { model: self.name.clone(), link: name.into() })
+        self.links
+            .iter()
+            .position(|l| l.name == name)
+            .ok_or_else(|| KinematicsError::NoLink { model: self.name.clone(), link: name.into() })
     }
 
     pub fn joint(&self, name: &str) -> Result<usize, KinematicsError> {
-        self.joints.iter().position(|j| j.name == name).ok_or_else(|| KinematicsError::NoJoint { model: self.name.clone(), joint: name.into() })
+        self.joints
+            .iter()
+            .position(|j| j.name == name)
+            .ok_or_else(|| KinematicsError::NoJoint { model: self.name.clone(), joint: name.into() })
     }
 
     /// Names of the active joints, in configuration order.
@@ -376,12 +464,18 @@ impl Model {
             }
         }
         if remap.len() != self.active.len() || new.len() != self.active.len() {
-            return Err(KinematicsError::Dof { model: self.name.clone(), expected: self.active.len(), found: new.len() });
+            return Err(KinematicsError::Dof {
+                model: self.name.clone(),
+                expected: self.active.len(),
+                found: new.len(),
+            });
         }
         for j in &mut self.joints {
             j.source = match j.source {
                 Source::Active(i) => Source::Active(remap[&i]),
-                Source::Mimic { leader, multiplier, offset } => Source::Mimic { leader: remap[&leader], multiplier, offset },
+                Source::Mimic { leader, multiplier, offset } => {
+                    Source::Mimic { leader: remap[&leader], multiplier, offset }
+                }
                 Source::None => Source::None,
             };
         }
@@ -512,7 +606,9 @@ impl Model {
                 Shape::Cylinder { radius, length } => format!("<cylinder radius=\"{radius}\" length=\"{length}\"/>"),
                 Shape::Sphere { radius } => format!("<sphere radius=\"{radius}\"/>"),
                 Shape::Capsule { radius, length } => format!("<capsule radius=\"{radius}\" length=\"{length}\"/>"),
-                Shape::Mesh { path, scale } => format!("<mesh filename=\"{}\" scale=\"{}\"/>", xml_escape(&mesh(path)), fmt3(scale.as_slice())),
+                Shape::Mesh { path, scale } => {
+                    format!("<mesh filename=\"{}\" scale=\"{}\"/>", xml_escape(&mesh(path)), fmt3(scale.as_slice()))
+                }
             };
             let _ = writeln!(s, "      <geometry>{shape}</geometry>");
             if let Some(c) = g.rgba {
@@ -532,7 +628,12 @@ impl Model {
         }
         for j in &self.joints {
             let _ = writeln!(s, "  <joint name=\"{}\" type=\"{}\">", xml_escape(&j.name), j.kind.urdf_name());
-            let _ = writeln!(s, "    <parent link=\"{}\"/>\n    <child link=\"{}\"/>", xml_escape(&self.links[j.parent].name), xml_escape(&self.links[j.child].name));
+            let _ = writeln!(
+                s,
+                "    <parent link=\"{}\"/>\n    <child link=\"{}\"/>",
+                xml_escape(&self.links[j.parent].name),
+                xml_escape(&self.links[j.child].name)
+            );
             let _ = writeln!(s, "    {}", origin_xml(&j.origin));
             if j.kind.is_movable() {
                 let _ = writeln!(s, "    <axis xyz=\"{}\"/>", fmt3(j.axis.as_slice()));
@@ -541,11 +642,19 @@ impl Model {
                         let _ = writeln!(s, "    <limit effort=\"0\" velocity=\"{}\"/>", j.velocity);
                     }
                     _ => {
-                        let _ = writeln!(s, "    <limit lower=\"{}\" upper=\"{}\" effort=\"0\" velocity=\"{}\"/>", j.lower, j.upper, j.velocity);
+                        let _ = writeln!(
+                            s,
+                            "    <limit lower=\"{}\" upper=\"{}\" effort=\"0\" velocity=\"{}\"/>",
+                            j.lower, j.upper, j.velocity
+                        );
                     }
                 }
                 if let Source::Mimic { leader, multiplier, offset } = j.source {
-                    let _ = writeln!(s, "    <mimic joint=\"{}\" multiplier=\"{multiplier}\" offset=\"{offset}\"/>", xml_escape(&self.joints[self.active[leader]].name));
+                    let _ = writeln!(
+                        s,
+                        "    <mimic joint=\"{}\" multiplier=\"{multiplier}\" offset=\"{offset}\"/>",
+                        xml_escape(&self.joints[self.active[leader]].name)
+                    );
                 }
             }
             let _ = writeln!(s, "  </joint>");
@@ -578,7 +687,11 @@ pub(crate) mod testing {
             .iter()
             .map(|&j| {
                 let jt = &m.joints[j];
-                let (lo, hi) = if jt.lower.is_finite() && jt.upper.is_finite() && jt.upper > jt.lower { (jt.lower, jt.upper) } else { (-3.0, 3.0) };
+                let (lo, hi) = if jt.lower.is_finite() && jt.upper.is_finite() && jt.upper > jt.lower {
+                    (jt.lower, jt.upper)
+                } else {
+                    (-3.0, 3.0)
+                };
                 lo + (hi - lo) * lcg(seed)
             })
             .collect()
@@ -613,7 +726,15 @@ mod tests {
         let m = Model::from_urdf_file(&shared("franka_panda/panda.urdf")).unwrap();
         let mut q = vec![0.0; m.dof()];
         // Home configuration of the Panda.
-        q[..7].copy_from_slice(&[0.0, 0.0, 0.0, -std::f64::consts::FRAC_PI_2, 0.0, std::f64::consts::FRAC_PI_2, std::f64::consts::FRAC_PI_4]);
+        q[..7].copy_from_slice(&[
+            0.0,
+            0.0,
+            0.0,
+            -std::f64::consts::FRAC_PI_2,
+            0.0,
+            std::f64::consts::FRAC_PI_2,
+            std::f64::consts::FRAC_PI_4,
+        ]);
         let poses = m.fk(&q).unwrap();
         let flange = poses[m.link("panda_link8").unwrap()].translation.vector;
         // Elbow at -pi/2 lays the forearm horizontal and wrist joint 6 at pi/2 points the flange
@@ -640,7 +761,12 @@ mod tests {
                     let dp = (tp.translation.vector - tm.translation.vector) / (2.0 * h);
                     let dr = (tp.rotation * tm.rotation.inverse()).scaled_axis() / (2.0 * h);
                     for r in 0..3 {
-                        assert!((jac[(r, c)] - dp[r]).abs() < 1e-5, "{f} link {link} col {c}: {} vs {}", jac[(r, c)], dp[r]);
+                        assert!(
+                            (jac[(r, c)] - dp[r]).abs() < 1e-5,
+                            "{f} link {link} col {c}: {} vs {}",
+                            jac[(r, c)],
+                            dp[r]
+                        );
                         assert!((jac[(r + 3, c)] - dr[r]).abs() < 1e-5, "{f} link {link} col {c} angular");
                     }
                 }
@@ -688,7 +814,8 @@ mod tests {
                 let q = random_q(&m, &mut seed);
                 let (a, b) = (m.fk(&q).unwrap(), back.fk(&q).unwrap());
                 for (x, y) in a.iter().zip(&b) {
-                    let (dt, dr) = ((x.translation.vector - y.translation.vector).norm(), x.rotation.angle_to(&y.rotation));
+                    let (dt, dr) =
+                        ((x.translation.vector - y.translation.vector).norm(), x.rotation.angle_to(&y.rotation));
                     assert!(dt < 1e-12 && dr < 1e-10, "{f}: {dt} m, {dr} rad");
                 }
             }

@@ -186,8 +186,15 @@ fn lerp(a: f64, b: f64, t: f64) -> f64 {
     a + (b - a) * t
 }
 
-const WORKTOPS: [Rgba; 4] = [[0.25, 0.25, 0.27, 1.0], [0.62, 0.48, 0.33, 1.0], [0.85, 0.85, 0.82, 1.0], [0.40, 0.42, 0.45, 1.0]];
-const FRONTS: [Rgba; 5] = [[0.93, 0.93, 0.91, 1.0], [0.26, 0.33, 0.40, 1.0], [0.55, 0.36, 0.22, 1.0], [0.36, 0.45, 0.34, 1.0], [0.70, 0.72, 0.68, 1.0]];
+const WORKTOPS: [Rgba; 4] =
+    [[0.25, 0.25, 0.27, 1.0], [0.62, 0.48, 0.33, 1.0], [0.85, 0.85, 0.82, 1.0], [0.40, 0.42, 0.45, 1.0]];
+const FRONTS: [Rgba; 5] = [
+    [0.93, 0.93, 0.91, 1.0],
+    [0.26, 0.33, 0.40, 1.0],
+    [0.55, 0.36, 0.22, 1.0],
+    [0.36, 0.45, 0.34, 1.0],
+    [0.70, 0.72, 0.68, 1.0],
+];
 const WALL: Rgba = [0.88, 0.86, 0.82, 1.0];
 const FLOOR: Rgba = [0.58, 0.47, 0.36, 1.0];
 
@@ -211,9 +218,19 @@ pub fn generate(spec: &KitchenSpec) -> Kitchen {
         let (lo, hi) = (Vector3::from(lo), Vector3::from(hi));
         KBox { name: name.into(), centre: (lo + hi) / 2.0, size: hi - lo, rgba }
     };
-    boxes.push(bx("floor", [-w / 2.0 - WALL_T, -d / 2.0 - WALL_T, -0.1], [w / 2.0 + WALL_T, d / 2.0 + WALL_T, 0.0], FLOOR));
+    boxes.push(bx(
+        "floor",
+        [-w / 2.0 - WALL_T, -d / 2.0 - WALL_T, -0.1],
+        [w / 2.0 + WALL_T, d / 2.0 + WALL_T, 0.0],
+        FLOOR,
+    ));
     boxes.push(bx("wall_back", [-w / 2.0 - WALL_T, d / 2.0, 0.0], [w / 2.0 + WALL_T, d / 2.0 + WALL_T, WALL_H], WALL));
-    boxes.push(bx("wall_front", [-w / 2.0 - WALL_T, -d / 2.0 - WALL_T, 0.0], [w / 2.0 + WALL_T, -d / 2.0, WALL_H], WALL));
+    boxes.push(bx(
+        "wall_front",
+        [-w / 2.0 - WALL_T, -d / 2.0 - WALL_T, 0.0],
+        [w / 2.0 + WALL_T, -d / 2.0, WALL_H],
+        WALL,
+    ));
     boxes.push(bx("wall_left", [-w / 2.0 - WALL_T, -d / 2.0, 0.0], [-w / 2.0, d / 2.0, WALL_H], WALL));
     boxes.push(bx("wall_right", [w / 2.0, -d / 2.0, 0.0], [w / 2.0 + WALL_T, d / 2.0, WALL_H], WALL));
 
@@ -238,19 +255,36 @@ pub fn generate(spec: &KitchenSpec) -> Kitchen {
         };
         // Object frame to world: rotate by FACING_ROOM (x -> -y, y -> x), back (min x) on the wall.
         let t = Vector3::new(x - lo.y, d / 2.0 + lo.x, z);
-        let pose = Isometry3::from_parts(Translation3::from(t), UnitQuaternion::from_axis_angle(&Vector3::z_axis(), FACING_ROOM));
+        let pose = Isometry3::from_parts(
+            Translation3::from(t),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), FACING_ROOM),
+        );
         let depth = hi.x - lo.x;
         row_depth = row_depth.max(depth);
         let wlo = Vector3::new(x, d / 2.0 - depth, z + lo.z);
         let whi = Vector3::new(x + ew, d / 2.0, z + hi.z);
         embedded_boxes.push((wlo, whi));
         if e.mount == Mount::Counter {
-            boxes.push(bx(&format!("counter_under_{}", e.name), [x - 0.01, d / 2.0 - COUNTER_D, 0.0], [x + ew + 0.01, d / 2.0, COUNTER_H], front));
+            boxes.push(bx(
+                &format!("counter_under_{}", e.name),
+                [x - 0.01, d / 2.0 - COUNTER_D, 0.0],
+                [x + ew + 0.01, d / 2.0, COUNTER_H],
+                front,
+            ));
         } else if e.mount == Mount::Floor && hi.z - lo.z < 0.95 {
             // A worktop over a base unit.
             let top = (hi.z - lo.z).max(COUNTER_H - 0.03) + 0.005;
-            boxes.push(bx(&format!("worktop_over_{}", e.name), [x - 0.01, d / 2.0 - depth.max(COUNTER_D) - 0.02, top], [x + ew + 0.01, d / 2.0, top + 0.03], worktop));
-            surfaces.push(Surface { name: format!("worktop_over_{}", e.name), centre: [x + ew / 2.0, d / 2.0 - depth.max(COUNTER_D) / 2.0, top + 0.03], size: [ew, depth.max(COUNTER_D)] });
+            boxes.push(bx(
+                &format!("worktop_over_{}", e.name),
+                [x - 0.01, d / 2.0 - depth.max(COUNTER_D) - 0.02, top],
+                [x + ew + 0.01, d / 2.0, top + 0.03],
+                worktop,
+            ));
+            surfaces.push(Surface {
+                name: format!("worktop_over_{}", e.name),
+                centre: [x + ew / 2.0, d / 2.0 - depth.max(COUNTER_D) / 2.0, top + 0.03],
+                size: [ew, depth.max(COUNTER_D)],
+            });
         }
         objects.push((e.name.clone(), pose, e.mount));
         x += ew + gap;
@@ -279,27 +313,46 @@ pub fn generate(spec: &KitchenSpec) -> Kitchen {
             } else {
                 a += fw + 0.02;
             }
-            let r = crate::procgen::Params { width_m: Some(0.7), depth_m: Some(0.66), ..Default::default() }.resolve(crate::procgen::Family::Fridge, spec.seed).expect("fridge parameters are in range");
+            let r = crate::procgen::Params { width_m: Some(0.7), depth_m: Some(0.66), ..Default::default() }
+                .resolve(crate::procgen::Family::Fridge, spec.seed)
+                .expect("fridge parameters are in range");
             let fridge = crate::procgen::generate("fridge", &r);
             let mut m = fridge.merged_at_zero();
             let back = m.bounds().map(|(lo, _)| lo.x).unwrap_or(-0.33);
-            m.transform(&Isometry3::from_parts(Translation3::new(fx, d / 2.0 + back, 0.0), UnitQuaternion::from_axis_angle(&Vector3::z_axis(), FACING_ROOM)));
+            m.transform(&Isometry3::from_parts(
+                Translation3::new(fx, d / 2.0 + back, 0.0),
+                UnitQuaternion::from_axis_angle(&Vector3::z_axis(), FACING_ROOM),
+            ));
             meshes.push(("fridge".to_string(), m));
         }
         if b - a >= 0.3 {
             runs.push((a, b));
         }
     }
-    let shelf_run = if runs.is_empty() { usize::MAX } else { (rng.next_f64() * runs.len() as f64) as usize % runs.len() };
+    let shelf_run =
+        if runs.is_empty() { usize::MAX } else { (rng.next_f64() * runs.len() as f64) as usize % runs.len() };
     for (i, &(a, b)) in runs.iter().enumerate() {
         let n = format!("counter_back_{i}");
         boxes.push(bx(&n, [a, d / 2.0 - COUNTER_D, 0.0], [b, d / 2.0, COUNTER_H - 0.03], front));
-        boxes.push(bx(&format!("{n}_top"), [a, d / 2.0 - COUNTER_D - 0.02, COUNTER_H - 0.03], [b, d / 2.0, COUNTER_H], worktop));
-        surfaces.push(Surface { name: format!("{n}_top"), centre: [(a + b) / 2.0, d / 2.0 - COUNTER_D / 2.0, COUNTER_H], size: [b - a, COUNTER_D] });
+        boxes.push(bx(
+            &format!("{n}_top"),
+            [a, d / 2.0 - COUNTER_D - 0.02, COUNTER_H - 0.03],
+            [b, d / 2.0, COUNTER_H],
+            worktop,
+        ));
+        surfaces.push(Surface {
+            name: format!("{n}_top"),
+            centre: [(a + b) / 2.0, d / 2.0 - COUNTER_D / 2.0, COUNTER_H],
+            size: [b - a, COUNTER_D],
+        });
         if i == shelf_run {
             // An open shelf instead of wall cabinets over this run.
             boxes.push(bx(&format!("shelf_{i}"), [a, d / 2.0 - 0.28, 1.40], [b, d / 2.0, 1.43], worktop));
-            surfaces.push(Surface { name: format!("shelf_{i}"), centre: [(a + b) / 2.0, d / 2.0 - 0.14, 1.43], size: [b - a, 0.28] });
+            surfaces.push(Surface {
+                name: format!("shelf_{i}"),
+                centre: [(a + b) / 2.0, d / 2.0 - 0.14, 1.43],
+                size: [b - a, 0.28],
+            });
         } else {
             boxes.push(bx(&format!("upper_cabinet_{i}"), [a, d / 2.0 - 0.35, 1.45], [b, d / 2.0, 2.15], front));
         }
@@ -322,7 +375,11 @@ pub fn generate(spec: &KitchenSpec) -> Kitchen {
         let n = format!("counter_side_{k}");
         boxes.push(bx(&n, [x0, y0, 0.0], [x1, y1, COUNTER_H - 0.03], front));
         boxes.push(bx(&format!("{n}_top"), [x0, y0, COUNTER_H - 0.03], [x1, y1, COUNTER_H], worktop));
-        surfaces.push(Surface { name: format!("{n}_top"), centre: [(x0 + x1) / 2.0, (y0 + y1) / 2.0, COUNTER_H], size: [x1 - x0, y1 - y0] });
+        surfaces.push(Surface {
+            name: format!("{n}_top"),
+            centre: [(x0 + x1) / 2.0, (y0 + y1) / 2.0, COUNTER_H],
+            size: [x1 - x0, y1 - y0],
+        });
     }
 
     // An island an aisle in front of the row.
@@ -337,7 +394,11 @@ pub fn generate(spec: &KitchenSpec) -> Kitchen {
         if y0 > -d / 2.0 + 0.8 && x1 - x0 > 0.6 {
             boxes.push(bx("island", [x0, y0, 0.0], [x1, y1, COUNTER_H - 0.03], front));
             boxes.push(bx("island_top", [x0, y0, COUNTER_H - 0.03], [x1, y1, COUNTER_H], worktop));
-            surfaces.push(Surface { name: "island_top".into(), centre: [(x0 + x1) / 2.0, (y0 + y1) / 2.0, COUNTER_H], size: [x1 - x0, y1 - y0] });
+            surfaces.push(Surface {
+                name: "island_top".into(),
+                centre: [(x0 + x1) / 2.0, (y0 + y1) / 2.0, COUNTER_H],
+                size: [x1 - x0, y1 - y0],
+            });
         }
     }
 
@@ -347,10 +408,15 @@ pub fn generate(spec: &KitchenSpec) -> Kitchen {
         let cx = rng.uniform(-w / 2.0 + 1.0, w / 2.0 - 1.0);
         let cy = -d / 2.0 + 0.6 + td / 2.0;
         let (x0, x1, y0, y1) = (cx - tw / 2.0, cx + tw / 2.0, cy - td / 2.0, cy + td / 2.0);
-        let clear = boxes.iter().filter(|b| b.name.starts_with("island") || b.name.starts_with("counter_side")).all(|b| x1 <= b.lo().x || x0 >= b.hi().x || y1 <= b.lo().y - 0.6 || y0 >= b.hi().y + 0.6);
+        let clear = boxes
+            .iter()
+            .filter(|b| b.name.starts_with("island") || b.name.starts_with("counter_side"))
+            .all(|b| x1 <= b.lo().x || x0 >= b.hi().x || y1 <= b.lo().y - 0.6 || y0 >= b.hi().y + 0.6);
         if clear {
             boxes.push(bx("table_top", [x0, y0, th - 0.04], [x1, y1, th], worktop));
-            for (i, (lx, ly)) in [(x0, y0), (x1 - 0.05, y0), (x0, y1 - 0.05), (x1 - 0.05, y1 - 0.05)].into_iter().enumerate() {
+            for (i, (lx, ly)) in
+                [(x0, y0), (x1 - 0.05, y0), (x0, y1 - 0.05), (x1 - 0.05, y1 - 0.05)].into_iter().enumerate()
+            {
                 boxes.push(bx(&format!("table_leg_{i}"), [lx, ly, 0.0], [lx + 0.05, ly + 0.05, th - 0.04], worktop));
             }
             surfaces.push(Surface { name: "table_top".into(), centre: [cx, cy, th], size: [tw, td] });
@@ -358,14 +424,25 @@ pub fn generate(spec: &KitchenSpec) -> Kitchen {
     }
 
     // Rigid objects go on the surfaces, clear of every solid and of each other.
-    let mut obstacles: Vec<(Point3<f64>, Point3<f64>)> = boxes.iter().filter(|b| b.name != "floor").map(|b| (Point3::from(b.lo()), Point3::from(b.hi()))).collect();
+    let mut obstacles: Vec<(Point3<f64>, Point3<f64>)> =
+        boxes.iter().filter(|b| b.name != "floor").map(|b| (Point3::from(b.lo()), Point3::from(b.hi()))).collect();
     obstacles.extend(meshes.iter().filter_map(|(_, m)| m.bounds()));
     obstacles.extend(embedded_boxes.iter().map(|(a, b)| (Point3::from(*a), Point3::from(*b))));
     // Only counter-height surfaces: the wall shelves are out of a mobile manipulator's reach.
     let within_reach: Vec<Surface> = surfaces.iter().filter(|s| s.centre[2] <= RIGID_SURFACE_MAX_M).cloned().collect();
     for (i, e) in spec.embed.iter().enumerate().filter(|(_, e)| e.mount == Mount::Surface) {
         let Some((mesh, stable)) = &e.rigid else { continue };
-        if let Some((_, pose)) = crate::rigid::placements_of(mesh, stable, &within_reach, &obstacles, 1, spec.seed ^ (0x5u64 << 32) ^ i as u64).into_iter().next() {
+        if let Some((_, pose)) = crate::rigid::placements_of(
+            mesh,
+            stable,
+            &within_reach,
+            &obstacles,
+            1,
+            spec.seed ^ (0x5u64 << 32) ^ i as u64,
+        )
+        .into_iter()
+        .next()
+        {
             let mut m = mesh.clone();
             m.transform(&pose);
             obstacles.extend(m.bounds());
@@ -373,7 +450,16 @@ pub fn generate(spec: &KitchenSpec) -> Kitchen {
         }
     }
 
-    let mut k = Kitchen { spec_name: spec.name.clone(), seed: spec.seed, confinement: c, boxes, meshes, objects, surfaces, metrics: Metrics { room_m: [w, d], free_floor_m2: 0.0, standing_m2: 0.0, handles: Vec::new() } };
+    let mut k = Kitchen {
+        spec_name: spec.name.clone(),
+        seed: spec.seed,
+        confinement: c,
+        boxes,
+        meshes,
+        objects,
+        surfaces,
+        metrics: Metrics { room_m: [w, d], free_floor_m2: 0.0, standing_m2: 0.0, handles: Vec::new() },
+    };
     k.metrics = k.measure(spec, &embedded_boxes);
     k
 }
@@ -435,24 +521,51 @@ impl Kitchen {
             for (link, p) in &e.handles {
                 let wp = pose * p;
                 let nearest = standing.iter().map(|(x, y)| (x - wp.x).hypot(y - wp.y)).fold(f64::INFINITY, f64::min);
-                let reachable = (HANDLE_HEIGHT_M.0..=HANDLE_HEIGHT_M.1).contains(&wp.z) && standing.iter().any(|(x, y)| (REACH_M.0..=REACH_M.1).contains(&(x - wp.x).hypot(y - wp.y)));
-                handles.push(HandleReach { object: name.clone(), link: link.clone(), xyz: [wp.x, wp.y, wp.z], reachable, nearest_standing_m: nearest });
+                let reachable = (HANDLE_HEIGHT_M.0..=HANDLE_HEIGHT_M.1).contains(&wp.z)
+                    && standing.iter().any(|(x, y)| (REACH_M.0..=REACH_M.1).contains(&(x - wp.x).hypot(y - wp.y)));
+                handles.push(HandleReach {
+                    object: name.clone(),
+                    link: link.clone(),
+                    xyz: [wp.x, wp.y, wp.z],
+                    reachable,
+                    nearest_standing_m: nearest,
+                });
             }
         }
         let cell = CELL_M * CELL_M;
-        Metrics { room_m: [w, d], free_floor_m2: free as f64 * cell, standing_m2: standing.len() as f64 * cell, handles }
+        Metrics {
+            room_m: [w, d],
+            free_floor_m2: free as f64 * cell,
+            standing_m2: standing.len() as f64 * cell,
+            handles,
+        }
     }
 
     /// The scene file (format 2); embedded objects reference `objects/<name>/object.urdf`.
     pub fn scene_toml(&self) -> String {
         let mut s = String::new();
         let v3 = |v: &[f64]| format!("[{}]", v.iter().map(|x| format!("{x:?}")).collect::<Vec<_>>().join(", "));
-        let _ = writeln!(s, "# Generated by automoma's kitchen generator (version {GENERATOR_VERSION}): seed {}, confinement {}.", self.seed, self.confinement);
-        let _ = writeln!(s, "# Scene format 2 (see src/scene.rs); metres, radians, z up; the back wall's inner face is y = {:?}.", self.metrics.room_m[1] / 2.0);
+        let _ = writeln!(
+            s,
+            "# Generated by automoma's kitchen generator (version {GENERATOR_VERSION}): seed {}, confinement {}.",
+            self.seed, self.confinement
+        );
+        let _ = writeln!(
+            s,
+            "# Scene format 2 (see src/scene.rs); metres, radians, z up; the back wall's inner face is y = {:?}.",
+            self.metrics.room_m[1] / 2.0
+        );
         let _ = writeln!(s, "format = 2\nname = \"{}\"", self.spec_name);
         for b in &self.boxes {
             let rgba = b.rgba.map(|x| x as f64);
-            let _ = writeln!(s, "\n[[box]]\nname = \"{}\"\ncentre = {}\nsize = {}\nrgba = {}", b.name, v3(b.centre.as_slice()), v3(b.size.as_slice()), v3(&rgba));
+            let _ = writeln!(
+                s,
+                "\n[[box]]\nname = \"{}\"\ncentre = {}\nsize = {}\nrgba = {}",
+                b.name,
+                v3(b.centre.as_slice()),
+                v3(b.size.as_slice()),
+                v3(&rgba)
+            );
         }
         for (n, _) in &self.meshes {
             let _ = writeln!(s, "\n[[mesh]]\nname = \"{n}\"\nfile = \"meshes/{n}.obj\"");
@@ -460,10 +573,21 @@ impl Kitchen {
         for (n, pose, _) in &self.objects {
             let t = pose.translation.vector;
             let rpy = crate::kinematics::rpy_of(&pose.rotation);
-            let _ = writeln!(s, "\n[[object]]\nname = \"{n}\"\nxyz = {}\nrpy = {}\nurdf = \"objects/{n}/object.urdf\"", v3(t.as_slice()), v3(&rpy));
+            let _ = writeln!(
+                s,
+                "\n[[object]]\nname = \"{n}\"\nxyz = {}\nrpy = {}\nurdf = \"objects/{n}/object.urdf\"",
+                v3(t.as_slice()),
+                v3(&rpy)
+            );
         }
         for sf in &self.surfaces {
-            let _ = writeln!(s, "\n[[surface]]\nname = \"{}\"\ncentre = {}\nsize = {}", sf.name, v3(&sf.centre), v3(&sf.size));
+            let _ = writeln!(
+                s,
+                "\n[[surface]]\nname = \"{}\"\ncentre = {}\nsize = {}",
+                sf.name,
+                v3(&sf.centre),
+                v3(&sf.size)
+            );
         }
         s
     }
@@ -509,18 +633,29 @@ impl Stage for GenerateSceneStage {
         let objects: Vec<EmbedParam> = job.param("objects")?;
         let inputs: Vec<_> = job.inputs_with_role("object").collect();
         if inputs.len() != objects.len() {
-            return Err(StageError::Failed(format!("{} objects to embed but {} object inputs", objects.len(), inputs.len())));
+            return Err(StageError::Failed(format!(
+                "{} objects to embed but {} object inputs",
+                objects.len(),
+                inputs.len()
+            )));
         }
         let mut embed = Vec::new();
         for (o, i) in objects.iter().zip(&inputs) {
-            let model = crate::kinematics::Model::from_urdf_file(i.file("object.urdf")?).map_err(|e| StageError::Failed(e.to_string()))?;
+            let model = crate::kinematics::Model::from_urdf_file(i.file("object.urdf")?)
+                .map_err(|e| StageError::Failed(e.to_string()))?;
             let mut e = Embed::of_model(&o.name, o.mount, &model).map_err(StageError::Failed)?;
             if o.mount == Mount::Surface {
                 if !i.files.iter().any(|(n, _)| n == "stable.json") {
-                    return Err(StageError::Failed(format!("object `{}` has no stable.json: only rigid objects (generator box, can, bottle, mug, bowl or mesh) rest on surfaces", o.name)));
+                    return Err(StageError::Failed(format!(
+                        "object `{}` has no stable.json: only rigid objects (generator box, can, bottle, mug, bowl or mesh) rest on surfaces",
+                        o.name
+                    )));
                 }
-                let stable: Vec<crate::rigid::StablePose> = serde_json::from_slice(&i.read("stable.json")?).map_err(|e| StageError::Failed(format!("{}: stable.json: {e}", o.name)))?;
-                let mesh = crate::object::merge("body", &model.links[model.root].collisions).map_err(|e| StageError::Failed(e.to_string()))?.ok_or_else(|| StageError::Failed(format!("object `{}` has no collision mesh", o.name)))?;
+                let stable: Vec<crate::rigid::StablePose> = serde_json::from_slice(&i.read("stable.json")?)
+                    .map_err(|e| StageError::Failed(format!("{}: stable.json: {e}", o.name)))?;
+                let mesh = crate::object::merge("body", &model.links[model.root].collisions)
+                    .map_err(|e| StageError::Failed(e.to_string()))?
+                    .ok_or_else(|| StageError::Failed(format!("object `{}` has no collision mesh", o.name)))?;
                 e.rigid = Some((mesh, stable));
             }
             embed.push(e);
@@ -533,7 +668,10 @@ impl Stage for GenerateSceneStage {
         let k = generate(&KitchenSpec { name, seed, confinement, wall_mount_m, embed });
         for o in objects.iter().filter(|o| o.mount == Mount::Surface) {
             if !k.objects.iter().any(|(n, _, _)| n == &o.name) {
-                return Err(StageError::Failed(format!("no support surface of this kitchen has room for `{}`", o.name)));
+                return Err(StageError::Failed(format!(
+                    "no support surface of this kitchen has room for `{}`",
+                    o.name
+                )));
             }
         }
         k.write(out)
@@ -549,12 +687,16 @@ mod tests {
         let g = crate::procgen::generate("wall_cabinet", &r);
         let m = g.merged_at_zero();
         let (lo, hi) = m.bounds().unwrap();
-        let handles = g.handles().iter().map(|h| {
-            let li = g.links.iter().position(|l| l.name == h.link).unwrap();
-            let hm = g.link_mesh_at_zero(li);
-            let (a, b) = hm.bounds().unwrap();
-            (h.link.clone(), nalgebra::center(&a, &b))
-        }).collect();
+        let handles = g
+            .handles()
+            .iter()
+            .map(|h| {
+                let li = g.links.iter().position(|l| l.name == h.link).unwrap();
+                let hm = g.link_mesh_at_zero(li);
+                let (a, b) = hm.bounds().unwrap();
+                (h.link.clone(), nalgebra::center(&a, &b))
+            })
+            .collect();
         Embed { name: "wall_cabinet".into(), mount: Mount::Wall, bounds: (lo, hi), handles, rigid: None }
     }
 
@@ -562,7 +704,13 @@ mod tests {
     fn the_six_benchmark_kitchens_shrink_and_keep_the_handle_reachable() {
         let mut areas = Vec::new();
         for k in 1..=6 {
-            let spec = KitchenSpec { name: format!("bench-{k}"), seed: 0, confinement: benchmark_confinement(k), wall_mount_m: 1.0, embed: vec![wall_cabinet()] };
+            let spec = KitchenSpec {
+                name: format!("bench-{k}"),
+                seed: 0,
+                confinement: benchmark_confinement(k),
+                wall_mount_m: 1.0,
+                embed: vec![wall_cabinet()],
+            };
             let kit = generate(&spec);
             assert!(kit.metrics.handles.iter().all(|h| h.reachable), "kitchen {k}: {:?}", kit.metrics.handles);
             areas.push(kit.metrics.free_floor_m2);
@@ -576,11 +724,27 @@ mod tests {
     fn rigid_objects_find_a_surface_in_every_kitchen() {
         let mug = crate::rigid::Rigid::generate("mug", crate::rigid::RigidFamily::Mug, &Default::default(), 3).unwrap();
         let (lo, hi) = mug.mesh.bounds().unwrap();
-        let rigid = Embed { name: "mug".into(), mount: Mount::Surface, bounds: (lo, hi), handles: Vec::new(), rigid: Some((mug.mesh.clone(), mug.stable.clone())) };
+        let rigid = Embed {
+            name: "mug".into(),
+            mount: Mount::Surface,
+            bounds: (lo, hi),
+            handles: Vec::new(),
+            rigid: Some((mug.mesh.clone(), mug.stable.clone())),
+        };
         for seed in 0..100 {
             let c = seed as f64 / 99.0;
-            let kit = generate(&KitchenSpec { name: "k".into(), seed, confinement: c, wall_mount_m: 1.0, embed: vec![wall_cabinet(), rigid.clone()] });
-            let (_, pose, _) = kit.objects.iter().find(|o| o.0 == "mug").unwrap_or_else(|| panic!("seed {seed}, confinement {c}: no room for the mug"));
+            let kit = generate(&KitchenSpec {
+                name: "k".into(),
+                seed,
+                confinement: c,
+                wall_mount_m: 1.0,
+                embed: vec![wall_cabinet(), rigid.clone()],
+            });
+            let (_, pose, _) = kit
+                .objects
+                .iter()
+                .find(|o| o.0 == "mug")
+                .unwrap_or_else(|| panic!("seed {seed}, confinement {c}: no room for the mug"));
             assert!((pose.rotation * Vector3::z()).z > 0.999);
         }
     }
@@ -590,20 +754,45 @@ mod tests {
         for seed in 0..20 {
             for c in [0.0, 0.35, 0.7, 1.0] {
                 let e = wall_cabinet();
-                let kit = generate(&KitchenSpec { name: "k".into(), seed, confinement: c, wall_mount_m: 1.0, embed: vec![e.clone()] });
-                let mut boxes: Vec<(String, Vector3<f64>, Vector3<f64>)> = kit.boxes.iter().filter(|b| !b.name.starts_with("wall_") && b.name != "floor").map(|b| (b.name.clone(), b.lo(), b.hi())).collect();
+                let kit = generate(&KitchenSpec {
+                    name: "k".into(),
+                    seed,
+                    confinement: c,
+                    wall_mount_m: 1.0,
+                    embed: vec![e.clone()],
+                });
+                let mut boxes: Vec<(String, Vector3<f64>, Vector3<f64>)> = kit
+                    .boxes
+                    .iter()
+                    .filter(|b| !b.name.starts_with("wall_") && b.name != "floor")
+                    .map(|b| (b.name.clone(), b.lo(), b.hi()))
+                    .collect();
                 for (n, m) in &kit.meshes {
                     let (lo, hi) = m.bounds().unwrap();
                     boxes.push((n.clone(), lo.coords, hi.coords));
                 }
                 let (_, pose, _) = &kit.objects[0];
                 let mut om = TriMesh::cuboid(e.bounds.1 - e.bounds.0, [1.0; 4]);
-                om.transform(&(pose * Isometry3::translation(nalgebra::center(&e.bounds.0, &e.bounds.1).x, nalgebra::center(&e.bounds.0, &e.bounds.1).y, nalgebra::center(&e.bounds.0, &e.bounds.1).z)));
+                om.transform(
+                    &(pose
+                        * Isometry3::translation(
+                            nalgebra::center(&e.bounds.0, &e.bounds.1).x,
+                            nalgebra::center(&e.bounds.0, &e.bounds.1).y,
+                            nalgebra::center(&e.bounds.0, &e.bounds.1).z,
+                        )),
+                );
                 let (olo, ohi) = om.bounds().unwrap();
                 boxes.push(("object".into(), olo.coords, ohi.coords));
                 let [w, d] = kit.metrics.room_m;
                 for (i, a) in boxes.iter().enumerate() {
-                    assert!(a.1.x >= -w / 2.0 - 1e-9 && a.2.x <= w / 2.0 + 1e-9 && a.1.y >= -d / 2.0 - 1e-9 && a.2.y <= d / 2.0 + 1e-9, "seed {seed} c {c}: {} leaves the room", a.0);
+                    assert!(
+                        a.1.x >= -w / 2.0 - 1e-9
+                            && a.2.x <= w / 2.0 + 1e-9
+                            && a.1.y >= -d / 2.0 - 1e-9
+                            && a.2.y <= d / 2.0 + 1e-9,
+                        "seed {seed} c {c}: {} leaves the room",
+                        a.0
+                    );
                     for b in &boxes[i + 1..] {
                         let overlap = (0..3).all(|k| a.1[k] < b.2[k] - 1e-6 && b.1[k] < a.2[k] - 1e-6);
                         // A counter's top sits on its carcass; legs under a table top: touching, not overlapping.

@@ -58,7 +58,13 @@ fn write_json(path: &Path, v: &Value) -> Result<u64, DatasetError> {
     Ok(text.len() as u64)
 }
 
-fn write_group(c: &Collected, gi: usize, eps: &[&Episode], root: &Path, level: i32) -> Result<Vec<FileEntry>, DatasetError> {
+fn write_group(
+    c: &Collected,
+    gi: usize,
+    eps: &[&Episode],
+    root: &Path,
+    level: i32,
+) -> Result<Vec<FileEntry>, DatasetError> {
     let g = &c.groups[gi];
     let n = g.joints.len();
     let mut files = Vec::new();
@@ -81,7 +87,16 @@ fn write_group(c: &Collected, gi: usize, eps: &[&Episode], root: &Path, level: i
     // Data files: whole episodes, rolled over near LeRobot's file size.
     let mut row_bytes = 4 * (2 * n + 7 + 1) + 8 * 4;
     let target = DATA_FILES_SIZE_MB * 1024 * 1024;
-    let mut d = Data { n, images: cams.iter().flat_map(|(c, _)| [(format!("observation.images.{c}"), Vec::new()), (format!("observation.images.{c}_depth"), Vec::new())]).collect(), ..Data::default() };
+    let mut d = Data {
+        n,
+        images: cams
+            .iter()
+            .flat_map(|(c, _)| {
+                [(format!("observation.images.{c}"), Vec::new()), (format!("observation.images.{c}_depth"), Vec::new())]
+            })
+            .collect(),
+        ..Data::default()
+    };
     let mut ep_rows: Vec<(usize, usize, usize, usize)> = Vec::new(); // (chunk, file, from, to)
     let mut file_no = 0usize;
     let mut global = 0usize;
@@ -107,8 +122,18 @@ fn write_group(c: &Collected, gi: usize, eps: &[&Episode], root: &Path, level: i
             d.ti.push(task_of[k] as i64);
             if let Some(r) = render {
                 for (ci, (cam, _)) in cams.iter().enumerate() {
-                    let &(b, row) = r.shots.get(&(e.trajectory as i32, t as i64, cam.clone())).expect("checked by per_frame_cameras");
-                    let bin = |col: &str| r.rows[b].column_by_name(col).and_then(|a| a.as_any().downcast_ref::<arrow_array::BinaryArray>().map(|a| a.value(row).to_vec())).unwrap_or_default();
+                    let &(b, row) = r
+                        .shots
+                        .get(&(e.trajectory as i32, t as i64, cam.clone()))
+                        .expect("checked by per_frame_cameras");
+                    let bin = |col: &str| {
+                        r.rows[b]
+                            .column_by_name(col)
+                            .and_then(|a| {
+                                a.as_any().downcast_ref::<arrow_array::BinaryArray>().map(|a| a.value(row).to_vec())
+                            })
+                            .unwrap_or_default()
+                    };
                     let (rgb, depth) = (bin("rgb_png"), bin("depth_png"));
                     row_bytes = row_bytes.max(4 * (2 * n + 8) + 32 + rgb.len() + depth.len());
                     if t % 10 == 0 {
@@ -142,13 +167,19 @@ fn write_group(c: &Collected, gi: usize, eps: &[&Episode], root: &Path, level: i
         "pandas_version": "2.3.3"
     });
     // pyarrow restores pandas metadata from the Arrow schema stored in the file.
-    let schema = Arc::new(tb.schema().as_ref().clone().with_metadata(std::collections::HashMap::from([("pandas".to_string(), pandas.to_string())])));
+    let schema = Arc::new(
+        tb.schema()
+            .as_ref()
+            .clone()
+            .with_metadata(std::collections::HashMap::from([("pandas".to_string(), pandas.to_string())])),
+    );
     let tb = arrow_array::RecordBatch::try_new(schema, tb.columns().to_vec()).expect("same columns");
     let bytes = write_parquet(&root.join("meta/tasks.parquet"), &tb, Vec::new(), level)?;
     files.push(FileEntry { path: "meta/tasks.parquet".into(), rows: tasks.len() as u64, bytes, of: g.name.clone() });
 
     // meta/episodes.
-    let mut task_lists = ListBuilder::new(StringBuilder::new()).with_field(Arc::new(Field::new("item", DataType::Utf8, false)));
+    let mut task_lists =
+        ListBuilder::new(StringBuilder::new()).with_field(Arc::new(Field::new("item", DataType::Utf8, false)));
     for k in 0..eps.len() {
         task_lists.values().append_value(&tasks[task_of[k]]);
         task_lists.append(true);
@@ -171,8 +202,10 @@ fn write_group(c: &Collected, gi: usize, eps: &[&Episode], root: &Path, level: i
     files.push(FileEntry { path: rel.into(), rows: eps.len() as u64, bytes, of: g.name.clone() });
 
     // meta/stats.json over every frame.
-    let frames: Vec<(&Episode, usize)> = eps.iter().flat_map(|e| (0..c.trajectory(e).positions.len()).map(move |t| (*e, t))).collect();
-    let per = |f: &dyn Fn(&Episode, usize) -> Vec<f64>| stats(&frames.iter().map(|(e, t)| f(e, *t)).collect::<Vec<_>>());
+    let frames: Vec<(&Episode, usize)> =
+        eps.iter().flat_map(|e| (0..c.trajectory(e).positions.len()).map(move |t| (*e, t))).collect();
+    let per =
+        |f: &dyn Fn(&Episode, usize) -> Vec<f64>| stats(&frames.iter().map(|(e, t)| f(e, *t)).collect::<Vec<_>>());
     let state = |e: &Episode, t: usize| c.trajectory(e).positions[t].iter().map(|v| *v as f32 as f64).collect();
     let action = |e: &Episode, t: usize| {
         let p = &c.trajectory(e).positions;
@@ -192,7 +225,11 @@ fn write_group(c: &Collected, gi: usize, eps: &[&Episode], root: &Path, level: i
         let s = stats(&rgb_stats[ci].iter().map(|p| p.to_vec()).collect::<Vec<_>>());
         let mut m = serde_json::Map::new();
         for (k, v) in s.as_object().expect("object") {
-            let shaped = if k == "count" { v.clone() } else { json!(v.as_array().expect("array").iter().map(|x| json!([[x]])).collect::<Vec<_>>()) };
+            let shaped = if k == "count" {
+                v.clone()
+            } else {
+                json!(v.as_array().expect("array").iter().map(|x| json!([[x]])).collect::<Vec<_>>())
+            };
             m.insert(k.clone(), shaped);
         }
         stats_json[format!("observation.images.{cam}")] = Value::Object(m);
@@ -227,7 +264,8 @@ fn write_group(c: &Collected, gi: usize, eps: &[&Episode], root: &Path, level: i
     });
     let mut info = info;
     for (cam, (w, h)) in &cams {
-        info["features"][format!("observation.images.{cam}")] = json!({ "dtype": "image", "shape": [h, w, 3], "names": ["height", "width", "channels"] });
+        info["features"][format!("observation.images.{cam}")] =
+            json!({ "dtype": "image", "shape": [h, w, 3], "names": ["height", "width", "channels"] });
         info["features"][format!("observation.images.{cam}_depth")] = json!({ "dtype": "image", "shape": [h, w, 1], "names": ["height", "width", "channels"], "info": { "unit": "mm", "bits": 16 } });
     }
     let bytes = write_json(&root.join("meta/info.json"), &info)?;
@@ -266,13 +304,17 @@ impl Data {
             ("index", Arc::new(Int64Array::from(std::mem::take(&mut self.ix)))),
             ("task_index", Arc::new(Int64Array::from(std::mem::take(&mut self.ti)))),
         ];
-        let images: Vec<(String, Vec<Vec<u8>>)> = self.images.iter_mut().map(|(k, v)| (k.clone(), std::mem::take(v))).collect();
+        let images: Vec<(String, Vec<Vec<u8>>)> =
+            self.images.iter_mut().map(|(k, v)| (k.clone(), std::mem::take(v))).collect();
         for (name, pngs) in &images {
             // HF datasets' Image feature: struct {bytes, path}.
             let rows = pngs.len();
             let bytes: ArrayRef = Arc::new(BinaryArray::from_iter_values(pngs.iter()));
             let path: ArrayRef = Arc::new(StringArray::from(vec![None::<&str>; rows]));
-            let s = StructArray::from(vec![(Arc::new(Field::new("bytes", DataType::Binary, true)), bytes), (Arc::new(Field::new("path", DataType::Utf8, true)), path)]);
+            let s = StructArray::from(vec![
+                (Arc::new(Field::new("bytes", DataType::Binary, true)), bytes),
+                (Arc::new(Field::new("path", DataType::Utf8, true)), path),
+            ]);
             cols.push((name.as_str(), Arc::new(s)));
         }
         let b = batch(cols);
@@ -286,12 +328,20 @@ impl Data {
 /// the first render's camera order; empty unless all did.
 fn per_frame_cameras(c: &Collected, eps: &[&Episode]) -> Vec<(String, (u32, u32))> {
     let Some(first) = eps.first().and_then(|e| c.tasks[e.task].render.as_ref()) else { return Vec::new() };
-    let cams: Vec<(String, (u32, u32))> = first.record.cameras.iter().map(|k| (k.name.clone(), (k.intrinsics.width, k.intrinsics.height))).collect();
+    let cams: Vec<(String, (u32, u32))> =
+        first.record.cameras.iter().map(|k| (k.name.clone(), (k.intrinsics.width, k.intrinsics.height))).collect();
     for e in eps {
         let Some(r) = c.tasks[e.task].render.as_ref() else { return Vec::new() };
-        let same = r.record.cameras.iter().map(|k| (k.name.clone(), (k.intrinsics.width, k.intrinsics.height))).collect::<Vec<_>>() == cams;
+        let same = r
+            .record
+            .cameras
+            .iter()
+            .map(|k| (k.name.clone(), (k.intrinsics.width, k.intrinsics.height)))
+            .collect::<Vec<_>>()
+            == cams;
         let len = c.trajectory(e).positions.len() as i64;
-        let all = (0..len).all(|t| cams.iter().all(|(cam, _)| r.shots.contains_key(&(e.trajectory as i32, t, cam.clone()))));
+        let all =
+            (0..len).all(|t| cams.iter().all(|(cam, _)| r.shots.contains_key(&(e.trajectory as i32, t, cam.clone()))));
         if !same || r.record.stride != 1 || !all {
             return Vec::new();
         }
@@ -305,7 +355,11 @@ fn pixel_samples(png_bytes: &[u8]) -> Vec<[f64; 3]> {
     let Some(size) = d.output_buffer_size() else { return Vec::new() };
     let mut buf = vec![0; size];
     let Ok(info) = d.next_frame(&mut buf) else { return Vec::new() };
-    buf[..info.buffer_size()].chunks_exact(3).step_by(64).map(|p| [p[0] as f64 / 255.0, p[1] as f64 / 255.0, p[2] as f64 / 255.0]).collect()
+    buf[..info.buffer_size()]
+        .chunks_exact(3)
+        .step_by(64)
+        .map(|p| [p[0] as f64 / 255.0, p[1] as f64 / 255.0, p[2] as f64 / 255.0])
+        .collect()
 }
 
 fn data_path(file_no: usize) -> String {
@@ -316,7 +370,10 @@ fn data_path(file_no: usize) -> String {
 /// (population), count and the 1/10/50/90/99 % quantiles (linear between order statistics).
 pub fn stats(rows: &[Vec<f64>]) -> Value {
     let d = rows.first().map_or(0, Vec::len);
-    let mut out: Vec<(&str, Vec<f64>)> = ["min", "max", "mean", "std", "q01", "q10", "q50", "q90", "q99"].iter().map(|k| (*k, Vec::with_capacity(d))).collect();
+    let mut out: Vec<(&str, Vec<f64>)> = ["min", "max", "mean", "std", "q01", "q10", "q50", "q90", "q99"]
+        .iter()
+        .map(|k| (*k, Vec::with_capacity(d)))
+        .collect();
     for j in 0..d {
         let mut col: Vec<f64> = rows.iter().map(|r| r[j]).collect();
         col.sort_by(f64::total_cmp);

@@ -15,7 +15,11 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "automoma", version, about = "Whole-body mobile-manipulation trajectory datasets, built as a content-hashed graph")]
+#[command(
+    name = "automoma",
+    version,
+    about = "Whole-body mobile-manipulation trajectory datasets, built as a content-hashed graph"
+)]
 struct Cli {
     /// Cache directory (default: `cache/` in the pipeline's project).
     #[arg(long, global = true, env = "AUTOMOMA_CACHE")]
@@ -211,7 +215,8 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             let cache = open_cache(&cache_dir(&cli.cache, Some(&spec)), Access::Build)?;
             let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
             let progress = Progress::new(cli.quiet);
-            let rep = exec::run(&graph, &registry, &cache, &RunOptions { jobs, export_to: Some(&spec.output) }, &progress)?;
+            let rep =
+                exec::run(&graph, &registry, &cache, &RunOptions { jobs, export_to: Some(&spec.output) }, &progress)?;
             progress.finish();
             if let Some(path) = report {
                 let text = serde_json::to_string_pretty(&rep)?;
@@ -225,7 +230,10 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             }
             let s = &rep.summary;
             if !cli.quiet {
-                eprintln!("{}: {} built, {} cached, {} cutoff, {} failed", spec.name, s.built, s.cached, s.cutoff, s.failed);
+                eprintln!(
+                    "{}: {} built, {} cached, {} cutoff, {} failed",
+                    spec.name, s.built, s.cached, s.cutoff, s.failed
+                );
             }
             Ok(if s.failed > 0 { ExitCode::from(1) } else { ExitCode::SUCCESS })
         }
@@ -245,7 +253,8 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             let report = result?;
             print!("{}", automoma::bench::table(&report));
             if let Some(path) = json {
-                std::fs::write(path, serde_json::to_string_pretty(&report)?).with_context(|| format!("writing {}", path.display()))?;
+                std::fs::write(path, serde_json::to_string_pretty(&report)?)
+                    .with_context(|| format!("writing {}", path.display()))?;
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -275,7 +284,13 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             let m = release::finish(&tmp, out, pipeline, &spec.name, spec.seed, keys)?;
             let bytes: u64 = m.files.iter().map(|f| f.bytes).sum();
             if !cli.quiet {
-                eprintln!("{}: released {} files ({:.1} MB) to {}", spec.name, m.files.len(), bytes as f64 / 1e6, out.display());
+                eprintln!(
+                    "{}: released {} files ({:.1} MB) to {}",
+                    spec.name,
+                    m.files.len(),
+                    bytes as f64 / 1e6,
+                    out.display()
+                );
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -285,7 +300,13 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 println!("{}: {p}", dir.display());
             }
             if problems.is_empty() {
-                println!("{}: ok, {} files match the manifest ({}, {})", dir.display(), m.files.len(), m.pipeline, m.tool);
+                println!(
+                    "{}: ok, {} files match the manifest ({}, {})",
+                    dir.display(),
+                    m.files.len(),
+                    m.pipeline,
+                    m.tool
+                );
                 Ok(ExitCode::SUCCESS)
             } else {
                 println!("{}: {} problems", dir.display(), problems.len());
@@ -303,18 +324,29 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
         }
         Command::Render { dir, cameras, out, seed } => {
             let text = std::fs::read_to_string(cameras).map_err(|e| BadInput(format!("{}: {e}", cameras.display())))?;
-            let settings: automoma::pipeline::RenderSettings = toml::from_str(&text).map_err(|e| BadInput(format!("{}: {}", cameras.display(), e.to_string().trim())))?;
+            let settings: automoma::pipeline::RenderSettings = toml::from_str(&text)
+                .map_err(|e| BadInput(format!("{}: {}", cameras.display(), e.to_string().trim())))?;
             if settings.cameras.is_empty() || settings.stride == 0 || settings.points == 0 {
-                return Err(BadInput(format!("{}: expected at least one [[cameras]], stride and points at least 1", cameras.display())).into());
+                return Err(BadInput(format!(
+                    "{}: expected at least one [[cameras]], stride and points at least 1",
+                    cameras.display()
+                ))
+                .into());
             }
-            let stem = cameras.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "cameras".into());
+            let stem =
+                cameras.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "cameras".into());
             let out = out.clone().unwrap_or_else(|| dir.join(format!("renders-{stem}")));
             automoma::dataset::read_card(dir).map_err(|e| BadInput(e.to_string()))?;
             let gpu = automoma::gpu::Gpu::new(true)?;
             let files = automoma::dataset::rerender(dir, &settings, *seed, &out, &gpu)?;
             let rows: u64 = files.iter().map(|f| f.rows).sum();
             if !cli.quiet {
-                eprintln!("{}: {rows} images per camera set rendered on {} into {}", dir.display(), gpu.adapter, out.display());
+                eprintln!(
+                    "{}: {rows} images per camera set rendered on {} into {}",
+                    dir.display(),
+                    gpu.adapter,
+                    out.display()
+                );
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -357,7 +389,11 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                     out.push('\n');
                 }
                 print!("{out}");
-                println!("{}: {} artefacts: {cached} cached, {stale} to build, {pending} after their inputs, {broken} broken", spec.name, lines.len());
+                println!(
+                    "{}: {} artefacts: {cached} cached, {stale} to build, {pending} after their inputs, {broken} broken",
+                    spec.name,
+                    lines.len()
+                );
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -416,16 +452,32 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 match &dir {
                     None => dir = Some(d.clone()),
                     Some(prev) if cli.cache.is_none() && prev != &d => {
-                        return Err(BadInput(format!("{} uses the cache {}, another listed pipeline uses {}; pass --cache", p.display(), d.display(), prev.display())).into());
+                        return Err(BadInput(format!(
+                            "{} uses the cache {}, another listed pipeline uses {}; pass --cache",
+                            p.display(),
+                            d.display(),
+                            prev.display()
+                        ))
+                        .into());
                     }
                     _ => {}
                 }
                 let cache = open_cache(&d, Access::ReadOnly)?;
-                keep.extend(exec::status(&graph, &registry, &cache).into_iter().filter(|l| l.plan == Plan::Cached).filter_map(|l| l.key));
+                keep.extend(
+                    exec::status(&graph, &registry, &cache)
+                        .into_iter()
+                        .filter(|l| l.plan == Plan::Cached)
+                        .filter_map(|l| l.key),
+                );
             }
-            let dir = dir.unwrap_or_else(|| project_root_of(&std::env::current_dir().unwrap_or_default().join("x")).join("cache"));
+            let dir = dir.unwrap_or_else(|| {
+                project_root_of(&std::env::current_dir().unwrap_or_default().join("x")).join("cache")
+            });
             if keep_pipelines.is_empty() && max_size.is_none() {
-                return Err(BadInput("gc: name --keep-pipelines, --max-size, or both (gc with neither would empty the cache)".into()).into());
+                return Err(BadInput(
+                    "gc: name --keep-pipelines, --max-size, or both (gc with neither would empty the cache)".into(),
+                )
+                .into());
             }
             let keep = (!keep_pipelines.is_empty()).then_some(&keep);
             let summary = cache::gc(&dir, keep, *max_size)?;

@@ -245,7 +245,16 @@ pub fn descriptors() -> FileDescriptorSet {
         message_type: vec![
             message("Vector3", vec![f("x", 1, Double), f("y", 2, Double), f("z", 3, Double)]),
             message("Quaternion", vec![f("x", 1, Double), f("y", 2, Double), f("z", 3, Double), f("w", 4, Double)]),
-            message("FrameTransform", vec![m("timestamp", 1, ts), f("parent_frame_id", 2, String), f("child_frame_id", 3, String), m("translation", 4, ".foxglove.Vector3"), m("rotation", 5, ".foxglove.Quaternion")]),
+            message(
+                "FrameTransform",
+                vec![
+                    m("timestamp", 1, ts),
+                    f("parent_frame_id", 2, String),
+                    f("child_frame_id", 3, String),
+                    m("translation", 4, ".foxglove.Vector3"),
+                    m("rotation", 5, ".foxglove.Quaternion"),
+                ],
+            ),
             message("FrameTransforms", vec![r("transforms", 1, ".foxglove.FrameTransform")]),
             message("JointState", vec![f("name", 1, String), f("position", 2, Double)]),
             message("JointStates", vec![m("timestamp", 1, ts), r("joints", 2, ".foxglove.JointState")]),
@@ -253,20 +262,47 @@ pub fn descriptors() -> FileDescriptorSet {
             message("Pose", vec![m("position", 1, ".foxglove.Vector3"), m("orientation", 2, ".foxglove.Quaternion")]),
             message(
                 "ModelPrimitive",
-                vec![m("pose", 1, ".foxglove.Pose"), m("scale", 2, ".foxglove.Vector3"), m("color", 3, ".foxglove.Color"), f("override_color", 4, Bool), f("media_type", 6, String), f("data", 7, Bytes)],
+                vec![
+                    m("pose", 1, ".foxglove.Pose"),
+                    m("scale", 2, ".foxglove.Vector3"),
+                    m("color", 3, ".foxglove.Color"),
+                    f("override_color", 4, Bool),
+                    f("media_type", 6, String),
+                    f("data", 7, Bytes),
+                ],
             ),
-            message("SceneEntity", vec![m("timestamp", 1, ts), f("frame_id", 2, String), f("id", 3, String), f("frame_locked", 5, Bool), r("models", 14, ".foxglove.ModelPrimitive")]),
+            message(
+                "SceneEntity",
+                vec![
+                    m("timestamp", 1, ts),
+                    f("frame_id", 2, String),
+                    f("id", 3, String),
+                    f("frame_locked", 5, Bool),
+                    r("models", 14, ".foxglove.ModelPrimitive"),
+                ],
+            ),
             message("SceneUpdate", vec![r("entities", 2, ".foxglove.SceneEntity")]),
-            message("CompressedImage", vec![m("timestamp", 1, ts), f("data", 2, Bytes), f("format", 3, String), f("frame_id", 4, String)]),
+            message(
+                "CompressedImage",
+                vec![m("timestamp", 1, ts), f("data", 2, Bytes), f("format", 3, String), f("frame_id", 4, String)],
+            ),
             DescriptorProto {
                 name: Some("PackedElementField".into()),
-                field: vec![f("name", 1, String), f("offset", 2, Fixed32), field("type", 3, Enum, Some(".foxglove.PackedElementField.NumericType"), false)],
+                field: vec![
+                    f("name", 1, String),
+                    f("offset", 2, Fixed32),
+                    field("type", 3, Enum, Some(".foxglove.PackedElementField.NumericType"), false),
+                ],
                 enum_type: vec![prost_types::EnumDescriptorProto {
                     name: Some("NumericType".into()),
                     value: ["UNKNOWN", "UINT8", "INT8", "UINT16", "INT16", "UINT32", "INT32", "FLOAT32", "FLOAT64"]
                         .iter()
                         .enumerate()
-                        .map(|(k, n)| prost_types::EnumValueDescriptorProto { name: Some(n.to_string()), number: Some(k as i32), options: None })
+                        .map(|(k, n)| prost_types::EnumValueDescriptorProto {
+                            name: Some(n.to_string()),
+                            number: Some(k as i32),
+                            options: None,
+                        })
                         .collect(),
                     ..Default::default()
                 }],
@@ -274,7 +310,14 @@ pub fn descriptors() -> FileDescriptorSet {
             },
             message(
                 "PointCloud",
-                vec![m("timestamp", 1, ts), f("frame_id", 2, String), m("pose", 3, ".foxglove.Pose"), f("point_stride", 4, Fixed32), r("fields", 5, ".foxglove.PackedElementField"), f("data", 6, Bytes)],
+                vec![
+                    m("timestamp", 1, ts),
+                    f("frame_id", 2, String),
+                    m("pose", 3, ".foxglove.Pose"),
+                    f("point_stride", 4, Fixed32),
+                    r("fields", 5, ".foxglove.PackedElementField"),
+                    f("data", 6, Bytes),
+                ],
             ),
         ],
         syntax: Some("proto3".into()),
@@ -304,7 +347,10 @@ fn model_entity(id: String, frame: &str, mesh: &crate::mesh::TriMesh, ns: u64, l
         id,
         frame_locked: locked,
         models: vec![ModelPrimitive {
-            pose: Some(Pose { position: Some(Vector3::default()), orientation: Some(Quaternion { w: 1.0, ..Default::default() }) }),
+            pose: Some(Pose {
+                position: Some(Vector3::default()),
+                orientation: Some(Quaternion { w: 1.0, ..Default::default() }),
+            }),
             scale: Some(Vector3 { x: 1.0, y: 1.0, z: 1.0 }),
             color: Some(Color { r: c[0] as f64, g: c[1] as f64, b: c[2] as f64, a: c[3] as f64 }),
             override_color: true,
@@ -322,10 +368,19 @@ fn scene_update(scene: &Path, object: &str, model: &Model, ns: u64) -> Result<Sc
 
 /// The scene's solids but the placed objects in `except`, then each link with visual geometry
 /// as an entity on the frame `name` (its name in the file).
-fn scene_entities<'a>(scene: &Path, except: &[String], links: impl Iterator<Item = (&'a str, &'a crate::kinematics::Link)>, ns: u64) -> Result<SceneUpdate, DatasetError> {
-    let input = |e: &dyn std::fmt::Display| DatasetError::Input { what: scene.display().to_string(), message: e.to_string() };
+fn scene_entities<'a>(
+    scene: &Path,
+    except: &[String],
+    links: impl Iterator<Item = (&'a str, &'a crate::kinematics::Link)>,
+    ns: u64,
+) -> Result<SceneUpdate, DatasetError> {
+    let input =
+        |e: &dyn std::fmt::Display| DatasetError::Input { what: scene.display().to_string(), message: e.to_string() };
     let s = crate::scene::Scene::load(scene).map_err(|e| input(&e))?;
-    let mut entities: Vec<SceneEntity> = s.solids_except_all(except).map(|solid| model_entity(format!("scene/{}", solid.name), WORLD, &solid.mesh, ns, false)).collect();
+    let mut entities: Vec<SceneEntity> = s
+        .solids_except_all(except)
+        .map(|solid| model_entity(format!("scene/{}", solid.name), WORLD, &solid.mesh, ns, false))
+        .collect();
     for (name, l) in links {
         if let Some(m) = crate::object::merge(&l.name, &l.visuals).map_err(|e| input(&e))?
             && !m.is_empty()
@@ -339,7 +394,10 @@ fn scene_entities<'a>(scene: &Path, except: &[String], links: impl Iterator<Item
 /// A sequence's `/scene`: the scene's solids but the sequence's objects, and every link of its
 /// episodes (the robot's, then each step's object's, named `<object>/<link>`) on its own frame.
 fn sequence_scene_update(t: &crate::dataset::TaskData, ns: u64) -> Result<SceneUpdate, DatasetError> {
-    let input = |e: &dyn std::fmt::Display| DatasetError::Input { what: t.scene_path.display().to_string(), message: e.to_string() };
+    let input = |e: &dyn std::fmt::Display| DatasetError::Input {
+        what: t.scene_path.display().to_string(),
+        message: e.to_string(),
+    };
     let steps = crate::dataset::by_step(&t.steps, &t.param.steps);
     let links = crate::akr::sequence_links(&steps).map_err(|e| input(&e))?;
     let objects: Vec<String> = t.param.steps.iter().map(|p| p.object.clone()).collect();
@@ -350,11 +408,24 @@ fn sequence_scene_update(t: &crate::dataset::TaskData, ns: u64) -> Result<SceneU
 
 /// The camera's frame transform and its image, depth and point-cloud messages for row `row` of
 /// a render batch.
-fn camera_messages(b: &arrow_array::RecordBatch, row: usize, frame_id: &str, ns: u64) -> Result<(FrameTransform, [Vec<u8>; 3]), String> {
+fn camera_messages(
+    b: &arrow_array::RecordBatch,
+    row: usize,
+    frame_id: &str,
+    ns: u64,
+) -> Result<(FrameTransform, [Vec<u8>; 3]), String> {
     use arrow_array::{Array, BinaryArray, FixedSizeListArray, Float32Array, Float64Array, UInt8Array};
     let col = |n: &str| b.column_by_name(n).ok_or_else(|| format!("render rows have no `{n}`"));
-    let bin = |n: &str| -> Result<Vec<u8>, String> { Ok(col(n)?.as_any().downcast_ref::<BinaryArray>().ok_or("binary")?.value(row).to_vec()) };
-    let fsl = |n: &str| -> Result<FixedSizeListArray, String> { col(n)?.as_any().downcast_ref::<FixedSizeListArray>().cloned().ok_or_else(|| format!("`{n}` is not a fixed-size list")) };
+    let bin = |n: &str| -> Result<Vec<u8>, String> {
+        Ok(col(n)?.as_any().downcast_ref::<BinaryArray>().ok_or("binary")?.value(row).to_vec())
+    };
+    let fsl = |n: &str| -> Result<FixedSizeListArray, String> {
+        col(n)?
+            .as_any()
+            .downcast_ref::<FixedSizeListArray>()
+            .cloned()
+            .ok_or_else(|| format!("`{n}` is not a fixed-size list"))
+    };
     let pose = fsl("camera_pose")?.value(row);
     let p = pose.as_any().downcast_ref::<Float64Array>().ok_or("camera_pose")?.values().to_vec();
     let tf = FrameTransform {
@@ -364,9 +435,21 @@ fn camera_messages(b: &arrow_array::RecordBatch, row: usize, frame_id: &str, ns:
         translation: Some(Vector3 { x: p[0], y: p[1], z: p[2] }),
         rotation: Some(Quaternion { w: p[3], x: p[4], y: p[5], z: p[6] }),
     };
-    let image = CompressedImage { timestamp: stamp(ns), data: bin("rgb_png")?, format: "png".into(), frame_id: frame_id.into() };
-    let depth = CompressedImage { timestamp: stamp(ns), data: bin("depth_png")?, format: "png".into(), frame_id: frame_id.into() };
-    let flat = |n: &str| -> Result<arrow_array::ArrayRef, String> { Ok(fsl(n)?.value(row).as_any().downcast_ref::<FixedSizeListArray>().ok_or("nested")?.values().clone()) };
+    let image = CompressedImage {
+        timestamp: stamp(ns),
+        data: bin("rgb_png")?,
+        format: "png".into(),
+        frame_id: frame_id.into(),
+    };
+    let depth = CompressedImage {
+        timestamp: stamp(ns),
+        data: bin("depth_png")?,
+        format: "png".into(),
+        frame_id: frame_id.into(),
+    };
+    let flat = |n: &str| -> Result<arrow_array::ArrayRef, String> {
+        Ok(fsl(n)?.value(row).as_any().downcast_ref::<FixedSizeListArray>().ok_or("nested")?.values().clone())
+    };
     let xyz = flat("points")?;
     let xyz = xyz.as_any().downcast_ref::<Float32Array>().ok_or("points")?;
     let rgb = flat("points_rgb")?;
@@ -382,9 +465,20 @@ fn camera_messages(b: &arrow_array::RecordBatch, row: usize, frame_id: &str, ns:
     let cloud = PointCloud {
         timestamp: stamp(ns),
         frame_id: WORLD.into(),
-        pose: Some(Pose { position: Some(Vector3::default()), orientation: Some(Quaternion { w: 1.0, ..Default::default() }) }),
+        pose: Some(Pose {
+            position: Some(Vector3::default()),
+            orientation: Some(Quaternion { w: 1.0, ..Default::default() }),
+        }),
         point_stride: 16,
-        fields: vec![field("x", 0, 7), field("y", 4, 7), field("z", 8, 7), field("red", 12, 1), field("green", 13, 1), field("blue", 14, 1), field("alpha", 15, 1)],
+        fields: vec![
+            field("x", 0, 7),
+            field("y", 4, 7),
+            field("z", 8, 7),
+            field("red", 12, 1),
+            field("green", 13, 1),
+            field("blue", 14, 1),
+            field("alpha", 15, 1),
+        ],
         data,
     };
     Ok((tf, [image.encode_to_vec(), depth.encode_to_vec(), cloud.encode_to_vec()]))
@@ -395,7 +489,8 @@ type Shots = BTreeMap<(i32, i64), Vec<(String, usize, usize)>>;
 
 /// A file name from name parts (characters other than letters, digits, `-` and `.` become `_`).
 pub fn file_name(parts: &[&str]) -> String {
-    let clean: String = parts.join("_").chars().map(|c| if c.is_ascii_alphanumeric() || "-.".contains(c) { c } else { '_' }).collect();
+    let clean: String =
+        parts.join("_").chars().map(|c| if c.is_ascii_alphanumeric() || "-.".contains(c) { c } else { '_' }).collect();
     format!("{clean}.mcap")
 }
 
@@ -412,16 +507,23 @@ pub fn write(c: &Collected, dir: &Path) -> Result<Vec<FileEntry>, DatasetError> 
         }
     }
     for (robot, object, scene) in keys {
-        let eps: Vec<_> = c.episodes.iter().filter(|e| {
-            let p = &c.tasks[e.task].param;
-            (p.robot.as_str(), p.object.as_str(), p.scene.as_str()) == (robot, object, scene)
-        }).collect();
+        let eps: Vec<_> = c
+            .episodes
+            .iter()
+            .filter(|e| {
+                let p = &c.tasks[e.task].param;
+                (p.robot.as_str(), p.object.as_str(), p.scene.as_str()) == (robot, object, scene)
+            })
+            .collect();
         if eps.is_empty() {
             continue;
         }
         let name = file_name(&[robot, object, scene]);
         let path = dir.join(&name);
-        let mc = |e: &dyn std::fmt::Display| DatasetError::Input { what: path.display().to_string(), message: e.to_string() };
+        let mc = |e: &dyn std::fmt::Display| DatasetError::Input {
+            what: path.display().to_string(),
+            message: e.to_string(),
+        };
         std::fs::create_dir_all(dir).map_err(|e| DatasetError::Io { path: dir.into(), source: e })?;
         let file = std::fs::File::create(&path).map_err(|e| DatasetError::Io { path: path.clone(), source: e })?;
         let opts = mcap::WriteOptions::new().library("automoma").compression_threads(0);
@@ -430,7 +532,11 @@ pub fn write(c: &Collected, dir: &Path) -> Result<Vec<FileEntry>, DatasetError> 
             let s = w.add_schema(schema_name, "protobuf", &schema).map_err(|e| mc(&e))?;
             w.add_channel(s, topic, "protobuf", &BTreeMap::new()).map_err(|e| mc(&e))
         };
-        let (scene_ch, tf_ch, js_ch) = (channel("/scene", "foxglove.SceneUpdate")?, channel("/tf", "foxglove.FrameTransforms")?, channel("/joint_states", "foxglove.JointStates")?);
+        let (scene_ch, tf_ch, js_ch) = (
+            channel("/scene", "foxglove.SceneUpdate")?,
+            channel("/tf", "foxglove.FrameTransforms")?,
+            channel("/joint_states", "foxglove.JointStates")?,
+        );
         let mut seq: BTreeMap<u16, u32> = BTreeMap::new();
         let mut count = 0u64;
         let mut put = |w: &mut mcap::Writer<_>, ch: u16, ns: u64, data: Vec<u8>| -> Result<(), DatasetError> {
@@ -456,7 +562,11 @@ pub fn write(c: &Collected, dir: &Path) -> Result<Vec<FileEntry>, DatasetError> 
             }
         }
         let t0 = &c.tasks[eps[0].task];
-        let first = if t0.steps.is_empty() { scene_update(&t0.scene_path, &t0.param.object, &t0.models[&c.trajectory(eps[0]).grasp], 0)? } else { sequence_scene_update(t0, 0)? };
+        let first = if t0.steps.is_empty() {
+            scene_update(&t0.scene_path, &t0.param.object, &t0.models[&c.trajectory(eps[0]).grasp], 0)?
+        } else {
+            sequence_scene_update(t0, 0)?
+        };
         put(&mut w, scene_ch, 0, first.encode_to_vec())?;
         let mut ranges = Vec::new();
         let mut offset_s = 0.0f64;
@@ -490,13 +600,20 @@ pub fn write(c: &Collected, dir: &Path) -> Result<Vec<FileEntry>, DatasetError> 
             let (sequence, model) = if t.steps.is_empty() {
                 (None, Some(&t.models[&tr.grasp]))
             } else {
-                (Some(crate::dataset::sequence_poses(&t.steps, &t.param.steps, &t.set.steps, tr).map_err(|e| mc(&e))?), None)
+                (
+                    Some(
+                        crate::dataset::sequence_poses(&t.steps, &t.param.steps, &t.set.steps, tr)
+                            .map_err(|e| mc(&e))?,
+                    ),
+                    None,
+                )
             };
             let names = if t.steps.is_empty() { &t.record.joints } else { &c.groups[e.group].joints };
             let mut switched = None;
             if let Some(model) = model {
                 // Fixed joints (the grasp among them) once per episode, moving joints every sample.
-                let mut fixed = vec![frame(start_ns, WORLD, &model.links[model.root].name, &nalgebra::Isometry3::identity())];
+                let mut fixed =
+                    vec![frame(start_ns, WORLD, &model.links[model.root].name, &nalgebra::Isometry3::identity())];
                 for j in model.joints.iter().filter(|j| j.kind == crate::kinematics::JointKind::Fixed) {
                     fixed.push(frame(start_ns, &model.links[j.parent].name, &model.links[j.child].name, &j.origin));
                 }
@@ -505,25 +622,40 @@ pub fn write(c: &Collected, dir: &Path) -> Result<Vec<FileEntry>, DatasetError> 
                 // whatever keeps the object standing): it is published with every sample.
                 if !tr.segments.is_empty() {
                     let gj = model.joint(crate::akr::GRASP_JOINT).map_err(|e| mc(&e))?;
-                    let poses = crate::akr::trajectory_poses(&t.models, &tr.grasp_per_sample(), &tr.positions).map_err(|e| mc(&e))?;
+                    let poses = crate::akr::trajectory_poses(&t.models, &tr.grasp_per_sample(), &tr.positions)
+                        .map_err(|e| mc(&e))?;
                     switched = Some((gj, poses));
                 }
             }
             for (k, x) in tr.positions.iter().enumerate() {
                 let ns = ((offset_s + k as f64 / c.fps) * 1e9).round() as u64;
                 let transforms: Vec<FrameTransform> = match (&sequence, model) {
-                    (Some((links, poses)), _) => links.iter().zip(&poses[k]).map(|(l, p)| frame(ns, WORLD, &l.name, p)).collect(),
+                    (Some((links, poses)), _) => {
+                        links.iter().zip(&poses[k]).map(|(l, p)| frame(ns, WORLD, &l.name, p)).collect()
+                    }
                     (None, Some(model)) => {
                         let mut v: Vec<FrameTransform> = model
                             .joints
                             .iter()
                             .enumerate()
                             .filter(|(_, j)| j.kind != crate::kinematics::JointKind::Fixed)
-                            .map(|(ji, j)| frame(ns, &model.links[j.parent].name, &model.links[j.child].name, &(j.origin * j.motion(model.joint_value(ji, x)))))
+                            .map(|(ji, j)| {
+                                frame(
+                                    ns,
+                                    &model.links[j.parent].name,
+                                    &model.links[j.child].name,
+                                    &(j.origin * j.motion(model.joint_value(ji, x))),
+                                )
+                            })
                             .collect();
                         if let Some((gj, poses)) = &switched {
                             let j = &model.joints[*gj];
-                            v.push(frame(ns, &model.links[j.parent].name, &model.links[j.child].name, &(poses[k][j.parent].inverse() * poses[k][j.child])));
+                            v.push(frame(
+                                ns,
+                                &model.links[j.parent].name,
+                                &model.links[j.child].name,
+                                &(poses[k][j.parent].inverse() * poses[k][j.child]),
+                            ));
                         }
                         v
                     }
@@ -550,11 +682,17 @@ pub fn write(c: &Collected, dir: &Path) -> Result<Vec<FileEntry>, DatasetError> 
         }
         let mut meta = BTreeMap::new();
         meta.insert("episodes".to_string(), serde_json::Value::Array(ranges).to_string());
-        w.write_metadata(&mcap::records::Metadata { name: "automoma.episodes".into(), metadata: meta }).map_err(|e| mc(&e))?;
+        w.write_metadata(&mcap::records::Metadata { name: "automoma.episodes".into(), metadata: meta })
+            .map_err(|e| mc(&e))?;
         w.finish().map_err(|e| mc(&e))?;
         drop(w);
         let bytes = std::fs::metadata(&path).map_err(|e| DatasetError::Io { path: path.clone(), source: e })?.len();
-        files.push(FileEntry { path: format!("mcap/{name}"), rows: count, bytes, of: format!("{robot}/{object}/{scene}") });
+        files.push(FileEntry {
+            path: format!("mcap/{name}"),
+            rows: count,
+            bytes,
+            of: format!("{robot}/{object}/{scene}"),
+        });
     }
     Ok(files)
 }
@@ -566,7 +704,13 @@ mod tests {
     #[test]
     fn messages_decode_as_they_were_encoded() {
         let m = FrameTransforms {
-            transforms: vec![FrameTransform { timestamp: stamp(1_500_000_000), parent_frame_id: "world".into(), child_frame_id: "a".into(), translation: Some(Vector3 { x: 1.0, y: 2.0, z: 3.0 }), rotation: Some(Quaternion { w: 1.0, ..Default::default() }) }],
+            transforms: vec![FrameTransform {
+                timestamp: stamp(1_500_000_000),
+                parent_frame_id: "world".into(),
+                child_frame_id: "a".into(),
+                translation: Some(Vector3 { x: 1.0, y: 2.0, z: 3.0 }),
+                rotation: Some(Quaternion { w: 1.0, ..Default::default() }),
+            }],
         };
         let back = FrameTransforms::decode(m.encode_to_vec().as_slice()).unwrap();
         assert_eq!(back, m);
@@ -581,6 +725,9 @@ mod tests {
 
     #[test]
     fn file_names_are_flat() {
-        assert_eq!(file_name(&["summit_franka", "sektion", "kitchen/open 1"]), "summit_franka_sektion_kitchen_open_1.mcap");
+        assert_eq!(
+            file_name(&["summit_franka", "sektion", "kitchen/open 1"]),
+            "summit_franka_sektion_kitchen_open_1.mcap"
+        );
     }
 }

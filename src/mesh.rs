@@ -10,9 +10,9 @@
 //! - `write_obj` gives the same bytes for the same mesh (floats in shortest round-trip form).
 
 use nalgebra::{Isometry3, Point3, Vector3};
+use std::collections::HashMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use std::collections::HashMap;
 
 /// Errors reading meshes.
 #[derive(Debug, thiserror::Error)]
@@ -61,7 +61,11 @@ impl TriMesh {
             let rgba = scene.materials.get(i).and_then(|mat| mat.color.diffuse).unwrap_or(DEFAULT_RGBA);
             let mi = out.material_index(rgba);
             let base = out.vertices.len() as u32;
-            out.vertices.extend(m.vertices.iter().map(|v| Point3::new(v[0] as f64 * scale.x, v[1] as f64 * scale.y, v[2] as f64 * scale.z)));
+            out.vertices.extend(
+                m.vertices
+                    .iter()
+                    .map(|v| Point3::new(v[0] as f64 * scale.x, v[1] as f64 * scale.y, v[2] as f64 * scale.z)),
+            );
             for f in &m.faces {
                 out.triangles.push([base + f[0], base + f[1], base + f[2]]);
                 out.material.push(mi);
@@ -94,7 +98,11 @@ impl TriMesh {
         let h = size / 2.0;
         let mut m = TriMesh { materials: vec![rgba], ..TriMesh::default() };
         for i in 0..8 {
-            m.vertices.push(Point3::new(if i & 1 == 0 { -h.x } else { h.x }, if i & 2 == 0 { -h.y } else { h.y }, if i & 4 == 0 { -h.z } else { h.z }));
+            m.vertices.push(Point3::new(
+                if i & 1 == 0 { -h.x } else { h.x },
+                if i & 2 == 0 { -h.y } else { h.y },
+                if i & 4 == 0 { -h.z } else { h.z },
+            ));
         }
         // Two outward-facing triangles per face.
         let quads = [[0, 2, 3, 1], [4, 5, 7, 6], [0, 1, 5, 4], [2, 6, 7, 3], [0, 4, 6, 2], [1, 3, 7, 5]];
@@ -139,7 +147,11 @@ impl TriMesh {
             let phi = std::f64::consts::PI * v as f64 / nv as f64 - std::f64::consts::FRAC_PI_2;
             for u in 0..nu {
                 let th = std::f64::consts::TAU * u as f64 / nu as f64;
-                m.vertices.push(Point3::new(radius * phi.cos() * th.cos(), radius * phi.cos() * th.sin(), radius * phi.sin()));
+                m.vertices.push(Point3::new(
+                    radius * phi.cos() * th.cos(),
+                    radius * phi.cos() * th.sin(),
+                    radius * phi.sin(),
+                ));
             }
         }
         m.vertices.push(Point3::new(0.0, 0.0, radius));
@@ -205,7 +217,11 @@ impl TriMesh {
                 id
             })
             .collect();
-        let mut out = TriMesh { vertices: sums.iter().map(|(s, n)| Point3::from(s / *n as f64)).collect(), materials: self.materials.clone(), ..TriMesh::default() };
+        let mut out = TriMesh {
+            vertices: sums.iter().map(|(s, n)| Point3::from(s / *n as f64)).collect(),
+            materials: self.materials.clone(),
+            ..TriMesh::default()
+        };
         let mut seen = std::collections::HashSet::new();
         for (t, tri) in self.triangles.iter().enumerate() {
             let [a, b, c] = tri.map(|i| remap[i as usize]);
@@ -273,10 +289,14 @@ impl TriMesh {
     pub fn shells(&self) -> Vec<TriMesh> {
         let key = |p: &Point3<f64>| [p.x, p.y, p.z].map(|x| (x * 1e6).round() as i64);
         let mut id_of = std::collections::HashMap::new();
-        let vid: Vec<usize> = self.vertices.iter().map(|v| {
-            let n = id_of.len();
-            *id_of.entry(key(v)).or_insert(n)
-        }).collect();
+        let vid: Vec<usize> = self
+            .vertices
+            .iter()
+            .map(|v| {
+                let n = id_of.len();
+                *id_of.entry(key(v)).or_insert(n)
+            })
+            .collect();
         let mut parent: Vec<usize> = (0..id_of.len()).collect();
         fn find(p: &mut [usize], mut x: usize) -> usize {
             while p[x] != x {
@@ -319,7 +339,12 @@ impl TriMesh {
     pub fn write_obj(&self, mtl_name: &str) -> (String, String) {
         let mut obj = String::with_capacity(self.vertices.len() * 40 + self.triangles.len() * 20);
         let mut mtl = String::new();
-        let _ = writeln!(obj, "# automoma mesh: {} vertices, {} triangles (metres)", self.vertices.len(), self.triangles.len());
+        let _ = writeln!(
+            obj,
+            "# automoma mesh: {} vertices, {} triangles (metres)",
+            self.vertices.len(),
+            self.triangles.len()
+        );
         let _ = writeln!(obj, "mtllib {mtl_name}");
         for v in &self.vertices {
             let _ = writeln!(obj, "v {} {} {}", v.x, v.y, v.z);
@@ -345,13 +370,18 @@ mod tests {
 
     #[test]
     fn real_meshes_of_every_format_load() {
-        for f in ["franka_panda/meshes/collision/link1.stl", "franka_panda/meshes/visual/link1.dae", "objects/sektion_cabinet/meshes/door_right.obj"] {
+        for f in [
+            "franka_panda/meshes/collision/link1.stl",
+            "franka_panda/meshes/visual/link1.dae",
+            "objects/sektion_cabinet/meshes/door_right.obj",
+        ] {
             let m = TriMesh::load(&shared(f), Vector3::repeat(1.0)).unwrap_or_else(|e| panic!("{e}"));
             let (lo, hi) = m.bounds().unwrap();
             let size = hi - lo;
             assert!(size.norm() > 0.05 && size.norm() < 2.0, "{f}: {size}");
         }
-        let door = TriMesh::load(&shared("objects/sektion_cabinet/meshes/door_right.obj"), Vector3::repeat(1.0)).unwrap();
+        let door =
+            TriMesh::load(&shared("objects/sektion_cabinet/meshes/door_right.obj"), Vector3::repeat(1.0)).unwrap();
         assert!(door.materials.iter().any(|c| *c != DEFAULT_RGBA), "the MTL colour is read");
         assert!(matches!(TriMesh::load(Path::new("/x.ply"), Vector3::repeat(1.0)), Err(MeshError::Format { .. })));
     }
@@ -369,10 +399,18 @@ mod tests {
         assert!((s.area() - 4.0 * std::f64::consts::PI).abs() / (4.0 * std::f64::consts::PI) < 2e-3);
         // Outward normals: the signed volume is positive.
         for m in [&b, &c, &s] {
-            let vol: f64 = m.triangles.iter().map(|t| {
-                let (a, bb, cc) = (m.vertices[t[0] as usize].coords, m.vertices[t[1] as usize].coords, m.vertices[t[2] as usize].coords);
-                a.dot(&bb.cross(&cc)) / 6.0
-            }).sum();
+            let vol: f64 = m
+                .triangles
+                .iter()
+                .map(|t| {
+                    let (a, bb, cc) = (
+                        m.vertices[t[0] as usize].coords,
+                        m.vertices[t[1] as usize].coords,
+                        m.vertices[t[2] as usize].coords,
+                    );
+                    a.dot(&bb.cross(&cc)) / 6.0
+                })
+                .sum();
             assert!(vol > 0.0);
         }
     }

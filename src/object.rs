@@ -43,7 +43,9 @@ pub fn geometry_mesh(g: &Geometry) -> Result<TriMesh, MeshError> {
     let rgba = g.rgba.map(|c| c.map(|x| x as f32));
     let mut m = match &g.shape {
         Shape::Box { size } => TriMesh::cuboid(*size, rgba.unwrap_or(DEFAULT_RGBA)),
-        Shape::Cylinder { radius, length } => TriMesh::cylinder(*radius, *length, PRIMITIVE_SEGMENTS, rgba.unwrap_or(DEFAULT_RGBA)),
+        Shape::Cylinder { radius, length } => {
+            TriMesh::cylinder(*radius, *length, PRIMITIVE_SEGMENTS, rgba.unwrap_or(DEFAULT_RGBA))
+        }
         Shape::Sphere { radius } => TriMesh::sphere(*radius, PRIMITIVE_SEGMENTS, rgba.unwrap_or(DEFAULT_RGBA)),
         Shape::Capsule { radius, length } => {
             let mut c = TriMesh::cylinder(*radius, *length, PRIMITIVE_SEGMENTS, rgba.unwrap_or(DEFAULT_RGBA));
@@ -87,7 +89,8 @@ pub fn scale_pose(p: &Isometry3<f64>, s: f64) -> Isometry3<f64> {
 }
 
 fn file_stem(i: usize, link: &str) -> String {
-    let clean: String = link.chars().map(|c| if c.is_ascii_alphanumeric() || "_-.".contains(c) { c } else { '_' }).collect();
+    let clean: String =
+        link.chars().map(|c| if c.is_ascii_alphanumeric() || "_-.".contains(c) { c } else { '_' }).collect();
     format!("{i:03}_{clean}")
 }
 
@@ -108,7 +111,10 @@ pub fn scale(m: &Model, s: f64) -> Result<Scaled, ObjectError> {
         let rgba = l.visuals.iter().find_map(|g| g.rgba);
         let geom = |kind: &str| Geometry {
             origin: Isometry3::identity(),
-            shape: Shape::Mesh { path: PathBuf::from(format!("meshes/{stem}.{kind}.obj")), scale: Vector3::repeat(1.0) },
+            shape: Shape::Mesh {
+                path: PathBuf::from(format!("meshes/{stem}.{kind}.obj")),
+                scale: Vector3::repeat(1.0),
+            },
             rgba: None,
         };
         model.links[i].visuals = vis.as_ref().map(|_| Geometry { rgba, ..geom("visual") }).into_iter().collect();
@@ -168,7 +174,12 @@ impl Stage for ScaleObjectStage {
         let urdf = match (job.inputs_with_role("urdf").next(), job.inputs_with_role("object").next()) {
             (Some(src), _) => src.files[0].1.clone(),
             (None, Some(up)) => up.file("object.urdf")?.to_path_buf(),
-            (None, None) => return Err(StageError::MissingInput { input: job.id.to_string(), file: "a `urdf` or `object` input".into() }),
+            (None, None) => {
+                return Err(StageError::MissingInput {
+                    input: job.id.to_string(),
+                    file: "a `urdf` or `object` input".into(),
+                });
+            }
         };
         let model = Model::from_urdf_file(&urdf).map_err(|e| StageError::Failed(e.to_string()))?;
         let scaled = scale(&model, s).map_err(|e| StageError::Failed(format!("{}: {e}", urdf.display())))?;
@@ -177,22 +188,30 @@ impl Stage for ScaleObjectStage {
         if let Some(up) = job.inputs_with_role("object").next() {
             let bad = |f: &str, e: &dyn std::fmt::Display| StageError::Failed(format!("{}/{f}: {e}", up.label));
             if up.files.iter().any(|(n, _)| n == "grasps.json") {
-                let mut g: serde_json::Value = serde_json::from_slice(&up.read("grasps.json")?).map_err(|e| bad("grasps.json", &e))?;
+                let mut g: serde_json::Value =
+                    serde_json::from_slice(&up.read("grasps.json")?).map_err(|e| bad("grasps.json", &e))?;
                 for grasp in g["grasps"].as_array_mut().into_iter().flatten() {
                     for v in grasp["pose"].as_array_mut().into_iter().flatten().take(3) {
                         *v = serde_json::json!(v.as_f64().unwrap_or(f64::NAN) * s);
                     }
                 }
-                out.write("grasps.json", serde_json::to_string_pretty(&g).map_err(|e| bad("grasps.json", &e))?.as_bytes())?;
+                out.write(
+                    "grasps.json",
+                    serde_json::to_string_pretty(&g).map_err(|e| bad("grasps.json", &e))?.as_bytes(),
+                )?;
             }
             if up.files.iter().any(|(n, _)| n == "stable.json") {
-                let mut poses: Vec<crate::rigid::StablePose> = serde_json::from_slice(&up.read("stable.json")?).map_err(|e| bad("stable.json", &e))?;
+                let mut poses: Vec<crate::rigid::StablePose> =
+                    serde_json::from_slice(&up.read("stable.json")?).map_err(|e| bad("stable.json", &e))?;
                 for p in &mut poses {
                     p.z_m *= s;
                     p.margin_m *= s;
                     p.area_m2 *= s * s;
                 }
-                out.write("stable.json", serde_json::to_string_pretty(&poses).map_err(|e| bad("stable.json", &e))?.as_bytes())?;
+                out.write(
+                    "stable.json",
+                    serde_json::to_string_pretty(&poses).map_err(|e| bad("stable.json", &e))?.as_bytes(),
+                )?;
             }
         }
         Ok(())
@@ -214,7 +233,12 @@ mod tests {
                 for _ in 0..20 {
                     let q = random_q(&m, &mut seed);
                     // Prismatic states are lengths: they scale too.
-                    let qs: Vec<f64> = m.active.iter().zip(&q).map(|(&j, v)| if m.joints[j].kind == JointKind::Prismatic { v * s } else { *v }).collect();
+                    let qs: Vec<f64> = m
+                        .active
+                        .iter()
+                        .zip(&q)
+                        .map(|(&j, v)| if m.joints[j].kind == JointKind::Prismatic { v * s } else { *v })
+                        .collect();
                     let (a, b) = (m.fk(&q).unwrap(), sc.model.fk(&qs).unwrap());
                     for (x, y) in a.iter().zip(&b) {
                         assert!((x.translation.vector * s - y.translation.vector).norm() < 1e-12, "{f}");
@@ -248,7 +272,10 @@ mod tests {
         // Writing twice gives identical bytes.
         let d2 = tempfile::tempdir().unwrap();
         sc.write(&OutputDir::new(d2.path().to_path_buf())).unwrap();
-        assert_eq!(std::fs::read(d.path().join("object.urdf")).unwrap(), std::fs::read(d2.path().join("object.urdf")).unwrap());
+        assert_eq!(
+            std::fs::read(d.path().join("object.urdf")).unwrap(),
+            std::fs::read(d2.path().join("object.urdf")).unwrap()
+        );
         assert!(matches!(scale(&m, 0.0), Err(ObjectError::Scale(_))));
     }
 }

@@ -58,7 +58,14 @@ type Lifted = (Vec<f64>, Vec<f64>);
 /// `carries` plans the carry segments (the CPU's `plan_pair` per pair, or a device's batch)
 /// between the lifted ends; each valid carry then gets its approach, lift, set-down and retreat.
 /// Results come in the order of `todo`.
-pub fn plan(problems: &[Problem], ik: &IkRecord, todo: &[(usize, usize, usize)], cfg: &TrajConfig, seed: u64, carries: &Carries<'_>) -> Result<Vec<Planned>, String> {
+pub fn plan(
+    problems: &[Problem],
+    ik: &IkRecord,
+    todo: &[(usize, usize, usize)],
+    cfg: &TrajConfig,
+    seed: u64,
+    carries: &Carries<'_>,
+) -> Result<Vec<Planned>, String> {
     let resting: Vec<Problem> = problems.iter().map(|p| free(p, false)).collect();
     let flying: Vec<Problem> = problems.iter().map(|p| free(p, true)).collect();
     let ends = |g: usize, i: usize, j: usize| {
@@ -69,10 +76,14 @@ pub fn plan(problems: &[Problem], ik: &IkRecord, todo: &[(usize, usize, usize)],
         .par_iter()
         .map(|&(g, i, j)| {
             let (s, e) = ends(g, i, j);
-            Ok((lifted(&flying[g], s, cfg.margin_m).ok_or("pick_lift_ik")?, lifted(&flying[g], e, cfg.margin_m).ok_or("place_lower_ik")?))
+            Ok((
+                lifted(&flying[g], s, cfg.margin_m).ok_or("pick_lift_ik")?,
+                lifted(&flying[g], e, cfg.margin_m).ok_or("place_lower_ik")?,
+            ))
         })
         .collect();
-    let mut out: Vec<Planned> = raised.iter().map(|l| (Err(l.as_ref().err().copied().unwrap_or("no_seed")), 0)).collect();
+    let mut out: Vec<Planned> =
+        raised.iter().map(|l| (Err(l.as_ref().err().copied().unwrap_or("no_seed")), 0)).collect();
     let go: Vec<usize> = (0..todo.len()).filter(|&k| raised[k].is_ok()).collect();
     let jobs: Vec<PairJob<'_>> = go
         .iter()
@@ -125,23 +136,41 @@ fn backed_off(standing: &Problem, x: &[f64], margin: f64) -> Option<Vec<f64>> {
 /// The approach and lift before `carry` and the set-down and retreat after it, joined into one
 /// trajectory, with the extra iterations they took. `ends`: the start (object resting), the
 /// lifted start, the lifted goal, the goal (object placed).
-fn around(p: &Problem, resting: &Problem, ends: [&[f64]; 4], carry: &Trajectory, cfg: &TrajConfig) -> Result<(Trajectory, usize), Reason> {
+fn around(
+    p: &Problem,
+    resting: &Problem,
+    ends: [&[f64]; 4],
+    carry: &Trajectory,
+    cfg: &TrajConfig,
+) -> Result<(Trajectory, usize), Reason> {
     let [s, ls, le, e] = ends;
     let at_start = frozen_at(p, p, s);
     let pre = backed_off(&at_start, s, cfg.margin_m).ok_or("pick_approach_ik")?;
-    let (approach, c1, i1) = path_through(&at_start, &[pre, s.to_vec()], cfg).map_err(|r| prefixed("pick_approach", r))?;
-    let (lift, c2, i2) = path_through(resting, &[s.to_vec(), ls.to_vec()], cfg).map_err(|r| prefixed("pick_lift", r))?;
-    let (lower, c3, i3) = path_through(resting, &[le.to_vec(), e.to_vec()], cfg).map_err(|r| prefixed("place_lower", r))?;
+    let (approach, c1, i1) =
+        path_through(&at_start, &[pre, s.to_vec()], cfg).map_err(|r| prefixed("pick_approach", r))?;
+    let (lift, c2, i2) =
+        path_through(resting, &[s.to_vec(), ls.to_vec()], cfg).map_err(|r| prefixed("pick_lift", r))?;
+    let (lower, c3, i3) =
+        path_through(resting, &[le.to_vec(), e.to_vec()], cfg).map_err(|r| prefixed("place_lower", r))?;
     let at_goal = frozen_at(p, p, e);
     let post = backed_off(&at_goal, e, cfg.margin_m).ok_or("place_retreat_ik")?;
     let (place, c4, i4) = path_through(&at_goal, &[e.to_vec(), post], cfg).map_err(|r| prefixed("place_retreat", r))?;
     let g = Some(p.grasp);
-    let parts = [(approach.as_slice(), None), (lift.as_slice(), g), (carry.positions.as_slice(), g), (lower.as_slice(), g), (place.as_slice(), None)];
+    let parts = [
+        (approach.as_slice(), None),
+        (lift.as_slice(), g),
+        (carry.positions.as_slice(), g),
+        (lower.as_slice(), g),
+        (place.as_slice(), None),
+    ];
     let (positions, segments) = concat(p, &parts, Some(Vec::new()), cfg)?;
     let clear = [c1, c2, c3, c4].into_iter().fold(carry.metrics.min_clearance_m, f64::min);
     let mut m = Metrics { seed: carry.metrics.seed, min_clearance_m: clear, ..Metrics::default() };
     effort(p, &positions, cfg, &mut m);
-    Ok((Trajectory { grasp: p.grasp, pair: [0, 0], positions, metrics: m, segments, parts: Vec::new() }, i1 + i2 + i3 + i4))
+    Ok((
+        Trajectory { grasp: p.grasp, pair: [0, 0], positions, metrics: m, segments, parts: Vec::new() },
+        i1 + i2 + i3 + i4,
+    ))
 }
 
 /// Reasons are static strings: the phase, and whether timing or collision failed.

@@ -296,7 +296,14 @@ pub struct IkSettings {
 
 impl Default for IkSettings {
     fn default() -> Self {
-        IkSettings { seeds: 2000, clusters: 16, max_iterations: 100, position_tolerance_m: 0.005, rotation_tolerance_rad: 0.05, collision_margin_m: 0.01 }
+        IkSettings {
+            seeds: 2000,
+            clusters: 16,
+            max_iterations: 100,
+            position_tolerance_m: 0.005,
+            rotation_tolerance_rad: 0.05,
+            collision_margin_m: 0.01,
+        }
     }
 }
 
@@ -400,7 +407,19 @@ fn default_fov() -> f64 {
 
 impl CameraSettings {
     fn new(name: &str, link: &str, xyz: [f64; 3], rpy: [f64; 3]) -> CameraSettings {
-        CameraSettings { name: name.into(), link: link.into(), xyz, rpy, fov_y_rad: default_fov(), width: None, height: None, fx: None, fy: None, cx: None, cy: None }
+        CameraSettings {
+            name: name.into(),
+            link: link.into(),
+            xyz,
+            rpy,
+            fov_y_rad: default_fov(),
+            width: None,
+            height: None,
+            fx: None,
+            fy: None,
+            cx: None,
+            cy: None,
+        }
     }
 }
 
@@ -415,7 +434,10 @@ impl Default for RenderSettings {
             crop_m: None,
             // A head camera 1.2 m above the base looking ahead and down, and a wrist camera
             // behind the TCP looking along its approach.
-            cameras: vec![CameraSettings::new("head", "base", [0.0, 0.0, 1.2], [0.0, 0.85, 0.0]), CameraSettings::new("wrist", "tcp", [0.08, 0.0, -0.1], [0.0, -std::f64::consts::FRAC_PI_2, 0.0])],
+            cameras: vec![
+                CameraSettings::new("head", "base", [0.0, 0.0, 1.2], [0.0, 0.85, 0.0]),
+                CameraSettings::new("wrist", "tcp", [0.08, 0.0, -0.1], [0.0, -std::f64::consts::FRAC_PI_2, 0.0]),
+            ],
         }
     }
 }
@@ -474,7 +496,11 @@ pub enum ObjectSource {
     /// Derived from another object of the pipeline (its scaled output is this one's input).
     From(String),
     /// A procedural family member: `generator`, its `params` (checked) and `seed`.
-    Generated { generator: String, params: serde_json::Value, seed: u64 },
+    Generated {
+        generator: String,
+        params: serde_json::Value,
+        seed: u64,
+    },
     /// A user's watertight mesh, as a rigid object.
     Mesh(SourcePath),
 }
@@ -506,7 +532,12 @@ impl Object {
 pub enum SceneSource {
     File(SourcePath),
     /// A procedural kitchen embedding `objects` (concrete object names, with their mount).
-    Kitchen { seed: u64, confinement: f64, wall_mount_m: f64, objects: Vec<(String, crate::kitchen::Mount)> },
+    Kitchen {
+        seed: u64,
+        confinement: f64,
+        wall_mount_m: f64,
+        objects: Vec<(String, crate::kitchen::Mount)>,
+    },
 }
 
 #[derive(Clone, Debug)]
@@ -627,8 +658,11 @@ pub struct Spec {
 /// `pipelines/` folder; failing that, the file's folder.
 pub fn project_root_of(file: &Path) -> PathBuf {
     let dir = file.parent().unwrap_or(Path::new("."));
-    let find = |markers: &[&str]| dir.ancestors().find(|d| markers.iter().any(|m| d.join(m).exists())).map(Path::to_path_buf);
-    find(&["automoma.project", ".git", "Cargo.toml"]).or_else(|| find(&["pipelines"])).unwrap_or_else(|| dir.to_path_buf())
+    let find =
+        |markers: &[&str]| dir.ancestors().find(|d| markers.iter().any(|m| d.join(m).exists())).map(Path::to_path_buf);
+    find(&["automoma.project", ".git", "Cargo.toml"])
+        .or_else(|| find(&["pipelines"]))
+        .unwrap_or_else(|| dir.to_path_buf())
 }
 
 /// The shared assets root: `$AUTOMOMA_SHARED`, else `<project>/../shared`, else `<project>/shared`.
@@ -667,7 +701,13 @@ impl Ctx<'_> {
     fn path(&self, field: &str, p: &Spanned<String>) -> Result<SourcePath, PipelineError> {
         let raw = Path::new(p.get_ref());
         if raw.is_absolute() {
-            return Err(self.err(p.span(), format!("{field}: expected a path relative to the pipeline file, found absolute path `{}`", raw.display())));
+            return Err(self.err(
+                p.span(),
+                format!(
+                    "{field}: expected a path relative to the pipeline file, found absolute path `{}`",
+                    raw.display()
+                ),
+            ));
         }
         let joined = self.dir.join(raw);
         let canon = std::fs::canonicalize(&joined)
@@ -675,23 +715,26 @@ impl Ctx<'_> {
         if !canon.is_file() {
             return Err(self.err(p.span(), format!("{field}: `{}` is not a file", joined.display())));
         }
-        label_of(&canon, &self.project_root, self.shared_root.as_deref()).map(|label| SourcePath { label, path: canon }).ok_or_else(|| {
-            self.err(
-                p.span(),
-                format!(
-                    "{field}: `{}` is outside the project ({}) and the shared assets folder ({}); refusing it",
-                    p.get_ref(),
-                    self.project_root.display(),
-                    self.shared_root.as_deref().map(|s| s.display().to_string()).unwrap_or_else(|| "none".into())
-                ),
-            )
-        })
+        label_of(&canon, &self.project_root, self.shared_root.as_deref())
+            .map(|label| SourcePath { label, path: canon })
+            .ok_or_else(|| {
+                self.err(
+                    p.span(),
+                    format!(
+                        "{field}: `{}` is outside the project ({}) and the shared assets folder ({}); refusing it",
+                        p.get_ref(),
+                        self.project_root.display(),
+                        self.shared_root.as_deref().map(|s| s.display().to_string()).unwrap_or_else(|| "none".into())
+                    ),
+                )
+            })
     }
 }
 
 /// The key label of a canonical path, if it lies under an allowed root.
 pub fn label_of(canon: &Path, project_root: &Path, shared_root: Option<&Path>) -> Option<String> {
-    let slash = |p: &Path| p.components().map(|c| c.as_os_str().to_string_lossy().into_owned()).collect::<Vec<_>>().join("/");
+    let slash =
+        |p: &Path| p.components().map(|c| c.as_os_str().to_string_lossy().into_owned()).collect::<Vec<_>>().join("/");
     if let Ok(rel) = canon.strip_prefix(project_root) {
         return Some(slash(rel));
     }
@@ -733,7 +776,11 @@ fn snippet(text: &str, line: usize, column: usize) -> String {
 
 fn check_name(ctx: &Ctx<'_>, what: &str, name: &str, span: Range<usize>) -> Result<(), PipelineError> {
     let ok = !name.is_empty() && name.chars().all(|c| c.is_ascii_alphanumeric() || "_-.".contains(c));
-    if ok { Ok(()) } else { Err(ctx.err(span, format!("{what} name `{name}`: expected letters, digits, `_`, `-` or `.`"))) }
+    if ok {
+        Ok(())
+    } else {
+        Err(ctx.err(span, format!("{what} name `{name}`: expected letters, digits, `_`, `-` or `.`")))
+    }
 }
 
 /// What a sequence's steps may name.
@@ -760,12 +807,31 @@ struct CheckedStep {
 /// Checks and expands a `sequence` task: one sequence per robot and per scene that may place
 /// every step's object; step `k` becomes the task `<sequence id>/<k>-<kind>`.
 #[allow(clippy::too_many_arguments)]
-fn sequence(ctx: &Ctx<'_>, ti: usize, t: &RawTask, span: Range<usize>, known: &Known<'_>, tasks: &mut Vec<Task>, sequences: &mut Vec<Sequence>, ids: &mut HashSet<String>) -> Result<(), PipelineError> {
+fn sequence(
+    ctx: &Ctx<'_>,
+    ti: usize,
+    t: &RawTask,
+    span: Range<usize>,
+    known: &Known<'_>,
+    tasks: &mut Vec<Task>,
+    sequences: &mut Vec<Sequence>,
+    ids: &mut HashSet<String>,
+) -> Result<(), PipelineError> {
     let here = |m: String| ctx.err(span.clone(), m);
-    if t.object.is_some() || t.joint.is_some() || t.handle.is_some() || t.start.is_some() || t.goal.is_some() || t.to.is_some() {
-        return Err(here(format!("tasks[{ti}]: a `sequence` names its objects, joints, goals and surfaces per step (`steps`), not at the top")));
+    if t.object.is_some()
+        || t.joint.is_some()
+        || t.handle.is_some()
+        || t.start.is_some()
+        || t.goal.is_some()
+        || t.to.is_some()
+    {
+        return Err(here(format!(
+            "tasks[{ti}]: a `sequence` names its objects, joints, goals and surfaces per step (`steps`), not at the top"
+        )));
     }
-    let steps = t.steps.as_ref().ok_or_else(|| here(format!("tasks[{ti}]: `sequence` tasks need `steps` (an array of tables, one per step)")))?;
+    let steps = t.steps.as_ref().ok_or_else(|| {
+        here(format!("tasks[{ti}]: `sequence` tasks need `steps` (an array of tables, one per step)"))
+    })?;
     let n = steps.get_ref().len();
     if n < 2 {
         return Err(ctx.err(steps.span(), format!("tasks[{ti}].steps: a sequence has at least two steps, found {n}")));
@@ -784,13 +850,23 @@ fn sequence(ctx: &Ctx<'_>, ti: usize, t: &RawTask, span: Range<usize>, known: &K
         let o = s.object.get_ref();
         if !known.objects.contains_key(o) {
             let m = match known.object_families.get(o) {
-                Some(members) => format!("{at}.object: a step names one object; `{o}` is a family of {} (name a member, such as `{}`)", members.len(), members[0]),
-                None => format!("{at}.object: no object named `{o}` (defined: {})", known.objects.keys().cloned().collect::<Vec<_>>().join(", ")),
+                Some(members) => format!(
+                    "{at}.object: a step names one object; `{o}` is a family of {} (name a member, such as `{}`)",
+                    members.len(),
+                    members[0]
+                ),
+                None => format!(
+                    "{at}.object: no object named `{o}` (defined: {})",
+                    known.objects.keys().cloned().collect::<Vec<_>>().join(", ")
+                ),
             };
             return Err(ctx.err(s.object.span(), m));
         }
         if checked.iter().any(|c| &c.object == o) {
-            return Err(ctx.err(s.object.span(), format!("{at}.object: `{o}` is moved by an earlier step already (each step moves a different object)")));
+            return Err(ctx.err(
+                s.object.span(),
+                format!("{at}.object: `{o}` is moved by an earlier step already (each step moves a different object)"),
+            ));
         }
         let start = s.start.as_ref().map(|v| *v.get_ref()).unwrap_or(0.0);
         let step = match s.kind {
@@ -805,12 +881,28 @@ fn sequence(ctx: &Ctx<'_>, ti: usize, t: &RawTask, span: Range<usize>, known: &K
                         return Err(ctx.err(v.span(), format!("{at}: expected a finite number")));
                     }
                 }
-                CheckedStep { kind: s.kind, object: o.clone(), joint: s.joint.clone().ok_or_else(|| missing("joint"))?, handle: s.handle.clone().ok_or_else(|| missing("handle"))?, start, goal: *goal.get_ref(), to: None, place: ctx.place(&sspan) }
+                CheckedStep {
+                    kind: s.kind,
+                    object: o.clone(),
+                    joint: s.joint.clone().ok_or_else(|| missing("joint"))?,
+                    handle: s.handle.clone().ok_or_else(|| missing("handle"))?,
+                    start,
+                    goal: *goal.get_ref(),
+                    to: None,
+                    place: ctx.place(&sspan),
+                }
             }
             TaskKind::PickPlace => {
-                let to = s.to.as_ref().ok_or_else(|| ctx.err(sspan.clone(), format!("{at}: `pick_place` steps need `to` (the surface to place the object on)")))?;
+                let to = s.to.as_ref().ok_or_else(|| {
+                    ctx.err(
+                        sspan.clone(),
+                        format!("{at}: `pick_place` steps need `to` (the surface to place the object on)"),
+                    )
+                })?;
                 if s.joint.is_some() || s.goal.is_some() || s.start.is_some() {
-                    return Err(ctx.err(sspan.clone(), format!("{at}: `pick_place` steps have no `joint`, `start` or `goal`")));
+                    return Err(
+                        ctx.err(sspan.clone(), format!("{at}: `pick_place` steps have no `joint`, `start` or `goal`"))
+                    );
                 }
                 check_name(ctx, "surface", to.get_ref(), to.span())?;
                 if !known.objects[o].is_rigid() {
@@ -819,17 +911,38 @@ fn sequence(ctx: &Ctx<'_>, ti: usize, t: &RawTask, span: Range<usize>, known: &K
                 // Where the object ends is drawn when its field is built, so no later step could
                 // know where it stands.
                 if si + 1 != n {
-                    return Err(ctx.err(sspan.clone(), format!("{at}: a `pick_place` step must be the sequence's last")));
+                    return Err(
+                        ctx.err(sspan.clone(), format!("{at}: a `pick_place` step must be the sequence's last"))
+                    );
                 }
-                CheckedStep { kind: s.kind, object: o.clone(), joint: String::new(), handle: s.handle.clone().unwrap_or_else(|| "body".into()), start: 0.0, goal: 0.0, to: Some(to.get_ref().clone()), place: ctx.place(&sspan) }
+                CheckedStep {
+                    kind: s.kind,
+                    object: o.clone(),
+                    joint: String::new(),
+                    handle: s.handle.clone().unwrap_or_else(|| "body".into()),
+                    start: 0.0,
+                    goal: 0.0,
+                    to: Some(to.get_ref().clone()),
+                    place: ctx.place(&sspan),
+                }
             }
-            TaskKind::Sequence => return Err(ctx.err(sspan, format!("{at}.kind: a step is `open`, `close` or `pick_place`, not a `sequence`"))),
+            TaskKind::Sequence => {
+                return Err(
+                    ctx.err(sspan, format!("{at}.kind: a step is `open`, `close` or `pick_place`, not a `sequence`"))
+                );
+            }
         };
         checked.push(step);
     }
     for r in &t.robot.get_ref().0 {
         if !known.robots.contains_key(r) {
-            return Err(ctx.err(t.robot.span(), format!("tasks[{ti}].robot: no robot named `{r}` (defined: {})", known.robots.keys().cloned().collect::<Vec<_>>().join(", "))));
+            return Err(ctx.err(
+                t.robot.span(),
+                format!(
+                    "tasks[{ti}].robot: no robot named `{r}` (defined: {})",
+                    known.robots.keys().cloned().collect::<Vec<_>>().join(", ")
+                ),
+            ));
         }
     }
     let mut scenes = Vec::new();
@@ -837,7 +950,15 @@ fn sequence(ctx: &Ctx<'_>, ti: usize, t: &RawTask, span: Range<usize>, known: &K
         match (known.scenes.contains_key(s), known.scene_families.get(s)) {
             (_, Some(members)) => scenes.extend(members.iter().cloned()),
             (true, None) => scenes.push(s.clone()),
-            _ => return Err(ctx.err(t.scene.span(), format!("tasks[{ti}].scene: no scene named `{s}` (defined: {})", known.scenes.keys().cloned().collect::<Vec<_>>().join(", ")))),
+            _ => {
+                return Err(ctx.err(
+                    t.scene.span(),
+                    format!(
+                        "tasks[{ti}].scene: no scene named `{s}` (defined: {})",
+                        known.scenes.keys().cloned().collect::<Vec<_>>().join(", ")
+                    ),
+                ));
+            }
         }
     }
     let place = ctx.place(&span);
@@ -854,7 +975,11 @@ fn sequence(ctx: &Ctx<'_>, ti: usize, t: &RawTask, span: Range<usize>, known: &K
                     .iter()
                     .enumerate()
                     .filter(|(j, _)| *j != si)
-                    .map(|(j, o)| ObjectState { object: o.object.clone(), joint: (!o.joint.is_empty()).then(|| o.joint.clone()), state: if j < si { o.goal } else { o.start } })
+                    .map(|(j, o)| ObjectState {
+                        object: o.object.clone(),
+                        joint: (!o.joint.is_empty()).then(|| o.joint.clone()),
+                        state: if j < si { o.goal } else { o.start },
+                    })
                     .collect();
                 tasks.push(Task {
                     id: format!("{id}/{si}-{}", c.kind.name()),
@@ -872,11 +997,19 @@ fn sequence(ctx: &Ctx<'_>, ti: usize, t: &RawTask, span: Range<usize>, known: &K
                     world,
                 });
             }
-            sequences.push(Sequence { id, robot: r.clone(), scene: sc.clone(), steps: (first..tasks.len()).collect(), place });
+            sequences.push(Sequence {
+                id,
+                robot: r.clone(),
+                scene: sc.clone(),
+                steps: (first..tasks.len()).collect(),
+                place,
+            });
         }
     }
     if sequences.len() == before {
-        return Err(here(format!("tasks[{ti}]: no scene of the sequence places every step's object (a generated scene places the objects in its `objects` table)")));
+        return Err(here(format!(
+            "tasks[{ti}]: no scene of the sequence places every step's object (a generated scene places the objects in its `objects` table)"
+        )));
     }
     Ok(())
 }
@@ -891,7 +1024,8 @@ pub fn fmt_state(x: f64) -> String {
 impl Spec {
     /// Loads and checks a pipeline file.
     pub fn load(file: &Path) -> Result<Spec, PipelineError> {
-        let text = std::fs::read_to_string(file).map_err(|e| PipelineError::Read { file: file.to_path_buf(), source: e })?;
+        let text =
+            std::fs::read_to_string(file).map_err(|e| PipelineError::Read { file: file.to_path_buf(), source: e })?;
         Spec::parse(file, &text)
     }
 
@@ -902,7 +1036,8 @@ impl Spec {
         let dir = std::fs::canonicalize(&dir).unwrap_or(dir);
         let project_root = project_root_of(&dir.join("x"));
         let shared_root = shared_root_of(&project_root);
-        let ctx = Ctx { file, text, dir: dir.clone(), project_root: project_root.clone(), shared_root: shared_root.clone() };
+        let ctx =
+            Ctx { file, text, dir: dir.clone(), project_root: project_root.clone(), shared_root: shared_root.clone() };
 
         let raw: RawPipeline = toml::from_str(text).map_err(|e| {
             let span = e.span().unwrap_or(0..0);
@@ -918,7 +1053,11 @@ impl Spec {
                 if p.is_absolute() || !joined.starts_with(&project_root) || joined == project_root {
                     return Err(ctx.err(
                         o.span(),
-                        format!("pipeline.output: expected a relative path to a folder inside the project ({}), found `{}`", project_root.display(), o.get_ref()),
+                        format!(
+                            "pipeline.output: expected a relative path to a folder inside the project ({}), found `{}`",
+                            project_root.display(),
+                            o.get_ref()
+                        ),
                     ));
                 }
                 joined
@@ -938,7 +1077,16 @@ impl Spec {
         for (n, o) in &raw.objects {
             check_name(&ctx, "object", n, o.span())?;
             let ro = o.get_ref();
-            let given: Vec<&str> = [("urdf", ro.urdf.is_some()), ("from", ro.from.is_some()), ("generator", ro.generator.is_some()), ("mesh", ro.mesh.is_some())].into_iter().filter(|x| x.1).map(|x| x.0).collect();
+            let given: Vec<&str> = [
+                ("urdf", ro.urdf.is_some()),
+                ("from", ro.from.is_some()),
+                ("generator", ro.generator.is_some()),
+                ("mesh", ro.mesh.is_some()),
+            ]
+            .into_iter()
+            .filter(|x| x.1)
+            .map(|x| x.0)
+            .collect();
             if given.len() != 1 {
                 return Err(ctx.err(
                     o.span(),
@@ -946,16 +1094,24 @@ impl Spec {
                 ));
             }
             if let (Some(p), None) = (&ro.params, &ro.generator) {
-                return Err(ctx.err(p.span(), format!("objects.{n}.params: only a generated object (`generator = ...`) takes parameters")));
+                return Err(ctx.err(
+                    p.span(),
+                    format!("objects.{n}.params: only a generated object (`generator = ...`) takes parameters"),
+                ));
             }
             if let (Some(c), None) = (&ro.count, &ro.generator) {
-                return Err(ctx.err(c.span(), format!("objects.{n}.count: only a generated object (`generator = ...`) comes in families")));
+                return Err(ctx.err(
+                    c.span(),
+                    format!("objects.{n}.count: only a generated object (`generator = ...`) comes in families"),
+                ));
             }
             let scale = match &ro.scale {
                 Some(s) => {
                     let v = *s.get_ref();
                     if !(v.is_finite() && v > 0.0) {
-                        return Err(ctx.err(s.span(), format!("objects.{n}.scale: expected a finite number > 0, found {v}")));
+                        return Err(
+                            ctx.err(s.span(), format!("objects.{n}.scale: expected a finite number > 0, found {v}"))
+                        );
                     }
                     v
                 }
@@ -980,15 +1136,32 @@ impl Spec {
                 let params_span = ro.params.as_ref().map(|p| p.span()).unwrap_or_else(|| g.span());
                 let bad_params = |e: String| ctx.err(params_span.clone(), format!("objects.{n}.params: {e}"));
                 let params = if let Ok(f) = crate::procgen::Family::from_name(g.get_ref()) {
-                    let p: crate::procgen::Params = toml::Value::Table(table).try_into().map_err(|e: toml::de::Error| bad_params(e.message().to_string()))?;
+                    let p: crate::procgen::Params = toml::Value::Table(table)
+                        .try_into()
+                        .map_err(|e: toml::de::Error| bad_params(e.message().to_string()))?;
                     p.resolve(f, ro.seed.unwrap_or(0)).map_err(|e| bad_params(e.to_string()))?;
                     serde_json::to_value(&p).expect("params serialise")
-                } else if crate::rigid::RigidFamily::from_name(g.get_ref()).is_ok_and(|f| f != crate::rigid::RigidFamily::Mesh) {
-                    let p: crate::rigid::RigidParams = toml::Value::Table(table).try_into().map_err(|e: toml::de::Error| bad_params(e.message().to_string()))?;
+                } else if crate::rigid::RigidFamily::from_name(g.get_ref())
+                    .is_ok_and(|f| f != crate::rigid::RigidFamily::Mesh)
+                {
+                    let p: crate::rigid::RigidParams = toml::Value::Table(table)
+                        .try_into()
+                        .map_err(|e: toml::de::Error| bad_params(e.message().to_string()))?;
                     serde_json::to_value(&p).expect("params serialise")
                 } else {
-                    let families: Vec<&str> = crate::procgen::Family::ALL.iter().map(|f| f.name()).chain(["box", "can", "bottle", "mug", "bowl"]).collect();
-                    return Err(ctx.err(g.span(), format!("objects.{n}.generator: unknown generator `{}` (expected one of: {})", g.get_ref(), families.join(", "))));
+                    let families: Vec<&str> = crate::procgen::Family::ALL
+                        .iter()
+                        .map(|f| f.name())
+                        .chain(["box", "can", "bottle", "mug", "bowl"])
+                        .collect();
+                    return Err(ctx.err(
+                        g.span(),
+                        format!(
+                            "objects.{n}.generator: unknown generator `{}` (expected one of: {})",
+                            g.get_ref(),
+                            families.join(", ")
+                        ),
+                    ));
                 };
                 let seed = ro.seed.unwrap_or(0);
                 match &ro.count {
@@ -1002,9 +1175,19 @@ impl Spec {
                         for i in 1..=count {
                             let m = format!("{n}-{i}");
                             if raw.objects.contains_key(&m) {
-                                return Err(ctx.err(c.span(), format!("objects.{n}.count: member `{m}` clashes with an object of that name")));
+                                return Err(ctx.err(
+                                    c.span(),
+                                    format!("objects.{n}.count: member `{m}` clashes with an object of that name"),
+                                ));
                             }
-                            push(m.clone(), ObjectSource::Generated { generator: g.get_ref().clone(), params: params.clone(), seed: seed.wrapping_add(i as u64 - 1) });
+                            push(
+                                m.clone(),
+                                ObjectSource::Generated {
+                                    generator: g.get_ref().clone(),
+                                    params: params.clone(),
+                                    seed: seed.wrapping_add(i as u64 - 1),
+                                },
+                            );
                             members.push(m);
                         }
                         object_families.insert(n.clone(), members);
@@ -1021,7 +1204,13 @@ impl Spec {
             let place = ctx.place(&s.span());
             match (&rs.file, &rs.generator) {
                 (Some(f), None) => {
-                    for (field, set) in [("seed", rs.seed.is_some()), ("count", rs.count.is_some()), ("confinement", rs.confinement.is_some()), ("objects", rs.objects.is_some()), ("wall_mount_m", rs.wall_mount_m.is_some())] {
+                    for (field, set) in [
+                        ("seed", rs.seed.is_some()),
+                        ("count", rs.count.is_some()),
+                        ("confinement", rs.confinement.is_some()),
+                        ("objects", rs.objects.is_some()),
+                        ("wall_mount_m", rs.wall_mount_m.is_some()),
+                    ] {
                         if set {
                             return Err(ctx.err(s.span(), format!("scenes.{n}.{field}: only a generated scene (`generator = \"kitchen\"`) takes `{field}`")));
                         }
@@ -1031,33 +1220,61 @@ impl Spec {
                 }
                 (None, Some(g)) => {
                     if g.get_ref() != "kitchen" {
-                        return Err(ctx.err(g.span(), format!("scenes.{n}.generator: unknown scene generator `{}` (expected `kitchen`)", g.get_ref())));
+                        return Err(ctx.err(
+                            g.span(),
+                            format!(
+                                "scenes.{n}.generator: unknown scene generator `{}` (expected `kitchen`)",
+                                g.get_ref()
+                            ),
+                        ));
                     }
                     let count = rs.count.as_ref().map(|c| *c.get_ref()).unwrap_or(1);
                     if count == 0 {
-                        return Err(ctx.err(rs.count.as_ref().map(|c| c.span()).unwrap_or(s.span()), format!("scenes.{n}.count: expected at least 1")));
+                        return Err(ctx.err(
+                            rs.count.as_ref().map(|c| c.span()).unwrap_or(s.span()),
+                            format!("scenes.{n}.count: expected at least 1"),
+                        ));
                     }
                     let (c0, c1) = match &rs.confinement {
                         None => (0.5, 0.5),
                         Some(c) => match c.get_ref().0.as_slice() {
                             [v] => (*v, *v),
                             [a, b] => (*a, *b),
-                            _ => return Err(ctx.err(c.span(), format!("scenes.{n}.confinement: expected a number or [first, last]"))),
+                            _ => {
+                                return Err(ctx.err(
+                                    c.span(),
+                                    format!("scenes.{n}.confinement: expected a number or [first, last]"),
+                                ));
+                            }
                         },
                     };
                     if ![c0, c1].iter().all(|c| (0.0..=1.0).contains(c)) {
                         let span = rs.confinement.as_ref().map(|c| c.span()).unwrap_or(s.span());
-                        return Err(ctx.err(span, format!("scenes.{n}.confinement: expected values in [0, 1] (0 open, 1 tight), found {c0}, {c1}")));
+                        return Err(ctx.err(
+                            span,
+                            format!(
+                                "scenes.{n}.confinement: expected values in [0, 1] (0 open, 1 tight), found {c0}, {c1}"
+                            ),
+                        ));
                     }
                     let wall_mount_m = rs.wall_mount_m.unwrap_or(1.0);
                     if !(0.3..=2.0).contains(&wall_mount_m) {
-                        return Err(ctx.err(s.span(), format!("scenes.{n}.wall_mount_m: expected 0.3 to 2.0 m, found {wall_mount_m}")));
+                        return Err(ctx.err(
+                            s.span(),
+                            format!("scenes.{n}.wall_mount_m: expected 0.3 to 2.0 m, found {wall_mount_m}"),
+                        ));
                     }
-                    let embeds: Vec<(String, crate::kitchen::Mount)> = rs.objects.as_ref().map(|o| o.get_ref().iter().map(|(k, v)| (k.clone(), *v)).collect()).unwrap_or_default();
+                    let embeds: Vec<(String, crate::kitchen::Mount)> = rs
+                        .objects
+                        .as_ref()
+                        .map(|o| o.get_ref().iter().map(|(k, v)| (k.clone(), *v)).collect())
+                        .unwrap_or_default();
                     for (o, _) in &embeds {
                         if !objects.contains_key(o) && !object_families.contains_key(o) {
                             let span = rs.objects.as_ref().map(|o| o.span()).unwrap_or(s.span());
-                            return Err(ctx.err(span, format!("scenes.{n}.objects: no object or object family named `{o}`")));
+                            return Err(
+                                ctx.err(span, format!("scenes.{n}.objects: no object or object family named `{o}`"))
+                            );
                         }
                     }
                     let seed = rs.seed.unwrap_or(0);
@@ -1073,9 +1290,17 @@ impl Spec {
                                 None => (o.clone(), *mount),
                             })
                             .collect();
-                        let source = SceneSource::Kitchen { seed: seed.wrapping_add(i as u64 - 1), confinement: c0 + (c1 - c0) * t, wall_mount_m, objects: objs };
+                        let source = SceneSource::Kitchen {
+                            seed: seed.wrapping_add(i as u64 - 1),
+                            confinement: c0 + (c1 - c0) * t,
+                            wall_mount_m,
+                            objects: objs,
+                        };
                         if rs.count.is_some() && raw.scenes.contains_key(&m) {
-                            return Err(ctx.err(s.span(), format!("scenes.{n}.count: member `{m}` clashes with a scene of that name")));
+                            return Err(ctx.err(
+                                s.span(),
+                                format!("scenes.{n}.count: member `{m}` clashes with a scene of that name"),
+                            ));
                         }
                         scenes.insert(m.clone(), Scene { name: m.clone(), source, place });
                         members.push(m);
@@ -1084,7 +1309,12 @@ impl Spec {
                         scene_families.insert(n.clone(), members);
                     }
                 }
-                _ => return Err(ctx.err(s.span(), format!("scenes.{n}: expected exactly one of `file = \"...\"` or `generator = \"kitchen\"`"))),
+                _ => {
+                    return Err(ctx.err(
+                        s.span(),
+                        format!("scenes.{n}: expected exactly one of `file = \"...\"` or `generator = \"kitchen\"`"),
+                    ));
+                }
             }
         }
 
@@ -1105,14 +1335,22 @@ impl Spec {
             let span = t.span();
             let t = t.get_ref();
             if t.kind == TaskKind::Sequence {
-                let known = Known { robots: &robots, objects: &objects, scenes: &scenes, object_families: &object_families, scene_families: &scene_families };
+                let known = Known {
+                    robots: &robots,
+                    objects: &objects,
+                    scenes: &scenes,
+                    object_families: &object_families,
+                    scene_families: &scene_families,
+                };
                 sequence(&ctx, ti, t, span, &known, &mut tasks, &mut sequences, &mut ids)?;
                 continue;
             }
             if let Some(s) = &t.steps {
                 return Err(ctx.err(s.span(), format!("tasks[{ti}].steps: only `sequence` tasks have steps")));
             }
-            let object = t.object.as_ref().ok_or_else(|| ctx.err(span.clone(), format!("tasks[{ti}]: `{}` tasks need `object`", t.kind.name())))?;
+            let object = t.object.as_ref().ok_or_else(|| {
+                ctx.err(span.clone(), format!("tasks[{ti}]: `{}` tasks need `object`", t.kind.name()))
+            })?;
             let base = match &t.name {
                 Some(n) => {
                     check_name(&ctx, "task", n.get_ref(), n.span())?;
@@ -1123,9 +1361,11 @@ impl Spec {
             // What each kind needs, and what it may not have.
             let (joint, handle, goals, targets): (String, String, Vec<f64>, Vec<Option<String>>) = match t.kind {
                 TaskKind::Open | TaskKind::Close => {
-                    let missing = |f: &str| ctx.err(span.clone(), format!("tasks[{ti}]: `{}` tasks need `{f}`", t.kind.name()));
+                    let missing =
+                        |f: &str| ctx.err(span.clone(), format!("tasks[{ti}]: `{}` tasks need `{f}`", t.kind.name()));
                     if let Some(to) = &t.to {
-                        return Err(ctx.err(to.span(), format!("tasks[{ti}].to: only `pick_place` tasks have a target surface")));
+                        return Err(ctx
+                            .err(to.span(), format!("tasks[{ti}].to: only `pick_place` tasks have a target surface")));
                     }
                     let goal = t.goal.as_ref().ok_or_else(|| missing("goal"))?;
                     for g in &goal.get_ref().0 {
@@ -1133,21 +1373,39 @@ impl Spec {
                             return Err(ctx.err(goal.span(), format!("tasks[{ti}].goal: expected finite numbers")));
                         }
                     }
-                    (t.joint.clone().ok_or_else(|| missing("joint"))?, t.handle.clone().ok_or_else(|| missing("handle"))?, goal.get_ref().0.clone(), vec![None])
+                    (
+                        t.joint.clone().ok_or_else(|| missing("joint"))?,
+                        t.handle.clone().ok_or_else(|| missing("handle"))?,
+                        goal.get_ref().0.clone(),
+                        vec![None],
+                    )
                 }
                 TaskKind::PickPlace => {
-                    let to = t.to.as_ref().ok_or_else(|| ctx.err(span.clone(), format!("tasks[{ti}]: `pick_place` tasks need `to` (the surface to place the object on)")))?;
+                    let to = t.to.as_ref().ok_or_else(|| {
+                        ctx.err(
+                            span.clone(),
+                            format!("tasks[{ti}]: `pick_place` tasks need `to` (the surface to place the object on)"),
+                        )
+                    })?;
                     if t.joint.is_some() || t.goal.is_some() || t.start.is_some() {
                         return Err(ctx.err(span.clone(), format!("tasks[{ti}]: `pick_place` tasks have no `joint`, `start` or `goal` (they move the whole object to `to`)")));
                     }
                     for n in &to.get_ref().0 {
                         check_name(&ctx, "surface", n, to.span())?;
                     }
-                    ("".into(), t.handle.clone().unwrap_or_else(|| "body".into()), vec![0.0], to.get_ref().0.iter().cloned().map(Some).collect())
+                    (
+                        "".into(),
+                        t.handle.clone().unwrap_or_else(|| "body".into()),
+                        vec![0.0],
+                        to.get_ref().0.iter().cloned().map(Some).collect(),
+                    )
                 }
                 TaskKind::Sequence => unreachable!("sequences are expanded above"),
             };
-            let check_refs = |field: &str, list: &Spanned<OneOrMany<String>>, known: &dyn Fn(&str) -> bool, defined: Vec<&String>| {
+            let check_refs = |field: &str,
+                              list: &Spanned<OneOrMany<String>>,
+                              known: &dyn Fn(&str) -> bool,
+                              defined: Vec<&String>| {
                 for v in &list.get_ref().0 {
                     if !known(v) {
                         let defined: Vec<&str> = defined.iter().map(|s| s.as_str()).collect();
@@ -1166,15 +1424,31 @@ impl Spec {
             // Families count as names; the error lists families, not their members.
             let listed = |all: Vec<&String>, fams: &BTreeMap<String, Vec<String>>| -> Vec<String> {
                 let members: HashSet<&String> = fams.values().flatten().collect();
-                all.into_iter().filter(|n| !members.contains(n)).cloned().chain(fams.keys().map(|k| format!("{k} (family of {})", fams[k].len()))).collect()
+                all.into_iter()
+                    .filter(|n| !members.contains(n))
+                    .cloned()
+                    .chain(fams.keys().map(|k| format!("{k} (family of {})", fams[k].len())))
+                    .collect()
             };
-            let (obj_names, scene_names) = (listed(objects.keys().collect(), &object_families), listed(scenes.keys().collect(), &scene_families));
-            check_refs("object", object, &|v| objects.contains_key(v) || object_families.contains_key(v), obj_names.iter().collect())?;
-            check_refs("scene", &t.scene, &|v| scenes.contains_key(v) || scene_families.contains_key(v), scene_names.iter().collect())?;
+            let (obj_names, scene_names) =
+                (listed(objects.keys().collect(), &object_families), listed(scenes.keys().collect(), &scene_families));
+            check_refs(
+                "object",
+                object,
+                &|v| objects.contains_key(v) || object_families.contains_key(v),
+                obj_names.iter().collect(),
+            )?;
+            check_refs(
+                "scene",
+                &t.scene,
+                &|v| scenes.contains_key(v) || scene_families.contains_key(v),
+                scene_names.iter().collect(),
+            )?;
             let members = |list: &OneOrMany<String>, fams: &BTreeMap<String, Vec<String>>| -> Vec<String> {
                 list.0.iter().flat_map(|n| fams.get(n).cloned().unwrap_or_else(|| vec![n.clone()])).collect()
             };
-            let (task_objects, task_scenes) = (members(object.get_ref(), &object_families), members(t.scene.get_ref(), &scene_families));
+            let (task_objects, task_scenes) =
+                (members(object.get_ref(), &object_families), members(t.scene.get_ref(), &scene_families));
             let start = t.start.as_ref().map(|s| *s.get_ref()).unwrap_or(0.0);
             if let Some(s) = &t.start
                 && !start.is_finite()
@@ -1201,7 +1475,10 @@ impl Spec {
                             };
                             let id = format!("{base}/{r}/{o}/{s}/{last}");
                             if !ids.insert(id.clone()) {
-                                return Err(ctx.err(span.clone(), format!("tasks[{ti}]: task `{id}` is already defined by an earlier entry")));
+                                return Err(ctx.err(
+                                    span.clone(),
+                                    format!("tasks[{ti}]: task `{id}` is already defined by an earlier entry"),
+                                ));
                             }
                             tasks.push(Task {
                                 id,
@@ -1255,7 +1532,11 @@ fn check_settings(ctx: &Ctx<'_>, s: &Settings) -> Result<(), PipelineError> {
         off..off + needle.len()
     };
     let positive = |table: &str, field: &str, v: f64| {
-        if v.is_finite() && v > 0.0 { Ok(()) } else { Err(ctx.err(at(table), format!("{table}.{field}: expected a finite number > 0, found {v}"))) }
+        if v.is_finite() && v > 0.0 {
+            Ok(())
+        } else {
+            Err(ctx.err(at(table), format!("{table}.{field}: expected a finite number > 0, found {v}")))
+        }
     };
     positive("spheres", "voxel_size_m", s.spheres.voxel_size_m)?;
     positive("spheres", "tolerance_m", s.spheres.tolerance_m)?;
@@ -1273,12 +1554,18 @@ fn check_settings(ctx: &Ctx<'_>, s: &Settings) -> Result<(), PipelineError> {
         ));
     }
     if !(1..=22).contains(&s.dataset.zstd_level) {
-        return Err(ctx.err(at("dataset"), format!("dataset.zstd_level: expected 1 to 22, found {}", s.dataset.zstd_level)));
+        return Err(
+            ctx.err(at("dataset"), format!("dataset.zstd_level: expected 1 to 22, found {}", s.dataset.zstd_level))
+        );
     }
     if s.dataset.file_target_mb == 0 {
         return Err(ctx.err(at("dataset"), "dataset.file_target_mb: expected at least 1"));
     }
-    for (t, f, v) in [("spheres", "shrink_m", s.spheres.shrink_m), ("esdf", "crop_margin_m", s.esdf.crop_margin_m), ("trajopt", "collision_margin_m", s.trajopt.collision_margin_m)] {
+    for (t, f, v) in [
+        ("spheres", "shrink_m", s.spheres.shrink_m),
+        ("esdf", "crop_margin_m", s.esdf.crop_margin_m),
+        ("trajopt", "collision_margin_m", s.trajopt.collision_margin_m),
+    ] {
         if !(v.is_finite() && v >= 0.0) {
             return Err(ctx.err(at(t), format!("{t}.{f}: expected a finite number >= 0, found {v}")));
         }
@@ -1304,7 +1591,10 @@ fn check_settings(ctx: &Ctx<'_>, s: &Settings) -> Result<(), PipelineError> {
         if !(c.fov_y_rad > 0.0 && c.fov_y_rad < std::f64::consts::PI) {
             return bad(format!("fov_y_rad: expected (0, pi), found {}", c.fov_y_rad));
         }
-        if c.width == Some(0) || c.height == Some(0) || [c.fx, c.fy].iter().flatten().any(|f| !(f.is_finite() && *f > 0.0)) {
+        if c.width == Some(0)
+            || c.height == Some(0)
+            || [c.fx, c.fy].iter().flatten().any(|f| !(f.is_finite() && *f > 0.0))
+        {
             return bad("width, height, fx and fy must be positive".into());
         }
         if !c.xyz.iter().chain(&c.rpy).all(|v| v.is_finite()) {
@@ -1434,7 +1724,13 @@ goal = 1.0
         let SceneSource::Kitchen { confinement, objects, seed, .. } = &s.scenes["kitchen-6"].source else { panic!() };
         assert_eq!((*confinement, *seed), (1.0, 5));
         // Kitchen 6 embeds door member 3 (cyclically) and the one dishwasher.
-        assert_eq!(objects, &vec![("door-3".to_string(), crate::kitchen::Mount::Floor), ("dw".to_string(), crate::kitchen::Mount::Floor)]);
+        assert_eq!(
+            objects,
+            &vec![
+                ("door-3".to_string(), crate::kitchen::Mount::Floor),
+                ("dw".to_string(), crate::kitchen::Mount::Floor)
+            ]
+        );
         // Each kitchen pairs only with the door member it embeds: 6 tasks, not 18.
         assert_eq!(s.tasks.len(), 6);
         assert_eq!(s.tasks[0].id, "open/r/door-1/kitchen-1/1.0");
@@ -1454,11 +1750,31 @@ goal = 1.0
             ("params = { hinge = \"left\" }", "params = { colour = 1 }", "unknown field `colour`"),
             ("count = 3\nseed = 10", "count = 0\nseed = 10", "count: expected at least 1"),
             ("confinement = [0.0, 1.0]", "confinement = [0.0, 1.5]", "expected values in [0, 1]"),
-            ("objects = { door = \"floor\", dw = \"floor\" }", "objects = { door = \"floor\", fridge = \"floor\" }", "no object or object family named `fridge`"),
-            ("objects = { door = \"floor\", dw = \"floor\" }", "objects = { door = \"ceiling\" }", "unknown variant `ceiling`"),
-            ("objects = { door = \"floor\", dw = \"floor\" }", "objects = { dw = \"floor\" }", "no scene of the task places any of its objects"),
-            ("[objects.dw]\ngenerator = \"dishwasher\"", "[objects.dw]\ngenerator = \"dishwasher\"\nurdf = \"../assets/door.urdf\"", "expected exactly one of"),
-            ("[scenes.plain]\nfile = \"../assets/scene.toml\"", "[scenes.plain]\nfile = \"../assets/scene.toml\"\ncount = 2", "only a generated scene"),
+            (
+                "objects = { door = \"floor\", dw = \"floor\" }",
+                "objects = { door = \"floor\", fridge = \"floor\" }",
+                "no object or object family named `fridge`",
+            ),
+            (
+                "objects = { door = \"floor\", dw = \"floor\" }",
+                "objects = { door = \"ceiling\" }",
+                "unknown variant `ceiling`",
+            ),
+            (
+                "objects = { door = \"floor\", dw = \"floor\" }",
+                "objects = { dw = \"floor\" }",
+                "no scene of the task places any of its objects",
+            ),
+            (
+                "[objects.dw]\ngenerator = \"dishwasher\"",
+                "[objects.dw]\ngenerator = \"dishwasher\"\nurdf = \"../assets/door.urdf\"",
+                "expected exactly one of",
+            ),
+            (
+                "[scenes.plain]\nfile = \"../assets/scene.toml\"",
+                "[scenes.plain]\nfile = \"../assets/scene.toml\"\ncount = 2",
+                "only a generated scene",
+            ),
         ];
         for (from, to, want) in cases {
             assert!(GENERATED.contains(from), "{from}");
@@ -1531,16 +1847,34 @@ goal = 1.0
     #[test]
     fn pick_place_tasks_need_a_rigid_object_and_a_surface() {
         let d = project();
-        let pick = |task: &str| GOOD.replace("[ik]\nseeds = 10", &format!("[objects.can]\ngenerator = \"can\"\n\n[[tasks]]\n{task}\n\n[ik]\nseeds = 10"));
+        let pick = |task: &str| {
+            GOOD.replace(
+                "[ik]\nseeds = 10",
+                &format!("[objects.can]\ngenerator = \"can\"\n\n[[tasks]]\n{task}\n\n[ik]\nseeds = 10"),
+            )
+        };
         let s = parse(&d, &pick("kind = \"pick_place\"\nrobot = \"r\"\nobject = \"can\"\nscene = \"k1\"\nto = [\"shelf\", \"table_top\"]")).unwrap();
         let picks: Vec<&Task> = s.tasks.iter().filter(|t| t.kind == TaskKind::PickPlace).collect();
-        assert_eq!(picks.iter().map(|t| t.id.as_str()).collect::<Vec<_>>(), ["pick_place-body/r/can/k1/to=shelf", "pick_place-body/r/can/k1/to=table_top"]);
-        assert_eq!((picks[0].handle.as_str(), picks[0].joint.as_str(), picks[0].to.as_deref()), ("body", "", Some("shelf")));
-        let (line, _, msg) = err_at(&d, &pick("kind = \"pick_place\"\nrobot = \"r\"\nobject = \"can\"\nscene = \"k1\""));
+        assert_eq!(
+            picks.iter().map(|t| t.id.as_str()).collect::<Vec<_>>(),
+            ["pick_place-body/r/can/k1/to=shelf", "pick_place-body/r/can/k1/to=table_top"]
+        );
+        assert_eq!(
+            (picks[0].handle.as_str(), picks[0].joint.as_str(), picks[0].to.as_deref()),
+            ("body", "", Some("shelf"))
+        );
+        let (line, _, msg) =
+            err_at(&d, &pick("kind = \"pick_place\"\nrobot = \"r\"\nobject = \"can\"\nscene = \"k1\""));
         assert!(msg.contains("need `to`") && line > 30, "{line}: {msg}");
-        let (_, _, msg) = err_at(&d, &pick("kind = \"pick_place\"\nrobot = \"r\"\nobject = \"door\"\nscene = \"k1\"\nto = \"shelf\""));
+        let (_, _, msg) = err_at(
+            &d,
+            &pick("kind = \"pick_place\"\nrobot = \"r\"\nobject = \"door\"\nscene = \"k1\"\nto = \"shelf\""),
+        );
         assert!(msg.contains("`door` is not a rigid object"), "{msg}");
-        let (_, _, msg) = err_at(&d, &pick("kind = \"pick_place\"\nrobot = \"r\"\nobject = \"can\"\nscene = \"k1\"\nto = \"shelf\"\ngoal = 1.0"));
+        let (_, _, msg) = err_at(
+            &d,
+            &pick("kind = \"pick_place\"\nrobot = \"r\"\nobject = \"can\"\nscene = \"k1\"\nto = \"shelf\"\ngoal = 1.0"),
+        );
         assert!(msg.contains("have no `joint`, `start` or `goal`"), "{msg}");
         let (_, _, msg) = err_at(&d, &GOOD.replace("goal = [1.0, 1.5]", "goal = [1.0, 1.5]\nto = \"shelf\""));
         assert!(msg.contains("only `pick_place` tasks have a target surface"), "{msg}");
@@ -1554,19 +1888,26 @@ goal = 1.0
         let seq = |steps: &str| {
             GOOD.replace("[ik]\nseeds = 10", &format!("[objects.can]\ngenerator = \"can\"\n\n[[tasks]]\nname = \"fetch\"\nkind = \"sequence\"\nrobot = \"r\"\nscene = [\"k1\", \"k2\"]\n{steps}\n\n[ik]\nseeds = 10"))
         };
-        let open = "[[tasks.steps]]\nkind = \"open\"\nobject = \"door\"\njoint = \"hinge\"\nhandle = \"handle\"\ngoal = 1.4\n";
+        let open =
+            "[[tasks.steps]]\nkind = \"open\"\nobject = \"door\"\njoint = \"hinge\"\nhandle = \"handle\"\ngoal = 1.4\n";
         let pick = "[[tasks.steps]]\nkind = \"pick_place\"\nobject = \"can\"\nto = \"shelf\"\n";
         let s = parse(&d, &seq(&format!("{open}{pick}"))).unwrap();
         assert_eq!(s.sequences.iter().map(|q| q.id.as_str()).collect::<Vec<_>>(), ["fetch/r/k1", "fetch/r/k2"]);
         let steps: Vec<&Task> = s.sequences[0].steps.iter().map(|&k| &s.tasks[k]).collect();
-        assert_eq!(steps.iter().map(|t| t.id.as_str()).collect::<Vec<_>>(), ["fetch/r/k1/0-open", "fetch/r/k1/1-pick_place"]);
+        assert_eq!(
+            steps.iter().map(|t| t.id.as_str()).collect::<Vec<_>>(),
+            ["fetch/r/k1/0-open", "fetch/r/k1/1-pick_place"]
+        );
         assert!(steps.iter().all(|t| t.part_of.as_deref() == Some("fetch/r/k1")));
         // The door step finds the can where it rests; the pick finds the door open.
         assert_eq!(steps[0].world, [ObjectState { object: "can".into(), joint: None, state: 0.0 }]);
         assert_eq!(steps[1].world, [ObjectState { object: "door".into(), joint: Some("hinge".into()), state: 1.4 }]);
         assert_eq!(s.tasks.iter().filter(|t| t.part_of.is_none()).count(), 8, "the plain tasks stay as they are");
         let (line, _, msg) = err_at(&d, &seq(&format!("{pick}{open}")));
-        assert!(msg.contains("steps[0]: a `pick_place` step must be the sequence's last") && line > 30, "{line}: {msg}");
+        assert!(
+            msg.contains("steps[0]: a `pick_place` step must be the sequence's last") && line > 30,
+            "{line}: {msg}"
+        );
         let (_, _, msg) = err_at(&d, &seq(open));
         assert!(msg.contains("at least two steps, found 1"), "{msg}");
         let (_, _, msg) = err_at(&d, &seq(&format!("{open}{open}")));
@@ -1584,7 +1925,13 @@ goal = 1.0
     #[test]
     fn one_value_or_many() {
         let d = project();
-        let s = parse(&d, &GOOD.replace("object = [\"door\", \"small\"]", "object = \"door\"").replace("goal = [1.0, 1.5]", "goal = 2")).unwrap();
+        let s = parse(
+            &d,
+            &GOOD
+                .replace("object = [\"door\", \"small\"]", "object = \"door\"")
+                .replace("goal = [1.0, 1.5]", "goal = 2"),
+        )
+        .unwrap();
         assert_eq!(s.tasks.len(), 2);
         assert_eq!(s.tasks[0].goal, 2.0);
         let (_, _, msg) = err_at(&d, &GOOD.replace("goal = [1.0, 1.5]", "goal = []"));

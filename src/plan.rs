@@ -23,12 +23,12 @@
 
 use crate::graph::{Graph, GraphBuilder, GraphError, InputRef, Origin};
 use crate::key::Params;
-use std::sync::Arc;
 use crate::pipeline::{ObjectSource, SceneSource, SourcePath, Spec, Task, TaskKind, fmt_state, label_of};
 use crate::stage::StageKind;
 use serde_json::{Value, json};
 use std::collections::{BTreeSet, HashMap};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 /// Why a spec could not be expanded.
 #[derive(Debug, thiserror::Error)]
@@ -51,7 +51,8 @@ pub fn expand(spec: &Spec) -> Result<Graph, PlanError> {
         render: to_value(&st.render),
         dataset: to_value(&st.dataset),
     };
-    let mut ex = Expander { spec, b: GraphBuilder::new(), scanned: HashMap::new(), licence_memo: HashMap::new(), values };
+    let mut ex =
+        Expander { spec, b: GraphBuilder::new(), scanned: HashMap::new(), licence_memo: HashMap::new(), values };
     ex.all()?;
     ex.b.build().map_err(|source| PlanError::Graph { file: spec.file.clone(), source })
 }
@@ -90,7 +91,15 @@ pub fn task_seed(pipeline_seed: u64, task_id: &str) -> u64 {
 }
 
 impl Expander<'_> {
-    fn add(&mut self, id: String, kind: StageKind, params: Params, inputs: Vec<(&'static str, InputRef)>, export: bool, origin: Origin) -> Result<String, PlanError> {
+    fn add(
+        &mut self,
+        id: String,
+        kind: StageKind,
+        params: Params,
+        inputs: Vec<(&'static str, InputRef)>,
+        export: bool,
+        origin: Origin,
+    ) -> Result<String, PlanError> {
         self.b
             .artefact(id.clone(), kind, params, inputs, export, Some(origin))
             .map_err(|source| PlanError::Graph { file: self.spec.file.clone(), source })?;
@@ -102,7 +111,11 @@ impl Expander<'_> {
     }
 
     /// A source file plus every file it references, transitively, as graph inputs.
-    fn source_set(&mut self, root: &SourcePath, role: &'static str) -> Result<Vec<(&'static str, InputRef)>, PlanError> {
+    fn source_set(
+        &mut self,
+        root: &SourcePath,
+        role: &'static str,
+    ) -> Result<Vec<(&'static str, InputRef)>, PlanError> {
         if let Some(v) = self.scanned.get(&root.path) {
             let mut v = v.clone();
             v[0].0 = role;
@@ -118,10 +131,16 @@ impl Expander<'_> {
                 if !canon.is_file() || !seen.insert(canon.clone()) {
                     continue;
                 }
-                let label = label_of(&canon, &self.spec.project_root, self.spec.shared_root.as_deref()).ok_or_else(|| PlanError::Source {
-                    file: p.clone(),
-                    message: format!("references `{}`, which is outside the project and the shared assets folder", canon.display()),
-                })?;
+                let label =
+                    label_of(&canon, &self.spec.project_root, self.spec.shared_root.as_deref()).ok_or_else(|| {
+                        PlanError::Source {
+                            file: p.clone(),
+                            message: format!(
+                                "references `{}`, which is outside the project and the shared assets folder",
+                                canon.display()
+                            ),
+                        }
+                    })?;
                 let role = match canon.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
                     Some("urdf") => "urdf",
                     Some("toml" | "json") => "description",
@@ -144,16 +163,32 @@ impl Expander<'_> {
             return Ok(id);
         }
         let o = self.spec.objects[name].clone();
-        let generated = |ex: &mut Self, params: Value, inputs: Vec<(&'static str, InputRef)>| -> Result<Vec<(&'static str, InputRef)>, PlanError> {
+        let generated = |ex: &mut Self,
+                         params: Value,
+                         inputs: Vec<(&'static str, InputRef)>|
+         -> Result<Vec<(&'static str, InputRef)>, PlanError> {
             // The name is a parameter here: it is written into the URDF.
-            let gid = ex.add(format!("{}/{name}", StageKind::GenerateObject.name()), StageKind::GenerateObject, Params::new(params, None), inputs, false, o.place)?;
+            let gid = ex.add(
+                format!("{}/{name}", StageKind::GenerateObject.name()),
+                StageKind::GenerateObject,
+                Params::new(params, None),
+                inputs,
+                false,
+                o.place,
+            )?;
             Ok(vec![("object", InputRef::Artefact(gid))])
         };
         let inputs = match &o.source {
             ObjectSource::Urdf(u) => self.source_set(u, "urdf")?,
             // The base object is declared on its own turn; a `from` cycle shows as a graph cycle.
-            ObjectSource::From(base) => vec![("object", InputRef::Artefact(format!("{}/{base}", StageKind::ScaleObject.name())))],
-            ObjectSource::Generated { generator, params, seed } => generated(self, json!({ "name": name, "generator": generator, "params": params, "seed": seed }), Vec::new())?,
+            ObjectSource::From(base) => {
+                vec![("object", InputRef::Artefact(format!("{}/{base}", StageKind::ScaleObject.name())))]
+            }
+            ObjectSource::Generated { generator, params, seed } => generated(
+                self,
+                json!({ "name": name, "generator": generator, "params": params, "seed": seed }),
+                Vec::new(),
+            )?,
             ObjectSource::Mesh(m) => {
                 let src = vec![self.source(m, "mesh")];
                 generated(self, json!({ "name": name, "generator": "mesh", "params": {}, "seed": 0 }), src)?
@@ -227,7 +262,14 @@ impl Expander<'_> {
             _ => json!({ "of": "akr" }),
         };
         let params = Params::new(own, Some(self.values.spheres.clone()));
-        self.add(sid.clone(), StageKind::Spheres, params, vec![("akr", InputRef::Artefact(id.clone()))], false, t.place)?;
+        self.add(
+            sid.clone(),
+            StageKind::Spheres,
+            params,
+            vec![("akr", InputRef::Artefact(id.clone()))],
+            false,
+            t.place,
+        )?;
         Ok((id, sid))
     }
 
@@ -272,16 +314,31 @@ impl Expander<'_> {
         let esdf = self.esdf(t)?;
         let seed = task_seed(self.spec.seed, &t.id);
         let art = |role: &'static str, id: &str| (role, InputRef::Artefact(id.to_string()));
-        let planning_inputs = vec![art("akr", &akr), art("robot_spheres", &robot_spheres), art("akr_spheres", &akr_spheres), art("esdf", &esdf)];
-        let ik_params = Params::new(json!({
-            "kind": t.kind.name(), "joint": t.joint, "start": t.start, "goal": t.goal, "seed": seed }), Some(self.values.ik.clone()));
+        let planning_inputs = vec![
+            art("akr", &akr),
+            art("robot_spheres", &robot_spheres),
+            art("akr_spheres", &akr_spheres),
+            art("esdf", &esdf),
+        ];
+        let ik_params = Params::new(
+            json!({
+            "kind": t.kind.name(), "joint": t.joint, "start": t.start, "goal": t.goal, "seed": seed }),
+            Some(self.values.ik.clone()),
+        );
         let ik = self.add(format!("ik/{}", t.id), StageKind::Ik, ik_params, planning_inputs.clone(), false, t.place)?;
         let mut traj_inputs = vec![art("ik", &ik)];
         traj_inputs.extend(planning_inputs);
         // A sequence's step is a part, not an episode: it tallies nothing (its sequence does).
         let own = if t.part_of.is_some() { json!({ "seed": seed, "tally": false }) } else { json!({ "seed": seed }) };
         let traj_params = Params::new(own, Some(self.values.trajopt.clone()));
-        let traj = self.add(format!("trajectories/{}", t.id), StageKind::Trajectories, traj_params, traj_inputs, false, t.place)?;
+        let traj = self.add(
+            format!("trajectories/{}", t.id),
+            StageKind::Trajectories,
+            traj_params,
+            traj_inputs,
+            false,
+            t.place,
+        )?;
         let mut outs = vec![traj.clone()];
         if self.spec.settings.render.enabled && t.part_of.is_none() {
             let mut inputs = vec![art("trajectories", &traj), art("akr", &akr)];
@@ -345,7 +402,18 @@ impl Expander<'_> {
             for &k in &s.steps {
                 let t = &self.spec.tasks[k];
                 let sh = self.ship(&mut ds, t)?;
-                steps.push(StepRow { kind: t.kind.name(), object: &t.object, joint: &t.joint, handle: &t.handle, start: t.start, goal: t.goal, to: t.to.as_deref(), akr: sh.akr.clone(), esdf: sh.esdf.clone(), scaled_object: sh.scaled_object.clone() });
+                steps.push(StepRow {
+                    kind: t.kind.name(),
+                    object: &t.object,
+                    joint: &t.joint,
+                    handle: &t.handle,
+                    start: t.start,
+                    goal: t.goal,
+                    to: t.to.as_deref(),
+                    akr: sh.akr.clone(),
+                    esdf: sh.esdf.clone(),
+                    scaled_object: sh.scaled_object.clone(),
+                });
                 first.get_or_insert(sh);
             }
             // The episodes' single-valued columns name the first step's files.
@@ -378,7 +446,10 @@ impl Expander<'_> {
             // One compact JSON text rather than a tree of values: a pipeline of thousands of
             // tasks expands (and no-ops) without building and dropping that tree.
             let tasks = serde_json::to_string(&tasks).expect("task parameters serialise");
-            let params = Params::new(json!({ "pipeline": self.spec.name, "seed": self.spec.seed, "tasks": tasks }), Some(self.values.dataset.clone()));
+            let params = Params::new(
+                json!({ "pipeline": self.spec.name, "seed": self.spec.seed, "tasks": tasks }),
+                Some(self.values.dataset.clone()),
+            );
             self.add("dataset".into(), StageKind::Dataset, params, ds.inputs, true, Origin { line: 1, column: 1 })?;
         }
         Ok(())
@@ -449,9 +520,17 @@ impl Expander<'_> {
             let t = &self.spec.tasks[k];
             let (akr, sid) = self.akr(t)?;
             let esdf = self.esdf(t)?;
-            inputs.extend([art("step_trajectories", format!("trajectories/{}", t.id)), art("step_akr", akr), art("step_akr_spheres", sid), art("step_esdf", esdf)]);
+            inputs.extend([
+                art("step_trajectories", format!("trajectories/{}", t.id)),
+                art("step_akr", akr),
+                art("step_akr_spheres", sid),
+                art("step_esdf", esdf),
+            ]);
         }
-        let params = Params::new(json!({ "steps": s.steps.len(), "join_version": crate::sequence::VERSION }), Some(self.values.trajopt.clone()));
+        let params = Params::new(
+            json!({ "steps": s.steps.len(), "join_version": crate::sequence::VERSION }),
+            Some(self.values.trajopt.clone()),
+        );
         self.add(format!("trajectories/{}", s.id), StageKind::Trajectories, params, inputs, false, s.place)
     }
 
@@ -471,7 +550,10 @@ impl Expander<'_> {
         }
         inputs.extend(self.scene_inputs(&s.scene)?);
         // Names are parameters here, as a task's `placement` is: how the scene names the objects.
-        let params = Params::new(json!({ "seed": task_seed(self.spec.seed, &s.id), "placements": objects }), Some(self.values.render.clone()));
+        let params = Params::new(
+            json!({ "seed": task_seed(self.spec.seed, &s.id), "placements": objects }),
+            Some(self.values.render.clone()),
+        );
         Ok(Some(self.add(format!("render/{}", s.id), StageKind::Render, params, inputs, false, s.place)?))
     }
 
@@ -502,7 +584,8 @@ impl Expander<'_> {
     /// The `generate_object` artefact an object comes from, if it is generated.
     fn generated_object(&self, name: &str) -> Option<String> {
         let (n, o) = self.base_object(name)?;
-        matches!(o.source, ObjectSource::Generated { .. } | ObjectSource::Mesh(_)).then(|| format!("{}/{n}", StageKind::GenerateObject.name()))
+        matches!(o.source, ObjectSource::Generated { .. } | ObjectSource::Mesh(_))
+            .then(|| format!("{}/{n}", StageKind::GenerateObject.name()))
     }
 
     /// The licence and provenance files that cover source file `p`: those in the nearest folder
@@ -518,8 +601,11 @@ impl Expander<'_> {
     }
 
     fn find_licences(&mut self, p: &Path) -> Vec<InputRef> {
-        let roots: Vec<&Path> = [Some(self.spec.project_root.as_path()), self.spec.shared_root.as_deref()].into_iter().flatten().collect();
-        let Some(root) = roots.iter().filter(|r| p.starts_with(r)).max_by_key(|r| r.as_os_str().len()) else { return Vec::new() };
+        let roots: Vec<&Path> =
+            [Some(self.spec.project_root.as_path()), self.spec.shared_root.as_deref()].into_iter().flatten().collect();
+        let Some(root) = roots.iter().filter(|r| p.starts_with(r)).max_by_key(|r| r.as_os_str().len()) else {
+            return Vec::new();
+        };
         for dir in p.ancestors().skip(1) {
             if !dir.starts_with(root) {
                 break;
@@ -555,7 +641,11 @@ fn role_of(id: &str) -> &'static str {
 /// `COPYING*`, `SOURCE.txt`, `*_LICENSE_NOTE*`).
 fn is_licence(f: &Path) -> bool {
     let n = f.file_name().and_then(|n| n.to_str()).unwrap_or("").to_ascii_uppercase();
-    n.starts_with("LICENSE") || n.starts_with("LICENCE") || n.starts_with("COPYING") || n == "SOURCE.TXT" || n.contains("LICENSE_NOTE")
+    n.starts_with("LICENSE")
+        || n.starts_with("LICENCE")
+        || n.starts_with("COPYING")
+        || n == "SOURCE.TXT"
+        || n.contains("LICENSE_NOTE")
 }
 
 /// One task as the dataset stage reads it ([`crate::dataset::TaskParam`]), borrowed from the
@@ -636,7 +726,8 @@ impl DatasetInputs {
 fn references(p: &Path) -> Result<Vec<PathBuf>, PlanError> {
     let ext = p.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
     let dir = p.parent().unwrap_or(Path::new("."));
-    let read = || std::fs::read_to_string(p).map_err(|e| PlanError::Source { file: p.to_path_buf(), message: e.to_string() });
+    let read =
+        || std::fs::read_to_string(p).map_err(|e| PlanError::Source { file: p.to_path_buf(), message: e.to_string() });
     let mut out = Vec::new();
     match ext.as_deref() {
         Some("urdf" | "xacro" | "xml") => {
@@ -654,7 +745,10 @@ fn references(p: &Path) -> Result<Vec<PathBuf>, PlanError> {
         }
         Some("obj") => {
             // Material libraries; the OBJ is read as text only up to what it declares.
-            let text = String::from_utf8_lossy(&std::fs::read(p).map_err(|e| PlanError::Source { file: p.to_path_buf(), message: e.to_string() })?).into_owned();
+            let text = String::from_utf8_lossy(
+                &std::fs::read(p).map_err(|e| PlanError::Source { file: p.to_path_buf(), message: e.to_string() })?,
+            )
+            .into_owned();
             for line in text.lines() {
                 if let Some(rest) = line.trim_start().strip_prefix("mtllib") {
                     out.extend(rest.split_whitespace().map(|f| dir.join(f)));
@@ -680,7 +774,9 @@ fn references(p: &Path) -> Result<Vec<PathBuf>, PlanError> {
 
 fn looks_like_file(s: &str) -> bool {
     let lower = s.to_ascii_lowercase();
-    [".urdf", ".stl", ".obj", ".dae", ".mtl", ".toml", ".json", ".glb", ".gltf", ".png", ".npy"].iter().any(|e| lower.ends_with(e))
+    [".urdf", ".stl", ".obj", ".dae", ".mtl", ".toml", ".json", ".glb", ".gltf", ".png", ".npy"]
+        .iter()
+        .any(|e| lower.ends_with(e))
 }
 
 fn collect_toml_paths(v: &toml::Value, dir: &Path, out: &mut Vec<PathBuf>) {
@@ -716,9 +812,12 @@ mod tests {
     fn urdf_references_are_found() {
         let d = tempfile::tempdir().unwrap();
         let u = d.path().join("x.urdf");
-        std::fs::write(&u, r#"<robot><link><visual><geometry><mesh filename="meshes/a.stl"/></geometry></visual>
-            <collision><geometry><mesh filename='b.obj' scale="1 1 1"/></geometry></collision></link></robot>"#)
-            .unwrap();
+        std::fs::write(
+            &u,
+            r#"<robot><link><visual><geometry><mesh filename="meshes/a.stl"/></geometry></visual>
+            <collision><geometry><mesh filename='b.obj' scale="1 1 1"/></geometry></collision></link></robot>"#,
+        )
+        .unwrap();
         let r = references(&u).unwrap();
         assert_eq!(r, vec![d.path().join("meshes/a.stl"), d.path().join("b.obj")]);
     }

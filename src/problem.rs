@@ -157,20 +157,36 @@ fn spheres_by_link(model: &Model, set: &SphereSet, keep: &dyn Fn(usize) -> bool)
         .iter()
         .filter_map(|l| {
             let li = model.link(&l.link).ok()?;
-            keep(li).then(|| (li, l.spheres.iter().map(|s| Sphere { centre: Vector3::new(s[0], s[1], s[2]), radius: s[3] }).collect()))
+            keep(li).then(|| {
+                (
+                    li,
+                    l.spheres.iter().map(|s| Sphere { centre: Vector3::new(s[0], s[1], s[2]), radius: s[3] }).collect(),
+                )
+            })
         })
         .collect()
 }
 
 /// Pose `[x, y, z, qw, qx, qy, qz]` as an isometry.
 pub fn iso_of(p: &[f64; 7]) -> Isometry3<f64> {
-    Isometry3::from_parts(Translation3::new(p[0], p[1], p[2]), UnitQuaternion::from_quaternion(Quaternion::new(p[3], p[4], p[5], p[6])))
+    Isometry3::from_parts(
+        Translation3::new(p[0], p[1], p[2]),
+        UnitQuaternion::from_quaternion(Quaternion::new(p[3], p[4], p[5], p[6])),
+    )
 }
 
 impl Problem {
     /// Builds the problem for grasp `grasp` from the artefacts' contents: the AKR URDF of that
     /// grasp, its record, the AKR's and the robot's sphere sets and the field.
-    pub fn new(model: Model, record: AkrRecord, grasp: usize, akr_spheres: &SphereSet, robot_spheres: &SphereSet, header: &EsdfHeader, field: std::sync::Arc<Esdf>) -> Result<Problem, ProblemError> {
+    pub fn new(
+        model: Model,
+        record: AkrRecord,
+        grasp: usize,
+        akr_spheres: &SphereSet,
+        robot_spheres: &SphereSet,
+        header: &EsdfHeader,
+        field: std::sync::Arc<Esdf>,
+    ) -> Result<Problem, ProblemError> {
         let input = |what: &str, message: String| ProblemError::Input { what: what.into(), message };
         let n = model.dof();
         if n != record.joints.len() || n != record.base + record.arm + record.object {
@@ -192,7 +208,9 @@ impl Problem {
             index_of.insert(ji, joints.len());
             joints.push(ChainJoint { joint: ji, col, scale, revolute: j.kind != JointKind::Prismatic });
         }
-        let above: Vec<Vec<usize>> = (0..model.links.len()).map(|l| model.path_to(l).into_iter().filter_map(|j| index_of.get(&j).copied()).collect()).collect();
+        let above: Vec<Vec<usize>> = (0..model.links.len())
+            .map(|l| model.path_to(l).into_iter().filter_map(|j| index_of.get(&j).copied()).collect())
+            .collect();
         let object_dofs = record.base + record.arm..n;
         // An object link is static when it is rigid with the tip (the same movable joints above
         // it); the others move with the task joint.
@@ -200,9 +218,11 @@ impl Problem {
         let robot: Vec<bool> = (0..model.links.len()).map(|l| !is_object(l)).collect();
         // A pick and place carries its (rigid) object: every object link moves with the grasp.
         let carrying = header.goal_placement.is_some();
-        let moving: Vec<bool> = (0..model.links.len()).map(|l| is_object(l) && (carrying || above[l] != above[tip])).collect();
+        let moving: Vec<bool> =
+            (0..model.links.len()).map(|l| is_object(l) && (carrying || above[l] != above[tip])).collect();
         let carried: Vec<bool> = (0..model.links.len()).map(|l| carrying && is_object(l)).collect();
-        let base_rigid: Vec<bool> = (0..model.links.len()).map(|l| robot[l] && above[l].iter().all(|&k| joints[k].col < record.base)).collect();
+        let base_rigid: Vec<bool> =
+            (0..model.links.len()).map(|l| robot[l] && above[l].iter().all(|&k| joints[k].col < record.base)).collect();
         // Static object links are in the field (`header.static_links`); moving ones get spheres.
         let mut spheres = spheres_by_link(&model, akr_spheres, &|l| moving[l]);
         spheres.extend(spheres_by_link(&model, robot_spheres, &|l| robot[l]));
@@ -213,12 +233,41 @@ impl Problem {
             .unwrap_or_default();
         let ancestors = above.clone();
         let gripper: Vec<bool> = (0..model.links.len()).map(|l| robot[l] && above[l] == above[tcp]).collect();
-        let body = Body::new(BodySpec { model: &model, spheres, robot, moving, carried, base_rigid, gripper, robot_pairs, ancestors });
+        let body = Body::new(BodySpec {
+            model: &model,
+            spheres,
+            robot,
+            moving,
+            carried,
+            base_rigid,
+            gripper,
+            robot_pairs,
+            ancestors,
+        });
         let lower = record.lower.clone();
         let upper = record.upper.clone();
         let tip_ref = iso_of(&header.placement);
         let goal_ref = header.goal_placement.as_ref().map(iso_of);
-        Ok(Problem { model, record, grasp, n, lower, upper, tip, tcp, tip_ref, goal_ref, target: (tip, tip_ref), constraint: Constraint::Fixed, body, world: World { field }, joints, above, object_dofs, frozen: Vec::new() })
+        Ok(Problem {
+            model,
+            record,
+            grasp,
+            n,
+            lower,
+            upper,
+            tip,
+            tcp,
+            tip_ref,
+            goal_ref,
+            target: (tip, tip_ref),
+            constraint: Constraint::Fixed,
+            body,
+            world: World { field },
+            joints,
+            above,
+            object_dofs,
+            frozen: Vec::new(),
+        })
     }
 
     /// The model joints above link `l` that move it (for Jacobian rows), in path order.
@@ -370,8 +419,12 @@ impl Problem {
     pub fn cost(&self, posed: &Posed, s: &Scales) -> f64 {
         let (dp, dr) = self.tip_residual(posed);
         let mut c = match self.constraint {
-            Constraint::Fixed => dp.norm_squared() * s.tip_position.powi(2) + dr.norm_squared() * s.tip_rotation.powi(2),
-            Constraint::Planar => dp.z.powi(2) * s.tip_position.powi(2) + (dr.x * dr.x + dr.y * dr.y) * s.tip_rotation.powi(2),
+            Constraint::Fixed => {
+                dp.norm_squared() * s.tip_position.powi(2) + dr.norm_squared() * s.tip_rotation.powi(2)
+            }
+            Constraint::Planar => {
+                dp.z.powi(2) * s.tip_position.powi(2) + (dr.x * dr.x + dr.y * dr.y) * s.tip_rotation.powi(2)
+            }
             Constraint::Free => 0.0,
         };
         if s.collision > 0.0 {
@@ -407,11 +460,21 @@ impl Problem {
 /// `robot_spheres`, `esdf`).
 pub fn from_job(job: &crate::stage::Job<'_>) -> Result<Vec<Problem>, crate::stage::StageError> {
     use crate::stage::StageError;
-    let one = |role: &'static str| job.inputs_with_role(role).next().ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: role.into() });
+    let one = |role: &'static str| {
+        job.inputs_with_role(role)
+            .next()
+            .ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: role.into() })
+    };
     let akr = one("akr")?;
     let akr_dir = akr.file("akr.json")?.parent().unwrap_or(std::path::Path::new(".")).to_path_buf();
     let esdf = one("esdf")?;
-    from_files(&akr_dir, one("akr_spheres")?.file("spheres.json")?, one("robot_spheres")?.file("spheres.json")?, esdf.file("esdf.json")?, esdf.file("esdf.f32")?)
+    from_files(
+        &akr_dir,
+        one("akr_spheres")?.file("spheres.json")?,
+        one("robot_spheres")?.file("spheres.json")?,
+        esdf.file("esdf.json")?,
+        esdf.file("esdf.f32")?,
+    )
 }
 
 /// As [`from_job`], from the files themselves: the folder of an `akr` artefact, the two sphere
@@ -430,11 +493,15 @@ pub fn from_files(
     let akr_spheres: SphereSet = serde_json::from_slice(&read(akr_spheres)?).map_err(|e| failed(&e))?;
     let robot_spheres: SphereSet = serde_json::from_slice(&read(robot_spheres)?).map_err(|e| failed(&e))?;
     let header: EsdfHeader = serde_json::from_slice(&read(esdf_json)?).map_err(|e| failed(&e))?;
-    let field = std::sync::Arc::new(Esdf::from_parts(&header, &read(esdf_f32)?).ok_or_else(|| StageError::Failed("esdf.f32 does not match esdf.json".into()))?);
+    let field = std::sync::Arc::new(
+        Esdf::from_parts(&header, &read(esdf_f32)?)
+            .ok_or_else(|| StageError::Failed("esdf.f32 does not match esdf.json".into()))?,
+    );
     (0..record.grasps.len())
         .map(|g| {
             let model = Model::from_urdf_file(&akr_dir.join(format!("akr_{g}.urdf"))).map_err(|e| failed(&e))?;
-            Problem::new(model, record.clone(), g, &akr_spheres, &robot_spheres, &header, field.clone()).map_err(|e| failed(&e))
+            Problem::new(model, record.clone(), g, &akr_spheres, &robot_spheres, &header, field.clone())
+                .map_err(|e| failed(&e))
         })
         .collect()
 }

@@ -69,7 +69,15 @@ pub enum Family {
 }
 
 impl Family {
-    pub const ALL: [Family; 7] = [Family::CabinetDoor, Family::DrawerUnit, Family::WallCabinet, Family::Dishwasher, Family::Microwave, Family::Fridge, Family::Oven];
+    pub const ALL: [Family; 7] = [
+        Family::CabinetDoor,
+        Family::DrawerUnit,
+        Family::WallCabinet,
+        Family::Dishwasher,
+        Family::Microwave,
+        Family::Fridge,
+        Family::Oven,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -207,14 +215,24 @@ impl Params {
         };
         let name = family.name();
         let check = |pname: &'static str, v: f64, lo: f64, hi: f64| {
-            if v.is_finite() && v >= lo && v <= hi { Ok(()) } else { Err(ProcgenError::Param { family: name, name: pname, value: v, expected: format!("a number in [{lo}, {hi}]") }) }
+            if v.is_finite() && v >= lo && v <= hi {
+                Ok(())
+            } else {
+                Err(ProcgenError::Param {
+                    family: name,
+                    name: pname,
+                    value: v,
+                    expected: format!("a number in [{lo}, {hi}]"),
+                })
+            }
         };
         check("width_m", r.width_m, 0.2, 2.0)?;
         check("height_m", r.height_m, 0.2, 2.5)?;
         check("depth_m", r.depth_m, 0.2, 1.0)?;
         check("handle_length_m", r.handle_length_m, 0.05, (r.width_m.min(r.height_m) - 0.1).max(0.05))?;
         check("handle_height", r.handle_height, 0.05, 0.95)?;
-        let max_open = if matches!(family, Family::Dishwasher | Family::Oven) { std::f64::consts::FRAC_PI_2 } else { 2.0 };
+        let max_open =
+            if matches!(family, Family::Dishwasher | Family::Oven) { std::f64::consts::FRAC_PI_2 } else { 2.0 };
         check("open_limit_rad", r.open_limit_rad, 0.1, max_open)?;
         check("travel", r.travel, 0.1, 0.9)?;
         check("drawers", r.drawers as f64, 1.0, 6.0)?;
@@ -284,7 +302,14 @@ fn part(centre: [f64; 3], size: [f64; 3], rgba: Rgba) -> Part {
 
 /// A front colour drawn from a small palette of kitchen finishes.
 fn front_colour(rng: &mut Rng) -> Rgba {
-    const PALETTE: [Rgba; 6] = [[0.93, 0.93, 0.91, 1.0], [0.55, 0.36, 0.22, 1.0], [0.26, 0.33, 0.40, 1.0], [0.70, 0.72, 0.68, 1.0], [0.36, 0.45, 0.34, 1.0], [0.80, 0.70, 0.55, 1.0]];
+    const PALETTE: [Rgba; 6] = [
+        [0.93, 0.93, 0.91, 1.0],
+        [0.55, 0.36, 0.22, 1.0],
+        [0.26, 0.33, 0.40, 1.0],
+        [0.70, 0.72, 0.68, 1.0],
+        [0.36, 0.45, 0.34, 1.0],
+        [0.80, 0.70, 0.55, 1.0],
+    ];
     PALETTE[(rng.next_f64() * PALETTE.len() as f64) as usize % PALETTE.len()]
 }
 
@@ -300,8 +325,28 @@ impl Builder {
     }
 
     #[allow(clippy::too_many_arguments)]
-    fn joint(&mut self, name: &str, kind: &'static str, parent: usize, child: usize, xyz: [f64; 3], axis: [f64; 3], range: (f64, f64), velocity: f64) {
-        self.joints.push(GenJoint { name: name.into(), kind, parent, child, xyz: Vector3::from(xyz), axis: Vector3::from(axis), lower: range.0, upper: range.1, velocity });
+    fn joint(
+        &mut self,
+        name: &str,
+        kind: &'static str,
+        parent: usize,
+        child: usize,
+        xyz: [f64; 3],
+        axis: [f64; 3],
+        range: (f64, f64),
+        velocity: f64,
+    ) {
+        self.joints.push(GenJoint {
+            name: name.into(),
+            kind,
+            parent,
+            child,
+            xyz: Vector3::from(xyz),
+            axis: Vector3::from(axis),
+            lower: range.0,
+            upper: range.1,
+            velocity,
+        });
     }
 
     /// A carcass of width w, height h, depth d, its bottom panel at `plinth` above the floor.
@@ -315,7 +360,11 @@ impl Builder {
             part([0.0, 0.0, h - t / 2.0], [d, inner, t], rgba),
             part([0.0, -w / 2.0 + t / 2.0, h / 2.0], [d, t, h], rgba),
             part([0.0, w / 2.0 - t / 2.0, h / 2.0], [d, t, h], rgba),
-            part([-d / 2.0 + t / 2.0, 0.0, plinth + t + (h - plinth - 2.0 * t) / 2.0], [t, inner, h - plinth - 2.0 * t], rgba),
+            part(
+                [-d / 2.0 + t / 2.0, 0.0, plinth + t + (h - plinth - 2.0 * t) / 2.0],
+                [t, inner, h - plinth - 2.0 * t],
+                rgba,
+            ),
         ];
         if plinth > 0.0 {
             p.push(part([d / 2.0 - 0.05, 0.0, plinth / 2.0], [t, w - 2.0 * t, plinth], DARK));
@@ -355,7 +404,18 @@ impl Builder {
     /// A side-hinged door covering the front between heights z0 and z1 of a body of width w and
     /// depth d, with its handle at `handle_height` of the door's height along its free edge.
     #[allow(clippy::too_many_arguments)]
-    fn side_door(&mut self, prefix: &str, body: usize, r: &Resolved, w: f64, d: f64, z0: f64, z1: f64, handle_height: f64, rgba: Rgba) {
+    fn side_door(
+        &mut self,
+        prefix: &str,
+        body: usize,
+        r: &Resolved,
+        w: f64,
+        d: f64,
+        z0: f64,
+        z1: f64,
+        handle_height: f64,
+        rgba: Rgba,
+    ) {
         let (t, g) = (PANEL_M, GAP_M);
         let dw = w - 2.0 * g;
         let dh = z1 - z0 - 2.0 * g;
@@ -365,8 +425,18 @@ impl Builder {
             Side::Right => (1.0, [0.0, 0.0, 1.0]),
             Side::Left => (-1.0, [0.0, 0.0, -1.0]),
         };
-        let door = self.link(&format!("{prefix}_link"), vec![part([t / 2.0, -sy * dw / 2.0, dh / 2.0], [t, dw, dh], rgba)]);
-        self.joint(&format!("{prefix}_joint"), "revolute", body, door, [d / 2.0 + g, sy * (w / 2.0 - g), z0 + g], axis, (0.0, r.open_limit_rad), 1.0);
+        let door =
+            self.link(&format!("{prefix}_link"), vec![part([t / 2.0, -sy * dw / 2.0, dh / 2.0], [t, dw, dh], rgba)]);
+        self.joint(
+            &format!("{prefix}_joint"),
+            "revolute",
+            body,
+            door,
+            [d / 2.0 + g, sy * (w / 2.0 - g), z0 + g],
+            axis,
+            (0.0, r.open_limit_rad),
+            1.0,
+        );
         let free = -sy * (dw - 0.05);
         let length = r.handle_length_m.min(dh - 0.1);
         let hz = (handle_height * dh).clamp(length / 2.0 + 0.03, dh - length / 2.0 - 0.03);
@@ -381,7 +451,16 @@ impl Builder {
         let dh = z1 - z0 - 2.0 * g;
         let door = self.link("door_link", vec![part([t / 2.0, 0.0, dh / 2.0], [t, dw, dh], rgba)]);
         // Rotation about +y takes the door's top (+z) out to +x.
-        self.joint("door_joint", "revolute", body, door, [d / 2.0 + g, 0.0, z0 + g], [0.0, 1.0, 0.0], (0.0, r.open_limit_rad), 1.0);
+        self.joint(
+            "door_joint",
+            "revolute",
+            body,
+            door,
+            [d / 2.0 + g, 0.0, z0 + g],
+            [0.0, 1.0, 0.0],
+            (0.0, r.open_limit_rad),
+            1.0,
+        );
         let length = r.handle_length_m.min(dw - 0.1).max(0.3f64.min(dw - 0.1));
         self.handle("door_handle_link", door, [t, 0.0, dh - 0.05], HandleKind::Bar, length, 'y');
     }
@@ -428,7 +507,16 @@ pub fn generate(name: &str, r: &Resolved) -> Generated {
                     part([-dd + 0.005, 0.0, 0.01 + side_h / 2.0], [0.01, tw - 0.02, side_h], WHITE),
                 ];
                 let link = b.link(&format!("drawer_{i}_link"), parts);
-                b.joint(&format!("drawer_{i}_joint"), "prismatic", body, link, [d / 2.0 + GAP_M, 0.0, z0 + GAP_M], [1.0, 0.0, 0.0], (0.0, r.travel * dd), 0.3);
+                b.joint(
+                    &format!("drawer_{i}_joint"),
+                    "prismatic",
+                    body,
+                    link,
+                    [d / 2.0 + GAP_M, 0.0, z0 + GAP_M],
+                    [1.0, 0.0, 0.0],
+                    (0.0, r.travel * dd),
+                    0.3,
+                );
                 let length = r.handle_length_m.min(w - 0.1);
                 let kind = r.handle;
                 b.handle(&format!("drawer_{i}_handle_link"), link, [t, 0.0, fh * 0.7], kind, length, 'y');
@@ -439,7 +527,11 @@ pub fn generate(name: &str, r: &Resolved) -> Generated {
             let mut parts = Builder::carcass(w, h, d, plinth, STEEL);
             // Racks inside the tub.
             for z in [0.3, 0.6] {
-                parts.push(part([0.0, 0.0, plinth + z * (h - plinth)], [d - 2.0 * t - 0.04, w - 2.0 * t - 0.04, 0.01], STEEL));
+                parts.push(part(
+                    [0.0, 0.0, plinth + z * (h - plinth)],
+                    [d - 2.0 * t - 0.04, w - 2.0 * t - 0.04, 0.01],
+                    STEEL,
+                ));
             }
             let body = b.link("body", parts);
             b.bottom_door(body, r, w, d, plinth, h, front);
@@ -451,7 +543,11 @@ pub fn generate(name: &str, r: &Resolved) -> Generated {
             // Control strip above the door and a hob on the top.
             parts.push(part([d / 2.0 + t / 2.0, 0.0, h - strip / 2.0 - t], [t, w, strip], STEEL));
             parts.push(part([0.0, 0.0, h + 0.005], [d, w, 0.01], DARK));
-            parts.push(part([-0.05, 0.0, plinth + 0.4 * (h - plinth)], [d - 2.0 * t - 0.1, w - 2.0 * t - 0.02, 0.01], STEEL));
+            parts.push(part(
+                [-0.05, 0.0, plinth + 0.4 * (h - plinth)],
+                [d - 2.0 * t - 0.1, w - 2.0 * t - 0.02, 0.01],
+                STEEL,
+            ));
             let body = b.link("body", parts);
             b.bottom_door(body, r, w, d, plinth, h - strip - t - GAP_M, GLASS);
         }
@@ -546,10 +642,17 @@ impl Generated {
     /// The handles with the joint each one's part moves on.
     pub fn handles(&self) -> Vec<Handle> {
         let mut out = Vec::new();
-        for j in self.joints.iter().filter(|j| j.kind == "fixed" && self.links[j.child].name.ends_with("_handle_link")) {
+        for j in self.joints.iter().filter(|j| j.kind == "fixed" && self.links[j.child].name.ends_with("_handle_link"))
+        {
             // The handle's parent part hangs on a movable joint.
             if let Some(pj) = self.joints.iter().find(|k| k.child == j.parent && k.kind != "fixed") {
-                out.push(Handle { link: self.links[j.child].name.clone(), joint: pj.name.clone(), kind: pj.kind.to_string(), lower: pj.lower, upper: pj.upper });
+                out.push(Handle {
+                    link: self.links[j.child].name.clone(),
+                    joint: pj.name.clone(),
+                    kind: pj.kind.to_string(),
+                    lower: pj.lower,
+                    upper: pj.upper,
+                });
             }
         }
         out
@@ -563,25 +666,55 @@ impl Generated {
     pub fn urdf(&self) -> String {
         let mut s = String::new();
         let _ = writeln!(s, "<?xml version=\"1.0\"?>");
-        let _ = writeln!(s, "<!-- Generated by automoma (generator `{}` v{GENERATOR_VERSION}, seed {}); see SOURCE.txt. Metres, radians, kilograms. -->", self.params.family.name(), self.params.seed);
+        let _ = writeln!(
+            s,
+            "<!-- Generated by automoma (generator `{}` v{GENERATOR_VERSION}, seed {}); see SOURCE.txt. Metres, radians, kilograms. -->",
+            self.params.family.name(),
+            self.params.seed
+        );
         let _ = writeln!(s, "<robot name=\"{}\">", self.name);
         for (li, l) in self.links.iter().enumerate() {
             let (m, c, i) = inertial(&l.parts);
             let _ = writeln!(s, "  <link name=\"{}\">", l.name);
-            let _ = writeln!(s, "    <inertial>\n      <origin xyz=\"{} {} {}\" rpy=\"0 0 0\"/>\n      <mass value=\"{m}\"/>", c.x, c.y, c.z);
-            let _ = writeln!(s, "      <inertia ixx=\"{}\" ixy=\"{}\" ixz=\"{}\" iyy=\"{}\" iyz=\"{}\" izz=\"{}\"/>\n    </inertial>", i[(0, 0)], i[(0, 1)], i[(0, 2)], i[(1, 1)], i[(1, 2)], i[(2, 2)]);
+            let _ = writeln!(
+                s,
+                "    <inertial>\n      <origin xyz=\"{} {} {}\" rpy=\"0 0 0\"/>\n      <mass value=\"{m}\"/>",
+                c.x, c.y, c.z
+            );
+            let _ = writeln!(
+                s,
+                "      <inertia ixx=\"{}\" ixy=\"{}\" ixz=\"{}\" iyy=\"{}\" iyz=\"{}\" izz=\"{}\"/>\n    </inertial>",
+                i[(0, 0)],
+                i[(0, 1)],
+                i[(0, 2)],
+                i[(1, 1)],
+                i[(1, 2)],
+                i[(2, 2)]
+            );
             for kind in ["visual", "collision"] {
-                let _ = writeln!(s, "    <{kind}>\n      <origin xyz=\"0 0 0\" rpy=\"0 0 0\"/>\n      <geometry><mesh filename=\"meshes/{}.obj\"/></geometry>\n    </{kind}>", Self::mesh_stem(li, &l.name, kind));
+                let _ = writeln!(
+                    s,
+                    "    <{kind}>\n      <origin xyz=\"0 0 0\" rpy=\"0 0 0\"/>\n      <geometry><mesh filename=\"meshes/{}.obj\"/></geometry>\n    </{kind}>",
+                    Self::mesh_stem(li, &l.name, kind)
+                );
             }
             let _ = writeln!(s, "  </link>");
         }
         for j in &self.joints {
             let _ = writeln!(s, "  <joint name=\"{}\" type=\"{}\">", j.name, j.kind);
-            let _ = writeln!(s, "    <parent link=\"{}\"/>\n    <child link=\"{}\"/>", self.links[j.parent].name, self.links[j.child].name);
+            let _ = writeln!(
+                s,
+                "    <parent link=\"{}\"/>\n    <child link=\"{}\"/>",
+                self.links[j.parent].name, self.links[j.child].name
+            );
             let _ = writeln!(s, "    <origin xyz=\"{} {} {}\" rpy=\"0 0 0\"/>", j.xyz.x, j.xyz.y, j.xyz.z);
             if j.kind != "fixed" {
                 let _ = writeln!(s, "    <axis xyz=\"{} {} {}\"/>", j.axis.x, j.axis.y, j.axis.z);
-                let _ = writeln!(s, "    <limit lower=\"{}\" upper=\"{}\" effort=\"50\" velocity=\"{}\"/>", j.lower, j.upper, j.velocity);
+                let _ = writeln!(
+                    s,
+                    "    <limit lower=\"{}\" upper=\"{}\" effort=\"50\" velocity=\"{}\"/>",
+                    j.lower, j.upper, j.velocity
+                );
             }
             let _ = writeln!(s, "  </joint>");
         }
@@ -633,18 +766,26 @@ impl Stage for GenerateObjectStage {
         let seed: u64 = job.param("seed")?;
         let name: String = job.param("name")?;
         if generator == "mesh" {
-            let src = job.inputs_with_role("mesh").next().ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "mesh".into() })?;
-            let rigid = crate::rigid::Rigid::from_mesh(&name, &src.files[0].1, 1.0).map_err(|e| StageError::Failed(e.to_string()))?;
+            let src = job
+                .inputs_with_role("mesh")
+                .next()
+                .ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "mesh".into() })?;
+            let rigid = crate::rigid::Rigid::from_mesh(&name, &src.files[0].1, 1.0)
+                .map_err(|e| StageError::Failed(e.to_string()))?;
             return rigid.write(out);
         }
         if let Ok(family) = crate::rigid::RigidFamily::from_name(&generator) {
             let params: crate::rigid::RigidParams = job.param("params")?;
-            let rigid = crate::rigid::Rigid::generate(&name, family, &params, seed).map_err(|e| StageError::Failed(e.to_string()))?;
+            let rigid = crate::rigid::Rigid::generate(&name, family, &params, seed)
+                .map_err(|e| StageError::Failed(e.to_string()))?;
             return rigid.write(out);
         }
-        let family = Family::from_name(&generator).map_err(|e| StageError::Param { name: "generator".into(), message: e.to_string() })?;
+        let family = Family::from_name(&generator)
+            .map_err(|e| StageError::Param { name: "generator".into(), message: e.to_string() })?;
         let params: Params = job.param("params")?;
-        let r = params.resolve(family, seed).map_err(|e| StageError::Param { name: "params".into(), message: e.to_string() })?;
+        let r = params
+            .resolve(family, seed)
+            .map_err(|e| StageError::Param { name: "params".into(), message: e.to_string() })?;
         generate(&name, &r).write(out)
     }
 }
@@ -660,7 +801,11 @@ mod tests {
             let a = generate("x", &r).urdf();
             let b = generate("x", &Params::default().resolve(f, 7).unwrap()).urdf();
             assert_eq!(a, b);
-            assert_ne!(a, generate("x", &Params::default().resolve(f, 8).unwrap()).urdf(), "{f:?}: the seed must matter");
+            assert_ne!(
+                a,
+                generate("x", &Params::default().resolve(f, 8).unwrap()).urdf(),
+                "{f:?}: the seed must matter"
+            );
             assert!(!generate("x", &r).handles().is_empty(), "{f:?} has no handle");
         }
     }

@@ -7,8 +7,8 @@
 use crate::exec::{ArtefactReport, Observer, Status};
 use crate::stage::StageKind;
 use indicatif::{ProgressBar, ProgressStyle};
-use std::io::IsTerminal;
 use std::collections::HashSet;
+use std::io::IsTerminal;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -29,7 +29,13 @@ impl Progress {
                 .expect("a valid template")
                 .progress_chars("=> "),
         );
-        Progress { bar, lines: !quiet && !tty, running: Mutex::new(HashSet::new()), done: AtomicUsize::new(0), total: AtomicUsize::new(0) }
+        Progress {
+            bar,
+            lines: !quiet && !tty,
+            running: Mutex::new(HashSet::new()),
+            done: AtomicUsize::new(0),
+            total: AtomicUsize::new(0),
+        }
     }
 
     /// Clears the bar.

@@ -67,7 +67,13 @@ pub fn list_files(dir: &Path) -> Result<Vec<String>, ReleaseError> {
             if p.is_dir() {
                 stack.push(p);
             } else {
-                let rel = p.strip_prefix(dir).expect("under dir").components().map(|c| c.as_os_str().to_string_lossy()).collect::<Vec<_>>().join("/");
+                let rel = p
+                    .strip_prefix(dir)
+                    .expect("under dir")
+                    .components()
+                    .map(|c| c.as_os_str().to_string_lossy())
+                    .collect::<Vec<_>>()
+                    .join("/");
                 if rel != MANIFEST_FILE {
                     out.push(rel);
                 }
@@ -102,7 +108,14 @@ pub fn staging(out: &Path) -> Result<PathBuf, ReleaseError> {
 
 /// Completes a release staged in `tmp` (the dataset's files already there): copies the
 /// pipeline file in, writes the manifest, renames `tmp` to `out`.
-pub fn finish(tmp: &Path, out: &Path, pipeline_file: &Path, pipeline: &str, seed: u64, artefacts: BTreeMap<String, String>) -> Result<Manifest, ReleaseError> {
+pub fn finish(
+    tmp: &Path,
+    out: &Path,
+    pipeline_file: &Path,
+    pipeline: &str,
+    seed: u64,
+    artefacts: BTreeMap<String, String>,
+) -> Result<Manifest, ReleaseError> {
     // The export listing is the run's bookkeeping, not part of the dataset.
     let _ = std::fs::remove_file(tmp.join(crate::cache::EXPORT_LISTING));
     let copy = tmp.join(PIPELINE_COPY);
@@ -134,9 +147,13 @@ pub fn finish(tmp: &Path, out: &Path, pipeline_file: &Path, pipeline: &str, seed
 pub fn read_manifest(dir: &Path) -> Result<Manifest, ReleaseError> {
     let p = dir.join(MANIFEST_FILE);
     let bytes = std::fs::read(&p).map_err(io(&p))?;
-    let m: Manifest = serde_json::from_slice(&bytes).map_err(|e| ReleaseError::Manifest { path: p.clone(), message: e.to_string() })?;
+    let m: Manifest = serde_json::from_slice(&bytes)
+        .map_err(|e| ReleaseError::Manifest { path: p.clone(), message: e.to_string() })?;
     if m.format != MANIFEST_FORMAT {
-        return Err(ReleaseError::Manifest { path: p, message: format!("format: expected `{MANIFEST_FORMAT}`, found `{}`", m.format) });
+        return Err(ReleaseError::Manifest {
+            path: p,
+            message: format!("format: expected `{MANIFEST_FORMAT}`, found `{}`", m.format),
+        });
     }
     Ok(m)
 }
@@ -190,9 +207,14 @@ pub fn inspect(dir: &Path) -> Result<Summary, ReleaseError> {
     let card: Card = read_card(dir)?;
     let mut by_robot = BTreeMap::new();
     for b in read_parquet(&dir.join("episodes.parquet"))? {
-        let robots = b.column_by_name("robot").and_then(|c| c.as_any().downcast_ref::<arrow_array::StringArray>().cloned());
+        let robots =
+            b.column_by_name("robot").and_then(|c| c.as_any().downcast_ref::<arrow_array::StringArray>().cloned());
         let Some(robots) = robots else {
-            return Err(DatasetError::Parquet { path: dir.join("episodes.parquet"), message: "no string column `robot`".into() }.into());
+            return Err(DatasetError::Parquet {
+                path: dir.join("episodes.parquet"),
+                message: "no string column `robot`".into(),
+            }
+            .into());
         };
         for r in robots.iter().flatten() {
             *by_robot.entry(r.to_string()).or_insert(0u64) += 1;

@@ -57,8 +57,16 @@ impl Intrinsics {
     }
 
     pub fn check(&self) -> Result<(), RenderError> {
-        let ok = self.width > 0 && self.height > 0 && [self.fx, self.fy, self.cx, self.cy].iter().all(|v| v.is_finite()) && self.fx > 0.0 && self.fy > 0.0;
-        if ok { Ok(()) } else { Err(RenderError::Camera(format!("intrinsics must be positive and finite, found {self:?}"))) }
+        let ok = self.width > 0
+            && self.height > 0
+            && [self.fx, self.fy, self.cx, self.cy].iter().all(|v| v.is_finite())
+            && self.fx > 0.0
+            && self.fy > 0.0;
+        if ok {
+            Ok(())
+        } else {
+            Err(RenderError::Camera(format!("intrinsics must be positive and finite, found {self:?}")))
+        }
     }
 
     /// Camera-frame points to wgpu clip space (column vectors).
@@ -67,10 +75,22 @@ impl Intrinsics {
         let a = FAR_M / (FAR_M - NEAR_M);
         let b = -FAR_M * NEAR_M / (FAR_M - NEAR_M);
         Matrix4::new(
-            2.0 * self.fx / w, 0.0, 2.0 * self.cx / w - 1.0, 0.0,
-            0.0, -2.0 * self.fy / h, 1.0 - 2.0 * self.cy / h, 0.0,
-            0.0, 0.0, a, b,
-            0.0, 0.0, 1.0, 0.0,
+            2.0 * self.fx / w,
+            0.0,
+            2.0 * self.cx / w - 1.0,
+            0.0,
+            0.0,
+            -2.0 * self.fy / h,
+            1.0 - 2.0 * self.cy / h,
+            0.0,
+            0.0,
+            0.0,
+            a,
+            b,
+            0.0,
+            0.0,
+            1.0,
+            0.0,
         )
     }
 }
@@ -132,7 +152,11 @@ fn vertices(g: &Geometry) -> (Vec<Vertex>, Vec<u32>) {
             for &i in tri {
                 let k = *slot.entry((i, mat)).or_insert_with(|| {
                     let v = m.vertices[i as usize];
-                    out.push(Vertex { position: [v.x as f32, v.y as f32, v.z as f32], colour: rgba, ids: [p.frame, p.segment] });
+                    out.push(Vertex {
+                        position: [v.x as f32, v.y as f32, v.z as f32],
+                        colour: rgba,
+                        ids: [p.frame, p.segment],
+                    });
                     out.len() as u32 - 1
                 });
                 index.push(k);
@@ -175,7 +199,11 @@ impl Renderer {
         let (verts, index) = vertices(geometry);
         let vertex = d.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("render vertices"),
-            contents: if verts.is_empty() { &[0u8; std::mem::size_of::<Vertex>()] } else { bytemuck::cast_slice(&verts) },
+            contents: if verts.is_empty() {
+                &[0u8; std::mem::size_of::<Vertex>()]
+            } else {
+                bytemuck::cast_slice(&verts)
+            },
             usage: wgpu::BufferUsages::VERTEX,
         });
         let indices = d.create_buffer_init(&wgpu::util::BufferInitDescriptor {
@@ -184,22 +212,43 @@ impl Renderer {
             usage: wgpu::BufferUsages::INDEX,
         });
         let n_frames = geometry.frames.max(1);
-        let frames = d.create_buffer(&wgpu::BufferDescriptor { label: Some("render frames"), size: (n_frames * 64) as u64, usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST, mapped_at_creation: false });
-        let camera = d.create_buffer(&wgpu::BufferDescriptor { label: Some("render camera"), size: 128, usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST, mapped_at_creation: false });
-        let module = d.create_shader_module(wgpu::ShaderModuleDescriptor { label: Some("render"), source: wgpu::ShaderSource::Wgsl(SHADER.into()) });
+        let frames = d.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("render frames"),
+            size: (n_frames * 64) as u64,
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let camera = d.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("render camera"),
+            size: 128,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let module = d.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("render"),
+            source: wgpu::ShaderSource::Wgsl(SHADER.into()),
+        });
         let layout = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("render"),
             entries: &[
                 wgpu::BindGroupLayoutEntry {
                     binding: 0,
                     visibility: wgpu::ShaderStages::VERTEX,
-                    ty: wgpu::BindingType::Buffer { ty: wgpu::BufferBindingType::Uniform, has_dynamic_offset: false, min_binding_size: None },
+                    ty: wgpu::BindingType::Buffer {
+                        ty: wgpu::BufferBindingType::Uniform,
+                        has_dynamic_offset: false,
+                        min_binding_size: None,
+                    },
                     count: None,
                 },
                 wgpu::BindGroupLayoutEntry {
                     binding: 1,
                     visibility: wgpu::ShaderStages::VERTEX,
-                    ty: wgpu::BindingType::Buffer { ty: wgpu::BufferBindingType::Storage { read_only: true }, has_dynamic_offset: false, min_binding_size: None },
+                    ty: wgpu::BindingType::Buffer {
+                        ty: wgpu::BufferBindingType::Storage { read_only: true },
+                        has_dynamic_offset: false,
+                        min_binding_size: None,
+                    },
                     count: None,
                 },
             ],
@@ -207,9 +256,16 @@ impl Renderer {
         let bind = d.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("render"),
             layout: &layout,
-            entries: &[wgpu::BindGroupEntry { binding: 0, resource: camera.as_entire_binding() }, wgpu::BindGroupEntry { binding: 1, resource: frames.as_entire_binding() }],
+            entries: &[
+                wgpu::BindGroupEntry { binding: 0, resource: camera.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 1, resource: frames.as_entire_binding() },
+            ],
         });
-        let pl = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor { label: Some("render"), bind_group_layouts: &[Some(&layout)], immediate_size: 0 });
+        let pl = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("render"),
+            bind_group_layouts: &[Some(&layout)],
+            immediate_size: 0,
+        });
         let attrs = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x4, 2 => Uint32x2];
         let target = |format| Some(wgpu::ColorTargetState { format, blend: None, write_mask: wgpu::ColorWrites::ALL });
         let pipeline = d.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
@@ -219,7 +275,11 @@ impl Renderer {
                 module: &module,
                 entry_point: Some("vs_main"),
                 compilation_options: Default::default(),
-                buffers: &[Some(wgpu::VertexBufferLayout { array_stride: std::mem::size_of::<Vertex>() as u64, step_mode: wgpu::VertexStepMode::Vertex, attributes: &attrs })],
+                buffers: &[Some(wgpu::VertexBufferLayout {
+                    array_stride: std::mem::size_of::<Vertex>() as u64,
+                    step_mode: wgpu::VertexStepMode::Vertex,
+                    attributes: &attrs,
+                })],
             },
             primitive: wgpu::PrimitiveState { cull_mode: None, ..Default::default() },
             depth_stencil: Some(wgpu::DepthStencilState {
@@ -230,17 +290,54 @@ impl Renderer {
                 bias: Default::default(),
             }),
             multisample: Default::default(),
-            fragment: Some(wgpu::FragmentState { module: &module, entry_point: Some("fs_main"), compilation_options: Default::default(), targets: &[target(COLOUR), target(DEPTH), target(SEGMENT)] }),
+            fragment: Some(wgpu::FragmentState {
+                module: &module,
+                entry_point: Some("fs_main"),
+                compilation_options: Default::default(),
+                targets: &[target(COLOUR), target(DEPTH), target(SEGMENT)],
+            }),
             multiview_mask: None,
             cache: None,
         });
         let size = wgpu::Extent3d { width: intr.width, height: intr.height, depth_or_array_layers: 1 };
-        let tex = |format, label| d.create_texture(&wgpu::TextureDescriptor { label: Some(label), size, mip_level_count: 1, sample_count: 1, dimension: wgpu::TextureDimension::D2, format, usage: wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC, view_formats: &[] });
+        let tex = |format, label| {
+            d.create_texture(&wgpu::TextureDescriptor {
+                label: Some(label),
+                size,
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D2,
+                format,
+                usage: wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
+                view_formats: &[],
+            })
+        };
         let targets = [tex(COLOUR, "colour"), tex(DEPTH, "depth"), tex(SEGMENT, "segment")];
         let zbuffer = tex(ZBUFFER, "zbuffer").create_view(&Default::default());
         let row = (intr.width * 4).div_ceil(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT) * wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
-        let readback = d.create_buffer(&wgpu::BufferDescriptor { label: Some("render readback"), size: 3 * row as u64 * intr.height as u64, usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST, mapped_at_creation: false });
-        Ok(Renderer { device, queue, pipeline, bind, camera, frames, n_frames, vertex, indices, n_indices: index.len() as u32, targets, zbuffer, readback, intr, row })
+        let readback = d.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("render readback"),
+            size: 3 * row as u64 * intr.height as u64,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        Ok(Renderer {
+            device,
+            queue,
+            pipeline,
+            bind,
+            camera,
+            frames,
+            n_frames,
+            vertex,
+            indices,
+            n_indices: index.len() as u32,
+            targets,
+            zbuffer,
+            readback,
+            intr,
+            row,
+        })
     }
 
     pub fn intrinsics(&self) -> &Intrinsics {
@@ -263,10 +360,21 @@ impl Renderer {
         let mut enc = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("render") });
         {
             // White background; depth and segmentation clear to 0 (nothing hit).
-            let attach = |k: usize, c: wgpu::Color| Some(wgpu::RenderPassColorAttachment { view: &views[k], depth_slice: None, resolve_target: None, ops: wgpu::Operations { load: wgpu::LoadOp::Clear(c), store: wgpu::StoreOp::Store } });
+            let attach = |k: usize, c: wgpu::Color| {
+                Some(wgpu::RenderPassColorAttachment {
+                    view: &views[k],
+                    depth_slice: None,
+                    resolve_target: None,
+                    ops: wgpu::Operations { load: wgpu::LoadOp::Clear(c), store: wgpu::StoreOp::Store },
+                })
+            };
             let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("render"),
-                color_attachments: &[attach(0, wgpu::Color::WHITE), attach(1, wgpu::Color::TRANSPARENT), attach(2, wgpu::Color::TRANSPARENT)],
+                color_attachments: &[
+                    attach(0, wgpu::Color::WHITE),
+                    attach(1, wgpu::Color::TRANSPARENT),
+                    attach(2, wgpu::Color::TRANSPARENT),
+                ],
                 depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
                     view: &self.zbuffer,
                     depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(1.0), store: wgpu::StoreOp::Store }),
@@ -286,7 +394,14 @@ impl Renderer {
         for (k, t) in self.targets.iter().enumerate() {
             enc.copy_texture_to_buffer(
                 t.as_image_copy(),
-                wgpu::TexelCopyBufferInfo { buffer: &self.readback, layout: wgpu::TexelCopyBufferLayout { offset: k as u64 * self.row as u64 * h as u64, bytes_per_row: Some(self.row), rows_per_image: Some(h) } },
+                wgpu::TexelCopyBufferInfo {
+                    buffer: &self.readback,
+                    layout: wgpu::TexelCopyBufferLayout {
+                        offset: k as u64 * self.row as u64 * h as u64,
+                        bytes_per_row: Some(self.row),
+                        rows_per_image: Some(h),
+                    },
+                },
                 wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
             );
         }
@@ -297,9 +412,17 @@ impl Renderer {
             let _ = tx.send(r);
         });
         self.device.poll(wgpu::PollType::wait_indefinitely()).map_err(|e| RenderError::Readback(e.to_string()))?;
-        rx.recv().map_err(|e| RenderError::Readback(e.to_string()))?.map_err(|e| RenderError::Readback(e.to_string()))?;
+        rx.recv()
+            .map_err(|e| RenderError::Readback(e.to_string()))?
+            .map_err(|e| RenderError::Readback(e.to_string()))?;
         let n = (w * h) as usize;
-        let mut f = Frame { width: w, height: h, rgb: Vec::with_capacity(n * 3), depth_m: Vec::with_capacity(n), segment: Vec::with_capacity(n) };
+        let mut f = Frame {
+            width: w,
+            height: h,
+            rgb: Vec::with_capacity(n * 3),
+            depth_m: Vec::with_capacity(n),
+            segment: Vec::with_capacity(n),
+        };
         {
             let data = slice.get_mapped_range().map_err(|e| RenderError::Readback(e.to_string()))?;
             let plane = |k: usize, y: usize| {
@@ -454,8 +577,15 @@ pub fn segment_png(f: &Frame) -> Vec<u8> {
 
 /// A ROS `camera_link` (x forward, y left, z up) to its optical frame (x right, y down, z forward).
 pub fn body_to_optical() -> Isometry3<f64> {
-    let r = nalgebra::Matrix3::from_columns(&[Vector3::new(0.0, -1.0, 0.0), Vector3::new(0.0, 0.0, -1.0), Vector3::new(1.0, 0.0, 0.0)]);
-    Isometry3::from_parts(nalgebra::Translation3::identity(), nalgebra::UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(r)))
+    let r = nalgebra::Matrix3::from_columns(&[
+        Vector3::new(0.0, -1.0, 0.0),
+        Vector3::new(0.0, 0.0, -1.0),
+        Vector3::new(1.0, 0.0, 0.0),
+    ]);
+    Isometry3::from_parts(
+        nalgebra::Translation3::identity(),
+        nalgebra::UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(r)),
+    )
 }
 
 /// A camera of the stage: where it is mounted and what it sees.
@@ -496,7 +626,12 @@ pub const RENDER_COLUMNS: &[crate::dataset::Column] = &[
     ("frame_index", "int64", "", "step of the trajectory"),
     ("camera", "string", "", "camera name"),
     ("timestamp_s", "float64", "s", "frame_index * dt_s"),
-    ("camera_pose", "fixed_size_list<float64,7>", "m, unit quaternion", "optical frame (x right, y down, z forward) in the world"),
+    (
+        "camera_pose",
+        "fixed_size_list<float64,7>",
+        "m, unit quaternion",
+        "optical frame (x right, y down, z forward) in the world",
+    ),
     ("rgb_png", "binary", "", "colour image, 8-bit RGB PNG"),
     ("depth_png", "binary", "mm", "depth along the optical axis, 16-bit grey PNG, 0 = no hit"),
     ("segmentation_png", "binary", "", "segment ids (render.json), 16-bit grey PNG, 0 = background"),
@@ -515,13 +650,21 @@ pub const RENDER_CELL_M: f64 = 0.003;
 /// The geometry of one AKR model of pipeline object `object` in one scene: scene solids (and
 /// the other objects the scene places) on frame `links.len()` (the world),
 /// link visuals (clustered to [`RENDER_CELL_M`]) on their links; segment ids in that order from 1.
-pub fn akr_geometry(model: &crate::kinematics::Model, scene: &crate::scene::Scene, object: &str) -> Result<(Geometry, Vec<Segment>), String> {
+pub fn akr_geometry(
+    model: &crate::kinematics::Model,
+    scene: &crate::scene::Scene,
+    object: &str,
+) -> Result<(Geometry, Vec<Segment>), String> {
     let links = model
         .links
         .iter()
         .map(|l| {
             let kind = if l.name.starts_with(crate::akr::OBJECT_PREFIX) { "object" } else { "robot" };
-            Ok(RigLink { name: l.name.clone(), mesh: crate::object::merge(&l.name, &l.visuals).map_err(|e| e.to_string())?, kind })
+            Ok(RigLink {
+                name: l.name.clone(),
+                mesh: crate::object::merge(&l.name, &l.visuals).map_err(|e| e.to_string())?,
+                kind,
+            })
         })
         .collect::<Result<Vec<_>, String>>()?;
     Ok(rig_geometry(&links, scene, &[object.to_string()]))
@@ -573,7 +716,10 @@ pub struct RenderStage {
 
 impl RenderStage {
     fn gpu(&self) -> Result<&Gpu, crate::stage::StageError> {
-        self.gpu.get_or_init(|| Gpu::new(true).map_err(|e| e.to_string())).as_ref().map_err(|e| crate::stage::StageError::Failed(format!("render: {e}")))
+        self.gpu
+            .get_or_init(|| Gpu::new(true).map_err(|e| e.to_string()))
+            .as_ref()
+            .map_err(|e| crate::stage::StageError::Failed(format!("render: {e}")))
     }
 }
 
@@ -602,20 +748,30 @@ impl crate::stage::Stage for RenderStage {
         let gpu = self.gpu()?;
         let seed: u64 = job.param("seed")?;
         let st: crate::pipeline::RenderSettings = job.param("settings")?;
-        let one = |role: &'static str| job.inputs_with_role(role).next().ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: role.into() });
-        let set: crate::trajopt::TrajectorySet = serde_json::from_slice(&one("trajectories")?.read("trajectories.json")?).map_err(|e| failed("trajectories.json", &e))?;
+        let one = |role: &'static str| {
+            job.inputs_with_role(role)
+                .next()
+                .ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: role.into() })
+        };
+        let set: crate::trajopt::TrajectorySet =
+            serde_json::from_slice(&one("trajectories")?.read("trajectories.json")?)
+                .map_err(|e| failed("trajectories.json", &e))?;
         let scene_path = crate::scene::Scene::input_file(one("scene")?)?.to_path_buf();
         let (batch, rec) = match job.param_opt::<Vec<String>>("placements")? {
             // A sequence: its steps' AKRs (role `step_akr`, in order) and objects.
             Some(objects) => {
-                let dirs: Vec<std::path::PathBuf> = job.inputs_with_role("step_akr").map(|a| Ok(a.file("akr.json")?.parent().unwrap_or(std::path::Path::new(".")).to_path_buf())).collect::<Result<_, StageError>>()?;
+                let dirs: Vec<std::path::PathBuf> = job
+                    .inputs_with_role("step_akr")
+                    .map(|a| Ok(a.file("akr.json")?.parent().unwrap_or(std::path::Path::new(".")).to_path_buf()))
+                    .collect::<Result<_, StageError>>()?;
                 render_sequence(gpu, &st, seed, &dirs, &objects, &scene_path, &set)?
             }
             None => {
                 let akr = one("akr")?;
                 let akr_dir = akr.file("akr.json")?.parent().unwrap_or(std::path::Path::new(".")).to_path_buf();
                 let placement: String = job.param("placement")?;
-                let trajectories: Vec<Replay<'_>> = set.trajectories.iter().map(|t| (t.grasp_per_sample(), t.positions.as_slice())).collect();
+                let trajectories: Vec<Replay<'_>> =
+                    set.trajectories.iter().map(|t| (t.grasp_per_sample(), t.positions.as_slice())).collect();
                 render_trajectories(gpu, &st, seed, &akr_dir, &scene_path, &placement, &trajectories, set.dt_s)?
             }
         };
@@ -648,9 +804,13 @@ pub fn render_trajectories(
     use crate::stage::StageError;
     let failed = |what: &str, e: &dyn std::fmt::Display| StageError::Failed(format!("{what}: {e}"));
     let record_path = akr_dir.join("akr.json");
-    let record: crate::akr::AkrRecord = serde_json::from_slice(&std::fs::read(&record_path).map_err(|e| StageError::io(&record_path, e))?).map_err(|e| failed("akr.json", &e))?;
+    let record: crate::akr::AkrRecord =
+        serde_json::from_slice(&std::fs::read(&record_path).map_err(|e| StageError::io(&record_path, e))?)
+            .map_err(|e| failed("akr.json", &e))?;
     let scene = crate::scene::Scene::load(scene_path).map_err(|e| failed(&scene_path.display().to_string(), &e))?;
-    let models = crate::akr::load_models(akr_dir, trajectories.iter().flat_map(|(held, _)| held.iter().flatten().copied())).map_err(|e| failed("akr", &e))?;
+    let models =
+        crate::akr::load_models(akr_dir, trajectories.iter().flat_map(|(held, _)| held.iter().flatten().copied()))
+            .map_err(|e| failed("akr", &e))?;
     let first = match models.values().next() {
         Some(m) => m.clone(),
         None => crate::kinematics::Model::from_urdf_file(&akr_dir.join("akr_0.urdf")).map_err(|e| failed("akr", &e))?,
@@ -661,7 +821,9 @@ pub fn render_trajectories(
     let (geometry, segments) = akr_geometry(&first, &scene, object).map_err(|e| failed("akr", &e))?;
     let names: Vec<String> = first.links.iter().map(|l| l.name.clone()).collect();
     let rig = Rig { names: &names, base_link: &base_link, tcp_link: &record.tcp_link, geometry, segments };
-    let poses = |k: usize| crate::akr::trajectory_poses(&models, &trajectories[k].0, trajectories[k].1).map_err(|e| failed("akr", &e));
+    let poses = |k: usize| {
+        crate::akr::trajectory_poses(&models, &trajectories[k].0, trajectories[k].1).map_err(|e| failed("akr", &e))
+    };
     let lengths: Vec<usize> = trajectories.iter().map(|t| t.1.len()).collect();
     render_rig(gpu, st, seed, rig, &lengths, &poses, dt_s)
 }
@@ -681,14 +843,22 @@ pub fn render_sequence(
     use crate::stage::StageError;
     let failed = |what: &str, e: &dyn std::fmt::Display| StageError::Failed(format!("{what}: {e}"));
     if akr_dirs.len() != objects.len() || set.steps.len() != objects.len() {
-        return Err(failed("sequence", &format!("{} AKRs, {} objects and {} step layouts", akr_dirs.len(), objects.len(), set.steps.len())));
+        return Err(failed(
+            "sequence",
+            &format!("{} AKRs, {} objects and {} step layouts", akr_dirs.len(), objects.len(), set.steps.len()),
+        ));
     }
     let scene = crate::scene::Scene::load(scene_path).map_err(|e| failed(&scene_path.display().to_string(), &e))?;
     let mut records = Vec::new();
     let mut models: Vec<std::collections::BTreeMap<usize, crate::kinematics::Model>> = Vec::new();
     for (k, dir) in akr_dirs.iter().enumerate() {
         let path = dir.join("akr.json");
-        records.push(serde_json::from_slice::<crate::akr::AkrRecord>(&std::fs::read(&path).map_err(|e| StageError::io(&path, e))?).map_err(|e| failed("akr.json", &e))?);
+        records.push(
+            serde_json::from_slice::<crate::akr::AkrRecord>(
+                &std::fs::read(&path).map_err(|e| StageError::io(&path, e))?,
+            )
+            .map_err(|e| failed("akr.json", &e))?,
+        );
         // The grasps the step holds, or its first AKR to draw with when nothing was planned.
         let mut used: Vec<usize> = crate::sequence::grasps_of_step(set, k).collect();
         if used.is_empty() {
@@ -696,7 +866,8 @@ pub fn render_sequence(
         }
         models.push(crate::akr::load_models(dir, used).map_err(|e| failed("akr", &e))?);
     }
-    let steps: Vec<(&std::collections::BTreeMap<usize, crate::kinematics::Model>, &str)> = models.iter().zip(objects).map(|(m, o)| (m, o.as_str())).collect();
+    let steps: Vec<(&std::collections::BTreeMap<usize, crate::kinematics::Model>, &str)> =
+        models.iter().zip(objects).map(|(m, o)| (m, o.as_str())).collect();
     let links = crate::akr::sequence_links(&steps).map_err(|e| failed("akr", &e))?;
     let rig_links = links
         .iter()
@@ -704,7 +875,11 @@ pub fn render_sequence(
             let m = steps[l.step].0.values().next().expect("a model per step");
             let link = &m.links[l.link];
             let kind = if l.name.contains('/') { "object" } else { "robot" };
-            Ok(RigLink { name: l.name.clone(), mesh: crate::object::merge(&link.name, &link.visuals).map_err(|e| failed("akr", &e))?, kind })
+            Ok(RigLink {
+                name: l.name.clone(),
+                mesh: crate::object::merge(&link.name, &link.visuals).map_err(|e| failed("akr", &e))?,
+                kind,
+            })
         })
         .collect::<Result<Vec<_>, StageError>>()?;
     let (geometry, segments) = rig_geometry(&rig_links, &scene, objects);
@@ -712,13 +887,20 @@ pub fn render_sequence(
     let base_link = base_link(first, &records[0]).map_err(|e| failed("akr", &e))?;
     let names: Vec<String> = links.iter().map(|l| l.name.clone()).collect();
     let rig = Rig { names: &names, base_link: &base_link, tcp_link: &records[0].tcp_link, geometry, segments };
-    let poses = |k: usize| crate::sequence::episode_poses(&steps, &set.steps, &set.trajectories[k]).map(|(_, p)| p).map_err(|e| failed("akr", &e));
+    let poses = |k: usize| {
+        crate::sequence::episode_poses(&steps, &set.steps, &set.trajectories[k])
+            .map(|(_, p)| p)
+            .map_err(|e| failed("akr", &e))
+    };
     let lengths: Vec<usize> = set.trajectories.iter().map(|t| t.positions.len()).collect();
     render_rig(gpu, st, seed, rig, &lengths, &poses, set.dt_s)
 }
 
 /// The link the virtual base's last joint moves (where `base` cameras mount).
-fn base_link(model: &crate::kinematics::Model, record: &crate::akr::AkrRecord) -> Result<String, crate::kinematics::KinematicsError> {
+fn base_link(
+    model: &crate::kinematics::Model,
+    record: &crate::akr::AkrRecord,
+) -> Result<String, crate::kinematics::KinematicsError> {
     let j = model.joint(&record.joints[record.base.saturating_sub(1)])?;
     Ok(model.links[model.joints[j].child].name.clone())
 }
@@ -761,12 +943,20 @@ pub fn render_rig(
             "base" => rig.base_link.to_string(),
             "tcp" => rig.tcp_link.to_string(),
             l => {
-                link(l).ok_or_else(|| StageError::Param { name: format!("cameras.{}.link", c.name), message: format!("`{l}` is not a link of the AKR (nor world, base, tcp)") })?;
+                link(l).ok_or_else(|| StageError::Param {
+                    name: format!("cameras.{}.link", c.name),
+                    message: format!("`{l}` is not a link of the AKR (nor world, base, tcp)"),
+                })?;
                 l.to_string()
             }
         };
         let mount = crate::kinematics::pose_from_xyz_rpy(c.xyz, c.rpy) * body_to_optical();
-        cameras.push(CameraRecord { name: c.name.clone(), link, mount: crate::dataset::pose7(&mount), intrinsics: intr });
+        cameras.push(CameraRecord {
+            name: c.name.clone(),
+            link,
+            mount: crate::dataset::pose7(&mount),
+            intrinsics: intr,
+        });
     }
     // One renderer per camera.
     let mut renderers: Vec<Renderer> = Vec::new();
@@ -788,8 +978,18 @@ pub fn render_rig(
             .map(|(k, t, ci, cam, f)| {
                 let c = &cameras[*ci];
                 let cloud = back_project(f, &c.intrinsics, cam, st.crop_m.as_ref());
-                let pick = farthest_points(&cloud, n, n * CANDIDATES_PER_POINT, Rng::derive(seed, ((*k as u64) << 32) ^ ((*t as u64) << 8) ^ *ci as u64).0);
-                Encoded { rgb: rgb_png(f), depth: depth_png(f), seg: segment_png(f), points: pick.iter().map(|&i| cloud[i]).collect() }
+                let pick = farthest_points(
+                    &cloud,
+                    n,
+                    n * CANDIDATES_PER_POINT,
+                    Rng::derive(seed, ((*k as u64) << 32) ^ ((*t as u64) << 8) ^ *ci as u64).0,
+                );
+                Encoded {
+                    rgb: rgb_png(f),
+                    depth: depth_png(f),
+                    seg: segment_png(f),
+                    points: pick.iter().map(|&i| cloud[i]).collect(),
+                }
             })
             .collect();
         for ((k, t, ci, cam, _), e) in pending.drain(..).zip(done) {
@@ -798,7 +998,13 @@ pub fn render_rig(
     };
     let camera_links: Vec<Option<usize>> = cameras
         .iter()
-        .map(|c| if c.link == "world" { Ok(None) } else { link(&c.link).map(Some).ok_or_else(|| failed("akr", &format!("no link named `{}`", c.link))) })
+        .map(|c| {
+            if c.link == "world" {
+                Ok(None)
+            } else {
+                link(&c.link).map(Some).ok_or_else(|| failed("akr", &format!("no link named `{}`", c.link)))
+            }
+        })
         .collect::<Result<_, _>>()?;
     for (k, &len) in lengths.iter().enumerate() {
         let Some(last) = len.checked_sub(1) else { continue };
@@ -820,7 +1026,14 @@ pub fn render_rig(
     }
     drain(&mut pending, &mut rows);
     let frames = rows.trajectory.len() as u64;
-    let rec = RenderRecord { adapter: gpu.adapter.clone(), stride: st.stride, points: st.points, cameras, segments: rig.segments, frames };
+    let rec = RenderRecord {
+        adapter: gpu.adapter.clone(),
+        stride: st.stride,
+        points: st.points,
+        cameras,
+        segments: rig.segments,
+        frames,
+    };
     Ok((rows.batch(), rec))
 }
 
@@ -887,7 +1100,9 @@ impl RenderRows {
 
     fn batch(self) -> arrow_array::RecordBatch {
         let n = self.n;
-        use arrow_array::{Array, ArrayRef, BinaryArray, FixedSizeListArray, Float32Array, Int32Array, StringArray, UInt8Array};
+        use arrow_array::{
+            Array, ArrayRef, BinaryArray, FixedSizeListArray, Float32Array, Int32Array, StringArray, UInt8Array,
+        };
         use arrow_schema::{DataType, Field};
         use std::sync::Arc;
         let nested = |inner: ArrayRef, dt: DataType| -> ArrayRef {
@@ -910,7 +1125,15 @@ impl RenderRows {
             ("points", nested(Arc::new(Float32Array::from(self.points)), DataType::Float32)),
             ("points_camera", nested(Arc::new(Float32Array::from(self.points_cam)), DataType::Float32)),
             ("points_rgb", nested(Arc::new(UInt8Array::from(self.points_rgb)), DataType::UInt8)),
-            ("points_segment", Arc::new(FixedSizeListArray::new(seg_item, n as i32, Arc::new(Int32Array::from(self.points_seg)), None))),
+            (
+                "points_segment",
+                Arc::new(FixedSizeListArray::new(
+                    seg_item,
+                    n as i32,
+                    Arc::new(Int32Array::from(self.points_seg)),
+                    None,
+                )),
+            ),
             ("points_valid", Arc::new(Int32Array::from(self.valid))),
         ])
     }
@@ -935,7 +1158,14 @@ mod tests {
 
     #[test]
     fn farthest_points_spread_and_repeat() {
-        let pts: Vec<Point> = (0..1000).map(|i| Point { world: [(i % 10) as f32, (i / 10 % 10) as f32, (i / 100) as f32], camera: [0.0; 3], rgb: [0; 3], segment: 0 }).collect();
+        let pts: Vec<Point> = (0..1000)
+            .map(|i| Point {
+                world: [(i % 10) as f32, (i / 10 % 10) as f32, (i / 100) as f32],
+                camera: [0.0; 3],
+                rgb: [0; 3],
+                segment: 0,
+            })
+            .collect();
         let a = farthest_points(&pts, 8, 500, 3);
         assert_eq!(a, farthest_points(&pts, 8, 500, 3));
         assert_eq!(a.len(), 8);

@@ -38,7 +38,9 @@ pub const SEGMENTS: usize = 32;
 pub enum RigidError {
     #[error("unknown rigid object generator `{0}` (expected one of: box, can, bottle, mug, bowl, mesh)")]
     UnknownFamily(String),
-    #[error("{what}: not watertight: {bad} of {edges} edges are not shared by exactly two oppositely wound triangles (first near [{x:.4}, {y:.4}, {z:.4}] m)")]
+    #[error(
+        "{what}: not watertight: {bad} of {edges} edges are not shared by exactly two oppositely wound triangles (first near [{x:.4}, {y:.4}, {z:.4}] m)"
+    )]
     NotWatertight { what: String, bad: usize, edges: usize, x: f64, y: f64, z: f64 },
     #[error("{what}: the mesh is empty or has no volume")]
     Empty { what: String },
@@ -64,7 +66,14 @@ pub enum RigidFamily {
 }
 
 impl RigidFamily {
-    pub const ALL: [RigidFamily; 6] = [RigidFamily::Box, RigidFamily::Can, RigidFamily::Bottle, RigidFamily::Mug, RigidFamily::Bowl, RigidFamily::Mesh];
+    pub const ALL: [RigidFamily; 6] = [
+        RigidFamily::Box,
+        RigidFamily::Can,
+        RigidFamily::Bottle,
+        RigidFamily::Mug,
+        RigidFamily::Bowl,
+        RigidFamily::Mesh,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -162,10 +171,13 @@ pub fn lathe(profile: &[(f64, f64)], segments: usize, closed_loop: bool, rgba: R
 
 /// Signed volume enclosed by a mesh (positive when its triangles face outward), m^3.
 pub fn signed_volume(m: &TriMesh) -> f64 {
-    m.triangles.iter().map(|t| {
-        let [a, b, c] = t.map(|i| m.vertices[i as usize].coords);
-        a.dot(&b.cross(&c)) / 6.0
-    }).sum()
+    m.triangles
+        .iter()
+        .map(|t| {
+            let [a, b, c] = t.map(|i| m.vertices[i as usize].coords);
+            a.dot(&b.cross(&c)) / 6.0
+        })
+        .sum()
 }
 
 /// Volume centroid of a closed mesh.
@@ -215,11 +227,19 @@ pub fn check_watertight(mut m: TriMesh, what: &str) -> Result<TriMesh, RigidErro
             *directed.entry((t[e], t[(e + 1) % 3])).or_default() += 1;
         }
     }
-    let mut bad: Vec<(u32, u32)> = directed.iter().filter(|&(&(a, b), &n)| n != 1 || directed.get(&(b, a)) != Some(&1)).map(|(e, _)| *e).collect();
+    let mut bad: Vec<(u32, u32)> =
+        directed.iter().filter(|&(&(a, b), &n)| n != 1 || directed.get(&(b, a)) != Some(&1)).map(|(e, _)| *e).collect();
     if !bad.is_empty() {
         bad.sort();
         let p = welded[bad[0].0 as usize];
-        return Err(RigidError::NotWatertight { what: what.into(), bad: bad.len(), edges: directed.len(), x: p.x, y: p.y, z: p.z });
+        return Err(RigidError::NotWatertight {
+            what: what.into(),
+            bad: bad.len(),
+            edges: directed.len(),
+            x: p.x,
+            y: p.y,
+            z: p.z,
+        });
     }
     m.vertices = welded;
     m.triangles = tris;
@@ -285,7 +305,11 @@ pub fn grasps(m: &TriMesh, rim: Option<(f64, f64, f64)>) -> Vec<Isometry3<f64>> 
             let a = std::f64::consts::TAU * k as f64 / yaws as f64;
             let approach = Vector3::new(-a.cos(), -a.sin(), 0.0);
             let closing = Vector3::new(-a.sin(), a.cos(), 0.0);
-            let (Some((c0, c1)), Some((d0, d1))) = (slice_extent(m, z, band, &closing), slice_extent(m, z, band, &approach)) else { continue };
+            let (Some((c0, c1)), Some((d0, d1))) =
+                (slice_extent(m, z, band, &closing), slice_extent(m, z, band, &approach))
+            else {
+                continue;
+            };
             if c1 - c0 > MAX_OPENING_M - 0.005 {
                 continue;
             }
@@ -303,7 +327,9 @@ pub fn grasps(m: &TriMesh, rim: Option<(f64, f64, f64)>) -> Vec<Isometry3<f64>> 
         let closing = Vector3::new(a.cos(), a.sin(), 0.0);
         let Some((c0, c1)) = slice_extent(m, hi.z - 0.01, 0.02, &closing) else { continue };
         if c1 - c0 <= MAX_OPENING_M - 0.005 && rim.is_none() {
-            let at = Point3::new(0.0, 0.0, 0.0) + closing * ((c0 + c1) / 2.0) + Vector3::z() * (hi.z - (FINGER_DEPTH_M * 0.75).min(h / 2.0));
+            let at = Point3::new(0.0, 0.0, 0.0)
+                + closing * ((c0 + c1) / 2.0)
+                + Vector3::z() * (hi.z - (FINGER_DEPTH_M * 0.75).min(h / 2.0));
             out.push(tcp(at, -Vector3::z(), closing));
         }
     }
@@ -323,7 +349,8 @@ pub fn grasps(m: &TriMesh, rim: Option<(f64, f64, f64)>) -> Vec<Isometry3<f64>> 
 /// The stable resting poses of a closed mesh, best supported first.
 pub fn stable_poses(m: &TriMesh) -> Vec<StablePose> {
     let com = volume_centroid(m);
-    let pts: Vec<parry3d::math::Vector> = m.vertices.iter().map(|p| parry3d::math::Vector::new(p.x as f32, p.y as f32, p.z as f32)).collect();
+    let pts: Vec<parry3d::math::Vector> =
+        m.vertices.iter().map(|p| parry3d::math::Vector::new(p.x as f32, p.y as f32, p.z as f32)).collect();
     let Ok((hv, ht)) = parry3d::transformation::try_convex_hull(&pts) else { return Vec::new() };
     let hv: Vec<Point3<f64>> = hv.iter().map(|p| Point3::new(p.x as f64, p.y as f64, p.z as f64)).collect();
     // Group hull triangles into faces by normal.
@@ -374,12 +401,16 @@ pub fn stable_poses(m: &TriMesh) -> Vec<StablePose> {
         if margin < STABLE_MARGIN_M {
             continue;
         }
-        let area: f64 = tris.iter().map(|t| {
-            let [a, b, c] = t.map(|i| hv[i as usize]);
-            (b - a).cross(&(c - a)).norm() / 2.0
-        }).sum();
+        let area: f64 = tris
+            .iter()
+            .map(|t| {
+                let [a, b, c] = t.map(|i| hv[i as usize]);
+                (b - a).cross(&(c - a)).norm() / 2.0
+            })
+            .sum();
         // Rotate the face's outward normal onto -z; the object then rests on it.
-        let rot = UnitQuaternion::rotation_between(n, &-Vector3::z()).unwrap_or_else(|| UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI));
+        let rot = UnitQuaternion::rotation_between(n, &-Vector3::z())
+            .unwrap_or_else(|| UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI));
         let z = -m.vertices.iter().map(|v| (rot * v).z).fold(f64::INFINITY, f64::min);
         out.push(StablePose { rotation: [rot.w, rot.i, rot.j, rot.k], z_m: z, margin_m: margin, area_m2: area });
     }
@@ -406,9 +437,19 @@ impl Rigid {
             given.unwrap_or(drawn)
         };
         let check = |pname: &'static str, v: f64, lo: f64, hi: f64| {
-            if v.is_finite() && (lo..=hi).contains(&v) { Ok(v) } else { Err(RigidError::Param { family: fam, name: pname, value: v, expected: "a size within the family's range (see `rigid` docs)" }) }
+            if v.is_finite() && (lo..=hi).contains(&v) {
+                Ok(v)
+            } else {
+                Err(RigidError::Param {
+                    family: fam,
+                    name: pname,
+                    value: v,
+                    expected: "a size within the family's range (see `rigid` docs)",
+                })
+            }
         };
-        let colour: Rgba = [rng.uniform(0.2, 0.9) as f32, rng.uniform(0.2, 0.9) as f32, rng.uniform(0.2, 0.9) as f32, 1.0];
+        let colour: Rgba =
+            [rng.uniform(0.2, 0.9) as f32, rng.uniform(0.2, 0.9) as f32, rng.uniform(0.2, 0.9) as f32, 1.0];
         let (mesh, rim, params) = match family {
             RigidFamily::Box => {
                 let drawn = [rng.uniform(0.04, 0.07), rng.uniform(0.06, 0.15), rng.uniform(0.05, 0.2)];
@@ -421,7 +462,8 @@ impl Rigid {
                 (m, None, serde_json::json!({ "size_m": s }))
             }
             RigidFamily::Can | RigidFamily::Bottle => {
-                let (rl, rh, hl, hh) = if family == RigidFamily::Can { (0.026, 0.038, 0.08, 0.16) } else { (0.03, 0.038, 0.18, 0.30) };
+                let (rl, rh, hl, hh) =
+                    if family == RigidFamily::Can { (0.026, 0.038, 0.08, 0.16) } else { (0.03, 0.038, 0.18, 0.30) };
                 let r = check("radius_m", pick(p.radius_m, &mut rng, rl, rh), 0.005, 0.2)?;
                 let h = check("height_m", pick(p.height_m, &mut rng, hl, hh), 0.01, 0.6)?;
                 let profile: Vec<(f64, f64)> = if family == RigidFamily::Can {
@@ -433,7 +475,8 @@ impl Rigid {
                 (lathe(&profile, SEGMENTS, false, colour), None, serde_json::json!({ "radius_m": r, "height_m": h }))
             }
             RigidFamily::Mug | RigidFamily::Bowl => {
-                let (rl, rh, hl, hh) = if family == RigidFamily::Mug { (0.035, 0.045, 0.08, 0.11) } else { (0.06, 0.09, 0.05, 0.08) };
+                let (rl, rh, hl, hh) =
+                    if family == RigidFamily::Mug { (0.035, 0.045, 0.08, 0.11) } else { (0.06, 0.09, 0.05, 0.08) };
                 let r = check("radius_m", pick(p.radius_m, &mut rng, rl, rh), 0.01, 0.3)?;
                 let h = check("height_m", pick(p.height_m, &mut rng, hl, hh), 0.01, 0.4)?;
                 let w = check("wall_m", pick(p.wall_m, &mut rng, 0.006, 0.009), 0.002, r / 2.0)?;
@@ -448,14 +491,24 @@ impl Rigid {
                     // The handle: a closed ring (torus of square section) on the side, sunk into
                     // the wall; its own closed shell.
                     let (major, half) = (0.025, ((w - 0.001) / 2.0).min(0.005));
-                    let mut ring = lathe(&[(major - half, -0.006), (major + half, -0.006), (major + half, 0.006), (major - half, 0.006)], 24, true, colour);
+                    let mut ring = lathe(
+                        &[(major - half, -0.006), (major + half, -0.006), (major + half, 0.006), (major - half, 0.006)],
+                        24,
+                        true,
+                        colour,
+                    );
                     let centre = Vector3::new(r - w + major + half + 0.0005, 0.0, h * 0.55);
-                    ring.transform(&Isometry3::from_parts(Translation3::from(centre), UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2)));
+                    ring.transform(&Isometry3::from_parts(
+                        Translation3::from(centre),
+                        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2),
+                    ));
                     m.append(&ring);
                 }
                 (m, Some((r - w / 2.0, w, h)), serde_json::json!({ "radius_m": r, "height_m": h, "wall_m": w }))
             }
-            RigidFamily::Mesh => return Err(RigidError::UnknownFamily("mesh (needs a mesh file: use Rigid::from_mesh)".into())),
+            RigidFamily::Mesh => {
+                return Err(RigidError::UnknownFamily("mesh (needs a mesh file: use Rigid::from_mesh)".into()));
+            }
         };
         Rigid::finish(name, &format!("rigid object `{name}`"), family, seed, params, mesh, rim)
     }
@@ -465,14 +518,31 @@ impl Rigid {
     /// z = 0.
     pub fn from_mesh(name: &str, file: &std::path::Path, scale: f64) -> Result<Rigid, RigidError> {
         let what = file.display().to_string();
-        let mut m = TriMesh::load(file, Vector3::repeat(scale)).map_err(|e| RigidError::Mesh { what: what.clone(), source: e })?;
+        let mut m = TriMesh::load(file, Vector3::repeat(scale))
+            .map_err(|e| RigidError::Mesh { what: what.clone(), source: e })?;
         if let Some((lo, hi)) = m.bounds() {
             m.transform(&Isometry3::translation(-(lo.x + hi.x) / 2.0, -(lo.y + hi.y) / 2.0, -lo.z));
         }
-        Rigid::finish(name, &format!("rigid object `{name}` ({what})"), RigidFamily::Mesh, 0, serde_json::json!({ "file": file.file_name().map(|f| f.to_string_lossy().into_owned()), "scale": scale }), m, None)
+        Rigid::finish(
+            name,
+            &format!("rigid object `{name}` ({what})"),
+            RigidFamily::Mesh,
+            0,
+            serde_json::json!({ "file": file.file_name().map(|f| f.to_string_lossy().into_owned()), "scale": scale }),
+            m,
+            None,
+        )
     }
 
-    fn finish(name: &str, what: &str, family: RigidFamily, seed: u64, params: serde_json::Value, mesh: TriMesh, rim: Option<(f64, f64, f64)>) -> Result<Rigid, RigidError> {
+    fn finish(
+        name: &str,
+        what: &str,
+        family: RigidFamily,
+        seed: u64,
+        params: serde_json::Value,
+        mesh: TriMesh,
+        rim: Option<(f64, f64, f64)>,
+    ) -> Result<Rigid, RigidError> {
         let what = what.to_string();
         let mesh = check_watertight(mesh, &what)?;
         let grasps = grasps(&mesh, rim);
@@ -514,7 +584,17 @@ impl Rigid {
         let (mass, c, i) = self.inertial();
         let urdf = format!(
             "<?xml version=\"1.0\"?>\n<!-- Generated by automoma (rigid `{}`); see SOURCE.txt. Metres, kilograms. -->\n<robot name=\"{}\">\n  <link name=\"body\">\n    <inertial>\n      <origin xyz=\"{} {} {}\" rpy=\"0 0 0\"/>\n      <mass value=\"{mass}\"/>\n      <inertia ixx=\"{}\" ixy=\"{}\" ixz=\"{}\" iyy=\"{}\" iyz=\"{}\" izz=\"{}\"/>\n    </inertial>\n    <visual>\n      <origin xyz=\"0 0 0\" rpy=\"0 0 0\"/>\n      <geometry><mesh filename=\"meshes/000_body.visual.obj\"/></geometry>\n    </visual>\n    <collision>\n      <origin xyz=\"0 0 0\" rpy=\"0 0 0\"/>\n      <geometry><mesh filename=\"meshes/000_body.collision.obj\"/></geometry>\n    </collision>\n  </link>\n</robot>\n",
-            self.family.name(), self.name, c.x, c.y, c.z, i[(0, 0)], i[(0, 1)], i[(0, 2)], i[(1, 1)], i[(1, 2)], i[(2, 2)]
+            self.family.name(),
+            self.name,
+            c.x,
+            c.y,
+            c.z,
+            i[(0, 0)],
+            i[(0, 1)],
+            i[(0, 2)],
+            i[(1, 1)],
+            i[(1, 2)],
+            i[(2, 2)]
         );
         out.write("object.urdf", urdf.as_bytes())?;
         for kind in ["visual", "collision"] {
@@ -533,8 +613,15 @@ impl Rigid {
         out.write("grasps.json", json(&serde_json::json!({ "frame": "body", "convention": "TCP pose [x, y, z, qw, qx, qy, qz] in the object's frame; +z approach, +y closing", "grasps": grasps })).as_bytes())?;
         out.write("stable.json", json(&serde_json::to_value(&self.stable).expect("json")).as_bytes())?;
         let source = match self.family {
-            RigidFamily::Mesh => "Imported by automoma from the user's mesh named in object.json (its licence is the user's).\n".to_string(),
-            f => format!("Generated by automoma's rigid object generator `{}` with seed {}; no third-party content.\nReleased under the Apache License, Version 2.0, like automoma.\n", f.name(), self.seed),
+            RigidFamily::Mesh => {
+                "Imported by automoma from the user's mesh named in object.json (its licence is the user's).\n"
+                    .to_string()
+            }
+            f => format!(
+                "Generated by automoma's rigid object generator `{}` with seed {}; no third-party content.\nReleased under the Apache License, Version 2.0, like automoma.\n",
+                f.name(),
+                self.seed
+            ),
         };
         out.write("SOURCE.txt", source.as_bytes())
     }
@@ -558,18 +645,39 @@ pub struct Surface {
 /// Up to `n` placements of `rigid` on `surfaces`: a stable pose, a random yaw and a position
 /// inset from the surface's edges, clear of every box in `obstacles` (axis-aligned
 /// `(min, max)` corners). Seeded; the same inputs give the same placements.
-pub fn placements(rigid: &Rigid, surfaces: &[Surface], obstacles: &[(Point3<f64>, Point3<f64>)], n: usize, seed: u64) -> Vec<(String, Isometry3<f64>)> {
+pub fn placements(
+    rigid: &Rigid,
+    surfaces: &[Surface],
+    obstacles: &[(Point3<f64>, Point3<f64>)],
+    n: usize,
+    seed: u64,
+) -> Vec<(String, Isometry3<f64>)> {
     placements_of(&rigid.mesh, &rigid.stable, surfaces, obstacles, n, seed)
 }
 
 /// [`placements`] of a closed `mesh` with resting poses `stable` (as `stable.json` lists them).
-pub fn placements_of(mesh: &TriMesh, stable: &[StablePose], surfaces: &[Surface], obstacles: &[(Point3<f64>, Point3<f64>)], n: usize, seed: u64) -> Vec<(String, Isometry3<f64>)> {
+pub fn placements_of(
+    mesh: &TriMesh,
+    stable: &[StablePose],
+    surfaces: &[Surface],
+    obstacles: &[(Point3<f64>, Point3<f64>)],
+    n: usize,
+    seed: u64,
+) -> Vec<(String, Isometry3<f64>)> {
     placements_heading(mesh, stable, surfaces, obstacles, n, seed, None)
 }
 
 /// [`placements_of`], with every placement turned to `yaw` (radians about the world z axis,
 /// applied after the stable pose) instead of a random one when given.
-pub fn placements_heading(mesh: &TriMesh, stable: &[StablePose], surfaces: &[Surface], obstacles: &[(Point3<f64>, Point3<f64>)], n: usize, seed: u64, yaw: Option<f64>) -> Vec<(String, Isometry3<f64>)> {
+pub fn placements_heading(
+    mesh: &TriMesh,
+    stable: &[StablePose],
+    surfaces: &[Surface],
+    obstacles: &[(Point3<f64>, Point3<f64>)],
+    n: usize,
+    seed: u64,
+    yaw: Option<f64>,
+) -> Vec<(String, Isometry3<f64>)> {
     let mut rng = Rng::derive(seed, 0x91ace);
     let mut out = Vec::new();
     if stable.is_empty() || surfaces.is_empty() {
@@ -583,7 +691,13 @@ pub fn placements_heading(mesh: &TriMesh, stable: &[StablePose], surfaces: &[Sur
         let Some(sp) = preferred_pose(stable) else { break };
         // The draw happens either way, so a given heading moves no other draw.
         let drawn = rng.uniform(0.0, std::f64::consts::TAU);
-        let rot = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw.unwrap_or(drawn)) * UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(sp.rotation[0], sp.rotation[1], sp.rotation[2], sp.rotation[3]));
+        let rot = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw.unwrap_or(drawn))
+            * UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                sp.rotation[0],
+                sp.rotation[1],
+                sp.rotation[2],
+                sp.rotation[3],
+            ));
         let mut m = mesh.clone();
         m.transform(&Isometry3::from_parts(Translation3::identity(), rot));
         let Some((lo, hi)) = m.bounds() else { continue };
@@ -592,10 +706,16 @@ pub fn placements_heading(mesh: &TriMesh, stable: &[StablePose], surfaces: &[Sur
         if fx < 0.0 || fy < 0.0 {
             continue;
         }
-        let c = Vector3::new(s.centre[0] + rng.uniform(-fx, fx), s.centre[1] + rng.uniform(-fy, fy), s.centre[2] + 0.001);
-        let pose = Isometry3::from_parts(Translation3::from(c + Vector3::new(-(lo.x + hi.x) / 2.0, -(lo.y + hi.y) / 2.0, -lo.z)), rot);
+        let c =
+            Vector3::new(s.centre[0] + rng.uniform(-fx, fx), s.centre[1] + rng.uniform(-fy, fy), s.centre[2] + 0.001);
+        let pose = Isometry3::from_parts(
+            Translation3::from(c + Vector3::new(-(lo.x + hi.x) / 2.0, -(lo.y + hi.y) / 2.0, -lo.z)),
+            rot,
+        );
         let (plo, phi) = (Point3::new(c.x - hx, c.y - hy, c.z), Point3::new(c.x + hx, c.y + hy, c.z + hi.z - lo.z));
-        let clear = obstacles.iter().all(|(a, b)| plo.x >= b.x || phi.x <= a.x || plo.y >= b.y || phi.y <= a.y || plo.z >= b.z || phi.z <= a.z);
+        let clear = obstacles
+            .iter()
+            .all(|(a, b)| plo.x >= b.x || phi.x <= a.x || plo.y >= b.y || phi.y <= a.y || plo.z >= b.z || phi.z <= a.z);
         if clear {
             out.push((s.name.clone(), pose));
         }
@@ -620,7 +740,12 @@ mod tests {
                 {
                     // Every family can stand upright, and that is where it is placed.
                     let sp = r.preferred_pose().unwrap();
-                    let up = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(sp.rotation[0], sp.rotation[1], sp.rotation[2], sp.rotation[3]));
+                    let up = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                        sp.rotation[0],
+                        sp.rotation[1],
+                        sp.rotation[2],
+                        sp.rotation[3],
+                    ));
                     assert!((up * Vector3::z()).z > 0.999, "{f:?} seed {seed}: {sp:?}");
                     assert!(sp.z_m.abs() < 1e-6);
                 }
@@ -634,7 +759,13 @@ mod tests {
 
     #[test]
     fn a_box_has_six_stable_faces_and_its_textbook_inertia() {
-        let r = Rigid::generate("b", RigidFamily::Box, &RigidParams { size_m: Some([0.05, 0.1, 0.2]), ..Default::default() }, 0).unwrap();
+        let r = Rigid::generate(
+            "b",
+            RigidFamily::Box,
+            &RigidParams { size_m: Some([0.05, 0.1, 0.2]), ..Default::default() },
+            0,
+        )
+        .unwrap();
         assert_eq!(r.stable.len(), 6);
         assert!((r.stable[0].area_m2 - 0.02).abs() < 1e-6);
         let (m, c, i) = r.inertial();
@@ -658,7 +789,13 @@ mod tests {
 
     #[test]
     fn can_grasps_close_across_its_width_and_touch_it() {
-        let r = Rigid::generate("c", RigidFamily::Can, &RigidParams { radius_m: Some(0.033), height_m: Some(0.12), ..Default::default() }, 1).unwrap();
+        let r = Rigid::generate(
+            "c",
+            RigidFamily::Can,
+            &RigidParams { radius_m: Some(0.033), height_m: Some(0.12), ..Default::default() },
+            1,
+        )
+        .unwrap();
         for g in &r.grasps {
             let p = g.translation.vector;
             assert!(p.x.hypot(p.y) <= 0.033 + 1e-9 && p.z > 0.0 && p.z < 0.12, "TCP inside the can's body: {p}");

@@ -173,7 +173,8 @@ pub const DEFAULT_JOINT_ACCELERATION: f64 = 5.0;
 
 impl Robot {
     pub fn load(file: &Path) -> Result<Robot, RobotError> {
-        let text = std::fs::read_to_string(file).map_err(|e| RobotError::Read { file: file.to_path_buf(), source: e })?;
+        let text =
+            std::fs::read_to_string(file).map_err(|e| RobotError::Read { file: file.to_path_buf(), source: e })?;
         let schema = |message: String| RobotError::Schema { file: file.to_path_buf(), message };
         let raw: Raw = toml::from_str(&text).map_err(|e| schema(e.to_string().trim().to_string()))?;
         if raw.format != 1 {
@@ -191,13 +192,16 @@ impl Robot {
                 files.push(dir.join(&a.urdf));
                 let base = Model::from_urdf_file(&dir.join(&b.urdf))?;
                 let arm = Model::from_urdf_file(&dir.join(&a.urdf))?;
-                mount(&base, &arm, &a.mount_link, pose_from_xyz_rpy(a.mount_xyz, a.mount_rpy), &raw.name).map_err(|m| schema(format!("arm.mount_link: {m}")))?
+                mount(&base, &arm, &a.mount_link, pose_from_xyz_rpy(a.mount_xyz, a.mount_rpy), &raw.name)
+                    .map_err(|m| schema(format!("arm.mount_link: {m}")))?
             }
             _ => return Err(schema("expected either `urdf = \"...\"` or both a [base] and an [arm] table".into())),
         };
         let p = &raw.planning;
         for j in &p.joints {
-            let ji = full.joint(j).map_err(|_| schema(format!("planning.joints: no joint `{j}` (movable joints: {})", full.active_names().join(", "))))?;
+            let ji = full.joint(j).map_err(|_| {
+                schema(format!("planning.joints: no joint `{j}` (movable joints: {})", full.active_names().join(", ")))
+            })?;
             if !full.joints[ji].kind.is_movable() {
                 return Err(schema(format!("planning.joints: `{j}` is a fixed joint")));
             }
@@ -220,7 +224,12 @@ impl Robot {
             }
             let parent = planned.link(&p.tcp_link)?;
             let child = planned.links.len();
-            planned.links.push(crate::kinematics::Link { name: TCP_LINK.into(), parent_joint: Some(planned.joints.len()), visuals: Vec::new(), collisions: Vec::new() });
+            planned.links.push(crate::kinematics::Link {
+                name: TCP_LINK.into(),
+                parent_joint: Some(planned.joints.len()),
+                visuals: Vec::new(),
+                collisions: Vec::new(),
+            });
             planned.joints.push(crate::kinematics::Joint {
                 name: format!("{TCP_LINK}_joint"),
                 kind: crate::kinematics::JointKind::Fixed,
@@ -238,7 +247,11 @@ impl Robot {
         let dof = 3 + p.joints.len();
         let weights = p.weights.clone().unwrap_or_else(|| vec![1.0; dof]);
         if weights.len() != dof || weights.iter().any(|w| !(w.is_finite() && *w > 0.0)) {
-            return Err(schema(format!("planning.weights: expected {dof} positive numbers (3 base + {} joints), found {:?}", p.joints.len(), weights)));
+            return Err(schema(format!(
+                "planning.weights: expected {dof} positive numbers (3 base + {} joints), found {:?}",
+                p.joints.len(),
+                weights
+            )));
         }
         if !(p.velocity_scale.is_finite() && p.velocity_scale > 0.0) {
             return Err(schema("planning.velocity_scale: expected a positive number".into()));
@@ -256,7 +269,13 @@ impl Robot {
             None => acceleration.extend(std::iter::repeat_n(DEFAULT_JOINT_ACCELERATION, p.joints.len())),
             Some(OneOrList::One(a)) => acceleration.extend(std::iter::repeat_n(*a, p.joints.len())),
             Some(OneOrList::List(l)) if l.len() == p.joints.len() => acceleration.extend(l),
-            Some(OneOrList::List(l)) => return Err(schema(format!("planning.acceleration: expected 1 or {} values, found {}", p.joints.len(), l.len()))),
+            Some(OneOrList::List(l)) => {
+                return Err(schema(format!(
+                    "planning.acceleration: expected 1 or {} values, found {}",
+                    p.joints.len(),
+                    l.len()
+                )));
+            }
         }
         if velocity.iter().chain(&acceleration).any(|v| !(v.is_finite() && *v > 0.0)) {
             return Err(schema("planning: velocity and acceleration limits must be positive and finite".into()));
@@ -267,7 +286,11 @@ impl Robot {
                 files.push(dir.join(f));
                 SphereSource::Given(dir.join(f))
             }
-            (s, f) => return Err(schema(format!("spheres: expected source = \"fitted\", or source = \"given\" with a file; found source {s:?}, file {f:?}"))),
+            (s, f) => {
+                return Err(schema(format!(
+                    "spheres: expected source = \"fitted\", or source = \"given\" with a file; found source {s:?}, file {f:?}"
+                )));
+            }
         };
         for l in &raw.spheres.skip_links {
             if planned.link(l).is_err() {
@@ -279,15 +302,33 @@ impl Robot {
                 return Err(schema(format!("spheres.tolerance_m: no link `{l}` in the planning model")));
             }
             if !(t.is_finite() && *t > 0.0) {
-                return Err(schema(format!("spheres.tolerance_m.{l}: expected a positive number of metres, found {t}")));
+                return Err(schema(format!(
+                    "spheres.tolerance_m.{l}: expected a positive number of metres, found {t}"
+                )));
             }
         }
         let home = match &p.home {
             Some(h) if h.len() == p.joints.len() && h.iter().all(|x| x.is_finite()) => h.clone(),
-            Some(h) => return Err(schema(format!("planning.home: expected {} finite values, found {:?}", p.joints.len(), h))),
+            Some(h) => {
+                return Err(schema(format!("planning.home: expected {} finite values, found {:?}", p.joints.len(), h)));
+            }
             None => planned.neutral(),
         };
-        Ok(Robot { name: raw.name, full, planned, tcp_link, weights, velocity, acceleration, fixed: p.fixed.clone(), home, spheres, sphere_skip: raw.spheres.skip_links.clone(), sphere_tolerance: raw.spheres.tolerance_m.clone(), files })
+        Ok(Robot {
+            name: raw.name,
+            full,
+            planned,
+            tcp_link,
+            weights,
+            velocity,
+            acceleration,
+            fixed: p.fixed.clone(),
+            home,
+            spheres,
+            sphere_skip: raw.spheres.skip_links.clone(),
+            sphere_tolerance: raw.spheres.tolerance_m.clone(),
+            files,
+        })
     }
 
     /// Number of planned DoFs including the virtual base.
@@ -297,7 +338,13 @@ impl Robot {
 }
 
 /// Fixes `arm`'s root to `base`'s link `mount_link` at `mount`.
-pub fn mount(base: &Model, arm: &Model, mount_link: &str, mount: nalgebra::Isometry3<f64>, name: &str) -> Result<Model, String> {
+pub fn mount(
+    base: &Model,
+    arm: &Model,
+    mount_link: &str,
+    mount: nalgebra::Isometry3<f64>,
+    name: &str,
+) -> Result<Model, String> {
     let at = base.link(mount_link).map_err(|e| e.to_string())?;
     for l in &arm.links {
         if base.links.iter().any(|b| b.name == l.name) {
@@ -340,7 +387,8 @@ mod tests {
         assert_eq!(t.tcp_link, TCP_LINK);
         let q = t.planned.neutral();
         let poses = t.planned.fk(&q).unwrap();
-        let (tcp, frame) = (poses[t.planned.link(TCP_LINK).unwrap()], poses[t.planned.link("gripper_grasping_frame").unwrap()]);
+        let (tcp, frame) =
+            (poses[t.planned.link(TCP_LINK).unwrap()], poses[t.planned.link("gripper_grasping_frame").unwrap()]);
         assert!((tcp.rotation * nalgebra::Vector3::z() - frame.rotation * nalgebra::Vector3::x()).norm() < 1e-9);
         assert!((tcp.translation.vector - frame.translation.vector).norm() < 1e-12);
         // ridgeback_ur5: 0.15 m out of the tool flange.
@@ -384,7 +432,8 @@ mod tests {
         let urdf = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/assets/franka_panda/panda.urdf");
         let write = |body: &str| {
             let f = d.path().join("r.toml");
-            std::fs::write(&f, format!("format = 1\nname = \"r\"\nurdf = {:?}\n{body}", urdf.display().to_string())).unwrap();
+            std::fs::write(&f, format!("format = 1\nname = \"r\"\nurdf = {:?}\n{body}", urdf.display().to_string()))
+                .unwrap();
             Robot::load(&f).unwrap_err().to_string()
         };
         let base = "[planning]\njoints = [\"panda_joint1\"]\ntcp_link = \"panda_hand_tcp\"\nbase_velocity = [1, 1, 1]\nbase_acceleration = [1, 1, 1]\n";

@@ -142,7 +142,13 @@ impl Scene {
             return Err(schema(format!("format: expected 1 or 2, found {}", raw.format)));
         }
         let dir = file.parent().unwrap_or(Path::new("."));
-        let finite = |what: &str, v: &[f64]| if v.iter().all(|x| x.is_finite()) { Ok(()) } else { Err(schema(format!("{what}: expected finite numbers"))) };
+        let finite = |what: &str, v: &[f64]| {
+            if v.iter().all(|x| x.is_finite()) {
+                Ok(())
+            } else {
+                Err(schema(format!("{what}: expected finite numbers")))
+            }
+        };
         let mut solids = Vec::new();
         for b in &raw.boxes {
             finite(&format!("box `{}`", b.name), &[b.centre, b.size, b.rpy].concat())?;
@@ -156,7 +162,8 @@ impl Scene {
         for r in &raw.meshes {
             finite(&format!("mesh `{}`", r.name), &[r.xyz, r.rpy, [r.scale; 3]].concat())?;
             let path = dir.join(&r.file);
-            let mut m = TriMesh::load(&path, Vector3::repeat(r.scale)).map_err(|e| SceneError::Mesh { file: file.into(), source: e })?;
+            let mut m = TriMesh::load(&path, Vector3::repeat(r.scale))
+                .map_err(|e| SceneError::Mesh { file: file.into(), source: e })?;
             m.transform(&pose_from_xyz_rpy(r.xyz, r.rpy));
             solids.push(Solid { name: r.name.clone(), mesh: m });
         }
@@ -169,10 +176,14 @@ impl Scene {
             let pose = pose_from_xyz_rpy(o.xyz, o.rpy);
             let mut placed = Placed { name: o.name.clone(), pose, solids: Vec::new() };
             if let Some(u) = &o.urdf {
-                let model = crate::kinematics::Model::from_urdf_file(&dir.join(u)).map_err(|e| schema(format!("object `{}`: {e}", o.name)))?;
-                let poses = model.fk(&vec![0.0; model.dof()]).map_err(|e| schema(format!("object `{}`: {e}", o.name)))?;
+                let model = crate::kinematics::Model::from_urdf_file(&dir.join(u))
+                    .map_err(|e| schema(format!("object `{}`: {e}", o.name)))?;
+                let poses =
+                    model.fk(&vec![0.0; model.dof()]).map_err(|e| schema(format!("object `{}`: {e}", o.name)))?;
                 for (li, l) in model.links.iter().enumerate() {
-                    if let Some(mut m) = crate::object::merge(&l.name, &l.collisions).map_err(|e| schema(format!("object `{}`: {e}", o.name)))? {
+                    if let Some(mut m) = crate::object::merge(&l.name, &l.collisions)
+                        .map_err(|e| schema(format!("object `{}`: {e}", o.name)))?
+                    {
                         m.transform(&(pose * poses[li]));
                         placed.solids.push(Solid { name: format!("{}/{}", o.name, l.name), mesh: m });
                     }
@@ -202,7 +213,9 @@ impl Scene {
 
     /// As [`Scene::solids_except`], leaving out every object named in `except`.
     pub fn solids_except_all<'a>(&'a self, except: &'a [String]) -> impl Iterator<Item = &'a Solid> + 'a {
-        self.solids.iter().chain(self.objects.iter().filter(move |p| !except.contains(&p.name)).flat_map(|p| p.solids.iter()))
+        self.solids
+            .iter()
+            .chain(self.objects.iter().filter(move |p| !except.contains(&p.name)).flat_map(|p| p.solids.iter()))
     }
 
     /// The scene file of a `scene` input: a source file itself, or `scene.toml` of a generated
@@ -210,7 +223,10 @@ impl Scene {
     pub fn input_file(input: &crate::stage::InputArtefact) -> Result<&Path, crate::stage::StageError> {
         match input.stage {
             Some(_) => input.file("scene.toml"),
-            None => input.files.first().map(|f| f.1.as_path()).ok_or_else(|| crate::stage::StageError::MissingInput { input: input.label.clone(), file: "scene".into() }),
+            None => input.files.first().map(|f| f.1.as_path()).ok_or_else(|| crate::stage::StageError::MissingInput {
+                input: input.label.clone(),
+                file: "scene".into(),
+            }),
         }
     }
 }
@@ -232,7 +248,8 @@ mod tests {
     fn bad_scenes_are_refused() {
         let d = tempfile::tempdir().unwrap();
         let f = d.path().join("s.toml");
-        std::fs::write(&f, "format = 1\nname = \"s\"\n[[box]]\nname = \"b\"\ncentre = [0, 0, 0]\nsize = [1, -1, 1]\n").unwrap();
+        std::fs::write(&f, "format = 1\nname = \"s\"\n[[box]]\nname = \"b\"\ncentre = [0, 0, 0]\nsize = [1, -1, 1]\n")
+            .unwrap();
         assert!(Scene::load(&f).unwrap_err().to_string().contains("size must be positive"));
         std::fs::write(&f, "format = 1\nname = \"s\"\n[[boxx]]\n").unwrap();
         assert!(Scene::load(&f).unwrap_err().to_string().contains("unknown field"));

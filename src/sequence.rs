@@ -104,7 +104,13 @@ fn reason(phase: &str, r: &str) -> String {
 
 /// A chain's transition into step `k` and its trajectory `t` (step `k`'s AKR): the stretches
 /// to add (transition, then `t`), the transition's smallest clearance and iterations.
-fn transition(steps: &[Step], k: usize, chain: &Chain, t: &Trajectory, cfg: &TrajConfig) -> Result<(Vec<Stretch>, f64, usize), String> {
+fn transition(
+    steps: &[Step],
+    k: usize,
+    chain: &Chain,
+    t: &Trajectory,
+    cfg: &TrajConfig,
+) -> Result<(Vec<Stretch>, f64, usize), String> {
     let (prev, next) = (&steps[k - 1], &steps[k]);
     let r = next.layout.robot;
     let end = chain.last().to_vec();
@@ -124,7 +130,12 @@ fn transition(steps: &[Step], k: usize, chain: &Chain, t: &Trajectory, cfg: &Tra
     }
     // Move to `t`'s start with its object frozen where `t` first holds it.
     let parts = stretches(t);
-    let held = t.segments.iter().find(|s| s.grasp.is_some()).map(|s| (s.first_sample, s.grasp.expect("held"))).or_else(|| t.segments.is_empty().then_some((0, t.grasp)));
+    let held = t
+        .segments
+        .iter()
+        .find(|s| s.grasp.is_some())
+        .map(|s| (s.first_sample, s.grasp.expect("held")))
+        .or_else(|| t.segments.is_empty().then_some((0, t.grasp)));
     let (at, g) = held.ok_or_else(|| reason("move", "never_held"))?;
     let p = next.problems.get(g).ok_or_else(|| reason("move", "no_problem"))?;
     let frozen = frozen_at(p, p, &t.positions[at]);
@@ -153,7 +164,8 @@ pub fn join(steps: &[Step], vel: &[f64], acc: &[f64], cfg: &TrajConfig) -> Outco
     let mut out = Outcome::default();
     let Some(first) = steps.first() else { return out };
     let r = first.layout.robot;
-    let weights: Vec<f64> = first.problems.first().map(|p| p.record.weights[..r].to_vec()).unwrap_or_else(|| vec![1.0; r]);
+    let weights: Vec<f64> =
+        first.problems.first().map(|p| p.record.weights[..r].to_vec()).unwrap_or_else(|| vec![1.0; r]);
     let dist = |a: &[f64], b: &[f64]| -> f64 { (0..r).map(|d| weights[d] * (a[d] - b[d]).powi(2)).sum() };
     // The sequence's state before anything moves: every object at its first step's start.
     let mut initial = vec![0.0; vel.len()];
@@ -168,7 +180,10 @@ pub fn join(steps: &[Step], vel: &[f64], acc: &[f64], cfg: &TrajConfig) -> Outco
         .iter()
         .enumerate()
         .map(|(i, t)| Chain {
-            stretches: stretches(t).into_iter().map(|(x, g)| (x.iter().map(|y| first.layout.lift(&initial, y)).collect(), g, 0)).collect(),
+            stretches: stretches(t)
+                .into_iter()
+                .map(|(x, g)| (x.iter().map(|y| first.layout.lift(&initial, y)).collect(), g, 0))
+                .collect(),
             picks: vec![i],
             metrics: t.metrics.clone(),
         })
@@ -189,16 +204,20 @@ pub fn join(steps: &[Step], vel: &[f64], acc: &[f64], cfg: &TrajConfig) -> Outco
             .iter()
             .enumerate()
             .flat_map(|(ci, c)| {
-                let mut near: Vec<(usize, usize, f64)> = trajs.iter().enumerate().map(|(ti, t)| (ci, ti, dist(c.last(), &t.positions[0]))).collect();
+                let mut near: Vec<(usize, usize, f64)> =
+                    trajs.iter().enumerate().map(|(ti, t)| (ci, ti, dist(c.last(), &t.positions[0]))).collect();
                 near.sort_by(|a, b| a.2.total_cmp(&b.2).then(a.1.cmp(&b.1)));
                 near.truncate(CANDIDATES);
                 near
             })
             .collect();
-        let planned: Vec<_> = tries.par_iter().map(|&(ci, ti, _)| transition(steps, k, &chains[ci], &trajs[ti], cfg)).collect();
+        let planned: Vec<_> =
+            tries.par_iter().map(|&(ci, ti, _)| transition(steps, k, &chains[ci], &trajs[ti], cfg)).collect();
         out.iterations += planned.iter().map(|p| p.as_ref().map(|x| x.2).unwrap_or(0)).sum::<usize>();
         let mut order: Vec<usize> = (0..tries.len()).filter(|&i| planned[i].is_ok()).collect();
-        order.sort_by(|&a, &b| tries[a].2.total_cmp(&tries[b].2).then((tries[a].0, tries[a].1).cmp(&(tries[b].0, tries[b].1))));
+        order.sort_by(|&a, &b| {
+            tries[a].2.total_cmp(&tries[b].2).then((tries[a].0, tries[a].1).cmp(&(tries[b].0, tries[b].1)))
+        });
         let mut taken: Vec<Option<usize>> = vec![None; chains.len()];
         let mut used = vec![false; trajs.len()];
         for &i in &order {
@@ -218,7 +237,12 @@ pub fn join(steps: &[Step], vel: &[f64], acc: &[f64], cfg: &TrajConfig) -> Outco
         for (ci, c) in chains.into_iter().enumerate() {
             let Some(i) = taken[ci] else {
                 // The chain's nearest candidate says why it was lost.
-                let why = tries.iter().zip(&planned).find(|(t, _)| t.0 == ci).and_then(|(_, p)| p.as_ref().err().cloned()).unwrap_or_else(|| "sequence_no_candidate".into());
+                let why = tries
+                    .iter()
+                    .zip(&planned)
+                    .find(|(t, _)| t.0 == ci)
+                    .and_then(|(_, p)| p.as_ref().err().cloned())
+                    .unwrap_or_else(|| "sequence_no_candidate".into());
                 *out.rejected.entry(why).or_default() += 1;
                 continue;
             };
@@ -237,7 +261,8 @@ pub fn join(steps: &[Step], vel: &[f64], acc: &[f64], cfg: &TrajConfig) -> Outco
         chains = next;
     }
     for c in chains {
-        let parts: Vec<Part<'_>> = c.stretches.iter().map(|(x, g, s)| Part { samples: x, grasp: *g, step: *s }).collect();
+        let parts: Vec<Part<'_>> =
+            c.stretches.iter().map(|(x, g, s)| Part { samples: x, grasp: *g, step: *s }).collect();
         match concat_parts(vel, acc, &parts, None, cfg) {
             Ok((positions, segments)) => {
                 let t0 = &first.set.trajectories[c.picks[0]];
@@ -245,7 +270,14 @@ pub fn join(steps: &[Step], vel: &[f64], acc: &[f64], cfg: &TrajConfig) -> Outco
                 if let Some(p) = first.problems.first() {
                     effort(p, &positions, cfg, &mut m);
                 }
-                out.trajectories.push(Trajectory { grasp: t0.grasp, pair: t0.pair, positions, metrics: m, segments, parts: c.picks });
+                out.trajectories.push(Trajectory {
+                    grasp: t0.grasp,
+                    pair: t0.pair,
+                    positions,
+                    metrics: m,
+                    segments,
+                    parts: c.picks,
+                });
             }
             Err(r) => *out.rejected.entry(reason("join", r)).or_default() += 1,
         }
@@ -260,8 +292,13 @@ pub fn grasps_of_step(set: &TrajectorySet, k: usize) -> impl Iterator<Item = usi
 
 /// Every link of a sequence's trajectory `t` posed per sample: `steps` each step's AKR models and
 /// object name, `layouts` where each step's state sits in the sequence's.
-pub fn episode_poses(steps: &[(&std::collections::BTreeMap<usize, crate::kinematics::Model>, &str)], layouts: &[StepLayout], t: &Trajectory) -> Result<crate::akr::SequencePoses, String> {
-    let positions: Vec<Vec<Vec<f64>>> = layouts.iter().map(|l| t.positions.iter().map(|x| l.project(x)).collect()).collect();
+pub fn episode_poses(
+    steps: &[(&std::collections::BTreeMap<usize, crate::kinematics::Model>, &str)],
+    layouts: &[StepLayout],
+    t: &Trajectory,
+) -> Result<crate::akr::SequencePoses, String> {
+    let positions: Vec<Vec<Vec<f64>>> =
+        layouts.iter().map(|l| t.positions.iter().map(|x| l.project(x)).collect()).collect();
     crate::akr::sequence_poses(steps, &t.step_per_sample(), &t.grasp_per_sample(), &positions)
 }
 
@@ -269,33 +306,61 @@ pub fn episode_poses(steps: &[(&std::collections::BTreeMap<usize, crate::kinemat
 /// `robot_spheres`, then per step in order `step_trajectories`, `step_akr`, `step_akr_spheres`
 /// and `step_esdf`. Writes `trajectories.json` (a [`TrajectorySet`] whose `steps` give the
 /// layout; joint names `step<k>/<AKR joint>` for the objects' DoFs) and the tally.
-pub fn run(job: &crate::stage::Job<'_>, out: &crate::stage::OutputDir, n: usize, cfg: &TrajConfig) -> Result<(), crate::stage::StageError> {
+pub fn run(
+    job: &crate::stage::Job<'_>,
+    out: &crate::stage::OutputDir,
+    n: usize,
+    cfg: &TrajConfig,
+) -> Result<(), crate::stage::StageError> {
     use crate::stage::StageError;
     let failed = |e: &dyn std::fmt::Display| StageError::Failed(e.to_string());
     let role = |r: &'static str| -> Result<Vec<&crate::stage::InputArtefact>, StageError> {
         let v: Vec<_> = job.inputs_with_role(r).collect();
-        if v.len() == n { Ok(v) } else { Err(StageError::Param { name: "steps".into(), message: format!("{n} steps but {} `{r}` inputs", v.len()) }) }
+        if v.len() == n {
+            Ok(v)
+        } else {
+            Err(StageError::Param { name: "steps".into(), message: format!("{n} steps but {} `{r}` inputs", v.len()) })
+        }
     };
-    let (trajs, akrs, spheres, fields) = (role("step_trajectories")?, role("step_akr")?, role("step_akr_spheres")?, role("step_esdf")?);
-    let robot_spheres = job.inputs_with_role("robot_spheres").next().ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "robot_spheres".into() })?;
+    let (trajs, akrs, spheres, fields) =
+        (role("step_trajectories")?, role("step_akr")?, role("step_akr_spheres")?, role("step_esdf")?);
+    let robot_spheres = job
+        .inputs_with_role("robot_spheres")
+        .next()
+        .ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "robot_spheres".into() })?;
     let mut steps = Vec::new();
     let mut joints: Vec<String> = Vec::new();
     let (mut vel, mut acc) = (Vec::new(), Vec::new());
     for k in 0..n {
-        let record: crate::akr::AkrRecord = serde_json::from_slice(&akrs[k].read("akr.json")?).map_err(|e| failed(&e))?;
+        let record: crate::akr::AkrRecord =
+            serde_json::from_slice(&akrs[k].read("akr.json")?).map_err(|e| failed(&e))?;
         let akr_dir = akrs[k].file("akr.json")?.parent().unwrap_or(std::path::Path::new(".")).to_path_buf();
-        let problems = crate::problem::from_files(&akr_dir, spheres[k].file("spheres.json")?, robot_spheres.file("spheres.json")?, fields[k].file("esdf.json")?, fields[k].file("esdf.f32")?)?;
-        let set: TrajectorySet = serde_json::from_slice(&trajs[k].read("trajectories.json")?).map_err(|e| failed(&e))?;
+        let problems = crate::problem::from_files(
+            &akr_dir,
+            spheres[k].file("spheres.json")?,
+            robot_spheres.file("spheres.json")?,
+            fields[k].file("esdf.json")?,
+            fields[k].file("esdf.f32")?,
+        )?;
+        let set: TrajectorySet =
+            serde_json::from_slice(&trajs[k].read("trajectories.json")?).map_err(|e| failed(&e))?;
         let r = record.base + record.arm;
         if k == 0 {
             joints.extend_from_slice(&record.joints[..r]);
             vel.extend_from_slice(&record.velocity[..r]);
             acc.extend_from_slice(&record.acceleration[..r]);
         } else if record.joints[..r] != joints[..r] {
-            return Err(StageError::Failed(format!("step {k}'s AKR moves other robot joints than step 0's ({:?} against {:?})", &record.joints[..r], &joints[..r])));
+            return Err(StageError::Failed(format!(
+                "step {k}'s AKR moves other robot joints than step 0's ({:?} against {:?})",
+                &record.joints[..r],
+                &joints[..r]
+            )));
         }
         if (set.dt_s - cfg.dt_s).abs() > 1e-12 {
-            return Err(StageError::Failed(format!("step {k} was timed at {} s, the sequence at {} s", set.dt_s, cfg.dt_s)));
+            return Err(StageError::Failed(format!(
+                "step {k} was timed at {} s, the sequence at {} s",
+                set.dt_s, cfg.dt_s
+            )));
         }
         let layout = StepLayout { robot: r, object_offset: joints.len(), object_dofs: record.object };
         joints.extend(record.joints[r..].iter().map(|j| format!("step{k}/{j}")));
@@ -327,11 +392,25 @@ mod tests {
         // Released, held, released (a pick); samples are their own index.
         let positions: Vec<Vec<f64>> = (0..10).map(|i| vec![i as f64 * 1e-3]).collect();
         let seg = |first_sample, grasp| Segment { first_sample, grasp, object_state: None, step: 0 };
-        let t = Trajectory { grasp: 2, pair: [0, 0], positions: positions.clone(), metrics: Metrics::default(), segments: vec![seg(0, None), seg(3, Some(2)), seg(7, None)], parts: Vec::new() };
+        let t = Trajectory {
+            grasp: 2,
+            pair: [0, 0],
+            positions: positions.clone(),
+            metrics: Metrics::default(),
+            segments: vec![seg(0, None), seg(3, Some(2)), seg(7, None)],
+            parts: Vec::new(),
+        };
         let cut = stretches(&t);
         let firsts: Vec<f64> = cut.iter().map(|(x, _)| x[0][0] * 1e3).collect();
         assert_eq!(firsts, [0.0, 3.0, 6.0], "a release starts at the held stretch's last sample");
-        let cfg = TrajConfig { steps: 8, iterations: 10, margin_m: 0.01, dt_s: 0.05, max_tip_translation_m: 0.01, max_tip_rotation_rad: 0.05 };
+        let cfg = TrajConfig {
+            steps: 8,
+            iterations: 10,
+            margin_m: 0.01,
+            dt_s: 0.05,
+            max_tip_translation_m: 0.01,
+            max_tip_rotation_rad: 0.05,
+        };
         let parts: Vec<Part<'_>> = cut.iter().map(|(x, g)| Part { samples: x, grasp: *g, step: 0 }).collect();
         let (x, segments) = concat_parts(&[10.0], &[1000.0], &parts, None, &cfg).unwrap();
         assert_eq!(x, positions);

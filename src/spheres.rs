@@ -23,8 +23,8 @@ use crate::kinematics::{Model, Shape};
 use crate::mesh::TriMesh;
 use crate::object::{ObjectError, merge};
 use crate::pipeline::SpheresSettings;
-use nalgebra::{Point3, Vector3};
 use crate::rng::Rng;
+use nalgebra::{Point3, Vector3};
 use serde::{Deserialize, Serialize};
 
 /// Shrunk-surface samples per square metre of a link's surface (at least `MIN_SAMPLES`, at most
@@ -110,9 +110,12 @@ pub fn shrink_samples(field: &Esdf, samples: &[(Point3<f64>, Vector3<f64>)], dep
 /// when parry refuses the mesh, e.g. with no triangles left after cleaning).
 pub fn exact_distance(mesh: &TriMesh) -> Option<impl Fn(&Point3<f64>) -> f64> {
     use parry3d::query::PointQuery;
-    let v: Vec<parry3d::math::Vec3> = mesh.vertices.iter().map(|p| parry3d::math::Vec3::new(p.x as f32, p.y as f32, p.z as f32)).collect();
+    let v: Vec<parry3d::math::Vec3> =
+        mesh.vertices.iter().map(|p| parry3d::math::Vec3::new(p.x as f32, p.y as f32, p.z as f32)).collect();
     let shape = parry3d::shape::TriMesh::new(v, mesh.triangles.clone()).ok()?;
-    Some(move |p: &Point3<f64>| shape.distance_to_local_point(parry3d::math::Vec3::new(p.x as f32, p.y as f32, p.z as f32), false) as f64)
+    Some(move |p: &Point3<f64>| {
+        shape.distance_to_local_point(parry3d::math::Vec3::new(p.x as f32, p.y as f32, p.z as f32), false) as f64
+    })
 }
 
 /// Fits spheres to one closed mesh (in its link's frame).
@@ -191,7 +194,9 @@ pub fn fit_mesh(mesh: &TriMesh, s: &SpheresSettings, seed: u64) -> LinkFit {
                 for dy in -1..=1 {
                     for dx in -1..=1 {
                         if let Some(b) = buckets.get(&[k[0] + dx, k[1] + dy, k[2] + dz]) {
-                            out.extend(b.iter().copied().filter(|&si| (samples[si as usize] - c).norm_squared() <= r * r));
+                            out.extend(
+                                b.iter().copied().filter(|&si| (samples[si as usize] - c).norm_squared() <= r * r),
+                            );
                         }
                     }
                 }
@@ -234,7 +239,12 @@ pub fn fit_model(m: &Model, s: &SpheresSettings, seed: u64) -> Result<Vec<(usize
 }
 
 /// [`fit_model`] with per-link tolerances (metres) replacing `s.tolerance_m` for the links named.
-pub fn fit_model_per_link(m: &Model, s: &SpheresSettings, seed: u64, tolerance_m: &std::collections::BTreeMap<String, f64>) -> Result<Vec<(usize, LinkFit)>, ObjectError> {
+pub fn fit_model_per_link(
+    m: &Model,
+    s: &SpheresSettings,
+    seed: u64,
+    tolerance_m: &std::collections::BTreeMap<String, f64>,
+) -> Result<Vec<(usize, LinkFit)>, ObjectError> {
     use rayon::prelude::*;
     let fitted: Vec<Option<Result<(usize, LinkFit), ObjectError>>> = m
         .links
@@ -296,7 +306,8 @@ struct Posed {
 }
 
 fn posed(poses: &[nalgebra::Isometry3<f64>], by_link: &[LinkLocal]) -> Posed {
-    let spheres: Vec<Vec<(Point3<f64>, f64)>> = by_link.iter().map(|(l, ss)| ss.iter().map(|(c, r)| (poses[*l] * Point3::from(*c), *r)).collect()).collect();
+    let spheres: Vec<Vec<(Point3<f64>, f64)>> =
+        by_link.iter().map(|(l, ss)| ss.iter().map(|(c, r)| (poses[*l] * Point3::from(*c), *r)).collect()).collect();
     let bound = spheres
         .iter()
         .map(|ss| {
@@ -337,9 +348,17 @@ fn group(spheres: &[(usize, [f64; 3], f64)]) -> Vec<LinkLocal> {
 
 /// Self-collision pairs worth checking (see the module doc). `home` is the model's rest
 /// configuration; `samples` configurations are drawn uniformly within the limits.
-pub fn select_pairs(m: &Model, spheres: &[(usize, [f64; 3], f64)], home: &[f64], samples: usize, seed: u64) -> Vec<(usize, usize)> {
+pub fn select_pairs(
+    m: &Model,
+    spheres: &[(usize, [f64; 3], f64)],
+    home: &[f64],
+    samples: usize,
+    seed: u64,
+) -> Vec<(usize, usize)> {
     let by_link = group(spheres);
-    let adjacent = |a: usize, b: usize| m.joints.iter().any(|j| (j.parent == a && j.child == b) || (j.parent == b && j.child == a));
+    let adjacent = |a: usize, b: usize| {
+        m.joints.iter().any(|j| (j.parent == a && j.child == b) || (j.parent == b && j.child == a))
+    };
     let mut rng = Rng(seed | 1);
     let posed_samples: Vec<Posed> = (0..samples)
         .map(|_| {
@@ -348,7 +367,11 @@ pub fn select_pairs(m: &Model, spheres: &[(usize, [f64; 3], f64)], home: &[f64],
                 .iter()
                 .map(|&j| {
                     let jt = &m.joints[j];
-                    let (lo, hi) = if jt.lower.is_finite() && jt.upper.is_finite() && jt.upper - jt.lower < 20.0 { (jt.lower, jt.upper) } else { (-std::f64::consts::PI, std::f64::consts::PI) };
+                    let (lo, hi) = if jt.lower.is_finite() && jt.upper.is_finite() && jt.upper - jt.lower < 20.0 {
+                        (jt.lower, jt.upper)
+                    } else {
+                        (-std::f64::consts::PI, std::f64::consts::PI)
+                    };
                     lo + (hi - lo) * rng.next_f64()
                 })
                 .collect();
@@ -393,7 +416,10 @@ mod tests {
         let (lo, hi) = mesh.bounds().unwrap();
         let v = 0.002;
         let shells = mesh.shells();
-        let field = Esdf::build(&shells.iter().collect::<Vec<_>>(), Grid::covering(lo - Vector3::repeat(0.05), hi + Vector3::repeat(0.05), v));
+        let field = Esdf::build(
+            &shells.iter().collect::<Vec<_>>(),
+            Grid::covering(lo - Vector3::repeat(0.05), hi + Vector3::repeat(0.05), v),
+        );
         let exact = exact_distance(mesh).unwrap();
         let mut worst: f64 = f64::NEG_INFINITY;
         for sp in &fit.spheres {
@@ -411,7 +437,10 @@ mod tests {
             }
         }
         let fresh = shrink_samples(&field, &surface_samples(mesh, 1000, 12345), s.shrink_m);
-        let covered = fresh.iter().filter(|q| fit.spheres.iter().any(|sp| (*q - Point3::from(sp.centre)).norm() <= sp.radius)).count();
+        let covered = fresh
+            .iter()
+            .filter(|q| fit.spheres.iter().any(|sp| (*q - Point3::from(sp.centre)).norm() <= sp.radius))
+            .count();
         (worst, covered as f64 / fresh.len() as f64)
     }
 
@@ -431,7 +460,11 @@ mod tests {
             let mesh = merge(&l.name, &l.collisions).unwrap().unwrap();
             let fit = fit_mesh(&mesh, &s, 7);
             let (stick_out, coverage) = check(&mesh, &fit, &s);
-            eprintln!("{link}: {} spheres, voxel {:.4} m, stick-out {stick_out:.4} m, coverage {coverage:.3}", fit.spheres.len(), fit.voxel_m);
+            eprintln!(
+                "{link}: {} spheres, voxel {:.4} m, stick-out {stick_out:.4} m, coverage {coverage:.3}",
+                fit.spheres.len(),
+                fit.voxel_m
+            );
             assert!(stick_out <= s.tolerance_m, "{link}: sticks out {stick_out}");
             assert!(coverage >= 0.95, "{link}: covers {coverage}");
             assert!(fit.spheres.len() <= s.max_per_link as usize);
@@ -441,7 +474,10 @@ mod tests {
     #[test]
     fn per_link_tolerances_tighten_thin_links() {
         // TIAGo's description fits its fingers at 8 mm instead of the pipeline's 3 cm.
-        let r = crate::robot::Robot::load(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/robots/tiago.toml")).unwrap();
+        let r = crate::robot::Robot::load(
+            &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/robots/tiago.toml"),
+        )
+        .unwrap();
         let t = r.sphere_tolerance["gripper_left_finger_link"];
         assert_eq!(t, 0.008);
         let s = SpheresSettings::default();
@@ -463,7 +499,8 @@ mod pair_tests {
 
     #[test]
     fn selected_pairs_are_clear_at_home_and_catch_a_folded_arm() {
-        let r = Robot::load(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/robots/summit_franka.toml")).unwrap();
+        let r = Robot::load(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/robots/summit_franka.toml"))
+            .unwrap();
         let m = &r.planned;
         let fits = fit_model(m, &SpheresSettings::default(), 1).unwrap();
         let spheres = flatten(&fits);
@@ -471,8 +508,16 @@ mod pair_tests {
         assert!(!pairs.is_empty());
         let home = m.fk_unchecked(&r.home);
         for &(a, b) in &pairs {
-            assert!(link_gap(&home, &spheres, a, b) >= 0.0, "{} - {} collide at home", m.links[a].name, m.links[b].name);
-            assert!(!m.joints.iter().any(|j| (j.parent == a && j.child == b) || (j.parent == b && j.child == a)), "adjacent links are never checked");
+            assert!(
+                link_gap(&home, &spheres, a, b) >= 0.0,
+                "{} - {} collide at home",
+                m.links[a].name,
+                m.links[b].name
+            );
+            assert!(
+                !m.joints.iter().any(|j| (j.parent == a && j.child == b) || (j.parent == b && j.child == a)),
+                "adjacent links are never checked"
+            );
         }
         // The arm turned backwards and folded down onto the base.
         let mut folded = r.home.clone();
@@ -481,8 +526,15 @@ mod pair_tests {
         folded[3] = -0.8;
         let poses = m.fk_unchecked(&folded);
         let base = m.link("summit_xl_base_link").unwrap();
-        let hits: Vec<String> = pairs.iter().filter(|&&(a, b)| link_gap(&poses, &spheres, a, b) < 0.0).map(|&(a, b)| format!("{}-{}", m.links[a].name, m.links[b].name)).collect();
-        assert!(pairs.iter().any(|&(a, b)| (a == base || b == base) && link_gap(&poses, &spheres, a, b) < 0.0), "no selected pair catches the folded arm; hits: {hits:?}");
+        let hits: Vec<String> = pairs
+            .iter()
+            .filter(|&&(a, b)| link_gap(&poses, &spheres, a, b) < 0.0)
+            .map(|&(a, b)| format!("{}-{}", m.links[a].name, m.links[b].name))
+            .collect();
+        assert!(
+            pairs.iter().any(|&(a, b)| (a == base || b == base) && link_gap(&poses, &spheres, a, b) < 0.0),
+            "no selected pair catches the folded arm; hits: {hits:?}"
+        );
     }
 }
 
@@ -511,7 +563,11 @@ const STAGE_SEED: u64 = 0x5eed_5bee_2026;
 
 fn set_of(m: &Model, fits: &[(usize, LinkFit)]) -> Vec<LinkSpheres> {
     fits.iter()
-        .map(|(l, f)| LinkSpheres { link: m.links[*l].name.clone(), spheres: f.spheres.iter().map(|s| [s.centre[0], s.centre[1], s.centre[2], s.radius]).collect(), coverage: f.coverage })
+        .map(|(l, f)| LinkSpheres {
+            link: m.links[*l].name.clone(),
+            spheres: f.spheres.iter().map(|s| [s.centre[0], s.centre[1], s.centre[2], s.radius]).collect(),
+            coverage: f.coverage,
+        })
         .collect()
 }
 
@@ -540,7 +596,10 @@ impl crate::stage::Stage for SpheresStage {
         let n = settings.self_collision_samples as usize;
         let set = match of.as_str() {
             "robot" => {
-                let desc = job.inputs_with_role("robot").next().ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "robot description".into() })?;
+                let desc = job.inputs_with_role("robot").next().ok_or_else(|| StageError::MissingInput {
+                    input: job.id.into(),
+                    file: "robot description".into(),
+                })?;
                 let r = crate::robot::Robot::load(&desc.files[0].1).map_err(|e| failed(&e))?;
                 let mut fitted = r.planned.clone();
                 for l in &mut fitted.links {
@@ -548,19 +607,29 @@ impl crate::stage::Stage for SpheresStage {
                         l.collisions.clear();
                     }
                 }
-                let fits = fit_model_per_link(&fitted, &settings, STAGE_SEED, &r.sphere_tolerance).map_err(|e| failed(&e))?;
+                let fits =
+                    fit_model_per_link(&fitted, &settings, STAGE_SEED, &r.sphere_tolerance).map_err(|e| failed(&e))?;
                 let pairs = select_pairs(&r.planned, &flatten(&fits), &r.home, n, STAGE_SEED);
                 SphereSet { links: set_of(&r.planned, &fits), pairs: vec![named(&r.planned, &pairs)] }
             }
             "akr" => {
-                let akr = job.inputs_with_role("akr").next().ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "akr".into() })?;
-                let rec: crate::akr::AkrRecord = serde_json::from_slice(&akr.read("akr.json")?).map_err(|e| failed(&e))?;
+                let akr = job
+                    .inputs_with_role("akr")
+                    .next()
+                    .ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "akr".into() })?;
+                let rec: crate::akr::AkrRecord =
+                    serde_json::from_slice(&akr.read("akr.json")?).map_err(|e| failed(&e))?;
                 // Links are the same in every grasp file: fit them once, on the first.
                 let m0 = Model::from_urdf_file(akr.file("akr_0.urdf")?).map_err(|e| failed(&e))?;
                 // A carried (rigid) object is fitted tighter than the rest.
                 let fits = match job.param::<f64>("carried_tolerance_m") {
                     Ok(t) => {
-                        let object: std::collections::BTreeMap<String, f64> = m0.links.iter().filter(|l| l.name.starts_with(crate::akr::OBJECT_PREFIX)).map(|l| (l.name.clone(), t)).collect();
+                        let object: std::collections::BTreeMap<String, f64> = m0
+                            .links
+                            .iter()
+                            .filter(|l| l.name.starts_with(crate::akr::OBJECT_PREFIX))
+                            .map(|l| (l.name.clone(), t))
+                            .collect();
                         fit_model_per_link(&m0, &settings, STAGE_SEED, &object)
                     }
                     Err(_) => fit_model(&m0, &settings, STAGE_SEED),
@@ -574,7 +643,12 @@ impl crate::stage::Stage for SpheresStage {
                 }
                 SphereSet { links: set_of(&m0, &fits), pairs: all_pairs }
             }
-            other => return Err(StageError::Param { name: "of".into(), message: format!("expected `robot` or `akr`, found `{other}`") }),
+            other => {
+                return Err(StageError::Param {
+                    name: "of".into(),
+                    message: format!("expected `robot` or `akr`, found `{other}`"),
+                });
+            }
         };
         out.write("spheres.json", serde_json::to_string_pretty(&set).map_err(|e| failed(&e))?.as_bytes())
     }

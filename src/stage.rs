@@ -166,12 +166,9 @@ impl Job<'_> {
 
     /// A required parameter, deserialised.
     pub fn param<T: serde::de::DeserializeOwned>(&self, name: &str) -> Result<T, StageError> {
-        let v = self
-            .params
-            .get(name)
-            .ok_or_else(|| StageError::Param { name: name.into(), message: "missing".into() })?;
-        serde_json::from_value(v.clone())
-            .map_err(|e| StageError::Param { name: name.into(), message: e.to_string() })
+        let v =
+            self.params.get(name).ok_or_else(|| StageError::Param { name: name.into(), message: "missing".into() })?;
+        serde_json::from_value(v.clone()).map_err(|e| StageError::Param { name: name.into(), message: e.to_string() })
     }
 
     /// As [`Job::param`] for a parameter that may be absent (None); present but malformed is
@@ -263,7 +260,8 @@ pub fn add_counts(a: &mut serde_json::Value, b: &serde_json::Value) {
         (Value::Number(x), Value::Number(y)) => {
             *x = match (x.as_u64(), y.as_u64()) {
                 (Some(p), Some(q)) => (p + q).into(),
-                _ => serde_json::Number::from_f64(x.as_f64().unwrap_or(0.0) + y.as_f64().unwrap_or(0.0)).unwrap_or_else(|| 0.into()),
+                _ => serde_json::Number::from_f64(x.as_f64().unwrap_or(0.0) + y.as_f64().unwrap_or(0.0))
+                    .unwrap_or_else(|| 0.into()),
             };
         }
         (a, b) => *a = b.clone(),

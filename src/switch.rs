@@ -23,7 +23,9 @@
 use crate::ik::{IkConfig, IkRecord, dist2, object_state, solve_state};
 use crate::problem::{Posed, Problem, Scales};
 use crate::rng::Rng;
-use crate::trajopt::{Metrics, Reason, Segment, TrajConfig, Trajectory, plan_pair, retime, within_limits, within_limits_at_rest};
+use crate::trajopt::{
+    Metrics, Reason, Segment, TrajConfig, Trajectory, plan_pair, retime, within_limits, within_limits_at_rest,
+};
 use nalgebra::{Isometry3, Translation3};
 use rayon::prelude::*;
 use std::collections::BTreeMap;
@@ -56,7 +58,13 @@ pub(crate) fn retreat(p: &Problem, x: &[f64]) -> Option<Vec<f64>> {
 /// (else the base may move too; the object's DoFs are held), or None if it cannot get there.
 /// With `clear_by` a margin, a second solve with the collision terms follows (as IK does) and
 /// the result must clear the world by that margin too.
-pub(crate) fn tcp_moved(p: &Problem, x: &[f64], pin_base: bool, clear_by: Option<f64>, to: &dyn Fn(Isometry3<f64>) -> Isometry3<f64>) -> Option<Vec<f64>> {
+pub(crate) fn tcp_moved(
+    p: &Problem,
+    x: &[f64],
+    pin_base: bool,
+    clear_by: Option<f64>,
+    to: &dyn Fn(Isometry3<f64>) -> Isometry3<f64>,
+) -> Option<Vec<f64>> {
     let mut posed = Posed::default();
     p.pose(x, &mut posed);
     let mut a = p.clone();
@@ -68,7 +76,8 @@ pub(crate) fn tcp_moved(p: &Problem, x: &[f64], pin_base: bool, clear_by: Option
         a.lower[..base].copy_from_slice(&x[..base]);
         a.upper[..base].copy_from_slice(&x[..base]);
     }
-    let pose_only = Scales { tip_position: 1.0, tip_rotation: 0.3, collision: 0.0, activation: 0.0, pair_activation: 0.0 };
+    let pose_only =
+        Scales { tip_position: 1.0, tip_rotation: 0.3, collision: 0.0, activation: 0.0, pair_activation: 0.0 };
     let done = |p: &Problem, posed: &Posed| {
         let e = p.target_error(posed);
         e.position_m < 0.002 && e.rotation_rad < 0.02
@@ -82,11 +91,21 @@ pub(crate) fn tcp_moved(p: &Problem, x: &[f64], pin_base: bool, clear_by: Option
         return None;
     }
     let Some(margin) = clear_by else { return Some(y) };
-    let clear = |p: &Problem, posed: &Posed| done(p, posed) && p.body.clearance(posed, &p.world, margin + 1e-3).ok(margin);
-    let full = Scales { tip_position: 100.0, tip_rotation: 30.0, collision: 10.0, activation: margin + 0.01, pair_activation: crate::trajopt::PAIR_ACTIVATION_M };
+    let clear =
+        |p: &Problem, posed: &Posed| done(p, posed) && p.body.clearance(posed, &p.world, margin + 1e-3).ok(margin);
+    let full = Scales {
+        tip_position: 100.0,
+        tip_rotation: 30.0,
+        collision: 10.0,
+        activation: margin + 0.01,
+        pair_activation: crate::trajopt::PAIR_ACTIVATION_M,
+    };
     crate::ik::lm(&a, &mut y, free, &full, 60, &clear);
     a.pose(&y, &mut posed);
-    (near(a.target_error(&posed)) && a.body.clearance(&posed, &a.world, margin + 1e-3).ok(margin) && (!pin_base || y[..base] == x[..base])).then_some(y)
+    (near(a.target_error(&posed))
+        && a.body.clearance(&posed, &a.world, margin + 1e-3).ok(margin)
+        && (!pin_base || y[..base] == x[..base]))
+        .then_some(y)
 }
 
 /// The transition from `m1` (first grasp, object at the intermediate state) to `m2` (second
@@ -94,7 +113,13 @@ pub(crate) fn tcp_moved(p: &Problem, x: &[f64], pin_base: bool, clear_by: Option
 /// where the first grasp left them and the tip constraint is off; the path through the two
 /// backed-off configurations is optimised like any trajectory (smoothness and collision, now
 /// against the standing object too), then timed at the fixed dt and checked.
-fn transition(p1: &Problem, p2: &Problem, m1: &[f64], m2: &[f64], cfg: &TrajConfig) -> Result<(Vec<Vec<f64>>, f64, usize), Reason> {
+fn transition(
+    p1: &Problem,
+    p2: &Problem,
+    m1: &[f64],
+    m2: &[f64],
+    cfg: &TrajConfig,
+) -> Result<(Vec<Vec<f64>>, f64, usize), Reason> {
     let r1 = retreat(p1, m1).ok_or("retreat")?;
     let r2 = retreat(p2, m2).ok_or("approach")?;
     path_through(&frozen_at(p1, p2, m1), &[m1.to_vec(), r1, r2, m2.to_vec()], cfg)
@@ -106,7 +131,14 @@ fn transition(p1: &Problem, p2: &Problem, m1: &[f64], m2: &[f64], cfg: &TrajConf
 pub(crate) fn frozen_at(held_by: &Problem, p: &Problem, held: &[f64]) -> Problem {
     let mut posed = Posed::default();
     held_by.pose(held, &mut posed);
-    let frozen: Vec<(usize, Isometry3<f64>)> = held_by.model.links.iter().enumerate().filter(|(_, l)| l.name.starts_with(crate::akr::OBJECT_PREFIX)).map(|(i, _)| (i, posed.poses[i])).collect();
+    let frozen: Vec<(usize, Isometry3<f64>)> = held_by
+        .model
+        .links
+        .iter()
+        .enumerate()
+        .filter(|(_, l)| l.name.starts_with(crate::akr::OBJECT_PREFIX))
+        .map(|(i, _)| (i, posed.poses[i]))
+        .collect();
     let mut p = p.clone();
     p.constraint = crate::problem::Constraint::Free;
     p.freeze(frozen);
@@ -117,7 +149,11 @@ pub(crate) fn frozen_at(held_by: &Problem, p: &Problem, held: &[f64]) -> Problem
 /// weighted joint distance, optimised (CPU), timed at the fixed dt and checked (limits,
 /// velocity, acceleration, collision at samples and sub-steps). Returns the samples, their
 /// smallest world clearance and the solver iterations.
-pub(crate) fn path_through(p: &Problem, via: &[Vec<f64>], cfg: &TrajConfig) -> Result<(Vec<Vec<f64>>, f64, usize), Reason> {
+pub(crate) fn path_through(
+    p: &Problem,
+    via: &[Vec<f64>],
+    cfg: &TrajConfig,
+) -> Result<(Vec<Vec<f64>>, f64, usize), Reason> {
     let w8 = &p.record.weights;
     let len: Vec<f64> = via.windows(2).map(|v| dist2(&v[0], &v[1], w8).sqrt().max(1e-9)).collect();
     let total: f64 = len.iter().sum();
@@ -145,7 +181,15 @@ pub(crate) fn path_through(p: &Problem, via: &[Vec<f64>], cfg: &TrajConfig) -> R
 /// Plans grasp-switching trajectories for a task whose IK record `ik` has grasps reaching the
 /// start and (other) grasps reaching the goal: at most `max` candidates, `seeds` optimiser seeds
 /// per segment.
-pub fn plan(problems: &[Problem], ik: &IkRecord, ikcfg: &IkConfig, cfg: &TrajConfig, seeds: usize, max: usize, seed: u64) -> SwitchOutcome {
+pub fn plan(
+    problems: &[Problem],
+    ik: &IkRecord,
+    ikcfg: &IkConfig,
+    cfg: &TrajConfig,
+    seeds: usize,
+    max: usize,
+    seed: u64,
+) -> SwitchOutcome {
     let mut out = SwitchOutcome::default();
     let by_grasp = |g: usize| problems.iter().find(|p| p.grasp == g);
     let firsts: Vec<usize> = ik.grasps.iter().filter(|g| !g.start.clusters.is_empty()).map(|g| g.grasp).collect();
@@ -180,11 +224,15 @@ pub fn plan(problems: &[Problem], ik: &IkRecord, ikcfg: &IkConfig, cfg: &TrajCon
         }
         mids.push(sols);
     }
-    candidates.sort_by(|a, b| (a.0).cmp(&b.0).then(a.1.total_cmp(&b.1)).then((a.2, a.3, a.4, a.5).cmp(&(b.2, b.3, b.4, b.5))));
+    candidates.sort_by(|a, b| {
+        (a.0).cmp(&b.0).then(a.1.total_cmp(&b.1)).then((a.2, a.3, a.4, a.5).cmp(&(b.2, b.3, b.4, b.5)))
+    });
     candidates.truncate(max);
     out.attempted = candidates.len();
     let nearest = |list: &[Vec<f64>], to: &[f64]| -> usize {
-        (0..list.len()).min_by(|&i, &j| dist2(&list[i], to, &weights).total_cmp(&dist2(&list[j], to, &weights))).unwrap_or(0)
+        (0..list.len())
+            .min_by(|&i, &j| dist2(&list[i], to, &weights).total_cmp(&dist2(&list[j], to, &weights)))
+            .unwrap_or(0)
     };
     let results: Vec<(Result<Trajectory, String>, usize)> = candidates
         .par_iter()
@@ -229,9 +277,25 @@ pub fn plan(problems: &[Problem], ik: &IkRecord, ikcfg: &IkConfig, cfg: &TrajCon
 /// acceleration bound, the joint sample is held for one more step (a dwell), which separates
 /// them.
 #[allow(clippy::too_many_arguments)]
-fn join(p: &Problem, g1: usize, g2: usize, pair: [usize; 2], a: &Trajectory, b: &[Vec<f64>], c: &Trajectory, transition_clearance: f64, mid: &[f64], cfg: &TrajConfig) -> Result<Trajectory, Reason> {
+fn join(
+    p: &Problem,
+    g1: usize,
+    g2: usize,
+    pair: [usize; 2],
+    a: &Trajectory,
+    b: &[Vec<f64>],
+    c: &Trajectory,
+    transition_clearance: f64,
+    mid: &[f64],
+    cfg: &TrajConfig,
+) -> Result<Trajectory, Reason> {
     let state = mid[p.object_dofs.clone()].to_vec();
-    let (positions, segments) = concat(p, &[(a.positions.as_slice(), Some(g1)), (b, None), (c.positions.as_slice(), Some(g2))], Some(state), cfg)?;
+    let (positions, segments) = concat(
+        p,
+        &[(a.positions.as_slice(), Some(g1)), (b, None), (c.positions.as_slice(), Some(g2))],
+        Some(state),
+        cfg,
+    )?;
     let mut m = Metrics {
         iterations: a.metrics.iterations + c.metrics.iterations,
         seed: a.metrics.seed,
@@ -259,7 +323,12 @@ pub(crate) fn effort(p: &Problem, positions: &[Vec<f64>], cfg: &TrajConfig, m: &
 /// the held segment's last sample; a grasp holds from its first). Where a junction's two steps
 /// together exceed an acceleration bound, the junction sample is held one more step (a dwell).
 /// Released segments record `state` as the object's.
-pub(crate) fn concat(p: &Problem, parts: &[(&[Vec<f64>], Option<usize>)], state: Option<Vec<f64>>, cfg: &TrajConfig) -> Result<(Vec<Vec<f64>>, Vec<Segment>), Reason> {
+pub(crate) fn concat(
+    p: &Problem,
+    parts: &[(&[Vec<f64>], Option<usize>)],
+    state: Option<Vec<f64>>,
+    cfg: &TrajConfig,
+) -> Result<(Vec<Vec<f64>>, Vec<Segment>), Reason> {
     let parts: Vec<Part<'_>> = parts.iter().map(|&(samples, grasp)| Part { samples, grasp, step: 0 }).collect();
     concat_parts(&p.record.velocity, &p.record.acceleration, &parts, state, cfg)
 }
@@ -274,7 +343,13 @@ pub(crate) struct Part<'a> {
 /// [`concat`] with the velocity and acceleration limits given per DoF (a sequence's state is no
 /// one problem's); consecutive parts are one segment when they hold the same grasp in the same
 /// step.
-pub(crate) fn concat_parts(vel: &[f64], acc: &[f64], parts: &[Part<'_>], state: Option<Vec<f64>>, cfg: &TrajConfig) -> Result<(Vec<Vec<f64>>, Vec<Segment>), Reason> {
+pub(crate) fn concat_parts(
+    vel: &[f64],
+    acc: &[f64],
+    parts: &[Part<'_>],
+    state: Option<Vec<f64>>,
+    cfg: &TrajConfig,
+) -> Result<(Vec<Vec<f64>>, Vec<Segment>), Reason> {
     let mut positions: Vec<Vec<f64>> = Vec::new();
     let mut segments: Vec<Segment> = Vec::new();
     for (k, part) in parts.iter().enumerate() {
@@ -284,7 +359,15 @@ pub(crate) fn concat_parts(vel: &[f64], acc: &[f64], parts: &[Part<'_>], state: 
             0
         } else {
             let n = positions.len();
-            if n >= 2 && seg.len() >= 2 && !within_limits(&[positions[n - 2].clone(), positions[n - 1].clone(), seg[1].clone()], cfg.dt_s, vel, acc) {
+            if n >= 2
+                && seg.len() >= 2
+                && !within_limits(
+                    &[positions[n - 2].clone(), positions[n - 1].clone(), seg[1].clone()],
+                    cfg.dt_s,
+                    vel,
+                    acc,
+                )
+            {
                 positions.push(seg[0].clone());
             }
             // The segment's first sample is the last one pushed; it starts there.
@@ -296,7 +379,12 @@ pub(crate) fn concat_parts(vel: &[f64], acc: &[f64], parts: &[Part<'_>], state: 
         if k > 0 && segments.last().is_some_and(|s| s.grasp == part.grasp && s.step == part.step) {
             continue;
         }
-        segments.push(Segment { first_sample: first, grasp: part.grasp, object_state: if part.grasp.is_none() { state.clone() } else { None }, step: part.step });
+        segments.push(Segment {
+            first_sample: first,
+            grasp: part.grasp,
+            object_state: if part.grasp.is_none() { state.clone() } else { None },
+            step: part.step,
+        });
     }
     if !within_limits_at_rest(&positions, cfg.dt_s, vel, acc) {
         return Err("junction");

@@ -136,7 +136,13 @@ impl Band {
 
 /// The residual scales of trajectory optimisation under `cfg`.
 pub fn scales(cfg: &TrajConfig) -> Scales {
-    Scales { tip_position: TIP_POSITION_SCALE, tip_rotation: TIP_ROTATION_SCALE, collision: COLLISION_SCALE, activation: cfg.margin_m + ACTIVATION_EXTRA_M, pair_activation: PAIR_ACTIVATION_M }
+    Scales {
+        tip_position: TIP_POSITION_SCALE,
+        tip_rotation: TIP_ROTATION_SCALE,
+        collision: COLLISION_SCALE,
+        activation: cfg.margin_m + ACTIVATION_EXTRA_M,
+        pair_activation: PAIR_ACTIVATION_M,
+    }
 }
 
 /// What the optimiser needs from a backend: the per-configuration terms of a [`Problem`] (tip
@@ -231,7 +237,13 @@ pub fn initial(p: &Problem, start: &[f64], goal: &[f64], steps: usize, rng: Opti
     let mut bump = vec![0.0; n];
     if let Some(r) = rng {
         for (d, b) in bump.iter_mut().enumerate() {
-            let sigma = if d < 2 { 0.15 } else if d < p.object_dofs.start { 0.3 } else { 0.0 };
+            let sigma = if d < 2 {
+                0.15
+            } else if d < p.object_dofs.start {
+                0.3
+            } else {
+                0.0
+            };
             *b = sigma * r.normal();
         }
     }
@@ -248,7 +260,8 @@ pub fn initial(p: &Problem, start: &[f64], goal: &[f64], steps: usize, rng: Opti
 
 /// Optimises waypoints in place on the CPU; returns the iterations used.
 pub fn optimise(p: &Problem, w: &mut Vec<Vec<f64>>, cfg: &TrajConfig) -> usize {
-    optimise_batch(&CpuEval { p, s: scales(cfg) }, p, std::slice::from_mut(w), cfg).expect("the CPU backend does not fail")[0]
+    optimise_batch(&CpuEval { p, s: scales(cfg) }, p, std::slice::from_mut(w), cfg)
+        .expect("the CPU backend does not fail")[0]
 }
 
 /// Damped steps an iteration may try before the optimisation stops.
@@ -271,7 +284,12 @@ struct Lm {
 /// `ev`, and the trial costs of every trajectory in another, so a device sees whole batches.
 /// Each trajectory follows exactly the iteration it would follow alone. Returns the iterations
 /// used per trajectory.
-pub fn optimise_batch(ev: &dyn Evaluate, p: &Problem, ws: &mut [Vec<Vec<f64>>], cfg: &TrajConfig) -> Result<Vec<usize>, GpuError> {
+pub fn optimise_batch(
+    ev: &dyn Evaluate,
+    p: &Problem,
+    ws: &mut [Vec<Vec<f64>>],
+    cfg: &TrajConfig,
+) -> Result<Vec<usize>, GpuError> {
     let n = p.n;
     let mut configs = Vec::new();
     for w in ws.iter() {
@@ -282,7 +300,15 @@ pub fn optimise_batch(ev: &dyn Evaluate, p: &Problem, ws: &mut [Vec<Vec<f64>>], 
     let mut lm: Vec<Lm> = ws
         .iter()
         .enumerate()
-        .map(|(k, w)| Lm { cost: total_cost(p, w, &costs[k * per..(k + 1) * per]), lambda: 1e-3, used: 0, attempts: 0, normal: None, trial: w.clone(), done: false })
+        .map(|(k, w)| Lm {
+            cost: total_cost(p, w, &costs[k * per..(k + 1) * per]),
+            lambda: 1e-3,
+            used: 0,
+            attempts: 0,
+            normal: None,
+            trial: w.clone(),
+            done: false,
+        })
         .collect();
     loop {
         // Normal equations for every trajectory that moved (or starts).
@@ -465,7 +491,6 @@ fn assemble(p: &Problem, w: &[Vec<f64>], terms: &[(Vec<f64>, Vec<f64>)]) -> (Ban
     (h, g)
 }
 
-
 /// Samples of `w` at fixed `dt` (first sample = start, last = goal, all limits respected with
 /// the robot at rest before and after), or None if no stretch within 40 tries satisfies them.
 pub fn retime(p: &Problem, w: &[Vec<f64>], dt: f64) -> Option<Vec<Vec<f64>>> {
@@ -511,7 +536,12 @@ fn hermite(w: &[Vec<f64>], knot: f64, time: f64) -> Vec<f64> {
     let i = (u.floor() as usize).min(t - 2);
     let s = u - i as f64;
     let tangent = |k: usize, d: usize| if k == 0 || k == t - 1 { 0.0 } else { 0.5 * (w[k + 1][d] - w[k - 1][d]) };
-    let (h00, h10, h01, h11) = (2.0 * s * s * s - 3.0 * s * s + 1.0, s * s * s - 2.0 * s * s + s, -2.0 * s * s * s + 3.0 * s * s, s * s * s - s * s);
+    let (h00, h10, h01, h11) = (
+        2.0 * s * s * s - 3.0 * s * s + 1.0,
+        s * s * s - 2.0 * s * s + s,
+        -2.0 * s * s * s + 3.0 * s * s,
+        s * s * s - s * s,
+    );
     (0..w[0].len()).map(|d| h00 * w[i][d] + h10 * tangent(i, d) + h01 * w[i + 1][d] + h11 * tangent(i + 1, d)).collect()
 }
 
@@ -691,7 +721,9 @@ impl Trajectory {
 
     /// The step of a sequence every sample belongs to (all 0 outside sequences).
     pub fn step_per_sample(&self) -> Vec<usize> {
-        (0..self.positions.len()).map(|k| self.segments.iter().rev().find(|s| s.first_sample <= k).map(|s| s.step).unwrap_or(0)).collect()
+        (0..self.positions.len())
+            .map(|k| self.segments.iter().rev().find(|s| s.first_sample <= k).map(|s| s.step).unwrap_or(0))
+            .collect()
     }
 
     /// The (step, grasp) pairs held, in order of first use (step 0 outside sequences).
@@ -750,7 +782,17 @@ pub fn plan_pair(p: &Problem, start: &[f64], goal: &[f64], cfg: &TrajConfig, see
             Ok((x, mut m)) => {
                 m.iterations = spent;
                 m.seed = k;
-                return (Ok(Trajectory { grasp: p.grasp, pair: [0, 0], positions: x, metrics: m, segments: Vec::new(), parts: Vec::new() }), spent);
+                return (
+                    Ok(Trajectory {
+                        grasp: p.grasp,
+                        pair: [0, 0],
+                        positions: x,
+                        metrics: m,
+                        segments: Vec::new(),
+                        parts: Vec::new(),
+                    }),
+                    spent,
+                );
             }
             Err(r) => last = r,
         }
@@ -770,7 +812,12 @@ pub struct PairJob<'a> {
 /// pair still without a valid trajectory is optimised in one [`optimise_batch`] on a
 /// [`crate::gpu::Evaluator`] (the problem's tables uploaded once), then timed and checked on
 /// the CPU (rayon) in f64. Results come in the order of `jobs`.
-pub fn plan_pairs_on(gpu: &crate::gpu::Gpu, jobs: &[PairJob<'_>], cfg: &TrajConfig, seeds: usize) -> Result<Vec<Planned>, GpuError> {
+pub fn plan_pairs_on(
+    gpu: &crate::gpu::Gpu,
+    jobs: &[PairJob<'_>],
+    cfg: &TrajConfig,
+    seeds: usize,
+) -> Result<Vec<Planned>, GpuError> {
     use rayon::prelude::*;
     let mut spent = vec![0usize; jobs.len()];
     let mut out: Vec<Result<Trajectory, Reason>> = vec![Err("no_seed"); jobs.len()];
@@ -786,7 +833,8 @@ pub fn plan_pairs_on(gpu: &crate::gpu::Gpu, jobs: &[PairJob<'_>], cfg: &TrajConf
             if open.is_empty() {
                 break;
             }
-            let mut ws: Vec<Vec<Vec<f64>>> = open.iter().map(|&i| seeded(p, jobs[i].start, jobs[i].goal, cfg, jobs[i].seed, k)).collect();
+            let mut ws: Vec<Vec<Vec<f64>>> =
+                open.iter().map(|&i| seeded(p, jobs[i].start, jobs[i].goal, cfg, jobs[i].seed, k)).collect();
             let used = optimise_batch(&ev, p, &mut ws, cfg)?;
             let done: Vec<Finished> = ws.par_iter().map(|w| finish(p, w, cfg)).collect();
             let mut still = Vec::new();
@@ -796,7 +844,14 @@ pub fn plan_pairs_on(gpu: &crate::gpu::Gpu, jobs: &[PairJob<'_>], cfg: &TrajConf
                     Ok((x, mut m)) => {
                         m.iterations = spent[i];
                         m.seed = k;
-                        out[i] = Ok(Trajectory { grasp: p.grasp, pair: [0, 0], positions: x, metrics: m, segments: Vec::new(), parts: Vec::new() });
+                        out[i] = Ok(Trajectory {
+                            grasp: p.grasp,
+                            pair: [0, 0],
+                            positions: x,
+                            metrics: m,
+                            segments: Vec::new(),
+                            parts: Vec::new(),
+                        });
                     }
                     Err(r) => {
                         out[i] = Err(r);
@@ -854,7 +909,8 @@ impl StepLayout {
     pub fn lift(&self, x: &[f64], y: &[f64]) -> Vec<f64> {
         let mut z = x.to_vec();
         z[..self.robot].copy_from_slice(&y[..self.robot]);
-        z[self.object_offset..self.object_offset + self.object_dofs].copy_from_slice(&y[self.robot..self.robot + self.object_dofs]);
+        z[self.object_offset..self.object_offset + self.object_dofs]
+            .copy_from_slice(&y[self.robot..self.robot + self.object_dofs]);
         z
     }
 }
@@ -929,7 +985,10 @@ impl crate::stage::Stage for TrajectoriesStage {
         let seed: u64 = job.param("seed")?;
         // A sequence's step tallies nothing; its sequence does.
         let tally = job.param_opt::<bool>("tally")?.unwrap_or(true);
-        let ik_in = job.inputs_with_role("ik").next().ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "ik".into() })?;
+        let ik_in = job
+            .inputs_with_role("ik")
+            .next()
+            .ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "ik".into() })?;
         let ik: crate::ik::IkRecord = serde_json::from_slice(&ik_in.read("ik.json")?).map_err(|e| failed(&e))?;
         let problems = crate::problem::from_job(job)?;
         let weights = problems.first().map(|p| p.record.weights.clone()).unwrap_or_default();
@@ -951,7 +1010,12 @@ impl crate::stage::Stage for TrajectoriesStage {
             .enumerate()
             .map(|(k, &(g, i, j))| {
                 let sols = &ik.grasps.iter().find(|s| s.grasp == g).expect("pairs come from the record");
-                PairJob { p: &problems[g], start: &sols.start.clusters[i], goal: &sols.goal.clusters[j], seed: Rng::derive(seed, k as u64).0 }
+                PairJob {
+                    p: &problems[g],
+                    start: &sols.start.clusters[i],
+                    goal: &sols.goal.clusters[j],
+                    seed: Rng::derive(seed, k as u64).0,
+                }
             })
             .collect();
         let mut results = carries(&jobs).map_err(|e| failed(&e))?;
@@ -963,7 +1027,15 @@ impl crate::stage::Stage for TrajectoriesStage {
         // No single grasp carried the object from start to goal: switch grasps on the way.
         let switched = if results.iter().all(|r| r.0.is_err()) && st.grasp_switch {
             let ikcfg = crate::ik::IkConfig::from_settings(&ik.settings, problems.len());
-            Some(crate::switch::plan(&problems, &ik, &ikcfg, &cfg, seeds, st.max_pairs as usize, Rng::derive(seed, 0x5717c4).0))
+            Some(crate::switch::plan(
+                &problems,
+                &ik,
+                &ikcfg,
+                &cfg,
+                seeds,
+                st.max_pairs as usize,
+                Rng::derive(seed, 0x5717c4).0,
+            ))
         } else {
             None
         };
@@ -975,7 +1047,15 @@ impl crate::stage::Stage for TrajectoriesStage {
 }
 
 /// Writes `trajectories.json` and the tally from the pairs' outcomes (and a grasp switch's).
-fn write_set(out: &crate::stage::OutputDir, ik: &crate::ik::IkRecord, cfg: &TrajConfig, attempted: usize, results: Vec<Planned>, switched: Option<crate::switch::SwitchOutcome>, tally: bool) -> Result<(), crate::stage::StageError> {
+fn write_set(
+    out: &crate::stage::OutputDir,
+    ik: &crate::ik::IkRecord,
+    cfg: &TrajConfig,
+    attempted: usize,
+    results: Vec<Planned>,
+    switched: Option<crate::switch::SwitchOutcome>,
+    tally: bool,
+) -> Result<(), crate::stage::StageError> {
     let mut set = TrajectorySet {
         joints: ik.joints.clone(),
         dt_s: cfg.dt_s,
@@ -1005,12 +1085,19 @@ fn write_set(out: &crate::stage::OutputDir, ik: &crate::ik::IkRecord, cfg: &Traj
 }
 
 /// Writes `trajectories.json` and, when `tally`, the counts the run report adds up.
-pub(crate) fn write_trajectories(out: &crate::stage::OutputDir, set: &TrajectorySet, tally: bool) -> Result<(), crate::stage::StageError> {
+pub(crate) fn write_trajectories(
+    out: &crate::stage::OutputDir,
+    set: &TrajectorySet,
+    tally: bool,
+) -> Result<(), crate::stage::StageError> {
     if tally {
         let counts = serde_json::json!({ "attempted": set.attempted, "valid": set.valid, "rejected": set.rejected });
         out.write(crate::stage::TALLY_FILE, counts.to_string().as_bytes())?;
     }
-    out.write("trajectories.json", serde_json::to_string(set).map_err(|e| crate::stage::StageError::Failed(e.to_string()))?.as_bytes())
+    out.write(
+        "trajectories.json",
+        serde_json::to_string(set).map_err(|e| crate::stage::StageError::Failed(e.to_string()))?.as_bytes(),
+    )
 }
 
 #[cfg(test)]
@@ -1044,15 +1131,24 @@ mod tests {
     #[test]
     fn pairs_share_a_grasp_turn_at_most_pi_and_come_closest_first() {
         use crate::ik::{GraspSolutions, IkRecord, StateSolutions};
-        let sols = |c: Vec<Vec<f64>>| StateSolutions { attempted: 1, reached: 1, valid: c.len(), iterations: 0, clusters: c };
+        let sols =
+            |c: Vec<Vec<f64>>| StateSolutions { attempted: 1, reached: 1, valid: c.len(), iterations: 0, clusters: c };
         let rec = IkRecord {
             joints: vec!["x".into(), "y".into(), "yaw".into()],
             joint: "j".into(),
             start: 0.0,
             goal: 1.0,
             grasps: vec![
-                GraspSolutions { grasp: 0, start: sols(vec![vec![0.0, 0.0, 0.0], vec![1.0, 0.0, 3.5]]), goal: sols(vec![vec![0.5, 0.0, 0.0]]) },
-                GraspSolutions { grasp: 1, start: sols(vec![vec![0.0, 0.0, 0.0]]), goal: sols(vec![vec![0.1, 0.0, 0.0], vec![2.0, 0.0, 0.0]]) },
+                GraspSolutions {
+                    grasp: 0,
+                    start: sols(vec![vec![0.0, 0.0, 0.0], vec![1.0, 0.0, 3.5]]),
+                    goal: sols(vec![vec![0.5, 0.0, 0.0]]),
+                },
+                GraspSolutions {
+                    grasp: 1,
+                    start: sols(vec![vec![0.0, 0.0, 0.0]]),
+                    goal: sols(vec![vec![0.1, 0.0, 0.0], vec![2.0, 0.0, 0.0]]),
+                },
             ],
             settings: Default::default(),
         };

@@ -60,13 +60,20 @@ fn missing_files_exit_2() {
 #[test]
 fn cycles_exit_2_with_the_path_of_nodes() {
     let p = Project::new();
-    let text = PIPELINE.replace("[objects.drawer]\nurdf = \"../assets/drawer.urdf\"", "[objects.drawer]\nfrom = \"twin\"\n\n[objects.twin]\nfrom = \"drawer\"");
+    let text = PIPELINE.replace(
+        "[objects.drawer]\nurdf = \"../assets/drawer.urdf\"",
+        "[objects.drawer]\nfrom = \"twin\"\n\n[objects.twin]\nfrom = \"drawer\"",
+    );
     p.write_pipeline(&text);
     let o = automoma(&p, &["dag", "pipelines/p.toml"]);
     assert_eq!(o.status.code(), Some(2));
     let e = stderr(&o);
     assert!(e.contains("cycle: "), "{e}");
-    assert!(e.contains("scale_object/drawer -> scale_object/twin") || e.contains("scale_object/twin -> scale_object/drawer"), "{e}");
+    assert!(
+        e.contains("scale_object/drawer -> scale_object/twin")
+            || e.contains("scale_object/twin -> scale_object/drawer"),
+        "{e}"
+    );
 }
 
 #[test]

@@ -72,11 +72,19 @@ fn automoma(dir: &Path, args: &[&str]) -> Output {
 }
 
 fn tree(dir: &Path) -> Vec<(String, Vec<u8>)> {
-    automoma::release::list_files(dir).unwrap().into_iter().map(|f| (f.clone(), std::fs::read(dir.join(&f)).unwrap())).collect()
+    automoma::release::list_files(dir)
+        .unwrap()
+        .into_iter()
+        .map(|f| (f.clone(), std::fs::read(dir.join(&f)).unwrap()))
+        .collect()
 }
 
 fn column<'a, T: 'static>(b: &'a arrow_array::RecordBatch, name: &str) -> &'a T {
-    b.column_by_name(name).unwrap_or_else(|| panic!("column {name}")).as_any().downcast_ref::<T>().unwrap_or_else(|| panic!("type of {name}"))
+    b.column_by_name(name)
+        .unwrap_or_else(|| panic!("column {name}"))
+        .as_any()
+        .downcast_ref::<T>()
+        .unwrap_or_else(|| panic!("type of {name}"))
 }
 
 fn rows(a: &FixedSizeListArray, i: usize) -> Vec<f64> {
@@ -100,19 +108,40 @@ fn releases_are_reproducible_verifiable_and_readable() {
     for (x, y) in t1.iter().zip(&t2) {
         assert!(x.1 == y.1, "{} differs between --jobs 2 and --jobs 1 from empty caches", x.0);
     }
-    assert_eq!(std::fs::read(dir.join("rel1/manifest.json")).unwrap(), std::fs::read(dir.join("rel2/manifest.json")).unwrap());
-    for want in ["renders/summit_franka/part-00000.parquet", "assets/shared/assets/objects/sektion_cabinet/LICENSE", "assets/shared/assets/franka_panda/LICENSE", "assets/project/assets/LICENSE", "episodes.parquet", "dataset.json", "steps/summit_franka/part-00000.parquet", "lerobot/summit_franka/meta/info.json", "mcap/summit_franka_sektion_k.mcap", "pipeline.toml"] {
+    assert_eq!(
+        std::fs::read(dir.join("rel1/manifest.json")).unwrap(),
+        std::fs::read(dir.join("rel2/manifest.json")).unwrap()
+    );
+    for want in [
+        "renders/summit_franka/part-00000.parquet",
+        "assets/shared/assets/objects/sektion_cabinet/LICENSE",
+        "assets/shared/assets/franka_panda/LICENSE",
+        "assets/project/assets/LICENSE",
+        "episodes.parquet",
+        "dataset.json",
+        "steps/summit_franka/part-00000.parquet",
+        "lerobot/summit_franka/meta/info.json",
+        "mcap/summit_franka_sektion_k.mcap",
+        "pipeline.toml",
+    ] {
         assert!(t1.iter().any(|f| f.0 == want), "{want} is missing");
     }
 
     // verify, inspect, and a release onto an existing one.
     let v = automoma(&dir, &["verify", "rel1"]);
-    assert!(v.status.success() && String::from_utf8_lossy(&v.stdout).contains("ok"), "{}", String::from_utf8_lossy(&v.stdout));
+    assert!(
+        v.status.success() && String::from_utf8_lossy(&v.stdout).contains("ok"),
+        "{}",
+        String::from_utf8_lossy(&v.stdout)
+    );
     let card = automoma::dataset::read_card(&dir.join("rel1")).unwrap();
     assert!(card.episodes > 0, "the reduced demo found no valid trajectory");
     let i = automoma(&dir, &["inspect", "rel1"]);
     let text = String::from_utf8_lossy(&i.stdout);
-    assert!(i.status.success() && text.contains(&format!("episodes  {}", card.episodes)) && text.contains("summit_franka"), "{text}");
+    assert!(
+        i.status.success() && text.contains(&format!("episodes  {}", card.episodes)) && text.contains("summit_franka"),
+        "{text}"
+    );
     let again = automoma(&dir, &["release", "p.toml", "--quiet", "--cache", "c1", "--out", "rel1"]);
     assert_eq!(again.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&again.stderr).contains("not empty"));
@@ -128,7 +157,12 @@ fn releases_are_reproducible_verifiable_and_readable() {
     let v = automoma(&dir, &["verify", "rel2"]);
     let out = String::from_utf8_lossy(&v.stdout);
     assert_eq!(v.status.code(), Some(1), "{out}");
-    assert!(out.contains("episodes.parquet: blake3") && out.contains("dataset.json: missing") && out.contains("extra.txt: not in the manifest"), "{out}");
+    assert!(
+        out.contains("episodes.parquet: blake3")
+            && out.contains("dataset.json: missing")
+            && out.contains("extra.txt: not in the manifest"),
+        "{out}"
+    );
 
     check_episodes(&dir.join("rel1"), card.episodes as usize, card.steps as usize);
     check_renders(&dir.join("rel1"), card.episodes as usize);
@@ -138,7 +172,8 @@ fn releases_are_reproducible_verifiable_and_readable() {
     let r = automoma(&dir, &["render", "rel1", "--cameras", "cams.toml", "--out", "again"]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let rows = read_parquet(&dir.join("again/summit_franka/part-00000.parquet")).unwrap();
-    let eps: std::collections::BTreeSet<i64> = rows.iter().flat_map(|b| column::<Int64Array>(b, "episode_index").values().to_vec()).collect();
+    let eps: std::collections::BTreeSet<i64> =
+        rows.iter().flat_map(|b| column::<Int64Array>(b, "episode_index").values().to_vec()).collect();
     assert_eq!(eps.len(), card.episodes as usize);
     assert!(automoma(&dir, &["verify", "rel1"]).status.success());
     python_checks(&dir.join("rel1"));
@@ -152,7 +187,10 @@ fn lerobot_gets_images_when_every_frame_is_rendered() {
     let dir = scratch("lerobot-images");
     let pipeline = PIPELINE
         .replacen("[[tasks]]\nname = \"door\"", "[[skipped]]\nname = \"door\"", 1)
-        .replace("stride = 150\npoints = 256\nwidth = 160\nheight = 120", "stride = 1\npoints = 16\nwidth = 32\nheight = 24")
+        .replace(
+            "stride = 150\npoints = 256\nwidth = 160\nheight = 120",
+            "stride = 1\npoints = 16\nwidth = 32\nheight = 24",
+        )
         .replace("max_pairs = 4", "max_pairs = 1");
     // Drop the door task (the drawer's episodes are short).
     let start = pipeline.find("[[skipped]]").unwrap();
@@ -162,7 +200,8 @@ fn lerobot_gets_images_when_every_frame_is_rendered() {
     let o = automoma(&dir, &["run", "p.toml", "--quiet", "--cache", "c"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let out = dir.join("out");
-    let info: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("lerobot/summit_franka/meta/info.json")).unwrap()).unwrap();
+    let info: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("lerobot/summit_franka/meta/info.json")).unwrap()).unwrap();
     for f in ["observation.images.head", "observation.images.wrist", "observation.images.wrist_depth"] {
         assert_eq!(info["features"][f]["dtype"], "image", "{f}: {}", info["features"]);
     }
@@ -217,7 +256,11 @@ fn check_episodes(rel: &Path, episodes: usize, steps: usize) {
             // Steps are float32: the state read back is within a float32 rounding of the
             // planner's, and poses through it within a few of those.
             assert!(ee.iter().zip(&got_ee).all(|(a, b)| (a - b).abs() < 2e-5), "ee_pose of episode {k} step {t}");
-            assert!(tp.iter().zip(&rows(column::<FixedSizeListArray>(s, "object_tip_pose"), row)).all(|(a, b)| (a - b).abs() < 2e-5));
+            assert!(
+                tp.iter()
+                    .zip(&rows(column::<FixedSizeListArray>(s, "object_tip_pose"), row))
+                    .all(|(a, b)| (a - b).abs() < 2e-5)
+            );
             let d = ((tp[0] - place[0]).powi(2) + (tp[1] - place[1]).powi(2) + (tp[2] - place[2]).powi(2)).sqrt();
             assert!(d <= 0.01 + 2e-5, "tip {d} m from the placement at episode {k} step {t}");
             let last = t + 1 == lengths.value(k) as usize;
@@ -270,7 +313,8 @@ fn check_renders(rel: &Path, episodes: usize) {
                 }
                 // The wrist camera looks at the handle it holds.
                 let k = ep.value(r) as usize;
-                let info: automoma::render::RenderRecord = serde_json::from_slice(&std::fs::read(rel.join(info_paths.value(k))).unwrap()).unwrap();
+                let info: automoma::render::RenderRecord =
+                    serde_json::from_slice(&std::fs::read(rel.join(info_paths.value(k))).unwrap()).unwrap();
                 let handle = format!("object/{}", handles.value(k));
                 let Some(seg) = info.segments.iter().find(|s| s.name == handle) else { continue };
                 let model = Model::from_urdf_file(&rel.join(urdfs.value(k))).unwrap();
@@ -289,7 +333,11 @@ fn check_renders(rel: &Path, episodes: usize) {
                     if segs.value(p) as u32 != seg.id {
                         continue;
                     }
-                    let w = nalgebra::Point3::new(xyz.value(3 * p) as f64, xyz.value(3 * p + 1) as f64, xyz.value(3 * p + 2) as f64);
+                    let w = nalgebra::Point3::new(
+                        xyz.value(3 * p) as f64,
+                        xyz.value(3 * p + 1) as f64,
+                        xyz.value(3 * p + 2) as f64,
+                    );
                     let l = inv * w;
                     let inside = (0..3).all(|a| l[a] >= lo[a] - 0.01 && l[a] <= hi[a] + 0.01);
                     assert!(inside, "a point labelled {handle} is {l:?} in its frame, outside {lo:?}..{hi:?}");
@@ -308,4 +356,3 @@ fn check_renders(rel: &Path, episodes: usize) {
     }
     assert!(checked > 0, "no wrist image showed the handle");
 }
-

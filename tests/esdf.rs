@@ -17,7 +17,8 @@ fn solids() -> Vec<TriMesh> {
     let scene = Scene::load(&root.join("assets/scenes/demo_kitchen_tight.toml")).unwrap();
     let mut out: Vec<TriMesh> = scene.solids.iter().map(|s| s.mesh.clone()).collect();
     // The Sektion carcass's real convex pieces, placed as in the scene: meshes, not boxes.
-    let cab = Model::from_urdf_file(&root.join("../shared/assets/objects/sektion_cabinet/sektion_cabinet.urdf")).unwrap();
+    let cab =
+        Model::from_urdf_file(&root.join("../shared/assets/objects/sektion_cabinet/sektion_cabinet.urdf")).unwrap();
     let place = scene.placement("sektion").unwrap();
     let carcass = &cab.links[cab.link("sektion").unwrap()];
     for g in &carcass.collisions {
@@ -30,7 +31,8 @@ fn solids() -> Vec<TriMesh> {
 
 fn parry(m: &TriMesh) -> ParryMesh {
     let v: Vec<Vec3> = m.vertices.iter().map(|p| Vec3::new(p.x as f32, p.y as f32, p.z as f32)).collect();
-    ParryMesh::with_flags(v, m.triangles.clone(), TriMeshFlags::ORIENTED | TriMeshFlags::MERGE_DUPLICATE_VERTICES).unwrap()
+    ParryMesh::with_flags(v, m.triangles.clone(), TriMeshFlags::ORIENTED | TriMeshFlags::MERGE_DUPLICATE_VERTICES)
+        .unwrap()
 }
 
 #[test]
@@ -49,14 +51,22 @@ fn esdf_matches_parry_within_one_voxel_with_the_right_sign() {
     let (lo, hi) = (grid.origin, grid.max());
     let (mut checked, mut inside_points, mut worst) = (0, 0, 0.0f64);
     for _ in 0..2000 {
-        let p = Point3::new(lo.x + 0.1 + rnd() * (hi.x - lo.x - 0.2), lo.y + 0.1 + rnd() * (hi.y - lo.y - 0.2), lo.z + 0.1 + rnd() * (hi.z - lo.z - 0.2));
+        let p = Point3::new(
+            lo.x + 0.1 + rnd() * (hi.x - lo.x - 0.2),
+            lo.y + 0.1 + rnd() * (hi.y - lo.y - 0.2),
+            lo.z + 0.1 + rnd() * (hi.z - lo.z - 0.2),
+        );
         let q = Vec3::new(p.x as f32, p.y as f32, p.z as f32);
         let inside = shapes.iter().any(|s| s.contains_local_point(q));
         let (got, _) = e.sample(&p);
         if inside {
             inside_points += 1;
             // Inside the union: negative, and at least as deep as inside any one solid.
-            let own = shapes.iter().filter(|s| s.contains_local_point(q)).map(|s| s.distance_to_local_point(q, false) as f64).fold(0.0, f64::max);
+            let own = shapes
+                .iter()
+                .filter(|s| s.contains_local_point(q))
+                .map(|s| s.distance_to_local_point(q, false) as f64)
+                .fold(0.0, f64::max);
             if own > voxel {
                 assert!(got < 0.0, "{p}: inside, esdf {got}");
                 assert!(-got >= own - voxel, "{p}: depth {own}, esdf {got}");

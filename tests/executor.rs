@@ -247,7 +247,11 @@ impl automoma::stage::Stage for Probe {
     fn device_bound(&self) -> bool {
         self.device
     }
-    fn run(&self, job: &automoma::stage::Job<'_>, out: &automoma::stage::OutputDir) -> Result<(), automoma::stage::StageError> {
+    fn run(
+        &self,
+        job: &automoma::stage::Job<'_>,
+        out: &automoma::stage::OutputDir,
+    ) -> Result<(), automoma::stage::StageError> {
         use std::sync::atomic::Ordering::SeqCst;
         let now = RUNNING.fetch_add(1, SeqCst) + 1;
         PEAK.fetch_max(now, SeqCst);

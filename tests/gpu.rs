@@ -45,14 +45,17 @@ enabled = false
 fn gpu_kernel_matches_the_cpu_backend() {
     let gpu = Gpu::new(true).expect("a wgpu adapter (CI installs Mesa's software ones)");
     eprintln!("adapter: {}", gpu.adapter);
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/automoma-tests").join(format!("gpu-{}", std::process::id()));
+    let dir =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("target/automoma-tests").join(format!("gpu-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     std::fs::write(dir.join("p.toml"), PIPELINE).unwrap();
     let spec = Spec::load(&dir.join("p.toml")).unwrap();
     let graph = automoma::plan::expand(&spec).unwrap();
     let cache = Cache::open(&dir.join("cache"), Access::Build).unwrap();
-    let report = automoma::exec::run(&graph, &Registry::builtin(), &cache, &RunOptions { jobs: 2, export_to: None }, &Silent).unwrap();
+    let report =
+        automoma::exec::run(&graph, &Registry::builtin(), &cache, &RunOptions { jobs: 2, export_to: None }, &Silent)
+            .unwrap();
     let mut views = Vec::new();
     let mut files = |id: &str| -> PathBuf {
         let key = report.by_id(id).and_then(|a| a.key).unwrap_or_else(|| panic!("{id} not built"));
@@ -66,9 +69,20 @@ fn gpu_kernel_matches_the_cpu_backend() {
     let rob_sph = files("spheres/robot/summit_franka");
     let esdf = files("esdf/k/sektion/door_right_joint/0.0..1.2");
     let ik = files("ik/door/summit_franka/sektion/k/1.2");
-    let problems = automoma::problem::from_files(&akr, &akr_sph.join("spheres.json"), &rob_sph.join("spheres.json"), &esdf.join("esdf.json"), &esdf.join("esdf.f32")).unwrap();
+    let problems = automoma::problem::from_files(
+        &akr,
+        &akr_sph.join("spheres.json"),
+        &rob_sph.join("spheres.json"),
+        &esdf.join("esdf.json"),
+        &esdf.join("esdf.f32"),
+    )
+    .unwrap();
     let rec: automoma::ik::IkRecord = serde_json::from_slice(&std::fs::read(ik.join("ik.json")).unwrap()).unwrap();
-    let sols = rec.grasps.iter().find(|g| !g.start.clusters.is_empty() && !g.goal.clusters.is_empty()).expect("IK found a grasp with solutions");
+    let sols = rec
+        .grasps
+        .iter()
+        .find(|g| !g.start.clusters.is_empty() && !g.goal.clusters.is_empty())
+        .expect("IK found a grasp with solutions");
     let p = &problems[sols.grasp];
     // Configurations along straight lines between start and goal solutions (near the cabinet,
     // with contacts), plus perturbed ones that collide for sure.
@@ -90,7 +104,8 @@ fn gpu_kernel_matches_the_cpu_backend() {
         }
     }
     // The planner's scales (trajopt).
-    let s = Scales { tip_position: 300.0, tip_rotation: 100.0, collision: 30.0, activation: 0.03, pair_activation: 0.01 };
+    let s =
+        Scales { tip_position: 300.0, tip_rotation: 100.0, collision: 30.0, activation: 0.03, pair_activation: 0.01 };
     let ev = Evaluator::new(&gpu, p, &s).unwrap();
     let got = ev.eval(&configs).unwrap();
     assert_eq!(got.len(), configs.len());
@@ -122,7 +137,10 @@ fn gpu_kernel_matches_the_cpu_backend() {
             contacts += 1;
         }
     }
-    eprintln!("{} configurations ({contacts} with cost); worst relative cost error {worst_cost:.2e}, gradient {worst_g:.2e}", configs.len());
+    eprintln!(
+        "{} configurations ({contacts} with cost); worst relative cost error {worst_cost:.2e}, gradient {worst_g:.2e}",
+        configs.len()
+    );
     assert!(contacts > configs.len() / 4, "the sample exercises the contact terms ({contacts})");
     assert!(worst_cost < 5e-3, "cost differs by {worst_cost}");
     assert!(h_off * 20 <= configs.len(), "{h_off} of {} Gauss-Newton matrices differ", configs.len());
@@ -131,17 +149,30 @@ fn gpu_kernel_matches_the_cpu_backend() {
     // Both backends plan the task's start/goal pairs: the GPU's batched optimisation finds valid
     // trajectories too (each checked on the CPU in f64 by the same post-processing), and gives
     // the same ones when run again.
-    let cfg = automoma::trajopt::TrajConfig { steps: 32, iterations: 100, margin_m: 0.01, dt_s: 0.05, max_tip_translation_m: 0.01, max_tip_rotation_rad: 0.05 };
+    let cfg = automoma::trajopt::TrajConfig {
+        steps: 32,
+        iterations: 100,
+        margin_m: 0.01,
+        dt_s: 0.05,
+        max_tip_translation_m: 0.01,
+        max_tip_rotation_rad: 0.05,
+    };
     let todo = automoma::trajopt::pairs(&rec, &p.record.weights, 4);
     let jobs: Vec<automoma::trajopt::PairJob<'_>> = todo
         .iter()
         .enumerate()
         .map(|(k, &(g, i, j))| {
             let sols = rec.grasps.iter().find(|s| s.grasp == g).unwrap();
-            automoma::trajopt::PairJob { p: &problems[g], start: &sols.start.clusters[i], goal: &sols.goal.clusters[j], seed: k as u64 }
+            automoma::trajopt::PairJob {
+                p: &problems[g],
+                start: &sols.start.clusters[i],
+                goal: &sols.goal.clusters[j],
+                seed: k as u64,
+            }
         })
         .collect();
-    let cpu: Vec<_> = jobs.iter().map(|j| automoma::trajopt::plan_pair(j.p, j.start, j.goal, &cfg, 1, j.seed)).collect();
+    let cpu: Vec<_> =
+        jobs.iter().map(|j| automoma::trajopt::plan_pair(j.p, j.start, j.goal, &cfg, 1, j.seed)).collect();
     let on_gpu = automoma::trajopt::plan_pairs_on(&gpu, &jobs, &cfg, 1).unwrap();
     let valid = |r: &[automoma::trajopt::Planned]| r.iter().filter(|(t, _)| t.is_ok()).count();
     eprintln!("pairs {}: valid on the CPU {}, on the GPU {}", jobs.len(), valid(&cpu), valid(&on_gpu));

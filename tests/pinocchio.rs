@@ -31,7 +31,8 @@ fn check(robot: &str, object: &str, joint: &str, handle: &str) {
     let full = Model::from_urdf_file(&root().join("../shared/assets").join(object)).unwrap();
     let obj = freeze(&full, &|n| n == joint, &HashMap::new()).unwrap();
     let h = obj.link(handle).unwrap();
-    let grasp = obj.fk(&[0.0]).unwrap()[h] * nalgebra::Isometry3::new(nalgebra::Vector3::new(0.0, 0.0, -0.02), nalgebra::Vector3::new(0.0, 1.2, 0.3));
+    let grasp = obj.fk(&[0.0]).unwrap()[h]
+        * nalgebra::Isometry3::new(nalgebra::Vector3::new(0.0, 0.0, -0.02), nalgebra::Vector3::new(0.0, 1.2, 0.3));
     let akr = Akr::assemble(&r.planned, &r.tcp_link, &obj, handle, &grasp, &[0.0]).unwrap();
     let m = &akr.model;
     let dir = tempfile::tempdir().unwrap();
@@ -66,12 +67,19 @@ fn check(robot: &str, object: &str, joint: &str, handle: &str) {
         }
         let jac = m.jacobian(&q, akr.tip).unwrap();
         let rows: Vec<Vec<f64>> = (0..6).map(|r| (0..m.dof()).map(|c| jac[(r, c)]).collect()).collect();
-        let qmap: serde_json::Map<String, serde_json::Value> = names.iter().zip(&q).map(|(n, v)| (n.clone(), serde_json::json!(v))).collect();
+        let qmap: serde_json::Map<String, serde_json::Value> =
+            names.iter().zip(&q).map(|(n, v)| (n.clone(), serde_json::json!(v))).collect();
         samples.push(serde_json::json!({ "q": qmap, "poses": frames, "tip": m.links[akr.tip].name, "jacobian": rows }));
     }
     let json = dir.path().join("samples.json");
-    std::fs::write(&json, serde_json::to_vec(&serde_json::json!({ "joints": names, "samples": samples })).unwrap()).unwrap();
-    let out = Command::new("python3").arg(root().join("tests/python/pinocchio_check.py")).arg(&urdf).arg(&json).output().unwrap();
+    std::fs::write(&json, serde_json::to_vec(&serde_json::json!({ "joints": names, "samples": samples })).unwrap())
+        .unwrap();
+    let out = Command::new("python3")
+        .arg(root().join("tests/python/pinocchio_check.py"))
+        .arg(&urdf)
+        .arg(&json)
+        .output()
+        .unwrap();
     let report = String::from_utf8_lossy(&out.stdout);
     eprintln!("{robot} + {object} ({joint}): {report}");
     assert!(out.status.success(), "pinocchio disagrees: {report}\n{}", String::from_utf8_lossy(&out.stderr));

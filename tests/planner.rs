@@ -79,8 +79,15 @@ fn run(dir: &Path, cache: &str, jobs: &str) -> serde_json::Value {
 
 /// An artefact's files, read from the cache.
 fn files(dir: &Path, cache: &str, r: &serde_json::Value, id: &str) -> std::collections::BTreeMap<String, PathBuf> {
-    let key = r["artefacts"].as_array().unwrap().iter().find(|a| a["id"] == id).unwrap_or_else(|| panic!("no {id}"))["key"].as_str().unwrap().to_string();
-    let entry: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join(cache).join("ac").join(&key[..2]).join(format!("{key}.json"))).unwrap()).unwrap();
+    let key =
+        r["artefacts"].as_array().unwrap().iter().find(|a| a["id"] == id).unwrap_or_else(|| panic!("no {id}"))["key"]
+            .as_str()
+            .unwrap()
+            .to_string();
+    let entry: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(dir.join(cache).join("ac").join(&key[..2]).join(format!("{key}.json"))).unwrap(),
+    )
+    .unwrap();
     let view = dir.join("view").join(&key[..16]);
     entry["outputs"]
         .as_array()
@@ -103,9 +110,21 @@ fn json<T: serde::de::DeserializeOwned>(p: &Path) -> T {
 /// Checked independently of the planner, at every sample of `xs` (AKR model `m`): the robot's
 /// spheres clear the field on disk by the 1 cm margin (the gripper with its slack), every joint
 /// is within its limits, and finite differences respect the velocity and acceleration bounds.
-fn robot_clear_and_within_limits(m: &Model, rec: &AkrRecord, robot_spheres: &SphereSet, field: &Esdf, xs: &[Vec<f64>], dt: f64) {
+fn robot_clear_and_within_limits(
+    m: &Model,
+    rec: &AkrRecord,
+    robot_spheres: &SphereSet,
+    field: &Esdf,
+    xs: &[Vec<f64>],
+    dt: f64,
+) {
     // The gripper is every link rigid with the TCP (the same moving joints above it).
-    let moving_above = |l: usize| -> Vec<usize> { m.path_to(l).into_iter().filter(|&j| !matches!(m.joints[j].source, automoma::kinematics::Source::None)).collect() };
+    let moving_above = |l: usize| -> Vec<usize> {
+        m.path_to(l)
+            .into_iter()
+            .filter(|&j| !matches!(m.joints[j].source, automoma::kinematics::Source::None))
+            .collect()
+    };
     let tcp = moving_above(m.link(&rec.tcp_link).unwrap());
     for (k, x) in xs.iter().enumerate() {
         let poses = m.fk(x).unwrap();
@@ -121,10 +140,17 @@ fn robot_clear_and_within_limits(m: &Model, rec: &AkrRecord, robot_spheres: &Sph
         for i in 0..x.len() {
             assert!(x[i] >= rec.lower[i] - 1e-9 && x[i] <= rec.upper[i] + 1e-9);
             if k >= 1 {
-                assert!(((x[i] - xs[k - 1][i]) / dt).abs() <= rec.velocity[i] * (1.0 + 1e-6), "step {k}: joint {i} velocity");
+                assert!(
+                    ((x[i] - xs[k - 1][i]) / dt).abs() <= rec.velocity[i] * (1.0 + 1e-6),
+                    "step {k}: joint {i} velocity"
+                );
             }
             if k >= 2 {
-                assert!(((x[i] - 2.0 * xs[k - 1][i] + xs[k - 2][i]) / (dt * dt)).abs() <= rec.acceleration[i] * (1.0 + 1e-6), "step {k}: joint {i} acceleration");
+                assert!(
+                    ((x[i] - 2.0 * xs[k - 1][i] + xs[k - 2][i]) / (dt * dt)).abs()
+                        <= rec.acceleration[i] * (1.0 + 1e-6),
+                    "step {k}: joint {i} acceleration"
+                );
             }
         }
     }
@@ -180,12 +206,15 @@ fn a_can_is_picked_from_the_counter_and_placed_on_the_shelf() {
     assert!((gt.z - 1.1).abs() < 0.003 && gt.x > 0.2 && gt.x < 1.0 && gt.y > 2.7 && gt.y < 3.0, "goal {gt}");
     assert!((goal.rotation * nalgebra::Vector3::z()).z > 0.999, "upright");
     let robot_spheres: SphereSet = json(&files(&dir, "cache", &r, "spheres/robot/summit_franka")["spheres.json"]);
-    let tset: automoma::trajopt::TrajectorySet = json(&files(&dir, "cache", &r, &format!("trajectories/{id}"))["trajectories.json"]);
+    let tset: automoma::trajopt::TrajectorySet =
+        json(&files(&dir, "cache", &r, &format!("trajectories/{id}"))["trajectories.json"]);
     assert!(tset.valid >= 2, "valid {} of {}: {:?}", tset.valid, tset.attempted, tset.rejected);
     // The can's collision mesh, and the scene's solid boxes (all axis-aligned here).
     let can = Model::from_urdf_file(&files(&dir, "cache", &r, "scale_object/can")["object.urdf"]).unwrap();
     let can_mesh = automoma::object::merge("body", &can.links[can.root].collisions).unwrap().unwrap();
-    let scene = automoma::scene::Scene::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenes/pick_kitchen.toml")).unwrap();
+    let scene =
+        automoma::scene::Scene::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenes/pick_kitchen.toml"))
+            .unwrap();
     let boxes: Vec<(parry3d::math::Pose, parry3d::shape::Cuboid)> = scene
         .solids
         .iter()
@@ -193,13 +222,27 @@ fn a_can_is_picked_from_the_counter_and_placed_on_the_shelf() {
         .filter(|(_, hi)| hi.z > 1e-3)
         .map(|(lo, hi)| {
             let (c, h) = ((lo.coords + hi.coords) / 2.0, (hi.coords - lo.coords) / 2.0);
-            (parry3d::math::Pose::translation(c.x as f32, c.y as f32, c.z as f32), parry3d::shape::Cuboid::new(parry3d::math::Vector::new(h.x as f32, h.y as f32, h.z as f32)))
+            (
+                parry3d::math::Pose::translation(c.x as f32, c.y as f32, c.z as f32),
+                parry3d::shape::Cuboid::new(parry3d::math::Vector::new(h.x as f32, h.y as f32, h.z as f32)),
+            )
         })
         .collect();
     let deepest = |at: &Isometry3<f64>| -> f64 {
-        let pts: Vec<parry3d::math::Vector> = can_mesh.vertices.iter().map(|v| at * v).map(|p| parry3d::math::Vector::new(p.x as f32, p.y as f32, p.z as f32)).collect();
+        let pts: Vec<parry3d::math::Vector> = can_mesh
+            .vertices
+            .iter()
+            .map(|v| at * v)
+            .map(|p| parry3d::math::Vector::new(p.x as f32, p.y as f32, p.z as f32))
+            .collect();
         let hull = parry3d::shape::ConvexPolyhedron::from_convex_hull(&pts).unwrap();
-        boxes.iter().filter_map(|(pose, b)| parry3d::query::contact(&parry3d::math::Pose::IDENTITY, &hull, pose, b, 0.0).unwrap()).map(|c| -c.dist as f64).fold(0.0, f64::max)
+        boxes
+            .iter()
+            .filter_map(|(pose, b)| {
+                parry3d::query::contact(&parry3d::math::Pose::IDENTITY, &hull, pose, b, 0.0).unwrap()
+            })
+            .map(|c| -c.dist as f64)
+            .fold(0.0, f64::max)
     };
     // The check sees penetration: the can sunk 2 cm into the counter.
     let sunk = deepest(&(Translation3::new(0.0, 0.0, -0.02) * start));
@@ -219,14 +262,23 @@ fn a_can_is_picked_from_the_counter_and_placed_on_the_shelf() {
         }
         // Before and after, the hand stands off by at least 5 cm.
         let off = |a: usize, b: usize| (at(a)[tcp].translation.vector - at(b)[tcp].translation.vector).norm();
-        assert!(off(0, first) >= 0.05 && off(xs.len() - 1, last) >= 0.05, "approach {} m, retreat {} m", off(0, first), off(xs.len() - 1, last));
+        assert!(
+            off(0, first) >= 0.05 && off(xs.len() - 1, last) >= 0.05,
+            "approach {} m, retreat {} m",
+            off(0, first),
+            off(xs.len() - 1, last)
+        );
         // While held the can's mesh never enters a solid by more than its spheres' fit
         // tolerance (it may graze its support as it lifts off and is set down).
         let mut worst: f64 = 0.0;
         for k in first..=last {
             worst = worst.max(deepest(&at(k)[tip]));
         }
-        eprintln!("trajectory of grasp {}: {} samples, the can enters a solid by at most {worst:.4} m", t.grasp, xs.len());
+        eprintln!(
+            "trajectory of grasp {}: {} samples, the can enters a solid by at most {worst:.4} m",
+            t.grasp,
+            xs.len()
+        );
         assert!(worst <= automoma::collision::CARRIED_TOLERANCE_M + 1e-3, "the can enters a solid by {worst} m");
         robot_clear_and_within_limits(&m, &rec, &robot_spheres, &field, xs, tset.dt_s);
     }
@@ -351,12 +403,16 @@ fn a_cabinet_door_is_opened_then_the_can_inside_is_picked_and_placed() {
     let dir = scratch("sequence");
     std::fs::write(dir.join("p.toml"), SEQUENCE).unwrap();
     let r = run(&dir, "cache", "2");
-    let set: automoma::trajopt::TrajectorySet = json(&files(&dir, "cache", &r, "trajectories/fetch/summit_franka/k")["trajectories.json"]);
+    let set: automoma::trajopt::TrajectorySet =
+        json(&files(&dir, "cache", &r, "trajectories/fetch/summit_franka/k")["trajectories.json"]);
     assert!(set.valid >= 2, "valid {} of {}: {:?}", set.valid, set.attempted, set.rejected);
     // The report counts sequences, not their steps.
     assert_eq!(r["trajectories"]["valid"].as_u64().unwrap() as usize, set.valid);
     assert_eq!(set.joints.last().map(String::as_str), Some("step0/object/door_right_joint"));
-    let (door_akr, can_akr) = (files(&dir, "cache", &r, "akr/summit_franka/sektion/door_right_nob_link"), files(&dir, "cache", &r, "akr/summit_franka/soup_can/body"));
+    let (door_akr, can_akr) = (
+        files(&dir, "cache", &r, "akr/summit_franka/sektion/door_right_nob_link"),
+        files(&dir, "cache", &r, "akr/summit_franka/soup_can/body"),
+    );
     let recs: [AkrRecord; 2] = [json(&door_akr["akr.json"]), json(&can_akr["akr.json"])];
     let field = |id: &str| -> (EsdfHeader, Esdf) {
         let f = files(&dir, "cache", &r, id);
@@ -364,15 +420,26 @@ fn a_cabinet_door_is_opened_then_the_can_inside_is_picked_and_placed() {
         let e = Esdf::from_parts(&h, &std::fs::read(&f["esdf.f32"]).unwrap()).unwrap();
         (h, e)
     };
-    let fields = [field("esdf/k/sektion/door_right_joint/0.0..1.5/with=soup_can"), field("esdf/k/soup_can/to=table_top/with=sektion@door_right_joint=1.5")];
+    let fields = [
+        field("esdf/k/sektion/door_right_joint/0.0..1.5/with=soup_can"),
+        field("esdf/k/soup_can/to=table_top/with=sektion@door_right_joint=1.5"),
+    ];
     // The door step's field holds the can where it stands; the pick's holds the door open.
     let sektion = Model::from_urdf_file(&files(&dir, "cache", &r, "scale_object/sektion")["object.urdf"]).unwrap();
-    let scene = automoma::scene::Scene::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenes/cabinet_pick.toml")).unwrap();
+    let scene =
+        automoma::scene::Scene::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenes/cabinet_pick.toml"))
+            .unwrap();
     let door_centre = |q: f64| {
         let mut x = vec![0.0; sektion.dof()];
-        let automoma::kinematics::Source::Active(qi) = sektion.joints[sektion.joint("door_right_joint").unwrap()].source else { panic!("the door joint moves") };
+        let automoma::kinematics::Source::Active(qi) =
+            sektion.joints[sektion.joint("door_right_joint").unwrap()].source
+        else {
+            panic!("the door joint moves")
+        };
         x[qi] = q;
-        scene.placement("sektion").unwrap() * sektion.fk(&x).unwrap()[sektion.link("door_right_link").unwrap()] * Point3::new(0.0, -0.185, 0.0)
+        scene.placement("sektion").unwrap()
+            * sektion.fk(&x).unwrap()[sektion.link("door_right_link").unwrap()]
+            * Point3::new(0.0, -0.185, 0.0)
     };
     let (open, closed) = (fields[1].1.sample(&door_centre(1.5)).0, fields[1].1.sample(&door_centre(0.0)).0);
     assert!(open < 0.01 && closed > 0.05, "the pick's field at the open door {open} m, where it was closed {closed} m");
@@ -385,17 +452,31 @@ fn a_cabinet_door_is_opened_then_the_can_inside_is_picked_and_placed() {
     for t in &set.trajectories {
         let steps = t.step_per_sample();
         let held = t.grasp_per_sample();
-        assert!(steps.windows(2).all(|w| w[0] <= w[1]) && steps[0] == 0 && *steps.last().unwrap() == 1, "steps in order");
+        assert!(
+            steps.windows(2).all(|w| w[0] <= w[1]) && steps[0] == 0 && *steps.last().unwrap() == 1,
+            "steps in order"
+        );
         // Opening holds the door, then lets go; the pick lets go of nothing it does not hold.
         let kinds: Vec<(usize, bool)> = t.segments.iter().map(|s| (s.step, s.grasp.is_some())).collect();
-        assert_eq!(kinds, [(0, true), (0, false), (1, false), (1, true), (1, false)], "open, let go, move and approach, carry, retreat");
+        assert_eq!(
+            kinds,
+            [(0, true), (0, false), (1, false), (1, true), (1, false)],
+            "open, let go, move and approach, carry, retreat"
+        );
         // One continuous motion: the robot's velocity and acceleration bounds hold across the
         // junctions of the steps.
         for k in 2..t.positions.len() {
             let (a, b, c) = (&t.positions[k - 2], &t.positions[k - 1], &t.positions[k]);
             for d in 0..robot {
-                assert!(((c[d] - b[d]) / set.dt_s).abs() <= recs[0].velocity[d] * (1.0 + 1e-6), "sample {k}: DoF {d} velocity");
-                assert!(((c[d] - 2.0 * b[d] + a[d]) / (set.dt_s * set.dt_s)).abs() <= recs[0].acceleration[d] * (1.0 + 1e-6), "sample {k}: DoF {d} acceleration");
+                assert!(
+                    ((c[d] - b[d]) / set.dt_s).abs() <= recs[0].velocity[d] * (1.0 + 1e-6),
+                    "sample {k}: DoF {d} velocity"
+                );
+                assert!(
+                    ((c[d] - 2.0 * b[d] + a[d]) / (set.dt_s * set.dt_s)).abs()
+                        <= recs[0].acceleration[d] * (1.0 + 1e-6),
+                    "sample {k}: DoF {d} acceleration"
+                );
             }
         }
         for k in 0..2 {
@@ -410,17 +491,33 @@ fn a_cabinet_door_is_opened_then_the_can_inside_is_picked_and_placed() {
             if k == 0 {
                 // The door opens from closed to 1.5 rad with the cabinet standing still, and
                 // stays open for the rest of the episode.
-                assert!(xs[0][robot].abs() < 1e-9 && (xs[last][robot] - 1.5).abs() < 1e-6, "door {} -> {}", xs[0][robot], xs[last][robot]);
+                assert!(
+                    xs[0][robot].abs() < 1e-9 && (xs[last][robot] - 1.5).abs() < 1e-6,
+                    "door {} -> {}",
+                    xs[0][robot],
+                    xs[last][robot]
+                );
                 for &i in &held_samples {
                     let d = door_place.inverse() * m.fk(&xs[i]).unwrap()[tip];
-                    assert!(d.translation.vector.norm() <= 0.01 && d.rotation.angle() <= 0.05, "sample {}: the cabinet moved {d}", samples[i]);
+                    assert!(
+                        d.translation.vector.norm() <= 0.01 && d.rotation.angle() <= 0.05,
+                        "sample {}: the cabinet moved {d}",
+                        samples[i]
+                    );
                 }
-                assert!(t.positions.iter().skip(samples[last]).all(|x| (x[robot] - 1.5).abs() < 1e-6), "the door stays open");
+                assert!(
+                    t.positions.iter().skip(samples[last]).all(|x| (x[robot] - 1.5).abs() < 1e-6),
+                    "the door stays open"
+                );
             } else {
                 // The hand takes the can where it stands and sets it down at its goal.
                 for (i, want) in [(first, &can_start), (last, &can_goal)] {
                     let d = want.inverse() * m.fk(&xs[i]).unwrap()[tip];
-                    assert!(d.translation.vector.norm() < 0.01 && d.rotation.angle() < 0.05, "sample {}: the can is {d} off", samples[i]);
+                    assert!(
+                        d.translation.vector.norm() < 0.01 && d.rotation.angle() < 0.05,
+                        "sample {}: the can is {d} off",
+                        samples[i]
+                    );
                 }
             }
             // Clear of its own step's world (for the pick, the open door is in it).
@@ -434,11 +531,19 @@ fn a_cabinet_door_is_opened_then_the_can_inside_is_picked_and_placed() {
     let kinds = eps[0].column_by_name("task_kind").unwrap().as_any().downcast_ref::<StringArray>().unwrap();
     let said = eps[0].column_by_name("instruction").unwrap().as_any().downcast_ref::<StringArray>().unwrap();
     assert_eq!(kinds.len(), set.valid);
-    assert!((0..kinds.len()).all(|i| kinds.value(i) == "sequence" && said.value(i).contains(", then pick up the soup_can and place it on the table_top")), "{}", said.value(0));
+    assert!(
+        (0..kinds.len()).all(|i| kinds.value(i) == "sequence"
+            && said.value(i).contains(", then pick up the soup_can and place it on the table_top")),
+        "{}",
+        said.value(0)
+    );
     let steps = automoma::dataset::read_parquet(&dir.join("out/steps/summit_franka/part-00000.parquet")).unwrap();
     let mut seen = std::collections::BTreeSet::new();
     for b in &steps {
-        let (st, gr) = (b.column_by_name("step").unwrap().as_any().downcast_ref::<Int32Array>().unwrap(), b.column_by_name("grasp").unwrap().as_any().downcast_ref::<Int32Array>().unwrap());
+        let (st, gr) = (
+            b.column_by_name("step").unwrap().as_any().downcast_ref::<Int32Array>().unwrap(),
+            b.column_by_name("grasp").unwrap().as_any().downcast_ref::<Int32Array>().unwrap(),
+        );
         seen.extend((0..b.num_rows()).map(|i| (st.value(i), gr.value(i) >= 0)));
     }
     assert_eq!(seen.into_iter().collect::<Vec<_>>(), [(0, false), (0, true), (1, false), (1, true)]);
@@ -447,7 +552,10 @@ fn a_cabinet_door_is_opened_then_the_can_inside_is_picked_and_placed() {
     // Rendered: the cabinet and the can are drawn by their steps' AKRs, so they move.
     let rec: serde_json::Value = json(&files(&dir, "cache", &r, "render/fetch/summit_franka/k")["render.json"]);
     let segs: Vec<&str> = rec["segments"].as_array().unwrap().iter().map(|s| s["name"].as_str().unwrap()).collect();
-    assert!(segs.contains(&"soup_can/body") && segs.contains(&"sektion/door_right_link") && segs.contains(&"panda_hand"), "{segs:?}");
+    assert!(
+        segs.contains(&"soup_can/body") && segs.contains(&"sektion/door_right_link") && segs.contains(&"panda_hand"),
+        "{segs:?}"
+    );
     assert!(!segs.iter().any(|s| s.starts_with("object/")), "{segs:?}");
     assert!(rec["frames"].as_u64().unwrap() >= 2 * set.valid as u64 * 4, "{}", rec["frames"]);
     // The readers users have read it all: DuckDB, polars, pyarrow, LeRobot's loader, and the
@@ -457,7 +565,10 @@ fn a_cabinet_door_is_opened_then_the_can_inside_is_picked_and_placed() {
     // From an empty cache on one thread: the same sequences, byte for byte.
     let r2 = run(&dir, "cache2", "1");
     let id = "trajectories/fetch/summit_franka/k";
-    assert_eq!(std::fs::read(&files(&dir, "cache", &r, id)["trajectories.json"]).unwrap(), std::fs::read(&files(&dir, "cache2", &r2, id)["trajectories.json"]).unwrap());
+    assert_eq!(
+        std::fs::read(&files(&dir, "cache", &r, id)["trajectories.json"]).unwrap(),
+        std::fs::read(&files(&dir, "cache2", &r2, id)["trajectories.json"]).unwrap()
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -467,7 +578,15 @@ fn a_dishwasher_door_opens_with_a_grasp_switch() {
     std::fs::write(dir.join("p.toml"), DISHWASHER).unwrap();
     let r = run(&dir, "cache", "2");
     let ik: serde_json::Value = json(&files(&dir, "cache", &r, "ik/open/summit_franka/dw/k/1.2")["ik.json"]);
-    let both = ik["grasps"].as_array().unwrap().iter().filter(|g| !g["start"]["clusters"].as_array().unwrap().is_empty() && !g["goal"]["clusters"].as_array().unwrap().is_empty()).count();
+    let both = ik["grasps"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|g| {
+            !g["start"]["clusters"].as_array().unwrap().is_empty()
+                && !g["goal"]["clusters"].as_array().unwrap().is_empty()
+        })
+        .count();
     assert_eq!(both, 0, "a single grasp reaches start and goal: no switch needed");
     let akr = files(&dir, "cache", &r, "akr/summit_franka/dw/door_handle_link");
     let rec: AkrRecord = json(&akr["akr.json"]);
@@ -476,7 +595,8 @@ fn a_dishwasher_door_opens_with_a_grasp_switch() {
     let field = Esdf::from_parts(&header, &std::fs::read(&ev["esdf.f32"]).unwrap()).unwrap();
     let placement = iso_of(&header.placement);
     let robot_spheres: SphereSet = json(&files(&dir, "cache", &r, "spheres/robot/summit_franka")["spheres.json"]);
-    let tset: automoma::trajopt::TrajectorySet = json(&files(&dir, "cache", &r, "trajectories/open/summit_franka/dw/k/1.2")["trajectories.json"]);
+    let tset: automoma::trajopt::TrajectorySet =
+        json(&files(&dir, "cache", &r, "trajectories/open/summit_franka/dw/k/1.2")["trajectories.json"]);
     assert!(tset.valid >= 1, "no valid switched trajectory: {:?}", tset.rejected);
     let obj = rec.base + rec.arm;
     let model = |g: usize| Model::from_urdf_file(&akr[&format!("akr_{g}.urdf")]).unwrap();
@@ -503,12 +623,16 @@ fn a_dishwasher_door_opens_with_a_grasp_switch() {
         let state = t.segments[1].object_state.clone().unwrap();
         let h1 = m1.fk(&xs[released - 1]).unwrap()[handle];
         let h2 = m2.fk(&xs[regrasp]).unwrap()[handle];
-        assert!((h1.translation.vector - h2.translation.vector).norm() < 0.01 && h1.rotation.angle_to(&h2.rotation) < 0.05, "re-grasped elsewhere: {h1} vs {h2}");
+        assert!(
+            (h1.translation.vector - h2.translation.vector).norm() < 0.01 && h1.rotation.angle_to(&h2.rotation) < 0.05,
+            "re-grasped elsewhere: {h1} vs {h2}"
+        );
         let mut farthest: f64 = 0.0;
         for x in &xs[released..regrasp] {
             assert!(x[obj..].iter().zip(&state).all(|(a, b)| (a - b).abs() < 1e-12), "the door moved while released");
             let tcp_now = m1.fk(x).unwrap()[tcp];
-            farthest = farthest.max((tcp_now.translation.vector - m1.fk(&xs[released - 1]).unwrap()[tcp].translation.vector).norm());
+            farthest = farthest
+                .max((tcp_now.translation.vector - m1.fk(&xs[released - 1]).unwrap()[tcp].translation.vector).norm());
         }
         assert!(farthest >= 0.05, "the hand never let go: it moved {farthest} m");
         // Everywhere: the robot clears the scene, limits, velocity and acceleration hold.
@@ -527,10 +651,16 @@ fn a_dishwasher_door_opens_with_a_grasp_switch() {
         for r in 0..b.num_rows() {
             let open = grasp.value(r) < 0;
             assert_eq!(gripper.value(r), if open { 0.0 } else { 1.0 });
-            if open { released += 1 } else { held += 1 }
+            if open {
+                released += 1
+            } else {
+                held += 1
+            }
             let v = tip.value(r);
             let v = v.as_any().downcast_ref::<Float32Array>().unwrap();
-            let d = (nalgebra::Vector3::new(v.value(0) as f64, v.value(1) as f64, v.value(2) as f64) - placement.translation.vector).norm();
+            let d = (nalgebra::Vector3::new(v.value(0) as f64, v.value(1) as f64, v.value(2) as f64)
+                - placement.translation.vector)
+                .norm();
             assert!(d < 0.01, "step row {r}: the door's tip is {d} m from its placement");
         }
     }
@@ -547,14 +677,19 @@ fn door_and_drawer_trajectories_are_valid_and_reproducible() {
     let r = run(&dir, "cache1", "2");
     let robot_spheres: SphereSet = json(&files(&dir, "cache1", &r, "spheres/robot/summit_franka")["spheres.json"]);
 
-    for (task, joint, handle, goal) in [("door", "door_right_joint", "door_right_nob_link", 1.2), ("drawer", "drawer_top_joint", "drawer_handle_top", 0.3)] {
+    for (task, joint, handle, goal) in [
+        ("door", "door_right_joint", "door_right_nob_link", 1.2),
+        ("drawer", "drawer_top_joint", "drawer_handle_top", 0.3),
+    ] {
         let akr = files(&dir, "cache1", &r, &format!("akr/summit_franka/sektion/{handle}"));
         let rec: AkrRecord = json(&akr["akr.json"]);
         let ev = files(&dir, "cache1", &r, &format!("esdf/k/sektion/{joint}/0.0..{goal}"));
         let header: EsdfHeader = json(&ev["esdf.json"]);
         let field = Esdf::from_parts(&header, &std::fs::read(&ev["esdf.f32"]).unwrap()).unwrap();
         let placement = iso_of(&header.placement);
-        let tset: serde_json::Value = json(&files(&dir, "cache1", &r, &format!("trajectories/{task}/summit_franka/sektion/k/{goal}"))["trajectories.json"]);
+        let tset: serde_json::Value = json(
+            &files(&dir, "cache1", &r, &format!("trajectories/{task}/summit_franka/sektion/k/{goal}"))["trajectories.json"],
+        );
         let attempted = tset["attempted"].as_u64().unwrap();
         let valid = tset["valid"].as_u64().unwrap();
         assert!(attempted > 0, "{task}: no start/goal pairs");
@@ -568,12 +703,20 @@ fn door_and_drawer_trajectories_are_valid_and_reproducible() {
             let tip = model.link(&rec.tip_link).unwrap();
             let xs: Vec<Vec<f64>> = serde_json::from_value(t["positions"].clone()).unwrap();
             // The object goes from closed to the goal state.
-            assert!(xs[0][obj].abs() < 1e-9 && (xs.last().unwrap()[obj] - goal).abs() < 1e-9, "{task}: object from {} to {}", xs[0][obj], xs.last().unwrap()[obj]);
+            assert!(
+                xs[0][obj].abs() < 1e-9 && (xs.last().unwrap()[obj] - goal).abs() < 1e-9,
+                "{task}: object from {} to {}",
+                xs[0][obj],
+                xs.last().unwrap()[obj]
+            );
             for (k, x) in xs.iter().enumerate() {
                 let poses = model.fk(x).unwrap();
                 // The cabinet stays where it stands (0.01 m, 0.05 rad).
                 let dev = placement.inverse() * poses[tip];
-                assert!(dev.translation.vector.norm() <= 0.01 && dev.rotation.angle() <= 0.05, "{task} step {k}: tip moved {dev}");
+                assert!(
+                    dev.translation.vector.norm() <= 0.01 && dev.rotation.angle() <= 0.05,
+                    "{task} step {k}: tip moved {dev}"
+                );
                 // Every robot sphere clears the scene by the margin (the gripper, which works in
                 // contact with the object, by the margin less its slack).
                 for l in &robot_spheres.links {
@@ -587,7 +730,10 @@ fn door_and_drawer_trajectories_are_valid_and_reproducible() {
                     }
                 }
                 for (i, v) in x.iter().enumerate() {
-                    assert!(*v >= rec.lower[i] - 1e-9 && *v <= rec.upper[i] + 1e-9, "{task} step {k}: joint {i} = {v} out of limits");
+                    assert!(
+                        *v >= rec.lower[i] - 1e-9 && *v <= rec.upper[i] + 1e-9,
+                        "{task} step {k}: joint {i} = {v} out of limits"
+                    );
                 }
                 if k >= 1 {
                     for i in 0..x.len() {
@@ -598,7 +744,10 @@ fn door_and_drawer_trajectories_are_valid_and_reproducible() {
                 if k >= 2 {
                     for i in 0..x.len() {
                         let a = (x[i] - 2.0 * xs[k - 1][i] + xs[k - 2][i]) / (dt * dt);
-                        assert!(a.abs() <= rec.acceleration[i] * (1.0 + 1e-6), "{task} step {k}: joint {i} acceleration {a}");
+                        assert!(
+                            a.abs() <= rec.acceleration[i] * (1.0 + 1e-6),
+                            "{task} step {k}: joint {i} acceleration {a}"
+                        );
                     }
                 }
             }
@@ -613,13 +762,28 @@ fn door_and_drawer_trajectories_are_valid_and_reproducible() {
         let sph = files(&dir, "cache1", &r, "spheres/akr/summit_franka/sektion/door_right_nob_link");
         let rob = files(&dir, "cache1", &r, "spheres/robot/summit_franka");
         let ev = files(&dir, "cache1", &r, "esdf/k/sektion/door_right_joint/0.0..1.2");
-        let problems = automoma::problem::from_files(akr["akr.json"].parent().unwrap(), &sph["spheres.json"], &rob["spheres.json"], &ev["esdf.json"], &ev["esdf.f32"]).unwrap();
-        let tset: automoma::trajopt::TrajectorySet = json(&files(&dir, "cache1", &r, "trajectories/door/summit_franka/sektion/k/1.2")["trajectories.json"]);
+        let problems = automoma::problem::from_files(
+            akr["akr.json"].parent().unwrap(),
+            &sph["spheres.json"],
+            &rob["spheres.json"],
+            &ev["esdf.json"],
+            &ev["esdf.f32"],
+        )
+        .unwrap();
+        let tset: automoma::trajopt::TrajectorySet =
+            json(&files(&dir, "cache1", &r, "trajectories/door/summit_franka/sektion/k/1.2")["trajectories.json"]);
         let t = &tset.trajectories[0];
         let p = &problems[t.grasp];
-        let s = automoma::problem::Scales { tip_position: 300.0, tip_rotation: 100.0, collision: 30.0, activation: 0.03, pair_activation: 0.01 };
+        let s = automoma::problem::Scales {
+            tip_position: 300.0,
+            tip_rotation: 100.0,
+            collision: 30.0,
+            activation: 0.03,
+            pair_activation: 0.01,
+        };
         let mut rng = automoma::rng::Rng::derive(1, 1);
-        let (mut posed, mut gn, mut row) = (automoma::problem::Posed::default(), automoma::problem::Gn::new(p.n), Vec::new());
+        let (mut posed, mut gn, mut row) =
+            (automoma::problem::Posed::default(), automoma::problem::Gn::new(p.n), Vec::new());
         let (mut checked, mut off) = (0, 0);
         for (k, x0) in t.positions.iter().step_by(7).enumerate() {
             let mut x = x0.clone();
@@ -657,11 +821,19 @@ fn door_and_drawer_trajectories_are_valid_and_reproducible() {
     // The same pipeline from an empty cache on one thread plans the same trajectories, byte
     // for byte.
     let r2 = run(&dir, "cache2", "1");
-    for task in ["trajectories/door/summit_franka/sektion/k/1.2", "trajectories/drawer/summit_franka/sektion/k/0.3", "ik/door/summit_franka/sektion/k/1.2"] {
+    for task in [
+        "trajectories/door/summit_franka/sektion/k/1.2",
+        "trajectories/drawer/summit_franka/sektion/k/0.3",
+        "ik/door/summit_franka/sektion/k/1.2",
+    ] {
         let a = files(&dir, "cache1", &r, task);
         let b = files(&dir, "cache2", &r2, task);
         for (name, pa) in &a {
-            assert_eq!(std::fs::read(pa).unwrap(), std::fs::read(&b[name]).unwrap(), "{task}/{name} differs between --jobs 2 and --jobs 1");
+            assert_eq!(
+                std::fs::read(pa).unwrap(),
+                std::fs::read(&b[name]).unwrap(),
+                "{task}/{name} differs between --jobs 2 and --jobs 1"
+            );
         }
     }
     let _ = std::fs::remove_dir_all(&dir);
@@ -671,10 +843,19 @@ fn door_and_drawer_trajectories_are_valid_and_reproducible() {
 fn bench_reports_throughput_per_scene_from_a_fresh_cache() {
     let dir = scratch("bench");
     std::fs::write(dir.join("p.toml"), PIPELINE).unwrap();
-    let o = Command::new(env!("CARGO_BIN_EXE_automoma")).args(["bench", "p.toml", "--json", "b.json"]).current_dir(&dir).output().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_automoma"))
+        .args(["bench", "p.toml", "--json", "b.json"])
+        .current_dir(&dir)
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let table = String::from_utf8_lossy(&o.stdout);
-    assert!(table.contains("valid/h") && table.lines().any(|l| l.starts_with("k ")) && table.lines().any(|l| l.starts_with("overall")), "{table}");
+    assert!(
+        table.contains("valid/h")
+            && table.lines().any(|l| l.starts_with("k "))
+            && table.lines().any(|l| l.starts_with("overall")),
+        "{table}"
+    );
     let b: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("b.json")).unwrap()).unwrap();
     let k = &b["scenes"][0];
     assert_eq!(k["scene"], "k");
@@ -686,7 +867,11 @@ fn bench_reports_throughput_per_scene_from_a_fresh_cache() {
     assert!(!dir.join("cache").exists());
     assert_eq!(b["backend"], "cpu");
     // An unknown backend is a usage error that names the choices.
-    let o = Command::new(env!("CARGO_BIN_EXE_automoma")).args(["bench", "p.toml", "--backend", "tpu"]).current_dir(&dir).output().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_automoma"))
+        .args(["bench", "p.toml", "--backend", "tpu"])
+        .current_dir(&dir)
+        .output()
+        .unwrap();
     assert_eq!(o.status.code(), Some(2));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("cpu") && err.contains("gpu") && err.contains("auto"), "{err}");

@@ -49,7 +49,10 @@ fn check_inertial(what: &str, i: &urdf_rs::Inertial) {
     assert!(e.iter().all(|x| *x > 0.0), "{what}: inertia not positive definite: {e}");
     let (a, b, c) = (e[0], e[1], e[2]);
     let tol = 1e-9 * (a + b + c);
-    assert!(a + b >= c - tol && a + c >= b - tol && b + c >= a - tol, "{what}: principal moments {e} break the triangle inequality");
+    assert!(
+        a + b >= c - tol && a + c >= b - tol && b + c >= a - tol,
+        "{what}: principal moments {e} break the triangle inequality"
+    );
 }
 
 /// The boxes of each link, as the generator made them, checked against the link's collision
@@ -65,7 +68,11 @@ fn pieces(g: &automoma::procgen::Generated, m: &Model) -> Vec<Vec<(parry3d::math
             let mut corners = std::collections::BTreeSet::new();
             for p in &gl.parts {
                 for i in 0..8 {
-                    let s = nalgebra::Vector3::new(if i & 1 == 0 { -0.5 } else { 0.5 }, if i & 2 == 0 { -0.5 } else { 0.5 }, if i & 4 == 0 { -0.5 } else { 0.5 });
+                    let s = nalgebra::Vector3::new(
+                        if i & 1 == 0 { -0.5 } else { 0.5 },
+                        if i & 2 == 0 { -0.5 } else { 0.5 },
+                        if i & 4 == 0 { -0.5 } else { 0.5 },
+                    );
                     corners.insert(key(&nalgebra::Point3::from(p.centre + p.size.component_mul(&s))));
                 }
             }
@@ -74,7 +81,14 @@ fn pieces(g: &automoma::procgen::Generated, m: &Model) -> Vec<Vec<(parry3d::math
                 .iter()
                 .map(|p| {
                     let h = p.size / 2.0;
-                    (parry3d::math::Pose::from_translation(parry3d::math::Vector::new(p.centre.x as f32, p.centre.y as f32, p.centre.z as f32)), parry3d::shape::Cuboid::new(parry3d::math::Vector::new(h.x as f32, h.y as f32, h.z as f32)))
+                    (
+                        parry3d::math::Pose::from_translation(parry3d::math::Vector::new(
+                            p.centre.x as f32,
+                            p.centre.y as f32,
+                            p.centre.z as f32,
+                        )),
+                        parry3d::shape::Cuboid::new(parry3d::math::Vector::new(h.x as f32, h.y as f32, h.z as f32)),
+                    )
                 })
                 .collect()
         })
@@ -84,7 +98,10 @@ fn pieces(g: &automoma::procgen::Generated, m: &Model) -> Vec<Vec<(parry3d::math
 fn pose(iso: &nalgebra::Isometry3<f64>) -> parry3d::math::Pose {
     let t = iso.translation.vector;
     let q = iso.rotation;
-    parry3d::math::Pose::from_parts(parry3d::math::Vector::new(t.x as f32, t.y as f32, t.z as f32), parry3d::math::Rotation::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32))
+    parry3d::math::Pose::from_parts(
+        parry3d::math::Vector::new(t.x as f32, t.y as f32, t.z as f32),
+        parry3d::math::Rotation::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32),
+    )
 }
 
 /// Sweeps every movable joint through its range (the others at zero) and asserts that no part
@@ -106,8 +123,19 @@ fn check_sweep(what: &str, g: &automoma::procgen::Generated, m: &Model) -> usize
                     for (oa, pa) in sa {
                         for (ob, pb) in sb {
                             tests += 1;
-                            let hit = parry3d::query::intersection_test(&(pose(&poses[a]) * *oa), pa, &(pose(&poses[b]) * *ob), pb).unwrap().intersecting;
-                            assert!(!hit, "{what}: a part of `{}` passes through a part of `{}` at {} = {v:.3}", m.links[a].name, m.links[b].name, jt.name);
+                            let hit = parry3d::query::intersection_test(
+                                &(pose(&poses[a]) * *oa),
+                                pa,
+                                &(pose(&poses[b]) * *ob),
+                                pb,
+                            )
+                            .unwrap()
+                            .intersecting;
+                            assert!(
+                                !hit,
+                                "{what}: a part of `{}` passes through a part of `{}` at {} = {v:.3}",
+                                m.links[a].name, m.links[b].name, jt.name
+                            );
                         }
                     }
                 }
@@ -159,11 +187,16 @@ fn generated_objects_parse_have_inertials_and_swing_clear() {
                 assert_eq!(nq, m.dof(), "{what}");
                 assert!((mass - ours).abs() < 1e-9 * ours, "{what}: pinocchio mass {mass} vs {ours}");
                 for (i, &j) in m.active.iter().enumerate() {
-                    assert!((lo[i] - m.joints[j].lower).abs() < 1e-12 && (hi[i] - m.joints[j].upper).abs() < 1e-12, "{what}: limits of {}", m.joints[j].name);
+                    assert!(
+                        (lo[i] - m.joints[j].lower).abs() < 1e-12 && (hi[i] - m.joints[j].upper).abs() < 1e-12,
+                        "{what}: limits of {}",
+                        m.joints[j].name
+                    );
                 }
             }
             // The handles the record lists exist, on the joints it says.
-            let rec: serde_json::Value = serde_json::from_slice(&std::fs::read(d.path().join("object.json")).unwrap()).unwrap();
+            let rec: serde_json::Value =
+                serde_json::from_slice(&std::fs::read(d.path().join("object.json")).unwrap()).unwrap();
             for h in rec["handles"].as_array().unwrap() {
                 m.link(h["link"].as_str().unwrap()).unwrap();
                 m.joint(h["joint"].as_str().unwrap()).unwrap();
@@ -189,7 +222,10 @@ fn same_generator_parameters_and_seed_give_identical_files() {
     for f in [RigidFamily::Box, RigidFamily::Can, RigidFamily::Bottle, RigidFamily::Mug, RigidFamily::Bowl] {
         let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
         for d in [&a, &b] {
-            Rigid::generate("r", f, &RigidParams::default(), 5).unwrap().write(&OutputDir::new(d.path().to_path_buf())).unwrap();
+            Rigid::generate("r", f, &RigidParams::default(), 5)
+                .unwrap()
+                .write(&OutputDir::new(d.path().to_path_buf()))
+                .unwrap();
         }
         assert_eq!(files(a.path()), files(b.path()), "{}", f.name());
     }
@@ -209,7 +245,8 @@ fn rigid_objects_parse_and_user_meshes_are_checked() {
             assert_eq!(nq, 0);
             assert!((mass - robot.links[0].inertial.mass.value).abs() < 1e-9);
         }
-        let g: serde_json::Value = serde_json::from_slice(&std::fs::read(d.path().join("grasps.json")).unwrap()).unwrap();
+        let g: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(d.path().join("grasps.json")).unwrap()).unwrap();
         assert!(!g["grasps"].as_array().unwrap().is_empty(), "{}", f.name());
         // The generated mesh, brought back as a user's mesh, is accepted as watertight (open
         // vessels get no grasp without their rim's geometry, so only closed shapes import whole).
@@ -217,7 +254,10 @@ fn rigid_objects_parse_and_user_meshes_are_checked() {
         match f {
             RigidFamily::Mug | RigidFamily::Bowl => {
                 let m = automoma::mesh::TriMesh::load(&obj, nalgebra::Vector3::repeat(1.0)).unwrap();
-                assert_eq!(automoma::rigid::check_watertight(m, "obj").unwrap().triangles.len(), r.mesh.triangles.len());
+                assert_eq!(
+                    automoma::rigid::check_watertight(m, "obj").unwrap().triangles.len(),
+                    r.mesh.triangles.len()
+                );
             }
             _ => {
                 let back = Rigid::from_mesh("again", &obj, 1.0).unwrap_or_else(|e| panic!("{}: {e}", f.name()));
@@ -311,7 +351,11 @@ formats = ["parquet"]
 fps = 20.0
 "#,
     );
-    let out = Command::new(env!("CARGO_BIN_EXE_automoma")).args(["status", file.to_str().unwrap(), "--cache"]).arg(d.path().join("cache")).output().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_automoma"))
+        .args(["status", file.to_str().unwrap(), "--cache"])
+        .arg(d.path().join("cache"))
+        .output()
+        .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let status = String::from_utf8_lossy(&out.stdout).to_string();
     for id in ["generate_scene/k-1", "generate_scene/k-3", "generate_object/dw", "ik/open/summit_franka/dw/k-2/0.6"] {
@@ -320,7 +364,10 @@ fps = 20.0
     // Build it all, planner included, in-process.
     let built = common::Built::run(&file, &d.path().join("cache"));
     assert_eq!(built.report.summary.failed, 0, "{:?}", built.report.summary);
-    let traj: serde_json::Value = serde_json::from_slice(&std::fs::read(built.dir("trajectories/open/summit_franka/dw/k-1/0.6").join("tally.json")).unwrap()).unwrap();
+    let traj: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(built.dir("trajectories/open/summit_franka/dw/k-1/0.6").join("tally.json")).unwrap(),
+    )
+    .unwrap();
     assert!(traj["valid"].as_u64().unwrap() > 0, "no valid dishwasher trajectory in k-1: {traj}");
     let mug = automoma::rigid::Rigid::generate("mug", RigidFamily::Mug, &RigidParams::default(), 1).unwrap();
     assert_eq!(std::fs::read(built.dir("generate_object/mug").join("object.urdf")).unwrap(), {
@@ -329,17 +376,25 @@ fps = 20.0
         std::fs::read(t.path().join("object.urdf")).unwrap()
     });
     // Scaling a rigid object scales its grasps and resting heights.
-    let g0: serde_json::Value = serde_json::from_slice(&std::fs::read(built.dir("generate_object/mug").join("grasps.json")).unwrap()).unwrap();
-    let g1: serde_json::Value = serde_json::from_slice(&std::fs::read(built.dir("scale_object/mug").join("grasps.json")).unwrap()).unwrap();
+    let g0: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(built.dir("generate_object/mug").join("grasps.json")).unwrap()).unwrap();
+    let g1: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(built.dir("scale_object/mug").join("grasps.json")).unwrap()).unwrap();
     for (a, b) in g0["grasps"].as_array().unwrap().iter().zip(g1["grasps"].as_array().unwrap()) {
         for i in 0..7 {
             let want = a["pose"][i].as_f64().unwrap() * if i < 3 { 0.5 } else { 1.0 };
             assert!((b["pose"][i].as_f64().unwrap() - want).abs() < 1e-12);
         }
     }
-    let s0: Vec<automoma::rigid::StablePose> = serde_json::from_slice(&std::fs::read(built.dir("generate_object/mug").join("stable.json")).unwrap()).unwrap();
-    let s1: Vec<automoma::rigid::StablePose> = serde_json::from_slice(&std::fs::read(built.dir("scale_object/mug").join("stable.json")).unwrap()).unwrap();
-    assert!(s0.iter().zip(&s1).all(|(a, b)| (b.z_m - 0.5 * a.z_m).abs() < 1e-12 && (b.area_m2 - 0.25 * a.area_m2).abs() < 1e-12));
+    let s0: Vec<automoma::rigid::StablePose> =
+        serde_json::from_slice(&std::fs::read(built.dir("generate_object/mug").join("stable.json")).unwrap()).unwrap();
+    let s1: Vec<automoma::rigid::StablePose> =
+        serde_json::from_slice(&std::fs::read(built.dir("scale_object/mug").join("stable.json")).unwrap()).unwrap();
+    assert!(
+        s0.iter()
+            .zip(&s1)
+            .all(|(a, b)| (b.z_m - 0.5 * a.z_m).abs() < 1e-12 && (b.area_m2 - 0.25 * a.area_m2).abs() < 1e-12)
+    );
     let mut areas = Vec::new();
     for k in 1..=3 {
         let dir = built.dir(&format!("generate_scene/k-{k}"));
@@ -348,14 +403,23 @@ fps = 20.0
         // The mug rests upright on one of the support surfaces.
         let placed_mug = scene.objects.iter().find(|o| o.name == "mug").unwrap();
         let (lo, hi) = placed_mug.solids[0].mesh.bounds().unwrap();
-        assert!(scene.surfaces.iter().any(|s| (lo.z - s.centre[2]).abs() < 0.002 && (lo.x - s.centre[0]).abs() <= s.size[0] / 2.0 && (hi.y - s.centre[1]).abs() <= s.size[1] / 2.0), "k-{k}: the mug floats at {lo:?}");
+        assert!(
+            scene.surfaces.iter().any(|s| (lo.z - s.centre[2]).abs() < 0.002
+                && (lo.x - s.centre[0]).abs() <= s.size[0] / 2.0
+                && (hi.y - s.centre[1]).abs() <= s.size[1] / 2.0),
+            "k-{k}: the mug floats at {lo:?}"
+        );
         assert!((placed_mug.pose.rotation * nalgebra::Vector3::z()).z > 0.999, "k-{k}: the mug is not upright");
         for o in &scene.objects {
             assert!(!o.solids.is_empty(), "k-{k}: placed object {} has no geometry", o.name);
         }
         // A task on the dishwasher sees the Sektion as an obstacle, and not itself.
         let except_dw: Vec<&str> = scene.solids_except("dw").map(|s| s.name.as_str()).collect();
-        assert!(except_dw.iter().any(|n| n.starts_with("sektion/")) && except_dw.iter().any(|n| n.starts_with("mug/")) && !except_dw.iter().any(|n| n.starts_with("dw/")));
+        assert!(
+            except_dw.iter().any(|n| n.starts_with("sektion/"))
+                && except_dw.iter().any(|n| n.starts_with("mug/"))
+                && !except_dw.iter().any(|n| n.starts_with("dw/"))
+        );
         assert!(!scene.surfaces.is_empty());
         let rec: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("kitchen.json")).unwrap()).unwrap();
         areas.push(rec["metrics"]["free_floor_m2"].as_f64().unwrap());
@@ -377,8 +441,15 @@ fps = 20.0
     let text = std::fs::read_to_string(&file).unwrap();
     std::fs::write(&file, text.replace("sektion_cabinet.urdf\"\n", "sektion_cabinet.urdf\"\nscale = 0.9\n")).unwrap();
     let edited = common::Built::run(&file, &d.path().join("cache"));
-    let built: std::collections::BTreeSet<String> = edited.report.artefacts.iter().filter(|a| a.status == automoma::exec::Status::Built).map(|a| a.id.clone()).collect();
-    let mut expected: std::collections::BTreeSet<String> = ["scale_object/sektion".to_string(), "dataset".to_string()].into_iter().collect();
+    let built: std::collections::BTreeSet<String> = edited
+        .report
+        .artefacts
+        .iter()
+        .filter(|a| a.status == automoma::exec::Status::Built)
+        .map(|a| a.id.clone())
+        .collect();
+    let mut expected: std::collections::BTreeSet<String> =
+        ["scale_object/sektion".to_string(), "dataset".to_string()].into_iter().collect();
     for k in 1..=3 {
         expected.insert(format!("generate_scene/k-{k}"));
         expected.insert(format!("esdf/k-{k}/dw/door_joint/0.0..0.6"));
@@ -394,7 +465,10 @@ fps = 20.0
 #[test]
 fn the_benchmark_kitchens_keep_the_handle_reachable_and_close_in() {
     let spec = automoma::pipeline::Spec::load(&root().join("pipelines/benchmark.toml")).unwrap();
-    let automoma::pipeline::ObjectSource::Generated { generator, params, seed } = &spec.objects["wall_cabinet"].source else { panic!("the benchmark's cabinet is generated") };
+    let automoma::pipeline::ObjectSource::Generated { generator, params, seed } = &spec.objects["wall_cabinet"].source
+    else {
+        panic!("the benchmark's cabinet is generated")
+    };
     let params: Params = serde_json::from_value(params.clone()).unwrap();
     let r = params.resolve(Family::from_name(generator).unwrap(), *seed).unwrap();
     let d = tempfile::tempdir().unwrap();
@@ -402,11 +476,24 @@ fn the_benchmark_kitchens_keep_the_handle_reachable_and_close_in() {
     let model = Model::from_urdf_file(&d.path().join("object.urdf")).unwrap();
     let mut free = Vec::new();
     for name in &spec.scene_families["kitchen"] {
-        let automoma::pipeline::SceneSource::Kitchen { seed, confinement, wall_mount_m, objects } = &spec.scenes[name].source else { panic!() };
+        let automoma::pipeline::SceneSource::Kitchen { seed, confinement, wall_mount_m, objects } =
+            &spec.scenes[name].source
+        else {
+            panic!()
+        };
         let embed = objects.iter().map(|(o, m)| automoma::kitchen::Embed::of_model(o, *m, &model).unwrap()).collect();
-        let k = automoma::kitchen::generate(&automoma::kitchen::KitchenSpec { name: name.clone(), seed: *seed, confinement: *confinement, wall_mount_m: *wall_mount_m, embed });
+        let k = automoma::kitchen::generate(&automoma::kitchen::KitchenSpec {
+            name: name.clone(),
+            seed: *seed,
+            confinement: *confinement,
+            wall_mount_m: *wall_mount_m,
+            embed,
+        });
         let m = &k.metrics;
-        eprintln!("{name}: confinement {confinement:.1}, room {:.2} x {:.2} m, free floor {:.2} m2, standing {:.2} m2, handle {:?} nearest standing {:.2} m", m.room_m[0], m.room_m[1], m.free_floor_m2, m.standing_m2, m.handles[0].xyz, m.handles[0].nearest_standing_m);
+        eprintln!(
+            "{name}: confinement {confinement:.1}, room {:.2} x {:.2} m, free floor {:.2} m2, standing {:.2} m2, handle {:?} nearest standing {:.2} m",
+            m.room_m[0], m.room_m[1], m.free_floor_m2, m.standing_m2, m.handles[0].xyz, m.handles[0].nearest_standing_m
+        );
         assert!(!m.handles.is_empty() && m.handles.iter().all(|h| h.reachable), "{name}: {:?}", m.handles);
         free.push(m.free_floor_m2);
     }

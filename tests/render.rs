@@ -15,8 +15,15 @@ fn cuboid(centre: [f64; 3], size: [f64; 3], rgba: [f32; 4]) -> TriMesh {
 
 /// A camera at `at` looking along world +x (optical z), image x to world -y, image y to world -z.
 fn camera_along_x(at: [f64; 3]) -> Isometry3<f64> {
-    let r = Matrix3::from_columns(&[Vector3::new(0.0, -1.0, 0.0), Vector3::new(0.0, 0.0, -1.0), Vector3::new(1.0, 0.0, 0.0)]);
-    Isometry3::from_parts(Translation3::new(at[0], at[1], at[2]), UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r)))
+    let r = Matrix3::from_columns(&[
+        Vector3::new(0.0, -1.0, 0.0),
+        Vector3::new(0.0, 0.0, -1.0),
+        Vector3::new(1.0, 0.0, 0.0),
+    ]);
+    Isometry3::from_parts(
+        Translation3::new(at[0], at[1], at[2]),
+        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r)),
+    )
 }
 
 fn gpu() -> Gpu {
@@ -30,7 +37,14 @@ fn a_wall_at_a_known_distance_reads_that_distance_everywhere() {
     let gpu = gpu();
     let intr = Intrinsics::from_fov(320, 240, 70f64.to_radians());
     // Wall face at x = 2.5 m, far larger than the view.
-    let geo = Geometry { frames: 1, parts: vec![Part { frame: 0, segment: 5, mesh: cuboid([2.6, 0.0, 0.0], [0.2, 20.0, 20.0], [0.8, 0.2, 0.2, 1.0]) }] };
+    let geo = Geometry {
+        frames: 1,
+        parts: vec![Part {
+            frame: 0,
+            segment: 5,
+            mesh: cuboid([2.6, 0.0, 0.0], [0.2, 20.0, 20.0], [0.8, 0.2, 0.2, 1.0]),
+        }],
+    };
     let r = Renderer::new(&gpu, &geo, intr).unwrap();
     let f = r.render(&[Isometry3::identity()], &camera_along_x([0.0, 0.0, 0.0])).unwrap();
     let worst = f.depth_m.iter().map(|d| ((*d as f64) - 2.5).abs() / 2.5).fold(0.0, f64::max);
@@ -88,7 +102,10 @@ fn a_box_cloud_lies_on_its_faces_and_ids_match_the_geometry() {
 fn the_same_inputs_render_the_same_bits() {
     let gpu = gpu();
     let intr = Intrinsics { width: 160, height: 120, fx: 150.0, fy: 150.0, cx: 80.0, cy: 60.0 };
-    let geo = Geometry { frames: 1, parts: vec![Part { frame: 0, segment: 1, mesh: TriMesh::sphere(0.4, 24, [0.9, 0.5, 0.1, 1.0]) }] };
+    let geo = Geometry {
+        frames: 1,
+        parts: vec![Part { frame: 0, segment: 1, mesh: TriMesh::sphere(0.4, 24, [0.9, 0.5, 0.1, 1.0]) }],
+    };
     let cam = camera_along_x([-1.5, 0.1, 0.2]);
     let a = Renderer::new(&gpu, &geo, intr).unwrap().render(&[Isometry3::identity()], &cam).unwrap();
     let r = Renderer::new(&gpu, &geo, intr).unwrap();

@@ -10,7 +10,9 @@ use std::process::Command;
 /// A scratch folder inside the repository (so the pipeline's project is this repository and its
 /// paths may reach `assets/` and `../shared/assets`).
 fn scratch(name: &str) -> PathBuf {
-    let d = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/automoma-tests").join(format!("{name}-{}", std::process::id()));
+    let d = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("target/automoma-tests")
+        .join(format!("{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
@@ -81,13 +83,19 @@ fn run(dir: &Path, report: &str) -> serde_json::Value {
 }
 
 fn status_of<'a>(r: &'a serde_json::Value, id: &str) -> &'a str {
-    r["artefacts"].as_array().unwrap().iter().find(|a| a["id"] == id).unwrap_or_else(|| panic!("no {id}"))["status"].as_str().unwrap()
+    r["artefacts"].as_array().unwrap().iter().find(|a| a["id"] == id).unwrap_or_else(|| panic!("no {id}"))["status"]
+        .as_str()
+        .unwrap()
 }
 
 fn files_of(dir: &Path, r: &serde_json::Value, id: &str) -> PathBuf {
     // Materialise an artefact's files from the cache, as a stage would see them.
-    let key = r["artefacts"].as_array().unwrap().iter().find(|a| a["id"] == id).unwrap()["key"].as_str().unwrap().to_string();
-    let entry: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("cache/ac").join(&key[..2]).join(format!("{key}.json"))).unwrap()).unwrap();
+    let key =
+        r["artefacts"].as_array().unwrap().iter().find(|a| a["id"] == id).unwrap()["key"].as_str().unwrap().to_string();
+    let entry: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(dir.join("cache/ac").join(&key[..2]).join(format!("{key}.json"))).unwrap(),
+    )
+    .unwrap();
     let view = dir.join("view").join(&key[..16]);
     for o in entry["outputs"].as_array().unwrap() {
         let d = o["digest"].as_str().unwrap();
@@ -103,8 +111,14 @@ fn scale_object_and_akr_build_real_artefacts_and_rebuild_only_what_an_edit_affec
     let dir = scratch("stages");
     std::fs::write(dir.join("p.toml"), pipeline(1.0)).unwrap();
     // The demo kitchen with the desk placed too.
-    let kitchen = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenes/demo_kitchen_open.toml")).unwrap();
-    std::fs::write(dir.join("scene.toml"), format!("{kitchen}\n[[object]]\nname = \"desk\"\nxyz = [-1.5, 2.6, 0.0]\nrpy = [0.0, 0.0, 0.0]\n")).unwrap();
+    let kitchen =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenes/demo_kitchen_open.toml"))
+            .unwrap();
+    std::fs::write(
+        dir.join("scene.toml"),
+        format!("{kitchen}\n[[object]]\nname = \"desk\"\nxyz = [-1.5, 2.6, 0.0]\nrpy = [0.0, 0.0, 0.0]\n"),
+    )
+    .unwrap();
     let r = run(&dir, "r1.json");
     for id in [
         "scale_object/sektion",
@@ -131,11 +145,15 @@ fn scale_object_and_akr_build_real_artefacts_and_rebuild_only_what_an_edit_affec
 
     // The AKR's spheres cover the robot's and the object's links, with pairs per grasp.
     let sv = files_of(&dir, &r, "spheres/akr/summit_franka/sektion/door_right_nob_link");
-    let set: automoma::spheres::SphereSet = serde_json::from_slice(&std::fs::read(sv.join("spheres.json")).unwrap()).unwrap();
+    let set: automoma::spheres::SphereSet =
+        serde_json::from_slice(&std::fs::read(sv.join("spheres.json")).unwrap()).unwrap();
     assert!(set.links.iter().any(|l| l.link == "object/door_right_link"));
     assert!(set.links.iter().any(|l| l.link == "panda_hand"));
     assert_eq!(set.pairs.len(), rec.grasps.len());
-    assert!(set.pairs[0].iter().any(|(a, b)| a.starts_with("object/") != b.starts_with("object/")), "object-robot pairs are selected");
+    assert!(
+        set.pairs[0].iter().any(|(a, b)| a.starts_with("object/") != b.starts_with("object/")),
+        "object-robot pairs are selected"
+    );
 
     // The scene's distance field around the cabinet: the floor slab is left out (the planner
     // treats the floor as the plane z = 0), the cabinet's carcass is in (it does not move), and
@@ -143,12 +161,16 @@ fn scale_object_and_akr_build_real_artefacts_and_rebuild_only_what_an_edit_affec
     let id = "esdf/k/sektion/door_right_joint/0.0..1.2";
     assert_eq!(status_of(&r, id), "built");
     let ev = files_of(&dir, &r, id);
-    let header: automoma::esdf::EsdfHeader = serde_json::from_slice(&std::fs::read(ev.join("esdf.json")).unwrap()).unwrap();
+    let header: automoma::esdf::EsdfHeader =
+        serde_json::from_slice(&std::fs::read(ev.join("esdf.json")).unwrap()).unwrap();
     let field = automoma::esdf::Esdf::from_parts(&header, &std::fs::read(ev.join("esdf.f32")).unwrap()).unwrap();
     let [lo, hi] = header.object_bounds_m;
     let mid = nalgebra::Point3::new((lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0 - 0.6, 0.0);
     assert!(field.sample(&nalgebra::Point3::new(mid.x, mid.y, -0.05)).0 > 0.1);
-    assert!(header.static_links.iter().any(|l| l == "sektion") && !header.static_links.iter().any(|l| l.starts_with("door_right")));
+    assert!(
+        header.static_links.iter().any(|l| l == "sektion")
+            && !header.static_links.iter().any(|l| l.starts_with("door_right"))
+    );
     // The middle of the (hollow) carcass is near its panels, though 0.3 m from the wall and far
     // from every other solid.
     let carcass = nalgebra::Point3::new((lo[0] + hi[0]) / 2.0, hi[1] - 0.35, (lo[2] + hi[2]) / 2.0);
@@ -169,7 +191,13 @@ fn scale_object_and_akr_build_real_artefacts_and_rebuild_only_what_an_edit_affec
     assert_eq!(status_of(&r3, id), "built");
     assert_eq!(status_of(&r3, "esdf/k/desk/base__drawer/0.0..0.2"), "cached");
     // Exactly the cabinet's artefacts rebuilt; the robot's spheres and the desk's are kept.
-    let built: std::collections::BTreeSet<&str> = r3["artefacts"].as_array().unwrap().iter().filter(|a| a["status"] == "built").map(|a| a["id"].as_str().unwrap()).collect();
+    let built: std::collections::BTreeSet<&str> = r3["artefacts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|a| a["status"] == "built")
+        .map(|a| a["id"].as_str().unwrap())
+        .collect();
     let expected: std::collections::BTreeSet<&str> = [
         "scale_object/sektion",
         "akr/summit_franka/sektion/door_right_nob_link",
@@ -187,7 +215,10 @@ fn scale_object_and_akr_build_real_artefacts_and_rebuild_only_what_an_edit_affec
     // The scaled door hinge sits 0.9 times as far from the carcass.
     let v1 = files_of(&dir, &r, "scale_object/sektion");
     let v3 = files_of(&dir, &r3, "scale_object/sektion");
-    let (a, b) = (Model::from_urdf_file(&v1.join("object.urdf")).unwrap(), Model::from_urdf_file(&v3.join("object.urdf")).unwrap());
+    let (a, b) = (
+        Model::from_urdf_file(&v1.join("object.urdf")).unwrap(),
+        Model::from_urdf_file(&v3.join("object.urdf")).unwrap(),
+    );
     let hinge = |m: &Model| m.fk(&vec![0.0; m.dof()]).unwrap()[m.link("door_right_link").unwrap()].translation.vector;
     assert!((hinge(&a) * 0.9 - hinge(&b)).norm() < 1e-12, "{} vs {}", hinge(&a), hinge(&b));
     let _ = std::fs::remove_dir_all(&dir);

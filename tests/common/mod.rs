@@ -56,8 +56,13 @@ impl Project {
         std::fs::write(p.join("assets/bot.toml"), "urdf = \"bot.urdf\"\n").unwrap();
         std::fs::write(p.join("assets/bot.urdf"), "<robot name=\"bot\"><link name=\"base\"><visual><geometry><mesh filename=\"meshes/base.stl\"/></geometry></visual></link></robot>\n").unwrap();
         std::fs::write(p.join("assets/meshes/base.stl"), "solid base\nendsolid base\n").unwrap();
-        std::fs::write(p.join("assets/door.urdf"), "<robot name=\"door\">\n<!-- a door -->\n<link name=\"handle\"/>\n</robot>\n").unwrap();
-        std::fs::write(p.join("assets/drawer.urdf"), "<robot name=\"drawer\"><link name=\"handle\"/></robot>\n").unwrap();
+        std::fs::write(
+            p.join("assets/door.urdf"),
+            "<robot name=\"door\">\n<!-- a door -->\n<link name=\"handle\"/>\n</robot>\n",
+        )
+        .unwrap();
+        std::fs::write(p.join("assets/drawer.urdf"), "<robot name=\"drawer\"><link name=\"handle\"/></robot>\n")
+            .unwrap();
         std::fs::write(p.join("assets/k1.toml"), "floor = 1\n").unwrap();
         std::fs::write(p.join("assets/k2.toml"), "floor = 2\n").unwrap();
         let proj = Project { dir };
@@ -186,7 +191,9 @@ pub fn tree(dir: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
 /// A fresh scratch folder under `target/automoma-tests/` (inside the project, so pipelines in it
 /// may reference the project's assets and the shared folder by relative paths).
 pub fn scratch(name: &str) -> PathBuf {
-    let d = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/automoma-tests").join(format!("{name}-{}", std::process::id()));
+    let d = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("target/automoma-tests")
+        .join(format!("{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
@@ -205,7 +212,8 @@ impl Built {
         let spec = Spec::load(file).unwrap();
         let graph = plan::expand(&spec).unwrap();
         let cache = Cache::open(cache, Access::Build).unwrap();
-        let report = exec::run(&graph, &Registry::builtin(), &cache, &RunOptions { jobs: 2, export_to: None }, &Silent).unwrap();
+        let report =
+            exec::run(&graph, &Registry::builtin(), &cache, &RunOptions { jobs: 2, export_to: None }, &Silent).unwrap();
         Built { cache, report, views: Default::default() }
     }
 
@@ -233,6 +241,12 @@ pub fn python_checks(rel: &Path) {
     }
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/dataset_check.py");
     let hf = rel.parent().unwrap().join("hf-cache");
-    let o = std::process::Command::new("python3").arg(script).arg(rel).env("HF_HOME", &hf).env("HF_DATASETS_CACHE", &hf).output().unwrap();
+    let o = std::process::Command::new("python3")
+        .arg(script)
+        .arg(rel)
+        .env("HF_HOME", &hf)
+        .env("HF_DATASETS_CACHE", &hf)
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}\n{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
 }
