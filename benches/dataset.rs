@@ -3,10 +3,10 @@
 //! 1 M steps/s. The trajectories are synthetic but shaped like the planner's: 11-DoF smooth
 //! paths of 500 samples, with end-effector and tip poses.
 
-use automoma::akr::AkrRecord;
-use automoma::dataset::{Collected, Episode, Group, TaskData, TaskParam, steps_batch, write_parquet};
-use automoma::rng::Rng;
-use automoma::trajopt::{Metrics, Trajectory, TrajectorySet};
+use automoma::base::rng::Rng;
+use automoma::model::akr::AkrRecord;
+use automoma::outputs::dataset::{Collected, Episode, Group, TaskData, TaskParam, steps_batch, write_parquet};
+use automoma::planning::trajopt::{Metrics, Trajectory, TrajectorySet};
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use std::collections::BTreeMap;
 

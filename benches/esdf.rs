@@ -2,10 +2,10 @@
 //! walls, counters, an island, wall cabinets (boxes) and the Sektion carcass's real meshes.
 //! Target (issue 4): under 2 s on the 2 cores.
 
-use automoma::esdf::{Esdf, Grid};
-use automoma::kinematics::{Model, pose_from_xyz_rpy};
-use automoma::mesh::{DEFAULT_RGBA, TriMesh};
-use automoma::object::geometry_mesh;
+use automoma::geometry::esdf::{Esdf, Grid};
+use automoma::model::kinematics::{Model, pose_from_xyz_rpy};
+use automoma::model::mesh::{DEFAULT_RGBA, TriMesh};
+use automoma::model::object::geometry_mesh;
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::{Point3, Vector3};
 use std::path::Path;

@@ -6,19 +6,19 @@
 //! Targets (issue 3): batched f32 FK <= 50 ns per configuration; single FK faster than
 //! pinocchio's (1.0-1.2 us measured here earlier).
 
-use automoma::akr::mobile_base;
-use automoma::fk::BatchFk;
-use automoma::robot::Robot;
+use automoma::model::akr::mobile_base;
+use automoma::model::fk::BatchFk;
+use automoma::model::robot::Robot;
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use std::hint::black_box;
 use std::path::Path;
 
-fn chain() -> automoma::kinematics::Model {
+fn chain() -> automoma::model::kinematics::Model {
     let r = Robot::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/robots/summit_franka.toml")).unwrap();
     mobile_base(&r.planned).unwrap()
 }
 
-fn configs(m: &automoma::kinematics::Model, n: usize) -> Vec<f64> {
+fn configs(m: &automoma::model::kinematics::Model, n: usize) -> Vec<f64> {
     let mut seed = 1u64;
     let mut next = || {
         seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
@@ -38,7 +38,7 @@ fn configs(m: &automoma::kinematics::Model, n: usize) -> Vec<f64> {
         .collect()
 }
 
-fn pinocchio_reference(m: &automoma::kinematics::Model) {
+fn pinocchio_reference(m: &automoma::model::kinematics::Model) {
     let dir = tempfile::tempdir().unwrap();
     let urdf = dir.path().join("chain.urdf");
     std::fs::write(&urdf, m.to_urdf(&|p: &Path| p.display().to_string())).unwrap();
@@ -85,7 +85,7 @@ fn bench(c: &mut Criterion) {
         g.bench_with_input(BenchmarkId::new("batch_f64_1_thread", n), &n, |b, _| {
             b.iter(|| f64k.fk(black_box(&q64), &mut p64))
         });
-        let mut jac = vec![0.0f32; BatchFk::<f32>::blocks(n) * 6 * m.dof() * automoma::fk::LANES];
+        let mut jac = vec![0.0f32; BatchFk::<f32>::blocks(n) * 6 * m.dof() * automoma::model::fk::LANES];
         f32k.fk(&q32, &mut p32);
         g.bench_with_input(BenchmarkId::new("batch_f32_jacobian_tcp", n), &n, |b, _| {
             b.iter(|| f32k.jacobian(black_box(&p32), tcp, &mut jac))

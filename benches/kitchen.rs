@@ -3,9 +3,9 @@
 //! (scene TOML, appliance OBJs, `kitchen.json`, the embedded objects' files), in parallel on the
 //! machine's cores. Target (issue 5): 300 kitchens in under a minute on 2 cores.
 
-use automoma::kinematics::Model;
-use automoma::kitchen::{Embed, KitchenSpec, Mount, generate};
-use automoma::stage::OutputDir;
+use automoma::engine::stage::OutputDir;
+use automoma::model::kinematics::Model;
+use automoma::world::kitchen::{Embed, KitchenSpec, Mount, generate};
 use criterion::{Criterion, criterion_group, criterion_main};
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
@@ -44,15 +44,17 @@ fn bench(c: &mut Criterion) {
         object(
             tmp.path(),
             "sektion",
-            |o| automoma::object::scale(&sektion, 1.0).unwrap().write(o).unwrap(),
+            |o| automoma::model::object::scale(&sektion, 1.0).unwrap().write(o).unwrap(),
             Mount::Floor,
         ),
         object(
             tmp.path(),
             "dishwasher",
             |o| {
-                let r = automoma::procgen::Params::default().resolve(automoma::procgen::Family::Dishwasher, 1).unwrap();
-                automoma::procgen::generate("dishwasher", &r).write(o).unwrap()
+                let r = automoma::world::procgen::Params::default()
+                    .resolve(automoma::world::procgen::Family::Dishwasher, 1)
+                    .unwrap();
+                automoma::world::procgen::generate("dishwasher", &r).write(o).unwrap()
             },
             Mount::Floor,
         ),

@@ -3,11 +3,11 @@
 //!
 //! Target (issue 2): under 50 ms on the 2-core machine (ninja's no-op on Chromium: 0.89 s).
 
-use automoma::cache::{Access, Cache};
-use automoma::exec::{self, RunOptions, Silent};
+use automoma::engine::cache::{Access, Cache};
+use automoma::engine::exec::{self, RunOptions, Silent};
+use automoma::engine::stage::{Job, OutputDir, Registry, Stage, StageError, StageKind};
 use automoma::pipeline::Spec;
 use automoma::plan;
-use automoma::stage::{Job, OutputDir, Registry, Stage, StageError, StageKind};
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::sync::Arc;
 

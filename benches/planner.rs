@@ -8,11 +8,11 @@
 //! Anchor measured on this machine (issue 6): VAMP's sphere FK plus collision check for the Panda
 //! (59 spheres) takes 232 ns per configuration.
 
-use automoma::cache::{Access, Cache};
-use automoma::exec::{RunOptions, Silent};
+use automoma::engine::cache::{Access, Cache};
+use automoma::engine::exec::{RunOptions, Silent};
+use automoma::engine::stage::Registry;
 use automoma::pipeline::Spec;
-use automoma::problem::{Gn, Posed, Scales};
-use automoma::stage::Registry;
+use automoma::planning::problem::{Gn, Posed, Scales};
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use std::path::{Path, PathBuf};
 
@@ -53,9 +53,14 @@ fn bench(c: &mut Criterion) {
     let spec = Spec::load(&dir.join("p.toml")).unwrap();
     let graph = automoma::plan::expand(&spec).unwrap();
     let cache = Cache::open(&dir.join("cache"), Access::Build).unwrap();
-    let report =
-        automoma::exec::run(&graph, &Registry::builtin(), &cache, &RunOptions { jobs: 2, export_to: None }, &Silent)
-            .unwrap();
+    let report = automoma::engine::exec::run(
+        &graph,
+        &Registry::builtin(),
+        &cache,
+        &RunOptions { jobs: 2, export_to: None },
+        &Silent,
+    )
+    .unwrap();
     let mut views = Vec::new();
     let mut files = |id: &str| -> PathBuf {
         let key = report.by_id(id).and_then(|a| a.key).unwrap_or_else(|| panic!("{id} not built"));
@@ -69,7 +74,7 @@ fn bench(c: &mut Criterion) {
     let rob_sph = files("spheres/robot/summit_franka");
     let esdf = files("esdf/k/sektion/door_right_joint/0.0..1.2");
     let traj = files("trajectories/door/summit_franka/sektion/k/1.2");
-    let problems = automoma::problem::from_files(
+    let problems = automoma::planning::problem::from_files(
         &akr,
         &akr_sph.join("spheres.json"),
         &rob_sph.join("spheres.json"),
@@ -77,7 +82,7 @@ fn bench(c: &mut Criterion) {
         &esdf.join("esdf.f32"),
     )
     .unwrap();
-    let set: automoma::trajopt::TrajectorySet =
+    let set: automoma::planning::trajopt::TrajectorySet =
         serde_json::from_slice(&std::fs::read(traj.join("trajectories.json")).unwrap()).unwrap();
     assert!(!set.trajectories.is_empty(), "the bench task planned nothing");
     let t0 = &set.trajectories[0];
@@ -134,10 +139,10 @@ fn bench(c: &mut Criterion) {
     });
     // The same evaluation as one batch on the GPU backend's kernel (whatever adapter wgpu
     // finds; on a machine without a GPU, Mesa's software one).
-    match automoma::gpu::Gpu::new(true) {
+    match automoma::planning::gpu::Gpu::new(true) {
         Ok(gpu) => {
             eprintln!("adapter: {}", gpu.adapter);
-            let ev = automoma::gpu::Evaluator::new(&gpu, p, &s).unwrap();
+            let ev = automoma::planning::gpu::Evaluator::new(&gpu, p, &s).unwrap();
             g.bench_function("gpu_cost_and_gauss_newton_terms_batch", |b| b.iter(|| ev.eval(&configs).unwrap().len()));
         }
         Err(e) => eprintln!("no GPU evaluation: {e}"),
@@ -145,13 +150,13 @@ fn bench(c: &mut Criterion) {
     g.finish();
 
     // One trajectory optimisation, straight-line seed to post-processed result.
-    let ik: automoma::ik::IkRecord = {
+    let ik: automoma::planning::ik::IkRecord = {
         let d = files("ik/door/summit_franka/sektion/k/1.2");
         serde_json::from_slice(&std::fs::read(d.join("ik.json")).unwrap()).unwrap()
     };
     let sols = ik.grasps.iter().find(|s| s.grasp == t0.grasp).unwrap();
     let (start, goal) = (&sols.start.clusters[t0.pair[0]], &sols.goal.clusters[t0.pair[1]]);
-    let cfg = automoma::trajopt::TrajConfig {
+    let cfg = automoma::planning::trajopt::TrajConfig {
         steps: 32,
         iterations: 100,
         margin_m: 0.01,
@@ -161,7 +166,9 @@ fn bench(c: &mut Criterion) {
     };
     let mut g = c.benchmark_group("planner_per_trajectory");
     g.sample_size(20);
-    g.bench_function("plan_pair_one_thread", |b| b.iter(|| automoma::trajopt::plan_pair(p, start, goal, &cfg, 1, 1).1));
+    g.bench_function("plan_pair_one_thread", |b| {
+        b.iter(|| automoma::planning::trajopt::plan_pair(p, start, goal, &cfg, 1, 1).1)
+    });
     g.finish();
     drop(views);
 }

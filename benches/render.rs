@@ -6,32 +6,32 @@
 //! (PNG encoding, back-projection, farthest-point sampling to 1024 points). Meshes are
 //! clustered to `RENDER_CELL_M` as the stage does.
 
-use automoma::gpu::Gpu;
-use automoma::kinematics::{Model, pose_from_xyz_rpy};
-use automoma::render::{
+use automoma::model::kinematics::{Model, pose_from_xyz_rpy};
+use automoma::outputs::render::{
     Geometry, Intrinsics, Part, Renderer, back_project, body_to_optical, depth_png, farthest_points, rgb_png,
     segment_png,
 };
+use automoma::planning::gpu::Gpu;
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use nalgebra::Isometry3;
 use std::path::Path;
 
 fn geometry() -> (Geometry, Vec<Isometry3<f64>>) {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let robot = automoma::robot::Robot::load(&root.join("assets/robots/summit_franka.toml")).unwrap();
+    let robot = automoma::model::robot::Robot::load(&root.join("assets/robots/summit_franka.toml")).unwrap();
     let object =
         Model::from_urdf_file(&root.join("../shared/assets/objects/sektion_cabinet/sektion_cabinet.urdf")).unwrap();
-    let scene = automoma::scene::Scene::load(&root.join("assets/scenes/demo_kitchen_open.toml")).unwrap();
+    let scene = automoma::world::scene::Scene::load(&root.join("assets/scenes/demo_kitchen_open.toml")).unwrap();
     let mut parts = Vec::new();
     let mut poses = Vec::new();
     let mut add = |m: &Model, q: &[f64], at: Isometry3<f64>| {
         let fk = m.fk(q).unwrap();
         for (l, p) in m.links.iter().zip(&fk) {
-            if let Some(mesh) = automoma::object::merge(&l.name, &l.visuals).unwrap() {
+            if let Some(mesh) = automoma::model::object::merge(&l.name, &l.visuals).unwrap() {
                 parts.push(Part {
                     frame: poses.len() as u32,
                     segment: parts.len() as u32 + 1,
-                    mesh: mesh.clustered(automoma::render::RENDER_CELL_M),
+                    mesh: mesh.clustered(automoma::outputs::render::RENDER_CELL_M),
                 });
                 poses.push(at * p);
             }

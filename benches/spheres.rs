@@ -2,9 +2,9 @@
 //! geometry), and self-collision pair selection over 1,000 sampled configurations.
 //! Target (issue 4): fitting under 1 s on the 2-core machine.
 
+use automoma::geometry::spheres::{fit_model, flatten, select_pairs};
+use automoma::model::robot::Robot;
 use automoma::pipeline::SpheresSettings;
-use automoma::robot::Robot;
-use automoma::spheres::{fit_model, flatten, select_pairs};
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::path::Path;
 

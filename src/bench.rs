@@ -12,10 +12,10 @@
 //! trajectories, IK solutions per second, and the process's peak resident memory so far.
 //! Renders and the dataset are not part of the measurement.
 
-use crate::cache::Cache;
-use crate::exec::{self, RunOptions, Silent, Status};
+use crate::engine::cache::Cache;
+use crate::engine::exec::{self, RunOptions, Silent, Status};
+use crate::engine::stage::{Registry, StageKind};
 use crate::pipeline::Spec;
-use crate::stage::{Registry, StageKind};
 use serde::Serialize;
 use std::time::Instant;
 
@@ -25,7 +25,7 @@ pub enum BenchError {
     #[error(transparent)]
     Plan(#[from] crate::plan::PlanError),
     #[error(transparent)]
-    Exec(#[from] crate::exec::ExecError),
+    Exec(#[from] crate::engine::exec::ExecError),
     #[error("{id}: {message}")]
     Failed { id: String, message: String },
 }
@@ -122,7 +122,7 @@ pub fn peak_rss_bytes() -> u64 {
         .map_or(0, |kb| kb * 1024)
 }
 
-fn read_output(cache: &Cache, key: &crate::key::Digest, name: &str) -> Option<Vec<u8>> {
+fn read_output(cache: &Cache, key: &crate::engine::key::Digest, name: &str) -> Option<Vec<u8>> {
     let e = cache.entry(key).ok()??;
     let o = e.outputs.iter().find(|o| o.name == name)?;
     std::fs::read(cache.blob_path(&o.digest)).ok()
@@ -142,7 +142,7 @@ pub fn run(
     // Setup: the full graph with the planning stages refused (they fail; the rest is built).
     let mut setup_registry = registry.clone();
     for k in planning {
-        setup_registry.insert(std::sync::Arc::new(crate::stage::NotYet(k)));
+        setup_registry.insert(std::sync::Arc::new(crate::engine::stage::NotYet(k)));
     }
     let t0 = Instant::now();
     let graph = crate::plan::expand(spec)?;
@@ -179,7 +179,7 @@ pub fn run(
             let Some(key) = &a.key else { continue };
             match a.stage {
                 "trajectories" => {
-                    let set: crate::trajopt::TrajectorySet = read_output(cache, key, "trajectories.json")
+                    let set: crate::planning::trajopt::TrajectorySet = read_output(cache, key, "trajectories.json")
                         .and_then(|b| serde_json::from_slice(&b).ok())
                         .ok_or_else(|| BenchError::Failed {
                             id: a.id.clone(),
@@ -193,7 +193,7 @@ pub fn run(
                     }
                 }
                 "ik" => {
-                    let rec: crate::ik::IkRecord = read_output(cache, key, "ik.json")
+                    let rec: crate::planning::ik::IkRecord = read_output(cache, key, "ik.json")
                         .and_then(|b| serde_json::from_slice(&b).ok())
                         .ok_or_else(|| BenchError::Failed { id: a.id.clone(), message: "unreadable ik.json".into() })?;
                     for g in &rec.grasps {

@@ -2,13 +2,13 @@
 //! (0 success, 1 some artefact failed, 2 bad input or usage).
 
 use anyhow::Context as _;
-use automoma::cache::{self, Access, Cache};
-use automoma::exec::{self, Plan, RunOptions, Status};
-use automoma::graph::Graph;
+use automoma::engine::cache::{self, Access, Cache};
+use automoma::engine::exec::{self, Plan, RunOptions, Status};
+use automoma::engine::graph::Graph;
+use automoma::engine::progress::Progress;
+use automoma::engine::stage::Registry;
 use automoma::pipeline::{Spec, project_root_of};
 use automoma::plan;
-use automoma::progress::Progress;
-use automoma::stage::Registry;
 use clap::{Parser, Subcommand, ValueEnum};
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
@@ -191,8 +191,10 @@ fn registry_for(cli: &Cli, spec: Option<&Spec>) -> anyhow::Result<(Registry, Str
     };
     let gpu = match chosen {
         Backend::Cpu => None,
-        Backend::Gpu => Some(automoma::gpu::Gpu::new(true).map_err(|e| BadInput(format!("--backend gpu: {e}")))?),
-        Backend::Auto => automoma::gpu::Gpu::new(false).ok(),
+        Backend::Gpu => {
+            Some(automoma::planning::gpu::Gpu::new(true).map_err(|e| BadInput(format!("--backend gpu: {e}")))?)
+        }
+        Backend::Auto => automoma::planning::gpu::Gpu::new(false).ok(),
     };
     Ok(match gpu {
         None => (Registry::builtin(), "cpu".to_string()),
@@ -201,7 +203,7 @@ fn registry_for(cli: &Cli, spec: Option<&Spec>) -> anyhow::Result<(Registry, Str
             if !cli.quiet {
                 eprintln!("planner backend {name}");
             }
-            let stage = automoma::trajopt::TrajectoriesStage::on(std::sync::Arc::new(g));
+            let stage = automoma::planning::trajopt::TrajectoriesStage::on(std::sync::Arc::new(g));
             (Registry::builtin().with(std::sync::Arc::new(stage)), name)
         }
     })
@@ -259,7 +261,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Release { pipeline, out, jobs } => {
-            use automoma::release;
+            use automoma::outputs::release;
             let (spec, graph) = load(pipeline)?;
             let (registry, _) = registry_for(&cli, Some(&spec))?;
             let cache = open_cache(&cache_dir(&cli.cache, Some(&spec)), Access::Build)?;
@@ -295,7 +297,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Verify { dir } => {
-            let (m, problems) = automoma::release::verify(dir).map_err(|e| BadInput(e.to_string()))?;
+            let (m, problems) = automoma::outputs::release::verify(dir).map_err(|e| BadInput(e.to_string()))?;
             for p in &problems {
                 println!("{}: {p}", dir.display());
             }
@@ -314,11 +316,11 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             }
         }
         Command::Inspect { dir, json } => {
-            let s = automoma::release::inspect(dir).map_err(|e| BadInput(e.to_string()))?;
+            let s = automoma::outputs::release::inspect(dir).map_err(|e| BadInput(e.to_string()))?;
             if *json {
                 println!("{}", serde_json::to_string_pretty(&s)?);
             } else {
-                print!("{}", automoma::release::summary_text(&s));
+                print!("{}", automoma::outputs::release::summary_text(&s));
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -336,9 +338,9 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             let stem =
                 cameras.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "cameras".into());
             let out = out.clone().unwrap_or_else(|| dir.join(format!("renders-{stem}")));
-            automoma::dataset::read_card(dir).map_err(|e| BadInput(e.to_string()))?;
-            let gpu = automoma::gpu::Gpu::new(true)?;
-            let files = automoma::dataset::rerender(dir, &settings, *seed, &out, &gpu)?;
+            automoma::outputs::dataset::read_card(dir).map_err(|e| BadInput(e.to_string()))?;
+            let gpu = automoma::planning::gpu::Gpu::new(true)?;
+            let files = automoma::outputs::dataset::rerender(dir, &settings, *seed, &out, &gpu)?;
             let rows: u64 = files.iter().map(|f| f.rows).sum();
             if !cli.quiet {
                 eprintln!(

@@ -133,7 +133,7 @@ struct RawRobot {
 struct RawObject {
     urdf: Option<Spanned<String>>,
     from: Option<Spanned<String>>,
-    /// A procedural family (`crate::procgen::Family` or `crate::rigid::RigidFamily` name).
+    /// A procedural family (`crate::world::procgen::Family` or `crate::world::rigid::RigidFamily` name).
     generator: Option<Spanned<String>>,
     /// A user's watertight mesh, imported as a rigid object.
     mesh: Option<Spanned<String>>,
@@ -143,7 +143,7 @@ struct RawObject {
     seed: Option<u64>,
     /// Members of a generated family: `<name>-1` ... `<name>-<count>`.
     count: Option<Spanned<u32>>,
-    /// A grasp file that replaces the generated grasps (see `crate::grasp::GraspFile`).
+    /// A grasp file that replaces the generated grasps (see `crate::world::grasp::GraspFile`).
     grasps: Option<Spanned<String>>,
     scale: Option<Spanned<f64>>,
 }
@@ -152,7 +152,7 @@ struct RawObject {
 #[serde(deny_unknown_fields)]
 struct RawScene {
     file: Option<Spanned<String>>,
-    /// `kitchen`: a procedural kitchen (`crate::kitchen`).
+    /// `kitchen`: a procedural kitchen (`crate::world::kitchen`).
     generator: Option<Spanned<String>>,
     seed: Option<u64>,
     /// Members: `<name>-1` ... `<name>-<count>`, seeds seed, seed + 1, ...
@@ -162,7 +162,7 @@ struct RawScene {
     /// Height of wall-mounted objects' bottoms, metres.
     wall_mount_m: Option<f64>,
     /// Objects (or object families) to embed and how: `floor`, `wall` or `counter`.
-    objects: Option<Spanned<BTreeMap<String, crate::kitchen::Mount>>>,
+    objects: Option<Spanned<BTreeMap<String, crate::world::kitchen::Mount>>>,
 }
 
 #[derive(Deserialize)]
@@ -216,7 +216,7 @@ pub enum TaskKind {
     PickPlace,
     /// Steps in order (open a cabinet, then pick from it): each step is planned as its own task
     /// in a world where the earlier steps' objects stand at their goal states, and the steps'
-    /// trajectories are joined into one (`crate::sequence`).
+    /// trajectories are joined into one (`crate::planning::sequence`).
     Sequence,
 }
 
@@ -481,7 +481,7 @@ pub struct SourcePath {
 }
 
 /// A place in the pipeline file.
-pub type Place = crate::graph::Origin;
+pub type Place = crate::engine::graph::Origin;
 
 #[derive(Clone, Debug)]
 pub struct Robot {
@@ -522,7 +522,7 @@ impl Object {
     pub fn is_rigid(&self) -> bool {
         match &self.source {
             ObjectSource::Mesh(_) => true,
-            ObjectSource::Generated { generator, .. } => crate::rigid::RigidFamily::from_name(generator).is_ok(),
+            ObjectSource::Generated { generator, .. } => crate::world::rigid::RigidFamily::from_name(generator).is_ok(),
             _ => false,
         }
     }
@@ -536,7 +536,7 @@ pub enum SceneSource {
         seed: u64,
         confinement: f64,
         wall_mount_m: f64,
-        objects: Vec<(String, crate::kitchen::Mount)>,
+        objects: Vec<(String, crate::world::kitchen::Mount)>,
     },
 }
 
@@ -1135,21 +1135,21 @@ impl Spec {
                 let table = ro.params.as_ref().map(|p| p.get_ref().clone()).unwrap_or_default();
                 let params_span = ro.params.as_ref().map(|p| p.span()).unwrap_or_else(|| g.span());
                 let bad_params = |e: String| ctx.err(params_span.clone(), format!("objects.{n}.params: {e}"));
-                let params = if let Ok(f) = crate::procgen::Family::from_name(g.get_ref()) {
-                    let p: crate::procgen::Params = toml::Value::Table(table)
+                let params = if let Ok(f) = crate::world::procgen::Family::from_name(g.get_ref()) {
+                    let p: crate::world::procgen::Params = toml::Value::Table(table)
                         .try_into()
                         .map_err(|e: toml::de::Error| bad_params(e.message().to_string()))?;
                     p.resolve(f, ro.seed.unwrap_or(0)).map_err(|e| bad_params(e.to_string()))?;
                     serde_json::to_value(&p).expect("params serialise")
-                } else if crate::rigid::RigidFamily::from_name(g.get_ref())
-                    .is_ok_and(|f| f != crate::rigid::RigidFamily::Mesh)
+                } else if crate::world::rigid::RigidFamily::from_name(g.get_ref())
+                    .is_ok_and(|f| f != crate::world::rigid::RigidFamily::Mesh)
                 {
-                    let p: crate::rigid::RigidParams = toml::Value::Table(table)
+                    let p: crate::world::rigid::RigidParams = toml::Value::Table(table)
                         .try_into()
                         .map_err(|e: toml::de::Error| bad_params(e.message().to_string()))?;
                     serde_json::to_value(&p).expect("params serialise")
                 } else {
-                    let families: Vec<&str> = crate::procgen::Family::ALL
+                    let families: Vec<&str> = crate::world::procgen::Family::ALL
                         .iter()
                         .map(|f| f.name())
                         .chain(["box", "can", "bottle", "mug", "bowl"])
@@ -1264,7 +1264,7 @@ impl Spec {
                             format!("scenes.{n}.wall_mount_m: expected 0.3 to 2.0 m, found {wall_mount_m}"),
                         ));
                     }
-                    let embeds: Vec<(String, crate::kitchen::Mount)> = rs
+                    let embeds: Vec<(String, crate::world::kitchen::Mount)> = rs
                         .objects
                         .as_ref()
                         .map(|o| o.get_ref().iter().map(|(k, v)| (k.clone(), *v)).collect())
@@ -1727,8 +1727,8 @@ goal = 1.0
         assert_eq!(
             objects,
             &vec![
-                ("door-3".to_string(), crate::kitchen::Mount::Floor),
-                ("dw".to_string(), crate::kitchen::Mount::Floor)
+                ("door-3".to_string(), crate::world::kitchen::Mount::Floor),
+                ("dw".to_string(), crate::world::kitchen::Mount::Floor)
             ]
         );
         // Each kitchen pairs only with the door member it embeds: 6 tasks, not 18.

@@ -21,10 +21,10 @@
 //!   string values of TOML files that name existing files), so editing a mesh rebuilds what
 //!   uses it. Referenced files that do not exist are left to the stage to report.
 
-use crate::graph::{Graph, GraphBuilder, GraphError, InputRef, Origin};
-use crate::key::Params;
+use crate::engine::graph::{Graph, GraphBuilder, GraphError, InputRef, Origin};
+use crate::engine::key::Params;
+use crate::engine::stage::StageKind;
 use crate::pipeline::{ObjectSource, SceneSource, SourcePath, Spec, Task, TaskKind, fmt_state, label_of};
-use crate::stage::StageKind;
 use serde_json::{Value, json};
 use std::collections::{BTreeSet, HashMap};
 use std::path::{Path, PathBuf};
@@ -258,7 +258,9 @@ impl Expander<'_> {
         };
         self.add(id.clone(), StageKind::Akr, Params::new(params, None), inputs, false, t.place)?;
         let own = match t.kind {
-            TaskKind::PickPlace => json!({ "of": "akr", "carried_tolerance_m": crate::collision::CARRIED_TOLERANCE_M }),
+            TaskKind::PickPlace => {
+                json!({ "of": "akr", "carried_tolerance_m": crate::geometry::collision::CARRIED_TOLERANCE_M })
+            }
             _ => json!({ "of": "akr" }),
         };
         let params = Params::new(own, Some(self.values.spheres.clone()));
@@ -511,7 +513,7 @@ impl Expander<'_> {
     }
 
     /// The `trajectories` artefact of a sequence: its steps' trajectories joined
-    /// (`crate::sequence`); inputs the robot's spheres and, per step in order, its trajectories,
+    /// (`crate::planning::sequence`); inputs the robot's spheres and, per step in order, its trajectories,
     /// AKR, AKR spheres and field.
     fn sequence(&mut self, s: &crate::pipeline::Sequence) -> Result<String, PlanError> {
         let art = |role: &'static str, id: String| (role, InputRef::Artefact(id));
@@ -528,7 +530,7 @@ impl Expander<'_> {
             ]);
         }
         let params = Params::new(
-            json!({ "steps": s.steps.len(), "join_version": crate::sequence::VERSION }),
+            json!({ "steps": s.steps.len(), "join_version": crate::planning::sequence::VERSION }),
             Some(self.values.trajopt.clone()),
         );
         self.add(format!("trajectories/{}", s.id), StageKind::Trajectories, params, inputs, false, s.place)
@@ -648,7 +650,7 @@ fn is_licence(f: &Path) -> bool {
         || n.contains("LICENSE_NOTE")
 }
 
-/// One task as the dataset stage reads it ([`crate::dataset::TaskParam`]), borrowed from the
+/// One task as the dataset stage reads it ([`crate::outputs::dataset::TaskParam`]), borrowed from the
 /// spec where it can be.
 #[derive(serde::Serialize)]
 struct TaskRow<'a> {
@@ -676,7 +678,7 @@ struct TaskRow<'a> {
     steps: Vec<StepRow<'a>>,
 }
 
-/// One step of a sequence as the dataset stage reads it ([`crate::dataset::StepParam`]).
+/// One step of a sequence as the dataset stage reads it ([`crate::outputs::dataset::StepParam`]).
 #[derive(serde::Serialize)]
 struct StepRow<'a> {
     kind: &'a str,

@@ -4,8 +4,8 @@
 //! URDFs, and the Python readers users have (DuckDB, polars, pyarrow, pandas, HF datasets, mcap).
 
 use arrow_array::{Array, FixedSizeListArray, Float32Array, Float64Array, Int64Array, StringArray};
-use automoma::dataset::read_parquet;
-use automoma::kinematics::Model;
+use automoma::model::kinematics::Model;
+use automoma::outputs::dataset::read_parquet;
 use std::path::Path;
 use std::process::{Command, Output};
 
@@ -72,7 +72,7 @@ fn automoma(dir: &Path, args: &[&str]) -> Output {
 }
 
 fn tree(dir: &Path) -> Vec<(String, Vec<u8>)> {
-    automoma::release::list_files(dir)
+    automoma::outputs::release::list_files(dir)
         .unwrap()
         .into_iter()
         .map(|f| (f.clone(), std::fs::read(dir.join(&f)).unwrap()))
@@ -134,7 +134,7 @@ fn releases_are_reproducible_verifiable_and_readable() {
         "{}",
         String::from_utf8_lossy(&v.stdout)
     );
-    let card = automoma::dataset::read_card(&dir.join("rel1")).unwrap();
+    let card = automoma::outputs::dataset::read_card(&dir.join("rel1")).unwrap();
     assert!(card.episodes > 0, "the reduced demo found no valid trajectory");
     let i = automoma(&dir, &["inspect", "rel1"]);
     let text = String::from_utf8_lossy(&i.stdout);
@@ -232,7 +232,7 @@ fn check_episodes(rel: &Path, episodes: usize, steps: usize) {
     let placement = column::<FixedSizeListArray>(e, "object_placement");
     let mut row = 0;
     let mut b = 0;
-    let record: automoma::akr::AkrRecord = {
+    let record: automoma::model::akr::AkrRecord = {
         let p = rel.join(urdfs.value(0)).with_file_name("akr.json");
         serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap()
     };
@@ -250,8 +250,8 @@ fn check_episodes(rel: &Path, episodes: usize, steps: usize) {
             assert_eq!(column::<Int64Array>(s, "frame_index").value(row), t as i64);
             let x = rows(column::<FixedSizeListArray>(s, "state"), row);
             let poses = model.fk(&x).unwrap();
-            let ee = automoma::dataset::pose7(&poses[tcp]);
-            let tp = automoma::dataset::pose7(&poses[tip]);
+            let ee = automoma::outputs::dataset::pose7(&poses[tcp]);
+            let tp = automoma::outputs::dataset::pose7(&poses[tip]);
             let got_ee = rows(column::<FixedSizeListArray>(s, "ee_pose"), row);
             // Steps are float32: the state read back is within a float32 rounding of the
             // planner's, and poses through it within a few of those.
@@ -281,7 +281,7 @@ fn check_episodes(rel: &Path, episodes: usize, steps: usize) {
 /// through their depth, lie on that link's mesh where FK puts it.
 fn check_renders(rel: &Path, episodes: usize) {
     use arrow_array::BinaryArray;
-    let card = automoma::dataset::read_card(rel).unwrap();
+    let card = automoma::outputs::dataset::read_card(rel).unwrap();
     let files = &card.files["renders"];
     let mut seen = std::collections::BTreeSet::new();
     let eb = &read_parquet(&rel.join("episodes.parquet")).unwrap()[0];
@@ -313,14 +313,14 @@ fn check_renders(rel: &Path, episodes: usize) {
                 }
                 // The wrist camera looks at the handle it holds.
                 let k = ep.value(r) as usize;
-                let info: automoma::render::RenderRecord =
+                let info: automoma::outputs::render::RenderRecord =
                     serde_json::from_slice(&std::fs::read(rel.join(info_paths.value(k))).unwrap()).unwrap();
                 let handle = format!("object/{}", handles.value(k));
                 let Some(seg) = info.segments.iter().find(|s| s.name == handle) else { continue };
                 let model = Model::from_urdf_file(&rel.join(urdfs.value(k))).unwrap();
                 let poses = model.fk(&state_of(ep.value(r), fr.value(r))).unwrap();
                 let link = model.link(&handle).unwrap();
-                let mesh = automoma::object::merge(&handle, &model.links[link].visuals).unwrap().unwrap();
+                let mesh = automoma::model::object::merge(&handle, &model.links[link].visuals).unwrap().unwrap();
                 let (lo, hi) = mesh.bounds().unwrap();
                 let pts = column::<FixedSizeListArray>(&b, "points").value(r);
                 let segs = column::<FixedSizeListArray>(&b, "points_segment").value(r);

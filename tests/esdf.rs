@@ -1,11 +1,11 @@
 //! The ESDF of a real scene against parry's exact point-to-mesh distances: within one voxel,
 //! with the right sign, at random points.
 
-use automoma::esdf::{Esdf, Grid};
-use automoma::kinematics::Model;
-use automoma::mesh::TriMesh;
-use automoma::object::geometry_mesh;
-use automoma::scene::Scene;
+use automoma::geometry::esdf::{Esdf, Grid};
+use automoma::model::kinematics::Model;
+use automoma::model::mesh::TriMesh;
+use automoma::model::object::geometry_mesh;
+use automoma::world::scene::Scene;
 use nalgebra::Point3;
 use parry3d::math::Vec3;
 use parry3d::query::PointQuery;

@@ -3,9 +3,9 @@
 
 mod common;
 
-use automoma::cache::{self, Access, Cache};
-use automoma::exec::{self, Plan, Status};
-use automoma::graph::Node;
+use automoma::engine::cache::{self, Access, Cache};
+use automoma::engine::exec::{self, Plan, Status};
+use automoma::engine::graph::Node;
 use automoma::pipeline::Spec;
 use automoma::plan;
 use common::*;
@@ -237,9 +237,9 @@ struct Probe {
     device: bool,
 }
 
-impl automoma::stage::Stage for Probe {
-    fn kind(&self) -> automoma::stage::StageKind {
-        automoma::stage::StageKind::Trajectories
+impl automoma::engine::stage::Stage for Probe {
+    fn kind(&self) -> automoma::engine::stage::StageKind {
+        automoma::engine::stage::StageKind::Trajectories
     }
     fn version(&self) -> u32 {
         if self.device { 1 } else { 2 }
@@ -249,9 +249,9 @@ impl automoma::stage::Stage for Probe {
     }
     fn run(
         &self,
-        job: &automoma::stage::Job<'_>,
-        out: &automoma::stage::OutputDir,
-    ) -> Result<(), automoma::stage::StageError> {
+        job: &automoma::engine::stage::Job<'_>,
+        out: &automoma::engine::stage::OutputDir,
+    ) -> Result<(), automoma::engine::stage::StageError> {
         use std::sync::atomic::Ordering::SeqCst;
         let now = RUNNING.fetch_add(1, SeqCst) + 1;
         PEAK.fetch_max(now, SeqCst);

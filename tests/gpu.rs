@@ -4,12 +4,12 @@
 //! start/goal pairs. Runs on whatever adapter wgpu finds; on a machine
 //! without a GPU that is Mesa's software adapter (llvmpipe or lavapipe), which CI provides.
 
-use automoma::cache::{Access, Cache};
-use automoma::exec::{RunOptions, Silent};
-use automoma::gpu::{Evaluator, Gpu};
+use automoma::engine::cache::{Access, Cache};
+use automoma::engine::exec::{RunOptions, Silent};
+use automoma::engine::stage::Registry;
 use automoma::pipeline::Spec;
-use automoma::problem::{Gn, Posed, Scales};
-use automoma::stage::Registry;
+use automoma::planning::gpu::{Evaluator, Gpu};
+use automoma::planning::problem::{Gn, Posed, Scales};
 use std::path::{Path, PathBuf};
 
 const PIPELINE: &str = r#"[pipeline]
@@ -53,9 +53,14 @@ fn gpu_kernel_matches_the_cpu_backend() {
     let spec = Spec::load(&dir.join("p.toml")).unwrap();
     let graph = automoma::plan::expand(&spec).unwrap();
     let cache = Cache::open(&dir.join("cache"), Access::Build).unwrap();
-    let report =
-        automoma::exec::run(&graph, &Registry::builtin(), &cache, &RunOptions { jobs: 2, export_to: None }, &Silent)
-            .unwrap();
+    let report = automoma::engine::exec::run(
+        &graph,
+        &Registry::builtin(),
+        &cache,
+        &RunOptions { jobs: 2, export_to: None },
+        &Silent,
+    )
+    .unwrap();
     let mut views = Vec::new();
     let mut files = |id: &str| -> PathBuf {
         let key = report.by_id(id).and_then(|a| a.key).unwrap_or_else(|| panic!("{id} not built"));
@@ -69,7 +74,7 @@ fn gpu_kernel_matches_the_cpu_backend() {
     let rob_sph = files("spheres/robot/summit_franka");
     let esdf = files("esdf/k/sektion/door_right_joint/0.0..1.2");
     let ik = files("ik/door/summit_franka/sektion/k/1.2");
-    let problems = automoma::problem::from_files(
+    let problems = automoma::planning::problem::from_files(
         &akr,
         &akr_sph.join("spheres.json"),
         &rob_sph.join("spheres.json"),
@@ -77,7 +82,8 @@ fn gpu_kernel_matches_the_cpu_backend() {
         &esdf.join("esdf.f32"),
     )
     .unwrap();
-    let rec: automoma::ik::IkRecord = serde_json::from_slice(&std::fs::read(ik.join("ik.json")).unwrap()).unwrap();
+    let rec: automoma::planning::ik::IkRecord =
+        serde_json::from_slice(&std::fs::read(ik.join("ik.json")).unwrap()).unwrap();
     let sols = rec
         .grasps
         .iter()
@@ -87,7 +93,7 @@ fn gpu_kernel_matches_the_cpu_backend() {
     // Configurations along straight lines between start and goal solutions (near the cabinet,
     // with contacts), plus perturbed ones that collide for sure.
     let mut configs = Vec::new();
-    let mut rng = automoma::rng::Rng::derive(9, 9);
+    let mut rng = automoma::base::rng::Rng::derive(9, 9);
     for s in &sols.start.clusters {
         for g in &sols.goal.clusters {
             for k in 0..24 {
@@ -149,7 +155,7 @@ fn gpu_kernel_matches_the_cpu_backend() {
     // Both backends plan the task's start/goal pairs: the GPU's batched optimisation finds valid
     // trajectories too (each checked on the CPU in f64 by the same post-processing), and gives
     // the same ones when run again.
-    let cfg = automoma::trajopt::TrajConfig {
+    let cfg = automoma::planning::trajopt::TrajConfig {
         steps: 32,
         iterations: 100,
         margin_m: 0.01,
@@ -157,13 +163,13 @@ fn gpu_kernel_matches_the_cpu_backend() {
         max_tip_translation_m: 0.01,
         max_tip_rotation_rad: 0.05,
     };
-    let todo = automoma::trajopt::pairs(&rec, &p.record.weights, 4);
-    let jobs: Vec<automoma::trajopt::PairJob<'_>> = todo
+    let todo = automoma::planning::trajopt::pairs(&rec, &p.record.weights, 4);
+    let jobs: Vec<automoma::planning::trajopt::PairJob<'_>> = todo
         .iter()
         .enumerate()
         .map(|(k, &(g, i, j))| {
             let sols = rec.grasps.iter().find(|s| s.grasp == g).unwrap();
-            automoma::trajopt::PairJob {
+            automoma::planning::trajopt::PairJob {
                 p: &problems[g],
                 start: &sols.start.clusters[i],
                 goal: &sols.goal.clusters[j],
@@ -172,9 +178,9 @@ fn gpu_kernel_matches_the_cpu_backend() {
         })
         .collect();
     let cpu: Vec<_> =
-        jobs.iter().map(|j| automoma::trajopt::plan_pair(j.p, j.start, j.goal, &cfg, 1, j.seed)).collect();
-    let on_gpu = automoma::trajopt::plan_pairs_on(&gpu, &jobs, &cfg, 1).unwrap();
-    let valid = |r: &[automoma::trajopt::Planned]| r.iter().filter(|(t, _)| t.is_ok()).count();
+        jobs.iter().map(|j| automoma::planning::trajopt::plan_pair(j.p, j.start, j.goal, &cfg, 1, j.seed)).collect();
+    let on_gpu = automoma::planning::trajopt::plan_pairs_on(&gpu, &jobs, &cfg, 1).unwrap();
+    let valid = |r: &[automoma::planning::trajopt::Planned]| r.iter().filter(|(t, _)| t.is_ok()).count();
     eprintln!("pairs {}: valid on the CPU {}, on the GPU {}", jobs.len(), valid(&cpu), valid(&on_gpu));
     for ((c, _), (g, _)) in cpu.iter().zip(&on_gpu) {
         if let (Ok(c), Ok(g)) = (c, g) {
@@ -185,7 +191,7 @@ fn gpu_kernel_matches_the_cpu_backend() {
     }
     assert!(valid(&cpu) > 0 && valid(&on_gpu) > 0, "both backends plan valid trajectories");
     assert!(valid(&on_gpu) * 2 >= valid(&cpu), "the GPU backend finds at least half as many");
-    let again = automoma::trajopt::plan_pairs_on(&gpu, &jobs, &cfg, 1).unwrap();
+    let again = automoma::planning::trajopt::plan_pairs_on(&gpu, &jobs, &cfg, 1).unwrap();
     assert_eq!(again, on_gpu, "the GPU backend repeats itself");
     drop(views);
     let _ = std::fs::remove_dir_all(&dir);

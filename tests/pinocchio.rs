@@ -2,9 +2,9 @@
 //! AKR URDF that automoma writes. `.ci/run` installs pinocchio (`pip install pin`); under CI a
 //! missing pinocchio is a failure, elsewhere the test says it skipped.
 
-use automoma::akr::{Akr, freeze};
-use automoma::kinematics::Model;
-use automoma::robot::Robot;
+use automoma::model::akr::{Akr, freeze};
+use automoma::model::kinematics::Model;
+use automoma::model::robot::Robot;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;

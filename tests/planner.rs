@@ -3,11 +3,11 @@
 //! result checked independently of the planner's own post-processing: through the AKR URDFs
 //! (kinematics), the robot's sphere file and the distance field as written to disk.
 
-use automoma::akr::AkrRecord;
-use automoma::esdf::{Esdf, EsdfHeader};
-use automoma::kinematics::Model;
-use automoma::problem::iso_of;
-use automoma::spheres::SphereSet;
+use automoma::geometry::esdf::{Esdf, EsdfHeader};
+use automoma::geometry::spheres::SphereSet;
+use automoma::model::akr::AkrRecord;
+use automoma::model::kinematics::Model;
+use automoma::planning::problem::iso_of;
 use nalgebra::{Isometry3, Point3, Translation3};
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -122,7 +122,7 @@ fn robot_clear_and_within_limits(
     let moving_above = |l: usize| -> Vec<usize> {
         m.path_to(l)
             .into_iter()
-            .filter(|&j| !matches!(m.joints[j].source, automoma::kinematics::Source::None))
+            .filter(|&j| !matches!(m.joints[j].source, automoma::model::kinematics::Source::None))
             .collect()
     };
     let tcp = moving_above(m.link(&rec.tcp_link).unwrap());
@@ -131,7 +131,7 @@ fn robot_clear_and_within_limits(
         for l in &robot_spheres.links {
             let li = m.link(&l.link).unwrap();
             let gripper = moving_above(li) == tcp;
-            let need = if gripper { 0.01 - automoma::collision::GRIPPER_SLACK_M } else { 0.01 } - 1e-6;
+            let need = if gripper { 0.01 - automoma::geometry::collision::GRIPPER_SLACK_M } else { 0.01 } - 1e-6;
             for s in &l.spheres {
                 let d = field.sample(&(poses[li] * Point3::new(s[0], s[1], s[2]))).0 - s[3];
                 assert!(d >= need, "step {k}: {} sphere clearance {d}", l.link);
@@ -206,15 +206,16 @@ fn a_can_is_picked_from_the_counter_and_placed_on_the_shelf() {
     assert!((gt.z - 1.1).abs() < 0.003 && gt.x > 0.2 && gt.x < 1.0 && gt.y > 2.7 && gt.y < 3.0, "goal {gt}");
     assert!((goal.rotation * nalgebra::Vector3::z()).z > 0.999, "upright");
     let robot_spheres: SphereSet = json(&files(&dir, "cache", &r, "spheres/robot/summit_franka")["spheres.json"]);
-    let tset: automoma::trajopt::TrajectorySet =
+    let tset: automoma::planning::trajopt::TrajectorySet =
         json(&files(&dir, "cache", &r, &format!("trajectories/{id}"))["trajectories.json"]);
     assert!(tset.valid >= 2, "valid {} of {}: {:?}", tset.valid, tset.attempted, tset.rejected);
     // The can's collision mesh, and the scene's solid boxes (all axis-aligned here).
     let can = Model::from_urdf_file(&files(&dir, "cache", &r, "scale_object/can")["object.urdf"]).unwrap();
-    let can_mesh = automoma::object::merge("body", &can.links[can.root].collisions).unwrap().unwrap();
-    let scene =
-        automoma::scene::Scene::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenes/pick_kitchen.toml"))
-            .unwrap();
+    let can_mesh = automoma::model::object::merge("body", &can.links[can.root].collisions).unwrap().unwrap();
+    let scene = automoma::world::scene::Scene::load(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenes/pick_kitchen.toml"),
+    )
+    .unwrap();
     let boxes: Vec<(parry3d::math::Pose, parry3d::shape::Cuboid)> = scene
         .solids
         .iter()
@@ -279,13 +280,17 @@ fn a_can_is_picked_from_the_counter_and_placed_on_the_shelf() {
             t.grasp,
             xs.len()
         );
-        assert!(worst <= automoma::collision::CARRIED_TOLERANCE_M + 1e-3, "the can enters a solid by {worst} m");
+        assert!(
+            worst <= automoma::geometry::collision::CARRIED_TOLERANCE_M + 1e-3,
+            "the can enters a solid by {worst} m"
+        );
         robot_clear_and_within_limits(&m, &rec, &robot_spheres, &field, xs, tset.dt_s);
     }
     // The dataset's steps: released (grasp -1) at both ends, the can's pose at the start then at
     // the goal; the episode says where it went.
     use arrow_array::{Array, FixedSizeListArray, Float32Array, Int32Array, StringArray};
-    let steps = automoma::dataset::read_parquet(&dir.join("out/steps/summit_franka/part-00000.parquet")).unwrap();
+    let steps =
+        automoma::outputs::dataset::read_parquet(&dir.join("out/steps/summit_franka/part-00000.parquet")).unwrap();
     let (mut at_start, mut at_goal) = (0, 0);
     for b in &steps {
         let grasp = b.column_by_name("grasp").unwrap().as_any().downcast_ref::<Int32Array>().unwrap();
@@ -302,7 +307,7 @@ fn a_can_is_picked_from_the_counter_and_placed_on_the_shelf() {
         }
     }
     assert!(at_start > 0 && at_goal > 0, "released at the start {at_start}, at the goal {at_goal}");
-    let eps = automoma::dataset::read_parquet(&dir.join("out/episodes.parquet")).unwrap();
+    let eps = automoma::outputs::dataset::read_parquet(&dir.join("out/episodes.parquet")).unwrap();
     let instr = eps[0].column_by_name("instruction").unwrap().as_any().downcast_ref::<StringArray>().unwrap();
     assert_eq!(instr.value(0), "pick up the can and place it on the shelf");
     assert_eq!(std::fs::read_dir(dir.join("out/mcap")).unwrap().count(), 1);
@@ -403,7 +408,7 @@ fn a_cabinet_door_is_opened_then_the_can_inside_is_picked_and_placed() {
     let dir = scratch("sequence");
     std::fs::write(dir.join("p.toml"), SEQUENCE).unwrap();
     let r = run(&dir, "cache", "2");
-    let set: automoma::trajopt::TrajectorySet =
+    let set: automoma::planning::trajopt::TrajectorySet =
         json(&files(&dir, "cache", &r, "trajectories/fetch/summit_franka/k")["trajectories.json"]);
     assert!(set.valid >= 2, "valid {} of {}: {:?}", set.valid, set.attempted, set.rejected);
     // The report counts sequences, not their steps.
@@ -426,12 +431,13 @@ fn a_cabinet_door_is_opened_then_the_can_inside_is_picked_and_placed() {
     ];
     // The door step's field holds the can where it stands; the pick's holds the door open.
     let sektion = Model::from_urdf_file(&files(&dir, "cache", &r, "scale_object/sektion")["object.urdf"]).unwrap();
-    let scene =
-        automoma::scene::Scene::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenes/cabinet_pick.toml"))
-            .unwrap();
+    let scene = automoma::world::scene::Scene::load(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenes/cabinet_pick.toml"),
+    )
+    .unwrap();
     let door_centre = |q: f64| {
         let mut x = vec![0.0; sektion.dof()];
-        let automoma::kinematics::Source::Active(qi) =
+        let automoma::model::kinematics::Source::Active(qi) =
             sektion.joints[sektion.joint("door_right_joint").unwrap()].source
         else {
             panic!("the door joint moves")
@@ -527,7 +533,7 @@ fn a_cabinet_door_is_opened_then_the_can_inside_is_picked_and_placed() {
     // The dataset: each episode is one sequence, its samples labelled with their step; the state
     // is the robot's and the door's.
     use arrow_array::{Array, Int32Array, StringArray};
-    let eps = automoma::dataset::read_parquet(&dir.join("out/episodes.parquet")).unwrap();
+    let eps = automoma::outputs::dataset::read_parquet(&dir.join("out/episodes.parquet")).unwrap();
     let kinds = eps[0].column_by_name("task_kind").unwrap().as_any().downcast_ref::<StringArray>().unwrap();
     let said = eps[0].column_by_name("instruction").unwrap().as_any().downcast_ref::<StringArray>().unwrap();
     assert_eq!(kinds.len(), set.valid);
@@ -537,7 +543,8 @@ fn a_cabinet_door_is_opened_then_the_can_inside_is_picked_and_placed() {
         "{}",
         said.value(0)
     );
-    let steps = automoma::dataset::read_parquet(&dir.join("out/steps/summit_franka/part-00000.parquet")).unwrap();
+    let steps =
+        automoma::outputs::dataset::read_parquet(&dir.join("out/steps/summit_franka/part-00000.parquet")).unwrap();
     let mut seen = std::collections::BTreeSet::new();
     for b in &steps {
         let (st, gr) = (
@@ -595,7 +602,7 @@ fn a_dishwasher_door_opens_with_a_grasp_switch() {
     let field = Esdf::from_parts(&header, &std::fs::read(&ev["esdf.f32"]).unwrap()).unwrap();
     let placement = iso_of(&header.placement);
     let robot_spheres: SphereSet = json(&files(&dir, "cache", &r, "spheres/robot/summit_franka")["spheres.json"]);
-    let tset: automoma::trajopt::TrajectorySet =
+    let tset: automoma::planning::trajopt::TrajectorySet =
         json(&files(&dir, "cache", &r, "trajectories/open/summit_franka/dw/k/1.2")["trajectories.json"]);
     assert!(tset.valid >= 1, "no valid switched trajectory: {:?}", tset.rejected);
     let obj = rec.base + rec.arm;
@@ -641,7 +648,8 @@ fn a_dishwasher_door_opens_with_a_grasp_switch() {
     // The dataset says it too: while the hand is off the handle the steps carry grasp -1 and an
     // open gripper, and the door's ground link stays at its placement in every step.
     use arrow_array::{Array, FixedSizeListArray, Float32Array, Int32Array};
-    let steps = automoma::dataset::read_parquet(&dir.join("out/steps/summit_franka/part-00000.parquet")).unwrap();
+    let steps =
+        automoma::outputs::dataset::read_parquet(&dir.join("out/steps/summit_franka/part-00000.parquet")).unwrap();
     let (mut released, mut held) = (0, 0);
     for b in &steps {
         let col = |n: &str| b.column_by_name(n).unwrap_or_else(|| panic!("{n}"));
@@ -722,7 +730,8 @@ fn door_and_drawer_trajectories_are_valid_and_reproducible() {
                 for l in &robot_spheres.links {
                     let li = model.link(&l.link).unwrap();
                     let gripper = l.link.contains("hand") || l.link.contains("finger");
-                    let need = if gripper { 0.01 - automoma::collision::GRIPPER_SLACK_M } else { 0.01 } - 1e-6;
+                    let need =
+                        if gripper { 0.01 - automoma::geometry::collision::GRIPPER_SLACK_M } else { 0.01 } - 1e-6;
                     for s in &l.spheres {
                         let c = poses[li] * Point3::new(s[0], s[1], s[2]);
                         let d = field.sample(&c).0 - s[3];
@@ -762,7 +771,7 @@ fn door_and_drawer_trajectories_are_valid_and_reproducible() {
         let sph = files(&dir, "cache1", &r, "spheres/akr/summit_franka/sektion/door_right_nob_link");
         let rob = files(&dir, "cache1", &r, "spheres/robot/summit_franka");
         let ev = files(&dir, "cache1", &r, "esdf/k/sektion/door_right_joint/0.0..1.2");
-        let problems = automoma::problem::from_files(
+        let problems = automoma::planning::problem::from_files(
             akr["akr.json"].parent().unwrap(),
             &sph["spheres.json"],
             &rob["spheres.json"],
@@ -770,20 +779,20 @@ fn door_and_drawer_trajectories_are_valid_and_reproducible() {
             &ev["esdf.f32"],
         )
         .unwrap();
-        let tset: automoma::trajopt::TrajectorySet =
+        let tset: automoma::planning::trajopt::TrajectorySet =
             json(&files(&dir, "cache1", &r, "trajectories/door/summit_franka/sektion/k/1.2")["trajectories.json"]);
         let t = &tset.trajectories[0];
         let p = &problems[t.grasp];
-        let s = automoma::problem::Scales {
+        let s = automoma::planning::problem::Scales {
             tip_position: 300.0,
             tip_rotation: 100.0,
             collision: 30.0,
             activation: 0.03,
             pair_activation: 0.01,
         };
-        let mut rng = automoma::rng::Rng::derive(1, 1);
+        let mut rng = automoma::base::rng::Rng::derive(1, 1);
         let (mut posed, mut gn, mut row) =
-            (automoma::problem::Posed::default(), automoma::problem::Gn::new(p.n), Vec::new());
+            (automoma::planning::problem::Posed::default(), automoma::planning::problem::Gn::new(p.n), Vec::new());
         let (mut checked, mut off) = (0, 0);
         for (k, x0) in t.positions.iter().step_by(7).enumerate() {
             let mut x = x0.clone();

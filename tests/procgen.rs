@@ -6,10 +6,10 @@
 
 mod common;
 
-use automoma::kinematics::Model;
-use automoma::procgen::{Family, Params, generate};
-use automoma::rigid::{Rigid, RigidFamily, RigidParams};
-use automoma::stage::OutputDir;
+use automoma::engine::stage::OutputDir;
+use automoma::model::kinematics::Model;
+use automoma::world::procgen::{Family, Params, generate};
+use automoma::world::rigid::{Rigid, RigidFamily, RigidParams};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -32,7 +32,7 @@ fn files(dir: &Path) -> BTreeMap<String, Vec<u8>> {
     out
 }
 
-fn write_family(f: Family, seed: u64, dir: &Path) -> automoma::procgen::Generated {
+fn write_family(f: Family, seed: u64, dir: &Path) -> automoma::world::procgen::Generated {
     let r = Params::default().resolve(f, seed).unwrap();
     let g = generate(f.name(), &r);
     g.write(&OutputDir::new(dir.to_path_buf())).unwrap();
@@ -57,13 +57,16 @@ fn check_inertial(what: &str, i: &urdf_rs::Inertial) {
 
 /// The boxes of each link, as the generator made them, checked against the link's collision
 /// OBJ on disk (same corners), as parry shapes in the link's frame.
-fn pieces(g: &automoma::procgen::Generated, m: &Model) -> Vec<Vec<(parry3d::math::Pose, parry3d::shape::Cuboid)>> {
+fn pieces(
+    g: &automoma::world::procgen::Generated,
+    m: &Model,
+) -> Vec<Vec<(parry3d::math::Pose, parry3d::shape::Cuboid)>> {
     let key = |p: &nalgebra::Point3<f64>| [p.x, p.y, p.z].map(|x| (x * 1e6).round() as i64);
     m.links
         .iter()
         .map(|l| {
             let gl = g.links.iter().find(|x| x.name == l.name).expect("every URDF link is a generated link");
-            let mesh = automoma::object::merge(&l.name, &l.collisions).unwrap().expect("collision mesh");
+            let mesh = automoma::model::object::merge(&l.name, &l.collisions).unwrap().expect("collision mesh");
             let on_disk: std::collections::BTreeSet<[i64; 3]> = mesh.vertices.iter().map(key).collect();
             let mut corners = std::collections::BTreeSet::new();
             for p in &gl.parts {
@@ -106,7 +109,7 @@ fn pose(iso: &nalgebra::Isometry3<f64>) -> parry3d::math::Pose {
 
 /// Sweeps every movable joint through its range (the others at zero) and asserts that no part
 /// of a link it moves intersects a part of a link it does not move.
-fn check_sweep(what: &str, g: &automoma::procgen::Generated, m: &Model) -> usize {
+fn check_sweep(what: &str, g: &automoma::world::procgen::Generated, m: &Model) -> usize {
     let shapes = pieces(g, m);
     let mut tests = 0;
     for &j in &m.active {
@@ -115,7 +118,7 @@ fn check_sweep(what: &str, g: &automoma::procgen::Generated, m: &Model) -> usize
         for k in 0..=24 {
             let v = jt.lower + (jt.upper - jt.lower) * k as f64 / 24.0;
             let mut q = vec![0.0; m.dof()];
-            let automoma::kinematics::Source::Active(qi) = jt.source else { continue };
+            let automoma::model::kinematics::Source::Active(qi) = jt.source else { continue };
             q[qi] = v;
             let poses = m.fk(&q).unwrap();
             for (a, sa) in shapes.iter().enumerate().filter(|(a, _)| moving[*a]) {
@@ -253,9 +256,9 @@ fn rigid_objects_parse_and_user_meshes_are_checked() {
         let obj = d.path().join("meshes/000_body.collision.obj");
         match f {
             RigidFamily::Mug | RigidFamily::Bowl => {
-                let m = automoma::mesh::TriMesh::load(&obj, nalgebra::Vector3::repeat(1.0)).unwrap();
+                let m = automoma::model::mesh::TriMesh::load(&obj, nalgebra::Vector3::repeat(1.0)).unwrap();
                 assert_eq!(
-                    automoma::rigid::check_watertight(m, "obj").unwrap().triangles.len(),
+                    automoma::world::rigid::check_watertight(m, "obj").unwrap().triangles.len(),
                     r.mesh.triangles.len()
                 );
             }
@@ -369,7 +372,7 @@ fps = 20.0
     )
     .unwrap();
     assert!(traj["valid"].as_u64().unwrap() > 0, "no valid dishwasher trajectory in k-1: {traj}");
-    let mug = automoma::rigid::Rigid::generate("mug", RigidFamily::Mug, &RigidParams::default(), 1).unwrap();
+    let mug = automoma::world::rigid::Rigid::generate("mug", RigidFamily::Mug, &RigidParams::default(), 1).unwrap();
     assert_eq!(std::fs::read(built.dir("generate_object/mug").join("object.urdf")).unwrap(), {
         let t = tempfile::tempdir().unwrap();
         mug.write(&OutputDir::new(t.path().to_path_buf())).unwrap();
@@ -386,9 +389,9 @@ fps = 20.0
             assert!((b["pose"][i].as_f64().unwrap() - want).abs() < 1e-12);
         }
     }
-    let s0: Vec<automoma::rigid::StablePose> =
+    let s0: Vec<automoma::world::rigid::StablePose> =
         serde_json::from_slice(&std::fs::read(built.dir("generate_object/mug").join("stable.json")).unwrap()).unwrap();
-    let s1: Vec<automoma::rigid::StablePose> =
+    let s1: Vec<automoma::world::rigid::StablePose> =
         serde_json::from_slice(&std::fs::read(built.dir("scale_object/mug").join("stable.json")).unwrap()).unwrap();
     assert!(
         s0.iter()
@@ -398,7 +401,7 @@ fps = 20.0
     let mut areas = Vec::new();
     for k in 1..=3 {
         let dir = built.dir(&format!("generate_scene/k-{k}"));
-        let scene = automoma::scene::Scene::load(&dir.join("scene.toml")).unwrap();
+        let scene = automoma::world::scene::Scene::load(&dir.join("scene.toml")).unwrap();
         assert_eq!(scene.objects.len(), 3);
         // The mug rests upright on one of the support surfaces.
         let placed_mug = scene.objects.iter().find(|o| o.name == "mug").unwrap();
@@ -428,7 +431,7 @@ fps = 20.0
         }
         // Another mug can be put down on the kitchen's surfaces, clear of every solid.
         let obstacles: Vec<_> = scene.solids_except("").filter_map(|s| s.mesh.bounds()).collect();
-        let placed = automoma::rigid::placements(&mug, &scene.surfaces, &obstacles, 4, k);
+        let placed = automoma::world::rigid::placements(&mug, &scene.surfaces, &obstacles, 4, k);
         assert_eq!(placed.len(), 4, "k-{k}: {placed:?}");
     }
     assert!(areas.windows(2).all(|w| w[1] < w[0]), "{areas:?}");
@@ -445,7 +448,7 @@ fps = 20.0
         .report
         .artefacts
         .iter()
-        .filter(|a| a.status == automoma::exec::Status::Built)
+        .filter(|a| a.status == automoma::engine::exec::Status::Built)
         .map(|a| a.id.clone())
         .collect();
     let mut expected: std::collections::BTreeSet<String> =
@@ -481,8 +484,9 @@ fn the_benchmark_kitchens_keep_the_handle_reachable_and_close_in() {
         else {
             panic!()
         };
-        let embed = objects.iter().map(|(o, m)| automoma::kitchen::Embed::of_model(o, *m, &model).unwrap()).collect();
-        let k = automoma::kitchen::generate(&automoma::kitchen::KitchenSpec {
+        let embed =
+            objects.iter().map(|(o, m)| automoma::world::kitchen::Embed::of_model(o, *m, &model).unwrap()).collect();
+        let k = automoma::world::kitchen::generate(&automoma::world::kitchen::KitchenSpec {
             name: name.clone(),
             seed: *seed,
             confinement: *confinement,

@@ -2,9 +2,9 @@
 //! otherwise): metric depth, point clouds on the faces they saw, segmentation ids where the
 //! geometry is, frames that move their parts, and bit-identical repeats.
 
-use automoma::gpu::Gpu;
-use automoma::mesh::TriMesh;
-use automoma::render::{Geometry, Intrinsics, Part, Renderer, back_project, farthest_points};
+use automoma::model::mesh::TriMesh;
+use automoma::outputs::render::{Geometry, Intrinsics, Part, Renderer, back_project, farthest_points};
+use automoma::planning::gpu::Gpu;
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
 fn cuboid(centre: [f64; 3], size: [f64; 3], rgba: [f32; 4]) -> TriMesh {
@@ -90,7 +90,7 @@ fn a_box_cloud_lies_on_its_faces_and_ids_match_the_geometry() {
     // Moving the door's frame moves its pixels; the box's stay.
     let g = r.render(&[Isometry3::identity(), Isometry3::translation(2.5, -0.9, 0.0)], &cam).unwrap();
     assert_ne!(g.segment[k], 7);
-    let boxed = |fr: &automoma::render::Frame| fr.segment.iter().filter(|s| **s == 3).count();
+    let boxed = |fr: &automoma::outputs::render::Frame| fr.segment.iter().filter(|s| **s == 3).count();
     assert_eq!(boxed(&f), boxed(&g));
     // Farthest-point sampling keeps the box's extent.
     let idx = farthest_points(&pts, 256, 4096, 9);

@@ -2,8 +2,8 @@
 //! `tests/planner.rs`), run by the real binary on real assets: what they write, that it loads, and that an edit rebuilds only what it
 //! affects.
 
-use automoma::akr::AkrRecord;
-use automoma::kinematics::Model;
+use automoma::model::akr::AkrRecord;
+use automoma::model::kinematics::Model;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -145,7 +145,7 @@ fn scale_object_and_akr_build_real_artefacts_and_rebuild_only_what_an_edit_affec
 
     // The AKR's spheres cover the robot's and the object's links, with pairs per grasp.
     let sv = files_of(&dir, &r, "spheres/akr/summit_franka/sektion/door_right_nob_link");
-    let set: automoma::spheres::SphereSet =
+    let set: automoma::geometry::spheres::SphereSet =
         serde_json::from_slice(&std::fs::read(sv.join("spheres.json")).unwrap()).unwrap();
     assert!(set.links.iter().any(|l| l.link == "object/door_right_link"));
     assert!(set.links.iter().any(|l| l.link == "panda_hand"));
@@ -161,9 +161,10 @@ fn scale_object_and_akr_build_real_artefacts_and_rebuild_only_what_an_edit_affec
     let id = "esdf/k/sektion/door_right_joint/0.0..1.2";
     assert_eq!(status_of(&r, id), "built");
     let ev = files_of(&dir, &r, id);
-    let header: automoma::esdf::EsdfHeader =
+    let header: automoma::geometry::esdf::EsdfHeader =
         serde_json::from_slice(&std::fs::read(ev.join("esdf.json")).unwrap()).unwrap();
-    let field = automoma::esdf::Esdf::from_parts(&header, &std::fs::read(ev.join("esdf.f32")).unwrap()).unwrap();
+    let field =
+        automoma::geometry::esdf::Esdf::from_parts(&header, &std::fs::read(ev.join("esdf.f32")).unwrap()).unwrap();
     let [lo, hi] = header.object_bounds_m;
     let mid = nalgebra::Point3::new((lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0 - 0.6, 0.0);
     assert!(field.sample(&nalgebra::Point3::new(mid.x, mid.y, -0.05)).0 > 0.1);

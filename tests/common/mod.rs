@@ -2,11 +2,11 @@
 //! test stages (allowed here, in `tests/` only) that stand in for stages still to land.
 #![allow(dead_code)]
 
-use automoma::cache::{Access, Cache};
-use automoma::exec::{self, Report, RunOptions, Silent};
+use automoma::engine::cache::{Access, Cache};
+use automoma::engine::exec::{self, Report, RunOptions, Silent};
+use automoma::engine::stage::{Job, OutputDir, Registry, Stage, StageError, StageKind};
 use automoma::pipeline::Spec;
 use automoma::plan;
-use automoma::stage::{Job, OutputDir, Registry, Stage, StageError, StageKind};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -203,7 +203,7 @@ pub fn scratch(name: &str) -> PathBuf {
 pub struct Built {
     pub cache: Cache,
     pub report: Report,
-    views: std::cell::RefCell<Vec<automoma::cache::Scratch>>,
+    views: std::cell::RefCell<Vec<automoma::engine::cache::Scratch>>,
 }
 
 impl Built {

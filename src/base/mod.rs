@@ -1,0 +1,3 @@
+//! What every domain library uses: the seeded random generator.
+
+pub mod rng;

@@ -1,0 +1,854 @@
+//! The on-disk cache: an action cache (key -> output manifest) over a content-addressed store.
+//!
+//! Layout under the cache root (`cache/` by default):
+//!
+//! ```text
+//! FORMAT                 "automoma-cache 1"
+//! cas/ab/abcdef...       blobs, named by the blake3 of their bytes, write-once, read-only
+//! ac/ab/<key>.json       action entries: key parts, output manifest, output digest, seconds
+//! ids/<hash(id)>.json    the key parts of the last build of each artefact id (for `explain`)
+//! index.bin              key -> output digest for every action entry (an accelerator only)
+//! sources.json           source-file digests memoised by (size, mtime, inode)
+//! locks/<key>.lock       held while one process builds that key
+//! gc.lock                shared by runs, exclusive for `gc`
+//! tmp/                   scratch directories and temp files, same filesystem as the rest
+//! ```
+//!
+//! Invariants:
+//! - Only this module writes under the cache root.
+//! - Every file is written to `tmp/` first and renamed into place; blobs and action entries are
+//!   fsynced before the rename. A reader therefore sees a whole file or none, and a run killed at
+//!   any instant leaves a valid cache (at worst some garbage in `tmp/`, which `gc` removes).
+//! - Blobs and action entries are write-once: two processes that build the same key write the
+//!   same bytes, and a per-key lock keeps them from doing the work twice.
+//! - `ac/` is the truth; `index.bin` and `sources.json` are rebuildable accelerators, merged under
+//!   a lock so concurrent runs never lose each other's entries.
+
+use crate::engine::key::{Digest, KeyParts};
+use rustc_hash::FxHashMap as HashMap;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::fs::{self, File, OpenOptions};
+use std::io::{self, Read, Write};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Mutex, RwLock};
+use std::time::{SystemTime, UNIX_EPOCH};
+
+const FORMAT: &str = "automoma-cache 1\n";
+const INDEX_MAGIC: &[u8; 8] = b"AMIDX001";
+
+/// Errors at the cache boundary.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum CacheError {
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: io::Error },
+    #[error("{path}: corrupt cache file: {message}")]
+    Corrupt { path: PathBuf, message: String },
+    #[error("{path}: not an automoma cache (its FORMAT file says {found:?})")]
+    Format { path: PathBuf, found: String },
+    #[error("the cache at {path} is in use by a running automoma; gc needs it to itself")]
+    Busy { path: PathBuf },
+}
+
+fn io_err(path: &Path) -> impl FnOnce(io::Error) -> CacheError + '_ {
+    move |source| CacheError::Io { path: path.to_path_buf(), source }
+}
+
+/// One output file of an artefact.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct OutputFile {
+    pub name: String,
+    pub digest: Digest,
+    pub size: u64,
+}
+
+/// What the action cache stores for a key.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ActionEntry {
+    pub key: Digest,
+    pub parts: KeyParts,
+    pub outputs: Vec<OutputFile>,
+    /// Digest of the manifest (names and digests): what downstream keys hash.
+    pub output_digest: Digest,
+    /// Wall time the stage took, seconds.
+    pub seconds: f64,
+    /// Unix time of the build, seconds.
+    pub created: u64,
+}
+
+/// Digest of an output manifest: names and content digests, in name order.
+pub fn manifest_digest(outputs: &[OutputFile]) -> Digest {
+    let mut h = blake3::Hasher::new();
+    h.update(b"automoma-manifest-v1");
+    h.update(&(outputs.len() as u64).to_le_bytes());
+    for o in outputs {
+        h.update(&(o.name.len() as u64).to_le_bytes());
+        h.update(o.name.as_bytes());
+        h.update(&o.digest.0);
+    }
+    h.finalize().into()
+}
+
+/// The last build of an artefact id.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct IdRecord {
+    pub id: String,
+    pub key: Digest,
+    pub parts: KeyParts,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+struct Stamp {
+    size: u64,
+    mtime_ns: i128,
+    ino: u64,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct MemoEntry {
+    stamp: Stamp,
+    digest: Digest,
+}
+
+/// A scratch directory for one stage run; removed on drop unless committed.
+pub struct Scratch {
+    pub dir: PathBuf,
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = fs::remove_dir_all(&self.dir);
+    }
+}
+
+/// A held per-key build lock.
+pub struct KeyLock {
+    _file: File,
+}
+
+/// An open cache.
+pub struct Cache {
+    root: PathBuf,
+    index: RwLock<HashMap<Digest, Digest>>,
+    added: Mutex<Vec<(Digest, Digest)>>,
+    ids: RwLock<HashMap<Digest, Digest>>,
+    ids_added: Mutex<Vec<(Digest, Digest)>>,
+    memo: RwLock<HashMap<PathBuf, MemoEntry>>,
+    memo_added: Mutex<Vec<(PathBuf, MemoEntry)>>,
+    tmp_counter: AtomicU64,
+    _gc_lock: Option<File>,
+}
+
+/// How a cache is opened.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Access {
+    /// A run: creates the layout and holds the gc lock shared.
+    Build,
+    /// `status`, `explain`: reads only, takes no lock, creates nothing.
+    ReadOnly,
+}
+
+impl Cache {
+    /// Opens (and for [`Access::Build`] creates) the cache at `root`.
+    pub fn open(root: &Path, access: Access) -> Result<Cache, CacheError> {
+        // Absolute, so that paths handed to stages (and links to blobs) hold from any folder.
+        let root = &std::path::absolute(root).map_err(io_err(root))?;
+        let format_path = root.join("FORMAT");
+        match fs::read_to_string(&format_path) {
+            Ok(s) if s == FORMAT => {}
+            Ok(s) => return Err(CacheError::Format { path: root.to_path_buf(), found: s }),
+            Err(e) if e.kind() == io::ErrorKind::NotFound => {
+                if access == Access::Build {
+                    fs::create_dir_all(root.join("tmp")).map_err(io_err(root))?;
+                    atomic_write(root, &format_path, FORMAT.as_bytes(), false)?;
+                }
+            }
+            Err(e) => return Err(CacheError::Io { path: format_path, source: e }),
+        }
+        let gc_lock = if access == Access::Build {
+            for d in ["cas", "ac", "ids", "locks", "tmp"] {
+                let p = root.join(d);
+                fs::create_dir_all(&p).map_err(io_err(&p))?;
+            }
+            let p = root.join("gc.lock");
+            let f = OpenOptions::new().create(true).truncate(false).write(true).open(&p).map_err(io_err(&p))?;
+            f.lock_shared().map_err(io_err(&p))?;
+            Some(f)
+        } else {
+            None
+        };
+        let (index, ids) = read_index(&root.join("index.bin"))?;
+        let memo = read_memo(&root.join("sources.json"));
+        Ok(Cache {
+            root: root.to_path_buf(),
+            index: RwLock::new(index),
+            added: Mutex::new(Vec::new()),
+            ids: RwLock::new(ids),
+            ids_added: Mutex::new(Vec::new()),
+            memo: RwLock::new(memo),
+            memo_added: Mutex::new(Vec::new()),
+            tmp_counter: AtomicU64::new(0),
+            _gc_lock: gc_lock,
+        })
+    }
+
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    /// Content digest of a source file, memoised by (size, mtime, inode) so a no-op run does not
+    /// rehash large files. A file whose stamp changed is rehashed.
+    pub fn hash_source(&self, path: &Path) -> Result<Digest, CacheError> {
+        let meta = fs::metadata(path).map_err(io_err(path))?;
+        let stamp = stamp_of(&meta);
+        if let Some(m) = self.memo.read().unwrap().get(path)
+            && m.stamp == stamp
+        {
+            return Ok(m.digest);
+        }
+        let digest = hash_file(path)?;
+        let entry = MemoEntry { stamp, digest };
+        self.memo.write().unwrap().insert(path.to_path_buf(), entry.clone());
+        self.memo_added.lock().unwrap().push((path.to_path_buf(), entry));
+        Ok(digest)
+    }
+
+    /// The memoised digest of a source file whose (size, mtime, inode) has not changed since it
+    /// was hashed; `None` when it must be hashed (again).
+    pub fn memoised_source(&self, path: &Path) -> Result<Option<Digest>, CacheError> {
+        let meta = fs::metadata(path).map_err(io_err(path))?;
+        let stamp = stamp_of(&meta);
+        Ok(self.memo.read().unwrap().get(path).filter(|m| m.stamp == stamp).map(|m| m.digest))
+    }
+
+    /// The output digest stored for `key`, if the key was built.
+    pub fn lookup(&self, key: &Digest) -> Option<Digest> {
+        if let Some(d) = self.index.read().unwrap().get(key) {
+            return Some(*d);
+        }
+        // Not in the index (built by a run that was killed before it flushed, or by a
+        // concurrent run): the action entry itself is the truth.
+        let entry = self.entry(key).ok().flatten()?;
+        self.index.write().unwrap().insert(*key, entry.output_digest);
+        self.added.lock().unwrap().push((*key, entry.output_digest));
+        Some(entry.output_digest)
+    }
+
+    /// Like [`Cache::lookup`] but consults only the in-memory index (no file system access).
+    pub fn lookup_fast(&self, key: &Digest) -> Option<Digest> {
+        self.index.read().unwrap().get(key).copied()
+    }
+
+    fn ac_path(&self, key: &Digest) -> PathBuf {
+        let h = key.to_hex();
+        self.root.join("ac").join(&h[..2]).join(format!("{h}.json"))
+    }
+
+    /// Path of the blob with this digest.
+    pub fn blob_path(&self, d: &Digest) -> PathBuf {
+        let h = d.to_hex();
+        self.root.join("cas").join(&h[..2]).join(h)
+    }
+
+    /// The full action entry for `key`.
+    pub fn entry(&self, key: &Digest) -> Result<Option<ActionEntry>, CacheError> {
+        let p = self.ac_path(key);
+        let bytes = match fs::read(&p) {
+            Ok(b) => b,
+            Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(None),
+            Err(e) => return Err(CacheError::Io { path: p, source: e }),
+        };
+        serde_json::from_slice(&bytes).map(Some).map_err(|e| CacheError::Corrupt { path: p, message: e.to_string() })
+    }
+
+    /// Takes the build lock of `key` (blocks while another process builds it).
+    pub fn lock_key(&self, key: &Digest) -> Result<KeyLock, CacheError> {
+        let p = self.root.join("locks").join(format!("{}.lock", key.to_hex()));
+        let f = OpenOptions::new().create(true).truncate(false).write(true).open(&p).map_err(io_err(&p))?;
+        f.lock().map_err(io_err(&p))?;
+        Ok(KeyLock { _file: f })
+    }
+
+    fn tmp_name(&self, tag: &str) -> PathBuf {
+        let n = self.tmp_counter.fetch_add(1, Ordering::Relaxed);
+        let nanos = SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_nanos()).unwrap_or(0);
+        self.root.join("tmp").join(format!("{tag}-{}-{nanos}-{n}", std::process::id()))
+    }
+
+    /// A fresh scratch directory for a stage run.
+    pub fn scratch(&self) -> Result<Scratch, CacheError> {
+        let dir = self.tmp_name("run");
+        fs::create_dir_all(&dir).map_err(io_err(&dir))?;
+        Ok(Scratch { dir })
+    }
+
+    /// A read-only view of an artefact's files under their names: a scratch folder of symbolic
+    /// links to the blobs (removed when the returned guard drops), so files that refer to each
+    /// other by relative path resolve. `label` names the artefact in errors.
+    pub fn view(&self, entry: &ActionEntry, label: &str) -> Result<(Scratch, Vec<(String, PathBuf)>), CacheError> {
+        let view = self.scratch()?;
+        let mut files = Vec::with_capacity(entry.outputs.len());
+        for o in &entry.outputs {
+            let blob = self.blob_path(&o.digest);
+            if !blob.exists() {
+                return Err(CacheError::Corrupt {
+                    path: blob,
+                    message: format!("blob of `{label}` file `{}` is missing", o.name),
+                });
+            }
+            let link = view.dir.join(&o.name);
+            let parent = link.parent().expect("a file in the view has a parent");
+            fs::create_dir_all(parent).map_err(io_err(parent))?;
+            std::os::unix::fs::symlink(&blob, &link).map_err(io_err(&link))?;
+            files.push((o.name.clone(), link));
+        }
+        Ok((view, files))
+    }
+
+    /// Moves everything the stage wrote into the store and records the action entry. The
+    /// scratch directory is consumed.
+    pub fn commit(&self, parts: &KeyParts, scratch: Scratch, seconds: f64) -> Result<ActionEntry, CacheError> {
+        let key = parts.key();
+        let mut files = Vec::new();
+        walk_files(&scratch.dir, &scratch.dir, &mut files)?;
+        files.sort();
+        let mut outputs = Vec::with_capacity(files.len());
+        for name in files {
+            let p = scratch.dir.join(&name);
+            let digest = hash_file(&p)?;
+            let size = fs::metadata(&p).map_err(io_err(&p))?.len();
+            let blob = self.blob_path(&digest);
+            if !blob.exists() {
+                let f = File::open(&p).map_err(io_err(&p))?;
+                f.sync_all().map_err(io_err(&p))?;
+                drop(f);
+                let mut perm = fs::metadata(&p).map_err(io_err(&p))?.permissions();
+                perm.set_readonly(true);
+                fs::set_permissions(&p, perm).map_err(io_err(&p))?;
+                let dir = blob.parent().expect("blob has a parent");
+                fs::create_dir_all(dir).map_err(io_err(dir))?;
+                fs::rename(&p, &blob).map_err(io_err(&blob))?;
+            }
+            outputs.push(OutputFile { name, digest, size });
+        }
+        let entry = ActionEntry {
+            key,
+            parts: parts.clone(),
+            output_digest: manifest_digest(&outputs),
+            outputs,
+            seconds,
+            created: unix_now(),
+        };
+        let bytes = serde_json::to_vec_pretty(&entry).expect("entries serialise");
+        let p = self.ac_path(&key);
+        let dir = p.parent().expect("entry has a parent");
+        fs::create_dir_all(dir).map_err(io_err(dir))?;
+        self.write_atomic(&p, &bytes, true)?;
+        self.index.write().unwrap().insert(key, entry.output_digest);
+        self.added.lock().unwrap().push((key, entry.output_digest));
+        drop(scratch);
+        Ok(entry)
+    }
+
+    fn id_path(&self, id: &str) -> PathBuf {
+        let h = Digest::of(id.as_bytes()).to_hex();
+        self.root.join("ids").join(format!("{}.json", &h[..32]))
+    }
+
+    /// The last recorded build of artefact `id`.
+    pub fn last_build(&self, id: &str) -> Option<IdRecord> {
+        let bytes = fs::read(self.id_path(id)).ok()?;
+        serde_json::from_slice::<IdRecord>(&bytes).ok().filter(|r| r.id == id)
+    }
+
+    /// Whether `key` is already recorded as the last build of artefact `id`.
+    pub fn is_recorded(&self, id: &str, key: &Digest) -> bool {
+        self.ids.read().unwrap().get(&Digest::of(id.as_bytes())) == Some(key)
+    }
+
+    /// Records that artefact `id` now has the key of `parts` (last writer wins). Cheap when
+    /// nothing changed: the index remembers each id's last key.
+    pub fn record_build(&self, id: &str, parts: &KeyParts) -> Result<(), CacheError> {
+        let key = parts.key();
+        if self.is_recorded(id, &key) {
+            return Ok(());
+        }
+        let idh = Digest::of(id.as_bytes());
+        let rec = IdRecord { id: id.to_string(), key, parts: parts.clone() };
+        let bytes = serde_json::to_vec(&rec).expect("records serialise");
+        self.write_atomic(&self.id_path(id), &bytes, false)?;
+        self.ids.write().unwrap().insert(idh, key);
+        self.ids_added.lock().unwrap().push((idh, key));
+        Ok(())
+    }
+
+    /// Writes `bytes` to `dest` through a temp file and a rename.
+    pub(crate) fn write_atomic(&self, dest: &Path, bytes: &[u8], sync: bool) -> Result<(), CacheError> {
+        let tmp = self.tmp_name("w");
+        write_then_rename(&tmp, dest, bytes, sync)
+    }
+
+    /// Writes the index and source memo accelerators, merged with what other processes wrote.
+    pub fn flush(&self) -> Result<(), CacheError> {
+        let added: Vec<_> = std::mem::take(&mut *self.added.lock().unwrap());
+        let ids_added: Vec<_> = std::mem::take(&mut *self.ids_added.lock().unwrap());
+        let memo_added: Vec<_> = std::mem::take(&mut *self.memo_added.lock().unwrap());
+        if added.is_empty() && ids_added.is_empty() && memo_added.is_empty() {
+            return Ok(());
+        }
+        let lock_path = self.root.join("index.lock");
+        let lock =
+            OpenOptions::new().create(true).truncate(false).write(true).open(&lock_path).map_err(io_err(&lock_path))?;
+        lock.lock().map_err(io_err(&lock_path))?;
+        if !added.is_empty() || !ids_added.is_empty() {
+            let p = self.root.join("index.bin");
+            let (mut keys, mut ids) = read_index(&p)?;
+            keys.extend(added);
+            ids.extend(ids_added);
+            self.write_atomic(&p, &encode_index(&keys, &ids), false)?;
+        }
+        if !memo_added.is_empty() {
+            let p = self.root.join("sources.json");
+            let mut on_disk = read_memo(&p);
+            on_disk.extend(memo_added);
+            let sorted: BTreeMap<String, MemoEntry> =
+                on_disk.into_iter().map(|(k, v)| (k.to_string_lossy().into_owned(), v)).collect();
+            self.write_atomic(&p, &serde_json::to_vec(&sorted).expect("memo serialises"), false)?;
+        }
+        Ok(())
+    }
+
+    /// Copies an artefact's files into `dest` (outside the cache), atomically per file, skipping
+    /// files that already hold the right bytes. Returns how many files were written.
+    pub fn materialise(&self, entry: &ActionEntry, dest: &Path) -> Result<usize, CacheError> {
+        let mut written = 0;
+        for o in &entry.outputs {
+            let target = dest.join(&o.name);
+            if let Ok(meta) = fs::metadata(&target)
+                && meta.len() == o.size
+                && self.hash_source(&target)? == o.digest
+            {
+                continue;
+            }
+            let dir = target.parent().expect("output has a parent");
+            fs::create_dir_all(dir).map_err(io_err(dir))?;
+            let blob = self.blob_path(&o.digest);
+            let bytes = fs::read(&blob).map_err(io_err(&blob))?;
+            let tmp = dir.join(format!(".{}.automoma-tmp-{}", file_name(&target), std::process::id()));
+            write_then_rename(&tmp, &target, &bytes, false)?;
+            written += 1;
+        }
+        Ok(written)
+    }
+
+    /// Every action entry in the cache (for gc and tools).
+    pub fn all_entries(&self) -> Result<Vec<ActionEntry>, CacheError> {
+        let mut out = Vec::new();
+        let ac = self.root.join("ac");
+        let Ok(rd) = fs::read_dir(&ac) else { return Ok(out) };
+        for d in rd {
+            let d = d.map_err(io_err(&ac))?;
+            for f in fs::read_dir(d.path()).map_err(io_err(&d.path()))? {
+                let f = f.map_err(io_err(&d.path()))?;
+                let p = f.path();
+                if p.extension().is_some_and(|e| e == "json") {
+                    let bytes = fs::read(&p).map_err(io_err(&p))?;
+                    match serde_json::from_slice::<ActionEntry>(&bytes) {
+                        Ok(e) => out.push(e),
+                        Err(e) => return Err(CacheError::Corrupt { path: p, message: e.to_string() }),
+                    }
+                }
+            }
+        }
+        out.sort_by_key(|e| e.key);
+        Ok(out)
+    }
+}
+
+/// What `gc` removed.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct GcSummary {
+    pub entries_removed: usize,
+    pub blobs_removed: usize,
+    pub bytes_removed: u64,
+    pub bytes_kept: u64,
+}
+
+/// Removes action entries that are not in `keep` (all of them may go when `keep` is `None`),
+/// oldest first, until the blob store is at most `max_size` bytes (no limit: all candidates go),
+/// then every blob no remaining entry references, and all temp files. Needs the cache to itself.
+pub fn gc(
+    root: &Path,
+    keep: Option<&std::collections::HashSet<Digest>>,
+    max_size: Option<u64>,
+) -> Result<GcSummary, CacheError> {
+    let lock_path = root.join("gc.lock");
+    let lock =
+        OpenOptions::new().create(true).truncate(false).write(true).open(&lock_path).map_err(io_err(&lock_path))?;
+    if lock.try_lock().is_err() {
+        return Err(CacheError::Busy { path: root.to_path_buf() });
+    }
+    let cache = Cache::open(root, Access::ReadOnly)?;
+    let entries = cache.all_entries()?;
+    let blob_sizes = list_blobs(&root.join("cas"))?;
+    let total: u64 = blob_sizes.values().sum();
+    let mut candidates: Vec<&ActionEntry> =
+        entries.iter().filter(|e| keep.is_none_or(|k| !k.contains(&e.key))).collect();
+    candidates.sort_by_key(|e| (e.created, e.key));
+    let mut removed_keys = std::collections::HashSet::new();
+    // Size each blob by how many entries still reference it, so eviction stops as soon as the
+    // store fits.
+    let mut refs: HashMap<Digest, usize> = HashMap::default();
+    for e in &entries {
+        for o in &e.outputs {
+            *refs.entry(o.digest).or_default() += 1;
+        }
+    }
+    let mut size = total;
+    for e in candidates {
+        if let Some(limit) = max_size
+            && size <= limit
+        {
+            break;
+        }
+        removed_keys.insert(e.key);
+        for o in &e.outputs {
+            let r = refs.get_mut(&o.digest).expect("counted");
+            *r -= 1;
+            if *r == 0 {
+                size = size.saturating_sub(blob_sizes.get(&o.digest).copied().unwrap_or(0));
+            }
+        }
+    }
+    let mut summary = GcSummary::default();
+    for key in &removed_keys {
+        let p = cache.ac_path(key);
+        fs::remove_file(&p).map_err(io_err(&p))?;
+        let l = root.join("locks").join(format!("{}.lock", key.to_hex()));
+        let _ = fs::remove_file(l);
+        summary.entries_removed += 1;
+    }
+    for (d, sz) in &blob_sizes {
+        if refs.get(d).copied().unwrap_or(0) == 0 {
+            let p = cache.blob_path(d);
+            fs::remove_file(&p).map_err(io_err(&p))?;
+            summary.blobs_removed += 1;
+            summary.bytes_removed += sz;
+        } else {
+            summary.bytes_kept += sz;
+        }
+    }
+    // Id records of removed keys point at nothing any more; keep them (explain still reads them)
+    // but rebuild the index from what remains, and empty tmp/.
+    let remaining: HashMap<Digest, Digest> =
+        entries.iter().filter(|e| !removed_keys.contains(&e.key)).map(|e| (e.key, e.output_digest)).collect();
+    let (_, ids) = read_index(&root.join("index.bin"))?;
+    cache.write_atomic(&root.join("index.bin"), &encode_index(&remaining, &ids), false)?;
+    if let Ok(rd) = fs::read_dir(root.join("tmp")) {
+        for t in rd.flatten() {
+            let p = t.path();
+            let _ = if p.is_dir() { fs::remove_dir_all(&p) } else { fs::remove_file(&p) };
+        }
+    }
+    drop(lock);
+    Ok(summary)
+}
+
+fn list_blobs(cas: &Path) -> Result<HashMap<Digest, u64>, CacheError> {
+    let mut out = HashMap::default();
+    let Ok(rd) = fs::read_dir(cas) else { return Ok(out) };
+    for d in rd {
+        let d = d.map_err(io_err(cas))?;
+        for f in fs::read_dir(d.path()).map_err(io_err(&d.path()))? {
+            let f = f.map_err(io_err(&d.path()))?;
+            if let Some(digest) = f.file_name().to_str().and_then(Digest::from_hex) {
+                let len = f.metadata().map_err(io_err(&f.path()))?.len();
+                out.insert(digest, len);
+            }
+        }
+    }
+    Ok(out)
+}
+
+fn file_name(p: &Path) -> String {
+    p.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default()
+}
+
+fn unix_now() -> u64 {
+    SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0)
+}
+
+fn stamp_of(meta: &fs::Metadata) -> Stamp {
+    use std::os::unix::fs::MetadataExt;
+    Stamp {
+        size: meta.len(),
+        mtime_ns: meta.mtime() as i128 * 1_000_000_000 + meta.mtime_nsec() as i128,
+        ino: meta.ino(),
+    }
+}
+
+/// blake3 of a file's bytes, streamed.
+pub fn hash_file(path: &Path) -> Result<Digest, CacheError> {
+    let mut f = File::open(path).map_err(io_err(path))?;
+    let mut h = blake3::Hasher::new();
+    let mut buf = vec![0u8; 1 << 16];
+    loop {
+        let n = f.read(&mut buf).map_err(io_err(path))?;
+        if n == 0 {
+            break;
+        }
+        h.update(&buf[..n]);
+    }
+    Ok(h.finalize().into())
+}
+
+fn walk_files(root: &Path, dir: &Path, out: &mut Vec<String>) -> Result<(), CacheError> {
+    for e in fs::read_dir(dir).map_err(io_err(dir))? {
+        let e = e.map_err(io_err(dir))?;
+        let p = e.path();
+        let ft = e.file_type().map_err(io_err(&p))?;
+        if ft.is_dir() {
+            walk_files(root, &p, out)?;
+        } else if ft.is_file() {
+            let rel = p.strip_prefix(root).expect("under root");
+            let name: Vec<String> = rel.components().map(|c| c.as_os_str().to_string_lossy().into_owned()).collect();
+            out.push(name.join("/"));
+        } else {
+            return Err(CacheError::Corrupt { path: p, message: "stages may write only plain files".into() });
+        }
+    }
+    Ok(())
+}
+
+fn write_then_rename(tmp: &Path, dest: &Path, bytes: &[u8], sync: bool) -> Result<(), CacheError> {
+    let mut f = File::create(tmp).map_err(io_err(tmp))?;
+    f.write_all(bytes).map_err(io_err(tmp))?;
+    if sync {
+        f.sync_all().map_err(io_err(tmp))?;
+    }
+    drop(f);
+    fs::rename(tmp, dest).map_err(io_err(dest))?;
+    if sync
+        && let Some(dir) = dest.parent()
+        && let Ok(d) = File::open(dir)
+    {
+        let _ = d.sync_all();
+    }
+    Ok(())
+}
+
+fn atomic_write(root: &Path, dest: &Path, bytes: &[u8], sync: bool) -> Result<(), CacheError> {
+    let tmp = root.join("tmp").join(format!("init-{}", std::process::id()));
+    write_then_rename(&tmp, dest, bytes, sync)
+}
+
+type DigestMap = HashMap<Digest, Digest>;
+
+/// `index.bin`: magic, then two sorted tables of 64-byte rows, each behind its row count: key ->
+/// output digest, and blake3(artefact id) -> last key.
+fn encode_index(keys: &DigestMap, ids: &DigestMap) -> Vec<u8> {
+    let mut out = Vec::with_capacity(24 + (keys.len() + ids.len()) * 64);
+    out.extend_from_slice(INDEX_MAGIC);
+    for map in [keys, ids] {
+        let mut v: Vec<(&Digest, &Digest)> = map.iter().collect();
+        v.sort();
+        out.extend_from_slice(&(v.len() as u64).to_le_bytes());
+        for (k, d) in v {
+            out.extend_from_slice(&k.0);
+            out.extend_from_slice(&d.0);
+        }
+    }
+    out
+}
+
+fn read_index(p: &Path) -> Result<(DigestMap, DigestMap), CacheError> {
+    let bytes = match fs::read(p) {
+        Ok(b) => b,
+        Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(Default::default()),
+        Err(e) => return Err(CacheError::Io { path: p.to_path_buf(), source: e }),
+    };
+    let corrupt = |m: &str| CacheError::Corrupt { path: p.to_path_buf(), message: m.into() };
+    if bytes.len() < 8 || &bytes[..8] != INDEX_MAGIC {
+        return Err(corrupt("bad header"));
+    }
+    let mut at = 8;
+    let mut table = || -> Result<DigestMap, CacheError> {
+        let n = bytes.get(at..at + 8).ok_or_else(|| corrupt("truncated"))?;
+        let n = u64::from_le_bytes(n.try_into().expect("8 bytes")) as usize;
+        at += 8;
+        let rows = bytes.get(at..at + n * 64).ok_or_else(|| corrupt("truncated table"))?;
+        at += n * 64;
+        Ok(rows
+            .chunks_exact(64)
+            .map(|c| (Digest(c[..32].try_into().expect("32")), Digest(c[32..].try_into().expect("32"))))
+            .collect())
+    };
+    let keys = table()?;
+    let ids = table()?;
+    if at != bytes.len() {
+        return Err(corrupt("trailing bytes"));
+    }
+    Ok((keys, ids))
+}
+
+fn read_memo(p: &Path) -> HashMap<PathBuf, MemoEntry> {
+    // The memo is only an accelerator: an unreadable one is treated as empty.
+    fs::read(p)
+        .ok()
+        .and_then(|b| serde_json::from_slice::<BTreeMap<String, MemoEntry>>(&b).ok())
+        .map(|m| m.into_iter().map(|(k, v)| (PathBuf::from(k), v)).collect())
+        .unwrap_or_default()
+}
+
+/// The file in an export folder that lists, per exported artefact id, the files the last
+/// export wrote.
+pub const EXPORT_LISTING: &str = ".automoma-export.json";
+
+/// After `entry` of artefact `id` was materialised into `dest`: removes the files an earlier
+/// export of `id` wrote that this one did not (so a shrunk dataset leaves no stale parts
+/// behind), then records this export's files. Only files the listing names are ever removed.
+pub fn prune_export(dest: &Path, id: &str, entry: &ActionEntry) -> Result<(), CacheError> {
+    let listing = dest.join(EXPORT_LISTING);
+    let mut all: std::collections::BTreeMap<String, Vec<String>> =
+        fs::read(&listing).ok().and_then(|b| serde_json::from_slice(&b).ok()).unwrap_or_default();
+    let now: Vec<String> = entry.outputs.iter().map(|o| o.name.clone()).collect();
+    let keep: std::collections::BTreeSet<&str> = now.iter().map(String::as_str).collect();
+    for old in all.get(id).into_iter().flatten() {
+        if keep.contains(old.as_str()) || crate::engine::stage::check_output_name(old).is_err() {
+            continue;
+        }
+        let p = dest.join(old);
+        match fs::remove_file(&p) {
+            Ok(()) => {
+                // Drop folders the removal emptied, up to the export folder.
+                let mut d = p.parent();
+                while let Some(dir) = d.filter(|d| *d != dest) {
+                    if fs::remove_dir(dir).is_err() {
+                        break;
+                    }
+                    d = dir.parent();
+                }
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => return Err(io_err(&p)(e)),
+        }
+    }
+    all.insert(id.to_string(), now);
+    let bytes = serde_json::to_vec_pretty(&all).expect("listing serialises");
+    let tmp = dest.join(format!(".{EXPORT_LISTING}.automoma-tmp-{}", std::process::id()));
+    write_then_rename(&tmp, &listing, &bytes, false)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::engine::key::KeyInput;
+    use serde_json::json;
+
+    fn parts(n: u32) -> KeyParts {
+        KeyParts {
+            stage: "t".into(),
+            version: n,
+            params: json!({}),
+            inputs: vec![KeyInput { label: "x".into(), digest: Digest::of(b"x") }],
+            backend: None,
+        }
+    }
+
+    #[test]
+    fn commit_then_lookup_survives_reopen_and_dedupes_blobs() {
+        let dir = tempfile::tempdir().unwrap();
+        let c = Cache::open(dir.path(), Access::Build).unwrap();
+        let mut keys = Vec::new();
+        for n in 0..2 {
+            let s = c.scratch().unwrap();
+            fs::create_dir_all(s.dir.join("sub")).unwrap();
+            fs::write(s.dir.join("sub/a.txt"), b"same bytes").unwrap();
+            fs::write(s.dir.join("b.txt"), format!("{n}")).unwrap();
+            let e = c.commit(&parts(n), s, 0.1).unwrap();
+            assert_eq!(e.outputs.iter().map(|o| o.name.as_str()).collect::<Vec<_>>(), ["b.txt", "sub/a.txt"]);
+            keys.push((e.key, e.output_digest));
+        }
+        c.flush().unwrap();
+        drop(c);
+        let c = Cache::open(dir.path(), Access::Build).unwrap();
+        for (k, d) in &keys {
+            assert_eq!(c.lookup(k), Some(*d));
+        }
+        assert_eq!(list_blobs(&dir.path().join("cas")).unwrap().len(), 3);
+        assert!(c.lookup(&Digest::of(b"never")).is_none());
+    }
+
+    #[test]
+    fn exports_drop_only_their_own_stale_files() {
+        let dir = tempfile::tempdir().unwrap();
+        let c = Cache::open(&dir.path().join("c"), Access::Build).unwrap();
+        let out = dir.path().join("out");
+        let entry = |files: &[&str], n: u32| {
+            let s = c.scratch().unwrap();
+            for f in files {
+                let p = s.dir.join(f);
+                fs::create_dir_all(p.parent().unwrap()).unwrap();
+                fs::write(p, f.as_bytes()).unwrap();
+            }
+            c.commit(&parts(n), s, 0.1).unwrap()
+        };
+        let big = entry(&["a.txt", "steps/p1.parquet", "steps/p2.parquet"], 1);
+        let small = entry(&["a.txt", "steps/p1.parquet"], 2);
+        c.materialise(&big, &out).unwrap();
+        prune_export(&out, "dataset", &big).unwrap();
+        fs::write(out.join("mine.txt"), "a user's file").unwrap();
+        c.materialise(&small, &out).unwrap();
+        prune_export(&out, "dataset", &small).unwrap();
+        assert!(!out.join("steps/p2.parquet").exists(), "the stale part is gone");
+        assert!(out.join("steps/p1.parquet").exists() && out.join("a.txt").exists());
+        assert!(out.join("mine.txt").exists(), "files no export wrote are left alone");
+    }
+
+    #[test]
+    fn entries_missing_from_the_index_are_found() {
+        let dir = tempfile::tempdir().unwrap();
+        let c = Cache::open(dir.path(), Access::Build).unwrap();
+        let s = c.scratch().unwrap();
+        fs::write(s.dir.join("o"), b"1").unwrap();
+        let e = c.commit(&parts(7), s, 0.0).unwrap();
+        // No flush: as if the run was killed.
+        drop(c);
+        let c = Cache::open(dir.path(), Access::Build).unwrap();
+        assert_eq!(c.lookup(&e.key), Some(e.output_digest));
+    }
+
+    #[test]
+    fn source_memo_rehashes_on_change() {
+        let dir = tempfile::tempdir().unwrap();
+        let c = Cache::open(&dir.path().join("c"), Access::Build).unwrap();
+        let f = dir.path().join("src.txt");
+        fs::write(&f, b"one").unwrap();
+        assert_eq!(c.hash_source(&f).unwrap(), Digest::of(b"one"));
+        fs::write(&f, b"two!").unwrap();
+        assert_eq!(c.hash_source(&f).unwrap(), Digest::of(b"two!"));
+    }
+
+    #[test]
+    fn gc_keeps_what_is_listed_and_refuses_while_in_use() {
+        let dir = tempfile::tempdir().unwrap();
+        let c = Cache::open(dir.path(), Access::Build).unwrap();
+        let mut ks = Vec::new();
+        for n in 0..3 {
+            let s = c.scratch().unwrap();
+            fs::write(s.dir.join("o"), format!("blob {n}")).unwrap();
+            ks.push(c.commit(&parts(n), s, 0.0).unwrap().key);
+        }
+        c.flush().unwrap();
+        assert!(matches!(gc(dir.path(), None, None), Err(CacheError::Busy { .. })));
+        drop(c);
+        let keep: std::collections::HashSet<Digest> = [ks[1]].into_iter().collect();
+        let s = gc(dir.path(), Some(&keep), None).unwrap();
+        assert_eq!((s.entries_removed, s.blobs_removed), (2, 2));
+        let c = Cache::open(dir.path(), Access::ReadOnly).unwrap();
+        assert!(c.lookup(&ks[0]).is_none());
+        assert!(c.lookup(&ks[1]).is_some());
+    }
+}

@@ -1,0 +1,353 @@
+//! The stage abstraction: what turns input artefacts into an output artefact.
+//!
+//! A stage kind (`scale_object`, `akr`, ...) is one implementation of [`Stage`] with a name and
+//! an explicit version number. One artefact in the graph is one *instance* of a stage: the kind,
+//! the canonical parameters and the ordered, declared inputs (see `graph::ArtefactNode`). The
+//! executor hands the instance's parameters and inputs to [`Stage::run`] through a [`Job`] and
+//! collects what the stage wrote into its [`OutputDir`].
+//!
+//! Invariants:
+//! - A stage's output is a pure function of its key: of the kind, version, parameters, input
+//!   bytes and backend fingerprint. A stage reads nothing else (no clock, no environment, no
+//!   global random state; seeds arrive as parameters) and writes only into its `OutputDir`.
+//! - Bumping a stage's `version` is the only way to say "my code changed what I produce".
+//! - Stages never see cache paths as such: inputs are plain files, the output is a scratch
+//!   directory that the cache commits atomically afterwards.
+
+use crate::engine::key::Digest;
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::fmt;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// Every stage kind of the mission, declared up front so pipelines, reports and caches name them
+/// stably even before a kind's real work lands.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StageKind {
+    /// Generate a procedural articulated or rigid object (URDF, meshes, provenance).
+    GenerateObject,
+    /// Generate a procedural kitchen (scene TOML, meshes, embedded objects).
+    GenerateScene,
+    /// Merge, scale and re-write an object's URDF with its meshes.
+    ScaleObject,
+    /// Assemble the augmented kinematic representation of (robot, object, handle).
+    Akr,
+    /// Fit collision spheres to a robot's or an AKR's links.
+    Spheres,
+    /// Euclidean signed distance field of a scene, cropped to a task's workspace.
+    Esdf,
+    /// Batched inverse kinematics for start and goal states, clustered.
+    Ik,
+    /// Trajectory optimisation over the AKR, validated.
+    Trajectories,
+    /// RGB-D, segmentation and point clouds per waypoint.
+    Render,
+    /// The columnar dataset (Parquet, LeRobot, MCAP).
+    Dataset,
+}
+
+impl StageKind {
+    pub const ALL: [StageKind; 10] = [
+        StageKind::GenerateObject,
+        StageKind::GenerateScene,
+        StageKind::ScaleObject,
+        StageKind::Akr,
+        StageKind::Spheres,
+        StageKind::Esdf,
+        StageKind::Ik,
+        StageKind::Trajectories,
+        StageKind::Render,
+        StageKind::Dataset,
+    ];
+
+    /// The stage's stable name, as used in artefact ids, keys and reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            StageKind::GenerateObject => "generate_object",
+            StageKind::GenerateScene => "generate_scene",
+            StageKind::ScaleObject => "scale_object",
+            StageKind::Akr => "akr",
+            StageKind::Spheres => "spheres",
+            StageKind::Esdf => "esdf",
+            StageKind::Ik => "ik",
+            StageKind::Trajectories => "trajectories",
+            StageKind::Render => "render",
+            StageKind::Dataset => "dataset",
+        }
+    }
+
+    pub fn from_name(name: &str) -> Option<StageKind> {
+        StageKind::ALL.into_iter().find(|k| k.name() == name)
+    }
+}
+
+impl fmt::Display for StageKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Why a stage could not produce its artefact.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum StageError {
+    /// The stage kind is declared but its implementation has not landed in this build.
+    #[error("stage `{stage}` is not implemented in this build of automoma ({note})")]
+    NotImplemented { stage: StageKind, note: &'static str },
+    /// An input artefact lacks a file the stage needs.
+    #[error("input `{input}` has no file `{file}`")]
+    MissingInput { input: String, file: String },
+    /// A parameter has the wrong type or value.
+    #[error("parameter `{name}`: {message}")]
+    Param { name: String, message: String },
+    /// Reading or writing a file failed.
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    /// An output name is not a plain relative path.
+    #[error("output name `{name}` must be a relative path without `..`")]
+    BadOutputName { name: String },
+    /// The stage's own domain failed (bad URDF, solver gave up, ...), with its message.
+    #[error("{0}")]
+    Failed(String),
+}
+
+impl StageError {
+    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> StageError {
+        StageError::Io { path: path.into(), source }
+    }
+}
+
+/// One input of a job: a source file or a built upstream artefact, with its files on disk.
+#[derive(Clone, Debug)]
+pub struct InputArtefact {
+    /// The role the graph gave this input (`urdf`, `mesh`, `object`, ...).
+    pub role: String,
+    /// Source label (project-relative path) or upstream artefact id.
+    pub label: String,
+    /// The upstream stage, `None` for a source file.
+    pub stage: Option<StageKind>,
+    /// Content digest of the whole input (file digest or output-manifest digest).
+    pub digest: Digest,
+    /// Files by name (for a source: its file name), each a readable path.
+    pub files: Vec<(String, PathBuf)>,
+}
+
+impl InputArtefact {
+    /// The path of the file `name` of this input.
+    pub fn file(&self, name: &str) -> Result<&Path, StageError> {
+        self.files
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, p)| p.as_path())
+            .ok_or_else(|| StageError::MissingInput { input: self.label.clone(), file: name.into() })
+    }
+
+    /// The bytes of the file `name` of this input.
+    pub fn read(&self, name: &str) -> Result<Vec<u8>, StageError> {
+        let p = self.file(name)?;
+        std::fs::read(p).map_err(|e| StageError::io(p, e))
+    }
+}
+
+/// What a stage instance gets to run: its identity, canonical parameters and ordered inputs.
+pub struct Job<'a> {
+    pub id: &'a str,
+    pub params: &'a serde_json::Value,
+    pub inputs: &'a [InputArtefact],
+}
+
+impl Job<'_> {
+    /// Inputs with the given role, in declared order.
+    pub fn inputs_with_role<'s>(&'s self, role: &'s str) -> impl Iterator<Item = &'s InputArtefact> + 's {
+        self.inputs.iter().filter(move |i| i.role == role)
+    }
+
+    /// A required parameter, deserialised.
+    pub fn param<T: serde::de::DeserializeOwned>(&self, name: &str) -> Result<T, StageError> {
+        let v =
+            self.params.get(name).ok_or_else(|| StageError::Param { name: name.into(), message: "missing".into() })?;
+        serde_json::from_value(v.clone()).map_err(|e| StageError::Param { name: name.into(), message: e.to_string() })
+    }
+
+    /// As [`Job::param`] for a parameter that may be absent (None); present but malformed is
+    /// still an error.
+    pub fn param_opt<T: serde::de::DeserializeOwned>(&self, name: &str) -> Result<Option<T>, StageError> {
+        match self.params.get(name) {
+            None => Ok(None),
+            Some(_) => self.param(name).map(Some),
+        }
+    }
+}
+
+/// A scratch directory a stage writes its output files into; the cache commits it afterwards.
+pub struct OutputDir {
+    root: PathBuf,
+}
+
+impl OutputDir {
+    /// Wraps an existing, empty scratch directory. Only the cache and tests create these.
+    pub fn new(root: PathBuf) -> OutputDir {
+        OutputDir { root }
+    }
+
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    /// Path for output file `name` (a relative path; parent folders are created).
+    pub fn path(&self, name: &str) -> Result<PathBuf, StageError> {
+        check_output_name(name)?;
+        let p = self.root.join(name);
+        if let Some(parent) = p.parent() {
+            std::fs::create_dir_all(parent).map_err(|e| StageError::io(parent, e))?;
+        }
+        Ok(p)
+    }
+
+    /// Writes output file `name`.
+    pub fn write(&self, name: &str, bytes: &[u8]) -> Result<(), StageError> {
+        let p = self.path(name)?;
+        std::fs::write(&p, bytes).map_err(|e| StageError::io(&p, e))
+    }
+}
+
+/// Output names are relative, `/`-separated and never climb out of the output directory.
+pub fn check_output_name(name: &str) -> Result<(), StageError> {
+    let bad = name.is_empty()
+        || name.starts_with('/')
+        || name.contains('\\')
+        || name.split('/').any(|c| c.is_empty() || c == "." || c == "..");
+    if bad { Err(StageError::BadOutputName { name: name.into() }) } else { Ok(()) }
+}
+
+/// The behaviour of one stage kind.
+pub trait Stage: Send + Sync {
+    fn kind(&self) -> StageKind;
+    /// Bump whenever the bytes this stage produces for the same inputs change.
+    fn version(&self) -> u32;
+    /// Device-bound stages (the GPU planner) run one at a time.
+    fn device_bound(&self) -> bool {
+        false
+    }
+    /// A fingerprint of the compute backend, for stages whose bytes depend on it.
+    fn backend(&self) -> Option<String> {
+        None
+    }
+    fn run(&self, job: &Job<'_>, out: &OutputDir) -> Result<(), StageError>;
+    /// A stage that counts what it did names the section of the run report its counts go in;
+    /// it then writes [`TALLY_FILE`], a JSON object of counts that the report adds up over all
+    /// of the run's artefacts of the stage (cached ones too).
+    fn tally(&self) -> Option<&'static str> {
+        None
+    }
+}
+
+/// See [`Stage::tally`].
+pub const TALLY_FILE: &str = "tally.json";
+
+/// Adds the numbers of `b` into `a`, recursively through objects (other values: `b` wins).
+pub fn add_counts(a: &mut serde_json::Value, b: &serde_json::Value) {
+    use serde_json::Value;
+    match (a, b) {
+        (Value::Object(x), Value::Object(y)) => {
+            for (k, v) in y {
+                add_counts(x.entry(k.clone()).or_insert(Value::Null), v);
+            }
+        }
+        (a @ Value::Null, b) => *a = b.clone(),
+        (Value::Number(x), Value::Number(y)) => {
+            *x = match (x.as_u64(), y.as_u64()) {
+                (Some(p), Some(q)) => (p + q).into(),
+                _ => serde_json::Number::from_f64(x.as_f64().unwrap_or(0.0) + y.as_f64().unwrap_or(0.0))
+                    .unwrap_or_else(|| 0.into()),
+            };
+        }
+        (a, b) => *a = b.clone(),
+    }
+}
+
+/// Stage implementations by kind.
+#[derive(Clone, Default)]
+pub struct Registry {
+    stages: HashMap<StageKind, Arc<dyn Stage>>,
+}
+
+impl Registry {
+    /// A registry with no stages (tests fill it with their own).
+    pub fn empty() -> Registry {
+        Registry::default()
+    }
+
+    /// The stages that ship with automoma. Kinds whose work has not landed yet answer
+    /// [`StageError::NotImplemented`] when run, so a pipeline that needs them fails clearly.
+    pub fn builtin() -> Registry {
+        let mut r = Registry::empty();
+        for kind in StageKind::ALL {
+            r.insert(Arc::new(NotYet(kind)));
+        }
+        r.insert(Arc::new(crate::world::procgen::GenerateObjectStage));
+        r.insert(Arc::new(crate::world::kitchen::GenerateSceneStage));
+        r.insert(Arc::new(crate::model::object::ScaleObjectStage));
+        r.insert(Arc::new(crate::model::akr::AkrStage));
+        r.insert(Arc::new(crate::geometry::esdf::EsdfStage));
+        r.insert(Arc::new(crate::geometry::spheres::SpheresStage));
+        r.insert(Arc::new(crate::planning::ik::IkStage));
+        r.insert(Arc::new(crate::planning::trajopt::TrajectoriesStage::cpu()));
+        r.insert(Arc::new(crate::outputs::dataset::DatasetStage));
+        r.insert(Arc::new(crate::outputs::render::RenderStage::default()));
+        r
+    }
+
+    pub fn insert(&mut self, stage: Arc<dyn Stage>) {
+        self.stages.insert(stage.kind(), stage);
+    }
+
+    pub fn with(mut self, stage: Arc<dyn Stage>) -> Registry {
+        self.insert(stage);
+        self
+    }
+
+    pub fn get(&self, kind: StageKind) -> Option<&Arc<dyn Stage>> {
+        self.stages.get(&kind)
+    }
+}
+
+/// A declared stage kind whose implementation is still to come.
+pub struct NotYet(pub StageKind);
+
+impl Stage for NotYet {
+    fn kind(&self) -> StageKind {
+        self.0
+    }
+    fn version(&self) -> u32 {
+        0
+    }
+    fn run(&self, _job: &Job<'_>, _out: &OutputDir) -> Result<(), StageError> {
+        Err(StageError::NotImplemented { stage: self.0, note: "declared, implementation pending" })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_round_trip() {
+        for k in StageKind::ALL {
+            assert_eq!(StageKind::from_name(k.name()), Some(k));
+        }
+        assert_eq!(StageKind::from_name("nope"), None);
+    }
+
+    #[test]
+    fn output_names_cannot_escape() {
+        for bad in ["", "/etc/passwd", "../x", "a/../../x", "a//b", "./a", "a\\b"] {
+            assert!(check_output_name(bad).is_err(), "{bad}");
+        }
+        for good in ["a.urdf", "meshes/link0.obj", "x/y/z.bin"] {
+            assert!(check_output_name(good).is_ok(), "{good}");
+        }
+    }
+}

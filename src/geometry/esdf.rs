@@ -1,0 +1,837 @@
+//! Euclidean signed distance fields of scenes on a voxel grid, and the batched queries the
+//! planner makes of them.
+//!
+//! Build: (1) mark *surface* voxels, those whose centre lies within half a voxel diagonal of a
+//! triangle; (2) an exact Euclidean distance transform of the surface voxels (Felzenszwalb and
+//! Huttenlocher's lower envelope of parabolas, one pass per axis, linear in the voxel count,
+//! lines in parallel); (3) the sign from ray parity along z through each voxel column, with
+//! triangles binned by their xy bounds and the ray nudged off lattice lines so shared edges are
+//! not counted twice. Distances are to the nearest surface-voxel centre, so they are within one
+//! voxel of the exact distance to the mesh.
+//!
+//! Conventions: metres; negative inside solids; voxel `(i, j, k)` has its centre at
+//! `origin + (i + 0.5, j + 0.5, k + 0.5) * voxel`; values are stored x fastest
+//! (`(k * ny + j) * nx + i`). Lookups are trilinear between voxel centres and clamp to the grid;
+//! the gradient is that of the trilinear interpolant.
+
+use crate::model::mesh::TriMesh;
+use nalgebra::{Point3, Vector3};
+use rayon::prelude::*;
+
+/// A voxel grid's placement.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Grid {
+    /// Minimum corner of voxel (0, 0, 0), metres.
+    pub origin: Point3<f64>,
+    /// Voxel edge, metres.
+    pub voxel: f64,
+    pub dims: [usize; 3],
+}
+
+impl Grid {
+    /// The smallest grid of `voxel`-sized cells covering `[lo, hi]`.
+    pub fn covering(lo: Point3<f64>, hi: Point3<f64>, voxel: f64) -> Grid {
+        let dims = [0, 1, 2].map(|a| (((hi[a] - lo[a]) / voxel).ceil() as usize).max(1));
+        Grid { origin: lo, voxel, dims }
+    }
+
+    pub fn len(&self) -> usize {
+        self.dims[0] * self.dims[1] * self.dims[2]
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    pub fn index(&self, i: usize, j: usize, k: usize) -> usize {
+        (k * self.dims[1] + j) * self.dims[0] + i
+    }
+
+    pub fn centre(&self, i: usize, j: usize, k: usize) -> Point3<f64> {
+        self.origin + Vector3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5) * self.voxel
+    }
+
+    pub fn max(&self) -> Point3<f64> {
+        self.origin + Vector3::new(self.dims[0] as f64, self.dims[1] as f64, self.dims[2] as f64) * self.voxel
+    }
+}
+
+/// A signed distance field.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Esdf {
+    pub grid: Grid,
+    /// Signed distance at each voxel centre, metres.
+    pub dist: Vec<f32>,
+}
+
+/// Squared distance from `p` to triangle `abc` (Ericson, Real-Time Collision Detection 5.1.5).
+pub fn point_triangle_dist2(p: &Point3<f64>, a: &Point3<f64>, b: &Point3<f64>, c: &Point3<f64>) -> f64 {
+    let (ab, ac, ap) = (b - a, c - a, p - a);
+    let (d1, d2) = (ab.dot(&ap), ac.dot(&ap));
+    if d1 <= 0.0 && d2 <= 0.0 {
+        return ap.norm_squared();
+    }
+    let bp = p - b;
+    let (d3, d4) = (ab.dot(&bp), ac.dot(&bp));
+    if d3 >= 0.0 && d4 <= d3 {
+        return bp.norm_squared();
+    }
+    let vc = d1 * d4 - d3 * d2;
+    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
+        let v = d1 / (d1 - d3);
+        return (p - (a + ab * v)).norm_squared();
+    }
+    let cp = p - c;
+    let (d5, d6) = (ab.dot(&cp), ac.dot(&cp));
+    if d6 >= 0.0 && d5 <= d6 {
+        return cp.norm_squared();
+    }
+    let vb = d5 * d2 - d1 * d6;
+    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
+        let w = d2 / (d2 - d6);
+        return (p - (a + ac * w)).norm_squared();
+    }
+    let va = d3 * d6 - d5 * d4;
+    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
+        let w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
+        return (p - (b + (c - b) * w)).norm_squared();
+    }
+    let denom = 1.0 / (va + vb + vc);
+    let (v, w) = (vb * denom, vc * denom);
+    (p - (a + ab * v + ac * w)).norm_squared()
+}
+
+/// 1-D squared distance transform (Felzenszwalb-Huttenlocher) of `f` in place; `v`, `z` scratch.
+fn edt_1d(f: &mut [f32], v: &mut Vec<usize>, z: &mut Vec<f32>, d: &mut Vec<f32>) {
+    let n = f.len();
+    v.clear();
+    z.clear();
+    d.clear();
+    d.extend_from_slice(f);
+    // Only finite entries are parabola roots.
+    let mut k: isize = -1;
+    for q in 0..n {
+        if !d[q].is_finite() {
+            continue;
+        }
+        loop {
+            if k < 0 {
+                k = 0;
+                v.push(q);
+                z.push(f32::NEG_INFINITY);
+                z.push(f32::INFINITY);
+                break;
+            }
+            let p = v[k as usize];
+            let s = ((d[q] + (q * q) as f32) - (d[p] + (p * p) as f32)) / (2.0 * (q as f32 - p as f32));
+            if s <= z[k as usize] {
+                v.pop();
+                z.pop();
+                k -= 1;
+                continue;
+            }
+            k += 1;
+            v.push(q);
+            z[k as usize] = s;
+            z.push(f32::INFINITY);
+            break;
+        }
+    }
+    if k < 0 {
+        return; // no finite entry: the line stays at infinity
+    }
+    let mut j = 0usize;
+    for (q, out) in f.iter_mut().enumerate() {
+        while z[j + 1] < q as f32 {
+            j += 1;
+        }
+        let p = v[j];
+        let dq = q as f32 - p as f32;
+        *out = dq * dq + d[p];
+    }
+}
+
+impl Esdf {
+    /// Builds the field of `meshes` (in one frame) on `grid`. Each mesh is one closed solid;
+    /// solids may overlap.
+    pub fn build(meshes: &[&TriMesh], grid: Grid) -> Esdf {
+        let [nx, ny, nz] = grid.dims;
+        let h = grid.voxel;
+        let tris: Vec<[Point3<f64>; 3]> = meshes
+            .iter()
+            .flat_map(|m| {
+                m.triangles
+                    .iter()
+                    .map(|t| [m.vertices[t[0] as usize], m.vertices[t[1] as usize], m.vertices[t[2] as usize]])
+            })
+            .collect();
+        let solid_of: Vec<u32> =
+            meshes.iter().enumerate().flat_map(|(s, m)| std::iter::repeat_n(s as u32, m.triangles.len())).collect();
+
+        // (1) Surface voxels, per z slab in parallel.
+        let reach2 = 0.75 * h * h; // (half the voxel diagonal)^2
+        let cell = |x: f64, a: usize| (((x - grid.origin[a]) / h).floor().max(0.0) as usize).min(grid.dims[a] - 1);
+        let mut surface = vec![false; grid.len()];
+        surface.par_chunks_mut(nx * ny).enumerate().for_each(|(k, slab)| {
+            let zc = grid.origin.z + (k as f64 + 0.5) * h;
+            for t in &tris {
+                let (lo, hi) = (t[0].inf(&t[1]).inf(&t[2]), t[0].sup(&t[1]).sup(&t[2]));
+                let r = h * 0.87;
+                if zc < lo.z - r || zc > hi.z + r {
+                    continue;
+                }
+                let (i0, i1) = (cell(lo.x - r, 0), cell(hi.x + r, 0));
+                let (j0, j1) = (cell(lo.y - r, 1), cell(hi.y + r, 1));
+                for j in j0..=j1 {
+                    for i in i0..=i1 {
+                        let c = grid.centre(i, j, k);
+                        if !slab[j * nx + i] && point_triangle_dist2(&c, &t[0], &t[1], &t[2]) <= reach2 {
+                            slab[j * nx + i] = true;
+                        }
+                    }
+                }
+            }
+        });
+
+        // (2) Sign by ray parity along +z per column and per solid (a point is inside when it is
+        // inside any solid, so overlapping solids are fine), triangles binned by xy.
+        let (bx, by) = (nx.div_ceil(16), ny.div_ceil(16));
+        let mut bins: Vec<Vec<usize>> = vec![Vec::new(); bx * by];
+        for (ti, t) in tris.iter().enumerate() {
+            let (lo, hi) = (t[0].inf(&t[1]).inf(&t[2]), t[0].sup(&t[1]).sup(&t[2]));
+            if hi.x < grid.origin.x || hi.y < grid.origin.y || lo.x > grid.max().x || lo.y > grid.max().y {
+                continue;
+            }
+            let (i0, i1) = (cell(lo.x, 0) / 16, cell(hi.x, 0) / 16);
+            let (j0, j1) = (cell(lo.y, 1) / 16, cell(hi.y, 1) / 16);
+            for bj in j0..=j1 {
+                for bi in i0..=i1 {
+                    bins[bj * bx + bi].push(ti);
+                }
+            }
+        }
+        // A nudge off the lattice (irrational fractions of a voxel) so rays miss shared edges.
+        let (ex, ey) = (h * 1.234_567e-4, h * 7.654_321e-5);
+        let inside: Vec<Vec<bool>> = (0..nx * ny)
+            .into_par_iter()
+            .map(|col| {
+                let (i, j) = (col % nx, col / nx);
+                let (x, y) = (grid.origin.x + (i as f64 + 0.5) * h + ex, grid.origin.y + (j as f64 + 0.5) * h + ey);
+                let mut hits: Vec<(f64, u32)> = Vec::new();
+                for &ti in &bins[(j / 16) * bx + i / 16] {
+                    let [a, b, c] = &tris[ti];
+                    // Barycentric test in xy, then the plane's z at (x, y).
+                    let det = (b.y - c.y) * (a.x - c.x) + (c.x - b.x) * (a.y - c.y);
+                    if det.abs() < 1e-18 {
+                        continue; // vertical triangle: parallel to the ray
+                    }
+                    let l1 = ((b.y - c.y) * (x - c.x) + (c.x - b.x) * (y - c.y)) / det;
+                    let l2 = ((c.y - a.y) * (x - c.x) + (a.x - c.x) * (y - c.y)) / det;
+                    let l3 = 1.0 - l1 - l2;
+                    if l1 >= 0.0 && l2 >= 0.0 && l3 >= 0.0 {
+                        hits.push((l1 * a.z + l2 * b.z + l3 * c.z, solid_of[ti]));
+                    }
+                }
+                hits.sort_by(|p, q| p.0.total_cmp(&q.0));
+                let mut odd = vec![false; meshes.len()];
+                let mut odd_count = 0usize;
+                let mut flags = vec![false; nz];
+                let mut crossed = 0usize;
+                for (k, f) in flags.iter_mut().enumerate() {
+                    let zc = grid.origin.z + (k as f64 + 0.5) * h;
+                    while crossed < hits.len() && hits[crossed].0 < zc {
+                        let s = hits[crossed].1 as usize;
+                        odd[s] = !odd[s];
+                        if odd[s] {
+                            odd_count += 1
+                        } else {
+                            odd_count -= 1
+                        }
+                        crossed += 1;
+                    }
+                    *f = odd_count > 0;
+                }
+                flags
+            })
+            .collect();
+        // Seeds are surface voxels on the union's boundary: a surface voxel deep inside the union
+        // (it and its six neighbours inside) is an internal face of overlapping solids.
+        let inside_at = |i: usize, j: usize, k: usize| inside[j * nx + i][k];
+        let surface: Vec<bool> = (0..grid.len())
+            .into_par_iter()
+            .map(|idx| {
+                if !surface[idx] {
+                    return false;
+                }
+                let (i, j, k) = (idx % nx, (idx / nx) % ny, idx / (nx * ny));
+                if !inside_at(i, j, k) {
+                    return true;
+                }
+                let nb = [
+                    (i.wrapping_sub(1), j, k),
+                    (i + 1, j, k),
+                    (i, j.wrapping_sub(1), k),
+                    (i, j + 1, k),
+                    (i, j, k.wrapping_sub(1)),
+                    (i, j, k + 1),
+                ];
+                nb.iter().any(|&(a, b, c)| a < nx && b < ny && c < nz && !inside_at(a, b, c))
+            })
+            .collect();
+
+        // (3) Exact squared EDT to surface-voxel centres, axis by axis.
+        let mut d2: Vec<f32> = surface.iter().map(|&s| if s { 0.0 } else { f32::INFINITY }).collect();
+        // x lines are contiguous.
+        d2.par_chunks_mut(nx)
+            .for_each_init(|| (Vec::new(), Vec::new(), Vec::new()), |(v, z, d), line| edt_1d(line, v, z, d));
+        // y and z lines: gather, transform, scatter (per z slab for y; per y row for z).
+        d2.par_chunks_mut(nx * ny).for_each_init(
+            || (Vec::new(), Vec::new(), Vec::new(), vec![0.0f32; ny]),
+            |(v, z, d, line), slab| {
+                for i in 0..nx {
+                    for j in 0..ny {
+                        line[j] = slab[j * nx + i];
+                    }
+                    edt_1d(line, v, z, d);
+                    for j in 0..ny {
+                        slab[j * nx + i] = line[j];
+                    }
+                }
+            },
+        );
+        {
+            let cols: Vec<(usize, usize)> = (0..ny).flat_map(|j| (0..nx).map(move |i| (i, j))).collect();
+            let results: Vec<Vec<f32>> = cols
+                .par_iter()
+                .map_init(
+                    || (Vec::new(), Vec::new(), Vec::new()),
+                    |(v, z, d), &(i, j)| {
+                        let mut line: Vec<f32> = (0..nz).map(|k| d2[(k * ny + j) * nx + i]).collect();
+                        edt_1d(&mut line, v, z, d);
+                        line
+                    },
+                )
+                .collect();
+            for ((i, j), line) in cols.iter().zip(results) {
+                for (k, x) in line.into_iter().enumerate() {
+                    d2[(k * ny + j) * nx + i] = x;
+                }
+            }
+        }
+
+        let mut dist = vec![0.0f32; grid.len()];
+        dist.par_chunks_mut(nx * ny).enumerate().for_each(|(k, slab)| {
+            for j in 0..ny {
+                for i in 0..nx {
+                    let idx = j * nx + i;
+                    let d = d2[(k * ny + j) * nx + i].sqrt() * h as f32;
+                    slab[idx] = if inside[j * nx + i][k] { -d } else { d };
+                }
+            }
+        });
+        Esdf { grid, dist }
+    }
+
+    /// Signed distance at `p` (the value of [`Esdf::sample`] without the gradient).
+    pub fn value(&self, p: &Point3<f64>) -> f64 {
+        let g = &self.grid;
+        let mut base = [0usize; 3];
+        let mut frac = [0.0f64; 3];
+        for a in 0..3 {
+            let u = ((p[a] - g.origin[a]) / g.voxel - 0.5).clamp(0.0, (g.dims[a] - 1) as f64);
+            // u >= 0, so truncation is the floor.
+            let i = (u as usize).min(g.dims[a].saturating_sub(2));
+            base[a] = i;
+            frac[a] = if g.dims[a] > 1 { u - i as f64 } else { 0.0 };
+        }
+        let (nx, ny) = (g.dims[0], g.dims[1]);
+        let (dx, dy, dz) =
+            (usize::from(g.dims[0] > 1), if g.dims[1] > 1 { nx } else { 0 }, if g.dims[2] > 1 { nx * ny } else { 0 });
+        let i0 = g.index(base[0], base[1], base[2]);
+        let d = &self.dist;
+        let lerp = |a: f32, b: f32, t: f64| a as f64 + (b as f64 - a as f64) * t;
+        let [fx, fy, fz] = frac;
+        let c00 = lerp(d[i0], d[i0 + dx], fx);
+        let c10 = lerp(d[i0 + dy], d[i0 + dy + dx], fx);
+        let c01 = lerp(d[i0 + dz], d[i0 + dz + dx], fx);
+        let c11 = lerp(d[i0 + dz + dy], d[i0 + dz + dy + dx], fx);
+        let c0 = c00 + (c10 - c00) * fy;
+        let c1 = c01 + (c11 - c01) * fy;
+        c0 + (c1 - c0) * fz
+    }
+
+    /// Signed distance and its gradient at `p` (trilinear between voxel centres, clamped).
+    pub fn sample(&self, p: &Point3<f64>) -> (f64, Vector3<f64>) {
+        let g = &self.grid;
+        let mut base = [0usize; 3];
+        let mut frac = [0.0f64; 3];
+        for a in 0..3 {
+            let u = ((p[a] - g.origin[a]) / g.voxel - 0.5).clamp(0.0, (g.dims[a] - 1) as f64);
+            let i = (u.floor() as usize).min(g.dims[a].saturating_sub(2));
+            base[a] = i;
+            frac[a] = if g.dims[a] > 1 { u - i as f64 } else { 0.0 };
+        }
+        let at = |di: usize, dj: usize, dk: usize| {
+            let i = (base[0] + di).min(g.dims[0] - 1);
+            let j = (base[1] + dj).min(g.dims[1] - 1);
+            let k = (base[2] + dk).min(g.dims[2] - 1);
+            self.dist[g.index(i, j, k)] as f64
+        };
+        let [fx, fy, fz] = frac;
+        let c = [
+            [[at(0, 0, 0), at(0, 0, 1)], [at(0, 1, 0), at(0, 1, 1)]],
+            [[at(1, 0, 0), at(1, 0, 1)], [at(1, 1, 0), at(1, 1, 1)]],
+        ];
+        let lerp = |a: f64, b: f64, t: f64| a + (b - a) * t;
+        let cx = |j: usize, k: usize| lerp(c[0][j][k], c[1][j][k], fx);
+        let v = lerp(lerp(cx(0, 0), cx(1, 0), fy), lerp(cx(0, 1), cx(1, 1), fy), fz);
+        let dx = lerp(
+            lerp(c[1][0][0] - c[0][0][0], c[1][1][0] - c[0][1][0], fy),
+            lerp(c[1][0][1] - c[0][0][1], c[1][1][1] - c[0][1][1], fy),
+            fz,
+        );
+        let dy = lerp(cx(1, 0) - cx(0, 0), cx(1, 1) - cx(0, 1), fz);
+        let dz = lerp(cx(0, 1), cx(1, 1), fy) - lerp(cx(0, 0), cx(1, 0), fy);
+        (v, Vector3::new(dx, dy, dz) / g.voxel)
+    }
+
+    /// Batched sphere query: for sphere `s` with centre `centres[3s..3s+3]` and radius
+    /// `radii[s]`, `out[s]` = signed distance from the sphere's surface to the scene (negative
+    /// when it penetrates) and `grad[3s..3s+3]` its gradient with respect to the centre.
+    pub fn spheres(&self, centres: &[f32], radii: &[f32], out: &mut [f32], grad: &mut [f32]) {
+        let n = radii.len();
+        assert!(centres.len() == 3 * n && out.len() == n && grad.len() == 3 * n);
+        for s in 0..n {
+            let p = Point3::new(centres[3 * s] as f64, centres[3 * s + 1] as f64, centres[3 * s + 2] as f64);
+            let (d, g) = self.sample(&p);
+            out[s] = (d - radii[s] as f64) as f32;
+            grad[3 * s] = g.x as f32;
+            grad[3 * s + 1] = g.y as f32;
+            grad[3 * s + 2] = g.z as f32;
+        }
+    }
+}
+
+/// Batched sphere-sphere self-collision: for each pair `(a, b)` of `pairs`, the signed gap
+/// `|c_a - c_b| - r_a - r_b` (metres; negative when they overlap).
+pub fn sphere_pair_gaps(centres: &[f32], radii: &[f32], pairs: &[(u32, u32)], out: &mut [f32]) {
+    assert_eq!(out.len(), pairs.len());
+    for (o, &(a, b)) in out.iter_mut().zip(pairs) {
+        let (a, b) = (a as usize, b as usize);
+        let d = [0, 1, 2].map(|k| centres[3 * a + k] - centres[3 * b + k]);
+        *o = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() - radii[a] - radii[b];
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::mesh::DEFAULT_RGBA;
+    use nalgebra::Isometry3;
+
+    fn boxes(specs: &[([f64; 3], [f64; 3])]) -> TriMesh {
+        let mut m = TriMesh::default();
+        for (c, s) in specs {
+            let mut b = TriMesh::cuboid(Vector3::from(*s), DEFAULT_RGBA);
+            b.transform(&Isometry3::translation(c[0], c[1], c[2]));
+            m.append(&b);
+        }
+        m
+    }
+
+    #[test]
+    fn edt_1d_is_exact() {
+        let mut f = vec![f32::INFINITY, 0.0, f32::INFINITY, f32::INFINITY, f32::INFINITY, 0.0, f32::INFINITY];
+        edt_1d(&mut f, &mut Vec::new(), &mut Vec::new(), &mut Vec::new());
+        assert_eq!(f, vec![1.0, 0.0, 1.0, 4.0, 1.0, 0.0, 1.0]);
+        let mut none = vec![f32::INFINITY; 4];
+        edt_1d(&mut none, &mut Vec::new(), &mut Vec::new(), &mut Vec::new());
+        assert!(none.iter().all(|x| x.is_infinite()));
+    }
+
+    #[test]
+    fn a_box_field_has_the_right_sign_and_distance() {
+        let m = boxes(&[([0.0, 0.0, 0.5], [1.0, 1.0, 1.0])]);
+        let grid = Grid::covering(Point3::new(-1.0, -1.0, -0.5), Point3::new(1.0, 1.0, 1.5), 0.02);
+        let e = Esdf::build(&[&m], grid);
+        let (inside, _) = e.sample(&Point3::new(0.0, 0.0, 0.5));
+        // Within one voxel (0.02 m) of the exact distance, as the module promises.
+        assert!((inside + 0.5).abs() <= 0.0201, "{inside}");
+        let (outside, g) = e.sample(&Point3::new(0.8, 0.0, 0.5));
+        for p in [Point3::new(0.8, 0.0, 0.5), Point3::new(0.013, -0.31, 0.77), Point3::new(-5.0, 0.0, 0.5)] {
+            assert!((e.value(&p) - e.sample(&p).0).abs() < 1e-6);
+        }
+        assert!((outside - 0.3).abs() <= 0.0201, "{outside}");
+        assert!((g - Vector3::x()).norm() < 0.1, "{g}");
+        let mut out = [0.0f32];
+        let mut grad = [0.0f32; 3];
+        e.spheres(&[0.8, 0.0, 0.5], &[0.1], &mut out, &mut grad);
+        assert!((out[0] - 0.2).abs() <= 0.0201);
+    }
+
+    #[test]
+    fn overlapping_solids_stay_inside() {
+        let a = boxes(&[([0.0, 0.0, 0.5], [1.0, 1.0, 1.0])]);
+        let b = boxes(&[([0.4, 0.0, 0.5], [1.0, 1.0, 1.0])]);
+        let e = Esdf::build(&[&a, &b], Grid::covering(Point3::new(-1.0, -1.0, -0.5), Point3::new(1.5, 1.0, 1.5), 0.02));
+        assert!(e.sample(&Point3::new(0.2, 0.0, 0.5)).0 < -0.3);
+    }
+
+    #[test]
+    fn sphere_pairs() {
+        let mut out = [0.0f32; 1];
+        sphere_pair_gaps(&[0.0, 0.0, 0.0, 1.0, 0.0, 0.0], &[0.2, 0.3], &[(0, 1)], &mut out);
+        assert!((out[0] - 0.5).abs() < 1e-6);
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Files and the `esdf` stage.
+
+/// Solids whose top is at or below this height (metres) are floor slabs, left out of the field.
+pub const FLOOR_TOP_M: f64 = 1e-3;
+
+/// `esdf.json`: the grid beside the raw values in `esdf.f32` (little-endian f32, x fastest).
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize, PartialEq)]
+pub struct EsdfHeader {
+    pub origin_m: [f64; 3],
+    pub voxel_m: f64,
+    pub dims: [usize; 3],
+    /// The articulated object's bounds over its start and goal states (world frame, metres),
+    /// before the crop margin.
+    pub object_bounds_m: [[f64; 3]; 2],
+    /// The object's root pose in the world, `[x, y, z, qw, qx, qy, qz]` (metres, unit
+    /// quaternion): where the AKR's tip must stay.
+    pub placement: [f64; 7],
+    /// Object links in the field (those the task joint does not move, at their zero state).
+    pub static_links: Vec<String>,
+    /// A pick-and-place task's goal: the rigid object's pose at its placement on the target
+    /// surface (`placement` is where it rests at the start). The object is then carried: it is
+    /// not in the field and its spheres are checked against it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub goal_placement: Option<[f64; 7]>,
+    /// The surface the goal placement is on.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub goal_surface: Option<String>,
+}
+
+fn pose7(p: &nalgebra::Isometry3<f64>) -> [f64; 7] {
+    let (t, r) = (p.translation.vector, p.rotation);
+    [t.x, t.y, t.z, r.w, r.i, r.j, r.k]
+}
+
+impl Esdf {
+    /// The raw values as little-endian bytes.
+    pub fn to_bytes(&self) -> Vec<u8> {
+        self.dist.iter().flat_map(|v| v.to_le_bytes()).collect()
+    }
+
+    /// Reads the field back from its header and raw values.
+    pub fn from_parts(header: &EsdfHeader, bytes: &[u8]) -> Option<Esdf> {
+        let grid = Grid { origin: Point3::from(header.origin_m), voxel: header.voxel_m, dims: header.dims };
+        if bytes.len() != grid.len() * 4 {
+            return None;
+        }
+        let dist = bytes.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes"))).collect();
+        Some(Esdf { grid, dist })
+    }
+}
+
+/// What both kinds of field read: the settings, the scene, the object artefact and its model,
+/// and where the scene places the object (named `placement` there).
+struct FieldInputs<'a> {
+    settings: crate::pipeline::EsdfSettings,
+    scene: crate::world::scene::Scene,
+    object_in: &'a crate::engine::stage::InputArtefact,
+    object: crate::model::kinematics::Model,
+    place: nalgebra::Isometry3<f64>,
+    /// The names of the task's object and of its sequence's other objects: the scene's own
+    /// drawing of them is left out.
+    except: Vec<String>,
+    /// The sequence's other objects as the task finds them (parameter `others`, inputs of role
+    /// `other` in the same order): every link's closed shells at the object's state, in the
+    /// world. Empty outside sequences.
+    others: Vec<TriMesh>,
+}
+
+impl<'a> FieldInputs<'a> {
+    fn read(
+        job: &'a crate::engine::stage::Job<'_>,
+        placement: &str,
+    ) -> Result<FieldInputs<'a>, crate::engine::stage::StageError> {
+        use crate::engine::stage::StageError;
+        let failed = |e: &dyn std::fmt::Display| StageError::Failed(e.to_string());
+        let settings = job.param("settings")?;
+        let scene_in = job
+            .inputs_with_role("scene")
+            .next()
+            .ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "scene".into() })?;
+        let scene = crate::world::scene::Scene::load(crate::world::scene::Scene::input_file(scene_in)?)
+            .map_err(|e| failed(&e))?;
+        let object_in = job
+            .inputs_with_role("object")
+            .next()
+            .ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "object".into() })?;
+        let object =
+            crate::model::kinematics::Model::from_urdf_file(object_in.file("object.urdf")?).map_err(|e| failed(&e))?;
+        let place = *scene
+            .placement(placement)
+            .ok_or_else(|| StageError::Failed(format!("scene `{}` places no object `{placement}`", scene.name)))?;
+        let states: Vec<OtherState> = job.param_opt("others")?.unwrap_or_default();
+        let inputs: Vec<&crate::engine::stage::InputArtefact> = job.inputs_with_role("other").collect();
+        if inputs.len() != states.len() {
+            return Err(StageError::Param {
+                name: "others".into(),
+                message: format!("{} object states for {} `other` inputs", states.len(), inputs.len()),
+            });
+        }
+        let mut except = vec![placement.to_string()];
+        let mut others = Vec::new();
+        for (w, input) in states.iter().zip(inputs) {
+            let model =
+                crate::model::kinematics::Model::from_urdf_file(input.file("object.urdf")?).map_err(|e| failed(&e))?;
+            let at = *scene
+                .placement(&w.object)
+                .ok_or_else(|| StageError::Failed(format!("scene `{}` places no object `{}`", scene.name, w.object)))?;
+            let mut q = vec![0.0; model.dof()];
+            if let Some(j) = &w.joint {
+                let ji = model.joint(j).map_err(|e| failed(&e))?;
+                let crate::model::kinematics::Source::Active(qi) = model.joints[ji].source else {
+                    return Err(StageError::Failed(format!("joint `{j}` of `{}` is not a movable joint", w.object)));
+                };
+                q[qi] = w.state;
+            }
+            let poses = model.fk(&q).map_err(|e| failed(&e))?;
+            for (li, l) in model.links.iter().enumerate() {
+                if let Some(mut m) = crate::model::object::merge(&l.name, &l.collisions).map_err(|e| failed(&e))? {
+                    m.transform(&(at * poses[li]));
+                    others.extend(m.shells());
+                }
+            }
+            except.push(w.object.clone());
+        }
+        Ok(FieldInputs { settings, scene, object_in, object, place, except, others })
+    }
+
+    /// The scene's solids that are obstacles (above the floor, the task's and the sequence's
+    /// objects left out) with the sequence's other objects, each closed shell its own solid.
+    fn obstacles(&self) -> Vec<TriMesh> {
+        let mut solids: Vec<TriMesh> = self
+            .scene
+            .solids_except_all(&self.except)
+            .filter(|s| s.mesh.bounds().is_some_and(|(_, top)| top.z > FLOOR_TOP_M))
+            .flat_map(|s| s.mesh.shells())
+            .collect();
+        solids.extend(self.others.iter().cloned());
+        solids
+    }
+
+    /// The bounding boxes of [`FieldInputs::obstacles`]: one per scene solid (not per shell),
+    /// then one per shell of the sequence's other objects.
+    fn obstacle_boxes(&self) -> Vec<(Point3<f64>, Point3<f64>)> {
+        let scene = self
+            .scene
+            .solids_except_all(&self.except)
+            .filter_map(|s| s.mesh.bounds())
+            .filter(|(_, top)| top.z > FLOOR_TOP_M);
+        scene.chain(self.others.iter().filter_map(|m| m.bounds())).collect()
+    }
+
+    /// `(lo, hi)` grown to cover the sequence's other objects, so that a transition between
+    /// steps stays inside every step's field.
+    fn covering(&self, (mut lo, mut hi): (Point3<f64>, Point3<f64>)) -> (Point3<f64>, Point3<f64>) {
+        for m in &self.others {
+            if let Some((a, b)) = m.bounds() {
+                lo = lo.inf(&a);
+                hi = hi.sup(&b);
+            }
+        }
+        (lo, hi)
+    }
+}
+
+/// One of a sequence's other objects as a step finds it (`crate::pipeline::ObjectState`).
+#[derive(Debug, Default, serde::Deserialize)]
+struct OtherState {
+    object: String,
+    joint: Option<String>,
+    state: f64,
+}
+
+/// The field of a pick-and-place task (parameters `placement`, `to`, `seed`): the rigid object
+/// (one link, its `stable.json` beside it) gets a goal placement on a surface of the scene named
+/// `to` or `to_<anything>`, in its preferred stable pose turned to its heading where it rests,
+/// clear of every solid and of where it stands; the field covers both poses plus the margin and
+/// holds every solid but the object.
+fn pick_place_field(
+    job: &crate::engine::stage::Job<'_>,
+    out: &crate::engine::stage::OutputDir,
+    placement: &str,
+    to: &str,
+) -> Result<(), crate::engine::stage::StageError> {
+    use crate::engine::stage::StageError;
+    let failed = |e: &dyn std::fmt::Display| StageError::Failed(e.to_string());
+    let seed: u64 = job.param("seed")?;
+    let inputs = FieldInputs::read(job, placement)?;
+    let FieldInputs { settings, scene, object_in, object, place, .. } = &inputs;
+    let place = *place;
+    if object.dof() != 0 || object.links.len() != 1 {
+        return Err(StageError::Failed(format!(
+            "pick_place: `{}` is not a rigid object (one link, no joints)",
+            object.name
+        )));
+    }
+    let stable: Vec<crate::world::rigid::StablePose> =
+        serde_json::from_slice(&object_in.read("stable.json")?).map_err(|e| failed(&e))?;
+    let root = &object.links[object.root];
+    let mesh = crate::model::object::merge(&root.name, &root.collisions)
+        .map_err(|e| failed(&e))?
+        .ok_or_else(|| StageError::Failed(format!("object `{}` has no collision geometry", object.name)))?;
+    let surfaces: Vec<crate::world::rigid::Surface> = scene
+        .surfaces
+        .iter()
+        .filter(|s| s.name == to || s.name.strip_prefix(to).is_some_and(|r| r.starts_with('_')))
+        .cloned()
+        .collect();
+    if surfaces.is_empty() {
+        let names: Vec<&str> = scene.surfaces.iter().map(|s| s.name.as_str()).collect();
+        return Err(StageError::Failed(format!(
+            "scene `{}` has no surface `{to}` or `{to}_...` (it has: {})",
+            scene.name,
+            if names.is_empty() { "none".into() } else { names.join(", ") }
+        )));
+    }
+    let shells = inputs.obstacles();
+    let mut at_start = mesh.clone();
+    at_start.transform(&place);
+    let start_box = at_start.bounds().ok_or_else(|| StageError::Failed("empty object mesh".into()))?;
+    // Clear of every solid and of the object where it stands, so the goal is somewhere else.
+    let mut obstacles = inputs.obstacle_boxes();
+    obstacles.push(start_box);
+    // The object keeps its heading (its yaw where it rests): the grasps that reach it from the
+    // robot's side where it stands (through a cabinet's door, say) face the robot's side at the
+    // goal too, where a random yaw would ask the hand to turn the object on the way.
+    let heading = place.rotation.euler_angles().2;
+    let (surface, goal) =
+        crate::world::rigid::placements_heading(&mesh, &stable, &surfaces, &obstacles, 1, seed, Some(heading))
+            .into_iter()
+            .next()
+            .ok_or_else(|| {
+                StageError::Failed(format!("no room for `{placement}` on surface `{to}` of scene `{}`", scene.name))
+            })?;
+    let mut at_goal = mesh.clone();
+    at_goal.transform(&goal);
+    let goal_box = at_goal.bounds().expect("a mesh with bounds");
+    let bounds = inputs.covering((start_box.0.inf(&goal_box.0), start_box.1.sup(&goal_box.1)));
+    write_field(out, &shells, bounds, settings, &place, Vec::new(), Some((goal, surface)))
+}
+
+/// Builds the field of `solids` over the object's bounds `(lo, hi)` plus the crop margin and
+/// writes it with its header (`esdf.json`, `esdf.f32`).
+fn write_field(
+    out: &crate::engine::stage::OutputDir,
+    solids: &[TriMesh],
+    (lo, hi): (Point3<f64>, Point3<f64>),
+    settings: &crate::pipeline::EsdfSettings,
+    place: &nalgebra::Isometry3<f64>,
+    static_links: Vec<String>,
+    goal: Option<(nalgebra::Isometry3<f64>, String)>,
+) -> Result<(), crate::engine::stage::StageError> {
+    let margin = Vector3::repeat(settings.crop_margin_m);
+    let grid = Grid::covering(lo - margin, hi + margin, settings.voxel_size_m);
+    let field = Esdf::build(&solids.iter().collect::<Vec<_>>(), grid);
+    let (goal_placement, goal_surface) = match goal {
+        Some((g, s)) => (Some(pose7(&g)), Some(s)),
+        None => (None, None),
+    };
+    let header = EsdfHeader {
+        origin_m: field.grid.origin.coords.into(),
+        voxel_m: field.grid.voxel,
+        dims: field.grid.dims,
+        object_bounds_m: [lo.coords.into(), hi.coords.into()],
+        placement: pose7(place),
+        static_links,
+        goal_placement,
+        goal_surface,
+    };
+    let json =
+        serde_json::to_string_pretty(&header).map_err(|e| crate::engine::stage::StageError::Failed(e.to_string()))?;
+    out.write("esdf.json", json.as_bytes())?;
+    out.write("esdf.f32", &field.to_bytes())
+}
+
+/// The `esdf` stage: inputs role `scene` (the scene file first, then the files it uses) and
+/// `object` (a `scale_object` artefact); parameters `placement` (the object's name in the scene),
+/// `joint`, `start`, `goal` and `settings` (`voxel_size_m`, `crop_margin_m`). The field covers
+/// the box spanned by the object at its start and goal states plus the margin. It holds the
+/// scene's solids except floor slabs (solids whose top is at or below z = 0: the planner treats
+/// the floor as the plane z = 0, which the base stands on) and the object's *static* links (those
+/// the task joint does not move, other joints at zero); the moving links are not in it (the
+/// planner sees them through the AKR's spheres). With a parameter `to` instead of `joint`, the
+/// task is a pick and place (`pick_place_field`).
+pub struct EsdfStage;
+
+impl crate::engine::stage::Stage for EsdfStage {
+    fn kind(&self) -> crate::engine::stage::StageKind {
+        crate::engine::stage::StageKind::Esdf
+    }
+    fn version(&self) -> u32 {
+        // 4: a pick and place's goal keeps the object's heading.
+        4
+    }
+    fn run(
+        &self,
+        job: &crate::engine::stage::Job<'_>,
+        out: &crate::engine::stage::OutputDir,
+    ) -> Result<(), crate::engine::stage::StageError> {
+        use crate::engine::stage::StageError;
+        let failed = |e: &dyn std::fmt::Display| StageError::Failed(e.to_string());
+        let placement: String = job.param("placement")?;
+        if let Ok(to) = job.param::<String>("to") {
+            return pick_place_field(job, out, &placement, &to);
+        }
+        let joint: String = job.param("joint")?;
+        let (start, goal): (f64, f64) = (job.param("start")?, job.param("goal")?);
+        let inputs = FieldInputs::read(job, &placement)?;
+        let FieldInputs { settings, object, place, .. } = &inputs;
+        let ji = object.joint(&joint).map_err(|e| failed(&e))?;
+        let crate::model::kinematics::Source::Active(qi) = object.joints[ji].source else {
+            return Err(StageError::Failed(format!("joint `{joint}` of `{}` is not a movable joint", object.name)));
+        };
+        let mut lo = Point3::new(f64::INFINITY, f64::INFINITY, f64::INFINITY);
+        let mut hi = -lo;
+        for state in [start, goal] {
+            let mut q = vec![0.0; object.dof()];
+            q[qi] = state;
+            let poses = object.fk(&q).map_err(|e| failed(&e))?;
+            for (li, l) in object.links.iter().enumerate() {
+                if let Some(mut m) = crate::model::object::merge(&l.name, &l.collisions).map_err(|e| failed(&e))? {
+                    m.transform(&(place * poses[li]));
+                    if let Some((a, b)) = m.bounds() {
+                        lo = lo.inf(&a);
+                        hi = hi.sup(&b);
+                    }
+                }
+            }
+        }
+        if !lo.x.is_finite() {
+            return Err(StageError::Failed(format!("object `{}` has no collision geometry", object.name)));
+        }
+        // Other placed objects are solids too; each closed shell of a link is its own solid.
+        let mut solids = inputs.obstacles();
+        let zero = object.fk(&vec![0.0; object.dof()]).map_err(|e| failed(&e))?;
+        let mut static_links = Vec::new();
+        for (li, l) in object.links.iter().enumerate() {
+            if object.path_to(li).contains(&ji) {
+                continue;
+            }
+            if let Some(mut m) = crate::model::object::merge(&l.name, &l.collisions).map_err(|e| failed(&e))? {
+                m.transform(&(place * zero[li]));
+                // Each closed shell is its own solid (the sign test assumes closed solids).
+                solids.extend(m.shells());
+                static_links.push(l.name.clone());
+            }
+        }
+        write_field(out, &solids, inputs.covering((lo, hi)), settings, place, static_links, None)
+    }
+}

@@ -1,0 +1,9 @@
+//! Kinematic and geometric models: URDF trees, batched FK, meshes, robots, scaled objects and
+//! the augmented kinematic representation (AKR).
+
+pub mod akr;
+pub mod fk;
+pub mod kinematics;
+pub mod mesh;
+pub mod object;
+pub mod robot;

@@ -1,0 +1,417 @@
+//! LeRobot v3.0 export of a dataset: one LeRobot dataset per group (robot and state size),
+//! under `lerobot/<group>/`, loadable with `LeRobotDataset(repo_id, root=...)` or as plain
+//! Parquet with HF `datasets`.
+//!
+//! Layout (LeRobot's codebase version "v3.0"): `meta/info.json`, `meta/stats.json`,
+//! `meta/tasks.parquet` (the task string is the pandas index, so pandas and LeRobot restore
+//! it), `meta/episodes/chunk-000/file-000.parquet`, `data/chunk-CCC/file-FFF.parquet` with
+//! `observation.state`, `observation.ee_pose`, `action` (float32), `timestamp` (float32, s),
+//! `frame_index`, `episode_index`, `index`, `task_index` (int64).
+//!
+//! When every frame was rendered (`[render] stride = 1`), each camera adds the image features
+//! `observation.images.<camera>` (RGB PNG) and `observation.images.<camera>_depth` (16-bit
+//! millimetre PNG) as HF `Image` structs `{bytes, path}`; with a coarser stride the renders stay
+//! in `renders/` only, since LeRobot wants an image per frame.
+//!
+//! Invariants: episode indices restart at 0 in each group, in dataset order; the dataset-wide
+//! index is kept as `automoma_episode_index` in the episodes table. Values are the dataset's,
+//! cast to float32; units as in `dataset.json`.
+
+use crate::outputs::dataset::{Collected, DatasetError, Episode, FileEntry, batch, fixed_f32, write_parquet};
+use arrow_array::builder::{ListBuilder, StringBuilder};
+use arrow_array::{ArrayRef, Float32Array, Int64Array};
+use arrow_schema::{DataType, Field};
+use serde_json::{Value, json};
+use std::path::Path;
+use std::sync::Arc;
+
+pub const CODEBASE_VERSION: &str = "v3.0";
+/// LeRobot's defaults: files per chunk folder, target data file size.
+pub const CHUNKS_SIZE: usize = 1000;
+pub const DATA_FILES_SIZE_MB: usize = 100;
+
+const POSE_NAMES: [&str; 7] = ["x", "y", "z", "qw", "qx", "qy", "qz"];
+
+/// Writes every group's export; returns the files written, relative to the dataset root.
+pub fn write(c: &Collected, dir: &Path, level: i32) -> Result<Vec<FileEntry>, DatasetError> {
+    let mut files = Vec::new();
+    for (gi, g) in c.groups.iter().enumerate() {
+        let eps: Vec<&Episode> = c.episodes.iter().filter(|e| e.group == gi).collect();
+        let root = dir.join(&g.name);
+        for f in write_group(c, gi, &eps, &root, level)? {
+            files.push(FileEntry { path: format!("lerobot/{}/{}", g.name, f.path), ..f });
+        }
+    }
+    Ok(files)
+}
+
+fn io(path: &Path) -> impl Fn(std::io::Error) -> DatasetError + '_ {
+    move |e| DatasetError::Io { path: path.into(), source: e }
+}
+
+fn write_json(path: &Path, v: &Value) -> Result<u64, DatasetError> {
+    if let Some(d) = path.parent() {
+        std::fs::create_dir_all(d).map_err(io(d))?;
+    }
+    let text = serde_json::to_string_pretty(v).expect("json serialises");
+    std::fs::write(path, &text).map_err(io(path))?;
+    Ok(text.len() as u64)
+}
+
+fn write_group(
+    c: &Collected,
+    gi: usize,
+    eps: &[&Episode],
+    root: &Path,
+    level: i32,
+) -> Result<Vec<FileEntry>, DatasetError> {
+    let g = &c.groups[gi];
+    let n = g.joints.len();
+    let mut files = Vec::new();
+    // Tasks: distinct instructions in first-seen order.
+    let mut tasks: Vec<String> = Vec::new();
+    let task_of: Vec<usize> = eps
+        .iter()
+        .map(|e| {
+            let s = c.tasks[e.task].param.instruction();
+            tasks.iter().position(|t| *t == s).unwrap_or_else(|| {
+                tasks.push(s);
+                tasks.len() - 1
+            })
+        })
+        .collect();
+
+    // Image features: when every frame of every episode of the group was rendered by the same
+    // cameras (`[render] stride = 1`), each camera's colour and depth PNGs join as images.
+    let cams = per_frame_cameras(c, eps);
+    // Data files: whole episodes, rolled over near LeRobot's file size.
+    let mut row_bytes = 4 * (2 * n + 7 + 1) + 8 * 4;
+    let target = DATA_FILES_SIZE_MB * 1024 * 1024;
+    let mut d = Data {
+        n,
+        images: cams
+            .iter()
+            .flat_map(|(c, _)| {
+                [(format!("observation.images.{c}"), Vec::new()), (format!("observation.images.{c}_depth"), Vec::new())]
+            })
+            .collect(),
+        ..Data::default()
+    };
+    let mut ep_rows: Vec<(usize, usize, usize, usize)> = Vec::new(); // (chunk, file, from, to)
+    let mut file_no = 0usize;
+    let mut global = 0usize;
+    let mut in_file = 0usize;
+    let mut rgb_stats: Vec<Vec<[f64; 3]>> = vec![Vec::new(); cams.len()];
+    for (k, e) in eps.iter().enumerate() {
+        let tr = c.trajectory(e);
+        if in_file > 0 && (in_file + tr.positions.len()) * row_bytes > target {
+            files.push(d.flush(root, file_no, level, &g.name)?);
+            file_no += 1;
+            in_file = 0;
+        }
+        let from = global;
+        let render = c.tasks[e.task].render.as_ref();
+        for (t, x) in tr.positions.iter().enumerate() {
+            d.s.extend(x.iter().map(|v| *v as f32));
+            d.ee.extend(e.ee[t].iter().map(|v| *v as f32));
+            d.a.extend(tr.positions.get(t + 1).unwrap_or(x).iter().map(|v| *v as f32));
+            d.ts.push((t as f64 / c.fps) as f32);
+            d.fi.push(t as i64);
+            d.ei.push(k as i64);
+            d.ix.push(global as i64);
+            d.ti.push(task_of[k] as i64);
+            if let Some(r) = render {
+                for (ci, (cam, _)) in cams.iter().enumerate() {
+                    let &(b, row) = r
+                        .shots
+                        .get(&(e.trajectory as i32, t as i64, cam.clone()))
+                        .expect("checked by per_frame_cameras");
+                    let bin = |col: &str| {
+                        r.rows[b]
+                            .column_by_name(col)
+                            .and_then(|a| {
+                                a.as_any().downcast_ref::<arrow_array::BinaryArray>().map(|a| a.value(row).to_vec())
+                            })
+                            .unwrap_or_default()
+                    };
+                    let (rgb, depth) = (bin("rgb_png"), bin("depth_png"));
+                    row_bytes = row_bytes.max(4 * (2 * n + 8) + 32 + rgb.len() + depth.len());
+                    if t % 10 == 0 {
+                        rgb_stats[ci].extend(pixel_samples(&rgb));
+                    }
+                    d.images[2 * ci].1.push(rgb);
+                    d.images[2 * ci + 1].1.push(depth);
+                }
+            }
+            global += 1;
+        }
+        in_file += tr.positions.len();
+        ep_rows.push((file_no / CHUNKS_SIZE, file_no % CHUNKS_SIZE, from, global));
+    }
+    files.push(d.flush(root, file_no, level, &g.name)?);
+
+    // meta/tasks.parquet with pandas metadata naming `task` the index.
+    let tb = batch(vec![
+        ("task_index", Arc::new(Int64Array::from((0..tasks.len() as i64).collect::<Vec<_>>())) as ArrayRef),
+        ("task", Arc::new(arrow_array::StringArray::from(tasks.clone())) as ArrayRef),
+    ]);
+    let pandas = json!({
+        "index_columns": ["task"],
+        "column_indexes": [{ "name": null, "field_name": null, "pandas_type": "unicode", "numpy_type": "object", "metadata": { "encoding": "UTF-8" } }],
+        "columns": [
+            { "name": "task_index", "field_name": "task_index", "pandas_type": "int64", "numpy_type": "int64", "metadata": null },
+            { "name": "task", "field_name": "task", "pandas_type": "unicode", "numpy_type": "object", "metadata": null }
+        ],
+        "attributes": {},
+        "creator": { "library": "automoma", "version": "1" },
+        "pandas_version": "2.3.3"
+    });
+    // pyarrow restores pandas metadata from the Arrow schema stored in the file.
+    let schema = Arc::new(
+        tb.schema()
+            .as_ref()
+            .clone()
+            .with_metadata(std::collections::HashMap::from([("pandas".to_string(), pandas.to_string())])),
+    );
+    let tb = arrow_array::RecordBatch::try_new(schema, tb.columns().to_vec()).expect("same columns");
+    let bytes = write_parquet(&root.join("meta/tasks.parquet"), &tb, Vec::new(), level)?;
+    files.push(FileEntry { path: "meta/tasks.parquet".into(), rows: tasks.len() as u64, bytes, of: g.name.clone() });
+
+    // meta/episodes.
+    let mut task_lists =
+        ListBuilder::new(StringBuilder::new()).with_field(Arc::new(Field::new("item", DataType::Utf8, false)));
+    for k in 0..eps.len() {
+        task_lists.values().append_value(&tasks[task_of[k]]);
+        task_lists.append(true);
+    }
+    let col = |v: Vec<i64>| Arc::new(Int64Array::from(v)) as ArrayRef;
+    let eb = batch(vec![
+        ("episode_index", col((0..eps.len() as i64).collect())),
+        ("tasks", Arc::new(task_lists.finish()) as ArrayRef),
+        ("length", col(ep_rows.iter().map(|r| (r.3 - r.2) as i64).collect())),
+        ("data/chunk_index", col(ep_rows.iter().map(|r| r.0 as i64).collect())),
+        ("data/file_index", col(ep_rows.iter().map(|r| r.1 as i64).collect())),
+        ("dataset_from_index", col(ep_rows.iter().map(|r| r.2 as i64).collect())),
+        ("dataset_to_index", col(ep_rows.iter().map(|r| r.3 as i64).collect())),
+        ("meta/episodes/chunk_index", col(vec![0; eps.len()])),
+        ("meta/episodes/file_index", col(vec![0; eps.len()])),
+        ("automoma_episode_index", col(eps.iter().map(|e| e.index as i64).collect())),
+    ]);
+    let rel = "meta/episodes/chunk-000/file-000.parquet";
+    let bytes = write_parquet(&root.join(rel), &eb, Vec::new(), level)?;
+    files.push(FileEntry { path: rel.into(), rows: eps.len() as u64, bytes, of: g.name.clone() });
+
+    // meta/stats.json over every frame.
+    let frames: Vec<(&Episode, usize)> =
+        eps.iter().flat_map(|e| (0..c.trajectory(e).positions.len()).map(move |t| (*e, t))).collect();
+    let per =
+        |f: &dyn Fn(&Episode, usize) -> Vec<f64>| stats(&frames.iter().map(|(e, t)| f(e, *t)).collect::<Vec<_>>());
+    let state = |e: &Episode, t: usize| c.trajectory(e).positions[t].iter().map(|v| *v as f32 as f64).collect();
+    let action = |e: &Episode, t: usize| {
+        let p = &c.trajectory(e).positions;
+        p.get(t + 1).unwrap_or(&p[t]).iter().map(|v| *v as f32 as f64).collect()
+    };
+    let stats_json = json!({
+        "observation.state": per(&state),
+        "observation.ee_pose": per(&|e: &Episode, t: usize| e.ee[t].iter().map(|v| *v as f32 as f64).collect()),
+        "action": per(&action),
+        "timestamp": per(&|_: &Episode, t: usize| vec![(t as f64 / c.fps) as f32 as f64]),
+        "frame_index": per(&|_: &Episode, t: usize| vec![t as f64]),
+    });
+    let mut stats_json = stats_json;
+    for (ci, (cam, _)) in cams.iter().enumerate() {
+        // LeRobot's image statistics: per channel over sampled pixels of every 10th frame,
+        // values in [0, 1], shaped (3, 1, 1).
+        let s = stats(&rgb_stats[ci].iter().map(|p| p.to_vec()).collect::<Vec<_>>());
+        let mut m = serde_json::Map::new();
+        for (k, v) in s.as_object().expect("object") {
+            let shaped = if k == "count" {
+                v.clone()
+            } else {
+                json!(v.as_array().expect("array").iter().map(|x| json!([[x]])).collect::<Vec<_>>())
+            };
+            m.insert(k.clone(), shaped);
+        }
+        stats_json[format!("observation.images.{cam}")] = Value::Object(m);
+    }
+    let bytes = write_json(&root.join("meta/stats.json"), &stats_json)?;
+    files.push(FileEntry { path: "meta/stats.json".into(), rows: 0, bytes, of: g.name.clone() });
+
+    let scalar = |dtype: &str| json!({ "dtype": dtype, "shape": [1], "names": null });
+    let info = json!({
+        "codebase_version": CODEBASE_VERSION,
+        "robot_type": g.robot,
+        "total_episodes": eps.len(),
+        "total_frames": global,
+        "total_tasks": tasks.len(),
+        "chunks_size": CHUNKS_SIZE,
+        "data_files_size_in_mb": DATA_FILES_SIZE_MB,
+        "video_files_size_in_mb": 200,
+        "fps": c.fps,
+        "splits": { "train": format!("0:{}", eps.len()) },
+        "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
+        "video_path": null,
+        "features": {
+            "observation.state": { "dtype": "float32", "shape": [n], "names": g.joints },
+            "observation.ee_pose": { "dtype": "float32", "shape": [7], "names": POSE_NAMES },
+            "action": { "dtype": "float32", "shape": [n], "names": g.joints },
+            "timestamp": scalar("float32"),
+            "frame_index": scalar("int64"),
+            "episode_index": scalar("int64"),
+            "index": scalar("int64"),
+            "task_index": scalar("int64"),
+        },
+    });
+    let mut info = info;
+    for (cam, (w, h)) in &cams {
+        info["features"][format!("observation.images.{cam}")] =
+            json!({ "dtype": "image", "shape": [h, w, 3], "names": ["height", "width", "channels"] });
+        info["features"][format!("observation.images.{cam}_depth")] = json!({ "dtype": "image", "shape": [h, w, 1], "names": ["height", "width", "channels"], "info": { "unit": "mm", "bits": 16 } });
+    }
+    let bytes = write_json(&root.join("meta/info.json"), &info)?;
+    files.push(FileEntry { path: "meta/info.json".into(), rows: 0, bytes, of: g.name.clone() });
+    Ok(files)
+}
+
+/// Columns of a data file as they fill.
+#[derive(Default)]
+struct Data {
+    n: usize,
+    s: Vec<f32>,
+    ee: Vec<f32>,
+    a: Vec<f32>,
+    ts: Vec<f32>,
+    fi: Vec<i64>,
+    ei: Vec<i64>,
+    ix: Vec<i64>,
+    ti: Vec<i64>,
+    /// Image features: name and PNG bytes per frame.
+    images: Vec<(String, Vec<Vec<u8>>)>,
+}
+
+impl Data {
+    /// Writes what has filled as data file `file_no` and empties the columns.
+    fn flush(&mut self, root: &Path, file_no: usize, level: i32, group: &str) -> Result<FileEntry, DatasetError> {
+        use arrow_array::{BinaryArray, StringArray, StructArray};
+        let n = self.n;
+        let mut cols: Vec<(&str, ArrayRef)> = vec![
+            ("observation.state", fixed_f32(std::mem::take(&mut self.s), n)),
+            ("observation.ee_pose", fixed_f32(std::mem::take(&mut self.ee), 7)),
+            ("action", fixed_f32(std::mem::take(&mut self.a), n)),
+            ("timestamp", Arc::new(Float32Array::from(std::mem::take(&mut self.ts)))),
+            ("frame_index", Arc::new(Int64Array::from(std::mem::take(&mut self.fi)))),
+            ("episode_index", Arc::new(Int64Array::from(std::mem::take(&mut self.ei)))),
+            ("index", Arc::new(Int64Array::from(std::mem::take(&mut self.ix)))),
+            ("task_index", Arc::new(Int64Array::from(std::mem::take(&mut self.ti)))),
+        ];
+        let images: Vec<(String, Vec<Vec<u8>>)> =
+            self.images.iter_mut().map(|(k, v)| (k.clone(), std::mem::take(v))).collect();
+        for (name, pngs) in &images {
+            // HF datasets' Image feature: struct {bytes, path}.
+            let rows = pngs.len();
+            let bytes: ArrayRef = Arc::new(BinaryArray::from_iter_values(pngs.iter()));
+            let path: ArrayRef = Arc::new(StringArray::from(vec![None::<&str>; rows]));
+            let s = StructArray::from(vec![
+                (Arc::new(Field::new("bytes", DataType::Binary, true)), bytes),
+                (Arc::new(Field::new("path", DataType::Utf8, true)), path),
+            ]);
+            cols.push((name.as_str(), Arc::new(s)));
+        }
+        let b = batch(cols);
+        let rel = data_path(file_no);
+        let bytes = write_parquet(&root.join(&rel), &b, Vec::new(), level)?;
+        Ok(FileEntry { path: rel, rows: b.num_rows() as u64, bytes, of: group.into() })
+    }
+}
+
+/// The cameras (name, (width, height)) that rendered every frame of every episode in `eps`, in
+/// the first render's camera order; empty unless all did.
+fn per_frame_cameras(c: &Collected, eps: &[&Episode]) -> Vec<(String, (u32, u32))> {
+    let Some(first) = eps.first().and_then(|e| c.tasks[e.task].render.as_ref()) else { return Vec::new() };
+    let cams: Vec<(String, (u32, u32))> =
+        first.record.cameras.iter().map(|k| (k.name.clone(), (k.intrinsics.width, k.intrinsics.height))).collect();
+    for e in eps {
+        let Some(r) = c.tasks[e.task].render.as_ref() else { return Vec::new() };
+        let same = r
+            .record
+            .cameras
+            .iter()
+            .map(|k| (k.name.clone(), (k.intrinsics.width, k.intrinsics.height)))
+            .collect::<Vec<_>>()
+            == cams;
+        let len = c.trajectory(e).positions.len() as i64;
+        let all =
+            (0..len).all(|t| cams.iter().all(|(cam, _)| r.shots.contains_key(&(e.trajectory as i32, t, cam.clone()))));
+        if !same || r.record.stride != 1 || !all {
+            return Vec::new();
+        }
+    }
+    cams
+}
+
+/// Every 64th pixel of an RGB PNG, channels in [0, 1] (samples for the image statistics).
+fn pixel_samples(png_bytes: &[u8]) -> Vec<[f64; 3]> {
+    let Ok(mut d) = png::Decoder::new(std::io::Cursor::new(png_bytes)).read_info() else { return Vec::new() };
+    let Some(size) = d.output_buffer_size() else { return Vec::new() };
+    let mut buf = vec![0; size];
+    let Ok(info) = d.next_frame(&mut buf) else { return Vec::new() };
+    buf[..info.buffer_size()]
+        .chunks_exact(3)
+        .step_by(64)
+        .map(|p| [p[0] as f64 / 255.0, p[1] as f64 / 255.0, p[2] as f64 / 255.0])
+        .collect()
+}
+
+fn data_path(file_no: usize) -> String {
+    format!("data/chunk-{:03}/file-{:03}.parquet", file_no / CHUNKS_SIZE, file_no % CHUNKS_SIZE)
+}
+
+/// LeRobot's per-feature statistics over rows of equal length: min, max, mean, std
+/// (population), count and the 1/10/50/90/99 % quantiles (linear between order statistics).
+pub fn stats(rows: &[Vec<f64>]) -> Value {
+    let d = rows.first().map_or(0, Vec::len);
+    let mut out: Vec<(&str, Vec<f64>)> = ["min", "max", "mean", "std", "q01", "q10", "q50", "q90", "q99"]
+        .iter()
+        .map(|k| (*k, Vec::with_capacity(d)))
+        .collect();
+    for j in 0..d {
+        let mut col: Vec<f64> = rows.iter().map(|r| r[j]).collect();
+        col.sort_by(f64::total_cmp);
+        let n = col.len() as f64;
+        let mean = col.iter().sum::<f64>() / n;
+        let var = col.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / n;
+        let q = |p: f64| {
+            let x = p * (n - 1.0);
+            let (lo, hi) = (x.floor() as usize, x.ceil() as usize);
+            col[lo] + (col[hi] - col[lo]) * (x - lo as f64)
+        };
+        let vals = [col[0], col[col.len() - 1], mean, var.sqrt(), q(0.01), q(0.10), q(0.50), q(0.90), q(0.99)];
+        for (o, v) in out.iter_mut().zip(vals) {
+            o.1.push(v);
+        }
+    }
+    let mut m = serde_json::Map::new();
+    for (k, v) in out {
+        m.insert(k.into(), json!(v));
+    }
+    m.insert("count".into(), json!([rows.len()]));
+    Value::Object(m)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stats_are_those_of_the_values() {
+        let rows: Vec<Vec<f64>> = (0..=100).map(|i| vec![i as f64, 1.0]).collect();
+        let s = stats(&rows);
+        assert_eq!(s["min"], json!([0.0, 1.0]));
+        assert_eq!(s["max"], json!([100.0, 1.0]));
+        assert_eq!(s["mean"], json!([50.0, 1.0]));
+        assert_eq!(s["q10"], json!([10.0, 1.0]));
+        assert_eq!(s["q50"], json!([50.0, 1.0]));
+        assert_eq!(s["count"], json!([101]));
+        assert_eq!(s["std"][1], json!(0.0));
+    }
+}

@@ -1,0 +1,7 @@
+//! What leaves automoma: the Parquet dataset, LeRobot and MCAP exports, renders and releases.
+
+pub mod dataset;
+pub mod lerobot;
+pub mod mcap_log;
+pub mod release;
+pub mod render;

@@ -1,0 +1,268 @@
+//! Releases: a dataset folder with a manifest that pins every byte, and the checks and summary
+//! a person runs on one (`automoma release`, `verify`, `inspect`).
+//!
+//! `manifest.json` lists every other file of the release with its size and blake3 digest, the
+//! pipeline file (copied in as `pipeline.toml`), the tool's name and version, and the key of every
+//! artefact of the pipeline's graph. Nothing in it depends on time, paths or thread count, so
+//! rebuilding the same pipeline and seed from an empty cache gives the same manifest.
+//!
+//! Invariants: a release folder is written beside its final place and renamed into it, so a
+//! killed release leaves no half folder; `verify` reads only the folder.
+
+use crate::outputs::dataset::{Card, DatasetError, read_card, read_parquet};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+pub const MANIFEST_FILE: &str = "manifest.json";
+pub const MANIFEST_FORMAT: &str = "automoma-release";
+pub const PIPELINE_COPY: &str = "pipeline.toml";
+
+/// Why a release could not be written, read or verified.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ReleaseError {
+    #[error("{}: {source}", path.display())]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{}: {message}", path.display())]
+    Manifest { path: PathBuf, message: String },
+    #[error("{}: already exists and is not empty; release into a new folder", path.display())]
+    NotEmpty { path: PathBuf },
+    #[error(transparent)]
+    Dataset(#[from] DatasetError),
+}
+
+fn io(path: &Path) -> impl Fn(std::io::Error) -> ReleaseError + '_ {
+    move |e| ReleaseError::Io { path: path.into(), source: e }
+}
+
+/// One file of a release.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq, Eq)]
+pub struct ManifestFile {
+    pub path: String,
+    pub bytes: u64,
+    pub blake3: String,
+}
+
+/// `manifest.json`.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Manifest {
+    pub format: String,
+    pub version: u32,
+    pub tool: String,
+    pub pipeline: String,
+    pub seed: u64,
+    /// Artefact id to key (hex), for every artefact of the pipeline.
+    pub artefacts: BTreeMap<String, String>,
+    pub files: Vec<ManifestFile>,
+}
+
+/// Every file under `dir` (relative, `/`-separated, sorted), except the manifest.
+pub fn list_files(dir: &Path) -> Result<Vec<String>, ReleaseError> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).map_err(io(&d))? {
+            let p = e.map_err(io(&d))?.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                let rel = p
+                    .strip_prefix(dir)
+                    .expect("under dir")
+                    .components()
+                    .map(|c| c.as_os_str().to_string_lossy())
+                    .collect::<Vec<_>>()
+                    .join("/");
+                if rel != MANIFEST_FILE {
+                    out.push(rel);
+                }
+            }
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
+fn digest_file(p: &Path) -> Result<(u64, String), ReleaseError> {
+    let mut h = blake3::Hasher::new();
+    let f = std::fs::File::open(p).map_err(io(p))?;
+    let n = std::io::copy(&mut std::io::BufReader::new(f), &mut h).map_err(io(p))?;
+    Ok((n, h.finalize().to_hex().to_string()))
+}
+
+/// A folder for the release's files before it is renamed into `out` (which must be absent or
+/// empty).
+pub fn staging(out: &Path) -> Result<PathBuf, ReleaseError> {
+    if out.exists() && std::fs::read_dir(out).map_err(io(out))?.next().is_some() {
+        return Err(ReleaseError::NotEmpty { path: out.into() });
+    }
+    let name = out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "release".into());
+    let tmp = out.with_file_name(format!(".{name}.automoma-tmp-{}", std::process::id()));
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
+    }
+    std::fs::create_dir_all(&tmp).map_err(io(&tmp))?;
+    Ok(tmp)
+}
+
+/// Completes a release staged in `tmp` (the dataset's files already there): copies the
+/// pipeline file in, writes the manifest, renames `tmp` to `out`.
+pub fn finish(
+    tmp: &Path,
+    out: &Path,
+    pipeline_file: &Path,
+    pipeline: &str,
+    seed: u64,
+    artefacts: BTreeMap<String, String>,
+) -> Result<Manifest, ReleaseError> {
+    // The export listing is the run's bookkeeping, not part of the dataset.
+    let _ = std::fs::remove_file(tmp.join(crate::engine::cache::EXPORT_LISTING));
+    let copy = tmp.join(PIPELINE_COPY);
+    std::fs::copy(pipeline_file, &copy).map_err(io(pipeline_file))?;
+    let mut files = Vec::new();
+    for rel in list_files(tmp)? {
+        let (bytes, blake3) = digest_file(&tmp.join(&rel))?;
+        files.push(ManifestFile { path: rel, bytes, blake3 });
+    }
+    let m = Manifest {
+        format: MANIFEST_FORMAT.into(),
+        version: 1,
+        tool: format!("automoma {}", env!("CARGO_PKG_VERSION")),
+        pipeline: pipeline.into(),
+        seed,
+        artefacts,
+        files,
+    };
+    let text = serde_json::to_string_pretty(&m).expect("manifest serialises");
+    std::fs::write(tmp.join(MANIFEST_FILE), text).map_err(io(tmp))?;
+    if out.exists() {
+        std::fs::remove_dir(out).map_err(io(out))?; // empty, checked by `staging`
+    }
+    std::fs::rename(tmp, out).map_err(io(out))?;
+    Ok(m)
+}
+
+/// Reads `dir/manifest.json`.
+pub fn read_manifest(dir: &Path) -> Result<Manifest, ReleaseError> {
+    let p = dir.join(MANIFEST_FILE);
+    let bytes = std::fs::read(&p).map_err(io(&p))?;
+    let m: Manifest = serde_json::from_slice(&bytes)
+        .map_err(|e| ReleaseError::Manifest { path: p.clone(), message: e.to_string() })?;
+    if m.format != MANIFEST_FORMAT {
+        return Err(ReleaseError::Manifest {
+            path: p,
+            message: format!("format: expected `{MANIFEST_FORMAT}`, found `{}`", m.format),
+        });
+    }
+    Ok(m)
+}
+
+/// What `verify` found wrong, one line per file.
+pub fn verify(dir: &Path) -> Result<(Manifest, Vec<String>), ReleaseError> {
+    let m = read_manifest(dir)?;
+    let mut problems = Vec::new();
+    let listed: std::collections::BTreeSet<&str> = m.files.iter().map(|f| f.path.as_str()).collect();
+    for f in &m.files {
+        let p = dir.join(&f.path);
+        if !p.is_file() {
+            problems.push(format!("{}: missing", f.path));
+            continue;
+        }
+        let (bytes, digest) = digest_file(&p)?;
+        if bytes != f.bytes {
+            problems.push(format!("{}: {} bytes, the manifest says {}", f.path, bytes, f.bytes));
+        } else if digest != f.blake3 {
+            problems.push(format!("{}: blake3 {}, the manifest says {}", f.path, digest, f.blake3));
+        }
+    }
+    for rel in list_files(dir)? {
+        if !listed.contains(rel.as_str()) {
+            problems.push(format!("{rel}: not in the manifest"));
+        }
+    }
+    Ok((m, problems))
+}
+
+/// The summary `inspect` prints.
+#[derive(Clone, Debug, Serialize)]
+pub struct Summary {
+    pub pipeline: String,
+    pub episodes: u64,
+    pub steps: u64,
+    pub robots: Vec<String>,
+    pub objects: Vec<String>,
+    pub scenes: Vec<String>,
+    pub validity: serde_json::Value,
+    /// Episodes per robot, read from `episodes.parquet`.
+    pub episodes_by_robot: BTreeMap<String, u64>,
+    pub files: usize,
+    pub bytes: u64,
+    pub formats: Vec<String>,
+    pub released: bool,
+}
+
+/// Summarises the dataset (or release) in `dir`.
+pub fn inspect(dir: &Path) -> Result<Summary, ReleaseError> {
+    let card: Card = read_card(dir)?;
+    let mut by_robot = BTreeMap::new();
+    for b in read_parquet(&dir.join("episodes.parquet"))? {
+        let robots =
+            b.column_by_name("robot").and_then(|c| c.as_any().downcast_ref::<arrow_array::StringArray>().cloned());
+        let Some(robots) = robots else {
+            return Err(DatasetError::Parquet {
+                path: dir.join("episodes.parquet"),
+                message: "no string column `robot`".into(),
+            }
+            .into());
+        };
+        for r in robots.iter().flatten() {
+            *by_robot.entry(r.to_string()).or_insert(0u64) += 1;
+        }
+    }
+    let files = list_files(dir)?;
+    let mut bytes = 0;
+    for f in &files {
+        bytes += std::fs::metadata(dir.join(f)).map_err(io(&dir.join(f)))?.len();
+    }
+    let mut formats = vec!["parquet".to_string()];
+    formats.extend(["lerobot", "mcap"].iter().filter(|k| card.files.contains_key(**k)).map(|k| k.to_string()));
+    Ok(Summary {
+        pipeline: card.pipeline,
+        episodes: card.episodes,
+        steps: card.steps,
+        robots: card.robots,
+        objects: card.objects,
+        scenes: card.scenes,
+        validity: card.validity,
+        episodes_by_robot: by_robot,
+        files: files.len(),
+        bytes,
+        formats,
+        released: dir.join(MANIFEST_FILE).is_file(),
+    })
+}
+
+/// `inspect`'s text for a terminal.
+pub fn summary_text(s: &Summary) -> String {
+    use std::fmt::Write as _;
+    let mut o = String::new();
+    let _ = writeln!(o, "dataset   {}{}", s.pipeline, if s.released { " (release, manifest present)" } else { "" });
+    let _ = writeln!(o, "episodes  {}  ({} steps)", s.episodes, s.steps);
+    for (r, n) in &s.episodes_by_robot {
+        let _ = writeln!(o, "  {r}: {n} episodes");
+    }
+    let _ = writeln!(o, "robots    {}", s.robots.join(", "));
+    let _ = writeln!(o, "objects   {}", s.objects.join(", "));
+    let _ = writeln!(o, "scenes    {}", s.scenes.join(", "));
+    let v = &s.validity;
+    let _ = write!(o, "validity  {} valid of {} attempted pairs", v["valid"], v["attempted"]);
+    if let Some(r) = v["rejected"].as_object().filter(|r| !r.is_empty()) {
+        let parts: Vec<String> = r.iter().map(|(k, n)| format!("{k} {n}")).collect();
+        let _ = write!(o, "; rejected: {}", parts.join(", "));
+    }
+    o.push('\n');
+    let _ = writeln!(o, "formats   {}", s.formats.join(", "));
+    let _ = writeln!(o, "on disk   {} files, {:.1} MB", s.files, s.bytes as f64 / 1e6);
+    o
+}

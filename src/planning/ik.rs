@@ -1,0 +1,440 @@
+//! Batched inverse kinematics in AKR space, and clustering of the solutions into a diverse few.
+//!
+//! For an object state `s` the object's DoFs are held at `s` and the base and arm solve for the
+//! chain's tip at its placement (the task constraint), clear of obstacles by the margin. Each
+//! random seed runs Levenberg-Marquardt on the residuals of [`crate::planning::problem`]: first the tip
+//! terms alone (cheap, most seeds fail or succeed here), then tip and collision together.
+//! Seeds: the base on a ring 0.45-1.1 m around the TCP target, facing it within +-1 rad, the arm
+//! uniform within its limits.
+//!
+//! Accepted solutions are clustered by seeded k-means (k-means++ start, Lloyd iterations) in
+//! weighted joint space; each cluster is represented by its member nearest the centroid (a real
+//! solution, never an average).
+//!
+//! Units: metres and radians. Invariants: every seed has its own generator
+//! ([`crate::base::rng::Rng::derive`]), so the result does not depend on the thread count.
+
+use crate::base::rng::Rng;
+use crate::planning::problem::{Gn, Posed, Problem, Scales};
+use nalgebra::DMatrix;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// Gap (m) below which sphere pairs start to cost; accepted configurations need a gap >= 0.
+pub const PAIR_ACTIVATION_M: f64 = 0.005;
+
+/// A seed whose pose-only solution penetrates the world deeper than this (m) is abandoned.
+pub const ABANDON_DEPTH_M: f64 = 0.05;
+
+/// Solver settings of one IK run.
+#[derive(Clone, Debug)]
+pub struct IkConfig {
+    pub seeds: usize,
+    pub clusters: usize,
+    pub max_iterations: usize,
+    pub position_tolerance_m: f64,
+    pub rotation_tolerance_rad: f64,
+    pub margin_m: f64,
+}
+
+impl IkConfig {
+    /// The `[ik]` settings with their seeds split evenly over `grasps` grasps.
+    pub fn from_settings(st: &crate::pipeline::IkSettings, grasps: usize) -> IkConfig {
+        IkConfig {
+            seeds: (st.seeds as usize).div_ceil(grasps.max(1)),
+            clusters: st.clusters as usize,
+            max_iterations: st.max_iterations as usize,
+            position_tolerance_m: st.position_tolerance_m,
+            rotation_tolerance_rad: st.rotation_tolerance_rad,
+            margin_m: st.collision_margin_m,
+        }
+    }
+}
+
+/// What one state's IK found for one grasp.
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct StateSolutions {
+    pub attempted: usize,
+    /// Seeds whose tip reached the tolerance, and of those the ones also clear of obstacles.
+    pub reached: usize,
+    pub valid: usize,
+    /// Solver iterations over all seeds (a deterministic measure of work).
+    pub iterations: usize,
+    /// Cluster representatives, each a full AKR configuration.
+    pub clusters: Vec<Vec<f64>>,
+}
+
+/// Result of solving one seed.
+pub struct Outcome {
+    pub x: Vec<f64>,
+    pub reached: bool,
+    pub valid: bool,
+    pub iterations: usize,
+}
+
+/// One Levenberg-Marquardt run over the free DoFs `0..free`; returns iterations used.
+pub fn lm(
+    p: &Problem,
+    x: &mut [f64],
+    free: usize,
+    s: &Scales,
+    iters: usize,
+    done: &dyn Fn(&Problem, &Posed) -> bool,
+) -> usize {
+    let n = p.n;
+    let mut gn = Gn::new(n);
+    let mut posed = Posed::default();
+    let mut row = Vec::new();
+    let mut trial = x.to_vec();
+    let mut trial_posed = Posed::default();
+    let mut lambda = 1e-3;
+    let mut used = 0;
+    p.pose(x, &mut posed);
+    let mut cost = p.cost(&posed, s);
+    while used < iters {
+        if done(p, &posed) {
+            break;
+        }
+        used += 1;
+        gn.clear();
+        p.accumulate(&posed, s, &mut gn, 0, 1.0, &mut row);
+        let mut improved = false;
+        for _ in 0..6 {
+            if !limited_step(p, &gn, x, free, lambda, &mut trial) {
+                lambda *= 10.0;
+                continue;
+            }
+            p.pose(&trial, &mut trial_posed);
+            let c = p.cost(&trial_posed, s);
+            if c < cost {
+                x.copy_from_slice(&trial);
+                std::mem::swap(&mut posed, &mut trial_posed);
+                cost = c;
+                lambda = (lambda * 0.3).max(1e-7);
+                improved = true;
+                break;
+            }
+            lambda *= 8.0;
+        }
+        if !improved {
+            break;
+        }
+    }
+    used
+}
+
+/// The damped Gauss-Newton step from `x` over DoFs `0..free`, respecting the joint limits by an
+/// active set: a DoF at a limit that the step would push past is held there and the step is
+/// solved again without it (a clamped step would stall against the limit). Writes `x + step`
+/// to `out`; false if the damped system is singular.
+fn limited_step(p: &Problem, gn: &Gn, x: &[f64], free: usize, lambda: f64, out: &mut [f64]) -> bool {
+    let n = gn.n;
+    let mut held = vec![false; free];
+    for a in 0..free {
+        held[a] = (x[a] <= p.lower[a] && gn.g[a] > 0.0) || (x[a] >= p.upper[a] && gn.g[a] < 0.0);
+    }
+    for _ in 0..4 {
+        let idx: Vec<usize> = (0..free).filter(|&a| !held[a]).collect();
+        let k = idx.len();
+        let h = DMatrix::from_fn(k, k, |a, b| {
+            let (i, j) = (idx[a], idx[b]);
+            gn.h[i * n + j] + if i == j { lambda * (gn.h[i * n + i] + 1e-6) } else { 0.0 }
+        });
+        let Some(ch) = h.cholesky() else {
+            return false;
+        };
+        let d = ch.solve(&nalgebra::DVector::from_fn(k, |a, _| -gn.g[idx[a]]));
+        out.copy_from_slice(x);
+        let mut again = false;
+        for (a, &i) in idx.iter().enumerate() {
+            let v = x[i] + d[a];
+            if v < p.lower[i] || v > p.upper[i] {
+                held[i] = true;
+                again = true;
+            }
+            out[i] = v.clamp(p.lower[i], p.upper[i]);
+        }
+        if !again {
+            break;
+        }
+    }
+    true
+}
+
+/// A seed configuration for object state `q_object`.
+pub fn seed(p: &Problem, q_object: &[f64], rng: &mut Rng) -> Vec<f64> {
+    let target = p.tcp_target(q_object).translation.vector;
+    let mut x = vec![0.0; p.n];
+    let rho = rng.uniform(0.45, 1.1);
+    let phi = rng.uniform(0.0, std::f64::consts::TAU);
+    x[0] = target.x + rho * phi.cos();
+    x[1] = target.y + rho * phi.sin();
+    x[2] = (target.y - x[1]).atan2(target.x - x[0]) + rng.uniform(-1.0, 1.0);
+    let arm = p.record.base..p.record.base + p.record.arm;
+    for i in arm {
+        x[i] = rng.uniform(p.lower[i], p.upper[i]);
+    }
+    x[p.object_dofs.clone()].copy_from_slice(q_object);
+    p.clamp(&mut x);
+    x
+}
+
+/// `p` with its pose residual on the TCP's target for object state `q_object`.
+pub fn aimed(p: &Problem, q_object: &[f64]) -> Problem {
+    let mut a = p.clone();
+    a.target = (p.tcp, p.tcp_target(q_object));
+    a
+}
+
+/// Solves one seed on an [`aimed`] problem.
+pub fn solve_seed(p: &Problem, cfg: &IkConfig, q_object: &[f64], mut x: Vec<f64>) -> Outcome {
+    let free = p.record.base + p.record.arm;
+    let (tp, tr) = (cfg.position_tolerance_m, cfg.rotation_tolerance_rad);
+    // Converge on the TCP tightly, accept on the tip (whose position error also carries the
+    // rotation error times the lever from the handle to the object's root).
+    let reached = move |p: &Problem, posed: &Posed| {
+        let e = p.target_error(posed);
+        e.position_m < tp / 4.0 && e.rotation_rad < tr / 4.0
+    };
+    let pose_only =
+        Scales { tip_position: 1.0, tip_rotation: 0.3, collision: 0.0, activation: 0.0, pair_activation: 0.0 };
+    let mut iterations = lm(p, &mut x, free, &pose_only, cfg.max_iterations.min(25), &reached);
+    let mut posed = Posed::default();
+    p.pose(&x, &mut posed);
+    let e = p.target_error(&posed);
+    if e.position_m > 20.0 * tp || e.rotation_rad > 5.0 * tr {
+        return Outcome { x, reached: false, valid: false, iterations };
+    }
+    // A pose deep in collision (the base inside a counter) rarely comes free: drop it.
+    if p.body.clearance(&posed, &p.world, 0.0).world < -ABANDON_DEPTH_M {
+        return Outcome { x, reached: false, valid: false, iterations };
+    }
+    let margin = cfg.margin_m;
+    let clear = move |p: &Problem, posed: &Posed| {
+        reached(p, posed) && p.body.clearance(posed, &p.world, margin + 1e-3).ok(margin)
+    };
+    let full = Scales {
+        tip_position: 100.0,
+        tip_rotation: 30.0,
+        collision: 10.0,
+        activation: margin + 0.01,
+        pair_activation: PAIR_ACTIVATION_M,
+    };
+    iterations += lm(p, &mut x, free, &full, cfg.max_iterations.saturating_sub(iterations).max(1), &clear);
+    debug_assert!(x[p.object_dofs.clone()] == *q_object);
+    p.pose(&x, &mut posed);
+    let e = p.tip_error(&posed);
+    let r = e.position_m < tp && e.rotation_rad < tr;
+    let ok = p.body.clearance(&posed, &p.world, margin + 1e-3).ok(margin);
+    Outcome { x, reached: r, valid: r && ok, iterations }
+}
+
+/// Solves `cfg.seeds` seeds for object state `q_object` and clusters the valid solutions.
+pub fn solve_state(p: &Problem, cfg: &IkConfig, q_object: &[f64], seed_base: u64) -> StateSolutions {
+    let p = &aimed(p, q_object);
+    let outcomes: Vec<Outcome> = (0..cfg.seeds)
+        .into_par_iter()
+        .map(|i| {
+            let mut rng = Rng::derive(seed_base, i as u64);
+            let x0 = seed(p, q_object, &mut rng);
+            solve_seed(p, cfg, q_object, x0)
+        })
+        .collect();
+    let valid: Vec<Vec<f64>> = outcomes.iter().filter(|o| o.valid).map(|o| o.x.clone()).collect();
+    let weights: Vec<f64> = p.record.weights.clone();
+    let reps = kmeans_representatives(&valid, &weights, cfg.clusters, seed_base ^ 0x6b6d_6561_6e73);
+    StateSolutions {
+        attempted: cfg.seeds,
+        reached: outcomes.iter().filter(|o| o.reached).count(),
+        valid: valid.len(),
+        iterations: outcomes.iter().map(|o| o.iterations).sum(),
+        clusters: reps.into_iter().map(|i| valid[i].clone()).collect(),
+    }
+}
+
+/// Weighted squared distance of two configurations (missing weights count as 1).
+pub(crate) fn dist2(a: &[f64], b: &[f64], w: &[f64]) -> f64 {
+    a.iter().zip(b).enumerate().map(|(i, (x, y))| w.get(i).copied().unwrap_or(1.0) * (x - y) * (x - y)).sum()
+}
+
+/// Indices of up to `k` representatives of `points`: seeded k-means++, 25 Lloyd iterations, then
+/// per cluster the member nearest its centroid, in cluster order.
+pub fn kmeans_representatives(points: &[Vec<f64>], w: &[f64], k: usize, seed: u64) -> Vec<usize> {
+    if points.len() <= k {
+        return (0..points.len()).collect();
+    }
+    let mut rng = Rng::derive(seed, 0);
+    let mut centres: Vec<Vec<f64>> =
+        vec![points[(rng.next_f64() * points.len() as f64) as usize % points.len()].clone()];
+    let mut d: Vec<f64> = points.iter().map(|p| dist2(p, &centres[0], w)).collect();
+    while centres.len() < k {
+        let total: f64 = d.iter().sum();
+        if total <= 0.0 {
+            break;
+        }
+        let mut u = rng.next_f64() * total;
+        let mut pick = points.len() - 1;
+        for (i, di) in d.iter().enumerate() {
+            if u < *di {
+                pick = i;
+                break;
+            }
+            u -= di;
+        }
+        centres.push(points[pick].clone());
+        for (i, p) in points.iter().enumerate() {
+            d[i] = d[i].min(dist2(p, &centres[centres.len() - 1], w));
+        }
+    }
+    let mut assign = vec![0usize; points.len()];
+    for _ in 0..25 {
+        let mut changed = false;
+        for (i, p) in points.iter().enumerate() {
+            let best = (0..centres.len())
+                .min_by(|&a, &b| dist2(p, &centres[a], w).total_cmp(&dist2(p, &centres[b], w)))
+                .expect("k >= 1");
+            changed |= assign[i] != best;
+            assign[i] = best;
+        }
+        for (c, centre) in centres.iter_mut().enumerate() {
+            let members: Vec<&Vec<f64>> =
+                points.iter().zip(&assign).filter(|(_, a)| **a == c).map(|(p, _)| p).collect();
+            if members.is_empty() {
+                continue;
+            }
+            for (j, v) in centre.iter_mut().enumerate() {
+                *v = members.iter().map(|m| m[j]).sum::<f64>() / members.len() as f64;
+            }
+        }
+        if !changed {
+            break;
+        }
+    }
+    (0..centres.len())
+        .filter_map(|c| {
+            points
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| assign[*i] == c)
+                .min_by(|a, b| dist2(a.1, &centres[c], w).total_cmp(&dist2(b.1, &centres[c], w)))
+                .map(|(i, _)| i)
+        })
+        .collect()
+}
+
+// ---------------------------------------------------------------------------------------------
+// The `ik` stage.
+
+/// `ik.json`.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct IkRecord {
+    pub joints: Vec<String>,
+    pub joint: String,
+    pub start: f64,
+    pub goal: f64,
+    /// Per grasp file: the start and goal solutions.
+    pub grasps: Vec<GraspSolutions>,
+    /// The `[ik]` settings these were solved with (grasp switching solves more states alike).
+    #[serde(default)]
+    pub settings: crate::pipeline::IkSettings,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct GraspSolutions {
+    pub grasp: usize,
+    pub start: StateSolutions,
+    pub goal: StateSolutions,
+}
+
+/// Object DoF values for the task joint at `state` (other object DoFs at zero).
+pub fn object_state(p: &Problem, joint: &str, state: f64) -> Result<Vec<f64>, String> {
+    let names = &p.record.joints[p.object_dofs.clone()];
+    let want = format!("{}{joint}", crate::model::akr::OBJECT_PREFIX);
+    let i = names
+        .iter()
+        .position(|n| *n == want)
+        .ok_or_else(|| format!("the AKR has no object joint `{joint}` (it has {names:?})"))?;
+    let mut q = vec![0.0; names.len()];
+    q[i] = state;
+    Ok(q)
+}
+
+/// The `ik` stage: inputs as [`crate::planning::problem::from_job`]; parameters `joint`, `start`, `goal`,
+/// `seed` and `settings` ([`crate::pipeline::IkSettings`]). Seeds are split evenly over the
+/// grasps. For a pick and place (the field has a goal placement) the start is the object where
+/// it rests and the goal the object at its placement, with no joint.
+pub struct IkStage;
+
+impl crate::engine::stage::Stage for IkStage {
+    fn kind(&self) -> crate::engine::stage::StageKind {
+        crate::engine::stage::StageKind::Ik
+    }
+    fn version(&self) -> u32 {
+        // 4: the record carries its settings.
+        4
+    }
+    fn run(
+        &self,
+        job: &crate::engine::stage::Job<'_>,
+        out: &crate::engine::stage::OutputDir,
+    ) -> Result<(), crate::engine::stage::StageError> {
+        use crate::engine::stage::StageError;
+        let joint: String = job.param("joint")?;
+        let (start, goal): (f64, f64) = (job.param("start")?, job.param("goal")?);
+        let seed: u64 = job.param("seed")?;
+        let st: crate::pipeline::IkSettings = job.param("settings")?;
+        let problems = crate::planning::problem::from_job(job)?;
+        let cfg = IkConfig::from_settings(&st, problems.len());
+        let mut grasps = Vec::new();
+        for p in &problems {
+            let base = Rng::derive(seed, p.grasp as u64).0;
+            let (start, goal) = match p.goal_ref {
+                // Pick and place: the object where it rests, then at its goal placement.
+                Some(goal_ref) => {
+                    (solve_state(p, &cfg, &[], base ^ 1), solve_state(&p.at_tip(goal_ref), &cfg, &[], base ^ 2))
+                }
+                None => {
+                    let qs = object_state(p, &joint, start).map_err(StageError::Failed)?;
+                    let qg = object_state(p, &joint, goal).map_err(StageError::Failed)?;
+                    (solve_state(p, &cfg, &qs, base ^ 1), solve_state(p, &cfg, &qg, base ^ 2))
+                }
+            };
+            grasps.push(GraspSolutions { grasp: p.grasp, start, goal });
+        }
+        let record = IkRecord {
+            joints: problems.first().map(|p| p.record.joints.clone()).unwrap_or_default(),
+            joint,
+            start,
+            goal,
+            grasps,
+            settings: st,
+        };
+        out.write("ik.json", serde_json::to_string(&record).map_err(|e| StageError::Failed(e.to_string()))?.as_bytes())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn blobs(seed: u64) -> Vec<Vec<f64>> {
+        // Three well separated groups of 40 points in 3-D.
+        let mut rng = Rng::derive(seed, 0);
+        let centres = [[0.0, 0.0, 0.0], [5.0, 0.0, 0.0], [0.0, 5.0, 5.0]];
+        (0..120).map(|i| centres[i % 3].iter().map(|c| c + 0.3 * rng.normal()).collect()).collect()
+    }
+
+    #[test]
+    fn kmeans_picks_one_real_member_per_group_deterministically() {
+        let pts = blobs(4);
+        let w = [1.0, 1.0, 1.0];
+        let reps = kmeans_representatives(&pts, &w, 3, 11);
+        assert_eq!(reps, kmeans_representatives(&pts, &w, 3, 11), "same seed, same answer");
+        assert_eq!(reps.len(), 3);
+        let mut groups: Vec<usize> = reps.iter().map(|&i| i % 3).collect();
+        groups.sort();
+        assert_eq!(groups, vec![0, 1, 2], "one representative per group: {reps:?}");
+        // Fewer points than clusters: all of them.
+        assert_eq!(kmeans_representatives(&pts[..2], &w, 3, 1), vec![0, 1]);
+    }
+}

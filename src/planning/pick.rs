@@ -1,0 +1,193 @@
+//! Rigid-object relocation (paper 4.3): pick, carry, place.
+//!
+//! A pick-and-place task's AKR holds a rigid object at a grasp; its field
+//! ([`crate::geometry::esdf::EsdfHeader::goal_placement`]) says where the object rests (`placement`) and
+//! where it goes (a stable pose on a support surface). IK solves both ends with the object's
+//! pose fixed ([`crate::planning::problem::Problem::at_tip`]); here every start/goal pair becomes one
+//! continuous trajectory of five parts, recorded as three segments (released, held, released):
+//! - **approach** (released): from the grasp backed off [`RETREAT_M`] along the
+//!   approach axis to the grasp, the object standing where it rests;
+//! - **lift** (held): [`LIFT_M`] straight up, the object allowed to graze its support
+//!   ([`crate::geometry::collision::RESTING_SLACK_M`]);
+//! - **carry** (held): the AKR with its object joint *free* (no tip constraint: the object
+//!   rides on the grasp) from the lifted start to above the placement, optimised like any
+//!   trajectory, with the carried object's spheres checked against the field and floor
+//!   ([`crate::geometry::collision::CARRIED_SLACK_M`]: its mesh never enters a solid);
+//! - **set down** (held): [`LIFT_M`] straight down onto the placement;
+//! - **retreat** (released): release and back off [`RETREAT_M`], the object
+//!   standing at its placement.
+//!
+//! Invariants: every sample passes [`crate::planning::trajopt::check`] on its segment's problem (the
+//! released ones with the object frozen where it stands); segments meet at rest
+//! (`switch::concat`); the grasp is recorded per sample (`None` while released), so
+//! the dataset poses the object at its start, on the grasp, then at its placement. Carries run
+//! on the stage's backend (batched on a GPU); approach and place on the CPU (frozen links).
+//!
+//! Units: metres, radians, seconds.
+
+use crate::planning::ik::IkRecord;
+use crate::planning::problem::{Constraint, Problem};
+use crate::planning::switch::{RETREAT_M, concat, effort, frozen_at, path_through, tcp_moved};
+use crate::planning::trajopt::{Metrics, PairJob, Planned, Reason, TrajConfig, Trajectory};
+use nalgebra::Translation3;
+use rayon::prelude::*;
+
+/// How far the object is lifted off its support before it is carried, and set down after,
+/// metres (straight up in the world; base and arm together).
+pub const LIFT_M: f64 = 0.05;
+
+/// A pick-and-place grasp's problem with its tip (the object) free: the object rides on the
+/// grasp. `in_flight` checks the object with [`crate::geometry::collision::CARRIED_SLACK_M`], otherwise
+/// with the resting slack (on, or a lift's height above, its support).
+pub fn free(p: &Problem, in_flight: bool) -> Problem {
+    let mut c = p.clone();
+    c.constraint = Constraint::Free;
+    if in_flight {
+        c.body = c.body.in_flight();
+    }
+    c
+}
+
+/// Plans carries on the stage's backend: pairs in, outcomes out in the same order.
+pub type Carries<'a> = dyn Fn(&[PairJob<'_>]) -> Result<Vec<Planned>, String> + 'a;
+
+/// A pair's ends lifted off their supports: (start, goal).
+type Lifted = (Vec<f64>, Vec<f64>);
+
+/// Plans every start/goal pair `todo` (grasp, start cluster, goal cluster) of a pick and place.
+/// `carries` plans the carry segments (the CPU's `plan_pair` per pair, or a device's batch)
+/// between the lifted ends; each valid carry then gets its approach, lift, set-down and retreat.
+/// Results come in the order of `todo`.
+pub fn plan(
+    problems: &[Problem],
+    ik: &IkRecord,
+    todo: &[(usize, usize, usize)],
+    cfg: &TrajConfig,
+    seed: u64,
+    carries: &Carries<'_>,
+) -> Result<Vec<Planned>, String> {
+    let resting: Vec<Problem> = problems.iter().map(|p| free(p, false)).collect();
+    let flying: Vec<Problem> = problems.iter().map(|p| free(p, true)).collect();
+    let ends = |g: usize, i: usize, j: usize| {
+        let s = ik.grasps.iter().find(|s| s.grasp == g).expect("pairs come from the record");
+        (&s.start.clusters[i], &s.goal.clusters[j])
+    };
+    let raised: Vec<Result<Lifted, Reason>> = todo
+        .par_iter()
+        .map(|&(g, i, j)| {
+            let (s, e) = ends(g, i, j);
+            Ok((
+                lifted(&flying[g], s, cfg.margin_m).ok_or("pick_lift_ik")?,
+                lifted(&flying[g], e, cfg.margin_m).ok_or("place_lower_ik")?,
+            ))
+        })
+        .collect();
+    let mut out: Vec<Planned> =
+        raised.iter().map(|l| (Err(l.as_ref().err().copied().unwrap_or("no_seed")), 0)).collect();
+    let go: Vec<usize> = (0..todo.len()).filter(|&k| raised[k].is_ok()).collect();
+    let jobs: Vec<PairJob<'_>> = go
+        .iter()
+        .map(|&k| {
+            let (s, e) = raised[k].as_ref().expect("filtered");
+            PairJob { p: &flying[todo[k].0], start: s, goal: e, seed: crate::base::rng::Rng::derive(seed, k as u64).0 }
+        })
+        .collect();
+    let carried = carries(&jobs)?;
+    let done: Vec<(usize, Planned)> = go
+        .par_iter()
+        .zip(carried.into_par_iter())
+        .map(|(&k, (carry, it))| {
+            let (g, i, j) = todo[k];
+            let carry = match carry {
+                Ok(c) => c,
+                Err(r) => return (k, (Err(r), it)),
+            };
+            let (s, e) = ends(g, i, j);
+            let (ls, le) = raised[k].as_ref().expect("filtered");
+            match around(&problems[g], &resting[g], [s, ls, le, e], &carry, cfg) {
+                Ok((mut t, more)) => {
+                    t.pair = [i, j];
+                    t.metrics.iterations = it + more;
+                    (k, (Ok(t), it + more))
+                }
+                Err(r) => (k, (Err(r), it)),
+            }
+        })
+        .collect();
+    for (k, r) in done {
+        out[k] = r;
+    }
+    Ok(out)
+}
+
+/// The configuration near `x` with the TCP [`LIFT_M`] higher (base and arm), clear of the world
+/// by `margin` with the object in flight (`p` is the in-flight problem), or None.
+fn lifted(p: &Problem, x: &[f64], margin: f64) -> Option<Vec<f64>> {
+    tcp_moved(p, x, false, Some(margin), &|tcp| Translation3::new(0.0, 0.0, LIFT_M) * tcp)
+}
+
+/// The configuration backed off [`RETREAT_M`] from the grasp at `x` along the approach axis
+/// (base and arm), the object standing (`standing` is the problem with the object frozen),
+/// clear of the world by `margin`, or None.
+fn backed_off(standing: &Problem, x: &[f64], margin: f64) -> Option<Vec<f64>> {
+    tcp_moved(standing, x, false, Some(margin), &|tcp| tcp * Translation3::new(0.0, 0.0, -RETREAT_M))
+}
+
+/// The approach and lift before `carry` and the set-down and retreat after it, joined into one
+/// trajectory, with the extra iterations they took. `ends`: the start (object resting), the
+/// lifted start, the lifted goal, the goal (object placed).
+fn around(
+    p: &Problem,
+    resting: &Problem,
+    ends: [&[f64]; 4],
+    carry: &Trajectory,
+    cfg: &TrajConfig,
+) -> Result<(Trajectory, usize), Reason> {
+    let [s, ls, le, e] = ends;
+    let at_start = frozen_at(p, p, s);
+    let pre = backed_off(&at_start, s, cfg.margin_m).ok_or("pick_approach_ik")?;
+    let (approach, c1, i1) =
+        path_through(&at_start, &[pre, s.to_vec()], cfg).map_err(|r| prefixed("pick_approach", r))?;
+    let (lift, c2, i2) =
+        path_through(resting, &[s.to_vec(), ls.to_vec()], cfg).map_err(|r| prefixed("pick_lift", r))?;
+    let (lower, c3, i3) =
+        path_through(resting, &[le.to_vec(), e.to_vec()], cfg).map_err(|r| prefixed("place_lower", r))?;
+    let at_goal = frozen_at(p, p, e);
+    let post = backed_off(&at_goal, e, cfg.margin_m).ok_or("place_retreat_ik")?;
+    let (place, c4, i4) = path_through(&at_goal, &[e.to_vec(), post], cfg).map_err(|r| prefixed("place_retreat", r))?;
+    let g = Some(p.grasp);
+    let parts = [
+        (approach.as_slice(), None),
+        (lift.as_slice(), g),
+        (carry.positions.as_slice(), g),
+        (lower.as_slice(), g),
+        (place.as_slice(), None),
+    ];
+    let (positions, segments) = concat(p, &parts, Some(Vec::new()), cfg)?;
+    let clear = [c1, c2, c3, c4].into_iter().fold(carry.metrics.min_clearance_m, f64::min);
+    let mut m = Metrics { seed: carry.metrics.seed, min_clearance_m: clear, ..Metrics::default() };
+    effort(p, &positions, cfg, &mut m);
+    Ok((
+        Trajectory { grasp: p.grasp, pair: [0, 0], positions, metrics: m, segments, parts: Vec::new() },
+        i1 + i2 + i3 + i4,
+    ))
+}
+
+/// Reasons are static strings: the phase, and whether timing or collision failed.
+fn prefixed(what: &'static str, r: Reason) -> Reason {
+    let collision = matches!(r, "collision" | "collision_between_samples" | "outside_field");
+    match (what, r == "retime", collision) {
+        ("pick_approach", true, _) => "pick_approach_retime",
+        ("pick_approach", _, true) => "pick_approach_collision",
+        ("pick_lift", true, _) => "pick_lift_retime",
+        ("pick_lift", _, true) => "pick_lift_collision",
+        ("place_lower", true, _) => "place_lower_retime",
+        ("place_lower", _, true) => "place_lower_collision",
+        ("place_retreat", true, _) => "place_retreat_retime",
+        ("place_retreat", _, true) => "place_retreat_collision",
+        ("pick_approach", ..) => "pick_approach_limits",
+        ("pick_lift", ..) => "pick_lift_limits",
+        ("place_lower", ..) => "place_lower_limits",
+        _ => "place_retreat_limits",
+    }
+}

@@ -1,0 +1,507 @@
+//! A planning problem: one AKR (one grasp) in one scene, and the per-configuration cost terms that
+//! IK ([`crate::planning::ik`]) and trajectory optimisation ([`crate::planning::trajopt`]) share.
+//!
+//! State `x = [base x (m), base y (m), base yaw (rad), arm joints, object joints]`, the AKR's
+//! configuration order. The task constraint is a pose of the chain's tip (the object's ground
+//! link): it must stay at the object's placement in the world ([`Constraint`]).
+//!
+//! Costs are sums of squared residuals, accumulated as Gauss-Newton terms `H += J^T J`,
+//! `g += J^T r` ([`Gn`]), so both solvers are Levenberg-Marquardt on the same residuals:
+//! - tip: position error (m) times `tip_position_scale`, rotation error (the rotation vector of
+//!   `R_tip R_ref^T`, rad) times `tip_rotation_scale`;
+//! - collision: `max(0, activation - clearance)` (m) times `collision_scale` for every contact
+//!   of [`crate::geometry::collision::Body::contacts`] (world contacts and sphere pairs have their own
+//!   activation distances).
+//!
+//! Invariants: evaluation is a pure function of `x` (no hidden state), so a batch gives the same
+//! answer in any order and on any thread.
+
+use crate::geometry::collision::{Body, BodySpec, Sphere, World};
+use crate::geometry::esdf::{Esdf, EsdfHeader};
+use crate::geometry::spheres::SphereSet;
+use crate::model::akr::AkrRecord;
+use crate::model::kinematics::{JointKind, Model, Source};
+use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
+use std::collections::HashMap;
+
+/// Errors assembling a problem from artefacts.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ProblemError {
+    #[error("{what}: {message}")]
+    Input { what: String, message: String },
+}
+
+/// How the tip must stay put.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Constraint {
+    /// Articulated objects: the ground link keeps its whole pose.
+    Fixed,
+    /// Pushing along a surface: height, roll and pitch stay.
+    Planar,
+    /// Carrying a rigid object: no constraint.
+    Free,
+}
+
+/// One movable joint of the chain, as Jacobian rows see it.
+#[derive(Clone, Debug)]
+struct ChainJoint {
+    joint: usize,
+    col: usize,
+    scale: f64,
+    revolute: bool,
+}
+
+/// Poses of every link at one configuration, with the world axis and anchor of every movable
+/// joint (what Jacobian rows need).
+#[derive(Clone, Debug, Default)]
+pub struct Posed {
+    pub poses: Vec<Isometry3<f64>>,
+    /// World centres of the body's spheres and of each link's bounding sphere.
+    pub centres: Vec<Vector3<f64>>,
+    pub bounds: Vec<Vector3<f64>>,
+    axis: Vec<Vector3<f64>>,
+    anchor: Vec<Vector3<f64>>,
+}
+
+/// Weights of the residuals (see the module doc).
+#[derive(Clone, Copy, Debug)]
+pub struct Scales {
+    pub tip_position: f64,
+    pub tip_rotation: f64,
+    pub collision: f64,
+    /// Clearance to the world (m) below which a contact costs.
+    pub activation: f64,
+    /// Gap between sphere pairs (m) below which it costs.
+    pub pair_activation: f64,
+}
+
+/// Gauss-Newton accumulator for `n` unknowns.
+#[derive(Clone, Debug)]
+pub struct Gn {
+    pub n: usize,
+    pub h: Vec<f64>,
+    pub g: Vec<f64>,
+    pub cost: f64,
+}
+
+impl Gn {
+    pub fn new(n: usize) -> Gn {
+        Gn { n, h: vec![0.0; n * n], g: vec![0.0; n], cost: 0.0 }
+    }
+    pub fn clear(&mut self) {
+        self.h.iter_mut().for_each(|v| *v = 0.0);
+        self.g.iter_mut().for_each(|v| *v = 0.0);
+        self.cost = 0.0;
+    }
+    /// Adds residual `r` with Jacobian row `j` (both already scaled), times `w`.
+    #[inline]
+    pub fn add(&mut self, r: f64, j: &[f64], w: f64) {
+        let n = self.n;
+        self.cost += w * r * r;
+        for a in 0..n {
+            let ja = j[a];
+            if ja == 0.0 {
+                continue;
+            }
+            self.g[a] += w * ja * r;
+            let row = &mut self.h[a * n..(a + 1) * n];
+            for (h, jb) in row.iter_mut().zip(j) {
+                *h += w * ja * jb;
+            }
+        }
+    }
+}
+
+/// The residual set of one configuration, reported for checks.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TipError {
+    pub position_m: f64,
+    pub rotation_rad: f64,
+}
+
+/// One AKR in one scene.
+#[derive(Clone, Debug)]
+pub struct Problem {
+    pub model: Model,
+    pub record: AkrRecord,
+    /// Index of the grasp (the AKR file) this problem uses.
+    pub grasp: usize,
+    pub n: usize,
+    pub lower: Vec<f64>,
+    pub upper: Vec<f64>,
+    pub tip: usize,
+    pub tcp: usize,
+    pub tip_ref: Isometry3<f64>,
+    /// A pick and place's goal: the tip's (the carried object's) pose at its placement.
+    pub goal_ref: Option<Isometry3<f64>>,
+    /// The link and world pose the pose residual pulls toward: the tip and its reference, or
+    /// for IK with the object held still, the TCP and its target (the same constraint, better
+    /// conditioned far from the solution).
+    pub target: (usize, Isometry3<f64>),
+    pub constraint: Constraint,
+    pub body: Body,
+    pub world: World,
+    joints: Vec<ChainJoint>,
+    /// For every link, indices into `joints` of the movable joints above it.
+    above: Vec<Vec<usize>>,
+    /// Object DoF range in `x`.
+    pub object_dofs: std::ops::Range<usize>,
+    /// Links held at fixed world poses whatever `x` is (see [`Problem::freeze`]).
+    frozen: Vec<(usize, Isometry3<f64>)>,
+}
+
+fn spheres_by_link(model: &Model, set: &SphereSet, keep: &dyn Fn(usize) -> bool) -> Vec<(usize, Vec<Sphere>)> {
+    set.links
+        .iter()
+        .filter_map(|l| {
+            let li = model.link(&l.link).ok()?;
+            keep(li).then(|| {
+                (
+                    li,
+                    l.spheres.iter().map(|s| Sphere { centre: Vector3::new(s[0], s[1], s[2]), radius: s[3] }).collect(),
+                )
+            })
+        })
+        .collect()
+}
+
+/// Pose `[x, y, z, qw, qx, qy, qz]` as an isometry.
+pub fn iso_of(p: &[f64; 7]) -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::new(p[0], p[1], p[2]),
+        UnitQuaternion::from_quaternion(Quaternion::new(p[3], p[4], p[5], p[6])),
+    )
+}
+
+impl Problem {
+    /// Builds the problem for grasp `grasp` from the artefacts' contents: the AKR URDF of that
+    /// grasp, its record, the AKR's and the robot's sphere sets and the field.
+    pub fn new(
+        model: Model,
+        record: AkrRecord,
+        grasp: usize,
+        akr_spheres: &SphereSet,
+        robot_spheres: &SphereSet,
+        header: &EsdfHeader,
+        field: std::sync::Arc<Esdf>,
+    ) -> Result<Problem, ProblemError> {
+        let input = |what: &str, message: String| ProblemError::Input { what: what.into(), message };
+        let n = model.dof();
+        if n != record.joints.len() || n != record.base + record.arm + record.object {
+            return Err(input("akr.json", format!("{} joints recorded, the AKR URDF has {n}", record.joints.len())));
+        }
+        let tip = model.link(&record.tip_link).map_err(|e| input("akr", e.to_string()))?;
+        let tcp = model.link(&record.tcp_link).map_err(|e| input("akr", e.to_string()))?;
+        let mut joints = Vec::new();
+        let mut index_of = HashMap::new();
+        for (ji, j) in model.joints.iter().enumerate() {
+            let (col, scale) = match j.source {
+                Source::None => continue,
+                Source::Active(i) => (i, 1.0),
+                Source::Mimic { leader, multiplier, .. } => (leader, multiplier),
+            };
+            if j.kind == JointKind::Fixed {
+                continue;
+            }
+            index_of.insert(ji, joints.len());
+            joints.push(ChainJoint { joint: ji, col, scale, revolute: j.kind != JointKind::Prismatic });
+        }
+        let above: Vec<Vec<usize>> = (0..model.links.len())
+            .map(|l| model.path_to(l).into_iter().filter_map(|j| index_of.get(&j).copied()).collect())
+            .collect();
+        let object_dofs = record.base + record.arm..n;
+        // An object link is static when it is rigid with the tip (the same movable joints above
+        // it); the others move with the task joint.
+        let is_object = |l: usize| model.links[l].name.starts_with(crate::model::akr::OBJECT_PREFIX);
+        let robot: Vec<bool> = (0..model.links.len()).map(|l| !is_object(l)).collect();
+        // A pick and place carries its (rigid) object: every object link moves with the grasp.
+        let carrying = header.goal_placement.is_some();
+        let moving: Vec<bool> =
+            (0..model.links.len()).map(|l| is_object(l) && (carrying || above[l] != above[tip])).collect();
+        let carried: Vec<bool> = (0..model.links.len()).map(|l| carrying && is_object(l)).collect();
+        let base_rigid: Vec<bool> =
+            (0..model.links.len()).map(|l| robot[l] && above[l].iter().all(|&k| joints[k].col < record.base)).collect();
+        // Static object links are in the field (`header.static_links`); moving ones get spheres.
+        let mut spheres = spheres_by_link(&model, akr_spheres, &|l| moving[l]);
+        spheres.extend(spheres_by_link(&model, robot_spheres, &|l| robot[l]));
+        let robot_pairs = robot_spheres
+            .pairs
+            .first()
+            .map(|p| p.iter().filter_map(|(a, b)| Some((model.link(a).ok()?, model.link(b).ok()?))).collect())
+            .unwrap_or_default();
+        let ancestors = above.clone();
+        let gripper: Vec<bool> = (0..model.links.len()).map(|l| robot[l] && above[l] == above[tcp]).collect();
+        let body = Body::new(BodySpec {
+            model: &model,
+            spheres,
+            robot,
+            moving,
+            carried,
+            base_rigid,
+            gripper,
+            robot_pairs,
+            ancestors,
+        });
+        let lower = record.lower.clone();
+        let upper = record.upper.clone();
+        let tip_ref = iso_of(&header.placement);
+        let goal_ref = header.goal_placement.as_ref().map(iso_of);
+        Ok(Problem {
+            model,
+            record,
+            grasp,
+            n,
+            lower,
+            upper,
+            tip,
+            tcp,
+            tip_ref,
+            goal_ref,
+            target: (tip, tip_ref),
+            constraint: Constraint::Fixed,
+            body,
+            world: World { field },
+            joints,
+            above,
+            object_dofs,
+            frozen: Vec::new(),
+        })
+    }
+
+    /// The model joints above link `l` that move it (for Jacobian rows), in path order.
+    pub fn movable_joints_above(&self, l: usize) -> Vec<usize> {
+        self.above[l].iter().map(|&k| self.joints[k].joint).collect()
+    }
+
+    /// Link poses and joint frames at `x`.
+    pub fn pose(&self, x: &[f64], out: &mut Posed) {
+        let m = &self.model;
+        out.poses.resize(m.links.len(), Isometry3::identity());
+        out.poses[m.root] = Isometry3::identity();
+        for (ji, j) in m.joints.iter().enumerate() {
+            out.poses[j.child] = out.poses[j.parent] * j.origin * j.motion(m.joint_value(ji, x));
+        }
+        for (l, p) in &self.frozen {
+            out.poses[*l] = *p;
+        }
+        self.body.place(&out.poses, &mut out.centres, &mut out.bounds);
+        out.axis.clear();
+        out.anchor.clear();
+        for cj in &self.joints {
+            let j = &m.joints[cj.joint];
+            let frame = out.poses[j.parent] * j.origin;
+            out.axis.push(frame.rotation * j.axis.into_inner());
+            out.anchor.push(frame.translation.vector);
+        }
+    }
+
+    /// Holds the links in `frozen` (link index, world pose) where they are given, whatever `x`
+    /// is: the object left standing while the robot moves without it (grasp switching). Their
+    /// Jacobian rows are zero: no DoF moves them.
+    pub fn freeze(&mut self, frozen: Vec<(usize, Isometry3<f64>)>) {
+        for (l, _) in &frozen {
+            self.above[*l].clear();
+        }
+        self.frozen = frozen;
+    }
+
+    /// The problem with its tip reference (and pose target) at `tip_ref`, the tip constraint
+    /// fixed: IK at a pick and place's goal placement.
+    pub fn at_tip(&self, tip_ref: Isometry3<f64>) -> Problem {
+        let mut p = self.clone();
+        p.tip_ref = tip_ref;
+        p.target = (p.tip, tip_ref);
+        p.constraint = Constraint::Fixed;
+        p
+    }
+
+    /// Whether [`Problem::freeze`] holds any link.
+    pub fn has_frozen_links(&self) -> bool {
+        !self.frozen.is_empty()
+    }
+
+    /// `row += d(g . p)/dx` for the world point `p` fixed on link `l`.
+    #[inline]
+    pub fn point_row(&self, posed: &Posed, l: usize, p: &Vector3<f64>, g: &Vector3<f64>, row: &mut [f64]) {
+        for &k in &self.above[l] {
+            let cj = &self.joints[k];
+            let v = if cj.revolute { posed.axis[k].cross(&(p - posed.anchor[k])) } else { posed.axis[k] };
+            row[cj.col] += cj.scale * g.dot(&v);
+        }
+    }
+
+    /// `row += d(g . theta)/dx` for a small rotation `theta` of link `l`.
+    #[inline]
+    pub fn angular_row(&self, posed: &Posed, l: usize, g: &Vector3<f64>, row: &mut [f64]) {
+        for &k in &self.above[l] {
+            let cj = &self.joints[k];
+            if cj.revolute {
+                row[cj.col] += cj.scale * g.dot(&posed.axis[k]);
+            }
+        }
+    }
+
+    /// The tip's deviation from its reference (the constraint's components only).
+    pub fn tip_error(&self, posed: &Posed) -> TipError {
+        let t = &posed.poses[self.tip];
+        let dp = t.translation.vector - self.tip_ref.translation.vector;
+        let dr = (t.rotation * self.tip_ref.rotation.inverse()).scaled_axis();
+        match self.constraint {
+            Constraint::Fixed => TipError { position_m: dp.norm(), rotation_rad: dr.norm() },
+            Constraint::Planar => TipError { position_m: dp.z.abs(), rotation_rad: (dr.x * dr.x + dr.y * dr.y).sqrt() },
+            Constraint::Free => TipError::default(),
+        }
+    }
+
+    /// The target link's deviation from its target pose (see [`Problem::target`]).
+    pub fn target_error(&self, posed: &Posed) -> TipError {
+        let (dp, dr) = self.tip_residual(posed);
+        TipError { position_m: dp.norm(), rotation_rad: dr.norm() }
+    }
+
+    fn tip_residual(&self, posed: &Posed) -> (Vector3<f64>, Vector3<f64>) {
+        let (l, r) = &self.target;
+        let t = &posed.poses[*l];
+        let dp = t.translation.vector - r.translation.vector;
+        let dr = (t.rotation * r.rotation.inverse()).scaled_axis();
+        (dp, dr)
+    }
+
+    /// Adds this configuration's tip and collision terms to `gn` (columns `offset..offset + n`
+    /// of a row of length `gn.n`, times `w`), and returns its cost.
+    pub fn accumulate(&self, posed: &Posed, s: &Scales, gn: &mut Gn, offset: usize, w: f64, row: &mut Vec<f64>) {
+        row.resize(gn.n, 0.0);
+        let (dp, dr) = self.tip_residual(posed);
+        let link = self.target.0;
+        let tip_p = posed.poses[link].translation.vector;
+        let comps: &[usize] = match self.constraint {
+            Constraint::Fixed => &[0, 1, 2, 3, 4, 5],
+            Constraint::Planar => &[2, 3, 4],
+            Constraint::Free => &[],
+        };
+        for &c in comps {
+            row.iter_mut().for_each(|v| *v = 0.0);
+            let mut e = Vector3::zeros();
+            e[c % 3] = 1.0;
+            let sub = &mut row[offset..offset + self.n];
+            let r = if c < 3 {
+                self.point_row(posed, link, &tip_p, &e, sub);
+                sub.iter_mut().for_each(|v| *v *= s.tip_position);
+                dp[c] * s.tip_position
+            } else {
+                self.angular_row(posed, link, &e, sub);
+                sub.iter_mut().for_each(|v| *v *= s.tip_rotation);
+                dr[c - 3] * s.tip_rotation
+            };
+            gn.add(r, row, w);
+        }
+        if s.collision == 0.0 {
+            return;
+        }
+        self.body.contacts(posed, &self.world, s.activation, s.pair_activation, |c| {
+            row.iter_mut().for_each(|v| *v = 0.0);
+            let sub = &mut row[offset..offset + self.n];
+            let (la, pa, ga) = c.a;
+            self.point_row(posed, la, &pa, &ga, sub);
+            if let Some((lb, pb, gb)) = c.b {
+                self.point_row(posed, lb, &pb, &gb, sub);
+            }
+            // r = activation - clearance: dr/dx = -d(clearance)/dx.
+            sub.iter_mut().for_each(|v| *v *= -s.collision);
+            let act = if c.b.is_some() { s.pair_activation } else { s.activation };
+            gn.add((act - c.clearance) * s.collision, row, w);
+        });
+    }
+
+    /// Cost of the same terms without derivatives.
+    pub fn cost(&self, posed: &Posed, s: &Scales) -> f64 {
+        let (dp, dr) = self.tip_residual(posed);
+        let mut c = match self.constraint {
+            Constraint::Fixed => {
+                dp.norm_squared() * s.tip_position.powi(2) + dr.norm_squared() * s.tip_rotation.powi(2)
+            }
+            Constraint::Planar => {
+                dp.z.powi(2) * s.tip_position.powi(2) + (dr.x * dr.x + dr.y * dr.y) * s.tip_rotation.powi(2)
+            }
+            Constraint::Free => 0.0,
+        };
+        if s.collision > 0.0 {
+            self.body.contacts_value(posed, &self.world, s.activation, s.pair_activation, |k| {
+                let act = if k.b.is_some() { s.pair_activation } else { s.activation };
+                c += ((act - k.clearance) * s.collision).powi(2)
+            });
+        }
+        c
+    }
+
+    /// Clamps `x` into the joint limits.
+    pub fn clamp(&self, x: &mut [f64]) {
+        for ((v, lo), hi) in x.iter_mut().zip(&self.lower).zip(&self.upper) {
+            *v = v.clamp(*lo, *hi);
+        }
+    }
+
+    /// The TCP's world pose the grasp asks for with the object at `q_object`: where IK aims.
+    pub fn tcp_target(&self, q_object: &[f64]) -> Isometry3<f64> {
+        // Put the robot anywhere, the object state as asked: the tip's offset from the TCP is
+        // then fixed by the chain, so the TCP target is tip_ref * (tip seen from the TCP)^-1.
+        let mut x = self.record.home.clone();
+        x[self.object_dofs.clone()].copy_from_slice(q_object);
+        let mut p = Posed::default();
+        self.pose(&x, &mut p);
+        let tip_in_tcp = p.poses[self.tcp].inverse() * p.poses[self.tip];
+        self.tip_ref * tip_in_tcp.inverse()
+    }
+}
+
+/// Reads every grasp's problem from a planning stage's inputs (roles `akr`, `akr_spheres`,
+/// `robot_spheres`, `esdf`).
+pub fn from_job(job: &crate::engine::stage::Job<'_>) -> Result<Vec<Problem>, crate::engine::stage::StageError> {
+    use crate::engine::stage::StageError;
+    let one = |role: &'static str| {
+        job.inputs_with_role(role)
+            .next()
+            .ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: role.into() })
+    };
+    let akr = one("akr")?;
+    let akr_dir = akr.file("akr.json")?.parent().unwrap_or(std::path::Path::new(".")).to_path_buf();
+    let esdf = one("esdf")?;
+    from_files(
+        &akr_dir,
+        one("akr_spheres")?.file("spheres.json")?,
+        one("robot_spheres")?.file("spheres.json")?,
+        esdf.file("esdf.json")?,
+        esdf.file("esdf.f32")?,
+    )
+}
+
+/// As [`from_job`], from the files themselves: the folder of an `akr` artefact, the two sphere
+/// sets and the field's header and values.
+pub fn from_files(
+    akr_dir: &std::path::Path,
+    akr_spheres: &std::path::Path,
+    robot_spheres: &std::path::Path,
+    esdf_json: &std::path::Path,
+    esdf_f32: &std::path::Path,
+) -> Result<Vec<Problem>, crate::engine::stage::StageError> {
+    use crate::engine::stage::StageError;
+    let failed = |e: &dyn std::fmt::Display| StageError::Failed(e.to_string());
+    let read = |p: &std::path::Path| std::fs::read(p).map_err(|e| StageError::io(p, e));
+    let record: AkrRecord = serde_json::from_slice(&read(&akr_dir.join("akr.json"))?).map_err(|e| failed(&e))?;
+    let akr_spheres: SphereSet = serde_json::from_slice(&read(akr_spheres)?).map_err(|e| failed(&e))?;
+    let robot_spheres: SphereSet = serde_json::from_slice(&read(robot_spheres)?).map_err(|e| failed(&e))?;
+    let header: EsdfHeader = serde_json::from_slice(&read(esdf_json)?).map_err(|e| failed(&e))?;
+    let field = std::sync::Arc::new(
+        Esdf::from_parts(&header, &read(esdf_f32)?)
+            .ok_or_else(|| StageError::Failed("esdf.f32 does not match esdf.json".into()))?,
+    );
+    (0..record.grasps.len())
+        .map(|g| {
+            let model = Model::from_urdf_file(&akr_dir.join(format!("akr_{g}.urdf"))).map_err(|e| failed(&e))?;
+            Problem::new(model, record.clone(), g, &akr_spheres, &robot_spheres, &header, field.clone())
+                .map_err(|e| failed(&e))
+        })
+        .collect()
+}

@@ -1,0 +1,427 @@
+//! Multi-step tasks (paper 4.3): a task may chain steps (open a cabinet, then pick from it).
+//! Each step is planned as a task of its own (IK, trajectories, on its own AKR), in a world
+//! where the sequence's other objects stand as the step finds them: earlier steps' objects at
+//! their goal states, later steps' at their start states (`crate::geometry::esdf`'s `others`; every step's
+//! field also covers every object of the sequence, so transitions stay inside it). Here the
+//! steps' trajectories are joined into one trajectory per *chain*:
+//! - a chain starts as one trajectory of the first step;
+//! - to go on to step `k`, a chain tries the [`CANDIDATES`] trajectories of step `k` whose first
+//!   robot configuration is nearest its last (weighted joint distance); each try is a
+//!   transition: release and back off [`crate::planning::switch::RETREAT_M`] (when the last step ended
+//!   holding its object; the object frozen where it was left), then a move to the trajectory's
+//!   start (backed off and approaching when the trajectory starts holding), optimised on step
+//!   `k`'s problem with its object frozen where it rests and every earlier object in the field;
+//! - chains and trajectories are matched greedily by distance, each trajectory to one chain
+//!   first; a chain with no match of its own then takes its nearest trajectory that joined.
+//!
+//! The joined state is the robot's DoFs, then every step's object DoFs in step order
+//! ([`crate::planning::trajopt::StepLayout`]); an object not being moved keeps its state. Every segment
+//! records its step and that step's grasp (None while released; a transition's release and
+//! back-off belong to the step it ends, its move to the step it leads to), and every sample
+//! passes its own step's checks (the step trajectories
+//! their stage's, the transitions [`crate::planning::trajopt::check`] on a frozen problem); junctions meet
+//! at rest (`switch::concat_parts`).
+//!
+//! Deterministic: candidates are ordered by (distance, chain, trajectory) and transitions use no
+//! random numbers. Units: metres, radians, seconds.
+
+use crate::planning::problem::Problem;
+use crate::planning::switch::{Part, concat_parts, effort, frozen_at, path_through, retreat};
+use crate::planning::trajopt::{Metrics, StepLayout, TrajConfig, Trajectory, TrajectorySet};
+use rayon::prelude::*;
+use std::collections::BTreeMap;
+
+/// The join's own version, a parameter of every sequence's `trajectories` artefact: bumping it
+/// rebuilds sequences without rebuilding every task's trajectories (the stage's version).
+pub const VERSION: u32 = 1;
+
+/// How many of a step's trajectories a chain tries to join, nearest first.
+pub const CANDIDATES: usize = 3;
+
+/// One step as the join sees it: its problems (one per grasp, indexed by grasp), its planned
+/// trajectories and where its state sits in the sequence's.
+pub struct Step {
+    pub problems: Vec<Problem>,
+    pub set: TrajectorySet,
+    pub layout: StepLayout,
+}
+
+/// What the join did.
+#[derive(Debug, Default)]
+pub struct Outcome {
+    pub trajectories: Vec<Trajectory>,
+    /// Chains started (trajectories of the first step; 1 when it has none).
+    pub attempted: usize,
+    /// Chains lost, by the reason of their nearest candidate.
+    pub rejected: BTreeMap<String, usize>,
+    pub iterations: usize,
+}
+
+/// A stretch of a chain: sequence states, grasp held, step.
+type Stretch = (Vec<Vec<f64>>, Option<usize>, usize);
+
+/// A chain so far.
+#[derive(Clone)]
+struct Chain {
+    stretches: Vec<Stretch>,
+    /// Per step joined, the index of its trajectory.
+    picks: Vec<usize>,
+    metrics: Metrics,
+}
+
+impl Chain {
+    fn last(&self) -> &[f64] {
+        self.stretches.last().and_then(|s| s.0.last()).expect("a chain has samples")
+    }
+}
+
+/// A trajectory cut at its segments into (samples, grasp) stretches that
+/// [`crate::planning::switch::concat`] joins back into the same samples and segments.
+fn stretches(t: &Trajectory) -> Vec<(Vec<Vec<f64>>, Option<usize>)> {
+    let n = t.positions.len();
+    if t.segments.is_empty() {
+        return vec![(t.positions.clone(), Some(t.grasp))];
+    }
+    let s = &t.segments;
+    (0..s.len())
+        .map(|i| {
+            // A junction sample belongs to both sides: the held one's end, the released one's start.
+            let a = if i == 0 || s[i].grasp.is_some() { s[i].first_sample } else { s[i].first_sample - 1 };
+            let b = match s.get(i + 1) {
+                None => n - 1,
+                Some(next) if next.grasp.is_some() => next.first_sample,
+                Some(next) => next.first_sample - 1,
+            };
+            (t.positions[a..=b].to_vec(), s[i].grasp)
+        })
+        .collect()
+}
+
+/// The phase and the failure as one reason.
+fn reason(phase: &str, r: &str) -> String {
+    format!("sequence_{phase}_{r}")
+}
+
+/// A chain's transition into step `k` and its trajectory `t` (step `k`'s AKR): the stretches
+/// to add (transition, then `t`), the transition's smallest clearance and iterations.
+fn transition(
+    steps: &[Step],
+    k: usize,
+    chain: &Chain,
+    t: &Trajectory,
+    cfg: &TrajConfig,
+) -> Result<(Vec<Stretch>, f64, usize), String> {
+    let (prev, next) = (&steps[k - 1], &steps[k]);
+    let r = next.layout.robot;
+    let end = chain.last().to_vec();
+    let mut out: Vec<Stretch> = Vec::new();
+    let (mut clear, mut iterations) = (f64::INFINITY, 0);
+    let mut from = end.clone();
+    // Let go of the last step's object (frozen where the hand leaves it) and back off.
+    if let Some(g) = chain.stretches.last().and_then(|s| s.1) {
+        let p = prev.problems.get(g).ok_or_else(|| reason("release", "no_problem"))?;
+        let x = prev.layout.project(&end);
+        let r1 = retreat(p, &x).ok_or_else(|| reason("release", "ik"))?;
+        let (samples, c, it) = path_through(&frozen_at(p, p, &x), &[x, r1], cfg).map_err(|e| reason("release", e))?;
+        from = prev.layout.lift(&end, samples.last().expect("samples"));
+        out.push((samples.iter().map(|y| prev.layout.lift(&end, y)).collect(), None, k - 1));
+        clear = clear.min(c);
+        iterations += it;
+    }
+    // Move to `t`'s start with its object frozen where `t` first holds it.
+    let parts = stretches(t);
+    let held = t
+        .segments
+        .iter()
+        .find(|s| s.grasp.is_some())
+        .map(|s| (s.first_sample, s.grasp.expect("held")))
+        .or_else(|| t.segments.is_empty().then_some((0, t.grasp)));
+    let (at, g) = held.ok_or_else(|| reason("move", "never_held"))?;
+    let p = next.problems.get(g).ok_or_else(|| reason("move", "no_problem"))?;
+    let frozen = frozen_at(p, p, &t.positions[at]);
+    let first = t.positions[0].clone();
+    let mut start = from[..r].to_vec();
+    start.extend_from_slice(&first[r..]);
+    let mut via = vec![start];
+    if parts[0].1.is_some() {
+        // `t` starts holding: approach along the hand's axis.
+        via.push(retreat(p, &first).ok_or_else(|| reason("approach", "ik"))?);
+    }
+    via.push(first);
+    let (samples, c, it) = path_through(&frozen, &via, cfg).map_err(|e| reason("move", e))?;
+    out.push((samples.iter().map(|y| next.layout.lift(&from, y)).collect(), None, k));
+    clear = clear.min(c);
+    iterations += it;
+    for (samples, grasp) in parts {
+        out.push((samples.iter().map(|y| next.layout.lift(&from, y)).collect(), grasp, k));
+    }
+    Ok((out, clear, iterations))
+}
+
+/// Joins the steps' trajectories into sequences (see the module doc). `vel`, `acc`: the
+/// sequence state's velocity and acceleration limits per DoF.
+pub fn join(steps: &[Step], vel: &[f64], acc: &[f64], cfg: &TrajConfig) -> Outcome {
+    let mut out = Outcome::default();
+    let Some(first) = steps.first() else { return out };
+    let r = first.layout.robot;
+    let weights: Vec<f64> =
+        first.problems.first().map(|p| p.record.weights[..r].to_vec()).unwrap_or_else(|| vec![1.0; r]);
+    let dist = |a: &[f64], b: &[f64]| -> f64 { (0..r).map(|d| weights[d] * (a[d] - b[d]).powi(2)).sum() };
+    // The sequence's state before anything moves: every object at its first step's start.
+    let mut initial = vec![0.0; vel.len()];
+    for s in steps {
+        if let Some(t) = s.set.trajectories.first() {
+            initial = s.layout.lift(&initial, &t.positions[0]);
+        }
+    }
+    let mut chains: Vec<Chain> = first
+        .set
+        .trajectories
+        .iter()
+        .enumerate()
+        .map(|(i, t)| Chain {
+            stretches: stretches(t)
+                .into_iter()
+                .map(|(x, g)| (x.iter().map(|y| first.layout.lift(&initial, y)).collect(), g, 0))
+                .collect(),
+            picks: vec![i],
+            metrics: t.metrics.clone(),
+        })
+        .collect();
+    out.attempted = chains.len().max(1);
+    if chains.is_empty() {
+        out.rejected.insert("step0_no_valid_trajectory".into(), 1);
+        return out;
+    }
+    for k in 1..steps.len() {
+        let trajs = &steps[k].set.trajectories;
+        if trajs.is_empty() {
+            *out.rejected.entry(format!("step{k}_no_valid_trajectory")).or_default() += chains.len();
+            return out;
+        }
+        // Per chain, its nearest trajectories of step k.
+        let tries: Vec<(usize, usize, f64)> = chains
+            .iter()
+            .enumerate()
+            .flat_map(|(ci, c)| {
+                let mut near: Vec<(usize, usize, f64)> =
+                    trajs.iter().enumerate().map(|(ti, t)| (ci, ti, dist(c.last(), &t.positions[0]))).collect();
+                near.sort_by(|a, b| a.2.total_cmp(&b.2).then(a.1.cmp(&b.1)));
+                near.truncate(CANDIDATES);
+                near
+            })
+            .collect();
+        let planned: Vec<_> =
+            tries.par_iter().map(|&(ci, ti, _)| transition(steps, k, &chains[ci], &trajs[ti], cfg)).collect();
+        out.iterations += planned.iter().map(|p| p.as_ref().map(|x| x.2).unwrap_or(0)).sum::<usize>();
+        let mut order: Vec<usize> = (0..tries.len()).filter(|&i| planned[i].is_ok()).collect();
+        order.sort_by(|&a, &b| {
+            tries[a].2.total_cmp(&tries[b].2).then((tries[a].0, tries[a].1).cmp(&(tries[b].0, tries[b].1)))
+        });
+        let mut taken: Vec<Option<usize>> = vec![None; chains.len()];
+        let mut used = vec![false; trajs.len()];
+        for &i in &order {
+            let (ci, ti, _) = tries[i];
+            if taken[ci].is_none() && !used[ti] {
+                taken[ci] = Some(i);
+                used[ti] = true;
+            }
+        }
+        for &i in &order {
+            let ci = tries[i].0;
+            if taken[ci].is_none() {
+                taken[ci] = Some(i);
+            }
+        }
+        let mut next = Vec::new();
+        for (ci, c) in chains.into_iter().enumerate() {
+            let Some(i) = taken[ci] else {
+                // The chain's nearest candidate says why it was lost.
+                let why = tries
+                    .iter()
+                    .zip(&planned)
+                    .find(|(t, _)| t.0 == ci)
+                    .and_then(|(_, p)| p.as_ref().err().cloned())
+                    .unwrap_or_else(|| "sequence_no_candidate".into());
+                *out.rejected.entry(why).or_default() += 1;
+                continue;
+            };
+            let (ti, (more, clear, it)) = (tries[i].1, planned[i].as_ref().expect("planned"));
+            let t = &trajs[ti];
+            let mut c = c;
+            c.stretches.extend(more.iter().cloned());
+            c.picks.push(ti);
+            let m = &mut c.metrics;
+            m.iterations += t.metrics.iterations + it;
+            m.max_tip_translation_m = m.max_tip_translation_m.max(t.metrics.max_tip_translation_m);
+            m.max_tip_rotation_rad = m.max_tip_rotation_rad.max(t.metrics.max_tip_rotation_rad);
+            m.min_clearance_m = m.min_clearance_m.min(t.metrics.min_clearance_m).min(*clear);
+            next.push(c);
+        }
+        chains = next;
+    }
+    for c in chains {
+        let parts: Vec<Part<'_>> =
+            c.stretches.iter().map(|(x, g, s)| Part { samples: x, grasp: *g, step: *s }).collect();
+        match concat_parts(vel, acc, &parts, None, cfg) {
+            Ok((positions, segments)) => {
+                let t0 = &first.set.trajectories[c.picks[0]];
+                let mut m = Metrics { base_effort_m: 0.0, arm_effort_rad: 0.0, duration_s: 0.0, ..c.metrics };
+                if let Some(p) = first.problems.first() {
+                    effort(p, &positions, cfg, &mut m);
+                }
+                out.trajectories.push(Trajectory {
+                    grasp: t0.grasp,
+                    pair: t0.pair,
+                    positions,
+                    metrics: m,
+                    segments,
+                    parts: c.picks,
+                });
+            }
+            Err(r) => *out.rejected.entry(reason("join", r)).or_default() += 1,
+        }
+    }
+    out
+}
+
+/// The grasps of step `k` that `set`'s trajectories hold (with repeats).
+pub fn grasps_of_step(set: &TrajectorySet, k: usize) -> impl Iterator<Item = usize> + '_ {
+    set.trajectories.iter().flat_map(|t| t.grasp_uses()).filter(move |u| u.0 == k).map(|u| u.1)
+}
+
+/// Every link of a sequence's trajectory `t` posed per sample: `steps` each step's AKR models and
+/// object name, `layouts` where each step's state sits in the sequence's.
+pub fn episode_poses(
+    steps: &[(&std::collections::BTreeMap<usize, crate::model::kinematics::Model>, &str)],
+    layouts: &[StepLayout],
+    t: &Trajectory,
+) -> Result<crate::model::akr::SequencePoses, String> {
+    let positions: Vec<Vec<Vec<f64>>> =
+        layouts.iter().map(|l| t.positions.iter().map(|x| l.project(x)).collect()).collect();
+    crate::model::akr::sequence_poses(steps, &t.step_per_sample(), &t.grasp_per_sample(), &positions)
+}
+
+/// The `trajectories` stage of a sequence (parameter `steps`: how many): inputs role
+/// `robot_spheres`, then per step in order `step_trajectories`, `step_akr`, `step_akr_spheres`
+/// and `step_esdf`. Writes `trajectories.json` (a [`TrajectorySet`] whose `steps` give the
+/// layout; joint names `step<k>/<AKR joint>` for the objects' DoFs) and the tally.
+pub fn run(
+    job: &crate::engine::stage::Job<'_>,
+    out: &crate::engine::stage::OutputDir,
+    n: usize,
+    cfg: &TrajConfig,
+) -> Result<(), crate::engine::stage::StageError> {
+    use crate::engine::stage::StageError;
+    let failed = |e: &dyn std::fmt::Display| StageError::Failed(e.to_string());
+    let role = |r: &'static str| -> Result<Vec<&crate::engine::stage::InputArtefact>, StageError> {
+        let v: Vec<_> = job.inputs_with_role(r).collect();
+        if v.len() == n {
+            Ok(v)
+        } else {
+            Err(StageError::Param { name: "steps".into(), message: format!("{n} steps but {} `{r}` inputs", v.len()) })
+        }
+    };
+    let (trajs, akrs, spheres, fields) =
+        (role("step_trajectories")?, role("step_akr")?, role("step_akr_spheres")?, role("step_esdf")?);
+    let robot_spheres = job
+        .inputs_with_role("robot_spheres")
+        .next()
+        .ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "robot_spheres".into() })?;
+    let mut steps = Vec::new();
+    let mut joints: Vec<String> = Vec::new();
+    let (mut vel, mut acc) = (Vec::new(), Vec::new());
+    for k in 0..n {
+        let record: crate::model::akr::AkrRecord =
+            serde_json::from_slice(&akrs[k].read("akr.json")?).map_err(|e| failed(&e))?;
+        let akr_dir = akrs[k].file("akr.json")?.parent().unwrap_or(std::path::Path::new(".")).to_path_buf();
+        let problems = crate::planning::problem::from_files(
+            &akr_dir,
+            spheres[k].file("spheres.json")?,
+            robot_spheres.file("spheres.json")?,
+            fields[k].file("esdf.json")?,
+            fields[k].file("esdf.f32")?,
+        )?;
+        let set: TrajectorySet =
+            serde_json::from_slice(&trajs[k].read("trajectories.json")?).map_err(|e| failed(&e))?;
+        let r = record.base + record.arm;
+        if k == 0 {
+            joints.extend_from_slice(&record.joints[..r]);
+            vel.extend_from_slice(&record.velocity[..r]);
+            acc.extend_from_slice(&record.acceleration[..r]);
+        } else if record.joints[..r] != joints[..r] {
+            return Err(StageError::Failed(format!(
+                "step {k}'s AKR moves other robot joints than step 0's ({:?} against {:?})",
+                &record.joints[..r],
+                &joints[..r]
+            )));
+        }
+        if (set.dt_s - cfg.dt_s).abs() > 1e-12 {
+            return Err(StageError::Failed(format!(
+                "step {k} was timed at {} s, the sequence at {} s",
+                set.dt_s, cfg.dt_s
+            )));
+        }
+        let layout = StepLayout { robot: r, object_offset: joints.len(), object_dofs: record.object };
+        joints.extend(record.joints[r..].iter().map(|j| format!("step{k}/{j}")));
+        vel.extend_from_slice(&record.velocity[r..]);
+        acc.extend_from_slice(&record.acceleration[r..]);
+        steps.push(Step { problems, set, layout });
+    }
+    let o = join(&steps, &vel, &acc, cfg);
+    let set = TrajectorySet {
+        joints,
+        dt_s: cfg.dt_s,
+        attempted: o.attempted,
+        valid: o.trajectories.len(),
+        rejected: o.rejected,
+        iterations: o.iterations,
+        trajectories: o.trajectories,
+        steps: steps.into_iter().map(|s| s.layout).collect(),
+    };
+    crate::planning::trajopt::write_trajectories(out, &set, true)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::planning::trajopt::Segment;
+
+    #[test]
+    fn a_trajectory_cut_at_its_segments_joins_back_into_itself() {
+        // Released, held, released (a pick); samples are their own index.
+        let positions: Vec<Vec<f64>> = (0..10).map(|i| vec![i as f64 * 1e-3]).collect();
+        let seg = |first_sample, grasp| Segment { first_sample, grasp, object_state: None, step: 0 };
+        let t = Trajectory {
+            grasp: 2,
+            pair: [0, 0],
+            positions: positions.clone(),
+            metrics: Metrics::default(),
+            segments: vec![seg(0, None), seg(3, Some(2)), seg(7, None)],
+            parts: Vec::new(),
+        };
+        let cut = stretches(&t);
+        let firsts: Vec<f64> = cut.iter().map(|(x, _)| x[0][0] * 1e3).collect();
+        assert_eq!(firsts, [0.0, 3.0, 6.0], "a release starts at the held stretch's last sample");
+        let cfg = TrajConfig {
+            steps: 8,
+            iterations: 10,
+            margin_m: 0.01,
+            dt_s: 0.05,
+            max_tip_translation_m: 0.01,
+            max_tip_rotation_rad: 0.05,
+        };
+        let parts: Vec<Part<'_>> = cut.iter().map(|(x, g)| Part { samples: x, grasp: *g, step: 0 }).collect();
+        let (x, segments) = concat_parts(&[10.0], &[1000.0], &parts, None, &cfg).unwrap();
+        assert_eq!(x, positions);
+        assert_eq!(segments, t.segments);
+    }
+
+    #[test]
+    fn a_step_layout_projects_and_lifts() {
+        let l = StepLayout { robot: 2, object_offset: 3, object_dofs: 1 };
+        let x = [1.0, 2.0, 3.0, 4.0];
+        assert_eq!(l.project(&x), [1.0, 2.0, 4.0]);
+        assert_eq!(l.lift(&x, &[5.0, 6.0, 7.0]), [5.0, 6.0, 3.0, 7.0]);
+    }
+}

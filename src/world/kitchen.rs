@@ -1,0 +1,808 @@
+//! Procedural kitchens: floor, walls, counters along the walls, an island, a table, wall
+//! cabinets, an open shelf and appliances, with the pipeline's articulated objects embedded
+//! along the back wall, facing open floor; and the `generate_scene` stage.
+//!
+//! One knob, `confinement` in [0, 1], moves a kitchen from open (0: a large room, counters
+//! far from the target, no island) to tight (1: a small room, a fridge beside the target, an
+//! island an aisle's width in front of it, counters on three walls). The paper's benchmark of six
+//! scenes is `confinement = (k - 1) / 5` for k = 1..6 ([`benchmark_confinement`]).
+//!
+//! Rigid objects embedded with `surface` rest on a counter-height support surface (a counter,
+//! the island or the table; [`RIGID_SURFACE_MAX_M`]) in their preferred stable pose, clear of
+//! every solid.
+//!
+//! Layout (world frame, metres): the room spans x in [-W/2, W/2], y in [-D/2, D/2], the floor's
+//! top is z = 0, the back wall's inner face is y = D/2. Embedded objects stand (or hang) with
+//! their back against the back wall and their front (+x of the object's frame) facing -y.
+//!
+//! Invariants:
+//! - Output bytes are a pure function of (seed, confinement, the embedded objects' files,
+//!   [`GENERATOR_VERSION`]).
+//! - Every solid lies inside the room; no two of the generated solids overlap, and none overlaps
+//!   an embedded object's bounding box.
+//! - `kitchen.json` records the free floor area (floor not under any solid that reaches below
+//!   [`BLOCKING_BELOW_M`]) and, per embedded handle, whether a robot base disc of
+//!   [`BASE_RADIUS_M`] can stand clear of everything within [`REACH_M`] of it.
+
+use crate::base::rng::Rng;
+use crate::engine::stage::{Job, OutputDir, Stage, StageError, StageKind};
+use crate::model::mesh::{Rgba, TriMesh};
+use crate::world::rigid::Surface;
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+use std::fmt::Write as _;
+
+/// Bumped whenever a kitchen's bytes change.
+pub const GENERATOR_VERSION: u32 = 3;
+/// Highest support surface (m) a rigid object is put on: counters, the island and the table
+/// (0.75-0.9 m), not the wall shelves (1.43 m).
+pub const RIGID_SURFACE_MAX_M: f64 = 1.2;
+/// Solids whose bottom is below this height block the floor (a mobile base's height), metres.
+pub const BLOCKING_BELOW_M: f64 = 0.5;
+/// Radius of the disc a mobile base needs to stand, metres (summit_xl's half diagonal plus a
+/// margin).
+pub const BASE_RADIUS_M: f64 = 0.42;
+/// Horizontal reach from a base's centre to a handle, metres: (nearest, farthest).
+pub const REACH_M: (f64, f64) = (0.35, 1.05);
+/// Floor grid cell used for areas, metres.
+pub const CELL_M: f64 = 0.02;
+/// Heights a handle must lie between to be reached from the floor, metres.
+pub const HANDLE_HEIGHT_M: (f64, f64) = (0.15, 1.7);
+/// Wall thickness and height, metres.
+const WALL_T: f64 = 0.1;
+const WALL_H: f64 = 2.5;
+const COUNTER_D: f64 = 0.6;
+const COUNTER_H: f64 = 0.9;
+
+/// The confinement of benchmark kitchen `k` (1 = open ... 6 = tight).
+pub fn benchmark_confinement(k: u32) -> f64 {
+    (k.clamp(1, 6) - 1) as f64 / 5.0
+}
+
+/// How an embedded object is mounted.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Mount {
+    /// Stands on the floor against the back wall.
+    Floor,
+    /// Hangs on the back wall, its bottom at `wall_mount_m`, open floor beneath.
+    Wall,
+    /// Stands on a counter against the back wall.
+    Counter,
+    /// A rigid object resting on one of the kitchen's support surfaces (counter tops, the
+    /// island, the table, the shelf), in a stable pose, clear of everything else.
+    Surface,
+}
+
+/// An object to embed: its pipeline name, mount, bounds at its zero state (object frame) and
+/// its handles' centres (object frame).
+#[derive(Clone, Debug)]
+pub struct Embed {
+    pub name: String,
+    pub mount: Mount,
+    pub bounds: (Point3<f64>, Point3<f64>),
+    pub handles: Vec<(String, Point3<f64>)>,
+    /// A rigid object's closed mesh and resting poses (needed for [`Mount::Surface`]).
+    pub rigid: Option<(TriMesh, Vec<crate::world::rigid::StablePose>)>,
+}
+
+impl Embed {
+    /// The embedding of a URDF model at its zero state (handles: links named `*handle*` or
+    /// `*nob*`, or every link with geometry on a movable joint's subtree when none is named so).
+    pub fn of_model(name: &str, mount: Mount, model: &crate::model::kinematics::Model) -> Result<Embed, String> {
+        let poses = model.fk(&vec![0.0; model.dof()]).map_err(|e| e.to_string())?;
+        let mut lo = Point3::new(f64::INFINITY, f64::INFINITY, f64::INFINITY);
+        let mut hi = -lo;
+        let mut handles = Vec::new();
+        for (li, l) in model.links.iter().enumerate() {
+            let geoms = if l.collisions.is_empty() { &l.visuals } else { &l.collisions };
+            if let Some(mut m) = crate::model::object::merge(&l.name, geoms).map_err(|e| e.to_string())? {
+                m.transform(&poses[li]);
+                if let Some((a, b)) = m.bounds() {
+                    lo = lo.inf(&a);
+                    hi = hi.sup(&b);
+                    if l.name.contains("handle") || l.name.contains("nob") {
+                        handles.push((l.name.clone(), nalgebra::center(&a, &b)));
+                    }
+                }
+            }
+        }
+        if !lo.x.is_finite() {
+            return Err(format!("object `{name}` has no geometry"));
+        }
+        Ok(Embed { name: name.into(), mount, bounds: (lo, hi), handles, rigid: None })
+    }
+}
+
+/// What a kitchen is made from.
+#[derive(Clone, Debug)]
+pub struct KitchenSpec {
+    pub name: String,
+    pub seed: u64,
+    /// 0 (open) to 1 (tight).
+    pub confinement: f64,
+    /// Height of a wall-mounted object's bottom above the floor, metres.
+    pub wall_mount_m: f64,
+    pub embed: Vec<Embed>,
+}
+
+/// A solid box of the kitchen.
+#[derive(Clone, Debug, PartialEq)]
+pub struct KBox {
+    pub name: String,
+    pub centre: Vector3<f64>,
+    pub size: Vector3<f64>,
+    pub rgba: Rgba,
+}
+
+impl KBox {
+    fn lo(&self) -> Vector3<f64> {
+        self.centre - self.size / 2.0
+    }
+    fn hi(&self) -> Vector3<f64> {
+        self.centre + self.size / 2.0
+    }
+}
+
+/// A handle of an embedded object and whether a base can reach it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct HandleReach {
+    pub object: String,
+    pub link: String,
+    /// World position, metres.
+    pub xyz: [f64; 3],
+    pub reachable: bool,
+    /// Horizontal distance to the nearest cell a base can stand on, metres.
+    pub nearest_standing_m: f64,
+}
+
+/// Area metrics of a kitchen (what `kitchen.json` records).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Metrics {
+    pub room_m: [f64; 2],
+    /// Floor not covered by anything that reaches below [`BLOCKING_BELOW_M`], m^2.
+    pub free_floor_m2: f64,
+    /// Floor where a base disc of [`BASE_RADIUS_M`] fits, m^2.
+    pub standing_m2: f64,
+    pub handles: Vec<HandleReach>,
+}
+
+/// A generated kitchen.
+#[derive(Clone, Debug)]
+pub struct Kitchen {
+    pub spec_name: String,
+    pub seed: u64,
+    pub confinement: f64,
+    pub boxes: Vec<KBox>,
+    /// Static appliances as meshes in the world frame.
+    pub meshes: Vec<(String, TriMesh)>,
+    /// Embedded objects: name, pose of the root link, mount.
+    pub objects: Vec<(String, Isometry3<f64>, Mount)>,
+    pub surfaces: Vec<Surface>,
+    pub metrics: Metrics,
+}
+
+fn lerp(a: f64, b: f64, t: f64) -> f64 {
+    a + (b - a) * t
+}
+
+const WORKTOPS: [Rgba; 4] =
+    [[0.25, 0.25, 0.27, 1.0], [0.62, 0.48, 0.33, 1.0], [0.85, 0.85, 0.82, 1.0], [0.40, 0.42, 0.45, 1.0]];
+const FRONTS: [Rgba; 5] = [
+    [0.93, 0.93, 0.91, 1.0],
+    [0.26, 0.33, 0.40, 1.0],
+    [0.55, 0.36, 0.22, 1.0],
+    [0.36, 0.45, 0.34, 1.0],
+    [0.70, 0.72, 0.68, 1.0],
+];
+const WALL: Rgba = [0.88, 0.86, 0.82, 1.0];
+const FLOOR: Rgba = [0.58, 0.47, 0.36, 1.0];
+
+fn pick<T: Copy>(rng: &mut Rng, xs: &[T]) -> T {
+    xs[(rng.next_f64() * xs.len() as f64) as usize % xs.len()]
+}
+
+/// The yaw that turns an object's front (+x) to face -y: -pi/2.
+const FACING_ROOM: f64 = -std::f64::consts::FRAC_PI_2;
+
+/// Lays out a kitchen (no file is read or written).
+pub fn generate(spec: &KitchenSpec) -> Kitchen {
+    let c = spec.confinement.clamp(0.0, 1.0);
+    let mut rng = Rng::derive(spec.seed, 0x4b17_c4e7);
+    let w = lerp(6.0, 3.4, c) + rng.uniform(-0.15, 0.15);
+    let d = lerp(5.0, 3.2, c) + rng.uniform(-0.15, 0.15);
+    let worktop = pick(&mut rng, &WORKTOPS);
+    let front = pick(&mut rng, &FRONTS);
+    let mut boxes = Vec::new();
+    let bx = |name: &str, lo: [f64; 3], hi: [f64; 3], rgba: Rgba| {
+        let (lo, hi) = (Vector3::from(lo), Vector3::from(hi));
+        KBox { name: name.into(), centre: (lo + hi) / 2.0, size: hi - lo, rgba }
+    };
+    boxes.push(bx(
+        "floor",
+        [-w / 2.0 - WALL_T, -d / 2.0 - WALL_T, -0.1],
+        [w / 2.0 + WALL_T, d / 2.0 + WALL_T, 0.0],
+        FLOOR,
+    ));
+    boxes.push(bx("wall_back", [-w / 2.0 - WALL_T, d / 2.0, 0.0], [w / 2.0 + WALL_T, d / 2.0 + WALL_T, WALL_H], WALL));
+    boxes.push(bx(
+        "wall_front",
+        [-w / 2.0 - WALL_T, -d / 2.0 - WALL_T, 0.0],
+        [w / 2.0 + WALL_T, -d / 2.0, WALL_H],
+        WALL,
+    ));
+    boxes.push(bx("wall_left", [-w / 2.0 - WALL_T, -d / 2.0, 0.0], [-w / 2.0, d / 2.0, WALL_H], WALL));
+    boxes.push(bx("wall_right", [w / 2.0, -d / 2.0, 0.0], [w / 2.0 + WALL_T, d / 2.0, WALL_H], WALL));
+
+    // The embedded row along the back wall, centred near the middle.
+    let gap = 0.02;
+    let row_embeds: Vec<&Embed> = spec.embed.iter().filter(|e| e.mount != Mount::Surface).collect();
+    let widths: Vec<f64> = row_embeds.iter().map(|e| e.bounds.1.y - e.bounds.0.y).collect();
+    let row: f64 = widths.iter().sum::<f64>() + gap * widths.len().saturating_sub(1) as f64;
+    let slack = (w / 2.0 - row / 2.0 - 1.0).max(0.0) * 0.5;
+    let row_lo = rng.uniform(-slack, slack) - row / 2.0;
+    let mut objects = Vec::new();
+    let mut x = row_lo;
+    let mut row_depth: f64 = COUNTER_D;
+    let mut embedded_boxes: Vec<(Vector3<f64>, Vector3<f64>)> = Vec::new();
+    let mut surfaces = Vec::new();
+    for (e, &ew) in row_embeds.iter().zip(&widths) {
+        let (lo, hi) = e.bounds;
+        let z = match e.mount {
+            Mount::Floor => -lo.z,
+            Mount::Wall => spec.wall_mount_m - lo.z,
+            Mount::Counter | Mount::Surface => COUNTER_H - lo.z,
+        };
+        // Object frame to world: rotate by FACING_ROOM (x -> -y, y -> x), back (min x) on the wall.
+        let t = Vector3::new(x - lo.y, d / 2.0 + lo.x, z);
+        let pose = Isometry3::from_parts(
+            Translation3::from(t),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), FACING_ROOM),
+        );
+        let depth = hi.x - lo.x;
+        row_depth = row_depth.max(depth);
+        let wlo = Vector3::new(x, d / 2.0 - depth, z + lo.z);
+        let whi = Vector3::new(x + ew, d / 2.0, z + hi.z);
+        embedded_boxes.push((wlo, whi));
+        if e.mount == Mount::Counter {
+            boxes.push(bx(
+                &format!("counter_under_{}", e.name),
+                [x - 0.01, d / 2.0 - COUNTER_D, 0.0],
+                [x + ew + 0.01, d / 2.0, COUNTER_H],
+                front,
+            ));
+        } else if e.mount == Mount::Floor && hi.z - lo.z < 0.95 {
+            // A worktop over a base unit.
+            let top = (hi.z - lo.z).max(COUNTER_H - 0.03) + 0.005;
+            boxes.push(bx(
+                &format!("worktop_over_{}", e.name),
+                [x - 0.01, d / 2.0 - depth.max(COUNTER_D) - 0.02, top],
+                [x + ew + 0.01, d / 2.0, top + 0.03],
+                worktop,
+            ));
+            surfaces.push(Surface {
+                name: format!("worktop_over_{}", e.name),
+                centre: [x + ew / 2.0, d / 2.0 - depth.max(COUNTER_D) / 2.0, top + 0.03],
+                size: [ew, depth.max(COUNTER_D)],
+            });
+        }
+        objects.push((e.name.clone(), pose, e.mount));
+        x += ew + gap;
+    }
+    let row_hi = x - gap;
+    let (row_lo, row_hi) = if row_embeds.is_empty() { (-0.3, 0.3) } else { (row_lo, row_hi) };
+
+    // Counters along the back wall, beside the row, with an open gap next to it that closes
+    // with confinement; a fridge at one end once the kitchen is not open.
+    let side_gap = lerp(1.1, 0.05, c);
+    let fridge_side = if rng.next_f64() < 0.5 { -1.0 } else { 1.0 };
+    let fridge_near = c >= 0.7;
+    let mut meshes = Vec::new();
+    let mut runs: Vec<(f64, f64)> = Vec::new();
+    for side in [-1.0, 1.0] {
+        let (a, b) = if side < 0.0 { (-w / 2.0, row_lo - side_gap) } else { (row_hi + side_gap, w / 2.0) };
+        if b - a < 0.3 {
+            continue;
+        }
+        let (mut a, mut b) = (a, b);
+        if c >= 0.3 && side == fridge_side && b - a >= 0.8 {
+            let fw = 0.72;
+            let fx = if fridge_near == (side < 0.0) { b - fw / 2.0 } else { a + fw / 2.0 };
+            if fridge_near == (side < 0.0) {
+                b -= fw + 0.02;
+            } else {
+                a += fw + 0.02;
+            }
+            let r = crate::world::procgen::Params { width_m: Some(0.7), depth_m: Some(0.66), ..Default::default() }
+                .resolve(crate::world::procgen::Family::Fridge, spec.seed)
+                .expect("fridge parameters are in range");
+            let fridge = crate::world::procgen::generate("fridge", &r);
+            let mut m = fridge.merged_at_zero();
+            let back = m.bounds().map(|(lo, _)| lo.x).unwrap_or(-0.33);
+            m.transform(&Isometry3::from_parts(
+                Translation3::new(fx, d / 2.0 + back, 0.0),
+                UnitQuaternion::from_axis_angle(&Vector3::z_axis(), FACING_ROOM),
+            ));
+            meshes.push(("fridge".to_string(), m));
+        }
+        if b - a >= 0.3 {
+            runs.push((a, b));
+        }
+    }
+    let shelf_run =
+        if runs.is_empty() { usize::MAX } else { (rng.next_f64() * runs.len() as f64) as usize % runs.len() };
+    for (i, &(a, b)) in runs.iter().enumerate() {
+        let n = format!("counter_back_{i}");
+        boxes.push(bx(&n, [a, d / 2.0 - COUNTER_D, 0.0], [b, d / 2.0, COUNTER_H - 0.03], front));
+        boxes.push(bx(
+            &format!("{n}_top"),
+            [a, d / 2.0 - COUNTER_D - 0.02, COUNTER_H - 0.03],
+            [b, d / 2.0, COUNTER_H],
+            worktop,
+        ));
+        surfaces.push(Surface {
+            name: format!("{n}_top"),
+            centre: [(a + b) / 2.0, d / 2.0 - COUNTER_D / 2.0, COUNTER_H],
+            size: [b - a, COUNTER_D],
+        });
+        if i == shelf_run {
+            // An open shelf instead of wall cabinets over this run.
+            boxes.push(bx(&format!("shelf_{i}"), [a, d / 2.0 - 0.28, 1.40], [b, d / 2.0, 1.43], worktop));
+            surfaces.push(Surface {
+                name: format!("shelf_{i}"),
+                centre: [(a + b) / 2.0, d / 2.0 - 0.14, 1.43],
+                size: [b - a, 0.28],
+            });
+        } else {
+            boxes.push(bx(&format!("upper_cabinet_{i}"), [a, d / 2.0 - 0.35, 1.45], [b, d / 2.0, 2.15], front));
+        }
+    }
+
+    // Counters along the side walls: one from c = 0.4, both from c = 0.75.
+    let side_len = lerp(1.4, 2.4, c).min(d - row_depth - 1.2);
+    let first_side = if rng.next_f64() < 0.5 { -1.0 } else { 1.0 };
+    for (k, side) in [first_side, -first_side].into_iter().enumerate() {
+        if (k == 0 && c < 0.4) || (k == 1 && c < 0.75) || side_len < 0.5 {
+            continue;
+        }
+        let y1 = d / 2.0 - row_depth.max(0.75) - 0.05;
+        let y0 = y1 - side_len;
+        let (x0, x1) = if side < 0.0 { (-w / 2.0, -w / 2.0 + COUNTER_D) } else { (w / 2.0 - COUNTER_D, w / 2.0) };
+        // Keep clear of the row and the fridge.
+        if x1 > row_lo - 0.05 && x0 < row_hi + 0.05 {
+            continue;
+        }
+        let n = format!("counter_side_{k}");
+        boxes.push(bx(&n, [x0, y0, 0.0], [x1, y1, COUNTER_H - 0.03], front));
+        boxes.push(bx(&format!("{n}_top"), [x0, y0, COUNTER_H - 0.03], [x1, y1, COUNTER_H], worktop));
+        surfaces.push(Surface {
+            name: format!("{n}_top"),
+            centre: [(x0 + x1) / 2.0, (y0 + y1) / 2.0, COUNTER_H],
+            size: [x1 - x0, y1 - y0],
+        });
+    }
+
+    // An island an aisle in front of the row.
+    if c >= 0.15 {
+        let aisle = lerp(2.3, 1.05, c);
+        let len = lerp(1.2, 2.4, c).min(w - 1.6);
+        let depth = lerp(0.8, 1.0, c);
+        let y1 = d / 2.0 - row_depth - aisle;
+        let y0 = y1 - depth;
+        let cx = (row_lo + row_hi) / 2.0 + rng.uniform(-0.3, 0.3) * (1.0 - c);
+        let (x0, x1) = ((cx - len / 2.0).max(-w / 2.0 + 0.8), (cx + len / 2.0).min(w / 2.0 - 0.8));
+        if y0 > -d / 2.0 + 0.8 && x1 - x0 > 0.6 {
+            boxes.push(bx("island", [x0, y0, 0.0], [x1, y1, COUNTER_H - 0.03], front));
+            boxes.push(bx("island_top", [x0, y0, COUNTER_H - 0.03], [x1, y1, COUNTER_H], worktop));
+            surfaces.push(Surface {
+                name: "island_top".into(),
+                centre: [(x0 + x1) / 2.0, (y0 + y1) / 2.0, COUNTER_H],
+                size: [x1 - x0, y1 - y0],
+            });
+        }
+    }
+
+    // A table near the front wall in the middle range of confinement.
+    if (0.1..=0.65).contains(&c) {
+        let (tw, td, th) = (1.2, 0.8, 0.75);
+        let cx = rng.uniform(-w / 2.0 + 1.0, w / 2.0 - 1.0);
+        let cy = -d / 2.0 + 0.6 + td / 2.0;
+        let (x0, x1, y0, y1) = (cx - tw / 2.0, cx + tw / 2.0, cy - td / 2.0, cy + td / 2.0);
+        let clear = boxes
+            .iter()
+            .filter(|b| b.name.starts_with("island") || b.name.starts_with("counter_side"))
+            .all(|b| x1 <= b.lo().x || x0 >= b.hi().x || y1 <= b.lo().y - 0.6 || y0 >= b.hi().y + 0.6);
+        if clear {
+            boxes.push(bx("table_top", [x0, y0, th - 0.04], [x1, y1, th], worktop));
+            for (i, (lx, ly)) in
+                [(x0, y0), (x1 - 0.05, y0), (x0, y1 - 0.05), (x1 - 0.05, y1 - 0.05)].into_iter().enumerate()
+            {
+                boxes.push(bx(&format!("table_leg_{i}"), [lx, ly, 0.0], [lx + 0.05, ly + 0.05, th - 0.04], worktop));
+            }
+            surfaces.push(Surface { name: "table_top".into(), centre: [cx, cy, th], size: [tw, td] });
+        }
+    }
+
+    // Rigid objects go on the surfaces, clear of every solid and of each other.
+    let mut obstacles: Vec<(Point3<f64>, Point3<f64>)> =
+        boxes.iter().filter(|b| b.name != "floor").map(|b| (Point3::from(b.lo()), Point3::from(b.hi()))).collect();
+    obstacles.extend(meshes.iter().filter_map(|(_, m)| m.bounds()));
+    obstacles.extend(embedded_boxes.iter().map(|(a, b)| (Point3::from(*a), Point3::from(*b))));
+    // Only counter-height surfaces: the wall shelves are out of a mobile manipulator's reach.
+    let within_reach: Vec<Surface> = surfaces.iter().filter(|s| s.centre[2] <= RIGID_SURFACE_MAX_M).cloned().collect();
+    for (i, e) in spec.embed.iter().enumerate().filter(|(_, e)| e.mount == Mount::Surface) {
+        let Some((mesh, stable)) = &e.rigid else { continue };
+        if let Some((_, pose)) = crate::world::rigid::placements_of(
+            mesh,
+            stable,
+            &within_reach,
+            &obstacles,
+            1,
+            spec.seed ^ (0x5u64 << 32) ^ i as u64,
+        )
+        .into_iter()
+        .next()
+        {
+            let mut m = mesh.clone();
+            m.transform(&pose);
+            obstacles.extend(m.bounds());
+            objects.push((e.name.clone(), pose, Mount::Surface));
+        }
+    }
+
+    let mut k = Kitchen {
+        spec_name: spec.name.clone(),
+        seed: spec.seed,
+        confinement: c,
+        boxes,
+        meshes,
+        objects,
+        surfaces,
+        metrics: Metrics { room_m: [w, d], free_floor_m2: 0.0, standing_m2: 0.0, handles: Vec::new() },
+    };
+    k.metrics = k.measure(spec, &embedded_boxes);
+    k
+}
+
+/// Distance from point (x, y) to an axis-aligned rectangle (0 inside).
+fn rect_distance(x: f64, y: f64, lo: (f64, f64), hi: (f64, f64)) -> f64 {
+    let dx = (lo.0 - x).max(0.0).max(x - hi.0);
+    let dy = (lo.1 - y).max(0.0).max(y - hi.1);
+    dx.hypot(dy)
+}
+
+impl Kitchen {
+    /// Footprints (x/y rectangles) of everything that blocks the floor.
+    pub fn footprints(&self, embedded: &[(Vector3<f64>, Vector3<f64>)]) -> Vec<((f64, f64), (f64, f64))> {
+        let mut out: Vec<((f64, f64), (f64, f64))> = Vec::new();
+        for b in self.boxes.iter().filter(|b| b.name != "floor") {
+            let (lo, hi) = (b.lo(), b.hi());
+            if lo.z < BLOCKING_BELOW_M {
+                out.push(((lo.x, lo.y), (hi.x, hi.y)));
+            }
+        }
+        for (_, m) in &self.meshes {
+            if let Some((lo, hi)) = m.bounds()
+                && lo.z < BLOCKING_BELOW_M
+            {
+                out.push(((lo.x, lo.y), (hi.x, hi.y)));
+            }
+        }
+        for (lo, hi) in embedded {
+            if lo.z < BLOCKING_BELOW_M {
+                out.push(((lo.x, lo.y), (hi.x, hi.y)));
+            }
+        }
+        out
+    }
+
+    fn measure(&self, spec: &KitchenSpec, embedded: &[(Vector3<f64>, Vector3<f64>)]) -> Metrics {
+        let [w, d] = self.metrics.room_m;
+        let rects = self.footprints(embedded);
+        let (nx, ny) = ((w / CELL_M) as usize, (d / CELL_M) as usize);
+        let mut free = 0usize;
+        let mut standing: Vec<(f64, f64)> = Vec::new();
+        for iy in 0..ny {
+            for ix in 0..nx {
+                let (x, y) = (-w / 2.0 + (ix as f64 + 0.5) * CELL_M, -d / 2.0 + (iy as f64 + 0.5) * CELL_M);
+                let dist = rects.iter().map(|(lo, hi)| rect_distance(x, y, *lo, *hi)).fold(f64::INFINITY, f64::min);
+                let dist = dist.min(x + w / 2.0).min(w / 2.0 - x).min(y + d / 2.0).min(d / 2.0 - y);
+                if dist > 0.0 {
+                    free += 1;
+                }
+                if dist >= BASE_RADIUS_M {
+                    standing.push((x, y));
+                }
+            }
+        }
+        let mut handles = Vec::new();
+        for (name, pose, _) in &self.objects {
+            let Some(e) = spec.embed.iter().find(|e| &e.name == name) else { continue };
+            for (link, p) in &e.handles {
+                let wp = pose * p;
+                let nearest = standing.iter().map(|(x, y)| (x - wp.x).hypot(y - wp.y)).fold(f64::INFINITY, f64::min);
+                let reachable = (HANDLE_HEIGHT_M.0..=HANDLE_HEIGHT_M.1).contains(&wp.z)
+                    && standing.iter().any(|(x, y)| (REACH_M.0..=REACH_M.1).contains(&(x - wp.x).hypot(y - wp.y)));
+                handles.push(HandleReach {
+                    object: name.clone(),
+                    link: link.clone(),
+                    xyz: [wp.x, wp.y, wp.z],
+                    reachable,
+                    nearest_standing_m: nearest,
+                });
+            }
+        }
+        let cell = CELL_M * CELL_M;
+        Metrics {
+            room_m: [w, d],
+            free_floor_m2: free as f64 * cell,
+            standing_m2: standing.len() as f64 * cell,
+            handles,
+        }
+    }
+
+    /// The scene file (format 2); embedded objects reference `objects/<name>/object.urdf`.
+    pub fn scene_toml(&self) -> String {
+        let mut s = String::new();
+        let v3 = |v: &[f64]| format!("[{}]", v.iter().map(|x| format!("{x:?}")).collect::<Vec<_>>().join(", "));
+        let _ = writeln!(
+            s,
+            "# Generated by automoma's kitchen generator (version {GENERATOR_VERSION}): seed {}, confinement {}.",
+            self.seed, self.confinement
+        );
+        let _ = writeln!(
+            s,
+            "# Scene format 2 (see src/scene.rs); metres, radians, z up; the back wall's inner face is y = {:?}.",
+            self.metrics.room_m[1] / 2.0
+        );
+        let _ = writeln!(s, "format = 2\nname = \"{}\"", self.spec_name);
+        for b in &self.boxes {
+            let rgba = b.rgba.map(|x| x as f64);
+            let _ = writeln!(
+                s,
+                "\n[[box]]\nname = \"{}\"\ncentre = {}\nsize = {}\nrgba = {}",
+                b.name,
+                v3(b.centre.as_slice()),
+                v3(b.size.as_slice()),
+                v3(&rgba)
+            );
+        }
+        for (n, _) in &self.meshes {
+            let _ = writeln!(s, "\n[[mesh]]\nname = \"{n}\"\nfile = \"meshes/{n}.obj\"");
+        }
+        for (n, pose, _) in &self.objects {
+            let t = pose.translation.vector;
+            let rpy = crate::model::kinematics::rpy_of(&pose.rotation);
+            let _ = writeln!(
+                s,
+                "\n[[object]]\nname = \"{n}\"\nxyz = {}\nrpy = {}\nurdf = \"objects/{n}/object.urdf\"",
+                v3(t.as_slice()),
+                v3(&rpy)
+            );
+        }
+        for sf in &self.surfaces {
+            let _ = writeln!(
+                s,
+                "\n[[surface]]\nname = \"{}\"\ncentre = {}\nsize = {}",
+                sf.name,
+                v3(&sf.centre),
+                v3(&sf.size)
+            );
+        }
+        s
+    }
+
+    /// Writes `scene.toml`, `meshes/*.obj|.mtl`, `kitchen.json` and `SOURCE.txt` (embedded
+    /// objects' files are the caller's to copy).
+    pub fn write(&self, out: &OutputDir) -> Result<(), StageError> {
+        out.write("scene.toml", self.scene_toml().as_bytes())?;
+        for (n, m) in &self.meshes {
+            crate::model::object::write_mesh(out, n, m)?;
+        }
+        let record = serde_json::json!({ "generator": "kitchen", "version": GENERATOR_VERSION, "seed": self.seed, "confinement": self.confinement,
+            "objects": self.objects.iter().map(|(n, _, m)| serde_json::json!({ "name": n, "mount": m })).collect::<Vec<_>>(), "metrics": self.metrics });
+        out.write("kitchen.json", serde_json::to_string_pretty(&record).expect("json").as_bytes())?;
+        out.write("SOURCE.txt", format!("Generated by automoma's kitchen generator (version {GENERATOR_VERSION}) with seed {} and confinement {}.\nEverything here but objects/ was computed by automoma; released under the Apache License, Version 2.0, like automoma.\nobjects/ holds copies of the pipeline's scaled objects; their own licences and provenance ship beside them in a dataset's assets/.\n", self.seed, self.confinement).as_bytes())
+    }
+}
+
+/// One object a generated scene embeds, as the plan passes it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EmbedParam {
+    pub name: String,
+    pub mount: Mount,
+}
+
+/// The `generate_scene` stage: inputs of role `object` (`scale_object` artefacts, in the order
+/// of the `objects` parameter); parameters `name` (the scene's), `seed`, `confinement`, `wall_mount_m` and `objects`
+/// (name and mount of each). Writes the kitchen and copies each embedded object's files to
+/// `objects/<name>/`.
+pub struct GenerateSceneStage;
+
+impl Stage for GenerateSceneStage {
+    fn kind(&self) -> StageKind {
+        StageKind::GenerateScene
+    }
+    fn version(&self) -> u32 {
+        GENERATOR_VERSION
+    }
+    fn run(&self, job: &Job<'_>, out: &OutputDir) -> Result<(), StageError> {
+        let seed: u64 = job.param("seed")?;
+        let confinement: f64 = job.param("confinement")?;
+        let wall_mount_m: f64 = job.param("wall_mount_m")?;
+        let objects: Vec<EmbedParam> = job.param("objects")?;
+        let inputs: Vec<_> = job.inputs_with_role("object").collect();
+        if inputs.len() != objects.len() {
+            return Err(StageError::Failed(format!(
+                "{} objects to embed but {} object inputs",
+                objects.len(),
+                inputs.len()
+            )));
+        }
+        let mut embed = Vec::new();
+        for (o, i) in objects.iter().zip(&inputs) {
+            let model = crate::model::kinematics::Model::from_urdf_file(i.file("object.urdf")?)
+                .map_err(|e| StageError::Failed(e.to_string()))?;
+            let mut e = Embed::of_model(&o.name, o.mount, &model).map_err(StageError::Failed)?;
+            if o.mount == Mount::Surface {
+                if !i.files.iter().any(|(n, _)| n == "stable.json") {
+                    return Err(StageError::Failed(format!(
+                        "object `{}` has no stable.json: only rigid objects (generator box, can, bottle, mug, bowl or mesh) rest on surfaces",
+                        o.name
+                    )));
+                }
+                let stable: Vec<crate::world::rigid::StablePose> = serde_json::from_slice(&i.read("stable.json")?)
+                    .map_err(|e| StageError::Failed(format!("{}: stable.json: {e}", o.name)))?;
+                let mesh = crate::model::object::merge("body", &model.links[model.root].collisions)
+                    .map_err(|e| StageError::Failed(e.to_string()))?
+                    .ok_or_else(|| StageError::Failed(format!("object `{}` has no collision mesh", o.name)))?;
+                e.rigid = Some((mesh, stable));
+            }
+            embed.push(e);
+            for (n, p) in &i.files {
+                let bytes = std::fs::read(p).map_err(|e| StageError::io(p, e))?;
+                out.write(&format!("objects/{}/{n}", o.name), &bytes)?;
+            }
+        }
+        let name: String = job.param("name")?;
+        let k = generate(&KitchenSpec { name, seed, confinement, wall_mount_m, embed });
+        for o in objects.iter().filter(|o| o.mount == Mount::Surface) {
+            if !k.objects.iter().any(|(n, _, _)| n == &o.name) {
+                return Err(StageError::Failed(format!(
+                    "no support surface of this kitchen has room for `{}`",
+                    o.name
+                )));
+            }
+        }
+        k.write(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn wall_cabinet() -> Embed {
+        let r =
+            crate::world::procgen::Params::default().resolve(crate::world::procgen::Family::WallCabinet, 1).unwrap();
+        let g = crate::world::procgen::generate("wall_cabinet", &r);
+        let m = g.merged_at_zero();
+        let (lo, hi) = m.bounds().unwrap();
+        let handles = g
+            .handles()
+            .iter()
+            .map(|h| {
+                let li = g.links.iter().position(|l| l.name == h.link).unwrap();
+                let hm = g.link_mesh_at_zero(li);
+                let (a, b) = hm.bounds().unwrap();
+                (h.link.clone(), nalgebra::center(&a, &b))
+            })
+            .collect();
+        Embed { name: "wall_cabinet".into(), mount: Mount::Wall, bounds: (lo, hi), handles, rigid: None }
+    }
+
+    #[test]
+    fn the_six_benchmark_kitchens_shrink_and_keep_the_handle_reachable() {
+        let mut areas = Vec::new();
+        for k in 1..=6 {
+            let spec = KitchenSpec {
+                name: format!("bench-{k}"),
+                seed: 0,
+                confinement: benchmark_confinement(k),
+                wall_mount_m: 1.0,
+                embed: vec![wall_cabinet()],
+            };
+            let kit = generate(&spec);
+            assert!(kit.metrics.handles.iter().all(|h| h.reachable), "kitchen {k}: {:?}", kit.metrics.handles);
+            areas.push(kit.metrics.free_floor_m2);
+            // Same spec, same bytes.
+            assert_eq!(kit.scene_toml(), generate(&spec).scene_toml());
+        }
+        assert!(areas.windows(2).all(|w| w[1] < w[0]), "free floor must shrink: {areas:?}");
+    }
+
+    #[test]
+    fn rigid_objects_find_a_surface_in_every_kitchen() {
+        let mug =
+            crate::world::rigid::Rigid::generate("mug", crate::world::rigid::RigidFamily::Mug, &Default::default(), 3)
+                .unwrap();
+        let (lo, hi) = mug.mesh.bounds().unwrap();
+        let rigid = Embed {
+            name: "mug".into(),
+            mount: Mount::Surface,
+            bounds: (lo, hi),
+            handles: Vec::new(),
+            rigid: Some((mug.mesh.clone(), mug.stable.clone())),
+        };
+        for seed in 0..100 {
+            let c = seed as f64 / 99.0;
+            let kit = generate(&KitchenSpec {
+                name: "k".into(),
+                seed,
+                confinement: c,
+                wall_mount_m: 1.0,
+                embed: vec![wall_cabinet(), rigid.clone()],
+            });
+            let (_, pose, _) = kit
+                .objects
+                .iter()
+                .find(|o| o.0 == "mug")
+                .unwrap_or_else(|| panic!("seed {seed}, confinement {c}: no room for the mug"));
+            assert!((pose.rotation * Vector3::z()).z > 0.999);
+        }
+    }
+
+    #[test]
+    fn generated_solids_do_not_overlap_each_other_or_the_embedded_object() {
+        for seed in 0..20 {
+            for c in [0.0, 0.35, 0.7, 1.0] {
+                let e = wall_cabinet();
+                let kit = generate(&KitchenSpec {
+                    name: "k".into(),
+                    seed,
+                    confinement: c,
+                    wall_mount_m: 1.0,
+                    embed: vec![e.clone()],
+                });
+                let mut boxes: Vec<(String, Vector3<f64>, Vector3<f64>)> = kit
+                    .boxes
+                    .iter()
+                    .filter(|b| !b.name.starts_with("wall_") && b.name != "floor")
+                    .map(|b| (b.name.clone(), b.lo(), b.hi()))
+                    .collect();
+                for (n, m) in &kit.meshes {
+                    let (lo, hi) = m.bounds().unwrap();
+                    boxes.push((n.clone(), lo.coords, hi.coords));
+                }
+                let (_, pose, _) = &kit.objects[0];
+                let mut om = TriMesh::cuboid(e.bounds.1 - e.bounds.0, [1.0; 4]);
+                om.transform(
+                    &(pose
+                        * Isometry3::translation(
+                            nalgebra::center(&e.bounds.0, &e.bounds.1).x,
+                            nalgebra::center(&e.bounds.0, &e.bounds.1).y,
+                            nalgebra::center(&e.bounds.0, &e.bounds.1).z,
+                        )),
+                );
+                let (olo, ohi) = om.bounds().unwrap();
+                boxes.push(("object".into(), olo.coords, ohi.coords));
+                let [w, d] = kit.metrics.room_m;
+                for (i, a) in boxes.iter().enumerate() {
+                    assert!(
+                        a.1.x >= -w / 2.0 - 1e-9
+                            && a.2.x <= w / 2.0 + 1e-9
+                            && a.1.y >= -d / 2.0 - 1e-9
+                            && a.2.y <= d / 2.0 + 1e-9,
+                        "seed {seed} c {c}: {} leaves the room",
+                        a.0
+                    );
+                    for b in &boxes[i + 1..] {
+                        let overlap = (0..3).all(|k| a.1[k] < b.2[k] - 1e-6 && b.1[k] < a.2[k] - 1e-6);
+                        // A counter's top sits on its carcass; legs under a table top: touching, not overlapping.
+                        assert!(!overlap, "seed {seed} c {c}: {} overlaps {}", a.0, b.0);
+                    }
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,8 @@
+//! The things a robot meets: procedural articulated and rigid objects, kitchens, scene files and
+//! grasps.
+
+pub mod grasp;
+pub mod kitchen;
+pub mod procgen;
+pub mod rigid;
+pub mod scene;
