@@ -5,8 +5,11 @@
 
 use automoma::base::rng::Rng;
 use automoma::model::akr::AkrRecord;
-use automoma::outputs::dataset::{Collected, Episode, Group, TaskData, TaskParam, steps_batch, write_parquet};
-use automoma::planning::trajopt::{Metrics, Trajectory, TrajectorySet};
+use automoma::outputs::dataset::steps_batch;
+use automoma::outputs::episodes::{Collected, Episode, Group, TaskData, TaskParam};
+use automoma::outputs::parquet::write_parquet;
+use automoma::planning::postprocess::Metrics;
+use automoma::planning::trajectory::{Trajectory, TrajectorySet};
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use std::collections::BTreeMap;
 
@@ -115,7 +118,8 @@ fn bench(c: &mut Criterion) {
     g.bench_function("steps_parquet_32k_steps", |b| {
         b.iter(|| {
             let batch = steps_batch(&col, &col.groups[0], &eps);
-            write_parquet(&path, &batch, Vec::new(), automoma::pipeline::DatasetSettings::default().zstd_level).unwrap()
+            write_parquet(&path, &batch, Vec::new(), automoma::stages::dataset::DatasetSettings::default().zstd_level)
+                .unwrap()
         })
     });
     g.finish();

@@ -3,6 +3,7 @@
 //! (scene TOML, appliance OBJs, `kitchen.json`, the embedded objects' files), in parallel on the
 //! machine's cores. Target (issue 5): 300 kitchens in under a minute on 2 cores.
 
+use automoma::base::files::Files;
 use automoma::engine::stage::OutputDir;
 use automoma::model::kinematics::Model;
 use automoma::world::kitchen::{Embed, KitchenSpec, Mount, generate};
@@ -13,9 +14,9 @@ use std::path::{Path, PathBuf};
 const KITCHENS: u64 = 300;
 
 /// Writes an object's files once and returns (its embedding, its files).
-fn object(dir: &Path, name: &str, write: impl FnOnce(&OutputDir), mount: Mount) -> (Embed, Vec<(String, PathBuf)>) {
+fn object(dir: &Path, name: &str, files: Files, mount: Mount) -> (Embed, Vec<(String, PathBuf)>) {
     let d = dir.join(name);
-    write(&OutputDir::new(d.clone()));
+    files.write_to(&d).unwrap();
     let model = Model::from_urdf_file(&d.join("object.urdf")).unwrap();
     let mut files = Vec::new();
     for e in walk(&d) {
@@ -41,20 +42,15 @@ fn bench(c: &mut Criterion) {
     )
     .unwrap();
     let objects = [
-        object(
-            tmp.path(),
-            "sektion",
-            |o| automoma::model::object::scale(&sektion, 1.0).unwrap().write(o).unwrap(),
-            Mount::Floor,
-        ),
+        object(tmp.path(), "sektion", automoma::model::object::scale(&sektion, 1.0).unwrap().files(), Mount::Floor),
         object(
             tmp.path(),
             "dishwasher",
-            |o| {
+            {
                 let r = automoma::world::procgen::Params::default()
                     .resolve(automoma::world::procgen::Family::Dishwasher, 1)
                     .unwrap();
-                automoma::world::procgen::generate("dishwasher", &r).write(o).unwrap()
+                automoma::world::procgen::generate("dishwasher", &r).files()
             },
             Mount::Floor,
         ),
@@ -80,7 +76,7 @@ fn bench(c: &mut Criterion) {
                     wall_mount_m: 1.0,
                     embed: objects.iter().map(|o| o.0.clone()).collect(),
                 };
-                generate(&spec).write(&od).unwrap();
+                generate(&spec).files().write_to(od.root()).unwrap();
             });
             std::fs::remove_dir_all(&out).unwrap();
         })

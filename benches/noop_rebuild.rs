@@ -62,7 +62,7 @@ fn noop(c: &mut Criterion) {
     let pipeline = d.path().join("pipelines/bench.toml");
     let cache_dir = d.path().join("cache");
     let mut registry = Registry::empty();
-    for k in StageKind::ALL {
+    for k in automoma::stages::registry().kinds() {
         registry.insert(Arc::new(Params(k)));
     }
     let jobs = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);

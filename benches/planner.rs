@@ -8,13 +8,16 @@
 //! Anchor measured on this machine (issue 6): VAMP's sphere FK plus collision check for the Panda
 //! (59 spheres) takes 232 ns per configuration.
 
-use automoma::engine::cache::{Access, Cache};
-use automoma::engine::exec::{RunOptions, Silent};
-use automoma::engine::stage::Registry;
-use automoma::pipeline::Spec;
-use automoma::planning::problem::{Gn, Posed, Scales};
+use automoma::geometry::collision::Posed;
+use automoma::planning::problem::{Gn, Scales};
+use automoma::stages::ik::{IkRecord, problems_of};
+use automoma::stages::trajectories::read_set;
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use std::path::{Path, PathBuf};
+use std::path::Path;
+
+#[path = "../tests/common/mod.rs"]
+mod common;
+use common::Built;
 
 const PIPELINE: &str = r#"[pipeline]
 name = "planner-bench"
@@ -50,40 +53,15 @@ fn bench(c: &mut Criterion) {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     std::fs::write(dir.join("p.toml"), PIPELINE).unwrap();
-    let spec = Spec::load(&dir.join("p.toml")).unwrap();
-    let graph = automoma::plan::expand(&spec).unwrap();
-    let cache = Cache::open(&dir.join("cache"), Access::Build).unwrap();
-    let report = automoma::engine::exec::run(
-        &graph,
-        &Registry::builtin(),
-        &cache,
-        &RunOptions { jobs: 2, export_to: None },
-        &Silent,
+    let built = Built::run(&dir.join("p.toml"), &dir.join("cache"));
+    let problems = problems_of(
+        &built.input("akr", "akr/summit_franka/sektion/door_right_nob_link"),
+        &built.input("akr_spheres", "spheres/akr/summit_franka/sektion/door_right_nob_link"),
+        &built.input("robot_spheres", "spheres/robot/summit_franka"),
+        &built.input("esdf", "esdf/k/sektion/door_right_joint/0.0..1.2"),
     )
     .unwrap();
-    let mut views = Vec::new();
-    let mut files = |id: &str| -> PathBuf {
-        let key = report.by_id(id).and_then(|a| a.key).unwrap_or_else(|| panic!("{id} not built"));
-        let (scratch, f) = cache.view(&cache.entry(&key).unwrap().unwrap(), id).unwrap();
-        let d = f[0].1.parent().unwrap().to_path_buf();
-        views.push(scratch);
-        d
-    };
-    let akr = files("akr/summit_franka/sektion/door_right_nob_link");
-    let akr_sph = files("spheres/akr/summit_franka/sektion/door_right_nob_link");
-    let rob_sph = files("spheres/robot/summit_franka");
-    let esdf = files("esdf/k/sektion/door_right_joint/0.0..1.2");
-    let traj = files("trajectories/door/summit_franka/sektion/k/1.2");
-    let problems = automoma::planning::problem::from_files(
-        &akr,
-        &akr_sph.join("spheres.json"),
-        &rob_sph.join("spheres.json"),
-        &esdf.join("esdf.json"),
-        &esdf.join("esdf.f32"),
-    )
-    .unwrap();
-    let set: automoma::planning::trajopt::TrajectorySet =
-        serde_json::from_slice(&std::fs::read(traj.join("trajectories.json")).unwrap()).unwrap();
+    let set = read_set(&built.input("trajectories", "trajectories/door/summit_franka/sektion/k/1.2")).unwrap();
     assert!(!set.trajectories.is_empty(), "the bench task planned nothing");
     let t0 = &set.trajectories[0];
     let p = &problems[t0.grasp];
@@ -150,10 +128,9 @@ fn bench(c: &mut Criterion) {
     g.finish();
 
     // One trajectory optimisation, straight-line seed to post-processed result.
-    let ik: automoma::planning::ik::IkRecord = {
-        let d = files("ik/door/summit_franka/sektion/k/1.2");
-        serde_json::from_slice(&std::fs::read(d.join("ik.json")).unwrap()).unwrap()
-    };
+    let ik: IkRecord =
+        serde_json::from_slice(&built.input("ik", "ik/door/summit_franka/sektion/k/1.2").read("ik.json").unwrap())
+            .unwrap();
     let sols = ik.grasps.iter().find(|s| s.grasp == t0.grasp).unwrap();
     let (start, goal) = (&sols.start.clusters[t0.pair[0]], &sols.goal.clusters[t0.pair[1]]);
     let cfg = automoma::planning::trajopt::TrajConfig {
@@ -167,10 +144,10 @@ fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("planner_per_trajectory");
     g.sample_size(20);
     g.bench_function("plan_pair_one_thread", |b| {
-        b.iter(|| automoma::planning::trajopt::plan_pair(p, start, goal, &cfg, 1, 1).1)
+        b.iter(|| automoma::planning::pair::plan_pair(p, start, goal, &cfg, 1, 1).1)
     });
     g.finish();
-    drop(views);
+    drop(built);
 }
 
 criterion_group!(benches, bench);

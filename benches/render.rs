@@ -7,10 +7,10 @@
 //! clustered to `RENDER_CELL_M` as the stage does.
 
 use automoma::model::kinematics::{Model, pose_from_xyz_rpy};
-use automoma::outputs::render::{
-    Geometry, Intrinsics, Part, Renderer, back_project, body_to_optical, depth_png, farthest_points, rgb_png,
-    segment_png,
+use automoma::outputs::render::image::{
+    back_project, body_to_optical, depth_png, farthest_points, rgb_png, segment_png,
 };
+use automoma::outputs::render::{Geometry, Intrinsics, Part, Renderer};
 use automoma::planning::gpu::Gpu;
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use nalgebra::Isometry3;
@@ -31,7 +31,7 @@ fn geometry() -> (Geometry, Vec<Isometry3<f64>>) {
                 parts.push(Part {
                     frame: poses.len() as u32,
                     segment: parts.len() as u32 + 1,
-                    mesh: mesh.clustered(automoma::outputs::render::RENDER_CELL_M),
+                    mesh: mesh.clustered(automoma::outputs::render::rig::RENDER_CELL_M),
                 });
                 poses.push(at * p);
             }

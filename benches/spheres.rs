@@ -4,13 +4,13 @@
 
 use automoma::geometry::spheres::{fit_model, flatten, select_pairs};
 use automoma::model::robot::Robot;
-use automoma::pipeline::SpheresSettings;
+use automoma::stages::spheres::SpheresSettings;
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::path::Path;
 
 fn bench(c: &mut Criterion) {
     let r = Robot::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/robots/summit_franka.toml")).unwrap();
-    let s = SpheresSettings::default();
+    let s = SpheresSettings::default().fit();
     let fits = fit_model(&r.planned, &s, 1).unwrap();
     let spheres = flatten(&fits);
     eprintln!("summit_franka: {} links fitted, {} spheres", fits.len(), spheres.len());

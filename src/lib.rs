@@ -7,7 +7,7 @@
 //! `ARCHITECTURE.md` for the map and the invariants.
 
 pub mod base;
-pub mod bench;
+pub mod cli;
 pub mod engine;
 pub mod geometry;
 pub mod model;
@@ -15,4 +15,5 @@ pub mod outputs;
 pub mod pipeline;
 pub mod plan;
 pub mod planning;
+pub mod stages;
 pub mod world;

@@ -5,7 +5,7 @@
 
 use arrow_array::{Array, FixedSizeListArray, Float32Array, Float64Array, Int64Array, StringArray};
 use automoma::model::kinematics::Model;
-use automoma::outputs::dataset::read_parquet;
+use automoma::outputs::parquet::read_parquet;
 use std::path::Path;
 use std::process::{Command, Output};
 
@@ -250,8 +250,8 @@ fn check_episodes(rel: &Path, episodes: usize, steps: usize) {
             assert_eq!(column::<Int64Array>(s, "frame_index").value(row), t as i64);
             let x = rows(column::<FixedSizeListArray>(s, "state"), row);
             let poses = model.fk(&x).unwrap();
-            let ee = automoma::outputs::dataset::pose7(&poses[tcp]);
-            let tp = automoma::outputs::dataset::pose7(&poses[tip]);
+            let ee = automoma::base::pose::pose7(&poses[tcp]);
+            let tp = automoma::base::pose::pose7(&poses[tip]);
             let got_ee = rows(column::<FixedSizeListArray>(s, "ee_pose"), row);
             // Steps are float32: the state read back is within a float32 rounding of the
             // planner's, and poses through it within a few of those.
@@ -313,7 +313,7 @@ fn check_renders(rel: &Path, episodes: usize) {
                 }
                 // The wrist camera looks at the handle it holds.
                 let k = ep.value(r) as usize;
-                let info: automoma::outputs::render::RenderRecord =
+                let info: automoma::stages::render::RenderRecord =
                     serde_json::from_slice(&std::fs::read(rel.join(info_paths.value(k))).unwrap()).unwrap();
                 let handle = format!("object/{}", handles.value(k));
                 let Some(seg) = info.segments.iter().find(|s| s.name == handle) else { continue };

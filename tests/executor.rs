@@ -239,7 +239,7 @@ struct Probe {
 
 impl automoma::engine::stage::Stage for Probe {
     fn kind(&self) -> automoma::engine::stage::StageKind {
-        automoma::engine::stage::StageKind::Trajectories
+        automoma::stages::trajectories::KIND
     }
     fn version(&self) -> u32 {
         if self.device { 1 } else { 2 }

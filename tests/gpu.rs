@@ -4,13 +4,16 @@
 //! start/goal pairs. Runs on whatever adapter wgpu finds; on a machine
 //! without a GPU that is Mesa's software adapter (llvmpipe or lavapipe), which CI provides.
 
-use automoma::engine::cache::{Access, Cache};
-use automoma::engine::exec::{RunOptions, Silent};
-use automoma::engine::stage::Registry;
-use automoma::pipeline::Spec;
-use automoma::planning::gpu::{Evaluator, Gpu};
-use automoma::planning::problem::{Gn, Posed, Scales};
-use std::path::{Path, PathBuf};
+use automoma::planning::gpu::{Evaluator, Gpu, plan_pairs_on};
+use automoma::planning::pair::{PairJob, plan_pair};
+use automoma::geometry::collision::Posed;
+use automoma::planning::problem::{Gn, Scales};
+use automoma::planning::task::pairs;
+use automoma::planning::trajectory::Planned;
+use automoma::stages::ik::{IkRecord, problems_of};
+
+mod common;
+use common::{Built, scratch};
 
 const PIPELINE: &str = r#"[pipeline]
 name = "gpu-parity"
@@ -45,45 +48,19 @@ enabled = false
 fn gpu_kernel_matches_the_cpu_backend() {
     let gpu = Gpu::new(true).expect("a wgpu adapter (CI installs Mesa's software ones)");
     eprintln!("adapter: {}", gpu.adapter);
-    let dir =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("target/automoma-tests").join(format!("gpu-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch("gpu");
     std::fs::write(dir.join("p.toml"), PIPELINE).unwrap();
-    let spec = Spec::load(&dir.join("p.toml")).unwrap();
-    let graph = automoma::plan::expand(&spec).unwrap();
-    let cache = Cache::open(&dir.join("cache"), Access::Build).unwrap();
-    let report = automoma::engine::exec::run(
-        &graph,
-        &Registry::builtin(),
-        &cache,
-        &RunOptions { jobs: 2, export_to: None },
-        &Silent,
+    let built = Built::run(&dir.join("p.toml"), &dir.join("cache"));
+    let problems = problems_of(
+        &built.input("akr", "akr/summit_franka/sektion/door_right_nob_link"),
+        &built.input("akr_spheres", "spheres/akr/summit_franka/sektion/door_right_nob_link"),
+        &built.input("robot_spheres", "spheres/robot/summit_franka"),
+        &built.input("esdf", "esdf/k/sektion/door_right_joint/0.0..1.2"),
     )
     .unwrap();
-    let mut views = Vec::new();
-    let mut files = |id: &str| -> PathBuf {
-        let key = report.by_id(id).and_then(|a| a.key).unwrap_or_else(|| panic!("{id} not built"));
-        let (scratch, f) = cache.view(&cache.entry(&key).unwrap().unwrap(), id).unwrap();
-        let d = f[0].1.parent().unwrap().to_path_buf();
-        views.push(scratch);
-        d
-    };
-    let akr = files("akr/summit_franka/sektion/door_right_nob_link");
-    let akr_sph = files("spheres/akr/summit_franka/sektion/door_right_nob_link");
-    let rob_sph = files("spheres/robot/summit_franka");
-    let esdf = files("esdf/k/sektion/door_right_joint/0.0..1.2");
-    let ik = files("ik/door/summit_franka/sektion/k/1.2");
-    let problems = automoma::planning::problem::from_files(
-        &akr,
-        &akr_sph.join("spheres.json"),
-        &rob_sph.join("spheres.json"),
-        &esdf.join("esdf.json"),
-        &esdf.join("esdf.f32"),
-    )
-    .unwrap();
-    let rec: automoma::planning::ik::IkRecord =
-        serde_json::from_slice(&std::fs::read(ik.join("ik.json")).unwrap()).unwrap();
+    let rec: IkRecord =
+        serde_json::from_slice(&built.input("ik", "ik/door/summit_franka/sektion/k/1.2").read("ik.json").unwrap())
+            .unwrap();
     let sols = rec
         .grasps
         .iter()
@@ -163,24 +140,18 @@ fn gpu_kernel_matches_the_cpu_backend() {
         max_tip_translation_m: 0.01,
         max_tip_rotation_rad: 0.05,
     };
-    let todo = automoma::planning::trajopt::pairs(&rec, &p.record.weights, 4);
-    let jobs: Vec<automoma::planning::trajopt::PairJob<'_>> = todo
+    let todo = pairs(&rec.grasps, &p.record.weights, 4);
+    let jobs: Vec<PairJob<'_>> = todo
         .iter()
         .enumerate()
         .map(|(k, &(g, i, j))| {
             let sols = rec.grasps.iter().find(|s| s.grasp == g).unwrap();
-            automoma::planning::trajopt::PairJob {
-                p: &problems[g],
-                start: &sols.start.clusters[i],
-                goal: &sols.goal.clusters[j],
-                seed: k as u64,
-            }
+            PairJob { p: &problems[g], start: &sols.start.clusters[i], goal: &sols.goal.clusters[j], seed: k as u64 }
         })
         .collect();
-    let cpu: Vec<_> =
-        jobs.iter().map(|j| automoma::planning::trajopt::plan_pair(j.p, j.start, j.goal, &cfg, 1, j.seed)).collect();
-    let on_gpu = automoma::planning::trajopt::plan_pairs_on(&gpu, &jobs, &cfg, 1).unwrap();
-    let valid = |r: &[automoma::planning::trajopt::Planned]| r.iter().filter(|(t, _)| t.is_ok()).count();
+    let cpu: Vec<_> = jobs.iter().map(|j| plan_pair(j.p, j.start, j.goal, &cfg, 1, j.seed)).collect();
+    let on_gpu = plan_pairs_on(&gpu, &jobs, &cfg, 1).unwrap();
+    let valid = |r: &[Planned]| r.iter().filter(|(t, _)| t.is_ok()).count();
     eprintln!("pairs {}: valid on the CPU {}, on the GPU {}", jobs.len(), valid(&cpu), valid(&on_gpu));
     for ((c, _), (g, _)) in cpu.iter().zip(&on_gpu) {
         if let (Ok(c), Ok(g)) = (c, g) {
@@ -191,8 +162,8 @@ fn gpu_kernel_matches_the_cpu_backend() {
     }
     assert!(valid(&cpu) > 0 && valid(&on_gpu) > 0, "both backends plan valid trajectories");
     assert!(valid(&on_gpu) * 2 >= valid(&cpu), "the GPU backend finds at least half as many");
-    let again = automoma::planning::trajopt::plan_pairs_on(&gpu, &jobs, &cfg, 1).unwrap();
+    let again = plan_pairs_on(&gpu, &jobs, &cfg, 1).unwrap();
     assert_eq!(again, on_gpu, "the GPU backend repeats itself");
-    drop(views);
+    drop(built);
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -2,8 +2,9 @@
 //! AKR URDF that automoma writes. `.ci/run` installs pinocchio (`pip install pin`); under CI a
 //! missing pinocchio is a failure, elsewhere the test says it skipped.
 
-use automoma::model::akr::{Akr, freeze};
+use automoma::model::akr::Akr;
 use automoma::model::kinematics::Model;
+use automoma::model::kinematics::freeze;
 use automoma::model::robot::Robot;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};

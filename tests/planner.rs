@@ -3,11 +3,12 @@
 //! result checked independently of the planner's own post-processing: through the AKR URDFs
 //! (kinematics), the robot's sphere file and the distance field as written to disk.
 
-use automoma::geometry::esdf::{Esdf, EsdfHeader};
+use automoma::base::pose::iso_of;
+use automoma::geometry::esdf::Esdf;
 use automoma::geometry::spheres::SphereSet;
 use automoma::model::akr::AkrRecord;
 use automoma::model::kinematics::Model;
-use automoma::planning::problem::iso_of;
+use automoma::stages::esdf::EsdfHeader;
 use nalgebra::{Isometry3, Point3, Translation3};
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -197,7 +198,7 @@ fn a_can_is_picked_from_the_counter_and_placed_on_the_shelf() {
     assert_eq!(rec.object, 0, "a rigid object has no joints");
     let ev = files(&dir, "cache", &r, "esdf/k/can/to=shelf");
     let header: EsdfHeader = json(&ev["esdf.json"]);
-    let field = Esdf::from_parts(&header, &std::fs::read(&ev["esdf.f32"]).unwrap()).unwrap();
+    let field = Esdf::from_bytes(header.grid(), &std::fs::read(&ev["esdf.f32"]).unwrap()).unwrap();
     let (start, goal) = (iso_of(&header.placement), iso_of(&header.goal_placement.expect("a goal placement")));
     // The goal stands upright on the shelf board (top 1.1 m, x 0.2..1.0, y 2.7..3.0), away from
     // the counter.
@@ -206,7 +207,7 @@ fn a_can_is_picked_from_the_counter_and_placed_on_the_shelf() {
     assert!((gt.z - 1.1).abs() < 0.003 && gt.x > 0.2 && gt.x < 1.0 && gt.y > 2.7 && gt.y < 3.0, "goal {gt}");
     assert!((goal.rotation * nalgebra::Vector3::z()).z > 0.999, "upright");
     let robot_spheres: SphereSet = json(&files(&dir, "cache", &r, "spheres/robot/summit_franka")["spheres.json"]);
-    let tset: automoma::planning::trajopt::TrajectorySet =
+    let tset: automoma::stages::trajectories::TrajectorySet =
         json(&files(&dir, "cache", &r, &format!("trajectories/{id}"))["trajectories.json"]);
     assert!(tset.valid >= 2, "valid {} of {}: {:?}", tset.valid, tset.attempted, tset.rejected);
     // The can's collision mesh, and the scene's solid boxes (all axis-aligned here).
@@ -290,7 +291,7 @@ fn a_can_is_picked_from_the_counter_and_placed_on_the_shelf() {
     // the goal; the episode says where it went.
     use arrow_array::{Array, FixedSizeListArray, Float32Array, Int32Array, StringArray};
     let steps =
-        automoma::outputs::dataset::read_parquet(&dir.join("out/steps/summit_franka/part-00000.parquet")).unwrap();
+        automoma::outputs::parquet::read_parquet(&dir.join("out/steps/summit_franka/part-00000.parquet")).unwrap();
     let (mut at_start, mut at_goal) = (0, 0);
     for b in &steps {
         let grasp = b.column_by_name("grasp").unwrap().as_any().downcast_ref::<Int32Array>().unwrap();
@@ -307,7 +308,7 @@ fn a_can_is_picked_from_the_counter_and_placed_on_the_shelf() {
         }
     }
     assert!(at_start > 0 && at_goal > 0, "released at the start {at_start}, at the goal {at_goal}");
-    let eps = automoma::outputs::dataset::read_parquet(&dir.join("out/episodes.parquet")).unwrap();
+    let eps = automoma::outputs::parquet::read_parquet(&dir.join("out/episodes.parquet")).unwrap();
     let instr = eps[0].column_by_name("instruction").unwrap().as_any().downcast_ref::<StringArray>().unwrap();
     assert_eq!(instr.value(0), "pick up the can and place it on the shelf");
     assert_eq!(std::fs::read_dir(dir.join("out/mcap")).unwrap().count(), 1);
@@ -408,7 +409,7 @@ fn a_cabinet_door_is_opened_then_the_can_inside_is_picked_and_placed() {
     let dir = scratch("sequence");
     std::fs::write(dir.join("p.toml"), SEQUENCE).unwrap();
     let r = run(&dir, "cache", "2");
-    let set: automoma::planning::trajopt::TrajectorySet =
+    let set: automoma::stages::trajectories::TrajectorySet =
         json(&files(&dir, "cache", &r, "trajectories/fetch/summit_franka/k")["trajectories.json"]);
     assert!(set.valid >= 2, "valid {} of {}: {:?}", set.valid, set.attempted, set.rejected);
     // The report counts sequences, not their steps.
@@ -422,7 +423,7 @@ fn a_cabinet_door_is_opened_then_the_can_inside_is_picked_and_placed() {
     let field = |id: &str| -> (EsdfHeader, Esdf) {
         let f = files(&dir, "cache", &r, id);
         let h: EsdfHeader = json(&f["esdf.json"]);
-        let e = Esdf::from_parts(&h, &std::fs::read(&f["esdf.f32"]).unwrap()).unwrap();
+        let e = Esdf::from_bytes(h.grid(), &std::fs::read(&f["esdf.f32"]).unwrap()).unwrap();
         (h, e)
     };
     let fields = [
@@ -533,7 +534,7 @@ fn a_cabinet_door_is_opened_then_the_can_inside_is_picked_and_placed() {
     // The dataset: each episode is one sequence, its samples labelled with their step; the state
     // is the robot's and the door's.
     use arrow_array::{Array, Int32Array, StringArray};
-    let eps = automoma::outputs::dataset::read_parquet(&dir.join("out/episodes.parquet")).unwrap();
+    let eps = automoma::outputs::parquet::read_parquet(&dir.join("out/episodes.parquet")).unwrap();
     let kinds = eps[0].column_by_name("task_kind").unwrap().as_any().downcast_ref::<StringArray>().unwrap();
     let said = eps[0].column_by_name("instruction").unwrap().as_any().downcast_ref::<StringArray>().unwrap();
     assert_eq!(kinds.len(), set.valid);
@@ -544,7 +545,7 @@ fn a_cabinet_door_is_opened_then_the_can_inside_is_picked_and_placed() {
         said.value(0)
     );
     let steps =
-        automoma::outputs::dataset::read_parquet(&dir.join("out/steps/summit_franka/part-00000.parquet")).unwrap();
+        automoma::outputs::parquet::read_parquet(&dir.join("out/steps/summit_franka/part-00000.parquet")).unwrap();
     let mut seen = std::collections::BTreeSet::new();
     for b in &steps {
         let (st, gr) = (
@@ -599,10 +600,10 @@ fn a_dishwasher_door_opens_with_a_grasp_switch() {
     let rec: AkrRecord = json(&akr["akr.json"]);
     let ev = files(&dir, "cache", &r, "esdf/k/dw/door_joint/0.0..1.2");
     let header: EsdfHeader = json(&ev["esdf.json"]);
-    let field = Esdf::from_parts(&header, &std::fs::read(&ev["esdf.f32"]).unwrap()).unwrap();
+    let field = Esdf::from_bytes(header.grid(), &std::fs::read(&ev["esdf.f32"]).unwrap()).unwrap();
     let placement = iso_of(&header.placement);
     let robot_spheres: SphereSet = json(&files(&dir, "cache", &r, "spheres/robot/summit_franka")["spheres.json"]);
-    let tset: automoma::planning::trajopt::TrajectorySet =
+    let tset: automoma::stages::trajectories::TrajectorySet =
         json(&files(&dir, "cache", &r, "trajectories/open/summit_franka/dw/k/1.2")["trajectories.json"]);
     assert!(tset.valid >= 1, "no valid switched trajectory: {:?}", tset.rejected);
     let obj = rec.base + rec.arm;
@@ -649,7 +650,7 @@ fn a_dishwasher_door_opens_with_a_grasp_switch() {
     // open gripper, and the door's ground link stays at its placement in every step.
     use arrow_array::{Array, FixedSizeListArray, Float32Array, Int32Array};
     let steps =
-        automoma::outputs::dataset::read_parquet(&dir.join("out/steps/summit_franka/part-00000.parquet")).unwrap();
+        automoma::outputs::parquet::read_parquet(&dir.join("out/steps/summit_franka/part-00000.parquet")).unwrap();
     let (mut released, mut held) = (0, 0);
     for b in &steps {
         let col = |n: &str| b.column_by_name(n).unwrap_or_else(|| panic!("{n}"));
@@ -693,7 +694,7 @@ fn door_and_drawer_trajectories_are_valid_and_reproducible() {
         let rec: AkrRecord = json(&akr["akr.json"]);
         let ev = files(&dir, "cache1", &r, &format!("esdf/k/sektion/{joint}/0.0..{goal}"));
         let header: EsdfHeader = json(&ev["esdf.json"]);
-        let field = Esdf::from_parts(&header, &std::fs::read(&ev["esdf.f32"]).unwrap()).unwrap();
+        let field = Esdf::from_bytes(header.grid(), &std::fs::read(&ev["esdf.f32"]).unwrap()).unwrap();
         let placement = iso_of(&header.placement);
         let tset: serde_json::Value = json(
             &files(&dir, "cache1", &r, &format!("trajectories/{task}/summit_franka/sektion/k/{goal}"))["trajectories.json"],
@@ -767,19 +768,15 @@ fn door_and_drawer_trajectories_are_valid_and_reproducible() {
     // The planner's gradient (J^T r from its Jacobian rows) is the derivative of its cost, on the
     // door problem at planned waypoints and at perturbed ones (which collide).
     {
-        let akr = files(&dir, "cache1", &r, "akr/summit_franka/sektion/door_right_nob_link");
-        let sph = files(&dir, "cache1", &r, "spheres/akr/summit_franka/sektion/door_right_nob_link");
-        let rob = files(&dir, "cache1", &r, "spheres/robot/summit_franka");
-        let ev = files(&dir, "cache1", &r, "esdf/k/sektion/door_right_joint/0.0..1.2");
-        let problems = automoma::planning::problem::from_files(
-            akr["akr.json"].parent().unwrap(),
-            &sph["spheres.json"],
-            &rob["spheres.json"],
-            &ev["esdf.json"],
-            &ev["esdf.f32"],
+        let input = |role: &str, id: &str| common::input_of(role, id, &files(&dir, "cache1", &r, id));
+        let problems = automoma::stages::ik::problems_of(
+            &input("akr", "akr/summit_franka/sektion/door_right_nob_link"),
+            &input("akr_spheres", "spheres/akr/summit_franka/sektion/door_right_nob_link"),
+            &input("robot_spheres", "spheres/robot/summit_franka"),
+            &input("esdf", "esdf/k/sektion/door_right_joint/0.0..1.2"),
         )
         .unwrap();
-        let tset: automoma::planning::trajopt::TrajectorySet =
+        let tset: automoma::stages::trajectories::TrajectorySet =
             json(&files(&dir, "cache1", &r, "trajectories/door/summit_franka/sektion/k/1.2")["trajectories.json"]);
         let t = &tset.trajectories[0];
         let p = &problems[t.grasp];
@@ -792,7 +789,7 @@ fn door_and_drawer_trajectories_are_valid_and_reproducible() {
         };
         let mut rng = automoma::base::rng::Rng::derive(1, 1);
         let (mut posed, mut gn, mut row) =
-            (automoma::planning::problem::Posed::default(), automoma::planning::problem::Gn::new(p.n), Vec::new());
+            (automoma::geometry::collision::Posed::default(), automoma::planning::problem::Gn::new(p.n), Vec::new());
         let (mut checked, mut off) = (0, 0);
         for (k, x0) in t.positions.iter().step_by(7).enumerate() {
             let mut x = x0.clone();

@@ -6,7 +6,6 @@
 
 mod common;
 
-use automoma::engine::stage::OutputDir;
 use automoma::model::kinematics::Model;
 use automoma::world::procgen::{Family, Params, generate};
 use automoma::world::rigid::{Rigid, RigidFamily, RigidParams};
@@ -35,7 +34,7 @@ fn files(dir: &Path) -> BTreeMap<String, Vec<u8>> {
 fn write_family(f: Family, seed: u64, dir: &Path) -> automoma::world::procgen::Generated {
     let r = Params::default().resolve(f, seed).unwrap();
     let g = generate(f.name(), &r);
-    g.write(&OutputDir::new(dir.to_path_buf())).unwrap();
+    g.files().write_to(dir).unwrap();
     g
 }
 
@@ -225,10 +224,7 @@ fn same_generator_parameters_and_seed_give_identical_files() {
     for f in [RigidFamily::Box, RigidFamily::Can, RigidFamily::Bottle, RigidFamily::Mug, RigidFamily::Bowl] {
         let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
         for d in [&a, &b] {
-            Rigid::generate("r", f, &RigidParams::default(), 5)
-                .unwrap()
-                .write(&OutputDir::new(d.path().to_path_buf()))
-                .unwrap();
+            Rigid::generate("r", f, &RigidParams::default(), 5).unwrap().files().write_to(d.path()).unwrap();
         }
         assert_eq!(files(a.path()), files(b.path()), "{}", f.name());
     }
@@ -240,7 +236,7 @@ fn rigid_objects_parse_and_user_meshes_are_checked() {
     for f in [RigidFamily::Box, RigidFamily::Can, RigidFamily::Bottle, RigidFamily::Mug, RigidFamily::Bowl] {
         let d = tempfile::tempdir().unwrap();
         let r = Rigid::generate("r", f, &RigidParams::default(), 2).unwrap();
-        r.write(&OutputDir::new(d.path().to_path_buf())).unwrap();
+        r.files().write_to(d.path()).unwrap();
         let robot = urdf_rs::read_file(d.path().join("object.urdf")).unwrap();
         check_inertial(f.name(), &robot.links[0].inertial);
         if pin {
@@ -375,7 +371,7 @@ fps = 20.0
     let mug = automoma::world::rigid::Rigid::generate("mug", RigidFamily::Mug, &RigidParams::default(), 1).unwrap();
     assert_eq!(std::fs::read(built.dir("generate_object/mug").join("object.urdf")).unwrap(), {
         let t = tempfile::tempdir().unwrap();
-        mug.write(&OutputDir::new(t.path().to_path_buf())).unwrap();
+        mug.files().write_to(t.path()).unwrap();
         std::fs::read(t.path().join("object.urdf")).unwrap()
     });
     // Scaling a rigid object scales its grasps and resting heights.
@@ -475,7 +471,7 @@ fn the_benchmark_kitchens_keep_the_handle_reachable_and_close_in() {
     let params: Params = serde_json::from_value(params.clone()).unwrap();
     let r = params.resolve(Family::from_name(generator).unwrap(), *seed).unwrap();
     let d = tempfile::tempdir().unwrap();
-    generate("wall_cabinet", &r).write(&OutputDir::new(d.path().to_path_buf())).unwrap();
+    generate("wall_cabinet", &r).files().write_to(d.path()).unwrap();
     let model = Model::from_urdf_file(&d.path().join("object.urdf")).unwrap();
     let mut free = Vec::new();
     for name in &spec.scene_families["kitchen"] {

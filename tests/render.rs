@@ -3,7 +3,8 @@
 //! geometry is, frames that move their parts, and bit-identical repeats.
 
 use automoma::model::mesh::TriMesh;
-use automoma::outputs::render::{Geometry, Intrinsics, Part, Renderer, back_project, farthest_points};
+use automoma::outputs::render::image::{back_project, farthest_points};
+use automoma::outputs::render::{Geometry, Intrinsics, Part, Renderer};
 use automoma::planning::gpu::Gpu;
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 

@@ -161,10 +161,10 @@ fn scale_object_and_akr_build_real_artefacts_and_rebuild_only_what_an_edit_affec
     let id = "esdf/k/sektion/door_right_joint/0.0..1.2";
     assert_eq!(status_of(&r, id), "built");
     let ev = files_of(&dir, &r, id);
-    let header: automoma::geometry::esdf::EsdfHeader =
+    let header: automoma::stages::esdf::EsdfHeader =
         serde_json::from_slice(&std::fs::read(ev.join("esdf.json")).unwrap()).unwrap();
-    let field =
-        automoma::geometry::esdf::Esdf::from_parts(&header, &std::fs::read(ev.join("esdf.f32")).unwrap()).unwrap();
+    let field = automoma::geometry::esdf::Esdf::from_bytes(header.grid(), &std::fs::read(ev.join("esdf.f32")).unwrap())
+        .unwrap();
     let [lo, hi] = header.object_bounds_m;
     let mid = nalgebra::Point3::new((lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0 - 0.6, 0.0);
     assert!(field.sample(&nalgebra::Point3::new(mid.x, mid.y, -0.05)).0 > 0.1);

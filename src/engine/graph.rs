@@ -345,7 +345,7 @@ mod tests {
     fn art(b: &mut GraphBuilder, id: &str, inputs: &[&str]) -> Result<(), GraphError> {
         b.artefact(
             id.into(),
-            StageKind::ScaleObject,
+            StageKind::new("scale_object"),
             Params::new(json!({}), None),
             inputs.iter().map(|i| ("in", InputRef::Artefact(i.to_string()))).collect(),
             false,

@@ -15,77 +15,32 @@
 //!   directory that the cache commits atomically afterwards.
 
 use crate::engine::key::Digest;
-use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::fmt;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-/// Every stage kind of the mission, declared up front so pipelines, reports and caches name them
-/// stably even before a kind's real work lands.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum StageKind {
-    /// Generate a procedural articulated or rigid object (URDF, meshes, provenance).
-    GenerateObject,
-    /// Generate a procedural kitchen (scene TOML, meshes, embedded objects).
-    GenerateScene,
-    /// Merge, scale and re-write an object's URDF with its meshes.
-    ScaleObject,
-    /// Assemble the augmented kinematic representation of (robot, object, handle).
-    Akr,
-    /// Fit collision spheres to a robot's or an AKR's links.
-    Spheres,
-    /// Euclidean signed distance field of a scene, cropped to a task's workspace.
-    Esdf,
-    /// Batched inverse kinematics for start and goal states, clustered.
-    Ik,
-    /// Trajectory optimisation over the AKR, validated.
-    Trajectories,
-    /// RGB-D, segmentation and point clouds per waypoint.
-    Render,
-    /// The columnar dataset (Parquet, LeRobot, MCAP).
-    Dataset,
-}
+/// A stage kind's stable name (`scale_object`, `akr`, ...), as used in artefact ids, keys and
+/// reports. The engine knows no kinds: each stage declares its own ([`Stage::kind`]), and the
+/// registry a build runs with says which exist.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct StageKind(&'static str);
 
 impl StageKind {
-    pub const ALL: [StageKind; 10] = [
-        StageKind::GenerateObject,
-        StageKind::GenerateScene,
-        StageKind::ScaleObject,
-        StageKind::Akr,
-        StageKind::Spheres,
-        StageKind::Esdf,
-        StageKind::Ik,
-        StageKind::Trajectories,
-        StageKind::Render,
-        StageKind::Dataset,
-    ];
-
-    /// The stage's stable name, as used in artefact ids, keys and reports.
-    pub fn name(self) -> &'static str {
-        match self {
-            StageKind::GenerateObject => "generate_object",
-            StageKind::GenerateScene => "generate_scene",
-            StageKind::ScaleObject => "scale_object",
-            StageKind::Akr => "akr",
-            StageKind::Spheres => "spheres",
-            StageKind::Esdf => "esdf",
-            StageKind::Ik => "ik",
-            StageKind::Trajectories => "trajectories",
-            StageKind::Render => "render",
-            StageKind::Dataset => "dataset",
-        }
+    /// A kind named `name`: lower-case letters, digits and `_` (checked when registered).
+    pub const fn new(name: &'static str) -> StageKind {
+        StageKind(name)
     }
 
-    pub fn from_name(name: &str) -> Option<StageKind> {
-        StageKind::ALL.into_iter().find(|k| k.name() == name)
+    /// The stage's stable name.
+    pub fn name(self) -> &'static str {
+        self.0
     }
 }
 
 impl fmt::Display for StageKind {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
+        f.write_str(self.0)
     }
 }
 
@@ -93,9 +48,6 @@ impl fmt::Display for StageKind {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum StageError {
-    /// The stage kind is declared but its implementation has not landed in this build.
-    #[error("stage `{stage}` is not implemented in this build of automoma ({note})")]
-    NotImplemented { stage: StageKind, note: &'static str },
     /// An input artefact lacks a file the stage needs.
     #[error("input `{input}` has no file `{file}`")]
     MissingInput { input: String, file: String },
@@ -142,6 +94,11 @@ impl InputArtefact {
             .find(|(n, _)| n == name)
             .map(|(_, p)| p.as_path())
             .ok_or_else(|| StageError::MissingInput { input: self.label.clone(), file: name.into() })
+    }
+
+    /// Whether this input has a file `name`.
+    pub fn has(&self, name: &str) -> bool {
+        self.files.iter().any(|(n, _)| n == name)
     }
 
     /// The bytes of the file `name` of this input.
@@ -268,39 +225,30 @@ pub fn add_counts(a: &mut serde_json::Value, b: &serde_json::Value) {
     }
 }
 
-/// Stage implementations by kind.
+/// Stage implementations by kind. The engine ships none: `crate::stages::registry` lists the
+/// kinds automoma has, and tests fill a registry with their own.
 #[derive(Clone, Default)]
 pub struct Registry {
     stages: HashMap<StageKind, Arc<dyn Stage>>,
 }
 
 impl Registry {
-    /// A registry with no stages (tests fill it with their own).
+    /// A registry with no stages.
     pub fn empty() -> Registry {
         Registry::default()
     }
 
-    /// The stages that ship with automoma. Kinds whose work has not landed yet answer
-    /// [`StageError::NotImplemented`] when run, so a pipeline that needs them fails clearly.
-    pub fn builtin() -> Registry {
-        let mut r = Registry::empty();
-        for kind in StageKind::ALL {
-            r.insert(Arc::new(NotYet(kind)));
-        }
-        r.insert(Arc::new(crate::world::procgen::GenerateObjectStage));
-        r.insert(Arc::new(crate::world::kitchen::GenerateSceneStage));
-        r.insert(Arc::new(crate::model::object::ScaleObjectStage));
-        r.insert(Arc::new(crate::model::akr::AkrStage));
-        r.insert(Arc::new(crate::geometry::esdf::EsdfStage));
-        r.insert(Arc::new(crate::geometry::spheres::SpheresStage));
-        r.insert(Arc::new(crate::planning::ik::IkStage));
-        r.insert(Arc::new(crate::planning::trajopt::TrajectoriesStage::cpu()));
-        r.insert(Arc::new(crate::outputs::dataset::DatasetStage));
-        r.insert(Arc::new(crate::outputs::render::RenderStage::default()));
-        r
-    }
-
+    /// Adds (or replaces) the implementation of `stage.kind()`.
+    ///
+    /// # Panics
+    /// If the kind's name is not lower-case letters, digits and `_`: names enter artefact ids
+    /// and keys, so a bad one is a programming error, not an input error.
     pub fn insert(&mut self, stage: Arc<dyn Stage>) {
+        let name = stage.kind().name();
+        assert!(
+            !name.is_empty() && name.bytes().all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == b'_'),
+            "stage kind `{name}`: expected lower-case letters, digits and `_`"
+        );
         self.stages.insert(stage.kind(), stage);
     }
 
@@ -312,20 +260,17 @@ impl Registry {
     pub fn get(&self, kind: StageKind) -> Option<&Arc<dyn Stage>> {
         self.stages.get(&kind)
     }
-}
 
-/// A declared stage kind whose implementation is still to come.
-pub struct NotYet(pub StageKind);
+    /// The kind registered under `name`.
+    pub fn kind(&self, name: &str) -> Option<StageKind> {
+        self.stages.keys().copied().find(|k| k.name() == name)
+    }
 
-impl Stage for NotYet {
-    fn kind(&self) -> StageKind {
-        self.0
-    }
-    fn version(&self) -> u32 {
-        0
-    }
-    fn run(&self, _job: &Job<'_>, _out: &OutputDir) -> Result<(), StageError> {
-        Err(StageError::NotImplemented { stage: self.0, note: "declared, implementation pending" })
+    /// Every registered kind, by name.
+    pub fn kinds(&self) -> Vec<StageKind> {
+        let mut v: Vec<StageKind> = self.stages.keys().copied().collect();
+        v.sort();
+        v
     }
 }
 
@@ -333,12 +278,33 @@ impl Stage for NotYet {
 mod tests {
     use super::*;
 
-    #[test]
-    fn names_round_trip() {
-        for k in StageKind::ALL {
-            assert_eq!(StageKind::from_name(k.name()), Some(k));
+    struct Nothing(StageKind);
+    impl Stage for Nothing {
+        fn kind(&self) -> StageKind {
+            self.0
         }
-        assert_eq!(StageKind::from_name("nope"), None);
+        fn version(&self) -> u32 {
+            1
+        }
+        fn run(&self, _: &Job<'_>, _: &OutputDir) -> Result<(), StageError> {
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn a_registry_knows_the_kinds_it_was_given() {
+        let r = Registry::empty()
+            .with(Arc::new(Nothing(StageKind::new("b_2"))))
+            .with(Arc::new(Nothing(StageKind::new("a"))));
+        assert_eq!(r.kinds().iter().map(|k| k.name()).collect::<Vec<_>>(), ["a", "b_2"]);
+        assert_eq!(r.kind("b_2"), Some(StageKind::new("b_2")));
+        assert_eq!(r.kind("c"), None);
+    }
+
+    #[test]
+    #[should_panic(expected = "lower-case")]
+    fn a_kind_name_that_could_break_ids_is_refused() {
+        let _ = Registry::empty().with(Arc::new(Nothing(StageKind::new("A/b"))));
     }
 
     #[test]

@@ -25,8 +25,20 @@
 
 use crate::geometry::esdf::Esdf;
 use crate::model::kinematics::Model;
-use crate::planning::problem::Posed;
-use nalgebra::{Point3, Vector3};
+use nalgebra::{Isometry3, Point3, Vector3};
+
+/// Poses of every link at one configuration, with the world axis and anchor of every movable
+/// joint (what Jacobian rows need).
+#[derive(Clone, Debug, Default)]
+pub struct Posed {
+    pub poses: Vec<Isometry3<f64>>,
+    /// World centres of the body's spheres and of each link's bounding sphere.
+    pub centres: Vec<Vector3<f64>>,
+    pub bounds: Vec<Vector3<f64>>,
+    /// World axis and anchor of every movable joint of the chain (`crate::planning::problem`).
+    pub axis: Vec<Vector3<f64>>,
+    pub anchor: Vec<Vector3<f64>>,
+}
 
 /// Slack (m) on the gripper's clearance to the field: a parallel gripper works in contact with
 /// the object, and its fitted spheres stand out of the fingers by up to the fitting tolerance.

@@ -23,9 +23,27 @@ use crate::geometry::esdf::{Esdf, Grid};
 use crate::model::kinematics::{Model, Shape};
 use crate::model::mesh::TriMesh;
 use crate::model::object::{ObjectError, merge};
-use crate::pipeline::SpheresSettings;
 use nalgebra::{Point3, Vector3};
 use serde::{Deserialize, Serialize};
+
+/// How a link is fitted (metres).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Fit {
+    /// Voxel edge of the link's field (finer where the link is thin or the tolerance small).
+    pub voxel_size_m: f64,
+    /// Inward offset of the surface before fitting (keeps the fit conservative).
+    pub shrink_m: f64,
+    /// How far a sphere may stick out of its link's mesh.
+    pub tolerance_m: f64,
+    /// Upper bound on spheres per link.
+    pub max_per_link: u32,
+}
+
+impl Default for Fit {
+    fn default() -> Fit {
+        Fit { voxel_size_m: 0.02, shrink_m: 0.002, tolerance_m: 0.03, max_per_link: 256 }
+    }
+}
 
 /// Shrunk-surface samples per square metre of a link's surface (at least `MIN_SAMPLES`, at most
 /// `MAX_SAMPLES`): dense enough that covering the samples covers the surface.
@@ -119,7 +137,7 @@ pub fn exact_distance(mesh: &TriMesh) -> Option<impl Fn(&Point3<f64>) -> f64> {
 }
 
 /// Fits spheres to one closed mesh (in its link's frame).
-pub fn fit_mesh(mesh: &TriMesh, s: &SpheresSettings, seed: u64) -> LinkFit {
+pub fn fit_mesh(mesh: &TriMesh, s: &Fit, seed: u64) -> LinkFit {
     let (lo, hi) = mesh.bounds().expect("a non-empty mesh");
     let ext = hi - lo;
     let thinnest = ext.x.min(ext.y).min(ext.z).max(1e-4);
@@ -234,14 +252,14 @@ pub fn fit_mesh(mesh: &TriMesh, s: &SpheresSettings, seed: u64) -> LinkFit {
 
 /// Fits every link of a model that has collision geometry, links in parallel. Returns (link
 /// index, fit) in link order; each link's result depends only on its geometry and index.
-pub fn fit_model(m: &Model, s: &SpheresSettings, seed: u64) -> Result<Vec<(usize, LinkFit)>, ObjectError> {
+pub fn fit_model(m: &Model, s: &Fit, seed: u64) -> Result<Vec<(usize, LinkFit)>, ObjectError> {
     fit_model_per_link(m, s, seed, &std::collections::BTreeMap::new())
 }
 
 /// [`fit_model`] with per-link tolerances (metres) replacing `s.tolerance_m` for the links named.
 pub fn fit_model_per_link(
     m: &Model,
-    s: &SpheresSettings,
+    s: &Fit,
     seed: u64,
     tolerance_m: &std::collections::BTreeMap<String, f64>,
 ) -> Result<Vec<(usize, LinkFit)>, ObjectError> {
@@ -269,7 +287,7 @@ pub fn fit_model_per_link(
             }
             Some(merge(&l.name, &l.collisions).map(|mesh| {
                 let mesh = mesh.expect("collisions are not empty");
-                let own = tolerance_m.get(&l.name).map(|t| SpheresSettings { tolerance_m: *t, ..s.clone() });
+                let own = tolerance_m.get(&l.name).map(|t| Fit { tolerance_m: *t, ..s.clone() });
                 (li, fit_mesh(&mesh, own.as_ref().unwrap_or(s), seed ^ (li as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)))
             }))
         })
@@ -412,7 +430,7 @@ mod tests {
 
     /// Worst stick-out of a sphere set from a mesh, checked on points of each sphere's surface
     /// against the mesh's own (fine) field, and the coverage of fresh shrunk-surface samples.
-    fn check(mesh: &TriMesh, fit: &LinkFit, s: &SpheresSettings) -> (f64, f64) {
+    fn check(mesh: &TriMesh, fit: &LinkFit, s: &Fit) -> (f64, f64) {
         let (lo, hi) = mesh.bounds().unwrap();
         let v = 0.002;
         let shells = mesh.shells();
@@ -446,7 +464,7 @@ mod tests {
 
     #[test]
     fn fits_real_links_conservatively_and_cover_them() {
-        let s = SpheresSettings::default();
+        let s = Fit::default();
         let cases = [
             ("franka_panda/panda.urdf", "panda_link3"),
             ("franka_panda/panda.urdf", "panda_hand"),
@@ -480,12 +498,12 @@ mod tests {
         .unwrap();
         let t = r.sphere_tolerance["gripper_left_finger_link"];
         assert_eq!(t, 0.008);
-        let s = SpheresSettings::default();
+        let s = Fit::default();
         let fits = fit_model_per_link(&r.planned, &s, 7, &r.sphere_tolerance).unwrap();
         let li = r.planned.link("gripper_left_finger_link").unwrap();
         let fit = &fits.iter().find(|(l, _)| *l == li).unwrap().1;
         let mesh = merge("finger", &r.planned.links[li].collisions).unwrap().unwrap();
-        let tight = SpheresSettings { tolerance_m: t, ..s.clone() };
+        let tight = Fit { tolerance_m: t, ..s.clone() };
         let (stick_out, coverage) = check(&mesh, fit, &tight);
         assert!(stick_out <= t, "sticks out {stick_out}");
         assert!(coverage >= 0.95, "covers {coverage}");
@@ -502,7 +520,7 @@ mod pair_tests {
         let r = Robot::load(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/robots/summit_franka.toml"))
             .unwrap();
         let m = &r.planned;
-        let fits = fit_model(m, &SpheresSettings::default(), 1).unwrap();
+        let fits = fit_model(m, &Fit::default(), 1).unwrap();
         let spheres = flatten(&fits);
         let pairs = select_pairs(m, &spheres, &r.home, 300, 5);
         assert!(!pairs.is_empty());
@@ -538,9 +556,6 @@ mod pair_tests {
     }
 }
 
-// ---------------------------------------------------------------------------------------------
-// The `spheres` stage.
-
 /// `spheres.json`: spheres per link (centre in the link frame and radius, metres) and the
 /// self-collision pairs, by link name. For an AKR, one pair list per grasp file.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -558,8 +573,8 @@ pub struct LinkSpheres {
     pub coverage: f64,
 }
 
-/// Seed of the sampling in fitting and pair selection (fixed: the stage is deterministic).
-const STAGE_SEED: u64 = 0x5eed_5bee_2026;
+/// Seed of the sampling in fitting and pair selection (fixed: a fit is a function of its inputs).
+pub const SEED: u64 = 0x5eed_5bee_2026;
 
 fn set_of(m: &Model, fits: &[(usize, LinkFit)]) -> Vec<LinkSpheres> {
     fits.iter()
@@ -575,85 +590,41 @@ fn named(m: &Model, pairs: &[(usize, usize)]) -> Vec<(String, String)> {
     pairs.iter().map(|&(a, b)| (m.links[a].name.clone(), m.links[b].name.clone())).collect()
 }
 
-/// The `spheres` stage. Parameter `of`: `robot` (input role `robot`, a description TOML: the
-/// planning model is fitted) or `akr` (input role `akr`, an `akr` artefact: every link of the
-/// AKR is fitted once, pairs are selected per grasp file with the AKR's home configuration).
-pub struct SpheresStage;
+/// The sphere set of a robot's planning model: links named in `skip` get no spheres, links in
+/// `tolerance_m` are fitted at their own tolerance; one pair list, selected over `samples`
+/// configurations around `home`.
+pub fn robot_set(
+    planned: &Model,
+    skip: &[String],
+    tolerance_m: &std::collections::BTreeMap<String, f64>,
+    home: &[f64],
+    fit: &Fit,
+    samples: usize,
+) -> Result<SphereSet, ObjectError> {
+    let mut fitted = planned.clone();
+    for l in &mut fitted.links {
+        if skip.contains(&l.name) {
+            l.collisions.clear();
+        }
+    }
+    let fits = fit_model_per_link(&fitted, fit, SEED, tolerance_m)?;
+    let pairs = select_pairs(planned, &flatten(&fits), home, samples, SEED);
+    Ok(SphereSet { links: set_of(planned, &fits), pairs: vec![named(planned, &pairs)] })
+}
 
-impl crate::engine::stage::Stage for SpheresStage {
-    fn kind(&self) -> crate::engine::stage::StageKind {
-        crate::engine::stage::StageKind::Spheres
-    }
-    fn version(&self) -> u32 {
-        // 2: robots' `skip_links`. 3: robots' per-link `tolerance_m`.
-        3
-    }
-    fn run(
-        &self,
-        job: &crate::engine::stage::Job<'_>,
-        out: &crate::engine::stage::OutputDir,
-    ) -> Result<(), crate::engine::stage::StageError> {
-        use crate::engine::stage::StageError;
-        let failed = |e: &dyn std::fmt::Display| StageError::Failed(e.to_string());
-        let of: String = job.param("of")?;
-        let settings: SpheresSettings = job.param("settings")?;
-        let n = settings.self_collision_samples as usize;
-        let set = match of.as_str() {
-            "robot" => {
-                let desc = job.inputs_with_role("robot").next().ok_or_else(|| StageError::MissingInput {
-                    input: job.id.into(),
-                    file: "robot description".into(),
-                })?;
-                let r = crate::model::robot::Robot::load(&desc.files[0].1).map_err(|e| failed(&e))?;
-                let mut fitted = r.planned.clone();
-                for l in &mut fitted.links {
-                    if r.sphere_skip.contains(&l.name) {
-                        l.collisions.clear();
-                    }
-                }
-                let fits =
-                    fit_model_per_link(&fitted, &settings, STAGE_SEED, &r.sphere_tolerance).map_err(|e| failed(&e))?;
-                let pairs = select_pairs(&r.planned, &flatten(&fits), &r.home, n, STAGE_SEED);
-                SphereSet { links: set_of(&r.planned, &fits), pairs: vec![named(&r.planned, &pairs)] }
-            }
-            "akr" => {
-                let akr = job
-                    .inputs_with_role("akr")
-                    .next()
-                    .ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "akr".into() })?;
-                let rec: crate::model::akr::AkrRecord =
-                    serde_json::from_slice(&akr.read("akr.json")?).map_err(|e| failed(&e))?;
-                // Links are the same in every grasp file: fit them once, on the first.
-                let m0 = Model::from_urdf_file(akr.file("akr_0.urdf")?).map_err(|e| failed(&e))?;
-                // A carried (rigid) object is fitted tighter than the rest.
-                let fits = match job.param::<f64>("carried_tolerance_m") {
-                    Ok(t) => {
-                        let object: std::collections::BTreeMap<String, f64> = m0
-                            .links
-                            .iter()
-                            .filter(|l| l.name.starts_with(crate::model::akr::OBJECT_PREFIX))
-                            .map(|l| (l.name.clone(), t))
-                            .collect();
-                        fit_model_per_link(&m0, &settings, STAGE_SEED, &object)
-                    }
-                    Err(_) => fit_model(&m0, &settings, STAGE_SEED),
-                }
-                .map_err(|e| failed(&e))?;
-                let spheres = flatten(&fits);
-                let mut all_pairs = vec![named(&m0, &select_pairs(&m0, &spheres, &rec.home, n, STAGE_SEED))];
-                for g in 1..rec.grasps.len() {
-                    let m = Model::from_urdf_file(akr.file(&format!("akr_{g}.urdf"))?).map_err(|e| failed(&e))?;
-                    all_pairs.push(named(&m, &select_pairs(&m, &spheres, &rec.home, n, STAGE_SEED)));
-                }
-                SphereSet { links: set_of(&m0, &fits), pairs: all_pairs }
-            }
-            other => {
-                return Err(StageError::Param {
-                    name: "of".into(),
-                    message: format!("expected `robot` or `akr`, found `{other}`"),
-                });
-            }
-        };
-        out.write("spheres.json", serde_json::to_string_pretty(&set).map_err(|e| failed(&e))?.as_bytes())
-    }
+/// The sphere set of an AKR, one model per grasp: the links (the same in every grasp's model)
+/// are fitted once on the first, those in `tolerance_m` at their own tolerance; pairs are
+/// selected per grasp around `home`.
+pub fn akr_set(
+    models: &[Model],
+    home: &[f64],
+    fit: &Fit,
+    tolerance_m: &std::collections::BTreeMap<String, f64>,
+    samples: usize,
+) -> Result<SphereSet, ObjectError> {
+    let m0 = &models[0];
+    let fits = fit_model_per_link(m0, fit, SEED, tolerance_m)?;
+    let spheres = flatten(&fits);
+    let pairs = models.iter().map(|m| named(m, &select_pairs(m, &spheres, home, samples, SEED))).collect();
+    Ok(SphereSet { links: set_of(m0, &fits), pairs })
 }

@@ -23,7 +23,8 @@
 //!   combines with any object; the virtual base's joints are `base_x`, `base_y`, `base_yaw`.
 //! - Units: metres, radians.
 
-use crate::model::kinematics::{JointKind, JointSpec, KinematicsError, Link, Model, Source};
+use crate::model::kinematics::{JointKind, JointSpec, KinematicsError, Link, Model, freeze, specs_of};
+use crate::model::robot::Robot;
 use nalgebra::{Isometry3, Unit, Vector3};
 use std::collections::HashMap;
 use std::path::Path;
@@ -40,59 +41,6 @@ pub enum AkrError {
     NameClash { what: &'static str, name: String },
     #[error("object joint `{joint}` is not on the path from the grasped link `{handle}` to the object's root")]
     NotOnPath { joint: String, handle: String },
-}
-
-/// The joint declarations of a model (mimic leaders by name), for editing and rebuilding.
-pub fn specs_of(m: &Model) -> Vec<JointSpec> {
-    m.joints
-        .iter()
-        .map(|j| JointSpec {
-            name: j.name.clone(),
-            kind: j.kind,
-            parent: j.parent,
-            child: j.child,
-            origin: j.origin,
-            axis: j.axis,
-            lower: j.lower,
-            upper: j.upper,
-            velocity: j.velocity,
-            mimic: match j.source {
-                Source::Mimic { leader, multiplier, offset } => {
-                    Some((m.joints[m.active[leader]].name.clone(), multiplier, offset))
-                }
-                _ => None,
-            },
-        })
-        .collect()
-}
-
-/// Turns every movable joint for which `keep` is false into a fixed joint at `values[name]`
-/// (0 if absent), folding its motion into the origin.
-pub fn freeze(m: &Model, keep: &dyn Fn(&str) -> bool, values: &HashMap<String, f64>) -> Result<Model, KinematicsError> {
-    let q: Vec<f64> = m.active.iter().map(|&j| values.get(&m.joints[j].name).copied().unwrap_or(0.0)).collect();
-    let mut specs = specs_of(m);
-    for (ji, s) in specs.iter_mut().enumerate() {
-        if s.kind.is_movable() && !keep(&s.name) {
-            s.origin *= m.joints[ji].motion(m.joint_value(ji, &q));
-            s.kind = JointKind::Fixed;
-            s.mimic = None;
-            s.lower = 0.0;
-            s.upper = 0.0;
-        }
-    }
-    // A kept mimic whose leader was frozen follows nothing any more: freeze it too.
-    let kept: std::collections::HashSet<String> =
-        specs.iter().filter(|s| s.kind.is_movable()).map(|s| s.name.clone()).collect();
-    for (ji, s) in specs.iter_mut().enumerate() {
-        if let Some((leader, ..)) = &s.mimic
-            && !kept.contains(leader)
-        {
-            s.origin *= m.joints[ji].motion(m.joint_value(ji, &q));
-            s.kind = JointKind::Fixed;
-            s.mimic = None;
-        }
-    }
-    Model::from_specs(m.name.clone(), m.links.clone(), specs, Path::new(&m.name))
 }
 
 /// Re-roots `m` at link `tip`: the path from the old root to `tip` is reversed.
@@ -304,6 +252,115 @@ impl Akr {
     }
 }
 
+/// The object as an AKR holding `handle` sees it: only the joints on the path from its root to
+/// the handle move; every other joint is frozen at zero.
+pub fn object_chain(full: &Model, handle: &str) -> Result<Model, KinematicsError> {
+    let h = full.link(handle)?;
+    let on_path: std::collections::HashSet<String> =
+        full.path_to(h).into_iter().map(|j| full.joints[j].name.clone()).collect();
+    freeze(full, &|n| on_path.contains(n), &HashMap::new())
+}
+
+/// Name of the fixed joint that holds the grasp (TCP to handle) in every AKR.
+pub const GRASP_JOINT: &str = "akr_grasp";
+
+/// The AKR's record beside its URDFs, in an `akr` artefact and in a dataset's assets.
+pub const RECORD: &str = "akr.json";
+
+/// The record of the AKR folder `dir`.
+pub fn load_record(dir: &Path) -> Result<AkrRecord, String> {
+    let p = dir.join(RECORD);
+    let bytes = std::fs::read(&p).map_err(|e| format!("{}: {e}", p.display()))?;
+    serde_json::from_slice(&bytes).map_err(|e| format!("{}: {e}", p.display()))
+}
+
+/// The file name of grasp `g`'s AKR URDF (`akr_<g>.urdf`), in an `akr` artefact and in a
+/// dataset's assets.
+pub fn urdf_file(g: usize) -> String {
+    format!("akr_{g}.urdf")
+}
+
+/// The AKR models [`urdf_file`] in `dir` of every grasp `g` in `grasps` (each loaded once).
+pub fn load_models(
+    dir: &Path,
+    grasps: impl IntoIterator<Item = usize>,
+) -> Result<std::collections::BTreeMap<usize, Model>, KinematicsError> {
+    let mut models = std::collections::BTreeMap::new();
+    for g in grasps {
+        if let std::collections::btree_map::Entry::Vacant(v) = models.entry(g) {
+            v.insert(Model::from_urdf_file(&dir.join(urdf_file(g)))?);
+        }
+    }
+    Ok(models)
+}
+
+/// What `akr.json` records beside the AKR URDFs: joint order, DoF groups, limits, grasps.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize, PartialEq)]
+pub struct AkrRecord {
+    pub robot: String,
+    pub handle: String,
+    /// Configuration order: base (3), arm, object.
+    pub joints: Vec<String>,
+    pub base: usize,
+    pub arm: usize,
+    pub object: usize,
+    pub tcp_link: String,
+    pub handle_link: String,
+    pub tip_link: String,
+    /// Per DoF: lower and upper limits (rad or m), velocity (per s) and acceleration (per s^2)
+    /// limits, weights.
+    pub lower: Vec<f64>,
+    pub upper: Vec<f64>,
+    pub velocity: Vec<f64>,
+    pub acceleration: Vec<f64>,
+    pub weights: Vec<f64>,
+    /// Rest configuration: base at the origin, the robot's home, the object at zero.
+    pub home: Vec<f64>,
+    /// One entry per AKR file `akr_<i>.urdf`: the TCP pose in the handle's frame,
+    /// `[x, y, z, qw, qx, qy, qz]` (metres, unit quaternion).
+    pub grasps: Vec<[f64; 7]>,
+}
+
+/// Velocity limit given to object joints whose URDF has none (rad/s or m/s).
+pub const DEFAULT_OBJECT_VELOCITY: f64 = 1.0;
+/// Acceleration limit of object joints (rad/s^2 or m/s^2).
+pub const DEFAULT_OBJECT_ACCELERATION: f64 = 2.0;
+
+impl Akr {
+    /// What `akr.json` records of this AKR for `robot` holding `handle` (with no grasps yet:
+    /// the caller adds each grasp's pose).
+    pub fn record(&self, robot: &Robot, handle: &str) -> AkrRecord {
+        let m = &self.model;
+        let mut velocity = robot.velocity.clone();
+        let mut acceleration = robot.acceleration.clone();
+        let mut weights = robot.weights.clone();
+        for &j in &m.active[self.layout.base + self.layout.arm..] {
+            let v = m.joints[j].velocity;
+            velocity.push(if v > 0.0 { v } else { DEFAULT_OBJECT_VELOCITY });
+            acceleration.push(DEFAULT_OBJECT_ACCELERATION);
+            weights.push(1.0);
+        }
+        AkrRecord {
+            robot: robot.name.clone(),
+            handle: handle.to_string(),
+            joints: m.active_names().iter().map(|s| s.to_string()).collect(),
+            base: self.layout.base,
+            arm: self.layout.arm,
+            object: self.layout.object,
+            tcp_link: m.links[self.tcp].name.clone(),
+            handle_link: m.links[self.handle].name.clone(),
+            tip_link: m.links[self.tip].name.clone(),
+            lower: m.active.iter().map(|&j| m.joints[j].lower).collect(),
+            upper: m.active.iter().map(|&j| m.joints[j].upper).collect(),
+            velocity,
+            acceleration,
+            weights,
+            home: [vec![0.0; 3], robot.home.clone(), vec![0.0; self.layout.object]].concat(),
+            grasps: Vec::new(),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -460,373 +517,5 @@ mod tests {
                 assert!((jac[(r, c)] - dp[r]).abs() < 1e-5, "col {c}");
             }
         }
-    }
-}
-
-// ---------------------------------------------------------------------------------------------
-/// Name of the fixed joint that holds the grasp (TCP to handle) in every AKR.
-pub const GRASP_JOINT: &str = "akr_grasp";
-
-/// World link poses of every sample of a trajectory whose grasp may change or be let go
-/// (grasp switching): `grasps[k]` is the grasp in use at sample `k` (`None` while released).
-/// Every AKR of one (robot, object, handle) has the same links and joints, differing only in
-/// the [`GRASP_JOINT`]'s origin, so one model (`models`' first) poses them all with that origin
-/// set per sample: the held grasp's while attached, and while released the one that keeps the
-/// handle where the last held sample left it (the object stays put while the robot moves), or
-/// before the first grasp where that grasp takes it.
-pub fn trajectory_poses(
-    models: &std::collections::BTreeMap<usize, Model>,
-    grasps: &[Option<usize>],
-    positions: &[Vec<f64>],
-) -> Result<Vec<Vec<Isometry3<f64>>>, String> {
-    let (_, m) = models.iter().next().ok_or("no AKR model")?;
-    let gj = m.joint(GRASP_JOINT).map_err(|e| e.to_string())?;
-    let (tcp, handle) = (m.joints[gj].parent, m.joints[gj].child);
-    let mut origins = std::collections::BTreeMap::new();
-    for (&g, mg) in models {
-        origins.insert(g, mg.joints[mg.joint(GRASP_JOINT).map_err(|e| e.to_string())?].origin);
-    }
-    let mut out = Vec::with_capacity(positions.len());
-    // Samples released before the first grasp (a pick's approach) see the handle where that
-    // grasp takes it.
-    let mut held_handle: Option<Isometry3<f64>> = None;
-    if let Some(k) = grasps.iter().position(|g| g.is_some())
-        && k > 0
-        && let (Some(g), Some(x)) = (grasps[k], positions.get(k))
-    {
-        let mut mg = m.clone();
-        mg.joints[gj].origin = *origins.get(&g).ok_or_else(|| format!("no AKR model for grasp {g}"))?;
-        held_handle = Some(mg.fk(x).map_err(|e| e.to_string())?[handle]);
-    }
-    for (k, x) in positions.iter().enumerate() {
-        let mut poses = vec![Isometry3::identity(); m.links.len()];
-        // The robot's links first (they do not depend on the grasp), then the grasp, then the
-        // object; joints are in topological order, so one pass with the grasp set late works.
-        let g = grasps.get(k).copied().flatten();
-        let fixed = match g {
-            Some(g) => Some(*origins.get(&g).ok_or_else(|| format!("no AKR model for grasp {g}"))?),
-            None => None,
-        };
-        for (ji, j) in m.joints.iter().enumerate() {
-            let o = if ji == gj {
-                match (fixed, held_handle) {
-                    (Some(o), _) => o,
-                    (None, Some(h)) => poses[tcp].inverse() * h,
-                    (None, None) => return Err(format!("sample {k} is released before any grasp held the handle")),
-                }
-            } else {
-                j.origin
-            };
-            poses[j.child] = poses[j.parent] * o * j.motion(m.joint_value(ji, x));
-        }
-        if g.is_some() {
-            held_handle = Some(poses[handle]);
-        }
-        out.push(poses);
-    }
-    Ok(out)
-}
-
-/// The AKR models `akr_<g>.urdf` in `dir` of every grasp `g` in `grasps` (each loaded once).
-pub fn load_models(
-    dir: &Path,
-    grasps: impl IntoIterator<Item = usize>,
-) -> Result<std::collections::BTreeMap<usize, Model>, KinematicsError> {
-    let mut models = std::collections::BTreeMap::new();
-    for g in grasps {
-        if let std::collections::btree_map::Entry::Vacant(v) = models.entry(g) {
-            v.insert(Model::from_urdf_file(&dir.join(format!("akr_{g}.urdf")))?);
-        }
-    }
-    Ok(models)
-}
-
-/// The name in a sequence of an AKR's object link or joint `akr_name` (`object/<x>`) whose
-/// object is `object`: `<object>/<x>`.
-pub fn sequence_name(object: &str, akr_name: &str) -> String {
-    format!("{object}/{}", akr_name.strip_prefix(OBJECT_PREFIX).unwrap_or(akr_name))
-}
-
-/// One link of a sequence's episode: its name (the robot's links as the AKRs name them, an
-/// object's links `<object>/<link>`), the step whose AKR poses it and its index there.
-#[derive(Clone, Debug, PartialEq)]
-pub struct SequenceLink {
-    pub name: String,
-    pub step: usize,
-    pub link: usize,
-}
-
-/// The links of a sequence's episodes: the robot's (as the first step's AKR names them, none
-/// of them with a `/`), then each step's object links as `<object>/<link>`. `steps` as in
-/// [`sequence_poses`].
-pub fn sequence_links(
-    steps: &[(&std::collections::BTreeMap<usize, Model>, &str)],
-) -> Result<Vec<SequenceLink>, String> {
-    let mut links = Vec::new();
-    for (k, (models, object)) in steps.iter().enumerate() {
-        let m = models.values().next().ok_or_else(|| format!("step {k} holds no grasp"))?;
-        if k == 0 {
-            for (i, l) in m.links.iter().enumerate().filter(|(_, l)| !l.name.starts_with(OBJECT_PREFIX)) {
-                if l.name.contains('/') {
-                    return Err(format!(
-                        "robot link `{}` has a `/` in its name, which a sequence's object links use",
-                        l.name
-                    ));
-                }
-                links.push(SequenceLink { name: l.name.clone(), step: 0, link: i });
-            }
-        }
-        links.extend(
-            m.links.iter().enumerate().filter(|(_, l)| l.name.starts_with(OBJECT_PREFIX)).map(|(i, l)| SequenceLink {
-                name: sequence_name(object, &l.name),
-                step: k,
-                link: i,
-            }),
-        );
-    }
-    Ok(links)
-}
-
-/// A sequence episode's links and, per sample, their world poses (in the links' order).
-pub type SequencePoses = (Vec<SequenceLink>, Vec<Vec<Isometry3<f64>>>);
-
-/// World poses of every link of a sequence's episode (crate::planning::sequence), per sample. `steps[k]`:
-/// step `k`'s AKR models by grasp (those its samples hold) and its object's name; `step_of`,
-/// `held`: per sample its step and that step's grasp; `positions[k]`: the samples as step `k`'s
-/// AKR states. Each step's AKR poses its object over the whole episode ([`trajectory_poses`]:
-/// standing before the step's first grasp, where its last left it after); the robot's links
-/// come from the sample's own step.
-pub fn sequence_poses(
-    steps: &[(&std::collections::BTreeMap<usize, Model>, &str)],
-    step_of: &[usize],
-    held: &[Option<usize>],
-    positions: &[Vec<Vec<f64>>],
-) -> Result<SequencePoses, String> {
-    let links = sequence_links(steps)?;
-    let robot = links.iter().take_while(|l| l.step == 0 && !l.name.contains('/')).count();
-    let mut posed = Vec::new();
-    let mut robot_at: Vec<Vec<usize>> = Vec::new();
-    for (k, (models, _)) in steps.iter().enumerate() {
-        let m = models.values().next().ok_or_else(|| format!("step {k} holds no grasp"))?;
-        // Where this step's model has each robot link.
-        robot_at
-            .push(links[..robot].iter().map(|l| m.link(&l.name).map_err(|e| e.to_string())).collect::<Result<_, _>>()?);
-        let grasps: Vec<Option<usize>> =
-            step_of.iter().zip(held).map(|(&s, &g)| if s == k { g } else { None }).collect();
-        posed.push(trajectory_poses(models, &grasps, &positions[k])?);
-    }
-    let out = (0..step_of.len())
-        .map(|s| {
-            let k = step_of[s];
-            links
-                .iter()
-                .enumerate()
-                .map(|(i, l)| if i < robot { posed[k][s][robot_at[k][i]] } else { posed[l.step][s][l.link] })
-                .collect()
-        })
-        .collect();
-    Ok((links, out))
-}
-
-/// The grasps of a rigid object's `grasps.json` (entries with a TCP `pose` `[x, y, z, qw, qx,
-/// qy, qz]` in the object's frame) on link `link`.
-fn rigid_grasps(bytes: &[u8], link: &str) -> Result<Vec<crate::world::grasp::Grasp>, String> {
-    #[derive(serde::Deserialize)]
-    struct Entry {
-        pose: [f64; 7],
-    }
-    #[derive(serde::Deserialize)]
-    struct File {
-        grasps: Vec<Entry>,
-    }
-    let f: File = serde_json::from_slice(bytes).map_err(|e| format!("grasps.json: {e}"))?;
-    Ok(f.grasps
-        .iter()
-        .map(|g| crate::world::grasp::Grasp {
-            link: link.to_string(),
-            tcp_in_handle: crate::planning::problem::iso_of(&g.pose),
-        })
-        .collect())
-}
-
-// The `akr` stage.
-
-/// What `akr.json` records beside the AKR URDFs: joint order, DoF groups, limits, grasps.
-#[derive(Clone, Debug, serde::Serialize, serde::Deserialize, PartialEq)]
-pub struct AkrRecord {
-    pub robot: String,
-    pub handle: String,
-    /// Configuration order: base (3), arm, object.
-    pub joints: Vec<String>,
-    pub base: usize,
-    pub arm: usize,
-    pub object: usize,
-    pub tcp_link: String,
-    pub handle_link: String,
-    pub tip_link: String,
-    /// Per DoF: lower and upper limits (rad or m), velocity (per s) and acceleration (per s^2)
-    /// limits, weights.
-    pub lower: Vec<f64>,
-    pub upper: Vec<f64>,
-    pub velocity: Vec<f64>,
-    pub acceleration: Vec<f64>,
-    pub weights: Vec<f64>,
-    /// Rest configuration: base at the origin, the robot's home, the object at zero.
-    pub home: Vec<f64>,
-    /// One entry per AKR file `akr_<i>.urdf`: the TCP pose in the handle's frame,
-    /// `[x, y, z, qw, qx, qy, qz]` (metres, unit quaternion).
-    pub grasps: Vec<[f64; 7]>,
-}
-
-/// Velocity limit given to object joints whose URDF has none (rad/s or m/s).
-pub const DEFAULT_OBJECT_VELOCITY: f64 = 1.0;
-/// Acceleration limit of object joints (rad/s^2 or m/s^2).
-pub const DEFAULT_OBJECT_ACCELERATION: f64 = 2.0;
-
-/// The object state a task's grasps are generated for.
-#[derive(serde::Deserialize)]
-struct GraspState {
-    joint: String,
-    value: f64,
-}
-
-/// The `akr` stage: inputs role `robot` (the description TOML; its URDFs and meshes are further
-/// inputs), `object` (a `scale_object` artefact) and optionally `grasps` (a grasp file that
-/// replaces the generated grasps); parameters `handle` and `state` (`joint`, `value`: the
-/// object state the grasps must hold at, the task's start). Writes one AKR URDF per
-/// generated grasp, their meshes, and `akr.json`.
-pub struct AkrStage;
-
-fn io_failed(e: impl std::fmt::Display) -> crate::engine::stage::StageError {
-    crate::engine::stage::StageError::Failed(e.to_string())
-}
-
-impl crate::engine::stage::Stage for AkrStage {
-    fn kind(&self) -> crate::engine::stage::StageKind {
-        crate::engine::stage::StageKind::Akr
-    }
-    fn version(&self) -> u32 {
-        // 3: knobs are also grasped end-on. 4: grasps at the task's start state, grasp files.
-        4
-    }
-    fn run(
-        &self,
-        job: &crate::engine::stage::Job<'_>,
-        out: &crate::engine::stage::OutputDir,
-    ) -> Result<(), crate::engine::stage::StageError> {
-        use crate::engine::stage::StageError;
-        let handle: String = job.param("handle")?;
-        let desc = job
-            .inputs_with_role("robot")
-            .next()
-            .ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "robot description".into() })?;
-        let robot = crate::model::robot::Robot::load(&desc.files[0].1).map_err(io_failed)?;
-        let object_in = job
-            .inputs_with_role("object")
-            .next()
-            .ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "object".into() })?;
-        let full = Model::from_urdf_file(object_in.file("object.urdf")?).map_err(io_failed)?;
-        let h = full.link(&handle).map_err(io_failed)?;
-        let on_path: std::collections::HashSet<String> =
-            full.path_to(h).into_iter().map(|j| full.joints[j].name.clone()).collect();
-        let object = freeze(&full, &|n| on_path.contains(n), &HashMap::new()).map_err(io_failed)?;
-        // The object's state the grasps are made for (the task's start).
-        let mut q_full = vec![0.0; full.dof()];
-        if let Ok(state) = job.param::<GraspState>("state") {
-            let ji = full.joint(&state.joint).map_err(io_failed)?;
-            if let crate::model::kinematics::Source::Active(qi) = full.joints[ji].source {
-                q_full[qi] = state.value;
-            }
-        }
-        let rigid = object_in.files.iter().any(|(n, _)| n == "grasps.json")
-            && full.dof() == 0
-            && handle == full.links[full.root].name;
-        let grasps = match job.inputs_with_role("grasps").next() {
-            Some(file) => {
-                crate::world::grasp::GraspFile::load(&file.files[0].1).and_then(|g| g.at(&full, &handle, &q_full))
-            }
-            // A rigid object brings its own grasps (side, top, rim), in its frame.
-            None if rigid => Ok(rigid_grasps(&object_in.read("grasps.json")?, &handle).map_err(StageError::Failed)?),
-            None => crate::world::grasp::handle_grasps(&full, &handle, &q_full),
-        }
-        .map_err(|e| StageError::Failed(format!("{handle}: {e}")))?;
-        if grasps.is_empty() {
-            return Err(StageError::Failed(format!("{handle}: no grasp")));
-        }
-        let q0 = vec![0.0; object.dof()];
-        let handle_pose = object.fk(&q0).map_err(io_failed)?[object.link(&handle).map_err(io_failed)?];
-
-        // Meshes are copied into the artefact so its URDFs are self-contained.
-        let mut names: HashMap<std::path::PathBuf, String> = HashMap::new();
-        let mut record = None;
-        for (gi, g) in grasps.iter().enumerate() {
-            let tcp_in_object = handle_pose * g.tcp_in_handle;
-            let akr = Akr::assemble(&robot.planned, &robot.tcp_link, &object, &handle, &tcp_in_object, &q0)
-                .map_err(io_failed)?;
-            for l in &akr.model.links {
-                for geom in l.visuals.iter().chain(&l.collisions) {
-                    if let crate::model::kinematics::Shape::Mesh { path, .. } = &geom.shape
-                        && !names.contains_key(path)
-                    {
-                        let file = path.file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default();
-                        let name = format!("meshes/{:04}_{file}", names.len());
-                        let bytes = std::fs::read(path).map_err(|e| StageError::io(path, e))?;
-                        out.write(&name, &bytes)?;
-                        // OBJ material libraries travel with their mesh.
-                        if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("obj")) {
-                            let text = String::from_utf8_lossy(&bytes);
-                            for lib in text
-                                .lines()
-                                .filter_map(|l| l.trim_start().strip_prefix("mtllib"))
-                                .flat_map(str::split_whitespace)
-                            {
-                                let src = path.parent().unwrap_or(Path::new(".")).join(lib);
-                                if let Ok(b) = std::fs::read(&src) {
-                                    out.write(&format!("meshes/{lib}"), &b)?;
-                                }
-                            }
-                        }
-                        names.insert(path.clone(), name);
-                    }
-                }
-            }
-            let urdf = akr.model.to_urdf(&|p: &Path| names.get(p).cloned().unwrap_or_else(|| p.display().to_string()));
-            out.write(&format!("akr_{gi}.urdf"), urdf.as_bytes())?;
-            if record.is_none() {
-                let m = &akr.model;
-                let mut velocity = robot.velocity.clone();
-                let mut acceleration = robot.acceleration.clone();
-                let mut weights = robot.weights.clone();
-                for &j in &m.active[akr.layout.base + akr.layout.arm..] {
-                    let v = m.joints[j].velocity;
-                    velocity.push(if v > 0.0 { v } else { DEFAULT_OBJECT_VELOCITY });
-                    acceleration.push(DEFAULT_OBJECT_ACCELERATION);
-                    weights.push(1.0);
-                }
-                record = Some(AkrRecord {
-                    robot: robot.name.clone(),
-                    handle: handle.clone(),
-                    joints: m.active_names().iter().map(|s| s.to_string()).collect(),
-                    base: akr.layout.base,
-                    arm: akr.layout.arm,
-                    object: akr.layout.object,
-                    tcp_link: m.links[akr.tcp].name.clone(),
-                    handle_link: m.links[akr.handle].name.clone(),
-                    tip_link: m.links[akr.tip].name.clone(),
-                    lower: m.active.iter().map(|&j| m.joints[j].lower).collect(),
-                    upper: m.active.iter().map(|&j| m.joints[j].upper).collect(),
-                    velocity,
-                    acceleration,
-                    weights,
-                    home: [vec![0.0; 3], robot.home.clone(), vec![0.0; akr.layout.object]].concat(),
-                    grasps: Vec::new(),
-                });
-            }
-            let t = g.tcp_in_handle.translation.vector;
-            let r = g.tcp_in_handle.rotation;
-            record.as_mut().expect("set above").grasps.push([t.x, t.y, t.z, r.w, r.i, r.j, r.k]);
-        }
-        let record = record.expect("at least one grasp");
-        out.write("akr.json", serde_json::to_string_pretty(&record).map_err(io_failed)?.as_bytes())
     }
 }

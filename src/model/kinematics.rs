@@ -197,145 +197,6 @@ pub fn pose_from_xyz_rpy(xyz: [f64; 3], rpy: [f64; 3]) -> Isometry3<f64> {
 }
 
 impl Model {
-    /// Loads a URDF file; mesh paths resolve relative to its folder.
-    pub fn from_urdf_file(file: &Path) -> Result<Model, KinematicsError> {
-        let text =
-            std::fs::read_to_string(file).map_err(|e| KinematicsError::Read { file: file.to_path_buf(), source: e })?;
-        Model::from_urdf_str(&text, file)
-    }
-
-    /// Parses URDF text as if read from `file`.
-    pub fn from_urdf_str(text: &str, file: &Path) -> Result<Model, KinematicsError> {
-        // A joint type urdf-rs does not know is a parse error (it names the file); a type it
-        // knows but we do not support (planar, floating, spherical) is named below.
-        let robot = urdf_rs::read_from_string(text)
-            .map_err(|e| KinematicsError::Parse { file: file.to_path_buf(), message: e.to_string() })?;
-        let dir = file.parent().unwrap_or(Path::new("."));
-        let f = || file.to_path_buf();
-        let finite = |element: &str, field: &'static str, vals: &[f64]| -> Result<(), KinematicsError> {
-            match vals.iter().find(|v| !v.is_finite()) {
-                Some(&value) => {
-                    Err(KinematicsError::NotFinite { file: f(), element: element.to_string(), field, value })
-                }
-                None => Ok(()),
-            }
-        };
-        let mut link_index = HashMap::new();
-        let mut links = Vec::with_capacity(robot.links.len());
-        for (i, l) in robot.links.iter().enumerate() {
-            link_index.insert(l.name.clone(), i);
-            let geom = |origin: &urdf_rs::Pose,
-                        g: &urdf_rs::Geometry,
-                        rgba: Option<[f64; 4]>,
-                        what: &str|
-             -> Result<Geometry, KinematicsError> {
-                let element = format!("link `{}` {what}", l.name);
-                finite(&element, "origin", &[origin.xyz.0, origin.rpy.0].concat())?;
-                let shape = match g {
-                    urdf_rs::Geometry::Box { size } => {
-                        finite(&element, "size", &size.0)?;
-                        Shape::Box { size: Vector3::from(size.0) }
-                    }
-                    urdf_rs::Geometry::Cylinder { radius, length } => {
-                        finite(&element, "radius/length", &[*radius, *length])?;
-                        Shape::Cylinder { radius: *radius, length: *length }
-                    }
-                    urdf_rs::Geometry::Capsule { radius, length } => {
-                        finite(&element, "radius/length", &[*radius, *length])?;
-                        Shape::Capsule { radius: *radius, length: *length }
-                    }
-                    urdf_rs::Geometry::Sphere { radius } => {
-                        finite(&element, "radius", &[*radius])?;
-                        Shape::Sphere { radius: *radius }
-                    }
-                    urdf_rs::Geometry::Mesh { filename, scale } => {
-                        let raw = filename.strip_prefix("file://").unwrap_or(filename);
-                        let resolved = dir.join(raw);
-                        if raw.starts_with("package://") || !resolved.is_file() {
-                            return Err(KinematicsError::MissingMesh {
-                                file: f(),
-                                link: l.name.clone(),
-                                mesh: filename.clone(),
-                                resolved,
-                            });
-                        }
-                        let s = scale.as_ref().map(|s| s.0).unwrap_or([1.0; 3]);
-                        finite(&element, "scale", &s)?;
-                        Shape::Mesh { path: resolved, scale: Vector3::from(s) }
-                    }
-                };
-                Ok(Geometry { origin: pose_from_xyz_rpy(origin.xyz.0, origin.rpy.0), shape, rgba })
-            };
-            let mut visuals = Vec::new();
-            for v in &l.visual {
-                let rgba = v.material.as_ref().and_then(|m| m.color.as_ref()).map(|c| c.rgba.0);
-                visuals.push(geom(&v.origin, &v.geometry, rgba, "visual")?);
-            }
-            let mut collisions = Vec::new();
-            for c in &l.collision {
-                collisions.push(geom(&c.origin, &c.geometry, None, "collision")?);
-            }
-            links.push(Link { name: l.name.clone(), parent_joint: None, visuals, collisions });
-        }
-
-        let mut specs = Vec::with_capacity(robot.joints.len());
-        for j in &robot.joints {
-            let kind = match &j.joint_type {
-                urdf_rs::JointType::Fixed => JointKind::Fixed,
-                urdf_rs::JointType::Revolute => JointKind::Revolute,
-                urdf_rs::JointType::Continuous => JointKind::Continuous,
-                urdf_rs::JointType::Prismatic => JointKind::Prismatic,
-                other => {
-                    return Err(KinematicsError::UnsupportedJoint {
-                        file: f(),
-                        joint: j.name.clone(),
-                        kind: format!("{other:?}").to_lowercase(),
-                    });
-                }
-            };
-            let find = |name: &str| {
-                link_index.get(name).copied().ok_or_else(|| KinematicsError::UnknownLink {
-                    file: f(),
-                    joint: j.name.clone(),
-                    link: name.to_string(),
-                })
-            };
-            let parent = find(&j.parent.link)?;
-            let child = find(&j.child.link)?;
-            let element = format!("joint `{}`", j.name);
-            finite(&element, "origin", &[j.origin.xyz.0, j.origin.rpy.0].concat())?;
-            finite(&element, "axis", &j.axis.xyz.0)?;
-            finite(&element, "limit", &[j.limit.lower, j.limit.upper, j.limit.velocity])?;
-            let axis = Vector3::from(j.axis.xyz.0);
-            let axis = if kind.is_movable() {
-                Unit::try_new(axis, 1e-12)
-                    .ok_or_else(|| KinematicsError::ZeroAxis { file: f(), joint: j.name.clone() })?
-            } else {
-                Unit::try_new(axis, 1e-12).unwrap_or(Vector3::x_axis())
-            };
-            let (lower, upper) = match kind {
-                JointKind::Continuous => (f64::NEG_INFINITY, f64::INFINITY),
-                JointKind::Fixed => (0.0, 0.0),
-                _ => (j.limit.lower, j.limit.upper),
-            };
-            let mimic =
-                j.mimic.as_ref().map(|m| (m.joint.clone(), m.multiplier.unwrap_or(1.0), m.offset.unwrap_or(0.0)));
-            specs.push(JointSpec {
-                name: j.name.clone(),
-                kind,
-                parent,
-                child,
-                origin: pose_from_xyz_rpy(j.origin.xyz.0, j.origin.rpy.0),
-                axis,
-                lower,
-                upper,
-                velocity: j.limit.velocity,
-                mimic,
-            });
-        }
-        Model::from_specs(robot.name, links, specs, file)
-    }
-
     /// Builds a model from links and joints in any order: checks the tree, orders the joints
     /// topologically and numbers the active joints in that order.
     pub fn from_specs(
@@ -562,10 +423,6 @@ impl Model {
     }
 }
 
-fn fmt3(v: &[f64]) -> String {
-    v.iter().map(|x| format!("{x}")).collect::<Vec<_>>().join(" ")
-}
-
 /// Roll, pitch, yaw (URDF convention: R = Rz(yaw) Ry(pitch) Rx(roll)) of a rotation, accurate
 /// near pitch = +-pi/2 too (atan2 throughout, no asin).
 pub fn rpy_of(q: &UnitQuaternion<f64>) -> [f64; 3] {
@@ -581,87 +438,57 @@ pub fn rpy_of(q: &UnitQuaternion<f64>) -> [f64; 3] {
     }
 }
 
-fn origin_xml(o: &Isometry3<f64>) -> String {
-    let t = o.translation.vector;
-    let [r, p, y] = rpy_of(&o.rotation);
-    format!("<origin xyz=\"{}\" rpy=\"{}\"/>", fmt3(&[t.x, t.y, t.z]), fmt3(&[r, p, y]))
+/// The joint declarations of a model (mimic leaders by name), for editing and rebuilding.
+pub fn specs_of(m: &Model) -> Vec<JointSpec> {
+    m.joints
+        .iter()
+        .map(|j| JointSpec {
+            name: j.name.clone(),
+            kind: j.kind,
+            parent: j.parent,
+            child: j.child,
+            origin: j.origin,
+            axis: j.axis,
+            lower: j.lower,
+            upper: j.upper,
+            velocity: j.velocity,
+            mimic: match j.source {
+                Source::Mimic { leader, multiplier, offset } => {
+                    Some((m.joints[m.active[leader]].name.clone(), multiplier, offset))
+                }
+                _ => None,
+            },
+        })
+        .collect()
 }
 
-fn xml_escape(s: &str) -> String {
-    s.replace('&', "&amp;").replace('"', "&quot;").replace('<', "&lt;").replace('>', "&gt;")
-}
-
-impl Model {
-    /// The model as URDF text. `mesh` maps each mesh file to the `filename` to write (e.g. a
-    /// path relative to where the URDF will live). Deterministic: the same model writes the same
-    /// bytes. Continuous joints are written as such; joint limits and mimics are kept.
-    pub fn to_urdf(&self, mesh: &dyn Fn(&Path) -> String) -> String {
-        use std::fmt::Write as _;
-        let mut s = String::new();
-        let _ = writeln!(s, "<?xml version=\"1.0\"?>\n<robot name=\"{}\">", xml_escape(&self.name));
-        let geom = |s: &mut String, tag: &str, g: &Geometry, n: usize| {
-            let _ = writeln!(s, "    <{tag}>\n      {}", origin_xml(&g.origin));
-            let shape = match &g.shape {
-                Shape::Box { size } => format!("<box size=\"{}\"/>", fmt3(size.as_slice())),
-                Shape::Cylinder { radius, length } => format!("<cylinder radius=\"{radius}\" length=\"{length}\"/>"),
-                Shape::Sphere { radius } => format!("<sphere radius=\"{radius}\"/>"),
-                Shape::Capsule { radius, length } => format!("<capsule radius=\"{radius}\" length=\"{length}\"/>"),
-                Shape::Mesh { path, scale } => {
-                    format!("<mesh filename=\"{}\" scale=\"{}\"/>", xml_escape(&mesh(path)), fmt3(scale.as_slice()))
-                }
-            };
-            let _ = writeln!(s, "      <geometry>{shape}</geometry>");
-            if let Some(c) = g.rgba {
-                let _ = writeln!(s, "      <material name=\"m{n}\"><color rgba=\"{}\"/></material>", fmt3(&c));
-            }
-            let _ = writeln!(s, "    </{tag}>");
-        };
-        for l in &self.links {
-            let _ = writeln!(s, "  <link name=\"{}\">", xml_escape(&l.name));
-            for (i, g) in l.visuals.iter().enumerate() {
-                geom(&mut s, "visual", g, i);
-            }
-            for (i, g) in l.collisions.iter().enumerate() {
-                geom(&mut s, "collision", g, i);
-            }
-            let _ = writeln!(s, "  </link>");
+/// Turns every movable joint for which `keep` is false into a fixed joint at `values[name]`
+/// (0 if absent), folding its motion into the origin.
+pub fn freeze(m: &Model, keep: &dyn Fn(&str) -> bool, values: &HashMap<String, f64>) -> Result<Model, KinematicsError> {
+    let q: Vec<f64> = m.active.iter().map(|&j| values.get(&m.joints[j].name).copied().unwrap_or(0.0)).collect();
+    let mut specs = specs_of(m);
+    for (ji, s) in specs.iter_mut().enumerate() {
+        if s.kind.is_movable() && !keep(&s.name) {
+            s.origin *= m.joints[ji].motion(m.joint_value(ji, &q));
+            s.kind = JointKind::Fixed;
+            s.mimic = None;
+            s.lower = 0.0;
+            s.upper = 0.0;
         }
-        for j in &self.joints {
-            let _ = writeln!(s, "  <joint name=\"{}\" type=\"{}\">", xml_escape(&j.name), j.kind.urdf_name());
-            let _ = writeln!(
-                s,
-                "    <parent link=\"{}\"/>\n    <child link=\"{}\"/>",
-                xml_escape(&self.links[j.parent].name),
-                xml_escape(&self.links[j.child].name)
-            );
-            let _ = writeln!(s, "    {}", origin_xml(&j.origin));
-            if j.kind.is_movable() {
-                let _ = writeln!(s, "    <axis xyz=\"{}\"/>", fmt3(j.axis.as_slice()));
-                match j.kind {
-                    JointKind::Continuous => {
-                        let _ = writeln!(s, "    <limit effort=\"0\" velocity=\"{}\"/>", j.velocity);
-                    }
-                    _ => {
-                        let _ = writeln!(
-                            s,
-                            "    <limit lower=\"{}\" upper=\"{}\" effort=\"0\" velocity=\"{}\"/>",
-                            j.lower, j.upper, j.velocity
-                        );
-                    }
-                }
-                if let Source::Mimic { leader, multiplier, offset } = j.source {
-                    let _ = writeln!(
-                        s,
-                        "    <mimic joint=\"{}\" multiplier=\"{multiplier}\" offset=\"{offset}\"/>",
-                        xml_escape(&self.joints[self.active[leader]].name)
-                    );
-                }
-            }
-            let _ = writeln!(s, "  </joint>");
-        }
-        s.push_str("</robot>\n");
-        s
     }
+    // A kept mimic whose leader was frozen follows nothing any more: freeze it too.
+    let kept: std::collections::HashSet<String> =
+        specs.iter().filter(|s| s.kind.is_movable()).map(|s| s.name.clone()).collect();
+    for (ji, s) in specs.iter_mut().enumerate() {
+        if let Some((leader, ..)) = &s.mimic
+            && !kept.contains(leader)
+        {
+            s.origin *= m.joints[ji].motion(m.joint_value(ji, &q));
+            s.kind = JointKind::Fixed;
+            s.mimic = None;
+        }
+    }
+    Model::from_specs(m.name.clone(), m.links.clone(), specs, Path::new(&m.name))
 }
 
 /// Helpers for this crate's kinematics tests: the shared assets and a seeded sampler.
@@ -773,75 +600,12 @@ mod tests {
             }
         }
     }
-
-    fn urdf(body: &str) -> String {
-        format!("<robot name=\"t\">{body}</robot>")
-    }
-
-    #[test]
-    fn bad_urdfs_name_the_problem() {
-        let file = Path::new("/tmp/bad.urdf");
-        let err = |body: &str| Model::from_urdf_str(&urdf(body), file).unwrap_err().to_string();
-        let two = r#"<link name="a"/><link name="b"/>"#;
-        assert!(err(two).contains("exactly one root link, found a, b"), "{}", err(two));
-        let ghost = r#"<link name="a"/><joint name="j" type="fixed"><parent link="a"/><child link="ghost"/></joint>"#;
-        assert!(err(ghost).contains("joint `j` names link `ghost`"), "{}", err(ghost));
-        let mesh = r#"<link name="a"><visual><geometry><mesh filename="nowhere.stl"/></geometry></visual></link>"#;
-        assert!(err(mesh).contains("link `a` uses mesh `nowhere.stl`"), "{}", err(mesh));
-        let nan = r#"<link name="a"/><link name="b"/><joint name="j" type="revolute"><origin xyz="0 NaN 0"/><parent link="a"/><child link="b"/><axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint>"#;
-        assert!(err(nan).contains("joint `j`: origin must be finite"), "{}", err(nan));
-        let planar = r#"<link name="a"/><link name="b"/><joint name="j" type="planar"><parent link="a"/><child link="b"/></joint>"#;
-        assert!(err(planar).contains("joint `j` has type `planar`"), "{}", err(planar));
-        let looped = r#"<link name="a"/><link name="b"/><link name="c"/>
-            <joint name="j1" type="fixed"><parent link="a"/><child link="b"/></joint>
-            <joint name="j2" type="fixed"><parent link="b"/><child link="c"/></joint>
-            <joint name="j3" type="fixed"><parent link="c"/><child link="b"/></joint>"#;
-        assert!(err(looped).contains("link `b` has two parent joints"), "{}", err(looped));
-        let bogus = r#"<link name="a"/><link name="b"/><joint name="j" type="bogus"><parent link="a"/><child link="b"/></joint>"#;
-        assert!(err(bogus).contains("bad.urdf"), "{}", err(bogus));
-    }
-
-    #[test]
-    fn urdf_round_trip_keeps_the_kinematics() {
-        for f in ["franka_panda/panda.urdf", "pal_tiago/tiago.urdf", "objects/sektion_cabinet/sektion_cabinet.urdf"] {
-            let m = Model::from_urdf_file(&shared(f)).unwrap();
-            let text = m.to_urdf(&|p| p.display().to_string());
-            let back = Model::from_urdf_str(&text, &shared(f)).unwrap();
-            assert_eq!(back.active_names(), m.active_names(), "{f}");
-            assert!(text == m.to_urdf(&|p| p.display().to_string()), "{f}: writing is deterministic");
-            let mut seed = 1;
-            for _ in 0..10 {
-                let q = random_q(&m, &mut seed);
-                let (a, b) = (m.fk(&q).unwrap(), back.fk(&q).unwrap());
-                for (x, y) in a.iter().zip(&b) {
-                    let (dt, dr) =
-                        ((x.translation.vector - y.translation.vector).norm(), x.rotation.angle_to(&y.rotation));
-                    assert!(dt < 1e-12 && dr < 1e-10, "{f}: {dt} m, {dr} rad");
-                }
-            }
-        }
-    }
-
-    #[test]
-    fn rpy_round_trips_even_at_gimbal_lock() {
-        let mut seed = 9;
-        for i in 0..200 {
-            let mut rpy = [lcg(&mut seed) * 6.0 - 3.0, lcg(&mut seed) * 3.0 - 1.5, lcg(&mut seed) * 6.0 - 3.0];
-            if i % 4 == 0 {
-                rpy[1] = if i % 8 == 0 { std::f64::consts::FRAC_PI_2 } else { -std::f64::consts::FRAC_PI_2 };
-            }
-            let q = UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]);
-            let [r, p, y] = rpy_of(&q);
-            assert!(q.angle_to(&UnitQuaternion::from_euler_angles(r, p, y)) < 1e-12, "{rpy:?}");
-        }
-    }
-
     #[test]
     fn mimic_joints_follow_their_leader() {
         let body = r#"<link name="a"/><link name="b"/><link name="c"/>
             <joint name="j1" type="prismatic"><parent link="a"/><child link="b"/><axis xyz="1 0 0"/><limit lower="0" upper="1" effort="1" velocity="1"/></joint>
             <joint name="j2" type="prismatic"><parent link="a"/><child link="c"/><axis xyz="0 1 0"/><limit lower="0" upper="1" effort="1" velocity="1"/><mimic joint="j1" multiplier="2" offset="0.1"/></joint>"#;
-        let m = Model::from_urdf_str(&urdf(body), Path::new("/tmp/m.urdf")).unwrap();
+        let m = Model::from_urdf_str(&format!("<robot name=\"t\">{body}</robot>"), Path::new("/tmp/m.urdf")).unwrap();
         assert_eq!(m.dof(), 1);
         let p = m.fk(&[0.3]).unwrap();
         assert!((p[2].translation.vector - Vector3::new(0.0, 0.7, 0.0)).norm() < 1e-12);

@@ -1,5 +1,5 @@
 //! Articulated objects: uniform scaling with merged per-link meshes (paper Algorithm 1, lines
-//! 3-14), written as a self-contained URDF, and the `scale_object` stage.
+//! 3-14), written as a self-contained URDF.
 //!
 //! Scaling by `s` merges each link's visual geometries into one mesh and its collision
 //! geometries into another (URDF primitives are tessellated), scales the vertices by `s`,
@@ -10,7 +10,7 @@
 //! Output files: `object.urdf`, `meshes/<nnn>_<link>.visual.obj|.mtl`,
 //! `meshes/<nnn>_<link>.collision.obj|.mtl` (`nnn` = link index, so names never clash).
 
-use crate::engine::stage::{Job, OutputDir, Stage, StageError, StageKind};
+use crate::base::files::Files;
 use crate::model::kinematics::{Geometry, JointKind, KinematicsError, Model, Shape};
 use crate::model::mesh::{DEFAULT_RGBA, MeshError, TriMesh};
 use nalgebra::{Isometry3, Vector3};
@@ -132,90 +132,44 @@ pub fn scale(m: &Model, s: f64) -> Result<Scaled, ObjectError> {
     Ok(Scaled { model, meshes })
 }
 
+/// The files of an object folder: what `generate_object` and `scale_object` write and every
+/// stage that reads an object finds.
+pub mod files {
+    /// The object's URDF; its meshes are under `meshes/`.
+    pub const URDF: &str = "object.urdf";
+    /// A generated object's record: generator, resolved parameters, handles and their joints.
+    pub const RECORD: &str = "object.json";
+    /// A rigid object's grasps: TCP poses `[x, y, z, qw, qx, qy, qz]` in its frame.
+    pub const GRASPS: &str = "grasps.json";
+    /// A rigid object's stable resting poses.
+    pub const STABLE: &str = "stable.json";
+    /// Provenance of generated content.
+    pub const SOURCE: &str = "SOURCE.txt";
+}
+
 impl Scaled {
-    /// Writes `object.urdf` and its meshes.
-    pub fn write(&self, out: &OutputDir) -> Result<(), StageError> {
-        out.write("object.urdf", self.model.to_urdf(&|p: &Path| p.display().to_string()).as_bytes())?;
+    /// `object.urdf` and its meshes.
+    pub fn files(&self) -> Files {
+        let mut out = Files::new();
+        out.put(files::URDF, self.model.to_urdf(&|p: &Path| p.display().to_string()));
         for (i, (vis, col)) in self.meshes.iter().enumerate() {
             let stem = file_stem(i, &self.model.links[i].name);
             for (kind, mesh) in [("visual", vis), ("collision", col)] {
                 if let Some(mesh) = mesh {
-                    write_mesh(out, &format!("{stem}.{kind}"), mesh)?;
+                    put_mesh(&mut out, &format!("{stem}.{kind}"), mesh);
                 }
             }
         }
-        Ok(())
+        out
     }
 }
 
-/// Writes `mesh` as `meshes/<stem>.obj` with its materials in `meshes/<stem>.mtl`.
-pub fn write_mesh(out: &OutputDir, stem: &str, mesh: &TriMesh) -> Result<(), StageError> {
+/// Adds `mesh` as `meshes/<stem>.obj` with its materials in `meshes/<stem>.mtl`: the one OBJ
+/// writer of every object and kitchen.
+pub fn put_mesh(out: &mut Files, stem: &str, mesh: &TriMesh) {
     let (obj, mtl) = mesh.write_obj(&format!("{stem}.mtl"));
-    out.write(&format!("meshes/{stem}.obj"), obj.as_bytes())?;
-    out.write(&format!("meshes/{stem}.mtl"), mtl.as_bytes())
-}
-
-/// The `scale_object` stage: input role `urdf` (a source URDF; its meshes are further inputs)
-/// or `object` (an upstream `scale_object` or `generate_object` artefact); parameter `scale`. A
-/// rigid object's `grasps.json` (TCP positions) and `stable.json` (heights, margins, areas)
-/// are scaled too.
-pub struct ScaleObjectStage;
-
-impl Stage for ScaleObjectStage {
-    fn kind(&self) -> StageKind {
-        StageKind::ScaleObject
-    }
-    fn version(&self) -> u32 {
-        // 2: a rigid object's grasps.json and stable.json are scaled along.
-        2
-    }
-    fn run(&self, job: &Job<'_>, out: &OutputDir) -> Result<(), StageError> {
-        let s: f64 = job.param("scale")?;
-        let urdf = match (job.inputs_with_role("urdf").next(), job.inputs_with_role("object").next()) {
-            (Some(src), _) => src.files[0].1.clone(),
-            (None, Some(up)) => up.file("object.urdf")?.to_path_buf(),
-            (None, None) => {
-                return Err(StageError::MissingInput {
-                    input: job.id.to_string(),
-                    file: "a `urdf` or `object` input".into(),
-                });
-            }
-        };
-        let model = Model::from_urdf_file(&urdf).map_err(|e| StageError::Failed(e.to_string()))?;
-        let scaled = scale(&model, s).map_err(|e| StageError::Failed(format!("{}: {e}", urdf.display())))?;
-        scaled.write(out)?;
-        // A rigid object's grasps and resting poses scale with it.
-        if let Some(up) = job.inputs_with_role("object").next() {
-            let bad = |f: &str, e: &dyn std::fmt::Display| StageError::Failed(format!("{}/{f}: {e}", up.label));
-            if up.files.iter().any(|(n, _)| n == "grasps.json") {
-                let mut g: serde_json::Value =
-                    serde_json::from_slice(&up.read("grasps.json")?).map_err(|e| bad("grasps.json", &e))?;
-                for grasp in g["grasps"].as_array_mut().into_iter().flatten() {
-                    for v in grasp["pose"].as_array_mut().into_iter().flatten().take(3) {
-                        *v = serde_json::json!(v.as_f64().unwrap_or(f64::NAN) * s);
-                    }
-                }
-                out.write(
-                    "grasps.json",
-                    serde_json::to_string_pretty(&g).map_err(|e| bad("grasps.json", &e))?.as_bytes(),
-                )?;
-            }
-            if up.files.iter().any(|(n, _)| n == "stable.json") {
-                let mut poses: Vec<crate::world::rigid::StablePose> =
-                    serde_json::from_slice(&up.read("stable.json")?).map_err(|e| bad("stable.json", &e))?;
-                for p in &mut poses {
-                    p.z_m *= s;
-                    p.margin_m *= s;
-                    p.area_m2 *= s * s;
-                }
-                out.write(
-                    "stable.json",
-                    serde_json::to_string_pretty(&poses).map_err(|e| bad("stable.json", &e))?.as_bytes(),
-                )?;
-            }
-        }
-        Ok(())
-    }
+    out.put(format!("meshes/{stem}.obj"), obj);
+    out.put(format!("meshes/{stem}.mtl"), mtl);
 }
 
 #[cfg(test)]
@@ -257,11 +211,11 @@ mod tests {
     }
 
     #[test]
-    fn the_stage_writes_a_urdf_that_loads_with_its_meshes() {
+    fn a_scaled_object_writes_a_urdf_that_loads_with_its_meshes() {
         let m = Model::from_urdf_file(&shared("objects/sektion_cabinet/sektion_cabinet.urdf")).unwrap();
         let d = tempfile::tempdir().unwrap();
         let sc = scale(&m, 0.9).unwrap();
-        sc.write(&OutputDir::new(d.path().to_path_buf())).unwrap();
+        sc.files().write_to(d.path()).unwrap();
         let back = Model::from_urdf_file(&d.path().join("object.urdf")).unwrap();
         assert_eq!(back.active_names(), m.active_names());
         assert!(back.links.iter().all(|l| l.collisions.len() <= 1 && l.visuals.len() <= 1));
@@ -270,12 +224,7 @@ mod tests {
         let mesh = TriMesh::load(path, Vector3::repeat(1.0)).unwrap();
         assert!(mesh.area() > 0.0);
         // Writing twice gives identical bytes.
-        let d2 = tempfile::tempdir().unwrap();
-        sc.write(&OutputDir::new(d2.path().to_path_buf())).unwrap();
-        assert_eq!(
-            std::fs::read(d.path().join("object.urdf")).unwrap(),
-            std::fs::read(d2.path().join("object.urdf")).unwrap()
-        );
+        assert_eq!(sc.files(), sc.files());
         assert!(matches!(scale(&m, 0.0), Err(ObjectError::Scale(_))));
     }
 }

@@ -37,8 +37,8 @@
 //! match the DoF count; velocity limits are positive (a planned joint whose URDF gives none is
 //! an error). Any robot whose description satisfies this loads without code changes.
 
-use crate::model::akr::{freeze, specs_of};
 use crate::model::kinematics::{JointKind, JointSpec, KinematicsError, Model, pose_from_xyz_rpy};
+use crate::model::kinematics::{freeze, specs_of};
 use serde::Deserialize;
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};

@@ -17,7 +17,8 @@
 //! index is kept as `automoma_episode_index` in the episodes table. Values are the dataset's,
 //! cast to float32; units as in `dataset.json`.
 
-use crate::outputs::dataset::{Collected, DatasetError, Episode, FileEntry, batch, fixed_f32, write_parquet};
+use crate::outputs::episodes::{Collected, Episode};
+use crate::outputs::parquet::{DatasetError, FileEntry, batch, fixed_f32, write_parquet};
 use arrow_array::builder::{ListBuilder, StringBuilder};
 use arrow_array::{ArrayRef, Float32Array, Int64Array};
 use arrow_schema::{DataType, Field};

@@ -29,7 +29,8 @@
 //! time order, single-threaded compression, so files are byte-identical run to run.
 
 use crate::model::kinematics::Model;
-use crate::outputs::dataset::{Collected, DatasetError, FileEntry};
+use crate::outputs::episodes::{Collected, TaskData, by_step, sequence_poses};
+use crate::outputs::parquet::{DatasetError, FileEntry};
 use prost::Message;
 use prost_types::field_descriptor_proto::{Label, Type};
 use prost_types::{DescriptorProto, FieldDescriptorProto, FileDescriptorProto, FileDescriptorSet};
@@ -393,16 +394,16 @@ fn scene_entities<'a>(
 
 /// A sequence's `/scene`: the scene's solids but the sequence's objects, and every link of its
 /// episodes (the robot's, then each step's object's, named `<object>/<link>`) on its own frame.
-fn sequence_scene_update(t: &crate::outputs::dataset::TaskData, ns: u64) -> Result<SceneUpdate, DatasetError> {
+fn sequence_scene_update(t: &TaskData, ns: u64) -> Result<SceneUpdate, DatasetError> {
     let input = |e: &dyn std::fmt::Display| DatasetError::Input {
         what: t.scene_path.display().to_string(),
         message: e.to_string(),
     };
-    let steps = crate::outputs::dataset::by_step(&t.steps, &t.param.steps);
-    let links = crate::model::akr::sequence_links(&steps).map_err(|e| input(&e))?;
-    let objects: Vec<String> = t.param.steps.iter().map(|p| p.object.clone()).collect();
+    let steps = by_step(&t.steps, &t.param.steps);
+    let links = crate::model::poses::sequence_links(&steps).map_err(|e| input(&e))?;
+    let objects: Vec<String> = t.param.steps.iter().map(|p| p.object.to_string()).collect();
     // Every step in `links` has a model (sequence_links checked it).
-    let model = |l: &crate::model::akr::SequenceLink| steps[l.step].0.values().next().expect("a model per step");
+    let model = |l: &crate::model::poses::SequenceLink| steps[l.step].0.values().next().expect("a model per step");
     scene_entities(&t.scene_path, &objects, links.iter().map(|l| (l.name.as_str(), &model(l).links[l.link])), ns)
 }
 
@@ -501,7 +502,7 @@ pub fn write(c: &Collected, dir: &Path) -> Result<Vec<FileEntry>, DatasetError> 
     let schema = descriptors().encode_to_vec();
     let mut keys: Vec<(&str, &str, &str)> = Vec::new();
     for t in &c.tasks {
-        let k = (t.param.robot.as_str(), t.param.object.as_str(), t.param.scene.as_str());
+        let k = (&*t.param.robot, &*t.param.object, &*t.param.scene);
         if !keys.contains(&k) {
             keys.push(k);
         }
@@ -512,7 +513,7 @@ pub fn write(c: &Collected, dir: &Path) -> Result<Vec<FileEntry>, DatasetError> 
             .iter()
             .filter(|e| {
                 let p = &c.tasks[e.task].param;
-                (p.robot.as_str(), p.object.as_str(), p.scene.as_str()) == (robot, object, scene)
+                (&*p.robot, &*p.object, &*p.scene) == (robot, object, scene)
             })
             .collect();
         if eps.is_empty() {
@@ -600,13 +601,7 @@ pub fn write(c: &Collected, dir: &Path) -> Result<Vec<FileEntry>, DatasetError> 
             let (sequence, model) = if t.steps.is_empty() {
                 (None, Some(&t.models[&tr.grasp]))
             } else {
-                (
-                    Some(
-                        crate::outputs::dataset::sequence_poses(&t.steps, &t.param.steps, &t.set.steps, tr)
-                            .map_err(|e| mc(&e))?,
-                    ),
-                    None,
-                )
+                (Some(sequence_poses(&t.steps, &t.param.steps, &t.set.steps, tr).map_err(|e| mc(&e))?), None)
             };
             let names = if t.steps.is_empty() { &t.record.joints } else { &c.groups[e.group].joints };
             let mut switched = None;
@@ -622,7 +617,7 @@ pub fn write(c: &Collected, dir: &Path) -> Result<Vec<FileEntry>, DatasetError> 
                 // whatever keeps the object standing): it is published with every sample.
                 if !tr.segments.is_empty() {
                     let gj = model.joint(crate::model::akr::GRASP_JOINT).map_err(|e| mc(&e))?;
-                    let poses = crate::model::akr::trajectory_poses(&t.models, &tr.grasp_per_sample(), &tr.positions)
+                    let poses = crate::model::poses::trajectory_poses(&t.models, &tr.grasp_per_sample(), &tr.positions)
                         .map_err(|e| mc(&e))?;
                     switched = Some((gj, poses));
                 }

@@ -1,7 +1,10 @@
 //! What leaves automoma: the Parquet dataset, LeRobot and MCAP exports, renders and releases.
 
 pub mod dataset;
+pub mod episodes;
 pub mod lerobot;
 pub mod mcap_log;
+pub mod parquet;
 pub mod release;
 pub mod render;
+pub mod rerender;

@@ -9,7 +9,8 @@
 //! Invariants: a release folder is written beside its final place and renamed into it, so a
 //! killed release leaves no half folder; `verify` reads only the folder.
 
-use crate::outputs::dataset::{Card, DatasetError, read_card, read_parquet};
+use crate::outputs::dataset::{Card, read_card};
+use crate::outputs::parquet::{DatasetError, read_parquet};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -116,8 +117,6 @@ pub fn finish(
     seed: u64,
     artefacts: BTreeMap<String, String>,
 ) -> Result<Manifest, ReleaseError> {
-    // The export listing is the run's bookkeeping, not part of the dataset.
-    let _ = std::fs::remove_file(tmp.join(crate::engine::cache::EXPORT_LISTING));
     let copy = tmp.join(PIPELINE_COPY);
     std::fs::copy(pipeline_file, &copy).map_err(io(pipeline_file))?;
     let mut files = Vec::new();

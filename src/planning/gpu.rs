@@ -27,7 +27,11 @@
 //! what a backend fingerprint hashes.
 
 use crate::model::kinematics::{JointKind, Source};
+use crate::planning::pair::{PairJob, seeded};
+use crate::planning::postprocess::{Finished, Reason, finish};
 use crate::planning::problem::{Constraint, Problem, Scales};
+use crate::planning::trajectory::{Planned, Trajectory};
+use crate::planning::trajopt::{EvalError, Evaluate, TermSink, TrajConfig, optimise_batch, scales};
 use wgpu::util::DeviceExt;
 
 /// The kernel's source.
@@ -447,14 +451,77 @@ impl<'g> Evaluator<'g> {
     }
 }
 
-impl crate::planning::trajopt::Evaluate for Evaluator<'_> {
-    fn costs(&self, configs: &[Vec<f64>]) -> Result<Vec<f64>, GpuError> {
+impl From<GpuError> for EvalError {
+    fn from(e: GpuError) -> EvalError {
+        EvalError(e.to_string())
+    }
+}
+
+impl Evaluate for Evaluator<'_> {
+    fn costs(&self, configs: &[Vec<f64>]) -> Result<Vec<f64>, EvalError> {
         Ok(self.eval(configs)?.into_iter().map(|e| e.cost).collect())
     }
-    fn terms(&self, configs: &[Vec<f64>], f: &mut crate::planning::trajopt::TermSink<'_>) -> Result<(), GpuError> {
+    fn terms(&self, configs: &[Vec<f64>], f: &mut TermSink<'_>) -> Result<(), EvalError> {
         for (i, e) in self.eval(configs)?.iter().enumerate() {
             f(i, e.cost, &e.g, &e.h);
         }
         Ok(())
     }
+}
+
+/// [`crate::planning::pair::plan_pair`] for many pairs at once on a device: per problem (grasp) and seed round, every
+/// pair still without a valid trajectory is optimised in one [`optimise_batch`] on a
+/// [`Evaluator`] (the problem's tables uploaded once), then timed and checked on
+/// the CPU (rayon) in f64. Results come in the order of `jobs`.
+pub fn plan_pairs_on(
+    gpu: &Gpu,
+    jobs: &[PairJob<'_>],
+    cfg: &TrajConfig,
+    seeds: usize,
+) -> Result<Vec<Planned>, EvalError> {
+    use rayon::prelude::*;
+    let mut spent = vec![0usize; jobs.len()];
+    let mut out: Vec<Result<Trajectory, Reason>> = vec![Err("no_seed"); jobs.len()];
+    let s = scales(cfg);
+    let mut grasps: Vec<usize> = jobs.iter().map(|j| j.p.grasp).collect();
+    grasps.sort_unstable();
+    grasps.dedup();
+    for g in grasps {
+        let mut open: Vec<usize> = (0..jobs.len()).filter(|&i| jobs[i].p.grasp == g).collect();
+        let p = jobs[open[0]].p;
+        let ev = Evaluator::new(gpu, p, &s)?;
+        for k in 0..seeds.max(1) {
+            if open.is_empty() {
+                break;
+            }
+            let mut ws: Vec<Vec<Vec<f64>>> =
+                open.iter().map(|&i| seeded(p, jobs[i].start, jobs[i].goal, cfg, jobs[i].seed, k)).collect();
+            let used = optimise_batch(&ev, p, &mut ws, cfg)?;
+            let done: Vec<Finished> = ws.par_iter().map(|w| finish(p, w, cfg)).collect();
+            let mut still = Vec::new();
+            for ((&i, it), r) in open.iter().zip(used).zip(done) {
+                spent[i] += it;
+                match r {
+                    Ok((x, mut m)) => {
+                        m.iterations = spent[i];
+                        m.seed = k;
+                        out[i] = Ok(Trajectory {
+                            grasp: p.grasp,
+                            pair: [0, 0],
+                            positions: x,
+                            metrics: m,
+                            segments: Vec::new(),
+                            parts: Vec::new(),
+                        });
+                    }
+                    Err(r) => {
+                        out[i] = Err(r);
+                        still.push(i);
+                    }
+                }
+            }
+            open = still;
+        }
+    }
+    Ok(out.into_iter().zip(spent).collect())
 }

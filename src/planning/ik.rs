@@ -15,7 +15,8 @@
 //! ([`crate::base::rng::Rng::derive`]), so the result does not depend on the thread count.
 
 use crate::base::rng::Rng;
-use crate::planning::problem::{Gn, Posed, Problem, Scales};
+use crate::geometry::collision::Posed;
+use crate::planning::problem::{Gn, Problem, Scales};
 use nalgebra::DMatrix;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -35,20 +36,6 @@ pub struct IkConfig {
     pub position_tolerance_m: f64,
     pub rotation_tolerance_rad: f64,
     pub margin_m: f64,
-}
-
-impl IkConfig {
-    /// The `[ik]` settings with their seeds split evenly over `grasps` grasps.
-    pub fn from_settings(st: &crate::pipeline::IkSettings, grasps: usize) -> IkConfig {
-        IkConfig {
-            seeds: (st.seeds as usize).div_ceil(grasps.max(1)),
-            clusters: st.clusters as usize,
-            max_iterations: st.max_iterations as usize,
-            position_tolerance_m: st.position_tolerance_m,
-            rotation_tolerance_rad: st.rotation_tolerance_rad,
-            margin_m: st.collision_margin_m,
-        }
-    }
 }
 
 /// What one state's IK found for one grasp.
@@ -325,20 +312,6 @@ pub fn kmeans_representatives(points: &[Vec<f64>], w: &[f64], k: usize, seed: u6
 // ---------------------------------------------------------------------------------------------
 // The `ik` stage.
 
-/// `ik.json`.
-#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
-pub struct IkRecord {
-    pub joints: Vec<String>,
-    pub joint: String,
-    pub start: f64,
-    pub goal: f64,
-    /// Per grasp file: the start and goal solutions.
-    pub grasps: Vec<GraspSolutions>,
-    /// The `[ik]` settings these were solved with (grasp switching solves more states alike).
-    #[serde(default)]
-    pub settings: crate::pipeline::IkSettings,
-}
-
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct GraspSolutions {
     pub grasp: usize,
@@ -359,58 +332,50 @@ pub fn object_state(p: &Problem, joint: &str, state: f64) -> Result<Vec<f64>, St
     Ok(q)
 }
 
-/// The `ik` stage: inputs as [`crate::planning::problem::from_job`]; parameters `joint`, `start`, `goal`,
-/// `seed` and `settings` ([`crate::pipeline::IkSettings`]). Seeds are split evenly over the
-/// grasps. For a pick and place (the field has a goal placement) the start is the object where
-/// it rests and the goal the object at its placement, with no joint.
-pub struct IkStage;
+/// What IK found for a task: per grasp, the solutions at the `start` and `goal` states of the
+/// object joint `joint` (empty for a pick and place, whose ends are the object's placements).
+#[derive(Clone, Copy, Debug)]
+pub struct Found<'a> {
+    pub joint: &'a str,
+    pub start: f64,
+    pub goal: f64,
+    pub grasps: &'a [GraspSolutions],
+}
 
-impl crate::engine::stage::Stage for IkStage {
-    fn kind(&self) -> crate::engine::stage::StageKind {
-        crate::engine::stage::StageKind::Ik
+impl Found<'_> {
+    /// The solutions of grasp `g`.
+    pub fn of(&self, g: usize) -> Option<&GraspSolutions> {
+        self.grasps.iter().find(|s| s.grasp == g)
     }
-    fn version(&self) -> u32 {
-        // 4: the record carries its settings.
-        4
-    }
-    fn run(
-        &self,
-        job: &crate::engine::stage::Job<'_>,
-        out: &crate::engine::stage::OutputDir,
-    ) -> Result<(), crate::engine::stage::StageError> {
-        use crate::engine::stage::StageError;
-        let joint: String = job.param("joint")?;
-        let (start, goal): (f64, f64) = (job.param("start")?, job.param("goal")?);
-        let seed: u64 = job.param("seed")?;
-        let st: crate::pipeline::IkSettings = job.param("settings")?;
-        let problems = crate::planning::problem::from_job(job)?;
-        let cfg = IkConfig::from_settings(&st, problems.len());
-        let mut grasps = Vec::new();
-        for p in &problems {
-            let base = Rng::derive(seed, p.grasp as u64).0;
-            let (start, goal) = match p.goal_ref {
-                // Pick and place: the object where it rests, then at its goal placement.
-                Some(goal_ref) => {
-                    (solve_state(p, &cfg, &[], base ^ 1), solve_state(&p.at_tip(goal_ref), &cfg, &[], base ^ 2))
-                }
-                None => {
-                    let qs = object_state(p, &joint, start).map_err(StageError::Failed)?;
-                    let qg = object_state(p, &joint, goal).map_err(StageError::Failed)?;
-                    (solve_state(p, &cfg, &qs, base ^ 1), solve_state(p, &cfg, &qg, base ^ 2))
-                }
-            };
-            grasps.push(GraspSolutions { grasp: p.grasp, start, goal });
-        }
-        let record = IkRecord {
-            joints: problems.first().map(|p| p.record.joints.clone()).unwrap_or_default(),
-            joint,
-            start,
-            goal,
-            grasps,
-            settings: st,
+}
+
+/// Solves a task's two ends for every grasp's problem: the task joint at `start` and at `goal`,
+/// or for a pick and place (the problem has a goal placement) the object where it rests and at
+/// its goal placement. Seeds derive from `seed` and the grasp.
+pub fn solve_task(
+    problems: &[Problem],
+    cfg: &IkConfig,
+    joint: &str,
+    (start, goal): (f64, f64),
+    seed: u64,
+) -> Result<Vec<GraspSolutions>, String> {
+    let mut grasps = Vec::new();
+    for p in problems {
+        let base = Rng::derive(seed, p.grasp as u64).0;
+        let (start, goal) = match p.goal_ref {
+            // Pick and place: the object where it rests, then at its goal placement.
+            Some(goal_ref) => {
+                (solve_state(p, cfg, &[], base ^ 1), solve_state(&p.at_tip(goal_ref), cfg, &[], base ^ 2))
+            }
+            None => {
+                let qs = object_state(p, joint, start)?;
+                let qg = object_state(p, joint, goal)?;
+                (solve_state(p, cfg, &qs, base ^ 1), solve_state(p, cfg, &qg, base ^ 2))
+            }
         };
-        out.write("ik.json", serde_json::to_string(&record).map_err(|e| StageError::Failed(e.to_string()))?.as_bytes())
+        grasps.push(GraspSolutions { grasp: p.grasp, start, goal });
     }
+    Ok(grasps)
 }
 
 #[cfg(test)]

@@ -3,8 +3,12 @@
 
 pub mod gpu;
 pub mod ik;
+pub mod pair;
 pub mod pick;
+pub mod postprocess;
 pub mod problem;
 pub mod sequence;
 pub mod switch;
+pub mod task;
+pub mod trajectory;
 pub mod trajopt;

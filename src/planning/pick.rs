@@ -17,7 +17,7 @@
 //! - **retreat** (released): release and back off [`RETREAT_M`], the object
 //!   standing at its placement.
 //!
-//! Invariants: every sample passes [`crate::planning::trajopt::check`] on its segment's problem (the
+//! Invariants: every sample passes [`crate::planning::postprocess::check`] on its segment's problem (the
 //! released ones with the object frozen where it stands); segments meet at rest
 //! (`switch::concat`); the grasp is recorded per sample (`None` while released), so
 //! the dataset poses the object at its start, on the grasp, then at its placement. Carries run
@@ -25,10 +25,13 @@
 //!
 //! Units: metres, radians, seconds.
 
-use crate::planning::ik::IkRecord;
+use crate::planning::ik::Found;
+use crate::planning::pair::{Backend, PairJob};
+use crate::planning::postprocess::{Metrics, Reason};
 use crate::planning::problem::{Constraint, Problem};
 use crate::planning::switch::{RETREAT_M, concat, effort, frozen_at, path_through, tcp_moved};
-use crate::planning::trajopt::{Metrics, PairJob, Planned, Reason, TrajConfig, Trajectory};
+use crate::planning::trajectory::{Planned, Trajectory};
+use crate::planning::trajopt::TrajConfig;
 use nalgebra::Translation3;
 use rayon::prelude::*;
 
@@ -48,9 +51,6 @@ pub fn free(p: &Problem, in_flight: bool) -> Problem {
     c
 }
 
-/// Plans carries on the stage's backend: pairs in, outcomes out in the same order.
-pub type Carries<'a> = dyn Fn(&[PairJob<'_>]) -> Result<Vec<Planned>, String> + 'a;
-
 /// A pair's ends lifted off their supports: (start, goal).
 type Lifted = (Vec<f64>, Vec<f64>);
 
@@ -60,16 +60,16 @@ type Lifted = (Vec<f64>, Vec<f64>);
 /// Results come in the order of `todo`.
 pub fn plan(
     problems: &[Problem],
-    ik: &IkRecord,
+    ik: Found<'_>,
     todo: &[(usize, usize, usize)],
     cfg: &TrajConfig,
     seed: u64,
-    carries: &Carries<'_>,
+    carries: &Backend<'_>,
 ) -> Result<Vec<Planned>, String> {
     let resting: Vec<Problem> = problems.iter().map(|p| free(p, false)).collect();
     let flying: Vec<Problem> = problems.iter().map(|p| free(p, true)).collect();
     let ends = |g: usize, i: usize, j: usize| {
-        let s = ik.grasps.iter().find(|s| s.grasp == g).expect("pairs come from the record");
+        let s = ik.of(g).expect("pairs come from the record");
         (&s.start.clusters[i], &s.goal.clusters[j])
     };
     let raised: Vec<Result<Lifted, Reason>> = todo

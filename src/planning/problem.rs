@@ -16,12 +16,12 @@
 //! Invariants: evaluation is a pure function of `x` (no hidden state), so a batch gives the same
 //! answer in any order and on any thread.
 
-use crate::geometry::collision::{Body, BodySpec, Sphere, World};
-use crate::geometry::esdf::{Esdf, EsdfHeader};
+use crate::geometry::collision::{Body, BodySpec, Posed, Sphere, World};
+use crate::geometry::esdf::Esdf;
 use crate::geometry::spheres::SphereSet;
 use crate::model::akr::AkrRecord;
 use crate::model::kinematics::{JointKind, Model, Source};
-use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Vector3};
 use std::collections::HashMap;
 
 /// Errors assembling a problem from artefacts.
@@ -51,18 +51,6 @@ struct ChainJoint {
     col: usize,
     scale: f64,
     revolute: bool,
-}
-
-/// Poses of every link at one configuration, with the world axis and anchor of every movable
-/// joint (what Jacobian rows need).
-#[derive(Clone, Debug, Default)]
-pub struct Posed {
-    pub poses: Vec<Isometry3<f64>>,
-    /// World centres of the body's spheres and of each link's bounding sphere.
-    pub centres: Vec<Vector3<f64>>,
-    pub bounds: Vec<Vector3<f64>>,
-    axis: Vec<Vector3<f64>>,
-    anchor: Vec<Vector3<f64>>,
 }
 
 /// Weights of the residuals (see the module doc).
@@ -167,25 +155,19 @@ fn spheres_by_link(model: &Model, set: &SphereSet, keep: &dyn Fn(usize) -> bool)
         .collect()
 }
 
-/// Pose `[x, y, z, qw, qx, qy, qz]` as an isometry.
-pub fn iso_of(p: &[f64; 7]) -> Isometry3<f64> {
-    Isometry3::from_parts(
-        Translation3::new(p[0], p[1], p[2]),
-        UnitQuaternion::from_quaternion(Quaternion::new(p[3], p[4], p[5], p[6])),
-    )
-}
-
 impl Problem {
-    /// Builds the problem for grasp `grasp` from the artefacts' contents: the AKR URDF of that
-    /// grasp, its record, the AKR's and the robot's sphere sets and the field.
+    /// Builds the problem for grasp `grasp`: the AKR of that grasp, its record, the AKR's and the
+    /// robot's sphere sets, the field, and where the tip must stay (`placement`: the object's root
+    /// in the world; `goal`: for a pick and place, where the carried object ends).
     pub fn new(
         model: Model,
         record: AkrRecord,
         grasp: usize,
         akr_spheres: &SphereSet,
         robot_spheres: &SphereSet,
-        header: &EsdfHeader,
         field: std::sync::Arc<Esdf>,
+        placement: Isometry3<f64>,
+        goal: Option<Isometry3<f64>>,
     ) -> Result<Problem, ProblemError> {
         let input = |what: &str, message: String| ProblemError::Input { what: what.into(), message };
         let n = model.dof();
@@ -217,13 +199,13 @@ impl Problem {
         let is_object = |l: usize| model.links[l].name.starts_with(crate::model::akr::OBJECT_PREFIX);
         let robot: Vec<bool> = (0..model.links.len()).map(|l| !is_object(l)).collect();
         // A pick and place carries its (rigid) object: every object link moves with the grasp.
-        let carrying = header.goal_placement.is_some();
+        let carrying = goal.is_some();
         let moving: Vec<bool> =
             (0..model.links.len()).map(|l| is_object(l) && (carrying || above[l] != above[tip])).collect();
         let carried: Vec<bool> = (0..model.links.len()).map(|l| carrying && is_object(l)).collect();
         let base_rigid: Vec<bool> =
             (0..model.links.len()).map(|l| robot[l] && above[l].iter().all(|&k| joints[k].col < record.base)).collect();
-        // Static object links are in the field (`header.static_links`); moving ones get spheres.
+        // Static object links are in the field; moving ones get spheres.
         let mut spheres = spheres_by_link(&model, akr_spheres, &|l| moving[l]);
         spheres.extend(spheres_by_link(&model, robot_spheres, &|l| robot[l]));
         let robot_pairs = robot_spheres
@@ -246,8 +228,7 @@ impl Problem {
         });
         let lower = record.lower.clone();
         let upper = record.upper.clone();
-        let tip_ref = iso_of(&header.placement);
-        let goal_ref = header.goal_placement.as_ref().map(iso_of);
+        let (tip_ref, goal_ref) = (placement, goal);
         Ok(Problem {
             model,
             record,
@@ -454,54 +435,4 @@ impl Problem {
         let tip_in_tcp = p.poses[self.tcp].inverse() * p.poses[self.tip];
         self.tip_ref * tip_in_tcp.inverse()
     }
-}
-
-/// Reads every grasp's problem from a planning stage's inputs (roles `akr`, `akr_spheres`,
-/// `robot_spheres`, `esdf`).
-pub fn from_job(job: &crate::engine::stage::Job<'_>) -> Result<Vec<Problem>, crate::engine::stage::StageError> {
-    use crate::engine::stage::StageError;
-    let one = |role: &'static str| {
-        job.inputs_with_role(role)
-            .next()
-            .ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: role.into() })
-    };
-    let akr = one("akr")?;
-    let akr_dir = akr.file("akr.json")?.parent().unwrap_or(std::path::Path::new(".")).to_path_buf();
-    let esdf = one("esdf")?;
-    from_files(
-        &akr_dir,
-        one("akr_spheres")?.file("spheres.json")?,
-        one("robot_spheres")?.file("spheres.json")?,
-        esdf.file("esdf.json")?,
-        esdf.file("esdf.f32")?,
-    )
-}
-
-/// As [`from_job`], from the files themselves: the folder of an `akr` artefact, the two sphere
-/// sets and the field's header and values.
-pub fn from_files(
-    akr_dir: &std::path::Path,
-    akr_spheres: &std::path::Path,
-    robot_spheres: &std::path::Path,
-    esdf_json: &std::path::Path,
-    esdf_f32: &std::path::Path,
-) -> Result<Vec<Problem>, crate::engine::stage::StageError> {
-    use crate::engine::stage::StageError;
-    let failed = |e: &dyn std::fmt::Display| StageError::Failed(e.to_string());
-    let read = |p: &std::path::Path| std::fs::read(p).map_err(|e| StageError::io(p, e));
-    let record: AkrRecord = serde_json::from_slice(&read(&akr_dir.join("akr.json"))?).map_err(|e| failed(&e))?;
-    let akr_spheres: SphereSet = serde_json::from_slice(&read(akr_spheres)?).map_err(|e| failed(&e))?;
-    let robot_spheres: SphereSet = serde_json::from_slice(&read(robot_spheres)?).map_err(|e| failed(&e))?;
-    let header: EsdfHeader = serde_json::from_slice(&read(esdf_json)?).map_err(|e| failed(&e))?;
-    let field = std::sync::Arc::new(
-        Esdf::from_parts(&header, &read(esdf_f32)?)
-            .ok_or_else(|| StageError::Failed("esdf.f32 does not match esdf.json".into()))?,
-    );
-    (0..record.grasps.len())
-        .map(|g| {
-            let model = Model::from_urdf_file(&akr_dir.join(format!("akr_{g}.urdf"))).map_err(|e| failed(&e))?;
-            Problem::new(model, record.clone(), g, &akr_spheres, &robot_spheres, &header, field.clone())
-                .map_err(|e| failed(&e))
-        })
-        .collect()
 }

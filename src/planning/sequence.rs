@@ -15,21 +15,22 @@
 //!   first; a chain with no match of its own then takes its nearest trajectory that joined.
 //!
 //! The joined state is the robot's DoFs, then every step's object DoFs in step order
-//! ([`crate::planning::trajopt::StepLayout`]); an object not being moved keeps its state. Every segment
+//! ([`crate::planning::trajectory::StepLayout`]); an object not being moved keeps its state. Every segment
 //! records its step and that step's grasp (None while released; a transition's release and
 //! back-off belong to the step it ends, its move to the step it leads to), and every sample
 //! passes its own step's checks (the step trajectories
-//! their stage's, the transitions [`crate::planning::trajopt::check`] on a frozen problem); junctions meet
+//! their stage's, the transitions [`crate::planning::postprocess::check`] on a frozen problem); junctions meet
 //! at rest (`switch::concat_parts`).
 //!
 //! Deterministic: candidates are ordered by (distance, chain, trajectory) and transitions use no
 //! random numbers. Units: metres, radians, seconds.
 
+use crate::planning::postprocess::Metrics;
 use crate::planning::problem::Problem;
 use crate::planning::switch::{Part, concat_parts, effort, frozen_at, path_through, retreat};
-use crate::planning::trajopt::{Metrics, StepLayout, TrajConfig, Trajectory, TrajectorySet};
+use crate::planning::trajectory::{Outcome, StepLayout, Trajectory};
+use crate::planning::trajopt::TrajConfig;
 use rayon::prelude::*;
-use std::collections::BTreeMap;
 
 /// The join's own version, a parameter of every sequence's `trajectories` artefact: bumping it
 /// rebuilds sequences without rebuilding every task's trajectories (the stage's version).
@@ -42,19 +43,9 @@ pub const CANDIDATES: usize = 3;
 /// trajectories and where its state sits in the sequence's.
 pub struct Step {
     pub problems: Vec<Problem>,
-    pub set: TrajectorySet,
-    pub layout: StepLayout,
-}
-
-/// What the join did.
-#[derive(Debug, Default)]
-pub struct Outcome {
+    /// The step's own trajectories.
     pub trajectories: Vec<Trajectory>,
-    /// Chains started (trajectories of the first step; 1 when it has none).
-    pub attempted: usize,
-    /// Chains lost, by the reason of their nearest candidate.
-    pub rejected: BTreeMap<String, usize>,
-    pub iterations: usize,
+    pub layout: StepLayout,
 }
 
 /// A stretch of a chain: sequence states, grasp held, step.
@@ -170,12 +161,11 @@ pub fn join(steps: &[Step], vel: &[f64], acc: &[f64], cfg: &TrajConfig) -> Outco
     // The sequence's state before anything moves: every object at its first step's start.
     let mut initial = vec![0.0; vel.len()];
     for s in steps {
-        if let Some(t) = s.set.trajectories.first() {
+        if let Some(t) = s.trajectories.first() {
             initial = s.layout.lift(&initial, &t.positions[0]);
         }
     }
     let mut chains: Vec<Chain> = first
-        .set
         .trajectories
         .iter()
         .enumerate()
@@ -194,7 +184,7 @@ pub fn join(steps: &[Step], vel: &[f64], acc: &[f64], cfg: &TrajConfig) -> Outco
         return out;
     }
     for k in 1..steps.len() {
-        let trajs = &steps[k].set.trajectories;
+        let trajs = &steps[k].trajectories;
         if trajs.is_empty() {
             *out.rejected.entry(format!("step{k}_no_valid_trajectory")).or_default() += chains.len();
             return out;
@@ -265,7 +255,7 @@ pub fn join(steps: &[Step], vel: &[f64], acc: &[f64], cfg: &TrajConfig) -> Outco
             c.stretches.iter().map(|(x, g, s)| Part { samples: x, grasp: *g, step: *s }).collect();
         match concat_parts(vel, acc, &parts, None, cfg) {
             Ok((positions, segments)) => {
-                let t0 = &first.set.trajectories[c.picks[0]];
+                let t0 = &first.trajectories[c.picks[0]];
                 let mut m = Metrics { base_effort_m: 0.0, arm_effort_rad: 0.0, duration_s: 0.0, ..c.metrics };
                 if let Some(p) = first.problems.first() {
                     effort(p, &positions, cfg, &mut m);
@@ -286,8 +276,8 @@ pub fn join(steps: &[Step], vel: &[f64], acc: &[f64], cfg: &TrajConfig) -> Outco
 }
 
 /// The grasps of step `k` that `set`'s trajectories hold (with repeats).
-pub fn grasps_of_step(set: &TrajectorySet, k: usize) -> impl Iterator<Item = usize> + '_ {
-    set.trajectories.iter().flat_map(|t| t.grasp_uses()).filter(move |u| u.0 == k).map(|u| u.1)
+pub fn grasps_of_step(trajectories: &[Trajectory], k: usize) -> impl Iterator<Item = usize> + '_ {
+    trajectories.iter().flat_map(|t| t.grasp_uses()).filter(move |u| u.0 == k).map(|u| u.1)
 }
 
 /// Every link of a sequence's trajectory `t` posed per sample: `steps` each step's AKR models and
@@ -296,96 +286,16 @@ pub fn episode_poses(
     steps: &[(&std::collections::BTreeMap<usize, crate::model::kinematics::Model>, &str)],
     layouts: &[StepLayout],
     t: &Trajectory,
-) -> Result<crate::model::akr::SequencePoses, String> {
+) -> Result<crate::model::poses::SequencePoses, String> {
     let positions: Vec<Vec<Vec<f64>>> =
         layouts.iter().map(|l| t.positions.iter().map(|x| l.project(x)).collect()).collect();
-    crate::model::akr::sequence_poses(steps, &t.step_per_sample(), &t.grasp_per_sample(), &positions)
-}
-
-/// The `trajectories` stage of a sequence (parameter `steps`: how many): inputs role
-/// `robot_spheres`, then per step in order `step_trajectories`, `step_akr`, `step_akr_spheres`
-/// and `step_esdf`. Writes `trajectories.json` (a [`TrajectorySet`] whose `steps` give the
-/// layout; joint names `step<k>/<AKR joint>` for the objects' DoFs) and the tally.
-pub fn run(
-    job: &crate::engine::stage::Job<'_>,
-    out: &crate::engine::stage::OutputDir,
-    n: usize,
-    cfg: &TrajConfig,
-) -> Result<(), crate::engine::stage::StageError> {
-    use crate::engine::stage::StageError;
-    let failed = |e: &dyn std::fmt::Display| StageError::Failed(e.to_string());
-    let role = |r: &'static str| -> Result<Vec<&crate::engine::stage::InputArtefact>, StageError> {
-        let v: Vec<_> = job.inputs_with_role(r).collect();
-        if v.len() == n {
-            Ok(v)
-        } else {
-            Err(StageError::Param { name: "steps".into(), message: format!("{n} steps but {} `{r}` inputs", v.len()) })
-        }
-    };
-    let (trajs, akrs, spheres, fields) =
-        (role("step_trajectories")?, role("step_akr")?, role("step_akr_spheres")?, role("step_esdf")?);
-    let robot_spheres = job
-        .inputs_with_role("robot_spheres")
-        .next()
-        .ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "robot_spheres".into() })?;
-    let mut steps = Vec::new();
-    let mut joints: Vec<String> = Vec::new();
-    let (mut vel, mut acc) = (Vec::new(), Vec::new());
-    for k in 0..n {
-        let record: crate::model::akr::AkrRecord =
-            serde_json::from_slice(&akrs[k].read("akr.json")?).map_err(|e| failed(&e))?;
-        let akr_dir = akrs[k].file("akr.json")?.parent().unwrap_or(std::path::Path::new(".")).to_path_buf();
-        let problems = crate::planning::problem::from_files(
-            &akr_dir,
-            spheres[k].file("spheres.json")?,
-            robot_spheres.file("spheres.json")?,
-            fields[k].file("esdf.json")?,
-            fields[k].file("esdf.f32")?,
-        )?;
-        let set: TrajectorySet =
-            serde_json::from_slice(&trajs[k].read("trajectories.json")?).map_err(|e| failed(&e))?;
-        let r = record.base + record.arm;
-        if k == 0 {
-            joints.extend_from_slice(&record.joints[..r]);
-            vel.extend_from_slice(&record.velocity[..r]);
-            acc.extend_from_slice(&record.acceleration[..r]);
-        } else if record.joints[..r] != joints[..r] {
-            return Err(StageError::Failed(format!(
-                "step {k}'s AKR moves other robot joints than step 0's ({:?} against {:?})",
-                &record.joints[..r],
-                &joints[..r]
-            )));
-        }
-        if (set.dt_s - cfg.dt_s).abs() > 1e-12 {
-            return Err(StageError::Failed(format!(
-                "step {k} was timed at {} s, the sequence at {} s",
-                set.dt_s, cfg.dt_s
-            )));
-        }
-        let layout = StepLayout { robot: r, object_offset: joints.len(), object_dofs: record.object };
-        joints.extend(record.joints[r..].iter().map(|j| format!("step{k}/{j}")));
-        vel.extend_from_slice(&record.velocity[r..]);
-        acc.extend_from_slice(&record.acceleration[r..]);
-        steps.push(Step { problems, set, layout });
-    }
-    let o = join(&steps, &vel, &acc, cfg);
-    let set = TrajectorySet {
-        joints,
-        dt_s: cfg.dt_s,
-        attempted: o.attempted,
-        valid: o.trajectories.len(),
-        rejected: o.rejected,
-        iterations: o.iterations,
-        trajectories: o.trajectories,
-        steps: steps.into_iter().map(|s| s.layout).collect(),
-    };
-    crate::planning::trajopt::write_trajectories(out, &set, true)
+    crate::model::poses::sequence_poses(steps, &t.step_per_sample(), &t.grasp_per_sample(), &positions)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::planning::trajopt::Segment;
+    use crate::planning::trajectory::Segment;
 
     #[test]
     fn a_trajectory_cut_at_its_segments_joins_back_into_itself() {

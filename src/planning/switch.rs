@@ -7,12 +7,12 @@
 //! join them into one continuous trajectory with the grasp in use recorded per sample.
 //!
 //! Invariants:
-//! - Every sample of a switched trajectory passes [`crate::planning::trajopt::check`]: the attached
+//! - Every sample of a switched trajectory passes [`crate::planning::postprocess::check`]: the attached
 //!   segments on their grasp's problem (tip, limits, velocity, acceleration, collision); the
 //!   transition on a problem without the tip constraint whose object links are frozen at the
 //!   intermediate state (limits, velocity, acceleration, and collision of the robot against the
 //!   field and the standing object at every sample and at sub-steps of at most
-//!   [`crate::planning::trajopt::SUBSTEP_M`]).
+//!   [`crate::planning::postprocess::SUBSTEP_M`]).
 //! - Segments join at rest (the planner's segments start and end at zero velocity), so the whole
 //!   is continuous in position and velocity.
 //! - Deterministic: candidates are ordered by (intermediate state, weighted joint distance of
@@ -21,11 +21,13 @@
 //! Units: metres, radians, seconds.
 
 use crate::base::rng::Rng;
-use crate::planning::ik::{IkConfig, IkRecord, dist2, object_state, solve_state};
-use crate::planning::problem::{Posed, Problem, Scales};
-use crate::planning::trajopt::{
-    Metrics, Reason, Segment, TrajConfig, Trajectory, plan_pair, retime, within_limits, within_limits_at_rest,
-};
+use crate::planning::ik::{Found, IkConfig, dist2, object_state, solve_state};
+use crate::planning::pair::plan_pair;
+use crate::planning::postprocess::{Metrics, Reason, retime, within_limits, within_limits_at_rest};
+use crate::geometry::collision::Posed;
+use crate::planning::problem::{Problem, Scales};
+use crate::planning::trajectory::{Outcome, Segment, Trajectory};
+use crate::planning::trajopt::TrajConfig;
 use nalgebra::{Isometry3, Translation3};
 use rayon::prelude::*;
 use std::collections::BTreeMap;
@@ -38,15 +40,6 @@ pub const RETREAT_M: f64 = 0.10;
 pub const MID_SEEDS: usize = 200;
 /// Representatives kept per grasp at an intermediate state.
 pub const MID_CLUSTERS: usize = 2;
-
-/// What the switch planner did for one task.
-#[derive(Debug, Default)]
-pub struct SwitchOutcome {
-    pub trajectories: Vec<Trajectory>,
-    pub attempted: usize,
-    pub rejected: BTreeMap<String, usize>,
-    pub iterations: usize,
-}
 
 /// The configuration with the TCP backed off `RETREAT_M` along its approach axis from where it
 /// is at `x`, the base and the object held, or None if the arm cannot get there.
@@ -174,7 +167,7 @@ pub(crate) fn path_through(
     let x = retime(p, &w, cfg.dt_s).ok_or("retime")?;
     // With the tip constraint off and the object frozen, the post-processing checks are the
     // transition's: limits, velocity, acceleration, collision at samples and sub-steps.
-    let clear = crate::planning::trajopt::check(p, &x, cfg)?.min_clearance_m;
+    let clear = crate::planning::postprocess::check(p, &x, cfg)?.min_clearance_m;
     Ok((x, clear, it))
 }
 
@@ -183,14 +176,14 @@ pub(crate) fn path_through(
 /// per segment.
 pub fn plan(
     problems: &[Problem],
-    ik: &IkRecord,
+    ik: Found<'_>,
     ikcfg: &IkConfig,
     cfg: &TrajConfig,
     seeds: usize,
     max: usize,
     seed: u64,
-) -> SwitchOutcome {
-    let mut out = SwitchOutcome::default();
+) -> Outcome {
+    let mut out = Outcome::default();
     let by_grasp = |g: usize| problems.iter().find(|p| p.grasp == g);
     let firsts: Vec<usize> = ik.grasps.iter().filter(|g| !g.start.clusters.is_empty()).map(|g| g.grasp).collect();
     let lasts: Vec<usize> = ik.grasps.iter().filter(|g| !g.goal.clusters.is_empty()).map(|g| g.grasp).collect();

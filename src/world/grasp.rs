@@ -321,9 +321,7 @@ mod tests {
         .resolve(crate::world::procgen::Family::DrawerUnit, 1)
         .unwrap();
         let d = tempfile::tempdir().unwrap();
-        crate::world::procgen::generate("drawers", &r)
-            .write(&crate::engine::stage::OutputDir::new(d.path().to_path_buf()))
-            .unwrap();
+        crate::world::procgen::generate("drawers", &r).files().write_to(d.path()).unwrap();
         let m = Model::from_urdf_file(&d.path().join("object.urdf")).unwrap();
         let mut q = vec![0.0; m.dof()];
         let closed = handle_grasps(&m, "drawer_2_handle_link", &q).unwrap();

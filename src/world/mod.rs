@@ -6,3 +6,4 @@ pub mod kitchen;
 pub mod procgen;
 pub mod rigid;
 pub mod scene;
+pub mod workspace;

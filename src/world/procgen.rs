@@ -1,7 +1,6 @@
 //! Procedural articulated objects: seven families (hinged cabinet door, drawer unit, wall
 //! cabinet, dishwasher, microwave, fridge, oven), each a function of its parameters and a seed,
-//! written as URDF with OBJ meshes, inertials and a provenance note; and the `generate_object`
-//! stage.
+//! written as URDF with OBJ meshes, inertials and a provenance note.
 //!
 //! Conventions (every family): the root link is `body`, its frame at the centre of the object's
 //! footprint on the floor (z = 0 is the object's bottom), +x pointing out of the front, z up.
@@ -21,9 +20,10 @@
 //! - Inertials come from the parts' volumes at [`DENSITY_KG_M3`] (handles at steel's density),
 //!   combined with the parallel-axis theorem about the link's centre of mass.
 
+use crate::base::files::Files;
 use crate::base::rng::Rng;
-use crate::engine::stage::{Job, OutputDir, Stage, StageError, StageKind};
 use crate::model::mesh::{Rgba, TriMesh};
+use crate::model::object;
 use nalgebra::{Isometry3, Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
@@ -733,60 +733,20 @@ impl Generated {
         )
     }
 
-    /// Writes `object.urdf`, `meshes/*.obj|.mtl`, `object.json` and `SOURCE.txt`.
-    pub fn write(&self, out: &OutputDir) -> Result<(), StageError> {
-        out.write("object.urdf", self.urdf().as_bytes())?;
+    /// `object.urdf`, `meshes/*.obj|.mtl`, `object.json` and `SOURCE.txt`.
+    pub fn files(&self) -> Files {
+        let mut out = Files::new();
+        out.put(object::files::URDF, self.urdf());
         for (li, l) in self.links.iter().enumerate() {
             let mesh = self.link_mesh(li);
             for kind in ["visual", "collision"] {
-                crate::model::object::write_mesh(out, &Self::mesh_stem(li, &l.name, kind), &mesh)?;
+                object::put_mesh(&mut out, &Self::mesh_stem(li, &l.name, kind), &mesh);
             }
         }
         let record = serde_json::json!({ "generator": self.params.family.name(), "version": GENERATOR_VERSION, "params": self.params, "handles": self.handles() });
-        out.write("object.json", serde_json::to_string_pretty(&record).expect("json").as_bytes())?;
-        out.write("SOURCE.txt", self.provenance().as_bytes())
-    }
-}
-
-/// The `generate_object` stage: parameters `name` (written into the URDF), `generator` (a
-/// [`Family`] name, a rigid family of [`crate::world::rigid`], or `mesh` with a `mesh` input: a user's
-/// mesh imported as a rigid object), `params` and `seed`. Writes what [`Generated::write`] (or
-/// [`crate::world::rigid::Rigid::write`]) writes, in the layout `scale_object` reads.
-pub struct GenerateObjectStage;
-
-impl Stage for GenerateObjectStage {
-    fn kind(&self) -> StageKind {
-        StageKind::GenerateObject
-    }
-    fn version(&self) -> u32 {
-        GENERATOR_VERSION
-    }
-    fn run(&self, job: &Job<'_>, out: &OutputDir) -> Result<(), StageError> {
-        let generator: String = job.param("generator")?;
-        let seed: u64 = job.param("seed")?;
-        let name: String = job.param("name")?;
-        if generator == "mesh" {
-            let src = job
-                .inputs_with_role("mesh")
-                .next()
-                .ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: "mesh".into() })?;
-            let rigid = crate::world::rigid::Rigid::from_mesh(&name, &src.files[0].1, 1.0)
-                .map_err(|e| StageError::Failed(e.to_string()))?;
-            return rigid.write(out);
-        }
-        if let Ok(family) = crate::world::rigid::RigidFamily::from_name(&generator) {
-            let params: crate::world::rigid::RigidParams = job.param("params")?;
-            let rigid = crate::world::rigid::Rigid::generate(&name, family, &params, seed)
-                .map_err(|e| StageError::Failed(e.to_string()))?;
-            return rigid.write(out);
-        }
-        let family = Family::from_name(&generator)
-            .map_err(|e| StageError::Param { name: "generator".into(), message: e.to_string() })?;
-        let params: Params = job.param("params")?;
-        let r = params
-            .resolve(family, seed)
-            .map_err(|e| StageError::Param { name: "params".into(), message: e.to_string() })?;
-        generate(&name, &r).write(out)
+        out.put(object::files::RECORD, serde_json::to_string_pretty(&record).expect("json"));
+        out.put(object::files::SOURCE, self.provenance());
+        out
     }
 }
 

@@ -217,17 +217,6 @@ impl Scene {
             .iter()
             .chain(self.objects.iter().filter(move |p| !except.contains(&p.name)).flat_map(|p| p.solids.iter()))
     }
-
-    /// The scene file of a `scene` input: a source file itself, or `scene.toml` of a generated
-    /// scene artefact.
-    pub fn input_file(input: &crate::engine::stage::InputArtefact) -> Result<&Path, crate::engine::stage::StageError> {
-        match input.stage {
-            Some(_) => input.file("scene.toml"),
-            None => input.files.first().map(|f| f.1.as_path()).ok_or_else(|| {
-                crate::engine::stage::StageError::MissingInput { input: input.label.clone(), file: "scene".into() }
-            }),
-        }
-    }
 }
 
 #[cfg(test)]

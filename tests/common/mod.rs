@@ -4,9 +4,11 @@
 
 use automoma::engine::cache::{Access, Cache};
 use automoma::engine::exec::{self, Report, RunOptions, Silent};
+use automoma::engine::stage::InputArtefact;
 use automoma::engine::stage::{Job, OutputDir, Registry, Stage, StageError, StageKind};
 use automoma::pipeline::Spec;
 use automoma::plan;
+use automoma::stages;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -126,7 +128,7 @@ impl Stage for Echo {
         1
     }
     fn device_bound(&self) -> bool {
-        self.0 == StageKind::Trajectories
+        self.0 == stages::trajectories::KIND
     }
     fn run(&self, job: &Job<'_>, out: &OutputDir) -> Result<(), StageError> {
         if let Some(ms) = std::env::var("AUTOMOMA_TEST_SLEEP_MS").ok().and_then(|v| v.parse().ok()) {
@@ -144,9 +146,9 @@ impl Stage for Echo {
             inputs.push(serde_json::json!({ "role": i.role, "label": i.label, "files": files }));
         }
         let doc = serde_json::json!({ "stage": self.0.name(), "id": job.id, "params": job.params, "inputs": inputs });
-        let name = if self.0 == StageKind::Dataset { "dataset.json" } else { "out.json" };
+        let name = if self.0 == stages::dataset::KIND { "dataset.json" } else { "out.json" };
         out.write(name, serde_json::to_string_pretty(&doc).unwrap().as_bytes())?;
-        if self.0 == StageKind::Dataset {
+        if self.0 == stages::dataset::KIND {
             out.write("episodes/count.txt", format!("{}", job.inputs.len()).as_bytes())?;
         }
         Ok(())
@@ -155,7 +157,7 @@ impl Stage for Echo {
 
 pub fn registry() -> Registry {
     let mut r = Registry::empty();
-    for k in StageKind::ALL {
+    for k in stages::registry().kinds() {
         r.insert(Arc::new(Echo(k)));
     }
     r
@@ -199,6 +201,17 @@ pub fn scratch(name: &str) -> PathBuf {
     d
 }
 
+/// An artefact's files (name to path, as read out of a cache) as a stage input of role `role`.
+pub fn input_of(role: &str, id: &str, files: &std::collections::BTreeMap<String, PathBuf>) -> InputArtefact {
+    InputArtefact {
+        role: role.into(),
+        label: id.into(),
+        stage: stages::registry().kind(id.split('/').next().unwrap()),
+        digest: automoma::engine::key::Digest::of(id.as_bytes()),
+        files: files.iter().map(|(n, p)| (n.clone(), p.clone())).collect(),
+    }
+}
+
 /// A pipeline built in-process with the real stages, and a way to open its artefacts.
 pub struct Built {
     pub cache: Cache,
@@ -213,8 +226,19 @@ impl Built {
         let graph = plan::expand(&spec).unwrap();
         let cache = Cache::open(cache, Access::Build).unwrap();
         let report =
-            exec::run(&graph, &Registry::builtin(), &cache, &RunOptions { jobs: 2, export_to: None }, &Silent).unwrap();
+            exec::run(&graph, &stages::registry(), &cache, &RunOptions { jobs: 2, export_to: None }, &Silent).unwrap();
         Built { cache, report, views: Default::default() }
+    }
+
+    /// Artefact `id` as a stage would see it as an input of role `role` (valid while `self`
+    /// lives).
+    pub fn input(&self, role: &str, id: &str) -> InputArtefact {
+        let key = self.report.by_id(id).and_then(|a| a.key).unwrap_or_else(|| panic!("{id} not built"));
+        let entry = self.cache.entry(&key).unwrap().unwrap();
+        let (scratch, files) = self.cache.view(&entry, id).unwrap();
+        self.views.borrow_mut().push(scratch);
+        let stage = stages::registry().kind(id.split('/').next().unwrap());
+        InputArtefact { role: role.into(), label: id.into(), stage, digest: entry.output_digest, files }
     }
 
     /// The folder holding artefact `id`'s files (valid while `self` lives).

@@ -14,8 +14,9 @@
 
 use crate::engine::cache::Cache;
 use crate::engine::exec::{self, RunOptions, Silent, Status};
-use crate::engine::stage::{Registry, StageKind};
+use crate::engine::stage::{Job, OutputDir, Registry, Stage, StageError, StageKind};
 use crate::pipeline::Spec;
+use crate::stages::{self, ik::IkRecord, trajectories::TrajectorySet};
 use serde::Serialize;
 use std::time::Instant;
 
@@ -128,6 +129,21 @@ fn read_output(cache: &Cache, key: &crate::engine::key::Digest, name: &str) -> O
     std::fs::read(cache.blob_path(&o.digest)).ok()
 }
 
+/// A planning stage refused while the setup artefacts are built: it fails, and the rest is built.
+struct Refused(StageKind);
+
+impl Stage for Refused {
+    fn kind(&self) -> StageKind {
+        self.0
+    }
+    fn version(&self) -> u32 {
+        0
+    }
+    fn run(&self, _: &Job<'_>, _: &OutputDir) -> Result<(), StageError> {
+        Err(StageError::Failed("not built during the benchmark's setup".into()))
+    }
+}
+
 /// Runs the benchmark of `spec` on `cache` with `jobs` threads; `backend` names the planner's
 /// backend in the report (`registry` holds it).
 pub fn run(
@@ -138,11 +154,12 @@ pub fn run(
     jobs: usize,
 ) -> Result<BenchReport, BenchError> {
     let opts = RunOptions { jobs, export_to: None };
-    let planning = [StageKind::Esdf, StageKind::Ik, StageKind::Trajectories, StageKind::Render, StageKind::Dataset];
+    let planning =
+        [stages::esdf::KIND, stages::ik::KIND, stages::trajectories::KIND, stages::render::KIND, stages::dataset::KIND];
     // Setup: the full graph with the planning stages refused (they fail; the rest is built).
     let mut setup_registry = registry.clone();
     for k in planning {
-        setup_registry.insert(std::sync::Arc::new(crate::engine::stage::NotYet(k)));
+        setup_registry.insert(std::sync::Arc::new(Refused(k)));
     }
     let t0 = Instant::now();
     let graph = crate::plan::expand(spec)?;
@@ -170,7 +187,9 @@ pub fn run(
         let t = Instant::now();
         let rep = exec::run(&graph, registry, cache, &opts, &Silent)?;
         let seconds = t.elapsed().as_secs_f64();
-        if let Some(a) = rep.artefacts.iter().find(|a| a.status == Status::Failed && a.stage != "dataset") {
+        if let Some(a) =
+            rep.artefacts.iter().find(|a| a.status == Status::Failed && a.stage != stages::dataset::KIND.name())
+        {
             return Err(BenchError::Failed { id: a.id.clone(), message: a.error.clone().unwrap_or_default() });
         }
         let (mut attempted, mut valid, mut ik_seeds, mut ik_valid, mut ik_seconds) = (0, 0, 0, 0, 0.0);
@@ -178,8 +197,8 @@ pub fn run(
         for a in &rep.artefacts {
             let Some(key) = &a.key else { continue };
             match a.stage {
-                "trajectories" => {
-                    let set: crate::planning::trajopt::TrajectorySet = read_output(cache, key, "trajectories.json")
+                s if s == stages::trajectories::KIND.name() => {
+                    let set: TrajectorySet = read_output(cache, key, stages::trajectories::TRAJECTORIES_JSON)
                         .and_then(|b| serde_json::from_slice(&b).ok())
                         .ok_or_else(|| BenchError::Failed {
                             id: a.id.clone(),
@@ -192,8 +211,8 @@ pub fn run(
                         arm.push(t.metrics.arm_effort_rad);
                     }
                 }
-                "ik" => {
-                    let rec: crate::planning::ik::IkRecord = read_output(cache, key, "ik.json")
+                s if s == stages::ik::KIND.name() => {
+                    let rec: IkRecord = read_output(cache, key, stages::ik::IK_JSON)
                         .and_then(|b| serde_json::from_slice(&b).ok())
                         .ok_or_else(|| BenchError::Failed { id: a.id.clone(), message: "unreadable ik.json".into() })?;
                     for g in &rec.grasps {
@@ -253,4 +272,36 @@ pub fn table(r: &BenchReport) -> String {
         ));
     }
     s
+}
+
+/// `automoma bench`: the benchmark of `pipeline` from a fresh cache (unless `--cache` names one).
+pub(super) fn command(
+    cli: &super::Cli,
+    pipeline: &std::path::Path,
+    jobs: Option<usize>,
+    json: Option<&std::path::Path>,
+) -> anyhow::Result<std::process::ExitCode> {
+    use super::{load, open_cache, registry_for};
+    use crate::engine::cache::Access;
+    use anyhow::Context as _;
+    use std::process::ExitCode;
+    let (spec, _) = load(pipeline)?;
+    let (registry, backend) = registry_for(&cli, Some(&spec))?;
+    // A fresh cache unless one is named, so nothing is a cache hit.
+    let scratch = std::env::temp_dir().join(format!("automoma-bench-{}", std::process::id()));
+    let dir = cli.cache.clone().unwrap_or_else(|| scratch.clone());
+    let cache = open_cache(&dir, Access::Build)?;
+    let jobs = super::build::threads(jobs);
+    let result = run(&spec, &registry, &backend, &cache, jobs);
+    drop(cache);
+    if cli.cache.is_none() {
+        let _ = std::fs::remove_dir_all(&scratch);
+    }
+    let report = result?;
+    print!("{}", table(&report));
+    if let Some(path) = json {
+        std::fs::write(path, serde_json::to_string_pretty(&report)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(ExitCode::SUCCESS)
 }

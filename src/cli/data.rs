@@ -1,0 +1,54 @@
+//! `verify`, `inspect` and `render`: commands on a finished dataset or release.
+
+use super::{BadInput, Cli};
+use crate::outputs::{dataset, release, rerender};
+use crate::stages::render::RenderSettings;
+use std::path::Path;
+use std::process::ExitCode;
+
+pub(super) fn verify(dir: &Path) -> anyhow::Result<ExitCode> {
+    let (m, problems) = release::verify(dir).map_err(|e| BadInput(e.to_string()))?;
+    for p in &problems {
+        println!("{}: {p}", dir.display());
+    }
+    if problems.is_empty() {
+        println!("{}: ok, {} files match the manifest ({}, {})", dir.display(), m.files.len(), m.pipeline, m.tool);
+        Ok(ExitCode::SUCCESS)
+    } else {
+        println!("{}: {} problems", dir.display(), problems.len());
+        Ok(ExitCode::from(1))
+    }
+}
+
+pub(super) fn inspect(dir: &Path, json: bool) -> anyhow::Result<ExitCode> {
+    let s = release::inspect(dir).map_err(|e| BadInput(e.to_string()))?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&s)?);
+    } else {
+        print!("{}", release::summary_text(&s));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+pub(super) fn render(cli: &Cli, dir: &Path, cameras: &Path, out: Option<&Path>, seed: u64) -> anyhow::Result<ExitCode> {
+    let text = std::fs::read_to_string(cameras).map_err(|e| BadInput(format!("{}: {e}", cameras.display())))?;
+    let settings: RenderSettings =
+        toml::from_str(&text).map_err(|e| BadInput(format!("{}: {}", cameras.display(), e.to_string().trim())))?;
+    if settings.cameras.is_empty() || settings.stride == 0 || settings.points == 0 {
+        return Err(BadInput(format!(
+            "{}: expected at least one [[cameras]], stride and points at least 1",
+            cameras.display()
+        ))
+        .into());
+    }
+    let stem = cameras.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "cameras".into());
+    let out = out.map(Path::to_path_buf).unwrap_or_else(|| dir.join(format!("renders-{stem}")));
+    dataset::read_card(dir).map_err(|e| BadInput(e.to_string()))?;
+    let gpu = crate::planning::gpu::Gpu::new(true)?;
+    let files = rerender::rerender(dir, &settings.shots(), seed, &out, &gpu)?;
+    let rows: u64 = files.iter().map(|f| f.rows).sum();
+    if !cli.quiet {
+        eprintln!("{}: {rows} images per camera set rendered on {} into {}", dir.display(), gpu.adapter, out.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}

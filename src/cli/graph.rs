@@ -1,0 +1,153 @@
+//! `status`, `explain`, `dag` and `gc`: what the graph and the cache say, without building.
+
+use super::{BadInput, Cli, DagFormat, cache_dir, load, open_cache, registry_for};
+use crate::engine::cache::{self, Access};
+use crate::engine::exec::{self, Plan};
+use crate::pipeline::project_root_of;
+use std::collections::HashSet;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+pub(super) fn status(cli: &Cli, pipeline: &Path, json: bool) -> anyhow::Result<ExitCode> {
+    let (spec, graph) = load(pipeline)?;
+    let (registry, _) = registry_for(&cli, Some(&spec))?;
+    let cache = open_cache(&cache_dir(&cli.cache, Some(&spec)), Access::ReadOnly)?;
+    let lines = exec::status(&graph, &registry, &cache);
+    if json {
+        println!("{}", serde_json::to_string_pretty(&lines)?);
+    } else {
+        let mut out = String::new();
+        let (mut cached, mut stale, mut pending, mut broken) = (0, 0, 0, 0);
+        for l in &lines {
+            let (word, why) = match &l.plan {
+                Plan::Cached => {
+                    cached += 1;
+                    ("cached ", String::new())
+                }
+                Plan::Stale { reasons } => {
+                    stale += 1;
+                    ("build  ", reasons.first().cloned().unwrap_or_default())
+                }
+                Plan::Pending { reasons } => {
+                    pending += 1;
+                    ("maybe  ", reasons.first().cloned().unwrap_or_default())
+                }
+                Plan::Broken { reason } => {
+                    broken += 1;
+                    ("broken ", reason.clone())
+                }
+            };
+            out.push_str(word);
+            out.push_str(&l.id);
+            if !why.is_empty() {
+                out.push_str("  (");
+                out.push_str(&why);
+                out.push(')');
+            }
+            out.push('\n');
+        }
+        print!("{out}");
+        println!(
+            "{}: {} artefacts: {cached} cached, {stale} to build, {pending} after their inputs, {broken} broken",
+            spec.name,
+            lines.len()
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+pub(super) fn explain(cli: &Cli, pipeline: &Path, artefact: Option<&str>) -> anyhow::Result<ExitCode> {
+    let (spec, graph) = load(pipeline)?;
+    let (registry, _) = registry_for(&cli, Some(&spec))?;
+    if let Some(id) = artefact
+        && graph.find(id).is_none()
+    {
+        return Err(BadInput(format!("{}: no artefact `{id}` (see `automoma dag`)", pipeline.display())).into());
+    }
+    let cache = open_cache(&cache_dir(&cli.cache, Some(&spec)), Access::ReadOnly)?;
+    let lines = exec::status(&graph, &registry, &cache);
+    let mut any = false;
+    for l in lines.iter().filter(|l| artefact.as_ref().is_none_or(|a| a == &l.id)) {
+        let reasons = match &l.plan {
+            Plan::Cached => {
+                if artefact.is_some() {
+                    println!("{}: up to date", l.id);
+                }
+                continue;
+            }
+            Plan::Stale { reasons } | Plan::Pending { reasons } => reasons.clone(),
+            Plan::Broken { reason } => vec![reason.clone()],
+        };
+        any = true;
+        if artefact.is_some() {
+            println!("{}:", l.id);
+            for r in reasons {
+                println!("  {r}");
+            }
+        } else {
+            println!("{}: {}", l.id, reasons.first().cloned().unwrap_or_default());
+        }
+    }
+    if !any && artefact.is_none() {
+        println!("{}: everything is up to date", spec.name);
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+pub(super) fn dag(pipeline: &Path, format: DagFormat) -> anyhow::Result<ExitCode> {
+    let (_, graph) = load(pipeline)?;
+    match format {
+        DagFormat::Dot => print!("{}", graph.to_dot()),
+        DagFormat::Text => print!("{}", graph.to_text()),
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+pub(super) fn gc(cli: &Cli, keep_pipelines: &[PathBuf], max_size: Option<u64>) -> anyhow::Result<ExitCode> {
+    let mut dir = cli.cache.clone();
+    let mut keep = HashSet::new();
+    for p in keep_pipelines {
+        let (spec, graph) = load(p)?;
+        let (registry, _) = registry_for(&cli, Some(&spec))?;
+        let d = cache_dir(&cli.cache, Some(&spec));
+        match &dir {
+            None => dir = Some(d.clone()),
+            Some(prev) if cli.cache.is_none() && prev != &d => {
+                return Err(BadInput(format!(
+                    "{} uses the cache {}, another listed pipeline uses {}; pass --cache",
+                    p.display(),
+                    d.display(),
+                    prev.display()
+                ))
+                .into());
+            }
+            _ => {}
+        }
+        let cache = open_cache(&d, Access::ReadOnly)?;
+        keep.extend(
+            exec::status(&graph, &registry, &cache)
+                .into_iter()
+                .filter(|l| l.plan == Plan::Cached)
+                .filter_map(|l| l.key),
+        );
+    }
+    let dir =
+        dir.unwrap_or_else(|| project_root_of(&std::env::current_dir().unwrap_or_default().join("x")).join("cache"));
+    if keep_pipelines.is_empty() && max_size.is_none() {
+        return Err(BadInput(
+            "gc: name --keep-pipelines, --max-size, or both (gc with neither would empty the cache)".into(),
+        )
+        .into());
+    }
+    let keep = (!keep_pipelines.is_empty()).then_some(&keep);
+    let summary = cache::gc(&dir, keep, max_size)?;
+    println!(
+        "{}: removed {} entries and {} blobs ({} bytes); {} bytes kept",
+        dir.display(),
+        summary.entries_removed,
+        summary.blobs_removed,
+        summary.bytes_removed,
+        summary.bytes_kept
+    );
+    Ok(ExitCode::SUCCESS)
+}

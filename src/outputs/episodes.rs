@@ -1,0 +1,344 @@
+//! The dataset in memory, as every writer (the Parquet tables, LeRobot, MCAP) reads it: the
+//! tasks as the plan describes them ([`TaskParam`]), each with its AKR and trajectories
+//! ([`TaskData`]), the groups (one robot with one state size) and the episodes (one per valid
+//! trajectory) with their derived poses.
+//!
+//! Invariants: episodes are in task order (the pipeline's), then trajectory order; every pose is
+//! `[x, y, z, qw, qx, qy, qz]` in the world frame.
+
+use crate::base::pose::pose7;
+use crate::model::akr::AkrRecord;
+use crate::model::kinematics::Model;
+use crate::model::poses::{SequencePoses, sequence_name, trajectory_poses};
+use crate::outputs::parquet::DatasetError;
+use crate::planning::trajectory::{StepLayout, Trajectory, TrajectorySet};
+use arrow_array::RecordBatch;
+use serde::{Deserialize, Serialize};
+use std::borrow::Cow;
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+/// Text of a [`TaskParam`]: borrowed from the pipeline where the plan writes it, owned where
+/// the dataset stage reads it back.
+pub type Text<'a> = Cow<'a, str>;
+
+/// One task as the plan describes it to the dataset stage (the stage's `tasks` parameter):
+/// what the task is, and the artefacts and sources its episodes come from.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct TaskParam<'a> {
+    pub id: Text<'a>,
+    pub name: Text<'a>,
+    pub kind: Text<'a>,
+    pub robot: Text<'a>,
+    pub object: Text<'a>,
+    pub scene: Text<'a>,
+    pub joint: Text<'a>,
+    pub handle: Text<'a>,
+    pub start: f64,
+    pub goal: f64,
+    /// `pick_place`: the target surface (name or prefix) as the pipeline gives it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub to: Option<Text<'a>>,
+    pub trajectories: Text<'a>,
+    pub render: Option<Text<'a>>,
+    pub akr: Text<'a>,
+    pub esdf: Text<'a>,
+    pub scaled_object: Text<'a>,
+    pub robot_file: Text<'a>,
+    /// A source label, or the id of a `generate_scene` artefact when `scene_generated`.
+    pub scene_file: Text<'a>,
+    #[serde(default)]
+    pub scene_generated: bool,
+    /// A sequence's steps, in order (empty for other tasks).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub steps: Vec<StepParam<'a>>,
+}
+
+/// One step of a sequence as the plan describes it.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct StepParam<'a> {
+    pub kind: Text<'a>,
+    pub object: Text<'a>,
+    pub joint: Text<'a>,
+    pub handle: Text<'a>,
+    pub start: f64,
+    pub goal: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub to: Option<Text<'a>>,
+    pub akr: Text<'a>,
+    pub esdf: Text<'a>,
+    pub scaled_object: Text<'a>,
+}
+
+/// A task of one object as a sentence.
+fn sentence(kind: &str, object: &str, joint: &str, handle: &str, start: f64, goal: f64, to: Option<&str>) -> String {
+    match to {
+        Some(to) => format!("pick up the {object} and place it on the {to}"),
+        None => format!("{kind} the {handle} of the {object} ({joint} from {start} to {goal})"),
+    }
+}
+
+impl TaskParam<'_> {
+    /// The task as a sentence, which is what LeRobot calls a task; a sequence's steps joined by
+    /// ", then ".
+    pub fn instruction(&self) -> String {
+        if !self.steps.is_empty() {
+            return self
+                .steps
+                .iter()
+                .map(|s| sentence(&s.kind, &s.object, &s.joint, &s.handle, s.start, s.goal, s.to.as_deref()))
+                .collect::<Vec<_>>()
+                .join(", then ");
+        }
+        sentence(&self.kind, &self.object, &self.joint, &self.handle, self.start, self.goal, self.to.as_deref())
+    }
+}
+
+/// One step of a sequence task, read.
+pub struct StepData {
+    pub record: AkrRecord,
+    pub akr_dir: PathBuf,
+    /// Per grasp the step uses, its AKR model.
+    pub models: BTreeMap<usize, Model>,
+    pub placement: [f64; 7],
+    pub goal_placement: [f64; 7],
+}
+
+/// What one task contributes: its description, its AKR and its trajectories.
+pub struct TaskData {
+    pub param: TaskParam<'static>,
+    pub record: AkrRecord,
+    /// The AKR's folder (its URDFs and meshes) and per grasp its model, where used.
+    pub akr_dir: PathBuf,
+    pub models: BTreeMap<usize, Model>,
+    /// The object's root pose in the world, `[x, y, z, qw, qx, qy, qz]`.
+    pub placement: [f64; 7],
+    /// Where the root ends: a pick and place's goal placement, else `placement`.
+    pub goal_placement: [f64; 7],
+    pub set: TrajectorySet,
+    pub lineage_digest: String,
+    pub scene_path: PathBuf,
+    /// The task's renders (`render.parquet` rows and `render.json`), when rendered.
+    pub render: Option<Renders>,
+    /// A sequence's steps (empty for other tasks); `record`, `akr_dir` and `models` are then
+    /// its first step's, `placement` and `goal_placement` its last step's.
+    pub steps: Vec<StepData>,
+}
+
+/// A task's `render` artefact, read.
+pub struct Renders {
+    pub rows: Vec<RecordBatch>,
+    pub record: crate::outputs::render::rig::RenderRecord,
+    pub record_bytes: Vec<u8>,
+    /// `(trajectory, frame_index, camera)` to `(batch, row)` in `rows`, built once on reading.
+    pub shots: std::collections::HashMap<(i32, i64, String), (usize, usize)>,
+}
+
+impl Renders {
+    /// A task's renders from its `render.parquet` rows and its `render.json` (parsed and as bytes).
+    pub fn new(
+        rows: Vec<RecordBatch>,
+        record: crate::outputs::render::rig::RenderRecord,
+        record_bytes: Vec<u8>,
+    ) -> Renders {
+        let mut r = Renders { rows, record, record_bytes, shots: Default::default() };
+        r.shots = r.index().into_iter().map(|(t, f, cam, b, row)| ((t, f, cam), (b, row))).collect();
+        r
+    }
+
+    /// `(trajectory, frame_index, camera, batch, row)` of every rendered image, in file order.
+    pub fn index(&self) -> Vec<(i32, i64, String, usize, usize)> {
+        let mut out = Vec::new();
+        for (bi, b) in self.rows.iter().enumerate() {
+            let tr = b
+                .column_by_name("trajectory")
+                .and_then(|c| c.as_any().downcast_ref::<arrow_array::Int32Array>().cloned());
+            let fr = b
+                .column_by_name("frame_index")
+                .and_then(|c| c.as_any().downcast_ref::<arrow_array::Int64Array>().cloned());
+            let cam =
+                b.column_by_name("camera").and_then(|c| c.as_any().downcast_ref::<arrow_array::StringArray>().cloned());
+            if let (Some(tr), Some(fr), Some(cam)) = (tr, fr, cam) {
+                for r in 0..b.num_rows() {
+                    out.push((tr.value(r), fr.value(r), cam.value(r).to_string(), bi, r));
+                }
+            }
+        }
+        out
+    }
+}
+
+/// One robot with one AKR state size.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Group {
+    pub name: String,
+    pub robot: String,
+    pub joints: Vec<String>,
+    pub base: usize,
+    pub arm: usize,
+    pub object: usize,
+}
+
+/// One episode: a valid trajectory with its derived poses.
+pub struct Episode {
+    pub index: usize,
+    pub task: usize,
+    pub group: usize,
+    /// Index into the task's `set.trajectories`.
+    pub trajectory: usize,
+    pub ee: Vec<[f64; 7]>,
+    pub tip: Vec<[f64; 7]>,
+}
+
+/// Everything the writers need.
+pub struct Collected {
+    pub pipeline: String,
+    pub seed: u64,
+    pub fps: f64,
+    pub tasks: Vec<TaskData>,
+    pub groups: Vec<Group>,
+    pub episodes: Vec<Episode>,
+}
+
+impl Collected {
+    pub fn trajectory(&self, e: &Episode) -> &Trajectory {
+        &self.tasks[e.task].set.trajectories[e.trajectory]
+    }
+
+    /// The group of `robot` with `joints.len()` state DoFs (base `base`, arm `arm`, the rest the
+    /// object's), added with these joint names if there is none yet.
+    fn group(&mut self, robot: &str, joints: &[String], base: usize, arm: usize) -> usize {
+        if let Some(g) = self.groups.iter().position(|g| g.robot == robot && g.joints.len() == joints.len()) {
+            return g;
+        }
+        self.groups.push(Group {
+            name: String::new(),
+            robot: robot.to_string(),
+            joints: joints.to_vec(),
+            base,
+            arm,
+            object: joints.len() - base - arm,
+        });
+        self.groups.len() - 1
+    }
+
+    /// The dataset's `fps` must be 1 / the trajectories' `dt_s` (`id`'s set).
+    fn check_fps(&self, id: &str, set: &TrajectorySet) -> Result<(), DatasetError> {
+        if (set.dt_s * self.fps - 1.0).abs() > 1e-9 {
+            return Err(DatasetError::Input {
+                what: "settings.fps".into(),
+                message: format!("{} fps, but {id} has dt {} s", self.fps, set.dt_s),
+            });
+        }
+        Ok(())
+    }
+
+    /// A dataset of pipeline `pipeline` (seed `seed`) at `fps`, with no tasks yet.
+    pub fn new(pipeline: String, seed: u64, fps: f64) -> Collected {
+        Collected { pipeline, seed, fps, tasks: Vec::new(), groups: Vec::new(), episodes: Vec::new() }
+    }
+
+    /// Adds a task (or a sequence, when `t.steps` is not empty) and derives its episodes: one per
+    /// trajectory, with the TCP's and the tip's world pose at every sample.
+    pub fn add(&mut self, t: TaskData) -> Result<(), DatasetError> {
+        let id = t.param.trajectories.clone();
+        let failed = |e: &dyn std::fmt::Display| DatasetError::Input { what: id.to_string(), message: e.to_string() };
+        self.check_fps(&id, &t.set)?;
+        let task = self.tasks.len();
+        if t.steps.is_empty() {
+            let group = self.group(&t.param.robot, &t.record.joints, t.record.base, t.record.arm);
+            for (k, tr) in t.set.trajectories.iter().enumerate() {
+                let m = &t.models[&tr.grasp];
+                let (tcp, tip) = (
+                    m.link(&t.record.tcp_link).map_err(|e| failed(&e))?,
+                    m.link(&t.record.tip_link).map_err(|e| failed(&e))?,
+                );
+                let (mut ee, mut tp) = (Vec::with_capacity(tr.positions.len()), Vec::with_capacity(tr.positions.len()));
+                // Through a grasp switch the object stands still while released.
+                for poses in
+                    trajectory_poses(&t.models, &tr.grasp_per_sample(), &tr.positions).map_err(|e| failed(&e))?
+                {
+                    ee.push(pose7(&poses[tcp]));
+                    tp.push(pose7(&poses[tip]));
+                }
+                self.episodes.push(Episode { index: self.episodes.len(), task, group, trajectory: k, ee, tip: tp });
+            }
+        } else {
+            if t.set.steps.len() != t.param.steps.len() {
+                return Err(failed(&format!("{} step layouts for {} steps", t.set.steps.len(), t.param.steps.len())));
+            }
+            // The robot's joints, then each step's object joints under the object's name.
+            let joints: Vec<String> = t
+                .set
+                .joints
+                .iter()
+                .map(|j| {
+                    let named = j
+                        .strip_prefix("step")
+                        .and_then(|r| r.split_once('/'))
+                        .and_then(|(k, rest)| Some((t.param.steps.get(k.parse::<usize>().ok()?)?, rest)));
+                    match named {
+                        Some((sp, rest)) => sequence_name(&sp.object, rest),
+                        None => j.clone(),
+                    }
+                })
+                .collect();
+            let group = self.group(&t.param.robot, &joints, t.steps[0].record.base, t.steps[0].record.arm);
+            // The TCP (a robot link) and each step's tip (its object's ground link) among the
+            // episode's links.
+            let tcp_name = &t.steps[0].record.tcp_link;
+            let tips: Vec<String> = t
+                .steps
+                .iter()
+                .zip(&t.param.steps)
+                .map(|(sd, sp)| sequence_name(&sp.object, &sd.record.tip_link))
+                .collect();
+            for (ti, tr) in t.set.trajectories.iter().enumerate() {
+                let (links, poses) =
+                    sequence_poses(&t.steps, &t.param.steps, &t.set.steps, tr).map_err(|e| failed(&e))?;
+                let tcp = links
+                    .iter()
+                    .position(|l| &l.name == tcp_name)
+                    .ok_or_else(|| failed(&format!("no link `{tcp_name}`")))?;
+                let tip_at: Vec<usize> = tips
+                    .iter()
+                    .map(|n| links.iter().position(|l| &l.name == n).ok_or_else(|| failed(&format!("no link `{n}`"))))
+                    .collect::<Result<_, _>>()?;
+                let step_of = tr.step_per_sample();
+                let ee = poses.iter().map(|p| pose7(&p[tcp])).collect();
+                let tip = poses.iter().zip(&step_of).map(|(p, &k)| pose7(&p[tip_at[k]])).collect();
+                self.episodes.push(Episode { index: self.episodes.len(), task, group, trajectory: ti, ee, tip });
+            }
+        }
+        self.tasks.push(t);
+        Ok(())
+    }
+
+    /// Names the groups: a robot's name, or `<robot>-<n>dof` for a robot that appears with
+    /// several state sizes. Call once every task is added.
+    pub fn name_groups(&mut self) {
+        for i in 0..self.groups.len() {
+            let shared = self.groups.iter().filter(|g| g.robot == self.groups[i].robot).count() > 1;
+            self.groups[i].name = if shared {
+                format!("{}-{}dof", self.groups[i].robot, self.groups[i].joints.len())
+            } else {
+                self.groups[i].robot.clone()
+            };
+        }
+    }
+}
+
+/// Every link of a sequence's episode posed per sample ([`crate::model::poses::sequence_poses`]).
+pub fn sequence_poses(
+    steps: &[StepData],
+    params: &[StepParam<'_>],
+    layouts: &[StepLayout],
+    t: &Trajectory,
+) -> Result<SequencePoses, String> {
+    crate::planning::sequence::episode_poses(&by_step(steps, params), layouts, t)
+}
+
+/// Each step's AKR models and object name, as [`crate::model::poses::sequence_poses`] takes them.
+pub fn by_step<'a>(steps: &'a [StepData], params: &'a [StepParam<'_>]) -> Vec<(&'a BTreeMap<usize, Model>, &'a str)> {
+    steps.iter().zip(params).map(|(s, p)| (&s.models, &*p.object)).collect()
+}

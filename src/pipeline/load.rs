@@ -1,0 +1,447 @@
+//! Loading and checking a pipeline file into a [`Spec`].
+
+use super::ctx::{Ctx, check_name};
+use super::paths::{normalise, project_root_of, shared_root_of};
+use super::schema::RawPipeline;
+use super::tasks::{Known, tasks};
+use super::{Object, ObjectSource, PipelineError, Robot, Scene, SceneSource, Settings, Spec};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// An object or scene table: its members by name, and its families with their members in order.
+type Families<T> = (BTreeMap<String, T>, BTreeMap<String, Vec<String>>);
+
+impl Spec {
+    /// Loads and checks a pipeline file.
+    pub fn load(file: &Path) -> Result<Spec, PipelineError> {
+        let text =
+            std::fs::read_to_string(file).map_err(|e| PipelineError::Read { file: file.to_path_buf(), source: e })?;
+        Spec::parse(file, &text)
+    }
+
+    /// Checks pipeline `text` as if read from `file` (which locates relative paths).
+    pub fn parse(file: &Path, text: &str) -> Result<Spec, PipelineError> {
+        let abs_file = std::path::absolute(file).unwrap_or_else(|_| file.to_path_buf());
+        let dir = abs_file.parent().map(Path::to_path_buf).unwrap_or_default();
+        let dir = std::fs::canonicalize(&dir).unwrap_or(dir);
+        let project_root = project_root_of(&dir.join("x"));
+        let shared_root = shared_root_of(&project_root);
+        let ctx =
+            Ctx { file, text, dir: dir.clone(), project_root: project_root.clone(), shared_root: shared_root.clone() };
+
+        let raw: RawPipeline = toml::from_str(text).map_err(|e| {
+            let span = e.span().unwrap_or(0..0);
+            ctx.err(span, e.message().trim().to_string())
+        })?;
+
+        let name = raw.pipeline.name.get_ref().clone();
+        check_name(&ctx, "pipeline", &name, raw.pipeline.name.span())?;
+        let output = match &raw.pipeline.output {
+            Some(o) => {
+                let p = Path::new(o.get_ref());
+                let joined = normalise(&dir.join(p));
+                if p.is_absolute() || !joined.starts_with(&project_root) || joined == project_root {
+                    return Err(ctx.err(
+                        o.span(),
+                        format!(
+                            "pipeline.output: expected a relative path to a folder inside the project ({}), found `{}`",
+                            project_root.display(),
+                            o.get_ref()
+                        ),
+                    ));
+                }
+                joined
+            }
+            None => project_root.join("out").join(&name),
+        };
+
+        let robots = robots(&ctx, &raw)?;
+        let (objects, object_families) = objects(&ctx, &raw)?;
+        let (scenes, scene_families) = scenes(&ctx, &raw, &objects, &object_families)?;
+        let settings = Settings {
+            spheres: raw.spheres,
+            esdf: raw.esdf,
+            ik: raw.ik,
+            trajopt: raw.trajopt,
+            render: raw.render,
+            dataset: raw.dataset,
+        };
+        check_settings(&ctx, &settings)?;
+        let known = Known {
+            robots: &robots,
+            objects: &objects,
+            scenes: &scenes,
+            object_families: &object_families,
+            scene_families: &scene_families,
+        };
+        let (tasks, sequences) = tasks(&ctx, &raw.tasks, &known)?;
+
+        Ok(Spec {
+            file: abs_file,
+            project_root,
+            shared_root,
+            name,
+            seed: raw.pipeline.seed,
+            output,
+            robots,
+            objects,
+            scenes,
+            object_families,
+            scene_families,
+            tasks,
+            sequences,
+            settings,
+        })
+    }
+}
+
+/// The `[robots]` table.
+fn robots(ctx: &Ctx<'_>, raw: &RawPipeline) -> Result<BTreeMap<String, Robot>, PipelineError> {
+    let mut robots = BTreeMap::new();
+    for (n, r) in &raw.robots {
+        check_name(&ctx, "robot", n, r.span())?;
+        let description = ctx.path(&format!("robots.{n}.description"), &r.get_ref().description)?;
+        robots.insert(n.clone(), Robot { name: n.clone(), description, place: ctx.place(&r.span()) });
+    }
+    Ok(robots)
+}
+
+/// Objects and object families (the `[objects]` table), each checked.
+fn objects(ctx: &Ctx<'_>, raw: &RawPipeline) -> Result<Families<Object>, PipelineError> {
+    let mut objects = BTreeMap::new();
+    let mut object_families: BTreeMap<String, Vec<String>> = BTreeMap::new();
+    for (n, o) in &raw.objects {
+        check_name(&ctx, "object", n, o.span())?;
+        let ro = o.get_ref();
+        let given: Vec<&str> = [
+            ("urdf", ro.urdf.is_some()),
+            ("from", ro.from.is_some()),
+            ("generator", ro.generator.is_some()),
+            ("mesh", ro.mesh.is_some()),
+        ]
+        .into_iter()
+        .filter(|x| x.1)
+        .map(|x| x.0)
+        .collect();
+        if given.len() != 1 {
+            return Err(ctx.err(
+                o.span(),
+                format!("objects.{n}: expected exactly one of `urdf = \"...\"`, `from = \"<object>\"`, `generator = \"<family>\"` or `mesh = \"...\"`, found {}", if given.is_empty() { "none".into() } else { given.join(" and ") }),
+            ));
+        }
+        if let (Some(p), None) = (&ro.params, &ro.generator) {
+            return Err(ctx.err(
+                p.span(),
+                format!("objects.{n}.params: only a generated object (`generator = ...`) takes parameters"),
+            ));
+        }
+        if let (Some(c), None) = (&ro.count, &ro.generator) {
+            return Err(ctx.err(
+                c.span(),
+                format!("objects.{n}.count: only a generated object (`generator = ...`) comes in families"),
+            ));
+        }
+        let scale = match &ro.scale {
+            Some(s) => {
+                let v = *s.get_ref();
+                if !(v.is_finite() && v > 0.0) {
+                    return Err(
+                        ctx.err(s.span(), format!("objects.{n}.scale: expected a finite number > 0, found {v}"))
+                    );
+                }
+                v
+            }
+            None => 1.0,
+        };
+        let grasps = ro.grasps.as_ref().map(|g| ctx.path(&format!("objects.{n}.grasps"), g)).transpose()?;
+        let place = ctx.place(&o.span());
+        let mut push = |name: String, source: ObjectSource| {
+            objects.insert(name.clone(), Object { name, source, scale, grasps: grasps.clone(), place });
+        };
+        if let Some(u) = &ro.urdf {
+            push(n.clone(), ObjectSource::Urdf(ctx.path(&format!("objects.{n}.urdf"), u)?));
+        } else if let Some(m) = &ro.mesh {
+            push(n.clone(), ObjectSource::Mesh(ctx.path(&format!("objects.{n}.mesh"), m)?));
+        } else if let Some(f) = &ro.from {
+            if !raw.objects.contains_key(f.get_ref()) {
+                return Err(ctx.err(f.span(), format!("objects.{n}.from: no object named `{}`", f.get_ref())));
+            }
+            push(n.clone(), ObjectSource::From(f.get_ref().clone()));
+        } else if let Some(g) = &ro.generator {
+            let table = ro.params.as_ref().map(|p| p.get_ref().clone()).unwrap_or_default();
+            let params_span = ro.params.as_ref().map(|p| p.span()).unwrap_or_else(|| g.span());
+            let bad_params = |e: String| ctx.err(params_span.clone(), format!("objects.{n}.params: {e}"));
+            let params = if let Ok(f) = crate::world::procgen::Family::from_name(g.get_ref()) {
+                let p: crate::world::procgen::Params = toml::Value::Table(table)
+                    .try_into()
+                    .map_err(|e: toml::de::Error| bad_params(e.message().to_string()))?;
+                p.resolve(f, ro.seed.unwrap_or(0)).map_err(|e| bad_params(e.to_string()))?;
+                serde_json::to_value(&p).expect("params serialise")
+            } else if crate::world::rigid::RigidFamily::from_name(g.get_ref())
+                .is_ok_and(|f| f != crate::world::rigid::RigidFamily::Mesh)
+            {
+                let p: crate::world::rigid::RigidParams = toml::Value::Table(table)
+                    .try_into()
+                    .map_err(|e: toml::de::Error| bad_params(e.message().to_string()))?;
+                serde_json::to_value(&p).expect("params serialise")
+            } else {
+                let families: Vec<&str> = crate::world::procgen::Family::ALL
+                    .iter()
+                    .map(|f| f.name())
+                    .chain(["box", "can", "bottle", "mug", "bowl"])
+                    .collect();
+                return Err(ctx.err(
+                    g.span(),
+                    format!(
+                        "objects.{n}.generator: unknown generator `{}` (expected one of: {})",
+                        g.get_ref(),
+                        families.join(", ")
+                    ),
+                ));
+            };
+            let seed = ro.seed.unwrap_or(0);
+            match &ro.count {
+                None => push(n.clone(), ObjectSource::Generated { generator: g.get_ref().clone(), params, seed }),
+                Some(c) => {
+                    let count = *c.get_ref();
+                    if count == 0 {
+                        return Err(ctx.err(c.span(), format!("objects.{n}.count: expected at least 1")));
+                    }
+                    let mut members = Vec::new();
+                    for i in 1..=count {
+                        let m = format!("{n}-{i}");
+                        if raw.objects.contains_key(&m) {
+                            return Err(ctx.err(
+                                c.span(),
+                                format!("objects.{n}.count: member `{m}` clashes with an object of that name"),
+                            ));
+                        }
+                        push(
+                            m.clone(),
+                            ObjectSource::Generated {
+                                generator: g.get_ref().clone(),
+                                params: params.clone(),
+                                seed: seed.wrapping_add(i as u64 - 1),
+                            },
+                        );
+                        members.push(m);
+                    }
+                    object_families.insert(n.clone(), members);
+                }
+            }
+        }
+    }
+    Ok((objects, object_families))
+}
+
+/// Scenes and scene families (the `[scenes]` table); a generated scene's objects must exist.
+fn scenes(
+    ctx: &Ctx<'_>,
+    raw: &RawPipeline,
+    objects: &BTreeMap<String, Object>,
+    object_families: &BTreeMap<String, Vec<String>>,
+) -> Result<Families<Scene>, PipelineError> {
+    let mut scenes = BTreeMap::new();
+    let mut scene_families: BTreeMap<String, Vec<String>> = BTreeMap::new();
+    for (n, s) in &raw.scenes {
+        check_name(&ctx, "scene", n, s.span())?;
+        let rs = s.get_ref();
+        let place = ctx.place(&s.span());
+        match (&rs.file, &rs.generator) {
+            (Some(f), None) => {
+                for (field, set) in [
+                    ("seed", rs.seed.is_some()),
+                    ("count", rs.count.is_some()),
+                    ("confinement", rs.confinement.is_some()),
+                    ("objects", rs.objects.is_some()),
+                    ("wall_mount_m", rs.wall_mount_m.is_some()),
+                ] {
+                    if set {
+                        return Err(ctx.err(
+                            s.span(),
+                            format!(
+                                "scenes.{n}.{field}: only a generated scene (`generator = \"kitchen\"`) takes `{field}`"
+                            ),
+                        ));
+                    }
+                }
+                let file = ctx.path(&format!("scenes.{n}.file"), f)?;
+                scenes.insert(n.clone(), Scene { name: n.clone(), source: SceneSource::File(file), place });
+            }
+            (None, Some(g)) => {
+                if g.get_ref() != "kitchen" {
+                    return Err(ctx.err(
+                        g.span(),
+                        format!("scenes.{n}.generator: unknown scene generator `{}` (expected `kitchen`)", g.get_ref()),
+                    ));
+                }
+                let count = rs.count.as_ref().map(|c| *c.get_ref()).unwrap_or(1);
+                if count == 0 {
+                    return Err(ctx.err(
+                        rs.count.as_ref().map(|c| c.span()).unwrap_or(s.span()),
+                        format!("scenes.{n}.count: expected at least 1"),
+                    ));
+                }
+                let (c0, c1) = match &rs.confinement {
+                    None => (0.5, 0.5),
+                    Some(c) => match c.get_ref().0.as_slice() {
+                        [v] => (*v, *v),
+                        [a, b] => (*a, *b),
+                        _ => {
+                            return Err(ctx
+                                .err(c.span(), format!("scenes.{n}.confinement: expected a number or [first, last]")));
+                        }
+                    },
+                };
+                if ![c0, c1].iter().all(|c| (0.0..=1.0).contains(c)) {
+                    let span = rs.confinement.as_ref().map(|c| c.span()).unwrap_or(s.span());
+                    return Err(ctx.err(
+                        span,
+                        format!(
+                            "scenes.{n}.confinement: expected values in [0, 1] (0 open, 1 tight), found {c0}, {c1}"
+                        ),
+                    ));
+                }
+                let wall_mount_m = rs.wall_mount_m.unwrap_or(1.0);
+                if !(0.3..=2.0).contains(&wall_mount_m) {
+                    return Err(ctx.err(
+                        s.span(),
+                        format!("scenes.{n}.wall_mount_m: expected 0.3 to 2.0 m, found {wall_mount_m}"),
+                    ));
+                }
+                let embeds: Vec<(String, crate::world::kitchen::Mount)> = rs
+                    .objects
+                    .as_ref()
+                    .map(|o| o.get_ref().iter().map(|(k, v)| (k.clone(), *v)).collect())
+                    .unwrap_or_default();
+                for (o, _) in &embeds {
+                    if !objects.contains_key(o) && !object_families.contains_key(o) {
+                        let span = rs.objects.as_ref().map(|o| o.span()).unwrap_or(s.span());
+                        return Err(
+                            ctx.err(span, format!("scenes.{n}.objects: no object or object family named `{o}`"))
+                        );
+                    }
+                }
+                let seed = rs.seed.unwrap_or(0);
+                let mut members = Vec::new();
+                for i in 1..=count {
+                    let m = if rs.count.is_some() { format!("{n}-{i}") } else { n.clone() };
+                    let t = if count > 1 { (i - 1) as f64 / (count - 1) as f64 } else { 0.0 };
+                    // Member i of a scene family embeds member i (cyclically) of an object family.
+                    let objs = embeds
+                        .iter()
+                        .map(|(o, mount)| match object_families.get(o) {
+                            Some(ms) => (ms[(i as usize - 1) % ms.len()].clone(), *mount),
+                            None => (o.clone(), *mount),
+                        })
+                        .collect();
+                    let source = SceneSource::Kitchen {
+                        seed: seed.wrapping_add(i as u64 - 1),
+                        confinement: c0 + (c1 - c0) * t,
+                        wall_mount_m,
+                        objects: objs,
+                    };
+                    if rs.count.is_some() && raw.scenes.contains_key(&m) {
+                        return Err(ctx.err(
+                            s.span(),
+                            format!("scenes.{n}.count: member `{m}` clashes with a scene of that name"),
+                        ));
+                    }
+                    scenes.insert(m.clone(), Scene { name: m.clone(), source, place });
+                    members.push(m);
+                }
+                if rs.count.is_some() {
+                    scene_families.insert(n.clone(), members);
+                }
+            }
+            _ => {
+                return Err(ctx.err(
+                    s.span(),
+                    format!("scenes.{n}: expected exactly one of `file = \"...\"` or `generator = \"kitchen\"`"),
+                ));
+            }
+        }
+    }
+    Ok((scenes, scene_families))
+}
+
+fn check_settings(ctx: &Ctx<'_>, s: &Settings) -> Result<(), PipelineError> {
+    // Settings tables have no spans of their own (they deserialise with defaults); point at the
+    // table header, found by text search, when a value is out of range.
+    let at = |table: &str| {
+        let needle = format!("[{table}]");
+        let off = ctx.text.find(&needle).unwrap_or(0);
+        off..off + needle.len()
+    };
+    let positive = |table: &str, field: &str, v: f64| {
+        if v.is_finite() && v > 0.0 {
+            Ok(())
+        } else {
+            Err(ctx.err(at(table), format!("{table}.{field}: expected a finite number > 0, found {v}")))
+        }
+    };
+    positive("spheres", "voxel_size_m", s.spheres.voxel_size_m)?;
+    positive("spheres", "tolerance_m", s.spheres.tolerance_m)?;
+    positive("esdf", "voxel_size_m", s.esdf.voxel_size_m)?;
+    positive("ik", "position_tolerance_m", s.ik.position_tolerance_m)?;
+    positive("ik", "rotation_tolerance_rad", s.ik.rotation_tolerance_rad)?;
+    positive("trajopt", "dt_s", s.trajopt.dt_s)?;
+    positive("trajopt", "max_tip_translation_m", s.trajopt.max_tip_translation_m)?;
+    positive("trajopt", "max_tip_rotation_rad", s.trajopt.max_tip_rotation_rad)?;
+    positive("dataset", "fps", s.dataset.fps)?;
+    if (s.dataset.fps * s.trajopt.dt_s - 1.0).abs() > 1e-9 {
+        return Err(ctx.err(
+            at("dataset"),
+            format!("dataset.fps: expected 1 / trajopt.dt_s = {} (the dataset stores the planner's samples as they are), found {}", 1.0 / s.trajopt.dt_s, s.dataset.fps),
+        ));
+    }
+    if !(1..=22).contains(&s.dataset.zstd_level) {
+        return Err(
+            ctx.err(at("dataset"), format!("dataset.zstd_level: expected 1 to 22, found {}", s.dataset.zstd_level))
+        );
+    }
+    if s.dataset.file_target_mb == 0 {
+        return Err(ctx.err(at("dataset"), "dataset.file_target_mb: expected at least 1"));
+    }
+    for (t, f, v) in [
+        ("spheres", "shrink_m", s.spheres.shrink_m),
+        ("esdf", "crop_margin_m", s.esdf.crop_margin_m),
+        ("trajopt", "collision_margin_m", s.trajopt.collision_margin_m),
+    ] {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(ctx.err(at(t), format!("{t}.{f}: expected a finite number >= 0, found {v}")));
+        }
+    }
+    if s.trajopt.steps < 2 {
+        return Err(ctx.err(at("trajopt"), "trajopt.steps: expected at least 2 waypoints"));
+    }
+    if s.render.width == 0 || s.render.height == 0 {
+        return Err(ctx.err(at("render"), "render.width and render.height: expected at least 1 pixel"));
+    }
+    if s.render.stride == 0 || s.render.points == 0 {
+        return Err(ctx.err(at("render"), "render.stride and render.points: expected at least 1"));
+    }
+    let mut names = std::collections::BTreeSet::new();
+    for c in &s.render.cameras {
+        let bad = |m: String| Err(ctx.err(at("render.cameras"), format!("render.cameras `{}`: {m}", c.name)));
+        if !names.insert(&c.name) {
+            return bad("a camera of that name is already defined".into());
+        }
+        if c.name.is_empty() || !c.name.chars().all(|ch| ch.is_ascii_alphanumeric() || "_-".contains(ch)) {
+            return bad("names use letters, digits, _ and -".into());
+        }
+        if !(c.fov_y_rad > 0.0 && c.fov_y_rad < std::f64::consts::PI) {
+            return bad(format!("fov_y_rad: expected (0, pi), found {}", c.fov_y_rad));
+        }
+        if c.width == Some(0)
+            || c.height == Some(0)
+            || [c.fx, c.fy].iter().flatten().any(|f| !(f.is_finite() && *f > 0.0))
+        {
+            return bad("width, height, fx and fy must be positive".into());
+        }
+        if !c.xyz.iter().chain(&c.rpy).all(|v| v.is_finite()) {
+            return bad("xyz and rpy must be finite".into());
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,126 @@
+//! Planning one task: which start/goal pairs ([`pairs`]), and the dispatch between the kinds of
+//! task ([`plan_task`]): a plain open or close (every pair on the backend), a pick and place
+//! (`crate::planning::pick`: approach, carry on the backend, place), and grasp switching
+//! (`crate::planning::switch`) when no single grasp gives a valid trajectory.
+
+use crate::base::rng::Rng;
+use crate::planning::ik::{Found, GraspSolutions, IkConfig};
+use crate::planning::pair::{Backend, PairJob};
+use crate::planning::problem::Problem;
+use crate::planning::trajectory::Outcome;
+use crate::planning::trajopt::TrajConfig;
+
+/// How a task's pairs are planned.
+#[derive(Clone, Debug)]
+pub struct TaskSettings {
+    /// Start/goal pairs tried, closest first.
+    pub max_pairs: usize,
+    /// Optimiser seeds per pair (and per segment of a grasp switch).
+    pub seeds: usize,
+    /// Switch grasps on the way when no single grasp reaches from start to goal.
+    pub grasp_switch: bool,
+    /// IK of a grasp switch's intermediate object states.
+    pub switch_ik: IkConfig,
+}
+
+/// Plans a task: its `problems` (one per grasp) between the IK solutions `found`. A pick and
+/// place (the problems have a goal placement) approaches, carries and places; otherwise every
+/// pair is planned on `backend`, and when none gives a valid trajectory (and switching is on)
+/// the task switches grasps on the way. Seeds derive from `seed`.
+pub fn plan_task(
+    problems: &[Problem],
+    found: Found<'_>,
+    cfg: &TrajConfig,
+    settings: &TaskSettings,
+    seed: u64,
+    backend: &Backend<'_>,
+) -> Result<Outcome, String> {
+    let weights = problems.first().map(|p| p.record.weights.clone()).unwrap_or_default();
+    let todo = pairs(found.grasps, &weights, settings.max_pairs);
+    if problems.first().is_some_and(|p| p.goal_ref.is_some()) {
+        let results = crate::planning::pick::plan(problems, found, &todo, cfg, seed, backend)?;
+        return Ok(Outcome::of_pairs(todo.len(), results));
+    }
+    let jobs: Vec<PairJob<'_>> = todo
+        .iter()
+        .enumerate()
+        .map(|(k, &(g, i, j))| {
+            let sols = found.of(g).expect("pairs come from the record");
+            PairJob {
+                p: &problems[g],
+                start: &sols.start.clusters[i],
+                goal: &sols.goal.clusters[j],
+                seed: Rng::derive(seed, k as u64).0,
+            }
+        })
+        .collect();
+    let mut results = backend(&jobs)?;
+    for ((r, _), &(_, i, j)) in results.iter_mut().zip(&todo) {
+        if let Ok(t) = r {
+            t.pair = [i, j];
+        }
+    }
+    let none_valid = results.iter().all(|r| r.0.is_err());
+    let mut out = Outcome::of_pairs(todo.len(), results);
+    // No single grasp carried the object from start to goal: switch grasps on the way.
+    if none_valid && settings.grasp_switch {
+        let switch_seed = Rng::derive(seed, 0x5717c4).0;
+        out.absorb(crate::planning::switch::plan(
+            problems,
+            found,
+            &settings.switch_ik,
+            cfg,
+            settings.seeds,
+            settings.max_pairs,
+            switch_seed,
+        ));
+    }
+    Ok(out)
+}
+
+/// Start/goal pairs of a task's IK solutions: per grasp every start cluster with every goal cluster
+/// whose base turns by at most pi, closest first (weighted joint distance), at most `max`.
+pub fn pairs(grasps: &[GraspSolutions], weights: &[f64], max: usize) -> Vec<(usize, usize, usize)> {
+    let mut all: Vec<(f64, usize, usize, usize)> = Vec::new();
+    for g in grasps {
+        for (i, s) in g.start.clusters.iter().enumerate() {
+            for (j, e) in g.goal.clusters.iter().enumerate() {
+                if (s[2] - e[2]).abs() > std::f64::consts::PI {
+                    continue;
+                }
+                let d: f64 = s.iter().zip(e).zip(weights).map(|((a, b), w)| w * (a - b) * (a - b)).sum();
+                all.push((d, g.grasp, i, j));
+            }
+        }
+    }
+    all.sort_by(|a, b| a.0.total_cmp(&b.0).then((a.1, a.2, a.3).cmp(&(b.1, b.2, b.3))));
+    all.into_iter().take(max).map(|(_, g, i, j)| (g, i, j)).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::planning::ik::StateSolutions;
+
+    #[test]
+    fn pairs_share_a_grasp_turn_at_most_pi_and_come_closest_first() {
+        let sols =
+            |c: Vec<Vec<f64>>| StateSolutions { attempted: 1, reached: 1, valid: c.len(), iterations: 0, clusters: c };
+        let grasps = vec![
+            GraspSolutions {
+                grasp: 0,
+                start: sols(vec![vec![0.0, 0.0, 0.0], vec![1.0, 0.0, 3.5]]),
+                goal: sols(vec![vec![0.5, 0.0, 0.0]]),
+            },
+            GraspSolutions {
+                grasp: 1,
+                start: sols(vec![vec![0.0, 0.0, 0.0]]),
+                goal: sols(vec![vec![0.1, 0.0, 0.0], vec![2.0, 0.0, 0.0]]),
+            },
+        ];
+        let p = pairs(&grasps, &[1.0, 1.0, 1.0], 10);
+        // (grasp 0, start 1) turns the base by 3.5 rad: dropped. Closest first.
+        assert_eq!(p, vec![(1, 0, 0), (0, 0, 0), (1, 0, 1)]);
+        assert_eq!(pairs(&grasps, &[1.0, 1.0, 1.0], 2).len(), 2);
+    }
+}

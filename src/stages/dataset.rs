@@ -1,0 +1,238 @@
+//! `dataset`: every valid trajectory of the pipeline as the dataset of `crate::outputs::dataset`
+//! (Parquet tables, renders, assets, the card), plus the LeRobot and MCAP exports the settings ask
+//! for. Inputs: every task's `trajectories`, `akr`, `esdf`, `scale_object` (and `render`) artefacts
+//! and, for a generated scene, its `generate_scene` artefact, each with its stage's name as its
+//! role; the robot and scene sources ([`ASSET`]) with their licences ([`LICENCE`]). Parameters
+//! `pipeline`, `seed`, `tasks` (a JSON text of [`TaskParam`]s, found among the inputs by their
+//! artefact ids) and settings `[dataset]`.
+
+use super::akr::{AKR_JSON, AkrRecord};
+use super::esdf::{ESDF_JSON, EsdfHeader};
+use super::generate_scene::scene_file;
+use super::trajectories::read_set;
+use super::failed;
+use crate::engine::stage::{InputArtefact, Job, OutputDir, Stage, StageError, StageKind, add_counts, check_output_name};
+use crate::model::akr::load_models;
+use crate::outputs::dataset::{self as layout, source_dest};
+use crate::outputs::episodes::{Collected, Renders, StepData, TaskData};
+
+/// The `tasks` parameter: what each task is and where its episodes come from.
+pub use crate::outputs::episodes::{StepParam, TaskParam};
+use crate::outputs::parquet::{DatasetError, read_parquet};
+use crate::outputs::{lerobot, mcap_log};
+use crate::planning::sequence::grasps_of_step;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use std::sync::Arc;
+
+pub const KIND: StageKind = StageKind::new("dataset");
+
+/// Input role: a robot or scene source file, shipped under `assets/`.
+pub const ASSET: &str = "asset";
+/// Input role: a licence or provenance note of a shipped source's folder.
+pub const LICENCE: &str = "licence";
+
+/// Output formats of the dataset.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Format {
+    Parquet,
+    Lerobot,
+    Mcap,
+}
+
+/// `[dataset]`: what the dataset stage writes.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DatasetSettings {
+    pub formats: Vec<Format>,
+    /// Frames per second of exported episodes; must be `1 / [trajopt] dt_s`.
+    pub fps: f64,
+    /// Steps files are closed once their size passes this, megabytes.
+    pub file_target_mb: u32,
+    /// zstd level of every Parquet file (1 fastest; higher levels give smaller files slower).
+    pub zstd_level: i32,
+}
+
+impl Default for DatasetSettings {
+    fn default() -> Self {
+        DatasetSettings { formats: vec![Format::Parquet], fps: 20.0, file_target_mb: 128, zstd_level: 1 }
+    }
+}
+
+impl From<DatasetError> for StageError {
+    fn from(e: DatasetError) -> StageError {
+        match e {
+            DatasetError::Io { path, source } => StageError::Io { path, source },
+            e => StageError::Failed(e.to_string()),
+        }
+    }
+}
+
+pub(crate) fn stage() -> Arc<dyn Stage> {
+    Arc::new(Dataset)
+}
+
+struct Dataset;
+
+impl Stage for Dataset {
+    fn kind(&self) -> StageKind {
+        KIND
+    }
+    fn version(&self) -> u32 {
+        // 4: sequences; the steps' `step` and the episodes' `step_akr_urdfs` columns.
+        4
+    }
+    fn run(&self, job: &Job<'_>, out: &OutputDir) -> Result<(), StageError> {
+        let settings: DatasetSettings = job.param("settings")?;
+        let c = collect(job, &settings)?;
+        let root = out.root();
+        let level = settings.zstd_level;
+        let mut files = layout::write_tables(&c, root, settings.file_target_mb as u64 * 1024 * 1024, level)?;
+        copy_assets(job, root)?;
+        if settings.formats.contains(&Format::Lerobot) {
+            files.insert("lerobot".into(), lerobot::write(&c, &root.join("lerobot"), level)?);
+        }
+        if settings.formats.contains(&Format::Mcap) {
+            files.insert("mcap".into(), mcap_log::write(&c, &root.join("mcap"))?);
+        }
+        let mut validity = serde_json::json!({});
+        for t in &c.tasks {
+            add_counts(&mut validity, &layout::validity_of(t));
+        }
+        layout::write_card(&c, root, files, validity)?;
+        Ok(())
+    }
+}
+
+/// The input whose label (artefact id or source label) is `label`.
+fn input<'a>(job: &'a Job<'_>, label: &str) -> Result<&'a InputArtefact, StageError> {
+    job.inputs
+        .iter()
+        .find(|i| i.label == label)
+        .ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: label.into() })
+}
+
+/// Reads every task's artefacts into the dataset in memory.
+fn collect(job: &Job<'_>, settings: &DatasetSettings) -> Result<Collected, StageError> {
+    let text: String = job.param("tasks")?;
+    let tasks: Vec<TaskParam<'static>> =
+        serde_json::from_str(&text).map_err(|e| StageError::Param { name: "tasks".into(), message: e.to_string() })?;
+    let mut out = Collected::new(job.param("pipeline")?, job.param("seed")?, settings.fps);
+    for param in tasks {
+        let task = if param.steps.is_empty() { read_task(job, param)? } else { read_sequence(job, param)? };
+        out.add(task)?;
+    }
+    // A robot that appears with several state sizes gets one group per size.
+    out.name_groups();
+    Ok(out)
+}
+
+/// An `akr` artefact's record and folder.
+fn read_akr(job: &Job<'_>, id: &str) -> Result<(AkrRecord, std::path::PathBuf), StageError> {
+    let akr = input(job, id)?;
+    let record: AkrRecord = serde_json::from_slice(&akr.read(AKR_JSON)?).map_err(|e| failed(format!("{id}: {e}")))?;
+    Ok((record, akr.file(AKR_JSON)?.parent().unwrap_or(Path::new(".")).to_path_buf()))
+}
+
+/// Where an `esdf` artefact places the object at the start and at the end.
+fn placements(job: &Job<'_>, id: &str) -> Result<([f64; 7], [f64; 7]), StageError> {
+    let header: EsdfHeader =
+        serde_json::from_slice(&input(job, id)?.read(ESDF_JSON)?).map_err(|e| failed(format!("{id}: {e}")))?;
+    Ok((header.placement, header.goal_placement.unwrap_or(header.placement)))
+}
+
+/// A task of one object: its trajectories, AKR, placements, scene and renders.
+fn read_task(job: &Job<'_>, param: TaskParam<'static>) -> Result<TaskData, StageError> {
+    let traj = input(job, &param.trajectories)?;
+    let set = read_set(traj)?;
+    let (record, akr_dir) = read_akr(job, &param.akr)?;
+    let (placement, goal_placement) = placements(job, &param.esdf)?;
+    let scene_path = scene_file(input(job, &param.scene_file)?)?.to_path_buf();
+    let models = load_models(&akr_dir, set.trajectories.iter().flat_map(|t| t.grasps_used()))
+        .map_err(|e| failed(format!("{}: {e}", param.akr)))?;
+    let render = read_renders(job, &param)?;
+    let lineage_digest = traj.digest.to_string();
+    Ok(TaskData {
+        param,
+        record,
+        akr_dir,
+        models,
+        placement,
+        goal_placement,
+        set,
+        lineage_digest,
+        scene_path,
+        render,
+        steps: Vec::new(),
+    })
+}
+
+/// A sequence (`param.steps`): its joined trajectories and every step's AKR and placements; the
+/// task's AKR is its first step's, its placements its last step's.
+fn read_sequence(job: &Job<'_>, param: TaskParam<'static>) -> Result<TaskData, StageError> {
+    let traj = input(job, &param.trajectories)?;
+    let set = read_set(traj)?;
+    let scene_path = scene_file(input(job, &param.scene_file)?)?.to_path_buf();
+    let mut steps = Vec::new();
+    for (k, sp) in param.steps.iter().enumerate() {
+        let (record, akr_dir) = read_akr(job, &sp.akr)?;
+        let (placement, goal_placement) = placements(job, &sp.esdf)?;
+        let models = load_models(&akr_dir, grasps_of_step(&set.trajectories, k))
+            .map_err(|e| failed(format!("{}: {e}", sp.akr)))?;
+        steps.push(StepData { record, akr_dir, models, placement, goal_placement });
+    }
+    let first = steps.first().ok_or_else(|| failed(format!("{}: a sequence without steps", param.trajectories)))?;
+    let (record, akr_dir, models) = (first.record.clone(), first.akr_dir.clone(), first.models.clone());
+    let last = steps.last().expect("steps");
+    let (placement, goal_placement) = (last.placement, last.goal_placement);
+    let render = read_renders(job, &param)?;
+    let lineage_digest = traj.digest.to_string();
+    Ok(TaskData {
+        param,
+        record,
+        akr_dir,
+        models,
+        placement,
+        goal_placement,
+        set,
+        lineage_digest,
+        scene_path,
+        render,
+        steps,
+    })
+}
+
+/// A task's `render` artefact, when it was rendered.
+fn read_renders(job: &Job<'_>, param: &TaskParam<'_>) -> Result<Option<Renders>, StageError> {
+    let Some(id) = &param.render else { return Ok(None) };
+    let r = input(job, id)?;
+    let rows = read_parquet(r.file(super::render::RENDER_PARQUET)?)?;
+    let record_bytes = r.read(super::render::RENDER_JSON)?;
+    let record = serde_json::from_slice(&record_bytes).map_err(|e| failed(format!("{id}: {e}")))?;
+    Ok(Some(Renders::new(rows, record, record_bytes)))
+}
+
+/// Copies every asset input into `root/assets/` (sources by label, artefacts by id).
+fn copy_assets(job: &Job<'_>, root: &Path) -> Result<(), StageError> {
+    let shipped = [super::akr::KIND, super::scale_object::KIND, super::generate_object::KIND, super::generate_scene::KIND];
+    for i in job.inputs {
+        let dest = match (i.role.as_str(), i.stage) {
+            (ASSET | LICENCE, None) => vec![(source_dest(&i.label), i.files.first().map(|f| f.1.clone()))],
+            (_, Some(k)) if shipped.contains(&k) => {
+                i.files.iter().map(|(n, p)| (format!("assets/{}/{n}", i.label), Some(p.clone()))).collect()
+            }
+            _ => continue,
+        };
+        for (rel, src) in dest {
+            let Some(src) = src else { continue };
+            check_output_name(&rel)?;
+            let to = root.join(&rel);
+            if let Some(d) = to.parent() {
+                std::fs::create_dir_all(d).map_err(|e| StageError::io(d, e))?;
+            }
+            std::fs::copy(&src, &to).map_err(|e| StageError::io(&src, e))?;
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,232 @@
+//! `esdf/<scene>/<object>/<joint>/<start>..<goal>` (`.../to=<surface>` for a pick and place; a
+//! sequence's step adds `/with=...`): the signed distance field a task plans in, [`ESDF_JSON`]
+//! ([`EsdfHeader`]) beside its values in [`ESDF_F32`] (little-endian f32, x fastest).
+//!
+//! Inputs role [`SCENE`] (the scene file first, then the files it uses, or a `generate_scene`
+//! artefact), [`OBJECT`] (a `scale_object` artefact) and, for a sequence's step, one [`OTHER`] per
+//! entry of the parameter `others` (the sequence's other objects and their states); parameters
+//! `placement` (the object's name in the scene), `joint`, `start`, `goal`, settings `[esdf]`. The
+//! field covers the box spanned by the object at its start and goal states plus the margin and
+//! holds what `crate::world::workspace` says a task's field holds: the scene's solids above the
+//! floor, the sequence's other objects and the object's *static* links (those the task joint does
+//! not move, other joints at zero). With a parameter `to` (and `seed`) instead of `joint`, the
+//! task is a pick and place: the field records a goal placement on the named surface, covers both
+//! poses and leaves the object out (it is carried, not static).
+
+use super::generate_scene::load_scene;
+use super::scale_object::{OBJECT_URDF, STABLE};
+use super::{failed, input, pretty};
+use crate::base::pose::pose7;
+use crate::engine::stage::{InputArtefact, Job, OutputDir, Stage, StageError, StageKind};
+use crate::geometry::esdf::{Esdf, Grid};
+use crate::model::kinematics::Model;
+use crate::model::mesh::TriMesh;
+use crate::world::rigid::StablePose;
+use crate::world::workspace::{self, Aabb, Workspace};
+use nalgebra::{Isometry3, Point3, Vector3};
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+
+pub const KIND: StageKind = StageKind::new("esdf");
+
+/// Input role: the scene (its file and what it references, or a `generate_scene` artefact).
+pub const SCENE: &str = "scene";
+/// Input role: the task's object.
+pub const OBJECT: &str = "object";
+/// Input role: one of a sequence's other objects, in the order of the parameter `others`.
+pub const OTHER: &str = "other";
+
+/// The field's header.
+pub const ESDF_JSON: &str = "esdf.json";
+/// The field's values.
+pub const ESDF_F32: &str = "esdf.f32";
+
+/// `[esdf]`: the scene's signed distance field.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EsdfSettings {
+    /// Voxel edge, metres (the paper's code: 0.02).
+    pub voxel_size_m: f64,
+    /// Margin around the box spanned by the object's start and goal states, metres.
+    pub crop_margin_m: f64,
+}
+
+impl Default for EsdfSettings {
+    fn default() -> Self {
+        EsdfSettings { voxel_size_m: 0.02, crop_margin_m: 1.5 }
+    }
+}
+
+/// `esdf.json`: the grid beside the raw values in `esdf.f32`.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct EsdfHeader {
+    pub origin_m: [f64; 3],
+    pub voxel_m: f64,
+    pub dims: [usize; 3],
+    /// The articulated object's bounds over its start and goal states (world frame, metres),
+    /// before the crop margin.
+    pub object_bounds_m: [[f64; 3]; 2],
+    /// The object's root pose in the world, `[x, y, z, qw, qx, qy, qz]` (metres, unit
+    /// quaternion): where the AKR's tip must stay.
+    pub placement: [f64; 7],
+    /// Object links in the field (those the task joint does not move, at their zero state).
+    pub static_links: Vec<String>,
+    /// A pick-and-place task's goal: the rigid object's pose at its placement on the target
+    /// surface (`placement` is where it rests at the start). The object is then carried: it is
+    /// not in the field and its spheres are checked against it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub goal_placement: Option<[f64; 7]>,
+    /// The surface the goal placement is on.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub goal_surface: Option<String>,
+}
+
+impl EsdfHeader {
+    /// The field's grid.
+    pub fn grid(&self) -> Grid {
+        Grid { origin: Point3::from(self.origin_m), voxel: self.voxel_m, dims: self.dims }
+    }
+}
+
+/// The header and the field of an `esdf` artefact.
+pub fn read_field(input: &InputArtefact) -> Result<(EsdfHeader, Esdf), StageError> {
+    let header: EsdfHeader = serde_json::from_slice(&input.read(ESDF_JSON)?).map_err(failed)?;
+    let field = Esdf::from_bytes(header.grid(), &input.read(ESDF_F32)?)
+        .ok_or_else(|| failed(format!("{}: {ESDF_F32} does not match {ESDF_JSON}", input.label)))?;
+    Ok((header, field))
+}
+
+/// One of a sequence's other objects as a step finds it (`crate::pipeline::ObjectState`).
+#[derive(Debug, Default, Deserialize)]
+struct OtherState {
+    object: String,
+    joint: Option<String>,
+    state: f64,
+}
+
+pub(crate) fn stage() -> Arc<dyn Stage> {
+    Arc::new(EsdfStage)
+}
+
+struct EsdfStage;
+
+impl Stage for EsdfStage {
+    fn kind(&self) -> StageKind {
+        KIND
+    }
+    fn version(&self) -> u32 {
+        // 4: a pick and place's goal keeps the object's heading.
+        4
+    }
+    fn run(&self, job: &Job<'_>, out: &OutputDir) -> Result<(), StageError> {
+        let placement: String = job.param("placement")?;
+        let settings: EsdfSettings = job.param("settings")?;
+        let scene = load_scene(input(job, SCENE)?)?;
+        let object_in = input(job, OBJECT)?;
+        let object = Model::from_urdf_file(object_in.file(OBJECT_URDF)?).map_err(failed)?;
+        let mut ws = Workspace::new(&scene, &placement);
+        let place = ws.placement(&placement).map_err(failed)?;
+        let states: Vec<OtherState> = job.param_opt("others")?.unwrap_or_default();
+        let others: Vec<&InputArtefact> = job.inputs_with_role(OTHER).collect();
+        if others.len() != states.len() {
+            return Err(StageError::Param {
+                name: "others".into(),
+                message: format!("{} object states for {} `{OTHER}` inputs", states.len(), others.len()),
+            });
+        }
+        for (w, other) in states.iter().zip(others) {
+            let model = Model::from_urdf_file(other.file(OBJECT_URDF)?).map_err(failed)?;
+            ws.add_other(&w.object, &model, w.joint.as_deref(), w.state).map_err(failed)?;
+        }
+        let field = if let Ok(to) = job.param::<String>("to") {
+            pick_place_field(job, &ws, object_in, &object, &place, &to)?
+        } else {
+            articulated_field(job, &ws, &object, &place)?
+        };
+        let Field { solids, bounds: (lo, hi), static_links, goal } = field;
+        let margin = Vector3::repeat(settings.crop_margin_m);
+        let grid = Grid::covering(lo - margin, hi + margin, settings.voxel_size_m);
+        let esdf = Esdf::build(&solids.iter().collect::<Vec<_>>(), grid);
+        let (goal_placement, goal_surface) = match goal {
+            Some((surface, g)) => (Some(pose7(&g)), Some(surface)),
+            None => (None, None),
+        };
+        let header = EsdfHeader {
+            origin_m: esdf.grid.origin.coords.into(),
+            voxel_m: esdf.grid.voxel,
+            dims: esdf.grid.dims,
+            object_bounds_m: [lo.coords.into(), hi.coords.into()],
+            placement: pose7(&place),
+            static_links,
+            goal_placement,
+            goal_surface,
+        };
+        out.write(ESDF_JSON, &pretty(&header)?)?;
+        out.write(ESDF_F32, &esdf.to_bytes())
+    }
+}
+
+/// What a field is built from.
+struct Field {
+    solids: Vec<TriMesh>,
+    /// The object's bounds to cover, before the margin.
+    bounds: Aabb,
+    static_links: Vec<String>,
+    /// A pick and place's goal surface and placement.
+    goal: Option<(String, Isometry3<f64>)>,
+}
+
+/// An articulated object's task (parameters `joint`, `start`, `goal`).
+fn articulated_field(job: &Job<'_>, ws: &Workspace<'_>, object: &Model, place: &Isometry3<f64>) -> Result<Field, StageError> {
+    let joint: String = job.param("joint")?;
+    let (start, goal): (f64, f64) = (job.param("start")?, job.param("goal")?);
+    let qi = workspace::active_index(object, &object.name, &joint).map_err(failed)?;
+    let ji = object.joint(&joint).map_err(failed)?;
+    let states: Vec<Vec<f64>> = [start, goal]
+        .into_iter()
+        .map(|v| {
+            let mut q = vec![0.0; object.dof()];
+            q[qi] = v;
+            q
+        })
+        .collect();
+    let bounds = workspace::swept_bounds(object, place, &states)
+        .map_err(failed)?
+        .ok_or_else(|| failed(format!("object `{}` has no collision geometry", object.name)))?;
+    let mut solids = ws.obstacles();
+    let mut static_links = Vec::new();
+    let moving = |li: usize| object.path_to(li).contains(&ji);
+    for (li, m) in workspace::posed_links(object, &vec![0.0; object.dof()], place, &|li| !moving(li)).map_err(failed)? {
+        solids.extend(m.shells());
+        static_links.push(object.links[li].name.clone());
+    }
+    Ok(Field { solids, bounds: ws.covering(bounds), static_links, goal: None })
+}
+
+/// A pick and place's field (parameters `to`, `seed`): the rigid object (one link, its
+/// `stable.json` beside it) gets a goal placement on the surface; the field covers both poses and
+/// holds every solid but the object.
+fn pick_place_field(
+    job: &Job<'_>,
+    ws: &Workspace<'_>,
+    object_in: &InputArtefact,
+    object: &Model,
+    place: &Isometry3<f64>,
+    to: &str,
+) -> Result<Field, StageError> {
+    let seed: u64 = job.param("seed")?;
+    if object.dof() != 0 || object.links.len() != 1 {
+        return Err(failed(format!("pick_place: `{}` is not a rigid object (one link, no joints)", object.name)));
+    }
+    let stable: Vec<StablePose> = serde_json::from_slice(&object_in.read(STABLE)?).map_err(failed)?;
+    let root = &object.links[object.root];
+    let mesh = crate::model::object::merge(&root.name, &root.collisions)
+        .map_err(failed)?
+        .ok_or_else(|| failed(format!("object `{}` has no collision geometry", object.name)))?;
+    let start = workspace::placed_bounds(&mesh, place).ok_or_else(|| failed("empty object mesh"))?;
+    let placement: String = job.param("placement")?;
+    let (surface, goal) = ws.goal_placement(&placement, &mesh, &stable, to, place, seed).map_err(failed)?;
+    let at_goal = workspace::placed_bounds(&mesh, &goal).expect("a mesh with bounds");
+    let bounds = ws.covering((start.0.inf(&at_goal.0), start.1.sup(&at_goal.1)));
+    Ok(Field { solids: ws.obstacles(), bounds, static_links: Vec::new(), goal: Some((surface, goal)) })
+}

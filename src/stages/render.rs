@@ -1,0 +1,160 @@
+//! `render/<task>` (and `render/<sequence>`): RGB, depth, segmentation and point clouds of a
+//! task's trajectories from its cameras ([`RENDER_PARQUET`], one row per rendered sample and
+//! camera, and [`RENDER_JSON`], a [`RenderRecord`]). Inputs role [`TRAJECTORIES`], [`AKR`] and
+//! [`SCENE`] (sources whose first file is the scene file, or a `generate_scene` artefact);
+//! parameters `seed`, `placement` (the task's object in the scene), settings `[render]`. A
+//! sequence's render has `placements` (its steps' objects) instead of `placement`, and per step
+//! an input of role [`STEP_AKR`] instead of [`AKR`].
+//!
+//! Device-bound; its key carries the adapter (rasterisers may differ in the last bit) and the
+//! shader's digest.
+
+use super::akr::AKR_JSON;
+use super::generate_scene::scene_file;
+use super::trajectories::read_set;
+use super::{failed, input, pretty};
+use crate::engine::stage::{Job, OutputDir, Stage, StageError, StageKind};
+use crate::outputs::parquet::{columns_json, write_parquet};
+use crate::outputs::render::SHADER;
+use crate::outputs::render::rig::{Camera, RENDER_COLUMNS, Replay, Shots, render_sequence, render_trajectories};
+use crate::planning::gpu::Gpu;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, OnceLock};
+
+pub use crate::outputs::render::rig::RenderRecord;
+
+pub const KIND: StageKind = StageKind::new("render");
+
+/// Input role: the task's trajectories.
+pub const TRAJECTORIES: &str = "trajectories";
+/// Input role: the task's AKR.
+pub const AKR: &str = "akr";
+/// Input role: each step's AKR, in order (a sequence).
+pub const STEP_AKR: &str = "step_akr";
+/// Input role: the scene.
+pub const SCENE: &str = "scene";
+
+/// The rendered rows.
+pub const RENDER_PARQUET: &str = "render.parquet";
+/// Cameras, segment ids and counts.
+pub const RENDER_JSON: &str = "render.json";
+
+/// `[render]`: cameras and images.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RenderSettings {
+    pub enabled: bool,
+    /// Default image size of cameras that do not give their own, pixels.
+    pub width: u32,
+    pub height: u32,
+    /// Points kept per cloud after farthest-point sampling.
+    pub points: u32,
+    /// Render every `stride`-th step of each trajectory (and always its last).
+    pub stride: u32,
+    /// Optional world-frame box `[[x, y, z], [x, y, z]]` (metres) that point clouds are cropped to.
+    pub crop_m: Option<[[f64; 3]; 2]>,
+    pub cameras: Vec<Camera>,
+}
+
+impl Default for RenderSettings {
+    fn default() -> Self {
+        RenderSettings {
+            enabled: true,
+            width: 320,
+            height: 240,
+            points: 4096,
+            stride: 10,
+            crop_m: None,
+            // A head camera 1.2 m above the base looking ahead and down, and a wrist camera
+            // behind the TCP looking along its approach.
+            cameras: vec![
+                Camera::new("head", "base", [0.0, 0.0, 1.2], [0.0, 0.85, 0.0]),
+                Camera::new("wrist", "tcp", [0.08, 0.0, -0.1], [0.0, -std::f64::consts::FRAC_PI_2, 0.0]),
+            ],
+        }
+    }
+}
+
+impl RenderSettings {
+    /// What each trajectory is rendered as.
+    pub fn shots(&self) -> Shots<'_> {
+        Shots {
+            cameras: &self.cameras,
+            width: self.width,
+            height: self.height,
+            points: self.points,
+            stride: self.stride,
+            crop_m: self.crop_m,
+        }
+    }
+}
+
+pub(crate) fn stage() -> Arc<dyn Stage> {
+    Arc::new(Render::default())
+}
+
+#[derive(Default)]
+struct Render {
+    gpu: OnceLock<Result<Gpu, String>>,
+}
+
+impl Render {
+    fn gpu(&self) -> Result<&Gpu, StageError> {
+        self.gpu
+            .get_or_init(|| Gpu::new(true).map_err(|e| e.to_string()))
+            .as_ref()
+            .map_err(|e| StageError::Failed(format!("render: {e}")))
+    }
+}
+
+/// The folder of an `akr` input (its URDFs and record).
+fn folder(akr: &crate::engine::stage::InputArtefact) -> Result<PathBuf, StageError> {
+    Ok(akr.file(AKR_JSON)?.parent().unwrap_or(Path::new(".")).to_path_buf())
+}
+
+impl Stage for Render {
+    fn kind(&self) -> StageKind {
+        KIND
+    }
+    fn version(&self) -> u32 {
+        // 2: other placed objects are drawn; scene boxes carry their colours.
+        2
+    }
+    fn device_bound(&self) -> bool {
+        true
+    }
+    /// The adapter and the shader's digest: another rasteriser or an edited shader re-renders.
+    fn backend(&self) -> Option<String> {
+        let adapter = match self.gpu() {
+            Ok(g) => g.adapter.clone(),
+            Err(_) => "no adapter".into(),
+        };
+        Some(format!("{adapter}; render.wgsl {}", &blake3::hash(SHADER.as_bytes()).to_hex()[..16]))
+    }
+    fn run(&self, job: &Job<'_>, out: &OutputDir) -> Result<(), StageError> {
+        let gpu = self.gpu()?;
+        let seed: u64 = job.param("seed")?;
+        let st: RenderSettings = job.param("settings")?;
+        let set = read_set(input(job, TRAJECTORIES)?)?;
+        let scene_path = scene_file(input(job, SCENE)?)?.to_path_buf();
+        let (batch, rec) = match job.param_opt::<Vec<String>>("placements")? {
+            // A sequence: its steps' AKRs (in order) and objects.
+            Some(objects) => {
+                let dirs: Vec<PathBuf> = job.inputs_with_role(STEP_AKR).map(folder).collect::<Result<_, _>>()?;
+                render_sequence(gpu, &st.shots(), seed, &dirs, &objects, &scene_path, &set)
+            }
+            None => {
+                let akr_dir = folder(input(job, AKR)?)?;
+                let placement: String = job.param("placement")?;
+                let trajectories: Vec<Replay<'_>> =
+                    set.trajectories.iter().map(|t| (t.grasp_per_sample(), t.positions.as_slice())).collect();
+                render_trajectories(gpu, &st.shots(), seed, &akr_dir, &scene_path, &placement, &trajectories, set.dt_s)
+            }
+        }
+        .map_err(failed)?;
+        let meta = vec![("automoma.columns".to_string(), columns_json(RENDER_COLUMNS))];
+        write_parquet(&out.path(RENDER_PARQUET)?, &batch, meta, 1)?;
+        out.write(RENDER_JSON, &pretty(&rec)?)
+    }
+}

@@ -1,0 +1,239 @@
+//! `trajectories/<task>`: the task's planned, checked trajectories ([`TRAJECTORIES_JSON`], a
+//! [`TrajectorySet`]) and the counts the run report adds up ([`TALLY_FILE`]). Inputs role [`IK`]
+//! plus those of [`super::ik::problems`]; parameters `seed`, settings `[trajopt]`, and `tally`
+//! (false for a sequence's step: its sequence counts). Planning is `crate::planning::task`'s;
+//! grasp switching solves its intermediate states with the IK record's own settings.
+//!
+//! A sequence's `trajectories/<sequence>` (parameter `steps`: how many) joins its steps'
+//! trajectories instead (`crate::planning::sequence`): inputs role [`ROBOT_SPHERES`], then per step
+//! in order [`STEP_TRAJECTORIES`], [`STEP_AKR`], [`STEP_AKR_SPHERES`] and [`STEP_ESDF`]; its joint
+//! names are `step<k>/<AKR joint>` for the objects' DoFs.
+//!
+//! With a device ([`on`]) the start/goal pairs are optimised in batches on it and the key carries
+//! the device's fingerprint; transitions that freeze object links stay on the CPU.
+
+use super::akr::{AKR_JSON, AkrRecord};
+use super::ik::{IK_JSON, IkRecord, problems, problems_of};
+use super::{failed, input};
+use crate::engine::stage::{InputArtefact, Job, OutputDir, Stage, StageError, StageKind, TALLY_FILE};
+use crate::planning::gpu::{self, Gpu};
+use crate::planning::pair::{PairJob, plan_pair};
+use crate::planning::sequence::{self, Step};
+use crate::planning::task::{TaskSettings, plan_task};
+use crate::planning::trajectory::{Planned, StepLayout};
+use crate::planning::trajopt::TrajConfig;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+
+pub const KIND: StageKind = StageKind::new("trajectories");
+
+/// Input role: the task's IK record.
+pub const IK: &str = "ik";
+/// Input role of a sequence: the robot's spheres.
+pub const ROBOT_SPHERES: &str = super::ik::ROBOT_SPHERES;
+/// Input roles of a sequence, one each per step in order.
+pub const STEP_TRAJECTORIES: &str = "step_trajectories";
+pub const STEP_AKR: &str = "step_akr";
+pub const STEP_AKR_SPHERES: &str = "step_akr_spheres";
+pub const STEP_ESDF: &str = "step_esdf";
+
+/// The trajectories.
+pub const TRAJECTORIES_JSON: &str = "trajectories.json";
+
+/// The section of the run report the stage's counts go in.
+pub const TALLY: &str = "trajectories";
+
+/// Compute backend for the planner.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Backend {
+    Auto,
+    Cpu,
+    Gpu,
+}
+
+/// `[trajopt]`: trajectory optimisation and post-processing.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrajoptSettings {
+    /// Waypoints per trajectory (the paper: 32).
+    pub steps: u32,
+    /// Noisy straight-line seeds per start/goal pair.
+    pub seeds_per_pair: u32,
+    /// Upper bound on start/goal pairs per task.
+    pub max_pairs: u32,
+    pub iterations: u32,
+    /// Time step after time-parameterisation, seconds.
+    pub dt_s: f64,
+    /// Safety margin to obstacles, metres.
+    pub collision_margin_m: f64,
+    /// Post-processing: largest translational deviation of the object tip, metres.
+    pub max_tip_translation_m: f64,
+    /// Post-processing: largest rotational deviation of the object tip, radians.
+    pub max_tip_rotation_rad: f64,
+    /// The planner's backend when the command line names none. Not a parameter of any
+    /// artefact: what ran enters the key as the stage's backend fingerprint instead.
+    #[serde(skip_serializing)]
+    pub backend: Backend,
+    /// Switch grasps on the way when no single grasp reaches from start to goal (paper 4.3).
+    pub grasp_switch: bool,
+}
+
+impl Default for TrajoptSettings {
+    fn default() -> Self {
+        TrajoptSettings {
+            steps: 32,
+            seeds_per_pair: 4,
+            max_pairs: 64,
+            iterations: 100,
+            dt_s: 0.05,
+            collision_margin_m: 0.01,
+            max_tip_translation_m: 0.01,
+            max_tip_rotation_rad: 0.05,
+            backend: Backend::Cpu,
+            grasp_switch: true,
+        }
+    }
+}
+
+impl TrajoptSettings {
+    /// The optimiser's settings.
+    pub fn config(&self) -> TrajConfig {
+        TrajConfig {
+            steps: self.steps.max(3) as usize,
+            iterations: self.iterations as usize,
+            margin_m: self.collision_margin_m,
+            dt_s: self.dt_s,
+            max_tip_translation_m: self.max_tip_translation_m,
+            max_tip_rotation_rad: self.max_tip_rotation_rad,
+        }
+    }
+}
+
+pub use crate::planning::trajectory::TrajectorySet;
+
+/// The version of a sequence's join (parameter `join_version`): bumping it rebuilds sequences
+/// without rebuilding every task's trajectories.
+pub use crate::planning::sequence::VERSION as JOIN_VERSION;
+
+/// The trajectory set of a `trajectories` artefact.
+pub fn read_set(input: &InputArtefact) -> Result<TrajectorySet, StageError> {
+    serde_json::from_slice(&input.read(TRAJECTORIES_JSON)?).map_err(failed)
+}
+
+/// The CPU backend.
+pub(crate) fn stage() -> Arc<dyn Stage> {
+    Arc::new(Trajectories { gpu: None })
+}
+
+/// The stage on the GPU backend `gpu`.
+pub fn on(gpu: Arc<Gpu>) -> Arc<dyn Stage> {
+    Arc::new(Trajectories { gpu: Some(gpu) })
+}
+
+struct Trajectories {
+    gpu: Option<Arc<Gpu>>,
+}
+
+impl Stage for Trajectories {
+    fn kind(&self) -> StageKind {
+        KIND
+    }
+    fn version(&self) -> u32 {
+        // 2: grasp switching.
+        2
+    }
+    fn device_bound(&self) -> bool {
+        self.gpu.is_some()
+    }
+    fn backend(&self) -> Option<String> {
+        self.gpu.as_ref().map(|g| gpu::fingerprint(g))
+    }
+    fn run(&self, job: &Job<'_>, out: &OutputDir) -> Result<(), StageError> {
+        let st: TrajoptSettings = job.param("settings")?;
+        let cfg = st.config();
+        if let Some(steps) = job.param_opt::<usize>("steps")? {
+            // A sequence: its steps' trajectories joined (on the CPU: transitions freeze links).
+            return join_sequence(job, out, steps, &cfg);
+        }
+        let seed: u64 = job.param("seed")?;
+        // A sequence's step tallies nothing; its sequence does.
+        let tally = job.param_opt::<bool>("tally")?.unwrap_or(true);
+        let ik: IkRecord = serde_json::from_slice(&input(job, IK)?.read(IK_JSON)?).map_err(failed)?;
+        let problems = problems(job)?;
+        let seeds = st.seeds_per_pair as usize;
+        let backend = |jobs: &[PairJob<'_>]| -> Result<Vec<Planned>, String> {
+            match &self.gpu {
+                None => Ok(jobs.par_iter().map(|j| plan_pair(j.p, j.start, j.goal, &cfg, seeds, j.seed)).collect()),
+                Some(gpu) => gpu::plan_pairs_on(gpu, jobs, &cfg, seeds).map_err(|e| e.to_string()),
+            }
+        };
+        let settings = TaskSettings {
+            max_pairs: st.max_pairs as usize,
+            seeds,
+            grasp_switch: st.grasp_switch,
+            switch_ik: ik.settings.config(problems.len()),
+        };
+        let outcome = plan_task(&problems, ik.found(), &cfg, &settings, seed, &backend).map_err(failed)?;
+        write_set(out, &TrajectorySet::of(ik.joints.clone(), cfg.dt_s, outcome, Vec::new()), tally)
+    }
+    fn tally(&self) -> Option<&'static str> {
+        Some(TALLY)
+    }
+}
+
+/// Writes `trajectories.json` and, when `tally`, the counts the run report adds up.
+fn write_set(out: &OutputDir, set: &TrajectorySet, tally: bool) -> Result<(), StageError> {
+    if tally {
+        let counts = serde_json::json!({ "attempted": set.attempted, "valid": set.valid, "rejected": set.rejected });
+        out.write(TALLY_FILE, counts.to_string().as_bytes())?;
+    }
+    out.write(TRAJECTORIES_JSON, serde_json::to_string(set).map_err(failed)?.as_bytes())
+}
+
+/// A sequence's steps joined into one trajectory per chain.
+fn join_sequence(job: &Job<'_>, out: &OutputDir, n: usize, cfg: &TrajConfig) -> Result<(), StageError> {
+    let role = |r: &'static str| -> Result<Vec<&InputArtefact>, StageError> {
+        let v: Vec<_> = job.inputs_with_role(r).collect();
+        if v.len() == n {
+            Ok(v)
+        } else {
+            Err(StageError::Param { name: "steps".into(), message: format!("{n} steps but {} `{r}` inputs", v.len()) })
+        }
+    };
+    let (trajs, akrs, spheres, fields) =
+        (role(STEP_TRAJECTORIES)?, role(STEP_AKR)?, role(STEP_AKR_SPHERES)?, role(STEP_ESDF)?);
+    let robot_spheres = input(job, ROBOT_SPHERES)?;
+    let mut steps = Vec::new();
+    let mut joints: Vec<String> = Vec::new();
+    let (mut vel, mut acc) = (Vec::new(), Vec::new());
+    for k in 0..n {
+        let record: AkrRecord = serde_json::from_slice(&akrs[k].read(AKR_JSON)?).map_err(failed)?;
+        let problems = problems_of(akrs[k], spheres[k], robot_spheres, fields[k])?;
+        let set = read_set(trajs[k])?;
+        let r = record.base + record.arm;
+        if k == 0 {
+            joints.extend_from_slice(&record.joints[..r]);
+            vel.extend_from_slice(&record.velocity[..r]);
+            acc.extend_from_slice(&record.acceleration[..r]);
+        } else if record.joints[..r] != joints[..r] {
+            return Err(failed(format!(
+                "step {k}'s AKR moves other robot joints than step 0's ({:?} against {:?})",
+                &record.joints[..r],
+                &joints[..r]
+            )));
+        }
+        if (set.dt_s - cfg.dt_s).abs() > 1e-12 {
+            return Err(failed(format!("step {k} was timed at {} s, the sequence at {} s", set.dt_s, cfg.dt_s)));
+        }
+        let layout = StepLayout { robot: r, object_offset: joints.len(), object_dofs: record.object };
+        joints.extend(record.joints[r..].iter().map(|j| format!("step{k}/{j}")));
+        vel.extend_from_slice(&record.velocity[r..]);
+        acc.extend_from_slice(&record.acceleration[r..]);
+        steps.push(Step { problems, trajectories: set.trajectories, layout });
+    }
+    let outcome = sequence::join(&steps, &vel, &acc, cfg);
+    let layouts = steps.into_iter().map(|s| s.layout).collect();
+    write_set(out, &TrajectorySet::of(joints, cfg.dt_s, outcome, layouts), true)
+}
