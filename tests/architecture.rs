@@ -77,12 +77,8 @@ fn references(modules: &BTreeSet<Vec<String>>) -> Vec<Reference> {
     for file in sources() {
         let me = module_of(&file);
         let text = std::fs::read_to_string(&file).unwrap();
-        for (i, line) in text.lines().enumerate() {
-            let code = line.trim_start();
-            if code.starts_with("//") {
-                continue;
-            }
-            let code = code.split(" //").next().unwrap_or(code);
+        for (i, code) in statements(&text) {
+            let code = code.as_str();
             for (at, base) in [("crate::", Vec::new()), ("super::", parent_of(&me))] {
                 let mut rest = code;
                 while let Some(k) = rest.find(at) {
@@ -92,31 +88,18 @@ fn references(modules: &BTreeSet<Vec<String>>) -> Vec<Reference> {
                     if !boundary {
                         continue;
                     }
-                    assert!(
-                        !tail.starts_with('{'),
-                        "{}:{}: write `{at}` imports one path per `use` (a grouped one hides its targets)",
-                        file.display(),
-                        i + 1
-                    );
-                    let mut path = base.clone();
-                    let mut named = 0;
-                    for seg in tail.split("::") {
-                        let seg: String = seg.chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect();
-                        if seg.is_empty() || seg == "super" {
-                            break;
+                    for named in paths_in(tail) {
+                        // `use super::*` (a test module's glob of its parent) names no module.
+                        if named.is_empty() {
+                            continue;
                         }
-                        path.push(seg);
-                        named += 1;
-                    }
-                    // `use super::*` (a test module's glob of its parent) names no module.
-                    if named == 0 {
-                        continue;
-                    }
-                    while !path.is_empty() && !modules.contains(&path) {
-                        path.pop();
-                    }
-                    if !path.is_empty() {
-                        out.push(Reference { file: file.clone(), line: i + 1, target: path });
+                        let mut path: Vec<String> = base.iter().cloned().chain(named).collect();
+                        while !path.is_empty() && !modules.contains(&path) {
+                            path.pop();
+                        }
+                        if !path.is_empty() {
+                            out.push(Reference { file: file.clone(), line: i + 1, target: path.clone() });
+                        }
                     }
                 }
             }
@@ -125,13 +108,92 @@ fn references(modules: &BTreeSet<Vec<String>>) -> Vec<Reference> {
     out
 }
 
+/// The file's lines outside comments, with their line numbers; a `use` that rustfmt broke over
+/// several lines is joined into its first.
+fn statements(text: &str) -> Vec<(usize, String)> {
+    let mut out: Vec<(usize, String)> = Vec::new();
+    let mut open = false;
+    for (i, line) in text.lines().enumerate() {
+        let code = line.trim_start();
+        if code.starts_with("//") {
+            continue;
+        }
+        let code = code.split(" //").next().unwrap_or(code);
+        if open {
+            out.last_mut().expect("an open use").1.push_str(code);
+        } else {
+            out.push((i, code.to_string()));
+            open = ["use ", "pub use ", "pub(crate) use ", "pub(super) use "].iter().any(|p| code.starts_with(p));
+        }
+        if open && code.trim_end().ends_with(';') {
+            open = false;
+        }
+    }
+    out
+}
+
+/// The paths a `use` tail names (`a::b`, `a::{b, c::d}`): each path's segments, groups expanded.
+fn paths_in(tail: &str) -> Vec<Vec<String>> {
+    fn path(s: &[char], i: &mut usize, prefix: Vec<String>, out: &mut Vec<Vec<String>>) {
+        let mut cur = prefix;
+        loop {
+            while *i < s.len() && s[*i] == ' ' {
+                *i += 1;
+            }
+            if *i < s.len() && s[*i] == '{' {
+                *i += 1;
+                loop {
+                    path(s, i, cur.clone(), out);
+                    while *i < s.len() && (s[*i] == ' ' || s[*i] == '\n') {
+                        *i += 1;
+                    }
+                    match s.get(*i) {
+                        Some(',') => *i += 1,
+                        Some('}') => {
+                            *i += 1;
+                            return;
+                        }
+                        _ => return,
+                    }
+                    while *i < s.len() && s[*i] == ' ' {
+                        *i += 1;
+                    }
+                    if s.get(*i) == Some(&'}') {
+                        *i += 1;
+                        return;
+                    }
+                }
+            }
+            let start = *i;
+            while *i < s.len() && (s[*i].is_alphanumeric() || s[*i] == '_') {
+                *i += 1;
+            }
+            let seg: String = s[start..*i].iter().collect();
+            if !seg.is_empty() && seg != "self" && seg != "super" {
+                cur.push(seg);
+            }
+            if s.get(*i) == Some(&':') && s.get(*i + 1) == Some(&':') && !s[start..*i].is_empty() {
+                *i += 2;
+                continue;
+            }
+            out.push(cur);
+            return;
+        }
+    }
+    let chars: Vec<char> = tail.chars().collect();
+    let mut out = Vec::new();
+    path(&chars, &mut 0, Vec::new(), &mut out);
+    out
+}
+
 /// The module `super` names in module `me` (a `mod.rs` is its folder's module).
 fn parent_of(me: &[String]) -> Vec<String> {
     me[..me.len().saturating_sub(1)].to_vec()
 }
 
+/// The library's modules (`main.rs`, the binary, only calls `automoma::cli::main`).
 fn modules() -> BTreeSet<Vec<String>> {
-    sources().iter().map(|f| module_of(f)).filter(|m| !m.is_empty()).collect()
+    sources().iter().map(|f| module_of(f)).filter(|m| !m.is_empty() && m[0] != "main").collect()
 }
 
 /// Strongly connected components of more than one node (Tarjan).

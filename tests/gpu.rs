@@ -4,9 +4,9 @@
 //! start/goal pairs. Runs on whatever adapter wgpu finds; on a machine
 //! without a GPU that is Mesa's software adapter (llvmpipe or lavapipe), which CI provides.
 
+use automoma::geometry::collision::Posed;
 use automoma::planning::gpu::{Evaluator, Gpu, plan_pairs_on};
 use automoma::planning::pair::{PairJob, plan_pair};
-use automoma::geometry::collision::Posed;
 use automoma::planning::problem::{Gn, Scales};
 use automoma::planning::task::pairs;
 use automoma::planning::trajectory::Planned;

@@ -427,7 +427,7 @@ fps = 20.0
         }
         // Another mug can be put down on the kitchen's surfaces, clear of every solid.
         let obstacles: Vec<_> = scene.solids_except("").filter_map(|s| s.mesh.bounds()).collect();
-        let placed = automoma::world::rigid::placements(&mug, &scene.surfaces, &obstacles, 4, k);
+        let placed = automoma::world::placement::placements(&mug, &scene.surfaces, &obstacles, 4, k);
         assert_eq!(placed.len(), 4, "k-{k}: {placed:?}");
     }
     assert!(areas.windows(2).all(|w| w[1] < w[0]), "{areas:?}");

@@ -51,6 +51,11 @@ impl Grid {
         self.origin + Vector3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5) * self.voxel
     }
 
+    /// The index along axis `a` of the cell holding coordinate `x`, clamped to the grid.
+    pub fn cell_of(&self, x: f64, a: usize) -> usize {
+        (((x - self.origin[a]) / self.voxel).floor().max(0.0) as usize).min(self.dims[a] - 1)
+    }
+
     pub fn max(&self) -> Point3<f64> {
         self.origin + Vector3::new(self.dims[0] as f64, self.dims[1] as f64, self.dims[2] as f64) * self.voxel
     }
@@ -183,92 +188,9 @@ impl Esdf {
         let solid_of: Vec<u32> =
             meshes.iter().enumerate().flat_map(|(s, m)| std::iter::repeat_n(s as u32, m.triangles.len())).collect();
 
-        // (1) Surface voxels, per z slab in parallel.
-        let reach2 = 0.75 * h * h; // (half the voxel diagonal)^2
-        let cell = |x: f64, a: usize| (((x - grid.origin[a]) / h).floor().max(0.0) as usize).min(grid.dims[a] - 1);
-        let mut surface = vec![false; grid.len()];
-        surface.par_chunks_mut(nx * ny).enumerate().for_each(|(k, slab)| {
-            let zc = grid.origin.z + (k as f64 + 0.5) * h;
-            for t in &tris {
-                let (lo, hi) = (t[0].inf(&t[1]).inf(&t[2]), t[0].sup(&t[1]).sup(&t[2]));
-                let r = h * 0.87;
-                if zc < lo.z - r || zc > hi.z + r {
-                    continue;
-                }
-                let (i0, i1) = (cell(lo.x - r, 0), cell(hi.x + r, 0));
-                let (j0, j1) = (cell(lo.y - r, 1), cell(hi.y + r, 1));
-                for j in j0..=j1 {
-                    for i in i0..=i1 {
-                        let c = grid.centre(i, j, k);
-                        if !slab[j * nx + i] && point_triangle_dist2(&c, &t[0], &t[1], &t[2]) <= reach2 {
-                            slab[j * nx + i] = true;
-                        }
-                    }
-                }
-            }
-        });
+        let surface = surface_voxels(&grid, &tris);
 
-        // (2) Sign by ray parity along +z per column and per solid (a point is inside when it is
-        // inside any solid, so overlapping solids are fine), triangles binned by xy.
-        let (bx, by) = (nx.div_ceil(16), ny.div_ceil(16));
-        let mut bins: Vec<Vec<usize>> = vec![Vec::new(); bx * by];
-        for (ti, t) in tris.iter().enumerate() {
-            let (lo, hi) = (t[0].inf(&t[1]).inf(&t[2]), t[0].sup(&t[1]).sup(&t[2]));
-            if hi.x < grid.origin.x || hi.y < grid.origin.y || lo.x > grid.max().x || lo.y > grid.max().y {
-                continue;
-            }
-            let (i0, i1) = (cell(lo.x, 0) / 16, cell(hi.x, 0) / 16);
-            let (j0, j1) = (cell(lo.y, 1) / 16, cell(hi.y, 1) / 16);
-            for bj in j0..=j1 {
-                for bi in i0..=i1 {
-                    bins[bj * bx + bi].push(ti);
-                }
-            }
-        }
-        // A nudge off the lattice (irrational fractions of a voxel) so rays miss shared edges.
-        let (ex, ey) = (h * 1.234_567e-4, h * 7.654_321e-5);
-        let inside: Vec<Vec<bool>> = (0..nx * ny)
-            .into_par_iter()
-            .map(|col| {
-                let (i, j) = (col % nx, col / nx);
-                let (x, y) = (grid.origin.x + (i as f64 + 0.5) * h + ex, grid.origin.y + (j as f64 + 0.5) * h + ey);
-                let mut hits: Vec<(f64, u32)> = Vec::new();
-                for &ti in &bins[(j / 16) * bx + i / 16] {
-                    let [a, b, c] = &tris[ti];
-                    // Barycentric test in xy, then the plane's z at (x, y).
-                    let det = (b.y - c.y) * (a.x - c.x) + (c.x - b.x) * (a.y - c.y);
-                    if det.abs() < 1e-18 {
-                        continue; // vertical triangle: parallel to the ray
-                    }
-                    let l1 = ((b.y - c.y) * (x - c.x) + (c.x - b.x) * (y - c.y)) / det;
-                    let l2 = ((c.y - a.y) * (x - c.x) + (a.x - c.x) * (y - c.y)) / det;
-                    let l3 = 1.0 - l1 - l2;
-                    if l1 >= 0.0 && l2 >= 0.0 && l3 >= 0.0 {
-                        hits.push((l1 * a.z + l2 * b.z + l3 * c.z, solid_of[ti]));
-                    }
-                }
-                hits.sort_by(|p, q| p.0.total_cmp(&q.0));
-                let mut odd = vec![false; meshes.len()];
-                let mut odd_count = 0usize;
-                let mut flags = vec![false; nz];
-                let mut crossed = 0usize;
-                for (k, f) in flags.iter_mut().enumerate() {
-                    let zc = grid.origin.z + (k as f64 + 0.5) * h;
-                    while crossed < hits.len() && hits[crossed].0 < zc {
-                        let s = hits[crossed].1 as usize;
-                        odd[s] = !odd[s];
-                        if odd[s] {
-                            odd_count += 1
-                        } else {
-                            odd_count -= 1
-                        }
-                        crossed += 1;
-                    }
-                    *f = odd_count > 0;
-                }
-                flags
-            })
-            .collect();
+        let inside = column_signs(&grid, &tris, &solid_of, meshes.len());
         // Seeds are surface voxels on the union's boundary: a surface voxel deep inside the union
         // (it and its six neighbours inside) is an internal face of overlapping solids.
         let inside_at = |i: usize, j: usize, k: usize| inside[j * nx + i][k];
@@ -294,45 +216,7 @@ impl Esdf {
             })
             .collect();
 
-        // (3) Exact squared EDT to surface-voxel centres, axis by axis.
-        let mut d2: Vec<f32> = surface.iter().map(|&s| if s { 0.0 } else { f32::INFINITY }).collect();
-        // x lines are contiguous.
-        d2.par_chunks_mut(nx)
-            .for_each_init(|| (Vec::new(), Vec::new(), Vec::new()), |(v, z, d), line| edt_1d(line, v, z, d));
-        // y and z lines: gather, transform, scatter (per z slab for y; per y row for z).
-        d2.par_chunks_mut(nx * ny).for_each_init(
-            || (Vec::new(), Vec::new(), Vec::new(), vec![0.0f32; ny]),
-            |(v, z, d, line), slab| {
-                for i in 0..nx {
-                    for j in 0..ny {
-                        line[j] = slab[j * nx + i];
-                    }
-                    edt_1d(line, v, z, d);
-                    for j in 0..ny {
-                        slab[j * nx + i] = line[j];
-                    }
-                }
-            },
-        );
-        {
-            let cols: Vec<(usize, usize)> = (0..ny).flat_map(|j| (0..nx).map(move |i| (i, j))).collect();
-            let results: Vec<Vec<f32>> = cols
-                .par_iter()
-                .map_init(
-                    || (Vec::new(), Vec::new(), Vec::new()),
-                    |(v, z, d), &(i, j)| {
-                        let mut line: Vec<f32> = (0..nz).map(|k| d2[(k * ny + j) * nx + i]).collect();
-                        edt_1d(&mut line, v, z, d);
-                        line
-                    },
-                )
-                .collect();
-            for ((i, j), line) in cols.iter().zip(results) {
-                for (k, x) in line.into_iter().enumerate() {
-                    d2[(k * ny + j) * nx + i] = x;
-                }
-            }
-        }
+        let d2 = squared_edt(&grid, &surface);
 
         let mut dist = vec![0.0f32; grid.len()];
         dist.par_chunks_mut(nx * ny).enumerate().for_each(|(k, slab)| {
@@ -436,6 +320,148 @@ pub fn sphere_pair_gaps(centres: &[f32], radii: &[f32], pairs: &[(u32, u32)], ou
         let d = [0, 1, 2].map(|k| centres[3 * a + k] - centres[3 * b + k]);
         *o = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() - radii[a] - radii[b];
     }
+}
+
+/// (1) Surface voxels: those whose centre lies within half a voxel diagonal of a triangle, per
+/// z slab in parallel.
+fn surface_voxels(grid: &Grid, tris: &[[Point3<f64>; 3]]) -> Vec<bool> {
+    let [nx, ny, _] = grid.dims;
+    let h = grid.voxel;
+    let reach2 = 0.75 * h * h; // (half the voxel diagonal)^2
+    let cell = |x: f64, a: usize| grid.cell_of(x, a);
+    let mut surface = vec![false; grid.len()];
+    surface.par_chunks_mut(nx * ny).enumerate().for_each(|(k, slab)| {
+        let zc = grid.origin.z + (k as f64 + 0.5) * h;
+        for t in tris {
+            let (lo, hi) = (t[0].inf(&t[1]).inf(&t[2]), t[0].sup(&t[1]).sup(&t[2]));
+            let r = h * 0.87;
+            if zc < lo.z - r || zc > hi.z + r {
+                continue;
+            }
+            let (i0, i1) = (cell(lo.x - r, 0), cell(hi.x + r, 0));
+            let (j0, j1) = (cell(lo.y - r, 1), cell(hi.y + r, 1));
+            for j in j0..=j1 {
+                for i in i0..=i1 {
+                    let c = grid.centre(i, j, k);
+                    if !slab[j * nx + i] && point_triangle_dist2(&c, &t[0], &t[1], &t[2]) <= reach2 {
+                        slab[j * nx + i] = true;
+                    }
+                }
+            }
+        }
+    });
+    surface
+}
+
+/// (2) Inside flags per column (`[j * nx + i][k]`): ray parity along +z per solid (a point is
+/// inside when it is inside any solid, so overlapping solids are fine), triangles binned by xy.
+fn column_signs(grid: &Grid, tris: &[[Point3<f64>; 3]], solid_of: &[u32], solids: usize) -> Vec<Vec<bool>> {
+    let [nx, ny, nz] = grid.dims;
+    let h = grid.voxel;
+    let cell = |x: f64, a: usize| grid.cell_of(x, a);
+    let (bx, by) = (nx.div_ceil(16), ny.div_ceil(16));
+    let mut bins: Vec<Vec<usize>> = vec![Vec::new(); bx * by];
+    for (ti, t) in tris.iter().enumerate() {
+        let (lo, hi) = (t[0].inf(&t[1]).inf(&t[2]), t[0].sup(&t[1]).sup(&t[2]));
+        if hi.x < grid.origin.x || hi.y < grid.origin.y || lo.x > grid.max().x || lo.y > grid.max().y {
+            continue;
+        }
+        let (i0, i1) = (cell(lo.x, 0) / 16, cell(hi.x, 0) / 16);
+        let (j0, j1) = (cell(lo.y, 1) / 16, cell(hi.y, 1) / 16);
+        for bj in j0..=j1 {
+            for bi in i0..=i1 {
+                bins[bj * bx + bi].push(ti);
+            }
+        }
+    }
+    // A nudge off the lattice (irrational fractions of a voxel) so rays miss shared edges.
+    let (ex, ey) = (h * 1.234_567e-4, h * 7.654_321e-5);
+    (0..nx * ny)
+        .into_par_iter()
+        .map(|col| {
+            let (i, j) = (col % nx, col / nx);
+            let (x, y) = (grid.origin.x + (i as f64 + 0.5) * h + ex, grid.origin.y + (j as f64 + 0.5) * h + ey);
+            let mut hits: Vec<(f64, u32)> = Vec::new();
+            for &ti in &bins[(j / 16) * bx + i / 16] {
+                let [a, b, c] = &tris[ti];
+                // Barycentric test in xy, then the plane's z at (x, y).
+                let det = (b.y - c.y) * (a.x - c.x) + (c.x - b.x) * (a.y - c.y);
+                if det.abs() < 1e-18 {
+                    continue; // vertical triangle: parallel to the ray
+                }
+                let l1 = ((b.y - c.y) * (x - c.x) + (c.x - b.x) * (y - c.y)) / det;
+                let l2 = ((c.y - a.y) * (x - c.x) + (a.x - c.x) * (y - c.y)) / det;
+                let l3 = 1.0 - l1 - l2;
+                if l1 >= 0.0 && l2 >= 0.0 && l3 >= 0.0 {
+                    hits.push((l1 * a.z + l2 * b.z + l3 * c.z, solid_of[ti]));
+                }
+            }
+            hits.sort_by(|p, q| p.0.total_cmp(&q.0));
+            let mut odd = vec![false; solids];
+            let mut odd_count = 0usize;
+            let mut flags = vec![false; nz];
+            let mut crossed = 0usize;
+            for (k, f) in flags.iter_mut().enumerate() {
+                let zc = grid.origin.z + (k as f64 + 0.5) * h;
+                while crossed < hits.len() && hits[crossed].0 < zc {
+                    let s = hits[crossed].1 as usize;
+                    odd[s] = !odd[s];
+                    if odd[s] {
+                        odd_count += 1
+                    } else {
+                        odd_count -= 1
+                    }
+                    crossed += 1;
+                }
+                *f = odd_count > 0;
+            }
+            flags
+        })
+        .collect()
+}
+
+/// (3) Exact squared EDT to surface-voxel centres, axis by axis, in voxels^2.
+fn squared_edt(grid: &Grid, surface: &[bool]) -> Vec<f32> {
+    let [nx, ny, nz] = grid.dims;
+    let mut d2: Vec<f32> = surface.iter().map(|&s| if s { 0.0 } else { f32::INFINITY }).collect();
+    // x lines are contiguous.
+    d2.par_chunks_mut(nx)
+        .for_each_init(|| (Vec::new(), Vec::new(), Vec::new()), |(v, z, d), line| edt_1d(line, v, z, d));
+    // y and z lines: gather, transform, scatter (per z slab for y; per y row for z).
+    d2.par_chunks_mut(nx * ny).for_each_init(
+        || (Vec::new(), Vec::new(), Vec::new(), vec![0.0f32; ny]),
+        |(v, z, d, line), slab| {
+            for i in 0..nx {
+                for j in 0..ny {
+                    line[j] = slab[j * nx + i];
+                }
+                edt_1d(line, v, z, d);
+                for j in 0..ny {
+                    slab[j * nx + i] = line[j];
+                }
+            }
+        },
+    );
+    {
+        let cols: Vec<(usize, usize)> = (0..ny).flat_map(|j| (0..nx).map(move |i| (i, j))).collect();
+        let results: Vec<Vec<f32>> = cols
+            .par_iter()
+            .map_init(
+                || (Vec::new(), Vec::new(), Vec::new()),
+                |(v, z, d), &(i, j)| {
+                    let mut line: Vec<f32> = (0..nz).map(|k| d2[(k * ny + j) * nx + i]).collect();
+                    edt_1d(&mut line, v, z, d);
+                    line
+                },
+            )
+            .collect();
+        for ((i, j), line) in cols.iter().zip(results) {
+            for (k, x) in line.into_iter().enumerate() {
+                d2[(k * ny + j) * nx + i] = x;
+            }
+        }
+    }
+    d2
 }
 
 #[cfg(test)]

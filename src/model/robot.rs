@@ -222,26 +222,7 @@ impl Robot {
             if !xyz.iter().chain(&rpy).all(|v| v.is_finite()) {
                 return Err(schema("planning.tcp_xyz and tcp_rpy: expected finite numbers".into()));
             }
-            let parent = planned.link(&p.tcp_link)?;
-            let child = planned.links.len();
-            planned.links.push(crate::model::kinematics::Link {
-                name: TCP_LINK.into(),
-                parent_joint: Some(planned.joints.len()),
-                visuals: Vec::new(),
-                collisions: Vec::new(),
-            });
-            planned.joints.push(crate::model::kinematics::Joint {
-                name: format!("{TCP_LINK}_joint"),
-                kind: crate::model::kinematics::JointKind::Fixed,
-                parent,
-                child,
-                origin: crate::model::kinematics::pose_from_xyz_rpy(xyz, rpy),
-                axis: nalgebra::Vector3::x_axis(),
-                lower: 0.0,
-                upper: 0.0,
-                velocity: 0.0,
-                source: crate::model::kinematics::Source::None,
-            });
+            add_tcp_frame(&mut planned, &p.tcp_link, xyz, rpy)?;
             tcp_link = TCP_LINK.into();
         }
         let dof = 3 + p.joints.len();
@@ -256,30 +237,7 @@ impl Robot {
         if !(p.velocity_scale.is_finite() && p.velocity_scale > 0.0) {
             return Err(schema("planning.velocity_scale: expected a positive number".into()));
         }
-        let mut velocity = p.base_velocity.to_vec();
-        for j in &p.joints {
-            let v = full.joints[full.joint(j)?].velocity;
-            if v.is_nan() || v <= 0.0 {
-                return Err(schema(format!("planning.joints: `{j}` has no positive velocity limit in its URDF")));
-            }
-            velocity.push(v * p.velocity_scale);
-        }
-        let mut acceleration = p.base_acceleration.to_vec();
-        match &p.acceleration {
-            None => acceleration.extend(std::iter::repeat_n(DEFAULT_JOINT_ACCELERATION, p.joints.len())),
-            Some(OneOrList::One(a)) => acceleration.extend(std::iter::repeat_n(*a, p.joints.len())),
-            Some(OneOrList::List(l)) if l.len() == p.joints.len() => acceleration.extend(l),
-            Some(OneOrList::List(l)) => {
-                return Err(schema(format!(
-                    "planning.acceleration: expected 1 or {} values, found {}",
-                    p.joints.len(),
-                    l.len()
-                )));
-            }
-        }
-        if velocity.iter().chain(&acceleration).any(|v| !(v.is_finite() && *v > 0.0)) {
-            return Err(schema("planning: velocity and acceleration limits must be positive and finite".into()));
-        }
+        let (velocity, acceleration) = limits(p, &full).map_err(schema)?;
         let spheres = match (raw.spheres.source.as_deref(), &raw.spheres.file) {
             (None | Some("fitted"), None) => SphereSource::Fitted,
             (Some("given"), Some(f)) => {
@@ -335,6 +293,57 @@ impl Robot {
     pub fn dof(&self) -> usize {
         3 + self.planned.dof()
     }
+}
+
+/// Adds the TCP frame [`TCP_LINK`] at `xyz`, `rpy` in link `parent` as a fixed child link,
+/// appended (the joint list stays topologically ordered).
+fn add_tcp_frame(planned: &mut Model, parent: &str, xyz: [f64; 3], rpy: [f64; 3]) -> Result<(), KinematicsError> {
+    let parent = planned.link(parent)?;
+    let child = planned.links.len();
+    planned.links.push(crate::model::kinematics::Link {
+        name: TCP_LINK.into(),
+        parent_joint: Some(planned.joints.len()),
+        visuals: Vec::new(),
+        collisions: Vec::new(),
+    });
+    planned.joints.push(crate::model::kinematics::Joint {
+        name: format!("{TCP_LINK}_joint"),
+        kind: crate::model::kinematics::JointKind::Fixed,
+        parent,
+        child,
+        origin: crate::model::kinematics::pose_from_xyz_rpy(xyz, rpy),
+        axis: nalgebra::Vector3::x_axis(),
+        lower: 0.0,
+        upper: 0.0,
+        velocity: 0.0,
+        source: crate::model::kinematics::Source::None,
+    });
+    Ok(())
+}
+
+/// Per planned DoF (the base's three, then the joints'), the velocity and acceleration limits.
+fn limits(p: &RawPlanning, full: &Model) -> Result<(Vec<f64>, Vec<f64>), String> {
+    let mut velocity = p.base_velocity.to_vec();
+    for j in &p.joints {
+        let v = full.joints[full.joint(j).map_err(|e| e.to_string())?].velocity;
+        if v.is_nan() || v <= 0.0 {
+            return Err(format!("planning.joints: `{j}` has no positive velocity limit in its URDF"));
+        }
+        velocity.push(v * p.velocity_scale);
+    }
+    let mut acceleration = p.base_acceleration.to_vec();
+    match &p.acceleration {
+        None => acceleration.extend(std::iter::repeat_n(DEFAULT_JOINT_ACCELERATION, p.joints.len())),
+        Some(OneOrList::One(a)) => acceleration.extend(std::iter::repeat_n(*a, p.joints.len())),
+        Some(OneOrList::List(l)) if l.len() == p.joints.len() => acceleration.extend(l),
+        Some(OneOrList::List(l)) => {
+            return Err(format!("planning.acceleration: expected 1 or {} values, found {}", p.joints.len(), l.len()));
+        }
+    }
+    if velocity.iter().chain(&acceleration).any(|v| !(v.is_finite() && *v > 0.0)) {
+        return Err("planning: velocity and acceleration limits must be positive and finite".into());
+    }
+    Ok((velocity, acceleration))
 }
 
 /// Fixes `arm`'s root to `base`'s link `mount_link` at `mount`.

@@ -151,92 +151,11 @@ fn write_group(
     }
     files.push(d.flush(root, file_no, level, &g.name)?);
 
-    // meta/tasks.parquet with pandas metadata naming `task` the index.
-    let tb = batch(vec![
-        ("task_index", Arc::new(Int64Array::from((0..tasks.len() as i64).collect::<Vec<_>>())) as ArrayRef),
-        ("task", Arc::new(arrow_array::StringArray::from(tasks.clone())) as ArrayRef),
-    ]);
-    let pandas = json!({
-        "index_columns": ["task"],
-        "column_indexes": [{ "name": null, "field_name": null, "pandas_type": "unicode", "numpy_type": "object", "metadata": { "encoding": "UTF-8" } }],
-        "columns": [
-            { "name": "task_index", "field_name": "task_index", "pandas_type": "int64", "numpy_type": "int64", "metadata": null },
-            { "name": "task", "field_name": "task", "pandas_type": "unicode", "numpy_type": "object", "metadata": null }
-        ],
-        "attributes": {},
-        "creator": { "library": "automoma", "version": "1" },
-        "pandas_version": "2.3.3"
-    });
-    // pyarrow restores pandas metadata from the Arrow schema stored in the file.
-    let schema = Arc::new(
-        tb.schema()
-            .as_ref()
-            .clone()
-            .with_metadata(std::collections::HashMap::from([("pandas".to_string(), pandas.to_string())])),
-    );
-    let tb = arrow_array::RecordBatch::try_new(schema, tb.columns().to_vec()).expect("same columns");
-    let bytes = write_parquet(&root.join("meta/tasks.parquet"), &tb, Vec::new(), level)?;
-    files.push(FileEntry { path: "meta/tasks.parquet".into(), rows: tasks.len() as u64, bytes, of: g.name.clone() });
+    files.push(write_tasks(root, &tasks, level, &g.name)?);
 
-    // meta/episodes.
-    let mut task_lists =
-        ListBuilder::new(StringBuilder::new()).with_field(Arc::new(Field::new("item", DataType::Utf8, false)));
-    for k in 0..eps.len() {
-        task_lists.values().append_value(&tasks[task_of[k]]);
-        task_lists.append(true);
-    }
-    let col = |v: Vec<i64>| Arc::new(Int64Array::from(v)) as ArrayRef;
-    let eb = batch(vec![
-        ("episode_index", col((0..eps.len() as i64).collect())),
-        ("tasks", Arc::new(task_lists.finish()) as ArrayRef),
-        ("length", col(ep_rows.iter().map(|r| (r.3 - r.2) as i64).collect())),
-        ("data/chunk_index", col(ep_rows.iter().map(|r| r.0 as i64).collect())),
-        ("data/file_index", col(ep_rows.iter().map(|r| r.1 as i64).collect())),
-        ("dataset_from_index", col(ep_rows.iter().map(|r| r.2 as i64).collect())),
-        ("dataset_to_index", col(ep_rows.iter().map(|r| r.3 as i64).collect())),
-        ("meta/episodes/chunk_index", col(vec![0; eps.len()])),
-        ("meta/episodes/file_index", col(vec![0; eps.len()])),
-        ("automoma_episode_index", col(eps.iter().map(|e| e.index as i64).collect())),
-    ]);
-    let rel = "meta/episodes/chunk-000/file-000.parquet";
-    let bytes = write_parquet(&root.join(rel), &eb, Vec::new(), level)?;
-    files.push(FileEntry { path: rel.into(), rows: eps.len() as u64, bytes, of: g.name.clone() });
+    files.push(write_episodes(root, eps, &tasks, &task_of, &ep_rows, level, &g.name)?);
 
-    // meta/stats.json over every frame.
-    let frames: Vec<(&Episode, usize)> =
-        eps.iter().flat_map(|e| (0..c.trajectory(e).positions.len()).map(move |t| (*e, t))).collect();
-    let per =
-        |f: &dyn Fn(&Episode, usize) -> Vec<f64>| stats(&frames.iter().map(|(e, t)| f(e, *t)).collect::<Vec<_>>());
-    let state = |e: &Episode, t: usize| c.trajectory(e).positions[t].iter().map(|v| *v as f32 as f64).collect();
-    let action = |e: &Episode, t: usize| {
-        let p = &c.trajectory(e).positions;
-        p.get(t + 1).unwrap_or(&p[t]).iter().map(|v| *v as f32 as f64).collect()
-    };
-    let stats_json = json!({
-        "observation.state": per(&state),
-        "observation.ee_pose": per(&|e: &Episode, t: usize| e.ee[t].iter().map(|v| *v as f32 as f64).collect()),
-        "action": per(&action),
-        "timestamp": per(&|_: &Episode, t: usize| vec![(t as f64 / c.fps) as f32 as f64]),
-        "frame_index": per(&|_: &Episode, t: usize| vec![t as f64]),
-    });
-    let mut stats_json = stats_json;
-    for (ci, (cam, _)) in cams.iter().enumerate() {
-        // LeRobot's image statistics: per channel over sampled pixels of every 10th frame,
-        // values in [0, 1], shaped (3, 1, 1).
-        let s = stats(&rgb_stats[ci].iter().map(|p| p.to_vec()).collect::<Vec<_>>());
-        let mut m = serde_json::Map::new();
-        for (k, v) in s.as_object().expect("object") {
-            let shaped = if k == "count" {
-                v.clone()
-            } else {
-                json!(v.as_array().expect("array").iter().map(|x| json!([[x]])).collect::<Vec<_>>())
-            };
-            m.insert(k.clone(), shaped);
-        }
-        stats_json[format!("observation.images.{cam}")] = Value::Object(m);
-    }
-    let bytes = write_json(&root.join("meta/stats.json"), &stats_json)?;
-    files.push(FileEntry { path: "meta/stats.json".into(), rows: 0, bytes, of: g.name.clone() });
+    files.push(write_stats(c, eps, &cams, &rgb_stats, root, &g.name)?);
 
     let scalar = |dtype: &str| json!({ "dtype": dtype, "shape": [1], "names": null });
     let info = json!({
@@ -272,6 +191,115 @@ fn write_group(
     let bytes = write_json(&root.join("meta/info.json"), &info)?;
     files.push(FileEntry { path: "meta/info.json".into(), rows: 0, bytes, of: g.name.clone() });
     Ok(files)
+}
+
+/// `meta/tasks.parquet`, with pandas metadata naming `task` the index.
+fn write_tasks(root: &Path, tasks: &[String], level: i32, group: &str) -> Result<FileEntry, DatasetError> {
+    let tb = batch(vec![
+        ("task_index", Arc::new(Int64Array::from((0..tasks.len() as i64).collect::<Vec<_>>())) as ArrayRef),
+        ("task", Arc::new(arrow_array::StringArray::from(tasks.to_vec())) as ArrayRef),
+    ]);
+    let pandas = json!({
+        "index_columns": ["task"],
+        "column_indexes": [{ "name": null, "field_name": null, "pandas_type": "unicode", "numpy_type": "object", "metadata": { "encoding": "UTF-8" } }],
+        "columns": [
+            { "name": "task_index", "field_name": "task_index", "pandas_type": "int64", "numpy_type": "int64", "metadata": null },
+            { "name": "task", "field_name": "task", "pandas_type": "unicode", "numpy_type": "object", "metadata": null }
+        ],
+        "attributes": {},
+        "creator": { "library": "automoma", "version": "1" },
+        "pandas_version": "2.3.3"
+    });
+    // pyarrow restores pandas metadata from the Arrow schema stored in the file.
+    let schema = Arc::new(
+        tb.schema()
+            .as_ref()
+            .clone()
+            .with_metadata(std::collections::HashMap::from([("pandas".to_string(), pandas.to_string())])),
+    );
+    let tb = arrow_array::RecordBatch::try_new(schema, tb.columns().to_vec()).expect("same columns");
+    let bytes = write_parquet(&root.join("meta/tasks.parquet"), &tb, Vec::new(), level)?;
+    Ok(FileEntry { path: "meta/tasks.parquet".into(), rows: tasks.len() as u64, bytes, of: group.into() })
+}
+
+/// `meta/episodes/`: each episode's tasks, length and where its rows are (`ep_rows`: chunk,
+/// file, first and end row).
+fn write_episodes(
+    root: &Path,
+    eps: &[&Episode],
+    tasks: &[String],
+    task_of: &[usize],
+    ep_rows: &[(usize, usize, usize, usize)],
+    level: i32,
+    group: &str,
+) -> Result<FileEntry, DatasetError> {
+    let mut task_lists =
+        ListBuilder::new(StringBuilder::new()).with_field(Arc::new(Field::new("item", DataType::Utf8, false)));
+    for k in 0..eps.len() {
+        task_lists.values().append_value(&tasks[task_of[k]]);
+        task_lists.append(true);
+    }
+    let col = |v: Vec<i64>| Arc::new(Int64Array::from(v)) as ArrayRef;
+    let eb = batch(vec![
+        ("episode_index", col((0..eps.len() as i64).collect())),
+        ("tasks", Arc::new(task_lists.finish()) as ArrayRef),
+        ("length", col(ep_rows.iter().map(|r| (r.3 - r.2) as i64).collect())),
+        ("data/chunk_index", col(ep_rows.iter().map(|r| r.0 as i64).collect())),
+        ("data/file_index", col(ep_rows.iter().map(|r| r.1 as i64).collect())),
+        ("dataset_from_index", col(ep_rows.iter().map(|r| r.2 as i64).collect())),
+        ("dataset_to_index", col(ep_rows.iter().map(|r| r.3 as i64).collect())),
+        ("meta/episodes/chunk_index", col(vec![0; eps.len()])),
+        ("meta/episodes/file_index", col(vec![0; eps.len()])),
+        ("automoma_episode_index", col(eps.iter().map(|e| e.index as i64).collect())),
+    ]);
+    let rel = "meta/episodes/chunk-000/file-000.parquet";
+    let bytes = write_parquet(&root.join(rel), &eb, Vec::new(), level)?;
+    Ok(FileEntry { path: rel.into(), rows: eps.len() as u64, bytes, of: group.into() })
+}
+
+/// `meta/stats.json` over every frame (images: over sampled pixels, `rgb_stats` per camera).
+fn write_stats(
+    c: &Collected,
+    eps: &[&Episode],
+    cams: &[(String, (u32, u32))],
+    rgb_stats: &[Vec<[f64; 3]>],
+    root: &Path,
+    group: &str,
+) -> Result<FileEntry, DatasetError> {
+    let frames: Vec<(&Episode, usize)> =
+        eps.iter().flat_map(|e| (0..c.trajectory(e).positions.len()).map(move |t| (*e, t))).collect();
+    let per =
+        |f: &dyn Fn(&Episode, usize) -> Vec<f64>| stats(&frames.iter().map(|(e, t)| f(e, *t)).collect::<Vec<_>>());
+    let state = |e: &Episode, t: usize| c.trajectory(e).positions[t].iter().map(|v| *v as f32 as f64).collect();
+    let action = |e: &Episode, t: usize| {
+        let p = &c.trajectory(e).positions;
+        p.get(t + 1).unwrap_or(&p[t]).iter().map(|v| *v as f32 as f64).collect()
+    };
+    let stats_json = json!({
+        "observation.state": per(&state),
+        "observation.ee_pose": per(&|e: &Episode, t: usize| e.ee[t].iter().map(|v| *v as f32 as f64).collect()),
+        "action": per(&action),
+        "timestamp": per(&|_: &Episode, t: usize| vec![(t as f64 / c.fps) as f32 as f64]),
+        "frame_index": per(&|_: &Episode, t: usize| vec![t as f64]),
+    });
+    let mut stats_json = stats_json;
+    for (ci, (cam, _)) in cams.iter().enumerate() {
+        // LeRobot's image statistics: per channel over sampled pixels of every 10th frame,
+        // values in [0, 1], shaped (3, 1, 1).
+        let s = stats(&rgb_stats[ci].iter().map(|p| p.to_vec()).collect::<Vec<_>>());
+        let mut m = serde_json::Map::new();
+        for (k, v) in s.as_object().expect("object") {
+            let shaped = if k == "count" {
+                v.clone()
+            } else {
+                json!(v.as_array().expect("array").iter().map(|x| json!([[x]])).collect::<Vec<_>>())
+            };
+            m.insert(k.clone(), shaped);
+        }
+        stats_json[format!("observation.images.{cam}")] = Value::Object(m);
+    }
+    let bytes = write_json(&root.join("meta/stats.json"), &stats_json)?;
+    Ok(FileEntry { path: "meta/stats.json".into(), rows: 0, bytes, of: group.into() })
 }
 
 /// Columns of a data file as they fill.

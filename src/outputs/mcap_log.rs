@@ -29,7 +29,7 @@
 //! time order, single-threaded compression, so files are byte-identical run to run.
 
 use crate::model::kinematics::Model;
-use crate::outputs::episodes::{Collected, TaskData, by_step, sequence_poses};
+use crate::outputs::episodes::{Collected, Episode, TaskData, by_step, sequence_poses};
 use crate::outputs::parquet::{DatasetError, FileEntry};
 use prost::Message;
 use prost_types::field_descriptor_proto::{Label, Type};
@@ -497,6 +497,47 @@ pub fn file_name(parts: &[&str]) -> String {
 
 /// Writes one MCAP file per (robot, object, scene) that has episodes, its episodes in dataset
 /// order; returns the files relative to the dataset root.
+/// One MCAP file being written: its channels' message sequence numbers and the message count.
+struct Log<W: std::io::Write + std::io::Seek> {
+    w: mcap::Writer<W>,
+    path: std::path::PathBuf,
+    schema: Vec<u8>,
+    seq: BTreeMap<u16, u32>,
+    count: u64,
+}
+
+impl<W: std::io::Write + std::io::Seek> Log<W> {
+    fn error(&self, e: &dyn std::fmt::Display) -> DatasetError {
+        DatasetError::Input { what: self.path.display().to_string(), message: e.to_string() }
+    }
+
+    /// A channel on `topic` of protobuf messages of `schema_name` (a Foxglove schema).
+    fn channel(&mut self, topic: &str, schema_name: &str) -> Result<u16, DatasetError> {
+        let s = self.w.add_schema(schema_name, "protobuf", &self.schema).map_err(|e| self.error(&e))?;
+        self.w.add_channel(s, topic, "protobuf", &BTreeMap::new()).map_err(|e| self.error(&e))
+    }
+
+    /// Message `data` on channel `ch` at `ns`.
+    fn put(&mut self, ch: u16, ns: u64, data: Vec<u8>) -> Result<(), DatasetError> {
+        let sq = self.seq.entry(ch).or_insert(0);
+        let header = mcap::records::MessageHeader { channel_id: ch, sequence: *sq, log_time: ns, publish_time: ns };
+        *sq += 1;
+        self.count += 1;
+        self.w
+            .write_to_known_channel(&header, &data)
+            .map_err(|e| DatasetError::Input { what: self.path.display().to_string(), message: e.to_string() })
+    }
+}
+
+/// The channels every file has, and each camera's.
+struct Channels {
+    scene: u16,
+    tf: u16,
+    joint_states: u16,
+    cameras: BTreeMap<String, [u16; 3]>,
+}
+
+/// Writes one MCAP file per (robot, object, scene) of the dataset's episodes into `dir`.
 pub fn write(c: &Collected, dir: &Path) -> Result<Vec<FileEntry>, DatasetError> {
     let mut files = Vec::new();
     let schema = descriptors().encode_to_vec();
@@ -508,7 +549,7 @@ pub fn write(c: &Collected, dir: &Path) -> Result<Vec<FileEntry>, DatasetError> 
         }
     }
     for (robot, object, scene) in keys {
-        let eps: Vec<_> = c
+        let eps: Vec<&Episode> = c
             .episodes
             .iter()
             .filter(|e| {
@@ -521,43 +562,31 @@ pub fn write(c: &Collected, dir: &Path) -> Result<Vec<FileEntry>, DatasetError> 
         }
         let name = file_name(&[robot, object, scene]);
         let path = dir.join(&name);
+        std::fs::create_dir_all(dir).map_err(|e| DatasetError::Io { path: dir.into(), source: e })?;
+        let file = std::fs::File::create(&path).map_err(|e| DatasetError::Io { path: path.clone(), source: e })?;
+        let opts = mcap::WriteOptions::new().library("automoma").compression_threads(0);
         let mc = |e: &dyn std::fmt::Display| DatasetError::Input {
             what: path.display().to_string(),
             message: e.to_string(),
         };
-        std::fs::create_dir_all(dir).map_err(|e| DatasetError::Io { path: dir.into(), source: e })?;
-        let file = std::fs::File::create(&path).map_err(|e| DatasetError::Io { path: path.clone(), source: e })?;
-        let opts = mcap::WriteOptions::new().library("automoma").compression_threads(0);
-        let mut w = opts.create(std::io::BufWriter::new(file)).map_err(|e| mc(&e))?;
-        let mut channel = |topic: &str, schema_name: &str| -> Result<u16, DatasetError> {
-            let s = w.add_schema(schema_name, "protobuf", &schema).map_err(|e| mc(&e))?;
-            w.add_channel(s, topic, "protobuf", &BTreeMap::new()).map_err(|e| mc(&e))
-        };
+        let w = opts.create(std::io::BufWriter::new(file)).map_err(|e| mc(&e))?;
+        let mut log = Log { w, path: path.clone(), schema: schema.clone(), seq: BTreeMap::new(), count: 0 };
         let (scene_ch, tf_ch, js_ch) = (
-            channel("/scene", "foxglove.SceneUpdate")?,
-            channel("/tf", "foxglove.FrameTransforms")?,
-            channel("/joint_states", "foxglove.JointStates")?,
+            log.channel("/scene", "foxglove.SceneUpdate")?,
+            log.channel("/tf", "foxglove.FrameTransforms")?,
+            log.channel("/joint_states", "foxglove.JointStates")?,
         );
-        let mut seq: BTreeMap<u16, u32> = BTreeMap::new();
-        let mut count = 0u64;
-        let mut put = |w: &mut mcap::Writer<_>, ch: u16, ns: u64, data: Vec<u8>| -> Result<(), DatasetError> {
-            let sq = seq.entry(ch).or_insert(0);
-            let header = mcap::records::MessageHeader { channel_id: ch, sequence: *sq, log_time: ns, publish_time: ns };
-            *sq += 1;
-            count += 1;
-            w.write_to_known_channel(&header, &data).map_err(|e| mc(&e))
-        };
-        let mut cam_channels: BTreeMap<String, [u16; 3]> = BTreeMap::new();
+        let mut ch = Channels { scene: scene_ch, tf: tf_ch, joint_states: js_ch, cameras: BTreeMap::new() };
         for e in &eps {
             if let Some(r) = &c.tasks[e.task].render {
                 for cam in &r.record.cameras {
-                    if !cam_channels.contains_key(&cam.name) {
+                    if !ch.cameras.contains_key(&cam.name) {
                         let ids = [
-                            channel(&format!("/camera/{}/image", cam.name), "foxglove.CompressedImage")?,
-                            channel(&format!("/camera/{}/depth", cam.name), "foxglove.CompressedImage")?,
-                            channel(&format!("/camera/{}/points", cam.name), "foxglove.PointCloud")?,
+                            log.channel(&format!("/camera/{}/image", cam.name), "foxglove.CompressedImage")?,
+                            log.channel(&format!("/camera/{}/depth", cam.name), "foxglove.CompressedImage")?,
+                            log.channel(&format!("/camera/{}/points", cam.name), "foxglove.PointCloud")?,
                         ];
-                        cam_channels.insert(cam.name.clone(), ids);
+                        ch.cameras.insert(cam.name.clone(), ids);
                     }
                 }
             }
@@ -568,7 +597,7 @@ pub fn write(c: &Collected, dir: &Path) -> Result<Vec<FileEntry>, DatasetError> 
         } else {
             sequence_scene_update(t0, 0)?
         };
-        put(&mut w, scene_ch, 0, first.encode_to_vec())?;
+        log.put(ch.scene, 0, first.encode_to_vec())?;
         let mut ranges = Vec::new();
         let mut offset_s = 0.0f64;
         let indexes: BTreeMap<usize, Shots> = eps
@@ -586,101 +615,17 @@ pub fn write(c: &Collected, dir: &Path) -> Result<Vec<FileEntry>, DatasetError> 
             })
             .collect();
         for e in &eps {
-            let t = &c.tasks[e.task];
-            let tr = c.trajectory(e);
-            let start_ns = (offset_s * 1e9).round() as u64;
-            let frame = |ns: u64, parent: &str, child: &str, p: &nalgebra::Isometry3<f64>| FrameTransform {
-                timestamp: stamp(ns),
-                parent_frame_id: parent.into(),
-                child_frame_id: child.into(),
-                translation: v3(&p.translation.vector),
-                rotation: quat(&p.rotation),
-            };
-            // A sequence publishes every link's world pose (its steps' AKRs pose it); a task its
-            // AKR's joint tree.
-            let (sequence, model) = if t.steps.is_empty() {
-                (None, Some(&t.models[&tr.grasp]))
-            } else {
-                (Some(sequence_poses(&t.steps, &t.param.steps, &t.set.steps, tr).map_err(|e| mc(&e))?), None)
-            };
-            let names = if t.steps.is_empty() { &t.record.joints } else { &c.groups[e.group].joints };
-            let mut switched = None;
-            if let Some(model) = model {
-                // Fixed joints (the grasp among them) once per episode, moving joints every sample.
-                let mut fixed =
-                    vec![frame(start_ns, WORLD, &model.links[model.root].name, &nalgebra::Isometry3::identity())];
-                for j in model.joints.iter().filter(|j| j.kind == crate::model::kinematics::JointKind::Fixed) {
-                    fixed.push(frame(start_ns, &model.links[j.parent].name, &model.links[j.child].name, &j.origin));
-                }
-                put(&mut w, tf_ch, start_ns, FrameTransforms { transforms: fixed }.encode_to_vec())?;
-                // Through a grasp switch the grasp joint changes (and while released it is
-                // whatever keeps the object standing): it is published with every sample.
-                if !tr.segments.is_empty() {
-                    let gj = model.joint(crate::model::akr::GRASP_JOINT).map_err(|e| mc(&e))?;
-                    let poses = crate::model::poses::trajectory_poses(&t.models, &tr.grasp_per_sample(), &tr.positions)
-                        .map_err(|e| mc(&e))?;
-                    switched = Some((gj, poses));
-                }
-            }
-            for (k, x) in tr.positions.iter().enumerate() {
-                let ns = ((offset_s + k as f64 / c.fps) * 1e9).round() as u64;
-                let transforms: Vec<FrameTransform> = match (&sequence, model) {
-                    (Some((links, poses)), _) => {
-                        links.iter().zip(&poses[k]).map(|(l, p)| frame(ns, WORLD, &l.name, p)).collect()
-                    }
-                    (None, Some(model)) => {
-                        let mut v: Vec<FrameTransform> = model
-                            .joints
-                            .iter()
-                            .enumerate()
-                            .filter(|(_, j)| j.kind != crate::model::kinematics::JointKind::Fixed)
-                            .map(|(ji, j)| {
-                                frame(
-                                    ns,
-                                    &model.links[j.parent].name,
-                                    &model.links[j.child].name,
-                                    &(j.origin * j.motion(model.joint_value(ji, x))),
-                                )
-                            })
-                            .collect();
-                        if let Some((gj, poses)) = &switched {
-                            let j = &model.joints[*gj];
-                            v.push(frame(
-                                ns,
-                                &model.links[j.parent].name,
-                                &model.links[j.child].name,
-                                &(poses[k][j.parent].inverse() * poses[k][j.child]),
-                            ));
-                        }
-                        v
-                    }
-                    (None, None) => unreachable!("a task has its model"),
-                };
-                put(&mut w, tf_ch, ns, FrameTransforms { transforms }.encode_to_vec())?;
-                let joints = names.iter().zip(x).map(|(n, v)| JointState { name: n.clone(), position: *v }).collect();
-                put(&mut w, js_ch, ns, JointStates { timestamp: stamp(ns), joints }.encode_to_vec())?;
-                let shots = indexes.get(&e.task).and_then(|m| m.get(&(e.trajectory as i32, k as i64)));
-                for (cam, b, row) in shots.into_iter().flatten() {
-                    let r = t.render.as_ref().expect("indexed renders exist");
-                    let ids = cam_channels[cam];
-                    let frame_id = format!("camera/{cam}");
-                    let (tf, msgs) = camera_messages(&r.rows[*b], *row, &frame_id, ns).map_err(|e| mc(&e))?;
-                    put(&mut w, tf_ch, ns, FrameTransforms { transforms: vec![tf] }.encode_to_vec())?;
-                    for (ch, data) in ids.iter().zip(msgs) {
-                        put(&mut w, *ch, ns, data)?;
-                    }
-                }
-            }
-            let end_ns = ((offset_s + (tr.positions.len() - 1) as f64 / c.fps) * 1e9).round() as u64;
-            ranges.push(serde_json::json!({ "episode_index": e.index, "task": t.param.instruction(), "start_ns": start_ns, "end_ns": end_ns }));
-            offset_s += (tr.positions.len() - 1) as f64 / c.fps + EPISODE_GAP_S;
+            ranges.push(write_episode(&mut log, &ch, c, e, indexes.get(&e.task), offset_s)?);
+            offset_s += (c.trajectory(e).positions.len() - 1) as f64 / c.fps + EPISODE_GAP_S;
         }
         let mut meta = BTreeMap::new();
         meta.insert("episodes".to_string(), serde_json::Value::Array(ranges).to_string());
-        w.write_metadata(&mcap::records::Metadata { name: "automoma.episodes".into(), metadata: meta })
+        log.w
+            .write_metadata(&mcap::records::Metadata { name: "automoma.episodes".into(), metadata: meta })
             .map_err(|e| mc(&e))?;
-        w.finish().map_err(|e| mc(&e))?;
-        drop(w);
+        log.w.finish().map_err(|e| mc(&e))?;
+        let count = log.count;
+        drop(log);
         let bytes = std::fs::metadata(&path).map_err(|e| DatasetError::Io { path: path.clone(), source: e })?.len();
         files.push(FileEntry {
             path: format!("mcap/{name}"),
@@ -690,6 +635,107 @@ pub fn write(c: &Collected, dir: &Path) -> Result<Vec<FileEntry>, DatasetError> 
         });
     }
     Ok(files)
+}
+
+/// Episode `e`'s messages from `offset_s` on: its fixed joints once, per sample its moving
+/// joints (a sequence: every link's world pose), joint states and camera shots. Returns the
+/// episode's time range for the file's metadata.
+fn write_episode<W: std::io::Write + std::io::Seek>(
+    log: &mut Log<W>,
+    ch: &Channels,
+    c: &Collected,
+    e: &Episode,
+    shots: Option<&Shots>,
+    offset_s: f64,
+) -> Result<serde_json::Value, DatasetError> {
+    let t = &c.tasks[e.task];
+    let tr = c.trajectory(e);
+    let start_ns = (offset_s * 1e9).round() as u64;
+    let frame = |ns: u64, parent: &str, child: &str, p: &nalgebra::Isometry3<f64>| FrameTransform {
+        timestamp: stamp(ns),
+        parent_frame_id: parent.into(),
+        child_frame_id: child.into(),
+        translation: v3(&p.translation.vector),
+        rotation: quat(&p.rotation),
+    };
+    // A sequence publishes every link's world pose (its steps' AKRs pose it); a task its
+    // AKR's joint tree.
+    let (sequence, model) = if t.steps.is_empty() {
+        (None, Some(&t.models[&tr.grasp]))
+    } else {
+        (Some(sequence_poses(&t.steps, &t.param.steps, &t.set.steps, tr).map_err(|e| log.error(&e))?), None)
+    };
+    let names = if t.steps.is_empty() { &t.record.joints } else { &c.groups[e.group].joints };
+    let mut switched = None;
+    if let Some(model) = model {
+        // Fixed joints (the grasp among them) once per episode, moving joints every sample.
+        let mut fixed = vec![frame(start_ns, WORLD, &model.links[model.root].name, &nalgebra::Isometry3::identity())];
+        for j in model.joints.iter().filter(|j| j.kind == crate::model::kinematics::JointKind::Fixed) {
+            fixed.push(frame(start_ns, &model.links[j.parent].name, &model.links[j.child].name, &j.origin));
+        }
+        log.put(ch.tf, start_ns, FrameTransforms { transforms: fixed }.encode_to_vec())?;
+        // Through a grasp switch the grasp joint changes (and while released it is
+        // whatever keeps the object standing): it is published with every sample.
+        if !tr.segments.is_empty() {
+            let gj = model.joint(crate::model::akr::GRASP_JOINT).map_err(|e| log.error(&e))?;
+            let poses = crate::model::poses::trajectory_poses(&t.models, &tr.grasp_per_sample(), &tr.positions)
+                .map_err(|e| log.error(&e))?;
+            switched = Some((gj, poses));
+        }
+    }
+    for (k, x) in tr.positions.iter().enumerate() {
+        let ns = ((offset_s + k as f64 / c.fps) * 1e9).round() as u64;
+        let transforms: Vec<FrameTransform> = match (&sequence, model) {
+            (Some((links, poses)), _) => {
+                links.iter().zip(&poses[k]).map(|(l, p)| frame(ns, WORLD, &l.name, p)).collect()
+            }
+            (None, Some(model)) => {
+                let mut v: Vec<FrameTransform> = model
+                    .joints
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, j)| j.kind != crate::model::kinematics::JointKind::Fixed)
+                    .map(|(ji, j)| {
+                        frame(
+                            ns,
+                            &model.links[j.parent].name,
+                            &model.links[j.child].name,
+                            &(j.origin * j.motion(model.joint_value(ji, x))),
+                        )
+                    })
+                    .collect();
+                if let Some((gj, poses)) = &switched {
+                    let j = &model.joints[*gj];
+                    v.push(frame(
+                        ns,
+                        &model.links[j.parent].name,
+                        &model.links[j.child].name,
+                        &(poses[k][j.parent].inverse() * poses[k][j.child]),
+                    ));
+                }
+                v
+            }
+            (None, None) => unreachable!("a task has its model"),
+        };
+        log.put(ch.tf, ns, FrameTransforms { transforms }.encode_to_vec())?;
+        let joints = names.iter().zip(x).map(|(n, v)| JointState { name: n.clone(), position: *v }).collect();
+        log.put(ch.joint_states, ns, JointStates { timestamp: stamp(ns), joints }.encode_to_vec())?;
+        let at = shots.and_then(|m| m.get(&(e.trajectory as i32, k as i64)));
+        for (cam, b, row) in at.into_iter().flatten() {
+            let r = t.render.as_ref().expect("indexed renders exist");
+            let ids = ch.cameras[cam];
+            let frame_id = format!("camera/{cam}");
+            let (tf, msgs) = camera_messages(&r.rows[*b], *row, &frame_id, ns).map_err(|e| log.error(&e))?;
+            log.put(ch.tf, ns, FrameTransforms { transforms: vec![tf] }.encode_to_vec())?;
+            for (id, data) in ids.iter().zip(msgs) {
+                log.put(*id, ns, data)?;
+            }
+        }
+    }
+    let end_ns = ((offset_s + (tr.positions.len() - 1) as f64 / c.fps) * 1e9).round() as u64;
+    Ok(
+        serde_json::json!({ "episode_index": e.index, "task": t.param.instruction(), "start_ns": start_ns, "end_ns": end_ns }),
+    )
 }
 
 #[cfg(test)]

@@ -2,7 +2,7 @@
 //! (robot x scene, one task per step), with distinct ids.
 
 use super::ctx::{Ctx, check_name};
-use super::schema::{OneOrMany, RawTask};
+use super::schema::{OneOrMany, RawStep, RawTask};
 use super::{Object, ObjectState, PipelineError, Place, Robot, Scene, Sequence, Task, TaskKind, fmt_state};
 use std::collections::{BTreeMap, HashSet};
 use std::ops::Range;
@@ -76,50 +76,7 @@ fn task(
         }
         None => format!("{}-{}", t.kind.name(), t.joint.as_deref().unwrap_or("body")),
     };
-    // What each kind needs, and what it may not have.
-    let (joint, handle, goals, targets): (String, String, Vec<f64>, Vec<Option<String>>) = match t.kind {
-        TaskKind::Open | TaskKind::Close => {
-            let missing = |f: &str| ctx.err(span.clone(), format!("tasks[{ti}]: `{}` tasks need `{f}`", t.kind.name()));
-            if let Some(to) = &t.to {
-                return Err(
-                    ctx.err(to.span(), format!("tasks[{ti}].to: only `pick_place` tasks have a target surface"))
-                );
-            }
-            let goal = t.goal.as_ref().ok_or_else(|| missing("goal"))?;
-            for g in &goal.get_ref().0 {
-                if !g.is_finite() {
-                    return Err(ctx.err(goal.span(), format!("tasks[{ti}].goal: expected finite numbers")));
-                }
-            }
-            (
-                t.joint.clone().ok_or_else(|| missing("joint"))?,
-                t.handle.clone().ok_or_else(|| missing("handle"))?,
-                goal.get_ref().0.clone(),
-                vec![None],
-            )
-        }
-        TaskKind::PickPlace => {
-            let to = t.to.as_ref().ok_or_else(|| {
-                ctx.err(
-                    span.clone(),
-                    format!("tasks[{ti}]: `pick_place` tasks need `to` (the surface to place the object on)"),
-                )
-            })?;
-            if t.joint.is_some() || t.goal.is_some() || t.start.is_some() {
-                return Err(ctx.err(span.clone(), format!("tasks[{ti}]: `pick_place` tasks have no `joint`, `start` or `goal` (they move the whole object to `to`)")));
-            }
-            for n in &to.get_ref().0 {
-                check_name(&ctx, "surface", n, to.span())?;
-            }
-            (
-                "".into(),
-                t.handle.clone().unwrap_or_else(|| "body".into()),
-                vec![0.0],
-                to.get_ref().0.iter().cloned().map(Some).collect(),
-            )
-        }
-        TaskKind::Sequence => unreachable!("sequences are expanded above"),
-    };
+    let (joint, handle, goals, targets) = kind_fields(ctx, ti, t, &span)?;
     let check_refs =
         |field: &str, list: &Spanned<OneOrMany<String>>, known: &dyn Fn(&str) -> bool, defined: Vec<&String>| {
             for v in &list.get_ref().0 {
@@ -221,6 +178,153 @@ fn task(
     Ok(())
 }
 
+/// What each kind of task needs, and what it may not have: its joint, handle, goals (joint
+/// states) and target surfaces (pick and place), the last two the matrix's dimensions.
+type KindFields = (String, String, Vec<f64>, Vec<Option<String>>);
+
+fn kind_fields(ctx: &Ctx<'_>, ti: usize, t: &RawTask, span: &Range<usize>) -> Result<KindFields, PipelineError> {
+    Ok(match t.kind {
+        TaskKind::Open | TaskKind::Close => {
+            let missing = |f: &str| ctx.err(span.clone(), format!("tasks[{ti}]: `{}` tasks need `{f}`", t.kind.name()));
+            if let Some(to) = &t.to {
+                return Err(
+                    ctx.err(to.span(), format!("tasks[{ti}].to: only `pick_place` tasks have a target surface"))
+                );
+            }
+            let goal = t.goal.as_ref().ok_or_else(|| missing("goal"))?;
+            for g in &goal.get_ref().0 {
+                if !g.is_finite() {
+                    return Err(ctx.err(goal.span(), format!("tasks[{ti}].goal: expected finite numbers")));
+                }
+            }
+            (
+                t.joint.clone().ok_or_else(|| missing("joint"))?,
+                t.handle.clone().ok_or_else(|| missing("handle"))?,
+                goal.get_ref().0.clone(),
+                vec![None],
+            )
+        }
+        TaskKind::PickPlace => {
+            let to = t.to.as_ref().ok_or_else(|| {
+                ctx.err(
+                    span.clone(),
+                    format!("tasks[{ti}]: `pick_place` tasks need `to` (the surface to place the object on)"),
+                )
+            })?;
+            if t.joint.is_some() || t.goal.is_some() || t.start.is_some() {
+                return Err(ctx.err(span.clone(), format!("tasks[{ti}]: `pick_place` tasks have no `joint`, `start` or `goal` (they move the whole object to `to`)")));
+            }
+            for n in &to.get_ref().0 {
+                check_name(&ctx, "surface", n, to.span())?;
+            }
+            (
+                "".into(),
+                t.handle.clone().unwrap_or_else(|| "body".into()),
+                vec![0.0],
+                to.get_ref().0.iter().cloned().map(Some).collect(),
+            )
+        }
+        TaskKind::Sequence => unreachable!("sequences are expanded above"),
+    })
+}
+
+/// Checks step `si` of `n` of sequence `tasks[ti]` against the objects and the steps before it.
+fn checked_step(
+    ctx: &Ctx<'_>,
+    ti: usize,
+    si: usize,
+    n: usize,
+    s: &Spanned<RawStep>,
+    known: &Known<'_>,
+    checked: &[CheckedStep],
+) -> Result<CheckedStep, PipelineError> {
+    let (sspan, s) = (s.span(), s.get_ref());
+    let at = format!("tasks[{ti}].steps[{si}]");
+    let o = s.object.get_ref();
+    if !known.objects.contains_key(o) {
+        let m = match known.object_families.get(o) {
+            Some(members) => format!(
+                "{at}.object: a step names one object; `{o}` is a family of {} (name a member, such as `{}`)",
+                members.len(),
+                members[0]
+            ),
+            None => format!(
+                "{at}.object: no object named `{o}` (defined: {})",
+                known.objects.keys().cloned().collect::<Vec<_>>().join(", ")
+            ),
+        };
+        return Err(ctx.err(s.object.span(), m));
+    }
+    if checked.iter().any(|c| &c.object == o) {
+        return Err(ctx.err(
+            s.object.span(),
+            format!("{at}.object: `{o}` is moved by an earlier step already (each step moves a different object)"),
+        ));
+    }
+    let start = s.start.as_ref().map(|v| *v.get_ref()).unwrap_or(0.0);
+    Ok(match s.kind {
+        TaskKind::Open | TaskKind::Close => {
+            if let Some(to) = &s.to {
+                return Err(ctx.err(to.span(), format!("{at}.to: only `pick_place` steps have a target surface")));
+            }
+            let missing = |f: &str| ctx.err(sspan.clone(), format!("{at}: `{}` steps need `{f}`", s.kind.name()));
+            let goal = s.goal.as_ref().ok_or_else(|| missing("goal"))?;
+            for v in [Some(goal), s.start.as_ref()].into_iter().flatten() {
+                if !v.get_ref().is_finite() {
+                    return Err(ctx.err(v.span(), format!("{at}: expected a finite number")));
+                }
+            }
+            CheckedStep {
+                kind: s.kind,
+                object: o.clone(),
+                joint: s.joint.clone().ok_or_else(|| missing("joint"))?,
+                handle: s.handle.clone().ok_or_else(|| missing("handle"))?,
+                start,
+                goal: *goal.get_ref(),
+                to: None,
+                place: ctx.place(&sspan),
+            }
+        }
+        TaskKind::PickPlace => {
+            let to = s.to.as_ref().ok_or_else(|| {
+                ctx.err(
+                    sspan.clone(),
+                    format!("{at}: `pick_place` steps need `to` (the surface to place the object on)"),
+                )
+            })?;
+            if s.joint.is_some() || s.goal.is_some() || s.start.is_some() {
+                return Err(
+                    ctx.err(sspan.clone(), format!("{at}: `pick_place` steps have no `joint`, `start` or `goal`"))
+                );
+            }
+            check_name(ctx, "surface", to.get_ref(), to.span())?;
+            if !known.objects[o].is_rigid() {
+                return Err(ctx.err(s.object.span(), format!("{at}.object: `{o}` is not a rigid object (pick_place takes a generator box, can, bottle, mug or bowl, or a `mesh`)")));
+            }
+            // Where the object ends is drawn when its field is built, so no later step could
+            // know where it stands.
+            if si + 1 != n {
+                return Err(ctx.err(sspan.clone(), format!("{at}: a `pick_place` step must be the sequence's last")));
+            }
+            CheckedStep {
+                kind: s.kind,
+                object: o.clone(),
+                joint: String::new(),
+                handle: s.handle.clone().unwrap_or_else(|| "body".into()),
+                start: 0.0,
+                goal: 0.0,
+                to: Some(to.get_ref().clone()),
+                place: ctx.place(&sspan),
+            }
+        }
+        TaskKind::Sequence => {
+            return Err(
+                ctx.err(sspan, format!("{at}.kind: a step is `open`, `close` or `pick_place`, not a `sequence`"))
+            );
+        }
+    })
+}
+
 /// Checks and expands a `sequence` task: one sequence per robot and per scene that may place
 /// every step's object; step `k` becomes the task `<sequence id>/<k>-<kind>`.
 #[allow(clippy::too_many_arguments)]
@@ -262,93 +366,7 @@ fn sequence(
     };
     let mut checked: Vec<CheckedStep> = Vec::new();
     for (si, s) in steps.get_ref().iter().enumerate() {
-        let (sspan, s) = (s.span(), s.get_ref());
-        let at = format!("tasks[{ti}].steps[{si}]");
-        let o = s.object.get_ref();
-        if !known.objects.contains_key(o) {
-            let m = match known.object_families.get(o) {
-                Some(members) => format!(
-                    "{at}.object: a step names one object; `{o}` is a family of {} (name a member, such as `{}`)",
-                    members.len(),
-                    members[0]
-                ),
-                None => format!(
-                    "{at}.object: no object named `{o}` (defined: {})",
-                    known.objects.keys().cloned().collect::<Vec<_>>().join(", ")
-                ),
-            };
-            return Err(ctx.err(s.object.span(), m));
-        }
-        if checked.iter().any(|c| &c.object == o) {
-            return Err(ctx.err(
-                s.object.span(),
-                format!("{at}.object: `{o}` is moved by an earlier step already (each step moves a different object)"),
-            ));
-        }
-        let start = s.start.as_ref().map(|v| *v.get_ref()).unwrap_or(0.0);
-        let step = match s.kind {
-            TaskKind::Open | TaskKind::Close => {
-                if let Some(to) = &s.to {
-                    return Err(ctx.err(to.span(), format!("{at}.to: only `pick_place` steps have a target surface")));
-                }
-                let missing = |f: &str| ctx.err(sspan.clone(), format!("{at}: `{}` steps need `{f}`", s.kind.name()));
-                let goal = s.goal.as_ref().ok_or_else(|| missing("goal"))?;
-                for v in [Some(goal), s.start.as_ref()].into_iter().flatten() {
-                    if !v.get_ref().is_finite() {
-                        return Err(ctx.err(v.span(), format!("{at}: expected a finite number")));
-                    }
-                }
-                CheckedStep {
-                    kind: s.kind,
-                    object: o.clone(),
-                    joint: s.joint.clone().ok_or_else(|| missing("joint"))?,
-                    handle: s.handle.clone().ok_or_else(|| missing("handle"))?,
-                    start,
-                    goal: *goal.get_ref(),
-                    to: None,
-                    place: ctx.place(&sspan),
-                }
-            }
-            TaskKind::PickPlace => {
-                let to = s.to.as_ref().ok_or_else(|| {
-                    ctx.err(
-                        sspan.clone(),
-                        format!("{at}: `pick_place` steps need `to` (the surface to place the object on)"),
-                    )
-                })?;
-                if s.joint.is_some() || s.goal.is_some() || s.start.is_some() {
-                    return Err(
-                        ctx.err(sspan.clone(), format!("{at}: `pick_place` steps have no `joint`, `start` or `goal`"))
-                    );
-                }
-                check_name(ctx, "surface", to.get_ref(), to.span())?;
-                if !known.objects[o].is_rigid() {
-                    return Err(ctx.err(s.object.span(), format!("{at}.object: `{o}` is not a rigid object (pick_place takes a generator box, can, bottle, mug or bowl, or a `mesh`)")));
-                }
-                // Where the object ends is drawn when its field is built, so no later step could
-                // know where it stands.
-                if si + 1 != n {
-                    return Err(
-                        ctx.err(sspan.clone(), format!("{at}: a `pick_place` step must be the sequence's last"))
-                    );
-                }
-                CheckedStep {
-                    kind: s.kind,
-                    object: o.clone(),
-                    joint: String::new(),
-                    handle: s.handle.clone().unwrap_or_else(|| "body".into()),
-                    start: 0.0,
-                    goal: 0.0,
-                    to: Some(to.get_ref().clone()),
-                    place: ctx.place(&sspan),
-                }
-            }
-            TaskKind::Sequence => {
-                return Err(
-                    ctx.err(sspan, format!("{at}.kind: a step is `open`, `close` or `pick_place`, not a `sequence`"))
-                );
-            }
-        };
+        let step = checked_step(ctx, ti, si, n, s, known, &checked)?;
         checked.push(step);
     }
     for r in &t.robot.get_ref().0 {

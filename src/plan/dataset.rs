@@ -5,9 +5,9 @@
 use super::{Expander, PlanError};
 use crate::engine::graph::{GraphBuilder, InputRef, Origin};
 use crate::engine::key::Params;
-use crate::stages::dataset::{StepParam, TaskParam};
 use crate::pipeline::{SceneSource, Spec, Task, TaskKind};
 use crate::stages;
+use crate::stages::dataset::{StepParam, TaskParam};
 use serde_json::json;
 use std::borrow::Cow;
 use std::path::Path;

@@ -21,10 +21,10 @@
 //! Units: metres, radians, seconds.
 
 use crate::base::rng::Rng;
+use crate::geometry::collision::Posed;
 use crate::planning::ik::{Found, IkConfig, dist2, object_state, solve_state};
 use crate::planning::pair::plan_pair;
 use crate::planning::postprocess::{Metrics, Reason, retime, within_limits, within_limits_at_rest};
-use crate::geometry::collision::Posed;
 use crate::planning::problem::{Problem, Scales};
 use crate::planning::trajectory::{Outcome, Segment, Trajectory};
 use crate::planning::trajopt::TrajConfig;

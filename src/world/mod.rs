@@ -3,6 +3,7 @@
 
 pub mod grasp;
 pub mod kitchen;
+pub mod placement;
 pub mod procgen;
 pub mod rigid;
 pub mod scene;

@@ -118,6 +118,12 @@ pub struct StablePose {
     pub area_m2: f64,
 }
 
+/// The most upright of `stable` when one is upright, else the best supported.
+pub fn preferred_pose(stable: &[StablePose]) -> Option<&StablePose> {
+    let up = |p: &StablePose| 1.0 - 2.0 * (p.rotation[1] * p.rotation[1] + p.rotation[2] * p.rotation[2]);
+    stable.iter().find(|p| up(p) > 0.999).or(stable.first())
+}
+
 /// A generated or imported rigid object.
 #[derive(Clone, Debug)]
 pub struct Rigid {
@@ -675,102 +681,6 @@ pub fn scaled_stable(stable_json: &[u8], s: f64) -> Result<Vec<u8>, serde_json::
     serde_json::to_string_pretty(&poses).map(String::into_bytes)
 }
 
-/// The most upright of `stable` when one is upright, else the best supported.
-pub fn preferred_pose(stable: &[StablePose]) -> Option<&StablePose> {
-    let up = |p: &StablePose| 1.0 - 2.0 * (p.rotation[1] * p.rotation[1] + p.rotation[2] * p.rotation[2]);
-    stable.iter().find(|p| up(p) > 0.999).or(stable.first())
-}
-
-/// A horizontal support surface of a scene (a counter top, a table, a shelf): an axis-aligned
-/// rectangle at height `centre[2]`, metres.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Surface {
-    pub name: String,
-    pub centre: [f64; 3],
-    pub size: [f64; 2],
-}
-
-/// Up to `n` placements of `rigid` on `surfaces`: a stable pose, a random yaw and a position
-/// inset from the surface's edges, clear of every box in `obstacles` (axis-aligned
-/// `(min, max)` corners). Seeded; the same inputs give the same placements.
-pub fn placements(
-    rigid: &Rigid,
-    surfaces: &[Surface],
-    obstacles: &[(Point3<f64>, Point3<f64>)],
-    n: usize,
-    seed: u64,
-) -> Vec<(String, Isometry3<f64>)> {
-    placements_of(&rigid.mesh, &rigid.stable, surfaces, obstacles, n, seed)
-}
-
-/// [`placements`] of a closed `mesh` with resting poses `stable` (as `stable.json` lists them).
-pub fn placements_of(
-    mesh: &TriMesh,
-    stable: &[StablePose],
-    surfaces: &[Surface],
-    obstacles: &[(Point3<f64>, Point3<f64>)],
-    n: usize,
-    seed: u64,
-) -> Vec<(String, Isometry3<f64>)> {
-    placements_heading(mesh, stable, surfaces, obstacles, n, seed, None)
-}
-
-/// [`placements_of`], with every placement turned to `yaw` (radians about the world z axis,
-/// applied after the stable pose) instead of a random one when given.
-pub fn placements_heading(
-    mesh: &TriMesh,
-    stable: &[StablePose],
-    surfaces: &[Surface],
-    obstacles: &[(Point3<f64>, Point3<f64>)],
-    n: usize,
-    seed: u64,
-    yaw: Option<f64>,
-) -> Vec<(String, Isometry3<f64>)> {
-    let mut rng = Rng::derive(seed, 0x91ace);
-    let mut out = Vec::new();
-    if stable.is_empty() || surfaces.is_empty() {
-        return out;
-    }
-    for _ in 0..n * 50 {
-        if out.len() == n {
-            break;
-        }
-        let s = &surfaces[(rng.next_f64() * surfaces.len() as f64) as usize % surfaces.len()];
-        let Some(sp) = preferred_pose(stable) else { break };
-        // The draw happens either way, so a given heading moves no other draw.
-        let drawn = rng.uniform(0.0, std::f64::consts::TAU);
-        let rot = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw.unwrap_or(drawn))
-            * UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
-                sp.rotation[0],
-                sp.rotation[1],
-                sp.rotation[2],
-                sp.rotation[3],
-            ));
-        let mut m = mesh.clone();
-        m.transform(&Isometry3::from_parts(Translation3::identity(), rot));
-        let Some((lo, hi)) = m.bounds() else { continue };
-        let (hx, hy) = ((hi.x - lo.x) / 2.0, (hi.y - lo.y) / 2.0);
-        let (fx, fy) = (s.size[0] / 2.0 - hx - 0.02, s.size[1] / 2.0 - hy - 0.02);
-        if fx < 0.0 || fy < 0.0 {
-            continue;
-        }
-        let c =
-            Vector3::new(s.centre[0] + rng.uniform(-fx, fx), s.centre[1] + rng.uniform(-fy, fy), s.centre[2] + 0.001);
-        let pose = Isometry3::from_parts(
-            Translation3::from(c + Vector3::new(-(lo.x + hi.x) / 2.0, -(lo.y + hi.y) / 2.0, -lo.z)),
-            rot,
-        );
-        let (plo, phi) = (Point3::new(c.x - hx, c.y - hy, c.z), Point3::new(c.x + hx, c.y + hy, c.z + hi.z - lo.z));
-        let clear = obstacles
-            .iter()
-            .all(|(a, b)| plo.x >= b.x || phi.x <= a.x || plo.y >= b.y || phi.y <= a.y || plo.z >= b.z || phi.z <= a.z);
-        if clear {
-            out.push((s.name.clone(), pose));
-        }
-    }
-    out
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -847,16 +757,6 @@ mod tests {
         for g in &r.grasps {
             let p = g.translation.vector;
             assert!(p.x.hypot(p.y) <= 0.033 + 1e-9 && p.z > 0.0 && p.z < 0.12, "TCP inside the can's body: {p}");
-        }
-        let s = vec![Surface { name: "counter".into(), centre: [0.0, 0.0, 0.9], size: [1.0, 0.6] }];
-        let ps = placements(&r, &s, &[], 5, 3);
-        assert_eq!(ps.len(), 5);
-        assert_eq!(ps, placements(&r, &s, &[], 5, 3));
-        for (_, p) in &ps {
-            let mut m = r.mesh.clone();
-            m.transform(p);
-            let (lo, _) = m.bounds().unwrap();
-            assert!((lo.z - 0.901).abs() < 1e-6, "rests on the surface: {}", lo.z);
         }
     }
 }

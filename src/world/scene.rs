@@ -65,7 +65,7 @@ struct Raw {
     #[serde(default, rename = "object")]
     objects: Vec<RawObject>,
     #[serde(default, rename = "surface")]
-    surfaces: Vec<crate::world::rigid::Surface>,
+    surfaces: Vec<crate::world::placement::Surface>,
 }
 
 #[derive(Deserialize)]
@@ -130,7 +130,7 @@ pub struct Scene {
     pub solids: Vec<Solid>,
     /// Placements of pipeline objects, in file order.
     pub objects: Vec<Placed>,
-    pub surfaces: Vec<crate::world::rigid::Surface>,
+    pub surfaces: Vec<crate::world::placement::Surface>,
 }
 
 impl Scene {

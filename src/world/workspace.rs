@@ -10,7 +10,8 @@
 use crate::model::kinematics::{KinematicsError, Model, Source};
 use crate::model::mesh::TriMesh;
 use crate::model::object::{ObjectError, merge};
-use crate::world::rigid::{StablePose, Surface, placements_heading};
+use crate::world::placement::{Surface, placements_heading};
+use crate::world::rigid::StablePose;
 use crate::world::scene::Scene;
 use nalgebra::{Isometry3, Point3};
 

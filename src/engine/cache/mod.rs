@@ -35,6 +35,14 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Mutex, RwLock};
 use std::time::{SystemTime, UNIX_EPOCH};
 
+mod export;
+mod gc;
+mod index;
+
+pub use export::{EXPORT_LISTING, prune_export};
+pub use gc::{GcSummary, gc};
+use index::{encode_index, read_index, read_memo};
+
 const FORMAT: &str = "automoma-cache 1\n";
 const INDEX_MAGIC: &[u8; 8] = b"AMIDX001";
 
@@ -420,29 +428,6 @@ impl Cache {
         Ok(())
     }
 
-    /// Copies an artefact's files into `dest` (outside the cache), atomically per file, skipping
-    /// files that already hold the right bytes. Returns how many files were written.
-    pub fn materialise(&self, entry: &ActionEntry, dest: &Path) -> Result<usize, CacheError> {
-        let mut written = 0;
-        for o in &entry.outputs {
-            let target = dest.join(&o.name);
-            if let Ok(meta) = fs::metadata(&target)
-                && meta.len() == o.size
-                && self.hash_source(&target)? == o.digest
-            {
-                continue;
-            }
-            let dir = target.parent().expect("output has a parent");
-            fs::create_dir_all(dir).map_err(io_err(dir))?;
-            let blob = self.blob_path(&o.digest);
-            let bytes = fs::read(&blob).map_err(io_err(&blob))?;
-            let tmp = dir.join(format!(".{}.automoma-tmp-{}", file_name(&target), std::process::id()));
-            write_then_rename(&tmp, &target, &bytes, false)?;
-            written += 1;
-        }
-        Ok(written)
-    }
-
     /// Every action entry in the cache (for gc and tools).
     pub fn all_entries(&self) -> Result<Vec<ActionEntry>, CacheError> {
         let mut out = Vec::new();
@@ -465,111 +450,6 @@ impl Cache {
         out.sort_by_key(|e| e.key);
         Ok(out)
     }
-}
-
-/// What `gc` removed.
-#[derive(Clone, Debug, Default, Serialize)]
-pub struct GcSummary {
-    pub entries_removed: usize,
-    pub blobs_removed: usize,
-    pub bytes_removed: u64,
-    pub bytes_kept: u64,
-}
-
-/// Removes action entries that are not in `keep` (all of them may go when `keep` is `None`),
-/// oldest first, until the blob store is at most `max_size` bytes (no limit: all candidates go),
-/// then every blob no remaining entry references, and all temp files. Needs the cache to itself.
-pub fn gc(
-    root: &Path,
-    keep: Option<&std::collections::HashSet<Digest>>,
-    max_size: Option<u64>,
-) -> Result<GcSummary, CacheError> {
-    let lock_path = root.join("gc.lock");
-    let lock =
-        OpenOptions::new().create(true).truncate(false).write(true).open(&lock_path).map_err(io_err(&lock_path))?;
-    if lock.try_lock().is_err() {
-        return Err(CacheError::Busy { path: root.to_path_buf() });
-    }
-    let cache = Cache::open(root, Access::ReadOnly)?;
-    let entries = cache.all_entries()?;
-    let blob_sizes = list_blobs(&root.join("cas"))?;
-    let total: u64 = blob_sizes.values().sum();
-    let mut candidates: Vec<&ActionEntry> =
-        entries.iter().filter(|e| keep.is_none_or(|k| !k.contains(&e.key))).collect();
-    candidates.sort_by_key(|e| (e.created, e.key));
-    let mut removed_keys = std::collections::HashSet::new();
-    // Size each blob by how many entries still reference it, so eviction stops as soon as the
-    // store fits.
-    let mut refs: HashMap<Digest, usize> = HashMap::default();
-    for e in &entries {
-        for o in &e.outputs {
-            *refs.entry(o.digest).or_default() += 1;
-        }
-    }
-    let mut size = total;
-    for e in candidates {
-        if let Some(limit) = max_size
-            && size <= limit
-        {
-            break;
-        }
-        removed_keys.insert(e.key);
-        for o in &e.outputs {
-            let r = refs.get_mut(&o.digest).expect("counted");
-            *r -= 1;
-            if *r == 0 {
-                size = size.saturating_sub(blob_sizes.get(&o.digest).copied().unwrap_or(0));
-            }
-        }
-    }
-    let mut summary = GcSummary::default();
-    for key in &removed_keys {
-        let p = cache.ac_path(key);
-        fs::remove_file(&p).map_err(io_err(&p))?;
-        let l = root.join("locks").join(format!("{}.lock", key.to_hex()));
-        let _ = fs::remove_file(l);
-        summary.entries_removed += 1;
-    }
-    for (d, sz) in &blob_sizes {
-        if refs.get(d).copied().unwrap_or(0) == 0 {
-            let p = cache.blob_path(d);
-            fs::remove_file(&p).map_err(io_err(&p))?;
-            summary.blobs_removed += 1;
-            summary.bytes_removed += sz;
-        } else {
-            summary.bytes_kept += sz;
-        }
-    }
-    // Id records of removed keys point at nothing any more; keep them (explain still reads them)
-    // but rebuild the index from what remains, and empty tmp/.
-    let remaining: HashMap<Digest, Digest> =
-        entries.iter().filter(|e| !removed_keys.contains(&e.key)).map(|e| (e.key, e.output_digest)).collect();
-    let (_, ids) = read_index(&root.join("index.bin"))?;
-    cache.write_atomic(&root.join("index.bin"), &encode_index(&remaining, &ids), false)?;
-    if let Ok(rd) = fs::read_dir(root.join("tmp")) {
-        for t in rd.flatten() {
-            let p = t.path();
-            let _ = if p.is_dir() { fs::remove_dir_all(&p) } else { fs::remove_file(&p) };
-        }
-    }
-    drop(lock);
-    Ok(summary)
-}
-
-fn list_blobs(cas: &Path) -> Result<HashMap<Digest, u64>, CacheError> {
-    let mut out = HashMap::default();
-    let Ok(rd) = fs::read_dir(cas) else { return Ok(out) };
-    for d in rd {
-        let d = d.map_err(io_err(cas))?;
-        for f in fs::read_dir(d.path()).map_err(io_err(&d.path()))? {
-            let f = f.map_err(io_err(&d.path()))?;
-            if let Some(digest) = f.file_name().to_str().and_then(Digest::from_hex) {
-                let len = f.metadata().map_err(io_err(&f.path()))?.len();
-                out.insert(digest, len);
-            }
-        }
-    }
-    Ok(out)
 }
 
 fn file_name(p: &Path) -> String {
@@ -644,110 +524,13 @@ fn atomic_write(root: &Path, dest: &Path, bytes: &[u8], sync: bool) -> Result<()
     write_then_rename(&tmp, dest, bytes, sync)
 }
 
-type DigestMap = HashMap<Digest, Digest>;
-
-/// `index.bin`: magic, then two sorted tables of 64-byte rows, each behind its row count: key ->
-/// output digest, and blake3(artefact id) -> last key.
-fn encode_index(keys: &DigestMap, ids: &DigestMap) -> Vec<u8> {
-    let mut out = Vec::with_capacity(24 + (keys.len() + ids.len()) * 64);
-    out.extend_from_slice(INDEX_MAGIC);
-    for map in [keys, ids] {
-        let mut v: Vec<(&Digest, &Digest)> = map.iter().collect();
-        v.sort();
-        out.extend_from_slice(&(v.len() as u64).to_le_bytes());
-        for (k, d) in v {
-            out.extend_from_slice(&k.0);
-            out.extend_from_slice(&d.0);
-        }
-    }
-    out
-}
-
-fn read_index(p: &Path) -> Result<(DigestMap, DigestMap), CacheError> {
-    let bytes = match fs::read(p) {
-        Ok(b) => b,
-        Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(Default::default()),
-        Err(e) => return Err(CacheError::Io { path: p.to_path_buf(), source: e }),
-    };
-    let corrupt = |m: &str| CacheError::Corrupt { path: p.to_path_buf(), message: m.into() };
-    if bytes.len() < 8 || &bytes[..8] != INDEX_MAGIC {
-        return Err(corrupt("bad header"));
-    }
-    let mut at = 8;
-    let mut table = || -> Result<DigestMap, CacheError> {
-        let n = bytes.get(at..at + 8).ok_or_else(|| corrupt("truncated"))?;
-        let n = u64::from_le_bytes(n.try_into().expect("8 bytes")) as usize;
-        at += 8;
-        let rows = bytes.get(at..at + n * 64).ok_or_else(|| corrupt("truncated table"))?;
-        at += n * 64;
-        Ok(rows
-            .chunks_exact(64)
-            .map(|c| (Digest(c[..32].try_into().expect("32")), Digest(c[32..].try_into().expect("32"))))
-            .collect())
-    };
-    let keys = table()?;
-    let ids = table()?;
-    if at != bytes.len() {
-        return Err(corrupt("trailing bytes"));
-    }
-    Ok((keys, ids))
-}
-
-fn read_memo(p: &Path) -> HashMap<PathBuf, MemoEntry> {
-    // The memo is only an accelerator: an unreadable one is treated as empty.
-    fs::read(p)
-        .ok()
-        .and_then(|b| serde_json::from_slice::<BTreeMap<String, MemoEntry>>(&b).ok())
-        .map(|m| m.into_iter().map(|(k, v)| (PathBuf::from(k), v)).collect())
-        .unwrap_or_default()
-}
-
-/// The file in an export folder that lists, per exported artefact id, the files the last
-/// export wrote.
-pub const EXPORT_LISTING: &str = ".automoma-export.json";
-
-/// After `entry` of artefact `id` was materialised into `dest`: removes the files an earlier
-/// export of `id` wrote that this one did not (so a shrunk dataset leaves no stale parts
-/// behind), then records this export's files. Only files the listing names are ever removed.
-pub fn prune_export(dest: &Path, id: &str, entry: &ActionEntry) -> Result<(), CacheError> {
-    let listing = dest.join(EXPORT_LISTING);
-    let mut all: std::collections::BTreeMap<String, Vec<String>> =
-        fs::read(&listing).ok().and_then(|b| serde_json::from_slice(&b).ok()).unwrap_or_default();
-    let now: Vec<String> = entry.outputs.iter().map(|o| o.name.clone()).collect();
-    let keep: std::collections::BTreeSet<&str> = now.iter().map(String::as_str).collect();
-    for old in all.get(id).into_iter().flatten() {
-        if keep.contains(old.as_str()) || crate::engine::stage::check_output_name(old).is_err() {
-            continue;
-        }
-        let p = dest.join(old);
-        match fs::remove_file(&p) {
-            Ok(()) => {
-                // Drop folders the removal emptied, up to the export folder.
-                let mut d = p.parent();
-                while let Some(dir) = d.filter(|d| *d != dest) {
-                    if fs::remove_dir(dir).is_err() {
-                        break;
-                    }
-                    d = dir.parent();
-                }
-            }
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-            Err(e) => return Err(io_err(&p)(e)),
-        }
-    }
-    all.insert(id.to_string(), now);
-    let bytes = serde_json::to_vec_pretty(&all).expect("listing serialises");
-    let tmp = dest.join(format!(".{EXPORT_LISTING}.automoma-tmp-{}", std::process::id()));
-    write_then_rename(&tmp, &listing, &bytes, false)
-}
-
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::*;
     use crate::engine::key::KeyInput;
     use serde_json::json;
 
-    fn parts(n: u32) -> KeyParts {
+    pub(super) fn parts(n: u32) -> KeyParts {
         KeyParts {
             stage: "t".into(),
             version: n,
@@ -777,34 +560,8 @@ mod tests {
         for (k, d) in &keys {
             assert_eq!(c.lookup(k), Some(*d));
         }
-        assert_eq!(list_blobs(&dir.path().join("cas")).unwrap().len(), 3);
+        assert_eq!(gc::list_blobs(&dir.path().join("cas")).unwrap().len(), 3);
         assert!(c.lookup(&Digest::of(b"never")).is_none());
-    }
-
-    #[test]
-    fn exports_drop_only_their_own_stale_files() {
-        let dir = tempfile::tempdir().unwrap();
-        let c = Cache::open(&dir.path().join("c"), Access::Build).unwrap();
-        let out = dir.path().join("out");
-        let entry = |files: &[&str], n: u32| {
-            let s = c.scratch().unwrap();
-            for f in files {
-                let p = s.dir.join(f);
-                fs::create_dir_all(p.parent().unwrap()).unwrap();
-                fs::write(p, f.as_bytes()).unwrap();
-            }
-            c.commit(&parts(n), s, 0.1).unwrap()
-        };
-        let big = entry(&["a.txt", "steps/p1.parquet", "steps/p2.parquet"], 1);
-        let small = entry(&["a.txt", "steps/p1.parquet"], 2);
-        c.materialise(&big, &out).unwrap();
-        prune_export(&out, "dataset", &big).unwrap();
-        fs::write(out.join("mine.txt"), "a user's file").unwrap();
-        c.materialise(&small, &out).unwrap();
-        prune_export(&out, "dataset", &small).unwrap();
-        assert!(!out.join("steps/p2.parquet").exists(), "the stale part is gone");
-        assert!(out.join("steps/p1.parquet").exists() && out.join("a.txt").exists());
-        assert!(out.join("mine.txt").exists(), "files no export wrote are left alone");
     }
 
     #[test]
@@ -829,26 +586,5 @@ mod tests {
         assert_eq!(c.hash_source(&f).unwrap(), Digest::of(b"one"));
         fs::write(&f, b"two!").unwrap();
         assert_eq!(c.hash_source(&f).unwrap(), Digest::of(b"two!"));
-    }
-
-    #[test]
-    fn gc_keeps_what_is_listed_and_refuses_while_in_use() {
-        let dir = tempfile::tempdir().unwrap();
-        let c = Cache::open(dir.path(), Access::Build).unwrap();
-        let mut ks = Vec::new();
-        for n in 0..3 {
-            let s = c.scratch().unwrap();
-            fs::write(s.dir.join("o"), format!("blob {n}")).unwrap();
-            ks.push(c.commit(&parts(n), s, 0.0).unwrap().key);
-        }
-        c.flush().unwrap();
-        assert!(matches!(gc(dir.path(), None, None), Err(CacheError::Busy { .. })));
-        drop(c);
-        let keep: std::collections::HashSet<Digest> = [ks[1]].into_iter().collect();
-        let s = gc(dir.path(), Some(&keep), None).unwrap();
-        assert_eq!((s.entries_removed, s.blobs_removed), (2, 2));
-        let c = Cache::open(dir.path(), Access::ReadOnly).unwrap();
-        assert!(c.lookup(&ks[0]).is_none());
-        assert!(c.lookup(&ks[1]).is_some());
     }
 }
