@@ -47,7 +47,7 @@ enabled = false
 #[test]
 fn gpu_kernel_matches_the_cpu_backend() {
     let gpu = Gpu::new(true).expect("a wgpu adapter (CI installs Mesa's software ones)");
-    eprintln!("adapter: {}", gpu.adapter);
+    eprintln!("adapter: {} (software: {})", gpu.adapter, gpu.software);
     let dir = scratch("gpu");
     std::fs::write(dir.join("p.toml"), PIPELINE).unwrap();
     let built = Built::run(&dir.join("p.toml"), &dir.join("cache"));

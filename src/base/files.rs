@@ -8,43 +8,20 @@ use std::collections::BTreeMap;
 pub struct Files(BTreeMap<String, Vec<u8>>);
 
 impl Files {
-    pub fn new() -> Files {
+    pub(crate) fn new() -> Files {
         Files::default()
     }
 
     /// Adds file `name` (replacing one of that name).
-    pub fn put(&mut self, name: impl Into<String>, bytes: impl Into<Vec<u8>>) {
+    pub(crate) fn put(&mut self, name: impl Into<String>, bytes: impl Into<Vec<u8>>) {
         self.0.insert(name.into(), bytes.into());
     }
 
-    /// Adds every file of `other`.
-    pub fn extend(&mut self, other: Files) {
-        self.0.extend(other.0);
-    }
-
-    pub fn get(&self, name: &str) -> Option<&[u8]> {
-        self.0.get(name).map(Vec::as_slice)
-    }
-
-    pub fn names(&self) -> impl Iterator<Item = &str> {
-        self.0.keys().map(String::as_str)
-    }
-
     /// The files in name order.
-    pub fn iter(&self) -> impl Iterator<Item = (&str, &[u8])> {
+    pub(crate) fn iter(&self) -> impl Iterator<Item = (&str, &[u8])> {
         self.0.iter().map(|(n, b)| (n.as_str(), b.as_slice()))
     }
 
-    pub fn len(&self) -> usize {
-        self.0.len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.0.is_empty()
-    }
-}
-
-impl Files {
     /// Writes every file under `dir` (parent folders created), for tests and tools that want the
     /// files on disk.
     pub fn write_to(&self, dir: &std::path::Path) -> std::io::Result<()> {

@@ -7,7 +7,7 @@
 
 /// A xorshift64 generator.
 #[derive(Clone, Debug)]
-pub struct Rng(pub u64);
+pub struct Rng(pub(crate) u64);
 
 impl Rng {
     /// A generator for `(seed, stream)`, mixed by splitmix64 so nearby inputs give unrelated
@@ -21,7 +21,7 @@ impl Rng {
     }
 
     /// Uniform in [0, 1).
-    pub fn next_f64(&mut self) -> f64 {
+    pub(crate) fn next_f64(&mut self) -> f64 {
         self.0 ^= self.0 << 13;
         self.0 ^= self.0 >> 7;
         self.0 ^= self.0 << 17;

@@ -22,7 +22,7 @@ use std::time::Instant;
 
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
-pub enum BenchError {
+pub(crate) enum BenchError {
     #[error(transparent)]
     Plan(#[from] crate::plan::PlanError),
     #[error(transparent)]
@@ -33,9 +33,9 @@ pub enum BenchError {
 
 /// Mean and standard deviation.
 #[derive(Clone, Debug, Default, Serialize, PartialEq)]
-pub struct Stat {
-    pub mean: f64,
-    pub std: f64,
+pub(crate) struct Stat {
+    pub(crate) mean: f64,
+    pub(crate) std: f64,
 }
 
 impl Stat {
@@ -51,22 +51,22 @@ impl Stat {
 
 /// One scene's line.
 #[derive(Clone, Debug, Serialize)]
-pub struct SceneResult {
-    pub scene: String,
-    pub tasks: usize,
-    pub attempted: usize,
-    pub valid: usize,
-    pub seconds: f64,
-    pub valid_per_second: f64,
-    pub valid_per_hour: f64,
-    pub success_ratio: f64,
-    pub base_effort_m: Stat,
-    pub arm_effort_rad: Stat,
-    pub ik_seeds: usize,
-    pub ik_valid: usize,
-    pub ik_solutions_per_second: f64,
+pub(crate) struct SceneResult {
+    pub(crate) scene: String,
+    pub(crate) tasks: usize,
+    pub(crate) attempted: usize,
+    pub(crate) valid: usize,
+    pub(crate) seconds: f64,
+    pub(crate) valid_per_second: f64,
+    pub(crate) valid_per_hour: f64,
+    pub(crate) success_ratio: f64,
+    pub(crate) base_effort_m: Stat,
+    pub(crate) arm_effort_rad: Stat,
+    pub(crate) ik_seeds: usize,
+    pub(crate) ik_valid: usize,
+    pub(crate) ik_solutions_per_second: f64,
     /// The process's peak resident set size after this scene, bytes.
-    pub peak_rss_bytes: u64,
+    pub(crate) peak_rss_bytes: u64,
 }
 
 impl SceneResult {
@@ -105,17 +105,17 @@ impl SceneResult {
 
 /// The whole benchmark.
 #[derive(Clone, Debug, Serialize)]
-pub struct BenchReport {
-    pub pipeline: String,
-    pub backend: String,
-    pub jobs: usize,
-    pub setup_seconds: f64,
-    pub scenes: Vec<SceneResult>,
-    pub overall: SceneResult,
+pub(crate) struct BenchReport {
+    pub(crate) pipeline: String,
+    pub(crate) backend: String,
+    pub(crate) jobs: usize,
+    pub(crate) setup_seconds: f64,
+    pub(crate) scenes: Vec<SceneResult>,
+    pub(crate) overall: SceneResult,
 }
 
 /// Peak resident set size of this process (bytes; 0 where /proc is absent).
-pub fn peak_rss_bytes() -> u64 {
+pub(crate) fn peak_rss_bytes() -> u64 {
     let Ok(s) = std::fs::read_to_string("/proc/self/status") else { return 0 };
     s.lines()
         .find_map(|l| l.strip_prefix("VmHWM:"))
@@ -146,7 +146,7 @@ impl Stage for Refused {
 
 /// Runs the benchmark of `spec` on `cache` with `jobs` threads; `backend` names the planner's
 /// backend in the report (`registry` holds it).
-pub fn run(
+pub(crate) fn run(
     spec: &Spec,
     registry: &Registry,
     backend: &str,
@@ -247,7 +247,7 @@ pub fn run(
 }
 
 /// The report as a table for a terminal.
-pub fn table(r: &BenchReport) -> String {
+pub(crate) fn table(r: &BenchReport) -> String {
     let mut s = format!(
         "{} on {} thread(s), backend {}; setup (objects, AKRs, spheres) {:.1} s, not counted\n\n",
         r.pipeline, r.jobs, r.backend, r.setup_seconds
@@ -286,7 +286,7 @@ pub(super) fn command(
     use anyhow::Context as _;
     use std::process::ExitCode;
     let (spec, _) = load(pipeline)?;
-    let (registry, backend) = registry_for(&cli, Some(&spec))?;
+    let (registry, backend) = registry_for(cli, Some(&spec))?;
     // A fresh cache unless one is named, so nothing is a cache hit.
     let scratch = std::env::temp_dir().join(format!("automoma-bench-{}", std::process::id()));
     let dir = cli.cache.clone().unwrap_or_else(|| scratch.clone());

@@ -16,7 +16,7 @@ pub(super) fn threads(jobs: Option<usize>) -> usize {
 
 pub(super) fn run(cli: &Cli, pipeline: &Path, jobs: Option<usize>, report: Option<&Path>) -> anyhow::Result<ExitCode> {
     let (spec, graph) = load(pipeline)?;
-    let (registry, _) = registry_for(&cli, Some(&spec))?;
+    let (registry, _) = registry_for(cli, Some(&spec))?;
     let cache = open_cache(&cache_dir(&cli.cache, Some(&spec)), Access::Build)?;
     let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
     let progress = Progress::new(cli.quiet);
@@ -41,7 +41,7 @@ pub(super) fn run(cli: &Cli, pipeline: &Path, jobs: Option<usize>, report: Optio
 
 pub(super) fn release(cli: &Cli, pipeline: &Path, out: &Path, jobs: Option<usize>) -> anyhow::Result<ExitCode> {
     let (spec, graph) = load(pipeline)?;
-    let (registry, _) = registry_for(&cli, Some(&spec))?;
+    let (registry, _) = registry_for(cli, Some(&spec))?;
     let cache = open_cache(&cache_dir(&cli.cache, Some(&spec)), Access::Build)?;
     let tmp = release::staging(out).map_err(|e| BadInput(e.to_string()))?;
     let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));

@@ -10,7 +10,7 @@ use std::process::ExitCode;
 
 pub(super) fn status(cli: &Cli, pipeline: &Path, json: bool) -> anyhow::Result<ExitCode> {
     let (spec, graph) = load(pipeline)?;
-    let (registry, _) = registry_for(&cli, Some(&spec))?;
+    let (registry, _) = registry_for(cli, Some(&spec))?;
     let cache = open_cache(&cache_dir(&cli.cache, Some(&spec)), Access::ReadOnly)?;
     let lines = exec::status(&graph, &registry, &cache);
     if json {
@@ -58,7 +58,7 @@ pub(super) fn status(cli: &Cli, pipeline: &Path, json: bool) -> anyhow::Result<E
 
 pub(super) fn explain(cli: &Cli, pipeline: &Path, artefact: Option<&str>) -> anyhow::Result<ExitCode> {
     let (spec, graph) = load(pipeline)?;
-    let (registry, _) = registry_for(&cli, Some(&spec))?;
+    let (registry, _) = registry_for(cli, Some(&spec))?;
     if let Some(id) = artefact
         && graph.find(id).is_none()
     {
@@ -108,7 +108,7 @@ pub(super) fn gc(cli: &Cli, keep_pipelines: &[PathBuf], max_size: Option<u64>) -
     let mut keep = HashSet::new();
     for p in keep_pipelines {
         let (spec, graph) = load(p)?;
-        let (registry, _) = registry_for(&cli, Some(&spec))?;
+        let (registry, _) = registry_for(cli, Some(&spec))?;
         let d = cache_dir(&cli.cache, Some(&spec));
         match &dir {
             None => dir = Some(d.clone()),

@@ -40,13 +40,13 @@ pub enum Status {
 /// One artefact's line in the report.
 #[derive(Clone, Debug, Serialize)]
 pub struct ArtefactReport {
-    pub stage: &'static str,
+    pub(crate) stage: &'static str,
     pub id: String,
     /// The key (written as hex); absent when it could not be computed (an input failed).
     pub key: Option<Digest>,
     pub status: Status,
     /// Seconds spent building (0 for cached).
-    pub seconds: f64,
+    pub(crate) seconds: f64,
     /// Why it was built.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,
@@ -68,11 +68,11 @@ pub struct Report {
     pub artefacts: Vec<ArtefactReport>,
     pub summary: Summary,
     /// Files written to the pipeline's output directory.
-    pub exported: Vec<String>,
+    pub(crate) exported: Vec<String>,
     /// Counts that stages tally ([`crate::engine::stage::Stage::tally`]), by section, e.g.
     /// `"trajectories": {"attempted": N, "valid": N, "rejected": {"reason": N}}`.
     #[serde(flatten)]
-    pub tallies: std::collections::BTreeMap<String, serde_json::Value>,
+    pub(crate) tallies: std::collections::BTreeMap<String, serde_json::Value>,
 }
 
 impl Report {
@@ -500,7 +500,7 @@ pub enum Plan {
 /// One artefact in a dry run.
 #[derive(Clone, Debug, Serialize)]
 pub struct PlanLine {
-    pub stage: String,
+    pub(crate) stage: String,
     pub id: String,
     /// The current key, when every input is known.
     #[serde(skip_serializing_if = "Option::is_none")]

@@ -31,9 +31,9 @@ pub struct Origin {
 #[derive(Clone, Debug)]
 pub struct SourceNode {
     /// Human label: the path relative to the project root or the shared assets root.
-    pub label: String,
+    pub(crate) label: String,
     /// Absolute, canonical path.
-    pub path: PathBuf,
+    pub(crate) path: PathBuf,
 }
 
 /// One stage instance.
@@ -41,13 +41,13 @@ pub struct SourceNode {
 pub struct ArtefactNode {
     /// Stable id, `<stage>/<name...>`.
     pub id: String,
-    pub kind: StageKind,
+    pub(crate) kind: StageKind,
     /// Canonical parameters (part of the key).
-    pub params: Params,
+    pub(crate) params: Params,
     /// Ordered inputs: (role, node).
-    pub inputs: Vec<(&'static str, NodeIndex)>,
+    pub(crate) inputs: Vec<(&'static str, NodeIndex)>,
     /// Whether the executor copies this artefact's files to the pipeline's output directory.
-    pub export: bool,
+    pub(crate) export: bool,
     pub origin: Option<Origin>,
 }
 
@@ -59,7 +59,7 @@ pub enum Node {
 
 impl Node {
     /// The id of an artefact or the label of a source.
-    pub fn name(&self) -> &str {
+    pub(crate) fn name(&self) -> &str {
         match self {
             Node::Source(s) => &s.label,
             Node::Artefact(a) => &a.id,
@@ -69,7 +69,7 @@ impl Node {
 
 /// A reference to an input, resolved when the graph is built.
 #[derive(Clone, Debug, PartialEq, Eq, Hash)]
-pub enum InputRef {
+pub(crate) enum InputRef {
     /// An artefact by id.
     Artefact(String),
     /// A source file registered with [`GraphBuilder::source`].
@@ -78,7 +78,7 @@ pub enum InputRef {
 
 /// A registered source file.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub struct SourceId(usize);
+pub(crate) struct SourceId(usize);
 
 /// Why a graph could not be built.
 #[derive(Debug, thiserror::Error)]
@@ -107,7 +107,7 @@ struct Pending {
 
 /// Collects declarations in any order and checks them into a [`Graph`].
 #[derive(Default)]
-pub struct GraphBuilder {
+pub(crate) struct GraphBuilder {
     pending: Vec<Pending>,
     by_id: HashMap<String, usize>,
     sources: Vec<SourceNode>,
@@ -115,12 +115,12 @@ pub struct GraphBuilder {
 }
 
 impl GraphBuilder {
-    pub fn new() -> GraphBuilder {
+    pub(crate) fn new() -> GraphBuilder {
         GraphBuilder::default()
     }
 
     /// Registers a source file (once per path) and returns a reference to it.
-    pub fn source(&mut self, label: &str, path: &std::path::Path) -> InputRef {
+    pub(crate) fn source(&mut self, label: &str, path: &std::path::Path) -> InputRef {
         if let Some(&i) = self.source_by_path.get(path) {
             return InputRef::Source(SourceId(i));
         }
@@ -131,7 +131,7 @@ impl GraphBuilder {
     }
 
     /// The label of a source reference or the id of an artefact reference.
-    pub fn label<'s>(&'s self, r: &'s InputRef) -> &'s str {
+    pub(crate) fn label<'s>(&'s self, r: &'s InputRef) -> &'s str {
         match r {
             InputRef::Source(SourceId(i)) => &self.sources[*i].label,
             InputRef::Artefact(id) => id,
@@ -140,20 +140,20 @@ impl GraphBuilder {
 
     /// Whether an artefact with this id was already declared.
     /// The file of a source reference (`None` for an artefact).
-    pub fn source_path<'s>(&'s self, r: &'s InputRef) -> Option<&'s std::path::Path> {
+    pub(crate) fn source_path<'s>(&'s self, r: &'s InputRef) -> Option<&'s std::path::Path> {
         match r {
             InputRef::Source(SourceId(i)) => Some(&self.sources[*i].path),
             InputRef::Artefact(_) => None,
         }
     }
 
-    pub fn contains(&self, id: &str) -> bool {
+    pub(crate) fn contains(&self, id: &str) -> bool {
         self.by_id.contains_key(id)
     }
 
     /// Declares an artefact. Declaring the same id again is allowed only with identical
     /// parameters and inputs (the expansion dedupes shared artefacts this way).
-    pub fn artefact(
+    pub(crate) fn artefact(
         &mut self,
         id: String,
         kind: StageKind,
@@ -175,7 +175,7 @@ impl GraphBuilder {
     }
 
     /// Resolves references, adds edges, and checks for dangling inputs and cycles.
-    pub fn build(self) -> Result<Graph, GraphError> {
+    pub(crate) fn build(self) -> Result<Graph, GraphError> {
         let GraphBuilder { pending, by_id, sources, .. } = self;
         let mut g: DiGraph<Node, ()> = DiGraph::with_capacity(pending.len() + sources.len(), pending.len() * 4);
         // Artefacts first, in declaration order, then sources, so indices are stable.
@@ -273,7 +273,7 @@ fn topo_order(g: &DiGraph<Node, ()>) -> Result<Vec<NodeIndex>, Vec<NodeIndex>> {
 
 /// A checked, acyclic artefact graph.
 pub struct Graph {
-    pub g: DiGraph<Node, ()>,
+    pub(crate) g: DiGraph<Node, ()>,
     by_id: HashMap<String, NodeIndex>,
     topo: Vec<NodeIndex>,
 }
@@ -288,16 +288,12 @@ impl Graph {
     }
 
     /// Every node, inputs before consumers.
-    pub fn topo(&self) -> &[NodeIndex] {
+    pub(crate) fn topo(&self) -> &[NodeIndex] {
         &self.topo
     }
 
     pub fn artefact_count(&self) -> usize {
         self.by_id.len()
-    }
-
-    pub fn source_count(&self) -> usize {
-        self.g.node_count() - self.by_id.len()
     }
 
     /// Consumers of node `i`.
@@ -306,7 +302,7 @@ impl Graph {
     }
 
     /// Graphviz text.
-    pub fn to_dot(&self) -> String {
+    pub(crate) fn to_dot(&self) -> String {
         let mut s = String::from("digraph automoma {\n  rankdir=LR;\n  node [fontname=\"monospace\"];\n");
         for &i in &self.topo {
             let (shape, label) = match &self.g[i] {
@@ -323,7 +319,7 @@ impl Graph {
     }
 
     /// One line per artefact with its inputs, in build order.
-    pub fn to_text(&self) -> String {
+    pub(crate) fn to_text(&self) -> String {
         let mut s = String::new();
         for &i in &self.topo {
             if let Node::Artefact(a) = &self.g[i] {

@@ -27,7 +27,7 @@ use std::sync::Arc;
 /// assert_eq!(d.short().len(), 12);
 /// ```
 #[derive(Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
-pub struct Digest(pub [u8; 32]);
+pub struct Digest(pub(crate) [u8; 32]);
 
 impl Digest {
     /// Digest of a byte slice.
@@ -41,12 +41,12 @@ impl Digest {
     }
 
     /// Parses the 64-character hexadecimal form.
-    pub fn from_hex(s: &str) -> Option<Digest> {
+    pub(crate) fn from_hex(s: &str) -> Option<Digest> {
         blake3::Hash::from_hex(s).ok().map(|h| Digest(*h.as_bytes()))
     }
 
     /// The first 12 hex characters, for people.
-    pub fn short(&self) -> String {
+    pub(crate) fn short(&self) -> String {
         self.to_hex()[..12].to_string()
     }
 }
@@ -86,29 +86,21 @@ impl<'de> Deserialize<'de> for Digest {
 /// instances (one `Arc`, not one copy per artefact). It means, hashes and compares exactly as the
 /// single JSON object `{ ...own, "settings": settings }`.
 #[derive(Clone, Debug, PartialEq)]
-pub struct Params {
+pub(crate) struct Params {
     own: Map<String, Value>,
     settings: Option<Arc<Value>>,
 }
 
 impl Params {
     /// `own` must be a JSON object without a `settings` key.
-    pub fn new(own: Value, settings: Option<Arc<Value>>) -> Params {
+    pub(crate) fn new(own: Value, settings: Option<Arc<Value>>) -> Params {
         let Value::Object(own) = own else { panic!("parameters are a JSON object") };
         assert!(!own.contains_key("settings") || settings.is_none(), "`settings` is given twice");
         Params { own, settings }
     }
 
-    /// One parameter (`settings` names the shared table).
-    pub fn get(&self, name: &str) -> Option<&Value> {
-        match (name, &self.settings) {
-            ("settings", Some(s)) => Some(s),
-            _ => self.own.get(name),
-        }
-    }
-
     /// The parameters as one JSON object.
-    pub fn to_value(&self) -> Value {
+    pub(crate) fn to_value(&self) -> Value {
         let mut m = self.own.clone();
         if let Some(s) = &self.settings {
             m.insert("settings".into(), (**s).clone());
@@ -142,21 +134,21 @@ impl Params {
 /// One input of an artefact as it enters the key: a label people understand (the source path
 /// relative to the project, or the upstream artefact id) and the content digest.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub struct KeyInput {
-    pub label: String,
-    pub digest: Digest,
+pub(crate) struct KeyInput {
+    pub(crate) label: String,
+    pub(crate) digest: Digest,
 }
 
 /// Everything an artefact key is computed from, kept beside the key so a rebuild can be explained.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct KeyParts {
-    pub stage: String,
-    pub version: u32,
-    pub params: serde_json::Value,
-    pub inputs: Vec<KeyInput>,
+pub(crate) struct KeyParts {
+    pub(crate) stage: String,
+    pub(crate) version: u32,
+    pub(crate) params: serde_json::Value,
+    pub(crate) inputs: Vec<KeyInput>,
     /// Present only for stages whose bytes depend on the compute backend.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub backend: Option<String>,
+    pub(crate) backend: Option<String>,
 }
 
 const KEY_DOMAIN: &[u8] = b"automoma-artefact-key-v1";
@@ -176,7 +168,7 @@ impl KeyParts {
     /// assert_ne!(parts(1.0).key(), parts(0.8).key());
     /// assert_eq!(parts(0.8).diff(&parts(1.0)), ["params.scale changed 1.0 -> 0.8"]);
     /// ```
-    pub fn key(&self) -> Digest {
+    pub(crate) fn key(&self) -> Digest {
         let mut buf = Vec::with_capacity(256);
         encode_value(&mut buf, &self.params);
         key_from_encoded(
@@ -190,7 +182,7 @@ impl KeyParts {
 
     /// Why `self` (now) differs from `before` (the last build of the same artefact id), as plain
     /// sentences, most fundamental first. Empty when the parts are equal.
-    pub fn diff(&self, before: &KeyParts) -> Vec<String> {
+    pub(crate) fn diff(&self, before: &KeyParts) -> Vec<String> {
         let mut out = Vec::new();
         if self.stage != before.stage {
             out.push(format!("stage changed {} -> {}", before.stage, self.stage));
@@ -225,7 +217,7 @@ impl KeyParts {
 /// The artefact key from borrowed parts: blake3 over a length-prefixed encoding of the stage
 /// name, version, parameters (a structural encoding: type tags, sorted keys, floats by bit
 /// pattern), each input's label and digest, and the backend fingerprint.
-pub fn key_of<'a>(
+pub(crate) fn key_of<'a>(
     stage: &str,
     version: u32,
     params: &Params,
@@ -325,7 +317,7 @@ fn put(h: &mut blake3::Hasher, bytes: &[u8]) {
 }
 
 /// Canonical JSON text of a value: sorted keys (serde_json's `Map` is ordered), no whitespace.
-pub fn canonical_json(v: &serde_json::Value) -> String {
+pub(crate) fn canonical_json(v: &serde_json::Value) -> String {
     serde_json::to_string(v).expect("a serde_json::Value always serialises")
 }
 

@@ -5,5 +5,5 @@ pub mod cache;
 pub mod exec;
 pub mod graph;
 pub mod key;
-pub mod progress;
+pub(crate) mod progress;
 pub mod stage;

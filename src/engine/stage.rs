@@ -28,7 +28,7 @@ pub struct StageKind(&'static str);
 
 impl StageKind {
     /// A kind named `name`: lower-case letters, digits and `_` (checked when registered).
-    pub const fn new(name: &'static str) -> StageKind {
+    pub(crate) const fn new(name: &'static str) -> StageKind {
         StageKind(name)
     }
 
@@ -66,7 +66,7 @@ pub enum StageError {
 }
 
 impl StageError {
-    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> StageError {
+    pub(crate) fn io(path: impl Into<PathBuf>, source: std::io::Error) -> StageError {
         StageError::Io { path: path.into(), source }
     }
 }
@@ -88,7 +88,7 @@ pub struct InputArtefact {
 
 impl InputArtefact {
     /// The path of the file `name` of this input.
-    pub fn file(&self, name: &str) -> Result<&Path, StageError> {
+    pub(crate) fn file(&self, name: &str) -> Result<&Path, StageError> {
         self.files
             .iter()
             .find(|(n, _)| n == name)
@@ -97,7 +97,7 @@ impl InputArtefact {
     }
 
     /// Whether this input has a file `name`.
-    pub fn has(&self, name: &str) -> bool {
+    pub(crate) fn has(&self, name: &str) -> bool {
         self.files.iter().any(|(n, _)| n == name)
     }
 
@@ -117,12 +117,12 @@ pub struct Job<'a> {
 
 impl Job<'_> {
     /// Inputs with the given role, in declared order.
-    pub fn inputs_with_role<'s>(&'s self, role: &'s str) -> impl Iterator<Item = &'s InputArtefact> + 's {
+    pub(crate) fn inputs_with_role<'s>(&'s self, role: &'s str) -> impl Iterator<Item = &'s InputArtefact> + 's {
         self.inputs.iter().filter(move |i| i.role == role)
     }
 
     /// A required parameter, deserialised.
-    pub fn param<T: serde::de::DeserializeOwned>(&self, name: &str) -> Result<T, StageError> {
+    pub(crate) fn param<T: serde::de::DeserializeOwned>(&self, name: &str) -> Result<T, StageError> {
         let v =
             self.params.get(name).ok_or_else(|| StageError::Param { name: name.into(), message: "missing".into() })?;
         serde_json::from_value(v.clone()).map_err(|e| StageError::Param { name: name.into(), message: e.to_string() })
@@ -130,7 +130,7 @@ impl Job<'_> {
 
     /// As [`Job::param`] for a parameter that may be absent (None); present but malformed is
     /// still an error.
-    pub fn param_opt<T: serde::de::DeserializeOwned>(&self, name: &str) -> Result<Option<T>, StageError> {
+    pub(crate) fn param_opt<T: serde::de::DeserializeOwned>(&self, name: &str) -> Result<Option<T>, StageError> {
         match self.params.get(name) {
             None => Ok(None),
             Some(_) => self.param(name).map(Some),
@@ -154,7 +154,7 @@ impl OutputDir {
     }
 
     /// Path for output file `name` (a relative path; parent folders are created).
-    pub fn path(&self, name: &str) -> Result<PathBuf, StageError> {
+    pub(crate) fn path(&self, name: &str) -> Result<PathBuf, StageError> {
         check_output_name(name)?;
         let p = self.root.join(name);
         if let Some(parent) = p.parent() {
@@ -171,7 +171,7 @@ impl OutputDir {
 }
 
 /// Output names are relative, `/`-separated and never climb out of the output directory.
-pub fn check_output_name(name: &str) -> Result<(), StageError> {
+pub(crate) fn check_output_name(name: &str) -> Result<(), StageError> {
     let bad = name.is_empty()
         || name.starts_with('/')
         || name.contains('\\')
@@ -202,10 +202,10 @@ pub trait Stage: Send + Sync {
 }
 
 /// See [`Stage::tally`].
-pub const TALLY_FILE: &str = "tally.json";
+pub(crate) const TALLY_FILE: &str = "tally.json";
 
 /// Adds the numbers of `b` into `a`, recursively through objects (other values: `b` wins).
-pub fn add_counts(a: &mut serde_json::Value, b: &serde_json::Value) {
+pub(crate) fn add_counts(a: &mut serde_json::Value, b: &serde_json::Value) {
     use serde_json::Value;
     match (a, b) {
         (Value::Object(x), Value::Object(y)) => {
@@ -257,7 +257,7 @@ impl Registry {
         self
     }
 
-    pub fn get(&self, kind: StageKind) -> Option<&Arc<dyn Stage>> {
+    pub(crate) fn get(&self, kind: StageKind) -> Option<&Arc<dyn Stage>> {
         self.stages.get(&kind)
     }
 

@@ -31,13 +31,13 @@ use nalgebra::{Isometry3, Point3, Vector3};
 /// joint (what Jacobian rows need).
 #[derive(Clone, Debug, Default)]
 pub struct Posed {
-    pub poses: Vec<Isometry3<f64>>,
+    pub(crate) poses: Vec<Isometry3<f64>>,
     /// World centres of the body's spheres and of each link's bounding sphere.
     pub centres: Vec<Vector3<f64>>,
-    pub bounds: Vec<Vector3<f64>>,
+    pub(crate) bounds: Vec<Vector3<f64>>,
     /// World axis and anchor of every movable joint of the chain (`crate::planning::problem`).
-    pub axis: Vec<Vector3<f64>>,
-    pub anchor: Vec<Vector3<f64>>,
+    pub(crate) axis: Vec<Vector3<f64>>,
+    pub(crate) anchor: Vec<Vector3<f64>>,
 }
 
 /// Slack (m) on the gripper's clearance to the field: a parallel gripper works in contact with
@@ -51,45 +51,45 @@ pub const CARRIED_TOLERANCE_M: f64 = 0.005;
 /// Slack (m) on a carried object's clearance to the field in flight: the default 1 cm margin
 /// plus [`CARRIED_TOLERANCE_M`], so under the default margin the object's *mesh* may touch a
 /// solid (its spheres sink by at most the tolerance they stand out by) and never enter one.
-pub const CARRIED_SLACK_M: f64 = 0.01 + CARRIED_TOLERANCE_M;
+pub(crate) const CARRIED_SLACK_M: f64 = 0.01 + CARRIED_TOLERANCE_M;
 /// Slack (m) on a carried object's clearance while it rests on, lifts off or is set down on its
 /// support: [`CARRIED_SLACK_M`] plus the field's error at a surface (up to about one voxel of
 /// the default 2 cm field; 1.3 cm was seen at a counter top).
-pub const RESTING_SLACK_M: f64 = CARRIED_SLACK_M + 0.02;
+pub(crate) const RESTING_SLACK_M: f64 = CARRIED_SLACK_M + 0.02;
 
 /// One sphere, centre in its link's frame.
 #[derive(Clone, Copy, Debug)]
-pub struct Sphere {
-    pub centre: Vector3<f64>,
-    pub radius: f64,
+pub(crate) struct Sphere {
+    pub(crate) centre: Vector3<f64>,
+    pub(crate) radius: f64,
 }
 
 /// Smallest clearances of one configuration, metres.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Clearance {
+pub(crate) struct Clearance {
     /// To the field and the floor.
-    pub world: f64,
+    pub(crate) world: f64,
     /// Between sphere pairs (self-collision and robot-object).
-    pub pairs: f64,
+    pub(crate) pairs: f64,
     /// Whether a robot sphere is outside the field's box (where the field knows nothing).
-    pub outside: bool,
+    pub(crate) outside: bool,
 }
 
 impl Clearance {
     /// Clear by `margin` of the world, not overlapping itself, inside the field.
-    pub fn ok(&self, margin: f64) -> bool {
+    pub(crate) fn ok(&self, margin: f64) -> bool {
         self.world >= margin && self.pairs >= 0.0 && !self.outside
     }
 }
 
 /// A contact candidate: a clearance and where it acts.
 #[derive(Clone, Copy, Debug)]
-pub struct Contact {
-    pub clearance: f64,
+pub(crate) struct Contact {
+    pub(crate) clearance: f64,
     /// Link `a`, the world point on it (the sphere centre) and d(clearance)/d(point).
-    pub a: (usize, Vector3<f64>, Vector3<f64>),
+    pub(crate) a: (usize, Vector3<f64>, Vector3<f64>),
     /// For sphere pairs, the same for the second link.
-    pub b: Option<(usize, Vector3<f64>, Vector3<f64>)>,
+    pub(crate) b: Option<(usize, Vector3<f64>, Vector3<f64>)>,
 }
 
 #[derive(Clone, Debug, Default)]
@@ -115,24 +115,24 @@ pub struct Body {
 
 /// One link of [`Body::tables`]: first sphere, sphere count, world flag, bound centre, bound
 /// radius, slack.
-pub type LinkRow = (usize, usize, u32, Vector3<f64>, f64, f64);
+pub(crate) type LinkRow = (usize, usize, u32, Vector3<f64>, f64, f64);
 
 /// [`Body::tables`].
-pub struct BodyTables {
-    pub links: Vec<LinkRow>,
-    pub spheres: Vec<[f64; 4]>,
-    pub pairs: Vec<(usize, usize)>,
+pub(crate) struct BodyTables {
+    pub(crate) links: Vec<LinkRow>,
+    pub(crate) spheres: Vec<[f64; 4]>,
+    pub(crate) pairs: Vec<(usize, usize)>,
 }
 
 /// The scene as the planner sees it.
 #[derive(Clone, Debug)]
-pub struct World {
-    pub field: std::sync::Arc<Esdf>,
+pub(crate) struct World {
+    pub(crate) field: std::sync::Arc<Esdf>,
 }
 
 impl World {
     /// Whether `p` lies inside the field's box.
-    pub fn contains(&self, p: &Point3<f64>) -> bool {
+    pub(crate) fn contains(&self, p: &Point3<f64>) -> bool {
         let g = &self.field.grid;
         let hi = g.max();
         (0..3).all(|a| p[a] >= g.origin[a] && p[a] <= hi[a])
@@ -140,29 +140,29 @@ impl World {
 }
 
 /// How links are classified when a [`Body`] is built.
-pub struct BodySpec<'a> {
-    pub model: &'a Model,
+pub(crate) struct BodySpec<'a> {
+    pub(crate) model: &'a Model,
     /// Spheres per link index.
-    pub spheres: Vec<(usize, Vec<Sphere>)>,
+    pub(crate) spheres: Vec<(usize, Vec<Sphere>)>,
     /// Robot links (the rest are object links).
-    pub robot: Vec<bool>,
+    pub(crate) robot: Vec<bool>,
     /// Object links the task joint moves.
-    pub moving: Vec<bool>,
+    pub(crate) moving: Vec<bool>,
     /// Object links carried by the grasp (checked against the field and floor too, with
     /// [`RESTING_SLACK_M`]).
-    pub carried: Vec<bool>,
+    pub(crate) carried: Vec<bool>,
     /// Robot links rigid on the mobile base (no arm joint between them and the base).
-    pub base_rigid: Vec<bool>,
+    pub(crate) base_rigid: Vec<bool>,
     /// Robot links rigid with the TCP (the gripper).
-    pub gripper: Vec<bool>,
+    pub(crate) gripper: Vec<bool>,
     /// Robot-robot pairs to check.
-    pub robot_pairs: Vec<(usize, usize)>,
+    pub(crate) robot_pairs: Vec<(usize, usize)>,
     /// For every link, the set of movable joints above it (rigidity test).
-    pub ancestors: Vec<Vec<usize>>,
+    pub(crate) ancestors: Vec<Vec<usize>>,
 }
 
 impl Body {
-    pub fn new(spec: BodySpec<'_>) -> Body {
+    pub(crate) fn new(spec: BodySpec<'_>) -> Body {
         let n = spec.model.links.len();
         let mut links = vec![LinkSet::default(); n];
         for (l, s) in spec.spheres {
@@ -199,7 +199,7 @@ impl Body {
 
     /// The body with its carried links' slack at [`CARRIED_SLACK_M`]: the object off its
     /// support, in flight.
-    pub fn in_flight(&self) -> Body {
+    pub(crate) fn in_flight(&self) -> Body {
         let mut b = self.clone();
         for w in &mut b.world {
             if b.carried.contains(&w.0) {
@@ -212,7 +212,7 @@ impl Body {
     /// The body as flat tables (what the GPU backend uploads): per link `(first sphere, sphere
     /// count, world flag (0 none, 1 field, 2 field and floor), bound centre, bound radius,
     /// slack)`, every sphere `[x, y, z, r]` in its link's frame in link order, and the pairs.
-    pub fn tables(&self) -> BodyTables {
+    pub(crate) fn tables(&self) -> BodyTables {
         let links = self
             .links
             .iter()
@@ -241,7 +241,7 @@ impl Body {
 
     /// Calls `f` for every clearance to the world below `activation` and every sphere-pair gap
     /// below `pair_activation` (metres) at configuration `posed`.
-    pub fn contacts(
+    pub(crate) fn contacts(
         &self,
         posed: &Posed,
         world: &World,
@@ -253,7 +253,7 @@ impl Body {
     }
 
     /// As [`Body::contacts`], with the gradients of world contacts left zero (cheaper).
-    pub fn contacts_value(
+    pub(crate) fn contacts_value(
         &self,
         posed: &Posed,
         world: &World,
@@ -324,7 +324,7 @@ impl Body {
 
     /// World positions of every sphere centre and every link's bound centre at link poses
     /// `poses` (what [`Body::contacts`] reads from a [`Posed`]).
-    pub fn place(
+    pub(crate) fn place(
         &self,
         poses: &[nalgebra::Isometry3<f64>],
         centres: &mut Vec<Vector3<f64>>,
@@ -349,7 +349,7 @@ impl Body {
     }
 
     /// The smallest clearances (metres) at `posed`, looking no further than `horizon`.
-    pub fn clearance(&self, posed: &Posed, world: &World, horizon: f64) -> Clearance {
+    pub(crate) fn clearance(&self, posed: &Posed, world: &World, horizon: f64) -> Clearance {
         let (mut w, mut p) = (horizon, horizon);
         self.contacts_value(posed, world, horizon, horizon, |c| {
             if c.b.is_some() {

@@ -24,7 +24,7 @@ pub struct Grid {
     /// Minimum corner of voxel (0, 0, 0), metres.
     pub origin: Point3<f64>,
     /// Voxel edge, metres.
-    pub voxel: f64,
+    pub(crate) voxel: f64,
     pub dims: [usize; 3],
 }
 
@@ -43,16 +43,16 @@ impl Grid {
         self.len() == 0
     }
 
-    pub fn index(&self, i: usize, j: usize, k: usize) -> usize {
+    pub(crate) fn index(&self, i: usize, j: usize, k: usize) -> usize {
         (k * self.dims[1] + j) * self.dims[0] + i
     }
 
-    pub fn centre(&self, i: usize, j: usize, k: usize) -> Point3<f64> {
+    pub(crate) fn centre(&self, i: usize, j: usize, k: usize) -> Point3<f64> {
         self.origin + Vector3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5) * self.voxel
     }
 
     /// The index along axis `a` of the cell holding coordinate `x`, clamped to the grid.
-    pub fn cell_of(&self, x: f64, a: usize) -> usize {
+    pub(crate) fn cell_of(&self, x: f64, a: usize) -> usize {
         (((x - self.origin[a]) / self.voxel).floor().max(0.0) as usize).min(self.dims[a] - 1)
     }
 
@@ -64,13 +64,13 @@ impl Grid {
 /// A signed distance field.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Esdf {
-    pub grid: Grid,
+    pub(crate) grid: Grid,
     /// Signed distance at each voxel centre, metres.
-    pub dist: Vec<f32>,
+    pub(crate) dist: Vec<f32>,
 }
 
 /// Squared distance from `p` to triangle `abc` (Ericson, Real-Time Collision Detection 5.1.5).
-pub fn point_triangle_dist2(p: &Point3<f64>, a: &Point3<f64>, b: &Point3<f64>, c: &Point3<f64>) -> f64 {
+pub(crate) fn point_triangle_dist2(p: &Point3<f64>, a: &Point3<f64>, b: &Point3<f64>, c: &Point3<f64>) -> f64 {
     let (ab, ac, ap) = (b - a, c - a, p - a);
     let (d1, d2) = (ab.dot(&ap), ac.dot(&ap));
     if d1 <= 0.0 && d2 <= 0.0 {
@@ -158,7 +158,7 @@ fn edt_1d(f: &mut [f32], v: &mut Vec<usize>, z: &mut Vec<f32>, d: &mut Vec<f32>)
 
 impl Esdf {
     /// The values as little-endian `f32`, x fastest (the form `esdf.f32` stores).
-    pub fn to_bytes(&self) -> Vec<u8> {
+    pub(crate) fn to_bytes(&self) -> Vec<u8> {
         self.dist.iter().flat_map(|v| v.to_le_bytes()).collect()
     }
 
@@ -232,7 +232,7 @@ impl Esdf {
     }
 
     /// Signed distance at `p` (the value of [`Esdf::sample`] without the gradient).
-    pub fn value(&self, p: &Point3<f64>) -> f64 {
+    pub(crate) fn value(&self, p: &Point3<f64>) -> f64 {
         let g = &self.grid;
         let mut base = [0usize; 3];
         let mut frac = [0.0f64; 3];
@@ -297,7 +297,8 @@ impl Esdf {
     /// Batched sphere query: for sphere `s` with centre `centres[3s..3s+3]` and radius
     /// `radii[s]`, `out[s]` = signed distance from the sphere's surface to the scene (negative
     /// when it penetrates) and `grad[3s..3s+3]` its gradient with respect to the centre.
-    pub fn spheres(&self, centres: &[f32], radii: &[f32], out: &mut [f32], grad: &mut [f32]) {
+    #[cfg(test)]
+    pub(crate) fn spheres(&self, centres: &[f32], radii: &[f32], out: &mut [f32], grad: &mut [f32]) {
         let n = radii.len();
         assert!(centres.len() == 3 * n && out.len() == n && grad.len() == 3 * n);
         for s in 0..n {
@@ -313,7 +314,8 @@ impl Esdf {
 
 /// Batched sphere-sphere self-collision: for each pair `(a, b)` of `pairs`, the signed gap
 /// `|c_a - c_b| - r_a - r_b` (metres; negative when they overlap).
-pub fn sphere_pair_gaps(centres: &[f32], radii: &[f32], pairs: &[(u32, u32)], out: &mut [f32]) {
+#[cfg(test)]
+pub(crate) fn sphere_pair_gaps(centres: &[f32], radii: &[f32], pairs: &[(u32, u32)], out: &mut [f32]) {
     assert_eq!(out.len(), pairs.len());
     for (o, &(a, b)) in out.iter_mut().zip(pairs) {
         let (a, b) = (a as usize, b as usize);

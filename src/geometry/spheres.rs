@@ -30,13 +30,13 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Debug, PartialEq)]
 pub struct Fit {
     /// Voxel edge of the link's field (finer where the link is thin or the tolerance small).
-    pub voxel_size_m: f64,
+    pub(crate) voxel_size_m: f64,
     /// Inward offset of the surface before fitting (keeps the fit conservative).
-    pub shrink_m: f64,
+    pub(crate) shrink_m: f64,
     /// How far a sphere may stick out of its link's mesh.
-    pub tolerance_m: f64,
+    pub(crate) tolerance_m: f64,
     /// Upper bound on spheres per link.
-    pub max_per_link: u32,
+    pub(crate) max_per_link: u32,
 }
 
 impl Default for Fit {
@@ -47,38 +47,38 @@ impl Default for Fit {
 
 /// Shrunk-surface samples per square metre of a link's surface (at least `MIN_SAMPLES`, at most
 /// `MAX_SAMPLES`): dense enough that covering the samples covers the surface.
-pub const SAMPLES_PER_M2: f64 = 10_000.0;
-pub const MIN_SAMPLES: usize = 2048;
-pub const MAX_SAMPLES: usize = 40_000;
+pub(crate) const SAMPLES_PER_M2: f64 = 10_000.0;
+pub(crate) const MIN_SAMPLES: usize = 2048;
+pub(crate) const MAX_SAMPLES: usize = 40_000;
 /// Fraction of the shrunk surface the chosen spheres must cover before fitting stops.
-pub const COVERAGE_TARGET: f64 = 0.98;
+pub(crate) const COVERAGE_TARGET: f64 = 0.98;
 /// Pairs whose spheres never come closer than this in any sample are dropped, metres.
-pub const NEAR_M: f64 = 0.05;
+pub(crate) const NEAR_M: f64 = 0.05;
 /// Largest grid a link's field may use (voxels); coarser voxels beyond it.
-pub const MAX_LINK_VOXELS: usize = 1 << 21;
+pub(crate) const MAX_LINK_VOXELS: usize = 1 << 21;
 /// Candidate centres considered per link (a deterministic stride over the interior voxels).
-pub const MAX_CANDIDATES: usize = 20_000;
+pub(crate) const MAX_CANDIDATES: usize = 20_000;
 
 /// One sphere: centre in its link's frame and radius, metres.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Sphere {
-    pub centre: [f64; 3],
-    pub radius: f64,
+pub(crate) struct Sphere {
+    pub(crate) centre: [f64; 3],
+    pub(crate) radius: f64,
 }
 
 /// The result of fitting one link.
 #[derive(Clone, Debug, PartialEq)]
 pub struct LinkFit {
-    pub spheres: Vec<Sphere>,
+    pub(crate) spheres: Vec<Sphere>,
     /// Fraction of shrunk-surface samples inside some sphere.
-    pub coverage: f64,
+    pub(crate) coverage: f64,
     /// Voxel edge the link's field used, metres.
-    pub voxel_m: f64,
+    pub(crate) voxel_m: f64,
 }
 
 /// Area-weighted samples on a mesh's surface with their triangle's unit normal (deterministic for
 /// a seed).
-pub fn surface_samples(m: &TriMesh, n: usize, seed: u64) -> Vec<(Point3<f64>, Vector3<f64>)> {
+pub(crate) fn surface_samples(m: &TriMesh, n: usize, seed: u64) -> Vec<(Point3<f64>, Vector3<f64>)> {
     let areas: Vec<f64> = m
         .triangles
         .iter()
@@ -113,7 +113,7 @@ pub fn surface_samples(m: &TriMesh, n: usize, seed: u64) -> Vec<(Point3<f64>, Ve
 
 /// Moves surface samples `depth` inwards. The side is read from the field two voxels away from
 /// the surface (where it is reliable), so the meshes' winding does not matter.
-pub fn shrink_samples(field: &Esdf, samples: &[(Point3<f64>, Vector3<f64>)], depth: f64) -> Vec<Point3<f64>> {
+pub(crate) fn shrink_samples(field: &Esdf, samples: &[(Point3<f64>, Vector3<f64>)], depth: f64) -> Vec<Point3<f64>> {
     let probe = 2.0 * field.grid.voxel;
     samples
         .iter()
@@ -126,7 +126,7 @@ pub fn shrink_samples(field: &Esdf, samples: &[(Point3<f64>, Vector3<f64>)], dep
 
 /// The exact unsigned distance from a point to a mesh's surface, through parry's BVH (`None`
 /// when parry refuses the mesh, e.g. with no triangles left after cleaning).
-pub fn exact_distance(mesh: &TriMesh) -> Option<impl Fn(&Point3<f64>) -> f64> {
+pub(crate) fn exact_distance(mesh: &TriMesh) -> Option<impl Fn(&Point3<f64>) -> f64> {
     use parry3d::query::PointQuery;
     let v: Vec<parry3d::math::Vec3> =
         mesh.vertices.iter().map(|p| parry3d::math::Vec3::new(p.x as f32, p.y as f32, p.z as f32)).collect();
@@ -137,7 +137,7 @@ pub fn exact_distance(mesh: &TriMesh) -> Option<impl Fn(&Point3<f64>) -> f64> {
 }
 
 /// Fits spheres to one closed mesh (in its link's frame).
-pub fn fit_mesh(mesh: &TriMesh, s: &Fit, seed: u64) -> LinkFit {
+pub(crate) fn fit_mesh(mesh: &TriMesh, s: &Fit, seed: u64) -> LinkFit {
     let (lo, hi) = mesh.bounds().expect("a non-empty mesh");
     let ext = hi - lo;
     let thinnest = ext.x.min(ext.y).min(ext.z).max(1e-4);
@@ -257,7 +257,7 @@ pub fn fit_model(m: &Model, s: &Fit, seed: u64) -> Result<Vec<(usize, LinkFit)>,
 }
 
 /// [`fit_model`] with per-link tolerances (metres) replacing `s.tolerance_m` for the links named.
-pub fn fit_model_per_link(
+pub(crate) fn fit_model_per_link(
     m: &Model,
     s: &Fit,
     seed: u64,
@@ -301,7 +301,13 @@ pub fn flatten(fits: &[(usize, LinkFit)]) -> Vec<(usize, [f64; 3], f64)> {
 }
 
 /// The smallest gap between the spheres of links `a` and `b` at link poses `poses`.
-pub fn link_gap(poses: &[nalgebra::Isometry3<f64>], spheres: &[(usize, [f64; 3], f64)], a: usize, b: usize) -> f64 {
+#[cfg(test)]
+pub(crate) fn link_gap(
+    poses: &[nalgebra::Isometry3<f64>],
+    spheres: &[(usize, [f64; 3], f64)],
+    a: usize,
+    b: usize,
+) -> f64 {
     let mut best = f64::INFINITY;
     for (la, ca, ra) in spheres.iter().filter(|s| s.0 == a) {
         let pa = poses[*la] * Point3::from(*ca);
@@ -570,11 +576,11 @@ pub struct LinkSpheres {
     pub link: String,
     /// `[x, y, z, radius]` each.
     pub spheres: Vec<[f64; 4]>,
-    pub coverage: f64,
+    pub(crate) coverage: f64,
 }
 
 /// Seed of the sampling in fitting and pair selection (fixed: a fit is a function of its inputs).
-pub const SEED: u64 = 0x5eed_5bee_2026;
+pub(crate) const SEED: u64 = 0x5eed_5bee_2026;
 
 fn set_of(m: &Model, fits: &[(usize, LinkFit)]) -> Vec<LinkSpheres> {
     fits.iter()
@@ -593,7 +599,7 @@ fn named(m: &Model, pairs: &[(usize, usize)]) -> Vec<(String, String)> {
 /// The sphere set of a robot's planning model: links named in `skip` get no spheres, links in
 /// `tolerance_m` are fitted at their own tolerance; one pair list, selected over `samples`
 /// configurations around `home`.
-pub fn robot_set(
+pub(crate) fn robot_set(
     planned: &Model,
     skip: &[String],
     tolerance_m: &std::collections::BTreeMap<String, f64>,
@@ -615,7 +621,7 @@ pub fn robot_set(
 /// The sphere set of an AKR, one model per grasp: the links (the same in every grasp's model)
 /// are fitted once on the first, those in `tolerance_m` at their own tolerance; pairs are
 /// selected per grasp around `home`.
-pub fn akr_set(
+pub(crate) fn akr_set(
     models: &[Model],
     home: &[f64],
     fit: &Fit,

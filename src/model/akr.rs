@@ -44,7 +44,7 @@ pub enum AkrError {
 }
 
 /// Re-roots `m` at link `tip`: the path from the old root to `tip` is reversed.
-pub fn invert(m: &Model, tip: usize) -> Result<Model, AkrError> {
+pub(crate) fn invert(m: &Model, tip: usize) -> Result<Model, AkrError> {
     let path = m.path_to(tip);
     let on_path: std::collections::HashSet<usize> = path.iter().copied().collect();
     let mut links = m.links.clone();
@@ -141,36 +141,34 @@ pub fn mobile_base(robot: &Model) -> Result<Model, KinematicsError> {
 }
 
 /// Travel limit of the virtual base's prismatic joints, metres (effectively unbounded).
-pub const BASE_TRANSLATION_LIMIT: f64 = 1e3;
+pub(crate) const BASE_TRANSLATION_LIMIT: f64 = 1e3;
 
 /// Which DoFs of an AKR's configuration are which.
 #[derive(Clone, Debug, PartialEq)]
-pub struct Layout {
+pub(crate) struct Layout {
     /// Always 3: x (m), y (m), yaw (rad).
-    pub base: usize,
-    pub arm: usize,
-    pub object: usize,
+    pub(crate) base: usize,
+    pub(crate) arm: usize,
+    pub(crate) object: usize,
 }
 
 /// An assembled AKR.
 #[derive(Clone, Debug)]
 pub struct Akr {
     pub model: Model,
-    pub layout: Layout,
+    pub(crate) layout: Layout,
     /// The robot's tool-centre-point link, the grasped object link and the chain's tip (the
     /// object's ground link), as link indices of `model`.
-    pub tcp: usize,
-    pub handle: usize,
+    pub(crate) tcp: usize,
+    pub(crate) handle: usize,
     pub tip: usize,
-    /// T_tcp^handle, the fixed grasp joint.
-    pub grasp: Isometry3<f64>,
 }
 
 /// Prefix of the object's link and joint names inside an AKR.
-pub const OBJECT_PREFIX: &str = "object/";
+pub(crate) const OBJECT_PREFIX: &str = "object/";
 
 /// Yaw limit of the virtual base, radians (a bounded revolute, as in the AutoMoMa code).
-pub const BASE_YAW_LIMIT: f64 = 2.0 * std::f64::consts::PI;
+pub(crate) const BASE_YAW_LIMIT: f64 = 2.0 * std::f64::consts::PI;
 
 impl Akr {
     /// Assembles robot + grasp + inverted object.
@@ -243,18 +241,19 @@ impl Akr {
         let tcp = model.link(tcp)?;
         let handle = model.link(&format!("{OBJECT_PREFIX}{handle}"))?;
         let tip = model.link(&object.links[object.root].name)?;
-        Ok(Akr { model, layout, tcp, handle, tip, grasp })
+        Ok(Akr { model, layout, tcp, handle, tip })
     }
 
     /// Pose of the chain's tip (the object's ground link) in the world for configuration `x`.
-    pub fn tip_pose(&self, x: &[f64]) -> Result<Isometry3<f64>, KinematicsError> {
+    #[cfg(test)]
+    pub(crate) fn tip_pose(&self, x: &[f64]) -> Result<Isometry3<f64>, KinematicsError> {
         Ok(self.model.fk(x)?[self.tip])
     }
 }
 
 /// The object as an AKR holding `handle` sees it: only the joints on the path from its root to
 /// the handle move; every other joint is frozen at zero.
-pub fn object_chain(full: &Model, handle: &str) -> Result<Model, KinematicsError> {
+pub(crate) fn object_chain(full: &Model, handle: &str) -> Result<Model, KinematicsError> {
     let h = full.link(handle)?;
     let on_path: std::collections::HashSet<String> =
         full.path_to(h).into_iter().map(|j| full.joints[j].name.clone()).collect();
@@ -262,13 +261,13 @@ pub fn object_chain(full: &Model, handle: &str) -> Result<Model, KinematicsError
 }
 
 /// Name of the fixed joint that holds the grasp (TCP to handle) in every AKR.
-pub const GRASP_JOINT: &str = "akr_grasp";
+pub(crate) const GRASP_JOINT: &str = "akr_grasp";
 
 /// The AKR's record beside its URDFs, in an `akr` artefact and in a dataset's assets.
-pub const RECORD: &str = "akr.json";
+pub(crate) const RECORD: &str = "akr.json";
 
 /// The record of the AKR folder `dir`.
-pub fn load_record(dir: &Path) -> Result<AkrRecord, String> {
+pub(crate) fn load_record(dir: &Path) -> Result<AkrRecord, String> {
     let p = dir.join(RECORD);
     let bytes = std::fs::read(&p).map_err(|e| format!("{}: {e}", p.display()))?;
     serde_json::from_slice(&bytes).map_err(|e| format!("{}: {e}", p.display()))
@@ -276,12 +275,12 @@ pub fn load_record(dir: &Path) -> Result<AkrRecord, String> {
 
 /// The file name of grasp `g`'s AKR URDF (`akr_<g>.urdf`), in an `akr` artefact and in a
 /// dataset's assets.
-pub fn urdf_file(g: usize) -> String {
+pub(crate) fn urdf_file(g: usize) -> String {
     format!("akr_{g}.urdf")
 }
 
 /// The AKR models [`urdf_file`] in `dir` of every grasp `g` in `grasps` (each loaded once).
-pub fn load_models(
+pub(crate) fn load_models(
     dir: &Path,
     grasps: impl IntoIterator<Item = usize>,
 ) -> Result<std::collections::BTreeMap<usize, Model>, KinematicsError> {
@@ -322,14 +321,14 @@ pub struct AkrRecord {
 }
 
 /// Velocity limit given to object joints whose URDF has none (rad/s or m/s).
-pub const DEFAULT_OBJECT_VELOCITY: f64 = 1.0;
+pub(crate) const DEFAULT_OBJECT_VELOCITY: f64 = 1.0;
 /// Acceleration limit of object joints (rad/s^2 or m/s^2).
-pub const DEFAULT_OBJECT_ACCELERATION: f64 = 2.0;
+pub(crate) const DEFAULT_OBJECT_ACCELERATION: f64 = 2.0;
 
 impl Akr {
     /// What `akr.json` records of this AKR for `robot` holding `handle` (with no grasps yet:
     /// the caller adds each grasp's pose).
-    pub fn record(&self, robot: &Robot, handle: &str) -> AkrRecord {
+    pub(crate) fn record(&self, robot: &Robot, handle: &str) -> AkrRecord {
         let m = &self.model;
         let mut velocity = robot.velocity.clone();
         let mut acceleration = robot.acceleration.clone();
@@ -490,7 +489,7 @@ mod tests {
                 // ground through the original tree at the same object state.
                 let base = Isometry3::new(Vector3::new(x[0], x[1], 0.0), Vector3::new(0.0, 0.0, x[2]));
                 let tcp_world = base * arm.fk(&x[3..10]).unwrap()[arm.link("panda_hand_tcp").unwrap()];
-                let handle_world = tcp_world * akr.grasp;
+                let handle_world = tcp_world * akr.model.joints[akr.model.joint(GRASP_JOINT).unwrap()].origin;
                 let ground_world = handle_world * obj.fk(&x[10..]).unwrap()[h].inverse();
                 assert!(close(&akr.tip_pose(&x).unwrap(), &ground_world), "{file} {joint} trial {trial}");
             }

@@ -162,21 +162,13 @@ impl<T: Real> BatchFk<T> {
         BatchFk { rows, links: m.links.len(), root: m.root, dof: m.dof(), paths, avx2, avx512 }
     }
 
-    pub fn dof(&self) -> usize {
-        self.dof
-    }
-
-    pub fn links(&self) -> usize {
-        self.links
-    }
-
     /// Blocks needed for `n` configurations.
     pub fn blocks(n: usize) -> usize {
         n.div_ceil(LANES)
     }
 
     /// Length of a blocked configuration buffer for `n` configurations.
-    pub fn q_len(&self, n: usize) -> usize {
+    pub(crate) fn q_len(&self, n: usize) -> usize {
         Self::blocks(n) * self.dof * LANES
     }
 
@@ -203,7 +195,8 @@ impl<T: Real> BatchFk<T> {
 
     /// Value `k` (see the module doc) of link `l`'s pose for configuration `i`.
     #[inline]
-    pub fn pose_value(&self, poses: &[T], i: usize, l: usize, k: usize) -> T {
+    #[cfg(test)]
+    pub(crate) fn pose_value(&self, poses: &[T], i: usize, l: usize, k: usize) -> T {
         let (b, lane) = (i / LANES, i % LANES);
         poses[((b * self.links + l) * 12 + k) * LANES + lane]
     }
@@ -436,7 +429,8 @@ impl<T: Real> BatchFk<T> {
 
     /// World centres of spheres given as (link, centre in the link frame):
     /// `out[((b * spheres + s) * 3 + c) * LANES + lane]`.
-    pub fn sphere_centres(&self, poses: &[T], spheres: &[(usize, [T; 3])], out: &mut [T]) {
+    #[cfg(test)]
+    pub(crate) fn sphere_centres(&self, poses: &[T], spheres: &[(usize, [T; 3])], out: &mut [T]) {
         let nb = poses.len() / (self.links * 12 * LANES);
         assert_eq!(out.len(), nb * spheres.len() * 3 * LANES);
         for b in 0..nb {

@@ -54,7 +54,7 @@ pub enum KinematicsError {
 
 /// How a joint moves.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum JointKind {
+pub(crate) enum JointKind {
     Fixed,
     /// Rotation about the axis within limits.
     Revolute,
@@ -65,10 +65,10 @@ pub enum JointKind {
 }
 
 impl JointKind {
-    pub fn is_movable(self) -> bool {
+    pub(crate) fn is_movable(self) -> bool {
         self != JointKind::Fixed
     }
-    pub fn urdf_name(self) -> &'static str {
+    pub(crate) fn urdf_name(self) -> &'static str {
         match self {
             JointKind::Fixed => "fixed",
             JointKind::Revolute => "revolute",
@@ -91,7 +91,7 @@ pub enum Source {
 
 /// A collision or visual shape in its link's frame.
 #[derive(Clone, Debug, PartialEq)]
-pub enum Shape {
+pub(crate) enum Shape {
     Box {
         size: Vector3<f64>,
     },
@@ -115,17 +115,17 @@ pub enum Shape {
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct Geometry {
-    pub origin: Isometry3<f64>,
-    pub shape: Shape,
+    pub(crate) origin: Isometry3<f64>,
+    pub(crate) shape: Shape,
     /// RGBA colour of a visual, if the URDF gives one.
-    pub rgba: Option<[f64; 4]>,
+    pub(crate) rgba: Option<[f64; 4]>,
 }
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct Link {
     pub name: String,
     /// Index of the joint whose child this link is; `None` for the root.
-    pub parent_joint: Option<usize>,
+    pub(crate) parent_joint: Option<usize>,
     pub visuals: Vec<Geometry>,
     pub collisions: Vec<Geometry>,
 }
@@ -133,22 +133,22 @@ pub struct Link {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Joint {
     pub name: String,
-    pub kind: JointKind,
-    pub parent: usize,
-    pub child: usize,
-    pub origin: Isometry3<f64>,
+    pub(crate) kind: JointKind,
+    pub(crate) parent: usize,
+    pub(crate) child: usize,
+    pub(crate) origin: Isometry3<f64>,
     /// Unit axis in the joint frame (meaningless for fixed joints).
-    pub axis: Unit<Vector3<f64>>,
+    pub(crate) axis: Unit<Vector3<f64>>,
     pub lower: f64,
     pub upper: f64,
     /// Velocity limit, rad/s or m/s (0 when the URDF gives none).
-    pub velocity: f64,
+    pub(crate) velocity: f64,
     pub source: Source,
 }
 
 impl Joint {
     /// The joint's motion for value `v` (rotation about or translation along the axis).
-    pub fn motion(&self, v: f64) -> Isometry3<f64> {
+    pub(crate) fn motion(&self, v: f64) -> Isometry3<f64> {
         match self.kind {
             JointKind::Fixed => Isometry3::identity(),
             JointKind::Revolute | JointKind::Continuous => {
@@ -163,24 +163,24 @@ impl Joint {
 
 /// A joint as declared, before the tree is checked and ordered.
 #[derive(Clone, Debug, PartialEq)]
-pub struct JointSpec {
-    pub name: String,
-    pub kind: JointKind,
-    pub parent: usize,
-    pub child: usize,
-    pub origin: Isometry3<f64>,
-    pub axis: Unit<Vector3<f64>>,
-    pub lower: f64,
-    pub upper: f64,
-    pub velocity: f64,
+pub(crate) struct JointSpec {
+    pub(crate) name: String,
+    pub(crate) kind: JointKind,
+    pub(crate) parent: usize,
+    pub(crate) child: usize,
+    pub(crate) origin: Isometry3<f64>,
+    pub(crate) axis: Unit<Vector3<f64>>,
+    pub(crate) lower: f64,
+    pub(crate) upper: f64,
+    pub(crate) velocity: f64,
     /// (leader joint name, multiplier, offset).
-    pub mimic: Option<(String, f64, f64)>,
+    pub(crate) mimic: Option<(String, f64, f64)>,
 }
 
 /// A kinematic tree.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Model {
-    pub name: String,
+    pub(crate) name: String,
     pub links: Vec<Link>,
     /// Joints in topological order.
     pub joints: Vec<Joint>,
@@ -199,7 +199,7 @@ pub fn pose_from_xyz_rpy(xyz: [f64; 3], rpy: [f64; 3]) -> Isometry3<f64> {
 impl Model {
     /// Builds a model from links and joints in any order: checks the tree, orders the joints
     /// topologically and numbers the active joints in that order.
-    pub fn from_specs(
+    pub(crate) fn from_specs(
         name: String,
         mut links: Vec<Link>,
         specs: Vec<JointSpec>,
@@ -316,7 +316,7 @@ impl Model {
     }
 
     /// Puts the active joints in the given order; every active joint must be named once.
-    pub fn reorder_active(&mut self, order: &[&str]) -> Result<(), KinematicsError> {
+    pub(crate) fn reorder_active(&mut self, order: &[&str]) -> Result<(), KinematicsError> {
         let new: Vec<usize> = order.iter().map(|n| self.joint(n)).collect::<Result<_, _>>()?;
         let mut remap = HashMap::new();
         for (ni, &j) in new.iter().enumerate() {
@@ -345,7 +345,7 @@ impl Model {
     }
 
     /// The value joint `j` takes in configuration `q`.
-    pub fn joint_value(&self, j: usize, q: &[f64]) -> f64 {
+    pub(crate) fn joint_value(&self, j: usize, q: &[f64]) -> f64 {
         match self.joints[j].source {
             Source::None => 0.0,
             Source::Active(i) => q[i],
@@ -425,7 +425,7 @@ impl Model {
 
 /// Roll, pitch, yaw (URDF convention: R = Rz(yaw) Ry(pitch) Rx(roll)) of a rotation, accurate
 /// near pitch = +-pi/2 too (atan2 throughout, no asin).
-pub fn rpy_of(q: &UnitQuaternion<f64>) -> [f64; 3] {
+pub(crate) fn rpy_of(q: &UnitQuaternion<f64>) -> [f64; 3] {
     let m = q.to_rotation_matrix();
     let m = m.matrix();
     let c = m[(0, 0)].hypot(m[(1, 0)]);
@@ -439,7 +439,7 @@ pub fn rpy_of(q: &UnitQuaternion<f64>) -> [f64; 3] {
 }
 
 /// The joint declarations of a model (mimic leaders by name), for editing and rebuilding.
-pub fn specs_of(m: &Model) -> Vec<JointSpec> {
+pub(crate) fn specs_of(m: &Model) -> Vec<JointSpec> {
     m.joints
         .iter()
         .map(|j| JointSpec {
@@ -498,18 +498,18 @@ pub(crate) mod testing {
     use std::path::{Path, PathBuf};
 
     /// A file under `../shared/assets`.
-    pub fn shared(rel: &str) -> PathBuf {
+    pub(crate) fn shared(rel: &str) -> PathBuf {
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/assets").join(rel)
     }
 
     /// Uniform in [0, 1), from a 64-bit LCG (reproducible, no dependency).
-    pub fn lcg(seed: &mut u64) -> f64 {
+    pub(crate) fn lcg(seed: &mut u64) -> f64 {
         *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
         ((*seed >> 11) as f64) / ((1u64 << 53) as f64)
     }
 
     /// A configuration within the joint limits ([-3, 3] for unbounded joints).
-    pub fn random_q(m: &Model, seed: &mut u64) -> Vec<f64> {
+    pub(crate) fn random_q(m: &Model, seed: &mut u64) -> Vec<f64> {
         m.active
             .iter()
             .map(|&j| {

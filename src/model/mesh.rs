@@ -27,7 +27,7 @@ pub enum MeshError {
 }
 
 /// Diffuse colour, RGBA in [0, 1].
-pub type Rgba = [f32; 4];
+pub(crate) type Rgba = [f32; 4];
 
 pub const DEFAULT_RGBA: Rgba = [0.7, 0.7, 0.7, 1.0];
 
@@ -36,12 +36,12 @@ pub struct TriMesh {
     pub vertices: Vec<Point3<f64>>,
     pub triangles: Vec<[u32; 3]>,
     /// Material index of each triangle.
-    pub material: Vec<u32>,
-    pub materials: Vec<Rgba>,
+    pub(crate) material: Vec<u32>,
+    pub(crate) materials: Vec<Rgba>,
 }
 
 impl TriMesh {
-    pub fn is_empty(&self) -> bool {
+    pub(crate) fn is_empty(&self) -> bool {
         self.triangles.is_empty()
     }
 
@@ -115,7 +115,7 @@ impl TriMesh {
     }
 
     /// A cylinder along z, centred at the origin, with `segments` sides.
-    pub fn cylinder(radius: f64, length: f64, segments: u32, rgba: Rgba) -> TriMesh {
+    pub(crate) fn cylinder(radius: f64, length: f64, segments: u32, rgba: Rgba) -> TriMesh {
         let n = segments.max(3);
         let mut m = TriMesh { materials: vec![rgba], ..TriMesh::default() };
         for z in [-length / 2.0, length / 2.0] {
@@ -179,14 +179,14 @@ impl TriMesh {
     }
 
     /// Scales every vertex uniformly about the origin.
-    pub fn scale(&mut self, s: f64) {
+    pub(crate) fn scale(&mut self, s: f64) {
         for v in &mut self.vertices {
             v.coords *= s;
         }
     }
 
     /// Appends `other`, merging identical materials.
-    pub fn append(&mut self, other: &TriMesh) {
+    pub(crate) fn append(&mut self, other: &TriMesh) {
         let base = self.vertices.len() as u32;
         self.vertices.extend_from_slice(&other.vertices);
         let remap: Vec<u32> = other.materials.iter().map(|&c| self.material_index(c)).collect();
@@ -239,7 +239,7 @@ impl TriMesh {
     }
 
     /// Binary STL (little-endian, 50 bytes per triangle, facet normals from the winding).
-    pub fn to_stl(&self) -> Vec<u8> {
+    pub(crate) fn to_stl(&self) -> Vec<u8> {
         let mut out = Vec::with_capacity(84 + 50 * self.triangles.len());
         let mut header = [0u8; 80];
         header[..8].copy_from_slice(b"automoma");
@@ -262,7 +262,7 @@ impl TriMesh {
     }
 
     /// Surface area, square metres.
-    pub fn area(&self) -> f64 {
+    pub(crate) fn area(&self) -> f64 {
         self.triangles.iter().map(|t| self.triangle(t).2).sum()
     }
 
@@ -272,21 +272,10 @@ impl TriMesh {
         (Point3::from((a.coords + b.coords + c.coords) / 3.0), n, n.norm() / 2.0)
     }
 
-    /// Area-weighted centroid of the surface (`None` when the area is zero).
-    pub fn surface_centroid(&self) -> Option<Point3<f64>> {
-        let (mut sum, mut area) = (Vector3::zeros(), 0.0);
-        for t in &self.triangles {
-            let (c, _, a) = self.triangle(t);
-            sum += c.coords * a;
-            area += a;
-        }
-        (area > 0.0).then(|| Point3::from(sum / area))
-    }
-
     /// The mesh split into connected pieces (triangles joined through shared vertex positions,
     /// compared to a micrometre), in order of first triangle. Real collision meshes are often
     /// several closed shells that overlap; each piece is then one solid.
-    pub fn shells(&self) -> Vec<TriMesh> {
+    pub(crate) fn shells(&self) -> Vec<TriMesh> {
         let key = |p: &Point3<f64>| [p.x, p.y, p.z].map(|x| (x * 1e6).round() as i64);
         let mut id_of = std::collections::HashMap::new();
         let vid: Vec<usize> = self
@@ -336,7 +325,7 @@ impl TriMesh {
     }
 
     /// OBJ text (and the MTL text it references as `mtl_name`, if it has materials).
-    pub fn write_obj(&self, mtl_name: &str) -> (String, String) {
+    pub(crate) fn write_obj(&self, mtl_name: &str) -> (String, String) {
         let mut obj = String::with_capacity(self.vertices.len() * 40 + self.triangles.len() * 20);
         let mut mtl = String::new();
         let _ = writeln!(

@@ -6,6 +6,6 @@ pub mod fk;
 pub mod kinematics;
 pub mod mesh;
 pub mod object;
-pub mod poses;
+pub(crate) mod poses;
 pub mod robot;
-pub mod urdf;
+pub(crate) mod urdf;

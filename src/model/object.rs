@@ -17,7 +17,7 @@ use nalgebra::{Isometry3, Vector3};
 use std::path::{Path, PathBuf};
 
 /// Segments used to tessellate cylinders and spheres.
-pub const PRIMITIVE_SEGMENTS: u32 = 24;
+pub(crate) const PRIMITIVE_SEGMENTS: u32 = 24;
 
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
@@ -33,9 +33,9 @@ pub enum ObjectError {
 /// A scaled object: the model (meshes referenced by relative paths) and one merged mesh per link.
 #[derive(Clone, Debug)]
 pub struct Scaled {
-    pub model: Model,
+    pub(crate) model: Model,
     /// Merged visual and collision meshes per link (`None` where the link has none).
-    pub meshes: Vec<(Option<TriMesh>, Option<TriMesh>)>,
+    pub(crate) meshes: Vec<(Option<TriMesh>, Option<TriMesh>)>,
 }
 
 /// The mesh of one URDF geometry, in its link's frame.
@@ -81,11 +81,6 @@ pub fn merge(link: &str, geoms: &[Geometry]) -> Result<Option<TriMesh>, ObjectEr
         }
     }
     Ok(out)
-}
-
-/// A pose in an object's frame after the object is scaled by `s`.
-pub fn scale_pose(p: &Isometry3<f64>, s: f64) -> Isometry3<f64> {
-    Isometry3::from_parts((p.translation.vector * s).into(), p.rotation)
 }
 
 fn file_stem(i: usize, link: &str) -> String {
@@ -134,17 +129,17 @@ pub fn scale(m: &Model, s: f64) -> Result<Scaled, ObjectError> {
 
 /// The files of an object folder: what `generate_object` and `scale_object` write and every
 /// stage that reads an object finds.
-pub mod files {
+pub(crate) mod files {
     /// The object's URDF; its meshes are under `meshes/`.
-    pub const URDF: &str = "object.urdf";
+    pub(crate) const URDF: &str = "object.urdf";
     /// A generated object's record: generator, resolved parameters, handles and their joints.
-    pub const RECORD: &str = "object.json";
+    pub(crate) const RECORD: &str = "object.json";
     /// A rigid object's grasps: TCP poses `[x, y, z, qw, qx, qy, qz]` in its frame.
-    pub const GRASPS: &str = "grasps.json";
+    pub(crate) const GRASPS: &str = "grasps.json";
     /// A rigid object's stable resting poses.
-    pub const STABLE: &str = "stable.json";
+    pub(crate) const STABLE: &str = "stable.json";
     /// Provenance of generated content.
-    pub const SOURCE: &str = "SOURCE.txt";
+    pub(crate) const SOURCE: &str = "SOURCE.txt";
 }
 
 impl Scaled {
@@ -166,7 +161,7 @@ impl Scaled {
 
 /// Adds `mesh` as `meshes/<stem>.obj` with its materials in `meshes/<stem>.mtl`: the one OBJ
 /// writer of every object and kitchen.
-pub fn put_mesh(out: &mut Files, stem: &str, mesh: &TriMesh) {
+pub(crate) fn put_mesh(out: &mut Files, stem: &str, mesh: &TriMesh) {
     let (obj, mtl) = mesh.write_obj(&format!("{stem}.mtl"));
     out.put(format!("meshes/{stem}.obj"), obj);
     out.put(format!("meshes/{stem}.mtl"), mtl);

@@ -13,7 +13,7 @@ use nalgebra::Isometry3;
 /// set per sample: the held grasp's while attached, and while released the one that keeps the
 /// handle where the last held sample left it (the object stays put while the robot moves), or
 /// before the first grasp where that grasp takes it.
-pub fn trajectory_poses(
+pub(crate) fn trajectory_poses(
     models: &std::collections::BTreeMap<usize, Model>,
     grasps: &[Option<usize>],
     positions: &[Vec<f64>],
@@ -68,23 +68,23 @@ pub fn trajectory_poses(
 
 /// The name in a sequence of an AKR's object link or joint `akr_name` (`object/<x>`) whose
 /// object is `object`: `<object>/<x>`.
-pub fn sequence_name(object: &str, akr_name: &str) -> String {
+pub(crate) fn sequence_name(object: &str, akr_name: &str) -> String {
     format!("{object}/{}", akr_name.strip_prefix(OBJECT_PREFIX).unwrap_or(akr_name))
 }
 
 /// One link of a sequence's episode: its name (the robot's links as the AKRs name them, an
 /// object's links `<object>/<link>`), the step whose AKR poses it and its index there.
 #[derive(Clone, Debug, PartialEq)]
-pub struct SequenceLink {
-    pub name: String,
-    pub step: usize,
-    pub link: usize,
+pub(crate) struct SequenceLink {
+    pub(crate) name: String,
+    pub(crate) step: usize,
+    pub(crate) link: usize,
 }
 
 /// The links of a sequence's episodes: the robot's (as the first step's AKR names them, none
 /// of them with a `/`), then each step's object links as `<object>/<link>`. `steps` as in
 /// [`sequence_poses`].
-pub fn sequence_links(
+pub(crate) fn sequence_links(
     steps: &[(&std::collections::BTreeMap<usize, Model>, &str)],
 ) -> Result<Vec<SequenceLink>, String> {
     let mut links = Vec::new();
@@ -113,7 +113,7 @@ pub fn sequence_links(
 }
 
 /// A sequence episode's links and, per sample, their world poses (in the links' order).
-pub type SequencePoses = (Vec<SequenceLink>, Vec<Vec<Isometry3<f64>>>);
+pub(crate) type SequencePoses = (Vec<SequenceLink>, Vec<Vec<Isometry3<f64>>>);
 
 /// World poses of every link of a sequence's episode (crate::planning::sequence), per sample. `steps[k]`:
 /// step `k`'s AKR models by grasp (those its samples hold) and its object's name; `step_of`,
@@ -121,7 +121,7 @@ pub type SequencePoses = (Vec<SequenceLink>, Vec<Vec<Isometry3<f64>>>);
 /// AKR states. Each step's AKR poses its object over the whole episode ([`trajectory_poses`]:
 /// standing before the step's first grasp, where its last left it after); the robot's links
 /// come from the sample's own step.
-pub fn sequence_poses(
+pub(crate) fn sequence_poses(
     steps: &[(&std::collections::BTreeMap<usize, Model>, &str)],
     step_of: &[usize],
     held: &[Option<usize>],

@@ -27,7 +27,7 @@
 //! velocity_scale = 1.0                # multiplies the URDF velocity limits
 //! home = [0.0, 0.0]                   # rest configuration of the planned joints (default: mid-range)
 //! [spheres]
-//! source = "fitted"                   # or "given" with file = "spheres.toml"
+//! source = "fitted"                   # the only source: spheres are fitted to the collision meshes
 //! skip_links = ["link0_sc"]           # links given no spheres (e.g. coarse self-collision hulls)
 //! tolerance_m = { finger = 0.01 }     # per link: how far its spheres may stick out (metres),
 //!                                     #   replacing the pipeline's [spheres] tolerance_m
@@ -86,7 +86,7 @@ struct RawArm {
 }
 
 /// The link added for a TCP given by `tcp_xyz` / `tcp_rpy`.
-pub const TCP_LINK: &str = "automoma_tcp";
+pub(crate) const TCP_LINK: &str = "automoma_tcp";
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -130,19 +130,10 @@ struct RawSpheres {
     tolerance_m: BTreeMap<String, f64>,
 }
 
-/// Where a robot's collision spheres come from.
-#[derive(Clone, Debug, PartialEq)]
-pub enum SphereSource {
-    /// Fitted from the collision meshes by the `spheres` stage.
-    Fitted,
-    /// Given in a file (absolute path).
-    Given(PathBuf),
-}
-
 /// A loaded robot.
 #[derive(Clone, Debug)]
 pub struct Robot {
-    pub name: String,
+    pub(crate) name: String,
     /// The whole robot with every joint movable, as its URDFs describe it.
     pub full: Model,
     /// The robot with only the planned joints active (others frozen at `fixed`), in planning
@@ -150,26 +141,21 @@ pub struct Robot {
     pub planned: Model,
     pub tcp_link: String,
     /// Per-DoF weights: 3 base values, then one per planned joint.
-    pub weights: Vec<f64>,
+    pub(crate) weights: Vec<f64>,
     /// Velocity limits per DoF (base: m/s, m/s, rad/s; joints from the URDF times the scale).
-    pub velocity: Vec<f64>,
+    pub(crate) velocity: Vec<f64>,
     /// Acceleration limits per DoF.
-    pub acceleration: Vec<f64>,
-    /// Values of the held joints.
-    pub fixed: BTreeMap<String, f64>,
+    pub(crate) acceleration: Vec<f64>,
     /// Rest configuration of the planned joints (without the virtual base).
     pub home: Vec<f64>,
-    pub spheres: SphereSource,
     /// Links of `planned` that get no collision spheres.
-    pub sphere_skip: Vec<String>,
+    pub(crate) sphere_skip: Vec<String>,
     /// Per-link sphere fit tolerances, metres (thin links such as fingers).
-    pub sphere_tolerance: BTreeMap<String, f64>,
-    /// Every file the description read (for provenance).
-    pub files: Vec<PathBuf>,
+    pub(crate) sphere_tolerance: BTreeMap<String, f64>,
 }
 
 /// Default acceleration limit of planned joints when the description gives none (rad/s^2).
-pub const DEFAULT_JOINT_ACCELERATION: f64 = 5.0;
+pub(crate) const DEFAULT_JOINT_ACCELERATION: f64 = 5.0;
 
 impl Robot {
     pub fn load(file: &Path) -> Result<Robot, RobotError> {
@@ -181,15 +167,9 @@ impl Robot {
             return Err(schema(format!("format: expected 1, found {}", raw.format)));
         }
         let dir = file.parent().unwrap_or(Path::new("."));
-        let mut files = vec![file.to_path_buf()];
         let full = match (&raw.urdf, &raw.base, &raw.arm) {
-            (Some(u), None, None) => {
-                files.push(dir.join(u));
-                Model::from_urdf_file(&dir.join(u))?
-            }
+            (Some(u), None, None) => Model::from_urdf_file(&dir.join(u))?,
             (None, Some(b), Some(a)) => {
-                files.push(dir.join(&b.urdf));
-                files.push(dir.join(&a.urdf));
                 let base = Model::from_urdf_file(&dir.join(&b.urdf))?;
                 let arm = Model::from_urdf_file(&dir.join(&a.urdf))?;
                 mount(&base, &arm, &a.mount_link, pose_from_xyz_rpy(a.mount_xyz, a.mount_rpy), &raw.name)
@@ -238,18 +218,13 @@ impl Robot {
             return Err(schema("planning.velocity_scale: expected a positive number".into()));
         }
         let (velocity, acceleration) = limits(p, &full).map_err(schema)?;
-        let spheres = match (raw.spheres.source.as_deref(), &raw.spheres.file) {
-            (None | Some("fitted"), None) => SphereSource::Fitted,
-            (Some("given"), Some(f)) => {
-                files.push(dir.join(f));
-                SphereSource::Given(dir.join(f))
-            }
-            (s, f) => {
-                return Err(schema(format!(
-                    "spheres: expected source = \"fitted\", or source = \"given\" with a file; found source {s:?}, file {f:?}"
-                )));
-            }
-        };
+        // Spheres are fitted by the `spheres` stage; a description cannot give its own.
+        if !matches!(raw.spheres.source.as_deref(), None | Some("fitted")) || raw.spheres.file.is_some() {
+            return Err(schema(format!(
+                "spheres: expected source = \"fitted\" (or no source) and no file; found source {:?}, file {:?}",
+                raw.spheres.source, raw.spheres.file
+            )));
+        }
         for l in &raw.spheres.skip_links {
             if planned.link(l).is_err() {
                 return Err(schema(format!("spheres.skip_links: no link `{l}` in the planning model")));
@@ -280,17 +255,15 @@ impl Robot {
             weights,
             velocity,
             acceleration,
-            fixed: p.fixed.clone(),
             home,
-            spheres,
             sphere_skip: raw.spheres.skip_links.clone(),
             sphere_tolerance: raw.spheres.tolerance_m.clone(),
-            files,
         })
     }
 
     /// Number of planned DoFs including the virtual base.
-    pub fn dof(&self) -> usize {
+    #[cfg(test)]
+    pub(crate) fn dof(&self) -> usize {
         3 + self.planned.dof()
     }
 }
@@ -347,7 +320,7 @@ fn limits(p: &RawPlanning, full: &Model) -> Result<(Vec<f64>, Vec<f64>), String>
 }
 
 /// Fixes `arm`'s root to `base`'s link `mount_link` at `mount`.
-pub fn mount(
+pub(crate) fn mount(
     base: &Model,
     arm: &Model,
     mount_link: &str,

@@ -18,7 +18,7 @@ impl Model {
     }
 
     /// Parses URDF text as if read from `file`.
-    pub fn from_urdf_str(text: &str, file: &Path) -> Result<Model, KinematicsError> {
+    pub(crate) fn from_urdf_str(text: &str, file: &Path) -> Result<Model, KinematicsError> {
         // A joint type urdf-rs does not know is a parse error (it names the file); a type it
         // knows but we do not support (planar, floating, spherical) is named below.
         let robot = urdf_rs::read_from_string(text)
@@ -240,13 +240,13 @@ impl Model {
 /// URDFs that carry their meshes: every mesh a written model uses is copied once into
 /// `meshes/<nnnn>_<file>` (with the material libraries an OBJ names), and the URDF points there.
 #[derive(Default)]
-pub struct SelfContained {
+pub(crate) struct SelfContained {
     names: HashMap<PathBuf, String>,
 }
 
 impl SelfContained {
     /// `m` as URDF text whose meshes are in `files` (copied on first use).
-    pub fn urdf(&mut self, m: &Model, files: &mut Files) -> Result<String, KinematicsError> {
+    pub(crate) fn urdf(&mut self, m: &Model, files: &mut Files) -> Result<String, KinematicsError> {
         for l in &m.links {
             for geom in l.visuals.iter().chain(&l.collisions) {
                 if let Shape::Mesh { path, .. } = &geom.shape

@@ -43,7 +43,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::Arc;
 
-pub const EPISODE_COLUMNS: &[Column] = &[
+pub(crate) const EPISODE_COLUMNS: &[Column] = &[
     ("episode_index", "int64", "", "episode id, 0-based, dataset order"),
     ("task", "string", "", "task name in the pipeline"),
     ("task_id", "string", "", "full task id: <name>/<robot>/<object>/<scene>/<goal>"),
@@ -109,7 +109,7 @@ pub const EPISODE_COLUMNS: &[Column] = &[
     ("lineage_digest", "string", "", "blake3 content digest of that artefact"),
 ];
 
-pub const STEP_COLUMNS: &[Column] = &[
+pub(crate) const STEP_COLUMNS: &[Column] = &[
     ("episode_index", "int64", "", "episode id (episodes.parquet)"),
     ("frame_index", "int64", "", "sample index within the episode, from 0"),
     ("timestamp_s", "float64", "s", "frame_index * dt_s"),
@@ -138,7 +138,7 @@ pub const STEP_COLUMNS: &[Column] = &[
 ];
 
 /// Names of the post-processing checks a valid trajectory passed (crate::planning::trajopt::check).
-pub const CHECKS: [&str; 6] = [
+pub(crate) const CHECKS: [&str; 6] = [
     "joint_limits",
     "tip_deviation",
     "collision",
@@ -161,7 +161,7 @@ fn asset_paths(t: &TaskParam, grasp: usize) -> [String; 4] {
 
 /// Where a source file goes in the dataset: project files under `assets/project/`, shared
 /// ones under `assets/shared/`, so relative references between them (`../../shared/...`) hold.
-pub fn source_dest(label: &str) -> String {
+pub(crate) fn source_dest(label: &str) -> String {
     match label.strip_prefix("shared/") {
         Some(rest) => format!("assets/shared/{rest}"),
         None => format!("assets/project/{label}"),
@@ -377,32 +377,32 @@ const ROWS_PER_BATCH: usize = 8 * 1024;
 /// `dataset.json`.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct Card {
-    pub format: String,
-    pub version: u32,
-    pub pipeline: String,
-    pub seed: u64,
-    pub fps: f64,
+    pub(crate) format: String,
+    pub(crate) version: u32,
+    pub(crate) pipeline: String,
+    pub(crate) seed: u64,
+    pub(crate) fps: f64,
     pub episodes: u64,
     pub steps: u64,
-    pub robots: Vec<String>,
-    pub objects: Vec<String>,
-    pub scenes: Vec<String>,
+    pub(crate) robots: Vec<String>,
+    pub(crate) objects: Vec<String>,
+    pub(crate) scenes: Vec<String>,
     /// Start/goal pairs the planner tried, those that gave valid trajectories, and the
     /// rejections by reason, over all tasks.
-    pub validity: serde_json::Value,
-    pub groups: Vec<Group>,
-    pub pose_convention: String,
-    pub columns: serde_json::Value,
+    pub(crate) validity: serde_json::Value,
+    pub(crate) groups: Vec<Group>,
+    pub(crate) pose_convention: String,
+    pub(crate) columns: serde_json::Value,
     pub files: BTreeMap<String, Vec<FileEntry>>,
-    pub tasks: Vec<serde_json::Value>,
+    pub(crate) tasks: Vec<serde_json::Value>,
 }
 
-pub const CARD_FILE: &str = "dataset.json";
-pub const CARD_FORMAT: &str = "automoma-dataset";
+pub(crate) const CARD_FILE: &str = "dataset.json";
+pub(crate) const CARD_FORMAT: &str = "automoma-dataset";
 
 /// Writes the Parquet tables into `root`: `episodes.parquet`, `steps/<group>/` (parts closed
 /// once past `target_bytes`) and `renders/`. Returns the files written, by kind.
-pub fn write_tables(
+pub(crate) fn write_tables(
     c: &Collected,
     root: &Path,
     target_bytes: u64,
@@ -450,13 +450,13 @@ pub fn write_tables(
 }
 
 /// The counts of one task's planning: pairs attempted, valid, rejected by reason.
-pub fn validity_of(t: &TaskData) -> serde_json::Value {
+pub(crate) fn validity_of(t: &TaskData) -> serde_json::Value {
     serde_json::json!({ "attempted": t.set.attempted, "valid": t.set.valid, "rejected": t.set.rejected })
 }
 
 /// Writes the card, `dataset.json`, listing `files` (every file the dataset holds, by kind) and
 /// `validity` (every task's [`validity_of`] summed).
-pub fn write_card(
+pub(crate) fn write_card(
     c: &Collected,
     root: &Path,
     files: BTreeMap<String, Vec<FileEntry>>,
@@ -503,7 +503,7 @@ pub fn write_card(
 }
 
 /// Dataset path of a task's `render.json`.
-pub fn render_info_path(task_id: &str) -> String {
+pub(crate) fn render_info_path(task_id: &str) -> String {
     let clean: String =
         task_id.chars().map(|c| if c.is_ascii_alphanumeric() || "-.".contains(c) { c } else { '_' }).collect();
     format!("renders/info/{clean}.json")
@@ -511,7 +511,7 @@ pub fn render_info_path(task_id: &str) -> String {
 
 /// Columns of `renders/<group>/part-NNNNN.parquet`: the render stage's, with `episode_index`
 /// in place of the task-local `trajectory`.
-pub fn render_columns() -> Vec<Column> {
+pub(crate) fn render_columns() -> Vec<Column> {
     let mut v = vec![("episode_index", "int64", "", "episode id (episodes.parquet)")];
     v.extend(crate::outputs::render::rig::RENDER_COLUMNS.iter().filter(|c| c.0 != "trajectory").copied());
     v
@@ -569,7 +569,8 @@ fn write_renders(
     Ok(())
 }
 
-pub const POSE_CONVENTION: &str = "[x, y, z, qw, qx, qy, qz] in the world frame; metres; unit quaternion, scalar first";
+pub(crate) const POSE_CONVENTION: &str =
+    "[x, y, z, qw, qx, qy, qz] in the world frame; metres; unit quaternion, scalar first";
 
 /// Reads a dataset's card.
 pub fn read_card(dir: &Path) -> Result<Card, DatasetError> {

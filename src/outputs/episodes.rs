@@ -20,54 +20,54 @@ use std::path::PathBuf;
 
 /// Text of a [`TaskParam`]: borrowed from the pipeline where the plan writes it, owned where
 /// the dataset stage reads it back.
-pub type Text<'a> = Cow<'a, str>;
+pub(crate) type Text<'a> = Cow<'a, str>;
 
 /// One task as the plan describes it to the dataset stage (the stage's `tasks` parameter):
 /// what the task is, and the artefacts and sources its episodes come from.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct TaskParam<'a> {
-    pub id: Text<'a>,
-    pub name: Text<'a>,
-    pub kind: Text<'a>,
-    pub robot: Text<'a>,
-    pub object: Text<'a>,
-    pub scene: Text<'a>,
-    pub joint: Text<'a>,
-    pub handle: Text<'a>,
-    pub start: f64,
-    pub goal: f64,
+    pub(crate) id: Text<'a>,
+    pub(crate) name: Text<'a>,
+    pub(crate) kind: Text<'a>,
+    pub(crate) robot: Text<'a>,
+    pub(crate) object: Text<'a>,
+    pub(crate) scene: Text<'a>,
+    pub(crate) joint: Text<'a>,
+    pub(crate) handle: Text<'a>,
+    pub(crate) start: f64,
+    pub(crate) goal: f64,
     /// `pick_place`: the target surface (name or prefix) as the pipeline gives it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub to: Option<Text<'a>>,
-    pub trajectories: Text<'a>,
-    pub render: Option<Text<'a>>,
-    pub akr: Text<'a>,
-    pub esdf: Text<'a>,
-    pub scaled_object: Text<'a>,
-    pub robot_file: Text<'a>,
+    pub(crate) to: Option<Text<'a>>,
+    pub(crate) trajectories: Text<'a>,
+    pub(crate) render: Option<Text<'a>>,
+    pub(crate) akr: Text<'a>,
+    pub(crate) esdf: Text<'a>,
+    pub(crate) scaled_object: Text<'a>,
+    pub(crate) robot_file: Text<'a>,
     /// A source label, or the id of a `generate_scene` artefact when `scene_generated`.
-    pub scene_file: Text<'a>,
+    pub(crate) scene_file: Text<'a>,
     #[serde(default)]
-    pub scene_generated: bool,
+    pub(crate) scene_generated: bool,
     /// A sequence's steps, in order (empty for other tasks).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub steps: Vec<StepParam<'a>>,
+    pub(crate) steps: Vec<StepParam<'a>>,
 }
 
 /// One step of a sequence as the plan describes it.
 #[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct StepParam<'a> {
-    pub kind: Text<'a>,
-    pub object: Text<'a>,
-    pub joint: Text<'a>,
-    pub handle: Text<'a>,
-    pub start: f64,
-    pub goal: f64,
+pub(crate) struct StepParam<'a> {
+    pub(crate) kind: Text<'a>,
+    pub(crate) object: Text<'a>,
+    pub(crate) joint: Text<'a>,
+    pub(crate) handle: Text<'a>,
+    pub(crate) start: f64,
+    pub(crate) goal: f64,
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub to: Option<Text<'a>>,
-    pub akr: Text<'a>,
-    pub esdf: Text<'a>,
-    pub scaled_object: Text<'a>,
+    pub(crate) to: Option<Text<'a>>,
+    pub(crate) akr: Text<'a>,
+    pub(crate) esdf: Text<'a>,
+    pub(crate) scaled_object: Text<'a>,
 }
 
 /// A task of one object as a sentence.
@@ -81,7 +81,7 @@ fn sentence(kind: &str, object: &str, joint: &str, handle: &str, start: f64, goa
 impl TaskParam<'_> {
     /// The task as a sentence, which is what LeRobot calls a task; a sequence's steps joined by
     /// ", then ".
-    pub fn instruction(&self) -> String {
+    pub(crate) fn instruction(&self) -> String {
         if !self.steps.is_empty() {
             return self
                 .steps
@@ -96,12 +96,12 @@ impl TaskParam<'_> {
 
 /// One step of a sequence task, read.
 pub struct StepData {
-    pub record: AkrRecord,
-    pub akr_dir: PathBuf,
+    pub(crate) record: AkrRecord,
+    pub(crate) akr_dir: PathBuf,
     /// Per grasp the step uses, its AKR model.
-    pub models: BTreeMap<usize, Model>,
-    pub placement: [f64; 7],
-    pub goal_placement: [f64; 7],
+    pub(crate) models: BTreeMap<usize, Model>,
+    pub(crate) placement: [f64; 7],
+    pub(crate) goal_placement: [f64; 7],
 }
 
 /// What one task contributes: its description, its AKR and its trajectories.
@@ -127,16 +127,16 @@ pub struct TaskData {
 
 /// A task's `render` artefact, read.
 pub struct Renders {
-    pub rows: Vec<RecordBatch>,
-    pub record: crate::outputs::render::rig::RenderRecord,
-    pub record_bytes: Vec<u8>,
+    pub(crate) rows: Vec<RecordBatch>,
+    pub(crate) record: crate::outputs::render::rig::RenderRecord,
+    pub(crate) record_bytes: Vec<u8>,
     /// `(trajectory, frame_index, camera)` to `(batch, row)` in `rows`, built once on reading.
-    pub shots: std::collections::HashMap<(i32, i64, String), (usize, usize)>,
+    pub(crate) shots: std::collections::HashMap<(i32, i64, String), (usize, usize)>,
 }
 
 impl Renders {
     /// A task's renders from its `render.parquet` rows and its `render.json` (parsed and as bytes).
-    pub fn new(
+    pub(crate) fn new(
         rows: Vec<RecordBatch>,
         record: crate::outputs::render::rig::RenderRecord,
         record_bytes: Vec<u8>,
@@ -147,7 +147,7 @@ impl Renders {
     }
 
     /// `(trajectory, frame_index, camera, batch, row)` of every rendered image, in file order.
-    pub fn index(&self) -> Vec<(i32, i64, String, usize, usize)> {
+    pub(crate) fn index(&self) -> Vec<(i32, i64, String, usize, usize)> {
         let mut out = Vec::new();
         for (bi, b) in self.rows.iter().enumerate() {
             let tr = b
@@ -201,7 +201,7 @@ pub struct Collected {
 }
 
 impl Collected {
-    pub fn trajectory(&self, e: &Episode) -> &Trajectory {
+    pub(crate) fn trajectory(&self, e: &Episode) -> &Trajectory {
         &self.tasks[e.task].set.trajectories[e.trajectory]
     }
 
@@ -234,13 +234,13 @@ impl Collected {
     }
 
     /// A dataset of pipeline `pipeline` (seed `seed`) at `fps`, with no tasks yet.
-    pub fn new(pipeline: String, seed: u64, fps: f64) -> Collected {
+    pub(crate) fn new(pipeline: String, seed: u64, fps: f64) -> Collected {
         Collected { pipeline, seed, fps, tasks: Vec::new(), groups: Vec::new(), episodes: Vec::new() }
     }
 
     /// Adds a task (or a sequence, when `t.steps` is not empty) and derives its episodes: one per
     /// trajectory, with the TCP's and the tip's world pose at every sample.
-    pub fn add(&mut self, t: TaskData) -> Result<(), DatasetError> {
+    pub(crate) fn add(&mut self, t: TaskData) -> Result<(), DatasetError> {
         let id = t.param.trajectories.clone();
         let failed = |e: &dyn std::fmt::Display| DatasetError::Input { what: id.to_string(), message: e.to_string() };
         self.check_fps(&id, &t.set)?;
@@ -316,7 +316,7 @@ impl Collected {
 
     /// Names the groups: a robot's name, or `<robot>-<n>dof` for a robot that appears with
     /// several state sizes. Call once every task is added.
-    pub fn name_groups(&mut self) {
+    pub(crate) fn name_groups(&mut self) {
         for i in 0..self.groups.len() {
             let shared = self.groups.iter().filter(|g| g.robot == self.groups[i].robot).count() > 1;
             self.groups[i].name = if shared {
@@ -329,7 +329,7 @@ impl Collected {
 }
 
 /// Every link of a sequence's episode posed per sample ([`crate::model::poses::sequence_poses`]).
-pub fn sequence_poses(
+pub(crate) fn sequence_poses(
     steps: &[StepData],
     params: &[StepParam<'_>],
     layouts: &[StepLayout],
@@ -339,6 +339,9 @@ pub fn sequence_poses(
 }
 
 /// Each step's AKR models and object name, as [`crate::model::poses::sequence_poses`] takes them.
-pub fn by_step<'a>(steps: &'a [StepData], params: &'a [StepParam<'_>]) -> Vec<(&'a BTreeMap<usize, Model>, &'a str)> {
+pub(crate) fn by_step<'a>(
+    steps: &'a [StepData],
+    params: &'a [StepParam<'_>],
+) -> Vec<(&'a BTreeMap<usize, Model>, &'a str)> {
     steps.iter().zip(params).map(|(s, p)| (&s.models, &*p.object)).collect()
 }

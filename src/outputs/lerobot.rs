@@ -26,15 +26,15 @@ use serde_json::{Value, json};
 use std::path::Path;
 use std::sync::Arc;
 
-pub const CODEBASE_VERSION: &str = "v3.0";
+pub(crate) const CODEBASE_VERSION: &str = "v3.0";
 /// LeRobot's defaults: files per chunk folder, target data file size.
-pub const CHUNKS_SIZE: usize = 1000;
-pub const DATA_FILES_SIZE_MB: usize = 100;
+pub(crate) const CHUNKS_SIZE: usize = 1000;
+pub(crate) const DATA_FILES_SIZE_MB: usize = 100;
 
 const POSE_NAMES: [&str; 7] = ["x", "y", "z", "qw", "qx", "qy", "qz"];
 
 /// Writes every group's export; returns the files written, relative to the dataset root.
-pub fn write(c: &Collected, dir: &Path, level: i32) -> Result<Vec<FileEntry>, DatasetError> {
+pub(crate) fn write(c: &Collected, dir: &Path, level: i32) -> Result<Vec<FileEntry>, DatasetError> {
     let mut files = Vec::new();
     for (gi, g) in c.groups.iter().enumerate() {
         let eps: Vec<&Episode> = c.episodes.iter().filter(|e| e.group == gi).collect();
@@ -397,7 +397,7 @@ fn data_path(file_no: usize) -> String {
 
 /// LeRobot's per-feature statistics over rows of equal length: min, max, mean, std
 /// (population), count and the 1/10/50/90/99 % quantiles (linear between order statistics).
-pub fn stats(rows: &[Vec<f64>]) -> Value {
+pub(crate) fn stats(rows: &[Vec<f64>]) -> Value {
     let d = rows.first().map_or(0, Vec::len);
     let mut out: Vec<(&str, Vec<f64>)> = ["min", "max", "mean", "std", "q01", "q10", "q50", "q90", "q99"]
         .iter()

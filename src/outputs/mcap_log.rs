@@ -38,172 +38,172 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 /// The fixed frame everything hangs from (the AKR's root sits on it).
-pub const WORLD: &str = "world";
+pub(crate) const WORLD: &str = "world";
 
 /// Pause between consecutive episodes of one file, seconds.
-pub const EPISODE_GAP_S: f64 = 1.0;
+pub(crate) const EPISODE_GAP_S: f64 = 1.0;
 
 // Foxglove messages (the fields written; numbering as in foxglove/schemas).
 
 #[derive(Clone, PartialEq, Message)]
-pub struct Timestamp {
+pub(crate) struct Timestamp {
     #[prost(int64, tag = "1")]
-    pub seconds: i64,
+    pub(crate) seconds: i64,
     #[prost(int32, tag = "2")]
-    pub nanos: i32,
+    pub(crate) nanos: i32,
 }
 
 #[derive(Clone, PartialEq, Message)]
-pub struct Vector3 {
+pub(crate) struct Vector3 {
     #[prost(double, tag = "1")]
-    pub x: f64,
+    pub(crate) x: f64,
     #[prost(double, tag = "2")]
-    pub y: f64,
+    pub(crate) y: f64,
     #[prost(double, tag = "3")]
-    pub z: f64,
+    pub(crate) z: f64,
 }
 
 #[derive(Clone, PartialEq, Message)]
-pub struct Quaternion {
+pub(crate) struct Quaternion {
     #[prost(double, tag = "1")]
-    pub x: f64,
+    pub(crate) x: f64,
     #[prost(double, tag = "2")]
-    pub y: f64,
+    pub(crate) y: f64,
     #[prost(double, tag = "3")]
-    pub z: f64,
+    pub(crate) z: f64,
     #[prost(double, tag = "4")]
-    pub w: f64,
+    pub(crate) w: f64,
 }
 
 #[derive(Clone, PartialEq, Message)]
-pub struct FrameTransform {
+pub(crate) struct FrameTransform {
     #[prost(message, optional, tag = "1")]
-    pub timestamp: Option<Timestamp>,
+    pub(crate) timestamp: Option<Timestamp>,
     #[prost(string, tag = "2")]
-    pub parent_frame_id: String,
+    pub(crate) parent_frame_id: String,
     #[prost(string, tag = "3")]
-    pub child_frame_id: String,
+    pub(crate) child_frame_id: String,
     #[prost(message, optional, tag = "4")]
-    pub translation: Option<Vector3>,
+    pub(crate) translation: Option<Vector3>,
     #[prost(message, optional, tag = "5")]
-    pub rotation: Option<Quaternion>,
+    pub(crate) rotation: Option<Quaternion>,
 }
 
 #[derive(Clone, PartialEq, Message)]
-pub struct FrameTransforms {
+pub(crate) struct FrameTransforms {
     #[prost(message, repeated, tag = "1")]
-    pub transforms: Vec<FrameTransform>,
+    pub(crate) transforms: Vec<FrameTransform>,
 }
 
 #[derive(Clone, PartialEq, Message)]
-pub struct JointState {
+pub(crate) struct JointState {
     #[prost(string, tag = "1")]
-    pub name: String,
+    pub(crate) name: String,
     #[prost(double, tag = "2")]
-    pub position: f64,
+    pub(crate) position: f64,
 }
 
 #[derive(Clone, PartialEq, Message)]
-pub struct JointStates {
+pub(crate) struct JointStates {
     #[prost(message, optional, tag = "1")]
-    pub timestamp: Option<Timestamp>,
+    pub(crate) timestamp: Option<Timestamp>,
     #[prost(message, repeated, tag = "2")]
-    pub joints: Vec<JointState>,
+    pub(crate) joints: Vec<JointState>,
 }
 
 #[derive(Clone, PartialEq, Message)]
-pub struct Color {
+pub(crate) struct Color {
     #[prost(double, tag = "1")]
-    pub r: f64,
+    pub(crate) r: f64,
     #[prost(double, tag = "2")]
-    pub g: f64,
+    pub(crate) g: f64,
     #[prost(double, tag = "3")]
-    pub b: f64,
+    pub(crate) b: f64,
     #[prost(double, tag = "4")]
-    pub a: f64,
+    pub(crate) a: f64,
 }
 
 #[derive(Clone, PartialEq, Message)]
-pub struct Pose {
+pub(crate) struct Pose {
     #[prost(message, optional, tag = "1")]
-    pub position: Option<Vector3>,
+    pub(crate) position: Option<Vector3>,
     #[prost(message, optional, tag = "2")]
-    pub orientation: Option<Quaternion>,
+    pub(crate) orientation: Option<Quaternion>,
 }
 
 #[derive(Clone, PartialEq, Message)]
-pub struct ModelPrimitive {
+pub(crate) struct ModelPrimitive {
     #[prost(message, optional, tag = "1")]
-    pub pose: Option<Pose>,
+    pub(crate) pose: Option<Pose>,
     #[prost(message, optional, tag = "2")]
-    pub scale: Option<Vector3>,
+    pub(crate) scale: Option<Vector3>,
     #[prost(message, optional, tag = "3")]
-    pub color: Option<Color>,
+    pub(crate) color: Option<Color>,
     #[prost(bool, tag = "4")]
-    pub override_color: bool,
+    pub(crate) override_color: bool,
     #[prost(string, tag = "6")]
-    pub media_type: String,
+    pub(crate) media_type: String,
     #[prost(bytes = "vec", tag = "7")]
-    pub data: Vec<u8>,
+    pub(crate) data: Vec<u8>,
 }
 
 #[derive(Clone, PartialEq, Message)]
-pub struct SceneEntity {
+pub(crate) struct SceneEntity {
     #[prost(message, optional, tag = "1")]
-    pub timestamp: Option<Timestamp>,
+    pub(crate) timestamp: Option<Timestamp>,
     #[prost(string, tag = "2")]
-    pub frame_id: String,
+    pub(crate) frame_id: String,
     #[prost(string, tag = "3")]
-    pub id: String,
+    pub(crate) id: String,
     #[prost(bool, tag = "5")]
-    pub frame_locked: bool,
+    pub(crate) frame_locked: bool,
     #[prost(message, repeated, tag = "14")]
-    pub models: Vec<ModelPrimitive>,
+    pub(crate) models: Vec<ModelPrimitive>,
 }
 
 #[derive(Clone, PartialEq, Message)]
-pub struct SceneUpdate {
+pub(crate) struct SceneUpdate {
     #[prost(message, repeated, tag = "2")]
-    pub entities: Vec<SceneEntity>,
+    pub(crate) entities: Vec<SceneEntity>,
 }
 
 #[derive(Clone, PartialEq, Message)]
-pub struct CompressedImage {
+pub(crate) struct CompressedImage {
     #[prost(message, optional, tag = "1")]
-    pub timestamp: Option<Timestamp>,
+    pub(crate) timestamp: Option<Timestamp>,
     #[prost(bytes = "vec", tag = "2")]
-    pub data: Vec<u8>,
+    pub(crate) data: Vec<u8>,
     #[prost(string, tag = "3")]
-    pub format: String,
+    pub(crate) format: String,
     #[prost(string, tag = "4")]
-    pub frame_id: String,
+    pub(crate) frame_id: String,
 }
 
 #[derive(Clone, PartialEq, Message)]
-pub struct PackedElementField {
+pub(crate) struct PackedElementField {
     #[prost(string, tag = "1")]
-    pub name: String,
+    pub(crate) name: String,
     #[prost(fixed32, tag = "2")]
-    pub offset: u32,
+    pub(crate) offset: u32,
     /// foxglove.PackedElementField.NumericType: 1 UINT8, 7 FLOAT32.
     #[prost(int32, tag = "3")]
     pub r#type: i32,
 }
 
 #[derive(Clone, PartialEq, Message)]
-pub struct PointCloud {
+pub(crate) struct PointCloud {
     #[prost(message, optional, tag = "1")]
-    pub timestamp: Option<Timestamp>,
+    pub(crate) timestamp: Option<Timestamp>,
     #[prost(string, tag = "2")]
-    pub frame_id: String,
+    pub(crate) frame_id: String,
     #[prost(message, optional, tag = "3")]
-    pub pose: Option<Pose>,
+    pub(crate) pose: Option<Pose>,
     #[prost(fixed32, tag = "4")]
-    pub point_stride: u32,
+    pub(crate) point_stride: u32,
     #[prost(message, repeated, tag = "5")]
-    pub fields: Vec<PackedElementField>,
+    pub(crate) fields: Vec<PackedElementField>,
     #[prost(bytes = "vec", tag = "6")]
-    pub data: Vec<u8>,
+    pub(crate) data: Vec<u8>,
 }
 
 // Their descriptors.
@@ -226,7 +226,7 @@ fn message(name: &str, fields: Vec<FieldDescriptorProto>) -> DescriptorProto {
 
 /// The descriptor set behind every schema of the file: `google/protobuf/timestamp.proto` and
 /// one `foxglove` file with the messages above.
-pub fn descriptors() -> FileDescriptorSet {
+pub(crate) fn descriptors() -> FileDescriptorSet {
     use Type::*;
     let f = |n: &str, k: i32, t: Type| field(n, k, t, None, false);
     let m = |n: &str, k: i32, t: &str| field(n, k, Message, Some(t), false);
@@ -489,7 +489,7 @@ fn camera_messages(
 type Shots = BTreeMap<(i32, i64), Vec<(String, usize, usize)>>;
 
 /// A file name from name parts (characters other than letters, digits, `-` and `.` become `_`).
-pub fn file_name(parts: &[&str]) -> String {
+pub(crate) fn file_name(parts: &[&str]) -> String {
     let clean: String =
         parts.join("_").chars().map(|c| if c.is_ascii_alphanumeric() || "-.".contains(c) { c } else { '_' }).collect();
     format!("{clean}.mcap")
@@ -538,7 +538,7 @@ struct Channels {
 }
 
 /// Writes one MCAP file per (robot, object, scene) of the dataset's episodes into `dir`.
-pub fn write(c: &Collected, dir: &Path) -> Result<Vec<FileEntry>, DatasetError> {
+pub(crate) fn write(c: &Collected, dir: &Path) -> Result<Vec<FileEntry>, DatasetError> {
     let mut files = Vec::new();
     let schema = descriptors().encode_to_vec();
     let mut keys: Vec<(&str, &str, &str)> = Vec::new();

@@ -2,9 +2,9 @@
 
 pub mod dataset;
 pub mod episodes;
-pub mod lerobot;
-pub mod mcap_log;
+pub(crate) mod lerobot;
+pub(crate) mod mcap_log;
 pub mod parquet;
 pub mod release;
 pub mod render;
-pub mod rerender;
+pub(crate) mod rerender;

@@ -23,23 +23,23 @@ pub enum DatasetError {
 
 /// A column: name, Parquet/Arrow type in words, unit, meaning. The one table behind the
 /// Parquet metadata, `dataset.json` and the README's schema section.
-pub type Column = (&'static str, &'static str, &'static str, &'static str);
+pub(crate) type Column = (&'static str, &'static str, &'static str, &'static str);
 
 /// A non-null float64 fixed-size list column from row-major values.
-pub fn fixed_f64(values: Vec<f64>, size: usize) -> ArrayRef {
+pub(crate) fn fixed_f64(values: Vec<f64>, size: usize) -> ArrayRef {
     let item = Arc::new(Field::new("item", DataType::Float64, false));
     Arc::new(FixedSizeListArray::new(item, size as i32, Arc::new(Float64Array::from(values)), None))
 }
 
 /// A non-null float32 fixed-size list column from row-major values.
-pub fn fixed_f32(values: Vec<f32>, size: usize) -> ArrayRef {
+pub(crate) fn fixed_f32(values: Vec<f32>, size: usize) -> ArrayRef {
     let rows = values.len() / size.max(1);
     fixed_f32_rows(values, size, rows)
 }
 
 /// [`fixed_f32`] with the row count given, so that lists of size 0 (a rigid object's joints)
 /// have as many rows as the other columns.
-pub fn fixed_f32_rows(values: Vec<f32>, size: usize, rows: usize) -> ArrayRef {
+pub(crate) fn fixed_f32_rows(values: Vec<f32>, size: usize, rows: usize) -> ArrayRef {
     let item = Arc::new(Field::new("item", DataType::Float32, false));
     Arc::new(
         FixedSizeListArray::try_new_with_length(item, size as i32, Arc::new(Float32Array::from(values)), None, rows)
@@ -48,12 +48,12 @@ pub fn fixed_f32_rows(values: Vec<f32>, size: usize, rows: usize) -> ArrayRef {
 }
 
 /// The field of a column array (non-null).
-pub fn field_of(name: &str, a: &ArrayRef) -> Field {
+pub(crate) fn field_of(name: &str, a: &ArrayRef) -> Field {
     Field::new(name, a.data_type().clone(), false)
 }
 
 /// A record batch from named columns.
-pub fn batch(cols: Vec<(&str, ArrayRef)>) -> RecordBatch {
+pub(crate) fn batch(cols: Vec<(&str, ArrayRef)>) -> RecordBatch {
     let schema = Arc::new(Schema::new(cols.iter().map(|(n, a)| field_of(n, a)).collect::<Vec<_>>()));
     RecordBatch::try_new(schema, cols.into_iter().map(|(_, a)| a).collect())
         .expect("columns of one length and their own types")
@@ -61,18 +61,18 @@ pub fn batch(cols: Vec<(&str, ArrayRef)>) -> RecordBatch {
 
 /// Rows per row group: large enough for scans, small enough that a reader can skip by
 /// statistics.
-pub const ROW_GROUP_ROWS: usize = 128 * 1024;
+pub(crate) const ROW_GROUP_ROWS: usize = 128 * 1024;
 
 /// A Parquet file being written: zstd at `level`, page statistics, byte-stream-split floats,
 /// `meta` as key-value metadata.
-pub struct ParquetFile {
+pub(crate) struct ParquetFile {
     path: PathBuf,
     w: parquet::arrow::ArrowWriter<std::io::BufWriter<std::fs::File>>,
     rows: u64,
 }
 
 impl ParquetFile {
-    pub fn create(
+    pub(crate) fn create(
         path: &Path,
         schema: &arrow_schema::SchemaRef,
         meta: Vec<(String, String)>,
@@ -106,18 +106,18 @@ impl ParquetFile {
         Ok(ParquetFile { path: path.into(), w, rows: 0 })
     }
 
-    pub fn write(&mut self, b: &RecordBatch) -> Result<(), DatasetError> {
+    pub(crate) fn write(&mut self, b: &RecordBatch) -> Result<(), DatasetError> {
         self.rows += b.num_rows() as u64;
         self.w.write(b).map_err(|e| DatasetError::Parquet { path: self.path.clone(), message: e.to_string() })
     }
 
     /// Bytes written so far plus the row group in progress (an estimate of the final size).
-    pub fn size(&self) -> u64 {
+    pub(crate) fn size(&self) -> u64 {
         (self.w.bytes_written() + self.w.in_progress_size()) as u64
     }
 
     /// Finishes the file; returns its rows and size in bytes.
-    pub fn close(self) -> Result<(u64, u64), DatasetError> {
+    pub(crate) fn close(self) -> Result<(u64, u64), DatasetError> {
         let path = self.path;
         self.w.close().map_err(|e| DatasetError::Parquet { path: path.clone(), message: e.to_string() })?;
         Ok((self.rows, std::fs::metadata(&path).map_err(|e| DatasetError::Io { path: path.clone(), source: e })?.len()))
@@ -137,7 +137,7 @@ pub fn write_parquet(
 }
 
 /// The `automoma.columns` metadata value: the column table as JSON.
-pub fn columns_json(cols: &[Column]) -> String {
+pub(crate) fn columns_json(cols: &[Column]) -> String {
     serde_json::to_string(
         &cols
             .iter()
@@ -151,16 +151,16 @@ pub fn columns_json(cols: &[Column]) -> String {
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct FileEntry {
     pub path: String,
-    pub rows: u64,
-    pub bytes: u64,
+    pub(crate) rows: u64,
+    pub(crate) bytes: u64,
     /// The group (steps, lerobot) or task (mcap) the file belongs to.
     #[serde(default, skip_serializing_if = "String::is_empty")]
-    pub of: String,
+    pub(crate) of: String,
 }
 
 /// Parquet files `<prefix>/part-NNNNN.parquet` of one table: a part is closed once its size
 /// passes `target` bytes, so parts stay near it; batches are never split.
-pub struct PartWriter<'a> {
+pub(crate) struct PartWriter<'a> {
     root: &'a Path,
     prefix: String,
     meta: Vec<(String, String)>,
@@ -172,7 +172,7 @@ pub struct PartWriter<'a> {
 }
 
 impl<'a> PartWriter<'a> {
-    pub fn new(
+    pub(crate) fn new(
         root: &'a Path,
         prefix: String,
         meta: Vec<(String, String)>,
@@ -183,7 +183,7 @@ impl<'a> PartWriter<'a> {
         PartWriter { root, prefix, meta, level, target, of: of.into(), open: None, done: Vec::new() }
     }
 
-    pub fn write(&mut self, b: &RecordBatch) -> Result<(), DatasetError> {
+    pub(crate) fn write(&mut self, b: &RecordBatch) -> Result<(), DatasetError> {
         if self.open.is_none() {
             let rel = format!("{}/part-{:05}.parquet", self.prefix, self.done.len());
             let f = ParquetFile::create(&self.root.join(&rel), &b.schema(), self.meta.clone(), self.level)?;
@@ -205,7 +205,7 @@ impl<'a> PartWriter<'a> {
         Ok(())
     }
 
-    pub fn finish(mut self) -> Result<Vec<FileEntry>, DatasetError> {
+    pub(crate) fn finish(mut self) -> Result<Vec<FileEntry>, DatasetError> {
         self.close()?;
         Ok(self.done)
     }

@@ -15,9 +15,9 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-pub const MANIFEST_FILE: &str = "manifest.json";
-pub const MANIFEST_FORMAT: &str = "automoma-release";
-pub const PIPELINE_COPY: &str = "pipeline.toml";
+pub(crate) const MANIFEST_FILE: &str = "manifest.json";
+pub(crate) const MANIFEST_FORMAT: &str = "automoma-release";
+pub(crate) const PIPELINE_COPY: &str = "pipeline.toml";
 
 /// Why a release could not be written, read or verified.
 #[derive(Debug, thiserror::Error)]
@@ -39,23 +39,23 @@ fn io(path: &Path) -> impl Fn(std::io::Error) -> ReleaseError + '_ {
 
 /// One file of a release.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq, Eq)]
-pub struct ManifestFile {
-    pub path: String,
-    pub bytes: u64,
-    pub blake3: String,
+pub(crate) struct ManifestFile {
+    pub(crate) path: String,
+    pub(crate) bytes: u64,
+    pub(crate) blake3: String,
 }
 
 /// `manifest.json`.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
-pub struct Manifest {
-    pub format: String,
-    pub version: u32,
-    pub tool: String,
-    pub pipeline: String,
-    pub seed: u64,
+pub(crate) struct Manifest {
+    pub(crate) format: String,
+    pub(crate) version: u32,
+    pub(crate) tool: String,
+    pub(crate) pipeline: String,
+    pub(crate) seed: u64,
     /// Artefact id to key (hex), for every artefact of the pipeline.
-    pub artefacts: BTreeMap<String, String>,
-    pub files: Vec<ManifestFile>,
+    pub(crate) artefacts: BTreeMap<String, String>,
+    pub(crate) files: Vec<ManifestFile>,
 }
 
 /// Every file under `dir` (relative, `/`-separated, sorted), except the manifest.
@@ -94,7 +94,7 @@ fn digest_file(p: &Path) -> Result<(u64, String), ReleaseError> {
 
 /// A folder for the release's files before it is renamed into `out` (which must be absent or
 /// empty).
-pub fn staging(out: &Path) -> Result<PathBuf, ReleaseError> {
+pub(crate) fn staging(out: &Path) -> Result<PathBuf, ReleaseError> {
     if out.exists() && std::fs::read_dir(out).map_err(io(out))?.next().is_some() {
         return Err(ReleaseError::NotEmpty { path: out.into() });
     }
@@ -109,7 +109,7 @@ pub fn staging(out: &Path) -> Result<PathBuf, ReleaseError> {
 
 /// Completes a release staged in `tmp` (the dataset's files already there): copies the
 /// pipeline file in, writes the manifest, renames `tmp` to `out`.
-pub fn finish(
+pub(crate) fn finish(
     tmp: &Path,
     out: &Path,
     pipeline_file: &Path,
@@ -143,7 +143,7 @@ pub fn finish(
 }
 
 /// Reads `dir/manifest.json`.
-pub fn read_manifest(dir: &Path) -> Result<Manifest, ReleaseError> {
+pub(crate) fn read_manifest(dir: &Path) -> Result<Manifest, ReleaseError> {
     let p = dir.join(MANIFEST_FILE);
     let bytes = std::fs::read(&p).map_err(io(&p))?;
     let m: Manifest = serde_json::from_slice(&bytes)
@@ -158,7 +158,7 @@ pub fn read_manifest(dir: &Path) -> Result<Manifest, ReleaseError> {
 }
 
 /// What `verify` found wrong, one line per file.
-pub fn verify(dir: &Path) -> Result<(Manifest, Vec<String>), ReleaseError> {
+pub(crate) fn verify(dir: &Path) -> Result<(Manifest, Vec<String>), ReleaseError> {
     let m = read_manifest(dir)?;
     let mut problems = Vec::new();
     let listed: std::collections::BTreeSet<&str> = m.files.iter().map(|f| f.path.as_str()).collect();
@@ -186,23 +186,23 @@ pub fn verify(dir: &Path) -> Result<(Manifest, Vec<String>), ReleaseError> {
 /// The summary `inspect` prints.
 #[derive(Clone, Debug, Serialize)]
 pub struct Summary {
-    pub pipeline: String,
-    pub episodes: u64,
-    pub steps: u64,
-    pub robots: Vec<String>,
-    pub objects: Vec<String>,
-    pub scenes: Vec<String>,
-    pub validity: serde_json::Value,
+    pub(crate) pipeline: String,
+    pub(crate) episodes: u64,
+    pub(crate) steps: u64,
+    pub(crate) robots: Vec<String>,
+    pub(crate) objects: Vec<String>,
+    pub(crate) scenes: Vec<String>,
+    pub(crate) validity: serde_json::Value,
     /// Episodes per robot, read from `episodes.parquet`.
-    pub episodes_by_robot: BTreeMap<String, u64>,
-    pub files: usize,
-    pub bytes: u64,
-    pub formats: Vec<String>,
-    pub released: bool,
+    pub(crate) episodes_by_robot: BTreeMap<String, u64>,
+    pub(crate) files: usize,
+    pub(crate) bytes: u64,
+    pub(crate) formats: Vec<String>,
+    pub(crate) released: bool,
 }
 
 /// Summarises the dataset (or release) in `dir`.
-pub fn inspect(dir: &Path) -> Result<Summary, ReleaseError> {
+pub(crate) fn inspect(dir: &Path) -> Result<Summary, ReleaseError> {
     let card: Card = read_card(dir)?;
     let mut by_robot = BTreeMap::new();
     for b in read_parquet(&dir.join("episodes.parquet"))? {
@@ -243,7 +243,7 @@ pub fn inspect(dir: &Path) -> Result<Summary, ReleaseError> {
 }
 
 /// `inspect`'s text for a terminal.
-pub fn summary_text(s: &Summary) -> String {
+pub(crate) fn summary_text(s: &Summary) -> String {
     use std::fmt::Write as _;
     let mut o = String::new();
     let _ = writeln!(o, "dataset   {}{}", s.pipeline, if s.released { " (release, manifest present)" } else { "" });

@@ -14,7 +14,7 @@ use std::sync::Arc;
 /// the dataset's own AKR URDFs and scene files, with the cameras of `settings`. Writes
 /// `out/<group>/part-00000.parquet` (the columns of `renders/`) and `out/info/<k>.json` (one
 /// per AKR and scene, named in the rows' `render_info`-like order). Returns the files written.
-pub fn rerender(
+pub(crate) fn rerender(
     dir: &Path,
     shots: &Shots<'_>,
     seed: u64,

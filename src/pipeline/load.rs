@@ -20,7 +20,7 @@ impl Spec {
     }
 
     /// Checks pipeline `text` as if read from `file` (which locates relative paths).
-    pub fn parse(file: &Path, text: &str) -> Result<Spec, PipelineError> {
+    pub(crate) fn parse(file: &Path, text: &str) -> Result<Spec, PipelineError> {
         let abs_file = std::path::absolute(file).unwrap_or_else(|_| file.to_path_buf());
         let dir = abs_file.parent().map(Path::to_path_buf).unwrap_or_default();
         let dir = std::fs::canonicalize(&dir).unwrap_or(dir);
@@ -86,7 +86,6 @@ impl Spec {
             robots,
             objects,
             scenes,
-            object_families,
             scene_families,
             tasks,
             sequences,
@@ -99,9 +98,9 @@ impl Spec {
 fn robots(ctx: &Ctx<'_>, raw: &RawPipeline) -> Result<BTreeMap<String, Robot>, PipelineError> {
     let mut robots = BTreeMap::new();
     for (n, r) in &raw.robots {
-        check_name(&ctx, "robot", n, r.span())?;
+        check_name(ctx, "robot", n, r.span())?;
         let description = ctx.path(&format!("robots.{n}.description"), &r.get_ref().description)?;
-        robots.insert(n.clone(), Robot { name: n.clone(), description, place: ctx.place(&r.span()) });
+        robots.insert(n.clone(), Robot { description, place: ctx.place(&r.span()) });
     }
     Ok(robots)
 }
@@ -111,7 +110,7 @@ fn objects(ctx: &Ctx<'_>, raw: &RawPipeline) -> Result<Families<Object>, Pipelin
     let mut objects = BTreeMap::new();
     let mut object_families: BTreeMap<String, Vec<String>> = BTreeMap::new();
     for (n, o) in &raw.objects {
-        check_name(&ctx, "object", n, o.span())?;
+        check_name(ctx, "object", n, o.span())?;
         let ro = o.get_ref();
         let given: Vec<&str> = [
             ("urdf", ro.urdf.is_some()),
@@ -156,7 +155,7 @@ fn objects(ctx: &Ctx<'_>, raw: &RawPipeline) -> Result<Families<Object>, Pipelin
         let grasps = ro.grasps.as_ref().map(|g| ctx.path(&format!("objects.{n}.grasps"), g)).transpose()?;
         let place = ctx.place(&o.span());
         let mut push = |name: String, source: ObjectSource| {
-            objects.insert(name.clone(), Object { name, source, scale, grasps: grasps.clone(), place });
+            objects.insert(name, Object { source, scale, grasps: grasps.clone(), place });
         };
         if let Some(u) = &ro.urdf {
             push(n.clone(), ObjectSource::Urdf(ctx.path(&format!("objects.{n}.urdf"), u)?));
@@ -244,7 +243,7 @@ fn scenes(
     let mut scenes = BTreeMap::new();
     let mut scene_families: BTreeMap<String, Vec<String>> = BTreeMap::new();
     for (n, s) in &raw.scenes {
-        check_name(&ctx, "scene", n, s.span())?;
+        check_name(ctx, "scene", n, s.span())?;
         let rs = s.get_ref();
         let place = ctx.place(&s.span());
         match (&rs.file, &rs.generator) {
@@ -266,7 +265,7 @@ fn scenes(
                     }
                 }
                 let file = ctx.path(&format!("scenes.{n}.file"), f)?;
-                scenes.insert(n.clone(), Scene { name: n.clone(), source: SceneSource::File(file), place });
+                scenes.insert(n.clone(), Scene { source: SceneSource::File(file), place });
             }
             (None, Some(g)) => {
                 if g.get_ref() != "kitchen" {
@@ -347,7 +346,7 @@ fn scenes(
                             format!("scenes.{n}.count: member `{m}` clashes with a scene of that name"),
                         ));
                     }
-                    scenes.insert(m.clone(), Scene { name: m.clone(), source, place });
+                    scenes.insert(m.clone(), Scene { source, place });
                     members.push(m);
                 }
                 if rs.count.is_some() {

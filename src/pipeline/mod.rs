@@ -33,12 +33,12 @@ use std::path::PathBuf;
 mod ctx;
 mod load;
 mod paths;
-pub mod schema;
+pub(crate) mod schema;
 mod tasks;
 #[cfg(test)]
 mod tests;
 
-pub use paths::{label_of, project_root_of, shared_root_of};
+pub(crate) use paths::{label_of, project_root_of};
 
 /// Errors in a pipeline file.
 #[derive(Debug, thiserror::Error)]
@@ -53,7 +53,9 @@ pub enum PipelineError {
 
 impl PipelineError {
     /// The 1-based (line, column) of an [`PipelineError::At`].
-    pub fn location(&self) -> Option<(usize, usize)> {
+    #[cfg(test)]
+    #[cfg(test)]
+    pub(crate) fn location(&self) -> Option<(usize, usize)> {
         match self {
             PipelineError::At { line, column, .. } => Some((*line, *column)),
             PipelineError::Read { .. } => None,
@@ -64,7 +66,7 @@ impl PipelineError {
 /// What a task does to its object.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub enum TaskKind {
+pub(crate) enum TaskKind {
     /// Move an articulated joint from `start` to `goal` (open a door, pull a drawer).
     Open,
     /// The same motion back towards closed.
@@ -80,7 +82,7 @@ pub enum TaskKind {
 }
 
 impl TaskKind {
-    pub fn name(self) -> &'static str {
+    pub(crate) fn name(self) -> &'static str {
         match self {
             TaskKind::Open => "open",
             TaskKind::Close => "close",
@@ -93,18 +95,17 @@ impl TaskKind {
 /// A checked path: canonical, inside an allowed root, with its key label.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct SourcePath {
-    pub label: String,
-    pub path: PathBuf,
+    pub(crate) label: String,
+    pub(crate) path: PathBuf,
 }
 
 /// A place in the pipeline file.
-pub type Place = crate::engine::graph::Origin;
+pub(crate) type Place = crate::engine::graph::Origin;
 
 #[derive(Clone, Debug)]
-pub struct Robot {
-    pub name: String,
-    pub description: SourcePath,
-    pub place: Place,
+pub(crate) struct Robot {
+    pub(crate) description: SourcePath,
+    pub(crate) place: Place,
 }
 
 #[derive(Clone, Debug)]
@@ -124,19 +125,18 @@ pub enum ObjectSource {
 
 #[derive(Clone, Debug)]
 pub struct Object {
-    pub name: String,
     pub source: ObjectSource,
     /// Uniform scale factor (dimensionless).
-    pub scale: f64,
+    pub(crate) scale: f64,
     /// A grasp file replacing generated grasps.
-    pub grasps: Option<SourcePath>,
-    pub place: Place,
+    pub(crate) grasps: Option<SourcePath>,
+    pub(crate) place: Place,
 }
 
 impl Object {
     /// Whether the object is rigid (a generated box, can, bottle, mug or bowl, or a mesh);
     /// `from` objects take their source's answer at plan time and count as not rigid here.
-    pub fn is_rigid(&self) -> bool {
+    pub(crate) fn is_rigid(&self) -> bool {
         match &self.source {
             ObjectSource::Mesh(_) => true,
             ObjectSource::Generated { generator, .. } => RigidFamily::from_name(generator).is_ok(),
@@ -159,15 +159,14 @@ pub enum SceneSource {
 
 #[derive(Clone, Debug)]
 pub struct Scene {
-    pub name: String,
     pub source: SceneSource,
-    pub place: Place,
+    pub(crate) place: Place,
 }
 
 impl Scene {
     /// Whether the scene is known to place object `name` (a file scene may place anything; its
     /// `esdf` stage reports a missing placement).
-    pub fn may_place(&self, name: &str) -> bool {
+    pub(crate) fn may_place(&self, name: &str) -> bool {
         match &self.source {
             SceneSource::File(_) => true,
             SceneSource::Kitchen { objects, .. } => objects.iter().any(|(n, _)| n == name),
@@ -177,102 +176,101 @@ impl Scene {
 
 /// One task after matrix expansion.
 #[derive(Clone, Debug)]
-pub struct Task {
+pub(crate) struct Task {
     /// Unique id: `<name>/<robot>/<object>/<scene>/<goal>`.
-    pub id: String,
-    pub kind: TaskKind,
-    pub robot: String,
-    pub object: String,
-    pub scene: String,
+    pub(crate) id: String,
+    pub(crate) kind: TaskKind,
+    pub(crate) robot: String,
+    pub(crate) object: String,
+    pub(crate) scene: String,
     /// The actuated joint (empty for `pick_place`).
-    pub joint: String,
-    pub handle: String,
+    pub(crate) joint: String,
+    pub(crate) handle: String,
     /// Joint state at start and goal, radians (revolute) or metres (prismatic); 0 for
     /// `pick_place`.
-    pub start: f64,
-    pub goal: f64,
+    pub(crate) start: f64,
+    pub(crate) goal: f64,
     /// `pick_place`: the support surface (name or name prefix) to place the object on.
-    pub to: Option<String>,
-    pub place: Place,
+    pub(crate) to: Option<String>,
+    pub(crate) place: Place,
     /// A step of a sequence: the sequence's id (the step's own trajectories are not episodes).
-    pub part_of: Option<String>,
+    pub(crate) part_of: Option<String>,
     /// The other objects of the step's sequence, as this step finds them (earlier steps' at
     /// their goal states, later steps' at their start states); empty outside sequences.
-    pub world: Vec<ObjectState>,
+    pub(crate) world: Vec<ObjectState>,
 }
 
 /// An object of a sequence as a step finds it: `joint` at `state` (radians or metres), the
 /// object's other joints at zero; a rigid object (`joint` None) where the scene places it.
 #[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct ObjectState {
-    pub object: String,
-    pub joint: Option<String>,
-    pub state: f64,
+pub(crate) struct ObjectState {
+    pub(crate) object: String,
+    pub(crate) joint: Option<String>,
+    pub(crate) state: f64,
 }
 
 /// A `sequence` task after matrix expansion: its steps are tasks of [`Spec::tasks`] (with
 /// `part_of` set), in order.
 #[derive(Clone, Debug)]
-pub struct Sequence {
+pub(crate) struct Sequence {
     /// `<name>/<robot>/<scene>`.
-    pub id: String,
-    pub robot: String,
-    pub scene: String,
+    pub(crate) id: String,
+    pub(crate) robot: String,
+    pub(crate) scene: String,
     /// Indices into [`Spec::tasks`], in step order.
-    pub steps: Vec<usize>,
-    pub place: Place,
+    pub(crate) steps: Vec<usize>,
+    pub(crate) place: Place,
 }
 
 impl Sequence {
     /// The sequence's name in the pipeline (the first part of its id).
-    pub fn name(&self) -> &str {
+    pub(crate) fn name(&self) -> &str {
         self.id.split('/').next().unwrap_or(&self.id)
     }
 }
 
 impl Task {
     /// The task's name in the pipeline (the first part of its id).
-    pub fn name(&self) -> &str {
+    pub(crate) fn name(&self) -> &str {
         self.id.split('/').next().unwrap_or(&self.id)
     }
 }
 
 /// All stage settings, one table per stage that has one (each owned by its stage's file).
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
-pub struct Settings {
-    pub spheres: SpheresSettings,
-    pub esdf: EsdfSettings,
-    pub ik: IkSettings,
-    pub trajopt: TrajoptSettings,
-    pub render: RenderSettings,
-    pub dataset: DatasetSettings,
+pub(crate) struct Settings {
+    pub(crate) spheres: SpheresSettings,
+    pub(crate) esdf: EsdfSettings,
+    pub(crate) ik: IkSettings,
+    pub(crate) trajopt: TrajoptSettings,
+    pub(crate) render: RenderSettings,
+    pub(crate) dataset: DatasetSettings,
 }
 
 /// A loaded, checked pipeline.
 #[derive(Clone, Debug)]
 pub struct Spec {
-    pub file: PathBuf,
-    pub project_root: PathBuf,
-    pub shared_root: Option<PathBuf>,
-    pub name: String,
-    pub seed: u64,
+    pub(crate) file: PathBuf,
+    pub(crate) project_root: PathBuf,
+    pub(crate) shared_root: Option<PathBuf>,
+    pub(crate) name: String,
+    pub(crate) seed: u64,
     /// Where exported artefacts (the dataset) are written.
     pub output: PathBuf,
-    pub robots: BTreeMap<String, Robot>,
+    pub(crate) robots: BTreeMap<String, Robot>,
     pub objects: BTreeMap<String, Object>,
     pub scenes: BTreeMap<String, Scene>,
     /// Generated families by name, with their members (`<name>-1`, ...), in order.
-    pub object_families: BTreeMap<String, Vec<String>>,
     pub scene_families: BTreeMap<String, Vec<String>>,
-    pub tasks: Vec<Task>,
+    pub(crate) tasks: Vec<Task>,
     /// Multi-step tasks; their steps are in `tasks`.
-    pub sequences: Vec<Sequence>,
-    pub settings: Settings,
+    pub(crate) sequences: Vec<Sequence>,
+    pub(crate) settings: Settings,
 }
 
 /// A joint state as it appears in ids: shortest round-trip form, always with a decimal point
 /// (`1.0`, `0.35`).
-pub fn fmt_state(x: f64) -> String {
+pub(crate) fn fmt_state(x: f64) -> String {
     let s = format!("{x}");
     if s.contains('.') || s.contains('e') { s } else { format!("{s}.0") }
 }

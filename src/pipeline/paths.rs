@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 /// The project root of a pipeline file: the nearest folder at or above the file's folder that
 /// holds `automoma.project`, `.git` or `Cargo.toml`; failing that, the nearest that holds a
 /// `pipelines/` folder; failing that, the file's folder.
-pub fn project_root_of(file: &Path) -> PathBuf {
+pub(crate) fn project_root_of(file: &Path) -> PathBuf {
     let dir = file.parent().unwrap_or(Path::new("."));
     let find =
         |markers: &[&str]| dir.ancestors().find(|d| markers.iter().any(|m| d.join(m).exists())).map(Path::to_path_buf);
@@ -16,7 +16,7 @@ pub fn project_root_of(file: &Path) -> PathBuf {
 }
 
 /// The shared assets root: `$AUTOMOMA_SHARED`, else `<project>/../shared`, else `<project>/shared`.
-pub fn shared_root_of(project: &Path) -> Option<PathBuf> {
+pub(crate) fn shared_root_of(project: &Path) -> Option<PathBuf> {
     if let Some(p) = std::env::var_os("AUTOMOMA_SHARED") {
         return std::fs::canonicalize(p).ok();
     }
@@ -24,7 +24,7 @@ pub fn shared_root_of(project: &Path) -> Option<PathBuf> {
 }
 
 /// The key label of a canonical path, if it lies under an allowed root.
-pub fn label_of(canon: &Path, project_root: &Path, shared_root: Option<&Path>) -> Option<String> {
+pub(crate) fn label_of(canon: &Path, project_root: &Path, shared_root: Option<&Path>) -> Option<String> {
     let slash =
         |p: &Path| p.components().map(|c| c.as_os_str().to_string_lossy().into_owned()).collect::<Vec<_>>().join("/");
     if let Ok(rel) = canon.strip_prefix(project_root) {

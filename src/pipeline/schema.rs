@@ -17,7 +17,7 @@ use toml::Spanned;
 
 /// A list written either as one value or as an array (`scene = "k1"` or `scene = ["k1", "k2"]`).
 #[derive(Clone, Debug, PartialEq)]
-pub struct OneOrMany<T>(pub Vec<T>);
+pub(crate) struct OneOrMany<T>(pub(crate) Vec<T>);
 
 impl<'de, T: Deserialize<'de>> Deserialize<'de> for OneOrMany<T> {
     fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {

@@ -10,11 +10,11 @@ use toml::Spanned;
 
 /// What a sequence's steps may name.
 pub(super) struct Known<'a> {
-    pub robots: &'a BTreeMap<String, Robot>,
-    pub objects: &'a BTreeMap<String, Object>,
-    pub scenes: &'a BTreeMap<String, Scene>,
-    pub object_families: &'a BTreeMap<String, Vec<String>>,
-    pub scene_families: &'a BTreeMap<String, Vec<String>>,
+    pub(crate) robots: &'a BTreeMap<String, Robot>,
+    pub(crate) objects: &'a BTreeMap<String, Object>,
+    pub(crate) scenes: &'a BTreeMap<String, Scene>,
+    pub(crate) object_families: &'a BTreeMap<String, Vec<String>>,
+    pub(crate) scene_families: &'a BTreeMap<String, Vec<String>>,
 }
 
 /// One checked step of a sequence.
@@ -71,7 +71,7 @@ fn task(
         .ok_or_else(|| ctx.err(span.clone(), format!("tasks[{ti}]: `{}` tasks need `object`", t.kind.name())))?;
     let base = match &t.name {
         Some(n) => {
-            check_name(&ctx, "task", n.get_ref(), n.span())?;
+            check_name(ctx, "task", n.get_ref(), n.span())?;
             n.get_ref().clone()
         }
         None => format!("{}-{}", t.kind.name(), t.joint.as_deref().unwrap_or("body")),
@@ -104,7 +104,7 @@ fn task(
             .collect()
     };
     let (obj_names, scene_names) =
-        (listed(objects.keys().collect(), &object_families), listed(scenes.keys().collect(), &scene_families));
+        (listed(objects.keys().collect(), object_families), listed(scenes.keys().collect(), scene_families));
     check_refs(
         "object",
         object,
@@ -121,7 +121,7 @@ fn task(
         list.0.iter().flat_map(|n| fams.get(n).cloned().unwrap_or_else(|| vec![n.clone()])).collect()
     };
     let (task_objects, task_scenes) =
-        (members(object.get_ref(), &object_families), members(t.scene.get_ref(), &scene_families));
+        (members(object.get_ref(), object_families), members(t.scene.get_ref(), scene_families));
     let start = t.start.as_ref().map(|s| *s.get_ref()).unwrap_or(0.0);
     if let Some(s) = &t.start
         && !start.is_finite()
@@ -215,7 +215,7 @@ fn kind_fields(ctx: &Ctx<'_>, ti: usize, t: &RawTask, span: &Range<usize>) -> Re
                 return Err(ctx.err(span.clone(), format!("tasks[{ti}]: `pick_place` tasks have no `joint`, `start` or `goal` (they move the whole object to `to`)")));
             }
             for n in &to.get_ref().0 {
-                check_name(&ctx, "surface", n, to.span())?;
+                check_name(ctx, "surface", n, to.span())?;
             }
             (
                 "".into(),

@@ -110,7 +110,8 @@ goal = 1.0
 fn families_expand_and_pair_objects_with_the_scenes_that_embed_them() {
     let d = project();
     let s = parse(&d, GENERATED).unwrap();
-    assert_eq!(s.object_families["door"], ["door-1", "door-2", "door-3"]);
+    let doors: Vec<&str> = s.objects.keys().filter(|k| k.starts_with("door")).map(String::as_str).collect();
+    assert_eq!(doors, ["door-1", "door-2", "door-3"], "a family is its members, not an object of its own");
     let ObjectSource::Generated { generator, seed, params } = &s.objects["door-2"].source else { panic!() };
     assert_eq!((generator.as_str(), *seed), ("cabinet_door", 11));
     assert_eq!(params["hinge"], "left");

@@ -92,7 +92,7 @@ fn to_value<T: serde::Serialize>(t: &T) -> Arc<Value> {
 
 /// A per-task seed: the pipeline seed mixed with the task id, so tasks differ and a new pipeline
 /// seed changes every stochastic stage.
-pub fn task_seed(pipeline_seed: u64, task_id: &str) -> u64 {
+pub(crate) fn task_seed(pipeline_seed: u64, task_id: &str) -> u64 {
     let mut h = blake3::Hasher::new();
     h.update(b"automoma-task-seed");
     h.update(&pipeline_seed.to_le_bytes());

@@ -35,14 +35,14 @@ use crate::planning::trajopt::{EvalError, Evaluate, TermSink, TrajConfig, optimi
 use wgpu::util::DeviceExt;
 
 /// The kernel's source.
-pub const SHADER: &str = include_str!("../../shaders/akr_eval.wgsl");
+pub(crate) const SHADER: &str = include_str!("../../shaders/akr_eval.wgsl");
 /// Limits compiled into the kernel.
-pub const MAX_LINKS: usize = 64;
-pub const MAX_DOF: usize = 16;
+pub(crate) const MAX_LINKS: usize = 64;
+pub(crate) const MAX_DOF: usize = 16;
 /// Storage buffers the kernel binds.
 const STORAGE_BUFFERS: u32 = 12;
 /// Invocations per (configuration, link pair), as in the kernel.
-pub const PAIR_CHUNKS: usize = 4;
+pub(crate) const PAIR_CHUNKS: usize = 4;
 
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
@@ -59,7 +59,7 @@ pub enum GpuError {
 
 /// What identifies the planner's device results in a key: the adapter and the kernel's source
 /// (f32 results may differ between devices, never between runs on one).
-pub fn fingerprint(gpu: &Gpu) -> String {
+pub(crate) fn fingerprint(gpu: &Gpu) -> String {
     format!("wgpu {} akr_eval {}", gpu.adapter, &blake3::hash(SHADER.as_bytes()).to_hex()[..16])
 }
 
@@ -113,11 +113,11 @@ impl Gpu {
         Ok(Gpu { device, queue, adapter: name, software })
     }
 
-    pub fn device(&self) -> &wgpu::Device {
+    pub(crate) fn device(&self) -> &wgpu::Device {
         &self.device
     }
 
-    pub fn queue(&self) -> &wgpu::Queue {
+    pub(crate) fn queue(&self) -> &wgpu::Queue {
         &self.queue
     }
 }
@@ -336,11 +336,6 @@ impl<'g> Evaluator<'g> {
             batch,
             buffers: std::sync::Mutex::new(None),
         })
-    }
-
-    /// Most configurations one dispatch evaluates (larger calls are split).
-    pub fn batch(&self) -> usize {
-        self.batch
     }
 
     fn buffers(&self, need: usize) -> Buffers {

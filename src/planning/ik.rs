@@ -22,45 +22,45 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Gap (m) below which sphere pairs start to cost; accepted configurations need a gap >= 0.
-pub const PAIR_ACTIVATION_M: f64 = 0.005;
+pub(crate) const PAIR_ACTIVATION_M: f64 = 0.005;
 
 /// A seed whose pose-only solution penetrates the world deeper than this (m) is abandoned.
-pub const ABANDON_DEPTH_M: f64 = 0.05;
+pub(crate) const ABANDON_DEPTH_M: f64 = 0.05;
 
 /// Solver settings of one IK run.
 #[derive(Clone, Debug)]
-pub struct IkConfig {
-    pub seeds: usize,
-    pub clusters: usize,
-    pub max_iterations: usize,
-    pub position_tolerance_m: f64,
-    pub rotation_tolerance_rad: f64,
-    pub margin_m: f64,
+pub(crate) struct IkConfig {
+    pub(crate) seeds: usize,
+    pub(crate) clusters: usize,
+    pub(crate) max_iterations: usize,
+    pub(crate) position_tolerance_m: f64,
+    pub(crate) rotation_tolerance_rad: f64,
+    pub(crate) margin_m: f64,
 }
 
 /// What one state's IK found for one grasp.
 #[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
 pub struct StateSolutions {
-    pub attempted: usize,
+    pub(crate) attempted: usize,
     /// Seeds whose tip reached the tolerance, and of those the ones also clear of obstacles.
-    pub reached: usize,
-    pub valid: usize,
+    pub(crate) reached: usize,
+    pub(crate) valid: usize,
     /// Solver iterations over all seeds (a deterministic measure of work).
-    pub iterations: usize,
+    pub(crate) iterations: usize,
     /// Cluster representatives, each a full AKR configuration.
     pub clusters: Vec<Vec<f64>>,
 }
 
 /// Result of solving one seed.
-pub struct Outcome {
-    pub x: Vec<f64>,
-    pub reached: bool,
-    pub valid: bool,
-    pub iterations: usize,
+pub(crate) struct Outcome {
+    pub(crate) x: Vec<f64>,
+    pub(crate) reached: bool,
+    pub(crate) valid: bool,
+    pub(crate) iterations: usize,
 }
 
 /// One Levenberg-Marquardt run over the free DoFs `0..free`; returns iterations used.
-pub fn lm(
+pub(crate) fn lm(
     p: &Problem,
     x: &mut [f64],
     free: usize,
@@ -149,7 +149,7 @@ fn limited_step(p: &Problem, gn: &Gn, x: &[f64], free: usize, lambda: f64, out: 
 }
 
 /// A seed configuration for object state `q_object`.
-pub fn seed(p: &Problem, q_object: &[f64], rng: &mut Rng) -> Vec<f64> {
+pub(crate) fn seed(p: &Problem, q_object: &[f64], rng: &mut Rng) -> Vec<f64> {
     let target = p.tcp_target(q_object).translation.vector;
     let mut x = vec![0.0; p.n];
     let rho = rng.uniform(0.45, 1.1);
@@ -167,14 +167,14 @@ pub fn seed(p: &Problem, q_object: &[f64], rng: &mut Rng) -> Vec<f64> {
 }
 
 /// `p` with its pose residual on the TCP's target for object state `q_object`.
-pub fn aimed(p: &Problem, q_object: &[f64]) -> Problem {
+pub(crate) fn aimed(p: &Problem, q_object: &[f64]) -> Problem {
     let mut a = p.clone();
     a.target = (p.tcp, p.tcp_target(q_object));
     a
 }
 
 /// Solves one seed on an [`aimed`] problem.
-pub fn solve_seed(p: &Problem, cfg: &IkConfig, q_object: &[f64], mut x: Vec<f64>) -> Outcome {
+pub(crate) fn solve_seed(p: &Problem, cfg: &IkConfig, q_object: &[f64], mut x: Vec<f64>) -> Outcome {
     let free = p.record.base + p.record.arm;
     let (tp, tr) = (cfg.position_tolerance_m, cfg.rotation_tolerance_rad);
     // Converge on the TCP tightly, accept on the tip (whose position error also carries the
@@ -217,7 +217,7 @@ pub fn solve_seed(p: &Problem, cfg: &IkConfig, q_object: &[f64], mut x: Vec<f64>
 }
 
 /// Solves `cfg.seeds` seeds for object state `q_object` and clusters the valid solutions.
-pub fn solve_state(p: &Problem, cfg: &IkConfig, q_object: &[f64], seed_base: u64) -> StateSolutions {
+pub(crate) fn solve_state(p: &Problem, cfg: &IkConfig, q_object: &[f64], seed_base: u64) -> StateSolutions {
     let p = &aimed(p, q_object);
     let outcomes: Vec<Outcome> = (0..cfg.seeds)
         .into_par_iter()
@@ -246,7 +246,7 @@ pub(crate) fn dist2(a: &[f64], b: &[f64], w: &[f64]) -> f64 {
 
 /// Indices of up to `k` representatives of `points`: seeded k-means++, 25 Lloyd iterations, then
 /// per cluster the member nearest its centroid, in cluster order.
-pub fn kmeans_representatives(points: &[Vec<f64>], w: &[f64], k: usize, seed: u64) -> Vec<usize> {
+pub(crate) fn kmeans_representatives(points: &[Vec<f64>], w: &[f64], k: usize, seed: u64) -> Vec<usize> {
     if points.len() <= k {
         return (0..points.len()).collect();
     }
@@ -320,7 +320,7 @@ pub struct GraspSolutions {
 }
 
 /// Object DoF values for the task joint at `state` (other object DoFs at zero).
-pub fn object_state(p: &Problem, joint: &str, state: f64) -> Result<Vec<f64>, String> {
+pub(crate) fn object_state(p: &Problem, joint: &str, state: f64) -> Result<Vec<f64>, String> {
     let names = &p.record.joints[p.object_dofs.clone()];
     let want = format!("{}{joint}", crate::model::akr::OBJECT_PREFIX);
     let i = names
@@ -335,16 +335,16 @@ pub fn object_state(p: &Problem, joint: &str, state: f64) -> Result<Vec<f64>, St
 /// What IK found for a task: per grasp, the solutions at the `start` and `goal` states of the
 /// object joint `joint` (empty for a pick and place, whose ends are the object's placements).
 #[derive(Clone, Copy, Debug)]
-pub struct Found<'a> {
-    pub joint: &'a str,
-    pub start: f64,
-    pub goal: f64,
-    pub grasps: &'a [GraspSolutions],
+pub(crate) struct Found<'a> {
+    pub(crate) joint: &'a str,
+    pub(crate) start: f64,
+    pub(crate) goal: f64,
+    pub(crate) grasps: &'a [GraspSolutions],
 }
 
 impl Found<'_> {
     /// The solutions of grasp `g`.
-    pub fn of(&self, g: usize) -> Option<&GraspSolutions> {
+    pub(crate) fn of(&self, g: usize) -> Option<&GraspSolutions> {
         self.grasps.iter().find(|s| s.grasp == g)
     }
 }
@@ -352,7 +352,7 @@ impl Found<'_> {
 /// Solves a task's two ends for every grasp's problem: the task joint at `start` and at `goal`,
 /// or for a pick and place (the problem has a goal placement) the object where it rests and at
 /// its goal placement. Seeds derive from `seed` and the grasp.
-pub fn solve_task(
+pub(crate) fn solve_task(
     problems: &[Problem],
     cfg: &IkConfig,
     joint: &str,

@@ -2,13 +2,13 @@
 //! pick and place and multi-step sequences.
 
 pub mod gpu;
-pub mod ik;
+pub(crate) mod ik;
 pub mod pair;
-pub mod pick;
+pub(crate) mod pick;
 pub mod postprocess;
 pub mod problem;
-pub mod sequence;
-pub mod switch;
+pub(crate) mod sequence;
+pub(crate) mod switch;
 pub mod task;
 pub mod trajectory;
 pub mod trajopt;

@@ -10,7 +10,7 @@ use crate::planning::trajopt::{TrajConfig, initial, optimise};
 
 /// The seeds of a start/goal pair: the straight line, then the line plus noise from the
 /// pair's seed stream.
-pub fn seeded(p: &Problem, start: &[f64], goal: &[f64], cfg: &TrajConfig, seed: u64, k: usize) -> Vec<Vec<f64>> {
+pub(crate) fn seeded(p: &Problem, start: &[f64], goal: &[f64], cfg: &TrajConfig, seed: u64, k: usize) -> Vec<Vec<f64>> {
     let mut rng = Rng::derive(seed, k as u64);
     initial(p, start, goal, cfg.steps, if k == 0 { None } else { Some(&mut rng) })
 }
@@ -47,7 +47,7 @@ pub fn plan_pair(p: &Problem, start: &[f64], goal: &[f64], cfg: &TrajConfig, see
 
 /// Plans pairs on a backend (the CPU's rayon pool or a device): pairs in, outcomes out in the
 /// same order.
-pub type Backend<'a> = dyn Fn(&[PairJob<'_>]) -> Result<Vec<Planned>, String> + 'a;
+pub(crate) type Backend<'a> = dyn Fn(&[PairJob<'_>]) -> Result<Vec<Planned>, String> + 'a;
 
 /// One start/goal pair to plan: its problem, endpoints and seed stream.
 pub struct PairJob<'a> {

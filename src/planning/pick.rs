@@ -37,12 +37,12 @@ use rayon::prelude::*;
 
 /// How far the object is lifted off its support before it is carried, and set down after,
 /// metres (straight up in the world; base and arm together).
-pub const LIFT_M: f64 = 0.05;
+pub(crate) const LIFT_M: f64 = 0.05;
 
 /// A pick-and-place grasp's problem with its tip (the object) free: the object rides on the
 /// grasp. `in_flight` checks the object with [`crate::geometry::collision::CARRIED_SLACK_M`], otherwise
 /// with the resting slack (on, or a lift's height above, its support).
-pub fn free(p: &Problem, in_flight: bool) -> Problem {
+pub(crate) fn free(p: &Problem, in_flight: bool) -> Problem {
     let mut c = p.clone();
     c.constraint = Constraint::Free;
     if in_flight {
@@ -58,7 +58,7 @@ type Lifted = (Vec<f64>, Vec<f64>);
 /// `carries` plans the carry segments (the CPU's `plan_pair` per pair, or a device's batch)
 /// between the lifted ends; each valid carry then gets its approach, lift, set-down and retreat.
 /// Results come in the order of `todo`.
-pub fn plan(
+pub(crate) fn plan(
     problems: &[Problem],
     ik: Found<'_>,
     todo: &[(usize, usize, usize)],

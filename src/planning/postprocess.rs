@@ -17,11 +17,11 @@ use crate::planning::trajopt::TrajConfig;
 use serde::{Deserialize, Serialize};
 
 /// A trajectory's samples and metrics, or why it was discarded.
-pub type Finished = Result<(Vec<Vec<f64>>, Metrics), Reason>;
+pub(crate) type Finished = Result<(Vec<Vec<f64>>, Metrics), Reason>;
 
 /// Samples of `w` at fixed `dt` (first sample = start, last = goal, all limits respected with
 /// the robot at rest before and after), or None if no stretch within 40 tries satisfies them.
-pub fn retime(p: &Problem, w: &[Vec<f64>], dt: f64) -> Option<Vec<Vec<f64>>> {
+pub(crate) fn retime(p: &Problem, w: &[Vec<f64>], dt: f64) -> Option<Vec<Vec<f64>>> {
     let n = p.n;
     let t = w.len();
     let vel = &p.record.velocity;
@@ -103,26 +103,26 @@ pub(crate) fn within_limits(x: &[Vec<f64>], dt: f64, vel: &[f64], acc: &[f64]) -
 #[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
 pub struct Metrics {
     /// Distance the base travelled, metres.
-    pub base_effort_m: f64,
+    pub(crate) base_effort_m: f64,
     /// Summed absolute arm joint motion, radians.
-    pub arm_effort_rad: f64,
-    pub duration_s: f64,
-    pub iterations: usize,
+    pub(crate) arm_effort_rad: f64,
+    pub(crate) duration_s: f64,
+    pub(crate) iterations: usize,
     /// Seeds tried for this pair before this one was valid.
-    pub seed: usize,
-    pub max_tip_translation_m: f64,
-    pub max_tip_rotation_rad: f64,
+    pub(crate) seed: usize,
+    pub(crate) max_tip_translation_m: f64,
+    pub(crate) max_tip_rotation_rad: f64,
     /// Smallest clearance to the world over all samples and sub-steps, metres.
-    pub min_clearance_m: f64,
+    pub(crate) min_clearance_m: f64,
 }
 
 /// Why a trajectory was discarded.
-pub type Reason = &'static str;
+pub(crate) type Reason = &'static str;
 
 /// Post-processing: re-checks every sample of `x` (fixed `dt`) against the tip thresholds,
 /// limits, velocity and acceleration bounds, and collision (at the samples with the margin; at
 /// sub-steps of at most 1 cm of sphere motion between them without it).
-pub fn check(p: &Problem, x: &[Vec<f64>], cfg: &TrajConfig) -> Result<Metrics, Reason> {
+pub(crate) fn check(p: &Problem, x: &[Vec<f64>], cfg: &TrajConfig) -> Result<Metrics, Reason> {
     let mut m = Metrics { min_clearance_m: f64::INFINITY, ..Metrics::default() };
     let mut posed = Posed::default();
     let horizon = cfg.margin_m + 0.05;
@@ -193,10 +193,10 @@ fn screen(p: &Problem, w: &[Vec<f64>], cfg: &TrajConfig) -> Result<(), Reason> {
 }
 
 /// Largest sphere motion (m) between collision checks in [`check`].
-pub const SUBSTEP_M: f64 = 0.01;
+pub(crate) const SUBSTEP_M: f64 = 0.01;
 
 /// After optimisation: the screen on the waypoints, timing and post-processing.
-pub fn finish(p: &Problem, w: &[Vec<f64>], cfg: &TrajConfig) -> Finished {
+pub(crate) fn finish(p: &Problem, w: &[Vec<f64>], cfg: &TrajConfig) -> Finished {
     // Cheap screen on the waypoints before timing and the fine checks.
     screen(p, w, cfg)?;
     let x = retime(p, w, cfg.dt_s).ok_or("retime")?;

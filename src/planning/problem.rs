@@ -27,7 +27,7 @@ use std::collections::HashMap;
 /// Errors assembling a problem from artefacts.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
-pub enum ProblemError {
+pub(crate) enum ProblemError {
     #[error("{what}: {message}")]
     Input { what: String, message: String },
 }
@@ -35,7 +35,7 @@ pub enum ProblemError {
 /// How the tip must stay put.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub enum Constraint {
+pub(crate) enum Constraint {
     /// Articulated objects: the ground link keeps its whole pose.
     Fixed,
     /// Pushing along a surface: height, roll and pitch stay.
@@ -68,7 +68,7 @@ pub struct Scales {
 /// Gauss-Newton accumulator for `n` unknowns.
 #[derive(Clone, Debug)]
 pub struct Gn {
-    pub n: usize,
+    pub(crate) n: usize,
     pub h: Vec<f64>,
     pub g: Vec<f64>,
     pub cost: f64,
@@ -85,7 +85,7 @@ impl Gn {
     }
     /// Adds residual `r` with Jacobian row `j` (both already scaled), times `w`.
     #[inline]
-    pub fn add(&mut self, r: f64, j: &[f64], w: f64) {
+    pub(crate) fn add(&mut self, r: f64, j: &[f64], w: f64) {
         let n = self.n;
         self.cost += w * r * r;
         for a in 0..n {
@@ -104,38 +104,38 @@ impl Gn {
 
 /// The residual set of one configuration, reported for checks.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct TipError {
-    pub position_m: f64,
-    pub rotation_rad: f64,
+pub(crate) struct TipError {
+    pub(crate) position_m: f64,
+    pub(crate) rotation_rad: f64,
 }
 
 /// One AKR in one scene.
 #[derive(Clone, Debug)]
 pub struct Problem {
-    pub model: Model,
+    pub(crate) model: Model,
     pub record: AkrRecord,
     /// Index of the grasp (the AKR file) this problem uses.
-    pub grasp: usize,
+    pub(crate) grasp: usize,
     pub n: usize,
-    pub lower: Vec<f64>,
-    pub upper: Vec<f64>,
-    pub tip: usize,
-    pub tcp: usize,
-    pub tip_ref: Isometry3<f64>,
+    pub(crate) lower: Vec<f64>,
+    pub(crate) upper: Vec<f64>,
+    pub(crate) tip: usize,
+    pub(crate) tcp: usize,
+    pub(crate) tip_ref: Isometry3<f64>,
     /// A pick and place's goal: the tip's (the carried object's) pose at its placement.
-    pub goal_ref: Option<Isometry3<f64>>,
+    pub(crate) goal_ref: Option<Isometry3<f64>>,
     /// The link and world pose the pose residual pulls toward: the tip and its reference, or
     /// for IK with the object held still, the TCP and its target (the same constraint, better
     /// conditioned far from the solution).
-    pub target: (usize, Isometry3<f64>),
-    pub constraint: Constraint,
+    pub(crate) target: (usize, Isometry3<f64>),
+    pub(crate) constraint: Constraint,
     pub body: Body,
-    pub world: World,
+    pub(crate) world: World,
     joints: Vec<ChainJoint>,
     /// For every link, indices into `joints` of the movable joints above it.
     above: Vec<Vec<usize>>,
     /// Object DoF range in `x`.
-    pub object_dofs: std::ops::Range<usize>,
+    pub(crate) object_dofs: std::ops::Range<usize>,
     /// Links held at fixed world poses whatever `x` is (see [`Problem::freeze`]).
     frozen: Vec<(usize, Isometry3<f64>)>,
 }
@@ -158,16 +158,15 @@ fn spheres_by_link(model: &Model, set: &SphereSet, keep: &dyn Fn(usize) -> bool)
 impl Problem {
     /// Builds the problem for grasp `grasp`: the AKR of that grasp, its record, the AKR's and the
     /// robot's sphere sets, the field, and where the tip must stay (`placement`: the object's root
-    /// in the world; `goal`: for a pick and place, where the carried object ends).
-    pub fn new(
+    /// in the world, and for a pick and place where the carried object ends).
+    pub(crate) fn new(
         model: Model,
         record: AkrRecord,
         grasp: usize,
         akr_spheres: &SphereSet,
         robot_spheres: &SphereSet,
         field: std::sync::Arc<Esdf>,
-        placement: Isometry3<f64>,
-        goal: Option<Isometry3<f64>>,
+        (placement, goal): (Isometry3<f64>, Option<Isometry3<f64>>),
     ) -> Result<Problem, ProblemError> {
         let input = |what: &str, message: String| ProblemError::Input { what: what.into(), message };
         let n = model.dof();
@@ -252,7 +251,7 @@ impl Problem {
     }
 
     /// The model joints above link `l` that move it (for Jacobian rows), in path order.
-    pub fn movable_joints_above(&self, l: usize) -> Vec<usize> {
+    pub(crate) fn movable_joints_above(&self, l: usize) -> Vec<usize> {
         self.above[l].iter().map(|&k| self.joints[k].joint).collect()
     }
 
@@ -281,7 +280,7 @@ impl Problem {
     /// Holds the links in `frozen` (link index, world pose) where they are given, whatever `x`
     /// is: the object left standing while the robot moves without it (grasp switching). Their
     /// Jacobian rows are zero: no DoF moves them.
-    pub fn freeze(&mut self, frozen: Vec<(usize, Isometry3<f64>)>) {
+    pub(crate) fn freeze(&mut self, frozen: Vec<(usize, Isometry3<f64>)>) {
         for (l, _) in &frozen {
             self.above[*l].clear();
         }
@@ -290,7 +289,7 @@ impl Problem {
 
     /// The problem with its tip reference (and pose target) at `tip_ref`, the tip constraint
     /// fixed: IK at a pick and place's goal placement.
-    pub fn at_tip(&self, tip_ref: Isometry3<f64>) -> Problem {
+    pub(crate) fn at_tip(&self, tip_ref: Isometry3<f64>) -> Problem {
         let mut p = self.clone();
         p.tip_ref = tip_ref;
         p.target = (p.tip, tip_ref);
@@ -299,13 +298,13 @@ impl Problem {
     }
 
     /// Whether [`Problem::freeze`] holds any link.
-    pub fn has_frozen_links(&self) -> bool {
+    pub(crate) fn has_frozen_links(&self) -> bool {
         !self.frozen.is_empty()
     }
 
     /// `row += d(g . p)/dx` for the world point `p` fixed on link `l`.
     #[inline]
-    pub fn point_row(&self, posed: &Posed, l: usize, p: &Vector3<f64>, g: &Vector3<f64>, row: &mut [f64]) {
+    pub(crate) fn point_row(&self, posed: &Posed, l: usize, p: &Vector3<f64>, g: &Vector3<f64>, row: &mut [f64]) {
         for &k in &self.above[l] {
             let cj = &self.joints[k];
             let v = if cj.revolute { posed.axis[k].cross(&(p - posed.anchor[k])) } else { posed.axis[k] };
@@ -315,7 +314,7 @@ impl Problem {
 
     /// `row += d(g . theta)/dx` for a small rotation `theta` of link `l`.
     #[inline]
-    pub fn angular_row(&self, posed: &Posed, l: usize, g: &Vector3<f64>, row: &mut [f64]) {
+    pub(crate) fn angular_row(&self, posed: &Posed, l: usize, g: &Vector3<f64>, row: &mut [f64]) {
         for &k in &self.above[l] {
             let cj = &self.joints[k];
             if cj.revolute {
@@ -325,7 +324,7 @@ impl Problem {
     }
 
     /// The tip's deviation from its reference (the constraint's components only).
-    pub fn tip_error(&self, posed: &Posed) -> TipError {
+    pub(crate) fn tip_error(&self, posed: &Posed) -> TipError {
         let t = &posed.poses[self.tip];
         let dp = t.translation.vector - self.tip_ref.translation.vector;
         let dr = (t.rotation * self.tip_ref.rotation.inverse()).scaled_axis();
@@ -337,7 +336,7 @@ impl Problem {
     }
 
     /// The target link's deviation from its target pose (see [`Problem::target`]).
-    pub fn target_error(&self, posed: &Posed) -> TipError {
+    pub(crate) fn target_error(&self, posed: &Posed) -> TipError {
         let (dp, dr) = self.tip_residual(posed);
         TipError { position_m: dp.norm(), rotation_rad: dr.norm() }
     }
@@ -425,7 +424,7 @@ impl Problem {
     }
 
     /// The TCP's world pose the grasp asks for with the object at `q_object`: where IK aims.
-    pub fn tcp_target(&self, q_object: &[f64]) -> Isometry3<f64> {
+    pub(crate) fn tcp_target(&self, q_object: &[f64]) -> Isometry3<f64> {
         // Put the robot anywhere, the object state as asked: the tip's offset from the TCP is
         // then fixed by the chain, so the TCP target is tip_ref * (tip seen from the TCP)^-1.
         let mut x = self.record.home.clone();

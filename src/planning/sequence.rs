@@ -34,18 +34,18 @@ use rayon::prelude::*;
 
 /// The join's own version, a parameter of every sequence's `trajectories` artefact: bumping it
 /// rebuilds sequences without rebuilding every task's trajectories (the stage's version).
-pub const VERSION: u32 = 1;
+pub(crate) const VERSION: u32 = 1;
 
 /// How many of a step's trajectories a chain tries to join, nearest first.
-pub const CANDIDATES: usize = 3;
+pub(crate) const CANDIDATES: usize = 3;
 
 /// One step as the join sees it: its problems (one per grasp, indexed by grasp), its planned
 /// trajectories and where its state sits in the sequence's.
-pub struct Step {
-    pub problems: Vec<Problem>,
+pub(crate) struct Step {
+    pub(crate) problems: Vec<Problem>,
     /// The step's own trajectories.
-    pub trajectories: Vec<Trajectory>,
-    pub layout: StepLayout,
+    pub(crate) trajectories: Vec<Trajectory>,
+    pub(crate) layout: StepLayout,
 }
 
 /// A stretch of a chain: sequence states, grasp held, step.
@@ -151,7 +151,7 @@ fn transition(
 
 /// Joins the steps' trajectories into sequences (see the module doc). `vel`, `acc`: the
 /// sequence state's velocity and acceleration limits per DoF.
-pub fn join(steps: &[Step], vel: &[f64], acc: &[f64], cfg: &TrajConfig) -> Outcome {
+pub(crate) fn join(steps: &[Step], vel: &[f64], acc: &[f64], cfg: &TrajConfig) -> Outcome {
     let mut out = Outcome::default();
     let Some(first) = steps.first() else { return out };
     let r = first.layout.robot;
@@ -276,13 +276,13 @@ pub fn join(steps: &[Step], vel: &[f64], acc: &[f64], cfg: &TrajConfig) -> Outco
 }
 
 /// The grasps of step `k` that `set`'s trajectories hold (with repeats).
-pub fn grasps_of_step(trajectories: &[Trajectory], k: usize) -> impl Iterator<Item = usize> + '_ {
+pub(crate) fn grasps_of_step(trajectories: &[Trajectory], k: usize) -> impl Iterator<Item = usize> + '_ {
     trajectories.iter().flat_map(|t| t.grasp_uses()).filter(move |u| u.0 == k).map(|u| u.1)
 }
 
 /// Every link of a sequence's trajectory `t` posed per sample: `steps` each step's AKR models and
 /// object name, `layouts` where each step's state sits in the sequence's.
-pub fn episode_poses(
+pub(crate) fn episode_poses(
     steps: &[(&std::collections::BTreeMap<usize, crate::model::kinematics::Model>, &str)],
     layouts: &[StepLayout],
     t: &Trajectory,

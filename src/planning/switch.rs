@@ -33,13 +33,13 @@ use rayon::prelude::*;
 use std::collections::BTreeMap;
 
 /// Intermediate object states tried, as fractions of the way from start to goal.
-pub const FRACTIONS: [f64; 3] = [0.5, 0.35, 0.65];
+pub(crate) const FRACTIONS: [f64; 3] = [0.5, 0.35, 0.65];
 /// How far the hand backs off the handle along its approach axis before moving, metres.
-pub const RETREAT_M: f64 = 0.10;
+pub(crate) const RETREAT_M: f64 = 0.10;
 /// IK seeds per grasp at an intermediate state (at most the task's own per-grasp seeds).
-pub const MID_SEEDS: usize = 200;
+pub(crate) const MID_SEEDS: usize = 200;
 /// Representatives kept per grasp at an intermediate state.
-pub const MID_CLUSTERS: usize = 2;
+pub(crate) const MID_CLUSTERS: usize = 2;
 
 /// The configuration with the TCP backed off `RETREAT_M` along its approach axis from where it
 /// is at `x`, the base and the object held, or None if the arm cannot get there.
@@ -174,7 +174,7 @@ pub(crate) fn path_through(
 /// Plans grasp-switching trajectories for a task whose IK record `ik` has grasps reaching the
 /// start and (other) grasps reaching the goal: at most `max` candidates, `seeds` optimiser seeds
 /// per segment.
-pub fn plan(
+pub(crate) fn plan(
     problems: &[Problem],
     ik: Found<'_>,
     ikcfg: &IkConfig,
@@ -201,7 +201,7 @@ pub fn plan(
         let mut sols: BTreeMap<usize, Vec<Vec<f64>>> = BTreeMap::new();
         for g in firsts.iter().chain(&lasts).copied().collect::<std::collections::BTreeSet<_>>() {
             let Some(p) = by_grasp(g) else { continue };
-            let Ok(q) = object_state(p, &ik.joint, state) else { continue };
+            let Ok(q) = object_state(p, ik.joint, state) else { continue };
             let s = solve_state(p, &mid_cfg, &q, Rng::derive(seed, 0x5717c4 + (fi as u64) * 1000 + g as u64).0);
             out.iterations += s.iterations;
             sols.insert(g, s.clusters);
@@ -327,10 +327,10 @@ pub(crate) fn concat(
 }
 
 /// A stretch to join: samples, the grasp held (None: released) and, in a sequence, its step.
-pub(crate) struct Part<'a> {
-    pub samples: &'a [Vec<f64>],
-    pub grasp: Option<usize>,
-    pub step: usize,
+pub struct Part<'a> {
+    pub(crate) samples: &'a [Vec<f64>],
+    pub(crate) grasp: Option<usize>,
+    pub(crate) step: usize,
 }
 
 /// [`concat`] with the velocity and acceleration limits given per DoF (a sequence's state is no

@@ -12,22 +12,22 @@ use crate::planning::trajopt::TrajConfig;
 
 /// How a task's pairs are planned.
 #[derive(Clone, Debug)]
-pub struct TaskSettings {
+pub(crate) struct TaskSettings {
     /// Start/goal pairs tried, closest first.
-    pub max_pairs: usize,
+    pub(crate) max_pairs: usize,
     /// Optimiser seeds per pair (and per segment of a grasp switch).
-    pub seeds: usize,
+    pub(crate) seeds: usize,
     /// Switch grasps on the way when no single grasp reaches from start to goal.
-    pub grasp_switch: bool,
+    pub(crate) grasp_switch: bool,
     /// IK of a grasp switch's intermediate object states.
-    pub switch_ik: IkConfig,
+    pub(crate) switch_ik: IkConfig,
 }
 
 /// Plans a task: its `problems` (one per grasp) between the IK solutions `found`. A pick and
 /// place (the problems have a goal placement) approaches, carries and places; otherwise every
 /// pair is planned on `backend`, and when none gives a valid trajectory (and switching is on)
 /// the task switches grasps on the way. Seeds derive from `seed`.
-pub fn plan_task(
+pub(crate) fn plan_task(
     problems: &[Problem],
     found: Found<'_>,
     cfg: &TrajConfig,

@@ -68,7 +68,7 @@ impl Trajectory {
     }
 
     /// The (step, grasp) pairs held, in order of first use (step 0 outside sequences).
-    pub fn grasp_uses(&self) -> Vec<(usize, usize)> {
+    pub(crate) fn grasp_uses(&self) -> Vec<(usize, usize)> {
         if self.parts.is_empty() {
             return self.grasps_used().into_iter().map(|g| (0, g)).collect();
         }
@@ -84,7 +84,7 @@ impl Trajectory {
     }
 
     /// The grasps held, in order of first use.
-    pub fn grasps_used(&self) -> Vec<usize> {
+    pub(crate) fn grasps_used(&self) -> Vec<usize> {
         let mut out = vec![self.grasp];
         for g in self.segments.iter().filter_map(|s| s.grasp) {
             if !out.contains(&g) {
@@ -99,9 +99,9 @@ impl Trajectory {
 /// first `robot` DoFs and `object_dofs` DoFs from `object_offset`.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct StepLayout {
-    pub robot: usize,
-    pub object_offset: usize,
-    pub object_dofs: usize,
+    pub(crate) robot: usize,
+    pub(crate) object_offset: usize,
+    pub(crate) object_dofs: usize,
 }
 
 impl StepLayout {
@@ -114,7 +114,7 @@ impl StepLayout {
 
     /// `x` (a sequence state) with the robot and this step's object set from `y` (a state of
     /// the step's AKR).
-    pub fn lift(&self, x: &[f64], y: &[f64]) -> Vec<f64> {
+    pub(crate) fn lift(&self, x: &[f64], y: &[f64]) -> Vec<f64> {
         let mut z = x.to_vec();
         z[..self.robot].copy_from_slice(&y[..self.robot]);
         z[self.object_offset..self.object_offset + self.object_dofs]
@@ -127,16 +127,16 @@ impl StepLayout {
 /// how many start/goal pairs (or chains) it attempted, why the others were rejected (by the
 /// reason of their last try) and the solver iterations it spent (a deterministic measure of work).
 #[derive(Clone, Debug, Default, PartialEq)]
-pub struct Outcome {
-    pub trajectories: Vec<Trajectory>,
-    pub attempted: usize,
-    pub rejected: BTreeMap<String, usize>,
-    pub iterations: usize,
+pub(crate) struct Outcome {
+    pub(crate) trajectories: Vec<Trajectory>,
+    pub(crate) attempted: usize,
+    pub(crate) rejected: BTreeMap<String, usize>,
+    pub(crate) iterations: usize,
 }
 
 impl Outcome {
     /// The outcome of `attempted` pairs planned into `results`.
-    pub fn of_pairs(attempted: usize, results: Vec<Planned>) -> Outcome {
+    pub(crate) fn of_pairs(attempted: usize, results: Vec<Planned>) -> Outcome {
         let mut out = Outcome { attempted, ..Outcome::default() };
         for (r, spent) in results {
             out.iterations += spent;
@@ -149,7 +149,7 @@ impl Outcome {
     }
 
     /// Adds what `other` attempted, rejected, spent and found (its trajectories after these).
-    pub fn absorb(&mut self, other: Outcome) {
+    pub(crate) fn absorb(&mut self, other: Outcome) {
         self.attempted += other.attempted;
         self.iterations += other.iterations;
         for (r, n) in other.rejected {
@@ -180,7 +180,7 @@ pub struct TrajectorySet {
 }
 
 impl TrajectorySet {
-    pub fn of(joints: Vec<String>, dt_s: f64, o: Outcome, steps: Vec<StepLayout>) -> TrajectorySet {
+    pub(crate) fn of(joints: Vec<String>, dt_s: f64, o: Outcome, steps: Vec<StepLayout>) -> TrajectorySet {
         let valid = o.trajectories.len();
         let Outcome { trajectories, attempted, rejected, iterations } = o;
         TrajectorySet { joints, dt_s, attempted, valid, rejected, iterations, trajectories, steps }

@@ -45,18 +45,18 @@ pub struct TrajConfig {
 }
 
 /// Residual scales of the optimisation (see the module doc).
-pub const TIP_POSITION_SCALE: f64 = 300.0;
-pub const TIP_ROTATION_SCALE: f64 = 100.0;
-pub const COLLISION_SCALE: f64 = 30.0;
-pub const ACCELERATION_SCALE: f64 = 4.0;
-pub const VELOCITY_SCALE: f64 = 1.0;
+pub(crate) const TIP_POSITION_SCALE: f64 = 300.0;
+pub(crate) const TIP_ROTATION_SCALE: f64 = 100.0;
+pub(crate) const COLLISION_SCALE: f64 = 30.0;
+pub(crate) const ACCELERATION_SCALE: f64 = 4.0;
+pub(crate) const VELOCITY_SCALE: f64 = 1.0;
 /// Gap (m) below which sphere pairs cost in trajectory optimisation (wider than IK's: the timed
 /// spline between waypoints must stay clear too).
-pub const PAIR_ACTIVATION_M: f64 = 0.01;
+pub(crate) const PAIR_ACTIVATION_M: f64 = 0.01;
 /// Optimisation stops when a step lowers the cost by less than this fraction.
-pub const REL_TOLERANCE: f64 = 1e-4;
+pub(crate) const REL_TOLERANCE: f64 = 1e-4;
 /// Extra clearance (m) over the margin at which world contacts start to cost.
-pub const ACTIVATION_EXTRA_M: f64 = 0.02;
+pub(crate) const ACTIVATION_EXTRA_M: f64 = 0.02;
 
 /// A symmetric positive definite banded matrix (lower band stored row by row).
 struct Band {
@@ -116,7 +116,7 @@ impl Band {
 }
 
 /// The residual scales of trajectory optimisation under `cfg`.
-pub fn scales(cfg: &TrajConfig) -> Scales {
+pub(crate) fn scales(cfg: &TrajConfig) -> Scales {
     Scales {
         tip_position: TIP_POSITION_SCALE,
         tip_rotation: TIP_ROTATION_SCALE,
@@ -129,13 +129,13 @@ pub fn scales(cfg: &TrajConfig) -> Scales {
 /// Why a backend could not evaluate a batch (a lost device, a buffer over its limit).
 #[derive(Debug, thiserror::Error)]
 #[error("{0}")]
-pub struct EvalError(pub String);
+pub struct EvalError(pub(crate) String);
 
 /// What the optimiser needs from a backend: the per-configuration terms of a [`Problem`] (tip
 /// residual, collision hinges) for a batch of configurations. [`CpuEval`] computes them in f64
 /// on the calling thread; [`crate::planning::gpu::Evaluator`] in f32 with the problem resident on a device.
 /// Only a device can fail (the CPU backend never does).
-pub trait Evaluate {
+pub(crate) trait Evaluate {
     /// Cost of every configuration, in order.
     fn costs(&self, configs: &[Vec<f64>]) -> Result<Vec<f64>, EvalError>;
     /// Cost, gradient `g` (n) and Gauss-Newton matrix `H` (n x n, row major) of every
@@ -144,12 +144,12 @@ pub trait Evaluate {
 }
 
 /// Receives one configuration's terms: index, cost, `g`, `H`.
-pub type TermSink<'a> = dyn FnMut(usize, f64, &[f64], &[f64]) + 'a;
+pub(crate) type TermSink<'a> = dyn FnMut(usize, f64, &[f64], &[f64]) + 'a;
 
 /// The CPU backend: [`Problem::cost`] and [`Problem::accumulate`] per configuration.
-pub struct CpuEval<'a> {
-    pub p: &'a Problem,
-    pub s: Scales,
+pub(crate) struct CpuEval<'a> {
+    pub(crate) p: &'a Problem,
+    pub(crate) s: Scales,
 }
 
 impl Evaluate for CpuEval<'_> {
@@ -212,7 +212,7 @@ fn total_cost(p: &Problem, w: &[Vec<f64>], per_config: &[f64]) -> f64 {
 
 /// Initial waypoints: the straight line from `start` to `goal`, plus for `seed > 0` a smooth
 /// bump per robot DoF (object DoFs stay on the line).
-pub fn initial(p: &Problem, start: &[f64], goal: &[f64], steps: usize, rng: Option<&mut Rng>) -> Vec<Vec<f64>> {
+pub(crate) fn initial(p: &Problem, start: &[f64], goal: &[f64], steps: usize, rng: Option<&mut Rng>) -> Vec<Vec<f64>> {
     let n = p.n;
     let mut bump = vec![0.0; n];
     if let Some(r) = rng {
@@ -239,7 +239,7 @@ pub fn initial(p: &Problem, start: &[f64], goal: &[f64], steps: usize, rng: Opti
 }
 
 /// Optimises waypoints in place on the CPU; returns the iterations used.
-pub fn optimise(p: &Problem, w: &mut Vec<Vec<f64>>, cfg: &TrajConfig) -> usize {
+pub(crate) fn optimise(p: &Problem, w: &mut Vec<Vec<f64>>, cfg: &TrajConfig) -> usize {
     optimise_batch(&CpuEval { p, s: scales(cfg) }, p, std::slice::from_mut(w), cfg)
         .expect("the CPU backend does not fail")[0]
 }
@@ -264,7 +264,7 @@ struct Lm {
 /// `ev`, and the trial costs of every trajectory in another, so a device sees whole batches.
 /// Each trajectory follows exactly the iteration it would follow alone. Returns the iterations
 /// used per trajectory.
-pub fn optimise_batch(
+pub(crate) fn optimise_batch(
     ev: &dyn Evaluate,
     p: &Problem,
     ws: &mut [Vec<Vec<f64>>],

@@ -17,19 +17,19 @@ use crate::model::urdf::SelfContained;
 use crate::world::grasp::{GraspFile, handle_grasps};
 use std::sync::Arc;
 
-pub use crate::model::akr::{AkrRecord, urdf_file};
+pub(crate) use crate::model::akr::{AkrRecord, urdf_file};
 
-pub const KIND: StageKind = StageKind::new("akr");
+pub(crate) const KIND: StageKind = StageKind::new("akr");
 
 /// Input role: the robot's description TOML.
-pub const ROBOT: &str = "robot";
+pub(crate) const ROBOT: &str = "robot";
 /// Input role: the object (a `scale_object` artefact).
-pub const OBJECT: &str = "object";
+pub(crate) const OBJECT: &str = "object";
 /// Input role: a grasp file replacing the generated grasps.
-pub const GRASPS: &str = "grasps";
+pub(crate) const GRASPS: &str = "grasps";
 
 /// The AKR's record: joint order, DoF groups, limits, weights, grasps.
-pub use crate::model::akr::RECORD as AKR_JSON;
+pub(crate) use crate::model::akr::RECORD as AKR_JSON;
 
 pub(crate) fn stage() -> Arc<dyn Stage> {
     Arc::new(AkrStage)

@@ -17,7 +17,7 @@ use crate::outputs::dataset::{self as layout, source_dest};
 use crate::outputs::episodes::{Collected, Renders, StepData, TaskData};
 
 /// The `tasks` parameter: what each task is and where its episodes come from.
-pub use crate::outputs::episodes::{StepParam, TaskParam};
+pub(crate) use crate::outputs::episodes::{StepParam, TaskParam};
 use crate::outputs::parquet::{DatasetError, read_parquet};
 use crate::outputs::{lerobot, mcap_log};
 use crate::planning::sequence::grasps_of_step;
@@ -28,14 +28,14 @@ use std::sync::Arc;
 pub const KIND: StageKind = StageKind::new("dataset");
 
 /// Input role: a robot or scene source file, shipped under `assets/`.
-pub const ASSET: &str = "asset";
+pub(crate) const ASSET: &str = "asset";
 /// Input role: a licence or provenance note of a shipped source's folder.
-pub const LICENCE: &str = "licence";
+pub(crate) const LICENCE: &str = "licence";
 
 /// Output formats of the dataset.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub enum Format {
+pub(crate) enum Format {
     Parquet,
     Lerobot,
     Mcap,
@@ -45,11 +45,11 @@ pub enum Format {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DatasetSettings {
-    pub formats: Vec<Format>,
+    pub(crate) formats: Vec<Format>,
     /// Frames per second of exported episodes; must be `1 / [trajopt] dt_s`.
-    pub fps: f64,
+    pub(crate) fps: f64,
     /// Steps files are closed once their size passes this, megabytes.
-    pub file_target_mb: u32,
+    pub(crate) file_target_mb: u32,
     /// zstd level of every Parquet file (1 fastest; higher levels give smaller files slower).
     pub zstd_level: i32,
 }

@@ -27,28 +27,28 @@ use nalgebra::{Isometry3, Point3, Vector3};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
-pub const KIND: StageKind = StageKind::new("esdf");
+pub(crate) const KIND: StageKind = StageKind::new("esdf");
 
 /// Input role: the scene (its file and what it references, or a `generate_scene` artefact).
-pub const SCENE: &str = "scene";
+pub(crate) const SCENE: &str = "scene";
 /// Input role: the task's object.
-pub const OBJECT: &str = "object";
+pub(crate) const OBJECT: &str = "object";
 /// Input role: one of a sequence's other objects, in the order of the parameter `others`.
-pub const OTHER: &str = "other";
+pub(crate) const OTHER: &str = "other";
 
 /// The field's header.
-pub const ESDF_JSON: &str = "esdf.json";
+pub(crate) const ESDF_JSON: &str = "esdf.json";
 /// The field's values.
-pub const ESDF_F32: &str = "esdf.f32";
+pub(crate) const ESDF_F32: &str = "esdf.f32";
 
 /// `[esdf]`: the scene's signed distance field.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-pub struct EsdfSettings {
+pub(crate) struct EsdfSettings {
     /// Voxel edge, metres (the paper's code: 0.02).
-    pub voxel_size_m: f64,
+    pub(crate) voxel_size_m: f64,
     /// Margin around the box spanned by the object's start and goal states, metres.
-    pub crop_margin_m: f64,
+    pub(crate) crop_margin_m: f64,
 }
 
 impl Default for EsdfSettings {
@@ -60,9 +60,9 @@ impl Default for EsdfSettings {
 /// `esdf.json`: the grid beside the raw values in `esdf.f32`.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct EsdfHeader {
-    pub origin_m: [f64; 3],
-    pub voxel_m: f64,
-    pub dims: [usize; 3],
+    pub(crate) origin_m: [f64; 3],
+    pub(crate) voxel_m: f64,
+    pub(crate) dims: [usize; 3],
     /// The articulated object's bounds over its start and goal states (world frame, metres),
     /// before the crop margin.
     pub object_bounds_m: [[f64; 3]; 2],
@@ -89,7 +89,7 @@ impl EsdfHeader {
 }
 
 /// The header and the field of an `esdf` artefact.
-pub fn read_field(input: &InputArtefact) -> Result<(EsdfHeader, Esdf), StageError> {
+pub(crate) fn read_field(input: &InputArtefact) -> Result<(EsdfHeader, Esdf), StageError> {
     let header: EsdfHeader = serde_json::from_slice(&input.read(ESDF_JSON)?).map_err(failed)?;
     let field = Esdf::from_bytes(header.grid(), &input.read(ESDF_F32)?)
         .ok_or_else(|| failed(format!("{}: {ESDF_F32} does not match {ESDF_JSON}", input.label)))?;

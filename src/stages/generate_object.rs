@@ -9,10 +9,10 @@ use crate::world::procgen::{self, Family};
 use crate::world::rigid::{Rigid, RigidFamily, RigidParams};
 use std::sync::Arc;
 
-pub const KIND: StageKind = StageKind::new("generate_object");
+pub(crate) const KIND: StageKind = StageKind::new("generate_object");
 
 /// Input role: the user's mesh of a `mesh` object.
-pub const MESH: &str = "mesh";
+pub(crate) const MESH: &str = "mesh";
 
 pub(crate) fn stage() -> Arc<dyn Stage> {
     Arc::new(GenerateObject)

@@ -15,18 +15,18 @@ use serde::{Deserialize, Serialize};
 use std::path::Path;
 use std::sync::Arc;
 
-pub const KIND: StageKind = StageKind::new("generate_scene");
+pub(crate) const KIND: StageKind = StageKind::new("generate_scene");
 
 /// Input role: an embedded object (a `scale_object` artefact).
-pub const OBJECT: &str = "object";
+pub(crate) const OBJECT: &str = "object";
 
-pub use crate::world::kitchen::files::{RECORD, SCENE};
+pub(crate) use crate::world::kitchen::files::SCENE;
 
 /// One object a generated scene embeds, as the plan passes it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct EmbedParam {
-    pub name: String,
-    pub mount: Mount,
+pub(crate) struct EmbedParam {
+    pub(crate) name: String,
+    pub(crate) mount: Mount,
 }
 
 pub(crate) fn stage() -> Arc<dyn Stage> {
@@ -34,7 +34,7 @@ pub(crate) fn stage() -> Arc<dyn Stage> {
 }
 
 /// The scene file of a `scene` input: a source file itself, or [`SCENE`] of a generated scene.
-pub fn scene_file(input: &InputArtefact) -> Result<&Path, StageError> {
+pub(crate) fn scene_file(input: &InputArtefact) -> Result<&Path, StageError> {
     match input.stage {
         Some(_) => input.file(SCENE),
         None => input

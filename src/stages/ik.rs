@@ -17,33 +17,33 @@ use crate::planning::problem::Problem;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
-pub const KIND: StageKind = StageKind::new("ik");
+pub(crate) const KIND: StageKind = StageKind::new("ik");
 
 /// Input role: the task's `akr` artefact.
-pub const AKR: &str = "akr";
+pub(crate) const AKR: &str = "akr";
 /// Input role: the AKR's spheres.
-pub const AKR_SPHERES: &str = "akr_spheres";
+pub(crate) const AKR_SPHERES: &str = "akr_spheres";
 /// Input role: the robot's spheres.
-pub const ROBOT_SPHERES: &str = "robot_spheres";
+pub(crate) const ROBOT_SPHERES: &str = "robot_spheres";
 /// Input role: the task's field.
-pub const ESDF: &str = "esdf";
+pub(crate) const ESDF: &str = "esdf";
 
 /// The IK record.
-pub const IK_JSON: &str = "ik.json";
+pub(crate) const IK_JSON: &str = "ik.json";
 
 /// `[ik]`: batched inverse kinematics and clustering.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-pub struct IkSettings {
+pub(crate) struct IkSettings {
     /// Random seeds per state.
-    pub seeds: u32,
+    pub(crate) seeds: u32,
     /// Clusters kept per state.
-    pub clusters: u32,
-    pub max_iterations: u32,
-    pub position_tolerance_m: f64,
-    pub rotation_tolerance_rad: f64,
+    pub(crate) clusters: u32,
+    pub(crate) max_iterations: u32,
+    pub(crate) position_tolerance_m: f64,
+    pub(crate) rotation_tolerance_rad: f64,
     /// Clearance every accepted solution keeps from obstacles, metres.
-    pub collision_margin_m: f64,
+    pub(crate) collision_margin_m: f64,
 }
 
 impl Default for IkSettings {
@@ -61,7 +61,7 @@ impl Default for IkSettings {
 
 impl IkSettings {
     /// The solver's settings, with the seeds split evenly over `grasps` grasps.
-    pub fn config(&self, grasps: usize) -> IkConfig {
+    pub(crate) fn config(&self, grasps: usize) -> IkConfig {
         IkConfig {
             seeds: (self.seeds as usize).div_ceil(grasps.max(1)),
             clusters: self.clusters as usize,
@@ -76,27 +76,27 @@ impl IkSettings {
 /// `ik.json`.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct IkRecord {
-    pub joints: Vec<String>,
-    pub joint: String,
-    pub start: f64,
-    pub goal: f64,
+    pub(crate) joints: Vec<String>,
+    pub(crate) joint: String,
+    pub(crate) start: f64,
+    pub(crate) goal: f64,
     /// Per grasp file: the start and goal solutions.
     pub grasps: Vec<GraspSolutions>,
     /// The `[ik]` settings these were solved with (grasp switching solves more states alike).
     #[serde(default)]
-    pub settings: IkSettings,
+    pub(crate) settings: IkSettings,
 }
 
 impl IkRecord {
     /// What the record found, as the planners take it.
-    pub fn found(&self) -> Found<'_> {
+    pub(crate) fn found(&self) -> Found<'_> {
         Found { joint: &self.joint, start: self.start, goal: self.goal, grasps: &self.grasps }
     }
 }
 
 /// Every grasp's planning problem from a planning stage's inputs (roles [`AKR`], [`AKR_SPHERES`],
 /// [`ROBOT_SPHERES`], [`ESDF`]).
-pub fn problems(job: &Job<'_>) -> Result<Vec<Problem>, StageError> {
+pub(crate) fn problems(job: &Job<'_>) -> Result<Vec<Problem>, StageError> {
     problems_of(input(job, AKR)?, input(job, AKR_SPHERES)?, input(job, ROBOT_SPHERES)?, input(job, ESDF)?)
 }
 
@@ -116,7 +116,7 @@ pub fn problems_of(
     (0..record.grasps.len())
         .map(|g| {
             let model = Model::from_urdf_file(akr.file(&urdf_file(g))?).map_err(failed)?;
-            Problem::new(model, record.clone(), g, &akr_spheres, &robot_spheres, field.clone(), placement, goal)
+            Problem::new(model, record.clone(), g, &akr_spheres, &robot_spheres, field.clone(), (placement, goal))
                 .map_err(failed)
         })
         .collect()

@@ -24,37 +24,37 @@ use std::sync::{Arc, OnceLock};
 
 pub use crate::outputs::render::rig::RenderRecord;
 
-pub const KIND: StageKind = StageKind::new("render");
+pub(crate) const KIND: StageKind = StageKind::new("render");
 
 /// Input role: the task's trajectories.
-pub const TRAJECTORIES: &str = "trajectories";
+pub(crate) const TRAJECTORIES: &str = "trajectories";
 /// Input role: the task's AKR.
-pub const AKR: &str = "akr";
+pub(crate) const AKR: &str = "akr";
 /// Input role: each step's AKR, in order (a sequence).
-pub const STEP_AKR: &str = "step_akr";
+pub(crate) const STEP_AKR: &str = "step_akr";
 /// Input role: the scene.
-pub const SCENE: &str = "scene";
+pub(crate) const SCENE: &str = "scene";
 
 /// The rendered rows.
-pub const RENDER_PARQUET: &str = "render.parquet";
+pub(crate) const RENDER_PARQUET: &str = "render.parquet";
 /// Cameras, segment ids and counts.
-pub const RENDER_JSON: &str = "render.json";
+pub(crate) const RENDER_JSON: &str = "render.json";
 
 /// `[render]`: cameras and images.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-pub struct RenderSettings {
-    pub enabled: bool,
+pub(crate) struct RenderSettings {
+    pub(crate) enabled: bool,
     /// Default image size of cameras that do not give their own, pixels.
-    pub width: u32,
-    pub height: u32,
+    pub(crate) width: u32,
+    pub(crate) height: u32,
     /// Points kept per cloud after farthest-point sampling.
-    pub points: u32,
+    pub(crate) points: u32,
     /// Render every `stride`-th step of each trajectory (and always its last).
-    pub stride: u32,
+    pub(crate) stride: u32,
     /// Optional world-frame box `[[x, y, z], [x, y, z]]` (metres) that point clouds are cropped to.
-    pub crop_m: Option<[[f64; 3]; 2]>,
-    pub cameras: Vec<Camera>,
+    pub(crate) crop_m: Option<[[f64; 3]; 2]>,
+    pub(crate) cameras: Vec<Camera>,
 }
 
 impl Default for RenderSettings {
@@ -78,7 +78,7 @@ impl Default for RenderSettings {
 
 impl RenderSettings {
     /// What each trajectory is rendered as.
-    pub fn shots(&self) -> Shots<'_> {
+    pub(crate) fn shots(&self) -> Shots<'_> {
         Shots {
             cameras: &self.cameras,
             width: self.width,

@@ -9,15 +9,15 @@ use crate::model::kinematics::Model;
 use crate::model::object;
 use std::sync::Arc;
 
-pub const KIND: StageKind = StageKind::new("scale_object");
+pub(crate) const KIND: StageKind = StageKind::new("scale_object");
 
 /// Input role: a source URDF.
-pub const URDF: &str = "urdf";
+pub(crate) const URDF: &str = "urdf";
 /// Input role: an upstream object artefact.
-pub const OBJECT: &str = "object";
+pub(crate) const OBJECT: &str = "object";
 
 /// The files of every object artefact (this stage's and `generate_object`'s).
-pub use crate::model::object::files::{GRASPS, RECORD, SOURCE, STABLE, URDF as OBJECT_URDF};
+pub(crate) use crate::model::object::files::{GRASPS, STABLE, URDF as OBJECT_URDF};
 
 pub(crate) fn stage() -> Arc<dyn Stage> {
     Arc::new(ScaleObject)

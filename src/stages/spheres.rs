@@ -15,35 +15,35 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
-pub use crate::geometry::spheres::SphereSet;
+pub(crate) use crate::geometry::spheres::SphereSet;
 
 /// Fit tolerance of a carried rigid object's links (parameter `carried_tolerance_m`), metres.
-pub use crate::geometry::collision::CARRIED_TOLERANCE_M;
+pub(crate) use crate::geometry::collision::CARRIED_TOLERANCE_M;
 
-pub const KIND: StageKind = StageKind::new("spheres");
+pub(crate) const KIND: StageKind = StageKind::new("spheres");
 
 /// Input role: the robot's description TOML.
-pub const ROBOT: &str = "robot";
+pub(crate) const ROBOT: &str = "robot";
 /// Input role: an `akr` artefact.
-pub const AKR: &str = "akr";
+pub(crate) const AKR: &str = "akr";
 
 /// The sphere set.
-pub const SPHERES_JSON: &str = "spheres.json";
+pub(crate) const SPHERES_JSON: &str = "spheres.json";
 
 /// `[spheres]`: collision-sphere fitting.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SpheresSettings {
     /// Voxel edge used to fit spheres, metres.
-    pub voxel_size_m: f64,
+    pub(crate) voxel_size_m: f64,
     /// Inward offset of the surface before fitting, metres (keeps the fit conservative).
-    pub shrink_m: f64,
+    pub(crate) shrink_m: f64,
     /// How far a sphere may stick out of its link's mesh, metres.
-    pub tolerance_m: f64,
+    pub(crate) tolerance_m: f64,
     /// Upper bound on spheres per link.
-    pub max_per_link: u32,
+    pub(crate) max_per_link: u32,
     /// Configurations sampled to select self-collision pairs.
-    pub self_collision_samples: u32,
+    pub(crate) self_collision_samples: u32,
 }
 
 impl Default for SpheresSettings {

@@ -29,25 +29,25 @@ use std::sync::Arc;
 pub const KIND: StageKind = StageKind::new("trajectories");
 
 /// Input role: the task's IK record.
-pub const IK: &str = "ik";
+pub(crate) const IK: &str = "ik";
 /// Input role of a sequence: the robot's spheres.
-pub const ROBOT_SPHERES: &str = super::ik::ROBOT_SPHERES;
+pub(crate) const ROBOT_SPHERES: &str = super::ik::ROBOT_SPHERES;
 /// Input roles of a sequence, one each per step in order.
-pub const STEP_TRAJECTORIES: &str = "step_trajectories";
-pub const STEP_AKR: &str = "step_akr";
-pub const STEP_AKR_SPHERES: &str = "step_akr_spheres";
-pub const STEP_ESDF: &str = "step_esdf";
+pub(crate) const STEP_TRAJECTORIES: &str = "step_trajectories";
+pub(crate) const STEP_AKR: &str = "step_akr";
+pub(crate) const STEP_AKR_SPHERES: &str = "step_akr_spheres";
+pub(crate) const STEP_ESDF: &str = "step_esdf";
 
 /// The trajectories.
-pub const TRAJECTORIES_JSON: &str = "trajectories.json";
+pub(crate) const TRAJECTORIES_JSON: &str = "trajectories.json";
 
 /// The section of the run report the stage's counts go in.
-pub const TALLY: &str = "trajectories";
+pub(crate) const TALLY: &str = "trajectories";
 
 /// Compute backend for the planner.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub enum Backend {
+pub(crate) enum Backend {
     Auto,
     Cpu,
     Gpu,
@@ -56,28 +56,28 @@ pub enum Backend {
 /// `[trajopt]`: trajectory optimisation and post-processing.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-pub struct TrajoptSettings {
+pub(crate) struct TrajoptSettings {
     /// Waypoints per trajectory (the paper: 32).
-    pub steps: u32,
+    pub(crate) steps: u32,
     /// Noisy straight-line seeds per start/goal pair.
-    pub seeds_per_pair: u32,
+    pub(crate) seeds_per_pair: u32,
     /// Upper bound on start/goal pairs per task.
-    pub max_pairs: u32,
-    pub iterations: u32,
+    pub(crate) max_pairs: u32,
+    pub(crate) iterations: u32,
     /// Time step after time-parameterisation, seconds.
-    pub dt_s: f64,
+    pub(crate) dt_s: f64,
     /// Safety margin to obstacles, metres.
-    pub collision_margin_m: f64,
+    pub(crate) collision_margin_m: f64,
     /// Post-processing: largest translational deviation of the object tip, metres.
-    pub max_tip_translation_m: f64,
+    pub(crate) max_tip_translation_m: f64,
     /// Post-processing: largest rotational deviation of the object tip, radians.
-    pub max_tip_rotation_rad: f64,
+    pub(crate) max_tip_rotation_rad: f64,
     /// The planner's backend when the command line names none. Not a parameter of any
     /// artefact: what ran enters the key as the stage's backend fingerprint instead.
     #[serde(skip_serializing)]
-    pub backend: Backend,
+    pub(crate) backend: Backend,
     /// Switch grasps on the way when no single grasp reaches from start to goal (paper 4.3).
-    pub grasp_switch: bool,
+    pub(crate) grasp_switch: bool,
 }
 
 impl Default for TrajoptSettings {
@@ -99,7 +99,7 @@ impl Default for TrajoptSettings {
 
 impl TrajoptSettings {
     /// The optimiser's settings.
-    pub fn config(&self) -> TrajConfig {
+    pub(crate) fn config(&self) -> TrajConfig {
         TrajConfig {
             steps: self.steps.max(3) as usize,
             iterations: self.iterations as usize,
@@ -115,7 +115,7 @@ pub use crate::planning::trajectory::TrajectorySet;
 
 /// The version of a sequence's join (parameter `join_version`): bumping it rebuilds sequences
 /// without rebuilding every task's trajectories.
-pub use crate::planning::sequence::VERSION as JOIN_VERSION;
+pub(crate) use crate::planning::sequence::VERSION as JOIN_VERSION;
 
 /// The trajectory set of a `trajectories` artefact.
 pub fn read_set(input: &InputArtefact) -> Result<TrajectorySet, StageError> {
@@ -128,7 +128,7 @@ pub(crate) fn stage() -> Arc<dyn Stage> {
 }
 
 /// The stage on the GPU backend `gpu`.
-pub fn on(gpu: Arc<Gpu>) -> Arc<dyn Stage> {
+pub(crate) fn on(gpu: Arc<Gpu>) -> Arc<dyn Stage> {
     Arc::new(Trajectories { gpu: Some(gpu) })
 }
 

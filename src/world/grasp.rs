@@ -32,18 +32,18 @@ use crate::model::object::merge;
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, SymmetricEigen, UnitQuaternion, Vector3};
 
 /// How far the approach corridor reaches out from the handle, metres.
-pub const APPROACH_CLEARANCE_M: f64 = 0.12;
+pub(crate) const APPROACH_CLEARANCE_M: f64 = 0.12;
 /// Half width of the approach corridor, metres (about a parallel gripper's half width).
-pub const CORRIDOR_HALF_WIDTH_M: f64 = 0.03;
+pub(crate) const CORRIDOR_HALF_WIDTH_M: f64 = 0.03;
 /// Approach directions sampled around the bar axis.
-pub const DIRECTIONS: usize = 16;
+pub(crate) const DIRECTIONS: usize = 16;
 /// A handle no longer than this along its main axis (metres) is a knob: besides the approaches
 /// around its axis, it is grasped end-on.
-pub const KNOB_MAX_LENGTH_M: f64 = 0.06;
+pub(crate) const KNOB_MAX_LENGTH_M: f64 = 0.06;
 
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
-pub enum GraspError {
+pub(crate) enum GraspError {
     #[error("link `{0}` has no geometry to grasp")]
     NoGeometry(String),
     #[error("no collision-free approach to `{0}` at this object state")]
@@ -77,20 +77,20 @@ struct RawGrasp {
 
 /// One grasp of a grasp file, with the joint ranges it holds in.
 #[derive(Clone, Debug, PartialEq)]
-pub struct FileGrasp {
-    pub grasp: Grasp,
-    pub states: std::collections::BTreeMap<String, [f64; 2]>,
+pub(crate) struct FileGrasp {
+    pub(crate) grasp: Grasp,
+    pub(crate) states: std::collections::BTreeMap<String, [f64; 2]>,
 }
 
 /// A loaded grasp file (see the module doc).
 #[derive(Clone, Debug, PartialEq)]
-pub struct GraspFile {
-    pub file: std::path::PathBuf,
-    pub grasps: Vec<FileGrasp>,
+pub(crate) struct GraspFile {
+    pub(crate) file: std::path::PathBuf,
+    pub(crate) grasps: Vec<FileGrasp>,
 }
 
 impl GraspFile {
-    pub fn load(file: &std::path::Path) -> Result<GraspFile, GraspError> {
+    pub(crate) fn load(file: &std::path::Path) -> Result<GraspFile, GraspError> {
         let bad = |message: String| GraspError::File { file: file.to_path_buf(), message };
         let text = std::fs::read_to_string(file).map_err(|e| bad(format!("cannot read: {e}")))?;
         let raw: RawGraspFile = toml::from_str(&text).map_err(|e| bad(e.to_string().trim().to_string()))?;
@@ -117,7 +117,7 @@ impl GraspFile {
 
     /// The grasps of link `handle` that hold at configuration `q` of `object`; an error when the
     /// file names a link or joint the object lacks, or leaves no grasp.
-    pub fn at(&self, object: &Model, handle: &str, q: &[f64]) -> Result<Vec<Grasp>, GraspError> {
+    pub(crate) fn at(&self, object: &Model, handle: &str, q: &[f64]) -> Result<Vec<Grasp>, GraspError> {
         let bad = |message: String| GraspError::File { file: self.file.clone(), message };
         let mut out = Vec::new();
         for (i, g) in self.grasps.iter().enumerate() {
@@ -147,9 +147,9 @@ impl GraspFile {
 
 /// One grasp: the TCP pose in the handle link's frame.
 #[derive(Clone, Debug, PartialEq)]
-pub struct Grasp {
-    pub link: String,
-    pub tcp_in_handle: Isometry3<f64>,
+pub(crate) struct Grasp {
+    pub(crate) link: String,
+    pub(crate) tcp_in_handle: Isometry3<f64>,
 }
 
 /// Möller-Trumbore: distance along `dir` (unit) at which the ray hits the triangle, if it does.
@@ -204,7 +204,7 @@ fn principal_axes(m: &TriMesh) -> (Point3<f64>, [Vector3<f64>; 3]) {
 }
 
 /// Grasps of link `handle` of `object` at configuration `q` (the object's active joints).
-pub fn handle_grasps(object: &Model, handle: &str, q: &[f64]) -> Result<Vec<Grasp>, GraspError> {
+pub(crate) fn handle_grasps(object: &Model, handle: &str, q: &[f64]) -> Result<Vec<Grasp>, GraspError> {
     let h = object.link(handle)?;
     let poses = object.fk(q)?;
     let link = &object.links[h];

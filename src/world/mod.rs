@@ -1,10 +1,10 @@
 //! The things a robot meets: procedural articulated and rigid objects, kitchens, scene files and
 //! grasps.
 
-pub mod grasp;
+pub(crate) mod grasp;
 pub mod kitchen;
 pub mod placement;
 pub mod procgen;
 pub mod rigid;
 pub mod scene;
-pub mod workspace;
+pub(crate) mod workspace;

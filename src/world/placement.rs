@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 /// rectangle at height `centre[2]`, metres.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Surface {
-    pub name: String,
+    pub(crate) name: String,
     pub centre: [f64; 3],
     pub size: [f64; 2],
 }
@@ -31,7 +31,7 @@ pub fn placements(
 }
 
 /// [`placements`] of a closed `mesh` with resting poses `stable` (as `stable.json` lists them).
-pub fn placements_of(
+pub(crate) fn placements_of(
     mesh: &TriMesh,
     stable: &[StablePose],
     surfaces: &[Surface],
@@ -44,7 +44,7 @@ pub fn placements_of(
 
 /// [`placements_of`], with every placement turned to `yaw` (radians about the world z axis,
 /// applied after the stable pose) instead of a random one when given.
-pub fn placements_heading(
+pub(crate) fn placements_heading(
     mesh: &TriMesh,
     stable: &[StablePose],
     surfaces: &[Surface],

@@ -29,15 +29,15 @@ use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 
 /// Bumped whenever a family's output bytes change.
-pub const GENERATOR_VERSION: u32 = 1;
+pub(crate) const GENERATOR_VERSION: u32 = 1;
 /// Panel thickness, metres.
-pub const PANEL_M: f64 = 0.018;
+pub(crate) const PANEL_M: f64 = 0.018;
 /// Gap between a closed door or drawer front and the frame, metres.
-pub const GAP_M: f64 = 0.003;
+pub(crate) const GAP_M: f64 = 0.003;
 /// Density of panels (MDF), kg/m^3.
-pub const DENSITY_KG_M3: f64 = 700.0;
+pub(crate) const DENSITY_KG_M3: f64 = 700.0;
 /// Density of handles (steel), kg/m^3.
-pub const HANDLE_DENSITY_KG_M3: f64 = 7850.0;
+pub(crate) const HANDLE_DENSITY_KG_M3: f64 = 7850.0;
 
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
@@ -95,11 +95,6 @@ impl Family {
         Family::ALL.into_iter().find(|f| f.name() == s).ok_or_else(|| ProcgenError::UnknownFamily(s.to_string()))
     }
 
-    /// Where a kitchen puts this family: on the wall (`true`) or on the floor.
-    pub fn wall_mounted(self) -> bool {
-        self == Family::WallCabinet
-    }
-
     /// Ranges of (width, height, depth) in metres.
     fn size_ranges(self) -> [(f64, f64); 3] {
         match self {
@@ -117,7 +112,7 @@ impl Family {
 /// A handle's shape.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub enum HandleKind {
+pub(crate) enum HandleKind {
     /// A bar on two posts.
     Bar,
     /// A small square knob on a post.
@@ -127,7 +122,7 @@ pub enum HandleKind {
 /// Which side a door's hinge is on, seen from the front.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub enum Side {
+pub(crate) enum Side {
     Left,
     Right,
 }
@@ -137,39 +132,39 @@ pub enum Side {
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Params {
-    pub width_m: Option<f64>,
-    pub height_m: Option<f64>,
-    pub depth_m: Option<f64>,
-    pub handle: Option<HandleKind>,
+    pub(crate) width_m: Option<f64>,
+    pub(crate) height_m: Option<f64>,
+    pub(crate) depth_m: Option<f64>,
+    pub(crate) handle: Option<HandleKind>,
     /// Bar handle length, metres.
-    pub handle_length_m: Option<f64>,
+    pub(crate) handle_length_m: Option<f64>,
     /// Where the handle sits along the door's free edge, as a fraction of the door's height
     /// from its bottom (side-hinged doors only).
-    pub handle_height: Option<f64>,
-    pub hinge: Option<Side>,
+    pub(crate) handle_height: Option<f64>,
+    pub(crate) hinge: Option<Side>,
     /// Upper joint limit of doors, radians.
-    pub open_limit_rad: Option<f64>,
+    pub(crate) open_limit_rad: Option<f64>,
     /// Drawer travel as a fraction of the drawer's depth.
-    pub travel: Option<f64>,
+    pub(crate) travel: Option<f64>,
     /// Number of drawers (drawer units only).
-    pub drawers: Option<u32>,
+    pub(crate) drawers: Option<u32>,
 }
 
 /// Parameters after the seed filled the gaps: what `object.json` records.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Resolved {
-    pub family: Family,
-    pub seed: u64,
-    pub width_m: f64,
-    pub height_m: f64,
-    pub depth_m: f64,
-    pub handle: HandleKind,
-    pub handle_length_m: f64,
-    pub handle_height: f64,
-    pub hinge: Side,
-    pub open_limit_rad: f64,
-    pub travel: f64,
-    pub drawers: u32,
+    pub(crate) family: Family,
+    pub(crate) seed: u64,
+    pub(crate) width_m: f64,
+    pub(crate) height_m: f64,
+    pub(crate) depth_m: f64,
+    pub(crate) handle: HandleKind,
+    pub(crate) handle_length_m: f64,
+    pub(crate) handle_height: f64,
+    pub(crate) hinge: Side,
+    pub(crate) open_limit_rad: f64,
+    pub(crate) travel: f64,
+    pub(crate) drawers: u32,
 }
 
 impl Params {
@@ -245,8 +240,8 @@ impl Params {
 pub struct Part {
     pub centre: Vector3<f64>,
     pub size: Vector3<f64>,
-    pub rgba: Rgba,
-    pub density: f64,
+    pub(crate) rgba: Rgba,
+    pub(crate) density: f64,
 }
 
 /// A link of a generated object.
@@ -258,37 +253,37 @@ pub struct GenLink {
 
 /// A joint of a generated object (joint frames are translations of their parent's frame).
 #[derive(Clone, Debug, PartialEq)]
-pub struct GenJoint {
-    pub name: String,
+pub(crate) struct GenJoint {
+    pub(crate) name: String,
     /// `revolute`, `prismatic` or `fixed`.
-    pub kind: &'static str,
-    pub parent: usize,
-    pub child: usize,
-    pub xyz: Vector3<f64>,
-    pub axis: Vector3<f64>,
-    pub lower: f64,
-    pub upper: f64,
+    pub(crate) kind: &'static str,
+    pub(crate) parent: usize,
+    pub(crate) child: usize,
+    pub(crate) xyz: Vector3<f64>,
+    pub(crate) axis: Vector3<f64>,
+    pub(crate) lower: f64,
+    pub(crate) upper: f64,
     /// rad/s or m/s.
-    pub velocity: f64,
+    pub(crate) velocity: f64,
 }
 
 /// One graspable part: its handle link and the joint it actuates.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Handle {
-    pub link: String,
-    pub joint: String,
-    pub kind: String,
-    pub lower: f64,
-    pub upper: f64,
+pub(crate) struct Handle {
+    pub(crate) link: String,
+    pub(crate) joint: String,
+    pub(crate) kind: String,
+    pub(crate) lower: f64,
+    pub(crate) upper: f64,
 }
 
 /// A generated object before it is written.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Generated {
-    pub name: String,
-    pub params: Resolved,
+    pub(crate) name: String,
+    pub(crate) params: Resolved,
     pub links: Vec<GenLink>,
-    pub joints: Vec<GenJoint>,
+    pub(crate) joints: Vec<GenJoint>,
 }
 
 const WHITE: Rgba = [0.92, 0.92, 0.90, 1.0];
@@ -583,7 +578,7 @@ pub fn generate(name: &str, r: &Resolved) -> Generated {
 }
 
 /// Mass, centre of mass and inertia about it (link frame) of a set of boxes.
-pub fn inertial(parts: &[Part]) -> (f64, Vector3<f64>, Matrix3<f64>) {
+pub(crate) fn inertial(parts: &[Part]) -> (f64, Vector3<f64>, Matrix3<f64>) {
     let masses: Vec<f64> = parts.iter().map(|p| p.density * p.size.x * p.size.y * p.size.z).collect();
     let m: f64 = masses.iter().sum();
     let com = parts.iter().zip(&masses).fold(Vector3::zeros(), |s, (p, mi)| s + p.centre * *mi) / m;
@@ -599,7 +594,7 @@ pub fn inertial(parts: &[Part]) -> (f64, Vector3<f64>, Matrix3<f64>) {
 
 impl Generated {
     /// The link's merged mesh (with colours when `visual`).
-    pub fn link_mesh(&self, li: usize) -> TriMesh {
+    pub(crate) fn link_mesh(&self, li: usize) -> TriMesh {
         let mut out = TriMesh::default();
         for p in &self.links[li].parts {
             let mut m = TriMesh::cuboid(p.size, p.rgba);
@@ -611,7 +606,7 @@ impl Generated {
 
     /// Each link's origin at the zero state, in the root's frame (joint frames are pure
     /// translations, and joints are listed parents first).
-    pub fn zero_origins(&self) -> Vec<Vector3<f64>> {
+    pub(crate) fn zero_origins(&self) -> Vec<Vector3<f64>> {
         let mut p = vec![Vector3::zeros(); self.links.len()];
         for j in &self.joints {
             p[j.child] = p[j.parent] + j.xyz;
@@ -620,7 +615,8 @@ impl Generated {
     }
 
     /// Link `li`'s mesh at the zero state, in the root's frame.
-    pub fn link_mesh_at_zero(&self, li: usize) -> TriMesh {
+    #[cfg(test)]
+    pub(crate) fn link_mesh_at_zero(&self, li: usize) -> TriMesh {
         self.mesh_at(li, &self.zero_origins()[li])
     }
 
@@ -631,7 +627,7 @@ impl Generated {
     }
 
     /// Every link's mesh at the zero state, merged (a static appliance in a scene).
-    pub fn merged_at_zero(&self) -> TriMesh {
+    pub(crate) fn merged_at_zero(&self) -> TriMesh {
         let mut out = TriMesh::default();
         for (li, o) in self.zero_origins().iter().enumerate() {
             out.append(&self.mesh_at(li, o));
@@ -640,7 +636,7 @@ impl Generated {
     }
 
     /// The handles with the joint each one's part moves on.
-    pub fn handles(&self) -> Vec<Handle> {
+    pub(crate) fn handles(&self) -> Vec<Handle> {
         let mut out = Vec::new();
         for j in self.joints.iter().filter(|j| j.kind == "fixed" && self.links[j.child].name.ends_with("_handle_link"))
         {
@@ -663,7 +659,7 @@ impl Generated {
     }
 
     /// The URDF text (meshes referenced as `meshes/...`, relative to it).
-    pub fn urdf(&self) -> String {
+    pub(crate) fn urdf(&self) -> String {
         let mut s = String::new();
         let _ = writeln!(s, "<?xml version=\"1.0\"?>");
         let _ = writeln!(
@@ -723,7 +719,7 @@ impl Generated {
     }
 
     /// The provenance note: what made these files, and that nothing third-party is in them.
-    pub fn provenance(&self) -> String {
+    pub(crate) fn provenance(&self) -> String {
         format!(
             "Generated by automoma's procedural object generator `{}` (version {GENERATOR_VERSION}) with seed {}.\n\
              Every mesh and number in this folder was computed by automoma from the parameters in object.json;\n\

@@ -24,15 +24,15 @@ use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 
 /// Widest opening of the parallel gripper the grasps are made for (Franka hand), metres.
-pub const MAX_OPENING_M: f64 = 0.08;
+pub(crate) const MAX_OPENING_M: f64 = 0.08;
 /// Finger length, metres: how deep a grasp may reach past the object's surface.
-pub const FINGER_DEPTH_M: f64 = 0.04;
+pub(crate) const FINGER_DEPTH_M: f64 = 0.04;
 /// A stable pose keeps the centre of mass at least this far inside its support face, metres.
-pub const STABLE_MARGIN_M: f64 = 0.005;
+pub(crate) const STABLE_MARGIN_M: f64 = 0.005;
 /// Density used for inertials, kg/m^3 (water; rigid objects are household items).
-pub const DENSITY_KG_M3: f64 = 1000.0;
+pub(crate) const DENSITY_KG_M3: f64 = 1000.0;
 /// Segments around the axis of revolved shapes.
-pub const SEGMENTS: usize = 32;
+pub(crate) const SEGMENTS: usize = 32;
 
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
@@ -67,7 +67,7 @@ pub enum RigidFamily {
 }
 
 impl RigidFamily {
-    pub const ALL: [RigidFamily; 6] = [
+    pub(crate) const ALL: [RigidFamily; 6] = [
         RigidFamily::Box,
         RigidFamily::Can,
         RigidFamily::Bottle,
@@ -87,7 +87,7 @@ impl RigidFamily {
         }
     }
 
-    pub fn from_name(s: &str) -> Result<RigidFamily, RigidError> {
+    pub(crate) fn from_name(s: &str) -> Result<RigidFamily, RigidError> {
         RigidFamily::ALL.into_iter().find(|f| f.name() == s).ok_or_else(|| RigidError::UnknownFamily(s.to_string()))
     }
 }
@@ -97,11 +97,11 @@ impl RigidFamily {
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RigidParams {
-    pub radius_m: Option<f64>,
-    pub height_m: Option<f64>,
-    pub size_m: Option<[f64; 3]>,
+    pub(crate) radius_m: Option<f64>,
+    pub(crate) height_m: Option<f64>,
+    pub(crate) size_m: Option<[f64; 3]>,
     /// Wall thickness of mugs and bowls, metres.
-    pub wall_m: Option<f64>,
+    pub(crate) wall_m: Option<f64>,
 }
 
 /// A resting pose on a horizontal surface: the object's orientation, the height of its frame
@@ -109,17 +109,17 @@ pub struct RigidParams {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct StablePose {
     /// `[qw, qx, qy, qz]` of the object in a frame whose z is the surface normal.
-    pub rotation: [f64; 4],
+    pub(crate) rotation: [f64; 4],
     /// Height of the object's frame above the surface, metres.
     pub z_m: f64,
     /// Distance of the projected centre of mass from the support polygon's edge, metres.
-    pub margin_m: f64,
+    pub(crate) margin_m: f64,
     /// Support polygon area, m^2.
     pub area_m2: f64,
 }
 
 /// The most upright of `stable` when one is upright, else the best supported.
-pub fn preferred_pose(stable: &[StablePose]) -> Option<&StablePose> {
+pub(crate) fn preferred_pose(stable: &[StablePose]) -> Option<&StablePose> {
     let up = |p: &StablePose| 1.0 - 2.0 * (p.rotation[1] * p.rotation[1] + p.rotation[2] * p.rotation[2]);
     stable.iter().find(|p| up(p) > 0.999).or(stable.first())
 }
@@ -127,20 +127,20 @@ pub fn preferred_pose(stable: &[StablePose]) -> Option<&StablePose> {
 /// A generated or imported rigid object.
 #[derive(Clone, Debug)]
 pub struct Rigid {
-    pub name: String,
-    pub family: RigidFamily,
-    pub seed: u64,
+    pub(crate) name: String,
+    pub(crate) family: RigidFamily,
+    pub(crate) seed: u64,
     /// Resolved parameters as written to `object.json`.
-    pub params: serde_json::Value,
+    pub(crate) params: serde_json::Value,
     pub mesh: TriMesh,
-    pub grasps: Vec<Isometry3<f64>>,
+    pub(crate) grasps: Vec<Isometry3<f64>>,
     pub stable: Vec<StablePose>,
 }
 
 /// A solid of revolution about z from a profile of (r, z) points. A profile that starts and ends
 /// on the axis (r = 0) is closed by poles; one that does not (`closed_loop`) wraps round (a
 /// torus). Orientation is made outward afterwards.
-pub fn lathe(profile: &[(f64, f64)], segments: usize, closed_loop: bool, rgba: Rgba) -> TriMesh {
+pub(crate) fn lathe(profile: &[(f64, f64)], segments: usize, closed_loop: bool, rgba: Rgba) -> TriMesh {
     let mut m = TriMesh { materials: vec![rgba], ..TriMesh::default() };
     let mut ring: Vec<Vec<u32>> = Vec::new();
     for &(r, z) in profile {
@@ -177,7 +177,7 @@ pub fn lathe(profile: &[(f64, f64)], segments: usize, closed_loop: bool, rgba: R
 }
 
 /// Signed volume enclosed by a mesh (positive when its triangles face outward), m^3.
-pub fn signed_volume(m: &TriMesh) -> f64 {
+pub(crate) fn signed_volume(m: &TriMesh) -> f64 {
     m.triangles
         .iter()
         .map(|t| {
@@ -188,7 +188,7 @@ pub fn signed_volume(m: &TriMesh) -> f64 {
 }
 
 /// Volume centroid of a closed mesh.
-pub fn volume_centroid(m: &TriMesh) -> Point3<f64> {
+pub(crate) fn volume_centroid(m: &TriMesh) -> Point3<f64> {
     let (mut v, mut c) = (0.0, Vector3::zeros());
     for t in &m.triangles {
         let [a, b, cc] = t.map(|i| m.vertices[i as usize].coords);
@@ -300,7 +300,7 @@ fn slice_extent(m: &TriMesh, z: f64, band: f64, axis: &Vector3<f64>) -> Option<(
 /// Side grasps (horizontal approach at several heights and yaws) and top grasps (straight down)
 /// wherever the gripper's opening spans the object; rim grasps for open vessels
 /// (`rim = Some((radius at the wall's middle, wall thickness, rim height))`).
-pub fn grasps(m: &TriMesh, rim: Option<(f64, f64, f64)>) -> Vec<Isometry3<f64>> {
+pub(crate) fn grasps(m: &TriMesh, rim: Option<(f64, f64, f64)>) -> Vec<Isometry3<f64>> {
     let Some((lo, hi)) = m.bounds() else { return Vec::new() };
     let h = hi.z - lo.z;
     let mut out = Vec::new();
@@ -354,7 +354,7 @@ pub fn grasps(m: &TriMesh, rim: Option<(f64, f64, f64)>) -> Vec<Isometry3<f64>> 
 }
 
 /// The stable resting poses of a closed mesh, best supported first.
-pub fn stable_poses(m: &TriMesh) -> Vec<StablePose> {
+pub(crate) fn stable_poses(m: &TriMesh) -> Vec<StablePose> {
     let com = volume_centroid(m);
     let pts: Vec<parry3d::math::Vector> =
         m.vertices.iter().map(|p| parry3d::math::Vector::new(p.x as f32, p.y as f32, p.z as f32)).collect();
@@ -560,14 +560,8 @@ impl Rigid {
         Ok(Rigid { name: name.into(), family, seed, params, mesh, grasps, stable })
     }
 
-    /// The stable pose to place the object in: upright when it can stand upright (a bowl also
-    /// rests on its rim, but is put down on its base), else the best supported.
-    pub fn preferred_pose(&self) -> Option<&StablePose> {
-        preferred_pose(&self.stable)
-    }
-
     /// Mass (kg), centre of mass and inertia about it, by integrating the closed mesh.
-    pub fn inertial(&self) -> (f64, Point3<f64>, nalgebra::Matrix3<f64>) {
+    pub(crate) fn inertial(&self) -> (f64, Point3<f64>, nalgebra::Matrix3<f64>) {
         let m = &self.mesh;
         let c = volume_centroid(m);
         let vol = signed_volume(m);
@@ -638,7 +632,7 @@ impl Rigid {
 
 /// The grasps of a rigid object's `grasps.json` (entries with a TCP `pose` `[x, y, z, qw, qx,
 /// qy, qz]` in the object's frame), as grasps of link `link`.
-pub fn grasps_of(grasps_json: &[u8], link: &str) -> Result<Vec<crate::world::grasp::Grasp>, String> {
+pub(crate) fn grasps_of(grasps_json: &[u8], link: &str) -> Result<Vec<crate::world::grasp::Grasp>, String> {
     #[derive(serde::Deserialize)]
     struct Entry {
         pose: [f64; 7],
@@ -659,7 +653,7 @@ pub fn grasps_of(grasps_json: &[u8], link: &str) -> Result<Vec<crate::world::gra
 
 /// A rigid object's `grasps.json` after the object is scaled by `s`: every TCP position scales,
 /// orientations stay.
-pub fn scaled_grasps(grasps_json: &[u8], s: f64) -> Result<Vec<u8>, serde_json::Error> {
+pub(crate) fn scaled_grasps(grasps_json: &[u8], s: f64) -> Result<Vec<u8>, serde_json::Error> {
     let mut g: serde_json::Value = serde_json::from_slice(grasps_json)?;
     for grasp in g["grasps"].as_array_mut().into_iter().flatten() {
         for v in grasp["pose"].as_array_mut().into_iter().flatten().take(3) {
@@ -671,7 +665,7 @@ pub fn scaled_grasps(grasps_json: &[u8], s: f64) -> Result<Vec<u8>, serde_json::
 
 /// A rigid object's `stable.json` after the object is scaled by `s`: heights and margins scale
 /// by `s`, areas by `s^2`.
-pub fn scaled_stable(stable_json: &[u8], s: f64) -> Result<Vec<u8>, serde_json::Error> {
+pub(crate) fn scaled_stable(stable_json: &[u8], s: f64) -> Result<Vec<u8>, serde_json::Error> {
     let mut poses: Vec<StablePose> = serde_json::from_slice(stable_json)?;
     for p in &mut poses {
         p.z_m *= s;
@@ -697,7 +691,7 @@ mod tests {
                 assert!(!r.stable.is_empty(), "{f:?} seed {seed}: no stable pose");
                 {
                     // Every family can stand upright, and that is where it is placed.
-                    let sp = r.preferred_pose().unwrap();
+                    let sp = preferred_pose(&r.stable).unwrap();
                     let up = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
                         sp.rotation[0],
                         sp.rotation[1],

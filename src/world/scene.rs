@@ -126,7 +126,7 @@ pub struct Placed {
 /// A loaded scene.
 #[derive(Clone, Debug)]
 pub struct Scene {
-    pub name: String,
+    pub(crate) name: String,
     pub solids: Vec<Solid>,
     /// Placements of pipeline objects, in file order.
     pub objects: Vec<Placed>,
@@ -212,7 +212,7 @@ impl Scene {
     }
 
     /// As [`Scene::solids_except`], leaving out every object named in `except`.
-    pub fn solids_except_all<'a>(&'a self, except: &'a [String]) -> impl Iterator<Item = &'a Solid> + 'a {
+    pub(crate) fn solids_except_all<'a>(&'a self, except: &'a [String]) -> impl Iterator<Item = &'a Solid> + 'a {
         self.solids
             .iter()
             .chain(self.objects.iter().filter(move |p| !except.contains(&p.name)).flat_map(|p| p.solids.iter()))

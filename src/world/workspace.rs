@@ -17,14 +17,14 @@ use nalgebra::{Isometry3, Point3};
 
 /// Solids whose top is at or below this height (metres) are floor slabs, left out of fields: the
 /// planner treats the floor as the plane z = 0, which the base stands on.
-pub const FLOOR_TOP_M: f64 = 1e-3;
+pub(crate) const FLOOR_TOP_M: f64 = 1e-3;
 
 /// An axis-aligned box, `(lo, hi)`, world frame, metres.
-pub type Aabb = (Point3<f64>, Point3<f64>);
+pub(crate) type Aabb = (Point3<f64>, Point3<f64>);
 
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
-pub enum WorkspaceError {
+pub(crate) enum WorkspaceError {
     #[error("scene `{scene}` places no object `{object}`")]
     NotPlaced { scene: String, object: String },
     #[error("joint `{joint}` of `{object}` is not a movable joint")]
@@ -42,7 +42,7 @@ pub enum WorkspaceError {
 }
 
 /// The surroundings of one task: a scene with some of its objects replaced.
-pub struct Workspace<'a> {
+pub(crate) struct Workspace<'a> {
     scene: &'a Scene,
     /// Objects whose drawing by the scene is left out: the task's and its sequence's others.
     except: Vec<String>,
@@ -52,12 +52,12 @@ pub struct Workspace<'a> {
 
 impl<'a> Workspace<'a> {
     /// The scene around the task's object `object` (left out: the task sees it through its AKR).
-    pub fn new(scene: &'a Scene, object: &str) -> Workspace<'a> {
+    pub(crate) fn new(scene: &'a Scene, object: &str) -> Workspace<'a> {
         Workspace { scene, except: vec![object.to_string()], others: Vec::new() }
     }
 
     /// Where the scene places `object`.
-    pub fn placement(&self, object: &str) -> Result<Isometry3<f64>, WorkspaceError> {
+    pub(crate) fn placement(&self, object: &str) -> Result<Isometry3<f64>, WorkspaceError> {
         self.scene
             .placement(object)
             .copied()
@@ -66,7 +66,7 @@ impl<'a> Workspace<'a> {
 
     /// Adds another object of the task's sequence where the scene places it, `joint` (if any)
     /// at `state` and its other joints at zero, every link a solid.
-    pub fn add_other(
+    pub(crate) fn add_other(
         &mut self,
         object: &str,
         model: &Model,
@@ -87,7 +87,7 @@ impl<'a> Workspace<'a> {
 
     /// The scene's solids that are obstacles (above the floor, the task's and the sequence's
     /// objects left out), then the sequence's other objects, each closed shell its own solid.
-    pub fn obstacles(&self) -> Vec<TriMesh> {
+    pub(crate) fn obstacles(&self) -> Vec<TriMesh> {
         let mut solids: Vec<TriMesh> = self
             .scene
             .solids_except_all(&self.except)
@@ -100,7 +100,7 @@ impl<'a> Workspace<'a> {
 
     /// The bounding boxes of [`Workspace::obstacles`]: one per scene solid (not per shell), then
     /// one per shell of the sequence's other objects.
-    pub fn obstacle_boxes(&self) -> Vec<Aabb> {
+    pub(crate) fn obstacle_boxes(&self) -> Vec<Aabb> {
         let scene = self
             .scene
             .solids_except_all(&self.except)
@@ -110,7 +110,7 @@ impl<'a> Workspace<'a> {
     }
 
     /// `(lo, hi)` grown to cover the sequence's other objects.
-    pub fn covering(&self, (mut lo, mut hi): Aabb) -> Aabb {
+    pub(crate) fn covering(&self, (mut lo, mut hi): Aabb) -> Aabb {
         for m in &self.others {
             if let Some((a, b)) = m.bounds() {
                 lo = lo.inf(&a);
@@ -124,7 +124,7 @@ impl<'a> Workspace<'a> {
     /// scene named `to` or `to_<anything>`, in its preferred stable pose turned to its heading
     /// where it rests (`place`), clear of every obstacle and of where it stands. Returns the
     /// surface's name and the pose.
-    pub fn goal_placement(
+    pub(crate) fn goal_placement(
         &self,
         object: &str,
         mesh: &TriMesh,
@@ -162,7 +162,7 @@ impl<'a> Workspace<'a> {
 }
 
 /// The configuration index of `joint`, which must be movable.
-pub fn active_index(model: &Model, object: &str, joint: &str) -> Result<usize, WorkspaceError> {
+pub(crate) fn active_index(model: &Model, object: &str, joint: &str) -> Result<usize, WorkspaceError> {
     let ji = model.joint(joint)?;
     match model.joints[ji].source {
         Source::Active(qi) => Ok(qi),
@@ -172,7 +172,7 @@ pub fn active_index(model: &Model, object: &str, joint: &str) -> Result<usize, W
 
 /// Each link of `model` for which `keep` holds and that has collision geometry: its merged mesh
 /// at configuration `q`, placed at `at` in the world.
-pub fn posed_links(
+pub(crate) fn posed_links(
     model: &Model,
     q: &[f64],
     at: &Isometry3<f64>,
@@ -190,14 +190,18 @@ pub fn posed_links(
 }
 
 /// The bounds of `mesh` placed at `at`.
-pub fn placed_bounds(mesh: &TriMesh, at: &Isometry3<f64>) -> Option<Aabb> {
+pub(crate) fn placed_bounds(mesh: &TriMesh, at: &Isometry3<f64>) -> Option<Aabb> {
     let mut m = mesh.clone();
     m.transform(at);
     m.bounds()
 }
 
 /// The world bounds of every link of `model` placed at `at`, over the configurations `qs`.
-pub fn swept_bounds(model: &Model, at: &Isometry3<f64>, qs: &[Vec<f64>]) -> Result<Option<Aabb>, WorkspaceError> {
+pub(crate) fn swept_bounds(
+    model: &Model,
+    at: &Isometry3<f64>,
+    qs: &[Vec<f64>],
+) -> Result<Option<Aabb>, WorkspaceError> {
     let mut lo = Point3::new(f64::INFINITY, f64::INFINITY, f64::INFINITY);
     let mut hi = -lo;
     for q in qs {

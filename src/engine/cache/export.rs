@@ -9,7 +9,7 @@ use std::path::Path;
 impl Cache {
     /// Copies an artefact's files into `dest` (outside the cache), atomically per file, skipping
     /// files that already hold the right bytes. Returns how many files were written.
-    pub fn materialise(&self, entry: &ActionEntry, dest: &Path) -> Result<usize, CacheError> {
+    pub(crate) fn materialise(&self, entry: &ActionEntry, dest: &Path) -> Result<usize, CacheError> {
         let mut written = 0;
         for o in &entry.outputs {
             let target = dest.join(&o.name);

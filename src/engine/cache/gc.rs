@@ -12,9 +12,9 @@ use std::path::Path;
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct GcSummary {
     pub entries_removed: usize,
-    pub blobs_removed: usize,
-    pub bytes_removed: u64,
-    pub bytes_kept: u64,
+    pub(crate) blobs_removed: usize,
+    pub(crate) bytes_removed: u64,
+    pub(crate) bytes_kept: u64,
 }
 
 /// Removes action entries that are not in `keep` (all of them may go when `keep` is `None`),

@@ -66,28 +66,28 @@ fn io_err(path: &Path) -> impl FnOnce(io::Error) -> CacheError + '_ {
 
 /// One output file of an artefact.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub struct OutputFile {
-    pub name: String,
-    pub digest: Digest,
-    pub size: u64,
+pub(crate) struct OutputFile {
+    pub(crate) name: String,
+    pub(crate) digest: Digest,
+    pub(crate) size: u64,
 }
 
 /// What the action cache stores for a key.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct ActionEntry {
-    pub key: Digest,
-    pub parts: KeyParts,
-    pub outputs: Vec<OutputFile>,
+    pub(crate) key: Digest,
+    pub(crate) parts: KeyParts,
+    pub(crate) outputs: Vec<OutputFile>,
     /// Digest of the manifest (names and digests): what downstream keys hash.
     pub output_digest: Digest,
     /// Wall time the stage took, seconds.
-    pub seconds: f64,
+    pub(crate) seconds: f64,
     /// Unix time of the build, seconds.
-    pub created: u64,
+    pub(crate) created: u64,
 }
 
 /// Digest of an output manifest: names and content digests, in name order.
-pub fn manifest_digest(outputs: &[OutputFile]) -> Digest {
+pub(crate) fn manifest_digest(outputs: &[OutputFile]) -> Digest {
     let mut h = blake3::Hasher::new();
     h.update(b"automoma-manifest-v1");
     h.update(&(outputs.len() as u64).to_le_bytes());
@@ -101,10 +101,10 @@ pub fn manifest_digest(outputs: &[OutputFile]) -> Digest {
 
 /// The last build of an artefact id.
 #[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct IdRecord {
-    pub id: String,
-    pub key: Digest,
-    pub parts: KeyParts,
+pub(crate) struct IdRecord {
+    pub(crate) id: String,
+    pub(crate) key: Digest,
+    pub(crate) parts: KeyParts,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -122,7 +122,7 @@ struct MemoEntry {
 
 /// A scratch directory for one stage run; removed on drop unless committed.
 pub struct Scratch {
-    pub dir: PathBuf,
+    pub(crate) dir: PathBuf,
 }
 
 impl Drop for Scratch {
@@ -132,7 +132,7 @@ impl Drop for Scratch {
 }
 
 /// A held per-key build lock.
-pub struct KeyLock {
+pub(crate) struct KeyLock {
     _file: File,
 }
 
@@ -202,13 +202,13 @@ impl Cache {
         })
     }
 
-    pub fn root(&self) -> &Path {
+    pub(crate) fn root(&self) -> &Path {
         &self.root
     }
 
     /// Content digest of a source file, memoised by (size, mtime, inode) so a no-op run does not
     /// rehash large files. A file whose stamp changed is rehashed.
-    pub fn hash_source(&self, path: &Path) -> Result<Digest, CacheError> {
+    pub(crate) fn hash_source(&self, path: &Path) -> Result<Digest, CacheError> {
         let meta = fs::metadata(path).map_err(io_err(path))?;
         let stamp = stamp_of(&meta);
         if let Some(m) = self.memo.read().unwrap().get(path)
@@ -225,14 +225,14 @@ impl Cache {
 
     /// The memoised digest of a source file whose (size, mtime, inode) has not changed since it
     /// was hashed; `None` when it must be hashed (again).
-    pub fn memoised_source(&self, path: &Path) -> Result<Option<Digest>, CacheError> {
+    pub(crate) fn memoised_source(&self, path: &Path) -> Result<Option<Digest>, CacheError> {
         let meta = fs::metadata(path).map_err(io_err(path))?;
         let stamp = stamp_of(&meta);
         Ok(self.memo.read().unwrap().get(path).filter(|m| m.stamp == stamp).map(|m| m.digest))
     }
 
     /// The output digest stored for `key`, if the key was built.
-    pub fn lookup(&self, key: &Digest) -> Option<Digest> {
+    pub(crate) fn lookup(&self, key: &Digest) -> Option<Digest> {
         if let Some(d) = self.index.read().unwrap().get(key) {
             return Some(*d);
         }
@@ -245,7 +245,7 @@ impl Cache {
     }
 
     /// Like [`Cache::lookup`] but consults only the in-memory index (no file system access).
-    pub fn lookup_fast(&self, key: &Digest) -> Option<Digest> {
+    pub(crate) fn lookup_fast(&self, key: &Digest) -> Option<Digest> {
         self.index.read().unwrap().get(key).copied()
     }
 
@@ -255,7 +255,7 @@ impl Cache {
     }
 
     /// Path of the blob with this digest.
-    pub fn blob_path(&self, d: &Digest) -> PathBuf {
+    pub(crate) fn blob_path(&self, d: &Digest) -> PathBuf {
         let h = d.to_hex();
         self.root.join("cas").join(&h[..2]).join(h)
     }
@@ -272,7 +272,7 @@ impl Cache {
     }
 
     /// Takes the build lock of `key` (blocks while another process builds it).
-    pub fn lock_key(&self, key: &Digest) -> Result<KeyLock, CacheError> {
+    pub(crate) fn lock_key(&self, key: &Digest) -> Result<KeyLock, CacheError> {
         let p = self.root.join("locks").join(format!("{}.lock", key.to_hex()));
         let f = OpenOptions::new().create(true).truncate(false).write(true).open(&p).map_err(io_err(&p))?;
         f.lock().map_err(io_err(&p))?;
@@ -286,7 +286,7 @@ impl Cache {
     }
 
     /// A fresh scratch directory for a stage run.
-    pub fn scratch(&self) -> Result<Scratch, CacheError> {
+    pub(crate) fn scratch(&self) -> Result<Scratch, CacheError> {
         let dir = self.tmp_name("run");
         fs::create_dir_all(&dir).map_err(io_err(&dir))?;
         Ok(Scratch { dir })
@@ -317,7 +317,7 @@ impl Cache {
 
     /// Moves everything the stage wrote into the store and records the action entry. The
     /// scratch directory is consumed.
-    pub fn commit(&self, parts: &KeyParts, scratch: Scratch, seconds: f64) -> Result<ActionEntry, CacheError> {
+    pub(crate) fn commit(&self, parts: &KeyParts, scratch: Scratch, seconds: f64) -> Result<ActionEntry, CacheError> {
         let key = parts.key();
         let mut files = Vec::new();
         walk_files(&scratch.dir, &scratch.dir, &mut files)?;
@@ -366,19 +366,19 @@ impl Cache {
     }
 
     /// The last recorded build of artefact `id`.
-    pub fn last_build(&self, id: &str) -> Option<IdRecord> {
+    pub(crate) fn last_build(&self, id: &str) -> Option<IdRecord> {
         let bytes = fs::read(self.id_path(id)).ok()?;
         serde_json::from_slice::<IdRecord>(&bytes).ok().filter(|r| r.id == id)
     }
 
     /// Whether `key` is already recorded as the last build of artefact `id`.
-    pub fn is_recorded(&self, id: &str, key: &Digest) -> bool {
+    pub(crate) fn is_recorded(&self, id: &str, key: &Digest) -> bool {
         self.ids.read().unwrap().get(&Digest::of(id.as_bytes())) == Some(key)
     }
 
     /// Records that artefact `id` now has the key of `parts` (last writer wins). Cheap when
     /// nothing changed: the index remembers each id's last key.
-    pub fn record_build(&self, id: &str, parts: &KeyParts) -> Result<(), CacheError> {
+    pub(crate) fn record_build(&self, id: &str, parts: &KeyParts) -> Result<(), CacheError> {
         let key = parts.key();
         if self.is_recorded(id, &key) {
             return Ok(());
@@ -399,7 +399,7 @@ impl Cache {
     }
 
     /// Writes the index and source memo accelerators, merged with what other processes wrote.
-    pub fn flush(&self) -> Result<(), CacheError> {
+    pub(crate) fn flush(&self) -> Result<(), CacheError> {
         let added: Vec<_> = std::mem::take(&mut *self.added.lock().unwrap());
         let ids_added: Vec<_> = std::mem::take(&mut *self.ids_added.lock().unwrap());
         let memo_added: Vec<_> = std::mem::take(&mut *self.memo_added.lock().unwrap());
@@ -429,7 +429,7 @@ impl Cache {
     }
 
     /// Every action entry in the cache (for gc and tools).
-    pub fn all_entries(&self) -> Result<Vec<ActionEntry>, CacheError> {
+    pub(crate) fn all_entries(&self) -> Result<Vec<ActionEntry>, CacheError> {
         let mut out = Vec::new();
         let ac = self.root.join("ac");
         let Ok(rd) = fs::read_dir(&ac) else { return Ok(out) };
@@ -470,7 +470,7 @@ fn stamp_of(meta: &fs::Metadata) -> Stamp {
 }
 
 /// blake3 of a file's bytes, streamed.
-pub fn hash_file(path: &Path) -> Result<Digest, CacheError> {
+pub(crate) fn hash_file(path: &Path) -> Result<Digest, CacheError> {
     let mut f = File::open(path).map_err(io_err(path))?;
     let mut h = blake3::Hasher::new();
     let mut buf = vec![0u8; 1 << 16];

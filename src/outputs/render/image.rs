@@ -11,8 +11,8 @@ pub struct Point {
     /// World frame, metres.
     pub world: [f32; 3],
     /// Camera (optical) frame, metres.
-    pub camera: [f32; 3],
-    pub rgb: [u8; 3],
+    pub(crate) camera: [f32; 3],
+    pub(crate) rgb: [u8; 3],
     pub segment: u32,
 }
 

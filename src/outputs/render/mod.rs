@@ -23,11 +23,11 @@ use wgpu::util::DeviceExt;
 pub mod image;
 pub mod rig;
 
-pub const SHADER: &str = include_str!("../../../shaders/render.wgsl");
+pub(crate) const SHADER: &str = include_str!("../../../shaders/render.wgsl");
 
 /// Nearest and farthest distances drawn, metres.
-pub const NEAR_M: f64 = 0.02;
-pub const FAR_M: f64 = 50.0;
+pub(crate) const NEAR_M: f64 = 0.02;
+pub(crate) const FAR_M: f64 = 50.0;
 
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
@@ -61,7 +61,7 @@ impl Intrinsics {
         Intrinsics { width, height, fx: f, fy: f, cx: width as f64 / 2.0, cy: height as f64 / 2.0 }
     }
 
-    pub fn check(&self) -> Result<(), RenderError> {
+    pub(crate) fn check(&self) -> Result<(), RenderError> {
         let ok = self.width > 0
             && self.height > 0
             && [self.fx, self.fy, self.cx, self.cy].iter().all(|v| v.is_finite())
@@ -75,7 +75,7 @@ impl Intrinsics {
     }
 
     /// Camera-frame points to wgpu clip space (column vectors).
-    pub fn projection(&self) -> Matrix4<f64> {
+    pub(crate) fn projection(&self) -> Matrix4<f64> {
         let (w, h) = (self.width as f64, self.height as f64);
         let a = FAR_M / (FAR_M - NEAR_M);
         let b = -FAR_M * NEAR_M / (FAR_M - NEAR_M);
@@ -118,8 +118,8 @@ pub struct Geometry {
 /// One rendered image set, `width * height` pixels, rows top to bottom.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Frame {
-    pub width: u32,
-    pub height: u32,
+    pub(crate) width: u32,
+    pub(crate) height: u32,
     /// RGB, 3 bytes per pixel.
     pub rgb: Vec<u8>,
     /// Depth along the optical axis, metres; 0 where nothing was hit.
@@ -343,10 +343,6 @@ impl Renderer {
             intr,
             row,
         })
-    }
-
-    pub fn intrinsics(&self) -> &Intrinsics {
-        &self.intr
     }
 
     /// Renders with the frames at `poses` (world poses, one per frame) seen from a camera whose

@@ -28,23 +28,23 @@ use serde::{Deserialize, Serialize};
 /// y down, z forward).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct Camera {
-    pub name: String,
+pub(crate) struct Camera {
+    pub(crate) name: String,
     /// `world`, `base` (the robot's base link), `tcp` (the tool centre point) or any AKR link.
-    pub link: String,
+    pub(crate) link: String,
     #[serde(default)]
-    pub xyz: [f64; 3],
+    pub(crate) xyz: [f64; 3],
     #[serde(default)]
-    pub rpy: [f64; 3],
+    pub(crate) rpy: [f64; 3],
     /// Vertical field of view, radians (when fx/fy are not given).
     #[serde(default = "default_fov")]
-    pub fov_y_rad: f64,
-    pub width: Option<u32>,
-    pub height: Option<u32>,
-    pub fx: Option<f64>,
-    pub fy: Option<f64>,
-    pub cx: Option<f64>,
-    pub cy: Option<f64>,
+    pub(crate) fov_y_rad: f64,
+    pub(crate) width: Option<u32>,
+    pub(crate) height: Option<u32>,
+    pub(crate) fx: Option<f64>,
+    pub(crate) fy: Option<f64>,
+    pub(crate) cx: Option<f64>,
+    pub(crate) cy: Option<f64>,
 }
 
 fn default_fov() -> f64 {
@@ -53,7 +53,7 @@ fn default_fov() -> f64 {
 
 impl Camera {
     /// A camera at `xyz`, `rpy` on `link` with the default field of view and image size.
-    pub fn new(name: &str, link: &str, xyz: [f64; 3], rpy: [f64; 3]) -> Camera {
+    pub(crate) fn new(name: &str, link: &str, xyz: [f64; 3], rpy: [f64; 3]) -> Camera {
         Camera {
             name: name.into(),
             link: link.into(),
@@ -74,13 +74,13 @@ impl Camera {
 /// clouds of `points` points (cropped to the world box `crop_m` when given), every `stride`-th
 /// sample of each trajectory and its last.
 #[derive(Clone, Copy, Debug)]
-pub struct Shots<'a> {
-    pub cameras: &'a [Camera],
-    pub width: u32,
-    pub height: u32,
-    pub points: u32,
-    pub stride: u32,
-    pub crop_m: Option<[[f64; 3]; 2]>,
+pub(crate) struct Shots<'a> {
+    pub(crate) cameras: &'a [Camera],
+    pub(crate) width: u32,
+    pub(crate) height: u32,
+    pub(crate) points: u32,
+    pub(crate) stride: u32,
+    pub(crate) crop_m: Option<[[f64; 3]; 2]>,
 }
 
 fn failed(what: &str, e: &dyn std::fmt::Display) -> RenderError {
@@ -89,13 +89,13 @@ fn failed(what: &str, e: &dyn std::fmt::Display) -> RenderError {
 
 /// A camera of a render: where it is mounted and what it sees.
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize, PartialEq)]
-pub struct CameraRecord {
-    pub name: String,
+pub(crate) struct CameraRecord {
+    pub(crate) name: String,
     /// The AKR link it rides on (`world` for a fixed camera).
-    pub link: String,
+    pub(crate) link: String,
     /// Optical frame in the link's frame, `[x, y, z, qw, qx, qy, qz]`.
-    pub mount: [f64; 7],
-    pub intrinsics: Intrinsics,
+    pub(crate) mount: [f64; 7],
+    pub(crate) intrinsics: Intrinsics,
 }
 
 /// A segmentation id and what it shows.
@@ -104,23 +104,23 @@ pub struct Segment {
     pub id: u32,
     pub name: String,
     /// `scene`, `robot` or `object`.
-    pub kind: String,
+    pub(crate) kind: String,
 }
 
 /// `render.json` beside `render.parquet`.
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize, PartialEq)]
 pub struct RenderRecord {
-    pub adapter: String,
-    pub stride: u32,
-    pub points: u32,
-    pub cameras: Vec<CameraRecord>,
+    pub(crate) adapter: String,
+    pub(crate) stride: u32,
+    pub(crate) points: u32,
+    pub(crate) cameras: Vec<CameraRecord>,
     pub segments: Vec<Segment>,
     /// Rendered frames (images per camera).
-    pub frames: u64,
+    pub(crate) frames: u64,
 }
 
 /// Columns of `render.parquet` (one row per rendered step and camera).
-pub const RENDER_COLUMNS: &[Column] = &[
+pub(crate) const RENDER_COLUMNS: &[Column] = &[
     ("trajectory", "int32", "", "index of the trajectory in its task's trajectories.json"),
     ("frame_index", "int64", "", "step of the trajectory"),
     ("camera", "string", "", "camera name"),
@@ -149,7 +149,7 @@ pub const RENDER_CELL_M: f64 = 0.003;
 /// The geometry of one AKR model of pipeline object `object` in one scene: scene solids (and
 /// the other objects the scene places) on frame `links.len()` (the world),
 /// link visuals (clustered to [`RENDER_CELL_M`]) on their links; segment ids in that order from 1.
-pub fn akr_geometry(model: &Model, scene: &Scene, object: &str) -> Result<(Geometry, Vec<Segment>), String> {
+pub(crate) fn akr_geometry(model: &Model, scene: &Scene, object: &str) -> Result<(Geometry, Vec<Segment>), String> {
     let links = model
         .links
         .iter()
@@ -163,15 +163,15 @@ pub fn akr_geometry(model: &Model, scene: &Scene, object: &str) -> Result<(Geome
 
 /// A frame a render draws: its name, its merged visual mesh (if any) and its segment kind
 /// (`robot` or `object`).
-pub struct RigLink {
-    pub name: String,
-    pub mesh: Option<TriMesh>,
-    pub kind: &'static str,
+pub(crate) struct RigLink {
+    pub(crate) name: String,
+    pub(crate) mesh: Option<TriMesh>,
+    pub(crate) kind: &'static str,
 }
 
 /// The scene's solids but the placed objects named in `except` (in the world frame, the last
 /// frame), then every link with a mesh on its own frame (the link's index), a segment each.
-pub fn rig_geometry(links: &[RigLink], scene: &Scene, except: &[String]) -> (Geometry, Vec<Segment>) {
+pub(crate) fn rig_geometry(links: &[RigLink], scene: &Scene, except: &[String]) -> (Geometry, Vec<Segment>) {
     let world = links.len() as u32;
     let mut parts = Vec::new();
     let mut segments = Vec::new();
@@ -191,7 +191,7 @@ pub fn rig_geometry(links: &[RigLink], scene: &Scene, except: &[String]) -> (Geo
 }
 
 /// Candidates kept per requested point before farthest-point sampling.
-pub const CANDIDATES_PER_POINT: usize = 4;
+pub(crate) const CANDIDATES_PER_POINT: usize = 4;
 
 /// Renders `trajectories` (the grasp held at each sample, `None` while a grasp switch has let go;
 /// samples at `dt_s`) of the AKR in `akr_dir` (its `akr.json` and
@@ -200,10 +200,10 @@ pub const CANDIDATES_PER_POINT: usize = 4;
 /// and `render.json`. Used by the stage and by `automoma render` on a finished dataset.
 /// A trajectory to render: the grasp held at each sample (`None` while released) and the
 /// samples.
-pub type Replay<'a> = (Vec<Option<usize>>, &'a [Vec<f64>]);
+pub(crate) type Replay<'a> = (Vec<Option<usize>>, &'a [Vec<f64>]);
 
 #[allow(clippy::too_many_arguments)]
-pub fn render_trajectories(
+pub(crate) fn render_trajectories(
     gpu: &Gpu,
     shots: &Shots<'_>,
     seed: u64,
@@ -236,7 +236,7 @@ pub fn render_trajectories(
 /// Renders a sequence's trajectories (`set`, the sequence's `trajectories.json`): `akr_dirs`
 /// and `objects` per step (its AKR folder, its object's name in the scene), every link posed by
 /// [`crate::model::akr::sequence_poses`]; the scene drawn without the sequence's objects.
-pub fn render_sequence(
+pub(crate) fn render_sequence(
     gpu: &Gpu,
     shots: &Shots<'_>,
     seed: u64,
@@ -299,17 +299,17 @@ fn base_link(model: &Model, record: &AkrRecord) -> Result<String, KinematicsErro
 
 /// What [`render_rig`] draws: the frames' names (cameras mount on them by name), the links that
 /// `base` and `tcp` cameras use, and the geometry with its segments.
-pub struct Rig<'a> {
-    pub names: &'a [String],
-    pub base_link: &'a str,
-    pub tcp_link: &'a str,
-    pub geometry: Geometry,
-    pub segments: Vec<Segment>,
+pub(crate) struct Rig<'a> {
+    pub(crate) names: &'a [String],
+    pub(crate) base_link: &'a str,
+    pub(crate) tcp_link: &'a str,
+    pub(crate) geometry: Geometry,
+    pub(crate) segments: Vec<Segment>,
 }
 
 /// Renders trajectories of `rig` (`lengths[k]` samples each; `poses(k)`: per sample every
 /// frame's world pose) every `shots.stride`-th sample and the last, from every camera.
-pub fn render_rig(
+pub(crate) fn render_rig(
     gpu: &Gpu,
     shots: &Shots<'_>,
     seed: u64,

@@ -38,21 +38,21 @@ mod layout;
 pub use layout::generate;
 
 /// Bumped whenever a kitchen's bytes change.
-pub const GENERATOR_VERSION: u32 = 3;
+pub(crate) const GENERATOR_VERSION: u32 = 3;
 /// Highest support surface (m) a rigid object is put on: counters, the island and the table
 /// (0.75-0.9 m), not the wall shelves (1.43 m).
-pub const RIGID_SURFACE_MAX_M: f64 = 1.2;
+pub(crate) const RIGID_SURFACE_MAX_M: f64 = 1.2;
 /// Solids whose bottom is below this height block the floor (a mobile base's height), metres.
-pub const BLOCKING_BELOW_M: f64 = 0.5;
+pub(crate) const BLOCKING_BELOW_M: f64 = 0.5;
 /// Radius of the disc a mobile base needs to stand, metres (summit_xl's half diagonal plus a
 /// margin).
-pub const BASE_RADIUS_M: f64 = 0.42;
+pub(crate) const BASE_RADIUS_M: f64 = 0.42;
 /// Horizontal reach from a base's centre to a handle, metres: (nearest, farthest).
-pub const REACH_M: (f64, f64) = (0.35, 1.05);
+pub(crate) const REACH_M: (f64, f64) = (0.35, 1.05);
 /// Floor grid cell used for areas, metres.
-pub const CELL_M: f64 = 0.02;
+pub(crate) const CELL_M: f64 = 0.02;
 /// Heights a handle must lie between to be reached from the floor, metres.
-pub const HANDLE_HEIGHT_M: (f64, f64) = (0.15, 1.7);
+pub(crate) const HANDLE_HEIGHT_M: (f64, f64) = (0.15, 1.7);
 /// Wall thickness and height, metres.
 const WALL_T: f64 = 0.1;
 const WALL_H: f64 = 2.5;
@@ -60,7 +60,9 @@ const COUNTER_D: f64 = 0.6;
 const COUNTER_H: f64 = 0.9;
 
 /// The confinement of benchmark kitchen `k` (1 = open ... 6 = tight).
-pub fn benchmark_confinement(k: u32) -> f64 {
+#[cfg(test)]
+#[cfg(test)]
+pub(crate) fn benchmark_confinement(k: u32) -> f64 {
     (k.clamp(1, 6) - 1) as f64 / 5.0
 }
 
@@ -84,11 +86,11 @@ pub enum Mount {
 #[derive(Clone, Debug)]
 pub struct Embed {
     pub name: String,
-    pub mount: Mount,
-    pub bounds: (Point3<f64>, Point3<f64>),
-    pub handles: Vec<(String, Point3<f64>)>,
+    pub(crate) mount: Mount,
+    pub(crate) bounds: (Point3<f64>, Point3<f64>),
+    pub(crate) handles: Vec<(String, Point3<f64>)>,
     /// A rigid object's closed mesh and resting poses (needed for [`Mount::Surface`]).
-    pub rigid: Option<(TriMesh, Vec<crate::world::rigid::StablePose>)>,
+    pub(crate) rigid: Option<(TriMesh, Vec<crate::world::rigid::StablePose>)>,
 }
 
 impl Embed {
@@ -133,11 +135,11 @@ pub struct KitchenSpec {
 
 /// A solid box of the kitchen.
 #[derive(Clone, Debug, PartialEq)]
-pub struct KBox {
-    pub name: String,
-    pub centre: Vector3<f64>,
-    pub size: Vector3<f64>,
-    pub rgba: Rgba,
+pub(crate) struct KBox {
+    pub(crate) name: String,
+    pub(crate) centre: Vector3<f64>,
+    pub(crate) size: Vector3<f64>,
+    pub(crate) rgba: Rgba,
 }
 
 impl KBox {
@@ -152,8 +154,8 @@ impl KBox {
 /// A handle of an embedded object and whether a base can reach it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct HandleReach {
-    pub object: String,
-    pub link: String,
+    pub(crate) object: String,
+    pub(crate) link: String,
     /// World position, metres.
     pub xyz: [f64; 3],
     pub reachable: bool,
@@ -175,15 +177,15 @@ pub struct Metrics {
 /// A generated kitchen.
 #[derive(Clone, Debug)]
 pub struct Kitchen {
-    pub spec_name: String,
-    pub seed: u64,
-    pub confinement: f64,
-    pub boxes: Vec<KBox>,
+    pub(crate) spec_name: String,
+    pub(crate) seed: u64,
+    pub(crate) confinement: f64,
+    pub(crate) boxes: Vec<KBox>,
     /// Static appliances as meshes in the world frame.
-    pub meshes: Vec<(String, TriMesh)>,
+    pub(crate) meshes: Vec<(String, TriMesh)>,
     /// Embedded objects: name, pose of the root link, mount.
-    pub objects: Vec<(String, Isometry3<f64>, Mount)>,
-    pub surfaces: Vec<Surface>,
+    pub(crate) objects: Vec<(String, Isometry3<f64>, Mount)>,
+    pub(crate) surfaces: Vec<Surface>,
     pub metrics: Metrics,
 }
 
@@ -216,7 +218,7 @@ fn rect_distance(x: f64, y: f64, lo: (f64, f64), hi: (f64, f64)) -> f64 {
 
 impl Kitchen {
     /// Footprints (x/y rectangles) of everything that blocks the floor.
-    pub fn footprints(&self, embedded: &[(Vector3<f64>, Vector3<f64>)]) -> Vec<((f64, f64), (f64, f64))> {
+    pub(crate) fn footprints(&self, embedded: &[(Vector3<f64>, Vector3<f64>)]) -> Vec<((f64, f64), (f64, f64))> {
         let mut out: Vec<((f64, f64), (f64, f64))> = Vec::new();
         for b in self.boxes.iter().filter(|b| b.name != "floor") {
             let (lo, hi) = (b.lo(), b.hi());
@@ -285,7 +287,7 @@ impl Kitchen {
     }
 
     /// The scene file (format 2); embedded objects reference `objects/<name>/object.urdf`.
-    pub fn scene_toml(&self) -> String {
+    pub(crate) fn scene_toml(&self) -> String {
         let mut s = String::new();
         let v3 = |v: &[f64]| format!("[{}]", v.iter().map(|x| format!("{x:?}")).collect::<Vec<_>>().join(", "));
         let _ = writeln!(
@@ -354,15 +356,15 @@ impl Kitchen {
 }
 
 /// The files of a generated kitchen.
-pub mod files {
+pub(crate) mod files {
     /// The scene, format 2 (`crate::world::scene`).
-    pub const SCENE: &str = "scene.toml";
+    pub(crate) const SCENE: &str = "scene.toml";
     /// Generator, seed, confinement, embedded objects and layout metrics.
-    pub const RECORD: &str = "kitchen.json";
-    pub const SOURCE: &str = "SOURCE.txt";
+    pub(crate) const RECORD: &str = "kitchen.json";
+    pub(crate) const SOURCE: &str = "SOURCE.txt";
 
     /// Where an embedded object's files go (the scene file's `urdf` of that object is in it).
-    pub fn object_dir(name: &str) -> String {
+    pub(crate) fn object_dir(name: &str) -> String {
         format!("objects/{name}")
     }
 }
