@@ -19,40 +19,25 @@ use std::path::Path;
 mod common;
 use common::Built;
 
-const PIPELINE: &str = r#"[pipeline]
-name = "planner-bench"
-seed = 3
-output = "out"
-[robots.summit_franka]
-description = "../../../assets/robots/summit_franka.toml"
-[objects.sektion]
-urdf = "../../../../shared/assets/objects/sektion_cabinet/sektion_cabinet.urdf"
-[scenes.k]
-file = "../../../assets/scenes/demo_kitchen_open.toml"
-[[tasks]]
-name = "door"
-kind = "open"
-robot = "summit_franka"
-object = "sektion"
-scene = "k"
-joint = "door_right_joint"
-handle = "door_right_nob_link"
-goal = 1.2
-[ik]
-seeds = 600
-clusters = 4
-[trajopt]
-max_pairs = 8
-seeds_per_pair = 1
-[render]
-enabled = false
-"#;
+/// The door in the demo's open kitchen.
+fn pipeline() -> String {
+    common::pipeline(
+        "planner-bench",
+        3,
+        &[
+            common::SUMMIT_AND_SEKTION,
+            common::OPEN_KITCHEN,
+            common::DOOR_TASK,
+            "[ik]\nseeds = 600\nclusters = 4\n[trajopt]\nmax_pairs = 8\nseeds_per_pair = 1\n[render]\nenabled = false\n",
+        ],
+    )
+}
 
 fn bench(c: &mut Criterion) {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/automoma-bench/planner");
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
-    std::fs::write(dir.join("p.toml"), PIPELINE).unwrap();
+    std::fs::write(dir.join("p.toml"), pipeline()).unwrap();
     let built = Built::run(&dir.join("p.toml"), &dir.join("cache"));
     let problems = problems_of(
         &built.input("akr", "akr/summit_franka/sektion/door_right_nob_link"),

@@ -372,3 +372,46 @@ fn every_folder_is_in_the_code_map_and_every_module_states_its_job() {
         assert!(text.starts_with("//!"), "{} lacks a module doc", rel(&f));
     }
 }
+
+/// A stage kind is one file in `src/stages/` and one name in `stages/mod.rs`'s `kinds!` list:
+/// the file declares its `KIND` (named as the file) and its `stage()`, and nothing else lists
+/// kinds (the engine's `StageKind` is an open name).
+#[test]
+fn a_stage_kind_is_one_file_and_one_line() {
+    let dir = root().join("src/stages");
+    let listed: BTreeSet<String> = {
+        let text = std::fs::read_to_string(dir.join("mod.rs")).unwrap();
+        let at = text.find("kinds![").expect("stages/mod.rs has a kinds![...] list");
+        let end = at + text[at..].find(']').unwrap();
+        text[at + "kinds![".len()..end].split(',').map(|s| s.trim().to_string()).filter(|s| !s.is_empty()).collect()
+    };
+    let files: BTreeSet<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.file_name().is_some_and(|n| n != "mod.rs"))
+        .map(|p| p.file_stem().unwrap().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(listed, files, "every file of src/stages/ is a kind in the kinds! list, and every kind a file");
+    for kind in &files {
+        let text = std::fs::read_to_string(dir.join(format!("{kind}.rs"))).unwrap();
+        assert!(
+            text.contains(&format!("const KIND: StageKind = StageKind::new(\"{kind}\");")),
+            "src/stages/{kind}.rs: declare `const KIND: StageKind = StageKind::new(\"{kind}\");`"
+        );
+        assert!(text.contains("pub(crate) fn stage() -> Arc<dyn Stage>"), "src/stages/{kind}.rs: no `stage()`");
+    }
+    let registered: BTreeSet<String> =
+        automoma::stages::registry().kinds().iter().map(|k| k.name().to_string()).collect();
+    assert_eq!(registered, files, "the registry holds exactly the listed kinds");
+    // No other file names a kind by a string of its own.
+    for file in sources().into_iter().filter(|f| !f.starts_with(&dir)) {
+        let text = std::fs::read_to_string(&file).unwrap();
+        for kind in &files {
+            assert!(
+                !text.contains(&format!("StageKind::new(\"{kind}\")")),
+                "{}: names stage kind `{kind}`; use stages::{kind}::KIND",
+                rel(&file)
+            );
+        }
+    }
+}

@@ -12,60 +12,28 @@ use std::process::{Command, Output};
 mod common;
 use common::{python_checks, scratch};
 
-const PIPELINE: &str = r#"[pipeline]
-name = "dataset"
-seed = 11
-output = "out"
+/// A generated kitchen with the Sektion.
+const KITCHEN: &str =
+    "[scenes.k]\ngenerator = \"kitchen\"\nseed = 2\nconfinement = 0.3\nobjects = { sektion = \"floor\" }\n";
+/// Every export.
+const DATASET: &str = "[dataset]\nformats = [\"parquet\", \"lerobot\", \"mcap\"]\n";
 
-[robots.summit_franka]
-description = "../../../assets/robots/summit_franka.toml"
-
-[objects.sektion]
-urdf = "../../../../shared/assets/objects/sektion_cabinet/sektion_cabinet.urdf"
-
-[scenes.k]
-generator = "kitchen"
-seed = 2
-confinement = 0.3
-objects = { sektion = "floor" }
-
-[[tasks]]
-name = "door"
-kind = "open"
-robot = "summit_franka"
-object = "sektion"
-scene = "k"
-joint = "door_right_joint"
-handle = "door_right_nob_link"
-goal = 1.2
-
-[[tasks]]
-name = "drawer"
-kind = "open"
-robot = "summit_franka"
-object = "sektion"
-scene = "k"
-joint = "drawer_top_joint"
-handle = "drawer_handle_top"
-goal = 0.3
-
-[ik]
-seeds = 500
-clusters = 4
-
-[trajopt]
-max_pairs = 4
-seeds_per_pair = 2
-
-[render]
-stride = 150
-points = 256
-width = 160
-height = 120
-
-[dataset]
-formats = ["parquet", "lerobot", "mcap"]
-"#;
+/// The door and the drawer in a generated kitchen, rendered, with every export.
+fn pipeline() -> String {
+    common::pipeline(
+        "dataset",
+        11,
+        &[
+            common::SUMMIT_AND_SEKTION,
+            KITCHEN,
+            common::DOOR_TASK,
+            common::DRAWER_TASK,
+            "[ik]\nseeds = 500\nclusters = 4\n[trajopt]\nmax_pairs = 4\nseeds_per_pair = 2\n",
+            "[render]\nstride = 150\npoints = 256\nwidth = 160\nheight = 120\n",
+            DATASET,
+        ],
+    )
+}
 
 fn automoma(dir: &Path, args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_automoma")).args(args).current_dir(dir).output().unwrap()
@@ -98,7 +66,7 @@ fn rows(a: &FixedSizeListArray, i: usize) -> Vec<f64> {
 #[test]
 fn releases_are_reproducible_verifiable_and_readable() {
     let dir = scratch("dataset");
-    std::fs::write(dir.join("p.toml"), PIPELINE).unwrap();
+    std::fs::write(dir.join("p.toml"), pipeline()).unwrap();
     let a = automoma(&dir, &["release", "p.toml", "--quiet", "--cache", "c1", "--jobs", "2", "--out", "rel1"]);
     assert!(a.status.success(), "{}", String::from_utf8_lossy(&a.stderr));
     let b = automoma(&dir, &["release", "p.toml", "--quiet", "--cache", "c2", "--jobs", "1", "--out", "rel2"]);
@@ -185,17 +153,19 @@ fn releases_are_reproducible_verifiable_and_readable() {
 #[test]
 fn lerobot_gets_images_when_every_frame_is_rendered() {
     let dir = scratch("lerobot-images");
-    let pipeline = PIPELINE
-        .replacen("[[tasks]]\nname = \"door\"", "[[skipped]]\nname = \"door\"", 1)
-        .replace(
-            "stride = 150\npoints = 256\nwidth = 160\nheight = 120",
-            "stride = 1\npoints = 16\nwidth = 32\nheight = 24",
-        )
-        .replace("max_pairs = 4", "max_pairs = 1");
-    // Drop the door task (the drawer's episodes are short).
-    let start = pipeline.find("[[skipped]]").unwrap();
-    let end = start + pipeline[start..].find("[[tasks]]").unwrap();
-    let pipeline = format!("{}{}", &pipeline[..start], &pipeline[end..]);
+    // The drawer alone (its episodes are short), every frame rendered, small images.
+    let pipeline = common::pipeline(
+        "dataset",
+        11,
+        &[
+            common::SUMMIT_AND_SEKTION,
+            KITCHEN,
+            common::DRAWER_TASK,
+            "[ik]\nseeds = 500\nclusters = 4\n[trajopt]\nmax_pairs = 1\nseeds_per_pair = 2\n",
+            "[render]\nstride = 1\npoints = 16\nwidth = 32\nheight = 24\n",
+            DATASET,
+        ],
+    );
     std::fs::write(dir.join("p.toml"), pipeline).unwrap();
     let o = automoma(&dir, &["run", "p.toml", "--quiet", "--cache", "c"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));

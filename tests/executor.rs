@@ -279,3 +279,61 @@ fn device_bound_stages_run_one_at_a_time() {
     assert_eq!(peak_with(true), 1);
     assert!(peak_with(false) > 1, "without the flag the 8 trajectory artefacts overlap on 4 threads");
 }
+
+/// A stage kind the engine has never heard of: a registry and a graph take it by name, and the
+/// executor builds it like any other (the engine lists no kinds; `stages/mod.rs` lists
+/// automoma's).
+#[test]
+fn a_new_stage_kind_needs_nothing_of_the_engine() {
+    use automoma::engine::graph::{GraphBuilder, InputRef};
+    use automoma::engine::key::Params;
+    use automoma::engine::stage::{Job, OutputDir, Registry, Stage, StageError, StageKind};
+    const COUNT: StageKind = StageKind::new("count_bytes");
+    struct CountBytes;
+    impl Stage for CountBytes {
+        fn kind(&self) -> StageKind {
+            COUNT
+        }
+        fn version(&self) -> u32 {
+            1
+        }
+        fn run(&self, job: &Job<'_>, out: &OutputDir) -> Result<(), StageError> {
+            let n: usize = job.inputs.iter().map(|i| i.read(&i.files[0].0).map(|b| b.len())).sum::<Result<_, _>>()?;
+            out.write("count.txt", n.to_string().as_bytes())
+        }
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let src = dir.path().join("a.txt");
+    std::fs::write(&src, "twelve bytes").unwrap();
+    let mut b = GraphBuilder::new();
+    let input = b.source("a.txt", &src);
+    b.artefact(
+        "count_bytes/a".into(),
+        COUNT,
+        Params::new(serde_json::json!({}), None),
+        vec![("in", input)],
+        false,
+        None,
+    )
+    .unwrap();
+    b.artefact(
+        "count_bytes/of_a".into(),
+        COUNT,
+        Params::new(serde_json::json!({}), None),
+        vec![("in", InputRef::Artefact("count_bytes/a".into()))],
+        false,
+        None,
+    )
+    .unwrap();
+    let graph = b.build().unwrap();
+    let registry = automoma::stages::registry().with(std::sync::Arc::new(CountBytes));
+    assert!(registry.kind("count_bytes").is_some() && registry.kind("akr").is_some());
+    let cache = Cache::open(&dir.path().join("cache"), Access::Build).unwrap();
+    let rep =
+        exec::run(&graph, &registry, &cache, &exec::RunOptions { jobs: 2, export_to: None }, &exec::Silent).unwrap();
+    assert_eq!(rep.summary.built, 2, "{:?}", rep.artefacts);
+    let key = rep.by_id("count_bytes/of_a").and_then(|a| a.key).unwrap();
+    let entry = cache.entry(&key).unwrap().unwrap();
+    let (_view, files) = cache.view(&entry, "count_bytes/of_a").unwrap();
+    assert_eq!(std::fs::read_to_string(&files[0].1).unwrap(), "2", "the first count's output is one byte long");
+}

@@ -15,41 +15,26 @@ use automoma::stages::ik::{IkRecord, problems_of};
 mod common;
 use common::{Built, scratch};
 
-const PIPELINE: &str = r#"[pipeline]
-name = "gpu-parity"
-seed = 5
-output = "out"
-[robots.summit_franka]
-description = "../../../assets/robots/summit_franka.toml"
-[objects.sektion]
-urdf = "../../../../shared/assets/objects/sektion_cabinet/sektion_cabinet.urdf"
-[scenes.k]
-file = "../../../assets/scenes/demo_kitchen_open.toml"
-[[tasks]]
-name = "door"
-kind = "open"
-robot = "summit_franka"
-object = "sektion"
-scene = "k"
-joint = "door_right_joint"
-handle = "door_right_nob_link"
-goal = 1.2
-[ik]
-seeds = 300
-clusters = 3
-[trajopt]
-max_pairs = 3
-seeds_per_pair = 1
-[render]
-enabled = false
-"#;
+/// The door in the demo's open kitchen, a few pairs.
+fn pipeline() -> String {
+    common::pipeline(
+        "gpu-parity",
+        5,
+        &[
+            common::SUMMIT_AND_SEKTION,
+            common::OPEN_KITCHEN,
+            common::DOOR_TASK,
+            "[ik]\nseeds = 300\nclusters = 3\n[trajopt]\nmax_pairs = 3\nseeds_per_pair = 1\n[render]\nenabled = false\n",
+        ],
+    )
+}
 
 #[test]
 fn gpu_kernel_matches_the_cpu_backend() {
     let gpu = Gpu::new(true).expect("a wgpu adapter (CI installs Mesa's software ones)");
     eprintln!("adapter: {} (software: {})", gpu.adapter, gpu.software);
     let dir = scratch("gpu");
-    std::fs::write(dir.join("p.toml"), PIPELINE).unwrap();
+    std::fs::write(dir.join("p.toml"), pipeline()).unwrap();
     let built = Built::run(&dir.join("p.toml"), &dir.join("cache"));
     let problems = problems_of(
         &built.input("akr", "akr/summit_franka/sektion/door_right_nob_link"),

@@ -16,51 +16,20 @@ use std::process::Command;
 mod common;
 use common::{python_checks, scratch};
 
-const PIPELINE: &str = r#"[pipeline]
-name = "planner"
-seed = 7
-output = "out"
-
-[robots.summit_franka]
-description = "../../../assets/robots/summit_franka.toml"
-
-[objects.sektion]
-urdf = "../../../../shared/assets/objects/sektion_cabinet/sektion_cabinet.urdf"
-
-[scenes.k]
-file = "../../../assets/scenes/demo_kitchen_open.toml"
-
-[[tasks]]
-name = "door"
-kind = "open"
-robot = "summit_franka"
-object = "sektion"
-scene = "k"
-joint = "door_right_joint"
-handle = "door_right_nob_link"
-goal = 1.2
-
-[[tasks]]
-name = "drawer"
-kind = "open"
-robot = "summit_franka"
-object = "sektion"
-scene = "k"
-joint = "drawer_top_joint"
-handle = "drawer_handle_top"
-goal = 0.3
-
-[ik]
-seeds = 900
-clusters = 6
-
-[trajopt]
-max_pairs = 8
-seeds_per_pair = 2
-
-[render]
-enabled = false
-"#;
+/// The door and the drawer in the demo's open kitchen.
+fn door_and_drawer() -> String {
+    common::pipeline(
+        "planner",
+        7,
+        &[
+            common::SUMMIT_AND_SEKTION,
+            common::OPEN_KITCHEN,
+            common::DOOR_TASK,
+            common::DRAWER_TASK,
+            "[ik]\nseeds = 900\nclusters = 6\n[trajopt]\nmax_pairs = 8\nseeds_per_pair = 2\n[render]\nenabled = false\n",
+        ],
+    )
+}
 
 fn run(dir: &Path, cache: &str, jobs: &str) -> serde_json::Value {
     let o = Command::new(env!("CARGO_BIN_EXE_automoma"))
@@ -682,7 +651,7 @@ fn a_dishwasher_door_opens_with_a_grasp_switch() {
 #[test]
 fn door_and_drawer_trajectories_are_valid_and_reproducible() {
     let dir = scratch("planner");
-    std::fs::write(dir.join("p.toml"), PIPELINE).unwrap();
+    std::fs::write(dir.join("p.toml"), door_and_drawer()).unwrap();
     let r = run(&dir, "cache1", "2");
     let robot_spheres: SphereSet = json(&files(&dir, "cache1", &r, "spheres/robot/summit_franka")["spheres.json"]);
 
@@ -848,7 +817,7 @@ fn door_and_drawer_trajectories_are_valid_and_reproducible() {
 #[test]
 fn bench_reports_throughput_per_scene_from_a_fresh_cache() {
     let dir = scratch("bench");
-    std::fs::write(dir.join("p.toml"), PIPELINE).unwrap();
+    std::fs::write(dir.join("p.toml"), door_and_drawer()).unwrap();
     let o = Command::new(env!("CARGO_BIN_EXE_automoma"))
         .args(["bench", "p.toml", "--json", "b.json"])
         .current_dir(&dir)

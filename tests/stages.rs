@@ -7,16 +7,8 @@ use automoma::model::kinematics::Model;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-/// A scratch folder inside the repository (so the pipeline's project is this repository and its
-/// paths may reach `assets/` and `../shared/assets`).
-fn scratch(name: &str) -> PathBuf {
-    let d = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("target/automoma-tests")
-        .join(format!("{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+mod common;
+use common::scratch;
 
 fn pipeline(scale: f64) -> String {
     format!(
@@ -38,16 +30,7 @@ urdf = "../../../../shared/assets/objects/calvin_table_A/calvin_table_A.urdf"
 [scenes.k]
 file = "scene.toml"
 
-[[tasks]]
-name = "door"
-kind = "open"
-robot = "summit_franka"
-object = "sektion"
-scene = "k"
-joint = "door_right_joint"
-handle = "door_right_nob_link"
-goal = 1.2
-
+{door}
 [[tasks]]
 name = "drawer"
 kind = "open"
@@ -68,7 +51,8 @@ seeds_per_pair = 1
 
 [render]
 enabled = false
-"#
+"#,
+        door = common::DOOR_TASK
     )
 }
 

@@ -69,7 +69,7 @@ impl Node {
 
 /// A reference to an input, resolved when the graph is built.
 #[derive(Clone, Debug, PartialEq, Eq, Hash)]
-pub(crate) enum InputRef {
+pub enum InputRef {
     /// An artefact by id.
     Artefact(String),
     /// A source file registered with [`GraphBuilder::source`].
@@ -78,7 +78,7 @@ pub(crate) enum InputRef {
 
 /// A registered source file.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub(crate) struct SourceId(usize);
+pub struct SourceId(usize);
 
 /// Why a graph could not be built.
 #[derive(Debug, thiserror::Error)]
@@ -107,7 +107,7 @@ struct Pending {
 
 /// Collects declarations in any order and checks them into a [`Graph`].
 #[derive(Default)]
-pub(crate) struct GraphBuilder {
+pub struct GraphBuilder {
     pending: Vec<Pending>,
     by_id: HashMap<String, usize>,
     sources: Vec<SourceNode>,
@@ -115,12 +115,12 @@ pub(crate) struct GraphBuilder {
 }
 
 impl GraphBuilder {
-    pub(crate) fn new() -> GraphBuilder {
+    pub fn new() -> GraphBuilder {
         GraphBuilder::default()
     }
 
     /// Registers a source file (once per path) and returns a reference to it.
-    pub(crate) fn source(&mut self, label: &str, path: &std::path::Path) -> InputRef {
+    pub fn source(&mut self, label: &str, path: &std::path::Path) -> InputRef {
         if let Some(&i) = self.source_by_path.get(path) {
             return InputRef::Source(SourceId(i));
         }
@@ -153,7 +153,7 @@ impl GraphBuilder {
 
     /// Declares an artefact. Declaring the same id again is allowed only with identical
     /// parameters and inputs (the expansion dedupes shared artefacts this way).
-    pub(crate) fn artefact(
+    pub fn artefact(
         &mut self,
         id: String,
         kind: StageKind,
@@ -175,7 +175,7 @@ impl GraphBuilder {
     }
 
     /// Resolves references, adds edges, and checks for dangling inputs and cycles.
-    pub(crate) fn build(self) -> Result<Graph, GraphError> {
+    pub fn build(self) -> Result<Graph, GraphError> {
         let GraphBuilder { pending, by_id, sources, .. } = self;
         let mut g: DiGraph<Node, ()> = DiGraph::with_capacity(pending.len() + sources.len(), pending.len() * 4);
         // Artefacts first, in declaration order, then sources, so indices are stable.
@@ -341,7 +341,7 @@ mod tests {
     fn art(b: &mut GraphBuilder, id: &str, inputs: &[&str]) -> Result<(), GraphError> {
         b.artefact(
             id.into(),
-            StageKind::new("scale_object"),
+            StageKind::new("test_kind"),
             Params::new(json!({}), None),
             inputs.iter().map(|i| ("in", InputRef::Artefact(i.to_string()))).collect(),
             false,

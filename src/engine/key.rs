@@ -86,14 +86,14 @@ impl<'de> Deserialize<'de> for Digest {
 /// instances (one `Arc`, not one copy per artefact). It means, hashes and compares exactly as the
 /// single JSON object `{ ...own, "settings": settings }`.
 #[derive(Clone, Debug, PartialEq)]
-pub(crate) struct Params {
+pub struct Params {
     own: Map<String, Value>,
     settings: Option<Arc<Value>>,
 }
 
 impl Params {
     /// `own` must be a JSON object without a `settings` key.
-    pub(crate) fn new(own: Value, settings: Option<Arc<Value>>) -> Params {
+    pub fn new(own: Value, settings: Option<Arc<Value>>) -> Params {
         let Value::Object(own) = own else { panic!("parameters are a JSON object") };
         assert!(!own.contains_key("settings") || settings.is_none(), "`settings` is given twice");
         Params { own, settings }

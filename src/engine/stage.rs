@@ -28,7 +28,7 @@ pub struct StageKind(&'static str);
 
 impl StageKind {
     /// A kind named `name`: lower-case letters, digits and `_` (checked when registered).
-    pub(crate) const fn new(name: &'static str) -> StageKind {
+    pub const fn new(name: &'static str) -> StageKind {
         StageKind(name)
     }
 

@@ -44,6 +44,61 @@ handle = "handle"
 goal = [1.0, 1.5]
 "#;
 
+// ---------------------------------------------------------------------------------------------
+// The summit_franka + Sektion pipelines of the planner, dataset, GPU and stage tests (and the
+// planner bench). Paths are relative to a scratch folder three levels inside the repository.
+
+/// `[robots.summit_franka]`, `[objects.sektion]`.
+pub const SUMMIT_AND_SEKTION: &str = r#"
+[robots.summit_franka]
+description = "../../../assets/robots/summit_franka.toml"
+
+[objects.sektion]
+urdf = "../../../../shared/assets/objects/sektion_cabinet/sektion_cabinet.urdf"
+"#;
+
+/// `[scenes.k]`: the demo's open kitchen, a scene file.
+pub const OPEN_KITCHEN: &str = r#"
+[scenes.k]
+file = "../../../assets/scenes/demo_kitchen_open.toml"
+"#;
+
+/// Opening the Sektion's right door to 1.2 rad in scene `k`.
+pub const DOOR_TASK: &str = r#"
+[[tasks]]
+name = "door"
+kind = "open"
+robot = "summit_franka"
+object = "sektion"
+scene = "k"
+joint = "door_right_joint"
+handle = "door_right_nob_link"
+goal = 1.2
+"#;
+
+/// Pulling the Sektion's top drawer out 0.3 m in scene `k`.
+pub const DRAWER_TASK: &str = r#"
+[[tasks]]
+name = "drawer"
+kind = "open"
+robot = "summit_franka"
+object = "sektion"
+scene = "k"
+joint = "drawer_top_joint"
+handle = "drawer_handle_top"
+goal = 0.3
+"#;
+
+/// A pipeline named `name` with `seed`, exported to `out/`, made of `parts` (tables above and the
+/// test's own) in order.
+pub fn pipeline(name: &str, seed: u64, parts: &[&str]) -> String {
+    let mut s = format!("[pipeline]\nname = \"{name}\"\nseed = {seed}\noutput = \"out\"\n");
+    for p in parts {
+        s.push_str(p);
+    }
+    s
+}
+
 pub struct Project {
     pub dir: tempfile::TempDir,
 }
