@@ -287,7 +287,7 @@ fn device_bound_stages_run_one_at_a_time() {
 fn a_new_stage_kind_needs_nothing_of_the_engine() {
     use automoma::engine::graph::{GraphBuilder, InputRef};
     use automoma::engine::key::Params;
-    use automoma::engine::stage::{Job, OutputDir, Registry, Stage, StageError, StageKind};
+    use automoma::engine::stage::{Job, OutputDir, Stage, StageError, StageKind};
     const COUNT: StageKind = StageKind::new("count_bytes");
     struct CountBytes;
     impl Stage for CountBytes {
