@@ -41,12 +41,12 @@ impl Digest {
     }
 
     /// Parses the 64-character hexadecimal form.
-    pub(crate) fn from_hex(s: &str) -> Option<Digest> {
+    pub fn from_hex(s: &str) -> Option<Digest> {
         blake3::Hash::from_hex(s).ok().map(|h| Digest(*h.as_bytes()))
     }
 
     /// The first 12 hex characters, for people.
-    pub(crate) fn short(&self) -> String {
+    pub fn short(&self) -> String {
         self.to_hex()[..12].to_string()
     }
 }
@@ -134,21 +134,21 @@ impl Params {
 /// One input of an artefact as it enters the key: a label people understand (the source path
 /// relative to the project, or the upstream artefact id) and the content digest.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub(crate) struct KeyInput {
-    pub(crate) label: String,
-    pub(crate) digest: Digest,
+pub struct KeyInput {
+    pub label: String,
+    pub digest: Digest,
 }
 
 /// Everything an artefact key is computed from, kept beside the key so a rebuild can be explained.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub(crate) struct KeyParts {
-    pub(crate) stage: String,
-    pub(crate) version: u32,
-    pub(crate) params: serde_json::Value,
-    pub(crate) inputs: Vec<KeyInput>,
+pub struct KeyParts {
+    pub stage: String,
+    pub version: u32,
+    pub params: serde_json::Value,
+    pub inputs: Vec<KeyInput>,
     /// Present only for stages whose bytes depend on the compute backend.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub(crate) backend: Option<String>,
+    pub backend: Option<String>,
 }
 
 const KEY_DOMAIN: &[u8] = b"automoma-artefact-key-v1";
@@ -168,7 +168,7 @@ impl KeyParts {
     /// assert_ne!(parts(1.0).key(), parts(0.8).key());
     /// assert_eq!(parts(0.8).diff(&parts(1.0)), ["params.scale changed 1.0 -> 0.8"]);
     /// ```
-    pub(crate) fn key(&self) -> Digest {
+    pub fn key(&self) -> Digest {
         let mut buf = Vec::with_capacity(256);
         encode_value(&mut buf, &self.params);
         key_from_encoded(
@@ -182,7 +182,7 @@ impl KeyParts {
 
     /// Why `self` (now) differs from `before` (the last build of the same artefact id), as plain
     /// sentences, most fundamental first. Empty when the parts are equal.
-    pub(crate) fn diff(&self, before: &KeyParts) -> Vec<String> {
+    pub fn diff(&self, before: &KeyParts) -> Vec<String> {
         let mut out = Vec::new();
         if self.stage != before.stage {
             out.push(format!("stage changed {} -> {}", before.stage, self.stage));
