@@ -42,7 +42,8 @@ fn vs_main(v: VertexIn) -> VertexOut {
 
 struct FragmentOut {
     @location(0) colour: vec4<f32>,
-    @location(1) depth: f32,
+    // The f32 depth's bits: GL and GLES cannot draw into R32Float, every backend into R32Uint.
+    @location(1) depth: u32,
     @location(2) segment: u32,
 };
 
@@ -54,7 +55,7 @@ fn fs_main(f: VertexOut) -> FragmentOut {
     let lambert = abs(n.z);
     var out: FragmentOut;
     out.colour = vec4<f32>(f.colour.rgb * (0.35 + 0.65 * lambert), 1.0);
-    out.depth = f.p_cam.z;
+    out.depth = bitcast<u32>(f.p_cam.z);
     out.segment = f.segment;
     return out;
 }

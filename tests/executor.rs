@@ -118,6 +118,23 @@ fn a_failure_fails_its_descendants_only_and_keeps_the_rest() {
 }
 
 #[test]
+fn a_panic_in_a_stage_fails_its_artefact_and_descendants_and_the_rest_is_built() {
+    let p = Project::new();
+    p.write_pipeline(&PIPELINE.replace("scale = 1.0", "scale = 0.321"));
+    let r = run_in(&p.pipeline(), &p.cache(), 2);
+    assert_eq!(ids_with(&r, Status::Failed), descendants_of(&p.pipeline(), "scale_object/door"));
+    let e = r.by_id("scale_object/door").unwrap().error.clone().unwrap();
+    assert!(e.starts_with("panicked at tests/common/mod.rs:") && e.contains("index out of bounds"), "{e}");
+    assert!(ids_with(&r, Status::Built).contains("trajectories/open/bot/drawer/k1/1.0"));
+    assert_eq!(r.summary.failed, descendants_of(&p.pipeline(), "scale_object/door").len());
+    // Nothing of the panic is left in the cache: the fixed pipeline builds only what failed.
+    p.write_pipeline(PIPELINE);
+    let r2 = run_in(&p.pipeline(), &p.cache(), 2);
+    assert_eq!(r2.summary.failed, 0);
+    assert_eq!(ids_with(&r2, Status::Built), descendants_of(&p.pipeline(), "scale_object/door"));
+}
+
+#[test]
 fn outputs_do_not_depend_on_the_thread_count() {
     let p = Project::new();
     let a = run_in(&p.pipeline(), &p.root().join("cache-a"), 1);

@@ -17,6 +17,7 @@ mod bench;
 mod build;
 mod data;
 mod graph;
+mod runtime;
 
 #[derive(Parser)]
 #[command(
@@ -148,6 +149,7 @@ impl std::fmt::Display for BadInput {
 impl std::error::Error for BadInput {}
 /// Parses the command line, runs the command, and returns its exit code.
 pub fn main() -> ExitCode {
+    runtime::ensure_runtime_dir();
     let cli = Cli::parse();
     match dispatch(&cli) {
         Ok(code) => code,

@@ -413,7 +413,8 @@ fn build_one(ctx: &Ctx<'_>, i: NodeIndex) -> ArtefactReport {
         let t0 = Instant::now();
         let params = a.params.to_value();
         let job = Job { id: &a.id, params: &params, inputs: &inputs };
-        stage.run(&job, &OutputDir::new(scratch.dir.clone())).map_err(|e: StageError| e.to_string())?;
+        let out = OutputDir::new(scratch.dir.clone());
+        crate::engine::contain::run(|| stage.run(&job, &out))?.map_err(|e: StageError| e.to_string())?;
         let seconds = t0.elapsed().as_secs_f64();
         let entry = ctx.cache.commit(&parts, scratch, seconds).map_err(|e| e.to_string())?;
         ctx.cache.record_build(&a.id, &parts).map_err(|e| e.to_string())?;

@@ -2,6 +2,7 @@
 //! nothing of robots: a stage is a named, versioned function from input files to output files.
 
 pub mod cache;
+mod contain;
 pub mod exec;
 pub mod graph;
 pub mod key;

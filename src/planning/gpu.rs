@@ -32,6 +32,7 @@ use crate::planning::postprocess::{Finished, Reason, finish};
 use crate::planning::problem::{Constraint, Problem, Scales};
 use crate::planning::trajectory::{Planned, Trajectory};
 use crate::planning::trajopt::{EvalError, Evaluate, TermSink, TrajConfig, optimise_batch, scales};
+use std::sync::{Arc, Mutex};
 use wgpu::util::DeviceExt;
 
 /// The kernel's source.
@@ -47,7 +48,7 @@ pub(crate) const PAIR_CHUNKS: usize = 4;
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum GpuError {
-    #[error("no GPU adapter{}", if *.software_allowed { "" } else { " (software adapters were not allowed)" })]
+    #[error("no GPU adapter{}", if *.software_allowed { INSTALL_HINT } else { " (software adapters were not allowed)" })]
     NoAdapter { software_allowed: bool },
     #[error("requesting a device from {adapter}: {message}")]
     Device { adapter: String, message: String },
@@ -55,7 +56,15 @@ pub enum GpuError {
     TooLarge(String),
     #[error("reading results back: {0}")]
     Readback(String),
+    /// wgpu refused an operation (validation, out of memory, an internal error).
+    #[error("{during} on {adapter}: {message}")]
+    Wgpu { adapter: String, during: String, message: String },
 }
+
+/// What to install where wgpu finds no adapter at all.
+pub const INSTALL_HINT: &str = ": wgpu found no Vulkan, OpenGL/GLES, Metal or DX12 adapter; on Linux install Mesa's \
+drivers (Debian/Ubuntu: `apt install mesa-vulkan-drivers libegl1`; Fedora: `dnf install mesa-vulkan-drivers \
+mesa-libEGL`), or pick one with WGPU_BACKEND=vulkan|gl";
 
 /// What identifies the planner's device results in a key: the adapter and the kernel's source
 /// (f32 results may differ between devices, never between runs on one).
@@ -63,10 +72,14 @@ pub(crate) fn fingerprint(gpu: &Gpu) -> String {
     format!("wgpu {} akr_eval {}", gpu.adapter, &blake3::hash(SHADER.as_bytes()).to_hex()[..16])
 }
 
-/// A device to run kernels on.
+/// A device to run kernels on (cloning shares it).
+#[derive(Clone)]
 pub struct Gpu {
+    handle: wgpu::Adapter,
     device: wgpu::Device,
     queue: wgpu::Queue,
+    /// Errors wgpu raised outside any error scope (its default handler would panic).
+    uncaptured: Arc<Mutex<Vec<String>>>,
     /// The adapter's name and backend, e.g. `llvmpipe (LLVM 15.0.6, 256 bits) (Gl, Cpu)`.
     pub adapter: String,
     pub software: bool,
@@ -110,7 +123,37 @@ impl Gpu {
             ..Default::default()
         }))
         .map_err(|e| GpuError::Device { adapter: name.clone(), message: e.to_string() })?;
-        Ok(Gpu { device, queue, adapter: name, software })
+        let uncaptured = Arc::new(Mutex::new(Vec::new()));
+        let sink = Arc::clone(&uncaptured);
+        device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+            sink.lock().unwrap_or_else(|p| p.into_inner()).push(e.to_string());
+        }));
+        Ok(Gpu { handle: adapter, device, queue, uncaptured, adapter: name, software })
+    }
+
+    /// Whether the adapter can draw into `format` (GL and GLES cannot draw into `R32Float`).
+    pub(crate) fn renderable(&self, format: wgpu::TextureFormat) -> bool {
+        let f = self.handle.get_texture_format_features(format);
+        f.allowed_usages.contains(wgpu::TextureUsages::RENDER_ATTACHMENT)
+    }
+
+    /// Runs `work` (wgpu calls on this thread) under error scopes, so that what wgpu refuses
+    /// becomes [`GpuError::Wgpu`] naming `during`, never wgpu's panicking default handler.
+    pub(crate) fn checked<R>(&self, during: &str, work: impl FnOnce() -> R) -> Result<R, GpuError> {
+        let scopes = [wgpu::ErrorFilter::Validation, wgpu::ErrorFilter::OutOfMemory, wgpu::ErrorFilter::Internal]
+            .map(|f| self.device.push_error_scope(f));
+        let out = work();
+        let mut errors: Vec<String> =
+            scopes.into_iter().rev().filter_map(|g| pollster::block_on(g.pop())).map(|e| e.to_string()).collect();
+        errors.append(&mut self.uncaptured.lock().unwrap_or_else(|p| p.into_inner()));
+        match errors.is_empty() {
+            true => Ok(out),
+            false => Err(GpuError::Wgpu {
+                adapter: self.adapter.clone(),
+                during: during.into(),
+                message: errors.join("; ").trim().to_string(),
+            }),
+        }
     }
 
     pub(crate) fn device(&self) -> &wgpu::Device {
@@ -194,6 +237,10 @@ fn storage(device: &wgpu::Device, label: &str, bytes: &[u8]) -> wgpu::Buffer {
 impl<'g> Evaluator<'g> {
     /// Uploads `p`'s tables for evaluation with residual scales `s`.
     pub fn new(gpu: &'g Gpu, p: &Problem, s: &Scales) -> Result<Evaluator<'g>, GpuError> {
+        gpu.checked("uploading the planner's kernel and tables", || Self::upload(gpu, p, s))?
+    }
+
+    fn upload(gpu: &'g Gpu, p: &Problem, s: &Scales) -> Result<Evaluator<'g>, GpuError> {
         let m = &p.model;
         if m.links.len() > MAX_LINKS || p.n > MAX_DOF {
             return Err(GpuError::TooLarge(format!(
@@ -385,7 +432,7 @@ impl<'g> Evaluator<'g> {
     pub fn eval(&self, configs: &[Vec<f64>]) -> Result<Vec<Eval>, GpuError> {
         let mut out = Vec::with_capacity(configs.len());
         for chunk in configs.chunks(self.batch) {
-            self.eval_batch(chunk, &mut out)?;
+            self.gpu.checked("evaluating a batch", || self.eval_batch(chunk, &mut out))??;
         }
         Ok(out)
     }
@@ -519,4 +566,32 @@ pub fn plan_pairs_on(
         }
     }
     Ok(out.into_iter().zip(spent).collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn what_wgpu_refuses_is_an_error_not_a_panic() {
+        let gpu = Gpu::new(true).expect("a wgpu adapter (Mesa's software ones will do)");
+        let e = gpu
+            .checked("compiling a broken shader", || {
+                gpu.device().create_shader_module(wgpu::ShaderModuleDescriptor {
+                    label: Some("broken"),
+                    source: wgpu::ShaderSource::Wgsl("fn main( {".into()),
+                })
+            })
+            .expect_err("the shader is refused");
+        let text = e.to_string();
+        assert!(text.contains("compiling a broken shader") && text.contains(&gpu.adapter), "{text}");
+        // The device is still usable: a valid shader compiles without error.
+        gpu.checked("compiling a shader", || {
+            gpu.device().create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some("ok"),
+                source: wgpu::ShaderSource::Wgsl("@compute @workgroup_size(1) fn main() {}".into()),
+            })
+        })
+        .expect("a valid shader");
+    }
 }

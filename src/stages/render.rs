@@ -104,7 +104,7 @@ impl Render {
         self.gpu
             .get_or_init(|| Gpu::new(true).map_err(|e| e.to_string()))
             .as_ref()
-            .map_err(|e| StageError::Failed(format!("render: {e}")))
+            .map_err(|e| StageError::Failed(format!("render: {e}; to build everything but the renders, set `enabled = false` under [render] in the pipeline")))
     }
 }
 

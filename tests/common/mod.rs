@@ -157,7 +157,8 @@ impl Project {
 
 /// A stand-in stage: writes a JSON summary of its parameters and its inputs' *normalised*
 /// contents (XML comments dropped), so a comment edit upstream yields identical bytes (cutoff).
-/// A `scale` of 0.123 makes it fail; `AUTOMOMA_TEST_SLEEP_MS` slows it down.
+/// A `scale` of 0.123 makes it fail, one of 0.321 panic (an index out of bounds);
+/// `AUTOMOMA_TEST_SLEEP_MS` slows it down.
 pub struct Echo(pub StageKind);
 
 fn normalise(bytes: &[u8]) -> String {
@@ -191,6 +192,10 @@ impl Stage for Echo {
         }
         if job.params.get("scale").and_then(|s| s.as_f64()) == Some(0.123) {
             return Err(StageError::Failed("planted failure for scale 0.123".into()));
+        }
+        if job.params.get("scale").and_then(|s| s.as_f64()) == Some(0.321) {
+            let none: Vec<u8> = job.id.bytes().filter(|_| false).collect();
+            let _ = none[job.id.len()];
         }
         let mut inputs = Vec::new();
         for i in job.inputs {

@@ -38,6 +38,9 @@ pub enum RenderError {
     Camera(String),
     #[error("reading the image back: {0}")]
     Readback(String),
+    /// The adapter cannot draw into a format the renderer needs.
+    #[error("{adapter} cannot render into {format:?}")]
+    Format { adapter: String, format: wgpu::TextureFormat },
     /// A rig or trajectory that cannot be rendered (a missing link, model or file).
     #[error("{0}")]
     Input(String),
@@ -171,15 +174,17 @@ fn vertices(g: &Geometry) -> (Vec<Vertex>, Vec<u32>) {
     (out, index)
 }
 
+/// Render targets. Depth is drawn as the bits of its f32 into `R32Uint`: every backend can
+/// draw into 32-bit unsigned integers, where GL and GLES cannot draw into `R32Float`; the bits
+/// read back are the same either way.
 const COLOUR: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8Unorm;
-const DEPTH: wgpu::TextureFormat = wgpu::TextureFormat::R32Float;
+const DEPTH: wgpu::TextureFormat = wgpu::TextureFormat::R32Uint;
 const SEGMENT: wgpu::TextureFormat = wgpu::TextureFormat::R32Uint;
 const ZBUFFER: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 
 /// A geometry uploaded to a device, with its render targets for one image size.
 pub struct Renderer {
-    device: wgpu::Device,
-    queue: wgpu::Queue,
+    gpu: Gpu,
     pipeline: wgpu::RenderPipeline,
     bind: wgpu::BindGroup,
     camera: wgpu::Buffer,
@@ -199,8 +204,14 @@ pub struct Renderer {
 impl Renderer {
     pub fn new(gpu: &Gpu, geometry: &Geometry, intr: Intrinsics) -> Result<Renderer, RenderError> {
         intr.check()?;
-        let (device, queue) = (gpu.device().clone(), gpu.queue().clone());
-        let d = &device;
+        if let Some(format) = [COLOUR, DEPTH, SEGMENT, ZBUFFER].into_iter().find(|f| !gpu.renderable(*f)) {
+            return Err(RenderError::Format { adapter: gpu.adapter.clone(), format });
+        }
+        gpu.checked("building the renderer", || Renderer::upload(gpu, geometry, intr))?
+    }
+
+    fn upload(gpu: &Gpu, geometry: &Geometry, intr: Intrinsics) -> Result<Renderer, RenderError> {
+        let d = gpu.device();
         let (verts, index) = vertices(geometry);
         let vertex = d.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("render vertices"),
@@ -327,8 +338,7 @@ impl Renderer {
             mapped_at_creation: false,
         });
         Ok(Renderer {
-            device,
-            queue,
+            gpu: gpu.clone(),
             pipeline,
             bind,
             camera,
@@ -348,17 +358,22 @@ impl Renderer {
     /// Renders with the frames at `poses` (world poses, one per frame) seen from a camera whose
     /// optical frame is at `camera` in the world.
     pub fn render(&self, poses: &[Isometry3<f64>], camera: &Isometry3<f64>) -> Result<Frame, RenderError> {
+        self.gpu.checked("rendering", || self.draw(poses, camera))?
+    }
+
+    fn draw(&self, poses: &[Isometry3<f64>], camera: &Isometry3<f64>) -> Result<Frame, RenderError> {
         let mut fr = vec![0f32; self.n_frames * 16];
         for (k, p) in poses.iter().take(self.n_frames).enumerate() {
             fr[k * 16..(k + 1) * 16].copy_from_slice(&mat(&p.to_homogeneous()));
         }
-        self.queue.write_buffer(&self.frames, 0, bytemuck::cast_slice(&fr));
+        self.gpu.queue().write_buffer(&self.frames, 0, bytemuck::cast_slice(&fr));
         let mut cam = [0f32; 32];
         cam[..16].copy_from_slice(&mat(&camera.inverse().to_homogeneous()));
         cam[16..].copy_from_slice(&mat(&self.intr.projection()));
-        self.queue.write_buffer(&self.camera, 0, bytemuck::cast_slice(&cam));
+        self.gpu.queue().write_buffer(&self.camera, 0, bytemuck::cast_slice(&cam));
         let views: Vec<wgpu::TextureView> = self.targets.iter().map(|t| t.create_view(&Default::default())).collect();
-        let mut enc = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("render") });
+        let mut enc =
+            self.gpu.device().create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("render") });
         {
             // White background; depth and segmentation clear to 0 (nothing hit).
             let attach = |k: usize, c: wgpu::Color| {
@@ -406,13 +421,16 @@ impl Renderer {
                 wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
             );
         }
-        self.queue.submit([enc.finish()]);
+        self.gpu.queue().submit([enc.finish()]);
         let slice = self.readback.slice(..);
         let (tx, rx) = std::sync::mpsc::channel();
         slice.map_async(wgpu::MapMode::Read, move |r| {
             let _ = tx.send(r);
         });
-        self.device.poll(wgpu::PollType::wait_indefinitely()).map_err(|e| RenderError::Readback(e.to_string()))?;
+        self.gpu
+            .device()
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| RenderError::Readback(e.to_string()))?;
         rx.recv()
             .map_err(|e| RenderError::Readback(e.to_string()))?
             .map_err(|e| RenderError::Readback(e.to_string()))?;
@@ -434,7 +452,9 @@ impl Renderer {
                 for px in plane(0, y).chunks_exact(4) {
                     f.rgb.extend_from_slice(&px[..3]);
                 }
-                f.depth_m.extend(plane(1, y).chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])));
+                f.depth_m.extend(
+                    plane(1, y).chunks_exact(4).map(|b| f32::from_bits(u32::from_le_bytes([b[0], b[1], b[2], b[3]]))),
+                );
                 f.segment.extend(plane(2, y).chunks_exact(4).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]])));
             }
         }
