@@ -7,12 +7,12 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 /// What each folder (top-level module) of `src/` may import, besides itself. The order is the
-/// dependency order, lowest first: the engine and `base` know nothing of the others, the domain
+/// dependency order, lowest first: `base` knows nothing of the others, the engine only `base`, the domain
 /// libraries (`model` ... `outputs`) know no engine, stage or pipeline, `stages` is the glue, and
 /// `pipeline`, `plan` and `cli` sit on top.
 const MAY_IMPORT: &[(&str, &[&str])] = &[
     ("base", &[]),
-    ("engine", &[]),
+    ("engine", &["base"]),
     ("model", &["base"]),
     ("world", &["base", "model"]),
     ("geometry", &["base", "model"]),

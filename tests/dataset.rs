@@ -47,6 +47,18 @@ fn tree(dir: &Path) -> Vec<(String, Vec<u8>)> {
         .collect()
 }
 
+/// `manifest` with file `path` listed as `bytes` long with digest `blake3`.
+fn relisted(manifest: &str, path: &str, bytes: &[u8]) -> String {
+    let mut v: serde_json::Value = serde_json::from_str(manifest).unwrap();
+    for f in v["files"].as_array_mut().unwrap() {
+        if f["path"] == path {
+            f["bytes"] = bytes.len().into();
+            f["blake3"] = blake3::hash(bytes).to_hex().as_str().into();
+        }
+    }
+    serde_json::to_string_pretty(&v).unwrap()
+}
+
 fn column<'a, T: 'static>(b: &'a arrow_array::RecordBatch, name: &str) -> &'a T {
     b.column_by_name(name)
         .unwrap_or_else(|| panic!("column {name}"))
@@ -110,6 +122,40 @@ fn releases_are_reproducible_verifiable_and_readable() {
         i.status.success() && text.contains(&format!("episodes  {}", card.episodes)) && text.contains("summit_franka"),
         "{text}"
     );
+    // A flipped byte in the cache's blob of episodes.parquet is found, rebuilt and never shipped.
+    let h = blake3::hash(&std::fs::read(dir.join("rel1/episodes.parquet")).unwrap()).to_hex();
+    let blob = dir.join("c1/cas").join(&h[..2]).join(h.as_str());
+    let mut perm = std::fs::metadata(&blob).unwrap().permissions();
+    #[allow(clippy::permissions_set_readonly_false)]
+    perm.set_readonly(false);
+    std::fs::set_permissions(&blob, perm).unwrap();
+    let mut bytes = std::fs::read(&blob).unwrap();
+    let mid = bytes.len() / 2;
+    bytes[mid] ^= 1;
+    std::fs::write(&blob, bytes).unwrap();
+    let damaged = automoma(&dir, &["cache", "verify", "--cache", "c1"]);
+    assert_eq!(damaged.status.code(), Some(1), "{}", String::from_utf8_lossy(&damaged.stderr));
+    assert!(String::from_utf8_lossy(&damaged.stderr).contains(h.as_str()));
+    let r3 = automoma(&dir, &["release", "p.toml", "--quiet", "--cache", "c1", "--out", "rel3"]);
+    assert!(r3.status.success(), "{}", String::from_utf8_lossy(&r3.stderr));
+    assert!(tree(&dir.join("rel3")) == t1, "the release from the damaged cache holds the clean bytes");
+    assert!(automoma(&dir, &["verify", "rel3"]).status.success());
+    let whole = automoma(&dir, &["cache", "verify", "--cache", "c1"]);
+    assert!(whole.status.success(), "{}", String::from_utf8_lossy(&whole.stderr));
+    // Bytes and manifest edited together still differ from what the cache stored.
+    let rel3 = dir.join("rel3");
+    let edited = b"{\"edited\": true}\n";
+    std::fs::write(rel3.join("dataset.json"), edited).unwrap();
+    let m = relisted(&std::fs::read_to_string(rel3.join("manifest.json")).unwrap(), "dataset.json", edited);
+    std::fs::write(rel3.join("manifest.json"), m).unwrap();
+    let v = automoma(&dir, &["verify", "rel3"]);
+    assert_eq!(v.status.code(), Some(1));
+    assert!(
+        String::from_utf8_lossy(&v.stdout).contains("dataset.json: blake3"),
+        "{}",
+        String::from_utf8_lossy(&v.stdout)
+    );
+
     let again = automoma(&dir, &["release", "p.toml", "--quiet", "--cache", "c1", "--out", "rel1"]);
     assert_eq!(again.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&again.stderr).contains("not empty"));

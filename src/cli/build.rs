@@ -63,7 +63,16 @@ pub(super) fn release(cli: &Cli, pipeline: &Path, out: &Path, jobs: Option<usize
     let keys = rep.artefacts.iter().filter_map(|a| Some((a.id.clone(), a.key?.to_hex()))).collect();
     // The export listing is the run's bookkeeping, not part of the dataset.
     let _ = std::fs::remove_file(tmp.join(crate::engine::cache::EXPORT_LISTING));
-    let m = release::finish(&tmp, out, pipeline, &spec.name, spec.seed, keys)?;
+    let from_cache = rep
+        .export_digests
+        .iter()
+        .filter_map(|(p, d)| {
+            let rel =
+                p.strip_prefix(&tmp).ok()?.components().map(|c| c.as_os_str().to_string_lossy()).collect::<Vec<_>>();
+            Some((rel.join("/"), d.to_hex()))
+        })
+        .collect();
+    let m = release::finish(&tmp, out, pipeline, (&spec.name, spec.seed), keys, &from_cache)?;
     let bytes: u64 = m.files.iter().map(|f| f.bytes).sum();
     if !cli.quiet {
         eprintln!(

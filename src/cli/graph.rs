@@ -1,4 +1,5 @@
-//! `status`, `explain`, `dag` and `gc`: what the graph and the cache say, without building.
+//! `status`, `explain`, `dag`, `gc` and `cache verify`: what the graph and the cache say, without
+//! building.
 
 use super::{BadInput, Cli, DagFormat, cache_dir, load, open_cache, registry_for};
 use crate::engine::cache::{self, Access};
@@ -131,8 +132,7 @@ pub(super) fn gc(cli: &Cli, keep_pipelines: &[PathBuf], max_size: Option<u64>) -
                 .filter_map(|l| l.key),
         );
     }
-    let dir =
-        dir.unwrap_or_else(|| project_root_of(&std::env::current_dir().unwrap_or_default().join("x")).join("cache"));
+    let dir = dir.unwrap_or_else(default_cache);
     if keep_pipelines.is_empty() && max_size.is_none() {
         return Err(BadInput(
             "gc: name --keep-pipelines, --max-size, or both (gc with neither would empty the cache)".into(),
@@ -150,4 +150,30 @@ pub(super) fn gc(cli: &Cli, keep_pipelines: &[PathBuf], max_size: Option<u64>) -
         summary.bytes_kept
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// The cache of the project the current folder is in.
+fn default_cache() -> PathBuf {
+    project_root_of(&std::env::current_dir().unwrap_or_default().join("x")).join("cache")
+}
+
+pub(super) fn verify_cache(cli: &Cli, repair: bool) -> anyhow::Result<ExitCode> {
+    let dir = cli.cache.clone().unwrap_or_else(default_cache);
+    if !dir.join("FORMAT").is_file() {
+        return Err(BadInput(format!("{}: no automoma cache here (pass --cache)", dir.display())).into());
+    }
+    let rep = cache::verify(&dir, repair)?;
+    for line in &rep.damaged {
+        eprintln!("damaged: {line}");
+    }
+    println!(
+        "{}: {} entries, {} blobs ({:.1} MB) checked; {} damaged{}",
+        dir.display(),
+        rep.entries,
+        rep.blobs,
+        rep.bytes as f64 / 1e6,
+        rep.damaged.len(),
+        if repair { format!(", {} files removed (the next run rebuilds them)", rep.removed) } else { String::new() }
+    );
+    Ok(if rep.damaged.is_empty() || repair { ExitCode::SUCCESS } else { ExitCode::from(1) })
 }

@@ -114,6 +114,11 @@ enum Command {
         #[arg(long, value_enum, default_value_t = DagFormat::Text)]
         format: DagFormat,
     },
+    /// Check the cache: re-hash every blob and read every entry (exit 1 on damage).
+    Cache {
+        #[command(subcommand)]
+        action: CacheAction,
+    },
     /// Remove cache entries that no listed pipeline reaches (oldest first down to --max-size).
     Gc {
         /// Pipelines whose current artefacts are kept.
@@ -122,6 +127,18 @@ enum Command {
         /// Evict until the blob store is at most this many bytes.
         #[arg(long)]
         max_size: Option<u64>,
+    },
+}
+
+#[derive(Subcommand)]
+enum CacheAction {
+    /// Re-hash every blob against its name and check every action entry (like `nix-store
+    /// --verify --check-contents`); the cache is `--cache`, else `cache/` of the project here.
+    Verify {
+        /// Remove what is damaged (blobs, and the entries that refer to them) so the next run
+        /// rebuilds it, and rewrite the index.
+        #[arg(long)]
+        repair: bool,
     },
 }
 
@@ -177,6 +194,7 @@ fn dispatch(cli: &Cli) -> anyhow::Result<ExitCode> {
         Command::Explain { pipeline, artefact } => graph::explain(cli, pipeline, artefact.as_deref()),
         Command::Dag { pipeline, format } => graph::dag(pipeline, *format),
         Command::Gc { keep_pipelines, max_size } => graph::gc(cli, keep_pipelines, *max_size),
+        Command::Cache { action: CacheAction::Verify { repair } } => graph::verify_cache(cli, *repair),
     }
 }
 

@@ -1,13 +1,15 @@
 //! Releases: a dataset folder with a manifest that pins every byte, and the checks and summary
 //! a person runs on one (`automoma release`, `verify`, `inspect`).
 //!
-//! `manifest.json` lists every other file of the release with its size and blake3 digest, the
-//! pipeline file (copied in as `pipeline.toml`), the tool's name and version, and the key of every
+//! `manifest.json` lists every other file of the release with its size and blake3 digest (and,
+//! for a file exported from the cache, the digest the cache stored it under: the release is
+//! refused when they differ, and `verify` checks both), the pipeline file (copied in as `pipeline.toml`), the tool's name and version, and the key of every
 //! artefact of the pipeline's graph. Nothing in it depends on time, paths or thread count, so
 //! rebuilding the same pipeline and seed from an empty cache gives the same manifest.
 //!
 //! Invariants: a release folder is written beside its final place and renamed into it, so a
-//! killed release leaves no half folder; `verify` reads only the folder.
+//! killed release leaves no half folder (and the next release removes the staging folders of
+//! releases whose process is gone); `verify` reads only the folder.
 
 use crate::outputs::dataset::{Card, read_card};
 use crate::outputs::parquet::{DatasetError, read_parquet};
@@ -43,6 +45,9 @@ pub(crate) struct ManifestFile {
     pub(crate) path: String,
     pub(crate) bytes: u64,
     pub(crate) blake3: String,
+    /// The digest of the cache's blob this file was exported from.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub(crate) cache_blake3: Option<String>,
 }
 
 /// `manifest.json`.
@@ -99,7 +104,10 @@ pub(crate) fn staging(out: &Path) -> Result<PathBuf, ReleaseError> {
         return Err(ReleaseError::NotEmpty { path: out.into() });
     }
     let name = out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "release".into());
-    let tmp = out.with_file_name(format!(".{name}.automoma-tmp-{}", std::process::id()));
+    if let Some(parent) = out.parent() {
+        remove_stale_staging(if parent.as_os_str().is_empty() { Path::new(".") } else { parent });
+    }
+    let tmp = out.with_file_name(format!(".{name}{STAGING_TAG}{}", std::process::id()));
     if tmp.exists() {
         std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
     }
@@ -107,26 +115,53 @@ pub(crate) fn staging(out: &Path) -> Result<PathBuf, ReleaseError> {
     Ok(tmp)
 }
 
+/// The tag of a staging folder: `.<name>.automoma-tmp-<pid>` beside the release `<name>`.
+const STAGING_TAG: &str = ".automoma-tmp-";
+
+/// Removes the staging folders in `parent` of releases whose process no longer runs.
+fn remove_stale_staging(parent: &Path) {
+    for e in std::fs::read_dir(parent).into_iter().flatten().flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if name.starts_with('.')
+            && e.file_type().is_ok_and(|t| t.is_dir())
+            && let Some(pid) = crate::base::process::pid_after(&name, STAGING_TAG)
+            && !crate::base::process::alive(pid)
+        {
+            let _ = std::fs::remove_dir_all(e.path());
+        }
+    }
+}
+
 /// Completes a release staged in `tmp` (the dataset's files already there): copies the
-/// pipeline file in, writes the manifest, renames `tmp` to `out`.
+/// pipeline file in, writes the manifest, renames `tmp` to `out`. `from_cache` holds, by path
+/// in the release, the digest each exported file has in the cache; a file that differs from
+/// it is refused.
 pub(crate) fn finish(
     tmp: &Path,
     out: &Path,
     pipeline_file: &Path,
-    pipeline: &str,
-    seed: u64,
+    (pipeline, seed): (&str, u64),
     artefacts: BTreeMap<String, String>,
+    from_cache: &BTreeMap<String, String>,
 ) -> Result<Manifest, ReleaseError> {
     let copy = tmp.join(PIPELINE_COPY);
-    std::fs::copy(pipeline_file, &copy).map_err(io(pipeline_file))?;
+    let text = std::fs::read(pipeline_file).map_err(io(pipeline_file))?;
+    std::fs::write(&copy, text).map_err(io(&copy))?;
     let mut files = Vec::new();
     for rel in list_files(tmp)? {
         let (bytes, blake3) = digest_file(&tmp.join(&rel))?;
-        files.push(ManifestFile { path: rel, bytes, blake3 });
+        let cache_blake3 = from_cache.get(&rel).cloned();
+        if cache_blake3.as_ref().is_some_and(|c| *c != blake3) {
+            return Err(ReleaseError::Manifest {
+                path: tmp.join(&rel),
+                message: format!("blake3 {blake3}, but the cache stored it as {}", cache_blake3.unwrap_or_default()),
+            });
+        }
+        files.push(ManifestFile { path: rel, bytes, blake3, cache_blake3 });
     }
     let m = Manifest {
         format: MANIFEST_FORMAT.into(),
-        version: 1,
+        version: 2,
         tool: format!("automoma {}", env!("CARGO_PKG_VERSION")),
         pipeline: pipeline.into(),
         seed,
@@ -134,7 +169,8 @@ pub(crate) fn finish(
         files,
     };
     let text = serde_json::to_string_pretty(&m).expect("manifest serialises");
-    std::fs::write(tmp.join(MANIFEST_FILE), text).map_err(io(tmp))?;
+    let manifest = tmp.join(MANIFEST_FILE);
+    std::fs::write(&manifest, text).map_err(io(&manifest))?;
     if out.exists() {
         std::fs::remove_dir(out).map_err(io(out))?; // empty, checked by `staging`
     }
@@ -173,6 +209,8 @@ pub(crate) fn verify(dir: &Path) -> Result<(Manifest, Vec<String>), ReleaseError
             problems.push(format!("{}: {} bytes, the manifest says {}", f.path, bytes, f.bytes));
         } else if digest != f.blake3 {
             problems.push(format!("{}: blake3 {}, the manifest says {}", f.path, digest, f.blake3));
+        } else if let Some(c) = f.cache_blake3.as_ref().filter(|c| **c != digest) {
+            problems.push(format!("{}: blake3 {digest}, the cache it was released from stored {c}", f.path));
         }
     }
     for rel in list_files(dir)? {

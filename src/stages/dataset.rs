@@ -231,7 +231,8 @@ fn copy_assets(job: &Job<'_>, root: &Path) -> Result<(), StageError> {
             if let Some(d) = to.parent() {
                 std::fs::create_dir_all(d).map_err(|e| StageError::io(d, e))?;
             }
-            std::fs::copy(&src, &to).map_err(|e| StageError::io(&src, e))?;
+            let bytes = std::fs::read(&src).map_err(|e| StageError::io(&src, e))?;
+            std::fs::write(&to, bytes).map_err(|e| StageError::io(&to, e))?;
         }
     }
     Ok(())

@@ -8,8 +8,10 @@ use std::path::Path;
 
 impl Cache {
     /// Copies an artefact's files into `dest` (outside the cache), atomically per file, skipping
-    /// files that already hold the right bytes. Returns how many files were written.
-    pub(crate) fn materialise(&self, entry: &ActionEntry, dest: &Path) -> Result<usize, CacheError> {
+    /// files that already hold the right bytes; each blob is checked against its digest first
+    /// ([`CacheError::Damaged`] names it). `label` names the artefact. Returns how many files
+    /// were written.
+    pub(crate) fn materialise(&self, entry: &ActionEntry, dest: &Path, label: &str) -> Result<usize, CacheError> {
         let mut written = 0;
         for o in &entry.outputs {
             let target = dest.join(&o.name);
@@ -21,13 +23,36 @@ impl Cache {
             }
             let dir = target.parent().expect("output has a parent");
             fs::create_dir_all(dir).map_err(io_err(dir))?;
-            let blob = self.blob_path(&o.digest);
-            let bytes = fs::read(&blob).map_err(io_err(&blob))?;
-            let tmp = dir.join(format!(".{}.automoma-tmp-{}", file_name(&target), std::process::id()));
+            let bytes = self.read_blob(o, label)?;
+            let tmp = dir.join(format!(".{}{TMP_TAG}{}", file_name(&target), std::process::id()));
             write_then_rename(&tmp, &target, &bytes, false)?;
             written += 1;
         }
         Ok(written)
+    }
+}
+
+/// The tag of an export's temp files: `.<name>.automoma-tmp-<pid>` beside `<name>`.
+const TMP_TAG: &str = ".automoma-tmp-";
+
+/// Removes, anywhere under the export folder `dest`, the temp files of exports whose process no
+/// longer runs (a killed run's half-written files). Best effort.
+pub fn remove_stale_exports(dest: &Path) {
+    let mut stack = vec![dest.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in fs::read_dir(&d).into_iter().flatten().flatten() {
+            let Ok(t) = e.file_type() else { continue };
+            let name = e.file_name().to_string_lossy().into_owned();
+            if t.is_dir() {
+                stack.push(e.path());
+            } else if t.is_file()
+                && name.starts_with('.')
+                && let Some(pid) = crate::base::process::pid_after(&name, TMP_TAG)
+                && !crate::base::process::alive(pid)
+            {
+                let _ = fs::remove_file(e.path());
+            }
+        }
     }
 }
 
@@ -66,7 +91,7 @@ pub fn prune_export(dest: &Path, id: &str, entry: &ActionEntry) -> Result<(), Ca
     }
     all.insert(id.to_string(), now);
     let bytes = serde_json::to_vec_pretty(&all).expect("listing serialises");
-    let tmp = dest.join(format!(".{EXPORT_LISTING}.automoma-tmp-{}", std::process::id()));
+    let tmp = dest.join(format!(".{EXPORT_LISTING}{TMP_TAG}{}", std::process::id()));
     write_then_rename(&tmp, &listing, &bytes, false)
 }
 
@@ -92,10 +117,10 @@ mod tests {
         };
         let big = entry(&["a.txt", "steps/p1.parquet", "steps/p2.parquet"], 1);
         let small = entry(&["a.txt", "steps/p1.parquet"], 2);
-        c.materialise(&big, &out).unwrap();
+        c.materialise(&big, &out, "big").unwrap();
         prune_export(&out, "dataset", &big).unwrap();
         fs::write(out.join("mine.txt"), "a user's file").unwrap();
-        c.materialise(&small, &out).unwrap();
+        c.materialise(&small, &out, "small").unwrap();
         prune_export(&out, "dataset", &small).unwrap();
         assert!(!out.join("steps/p2.parquet").exists(), "the stale part is gone");
         assert!(out.join("steps/p1.parquet").exists() && out.join("a.txt").exists());

@@ -1,7 +1,7 @@
 //! `automoma gc`: action entries no listed pipeline reaches removed oldest first down to a size,
 //! then every blob no remaining entry references, and the temp files.
 
-use super::{Access, ActionEntry, Cache, CacheError, encode_index, io_err, read_index};
+use super::{Access, ActionEntry, Cache, CacheError, encode_index, io_err};
 use crate::engine::key::Digest;
 use rustc_hash::FxHashMap as HashMap;
 use serde::Serialize;
@@ -25,14 +25,13 @@ pub fn gc(
     keep: Option<&std::collections::HashSet<Digest>>,
     max_size: Option<u64>,
 ) -> Result<GcSummary, CacheError> {
-    let lock_path = root.join("gc.lock");
-    let lock =
-        OpenOptions::new().create(true).truncate(false).write(true).open(&lock_path).map_err(io_err(&lock_path))?;
-    if lock.try_lock().is_err() {
-        return Err(CacheError::Busy { path: root.to_path_buf() });
-    }
+    let lock = exclusive(root)?;
     let cache = Cache::open(root, Access::ReadOnly)?;
-    let entries = cache.all_entries()?;
+    let (entries, damaged) = cache.entries_and_damage();
+    // Entries that cannot be read serve nothing: they go first.
+    for (p, _) in &damaged {
+        let _ = fs::remove_file(p);
+    }
     let blob_sizes = list_blobs(&root.join("cas"))?;
     let total: u64 = blob_sizes.values().sum();
     let mut candidates: Vec<&ActionEntry> =
@@ -63,7 +62,7 @@ pub fn gc(
             }
         }
     }
-    let mut summary = GcSummary::default();
+    let mut summary = GcSummary { entries_removed: damaged.len(), ..GcSummary::default() };
     for key in &removed_keys {
         let p = cache.ac_path(key);
         fs::remove_file(&p).map_err(io_err(&p))?;
@@ -85,7 +84,7 @@ pub fn gc(
     // but rebuild the index from what remains, and empty tmp/.
     let remaining: HashMap<Digest, Digest> =
         entries.iter().filter(|e| !removed_keys.contains(&e.key)).map(|e| (e.key, e.output_digest)).collect();
-    let (_, ids) = read_index(&root.join("index.bin"))?;
+    let (_, ids, _) = super::index::read_or_rebuild(root);
     cache.write_atomic(&root.join("index.bin"), &encode_index(&remaining, &ids), false)?;
     if let Ok(rd) = fs::read_dir(root.join("tmp")) {
         for t in rd.flatten() {
@@ -95,6 +94,17 @@ pub fn gc(
     }
     drop(lock);
     Ok(summary)
+}
+
+/// The gc lock held exclusively: no run uses the cache until it drops.
+pub(super) fn exclusive(root: &Path) -> Result<fs::File, CacheError> {
+    let lock_path = root.join("gc.lock");
+    let lock =
+        OpenOptions::new().create(true).truncate(false).write(true).open(&lock_path).map_err(io_err(&lock_path))?;
+    if lock.try_lock().is_err() {
+        return Err(CacheError::Busy { path: root.to_path_buf() });
+    }
+    Ok(lock)
 }
 
 pub(super) fn list_blobs(cas: &Path) -> Result<HashMap<Digest, u64>, CacheError> {

@@ -22,7 +22,13 @@
 //! - Blobs and action entries are write-once: two processes that build the same key write the
 //!   same bytes, and a per-key lock keeps them from doing the work twice.
 //! - `ac/` is the truth; `index.bin` and `sources.json` are rebuildable accelerators, merged under
-//!   a lock so concurrent runs never lose each other's entries.
+//!   a lock so concurrent runs never lose each other's entries, checksummed, and rebuilt (from
+//!   `ac/` and `ids/`) or dropped when damaged.
+//! - Nothing is served unchecked: a blob is re-hashed before a stage or an export reads it, an
+//!   entry must name its key and its manifest's digest, and what fails is
+//!   [`CacheError::Damaged`], which the executor answers by evicting and rebuilding the entry.
+//!   A blob that exists is replaced at commit when it fails its digest.
+//! - Temp files of processes that no longer run are removed when a run opens the cache.
 
 use crate::engine::key::{Digest, KeyParts};
 use rustc_hash::FxHashMap as HashMap;
@@ -38,13 +44,16 @@ use std::time::{SystemTime, UNIX_EPOCH};
 mod export;
 mod gc;
 mod index;
+mod tmp;
+mod verify;
 
-pub use export::{EXPORT_LISTING, prune_export};
+pub use export::{EXPORT_LISTING, prune_export, remove_stale_exports};
 pub use gc::{GcSummary, gc};
-use index::{encode_index, read_index, read_memo};
+use index::{encode_index, read_memo};
+pub use verify::{VerifyReport, verify};
 
 const FORMAT: &str = "automoma-cache 1\n";
-const INDEX_MAGIC: &[u8; 8] = b"AMIDX001";
+const INDEX_MAGIC: &[u8; 8] = b"AMIDX002";
 
 /// Errors at the cache boundary.
 #[derive(Debug, thiserror::Error)]
@@ -54,9 +63,13 @@ pub enum CacheError {
     Io { path: PathBuf, source: io::Error },
     #[error("{path}: corrupt cache file: {message}")]
     Corrupt { path: PathBuf, message: String },
+    /// A blob or action entry that is not what the cache stored: the executor evicts and
+    /// rebuilds it.
+    #[error("{path}: damaged: {message}")]
+    Damaged { path: PathBuf, message: String },
     #[error("{path}: not an automoma cache (its FORMAT file says {found:?})")]
     Format { path: PathBuf, found: String },
-    #[error("the cache at {path} is in use by a running automoma; gc needs it to itself")]
+    #[error("the cache at {path} is in use by a running automoma; gc and cache verify need it to themselves")]
     Busy { path: PathBuf },
 }
 
@@ -145,6 +158,10 @@ pub struct Cache {
     ids_added: Mutex<Vec<(Digest, Digest)>>,
     memo: RwLock<HashMap<PathBuf, MemoEntry>>,
     memo_added: Mutex<Vec<(PathBuf, MemoEntry)>>,
+    /// Keys evicted this run (removed from `index.bin` at the next flush).
+    removed: Mutex<Vec<Digest>>,
+    /// Blobs hashed (or written) by this process and found sound.
+    verified: RwLock<rustc_hash::FxHashSet<Digest>>,
     tmp_counter: AtomicU64,
     _gc_lock: Option<File>,
 }
@@ -187,19 +204,38 @@ impl Cache {
         } else {
             None
         };
-        let (index, ids) = read_index(&root.join("index.bin"))?;
-        let memo = read_memo(&root.join("sources.json"));
-        Ok(Cache {
+        if access == Access::Build {
+            tmp::remove_stale(&root.join("tmp"));
+        }
+        let mut cache = Cache::bare(root);
+        cache._gc_lock = gc_lock;
+        let (index, ids, rebuilt) = index::read_or_rebuild(root);
+        if rebuilt && access == Access::Build {
+            // Written back at the next flush.
+            *cache.added.get_mut().unwrap() = index.iter().map(|(k, d)| (*k, *d)).collect();
+            *cache.ids_added.get_mut().unwrap() = ids.iter().map(|(k, d)| (*k, *d)).collect();
+        }
+        *cache.index.get_mut().unwrap() = index;
+        *cache.ids.get_mut().unwrap() = ids;
+        *cache.memo.get_mut().unwrap() = read_memo(&root.join("sources.json"));
+        Ok(cache)
+    }
+
+    /// A cache handle on `root` with empty accelerators, no lock and nothing created.
+    fn bare(root: &Path) -> Cache {
+        Cache {
             root: root.to_path_buf(),
-            index: RwLock::new(index),
+            index: RwLock::new(HashMap::default()),
             added: Mutex::new(Vec::new()),
-            ids: RwLock::new(ids),
+            ids: RwLock::new(HashMap::default()),
             ids_added: Mutex::new(Vec::new()),
-            memo: RwLock::new(memo),
+            memo: RwLock::new(HashMap::default()),
             memo_added: Mutex::new(Vec::new()),
+            removed: Mutex::new(Vec::new()),
+            verified: RwLock::new(Default::default()),
             tmp_counter: AtomicU64::new(0),
-            _gc_lock: gc_lock,
-        })
+            _gc_lock: None,
+        }
     }
 
     pub(crate) fn root(&self) -> &Path {
@@ -268,7 +304,10 @@ impl Cache {
             Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(None),
             Err(e) => return Err(CacheError::Io { path: p, source: e }),
         };
-        serde_json::from_slice(&bytes).map(Some).map_err(|e| CacheError::Corrupt { path: p, message: e.to_string() })
+        let e: ActionEntry = serde_json::from_slice(&bytes)
+            .map_err(|e| CacheError::Damaged { path: p.clone(), message: format!("unreadable entry: {e}") })?;
+        verify::check_entry(&e, key).map_err(|message| CacheError::Damaged { path: p, message })?;
+        Ok(Some(e))
     }
 
     /// Takes the build lock of `key` (blocks while another process builds it).
@@ -299,13 +338,8 @@ impl Cache {
         let view = self.scratch()?;
         let mut files = Vec::with_capacity(entry.outputs.len());
         for o in &entry.outputs {
+            self.check_blob(o, label)?;
             let blob = self.blob_path(&o.digest);
-            if !blob.exists() {
-                return Err(CacheError::Corrupt {
-                    path: blob,
-                    message: format!("blob of `{label}` file `{}` is missing", o.name),
-                });
-            }
             let link = view.dir.join(&o.name);
             let parent = link.parent().expect("a file in the view has a parent");
             fs::create_dir_all(parent).map_err(io_err(parent))?;
@@ -328,7 +362,8 @@ impl Cache {
             let digest = hash_file(&p)?;
             let size = fs::metadata(&p).map_err(io_err(&p))?.len();
             let blob = self.blob_path(&digest);
-            if !blob.exists() {
+            let sound = self.check_blob(&OutputFile { name: name.clone(), digest, size }, "commit").is_ok();
+            if !sound {
                 let f = File::open(&p).map_err(io_err(&p))?;
                 f.sync_all().map_err(io_err(&p))?;
                 drop(f);
@@ -338,6 +373,7 @@ impl Cache {
                 let dir = blob.parent().expect("blob has a parent");
                 fs::create_dir_all(dir).map_err(io_err(dir))?;
                 fs::rename(&p, &blob).map_err(io_err(&blob))?;
+                self.verified.write().unwrap().insert(digest);
             }
             outputs.push(OutputFile { name, digest, size });
         }
@@ -403,16 +439,20 @@ impl Cache {
         let added: Vec<_> = std::mem::take(&mut *self.added.lock().unwrap());
         let ids_added: Vec<_> = std::mem::take(&mut *self.ids_added.lock().unwrap());
         let memo_added: Vec<_> = std::mem::take(&mut *self.memo_added.lock().unwrap());
-        if added.is_empty() && ids_added.is_empty() && memo_added.is_empty() {
+        let removed: Vec<_> = std::mem::take(&mut *self.removed.lock().unwrap());
+        if added.is_empty() && ids_added.is_empty() && memo_added.is_empty() && removed.is_empty() {
             return Ok(());
         }
         let lock_path = self.root.join("index.lock");
         let lock =
             OpenOptions::new().create(true).truncate(false).write(true).open(&lock_path).map_err(io_err(&lock_path))?;
         lock.lock().map_err(io_err(&lock_path))?;
-        if !added.is_empty() || !ids_added.is_empty() {
+        if !added.is_empty() || !ids_added.is_empty() || !removed.is_empty() {
             let p = self.root.join("index.bin");
-            let (mut keys, mut ids) = read_index(&p)?;
+            let (mut keys, mut ids, _) = index::read_or_rebuild(&self.root);
+            for k in &removed {
+                keys.remove(k);
+            }
             keys.extend(added);
             ids.extend(ids_added);
             self.write_atomic(&p, &encode_index(&keys, &ids), false)?;
@@ -423,32 +463,34 @@ impl Cache {
             on_disk.extend(memo_added);
             let sorted: BTreeMap<String, MemoEntry> =
                 on_disk.into_iter().map(|(k, v)| (k.to_string_lossy().into_owned(), v)).collect();
-            self.write_atomic(&p, &serde_json::to_vec(&sorted).expect("memo serialises"), false)?;
+            self.write_atomic(&p, &index::encode_memo(&sorted), false)?;
         }
         Ok(())
     }
 
-    /// Every action entry in the cache (for gc and tools).
-    pub(crate) fn all_entries(&self) -> Result<Vec<ActionEntry>, CacheError> {
-        let mut out = Vec::new();
+    /// Every sound action entry in the cache, by key, and the entry files that are unreadable or
+    /// inconsistent, with why (for `gc`, `cache verify` and rebuilding the index).
+    pub(crate) fn entries_and_damage(&self) -> (Vec<ActionEntry>, Vec<(PathBuf, String)>) {
+        let (mut out, mut damaged) = (Vec::new(), Vec::new());
         let ac = self.root.join("ac");
-        let Ok(rd) = fs::read_dir(&ac) else { return Ok(out) };
-        for d in rd {
-            let d = d.map_err(io_err(&ac))?;
-            for f in fs::read_dir(d.path()).map_err(io_err(&d.path()))? {
-                let f = f.map_err(io_err(&d.path()))?;
-                let p = f.path();
-                if p.extension().is_some_and(|e| e == "json") {
-                    let bytes = fs::read(&p).map_err(io_err(&p))?;
-                    match serde_json::from_slice::<ActionEntry>(&bytes) {
-                        Ok(e) => out.push(e),
-                        Err(e) => return Err(CacheError::Corrupt { path: p, message: e.to_string() }),
-                    }
-                }
+        let files = fs::read_dir(&ac)
+            .into_iter()
+            .flatten()
+            .flatten()
+            .flat_map(|d| fs::read_dir(d.path()).into_iter().flatten().flatten());
+        for f in files {
+            let p = f.path();
+            let Some(key) = p.file_stem().and_then(|s| s.to_str()).and_then(Digest::from_hex) else { continue };
+            match self.entry(&key) {
+                Ok(Some(e)) => out.push(e),
+                Ok(None) => {}
+                Err(CacheError::Damaged { path, message }) => damaged.push((path, message)),
+                Err(e) => damaged.push((p, e.to_string())),
             }
         }
         out.sort_by_key(|e| e.key);
-        Ok(out)
+        damaged.sort();
+        (out, damaged)
     }
 }
 
@@ -502,14 +544,22 @@ fn walk_files(root: &Path, dir: &Path, out: &mut Vec<String>) -> Result<(), Cach
     Ok(())
 }
 
+/// Writes `bytes` to `tmp`, then renames it to `dest`; on any failure the temp file is removed
+/// and the error names `dest`.
 fn write_then_rename(tmp: &Path, dest: &Path, bytes: &[u8], sync: bool) -> Result<(), CacheError> {
-    let mut f = File::create(tmp).map_err(io_err(tmp))?;
-    f.write_all(bytes).map_err(io_err(tmp))?;
-    if sync {
-        f.sync_all().map_err(io_err(tmp))?;
+    let written = (|| {
+        let mut f = File::create(tmp)?;
+        f.write_all(bytes)?;
+        if sync {
+            f.sync_all()?;
+        }
+        drop(f);
+        fs::rename(tmp, dest)
+    })();
+    if let Err(e) = written {
+        let _ = fs::remove_file(tmp);
+        return Err(io_err(dest)(e));
     }
-    drop(f);
-    fs::rename(tmp, dest).map_err(io_err(dest))?;
     if sync
         && let Some(dir) = dest.parent()
         && let Ok(d) = File::open(dir)

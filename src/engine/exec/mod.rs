@@ -15,16 +15,20 @@
 //! - The report lists artefacts in graph order, not completion order, so it is deterministic up
 //!   to timings.
 
-use crate::engine::cache::{ActionEntry, Cache, CacheError};
+use crate::engine::cache::{Cache, CacheError};
 use crate::engine::graph::{Graph, Node};
 use crate::engine::key::{Digest, KeyInput, KeyParts, key_of};
-use crate::engine::stage::{InputArtefact, Job, OutputDir, Registry, StageError, StageKind};
+use crate::engine::stage::{Registry, StageKind};
 use petgraph::graph::NodeIndex;
 use serde::Serialize;
 use std::path::Path;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Mutex, OnceLock};
-use std::time::Instant;
+
+mod build;
+mod status;
+
+pub use status::{Plan, PlanLine, status};
 
 /// What happened to an artefact in a run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -69,6 +73,9 @@ pub struct Report {
     pub summary: Summary,
     /// Files written to the pipeline's output directory.
     pub(crate) exported: Vec<String>,
+    /// The digest each exported file has in the cache (what a release records).
+    #[serde(skip)]
+    pub(crate) export_digests: std::collections::BTreeMap<std::path::PathBuf, Digest>,
     /// Counts that stages tally ([`crate::engine::stage::Stage::tally`]), by section, e.g.
     /// `"trajectories": {"attempted": N, "valid": N, "rejected": {"reason": N}}`.
     #[serde(flatten)]
@@ -129,6 +136,8 @@ struct Ctx<'a> {
     pending: Vec<AtomicUsize>,
     device: Mutex<()>,
     observer: &'a dyn Observer,
+    /// Artefacts rebuilt because their cached output was damaged, with what was wrong.
+    repaired: Mutex<Vec<(NodeIndex, String)>>,
 }
 
 /// Builds every artefact of `graph` that is not in the cache.
@@ -155,6 +164,7 @@ pub fn run(
         pending: graph.g.node_indices().map(|_| AtomicUsize::new(0)).collect(),
         device: Mutex::new(()),
         observer,
+        repaired: Mutex::new(Vec::new()),
     };
     observer.begin(graph.artefact_count());
     fast_pass(&ctx);
@@ -180,56 +190,76 @@ pub fn run(
             }
         })
     });
+    // Tallies and exports read the cache, and rebuild what they find damaged, on the pool.
+    let mut report = pool.install(|| collect(&ctx, opts.export_to));
+    for (n, damage) in ctx.repaired.into_inner().unwrap_or_else(|p| p.into_inner()) {
+        let Node::Artefact(a) = graph.node(n) else { continue };
+        if let Some(r) = report.artefacts.iter_mut().find(|r| r.id == a.id && r.status != Status::Failed) {
+            r.status = Status::Built;
+            r.reason = Some(format!("its cached output was damaged ({damage})"));
+        }
+    }
+    for r in &report.artefacts {
+        match r.status {
+            Status::Built => report.summary.built += 1,
+            Status::Cached => report.summary.cached += 1,
+            Status::Cutoff => report.summary.cutoff += 1,
+            Status::Failed => report.summary.failed += 1,
+        }
+    }
+    cache.flush()?;
+    Ok(report)
+}
 
+/// The report of a finished walk: every artefact's line in graph order, the tallies, and the
+/// exports written to `export_to`.
+fn collect(ctx: &Ctx<'_>, export_to: Option<&Path>) -> Report {
+    let (graph, cache) = (ctx.graph, ctx.cache);
     let mut artefacts = Vec::with_capacity(graph.artefact_count());
-    let mut summary = Summary::default();
     let mut exported = Vec::new();
+    let mut export_digests = std::collections::BTreeMap::new();
     let mut tallies = std::collections::BTreeMap::new();
+    if let Some(dir) = export_to {
+        crate::engine::cache::remove_stale_exports(dir);
+    }
     for &i in graph.topo() {
         let Node::Artefact(a) = graph.node(i) else { continue };
         let mut r = ctx.slots[i.index()].report.get().cloned().expect("every artefact is visited");
-        if let Some(section) = registry.get(a.kind).and_then(|s| s.tally())
+        if let Some(section) = ctx.registry.get(a.kind).and_then(|s| s.tally())
             && r.status != Status::Failed
-            && let Some(key) = ctx.slots[i.index()].key.get()
-            && let Ok(Some(e)) = cache.entry(key)
-            && let Some(o) = e.outputs.iter().find(|o| o.name == crate::engine::stage::TALLY_FILE)
-            && let Ok(bytes) = std::fs::read(cache.blob_path(&o.digest))
+            && let Ok(Some(bytes)) = build::sound(ctx, i, |e| {
+                let tally = e.outputs.iter().find(|o| o.name == crate::engine::stage::TALLY_FILE);
+                tally.map(|o| cache.read_blob(o, &a.id)).transpose()
+            })
             && let Ok(v) = serde_json::from_slice::<serde_json::Value>(&bytes)
         {
             crate::engine::stage::add_counts(tallies.entry(section.to_string()).or_insert(serde_json::Value::Null), &v);
         }
         if a.export
-            && matches!(r.status, Status::Built | Status::Cached | Status::Cutoff)
-            && let Some(dir) = opts.export_to
+            && r.status != Status::Failed
+            && let Some(dir) = export_to
         {
-            let key = ctx.slots[i.index()].key.get().expect("a finished artefact has a key");
-            let done = cache.entry(key).and_then(|e| {
-                let e = e.ok_or_else(|| CacheError::Corrupt {
-                    path: cache.root().to_path_buf(),
-                    message: format!("entry {key} vanished"),
-                })?;
-                cache.materialise(&e, dir)?;
-                crate::engine::cache::prune_export(dir, &a.id, &e)?;
-                Ok(e)
+            let done = build::sound(ctx, i, |e| {
+                cache.materialise(e, dir, &a.id)?;
+                crate::engine::cache::prune_export(dir, &a.id, e)?;
+                Ok(e.outputs.clone())
             });
             match done {
-                Ok(e) => exported.extend(e.outputs.iter().map(|o| dir.join(&o.name).display().to_string())),
+                Ok(outputs) => {
+                    for o in outputs {
+                        exported.push(dir.join(&o.name).display().to_string());
+                        export_digests.insert(dir.join(&o.name), o.digest);
+                    }
+                }
                 Err(err) => {
                     r.status = Status::Failed;
                     r.error = Some(format!("exporting to {}: {err}", dir.display()));
                 }
             }
         }
-        match r.status {
-            Status::Built => summary.built += 1,
-            Status::Cached => summary.cached += 1,
-            Status::Cutoff => summary.cutoff += 1,
-            Status::Failed => summary.failed += 1,
-        }
         artefacts.push(r);
     }
-    cache.flush()?;
-    Ok(Report { artefacts, summary, exported, tallies })
+    Report { artefacts, summary: Summary::default(), exported, export_digests, tallies }
 }
 
 /// Settles artefact `i` as found in the cache under `key` with output digest `d`: its slot,
@@ -334,7 +364,7 @@ fn visit<'s>(ctx: &'s Ctx<'s>, i: NodeIndex, s: &rayon::Scope<'s>) {
             }
         },
         Node::Artefact(_) => {
-            let report = build_one(ctx, i);
+            let report = build::build_one(ctx, i);
             if report.status == Status::Failed {
                 let _ = ctx.slots[i.index()].failed.set(report.error.clone().unwrap_or_default());
             }
@@ -369,222 +399,4 @@ fn parts_of(
         inputs,
         backend: stage.backend(),
     })
-}
-
-fn build_one(ctx: &Ctx<'_>, i: NodeIndex) -> ArtefactReport {
-    let Node::Artefact(a) = ctx.graph.node(i) else { unreachable!("artefacts only") };
-    let mut report = ArtefactReport {
-        stage: a.kind.name(),
-        id: a.id.clone(),
-        key: None,
-        status: Status::Failed,
-        seconds: 0.0,
-        reason: None,
-        error: None,
-    };
-    if let Some((_, failed)) = a.inputs.iter().find(|(_, n)| ctx.slots[n.index()].failed.get().is_some()) {
-        report.error = Some(format!("input `{}` failed", ctx.graph.node(*failed).name()));
-        return report;
-    }
-    let slot = |n: NodeIndex| &ctx.slots[n.index()];
-    let key = key_now(ctx, a);
-    report.key = Some(key);
-    let _ = slot(i).key.set(key);
-    let any_input_built = a.inputs.iter().any(|(_, n)| slot(*n).built.get() == Some(&true));
-    let cached_status = if any_input_built { Status::Cutoff } else { Status::Cached };
-    let parts = || parts_of(ctx.graph, ctx.registry, i, |n| slot(n).digest.get().copied()).expect("inputs are known");
-    if let Some(d) = ctx.cache.lookup(&key) {
-        return settle_cached(ctx, i, key, d, cached_status);
-    }
-    // Not cached: build it under the key's lock, unless another process did meanwhile.
-    let result = (|| -> Result<Option<ActionEntry>, String> {
-        let _lock = ctx.cache.lock_key(&key).map_err(|e| e.to_string())?;
-        if ctx.cache.lookup(&key).is_some() {
-            return Ok(None);
-        }
-        let parts = parts();
-        let reason = ctx.cache.last_build(&a.id).map(|last| parts.diff(&last.parts)).and_then(|d| d.into_iter().next());
-        report.reason = Some(reason.unwrap_or_else(|| "not in cache".into()));
-        let (inputs, _views) = gather_inputs(ctx, i).map_err(|e| e.to_string())?;
-        let stage = ctx.registry.get(a.kind).expect("checked before the run");
-        let scratch = ctx.cache.scratch().map_err(|e| e.to_string())?;
-        ctx.observer.started(&a.id, a.kind);
-        let _device = stage.device_bound().then(|| ctx.device.lock().unwrap_or_else(|p| p.into_inner()));
-        let t0 = Instant::now();
-        let params = a.params.to_value();
-        let job = Job { id: &a.id, params: &params, inputs: &inputs };
-        let out = OutputDir::new(scratch.dir.clone());
-        crate::engine::contain::run(|| stage.run(&job, &out))?.map_err(|e: StageError| e.to_string())?;
-        let seconds = t0.elapsed().as_secs_f64();
-        let entry = ctx.cache.commit(&parts, scratch, seconds).map_err(|e| e.to_string())?;
-        ctx.cache.record_build(&a.id, &parts).map_err(|e| e.to_string())?;
-        Ok(Some(entry))
-    })();
-    match result {
-        Ok(Some(entry)) => {
-            let _ = slot(i).digest.set(entry.output_digest);
-            let _ = slot(i).built.set(true);
-            report.status = Status::Built;
-            report.seconds = entry.seconds;
-        }
-        Ok(None) => {
-            let d = ctx.cache.lookup(&key).expect("found under the lock");
-            report = settle_cached(ctx, i, key, d, cached_status);
-        }
-        Err(e) => {
-            report.status = Status::Failed;
-            report.error = Some(e);
-        }
-    }
-    report
-}
-
-/// The inputs of artefact `i` as the stage sees them. An upstream artefact's files appear under
-/// their names in a read-only view (symbolic links to the blobs in a scratch folder), so files
-/// that refer to each other by relative path (a URDF and its meshes) resolve. The views live as
-/// long as the returned guards.
-fn gather_inputs(
-    ctx: &Ctx<'_>,
-    i: NodeIndex,
-) -> Result<(Vec<InputArtefact>, Vec<crate::engine::cache::Scratch>), CacheError> {
-    let Node::Artefact(a) = ctx.graph.node(i) else { unreachable!() };
-    let mut out = Vec::with_capacity(a.inputs.len());
-    let mut views = Vec::new();
-    for (role, n) in &a.inputs {
-        let slot = &ctx.slots[n.index()];
-        let digest = *slot.digest.get().expect("input finished");
-        let input = match ctx.graph.node(*n) {
-            Node::Source(src) => {
-                let name = src.path.file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default();
-                InputArtefact {
-                    role: role.to_string(),
-                    label: src.label.clone(),
-                    stage: None,
-                    digest,
-                    files: vec![(name, src.path.clone())],
-                }
-            }
-            Node::Artefact(up) => {
-                let key = slot.key.get().expect("input finished");
-                let entry = ctx.cache.entry(key)?.ok_or_else(|| CacheError::Corrupt {
-                    path: ctx.cache.root().to_path_buf(),
-                    message: format!(
-                        "action entry {} of `{}` is missing; run `automoma gc` and retry",
-                        key.short(),
-                        up.id
-                    ),
-                })?;
-                let (view, files) = ctx.cache.view(&entry, &up.id)?;
-                views.push(view);
-                InputArtefact { role: role.to_string(), label: up.id.clone(), stage: Some(up.kind), digest, files }
-            }
-        };
-        out.push(input);
-    }
-    Ok((out, views))
-}
-
-/// What a dry run says about one artefact.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
-#[serde(tag = "state", rename_all = "snake_case")]
-pub enum Plan {
-    /// In the cache under its current key.
-    Cached,
-    /// Would be built; every reason, most fundamental first.
-    Stale { reasons: Vec<String> },
-    /// Depends on an input that would be built; may turn out cached (cutoff).
-    Pending { reasons: Vec<String> },
-    /// A source it needs cannot be read.
-    Broken { reason: String },
-}
-
-/// One artefact in a dry run.
-#[derive(Clone, Debug, Serialize)]
-pub struct PlanLine {
-    pub(crate) stage: String,
-    pub id: String,
-    /// The current key, when every input is known.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub key: Option<Digest>,
-    #[serde(flatten)]
-    pub plan: Plan,
-}
-
-/// A dry run: what would be built and why, without building.
-pub fn status(graph: &Graph, registry: &Registry, cache: &Cache) -> Vec<PlanLine> {
-    let n = graph.g.node_count();
-    let mut digest: Vec<Option<Digest>> = vec![None; n];
-    let mut broken: Vec<Option<String>> = vec![None; n];
-    // Hash sources in parallel; they are independent and the memo makes repeats cheap.
-    {
-        use rayon::prelude::*;
-        let src: Vec<(NodeIndex, Result<Digest, String>)> = graph
-            .g
-            .node_indices()
-            .collect::<Vec<_>>()
-            .into_par_iter()
-            .filter_map(|i| match graph.node(i) {
-                Node::Source(s) => {
-                    Some((i, cache.hash_source(&s.path).map_err(|e| format!("source {}: {e}", s.label))))
-                }
-                Node::Artefact(_) => None,
-            })
-            .collect();
-        for (i, r) in src {
-            match r {
-                Ok(d) => digest[i.index()] = Some(d),
-                Err(e) => broken[i.index()] = Some(e),
-            }
-        }
-    }
-    let mut out = Vec::with_capacity(graph.artefact_count());
-    for &i in graph.topo() {
-        let Node::Artefact(a) = graph.node(i) else { continue };
-        let mut key = None;
-        let plan = if let Some((_, b)) = a.inputs.iter().find(|(_, n)| broken[n.index()].is_some()) {
-            Plan::Broken { reason: broken[b.index()].clone().unwrap_or_default() }
-        } else if let Some(parts) = parts_of(graph, registry, i, |n| digest[n.index()]) {
-            key = Some(parts.key());
-            match cache.lookup(&parts.key()) {
-                Some(d) => {
-                    digest[i.index()] = Some(d);
-                    Plan::Cached
-                }
-                None => {
-                    let reasons = match cache.last_build(&a.id) {
-                        Some(last) => {
-                            let d = parts.diff(&last.parts);
-                            if d.is_empty() { vec!["not in cache (its output was removed)".into()] } else { d }
-                        }
-                        None => vec!["not in cache".into()],
-                    };
-                    Plan::Stale { reasons }
-                }
-            }
-        } else {
-            let mut reasons: Vec<String> = a
-                .inputs
-                .iter()
-                .filter(|(_, n)| digest[n.index()].is_none())
-                .map(|(_, n)| format!("input {} will be rebuilt", graph.node(*n).name()))
-                .collect();
-            if let Some(last) = cache.last_build(&a.id)
-                && let Some(stage) = registry.get(a.kind)
-            {
-                let mut now = last.parts.clone();
-                now.version = stage.version();
-                now.params = a.params.to_value();
-                now.backend = stage.backend();
-                let mut own = now.diff(&last.parts);
-                own.append(&mut reasons);
-                reasons = own;
-            }
-            Plan::Pending { reasons }
-        };
-        if let Plan::Broken { reason } = &plan {
-            broken[i.index()] = Some(reason.clone());
-        }
-        out.push(PlanLine { stage: a.kind.name().into(), id: a.id.clone(), key, plan });
-    }
-    out
 }
