@@ -79,10 +79,16 @@ pub(super) fn snippet(text: &str, line: usize, column: usize) -> String {
 }
 
 pub(super) fn check_name(ctx: &Ctx<'_>, what: &str, name: &str, span: Range<usize>) -> Result<(), PipelineError> {
-    let ok = !name.is_empty() && name.chars().all(|c| c.is_ascii_alphanumeric() || "_-.".contains(c));
+    let ok = !name.is_empty()
+        && !name.starts_with('.')
+        && name.len() <= 100
+        && name.chars().all(|c| c.is_ascii_alphanumeric() || "_-.".contains(c));
     if ok {
         Ok(())
     } else {
-        Err(ctx.err(span, format!("{what} name `{name}`: expected letters, digits, `_`, `-` or `.`")))
+        Err(ctx.err(
+            span,
+            format!("{what} name `{name}`: expected up to 100 letters, digits, `_`, `-` or `.`, not starting with `.`"),
+        ))
     }
 }

@@ -39,20 +39,21 @@ impl Spec {
         let output = match &raw.pipeline.output {
             Some(o) => {
                 let p = Path::new(o.get_ref());
-                let joined = normalise(&dir.join(p));
+                let joined = resolved(&normalise(&dir.join(p)));
                 if p.is_absolute() || !joined.starts_with(&project_root) || joined == project_root {
                     return Err(ctx.err(
                         o.span(),
                         format!(
-                            "pipeline.output: expected a relative path to a folder inside the project ({}), found `{}`",
+                            "pipeline.output: expected a relative path to a folder inside the project ({}), found `{}`{}",
                             project_root.display(),
-                            o.get_ref()
+                            o.get_ref(),
+                            if p.is_absolute() { String::new() } else { format!(" (it resolves to {})", joined.display()) }
                         ),
                     ));
                 }
                 joined
             }
-            None => project_root.join("out").join(&name),
+            None => resolved(&project_root.join("out").join(&name)),
         };
 
         let robots = robots(&ctx, &raw)?;
@@ -105,6 +106,12 @@ fn robots(ctx: &Ctx<'_>, raw: &RawPipeline) -> Result<BTreeMap<String, Robot>, P
     Ok(robots)
 }
 
+/// Most members of an object or scene family.
+pub(crate) const MAX_FAMILY: u32 = 1000;
+/// The range of an object's uniform scale.
+const MIN_SCALE: f64 = 0.1;
+const MAX_SCALE: f64 = 10.0;
+
 /// Objects and object families (the `[objects]` table), each checked.
 fn objects(ctx: &Ctx<'_>, raw: &RawPipeline) -> Result<Families<Object>, PipelineError> {
     let mut objects = BTreeMap::new();
@@ -143,9 +150,9 @@ fn objects(ctx: &Ctx<'_>, raw: &RawPipeline) -> Result<Families<Object>, Pipelin
         let scale = match &ro.scale {
             Some(s) => {
                 let v = *s.get_ref();
-                if !(v.is_finite() && v > 0.0) {
+                if !(v.is_finite() && (MIN_SCALE..=MAX_SCALE).contains(&v)) {
                     return Err(
-                        ctx.err(s.span(), format!("objects.{n}.scale: expected a finite number > 0, found {v}"))
+                        ctx.err(s.span(), format!("objects.{n}.scale: expected {MIN_SCALE} to {MAX_SCALE}, found {v}"))
                     );
                 }
                 v
@@ -179,9 +186,13 @@ fn objects(ctx: &Ctx<'_>, raw: &RawPipeline) -> Result<Families<Object>, Pipelin
             } else if crate::world::rigid::RigidFamily::from_name(g.get_ref())
                 .is_ok_and(|f| f != crate::world::rigid::RigidFamily::Mesh)
             {
+                let family = crate::world::rigid::RigidFamily::from_name(g.get_ref()).expect("checked above");
                 let p: crate::world::rigid::RigidParams = toml::Value::Table(table)
                     .try_into()
                     .map_err(|e: toml::de::Error| bad_params(e.message().to_string()))?;
+                // The given parameters are checked against the family's ranges now, not at build time.
+                crate::world::rigid::Rigid::generate(n, family, &p, ro.seed.unwrap_or(0))
+                    .map_err(|e| bad_params(e.to_string()))?;
                 serde_json::to_value(&p).expect("params serialise")
             } else {
                 let families: Vec<&str> = crate::world::procgen::Family::ALL
@@ -203,8 +214,10 @@ fn objects(ctx: &Ctx<'_>, raw: &RawPipeline) -> Result<Families<Object>, Pipelin
                 None => push(n.clone(), ObjectSource::Generated { generator: g.get_ref().clone(), params, seed }),
                 Some(c) => {
                     let count = *c.get_ref();
-                    if count == 0 {
-                        return Err(ctx.err(c.span(), format!("objects.{n}.count: expected at least 1")));
+                    if !(1..=MAX_FAMILY).contains(&count) {
+                        return Err(
+                            ctx.err(c.span(), format!("objects.{n}.count: expected 1 to {MAX_FAMILY}, found {count}"))
+                        );
                     }
                     let mut members = Vec::new();
                     for i in 1..=count {
@@ -275,10 +288,10 @@ fn scenes(
                     ));
                 }
                 let count = rs.count.as_ref().map(|c| *c.get_ref()).unwrap_or(1);
-                if count == 0 {
+                if !(1..=MAX_FAMILY).contains(&count) {
                     return Err(ctx.err(
                         rs.count.as_ref().map(|c| c.span()).unwrap_or(s.span()),
-                        format!("scenes.{n}.count: expected at least 1"),
+                        format!("scenes.{n}.count: expected 1 to {MAX_FAMILY}, found {count}"),
                     ));
                 }
                 let (c0, c1) = match &rs.confinement {
@@ -365,82 +378,103 @@ fn scenes(
 }
 
 fn check_settings(ctx: &Ctx<'_>, s: &Settings) -> Result<(), PipelineError> {
-    // Settings tables have no spans of their own (they deserialise with defaults); point at the
-    // table header, found by text search, when a value is out of range.
-    let at = |table: &str| {
-        let needle = format!("[{table}]");
-        let off = ctx.text.find(&needle).unwrap_or(0);
-        off..off + needle.len()
-    };
-    let positive = |table: &str, field: &str, v: f64| {
-        if v.is_finite() && v > 0.0 {
-            Ok(())
-        } else {
-            Err(ctx.err(at(table), format!("{table}.{field}: expected a finite number > 0, found {v}")))
+    // Settings tables have no spans of their own (they deserialise with defaults): an error
+    // points at the key's line in its table, found by text search (else at the table header).
+    let tables: [(&str, Vec<crate::stages::Bound>); 6] = [
+        ("spheres", s.spheres.bounds()),
+        ("esdf", s.esdf.bounds()),
+        ("ik", s.ik.bounds()),
+        ("trajopt", s.trajopt.bounds()),
+        ("render", s.render.bounds()),
+        ("dataset", s.dataset.bounds()),
+    ];
+    for (table, bounds) in &tables {
+        for b in bounds {
+            b.check()
+                .map_err(|m| ctx.err(key_span(ctx.text, &format!("[{table}]"), 0, b.key), format!("{table}.{m}")))?;
         }
-    };
-    positive("spheres", "voxel_size_m", s.spheres.voxel_size_m)?;
-    positive("spheres", "tolerance_m", s.spheres.tolerance_m)?;
-    positive("esdf", "voxel_size_m", s.esdf.voxel_size_m)?;
-    positive("ik", "position_tolerance_m", s.ik.position_tolerance_m)?;
-    positive("ik", "rotation_tolerance_rad", s.ik.rotation_tolerance_rad)?;
-    positive("trajopt", "dt_s", s.trajopt.dt_s)?;
-    positive("trajopt", "max_tip_translation_m", s.trajopt.max_tip_translation_m)?;
-    positive("trajopt", "max_tip_rotation_rad", s.trajopt.max_tip_rotation_rad)?;
-    positive("dataset", "fps", s.dataset.fps)?;
+    }
+    let budgets = [("esdf", s.esdf.budget()), ("trajopt", s.trajopt.budget())];
+    for (table, r) in budgets {
+        r.map_err(|m| ctx.err(key_span(ctx.text, &format!("[{table}]"), 0, ""), format!("{table}: {m}")))?;
+    }
     if (s.dataset.fps * s.trajopt.dt_s - 1.0).abs() > 1e-9 {
         return Err(ctx.err(
-            at("dataset"),
+            key_span(ctx.text, "[dataset]", 0, "fps"),
             format!("dataset.fps: expected 1 / trajopt.dt_s = {} (the dataset stores the planner's samples as they are), found {}", 1.0 / s.trajopt.dt_s, s.dataset.fps),
         ));
     }
-    if !(1..=22).contains(&s.dataset.zstd_level) {
-        return Err(
-            ctx.err(at("dataset"), format!("dataset.zstd_level: expected 1 to 22, found {}", s.dataset.zstd_level))
-        );
-    }
-    if s.dataset.file_target_mb == 0 {
-        return Err(ctx.err(at("dataset"), "dataset.file_target_mb: expected at least 1"));
-    }
-    for (t, f, v) in [
-        ("spheres", "shrink_m", s.spheres.shrink_m),
-        ("esdf", "crop_margin_m", s.esdf.crop_margin_m),
-        ("trajopt", "collision_margin_m", s.trajopt.collision_margin_m),
-    ] {
-        if !(v.is_finite() && v >= 0.0) {
-            return Err(ctx.err(at(t), format!("{t}.{f}: expected a finite number >= 0, found {v}")));
-        }
-    }
-    if s.trajopt.steps < 2 {
-        return Err(ctx.err(at("trajopt"), "trajopt.steps: expected at least 2 waypoints"));
-    }
-    if s.render.width == 0 || s.render.height == 0 {
-        return Err(ctx.err(at("render"), "render.width and render.height: expected at least 1 pixel"));
-    }
-    if s.render.stride == 0 || s.render.points == 0 {
-        return Err(ctx.err(at("render"), "render.stride and render.points: expected at least 1"));
+    if let Some([lo, hi]) = s.render.crop_m
+        && !(lo.iter().chain(&hi).all(|v| v.is_finite() && v.abs() <= 1000.0) && (0..3).all(|k| lo[k] < hi[k]))
+    {
+        return Err(ctx.err(
+            key_span(ctx.text, "[render]", 0, "crop_m"),
+            format!("render.crop_m: expected [[x, y, z], [x, y, z]] with each low below its high, within 1000 m, found {:?}", [lo, hi]),
+        ));
     }
     let mut names = std::collections::BTreeSet::new();
-    for c in &s.render.cameras {
-        let bad = |m: String| Err(ctx.err(at("render.cameras"), format!("render.cameras `{}`: {m}", c.name)));
+    for (k, c) in s.render.cameras.iter().enumerate() {
+        let at = |key: &str| key_span(ctx.text, "[[render.cameras]]", k, key);
+        let bad = |key: &str, m: String| Err(ctx.err(at(key), format!("render.cameras `{}`: {m}", c.name)));
         if !names.insert(&c.name) {
-            return bad("a camera of that name is already defined".into());
+            return bad("name", "a camera of that name is already defined".into());
         }
         if c.name.is_empty() || !c.name.chars().all(|ch| ch.is_ascii_alphanumeric() || "_-".contains(ch)) {
-            return bad("names use letters, digits, _ and -".into());
+            return bad("name", "names use letters, digits, _ and -".into());
         }
-        if !(c.fov_y_rad > 0.0 && c.fov_y_rad < std::f64::consts::PI) {
-            return bad(format!("fov_y_rad: expected (0, pi), found {}", c.fov_y_rad));
-        }
-        if c.width == Some(0)
-            || c.height == Some(0)
-            || [c.fx, c.fy].iter().flatten().any(|f| !(f.is_finite() && *f > 0.0))
-        {
-            return bad("width, height, fx and fy must be positive".into());
-        }
-        if !c.xyz.iter().chain(&c.rpy).all(|v| v.is_finite()) {
-            return bad("xyz and rpy must be finite".into());
+        for b in crate::stages::render::RenderSettings::camera_bounds(c) {
+            if let Err(m) = b.check() {
+                return bad(b.key, m);
+            }
         }
     }
     Ok(())
+}
+
+/// The span of `key`'s line in the `occurrence`-th table whose header is `header` (`[esdf]`,
+/// `[[render.cameras]]`), else of that header, else of the first `header` text, else the start.
+fn key_span(text: &str, header: &str, occurrence: usize, key: &str) -> std::ops::Range<usize> {
+    let mut from = 0;
+    let mut found = None;
+    for _ in 0..=occurrence {
+        match text[from..].find(header) {
+            Some(i) => {
+                found = Some(from + i);
+                from += i + header.len();
+            }
+            None => break,
+        }
+    }
+    let Some(h) = found else { return 0..0 };
+    let body_start = h + header.len();
+    let body_end = text[body_start..].find("\n[").map(|i| body_start + i + 1).unwrap_or(text.len());
+    let mut off = body_start;
+    for line in text[body_start..body_end].split_inclusive('\n') {
+        let t = line.trim_start();
+        if !key.is_empty() && t.starts_with(key) && t[key.len()..].trim_start().starts_with('=') {
+            let at = off + (line.len() - t.len());
+            return at..at + key.len();
+        }
+        off += line.len();
+    }
+    h..h + header.len()
+}
+
+/// `p` with its longest existing ancestor's symlinks resolved (the rest does not exist yet, so
+/// it holds none), so that a containment check sees where writes will land.
+fn resolved(p: &Path) -> std::path::PathBuf {
+    let mut rest = Vec::new();
+    let mut at = p;
+    loop {
+        if let Ok(c) = std::fs::canonicalize(at) {
+            return rest.iter().rev().fold(c, |acc: std::path::PathBuf, part| acc.join(part));
+        }
+        match (at.parent(), at.file_name()) {
+            (Some(parent), Some(name)) => {
+                rest.push(name.to_os_string());
+                at = parent;
+            }
+            _ => return p.to_path_buf(),
+        }
+    }
 }

@@ -143,7 +143,7 @@ fn bad_generated_assets_are_refused_with_a_place() {
         ("params = { hinge = \"left\" }", "params = { hinge = \"up\" }", "objects.door.params"),
         ("params = { hinge = \"left\" }", "params = { width_m = 9.0 }", "width_m"),
         ("params = { hinge = \"left\" }", "params = { colour = 1 }", "unknown field `colour`"),
-        ("count = 3\nseed = 10", "count = 0\nseed = 10", "count: expected at least 1"),
+        ("count = 3\nseed = 10", "count = 0\nseed = 10", "count: expected 1 to 1000, found 0"),
         ("confinement = [0.0, 1.0]", "confinement = [0.0, 1.5]", "expected values in [0, 1]"),
         (
             "objects = { door = \"floor\", dw = \"floor\" }",
@@ -228,7 +228,7 @@ fn paths_may_not_escape_the_project() {
 fn bad_values_and_duplicates_are_refused() {
     let d = project();
     let (_, _, msg) = err_at(&d, &GOOD.replace("scale = 0.8", "scale = -1.0"));
-    assert!(msg.contains("expected a finite number > 0"), "{msg}");
+    assert!(msg.contains("objects.door.scale: expected 0.1 to 10, found -1"), "{msg}");
     let (_, _, msg) = err_at(&d, &GOOD.replace("goal = [1.0, 1.5]", "goal = [1.0, 1.0]"));
     assert!(msg.contains("already defined"), "{msg}");
     let (_, _, msg) = err_at(&d, &GOOD.replace("[ik]\nseeds = 10", "[esdf]\nvoxel_size_m = 0.0"));

@@ -33,19 +33,22 @@ impl Expander<'_> {
         let mut stack = vec![root.path.clone()];
         while let Some(p) = stack.pop() {
             for r in references(&p)? {
-                let Ok(canon) = std::fs::canonicalize(&r) else { continue };
-                if !canon.is_file() || !seen.insert(canon.clone()) {
+                let fail = |m: String| PlanError::Source { file: p.clone(), message: format!("line {}: {m}", r.line) };
+                let canon = match std::fs::canonicalize(&r.path) {
+                    Ok(c) if c.is_file() => c,
+                    _ if r.strict => return Err(fail(format!("`{}` is not a file", r.raw))),
+                    _ => continue,
+                };
+                if !seen.insert(canon.clone()) {
                     continue;
                 }
                 let label =
                     label_of(&canon, &self.spec.project_root, self.spec.shared_root.as_deref()).ok_or_else(|| {
-                        PlanError::Source {
-                            file: p.clone(),
-                            message: format!(
-                                "references `{}`, which is outside the project and the shared assets folder",
-                                canon.display()
-                            ),
-                        }
+                        fail(format!(
+                            "`{}` resolves to {}, outside the project and the shared assets folder",
+                            r.raw,
+                            canon.display()
+                        ))
                     })?;
                 let role = match canon.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
                     Some("urdf") => "urdf",
@@ -149,54 +152,79 @@ fn is_licence(f: &Path) -> bool {
         || n.contains("LICENSE_NOTE")
 }
 
-/// Files a source file references, resolved against its folder (existence not checked).
-fn references(p: &Path) -> Result<Vec<PathBuf>, PlanError> {
+/// A file that a source file names.
+struct Reference {
+    /// As written.
+    raw: String,
+    /// Resolved against the source's folder (existence not checked).
+    path: PathBuf,
+    /// Its line in the source (1-based; 0 for binary sources).
+    line: usize,
+    /// Named where only a file can be (a URDF's `filename`, a TOML `file`, `urdf` or `mesh`
+    /// key): it must exist. Other file-like strings are references only when they exist.
+    strict: bool,
+}
+
+/// TOML keys whose values are always file names.
+const PATH_KEYS: [&str; 5] = ["file", "urdf", "mesh", "grasps", "description"];
+
+/// Files a source file references, resolved against its folder.
+fn references(p: &Path) -> Result<Vec<Reference>, PlanError> {
     let ext = p.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
     let dir = p.parent().unwrap_or(Path::new("."));
-    let read =
-        || std::fs::read_to_string(p).map_err(|e| PlanError::Source { file: p.to_path_buf(), message: e.to_string() });
-    let mut out = Vec::new();
+    let bytes = match ext.as_deref() {
+        Some("urdf" | "xacro" | "xml" | "obj" | "toml" | "json") => {
+            std::fs::read(p).map_err(|e| PlanError::Source { file: p.to_path_buf(), message: e.to_string() })?
+        }
+        _ => return Ok(Vec::new()),
+    };
+    let text = String::from_utf8_lossy(&bytes);
+    let line_of = |raw: &str| text.find(raw).map(|i| text[..i].matches('\n').count() + 1).unwrap_or(0);
+    let mut named: Vec<(String, bool)> = Vec::new();
     match ext.as_deref() {
         Some("urdf" | "xacro" | "xml") => {
-            let text = read()?;
-            for part in text.split("filename=").skip(1) {
+            // `filename` of `<mesh>` elements (a Gazebo `<plugin filename=...>` names a library).
+            for (at, _) in text.match_indices("filename=") {
+                let element = text[..at].rfind('<').map(|lt| &text[lt + 1..at]).unwrap_or("");
+                if !element.starts_with("mesh") {
+                    continue;
+                }
+                let part = &text[at + "filename=".len()..];
                 let Some(q) = part.chars().next().filter(|c| *c == '"' || *c == '\'') else { continue };
                 let Some(end) = part[1..].find(q) else { continue };
                 let raw = &part[1..1 + end];
-                let raw = raw.strip_prefix("file://").unwrap_or(raw);
                 if raw.starts_with("package://") {
                     continue; // package URIs are resolved by the kinematics loader, not here
                 }
-                out.push(dir.join(raw));
+                named.push((raw.to_string(), true));
             }
         }
         Some("obj") => {
             // Material libraries; the OBJ is read as text only up to what it declares.
-            let text = String::from_utf8_lossy(
-                &std::fs::read(p).map_err(|e| PlanError::Source { file: p.to_path_buf(), message: e.to_string() })?,
-            )
-            .into_owned();
             for line in text.lines() {
                 if let Some(rest) = line.trim_start().strip_prefix("mtllib") {
-                    out.extend(rest.split_whitespace().map(|f| dir.join(f)));
+                    named.extend(rest.split_whitespace().map(|f| (f.to_string(), false)));
                 }
             }
         }
         Some("toml") => {
-            let text = read()?;
             if let Ok(v) = text.parse::<toml::Table>() {
-                collect_toml_paths(&toml::Value::Table(v), dir, &mut out);
+                collect_toml_paths(&toml::Value::Table(v), false, &mut named);
             }
         }
-        Some("json") => {
-            let text = read()?;
+        _ => {
             if let Ok(v) = serde_json::from_str::<Value>(&text) {
-                collect_json_paths(&v, dir, &mut out);
+                collect_json_paths(&v, &mut named);
             }
         }
-        _ => {}
     }
-    Ok(out)
+    Ok(named
+        .into_iter()
+        .map(|(raw, strict)| {
+            let plain = raw.strip_prefix("file://").unwrap_or(&raw);
+            Reference { path: dir.join(plain), line: line_of(&raw), strict, raw }
+        })
+        .collect())
 }
 
 fn looks_like_file(s: &str) -> bool {
@@ -206,20 +234,23 @@ fn looks_like_file(s: &str) -> bool {
         .any(|e| lower.ends_with(e))
 }
 
-fn collect_toml_paths(v: &toml::Value, dir: &Path, out: &mut Vec<PathBuf>) {
+/// File names in a TOML value: strings under [`PATH_KEYS`] (strict) and file-like strings.
+fn collect_toml_paths(v: &toml::Value, under_path_key: bool, out: &mut Vec<(String, bool)>) {
     match v {
-        toml::Value::String(s) if looks_like_file(s) && !Path::new(s).is_absolute() => out.push(dir.join(s)),
-        toml::Value::Array(a) => a.iter().for_each(|x| collect_toml_paths(x, dir, out)),
-        toml::Value::Table(t) => t.values().for_each(|x| collect_toml_paths(x, dir, out)),
+        toml::Value::String(s) if under_path_key || looks_like_file(s) => out.push((s.clone(), under_path_key)),
+        toml::Value::Array(a) => a.iter().for_each(|x| collect_toml_paths(x, under_path_key, out)),
+        toml::Value::Table(t) => {
+            t.iter().for_each(|(k, x)| collect_toml_paths(x, PATH_KEYS.contains(&k.as_str()), out))
+        }
         _ => {}
     }
 }
 
-fn collect_json_paths(v: &Value, dir: &Path, out: &mut Vec<PathBuf>) {
+fn collect_json_paths(v: &Value, out: &mut Vec<(String, bool)>) {
     match v {
-        Value::String(s) if looks_like_file(s) && !Path::new(s).is_absolute() => out.push(dir.join(s)),
-        Value::Array(a) => a.iter().for_each(|x| collect_json_paths(x, dir, out)),
-        Value::Object(m) => m.values().for_each(|x| collect_json_paths(x, dir, out)),
+        Value::String(s) if looks_like_file(s) => out.push((s.clone(), false)),
+        Value::Array(a) => a.iter().for_each(|x| collect_json_paths(x, out)),
+        Value::Object(m) => m.values().for_each(|x| collect_json_paths(x, out)),
         _ => {}
     }
 }
@@ -238,7 +269,19 @@ mod tests {
             <collision><geometry><mesh filename='b.obj' scale="1 1 1"/></geometry></collision></link></robot>"#,
         )
         .unwrap();
-        let r = references(&u).unwrap();
-        assert_eq!(r, vec![d.path().join("meshes/a.stl"), d.path().join("b.obj")]);
+        let r: Vec<(PathBuf, usize, bool)> =
+            references(&u).unwrap().into_iter().map(|r| (r.path, r.line, r.strict)).collect();
+        assert_eq!(r, vec![(d.path().join("meshes/a.stl"), 1, true), (d.path().join("b.obj"), 2, true)]);
+    }
+
+    #[test]
+    fn toml_path_keys_are_references_whatever_their_extension() {
+        let d = tempfile::tempdir().unwrap();
+        let t = d.path().join("s.toml");
+        std::fs::write(&t, "format = 1\n[[mesh]]\nfile = \"../../etc/passwd\"\nnote = \"a.stl\"\nname = \"x\"\n")
+            .unwrap();
+        let r: Vec<(String, usize, bool)> =
+            references(&t).unwrap().into_iter().map(|r| (r.raw, r.line, r.strict)).collect();
+        assert_eq!(r, vec![("../../etc/passwd".to_string(), 3, true), ("a.stl".to_string(), 4, false)]);
     }
 }

@@ -60,6 +60,17 @@ impl Default for DatasetSettings {
     }
 }
 
+impl DatasetSettings {
+    pub(crate) fn bounds(&self) -> Vec<super::Bound> {
+        use super::Bound;
+        vec![
+            Bound::new("fps", self.fps, 1.0, 1000.0),
+            Bound::new("file_target_mb", self.file_target_mb, 1.0, 4096.0),
+            Bound::new("zstd_level", self.zstd_level, 1.0, 22.0),
+        ]
+    }
+}
+
 impl From<DatasetError> for StageError {
     fn from(e: DatasetError) -> StageError {
         match e {

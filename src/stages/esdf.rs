@@ -57,6 +57,41 @@ impl Default for EsdfSettings {
     }
 }
 
+/// Most voxels a scene field may hold (256 MB of f32 distances): a field that would need more
+/// is refused, at load for a 1 m object and at build time for the real one.
+pub(crate) const MAX_FIELD_VOXELS: usize = 1 << 26;
+
+impl EsdfSettings {
+    pub(crate) fn bounds(&self) -> Vec<super::Bound> {
+        use super::Bound;
+        vec![
+            Bound::new("voxel_size_m", self.voxel_size_m, 0.005, 0.2),
+            Bound::new("crop_margin_m", self.crop_margin_m, 0.0, 3.0),
+        ]
+    }
+
+    /// Voxels of the field around an object `extent_m` across (the crop's margin on each side).
+    pub(crate) fn voxels_for(&self, extent_m: f64) -> f64 {
+        ((extent_m + 2.0 * self.crop_margin_m) / self.voxel_size_m).ceil().powi(3)
+    }
+
+    /// Whether a field around a 1 m object fits [`MAX_FIELD_VOXELS`].
+    pub(crate) fn budget(&self) -> Result<(), String> {
+        let n = self.voxels_for(1.0);
+        if n > MAX_FIELD_VOXELS as f64 {
+            return Err(format!(
+                "voxel_size_m = {} with crop_margin_m = {} gives {:.3e} voxels around a 1 m object, over the \
+                 budget of {MAX_FIELD_VOXELS} ({} MB); use a coarser voxel or a smaller margin",
+                self.voxel_size_m,
+                self.crop_margin_m,
+                n,
+                MAX_FIELD_VOXELS * 4 >> 20
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// `esdf.json`: the grid beside the raw values in `esdf.f32`.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct EsdfHeader {

@@ -60,6 +60,18 @@ impl Default for IkSettings {
 }
 
 impl IkSettings {
+    pub(crate) fn bounds(&self) -> Vec<super::Bound> {
+        use super::Bound;
+        vec![
+            Bound::new("seeds", self.seeds, 1.0, 100_000.0),
+            Bound::new("clusters", self.clusters, 1.0, 1024.0),
+            Bound::new("max_iterations", self.max_iterations, 1.0, 10_000.0),
+            Bound::new("position_tolerance_m", self.position_tolerance_m, 1e-5, 0.1),
+            Bound::new("rotation_tolerance_rad", self.rotation_tolerance_rad, 1e-4, 1.0),
+            Bound::new("collision_margin_m", self.collision_margin_m, 0.0, 0.2),
+        ]
+    }
+
     /// The solver's settings, with the seeds split evenly over `grasps` grasps.
     pub(crate) fn config(&self, grasps: usize) -> IkConfig {
         IkConfig {

@@ -47,3 +47,30 @@ pub(crate) fn write_files(out: &OutputDir, files: &Files) -> Result<(), StageErr
 pub(crate) fn pretty<T: serde::Serialize>(record: &T) -> Result<Vec<u8>, StageError> {
     serde_json::to_string_pretty(record).map(String::into_bytes).map_err(failed)
 }
+
+/// A setting's allowed range, inclusive: the pipeline refuses a value outside it (or one that is
+/// not finite) before any work, and the README's settings table states it. The ranges keep
+/// every stage's work and memory bounded on any input.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct Bound {
+    /// The key in its table, e.g. `voxel_size_m`.
+    pub(crate) key: &'static str,
+    pub(crate) value: f64,
+    pub(crate) min: f64,
+    pub(crate) max: f64,
+}
+
+impl Bound {
+    pub(crate) fn new(key: &'static str, value: impl Into<f64>, min: f64, max: f64) -> Bound {
+        Bound { key, value: value.into(), min, max }
+    }
+
+    /// What is wrong with the value, if anything.
+    pub(crate) fn check(&self) -> Result<(), String> {
+        if self.value.is_finite() && (self.min..=self.max).contains(&self.value) {
+            Ok(())
+        } else {
+            Err(format!("{}: expected {} to {}, found {}", self.key, self.min, self.max, self.value))
+        }
+    }
+}

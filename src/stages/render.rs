@@ -77,6 +77,34 @@ impl Default for RenderSettings {
 }
 
 impl RenderSettings {
+    pub(crate) fn bounds(&self) -> Vec<super::Bound> {
+        use super::Bound;
+        vec![
+            Bound::new("width", self.width, 1.0, 4096.0),
+            Bound::new("height", self.height, 1.0, 4096.0),
+            Bound::new("points", self.points, 1.0, 1_000_000.0),
+            Bound::new("stride", self.stride, 1.0, 100_000.0),
+        ]
+    }
+
+    /// The ranges of camera `c`'s keys (those it gives).
+    pub(crate) fn camera_bounds(c: &Camera) -> Vec<super::Bound> {
+        use super::Bound;
+        let mut b = vec![Bound::new("fov_y_rad", c.fov_y_rad, 0.01, 3.1)];
+        for (k, v) in [("width", c.width), ("height", c.height)] {
+            b.extend(v.map(|v| Bound::new(k, v, 1.0, 4096.0)));
+        }
+        for (k, v) in [("fx", c.fx), ("fy", c.fy)] {
+            b.extend(v.map(|v| Bound::new(k, v, 0.01, 1e6)));
+        }
+        for (k, v) in [("cx", c.cx), ("cy", c.cy)] {
+            b.extend(v.map(|v| Bound::new(k, v, -1e6, 1e6)));
+        }
+        b.extend(c.xyz.iter().map(|v| Bound::new("xyz", *v, -100.0, 100.0)));
+        b.extend(c.rpy.iter().map(|v| Bound::new("rpy", *v, -7.0, 7.0)));
+        b
+    }
+
     /// What each trajectory is rendered as.
     pub(crate) fn shots(&self) -> Shots<'_> {
         Shots {

@@ -54,6 +54,19 @@ impl Default for SpheresSettings {
 }
 
 impl SpheresSettings {
+    /// Allowed ranges (a fit tolerance under 5 mm needs link fields finer than their voxel
+    /// budget; one over 10 cm is no collision model).
+    pub(crate) fn bounds(&self) -> Vec<super::Bound> {
+        use super::Bound;
+        vec![
+            Bound::new("voxel_size_m", self.voxel_size_m, 0.002, 0.1),
+            Bound::new("shrink_m", self.shrink_m, 0.0, 0.05),
+            Bound::new("tolerance_m", self.tolerance_m, 0.005, 0.1),
+            Bound::new("max_per_link", self.max_per_link, 1.0, 1024.0),
+            Bound::new("self_collision_samples", self.self_collision_samples, 1.0, 100_000.0),
+        ]
+    }
+
     /// How each link is fitted.
     pub fn fit(&self) -> Fit {
         Fit {

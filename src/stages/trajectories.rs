@@ -53,6 +53,9 @@ pub(crate) enum Backend {
     Gpu,
 }
 
+/// Most waypoints one task optimises at once (steps x seeds per pair x pairs).
+pub(crate) const MAX_TASK_WAYPOINTS: u64 = 1 << 20;
+
 /// `[trajopt]`: trajectory optimisation and post-processing.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -98,6 +101,32 @@ impl Default for TrajoptSettings {
 }
 
 impl TrajoptSettings {
+    pub(crate) fn bounds(&self) -> Vec<super::Bound> {
+        use super::Bound;
+        vec![
+            Bound::new("steps", self.steps, 3.0, 512.0),
+            Bound::new("seeds_per_pair", self.seeds_per_pair, 1.0, 64.0),
+            Bound::new("max_pairs", self.max_pairs, 1.0, 4096.0),
+            Bound::new("iterations", self.iterations, 1.0, 10_000.0),
+            Bound::new("dt_s", self.dt_s, 0.001, 1.0),
+            Bound::new("collision_margin_m", self.collision_margin_m, 0.0, 0.2),
+            Bound::new("max_tip_translation_m", self.max_tip_translation_m, 1e-4, 0.5),
+            Bound::new("max_tip_rotation_rad", self.max_tip_rotation_rad, 1e-4, 1.0),
+        ]
+    }
+
+    /// Whether one task's optimisation batch (every waypoint of every seed of every pair) fits
+    /// [`MAX_TASK_WAYPOINTS`].
+    pub(crate) fn budget(&self) -> Result<(), String> {
+        let n = self.steps as u64 * self.seeds_per_pair as u64 * self.max_pairs as u64;
+        if n > MAX_TASK_WAYPOINTS {
+            return Err(format!(
+                "steps x seeds_per_pair x max_pairs = {n} waypoints per task, over the budget of {MAX_TASK_WAYPOINTS}"
+            ));
+        }
+        Ok(())
+    }
+
     /// The optimiser's settings.
     pub(crate) fn config(&self) -> TrajConfig {
         TrajConfig {
