@@ -19,7 +19,7 @@ const MAY_IMPORT: &[(&str, &[&str])] = &[
     ("planning", &["base", "model", "geometry"]),
     ("outputs", &["base", "model", "world", "geometry", "planning"]),
     ("stages", &["base", "engine", "model", "world", "geometry", "planning", "outputs"]),
-    ("pipeline", &["engine", "world", "stages"]),
+    ("pipeline", &["engine", "model", "world", "stages"]),
     ("plan", &["engine", "pipeline", "stages"]),
     ("cli", &["base", "engine", "model", "world", "geometry", "planning", "outputs", "stages", "pipeline", "plan"]),
 ];

@@ -105,14 +105,14 @@ fn dag_status_and_explain_describe_the_graph() {
 
 #[test]
 fn failures_name_their_cause_exit_1_and_keep_what_was_built() {
-    // The fixture's robot description and scenes are stand-ins the real stages refuse; its
-    // objects are real enough to scale.
+    // The fixture's assets pass the preflight, but its handles have no geometry and its scenes
+    // place nothing: the real stages fail at run time, each naming its cause.
     let p = Project::new();
     let o = automoma(&p, &["run", "pipelines/p.toml", "--quiet", "--report", "report.json", "--jobs", "2"]);
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     let e = stderr(&o);
-    assert!(e.contains("failed: spheres/robot/bot:") && e.contains("bot.toml"), "{e}");
-    assert!(e.contains("failed: esdf/k1/") && e.contains("k1.toml") && e.contains("missing field `format`"), "{e}");
+    assert!(e.contains("failed: akr/bot/door/handle:") && e.contains("link `handle` has no geometry to grasp"), "{e}");
+    assert!(e.contains("failed: esdf/k1/") && e.contains("scene `k1` places no object `door`"), "{e}");
     let r: serde_json::Value = serde_json::from_slice(&std::fs::read(p.root().join("report.json")).unwrap()).unwrap();
     let arts = r["artefacts"].as_array().unwrap();
     assert!(!arts.is_empty());
@@ -120,16 +120,17 @@ fn failures_name_their_cause_exit_1_and_keep_what_was_built() {
         for f in ["stage", "id", "key", "status", "seconds"] {
             assert!(a.get(f).is_some(), "{a}");
         }
-        // The objects scale; everything else fails, by its own error or its input's.
-        let expected = if a["stage"] == "scale_object" { "built" } else { "failed" };
-        assert_eq!(a["status"], expected, "{a}");
+        // The objects scale and the robot's spheres fit; everything else fails, by its own
+        // error or its input's.
+        let built = a["stage"] == "scale_object" || a["id"] == "spheres/robot/bot";
+        assert_eq!(a["status"], if built { "built" } else { "failed" }, "{a}");
     }
-    assert_eq!(r["summary"]["built"], 2);
-    assert_eq!(r["summary"]["failed"].as_u64().unwrap() as usize, arts.len() - 2);
+    assert_eq!(r["summary"]["built"], 3);
+    assert_eq!(r["summary"]["failed"].as_u64().unwrap() as usize, arts.len() - 3);
     // The built artefacts are kept: a second run finds them cached.
     automoma(&p, &["run", "pipelines/p.toml", "--quiet", "--report", "report2.json"]);
     let r2: serde_json::Value = serde_json::from_slice(&std::fs::read(p.root().join("report2.json")).unwrap()).unwrap();
-    assert_eq!(r2["summary"]["cached"], 2);
+    assert_eq!(r2["summary"]["cached"], 3);
     assert_eq!(r2["summary"]["built"], 0);
 }
 

@@ -38,6 +38,10 @@ pub enum KinematicsError {
     TwoParents { file: PathBuf, link: String, first: String, second: String },
     #[error("{}: {element}: {field} must be finite, found {value}", file.display())]
     NotFinite { file: PathBuf, element: String, field: &'static str, value: f64 },
+    #[error("{}: {element}: {field} = {value}: expected {expected}", file.display())]
+    OutOfBounds { file: PathBuf, element: String, field: &'static str, value: f64, expected: &'static str },
+    #[error("{}: {found} {what}; at most {max} are supported", file.display())]
+    TooMany { file: PathBuf, what: &'static str, found: usize, max: usize },
     #[error("{}: joint `{joint}` has a zero axis", file.display())]
     ZeroAxis { file: PathBuf, joint: String },
     #[error("{}: link `{link}` uses mesh `{mesh}`, which was not found at {}", file.display(), resolved.display())]

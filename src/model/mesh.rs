@@ -24,6 +24,58 @@ pub enum MeshError {
     Format { path: PathBuf },
     #[error("{}: mesh has no triangles", path.display())]
     Empty { path: PathBuf },
+    #[error("{}: {message}", path.display())]
+    Malformed { path: PathBuf, message: String },
+}
+
+/// The most triangles a mesh file may hold (a scanned kitchen has a few million).
+pub(crate) const MAX_TRIANGLES: u64 = 20_000_000;
+
+/// A binary STL states its triangle count in its header: the file must hold exactly that many
+/// 50-byte records (one that does not, and does not start as ASCII STL, is refused before a
+/// loader trusts the count), and the count must be within [`MAX_TRIANGLES`].
+fn check_stl_size(path: &Path) -> Result<(), MeshError> {
+    use std::io::Read;
+    let load = |e| MeshError::Load { path: path.to_path_buf(), source: e };
+    let mut f = std::fs::File::open(path).map_err(load)?;
+    let len = f.metadata().map_err(load)?.len();
+    let mut head = [0u8; 84];
+    let n = f.by_ref().take(84).read(&mut head).map_err(load)?;
+    let ascii = head[..n.min(5)].eq_ignore_ascii_case(b"solid");
+    if n < 84 {
+        return if ascii {
+            Ok(())
+        } else {
+            Err(MeshError::Malformed {
+                path: path.to_path_buf(),
+                message: format!("{len} bytes is too short for an STL file"),
+            })
+        };
+    }
+    let count = u64::from(u32::from_le_bytes([head[80], head[81], head[82], head[83]]));
+    let expected = 84 + 50 * count;
+    if expected == len {
+        if count > MAX_TRIANGLES {
+            return Err(MeshError::Malformed {
+                path: path.to_path_buf(),
+                message: format!("{count} triangles; at most {MAX_TRIANGLES} are supported"),
+            });
+        }
+        return Ok(());
+    }
+    if ascii {
+        if len > MAX_TRIANGLES * 50 {
+            return Err(MeshError::Malformed {
+                path: path.to_path_buf(),
+                message: format!("an ASCII STL of {len} bytes; at most {} bytes are supported", MAX_TRIANGLES * 50),
+            });
+        }
+        return Ok(());
+    }
+    Err(MeshError::Malformed {
+        path: path.to_path_buf(),
+        message: format!("binary STL header claims {count} triangles ({expected} bytes), the file has {len} bytes"),
+    })
 }
 
 /// Diffuse colour, RGBA in [0, 1].
@@ -48,6 +100,9 @@ impl TriMesh {
     /// Loads a mesh file, scaling each axis by `scale`.
     pub fn load(path: &Path, scale: Vector3<f64>) -> Result<TriMesh, MeshError> {
         let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+        if ext.as_deref() == Some("stl") {
+            check_stl_size(path)?;
+        }
         let loader = mesh_loader::Loader::default();
         let scene = match ext.as_deref() {
             Some("stl") => loader.load_stl(path),
@@ -373,6 +428,26 @@ mod tests {
             TriMesh::load(&shared("objects/sektion_cabinet/meshes/door_right.obj"), Vector3::repeat(1.0)).unwrap();
         assert!(door.materials.iter().any(|c| *c != DEFAULT_RGBA), "the MTL colour is read");
         assert!(matches!(TriMesh::load(Path::new("/x.ply"), Vector3::repeat(1.0)), Err(MeshError::Format { .. })));
+    }
+
+    #[test]
+    fn a_binary_stl_must_hold_the_triangles_its_header_claims() {
+        let dir = std::env::temp_dir().join(format!("automoma-stl-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let one = TriMesh::cuboid(Vector3::repeat(0.1), DEFAULT_RGBA).to_stl();
+        let ok = dir.join("ok.stl");
+        std::fs::write(&ok, &one).unwrap();
+        assert_eq!(TriMesh::load(&ok, Vector3::repeat(1.0)).unwrap().triangles.len(), 12);
+        let mut lying = one.clone();
+        lying[80..84].copy_from_slice(&u32::MAX.to_le_bytes());
+        let bad = dir.join("lying.stl");
+        std::fs::write(&bad, &lying).unwrap();
+        let e = TriMesh::load(&bad, Vector3::repeat(1.0)).unwrap_err().to_string();
+        assert!(e.contains("header claims 4294967295 triangles") && e.contains("lying.stl"), "{e}");
+        let text = dir.join("text.stl");
+        std::fs::write(&text, b"not a mesh at all").unwrap();
+        assert!(TriMesh::load(&text, Vector3::repeat(1.0)).is_err());
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -9,6 +9,90 @@ use nalgebra::{Isometry3, Unit, Vector3};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
+/// The most links (and so joints) a URDF may have: the largest real robots have a few hundred.
+pub(crate) const MAX_LINKS: usize = 1024;
+
+/// The checks of values read from URDF `file`, each error naming the file and the element.
+struct Checks<'a> {
+    file: &'a Path,
+}
+
+impl Checks<'_> {
+    fn finite(&self, element: &str, field: &'static str, vals: &[f64]) -> Result<(), KinematicsError> {
+        match vals.iter().find(|v| !v.is_finite()) {
+            Some(&value) => Err(KinematicsError::NotFinite {
+                file: self.file.to_path_buf(),
+                element: element.to_string(),
+                field,
+                value,
+            }),
+            None => Ok(()),
+        }
+    }
+
+    fn positive(&self, element: &str, field: &'static str, vals: &[f64]) -> Result<(), KinematicsError> {
+        self.finite(element, field, vals)?;
+        match vals.iter().find(|v| **v <= 0.0) {
+            Some(&value) => Err(KinematicsError::OutOfBounds {
+                file: self.file.to_path_buf(),
+                element: element.to_string(),
+                field,
+                value,
+                expected: "a size > 0 m",
+            }),
+            None => Ok(()),
+        }
+    }
+
+    /// The shape of geometry `g` of `link` (`element` names it in errors); mesh paths resolve
+    /// against `dir` and must exist.
+    fn shape(&self, dir: &Path, link: &str, element: String, g: &urdf_rs::Geometry) -> Result<Shape, KinematicsError> {
+        Ok(match g {
+            urdf_rs::Geometry::Box { size } => {
+                self.positive(&element, "size", &size.0)?;
+                Shape::Box { size: Vector3::from(size.0) }
+            }
+            urdf_rs::Geometry::Cylinder { radius, length } => {
+                self.positive(&element, "radius/length", &[*radius, *length])?;
+                Shape::Cylinder { radius: *radius, length: *length }
+            }
+            urdf_rs::Geometry::Capsule { radius, length } => {
+                self.finite(&element, "length", &[*length])?;
+                self.positive(&element, "radius", &[*radius])?;
+                Shape::Capsule { radius: *radius, length: *length }
+            }
+            urdf_rs::Geometry::Sphere { radius } => {
+                self.positive(&element, "radius", &[*radius])?;
+                Shape::Sphere { radius: *radius }
+            }
+            urdf_rs::Geometry::Mesh { filename, scale } => {
+                let raw = filename.strip_prefix("file://").unwrap_or(filename);
+                let resolved = dir.join(raw);
+                if raw.starts_with("package://") || !resolved.is_file() {
+                    return Err(KinematicsError::MissingMesh {
+                        file: self.file.to_path_buf(),
+                        link: link.to_string(),
+                        mesh: filename.clone(),
+                        resolved,
+                    });
+                }
+                let s = scale.as_ref().map(|s| s.0).unwrap_or([1.0; 3]);
+                self.finite(&element, "scale", &s)?;
+                if let Some(&value) = s.iter().find(|v| **v == 0.0 || v.abs() > 1e3) {
+                    return Err(KinematicsError::OutOfBounds {
+                        file: self.file.to_path_buf(),
+                        element,
+                        field: "scale",
+                        value,
+                        expected: "a non-zero factor within [-1000, 1000]",
+                    });
+                }
+                Shape::Mesh { path: resolved, scale: Vector3::from(s) }
+            }
+        })
+    }
+}
+
 impl Model {
     /// Loads a URDF file; mesh paths resolve relative to its folder.
     pub fn from_urdf_file(file: &Path) -> Result<Model, KinematicsError> {
@@ -25,14 +109,16 @@ impl Model {
             .map_err(|e| KinematicsError::Parse { file: file.to_path_buf(), message: e.to_string() })?;
         let dir = file.parent().unwrap_or(Path::new("."));
         let f = || file.to_path_buf();
-        let finite = |element: &str, field: &'static str, vals: &[f64]| -> Result<(), KinematicsError> {
-            match vals.iter().find(|v| !v.is_finite()) {
-                Some(&value) => {
-                    Err(KinematicsError::NotFinite { file: f(), element: element.to_string(), field, value })
-                }
-                None => Ok(()),
-            }
-        };
+        let check = Checks { file };
+        let finite = |e: &str, field, vals: &[f64]| check.finite(e, field, vals);
+        if robot.links.len() > MAX_LINKS {
+            return Err(KinematicsError::TooMany {
+                file: f(),
+                what: "links",
+                found: robot.links.len(),
+                max: MAX_LINKS,
+            });
+        }
         let mut link_index = HashMap::new();
         let mut links = Vec::with_capacity(robot.links.len());
         for (i, l) in robot.links.iter().enumerate() {
@@ -44,39 +130,7 @@ impl Model {
              -> Result<Geometry, KinematicsError> {
                 let element = format!("link `{}` {what}", l.name);
                 finite(&element, "origin", &[origin.xyz.0, origin.rpy.0].concat())?;
-                let shape = match g {
-                    urdf_rs::Geometry::Box { size } => {
-                        finite(&element, "size", &size.0)?;
-                        Shape::Box { size: Vector3::from(size.0) }
-                    }
-                    urdf_rs::Geometry::Cylinder { radius, length } => {
-                        finite(&element, "radius/length", &[*radius, *length])?;
-                        Shape::Cylinder { radius: *radius, length: *length }
-                    }
-                    urdf_rs::Geometry::Capsule { radius, length } => {
-                        finite(&element, "radius/length", &[*radius, *length])?;
-                        Shape::Capsule { radius: *radius, length: *length }
-                    }
-                    urdf_rs::Geometry::Sphere { radius } => {
-                        finite(&element, "radius", &[*radius])?;
-                        Shape::Sphere { radius: *radius }
-                    }
-                    urdf_rs::Geometry::Mesh { filename, scale } => {
-                        let raw = filename.strip_prefix("file://").unwrap_or(filename);
-                        let resolved = dir.join(raw);
-                        if raw.starts_with("package://") || !resolved.is_file() {
-                            return Err(KinematicsError::MissingMesh {
-                                file: f(),
-                                link: l.name.clone(),
-                                mesh: filename.clone(),
-                                resolved,
-                            });
-                        }
-                        let s = scale.as_ref().map(|s| s.0).unwrap_or([1.0; 3]);
-                        finite(&element, "scale", &s)?;
-                        Shape::Mesh { path: resolved, scale: Vector3::from(s) }
-                    }
-                };
+                let shape = check.shape(dir, &l.name, element, g)?;
                 Ok(Geometry { origin: pose_from_xyz_rpy(origin.xyz.0, origin.rpy.0), shape, rgba })
             };
             let mut visuals = Vec::new();
@@ -119,6 +173,26 @@ impl Model {
             finite(&element, "origin", &[j.origin.xyz.0, j.origin.rpy.0].concat())?;
             finite(&element, "axis", &j.axis.xyz.0)?;
             finite(&element, "limit", &[j.limit.lower, j.limit.upper, j.limit.velocity])?;
+            if kind == JointKind::Revolute || kind == JointKind::Prismatic {
+                if j.limit.lower > j.limit.upper {
+                    return Err(KinematicsError::OutOfBounds {
+                        file: f(),
+                        element,
+                        field: "limit lower",
+                        value: j.limit.lower,
+                        expected: "lower <= upper",
+                    });
+                }
+                if j.limit.velocity < 0.0 {
+                    return Err(KinematicsError::OutOfBounds {
+                        file: f(),
+                        element,
+                        field: "limit velocity",
+                        value: j.limit.velocity,
+                        expected: "a speed >= 0",
+                    });
+                }
+            }
             let axis = Vector3::from(j.axis.xyz.0);
             let axis = if kind.is_movable() {
                 Unit::try_new(axis, 1e-12)
@@ -310,6 +384,25 @@ mod tests {
         assert!(err(looped).contains("link `b` has two parent joints"), "{}", err(looped));
         let bogus = r#"<link name="a"/><link name="b"/><joint name="j" type="bogus"><parent link="a"/><child link="b"/></joint>"#;
         assert!(err(bogus).contains("bad.urdf"), "{}", err(bogus));
+        let crossed = r#"<link name="a"/><link name="b"/><joint name="j" type="revolute"><parent link="a"/><child link="b"/><axis xyz="0 0 1"/><limit lower="1.6" upper="0" effort="1" velocity="1"/></joint>"#;
+        assert!(err(crossed).contains("joint `j`: limit lower = 1.6: expected lower <= upper"), "{}", err(crossed));
+        let negative =
+            r#"<link name="a"><collision><geometry><box size="0.1 -0.2 0.1"/></geometry></collision></link>"#;
+        assert!(err(negative).contains("link `a` collision: size = -0.2: expected a size > 0 m"), "{}", err(negative));
+        let chain: String = (0..=MAX_LINKS)
+            .map(|i| {
+                let j = if i == 0 {
+                    String::new()
+                } else {
+                    format!(
+                        r#"<joint name="j{i}" type="fixed"><parent link="l{}"/><child link="l{i}"/></joint>"#,
+                        i - 1
+                    )
+                };
+                format!(r#"<link name="l{i}"/>{j}"#)
+            })
+            .collect();
+        assert!(err(&chain).contains("1025 links; at most 1024"), "{}", err(&chain));
     }
 
     #[test]

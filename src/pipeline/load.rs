@@ -12,11 +12,20 @@ use std::path::Path;
 type Families<T> = (BTreeMap<String, T>, BTreeMap<String, Vec<String>>);
 
 impl Spec {
-    /// Loads and checks a pipeline file.
+    /// Loads and checks a pipeline file (its asset files are checked by [`Spec::check_assets`]).
     pub fn load(file: &Path) -> Result<Spec, PipelineError> {
         let text =
             std::fs::read_to_string(file).map_err(|e| PipelineError::Read { file: file.to_path_buf(), source: e })?;
         Spec::parse(file, &text)
+    }
+
+    /// Reads and checks the asset files the pipeline names, and its tasks against them
+    /// (`super::assets`). Call it once the paths those files reference are confined (the plan
+    /// does): it reads them.
+    pub fn check_assets(&self) -> Result<(), PipelineError> {
+        let text = std::fs::read_to_string(&self.file)
+            .map_err(|e| PipelineError::Read { file: self.file.clone(), source: e })?;
+        super::assets::check(self, &text)
     }
 
     /// Checks pipeline `text` as if read from `file` (which locates relative paths).

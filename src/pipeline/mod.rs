@@ -13,9 +13,13 @@
 //!   clone in another folder reuses nothing it should not and rebuilds nothing it need not.
 //! - Units are SI: metres, radians, seconds. Setting names carry their unit (`voxel_size_m`).
 //! - Loading reads only the pipeline file and the file system's metadata; it runs no stage.
+//!   [`Spec::check_assets`] then reads the asset files it names (`assets`: robots, object
+//!   URDFs, scenes, grasp files) and checks the tasks against them; the plan calls it once every
+//!   path those files reference is confined.
 //!
 //! Code map: [`schema`] is the file as written (serde types), `load` checks the file into a
-//! [`Spec`] (names, paths, settings), `tasks` expands the task matrices and sequences, `ctx`
+//! [`Spec`] (names, paths, settings), `assets` checks the asset files and the tasks' joints,
+//! handles and states against them, `tasks` expands the task matrices and sequences, `ctx`
 //! places errors (file, line, column, snippet), `paths` labels and confines paths.
 
 use crate::stages::dataset::DatasetSettings;
@@ -30,6 +34,7 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
+mod assets;
 mod ctx;
 mod load;
 mod paths;
@@ -271,6 +276,7 @@ pub struct Spec {
 /// A joint state as it appears in ids: shortest round-trip form, always with a decimal point
 /// (`1.0`, `0.35`).
 pub(crate) fn fmt_state(x: f64) -> String {
-    let s = format!("{x}");
+    // Beyond 1e16 the shortest form has more digits than meaning (no joint reaches so far).
+    let s = if x.abs() >= 1e16 { format!("{x:e}") } else { format!("{x}") };
     if s.contains('.') || s.contains('e') { s } else { format!("{s}.0") }
 }

@@ -25,7 +25,10 @@
 //!   name is how a scene file says where it stands.
 //! - Source files are found by scanning what a source references (URDF `filename=` attributes,
 //!   string values of TOML files that name existing files), so editing a mesh rebuilds what
-//!   uses it. Referenced files that do not exist are left to the stage to report.
+//!   uses it. A strict reference (a URDF mesh, a TOML `file`, `urdf`, `mesh`, `grasps` or
+//!   `description`) must exist and stay inside the project or the shared assets root.
+//! - Once the graph is built, the spec's asset files are read and checked
+//!   (`Spec::check_assets`): bad assets are input errors before any stage runs.
 
 use crate::engine::graph::{Graph, GraphBuilder, GraphError, InputRef, Origin};
 use crate::engine::key::Params;
@@ -48,6 +51,9 @@ pub enum PlanError {
     Graph { file: PathBuf, source: GraphError },
     #[error("{}: {message}", file.display())]
     Source { file: PathBuf, message: String },
+    /// An asset file, or a task checked against one (`Spec::check_assets`).
+    #[error(transparent)]
+    Assets(#[from] crate::pipeline::PipelineError),
 }
 
 /// Expands a spec into its graph.
@@ -64,7 +70,10 @@ pub fn expand(spec: &Spec) -> Result<Graph, PlanError> {
     let mut ex =
         Expander { spec, b: GraphBuilder::new(), scanned: HashMap::new(), licence_memo: HashMap::new(), values };
     ex.all()?;
-    ex.b.build().map_err(|source| PlanError::Graph { file: spec.file.clone(), source })
+    let graph = ex.b.build().map_err(|source| PlanError::Graph { file: spec.file.clone(), source })?;
+    // The sources are confined now (`sources`); the asset files they are may be read.
+    spec.check_assets()?;
+    Ok(graph)
 }
 
 struct Expander<'a> {

@@ -103,6 +103,13 @@ pub struct Project {
     pub dir: tempfile::TempDir,
 }
 
+/// A revolute joint `name` from `parent` to `child`, 0 to 2 rad about z.
+fn hinge(name: &str, parent: &str, child: &str) -> String {
+    format!(
+        "<joint name=\"{name}\" type=\"revolute\"><parent link=\"{parent}\"/><child link=\"{child}\"/><axis xyz=\"0 0 1\"/><limit lower=\"0\" upper=\"2\" effort=\"1\" velocity=\"1\"/></joint>"
+    )
+}
+
 impl Project {
     pub fn new() -> Project {
         let dir = tempfile::tempdir().unwrap();
@@ -110,18 +117,38 @@ impl Project {
         for d in ["pipelines", "assets/meshes"] {
             std::fs::create_dir_all(p.join(d)).unwrap();
         }
-        std::fs::write(p.join("assets/bot.toml"), "urdf = \"bot.urdf\"\n").unwrap();
-        std::fs::write(p.join("assets/bot.urdf"), "<robot name=\"bot\"><link name=\"base\"><visual><geometry><mesh filename=\"meshes/base.stl\"/></geometry></visual></link></robot>\n").unwrap();
+        // Small real files: every asset passes the pipeline's preflight (a robot with one joint,
+        // objects with a `hinge` joint and a `handle` link, scenes that place nothing), and the
+        // robot's mesh is an empty STL the real `spheres` stage refuses.
+        std::fs::write(
+            p.join("assets/bot.toml"),
+            "format = 1\nname = \"bot\"\nurdf = \"bot.urdf\"\n\n[planning]\njoints = [\"arm\"]\ntcp_link = \"tip\"\nbase_velocity = [0.5, 0.5, 0.5]\nbase_acceleration = [1.0, 1.0, 1.0]\n",
+        )
+        .unwrap();
+        std::fs::write(
+            p.join("assets/bot.urdf"),
+            format!("<robot name=\"bot\"><link name=\"base\"><visual><geometry><mesh filename=\"meshes/base.stl\"/></geometry></visual></link><link name=\"tip\"/>{}</robot>\n", hinge("arm", "base", "tip")),
+        )
+        .unwrap();
         std::fs::write(p.join("assets/meshes/base.stl"), "solid base\nendsolid base\n").unwrap();
         std::fs::write(
             p.join("assets/door.urdf"),
-            "<robot name=\"door\">\n<!-- a door -->\n<link name=\"handle\"/>\n</robot>\n",
+            format!(
+                "<robot name=\"door\">\n<!-- a door -->\n<link name=\"frame\"/>\n<link name=\"handle\"/>\n{}\n</robot>\n",
+                hinge("hinge", "frame", "handle")
+            ),
         )
         .unwrap();
-        std::fs::write(p.join("assets/drawer.urdf"), "<robot name=\"drawer\"><link name=\"handle\"/></robot>\n")
-            .unwrap();
-        std::fs::write(p.join("assets/k1.toml"), "floor = 1\n").unwrap();
-        std::fs::write(p.join("assets/k2.toml"), "floor = 2\n").unwrap();
+        std::fs::write(
+            p.join("assets/drawer.urdf"),
+            format!(
+                "<robot name=\"drawer\"><link name=\"frame\"/><link name=\"handle\"/>{}</robot>\n",
+                hinge("hinge", "frame", "handle")
+            ),
+        )
+        .unwrap();
+        std::fs::write(p.join("assets/k1.toml"), "format = 1\nname = \"k1\"\n").unwrap();
+        std::fs::write(p.join("assets/k2.toml"), "format = 1\nname = \"k2\"\n").unwrap();
         let proj = Project { dir };
         proj.write_pipeline(PIPELINE);
         proj
