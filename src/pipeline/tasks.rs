@@ -29,6 +29,9 @@ struct CheckedStep {
     place: Place,
 }
 
+/// The most tasks a pipeline may expand to (each is an IK, a trajectory and a render artefact).
+pub(crate) const MAX_TASKS: usize = 100_000;
+
 /// Expands every task matrix of `[[tasks]]` into tasks and sequences.
 pub(super) fn tasks(
     ctx: &Ctx<'_>,
@@ -151,6 +154,12 @@ fn task(
                         return Err(ctx.err(
                             span.clone(),
                             format!("tasks[{ti}]: task `{id}` is already defined by an earlier entry"),
+                        ));
+                    }
+                    if tasks.len() >= MAX_TASKS {
+                        return Err(ctx.err(
+                            span.clone(),
+                            format!("tasks[{ti}]: the task matrices expand to more than {MAX_TASKS} tasks; split the pipeline into several"),
                         ));
                     }
                     tasks.push(Task {

@@ -85,7 +85,7 @@ impl EsdfSettings {
                 self.voxel_size_m,
                 self.crop_margin_m,
                 n,
-                MAX_FIELD_VOXELS * 4 >> 20
+                (MAX_FIELD_VOXELS * 4) >> 20
             ));
         }
         Ok(())
@@ -180,6 +180,15 @@ impl Stage for EsdfStage {
         };
         let Field { solids, bounds: (lo, hi), static_links, goal } = field;
         let margin = Vector3::repeat(settings.crop_margin_m);
+        let extent = (hi - lo) + 2.0 * margin;
+        let voxels = [extent.x, extent.y, extent.z].map(|e| (e / settings.voxel_size_m).ceil().max(1.0)).iter().product::<f64>();
+        if voxels.is_nan() || voxels > MAX_FIELD_VOXELS as f64 {
+            return Err(failed(format!(
+                "the field around this object would hold {voxels:.3e} voxels ({:.2} x {:.2} x {:.2} m at {} m), over the \
+                 budget of {MAX_FIELD_VOXELS}; use a coarser [esdf] voxel_size_m or a smaller crop_margin_m",
+                extent.x, extent.y, extent.z, settings.voxel_size_m
+            )));
+        }
         let grid = Grid::covering(lo - margin, hi + margin, settings.voxel_size_m);
         let esdf = Esdf::build(&solids.iter().collect::<Vec<_>>(), grid);
         let (goal_placement, goal_surface) = match goal {

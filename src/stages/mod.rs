@@ -70,7 +70,51 @@ impl Bound {
         if self.value.is_finite() && (self.min..=self.max).contains(&self.value) {
             Ok(())
         } else {
-            Err(format!("{}: expected {} to {}, found {}", self.key, self.min, self.max, self.value))
+            let v = self.value;
+            let found = if v != 0.0 && !(1e-6..1e9).contains(&v.abs()) { format!("{v:e}") } else { format!("{v}") };
+            Err(format!("{}: expected {} to {}, found {found}", self.key, self.min, self.max))
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The README's settings table states every bound: each numeric key's row gives its default
+    /// (where it has one) and `min to max` as the code checks them.
+    #[test]
+    fn the_readme_states_every_bound() {
+        let readme = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/README.md")).unwrap();
+        let row = |table: &str, key: &str| -> Vec<String> {
+            let head = format!("| {table} | `{key}` |");
+            let line = readme.lines().find(|l| l.starts_with(&head)).unwrap_or_else(|| panic!("no README row {head}"));
+            line.split('|').map(|c| c.trim().to_string()).filter(|c| !c.is_empty()).collect()
+        };
+        let mut camera = crate::outputs::render::rig::Camera::new("c", "base", [0.0; 3], [0.0; 3]);
+        (camera.width, camera.height, camera.fx, camera.fy, camera.cx, camera.cy) =
+            (Some(1), Some(1), Some(1.0), Some(1.0), Some(0.0), Some(0.0));
+        let tables = [
+            ("`[spheres]`", spheres::SpheresSettings::default().bounds(), true),
+            ("`[esdf]`", esdf::EsdfSettings::default().bounds(), true),
+            ("`[ik]`", ik::IkSettings::default().bounds(), true),
+            ("`[trajopt]`", trajectories::TrajoptSettings::default().bounds(), true),
+            ("`[render]`", render::RenderSettings::default().bounds(), true),
+            ("`[[render.cameras]]`", render::RenderSettings::camera_bounds(&camera), false),
+            ("`[dataset]`", dataset::DatasetSettings::default().bounds(), true),
+        ];
+        let mut checked = 0;
+        for (table, bounds, defaults) in tables {
+            for b in bounds {
+                let cells = row(table, b.key);
+                assert_eq!(cells[3], format!("{} to {}", b.min, b.max), "{table} {}", b.key);
+                if defaults {
+                    let written: f64 = cells[2].parse().unwrap_or_else(|_| panic!("{table} {}: {}", b.key, cells[2]));
+                    assert!((written - b.value).abs() < 1e-12, "{table} {}: README {written}, code {}", b.key, b.value);
+                }
+                checked += 1;
+            }
+        }
+        assert!(checked >= 35, "{checked}");
     }
 }

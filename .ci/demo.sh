@@ -1,0 +1,60 @@
+#!/usr/bin/env bash
+# The README's first command as a user runs it, on both of Mesa's software adapters: once on
+# Vulkan (lavapipe) and once on OpenGL (llvmpipe, WGPU_BACKEND=gl, what a machine without a
+# Vulkan driver has); each must exit 0 with renders. Then the render tests on GL, and a kill -9
+# loop during `release` that must leave no temp folder behind the next release.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+renders_built() { # report.json -> number of render artefacts built in that run
+  python3 -c 'import json,sys; r=json.load(open(sys.argv[1])); print(sum(1 for a in r["artefacts"] if a["stage"]=="render" and a["status"]=="built"))' "$1"
+}
+
+check_demo() { # label report.json
+  local frames
+  frames=$(python3 -c 'import glob,pyarrow.parquet as pq; print(sum(pq.read_metadata(f).num_rows for f in glob.glob("out/demo/renders/*/*.parquet")))')
+  echo "$1: $(renders_built "$2") render artefacts built, $frames rendered frames in out/demo/renders"
+  [ "$frames" -gt 0 ] || { echo "$1: the demo wrote no renders" >&2; exit 1; }
+}
+
+echo "== demo on Vulkan (lavapipe)"
+rm -rf out/demo
+cargo run --release --locked -- run pipelines/demo.toml --report "$PWD/target/demo-vulkan.json"
+check_demo vulkan target/demo-vulkan.json
+
+echo "== demo on OpenGL (llvmpipe): the render artefacts are keyed by adapter, so they are drawn again"
+WGPU_BACKEND=gl cargo run --release --locked -- run pipelines/demo.toml --report "$PWD/target/demo-gl.json"
+check_demo gl target/demo-gl.json
+[ "$(renders_built target/demo-gl.json)" -gt 0 ] || { echo "gl: nothing was rendered on GL" >&2; exit 1; }
+
+echo "== render tests on OpenGL"
+WGPU_BACKEND=gl cargo test --locked --test render
+
+echo "== kill -9 during release, 25 times or more"
+bin=target/release/automoma
+rel=target/kill-release/rel
+rm -rf target/kill-release && mkdir -p target/kill-release
+"$bin" --quiet release pipelines/demo.toml --out target/kill-release/clean >/dev/null
+kills=0
+for i in $(seq 1 40); do
+  "$bin" --quiet release pipelines/demo.toml --out "$rel" >/dev/null 2>&1 &
+  pid=$!
+  sleep "0.$(( (i * 37) % 90 + 5 ))"
+  if kill -9 "$pid" 2>/dev/null; then kills=$((kills + 1)); fi
+  wait "$pid" 2>/dev/null || true
+  rm -rf "$rel"   # a finished release is removed so the next one has work to do
+done
+echo "$kills of 40 releases killed"
+[ "$kills" -ge 25 ] || { echo "only $kills releases were killed mid-way" >&2; exit 1; }
+left=$(find target/kill-release -maxdepth 1 -name '.*automoma-tmp*' | wc -l)
+echo "$left release staging folders left by the kills"
+"$bin" --quiet release pipelines/demo.toml --out "$rel"
+"$bin" verify "$rel"
+stray=$(find target/kill-release -maxdepth 1 -name '.*automoma-tmp*' | wc -l)
+tmp=$(find cache/tmp -mindepth 1 -maxdepth 1 2>/dev/null | wc -l)
+echo "after the next release: $stray staging folders, $tmp entries in cache/tmp"
+[ "$stray" -eq 0 ] && [ "$tmp" -eq 0 ] || { echo "temp folders survived the next release" >&2; exit 1; }
+diff <(cd target/kill-release/clean && find . -type f ! -name manifest.json -exec sha256sum {} + | sort -k2) \
+     <(cd "$rel" && find . -type f ! -name manifest.json -exec sha256sum {} + | sort -k2) \
+  || { echo "the release after the kills differs from an uninterrupted one" >&2; exit 1; }
+echo "the release after $kills kills matches an uninterrupted one"
