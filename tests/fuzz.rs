@@ -461,7 +461,11 @@ fn mutate_text(s: &str, m: &Mutation) -> String {
                 return s.to_string();
             }
             let (a, b) = nums[m.at as usize % nums.len()];
-            let v = if m.kind.is_multiple_of(6) { VALUES[m.pick as usize % VALUES.len()].to_string() } else { m.text.clone() };
+            let v = if m.kind.is_multiple_of(6) {
+                VALUES[m.pick as usize % VALUES.len()].to_string()
+            } else {
+                m.text.clone()
+            };
             format!("{}{v}{}", &s[..a], &s[b..])
         }
         2 => lines.iter().enumerate().filter(|(i, _)| *i != line).map(|(_, l)| format!("{l}\n")).collect(),
