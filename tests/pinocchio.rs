@@ -1,6 +1,8 @@
 //! FK and Jacobians of real AKRs against pinocchio, an independent implementation reading the
-//! AKR URDF that automoma writes. `.ci/run` installs pinocchio (`pip install pin`); under CI a
-//! missing pinocchio is a failure, elsewhere the test says it skipped.
+//! AKR URDF that automoma writes. A missing pinocchio (`pip install pin`) fails the test unless
+//! `AUTOMOMA_SKIP=pinocchio` (see `common::external`).
+
+mod common;
 
 use automoma::model::akr::Akr;
 use automoma::model::kinematics::Model;
@@ -12,14 +14,6 @@ use std::process::Command;
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn pinocchio_available() -> bool {
-    let ok = Command::new("python3").args(["-c", "import pinocchio"]).status().map(|s| s.success()).unwrap_or(false);
-    if !ok && std::env::var_os("CI").is_some() {
-        panic!("pinocchio is not installed; .ci/run must `pip install pin`");
-    }
-    ok
 }
 
 fn lcg(seed: &mut u64) -> f64 {
@@ -88,8 +82,7 @@ fn check(robot: &str, object: &str, joint: &str, handle: &str) {
 
 #[test]
 fn akr_fk_and_jacobians_match_pinocchio() {
-    if !pinocchio_available() {
-        eprintln!("skipped: python3 cannot import pinocchio (pip install pin)");
+    if !common::pinocchio_available() {
         return;
     }
     check("summit_franka", "objects/sektion_cabinet/sektion_cabinet.urdf", "door_right_joint", "door_right_nob_link");

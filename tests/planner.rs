@@ -37,12 +37,10 @@ fn run(dir: &Path, cache: &str, jobs: &str) -> serde_json::Value {
         .current_dir(dir)
         .output()
         .unwrap();
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
     let report: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("r.json")).unwrap()).unwrap();
     for a in report["artefacts"].as_array().unwrap() {
-        let s = a["stage"].as_str().unwrap();
-        if s != "render" && s != "dataset" {
-            assert!(a["status"] == "built" || a["status"] == "cached", "{a}\n{}", String::from_utf8_lossy(&o.stderr));
-        }
+        assert!(a["status"] == "built" || a["status"] == "cached", "{a}\n{}", String::from_utf8_lossy(&o.stderr));
     }
     report
 }
@@ -730,7 +728,24 @@ fn door_and_drawer_trajectories_are_valid_and_reproducible() {
                     }
                 }
             }
-            assert!(t["metrics"]["base_effort_m"].as_f64().unwrap() >= 0.0);
+            // The metrics are what the positions say: the base's path length in the plane, the
+            // arm joints' total travel, the duration.
+            let base: f64 =
+                xs.windows(2).map(|w| ((w[1][0] - w[0][0]).powi(2) + (w[1][1] - w[0][1]).powi(2)).sqrt()).sum();
+            let arm: f64 = xs
+                .windows(2)
+                .map(|w| (rec.base..rec.base + rec.arm).map(|d| (w[1][d] - w[0][d]).abs()).sum::<f64>())
+                .sum();
+            let m = &t["metrics"];
+            assert!(
+                (m["base_effort_m"].as_f64().unwrap() - base).abs() <= 1e-9 * (1.0 + base),
+                "{task}: {m} vs {base} m"
+            );
+            assert!(
+                (m["arm_effort_rad"].as_f64().unwrap() - arm).abs() <= 1e-9 * (1.0 + arm),
+                "{task}: {m} vs {arm} rad"
+            );
+            assert!((m["duration_s"].as_f64().unwrap() - (xs.len() - 1) as f64 * dt).abs() < 1e-9, "{task}: {m}");
         }
     }
 

@@ -147,14 +147,6 @@ fn check_sweep(what: &str, g: &automoma::world::procgen::Generated, m: &Model) -
     tests
 }
 
-fn pinocchio_available() -> bool {
-    let ok = Command::new("python3").args(["-c", "import pinocchio"]).status().map(|s| s.success()).unwrap_or(false);
-    if !ok && std::env::var_os("CI").is_some() {
-        panic!("pinocchio is not installed; .ci/run must `pip install pin`");
-    }
-    ok
-}
-
 /// pinocchio's view of a URDF: (nq, total mass, joint lower limits, upper limits).
 fn pinocchio_view(urdf: &Path) -> (usize, f64, Vec<f64>, Vec<f64>) {
     let script = "import sys, json, pinocchio as pin\nm = pin.buildModelFromUrdf(sys.argv[1])\nprint(json.dumps([m.nq, sum(i.mass for i in m.inertias), list(m.lowerPositionLimit), list(m.upperPositionLimit)]))";
@@ -166,7 +158,7 @@ fn pinocchio_view(urdf: &Path) -> (usize, f64, Vec<f64>, Vec<f64>) {
 #[test]
 fn generated_objects_parse_have_inertials_and_swing_clear() {
     let mut checked = 0;
-    let pin = pinocchio_available();
+    let pin = common::pinocchio_available();
     for f in Family::ALL {
         for seed in 0..SEEDS {
             let what = format!("{} seed {seed}", f.name());
@@ -232,7 +224,7 @@ fn same_generator_parameters_and_seed_give_identical_files() {
 
 #[test]
 fn rigid_objects_parse_and_user_meshes_are_checked() {
-    let pin = pinocchio_available();
+    let pin = common::pinocchio_available();
     for f in [RigidFamily::Box, RigidFamily::Can, RigidFamily::Bottle, RigidFamily::Mug, RigidFamily::Bowl] {
         let d = tempfile::tempdir().unwrap();
         let r = Rigid::generate("r", f, &RigidParams::default(), 2).unwrap();

@@ -2,6 +2,8 @@
 //! otherwise): metric depth, point clouds on the faces they saw, segmentation ids where the
 //! geometry is, frames that move their parts, and bit-identical repeats.
 
+mod common;
+
 use automoma::model::mesh::TriMesh;
 use automoma::outputs::render::image::{back_project, farthest_points};
 use automoma::outputs::render::{Geometry, Intrinsics, Part, Renderer};
@@ -27,15 +29,14 @@ fn camera_along_x(at: [f64; 3]) -> Isometry3<f64> {
     )
 }
 
-fn gpu() -> Gpu {
-    let g = Gpu::new(true).expect("a wgpu adapter (CI installs Mesa's software ones)");
-    eprintln!("adapter: {}", g.adapter);
-    g
+/// The adapter, or None when `AUTOMOMA_SKIP` names `gpu` (the test then returns).
+fn gpu() -> Option<Gpu> {
+    common::gpu()
 }
 
 #[test]
 fn a_wall_at_a_known_distance_reads_that_distance_everywhere() {
-    let gpu = gpu();
+    let Some(gpu) = gpu() else { return };
     let intr = Intrinsics::from_fov(320, 240, 70f64.to_radians());
     // Wall face at x = 2.5 m, far larger than the view.
     let geo = Geometry {
@@ -58,7 +59,7 @@ fn a_wall_at_a_known_distance_reads_that_distance_everywhere() {
 
 #[test]
 fn a_box_cloud_lies_on_its_faces_and_ids_match_the_geometry() {
-    let gpu = gpu();
+    let Some(gpu) = gpu() else { return };
     let intr = Intrinsics::from_fov(320, 240, 60f64.to_radians());
     let (centre, half) = ([2.0, 0.3, -0.1], [0.25, 0.25, 0.25]);
     let geo = Geometry {
@@ -101,7 +102,7 @@ fn a_box_cloud_lies_on_its_faces_and_ids_match_the_geometry() {
 
 #[test]
 fn the_same_inputs_render_the_same_bits() {
-    let gpu = gpu();
+    let Some(gpu) = gpu() else { return };
     let intr = Intrinsics { width: 160, height: 120, fx: 150.0, fy: 150.0, cx: 80.0, cy: 60.0 };
     let geo = Geometry {
         frames: 1,

@@ -340,14 +340,56 @@ impl Built {
     }
 }
 
-/// DuckDB, polars, pyarrow, pandas, HF datasets and mcap on a dataset folder. Skipped when those
-/// are not installed, unless `AUTOMOMA_REQUIRE_PYTHON_CHECKS` is set (CI sets it).
+/// Whether the optional external checker `name` (`pinocchio`, `python` for the dataset readers,
+/// `gpu` for a wgpu adapter) can run. A missing one fails the test that needs it, saying what to
+/// install, unless `AUTOMOMA_SKIP` names it (`AUTOMOMA_SKIP=pinocchio,python`, or `all`): a
+/// skip is always asked for, never silent.
+pub fn external(name: &str, available: bool, install: &str) -> bool {
+    if available {
+        return true;
+    }
+    let skip = std::env::var("AUTOMOMA_SKIP").unwrap_or_default();
+    let asked = skip.split(',').map(str::trim).any(|s| s == name || s == "all");
+    assert!(asked, "the {name} checker is missing: {install}; or set AUTOMOMA_SKIP={name} to skip it");
+    eprintln!("skipped the {name} checks (AUTOMOMA_SKIP={skip})");
+    false
+}
+
+/// Whether python3 can import `modules` (a comma-separated list).
+pub fn python_has(modules: &str) -> bool {
+    std::process::Command::new("python3")
+        .args(["-c", &format!("import {modules}")])
+        .status()
+        .map(|s| s.success())
+        .unwrap_or(false)
+}
+
+/// pinocchio, for the kinematics parity checks.
+pub fn pinocchio_available() -> bool {
+    external("pinocchio", python_has("pinocchio"), "python3 -m pip install pin")
+}
+
+/// A wgpu adapter (Mesa's software ones where there is no GPU), with its name and backend
+/// printed; None only when `AUTOMOMA_SKIP` names `gpu`.
+pub fn gpu() -> Option<automoma::planning::gpu::Gpu> {
+    match automoma::planning::gpu::Gpu::new(true) {
+        Ok(g) => {
+            eprintln!("adapter: {} (software: {})", g.adapter, g.software);
+            Some(g)
+        }
+        Err(e) => {
+            external("gpu", false, &format!("{e}"));
+            None
+        }
+    }
+}
+
+/// DuckDB, polars, pyarrow, pandas, HF datasets and mcap on a dataset folder (an external
+/// checker: see [`external`]).
 pub fn python_checks(rel: &Path) {
-    let mods = "import duckdb, polars, pyarrow, pandas, mcap, datasets, google.protobuf, PIL";
-    let have = std::process::Command::new("python3").args(["-c", mods]).status().map(|s| s.success()).unwrap_or(false);
-    if !have {
-        assert!(std::env::var_os("AUTOMOMA_REQUIRE_PYTHON_CHECKS").is_none(), "python3 lacks one of: {mods}");
-        eprintln!("skipped the Python readers: pip install pyarrow duckdb polars mcap datasets protobuf pillow");
+    let mods = "duckdb, polars, pyarrow, pandas, mcap, datasets, google.protobuf, PIL";
+    let install = "python3 -m pip install pyarrow duckdb polars pandas mcap protobuf datasets pillow";
+    if !external("python", python_has(mods), install) {
         return;
     }
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/dataset_check.py");
