@@ -109,7 +109,9 @@ fn gpu_kernel_matches_the_cpu_backend() {
         configs.len()
     );
     assert!(contacts > configs.len() / 4, "the sample exercises the contact terms ({contacts})");
-    assert!(worst_cost < 5e-3, "cost differs by {worst_cost}");
+    // Measured on lavapipe and llvmpipe: cost 1.1e-5, gradient 3.4e-3 (relative, f32 against
+    // f64). The bounds are about three times and one and a half times that.
+    assert!(worst_cost < 3e-5, "cost differs by {worst_cost}");
     assert!(h_off * 20 <= configs.len(), "{h_off} of {} Gauss-Newton matrices differ", configs.len());
     assert!(worst_g < 5e-3, "gradient differs by {worst_g}");
 
@@ -138,23 +140,44 @@ fn gpu_kernel_matches_the_cpu_backend() {
     let valid = |r: &[Planned]| r.iter().filter(|(t, _)| t.is_ok()).count();
     eprintln!("pairs {}: valid on the CPU {}, on the GPU {}", jobs.len(), valid(&cpu), valid(&on_gpu));
     // Where both backends find a pair valid, the paths are compared sample by sample (f32
-    // against f64 iterations of the same optimiser from the same seed).
+    // against f64 iterations of the same optimiser from the same seed). Retiming may give them
+    // different lengths, so each is sampled at 201 points of its own normalised time.
+    let at = |path: &[Vec<f64>], u: f64| -> Vec<f64> {
+        let t = u * (path.len() - 1) as f64;
+        let (k, f) = ((t.floor() as usize).min(path.len() - 2), t - t.floor().min((path.len() - 2) as f64));
+        path[k].iter().zip(&path[k + 1]).map(|(a, b)| a + (b - a) * f).collect()
+    };
     let mut worst_path = 0.0f64;
     let mut compared = 0;
     for ((c, _), (g, _)) in cpu.iter().zip(&on_gpu) {
         if let (Ok(c), Ok(g)) = (c, g) {
-            assert_eq!(c.positions.len(), g.positions.len());
-            for (a, b) in c.positions.iter().zip(&g.positions) {
-                for (x, y) in a.iter().zip(b) {
+            assert_eq!(c.positions[0], g.positions[0], "the same start");
+            assert_eq!(c.positions.last(), g.positions.last(), "the same goal");
+            for i in 0..=200 {
+                let u = i as f64 / 200.0;
+                for (x, y) in at(&c.positions, u).iter().zip(at(&g.positions, u)) {
                     worst_path = worst_path.max((x - y).abs());
                 }
             }
             compared += 1;
         }
     }
-    eprintln!("{compared} pairs valid on both; worst sample difference {worst_path:.3e} (m or rad)");
+    eprintln!(
+        "{compared} pairs valid on both; lengths {:?}; worst sample difference {worst_path:.3e} (m or rad)",
+        cpu.iter()
+            .zip(&on_gpu)
+            .map(|((c, _), (g, _))| (
+                c.as_ref().map(|t| t.positions.len()).ok(),
+                g.as_ref().map(|t| t.positions.len()).ok()
+            ))
+            .collect::<Vec<_>>()
+    );
+    // Measured on lavapipe: 1.4e-2 over two pairs; the bound is about twice that.
+    assert!(compared > 0 && worst_path < 0.03, "{compared} pairs compared, paths differ by {worst_path}");
     assert!(valid(&cpu) > 0 && valid(&on_gpu) > 0, "both backends plan valid trajectories");
-    assert!(valid(&on_gpu) * 2 >= valid(&cpu), "the GPU backend finds at least half as many");
+    // Within a quarter of the CPU's count, at least one either way (f32 may tip a pair).
+    let band = (valid(&cpu) / 4).max(1);
+    assert!(valid(&on_gpu).abs_diff(valid(&cpu)) <= band, "valid: CPU {}, GPU {}", valid(&cpu), valid(&on_gpu));
     let again = plan_pairs_on(&gpu, &jobs, &cfg, 1).unwrap();
     assert_eq!(again, on_gpu, "the GPU backend repeats itself");
     drop(built);

@@ -368,3 +368,144 @@ impl Body {
         Clearance { world: w, pairs: p, outside }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::esdf::Grid;
+    use crate::model::mesh::{DEFAULT_RGBA, TriMesh};
+    use std::sync::Arc;
+
+    /// Four links: 0 the base, 1 an arm link, 2 a gripper link rigid with 1, 3 an object link
+    /// on a joint of its own. Only the link count matters to [`Body`].
+    fn model() -> Model {
+        let text = r#"<robot name="t"><link name="base"/><link name="arm"/><link name="hand"/><link name="door"/>
+            <joint name="a" type="prismatic"><parent link="base"/><child link="arm"/><axis xyz="1 0 0"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+            <joint name="h" type="fixed"><parent link="arm"/><child link="hand"/></joint>
+            <joint name="d" type="revolute"><parent link="base"/><child link="door"/><axis xyz="0 0 1"/><limit lower="0" upper="1" effort="1" velocity="1"/></joint>
+            </robot>"#;
+        Model::from_urdf_str(text, std::path::Path::new("/t.urdf")).unwrap()
+    }
+
+    /// A wall whose face is the plane x = 1 (from x = 1 to 1.2), in a field over [-1, 2] x [-1, 1] x [-0.5, 1.5].
+    fn world() -> World {
+        let mut wall = TriMesh::cuboid(Vector3::new(0.2, 2.0, 2.0), DEFAULT_RGBA);
+        wall.transform(&Isometry3::translation(1.1, 0.0, 0.5));
+        let grid = Grid::covering(Point3::new(-1.0, -1.0, -0.5), Point3::new(2.0, 1.0, 1.5), 0.02);
+        World { field: Arc::new(Esdf::build(&[&wall], grid)) }
+    }
+
+    fn sphere(r: f64) -> Vec<Sphere> {
+        vec![Sphere { centre: Vector3::zeros(), radius: r }]
+    }
+
+    fn body() -> Body {
+        let m = model();
+        Body::new(BodySpec {
+            model: &m,
+            spheres: vec![(1, sphere(0.1)), (2, sphere(0.05)), (3, sphere(0.1))],
+            robot: vec![true, true, true, false],
+            moving: vec![false, false, false, true],
+            carried: vec![false; 4],
+            base_rigid: vec![true, false, false, false],
+            gripper: vec![false, false, true, false],
+            robot_pairs: vec![],
+            ancestors: vec![vec![], vec![0], vec![0], vec![2]],
+        })
+    }
+
+    /// Link poses: the arm at `arm`, the hand at `hand`, the door at `door` (translations).
+    fn posed(b: &Body, arm: [f64; 3], hand: [f64; 3], door: [f64; 3]) -> Posed {
+        let poses: Vec<Isometry3<f64>> =
+            [[0.0; 3], arm, hand, door].iter().map(|t| Isometry3::translation(t[0], t[1], t[2])).collect();
+        let mut p = Posed::default();
+        b.place(&poses, &mut p.centres, &mut p.bounds);
+        p.poses = poses;
+        p
+    }
+
+    fn contacts(b: &Body, p: &Posed, w: &World) -> Vec<Contact> {
+        let mut out = Vec::new();
+        b.contacts(p, w, 10.0, 10.0, |c| out.push(c));
+        out
+    }
+
+    #[test]
+    fn a_sphere_before_a_wall_clears_it_by_the_gap_and_its_gradient_points_away() {
+        let (b, w) = (body(), world());
+        let p = posed(&b, [0.5, 0.0, 0.5], [-0.5, 0.0, 0.5], [-0.5, 0.8, 0.5]);
+        let arm: Vec<Contact> = contacts(&b, &p, &w).into_iter().filter(|c| c.a.0 == 1 && c.b.is_none()).collect();
+        // The field and the floor: 1.0 - 0.5 - 0.1 = 0.4 m to the wall, 0.5 - 0.1 = 0.4 m above the floor.
+        let field = arm.iter().find(|c| c.a.2.x.abs() > 0.5).unwrap();
+        assert!((field.clearance - 0.4).abs() < 0.02, "{}", field.clearance);
+        assert!(
+            field.a.2.x < -0.9 && field.a.2.norm() < 1.1,
+            "the gradient points away from the wall: {:?}",
+            field.a.2
+        );
+        let floor = arm.iter().find(|c| c.a.2 == Vector3::z()).unwrap();
+        assert!((floor.clearance - 0.4).abs() < 1e-12);
+        // Nearer the wall, less clearance; through it, negative.
+        let near = posed(&b, [0.85, 0.0, 0.5], [-0.5, 0.0, 0.5], [-0.5, 0.8, 0.5]);
+        assert!((b.clearance(&near, &w, 1.0).world - 0.05).abs() < 0.02);
+        let inside = posed(&b, [1.05, 0.0, 0.5], [-0.5, 0.0, 0.5], [-0.5, 0.8, 0.5]);
+        assert!(b.clearance(&inside, &w, 1.0).world < -0.1);
+        assert!(!b.clearance(&inside, &w, 1.0).ok(0.0));
+    }
+
+    #[test]
+    fn the_gripper_gets_its_slack_and_the_base_no_floor() {
+        let (b, w) = (body(), world());
+        let p = posed(&b, [0.0, 0.0, 0.5], [0.5, 0.0, 0.5], [-0.5, 0.8, 0.5]);
+        let hand = contacts(&b, &p, &w).into_iter().find(|c| c.a.0 == 2 && c.a.2.x.abs() > 0.5).unwrap();
+        // 1.0 - 0.5 - 0.05 = 0.45 m, plus the gripper's slack.
+        assert!((hand.clearance - (0.45 + GRIPPER_SLACK_M)).abs() < 0.02, "{}", hand.clearance);
+        // The base link has no spheres; a sphere on a base-rigid link would skip the floor.
+        assert!(contacts(&b, &p, &w).iter().all(|c| c.a.0 != 0));
+    }
+
+    #[test]
+    fn robot_and_moving_object_spheres_are_paired_with_opposite_gradients() {
+        let (b, w) = (body(), world());
+        // Arm at x = 0, door 0.3 m along +y: gap 0.3 - 0.1 - 0.1 = 0.1 m.
+        let p = posed(&b, [0.0, 0.0, 0.5], [-0.5, -0.5, 0.5], [0.0, 0.3, 0.5]);
+        let pairs: Vec<Contact> = contacts(&b, &p, &w).into_iter().filter(|c| c.b.is_some()).collect();
+        let arm_door = pairs.iter().find(|c| c.a.0 == 1 && c.b.unwrap().0 == 3).unwrap();
+        assert!((arm_door.clearance - 0.1).abs() < 1e-12);
+        assert!((arm_door.a.2 - Vector3::new(0.0, -1.0, 0.0)).norm() < 1e-12, "a moves away from b");
+        assert!((arm_door.b.unwrap().2 + arm_door.a.2).norm() < 1e-12);
+        assert!((b.clearance(&p, &w, 1.0).pairs - 0.1).abs() < 1e-12, "the smallest gap: {pairs:?}");
+        // Overlap is negative, and fails `ok`.
+        let hit = posed(&b, [0.0, 0.0, 0.5], [-0.5, -0.5, 0.5], [0.0, 0.15, 0.5]);
+        let c = b.clearance(&hit, &w, 1.0);
+        assert!((c.pairs + 0.05).abs() < 1e-12 && !c.ok(0.0));
+    }
+
+    #[test]
+    fn links_rigid_with_each_other_are_not_paired() {
+        let m = model();
+        // The door on the same joints as the hand (a grasped handle): no pair.
+        let b = Body::new(BodySpec {
+            model: &m,
+            spheres: vec![(2, sphere(0.05)), (3, sphere(0.1))],
+            robot: vec![true, true, true, false],
+            moving: vec![false, false, false, true],
+            carried: vec![false; 4],
+            base_rigid: vec![true, false, false, false],
+            gripper: vec![false, false, true, false],
+            robot_pairs: vec![],
+            ancestors: vec![vec![], vec![0], vec![0], vec![0]],
+        });
+        assert_eq!(b.pair_count(), 0);
+        assert_eq!(body().pair_count(), 2, "arm-door and hand-door");
+    }
+
+    #[test]
+    fn a_sphere_outside_the_field_is_flagged() {
+        let (b, w) = (body(), world());
+        let p = posed(&b, [0.0, 0.0, 0.5], [-0.5, 0.0, 0.5], [-0.5, 0.8, 0.5]);
+        assert!(!b.clearance(&p, &w, 1.0).outside);
+        let out = posed(&b, [0.0, 5.0, 0.5], [-0.5, 0.0, 0.5], [-0.5, 0.8, 0.5]);
+        assert!(b.clearance(&out, &w, 1.0).outside);
+    }
+}

@@ -27,6 +27,8 @@ use std::sync::{Mutex, OnceLock};
 
 mod build;
 mod status;
+#[cfg(test)]
+mod tests;
 
 pub use status::{Plan, PlanLine, status};
 
