@@ -30,18 +30,34 @@ fn project(scenes: usize, goals: usize) -> tempfile::TempDir {
     let p = d.path();
     std::fs::create_dir_all(p.join("pipelines")).unwrap();
     std::fs::create_dir_all(p.join("assets")).unwrap();
-    std::fs::write(p.join("assets/bot.toml"), "urdf = \"bot.urdf\"\n").unwrap();
-    std::fs::write(p.join("assets/bot.urdf"), "<robot name=\"bot\"/>\n").unwrap();
+    // Small real files: the pipeline's asset preflight reads them (a robot with one joint,
+    // objects with joint `j` and link `h`, scenes that place nothing).
+    let hinge = |parent: &str, child: &str, name: &str| {
+        format!(
+            "<link name=\"{parent}\"/><link name=\"{child}\"/><joint name=\"{name}\" type=\"revolute\"><parent link=\"{parent}\"/><child link=\"{child}\"/><axis xyz=\"0 0 1\"/><limit lower=\"0\" upper=\"2\" effort=\"1\" velocity=\"1\"/></joint>"
+        )
+    };
+    std::fs::write(
+        p.join("assets/bot.toml"),
+        "format = 1\nname = \"bot\"\nurdf = \"bot.urdf\"\n[planning]\njoints = [\"arm\"]\ntcp_link = \"tip\"\nbase_velocity = [0.5, 0.5, 0.5]\nbase_acceleration = [1.0, 1.0, 1.0]\n",
+    )
+    .unwrap();
+    std::fs::write(p.join("assets/bot.urdf"), format!("<robot name=\"bot\">{}</robot>\n", hinge("base", "tip", "arm")))
+        .unwrap();
     let mut t = String::from(
         "[pipeline]\nname = \"bench\"\nseed = 1\n\n[robots.bot]\ndescription = \"../assets/bot.toml\"\n\n",
     );
     let objects = 5;
     for o in 0..objects {
-        std::fs::write(p.join(format!("assets/obj{o}.urdf")), format!("<robot name=\"o{o}\"/>\n")).unwrap();
+        std::fs::write(
+            p.join(format!("assets/obj{o}.urdf")),
+            format!("<robot name=\"o{o}\">{}</robot>\n", hinge("b", "h", "j")),
+        )
+        .unwrap();
         t += &format!("[objects.obj{o}]\nurdf = \"../assets/obj{o}.urdf\"\n\n");
     }
     for s in 0..scenes {
-        std::fs::write(p.join(format!("assets/k{s}.toml")), format!("floor = {s}\n")).unwrap();
+        std::fs::write(p.join(format!("assets/k{s}.toml")), format!("format = 1\nname = \"k{s}\"\n")).unwrap();
         t += &format!("[scenes.k{s}]\nfile = \"../assets/k{s}.toml\"\n");
     }
     let objs: Vec<String> = (0..objects).map(|o| format!("\"obj{o}\"")).collect();
