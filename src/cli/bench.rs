@@ -305,3 +305,41 @@ pub(super) fn command(
     }
     Ok(ExitCode::SUCCESS)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rates_and_statistics_follow_from_the_counts() {
+        let r = SceneResult::new("k", 2, 40, 30, 12.0, &[1.0, 3.0], &[2.0, 2.0, 2.0, 6.0], (1000, 250, 0.5));
+        assert_eq!((r.valid_per_second, r.valid_per_hour), (2.5, 9000.0));
+        assert_eq!(r.success_ratio, 0.75);
+        assert_eq!(r.base_effort_m, Stat { mean: 2.0, std: 1.0 });
+        assert_eq!(r.arm_effort_rad, Stat { mean: 3.0, std: 3f64.sqrt() });
+        assert_eq!(r.ik_solutions_per_second, 500.0);
+        // Nothing attempted, nothing timed: zeros, not NaN or infinity.
+        let z = SceneResult::new("k", 0, 0, 0, 0.0, &[], &[], (0, 0, 0.0));
+        assert_eq!((z.success_ratio, z.valid_per_hour, z.ik_solutions_per_second), (0.0, 0.0, 0.0));
+        assert_eq!(z.base_effort_m, Stat::default());
+    }
+
+    #[test]
+    fn the_table_has_a_line_per_scene_and_one_overall() {
+        let s = |name: &str| SceneResult::new(name, 1, 4, 3, 2.0, &[0.5], &[1.0], (10, 5, 1.0));
+        let r = BenchReport {
+            pipeline: "b".into(),
+            backend: "cpu".into(),
+            jobs: 2,
+            setup_seconds: 1.5,
+            scenes: vec![s("k-1"), s("k-2")],
+            overall: s("overall"),
+        };
+        let t = table(&r);
+        let lines: Vec<&str> = t.lines().collect();
+        assert!(lines[0].contains("b on 2 thread(s), backend cpu; setup (objects, AKRs, spheres) 1.5 s"));
+        assert_eq!(lines.iter().filter(|l| l.contains("      3/4 ")).count(), 3, "{t}");
+        assert!(lines.last().unwrap().starts_with("overall") && lines.last().unwrap().contains(" 75.0%"), "{t}");
+        assert!(lines.iter().any(|l| l.starts_with("k-2 ") && l.contains("5400")), "{t}");
+    }
+}

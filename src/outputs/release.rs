@@ -303,3 +303,76 @@ pub(crate) fn summary_text(s: &Summary) -> String {
     let _ = writeln!(o, "on disk   {} files, {:.1} MB", s.files, s.bytes as f64 / 1e6);
     o
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A staged release of two files, finished into `dir/rel`.
+    fn release(dir: &Path, from_cache: &BTreeMap<String, String>) -> Result<Manifest, ReleaseError> {
+        let out = dir.join("rel");
+        let tmp = staging(&out)?;
+        std::fs::create_dir_all(tmp.join("steps")).unwrap();
+        std::fs::write(tmp.join("episodes.parquet"), b"episodes").unwrap();
+        std::fs::write(tmp.join("steps/part-0.parquet"), b"steps").unwrap();
+        std::fs::write(dir.join("p.toml"), b"[pipeline]\nname = \"t\"\n").unwrap();
+        let artefacts = BTreeMap::from([("dataset".to_string(), "ab".repeat(32))]);
+        finish(&tmp, &out, &dir.join("p.toml"), ("t", 3), artefacts, from_cache)
+    }
+
+    #[test]
+    fn the_manifest_pins_every_file_and_verify_finds_each_change() {
+        let d = tempfile::tempdir().unwrap();
+        let digest = blake3::hash(b"episodes").to_hex().to_string();
+        let m = release(d.path(), &BTreeMap::from([("episodes.parquet".to_string(), digest.clone())])).unwrap();
+        let paths: Vec<&str> = m.files.iter().map(|f| f.path.as_str()).collect();
+        assert_eq!(paths, ["episodes.parquet", PIPELINE_COPY, "steps/part-0.parquet"]);
+        assert_eq!(m.files[0].cache_blake3.as_deref(), Some(digest.as_str()));
+        let rel = d.path().join("rel");
+        assert!(verify(&rel).unwrap().1.is_empty());
+        // Same length, other bytes; another length; a stray file; a missing file.
+        std::fs::write(rel.join("episodes.parquet"), b"EPISODES").unwrap();
+        std::fs::write(rel.join("steps/part-0.parquet"), b"steps!").unwrap();
+        std::fs::write(rel.join("extra.txt"), b"x").unwrap();
+        std::fs::remove_file(rel.join(PIPELINE_COPY)).unwrap();
+        let problems = verify(&rel).unwrap().1;
+        assert_eq!(problems.len(), 4, "{problems:?}");
+        assert!(problems[0].starts_with("episodes.parquet: blake3"), "{problems:?}");
+        assert!(problems[1].starts_with("pipeline.toml: missing"), "{problems:?}");
+        assert!(problems[2].contains("6 bytes, the manifest says 5"), "{problems:?}");
+        assert!(problems[3].starts_with("extra.txt: not in the manifest"), "{problems:?}");
+    }
+
+    #[test]
+    fn a_file_that_differs_from_its_cache_digest_is_refused_and_no_release_appears() {
+        let d = tempfile::tempdir().unwrap();
+        let wrong = BTreeMap::from([("episodes.parquet".to_string(), "00".repeat(32))]);
+        let e = release(d.path(), &wrong).unwrap_err().to_string();
+        assert!(e.contains("episodes.parquet") && e.contains("the cache stored it as"), "{e}");
+        assert!(!d.path().join("rel").exists());
+    }
+
+    #[test]
+    fn staging_folders_of_dead_releases_are_removed_and_a_full_folder_refused() {
+        let d = tempfile::tempdir().unwrap();
+        // pid 0x7fff_fff0 is not running; our own staging folder is kept.
+        let dead = d.path().join(format!(".old{STAGING_TAG}{}", 0x7fff_fff0));
+        let ours = d.path().join(format!(".mine{STAGING_TAG}{}", std::process::id()));
+        std::fs::create_dir_all(&dead).unwrap();
+        std::fs::create_dir_all(&ours).unwrap();
+        let tmp = staging(&d.path().join("rel")).unwrap();
+        assert!(!dead.exists() && ours.exists() && tmp.exists());
+        std::fs::create_dir_all(d.path().join("full")).unwrap();
+        std::fs::write(d.path().join("full/x"), b"x").unwrap();
+        assert!(matches!(staging(&d.path().join("full")), Err(ReleaseError::NotEmpty { .. })));
+    }
+
+    #[test]
+    fn the_same_inputs_give_the_same_manifest() {
+        let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+        release(a.path(), &BTreeMap::new()).unwrap();
+        release(b.path(), &BTreeMap::new()).unwrap();
+        let read = |d: &Path| std::fs::read(d.join("rel").join(MANIFEST_FILE)).unwrap();
+        assert_eq!(read(a.path()), read(b.path()));
+    }
+}
