@@ -359,7 +359,20 @@ fps = 20.0
         &std::fs::read(built.dir("trajectories/open/summit_franka/dw/k-1/0.6").join("tally.json")).unwrap(),
     )
     .unwrap();
-    assert!(traj["valid"].as_u64().unwrap() > 0, "no valid dishwasher trajectory in k-1: {traj}");
+    // The tally adds up, and what it counts is there: every valid trajectory in the set opens
+    // the dishwasher door (the AKR's last DoF) from closed to 0.6 rad.
+    let dir = built.dir("trajectories/open/summit_franka/dw/k-1/0.6");
+    let set: automoma::planning::trajectory::TrajectorySet =
+        serde_json::from_slice(&std::fs::read(dir.join("trajectories.json")).unwrap()).unwrap();
+    let rejected: usize = set.rejected.values().sum();
+    assert!(set.valid > 0, "no valid dishwasher trajectory in k-1: {traj}");
+    assert_eq!(traj["valid"].as_u64().unwrap() as usize, set.valid, "{traj}");
+    assert_eq!((set.trajectories.len(), set.attempted), (set.valid, set.valid + rejected), "{traj}");
+    for t in &set.trajectories {
+        let (first, last) = (t.positions[0].last().unwrap(), t.positions.last().unwrap().last().unwrap());
+        assert!(first.abs() < 1e-9 && (last - 0.6).abs() < 1e-9, "door from {first} to {last}");
+        assert!(t.positions.iter().flatten().all(|v| v.is_finite()));
+    }
     let mug = automoma::world::rigid::Rigid::generate("mug", RigidFamily::Mug, &RigidParams::default(), 1).unwrap();
     assert_eq!(std::fs::read(built.dir("generate_object/mug").join("object.urdf")).unwrap(), {
         let t = tempfile::tempdir().unwrap();
