@@ -748,9 +748,22 @@ mod tests {
             1,
         )
         .unwrap();
+        assert!(!r.grasps.is_empty());
         for g in &r.grasps {
             let p = g.translation.vector;
             assert!(p.x.hypot(p.y) <= 0.033 + 1e-9 && p.z > 0.0 && p.z < 0.12, "TCP inside the can's body: {p}");
+            // The fingers close along the TCP's +y, horizontally (across the can, not along its
+            // axis), and meet the can's side on both sides of the TCP: the chord through the TCP
+            // along +y is the can's width there, which must fit the gripper's opening.
+            let y = g.rotation * Vector3::y();
+            assert!(y.z.abs() < 1e-9, "the fingers close along the can's axis: {y}");
+            let y = Vector3::new(y.x, y.y, 0.0).normalize();
+            let off_axis = (p.x * y.y - p.y * y.x).abs();
+            let chord = 2.0 * (0.033f64.powi(2) - off_axis.powi(2)).max(0.0).sqrt();
+            assert!(
+                chord > 0.03 && chord <= MAX_OPENING_M,
+                "the fingers span {chord} m of can ({off_axis} m off its axis)"
+            );
         }
     }
 }
