@@ -33,7 +33,14 @@ check(n_eps > 0, f"the card lists {n_eps} episodes and {n_steps} steps")
 # DuckDB: the issue's queries, on the files as they are.
 db = duckdb.connect()
 rows = db.execute("SELECT robot, count(*), avg(base_effort_m) FROM 'episodes.parquet' GROUP BY robot ORDER BY robot").fetchall()
-check(sum(r[1] for r in rows) == n_eps and all(r[2] >= 0 for r in rows), f"duckdb: episodes by robot {rows}")
+check(sum(r[1] for r in rows) == n_eps, f"duckdb: episodes by robot {rows}")
+# base_effort_m is the base's path length in the plane: recomputed from the steps it must agree.
+effort = db.execute("""
+  WITH s AS (SELECT episode_index, base_x_m - lag(base_x_m) OVER w AS dx, base_y_m - lag(base_y_m) OVER w AS dy
+             FROM read_parquet('steps/*/*.parquet') WINDOW w AS (PARTITION BY episode_index ORDER BY frame_index)),
+       p AS (SELECT episode_index, coalesce(sum(sqrt(dx * dx + dy * dy)), 0) AS path FROM s GROUP BY episode_index)
+  SELECT count(*), max(abs(p.path - e.base_effort_m)) FROM p JOIN 'episodes.parquet' e USING (episode_index)""").fetchone()
+check(effort[0] == n_eps and effort[1] < 1e-6, f"duckdb: base_effort_m is the base's path length (episodes, worst difference) {effort}")
 steps = "read_parquet('steps/*/*.parquet')"
 joined = db.execute(f"SELECT count(*), count(DISTINCT s.episode_index) FROM {steps} s JOIN 'episodes.parquet' e USING (episode_index)").fetchone()
 check(joined == (n_steps, n_eps), f"duckdb: steps join episodes: {joined}")
