@@ -563,6 +563,11 @@ fn a_dishwasher_door_opens_with_a_grasp_switch() {
         })
         .count();
     assert_eq!(both, 0, "a single grasp reaches start and goal: no switch needed");
+    // ... and not because IK lost its solutions: some grasps reach the start, others the goal.
+    let reaching = |end: &str| {
+        ik["grasps"].as_array().unwrap().iter().filter(|g| !g[end]["clusters"].as_array().unwrap().is_empty()).count()
+    };
+    assert!(reaching("start") > 0 && reaching("goal") > 0, "start {}, goal {}", reaching("start"), reaching("goal"));
     let akr = files(&dir, "cache", &r, "akr/summit_franka/dw/door_handle_link");
     let rec: AkrRecord = json(&akr["akr.json"]);
     let ev = files(&dir, "cache", &r, "esdf/k/dw/door_joint/0.0..1.2");
