@@ -25,10 +25,19 @@ check_demo vulkan target/demo-vulkan.json
 echo "== demo on OpenGL (llvmpipe): the render artefacts are keyed by adapter, so they are drawn again"
 WGPU_BACKEND=gl cargo run --release --locked -- run pipelines/demo.toml --report "$PWD/target/demo-gl.json"
 check_demo gl target/demo-gl.json
-[ "$(renders_built target/demo-gl.json)" -gt 0 ] || { echo "gl: nothing was rendered on GL" >&2; exit 1; }
+# The render keys carry the adapter: every render artefact of the GL run must be another
+# artefact than the Vulkan run's (drawn now, or cached from an earlier GL run).
+python3 - target/demo-vulkan.json target/demo-gl.json <<'PY'
+import json, sys
+vk, gl = ({a["id"]: a for a in json.load(open(f))["artefacts"] if a["stage"] == "render"} for f in sys.argv[1:3])
+same = [i for i in gl if gl[i]["key"] == vk[i]["key"]]
+bad = [i for i in gl if gl[i]["status"] not in ("built", "cached")]
+print(f"gl: {len(gl)} render artefacts, {len(same)} with the Vulkan run's key, {len(bad)} not built")
+sys.exit(1 if same or bad or not gl else 0)
+PY
 
 echo "== render tests on OpenGL"
-WGPU_BACKEND=gl cargo test --locked --test render
+WGPU_BACKEND=gl cargo test --locked --test render -- --nocapture 2>&1 | grep -E "adapter|test result"
 
 echo "== kill -9 during release, 25 times or more"
 bin=target/release/automoma
