@@ -388,6 +388,7 @@ fn the_mutation_corpus_exits_2_naming_file_and_line() {
         }
         let _ = std::fs::remove_dir_all(&dir);
     }
+    let _ = std::fs::remove_file(std::env::temp_dir().join(format!("automoma-outside-{}.stl", std::process::id())));
     assert!(failures.is_empty(), "{} of {} cases:\n{}", failures.len(), cases.len(), failures.join("\n"));
     let _ = std::fs::remove_dir_all(&base);
 }
