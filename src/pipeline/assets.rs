@@ -21,15 +21,17 @@ use std::collections::HashMap;
 /// Slack on a joint limit: a state written to a limit's printed digits is still inside it.
 const LIMIT_SLACK: f64 = 1e-9;
 
-/// Checks the asset files `spec` names and its tasks against them; `text` is the pipeline file's
-/// text (for the error's snippet).
-pub(super) fn check(spec: &Spec, text: &str) -> Result<(), PipelineError> {
+/// Checks the asset files `spec` names and its tasks against them. The pipeline file is read
+/// again only for an error's snippet, so a clean preflight costs no pipeline I/O.
+pub(super) fn check(spec: &Spec) -> Result<(), PipelineError> {
     let at = |place: &Place, message: String| PipelineError::At {
         file: spec.file.clone(),
         line: place.line,
         column: place.column,
         message,
-        snippet: snippet(text, place.line, place.column),
+        snippet: std::fs::read_to_string(&spec.file)
+            .map(|text| snippet(&text, place.line, place.column))
+            .unwrap_or_default(),
     };
     for (name, r) in &spec.robots {
         Robot::load(&r.description.path).map_err(|e| at(&r.place, format!("robots.{name}: {e}")))?;
@@ -168,7 +170,7 @@ fn task_states(k: &Kinematics, object: &str, joint: &str, handle: &str, start: f
     for (what, v) in [("start", start), ("goal", goal)] {
         if !v.is_finite() || v < lower - LIMIT_SLACK || v > upper + LIMIT_SLACK {
             let scaled = if j.prismatic && k.scale != 1.0 { format!(", scaled by {}", k.scale) } else { String::new() };
-            let v = if v != 0.0 && !(1e-4..1e6).contains(&v.abs()) { format!("{v:e}") } else { format!("{v}") };
+            let v = crate::stages::compact(v);
             return Err(format!(
                 "{what} = {v} {unit} is outside joint `{joint}`'s limits [{lower}, {upper}] {unit} (object `{object}`{scaled})"
             ));

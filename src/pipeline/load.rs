@@ -23,9 +23,7 @@ impl Spec {
     /// (`super::assets`). Call it once the paths those files reference are confined (the plan
     /// does): it reads them.
     pub fn check_assets(&self) -> Result<(), PipelineError> {
-        let text = std::fs::read_to_string(&self.file)
-            .map_err(|e| PipelineError::Read { file: self.file.clone(), source: e })?;
-        super::assets::check(self, &text)
+        super::assets::check(self)
     }
 
     /// Checks pipeline `text` as if read from `file` (which locates relative paths).

@@ -48,6 +48,12 @@ pub(crate) fn pretty<T: serde::Serialize>(record: &T) -> Result<Vec<u8>, StageEr
     serde_json::to_string_pretty(record).map(String::into_bytes).map_err(failed)
 }
 
+/// `v` for a message: plain digits, or an exponent where plain digits would run long (1e308,
+/// 1e-300).
+pub(crate) fn compact(v: f64) -> String {
+    if v != 0.0 && !(1e-6..1e9).contains(&v.abs()) { format!("{v:e}") } else { format!("{v}") }
+}
+
 /// A setting's allowed range, inclusive: the pipeline refuses a value outside it (or one that is
 /// not finite) before any work, and the README's settings table states it. The ranges keep
 /// every stage's work and memory bounded on any input.
@@ -70,9 +76,7 @@ impl Bound {
         if self.value.is_finite() && (self.min..=self.max).contains(&self.value) {
             Ok(())
         } else {
-            let v = self.value;
-            let found = if v != 0.0 && !(1e-6..1e9).contains(&v.abs()) { format!("{v:e}") } else { format!("{v}") };
-            Err(format!("{}: expected {} to {}, found {found}", self.key, self.min, self.max))
+            Err(format!("{}: expected {} to {}, found {}", self.key, self.min, self.max, compact(self.value)))
         }
     }
 }
