@@ -399,19 +399,25 @@ mod tests {
         vec![Sphere { centre: Vector3::zeros(), radius: r }]
     }
 
-    fn body() -> Body {
+    /// The body of [`model`] with `spheres` by link, the door's movable ancestors `door_joints`.
+    fn body_with(spheres: Vec<(usize, Vec<Sphere>)>, door_joints: Vec<usize>) -> Body {
         let m = model();
         Body::new(BodySpec {
             model: &m,
-            spheres: vec![(1, sphere(0.1)), (2, sphere(0.05)), (3, sphere(0.1))],
+            spheres,
             robot: vec![true, true, true, false],
             moving: vec![false, false, false, true],
             carried: vec![false; 4],
             base_rigid: vec![true, false, false, false],
             gripper: vec![false, false, true, false],
             robot_pairs: vec![],
-            ancestors: vec![vec![], vec![0], vec![0], vec![2]],
+            ancestors: vec![vec![], vec![0], vec![0], door_joints],
         })
+    }
+
+    /// Arm, hand and door spheres; the door on a joint of its own.
+    fn body() -> Body {
+        body_with(vec![(1, sphere(0.1)), (2, sphere(0.05)), (3, sphere(0.1))], vec![2])
     }
 
     /// Link poses: the arm at `arm`, the hand at `hand`, the door at `door` (translations).
@@ -483,19 +489,8 @@ mod tests {
 
     #[test]
     fn links_rigid_with_each_other_are_not_paired() {
-        let m = model();
         // The door on the same joints as the hand (a grasped handle): no pair.
-        let b = Body::new(BodySpec {
-            model: &m,
-            spheres: vec![(2, sphere(0.05)), (3, sphere(0.1))],
-            robot: vec![true, true, true, false],
-            moving: vec![false, false, false, true],
-            carried: vec![false; 4],
-            base_rigid: vec![true, false, false, false],
-            gripper: vec![false, false, true, false],
-            robot_pairs: vec![],
-            ancestors: vec![vec![], vec![0], vec![0], vec![0]],
-        });
+        let b = body_with(vec![(2, sphere(0.05)), (3, sphere(0.1))], vec![0]);
         assert_eq!(b.pair_count(), 0);
         assert_eq!(body().pair_count(), 2, "arm-door and hand-door");
     }
