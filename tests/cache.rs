@@ -8,30 +8,12 @@ mod common;
 use automoma::engine::cache::{self, Access, Cache};
 use automoma::engine::exec::{self, Plan, Status};
 use common::*;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// The dataset stand-in: exported, so export must check it.
 const EXPORTED: &str = "dataset";
 /// An upstream artefact that the trajectories of the door read.
 const UPSTREAM: &str = "akr/bot/door/handle";
-
-/// `(name, blob path)` of every output of artefact `id`, read from its action entry.
-fn blobs(cache: &Path, key: &str) -> Vec<(String, PathBuf)> {
-    let entry: serde_json::Value = serde_json::from_slice(&std::fs::read(entry_path(cache, key)).unwrap()).unwrap();
-    entry["outputs"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|o| {
-            let d = o["digest"].as_str().unwrap();
-            (o["name"].as_str().unwrap().to_string(), cache.join("cas").join(&d[..2]).join(d))
-        })
-        .collect()
-}
-
-fn entry_path(cache: &Path, key: &str) -> PathBuf {
-    cache.join("ac").join(&key[..2]).join(format!("{key}.json"))
-}
 
 fn key_of(r: &exec::Report, id: &str) -> String {
     r.by_id(id).and_then(|a| a.key).unwrap_or_else(|| panic!("{id} has no key")).to_hex()

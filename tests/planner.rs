@@ -52,21 +52,15 @@ fn files(dir: &Path, cache: &str, r: &serde_json::Value, id: &str) -> std::colle
             .as_str()
             .unwrap()
             .to_string();
-    let entry: serde_json::Value = serde_json::from_slice(
-        &std::fs::read(dir.join(cache).join("ac").join(&key[..2]).join(format!("{key}.json"))).unwrap(),
-    )
-    .unwrap();
+    // Copied out of the cache: the blobs are read-only and shared.
     let view = dir.join("view").join(&key[..16]);
-    entry["outputs"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|o| {
-            let d = o["digest"].as_str().unwrap();
-            let p = view.join(o["name"].as_str().unwrap());
+    common::blobs(&dir.join(cache), &key)
+        .into_iter()
+        .map(|(name, blob)| {
+            let p = view.join(&name);
             std::fs::create_dir_all(p.parent().unwrap()).unwrap();
-            std::fs::copy(dir.join(cache).join("cas").join(&d[..2]).join(d), &p).unwrap();
-            (o["name"].as_str().unwrap().to_string(), p)
+            std::fs::copy(blob, &p).unwrap();
+            (name, p)
         })
         .collect()
 }

@@ -258,6 +258,25 @@ pub fn run_in(pipeline: &Path, cache_dir: &Path, jobs: usize) -> Report {
     exec::run(&graph, &registry(), &cache, &RunOptions { jobs, export_to: Some(&spec.output) }, &Silent).unwrap()
 }
 
+/// The path of the action entry of `key` (hex) in cache folder `cache`.
+pub fn entry_path(cache: &Path, key: &str) -> PathBuf {
+    cache.join("ac").join(&key[..2]).join(format!("{key}.json"))
+}
+
+/// `(name, blob path)` of every output of the artefact with `key`, read from its action entry.
+pub fn blobs(cache: &Path, key: &str) -> Vec<(String, PathBuf)> {
+    let entry: serde_json::Value = serde_json::from_slice(&std::fs::read(entry_path(cache, key)).unwrap()).unwrap();
+    entry["outputs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|o| {
+            let d = o["digest"].as_str().unwrap();
+            (o["name"].as_str().unwrap().to_string(), cache.join("cas").join(&d[..2]).join(d))
+        })
+        .collect()
+}
+
 /// Every file under `dir`, relative name -> bytes.
 pub fn tree(dir: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
     let mut out = std::collections::BTreeMap::new();
