@@ -386,6 +386,13 @@ impl Model {
         path
     }
 
+    /// The movable joints (not fixed, driven by a DoF or a mimic) from the root down to `link`:
+    /// two links with the same list are rigid with each other.
+    pub(crate) fn movable_above(&self, link: usize) -> Vec<usize> {
+        let movable = |j: &usize| self.joints[*j].kind != JointKind::Fixed && self.joints[*j].source != Source::None;
+        self.path_to(link).into_iter().filter(movable).collect()
+    }
+
     /// Geometric Jacobian of `link`'s origin in the root frame: rows 0-2 linear velocity, rows
     /// 3-5 angular velocity, one column per active joint.
     pub fn jacobian(&self, q: &[f64], link: usize) -> Result<Matrix6xX<f64>, KinematicsError> {
