@@ -318,6 +318,24 @@ pub struct AkrRecord {
     /// One entry per AKR file `akr_<i>.urdf`: the TCP pose in the handle's frame,
     /// `[x, y, z, qw, qx, qy, qz]` (metres, unit quaternion).
     pub grasps: Vec<[f64; 7]>,
+    /// Robot links whose collision geometry neither the spheres nor the exact certificate use
+    /// (the description's `spheres.skip_links`: coarse self-collision hulls).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub skip_links: Vec<String>,
+    /// Generated grasps left out because the gripper's exact geometry enters the object.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub dropped_grasps: Vec<DroppedGrasp>,
+}
+
+/// A generated grasp whose gripper enters a link of the object other than the handle.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize, PartialEq)]
+pub struct DroppedGrasp {
+    /// The TCP pose in the handle's frame, `[x, y, z, qw, qx, qy, qz]`.
+    pub pose: [f64; 7],
+    pub gripper_link: String,
+    pub object_link: String,
+    /// How deep the gripper is inside, m.
+    pub depth_m: f64,
 }
 
 /// Velocity limit given to object joints whose URDF has none (rad/s or m/s).
@@ -356,6 +374,8 @@ impl Akr {
             weights,
             home: [vec![0.0; 3], robot.home.clone(), vec![0.0; self.layout.object]].concat(),
             grasps: Vec::new(),
+            skip_links: robot.sphere_skip.clone(),
+            dropped_grasps: Vec::new(),
         }
     }
 }

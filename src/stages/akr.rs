@@ -9,12 +9,15 @@ use super::scale_object::{GRASPS as RIGID_GRASPS, OBJECT_URDF};
 use super::{failed, input, pretty, write_files};
 use crate::base::files::Files;
 use crate::base::pose::pose7;
-use crate::engine::stage::{Job, OutputDir, Stage, StageError, StageKind};
-use crate::model::akr::{self, Akr};
+use crate::engine::stage::{Job, OutputDir, Stage, StageError, StageKind, TALLY_FILE};
+use crate::geometry::exact::{ExactError, Gripper, GripperContact, Solid, link_solids};
+use crate::model::akr::{self, Akr, DroppedGrasp};
 use crate::model::kinematics::{Model, Source};
+use nalgebra::Isometry3;
+use std::collections::BTreeMap;
 use crate::model::robot::Robot;
 use crate::model::urdf::SelfContained;
-use crate::world::grasp::{GraspFile, handle_grasps};
+use crate::world::grasp::{Grasp, GraspFile, handle_grasps};
 use std::sync::Arc;
 
 pub(crate) use crate::model::akr::{AkrRecord, urdf_file};
@@ -35,6 +38,9 @@ pub(crate) fn stage() -> Arc<dyn Stage> {
     Arc::new(AkrStage)
 }
 
+/// The section of the run report the stage's counts go in: grasps generated and dropped.
+pub(crate) const TALLY: &str = "grasps";
+
 /// The object state a task's grasps are generated for.
 #[derive(serde::Deserialize)]
 struct GraspState {
@@ -50,7 +56,11 @@ impl Stage for AkrStage {
     }
     fn version(&self) -> u32 {
         // 3: knobs are also grasped end-on. 4: grasps at the task's start state, grasp files.
-        4
+        // 5: grasps whose gripper enters the object are dropped (exact geometry).
+        5
+    }
+    fn tally(&self) -> Option<&'static str> {
+        Some(TALLY)
     }
     fn run(&self, job: &Job<'_>, out: &OutputDir) -> Result<(), StageError> {
         let handle: String = job.param("handle")?;
@@ -67,18 +77,46 @@ impl Stage for AkrStage {
             }
         }
         let rigid = object_in.has(RIGID_GRASPS) && full.dof() == 0 && handle == full.links[full.root].name;
+        let gripper = Gripper::of(&robot.planned, &robot.tcp_link, &robot.sphere_skip).map_err(failed)?;
+        let clear = Clearing::new(&full, &handle).map_err(failed)?;
+        let mut dropped = Vec::new();
         let grasps = match job.inputs_with_role(GRASPS).next() {
-            Some(file) => GraspFile::load(&file.files[0].1).and_then(|g| g.at(&full, &handle, &q_full)),
+            Some(file) => {
+                let file = GraspFile::load(&file.files[0].1).map_err(|e| failed(format!("{handle}: {e}")))?;
+                check_file(&file, &full, &handle, &q_full, &gripper, &clear)?
+            }
             // A rigid object brings its own grasps (side, top, rim), in its frame.
             None if rigid => {
-                Ok(crate::world::rigid::grasps_of(&object_in.read(RIGID_GRASPS)?, &handle).map_err(StageError::Failed)?)
+                crate::world::rigid::grasps_of(&object_in.read(RIGID_GRASPS)?, &handle).map_err(StageError::Failed)?
             }
-            None => handle_grasps(&full, &handle, &q_full),
-        }
-        .map_err(|e| failed(format!("{handle}: {e}")))?;
+            None => {
+                let mut kept = Vec::new();
+                for g in handle_grasps(&full, &handle, &q_full).map_err(|e| failed(format!("{handle}: {e}")))? {
+                    match clear.deepest(&gripper, &g, &q_full).map_err(failed)? {
+                        None => kept.push(g),
+                        Some(c) => dropped.push(DroppedGrasp {
+                            pose: pose7(&g.tcp_in_handle),
+                            gripper_link: c.gripper_link,
+                            object_link: c.object_link,
+                            depth_m: c.depth_m,
+                        }),
+                    }
+                }
+                kept
+            }
+        };
         if grasps.is_empty() {
-            return Err(failed(format!("{handle}: no grasp")));
+            let why = dropped.first().map_or(String::new(), |d| {
+                format!(" (every generated grasp enters the object: `{}` in `{}`)", d.gripper_link, d.object_link)
+            });
+            return Err(failed(format!("{handle}: no grasp{why}")));
         }
+        let counts = serde_json::json!({
+            "generated": grasps.len() + dropped.len(),
+            "dropped": dropped.len(),
+            "dropped_by_handle": { format!("{}/{handle}", full.name): dropped.len() },
+        });
+        out.write(TALLY_FILE, counts.to_string().as_bytes())?;
         let q0 = vec![0.0; object.dof()];
         let handle_pose = object.fk(&q0).map_err(failed)?[object.link(&handle).map_err(failed)?];
 
@@ -94,7 +132,148 @@ impl Stage for AkrStage {
             files.put(urdf_file(gi), urdf);
             record.get_or_insert_with(|| akr.record(&robot, &handle)).grasps.push(pose7(&g.tcp_in_handle));
         }
-        files.put(AKR_JSON, pretty(&record.expect("at least one grasp"))?);
+        let mut record = record.expect("at least one grasp");
+        record.dropped_grasps = dropped;
+        files.put(AKR_JSON, pretty(&record)?);
         write_files(out, &files)
+    }
+}
+
+/// The object's links other than the handle, with their exact solids: what a grasp's gripper
+/// must clear.
+struct Clearing<'a> {
+    object: &'a Model,
+    handle: usize,
+    links: Vec<(usize, Vec<Solid>)>,
+}
+
+impl<'a> Clearing<'a> {
+    fn new(object: &'a Model, handle: &str) -> Result<Clearing<'a>, String> {
+        let h = object.link(handle).map_err(|e| e.to_string())?;
+        let mut links = Vec::new();
+        for (l, link) in object.links.iter().enumerate().filter(|(l, _)| *l != h) {
+            let s = link_solids(&link.name, &link.collisions).map_err(|e: ExactError| e.to_string())?;
+            if !s.is_empty() {
+                links.push((l, s));
+            }
+        }
+        Ok(Clearing { object, handle: h, links })
+    }
+
+    /// Where `gripper` holding `grasp` enters the object at its configuration `q`, if it does.
+    fn deepest(&self, gripper: &Gripper, grasp: &Grasp, q: &[f64]) -> Result<Option<GripperContact>, String> {
+        let poses = self.object.fk(q).map_err(|e| e.to_string())?;
+        let tcp: Isometry3<f64> = poses[self.handle] * grasp.tcp_in_handle;
+        let posed: Vec<(String, Vec<Solid>, Isometry3<f64>)> =
+            self.links.iter().map(|(l, s)| (self.object.links[*l].name.clone(), s.clone(), poses[*l])).collect();
+        Ok(gripper.deepest(&tcp, &posed))
+    }
+}
+
+/// The grasps of a user's grasp `file` that hold `handle` at `q`; an error naming the grasp and
+/// the link when one's gripper enters the object (at `q` or anywhere over its joint ranges).
+fn check_file(
+    file: &GraspFile,
+    full: &Model,
+    handle: &str,
+    q: &[f64],
+    gripper: &Gripper,
+    clear: &Clearing<'_>,
+) -> Result<Vec<Grasp>, StageError> {
+    let held = file.holding(full, handle, q).map_err(|e| failed(format!("{handle}: {e}")))?;
+    for &i in &held {
+        let g = &file.grasps[i];
+        for x in range_states(full, q, &g.states) {
+            if let Some(c) = clear.deepest(gripper, &g.grasp, &x).map_err(failed)? {
+                return Err(failed(format!(
+                    "{}: grasp[{i}] of `{handle}` puts the gripper's `{}` {:.1} mm inside the object's link `{}`",
+                    file.file.display(),
+                    c.gripper_link,
+                    c.depth_m * 1e3,
+                    c.object_link
+                )));
+            }
+        }
+    }
+    Ok(held.into_iter().map(|i| file.grasps[i].grasp.clone()).collect())
+}
+
+/// Points a grasp valid over joint ranges `states` is checked at: `q` itself, and nine
+/// configurations across the ranges (every ranged joint at the same fraction of its range).
+fn range_states(object: &Model, q: &[f64], states: &BTreeMap<String, [f64; 2]>) -> Vec<Vec<f64>> {
+    let mut out = vec![q.to_vec()];
+    let ranged: Vec<(usize, [f64; 2])> = states
+        .iter()
+        .filter_map(|(j, r)| match object.joint(j).ok().map(|ji| object.joints[ji].source) {
+            Some(Source::Active(qi)) => Some((qi, *r)),
+            _ => None,
+        })
+        .collect();
+    if ranged.is_empty() {
+        return out;
+    }
+    for k in 0..=8 {
+        let u = k as f64 / 8.0;
+        let mut x = q.to_vec();
+        for (qi, r) in &ranged {
+            x[*qi] = r[0] + (r[1] - r[0]) * u;
+        }
+        out.push(x);
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::kinematics::testing::shared;
+    use crate::world::grasp::FileGrasp;
+
+    fn summit_franka() -> Robot {
+        Robot::load(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/robots/summit_franka.toml")).unwrap()
+    }
+
+    #[test]
+    fn the_demo_drawer_loses_the_grasp_whose_finger_enters_the_drawer_front() {
+        let robot = summit_franka();
+        let full = Model::from_urdf_file(&shared("objects/sektion_cabinet/sektion_cabinet.urdf")).unwrap();
+        let q = vec![0.0; full.dof()];
+        let gripper = Gripper::of(&robot.planned, &robot.tcp_link, &robot.sphere_skip).unwrap();
+        let clear = Clearing::new(&full, "drawer_handle_top").unwrap();
+        let grasps = handle_grasps(&full, "drawer_handle_top", &q).unwrap();
+        let verdicts: Vec<Option<GripperContact>> =
+            grasps.iter().map(|g| clear.deepest(&gripper, g, &q).unwrap()).collect();
+        // Grasp 7 of the demo (22 degrees off the drawer's normal) put the right finger 9 mm
+        // into the drawer front; grasps 4 and 5 were clear.
+        let seven = verdicts[7].as_ref().expect("grasp 7 enters the object");
+        assert_eq!((seven.gripper_link.as_str(), seven.object_link.as_str()), ("panda_rightfinger", "drawer_top"));
+        assert!((seven.depth_m - 0.009).abs() < 0.0005, "grasp 7 is {:.2} mm inside", seven.depth_m * 1e3);
+        assert!(verdicts[4].is_none() && verdicts[5].is_none(), "{verdicts:?}");
+        let dropped: Vec<usize> = (0..grasps.len()).filter(|&i| verdicts[i].is_some()).collect();
+        eprintln!("dropped {dropped:?} of {}: {verdicts:?}", grasps.len());
+        assert!(dropped.len() < grasps.len(), "some grasps stay: dropped {dropped:?} of {}", grasps.len());
+    }
+
+    #[test]
+    fn a_grasp_file_whose_gripper_enters_the_object_names_the_grasp_and_the_link() {
+        let robot = summit_franka();
+        let full = Model::from_urdf_file(&shared("objects/sektion_cabinet/sektion_cabinet.urdf")).unwrap();
+        let q = vec![0.0; full.dof()];
+        let gripper = Gripper::of(&robot.planned, &robot.tcp_link, &robot.sphere_skip).unwrap();
+        let clear = Clearing::new(&full, "drawer_handle_top").unwrap();
+        // The TCP 3 cm behind the handle, approaching along the drawer's normal: the hand is in
+        // the drawer front.
+        let g = Grasp {
+            link: "drawer_handle_top".into(),
+            tcp_in_handle: crate::model::kinematics::pose_from_xyz_rpy([-0.03, 0.0, 0.0], [0.0, std::f64::consts::FRAC_PI_2, 0.0]),
+        };
+        let c = clear.deepest(&gripper, &g, &q).unwrap().expect("inside the drawer front");
+        assert_eq!(c.object_link, "drawer_top", "{c:?}");
+        let file = GraspFile {
+            file: "g.toml".into(),
+            grasps: vec![FileGrasp { grasp: g, states: BTreeMap::new() }],
+        };
+        let e = check_file(&file, &full, "drawer_handle_top", &q, &gripper, &clear).unwrap_err().to_string();
+        assert!(e.contains("g.toml: grasp[0] of `drawer_handle_top`") && e.contains("inside the object's link `drawer_top`"), "{e}");
     }
 }

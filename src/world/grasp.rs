@@ -115,9 +115,10 @@ impl GraspFile {
         Ok(GraspFile { file: file.to_path_buf(), grasps })
     }
 
-    /// The grasps of link `handle` that hold at configuration `q` of `object`; an error when the
-    /// file names a link or joint the object lacks, or leaves no grasp.
-    pub(crate) fn at(&self, object: &Model, handle: &str, q: &[f64]) -> Result<Vec<Grasp>, GraspError> {
+    /// The grasps of link `handle` that hold at configuration `q` of `object`, as indices into
+    /// `grasps`; an error when the file names a link or joint the object lacks, or leaves no
+    /// grasp.
+    pub(crate) fn holding(&self, object: &Model, handle: &str, q: &[f64]) -> Result<Vec<usize>, GraspError> {
         let bad = |message: String| GraspError::File { file: self.file.clone(), message };
         let mut out = Vec::new();
         for (i, g) in self.grasps.iter().enumerate() {
@@ -135,13 +136,19 @@ impl GraspFile {
                 holds &= v >= r[0] - 1e-12 && v <= r[1] + 1e-12;
             }
             if holds {
-                out.push(g.grasp.clone());
+                out.push(i);
             }
         }
         if out.is_empty() {
             return Err(bad(format!("no grasp of `{handle}` holds at this object state")));
         }
         Ok(out)
+    }
+
+    /// The grasps of [`GraspFile::holding`] themselves.
+    #[cfg(test)]
+    pub(crate) fn at(&self, object: &Model, handle: &str, q: &[f64]) -> Result<Vec<Grasp>, GraspError> {
+        Ok(self.holding(object, handle, q)?.into_iter().map(|i| self.grasps[i].grasp.clone()).collect())
     }
 }
 
