@@ -807,6 +807,100 @@ fn door_and_drawer_trajectories_are_valid_and_reproducible() {
         assert!(off * 50 <= checked, "{off} of {checked} gradient components differ from finite differences");
     }
 
+    // The exact certificate, checked from the files on disk: every trajectory carries one with a
+    // clearance >= 0; a thin box planted across a planned path after planning (the spheres never
+    // saw it) makes it an exact_penetration naming the box; an L-shaped counter whose notch holds
+    // the whole motion (its hull would hold the motion too) leaves it valid.
+    {
+        let akr = files(&dir, "cache1", &r, "akr/summit_franka/sektion/door_right_nob_link");
+        let rec: AkrRecord = json(&akr["akr.json"]);
+        let esdf_id = "esdf/k/sektion/door_right_joint/0.0..1.2";
+        let obstacles = automoma::stages::trajectories::exact_obstacles(
+            &common::input_of("esdf", esdf_id, &files(&dir, "cache1", &r, esdf_id)),
+            true,
+        )
+        .unwrap();
+        assert!(!obstacles.is_empty(), "the kitchen's solids");
+        let tset: automoma::stages::trajectories::TrajectorySet =
+            json(&files(&dir, "cache1", &r, "trajectories/door/summit_franka/sektion/k/1.2")["trajectories.json"]);
+        for t in &tset.trajectories {
+            let e = t.exact.as_ref().expect("every kept trajectory is certified");
+            assert!(e.min_exact_clearance_m >= 0.0, "{e:?}");
+        }
+        let models: std::collections::BTreeMap<usize, Model> = (0..rec.grasps.len())
+            .map(|g| (g, Model::from_urdf_file(&akr[&format!("akr_{g}.urdf")]).unwrap()))
+            .collect();
+        let m = &models[&0];
+        let home = m.fk(&rec.home).unwrap();
+        let certify = |extra: Vec<automoma::planning::certify::Obstacle>| {
+            let mut all = obstacles.clone();
+            all.extend(extra);
+            let links = automoma::planning::certify::task_links(m, &rec, false, &rec.skip_links);
+            let c = automoma::planning::certify::Certifier::new(links, all, &home).unwrap();
+            automoma::planning::certify::certify_trajectory(&c, &models, &tset.trajectories[0]).unwrap()
+        };
+        assert!(certify(Vec::new()).is_ok(), "the trajectory as planned is certified");
+        // A 2 mm plate through panda_link4's origin at the middle sample.
+        let t = &tset.trajectories[0];
+        let mid = m.fk(&t.positions[t.positions.len() / 2]).unwrap()[m.link("panda_link4").unwrap()];
+        let mut plate = automoma::model::mesh::TriMesh::cuboid(
+            nalgebra::Vector3::new(0.3, 0.3, 0.002),
+            automoma::model::mesh::DEFAULT_RGBA,
+        );
+        plate.transform(&Isometry3::from_parts(mid.translation, nalgebra::UnitQuaternion::identity()));
+        let planted = automoma::geometry::exact::mesh_solids("planted_plate", &plate)
+            .unwrap()
+            .into_iter()
+            .map(|solid| automoma::planning::certify::Obstacle { name: "planted_plate".into(), solid })
+            .collect();
+        let p = certify(planted).expect_err("the plate is in the arm's way");
+        assert!(p.links.contains(&"planted_plate".to_string()), "{p:?}");
+        assert_eq!(automoma::planning::certify::REASON, "exact_penetration");
+        // Where everything the trajectory moves goes (every link's solids over every sample),
+        // and an L-shaped counter around that box's corner, 5 cm clear of it.
+        let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+        for x in &t.positions {
+            let poses = m.fk(x).unwrap();
+            for (li, l) in m.links.iter().enumerate() {
+                if rec.skip_links.contains(&l.name) {
+                    continue;
+                }
+                for s in automoma::geometry::exact::link_solids(&l.name, &l.collisions).unwrap() {
+                    let (a, b) = s.bounds(&poses[li]);
+                    for k in 0..3 {
+                        lo[k] = lo[k].min(a[k]);
+                        hi[k] = hi[k].max(b[k]);
+                    }
+                }
+            }
+        }
+        let (ax, ay, bx, by, top) = (lo[0] - 0.05, lo[1] - 0.05, hi[0] + 0.05, hi[1] + 0.05, hi[2] + 0.1);
+        let outline = [(ax - 0.3, ay - 0.3), (bx, ay - 0.3), (bx, ay), (ax, ay), (ax, by), (ax - 0.3, by)];
+        let mut obj = String::new();
+        for z in [0.0, top] {
+            for (x, y) in outline {
+                obj += &format!("v {x} {y} {z}\n");
+            }
+        }
+        // Caps (fans over the L's two convex halves), then the six sides.
+        for t in [[1, 2, 3], [1, 3, 4], [1, 4, 5], [1, 5, 6]] {
+            obj += &format!("f {} {} {}\nf {} {} {}\n", t[0], t[2], t[1], t[0] + 6, t[1] + 6, t[2] + 6);
+        }
+        for i in 0..6 {
+            let (a, b) = (i + 1, (i + 1) % 6 + 1);
+            obj += &format!("f {a} {b} {}\nf {a} {} {}\n", b + 6, b + 6, a + 6);
+        }
+        std::fs::write(dir.join("counter.obj"), obj).unwrap();
+        let counter =
+            automoma::model::mesh::TriMesh::load(&dir.join("counter.obj"), nalgebra::Vector3::repeat(1.0)).unwrap();
+        let solids = automoma::geometry::exact::mesh_solids("l_counter", &counter).unwrap();
+        assert!(solids.len() == 1 && solids[0].is_concave(), "one concave shell");
+        let counter =
+            solids.into_iter().map(|solid| automoma::planning::certify::Obstacle { name: "l_counter".into(), solid });
+        let kept = certify(counter.collect()).expect("the motion stays in the counter's notch");
+        assert!(kept.min_exact_clearance_m >= 0.0);
+    }
+
     // The same pipeline from an empty cache on one thread plans the same trajectories, byte
     // for byte.
     let r2 = run(&dir, "cache2", "1");

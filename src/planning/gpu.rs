@@ -554,6 +554,7 @@ pub fn plan_pairs_on(
                             metrics: m,
                             segments: Vec::new(),
                             parts: Vec::new(),
+                            exact: None,
                         });
                     }
                     Err(r) => {

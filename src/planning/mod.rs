@@ -1,6 +1,7 @@
 //! Planning: problems over an AKR, IK, trajectory optimisation (CPU and GPU), grasp switching,
 //! pick and place and multi-step sequences.
 
+pub mod certify;
 pub mod gpu;
 pub(crate) mod ik;
 pub mod pair;

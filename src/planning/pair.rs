@@ -35,6 +35,7 @@ pub fn plan_pair(p: &Problem, start: &[f64], goal: &[f64], cfg: &TrajConfig, see
                         metrics: m,
                         segments: Vec::new(),
                         parts: Vec::new(),
+                        exact: None,
                     }),
                     spent,
                 );

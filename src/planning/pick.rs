@@ -168,7 +168,7 @@ fn around(
     let mut m = Metrics { seed: carry.metrics.seed, min_clearance_m: clear, ..Metrics::default() };
     effort(p, &positions, cfg, &mut m);
     Ok((
-        Trajectory { grasp: p.grasp, pair: [0, 0], positions, metrics: m, segments, parts: Vec::new() },
+        Trajectory { grasp: p.grasp, pair: [0, 0], positions, metrics: m, segments, parts: Vec::new(), exact: None },
         i1 + i2 + i3 + i4,
     ))
 }

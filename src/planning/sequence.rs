@@ -267,6 +267,7 @@ pub(crate) fn join(steps: &[Step], vel: &[f64], acc: &[f64], cfg: &TrajConfig) -
                     metrics: m,
                     segments,
                     parts: c.picks,
+                    exact: None,
                 });
             }
             Err(r) => *out.rejected.entry(reason("join", r)).or_default() += 1,
@@ -309,6 +310,7 @@ mod tests {
             metrics: Metrics::default(),
             segments: vec![seg(0, None), seg(3, Some(2)), seg(7, None)],
             parts: Vec::new(),
+            exact: None,
         };
         let cut = stretches(&t);
         let firsts: Vec<f64> = cut.iter().map(|(x, _)| x[0][0] * 1e3).collect();

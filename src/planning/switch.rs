@@ -298,7 +298,7 @@ fn join(
         ..Metrics::default()
     };
     effort(p, &positions, cfg, &mut m);
-    Ok(Trajectory { grasp: g1, pair, positions, metrics: m, segments, parts: Vec::new() })
+    Ok(Trajectory { grasp: g1, pair, positions, metrics: m, segments, parts: Vec::new(), exact: None })
 }
 
 /// Base and arm effort and duration of `positions` into `m`.

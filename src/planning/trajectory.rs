@@ -25,6 +25,9 @@ pub struct Trajectory {
     /// joined from.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub parts: Vec<usize>,
+    /// Its exact-geometry certificate (`crate::planning::certify`), once it has passed it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub exact: Option<Certificate>,
 }
 
 /// A stretch of a trajectory with one grasp held, or none (released: the object stays put).
@@ -177,12 +180,50 @@ pub struct TrajectorySet {
     /// DoFs, then every step's object DoFs in step order).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub steps: Vec<StepLayout>,
+    /// How the trajectories were certified against exact geometry.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub certificate: Option<CertificateRecord>,
+}
+
+/// Where an episode comes closest to touching anything, exactly.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Certificate {
+    /// Smallest exact clearance over every checked pair, sample and sub-step, m (contact within
+    /// the touching tolerance counts as 0).
+    pub min_exact_clearance_m: f64,
+    /// The pair where it is smallest.
+    pub links: [String; 2],
+}
+
+/// A pair the certificate does not check, and why.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Excused {
+    pub links: [String; 2],
+    pub why: String,
+}
+
+/// What the exact-geometry certificate of a set checked with (`crate::planning::certify`).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct CertificateRecord {
+    /// Clearances within this of zero are contact, m.
+    pub touch_m: f64,
+    /// Between checked points a link moves at most this fraction of its smallest dimension.
+    pub step_fraction: f64,
+    /// A mesh shell within this of its convex hull is taken as convex, m.
+    pub hull_tolerance_m: f64,
+    /// Pairs not checked, and why.
+    pub excused: Vec<Excused>,
+    /// Trajectories rejected for penetrating, by link pair (`a | b`).
+    pub penetrations: BTreeMap<String, usize>,
+    /// The deepest penetration (m) found of each of those pairs.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub deepest_m: BTreeMap<String, f64>,
 }
 
 impl TrajectorySet {
     pub(crate) fn of(joints: Vec<String>, dt_s: f64, o: Outcome, steps: Vec<StepLayout>) -> TrajectorySet {
         let valid = o.trajectories.len();
         let Outcome { trajectories, attempted, rejected, iterations } = o;
-        TrajectorySet { joints, dt_s, attempted, valid, rejected, iterations, trajectories, steps }
+        TrajectorySet { joints, dt_s, attempted, valid, rejected, iterations, trajectories, steps, certificate: None }
     }
 }

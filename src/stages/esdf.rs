@@ -40,6 +40,16 @@ pub(crate) const OTHER: &str = "other";
 pub(crate) const ESDF_JSON: &str = "esdf.json";
 /// The field's values.
 pub(crate) const ESDF_F32: &str = "esdf.f32";
+/// The solids the field was built from, exactly (the certificate's obstacles; not the task
+/// object's links, which its AKR has): those within [`OBSTACLE_REACH_M`] of the field's box.
+/// Little-endian: `AMOBST1\n`, a u32 count, then per solid a u32 name length, the name (UTF-8),
+/// a u8 (1: one of a sequence's other objects), u32 vertex and triangle counts, the vertices
+/// (3 f64 each, world frame, metres) and the triangles (3 u32 each).
+pub const OBSTACLES_BIN: &str = "obstacles.bin";
+/// How far outside the field's box obstacles are kept, m (the planner keeps every sphere
+/// inside the box; the links' geometry is within the fit tolerance of its spheres).
+pub(crate) const OBSTACLE_REACH_M: f64 = 0.5;
+const OBSTACLES_MAGIC: &[u8; 8] = b"AMOBST1\n";
 
 /// `[esdf]`: the scene's signed distance field.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -150,8 +160,8 @@ impl Stage for EsdfStage {
         KIND
     }
     fn version(&self) -> u32 {
-        // 4: a pick and place's goal keeps the object's heading.
-        4
+        // 4: a pick and place's goal keeps the object's heading. 5: the obstacles, exactly.
+        5
     }
     fn run(&self, job: &Job<'_>, out: &OutputDir) -> Result<(), StageError> {
         let placement: String = job.param("placement")?;
@@ -179,6 +189,7 @@ impl Stage for EsdfStage {
             articulated_field(job, &ws, &object, &place)?
         };
         let Field { solids, bounds: (lo, hi), static_links, goal } = field;
+        let named = ws.named_obstacles();
         let margin = Vector3::repeat(settings.crop_margin_m);
         let extent = (hi - lo) + 2.0 * margin;
         let voxels = [extent.x, extent.y, extent.z].map(|e| (e / settings.voxel_size_m).ceil().max(1.0)).iter().product::<f64>();
@@ -206,8 +217,81 @@ impl Stage for EsdfStage {
             goal_surface,
         };
         out.write(ESDF_JSON, &pretty(&header)?)?;
-        out.write(ESDF_F32, &esdf.to_bytes())
+        out.write(ESDF_F32, &esdf.to_bytes())?;
+        let reach = Vector3::repeat(OBSTACLE_REACH_M);
+        let (blo, bhi) = (esdf.grid.origin - reach, esdf.grid.max() + reach);
+        let near = named.into_iter().filter(|o| {
+            o.mesh.bounds().is_some_and(|(a, b)| (0..3).all(|k| a[k] <= bhi[k] && b[k] >= blo[k]))
+        });
+        out.write(OBSTACLES_BIN, &obstacles_bytes(near))
     }
+}
+
+fn obstacles_bytes(obstacles: impl Iterator<Item = workspace::Obstacle>) -> Vec<u8> {
+    let obstacles: Vec<workspace::Obstacle> = obstacles.collect();
+    let mut b = OBSTACLES_MAGIC.to_vec();
+    b.extend((obstacles.len() as u32).to_le_bytes());
+    for o in &obstacles {
+        b.extend((o.name.len() as u32).to_le_bytes());
+        b.extend(o.name.as_bytes());
+        b.push(u8::from(o.other));
+        b.extend((o.mesh.vertices.len() as u32).to_le_bytes());
+        b.extend((o.mesh.triangles.len() as u32).to_le_bytes());
+        for v in &o.mesh.vertices {
+            for x in [v.x, v.y, v.z] {
+                b.extend(x.to_le_bytes());
+            }
+        }
+        for t in &o.mesh.triangles {
+            for i in t {
+                b.extend(i.to_le_bytes());
+            }
+        }
+    }
+    b
+}
+
+/// The obstacles of an `esdf` artefact ([`OBSTACLES_BIN`]): name, whether one of a sequence's
+/// other objects, mesh.
+pub(crate) fn read_obstacles(input: &InputArtefact) -> Result<Vec<workspace::Obstacle>, StageError> {
+    let bytes = input.read(OBSTACLES_BIN)?;
+    parse_obstacles(&bytes).ok_or_else(|| failed(format!("{}: {OBSTACLES_BIN} is malformed", input.label)))
+}
+
+fn parse_obstacles(b: &[u8]) -> Option<Vec<workspace::Obstacle>> {
+    let mut at = 0usize;
+    let mut take = |n: usize| -> Option<&[u8]> {
+        let s = b.get(at..at.checked_add(n)?)?;
+        at += n;
+        Some(s)
+    };
+    if take(8)? != OBSTACLES_MAGIC {
+        return None;
+    }
+    let u32_of = |s: &[u8]| u32::from_le_bytes(s.try_into().expect("4 bytes")) as usize;
+    let count = u32_of(take(4)?);
+    let mut out = Vec::new();
+    for _ in 0..count {
+        let n = u32_of(take(4)?);
+        let name = String::from_utf8(take(n)?.to_vec()).ok()?;
+        let other = take(1)?[0] == 1;
+        let (nv, nt) = (u32_of(take(4)?), u32_of(take(4)?));
+        let mut mesh = TriMesh { materials: vec![crate::model::mesh::DEFAULT_RGBA], ..TriMesh::default() };
+        for c in take(nv.checked_mul(24)?)?.chunks_exact(24) {
+            let f = |k: usize| f64::from_le_bytes(c[k * 8..k * 8 + 8].try_into().expect("8 bytes"));
+            mesh.vertices.push(Point3::new(f(0), f(1), f(2)));
+        }
+        for c in take(nt.checked_mul(12)?)?.chunks_exact(12) {
+            let t = [0, 1, 2].map(|k| u32_of(&c[k * 4..k * 4 + 4]) as u32);
+            if t.iter().any(|&i| i as usize >= nv) {
+                return None;
+            }
+            mesh.triangles.push(t);
+        }
+        mesh.material = vec![0; mesh.triangles.len()];
+        out.push(workspace::Obstacle { name, mesh, other });
+    }
+    (at == b.len()).then_some(out)
 }
 
 /// What a field is built from.

@@ -13,9 +13,12 @@
 //! the device's fingerprint; transitions that freeze object links stay on the CPU.
 
 use super::akr::{AKR_JSON, AkrRecord};
-use super::ik::{IK_JSON, IkRecord, problems, problems_of};
+use super::esdf::read_obstacles;
+use super::ik::{ESDF, IK_JSON, IkRecord, problems, problems_of};
 use super::{failed, input};
 use crate::engine::stage::{InputArtefact, Job, OutputDir, Stage, StageError, StageKind, TALLY_FILE};
+use crate::geometry::exact::mesh_solids;
+use crate::planning::certify::{Obstacle, certify_sequence, certify_task};
 use crate::planning::gpu::{self, Gpu};
 use crate::planning::pair::{PairJob, plan_pair};
 use crate::planning::sequence::{self, Step};
@@ -170,8 +173,8 @@ impl Stage for Trajectories {
         KIND
     }
     fn version(&self) -> u32 {
-        // 2: grasp switching.
-        2
+        // 2: grasp switching. 3: the exact-geometry certificate.
+        3
     }
     fn device_bound(&self) -> bool {
         self.gpu.is_some()
@@ -204,8 +207,12 @@ impl Stage for Trajectories {
             grasp_switch: st.grasp_switch,
             switch_ik: ik.settings.config(problems.len()),
         };
-        let outcome = plan_task(&problems, ik.found(), &cfg, &settings, seed, &backend).map_err(failed)?;
-        write_set(out, &TrajectorySet::of(ik.joints.clone(), cfg.dt_s, outcome, Vec::new()), tally)
+        let mut outcome = plan_task(&problems, ik.found(), &cfg, &settings, seed, &backend).map_err(failed)?;
+        let obstacles = exact_obstacles(input(job, ESDF)?, true)?;
+        let record = certify_task(&mut outcome, &problems, obstacles).map_err(failed)?;
+        let mut set = TrajectorySet::of(ik.joints.clone(), cfg.dt_s, outcome, Vec::new());
+        set.certificate = Some(record);
+        write_set(out, &set, tally)
     }
     fn tally(&self) -> Option<&'static str> {
         Some(TALLY)
@@ -215,10 +222,28 @@ impl Stage for Trajectories {
 /// Writes `trajectories.json` and, when `tally`, the counts the run report adds up.
 fn write_set(out: &OutputDir, set: &TrajectorySet, tally: bool) -> Result<(), StageError> {
     if tally {
-        let counts = serde_json::json!({ "attempted": set.attempted, "valid": set.valid, "rejected": set.rejected });
+        let pairs = set.certificate.as_ref().map(|c| c.penetrations.clone()).unwrap_or_default();
+        let counts = serde_json::json!({
+            "attempted": set.attempted,
+            "valid": set.valid,
+            "rejected": set.rejected,
+            "exact_penetration_pairs": pairs,
+        });
         out.write(TALLY_FILE, counts.to_string().as_bytes())?;
     }
     out.write(TRAJECTORIES_JSON, serde_json::to_string(set).map_err(failed)?.as_bytes())
+}
+
+/// The obstacles of an `esdf` artefact as exact solids (with a sequence's other objects when
+/// `others`).
+pub fn exact_obstacles(esdf: &InputArtefact, others: bool) -> Result<Vec<Obstacle>, StageError> {
+    let mut out = Vec::new();
+    for o in read_obstacles(esdf)?.into_iter().filter(|o| others || !o.other) {
+        for solid in mesh_solids(&o.name, &o.mesh).map_err(failed)? {
+            out.push(Obstacle { name: o.name.clone(), solid });
+        }
+    }
+    Ok(out)
 }
 
 /// A sequence's steps joined into one trajectory per chain.
@@ -262,7 +287,12 @@ fn join_sequence(job: &Job<'_>, out: &OutputDir, n: usize, cfg: &TrajConfig) -> 
         acc.extend_from_slice(&record.acceleration[r..]);
         steps.push(Step { problems, trajectories: set.trajectories, layout });
     }
-    let outcome = sequence::join(&steps, &vel, &acc, cfg);
+    let mut outcome = sequence::join(&steps, &vel, &acc, cfg);
+    // The scene without the sequence's objects: each step's AKR poses its own.
+    let obstacles = exact_obstacles(fields[0], false)?;
+    let record = certify_sequence(&mut outcome, &steps, obstacles).map_err(failed)?;
     let layouts = steps.into_iter().map(|s| s.layout).collect();
-    write_set(out, &TrajectorySet::of(joints, cfg.dt_s, outcome, layouts), true)
+    let mut set = TrajectorySet::of(joints, cfg.dt_s, outcome, layouts);
+    set.certificate = Some(record);
+    write_set(out, &set, true)
 }

@@ -41,13 +41,23 @@ pub(crate) enum WorkspaceError {
     Object(#[from] ObjectError),
 }
 
+/// One closed shell of what a task's field holds, named.
+#[derive(Clone, Debug)]
+pub struct Obstacle {
+    pub name: String,
+    pub mesh: TriMesh,
+    /// One of a sequence's other objects (not the scene's own).
+    pub other: bool,
+}
+
 /// The surroundings of one task: a scene with some of its objects replaced.
 pub(crate) struct Workspace<'a> {
     scene: &'a Scene,
     /// Objects whose drawing by the scene is left out: the task's and its sequence's others.
     except: Vec<String>,
-    /// The sequence's other objects at their states: every link's closed shells, world frame.
-    others: Vec<TriMesh>,
+    /// The sequence's other objects at their states: every link's closed shells, world frame,
+    /// each named `<object>/<link>`.
+    others: Vec<(String, TriMesh)>,
 }
 
 impl<'a> Workspace<'a> {
@@ -78,8 +88,9 @@ impl<'a> Workspace<'a> {
         if let Some(j) = joint {
             q[active_index(model, object, j)?] = state;
         }
-        for (_, m) in posed_links(model, &q, &at, &|_| true)? {
-            self.others.extend(m.shells());
+        for (li, m) in posed_links(model, &q, &at, &|_| true)? {
+            let name = format!("{object}/{}", model.links[li].name);
+            self.others.extend(m.shells().into_iter().map(|s| (name.clone(), s)));
         }
         self.except.push(object.to_string());
         Ok(())
@@ -88,13 +99,19 @@ impl<'a> Workspace<'a> {
     /// The scene's solids that are obstacles (above the floor, the task's and the sequence's
     /// objects left out), then the sequence's other objects, each closed shell its own solid.
     pub(crate) fn obstacles(&self) -> Vec<TriMesh> {
-        let mut solids: Vec<TriMesh> = self
+        self.named_obstacles().into_iter().map(|o| o.mesh).collect()
+    }
+
+    /// [`Workspace::obstacles`] with their names: a scene solid's, an other object's
+    /// `<object>/<link>`.
+    pub(crate) fn named_obstacles(&self) -> Vec<Obstacle> {
+        let mut solids: Vec<Obstacle> = self
             .scene
             .solids_except_all(&self.except)
             .filter(|s| s.mesh.bounds().is_some_and(|(_, top)| top.z > FLOOR_TOP_M))
-            .flat_map(|s| s.mesh.shells())
+            .flat_map(|s| s.mesh.shells().into_iter().map(|m| Obstacle { name: s.name.clone(), mesh: m, other: false }))
             .collect();
-        solids.extend(self.others.iter().cloned());
+        solids.extend(self.others.iter().map(|(n, m)| Obstacle { name: n.clone(), mesh: m.clone(), other: true }));
         solids
     }
 
@@ -106,12 +123,12 @@ impl<'a> Workspace<'a> {
             .solids_except_all(&self.except)
             .filter_map(|s| s.mesh.bounds())
             .filter(|(_, top)| top.z > FLOOR_TOP_M);
-        scene.chain(self.others.iter().filter_map(|m| m.bounds())).collect()
+        scene.chain(self.others.iter().filter_map(|(_, m)| m.bounds())).collect()
     }
 
     /// `(lo, hi)` grown to cover the sequence's other objects.
     pub(crate) fn covering(&self, (mut lo, mut hi): Aabb) -> Aabb {
-        for m in &self.others {
+        for (_, m) in &self.others {
             if let Some((a, b)) = m.bounds() {
                 lo = lo.inf(&a);
                 hi = hi.sup(&b);
