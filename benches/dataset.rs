@@ -8,6 +8,7 @@ use automoma::model::akr::AkrRecord;
 use automoma::outputs::dataset::steps_batch;
 use automoma::outputs::episodes::{Collected, Episode, Group, TaskData, TaskParam};
 use automoma::outputs::parquet::write_parquet;
+use automoma::planning::certify::Certificate;
 use automoma::planning::postprocess::Metrics;
 use automoma::planning::trajectory::{Trajectory, TrajectorySet};
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
@@ -49,6 +50,7 @@ fn collected() -> Collected {
             metrics: Metrics::default(),
             segments: Vec::new(),
             parts: Vec::new(),
+            exact: Some(Certificate { min_exact_clearance_m: 0.01, links: ["hand".into(), "floor".into()] }),
         });
     }
     let record = AkrRecord {
@@ -68,6 +70,8 @@ fn collected() -> Collected {
         weights: vec![1.0; N],
         home: vec![0.0; N],
         grasps: vec![[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]],
+        skip_links: Vec::new(),
+        dropped_grasps: Vec::new(),
     };
     let param: TaskParam = serde_json::from_value(serde_json::json!({
         "id": "t/r/o/s/1", "name": "t", "kind": "open", "robot": "r", "object": "o", "scene": "s", "joint": "j10", "handle": "h",
@@ -83,6 +87,7 @@ fn collected() -> Collected {
         iterations: 0,
         trajectories,
         steps: Vec::new(),
+        certificate: None,
     };
     let task = TaskData {
         steps: Vec::new(),
@@ -102,7 +107,15 @@ fn collected() -> Collected {
         seed: 1,
         fps: 20.0,
         tasks: vec![task],
-        groups: vec![Group { name: "r".into(), robot: "r".into(), joints, base: 3, arm: 7, object: 1 }],
+        groups: vec![Group {
+            name: "r".into(),
+            robot: "r".into(),
+            joints,
+            units: vec!["m".into(); N],
+            base: 3,
+            arm: 7,
+            object: 1,
+        }],
         episodes,
     }
 }

@@ -93,14 +93,16 @@ fn releases_are_reproducible_verifiable_and_readable() {
         std::fs::read(dir.join("rel2/manifest.json")).unwrap()
     );
     for want in [
-        "renders/summit_franka/part-00000.parquet",
+        "renders/summit_franka-door_right_joint/part-00000.parquet",
         "assets/shared/assets/objects/sektion_cabinet/LICENSE",
         "assets/shared/assets/franka_panda/LICENSE",
         "assets/project/assets/LICENSE",
         "episodes.parquet",
         "dataset.json",
-        "steps/summit_franka/part-00000.parquet",
-        "lerobot/summit_franka/meta/info.json",
+        "steps/summit_franka-door_right_joint/part-00000.parquet",
+        "steps/summit_franka-drawer_top_joint/part-00000.parquet",
+        "lerobot/summit_franka-door_right_joint/meta/info.json",
+        "lerobot/summit_franka-drawer_top_joint/meta/info.json",
         "mcap/summit_franka_sektion_k.mcap",
         "pipeline.toml",
     ] {
@@ -179,15 +181,19 @@ fn releases_are_reproducible_verifiable_and_readable() {
     );
 
     check_episodes(&dir.join("rel1"), card.episodes as usize, card.steps as usize);
+    check_groups(&dir.join("rel1"));
     check_renders(&dir.join("rel1"), card.episodes as usize);
 
     // Re-rendering the release with another camera leaves it intact and covers every episode.
     std::fs::write(dir.join("cams.toml"), "stride = 400\npoints = 64\n[[cameras]]\nname = \"overview\"\nlink = \"world\"\nxyz = [0.5, 0.5, 2.0]\nrpy = [0.0, 0.9, 1.2]\nwidth = 80\nheight = 60\n").unwrap();
     let r = automoma(&dir, &["render", "rel1", "--cameras", "cams.toml", "--out", "again"]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    let rows = read_parquet(&dir.join("again/summit_franka/part-00000.parquet")).unwrap();
-    let eps: std::collections::BTreeSet<i64> =
-        rows.iter().flat_map(|b| column::<Int64Array>(b, "episode_index").values().to_vec()).collect();
+    let mut eps = std::collections::BTreeSet::new();
+    for g in ["summit_franka-door_right_joint", "summit_franka-drawer_top_joint"] {
+        for b in read_parquet(&dir.join(format!("again/{g}/part-00000.parquet"))).unwrap() {
+            eps.extend(column::<Int64Array>(&b, "episode_index").values().iter().copied());
+        }
+    }
     assert_eq!(eps.len(), card.episodes as usize);
     assert!(automoma(&dir, &["verify", "rel1"]).status.success());
     python_checks(&dir.join("rel1"));
@@ -237,9 +243,67 @@ fn lerobot_gets_images_when_every_frame_is_rendered() {
 /// Every step checked against the dataset's own files: the end-effector and tip poses are the
 /// forward kinematics of the state through the shipped AKR URDF, the tip stays at the object's
 /// placement within the post-processing thresholds, actions are the next states.
+/// Every group's steps, in the card's group order (for these pipelines, dataset order).
+fn steps_of(rel: &Path) -> Vec<arrow_array::RecordBatch> {
+    let card = automoma::outputs::dataset::read_card(rel).unwrap();
+    card.files["steps"].iter().flat_map(|f| read_parquet(&rel.join(&f.path)).unwrap()).collect()
+}
+
+/// Doors and drawers are different groups: every state dimension of a group is one joint in one
+/// unit, its values that joint's (a door's angle in rad up to 1.5, a drawer's travel in m up to
+/// its 0.4 m limit), in the steps, the card, LeRobot's `info.json` and its stats.
+fn check_groups(rel: &Path) {
+    let card: serde_json::Value = serde_json::from_slice(&std::fs::read(rel.join("dataset.json")).unwrap()).unwrap();
+    let groups = card["groups"].as_array().unwrap();
+    assert_eq!(groups.len(), 2, "a door group and a drawer group: {groups:?}");
+    let eb = &read_parquet(&rel.join("episodes.parquet")).unwrap()[0];
+    let (joint, group) = (column::<StringArray>(eb, "joint"), column::<StringArray>(eb, "group"));
+    for g in groups {
+        let name = g["name"].as_str().unwrap();
+        let joints: Vec<&str> = g["joints"].as_array().unwrap().iter().map(|j| j.as_str().unwrap()).collect();
+        let units: Vec<&str> = g["units"].as_array().unwrap().iter().map(|u| u.as_str().unwrap()).collect();
+        assert_eq!(joints.len(), units.len());
+        assert_eq!(&units[..3], ["m", "m", "rad"], "{name}: the virtual base");
+        assert!(units[3..10].iter().all(|u| *u == "rad"), "{name}: the Panda's joints");
+        let (object_joint, unit, hi) = match *joints.last().unwrap() {
+            "object/door_right_joint" => ("door_right_joint", "rad", 1.5),
+            "object/drawer_top_joint" => ("drawer_top_joint", "m", 0.4),
+            other => panic!("{name}: unexpected last dimension {other}"),
+        };
+        assert_eq!(*units.last().unwrap(), unit, "{name}");
+        // Every episode of the group moves that joint, and only its episodes are in the group.
+        for r in 0..eb.num_rows() {
+            assert_eq!(group.value(r) == name, joint.value(r) == object_joint, "episode {r}");
+        }
+        let mut top = 0.0f64;
+        for f in std::fs::read_dir(rel.join("steps").join(name)).unwrap() {
+            for b in read_parquet(&f.unwrap().path()).unwrap() {
+                let s = column::<FixedSizeListArray>(&b, "state");
+                for r in 0..b.num_rows() {
+                    let v = *rows(s, r).last().unwrap();
+                    assert!((-1e-6..=hi + 1e-6).contains(&v), "{name}: {object_joint} = {v} {unit}");
+                    top = top.max(v);
+                }
+            }
+        }
+        assert!(top > 0.2, "{name}: the object moves ({top} {unit})");
+        let info: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(rel.join(format!("lerobot/{name}/meta/info.json"))).unwrap())
+                .unwrap();
+        let state = &info["features"]["observation.state"];
+        assert_eq!(state["names"].as_array().unwrap().last().unwrap(), &serde_json::json!(joints.last().unwrap()));
+        assert_eq!(state["info"]["units"].as_array().unwrap().last().unwrap(), &serde_json::json!(unit));
+        let stats: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(rel.join(format!("lerobot/{name}/meta/stats.json"))).unwrap())
+                .unwrap();
+        let max = stats["observation.state"]["max"].as_array().unwrap().last().unwrap().as_f64().unwrap();
+        assert!(max <= hi + 1e-6 && (max - top).abs() < 1e-5, "{name}: stats max {max} vs {top} {unit}");
+    }
+}
+
 fn check_episodes(rel: &Path, episodes: usize, steps: usize) {
     let eb = read_parquet(&rel.join("episodes.parquet")).unwrap();
-    let sb = read_parquet(&rel.join("steps/summit_franka/part-00000.parquet")).unwrap();
+    let sb = steps_of(rel);
     assert_eq!(eb.iter().map(|b| b.num_rows()).sum::<usize>(), episodes);
     assert_eq!(sb.iter().map(|b| b.num_rows()).sum::<usize>(), steps);
     let e = &eb[0];
@@ -304,7 +368,7 @@ fn check_renders(rel: &Path, episodes: usize) {
     let info_paths = column::<StringArray>(eb, "render_info");
     let urdfs = column::<StringArray>(eb, "akr_urdf");
     let handles = column::<StringArray>(eb, "handle");
-    let steps = read_parquet(&rel.join("steps/summit_franka/part-00000.parquet")).unwrap();
+    let steps = steps_of(rel);
     let state_of = |ep: i64, t: i64| -> Vec<f64> {
         for s in &steps {
             let (e, f) = (column::<Int64Array>(s, "episode_index"), column::<Int64Array>(s, "frame_index"));

@@ -86,7 +86,19 @@ pub(crate) const EPISODE_COLUMNS: &[Column] = &[
     ("ik_clusters", "fixed_size_list<int64,2>", "", "start and goal IK cluster indices"),
     ("max_tip_translation_m", "float64", "m", "largest object-tip deviation from its reference"),
     ("max_tip_rotation_rad", "float64", "rad", "largest object-tip rotation from its reference"),
-    ("min_clearance_m", "float64", "m", "smallest robot-to-world clearance over samples and sub-steps"),
+    (
+        "min_clearance_m",
+        "float64",
+        "m",
+        "smallest clearance of the planner's spheres to the world over samples and sub-steps",
+    ),
+    (
+        "min_exact_clearance_m",
+        "float64",
+        "m",
+        "smallest exact-geometry clearance over every checked pair, sample and sub-step (contact counts as 0)",
+    ),
+    ("min_exact_clearance_links", "list<string>", "", "the two links (or link and obstacle) where it is smallest"),
     ("valid", "bool", "", "passed every post-processing check"),
     ("checks_passed", "list<string>", "", "the post-processing checks it passed"),
     ("robot_description", "string", "", "dataset path of the robot description"),
@@ -138,13 +150,14 @@ pub(crate) const STEP_COLUMNS: &[Column] = &[
 ];
 
 /// Names of the post-processing checks a valid trajectory passed (crate::planning::trajopt::check).
-pub(crate) const CHECKS: [&str; 6] = [
+pub(crate) const CHECKS: [&str; 7] = [
     "joint_limits",
     "tip_deviation",
     "collision",
     "outside_field",
     "velocity_acceleration",
     "collision_between_samples",
+    "exact_geometry",
 ];
 
 /// Dataset paths of a task's assets.
@@ -168,6 +181,11 @@ pub(crate) fn source_dest(label: &str) -> String {
     }
 }
 
+/// A builder of `list<string>` cells.
+fn string_list() -> ListBuilder<StringBuilder> {
+    ListBuilder::new(StringBuilder::new()).with_field(Arc::new(Field::new("item", DataType::Utf8, false)))
+}
+
 fn episodes_batch(c: &Collected) -> RecordBatch {
     let n = c.episodes.len();
     let mut strings: Vec<StringBuilder> = (0..10).map(|_| StringBuilder::new()).collect();
@@ -179,14 +197,13 @@ fn episodes_batch(c: &Collected) -> RecordBatch {
         arrow_array::builder::FixedSizeListBuilder::new(Float64Builder::new(), 7).with_field(pose_item.clone()),
     )
     .with_field(Arc::new(Field::new("item", DataType::FixedSizeList(pose_item, 7), false)));
-    let mut checks =
-        ListBuilder::new(StringBuilder::new()).with_field(Arc::new(Field::new("item", DataType::Utf8, false)));
-    let mut step_akrs =
-        ListBuilder::new(StringBuilder::new()).with_field(Arc::new(Field::new("item", DataType::Utf8, false)));
+    let mut checks = string_list();
+    let mut step_akrs = string_list();
+    let mut exact_links = string_list();
     let f = |k: usize| -> Vec<f64> { Vec::with_capacity(n * k) };
     let (mut placement, mut goal_placement, mut start, mut goal, mut dt, mut dur, mut be, mut ae) =
         (f(7), f(7), f(1), f(1), f(1), f(1), f(1), f(1));
-    let (mut mtt, mut mtr, mut mc) = (f(1), f(1), f(1));
+    let (mut mtt, mut mtr, mut mc, mut mec) = (f(1), f(1), f(1), f(1));
     let (mut index, mut length, mut iters, mut seed, mut clusters) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let mut valid = BooleanBuilder::new();
@@ -254,6 +271,13 @@ fn episodes_batch(c: &Collected) -> RecordBatch {
         mtt.push(tr.metrics.max_tip_translation_m);
         mtr.push(tr.metrics.max_tip_rotation_rad);
         mc.push(tr.metrics.min_clearance_m);
+        // Every episode is certified (`Collected::add` refuses one that is not).
+        let exact = tr.exact.as_ref();
+        mec.push(exact.map_or(f64::NAN, |e| e.min_exact_clearance_m));
+        for l in exact.map(|e| e.links.clone()).unwrap_or_default() {
+            exact_links.values().append_value(l);
+        }
+        exact_links.append(true);
         valid.append_value(true);
     }
     let mut s = strings.into_iter().map(|mut b| Arc::new(b.finish()) as ArrayRef);
@@ -293,6 +317,8 @@ fn episodes_batch(c: &Collected) -> RecordBatch {
         ("max_tip_translation_m", f64a(mtt)),
         ("max_tip_rotation_rad", f64a(mtr)),
         ("min_clearance_m", f64a(mc)),
+        ("min_exact_clearance_m", f64a(mec)),
+        ("min_exact_clearance_links", Arc::new(exact_links.finish())),
         ("valid", Arc::new(valid.finish())),
         ("checks_passed", Arc::new(checks.finish())),
         ("robot_description", pth.next().expect("path")),
@@ -391,6 +417,8 @@ pub struct Card {
     /// rejections by reason, over all tasks.
     pub(crate) validity: serde_json::Value,
     pub(crate) groups: Vec<Group>,
+    /// How every episode was certified against exact geometry.
+    pub(crate) certificate: serde_json::Value,
     pub(crate) pose_convention: String,
     pub(crate) columns: serde_json::Value,
     pub files: BTreeMap<String, Vec<FileEntry>>,
@@ -491,6 +519,7 @@ pub(crate) fn write_card(
         scenes: uniq(&|p| &p.scene),
         validity,
         groups: c.groups.clone(),
+        certificate: certificate_card(c),
         pose_convention: POSE_CONVENTION.into(),
         columns: serde_json::json!({ "episodes": cols(EPISODE_COLUMNS), "steps": cols(STEP_COLUMNS), "renders": cols(&render_columns()) }),
         files,
@@ -500,6 +529,32 @@ pub(crate) fn write_card(
     let path = root.join(CARD_FILE);
     std::fs::write(&path, text).map_err(|e| DatasetError::Io { path, source: e })?;
     Ok(card)
+}
+
+/// The card's account of the exact-geometry certificate: what it checks, its tolerances, and
+/// the pairs it excused (over every task, with why).
+fn certificate_card(c: &Collected) -> serde_json::Value {
+    let record = c.tasks.iter().find_map(|t| t.set.certificate.as_ref());
+    let mut excused: BTreeMap<String, String> = BTreeMap::new();
+    for r in c.tasks.iter().filter_map(|t| t.set.certificate.as_ref()) {
+        for e in &r.excused {
+            excused.insert(e.links.join(" | "), e.why.clone());
+        }
+    }
+    serde_json::json!({
+        "method": "every episode is checked against exact geometry (parry3d) after the planner's sphere checks: \
+            the robot's URDF collision meshes and primitives against the scene's solids, the floor plane, every \
+            link of the object and itself, and a carried object against the scene, at every sample and at points \
+            interpolated wherever a link moves more than step_fraction of its smallest dimension; a mesh shell is \
+            its convex hull only when within hull_tolerance_m of it, otherwise it stays concave; a trajectory that \
+            penetrates anywhere is rejected (exact_penetration)",
+        "touch_m": record.map(|r| r.touch_m),
+        "step_fraction": record.map(|r| r.step_fraction),
+        "hull_tolerance_m": record.map(|r| r.hull_tolerance_m),
+        "precision": "f32 geometry (about 1e-6 m over a room); clearances within touch_m of zero count as contact (0)",
+        "not_checked": "an articulated object's links against the scene or each other; the gripper against the handle it holds",
+        "excused": excused,
+    })
 }
 
 /// Dataset path of a task's `render.json`.

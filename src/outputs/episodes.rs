@@ -168,15 +168,26 @@ impl Renders {
     }
 }
 
-/// One robot with one AKR state size.
+/// One robot with one state layout and meaning: every state dimension of a group is one named
+/// joint in one unit across all its episodes (a door's angle and a drawer's travel are never
+/// one column).
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct Group {
     pub name: String,
     pub robot: String,
     pub joints: Vec<String>,
+    /// Per state dimension, its unit: `m` (prismatic) or `rad` (revolute).
+    pub units: Vec<String>,
     pub base: usize,
     pub arm: usize,
     pub object: usize,
+}
+
+/// The unit of every active joint of `m`, in configuration order: `m` for a prismatic joint,
+/// `rad` for the others.
+pub(crate) fn units_of(m: &Model) -> Vec<String> {
+    use crate::model::kinematics::JointKind;
+    m.active.iter().map(|&j| if m.joints[j].kind == JointKind::Prismatic { "m" } else { "rad" }.to_string()).collect()
 }
 
 /// One episode: a valid trajectory with its derived poses.
@@ -205,21 +216,33 @@ impl Collected {
         &self.tasks[e.task].set.trajectories[e.trajectory]
     }
 
-    /// The group of `robot` with `joints.len()` state DoFs (base `base`, arm `arm`, the rest the
-    /// object's), added with these joint names if there is none yet.
-    fn group(&mut self, robot: &str, joints: &[String], base: usize, arm: usize) -> usize {
-        if let Some(g) = self.groups.iter().position(|g| g.robot == robot && g.joints.len() == joints.len()) {
+    /// The group of `robot` whose state is `joints` in `units` (base `base`, arm `arm`, the rest
+    /// the object's), added if there is none yet.
+    fn group(&mut self, robot: &str, joints: &[String], units: Vec<String>, base: usize, arm: usize) -> usize {
+        if let Some(g) = self.groups.iter().position(|g| g.robot == robot && g.joints == joints && g.units == units) {
             return g;
         }
         self.groups.push(Group {
             name: String::new(),
             robot: robot.to_string(),
             joints: joints.to_vec(),
+            units,
             base,
             arm,
             object: joints.len() - base - arm,
         });
         self.groups.len() - 1
+    }
+
+    /// Every trajectory of `id`'s `set` must carry its exact-geometry certificate.
+    fn check_certified(id: &str, set: &TrajectorySet) -> Result<(), DatasetError> {
+        if let Some(k) = set.trajectories.iter().position(|t| t.exact.is_none()) {
+            return Err(DatasetError::Input {
+                what: id.to_string(),
+                message: format!("trajectory {k} has no exact-geometry certificate"),
+            });
+        }
+        Ok(())
     }
 
     /// The dataset's `fps` must be 1 / the trajectories' `dt_s` (`id`'s set).
@@ -244,9 +267,14 @@ impl Collected {
         let id = t.param.trajectories.clone();
         let failed = |e: &dyn std::fmt::Display| DatasetError::Input { what: id.to_string(), message: e.to_string() };
         self.check_fps(&id, &t.set)?;
+        Self::check_certified(&id, &t.set)?;
         let task = self.tasks.len();
-        if t.steps.is_empty() {
-            let group = self.group(&t.param.robot, &t.record.joints, t.record.base, t.record.arm);
+        if t.set.trajectories.is_empty() {
+            // No episodes: no group either.
+        } else if t.steps.is_empty() {
+            let model = t.models.values().next().ok_or_else(|| failed(&"no AKR model"))?;
+            let units = units_of(model);
+            let group = self.group(&t.param.robot, &t.record.joints, units, t.record.base, t.record.arm);
             for (k, tr) in t.set.trajectories.iter().enumerate() {
                 let m = &t.models[&tr.grasp];
                 let (tcp, tip) = (
@@ -283,7 +311,18 @@ impl Collected {
                     }
                 })
                 .collect();
-            let group = self.group(&t.param.robot, &joints, t.steps[0].record.base, t.steps[0].record.arm);
+            // The robot's units from the first step's AKR, then each step's object joints'.
+            let mut units = Vec::new();
+            for (k, sd) in t.steps.iter().enumerate() {
+                let m = sd.models.values().next().ok_or_else(|| failed(&format!("step {k} holds no grasp")))?;
+                let u = units_of(m);
+                let r = sd.record.base + sd.record.arm;
+                units.extend_from_slice(if k == 0 { &u[..] } else { &u[r..] });
+            }
+            if units.len() != joints.len() {
+                return Err(failed(&format!("{} units for {} joints", units.len(), joints.len())));
+            }
+            let group = self.group(&t.param.robot, &joints, units, t.steps[0].record.base, t.steps[0].record.arm);
             // The TCP (a robot link) and each step's tip (its object's ground link) among the
             // episode's links.
             let tcp_name = &t.steps[0].record.tcp_link;
@@ -314,16 +353,29 @@ impl Collected {
         Ok(())
     }
 
-    /// Names the groups: a robot's name, or `<robot>-<n>dof` for a robot that appears with
-    /// several state sizes. Call once every task is added.
+    /// Names the groups: a robot's name, or for a robot with several groups
+    /// `<robot>-<its object joints>` (`+` between them, `.` for a sequence's `/`; `rigid` when
+    /// it has none), with `-<k>` after a name taken already. Call once every task is added.
     pub(crate) fn name_groups(&mut self) {
+        let mut taken = std::collections::BTreeSet::new();
         for i in 0..self.groups.len() {
-            let shared = self.groups.iter().filter(|g| g.robot == self.groups[i].robot).count() > 1;
-            self.groups[i].name = if shared {
-                format!("{}-{}dof", self.groups[i].robot, self.groups[i].joints.len())
+            let g = &self.groups[i];
+            let shared = self.groups.iter().filter(|h| h.robot == g.robot).count() > 1;
+            let mut name = if shared {
+                let joints: Vec<String> = g.joints[g.base + g.arm..]
+                    .iter()
+                    .map(|j| j.strip_prefix(crate::model::akr::OBJECT_PREFIX).unwrap_or(j).replace('/', "."))
+                    .collect();
+                let what = if joints.is_empty() { "rigid".to_string() } else { joints.join("+") };
+                format!("{}-{what}", g.robot)
             } else {
-                self.groups[i].robot.clone()
+                g.robot.clone()
             };
+            if taken.contains(&name) {
+                name = (2..).map(|k| format!("{name}-{k}")).find(|n| !taken.contains(n)).expect("a free name");
+            }
+            taken.insert(name.clone());
+            self.groups[i].name = name;
         }
     }
 }

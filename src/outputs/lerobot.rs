@@ -172,9 +172,9 @@ fn write_group(
         "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
         "video_path": null,
         "features": {
-            "observation.state": { "dtype": "float32", "shape": [n], "names": g.joints },
+            "observation.state": { "dtype": "float32", "shape": [n], "names": g.joints, "info": { "units": g.units } },
             "observation.ee_pose": { "dtype": "float32", "shape": [7], "names": POSE_NAMES },
-            "action": { "dtype": "float32", "shape": [n], "names": g.joints },
+            "action": { "dtype": "float32", "shape": [n], "names": g.joints, "info": { "units": g.units } },
             "timestamp": scalar("float32"),
             "frame_index": scalar("int64"),
             "episode_index": scalar("int64"),
