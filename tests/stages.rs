@@ -32,13 +32,13 @@ file = "scene.toml"
 
 {door}
 [[tasks]]
-name = "drawer"
+name = "slide"
 kind = "open"
 robot = "summit_franka"
 object = "desk"
 scene = "k"
-joint = "base__drawer"
-handle = "drawer_link"
+joint = "base__slide"
+handle = "slide_link"
 goal = 0.2
 
 [ik]
@@ -108,7 +108,7 @@ fn scale_object_and_akr_build_real_artefacts_and_rebuild_only_what_an_edit_affec
         "scale_object/sektion",
         "scale_object/desk",
         "akr/summit_franka/sektion/door_right_nob_link",
-        "akr/summit_franka/desk/drawer_link",
+        "akr/summit_franka/desk/slide_link",
         "spheres/robot/summit_franka",
         "spheres/akr/summit_franka/sektion/door_right_nob_link",
     ] {
@@ -171,10 +171,10 @@ fn scale_object_and_akr_build_real_artefacts_and_rebuild_only_what_an_edit_affec
     assert_eq!(status_of(&r3, "scale_object/sektion"), "built");
     assert_eq!(status_of(&r3, "akr/summit_franka/sektion/door_right_nob_link"), "built");
     assert_eq!(status_of(&r3, "scale_object/desk"), "cached");
-    assert_eq!(status_of(&r3, "akr/summit_franka/desk/drawer_link"), "cached");
+    assert_eq!(status_of(&r3, "akr/summit_franka/desk/slide_link"), "cached");
     // ... and the ESDF around it (the crop follows the object), not the desk's.
     assert_eq!(status_of(&r3, id), "built");
-    assert_eq!(status_of(&r3, "esdf/k/desk/base__drawer/0.0..0.2"), "cached");
+    assert_eq!(status_of(&r3, "esdf/k/desk/base__slide/0.0..0.2"), "cached");
     // Exactly the cabinet's artefacts rebuilt; the robot's spheres and the desk's are kept.
     let built: std::collections::BTreeSet<&str> = r3["artefacts"]
         .as_array()
