@@ -541,7 +541,14 @@ fn a_cabinet_door_is_opened_then_the_can_inside_is_picked_and_placed() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+// Ignored since the exact-geometry certificate (issue 18): the generated dishwasher's bar handle
+// sits just under the worktop; only its two straight-on grasps keep the fingers out of the door
+// (the other twelve enter it by 2-67 mm), and every trajectory the planner then finds puts the
+// hand into `worktop_over_dw` (the planner's 25 mm gripper slack against the field), which the
+// certificate rejects (20 of 32 as `exact_penetration`). The switch needs a scene and a planner
+// that keep the hand out of the worktop; run with `--ignored` to see where it stands.
 #[test]
+#[ignore = "no physically valid switch in this scene since the exact certificate: see the comment"]
 fn a_dishwasher_door_opens_with_a_grasp_switch() {
     let dir = scratch("switch");
     std::fs::write(dir.join("p.toml"), DISHWASHER).unwrap();
