@@ -83,12 +83,6 @@ impl Solid {
         Solid { shape, local, surface, concave: false, reach_m, hull: None }
     }
 
-    /// The solid at `at` in its frame (an obstacle placed in the world).
-    pub fn placed(mut self, at: &Isometry3<f64>) -> Solid {
-        self.local = at * self.local;
-        self
-    }
-
     /// Whether this is a closed shell kept concave (holding what is inside it).
     pub fn is_concave(&self) -> bool {
         self.concave
