@@ -169,12 +169,7 @@ impl Certifier {
             };
             let reach_m = solids.iter().map(|x| x.reach_m).fold(0.0, f64::max);
             // The link's smallest dimension: the thinnest edge of its solids' bounds together.
-            let (lo, hi) = solids
-                .iter()
-                .map(|x| x.bounds(&Isometry3::identity()))
-                .fold(([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]), |(lo, hi), (a, b)| {
-                    (std::array::from_fn(|k| lo[k].min(a[k])), std::array::from_fn(|k| hi[k].max(b[k])))
-                });
+            let (lo, hi) = union(&solids.iter().map(|x| x.bounds(&Isometry3::identity())).collect::<Vec<_>>());
             let thickness_m =
                 (0..3).map(|k| f64::from(hi[k] - lo[k])).fold(f64::INFINITY, f64::min).max(MIN_THICKNESS_M);
             chain.push(s.robot.map(|r| r.above));

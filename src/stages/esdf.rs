@@ -358,3 +358,33 @@ fn pick_place_field(
     let bounds = ws.covering((start.0.inf(&at_goal.0), start.1.sup(&at_goal.1)));
     Ok(Field { solids: ws.obstacles(), bounds, static_links: Vec::new(), goal: Some((surface, goal)) })
 }
+
+#[cfg(test)]
+mod obstacle_tests {
+    use super::*;
+
+    #[test]
+    fn obstacles_round_trip_and_a_damaged_file_is_refused() {
+        let mut box_ = TriMesh::cuboid(Vector3::new(0.5, 0.2, 1.0), crate::model::mesh::DEFAULT_RGBA);
+        box_.transform(&Isometry3::translation(1.0, 2.0, 0.5));
+        let all = vec![
+            workspace::Obstacle { name: "wall".into(), mesh: box_.clone(), other: false },
+            workspace::Obstacle { name: "mug/body".into(), mesh: box_, other: true },
+        ];
+        let bytes = obstacles_bytes(all.clone().into_iter());
+        let back = parse_obstacles(&bytes).unwrap();
+        assert_eq!(back.len(), 2);
+        for (a, b) in all.iter().zip(&back) {
+            assert_eq!((&a.name, a.other, &a.mesh.vertices, &a.mesh.triangles), (&b.name, b.other, &b.mesh.vertices, &b.mesh.triangles));
+        }
+        assert!(parse_obstacles(&bytes[..bytes.len() - 1]).is_none(), "truncated");
+        let mut longer = bytes.clone();
+        longer.push(0);
+        assert!(parse_obstacles(&longer).is_none(), "trailing bytes");
+        let mut bad = bytes.clone();
+        let last = bad.len() - 4;
+        bad[last..].copy_from_slice(&9999u32.to_le_bytes());
+        assert!(parse_obstacles(&bad).is_none(), "a vertex index out of range");
+        assert!(parse_obstacles(b"AMOBST2\n\0\0\0\0").is_none(), "another format");
+    }
+}
