@@ -108,6 +108,7 @@ fn releases_are_reproducible_verifiable_and_readable() {
     ] {
         assert!(t1.iter().any(|f| f.0 == want), "{want} is missing");
     }
+    assert!(!t1.iter().any(|f| f.0.ends_with("tally.json")), "run-report counts are not shipped");
 
     // verify, inspect, and a release onto an existing one.
     let v = automoma(&dir, &["verify", "rel1"]);

@@ -11,7 +11,9 @@ use super::esdf::{ESDF_JSON, EsdfHeader};
 use super::generate_scene::scene_file;
 use super::trajectories::read_set;
 use super::failed;
-use crate::engine::stage::{InputArtefact, Job, OutputDir, Stage, StageError, StageKind, add_counts, check_output_name};
+use crate::engine::stage::{
+    InputArtefact, Job, OutputDir, Stage, StageError, StageKind, TALLY_FILE, add_counts, check_output_name,
+};
 use crate::model::akr::load_models;
 use crate::outputs::dataset::{self as layout, source_dest};
 use crate::outputs::episodes::{Collected, Renders, StepData, TaskData};
@@ -91,8 +93,9 @@ impl Stage for Dataset {
         KIND
     }
     fn version(&self) -> u32 {
-        // 4: sequences; the steps' `step` and the episodes' `step_akr_urdfs` columns.
-        4
+        // 4: sequences; the steps' `step` and the episodes' `step_akr_urdfs` columns. 5: the
+        // exact certificate's columns and card, groups by meaning and unit, no tally files.
+        5
     }
     fn run(&self, job: &Job<'_>, out: &OutputDir) -> Result<(), StageError> {
         let settings: DatasetSettings = job.param("settings")?;
@@ -230,9 +233,13 @@ fn copy_assets(job: &Job<'_>, root: &Path) -> Result<(), StageError> {
     for i in job.inputs {
         let dest = match (i.role.as_str(), i.stage) {
             (ASSET | LICENCE, None) => vec![(source_dest(&i.label), i.files.first().map(|f| f.1.clone()))],
-            (_, Some(k)) if shipped.contains(&k) => {
-                i.files.iter().map(|(n, p)| (format!("assets/{}/{n}", i.label), Some(p.clone()))).collect()
-            }
+            // An artefact's run-report counts are not an asset.
+            (_, Some(k)) if shipped.contains(&k) => i
+                .files
+                .iter()
+                .filter(|(n, _)| n != TALLY_FILE)
+                .map(|(n, p)| (format!("assets/{}/{n}", i.label), Some(p.clone())))
+                .collect(),
             _ => continue,
         };
         for (rel, src) in dest {
