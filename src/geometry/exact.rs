@@ -132,6 +132,8 @@ pub enum ExactError {
     Mesh(#[from] MeshError),
     #[error("{what}: parry refuses the mesh: {message}")]
     Mesh3d { what: String, message: String },
+    #[error("{0}")]
+    Kinematics(#[from] crate::model::kinematics::KinematicsError),
 }
 
 /// The solids of a link's collision elements, in the link's frame. `what` names the link in
@@ -285,7 +287,7 @@ impl Gripper {
         tcp: &str,
         skip: &[String],
     ) -> Result<Gripper, ExactError> {
-        let t = robot.link(tcp).map_err(|e| ExactError::Mesh3d { what: tcp.into(), message: e.to_string() })?;
+        let t = robot.link(tcp)?;
         let poses = robot.fk_unchecked(&robot.neutral());
         let rigid = robot.movable_above(t);
         let mut solids = Vec::new();
