@@ -142,8 +142,8 @@ size = [1.2, 0.6]
 const GRASPS: &str = r#"format = 1
 [[grasp]]
 link = "drawer_handle_top"
-xyz = [0.0, 0.0, 0.02]
-rpy = [0.0, -1.5708, 0.0]
+xyz = [0.2935, 0.0055, 0.0092]
+rpy = [-1.5848, -0.0061, 1.5593]
 [grasp.states]
 drawer_top_joint = [0.0, 0.4]
 "#;
@@ -315,6 +315,10 @@ fn corpus() -> Vec<Case> {
         case("robot TOML missing keys", |d| edit(d, "robot.toml", "tcp_link = \"panda_hand_tcp\"\n", "")),
         case("grasp file naming a link the object lacks", |d| {
             edit(d, "grasps.toml", "link = \"drawer_handle_top\"", "link = \"knob\"")
+        }),
+        case("grasp file putting the gripper into the drawer front", |d| {
+            edit(d, "grasps.toml", "xyz = [0.2935, 0.0055, 0.0092]", "xyz = [-0.03, 0.0, 0.0]");
+            edit(d, "grasps.toml", "rpy = [-1.5848, -0.0061, 1.5593]", "rpy = [0.0, 1.5708, 0.0]");
         }),
         // Path escapes.
         case("absolute scene mesh outside the roots", |d| {

@@ -1,8 +1,9 @@
 //! The preflight of a loaded pipeline's asset files: every robot description, object URDF,
 //! scene file and grasp file is read and checked, and every task's joint, handle, start and goal
 //! is checked against its object (the joint moves, the handle is a link, the states lie within
-//! the joint's limits after scaling), so bad assets are input errors (exit 2) found before any
-//! stage runs, not stage failures after minutes of work.
+//! the joint's limits after scaling; a grasp file's grasps keep the robot's gripper out of an
+//! unscaled URDF object), so bad assets are input errors (exit 2) found before any stage runs,
+//! not stage failures after minutes of work.
 //!
 //! Generated objects are checked through their generator (a family member's joints and links
 //! without its meshes); a `from` object takes its source's joints, scaled by both factors.
@@ -33,8 +34,10 @@ pub(super) fn check(spec: &Spec) -> Result<(), PipelineError> {
             .map(|text| snippet(&text, place.line, place.column))
             .unwrap_or_default(),
     };
+    let mut robots = HashMap::new();
     for (name, r) in &spec.robots {
-        Robot::load(&r.description.path).map_err(|e| at(&r.place, format!("robots.{name}: {e}")))?;
+        let robot = Robot::load(&r.description.path).map_err(|e| at(&r.place, format!("robots.{name}: {e}")))?;
+        robots.insert(name.as_str(), robot);
     }
     for (name, s) in &spec.scenes {
         if let SceneSource::File(f) = &s.source {
@@ -57,6 +60,23 @@ pub(super) fn check(spec: &Spec) -> Result<(), PipelineError> {
         let Some(Some(k)) = kin.get(&t.object) else { continue };
         task_states(k, &t.object, &t.joint, &t.handle, t.start, t.goal)
             .map_err(|m| at(&t.place, format!("task `{}`: {m}", t.id)))?;
+        // A grasp file's grasps must keep the robot's gripper out of the object: checked here for
+        // an unscaled URDF object (a scaled one is checked by its `akr` stage, on its meshes).
+        let Some(o) = spec.objects.get(&t.object) else { continue };
+        if let (Some(g), ObjectSource::Urdf(p), Some(robot)) = (&o.grasps, &o.source, robots.get(t.robot.as_str()))
+            && o.scale == 1.0
+        {
+            let fail = |m: String| at(&o.place, format!("objects.{}: grasps: {m} (task `{}`)", t.object, t.id));
+            let file = GraspFile::load(&g.path).map_err(|e| fail(e.to_string()))?;
+            let model = Model::from_urdf_file(&p.path).map_err(|e| fail(e.to_string()))?;
+            let mut q = vec![0.0; model.dof()];
+            if let Ok(ji) = model.joint(&t.joint)
+                && let crate::model::kinematics::Source::Active(qi) = model.joints[ji].source
+            {
+                q[qi] = t.start;
+            }
+            crate::stages::akr::check_grasp_file(robot, &model, &t.handle, &file, &q).map_err(fail)?;
+        }
     }
     Ok(())
 }

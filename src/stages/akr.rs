@@ -170,6 +170,24 @@ impl<'a> Clearing<'a> {
     }
 }
 
+/// The preflight's check of a grasp file (`crate::pipeline`): every grasp of `file` that holds
+/// `handle` of `object` (its URDF as given) at `q` keeps `robot`'s gripper clear of the object,
+/// as [`check_file`] checks it in the stage.
+pub(crate) fn check_grasp_file(
+    robot: &Robot,
+    object: &Model,
+    handle: &str,
+    file: &GraspFile,
+    q: &[f64],
+) -> Result<(), String> {
+    let gripper = Gripper::of(&robot.planned, &robot.tcp_link, &robot.sphere_skip).map_err(|e| e.to_string())?;
+    let clear = Clearing::new(object, handle)?;
+    check_file(file, object, handle, q, &gripper, &clear).map(|_| ()).map_err(|e| match e {
+        StageError::Failed(m) => m,
+        other => other.to_string(),
+    })
+}
+
 /// The grasps of a user's grasp `file` that hold `handle` at `q`; an error naming the grasp and
 /// the link when one's gripper enters the object (at `q` or anywhere over its joint ranges).
 fn check_file(
