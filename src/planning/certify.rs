@@ -246,12 +246,7 @@ impl Certifier {
                 let worst = self
                     .parts
                     .iter()
-                    .map(|p| {
-                        let (a, b) = (&w[0][p.link], &w[1][p.link]);
-                        let moved = (b.translation.vector - a.translation.vector).norm()
-                            + (a.rotation.inverse() * b.rotation).angle() * p.reach_m;
-                        moved / (STEP_FRACTION * p.thickness_m)
-                    })
+                    .map(|p| moved(&w[0][p.link], &w[1][p.link], p.reach_m) / (STEP_FRACTION * p.thickness_m))
                     .fold(0.0, f64::max);
                 (worst.ceil() as usize).clamp(1, MAX_SUBSTEPS)
             })
@@ -300,19 +295,17 @@ impl Certifier {
         let pairs = self.pair_list();
         let mut lower = vec![f64::NEG_INFINITY; pairs.len()];
         let mut last: Vec<Option<Measured>> = vec![None; pairs.len()];
-        let mut moved = vec![0.0; self.parts.len()];
+        let mut motion = vec![0.0; self.parts.len()];
         for (k, poses) in dense.iter().enumerate() {
             closest.sample = sample[k];
             if k > 0 {
-                for (p, m) in self.parts.iter().zip(&mut moved) {
-                    let (a, b) = (&dense[k - 1][p.link], &poses[p.link]);
-                    *m = (b.translation.vector - a.translation.vector).norm()
-                        + (a.rotation.inverse() * b.rotation).angle() * p.reach_m;
+                for (p, m) in self.parts.iter().zip(&mut motion) {
+                    *m = moved(&dense[k - 1][p.link], &poses[p.link], p.reach_m);
                 }
                 for (l, pair) in lower.iter_mut().zip(&pairs) {
                     *l -= match *pair {
-                        Pair::World(a, _) => moved[a],
-                        Pair::Parts(a, b) => moved[a] + moved[b],
+                        Pair::World(a, _) => motion[a],
+                        Pair::Parts(a, b) => motion[a] + motion[b],
                     };
                 }
             }
@@ -375,10 +368,8 @@ impl Certifier {
                         continue;
                     }
                     if let Some((x0, c0)) = &last[i] {
-                        let x = &poses[self.parts[a].link];
-                        let moved = (x.translation.vector - x0.translation.vector).norm()
-                            + (x0.rotation.inverse() * x.rotation).angle() * self.parts[a].reach_m;
-                        lower[i] = lower[i].max(c0 - moved);
+                        let m = moved(x0, &poses[self.parts[a].link], self.parts[a].reach_m);
+                        lower[i] = lower[i].max(c0 - m);
                         if lower[i] >= closest.clearance_m {
                             continue;
                         }
@@ -388,10 +379,8 @@ impl Certifier {
                 }
                 Pair::Parts(a, b) => {
                     if let Some((rel0, c0)) = &last[i] {
-                        let rel = relative(a, b);
-                        let moved = (rel.translation.vector - rel0.translation.vector).norm()
-                            + (rel0.rotation.inverse() * rel.rotation).angle() * self.parts[b].reach_m;
-                        lower[i] = lower[i].max(c0 - moved);
+                        let m = moved(rel0, &relative(a, b), self.parts[b].reach_m);
+                        lower[i] = lower[i].max(c0 - m);
                         if lower[i] >= closest.clearance_m {
                             continue;
                         }
@@ -456,6 +445,12 @@ pub type Verdict = Result<Result<Certificate, Penetration>, String>;
 enum Pair {
     World(usize, usize),
     Parts(usize, usize),
+}
+
+/// How far any point of a solid reaching `reach` from its frame's origin moves when the frame
+/// goes from `a` to `b`: at most the translation plus the turn times the reach (m).
+fn moved(a: &Isometry3<f64>, b: &Isometry3<f64>, reach: f64) -> f64 {
+    (b.translation.vector - a.translation.vector).norm() + (a.rotation.inverse() * b.rotation).angle() * reach
 }
 
 /// The union of boxes.

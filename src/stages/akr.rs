@@ -247,16 +247,18 @@ mod tests {
     use crate::model::kinematics::testing::shared;
     use crate::world::grasp::FileGrasp;
 
-    fn summit_franka() -> Robot {
-        Robot::load(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/robots/summit_franka.toml")).unwrap()
+    /// The Sektion at rest and summit_franka's gripper.
+    fn sektion_and_gripper() -> (Model, Vec<f64>, Gripper) {
+        let robot = Robot::load(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/robots/summit_franka.toml"))
+            .unwrap();
+        let full = Model::from_urdf_file(&shared("objects/sektion_cabinet/sektion_cabinet.urdf")).unwrap();
+        let q = vec![0.0; full.dof()];
+        (full, q, Gripper::of(&robot.planned, &robot.tcp_link, &robot.sphere_skip).unwrap())
     }
 
     #[test]
     fn the_demo_drawer_loses_the_grasp_whose_finger_enters_the_drawer_front() {
-        let robot = summit_franka();
-        let full = Model::from_urdf_file(&shared("objects/sektion_cabinet/sektion_cabinet.urdf")).unwrap();
-        let q = vec![0.0; full.dof()];
-        let gripper = Gripper::of(&robot.planned, &robot.tcp_link, &robot.sphere_skip).unwrap();
+        let (full, q, gripper) = sektion_and_gripper();
         let clear = Clearing::new(&full, "drawer_handle_top").unwrap();
         let grasps = handle_grasps(&full, "drawer_handle_top", &q).unwrap();
         let verdicts: Vec<Option<GripperContact>> =
@@ -268,16 +270,12 @@ mod tests {
         assert!((seven.depth_m - 0.009).abs() < 0.0005, "grasp 7 is {:.2} mm inside", seven.depth_m * 1e3);
         assert!(verdicts[4].is_none() && verdicts[5].is_none(), "{verdicts:?}");
         let dropped: Vec<usize> = (0..grasps.len()).filter(|&i| verdicts[i].is_some()).collect();
-        eprintln!("dropped {dropped:?} of {}: {verdicts:?}", grasps.len());
         assert!(dropped.len() < grasps.len(), "some grasps stay: dropped {dropped:?} of {}", grasps.len());
     }
 
     #[test]
     fn a_grasp_file_whose_gripper_enters_the_object_names_the_grasp_and_the_link() {
-        let robot = summit_franka();
-        let full = Model::from_urdf_file(&shared("objects/sektion_cabinet/sektion_cabinet.urdf")).unwrap();
-        let q = vec![0.0; full.dof()];
-        let gripper = Gripper::of(&robot.planned, &robot.tcp_link, &robot.sphere_skip).unwrap();
+        let (full, q, gripper) = sektion_and_gripper();
         let clear = Clearing::new(&full, "drawer_handle_top").unwrap();
         // The TCP 3 cm behind the handle, approaching along the drawer's normal: the hand is in
         // the drawer front.
