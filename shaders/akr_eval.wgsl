@@ -6,6 +6,17 @@
 //
 // Buffers are flat arrays; the layouts are written by src/gpu.rs (`Tables`). Units: metres,
 // radians.
+//
+// Contacts add no loop iterations. A contact's Jacobian row is linear in w = (m_a, g, m_b),
+// with g the clearance gradient, m_a = (p_a - o) x g and m_b = (p_b - o) x (-g) for its points
+// p_a, p_b and a reference point o: joint j's entry is c_j . w, with c_j = (axis, s, 0) for a
+// revolute joint above link a, (0, -s, axis) above link b, s = (anchor - o) x axis, and
+// (0, +-axis, 0) for a prismatic one. So a link's (or a pair's) contacts are summed as
+// W = sum w w^T and V = sum r w in straight-line code, and g = J^T r and H = J^T J come out once
+// per link (or pair record) as c_j . V and c_i . W c_j over the joints above its links. This
+// matters beyond speed: llvmpipe and lavapipe end every loop of an invocation once 65,535
+// iterations have run in it all together (gallivm's loop limiter), silently; a dof x dof update
+// per contact ran into that at a few hundred contacts and dropped the rest.
 
 const MAX_LINKS: u32 = 64u;
 const MAX_DOF: u32 = 16u;
@@ -68,9 +79,26 @@ var<private> jaxis: array<vec3<f32>, MAX_LINKS>;
 var<private> janchor: array<vec3<f32>, MAX_LINKS>;
 var<private> row: array<f32, MAX_DOF>;
 var<private> cost: f32;
-// Start of this invocation's record in `out`; g and H accumulate there directly (a large
-// private matrix is miscompiled by llvmpipe for some lanes).
+// Start of this invocation's record in `out` (or `pair_out` when `to_pairs`); g and H
+// accumulate there directly.
 var<private> rec: u32;
+var<private> to_pairs: bool;
+// Contact sums (see the header): the blocks of W = sum w w^T, w = (m_a, g, m_b), and of
+// V = sum r w, about the reference point `origin`.
+var<private> w_aa: mat3x3<f32>;
+var<private> w_ab: mat3x3<f32>;
+var<private> w_ac: mat3x3<f32>;
+var<private> w_bb: mat3x3<f32>;
+var<private> w_bc: mat3x3<f32>;
+var<private> w_cc: mat3x3<f32>;
+var<private> v_a: vec3<f32>;
+var<private> v_b: vec3<f32>;
+var<private> v_c: vec3<f32>;
+var<private> origin: vec3<f32>;
+// The links whose joints the sums flush to: `flush_a`, and `flush_b` for a pair.
+var<private> flush_a: u32;
+var<private> flush_b: u32;
+var<private> flush_pair: bool;
 
 // Row-major 3x3 from 9 floats at `o` (WGSL matrices are column major: build from columns).
 fn mat_at(o: u32) -> mat3x3<f32> {
@@ -218,14 +246,111 @@ fn add(r: f32) {
     }
 }
 
-fn add_pair(r: f32) {
+fn outer(u: vec3<f32>, v: vec3<f32>) -> mat3x3<f32> {
+    return mat3x3<f32>(u * v.x, u * v.y, u * v.z);
+}
+
+fn clear_sums(o: vec3<f32>) {
+    let z = mat3x3<f32>(vec3<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0));
+    w_aa = z;
+    w_ab = z;
+    w_ac = z;
+    w_bb = z;
+    w_bc = z;
+    w_cc = z;
+    v_a = vec3<f32>(0.0);
+    v_b = vec3<f32>(0.0);
+    v_c = vec3<f32>(0.0);
+    origin = o;
+}
+
+// One contact with clearance gradient g at p_a (on link a) and, for a pair, p_b (on link b);
+// r is its scaled residual.
+fn sum_contact(pa: vec3<f32>, g: vec3<f32>, pb: vec3<f32>, pair: bool, r: f32) {
+    let ma = cross(pa - origin, g);
+    var mb = vec3<f32>(0.0);
+    if (pair) {
+        mb = cross(pb - origin, -g);
+    }
+    w_aa += outer(ma, ma);
+    w_ab += outer(ma, g);
+    w_ac += outer(ma, mb);
+    w_bb += outer(g, g);
+    w_bc += outer(g, mb);
+    w_cc += outer(mb, mb);
+    v_a += r * ma;
+    v_b += r * g;
+    v_c += r * mb;
     cost += r * r;
-    for (var a = 0u; a < P.dof; a++) {
-        let ja = row[a];
-        pair_out[rec + 1u + a] += ja * r;
-        let hrow = rec + 1u + P.dof + a * P.dof;
-        for (var b = 0u; b < P.dof; b++) {
-            pair_out[hrow + b] += ja * row[b];
+}
+
+struct Coef {
+    col: u32,
+    a: vec3<f32>,
+    b: vec3<f32>,
+    c: vec3<f32>,
+}
+
+// The coefficients c of entry i of the joints above `flush_a`, then above `flush_b`.
+fn coef(i: u32) -> Coef {
+    var l = flush_a;
+    var k = i;
+    var side_b = false;
+    let na = above[link_u[4u * flush_a + 3u]];
+    if (i >= na) {
+        l = flush_b;
+        k = i - na;
+        side_b = true;
+    }
+    let j = above[link_u[4u * l + 3u] + 1u + k];
+    let m = joint_f[20u * j + 15u];
+    let axis = jaxis[j];
+    var res: Coef;
+    res.col = joint_u[4u * j + 3u];
+    res.a = vec3<f32>(0.0);
+    res.b = vec3<f32>(0.0);
+    res.c = vec3<f32>(0.0);
+    var s = axis;
+    if (joint_u[4u * j + 2u] == 1u) {
+        s = cross(janchor[j] - origin, axis);
+        if (side_b) {
+            res.c = m * axis;
+        } else {
+            res.a = m * axis;
+        }
+    }
+    if (side_b) {
+        res.b = -m * s;
+    } else {
+        res.b = m * s;
+    }
+    return res;
+}
+
+fn rec_add(i: u32, v: f32) {
+    if (to_pairs) {
+        pair_out[i] += v;
+    } else {
+        out[i] += v;
+    }
+}
+
+// g += J^T r and H += J^T J of the summed contacts, whose rows were -f c . w.
+fn flush(f: f32) {
+    var n = above[link_u[4u * flush_a + 3u]];
+    if (flush_pair) {
+        n += above[link_u[4u * flush_b + 3u]];
+    }
+    for (var e = 0u; e < n; e++) {
+        let ce = coef(e);
+        let ta = w_aa * ce.a + w_ab * ce.b + w_ac * ce.c;
+        let tb = ce.a * w_ab + w_bb * ce.b + w_bc * ce.c;
+        let tc = ce.a * w_ac + ce.b * w_bc + w_cc * ce.c;
+        rec_add(rec + 1u + ce.col, -f * (dot(ce.a, v_a) + dot(ce.b, v_b) + dot(ce.c, v_c)));
+        let hrow = rec + 1u + P.dof + ce.col * P.dof;
+        for (var h = 0u; h < n; h++) {
+            let cf = coef(h);
+            rec_add(hrow + cf.col, f * f * (dot(cf.a, ta) + dot(cf.b, tb) + dot(cf.c, tc)));
         }
     }
 }
@@ -308,6 +433,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     cost = 0.0;
     let stride = 1u + dof + dof * dof;
     rec = c * stride;
+    to_pairs = false;
     for (var a = 0u; a < stride; a++) {
         out[rec + a] = 0.0;
     }
@@ -363,6 +489,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (!check_field && !check_floor) {
                 ns = 0u;
             }
+            clear_sums(bc);
+            var touched = false;
             for (var s = s0; s < s0 + ns; s++) {
                 let ctr = sphere_centre(l, s);
                 let r = spheres[4u * s + 3u];
@@ -370,16 +498,19 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                     let f = sample(ctr);
                     let clearance = f.x + slack - r;
                     if (clearance < act) {
-                        clear_row();
-                        point_row(l, ctr, f.yzw, -s_c);
-                        add((act - clearance) * s_c);
+                        sum_contact(ctr, f.yzw, ctr, false, (act - clearance) * s_c);
+                        touched = true;
                     }
                 }
                 if (check_floor && ctr.z - r < act) {
-                    clear_row();
-                    point_row(l, ctr, vec3<f32>(0.0, 0.0, 1.0), -s_c);
-                    add((act - (ctr.z - r)) * s_c);
+                    sum_contact(ctr, vec3<f32>(0.0, 0.0, 1.0), ctr, false, (act - (ctr.z - r)) * s_c);
+                    touched = true;
                 }
+            }
+            if (touched) {
+                flush_a = l;
+                flush_pair = false;
+                flush(s_c);
             }
         }
     }
@@ -404,61 +535,62 @@ fn pairs_main(@builtin(global_invocation_id) gid: vec3<u32>) {
     cost = 0.0;
     let stride = 1u + dof + dof * dof;
     rec = id * stride;
-    // The record is cleared at its first contact; without one only its cost slot is written
-    // (-1: nothing to add), which keeps memory traffic to the pairs that touch.
+    // Without a contact only the record's cost slot is written (-1: nothing to add), which
+    // keeps memory traffic to the pairs that touch.
     var touched = false;
     let s_c = P.scales.z;
     let pact = P.scales2.x;
+    let la = pairs[2u * k];
+    let lb = pairs[2u * k + 1u];
     if (s_c > 0.0) {
-            let la = pairs[2u * k];
-            let lb = pairs[2u * k + 1u];
-            load_link(c, la);
-            load_link(c, lb);
-            let ba = bound_centre(la);
-            let bb = bound_centre(lb);
-            let ra = link_f[8u * la + 3u];
-            let rb = link_f[8u * lb + 3u];
-            let sa0 = link_u[4u * la];
-            var na = link_u[4u * la + 1u];
-            if (length(ba - bb) - ra - rb > pact) {
-                na = 0u;
+        load_link(c, la);
+        load_link(c, lb);
+        let ba = bound_centre(la);
+        let bb = bound_centre(lb);
+        let ra = link_f[8u * la + 3u];
+        let rb = link_f[8u * lb + 3u];
+        let sa0 = link_u[4u * la];
+        var na = link_u[4u * la + 1u];
+        if (length(ba - bb) - ra - rb > pact) {
+            na = 0u;
+        }
+        let sb0 = link_u[4u * lb];
+        let nb = link_u[4u * lb + 1u];
+        clear_sums(ba);
+        for (var s = sa0 + chunk; s < sa0 + na; s += PAIR_CHUNKS) {
+            let ca = sphere_centre(la, s);
+            let rsa = spheres[4u * s + 3u];
+            var nt = nb;
+            if (length(ca - bb) - rsa - rb > pact) {
+                nt = 0u;
             }
-            let sb0 = link_u[4u * lb];
-            let nb = link_u[4u * lb + 1u];
-            for (var s = sa0 + chunk; s < sa0 + na; s += PAIR_CHUNKS) {
-                let ca = sphere_centre(la, s);
-                let rsa = spheres[4u * s + 3u];
-                var nt = nb;
-                if (length(ca - bb) - rsa - rb > pact) {
-                    nt = 0u;
-                }
-                for (var t = sb0; t < sb0 + nt; t++) {
-                    let cb = sphere_centre(lb, t);
-                    let d = ca - cb;
-                    let dist = length(d);
-                    let gap = dist - rsa - spheres[4u * t + 3u];
-                    if (gap < pact) {
-                        var g = vec3<f32>(0.0, 0.0, 1.0);
-                        if (dist > 1e-12) {
-                            g = d / dist;
-                        }
-                        if (!touched) {
-                            for (var a = 0u; a < stride; a++) {
-                                pair_out[rec + a] = 0.0;
-                            }
-                            touched = true;
-                            load_joints_above(c, la);
-                            load_joints_above(c, lb);
-                        }
-                        clear_row();
-                        point_row(la, ca, g, -s_c);
-                        point_row(lb, cb, -g, -s_c);
-                        add_pair((pact - gap) * s_c);
+            for (var t = sb0; t < sb0 + nt; t++) {
+                let cb = sphere_centre(lb, t);
+                let d = ca - cb;
+                let dist = length(d);
+                let gap = dist - rsa - spheres[4u * t + 3u];
+                if (gap < pact) {
+                    var g = vec3<f32>(0.0, 0.0, 1.0);
+                    if (dist > 1e-12) {
+                        g = d / dist;
                     }
+                    sum_contact(ca, g, cb, true, (pact - gap) * s_c);
+                    touched = true;
                 }
             }
+        }
     }
     if (touched) {
+        for (var a = 0u; a < stride; a++) {
+            pair_out[rec + a] = 0.0;
+        }
+        load_joints_above(c, la);
+        load_joints_above(c, lb);
+        to_pairs = true;
+        flush_a = la;
+        flush_b = lb;
+        flush_pair = true;
+        flush(s_c);
         pair_out[rec] = cost;
     } else {
         pair_out[rec] = -1.0;

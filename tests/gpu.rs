@@ -109,8 +109,10 @@ fn gpu_kernel_matches_the_cpu_backend() {
         configs.len()
     );
     assert!(contacts > configs.len() / 4, "the sample exercises the contact terms ({contacts})");
-    // Measured on lavapipe and llvmpipe: cost 1.1e-5, gradient 3.4e-3 (relative, f32 against
-    // f64). The bounds are about three times and one and a half times that.
+    // Measured on lavapipe and llvmpipe: cost 1.7e-5, gradient 1.1e-3 (relative, f32 against
+    // f64). The bounds are about twice and four times that. Configuration 16 has some 440
+    // contacts between the chassis and the cabinet: when the kernel updated H per contact the
+    // software adapters' loop limit cut that sum short (cost off by 1.0e-4).
     assert!(worst_cost < 3e-5, "cost differs by {worst_cost}");
     assert!(h_off * 20 <= configs.len(), "{h_off} of {} Gauss-Newton matrices differ", configs.len());
     assert!(worst_g < 5e-3, "gradient differs by {worst_g}");

@@ -11,9 +11,10 @@
 //! world terms; it stores the link poses for the next one), `pairs_main`, [`PAIR_CHUNKS`]
 //! invocations per (configuration, link pair), each taking every `PAIR_CHUNKS`-th sphere of the
 //! pair's first link, and `reduce_main`, which adds a configuration's pair records into its
-//! record. One invocation doing all pairs of a colliding configuration was cut short on Mesa's
-//! software adapters (it stopped partway through a 127 x 65 sphere pair), so the work is split
-//! to bound each invocation.
+//! record. Mesa's software adapters end an invocation's loops silently once 65,535 iterations
+//! have run in it (all loops together), so the kernel keeps its loops independent of the
+//! contacts' number (contacts are summed in straight-line code, see the shader's header) and
+//! [`Evaluator::new`] refuses, on a software adapter, a problem whose tables could go past it.
 //!
 //! [`Evaluator`] implements [`crate::planning::trajopt::Evaluate`]: the trajectory optimiser's batches
 //! (every waypoint and midpoint of every pair in a round) run here under `--backend gpu`.
@@ -219,6 +220,54 @@ struct Buffers {
     bind: wgpu::BindGroup,
 }
 
+/// Loop iterations Mesa's software adapters run in one invocation, all loops together, before
+/// they end its loops silently (gallivm's loop limiter, `LP_MAX_TGSI_LOOP_ITERATIONS`).
+const SOFTWARE_LOOP_LIMIT: usize = 65_535;
+
+/// What bounds the kernel's loops: DoF, joints, spheres and movable ancestors per link, pairs.
+struct Shape {
+    dof: usize,
+    joints: usize,
+    spheres: Vec<usize>,
+    above: Vec<usize>,
+    pairs: Vec<(usize, usize)>,
+}
+
+impl Shape {
+    /// Refuses a shape whose loops could pass the software adapters' limit.
+    fn fits_software(&self, adapter: &str) -> Result<(), GpuError> {
+        let n = self.loop_iterations();
+        if n <= SOFTWARE_LOOP_LIMIT {
+            return Ok(());
+        }
+        Err(GpuError::TooLarge(format!(
+            "an invocation may run {n} loop iterations; {adapter} ends an invocation's loops after {SOFTWARE_LOOP_LIMIT}"
+        )))
+    }
+
+    /// The most loop iterations one invocation of any entry point may run, whatever the
+    /// configuration (every sphere in contact), counting as the software adapters do: lanes
+    /// of one SIMD vector share the count, so per-pair factors are taken at their maxima.
+    fn loop_iterations(&self) -> usize {
+        let (n, links) = (self.dof, self.spheres.len());
+        let stride = 1 + n + n * n;
+        let flush = |k: usize| k + k * k;
+        let max_above = self.above.iter().copied().max().unwrap_or(0);
+        // `main`: FK, storing poses, clearing the record, six tip rows, then per link the
+        // bound's and every sphere's field sample (3 each) and one flush.
+        let tip = 6 * (MAX_DOF + max_above + n * (1 + n));
+        let world: usize = (0..links).map(|l| 4 + 4 * self.spheres[l] + flush(self.above[l])).sum();
+        let main = self.joints + (links + self.joints) + stride + tip + world;
+        // `pairs_main`: a chunk of the first link's spheres against the second's, clearing and
+        // loading, one flush over both links' ancestors.
+        let max_a = self.pairs.iter().map(|p| self.spheres[p.0]).max().unwrap_or(0);
+        let max_b = self.pairs.iter().map(|p| self.spheres[p.1]).max().unwrap_or(0);
+        let pairs = max_a.div_ceil(PAIR_CHUNKS) * (1 + max_b) + stride + 2 * max_above + flush(2 * max_above);
+        let reduce = self.pairs.len().max(1) * PAIR_CHUNKS;
+        main.max(pairs).max(reduce)
+    }
+}
+
 /// Bytes the pair records of one batch may take on the device.
 const PAIR_BUDGET_BYTES: u64 = 128 << 20;
 /// Most workgroups of one dispatch (WebGPU's guaranteed limit per dimension).
@@ -279,6 +328,12 @@ impl<'g> Evaluator<'g> {
             ));
         }
         let crate::geometry::collision::BodyTables { links, spheres, pairs } = p.body.tables();
+        if gpu.software {
+            let spheres = links.iter().map(|l| l.1).collect();
+            let above = (0..links.len()).map(|l| p.movable_joints_above(l).len()).collect();
+            Shape { dof: p.n, joints: m.joints.len(), spheres, above, pairs: pairs.clone() }
+                .fits_software(&gpu.adapter)?;
+        }
         let mut lf: Vec<f32> = Vec::new();
         let mut lu: Vec<u32> = Vec::new();
         let mut above: Vec<u32> = Vec::new();
@@ -572,6 +627,35 @@ pub fn plan_pairs_on(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_loop_bound_counts_spheres_pairs_and_ancestors() {
+        // A mobile manipulator holding a cabinet's handle: 11 DoF, 40 joints, a 136-sphere
+        // chassis paired with a 64-sphere cabinet body, a few hundred spheres in all.
+        let mut spheres = vec![8; 40];
+        spheres[4] = 136;
+        spheres[37] = 64;
+        let shape = |spheres: Vec<usize>, pairs| Shape {
+            dof: 11,
+            joints: 40,
+            above: (0..spheres.len()).map(|l| l.min(11)).collect(),
+            spheres,
+            pairs,
+        };
+        let held = shape(spheres.clone(), vec![(4, 37), (8, 37), (4, 27)]);
+        let n = held.loop_iterations();
+        // main: 40 + 80 + 133 + 6 * (16 + 11 + 132) + sum over links (4 + 4 s + a + a^2).
+        let world: usize = (0..40).map(|l| 4 + 4 * spheres[l] + l.min(11) + l.min(11).pow(2)).sum();
+        assert_eq!(n, 40 + 80 + 133 + 954 + world);
+        assert!(n < SOFTWARE_LOOP_LIMIT / 4, "{n}");
+        // Two 800-sphere links paired: one chunk of one against the other passes the limit.
+        let mut big = spheres;
+        big[4] = 800;
+        big[37] = 800;
+        let n = shape(big, vec![(4, 37)]).loop_iterations();
+        assert_eq!(n, 200 * 801 + 133 + 22 + 22 + 22 * 22);
+        assert!(n > SOFTWARE_LOOP_LIMIT);
+    }
 
     #[test]
     fn what_wgpu_refuses_is_an_error_not_a_panic() {
