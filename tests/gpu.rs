@@ -176,9 +176,26 @@ fn gpu_kernel_matches_the_cpu_backend() {
     );
     // Measured on lavapipe: 1.4e-2 over two pairs; the bound is about twice that.
     assert!(compared > 0 && worst_path < 0.03, "{compared} pairs compared, paths differ by {worst_path}");
-    assert!(valid(&cpu) > 0 && valid(&on_gpu) > 0, "both backends plan valid trajectories");
     // Within a quarter of the CPU's count, at least one either way (f32 may tip a pair).
     let band = (valid(&cpu) / 4).max(1);
+    assert!(valid(&cpu) > 0 && valid(&on_gpu) > 0, "both backends plan valid trajectories");
+    // Both backends' trajectories through the independent check (exact geometry from the files
+    // on disk, limits, the grasp): the planner's output before the pipeline's certificate, so a
+    // trajectory may fail it; each backend needs some that pass, in counts within the band.
+    let check = common::sektion_check("door_right_joint", "door_right_nob_link");
+    let holds = |r: &[Planned], name: &str| {
+        r.iter()
+            .filter_map(|(t, _)| t.as_ref().ok())
+            .filter(|t| {
+                let verdict = check.trajectory(&t.positions, cfg.dt_s);
+                eprintln!("{name}: grasp {} pair {:?}: {verdict:?}", t.grasp, t.pair);
+                verdict.is_ok()
+            })
+            .count()
+    };
+    let (exact_cpu, exact_gpu) = (holds(&cpu, "CPU"), holds(&on_gpu, "GPU"));
+    assert!(exact_cpu > 0 && exact_gpu > 0, "independently valid: CPU {exact_cpu}, GPU {exact_gpu}");
+    assert!(exact_gpu.abs_diff(exact_cpu) <= band, "independently valid: CPU {exact_cpu}, GPU {exact_gpu}");
     assert!(valid(&on_gpu).abs_diff(valid(&cpu)) <= band, "valid: CPU {}, GPU {}", valid(&cpu), valid(&on_gpu));
     let again = plan_pairs_on(&gpu, &jobs, &cfg, 1).unwrap();
     assert_eq!(again, on_gpu, "the GPU backend repeats itself");

@@ -69,9 +69,10 @@ fn json<T: serde::de::DeserializeOwned>(p: &Path) -> T {
     serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap()
 }
 
-/// Checked independently of the planner, at every sample of `xs` (AKR model `m`): the robot's
-/// spheres clear the field on disk by the 1 cm margin (the gripper with its slack), every joint
-/// is within its limits, and finite differences respect the velocity and acceleration bounds.
+/// What the planner promises in its own model, at every sample of `xs` (AKR model `m`): the
+/// robot's spheres clear the field on disk by the 1 cm margin (the gripper with its slack), every
+/// joint is within the AKR's limits, and finite differences respect its velocity and acceleration
+/// bounds. (The door and drawer test also runs `common::independent`, which shares none of this.)
 fn robot_clear_and_within_limits(
     m: &Model,
     rec: &AkrRecord,
@@ -679,11 +680,24 @@ fn door_and_drawer_trajectories_are_valid_and_reproducible() {
         assert!(valid >= 2 && valid * 3 >= attempted, "{task}: {valid} of {attempted} valid ({})", tset["rejected"]);
         let dt = tset["dt_s"].as_f64().unwrap();
         let obj = rec.base + rec.arm;
+        let check = common::sektion_check(joint, handle);
+        // The check can fail: the robot standing in the cabinet's place is inside it.
+        let mut inside =
+            vec![placement.translation.x, placement.translation.y, 0.0, 0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785];
+        inside.resize(obj + 1, 0.0);
+        let e = check.trajectory(&[inside], dt).expect_err("a robot inside the cabinet");
+        assert!(e.contains("robot vs object"), "{e}");
+        // And an arm bent down into its own base collides with it.
+        let mut bent = vec![0.0, 0.0, 0.0, 0.0, 1.5, 0.0, -2.356, 0.0, 1.571, 0.785];
+        bent.resize(obj + 1, 0.0);
+        let e = check.trajectory(&[bent], dt).expect_err("an arm in its base");
+        assert!(e.contains("self-collision"), "{e}");
         for t in tset["trajectories"].as_array().unwrap() {
             let g = t["grasp"].as_u64().unwrap() as usize;
             let model = Model::from_urdf_file(&akr[&format!("akr_{g}.urdf")]).unwrap();
             let tip = model.link(&rec.tip_link).unwrap();
             let xs: Vec<Vec<f64>> = serde_json::from_value(t["positions"].clone()).unwrap();
+            check.trajectory(&xs, dt).unwrap_or_else(|e| panic!("{task}, grasp {g}: {e}"));
             // The object goes from closed to the goal state.
             assert!(
                 xs[0][obj].abs() < 1e-9 && (xs.last().unwrap()[obj] - goal).abs() < 1e-9,
@@ -699,8 +713,9 @@ fn door_and_drawer_trajectories_are_valid_and_reproducible() {
                     dev.translation.vector.norm() <= 0.01 && dev.rotation.angle() <= 0.05,
                     "{task} step {k}: tip moved {dev}"
                 );
-                // Every robot sphere clears the scene by the margin (the gripper, which works in
-                // contact with the object, by the margin less its slack).
+                // The planner's own promise: every robot sphere clears the scene by the margin
+                // (the gripper, which works in contact with the object, by the margin less its
+                // slack).
                 for l in &robot_spheres.links {
                     let li = model.link(&l.link).unwrap();
                     let gripper = l.link.contains("hand") || l.link.contains("finger");

@@ -2,6 +2,8 @@
 //! test stages (allowed here, in `tests/` only) that stand in for stages still to land.
 #![allow(dead_code)]
 
+pub mod independent;
+
 use automoma::engine::cache::{Access, Cache};
 use automoma::engine::exec::{self, Report, RunOptions, Silent};
 use automoma::engine::stage::InputArtefact;
@@ -56,6 +58,22 @@ description = "../../../assets/robots/summit_franka.toml"
 [objects.sektion]
 urdf = "../../../../shared/assets/objects/sektion_cabinet/sektion_cabinet.urdf"
 "#;
+
+/// The independent check (`independent`) of summit_franka opening the Sektion's `joint` by
+/// `handle` in [`OPEN_KITCHEN`], from the files on disk.
+pub fn sektion_check(joint: &str, handle: &str) -> independent::Check {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let check = independent::Check::new(
+        &root.join("assets/robots/summit_franka.toml"),
+        &root.join("../shared/assets/objects/sektion_cabinet/sektion_cabinet.urdf"),
+        &root.join("assets/scenes/demo_kitchen_open.toml"),
+        "sektion",
+        joint,
+        handle,
+    );
+    eprintln!("independent check: {} robot link pairs excused (adjacent or touching at home)", check.excused().len());
+    check
+}
 
 /// `[scenes.k]`: the demo's open kitchen, a scene file.
 pub const OPEN_KITCHEN: &str = r#"
