@@ -435,3 +435,156 @@ impl Problem {
         self.tip_ref * tip_in_tcp.inverse()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::esdf::Grid;
+    use crate::geometry::spheres::LinkSpheres;
+    use nalgebra::Point3;
+
+    /// A planar base, a one-joint arm reaching 0.5 m out at 0.5 m height, a grasp, and a door
+    /// hinged 0.3 m from its handle; a wall at x = 1.5 m.
+    const AKR: &str = r#"<robot name="akr">
+      <link name="akr_world"/><link name="akr_base_x"/><link name="akr_base_y"/>
+      <link name="base"/><link name="arm"/><link name="tcp"/>
+      <link name="object/handle"/><link name="object/ground"/>
+      <joint name="base_x" type="prismatic"><parent link="akr_world"/><child link="akr_base_x"/>
+        <axis xyz="1 0 0"/><limit lower="-10" upper="10" effort="0" velocity="1"/></joint>
+      <joint name="base_y" type="prismatic"><parent link="akr_base_x"/><child link="akr_base_y"/>
+        <axis xyz="0 1 0"/><limit lower="-10" upper="10" effort="0" velocity="1"/></joint>
+      <joint name="base_yaw" type="revolute"><parent link="akr_base_y"/><child link="base"/>
+        <axis xyz="0 0 1"/><limit lower="-6.3" upper="6.3" effort="0" velocity="1"/></joint>
+      <joint name="arm_joint" type="revolute"><parent link="base"/><child link="arm"/>
+        <origin xyz="0 0 0.5"/><axis xyz="0 1 0"/><limit lower="-2" upper="2" effort="0" velocity="1"/></joint>
+      <joint name="tcp_joint" type="fixed"><parent link="arm"/><child link="tcp"/><origin xyz="0.5 0 0"/></joint>
+      <joint name="grasp" type="fixed"><parent link="tcp"/><child link="object/handle"/></joint>
+      <joint name="object/hinge" type="revolute"><parent link="object/handle"/><child link="object/ground"/>
+        <origin xyz="0 0.3 0"/><axis xyz="0 0 1"/><limit lower="-1.5" upper="1.5" effort="0" velocity="1"/></joint>
+    </robot>"#;
+
+    fn spheres(links: &[(&str, [f64; 4])]) -> SphereSet {
+        SphereSet {
+            links: links
+                .iter()
+                .map(|(l, s)| LinkSpheres { link: l.to_string(), spheres: vec![*s], coverage: 1.0 })
+                .collect(),
+            pairs: vec![Vec::new()],
+        }
+    }
+
+    /// The problem with the tip held where it is at `x0`.
+    fn problem(x0: &[f64]) -> Problem {
+        let model = Model::from_urdf_str(AKR, std::path::Path::new("akr.urdf")).unwrap();
+        let n = model.dof();
+        let record = AkrRecord {
+            robot: "bot".into(),
+            handle: "handle".into(),
+            joints: ["base_x", "base_y", "base_yaw", "arm_joint", "object/hinge"].map(String::from).to_vec(),
+            base: 3,
+            arm: 1,
+            object: 1,
+            tcp_link: "tcp".into(),
+            handle_link: "object/handle".into(),
+            tip_link: "object/ground".into(),
+            lower: vec![-10.0, -10.0, -6.3, -2.0, -1.5],
+            upper: vec![10.0, 10.0, 6.3, 2.0, 1.5],
+            velocity: vec![1.0; n],
+            acceleration: vec![1.0; n],
+            weights: vec![1.0; n],
+            home: vec![0.0; n],
+            grasps: vec![[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]],
+            skip_links: Vec::new(),
+            dropped_grasps: Vec::new(),
+        };
+        let grid = Grid::covering(Point3::new(-1.0, -1.0, -0.5), Point3::new(2.0, 1.0, 1.5), 0.05);
+        let mut bytes = Vec::new();
+        for k in 0..grid.dims[2] {
+            for j in 0..grid.dims[1] {
+                for i in 0..grid.dims[0] {
+                    bytes.extend(((1.5 - grid.centre(i, j, k).x) as f32).to_le_bytes());
+                }
+            }
+        }
+        let field = std::sync::Arc::new(Esdf::from_bytes(grid, &bytes).unwrap());
+        let tip = model.link("object/ground").unwrap();
+        let placement = model.fk(x0).unwrap()[tip];
+        let robot = spheres(&[("arm", [0.4, 0.0, 0.0, 0.05])]);
+        Problem::new(
+            model,
+            record,
+            0,
+            &spheres(&[("object/handle", [0.0, 0.0, 0.0, 0.02])]),
+            &robot,
+            field,
+            (placement, None),
+        )
+        .unwrap()
+    }
+
+    fn cost(p: &Problem, x: &[f64], s: &Scales) -> f64 {
+        let mut posed = Posed::default();
+        p.pose(x, &mut posed);
+        p.cost(&posed, s)
+    }
+
+    const S: Scales =
+        Scales { tip_position: 300.0, tip_rotation: 100.0, collision: 30.0, activation: 0.03, pair_activation: 0.01 };
+
+    #[test]
+    fn the_tip_residual_is_zero_where_the_tip_is_held_and_grows_with_the_base_offset() {
+        let x0 = [0.2, -0.1, 0.3, 0.4, 0.5];
+        let p = problem(&x0);
+        let tip_only = Scales { collision: 0.0, ..S };
+        assert!(cost(&p, &x0, &tip_only) < 1e-18);
+        // The base 0.1 m along x moves the whole chain, the tip with it: (0.1 m x 300)^2.
+        let mut x = x0;
+        x[0] += 0.1;
+        assert!((cost(&p, &x, &tip_only) - 900.0).abs() < 1e-9, "{}", cost(&p, &x, &tip_only));
+        // Turning the object joint turns the tip about the hinge: rotation and position error.
+        let mut x = x0;
+        x[4] += 0.1;
+        let turned = cost(&p, &x, &tip_only);
+        assert!(turned > (0.1f64 * 100.0).powi(2) * (1.0 - 1e-6), "{turned}");
+    }
+
+    #[test]
+    fn the_gauss_newton_gradient_is_half_the_derivative_of_the_cost_and_h_is_symmetric() {
+        // The arm's sphere (0.4 m along the arm, 5 cm) at x = 1.46 m, 1 cm into the wall; the
+        // arm is rigid with the TCP, so with the gripper's slack its clearance is 1.5 cm, inside
+        // the 3 cm activation: the collision term is on.
+        let x0 = [1.07, 0.0, 0.1, 0.2, 0.3];
+        // The tip held a little off, so both terms are on: (0.015 m x 30)^2 = 0.2 from the wall.
+        let p = problem(&[1.07, 0.001, 0.1, 0.2, 0.3]);
+        let (mut posed, mut gn, mut row) = (Posed::default(), Gn::new(p.n), Vec::new());
+        p.pose(&x0, &mut posed);
+        p.accumulate(&posed, &S, &mut gn, 0, 1.0, &mut row);
+        assert!((gn.cost - cost(&p, &x0, &S)).abs() <= 1e-9 * gn.cost, "{} vs {}", gn.cost, cost(&p, &x0, &S));
+        let tip_only = cost(&p, &x0, &Scales { collision: 0.0, ..S });
+        assert!(
+            (gn.cost - tip_only - 0.2).abs() < 0.02,
+            "the wall contact adds to the cost: {} vs {tip_only}",
+            gn.cost
+        );
+        for i in 0..p.n {
+            let h = 1e-6;
+            let (mut a, mut b) = (x0, x0);
+            a[i] += h;
+            b[i] -= h;
+            let fd = (cost(&p, &a, &S) - cost(&p, &b, &S)) / (2.0 * h);
+            assert!((fd - 2.0 * gn.g[i]).abs() <= 1e-5 * (1.0 + fd.abs()), "DoF {i}: {fd} vs 2 g = {}", 2.0 * gn.g[i]);
+            for j in 0..p.n {
+                assert_eq!(gn.h[i * p.n + j], gn.h[j * p.n + i], "H symmetric at ({i}, {j})");
+            }
+            assert!(gn.h[i * p.n + i] >= 0.0);
+        }
+    }
+
+    #[test]
+    fn clamping_keeps_a_configuration_within_the_limits_and_leaves_one_inside_alone() {
+        let p = problem(&[0.0; 5]);
+        let mut x = vec![20.0, -20.0, 0.5, -3.0, 1.0];
+        p.clamp(&mut x);
+        assert_eq!(x, vec![10.0, -10.0, 0.5, -2.0, 1.0]);
+    }
+}
