@@ -2,6 +2,8 @@
 //! pick and place and multi-step sequences.
 
 pub mod certify;
+#[cfg(test)]
+pub(crate) mod fixture;
 pub mod gpu;
 pub(crate) mod ik;
 pub mod pair;

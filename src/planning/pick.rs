@@ -191,3 +191,53 @@ fn prefixed(what: &'static str, r: Reason) -> Reason {
         _ => "place_retreat_limits",
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::collision::Posed;
+    use crate::planning::fixture::{SCALES, cost, problem};
+
+    #[test]
+    fn a_carried_object_rides_on_the_grasp_without_a_tip_constraint() {
+        let x = [0.2, -0.1, 0.3, 0.0, 0.4, 0.0, 0.5];
+        let p = problem(&x);
+        let tip_only = crate::planning::problem::Scales { collision: 0.0, ..SCALES };
+        let away = [0.8, 0.2, -0.3, 0.1, 0.2, 0.1, 0.5];
+        assert!(cost(&p, &away, &tip_only) > 1.0, "held: moving away pulls the tip");
+        assert_eq!(cost(&free(&p, true), &away, &tip_only), 0.0, "carried: it does not");
+        assert_eq!(free(&p, false).constraint, Constraint::Free);
+    }
+
+    #[test]
+    fn lifting_raises_the_tcp_straight_up_clear_of_the_world() {
+        let x = [0.2, -0.1, 0.3, 0.0, 0.4, 0.0, 0.5];
+        let p = free(&problem(&x), true);
+        let y = lifted(&p, &x, 0.01).expect("the lift can raise the TCP 5 cm");
+        let (mut a, mut b) = (Posed::default(), Posed::default());
+        p.pose(&x, &mut a);
+        p.pose(&y, &mut b);
+        let up = b.poses[p.tcp].translation.vector - a.poses[p.tcp].translation.vector;
+        assert!((up - nalgebra::Vector3::new(0.0, 0.0, LIFT_M)).norm() < 0.002, "{up}");
+        assert!((a.poses[p.tcp].rotation.inverse() * b.poses[p.tcp].rotation).angle() < 0.02);
+        assert!(p.body.clearance(&b, &p.world, 0.02).ok(0.01));
+        // Next to the wall the reach link's sphere clears it by 1.5 cm (with the gripper's
+        // slack); the lift moves the TCP, and the link rigid with it, straight up only, so it
+        // cannot clear 2 cm: none, rather than a lift that does not hold its margin.
+        let near = [1.07, 0.0, 0.1, 0.0, 0.2, 0.0, 0.3];
+        let p = free(&problem(&near), true);
+        p.pose(&near, &mut a);
+        assert!(p.body.clearance(&a, &p.world, 0.03).ok(0.01) && !p.body.clearance(&a, &p.world, 0.03).ok(0.02));
+        assert!(lifted(&p, &near, 0.01).is_some());
+        assert_eq!(lifted(&p, &near, 0.02), None);
+    }
+
+    #[test]
+    fn a_failed_phase_is_named_with_what_failed() {
+        assert_eq!(prefixed("pick_approach", "retime"), "pick_approach_retime");
+        assert_eq!(prefixed("pick_lift", "collision_between_samples"), "pick_lift_collision");
+        assert_eq!(prefixed("place_lower", "outside_field"), "place_lower_collision");
+        assert_eq!(prefixed("place_retreat", "velocity"), "place_retreat_limits");
+        assert_eq!(prefixed("pick_approach", "acceleration"), "pick_approach_limits");
+    }
+}

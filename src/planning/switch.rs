@@ -384,3 +384,51 @@ pub(crate) fn concat_parts(
     }
     Ok((positions, segments))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::planning::fixture::{SCALES, cost, problem};
+
+    #[test]
+    fn the_released_object_stays_put_whatever_the_robot_does() {
+        let held = [0.2, -0.1, 0.3, 0.1, 0.4, -0.1, 0.5];
+        let p = problem(&held);
+        let standing = frozen_at(&p, &p, &held);
+        let (mut at_held, mut moved) = (Posed::default(), Posed::default());
+        p.pose(&held, &mut at_held);
+        // Base, arm and the object joint all elsewhere.
+        standing.pose(&[0.6, 0.3, -0.4, -0.2, 1.0, 0.2, 1.2], &mut moved);
+        for (l, link) in p.model.links.iter().enumerate() {
+            if link.name.starts_with(crate::model::akr::OBJECT_PREFIX) {
+                assert_eq!(moved.poses[l], at_held.poses[l], "{} stays where the first grasp left it", link.name);
+                assert!(standing.movable_joints_above(l).is_empty(), "no DoF moves {}", link.name);
+            } else if l == p.tcp {
+                assert!((moved.poses[l].translation.vector - at_held.poses[l].translation.vector).norm() > 0.3);
+            }
+        }
+        // The tip constraint is off: moving away from the object costs nothing.
+        let free = Scales { collision: 0.0, ..SCALES };
+        assert_eq!(cost(&standing, &[0.6, 0.3, -0.4, -0.2, 1.0, 0.2, 1.2], &free), 0.0);
+        assert!(cost(&p, &[0.6, 0.3, -0.4, -0.2, 1.0, 0.2, 1.2], &free) > 1.0);
+    }
+
+    #[test]
+    fn retreat_backs_the_tcp_off_along_its_approach_axis_with_the_base_held() {
+        let x = [0.2, -0.1, 0.3, 0.0, 0.4, 0.0, 0.5];
+        let p = problem(&x);
+        let y = retreat(&p, &x).expect("lift and reach can back the TCP off");
+        assert_eq!(y[..3], x[..3], "the base stays");
+        let (mut a, mut b) = (Posed::default(), Posed::default());
+        p.pose(&x, &mut a);
+        p.pose(&y, &mut b);
+        let want = a.poses[p.tcp] * Translation3::new(0.0, 0.0, -RETREAT_M);
+        let off = want.inverse() * b.poses[p.tcp];
+        assert!(off.translation.vector.norm() < 0.005 && off.rotation.angle() < 0.05, "{off}");
+        // Level (pitch 0) the approach axis is the world's z: backing off is 0.1 m down, which
+        // the lift at its lower limit cannot give (pitch would turn the TCP, reach is along x).
+        let low = [0.2, -0.1, 0.3, -0.3, 0.0, 0.0, 0.5];
+        let hx = retreat(&problem(&low), &low);
+        assert!(hx.is_none(), "{hx:?}");
+    }
+}
