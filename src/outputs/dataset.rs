@@ -645,24 +645,29 @@ pub fn read_card(dir: &Path) -> Result<Card, DatasetError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::path::PathBuf;
 
     #[test]
     fn sources_keep_their_relative_layout() {
         assert_eq!(source_dest("assets/robots/a.toml"), "assets/project/assets/robots/a.toml");
         assert_eq!(source_dest("shared/assets/franka/x.urdf"), "assets/shared/assets/franka/x.urdf");
-        // ../../../shared from assets/project/assets/robots lands in assets/shared.
-        let from = Path::new("assets/project/assets/robots");
-        let to: PathBuf =
-            from.join("../../../shared/assets/franka/x.urdf").components().fold(PathBuf::new(), |mut p, c| {
-                match c {
-                    std::path::Component::ParentDir => {
-                        p.pop();
-                    }
-                    c => p.push(c),
-                }
-                p
-            });
-        assert_eq!(to, Path::new("assets/shared/assets/franka/x.urdf"));
+        // The description's reference to its URDF, `../../../shared/...` from its folder, finds
+        // the URDF in the project (the shared folder beside the repository) and in the dataset
+        // alike: resolved by the file system, on files written where `source_dest` puts them.
+        let (desc, urdf) = ("assets/robots/a.toml", "shared/assets/franka/x.urdf");
+        let reference = "../../../shared/assets/franka/x.urdf";
+        let tmp = tempfile::tempdir().unwrap();
+        let (project, release) = (tmp.path().join("work/repo"), tmp.path().join("release"));
+        let written = |root: &Path, rel: &str| {
+            let p = root.join(rel);
+            std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+            std::fs::write(&p, rel).unwrap();
+            p.canonicalize().unwrap()
+        };
+        let resolve = |file: &Path| file.parent().unwrap().join(reference).canonicalize().unwrap();
+        let (at_project, urdf_at_project) = (written(&project, desc), written(&tmp.path().join("work"), urdf));
+        assert_eq!(resolve(&at_project), urdf_at_project);
+        let (at_release, urdf_at_release) =
+            (written(&release, &source_dest(desc)), written(&release, &source_dest(urdf)));
+        assert_eq!(resolve(&at_release), urdf_at_release);
     }
 }
