@@ -195,6 +195,7 @@ impl Tree {
         out.insert(self.root.clone(), *root);
         let mut todo: Vec<&urdf_rs::Joint> = self.joints.values().collect();
         while !todo.is_empty() {
+            let before = todo.len();
             todo.retain(|j| {
                 let Some(parent) = out.get(&j.parent.link).copied() else { return true };
                 let v = match &j.mimic {
@@ -217,6 +218,12 @@ impl Tree {
                 out.insert(j.child.link.clone(), parent * iso(*j.origin.xyz, *j.origin.rpy) * motion);
                 false
             });
+            assert!(
+                todo.len() < before,
+                "joints not connected to `{}`: {:?}",
+                self.root,
+                todo.iter().map(|j| &j.name).collect::<Vec<_>>()
+            );
         }
         out
     }
