@@ -189,6 +189,11 @@ impl Tree {
         Tree { root, joints, parts }
     }
 
+    /// The joint named `name`.
+    fn joint(&self, name: &str) -> &urdf_rs::Joint {
+        self.joints.values().find(|j| j.name == name).unwrap_or_else(|| panic!("no joint `{name}`"))
+    }
+
     /// World poses of every link with the root at `root` and joint values `q` (by name; others 0).
     fn fk(&self, root: &Isometry3<f64>, q: &BTreeMap<String, f64>) -> BTreeMap<String, Isometry3<f64>> {
         let mut out = BTreeMap::new();
@@ -308,12 +313,11 @@ impl Robot {
         let (pl, arm_cfg) = (&d["planning"], &d["arm"]);
         let planned: Vec<String> =
             pl["joints"].as_array().unwrap().iter().map(|s| s.as_str().unwrap().into()).collect();
-        let urdf = urdf_rs::read_file(&arm_file).unwrap();
         let (bv, ba) = (f64s(pl, "base_velocity"), f64s(pl, "base_acceleration"));
         // The planar base has no position limits.
         let mut limits: Vec<[f64; 4]> = (0..3).map(|i| [-f64::INFINITY, f64::INFINITY, bv[i], ba[i]]).collect();
         for name in &planned {
-            let j = urdf.joints.iter().find(|j| &j.name == name).unwrap();
+            let j = arm.joint(name);
             limits.push([j.limit.lower, j.limit.upper, j.limit.velocity, pl["acceleration"].as_float().unwrap()]);
         }
         Robot {
@@ -408,8 +412,10 @@ impl Check {
     ) -> Check {
         let robot = Robot::load(description);
         let tree = Tree::load(object_urdf, &[], 1.0);
-        let urdf = urdf_rs::read_file(object_urdf).unwrap();
-        let j = urdf.joints.iter().find(|j| j.name == joint).unwrap();
+        let joint_limit = {
+            let l = &tree.joint(joint).limit;
+            [l.lower, l.upper, l.velocity]
+        };
         let scene: toml::Value = toml::from_str(&std::fs::read_to_string(scene_file).unwrap()).unwrap();
         let placed = scene["object"].as_array().unwrap().iter().find(|o| o["name"].as_str() == Some(object)).unwrap();
         let placement = iso(arr3(&f64s(placed, "xyz")), arr3(&f64s(placed, "rpy")));
@@ -431,7 +437,7 @@ impl Check {
             object: tree,
             placement,
             joint: joint.into(),
-            joint_limit: [j.limit.lower, j.limit.upper, j.limit.velocity],
+            joint_limit,
             handle: handle.into(),
             scene: boxes.collect(),
             excused: BTreeSet::new(),
@@ -472,6 +478,7 @@ impl Check {
     pub fn trajectory(&self, xs: &[Vec<f64>], dt: f64) -> Result<(), String> {
         self.limits(xs, dt)?;
         let mut grasp: Option<Isometry3<f64>> = None;
+        let s: Vec<Placed> = self.scene.iter().map(|p| place(p, &Isometry3::identity())).collect();
         for (k, x) in xs.iter().enumerate() {
             let robot = self.robot.poses(x);
             let q_object = *x.last().unwrap();
@@ -485,7 +492,6 @@ impl Check {
             }
             let r: Vec<Placed> = self.robot.parts().map(|p| place(p, &robot[&p.link])).collect();
             let o: Vec<Placed> = self.object.parts.iter().map(|p| place(p, &object[&p.link])).collect();
-            let s: Vec<Placed> = self.scene.iter().map(|p| place(p, &Isometry3::identity())).collect();
             let fail = |what: &str, a: &str, b: &str, d: f64| {
                 Err(format!("sample {k}: {what}: `{a}` is {:.2} mm inside `{b}`", d * 1e3))
             };
