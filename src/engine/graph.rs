@@ -301,6 +301,41 @@ impl Graph {
         self.g.neighbors(i)
     }
 
+    /// The graph of `roots` and everything they depend on, transitively: the same nodes (ids,
+    /// kinds, parameters, so the same keys) in the same relative order, without the rest. What a
+    /// shard of a pipeline builds.
+    pub fn upstream_of(&self, roots: &[NodeIndex]) -> Graph {
+        let n = self.g.node_count();
+        let mut keep = vec![false; n];
+        let mut stack = roots.to_vec();
+        while let Some(i) = stack.pop() {
+            if !std::mem::replace(&mut keep[i.index()], true) {
+                stack.extend(self.g.neighbors_directed(i, petgraph::Direction::Incoming));
+            }
+        }
+        let mut map = vec![NodeIndex::end(); n];
+        let mut g: DiGraph<Node, ()> = DiGraph::new();
+        for i in self.g.node_indices().filter(|i| keep[i.index()]) {
+            map[i.index()] = g.add_node(self.g[i].clone());
+        }
+        for e in self.g.edge_references() {
+            if keep[e.source().index()] && keep[e.target().index()] {
+                g.add_edge(map[e.source().index()], map[e.target().index()], ());
+            }
+        }
+        let mut by_id = HashMap::default();
+        for i in g.node_indices() {
+            if let Node::Artefact(a) = &mut g[i] {
+                for (_, inp) in &mut a.inputs {
+                    *inp = map[inp.index()];
+                }
+                by_id.insert(a.id.clone(), i);
+            }
+        }
+        let topo = self.topo.iter().filter(|i| keep[i.index()]).map(|i| map[i.index()]).collect();
+        Graph { g, by_id, topo }
+    }
+
     /// Graphviz text.
     pub(crate) fn to_dot(&self) -> String {
         let mut s = String::from("digraph automoma {\n  rankdir=LR;\n  node [fontname=\"monospace\"];\n");
@@ -347,6 +382,25 @@ mod tests {
             false,
             None,
         )
+    }
+
+    #[test]
+    fn upstream_of_keeps_the_roots_ancestors_in_order_and_nothing_else() {
+        let mut b = GraphBuilder::new();
+        for (id, inputs) in
+            [("a", &[][..]), ("b", &["a"][..]), ("c", &["a"][..]), ("d", &["b", "c"][..]), ("e", &["c"][..])]
+        {
+            art(&mut b, id, inputs).unwrap();
+        }
+        let g = b.build().unwrap();
+        let sub = g.upstream_of(&[g.find("e").unwrap()]);
+        let names: Vec<&str> = sub.topo().iter().map(|&i| sub.node(i).name()).collect();
+        assert_eq!(names, ["a", "c", "e"]);
+        assert_eq!(sub.artefact_count(), 3);
+        assert!(sub.find("d").is_none() && sub.find("b").is_none());
+        let Node::Artefact(e) = sub.node(sub.find("e").unwrap()) else { panic!() };
+        assert_eq!(e.inputs.iter().map(|(_, i)| sub.node(*i).name()).collect::<Vec<_>>(), ["c"]);
+        assert_eq!(sub.consumers(sub.find("a").unwrap()).map(|i| sub.node(i).name()).collect::<Vec<_>>(), ["c"]);
     }
 
     #[test]
