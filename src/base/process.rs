@@ -16,11 +16,31 @@ pub(crate) fn alive(pid: u32) -> bool {
     r == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM)
 }
 
-/// The process id in a temp name `<anything><tag><pid>[-<rest>]`, e.g. `run-123-...` with tag
+/// This host, as temp names carry it (`@<host>`): eight hex digits of blake3 over the host name,
+/// so that a run on one host of a shared filesystem never takes another host's live writer for a
+/// dead one of its own (process ids are per host).
+pub(crate) fn host() -> &'static str {
+    static HOST: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    HOST.get_or_init(|| {
+        let mut buf = [0u8; 256];
+        // SAFETY: the buffer is writable for its length; gethostname NUL-terminates within it
+        // or truncates, and the last byte stays 0.
+        let r = unsafe { libc::gethostname(buf.as_mut_ptr().cast(), buf.len() - 1) };
+        let name = if r == 0 { &buf[..buf.iter().position(|&b| b == 0).unwrap_or(0)] } else { &b"unknown"[..] };
+        blake3::hash(name).to_hex()[..8].to_string()
+    })
+}
+
+/// The host tag of a temp name (what follows its last `@`), if it has one.
+pub(crate) fn host_of(name: &str) -> Option<&str> {
+    name.rsplit_once('@').map(|(_, h)| h)
+}
+
+/// The process id in a temp name `<anything><tag><pid>[-<rest>][@<host>]`, e.g. `run-123-...` with tag
 /// `run-`, or `.episodes.parquet.automoma-tmp-123` with tag `.automoma-tmp-`.
 pub(crate) fn pid_after(name: &str, tag: &str) -> Option<u32> {
     let rest = &name[name.rfind(tag)? + tag.len()..];
-    rest.split('-').next()?.parse().ok()
+    rest.split(['-', '@']).next()?.parse().ok()
 }
 
 #[cfg(test)]
@@ -35,6 +55,17 @@ mod tests {
         child.wait().unwrap();
         assert!(!alive(pid));
         assert!(!alive(0) && !alive(u32::MAX));
+    }
+
+    #[test]
+    fn temp_names_carry_a_host_tag() {
+        assert_eq!(host().len(), 8);
+        assert!(host().bytes().all(|b| b.is_ascii_hexdigit()));
+        assert_eq!(host(), host(), "one value per process");
+        assert_eq!(host_of("run-1-2-3@0badf00d"), Some("0badf00d"));
+        assert_eq!(host_of("run-1-2-3"), None);
+        assert_eq!(pid_after("run-123-9-4@0badf00d", "run-"), Some(123));
+        assert_eq!(pid_after("init-77@0badf00d", "init-"), Some(77));
     }
 
     #[test]

@@ -99,9 +99,14 @@ pub fn gc(
 /// The gc lock held exclusively: no run uses the cache until it drops.
 pub(super) fn exclusive(root: &Path) -> Result<fs::File, CacheError> {
     let lock_path = root.join("gc.lock");
-    let lock =
-        OpenOptions::new().create(true).truncate(false).write(true).open(&lock_path).map_err(io_err(&lock_path))?;
-    if lock.try_lock().is_err() {
+    let lock = OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .read(true)
+        .write(true)
+        .open(&lock_path)
+        .map_err(io_err(&lock_path))?;
+    if !super::lock::try_lock_exclusive(&lock).map_err(io_err(&lock_path))? {
         return Err(CacheError::Busy { path: root.to_path_buf() });
     }
     Ok(lock)

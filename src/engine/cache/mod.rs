@@ -44,6 +44,7 @@ use std::time::{SystemTime, UNIX_EPOCH};
 mod export;
 mod gc;
 mod index;
+mod lock;
 mod tmp;
 mod verify;
 
@@ -198,8 +199,9 @@ impl Cache {
                 fs::create_dir_all(&p).map_err(io_err(&p))?;
             }
             let p = root.join("gc.lock");
-            let f = OpenOptions::new().create(true).truncate(false).write(true).open(&p).map_err(io_err(&p))?;
-            f.lock_shared().map_err(io_err(&p))?;
+            let f =
+                OpenOptions::new().create(true).truncate(false).read(true).write(true).open(&p).map_err(io_err(&p))?;
+            lock::lock(&f, false).map_err(io_err(&p))?;
             Some(f)
         } else {
             None
@@ -314,14 +316,14 @@ impl Cache {
     pub(crate) fn lock_key(&self, key: &Digest) -> Result<KeyLock, CacheError> {
         let p = self.root.join("locks").join(format!("{}.lock", key.to_hex()));
         let f = OpenOptions::new().create(true).truncate(false).write(true).open(&p).map_err(io_err(&p))?;
-        f.lock().map_err(io_err(&p))?;
+        lock::lock(&f, true).map_err(io_err(&p))?;
         Ok(KeyLock { _file: f })
     }
 
     fn tmp_name(&self, tag: &str) -> PathBuf {
         let n = self.tmp_counter.fetch_add(1, Ordering::Relaxed);
         let nanos = SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_nanos()).unwrap_or(0);
-        self.root.join("tmp").join(format!("{tag}-{}-{nanos}-{n}", std::process::id()))
+        self.root.join("tmp").join(format!("{tag}-{}-{nanos}-{n}@{}", std::process::id(), crate::base::process::host()))
     }
 
     /// A fresh scratch directory for a stage run.
@@ -446,7 +448,7 @@ impl Cache {
         let lock_path = self.root.join("index.lock");
         let lock =
             OpenOptions::new().create(true).truncate(false).write(true).open(&lock_path).map_err(io_err(&lock_path))?;
-        lock.lock().map_err(io_err(&lock_path))?;
+        lock::lock(&lock, true).map_err(io_err(&lock_path))?;
         if !added.is_empty() || !ids_added.is_empty() || !removed.is_empty() {
             let p = self.root.join("index.bin");
             let (mut keys, mut ids, _) = index::read_or_rebuild(&self.root);
@@ -570,7 +572,7 @@ fn write_then_rename(tmp: &Path, dest: &Path, bytes: &[u8], sync: bool) -> Resul
 }
 
 fn atomic_write(root: &Path, dest: &Path, bytes: &[u8], sync: bool) -> Result<(), CacheError> {
-    let tmp = root.join("tmp").join(format!("init-{}", std::process::id()));
+    let tmp = root.join("tmp").join(format!("init-{}@{}", std::process::id(), crate::base::process::host()));
     write_then_rename(&tmp, dest, bytes, sync)
 }
 
