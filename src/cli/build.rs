@@ -1,10 +1,11 @@
 //! `run` and `release`: build what the cache lacks and export the dataset.
 
-use super::{BadInput, Cli, cache_dir, load, open_cache, registry_for};
+use super::{BadInput, Cli, cache_dir, load, load_shard, open_cache, registry_for};
 use crate::engine::cache::Access;
 use crate::engine::exec::{self, RunOptions, Status};
 use crate::engine::progress::Progress;
 use crate::outputs::release;
+use crate::plan::Shard;
 use anyhow::Context as _;
 use std::path::Path;
 use std::process::ExitCode;
@@ -14,13 +15,20 @@ pub(super) fn threads(jobs: Option<usize>) -> usize {
     jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1))
 }
 
-pub(super) fn run(cli: &Cli, pipeline: &Path, jobs: Option<usize>, report: Option<&Path>) -> anyhow::Result<ExitCode> {
-    let (spec, graph) = load(pipeline)?;
+pub(super) fn run(
+    cli: &Cli,
+    pipeline: &Path,
+    jobs: Option<usize>,
+    report: Option<&Path>,
+    shard: Option<Shard>,
+) -> anyhow::Result<ExitCode> {
+    let (spec, graph) = load_shard(pipeline, shard)?;
     let (registry, _) = registry_for(cli, Some(&spec))?;
     let cache = open_cache(&cache_dir(&cli.cache, Some(&spec)), Access::Build)?;
-    let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
     let progress = Progress::new(cli.quiet);
-    let rep = exec::run(&graph, &registry, &cache, &RunOptions { jobs, export_to: Some(&spec.output) }, &progress)?;
+    // A shard builds no dataset, so it exports nothing (and leaves the output folder alone).
+    let export_to = if shard.is_none() { Some(spec.output.as_path()) } else { None };
+    let rep = exec::run(&graph, &registry, &cache, &RunOptions { jobs: threads(jobs), export_to }, &progress)?;
     progress.finish();
     if let Some(path) = report {
         let text = serde_json::to_string_pretty(&rep)?;
@@ -34,7 +42,11 @@ pub(super) fn run(cli: &Cli, pipeline: &Path, jobs: Option<usize>, report: Optio
     }
     let s = &rep.summary;
     if !cli.quiet {
-        eprintln!("{}: {} built, {} cached, {} cutoff, {} failed", spec.name, s.built, s.cached, s.cutoff, s.failed);
+        let of = shard.map(|s| format!(" shard {s}")).unwrap_or_default();
+        eprintln!(
+            "{}{of}: {} built, {} cached, {} cutoff, {} failed",
+            spec.name, s.built, s.cached, s.cutoff, s.failed
+        );
     }
     Ok(if s.failed > 0 { ExitCode::from(1) } else { ExitCode::SUCCESS })
 }
@@ -44,7 +56,7 @@ pub(super) fn release(cli: &Cli, pipeline: &Path, out: &Path, jobs: Option<usize
     let (registry, _) = registry_for(cli, Some(&spec))?;
     let cache = open_cache(&cache_dir(&cli.cache, Some(&spec)), Access::Build)?;
     let tmp = release::staging(out).map_err(|e| BadInput(e.to_string()))?;
-    let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
+    let jobs = threads(jobs);
     let progress = Progress::new(cli.quiet);
     let rep = exec::run(&graph, &registry, &cache, &RunOptions { jobs, export_to: Some(&tmp) }, &progress);
     progress.finish();

@@ -1,7 +1,7 @@
 //! `status`, `explain`, `dag`, `gc` and `cache verify`: what the graph and the cache say, without
 //! building.
 
-use super::{BadInput, Cli, DagFormat, cache_dir, load, open_cache, registry_for};
+use super::{BadInput, Cli, DagFormat, cache_dir, load, load_shard, open_cache, registry_for};
 use crate::engine::cache::{self, Access};
 use crate::engine::exec::{self, Plan};
 use crate::pipeline::project_root_of;
@@ -9,52 +9,90 @@ use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-pub(super) fn status(cli: &Cli, pipeline: &Path, json: bool) -> anyhow::Result<ExitCode> {
-    let (spec, graph) = load(pipeline)?;
+pub(super) fn status(
+    cli: &Cli,
+    pipeline: &Path,
+    json: bool,
+    summary: bool,
+    shard: Option<crate::plan::Shard>,
+) -> anyhow::Result<ExitCode> {
+    let (spec, graph) = load_shard(pipeline, shard)?;
     let (registry, _) = registry_for(cli, Some(&spec))?;
     let cache = open_cache(&cache_dir(&cli.cache, Some(&spec)), Access::ReadOnly)?;
     let lines = exec::status(&graph, &registry, &cache);
+    let stages = per_stage(&lines);
     if json {
-        println!("{}", serde_json::to_string_pretty(&lines)?);
-    } else {
-        let mut out = String::new();
-        let (mut cached, mut stale, mut pending, mut broken) = (0, 0, 0, 0);
-        for l in &lines {
-            let (word, why) = match &l.plan {
-                Plan::Cached => {
-                    cached += 1;
-                    ("cached ", String::new())
-                }
-                Plan::Stale { reasons } => {
-                    stale += 1;
-                    ("build  ", reasons.first().cloned().unwrap_or_default())
-                }
-                Plan::Pending { reasons } => {
-                    pending += 1;
-                    ("maybe  ", reasons.first().cloned().unwrap_or_default())
-                }
-                Plan::Broken { reason } => {
-                    broken += 1;
-                    ("broken ", reason.clone())
-                }
-            };
-            out.push_str(word);
-            out.push_str(&l.id);
-            if !why.is_empty() {
-                out.push_str("  (");
-                out.push_str(&why);
-                out.push(')');
-            }
-            out.push('\n');
-        }
-        print!("{out}");
-        println!(
-            "{}: {} artefacts: {cached} cached, {stale} to build, {pending} after their inputs, {broken} broken",
-            spec.name,
-            lines.len()
-        );
+        let v = if summary { serde_json::to_value(&stages)? } else { serde_json::to_value(&lines)? };
+        println!("{}", serde_json::to_string_pretty(&v)?);
+        return Ok(ExitCode::SUCCESS);
     }
+    let mut out = String::new();
+    for l in lines.iter().filter(|_| !summary) {
+        let (word, why) = match &l.plan {
+            Plan::Cached => ("cached ", String::new()),
+            Plan::Stale { reasons } => ("build  ", reasons.first().cloned().unwrap_or_default()),
+            Plan::Pending { reasons } => ("maybe  ", reasons.first().cloned().unwrap_or_default()),
+            Plan::Broken { reason } => ("broken ", reason.clone()),
+        };
+        out.push_str(word);
+        out.push_str(&l.id);
+        if !why.is_empty() {
+            out.push_str("  (");
+            out.push_str(&why);
+            out.push(')');
+        }
+        out.push('\n');
+    }
+    out.push_str(&format!("{:<16} {:>8} {:>8} {:>8}\n", "stage", "built", "to build", "broken"));
+    let mut total = StageCount::default();
+    for c in &stages {
+        out.push_str(&format!("{:<16} {:>8} {:>8} {:>8}\n", c.stage, c.built, c.to_build, c.broken));
+        total.built += c.built;
+        total.to_build += c.to_build;
+        total.broken += c.broken;
+    }
+    print!("{out}");
+    let of = shard.map(|s| format!(" shard {s}")).unwrap_or_default();
+    println!(
+        "{}{of}: {} artefacts: {} built (cached), {} to build, {} broken",
+        spec.name,
+        lines.len(),
+        total.built,
+        total.to_build,
+        total.broken
+    );
     Ok(ExitCode::SUCCESS)
+}
+
+/// One stage's artefacts in a dry run: in the cache, still to build (stale, or after inputs
+/// that are), and broken.
+#[derive(Default, serde::Serialize)]
+struct StageCount {
+    stage: String,
+    built: usize,
+    to_build: usize,
+    broken: usize,
+}
+
+/// The dry run's lines counted per stage, in the order stages first appear.
+fn per_stage(lines: &[exec::PlanLine]) -> Vec<StageCount> {
+    let mut out: Vec<StageCount> = Vec::new();
+    for l in lines {
+        let k = match out.iter().position(|c| c.stage == l.stage) {
+            Some(k) => k,
+            None => {
+                out.push(StageCount { stage: l.stage.clone(), ..StageCount::default() });
+                out.len() - 1
+            }
+        };
+        let c = &mut out[k];
+        match l.plan {
+            Plan::Cached => c.built += 1,
+            Plan::Stale { .. } | Plan::Pending { .. } => c.to_build += 1,
+            Plan::Broken { .. } => c.broken += 1,
+        }
+    }
+    out
 }
 
 pub(super) fn explain(cli: &Cli, pipeline: &Path, artefact: Option<&str>) -> anyhow::Result<ExitCode> {

@@ -18,6 +18,7 @@ mod build;
 mod data;
 mod graph;
 mod runtime;
+mod slurm;
 
 #[derive(Parser)]
 #[command(
@@ -51,6 +52,10 @@ enum Command {
         /// Write a JSON report of every artefact to this file.
         #[arg(long)]
         report: Option<PathBuf>,
+        /// Build only shard I of N (1-based): a stable 1/N of the tasks and what they need
+        /// upstream, without the dataset; a run without `--shard` then builds the dataset.
+        #[arg(long, value_name = "I/N")]
+        shard: Option<plan::Shard>,
     },
     /// Planning throughput per scene (the paper's Fig. 4), from a fresh cache.
     Bench {
@@ -99,13 +104,23 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
-    /// What would be built, and why, without building.
+    /// What would be built, and why, without building; then built / to build per stage (the
+    /// progress of a sharded run, read from the shared cache).
     Status {
         pipeline: PathBuf,
         /// Print JSON instead of text.
         #[arg(long)]
         json: bool,
+        /// Only the per-stage counts, not a line per artefact.
+        #[arg(long)]
+        summary: bool,
+        /// Only what shard I of N builds.
+        #[arg(long, value_name = "I/N")]
+        shard: Option<plan::Shard>,
     },
+    /// Write (and with `--submit`, submit) a Slurm job array of `--shards` shards over the
+    /// cache, and a collect job after it that builds the dataset.
+    Slurm(slurm::SlurmArgs),
     /// For each stale artefact (or the one named), every reason it would be rebuilt.
     Explain { pipeline: PathBuf, artefact: Option<String> },
     /// Print the artefact graph.
@@ -184,13 +199,14 @@ pub fn main() -> ExitCode {
 
 fn dispatch(cli: &Cli) -> anyhow::Result<ExitCode> {
     match &cli.command {
-        Command::Run { pipeline, jobs, report } => build::run(cli, pipeline, *jobs, report.as_deref()),
+        Command::Run { pipeline, jobs, report, shard } => build::run(cli, pipeline, *jobs, report.as_deref(), *shard),
         Command::Bench { pipeline, jobs, json } => bench::command(cli, pipeline, *jobs, json.as_deref()),
         Command::Release { pipeline, out, jobs } => build::release(cli, pipeline, out, *jobs),
         Command::Verify { dir } => data::verify(dir),
         Command::Inspect { dir, json } => data::inspect(dir, *json),
         Command::Render { dir, cameras, out, seed } => data::render(cli, dir, cameras, out.as_deref(), *seed),
-        Command::Status { pipeline, json } => graph::status(cli, pipeline, *json),
+        Command::Status { pipeline, json, summary, shard } => graph::status(cli, pipeline, *json, *summary, *shard),
+        Command::Slurm(args) => slurm::command(cli, args),
         Command::Explain { pipeline, artefact } => graph::explain(cli, pipeline, artefact.as_deref()),
         Command::Dag { pipeline, format } => graph::dag(pipeline, *format),
         Command::Gc { keep_pipelines, max_size } => graph::gc(cli, keep_pipelines, *max_size),
@@ -201,6 +217,16 @@ fn dispatch(cli: &Cli) -> anyhow::Result<ExitCode> {
 pub(crate) fn load(pipeline: &Path) -> anyhow::Result<(Spec, Graph)> {
     let spec = Spec::load(pipeline).map_err(|e| BadInput(e.to_string()))?;
     let graph = plan::expand(&spec).map_err(|e| BadInput(e.to_string()))?;
+    Ok((spec, graph))
+}
+
+/// [`load`], restricted to `shard` when one is given.
+pub(crate) fn load_shard(pipeline: &Path, shard: Option<plan::Shard>) -> anyhow::Result<(Spec, Graph)> {
+    let (spec, graph) = load(pipeline)?;
+    let graph = match shard {
+        Some(s) => plan::shard(&spec, &graph, s),
+        None => graph,
+    };
     Ok((spec, graph))
 }
 

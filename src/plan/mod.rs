@@ -3,8 +3,8 @@
 //! Code map: `tasks` declares each task's artefacts (objects, scenes, AKRs, spheres, fields,
 //! IK, trajectories, renders; a sequence's join), `dataset` the dataset over every task, and
 //! `sources` the source files each artefact reads (found by scanning what sources reference) and
-//! the licences that ship with them. Each stage's kind, input roles and settings come from its
-//! file in `crate::stages`.
+//! the licences that ship with them; `shard` picks a stable 1/N of the units for `--shard`.
+//! Each stage's kind, input roles and settings come from its file in `crate::stages`.
 //!
 //! This module is the one place that knows which stage consumes what:
 //!
@@ -40,8 +40,11 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 mod dataset;
+mod shard;
 mod sources;
 mod tasks;
+
+pub use shard::{MAX_SHARDS, Shard, shard, shard_of, units};
 
 /// Why a spec could not be expanded.
 #[derive(Debug, thiserror::Error)]
