@@ -274,3 +274,44 @@ fn logs(dir: &Path) -> String {
     }
     s
 }
+
+/// The array script's retry rule, run by bash with a stand-in `scontrol` that records its
+/// arguments: a shard that fails (here: its cache cannot be opened, exit 1) requeues itself while
+/// `SLURM_RESTART_COUNT` is below `--retries`, then fails; bad input (exit 2) never requeues.
+#[test]
+fn a_failing_shard_requeues_itself_until_its_retries_are_spent() {
+    let dir = project("shard-retry");
+    std::fs::write(dir.join("not-a-cache"), b"a file where the cache should be").unwrap();
+    let o =
+        automoma(&dir, &["--cache", "not-a-cache", "slurm", "p.toml", "--shards", "2", "--retries", "2", "--dir", "s"]);
+    let o = ok(o, "automoma slurm");
+    assert!(String::from_utf8_lossy(&o.stderr).contains("submit with: sbatch"), "no --submit: nothing submitted");
+    let bin = dir.join("bin");
+    std::fs::create_dir_all(&bin).unwrap();
+    let log = dir.join("scontrol.log");
+    std::fs::write(bin.join("scontrol"), format!("#!/bin/sh\necho \"$@\" >> '{}'\n", log.display())).unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(bin.join("scontrol"), std::fs::Permissions::from_mode(0o755)).unwrap();
+    let path = format!("{}:{}", bin.display(), std::env::var("PATH").unwrap_or_default());
+    let run = |script: &str, restarts: &str| {
+        let o = Command::new("bash")
+            .arg(dir.join("s").join(script))
+            .env("PATH", &path)
+            .env("SLURM_ARRAY_JOB_ID", "41")
+            .env("SLURM_ARRAY_TASK_ID", "2")
+            .env("SLURM_RESTART_COUNT", restarts)
+            .env("SLURM_CPUS_PER_TASK", "1")
+            .current_dir(&dir)
+            .output()
+            .unwrap();
+        let calls = std::fs::read_to_string(&log).unwrap_or_default();
+        let _ = std::fs::remove_file(&log);
+        (o.status.code(), calls)
+    };
+    assert_eq!(run("shards.sbatch", "0"), (Some(1), "requeue 41_2\n".to_string()));
+    assert_eq!(run("shards.sbatch", "1"), (Some(1), "requeue 41_2\n".to_string()));
+    assert_eq!(run("shards.sbatch", "2"), (Some(1), String::new()), "retries spent: it fails");
+    // Bad input: the pipeline no longer parses.
+    std::fs::write(dir.join("p.toml"), "[pipeline\n").unwrap();
+    assert_eq!(run("shards.sbatch", "0"), (Some(2), String::new()), "bad input is not retried");
+}
