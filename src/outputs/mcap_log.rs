@@ -10,10 +10,11 @@
 //!   at `world`; fixed joints (the grasp among them) at each episode's start, moving joints at
 //!   every sample;
 //! - `/joint_states` (`foxglove.JointStates`), every sample: the AKR state by joint name;
-//! - per camera, at its rendered samples: `/camera/<name>/image` and `/camera/<name>/depth`
-//!   (`foxglove.CompressedImage`, PNG; depth 16-bit millimetres), `/camera/<name>/points`
-//!   (`foxglove.PointCloud`, world frame, xyz float32 + rgba), and the camera's optical frame
-//!   `camera/<name>` on `/tf`.
+//! - per camera, at its rendered samples: `/camera/<name>/image` (`foxglove.CompressedImage`,
+//!   PNG), `/camera/<name>/depth` (`foxglove.RawImage`, `16UC1`: millimetres, 0 = no hit),
+//!   `/camera/<name>/calibration` (`foxglove.CameraCalibration`: the pinhole intrinsics, so
+//!   images project into the 3D view), `/camera/<name>/points` (`foxglove.PointCloud`, world
+//!   frame, xyz float32 + rgba), and the camera's optical frame `camera/<name>` on `/tf`.
 //!
 //! The file's `automoma.episodes` metadata record maps each episode (and its task) to its
 //! log-time range.
@@ -25,15 +26,19 @@
 //! link's world pose at every sample on `/tf` (each step's AKR poses its own object), and the
 //! sequence state on `/joint_states`.
 //!
-//! Invariants: log time is nanoseconds from the file's first episode; messages are written in
+//! Invariants: log time is nanoseconds from [`LOG_EPOCH_NS`] (2026-01-01T00:00:00Z) at the
+//! file's first episode; messages are written in
 //! time order, single-threaded compression, so files are byte-identical run to run.
 
 use crate::model::kinematics::Model;
 use crate::outputs::episodes::{Collected, Episode, TaskData, by_step, sequence_poses};
+use crate::outputs::foxglove::{
+    CameraCalibration, Color, CompressedImage, FrameTransform, FrameTransforms, JointState, JointStates,
+    ModelPrimitive, PackedElementField, PointCloud, Pose, Quaternion, RawImage, SceneEntity, SceneUpdate, Timestamp,
+    Vector3, descriptors,
+};
 use crate::outputs::parquet::{DatasetError, FileEntry};
 use prost::Message;
-use prost_types::field_descriptor_proto::{Label, Type};
-use prost_types::{DescriptorProto, FieldDescriptorProto, FileDescriptorProto, FileDescriptorSet};
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -43,292 +48,15 @@ pub(crate) const WORLD: &str = "world";
 /// Pause between consecutive episodes of one file, seconds.
 pub(crate) const EPISODE_GAP_S: f64 = 1.0;
 
-// Foxglove messages (the fields written; numbering as in foxglove/schemas).
+/// Where every file's log time starts: 2026-01-01T00:00:00Z, in nanoseconds since the Unix epoch.
+/// A fixed instant (not the clock) so files stay byte-identical; viewers show real dates, not
+/// 1970.
+pub(crate) const LOG_EPOCH_NS: u64 = 1_767_225_600 * 1_000_000_000;
 
-#[derive(Clone, PartialEq, Message)]
-pub(crate) struct Timestamp {
-    #[prost(int64, tag = "1")]
-    pub(crate) seconds: i64,
-    #[prost(int32, tag = "2")]
-    pub(crate) nanos: i32,
-}
-
-#[derive(Clone, PartialEq, Message)]
-pub(crate) struct Vector3 {
-    #[prost(double, tag = "1")]
-    pub(crate) x: f64,
-    #[prost(double, tag = "2")]
-    pub(crate) y: f64,
-    #[prost(double, tag = "3")]
-    pub(crate) z: f64,
-}
-
-#[derive(Clone, PartialEq, Message)]
-pub(crate) struct Quaternion {
-    #[prost(double, tag = "1")]
-    pub(crate) x: f64,
-    #[prost(double, tag = "2")]
-    pub(crate) y: f64,
-    #[prost(double, tag = "3")]
-    pub(crate) z: f64,
-    #[prost(double, tag = "4")]
-    pub(crate) w: f64,
-}
-
-#[derive(Clone, PartialEq, Message)]
-pub(crate) struct FrameTransform {
-    #[prost(message, optional, tag = "1")]
-    pub(crate) timestamp: Option<Timestamp>,
-    #[prost(string, tag = "2")]
-    pub(crate) parent_frame_id: String,
-    #[prost(string, tag = "3")]
-    pub(crate) child_frame_id: String,
-    #[prost(message, optional, tag = "4")]
-    pub(crate) translation: Option<Vector3>,
-    #[prost(message, optional, tag = "5")]
-    pub(crate) rotation: Option<Quaternion>,
-}
-
-#[derive(Clone, PartialEq, Message)]
-pub(crate) struct FrameTransforms {
-    #[prost(message, repeated, tag = "1")]
-    pub(crate) transforms: Vec<FrameTransform>,
-}
-
-#[derive(Clone, PartialEq, Message)]
-pub(crate) struct JointState {
-    #[prost(string, tag = "1")]
-    pub(crate) name: String,
-    #[prost(double, tag = "2")]
-    pub(crate) position: f64,
-}
-
-#[derive(Clone, PartialEq, Message)]
-pub(crate) struct JointStates {
-    #[prost(message, optional, tag = "1")]
-    pub(crate) timestamp: Option<Timestamp>,
-    #[prost(message, repeated, tag = "2")]
-    pub(crate) joints: Vec<JointState>,
-}
-
-#[derive(Clone, PartialEq, Message)]
-pub(crate) struct Color {
-    #[prost(double, tag = "1")]
-    pub(crate) r: f64,
-    #[prost(double, tag = "2")]
-    pub(crate) g: f64,
-    #[prost(double, tag = "3")]
-    pub(crate) b: f64,
-    #[prost(double, tag = "4")]
-    pub(crate) a: f64,
-}
-
-#[derive(Clone, PartialEq, Message)]
-pub(crate) struct Pose {
-    #[prost(message, optional, tag = "1")]
-    pub(crate) position: Option<Vector3>,
-    #[prost(message, optional, tag = "2")]
-    pub(crate) orientation: Option<Quaternion>,
-}
-
-#[derive(Clone, PartialEq, Message)]
-pub(crate) struct ModelPrimitive {
-    #[prost(message, optional, tag = "1")]
-    pub(crate) pose: Option<Pose>,
-    #[prost(message, optional, tag = "2")]
-    pub(crate) scale: Option<Vector3>,
-    #[prost(message, optional, tag = "3")]
-    pub(crate) color: Option<Color>,
-    #[prost(bool, tag = "4")]
-    pub(crate) override_color: bool,
-    #[prost(string, tag = "6")]
-    pub(crate) media_type: String,
-    #[prost(bytes = "vec", tag = "7")]
-    pub(crate) data: Vec<u8>,
-}
-
-#[derive(Clone, PartialEq, Message)]
-pub(crate) struct SceneEntity {
-    #[prost(message, optional, tag = "1")]
-    pub(crate) timestamp: Option<Timestamp>,
-    #[prost(string, tag = "2")]
-    pub(crate) frame_id: String,
-    #[prost(string, tag = "3")]
-    pub(crate) id: String,
-    #[prost(bool, tag = "5")]
-    pub(crate) frame_locked: bool,
-    #[prost(message, repeated, tag = "14")]
-    pub(crate) models: Vec<ModelPrimitive>,
-}
-
-#[derive(Clone, PartialEq, Message)]
-pub(crate) struct SceneUpdate {
-    #[prost(message, repeated, tag = "2")]
-    pub(crate) entities: Vec<SceneEntity>,
-}
-
-#[derive(Clone, PartialEq, Message)]
-pub(crate) struct CompressedImage {
-    #[prost(message, optional, tag = "1")]
-    pub(crate) timestamp: Option<Timestamp>,
-    #[prost(bytes = "vec", tag = "2")]
-    pub(crate) data: Vec<u8>,
-    #[prost(string, tag = "3")]
-    pub(crate) format: String,
-    #[prost(string, tag = "4")]
-    pub(crate) frame_id: String,
-}
-
-#[derive(Clone, PartialEq, Message)]
-pub(crate) struct PackedElementField {
-    #[prost(string, tag = "1")]
-    pub(crate) name: String,
-    #[prost(fixed32, tag = "2")]
-    pub(crate) offset: u32,
-    /// foxglove.PackedElementField.NumericType: 1 UINT8, 7 FLOAT32.
-    #[prost(int32, tag = "3")]
-    pub r#type: i32,
-}
-
-#[derive(Clone, PartialEq, Message)]
-pub(crate) struct PointCloud {
-    #[prost(message, optional, tag = "1")]
-    pub(crate) timestamp: Option<Timestamp>,
-    #[prost(string, tag = "2")]
-    pub(crate) frame_id: String,
-    #[prost(message, optional, tag = "3")]
-    pub(crate) pose: Option<Pose>,
-    #[prost(fixed32, tag = "4")]
-    pub(crate) point_stride: u32,
-    #[prost(message, repeated, tag = "5")]
-    pub(crate) fields: Vec<PackedElementField>,
-    #[prost(bytes = "vec", tag = "6")]
-    pub(crate) data: Vec<u8>,
-}
-
-// Their descriptors.
-
-fn field(name: &str, number: i32, ty: Type, type_name: Option<&str>, repeated: bool) -> FieldDescriptorProto {
-    FieldDescriptorProto {
-        name: Some(name.into()),
-        number: Some(number),
-        label: Some(if repeated { Label::Repeated } else { Label::Optional } as i32),
-        r#type: Some(ty as i32),
-        type_name: type_name.map(str::to_string),
-        json_name: Some(name.into()),
-        ..Default::default()
-    }
-}
-
-fn message(name: &str, fields: Vec<FieldDescriptorProto>) -> DescriptorProto {
-    DescriptorProto { name: Some(name.into()), field: fields, ..Default::default() }
-}
-
-/// The descriptor set behind every schema of the file: `google/protobuf/timestamp.proto` and
-/// one `foxglove` file with the messages above.
-pub(crate) fn descriptors() -> FileDescriptorSet {
-    use Type::*;
-    let f = |n: &str, k: i32, t: Type| field(n, k, t, None, false);
-    let m = |n: &str, k: i32, t: &str| field(n, k, Message, Some(t), false);
-    let r = |n: &str, k: i32, t: &str| field(n, k, Message, Some(t), true);
-    let ts = ".google.protobuf.Timestamp";
-    let timestamp = FileDescriptorProto {
-        name: Some("google/protobuf/timestamp.proto".into()),
-        package: Some("google.protobuf".into()),
-        message_type: vec![message("Timestamp", vec![f("seconds", 1, Int64), f("nanos", 2, Int32)])],
-        syntax: Some("proto3".into()),
-        ..Default::default()
-    };
-    let foxglove = FileDescriptorProto {
-        name: Some("foxglove/automoma.proto".into()),
-        package: Some("foxglove".into()),
-        dependency: vec!["google/protobuf/timestamp.proto".into()],
-        message_type: vec![
-            message("Vector3", vec![f("x", 1, Double), f("y", 2, Double), f("z", 3, Double)]),
-            message("Quaternion", vec![f("x", 1, Double), f("y", 2, Double), f("z", 3, Double), f("w", 4, Double)]),
-            message(
-                "FrameTransform",
-                vec![
-                    m("timestamp", 1, ts),
-                    f("parent_frame_id", 2, String),
-                    f("child_frame_id", 3, String),
-                    m("translation", 4, ".foxglove.Vector3"),
-                    m("rotation", 5, ".foxglove.Quaternion"),
-                ],
-            ),
-            message("FrameTransforms", vec![r("transforms", 1, ".foxglove.FrameTransform")]),
-            message("JointState", vec![f("name", 1, String), f("position", 2, Double)]),
-            message("JointStates", vec![m("timestamp", 1, ts), r("joints", 2, ".foxglove.JointState")]),
-            message("Color", vec![f("r", 1, Double), f("g", 2, Double), f("b", 3, Double), f("a", 4, Double)]),
-            message("Pose", vec![m("position", 1, ".foxglove.Vector3"), m("orientation", 2, ".foxglove.Quaternion")]),
-            message(
-                "ModelPrimitive",
-                vec![
-                    m("pose", 1, ".foxglove.Pose"),
-                    m("scale", 2, ".foxglove.Vector3"),
-                    m("color", 3, ".foxglove.Color"),
-                    f("override_color", 4, Bool),
-                    f("media_type", 6, String),
-                    f("data", 7, Bytes),
-                ],
-            ),
-            message(
-                "SceneEntity",
-                vec![
-                    m("timestamp", 1, ts),
-                    f("frame_id", 2, String),
-                    f("id", 3, String),
-                    f("frame_locked", 5, Bool),
-                    r("models", 14, ".foxglove.ModelPrimitive"),
-                ],
-            ),
-            message("SceneUpdate", vec![r("entities", 2, ".foxglove.SceneEntity")]),
-            message(
-                "CompressedImage",
-                vec![m("timestamp", 1, ts), f("data", 2, Bytes), f("format", 3, String), f("frame_id", 4, String)],
-            ),
-            DescriptorProto {
-                name: Some("PackedElementField".into()),
-                field: vec![
-                    f("name", 1, String),
-                    f("offset", 2, Fixed32),
-                    field("type", 3, Enum, Some(".foxglove.PackedElementField.NumericType"), false),
-                ],
-                enum_type: vec![prost_types::EnumDescriptorProto {
-                    name: Some("NumericType".into()),
-                    value: ["UNKNOWN", "UINT8", "INT8", "UINT16", "INT16", "UINT32", "INT32", "FLOAT32", "FLOAT64"]
-                        .iter()
-                        .enumerate()
-                        .map(|(k, n)| prost_types::EnumValueDescriptorProto {
-                            name: Some(n.to_string()),
-                            number: Some(k as i32),
-                            options: None,
-                        })
-                        .collect(),
-                    ..Default::default()
-                }],
-                ..Default::default()
-            },
-            message(
-                "PointCloud",
-                vec![
-                    m("timestamp", 1, ts),
-                    f("frame_id", 2, String),
-                    m("pose", 3, ".foxglove.Pose"),
-                    f("point_stride", 4, Fixed32),
-                    r("fields", 5, ".foxglove.PackedElementField"),
-                    f("data", 6, Bytes),
-                ],
-            ),
-        ],
-        syntax: Some("proto3".into()),
-        ..Default::default()
-    };
-    FileDescriptorSet { file: vec![timestamp, foxglove] }
-}
-
+/// The timestamp of `ns` nanoseconds into a file (from [`LOG_EPOCH_NS`]).
 fn stamp(ns: u64) -> Option<Timestamp> {
-    Some(Timestamp { seconds: (ns / 1_000_000_000) as i64, nanos: (ns % 1_000_000_000) as i32 })
+    let t = LOG_EPOCH_NS + ns;
+    Some(Timestamp { seconds: (t / 1_000_000_000) as i64, nanos: (t % 1_000_000_000) as i32 })
 }
 
 fn v3(v: &nalgebra::Vector3<f64>) -> Option<Vector3> {
@@ -407,14 +135,15 @@ fn sequence_scene_update(t: &TaskData, ns: u64) -> Result<SceneUpdate, DatasetEr
     scene_entities(&t.scene_path, &objects, links.iter().map(|l| (l.name.as_str(), &model(l).links[l.link])), ns)
 }
 
-/// The camera's frame transform and its image, depth and point-cloud messages for row `row` of
-/// a render batch.
+/// The camera's frame transform and its image, depth, point-cloud and calibration messages for
+/// row `row` of a render batch.
 fn camera_messages(
     b: &arrow_array::RecordBatch,
     row: usize,
     frame_id: &str,
+    intr: &crate::outputs::render::Intrinsics,
     ns: u64,
-) -> Result<(FrameTransform, [Vec<u8>; 3]), String> {
+) -> Result<(FrameTransform, [Vec<u8>; 4]), String> {
     use arrow_array::{Array, BinaryArray, FixedSizeListArray, Float32Array, Float64Array, UInt8Array};
     let col = |n: &str| b.column_by_name(n).ok_or_else(|| format!("render rows have no `{n}`"));
     let bin = |n: &str| -> Result<Vec<u8>, String> {
@@ -442,10 +171,28 @@ fn camera_messages(
         format: "png".into(),
         frame_id: frame_id.into(),
     };
-    let depth = CompressedImage {
+    // Depth as Foxglove shows it: raw 16-bit millimetres, little-endian (`16UC1`).
+    let (width, height, data) = depth_raw(&bin("depth_png")?)?;
+    let depth = RawImage {
         timestamp: stamp(ns),
-        data: bin("depth_png")?,
-        format: "png".into(),
+        width,
+        height,
+        encoding: "16UC1".into(),
+        step: 2 * width,
+        data,
+        frame_id: frame_id.into(),
+    };
+    let (fx, fy, cx, cy) = (intr.fx, intr.fy, intr.cx, intr.cy);
+    let calibration = CameraCalibration {
+        timestamp: stamp(ns),
+        width: intr.width,
+        height: intr.height,
+        // A pinhole without distortion.
+        distortion_model: "plumb_bob".into(),
+        d: vec![0.0; 5],
+        k: vec![fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
+        r: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        p: vec![fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
         frame_id: frame_id.into(),
     };
     let flat = |n: &str| -> Result<arrow_array::ArrayRef, String> {
@@ -482,7 +229,21 @@ fn camera_messages(
         ],
         data,
     };
-    Ok((tf, [image.encode_to_vec(), depth.encode_to_vec(), cloud.encode_to_vec()]))
+    Ok((tf, [image.encode_to_vec(), depth.encode_to_vec(), cloud.encode_to_vec(), calibration.encode_to_vec()]))
+}
+
+/// A 16-bit grey PNG's size and pixels as little-endian bytes.
+fn depth_raw(png_bytes: &[u8]) -> Result<(u32, u32, Vec<u8>), String> {
+    let mut d =
+        png::Decoder::new(std::io::Cursor::new(png_bytes)).read_info().map_err(|e| format!("depth PNG: {e}"))?;
+    if d.output_color_type() != (png::ColorType::Grayscale, png::BitDepth::Sixteen) {
+        return Err(format!("depth PNG: {:?}, expected 16-bit grey", d.output_color_type()));
+    }
+    let mut buf = vec![0; d.output_buffer_size().ok_or("depth PNG: too large")?];
+    let info = d.next_frame(&mut buf).map_err(|e| format!("depth PNG: {e}"))?;
+    // PNG stores 16-bit samples big-endian.
+    let le = buf[..info.buffer_size()].chunks_exact(2).flat_map(|b| [b[1], b[0]]).collect();
+    Ok((info.width, info.height, le))
 }
 
 /// A task's rendered images by (trajectory, step): camera, batch and row in its render rows.
@@ -520,7 +281,8 @@ impl<W: std::io::Write + std::io::Seek> Log<W> {
     /// Message `data` on channel `ch` at `ns`.
     fn put(&mut self, ch: u16, ns: u64, data: Vec<u8>) -> Result<(), DatasetError> {
         let sq = self.seq.entry(ch).or_insert(0);
-        let header = mcap::records::MessageHeader { channel_id: ch, sequence: *sq, log_time: ns, publish_time: ns };
+        let t = LOG_EPOCH_NS + ns;
+        let header = mcap::records::MessageHeader { channel_id: ch, sequence: *sq, log_time: t, publish_time: t };
         *sq += 1;
         self.count += 1;
         self.w
@@ -534,7 +296,8 @@ struct Channels {
     scene: u16,
     tf: u16,
     joint_states: u16,
-    cameras: BTreeMap<String, [u16; 3]>,
+    /// Per camera: image, depth, points, calibration.
+    cameras: BTreeMap<String, [u16; 4]>,
 }
 
 /// Writes one MCAP file per (robot, object, scene) of the dataset's episodes into `dir`.
@@ -583,8 +346,9 @@ pub(crate) fn write(c: &Collected, dir: &Path) -> Result<Vec<FileEntry>, Dataset
                     if !ch.cameras.contains_key(&cam.name) {
                         let ids = [
                             log.channel(&format!("/camera/{}/image", cam.name), "foxglove.CompressedImage")?,
-                            log.channel(&format!("/camera/{}/depth", cam.name), "foxglove.CompressedImage")?,
+                            log.channel(&format!("/camera/{}/depth", cam.name), "foxglove.RawImage")?,
                             log.channel(&format!("/camera/{}/points", cam.name), "foxglove.PointCloud")?,
+                            log.channel(&format!("/camera/{}/calibration", cam.name), "foxglove.CameraCalibration")?,
                         ];
                         ch.cameras.insert(cam.name.clone(), ids);
                     }
@@ -725,7 +489,9 @@ fn write_episode<W: std::io::Write + std::io::Seek>(
             let r = t.render.as_ref().expect("indexed renders exist");
             let ids = ch.cameras[cam];
             let frame_id = format!("camera/{cam}");
-            let (tf, msgs) = camera_messages(&r.rows[*b], *row, &frame_id, ns).map_err(|e| log.error(&e))?;
+            let intr = r.record.cameras.iter().find(|c| &c.name == cam).map(|c| &c.intrinsics);
+            let intr = intr.ok_or_else(|| log.error(&format!("render.json has no camera `{cam}`")))?;
+            let (tf, msgs) = camera_messages(&r.rows[*b], *row, &frame_id, intr, ns).map_err(|e| log.error(&e))?;
             log.put(ch.tf, ns, FrameTransforms { transforms: vec![tf] }.encode_to_vec())?;
             for (id, data) in ids.iter().zip(msgs) {
                 log.put(*id, ns, data)?;
@@ -734,7 +500,7 @@ fn write_episode<W: std::io::Write + std::io::Seek>(
     }
     let end_ns = ((offset_s + (tr.positions.len() - 1) as f64 / c.fps) * 1e9).round() as u64;
     Ok(
-        serde_json::json!({ "episode_index": e.index, "task": t.param.instruction(), "start_ns": start_ns, "end_ns": end_ns }),
+        serde_json::json!({ "episode_index": e.index, "task": t.param.instruction(), "start_ns": LOG_EPOCH_NS + start_ns, "end_ns": LOG_EPOCH_NS + end_ns }),
     )
 }
 
@@ -755,13 +521,38 @@ mod tests {
         };
         let back = FrameTransforms::decode(m.encode_to_vec().as_slice()).unwrap();
         assert_eq!(back, m);
-        assert_eq!(back.transforms[0].timestamp, Some(Timestamp { seconds: 1, nanos: 500_000_000 }));
+        // 1.5 s into the file is 1.5 s after 2026-01-01T00:00:00Z.
+        assert_eq!(back.transforms[0].timestamp, Some(Timestamp { seconds: 1_767_225_601, nanos: 500_000_000 }));
         // The descriptor set names every message a channel uses.
         let set = descriptors();
         let names: Vec<String> = set.file[1].message_type.iter().map(|d| d.name.clone().unwrap()).collect();
-        for n in ["FrameTransforms", "JointStates", "SceneUpdate"] {
+        for n in ["FrameTransforms", "JointStates", "SceneUpdate", "RawImage", "CameraCalibration"] {
             assert!(names.iter().any(|x| x == n), "{n}");
         }
+    }
+
+    #[test]
+    fn depth_goes_raw_little_endian_and_other_pngs_are_refused() {
+        let (w, h) = (3u32, 2u32);
+        let mm: Vec<u16> = vec![0, 1, 258, 1000, 65535, 7];
+        let mut png16 = Vec::new();
+        {
+            let mut e = png::Encoder::new(&mut png16, w, h);
+            e.set_color(png::ColorType::Grayscale);
+            e.set_depth(png::BitDepth::Sixteen);
+            let mut wr = e.write_header().unwrap();
+            wr.write_image_data(&mm.iter().flat_map(|v| v.to_be_bytes()).collect::<Vec<_>>()).unwrap();
+        }
+        let (gw, gh, data) = depth_raw(&png16).unwrap();
+        assert_eq!((gw, gh), (w, h));
+        assert_eq!(data, mm.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<_>>());
+        let mut png8 = Vec::new();
+        {
+            let mut e = png::Encoder::new(&mut png8, 1, 1);
+            e.set_color(png::ColorType::Rgb);
+            e.write_header().unwrap().write_image_data(&[1, 2, 3]).unwrap();
+        }
+        assert!(depth_raw(&png8).unwrap_err().contains("expected 16-bit grey"));
     }
 
     #[test]

@@ -2,6 +2,7 @@
 
 pub mod dataset;
 pub mod episodes;
+pub(crate) mod foxglove;
 pub(crate) mod lerobot;
 pub(crate) mod mcap_log;
 pub mod parquet;

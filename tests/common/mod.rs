@@ -424,8 +424,9 @@ pub fn gpu() -> Option<automoma::planning::gpu::Gpu> {
 /// DuckDB, polars, pyarrow, pandas, HF datasets and mcap on a dataset folder (an external
 /// checker: see [`external`]).
 pub fn python_checks(rel: &Path) {
-    let mods = "duckdb, polars, pyarrow, pandas, mcap, datasets, google.protobuf, PIL";
-    let install = "python3 -m pip install pyarrow duckdb polars pandas mcap protobuf datasets pillow";
+    let mods = "duckdb, polars, pyarrow, pandas, mcap, datasets, google.protobuf, PIL, foxglove_schemas_protobuf";
+    let install =
+        "python3 -m pip install pyarrow duckdb polars pandas mcap protobuf datasets pillow foxglove-schemas-protobuf";
     if !external("python", python_has(mods), install) {
         return;
     }

@@ -1,10 +1,12 @@
 """Reads an automoma dataset with the tools its users have: DuckDB, polars, pyarrow, pandas,
-HF datasets (LeRobot's loader) and the mcap package. Exits non-zero on the first failed check.
+HF datasets (LeRobot's loader), the mcap package and Foxglove's own protobuf classes
+(foxglove-schemas-protobuf). Exits non-zero on the first failed check.
 
 Usage: python3 dataset_check.py DATASET_DIR
 """
 
 import glob
+import importlib
 import json
 import os
 import sys
@@ -132,23 +134,48 @@ if "mcap" in card["files"]:
             check({"/scene", "/tf", "/joint_states"} <= set(topics) and topics["/scene"] == 1 and bool(cams) == want_cams, f"mcap {entry['path']}: channels {topics}")
             check(sum(topics.values()) == entry["rows"], f"mcap {entry['path']}: {entry['rows']} messages as the card says")
             classes = {}
+            per_topic = {}
+            # 2026-01-01T00:00:00Z, where automoma's log time starts (not 1970).
+            epoch_ns = 1_767_225_600 * 10**9
             for schema, channel, msg in r.iter_messages():
                 if schema.id not in classes:
                     fds = descriptor_pb2.FileDescriptorSet.FromString(schema.data)
                     pool = descriptor_pool.DescriptorPool()
                     for fd in fds.file:
                         pool.Add(fd)
-                    classes[schema.id] = message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name))
-                m = classes[schema.id].FromString(msg.data)
+                    ours = message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name))
+                    # Foxglove's official class of the same name must read the same bytes.
+                    short = schema.name.split(".")[-1]
+                    official = getattr(importlib.import_module(f"foxglove_schemas_protobuf.{short}_pb2"), short)
+                    classes[schema.id] = (ours, official)
+                ours, official = classes[schema.id]
+                m = ours.FromString(msg.data)
+                o = official.FromString(msg.data)
+                o.DiscardUnknownFields()
+                assert o.ByteSize() == len(msg.data), f"{schema.name}: fields the official class does not know"
+                assert msg.log_time >= epoch_ns, f"log time {msg.log_time} before 2026"
+                if hasattr(o, "timestamp") and o.HasField("timestamp"):
+                    assert o.timestamp.seconds * 10**9 + o.timestamp.nanos == msg.log_time, "timestamp = log time"
+                per_topic[channel.topic] = per_topic.get(channel.topic, 0) + 1
                 if channel.topic == "/joint_states":
                     total += 1
                     assert len(m.joints) == len(card["groups"][0]["joints"])
                 elif channel.topic.endswith("/image"):
-                    assert m.format == "png" and m.data[:4] == b"\x89PNG"
+                    assert o.format == "png" and o.data[:4] == b"\x89PNG"
+                elif channel.topic.endswith("/depth"):
+                    assert schema.name == "foxglove.RawImage" and o.encoding == "16UC1"
+                    assert o.step == 2 * o.width and len(o.data) == o.step * o.height and o.width > 0
+                elif channel.topic.endswith("/calibration"):
+                    k = list(o.K)
+                    assert len(k) == 9 and k[0] > 0 and k[4] > 0 and k[8] == 1 and len(o.P) == 12 and o.width > 0
+                    assert o.frame_id == channel.topic[len("/"):-len("/calibration")], o.frame_id
                 elif channel.topic.endswith("/points"):
-                    assert m.point_stride == 16 and len(m.data) % 16 == 0 and [f.name for f in m.fields][:3] == ["x", "y", "z"]
+                    assert o.point_stride == 16 and len(o.data) % 16 == 0 and [f.name for f in o.fields][:3] == ["x", "y", "z"]
                 elif channel.topic == "/scene":
-                    assert all(e.models[0].media_type == "model/stl" and len(e.models[0].data) > 84 for e in m.entities)
+                    assert all(e.models[0].media_type == "model/stl" and len(e.models[0].data) > 84 for e in o.entities)
+            for t in [t for t in topics if t.endswith("/image")]:
+                cal = t[: -len("/image")] + "/calibration"
+                check(per_topic.get(cal) == per_topic.get(t), f"mcap {entry['path']}: {cal} beside every image of {t}")
             ranges = [json.loads(md.metadata["episodes"]) for md in r.iter_metadata() if md.name == "automoma.episodes"]
             check(ranges and all(x["start_ns"] <= x["end_ns"] for x in ranges[0]), f"mcap {entry['path']}: episode time ranges")
     check(total == n_steps, f"mcap: {total} joint states, one per step, all decoded")
