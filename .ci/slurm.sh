@@ -36,9 +36,10 @@ start() {
   if [ -f "$CONF" ] && [ ! -f "$STATE/slurm.conf.orig" ]; then cp "$CONF" "$STATE/slurm.conf.orig"; fi
   mkdir -p /etc/slurm
   cat >"$CONF" <<EOF
-# Written by automoma's .ci/slurm.sh: one node, this machine.
+# Written by automoma's .ci/slurm.sh: one node, this machine, on the loopback address (so no
+# name service is needed).
 ClusterName=automoma-ci
-SlurmctldHost=$host
+SlurmctldHost=$host(127.0.0.1)
 SlurmUser=root
 AuthType=auth/munge
 ProctrackType=proctrack/linuxproc
@@ -57,7 +58,7 @@ SlurmdLogFile=$STATE/log/slurmd.log
 JobCompType=jobcomp/filetxt
 JobCompLoc=$STATE/log/jobcomp.txt
 AccountingStorageType=accounting_storage/none
-NodeName=$host CPUs=$cpus RealMemory=$mem State=UNKNOWN
+NodeName=$host NodeAddr=127.0.0.1 CPUs=$cpus RealMemory=$mem State=UNKNOWN
 PartitionName=ci Nodes=$host Default=YES MaxTime=INFINITE State=UP
 EOF
   pgrep -x slurmctld >/dev/null || /usr/sbin/slurmctld
