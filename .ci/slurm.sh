@@ -33,7 +33,10 @@ start() {
     su -s /bin/sh munge -c "/usr/sbin/munged" || runuser -u munge -- /usr/sbin/munged
   fi
 
-  if [ -f "$CONF" ] && [ ! -f "$STATE/slurm.conf.orig" ]; then cp "$CONF" "$STATE/slurm.conf.orig"; fi
+  # Keep a configuration that is not ours, to put back on stop.
+  if [ -f "$CONF" ] && ! grep -q "^# Written by automoma's .ci/slurm.sh" "$CONF" && [ ! -f "$STATE/slurm.conf.orig" ]; then
+    cp "$CONF" "$STATE/slurm.conf.orig"
+  fi
   mkdir -p /etc/slurm
   cat >"$CONF" <<EOF
 # Written by automoma's .ci/slurm.sh: one node, this machine, on the loopback address (so no
@@ -61,8 +64,15 @@ AccountingStorageType=accounting_storage/none
 NodeName=$host NodeAddr=127.0.0.1 CPUs=$cpus RealMemory=$mem State=UNKNOWN
 PartitionName=ci Nodes=$host Default=YES MaxTime=INFINITE State=UP
 EOF
-  pgrep -x slurmctld >/dev/null || /usr/sbin/slurmctld
-  pgrep -x slurmd >/dev/null || /usr/sbin/slurmd
+  # Daemons a package install may have started run with another configuration: restart them.
+  pkill -x slurmd 2>/dev/null || true
+  pkill -x slurmctld 2>/dev/null || true
+  for _ in $(seq 1 20); do
+    pgrep -x slurmd >/dev/null || pgrep -x slurmctld >/dev/null || break
+    sleep 0.5
+  done
+  /usr/sbin/slurmctld
+  /usr/sbin/slurmd
   for _ in $(seq 1 60); do
     if sinfo -h -o '%t' 2>/dev/null | grep -qE '^(idle|mix|alloc)'; then
       sinfo
