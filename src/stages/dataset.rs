@@ -95,7 +95,8 @@ impl Stage for Dataset {
     fn version(&self) -> u32 {
         // 4: sequences; the steps' `step` and the episodes' `step_akr_urdfs` columns. 5: the
         // exact certificate's columns and card, groups by meaning and unit, no tally files.
-        5
+        // 6: MCAP camera calibrations, raw 16UC1 depth, log times from 2026-01-01.
+        6
     }
     fn run(&self, job: &Job<'_>, out: &OutputDir) -> Result<(), StageError> {
         let settings: DatasetSettings = job.param("settings")?;
