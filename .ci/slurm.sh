@@ -9,6 +9,20 @@ set -euo pipefail
 STATE="${AUTOMOMA_SLURM_STATE:-/tmp/automoma-slurm}"
 CONF=/etc/slurm/slurm.conf
 
+# Stops the daemons named: SIGTERM, up to 10 s for them to go, then SIGKILL for any left.
+stop_daemons() {
+  local d running
+  for d in "$@"; do pkill -x "$d" 2>/dev/null || true; done
+  for _ in $(seq 1 20); do
+    running=0
+    for d in "$@"; do pgrep -x "$d" >/dev/null && running=1; done
+    [ "$running" = 0 ] && return 0
+    sleep 0.5
+  done
+  for d in "$@"; do pkill -9 -x "$d" 2>/dev/null || true; done
+  sleep 0.5
+}
+
 start() {
   if ! command -v slurmctld >/dev/null 2>&1 || ! command -v munged >/dev/null 2>&1; then
     apt-get install -y --no-install-recommends slurm-wlm munge >/dev/null 2>&1 \
@@ -65,12 +79,7 @@ NodeName=$host NodeAddr=127.0.0.1 CPUs=$cpus RealMemory=$mem State=UNKNOWN
 PartitionName=ci Nodes=$host Default=YES MaxTime=INFINITE State=UP
 EOF
   # Daemons a package install may have started run with another configuration: restart them.
-  pkill -x slurmd 2>/dev/null || true
-  pkill -x slurmctld 2>/dev/null || true
-  for _ in $(seq 1 20); do
-    pgrep -x slurmd >/dev/null || pgrep -x slurmctld >/dev/null || break
-    sleep 0.5
-  done
+  stop_daemons slurmd slurmctld
   /usr/sbin/slurmctld
   /usr/sbin/slurmd
   for _ in $(seq 1 60); do
@@ -86,13 +95,7 @@ EOF
 }
 
 stop() {
-  pkill -x slurmd 2>/dev/null || true
-  pkill -x slurmctld 2>/dev/null || true
-  pkill -x munged 2>/dev/null || true
-  for _ in $(seq 1 20); do
-    pgrep -x slurmd >/dev/null || pgrep -x slurmctld >/dev/null || break
-    sleep 0.5
-  done
+  stop_daemons slurmd slurmctld munged
   if [ -f "$STATE/slurm.conf.orig" ]; then cp "$STATE/slurm.conf.orig" "$CONF"; else rm -f "$CONF"; fi
   rm -rf "$STATE"
 }
