@@ -74,13 +74,11 @@ pub(super) fn command(cli: &Cli, a: &SlurmArgs) -> anyhow::Result<ExitCode> {
         cache: abs(&cache_dir(&cli.cache, Some(&spec)))?,
         dir: abs(&a.dir.clone().unwrap_or_else(|| spec.project_root.join("slurm").join(&spec.name)))?,
     };
-    for p in [&paths.dir] {
-        if p.to_str().is_none_or(|s| s.chars().any(|c| c.is_whitespace() || "%'\"\\$`".contains(c))) {
-            return Err(bad(format!(
-                "{}: a folder for Slurm's `#SBATCH --output` must not hold spaces, quotes, `%`, `$` or `\\`",
-                p.display()
-            )));
-        }
+    if paths.dir.to_str().is_none_or(|s| s.chars().any(|c| c.is_whitespace() || "%'\"\\$`".contains(c))) {
+        return Err(bad(format!(
+            "{}: a folder for Slurm's `#SBATCH --output` must not hold spaces, quotes, `%`, `$` or `\\`",
+            paths.dir.display()
+        )));
     }
     let backend = cli.backend.map(|b| match b {
         super::BackendArg::Cpu => "cpu",

@@ -26,9 +26,9 @@
 //! link's world pose at every sample on `/tf` (each step's AKR poses its own object), and the
 //! sequence state on `/joint_states`.
 //!
-//! Invariants: log time is nanoseconds from [`LOG_EPOCH_NS`] (2026-01-01T00:00:00Z) at the
-//! file's first episode; messages are written in
-//! time order, single-threaded compression, so files are byte-identical run to run.
+//! Invariants: log time is nanoseconds from [`LOG_EPOCH_NS`] (2026-01-01T00:00:00Z), where the
+//! file's first episode starts; messages are written in time order, single-threaded
+//! compression, so files are byte-identical run to run.
 
 use crate::model::kinematics::Model;
 use crate::outputs::episodes::{Collected, Episode, TaskData, by_step, sequence_poses};

@@ -24,12 +24,11 @@ pub(super) fn remove_stale(tmp: &Path) {
         let name = e.file_name().to_string_lossy().into_owned();
         let Some(pid) = TAGS.iter().find(|t| name.starts_with(**t)).and_then(|t| pid_after(&name, t)) else { continue };
         let stale = match host_of(&name) {
-            // Names without a host are this host's (written before hosts were recorded).
-            None => !alive(pid),
-            Some(h) if h == host() => !alive(pid),
-            Some(_) => {
+            Some(h) if h != host() => {
                 e.metadata().and_then(|m| m.modified()).is_ok_and(|t| t.elapsed().is_ok_and(|a| a > FOREIGN_STALE))
             }
+            // This host's, or written before names carried a host (so this host's too).
+            _ => !alive(pid),
         };
         if !stale {
             continue;
