@@ -7,10 +7,9 @@ use arrow_array::{Array, FixedSizeListArray, Float32Array, Float64Array, Int64Ar
 use automoma::model::kinematics::Model;
 use automoma::outputs::parquet::read_parquet;
 use std::path::Path;
-use std::process::{Command, Output};
 
 mod common;
-use common::{python_checks, scratch};
+use common::{automoma_in as automoma, python_checks, scratch};
 
 /// A generated kitchen with the Sektion.
 const KITCHEN: &str =
@@ -33,10 +32,6 @@ fn pipeline() -> String {
             DATASET,
         ],
     )
-}
-
-fn automoma(dir: &Path, args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_automoma")).args(args).current_dir(dir).output().unwrap()
 }
 
 fn tree(dir: &Path) -> Vec<(String, Vec<u8>)> {

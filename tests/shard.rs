@@ -11,7 +11,7 @@ use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
 mod common;
-use common::{scratch, tree};
+use common::{automoma_in as automoma, scratch, tree};
 
 /// Two generated kitchens; the Sektion's door to two angles and its drawer in each: six units
 /// (2, 3 and 1 of them in shards 1/3, 2/3 and 3/3; 2, 1, 2, 1 in quarters), rendered, with every
@@ -30,10 +30,6 @@ fn pipeline() -> String {
             "[dataset]\nformats = [\"parquet\", \"lerobot\", \"mcap\"]\n",
         ],
     )
-}
-
-fn automoma(dir: &Path, args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_automoma")).args(args).current_dir(dir).output().unwrap()
 }
 
 fn ok(o: Output, what: &str) -> Output {

@@ -377,6 +377,11 @@ impl Built {
     }
 }
 
+/// The automoma binary run in `dir` with `args`, its exit status and output collected.
+pub fn automoma_in(dir: &Path, args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_automoma")).args(args).current_dir(dir).output().unwrap()
+}
+
 /// Whether the optional external checker `name` (`pinocchio`, `python` for the dataset readers,
 /// `gpu` for a wgpu adapter) can run. A missing one fails the test that needs it, saying what to
 /// install, unless `AUTOMOMA_SKIP` names it (`AUTOMOMA_SKIP=pinocchio,python`, or `all`): a
