@@ -6,7 +6,9 @@
 //! `meta/tasks.parquet` (the task string is the pandas index, so pandas and LeRobot restore
 //! it), `meta/episodes/chunk-000/file-000.parquet`, `data/chunk-CCC/file-FFF.parquet` with
 //! `observation.state`, `observation.ee_pose`, `action` (float32), `timestamp` (float32, s),
-//! `frame_index`, `episode_index`, `index`, `task_index` (int64).
+//! `frame_index`, `episode_index`, `index`, `task_index` (int64). Statistics as LeRobot computes
+//! them (`crate::outputs::stats`): per episode in `meta/episodes` (`stats/<feature>/<stat>`), and
+//! over the group in `meta/stats.json`.
 //!
 //! When every frame was rendered (`[render] stride = 1`), each camera adds the image features
 //! `observation.images.<camera>` (RGB PNG) and `observation.images.<camera>_depth` (16-bit
@@ -19,6 +21,7 @@
 
 use crate::outputs::episodes::{Collected, Episode};
 use crate::outputs::parquet::{DatasetError, FileEntry, batch, fixed_f32, write_parquet};
+use crate::outputs::stats::{self, Aggregate, Running, Stats};
 use arrow_array::builder::{ListBuilder, StringBuilder};
 use arrow_array::{ArrayRef, Float32Array, Int64Array};
 use arrow_schema::{DataType, Field};
@@ -102,7 +105,7 @@ fn write_group(
     let mut file_no = 0usize;
     let mut global = 0usize;
     let mut in_file = 0usize;
-    let mut rgb_stats: Vec<Vec<[f64; 3]>> = vec![Vec::new(); cams.len()];
+    let mut stats = GroupStats::default();
     for (k, e) in eps.iter().enumerate() {
         let tr = c.trajectory(e);
         if in_file > 0 && (in_file + tr.positions.len()) * row_bytes > target {
@@ -137,9 +140,6 @@ fn write_group(
                     };
                     let (rgb, depth) = (bin("rgb_png"), bin("depth_png"));
                     row_bytes = row_bytes.max(4 * (2 * n + 8) + 32 + rgb.len() + depth.len());
-                    if t % 10 == 0 {
-                        rgb_stats[ci].extend(pixel_samples(&rgb));
-                    }
                     d.images[2 * ci].1.push(rgb);
                     d.images[2 * ci + 1].1.push(depth);
                 }
@@ -148,14 +148,19 @@ fn write_group(
         }
         in_file += tr.positions.len();
         ep_rows.push((file_no / CHUNKS_SIZE, file_no % CHUNKS_SIZE, from, global));
+        let images = &d.images;
+        stats.add(c, e, k, from, task_of[k], &cams, |ci| {
+            &images[2 * ci].1[images[2 * ci].1.len() - tr.positions.len()..]
+        });
     }
     files.push(d.flush(root, file_no, level, &g.name)?);
 
     files.push(write_tasks(root, &tasks, level, &g.name)?);
 
-    files.push(write_episodes(root, eps, &tasks, &task_of, &ep_rows, level, &g.name)?);
+    let task_strings: Vec<&str> = task_of.iter().map(|&t| tasks[t].as_str()).collect();
+    files.push(write_episodes(root, eps, &task_strings, &ep_rows, &stats.episodes, level, &g.name)?);
 
-    files.push(write_stats(c, eps, &cams, &rgb_stats, root, &g.name)?);
+    files.push(stats.write(root, &g.name)?);
 
     let scalar = |dtype: &str| json!({ "dtype": dtype, "shape": [1], "names": null });
     let info = json!({
@@ -227,20 +232,20 @@ fn write_tasks(root: &Path, tasks: &[String], level: i32, group: &str) -> Result
 fn write_episodes(
     root: &Path,
     eps: &[&Episode],
-    tasks: &[String],
-    task_of: &[usize],
+    task_of: &[&str],
     ep_rows: &[(usize, usize, usize, usize)],
+    ep_stats: &[Vec<(String, Stats)>],
     level: i32,
     group: &str,
 ) -> Result<FileEntry, DatasetError> {
     let mut task_lists =
         ListBuilder::new(StringBuilder::new()).with_field(Arc::new(Field::new("item", DataType::Utf8, false)));
-    for k in 0..eps.len() {
-        task_lists.values().append_value(&tasks[task_of[k]]);
+    for t in task_of {
+        task_lists.values().append_value(t);
         task_lists.append(true);
     }
     let col = |v: Vec<i64>| Arc::new(Int64Array::from(v)) as ArrayRef;
-    let eb = batch(vec![
+    let mut cols = vec![
         ("episode_index", col((0..eps.len() as i64).collect())),
         ("tasks", Arc::new(task_lists.finish()) as ArrayRef),
         ("length", col(ep_rows.iter().map(|r| (r.3 - r.2) as i64).collect())),
@@ -251,55 +256,181 @@ fn write_episodes(
         ("meta/episodes/chunk_index", col(vec![0; eps.len()])),
         ("meta/episodes/file_index", col(vec![0; eps.len()])),
         ("automoma_episode_index", col(eps.iter().map(|e| e.index as i64).collect())),
-    ]);
+    ];
+    let stat_cols = stats_columns(ep_stats);
+    cols.extend(stat_cols.iter().map(|(n, a)| (n.as_str(), a.clone())));
+    let eb = batch(cols);
     let rel = "meta/episodes/chunk-000/file-000.parquet";
     let bytes = write_parquet(&root.join(rel), &eb, Vec::new(), level)?;
     Ok(FileEntry { path: rel.into(), rows: eps.len() as u64, bytes, of: group.into() })
 }
 
-/// `meta/stats.json` over every frame (images: over sampled pixels, `rgb_stats` per camera).
-fn write_stats(
-    c: &Collected,
-    eps: &[&Episode],
-    cams: &[(String, (u32, u32))],
-    rgb_stats: &[Vec<[f64; 3]>],
-    root: &Path,
-    group: &str,
-) -> Result<FileEntry, DatasetError> {
-    let frames: Vec<(&Episode, usize)> =
-        eps.iter().flat_map(|e| (0..c.trajectory(e).positions.len()).map(move |t| (*e, t))).collect();
-    let per =
-        |f: &dyn Fn(&Episode, usize) -> Vec<f64>| stats(&frames.iter().map(|(e, t)| f(e, *t)).collect::<Vec<_>>());
-    let state = |e: &Episode, t: usize| c.trajectory(e).positions[t].iter().map(|v| *v as f32 as f64).collect();
-    let action = |e: &Episode, t: usize| {
+/// A group's statistics as its episodes arrive: each episode's (`meta/episodes` `stats/*`) and
+/// the group's (`meta/stats.json`): numeric features over every frame (LeRobot's running
+/// histograms), colour images aggregated from the episodes' samples as LeRobot does.
+#[derive(Default)]
+struct GroupStats {
+    episodes: Vec<Vec<(String, Stats)>>,
+    running: Vec<(String, Running)>,
+    images: Vec<(String, Aggregate)>,
+}
+
+impl GroupStats {
+    /// Episode `e`'s features (the `k`th of its group, from dataset row `from`, task `task`),
+    /// in `info.json`'s order: the numeric features over every frame, each camera's colour
+    /// images over LeRobot's sample of them (`rgb(camera)`: the episode's PNGs).
+    #[allow(clippy::too_many_arguments)]
+    fn add<'a>(
+        &mut self,
+        c: &Collected,
+        e: &Episode,
+        k: usize,
+        from: usize,
+        task: usize,
+        cams: &[(String, (u32, u32))],
+        rgb: impl Fn(usize) -> &'a [Vec<u8>],
+    ) {
         let p = &c.trajectory(e).positions;
-        p.get(t + 1).unwrap_or(&p[t]).iter().map(|v| *v as f32 as f64).collect()
-    };
-    let stats_json = json!({
-        "observation.state": per(&state),
-        "observation.ee_pose": per(&|e: &Episode, t: usize| e.ee[t].iter().map(|v| *v as f32 as f64).collect()),
-        "action": per(&action),
-        "timestamp": per(&|_: &Episode, t: usize| vec![(t as f64 / c.fps) as f32 as f64]),
-        "frame_index": per(&|_: &Episode, t: usize| vec![t as f64]),
-    });
-    let mut stats_json = stats_json;
-    for (ci, (cam, _)) in cams.iter().enumerate() {
-        // LeRobot's image statistics: per channel over sampled pixels of every 10th frame,
-        // values in [0, 1], shaped (3, 1, 1).
-        let s = stats(&rgb_stats[ci].iter().map(|p| p.to_vec()).collect::<Vec<_>>());
-        let mut m = serde_json::Map::new();
-        for (k, v) in s.as_object().expect("object") {
-            let shaped = if k == "count" {
-                v.clone()
-            } else {
-                json!(v.as_array().expect("array").iter().map(|x| json!([[x]])).collect::<Vec<_>>())
-            };
-            m.insert(k.clone(), shaped);
+        let len = p.len();
+        let n = p.first().map_or(0, Vec::len);
+        let f32s = |rows: &mut dyn Iterator<Item = &[f64]>| -> Vec<f64> {
+            rows.flat_map(|r| r.iter().map(|v| *v as f32 as f64)).collect()
+        };
+        let scalar = |f: &dyn Fn(usize) -> f64| (0..len).map(f).collect::<Vec<_>>();
+        let numeric: [(&str, Vec<f64>, usize); 8] = [
+            ("observation.state", f32s(&mut p.iter().map(|x| &x[..])), n),
+            ("observation.ee_pose", f32s(&mut e.ee.iter().map(|x| &x[..])), 7),
+            ("action", f32s(&mut (0..len).map(|t| &p[(t + 1).min(len - 1)][..])), n),
+            ("timestamp", scalar(&|t| (t as f64 / c.fps) as f32 as f64), 1),
+            ("frame_index", scalar(&|t| t as f64), 1),
+            ("episode_index", scalar(&|_| k as f64), 1),
+            ("index", scalar(&|t| (from + t) as f64), 1),
+            ("task_index", scalar(&|_| task as f64), 1),
+        ];
+        let mut out = Vec::with_capacity(numeric.len() + cams.len());
+        for (i, (name, values, d)) in numeric.into_iter().enumerate() {
+            if self.running.len() <= i {
+                self.running.push((name.to_string(), Running::default()));
+            }
+            self.running[i].1.update(&values, d);
+            out.push((name.to_string(), Stats::of(&values, d)));
         }
-        stats_json[format!("observation.images.{cam}")] = Value::Object(m);
+        for (ci, (cam, _)) in cams.iter().enumerate() {
+            let name = format!("observation.images.{cam}");
+            let s = image_stats(rgb(ci));
+            if self.images.len() <= ci {
+                self.images.push((name.clone(), Aggregate::default()));
+            }
+            self.images[ci].1.add(&s);
+            out.push((name, s));
+        }
+        self.episodes.push(out);
     }
-    let bytes = write_json(&root.join("meta/stats.json"), &stats_json)?;
-    Ok(FileEntry { path: "meta/stats.json".into(), rows: 0, bytes, of: group.into() })
+
+    /// `meta/stats.json`.
+    fn write(&self, root: &Path, group: &str) -> Result<FileEntry, DatasetError> {
+        let mut out = serde_json::Map::new();
+        for (name, r) in &self.running {
+            if let Some(s) = r.finish().or_else(|| self.episodes.first().map(|e| e[out.len()].1.clone())) {
+                out.insert(name.clone(), s.to_json(false));
+            }
+        }
+        for (name, a) in &self.images {
+            if let Some(s) = a.finish() {
+                out.insert(name.clone(), s.to_json(true));
+            }
+        }
+        let bytes = write_json(&root.join("meta/stats.json"), &Value::Object(out))?;
+        Ok(FileEntry { path: "meta/stats.json".into(), rows: 0, bytes, of: group.into() })
+    }
+}
+
+fn is_image(feature: &str) -> bool {
+    feature.starts_with("observation.images.")
+}
+
+/// LeRobot's statistics of an episode's colour images: about 100 frames evenly spaced (all of a
+/// shorter episode; `len^0.75` of a longer one), each taken every `w / 150`th pixel when 300
+/// pixels or more across, per channel over every pixel, then divided by 255.
+fn image_stats(pngs: &[Vec<u8>]) -> Stats {
+    let len = pngs.len();
+    let want = if len < 100 { len } else { ((len as f64).powf(0.75) as usize).clamp(100, 10_000) };
+    let mut channels: [Vec<u8>; 3] = Default::default();
+    let mut count = 0;
+    for i in 0..want {
+        let at = if want < 2 { 0.0 } else { i as f64 * (len - 1) as f64 / (want - 1) as f64 };
+        let Some((w, h, px)) = decode_rgb(&pngs[at.round_ties_even() as usize]) else { continue };
+        let step = if w.max(h) < 300 {
+            1
+        } else if w > h {
+            w / 150
+        } else {
+            h / 150
+        }
+        .max(1);
+        for y in (0..h).step_by(step) {
+            for x in (0..w).step_by(step) {
+                for (ch, out) in channels.iter_mut().enumerate() {
+                    out.push(px[(y * w + x) * 3 + ch]);
+                }
+            }
+        }
+        count += 1;
+    }
+    Stats::of_columns(channels.iter().map(|c| c.iter().map(|&v| v as f64)), count).scaled(1.0 / 255.0)
+}
+
+/// An RGB PNG's width, height and pixels.
+fn decode_rgb(png_bytes: &[u8]) -> Option<(usize, usize, Vec<u8>)> {
+    let mut d = png::Decoder::new(std::io::Cursor::new(png_bytes)).read_info().ok()?;
+    let mut buf = vec![0; d.output_buffer_size()?];
+    let info = d.next_frame(&mut buf).ok()?;
+    if info.color_type != png::ColorType::Rgb || info.bit_depth != png::BitDepth::Eight {
+        return None;
+    }
+    buf.truncate(info.buffer_size());
+    Some((info.width as usize, info.height as usize, buf))
+}
+
+/// The `stats/<feature>/<stat>` columns of `meta/episodes`, one row per episode, as LeRobot
+/// writes them: `list<double>` per dimension (`count`: `list<int64>`), images' values as
+/// `(channels, 1, 1)` nested lists.
+fn stats_columns(ep_stats: &[Vec<(String, Stats)>]) -> Vec<(String, ArrayRef)> {
+    use arrow_array::builder::{Float64Builder, Int64Builder};
+    let Some(first) = ep_stats.first() else { return Vec::new() };
+    let mut cols = Vec::new();
+    for (fi, (feature, _)) in first.iter().enumerate() {
+        for name in stats::NAMES {
+            let col: ArrayRef = if name == "count" {
+                let mut b = ListBuilder::new(Int64Builder::new());
+                for ep in ep_stats {
+                    b.values().append_value(ep[fi].1.count as i64);
+                    b.append(true);
+                }
+                Arc::new(b.finish())
+            } else if is_image(feature) {
+                let mut b = ListBuilder::new(ListBuilder::new(ListBuilder::new(Float64Builder::new())));
+                for ep in ep_stats {
+                    for v in ep[fi].1.get(name) {
+                        b.values().values().values().append_value(*v);
+                        b.values().values().append(true);
+                        b.values().append(true);
+                    }
+                    b.append(true);
+                }
+                Arc::new(b.finish())
+            } else {
+                let mut b = ListBuilder::new(Float64Builder::new());
+                for ep in ep_stats {
+                    b.values().append_slice(ep[fi].1.get(name));
+                    b.append(true);
+                }
+                Arc::new(b.finish())
+            };
+            cols.push((format!("stats/{feature}/{name}"), col));
+        }
+    }
+    cols
 }
 
 /// Columns of a data file as they fill.
@@ -378,69 +509,6 @@ fn per_frame_cameras(c: &Collected, eps: &[&Episode]) -> Vec<(String, (u32, u32)
     cams
 }
 
-/// Every 64th pixel of an RGB PNG, channels in [0, 1] (samples for the image statistics).
-fn pixel_samples(png_bytes: &[u8]) -> Vec<[f64; 3]> {
-    let Ok(mut d) = png::Decoder::new(std::io::Cursor::new(png_bytes)).read_info() else { return Vec::new() };
-    let Some(size) = d.output_buffer_size() else { return Vec::new() };
-    let mut buf = vec![0; size];
-    let Ok(info) = d.next_frame(&mut buf) else { return Vec::new() };
-    buf[..info.buffer_size()]
-        .chunks_exact(3)
-        .step_by(64)
-        .map(|p| [p[0] as f64 / 255.0, p[1] as f64 / 255.0, p[2] as f64 / 255.0])
-        .collect()
-}
-
 fn data_path(file_no: usize) -> String {
     format!("data/chunk-{:03}/file-{:03}.parquet", file_no / CHUNKS_SIZE, file_no % CHUNKS_SIZE)
-}
-
-/// LeRobot's per-feature statistics over rows of equal length: min, max, mean, std
-/// (population), count and the 1/10/50/90/99 % quantiles (linear between order statistics).
-pub(crate) fn stats(rows: &[Vec<f64>]) -> Value {
-    let d = rows.first().map_or(0, Vec::len);
-    let mut out: Vec<(&str, Vec<f64>)> = ["min", "max", "mean", "std", "q01", "q10", "q50", "q90", "q99"]
-        .iter()
-        .map(|k| (*k, Vec::with_capacity(d)))
-        .collect();
-    for j in 0..d {
-        let mut col: Vec<f64> = rows.iter().map(|r| r[j]).collect();
-        col.sort_by(f64::total_cmp);
-        let n = col.len() as f64;
-        let mean = col.iter().sum::<f64>() / n;
-        let var = col.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / n;
-        let q = |p: f64| {
-            let x = p * (n - 1.0);
-            let (lo, hi) = (x.floor() as usize, x.ceil() as usize);
-            col[lo] + (col[hi] - col[lo]) * (x - lo as f64)
-        };
-        let vals = [col[0], col[col.len() - 1], mean, var.sqrt(), q(0.01), q(0.10), q(0.50), q(0.90), q(0.99)];
-        for (o, v) in out.iter_mut().zip(vals) {
-            o.1.push(v);
-        }
-    }
-    let mut m = serde_json::Map::new();
-    for (k, v) in out {
-        m.insert(k.into(), json!(v));
-    }
-    m.insert("count".into(), json!([rows.len()]));
-    Value::Object(m)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn stats_are_those_of_the_values() {
-        let rows: Vec<Vec<f64>> = (0..=100).map(|i| vec![i as f64, 1.0]).collect();
-        let s = stats(&rows);
-        assert_eq!(s["min"], json!([0.0, 1.0]));
-        assert_eq!(s["max"], json!([100.0, 1.0]));
-        assert_eq!(s["mean"], json!([50.0, 1.0]));
-        assert_eq!(s["q10"], json!([10.0, 1.0]));
-        assert_eq!(s["q50"], json!([50.0, 1.0]));
-        assert_eq!(s["count"], json!([101]));
-        assert_eq!(s["std"][1], json!(0.0));
-    }
 }

@@ -9,3 +9,4 @@ pub mod parquet;
 pub mod release;
 pub mod render;
 pub(crate) mod rerender;
+pub(crate) mod stats;

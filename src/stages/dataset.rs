@@ -95,8 +95,9 @@ impl Stage for Dataset {
     fn version(&self) -> u32 {
         // 4: sequences; the steps' `step` and the episodes' `step_akr_urdfs` columns. 5: the
         // exact certificate's columns and card, groups by meaning and unit, no tally files.
-        // 6: MCAP camera calibrations, raw 16UC1 depth, log times from 2026-01-01.
-        6
+        // 6: MCAP camera calibrations, raw 16UC1 depth, log times from 2026-01-01. 7: LeRobot's
+        // per-episode statistics (meta/episodes stats/*) and stats.json aggregated from them.
+        7
     }
     fn run(&self, job: &Job<'_>, out: &OutputDir) -> Result<(), StageError> {
         let settings: DatasetSettings = job.param("settings")?;
