@@ -201,14 +201,21 @@ pub struct Episode {
     pub tip: Vec<[f64; 7]>,
 }
 
-/// Everything the writers need.
+/// What the writers take: the dataset's head (pipeline, seed, fps, every group) and a window of
+/// its tasks with their episodes. The dataset stage reads one task at a time into the window and
+/// hands it to the writers (`crate::outputs::dataset::Writer`), so memory does not grow with the
+/// number of episodes; the groups are planned ([`Collected::plan`]) and named beforehand.
 pub struct Collected {
     pub pipeline: String,
     pub seed: u64,
     pub fps: f64,
+    /// The window's tasks; an episode's `task` indexes them.
     pub tasks: Vec<TaskData>,
     pub groups: Vec<Group>,
+    /// The window's episodes, their `index` counted over the whole dataset.
     pub episodes: Vec<Episode>,
+    /// Episodes before the window.
+    pub(crate) episodes_before: usize,
 }
 
 impl Collected {
@@ -217,10 +224,24 @@ impl Collected {
     }
 
     /// The group of `robot` whose state is `joints` in `units` (base `base`, arm `arm`, the rest
-    /// the object's), added if there is none yet.
-    fn group(&mut self, robot: &str, joints: &[String], units: Vec<String>, base: usize, arm: usize) -> usize {
+    /// the object's), added if there is none yet and `plan` says so.
+    fn group(
+        &mut self,
+        robot: &str,
+        joints: &[String],
+        units: Vec<String>,
+        base: usize,
+        arm: usize,
+        plan: bool,
+    ) -> Result<usize, DatasetError> {
         if let Some(g) = self.groups.iter().position(|g| g.robot == robot && g.joints == joints && g.units == units) {
-            return g;
+            return Ok(g);
+        }
+        if !plan {
+            return Err(DatasetError::Input {
+                what: robot.to_string(),
+                message: format!("no group planned for the state {joints:?}"),
+            });
         }
         self.groups.push(Group {
             name: String::new(),
@@ -231,7 +252,7 @@ impl Collected {
             arm,
             object: joints.len() - base - arm,
         });
-        self.groups.len() - 1
+        Ok(self.groups.len() - 1)
     }
 
     /// Every trajectory of `id`'s `set` must carry its exact-geometry certificate.
@@ -256,25 +277,93 @@ impl Collected {
         Ok(())
     }
 
-    /// A dataset of pipeline `pipeline` (seed `seed`) at `fps`, with no tasks yet.
+    /// A dataset of pipeline `pipeline` (seed `seed`) at `fps`, with no groups or tasks yet.
     pub(crate) fn new(pipeline: String, seed: u64, fps: f64) -> Collected {
-        Collected { pipeline, seed, fps, tasks: Vec::new(), groups: Vec::new(), episodes: Vec::new() }
+        Collected {
+            pipeline,
+            seed,
+            fps,
+            tasks: Vec::new(),
+            groups: Vec::new(),
+            episodes: Vec::new(),
+            episodes_before: 0,
+        }
     }
 
-    /// Adds a task (or a sequence, when `t.steps` is not empty) and derives its episodes: one per
-    /// trajectory, with the TCP's and the tip's world pose at every sample.
-    pub(crate) fn add(&mut self, t: TaskData) -> Result<(), DatasetError> {
+    /// Empties the window, keeping the count of its episodes.
+    pub(crate) fn next_window(&mut self) {
+        self.episodes_before += self.episodes.len();
+        self.tasks.clear();
+        self.episodes.clear();
+    }
+
+    /// The first pass: the group `t`'s episodes will go to, added if new (`None`: `t` has no
+    /// trajectories); checks what [`Collected::add`] checks.
+    pub(crate) fn plan(&mut self, t: &TaskData) -> Result<Option<usize>, DatasetError> {
+        self.group_of(t, true)
+    }
+
+    fn group_of(&mut self, t: &TaskData, plan: bool) -> Result<Option<usize>, DatasetError> {
         let id = t.param.trajectories.clone();
         let failed = |e: &dyn std::fmt::Display| DatasetError::Input { what: id.to_string(), message: e.to_string() };
         self.check_fps(&id, &t.set)?;
         Self::check_certified(&id, &t.set)?;
-        let task = self.tasks.len();
         if t.set.trajectories.is_empty() {
             // No episodes: no group either.
-        } else if t.steps.is_empty() {
+            return Ok(None);
+        }
+        if t.steps.is_empty() {
             let model = t.models.values().next().ok_or_else(|| failed(&"no AKR model"))?;
             let units = units_of(model);
-            let group = self.group(&t.param.robot, &t.record.joints, units, t.record.base, t.record.arm);
+            return self.group(&t.param.robot, &t.record.joints, units, t.record.base, t.record.arm, plan).map(Some);
+        }
+        if t.set.steps.len() != t.param.steps.len() {
+            return Err(failed(&format!("{} step layouts for {} steps", t.set.steps.len(), t.param.steps.len())));
+        }
+        // The robot's joints, then each step's object joints under the object's name.
+        let joints: Vec<String> = t
+            .set
+            .joints
+            .iter()
+            .map(|j| {
+                let named = j
+                    .strip_prefix("step")
+                    .and_then(|r| r.split_once('/'))
+                    .and_then(|(k, rest)| Some((t.param.steps.get(k.parse::<usize>().ok()?)?, rest)));
+                match named {
+                    Some((sp, rest)) => sequence_name(&sp.object, rest),
+                    None => j.clone(),
+                }
+            })
+            .collect();
+        // The robot's units from the first step's AKR, then each step's object joints'.
+        let mut units = Vec::new();
+        for (k, sd) in t.steps.iter().enumerate() {
+            let m = sd.models.values().next().ok_or_else(|| failed(&format!("step {k} holds no grasp")))?;
+            let u = units_of(m);
+            let r = sd.record.base + sd.record.arm;
+            units.extend_from_slice(if k == 0 { &u[..] } else { &u[r..] });
+        }
+        if units.len() != joints.len() {
+            return Err(failed(&format!("{} units for {} joints", units.len(), joints.len())));
+        }
+        let (base, arm) = (t.steps[0].record.base, t.steps[0].record.arm);
+        self.group(&t.param.robot, &joints, units, base, arm, plan).map(Some)
+    }
+
+    /// Adds a task (or a sequence, when `t.steps` is not empty) to the window and derives its
+    /// episodes: one per trajectory, with the TCP's and the tip's world pose at every sample.
+    /// Its group must have been planned.
+    pub(crate) fn add(&mut self, t: TaskData) -> Result<(), DatasetError> {
+        let id = t.param.trajectories.clone();
+        let failed = |e: &dyn std::fmt::Display| DatasetError::Input { what: id.to_string(), message: e.to_string() };
+        let task = self.tasks.len();
+        let Some(group) = self.group_of(&t, false)? else {
+            self.tasks.push(t);
+            return Ok(());
+        };
+        let first = self.episodes_before + self.episodes.len();
+        if t.steps.is_empty() {
             for (k, tr) in t.set.trajectories.iter().enumerate() {
                 let m = &t.models[&tr.grasp];
                 let (tcp, tip) = (
@@ -289,40 +378,9 @@ impl Collected {
                     ee.push(pose7(&poses[tcp]));
                     tp.push(pose7(&poses[tip]));
                 }
-                self.episodes.push(Episode { index: self.episodes.len(), task, group, trajectory: k, ee, tip: tp });
+                self.episodes.push(Episode { index: first + k, task, group, trajectory: k, ee, tip: tp });
             }
         } else {
-            if t.set.steps.len() != t.param.steps.len() {
-                return Err(failed(&format!("{} step layouts for {} steps", t.set.steps.len(), t.param.steps.len())));
-            }
-            // The robot's joints, then each step's object joints under the object's name.
-            let joints: Vec<String> = t
-                .set
-                .joints
-                .iter()
-                .map(|j| {
-                    let named = j
-                        .strip_prefix("step")
-                        .and_then(|r| r.split_once('/'))
-                        .and_then(|(k, rest)| Some((t.param.steps.get(k.parse::<usize>().ok()?)?, rest)));
-                    match named {
-                        Some((sp, rest)) => sequence_name(&sp.object, rest),
-                        None => j.clone(),
-                    }
-                })
-                .collect();
-            // The robot's units from the first step's AKR, then each step's object joints'.
-            let mut units = Vec::new();
-            for (k, sd) in t.steps.iter().enumerate() {
-                let m = sd.models.values().next().ok_or_else(|| failed(&format!("step {k} holds no grasp")))?;
-                let u = units_of(m);
-                let r = sd.record.base + sd.record.arm;
-                units.extend_from_slice(if k == 0 { &u[..] } else { &u[r..] });
-            }
-            if units.len() != joints.len() {
-                return Err(failed(&format!("{} units for {} joints", units.len(), joints.len())));
-            }
-            let group = self.group(&t.param.robot, &joints, units, t.steps[0].record.base, t.steps[0].record.arm);
             // The TCP (a robot link) and each step's tip (its object's ground link) among the
             // episode's links.
             let tcp_name = &t.steps[0].record.tcp_link;
@@ -346,7 +404,7 @@ impl Collected {
                 let step_of = tr.step_per_sample();
                 let ee = poses.iter().map(|p| pose7(&p[tcp])).collect();
                 let tip = poses.iter().zip(&step_of).map(|(p, &k)| pose7(&p[tip_at[k]])).collect();
-                self.episodes.push(Episode { index: self.episodes.len(), task, group, trajectory: ti, ee, tip });
+                self.episodes.push(Episode { index: first + ti, task, group, trajectory: ti, ee, tip });
             }
         }
         self.tasks.push(t);
@@ -355,7 +413,7 @@ impl Collected {
 
     /// Names the groups: a robot's name, or for a robot with several groups
     /// `<robot>-<its object joints>` (`+` between them, `.` for a sequence's `/`; `rigid` when
-    /// it has none), with `-<k>` after a name taken already. Call once every task is added.
+    /// it has none), with `-<k>` after a name taken already. Call once every task is planned.
     pub(crate) fn name_groups(&mut self) {
         let mut taken = std::collections::BTreeSet::new();
         for i in 0..self.groups.len() {

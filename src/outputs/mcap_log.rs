@@ -300,105 +300,173 @@ struct Channels {
     cameras: BTreeMap<String, [u16; 4]>,
 }
 
-/// Writes one MCAP file per (robot, object, scene) of the dataset's episodes into `dir`.
-pub(crate) fn write(c: &Collected, dir: &Path) -> Result<Vec<FileEntry>, DatasetError> {
-    let mut files = Vec::new();
-    let schema = descriptors().encode_to_vec();
-    let mut keys: Vec<(&str, &str, &str)> = Vec::new();
-    for t in &c.tasks {
-        let k = (&*t.param.robot, &*t.param.object, &*t.param.scene);
-        if !keys.contains(&k) {
-            keys.push(k);
+/// The MCAP files of a dataset being written, a window of tasks at a time: one per (robot,
+/// object, scene) with episodes, opened at its first episode and closed after its last task.
+pub(crate) struct Writer {
+    dir: std::path::PathBuf,
+    schema: Vec<u8>,
+    /// Per task (in pipeline order), its file's key: an index into `keys`.
+    key_of: Vec<usize>,
+    /// The (robot, object, scene) keys in first-seen order, and each one's last task.
+    keys: Vec<([String; 3], usize)>,
+    tasks_seen: usize,
+    open: BTreeMap<usize, File>,
+    done: Vec<(usize, FileEntry)>,
+}
+
+/// A file being written.
+struct File {
+    log: Log<std::io::BufWriter<std::fs::File>>,
+    ch: Channels,
+    name: String,
+    /// `<robot>/<object>/<scene>`.
+    of: String,
+    /// Each episode's log-time range so far, and where the next one starts.
+    ranges: Vec<serde_json::Value>,
+    offset_s: f64,
+}
+
+impl Writer {
+    /// The files of the tasks `params` (every task, in order) into `dir`.
+    pub(crate) fn new(dir: &Path, params: &[crate::outputs::episodes::TaskParam<'_>]) -> Writer {
+        let mut keys: Vec<([String; 3], usize)> = Vec::new();
+        let mut key_of = Vec::with_capacity(params.len());
+        for (ti, p) in params.iter().enumerate() {
+            let k = [p.robot.to_string(), p.object.to_string(), p.scene.to_string()];
+            let at = keys.iter().position(|(x, _)| *x == k).unwrap_or_else(|| {
+                keys.push((k, ti));
+                keys.len() - 1
+            });
+            keys[at].1 = ti;
+            key_of.push(at);
+        }
+        Writer {
+            dir: dir.into(),
+            schema: descriptors().encode_to_vec(),
+            key_of,
+            keys,
+            tasks_seen: 0,
+            open: BTreeMap::new(),
+            done: Vec::new(),
         }
     }
-    for (robot, object, scene) in keys {
-        let eps: Vec<&Episode> = c
-            .episodes
-            .iter()
-            .filter(|e| {
-                let p = &c.tasks[e.task].param;
-                (&*p.robot, &*p.object, &*p.scene) == (robot, object, scene)
-            })
-            .collect();
-        if eps.is_empty() {
-            continue;
+
+    /// Writes the window's episodes; closes the files whose last task it holds.
+    pub(crate) fn add(&mut self, c: &Collected) -> Result<(), DatasetError> {
+        for (ti, t) in c.tasks.iter().enumerate() {
+            let task = self.tasks_seen + ti;
+            let key = *self.key_of.get(task).ok_or_else(|| DatasetError::Input {
+                what: t.param.id.to_string(),
+                message: "a task the MCAP writer was not told of".into(),
+            })?;
+            let eps: Vec<&Episode> = c.episodes.iter().filter(|e| e.task == ti).collect();
+            if let Some(&first) = eps.first() {
+                if !self.open.contains_key(&key) {
+                    let f = self.create(key, c, first)?;
+                    self.open.insert(key, f);
+                }
+                let f = self.open.get_mut(&key).expect("opened above");
+                f.add_task(c, t, &eps)?;
+            }
+            if self.keys[key].1 == task
+                && let Some(f) = self.open.remove(&key)
+            {
+                self.done.push((key, f.close()?));
+            }
         }
+        self.tasks_seen += c.tasks.len();
+        Ok(())
+    }
+
+    /// Key `key`'s file, with its channels and the scene at its first episode `first`.
+    fn create(&self, key: usize, c: &Collected, first: &Episode) -> Result<File, DatasetError> {
+        let [robot, object, scene] = &self.keys[key].0;
         let name = file_name(&[robot, object, scene]);
-        let path = dir.join(&name);
-        std::fs::create_dir_all(dir).map_err(|e| DatasetError::Io { path: dir.into(), source: e })?;
+        let path = self.dir.join(&name);
+        std::fs::create_dir_all(&self.dir).map_err(|e| DatasetError::Io { path: self.dir.clone(), source: e })?;
         let file = std::fs::File::create(&path).map_err(|e| DatasetError::Io { path: path.clone(), source: e })?;
         let opts = mcap::WriteOptions::new().library("automoma").compression_threads(0);
-        let mc = |e: &dyn std::fmt::Display| DatasetError::Input {
-            what: path.display().to_string(),
-            message: e.to_string(),
-        };
-        let w = opts.create(std::io::BufWriter::new(file)).map_err(|e| mc(&e))?;
-        let mut log = Log { w, path: path.clone(), schema: schema.clone(), seq: BTreeMap::new(), count: 0 };
+        let w = opts
+            .create(std::io::BufWriter::new(file))
+            .map_err(|e| DatasetError::Input { what: path.display().to_string(), message: e.to_string() })?;
+        let mut log = Log { w, path, schema: self.schema.clone(), seq: BTreeMap::new(), count: 0 };
         let (scene_ch, tf_ch, js_ch) = (
             log.channel("/scene", "foxglove.SceneUpdate")?,
             log.channel("/tf", "foxglove.FrameTransforms")?,
             log.channel("/joint_states", "foxglove.JointStates")?,
         );
-        let mut ch = Channels { scene: scene_ch, tf: tf_ch, joint_states: js_ch, cameras: BTreeMap::new() };
-        for e in &eps {
-            if let Some(r) = &c.tasks[e.task].render {
-                for cam in &r.record.cameras {
-                    if !ch.cameras.contains_key(&cam.name) {
-                        let ids = [
-                            log.channel(&format!("/camera/{}/image", cam.name), "foxglove.CompressedImage")?,
-                            log.channel(&format!("/camera/{}/depth", cam.name), "foxglove.RawImage")?,
-                            log.channel(&format!("/camera/{}/points", cam.name), "foxglove.PointCloud")?,
-                            log.channel(&format!("/camera/{}/calibration", cam.name), "foxglove.CameraCalibration")?,
-                        ];
-                        ch.cameras.insert(cam.name.clone(), ids);
-                    }
-                }
-            }
-        }
-        let t0 = &c.tasks[eps[0].task];
-        let first = if t0.steps.is_empty() {
-            scene_update(&t0.scene_path, &t0.param.object, &t0.models[&c.trajectory(eps[0]).grasp], 0)?
+        let ch = Channels { scene: scene_ch, tf: tf_ch, joint_states: js_ch, cameras: BTreeMap::new() };
+        let of = format!("{robot}/{object}/{scene}");
+        let mut f = File { log, ch, name, of, ranges: Vec::new(), offset_s: 0.0 };
+        let t0 = &c.tasks[first.task];
+        f.add_cameras(t0)?;
+        let update = if t0.steps.is_empty() {
+            scene_update(&t0.scene_path, &t0.param.object, &t0.models[&c.trajectory(first).grasp], 0)?
         } else {
             sequence_scene_update(t0, 0)?
         };
-        log.put(ch.scene, 0, first.encode_to_vec())?;
-        let mut ranges = Vec::new();
-        let mut offset_s = 0.0f64;
-        let indexes: BTreeMap<usize, Shots> = eps
-            .iter()
-            .map(|e| e.task)
-            .collect::<std::collections::BTreeSet<_>>()
-            .into_iter()
-            .filter_map(|ti| {
-                let r = c.tasks[ti].render.as_ref()?;
-                let mut m = Shots::new();
-                for (tr, fr, cam, b, row) in r.index() {
-                    m.entry((tr, fr)).or_default().push((cam, b, row));
-                }
-                Some((ti, m))
-            })
-            .collect();
-        for e in &eps {
-            ranges.push(write_episode(&mut log, &ch, c, e, indexes.get(&e.task), offset_s)?);
-            offset_s += (c.trajectory(e).positions.len() - 1) as f64 / c.fps + EPISODE_GAP_S;
-        }
-        let mut meta = BTreeMap::new();
-        meta.insert("episodes".to_string(), serde_json::Value::Array(ranges).to_string());
-        log.w
-            .write_metadata(&mcap::records::Metadata { name: "automoma.episodes".into(), metadata: meta })
-            .map_err(|e| mc(&e))?;
-        log.w.finish().map_err(|e| mc(&e))?;
-        let count = log.count;
-        drop(log);
-        let bytes = std::fs::metadata(&path).map_err(|e| DatasetError::Io { path: path.clone(), source: e })?.len();
-        files.push(FileEntry {
-            path: format!("mcap/{name}"),
-            rows: count,
-            bytes,
-            of: format!("{robot}/{object}/{scene}"),
-        });
+        f.log.put(f.ch.scene, 0, update.encode_to_vec())?;
+        Ok(f)
     }
-    Ok(files)
+
+    /// Closes what is open; returns the files written, relative to the dataset root, in the
+    /// order of their keys' first tasks.
+    pub(crate) fn finish(mut self) -> Result<Vec<FileEntry>, DatasetError> {
+        for (key, f) in std::mem::take(&mut self.open) {
+            self.done.push((key, f.close()?));
+        }
+        self.done.sort_by_key(|(k, _)| *k);
+        Ok(self.done.into_iter().map(|(_, f)| f).collect())
+    }
+}
+
+impl File {
+    /// Channels for the cameras of task `t`'s renders that the file lacks.
+    fn add_cameras(&mut self, t: &TaskData) -> Result<(), DatasetError> {
+        let Some(r) = &t.render else { return Ok(()) };
+        for cam in &r.record.cameras {
+            if !self.ch.cameras.contains_key(&cam.name) {
+                let ids = [
+                    self.log.channel(&format!("/camera/{}/image", cam.name), "foxglove.CompressedImage")?,
+                    self.log.channel(&format!("/camera/{}/depth", cam.name), "foxglove.RawImage")?,
+                    self.log.channel(&format!("/camera/{}/points", cam.name), "foxglove.PointCloud")?,
+                    self.log.channel(&format!("/camera/{}/calibration", cam.name), "foxglove.CameraCalibration")?,
+                ];
+                self.ch.cameras.insert(cam.name.clone(), ids);
+            }
+        }
+        Ok(())
+    }
+
+    /// Task `t`'s episodes `eps`, one after another.
+    fn add_task(&mut self, c: &Collected, t: &TaskData, eps: &[&Episode]) -> Result<(), DatasetError> {
+        self.add_cameras(t)?;
+        let shots = t.render.as_ref().map(|r| {
+            let mut m = Shots::new();
+            for (tr, fr, cam, b, row) in r.index() {
+                m.entry((tr, fr)).or_default().push((cam, b, row));
+            }
+            m
+        });
+        for e in eps {
+            self.ranges.push(write_episode(&mut self.log, &self.ch, c, e, shots.as_ref(), self.offset_s)?);
+            self.offset_s += (c.trajectory(e).positions.len() - 1) as f64 / c.fps + EPISODE_GAP_S;
+        }
+        Ok(())
+    }
+
+    /// Writes the episodes' metadata and the summary; returns the file's entry.
+    fn close(mut self) -> Result<FileEntry, DatasetError> {
+        let mut meta = BTreeMap::new();
+        meta.insert("episodes".to_string(), serde_json::Value::Array(std::mem::take(&mut self.ranges)).to_string());
+        let record = mcap::records::Metadata { name: "automoma.episodes".into(), metadata: meta };
+        let done = self.log.w.write_metadata(&record).and_then(|_| self.log.w.finish());
+        done.map_err(|e| self.log.error(&e))?;
+        let (count, path) = (self.log.count, self.log.path.clone());
+        drop(self.log);
+        let bytes = std::fs::metadata(&path).map_err(|e| DatasetError::Io { path: path.clone(), source: e })?.len();
+        Ok(FileEntry { path: format!("mcap/{}", self.name), rows: count, bytes, of: self.of })
+    }
 }
 
 /// Episode `e`'s messages from `offset_s` on: its fixed joints once, per sample its moving

@@ -10,3 +10,6 @@ pub mod release;
 pub mod render;
 pub(crate) mod rerender;
 pub(crate) mod stats;
+pub mod synthetic;
+pub mod tables;
+pub mod writer;

@@ -78,6 +78,18 @@ impl ParquetFile {
         meta: Vec<(String, String)>,
         level: i32,
     ) -> Result<ParquetFile, DatasetError> {
+        Self::with_row_groups(path, schema, meta, level, ROW_GROUP_ROWS)
+    }
+
+    /// [`ParquetFile::create`] with row groups of `rows` rows (a table of wide rows keeps less
+    /// in memory while its row group fills).
+    pub(crate) fn with_row_groups(
+        path: &Path,
+        schema: &arrow_schema::SchemaRef,
+        meta: Vec<(String, String)>,
+        level: i32,
+        rows: usize,
+    ) -> Result<ParquetFile, DatasetError> {
         use parquet::basic::{Compression, ZstdLevel};
         use parquet::file::metadata::KeyValue;
         use parquet::file::properties::{EnabledStatistics, WriterProperties};
@@ -88,7 +100,7 @@ impl ParquetFile {
         let mut props = WriterProperties::builder()
             .set_compression(Compression::ZSTD(ZstdLevel::try_new(level).map_err(|e| pq(&e))?))
             .set_statistics_enabled(EnabledStatistics::Page)
-            .set_max_row_group_row_count(Some(ROW_GROUP_ROWS))
+            .set_max_row_group_row_count(Some(rows))
             .set_key_value_metadata(Some(meta.into_iter().map(|(k, v)| KeyValue::new(k, v)).collect()));
         // Floats of smooth trajectories compress far better split into byte planes than as they are.
         let descr = parquet::arrow::ArrowSchemaConverter::new().convert(schema).map_err(|e| pq(&e))?;

@@ -37,13 +37,8 @@ pub(crate) struct Stats {
 impl Stats {
     /// Over `values`, row-major rows of `d` values (a feature of shape `[d]`): one episode.
     pub(crate) fn of(values: &[f64], d: usize) -> Stats {
-        let mut r = Running::default();
-        r.update(values, d);
-        r.finish().unwrap_or_else(|| {
-            // Fewer than two frames: LeRobot's basic statistics, the quantiles at the mean.
-            let rows = values.len().checked_div(d).unwrap_or(0);
-            Stats::of_columns((0..d).map(|j| values.iter().skip(j).step_by(d.max(1)).copied()), rows as u64)
-        })
+        let rows = values.len().checked_div(d).unwrap_or(0);
+        Stats::of_columns((0..d).map(|j| values.iter().skip(j).step_by(d.max(1)).copied()), rows as u64)
     }
 
     /// Over columns of equally many values (one per dimension), `count` being what LeRobot
@@ -64,9 +59,13 @@ impl Stats {
                 (var.sqrt(), [mean; 5])
             } else {
                 let mean_sq = col.clone().map(|v| v * v).sum::<f64>() / n as f64;
-                h.reset(lo, hi, 1e-10);
-                col.for_each(|v| h.add(v));
-                ((mean_sq - mean * mean).max(0.0).sqrt(), h.quantiles(n))
+                // The histogram's quantiles, found from the values' sorted bins instead of
+                // 5,000 counters (the same numbers, for an episode's few hundred values).
+                h.first = lo - 1e-10;
+                h.last = hi + 1e-10;
+                let mut bins: Vec<usize> = col.map(|v| h.bin(v)).collect();
+                bins.sort_unstable();
+                ((mean_sq - mean * mean).max(0.0).sqrt(), h.quantiles_of_bins(&bins))
             };
             s.min.push(lo);
             s.max.push(hi);
@@ -137,6 +136,12 @@ impl Histogram {
     }
 
     fn add(&mut self, v: f64) {
+        let i = self.bin(v);
+        self.counts[i] += 1;
+    }
+
+    /// The bin holding `v`.
+    fn bin(&self, v: f64) -> usize {
         let step = (self.last - self.first) / BINS as f64;
         let mut i = (((v - self.first) / step).floor().max(0.0) as usize).min(BINS - 1);
         while i > 0 && v < self.edge(i) {
@@ -145,7 +150,24 @@ impl Histogram {
         while i < BINS - 1 && v >= self.edge(i + 1) {
             i += 1;
         }
-        self.counts[i] += 1;
+        i
+    }
+
+    /// [`Histogram::quantiles`] of values whose bins are `bins`, sorted: the cumulative count
+    /// first reaches `q * n` in the bin of the `ceil(q * n)`th value.
+    fn quantiles_of_bins(&self, bins: &[usize]) -> [f64; 5] {
+        let n = bins.len() as f64;
+        QUANTILES.map(|(_, q)| {
+            let target = q * n;
+            let k = target.ceil() as usize;
+            if k == 0 || bins[k.min(bins.len()) - 1] == 0 {
+                return self.edge(0);
+            }
+            let idx = bins[k.min(bins.len()) - 1];
+            let before = bins.partition_point(|&b| b < idx) as f64;
+            let in_bin = bins.partition_point(|&b| b <= idx) as f64 - before;
+            self.edge(idx) + (target - before) / in_bin * (self.edge(idx + 1) - self.edge(idx))
+        })
     }
 
     /// Re-spans to `lo..hi` (padded by 1e-10 of the range), moving each old bin's count to the
@@ -153,7 +175,9 @@ impl Histogram {
     fn respan(&mut self, lo: f64, hi: f64) {
         let old = std::mem::take(&mut self.counts);
         let centres: Vec<f64> = (0..BINS).map(|i| (self.edge(i) + self.edge(i + 1)) / 2.0).collect();
-        self.reset(lo, hi, (hi - lo) * 1e-10);
+        // A dimension that stays constant keeps the first span's padding (LeRobot's would be
+        // zero wide, every edge equal).
+        self.reset(lo, hi, if hi > lo { (hi - lo) * 1e-10 } else { 1e-10 });
         for (c, n) in centres.into_iter().zip(old).filter(|(_, n)| *n > 0) {
             // The last edge below c (searchsorted left, minus one), within the bins.
             let step = (self.last - self.first) / BINS as f64;
@@ -252,15 +276,17 @@ impl Running {
         }
     }
 
-    /// The statistics so far; `None` before two frames (LeRobot's threshold).
+    /// The statistics so far (`None` before any frame); of one frame, the quantiles are its
+    /// value (LeRobot's basic statistics below two frames).
     pub(crate) fn finish(&self) -> Option<Stats> {
-        if self.count < 2 {
+        if self.count == 0 {
             return None;
         }
         let std = self.mean_sq.iter().zip(&self.mean).map(|(m2, m)| (m2 - m * m).max(0.0).sqrt()).collect();
         let mut q: [Vec<f64>; 5] = Default::default();
-        for h in &self.hist {
-            for (k, v) in h.quantiles(self.count).into_iter().enumerate() {
+        for (j, h) in self.hist.iter().enumerate() {
+            let at = if self.count < 2 { [self.mean[j]; 5] } else { h.quantiles(self.count) };
+            for (k, v) in at.into_iter().enumerate() {
                 q[k].push(v);
             }
         }
@@ -347,6 +373,21 @@ mod tests {
         // One frame: the quantiles are the mean.
         let one = Stats::of(&[3.0], 1);
         assert_eq!((one.q[0][0], one.std[0]), (3.0, 0.0));
+    }
+
+    #[test]
+    fn quantiles_from_sorted_bins_are_the_histograms() {
+        let mut rng = crate::base::rng::Rng::derive(3, 0);
+        for n in [2usize, 3, 7, 100, 401] {
+            let v: Vec<f64> = (0..n).map(|i| if i % 5 == 0 { 0.25 } else { rng.uniform(-2.0, 3.0) }).collect();
+            let (lo, hi) = v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
+            let mut h = Histogram::default();
+            h.reset(lo, hi, 1e-10);
+            v.iter().for_each(|&x| h.add(x));
+            let mut bins: Vec<usize> = v.iter().map(|&x| h.bin(x)).collect();
+            bins.sort_unstable();
+            assert_eq!(h.quantiles_of_bins(&bins), h.quantiles(n as u64), "{n} values");
+        }
     }
 
     #[test]

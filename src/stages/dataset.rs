@@ -16,12 +16,14 @@ use crate::engine::stage::{
 };
 use crate::model::akr::load_models;
 use crate::outputs::dataset::{self as layout, source_dest};
+use crate::outputs::writer::{WriteOptions, Writer};
 use crate::outputs::episodes::{Collected, Renders, StepData, TaskData};
+use crate::outputs::render::rig::RenderRecord;
 
 /// The `tasks` parameter: what each task is and where its episodes come from.
 pub(crate) use crate::outputs::episodes::{StepParam, TaskParam};
 use crate::outputs::parquet::{DatasetError, read_parquet};
-use crate::outputs::{lerobot, mcap_log};
+use crate::outputs::lerobot;
 use crate::planning::sequence::grasps_of_step;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -101,22 +103,41 @@ impl Stage for Dataset {
     }
     fn run(&self, job: &Job<'_>, out: &OutputDir) -> Result<(), StageError> {
         let settings: DatasetSettings = job.param("settings")?;
-        let c = collect(job, &settings)?;
+        let text: String = job.param("tasks")?;
+        let params: Vec<TaskParam<'static>> = serde_json::from_str(&text)
+            .map_err(|e| StageError::Param { name: "tasks".into(), message: e.to_string() })?;
+        let mut c = Collected::new(job.param("pipeline")?, job.param("seed")?, settings.fps);
+        // First pass, a task at a time: the groups (named once all are known) and the render
+        // records of their tasks, which decide LeRobot's image features.
+        let mut records: Vec<Vec<Option<RenderRecord>>> = Vec::new();
+        for p in &params {
+            let task = read(job, p.clone(), false)?;
+            if let Some(g) = c.plan(&task)? {
+                records.resize_with(records.len().max(g + 1), Vec::new);
+                records[g].push(read_render_record(job, p)?);
+            }
+        }
+        c.name_groups();
+        let cameras = records.iter().map(|r| lerobot::per_frame_cameras(r.iter().map(Option::as_ref))).collect();
+        // Second pass: each task read, its episodes derived and written, then dropped.
         let root = out.root();
-        let level = settings.zstd_level;
-        let mut files = layout::write_tables(&c, root, settings.file_target_mb as u64 * 1024 * 1024, level)?;
-        copy_assets(job, root)?;
-        if settings.formats.contains(&Format::Lerobot) {
-            files.insert("lerobot".into(), lerobot::write(&c, &root.join("lerobot"), level)?);
-        }
-        if settings.formats.contains(&Format::Mcap) {
-            files.insert("mcap".into(), mcap_log::write(&c, &root.join("mcap"))?);
-        }
+        let opts = WriteOptions {
+            target_bytes: settings.file_target_mb as u64 * 1024 * 1024,
+            level: settings.zstd_level,
+            lerobot: settings.formats.contains(&Format::Lerobot),
+            mcap: settings.formats.contains(&Format::Mcap),
+        };
+        let mut w = Writer::new(root, &c, &params, cameras, &opts);
         let mut validity = serde_json::json!({});
-        for t in &c.tasks {
-            add_counts(&mut validity, &layout::validity_of(t));
+        for p in params {
+            let task = read(job, p, true)?;
+            add_counts(&mut validity, &layout::validity_of(&task));
+            c.add(task)?;
+            w.add(&c)?;
+            c.next_window();
         }
-        layout::write_card(&c, root, files, validity)?;
+        copy_assets(job, root)?;
+        w.finish(&c, validity, Default::default())?;
         Ok(())
     }
 }
@@ -129,19 +150,13 @@ fn input<'a>(job: &'a Job<'_>, label: &str) -> Result<&'a InputArtefact, StageEr
         .ok_or_else(|| StageError::MissingInput { input: job.id.into(), file: label.into() })
 }
 
-/// Reads every task's artefacts into the dataset in memory.
-fn collect(job: &Job<'_>, settings: &DatasetSettings) -> Result<Collected, StageError> {
-    let text: String = job.param("tasks")?;
-    let tasks: Vec<TaskParam<'static>> =
-        serde_json::from_str(&text).map_err(|e| StageError::Param { name: "tasks".into(), message: e.to_string() })?;
-    let mut out = Collected::new(job.param("pipeline")?, job.param("seed")?, settings.fps);
-    for param in tasks {
-        let task = if param.steps.is_empty() { read_task(job, param)? } else { read_sequence(job, param)? };
-        out.add(task)?;
+/// A task (or a sequence) with its renders when `renders`.
+fn read(job: &Job<'_>, param: TaskParam<'static>, renders: bool) -> Result<TaskData, StageError> {
+    let mut t = if param.steps.is_empty() { read_task(job, param)? } else { read_sequence(job, param)? };
+    if renders {
+        t.render = read_renders(job, &t.param)?;
     }
-    // A robot that appears with several state sizes gets one group per size.
-    out.name_groups();
-    Ok(out)
+    Ok(t)
 }
 
 /// An `akr` artefact's record and folder.
@@ -167,7 +182,6 @@ fn read_task(job: &Job<'_>, param: TaskParam<'static>) -> Result<TaskData, Stage
     let scene_path = scene_file(input(job, &param.scene_file)?)?.to_path_buf();
     let models = load_models(&akr_dir, set.trajectories.iter().flat_map(|t| t.grasps_used()))
         .map_err(|e| failed(format!("{}: {e}", param.akr)))?;
-    let render = read_renders(job, &param)?;
     let lineage_digest = traj.digest.to_string();
     Ok(TaskData {
         param,
@@ -179,7 +193,7 @@ fn read_task(job: &Job<'_>, param: TaskParam<'static>) -> Result<TaskData, Stage
         set,
         lineage_digest,
         scene_path,
-        render,
+        render: None,
         steps: Vec::new(),
     })
 }
@@ -202,7 +216,6 @@ fn read_sequence(job: &Job<'_>, param: TaskParam<'static>) -> Result<TaskData, S
     let (record, akr_dir, models) = (first.record.clone(), first.akr_dir.clone(), first.models.clone());
     let last = steps.last().expect("steps");
     let (placement, goal_placement) = (last.placement, last.goal_placement);
-    let render = read_renders(job, &param)?;
     let lineage_digest = traj.digest.to_string();
     Ok(TaskData {
         param,
@@ -214,7 +227,7 @@ fn read_sequence(job: &Job<'_>, param: TaskParam<'static>) -> Result<TaskData, S
         set,
         lineage_digest,
         scene_path,
-        render,
+        render: None,
         steps,
     })
 }
@@ -227,6 +240,13 @@ fn read_renders(job: &Job<'_>, param: &TaskParam<'_>) -> Result<Option<Renders>,
     let record_bytes = r.read(super::render::RENDER_JSON)?;
     let record = serde_json::from_slice(&record_bytes).map_err(|e| failed(format!("{id}: {e}")))?;
     Ok(Some(Renders::new(rows, record, record_bytes)))
+}
+
+/// A task's `render.json`, when it was rendered.
+fn read_render_record(job: &Job<'_>, param: &TaskParam<'_>) -> Result<Option<RenderRecord>, StageError> {
+    let Some(id) = &param.render else { return Ok(None) };
+    let bytes = input(job, id)?.read(super::render::RENDER_JSON)?;
+    serde_json::from_slice(&bytes).map(Some).map_err(|e| failed(format!("{id}: {e}")))
 }
 
 /// Copies every asset input into `root/assets/` (sources by label, artefacts by id).

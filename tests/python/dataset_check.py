@@ -121,14 +121,15 @@ if "lerobot" in card["files"]:
         stats = json.load(open(os.path.join(lr, "meta/stats.json")))
         check(len(stats["observation.state"]["mean"]) == len(g["joints"]) and stats["action"]["count"] == [info["total_frames"]], f"lerobot {g['name']}: stats.json")
         # stats.json against the frames: min, max, mean, std as computed over them; quantiles
-        # (LeRobot's 5,000-bin histograms) within 1 % of each dimension's range of numpy's.
+        # (LeRobot's 5,000-bin histograms, where the counts reach q * n) within 0.5 % of each
+        # dimension's range of the value where the frames' distribution reaches q.
         import numpy as np
 
         state = np.array(d.with_format("numpy")["observation.state"], dtype=np.float64)
         s = {k: np.array(v) for k, v in stats["observation.state"].items()}
         span = np.maximum(state.max(0) - state.min(0), 1e-9)
         close = np.allclose(s["min"], state.min(0)) and np.allclose(s["max"], state.max(0)) and np.allclose(s["mean"], state.mean(0)) and np.allclose(s["std"], state.std(0))
-        qs = all(np.all(np.abs(s[f"q{q:02d}"] - np.quantile(state, q / 100, axis=0)) <= 0.01 * span) for q in (1, 10, 50, 90, 99))
+        qs = all(np.all(np.abs(s[f"q{q:02d}"] - np.quantile(state, q / 100, axis=0, method="inverted_cdf")) <= 0.005 * span) for q in (1, 10, 50, 90, 99))
         check(close and qs, f"lerobot {g['name']}: stats.json holds the frames' statistics")
         # meta/episodes: LeRobot's per-episode stats/<feature>/<stat> columns for every feature
         # it computes them for, each episode's equal to its own frames'.
@@ -136,6 +137,13 @@ if "lerobot" in card["files"]:
         names = ["min", "max", "mean", "std", "count", "q01", "q10", "q50", "q90", "q99"]
         missing = [f"stats/{k}/{n}" for k in numeric for n in names if f"stats/{k}/{n}" not in eps.columns]
         check(not missing, f"lerobot {g['name']}: meta/episodes has stats/* for {len(numeric)} features (missing {missing[:3]})")
+        # Colour images: LeRobot's per-channel statistics in [0, 1], shaped (3, 1, 1), per
+        # episode and over the group (depth images have none, as LeRobot computes none).
+        for key, feat in info["features"].items():
+            if feat["dtype"] == "image" and not key.endswith("_depth"):
+                m = np.array(stats[key]["mean"])
+                col = eps[f"stats/{key}/mean"].iloc[0]
+                check(m.shape == (3, 1, 1) and np.all((m >= 0) & (m <= 1)) and np.array(col.tolist()).size == 3, f"lerobot {g['name']}: {key} statistics per channel ({m.ravel().round(3).tolist()})")
         e0 = eps.iloc[len(eps) // 2]
         frames = state[e0["dataset_from_index"] : e0["dataset_to_index"]]
         check(list(e0["stats/observation.state/count"]) == [e0["length"]] and np.allclose(np.array(e0["stats/observation.state/mean"]), frames.mean(0)) and np.allclose(np.array(e0["stats/observation.state/max"]), frames.max(0)), f"lerobot {g['name']}: episode {e0['episode_index']}'s stats are its frames'")

@@ -1,0 +1,476 @@
+//! LeRobot v3.0 export of a dataset: one LeRobot dataset per group (robot and state size),
+//! under `lerobot/<group>/`, loadable with `LeRobotDataset(repo_id, root=...)` or as plain
+//! Parquet with HF `datasets`.
+//!
+//! Layout (LeRobot's codebase version "v3.0"): `meta/info.json`, `meta/stats.json`,
+//! `meta/tasks.parquet` (the task string is the pandas index, so pandas and LeRobot restore
+//! it), `meta/episodes/chunk-000/file-000.parquet`, `data/chunk-CCC/file-FFF.parquet` with
+//! `observation.state`, `observation.ee_pose`, `action` (float32), `timestamp` (float32, s),
+//! `frame_index`, `episode_index`, `index`, `task_index` (int64). Statistics as LeRobot computes
+//! them (`crate::outputs::stats`): per episode in `meta/episodes` (`stats/<feature>/<stat>`), and
+//! over the group in `meta/stats.json`.
+//!
+//! When every frame was rendered (`[render] stride = 1`), each camera adds the image features
+//! `observation.images.<camera>` (RGB PNG) and `observation.images.<camera>_depth` (16-bit
+//! millimetre PNG) as HF `Image` structs `{bytes, path}`; with a coarser stride the renders stay
+//! in `renders/` only, since LeRobot wants an image per frame.
+//!
+//! Invariants: episode indices restart at 0 in each group, in dataset order; the dataset-wide
+//! index is kept as `automoma_episode_index` in the episodes table. Values are the dataset's,
+//! cast to float32; units as in `dataset.json`. Written as episodes arrive ([`Writer`]): data
+//! rows go to the open data file in batches of whole episodes closed at [`BATCH_BYTES`],
+//! `meta/episodes` rows in batches of [`META_BATCH`] episodes; the rest once every episode is in.
+
+mod stats;
+
+use crate::outputs::episodes::{Collected, Episode, Group};
+use crate::outputs::parquet::{DatasetError, FileEntry, ParquetFile, batch, fixed_f32, write_parquet};
+use crate::outputs::render::rig::RenderRecord;
+use crate::outputs::stats::Stats;
+use arrow_array::builder::{ListBuilder, StringBuilder};
+use arrow_array::{ArrayRef, Float32Array, Int64Array, RecordBatch};
+use arrow_schema::{DataType, Field};
+use serde_json::{Value, json};
+use stats::GroupStats;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+pub(crate) const CODEBASE_VERSION: &str = "v3.0";
+/// LeRobot's defaults: files per chunk folder, target data file size.
+pub(crate) const CHUNKS_SIZE: usize = 1000;
+pub(crate) const DATA_FILES_SIZE_MB: usize = 100;
+/// A data file's rows go to its writer in batches of whole episodes once this many bytes wait
+/// (small in tests, so that they cross batches).
+pub(crate) const BATCH_BYTES: usize = if cfg!(test) { 16 * 1024 } else { 16 * 1024 * 1024 };
+/// `meta/episodes` rows go to its writer in batches of this many episodes.
+pub(crate) const META_BATCH: usize = if cfg!(test) { 16 } else { 1024 };
+
+const POSE_NAMES: [&str; 7] = ["x", "y", "z", "qw", "qx", "qy", "qz"];
+
+/// The LeRobot export being written, a window of episodes at a time: one dataset per group.
+pub(crate) struct Writer {
+    groups: Vec<GroupWriter>,
+}
+
+impl Writer {
+    /// The export of `head`'s groups into `dir`, with `cameras` per group (its image features,
+    /// [`per_frame_cameras`]).
+    pub(crate) fn new(dir: &Path, head: &Collected, cameras: Vec<Vec<(String, (u32, u32))>>, level: i32) -> Writer {
+        let mut cameras = cameras.into_iter();
+        let groups = head
+            .groups
+            .iter()
+            .map(|g| GroupWriter::new(dir.join(&g.name), g, cameras.next().unwrap_or_default(), level))
+            .collect();
+        Writer { groups }
+    }
+
+    pub(crate) fn add(&mut self, c: &Collected) -> Result<(), DatasetError> {
+        for e in &c.episodes {
+            self.groups[e.group].add(c, e)?;
+        }
+        Ok(())
+    }
+
+    /// Closes every group's files and writes their metadata; returns the files written,
+    /// relative to the dataset root.
+    pub(crate) fn finish(self, head: &Collected) -> Result<Vec<FileEntry>, DatasetError> {
+        let mut files = Vec::new();
+        for (w, g) in self.groups.into_iter().zip(&head.groups) {
+            for f in w.finish(g, head.fps)? {
+                files.push(FileEntry { path: format!("lerobot/{}/{}", g.name, f.path), ..f });
+            }
+        }
+        Ok(files)
+    }
+}
+
+/// One group's dataset as its episodes arrive.
+struct GroupWriter {
+    root: PathBuf,
+    name: String,
+    level: i32,
+    cams: Vec<(String, (u32, u32))>,
+    /// Distinct instructions in first-seen order (`meta/tasks.parquet`).
+    tasks: Vec<String>,
+    /// Rows waiting for the open data file, which is `file_no`, holding `in_file` rows.
+    data: Data,
+    file: Option<ParquetFile>,
+    file_no: usize,
+    in_file: usize,
+    /// An estimate of a data row's size, bytes (grows with the images seen).
+    row_bytes: usize,
+    /// Frames and episodes so far.
+    frames: usize,
+    episodes: usize,
+    meta: EpisodeMeta,
+    meta_file: Option<ParquetFile>,
+    stats: GroupStats,
+    files: Vec<FileEntry>,
+}
+
+impl GroupWriter {
+    fn new(root: PathBuf, g: &Group, cams: Vec<(String, (u32, u32))>, level: i32) -> GroupWriter {
+        let n = g.joints.len();
+        let images = cams
+            .iter()
+            .flat_map(|(c, _)| {
+                [(format!("observation.images.{c}"), Vec::new()), (format!("observation.images.{c}_depth"), Vec::new())]
+            })
+            .collect();
+        GroupWriter {
+            root,
+            name: g.name.clone(),
+            level,
+            cams,
+            tasks: Vec::new(),
+            data: Data { n, images, ..Data::default() },
+            file: None,
+            file_no: 0,
+            in_file: 0,
+            row_bytes: 4 * (2 * n + 7 + 1) + 8 * 4,
+            frames: 0,
+            episodes: 0,
+            meta: EpisodeMeta::default(),
+            meta_file: None,
+            stats: GroupStats::default(),
+            files: Vec::new(),
+        }
+    }
+
+    /// Adds episode `e` (of this group): its frames, its `meta/episodes` row, its statistics.
+    fn add(&mut self, c: &Collected, e: &Episode) -> Result<(), DatasetError> {
+        let tr = c.trajectory(e);
+        let len = tr.positions.len();
+        // Data files: whole episodes, rolled over near LeRobot's file size.
+        if self.in_file > 0 && (self.in_file + len) * self.row_bytes > DATA_FILES_SIZE_MB * 1024 * 1024 {
+            self.close_data()?;
+        }
+        let instruction = c.tasks[e.task].param.instruction();
+        let task = self.tasks.iter().position(|t| *t == instruction).unwrap_or_else(|| {
+            self.tasks.push(instruction.clone());
+            self.tasks.len() - 1
+        });
+        let (k, from) = (self.episodes, self.frames);
+        let d = &mut self.data;
+        let render = c.tasks[e.task].render.as_ref();
+        for (t, x) in tr.positions.iter().enumerate() {
+            d.s.extend(x.iter().map(|v| *v as f32));
+            d.ee.extend(e.ee[t].iter().map(|v| *v as f32));
+            d.a.extend(tr.positions.get(t + 1).unwrap_or(x).iter().map(|v| *v as f32));
+            d.ts.push((t as f64 / c.fps) as f32);
+            d.fi.push(t as i64);
+            d.ei.push(k as i64);
+            d.ix.push((from + t) as i64);
+            d.ti.push(task as i64);
+            for (ci, (cam, _)) in self.cams.iter().enumerate() {
+                let shot =
+                    render.and_then(|r| r.shots.get(&(e.trajectory as i32, t as i64, cam.clone())).map(|s| (r, s)));
+                let Some((r, &(b, row))) = shot else {
+                    return Err(DatasetError::Input {
+                        what: c.tasks[e.task].param.id.to_string(),
+                        message: format!("no render of camera `{cam}` at frame {t} of trajectory {}", e.trajectory),
+                    });
+                };
+                let bin = |col: &str| {
+                    r.rows[b]
+                        .column_by_name(col)
+                        .and_then(|a| {
+                            a.as_any().downcast_ref::<arrow_array::BinaryArray>().map(|a| a.value(row).to_vec())
+                        })
+                        .unwrap_or_default()
+                };
+                let (rgb, depth) = (bin("rgb_png"), bin("depth_png"));
+                self.row_bytes = self.row_bytes.max(4 * (2 * d.n + 8) + 32 + rgb.len() + depth.len());
+                d.images[2 * ci].1.push(rgb);
+                d.images[2 * ci + 1].1.push(depth);
+            }
+        }
+        let images = &d.images;
+        let stats =
+            self.stats.add(c, e, k, from, task, &self.cams, |ci| &images[2 * ci].1[images[2 * ci].1.len() - len..]);
+        self.frames += len;
+        self.episodes += 1;
+        self.in_file += len;
+        let at = Span { chunk: self.file_no / CHUNKS_SIZE, file: self.file_no % CHUNKS_SIZE, from, to: self.frames };
+        self.meta.rows.push(EpisodeRow { task: instruction, at, index: e.index, stats });
+        if self.meta.len() >= META_BATCH {
+            self.flush_meta()?;
+        }
+        if self.data.rows() * self.row_bytes >= BATCH_BYTES {
+            self.flush_data()?;
+        }
+        Ok(())
+    }
+
+    /// Hands the waiting rows to the open data file (opening it).
+    fn flush_data(&mut self) -> Result<(), DatasetError> {
+        let b = self.data.take();
+        if self.file.is_none() {
+            let path = self.root.join(data_path(self.file_no));
+            self.file = Some(ParquetFile::create(&path, &b.schema(), Vec::new(), self.level)?);
+        }
+        self.file.as_mut().expect("opened above").write(&b)
+    }
+
+    fn close_data(&mut self) -> Result<(), DatasetError> {
+        self.flush_data()?;
+        let (rows, bytes) = self.file.take().expect("flushed above").close()?;
+        self.files.push(FileEntry { path: data_path(self.file_no), rows, bytes, of: self.name.clone() });
+        self.file_no += 1;
+        self.in_file = 0;
+        Ok(())
+    }
+
+    fn flush_meta(&mut self) -> Result<(), DatasetError> {
+        let first = self.episodes - self.meta.len();
+        let b = std::mem::take(&mut self.meta).finish(first);
+        if self.meta_file.is_none() {
+            let path = self.root.join(META_PATH);
+            self.meta_file =
+                Some(ParquetFile::with_row_groups(&path, &b.schema(), Vec::new(), self.level, META_BATCH)?);
+        }
+        self.meta_file.as_mut().expect("opened above").write(&b)
+    }
+
+    /// Closes the files and writes `meta/tasks.parquet`, `meta/stats.json` and `meta/info.json`;
+    /// returns the group's files, relative to its folder.
+    fn finish(mut self, g: &Group, fps: f64) -> Result<Vec<FileEntry>, DatasetError> {
+        self.close_data()?;
+        let mut files = std::mem::take(&mut self.files);
+        files.push(write_tasks(&self.root, &self.tasks, self.level, &g.name)?);
+        self.flush_meta()?;
+        let (rows, bytes) = self.meta_file.take().expect("flushed above").close()?;
+        files.push(FileEntry { path: META_PATH.into(), rows, bytes, of: g.name.clone() });
+        let bytes = write_json(&self.root.join("meta/stats.json"), &self.stats.to_json())?;
+        files.push(FileEntry { path: "meta/stats.json".into(), rows: 0, bytes, of: g.name.clone() });
+        let bytes = write_json(&self.root.join("meta/info.json"), &self.info(g, fps))?;
+        files.push(FileEntry { path: "meta/info.json".into(), rows: 0, bytes, of: g.name.clone() });
+        Ok(files)
+    }
+
+    /// `meta/info.json`.
+    fn info(&self, g: &Group, fps: f64) -> Value {
+        let n = g.joints.len();
+        let scalar = |dtype: &str| json!({ "dtype": dtype, "shape": [1], "names": null });
+        let mut info = json!({
+            "codebase_version": CODEBASE_VERSION,
+            "robot_type": g.robot,
+            "total_episodes": self.episodes,
+            "total_frames": self.frames,
+            "total_tasks": self.tasks.len(),
+            "chunks_size": CHUNKS_SIZE,
+            "data_files_size_in_mb": DATA_FILES_SIZE_MB,
+            "video_files_size_in_mb": 200,
+            "fps": fps,
+            "splits": { "train": format!("0:{}", self.episodes) },
+            "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
+            "video_path": null,
+            "features": {
+                "observation.state": { "dtype": "float32", "shape": [n], "names": g.joints, "info": { "units": g.units } },
+                "observation.ee_pose": { "dtype": "float32", "shape": [7], "names": POSE_NAMES },
+                "action": { "dtype": "float32", "shape": [n], "names": g.joints, "info": { "units": g.units } },
+                "timestamp": scalar("float32"),
+                "frame_index": scalar("int64"),
+                "episode_index": scalar("int64"),
+                "index": scalar("int64"),
+                "task_index": scalar("int64"),
+            },
+        });
+        for (cam, (w, h)) in &self.cams {
+            info["features"][format!("observation.images.{cam}")] =
+                json!({ "dtype": "image", "shape": [h, w, 3], "names": ["height", "width", "channels"] });
+            info["features"][format!("observation.images.{cam}_depth")] = json!({ "dtype": "image", "shape": [h, w, 1], "names": ["height", "width", "channels"], "info": { "unit": "mm", "bits": 16 } });
+        }
+        info
+    }
+}
+
+const META_PATH: &str = "meta/episodes/chunk-000/file-000.parquet";
+
+fn io(path: &Path) -> impl Fn(std::io::Error) -> DatasetError + '_ {
+    move |e| DatasetError::Io { path: path.into(), source: e }
+}
+
+fn write_json(path: &Path, v: &Value) -> Result<u64, DatasetError> {
+    if let Some(d) = path.parent() {
+        std::fs::create_dir_all(d).map_err(io(d))?;
+    }
+    let text = serde_json::to_string_pretty(v).expect("json serialises");
+    std::fs::write(path, &text).map_err(io(path))?;
+    Ok(text.len() as u64)
+}
+
+/// `meta/tasks.parquet`, with pandas metadata naming `task` the index.
+fn write_tasks(root: &Path, tasks: &[String], level: i32, group: &str) -> Result<FileEntry, DatasetError> {
+    let tb = batch(vec![
+        ("task_index", Arc::new(Int64Array::from((0..tasks.len() as i64).collect::<Vec<_>>())) as ArrayRef),
+        ("task", Arc::new(arrow_array::StringArray::from(tasks.to_vec())) as ArrayRef),
+    ]);
+    let pandas = json!({
+        "index_columns": ["task"],
+        "column_indexes": [{ "name": null, "field_name": null, "pandas_type": "unicode", "numpy_type": "object", "metadata": { "encoding": "UTF-8" } }],
+        "columns": [
+            { "name": "task_index", "field_name": "task_index", "pandas_type": "int64", "numpy_type": "int64", "metadata": null },
+            { "name": "task", "field_name": "task", "pandas_type": "unicode", "numpy_type": "object", "metadata": null }
+        ],
+        "attributes": {},
+        "creator": { "library": "automoma", "version": "1" },
+        "pandas_version": "2.3.3"
+    });
+    // pyarrow restores pandas metadata from the Arrow schema stored in the file.
+    let schema = Arc::new(
+        tb.schema()
+            .as_ref()
+            .clone()
+            .with_metadata(std::collections::HashMap::from([("pandas".to_string(), pandas.to_string())])),
+    );
+    let tb = arrow_array::RecordBatch::try_new(schema, tb.columns().to_vec()).expect("same columns");
+    let bytes = write_parquet(&root.join("meta/tasks.parquet"), &tb, Vec::new(), level)?;
+    Ok(FileEntry { path: "meta/tasks.parquet".into(), rows: tasks.len() as u64, bytes, of: group.into() })
+}
+
+/// Where an episode's frames are: data file `chunk`/`file`, dataset rows `from..to`.
+#[derive(Clone, Copy)]
+struct Span {
+    chunk: usize,
+    file: usize,
+    from: usize,
+    to: usize,
+}
+
+/// A `meta/episodes` row: the episode's task, where its frames are, its dataset-wide index and
+/// its statistics.
+struct EpisodeRow {
+    task: String,
+    at: Span,
+    index: usize,
+    stats: Vec<(String, Stats)>,
+}
+
+/// `meta/episodes` rows as they fill.
+#[derive(Default)]
+struct EpisodeMeta {
+    rows: Vec<EpisodeRow>,
+}
+
+impl EpisodeMeta {
+    fn len(&self) -> usize {
+        self.rows.len()
+    }
+
+    /// The rows as a batch, the first being the group's episode `first`.
+    fn finish(self, first: usize) -> RecordBatch {
+        let mut task_lists =
+            ListBuilder::new(StringBuilder::new()).with_field(Arc::new(Field::new("item", DataType::Utf8, false)));
+        for r in &self.rows {
+            task_lists.values().append_value(&r.task);
+            task_lists.append(true);
+        }
+        let col = |f: &dyn Fn(Span) -> usize| -> ArrayRef {
+            Arc::new(Int64Array::from(self.rows.iter().map(|r| f(r.at) as i64).collect::<Vec<_>>()))
+        };
+        let n = self.rows.len();
+        let mut cols: Vec<(String, ArrayRef)> = vec![
+            (
+                "episode_index".into(),
+                Arc::new(Int64Array::from((first..first + n).map(|k| k as i64).collect::<Vec<_>>())),
+            ),
+            ("tasks".into(), Arc::new(task_lists.finish())),
+            ("length".into(), col(&|r| r.to - r.from)),
+            ("data/chunk_index".into(), col(&|r| r.chunk)),
+            ("data/file_index".into(), col(&|r| r.file)),
+            ("dataset_from_index".into(), col(&|r| r.from)),
+            ("dataset_to_index".into(), col(&|r| r.to)),
+            ("meta/episodes/chunk_index".into(), col(&|_| 0)),
+            ("meta/episodes/file_index".into(), col(&|_| 0)),
+            (
+                "automoma_episode_index".into(),
+                Arc::new(Int64Array::from(self.rows.iter().map(|r| r.index as i64).collect::<Vec<_>>())),
+            ),
+        ];
+        let stats: Vec<Vec<(String, Stats)>> = self.rows.into_iter().map(|r| r.stats).collect();
+        cols.extend(stats::stats_columns(&stats));
+        batch(cols.iter().map(|(n, a)| (n.as_str(), a.clone())).collect())
+    }
+}
+
+/// Columns of a data file as they fill.
+#[derive(Default)]
+struct Data {
+    n: usize,
+    s: Vec<f32>,
+    ee: Vec<f32>,
+    a: Vec<f32>,
+    ts: Vec<f32>,
+    fi: Vec<i64>,
+    ei: Vec<i64>,
+    ix: Vec<i64>,
+    ti: Vec<i64>,
+    /// Image features: name and PNG bytes per frame.
+    images: Vec<(String, Vec<Vec<u8>>)>,
+}
+
+impl Data {
+    fn rows(&self) -> usize {
+        self.ts.len()
+    }
+
+    /// What has filled as a batch; empties the columns.
+    fn take(&mut self) -> RecordBatch {
+        use arrow_array::{BinaryArray, StringArray, StructArray};
+        let n = self.n;
+        let mut cols: Vec<(&str, ArrayRef)> = vec![
+            ("observation.state", fixed_f32(std::mem::take(&mut self.s), n)),
+            ("observation.ee_pose", fixed_f32(std::mem::take(&mut self.ee), 7)),
+            ("action", fixed_f32(std::mem::take(&mut self.a), n)),
+            ("timestamp", Arc::new(Float32Array::from(std::mem::take(&mut self.ts)))),
+            ("frame_index", Arc::new(Int64Array::from(std::mem::take(&mut self.fi)))),
+            ("episode_index", Arc::new(Int64Array::from(std::mem::take(&mut self.ei)))),
+            ("index", Arc::new(Int64Array::from(std::mem::take(&mut self.ix)))),
+            ("task_index", Arc::new(Int64Array::from(std::mem::take(&mut self.ti)))),
+        ];
+        let images: Vec<(String, Vec<Vec<u8>>)> =
+            self.images.iter_mut().map(|(k, v)| (k.clone(), std::mem::take(v))).collect();
+        for (name, pngs) in &images {
+            // HF datasets' Image feature: struct {bytes, path}.
+            let rows = pngs.len();
+            let bytes: ArrayRef = Arc::new(BinaryArray::from_iter_values(pngs.iter()));
+            let path: ArrayRef = Arc::new(StringArray::from(vec![None::<&str>; rows]));
+            let s = StructArray::from(vec![
+                (Arc::new(Field::new("bytes", DataType::Binary, true)), bytes),
+                (Arc::new(Field::new("path", DataType::Utf8, true)), path),
+            ]);
+            cols.push((name.as_str(), Arc::new(s)));
+        }
+        batch(cols)
+    }
+}
+
+/// The cameras (name, (width, height)) that rendered every frame of a group's episodes, from
+/// the render records of its tasks (with episodes, in order): every task rendered at stride 1
+/// by the first's cameras, else none.
+pub(crate) fn per_frame_cameras<'r>(
+    records: impl IntoIterator<Item = Option<&'r RenderRecord>>,
+) -> Vec<(String, (u32, u32))> {
+    let mut records = records.into_iter();
+    let cams_of = |r: &RenderRecord| {
+        r.cameras.iter().map(|k| (k.name.clone(), (k.intrinsics.width, k.intrinsics.height))).collect::<Vec<_>>()
+    };
+    let Some(Some(first)) = records.next() else { return Vec::new() };
+    let cams = cams_of(first);
+    if first.stride != 1 {
+        return Vec::new();
+    }
+    for r in records {
+        match r {
+            Some(r) if r.stride == 1 && cams_of(r) == cams => {}
+            _ => return Vec::new(),
+        }
+    }
+    cams
+}
+
+fn data_path(file_no: usize) -> String {
+    format!("data/chunk-{:03}/file-{:03}.parquet", file_no / CHUNKS_SIZE, file_no % CHUNKS_SIZE)
+}
