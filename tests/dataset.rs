@@ -220,14 +220,40 @@ fn lerobot_gets_images_when_every_frame_is_rendered() {
     let out = dir.join("out");
     let info: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("lerobot/summit_franka/meta/info.json")).unwrap()).unwrap();
-    for f in ["observation.images.head", "observation.images.wrist", "observation.images.wrist_depth"] {
+    for f in ["observation.images.head", "observation.images.wrist"] {
         assert_eq!(info["features"][f]["dtype"], "image", "{f}: {}", info["features"]);
     }
+    // Depth stays in renders/: LeRobot 0.4.4 reads image features as 8-bit.
+    assert!(info["features"].get("observation.images.wrist_depth").is_none(), "{}", info["features"]);
     assert_eq!(info["features"]["observation.images.head"]["shape"], serde_json::json!([24, 32, 3]));
     let data = read_parquet(&out.join("lerobot/summit_franka/data/chunk-000/file-000.parquet")).unwrap();
     let rows: usize = data.iter().map(|b| b.num_rows()).sum();
     assert_eq!(rows as u64, info["total_frames"].as_u64().unwrap());
     python_checks(&out);
+    // `verify --format lerobot` passes the export and finds what is broken in a copy: a frame
+    // count off by one, a feature without statistics, a frame out of place.
+    let v = automoma(&dir, &["verify", "out", "--format", "lerobot"]);
+    let said = String::from_utf8_lossy(&v.stdout).to_string();
+    assert!(v.status.success() && said.contains(": ok, LeRobot v3.0"), "{said}{}", String::from_utf8_lossy(&v.stderr));
+    let broken = dir.join("broken");
+    let cp = std::process::Command::new("cp").arg("-r").arg(out.join("lerobot/summit_franka")).arg(&broken).status();
+    assert!(cp.unwrap().success());
+    let edit = |rel: &str, f: &dyn Fn(&mut serde_json::Value)| {
+        let p = broken.join(rel);
+        let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(&p).unwrap()).unwrap();
+        f(&mut v);
+        std::fs::write(&p, serde_json::to_vec(&v).unwrap()).unwrap();
+    };
+    edit("meta/info.json", &|v| v["total_frames"] = serde_json::json!(v["total_frames"].as_u64().unwrap() + 1));
+    edit("meta/stats.json", &|v| {
+        v.as_object_mut().unwrap().remove("action");
+    });
+    let v = automoma(&dir, &["verify", "broken", "--format", "lerobot"]);
+    let said = String::from_utf8_lossy(&v.stdout).to_string();
+    assert_eq!(v.status.code(), Some(1), "{said}");
+    for want in ["total_frames", "no statistics for `action`", "expected [", " problems, LeRobot v3.0"] {
+        assert!(said.contains(want), "{want}: {said}");
+    }
     // A second run builds nothing.
     let again = automoma(&dir, &["run", "p.toml", "--quiet", "--cache", "c", "--report", "r.json"]);
     assert!(again.status.success());
@@ -286,13 +312,25 @@ fn check_groups(rel: &Path) {
         let info: serde_json::Value =
             serde_json::from_slice(&std::fs::read(rel.join(format!("lerobot/{name}/meta/info.json"))).unwrap())
                 .unwrap();
-        let state = &info["features"]["observation.state"];
-        assert_eq!(state["names"].as_array().unwrap().last().unwrap(), &serde_json::json!(joints.last().unwrap()));
-        assert_eq!(state["info"]["units"].as_array().unwrap().last().unwrap(), &serde_json::json!(unit));
+        // LeRobot: the robot's joints and the gripper are the state (and the action), the
+        // object's joint leads the environment state.
+        let (state, env) = (&info["features"]["observation.state"], &info["features"]["observation.environment_state"]);
+        let names = |f: &serde_json::Value, k: &str| f[k].as_array().unwrap().clone();
+        assert_eq!(
+            names(state, "names").len(),
+            joints.len(),
+            "{name}: the robot's {} joints and the gripper",
+            joints.len() - 1
+        );
+        assert_eq!(names(state, "names").last().unwrap(), "gripper");
+        assert_eq!(info["features"]["action"]["names"], state["names"], "{name}: the action commands the state");
+        assert_eq!(names(env, "names")[0], serde_json::json!(joints.last().unwrap()));
+        assert_eq!(names(&env["info"], "units")[0], serde_json::json!(unit));
+        assert_eq!(env["shape"], serde_json::json!([8]), "{name}: the joint and the handle's pose");
         let stats: serde_json::Value =
             serde_json::from_slice(&std::fs::read(rel.join(format!("lerobot/{name}/meta/stats.json"))).unwrap())
                 .unwrap();
-        let max = stats["observation.state"]["max"].as_array().unwrap().last().unwrap().as_f64().unwrap();
+        let max = stats["observation.environment_state"]["max"][0].as_f64().unwrap();
         assert!(max <= hi + 1e-6 && (max - top).abs() < 1e-5, "{name}: stats max {max} vs {top} {unit}");
     }
 }

@@ -6,7 +6,10 @@ use crate::stages::render::RenderSettings;
 use std::path::Path;
 use std::process::ExitCode;
 
-pub(super) fn verify(dir: &Path) -> anyhow::Result<ExitCode> {
+pub(super) fn verify(dir: &Path, format: super::VerifyFormat) -> anyhow::Result<ExitCode> {
+    if format == super::VerifyFormat::Lerobot {
+        return verify_lerobot(dir);
+    }
     let (m, problems) = release::verify(dir).map_err(|e| BadInput(e.to_string()))?;
     for p in &problems {
         println!("{}: {p}", dir.display());
@@ -18,6 +21,41 @@ pub(super) fn verify(dir: &Path) -> anyhow::Result<ExitCode> {
         println!("{}: {} problems", dir.display(), problems.len());
         Ok(ExitCode::from(1))
     }
+}
+
+/// `verify --format lerobot`: the LeRobot dataset at `dir`, or each under `dir/lerobot/`.
+fn verify_lerobot(dir: &Path) -> anyhow::Result<ExitCode> {
+    let roots: Vec<std::path::PathBuf> = if dir.join("meta/info.json").is_file() {
+        vec![dir.to_path_buf()]
+    } else {
+        let mut v: Vec<_> = std::fs::read_dir(dir.join("lerobot"))
+            .into_iter()
+            .flatten()
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| p.join("meta/info.json").is_file())
+            .collect();
+        v.sort();
+        v
+    };
+    if roots.is_empty() {
+        return Err(BadInput(format!(
+            "{}: expected a LeRobot dataset (meta/info.json) or a dataset with lerobot/<group>/meta/info.json",
+            dir.display()
+        ))
+        .into());
+    }
+    let mut bad = 0;
+    for root in &roots {
+        let r = crate::outputs::lerobot::verify::verify(root).map_err(|e| BadInput(e.to_string()))?;
+        for p in &r.problems {
+            println!("{}: {p}", root.display());
+        }
+        bad += r.problems.len();
+        let verdict = if r.problems.is_empty() { "ok".to_string() } else { format!("{} problems", r.problems.len()) };
+        println!("{}: {verdict}, LeRobot v3.0, {} episodes, {} frames", root.display(), r.episodes, r.frames);
+    }
+    Ok(if bad == 0 { ExitCode::SUCCESS } else { ExitCode::from(1) })
 }
 
 pub(super) fn inspect(dir: &Path, json: bool) -> anyhow::Result<ExitCode> {

@@ -80,8 +80,15 @@ enum Command {
         #[arg(long, short)]
         jobs: Option<usize>,
     },
-    /// Check a release folder against its manifest (exit 1 on any difference).
-    Verify { dir: PathBuf },
+    /// Check a release folder against its manifest, or with `--format lerobot` a LeRobot v3.0
+    /// dataset (a folder with `meta/info.json`, or a dataset's `lerobot/<group>/` folders)
+    /// against the format's rules (exit 1 on any problem).
+    Verify {
+        dir: PathBuf,
+        /// What to check the folder as.
+        #[arg(long, value_enum, default_value_t = VerifyFormat::Release)]
+        format: VerifyFormat,
+    },
     /// Summarise a dataset or release folder: episodes, steps, robots, objects, scenes,
     /// validity counts, size on disk.
     Inspect {
@@ -157,6 +164,15 @@ enum CacheAction {
     },
 }
 
+/// What `automoma verify` checks a folder as.
+#[derive(Clone, Copy, PartialEq, ValueEnum)]
+pub(crate) enum VerifyFormat {
+    /// A release: every file against `manifest.json`.
+    Release,
+    /// LeRobot v3.0.
+    Lerobot,
+}
+
 #[derive(Clone, Copy, ValueEnum)]
 enum BackendArg {
     Cpu,
@@ -202,7 +218,7 @@ fn dispatch(cli: &Cli) -> anyhow::Result<ExitCode> {
         Command::Run { pipeline, jobs, report, shard } => build::run(cli, pipeline, *jobs, report.as_deref(), *shard),
         Command::Bench { pipeline, jobs, json } => bench::command(cli, pipeline, *jobs, json.as_deref()),
         Command::Release { pipeline, out, jobs } => build::release(cli, pipeline, out, *jobs),
-        Command::Verify { dir } => data::verify(dir),
+        Command::Verify { dir, format } => data::verify(dir, *format),
         Command::Inspect { dir, json } => data::inspect(dir, *json),
         Command::Render { dir, cameras, out, seed } => data::render(cli, dir, cameras, out.as_deref(), *seed),
         Command::Status { pipeline, json, summary, shard } => graph::status(cli, pipeline, *json, *summary, *shard),

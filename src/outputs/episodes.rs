@@ -199,6 +199,9 @@ pub struct Episode {
     pub trajectory: usize,
     pub ee: Vec<[f64; 7]>,
     pub tip: Vec<[f64; 7]>,
+    /// The grasped link's world pose per sample (a sequence: the current step's handle; a
+    /// rigid object's: the object's).
+    pub handle: Vec<[f64; 7]>,
 }
 
 /// What the writers take: the dataset's head (pipeline, seed, fps, every group) and a window of
@@ -366,30 +369,30 @@ impl Collected {
         if t.steps.is_empty() {
             for (k, tr) in t.set.trajectories.iter().enumerate() {
                 let m = &t.models[&tr.grasp];
-                let (tcp, tip) = (
-                    m.link(&t.record.tcp_link).map_err(|e| failed(&e))?,
-                    m.link(&t.record.tip_link).map_err(|e| failed(&e))?,
-                );
-                let (mut ee, mut tp) = (Vec::with_capacity(tr.positions.len()), Vec::with_capacity(tr.positions.len()));
+                let link = |name: &str| m.link(name).map_err(|e| failed(&e));
+                let (tcp, tip, handle) =
+                    (link(&t.record.tcp_link)?, link(&t.record.tip_link)?, link(&t.record.handle_link)?);
+                let len = tr.positions.len();
+                let (mut ee, mut tp, mut hp) =
+                    (Vec::with_capacity(len), Vec::with_capacity(len), Vec::with_capacity(len));
                 // Through a grasp switch the object stands still while released.
                 for poses in
                     trajectory_poses(&t.models, &tr.grasp_per_sample(), &tr.positions).map_err(|e| failed(&e))?
                 {
                     ee.push(pose7(&poses[tcp]));
                     tp.push(pose7(&poses[tip]));
+                    hp.push(pose7(&poses[handle]));
                 }
-                self.episodes.push(Episode { index: first + k, task, group, trajectory: k, ee, tip: tp });
+                self.episodes.push(Episode { index: first + k, task, group, trajectory: k, ee, tip: tp, handle: hp });
             }
         } else {
             // The TCP (a robot link) and each step's tip (its object's ground link) among the
             // episode's links.
             let tcp_name = &t.steps[0].record.tcp_link;
-            let tips: Vec<String> = t
-                .steps
-                .iter()
-                .zip(&t.param.steps)
-                .map(|(sd, sp)| sequence_name(&sp.object, &sd.record.tip_link))
-                .collect();
+            let named = |f: &dyn Fn(&AkrRecord) -> &str| -> Vec<String> {
+                t.steps.iter().zip(&t.param.steps).map(|(sd, sp)| sequence_name(&sp.object, f(&sd.record))).collect()
+            };
+            let (tips, handles) = (named(&|r| &r.tip_link), named(&|r| &r.handle_link));
             for (ti, tr) in t.set.trajectories.iter().enumerate() {
                 let (links, poses) =
                     sequence_poses(&t.steps, &t.param.steps, &t.set.steps, tr).map_err(|e| failed(&e))?;
@@ -397,14 +400,20 @@ impl Collected {
                     .iter()
                     .position(|l| &l.name == tcp_name)
                     .ok_or_else(|| failed(&format!("no link `{tcp_name}`")))?;
-                let tip_at: Vec<usize> = tips
-                    .iter()
-                    .map(|n| links.iter().position(|l| &l.name == n).ok_or_else(|| failed(&format!("no link `{n}`"))))
-                    .collect::<Result<_, _>>()?;
+                let at = |names: &[String]| -> Result<Vec<usize>, DatasetError> {
+                    names
+                        .iter()
+                        .map(|n| {
+                            links.iter().position(|l| &l.name == n).ok_or_else(|| failed(&format!("no link `{n}`")))
+                        })
+                        .collect()
+                };
+                let (tip_at, handle_at) = (at(&tips)?, at(&handles)?);
                 let step_of = tr.step_per_sample();
                 let ee = poses.iter().map(|p| pose7(&p[tcp])).collect();
                 let tip = poses.iter().zip(&step_of).map(|(p, &k)| pose7(&p[tip_at[k]])).collect();
-                self.episodes.push(Episode { index: first + ti, task, group, trajectory: ti, ee, tip });
+                let handle = poses.iter().zip(&step_of).map(|(p, &k)| pose7(&p[handle_at[k]])).collect();
+                self.episodes.push(Episode { index: first + ti, task, group, trajectory: ti, ee, tip, handle });
             }
         }
         self.tasks.push(t);

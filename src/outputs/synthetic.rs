@@ -76,6 +76,7 @@ pub fn window(head: &Collected, task: usize, episodes: usize, steps: usize, befo
             trajectory: k,
             ee: positions.iter().map(|p| pose(p)).collect(),
             tip: positions.iter().map(|p| [1.0, 2.0, 0.4 + p[10] * 0.01, 1.0, 0.0, 0.0, 0.0]).collect(),
+            handle: positions.iter().map(|p| [1.2, 2.0 + p[10] * 0.3, 0.9, 1.0, 0.0, 0.0, 0.0]).collect(),
         });
         let metrics = Metrics { duration_s: (steps - 1) as f64 / head.fps, ..Metrics::default() };
         trajectories.push(Trajectory {

@@ -99,7 +99,9 @@ impl Stage for Dataset {
         // exact certificate's columns and card, groups by meaning and unit, no tally files.
         // 6: MCAP camera calibrations, raw 16UC1 depth, log times from 2026-01-01. 7: LeRobot's
         // per-episode statistics (meta/episodes stats/*) and stats.json aggregated from them.
-        7
+        // 8: LeRobot's state is the robot's joints and the gripper, the object's joints and the
+        // handle's pose its environment state, the action the next state.
+        8
     }
     fn run(&self, job: &Job<'_>, out: &OutputDir) -> Result<(), StageError> {
         let settings: DatasetSettings = job.param("settings")?;

@@ -97,7 +97,9 @@ if "lerobot" in card["files"]:
     for g in card["groups"]:
         lr = os.path.join("lerobot", g["name"])
         info = json.load(open(os.path.join(lr, "meta/info.json")))
-        check(info["codebase_version"] == "v3.0" and info["features"]["observation.state"]["shape"] == [len(g["joints"])], f"lerobot {g['name']}: info.json")
+        robot = len(g["joints"]) - g["object"]  # the robot's joints; then the gripper
+        feats = info["features"]
+        check(info["codebase_version"] == "v3.0" and feats["observation.state"]["shape"] == [robot + 1] and feats["action"]["shape"] == [robot + 1] and feats["observation.environment_state"]["shape"] == [g["object"] + 7], f"lerobot {g['name']}: info.json (state {robot} joints + gripper, environment {g['object']} + 7)")
         tasks = pd.read_parquet(os.path.join(lr, "meta/tasks.parquet"))
         want = sorted(set(ep.filter(pl.col("group") == g["name"])["instruction"].to_list()))
         check(tasks.index.name == "task" and sorted(tasks.index.tolist()) == want, f"lerobot {g['name']}: tasks.parquet restores {len(want)} task strings as the pandas index")
@@ -110,7 +112,7 @@ if "lerobot" in card["files"]:
         task = tasks.iloc[row["task_index"]].name  # LeRobot's own lookup
         eps = pd.read_parquet(os.path.join(lr, "meta/episodes/chunk-000/file-000.parquet"))
         e = eps[eps.episode_index == row["episode_index"]].iloc[0]
-        check(task == e["tasks"][0] and len(row["observation.state"]) == len(g["joints"]), f"lerobot {g['name']}: frame's task is `{task}`")
+        check(task == e["tasks"][0] and len(row["observation.state"]) == robot + 1, f"lerobot {g['name']}: frame's task is `{task}`")
         check(e["dataset_from_index"] <= row["index"] < e["dataset_to_index"], f"lerobot {g['name']}: episode index ranges hold the frame")
         for key, feat in info["features"].items():
             if feat["dtype"] != "image":
@@ -119,7 +121,7 @@ if "lerobot" in card["files"]:
             h, w = feat["shape"][:2]
             check(img.size == (w, h), f"lerobot {g['name']}: {key} decodes to {img.size[0]} x {img.size[1]} ({img.mode})")
         stats = json.load(open(os.path.join(lr, "meta/stats.json")))
-        check(len(stats["observation.state"]["mean"]) == len(g["joints"]) and stats["action"]["count"] == [info["total_frames"]], f"lerobot {g['name']}: stats.json")
+        check(len(stats["observation.state"]["mean"]) == robot + 1 and stats["action"]["count"] == [info["total_frames"]], f"lerobot {g['name']}: stats.json")
         # stats.json against the frames: min, max, mean, std as computed over them; quantiles
         # (LeRobot's 5,000-bin histograms, where the counts reach q * n) within 0.5 % of each
         # dimension's range of the value where the frames' distribution reaches q.
@@ -137,13 +139,17 @@ if "lerobot" in card["files"]:
         names = ["min", "max", "mean", "std", "count", "q01", "q10", "q50", "q90", "q99"]
         missing = [f"stats/{k}/{n}" for k in numeric for n in names if f"stats/{k}/{n}" not in eps.columns]
         check(not missing, f"lerobot {g['name']}: meta/episodes has stats/* for {len(numeric)} features (missing {missing[:3]})")
-        # Colour images: LeRobot's per-channel statistics in [0, 1], shaped (3, 1, 1), per
-        # episode and over the group (depth images have none, as LeRobot computes none).
+        # Images (colour; depth stays in renders/): LeRobot's per-channel statistics in [0, 1],
+        # shaped (3, 1, 1), per episode and over the group.
         for key, feat in info["features"].items():
-            if feat["dtype"] == "image" and not key.endswith("_depth"):
+            if feat["dtype"] == "image":
                 m = np.array(stats[key]["mean"])
                 col = eps[f"stats/{key}/mean"].iloc[0]
                 check(m.shape == (3, 1, 1) and np.all((m >= 0) & (m <= 1)) and np.array(col.tolist()).size == 3, f"lerobot {g['name']}: {key} statistics per channel ({m.ravel().round(3).tolist()})")
+        # The action is the next frame's state (the last frame holds), gripper included.
+        action = np.array(d.with_format("numpy")["action"], dtype=np.float64)
+        a, b = (eps.iloc[0]["dataset_from_index"], eps.iloc[0]["dataset_to_index"])
+        check(np.array_equal(action[a : b - 1], state[a + 1 : b]) and np.array_equal(action[b - 1], state[b - 1]) and set(np.unique(state[:, -1])) <= {0.0, 1.0}, f"lerobot {g['name']}: action is the next state, the gripper 0 or 1")
         e0 = eps.iloc[len(eps) // 2]
         frames = state[e0["dataset_from_index"] : e0["dataset_to_index"]]
         check(list(e0["stats/observation.state/count"]) == [e0["length"]] and np.allclose(np.array(e0["stats/observation.state/mean"]), frames.mean(0)) and np.allclose(np.array(e0["stats/observation.state/max"]), frames.max(0)), f"lerobot {g['name']}: episode {e0['episode_index']}'s stats are its frames'")

@@ -5,15 +5,19 @@
 //! Layout (LeRobot's codebase version "v3.0"): `meta/info.json`, `meta/stats.json`,
 //! `meta/tasks.parquet` (the task string is the pandas index, so pandas and LeRobot restore
 //! it), `meta/episodes/chunk-000/file-000.parquet`, `data/chunk-CCC/file-FFF.parquet` with
-//! `observation.state`, `observation.ee_pose`, `action` (float32), `timestamp` (float32, s),
-//! `frame_index`, `episode_index`, `index`, `task_index` (int64). Statistics as LeRobot computes
+//! float32 `observation.state` (the robot's joints, base x, y, yaw then the arm, and the
+//! gripper: 1 closed, 0 open), `observation.environment_state` (the object's joints, then the
+//! grasped link's world pose `[x, y, z, qw, qx, qy, qz]`), `observation.ee_pose` (the TCP's),
+//! `action` (the next frame's `observation.state`: position targets, never the passive object
+//! joints), `timestamp` (float32, s), and int64 `frame_index`, `episode_index`, `index`,
+//! `task_index`. Statistics as LeRobot computes
 //! them (`crate::outputs::stats`): per episode in `meta/episodes` (`stats/<feature>/<stat>`), and
 //! over the group in `meta/stats.json`.
 //!
-//! When every frame was rendered (`[render] stride = 1`), each camera adds the image features
-//! `observation.images.<camera>` (RGB PNG) and `observation.images.<camera>_depth` (16-bit
-//! millimetre PNG) as HF `Image` structs `{bytes, path}`; with a coarser stride the renders stay
-//! in `renders/` only, since LeRobot wants an image per frame.
+//! When every frame was rendered (`[render] stride = 1`), each camera adds the image feature
+//! `observation.images.<camera>` (RGB PNG) as an HF `Image` struct `{bytes, path}`; depth and
+//! segmentation stay in `renders/` (LeRobot 0.4.4 reads image features as 8-bit), as do all
+//! renders at a coarser stride, since LeRobot wants an image per frame.
 //!
 //! Invariants: episode indices restart at 0 in each group, in dataset order; the dataset-wide
 //! index is kept as `automoma_episode_index` in the episodes table. Values are the dataset's,
@@ -22,6 +26,7 @@
 //! `meta/episodes` rows in batches of [`META_BATCH`] episodes; the rest once every episode is in.
 
 mod stats;
+pub(crate) mod verify;
 
 use crate::outputs::episodes::{Collected, Episode, Group};
 use crate::outputs::parquet::{DatasetError, FileEntry, ParquetFile, batch, fixed_f32, write_parquet};
@@ -111,24 +116,19 @@ struct GroupWriter {
 
 impl GroupWriter {
     fn new(root: PathBuf, g: &Group, cams: Vec<(String, (u32, u32))>, level: i32) -> GroupWriter {
-        let n = g.joints.len();
-        let images = cams
-            .iter()
-            .flat_map(|(c, _)| {
-                [(format!("observation.images.{c}"), Vec::new()), (format!("observation.images.{c}_depth"), Vec::new())]
-            })
-            .collect();
+        let (n, n_env) = (g.base + g.arm + 1, g.object + 7);
+        let images = cams.iter().map(|(c, _)| (format!("observation.images.{c}"), Vec::new())).collect();
         GroupWriter {
             root,
             name: g.name.clone(),
             level,
             cams,
             tasks: Vec::new(),
-            data: Data { n, images, ..Data::default() },
+            data: Data { n, n_env, images, ..Data::default() },
             file: None,
             file_no: 0,
             in_file: 0,
-            row_bytes: 4 * (2 * n + 7 + 1) + 8 * 4,
+            row_bytes: 4 * (2 * n + n_env + 7 + 1) + 8 * 4,
             frames: 0,
             episodes: 0,
             meta: EpisodeMeta::default(),
@@ -152,12 +152,14 @@ impl GroupWriter {
             self.tasks.len() - 1
         });
         let (k, from) = (self.episodes, self.frames);
+        let f = Frames::of(&c.groups[e.group], e, tr);
         let d = &mut self.data;
+        d.s.extend_from_slice(&f.state);
+        d.env.extend_from_slice(&f.env);
+        d.ee.extend_from_slice(&f.ee);
+        d.a.extend_from_slice(&f.action);
         let render = c.tasks[e.task].render.as_ref();
-        for (t, x) in tr.positions.iter().enumerate() {
-            d.s.extend(x.iter().map(|v| *v as f32));
-            d.ee.extend(e.ee[t].iter().map(|v| *v as f32));
-            d.a.extend(tr.positions.get(t + 1).unwrap_or(x).iter().map(|v| *v as f32));
+        for t in 0..len {
             d.ts.push((t as f64 / c.fps) as f32);
             d.fi.push(t as i64);
             d.ei.push(k as i64);
@@ -180,15 +182,14 @@ impl GroupWriter {
                         })
                         .unwrap_or_default()
                 };
-                let (rgb, depth) = (bin("rgb_png"), bin("depth_png"));
-                self.row_bytes = self.row_bytes.max(4 * (2 * d.n + 8) + 32 + rgb.len() + depth.len());
-                d.images[2 * ci].1.push(rgb);
-                d.images[2 * ci + 1].1.push(depth);
+                let rgb = bin("rgb_png");
+                self.row_bytes = self.row_bytes.max(4 * (2 * d.n + d.n_env + 8) + 32 + rgb.len());
+                d.images[ci].1.push(rgb);
             }
         }
         let images = &d.images;
-        let stats =
-            self.stats.add(c, e, k, from, task, &self.cams, |ci| &images[2 * ci].1[images[2 * ci].1.len() - len..]);
+        let numeric = f.features(len, c.fps, k, from, task);
+        let stats = self.stats.add(numeric, &self.cams, |ci| &images[ci].1[images[ci].1.len() - len..]);
         self.frames += len;
         self.episodes += 1;
         self.in_file += len;
@@ -251,7 +252,14 @@ impl GroupWriter {
 
     /// `meta/info.json`.
     fn info(&self, g: &Group, fps: f64) -> Value {
-        let n = g.joints.len();
+        let r = g.base + g.arm;
+        let state: Vec<&str> = g.joints[..r].iter().map(String::as_str).chain(["gripper"]).collect();
+        let state_units: Vec<&str> = g.units[..r].iter().map(String::as_str).chain(["1 closed, 0 open"]).collect();
+        let handle = POSE_NAMES.map(|p| format!("handle.{p}"));
+        let env: Vec<&str> =
+            g.joints[r..].iter().map(String::as_str).chain(handle.iter().map(String::as_str)).collect();
+        let env_units: Vec<&str> =
+            g.units[r..].iter().map(String::as_str).chain(["m", "m", "m", "", "", "", ""]).collect();
         let scalar = |dtype: &str| json!({ "dtype": dtype, "shape": [1], "names": null });
         let mut info = json!({
             "codebase_version": CODEBASE_VERSION,
@@ -267,9 +275,10 @@ impl GroupWriter {
             "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
             "video_path": null,
             "features": {
-                "observation.state": { "dtype": "float32", "shape": [n], "names": g.joints, "info": { "units": g.units } },
+                "observation.state": { "dtype": "float32", "shape": [state.len()], "names": state, "info": { "units": state_units } },
+                "observation.environment_state": { "dtype": "float32", "shape": [env.len()], "names": env, "info": { "units": env_units } },
                 "observation.ee_pose": { "dtype": "float32", "shape": [7], "names": POSE_NAMES },
-                "action": { "dtype": "float32", "shape": [n], "names": g.joints, "info": { "units": g.units } },
+                "action": { "dtype": "float32", "shape": [state.len()], "names": state, "info": { "units": state_units, "meaning": ACTION_MEANING } },
                 "timestamp": scalar("float32"),
                 "frame_index": scalar("int64"),
                 "episode_index": scalar("int64"),
@@ -280,7 +289,6 @@ impl GroupWriter {
         for (cam, (w, h)) in &self.cams {
             info["features"][format!("observation.images.{cam}")] =
                 json!({ "dtype": "image", "shape": [h, w, 3], "names": ["height", "width", "channels"] });
-            info["features"][format!("observation.images.{cam}_depth")] = json!({ "dtype": "image", "shape": [h, w, 1], "names": ["height", "width", "channels"], "info": { "unit": "mm", "bits": 16 } });
         }
         info
     }
@@ -328,6 +336,70 @@ fn write_tasks(root: &Path, tasks: &[String], level: i32, group: &str) -> Result
     let tb = arrow_array::RecordBatch::try_new(schema, tb.columns().to_vec()).expect("same columns");
     let bytes = write_parquet(&root.join("meta/tasks.parquet"), &tb, Vec::new(), level)?;
     Ok(FileEntry { path: "meta/tasks.parquet".into(), rows: tasks.len() as u64, bytes, of: group.into() })
+}
+
+/// What `action` is, as `info.json` says.
+pub(crate) const ACTION_MEANING: &str = "the next frame's observation.state: the robot's joint position targets (base x, y, yaw, \
+    then the arm) and the gripper command (1 closed, 0 open); the last frame holds its own";
+
+/// One episode's features, float32, row-major: `state` the robot's joints and the gripper,
+/// `env` the object's joints and the grasped link's pose, `ee` the TCP's pose, `action` the
+/// next frame's state.
+struct Frames {
+    state: Vec<f32>,
+    env: Vec<f32>,
+    ee: Vec<f32>,
+    action: Vec<f32>,
+}
+
+impl Frames {
+    fn of(g: &Group, e: &Episode, tr: &crate::planning::trajectory::Trajectory) -> Frames {
+        let r = g.base + g.arm;
+        let held = tr.grasp_per_sample();
+        let len = tr.positions.len();
+        let f32s = |v: &[f64]| v.iter().map(|x| *x as f32).collect::<Vec<_>>();
+        let mut f = Frames { state: Vec::new(), env: Vec::new(), ee: Vec::new(), action: Vec::new() };
+        for (t, x) in tr.positions.iter().enumerate() {
+            f.state.extend(f32s(&x[..r]));
+            f.state.push(if held[t].is_some() { 1.0 } else { 0.0 });
+            f.env.extend(f32s(&x[r..]));
+            f.env.extend(f32s(&e.handle[t]));
+            f.ee.extend(f32s(&e.ee[t]));
+        }
+        let n = r + 1;
+        for t in 0..len {
+            let next = (t + 1).min(len - 1);
+            let row = f.state[next * n..(next + 1) * n].to_vec();
+            f.action.extend(row);
+        }
+        f
+    }
+
+    /// The numeric features with their values (as f64) and widths, in `info.json`'s order, of an
+    /// episode of `len` frames at `fps`, the `k`th of its group, from row `from`, task `task`.
+    fn features(
+        &self,
+        len: usize,
+        fps: f64,
+        k: usize,
+        from: usize,
+        task: usize,
+    ) -> Vec<(&'static str, Vec<f64>, usize)> {
+        let wide = |v: &[f32]| v.iter().map(|x| *x as f64).collect::<Vec<_>>();
+        let scalar = |f: &dyn Fn(usize) -> f64| (0..len).map(f).collect::<Vec<_>>();
+        let width = |v: &[f32]| v.len().checked_div(len).unwrap_or(0);
+        vec![
+            ("observation.state", wide(&self.state), width(&self.state)),
+            ("observation.environment_state", wide(&self.env), width(&self.env)),
+            ("observation.ee_pose", wide(&self.ee), 7),
+            ("action", wide(&self.action), width(&self.action)),
+            ("timestamp", scalar(&|t| (t as f64 / fps) as f32 as f64), 1),
+            ("frame_index", scalar(&|t| t as f64), 1),
+            ("episode_index", scalar(&|_| k as f64), 1),
+            ("index", scalar(&|t| (from + t) as f64), 1),
+            ("task_index", scalar(&|_| task as f64), 1),
+        ]
+    }
 }
 
 /// Where an episode's frames are: data file `chunk`/`file`, dataset rows `from..to`.
@@ -398,8 +470,11 @@ impl EpisodeMeta {
 /// Columns of a data file as they fill.
 #[derive(Default)]
 struct Data {
+    /// Sizes of the state (and action) and of the environment state.
     n: usize,
+    n_env: usize,
     s: Vec<f32>,
+    env: Vec<f32>,
     ee: Vec<f32>,
     a: Vec<f32>,
     ts: Vec<f32>,
@@ -422,6 +497,7 @@ impl Data {
         let n = self.n;
         let mut cols: Vec<(&str, ArrayRef)> = vec![
             ("observation.state", fixed_f32(std::mem::take(&mut self.s), n)),
+            ("observation.environment_state", fixed_f32(std::mem::take(&mut self.env), self.n_env)),
             ("observation.ee_pose", fixed_f32(std::mem::take(&mut self.ee), 7)),
             ("action", fixed_f32(std::mem::take(&mut self.a), n)),
             ("timestamp", Arc::new(Float32Array::from(std::mem::take(&mut self.ts)))),

@@ -2,7 +2,6 @@
 //! has the arithmetic): each episode's, for the `stats/<feature>/<stat>` columns of
 //! `meta/episodes`, and the group's, for `meta/stats.json`.
 
-use crate::outputs::episodes::{Collected, Episode};
 use crate::outputs::stats::{self, Aggregate, Running, Stats};
 use arrow_array::ArrayRef;
 use arrow_array::builder::ListBuilder;
@@ -19,37 +18,15 @@ pub(super) struct GroupStats {
 }
 
 impl GroupStats {
-    /// Episode `e`'s features (the `k`th of its group, from dataset row `from`, task `task`),
-    /// in `info.json`'s order: the numeric features over every frame, each camera's colour
-    /// images over LeRobot's sample of them (`rgb(camera)`: the episode's PNGs).
-    #[allow(clippy::too_many_arguments)]
+    /// An episode's features: `numeric` (name, values row-major, width) over every frame, and
+    /// each camera's colour images over LeRobot's sample of them (`rgb(camera)`: the episode's
+    /// PNGs); returns the episode's statistics, in that order.
     pub(super) fn add<'a>(
         &mut self,
-        c: &Collected,
-        e: &Episode,
-        k: usize,
-        from: usize,
-        task: usize,
+        numeric: Vec<(&'static str, Vec<f64>, usize)>,
         cams: &[(String, (u32, u32))],
         rgb: impl Fn(usize) -> &'a [Vec<u8>],
     ) -> Vec<(String, Stats)> {
-        let p = &c.trajectory(e).positions;
-        let len = p.len();
-        let n = p.first().map_or(0, Vec::len);
-        let f32s = |rows: &mut dyn Iterator<Item = &[f64]>| -> Vec<f64> {
-            rows.flat_map(|r| r.iter().map(|v| *v as f32 as f64)).collect()
-        };
-        let scalar = |f: &dyn Fn(usize) -> f64| (0..len).map(f).collect::<Vec<_>>();
-        let numeric: [(&str, Vec<f64>, usize); 8] = [
-            ("observation.state", f32s(&mut p.iter().map(|x| &x[..])), n),
-            ("observation.ee_pose", f32s(&mut e.ee.iter().map(|x| &x[..])), 7),
-            ("action", f32s(&mut (0..len).map(|t| &p[(t + 1).min(len - 1)][..])), n),
-            ("timestamp", scalar(&|t| (t as f64 / c.fps) as f32 as f64), 1),
-            ("frame_index", scalar(&|t| t as f64), 1),
-            ("episode_index", scalar(&|_| k as f64), 1),
-            ("index", scalar(&|t| (from + t) as f64), 1),
-            ("task_index", scalar(&|_| task as f64), 1),
-        ];
         let mut out = Vec::with_capacity(numeric.len() + cams.len());
         for (i, (name, values, d)) in numeric.into_iter().enumerate() {
             if self.running.len() <= i {

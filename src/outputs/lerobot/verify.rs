@@ -1,0 +1,349 @@
+//! A LeRobot v3.0 dataset checked against the format's rules, whoever wrote it (LeRobot has no
+//! validator of its own): `automoma verify DIR --format lerobot`.
+//!
+//! Checked: the required files (`meta/info.json`, `meta/stats.json`, `meta/tasks.parquet`,
+//! `meta/episodes/*/*.parquet`, every data file an episode names); `info.json`'s fields; every
+//! non-visual feature present in the data with its dtype and shape; `index` counting every frame
+//! in order, and each frame's `episode_index`, `frame_index` and `timestamp` (`frame_index /
+//! fps`) matching the episode whose row range holds it; the episodes' ranges contiguous from 0
+//! to `total_frames`, their lengths, tasks and file indices; the tasks' indices and count;
+//! `stats.json` holding min, max, mean, std and count for every feature, finite, shaped as the
+//! feature (`(channels, 1, 1)` for images and videos), numeric counts equal to `total_frames`.
+//! Video features: the files must exist; their frame counts are not decoded.
+
+use crate::outputs::parquet::{DatasetError, read_parquet};
+use arrow_array::{Array, FixedSizeListArray, Float32Array, Int64Array, RecordBatch};
+use serde_json::Value;
+use std::path::Path;
+
+/// What a check of one LeRobot dataset found.
+pub(crate) struct Report {
+    pub(crate) episodes: usize,
+    pub(crate) frames: usize,
+    pub(crate) problems: Vec<String>,
+}
+
+/// Every problem of the LeRobot dataset at `root`.
+pub(crate) fn verify(root: &Path) -> Result<Report, DatasetError> {
+    let mut r = Report { episodes: 0, frames: 0, problems: Vec::new() };
+    let info_path = root.join("meta/info.json");
+    let Some(info) = read_json(&info_path, &mut r.problems) else { return Ok(r) };
+    let num = |k: &str| info[k].as_u64().map(|v| v as usize);
+    let (Some(total_frames), Some(total_episodes), Some(total_tasks)) =
+        (num("total_frames"), num("total_episodes"), num("total_tasks"))
+    else {
+        r.problems.push("meta/info.json: total_frames, total_episodes, total_tasks: expected integers".into());
+        return Ok(r);
+    };
+    if info["codebase_version"] != "v3.0" {
+        r.problems
+            .push(format!("meta/info.json: codebase_version: expected \"v3.0\", found {}", info["codebase_version"]));
+    }
+    let fps = info["fps"].as_f64().filter(|f| *f > 0.0).unwrap_or_else(|| {
+        r.problems.push("meta/info.json: fps: expected a positive number".into());
+        1.0
+    });
+    let Some(features) = info["features"].as_object().cloned() else {
+        r.problems.push("meta/info.json: features: expected an object".into());
+        return Ok(r);
+    };
+    check_tasks(root, total_tasks, &mut r.problems)?;
+    let episodes = read_all(root, "meta/episodes", &mut r.problems)?;
+    let eps = episode_ranges(&episodes, total_frames, total_episodes, &mut r.problems);
+    r.episodes = eps.len();
+    // Data files: those the episodes name, in order.
+    let data_path = info["data_path"].as_str().unwrap_or("data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet");
+    let mut files: Vec<(usize, usize)> = eps.iter().map(|e| (e.chunk, e.file)).collect();
+    files.dedup();
+    let mut row = 0usize;
+    for (chunk, file) in files {
+        let rel = data_path
+            .replace("{chunk_index:03d}", &format!("{chunk:03}"))
+            .replace("{file_index:03d}", &format!("{file:03}"));
+        let p = root.join(&rel);
+        if !p.is_file() {
+            r.problems.push(format!("{rel}: missing (named by meta/episodes)"));
+            continue;
+        }
+        for b in read_parquet(&p)? {
+            check_frames(&rel, &b, &features, &eps, fps, &mut row, &mut r.problems);
+        }
+    }
+    r.frames = row;
+    if row != total_frames {
+        r.problems.push(format!("data: {row} frames, but info.json's total_frames is {total_frames}"));
+    }
+    check_videos(root, &info, &features, &episodes, &mut r.problems);
+    check_stats(root, &features, total_frames, &mut r.problems);
+    Ok(r)
+}
+
+fn read_json(path: &Path, problems: &mut Vec<String>) -> Option<Value> {
+    let name = path.display();
+    match std::fs::read(path) {
+        Err(e) => problems.push(format!("{name}: {e}")),
+        Ok(bytes) => match serde_json::from_slice(&bytes) {
+            Ok(v) => return Some(v),
+            Err(e) => problems.push(format!("{name}: {e}")),
+        },
+    }
+    None
+}
+
+/// Every Parquet file under `root/dir`, in path order, as batches.
+fn read_all(root: &Path, dir: &str, problems: &mut Vec<String>) -> Result<Vec<RecordBatch>, DatasetError> {
+    let mut paths = Vec::new();
+    for chunk in std::fs::read_dir(root.join(dir)).into_iter().flatten().flatten() {
+        for f in std::fs::read_dir(chunk.path()).into_iter().flatten().flatten() {
+            if f.path().extension().is_some_and(|e| e == "parquet") {
+                paths.push(f.path());
+            }
+        }
+    }
+    paths.sort();
+    if paths.is_empty() {
+        problems.push(format!("{dir}/: no Parquet files"));
+    }
+    let mut out = Vec::new();
+    for p in paths {
+        out.extend(read_parquet(&p)?);
+    }
+    Ok(out)
+}
+
+fn ints(b: &RecordBatch, name: &str) -> Option<Vec<i64>> {
+    let a = b.column_by_name(name)?.as_any().downcast_ref::<Int64Array>()?;
+    Some(a.values().to_vec())
+}
+
+/// An episode's rows: `from..to` in data file `chunk`/`file`.
+struct Range {
+    from: usize,
+    to: usize,
+    chunk: usize,
+    file: usize,
+}
+
+/// The episodes' row ranges, checked: indices 0.., contiguous from 0 to `total_frames`,
+/// `length` their size, each with a task.
+fn episode_ranges(
+    batches: &[RecordBatch],
+    total_frames: usize,
+    total_episodes: usize,
+    problems: &mut Vec<String>,
+) -> Vec<Range> {
+    let mut out = Vec::new();
+    let mut next = 0usize;
+    for b in batches {
+        let cols: Vec<Option<Vec<i64>>> = [
+            "episode_index",
+            "dataset_from_index",
+            "dataset_to_index",
+            "length",
+            "data/chunk_index",
+            "data/file_index",
+        ]
+        .iter()
+        .map(|c| ints(b, c))
+        .collect();
+        let Some(cols) = cols.into_iter().collect::<Option<Vec<_>>>() else {
+            problems.push("meta/episodes: expected int64 columns episode_index, dataset_from_index, dataset_to_index, length, data/chunk_index, data/file_index".into());
+            return out;
+        };
+        let tasks =
+            b.column_by_name("tasks").and_then(|a| a.as_any().downcast_ref::<arrow_array::ListArray>().cloned());
+        let rows: Vec<[i64; 6]> = (0..b.num_rows()).map(|i| std::array::from_fn(|k| cols[k][i])).collect();
+        for (i, [ei, from, to, len, chunk, file]) in rows.into_iter().enumerate() {
+            let k = out.len();
+            if ei != k as i64 {
+                problems.push(format!("meta/episodes: row {k}: episode_index {ei}, expected {k}"));
+            }
+            if from != next as i64 || to < from || len != to - from {
+                problems.push(format!(
+                    "meta/episodes: episode {ei}: rows {from}..{to}, length {len}; expected to start at {next}"
+                ));
+            }
+            if tasks.as_ref().is_none_or(|t| t.value_length(i) == 0) {
+                problems.push(format!("meta/episodes: episode {ei}: no task"));
+            }
+            next = to.max(0) as usize;
+            out.push(Range {
+                from: from.max(0) as usize,
+                to: next,
+                chunk: chunk.max(0) as usize,
+                file: file.max(0) as usize,
+            });
+        }
+    }
+    if next != total_frames || out.len() != total_episodes {
+        problems.push(format!(
+            "meta/episodes: {} episodes over {next} frames; info.json says {total_episodes} over {total_frames}",
+            out.len()
+        ));
+    }
+    out
+}
+
+fn check_tasks(root: &Path, total_tasks: usize, problems: &mut Vec<String>) -> Result<(), DatasetError> {
+    let p = root.join("meta/tasks.parquet");
+    if !p.is_file() {
+        problems.push("meta/tasks.parquet: missing".into());
+        return Ok(());
+    }
+    let idx: Vec<i64> = read_parquet(&p)?.iter().filter_map(|b| ints(b, "task_index")).flatten().collect();
+    if idx != (0..total_tasks as i64).collect::<Vec<_>>() {
+        problems.push(format!("meta/tasks.parquet: task_index {idx:?}; expected 0..{total_tasks}"));
+    }
+    Ok(())
+}
+
+/// The frames of one data batch, from dataset row `*row` on: every feature's column and shape,
+/// and the frame's place in its episode.
+fn check_frames(
+    rel: &str,
+    b: &RecordBatch,
+    features: &serde_json::Map<String, Value>,
+    eps: &[Range],
+    fps: f64,
+    row: &mut usize,
+    problems: &mut Vec<String>,
+) {
+    let before = problems.len();
+    for (name, f) in features {
+        let dtype = f["dtype"].as_str().unwrap_or("");
+        if dtype == "video" {
+            continue;
+        }
+        let Some(col) = b.column_by_name(name) else {
+            problems.push(format!("{rel}: no column `{name}` for its feature"));
+            continue;
+        };
+        let width: usize =
+            f["shape"].as_array().map_or(0, |s| s.iter().filter_map(Value::as_u64).product::<u64>() as usize);
+        let ok = match dtype {
+            "float32" if width > 1 || col.as_any().is::<FixedSizeListArray>() => col
+                .as_any()
+                .downcast_ref::<FixedSizeListArray>()
+                .is_some_and(|l| l.value_length() as usize == width && l.values().as_any().is::<Float32Array>()),
+            "float32" => col.as_any().is::<Float32Array>(),
+            "int64" => col.as_any().is::<Int64Array>(),
+            "image" => matches!(col.data_type(), arrow_schema::DataType::Struct(_)),
+            _ => true,
+        };
+        if !ok {
+            problems.push(format!(
+                "{rel}: `{name}` is {}, but the feature is {dtype} {:?}",
+                col.data_type(),
+                f["shape"]
+            ));
+        }
+    }
+    let (Some(index), Some(ep), Some(frame)) = (ints(b, "index"), ints(b, "episode_index"), ints(b, "frame_index"))
+    else {
+        *row += b.num_rows();
+        return;
+    };
+    let ts = b.column_by_name("timestamp").and_then(|a| a.as_any().downcast_ref::<Float32Array>().cloned());
+    let mut e = eps.partition_point(|r| r.to <= *row);
+    for i in 0..b.num_rows() {
+        let at = *row + i;
+        while e < eps.len() && eps[e].to <= at {
+            e += 1;
+        }
+        let Some(r) = eps.get(e) else { break };
+        let want_frame = at - r.from;
+        let t_ok = ts
+            .as_ref()
+            .is_none_or(|t| (t.value(i) as f64 - want_frame as f64 / fps).abs() < 1e-4 + 1e-6 * want_frame as f64);
+        if index[i] != at as i64 || ep[i] != e as i64 || frame[i] != want_frame as i64 || !t_ok {
+            problems.push(format!(
+                "{rel}: row {i}: index {}, episode_index {}, frame_index {}; expected {at}, {e}, {want_frame} (timestamp frame_index / fps)",
+                index[i], ep[i], frame[i]
+            ));
+            break;
+        }
+    }
+    *row += b.num_rows();
+    if problems.len() - before > 20 {
+        problems.truncate(before + 20);
+    }
+}
+
+fn check_videos(
+    root: &Path,
+    info: &Value,
+    features: &serde_json::Map<String, Value>,
+    episodes: &[RecordBatch],
+    problems: &mut Vec<String>,
+) {
+    let Some(path) = info["video_path"].as_str() else { return };
+    for (name, f) in features.iter().filter(|(_, f)| f["dtype"] == "video") {
+        let _ = f;
+        for b in episodes {
+            let (Some(c), Some(fi)) =
+                (ints(b, &format!("videos/{name}/chunk_index")), ints(b, &format!("videos/{name}/file_index")))
+            else {
+                problems.push(format!("meta/episodes: no videos/{name}/chunk_index, file_index"));
+                break;
+            };
+            for (c, fi) in c.into_iter().zip(fi) {
+                let rel = path
+                    .replace("{video_key}", name)
+                    .replace("{chunk_index:03d}", &format!("{c:03}"))
+                    .replace("{file_index:03d}", &format!("{fi:03}"));
+                if !root.join(&rel).is_file() {
+                    problems.push(format!("{rel}: missing (video of {name})"));
+                    return;
+                }
+            }
+        }
+    }
+}
+
+fn check_stats(
+    root: &Path,
+    features: &serde_json::Map<String, Value>,
+    total_frames: usize,
+    problems: &mut Vec<String>,
+) {
+    let Some(stats) = read_json(&root.join("meta/stats.json"), problems) else { return };
+    for (name, f) in features {
+        let dtype = f["dtype"].as_str().unwrap_or("");
+        if dtype == "string" {
+            continue;
+        }
+        let visual = dtype == "image" || dtype == "video";
+        let Some(s) = stats.get(name) else {
+            problems.push(format!("meta/stats.json: no statistics for `{name}`"));
+            continue;
+        };
+        let width: usize =
+            f["shape"].as_array().map_or(0, |s| s.iter().filter_map(Value::as_u64).product::<u64>() as usize);
+        let channels = f["shape"].as_array().and_then(|s| s.last()).and_then(Value::as_u64).unwrap_or(1) as usize;
+        for k in ["min", "max", "mean", "std"] {
+            let flat: Option<Vec<f64>> = s.get(k).map(flatten);
+            let want = if visual { channels } else { width };
+            match flat {
+                None => problems.push(format!("meta/stats.json: `{name}` has no {k}")),
+                Some(v) if v.len() != want || v.iter().any(|x| !x.is_finite()) => problems.push(format!(
+                    "meta/stats.json: `{name}` {k}: {} values (finite?), expected {want} finite",
+                    v.len()
+                )),
+                _ => {}
+            }
+        }
+        let count = s.get("count").map(flatten).unwrap_or_default();
+        if !visual && count != [total_frames as f64] {
+            problems.push(format!("meta/stats.json: `{name}` count {count:?}, expected [{total_frames}]"));
+        }
+    }
+}
+
+/// Every number in a (nested) JSON array.
+fn flatten(v: &Value) -> Vec<f64> {
+    match v {
+        Value::Array(a) => a.iter().flat_map(flatten).collect(),
+        Value::Number(n) => vec![n.as_f64().unwrap_or(f64::NAN)],
+        _ => vec![f64::NAN],
+    }
+}
