@@ -15,7 +15,7 @@ use common::{automoma_in as automoma, python_checks, scratch};
 const KITCHEN: &str =
     "[scenes.k]\ngenerator = \"kitchen\"\nseed = 2\nconfinement = 0.3\nobjects = { sektion = \"floor\" }\n";
 /// Every export.
-const DATASET: &str = "[dataset]\nformats = [\"parquet\", \"lerobot\", \"mcap\"]\n";
+const DATASET: &str = "[dataset]\nformats = [\"parquet\", \"lerobot\", \"lerobot_v21\", \"mcap\"]\n";
 
 /// The door and the drawer in a generated kitchen, rendered, with every export.
 fn pipeline() -> String {

@@ -16,6 +16,8 @@ pub struct WriteOptions {
     /// zstd level of every Parquet file.
     pub level: i32,
     pub lerobot: bool,
+    /// LeRobot v2.1 (`lerobot_v21/`) with GR00T's `modality.json`.
+    pub lerobot_v21: bool,
     pub mcap: bool,
 }
 
@@ -26,6 +28,7 @@ pub struct Writer<'a> {
     root: &'a Path,
     tables: crate::outputs::tables::Tables<'a>,
     lerobot: Option<crate::outputs::lerobot::Writer>,
+    lerobot_v21: Option<crate::outputs::lerobot::Writer>,
     mcap: Option<crate::outputs::mcap_log::Writer>,
     card: CardTally,
 }
@@ -45,7 +48,12 @@ impl<'a> Writer<'a> {
         Writer {
             root,
             tables: crate::outputs::tables::Tables::new(root, head, opts.target_bytes, opts.level),
-            lerobot: opts.lerobot.then(|| lerobot::Writer::new(&root.join("lerobot"), head, cameras, opts.level)),
+            lerobot: opts.lerobot.then(|| {
+                lerobot::Writer::new(&root.join("lerobot"), head, cameras.clone(), opts.level, lerobot::Layout::V30)
+            }),
+            lerobot_v21: opts.lerobot_v21.then(|| {
+                lerobot::Writer::new(&root.join("lerobot_v21"), head, cameras, opts.level, lerobot::Layout::V21)
+            }),
             mcap: opts.mcap.then(|| mcap_log::Writer::new(&root.join("mcap"), params)),
             card: CardTally::default(),
         }
@@ -54,7 +62,7 @@ impl<'a> Writer<'a> {
     /// Writes a window's tasks and episodes.
     pub fn add(&mut self, c: &Collected) -> Result<(), DatasetError> {
         self.tables.add(c)?;
-        if let Some(w) = &mut self.lerobot {
+        for w in [&mut self.lerobot, &mut self.lerobot_v21].into_iter().flatten() {
             w.add(c)?;
         }
         if let Some(w) = &mut self.mcap {
@@ -75,6 +83,9 @@ impl<'a> Writer<'a> {
         let mut files = self.tables.finish(&head.groups)?;
         if let Some(w) = self.lerobot {
             files.insert("lerobot".into(), w.finish(head)?);
+        }
+        if let Some(w) = self.lerobot_v21 {
+            files.insert("lerobot_v21".into(), w.finish(head)?);
         }
         if let Some(w) = self.mcap {
             files.insert("mcap".into(), w.finish()?);
@@ -114,7 +125,7 @@ mod tests {
         let head = synthetic::head(robots);
         let params: Vec<_> = (0..tasks).map(|t| synthetic::param(t, robots)).collect();
         let windows = || (0..tasks).map(|t| synthetic::window(&head, t, per, steps, t * per)).collect::<Vec<_>>();
-        let opts = WriteOptions { target_bytes: 64 * 1024, level: 1, lerobot: true, mcap: false };
+        let opts = WriteOptions { target_bytes: 64 * 1024, level: 1, lerobot: true, lerobot_v21: true, mcap: false };
         let tmp = tempfile::tempdir().unwrap();
         let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
         let mut w = Writer::new(&a, &head, &params, vec![Vec::new(); robots], &opts);

@@ -42,6 +42,9 @@ pub(crate) const LICENCE: &str = "licence";
 pub(crate) enum Format {
     Parquet,
     Lerobot,
+    /// LeRobot v2.1 with GR00T's `modality.json` (`lerobot_v21` in the pipeline).
+    #[serde(rename = "lerobot_v21")]
+    LerobotV21,
     Mcap,
 }
 
@@ -127,6 +130,7 @@ impl Stage for Dataset {
             target_bytes: settings.file_target_mb as u64 * 1024 * 1024,
             level: settings.zstd_level,
             lerobot: settings.formats.contains(&Format::Lerobot),
+            lerobot_v21: settings.formats.contains(&Format::LerobotV21),
             mcap: settings.formats.contains(&Format::Mcap),
         };
         let mut w = Writer::new(root, &c, &params, cameras, &opts);

@@ -154,6 +154,29 @@ if "lerobot" in card["files"]:
         frames = state[e0["dataset_from_index"] : e0["dataset_to_index"]]
         check(list(e0["stats/observation.state/count"]) == [e0["length"]] and np.allclose(np.array(e0["stats/observation.state/mean"]), frames.mean(0)) and np.allclose(np.array(e0["stats/observation.state/max"]), frames.max(0)), f"lerobot {g['name']}: episode {e0['episode_index']}'s stats are its frames'")
 
+# LeRobot v2.1 (as LeRobot 0.3 reads it): one data file per episode, JSON-lines metadata, and
+# GR00T's modality.json slicing the state and action.
+if "lerobot_v21" in card["files"]:
+    for g in card["groups"]:
+        lr = os.path.join("lerobot_v21", g["name"])
+        info = json.load(open(os.path.join(lr, "meta/info.json")))
+        lines = lambda name: [json.loads(l) for l in open(os.path.join(lr, "meta", name))]
+        eps, tasks, ep_stats = lines("episodes.jsonl"), lines("tasks.jsonl"), lines("episodes_stats.jsonl")
+        check(info["codebase_version"] == "v2.1" and len(eps) == info["total_episodes"] == len(ep_stats) and len(tasks) == info["total_tasks"], f"lerobot_v21 {g['name']}: info.json, {len(eps)} episodes, {len(tasks)} tasks")
+        frames = 0
+        for e in eps:
+            path = os.path.join(lr, info["data_path"].format(episode_chunk=e["episode_index"] // info["chunks_size"], episode_index=e["episode_index"]))
+            t = pq.read_table(path)
+            ok = t.num_rows == e["length"] and t.column("episode_index").to_pylist() == [e["episode_index"]] * e["length"] and t.column("frame_index").to_pylist() == list(range(e["length"])) and t.column("index")[0].as_py() == frames
+            if not ok:
+                break
+            frames += e["length"]
+        check(ok and frames == info["total_frames"], f"lerobot_v21 {g['name']}: {frames} frames in one file per episode, indices in order")
+        m = json.load(open(os.path.join(lr, "meta/modality.json")))
+        width = info["features"]["observation.state"]["shape"][0]
+        spans = sorted((v["start"], v["end"]) for v in m["state"].values())
+        check(spans[0][0] == 0 and spans[-1][1] == width and all(a[1] == b[0] for a, b in zip(spans, spans[1:])) and m["action"] == m["state"], f"lerobot_v21 {g['name']}: modality.json slices the {width} state dimensions")
+
 # MCAP: channels, counts, and every message decodes with its schema.
 if "mcap" in card["files"]:
     total = 0

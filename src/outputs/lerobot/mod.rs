@@ -26,6 +26,7 @@
 //! `meta/episodes` rows in batches of [`META_BATCH`] episodes; the rest once every episode is in.
 
 mod stats;
+mod v21;
 pub(crate) mod verify;
 
 use crate::outputs::episodes::{Collected, Episode, Group};
@@ -52,22 +53,48 @@ pub(crate) const META_BATCH: usize = if cfg!(test) { 16 } else { 1024 };
 
 const POSE_NAMES: [&str; 7] = ["x", "y", "z", "qw", "qx", "qy", "qz"];
 
+/// Which of LeRobot's dataset layouts an export has.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) enum Layout {
+    /// v3.0, under `lerobot/`.
+    V30,
+    /// v2.1 (`v21`), under `lerobot_v21/`.
+    V21,
+}
+
+impl Layout {
+    /// The export's folder in the dataset.
+    pub(crate) fn folder(self) -> &'static str {
+        match self {
+            Layout::V30 => "lerobot",
+            Layout::V21 => "lerobot_v21",
+        }
+    }
+}
+
 /// The LeRobot export being written, a window of episodes at a time: one dataset per group.
 pub(crate) struct Writer {
+    layout: Layout,
     groups: Vec<GroupWriter>,
 }
 
 impl Writer {
-    /// The export of `head`'s groups into `dir`, with `cameras` per group (its image features,
-    /// [`per_frame_cameras`]).
-    pub(crate) fn new(dir: &Path, head: &Collected, cameras: Vec<Vec<(String, (u32, u32))>>, level: i32) -> Writer {
+    /// The export of `head`'s groups into `dir` in `layout`, with `cameras` per group (its
+    /// image features, [`per_frame_cameras`]).
+    pub(crate) fn new(
+        dir: &Path,
+        head: &Collected,
+        cameras: Vec<Vec<(String, (u32, u32))>>,
+        level: i32,
+        layout: Layout,
+    ) -> Writer {
         let mut cameras = cameras.into_iter();
         let groups = head
             .groups
             .iter()
-            .map(|g| GroupWriter::new(dir.join(&g.name), g, cameras.next().unwrap_or_default(), level))
+            .map(|g| GroupWriter::new(dir.join(&g.name), g, cameras.next().unwrap_or_default(), level, layout))
             .collect();
-        Writer { groups }
+        Writer { layout, groups }
     }
 
     pub(crate) fn add(&mut self, c: &Collected) -> Result<(), DatasetError> {
@@ -79,11 +106,12 @@ impl Writer {
 
     /// Closes every group's files and writes their metadata; returns the files written,
     /// relative to the dataset root.
-    pub(crate) fn finish(self, head: &Collected) -> Result<Vec<FileEntry>, DatasetError> {
+    pub(crate) fn finish(mut self, head: &Collected) -> Result<Vec<FileEntry>, DatasetError> {
         let mut files = Vec::new();
-        for (w, g) in self.groups.into_iter().zip(&head.groups) {
+        let groups = std::mem::take(&mut self.groups);
+        for (w, g) in groups.into_iter().zip(&head.groups) {
             for f in w.finish(g, head.fps)? {
-                files.push(FileEntry { path: format!("lerobot/{}/{}", g.name, f.path), ..f });
+                files.push(FileEntry { path: format!("{}/{}/{}", self.layout.folder(), g.name, f.path), ..f });
             }
         }
         Ok(files)
@@ -110,12 +138,15 @@ struct GroupWriter {
     episodes: usize,
     meta: EpisodeMeta,
     meta_file: Option<ParquetFile>,
+    /// v2.1's JSON-lines metadata, in that layout.
+    v21: Option<v21::Meta>,
+    layout: Layout,
     stats: GroupStats,
     files: Vec<FileEntry>,
 }
 
 impl GroupWriter {
-    fn new(root: PathBuf, g: &Group, cams: Vec<(String, (u32, u32))>, level: i32) -> GroupWriter {
+    fn new(root: PathBuf, g: &Group, cams: Vec<(String, (u32, u32))>, level: i32, layout: Layout) -> GroupWriter {
         let (n, n_env) = (g.base + g.arm + 1, g.object + 7);
         let images = cams.iter().map(|(c, _)| (format!("observation.images.{c}"), Vec::new())).collect();
         GroupWriter {
@@ -133,6 +164,8 @@ impl GroupWriter {
             episodes: 0,
             meta: EpisodeMeta::default(),
             meta_file: None,
+            v21: None,
+            layout,
             stats: GroupStats::default(),
             files: Vec::new(),
         }
@@ -143,7 +176,8 @@ impl GroupWriter {
         let tr = c.trajectory(e);
         let len = tr.positions.len();
         // Data files: whole episodes, rolled over near LeRobot's file size.
-        if self.in_file > 0 && (self.in_file + len) * self.row_bytes > DATA_FILES_SIZE_MB * 1024 * 1024 {
+        let v30 = self.layout == Layout::V30;
+        if v30 && self.in_file > 0 && (self.in_file + len) * self.row_bytes > DATA_FILES_SIZE_MB * 1024 * 1024 {
             self.close_data()?;
         }
         let instruction = c.tasks[e.task].param.instruction();
@@ -193,6 +227,17 @@ impl GroupWriter {
         self.frames += len;
         self.episodes += 1;
         self.in_file += len;
+        if !v30 {
+            // v2.1: the episode is its own data file, and a line of each JSON-lines file.
+            let rel = v21::episode_path(k);
+            let b = self.data.take();
+            let bytes = write_parquet(&self.root.join(&rel), &b, Vec::new(), self.level)?;
+            self.files.push(FileEntry { path: rel, rows: len as u64, bytes, of: self.name.clone() });
+            if self.v21.is_none() {
+                self.v21 = Some(v21::Meta::create(&self.root)?);
+            }
+            return self.v21.as_mut().expect("created above").add(k, &instruction, len, &stats);
+        }
         let at = Span { chunk: self.file_no / CHUNKS_SIZE, file: self.file_no % CHUNKS_SIZE, from, to: self.frames };
         self.meta.rows.push(EpisodeRow { task: instruction, at, index: e.index, stats });
         if self.meta.len() >= META_BATCH {
@@ -237,6 +282,9 @@ impl GroupWriter {
     /// Closes the files and writes `meta/tasks.parquet`, `meta/stats.json` and `meta/info.json`;
     /// returns the group's files, relative to its folder.
     fn finish(mut self, g: &Group, fps: f64) -> Result<Vec<FileEntry>, DatasetError> {
+        if self.layout == Layout::V21 {
+            return self.finish_v21(g, fps);
+        }
         self.close_data()?;
         let mut files = std::mem::take(&mut self.files);
         files.push(write_tasks(&self.root, &self.tasks, self.level, &g.name)?);
@@ -247,6 +295,22 @@ impl GroupWriter {
         files.push(FileEntry { path: "meta/stats.json".into(), rows: 0, bytes, of: g.name.clone() });
         let bytes = write_json(&self.root.join("meta/info.json"), &self.info(g, fps))?;
         files.push(FileEntry { path: "meta/info.json".into(), rows: 0, bytes, of: g.name.clone() });
+        Ok(files)
+    }
+
+    /// v2.1: the data files (written), the JSON-lines files, `meta/stats.json`, `meta/info.json`
+    /// and GR00T's `meta/modality.json`.
+    fn finish_v21(mut self, g: &Group, fps: f64) -> Result<Vec<FileEntry>, DatasetError> {
+        let mut files = std::mem::take(&mut self.files);
+        files.push(v21::write_tasks(&self.root, &self.tasks, &g.name)?);
+        if let Some(m) = self.v21.take() {
+            files.extend(m.finish(self.episodes, &g.name)?);
+        }
+        let bytes = write_json(&self.root.join("meta/stats.json"), &self.stats.to_json())?;
+        files.push(FileEntry { path: "meta/stats.json".into(), rows: 0, bytes, of: g.name.clone() });
+        let bytes = write_json(&self.root.join("meta/info.json"), &v21::info(self.info(g, fps), self.episodes))?;
+        files.push(FileEntry { path: "meta/info.json".into(), rows: 0, bytes, of: g.name.clone() });
+        files.push(v21::write_modality(&self.root, g, &self.cams)?);
         Ok(files)
     }
 
