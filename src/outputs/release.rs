@@ -263,7 +263,9 @@ pub(crate) fn inspect(dir: &Path) -> Result<Summary, ReleaseError> {
         bytes += std::fs::metadata(dir.join(f)).map_err(io(&dir.join(f)))?.len();
     }
     let mut formats = vec!["parquet".to_string()];
-    formats.extend(["lerobot", "mcap"].iter().filter(|k| card.files.contains_key(**k)).map(|k| k.to_string()));
+    formats.extend(
+        ["lerobot", "lerobot_v21", "mcap"].iter().filter(|k| card.files.contains_key(**k)).map(|k| k.to_string()),
+    );
     Ok(Summary {
         pipeline: card.pipeline,
         episodes: card.episodes,
