@@ -254,12 +254,26 @@ fn lerobot_gets_images_when_every_frame_is_rendered() {
     for want in ["total_frames", "no statistics for `action`", "expected [", " problems, LeRobot v3.0"] {
         assert!(said.contains(want), "{want}: {said}");
     }
+    // The v2.1 export passes too, and a copy without an episode's data file does not.
+    assert!(said_ok(&automoma(&dir, &["verify", "out/lerobot_v21/summit_franka", "--format", "lerobot"]), "v2.1"));
+    let broken21 = dir.join("broken21");
+    let cp = std::process::Command::new("cp").arg("-r").arg(out.join("lerobot_v21/summit_franka")).arg(&broken21).status();
+    assert!(cp.unwrap().success());
+    std::fs::remove_file(broken21.join("data/chunk-000/episode_000000.parquet")).unwrap();
+    let v = automoma(&dir, &["verify", "broken21", "--format", "lerobot"]);
+    let said = String::from_utf8_lossy(&v.stdout).to_string();
+    assert!(v.status.code() == Some(1) && said.contains("episode_000000.parquet: missing"), "{said}");
     // A second run builds nothing.
     let again = automoma(&dir, &["run", "p.toml", "--quiet", "--cache", "c", "--report", "r.json"]);
     assert!(again.status.success());
     let r: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("r.json")).unwrap()).unwrap();
     assert_eq!(r["summary"]["built"], 0, "{}", r["summary"]);
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `automoma verify` succeeded and said the LeRobot dataset (of `version`) is ok.
+fn said_ok(o: &std::process::Output, version: &str) -> bool {
+    o.status.success() && String::from_utf8_lossy(&o.stdout).contains(&format!(": ok, LeRobot {version}"))
 }
 
 /// Every step checked against the dataset's own files: the end-effector and tip poses are the

@@ -28,10 +28,9 @@ fn verify_lerobot(dir: &Path) -> anyhow::Result<ExitCode> {
     let roots: Vec<std::path::PathBuf> = if dir.join("meta/info.json").is_file() {
         vec![dir.to_path_buf()]
     } else {
-        let mut v: Vec<_> = std::fs::read_dir(dir.join("lerobot"))
-            .into_iter()
-            .flatten()
-            .flatten()
+        let mut v: Vec<_> = ["lerobot", "lerobot_v21"]
+            .iter()
+            .flat_map(|f| std::fs::read_dir(dir.join(f)).into_iter().flatten().flatten())
             .map(|e| e.path())
             .filter(|p| p.join("meta/info.json").is_file())
             .collect();
@@ -40,7 +39,7 @@ fn verify_lerobot(dir: &Path) -> anyhow::Result<ExitCode> {
     };
     if roots.is_empty() {
         return Err(BadInput(format!(
-            "{}: expected a LeRobot dataset (meta/info.json) or a dataset with lerobot/<group>/meta/info.json",
+            "{}: expected a LeRobot dataset (meta/info.json) or a dataset with lerobot/<group>/ or lerobot_v21/<group>/",
             dir.display()
         ))
         .into());
@@ -53,7 +52,7 @@ fn verify_lerobot(dir: &Path) -> anyhow::Result<ExitCode> {
         }
         bad += r.problems.len();
         let verdict = if r.problems.is_empty() { "ok".to_string() } else { format!("{} problems", r.problems.len()) };
-        println!("{}: {verdict}, LeRobot v3.0, {} episodes, {} frames", root.display(), r.episodes, r.frames);
+        println!("{}: {verdict}, LeRobot {}, {} episodes, {} frames", root.display(), r.version, r.episodes, r.frames);
     }
     Ok(if bad == 0 { ExitCode::SUCCESS } else { ExitCode::from(1) })
 }

@@ -9,15 +9,23 @@
 //! to `total_frames`, their lengths, tasks and file indices; the tasks' indices and count;
 //! `stats.json` holding min, max, mean, std and count for every feature, finite, shaped as the
 //! feature (`(channels, 1, 1)` for images and videos), numeric counts equal to `total_frames`.
-//! Video features: the files must exist; their frame counts are not decoded.
+//! Video features: the files must exist; their frame counts are not decoded. A v2.1 dataset
+//! (one data file per episode, JSON-lines metadata) gets the same checks of its data and
+//! statistics, its episodes and tasks read from `meta/episodes.jsonl` and `meta/tasks.jsonl`, and
+//! one `meta/episodes_stats.jsonl` line per episode.
 
 use crate::outputs::parquet::{DatasetError, read_parquet};
 use arrow_array::{Array, FixedSizeListArray, Float32Array, Int64Array, RecordBatch};
 use serde_json::Value;
 use std::path::Path;
 
+/// Problems listed at most, of one dataset.
+const MAX_PROBLEMS: usize = 50;
+
 /// What a check of one LeRobot dataset found.
 pub(crate) struct Report {
+    /// The codebase version `info.json` states.
+    pub(crate) version: String,
     pub(crate) episodes: usize,
     pub(crate) frames: usize,
     pub(crate) problems: Vec<String>,
@@ -25,7 +33,7 @@ pub(crate) struct Report {
 
 /// Every problem of the LeRobot dataset at `root`.
 pub(crate) fn verify(root: &Path) -> Result<Report, DatasetError> {
-    let mut r = Report { episodes: 0, frames: 0, problems: Vec::new() };
+    let mut r = Report { version: String::new(), episodes: 0, frames: 0, problems: Vec::new() };
     let info_path = root.join("meta/info.json");
     let Some(info) = read_json(&info_path, &mut r.problems) else { return Ok(r) };
     let num = |k: &str| info[k].as_u64().map(|v| v as usize);
@@ -35,9 +43,13 @@ pub(crate) fn verify(root: &Path) -> Result<Report, DatasetError> {
         r.problems.push("meta/info.json: total_frames, total_episodes, total_tasks: expected integers".into());
         return Ok(r);
     };
-    if info["codebase_version"] != "v3.0" {
-        r.problems
-            .push(format!("meta/info.json: codebase_version: expected \"v3.0\", found {}", info["codebase_version"]));
+    r.version = info["codebase_version"].as_str().unwrap_or("?").to_string();
+    let v21 = info["codebase_version"] == "v2.1";
+    if info["codebase_version"] != "v3.0" && !v21 {
+        r.problems.push(format!(
+            "meta/info.json: codebase_version: expected \"v3.0\" or \"v2.1\", found {}",
+            info["codebase_version"]
+        ));
     }
     let fps = info["fps"].as_f64().filter(|f| *f > 0.0).unwrap_or_else(|| {
         r.problems.push("meta/info.json: fps: expected a positive number".into());
@@ -47,22 +59,46 @@ pub(crate) fn verify(root: &Path) -> Result<Report, DatasetError> {
         r.problems.push("meta/info.json: features: expected an object".into());
         return Ok(r);
     };
-    check_tasks(root, total_tasks, &mut r.problems)?;
-    let episodes = read_all(root, "meta/episodes", &mut r.problems)?;
-    let eps = episode_ranges(&episodes, total_frames, total_episodes, &mut r.problems);
-    r.episodes = eps.len();
-    // Data files: those the episodes name, in order.
     let data_path = info["data_path"].as_str().unwrap_or("data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet");
-    let mut files: Vec<(usize, usize)> = eps.iter().map(|e| (e.chunk, e.file)).collect();
-    files.dedup();
+    let (episodes, eps, files) = if v21 {
+        let eps = v21::episodes(root, total_tasks, total_frames, total_episodes, &mut r.problems);
+        let chunks = info["chunks_size"].as_u64().filter(|c| *c > 0).unwrap_or(1000) as usize;
+        let files = eps
+            .iter()
+            .enumerate()
+            .map(|(k, e)| {
+                let rel = data_path
+                    .replace("{episode_chunk:03d}", &format!("{:03}", k / chunks))
+                    .replace("{episode_index:06d}", &format!("{k:06}"));
+                (rel, e.to)
+            })
+            .collect();
+        (Vec::new(), eps, files)
+    } else {
+        check_tasks(root, total_tasks, &mut r.problems)?;
+        let episodes = read_all(root, "meta/episodes", &mut r.problems)?;
+        let eps = episode_ranges(&episodes, total_frames, total_episodes, &mut r.problems);
+        // Data files: those the episodes name, in order, each with the row its episodes end at.
+        let mut files: Vec<(String, usize)> = Vec::new();
+        for e in &eps {
+            let rel = data_path
+                .replace("{chunk_index:03d}", &format!("{:03}", e.chunk))
+                .replace("{file_index:03d}", &format!("{:03}", e.file));
+            match files.last_mut() {
+                Some(last) if last.0 == rel => last.1 = e.to,
+                _ => files.push((rel, e.to)),
+            }
+        }
+        (episodes, eps, files)
+    };
+    r.episodes = eps.len();
     let mut row = 0usize;
-    for (chunk, file) in files {
-        let rel = data_path
-            .replace("{chunk_index:03d}", &format!("{chunk:03}"))
-            .replace("{file_index:03d}", &format!("{file:03}"));
+    for (rel, end) in files {
         let p = root.join(&rel);
         if !p.is_file() {
             r.problems.push(format!("{rel}: missing (named by meta/episodes)"));
+            // The next file's frames start where this one's episodes end.
+            row = end;
             continue;
         }
         for b in read_parquet(&p)? {
@@ -73,7 +109,14 @@ pub(crate) fn verify(root: &Path) -> Result<Report, DatasetError> {
     if row != total_frames {
         r.problems.push(format!("data: {row} frames, but info.json's total_frames is {total_frames}"));
     }
-    check_videos(root, &info, &features, &episodes, &mut r.problems);
+    let rows: usize = r.problems.len();
+    if rows > MAX_PROBLEMS {
+        r.problems.truncate(MAX_PROBLEMS);
+        r.problems.push(format!("... and {} more", rows - MAX_PROBLEMS));
+    }
+    if !v21 {
+        check_videos(root, &info, &features, &episodes, &mut r.problems);
+    }
     check_stats(root, &features, total_frames, &mut r.problems);
     Ok(r)
 }
@@ -345,5 +388,82 @@ fn flatten(v: &Value) -> Vec<f64> {
         Value::Array(a) => a.iter().flat_map(flatten).collect(),
         Value::Number(n) => vec![n.as_f64().unwrap_or(f64::NAN)],
         _ => vec![f64::NAN],
+    }
+}
+
+/// v2.1's JSON-lines metadata.
+mod v21 {
+    use super::Range;
+    use std::path::Path;
+
+    fn lines(root: &Path, rel: &str, problems: &mut Vec<String>) -> Vec<serde_json::Value> {
+        match std::fs::read_to_string(root.join(rel)) {
+            Err(e) => {
+                problems.push(format!("{rel}: {e}"));
+                Vec::new()
+            }
+            Ok(text) => text
+                .lines()
+                .enumerate()
+                .filter(|(_, l)| !l.trim().is_empty())
+                .filter_map(|(i, l)| {
+                    serde_json::from_str(l).map_err(|e| problems.push(format!("{rel}:{}: {e}", i + 1))).ok()
+                })
+                .collect(),
+        }
+    }
+
+    /// The episodes' row ranges from `meta/episodes.jsonl` (checked as v3.0's are), with the
+    /// tasks and per-episode statistics files.
+    pub(super) fn episodes(
+        root: &Path,
+        total_tasks: usize,
+        total_frames: usize,
+        total_episodes: usize,
+        problems: &mut Vec<String>,
+    ) -> Vec<Range> {
+        let tasks = lines(root, "meta/tasks.jsonl", problems);
+        let idx: Vec<Option<u64>> = tasks.iter().map(|t| t["task_index"].as_u64()).collect();
+        if idx != (0..total_tasks as u64).map(Some).collect::<Vec<_>>() || tasks.iter().any(|t| !t["task"].is_string())
+        {
+            problems.push(format!("meta/tasks.jsonl: task_index {idx:?} with a task each; expected 0..{total_tasks}"));
+        }
+        let mut out = Vec::new();
+        let mut next = 0usize;
+        for (k, e) in lines(root, "meta/episodes.jsonl", problems).iter().enumerate() {
+            let len = e["length"].as_u64().unwrap_or(0) as usize;
+            if e["episode_index"].as_u64() != Some(k as u64) || e["length"].as_u64().is_none() {
+                problems.push(format!(
+                    "meta/episodes.jsonl: line {}: episode_index {}, length {}",
+                    k + 1,
+                    e["episode_index"],
+                    e["length"]
+                ));
+            }
+            if e["tasks"].as_array().is_none_or(|t| t.is_empty()) {
+                problems.push(format!("meta/episodes.jsonl: episode {k}: no task"));
+            }
+            out.push(Range { from: next, to: next + len, chunk: 0, file: k });
+            next += len;
+        }
+        if next != total_frames || out.len() != total_episodes {
+            problems.push(format!(
+                "meta/episodes.jsonl: {} episodes over {next} frames; info.json says {total_episodes} over {total_frames}",
+                out.len()
+            ));
+        }
+        let stats = lines(root, "meta/episodes_stats.jsonl", problems);
+        if stats.len() != out.len()
+            || stats
+                .iter()
+                .enumerate()
+                .any(|(k, s)| s["episode_index"].as_u64() != Some(k as u64) || !s["stats"].is_object())
+        {
+            problems.push(format!(
+                "meta/episodes_stats.jsonl: {} lines; expected one per episode, in order, each with stats",
+                stats.len()
+            ));
+        }
+        out
     }
 }
