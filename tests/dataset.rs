@@ -257,7 +257,8 @@ fn lerobot_gets_images_when_every_frame_is_rendered() {
     // The v2.1 export passes too, and a copy without an episode's data file does not.
     assert!(said_ok(&automoma(&dir, &["verify", "out/lerobot_v21/summit_franka", "--format", "lerobot"]), "v2.1"));
     let broken21 = dir.join("broken21");
-    let cp = std::process::Command::new("cp").arg("-r").arg(out.join("lerobot_v21/summit_franka")).arg(&broken21).status();
+    let cp =
+        std::process::Command::new("cp").arg("-r").arg(out.join("lerobot_v21/summit_franka")).arg(&broken21).status();
     assert!(cp.unwrap().success());
     std::fs::remove_file(broken21.join("data/chunk-000/episode_000000.parquet")).unwrap();
     let v = automoma(&dir, &["verify", "broken21", "--format", "lerobot"]);
