@@ -78,13 +78,6 @@ fn child(n: usize, dir: &std::path::Path) {
 
 /// Bytes of every file under `dir`.
 fn size_of(dir: &std::path::Path) -> u64 {
-    std::fs::read_dir(dir)
-        .into_iter()
-        .flatten()
-        .flatten()
-        .map(|e| {
-            let p = e.path();
-            if p.is_dir() { size_of(&p) } else { e.metadata().map_or(0, |m| m.len()) }
-        })
-        .sum()
+    let files = automoma::outputs::release::list_files(dir).expect("the written folder lists");
+    files.iter().map(|rel| std::fs::metadata(dir.join(rel)).map_or(0, |m| m.len())).sum()
 }

@@ -206,7 +206,7 @@ pub struct Episode {
 
 /// What the writers take: the dataset's head (pipeline, seed, fps, every group) and a window of
 /// its tasks with their episodes. The dataset stage reads one task at a time into the window and
-/// hands it to the writers (`crate::outputs::dataset::Writer`), so memory does not grow with the
+/// hands it to the writers (`crate::outputs::writer::Writer`), so memory does not grow with the
 /// number of episodes; the groups are planned ([`Collected::plan`]) and named beforehand.
 pub struct Collected {
     pub pipeline: String,

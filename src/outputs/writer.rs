@@ -102,19 +102,8 @@ mod tests {
 
     /// Every file under `dir`, by relative path, with its bytes.
     fn files(dir: &Path) -> BTreeMap<String, Vec<u8>> {
-        let mut out = BTreeMap::new();
-        let mut todo = vec![dir.to_path_buf()];
-        while let Some(d) = todo.pop() {
-            for e in std::fs::read_dir(&d).unwrap() {
-                let p = e.unwrap().path();
-                if p.is_dir() {
-                    todo.push(p);
-                } else {
-                    out.insert(p.strip_prefix(dir).unwrap().display().to_string(), std::fs::read(&p).unwrap());
-                }
-            }
-        }
-        out
+        let paths = crate::outputs::release::list_files(dir).unwrap();
+        paths.into_iter().map(|rel| (rel.clone(), std::fs::read(dir.join(rel)).unwrap())).collect()
     }
 
     #[test]

@@ -320,8 +320,7 @@ fn check_videos(
     problems: &mut Vec<String>,
 ) {
     let Some(path) = info["video_path"].as_str() else { return };
-    for (name, f) in features.iter().filter(|(_, f)| f["dtype"] == "video") {
-        let _ = f;
+    for name in features.iter().filter(|(_, f)| f["dtype"] == "video").map(|(name, _)| name) {
         for b in episodes {
             let (Some(c), Some(fi)) =
                 (ints(b, &format!("videos/{name}/chunk_index")), ints(b, &format!("videos/{name}/file_index")))
