@@ -36,6 +36,7 @@ pub(crate) fn verify(root: &Path) -> Result<Report, DatasetError> {
     let mut r = Report { version: String::new(), episodes: 0, frames: 0, problems: Vec::new() };
     let info_path = root.join("meta/info.json");
     let Some(info) = read_json(&info_path, &mut r.problems) else { return Ok(r) };
+    r.version = info["codebase_version"].as_str().unwrap_or("(no codebase_version)").to_string();
     let num = |k: &str| info[k].as_u64().map(|v| v as usize);
     let (Some(total_frames), Some(total_episodes), Some(total_tasks)) =
         (num("total_frames"), num("total_episodes"), num("total_tasks"))
@@ -43,7 +44,6 @@ pub(crate) fn verify(root: &Path) -> Result<Report, DatasetError> {
         r.problems.push("meta/info.json: total_frames, total_episodes, total_tasks: expected integers".into());
         return Ok(r);
     };
-    r.version = info["codebase_version"].as_str().unwrap_or("?").to_string();
     let v21 = info["codebase_version"] == "v2.1";
     if info["codebase_version"] != "v3.0" && !v21 {
         r.problems.push(format!(
@@ -59,7 +59,11 @@ pub(crate) fn verify(root: &Path) -> Result<Report, DatasetError> {
         r.problems.push("meta/info.json: features: expected an object".into());
         return Ok(r);
     };
-    let data_path = info["data_path"].as_str().unwrap_or("data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet");
+    let data_path = info["data_path"].as_str().unwrap_or(if v21 {
+        "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet"
+    } else {
+        "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
+    });
     let (episodes, eps, files) = if v21 {
         let eps = v21::episodes(root, total_tasks, total_frames, total_episodes, &mut r.problems);
         let chunks = info["chunks_size"].as_u64().filter(|c| *c > 0).unwrap_or(1000) as usize;
