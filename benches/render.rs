@@ -3,8 +3,9 @@
 //! is there): summit_franka (its real visual meshes, at its planning home) in front of the
 //! Sektion cabinet in the demo's open kitchen, from a head camera. Target (issue 8): at least
 //! 100 frames/s on the 2-core machine. Also the full per-frame work of the `render` stage
-//! (PNG encoding, back-projection, farthest-point sampling to 1024 points). Meshes are
-//! clustered to `RENDER_CELL_M` as the stage does.
+//! (PNG encoding, back-projection, farthest-point sampling to 1024 points), and with `[render]
+//! video` a colour-only frame and its H.264 encoding. Meshes are clustered to `RENDER_CELL_M` as
+//! the stage does.
 
 use automoma::model::kinematics::{Model, pose_from_xyz_rpy};
 use automoma::outputs::render::image::{
@@ -66,6 +67,32 @@ fn bench(c: &mut Criterion) {
             let cloud = back_project(&f, &intr, &cam, None);
             let pick = farthest_points(&cloud, 1024, 4096, 1);
             (a.len() + d.len() + s.len(), pick.len())
+        })
+    });
+    // `[render] video`: a colour-only frame (what every step between stills costs) and its H.264
+    // encoding at the default quantiser, one camera's stream as the stage runs it, the camera
+    // turning 0.01 rad a frame so that consecutive frames differ.
+    let turning = |k: usize| {
+        let yaw = std::f64::consts::FRAC_PI_2 + 0.01 * (k % 40) as f64;
+        pose_from_xyz_rpy([0.1, 1.6, 1.3], [0.0, 0.6, yaw]) * body_to_optical()
+    };
+    g.bench_function("video_frame_rgb_only", |b| b.iter(|| r.render_rgb(&poses, &cam).unwrap()));
+    let frames: Vec<Vec<u8>> = (0..40).map(|k| r.render_rgb(&poses, &turning(k)).unwrap().rgb).collect();
+    let settings = automoma::outputs::video::Settings { width: 320, height: 240, fps: 20.0, qp: 22, gop: 20 };
+    let mut enc = automoma::outputs::video::Encoder::new(settings).unwrap();
+    let mut k = 0;
+    g.bench_function("video_h264_encode_320x240", |b| {
+        b.iter(|| {
+            k += 1;
+            enc.encode(&frames[k % frames.len()]).unwrap().bytes.len()
+        })
+    });
+    let mut enc = automoma::outputs::video::Encoder::new(settings).unwrap();
+    let mut k = 0;
+    g.bench_function("video_frame_rgb_plus_h264", |b| {
+        b.iter(|| {
+            k += 1;
+            enc.encode(&r.render_rgb(&poses, &turning(k)).unwrap().rgb).unwrap().bytes.len()
         })
     });
     g.finish();

@@ -23,7 +23,7 @@ pub(crate) const NAMES: [&str; 10] = ["min", "max", "mean", "std", "count", "q01
 const BINS: usize = 5000;
 
 /// One feature's statistics over some frames, per dimension.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub(crate) struct Stats {
     pub(crate) min: Vec<f64>,
     pub(crate) max: Vec<f64>,
@@ -351,9 +351,83 @@ impl Aggregate {
     }
 }
 
+/// LeRobot's statistics of an episode's colour images as its frames pass: about 100 frames
+/// evenly spaced (all of a shorter episode; `len^0.75` of a longer one), each taken every
+/// `w / 150`th pixel when 300 pixels or more across, per channel over every pixel, then divided
+/// by 255 ([`ImageStats::offer`] each frame, [`ImageStats::finish`]).
+pub(crate) struct ImageStats {
+    /// The sampled frame indices, ascending (a frame may be sampled more than once).
+    want: Vec<usize>,
+    channels: [Vec<u8>; 3],
+    count: u64,
+}
+
+impl ImageStats {
+    /// For an episode of `len` frames.
+    pub(crate) fn new(len: usize) -> ImageStats {
+        let n = if len < 100 { len } else { ((len as f64).powf(0.75) as usize).clamp(100, 10_000) };
+        let want = (0..n)
+            .map(|i| if n < 2 { 0 } else { (i as f64 * (len - 1) as f64 / (n - 1) as f64).round_ties_even() as usize })
+            .collect();
+        ImageStats { want, channels: Default::default(), count: 0 }
+    }
+
+    /// Whether frame `t` is sampled.
+    pub(crate) fn wants(&self, t: usize) -> bool {
+        self.want.binary_search(&t).is_ok()
+    }
+
+    /// Frame `t`, `w` x `h` RGB (3 bytes a pixel, rows top to bottom); ignored unless sampled.
+    pub(crate) fn offer(&mut self, t: usize, w: usize, h: usize, rgb: &[u8]) {
+        let times = self.want.iter().filter(|&&k| k == t).count();
+        if times == 0 || rgb.len() != w * h * 3 {
+            return;
+        }
+        let step = if w.max(h) < 300 {
+            1
+        } else if w > h {
+            w / 150
+        } else {
+            h / 150
+        }
+        .max(1);
+        for _ in 0..times {
+            for y in (0..h).step_by(step) {
+                for x in (0..w).step_by(step) {
+                    for (ch, out) in self.channels.iter_mut().enumerate() {
+                        out.push(rgb[(y * w + x) * 3 + ch]);
+                    }
+                }
+            }
+            self.count += 1;
+        }
+    }
+
+    pub(crate) fn finish(self) -> Stats {
+        Stats::of_columns(self.channels.iter().map(|c| c.iter().map(|&v| v as f64)), self.count).scaled(1.0 / 255.0)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn image_statistics_sample_frames_as_lerobot_does() {
+        let short = ImageStats::new(50);
+        assert!((0..50).all(|t| short.wants(t)));
+        let long = ImageStats::new(1000);
+        assert_eq!(long.want.len(), 177);
+        assert!(long.wants(0) && long.wants(999) && !long.wants(3));
+        // Two 2 x 1 frames: channel 0 is 0 and 255, so its mean is 0.5 and its count 2 frames.
+        let mut s = ImageStats::new(2);
+        s.offer(0, 2, 1, &[0, 10, 20, 0, 10, 20]);
+        s.offer(1, 2, 1, &[255, 10, 20, 255, 10, 20]);
+        s.offer(7, 2, 1, &[9; 6]);
+        let st = s.finish();
+        assert_eq!(st.count, 2);
+        assert!((st.mean[0] - 0.5).abs() < 1e-12 && (st.max[0] - 1.0).abs() < 1e-12 && st.min[1] == st.max[1]);
+    }
 
     #[test]
     fn an_episode_has_its_values_statistics() {

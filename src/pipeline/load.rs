@@ -419,6 +419,19 @@ fn check_settings(ctx: &Ctx<'_>, s: &Settings) -> Result<(), PipelineError> {
             format!("render.crop_m: expected [[x, y, z], [x, y, z]] with each low below its high, within 1000 m, found {:?}", [lo, hi]),
         ));
     }
+    if s.dataset.formats.contains(&crate::stages::dataset::Format::Zarr) && !(s.render.enabled && s.render.stride == 1)
+    {
+        return Err(ctx.err(
+            key_span(ctx.text, "[dataset]", 0, "formats"),
+            format!("dataset.formats: \"zarr\" (DP3's point clouds) needs a cloud at every frame: expected [render] enabled with stride = 1, found {}", if s.render.enabled { format!("stride = {}", s.render.stride) } else { "enabled = false".into() }),
+        ));
+    }
+    if s.render.video && s.render.enabled && crate::outputs::video::timescale(s.dataset.fps).is_none() {
+        return Err(ctx.err(
+            key_span(ctx.text, "[render]", 0, "video"),
+            format!("render.video: expected a dataset.fps that is a multiple of 0.001 (video frames start at k / fps exactly), found {}", s.dataset.fps),
+        ));
+    }
     let mut names = std::collections::BTreeSet::new();
     for (k, c) in s.render.cameras.iter().enumerate() {
         let at = |key: &str| key_span(ctx.text, "[[render.cameras]]", k, key);
@@ -433,6 +446,15 @@ fn check_settings(ctx: &Ctx<'_>, s: &Settings) -> Result<(), PipelineError> {
             if let Err(m) = b.check() {
                 return bad(b.key, m);
             }
+        }
+        let (w, h) = (c.width.unwrap_or(s.render.width), c.height.unwrap_or(s.render.height));
+        if s.render.video && s.render.enabled && (!w.is_multiple_of(2) || !h.is_multiple_of(2)) {
+            return bad(
+                "width",
+                format!(
+                    "expected an even width and height with `[render] video = true` (4:2:0 video), found {w} x {h}"
+                ),
+            );
         }
     }
     Ok(())

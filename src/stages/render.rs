@@ -1,6 +1,7 @@
 //! `render/<task>` (and `render/<sequence>`): RGB, depth, segmentation and point clouds of a
 //! task's trajectories from its cameras ([`RENDER_PARQUET`], one row per rendered sample and
-//! camera, and [`RENDER_JSON`], a [`RenderRecord`]). Inputs role [`TRAJECTORIES`], [`AKR`] and
+//! camera, and [`RENDER_JSON`], a [`RenderRecord`]); with `video`, every sample's colour as
+//! H.264 clips ([`VIDEO_PARQUET`]). Inputs role [`TRAJECTORIES`], [`AKR`] and
 //! [`SCENE`] (sources whose first file is the scene file, or a `generate_scene` artefact);
 //! parameters `seed`, `placement` (the task's object in the scene), settings `[render]`. A
 //! sequence's render has `placements` (its steps' objects) instead of `placement`, and per step
@@ -16,6 +17,7 @@ use super::{failed, input, pretty};
 use crate::engine::stage::{Job, OutputDir, Stage, StageError, StageKind};
 use crate::outputs::parquet::{columns_json, write_parquet};
 use crate::outputs::render::SHADER;
+use crate::outputs::render::clip::{VIDEO_COLUMNS, VideoShots};
 use crate::outputs::render::rig::{Camera, RENDER_COLUMNS, Replay, Shots, render_sequence, render_trajectories};
 use crate::planning::gpu::Gpu;
 use serde::{Deserialize, Serialize};
@@ -39,6 +41,8 @@ pub(crate) const SCENE: &str = "scene";
 pub(crate) const RENDER_PARQUET: &str = "render.parquet";
 /// Cameras, segment ids and counts.
 pub(crate) const RENDER_JSON: &str = "render.json";
+/// With `video`: every frame's H.264 sample per camera.
+pub(crate) const VIDEO_PARQUET: &str = "video.parquet";
 
 /// `[render]`: cameras and images.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -55,6 +59,30 @@ pub(crate) struct RenderSettings {
     /// Optional world-frame box `[[x, y, z], [x, y, z]]` (metres) that point clouds are cropped to.
     pub(crate) crop_m: Option<[[f64; 3]; 2]>,
     pub(crate) cameras: Vec<Camera>,
+    /// Every step's colour as H.264 clips too (LeRobot's video features); PNGs, depth,
+    /// segmentation and clouds stay at `stride`. Left out of the key when off, as are the two
+    /// below at their defaults, so pipelines without video keep their renders.
+    #[serde(skip_serializing_if = "is_false")]
+    pub(crate) video: bool,
+    /// H.264 quantiser of the clips, 0 (best) to 51.
+    #[serde(skip_serializing_if = "is_default_qp")]
+    pub(crate) video_qp: u32,
+    /// Frames from one key frame to the next.
+    #[serde(skip_serializing_if = "is_default_gop")]
+    pub(crate) video_gop: u32,
+}
+
+const VIDEO_QP: u32 = 22;
+const VIDEO_GOP: u32 = 20;
+
+fn is_false(b: &bool) -> bool {
+    !*b
+}
+fn is_default_qp(q: &u32) -> bool {
+    *q == VIDEO_QP
+}
+fn is_default_gop(g: &u32) -> bool {
+    *g == VIDEO_GOP
 }
 
 impl Default for RenderSettings {
@@ -66,6 +94,9 @@ impl Default for RenderSettings {
             points: 4096,
             stride: 10,
             crop_m: None,
+            video: false,
+            video_qp: VIDEO_QP,
+            video_gop: VIDEO_GOP,
             // A head camera 1.2 m above the base looking ahead and down, and a wrist camera
             // behind the TCP looking along its approach.
             cameras: vec![
@@ -84,6 +115,8 @@ impl RenderSettings {
             Bound::new("height", self.height, 1.0, 4096.0),
             Bound::new("points", self.points, 1.0, 1_000_000.0),
             Bound::new("stride", self.stride, 1.0, 100_000.0),
+            Bound::new("video_qp", self.video_qp, 0.0, 51.0),
+            Bound::new("video_gop", self.video_gop, 1.0, 10_000.0),
         ]
     }
 
@@ -114,6 +147,7 @@ impl RenderSettings {
             points: self.points,
             stride: self.stride,
             crop_m: self.crop_m,
+            video: self.video.then_some(VideoShots { qp: self.video_qp.min(51) as u8, gop: self.video_gop }),
         }
     }
 }
@@ -166,7 +200,7 @@ impl Stage for Render {
         let st: RenderSettings = job.param("settings")?;
         let set = read_set(input(job, TRAJECTORIES)?)?;
         let scene_path = scene_file(input(job, SCENE)?)?.to_path_buf();
-        let (batch, rec) = match job.param_opt::<Vec<String>>("placements")? {
+        let r = match job.param_opt::<Vec<String>>("placements")? {
             // A sequence: its steps' AKRs (in order) and objects.
             Some(objects) => {
                 let dirs: Vec<PathBuf> = job.inputs_with_role(STEP_AKR).map(folder).collect::<Result<_, _>>()?;
@@ -182,7 +216,11 @@ impl Stage for Render {
         }
         .map_err(failed)?;
         let meta = vec![("automoma.columns".to_string(), columns_json(RENDER_COLUMNS))];
-        write_parquet(&out.path(RENDER_PARQUET)?, &batch, meta, 1)?;
-        out.write(RENDER_JSON, &pretty(&rec)?)
+        write_parquet(&out.path(RENDER_PARQUET)?, &r.rows, meta, 1)?;
+        if let Some(v) = &r.video {
+            let meta = vec![("automoma.columns".to_string(), columns_json(VIDEO_COLUMNS))];
+            write_parquet(&out.path(VIDEO_PARQUET)?, v, meta, 1)?;
+        }
+        out.write(RENDER_JSON, &pretty(&r.record)?)
     }
 }

@@ -20,6 +20,7 @@ use crate::planning::gpu::Gpu;
 use nalgebra::{Isometry3, Matrix4};
 use wgpu::util::DeviceExt;
 
+pub(crate) mod clip;
 pub mod image;
 pub mod rig;
 
@@ -44,6 +45,8 @@ pub enum RenderError {
     /// A rig or trajectory that cannot be rendered (a missing link, model or file).
     #[error("{0}")]
     Input(String),
+    #[error(transparent)]
+    Video(#[from] crate::outputs::video::VideoError),
 }
 
 /// Pinhole intrinsics, pixels.
@@ -358,10 +361,17 @@ impl Renderer {
     /// Renders with the frames at `poses` (world poses, one per frame) seen from a camera whose
     /// optical frame is at `camera` in the world.
     pub fn render(&self, poses: &[Isometry3<f64>], camera: &Isometry3<f64>) -> Result<Frame, RenderError> {
-        self.gpu.checked("rendering", || self.draw(poses, camera))?
+        self.gpu.checked("rendering", || self.draw(poses, camera, 3))?
     }
 
-    fn draw(&self, poses: &[Isometry3<f64>], camera: &Isometry3<f64>) -> Result<Frame, RenderError> {
+    /// As [`Renderer::render`], reading back only the colour (the frame's depth and segmentation
+    /// are empty): the same RGB bits.
+    pub fn render_rgb(&self, poses: &[Isometry3<f64>], camera: &Isometry3<f64>) -> Result<Frame, RenderError> {
+        self.gpu.checked("rendering", || self.draw(poses, camera, 1))?
+    }
+
+    /// Draws and reads back the first `planes` targets (colour, depth, segmentation).
+    fn draw(&self, poses: &[Isometry3<f64>], camera: &Isometry3<f64>, planes: usize) -> Result<Frame, RenderError> {
         let mut fr = vec![0f32; self.n_frames * 16];
         for (k, p) in poses.iter().take(self.n_frames).enumerate() {
             fr[k * 16..(k + 1) * 16].copy_from_slice(&mat(&p.to_homogeneous()));
@@ -407,7 +417,7 @@ impl Renderer {
             pass.draw_indexed(0..self.n_indices, 0, 0..1);
         }
         let (w, h) = (self.intr.width, self.intr.height);
-        for (k, t) in self.targets.iter().enumerate() {
+        for (k, t) in self.targets.iter().enumerate().take(planes) {
             enc.copy_texture_to_buffer(
                 t.as_image_copy(),
                 wgpu::TexelCopyBufferInfo {
@@ -422,7 +432,7 @@ impl Renderer {
             );
         }
         self.gpu.queue().submit([enc.finish()]);
-        let slice = self.readback.slice(..);
+        let slice = self.readback.slice(..planes as u64 * self.row as u64 * h as u64);
         let (tx, rx) = std::sync::mpsc::channel();
         slice.map_async(wgpu::MapMode::Read, move |r| {
             let _ = tx.send(r);
@@ -439,8 +449,8 @@ impl Renderer {
             width: w,
             height: h,
             rgb: Vec::with_capacity(n * 3),
-            depth_m: Vec::with_capacity(n),
-            segment: Vec::with_capacity(n),
+            depth_m: Vec::with_capacity(if planes > 1 { n } else { 0 }),
+            segment: Vec::with_capacity(if planes > 2 { n } else { 0 }),
         };
         {
             let data = slice.get_mapped_range().map_err(|e| RenderError::Readback(e.to_string()))?;
@@ -451,6 +461,9 @@ impl Renderer {
             for y in 0..h as usize {
                 for px in plane(0, y).chunks_exact(4) {
                     f.rgb.extend_from_slice(&px[..3]);
+                }
+                if planes < 3 {
+                    continue;
                 }
                 f.depth_m.extend(
                     plane(1, y).chunks_exact(4).map(|b| f32::from_bits(u32::from_le_bytes([b[0], b[1], b[2], b[3]]))),

@@ -11,6 +11,7 @@ use crate::model::mesh::TriMesh;
 use crate::model::object::merge;
 use crate::model::poses::{sequence_links, trajectory_poses};
 use crate::outputs::parquet::{Column, batch, fixed_f64};
+use crate::outputs::render::clip::{Clips, VideoRecord, VideoShots};
 use crate::outputs::render::image::{
     Point, back_project, body_to_optical, depth_png, farthest_points, rgb_png, segment_png,
 };
@@ -72,7 +73,7 @@ impl Camera {
 
 /// What to render: the cameras (`width` x `height` pixels unless a camera gives its own), point
 /// clouds of `points` points (cropped to the world box `crop_m` when given), every `stride`-th
-/// sample of each trajectory and its last.
+/// sample of each trajectory and its last; with `video`, every sample's colour as H.264 clips.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct Shots<'a> {
     pub(crate) cameras: &'a [Camera],
@@ -81,6 +82,14 @@ pub(crate) struct Shots<'a> {
     pub(crate) points: u32,
     pub(crate) stride: u32,
     pub(crate) crop_m: Option<[[f64; 3]; 2]>,
+    pub(crate) video: Option<VideoShots>,
+}
+
+/// What rendering gives: `render.parquet`'s rows, `video.parquet`'s (with video) and the record.
+pub(crate) struct Rendered {
+    pub(crate) rows: RecordBatch,
+    pub(crate) video: Option<RecordBatch>,
+    pub(crate) record: RenderRecord,
 }
 
 fn failed(what: &str, e: &dyn std::fmt::Display) -> RenderError {
@@ -117,6 +126,9 @@ pub struct RenderRecord {
     pub segments: Vec<Segment>,
     /// Rendered frames (images per camera).
     pub(crate) frames: u64,
+    /// With `[render] video`: the clips of every frame (`video.parquet`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub(crate) video: Option<VideoRecord>,
 }
 
 /// Columns of `render.parquet` (one row per rendered step and camera).
@@ -212,7 +224,7 @@ pub(crate) fn render_trajectories(
     object: &str,
     trajectories: &[Replay<'_>],
     dt_s: f64,
-) -> Result<(RecordBatch, RenderRecord), RenderError> {
+) -> Result<Rendered, RenderError> {
     let record = load_record(akr_dir).map_err(RenderError::Input)?;
     let scene = Scene::load(scene_path).map_err(|e| failed(&scene_path.display().to_string(), &e))?;
     let models = load_models(akr_dir, trajectories.iter().flat_map(|(held, _)| held.iter().flatten().copied()))
@@ -244,7 +256,7 @@ pub(crate) fn render_sequence(
     objects: &[String],
     scene_path: &std::path::Path,
     set: &TrajectorySet,
-) -> Result<(RecordBatch, RenderRecord), RenderError> {
+) -> Result<Rendered, RenderError> {
     if akr_dirs.len() != objects.len() || set.steps.len() != objects.len() {
         return Err(failed(
             "sequence",
@@ -317,7 +329,7 @@ pub(crate) fn render_rig(
     lengths: &[usize],
     poses: &dyn Fn(usize) -> Result<Vec<Vec<Isometry3<f64>>>, RenderError>,
     dt_s: f64,
-) -> Result<(RecordBatch, RenderRecord), RenderError> {
+) -> Result<Rendered, RenderError> {
     let link = |l: &str| rig.names.iter().position(|n| n == l);
     let mut cameras = Vec::new();
     for c in shots.cameras {
@@ -398,35 +410,58 @@ pub(crate) fn render_rig(
             }
         })
         .collect::<Result<_, _>>()?;
+    let mut clips = shots.video.map(|v| Clips::new(&cameras, 1.0 / dt_s, v));
     for (k, &len) in lengths.iter().enumerate() {
-        let Some(last) = len.checked_sub(1) else { continue };
+        if let Some(c) = clips.as_mut() {
+            c.start(len)?;
+        }
+        let Some(last) = len.checked_sub(1) else {
+            clips.as_mut().map(Clips::end);
+            continue;
+        };
         let all = poses(k)?;
-        let steps: Vec<usize> = (0..len).step_by(stride).chain((last % stride != 0).then_some(last)).collect();
+        let shot = |t: usize| t.is_multiple_of(stride) || t == last;
+        let steps: Vec<usize> = (0..len).filter(|&t| clips.is_some() || shot(t)).collect();
         for t in steps {
             let mut poses = all[t].clone();
             poses.push(Isometry3::identity());
             for (ci, _) in cameras.iter().enumerate() {
                 let link_pose = camera_links[ci].map(|l| poses[l]).unwrap_or_else(Isometry3::identity);
                 let cam = link_pose * crate::base::pose::iso_of(&cameras[ci].mount);
-                let f = renderers[ci].render(&poses, &cam)?;
-                pending.push((k, t, ci, cam, f));
+                let f = if shot(t) {
+                    renderers[ci].render(&poses, &cam)?
+                } else {
+                    renderers[ci].render_rgb(&poses, &cam)?
+                };
+                if let Some(c) = clips.as_mut() {
+                    c.frame(k, t, ci, &f.rgb)?;
+                }
+                if shot(t) {
+                    pending.push((k, t, ci, cam, f));
+                }
             }
             if pending.len() >= FRAMES_PER_CHUNK {
                 drain(&mut pending, &mut rows);
             }
         }
+        clips.as_mut().map(Clips::end);
     }
     drain(&mut pending, &mut rows);
     let frames = rows.trajectory.len() as u64;
-    let rec = RenderRecord {
+    let (video, video_record) = match clips.map(Clips::finish) {
+        Some((b, r)) => (Some(b), Some(r)),
+        None => (None, None),
+    };
+    let record = RenderRecord {
         adapter: gpu.adapter.clone(),
         stride: shots.stride,
         points: shots.points,
         cameras,
         segments: rig.segments,
         frames,
+        video: video_record,
     };
-    Ok((rows.batch(), rec))
+    Ok(Rendered { rows: rows.batch(), video, record })
 }
 
 /// Frames drawn before their encoding runs (in parallel); bounds memory at about 1 MB each.
