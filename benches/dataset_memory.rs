@@ -46,9 +46,16 @@ fn child(n: usize, dir: &std::path::Path) {
     let head = synthetic::head(ROBOTS);
     let tasks = n.div_ceil(PER_TASK);
     let params: Vec<_> = (0..tasks).map(|t| synthetic::param(t, ROBOTS)).collect();
-    let opts =
-        WriteOptions { target_bytes: 128 * 1024 * 1024, level: 1, lerobot: true, lerobot_v21: false, mcap: false };
-    let mut w = Writer::new(dir, &head, &params, vec![Vec::new(); ROBOTS], &opts);
+    let opts = WriteOptions {
+        target_bytes: 128 * 1024 * 1024,
+        level: 1,
+        lerobot: true,
+        lerobot_v21: false,
+        mcap: false,
+        hdf5: false,
+        zarr: false,
+    };
+    let mut w = Writer::new(dir, &head, &params, vec![Default::default(); ROBOTS], &opts);
     let mut before = 0;
     for t in 0..tasks {
         let k = PER_TASK.min(n - before);

@@ -132,18 +132,53 @@ pub struct Renders {
     pub(crate) record_bytes: Vec<u8>,
     /// `(trajectory, frame_index, camera)` to `(batch, row)` in `rows`, built once on reading.
     pub(crate) shots: std::collections::HashMap<(i32, i64, String), (usize, usize)>,
+    /// `video.parquet`'s rows (with `[render] video`).
+    pub(crate) video: Vec<RecordBatch>,
+    /// `(trajectory, camera)` to its clip's `(batch, row)` in `video`, frame by frame.
+    pub(crate) clips: std::collections::HashMap<(i32, String), Vec<(usize, usize)>>,
 }
 
 impl Renders {
-    /// A task's renders from its `render.parquet` rows and its `render.json` (parsed and as bytes).
+    /// A task's renders from its `render.parquet` rows, its `render.json` (parsed and as bytes)
+    /// and its `video.parquet` rows (empty without video).
     pub(crate) fn new(
         rows: Vec<RecordBatch>,
         record: crate::outputs::render::rig::RenderRecord,
         record_bytes: Vec<u8>,
+        video: Vec<RecordBatch>,
     ) -> Renders {
-        let mut r = Renders { rows, record, record_bytes, shots: Default::default() };
+        let mut r = Renders { rows, record, record_bytes, shots: Default::default(), video, clips: Default::default() };
         r.shots = r.index().into_iter().map(|(t, f, cam, b, row)| ((t, f, cam), (b, row))).collect();
+        for (bi, b) in r.video.iter().enumerate() {
+            let (Some(tr), Some(fr), Some(cam)) =
+                (int32(b, "trajectory"), int64(b, "frame_index"), string(b, "camera"))
+            else {
+                continue;
+            };
+            for row in 0..b.num_rows() {
+                let clip = r.clips.entry((tr.value(row), cam.value(row).to_string())).or_default();
+                // Frames in order; a gap leaves the clip short, which its users report.
+                if fr.value(row) == clip.len() as i64 {
+                    clip.push((bi, row));
+                }
+            }
+        }
         r
+    }
+
+    /// A clip frame's sample bytes and whether it is a key frame.
+    pub(crate) fn clip_sample(&self, b: usize, row: usize) -> (&[u8], bool) {
+        let batch = &self.video[b];
+        let bytes = batch
+            .column_by_name("sample")
+            .and_then(|c| c.as_any().downcast_ref::<arrow_array::BinaryArray>())
+            .map(|a| a.value(row))
+            .unwrap_or_default();
+        let key = batch
+            .column_by_name("key_frame")
+            .and_then(|c| c.as_any().downcast_ref::<arrow_array::BooleanArray>())
+            .is_some_and(|a| a.value(row));
+        (bytes, key)
     }
 
     /// `(trajectory, frame_index, camera, batch, row)` of every rendered image, in file order.
@@ -463,4 +498,14 @@ pub(crate) fn by_step<'a>(
     params: &'a [StepParam<'_>],
 ) -> Vec<(&'a BTreeMap<usize, Model>, &'a str)> {
     steps.iter().zip(params).map(|(s, p)| (&s.models, &*p.object)).collect()
+}
+
+fn int32<'b>(b: &'b RecordBatch, name: &str) -> Option<&'b arrow_array::Int32Array> {
+    b.column_by_name(name).and_then(|c| c.as_any().downcast_ref())
+}
+fn int64<'b>(b: &'b RecordBatch, name: &str) -> Option<&'b arrow_array::Int64Array> {
+    b.column_by_name(name).and_then(|c| c.as_any().downcast_ref())
+}
+fn string<'b>(b: &'b RecordBatch, name: &str) -> Option<&'b arrow_array::StringArray> {
+    b.column_by_name(name).and_then(|c| c.as_any().downcast_ref())
 }

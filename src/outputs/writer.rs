@@ -19,6 +19,10 @@ pub struct WriteOptions {
     /// LeRobot v2.1 (`lerobot_v21/`) with GR00T's `modality.json`.
     pub lerobot_v21: bool,
     pub mcap: bool,
+    /// robomimic HDF5 (`hdf5/`).
+    pub hdf5: bool,
+    /// DP3's zarr point clouds (`zarr/`).
+    pub zarr: bool,
 }
 
 /// The dataset being written into a folder, a window of tasks at a time ([`Writer::add`]):
@@ -30,6 +34,8 @@ pub struct Writer<'a> {
     lerobot: Option<crate::outputs::lerobot::Writer>,
     lerobot_v21: Option<crate::outputs::lerobot::Writer>,
     mcap: Option<crate::outputs::mcap_log::Writer>,
+    hdf5: Option<crate::outputs::hdf5::Writer>,
+    zarr: Option<crate::outputs::zarr::Writer>,
     card: CardTally,
 }
 
@@ -41,7 +47,7 @@ impl<'a> Writer<'a> {
         root: &'a Path,
         head: &Collected,
         params: &[TaskParam<'_>],
-        cameras: Vec<Vec<(String, (u32, u32))>>,
+        cameras: Vec<crate::outputs::lerobot::Images>,
         opts: &WriteOptions,
     ) -> Writer<'a> {
         use crate::outputs::{lerobot, mcap_log};
@@ -55,6 +61,8 @@ impl<'a> Writer<'a> {
                 lerobot::Writer::new(&root.join("lerobot_v21"), head, cameras, opts.level, lerobot::Layout::V21)
             }),
             mcap: opts.mcap.then(|| mcap_log::Writer::new(&root.join("mcap"), params)),
+            hdf5: opts.hdf5.then(|| crate::outputs::hdf5::Writer::new(&root.join("hdf5"), head)),
+            zarr: opts.zarr.then(|| crate::outputs::zarr::Writer::new(&root.join("zarr"))),
             card: CardTally::default(),
         }
     }
@@ -66,6 +74,12 @@ impl<'a> Writer<'a> {
             w.add(c)?;
         }
         if let Some(w) = &mut self.mcap {
+            w.add(c)?;
+        }
+        if let Some(w) = &mut self.hdf5 {
+            w.add(c)?;
+        }
+        if let Some(w) = &mut self.zarr {
             w.add(c)?;
         }
         self.card.add(c);
@@ -89,6 +103,12 @@ impl<'a> Writer<'a> {
         }
         if let Some(w) = self.mcap {
             files.insert("mcap".into(), w.finish()?);
+        }
+        if let Some(w) = self.hdf5 {
+            files.insert("hdf5".into(), w.finish(head)?);
+        }
+        if let Some(w) = self.zarr {
+            files.insert("zarr".into(), w.finish(head)?);
         }
         files.extend(more);
         self.card.write(head, self.root, files, validity)
@@ -114,16 +134,24 @@ mod tests {
         let head = synthetic::head(robots);
         let params: Vec<_> = (0..tasks).map(|t| synthetic::param(t, robots)).collect();
         let windows = || (0..tasks).map(|t| synthetic::window(&head, t, per, steps, t * per)).collect::<Vec<_>>();
-        let opts = WriteOptions { target_bytes: 64 * 1024, level: 1, lerobot: true, lerobot_v21: true, mcap: false };
+        let opts = WriteOptions {
+            target_bytes: 64 * 1024,
+            level: 1,
+            lerobot: true,
+            lerobot_v21: true,
+            mcap: false,
+            hdf5: true,
+            zarr: false,
+        };
         let tmp = tempfile::tempdir().unwrap();
         let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
-        let mut w = Writer::new(&a, &head, &params, vec![Vec::new(); robots], &opts);
+        let mut w = Writer::new(&a, &head, &params, vec![Default::default(); robots], &opts);
         for c in windows() {
             w.add(&c).unwrap();
         }
         let card = w.finish(&head, serde_json::json!({}), BTreeMap::new()).unwrap();
         assert_eq!((card.episodes, card.steps), ((tasks * per) as u64, (tasks * per * steps) as u64));
-        let mut w = Writer::new(&b, &head, &params, vec![Vec::new(); robots], &opts);
+        let mut w = Writer::new(&b, &head, &params, vec![Default::default(); robots], &opts);
         w.add(&synthetic::merge(windows())).unwrap();
         w.finish(&head, serde_json::json!({}), BTreeMap::new()).unwrap();
         let (fa, fb) = (files(&a), files(&b));

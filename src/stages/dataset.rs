@@ -46,6 +46,10 @@ pub(crate) enum Format {
     #[serde(rename = "lerobot_v21")]
     LerobotV21,
     Mcap,
+    /// robomimic HDF5.
+    Hdf5,
+    /// DP3's zarr point clouds (needs `[render] stride = 1`).
+    Zarr,
 }
 
 /// `[dataset]`: what the dataset stage writes.
@@ -132,6 +136,8 @@ impl Stage for Dataset {
             lerobot: settings.formats.contains(&Format::Lerobot),
             lerobot_v21: settings.formats.contains(&Format::LerobotV21),
             mcap: settings.formats.contains(&Format::Mcap),
+            hdf5: settings.formats.contains(&Format::Hdf5),
+            zarr: settings.formats.contains(&Format::Zarr),
         };
         let mut w = Writer::new(root, &c, &params, cameras, &opts);
         let mut validity = serde_json::json!({});
@@ -244,8 +250,12 @@ fn read_renders(job: &Job<'_>, param: &TaskParam<'_>) -> Result<Option<Renders>,
     let r = input(job, id)?;
     let rows = read_parquet(r.file(super::render::RENDER_PARQUET)?)?;
     let record_bytes = r.read(super::render::RENDER_JSON)?;
-    let record = serde_json::from_slice(&record_bytes).map_err(|e| failed(format!("{id}: {e}")))?;
-    Ok(Some(Renders::new(rows, record, record_bytes)))
+    let record: RenderRecord = serde_json::from_slice(&record_bytes).map_err(|e| failed(format!("{id}: {e}")))?;
+    let video = match record.video {
+        Some(_) => read_parquet(r.file(super::render::VIDEO_PARQUET)?)?,
+        None => Vec::new(),
+    };
+    Ok(Some(Renders::new(rows, record, record_bytes, video)))
 }
 
 /// A task's `render.json`, when it was rendered.

@@ -14,10 +14,13 @@
 //! them (`crate::outputs::stats`): per episode in `meta/episodes` (`stats/<feature>/<stat>`), and
 //! over the group in `meta/stats.json`.
 //!
-//! When every frame was rendered (`[render] stride = 1`), each camera adds the image feature
-//! `observation.images.<camera>` (RGB PNG) as an HF `Image` struct `{bytes, path}`; depth and
-//! segmentation stay in `renders/` (LeRobot 0.4.4 reads image features as 8-bit), as do all
-//! renders at a coarser stride, since LeRobot wants an image per frame.
+//! With video (`[render] video = true`), each camera adds the video feature
+//! `observation.images.<camera>`: H.264 MP4 files under `videos/` (`videos`), the render's
+//! clips copied, not re-encoded, with the colour statistics of the frames as drawn. Else, when
+//! every frame was rendered (`[render] stride = 1`), each camera adds that name as an image
+//! feature (RGB PNG) in an HF `Image` struct `{bytes, path}`. Depth and segmentation stay in
+//! `renders/` (LeRobot 0.4.4 reads image and video features as 8-bit colour), as do all stills
+//! at a coarser stride, since LeRobot wants an image per frame.
 //!
 //! Invariants: episode indices restart at 0 in each group, in dataset order; the dataset-wide
 //! index is kept as `automoma_episode_index` in the episodes table. Values are the dataset's,
@@ -28,6 +31,7 @@
 mod stats;
 mod v21;
 pub(crate) mod verify;
+mod videos;
 
 use crate::outputs::episodes::{Collected, Episode, Group};
 use crate::outputs::parquet::{DatasetError, FileEntry, ParquetFile, batch, fixed_f32, write_parquet};
@@ -79,20 +83,17 @@ pub(crate) struct Writer {
 }
 
 impl Writer {
-    /// The export of `head`'s groups into `dir` in `layout`, with `cameras` per group (its
-    /// image features, [`per_frame_cameras`]).
-    pub(crate) fn new(
-        dir: &Path,
-        head: &Collected,
-        cameras: Vec<Vec<(String, (u32, u32))>>,
-        level: i32,
-        layout: Layout,
-    ) -> Writer {
-        let mut cameras = cameras.into_iter();
+    /// The export of `head`'s groups into `dir` in `layout`, with `images` per group (its
+    /// image or video features, [`per_frame_cameras`]).
+    pub(crate) fn new(dir: &Path, head: &Collected, images: Vec<Images>, level: i32, layout: Layout) -> Writer {
+        let mut images = images.into_iter();
         let groups = head
             .groups
             .iter()
-            .map(|g| GroupWriter::new(dir.join(&g.name), g, cameras.next().unwrap_or_default(), level, layout))
+            .map(|g| {
+                let im = images.next().unwrap_or_default();
+                GroupWriter::new(dir.join(&g.name), g, im, head.fps, level, layout)
+            })
             .collect();
         Writer { layout, groups }
     }
@@ -123,7 +124,11 @@ struct GroupWriter {
     root: PathBuf,
     name: String,
     level: i32,
+    /// Cameras of the PNG image features (without video).
     cams: Vec<(String, (u32, u32))>,
+    /// The video features' files and cameras (with video).
+    videos: Option<videos::Videos>,
+    video_cams: Vec<(String, (u32, u32))>,
     /// Distinct instructions in first-seen order (`meta/tasks.parquet`).
     tasks: Vec<String>,
     /// Rows waiting for the open data file, which is `file_no`, holding `in_file` rows.
@@ -146,14 +151,19 @@ struct GroupWriter {
 }
 
 impl GroupWriter {
-    fn new(root: PathBuf, g: &Group, cams: Vec<(String, (u32, u32))>, level: i32, layout: Layout) -> GroupWriter {
+    fn new(root: PathBuf, g: &Group, im: Images, fps: f64, level: i32, layout: Layout) -> GroupWriter {
         let (n, n_env) = (g.base + g.arm + 1, g.object + 7);
+        let (cams, video_cams) = if im.video { (Vec::new(), im.cameras) } else { (im.cameras, Vec::new()) };
+        let videos =
+            (!video_cams.is_empty()).then(|| videos::Videos::new(root.clone(), &g.name, layout, &video_cams, fps));
         let images = cams.iter().map(|(c, _)| (format!("observation.images.{c}"), Vec::new())).collect();
         GroupWriter {
             root,
             name: g.name.clone(),
             level,
             cams,
+            videos,
+            video_cams,
             tasks: Vec::new(),
             data: Data { n, n_env, images, ..Data::default() },
             file: None,
@@ -221,9 +231,30 @@ impl GroupWriter {
                 d.images[ci].1.push(rgb);
             }
         }
-        let images = &d.images;
+        let mut images: Vec<(String, Stats)> =
+            d.images.iter().map(|(name, pngs)| (name.clone(), stats::image_stats(&pngs[pngs.len() - len..]))).collect();
+        let mut placed = Vec::new();
+        if let Some(v) = self.videos.as_mut() {
+            let what = c.tasks[e.task].param.id.to_string();
+            let Some(r) = render else {
+                return Err(DatasetError::Input { what, message: "no renders for the video features".into() });
+            };
+            placed = v.add(&what, r, e.trajectory, k, len)?;
+            for (cam, _) in &self.video_cams {
+                let at = r.record.cameras.iter().position(|x| x.name == *cam);
+                let s =
+                    r.record.video.as_ref().and_then(|v| v.stats.get(e.trajectory)).zip(at).and_then(|(s, i)| s.get(i));
+                let Some(s) = s else {
+                    return Err(DatasetError::Input {
+                        what,
+                        message: format!("no image statistics of camera `{cam}`"),
+                    });
+                };
+                images.push((format!("observation.images.{cam}"), s.clone()));
+            }
+        }
         let numeric = f.features(len, c.fps, k, from, task);
-        let stats = self.stats.add(numeric, &self.cams, |ci| &images[ci].1[images[ci].1.len() - len..]);
+        let stats = self.stats.add(numeric, images);
         self.frames += len;
         self.episodes += 1;
         self.in_file += len;
@@ -239,7 +270,7 @@ impl GroupWriter {
             return self.v21.as_mut().expect("created above").add(k, &instruction, len, &stats);
         }
         let at = Span { chunk: self.file_no / CHUNKS_SIZE, file: self.file_no % CHUNKS_SIZE, from, to: self.frames };
-        self.meta.rows.push(EpisodeRow { task: instruction, at, index: e.index, stats });
+        self.meta.rows.push(EpisodeRow { task: instruction, at, index: e.index, stats, videos: placed });
         if self.meta.len() >= META_BATCH {
             self.flush_meta()?;
         }
@@ -270,7 +301,8 @@ impl GroupWriter {
 
     fn flush_meta(&mut self) -> Result<(), DatasetError> {
         let first = self.episodes - self.meta.len();
-        let b = std::mem::take(&mut self.meta).finish(first);
+        let keys: Vec<String> = self.video_cams.iter().map(|(c, _)| format!("observation.images.{c}")).collect();
+        let b = std::mem::take(&mut self.meta).finish(first, &keys);
         if self.meta_file.is_none() {
             let path = self.root.join(META_PATH);
             self.meta_file =
@@ -287,6 +319,9 @@ impl GroupWriter {
         }
         self.close_data()?;
         let mut files = std::mem::take(&mut self.files);
+        if let Some(v) = self.videos.take() {
+            files.extend(v.finish()?);
+        }
         files.push(write_tasks(&self.root, &self.tasks, self.level, &g.name)?);
         self.flush_meta()?;
         let (rows, bytes) = self.meta_file.take().expect("flushed above").close()?;
@@ -302,15 +337,21 @@ impl GroupWriter {
     /// and GR00T's `meta/modality.json`.
     fn finish_v21(mut self, g: &Group, fps: f64) -> Result<Vec<FileEntry>, DatasetError> {
         let mut files = std::mem::take(&mut self.files);
+        if let Some(v) = self.videos.take() {
+            files.extend(v.finish()?);
+        }
         files.push(v21::write_tasks(&self.root, &self.tasks, &g.name)?);
         if let Some(m) = self.v21.take() {
             files.extend(m.finish(self.episodes, &g.name)?);
         }
         let bytes = write_json(&self.root.join("meta/stats.json"), &self.stats.to_json())?;
         files.push(FileEntry { path: "meta/stats.json".into(), rows: 0, bytes, of: g.name.clone() });
-        let bytes = write_json(&self.root.join("meta/info.json"), &v21::info(self.info(g, fps), self.episodes))?;
+        let videos = self.episodes * self.video_cams.len();
+        let bytes =
+            write_json(&self.root.join("meta/info.json"), &v21::info(self.info(g, fps), self.episodes, videos))?;
         files.push(FileEntry { path: "meta/info.json".into(), rows: 0, bytes, of: g.name.clone() });
-        files.push(v21::write_modality(&self.root, g, &self.cams)?);
+        let cams: Vec<(String, (u32, u32))> = self.cams.iter().chain(&self.video_cams).cloned().collect();
+        files.push(v21::write_modality(&self.root, g, &cams)?);
         Ok(files)
     }
 
@@ -333,7 +374,7 @@ impl GroupWriter {
             "total_tasks": self.tasks.len(),
             "chunks_size": CHUNKS_SIZE,
             "data_files_size_in_mb": DATA_FILES_SIZE_MB,
-            "video_files_size_in_mb": 200,
+            "video_files_size_in_mb": videos::VIDEO_FILES_SIZE_MB,
             "fps": fps,
             "splits": { "train": format!("0:{}", self.episodes) },
             "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
@@ -353,6 +394,15 @@ impl GroupWriter {
         for (cam, (w, h)) in &self.cams {
             info["features"][format!("observation.images.{cam}")] =
                 json!({ "dtype": "image", "shape": [h, w, 3], "names": ["height", "width", "channels"] });
+        }
+        for (cam, (w, h)) in &self.video_cams {
+            info["features"][format!("observation.images.{cam}")] = videos::feature(*w, *h, fps);
+        }
+        if !self.video_cams.is_empty() {
+            info["video_path"] = json!(match self.layout {
+                Layout::V30 => videos::V30_PATH,
+                Layout::V21 => videos::V21_PATH,
+            });
         }
         info
     }
@@ -409,15 +459,15 @@ pub(crate) const ACTION_MEANING: &str = "the next frame's observation.state: the
 /// One episode's features, float32, row-major: `state` the robot's joints and the gripper,
 /// `env` the object's joints and the grasped link's pose, `ee` the TCP's pose, `action` the
 /// next frame's state.
-struct Frames {
-    state: Vec<f32>,
-    env: Vec<f32>,
-    ee: Vec<f32>,
-    action: Vec<f32>,
+pub(crate) struct Frames {
+    pub(crate) state: Vec<f32>,
+    pub(crate) env: Vec<f32>,
+    pub(crate) ee: Vec<f32>,
+    pub(crate) action: Vec<f32>,
 }
 
 impl Frames {
-    fn of(g: &Group, e: &Episode, tr: &crate::planning::trajectory::Trajectory) -> Frames {
+    pub(crate) fn of(g: &Group, e: &Episode, tr: &crate::planning::trajectory::Trajectory) -> Frames {
         let r = g.base + g.arm;
         let held = tr.grasp_per_sample();
         let len = tr.positions.len();
@@ -482,6 +532,8 @@ struct EpisodeRow {
     at: Span,
     index: usize,
     stats: Vec<(String, Stats)>,
+    /// Per video feature, where the episode's frames are.
+    videos: Vec<videos::Placed>,
 }
 
 /// `meta/episodes` rows as they fill.
@@ -495,8 +547,9 @@ impl EpisodeMeta {
         self.rows.len()
     }
 
-    /// The rows as a batch, the first being the group's episode `first`.
-    fn finish(self, first: usize) -> RecordBatch {
+    /// The rows as a batch, the first being the group's episode `first`; `keys` the video
+    /// features.
+    fn finish(self, first: usize, keys: &[String]) -> RecordBatch {
         let mut task_lists =
             ListBuilder::new(StringBuilder::new()).with_field(Arc::new(Field::new("item", DataType::Utf8, false)));
         for r in &self.rows {
@@ -518,13 +571,29 @@ impl EpisodeMeta {
             ("data/file_index".into(), col(&|r| r.file)),
             ("dataset_from_index".into(), col(&|r| r.from)),
             ("dataset_to_index".into(), col(&|r| r.to)),
+        ];
+        for (ki, key) in keys.iter().enumerate() {
+            let at = |f: &dyn Fn(&videos::Placed) -> usize| -> ArrayRef {
+                Arc::new(Int64Array::from(self.rows.iter().map(|r| f(&r.videos[ki]) as i64).collect::<Vec<_>>()))
+            };
+            let ts = |f: &dyn Fn(&videos::Placed) -> f64| -> ArrayRef {
+                Arc::new(arrow_array::Float64Array::from(
+                    self.rows.iter().map(|r| f(&r.videos[ki])).collect::<Vec<_>>(),
+                ))
+            };
+            cols.push((format!("videos/{key}/chunk_index"), at(&|p| p.chunk)));
+            cols.push((format!("videos/{key}/file_index"), at(&|p| p.file)));
+            cols.push((format!("videos/{key}/from_timestamp"), ts(&|p| p.from_s)));
+            cols.push((format!("videos/{key}/to_timestamp"), ts(&|p| p.to_s)));
+        }
+        cols.extend([
             ("meta/episodes/chunk_index".into(), col(&|_| 0)),
             ("meta/episodes/file_index".into(), col(&|_| 0)),
             (
                 "automoma_episode_index".into(),
                 Arc::new(Int64Array::from(self.rows.iter().map(|r| r.index as i64).collect::<Vec<_>>())),
             ),
-        ];
+        ]);
         let stats: Vec<Vec<(String, Stats)>> = self.rows.into_iter().map(|r| r.stats).collect();
         cols.extend(stats::stats_columns(&stats));
         batch(cols.iter().map(|(n, a)| (n.as_str(), a.clone())).collect())
@@ -587,28 +656,33 @@ impl Data {
     }
 }
 
-/// The cameras (name, (width, height)) that rendered every frame of a group's episodes, from
-/// the render records of its tasks (with episodes, in order): every task rendered at stride 1
-/// by the first's cameras, else none.
-pub(crate) fn per_frame_cameras<'r>(
-    records: impl IntoIterator<Item = Option<&'r RenderRecord>>,
-) -> Vec<(String, (u32, u32))> {
-    let mut records = records.into_iter();
+/// A group's image features: the cameras (name, (width, height)) that rendered every frame of
+/// its episodes, as H.264 clips (`video`, LeRobot's video features) or as PNGs (image features).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Images {
+    pub cameras: Vec<(String, (u32, u32))>,
+    pub video: bool,
+}
+
+/// A group's [`Images`] from the render records of its tasks (with episodes, in order): every
+/// task with video by the first's cameras gives video features; else every task rendered at
+/// stride 1 by them gives image features; else none.
+pub(crate) fn per_frame_cameras<'r>(records: impl IntoIterator<Item = Option<&'r RenderRecord>>) -> Images {
+    let records: Vec<Option<&RenderRecord>> = records.into_iter().collect();
     let cams_of = |r: &RenderRecord| {
         r.cameras.iter().map(|k| (k.name.clone(), (k.intrinsics.width, k.intrinsics.height))).collect::<Vec<_>>()
     };
-    let Some(Some(first)) = records.next() else { return Vec::new() };
-    let cams = cams_of(first);
-    if first.stride != 1 {
-        return Vec::new();
+    let Some(Some(first)) = records.first() else { return Images::default() };
+    let cameras = cams_of(first);
+    let all =
+        |ok: &dyn Fn(&RenderRecord) -> bool| records.iter().all(|r| r.is_some_and(|r| ok(r) && cams_of(r) == cameras));
+    if all(&|r| r.video.is_some()) {
+        Images { cameras, video: true }
+    } else if all(&|r| r.stride == 1) {
+        Images { cameras, video: false }
+    } else {
+        Images::default()
     }
-    for r in records {
-        match r {
-            Some(r) if r.stride == 1 && cams_of(r) == cams => {}
-            _ => return Vec::new(),
-        }
-    }
-    cams
 }
 
 fn data_path(file_no: usize) -> String {

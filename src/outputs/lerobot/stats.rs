@@ -2,7 +2,7 @@
 //! has the arithmetic): each episode's, for the `stats/<feature>/<stat>` columns of
 //! `meta/episodes`, and the group's, for `meta/stats.json`.
 
-use crate::outputs::stats::{self, Aggregate, Running, Stats};
+use crate::outputs::stats::{self, Aggregate, ImageStats, Running, Stats};
 use arrow_array::ArrayRef;
 use arrow_array::builder::ListBuilder;
 use serde_json::Value;
@@ -19,15 +19,15 @@ pub(super) struct GroupStats {
 
 impl GroupStats {
     /// An episode's features: `numeric` (name, values row-major, width) over every frame, and
-    /// each camera's colour images over LeRobot's sample of them (`rgb(camera)`: the episode's
-    /// PNGs); returns the episode's statistics, in that order.
-    pub(super) fn add<'a>(
+    /// `images`, each camera's colour statistics over LeRobot's sample of its frames
+    /// ([`image_stats`], or the render's for video); returns the episode's statistics, in that
+    /// order.
+    pub(super) fn add(
         &mut self,
         numeric: Vec<(&'static str, Vec<f64>, usize)>,
-        cams: &[(String, (u32, u32))],
-        rgb: impl Fn(usize) -> &'a [Vec<u8>],
+        images: Vec<(String, Stats)>,
     ) -> Vec<(String, Stats)> {
-        let mut out = Vec::with_capacity(numeric.len() + cams.len());
+        let mut out = Vec::with_capacity(numeric.len() + images.len());
         for (i, (name, values, d)) in numeric.into_iter().enumerate() {
             if self.running.len() <= i {
                 self.running.push((name.to_string(), Running::default()));
@@ -35,9 +35,7 @@ impl GroupStats {
             self.running[i].1.update(&values, d);
             out.push((name.to_string(), Stats::of(&values, d)));
         }
-        for (ci, (cam, _)) in cams.iter().enumerate() {
-            let name = format!("observation.images.{cam}");
-            let s = image_stats(rgb(ci));
+        for (ci, (name, s)) in images.into_iter().enumerate() {
             if self.images.len() <= ci {
                 self.images.push((name.clone(), Aggregate::default()));
             }
@@ -68,35 +66,17 @@ pub(super) fn is_image(feature: &str) -> bool {
     feature.starts_with("observation.images.")
 }
 
-/// LeRobot's statistics of an episode's colour images: about 100 frames evenly spaced (all of a
-/// shorter episode; `len^0.75` of a longer one), each taken every `w / 150`th pixel when 300
-/// pixels or more across, per channel over every pixel, then divided by 255.
-fn image_stats(pngs: &[Vec<u8>]) -> Stats {
-    let len = pngs.len();
-    let want = if len < 100 { len } else { ((len as f64).powf(0.75) as usize).clamp(100, 10_000) };
-    let mut channels: [Vec<u8>; 3] = Default::default();
-    let mut count = 0;
-    for i in 0..want {
-        let at = if want < 2 { 0.0 } else { i as f64 * (len - 1) as f64 / (want - 1) as f64 };
-        let Some((w, h, px)) = decode_rgb(&pngs[at.round_ties_even() as usize]) else { continue };
-        let step = if w.max(h) < 300 {
-            1
-        } else if w > h {
-            w / 150
-        } else {
-            h / 150
+/// LeRobot's statistics of an episode's colour images ([`ImageStats`]), from its PNGs.
+pub(super) fn image_stats(pngs: &[Vec<u8>]) -> Stats {
+    let mut acc = ImageStats::new(pngs.len());
+    for (t, png) in pngs.iter().enumerate() {
+        if acc.wants(t)
+            && let Some((w, h, px)) = decode_rgb(png)
+        {
+            acc.offer(t, w, h, &px);
         }
-        .max(1);
-        for y in (0..h).step_by(step) {
-            for x in (0..w).step_by(step) {
-                for (ch, out) in channels.iter_mut().enumerate() {
-                    out.push(px[(y * w + x) * 3 + ch]);
-                }
-            }
-        }
-        count += 1;
     }
-    Stats::of_columns(channels.iter().map(|c| c.iter().map(|&v| v as f64)), count).scaled(1.0 / 255.0)
+    acc.finish()
 }
 
 /// An RGB PNG's width, height and pixels.

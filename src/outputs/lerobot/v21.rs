@@ -89,15 +89,15 @@ pub(super) fn write_tasks(root: &Path, tasks: &[String], group: &str) -> Result<
     })
 }
 
-/// v2.1's `info.json` from the v3.0 one (`v3`) of `episodes` episodes.
-pub(super) fn info(mut v3: Value, episodes: usize) -> Value {
+/// v2.1's `info.json` from the v3.0 one (`v3`) of `episodes` episodes and `videos` video files.
+pub(super) fn info(mut v3: Value, episodes: usize, videos: usize) -> Value {
     let m = v3.as_object_mut().expect("info is an object");
     m.remove("data_files_size_in_mb");
     m.remove("video_files_size_in_mb");
     m.insert("codebase_version".into(), json!(CODEBASE_VERSION));
     m.insert("data_path".into(), json!(DATA_PATH));
     m.insert("total_chunks".into(), json!(episodes.div_ceil(CHUNKS_SIZE)));
-    m.insert("total_videos".into(), json!(0));
+    m.insert("total_videos".into(), json!(videos));
     v3
 }
 

@@ -9,7 +9,9 @@
 //! to `total_frames`, their lengths, tasks and file indices; the tasks' indices and count;
 //! `stats.json` holding min, max, mean, std and count for every feature, finite, shaped as the
 //! feature (`(channels, 1, 1)` for images and videos), numeric counts equal to `total_frames`.
-//! Video features: the files must exist; their frame counts are not decoded. A v2.1 dataset
+//! Video features: every file an episode names exists and holds the episode's frames (v3.0: its
+//! `length` frames from `from_timestamp`; v2.1: exactly them) at `info.json`'s size and frame
+//! rate, read from the MP4 index (frames are not decoded). A v2.1 dataset
 //! (one data file per episode, JSON-lines metadata) gets the same checks of its data and
 //! statistics, its episodes and tasks read from `meta/episodes.jsonl` and `meta/tasks.jsonl`, and
 //! one `meta/episodes_stats.jsonl` line per episode.
@@ -118,9 +120,7 @@ pub(crate) fn verify(root: &Path) -> Result<Report, DatasetError> {
         r.problems.truncate(MAX_PROBLEMS);
         r.problems.push(format!("... and {} more", rows - MAX_PROBLEMS));
     }
-    if !v21 {
-        check_videos(root, &info, &features, &episodes, &mut r.problems);
-    }
+    check_videos(root, &info, &features, &episodes, &eps, v21, &mut r.problems);
     check_stats(root, &features, total_frames, &mut r.problems);
     Ok(r)
 }
@@ -316,31 +316,101 @@ fn check_frames(
     }
 }
 
+/// Every video feature's files: each episode's frames within its file (v3.0: from
+/// `videos/<key>/from_timestamp` for `length` frames; v2.1: the whole per-episode file), the
+/// file's size and frame rate as `info.json` says.
 fn check_videos(
     root: &Path,
     info: &Value,
     features: &serde_json::Map<String, Value>,
     episodes: &[RecordBatch],
+    eps: &[Range],
+    v21: bool,
     problems: &mut Vec<String>,
 ) {
-    let Some(path) = info["video_path"].as_str() else { return };
-    for name in features.iter().filter(|(_, f)| f["dtype"] == "video").map(|(name, _)| name) {
-        for b in episodes {
-            let (Some(c), Some(fi)) =
-                (ints(b, &format!("videos/{name}/chunk_index")), ints(b, &format!("videos/{name}/file_index")))
-            else {
-                problems.push(format!("meta/episodes: no videos/{name}/chunk_index, file_index"));
-                break;
-            };
-            for (c, fi) in c.into_iter().zip(fi) {
+    let videos: Vec<(&String, &Value)> = features.iter().filter(|(_, f)| f["dtype"] == "video").collect();
+    if videos.is_empty() {
+        return;
+    }
+    let Some(path) = info["video_path"].as_str() else {
+        problems.push("meta/info.json: video_path: expected a path template (there are video features)".into());
+        return;
+    };
+    let fps = info["fps"].as_f64().unwrap_or(0.0);
+    let chunks = info["chunks_size"].as_u64().filter(|c| *c > 0).unwrap_or(1000) as usize;
+    for (name, f) in videos {
+        // Per episode: its file, first frame and length.
+        let mut spans: Vec<(String, f64, usize)> = Vec::new();
+        if v21 {
+            for (k, e) in eps.iter().enumerate() {
                 let rel = path
                     .replace("{video_key}", name)
-                    .replace("{chunk_index:03d}", &format!("{c:03}"))
-                    .replace("{file_index:03d}", &format!("{fi:03}"));
-                if !root.join(&rel).is_file() {
-                    problems.push(format!("{rel}: missing (video of {name})"));
+                    .replace("{episode_chunk:03d}", &format!("{:03}", k / chunks))
+                    .replace("{episode_index:06d}", &format!("{k:06}"));
+                spans.push((rel, 0.0, e.to - e.from));
+            }
+        } else {
+            for b in episodes {
+                let col = |s: &str| format!("videos/{name}/{s}");
+                let from = b
+                    .column_by_name(&col("from_timestamp"))
+                    .and_then(|c| c.as_any().downcast_ref::<arrow_array::Float64Array>().map(|a| a.values().to_vec()));
+                let (Some(c), Some(fi), Some(from), Some(len)) =
+                    (ints(b, &col("chunk_index")), ints(b, &col("file_index")), from, ints(b, "length"))
+                else {
+                    problems.push(format!("meta/episodes: no videos/{name}/chunk_index, file_index, from_timestamp"));
                     return;
+                };
+                for (((c, fi), from), len) in c.into_iter().zip(fi).zip(from).zip(len) {
+                    let rel = path
+                        .replace("{video_key}", name)
+                        .replace("{chunk_index:03d}", &format!("{c:03}"))
+                        .replace("{file_index:03d}", &format!("{fi:03}"));
+                    spans.push((rel, from, len.max(0) as usize));
                 }
+            }
+        }
+        let shape: Vec<u64> =
+            f["shape"].as_array().map(|a| a.iter().filter_map(Value::as_u64).collect()).unwrap_or_default();
+        let mut seen: std::collections::HashMap<String, Option<crate::outputs::video::Summary>> = Default::default();
+        let before = problems.len();
+        for (k, (rel, from_s, len)) in spans.iter().enumerate() {
+            let summary = seen.entry(rel.clone()).or_insert_with(|| {
+                let p = root.join(rel);
+                if !p.is_file() {
+                    problems.push(format!("{rel}: missing (video of {name})"));
+                    return None;
+                }
+                match crate::outputs::video::summary(&p) {
+                    Err(e) => {
+                        problems.push(format!("{rel}: {e}"));
+                        None
+                    }
+                    Ok(s) => {
+                        if shape.len() == 3 && (shape[0], shape[1]) != (s.height as u64, s.width as u64) {
+                            problems
+                                .push(format!("{rel}: {} x {} pixels; {name}'s shape is {shape:?}", s.width, s.height));
+                        }
+                        if s.fps.is_some_and(|v| (v - fps).abs() > 1e-6) {
+                            problems.push(format!("{rel}: {:?} frames per second; info.json says {fps}", s.fps));
+                        }
+                        Some(s)
+                    }
+                }
+            });
+            let Some(s) = summary else { continue };
+            let first = from_s * fps;
+            if (first - first.round()).abs() > 1e-3 || first < 0.0 || first.round() as u64 + *len as u64 > s.frames {
+                problems.push(format!(
+                    "{rel}: episode {k} ({len} frames from {from_s} s) is not within its {} frames",
+                    s.frames
+                ));
+            }
+            if v21 && s.frames != *len as u64 {
+                problems.push(format!("{rel}: {} frames; episode {k} has {len}", s.frames));
+            }
+            if problems.len() - before > 20 {
+                return;
             }
         }
     }
