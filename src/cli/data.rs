@@ -7,8 +7,10 @@ use std::path::Path;
 use std::process::ExitCode;
 
 pub(super) fn verify(dir: &Path, format: super::VerifyFormat) -> anyhow::Result<ExitCode> {
-    if format == super::VerifyFormat::Lerobot {
-        return verify_lerobot(dir);
+    match format {
+        super::VerifyFormat::Lerobot => return verify_lerobot(dir),
+        super::VerifyFormat::Hdf5 | super::VerifyFormat::Zarr => return verify_policy(dir, format),
+        super::VerifyFormat::Release => {}
     }
     let (m, problems) = release::verify(dir).map_err(|e| BadInput(e.to_string()))?;
     for p in &problems {
@@ -53,6 +55,56 @@ fn verify_lerobot(dir: &Path) -> anyhow::Result<ExitCode> {
         bad += r.problems.len();
         let verdict = if r.problems.is_empty() { "ok".to_string() } else { format!("{} problems", r.problems.len()) };
         println!("{}: {verdict}, LeRobot {}, {} episodes, {} frames", root.display(), r.version, r.episodes, r.frames);
+    }
+    Ok(if bad == 0 { ExitCode::SUCCESS } else { ExitCode::from(1) })
+}
+
+/// `verify --format hdf5|zarr`: a robomimic file or DP3 store at `dir`, or each under
+/// `dir/hdf5/` or `dir/zarr/`.
+fn verify_policy(dir: &Path, format: super::VerifyFormat) -> anyhow::Result<ExitCode> {
+    let (folder, ext, what) = match format {
+        super::VerifyFormat::Hdf5 => ("hdf5", "hdf5", "robomimic HDF5"),
+        _ => ("zarr", "zarr", "DP3 zarr"),
+    };
+    let is_one = |p: &Path| p.extension().is_some_and(|e| e == ext) && (p.is_file() || p.join(".zgroup").is_file());
+    let roots: Vec<std::path::PathBuf> = if is_one(dir) {
+        vec![dir.to_path_buf()]
+    } else {
+        let mut v: Vec<_> = std::fs::read_dir(dir.join(folder))
+            .into_iter()
+            .flatten()
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| is_one(p))
+            .collect();
+        v.sort();
+        v
+    };
+    if roots.is_empty() {
+        return Err(BadInput(format!(
+            "{}: expected a .{ext} {what} or a dataset with {folder}/<group>.{ext}",
+            dir.display()
+        ))
+        .into());
+    }
+    let mut bad = 0;
+    for root in &roots {
+        let (problems, count) = match format {
+            super::VerifyFormat::Hdf5 => {
+                let r = crate::outputs::hdf5::verify(root);
+                (r.problems, format!("{} demos, {} samples", r.demos, r.frames))
+            }
+            _ => {
+                let r = crate::outputs::zarr::verify(root);
+                (r.problems, format!("{} episodes, {} frames", r.episodes, r.frames))
+            }
+        };
+        for p in &problems {
+            println!("{}: {p}", root.display());
+        }
+        bad += problems.len();
+        let verdict = if problems.is_empty() { "ok".to_string() } else { format!("{} problems", problems.len()) };
+        println!("{}: {verdict}, {what}, {count}", root.display());
     }
     Ok(if bad == 0 { ExitCode::SUCCESS } else { ExitCode::from(1) })
 }

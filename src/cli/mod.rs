@@ -169,8 +169,12 @@ enum CacheAction {
 pub(crate) enum VerifyFormat {
     /// A release: every file against `manifest.json`.
     Release,
-    /// LeRobot v3.0.
+    /// LeRobot v3.0 or v2.1.
     Lerobot,
+    /// robomimic HDF5.
+    Hdf5,
+    /// DP3's zarr store.
+    Zarr,
 }
 
 #[derive(Clone, Copy, ValueEnum)]

@@ -3,6 +3,7 @@
 pub mod dataset;
 pub mod episodes;
 pub(crate) mod foxglove;
+pub(crate) mod hdf5;
 pub(crate) mod lerobot;
 pub(crate) mod mcap_log;
 pub mod parquet;
@@ -12,4 +13,6 @@ pub(crate) mod rerender;
 pub(crate) mod stats;
 pub mod synthetic;
 pub mod tables;
+pub mod video;
 pub mod writer;
+pub(crate) mod zarr;

@@ -264,7 +264,10 @@ pub(crate) fn inspect(dir: &Path) -> Result<Summary, ReleaseError> {
     }
     let mut formats = vec!["parquet".to_string()];
     formats.extend(
-        ["lerobot", "lerobot_v21", "mcap"].iter().filter(|k| card.files.contains_key(**k)).map(|k| k.to_string()),
+        ["lerobot", "lerobot_v21", "mcap", "hdf5", "zarr"]
+            .iter()
+            .filter(|k| card.files.contains_key(**k))
+            .map(|k| k.to_string()),
     );
     Ok(Summary {
         pipeline: card.pipeline,
