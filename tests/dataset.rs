@@ -272,6 +272,139 @@ fn lerobot_gets_images_when_every_frame_is_rendered() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// With `[render] video = true`, LeRobot gets video features: H.264 MP4 files under `videos/`
+/// that PyAV decodes to the renders (PSNR >= 35 dB against every PNG of the same frame), v3.0
+/// and v2.1 alike, and that `verify` checks against `meta/episodes`.
+#[test]
+fn lerobot_gets_videos_that_decode_to_the_renders() {
+    let dir = scratch("lerobot-videos");
+    let pipeline = common::pipeline(
+        "dataset",
+        11,
+        &[
+            common::SUMMIT_AND_SEKTION,
+            KITCHEN,
+            common::DRAWER_TASK,
+            "[ik]\nseeds = 500\nclusters = 4\n[trajopt]\nmax_pairs = 3\nseeds_per_pair = 2\n",
+            "[render]\nstride = 7\npoints = 16\nwidth = 96\nheight = 72\nvideo = true\n",
+            DATASET,
+        ],
+    );
+    std::fs::write(dir.join("p.toml"), pipeline).unwrap();
+    let o = automoma(&dir, &["run", "p.toml", "--quiet", "--cache", "c"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = dir.join("out");
+    for (layout, version) in [("lerobot", "v3.0"), ("lerobot_v21", "v2.1")] {
+        let g = out.join(format!("{layout}/summit_franka"));
+        let info: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(g.join("meta/info.json")).unwrap()).unwrap();
+        for f in ["observation.images.head", "observation.images.wrist"] {
+            assert_eq!(info["features"][f]["dtype"], "video", "{layout} {f}: {}", info["features"]);
+            assert_eq!(info["features"][f]["info"]["video.codec"], "h264");
+        }
+        assert!(info["video_path"].is_string(), "{info}");
+        assert!(said_ok(
+            &automoma(&dir, &["verify", &format!("out/{layout}/summit_franka"), "--format", "lerobot"]),
+            version
+        ));
+    }
+    let mp4s = |d: &Path| common::tree(d).into_keys().filter(|k| k.ends_with(".mp4")).count();
+    assert_eq!(mp4s(&out.join("lerobot/summit_franka")), 2, "one file per camera");
+    assert!(mp4s(&out.join("lerobot_v21/summit_franka")) >= 2);
+    let mods = "av, numpy, pyarrow, PIL";
+    if common::external("python", common::python_has(mods), "python3 -m pip install av numpy pyarrow pillow") {
+        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/video_check.py");
+        let o = std::process::Command::new("python3").arg(script).arg(&out).arg("35").output().unwrap();
+        let said = String::from_utf8_lossy(&o.stdout);
+        assert!(o.status.success(), "{said}\n{}", String::from_utf8_lossy(&o.stderr));
+        eprintln!("{}", said.lines().find(|l| l.starts_with("psnr_db")).unwrap_or_default());
+    }
+    // A v2.1 episode's video of another episode (other length) and a file that is no video:
+    // verify finds both.
+    let broken = dir.join("broken");
+    let cp =
+        std::process::Command::new("cp").arg("-r").arg(out.join("lerobot_v21/summit_franka")).arg(&broken).status();
+    assert!(cp.unwrap().success());
+    let lengths: Vec<u64> = std::fs::read_to_string(broken.join("meta/episodes.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["length"].as_u64().unwrap())
+        .collect();
+    let other = lengths.iter().position(|&l| l != lengths[0]).expect("episodes of two lengths");
+    let video =
+        |cam: &str, k: usize| broken.join(format!("videos/chunk-000/observation.images.{cam}/episode_{k:06}.mp4"));
+    std::fs::copy(video("head", other), video("head", 0)).unwrap();
+    std::fs::write(video("wrist", 0), b"not a video").unwrap();
+    let v = automoma(&dir, &["verify", "broken", "--format", "lerobot"]);
+    let said = String::from_utf8_lossy(&v.stdout).to_string();
+    assert_eq!(v.status.code(), Some(1), "{said}");
+    assert!(
+        said.contains(&format!("head/episode_000000.mp4: {} frames; episode 0 has {}", lengths[other], lengths[0])),
+        "{said}"
+    );
+    assert!(said.contains("wrist/episode_000000.mp4"), "{said}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// robomimic HDF5 and DP3 zarr from the same episodes: h5py and zarr read them, and they agree
+/// with each other and the steps table; zarr without a cloud at every frame is refused.
+#[test]
+fn robomimic_hdf5_and_dp3_zarr_agree_with_the_steps() {
+    let dir = scratch("policy-formats");
+    let parts = |stride: u32| {
+        common::pipeline(
+            "dataset",
+            11,
+            &[
+                common::SUMMIT_AND_SEKTION,
+                KITCHEN,
+                common::DRAWER_TASK,
+                "[ik]\nseeds = 500\nclusters = 4\n[trajopt]\nmax_pairs = 2\nseeds_per_pair = 2\n",
+                &format!("[render]\nstride = {stride}\npoints = 32\nwidth = 32\nheight = 24\n"),
+                "[dataset]\nformats = [\"parquet\", \"hdf5\", \"zarr\"]\n",
+            ],
+        )
+    };
+    std::fs::write(dir.join("bad.toml"), parts(2)).unwrap();
+    let o = automoma(&dir, &["run", "bad.toml", "--quiet", "--cache", "c"]);
+    let said = String::from_utf8_lossy(&o.stderr).to_string();
+    assert_eq!(o.status.code(), Some(2), "{said}");
+    assert!(said.contains("bad.toml:") && said.contains("stride = 1, found stride = 2"), "{said}");
+    std::fs::write(dir.join("p.toml"), parts(1)).unwrap();
+    let o = automoma(&dir, &["run", "p.toml", "--quiet", "--cache", "c"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = dir.join("out");
+    let card: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("dataset.json")).unwrap()).unwrap();
+    for kind in ["hdf5", "zarr"] {
+        assert!(card["files"][kind].as_array().is_some_and(|f| !f.is_empty()), "{kind}: {}", card["files"]);
+    }
+    let mods = "h5py, zarr, numpy, pyarrow, pandas";
+    if common::external("python", common::python_has(mods), "python3 -m pip install h5py 'zarr<3' numpy pyarrow pandas")
+    {
+        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/policy_formats_check.py");
+        let o = std::process::Command::new("python3").arg(script).arg(&out).output().unwrap();
+        assert!(o.status.success(), "{}\n{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    }
+    // `verify --format hdf5|zarr` passes both, and finds a missing chunk and a cut file.
+    for (format, what) in [("hdf5", "robomimic HDF5"), ("zarr", "DP3 zarr")] {
+        let v = automoma(&dir, &["verify", "out", "--format", format]);
+        let said = String::from_utf8_lossy(&v.stdout).to_string();
+        assert!(v.status.success() && said.contains(&format!(": ok, {what}")), "{said}");
+    }
+    let cp = std::process::Command::new("cp").arg("-r").arg(&out).arg(dir.join("broken")).status();
+    assert!(cp.unwrap().success());
+    std::fs::remove_file(dir.join("broken/zarr/summit_franka.zarr/data/state/0.0")).unwrap();
+    let h5 = dir.join("broken/hdf5/summit_franka.hdf5");
+    let bytes = std::fs::read(&h5).unwrap();
+    std::fs::write(&h5, &bytes[..bytes.len() / 2]).unwrap();
+    for (format, want) in [("zarr", "data/state/0.0: missing chunk"), ("hdf5", "summit_franka.hdf5: ")] {
+        let v = automoma(&dir, &["verify", "broken", "--format", format]);
+        let said = String::from_utf8_lossy(&v.stdout).to_string();
+        assert!(v.status.code() == Some(1) && said.contains(want) && said.contains("problems"), "{format}: {said}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// `automoma verify` succeeded and said the LeRobot dataset (of `version`) is ok.
 fn said_ok(o: &std::process::Output, version: &str) -> bool {
     o.status.success() && String::from_utf8_lossy(&o.stdout).contains(&format!(": ok, LeRobot {version}"))
