@@ -134,7 +134,9 @@ pub(super) fn render(cli: &Cli, dir: &Path, cameras: &Path, out: Option<&Path>, 
     let out = out.map(Path::to_path_buf).unwrap_or_else(|| dir.join(format!("renders-{stem}")));
     dataset::read_card(dir).map_err(|e| BadInput(e.to_string()))?;
     let gpu = crate::planning::gpu::Gpu::new(true)?;
-    let files = rerender::rerender(dir, &settings.shots(), seed, &out, &gpu)?;
+    // Stills only: clips of a finished dataset would need its LeRobot exports rewritten.
+    let stills = crate::outputs::render::rig::Shots { video: None, ..settings.shots() };
+    let files = rerender::rerender(dir, &stills, seed, &out, &gpu)?;
     let rows: u64 = files.iter().map(|f| f.rows).sum();
     if !cli.quiet {
         eprintln!("{}: {rows} images per camera set rendered on {} into {}", dir.display(), gpu.adapter, out.display());

@@ -123,20 +123,10 @@ pub(crate) fn rerender(
                 })
                 .collect();
             let akr_dir = dir.join(&akr).parent().map(Path::to_path_buf).unwrap_or_default();
-            // Stills only: a finished dataset's clips would need its LeRobot exports rewritten.
-            let stills = Shots { video: None, ..*shots };
-            let r = render_trajectories(
-                gpu,
-                &stills,
-                seed,
-                &akr_dir,
-                &dir.join(&scene),
-                &members[0].6,
-                &trajs,
-                members[0].5,
-            )
-            .map_err(|e| bad(e.to_string()))?;
-            let (b, rec) = (r.rows, r.record);
+            let (b, rec) =
+                render_trajectories(gpu, shots, seed, &akr_dir, &dir.join(&scene), &members[0].6, &trajs, members[0].5)
+                    .map(|r| (r.rows, r.record))
+                    .map_err(|e| bad(e.to_string()))?;
             let info = out.join(format!("info/{info_no:03}.json"));
             info_no += 1;
             std::fs::create_dir_all(info.parent().expect("parent")).map_err(|e| io(&info, e))?;

@@ -426,7 +426,7 @@ fn check_settings(ctx: &Ctx<'_>, s: &Settings) -> Result<(), PipelineError> {
             format!("dataset.formats: \"zarr\" (DP3's point clouds) needs a cloud at every frame: expected [render] enabled with stride = 1, found {}", if s.render.enabled { format!("stride = {}", s.render.stride) } else { "enabled = false".into() }),
         ));
     }
-    if s.render.video && s.render.enabled && crate::outputs::video::timescale(s.dataset.fps).is_none() {
+    if s.render.video && s.render.enabled && !crate::stages::render::video_frame_rate_ok(s.dataset.fps) {
         return Err(ctx.err(
             key_span(ctx.text, "[render]", 0, "video"),
             format!("render.video: expected a dataset.fps that is a multiple of 0.001 (video frames start at k / fps exactly), found {}", s.dataset.fps),

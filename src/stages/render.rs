@@ -152,6 +152,11 @@ impl RenderSettings {
     }
 }
 
+/// Whether `fps` suits video: frames must start at exactly `k / fps` in the MP4 timescale.
+pub(crate) fn video_frame_rate_ok(fps: f64) -> bool {
+    crate::outputs::video::timescale(fps).is_some()
+}
+
 pub(crate) fn stage() -> Arc<dyn Stage> {
     Arc::new(Render::default())
 }

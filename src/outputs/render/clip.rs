@@ -7,7 +7,6 @@
 //! their parameter sets, so a dataset writer can concatenate them into one MP4 track.
 
 use super::RenderError;
-use super::rig::CameraRecord;
 use crate::outputs::parquet::Column;
 use crate::outputs::stats::{ImageStats, Stats};
 use crate::outputs::video::{Encoder, ParameterSets, Settings};
@@ -68,11 +67,10 @@ pub(crate) struct Clips {
 }
 
 impl Clips {
-    pub(crate) fn new(cameras: &[CameraRecord], fps: f64, v: VideoShots) -> Clips {
-        let settings = cameras
-            .iter()
-            .map(|c| Settings { width: c.intrinsics.width, height: c.intrinsics.height, fps, qp: v.qp, gop: v.gop })
-            .collect();
+    /// Clips of `cameras` (name, width, height) at `fps`.
+    pub(crate) fn new(cameras: &[(String, u32, u32)], fps: f64, v: VideoShots) -> Clips {
+        let settings =
+            cameras.iter().map(|&(_, width, height)| Settings { width, height, fps, qp: v.qp, gop: v.gop }).collect();
         Clips {
             settings,
             encoders: Vec::new(),
@@ -93,7 +91,7 @@ impl Clips {
             camera: Vec::new(),
             key: Vec::new(),
             sample: Vec::new(),
-            names: cameras.iter().map(|c| c.name.clone()).collect(),
+            names: cameras.iter().map(|c| c.0.clone()).collect(),
         }
     }
 

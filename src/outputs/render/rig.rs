@@ -410,7 +410,9 @@ pub(crate) fn render_rig(
             }
         })
         .collect::<Result<_, _>>()?;
-    let mut clips = shots.video.map(|v| Clips::new(&cameras, 1.0 / dt_s, v));
+    let sizes: Vec<(String, u32, u32)> =
+        cameras.iter().map(|c| (c.name.clone(), c.intrinsics.width, c.intrinsics.height)).collect();
+    let mut clips = shots.video.map(|v| Clips::new(&sizes, 1.0 / dt_s, v));
     for (k, &len) in lengths.iter().enumerate() {
         if let Some(c) = clips.as_mut() {
             c.start(len)?;
