@@ -17,6 +17,17 @@ const KITCHEN: &str =
 /// Every export.
 const DATASET: &str = "[dataset]\nformats = [\"parquet\", \"lerobot\", \"lerobot_v21\", \"mcap\"]\n";
 
+/// The drawer alone (its episodes are short) in the generated kitchen, `max_pairs` start/goal
+/// pairs, with the test's `[render]` and `[dataset]` tables.
+fn drawer_pipeline(max_pairs: u32, render: &str, dataset: &str) -> String {
+    let trajopt = format!("[ik]\nseeds = 500\nclusters = 4\n[trajopt]\nmax_pairs = {max_pairs}\nseeds_per_pair = 2\n");
+    common::pipeline(
+        "dataset",
+        11,
+        &[common::SUMMIT_AND_SEKTION, KITCHEN, common::DRAWER_TASK, &trajopt, render, dataset],
+    )
+}
+
 /// The door and the drawer in a generated kitchen, rendered, with every export.
 fn pipeline() -> String {
     common::pipeline(
@@ -201,19 +212,8 @@ fn releases_are_reproducible_verifiable_and_readable() {
 #[test]
 fn lerobot_gets_images_when_every_frame_is_rendered() {
     let dir = scratch("lerobot-images");
-    // The drawer alone (its episodes are short), every frame rendered, small images.
-    let pipeline = common::pipeline(
-        "dataset",
-        11,
-        &[
-            common::SUMMIT_AND_SEKTION,
-            KITCHEN,
-            common::DRAWER_TASK,
-            "[ik]\nseeds = 500\nclusters = 4\n[trajopt]\nmax_pairs = 1\nseeds_per_pair = 2\n",
-            "[render]\nstride = 1\npoints = 16\nwidth = 32\nheight = 24\n",
-            DATASET,
-        ],
-    );
+    // Every frame rendered, small images.
+    let pipeline = drawer_pipeline(1, "[render]\nstride = 1\npoints = 16\nwidth = 32\nheight = 24\n", DATASET);
     std::fs::write(dir.join("p.toml"), pipeline).unwrap();
     let o = automoma(&dir, &["run", "p.toml", "--quiet", "--cache", "c"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -278,18 +278,8 @@ fn lerobot_gets_images_when_every_frame_is_rendered() {
 #[test]
 fn lerobot_gets_videos_that_decode_to_the_renders() {
     let dir = scratch("lerobot-videos");
-    let pipeline = common::pipeline(
-        "dataset",
-        11,
-        &[
-            common::SUMMIT_AND_SEKTION,
-            KITCHEN,
-            common::DRAWER_TASK,
-            "[ik]\nseeds = 500\nclusters = 4\n[trajopt]\nmax_pairs = 3\nseeds_per_pair = 2\n",
-            "[render]\nstride = 7\npoints = 16\nwidth = 96\nheight = 72\nvideo = true\n",
-            DATASET,
-        ],
-    );
+    let pipeline =
+        drawer_pipeline(3, "[render]\nstride = 7\npoints = 16\nwidth = 96\nheight = 72\nvideo = true\n", DATASET);
     std::fs::write(dir.join("p.toml"), pipeline).unwrap();
     let o = automoma(&dir, &["run", "p.toml", "--quiet", "--cache", "c"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -352,18 +342,8 @@ fn lerobot_gets_videos_that_decode_to_the_renders() {
 fn robomimic_hdf5_and_dp3_zarr_agree_with_the_steps() {
     let dir = scratch("policy-formats");
     let parts = |stride: u32| {
-        common::pipeline(
-            "dataset",
-            11,
-            &[
-                common::SUMMIT_AND_SEKTION,
-                KITCHEN,
-                common::DRAWER_TASK,
-                "[ik]\nseeds = 500\nclusters = 4\n[trajopt]\nmax_pairs = 2\nseeds_per_pair = 2\n",
-                &format!("[render]\nstride = {stride}\npoints = 32\nwidth = 32\nheight = 24\n"),
-                "[dataset]\nformats = [\"parquet\", \"hdf5\", \"zarr\"]\n",
-            ],
-        )
+        let render = format!("[render]\nstride = {stride}\npoints = 32\nwidth = 32\nheight = 24\n");
+        drawer_pipeline(2, &render, "[dataset]\nformats = [\"parquet\", \"hdf5\", \"zarr\"]\n")
     };
     std::fs::write(dir.join("bad.toml"), parts(2)).unwrap();
     let o = automoma(&dir, &["run", "bad.toml", "--quiet", "--cache", "c"]);

@@ -46,15 +46,27 @@ fn verify_lerobot(dir: &Path) -> anyhow::Result<ExitCode> {
         ))
         .into());
     }
-    let mut bad = 0;
-    for root in &roots {
+    report(&roots, |root| {
         let r = crate::outputs::lerobot::verify::verify(root).map_err(|e| BadInput(e.to_string()))?;
-        for p in &r.problems {
+        Ok((r.problems, format!("LeRobot {}, {} episodes, {} frames", r.version, r.episodes, r.frames)))
+    })
+}
+
+/// Prints each root's problems and verdict (`ok` or `N problems`, then what `check` found);
+/// exit 1 when any has a problem.
+fn report(
+    roots: &[std::path::PathBuf],
+    check: impl Fn(&Path) -> anyhow::Result<(Vec<String>, String)>,
+) -> anyhow::Result<ExitCode> {
+    let mut bad = 0;
+    for root in roots {
+        let (problems, found) = check(root)?;
+        for p in &problems {
             println!("{}: {p}", root.display());
         }
-        bad += r.problems.len();
-        let verdict = if r.problems.is_empty() { "ok".to_string() } else { format!("{} problems", r.problems.len()) };
-        println!("{}: {verdict}, LeRobot {}, {} episodes, {} frames", root.display(), r.version, r.episodes, r.frames);
+        bad += problems.len();
+        let verdict = if problems.is_empty() { "ok".to_string() } else { format!("{} problems", problems.len()) };
+        println!("{}: {verdict}, {found}", root.display());
     }
     Ok(if bad == 0 { ExitCode::SUCCESS } else { ExitCode::from(1) })
 }
@@ -87,26 +99,18 @@ fn verify_policy(dir: &Path, format: super::VerifyFormat) -> anyhow::Result<Exit
         ))
         .into());
     }
-    let mut bad = 0;
-    for root in &roots {
-        let (problems, count) = match format {
+    report(&roots, |root| {
+        Ok(match format {
             super::VerifyFormat::Hdf5 => {
                 let r = crate::outputs::hdf5::verify(root);
-                (r.problems, format!("{} demos, {} samples", r.demos, r.frames))
+                (r.problems, format!("{what}, {} demos, {} samples", r.demos, r.frames))
             }
             _ => {
                 let r = crate::outputs::zarr::verify(root);
-                (r.problems, format!("{} episodes, {} frames", r.episodes, r.frames))
+                (r.problems, format!("{what}, {} episodes, {} frames", r.episodes, r.frames))
             }
-        };
-        for p in &problems {
-            println!("{}: {p}", root.display());
-        }
-        bad += problems.len();
-        let verdict = if problems.is_empty() { "ok".to_string() } else { format!("{} problems", problems.len()) };
-        println!("{}: {verdict}, {what}, {count}", root.display());
-    }
-    Ok(if bad == 0 { ExitCode::SUCCESS } else { ExitCode::from(1) })
+        })
+    })
 }
 
 pub(super) fn inspect(dir: &Path, json: bool) -> anyhow::Result<ExitCode> {

@@ -185,15 +185,9 @@ impl Renders {
     pub(crate) fn index(&self) -> Vec<(i32, i64, String, usize, usize)> {
         let mut out = Vec::new();
         for (bi, b) in self.rows.iter().enumerate() {
-            let tr = b
-                .column_by_name("trajectory")
-                .and_then(|c| c.as_any().downcast_ref::<arrow_array::Int32Array>().cloned());
-            let fr = b
-                .column_by_name("frame_index")
-                .and_then(|c| c.as_any().downcast_ref::<arrow_array::Int64Array>().cloned());
-            let cam =
-                b.column_by_name("camera").and_then(|c| c.as_any().downcast_ref::<arrow_array::StringArray>().cloned());
-            if let (Some(tr), Some(fr), Some(cam)) = (tr, fr, cam) {
+            if let (Some(tr), Some(fr), Some(cam)) =
+                (int32(b, "trajectory"), int64(b, "frame_index"), string(b, "camera"))
+            {
                 for r in 0..b.num_rows() {
                     out.push((tr.value(r), fr.value(r), cam.value(r).to_string(), bi, r));
                 }

@@ -298,7 +298,6 @@ pub(crate) fn summary(path: &Path) -> Result<Summary, VideoError> {
     let frames = t.sample_count() as u64;
     let fps = match stbl.stts.entries.as_slice() {
         [e] if e.sample_delta > 0 => Some(t.timescale() as f64 / e.sample_delta as f64),
-        [] => None,
         _ => None,
     };
     let keys = match &stbl.stss {
