@@ -320,6 +320,10 @@ fn corpus() -> Vec<Case> {
             edit(d, "grasps.toml", "xyz = [0.2935, 0.0055, 0.0092]", "xyz = [-0.03, 0.0, 0.0]");
             edit(d, "grasps.toml", "rpy = [-1.5848, -0.0061, 1.5593]", "rpy = [0.0, 1.5708, 0.0]");
         }),
+        // Video and the policy formats' settings.
+        set("video with an odd width", "width = 64\nheight = 48", "width = 63\nheight = 48\nvideo = true"),
+        set("video_qp 2^32-1", "stride = 10\n", "stride = 10\nvideo = true\nvideo_qp = 4294967295\n"),
+        set("zarr without a cloud at every frame", "fps = 20.0\n", "fps = 20.0\nformats = [\"zarr\"]\n"),
         // Path escapes.
         case("absolute scene mesh outside the roots", |d| {
             let outside = std::env::temp_dir().join(format!("automoma-outside-{}.stl", std::process::id()));

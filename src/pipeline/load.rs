@@ -449,12 +449,15 @@ fn check_settings(ctx: &Ctx<'_>, s: &Settings) -> Result<(), PipelineError> {
         }
         let (w, h) = (c.width.unwrap_or(s.render.width), c.height.unwrap_or(s.render.height));
         if s.render.video && s.render.enabled && (!w.is_multiple_of(2) || !h.is_multiple_of(2)) {
-            return bad(
-                "width",
-                format!(
-                    "expected an even width and height with `[render] video = true` (4:2:0 video), found {w} x {h}"
-                ),
+            // The odd size's line: the camera's own, else `[render]`'s (the defaults' cameras
+            // are not in the file).
+            let key = if w.is_multiple_of(2) { "height" } else { "width" };
+            let own = if key == "width" { c.width.is_some() } else { c.height.is_some() };
+            let span = if own { at(key) } else { key_span(ctx.text, "[render]", 0, key) };
+            let m = format!(
+                "expected an even width and height with `[render] video = true` (4:2:0 video), found {w} x {h}"
             );
+            return Err(ctx.err(span, format!("render.cameras `{}`: {m}", c.name)));
         }
     }
     Ok(())
