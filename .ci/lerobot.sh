@@ -19,10 +19,10 @@ install_only=false
 if [ ! -x "$venv/bin/lerobot-train" ]; then
   echo "== installing lerobot 0.4.4 into $venv"
   python3 -m venv "$venv"
-  "$venv/bin/pip" install --quiet --disable-pip-version-check lerobot==0.4.4 av
+  "$venv/bin/pip" install --quiet --no-cache-dir --disable-pip-version-check lerobot==0.4.4 av
 fi
 "$venv/bin/python" -c "import robomimic, h5py" 2>/dev/null \
-  || "$venv/bin/pip" install --quiet --disable-pip-version-check --no-deps robomimic==0.3.0 h5py termcolor
+  || "$venv/bin/pip" install --quiet --no-cache-dir --disable-pip-version-check --no-deps robomimic==0.3.0 h5py termcolor
 "$venv/bin/python" -c "import lerobot, av; print('lerobot', lerobot.__version__, 'av', av.__version__)"
 if $install_only; then exit 0; fi
 [ -x "$bin" ] || cargo build --locked --quiet
