@@ -944,6 +944,59 @@ fn door_and_drawer_trajectories_are_valid_and_reproducible() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// With several robots, `bench` reports the success matrix: a row per task, a column per robot,
+/// and a failed artefact (a robot without a grasp, say) counts as its tasks' failure, not the
+/// benchmark's.
+#[test]
+fn bench_reports_a_matrix_of_robots_by_task() {
+    let dir = scratch("bench-matrix");
+    let robots = "\n[robots.tiago]\ndescription = \"../../../assets/robots/tiago.toml\"\n";
+    let tasks = format!(
+        "{}{}",
+        common::DOOR_TASK.replace("robot = \"summit_franka\"", "robot = [\"summit_franka\", \"tiago\"]"),
+        common::DRAWER_TASK
+    );
+    let settings =
+        "[ik]\nseeds = 400\nclusters = 4\n[trajopt]\nmax_pairs = 4\nseeds_per_pair = 1\n[render]\nenabled = false\n";
+    let p =
+        common::pipeline("matrix", 5, &[common::SUMMIT_AND_SEKTION, robots, common::OPEN_KITCHEN, &tasks, settings]);
+    std::fs::write(dir.join("p.toml"), p).unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_automoma"))
+        .args(["bench", "p.toml", "--json", "m.json"])
+        .current_dir(&dir)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let table = String::from_utf8_lossy(&o.stdout);
+    let lines: Vec<&str> = table.lines().collect();
+    assert!(
+        lines[2].starts_with("task") && lines[2].contains("summit_franka") && lines[2].contains("tiago"),
+        "{table}"
+    );
+    assert!(lines[3].starts_with("door (open)") && lines[4].starts_with("drawer (open)"), "{table}");
+    // TIAGo has no drawer task: its cell is empty.
+    assert!(lines[4].trim_end().ends_with('-'), "{table}");
+    let m: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("m.json")).unwrap()).unwrap();
+    let cells = m["cells"].as_array().unwrap();
+    let names: Vec<(&str, &str)> =
+        cells.iter().map(|c| (c["task"].as_str().unwrap(), c["robot"].as_str().unwrap())).collect();
+    assert_eq!(names, [("door", "summit_franka"), ("door", "tiago"), ("drawer", "summit_franka")]);
+    for c in cells {
+        let (attempted, valid) = (c["attempted"].as_u64().unwrap(), c["valid"].as_u64().unwrap());
+        assert_eq!(c["units"], 1, "{c}");
+        assert!(valid <= attempted, "{c}");
+        // Every cell either planned pairs or says which artefact failed and why.
+        let failures = c["failures"].as_array().unwrap();
+        assert!(attempted > 0 || (c["failed_units"] == 1 && !failures[0][0].as_str().unwrap().is_empty()), "{c}");
+        let rejected: u64 = c["rejected"].as_array().unwrap().iter().map(|r| r[1].as_u64().unwrap()).sum();
+        assert_eq!(rejected + valid, attempted, "every attempted pair is valid or has a reason: {c}");
+    }
+    assert!(cells[0]["valid"].as_u64().unwrap() > 0 && cells[2]["valid"].as_u64().unwrap() > 0, "{table}");
+    let total: u64 = cells.iter().map(|c| c["valid"].as_u64().unwrap()).sum();
+    assert_eq!(m["overall"]["valid"], total);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn bench_reports_throughput_per_scene_from_a_fresh_cache() {
     let dir = scratch("bench");

@@ -29,6 +29,8 @@ pub(crate) enum BenchError {
     Exec(#[from] crate::engine::exec::ExecError),
     #[error("{id}: {message}")]
     Failed { id: String, message: String },
+    #[error("writing the report as JSON: {0}")]
+    Json(serde_json::Error),
 }
 
 /// Mean and standard deviation.
@@ -123,14 +125,14 @@ pub(crate) fn peak_rss_bytes() -> u64 {
         .map_or(0, |kb| kb * 1024)
 }
 
-fn read_output(cache: &Cache, key: &crate::engine::key::Digest, name: &str) -> Option<Vec<u8>> {
+pub(super) fn read_output(cache: &Cache, key: &crate::engine::key::Digest, name: &str) -> Option<Vec<u8>> {
     let e = cache.entry(key).ok()??;
     let o = e.outputs.iter().find(|o| o.name == name)?;
     std::fs::read(cache.blob_path(&o.digest)).ok()
 }
 
 /// A planning stage refused while the setup artefacts are built: it fails, and the rest is built.
-struct Refused(StageKind);
+pub(super) struct Refused(pub(super) StageKind);
 
 impl Stage for Refused {
     fn kind(&self) -> StageKind {
@@ -280,6 +282,7 @@ pub(super) fn command(
     pipeline: &std::path::Path,
     jobs: Option<usize>,
     json: Option<&std::path::Path>,
+    by: Option<super::BenchBy>,
 ) -> anyhow::Result<std::process::ExitCode> {
     use super::{load, open_cache, registry_for};
     use crate::engine::cache::Access;
@@ -292,16 +295,25 @@ pub(super) fn command(
     let dir = cli.cache.clone().unwrap_or_else(|| scratch.clone());
     let cache = open_cache(&dir, Access::Build)?;
     let jobs = super::build::threads(jobs);
-    let result = run(&spec, &registry, &backend, &cache, jobs);
+    let by = by.unwrap_or(if super::matrix::has_several_robots(&spec) {
+        super::BenchBy::Cell
+    } else {
+        super::BenchBy::Scene
+    });
+    let result = match by {
+        super::BenchBy::Scene => run(&spec, &registry, &backend, &cache, jobs)
+            .and_then(|r| Ok((table(&r), serde_json::to_string_pretty(&r).map_err(BenchError::Json)?))),
+        super::BenchBy::Cell => super::matrix::run(&spec, &registry, &backend, &cache, jobs)
+            .and_then(|r| Ok((super::matrix::table(&r), serde_json::to_string_pretty(&r).map_err(BenchError::Json)?))),
+    };
     drop(cache);
     if cli.cache.is_none() {
         let _ = std::fs::remove_dir_all(&scratch);
     }
-    let report = result?;
-    print!("{}", table(&report));
+    let (text, report) = result?;
+    print!("{text}");
     if let Some(path) = json {
-        std::fs::write(path, serde_json::to_string_pretty(&report)?)
-            .with_context(|| format!("writing {}", path.display()))?;
+        std::fs::write(path, report).with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -17,6 +17,7 @@ mod bench;
 mod build;
 mod data;
 mod graph;
+mod matrix;
 mod runtime;
 mod slurm;
 
@@ -57,7 +58,8 @@ enum Command {
         #[arg(long, value_name = "I/N")]
         shard: Option<plan::Shard>,
     },
-    /// Planning throughput per scene (the paper's Fig. 4), from a fresh cache.
+    /// Planning throughput per scene (the paper's Fig. 4), or the success matrix robot by task,
+    /// from a fresh cache.
     Bench {
         /// The benchmark pipeline.
         #[arg(default_value = "pipelines/benchmark.toml")]
@@ -68,6 +70,10 @@ enum Command {
         /// Also write the results as JSON to this file.
         #[arg(long)]
         json: Option<PathBuf>,
+        /// A line per scene, or a cell per robot and task (default: cells when the pipeline has
+        /// several robots, else scenes).
+        #[arg(long, value_enum)]
+        by: Option<BenchBy>,
     },
     /// Build a pipeline and write its dataset as a release: every file with its blake3 digest in
     /// `manifest.json`, beside the pipeline file and every artefact key.
@@ -184,6 +190,15 @@ enum BackendArg {
     Auto,
 }
 
+/// What `automoma bench` reports a line for.
+#[derive(Clone, Copy, ValueEnum)]
+pub(crate) enum BenchBy {
+    /// Each scene's tasks (the paper's Fig. 4).
+    Scene,
+    /// Each robot and task name: the success matrix.
+    Cell,
+}
+
 #[derive(Clone, Copy, ValueEnum)]
 enum DagFormat {
     Dot,
@@ -220,7 +235,7 @@ pub fn main() -> ExitCode {
 fn dispatch(cli: &Cli) -> anyhow::Result<ExitCode> {
     match &cli.command {
         Command::Run { pipeline, jobs, report, shard } => build::run(cli, pipeline, *jobs, report.as_deref(), *shard),
-        Command::Bench { pipeline, jobs, json } => bench::command(cli, pipeline, *jobs, json.as_deref()),
+        Command::Bench { pipeline, jobs, json, by } => bench::command(cli, pipeline, *jobs, json.as_deref(), *by),
         Command::Release { pipeline, out, jobs } => build::release(cli, pipeline, out, *jobs),
         Command::Verify { dir, format } => data::verify(dir, *format),
         Command::Inspect { dir, json } => data::inspect(dir, *json),
