@@ -195,7 +195,11 @@ impl Expander<'_> {
         let mut traj_inputs = vec![art(stages::trajectories::IK, &ik)];
         traj_inputs.extend(planning_inputs);
         // A sequence's step is a part, not an episode: it tallies nothing (its sequence does).
-        let own = if t.part_of.is_some() { json!({ "seed": seed, "tally": false }) } else { json!({ "seed": seed }) };
+        let mut own =
+            if t.part_of.is_some() { json!({ "seed": seed, "tally": false }) } else { json!({ "seed": seed }) };
+        if t.kind == TaskKind::PickPlace {
+            own["pick_version"] = stages::trajectories::PICK_VERSION.into();
+        }
         let traj_params = Params::new(own, Some(self.values.trajopt.clone()));
         let traj = self.add(
             format!("trajectories/{}", t.id),

@@ -6,7 +6,8 @@
 //! pose fixed ([`crate::planning::problem::Problem::at_tip`]); here every start/goal pair becomes one
 //! continuous trajectory of five parts, recorded as three segments (released, held, released):
 //! - **approach** (released): from the grasp backed off [`RETREAT_M`] along the
-//!   approach axis to the grasp, the object standing where it rests;
+//!   approach axis to the grasp, the object standing where it rests (a shorter back-off, or
+//!   one straight up, where that is blocked: [`AWAY`]);
 //! - **lift** (held): [`LIFT_M`] straight up, the object allowed to graze its support
 //!   ([`crate::geometry::collision::RESTING_SLACK_M`]);
 //! - **carry** (held): the AKR with its object joint *free* (no tip constraint: the object
@@ -14,7 +15,7 @@
 //!   trajectory, with the carried object's spheres checked against the field and floor
 //!   ([`crate::geometry::collision::CARRIED_SLACK_M`]: its mesh never enters a solid);
 //! - **set down** (held): [`LIFT_M`] straight down onto the placement;
-//! - **retreat** (released): release and back off [`RETREAT_M`], the object
+//! - **retreat** (released): release and back off as the approach does, the object
 //!   standing at its placement.
 //!
 //! Invariants: every sample passes [`crate::planning::postprocess::check`] on its segment's problem (the
@@ -34,6 +35,11 @@ use crate::planning::trajectory::{Planned, Trajectory};
 use crate::planning::trajopt::TrajConfig;
 use nalgebra::Translation3;
 use rayon::prelude::*;
+
+/// The version of these phases, a parameter of every pick-and-place `trajectories` artefact:
+/// bumping it rebuilds pick and place without rebuilding every task's trajectories. 1: the
+/// approach and retreat search around a blocked back-off ([`AWAY`]).
+pub(crate) const VERSION: u32 = 1;
 
 /// How far the object is lifted off its support before it is carried, and set down after,
 /// metres (straight up in the world; base and arm together).
@@ -126,11 +132,55 @@ fn lifted(p: &Problem, x: &[f64], margin: f64) -> Option<Vec<f64>> {
     tcp_moved(p, x, false, Some(margin), &|tcp| Translation3::new(0.0, 0.0, LIFT_M) * tcp)
 }
 
-/// The configuration backed off [`RETREAT_M`] from the grasp at `x` along the approach axis
-/// (base and arm), the object standing (`standing` is the problem with the object frozen),
-/// clear of the world by `margin`, or None.
-fn backed_off(standing: &Problem, x: &[f64], margin: f64) -> Option<Vec<f64>> {
-    tcp_moved(standing, x, false, Some(margin), &|tcp| tcp * Translation3::new(0.0, 0.0, -RETREAT_M))
+/// Which way the hand leaves a grasp (and comes to it).
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Away {
+    /// Back along the gripper's approach axis.
+    Axis(f64),
+    /// Straight up in the world.
+    Up(f64),
+}
+
+/// Where the approach to a grasp starts and the retreat from it ends, in order of preference:
+/// [`RETREAT_M`] back along the approach axis, then shorter (a can deep in a cabinet, a mug
+/// against the backsplash), then straight up (a hand that cannot back off sideways). The first
+/// whose configuration and path both hold is taken, so a blocked back-off is searched around,
+/// not a failed pair.
+const AWAY: [Away; 5] = [Away::Axis(RETREAT_M), Away::Axis(0.07), Away::Axis(0.05), Away::Up(0.10), Away::Up(0.05)];
+
+/// The configuration with the TCP moved `away` from the grasp at `x` (base and arm), the object
+/// standing (`standing` is the problem with the object frozen), clear of the world by `margin`,
+/// or None.
+fn backed_off(standing: &Problem, x: &[f64], margin: f64, away: Away) -> Option<Vec<f64>> {
+    match away {
+        Away::Axis(d) => tcp_moved(standing, x, false, Some(margin), &|tcp| tcp * Translation3::new(0.0, 0.0, -d)),
+        Away::Up(d) => tcp_moved(standing, x, false, Some(margin), &|tcp| Translation3::new(0.0, 0.0, d) * tcp),
+    }
+}
+
+/// The released path to the grasp at `x` (`to_grasp`: the approach) or from it (the retreat),
+/// the object standing: the first of [`AWAY`] that holds, with its clearance and iterations.
+/// Fails with the reason of the preferred move that got furthest (a path's over an IK miss).
+fn released(
+    standing: &Problem,
+    x: &[f64],
+    to_grasp: bool,
+    cfg: &TrajConfig,
+) -> Result<(Vec<Vec<f64>>, f64, usize, Away), Reason> {
+    let (phase, no_ik) =
+        if to_grasp { ("pick_approach", "pick_approach_ik") } else { ("place_retreat", "place_retreat_ik") };
+    let mut why = None;
+    for away in AWAY {
+        let Some(far) = backed_off(standing, x, cfg.margin_m, away) else { continue };
+        let via = if to_grasp { [far, x.to_vec()] } else { [x.to_vec(), far] };
+        match path_through(standing, &via, cfg) {
+            Ok((path, clear, it)) => return Ok((path, clear, it, away)),
+            Err(r) => {
+                why.get_or_insert(prefixed(phase, r));
+            }
+        }
+    }
+    Err(why.unwrap_or(no_ik))
 }
 
 /// The approach and lift before `carry` and the set-down and retreat after it, joined into one
@@ -145,16 +195,13 @@ fn around(
 ) -> Result<(Trajectory, usize), Reason> {
     let [s, ls, le, e] = ends;
     let at_start = frozen_at(p, p, s);
-    let pre = backed_off(&at_start, s, cfg.margin_m).ok_or("pick_approach_ik")?;
-    let (approach, c1, i1) =
-        path_through(&at_start, &[pre, s.to_vec()], cfg).map_err(|r| prefixed("pick_approach", r))?;
+    let (approach, c1, i1, _) = released(&at_start, s, true, cfg)?;
     let (lift, c2, i2) =
         path_through(resting, &[s.to_vec(), ls.to_vec()], cfg).map_err(|r| prefixed("pick_lift", r))?;
     let (lower, c3, i3) =
         path_through(resting, &[le.to_vec(), e.to_vec()], cfg).map_err(|r| prefixed("place_lower", r))?;
     let at_goal = frozen_at(p, p, e);
-    let post = backed_off(&at_goal, e, cfg.margin_m).ok_or("place_retreat_ik")?;
-    let (place, c4, i4) = path_through(&at_goal, &[e.to_vec(), post], cfg).map_err(|r| prefixed("place_retreat", r))?;
+    let (place, c4, i4, _) = released(&at_goal, e, false, cfg)?;
     let g = Some(p.grasp);
     let parts = [
         (approach.as_slice(), None),
@@ -230,6 +277,40 @@ mod tests {
         assert!(p.body.clearance(&a, &p.world, 0.03).ok(0.01) && !p.body.clearance(&a, &p.world, 0.03).ok(0.02));
         assert!(lifted(&p, &near, 0.01).is_some());
         assert_eq!(lifted(&p, &near, 0.02), None);
+    }
+
+    #[test]
+    fn a_blocked_back_off_is_searched_around() {
+        let cfg = TrajConfig {
+            steps: 12,
+            iterations: 40,
+            margin_m: 0.01,
+            dt_s: 0.05,
+            max_tip_translation_m: 0.01,
+            max_tip_rotation_rad: 0.05,
+        };
+        // The fixture's approach axis is the world's z at zero pitch and only the lift moves the
+        // TCP vertically: with room below, the full back-off along the axis is taken.
+        let x = [0.2, -0.1, 0.3, 0.0, 0.0, 0.0, 0.0];
+        let p = free(&problem(&x), false);
+        let (path, _, _, away) = released(&p, &x, true, &cfg).expect("room to back off");
+        assert_eq!(away, Away::Axis(RETREAT_M));
+        assert_eq!(path.last().unwrap(), &x.to_vec(), "the approach ends at the grasp");
+        // With the lift at its lower limit, 10, 7 and 5 cm down are out of reach (pitch lowers
+        // the TCP only a few cm within the rotation tolerance): the hand comes from above
+        // instead, and the path ends at the grasp as before.
+        let low = [0.2, -0.1, 0.3, -0.3, 0.0, 0.0, 0.0];
+        let p = free(&problem(&low), false);
+        let (path, _, _, away) = released(&p, &low, true, &cfg).expect("the hand can come from above");
+        assert_eq!(away, Away::Up(0.10));
+        let (mut a, mut b) = (Posed::default(), Posed::default());
+        p.pose(&path[0], &mut a);
+        p.pose(&low, &mut b);
+        let up = a.poses[p.tcp].translation.vector - b.poses[p.tcp].translation.vector;
+        assert!((up - nalgebra::Vector3::new(0.0, 0.0, 0.10)).norm() < 0.005, "{up}");
+        // The retreat leaves the same way, from the grasp.
+        let (path, _, _, away) = released(&p, &low, false, &cfg).unwrap();
+        assert_eq!((away, path[0].clone()), (Away::Up(0.10), low.to_vec()));
     }
 
     #[test]

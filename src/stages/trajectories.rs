@@ -1,8 +1,9 @@
 //! `trajectories/<task>`: the task's planned, checked trajectories ([`TRAJECTORIES_JSON`], a
 //! [`TrajectorySet`]) and the counts the run report adds up ([`TALLY_FILE`]). Inputs role [`IK`]
-//! plus those of [`super::ik::problems`]; parameters `seed`, settings `[trajopt]`, and `tally`
-//! (false for a sequence's step: its sequence counts). Planning is `crate::planning::task`'s;
-//! grasp switching solves its intermediate states with the IK record's own settings.
+//! plus those of [`super::ik::problems`]; parameters `seed`, settings `[trajopt]`, `pick_version`
+//! (pick and place) and `tally` (false for a sequence's step: its sequence counts). Planning is
+//! `crate::planning::task`'s; grasp switching solves its intermediate states with the IK record's
+//! own settings.
 //!
 //! A sequence's `trajectories/<sequence>` (parameter `steps`: how many) joins its steps'
 //! trajectories instead (`crate::planning::sequence`): inputs role [`ROBOT_SPHERES`], then per step
@@ -148,6 +149,9 @@ pub use crate::planning::trajectory::TrajectorySet;
 /// The version of a sequence's join (parameter `join_version`): bumping it rebuilds sequences
 /// without rebuilding every task's trajectories.
 pub(crate) use crate::planning::sequence::VERSION as JOIN_VERSION;
+/// The version of pick and place's phases (parameter `pick_version` of pick-and-place tasks):
+/// bumping it rebuilds those and the sequences ending in one, nothing else.
+pub(crate) use crate::planning::pick::VERSION as PICK_VERSION;
 
 /// The trajectory set of a `trajectories` artefact.
 pub fn read_set(input: &InputArtefact) -> Result<TrajectorySet, StageError> {
