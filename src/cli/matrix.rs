@@ -11,7 +11,8 @@
 //! A failed artefact (an AKR for which no grasp fits, a field over budget) fails the tasks that
 //! need it, never the benchmark: the cell counts them as failed tasks under the reason of the
 //! artefact that failed first. Pairs are what the trajectories artefacts attempted; a failed
-//! task attempted none, so a cell whose every task failed has a success ratio of 0.
+//! task attempted none, and neither did one whose IK found no configuration at an end (its
+//! reason says which), so a cell whose every task is such has a success ratio of 0.
 
 use super::bench::{Refused, peak_rss_bytes, read_output};
 use crate::engine::cache::Cache;
@@ -45,7 +46,8 @@ pub(crate) struct CellResult {
     pub(crate) valid_per_hour: f64,
     /// Rejected pairs by the reason of their last try, most frequent first.
     pub(crate) rejected: Vec<(String, usize)>,
-    /// Failed units by the artefact that failed first (`stage: message`), most frequent first.
+    /// Units that planned no pair, by why: the artefact that failed first (`stage: message`),
+    /// or the end IK found no configuration for; most frequent first.
     pub(crate) failures: Vec<(String, usize)>,
     pub(crate) ik_seeds: usize,
     pub(crate) ik_valid: usize,
@@ -116,6 +118,24 @@ fn root_cause(rep: &Report, id: &str) -> String {
     format!("{id}: failed")
 }
 
+/// Why task `id` planned no pair although nothing failed: which end IK found no configuration
+/// for (no grasp at either end is the same reason as no grasp at the start).
+fn no_pairs(cache: &Cache, rep: &Report, id: &str) -> String {
+    let rec: Option<IkRecord> = rep
+        .by_id(&format!("{}/{id}", stages::ik::KIND.name()))
+        .and_then(|a| a.key.as_ref())
+        .and_then(|k| read_output(cache, k, stages::ik::IK_JSON))
+        .and_then(|b| serde_json::from_slice(&b).ok());
+    let Some(rec) = rec else { return "no start/goal pairs".into() };
+    let start = rec.grasps.iter().map(|g| g.start.valid).sum::<usize>();
+    let goal = rec.grasps.iter().map(|g| g.goal.valid).sum::<usize>();
+    match (start, goal) {
+        (0, _) => "ik: no start configuration".into(),
+        (_, 0) => "ik: no goal configuration".into(),
+        _ => "ik: no grasp with both a start and a goal configuration".into(),
+    }
+}
+
 impl CellResult {
     fn finish(mut self, rejected: BTreeMap<String, usize>, failures: BTreeMap<String, usize>) -> CellResult {
         self.success_ratio = if self.attempted > 0 { self.valid as f64 / self.attempted as f64 } else { 0.0 };
@@ -174,6 +194,9 @@ pub(crate) fn run(
                 .and_then(|k| read_output(cache, k, stages::trajectories::TRAJECTORIES_JSON))
                 .and_then(|b| serde_json::from_slice(&b).ok());
             match set {
+                Some(set) if set.attempted == 0 => {
+                    *failures.entry(no_pairs(cache, &rep, id)).or_default() += 1;
+                }
                 Some(set) => {
                     cell.attempted += set.attempted;
                     cell.valid += set.valid;
@@ -279,7 +302,7 @@ pub(crate) fn table(r: &MatrixReport) -> String {
             "{} / {}: {:.1} s, {:.0} valid/h, IK {}/{}\n",
             c.task, c.robot, c.seconds, c.valid_per_hour, c.ik_valid, c.ik_seeds
         ));
-        let reasons = c.failures.iter().map(|(r, n)| (format!("failed task: {r}"), *n));
+        let reasons = c.failures.iter().map(|(r, n)| (format!("task: {r}"), *n));
         for (reason, n) in reasons.chain(c.rejected.iter().cloned()).filter(|r| r.1 > 0).take(TOP_REASONS) {
             s.push_str(&format!("    {n:>5}  {reason}\n"));
         }
@@ -333,7 +356,7 @@ mod tests {
         // A robot without the task shows `-`.
         assert!(lines[4].starts_with("drawer (open)") && lines[4].trim_end().ends_with('-'), "{t}");
         assert!(t.contains("door / a: 2.0 s, 5400 valid/h"), "{t}");
-        assert!(t.contains("    4  failed task: akr: no grasp"), "{t}");
+        assert!(t.contains("    4  task: akr: no grasp"), "{t}");
         assert!(t.contains("    1  collision"), "{t}");
     }
 
