@@ -278,8 +278,11 @@ fn lerobot_gets_images_when_every_frame_is_rendered() {
 #[test]
 fn lerobot_gets_videos_that_decode_to_the_renders() {
     let dir = scratch("lerobot-videos");
-    let pipeline =
-        drawer_pipeline(3, "[render]\nstride = 7\npoints = 16\nwidth = 96\nheight = 72\nvideo = true\n", DATASET);
+    let pipeline = drawer_pipeline(
+        3,
+        "[render]\nstride = 7\npoints = 16\nwidth = 96\nheight = 72\nvideo = true\nvideo_qp = 22\n",
+        DATASET,
+    );
     std::fs::write(dir.join("p.toml"), pipeline).unwrap();
     let o = automoma(&dir, &["run", "p.toml", "--quiet", "--cache", "c"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));

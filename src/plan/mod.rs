@@ -67,7 +67,7 @@ pub fn expand(spec: &Spec) -> Result<Graph, PlanError> {
         esdf: to_value(&st.esdf),
         ik: to_value(&st.ik),
         trajopt: to_value(&st.trajopt),
-        render: to_value(&st.render),
+        render: Arc::new(st.render.key_value()),
         dataset: to_value(&st.dataset),
     };
     let mut ex =

@@ -64,7 +64,8 @@ pub(crate) struct RenderSettings {
     /// below at their defaults, so pipelines without video keep their renders.
     #[serde(skip_serializing_if = "is_false")]
     pub(crate) video: bool,
-    /// H.264 quantiser of the clips, 0 (best) to 51.
+    /// H.264 quantiser of the clips, 0 (best) to 51. 26 keeps 320 x 240 renders above 35 dB PSNR
+    /// (README, "The dataset"); smaller frames need a finer one.
     #[serde(skip_serializing_if = "is_default_qp")]
     pub(crate) video_qp: u32,
     /// Frames from one key frame to the next.
@@ -72,7 +73,7 @@ pub(crate) struct RenderSettings {
     pub(crate) video_gop: u32,
 }
 
-const VIDEO_QP: u32 = 22;
+const VIDEO_QP: u32 = 26;
 const VIDEO_GOP: u32 = 20;
 
 fn is_false(b: &bool) -> bool {
@@ -118,6 +119,18 @@ impl RenderSettings {
             Bound::new("video_qp", self.video_qp, 0.0, 51.0),
             Bound::new("video_gop", self.video_gop, 1.0, 10_000.0),
         ]
+    }
+
+    /// The settings as render keys hold them: as serialized, and with video on, the quantiser and
+    /// key-frame interval always, so a change of their defaults rebuilds the video renders (and
+    /// only those: without video both are left out at their defaults).
+    pub(crate) fn key_value(&self) -> serde_json::Value {
+        let mut v = serde_json::to_value(self).unwrap_or_default();
+        if self.video {
+            v["video_qp"] = self.video_qp.into();
+            v["video_gop"] = self.video_gop.into();
+        }
+        v
     }
 
     /// The ranges of camera `c`'s keys (those it gives).
@@ -227,5 +240,23 @@ impl Stage for Render {
             write_parquet(&out.path(VIDEO_PARQUET)?, v, meta, 1)?;
         }
         out.write(RENDER_JSON, &pretty(&r.record)?)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn video_keys_hold_the_quantiser_and_others_do_not() {
+        let plain = RenderSettings::default();
+        let k = plain.key_value();
+        assert!(k.get("video").is_none() && k.get("video_qp").is_none() && k.get("video_gop").is_none(), "{k}");
+        let video = RenderSettings { video: true, ..RenderSettings::default() };
+        let k = video.key_value();
+        // At the defaults too: a later default is a different key, never a stale hit.
+        assert_eq!((k["video"].clone(), k["video_qp"].clone(), k["video_gop"].clone()), (true.into(), 26.into(), 20.into()));
+        let finer = RenderSettings { video: true, video_qp: 22, ..RenderSettings::default() };
+        assert_ne!(finer.key_value(), k);
     }
 }
