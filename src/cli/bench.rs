@@ -276,48 +276,6 @@ pub(crate) fn table(r: &BenchReport) -> String {
     s
 }
 
-/// `automoma bench`: the benchmark of `pipeline` from a fresh cache (unless `--cache` names one).
-pub(super) fn command(
-    cli: &super::Cli,
-    pipeline: &std::path::Path,
-    jobs: Option<usize>,
-    json: Option<&std::path::Path>,
-    by: Option<super::BenchBy>,
-) -> anyhow::Result<std::process::ExitCode> {
-    use super::{load, open_cache, registry_for};
-    use crate::engine::cache::Access;
-    use anyhow::Context as _;
-    use std::process::ExitCode;
-    let (spec, _) = load(pipeline)?;
-    let (registry, backend) = registry_for(cli, Some(&spec))?;
-    // A fresh cache unless one is named, so nothing is a cache hit.
-    let scratch = std::env::temp_dir().join(format!("automoma-bench-{}", std::process::id()));
-    let dir = cli.cache.clone().unwrap_or_else(|| scratch.clone());
-    let cache = open_cache(&dir, Access::Build)?;
-    let jobs = super::build::threads(jobs);
-    let by = by.unwrap_or(if super::matrix::has_several_robots(&spec) {
-        super::BenchBy::Cell
-    } else {
-        super::BenchBy::Scene
-    });
-    let result = match by {
-        super::BenchBy::Scene => run(&spec, &registry, &backend, &cache, jobs)
-            .and_then(|r| Ok((table(&r), serde_json::to_string_pretty(&r).map_err(BenchError::Json)?))),
-        super::BenchBy::Cell => super::matrix::run(&spec, &registry, &backend, &cache, jobs)
-            .and_then(|r| Ok((super::matrix::table(&r), serde_json::to_string_pretty(&r).map_err(BenchError::Json)?))),
-    };
-    drop(cache);
-    if cli.cache.is_none() {
-        let _ = std::fs::remove_dir_all(&scratch);
-    }
-    let (text, report) = result?;
-    print!("{text}");
-    if let Some(path) = json {
-        std::fs::write(path, report).with_context(|| format!("writing {}", path.display()))?;
-    }
-    Ok(ExitCode::SUCCESS)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

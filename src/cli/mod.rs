@@ -14,6 +14,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 mod bench;
+mod bench_command;
 mod build;
 mod data;
 mod graph;
@@ -235,7 +236,9 @@ pub fn main() -> ExitCode {
 fn dispatch(cli: &Cli) -> anyhow::Result<ExitCode> {
     match &cli.command {
         Command::Run { pipeline, jobs, report, shard } => build::run(cli, pipeline, *jobs, report.as_deref(), *shard),
-        Command::Bench { pipeline, jobs, json, by } => bench::command(cli, pipeline, *jobs, json.as_deref(), *by),
+        Command::Bench { pipeline, jobs, json, by } => {
+            bench_command::command(cli, pipeline, *jobs, json.as_deref(), *by)
+        }
         Command::Release { pipeline, out, jobs } => build::release(cli, pipeline, out, *jobs),
         Command::Verify { dir, format } => data::verify(dir, *format),
         Command::Inspect { dir, json } => data::inspect(dir, *json),

@@ -158,15 +158,13 @@ fn backed_off(standing: &Problem, x: &[f64], margin: f64, away: Away) -> Option<
     }
 }
 
+/// A released path: its samples, its smallest clearance (m), its iterations, and the move taken.
+type Released = (Vec<Vec<f64>>, f64, usize, Away);
+
 /// The released path to the grasp at `x` (`to_grasp`: the approach) or from it (the retreat),
 /// the object standing: the first of [`AWAY`] that holds, with its clearance and iterations.
 /// Fails with the reason of the preferred move that got furthest (a path's over an IK miss).
-fn released(
-    standing: &Problem,
-    x: &[f64],
-    to_grasp: bool,
-    cfg: &TrajConfig,
-) -> Result<(Vec<Vec<f64>>, f64, usize, Away), Reason> {
+fn released(standing: &Problem, x: &[f64], to_grasp: bool, cfg: &TrajConfig) -> Result<Released, Reason> {
     let (phase, no_ik) =
         if to_grasp { ("pick_approach", "pick_approach_ik") } else { ("place_retreat", "place_retreat_ik") };
     let mut why = None;
