@@ -125,10 +125,15 @@ pub(crate) fn peak_rss_bytes() -> u64 {
         .map_or(0, |kb| kb * 1024)
 }
 
-pub(super) fn read_output(cache: &Cache, key: &crate::engine::key::Digest, name: &str) -> Option<Vec<u8>> {
+/// Output `name` of the artefact built under `key`, read as JSON (None if absent or unreadable).
+pub(super) fn read_json<T: serde::de::DeserializeOwned>(
+    cache: &Cache,
+    key: &crate::engine::key::Digest,
+    name: &str,
+) -> Option<T> {
     let e = cache.entry(key).ok()??;
     let o = e.outputs.iter().find(|o| o.name == name)?;
-    std::fs::read(cache.blob_path(&o.digest)).ok()
+    serde_json::from_slice(&std::fs::read(cache.blob_path(&o.digest)).ok()?).ok()
 }
 
 /// A planning stage refused while the setup artefacts are built: it fails, and the rest is built.
@@ -200,11 +205,9 @@ pub(crate) fn run(
             let Some(key) = &a.key else { continue };
             match a.stage {
                 s if s == stages::trajectories::KIND.name() => {
-                    let set: TrajectorySet = read_output(cache, key, stages::trajectories::TRAJECTORIES_JSON)
-                        .and_then(|b| serde_json::from_slice(&b).ok())
-                        .ok_or_else(|| BenchError::Failed {
-                            id: a.id.clone(),
-                            message: "unreadable trajectories.json".into(),
+                    let set: TrajectorySet =
+                        read_json(cache, key, stages::trajectories::TRAJECTORIES_JSON).ok_or_else(|| {
+                            BenchError::Failed { id: a.id.clone(), message: "unreadable trajectories.json".into() }
                         })?;
                     attempted += set.attempted;
                     valid += set.valid;
@@ -214,13 +217,11 @@ pub(crate) fn run(
                     }
                 }
                 s if s == stages::ik::KIND.name() => {
-                    let rec: IkRecord = read_output(cache, key, stages::ik::IK_JSON)
-                        .and_then(|b| serde_json::from_slice(&b).ok())
+                    let rec: IkRecord = read_json(cache, key, stages::ik::IK_JSON)
                         .ok_or_else(|| BenchError::Failed { id: a.id.clone(), message: "unreadable ik.json".into() })?;
-                    for g in &rec.grasps {
-                        ik_seeds += g.start.attempted + g.goal.attempted;
-                        ik_valid += g.start.valid + g.goal.valid;
-                    }
+                    let (seeds, solutions) = rec.solutions();
+                    ik_seeds += seeds;
+                    ik_valid += solutions;
                     ik_seconds += a.seconds;
                 }
                 _ => {}

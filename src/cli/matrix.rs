@@ -14,7 +14,7 @@
 //! task attempted none, and neither did one whose IK found no configuration at an end (its
 //! reason says which), so a cell whose every task is such has a success ratio of 0.
 
-use super::bench::{Refused, peak_rss_bytes, read_output};
+use super::bench::{Refused, peak_rss_bytes, read_json};
 use crate::engine::cache::Cache;
 use crate::engine::exec::{self, Report, RunOptions, Silent, Status};
 use crate::engine::stage::Registry;
@@ -124,8 +124,7 @@ fn no_pairs(cache: &Cache, rep: &Report, id: &str) -> String {
     let rec: Option<IkRecord> = rep
         .by_id(&format!("{}/{id}", stages::ik::KIND.name()))
         .and_then(|a| a.key.as_ref())
-        .and_then(|k| read_output(cache, k, stages::ik::IK_JSON))
-        .and_then(|b| serde_json::from_slice(&b).ok());
+        .and_then(|k| read_json(cache, k, stages::ik::IK_JSON));
     let Some(rec) = rec else { return "no start/goal pairs".into() };
     let start = rec.grasps.iter().map(|g| g.start.valid).sum::<usize>();
     let goal = rec.grasps.iter().map(|g| g.goal.valid).sum::<usize>();
@@ -191,8 +190,7 @@ pub(crate) fn run(
                 .key
                 .as_ref()
                 .filter(|_| a.status != Status::Failed)
-                .and_then(|k| read_output(cache, k, stages::trajectories::TRAJECTORIES_JSON))
-                .and_then(|b| serde_json::from_slice(&b).ok());
+                .and_then(|k| read_json(cache, k, stages::trajectories::TRAJECTORIES_JSON));
             match set {
                 Some(set) if set.attempted == 0 => {
                     *failures.entry(no_pairs(cache, &rep, id)).or_default() += 1;
@@ -211,15 +209,10 @@ pub(crate) fn run(
             }
         }
         for a in rep.artefacts.iter().filter(|a| a.stage == stages::ik::KIND.name()) {
-            let rec: Option<IkRecord> = a
-                .key
-                .as_ref()
-                .and_then(|k| read_output(cache, k, stages::ik::IK_JSON))
-                .and_then(|b| serde_json::from_slice(&b).ok());
-            for g in rec.iter().flat_map(|r| &r.grasps) {
-                cell.ik_seeds += g.start.attempted + g.goal.attempted;
-                cell.ik_valid += g.start.valid + g.goal.valid;
-            }
+            let rec: Option<IkRecord> = a.key.as_ref().and_then(|k| read_json(cache, k, stages::ik::IK_JSON));
+            let (seeds, solutions) = rec.map_or((0, 0), |r| r.solutions());
+            cell.ik_seeds += seeds;
+            cell.ik_valid += solutions;
         }
         out.push(cell.finish(rejected, failures));
     }

@@ -104,6 +104,13 @@ impl IkRecord {
     pub(crate) fn found(&self) -> Found<'_> {
         Found { joint: &self.joint, start: self.start, goal: self.goal, grasps: &self.grasps }
     }
+
+    /// Seeds tried and solutions found, start and goal of every grasp together.
+    pub(crate) fn solutions(&self) -> (usize, usize) {
+        let seeds = self.grasps.iter().map(|g| g.start.attempted + g.goal.attempted).sum();
+        let valid = self.grasps.iter().map(|g| g.start.valid + g.goal.valid).sum();
+        (seeds, valid)
+    }
 }
 
 /// Every grasp's planning problem from a planning stage's inputs (roles [`AKR`], [`AKR_SPHERES`],
