@@ -303,6 +303,12 @@ impl Gripper {
         Ok(Gripper { solids })
     }
 
+    /// How far the gripper reaches ahead of its TCP along the approach axis (+z), metres: its
+    /// fingertips (0 when nothing is ahead).
+    pub(crate) fn reach_ahead_m(&self) -> f64 {
+        self.solids.iter().map(|(_, s, in_tcp)| f64::from(s.bounds(in_tcp).1[2])).fold(0.0, f64::max)
+    }
+
     /// The deepest penetration of the gripper with its TCP at `tcp` into `links` (name, solids
     /// in the link's frame, the link's pose; the frame `tcp` is in), or none when every pair
     /// clears by at least `-TOUCH_M`.

@@ -3,7 +3,9 @@
 //! [`AKR_JSON`] ([`AkrRecord`]). Inputs role [`ROBOT`] (the description TOML; its URDFs and meshes
 //! are further inputs), [`OBJECT`] (a `scale_object` artefact) and optionally [`GRASPS`] (a grasp
 //! file that replaces the generated grasps); parameters `handle` and `state` (`joint`, `value`:
-//! the object state the grasps must hold at, the task's start).
+//! the object state the grasps must hold at, the task's start). A generated grasp whose gripper
+//! enters the object at that state is backed off along its approach axis while the handle stays
+//! between the fingers ([`FINGERTIP_HOLD_M`] behind their tips), else dropped (and recorded).
 
 use super::scale_object::{GRASPS as RIGID_GRASPS, OBJECT_URDF};
 use super::{failed, input, pretty, write_files};
@@ -38,6 +40,13 @@ pub(crate) fn stage() -> Arc<dyn Stage> {
     Arc::new(AkrStage)
 }
 
+/// The step by which a generated grasp whose gripper enters the object is backed off, metres.
+pub(crate) const BACK_OFF_STEP_M: f64 = 0.005;
+/// A backed-off grasp keeps the handle's centre at least this far behind the fingertips, metres
+/// (TIAGo's grasping frame sits 10 cm behind its fingertips: at a handle standing 4 cm proud
+/// of its door the fingers would enter the door).
+pub(crate) const FINGERTIP_HOLD_M: f64 = 0.015;
+
 /// The section of the run report the stage's counts go in: grasps generated and dropped.
 pub(crate) const TALLY: &str = "grasps";
 
@@ -56,8 +65,9 @@ impl Stage for AkrStage {
     }
     fn version(&self) -> u32 {
         // 3: knobs are also grasped end-on. 4: grasps at the task's start state, grasp files.
-        // 5: grasps whose gripper enters the object are dropped (exact geometry).
-        5
+        // 5: grasps whose gripper enters the object are dropped (exact geometry). 6: or backed
+        // off along their approach axis while the fingers still hold the handle.
+        6
     }
     fn tally(&self) -> Option<&'static str> {
         Some(TALLY)
@@ -91,10 +101,11 @@ impl Stage for AkrStage {
             }
             None => {
                 let mut kept = Vec::new();
+                let most = gripper.reach_ahead_m() - FINGERTIP_HOLD_M;
                 for g in handle_grasps(&full, &handle, &q_full).map_err(|e| failed(format!("{handle}: {e}")))? {
-                    match clear.deepest(&gripper, &g, &q_full).map_err(failed)? {
-                        None => kept.push(g),
-                        Some(c) => dropped.push(DroppedGrasp {
+                    match clear.backed_off(&gripper, g.clone(), &q_full, most).map_err(failed)? {
+                        Ok(g) => kept.push(g),
+                        Err(c) => dropped.push(DroppedGrasp {
                             pose: pose7(&g.tcp_in_handle),
                             gripper_link: c.gripper_link,
                             object_link: c.object_link,
@@ -158,6 +169,33 @@ impl<'a> Clearing<'a> {
             }
         }
         Ok(Clearing { object, handle: h, links })
+    }
+
+    /// `grasp`, or where the gripper is clear of the object the first of it backed off along
+    /// its approach axis by [`BACK_OFF_STEP_M`] steps up to `most` metres (the handle then held
+    /// nearer the fingertips); else where the unmoved grasp enters the object.
+    fn backed_off(
+        &self,
+        gripper: &Gripper,
+        grasp: Grasp,
+        q: &[f64],
+        most: f64,
+    ) -> Result<Result<Grasp, GripperContact>, String> {
+        let Some(first) = self.deepest(gripper, &grasp, q)? else { return Ok(Ok(grasp)) };
+        for k in 1.. {
+            let d = k as f64 * BACK_OFF_STEP_M;
+            if d > most + 1e-9 {
+                break;
+            }
+            let g = Grasp {
+                link: grasp.link.clone(),
+                tcp_in_handle: grasp.tcp_in_handle * nalgebra::Translation3::new(0.0, 0.0, -d),
+            };
+            if self.deepest(gripper, &g, q)?.is_none() {
+                return Ok(Ok(g));
+            }
+        }
+        Ok(Err(first))
     }
 
     /// Where `gripper` holding `grasp` enters the object at its configuration `q`, if it does.
