@@ -4,8 +4,8 @@
 //! counters along the side walls, an island, a table, and the rigid objects on the surfaces.
 
 use super::{
-    COUNTER_D, COUNTER_H, Embed, FLOOR, FRONTS, KBox, Kitchen, KitchenSpec, Metrics, Mount, RIGID_SURFACE_MAX_M, WALL,
-    WALL_H, WALL_T, WORKTOPS, lerp, pick,
+    COUNTER_D, COUNTER_H, Embed, FLOOR, FRONTS, KBox, Kitchen, KitchenSpec, Metrics, Mount, PLACING_DEPTH_M,
+    RIGID_SURFACE_MAX_M, WALL, WALL_H, WALL_T, WORKTOPS, lerp, pick,
 };
 use crate::base::rng::Rng;
 use crate::model::mesh::{Rgba, TriMesh};
@@ -160,10 +160,12 @@ impl Layout<'_> {
                     [x + ew + 0.01, d / 2.0, top + 0.03],
                     self.worktop,
                 ));
+                let front_y = d / 2.0 - depth.max(COUNTER_D);
+                let placing = depth.max(COUNTER_D).min(PLACING_DEPTH_M);
                 self.surfaces.push(Surface {
                     name: format!("worktop_over_{}", e.name),
-                    centre: [x + ew / 2.0, d / 2.0 - depth.max(COUNTER_D) / 2.0, top + 0.03],
-                    size: [ew, depth.max(COUNTER_D)],
+                    centre: [x + ew / 2.0, front_y + placing / 2.0, top + 0.03],
+                    size: [ew, placing],
                 });
             }
             self.objects.push((e.name.clone(), pose, e.mount));
@@ -227,8 +229,8 @@ impl Layout<'_> {
             ));
             self.surfaces.push(Surface {
                 name: format!("{n}_top"),
-                centre: [(a + b) / 2.0, d / 2.0 - COUNTER_D / 2.0, COUNTER_H],
-                size: [b - a, COUNTER_D],
+                centre: [(a + b) / 2.0, d / 2.0 - COUNTER_D + PLACING_DEPTH_M / 2.0, COUNTER_H],
+                size: [b - a, PLACING_DEPTH_M],
             });
             if i == shelf_run {
                 // An open shelf instead of wall cabinets over this run.
@@ -268,10 +270,12 @@ impl Layout<'_> {
             let n = format!("counter_side_{k}");
             self.boxes.push(bx(&n, [x0, y0, 0.0], [x1, y1, COUNTER_H - 0.03], self.front));
             self.boxes.push(bx(&format!("{n}_top"), [x0, y0, COUNTER_H - 0.03], [x1, y1, COUNTER_H], self.worktop));
+            // Its front faces the room (+x on the left wall, -x on the right).
+            let front_x = if side < 0.0 { x1 - PLACING_DEPTH_M / 2.0 } else { x0 + PLACING_DEPTH_M / 2.0 };
             self.surfaces.push(Surface {
                 name: format!("{n}_top"),
-                centre: [(x0 + x1) / 2.0, (y0 + y1) / 2.0, COUNTER_H],
-                size: [x1 - x0, y1 - y0],
+                centre: [front_x, (y0 + y1) / 2.0, COUNTER_H],
+                size: [PLACING_DEPTH_M, y1 - y0],
             });
         }
     }

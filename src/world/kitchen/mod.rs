@@ -9,7 +9,7 @@
 //!
 //! Rigid objects embedded with `surface` rest on a counter-height support surface (a counter,
 //! the island or the table; [`RIGID_SURFACE_MAX_M`]) in their preferred stable pose, clear of
-//! every solid.
+//! every solid. A counter against a wall offers its front [`PLACING_DEPTH_M`] as its surface.
 //!
 //! Layout (world frame, metres): the room spans x in [-W/2, W/2], y in [-D/2, D/2], the floor's
 //! top is z = 0, the back wall's inner face is y = D/2. Embedded objects stand (or hang) with
@@ -37,8 +37,14 @@ mod layout;
 
 pub use layout::generate;
 
-/// Bumped whenever a kitchen's bytes change.
-pub(crate) const GENERATOR_VERSION: u32 = 3;
+/// Bumped whenever a kitchen's bytes change. 4: counters against a wall offer their front
+/// [`PLACING_DEPTH_M`] only as support surfaces.
+pub(crate) const GENERATOR_VERSION: u32 = 4;
+/// How far into a counter against a wall its support surface reaches from the front edge,
+/// metres: where a mobile manipulator standing at the counter puts things and takes them from.
+/// The back of a 0.6 m counter lies under the wall cabinets and shelves, out of a side grasp's
+/// reach (summit_franka found almost no IK start for a can there).
+pub(crate) const PLACING_DEPTH_M: f64 = 0.4;
 /// Highest support surface (m) a rigid object is put on: counters, the island and the table
 /// (0.75-0.9 m), not the wall shelves (1.43 m).
 pub(crate) const RIGID_SURFACE_MAX_M: f64 = 1.2;
