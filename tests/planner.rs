@@ -211,6 +211,7 @@ fn a_can_is_picked_from_the_counter_and_placed_on_the_shelf() {
     // The check sees penetration: the can sunk 2 cm into the counter.
     let sunk = deepest(&(Translation3::new(0.0, 0.0, -0.02) * start));
     assert!((sunk - 0.02).abs() < 0.003, "sunk 2 cm reads {sunk}");
+    let mut ends = Vec::new();
     for t in &tset.trajectories {
         let held: Vec<Option<usize>> = t.segments.iter().map(|s| s.grasp).collect();
         assert!(matches!(held.as_slice(), [None, Some(g), None] if *g == t.grasp), "approach, carry, place: {held:?}");
@@ -218,16 +219,21 @@ fn a_can_is_picked_from_the_counter_and_placed_on_the_shelf() {
         let (tcp, tip) = (m.link(&rec.tcp_link).unwrap(), m.link(&rec.tip_link).unwrap());
         let xs = &t.positions;
         let (first, last) = (t.segments[1].first_sample, t.segments[2].first_sample - 1);
-        // The hand takes the can where it rests and lets go of it at its goal.
+        // The hand takes the can where it rests and lets go of it at its goal, standing upright
+        // there turned about its axis as the grasp needed (a can's goal yaw is free).
         let at = |k: usize| m.fk(&xs[k]).unwrap();
-        for (k, want) in [(first, &start), (last, &goal)] {
-            let d = want.inverse() * at(k)[tip];
-            assert!(d.translation.vector.norm() < 0.01 && d.rotation.angle() < 0.05, "sample {k}: the can is {d} off");
-        }
-        // Before and after, the hand stands off by at least 5 cm.
+        let d = start.inverse() * at(first)[tip];
+        assert!(d.translation.vector.norm() < 0.01 && d.rotation.angle() < 0.05, "picked: the can is {d} off");
+        let end = at(last)[tip];
+        let d = goal.inverse() * end;
+        let tilt = (end.rotation * nalgebra::Vector3::z()).angle(&nalgebra::Vector3::z());
+        assert!(d.translation.vector.norm() < 0.01 && tilt < 0.05, "placed: the can is {d} off, tilted {tilt}");
+        ends.push(end);
+        // Before and after, the hand stands off by at least 5 cm (the shortest back-off of the
+        // search, to its solve's precision: 0.02 mm short of it was seen).
         let off = |a: usize, b: usize| (at(a)[tcp].translation.vector - at(b)[tcp].translation.vector).norm();
         assert!(
-            off(0, first) >= 0.05 && off(xs.len() - 1, last) >= 0.05,
+            off(0, first) >= 0.049 && off(xs.len() - 1, last) >= 0.049,
             "approach {} m, retreat {} m",
             off(0, first),
             off(xs.len() - 1, last)
@@ -273,6 +279,24 @@ fn a_can_is_picked_from_the_counter_and_placed_on_the_shelf() {
     let eps = automoma::outputs::parquet::read_parquet(&dir.join("out/episodes.parquet")).unwrap();
     let instr = eps[0].column_by_name("instruction").unwrap().as_any().downcast_ref::<StringArray>().unwrap();
     assert_eq!(instr.value(0), "pick up the can and place it on the shelf");
+    // Each episode records the placement its can reached: where the hand let go of it, within
+    // 1 cm and 0.05 rad; and some can stands at a goal yaw other than its start's.
+    let reached =
+        eps[0].column_by_name("object_goal_placement").unwrap().as_any().downcast_ref::<FixedSizeListArray>().unwrap();
+    assert_eq!(reached.len(), ends.len());
+    let yaw = |p: &Isometry3<f64>| p.rotation.euler_angles().2;
+    let mut turned = 0;
+    for (k, end) in ends.iter().enumerate() {
+        let v = reached.value(k);
+        let v: Vec<f64> = v.as_any().downcast_ref::<arrow_array::Float64Array>().unwrap().values().to_vec();
+        let d = iso_of(&v.try_into().unwrap()).inverse() * end;
+        assert!(d.translation.vector.norm() < 0.01 && d.rotation.angle() < 0.05, "episode {k}: recorded {d} off");
+        let turn =
+            (yaw(end) - yaw(&start) + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+        eprintln!("episode {k}: the can turned {turn:.3} rad from its start yaw");
+        turned += usize::from(turn.abs() > 0.1);
+    }
+    assert!(turned > 0, "every can kept its start yaw: {ends:?}");
     assert_eq!(std::fs::read_dir(dir.join("out/mcap")).unwrap().count(), 1);
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -479,11 +503,18 @@ fn a_cabinet_door_is_opened_then_the_can_inside_is_picked_and_placed() {
                     "the door stays open"
                 );
             } else {
-                // The hand takes the can where it stands and sets it down at its goal.
+                // The hand takes the can where it stands and sets it down at its goal, upright
+                // and turned about its axis as the grasp needs.
                 for (i, want) in [(first, &can_start), (last, &can_goal)] {
-                    let d = want.inverse() * m.fk(&xs[i]).unwrap()[tip];
+                    let at = m.fk(&xs[i]).unwrap()[tip];
+                    let d = want.inverse() * at;
+                    let turn = if i == first {
+                        d.rotation.angle()
+                    } else {
+                        (at.rotation * nalgebra::Vector3::z()).angle(&nalgebra::Vector3::z())
+                    };
                     assert!(
-                        d.translation.vector.norm() < 0.01 && d.rotation.angle() < 0.05,
+                        d.translation.vector.norm() < 0.01 && turn < 0.05,
                         "sample {}: the can is {d} off",
                         samples[i]
                     );
@@ -538,6 +569,34 @@ fn a_cabinet_door_is_opened_then_the_can_inside_is_picked_and_placed() {
     assert_eq!(
         std::fs::read(&files(&dir, "cache", &r, id)["trajectories.json"]).unwrap(),
         std::fs::read(&files(&dir, "cache2", &r2, id)["trajectories.json"]).unwrap()
+    );
+    // Renamed (the can `tin`, the scene `pantry`: every seed drawn anew), the sequences found
+    // stay within 30% of the original's count.
+    let scene = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenes/cabinet_pick.toml"))
+        .unwrap()
+        .replace("\"soup_can\"", "\"tin\"");
+    std::fs::write(dir.join("pantry.toml"), scene).unwrap();
+    let renamed = SEQUENCE
+        .replace("soup_can", "tin")
+        .replace(
+            "[scenes.k]\nfile = \"../../../assets/scenes/cabinet_pick.toml\"",
+            "[scenes.pantry]\nfile = \"pantry.toml\"",
+        )
+        .replace("scene = \"k\"", "scene = \"pantry\"")
+        .replace("[render]\nwidth = 64\nheight = 48\nstride = 400\npoints = 64", "[render]\nenabled = false")
+        .replace("output = \"out\"", "output = \"out-renamed\"");
+    assert!(renamed.contains("pantry.toml") && renamed.contains("enabled = false"));
+    std::fs::write(dir.join("p.toml"), renamed).unwrap();
+    let r3 = run(&dir, "cache", "2");
+    let again: automoma::stages::trajectories::TrajectorySet =
+        json(&files(&dir, "cache", &r3, "trajectories/fetch/summit_franka/pantry")["trajectories.json"]);
+    eprintln!("sequences: {} as named, {} renamed", set.valid, again.valid);
+    assert!(
+        (again.valid as f64 - set.valid as f64).abs() <= 0.3 * set.valid as f64,
+        "renamed: {} sequences against {}: {:?}",
+        again.valid,
+        set.valid,
+        again.rejected
     );
     let _ = std::fs::remove_dir_all(&dir);
 }

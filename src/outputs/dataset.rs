@@ -65,7 +65,7 @@ pub(crate) const EPISODE_COLUMNS: &[Column] = &[
         "object_goal_placement",
         "fixed_size_list<float64,7>",
         "m, unit quaternion",
-        "object root pose at the end: a pick and place's placement on its target surface, else object_placement",
+        "object root pose at the end: the placement a pick and place reached on its target surface (a can, bottle or bowl turned as its grasp needed), else object_placement",
     ),
     ("object_start", "float64", "rad or m", "object joint at the start state (a sequence: its first step's)"),
     ("object_goal", "float64", "rad or m", "object joint at the goal state (a sequence: its first step's)"),

@@ -125,6 +125,19 @@ pub struct TaskData {
     pub steps: Vec<StepData>,
 }
 
+impl TaskData {
+    /// Where episode `e`'s object root ends: for a task that moves it (a pick and place, or a
+    /// sequence whose last step is one: its goal placement differs from its placement) its pose
+    /// at the last sample, the placement actually reached (a can's turn at its goal is the
+    /// planner's choice); else its placement.
+    pub(crate) fn reached_placement(&self, e: &Episode) -> [f64; 7] {
+        match e.tip.last() {
+            Some(end) if self.goal_placement != self.placement => *end,
+            _ => self.goal_placement,
+        }
+    }
+}
+
 /// A task's `render` artefact, read.
 pub struct Renders {
     pub(crate) rows: Vec<RecordBatch>,

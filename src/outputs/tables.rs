@@ -287,7 +287,7 @@ impl EpisodeRows {
         let m = &tr.metrics;
         let [placement, goal_placement, rest @ ..] = &mut self.f64s;
         placement.extend_from_slice(&t.placement);
-        goal_placement.extend_from_slice(&t.goal_placement);
+        goal_placement.extend_from_slice(&t.reached_placement(e));
         let scalars = [
             p.start,
             p.goal,

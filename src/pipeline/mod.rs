@@ -148,6 +148,18 @@ impl Object {
             _ => false,
         }
     }
+
+    /// Whether the object is revolved about its own z axis (a generated can, bottle or bowl),
+    /// so a pick and place may turn it freely about that axis at its goal; a user's mesh counts
+    /// as not, and a `from` object is asked through its chain's root (`plan`'s `base_object`).
+    pub(crate) fn is_axially_symmetric(&self) -> bool {
+        match &self.source {
+            ObjectSource::Generated { generator, .. } => {
+                RigidFamily::from_name(generator).is_ok_and(RigidFamily::is_axially_symmetric)
+            }
+            _ => false,
+        }
+    }
 }
 
 #[derive(Clone, Debug)]

@@ -185,11 +185,17 @@ impl Expander<'_> {
             art(stages::ik::AKR_SPHERES, &akr_spheres),
             art(stages::ik::ESDF, &esdf),
         ];
-        let ik_params = Params::new(
-            json!({
-            "kind": t.kind.name(), "joint": t.joint, "start": t.start, "goal": t.goal, "seed": seed }),
-            Some(self.values.ik.clone()),
-        );
+        let mut ik_own = json!({
+            "kind": t.kind.name(), "joint": t.joint, "start": t.start, "goal": t.goal, "seed": seed });
+        // A pick and place's IK has its own version; a can, bottle or bowl may stand at its goal
+        // turned any way about its axis (other tasks' keys hold neither).
+        if t.kind == TaskKind::PickPlace {
+            ik_own["pick_version"] = stages::trajectories::PICK_VERSION.into();
+            if self.base_object(&t.object).is_some_and(|(_, o)| o.is_axially_symmetric()) {
+                ik_own["goal_yaw"] = "free".into();
+            }
+        }
+        let ik_params = Params::new(ik_own, Some(self.values.ik.clone()));
         let ik =
             self.add(format!("ik/{}", t.id), stages::ik::KIND, ik_params, planning_inputs.clone(), false, t.place)?;
         let mut traj_inputs = vec![art(stages::trajectories::IK, &ik)];

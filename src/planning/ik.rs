@@ -17,15 +17,26 @@
 use crate::base::rng::Rng;
 use crate::geometry::collision::Posed;
 use crate::planning::problem::{Gn, Problem, Scales};
-use nalgebra::DMatrix;
+use nalgebra::{DMatrix, Isometry3, UnitQuaternion, Vector2, Vector3};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use std::f64::consts::TAU;
 
 /// Gap (m) below which sphere pairs start to cost; accepted configurations need a gap >= 0.
 pub(crate) const PAIR_ACTIVATION_M: f64 = 0.005;
 
 /// A seed whose pose-only solution penetrates the world deeper than this (m) is abandoned.
 pub(crate) const ABANDON_DEPTH_M: f64 = 0.05;
+/// [`ABANDON_DEPTH_M`] for a pick and place, whose object rests on a counter or a shelf: the
+/// pose-only solution reaching over the counter's front mostly presses the base into it by a
+/// few centimetres, which the collision stage then frees (in a generated kitchen, a can 0.26 m
+/// in from a counter's front gave 8 valid start and goal solutions of 2,016 seeds at 5 cm, 17
+/// at 15 cm, and 0 then 10 valid trajectories).
+pub(crate) const ABANDON_DEPTH_RESTING_M: f64 = 0.15;
+/// A pick and place's IK converges on the TCP to this fraction of the tolerances (others to a
+/// quarter): an object held 1 mm off where it rests stands 1 mm inside its support, which the
+/// exact certificate rejects (at a quarter, 5 of 8 trajectories of the test's can lost so).
+pub(crate) const RESTING_TIGHTNESS: f64 = 40.0;
 
 /// Solver settings of one IK run.
 #[derive(Clone, Debug)]
@@ -150,10 +161,17 @@ fn limited_step(p: &Problem, gn: &Gn, x: &[f64], free: usize, lambda: f64, out: 
 
 /// A seed configuration for object state `q_object`.
 pub(crate) fn seed(p: &Problem, q_object: &[f64], rng: &mut Rng) -> Vec<f64> {
+    seed_at(p, q_object, rng, None)
+}
+
+/// [`seed`], with the base's bearing from the TCP target (radians in the world) given instead of
+/// drawn (the draw happens either way, so a given bearing moves no other draw).
+fn seed_at(p: &Problem, q_object: &[f64], rng: &mut Rng, bearing: Option<f64>) -> Vec<f64> {
     let target = p.tcp_target(q_object).translation.vector;
     let mut x = vec![0.0; p.n];
     let rho = rng.uniform(0.45, 1.1);
-    let phi = rng.uniform(0.0, std::f64::consts::TAU);
+    let drawn = rng.uniform(0.0, std::f64::consts::TAU);
+    let phi = bearing.unwrap_or(drawn);
     x[0] = target.x + rho * phi.cos();
     x[1] = target.y + rho * phi.sin();
     x[2] = (target.y - x[1]).atan2(target.x - x[0]) + rng.uniform(-1.0, 1.0);
@@ -177,11 +195,15 @@ pub(crate) fn aimed(p: &Problem, q_object: &[f64]) -> Problem {
 pub(crate) fn solve_seed(p: &Problem, cfg: &IkConfig, q_object: &[f64], mut x: Vec<f64>) -> Outcome {
     let free = p.record.base + p.record.arm;
     let (tp, tr) = (cfg.position_tolerance_m, cfg.rotation_tolerance_rad);
-    // Converge on the TCP tightly, accept on the tip (whose position error also carries the
-    // rotation error times the lever from the handle to the object's root).
+    // Converge on the TCP tightly (a resting object tighter still), accept on the tip (whose
+    // position error also carries the rotation error times the lever from the handle to the
+    // object's root).
+    // A pick and place's object rests on a support: converge tighter, keep deeper seeds.
+    let (tight, abandon) =
+        if p.goal_ref.is_some() { (RESTING_TIGHTNESS, ABANDON_DEPTH_RESTING_M) } else { (4.0, ABANDON_DEPTH_M) };
     let reached = move |p: &Problem, posed: &Posed| {
         let e = p.target_error(posed);
-        e.position_m < tp / 4.0 && e.rotation_rad < tr / 4.0
+        e.position_m < tp / tight && e.rotation_rad < tr / tight
     };
     let pose_only =
         Scales { tip_position: 1.0, tip_rotation: 0.3, collision: 0.0, activation: 0.0, pair_activation: 0.0 };
@@ -193,7 +215,7 @@ pub(crate) fn solve_seed(p: &Problem, cfg: &IkConfig, q_object: &[f64], mut x: V
         return Outcome { x, reached: false, valid: false, iterations };
     }
     // A pose deep in collision (the base inside a counter) rarely comes free: drop it.
-    if p.body.clearance(&posed, &p.world, 0.0).world < -ABANDON_DEPTH_M {
+    if p.body.clearance(&posed, &p.world, 0.0).world < -abandon {
         return Outcome { x, reached: false, valid: false, iterations };
     }
     let margin = cfg.margin_m;
@@ -227,6 +249,57 @@ pub(crate) fn solve_state(p: &Problem, cfg: &IkConfig, q_object: &[f64], seed_ba
             solve_seed(p, cfg, q_object, x0)
         })
         .collect();
+    clustered(p, cfg, outcomes, seed_base)
+}
+
+/// Turns of a free goal yaw tried: the goal placement turned about the object's axis by
+/// `k / GOAL_TURNS` of a full turn, `k` in `0..GOAL_TURNS` (30 degrees apart: a base bearing is
+/// never more than 15 degrees from one that faces it).
+pub(crate) const GOAL_TURNS: usize = 12;
+
+/// Solves a pick and place's goal for an object that is axially symmetric about its own z axis
+/// (a can, a bottle, a bowl): its goal placement `goal` may be turned about that axis. Each
+/// seed draws the base's bearing, then takes the turn of [`GOAL_TURNS`] whose grasp approach
+/// faces it best (a grasp from above: a turn drawn at random), so every grasp reaches the
+/// object from the robot's side; the valid solutions of all turns are clustered together. The
+/// turn a solution took is where its tip is: the placement reached is read back by FK.
+pub(crate) fn solve_turned(p: &Problem, goal: Isometry3<f64>, cfg: &IkConfig, seed_base: u64) -> StateSolutions {
+    let turned: Vec<Problem> = (0..GOAL_TURNS)
+        .map(|k| {
+            let turn = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), k as f64 * TAU / GOAL_TURNS as f64);
+            aimed(&p.at_tip(goal * turn), &[])
+        })
+        .collect();
+    // Each turn's approach direction in the world's plane (zero for a grasp from above).
+    let approach: Vec<Vector2<f64>> = turned
+        .iter()
+        .map(|t| {
+            let a = t.target.1.rotation * Vector3::z();
+            Vector2::new(a.x, a.y)
+        })
+        .collect();
+    let outcomes: Vec<Outcome> = (0..cfg.seeds)
+        .into_par_iter()
+        .map(|i| {
+            let mut rng = Rng::derive(seed_base, i as u64);
+            let mut turn_rng = Rng::derive(seed_base ^ 0x7475_726e, i as u64);
+            let bearing = turn_rng.uniform(0.0, TAU);
+            let towards = -Vector2::new(bearing.cos(), bearing.sin());
+            let best = (0..GOAL_TURNS).max_by(|&a, &b| approach[a].dot(&towards).total_cmp(&approach[b].dot(&towards)));
+            let drawn = (turn_rng.next_f64() * GOAL_TURNS as f64) as usize % GOAL_TURNS;
+            let k = match best {
+                Some(k) if approach[k].norm() > 0.5 => k,
+                _ => drawn,
+            };
+            let x0 = seed_at(&turned[k], &[], &mut rng, Some(bearing));
+            solve_seed(&turned[k], cfg, &[], x0)
+        })
+        .collect();
+    clustered(p, cfg, outcomes, seed_base)
+}
+
+/// The record of one state's seeds: counts, and the valid solutions clustered.
+fn clustered(p: &Problem, cfg: &IkConfig, outcomes: Vec<Outcome>, seed_base: u64) -> StateSolutions {
     let valid: Vec<Vec<f64>> = outcomes.iter().filter(|o| o.valid).map(|o| o.x.clone()).collect();
     let weights: Vec<f64> = p.record.weights.clone();
     let reps = kmeans_representatives(&valid, &weights, cfg.clusters, seed_base ^ 0x6b6d_6561_6e73);
@@ -332,6 +405,16 @@ pub(crate) fn object_state(p: &Problem, joint: &str, state: f64) -> Result<Vec<f
     Ok(q)
 }
 
+/// How a pick and place's goal placement may turn about the object's own z axis.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub(crate) enum GoalYaw {
+    /// As the field places it (the object keeps its heading).
+    Kept,
+    /// Free (an axially symmetric object): each solution's turn is its own ([`solve_turned`]).
+    Free,
+}
+
 /// What IK found for a task: per grasp, the solutions at the `start` and `goal` states of the
 /// object joint `joint` (empty for a pick and place, whose ends are the object's placements).
 #[derive(Clone, Copy, Debug)]
@@ -351,23 +434,28 @@ impl Found<'_> {
 
 /// Solves a task's two ends for every grasp's problem: the task joint at `start` and at `goal`,
 /// or for a pick and place (the problem has a goal placement) the object where it rests and at
-/// its goal placement. Seeds derive from `seed` and the grasp.
+/// its goal placement (turned about its axis as a grasp needs where `goal_yaw` is
+/// [`GoalYaw::Free`]: [`solve_turned`]). Seeds derive from `seed` and the grasp.
 pub(crate) fn solve_task(
     problems: &[Problem],
     cfg: &IkConfig,
     joint: &str,
     (start, goal): (f64, f64),
+    goal_yaw: GoalYaw,
     seed: u64,
 ) -> Result<Vec<GraspSolutions>, String> {
     let mut grasps = Vec::new();
     for p in problems {
         let base = Rng::derive(seed, p.grasp as u64).0;
-        let (start, goal) = match p.goal_ref {
+        let (start, goal) = match (p.goal_ref, goal_yaw) {
             // Pick and place: the object where it rests, then at its goal placement.
-            Some(goal_ref) => {
+            (Some(goal_ref), GoalYaw::Kept) => {
                 (solve_state(p, cfg, &[], base ^ 1), solve_state(&p.at_tip(goal_ref), cfg, &[], base ^ 2))
             }
-            None => {
+            (Some(goal_ref), GoalYaw::Free) => {
+                (solve_state(p, cfg, &[], base ^ 1), solve_turned(p, goal_ref, cfg, base ^ 2))
+            }
+            (None, _) => {
                 let qs = object_state(p, joint, start)?;
                 let qg = object_state(p, joint, goal)?;
                 (solve_state(p, cfg, &qs, base ^ 1), solve_state(p, cfg, &qg, base ^ 2))

@@ -107,8 +107,9 @@ impl Stage for Dataset {
         // 6: MCAP camera calibrations, raw 16UC1 depth, log times from 2026-01-01. 7: LeRobot's
         // per-episode statistics (meta/episodes stats/*) and stats.json aggregated from them.
         // 8: LeRobot's state is the robot's joints and the gripper, the object's joints and the
-        // handle's pose its environment state, the action the next state.
-        8
+        // handle's pose its environment state, the action the next state. 9: a pick and place's
+        // `object_goal_placement` is the placement each episode reached (a can's free turn).
+        9
     }
     fn run(&self, job: &Job<'_>, out: &OutputDir) -> Result<(), StageError> {
         let settings: DatasetSettings = job.param("settings")?;

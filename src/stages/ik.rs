@@ -1,9 +1,12 @@
 //! `ik/<task>`: batched IK at the task's start and goal states for every grasp, clustered
 //! ([`IK_JSON`], an [`IkRecord`]). Inputs roles [`AKR`], [`AKR_SPHERES`], [`ROBOT_SPHERES`] and
 //! [`ESDF`] (read into one planning problem per grasp by [`problems`]); parameters `joint`,
-//! `start`, `goal`, `seed`, settings `[ik]`. Seeds are split evenly over the grasps. For a pick
-//! and place (the field has a goal placement) the start is the object where it rests and the
-//! goal the object at its placement, with no joint.
+//! `start`, `goal`, `seed`, for a pick and place `pick_version` (its key only) and optional
+//! `goal_yaw` (`"free"` for an axially symmetric object: the goal placement turns about the
+//! object's axis as each solution needs, [`GoalYaw`]), settings
+//! `[ik]`. Seeds are split evenly over the grasps. For a pick and place (the field has a goal
+//! placement) the start is the object where it rests and the goal the object at its placement,
+//! with no joint.
 
 use super::akr::{AKR_JSON, AkrRecord, urdf_file};
 use super::esdf::read_field;
@@ -12,7 +15,7 @@ use super::{failed, input};
 use crate::base::pose::iso_of;
 use crate::engine::stage::{InputArtefact, Job, OutputDir, Stage, StageError, StageKind};
 use crate::model::kinematics::Model;
-use crate::planning::ik::{self, Found, GraspSolutions, IkConfig};
+use crate::planning::ik::{self, Found, GoalYaw, GraspSolutions, IkConfig};
 use crate::planning::problem::Problem;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
@@ -162,7 +165,9 @@ impl Stage for Ik {
         let settings: IkSettings = job.param("settings")?;
         let problems = problems(job)?;
         let cfg = settings.config(problems.len());
-        let grasps = ik::solve_task(&problems, &cfg, &joint, (start, goal), seed).map_err(StageError::Failed)?;
+        let goal_yaw = job.param_opt("goal_yaw")?.unwrap_or(GoalYaw::Kept);
+        let grasps =
+            ik::solve_task(&problems, &cfg, &joint, (start, goal), goal_yaw, seed).map_err(StageError::Failed)?;
         let joints = problems.first().map(|p| p.record.joints.clone()).unwrap_or_default();
         let record = IkRecord { joints, joint, start, goal, grasps, settings };
         out.write(IK_JSON, serde_json::to_string(&record).map_err(failed)?.as_bytes())

@@ -87,6 +87,12 @@ impl RigidFamily {
         }
     }
 
+    /// Whether the family's shapes are revolved about the object's z axis (the lathe's), so a
+    /// turn about that axis rests, collides and grasps alike (to the [`SEGMENTS`] facets).
+    pub(crate) fn is_axially_symmetric(self) -> bool {
+        matches!(self, RigidFamily::Can | RigidFamily::Bottle | RigidFamily::Bowl)
+    }
+
     pub(crate) fn from_name(s: &str) -> Result<RigidFamily, RigidError> {
         RigidFamily::ALL.into_iter().find(|f| f.name() == s).ok_or_else(|| RigidError::UnknownFamily(s.to_string()))
     }
