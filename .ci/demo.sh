@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The README's first command as a user runs it, on both of Mesa's software adapters: once on
 # Vulkan (lavapipe) and once on OpenGL (llvmpipe, WGPU_BACKEND=gl, what a machine without a
-# Vulkan driver has); each must exit 0 with renders. Then the render tests on GL, and a kill -9
+# Vulkan driver has); each must exit 0 with renders, and the dataset must hold valid episodes of
+# every task (and so every task kind) the demo names. Then the render tests on GL, and a kill -9
 # loop during `release` that must leave no temp folder behind the next release.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -21,6 +22,24 @@ echo "== demo on Vulkan (lavapipe)"
 rm -rf out/demo
 cargo run --release --locked -- run pipelines/demo.toml --report "$PWD/target/demo-vulkan.json"
 check_demo vulkan target/demo-vulkan.json
+
+echo "== the demo's dataset has valid episodes of every task and task kind it names (DuckDB)"
+python3 - pipelines/demo.toml out/demo/episodes.parquet <<'PY'
+import sys, tomllib, duckdb
+spec = tomllib.load(open(sys.argv[1], "rb"))
+named = {(t["name"], t["kind"]) for t in spec["tasks"]}
+rows = duckdb.sql(
+    f"SELECT task, task_kind, count(*) FILTER (WHERE valid) AS valid, count(*) AS episodes "
+    f"FROM read_parquet('{sys.argv[2]}') GROUP BY task, task_kind ORDER BY task"
+).fetchall()
+for r in rows:
+    print(f"  {r[0]:<12} {r[1]:<11} {r[2]} valid of {r[3]} episodes")
+have = {(r[0], r[1]) for r in rows if r[2] > 0}
+missing = sorted(named - have)
+kinds = sorted({k for _, k in named})
+print(f"kinds named: {', '.join(kinds)}; tasks without valid episodes: {missing or 'none'}")
+sys.exit(1 if missing else 0)
+PY
 
 echo "== demo on OpenGL (llvmpipe): the render artefacts are keyed by adapter, so they are drawn again"
 WGPU_BACKEND=gl cargo run --release --locked -- run pipelines/demo.toml --report "$PWD/target/demo-gl.json"
