@@ -16,11 +16,12 @@
 
 use crate::base::rng::Rng;
 use crate::geometry::collision::Posed;
+use crate::model::kinematics::JointKind;
 use crate::planning::problem::{Gn, Problem, Scales};
 use nalgebra::{DMatrix, Isometry3, UnitQuaternion, Vector2, Vector3};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use std::f64::consts::TAU;
+use std::f64::consts::{PI, TAU};
 
 /// Gap (m) below which sphere pairs start to cost; accepted configurations need a gap >= 0.
 pub(crate) const PAIR_ACTIVATION_M: f64 = 0.005;
@@ -177,11 +178,40 @@ fn seed_at(p: &Problem, q_object: &[f64], rng: &mut Rng, bearing: Option<f64>) -
     x[2] = (target.y - x[1]).atan2(target.x - x[0]) + rng.uniform(-1.0, 1.0);
     let arm = p.record.base..p.record.base + p.record.arm;
     for i in arm {
-        x[i] = rng.uniform(p.lower[i], p.upper[i]);
+        let (lo, hi) = one_turn(p, i).unwrap_or((p.lower[i], p.upper[i]));
+        x[i] = rng.uniform(lo, hi);
     }
     x[p.object_dofs.clone()].copy_from_slice(q_object);
     p.clamp(&mut x);
     x
+}
+
+/// For an arm joint that turns more than a full turn within its limits (a UR5's +-2 pi), one
+/// full turn within them, as nearly centred on its home as they allow: its seeds are drawn there
+/// and its solutions wrapped into it ([`wrap_turns`]), so one posture of the arm is one
+/// configuration, not one per wrap (drawn over +-2 pi, a UR5's start and goal clusters lay up to
+/// 12 rad apart in a joint and their straight-line seeds swept the arm through the scene). None
+/// for any other joint.
+fn one_turn(p: &Problem, i: usize) -> Option<(f64, f64)> {
+    let kind = p.model.joints[*p.model.active.get(i)?].kind;
+    let turns = matches!(kind, JointKind::Revolute | JointKind::Continuous);
+    let arm = p.record.base..p.record.base + p.record.arm;
+    if !arm.contains(&i) || !turns || p.upper[i] - p.lower[i] <= TAU + 1e-9 {
+        return None;
+    }
+    let c = p.record.home.get(i).copied().unwrap_or(0.0);
+    let lo = (c - PI).clamp(p.lower[i], p.upper[i] - TAU);
+    Some((lo, lo + TAU))
+}
+
+/// Moves every arm joint of `x` that has [`one_turn`] by whole turns into that turn: the same
+/// pose (a whole turn of a revolute joint), within the limits.
+pub(crate) fn wrap_turns(p: &Problem, x: &mut [f64]) {
+    for i in p.record.base..p.record.base + p.record.arm {
+        if let Some((lo, _)) = one_turn(p, i) {
+            x[i] = lo + (x[i] - lo).rem_euclid(TAU);
+        }
+    }
 }
 
 /// `p` with its pose residual on the TCP's target for object state `q_object`.
@@ -235,6 +265,7 @@ pub(crate) fn solve_seed(p: &Problem, cfg: &IkConfig, q_object: &[f64], mut x: V
     let e = p.tip_error(&posed);
     let r = e.position_m < tp && e.rotation_rad < tr;
     let ok = p.body.clearance(&posed, &p.world, margin + 1e-3).ok(margin);
+    wrap_turns(p, &mut x);
     Outcome { x, reached: r, valid: r && ok, iterations }
 }
 
@@ -475,6 +506,33 @@ mod tests {
         let mut rng = Rng::derive(seed, 0);
         let centres = [[0.0, 0.0, 0.0], [5.0, 0.0, 0.0], [0.0, 5.0, 5.0]];
         (0..120).map(|i| centres[i % 3].iter().map(|c| c + 0.3 * rng.normal()).collect()).collect()
+    }
+
+    #[test]
+    fn a_joint_of_more_than_a_turn_is_seeded_and_wrapped_within_one_turn_of_home() {
+        let x0 = [0.0, 0.0, 0.0, 0.0, 0.3, 0.0, 0.0];
+        let mut p = crate::planning::fixture::problem(&x0);
+        // The pitch joint (index 4) turns from -1 to 6.5 rad: more than a turn.
+        (p.lower[4], p.upper[4]) = (-1.0, 6.5);
+        assert_eq!(one_turn(&p, 4), Some((-1.0, -1.0 + TAU)));
+        // Prismatic lift and reach, and the base's yaw, are left alone.
+        assert!([2, 3, 5].iter().all(|&i| one_turn(&p, i).is_none()));
+        let mut rng = Rng::derive(5, 0);
+        for _ in 0..50 {
+            let x = seed(&p, &[0.0], &mut rng);
+            assert!((-1.0..=-1.0 + TAU).contains(&x[4]), "seeded at {}", x[4]);
+        }
+        // 6 rad wraps to 6 - 2 pi, the same pose; 4 rad is in the turn and stays.
+        let tip = |x: &[f64]| p.model.fk(x).unwrap()[p.tip];
+        let mut x = vec![0.1, -0.2, 0.3, 0.1, 6.0, 0.2, 0.0];
+        let before = tip(&x);
+        wrap_turns(&p, &mut x);
+        assert!((x[4] - (6.0 - TAU)).abs() < 1e-12, "{}", x[4]);
+        assert!((tip(&x).translation.vector - before.translation.vector).norm() < 1e-9);
+        assert_eq!(x[..4], [0.1, -0.2, 0.3, 0.1]);
+        let mut y = vec![0.0, 0.0, 0.0, 0.0, 4.0, 0.0, 0.0];
+        wrap_turns(&p, &mut y);
+        assert_eq!(y[4], 4.0);
     }
 
     #[test]

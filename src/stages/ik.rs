@@ -155,8 +155,9 @@ impl Stage for Ik {
         KIND
     }
     fn version(&self) -> u32 {
-        // 4: the record carries its settings.
-        4
+        // 4: the record carries its settings. 5: an arm joint of more than a turn is seeded
+        // and its solutions wrapped within one turn of its home (`planning::ik::wrap_turns`).
+        5
     }
     fn run(&self, job: &Job<'_>, out: &OutputDir) -> Result<(), StageError> {
         let joint: String = job.param("joint")?;
