@@ -309,6 +309,15 @@ impl Gripper {
         self.solids.iter().map(|(_, s, in_tcp)| f64::from(s.bounds(in_tcp).1[2])).fold(0.0, f64::max)
     }
 
+    /// The height of the gripper's lowest point with its TCP at `tcp` (in a frame whose z is
+    /// up), and the link it belongs to.
+    pub(crate) fn lowest(&self, tcp: &Isometry3<f64>) -> Option<(f64, &str)> {
+        self.solids
+            .iter()
+            .map(|(name, s, in_tcp)| (s.floor_clearance(&(tcp * in_tcp)), name.as_str()))
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+    }
+
     /// The deepest penetration of the gripper with its TCP at `tcp` into `links` (name, solids
     /// in the link's frame, the link's pose; the frame `tcp` is in), or none when every pair
     /// clears by at least `-TOUCH_M`.

@@ -7,7 +7,7 @@
 //! enters the object at that state is backed off along its approach axis while the handle stays
 //! between the fingers ([`FINGERTIP_HOLD_M`] behind their tips), else dropped (and recorded).
 
-use super::scale_object::{GRASPS as RIGID_GRASPS, OBJECT_URDF};
+use super::scale_object::{GRASPS as RIGID_GRASPS, OBJECT_URDF, STABLE};
 use super::{failed, input, pretty, write_files};
 use crate::base::files::Files;
 use crate::base::pose::pose7;
@@ -20,6 +20,7 @@ use std::collections::BTreeMap;
 use crate::model::robot::Robot;
 use crate::model::urdf::SelfContained;
 use crate::world::grasp::{Grasp, GraspFile, handle_grasps};
+use crate::world::rigid::{StablePose, preferred_pose};
 use std::sync::Arc;
 
 pub(crate) use crate::model::akr::{AkrRecord, urdf_file};
@@ -66,8 +67,9 @@ impl Stage for AkrStage {
     fn version(&self) -> u32 {
         // 3: knobs are also grasped end-on. 4: grasps at the task's start state, grasp files.
         // 5: grasps whose gripper enters the object are dropped (exact geometry). 6: or backed
-        // off along their approach axis while the fingers still hold the handle.
-        6
+        // off along their approach axis while the fingers still hold the handle. 7: a rigid
+        // object's grasps lifted off its support where the gripper reaches into it.
+        7
     }
     fn tally(&self) -> Option<&'static str> {
         Some(TALLY)
@@ -95,9 +97,25 @@ impl Stage for AkrStage {
                 let file = GraspFile::load(&file.files[0].1).map_err(|e| failed(format!("{handle}: {e}")))?;
                 check_file(&file, &full, &handle, &q_full, &gripper, &clear)?
             }
-            // A rigid object brings its own grasps (side, top, rim), in its frame.
+            // A rigid object brings its own grasps (side, top, rim), in its frame; each is lifted
+            // where this gripper would reach into the object's support.
             None if rigid => {
-                crate::world::rigid::grasps_of(&object_in.read(RIGID_GRASPS)?, &handle).map_err(StageError::Failed)?
+                let generated = crate::world::rigid::grasps_of(&object_in.read(RIGID_GRASPS)?, &handle)
+                    .map_err(StageError::Failed)?;
+                let stable: Vec<StablePose> = match object_in.has(STABLE) {
+                    true => serde_json::from_slice(&object_in.read(STABLE)?).map_err(failed)?,
+                    false => Vec::new(),
+                };
+                let rest = preferred_pose(&stable).map(StablePose::orientation).unwrap_or_default();
+                let solids = link_solids(&handle, &full.links[full.root].collisions).map_err(failed)?;
+                let mut kept = Vec::new();
+                for g in generated {
+                    match off_support(&gripper, &solids, rest, g) {
+                        Ok(g) => kept.push(g),
+                        Err(d) => dropped.push(d),
+                    }
+                }
+                kept
             }
             None => {
                 let mut kept = Vec::new();
@@ -148,6 +166,43 @@ impl Stage for AkrStage {
         files.put(AKR_JSON, pretty(&record)?);
         write_files(out, &files)
     }
+}
+
+/// A rigid grasp's gripper keeps at least this far above the object's support, metres.
+pub(crate) const SUPPORT_CLEAR_M: f64 = 0.003;
+/// A lifted grasp's TCP stays at least this far below the object's top, metres.
+pub(crate) const LIFT_BELOW_TOP_M: f64 = 0.01;
+
+/// `grasp` of a rigid object (`solids`, in the object's frame) resting in orientation `rest`,
+/// or where its gripper's lowest point lies under [`SUPPORT_CLEAR_M`] above the support (a
+/// side grasp low on a can: TIAGo's finger plates reach below its bottom), the grasp lifted
+/// straight up by the shortfall while its TCP stays [`LIFT_BELOW_TOP_M`] under the object's
+/// top; else dropped, recorded against the `support`.
+fn off_support(
+    gripper: &Gripper,
+    solids: &[Solid],
+    rest: nalgebra::UnitQuaternion<f64>,
+    grasp: Grasp,
+) -> Result<Grasp, DroppedGrasp> {
+    let up = Isometry3::from_parts(Default::default(), rest);
+    let bottom = solids.iter().map(|s| s.floor_clearance(&up)).fold(f64::INFINITY, f64::min);
+    let top = solids.iter().map(|s| f64::from(s.bounds(&up).1[2])).fold(f64::NEG_INFINITY, f64::max);
+    let tcp = up * grasp.tcp_in_handle;
+    let Some((low, link)) = gripper.lowest(&tcp) else { return Ok(grasp) };
+    let short = bottom + SUPPORT_CLEAR_M - low;
+    if short <= 0.0 || !bottom.is_finite() {
+        return Ok(grasp);
+    }
+    if tcp.translation.z + short > top - LIFT_BELOW_TOP_M {
+        return Err(DroppedGrasp {
+            pose: pose7(&grasp.tcp_in_handle),
+            gripper_link: link.to_string(),
+            object_link: "support".into(),
+            depth_m: bottom - low,
+        });
+    }
+    let lifted = up.inverse() * nalgebra::Translation3::new(0.0, 0.0, short) * tcp;
+    Ok(Grasp { link: grasp.link, tcp_in_handle: lifted })
 }
 
 /// The object's links other than the handle, with their exact solids: what a grasp's gripper

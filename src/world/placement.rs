@@ -66,13 +66,7 @@ pub(crate) fn placements_heading(
         let Some(sp) = preferred_pose(stable) else { break };
         // The draw happens either way, so a given heading moves no other draw.
         let drawn = rng.uniform(0.0, std::f64::consts::TAU);
-        let rot = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw.unwrap_or(drawn))
-            * UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
-                sp.rotation[0],
-                sp.rotation[1],
-                sp.rotation[2],
-                sp.rotation[3],
-            ));
+        let rot = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw.unwrap_or(drawn)) * sp.orientation();
         let mut m = mesh.clone();
         m.transform(&Isometry3::from_parts(Translation3::identity(), rot));
         let Some((lo, hi)) = m.bounds() else { continue };

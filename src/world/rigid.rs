@@ -124,6 +124,14 @@ pub struct StablePose {
     pub area_m2: f64,
 }
 
+impl StablePose {
+    /// The object's orientation resting so ([`StablePose::rotation`] as a unit quaternion).
+    pub(crate) fn orientation(&self) -> nalgebra::UnitQuaternion<f64> {
+        let [w, i, j, k] = self.rotation;
+        nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, i, j, k))
+    }
+}
+
 /// The most upright of `stable` when one is upright, else the best supported.
 pub(crate) fn preferred_pose(stable: &[StablePose]) -> Option<&StablePose> {
     let up = |p: &StablePose| 1.0 - 2.0 * (p.rotation[1] * p.rotation[1] + p.rotation[2] * p.rotation[2]);
