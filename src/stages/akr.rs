@@ -170,14 +170,16 @@ impl Stage for AkrStage {
 
 /// A rigid grasp's gripper keeps at least this far above the object's support, metres.
 pub(crate) const SUPPORT_CLEAR_M: f64 = 0.003;
-/// A lifted grasp's TCP stays at least this far below the object's top, metres.
+/// A lifted grasp still holds the object this far below its top, metres.
 pub(crate) const LIFT_BELOW_TOP_M: f64 = 0.01;
 
 /// `grasp` of a rigid object (`solids`, in the object's frame) resting in orientation `rest`,
 /// or where its gripper's lowest point lies under [`SUPPORT_CLEAR_M`] above the support (a
-/// side grasp low on a can: TIAGo's finger plates reach below its bottom), the grasp lifted
-/// straight up by the shortfall while its TCP stays [`LIFT_BELOW_TOP_M`] under the object's
-/// top; else dropped, recorded against the `support`.
+/// side grasp low on a can: TIAGo's finger plates reach below its bottom; a rim grasp: its
+/// fingers, 10 cm ahead of its TCP, reach through a mug's floor), the grasp lifted straight up
+/// by the shortfall while the fingers still hold the object [`LIFT_BELOW_TOP_M`] under its top
+/// (the point [`FINGERTIP_HOLD_M`] behind the fingertips, or the TCP if that lies ahead of it);
+/// else dropped, recorded against the `support`.
 fn off_support(
     gripper: &Gripper,
     solids: &[Solid],
@@ -193,7 +195,8 @@ fn off_support(
     if short <= 0.0 || !bottom.is_finite() {
         return Ok(grasp);
     }
-    if tcp.translation.z + short > top - LIFT_BELOW_TOP_M {
+    let hold = tcp * nalgebra::Point3::new(0.0, 0.0, (gripper.reach_ahead_m() - FINGERTIP_HOLD_M).max(0.0));
+    if hold.z + short > top - LIFT_BELOW_TOP_M {
         return Err(DroppedGrasp {
             pose: pose7(&grasp.tcp_in_handle),
             gripper_link: link.to_string(),
