@@ -207,9 +207,9 @@ fn one_turn(p: &Problem, i: usize) -> Option<(f64, f64)> {
 /// Moves every arm joint of `x` that has [`one_turn`] by whole turns into that turn: the same
 /// pose (a whole turn of a revolute joint), within the limits.
 pub(crate) fn wrap_turns(p: &Problem, x: &mut [f64]) {
-    for i in p.record.base..p.record.base + p.record.arm {
+    for (i, q) in x.iter_mut().enumerate().skip(p.record.base).take(p.record.arm) {
         if let Some((lo, _)) = one_turn(p, i) {
-            x[i] = lo + (x[i] - lo).rem_euclid(TAU);
+            *q = lo + (*q - lo).rem_euclid(TAU);
         }
     }
 }
