@@ -5,7 +5,9 @@
 //! file that replaces the generated grasps); parameters `handle` and `state` (`joint`, `value`:
 //! the object state the grasps must hold at, the task's start). A generated grasp whose gripper
 //! enters the object at that state is backed off along its approach axis while the handle stays
-//! between the fingers ([`FINGERTIP_HOLD_M`] behind their tips), else dropped (and recorded).
+//! between the fingers ([`FINGERTIP_HOLD_M`] behind their tips), else dropped (and recorded); a
+//! rigid object's grasp whose gripper reaches into its support is lifted clear or dropped
+//! ([`SUPPORT_CLEAR_M`]).
 
 use super::scale_object::{GRASPS as RIGID_GRASPS, OBJECT_URDF, STABLE};
 use super::{failed, input, pretty, write_files};
