@@ -180,7 +180,7 @@ pub(crate) const LIFT_BELOW_TOP_M: f64 = 0.01;
 /// side grasp low on a can: TIAGo's finger plates reach below its bottom; a rim grasp: its
 /// fingers, 10 cm ahead of its TCP, reach through a mug's floor), the grasp lifted straight up
 /// by the shortfall while the fingers still hold the object [`LIFT_BELOW_TOP_M`] under its top
-/// (the point [`FINGERTIP_HOLD_M`] behind the fingertips, or the TCP if that lies ahead of it);
+/// (the point [`FINGERTIP_HOLD_M`] behind the fingertips, never behind the TCP);
 /// else dropped, recorded against the `support`.
 fn off_support(
     gripper: &Gripper,
