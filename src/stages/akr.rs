@@ -104,15 +104,17 @@ impl Stage for AkrStage {
             None if rigid => {
                 let generated = crate::world::rigid::grasps_of(&object_in.read(RIGID_GRASPS)?, &handle)
                     .map_err(StageError::Failed)?;
-                let stable: Vec<StablePose> = match object_in.has(STABLE) {
-                    true => serde_json::from_slice(&object_in.read(STABLE)?).map_err(failed)?,
-                    false => Vec::new(),
+                let stable: Vec<StablePose> = if object_in.has(STABLE) {
+                    serde_json::from_slice(&object_in.read(STABLE)?).map_err(failed)?
+                } else {
+                    Vec::new()
                 };
                 let rest = preferred_pose(&stable).map(StablePose::orientation).unwrap_or_default();
                 let solids = link_solids(&handle, &full.links[full.root].collisions).map_err(failed)?;
+                let resting = Resting::new(&gripper, &solids, rest);
                 let mut kept = Vec::new();
                 for g in generated {
-                    match off_support(&gripper, &solids, rest, g) {
+                    match resting.off_support(g) {
                         Ok(g) => kept.push(g),
                         Err(d) => dropped.push(d),
                     }
@@ -175,39 +177,52 @@ pub(crate) const SUPPORT_CLEAR_M: f64 = 0.003;
 /// A lifted grasp still holds the object this far below its top, metres.
 pub(crate) const LIFT_BELOW_TOP_M: f64 = 0.01;
 
-/// `grasp` of a rigid object (`solids`, in the object's frame) resting in orientation `rest`,
-/// or where its gripper's lowest point lies under [`SUPPORT_CLEAR_M`] above the support (a
-/// side grasp low on a can: TIAGo's finger plates reach below its bottom; a rim grasp: its
-/// fingers, 10 cm ahead of its TCP, reach through a mug's floor), the grasp lifted straight up
-/// by the shortfall while the fingers still hold the object [`LIFT_BELOW_TOP_M`] under its top
-/// (the point [`FINGERTIP_HOLD_M`] behind the fingertips, never behind the TCP);
-/// else dropped, recorded against the `support`.
-fn off_support(
-    gripper: &Gripper,
-    solids: &[Solid],
-    rest: nalgebra::UnitQuaternion<f64>,
-    grasp: Grasp,
-) -> Result<Grasp, DroppedGrasp> {
-    let up = Isometry3::from_parts(Default::default(), rest);
-    let bottom = solids.iter().map(|s| s.floor_clearance(&up)).fold(f64::INFINITY, f64::min);
-    let top = solids.iter().map(|s| f64::from(s.bounds(&up).1[2])).fold(f64::NEG_INFINITY, f64::max);
-    let tcp = up * grasp.tcp_in_handle;
-    let Some((low, link)) = gripper.lowest(&tcp) else { return Ok(grasp) };
-    let short = bottom + SUPPORT_CLEAR_M - low;
-    if short <= 0.0 || !bottom.is_finite() {
-        return Ok(grasp);
+/// A rigid object resting on its support, as a grasp's gripper must clear it: the frame whose z
+/// is up at its resting orientation, and its bottom and top heights in that frame.
+struct Resting<'a> {
+    gripper: &'a Gripper,
+    up: Isometry3<f64>,
+    bottom: f64,
+    top: f64,
+    /// How far ahead of the TCP, along the approach, the fingers hold the object: the point
+    /// [`FINGERTIP_HOLD_M`] behind the fingertips, never behind the TCP.
+    hold_ahead_m: f64,
+}
+
+impl<'a> Resting<'a> {
+    /// The object of `solids` (in its frame) resting in orientation `rest`, for `gripper`.
+    fn new(gripper: &'a Gripper, solids: &[Solid], rest: nalgebra::UnitQuaternion<f64>) -> Resting<'a> {
+        let up = Isometry3::from_parts(Default::default(), rest);
+        let bottom = solids.iter().map(|s| s.floor_clearance(&up)).fold(f64::INFINITY, f64::min);
+        let top = solids.iter().map(|s| f64::from(s.bounds(&up).1[2])).fold(f64::NEG_INFINITY, f64::max);
+        let hold_ahead_m = (gripper.reach_ahead_m() - FINGERTIP_HOLD_M).max(0.0);
+        Resting { gripper, up, bottom, top, hold_ahead_m }
     }
-    let hold = tcp * nalgebra::Point3::new(0.0, 0.0, (gripper.reach_ahead_m() - FINGERTIP_HOLD_M).max(0.0));
-    if hold.z + short > top - LIFT_BELOW_TOP_M {
-        return Err(DroppedGrasp {
-            pose: pose7(&grasp.tcp_in_handle),
-            gripper_link: link.to_string(),
-            object_link: "support".into(),
-            depth_m: bottom - low,
-        });
+
+    /// `grasp`, or where its gripper's lowest point lies under [`SUPPORT_CLEAR_M`] above the
+    /// support (a side grasp low on a can: TIAGo's finger plates reach below its bottom; a rim
+    /// grasp: its fingers, 10 cm ahead of its TCP, reach through a mug's floor), the grasp lifted
+    /// straight up by the shortfall while the fingers still hold the object
+    /// [`LIFT_BELOW_TOP_M`] under its top; else dropped, recorded against the `support`.
+    fn off_support(&self, grasp: Grasp) -> Result<Grasp, DroppedGrasp> {
+        let tcp = self.up * grasp.tcp_in_handle;
+        let Some((low, link)) = self.gripper.lowest(&tcp) else { return Ok(grasp) };
+        let short = self.bottom + SUPPORT_CLEAR_M - low;
+        if short <= 0.0 || !self.bottom.is_finite() {
+            return Ok(grasp);
+        }
+        let hold = tcp * nalgebra::Point3::new(0.0, 0.0, self.hold_ahead_m);
+        if hold.z + short > self.top - LIFT_BELOW_TOP_M {
+            return Err(DroppedGrasp {
+                pose: pose7(&grasp.tcp_in_handle),
+                gripper_link: link.to_string(),
+                object_link: "support".into(),
+                depth_m: self.bottom - low,
+            });
+        }
+        let lifted = self.up.inverse() * nalgebra::Translation3::new(0.0, 0.0, short) * tcp;
+        Ok(Grasp { link: grasp.link, tcp_in_handle: lifted })
     }
-    let lifted = up.inverse() * nalgebra::Translation3::new(0.0, 0.0, short) * tcp;
-    Ok(Grasp { link: grasp.link, tcp_in_handle: lifted })
 }
 
 /// The object's links other than the handle, with their exact solids: what a grasp's gripper
