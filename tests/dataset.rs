@@ -9,7 +9,7 @@ use automoma::outputs::parquet::read_parquet;
 use std::path::Path;
 
 mod common;
-use common::{automoma_in as automoma, python_checks, scratch};
+use common::{automoma_in as automoma, column, python_checks, scratch};
 
 /// A generated kitchen with the Sektion.
 const KITCHEN: &str =
@@ -63,14 +63,6 @@ fn relisted(manifest: &str, path: &str, bytes: &[u8]) -> String {
         }
     }
     serde_json::to_string_pretty(&v).unwrap()
-}
-
-fn column<'a, T: 'static>(b: &'a arrow_array::RecordBatch, name: &str) -> &'a T {
-    b.column_by_name(name)
-        .unwrap_or_else(|| panic!("column {name}"))
-        .as_any()
-        .downcast_ref::<T>()
-        .unwrap_or_else(|| panic!("type of {name}"))
 }
 
 fn rows(a: &FixedSizeListArray, i: usize) -> Vec<f64> {

@@ -5,8 +5,9 @@
 //! held to what it records: valid with every check passed, the exact-geometry clearance at or
 //! above contact, the tip within its tolerances, and every sample within its AKR's limits.
 
-use arrow_array::{Array, BooleanArray, FixedSizeListArray, Float32Array, Float64Array, Int64Array, ListArray};
-use arrow_array::{RecordBatch, StringArray};
+use arrow_array::{
+    Array, BooleanArray, FixedSizeListArray, Float32Array, Float64Array, Int64Array, ListArray, StringArray,
+};
 use automoma::model::kinematics::Model;
 use automoma::outputs::parquet::read_parquet;
 use std::collections::BTreeMap;
@@ -14,7 +15,7 @@ use std::path::Path;
 use std::process::Command;
 
 mod common;
-use common::scratch;
+use common::{column, scratch};
 
 /// The tasks every robot runs (name, kind) and the pipeline around them.
 const TASKS: [(&str, &str); 5] = [
@@ -122,14 +123,6 @@ formats = ["parquet"]
     )
 }
 
-fn column<'a, T: 'static>(b: &'a RecordBatch, name: &str) -> &'a T {
-    b.column_by_name(name)
-        .unwrap_or_else(|| panic!("no column {name}"))
-        .as_any()
-        .downcast_ref::<T>()
-        .unwrap_or_else(|| panic!("{name}: another type"))
-}
-
 /// One episode's row, as far as this test reads it.
 struct Episode {
     index: i64,
@@ -210,7 +203,15 @@ fn every_kind_holds(robot: &str, weak: &[&str]) {
             let passed = checks.value(r);
             let passed: Vec<&str> = passed.as_any().downcast_ref::<StringArray>().unwrap().iter().flatten().collect();
             assert!(valid.value(r), "{robot}: episode {} of {} is not valid", e.index, e.task);
-            for want in ["joint_limits", "tip_deviation", "collision", "velocity_acceleration", "exact_geometry"] {
+            for want in [
+                "joint_limits",
+                "tip_deviation",
+                "collision",
+                "outside_field",
+                "velocity_acceleration",
+                "collision_between_samples",
+                "exact_geometry",
+            ] {
                 assert!(passed.contains(&want), "{robot}: episode {} lacks {want}: {passed:?}", e.index);
             }
             assert!(exact.value(r) >= 0.0, "{robot}: episode {}: exact clearance {}", e.index, exact.value(r));
@@ -238,37 +239,52 @@ fn every_kind_holds(robot: &str, weak: &[&str]) {
     }
     // Every sample of a one-step task within its AKR's joint limits (a sequence's state changes
     // AKR between its steps).
-    for e in episodes.iter().filter(|e| e.kind != "sequence") {
-        within_limits(&out, e, robot);
-    }
+    let one_step: Vec<&Episode> = episodes.iter().filter(|e| e.kind != "sequence").collect();
+    within_limits(&out, &one_step, robot);
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// Episode `e`'s states, read from its steps group, within the limits of its AKR's URDF (its
-/// first grasp's: every grasp's AKR has the same joints and limits).
-fn within_limits(out: &Path, e: &Episode, robot: &str) {
-    let m = Model::from_urdf_file(&out.join(&e.akr_urdf)).unwrap();
-    let limits: Vec<(f64, f64)> = m.active.iter().map(|&j| (m.joints[j].lower, m.joints[j].upper)).collect();
-    let mut samples = 0;
-    for f in std::fs::read_dir(out.join("steps").join(&e.group)).unwrap() {
-        for b in read_parquet(&f.unwrap().path()).unwrap() {
-            let ep = column::<Int64Array>(&b, "episode_index");
-            let state = column::<FixedSizeListArray>(&b, "state");
-            for r in (0..b.num_rows()).filter(|&r| ep.value(r) == e.index) {
-                let v = state.value(r);
-                let x = v.as_any().downcast_ref::<Float32Array>().unwrap();
-                assert_eq!(x.len(), limits.len(), "{robot}: episode {}: state size", e.index);
-                for (i, &(lo, hi)) in limits.iter().enumerate() {
-                    // f32 state: within the limit to its precision.
-                    let q = f64::from(x.value(i));
-                    let slack = 1e-6 * (1.0 + q.abs());
-                    assert!(q >= lo - slack && q <= hi + slack, "{robot}: episode {}: joint {i} at {q}", e.index);
+/// The states of `episodes` (one-step tasks), read once per steps group, within the limits of
+/// each episode's AKR URDF (its first grasp's: every grasp's AKR has the same joints and limits),
+/// and as many as the episode's length.
+fn within_limits(out: &Path, episodes: &[&Episode], robot: &str) {
+    let mut groups: BTreeMap<&str, Vec<&Episode>> = BTreeMap::new();
+    for e in episodes {
+        groups.entry(e.group.as_str()).or_default().push(e);
+    }
+    for (group, members) in groups {
+        let limits: BTreeMap<i64, Vec<(f64, f64)>> = members
+            .iter()
+            .map(|e| {
+                let m = Model::from_urdf_file(&out.join(&e.akr_urdf)).unwrap();
+                (e.index, m.active.iter().map(|&j| (m.joints[j].lower, m.joints[j].upper)).collect())
+            })
+            .collect();
+        let mut samples: BTreeMap<i64, i64> = BTreeMap::new();
+        for f in std::fs::read_dir(out.join("steps").join(group)).unwrap() {
+            for b in read_parquet(&f.unwrap().path()).unwrap() {
+                let ep = column::<Int64Array>(&b, "episode_index");
+                let state = column::<FixedSizeListArray>(&b, "state");
+                for r in 0..b.num_rows() {
+                    let e = ep.value(r);
+                    let Some(limits) = limits.get(&e) else { continue };
+                    let v = state.value(r);
+                    let x = v.as_any().downcast_ref::<Float32Array>().unwrap();
+                    assert_eq!(x.len(), limits.len(), "{robot}: episode {e}: state size");
+                    for (i, &(lo, hi)) in limits.iter().enumerate() {
+                        // f32 state: within the limit to its precision.
+                        let q = f64::from(x.value(i));
+                        let slack = 1e-6 * (1.0 + q.abs());
+                        assert!(q >= lo - slack && q <= hi + slack, "{robot}: episode {e}: joint {i} at {q}");
+                    }
+                    *samples.entry(e).or_default() += 1;
                 }
-                samples += 1;
             }
         }
+        for e in members {
+            assert_eq!(samples.get(&e.index).copied(), Some(e.length), "{robot}: episode {}: samples", e.index);
+        }
     }
-    assert_eq!(samples, e.length, "{robot}: episode {}: samples in its steps group", e.index);
 }
 
 #[test]

@@ -316,6 +316,16 @@ pub fn tree(dir: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
 
 /// A fresh scratch folder under `target/automoma-tests/` (inside the project, so pipelines in it
 /// may reference the project's assets and the shared folder by relative paths).
+/// Column `name` of batch `b` as array type `T` (a test failure naming it when it is missing or
+/// of another type).
+pub fn column<'a, T: 'static>(b: &'a arrow_array::RecordBatch, name: &str) -> &'a T {
+    b.column_by_name(name)
+        .unwrap_or_else(|| panic!("column {name}"))
+        .as_any()
+        .downcast_ref::<T>()
+        .unwrap_or_else(|| panic!("type of {name}"))
+}
+
 pub fn scratch(name: &str) -> PathBuf {
     let d = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("target/automoma-tests")
