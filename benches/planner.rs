@@ -5,6 +5,8 @@
 //! backend's kernel; then one whole trajectory
 //! optimisation of a start/goal pair. Configurations are the waypoints of planned trajectories,
 //! so they sit where the planner works: near the cabinet, with contacts to evaluate.
+//! Rows: the f64 reference (`fk_and_spheres`, `cost`, `cost_and_gauss_newton_terms`), the
+//! blocked f32 kernel (`kernel_*`), one trajectory on each.
 //! Anchor measured on this machine (issue 6): VAMP's sphere FK plus collision check for the Panda
 //! (59 spheres) takes 232 ns per configuration.
 
@@ -100,6 +102,17 @@ fn bench(c: &mut Criterion) {
             gn.cost
         })
     });
+    // The blocked f32 kernel (pruned chain, 16 lanes) on the same configurations.
+    let kernel = automoma::planning::kernel::Kernel::new(p, &s).expect("the door problem compiles");
+    eprintln!("kernel: {} chain joints of {} in the AKR", kernel.chain_joints(), p.model_joints());
+    g.bench_function("kernel_cost", |b| b.iter(|| kernel.costs(&configs).iter().sum::<f64>()));
+    g.bench_function("kernel_cost_and_gauss_newton_terms", |b| {
+        b.iter(|| {
+            let mut total = 0.0;
+            kernel.terms(&configs, &mut |_, c, _, _| total += c);
+            total
+        })
+    });
     // The same evaluation as one batch on the GPU backend's kernel (whatever adapter wgpu
     // finds; on a machine without a GPU, Mesa's software one).
     match automoma::planning::gpu::Gpu::new(true) {
@@ -125,11 +138,19 @@ fn bench(c: &mut Criterion) {
         dt_s: 0.05,
         max_tip_translation_m: 0.01,
         max_tip_rotation_rad: 0.05,
+        evaluator: Default::default(),
     };
     let mut g = c.benchmark_group("planner_per_trajectory");
     g.sample_size(20);
     g.bench_function("plan_pair_one_thread", |b| {
         b.iter(|| automoma::planning::pair::plan_pair(p, start, goal, &cfg, 1, 1).1)
+    });
+    let reference = automoma::planning::trajopt::TrajConfig {
+        evaluator: automoma::planning::trajopt::Evaluator::Reference,
+        ..cfg.clone()
+    };
+    g.bench_function("plan_pair_one_thread_f64_reference", |b| {
+        b.iter(|| automoma::planning::pair::plan_pair(p, start, goal, &reference, 1, 1).1)
     });
     g.finish();
     drop(built);

@@ -127,6 +127,7 @@ fn gpu_kernel_matches_the_cpu_backend() {
         dt_s: 0.05,
         max_tip_translation_m: 0.01,
         max_tip_rotation_rad: 0.05,
+        evaluator: Default::default(),
     };
     let todo = pairs(&rec.grasps, &p.record.weights, 4);
     let jobs: Vec<PairJob<'_>> = todo

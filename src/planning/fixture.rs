@@ -40,7 +40,7 @@ pub(crate) const UPPER: [f64; 7] = [10.0, 10.0, 6.3, 0.3, 2.0, 0.3, 1.5];
 pub(crate) const SCALES: Scales =
     Scales { tip_position: 300.0, tip_rotation: 100.0, collision: 30.0, activation: 0.03, pair_activation: 0.01 };
 
-fn spheres(links: &[(&str, [f64; 4])]) -> SphereSet {
+pub(crate) fn spheres(links: &[(&str, [f64; 4])]) -> SphereSet {
     SphereSet {
         links: links
             .iter()
@@ -53,6 +53,11 @@ fn spheres(links: &[(&str, [f64; 4])]) -> SphereSet {
 /// The problem with the tip held where it is at `x0`. The reach link has a 5 cm sphere 0.4 m
 /// along it, the handle a 2 cm one.
 pub(crate) fn problem(x0: &[f64]) -> Problem {
+    problem_with(x0, spheres(&[("reach", [0.4, 0.0, 0.0, 0.05])]))
+}
+
+/// [`problem`] with the robot's spheres (and pairs) `robot`.
+pub(crate) fn problem_with(x0: &[f64], robot: SphereSet) -> Problem {
     let model = Model::from_urdf_str(AKR, std::path::Path::new("akr.urdf")).unwrap();
     let n = model.dof();
     let record = AkrRecord {
@@ -89,7 +94,6 @@ pub(crate) fn problem(x0: &[f64]) -> Problem {
     let field = std::sync::Arc::new(Esdf::from_bytes(grid, &bytes).unwrap());
     let tip = model.link("object/ground").unwrap();
     let placement = model.fk(x0).unwrap()[tip];
-    let robot = spheres(&[("reach", [0.4, 0.0, 0.0, 0.05])]);
     let object = spheres(&[("object/handle", [0.0, 0.0, 0.0, 0.02])]);
     Problem::new(model, record, 0, &object, &robot, field, (placement, None)).unwrap()
 }

@@ -6,6 +6,7 @@ pub mod certify;
 pub(crate) mod fixture;
 pub mod gpu;
 pub(crate) mod ik;
+pub mod kernel;
 pub mod pair;
 pub(crate) mod pick;
 pub mod postprocess;

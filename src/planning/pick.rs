@@ -289,6 +289,7 @@ mod tests {
             dt_s: 0.05,
             max_tip_translation_m: 0.01,
             max_tip_rotation_rad: 0.05,
+            evaluator: Default::default(),
         };
         // The fixture's approach axis is the world's z at zero pitch and only the lift moves the
         // TCP vertically: with room below, the full back-off along the axis is taken.

@@ -250,6 +250,11 @@ impl Problem {
         })
     }
 
+    /// Joints of the AKR model, fixed ones included.
+    pub fn model_joints(&self) -> usize {
+        self.model.joints.len()
+    }
+
     /// The model joints above link `l` that move it (for Jacobian rows), in path order.
     pub(crate) fn movable_joints_above(&self, l: usize) -> Vec<usize> {
         self.above[l].iter().map(|&k| self.joints[k].joint).collect()

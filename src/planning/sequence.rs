@@ -322,6 +322,7 @@ mod tests {
             dt_s: 0.05,
             max_tip_translation_m: 0.01,
             max_tip_rotation_rad: 0.05,
+            evaluator: Default::default(),
         };
         let parts: Vec<Part<'_>> = cut.iter().map(|(x, g)| Part { samples: x, grasp: *g, step: 0 }).collect();
         let (x, segments) = concat_parts(&[10.0], &[1000.0], &parts, None, &cfg).unwrap();

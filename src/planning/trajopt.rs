@@ -16,8 +16,10 @@
 //!
 //! After optimisation the waypoints are timed and checked (`crate::planning::postprocess`).
 //!
-//! Backends: the per-configuration terms (tip, collision) come from an [`Evaluate`]:
-//! [`CpuEval`] (f64, one pair per rayon task) or the wgpu kernel ([`crate::planning::gpu::Evaluator`],
+//! Backends: the per-configuration terms (tip, collision) come from an [`Evaluate`]: on the
+//! CPU (one pair per rayon task) the blocked f32 kernel ([`crate::planning::kernel::Kernel`],
+//! [`Evaluator::Kernel`], the default) or the f64 reference [`CpuEval`] (problems with frozen links
+//! always), or the wgpu kernel ([`crate::planning::gpu::Evaluator`],
 //! f32, every pair of a grasp in one lock-step batch, `crate::planning::gpu::plan_pairs_on`). The banded solve,
 //! timing and post-processing are the same f64 code for both, so a trajectory either backend
 //! returns has passed the same checks.
@@ -31,6 +33,7 @@
 
 use crate::base::rng::Rng;
 use crate::geometry::collision::Posed;
+use crate::planning::kernel::Kernel;
 use crate::planning::problem::{Gn, Problem, Scales};
 
 /// Settings of one optimisation.
@@ -42,6 +45,19 @@ pub struct TrajConfig {
     pub dt_s: f64,
     pub max_tip_translation_m: f64,
     pub max_tip_rotation_rad: f64,
+    /// What evaluates the per-configuration terms on the CPU.
+    pub evaluator: Evaluator,
+}
+
+/// The CPU code that evaluates the per-configuration terms: the blocked f32 kernel
+/// ([`crate::planning::kernel`]) or the f64 reference ([`Problem::accumulate`]). Either way the
+/// trajectory is judged by the same f64 checks.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Evaluator {
+    #[default]
+    Kernel,
+    Reference,
 }
 
 /// Residual scales of the optimisation (see the module doc).
@@ -238,10 +254,30 @@ pub(crate) fn initial(p: &Problem, start: &[f64], goal: &[f64], steps: usize, rn
         .collect()
 }
 
-/// Optimises waypoints in place on the CPU; returns the iterations used.
+impl Evaluate for Kernel {
+    fn costs(&self, configs: &[Vec<f64>]) -> Result<Vec<f64>, EvalError> {
+        Ok(Kernel::costs(self, configs))
+    }
+    fn terms(&self, configs: &[Vec<f64>], f: &mut TermSink<'_>) -> Result<(), EvalError> {
+        Kernel::terms(self, configs, f);
+        Ok(())
+    }
+}
+
+/// Optimises waypoints in place on the CPU (on the kernel where `cfg.evaluator` asks for it and
+/// the problem allows it); returns the iterations used.
 pub(crate) fn optimise(p: &Problem, w: &mut Vec<Vec<f64>>, cfg: &TrajConfig) -> usize {
-    optimise_batch(&CpuEval { p, s: scales(cfg) }, p, std::slice::from_mut(w), cfg)
-        .expect("the CPU backend does not fail")[0]
+    let s = scales(cfg);
+    let kernel = match cfg.evaluator {
+        Evaluator::Kernel => Kernel::new(p, &s),
+        Evaluator::Reference => None,
+    };
+    let reference = CpuEval { p, s };
+    let ev: &dyn Evaluate = match &kernel {
+        Some(k) => k,
+        None => &reference,
+    };
+    optimise_batch(ev, p, std::slice::from_mut(w), cfg).expect("the CPU backend does not fail")[0]
 }
 
 /// Damped steps an iteration may try before the optimisation stops.

@@ -25,7 +25,7 @@ use crate::planning::pair::{PairJob, plan_pair};
 use crate::planning::sequence::{self, Step};
 use crate::planning::task::{TaskSettings, plan_task};
 use crate::planning::trajectory::{Planned, StepLayout};
-use crate::planning::trajopt::TrajConfig;
+use crate::planning::trajopt::{Evaluator, TrajConfig};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
@@ -85,6 +85,8 @@ pub(crate) struct TrajoptSettings {
     pub(crate) backend: Backend,
     /// Switch grasps on the way when no single grasp reaches from start to goal (paper 4.3).
     pub(crate) grasp_switch: bool,
+    /// The CPU backend's evaluation: `kernel` (blocked f32) or `reference` (f64).
+    pub(crate) evaluator: Evaluator,
 }
 
 impl Default for TrajoptSettings {
@@ -100,6 +102,7 @@ impl Default for TrajoptSettings {
             max_tip_rotation_rad: 0.05,
             backend: Backend::Cpu,
             grasp_switch: true,
+            evaluator: Evaluator::Kernel,
         }
     }
 }
@@ -140,6 +143,7 @@ impl TrajoptSettings {
             dt_s: self.dt_s,
             max_tip_translation_m: self.max_tip_translation_m,
             max_tip_rotation_rad: self.max_tip_rotation_rad,
+            evaluator: self.evaluator,
         }
     }
 }
@@ -177,8 +181,8 @@ impl Stage for Trajectories {
         KIND
     }
     fn version(&self) -> u32 {
-        // 2: grasp switching. 3: the exact-geometry certificate.
-        3
+        // 2: grasp switching. 3: the exact-geometry certificate. 4: the f32 kernel.
+        4
     }
     fn device_bound(&self) -> bool {
         self.gpu.is_some()
