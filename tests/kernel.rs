@@ -70,8 +70,8 @@ fn compare(p: &Problem, k: &Kernel, xs: &[Vec<f64>]) -> (f64, f64, usize, usize)
         wc = wc.max((c - gn.cost).abs() / scale).max((costs[i] - gn.cost).abs() / scale);
         let gscale = 1.0 + gn.g.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         let hscale = 1.0 + gn.h.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        for a in 0..n {
-            wg = wg.max((g[a] - gn.g[a]).abs() / gscale);
+        for (a, b) in g.iter().zip(&gn.g) {
+            wg = wg.max((a - b).abs() / gscale);
         }
         // H = J^T J counts a contact in full however small its residual, so a clearance within
         // f32 rounding of the activation distance flips it: such configurations are counted.

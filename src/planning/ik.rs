@@ -3,7 +3,10 @@
 //! For an object state `s` the object's DoFs are held at `s` and the base and arm solve for the
 //! chain's tip at its placement (the task constraint), clear of obstacles by the margin. Each
 //! random seed runs Levenberg-Marquardt on the residuals of [`crate::planning::problem`]: first the tip
-//! terms alone (cheap, most seeds fail or succeed here), then tip and collision together.
+//! terms alone (cheap, most seeds fail or succeed here), then tip and collision together. Seeds
+//! go in batches of [`IK_BATCH`], each batch in lock step on the evaluation kernel
+//! ([`crate::planning::lm::lm_batch`]); whether a seed reached its target clear of obstacles is
+//! decided in f64.
 //! Seeds: the base on a ring 0.45-1.1 m around the TCP target, facing it within +-1 rad, the arm
 //! uniform within its limits.
 //!
@@ -17,8 +20,9 @@
 use crate::base::rng::Rng;
 use crate::geometry::collision::Posed;
 use crate::model::kinematics::JointKind;
-use crate::planning::problem::{Gn, Problem, Scales};
-use nalgebra::{DMatrix, Isometry3, UnitQuaternion, Vector2, Vector3};
+use crate::planning::lm::lm_batch;
+use crate::planning::problem::{Problem, Scales};
+use nalgebra::{Isometry3, UnitQuaternion, Vector2, Vector3};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::{PI, TAU};
@@ -69,95 +73,6 @@ pub(crate) struct Outcome {
     pub(crate) reached: bool,
     pub(crate) valid: bool,
     pub(crate) iterations: usize,
-}
-
-/// One Levenberg-Marquardt run over the free DoFs `0..free`; returns iterations used.
-pub(crate) fn lm(
-    p: &Problem,
-    x: &mut [f64],
-    free: usize,
-    s: &Scales,
-    iters: usize,
-    done: &dyn Fn(&Problem, &Posed) -> bool,
-) -> usize {
-    let n = p.n;
-    let mut gn = Gn::new(n);
-    let mut posed = Posed::default();
-    let mut row = Vec::new();
-    let mut trial = x.to_vec();
-    let mut trial_posed = Posed::default();
-    let mut lambda = 1e-3;
-    let mut used = 0;
-    p.pose(x, &mut posed);
-    let mut cost = p.cost(&posed, s);
-    while used < iters {
-        if done(p, &posed) {
-            break;
-        }
-        used += 1;
-        gn.clear();
-        p.accumulate(&posed, s, &mut gn, 0, 1.0, &mut row);
-        let mut improved = false;
-        for _ in 0..6 {
-            if !limited_step(p, &gn, x, free, lambda, &mut trial) {
-                lambda *= 10.0;
-                continue;
-            }
-            p.pose(&trial, &mut trial_posed);
-            let c = p.cost(&trial_posed, s);
-            if c < cost {
-                x.copy_from_slice(&trial);
-                std::mem::swap(&mut posed, &mut trial_posed);
-                cost = c;
-                lambda = (lambda * 0.3).max(1e-7);
-                improved = true;
-                break;
-            }
-            lambda *= 8.0;
-        }
-        if !improved {
-            break;
-        }
-    }
-    used
-}
-
-/// The damped Gauss-Newton step from `x` over DoFs `0..free`, respecting the joint limits by an
-/// active set: a DoF at a limit that the step would push past is held there and the step is
-/// solved again without it (a clamped step would stall against the limit). Writes `x + step`
-/// to `out`; false if the damped system is singular.
-fn limited_step(p: &Problem, gn: &Gn, x: &[f64], free: usize, lambda: f64, out: &mut [f64]) -> bool {
-    let n = gn.n;
-    let mut held = vec![false; free];
-    for a in 0..free {
-        held[a] = (x[a] <= p.lower[a] && gn.g[a] > 0.0) || (x[a] >= p.upper[a] && gn.g[a] < 0.0);
-    }
-    for _ in 0..4 {
-        let idx: Vec<usize> = (0..free).filter(|&a| !held[a]).collect();
-        let k = idx.len();
-        let h = DMatrix::from_fn(k, k, |a, b| {
-            let (i, j) = (idx[a], idx[b]);
-            gn.h[i * n + j] + if i == j { lambda * (gn.h[i * n + i] + 1e-6) } else { 0.0 }
-        });
-        let Some(ch) = h.cholesky() else {
-            return false;
-        };
-        let d = ch.solve(&nalgebra::DVector::from_fn(k, |a, _| -gn.g[idx[a]]));
-        out.copy_from_slice(x);
-        let mut again = false;
-        for (a, &i) in idx.iter().enumerate() {
-            let v = x[i] + d[a];
-            if v < p.lower[i] || v > p.upper[i] {
-                held[i] = true;
-                again = true;
-            }
-            out[i] = v.clamp(p.lower[i], p.upper[i]);
-        }
-        if !again {
-            break;
-        }
-    }
-    true
 }
 
 /// A seed configuration for object state `q_object`.
@@ -221,8 +136,12 @@ pub(crate) fn aimed(p: &Problem, q_object: &[f64]) -> Problem {
     a
 }
 
-/// Solves one seed on an [`aimed`] problem.
-pub(crate) fn solve_seed(p: &Problem, cfg: &IkConfig, q_object: &[f64], mut x: Vec<f64>) -> Outcome {
+/// Seeds solved together in lock step ([`crate::planning::lm::lm_batch`]): enough that seeds
+/// which finish early leave the kernel's blocks full.
+const IK_BATCH: usize = 64;
+
+/// Solves seeds `xs` on an [`aimed`] problem, all in lock step; outcomes in order.
+pub(crate) fn solve_seeds(p: &Problem, cfg: &IkConfig, q_object: &[f64], mut xs: Vec<Vec<f64>>) -> Vec<Outcome> {
     let free = p.record.base + p.record.arm;
     let (tp, tr) = (cfg.position_tolerance_m, cfg.rotation_tolerance_rad);
     // Converge on the TCP tightly (a resting object tighter still), accept on the tip (whose
@@ -231,26 +150,32 @@ pub(crate) fn solve_seed(p: &Problem, cfg: &IkConfig, q_object: &[f64], mut x: V
     // A pick and place's object rests on a support: converge tighter, keep deeper seeds.
     let (tight, abandon) =
         if p.goal_ref.is_some() { (RESTING_TIGHTNESS, ABANDON_DEPTH_RESTING_M) } else { (4.0, ABANDON_DEPTH_M) };
-    let reached = move |p: &Problem, posed: &Posed| {
-        let e = p.target_error(posed);
+    let reached = move |p: &Problem, x: &[f64], _: &mut Posed| {
+        let e = p.target_error_at(x);
         e.position_m < tp / tight && e.rotation_rad < tr / tight
     };
     let pose_only =
         Scales { tip_position: 1.0, tip_rotation: 0.3, collision: 0.0, activation: 0.0, pair_activation: 0.0 };
-    let mut iterations = lm(p, &mut x, free, &pose_only, cfg.max_iterations.min(25), &reached);
+    let first = vec![cfg.max_iterations.min(25); xs.len()];
+    let used = lm_batch(p, &mut xs, free, &pose_only, &first, &reached);
+    // A seed far from its target, or whose pose is deep in collision (the base inside a
+    // counter, which rarely comes free), stops here.
     let mut posed = Posed::default();
-    p.pose(&x, &mut posed);
-    let e = p.target_error(&posed);
-    if e.position_m > 20.0 * tp || e.rotation_rad > 5.0 * tr {
-        return Outcome { x, reached: false, valid: false, iterations };
-    }
-    // A pose deep in collision (the base inside a counter) rarely comes free: drop it.
-    if p.body.clearance(&posed, &p.world, 0.0).world < -abandon {
-        return Outcome { x, reached: false, valid: false, iterations };
-    }
+    let going: Vec<usize> = (0..xs.len())
+        .filter(|&i| {
+            p.pose(&xs[i], &mut posed);
+            let e = p.target_error(&posed);
+            e.position_m <= 20.0 * tp
+                && e.rotation_rad <= 5.0 * tr
+                && p.body.clearance(&posed, &p.world, 0.0).world >= -abandon
+        })
+        .collect();
     let margin = cfg.margin_m;
-    let clear = move |p: &Problem, posed: &Posed| {
-        reached(p, posed) && p.body.clearance(posed, &p.world, margin + 1e-3).ok(margin)
+    let clear = move |p: &Problem, x: &[f64], posed: &mut Posed| {
+        reached(p, x, posed) && {
+            p.pose(x, posed);
+            p.body.clearance(posed, &p.world, margin + 1e-3).ok(margin)
+        }
     };
     let full = Scales {
         tip_position: 100.0,
@@ -259,27 +184,38 @@ pub(crate) fn solve_seed(p: &Problem, cfg: &IkConfig, q_object: &[f64], mut x: V
         activation: margin + 0.01,
         pair_activation: PAIR_ACTIVATION_M,
     };
-    iterations += lm(p, &mut x, free, &full, cfg.max_iterations.saturating_sub(iterations).max(1), &clear);
-    debug_assert!(x[p.object_dofs.clone()] == *q_object);
-    p.pose(&x, &mut posed);
-    let e = p.tip_error(&posed);
-    let r = e.position_m < tp && e.rotation_rad < tr;
-    let ok = p.body.clearance(&posed, &p.world, margin + 1e-3).ok(margin);
-    wrap_turns(p, &mut x);
-    Outcome { x, reached: r, valid: r && ok, iterations }
+    let mut ys: Vec<Vec<f64>> = going.iter().map(|&i| xs[i].clone()).collect();
+    let rest: Vec<usize> = going.iter().map(|&i| cfg.max_iterations.saturating_sub(used[i]).max(1)).collect();
+    let more = lm_batch(p, &mut ys, free, &full, &rest, &clear);
+    let mut out: Vec<Outcome> = xs
+        .into_iter()
+        .zip(&used)
+        .map(|(x, &iterations)| Outcome { x, reached: false, valid: false, iterations })
+        .collect();
+    for ((&i, mut x), extra) in going.iter().zip(ys).zip(more) {
+        debug_assert!(x[p.object_dofs.clone()] == *q_object);
+        p.pose(&x, &mut posed);
+        let e = p.tip_error(&posed);
+        let r = e.position_m < tp && e.rotation_rad < tr;
+        let ok = p.body.clearance(&posed, &p.world, margin + 1e-3).ok(margin);
+        wrap_turns(p, &mut x);
+        out[i] = Outcome { x, reached: r, valid: r && ok, iterations: used[i] + extra };
+    }
+    out
 }
 
 /// Solves `cfg.seeds` seeds for object state `q_object` and clusters the valid solutions.
 pub(crate) fn solve_state(p: &Problem, cfg: &IkConfig, q_object: &[f64], seed_base: u64) -> StateSolutions {
     let p = &aimed(p, q_object);
-    let outcomes: Vec<Outcome> = (0..cfg.seeds)
-        .into_par_iter()
-        .map(|i| {
-            let mut rng = Rng::derive(seed_base, i as u64);
-            let x0 = seed(p, q_object, &mut rng);
-            solve_seed(p, cfg, q_object, x0)
+    let seeds: Vec<usize> = (0..cfg.seeds).collect();
+    let outcomes: Vec<Vec<Outcome>> = seeds
+        .par_chunks(IK_BATCH)
+        .map(|chunk| {
+            let xs = chunk.iter().map(|&i| seed(p, q_object, &mut Rng::derive(seed_base, i as u64))).collect();
+            solve_seeds(p, cfg, q_object, xs)
         })
         .collect();
+    let outcomes = outcomes.into_iter().flatten().collect();
     clustered(p, cfg, outcomes, seed_base)
 }
 
@@ -309,23 +245,40 @@ pub(crate) fn solve_turned(p: &Problem, goal: Isometry3<f64>, cfg: &IkConfig, se
             Vector2::new(a.x, a.y)
         })
         .collect();
-    let outcomes: Vec<Outcome> = (0..cfg.seeds)
-        .into_par_iter()
-        .map(|i| {
-            let mut rng = Rng::derive(seed_base, i as u64);
-            let mut turn_rng = Rng::derive(seed_base ^ 0x7475_726e, i as u64);
-            let bearing = turn_rng.uniform(0.0, TAU);
-            let towards = -Vector2::new(bearing.cos(), bearing.sin());
-            let best = (0..GOAL_TURNS).max_by(|&a, &b| approach[a].dot(&towards).total_cmp(&approach[b].dot(&towards)));
-            let drawn = (turn_rng.next_f64() * GOAL_TURNS as f64) as usize % GOAL_TURNS;
-            let k = match best {
-                Some(k) if approach[k].norm() > 0.5 => k,
-                _ => drawn,
-            };
-            let x0 = seed_at(&turned[k], &[], &mut rng, Some(bearing));
-            solve_seed(&turned[k], cfg, &[], x0)
+    let seeds: Vec<usize> = (0..cfg.seeds).collect();
+    let outcomes: Vec<Vec<Outcome>> = seeds
+        .par_chunks(IK_BATCH)
+        .map(|chunk| {
+            // Each seed's turn and start, then the seeds of each turn solved together.
+            let drawn: Vec<(usize, Vec<f64>)> = chunk
+                .iter()
+                .map(|&i| {
+                    let mut rng = Rng::derive(seed_base, i as u64);
+                    let mut turn_rng = Rng::derive(seed_base ^ 0x7475_726e, i as u64);
+                    let bearing = turn_rng.uniform(0.0, TAU);
+                    let towards = -Vector2::new(bearing.cos(), bearing.sin());
+                    let best = (0..GOAL_TURNS)
+                        .max_by(|&a, &b| approach[a].dot(&towards).total_cmp(&approach[b].dot(&towards)));
+                    let drawn = (turn_rng.next_f64() * GOAL_TURNS as f64) as usize % GOAL_TURNS;
+                    let k = match best {
+                        Some(k) if approach[k].norm() > 0.5 => k,
+                        _ => drawn,
+                    };
+                    (k, seed_at(&turned[k], &[], &mut rng, Some(bearing)))
+                })
+                .collect();
+            let mut out: Vec<Option<Outcome>> = (0..chunk.len()).map(|_| None).collect();
+            for (k, t) in turned.iter().enumerate() {
+                let mine: Vec<usize> = (0..chunk.len()).filter(|&j| drawn[j].0 == k).collect();
+                let xs = mine.iter().map(|&j| drawn[j].1.clone()).collect();
+                for (j, o) in mine.into_iter().zip(solve_seeds(t, cfg, &[], xs)) {
+                    out[j] = Some(o);
+                }
+            }
+            out.into_iter().map(|o| o.expect("every seed has a turn")).collect()
         })
         .collect();
+    let outcomes = outcomes.into_iter().flatten().collect();
     clustered(p, cfg, outcomes, seed_base)
 }
 

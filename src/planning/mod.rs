@@ -7,6 +7,7 @@ pub(crate) mod fixture;
 pub mod gpu;
 pub(crate) mod ik;
 pub mod kernel;
+pub(crate) mod lm;
 pub mod pair;
 pub(crate) mod pick;
 pub mod postprocess;

@@ -346,6 +346,22 @@ impl Problem {
         TipError { position_m: dp.norm(), rotation_rad: dr.norm() }
     }
 
+    /// [`Problem::target_error`] at configuration `x`, from the target link's pose alone (FK
+    /// along its path, the same products as [`Problem::pose`], so the same bits).
+    pub(crate) fn target_error_at(&self, x: &[f64]) -> TipError {
+        let (l, r) = &self.target;
+        let t = match self.frozen.iter().find(|(f, _)| f == l) {
+            Some((_, pose)) => *pose,
+            None => self.model.path_to(*l).into_iter().fold(Isometry3::identity(), |t, ji| {
+                let j = &self.model.joints[ji];
+                t * j.origin * j.motion(self.model.joint_value(ji, x))
+            }),
+        };
+        let dp = t.translation.vector - r.translation.vector;
+        let dr = (t.rotation * r.rotation.inverse()).scaled_axis();
+        TipError { position_m: dp.norm(), rotation_rad: dr.norm() }
+    }
+
     fn tip_residual(&self, posed: &Posed) -> (Vector3<f64>, Vector3<f64>) {
         let (l, r) = &self.target;
         let t = &posed.poses[*l];

@@ -56,3 +56,15 @@ fn clamping_keeps_a_configuration_within_the_limits_and_leaves_one_inside_alone(
     p.clamp(&mut x);
     assert_eq!(x, vec![UPPER[0], LOWER[1], 0.5, UPPER[3], LOWER[4], 0.1, 1.0]);
 }
+
+#[test]
+fn the_target_error_from_the_targets_path_alone_has_the_full_poses_bits() {
+    let p = crate::planning::fixture::problem(&[0.5, 0.0, 0.0, 0.1, 0.2, 0.1, 0.3]);
+    let mut rng = crate::base::rng::Rng::derive(5, 0);
+    let mut posed = Posed::default();
+    for _ in 0..200 {
+        let x: Vec<f64> = (0..p.n).map(|d| rng.uniform(p.lower[d], p.upper[d]) * 0.2).collect();
+        p.pose(&x, &mut posed);
+        assert_eq!(p.target_error_at(&x), p.target_error(&posed));
+    }
+}

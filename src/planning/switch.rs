@@ -71,21 +71,25 @@ pub(crate) fn tcp_moved(
     }
     let pose_only =
         Scales { tip_position: 1.0, tip_rotation: 0.3, collision: 0.0, activation: 0.0, pair_activation: 0.0 };
-    let done = |p: &Problem, posed: &Posed| {
-        let e = p.target_error(posed);
+    let done = |p: &Problem, x: &[f64], _: &mut Posed| {
+        let e = p.target_error_at(x);
         e.position_m < 0.002 && e.rotation_rad < 0.02
     };
     let mut y = x.to_vec();
     let free = p.record.base + p.record.arm;
-    crate::planning::ik::lm(&a, &mut y, free, &pose_only, 80, &done);
+    crate::planning::lm::lm(&a, &mut y, free, &pose_only, 80, &done);
     a.pose(&y, &mut posed);
     let near = |e: crate::planning::problem::TipError| e.position_m < 0.005 && e.rotation_rad < 0.05;
     if !near(a.target_error(&posed)) || (pin_base && y[..base] != x[..base]) {
         return None;
     }
     let Some(margin) = clear_by else { return Some(y) };
-    let clear =
-        |p: &Problem, posed: &Posed| done(p, posed) && p.body.clearance(posed, &p.world, margin + 1e-3).ok(margin);
+    let clear = |p: &Problem, x: &[f64], posed: &mut Posed| {
+        done(p, x, posed) && {
+            p.pose(x, posed);
+            p.body.clearance(posed, &p.world, margin + 1e-3).ok(margin)
+        }
+    };
     let full = Scales {
         tip_position: 100.0,
         tip_rotation: 30.0,
@@ -93,7 +97,7 @@ pub(crate) fn tcp_moved(
         activation: margin + 0.01,
         pair_activation: crate::planning::trajopt::PAIR_ACTIVATION_M,
     };
-    crate::planning::ik::lm(&a, &mut y, free, &full, 60, &clear);
+    crate::planning::lm::lm(&a, &mut y, free, &full, 60, &clear);
     a.pose(&y, &mut posed);
     (near(a.target_error(&posed))
         && a.body.clearance(&posed, &a.world, margin + 1e-3).ok(margin)

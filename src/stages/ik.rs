@@ -157,7 +157,8 @@ impl Stage for Ik {
     fn version(&self) -> u32 {
         // 4: the record carries its settings. 5: an arm joint of more than a turn is seeded
         // and its solutions wrapped within one turn of its home (`planning::ik::wrap_turns`).
-        5
+        // 6: seeds solved in lock step on the f32 kernel (`planning::lm::lm_batch`).
+        6
     }
     fn run(&self, job: &Job<'_>, out: &OutputDir) -> Result<(), StageError> {
         let joint: String = job.param("joint")?;

@@ -46,6 +46,8 @@ pub(crate) struct Scratch {
     /// Per pair slot (two bodies), the cross wrench sums `w_a w_b^T` (6 x 6, row major).
     cross: Vec<[L; 36]>,
     touched: Vec<bool>,
+    /// A link pair's second-link spheres near the first link, with their lanes.
+    near_b: Vec<(usize, L)>,
     pub(super) cost: L,
     pub(super) g: Vec<L>,
     pub(super) h: Vec<L>,
@@ -64,6 +66,7 @@ impl Scratch {
             v: vec![[Z; 6]; bodies],
             cross: vec![[Z; 36]; k.pair_bodies.len()],
             touched: vec![false; k.pair_bodies.len()],
+            near_b: Vec::with_capacity(k.links.iter().map(|l| l.count).max().unwrap_or(0)),
             cost: Z,
             g: vec![Z; k.n],
             h: vec![Z; k.n * k.n],
@@ -81,9 +84,10 @@ impl Scratch {
     }
 }
 
+/// Whether any lane is non-zero (a branch-free reduction over the lanes' bits, sign aside).
 #[inline(always)]
 fn any(m: &L) -> bool {
-    m.iter().any(|&v| v != 0.0)
+    m.iter().fold(0u32, |a, &v| a | v.to_bits()) & 0x7fff_ffff != 0
 }
 
 /// `R x + t` for a pose `[L; 12]` (rotation rows, translation) and a constant point.
@@ -199,6 +203,10 @@ impl Kernel {
             }
             s.body[k + 1] = out;
         }
+        if self.scales[2] == 0.0 {
+            // No collision terms (IK's pose-only phase): no spheres to place.
+            return;
+        }
         for (li, l) in self.links.iter().enumerate() {
             let p = &s.body[l.body];
             apply(p, &l.bound, &mut s.bounds[li]);
@@ -256,36 +264,50 @@ impl Kernel {
     }
 
     /// Signed distance and (with `GRAD`) its gradient at `p`, trilinear between voxel centres,
-    /// clamped to the grid (as [`crate::geometry::esdf::Esdf::sample`]).
+    /// clamped to the grid (as [`crate::geometry::esdf::Esdf::sample`]). Three lane loops: cell
+    /// indices and fractions, the eight corners' gathers, the interpolation.
     #[inline(always)]
     fn sample<const GRAD: bool>(&self, p: &[L; 3], d: &mut L, g: &mut [L; 3]) {
         let [nx, ny, _] = self.dims;
-        let dist = &self.field.dist;
-        for i in 0..LANES {
-            let mut base = [0usize; 3];
-            let mut f = [0.0f32; 3];
-            for a in 0..3 {
-                let hi = (self.dims[a] - 1) as f32;
+        let dist = &self.field.dist[..];
+        let mut cell = [0u32; LANES];
+        let mut f = [Z; 3];
+        for a in 0..3 {
+            let hi = (self.dims[a] - 1) as f32;
+            let top = (self.dims[a] - 2) as u32;
+            let stride = [1, nx, nx * ny][a] as u32;
+            for i in 0..LANES {
                 let u = ((p[a][i] - self.origin[a]) * self.inv_voxel - 0.5).clamp(0.0, hi);
-                let k = (u as usize).min(self.dims[a] - 2);
-                base[a] = k;
-                f[a] = u - k as f32;
+                // u >= 0, so truncation is the floor.
+                let k = (u as u32).min(top);
+                f[a][i] = u - k as f32;
+                cell[i] += k * stride;
             }
-            let i0 = (base[2] * ny + base[1]) * nx + base[0];
-            let (dy, dz) = (nx, nx * ny);
-            let c = [
-                [[dist[i0], dist[i0 + dz]], [dist[i0 + dy], dist[i0 + dy + dz]]],
-                [[dist[i0 + 1], dist[i0 + 1 + dz]], [dist[i0 + 1 + dy], dist[i0 + 1 + dy + dz]]],
-            ];
+        }
+        let (dy, dz) = (nx, nx * ny);
+        let mut c = [[[Z; 2]; 2]; 2];
+        for (x, y, z) in [(0, 0, 0), (0, 0, 1), (0, 1, 0), (0, 1, 1), (1, 0, 0), (1, 0, 1), (1, 1, 0), (1, 1, 1)] {
+            let off = x + y * dy + z * dz;
+            for i in 0..LANES {
+                let at = cell[i] as usize + off;
+                debug_assert!(at < dist.len());
+                // SAFETY: each cell index is at most (nz - 2, ny - 2, nx - 2) (clamped above; the
+                // kernel needs two voxels along every axis), so its far corner `off` further is
+                // at most nx * ny * nz - 1, and `dist` holds nx * ny * nz values (Kernel::new).
+                c[x][y][z][i] = unsafe { *dist.get_unchecked(at) };
+            }
+        }
+        for i in 0..LANES {
             let lerp = |a: f32, b: f32, t: f32| a + (b - a) * t;
-            let [fx, fy, fz] = f;
-            let cx = |j: usize, k: usize| lerp(c[0][j][k], c[1][j][k], fx);
+            let (fx, fy, fz) = (f[0][i], f[1][i], f[2][i]);
+            let at = |x: usize, y: usize, z: usize| c[x][y][z][i];
+            let cx = |j: usize, k: usize| lerp(at(0, j, k), at(1, j, k), fx);
             let (c00, c10, c01, c11) = (cx(0, 0), cx(1, 0), cx(0, 1), cx(1, 1));
             d[i] = lerp(lerp(c00, c10, fy), lerp(c01, c11, fy), fz);
             if GRAD {
                 let gx = lerp(
-                    lerp(c[1][0][0] - c[0][0][0], c[1][1][0] - c[0][1][0], fy),
-                    lerp(c[1][0][1] - c[0][0][1], c[1][1][1] - c[0][1][1], fy),
+                    lerp(at(1, 0, 0) - at(0, 0, 0), at(1, 1, 0) - at(0, 1, 0), fy),
+                    lerp(at(1, 0, 1) - at(0, 0, 1), at(1, 1, 1) - at(0, 1, 1), fy),
                     fz,
                 );
                 let gy = lerp(c10 - c00, c11 - c01, fz);
@@ -391,6 +413,24 @@ impl Kernel {
             if !any(&near) {
                 continue;
             }
+            // B's spheres within reach of A's bound (the same test as A's spheres against B's
+            // bound below; a sphere pair in contact passes both).
+            s.near_b.clear();
+            for sb in b.first..b.first + b.count {
+                let (cb, rb) = (s.centres[sb], self.spheres[sb][3]);
+                let mut mb = Z;
+                for i in 0..LANES {
+                    let d = [0, 1, 2].map(|c| cb[c][i] - ba[c][i]);
+                    let dist = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+                    mb[i] = f32::from(near[i] != 0.0 && dist - rb - a.radius <= act);
+                }
+                if any(&mb) {
+                    s.near_b.push((sb, mb));
+                }
+            }
+            if s.near_b.is_empty() {
+                continue;
+            }
             for sa in a.first..a.first + a.count {
                 let (ca, ra) = (s.centres[sa], self.spheres[sa][3]);
                 let mut m1 = Z;
@@ -402,14 +442,15 @@ impl Kernel {
                 if !any(&m1) {
                     continue;
                 }
-                for sb in b.first..b.first + b.count {
+                for nb in 0..s.near_b.len() {
+                    let (sb, mb) = s.near_b[nb];
                     let (cb, rb) = (s.centres[sb], self.spheres[sb][3]);
                     let (mut r, mut n) = (Z, [Z; 3]);
                     for i in 0..LANES {
                         let d = [0, 1, 2].map(|c| ca[c][i] - cb[c][i]);
                         let dist = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
                         let gap = dist - ra - rb;
-                        r[i] = if m1[i] != 0.0 && gap < act { (act - gap) * cs } else { 0.0 };
+                        r[i] = if m1[i] != 0.0 && mb[i] != 0.0 && gap < act { (act - gap) * cs } else { 0.0 };
                         let u = if dist > 1e-12 { d.map(|v| v / dist) } else { [0.0, 0.0, 1.0] };
                         for c in 0..3 {
                             n[c][i] = u[c];

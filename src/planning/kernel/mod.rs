@@ -61,6 +61,9 @@ struct KLink {
     slack: f32,
 }
 
+/// Receives one configuration's terms: index, cost, `g`, `H`.
+pub type Terms<'a> = dyn FnMut(usize, f64, &[f64], &[f64]) + 'a;
+
 /// One problem compiled for the kernel.
 #[derive(Clone, Debug)]
 pub struct Kernel {
@@ -100,10 +103,15 @@ fn rows(m: &Matrix3<f64>) -> [f32; 9] {
 
 impl Kernel {
     /// The kernel of `p` under scales `s`; `None` where the kernel does not apply (frozen links,
-    /// a field one voxel thick).
+    /// a field one voxel thick or of more than 2^32 voxels).
     pub fn new(p: &Problem, s: &Scales) -> Option<Kernel> {
         let grid = &p.world.field.grid;
-        if p.has_frozen_links() || grid.dims.iter().any(|&d| d < 2) {
+        let voxels = grid.dims.iter().product::<usize>();
+        if p.has_frozen_links()
+            || grid.dims.iter().any(|&d| d < 2)
+            || p.world.field.dist.len() != voxels
+            || voxels > u32::MAX as usize
+        {
             return None;
         }
         let chain = Chain::new(&p.model);
@@ -228,7 +236,7 @@ impl Kernel {
 
     /// Cost, gradient `g` (n) and Gauss-Newton matrix `H` (n x n, row major) of every
     /// configuration, handed to `f` in order with the configuration's index.
-    pub fn terms(&self, configs: &[Vec<f64>], f: &mut dyn FnMut(usize, f64, &[f64], &[f64])) {
+    pub fn terms(&self, configs: &[Vec<f64>], f: &mut Terms<'_>) {
         let n = self.n;
         let mut s = block::Scratch::new(self);
         let (mut g, mut h) = (vec![0.0; n], vec![0.0; n * n]);

@@ -110,8 +110,9 @@ fn the_kernels_copies_give_the_same_bits() {
 #[test]
 fn the_rotation_log_is_right_near_zero_and_near_pi() {
     use nalgebra::{Rotation3, Vector3};
+    use std::f64::consts::PI;
     for (axis, angle) in
-        [((1.0, 2.0, 3.0), 1e-5), ((0.3, -1.0, 0.2), 1.0), ((1.0, 0.0, 0.0), 3.14), ((0.2, 0.9, -0.4), 3.1415)]
+        [((1.0, 2.0, 3.0), 1e-5), ((0.3, -1.0, 0.2), 1.0), ((1.0, 0.0, 0.0), PI - 2e-3), ((0.2, 0.9, -0.4), PI - 1e-4)]
     {
         let a = Vector3::new(axis.0, axis.1, axis.2).normalize() * angle;
         let r = Rotation3::new(a);
