@@ -1,7 +1,8 @@
 //! The blocked f32 kernel against the f64 reference on real problems: summit_franka holding the
 //! Sektion door's knob and its top drawer's handle in the demo's open kitchen (the demo's and
 //! the benchmark's AKRs). Per grasp with IK solutions, 10,000 configurations near where the
-//! planner works: cost, gradient and Gauss-Newton matrix agree to f32 tolerance, and the
+//! planner works: cost, gradient and Gauss-Newton matrix agree to f32 tolerance (but where
+//! rounding flips a culling or activation threshold, at most 1 % of them), and the
 //! portable copy gives the same bits as the one dispatched here (AVX2 or AVX-512). Then both
 //! evaluators plan the same start/goal pairs and every trajectory passes the same f64 checks.
 
@@ -56,23 +57,21 @@ fn configs(p: &Problem, starts: &[Vec<f64>], goals: &[Vec<f64>]) -> Vec<Vec<f64>
     out
 }
 
-/// Worst relative cost and gradient errors, and how many H differ (see below).
-fn compare(p: &Problem, k: &Kernel, xs: &[Vec<f64>]) -> (f64, f64, usize, usize) {
+/// Relative cost and gradient errors per configuration (sorted), and how many H differ.
+fn compare(p: &Problem, k: &Kernel, xs: &[Vec<f64>]) -> (Vec<f64>, Vec<f64>, usize, usize) {
     let n = p.n;
     let (mut posed, mut gn, mut row) = (Posed::default(), Gn::new(n), Vec::new());
-    let (mut wc, mut wg, mut h_off, mut contacts) = (0.0f64, 0.0f64, 0, 0);
+    let (mut ec, mut eg, mut h_off, mut contacts) = (Vec::new(), Vec::new(), 0, 0);
     let costs = k.costs(xs);
     k.terms(xs, &mut |i, c, g, h| {
         gn.clear();
         p.pose(&xs[i], &mut posed);
         p.accumulate(&posed, &SCALES, &mut gn, 0, 1.0, &mut row);
         let scale = 1.0 + gn.cost.abs();
-        wc = wc.max((c - gn.cost).abs() / scale).max((costs[i] - gn.cost).abs() / scale);
+        ec.push(((c - gn.cost).abs() / scale).max((costs[i] - gn.cost).abs() / scale));
         let gscale = 1.0 + gn.g.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         let hscale = 1.0 + gn.h.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        for (a, b) in g.iter().zip(&gn.g) {
-            wg = wg.max((a - b).abs() / gscale);
-        }
+        eg.push(g.iter().zip(&gn.g).fold(0.0f64, |m, (a, b)| m.max((a - b).abs() / gscale)));
         // H = J^T J counts a contact in full however small its residual, so a clearance within
         // f32 rounding of the activation distance flips it: such configurations are counted.
         if (0..n * n).any(|e| (h[e] - gn.h[e]).abs() / hscale > 1e-3) {
@@ -80,7 +79,9 @@ fn compare(p: &Problem, k: &Kernel, xs: &[Vec<f64>]) -> (f64, f64, usize, usize)
         }
         contacts += usize::from(gn.cost > 1e-3);
     });
-    (wc, wg, h_off, contacts)
+    ec.sort_by(f64::total_cmp);
+    eg.sort_by(f64::total_cmp);
+    (ec, eg, h_off, contacts)
 }
 
 #[test]
@@ -110,20 +111,29 @@ fn the_kernel_matches_the_f64_reference_on_the_demos_door_and_drawer() {
             let p = &problems[sols.grasp];
             let k = Kernel::new(p, &SCALES).expect("the problem compiles");
             let xs = configs(p, &sols.start.clusters, &sols.goal.clusters);
-            let (wc, wg, h_off, contacts) = compare(p, &k, &xs);
+            let (ec, eg, h_off, contacts) = compare(p, &k, &xs);
+            let at = |e: &[f64], q: f64| e[((e.len() - 1) as f64 * q) as usize];
+            let (c99, g99) = (at(&ec, 0.99), at(&eg, 0.99));
             eprintln!(
-                "{task} grasp {}: {} of {} joints kept; {contacts} of {} with cost; worst relative cost {wc:.2e}, gradient {wg:.2e}; {h_off} H differ",
+                "{task} grasp {}: {} of {} joints kept; {contacts} of {} with cost; relative cost error median {:.1e}, 99 % {c99:.1e}, max {:.1e}; gradient median {:.1e}, 99 % {g99:.1e}, max {:.1e}; {h_off} H differ",
                 sols.grasp,
                 k.chain_joints(),
                 p.model_joints(),
-                xs.len()
+                xs.len(),
+                at(&ec, 0.5),
+                at(&ec, 1.0),
+                at(&eg, 0.5),
+                at(&eg, 1.0),
             );
             assert!(contacts > xs.len() / 4, "the sample exercises the contact terms ({contacts})");
-            // f32 has 24 bits: 0.3 um at 3 m, ~1e-4 after the 300 /m tip scale. Costs sum such
-            // residuals squared: within 1e-4 of the cost; gradients within 2e-3 of their largest
-            // entry (the GPU backend's f32 kernel is held to 5e-3 in tests/gpu.rs).
-            assert!(wc < 1e-4, "cost differs by {wc}");
-            assert!(wg < 2e-3, "gradient differs by {wg}");
+            // f32 has 24 bits; positions are relative to a centre near the robot, so a residual
+            // carries about 1e-7 m of rounding before the 300 /m tip scale. Costs within 1e-4 and
+            // gradients within 1e-3 of their scale at 99 % of configurations; the rest are
+            // configurations where f32 rounding flips a threshold (a link's bound against the
+            // activation distance, a contact at it), which moves a whole link's contacts in or
+            // out: at most 1 % of them, as for H.
+            assert!(c99 < 1e-4, "cost differs by {c99} at the 99th percentile");
+            assert!(g99 < 1e-3, "gradient differs by {g99} at the 99th percentile");
             assert!(h_off * 100 <= xs.len(), "{h_off} of {} Gauss-Newton matrices differ", xs.len());
             let bits = |k: &Kernel| {
                 let mut out = Vec::new();

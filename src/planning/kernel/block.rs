@@ -141,9 +141,13 @@ impl Kernel {
     /// Body poses, joint screws, sphere and bound centres.
     #[inline(always)]
     fn fk(&self, s: &mut Scratch) {
+        // The root sits at minus the centre: every position below is relative to it.
         let mut root = [Z; 12];
         for k in [0, 4, 8] {
             root[k] = [1.0; LANES];
+        }
+        for a in 0..3 {
+            root[9 + a] = [-self.centre[a]; LANES];
         }
         s.body[0] = root;
         for (k, j) in self.joints.iter().enumerate() {
@@ -234,7 +238,8 @@ impl Kernel {
             let mm = [[m(0, 0), m(0, 1), m(0, 2)], [m(1, 0), m(1, 1), m(1, 2)], [m(2, 0), m(2, 1), m(2, 2)]];
             let dr = log_rotation(&mm);
             for c in 0..3 {
-                res[c][i] = (pos[c][i] - self.ref_t[c]) * tp;
+                // Positions are relative to the centre, the target's reference position.
+                res[c][i] = pos[c][i] * tp;
                 res[3 + c][i] = dr[c] * tr;
             }
         }
@@ -336,7 +341,7 @@ impl Kernel {
             }
             if l.floor {
                 for i in 0..LANES {
-                    floor[i] = f32::from(bc[2][i] - l.radius <= act);
+                    floor[i] = f32::from(bc[2][i] + self.centre[2] - l.radius <= act);
                 }
             }
             let (check_field, check_floor) = (any(&field), any(&floor));
@@ -360,7 +365,7 @@ impl Kernel {
                 if check_floor {
                     let mut r = Z;
                     for i in 0..LANES {
-                        let clr = c[2][i] - radius;
+                        let clr = c[2][i] + self.centre[2] - radius;
                         r[i] = if floor[i] != 0.0 && clr < act { (act - clr) * cs } else { 0.0 };
                     }
                     if any(&r) {

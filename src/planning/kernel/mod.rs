@@ -14,7 +14,11 @@
 //!   `w = (p x n, n)` is the contact's wrench at its point `p` with direction `n` and `J_b` the
 //!   screw axes of the joints above its body `b`. So each body sums `w w^T` and `w r` (6 x 6 and
 //!   6), bodies are summed up the tree, and `H[k][l] = s_k^T W_deeper s_l` for joint `l` above
-//!   `k`: the cost of a contact no longer grows with the number of joints. A sphere pair joins
+//!   `k`: the cost of a contact no longer grows with the number of joints.
+//! - **positions relative to a centre** near where the robot works (the pose residual's
+//!   reference point): the kernel's root sits at minus the centre, so f32 carries positions of a
+//!   metre or two rather than of several metres from the world's origin, and moments (`p x n`,
+//!   `o x a`) do not cancel large numbers; the field's origin and the floor are shifted to match. A sphere pair joins
 //!   two bodies: each sums its own wrench, and the pair's cross term `w_a w_b^T` is summed per
 //!   body pair and enters as `J_a C J_b^T` plus its transpose.
 //!
@@ -85,11 +89,13 @@ pub struct Kernel {
     target_body: usize,
     target_t: [f32; 3],
     target_q: [f32; 9],
-    ref_t: [f32; 3],
+    /// The centre positions are taken from: the target's reference position in the world.
+    centre: [f32; 3],
     /// Residual components (0-2 position, 3-5 rotation) the constraint keeps.
     comps: Vec<usize>,
     scales: [f32; 5],
     field: Arc<Esdf>,
+    /// The field's origin relative to the centre.
     origin: [f32; 3],
     inv_voxel: f32,
     dims: [usize; 3],
@@ -198,10 +204,10 @@ impl Kernel {
             target_body: *target_body,
             target_t: [ot.x as f32, ot.y as f32, ot.z as f32],
             target_q: rows(&q),
-            ref_t: [rt.x as f32, rt.y as f32, rt.z as f32],
+            centre: [rt.x as f32, rt.y as f32, rt.z as f32],
             comps,
             scales: [s.tip_position, s.tip_rotation, s.collision, s.activation, s.pair_activation].map(|v| v as f32),
-            origin: [0, 1, 2].map(|a| grid.origin[a] as f32),
+            origin: [0, 1, 2].map(|a| (grid.origin[a] - rt[a]) as f32),
             inv_voxel: (1.0 / grid.voxel) as f32,
             dims: grid.dims,
             field: p.world.field.clone(),
