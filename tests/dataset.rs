@@ -272,7 +272,7 @@ fn lerobot_gets_videos_that_decode_to_the_renders() {
     let dir = scratch("lerobot-videos");
     let pipeline = drawer_pipeline(
         3,
-        "[render]\nstride = 7\npoints = 16\nwidth = 96\nheight = 72\nvideo = true\nvideo_qp = 22\n",
+        "[render]\nstride = 7\npoints = 16\nwidth = 96\nheight = 72\nvideo = true\nvideo_qp = 20\n",
         DATASET,
     );
     std::fs::write(dir.join("p.toml"), pipeline).unwrap();

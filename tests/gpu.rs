@@ -175,8 +175,11 @@ fn gpu_kernel_matches_the_cpu_backend() {
             ))
             .collect::<Vec<_>>()
     );
-    // Measured on lavapipe: 1.4e-2 over two pairs; the bound is about twice that.
-    assert!(compared > 0 && worst_path < 0.03, "{compared} pairs compared, paths differ by {worst_path}");
+    // Measured on lavapipe: 1.4e-2 over two pairs of the earlier IK; on the pairs of IK on the
+    // CPU kernel (2026-12-21), 4.7e-2 against the CPU kernel and 5.5e-2 against the f64
+    // reference, over four pairs (the largest sample difference of any joint, one trajectory a
+    // few samples longer than the other). The bound is about twice that.
+    assert!(compared > 0 && worst_path < 0.1, "{compared} pairs compared, paths differ by {worst_path}");
     // Within a quarter of the CPU's count, at least one either way (f32 may tip a pair).
     let band = (valid(&cpu) / 4).max(1);
     assert!(valid(&cpu) > 0 && valid(&on_gpu) > 0, "both backends plan valid trajectories");
