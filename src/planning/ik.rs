@@ -142,6 +142,10 @@ const IK_BATCH: usize = 64;
 
 /// Solves seeds `xs` on an [`aimed`] problem, all in lock step; outcomes in order.
 pub(crate) fn solve_seeds(p: &Problem, cfg: &IkConfig, q_object: &[f64], mut xs: Vec<Vec<f64>>) -> Vec<Outcome> {
+    if xs.is_empty() {
+        // A goal turn no seed of a batch took: no kernel to build.
+        return Vec::new();
+    }
     let free = p.record.base + p.record.arm;
     let (tp, tr) = (cfg.position_tolerance_m, cfg.rotation_tolerance_rad);
     // Converge on the TCP tightly (a resting object tighter still), accept on the tip (whose
