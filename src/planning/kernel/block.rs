@@ -90,6 +90,19 @@ fn any(m: &L) -> bool {
     m.iter().fold(0u32, |a, &v| a | v.to_bits()) & 0x7fff_ffff != 0
 }
 
+/// Per lane, 1 where `gate` is and spheres of radii `r` and `q` at `x` and `y` are at most
+/// `act` apart.
+#[inline(always)]
+fn within(gate: &L, x: &[L; 3], y: &[L; 3], r: f32, q: f32, act: f32) -> L {
+    let mut m = Z;
+    for i in 0..LANES {
+        let d = [0, 1, 2].map(|c| x[c][i] - y[c][i]);
+        let dist = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        m[i] = f32::from(gate[i] != 0.0 && dist - r - q <= act);
+    }
+    m
+}
+
 /// `R x + t` for a pose `[L; 12]` (rotation rows, translation) and a constant point.
 #[inline(always)]
 fn apply(p: &[L; 12], x: &[f32; 3], out: &mut [L; 3]) {
@@ -422,13 +435,7 @@ impl Kernel {
             // bound below; a sphere pair in contact passes both).
             s.near_b.clear();
             for sb in b.first..b.first + b.count {
-                let (cb, rb) = (s.centres[sb], self.spheres[sb][3]);
-                let mut mb = Z;
-                for i in 0..LANES {
-                    let d = [0, 1, 2].map(|c| cb[c][i] - ba[c][i]);
-                    let dist = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-                    mb[i] = f32::from(near[i] != 0.0 && dist - rb - a.radius <= act);
-                }
+                let mb = within(&near, &s.centres[sb], &ba, self.spheres[sb][3], a.radius, act);
                 if any(&mb) {
                     s.near_b.push((sb, mb));
                 }
@@ -438,12 +445,7 @@ impl Kernel {
             }
             for sa in a.first..a.first + a.count {
                 let (ca, ra) = (s.centres[sa], self.spheres[sa][3]);
-                let mut m1 = Z;
-                for i in 0..LANES {
-                    let d = [0, 1, 2].map(|c| ca[c][i] - bb[c][i]);
-                    let dist = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-                    m1[i] = f32::from(near[i] != 0.0 && dist - ra - b.radius <= act);
-                }
+                let m1 = within(&near, &ca, &bb, ra, b.radius, act);
                 if !any(&m1) {
                     continue;
                 }
