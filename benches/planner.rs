@@ -131,15 +131,7 @@ fn bench(c: &mut Criterion) {
             .unwrap();
     let sols = ik.grasps.iter().find(|s| s.grasp == t0.grasp).unwrap();
     let (start, goal) = (&sols.start.clusters[t0.pair[0]], &sols.goal.clusters[t0.pair[1]]);
-    let cfg = automoma::planning::trajopt::TrajConfig {
-        steps: 32,
-        iterations: 100,
-        margin_m: 0.01,
-        dt_s: 0.05,
-        max_tip_translation_m: 0.01,
-        max_tip_rotation_rad: 0.05,
-        evaluator: Default::default(),
-    };
+    let cfg = automoma::stages::trajectories::default_config();
     let mut g = c.benchmark_group("planner_per_trajectory");
     g.sample_size(20);
     g.bench_function("plan_pair_one_thread", |b| {

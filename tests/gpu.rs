@@ -120,15 +120,7 @@ fn gpu_kernel_matches_the_cpu_backend() {
     // Both backends plan the task's start/goal pairs: the GPU's batched optimisation finds valid
     // trajectories too (each checked on the CPU in f64 by the same post-processing), and gives
     // the same ones when run again.
-    let cfg = automoma::planning::trajopt::TrajConfig {
-        steps: 32,
-        iterations: 100,
-        margin_m: 0.01,
-        dt_s: 0.05,
-        max_tip_translation_m: 0.01,
-        max_tip_rotation_rad: 0.05,
-        evaluator: Default::default(),
-    };
+    let cfg = automoma::stages::trajectories::default_config();
     let todo = pairs(&rec.grasps, &p.record.weights, 4);
     let jobs: Vec<PairJob<'_>> = todo
         .iter()

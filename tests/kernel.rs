@@ -143,15 +143,7 @@ fn the_kernel_matches_the_f64_reference_on_the_demos_door_and_drawer() {
             assert_eq!(bits(&k), bits(&k.clone().portable()), "the dispatched copy and the portable one differ");
             // Both evaluators plan the lines between clusters; every result passed the f64 checks.
             for ev in [Evaluator::Kernel, Evaluator::Reference] {
-                let cfg = TrajConfig {
-                    steps: 32,
-                    iterations: 100,
-                    margin_m: 0.01,
-                    dt_s: 0.05,
-                    max_tip_translation_m: 0.01,
-                    max_tip_rotation_rad: 0.05,
-                    evaluator: ev,
-                };
+                let cfg = TrajConfig { evaluator: ev, ..automoma::stages::trajectories::default_config() };
                 for (s, g) in sols.start.clusters.iter().zip(&sols.goal.clusters) {
                     let ok = plan_pair(p, s, g, &cfg, 2, 3).0.is_ok();
                     planned[usize::from(ev == Evaluator::Reference)] += usize::from(ok);

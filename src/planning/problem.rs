@@ -140,6 +140,13 @@ pub struct Problem {
     frozen: Vec<(usize, Isometry3<f64>)>,
 }
 
+/// The position error (m) and rotation vector of `R_t R_r^T` (rad) of pose `t` against `r`.
+fn pose_residual(t: &Isometry3<f64>, r: &Isometry3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+    let dp = t.translation.vector - r.translation.vector;
+    let dr = (t.rotation * r.rotation.inverse()).scaled_axis();
+    (dp, dr)
+}
+
 fn spheres_by_link(model: &Model, set: &SphereSet, keep: &dyn Fn(usize) -> bool) -> Vec<(usize, Vec<Sphere>)> {
     set.links
         .iter()
@@ -357,17 +364,13 @@ impl Problem {
                 t * j.origin * j.motion(self.model.joint_value(ji, x))
             }),
         };
-        let dp = t.translation.vector - r.translation.vector;
-        let dr = (t.rotation * r.rotation.inverse()).scaled_axis();
+        let (dp, dr) = pose_residual(&t, r);
         TipError { position_m: dp.norm(), rotation_rad: dr.norm() }
     }
 
     fn tip_residual(&self, posed: &Posed) -> (Vector3<f64>, Vector3<f64>) {
         let (l, r) = &self.target;
-        let t = &posed.poses[*l];
-        let dp = t.translation.vector - r.translation.vector;
-        let dr = (t.rotation * r.rotation.inverse()).scaled_axis();
-        (dp, dr)
+        pose_residual(&posed.poses[*l], r)
     }
 
     /// Adds this configuration's tip and collision terms to `gn` (columns `offset..offset + n`

@@ -150,6 +150,12 @@ impl TrajoptSettings {
 
 pub use crate::planning::trajectory::TrajectorySet;
 
+/// The optimiser's settings under the default `[trajopt]` (the paper's 32 waypoints, 100
+/// iterations, a 1 cm margin, 50 ms steps, the tip within 1 cm and 0.05 rad, the kernel).
+pub fn default_config() -> TrajConfig {
+    TrajoptSettings::default().config()
+}
+
 /// The version of a sequence's join (parameter `join_version`): bumping it rebuilds sequences
 /// without rebuilding every task's trajectories.
 pub(crate) use crate::planning::sequence::VERSION as JOIN_VERSION;
