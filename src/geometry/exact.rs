@@ -23,7 +23,7 @@ use crate::model::mesh::{MeshError, TriMesh};
 use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
 use parry3d::math::{Pose, Rot3, Vec3};
 use parry3d::shape::{
-    Ball, Capsule, ConvexPolyhedron, Cuboid, Cylinder, SharedShape, TriMesh as ParryMesh, TriMeshFlags,
+    Ball, Capsule, ConvexPolyhedron, Cuboid, Cylinder, Shape, SharedShape, TriMesh as ParryMesh, TriMeshFlags,
 };
 use std::sync::Arc;
 
@@ -83,6 +83,14 @@ impl Solid {
         Solid { shape, local, surface, concave: false, reach_m, hull: None }
     }
 
+    /// A convex shape holding the solid, in the shape's frame: its hull, or the shape itself.
+    fn convex_bound(&self) -> &dyn Shape {
+        match &self.hull {
+            Some(h) => &**h,
+            None => &*self.shape,
+        }
+    }
+
     /// Whether this is a closed shell kept concave (holding what is inside it).
     pub fn is_concave(&self) -> bool {
         self.concave
@@ -122,6 +130,23 @@ pub fn clearance(a: &Solid, pa: &Isometry3<f64>, b: &Solid, pb: &Isometry3<f64>)
         Ok(Some(c)) => f64::from(c.dist.min(0.0)),
         _ => 0.0,
     }
+}
+
+/// [`clearance`] where it is under `floor`; otherwise some lower bound on it that is at least
+/// `floor`. A concave shell's hull bounds it from below (a solid outside the hull is outside
+/// the shell, and at least as far from it), so a pair whose hulls are `floor` apart is not
+/// measured against the shell's triangles.
+pub fn clearance_under(a: &Solid, pa: &Isometry3<f64>, b: &Solid, pb: &Isometry3<f64>, floor: f64) -> f64 {
+    if a.hull.is_some() || b.hull.is_some() {
+        let (wa, wb) = (pose32(&(pa * a.local)), pose32(&(pb * b.local)));
+        let (ha, hb): (&dyn Shape, &dyn Shape) = (a.convex_bound(), b.convex_bound());
+        if let Ok(d) = parry3d::query::distance(&wa, ha, &wb, hb).map(|d| f64::from(d.distance))
+            && d >= floor
+        {
+            return d;
+        }
+    }
+    clearance(a, pa, b, pb)
 }
 
 /// Errors building solids.
@@ -431,6 +456,24 @@ mod tests {
         assert!(clearance(&l[0], &id, &b, &body) < 0.0);
         // Across the inner face: overlapping.
         assert!(clearance(&l[0], &id, &b, &Isometry3::translation(0.75, 0.55, 0.5)) < -0.04);
+    }
+
+    #[test]
+    fn clearance_under_is_exact_below_its_floor_and_a_true_bound_above_it() {
+        let l = mesh_solids("counter", &l_shape()).unwrap().remove(0);
+        let (b, id) = (ball(0.1), Isometry3::identity());
+        // Far outside the hull: a bound at least the floor, at most the exact clearance.
+        let far = Isometry3::translation(2.5, 0.5, 0.5);
+        let (exact, bound) = (clearance(&l, &id, &b, &far), clearance_under(&l, &id, &b, &far, 0.5));
+        assert!(bound >= 0.5 && bound <= exact + 1e-6, "{bound} {exact}");
+        // In the notch the hull holds the ball: measured exactly, whatever the floor.
+        let notch = Isometry3::translation(0.75, 0.75, 0.5);
+        assert_eq!(clearance_under(&l, &id, &b, &notch, 0.01), clearance(&l, &id, &b, &notch));
+        // In the body: the negative clearance, exactly.
+        let body = Isometry3::translation(0.25, 0.25, 0.5);
+        assert_eq!(clearance_under(&l, &id, &b, &body, 0.01), clearance(&l, &id, &b, &body));
+        // Under the floor: exact.
+        assert_eq!(clearance_under(&l, &id, &b, &far, 10.0), exact);
     }
 
     #[test]

@@ -21,7 +21,7 @@
 //!
 //! Units: metres, radians.
 
-use crate::geometry::exact::{ExactError, HULL_TOLERANCE_M, Solid, TOUCH_M, bounds_gap, clearance, link_solids};
+use crate::geometry::exact::{ExactError, HULL_TOLERANCE_M, Solid, TOUCH_M, bounds_gap, clearance_under, link_solids};
 use crate::model::akr::{AkrRecord, OBJECT_PREFIX};
 use crate::model::kinematics::{Model, Source};
 use crate::model::poses::trajectory_poses;
@@ -231,7 +231,7 @@ impl Certifier {
                 if bounds_gap(ba, bb) >= below.min(best) {
                     continue;
                 }
-                best = best.min(clearance(sa, xa, sb, xb));
+                best = best.min(clearance_under(sa, xa, sb, xb, below.min(best)));
             }
         }
         best
@@ -408,7 +408,8 @@ impl Certifier {
                     let mut best = f64::INFINITY;
                     for (s, sb) in p.solids.iter().zip(&boxes[a].as_ref().expect("computed").0) {
                         if bounds_gap(sb, &self.obstacles[o].1) < below.min(best) {
-                            best = best.min(clearance(s, x, &obstacle.solid, &Isometry3::identity()));
+                            let floor = below.min(best);
+                            best = best.min(clearance_under(s, x, &obstacle.solid, &Isometry3::identity(), floor));
                         }
                     }
                     (best, &p.name, &obstacle.name)
