@@ -94,38 +94,46 @@ impl Band {
         self.a[i * (self.b + 1) + (j + self.b - i)]
     }
     /// Solves `A x = rhs` in place by banded Cholesky; false if `A` is not positive definite.
+    /// Sums run over contiguous row slices (no per-element index checks), in the textbook order.
     fn solve(mut self, rhs: &mut [f64]) -> bool {
         let (n, b) = (self.n, self.b);
+        let w = b + 1;
+        // Row i holds columns i-b..=i at offsets 0..=b; column j of row i is at j + b - i.
         for i in 0..n {
             for j in i.saturating_sub(b)..=i {
-                let mut s = self.get(i, j);
                 let lo = i.saturating_sub(b).max(j.saturating_sub(b));
-                for k in lo..j {
-                    s -= self.get(i, k) * self.get(j, k);
+                let (ri, rj) = (&self.a[i * w..(i + 1) * w], &self.a[j * w..(j + 1) * w]);
+                let li = &ri[lo + b - i..j + b - i];
+                let lj = &rj[lo + b - j..b];
+                let mut s = ri[j + b - i];
+                for (x, y) in li.iter().zip(lj) {
+                    s -= x * y;
                 }
                 if i == j {
                     if s <= 0.0 || !s.is_finite() {
                         return false;
                     }
-                    *self.at(i, i) = s.sqrt();
+                    self.a[i * w + b] = s.sqrt();
                 } else {
-                    *self.at(i, j) = s / self.get(j, j);
+                    self.a[i * w + j + b - i] = s / rj[b];
                 }
             }
         }
         for i in 0..n {
+            let lo = i.saturating_sub(b);
+            let row = &self.a[i * w..(i + 1) * w];
             let mut s = rhs[i];
-            for k in i.saturating_sub(b)..i {
-                s -= self.get(i, k) * rhs[k];
+            for (x, y) in row[lo + b - i..b].iter().zip(&rhs[lo..i]) {
+                s -= x * y;
             }
-            rhs[i] = s / self.get(i, i);
+            rhs[i] = s / row[b];
         }
         for i in (0..n).rev() {
             let mut s = rhs[i];
             for k in i + 1..(i + b + 1).min(n) {
-                s -= self.get(k, i) * rhs[k];
+                s -= self.a[k * w + i + b - k] * rhs[k];
             }
-            rhs[i] = s / self.get(i, i);
+            rhs[i] = s / self.a[i * w + b];
         }
         true
     }
