@@ -69,8 +69,11 @@ pub(crate) const VELOCITY_SCALE: f64 = 1.0;
 /// Gap (m) below which sphere pairs cost in trajectory optimisation (wider than IK's: the timed
 /// spline between waypoints must stay clear too).
 pub(crate) const PAIR_ACTIVATION_M: f64 = 0.01;
-/// Optimisation stops when a step lowers the cost by less than this fraction.
-pub(crate) const REL_TOLERANCE: f64 = 1e-4;
+/// Optimisation stops when a step lowers the cost by less than this fraction. At 1e-4 the
+/// benchmark's optimisations took 52 iterations on average and at 1e-3 28, with the same valid
+/// trajectories and durations (the last iterations only polish smoothness by fractions of a
+/// per cent); at 3e-3 the matrix lost 7 of 589 valid pairs.
+pub(crate) const REL_TOLERANCE: f64 = 1e-3;
 /// Extra clearance (m) over the margin at which world contacts start to cost.
 pub(crate) const ACTIVATION_EXTRA_M: f64 = 0.02;
 

@@ -187,8 +187,9 @@ impl Stage for Trajectories {
         KIND
     }
     fn version(&self) -> u32 {
-        // 2: grasp switching. 3: the exact-geometry certificate. 4: the f32 kernel.
-        4
+        // 2: grasp switching. 3: the exact-geometry certificate. 4: the f32 kernel. 5: the
+        // optimiser stops at a 1e-3 relative decrease (was 1e-4).
+        5
     }
     fn device_bound(&self) -> bool {
         self.gpu.is_some()
