@@ -4,7 +4,7 @@
 //! chain's tip at its placement (the task constraint), clear of obstacles by the margin. Each
 //! random seed runs Levenberg-Marquardt on the residuals of [`crate::planning::problem`]: first the tip
 //! terms alone (cheap, most seeds fail or succeed here), then tip and collision together. Seeds
-//! go in batches of [`IK_BATCH`], each batch in lock step on the evaluation kernel
+//! go in batches ([`batch_size`]), each batch in lock step on the evaluation kernel
 //! ([`crate::planning::lm::lm_batch`]); whether a seed reached its target clear of obstacles is
 //! decided in f64.
 //! Seeds: the base on a ring 0.45-1.1 m around the TCP target, facing it within +-1 rad, the arm
@@ -136,9 +136,17 @@ pub(crate) fn aimed(p: &Problem, q_object: &[f64]) -> Problem {
     a
 }
 
-/// Seeds solved together in lock step ([`crate::planning::lm::lm_batch`]): enough that seeds
-/// which finish early leave the kernel's blocks full.
+/// Fewest seeds solved together in lock step ([`crate::planning::lm::lm_batch`]).
 const IK_BATCH: usize = 64;
+
+/// Seeds per lock-step batch: two batches per thread, at least [`IK_BATCH`]. A batch runs until
+/// its slowest seed stops, and once fewer than sixteen seeds are live each kernel block is
+/// mostly idle lanes; nearly every batch has a seed that runs to the iteration cap, so the
+/// larger the batch, the more seeds share that tail. Two per thread leave rayon something to
+/// balance. A seed's result does not depend on its batch, so neither does this on the threads.
+fn batch_size(seeds: usize) -> usize {
+    IK_BATCH.max(seeds.div_ceil(2 * rayon::current_num_threads()))
+}
 
 /// Solves seeds `xs` on an [`aimed`] problem, all in lock step; outcomes in order.
 pub(crate) fn solve_seeds(p: &Problem, cfg: &IkConfig, q_object: &[f64], mut xs: Vec<Vec<f64>>) -> Vec<Outcome> {
@@ -213,7 +221,7 @@ pub(crate) fn solve_state(p: &Problem, cfg: &IkConfig, q_object: &[f64], seed_ba
     let p = &aimed(p, q_object);
     let seeds: Vec<usize> = (0..cfg.seeds).collect();
     let outcomes: Vec<Vec<Outcome>> = seeds
-        .par_chunks(IK_BATCH)
+        .par_chunks(batch_size(cfg.seeds))
         .map(|chunk| {
             let xs = chunk.iter().map(|&i| seed(p, q_object, &mut Rng::derive(seed_base, i as u64))).collect();
             solve_seeds(p, cfg, q_object, xs)
@@ -251,7 +259,7 @@ pub(crate) fn solve_turned(p: &Problem, goal: Isometry3<f64>, cfg: &IkConfig, se
         .collect();
     let seeds: Vec<usize> = (0..cfg.seeds).collect();
     let outcomes: Vec<Vec<Outcome>> = seeds
-        .par_chunks(IK_BATCH)
+        .par_chunks(batch_size(cfg.seeds))
         .map(|chunk| {
             // Each seed's turn and start, then the seeds of each turn solved together.
             let drawn: Vec<(usize, Vec<f64>)> = chunk
