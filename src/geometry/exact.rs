@@ -118,15 +118,19 @@ impl Solid {
 /// Signed clearance (m) between solid `a` with its frame at `pa` and `b` at `pb` (see the
 /// module doc): positive apart, negative overlapping.
 pub fn clearance(a: &Solid, pa: &Isometry3<f64>, b: &Solid, pb: &Isometry3<f64>) -> f64 {
-    let (wa, wb) = (pose32(&(pa * a.local)), pose32(&(pb * b.local)));
-    let d = parry3d::query::distance(&wa, &*a.shape, &wb, &*b.shape).map(|d| d.distance).unwrap_or(0.0);
+    clearance_placed(a, &pose32(&(pa * a.local)), b, &pose32(&(pb * b.local)))
+}
+
+/// [`clearance`] of the shapes placed at world poses `wa` and `wb`.
+fn clearance_placed(a: &Solid, wa: &Pose, b: &Solid, wb: &Pose) -> f64 {
+    let d = parry3d::query::distance(wa, &*a.shape, wb, &*b.shape).map(|d| d.distance).unwrap_or(0.0);
     if d > 0.0 {
         // Apart surfaces; a concave shell may still hold the other solid whole.
-        let inside = (b.concave && b.shape.contains_point(&wb, wa * a.surface))
-            || (a.concave && a.shape.contains_point(&wa, wb * b.surface));
+        let inside = (b.concave && b.shape.contains_point(wb, *wa * a.surface))
+            || (a.concave && a.shape.contains_point(wa, *wb * b.surface));
         return if inside { -f64::from(d) } else { f64::from(d) };
     }
-    match parry3d::query::contact(&wa, &*a.shape, &wb, &*b.shape, 0.0) {
+    match parry3d::query::contact(wa, &*a.shape, wb, &*b.shape, 0.0) {
         Ok(Some(c)) => f64::from(c.dist.min(0.0)),
         _ => 0.0,
     }
@@ -137,8 +141,8 @@ pub fn clearance(a: &Solid, pa: &Isometry3<f64>, b: &Solid, pb: &Isometry3<f64>)
 /// the shell, and at least as far from it), so a pair whose hulls are `floor` apart is not
 /// measured against the shell's triangles.
 pub fn clearance_under(a: &Solid, pa: &Isometry3<f64>, b: &Solid, pb: &Isometry3<f64>, floor: f64) -> f64 {
+    let (wa, wb) = (pose32(&(pa * a.local)), pose32(&(pb * b.local)));
     if a.hull.is_some() || b.hull.is_some() {
-        let (wa, wb) = (pose32(&(pa * a.local)), pose32(&(pb * b.local)));
         let (ha, hb): (&dyn Shape, &dyn Shape) = (a.convex_bound(), b.convex_bound());
         if let Ok(d) = parry3d::query::distance(&wa, ha, &wb, hb).map(|d| f64::from(d.distance))
             && d >= floor
@@ -146,7 +150,7 @@ pub fn clearance_under(a: &Solid, pa: &Isometry3<f64>, b: &Solid, pb: &Isometry3
             return d;
         }
     }
-    clearance(a, pa, b, pb)
+    clearance_placed(a, &wa, b, &wb)
 }
 
 /// Errors building solids.

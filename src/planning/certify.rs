@@ -228,10 +228,10 @@ impl Certifier {
         let mut best = f64::INFINITY;
         for (sa, ba) in pa.solids.iter().zip(bounds.0) {
             for (sb, bb) in pb.solids.iter().zip(bounds.1) {
-                if bounds_gap(ba, bb) >= below.min(best) {
-                    continue;
+                let floor = below.min(best);
+                if bounds_gap(ba, bb) < floor {
+                    best = best.min(clearance_under(sa, xa, sb, xb, floor));
                 }
-                best = best.min(clearance_under(sa, xa, sb, xb, below.min(best)));
             }
         }
         best
@@ -407,8 +407,8 @@ impl Certifier {
                     let x = &poses[p.link];
                     let mut best = f64::INFINITY;
                     for (s, sb) in p.solids.iter().zip(&boxes[a].as_ref().expect("computed").0) {
-                        if bounds_gap(sb, &self.obstacles[o].1) < below.min(best) {
-                            let floor = below.min(best);
+                        let floor = below.min(best);
+                        if bounds_gap(sb, &self.obstacles[o].1) < floor {
                             best = best.min(clearance_under(s, x, &obstacle.solid, &Isometry3::identity(), floor));
                         }
                     }

@@ -137,15 +137,15 @@ pub(crate) fn aimed(p: &Problem, q_object: &[f64]) -> Problem {
 }
 
 /// Fewest seeds solved together in lock step ([`crate::planning::lm::lm_batch`]).
-const IK_BATCH: usize = 64;
+const IK_BATCH_MIN: usize = 64;
 
-/// Seeds per lock-step batch: two batches per thread, at least [`IK_BATCH`]. A batch runs until
+/// Seeds per lock-step batch: two batches per thread, at least [`IK_BATCH_MIN`]. A batch runs until
 /// its slowest seed stops, and once fewer than sixteen seeds are live each kernel block is
 /// mostly idle lanes; nearly every batch has a seed that runs to the iteration cap, so the
 /// larger the batch, the more seeds share that tail. Two per thread leave rayon something to
 /// balance. A seed's result does not depend on its batch, so neither does this on the threads.
 fn batch_size(seeds: usize) -> usize {
-    IK_BATCH.max(seeds.div_ceil(2 * rayon::current_num_threads()))
+    IK_BATCH_MIN.max(seeds.div_ceil(2 * rayon::current_num_threads()))
 }
 
 /// Solves seeds `xs` on an [`aimed`] problem, all in lock step; outcomes in order.
