@@ -76,7 +76,12 @@ pub(crate) const EPISODE_COLUMNS: &[Column] = &[
     ("arm_effort_rad", "float64", "rad", "summed absolute arm joint motion"),
     ("solver_iterations", "int64", "", "optimiser iterations over the seeds tried"),
     ("seed_index", "int64", "", "index of the seed that gave this trajectory"),
-    ("ik_clusters", "fixed_size_list<int64,2>", "", "start and goal IK cluster indices"),
+    (
+        "ik_clusters",
+        "fixed_size_list<int64,2>",
+        "",
+        "start and goal IK cluster indices (-1: an end a walk along the constraint from the other end reached)",
+    ),
     ("max_tip_translation_m", "float64", "m", "largest object-tip deviation from its reference"),
     ("max_tip_rotation_rad", "float64", "rad", "largest object-tip rotation from its reference"),
     (

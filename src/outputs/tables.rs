@@ -308,7 +308,8 @@ impl EpisodeRows {
         {
             col.push(v);
         }
-        self.clusters.extend([tr.pair[0] as i64, tr.pair[1] as i64]);
+        // An end a walk from the other end reached has no IK cluster (`planning::task::WALKED`): -1.
+        self.clusters.extend(tr.pair.map(|c| i64::try_from(c).unwrap_or(-1)));
         for l in exact.map(|e| e.links.clone()).unwrap_or_default() {
             self.exact_links.values().append_value(l);
         }

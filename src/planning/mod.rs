@@ -17,3 +17,4 @@ pub(crate) mod switch;
 pub mod task;
 pub mod trajectory;
 pub mod trajopt;
+pub(crate) mod walk;

@@ -1,6 +1,7 @@
-//! One start/goal pair: its seeds (the straight line, then the line plus noise), each optimised
-//! and finished in turn until one passes ([`plan_pair`], on the CPU), and the job a batch of
-//! pairs is made of ([`PairJob`], for the GPU backend's `crate::planning::gpu::plan_pairs_on`).
+//! One start/goal pair: its seeds (the straight line, then the line plus noise, walked onto the
+//! task constraint), each optimised and finished in turn until one passes ([`plan_pair`], on the
+//! CPU), and the job a batch of pairs is made of ([`PairJob`], for the GPU backend's
+//! `crate::planning::gpu::plan_pairs_on`).
 
 use crate::base::rng::Rng;
 use crate::planning::postprocess::{Reason, finish};
@@ -9,10 +10,12 @@ use crate::planning::trajectory::{Planned, Trajectory};
 use crate::planning::trajopt::{TrajConfig, initial, optimise};
 
 /// The seeds of a start/goal pair: the straight line, then the line plus noise from the
-/// pair's seed stream.
+/// pair's seed stream, each walked onto the task constraint ([`crate::planning::walk::project`]).
 pub(crate) fn seeded(p: &Problem, start: &[f64], goal: &[f64], cfg: &TrajConfig, seed: u64, k: usize) -> Vec<Vec<f64>> {
     let mut rng = Rng::derive(seed, k as u64);
-    initial(p, start, goal, cfg.steps, if k == 0 { None } else { Some(&mut rng) })
+    let mut w = initial(p, start, goal, cfg.steps, if k == 0 { None } else { Some(&mut rng) });
+    crate::planning::walk::project(p, &mut w, cfg);
+    w
 }
 
 /// Plans one start/goal pair: seeds in order until one passes post-processing. Returns the

@@ -9,6 +9,12 @@ use crate::planning::pair::{Backend, PairJob};
 use crate::planning::problem::Problem;
 use crate::planning::trajectory::Outcome;
 use crate::planning::trajopt::TrajConfig;
+use crate::planning::walk::{Branch, on_branch};
+use rayon::prelude::*;
+
+/// The cluster recorded for a pair's end that a walk from its other end reached
+/// ([`Branch::Goal`], [`Branch::Start`]): no IK cluster (-1 in the dataset's `ik_clusters`).
+pub(crate) const WALKED: usize = usize::MAX;
 
 /// How a task's pairs are planned.
 #[derive(Clone, Debug)]
@@ -19,8 +25,9 @@ pub(crate) struct TaskSettings {
     pub(crate) seeds: usize,
     /// Switch grasps on the way when no single grasp reaches from start to goal.
     pub(crate) grasp_switch: bool,
-    /// IK of a grasp switch's intermediate object states.
-    pub(crate) switch_ik: IkConfig,
+    /// The task's IK settings: for a grasp switch's intermediate object states and a goal
+    /// walked onto its start's branch ([`crate::planning::walk`]).
+    pub(crate) ik: IkConfig,
 }
 
 /// Plans a task: its `problems` (one per grasp) between the IK solutions `found`. A pick and
@@ -41,23 +48,36 @@ pub(crate) fn plan_task(
         let results = crate::planning::pick::plan(problems, found, &todo, cfg, seed, backend)?;
         return Ok(Outcome::of_pairs(todo.len(), results));
     }
-    let jobs: Vec<PairJob<'_>> = todo
-        .iter()
-        .enumerate()
-        .map(|(k, &(g, i, j))| {
+    // A goal on another branch than its start: the goal the start's walk reaches instead (or
+    // the start the goal's walk back reaches).
+    let branches: Vec<Branch> = todo
+        .par_iter()
+        .map(|&(g, i, j)| {
             let sols = found.of(g).expect("pairs come from the record");
-            PairJob {
-                p: &problems[g],
-                start: &sols.start.clusters[i],
-                goal: &sols.goal.clusters[j],
-                seed: Rng::derive(seed, k as u64).0,
-            }
+            on_branch(&problems[g], &sols.start.clusters[i], &sols.goal.clusters[j], cfg, &settings.ik)
         })
         .collect();
+    let (jobs, planned): (Vec<PairJob<'_>>, Vec<[usize; 2]>) = todo
+        .iter()
+        .zip(&branches)
+        .enumerate()
+        .map(|(k, (&(g, i, j), branch))| {
+            let sols = found.of(g).expect("pairs come from the record");
+            let (start, goal) = (sols.start.clusters[i].as_slice(), sols.goal.clusters[j].as_slice());
+            let (start, goal, pair) = match branch {
+                Branch::Goal(x) => (start, x.as_slice(), [i, WALKED]),
+                Branch::Start(x) => (x.as_slice(), goal, [WALKED, j]),
+                // Neither walk ends at a valid configuration: planned as it is (on the
+                // benchmark, 3 of 24 such pairs still gave a valid trajectory).
+                Branch::Same | Branch::Lost => (start, goal, [i, j]),
+            };
+            (PairJob { p: &problems[g], start, goal, seed: Rng::derive(seed, k as u64).0 }, pair)
+        })
+        .unzip();
     let mut results = backend(&jobs)?;
-    for ((r, _), &(_, i, j)) in results.iter_mut().zip(&todo) {
+    for ((r, _), pair) in results.iter_mut().zip(planned) {
         if let Ok(t) = r {
-            t.pair = [i, j];
+            t.pair = pair;
         }
     }
     let none_valid = results.iter().all(|r| r.0.is_err());
@@ -68,7 +88,7 @@ pub(crate) fn plan_task(
         out.absorb(crate::planning::switch::plan(
             problems,
             found,
-            &settings.switch_ik,
+            &settings.ik,
             cfg,
             settings.seeds,
             settings.max_pairs,

@@ -188,8 +188,9 @@ impl Stage for Trajectories {
     }
     fn version(&self) -> u32 {
         // 2: grasp switching. 3: the exact-geometry certificate. 4: the f32 kernel. 5: the
-        // optimiser stops at a 1e-3 relative decrease (was 1e-4).
-        5
+        // optimiser stops at a 1e-3 relative decrease (was 1e-4). 6: seeds walked onto the
+        // constraint, a goal on another branch replaced by its start's walk (`planning::walk`).
+        6
     }
     fn device_bound(&self) -> bool {
         self.gpu.is_some()
@@ -220,7 +221,7 @@ impl Stage for Trajectories {
             max_pairs: st.max_pairs as usize,
             seeds,
             grasp_switch: st.grasp_switch,
-            switch_ik: ik.settings.config(problems.len()),
+            ik: ik.settings.config(problems.len()),
         };
         let mut outcome = plan_task(&problems, ik.found(), &cfg, &settings, seed, &backend).map_err(failed)?;
         let obstacles = exact_obstacles(input(job, ESDF)?, true)?;
