@@ -98,6 +98,20 @@ pub(crate) fn problem_with(x0: &[f64], robot: SphereSet) -> Problem {
     Problem::new(model, record, 0, &object, &robot, field, (placement, None)).unwrap()
 }
 
+/// Trajectory settings for the planning tests: `steps` waypoints, at most `iterations`, a 1 cm
+/// margin, 50 ms samples, the tip within 1 cm and 0.05 rad.
+pub(crate) fn traj_config(steps: usize, iterations: usize) -> crate::planning::trajopt::TrajConfig {
+    crate::planning::trajopt::TrajConfig {
+        steps,
+        iterations,
+        margin_m: 0.01,
+        dt_s: 0.05,
+        max_tip_translation_m: 0.01,
+        max_tip_rotation_rad: 0.05,
+        evaluator: Default::default(),
+    }
+}
+
 /// The problem's cost at `x` with scales `s`.
 pub(crate) fn cost(p: &Problem, x: &[f64], s: &Scales) -> f64 {
     let mut posed = crate::geometry::collision::Posed::default();

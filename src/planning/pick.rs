@@ -282,15 +282,7 @@ mod tests {
 
     #[test]
     fn a_blocked_back_off_is_searched_around() {
-        let cfg = TrajConfig {
-            steps: 12,
-            iterations: 40,
-            margin_m: 0.01,
-            dt_s: 0.05,
-            max_tip_translation_m: 0.01,
-            max_tip_rotation_rad: 0.05,
-            evaluator: Default::default(),
-        };
+        let cfg = crate::planning::fixture::traj_config(12, 40);
         // The fixture's approach axis is the world's z at zero pitch and only the lift moves the
         // TCP vertically: with room below, the full back-off along the axis is taken.
         let x = [0.2, -0.1, 0.3, 0.0, 0.0, 0.0, 0.0];

@@ -315,15 +315,7 @@ mod tests {
         let cut = stretches(&t);
         let firsts: Vec<f64> = cut.iter().map(|(x, _)| x[0][0] * 1e3).collect();
         assert_eq!(firsts, [0.0, 3.0, 6.0], "a release starts at the held stretch's last sample");
-        let cfg = TrajConfig {
-            steps: 8,
-            iterations: 10,
-            margin_m: 0.01,
-            dt_s: 0.05,
-            max_tip_translation_m: 0.01,
-            max_tip_rotation_rad: 0.05,
-            evaluator: Default::default(),
-        };
+        let cfg = crate::planning::fixture::traj_config(8, 10);
         let parts: Vec<Part<'_>> = cut.iter().map(|(x, g)| Part { samples: x, grasp: *g, step: 0 }).collect();
         let (x, segments) = concat_parts(&[10.0], &[1000.0], &parts, None, &cfg).unwrap();
         assert_eq!(x, positions);

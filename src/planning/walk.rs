@@ -126,15 +126,7 @@ mod tests {
     use crate::planning::fixture::problem;
 
     fn cfg() -> TrajConfig {
-        TrajConfig {
-            steps: 16,
-            iterations: 40,
-            margin_m: 0.01,
-            dt_s: 0.05,
-            max_tip_translation_m: 0.01,
-            max_tip_rotation_rad: 0.05,
-            evaluator: Default::default(),
-        }
+        crate::planning::fixture::traj_config(16, 40)
     }
 
     fn ik() -> IkConfig {
