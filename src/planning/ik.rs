@@ -166,10 +166,8 @@ pub(crate) fn solve_seeds(p: &Problem, cfg: &IkConfig, q_object: &[f64], mut xs:
         let e = p.target_error_at(x);
         e.position_m < tp / tight && e.rotation_rad < tr / tight
     };
-    let pose_only =
-        Scales { tip_position: 1.0, tip_rotation: 0.3, collision: 0.0, activation: 0.0, pair_activation: 0.0 };
     let first = vec![cfg.max_iterations.min(25); xs.len()];
-    let used = lm_batch(p, &mut xs, free, &pose_only, &first, &reached);
+    let used = lm_batch(p, &mut xs, free, &Scales::POSE_ONLY, &first, &reached);
     // A seed far from its target, or whose pose is deep in collision (the base inside a
     // counter, which rarely comes free), stops here.
     let mut posed = Posed::default();

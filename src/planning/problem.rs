@@ -65,6 +65,13 @@ pub struct Scales {
     pub pair_activation: f64,
 }
 
+impl Scales {
+    /// The pose residual alone (rotation weighted 0.3 per metre of position), no collision:
+    /// the first stage of IK and of every solve that only places a link.
+    pub(crate) const POSE_ONLY: Scales =
+        Scales { tip_position: 1.0, tip_rotation: 0.3, collision: 0.0, activation: 0.0, pair_activation: 0.0 };
+}
+
 /// Gauss-Newton accumulator for `n` unknowns.
 #[derive(Clone, Debug)]
 pub struct Gn {

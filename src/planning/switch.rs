@@ -69,15 +69,13 @@ pub(crate) fn tcp_moved(
         a.lower[..base].copy_from_slice(&x[..base]);
         a.upper[..base].copy_from_slice(&x[..base]);
     }
-    let pose_only =
-        Scales { tip_position: 1.0, tip_rotation: 0.3, collision: 0.0, activation: 0.0, pair_activation: 0.0 };
     let done = |p: &Problem, x: &[f64], _: &mut Posed| {
         let e = p.target_error_at(x);
         e.position_m < 0.002 && e.rotation_rad < 0.02
     };
     let mut y = x.to_vec();
     let free = p.record.base + p.record.arm;
-    crate::planning::lm::lm(&a, &mut y, free, &pose_only, 80, &done);
+    crate::planning::lm::lm(&a, &mut y, free, &Scales::POSE_ONLY, 80, &done);
     a.pose(&y, &mut posed);
     let near = |e: crate::planning::problem::TipError| e.position_m < 0.005 && e.rotation_rad < 0.05;
     if !near(a.target_error(&posed)) || (pin_base && y[..base] != x[..base]) {

@@ -11,9 +11,9 @@
 //! way): then no path that holds the handle joins them within the joint limits, and the walk
 //! ends far from the goal. On the benchmark, of the 165 optimisations (of 275) whose walk ended
 //! more than 1.5 rad from the goal in some DoF, 151 failed the tip check by 2-35 cm mid-way;
-//! every one under 1.5 rad held the tip. Such a pair gets the goal its start's walk reaches instead ([`on_branch`]), solved at the goal state
-//! as IK solves (tip, then tip and collision, accepted in f64), or else the start the goal's walk
-//! back reaches.
+//! every one under 1.5 rad held the tip. Such a pair gets the goal its start's walk reaches
+//! instead ([`on_branch`]), solved at the goal state as IK solves (tip, then tip and collision,
+//! accepted in f64), or else the start the goal's walk back reaches.
 //!
 //! Units: metres and radians. Invariants: deterministic (no random draws), so a pair's seeds
 //! depend only on the pair.
@@ -41,8 +41,6 @@ pub(crate) fn project(p: &Problem, w: &mut [Vec<f64>], cfg: &TrajConfig) -> Opti
     let mut a = p.clone();
     a.target = (p.tip, p.tip_ref);
     let free = p.record.base + p.record.arm;
-    let tip_only =
-        Scales { tip_position: 1.0, tip_rotation: 0.3, collision: 0.0, activation: 0.0, pair_activation: 0.0 };
     let (position, rotation) = (0.25 * cfg.max_tip_translation_m, 0.25 * cfg.max_tip_rotation_rad);
     let held = |p: &Problem, x: &[f64], _: &mut Posed| {
         let e = p.target_error_at(x);
@@ -54,7 +52,7 @@ pub(crate) fn project(p: &Problem, w: &mut [Vec<f64>], cfg: &TrajConfig) -> Opti
         let mut x = waypoint.clone();
         x[..free].iter_mut().zip(&carry).for_each(|(v, c)| *v += c);
         a.clamp(&mut x);
-        lm(&a, &mut x, free, &tip_only, ITERATIONS, &held);
+        lm(&a, &mut x, free, &Scales::POSE_ONLY, ITERATIONS, &held);
         if held(&a, &x, &mut Posed::default()) {
             carry.iter_mut().zip(x.iter().zip(waypoint.iter())).for_each(|(c, (v, l))| *c = v - l);
             *waypoint = x;
@@ -147,13 +145,11 @@ mod tests {
         let p = problem(&x0);
         let mut goal = x0.clone();
         goal[6] = 0.6;
-        let tip_only =
-            Scales { tip_position: 1.0, tip_rotation: 0.3, collision: 0.0, activation: 0.0, pair_activation: 0.0 };
         let held = |p: &Problem, x: &[f64], _: &mut Posed| {
             let e = p.target_error_at(x);
             e.position_m < 1e-5 && e.rotation_rad < 1e-5
         };
-        lm(&p, &mut goal, 6, &tip_only, 100, &held);
+        lm(&p, &mut goal, 6, &Scales::POSE_ONLY, 100, &held);
         assert!(held(&p, &goal, &mut Posed::default()), "the goal holds the tip: {:?}", p.target_error_at(&goal));
         (p, x0, goal)
     }
