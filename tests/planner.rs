@@ -378,8 +378,10 @@ to = "table_top"
 [ik]
 seeds = 600
 clusters = 4
+# 16 pairs a step, so the renamed run's count within 30 % means something (at 8, about 7
+# chains each, one chain either way was 30 %).
 [trajopt]
-max_pairs = 8
+max_pairs = 16
 seeds_per_pair = 2
 [render]
 width = 64

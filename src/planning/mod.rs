@@ -1,6 +1,7 @@
 //! Planning: problems over an AKR, IK, trajectory optimisation (CPU and GPU), grasp switching,
 //! pick and place and multi-step sequences.
 
+pub(crate) mod away;
 pub mod certify;
 #[cfg(test)]
 pub(crate) mod fixture;

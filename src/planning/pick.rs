@@ -5,9 +5,8 @@
 //! where it goes (a stable pose on a support surface). IK solves both ends with the object's
 //! pose fixed ([`crate::planning::problem::Problem::at_tip`]); here every start/goal pair becomes one
 //! continuous trajectory of five parts, recorded as three segments (released, held, released):
-//! - **approach** (released): from the grasp backed off [`RETREAT_M`] along the
-//!   approach axis to the grasp, the object standing where it rests (a shorter back-off, or
-//!   one straight up, where that is blocked: [`AWAY`]);
+//! - **approach** (released): from the grasp backed off along the approach axis to the grasp,
+//!   the object standing where it rests (the back-off searched: [`crate::planning::away`]);
 //! - **lift** (held): [`LIFT_M`] straight up, the object allowed to graze its support
 //!   ([`crate::geometry::collision::RESTING_SLACK_M`]);
 //! - **carry** (held): the AKR with its object joint *free* (no tip constraint: the object
@@ -26,11 +25,12 @@
 //!
 //! Units: metres, radians, seconds.
 
+use crate::planning::away::{Released, first_away};
 use crate::planning::ik::Found;
 use crate::planning::pair::{Backend, PairJob};
 use crate::planning::postprocess::{Metrics, Reason};
 use crate::planning::problem::{Constraint, Problem};
-use crate::planning::switch::{RETREAT_M, concat, effort, frozen_at, path_through, tcp_moved};
+use crate::planning::switch::{concat, effort, frozen_at, path_through, tcp_moved};
 use crate::planning::trajectory::{Planned, Trajectory};
 use crate::planning::trajopt::TrajConfig;
 use nalgebra::Translation3;
@@ -38,8 +38,8 @@ use rayon::prelude::*;
 
 /// The version of pick and place planning, a parameter of every pick-and-place `ik` and
 /// `trajectories` artefact: bumping it rebuilds pick and place without rebuilding every task's.
-/// 1: the approach and retreat search around a blocked back-off ([`AWAY`]). 2: IK keeps
-/// pose-only seeds up to [`crate::planning::ik::ABANDON_DEPTH_RESTING_M`] deep; a can's,
+/// 1: the approach and retreat search around a blocked back-off
+/// ([`crate::planning::away::AWAY`]). 2: IK keeps pose-only seeds up to [`crate::planning::ik::ABANDON_DEPTH_RESTING_M`] deep; a can's,
 /// bottle's or bowl's goal yaw is free ([`crate::planning::ik::solve_turned`]). 3: IK converges
 /// on a pick's ends ten times tighter ([`crate::planning::ik::RESTING_TIGHTNESS`]).
 pub(crate) const VERSION: u32 = 3;
@@ -135,53 +135,14 @@ fn lifted(p: &Problem, x: &[f64], margin: f64) -> Option<Vec<f64>> {
     tcp_moved(p, x, false, Some(margin), &|tcp| Translation3::new(0.0, 0.0, LIFT_M) * tcp)
 }
 
-/// Which way the hand leaves a grasp (and comes to it).
-#[derive(Clone, Copy, Debug, PartialEq)]
-enum Away {
-    /// Back along the gripper's approach axis.
-    Axis(f64),
-    /// Straight up in the world.
-    Up(f64),
-}
-
-/// Where the approach to a grasp starts and the retreat from it ends, in order of preference:
-/// [`RETREAT_M`] back along the approach axis, then shorter (a can deep in a cabinet, a mug
-/// against the backsplash), then straight up (a hand that cannot back off sideways). The first
-/// whose configuration and path both hold is taken, so a blocked back-off is searched around,
-/// not a failed pair.
-const AWAY: [Away; 5] = [Away::Axis(RETREAT_M), Away::Axis(0.07), Away::Axis(0.05), Away::Up(0.10), Away::Up(0.05)];
-
-/// The configuration with the TCP moved `away` from the grasp at `x` (base and arm), the object
-/// standing (`standing` is the problem with the object frozen), clear of the world by `margin`,
-/// or None.
-fn backed_off(standing: &Problem, x: &[f64], margin: f64, away: Away) -> Option<Vec<f64>> {
-    match away {
-        Away::Axis(d) => tcp_moved(standing, x, false, Some(margin), &|tcp| tcp * Translation3::new(0.0, 0.0, -d)),
-        Away::Up(d) => tcp_moved(standing, x, false, Some(margin), &|tcp| Translation3::new(0.0, 0.0, d) * tcp),
-    }
-}
-
-/// A released path: its samples, its smallest clearance (m), its iterations, and the move taken.
-type Released = (Vec<Vec<f64>>, f64, usize, Away);
-
 /// The released path to the grasp at `x` (`to_grasp`: the approach) or from it (the retreat),
-/// the object standing: the first of [`AWAY`] that holds, with its clearance and iterations.
+/// the object standing: the first of [`crate::planning::away::AWAY`] that holds, with its clearance and iterations.
 /// Fails with the reason of the preferred move that got furthest (a path's over an IK miss).
 fn released(standing: &Problem, x: &[f64], to_grasp: bool, cfg: &TrajConfig) -> Result<Released, Reason> {
     let (phase, no_ik) =
         if to_grasp { ("pick_approach", "pick_approach_ik") } else { ("place_retreat", "place_retreat_ik") };
-    let mut why = None;
-    for away in AWAY {
-        let Some(far) = backed_off(standing, x, cfg.margin_m, away) else { continue };
-        let via = if to_grasp { [far, x.to_vec()] } else { [x.to_vec(), far] };
-        match path_through(standing, &via, cfg) {
-            Ok((path, clear, it)) => return Ok((path, clear, it, away)),
-            Err(r) => {
-                why.get_or_insert(prefixed(phase, r));
-            }
-        }
-    }
-    Err(why.unwrap_or(no_ik))
+    let via = |far: Vec<f64>| if to_grasp { vec![far, x.to_vec()] } else { vec![x.to_vec(), far] };
+    first_away(standing, x, cfg, &via).map_err(|why| why.map_or(no_ik, |r| prefixed(phase, r)))
 }
 
 /// The approach and lift before `carry` and the set-down and retreat after it, joined into one
@@ -278,33 +239,6 @@ mod tests {
         assert!(p.body.clearance(&a, &p.world, 0.03).ok(0.01) && !p.body.clearance(&a, &p.world, 0.03).ok(0.02));
         assert!(lifted(&p, &near, 0.01).is_some());
         assert_eq!(lifted(&p, &near, 0.02), None);
-    }
-
-    #[test]
-    fn a_blocked_back_off_is_searched_around() {
-        let cfg = crate::planning::fixture::traj_config(12, 40);
-        // The fixture's approach axis is the world's z at zero pitch and only the lift moves the
-        // TCP vertically: with room below, the full back-off along the axis is taken.
-        let x = [0.2, -0.1, 0.3, 0.0, 0.0, 0.0, 0.0];
-        let p = free(&problem(&x), false);
-        let (path, _, _, away) = released(&p, &x, true, &cfg).expect("room to back off");
-        assert_eq!(away, Away::Axis(RETREAT_M));
-        assert_eq!(path.last().unwrap(), &x.to_vec(), "the approach ends at the grasp");
-        // With the lift at its lower limit, 10, 7 and 5 cm down are out of reach (pitch lowers
-        // the TCP only a few cm within the rotation tolerance): the hand comes from above
-        // instead, and the path ends at the grasp as before.
-        let low = [0.2, -0.1, 0.3, -0.3, 0.0, 0.0, 0.0];
-        let p = free(&problem(&low), false);
-        let (path, _, _, away) = released(&p, &low, true, &cfg).expect("the hand can come from above");
-        assert_eq!(away, Away::Up(0.10));
-        let (mut a, mut b) = (Posed::default(), Posed::default());
-        p.pose(&path[0], &mut a);
-        p.pose(&low, &mut b);
-        let up = a.poses[p.tcp].translation.vector - b.poses[p.tcp].translation.vector;
-        assert!((up - nalgebra::Vector3::new(0.0, 0.0, 0.10)).norm() < 0.005, "{up}");
-        // The retreat leaves the same way, from the grasp.
-        let (path, _, _, away) = released(&p, &low, false, &cfg).unwrap();
-        assert_eq!((away, path[0].clone()), (Away::Up(0.10), low.to_vec()));
     }
 
     #[test]

@@ -7,9 +7,10 @@
 //! - a chain starts as one trajectory of the first step;
 //! - to go on to step `k`, a chain tries the [`CANDIDATES`] trajectories of step `k` whose first
 //!   robot configuration is nearest its last (weighted joint distance); each try is a
-//!   transition: release and back off [`crate::planning::switch::RETREAT_M`] (when the last step ended
-//!   holding its object; the object frozen where it was left), then a move to the trajectory's
-//!   start (backed off and approaching when the trajectory starts holding), optimised on step
+//!   transition: release and back off (when the last step ended holding its object; the object
+//!   frozen where it was left), then a move to the trajectory's start (backed off and
+//!   approaching when the trajectory starts holding; both back-offs the first of
+//!   [`crate::planning::away::AWAY`] that holds), optimised on step
 //!   `k`'s problem with its object frozen where it rests and every earlier object in the field;
 //! - chains and trajectories are matched greedily by distance, each trajectory to one chain
 //!   first; a chain with no match of its own then takes its nearest trajectory that joined.
@@ -25,16 +26,19 @@
 //! Deterministic: candidates are ordered by (distance, chain, trajectory) and transitions use no
 //! random numbers. Units: metres, radians, seconds.
 
+use crate::planning::away::first_away;
 use crate::planning::postprocess::Metrics;
 use crate::planning::problem::Problem;
-use crate::planning::switch::{Part, concat_parts, effort, frozen_at, path_through, retreat};
+use crate::planning::switch::{Part, concat_parts, effort, frozen_at, path_through};
 use crate::planning::trajectory::{Outcome, StepLayout, Trajectory};
 use crate::planning::trajopt::TrajConfig;
 use rayon::prelude::*;
 
 /// The join's own version, a parameter of every sequence's `trajectories` artefact: bumping it
 /// rebuilds sequences without rebuilding every task's trajectories (the stage's version).
-pub(crate) const VERSION: u32 = 1;
+/// 2: a transition's release and approach search around a blocked back-off
+/// ([`crate::planning::away`]; was one fixed back-off, the base held).
+pub(crate) const VERSION: u32 = 2;
 
 /// How many of a step's trajectories a chain tries to join, nearest first.
 pub(crate) const CANDIDATES: usize = 3;
@@ -112,8 +116,9 @@ fn transition(
     if let Some(g) = chain.stretches.last().and_then(|s| s.1) {
         let p = prev.problems.get(g).ok_or_else(|| reason("release", "no_problem"))?;
         let x = prev.layout.project(&end);
-        let r1 = retreat(p, &x).ok_or_else(|| reason("release", "ik"))?;
-        let (samples, c, it) = path_through(&frozen_at(p, p, &x), &[x, r1], cfg).map_err(|e| reason("release", e))?;
+        let via = |far: Vec<f64>| vec![x.clone(), far];
+        let (samples, c, it, _) =
+            first_away(&frozen_at(p, p, &x), &x, cfg, &via).map_err(|why| reason("release", why.unwrap_or("ik")))?;
         from = prev.layout.lift(&end, samples.last().expect("samples"));
         out.push((samples.iter().map(|y| prev.layout.lift(&end, y)).collect(), None, k - 1));
         clear = clear.min(c);
@@ -133,13 +138,17 @@ fn transition(
     let first = t.positions[0].clone();
     let mut start = from[..r].to_vec();
     start.extend_from_slice(&first[r..]);
-    let mut via = vec![start];
-    if parts[0].1.is_some() {
-        // `t` starts holding: approach along the hand's axis.
-        via.push(retreat(p, &first).ok_or_else(|| reason("approach", "ik"))?);
-    }
-    via.push(first);
-    let (samples, c, it) = path_through(&frozen, &via, cfg).map_err(|e| reason("move", e))?;
+    let (samples, c, it) = if parts[0].1.is_some() {
+        // `t` starts holding: move to a backed-off hand, then approach the grasp.
+        let via = |far: Vec<f64>| vec![start.clone(), far, first.clone()];
+        let (samples, c, it, _) = first_away(&frozen, &first, cfg, &via).map_err(|why| match why {
+            Some(e) => reason("move", e),
+            None => reason("approach", "ik"),
+        })?;
+        (samples, c, it)
+    } else {
+        path_through(&frozen, &[start, first], cfg).map_err(|e| reason("move", e))?
+    };
     out.push((samples.iter().map(|y| next.layout.lift(&from, y)).collect(), None, k));
     clear = clear.min(c);
     iterations += it;

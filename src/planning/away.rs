@@ -1,0 +1,119 @@
+//! Where a released hand goes: the back-off from a grasp before the hand moves on, and the
+//! approach to one, searched over a few moves rather than tried at one distance.
+//!
+//! A move is [`Away::Axis`] (back along the gripper's approach axis) or [`Away::Up`] (straight
+//! up in the world), tried in the order of [`AWAY`]; the base and the arm both move, the object
+//! DoFs are held, and the backed-off configuration must clear the world by the margin. The
+//! first move whose configuration and path both hold is taken, so a blocked back-off (a can deep
+//! in a cabinet, a mug against the backsplash, a hand under a shelf) is searched around, not a
+//! failed pair. Pick and place ([`crate::planning::pick`]) and the transitions of a sequence
+//! ([`crate::planning::sequence`]) both use it.
+//!
+//! Units: metres.
+
+use crate::planning::postprocess::Reason;
+use crate::planning::problem::Problem;
+use crate::planning::switch::{RETREAT_M, path_through, tcp_moved};
+use crate::planning::trajopt::TrajConfig;
+use nalgebra::Translation3;
+
+/// One move away from a grasp (metres).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) enum Away {
+    /// Back along the gripper's approach axis.
+    Axis(f64),
+    /// Straight up in the world.
+    Up(f64),
+}
+
+/// The moves tried, in order of preference: [`RETREAT_M`] back along the approach axis, then
+/// shorter, then straight up (a hand that cannot back off sideways).
+pub(crate) const AWAY: [Away; 5] =
+    [Away::Axis(RETREAT_M), Away::Axis(0.07), Away::Axis(0.05), Away::Up(0.10), Away::Up(0.05)];
+
+/// The configuration with the TCP moved `away` from the grasp at `x` (base and arm), the object
+/// standing (`standing` is the problem with the object frozen), clear of the world by `margin`,
+/// or None.
+pub(crate) fn backed_off(standing: &Problem, x: &[f64], margin: f64, away: Away) -> Option<Vec<f64>> {
+    match away {
+        Away::Axis(d) => tcp_moved(standing, x, false, Some(margin), &|tcp| tcp * Translation3::new(0.0, 0.0, -d)),
+        Away::Up(d) => tcp_moved(standing, x, false, Some(margin), &|tcp| Translation3::new(0.0, 0.0, d) * tcp),
+    }
+}
+
+/// A released path: its samples, its smallest clearance (m), its iterations, and the move taken.
+pub(crate) type Released = (Vec<Vec<f64>>, f64, usize, Away);
+
+/// The first move of [`AWAY`] from the grasp at `x` whose backed-off configuration `far` holds
+/// and whose path through `via(far)` holds (on `standing`), with that path. Fails with the
+/// reason of the most preferred move whose path failed, or None when no move's configuration
+/// held at all.
+pub(crate) fn first_away(
+    standing: &Problem,
+    x: &[f64],
+    cfg: &TrajConfig,
+    via: &dyn Fn(Vec<f64>) -> Vec<Vec<f64>>,
+) -> Result<Released, Option<Reason>> {
+    let mut why = None;
+    for away in AWAY {
+        let Some(far) = backed_off(standing, x, cfg.margin_m, away) else { continue };
+        match path_through(standing, &via(far), cfg) {
+            Ok((path, clear, it)) => return Ok((path, clear, it, away)),
+            Err(r) => {
+                why.get_or_insert(r);
+            }
+        }
+    }
+    Err(why)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::collision::Posed;
+    use crate::planning::fixture::{problem, traj_config};
+    use crate::planning::pick::free;
+
+    #[test]
+    fn a_blocked_back_off_is_searched_around() {
+        let cfg = traj_config(12, 40);
+        // The fixture's approach axis is the world's z at zero pitch and only the lift moves the
+        // TCP vertically: with room below, the full back-off along the axis is taken.
+        let x = [0.2, -0.1, 0.3, 0.0, 0.0, 0.0, 0.0];
+        let p = free(&problem(&x), false);
+        let approach = |far: Vec<f64>| vec![far, x.to_vec()];
+        let (path, _, _, away) = first_away(&p, &x, &cfg, &approach).expect("room to back off");
+        assert_eq!(away, Away::Axis(RETREAT_M));
+        assert_eq!(path.last().unwrap(), &x.to_vec(), "the approach ends at the grasp");
+        // With the lift at its lower limit, 10, 7 and 5 cm down are out of reach (pitch lowers
+        // the TCP only a few cm within the rotation tolerance): the hand comes from above
+        // instead, and the path ends at the grasp as before.
+        let low = [0.2, -0.1, 0.3, -0.3, 0.0, 0.0, 0.0];
+        let p = free(&problem(&low), false);
+        let approach = |far: Vec<f64>| vec![far, low.to_vec()];
+        let (path, _, _, away) = first_away(&p, &low, &cfg, &approach).expect("the hand can come from above");
+        assert_eq!(away, Away::Up(0.10));
+        let (mut a, mut b) = (Posed::default(), Posed::default());
+        p.pose(&path[0], &mut a);
+        p.pose(&low, &mut b);
+        let up = a.poses[p.tcp].translation.vector - b.poses[p.tcp].translation.vector;
+        assert!((up - nalgebra::Vector3::new(0.0, 0.0, 0.10)).norm() < 0.005, "{up}");
+        // A release leaves the same way, from the grasp.
+        let release = |far: Vec<f64>| vec![low.to_vec(), far];
+        let (path, _, _, away) = first_away(&p, &low, &cfg, &release).unwrap();
+        assert_eq!((away, path[0].clone()), (Away::Up(0.10), low.to_vec()));
+    }
+
+    #[test]
+    fn a_path_that_fails_for_every_move_reports_why_not_an_ik_miss() {
+        let cfg = traj_config(12, 40);
+        let x = [0.2, -0.1, 0.3, 0.0, 0.0, 0.0, 0.0];
+        let p = free(&problem(&x), false);
+        // Every move's configuration holds, but every path goes on to a base 50 m away, far
+        // outside the fixture's field, and fails its checks.
+        let far_away = [50.0, -0.1, 0.3, 0.0, 0.0, 0.0, 0.0];
+        let via = |far: Vec<f64>| vec![x.to_vec(), far, far_away.to_vec()];
+        let why = first_away(&p, &x, &cfg, &via).expect_err("no path holds");
+        assert!(why.is_some(), "the path's reason, not None (an IK miss): {why:?}");
+    }
+}
