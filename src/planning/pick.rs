@@ -39,10 +39,12 @@ use rayon::prelude::*;
 /// The version of pick and place planning, a parameter of every pick-and-place `ik` and
 /// `trajectories` artefact: bumping it rebuilds pick and place without rebuilding every task's.
 /// 1: the approach and retreat search around a blocked back-off
-/// ([`crate::planning::away::AWAY`]). 2: IK keeps pose-only seeds up to [`crate::planning::ik::ABANDON_DEPTH_RESTING_M`] deep; a can's,
-/// bottle's or bowl's goal yaw is free ([`crate::planning::ik::solve_turned`]). 3: IK converges
-/// on a pick's ends ten times tighter ([`crate::planning::ik::RESTING_TIGHTNESS`]).
-pub(crate) const VERSION: u32 = 3;
+/// ([`crate::planning::away::AWAY`]). 2: IK keeps pose-only seeds up to
+/// [`crate::planning::ik::ABANDON_DEPTH_RESTING_M`] deep; a can's, bottle's or bowl's goal yaw
+/// is free ([`crate::planning::ik::solve_turned`]). 3: IK converges on a pick's ends ten times
+/// tighter ([`crate::planning::ik::RESTING_TIGHTNESS`]). 4: the carry's second seed is tucked
+/// ([`crate::planning::pair::seeded`]).
+pub(crate) const VERSION: u32 = 4;
 
 /// How far the object is lifted off its support before it is carried, and set down after,
 /// metres (straight up in the world; base and arm together).
