@@ -72,7 +72,14 @@ mod tests {
     use super::*;
     use crate::geometry::collision::Posed;
     use crate::planning::fixture::{problem, traj_config};
-    use crate::planning::pick::free;
+    use crate::planning::problem::Constraint;
+
+    /// The fixture at `x` with its tip free (the hand moves, the object stands).
+    fn standing(x: &[f64]) -> Problem {
+        let mut p = problem(x);
+        p.constraint = Constraint::Free;
+        p
+    }
 
     #[test]
     fn a_blocked_back_off_is_searched_around() {
@@ -80,7 +87,7 @@ mod tests {
         // The fixture's approach axis is the world's z at zero pitch and only the lift moves the
         // TCP vertically: with room below, the full back-off along the axis is taken.
         let x = [0.2, -0.1, 0.3, 0.0, 0.0, 0.0, 0.0];
-        let p = free(&problem(&x), false);
+        let p = standing(&x);
         let approach = |far: Vec<f64>| vec![far, x.to_vec()];
         let (path, _, _, away) = first_away(&p, &x, &cfg, &approach).expect("room to back off");
         assert_eq!(away, Away::Axis(RETREAT_M));
@@ -89,7 +96,7 @@ mod tests {
         // the TCP only a few cm within the rotation tolerance): the hand comes from above
         // instead, and the path ends at the grasp as before.
         let low = [0.2, -0.1, 0.3, -0.3, 0.0, 0.0, 0.0];
-        let p = free(&problem(&low), false);
+        let p = standing(&low);
         let approach = |far: Vec<f64>| vec![far, low.to_vec()];
         let (path, _, _, away) = first_away(&p, &low, &cfg, &approach).expect("the hand can come from above");
         assert_eq!(away, Away::Up(0.10));
@@ -108,7 +115,7 @@ mod tests {
     fn a_path_that_fails_for_every_move_reports_why_not_an_ik_miss() {
         let cfg = traj_config(12, 40);
         let x = [0.2, -0.1, 0.3, 0.0, 0.0, 0.0, 0.0];
-        let p = free(&problem(&x), false);
+        let p = standing(&x);
         // Every move's configuration holds, but every path goes on to a base 50 m away, far
         // outside the fixture's field, and fails its checks.
         let far_away = [50.0, -0.1, 0.3, 0.0, 0.0, 0.0, 0.0];
