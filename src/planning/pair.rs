@@ -103,6 +103,6 @@ mod tests {
             assert!((w[4][d] - home).abs() < 1e-12, "DoF {d} half-way: {} against home {home}", w[4][d]);
         }
         // The base and the object DoFs are the line's.
-        assert_eq!(w[4][..3], [0.5, 0.25, 0.15]);
+        assert_eq!((&w[4][..3], w[4][6]), (&[0.5, 0.25, 0.15][..], 0.0));
     }
 }

@@ -138,8 +138,9 @@ fn lifted(p: &Problem, x: &[f64], margin: f64) -> Option<Vec<f64>> {
 }
 
 /// The released path to the grasp at `x` (`to_grasp`: the approach) or from it (the retreat),
-/// the object standing: the first of [`crate::planning::away::AWAY`] that holds, with its clearance and iterations.
-/// Fails with the reason of the preferred move that got furthest (a path's over an IK miss).
+/// the object standing: the first of [`crate::planning::away::AWAY`] that holds, with its
+/// clearance and iterations. Fails with the reason of the preferred move whose path failed,
+/// else (no move's configuration held) the phase's IK miss.
 fn released(standing: &Problem, x: &[f64], to_grasp: bool, cfg: &TrajConfig) -> Result<Released, Reason> {
     let (phase, no_ik) =
         if to_grasp { ("pick_approach", "pick_approach_ik") } else { ("place_retreat", "place_retreat_ik") };
