@@ -34,7 +34,7 @@ pub(crate) const AWAY: [Away; 5] =
 /// The configuration with the TCP moved `away` from the grasp at `x` (base and arm), the object
 /// standing (`standing` is the problem with the object frozen), clear of the world by `margin`,
 /// or None.
-pub(crate) fn backed_off(standing: &Problem, x: &[f64], margin: f64, away: Away) -> Option<Vec<f64>> {
+fn backed_off(standing: &Problem, x: &[f64], margin: f64, away: Away) -> Option<Vec<f64>> {
     match away {
         Away::Axis(d) => tcp_moved(standing, x, false, Some(margin), &|tcp| tcp * Translation3::new(0.0, 0.0, -d)),
         Away::Up(d) => tcp_moved(standing, x, false, Some(margin), &|tcp| Translation3::new(0.0, 0.0, d) * tcp),
