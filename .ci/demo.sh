@@ -2,8 +2,8 @@
 # The README's first command as a user runs it, on both of Mesa's software adapters: once on
 # Vulkan (lavapipe) and once on OpenGL (llvmpipe, WGPU_BACKEND=gl, what a machine without a
 # Vulkan driver has); each must exit 0 with renders, and the dataset must hold valid episodes of
-# every task (and so every task kind) the demo names. Then the render tests on GL, and a kill -9
-# loop during `release` that must leave no temp folder behind the next release.
+# every task (and so every task kind) the demo names. Then a kill -9 loop during `release` that
+# must leave no temp folder behind the next release (.ci/run runs the render tests on GL).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -55,10 +55,8 @@ print(f"gl: {len(gl)} render artefacts, {len(same)} with the Vulkan run's key, {
 sys.exit(1 if same or bad or not gl else 0)
 PY
 
-echo "== render tests on OpenGL"
-WGPU_BACKEND=gl cargo test --locked --test render -- --nocapture 2>&1 | grep -E "adapter|test result"
-
 echo "== kill -9 during release, 25 times or more"
+df -h . | tail -1
 bin=target/release/automoma
 rel=target/kill-release/rel
 rm -rf target/kill-release && mkdir -p target/kill-release
