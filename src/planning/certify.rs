@@ -26,10 +26,11 @@ use crate::model::akr::{AkrRecord, OBJECT_PREFIX};
 use crate::model::kinematics::{Model, Source};
 use crate::model::poses::trajectory_poses;
 pub use crate::planning::trajectory::{Certificate, Excused};
-use crate::planning::trajectory::{CertificateRecord, Outcome, Trajectory};
+use crate::planning::trajectory::{CertificateRecord, Outcome, StepLabel, Trajectory};
 use nalgebra::Isometry3;
 use rayon::prelude::*;
 use std::collections::BTreeMap;
+use std::ops::Range;
 
 /// Between checked points a link moves at most this fraction of its smallest dimension.
 pub(crate) const STEP_FRACTION: f64 = 0.5;
@@ -515,70 +516,113 @@ fn unreachable_check() -> Verdict {
     Err("a trajectory without a problem".into())
 }
 
-/// Certifies every joined trajectory of a sequence's `outcome` (its `steps`) among the scene's
-/// `obstacles` (without the sequence's objects: every step's AKR poses its own).
-pub(crate) fn certify_sequence(
-    outcome: &mut Outcome,
-    steps: &[crate::planning::sequence::Step],
-    obstacles: Vec<Obstacle>,
-) -> Result<CertificateRecord, String> {
-    let models: Vec<BTreeMap<usize, Model>> =
-        steps.iter().map(|s| s.problems.iter().map(|p| (p.grasp, p.model.clone())).collect()).collect();
-    let names: Vec<String> = (0..steps.len()).map(|k| format!("step{k}")).collect();
-    let by_step: Vec<(&BTreeMap<usize, Model>, &str)> =
-        models.iter().zip(&names).map(|(m, n)| (m, n.as_str())).collect();
-    let links = crate::model::poses::sequence_links(&by_step)?;
-    let Some(p0) = steps.first().and_then(|s| s.problems.first()) else {
-        return certify_outcome(outcome, Vec::new(), &|_| unreachable_check());
-    };
-    let robot = task_links(&p0.model, &p0.record, false, &p0.record.skip_links);
-    let mut specs = Vec::new();
-    for (i, l) in links.iter().enumerate() {
-        if let Some(r) =
-            robot.iter().find(|r| r.robot.is_some() && r.model_link == l.link && l.step == 0 && !l.name.contains('/'))
-        {
-            specs.push(LinkSpec {
-                link: i,
-                name: l.name.clone(),
-                model: r.model,
-                model_link: r.model_link,
-                robot: r.robot.clone(),
-                object: None,
-            });
-        } else if l.name.contains('/') {
-            let p = &steps[l.step].problems[0];
-            let handle = p.model.links[l.link].name == p.record.handle_link;
-            specs.push(LinkSpec {
-                link: i,
-                name: l.name.clone(),
-                model: &p.model,
-                model_link: l.link,
-                robot: None,
-                object: Some((handle, p.goal_ref.is_some(), l.step)),
-            });
+/// The certifier of a sequence's joined trajectories: every step's links in one set of poses
+/// (`crate::model::poses::sequence_links`), among the scene's obstacles without the sequence's
+/// objects (every step's AKR poses its own). The join asks it of each transition before taking
+/// it ([`crate::planning::sequence::join`]); the joined trajectories are then certified whole.
+pub(crate) struct SequenceCertifier {
+    c: Certifier,
+    /// Per step, its AKR models by grasp, and its name in link names (`step{k}`).
+    models: Vec<BTreeMap<usize, Model>>,
+    names: Vec<String>,
+    layouts: Vec<crate::planning::trajectory::StepLayout>,
+}
+
+impl SequenceCertifier {
+    /// The certifier of `steps` among `obstacles`; None when the first step has no problem
+    /// (no grasp: nothing is ever joined).
+    pub(crate) fn new(
+        steps: &[crate::planning::sequence::Step],
+        obstacles: Vec<Obstacle>,
+    ) -> Result<Option<SequenceCertifier>, String> {
+        let models: Vec<BTreeMap<usize, Model>> =
+            steps.iter().map(|s| s.problems.iter().map(|p| (p.grasp, p.model.clone())).collect()).collect();
+        let names: Vec<String> = (0..steps.len()).map(|k| format!("step{k}")).collect();
+        let by_step: Vec<(&BTreeMap<usize, Model>, &str)> =
+            models.iter().zip(&names).map(|(m, n)| (m, n.as_str())).collect();
+        let links = crate::model::poses::sequence_links(&by_step)?;
+        let Some(p0) = steps.first().and_then(|s| s.problems.first()) else { return Ok(None) };
+        let robot = task_links(&p0.model, &p0.record, false, &p0.record.skip_links);
+        let mut specs = Vec::new();
+        for (i, l) in links.iter().enumerate() {
+            if let Some(r) = robot
+                .iter()
+                .find(|r| r.robot.is_some() && r.model_link == l.link && l.step == 0 && !l.name.contains('/'))
+            {
+                specs.push(LinkSpec {
+                    link: i,
+                    name: l.name.clone(),
+                    model: r.model,
+                    model_link: r.model_link,
+                    robot: r.robot.clone(),
+                    object: None,
+                });
+            } else if l.name.contains('/') {
+                let p = &steps[l.step].problems[0];
+                let handle = p.model.links[l.link].name == p.record.handle_link;
+                specs.push(LinkSpec {
+                    link: i,
+                    name: l.name.clone(),
+                    model: &p.model,
+                    model_link: l.link,
+                    robot: None,
+                    object: Some((handle, p.goal_ref.is_some(), l.step)),
+                });
+            }
         }
+        // Home: the first step's AKR at its home, the other objects wherever (no self pair needs them).
+        let home_akr = p0.model.fk(&p0.record.home).map_err(|e| e.to_string())?;
+        let home: Vec<Isometry3<f64>> =
+            links.iter().map(|l| if l.step == 0 { home_akr[l.link] } else { Isometry3::identity() }).collect();
+        let c = Certifier::new(specs, obstacles, &home).map_err(|e| e.to_string())?;
+        let layouts = steps.iter().map(|s| s.layout.clone()).collect();
+        Ok(Some(SequenceCertifier { c, models, names, layouts }))
     }
-    // Home: the first step's AKR at its home, the other objects wherever (no self pair needs them).
-    let home_akr = p0.model.fk(&p0.record.home).map_err(|e| e.to_string())?;
-    let home: Vec<Isometry3<f64>> =
-        links.iter().map(|l| if l.step == 0 { home_akr[l.link] } else { Isometry3::identity() }).collect();
-    let c = Certifier::new(specs, obstacles, &home).map_err(|e| e.to_string())?;
-    let layouts: Vec<crate::planning::trajectory::StepLayout> = steps.iter().map(|s| s.layout.clone()).collect();
-    let excused = c.excused.clone();
-    certify_outcome(outcome, excused, &|t| {
-        let labels: Vec<(usize, Option<usize>)> = t.step_per_sample().into_iter().zip(t.grasp_per_sample()).collect();
-        let pose = |x: &[Vec<f64>], l: &[(usize, Option<usize>)]| {
+
+    /// Certifies the samples `part` of sequence states `positions`, labelled per sample; the
+    /// samples around `part` are posed with it (they say where a released handle is) but not
+    /// checked.
+    pub(crate) fn check(&self, positions: &[Vec<f64>], labels: &[StepLabel], part: Range<usize>) -> Verdict {
+        let by_step: Vec<(&BTreeMap<usize, Model>, &str)> =
+            self.models.iter().zip(&self.names).map(|(m, n)| (m, n.as_str())).collect();
+        let pose = |x: &[Vec<f64>], l: &[StepLabel]| {
             let positions: Vec<Vec<Vec<f64>>> =
-                layouts.iter().map(|ly| x.iter().map(|x| ly.project(x)).collect()).collect();
+                self.layouts.iter().map(|ly| x.iter().map(|x| ly.project(x)).collect()).collect();
             let (step_of, held): (Vec<usize>, Vec<Option<usize>>) = l.iter().copied().unzip();
             crate::model::poses::sequence_poses(&by_step, &step_of, &held, &positions).map(|p| p.1)
         };
-        let samples = pose(&t.positions, &labels)?;
-        let (x, l, s) = densify(&t.positions, &labels, &c.substeps(&samples));
-        let dense = pose(&x, &l)?;
+        let samples = pose(positions, labels)?;
+        let Range { start, end } = part;
+        let (x, l, s) = densify(&positions[start..end], &labels[start..end], &self.c.substeps(&samples[start..end]));
+        let n = x.len();
+        let dense = pose(
+            &[&positions[..start], &x, &positions[end..]].concat(),
+            &[&labels[..start], &l, &labels[end..]].concat(),
+        )?;
         let held: Vec<Option<usize>> = l.iter().map(|(k, g)| g.map(|_| *k)).collect();
-        Ok(c.certify(&dense, &held, &s))
-    })
+        let s: Vec<f64> = s.iter().map(|v| v + start as f64).collect();
+        Ok(self.c.certify(&dense[start..start + n], &held, &s))
+    }
+
+    /// Certifies every joined trajectory of a sequence's `outcome` ([`certify_outcome`]).
+    pub(crate) fn certify(&self, outcome: &mut Outcome) -> Result<CertificateRecord, String> {
+        certify_outcome(outcome, self.c.excused.clone(), &|t| {
+            let labels: Vec<StepLabel> = t.step_per_sample().into_iter().zip(t.grasp_per_sample()).collect();
+            self.check(&t.positions, &labels, 0..labels.len())
+        })
+    }
+}
+
+/// Certifies every joined trajectory of a sequence's `outcome` with `c` (a sequence without a
+/// first step's problem has no trajectory to certify).
+pub(crate) fn certify_sequence(
+    outcome: &mut Outcome,
+    c: Option<&SequenceCertifier>,
+) -> Result<CertificateRecord, String> {
+    match c {
+        Some(c) => c.certify(outcome),
+        None => certify_outcome(outcome, Vec::new(), &|_| unreachable_check()),
+    }
 }
 
 /// Certifies every trajectory of `outcome` with `check` (in parallel): one that penetrates is
@@ -645,6 +689,43 @@ pub(crate) fn densify<L: Clone>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_sequence_check_looks_only_at_its_part_and_names_the_sample() {
+        use crate::model::kinematics::{Geometry, Shape};
+        use crate::planning::trajectory::StepLayout;
+        // The fixture's reach cube spans x 0.35..0.45 m at base x 0; a wall stands at 0.7..0.8 m.
+        let x = |base_x: f64| vec![base_x, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+        let step = crate::planning::sequence::Step {
+            problems: vec![crate::planning::fixture::problem_with_solids(&x(0.0))],
+            trajectories: Vec::new(),
+            layout: StepLayout { robot: 6, object_offset: 6, object_dofs: 1 },
+        };
+        let wall = Geometry {
+            origin: Isometry3::translation(0.75, 0.0, 0.5),
+            shape: Shape::Box { size: nalgebra::Vector3::new(0.1, 2.0, 2.0) },
+            rgba: None,
+        };
+        let obstacles: Vec<Obstacle> = link_solids("wall", &[wall])
+            .unwrap()
+            .into_iter()
+            .map(|solid| Obstacle { name: "wall".into(), solid })
+            .collect();
+        let c = SequenceCertifier::new(&[step], obstacles).unwrap().expect("a first step with a problem");
+        // Clear, clear, 5 cm into the wall, clear; held throughout.
+        let positions = vec![x(0.0), x(0.1), x(0.35), x(0.1)];
+        let labels = vec![(0, Some(0)); 4];
+        let deep = c.check(&positions, &labels, 0..4).unwrap().expect_err("the wall is hit");
+        assert_eq!(deep.links, ["reach".to_string(), "wall".to_string()]);
+        // Between samples 1 and 2, where the cube passes 0.7 m (a sub-step short of sample 2).
+        assert!(deep.sample > 1.6 && deep.sample < 2.0, "{}", deep.sample);
+        let clear = c.check(&positions, &labels, 0..2).unwrap().expect("the first two samples are clear");
+        assert!((clear.min_exact_clearance_m - 0.15).abs() < 1e-3, "{}", clear.min_exact_clearance_m);
+        // A part from sample 2 names it by its place in the whole.
+        let deep = c.check(&positions, &labels, 2..4).unwrap().expect_err("hit");
+        assert_eq!(deep.sample, 2.0);
+        assert!(deep.depth_m > 0.05, "{}", deep.depth_m);
+    }
 
     #[test]
     fn densify_interpolates_between_samples_and_keeps_the_ends() {

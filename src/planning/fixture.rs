@@ -56,9 +56,23 @@ pub(crate) fn problem(x0: &[f64]) -> Problem {
     problem_with(x0, spheres(&[("reach", [0.4, 0.0, 0.0, 0.05])]))
 }
 
+/// [`problem`] with collision geometry for the certificate: a 10 cm cube on the reach link,
+/// centred where its sphere is.
+pub(crate) fn problem_with_solids(x0: &[f64]) -> Problem {
+    let cube = r#"<link name="reach"><collision><origin xyz="0.4 0 0"/><geometry><box size="0.1 0.1 0.1"/></geometry></collision></link>"#;
+    // The grasp joint under the AKR's own name, which posing a trajectory looks up.
+    let urdf =
+        AKR.replace(r#"<link name="reach"/>"#, cube).replace(r#"<joint name="grasp""#, r#"<joint name="akr_grasp""#);
+    problem_from(&urdf, x0, spheres(&[("reach", [0.4, 0.0, 0.0, 0.05])]))
+}
+
 /// [`problem`] with the robot's spheres (and pairs) `robot`.
 pub(crate) fn problem_with(x0: &[f64], robot: SphereSet) -> Problem {
-    let model = Model::from_urdf_str(AKR, std::path::Path::new("akr.urdf")).unwrap();
+    problem_from(AKR, x0, robot)
+}
+
+fn problem_from(urdf: &str, x0: &[f64], robot: SphereSet) -> Problem {
+    let model = Model::from_urdf_str(urdf, std::path::Path::new("akr.urdf")).unwrap();
     let n = model.dof();
     let record = AkrRecord {
         robot: "bot".into(),

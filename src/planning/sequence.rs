@@ -11,7 +11,9 @@
 //!   frozen where it was left), then a move to the trajectory's start (backed off and
 //!   approaching when the trajectory starts holding; both back-offs the first of
 //!   [`crate::planning::away::AWAY`] that holds), optimised on step
-//!   `k`'s problem with its object frozen where it rests and every earlier object in the field;
+//!   `k`'s problem with its object frozen where it rests and every earlier object in the field,
+//!   and taken only if its samples hold against the exact geometry (the planner's problem leaves
+//!   out the gripper against the object it just let go);
 //! - chains and trajectories are matched greedily by distance, each trajectory to one chain
 //!   first; a chain with no match of its own then takes its nearest trajectory that joined.
 //!
@@ -30,18 +32,19 @@ use crate::planning::away::first_away;
 use crate::planning::postprocess::Metrics;
 use crate::planning::problem::Problem;
 use crate::planning::switch::{Part, concat_parts, effort, frozen_at, path_through};
-use crate::planning::trajectory::{Outcome, StepLayout, Trajectory};
+use crate::planning::trajectory::{Outcome, StepLabel, StepLayout, Trajectory};
 use crate::planning::trajopt::TrajConfig;
 use rayon::prelude::*;
 
 /// The join's own version, a parameter of every sequence's `trajectories` artefact: bumping it
 /// rebuilds sequences without rebuilding every task's trajectories (the stage's version).
 /// 2: a transition's release and approach search around a blocked back-off
-/// ([`crate::planning::away`]; was one fixed back-off, the base held).
-pub(crate) const VERSION: u32 = 2;
+/// ([`crate::planning::away`]; was one fixed back-off, the base held). 3: a transition that
+/// fails the exact-geometry check is not taken (the chain tries its next candidate).
+pub(crate) const VERSION: u32 = 3;
 
 /// How many of a step's trajectories a chain tries to join, nearest first.
-pub(crate) const CANDIDATES: usize = 3;
+pub(crate) const CANDIDATES: usize = 6;
 
 /// One step as the join sees it: its problems (one per grasp, indexed by grasp), its planned
 /// trajectories and where its state sits in the sequence's.
@@ -97,6 +100,12 @@ fn reason(phase: &str, r: &str) -> String {
     format!("sequence_{phase}_{r}")
 }
 
+/// What the join asks of a transition into step `k` before taking it: whether the samples
+/// `part` of the chain it would make (sequence states, each labelled with its step and the grasp
+/// held; the chain through step `k`'s trajectory) hold against the exact geometry of steps
+/// `..=k` (the stage's `crate::planning::certify::SequenceCertifier`).
+pub(crate) type Exact<'a> = &'a (dyn Fn(usize, &[Vec<f64>], &[StepLabel], std::ops::Range<usize>) -> bool + Sync);
+
 /// A chain's transition into step `k` and its trajectory `t` (step `k`'s AKR): the stretches
 /// to add (transition, then `t`), the transition's smallest clearance and iterations.
 fn transition(
@@ -105,6 +114,7 @@ fn transition(
     chain: &Chain,
     t: &Trajectory,
     cfg: &TrajConfig,
+    exact: Exact<'_>,
 ) -> Result<(Vec<Stretch>, f64, usize), String> {
     let (prev, next) = (&steps[k - 1], &steps[k]);
     let r = next.layout.robot;
@@ -126,6 +136,7 @@ fn transition(
     }
     // Move to `t`'s start with its object frozen where `t` first holds it.
     let parts = stretches(t);
+    let t_parts = parts.len();
     let held = t
         .segments
         .iter()
@@ -152,15 +163,25 @@ fn transition(
     out.push((samples.iter().map(|y| next.layout.lift(&from, y)).collect(), None, k));
     clear = clear.min(c);
     iterations += it;
+    // The planner's spheres let a finger graze what the hand just let go (the pairs of the
+    // gripper and the released object are not in the planner's problem): the exact geometry
+    // decides, so the chain tries its next candidate instead of failing its certificate.
     for (samples, grasp) in parts {
         out.push((samples.iter().map(|y| next.layout.lift(&from, y)).collect(), grasp, k));
+    }
+    let before: usize = chain.stretches.iter().map(|s| s.0.len()).sum();
+    let transition: usize = out.iter().take(out.len() - t_parts).map(|s| s.0.len()).sum();
+    let (x, labels): (Vec<Vec<f64>>, Vec<StepLabel>) =
+        chain.stretches.iter().chain(&out).flat_map(|(x, g, s)| x.iter().map(move |y| (y.clone(), (*s, *g)))).unzip();
+    if !exact(k, &x, &labels, before..before + transition) {
+        return Err(reason("transition", "exact_penetration"));
     }
     Ok((out, clear, iterations))
 }
 
 /// Joins the steps' trajectories into sequences (see the module doc). `vel`, `acc`: the
-/// sequence state's velocity and acceleration limits per DoF.
-pub(crate) fn join(steps: &[Step], vel: &[f64], acc: &[f64], cfg: &TrajConfig) -> Outcome {
+/// sequence state's velocity and acceleration limits per DoF; `exact` checks each transition.
+pub(crate) fn join(steps: &[Step], vel: &[f64], acc: &[f64], cfg: &TrajConfig, exact: Exact<'_>) -> Outcome {
     let mut out = Outcome::default();
     let Some(first) = steps.first() else { return out };
     let r = first.layout.robot;
@@ -211,7 +232,7 @@ pub(crate) fn join(steps: &[Step], vel: &[f64], acc: &[f64], cfg: &TrajConfig) -
             })
             .collect();
         let planned: Vec<_> =
-            tries.par_iter().map(|&(ci, ti, _)| transition(steps, k, &chains[ci], &trajs[ti], cfg)).collect();
+            tries.par_iter().map(|&(ci, ti, _)| transition(steps, k, &chains[ci], &trajs[ti], cfg, exact)).collect();
         out.iterations += planned.iter().map(|p| p.as_ref().map(|x| x.2).unwrap_or(0)).sum::<usize>();
         let mut order: Vec<usize> = (0..tries.len()).filter(|&i| planned[i].is_ok()).collect();
         order.sort_by(|&a, &b| {

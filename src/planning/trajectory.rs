@@ -107,6 +107,9 @@ pub struct StepLayout {
     pub(crate) object_dofs: usize,
 }
 
+/// A sample of a sequence: its step, and the grasp held there (None while released).
+pub(crate) type StepLabel = (usize, Option<usize>);
+
 impl StepLayout {
     /// The step's AKR state at a sequence state `x`.
     pub fn project(&self, x: &[f64]) -> Vec<f64> {

@@ -19,7 +19,7 @@ use super::ik::{ESDF, IK_JSON, IkRecord, problems, problems_of};
 use super::{failed, input};
 use crate::engine::stage::{InputArtefact, Job, OutputDir, Stage, StageError, StageKind, TALLY_FILE};
 use crate::geometry::exact::mesh_solids;
-use crate::planning::certify::{Obstacle, certify_sequence, certify_task};
+use crate::planning::certify::{Obstacle, SequenceCertifier, certify_sequence, certify_task};
 use crate::planning::gpu::{self, Gpu};
 use crate::planning::pair::{PairJob, plan_pair};
 use crate::planning::sequence::{self, Step};
@@ -303,10 +303,19 @@ fn join_sequence(job: &Job<'_>, out: &OutputDir, n: usize, cfg: &TrajConfig) -> 
         acc.extend_from_slice(&record.acceleration[r..]);
         steps.push(Step { problems, trajectories: set.trajectories, layout });
     }
-    let mut outcome = sequence::join(&steps, &vel, &acc, cfg);
-    // The scene without the sequence's objects: each step's AKR poses its own.
+    // The scene without the sequence's objects: each step's AKR poses its own. A transition
+    // into step k is checked against steps ..=k (later objects stand in the planner's field);
+    // the joined trajectories against all of them.
     let obstacles = exact_obstacles(fields[0], false)?;
-    let record = certify_sequence(&mut outcome, &steps, obstacles).map_err(failed)?;
+    let through: Vec<Option<SequenceCertifier>> = (1..=n)
+        .map(|k| SequenceCertifier::new(&steps[..k], obstacles.clone()))
+        .collect::<Result<_, _>>()
+        .map_err(failed)?;
+    let holds = |k: usize, x: &[Vec<f64>], l: &[crate::planning::trajectory::StepLabel], part: std::ops::Range<usize>| {
+        through[k].as_ref().is_none_or(|c| matches!(c.check(x, l, part), Ok(Ok(_))))
+    };
+    let mut outcome = sequence::join(&steps, &vel, &acc, cfg, &holds);
+    let record = certify_sequence(&mut outcome, through.last().and_then(|c| c.as_ref())).map_err(failed)?;
     let layouts = steps.into_iter().map(|s| s.layout).collect();
     let mut set = TrajectorySet::of(joints, cfg.dt_s, outcome, layouts);
     set.certificate = Some(record);
