@@ -43,8 +43,11 @@ use rayon::prelude::*;
 /// fails the exact-geometry check is not taken (the chain tries its next candidate).
 pub(crate) const VERSION: u32 = 3;
 
-/// How many of a step's trajectories a chain tries to join, nearest first.
+/// How many of a step's trajectories a chain tries to join, nearest first: the nearest
+/// [`FIRST_CANDIDATES`] always, the others only when none of those joined.
 pub(crate) const CANDIDATES: usize = 6;
+/// See [`CANDIDATES`].
+pub(crate) const FIRST_CANDIDATES: usize = 3;
 
 /// One step as the join sees it: its problems (one per grasp, indexed by grasp), its planned
 /// trajectories and where its state sits in the sequence's.
@@ -231,8 +234,29 @@ pub(crate) fn join(steps: &[Step], vel: &[f64], acc: &[f64], cfg: &TrajConfig, e
                 near
             })
             .collect();
-        let planned: Vec<_> =
-            tries.par_iter().map(|&(ci, ti, _)| transition(steps, k, &chains[ci], &trajs[ti], cfg, exact)).collect();
+        // The nearest [`FIRST_CANDIDATES`] of every chain, then the rest of a chain's only if
+        // none of those joined.
+        let mut planned: Vec<Option<Result<_, String>>> = vec![None; tries.len()];
+        let plan = |planned: &mut Vec<Option<Result<_, String>>>, todo: Vec<usize>| {
+            let done: Vec<_> = todo
+                .par_iter()
+                .map(|&i| {
+                    let (ci, ti, _) = tries[i];
+                    transition(steps, k, &chains[ci], &trajs[ti], cfg, exact)
+                })
+                .collect();
+            for (i, d) in todo.into_iter().zip(done) {
+                planned[i] = Some(d);
+            }
+        };
+        let rank = |i: usize| tries[..i].iter().rev().take_while(|t| t.0 == tries[i].0).count();
+        plan(&mut planned, (0..tries.len()).filter(|&i| rank(i) < FIRST_CANDIDATES).collect());
+        let joined: Vec<bool> = (0..chains.len())
+            .map(|ci| (0..tries.len()).any(|i| tries[i].0 == ci && matches!(planned[i], Some(Ok(_)))))
+            .collect();
+        plan(&mut planned, (0..tries.len()).filter(|&i| rank(i) >= FIRST_CANDIDATES && !joined[tries[i].0]).collect());
+        let planned: Vec<Result<_, String>> =
+            planned.into_iter().map(|p| p.unwrap_or_else(|| Err("sequence_not_tried".into()))).collect();
         out.iterations += planned.iter().map(|p| p.as_ref().map(|x| x.2).unwrap_or(0)).sum::<usize>();
         let mut order: Vec<usize> = (0..tries.len()).filter(|&i| planned[i].is_ok()).collect();
         order.sort_by(|&a, &b| {
