@@ -106,8 +106,10 @@ fn reason(phase: &str, r: &str) -> String {
 /// What the join asks of a transition into step `k` before taking it: whether the samples
 /// `part` of the chain it would make (sequence states, each labelled with its step and the grasp
 /// held; the chain through step `k`'s trajectory) hold against the exact geometry of steps
-/// `..=k` (the stage's `crate::planning::certify::SequenceCertifier`).
-pub(crate) type Exact<'a> = &'a (dyn Fn(usize, &[Vec<f64>], &[StepLabel], std::ops::Range<usize>) -> bool + Sync);
+/// `..=k` (the stage's `crate::planning::certify::SequenceCertifier`), or why not
+/// (`exact_penetration`, or `unposed` when the samples cannot be posed).
+pub(crate) type Exact<'a> =
+    &'a (dyn Fn(usize, &[Vec<f64>], &[StepLabel], std::ops::Range<usize>) -> Result<(), &'static str> + Sync);
 
 /// A chain's transition into step `k` and its trajectory `t` (step `k`'s AKR): the stretches
 /// to add (transition, then `t`), the transition's smallest clearance and iterations.
@@ -166,19 +168,17 @@ fn transition(
     out.push((samples.iter().map(|y| next.layout.lift(&from, y)).collect(), None, k));
     clear = clear.min(c);
     iterations += it;
-    // The planner's spheres let a finger graze what the hand just let go (the pairs of the
-    // gripper and the released object are not in the planner's problem): the exact geometry
-    // decides, so the chain tries its next candidate instead of failing its certificate.
     for (samples, grasp) in parts {
         out.push((samples.iter().map(|y| next.layout.lift(&from, y)).collect(), grasp, k));
     }
+    // The planner's spheres let a finger graze what the hand just let go (the pairs of the
+    // gripper and the released object are not in the planner's problem): the exact geometry
+    // decides, so the chain tries its next candidate instead of failing its certificate.
     let before: usize = chain.stretches.iter().map(|s| s.0.len()).sum();
     let transition: usize = out.iter().take(out.len() - t_parts).map(|s| s.0.len()).sum();
     let (x, labels): (Vec<Vec<f64>>, Vec<StepLabel>) =
         chain.stretches.iter().chain(&out).flat_map(|(x, g, s)| x.iter().map(move |y| (y.clone(), (*s, *g)))).unzip();
-    if !exact(k, &x, &labels, before..before + transition) {
-        return Err(reason("transition", "exact_penetration"));
-    }
+    exact(k, &x, &labels, before..before + transition).map_err(|why| reason("transition", why))?;
     Ok((out, clear, iterations))
 }
 
@@ -255,6 +255,7 @@ pub(crate) fn join(steps: &[Step], vel: &[f64], acc: &[f64], cfg: &TrajConfig, e
             .map(|ci| (0..tries.len()).any(|i| tries[i].0 == ci && matches!(planned[i], Some(Ok(_)))))
             .collect();
         plan(&mut planned, (0..tries.len()).filter(|&i| rank(i) >= FIRST_CANDIDATES && !joined[tries[i].0]).collect());
+        // Untried candidates are a joined chain's: their reason is never reported.
         let planned: Vec<Result<_, String>> =
             planned.into_iter().map(|p| p.unwrap_or_else(|| Err("sequence_not_tried".into()))).collect();
         out.iterations += planned.iter().map(|p| p.as_ref().map(|x| x.2).unwrap_or(0)).sum::<usize>();

@@ -312,7 +312,11 @@ fn join_sequence(job: &Job<'_>, out: &OutputDir, n: usize, cfg: &TrajConfig) -> 
         .collect::<Result<_, _>>()
         .map_err(failed)?;
     let holds = |k: usize, x: &[Vec<f64>], l: &[crate::planning::trajectory::StepLabel], part: std::ops::Range<usize>| {
-        through[k].as_ref().is_none_or(|c| matches!(c.check(x, l, part), Ok(Ok(_))))
+        match through[k].as_ref().map(|c| c.check(x, l, part)) {
+            None | Some(Ok(Ok(_))) => Ok(()),
+            Some(Ok(Err(_))) => Err(crate::planning::certify::REASON),
+            Some(Err(_)) => Err("unposed"),
+        }
     };
     let mut outcome = sequence::join(&steps, &vel, &acc, cfg, &holds);
     let record = certify_sequence(&mut outcome, through.last().and_then(|c| c.as_ref())).map_err(failed)?;
