@@ -11,7 +11,8 @@
 //!   frozen where it was left), then a move to the trajectory's start (backed off and
 //!   approaching when the trajectory starts holding; both back-offs the first of
 //!   [`crate::planning::away::AWAY`] that holds), optimised on step
-//!   `k`'s problem with its object frozen where it rests and every earlier object in the field,
+//!   `k`'s problem with its object frozen where it rests and every earlier object in the field
+//!   (straight, or when that fails through the arm at home half-way),
 //!   and taken only if its samples hold against the exact geometry (the planner's problem leaves
 //!   out the gripper against the object it just let go);
 //! - chains and trajectories are matched greedily by distance, each trajectory to one chain
@@ -40,8 +41,9 @@ use rayon::prelude::*;
 /// rebuilds sequences without rebuilding every task's trajectories (the stage's version).
 /// 2: a transition's release and approach search around a blocked back-off
 /// ([`crate::planning::away`]; was one fixed back-off, the base held). 3: a transition that
-/// fails the exact-geometry check is not taken (the chain tries its next candidate).
-pub(crate) const VERSION: u32 = 3;
+/// fails the exact-geometry check is not taken (the chain tries its next candidate). 4: a move
+/// between steps that fails is tried again through the arm at home half-way.
+pub(crate) const VERSION: u32 = 4;
 
 /// How many of a step's trajectories a chain tries to join, nearest first: the nearest
 /// [`FIRST_CANDIDATES`] always, the others only when none of those joined.
@@ -111,6 +113,16 @@ fn reason(phase: &str, r: &str) -> String {
 pub(crate) type Exact<'a> =
     &'a (dyn Fn(usize, &[Vec<f64>], &[StepLabel], std::ops::Range<usize>) -> Result<(), &'static str> + Sync);
 
+/// Half-way between `a` and `b` with the arm at its home posture (the base and the object DoFs
+/// half-way), within limits.
+fn arm_home_between(p: &Problem, a: &[f64], b: &[f64]) -> Vec<f64> {
+    let mut x: Vec<f64> = a.iter().zip(b).map(|(a, b)| (a + b) / 2.0).collect();
+    let arm = p.record.base..p.record.base + p.record.arm;
+    x[arm.clone()].copy_from_slice(&p.record.home[arm]);
+    p.clamp(&mut x);
+    x
+}
+
 /// A chain's transition into step `k` and its trajectory `t` (step `k`'s AKR): the stretches
 /// to add (transition, then `t`), the transition's smallest clearance and iterations.
 fn transition(
@@ -154,16 +166,25 @@ fn transition(
     let first = t.positions[0].clone();
     let mut start = from[..r].to_vec();
     start.extend_from_slice(&first[r..]);
+    // The straight move first; when it fails, one through the arm at home half-way (the hand
+    // drawn in over the base rather than swept through the cabinet).
     let (samples, c, it) = if parts[0].1.is_some() {
         // `t` starts holding: move to a backed-off hand, then approach the grasp.
-        let via = |far: Vec<f64>| vec![start.clone(), far, first.clone()];
-        let (samples, c, it, _) = first_away(&frozen, &first, cfg, &via).map_err(|why| match why {
-            Some(e) => reason("move", e),
-            None => reason("approach", "ik"),
-        })?;
+        let straight = |far: Vec<f64>| vec![start.clone(), far, first.clone()];
+        let drawn_in = |far: Vec<f64>| vec![start.clone(), arm_home_between(p, &start, &far), far, first.clone()];
+        let (samples, c, it, _) = first_away(&frozen, &first, cfg, &straight)
+            .or_else(|why| first_away(&frozen, &first, cfg, &drawn_in).map_err(|_| why))
+            .map_err(|why| match why {
+                Some(e) => reason("move", e),
+                None => reason("approach", "ik"),
+            })?;
         (samples, c, it)
     } else {
-        path_through(&frozen, &[start, first], cfg).map_err(|e| reason("move", e))?
+        path_through(&frozen, &[start.clone(), first.clone()], cfg)
+            .or_else(|e| {
+                path_through(&frozen, &[start.clone(), arm_home_between(p, &start, &first), first], cfg).map_err(|_| e)
+            })
+            .map_err(|e| reason("move", e))?
     };
     out.push((samples.iter().map(|y| next.layout.lift(&from, y)).collect(), None, k));
     clear = clear.min(c);
@@ -375,6 +396,16 @@ mod tests {
         let (x, segments) = concat_parts(&[10.0], &[1000.0], &parts, None, &cfg).unwrap();
         assert_eq!(x, positions);
         assert_eq!(segments, t.segments);
+    }
+
+    #[test]
+    fn the_drawn_in_via_point_has_the_arm_at_home_and_the_rest_half_way() {
+        let p = crate::planning::fixture::problem(&[0.0; 7]);
+        let (a, b) = ([0.0, 1.0, 0.2, 0.3, 1.0, 0.2, 0.4], [1.0, 0.0, 0.4, -0.1, -0.5, 0.3, 0.8]);
+        let x = arm_home_between(&p, &a, &b);
+        // The fixture's home is all zeros: the arm (lift, pitch, reach) there, base and hinge half-way.
+        let want = [0.5, 0.5, 0.3, 0.0, 0.0, 0.0, 0.6];
+        assert!(x.iter().zip(want).all(|(x, w)| (x - w).abs() < 1e-12), "{x:?}");
     }
 
     #[test]
