@@ -165,9 +165,9 @@ centre = [1.5, 0.0, 0.72]
 size = [0.5, 0.5]
 "#;
 
-/// Runs `robot`'s pipeline and holds its dataset to what it records; every task but those in
-/// `weak` must have valid episodes.
-fn every_kind_holds(robot: &str, weak: &[&str]) {
+/// Runs `robot`'s pipeline and holds its dataset to what it records; every task must have valid
+/// episodes.
+fn every_kind_holds(robot: &str) {
     let dir = scratch(&format!("robot-{robot}"));
     std::fs::write(dir.join("p.toml"), pipeline(robot)).unwrap();
     std::fs::write(dir.join("tables.toml"), TABLES).unwrap();
@@ -230,7 +230,7 @@ fn every_kind_holds(robot: &str, weak: &[&str]) {
         *per_task.entry(e.task.as_str()).or_default() += 1;
     }
     eprintln!("{robot}: episodes per task {per_task:?}");
-    for (task, kind) in TASKS.into_iter().filter(|(t, _)| !weak.contains(t)) {
+    for (task, kind) in TASKS {
         assert!(
             per_task.get(task).copied().unwrap_or(0) > 0,
             "{robot}: no valid {kind} episode ({task}): {per_task:?}"
@@ -289,18 +289,15 @@ fn within_limits(out: &Path, episodes: &[&Episode], robot: &str) {
 
 #[test]
 fn summit_franka_plans_every_task_kind() {
-    every_kind_holds("summit_franka", &[]);
+    every_kind_holds("summit_franka");
 }
 
-/// TIAGo's two-step sequence is not asserted: its door step and its pick step each plan, but the
-/// join loses its chains where the hand lets go of the door and moves to the can (the exact
-/// certificate finds a finger in the open door; README, "The success matrix").
 #[test]
 fn tiago_plans_every_task_kind() {
-    every_kind_holds("tiago", &["fetch-can"]);
+    every_kind_holds("tiago");
 }
 
 #[test]
 fn ridgeback_ur5_plans_every_task_kind() {
-    every_kind_holds("ridgeback_ur5", &[]);
+    every_kind_holds("ridgeback_ur5");
 }
