@@ -270,12 +270,19 @@ pub(crate) fn join(steps: &[Step], vel: &[f64], acc: &[f64], cfg: &TrajConfig, e
                 planned[i] = Some(d);
             }
         };
-        let rank = |i: usize| tries[..i].iter().rev().take_while(|t| t.0 == tries[i].0).count();
-        plan(&mut planned, (0..tries.len()).filter(|&i| rank(i) < FIRST_CANDIDATES).collect());
-        let joined: Vec<bool> = (0..chains.len())
-            .map(|ci| (0..tries.len()).any(|i| tries[i].0 == ci && matches!(planned[i], Some(Ok(_)))))
-            .collect();
-        plan(&mut planned, (0..tries.len()).filter(|&i| rank(i) >= FIRST_CANDIDATES && !joined[tries[i].0]).collect());
+        // Each try's place among its chain's, nearest first (a chain's tries are consecutive).
+        let mut rank = vec![0; tries.len()];
+        for i in 1..tries.len() {
+            if tries[i - 1].0 == tries[i].0 {
+                rank[i] = rank[i - 1] + 1;
+            }
+        }
+        plan(&mut planned, (0..tries.len()).filter(|&i| rank[i] < FIRST_CANDIDATES).collect());
+        let mut joined = vec![false; chains.len()];
+        for (t, p) in tries.iter().zip(&planned) {
+            joined[t.0] |= matches!(p, Some(Ok(_)));
+        }
+        plan(&mut planned, (0..tries.len()).filter(|&i| rank[i] >= FIRST_CANDIDATES && !joined[tries[i].0]).collect());
         // Untried candidates are a joined chain's: their reason is never reported.
         let planned: Vec<Result<_, String>> =
             planned.into_iter().map(|p| p.unwrap_or_else(|| Err("sequence_not_tried".into()))).collect();
