@@ -287,25 +287,8 @@ pub(crate) fn join(steps: &[Step], vel: &[f64], acc: &[f64], cfg: &TrajConfig, e
         let planned: Vec<Result<_, String>> =
             planned.into_iter().map(|p| p.unwrap_or_else(|| Err("sequence_not_tried".into()))).collect();
         out.iterations += planned.iter().map(|p| p.as_ref().map(|x| x.2).unwrap_or(0)).sum::<usize>();
-        let mut order: Vec<usize> = (0..tries.len()).filter(|&i| planned[i].is_ok()).collect();
-        order.sort_by(|&a, &b| {
-            tries[a].2.total_cmp(&tries[b].2).then((tries[a].0, tries[a].1).cmp(&(tries[b].0, tries[b].1)))
-        });
-        let mut taken: Vec<Option<usize>> = vec![None; chains.len()];
-        let mut used = vec![false; trajs.len()];
-        for &i in &order {
-            let (ci, ti, _) = tries[i];
-            if taken[ci].is_none() && !used[ti] {
-                taken[ci] = Some(i);
-                used[ti] = true;
-            }
-        }
-        for &i in &order {
-            let ci = tries[i].0;
-            if taken[ci].is_none() {
-                taken[ci] = Some(i);
-            }
-        }
+        let ok: Vec<bool> = planned.iter().map(|p| p.is_ok()).collect();
+        let taken = assign(&tries, &ok, chains.len(), trajs.len());
         let mut next = Vec::new();
         for (ci, c) in chains.into_iter().enumerate() {
             let Some(i) = taken[ci] else {
@@ -357,6 +340,31 @@ pub(crate) fn join(steps: &[Step], vel: &[f64], acc: &[f64], cfg: &TrajConfig, e
         }
     }
     out
+}
+
+/// Which joined try each chain takes (an index into `tries`, `ok` whether it joined): the
+/// nearest first, each of step k's trajectories to one chain while others are left, then any.
+fn assign(tries: &[(usize, usize, f64)], ok: &[bool], chains: usize, trajs: usize) -> Vec<Option<usize>> {
+    let mut order: Vec<usize> = (0..tries.len()).filter(|&i| ok[i]).collect();
+    order.sort_by(|&a, &b| {
+        tries[a].2.total_cmp(&tries[b].2).then((tries[a].0, tries[a].1).cmp(&(tries[b].0, tries[b].1)))
+    });
+    let mut taken: Vec<Option<usize>> = vec![None; chains];
+    let mut used = vec![false; trajs];
+    for &i in &order {
+        let (ci, ti, _) = tries[i];
+        if taken[ci].is_none() && !used[ti] {
+            taken[ci] = Some(i);
+            used[ti] = true;
+        }
+    }
+    for &i in &order {
+        let ci = tries[i].0;
+        if taken[ci].is_none() {
+            taken[ci] = Some(i);
+        }
+    }
+    taken
 }
 
 /// The grasps of step `k` that `set`'s trajectories hold (with repeats).
