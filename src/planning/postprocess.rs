@@ -20,57 +20,167 @@ use serde::{Deserialize, Serialize};
 pub(crate) type Finished = Result<(Vec<Vec<f64>>, Metrics), Reason>;
 
 /// Samples of `w` at fixed `dt` (first sample = start, last = goal, all limits respected with
-/// the robot at rest before and after), or None if no stretch within 40 tries satisfies them.
+/// the robot at rest before and after), or None if no knot spacing within [`STRETCHES`] tries
+/// satisfies them.
+///
+/// Knots are spaced per segment (non-uniform): each segment starts at the time its own
+/// velocity and acceleration need, and only the segments around a sample that breaks a limit
+/// are stretched. With one spacing for all, the ramp from rest at either end (where a Hermite
+/// spline with zero end tangents accelerates hardest) set the pace of the whole trajectory.
 pub(crate) fn retime(p: &Problem, w: &[Vec<f64>], dt: f64) -> Option<Vec<Vec<f64>>> {
-    let n = p.n;
-    let t = w.len();
-    let vel = &p.record.velocity;
-    let acc = &p.record.acceleration;
-    // Lower bound on the knot spacing from the waypoints alone.
-    let mut h: f64 = dt;
-    for i in 0..t - 1 {
-        for d in 0..n {
-            h = h.max((w[i + 1][d] - w[i][d]).abs() / vel[d]);
-            if i >= 1 {
-                h = h.max(((w[i + 1][d] - 2.0 * w[i][d] + w[i - 1][d]).abs() / acc[d]).sqrt());
-            }
-        }
-    }
-    for _ in 0..40 {
-        let samples = ((t - 1) as f64 * h / dt).ceil() as usize + 1;
-        let knot = (samples - 1) as f64 * dt / (t - 1) as f64;
+    let (vel, acc) = (&p.record.velocity, &p.record.acceleration);
+    let mut h = spacing(w, dt, vel, acc);
+    for _ in 0..STRETCHES {
+        // Whole samples: every spacing scaled up alike so the last knot falls on a sample.
+        let total: f64 = h.iter().sum();
+        let samples = (total / dt - 1e-9).ceil().max(1.0) as usize + 1;
+        let scale = (samples - 1) as f64 * dt / total;
+        let knots: Vec<f64> = h.iter().map(|v| v * scale).collect();
+        let spline = Spline::new(w, &knots);
         // The spline may overshoot a limit that a waypoint touches by a hair: clamp (the
         // velocity and acceleration checks below see the clamped samples).
         let out: Vec<Vec<f64>> = (0..samples)
             .map(|k| {
-                let mut x = hermite(w, knot, k as f64 * dt);
+                let mut x = spline.at(k as f64 * dt);
                 p.clamp(&mut x);
                 x
             })
             .collect();
-        if within_limits_at_rest(&out, dt, vel, acc) {
+        let broken = broken_samples(&out, dt, vel, acc);
+        if broken.is_empty() {
             return Some(out);
         }
-        h *= 1.15;
+        let mut stretched = vec![false; h.len()];
+        for k in broken {
+            for j in k.saturating_sub(1)..=(k + 1).min(samples - 1) {
+                stretched[spline.segment(j as f64 * dt)] = true;
+            }
+        }
+        h.iter_mut().zip(&stretched).filter(|(_, s)| **s).for_each(|(v, _)| *v *= STRETCH);
+        even_out(&mut h);
     }
     None
 }
 
-/// The cubic Hermite spline through `w` (knots every `knot` seconds, Catmull-Rom tangents,
-/// zero at the ends) at time `time`.
-fn hermite(w: &[Vec<f64>], knot: f64, time: f64) -> Vec<f64> {
+/// Most rounds of stretching in [`retime`], and the factor of each.
+const STRETCHES: usize = 80;
+const STRETCH: f64 = 1.15;
+/// Most ratio between neighbouring segments' durations (a spline whose knots jump in spacing
+/// overshoots between them).
+const NEIGHBOUR_RATIO: f64 = 1.5;
+
+/// Each segment's first duration: the time its motion takes at the velocity limits, the time
+/// the change of direction at its knots takes at the acceleration limits (from rest at the
+/// ends, where the tangent is zero: a Hermite segment from rest accelerates at up to
+/// `6 |w1 - w0| / h^2`), and at least half a sample.
+fn spacing(w: &[Vec<f64>], dt: f64, vel: &[f64], acc: &[f64]) -> Vec<f64> {
     let t = w.len();
-    let u = (time / knot).clamp(0.0, (t - 1) as f64);
-    let i = (u.floor() as usize).min(t - 2);
-    let s = u - i as f64;
-    let tangent = |k: usize, d: usize| if k == 0 || k == t - 1 { 0.0 } else { 0.5 * (w[k + 1][d] - w[k - 1][d]) };
-    let (h00, h10, h01, h11) = (
-        2.0 * s * s * s - 3.0 * s * s + 1.0,
-        s * s * s - 2.0 * s * s + s,
-        -2.0 * s * s * s + 3.0 * s * s,
-        s * s * s - s * s,
-    );
-    (0..w[0].len()).map(|d| h00 * w[i][d] + h10 * tangent(i, d) + h01 * w[i + 1][d] + h11 * tangent(i + 1, d)).collect()
+    let mut h: Vec<f64> = (0..t - 1)
+        .map(|i| {
+            let mut v: f64 = 0.5 * dt;
+            for d in 0..vel.len() {
+                let step = (w[i + 1][d] - w[i][d]).abs();
+                v = v.max(step / vel[d]);
+                if i == 0 || i == t - 2 {
+                    v = v.max((6.0 * step / acc[d]).sqrt());
+                }
+                for k in [i, i + 1] {
+                    if k >= 1 && k + 1 < t {
+                        v = v.max(((w[k + 1][d] - 2.0 * w[k][d] + w[k - 1][d]).abs() / acc[d]).sqrt());
+                    }
+                }
+            }
+            v
+        })
+        .collect();
+    even_out(&mut h);
+    h
+}
+
+/// Raises durations until no segment is more than [`NEIGHBOUR_RATIO`] shorter than a neighbour.
+fn even_out(h: &mut [f64]) {
+    for i in 1..h.len() {
+        h[i] = h[i].max(h[i - 1] / NEIGHBOUR_RATIO);
+    }
+    for i in (0..h.len().saturating_sub(1)).rev() {
+        h[i] = h[i].max(h[i + 1] / NEIGHBOUR_RATIO);
+    }
+}
+
+/// The samples of `x` (at rest before and after, as [`within_limits_at_rest`]) where a velocity
+/// (to the next sample) or an acceleration breaks its limit, as indices into `x`.
+fn broken_samples(x: &[Vec<f64>], dt: f64, vel: &[f64], acc: &[f64]) -> Vec<usize> {
+    let at = |k: isize| &x[k.clamp(0, x.len() as isize - 1) as usize];
+    let mut out = Vec::new();
+    for k in -1..x.len() as isize {
+        let (a, b, c) = (at(k - 1), at(k), at(k + 1));
+        let fast = (0..vel.len()).any(|d| {
+            (c[d] - b[d]).abs() / dt > vel[d] * (1.0 + 1e-9)
+                || (c[d] - 2.0 * b[d] + a[d]).abs() / (dt * dt) > acc[d] * (1.0 + 1e-9)
+        });
+        if fast {
+            out.push(k.clamp(0, x.len() as isize - 1) as usize);
+        }
+    }
+    out
+}
+
+/// A cubic Hermite spline through waypoints with its own duration per segment: tangents from
+/// the three-point derivative of non-uniform knots (Catmull-Rom when evenly spaced), zero at
+/// both ends.
+struct Spline<'a> {
+    w: &'a [Vec<f64>],
+    /// Each knot's time, seconds.
+    times: Vec<f64>,
+    /// Each knot's velocity per DoF (per second).
+    tangents: Vec<Vec<f64>>,
+}
+
+impl<'a> Spline<'a> {
+    fn new(w: &'a [Vec<f64>], h: &[f64]) -> Spline<'a> {
+        let t = w.len();
+        let times: Vec<f64> = std::iter::once(0.0)
+            .chain(h.iter().scan(0.0, |s, v| {
+                *s += v;
+                Some(*s)
+            }))
+            .collect();
+        let tangents = (0..t)
+            .map(|k| {
+                (0..w[0].len())
+                    .map(|d| {
+                        if k == 0 || k == t - 1 {
+                            return 0.0;
+                        }
+                        let (a, b) = (h[k - 1], h[k]);
+                        let (before, after) = ((w[k][d] - w[k - 1][d]) / a, (w[k + 1][d] - w[k][d]) / b);
+                        (b * before + a * after) / (a + b)
+                    })
+                    .collect()
+            })
+            .collect();
+        Spline { w, times, tangents }
+    }
+
+    /// The segment that time `time` falls in.
+    fn segment(&self, time: f64) -> usize {
+        let last = self.w.len() - 2;
+        self.times[1..].partition_point(|&k| k <= time).min(last)
+    }
+
+    fn at(&self, time: f64) -> Vec<f64> {
+        let i = self.segment(time);
+        let h = self.times[i + 1] - self.times[i];
+        let s = ((time - self.times[i]) / h).clamp(0.0, 1.0);
+        let (h00, h10, h01, h11) = (
+            2.0 * s * s * s - 3.0 * s * s + 1.0,
+            s * s * s - 2.0 * s * s + s,
+            -2.0 * s * s * s + 3.0 * s * s,
+            s * s * s - s * s,
+        );
+        let (w, m) = (self.w, &self.tangents);
+        (0..w[0].len()).map(|d| h00 * w[i][d] + h10 * h * m[i][d] + h01 * w[i + 1][d] + h11 * h * m[i + 1][d]).collect()
+    }
 }
 
 /// [`within_limits`] with the robot at rest before the first sample and after the last (each
@@ -209,12 +319,41 @@ mod tests {
     use super::*;
 
     #[test]
-    fn hermite_passes_through_its_knots_and_rests_at_the_ends() {
+    fn the_spline_passes_through_its_knots_and_rests_at_the_ends() {
         let w = vec![vec![0.0], vec![1.0], vec![3.0], vec![4.0]];
+        let h = [0.5, 1.0, 0.25];
+        let spline = Spline::new(&w, &h);
+        let mut time = 0.0;
         for (i, p) in w.iter().enumerate() {
-            assert!((hermite(&w, 0.5, i as f64 * 0.5)[0] - p[0]).abs() < 1e-12);
+            assert!((spline.at(time)[0] - p[0]).abs() < 1e-12, "knot {i} at {time}: {:?}", spline.at(time));
+            time += h.get(i).copied().unwrap_or(0.0);
         }
         let e = 1e-6;
-        assert!((hermite(&w, 0.5, e)[0] - hermite(&w, 0.5, 0.0)[0]).abs() < 1e-9);
+        assert!((spline.at(e)[0] - spline.at(0.0)[0]).abs() < 1e-9);
+        assert!((spline.at(1.75 - e)[0] - spline.at(1.75)[0]).abs() < 1e-9);
+        // Evenly spaced, the tangents are Catmull-Rom's.
+        let even = Spline::new(&w, &[0.5; 3]);
+        assert!((even.tangents[1][0] - 0.5 * (3.0 - 0.0) / 0.5).abs() < 1e-12);
+    }
+
+    /// Waypoints evenly along a line, 2 m in all, with a velocity limit of 1 m/s and an
+    /// acceleration limit of 2 m/s^2: the fastest motion from rest to rest takes 2 + 0.5 s (a
+    /// trapezoid). One knot spacing for all would pace every segment by the ramp from rest.
+    #[test]
+    fn knots_are_spaced_per_segment_and_the_limits_hold() {
+        let mut q = crate::planning::fixture::problem(&[0.0; 7]);
+        let n = q.n;
+        q.record.velocity = vec![1.0; n];
+        q.record.acceleration = vec![2.0; n];
+        let w: Vec<Vec<f64>> = (0..32).map(|i| vec![2.0 * i as f64 / 31.0; n]).collect();
+        q.lower = vec![-10.0; n];
+        q.upper = vec![10.0; n];
+        let dt = 0.05;
+        let x = retime(&q, &w, dt).expect("timed");
+        assert!(within_limits_at_rest(&x, dt, &q.record.velocity, &q.record.acceleration));
+        assert!((x[0][0] - 0.0).abs() < 1e-12 && (x.last().unwrap()[0] - 2.0).abs() < 1e-12);
+        let duration = (x.len() - 1) as f64 * dt;
+        // Uniform knots would need sqrt(6 * (2 / 31) / 2) = 0.44 s a segment: 13.6 s.
+        assert!(duration > 2.5 && duration < 5.0, "{duration} s");
     }
 }

@@ -190,7 +190,8 @@ impl Stage for Trajectories {
         // 2: grasp switching. 3: the exact-geometry certificate. 4: the f32 kernel. 5: the
         // optimiser stops at a 1e-3 relative decrease (was 1e-4). 6: seeds walked onto the
         // constraint, a goal on another branch replaced by its start's walk (`planning::walk`).
-        6
+        // 7: knots spaced per segment (`planning::postprocess::retime`).
+        7
     }
     fn device_bound(&self) -> bool {
         self.gpu.is_some()
