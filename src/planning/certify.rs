@@ -502,14 +502,45 @@ pub(crate) fn certify_task(
     problems: &[crate::planning::problem::Problem],
     obstacles: Vec<Obstacle>,
 ) -> Result<CertificateRecord, String> {
-    let Some(p) = problems.first() else { return certify_outcome(outcome, Vec::new(), &|_| unreachable_check()) };
-    let carried = p.goal_ref.is_some();
-    let links = task_links(&p.model, &p.record, carried, &p.record.skip_links);
-    let home = p.model.fk(&p.record.home).map_err(|e| e.to_string())?;
-    let c = Certifier::new(links, obstacles, &home).map_err(|e| e.to_string())?;
-    let models: BTreeMap<usize, Model> = problems.iter().map(|p| (p.grasp, p.model.clone())).collect();
-    let excused = c.excused.clone();
-    certify_outcome(outcome, excused, &|t| certify_trajectory(&c, &models, t))
+    match TaskCertifier::new(problems, obstacles)? {
+        Some(c) => c.certify(outcome),
+        None => certify_outcome(outcome, Vec::new(), &|_| unreachable_check()),
+    }
+}
+
+/// The certifier of one task's trajectories: its links by [`task_links`], its AKR models by
+/// grasp, among the scene's obstacles. Planning asks it of a rescued pair before taking it
+/// (`crate::planning::rescue`); the task's trajectories are then certified whole.
+pub(crate) struct TaskCertifier {
+    c: Certifier,
+    models: BTreeMap<usize, Model>,
+}
+
+impl TaskCertifier {
+    /// The certifier of the task planned over `problems` (one per grasp) among `obstacles`;
+    /// None without a problem.
+    pub(crate) fn new(
+        problems: &[crate::planning::problem::Problem],
+        obstacles: Vec<Obstacle>,
+    ) -> Result<Option<TaskCertifier>, String> {
+        let Some(p) = problems.first() else { return Ok(None) };
+        let carried = p.goal_ref.is_some();
+        let links = task_links(&p.model, &p.record, carried, &p.record.skip_links);
+        let home = p.model.fk(&p.record.home).map_err(|e| e.to_string())?;
+        let c = Certifier::new(links, obstacles, &home).map_err(|e| e.to_string())?;
+        let models = problems.iter().map(|p| (p.grasp, p.model.clone())).collect();
+        Ok(Some(TaskCertifier { c, models }))
+    }
+
+    /// Whether trajectory `t` holds against the exact geometry.
+    pub(crate) fn holds(&self, t: &Trajectory) -> bool {
+        matches!(certify_trajectory(&self.c, &self.models, t), Ok(Ok(_)))
+    }
+
+    /// Certifies every trajectory of the task's `outcome` ([`certify_outcome`]).
+    pub(crate) fn certify(&self, outcome: &mut Outcome) -> Result<CertificateRecord, String> {
+        certify_outcome(outcome, self.c.excused.clone(), &|t| certify_trajectory(&self.c, &self.models, t))
+    }
 }
 
 fn unreachable_check() -> Verdict {

@@ -13,6 +13,7 @@ pub mod pair;
 pub(crate) mod pick;
 pub mod postprocess;
 pub mod problem;
+pub(crate) mod rescue;
 pub(crate) mod sequence;
 pub(crate) mod switch;
 pub mod task;

@@ -194,20 +194,13 @@ pub(crate) fn plan(
     }
     let robot_dofs = problems[0].record.base + problems[0].record.arm;
     let weights = problems[0].record.weights.clone();
-    let mid_cfg = IkConfig { seeds: ikcfg.seeds.clamp(1, MID_SEEDS), clusters: MID_CLUSTERS, ..ikcfg.clone() };
     // (fraction index, distance, g1, i1, g2, i2) over every intermediate state.
     let mut candidates = Vec::new();
     let mut mids: Vec<BTreeMap<usize, Vec<Vec<f64>>>> = Vec::new();
-    for (fi, f) in FRACTIONS.iter().enumerate() {
-        let state = ik.start + (ik.goal - ik.start) * f;
-        let mut sols: BTreeMap<usize, Vec<Vec<f64>>> = BTreeMap::new();
-        for g in firsts.iter().chain(&lasts).copied().collect::<std::collections::BTreeSet<_>>() {
-            let Some(p) = by_grasp(g) else { continue };
-            let Ok(q) = object_state(p, ik.joint, state) else { continue };
-            let s = solve_state(p, &mid_cfg, &q, Rng::derive(seed, 0x5717c4 + (fi as u64) * 1000 + g as u64).0);
-            out.iterations += s.iterations;
-            sols.insert(g, s.clusters);
-        }
+    for fi in 0..FRACTIONS.len() {
+        let grasps: std::collections::BTreeSet<usize> = firsts.iter().chain(&lasts).copied().collect();
+        let (sols, iterations) = mid_solutions(problems, &ik, ikcfg, fi, &grasps, seed);
+        out.iterations += iterations;
         for &g1 in &firsts {
             for &g2 in lasts.iter().filter(|&&g2| g2 != g1) {
                 for (i1, a) in sols.get(&g1).into_iter().flatten().enumerate() {
@@ -240,21 +233,8 @@ pub(crate) fn plan(
             let si = nearest(&s1.start.clusters, m1);
             let gi = nearest(&s2.goal.clusters, m2);
             let base = Rng::derive(seed, k as u64).0;
-            let (a, ia) = plan_pair(p1, &s1.start.clusters[si], m1, cfg, seeds, base ^ 1);
-            let a = match a {
-                Ok(a) => a,
-                Err(r) => return (Err(format!("switch_first_{r}")), ia),
-            };
-            let (b, clear, ib) = match transition(p1, p2, m1, m2, cfg) {
-                Ok(b) => b,
-                Err(r) => return (Err(format!("switch_transition_{r}")), ia),
-            };
-            let (c, ic) = plan_pair(p2, m2, &s2.goal.clusters[gi], cfg, seeds, base ^ 2);
-            let c = match c {
-                Ok(c) => c,
-                Err(r) => return (Err(format!("switch_second_{r}")), ia + ib + ic),
-            };
-            (join(p1, g1, g2, [si, gi], &a, &b, &c, clear, m1, cfg).map_err(|r| format!("switch_{r}")), ia + ib + ic)
+            let ends = [&s1.start.clusters[si][..], m1, m2, &s2.goal.clusters[gi][..]];
+            switched([(p1, g1), (p2, g2)], ends, [si, gi], cfg, seeds, base)
         })
         .collect();
     for (r, it) in results {
@@ -265,6 +245,64 @@ pub(crate) fn plan(
         }
     }
     out
+}
+
+/// IK at the intermediate state [`FRACTIONS`]`[fi]` of the way from start to goal, for each of
+/// `grasps` ([`MID_SEEDS`] seeds at most, [`MID_CLUSTERS`] representatives each): the
+/// representatives per grasp, and the solver iterations spent.
+pub(crate) fn mid_solutions(
+    problems: &[Problem],
+    ik: &Found<'_>,
+    ikcfg: &IkConfig,
+    fi: usize,
+    grasps: &std::collections::BTreeSet<usize>,
+    seed: u64,
+) -> (BTreeMap<usize, Vec<Vec<f64>>>, usize) {
+    let mid_cfg = IkConfig { seeds: ikcfg.seeds.clamp(1, MID_SEEDS), clusters: MID_CLUSTERS, ..ikcfg.clone() };
+    let state = ik.start + (ik.goal - ik.start) * FRACTIONS[fi];
+    let mut sols = BTreeMap::new();
+    let mut iterations = 0;
+    for &g in grasps {
+        let Some(p) = problems.iter().find(|p| p.grasp == g) else { continue };
+        let Ok(q) = object_state(p, ik.joint, state) else { continue };
+        let s = solve_state(p, &mid_cfg, &q, Rng::derive(seed, 0x5717c4 + (fi as u64) * 1000 + g as u64).0);
+        iterations += s.iterations;
+        sols.insert(g, s.clusters);
+    }
+    (sols, iterations)
+}
+
+/// A grasp-switching trajectory: `ends` the start, the configuration at the intermediate state
+/// with the first grasp `held[0]`, the one there with the second grasp `held[1]` (the same
+/// grasp re-taken from elsewhere, or another) and the goal; the first segment, the transition
+/// and the last segment planned in turn, `seeds` optimiser seeds per segment from `base`.
+/// Returns the trajectory (recorded with cluster pair `pair`) or why it failed, and the solver
+/// iterations spent.
+pub(crate) fn switched(
+    held: [(&Problem, usize); 2],
+    ends: [&[f64]; 4],
+    pair: [usize; 2],
+    cfg: &TrajConfig,
+    seeds: usize,
+    base: u64,
+) -> (Result<Trajectory, String>, usize) {
+    let [(p1, g1), (p2, g2)] = held;
+    let [start, m1, m2, goal] = ends;
+    let (a, ia) = plan_pair(p1, start, m1, cfg, seeds, base ^ 1);
+    let a = match a {
+        Ok(a) => a,
+        Err(r) => return (Err(format!("switch_first_{r}")), ia),
+    };
+    let (b, clear, ib) = match transition(p1, p2, m1, m2, cfg) {
+        Ok(b) => b,
+        Err(r) => return (Err(format!("switch_transition_{r}")), ia),
+    };
+    let (c, ic) = plan_pair(p2, m2, goal, cfg, seeds, base ^ 2);
+    let c = match c {
+        Ok(c) => c,
+        Err(r) => return (Err(format!("switch_second_{r}")), ia + ib + ic),
+    };
+    (join(p1, g1, g2, pair, &a, &b, &c, clear, m1, cfg).map_err(|r| format!("switch_{r}")), ia + ib + ic)
 }
 
 /// One trajectory from the three segments (each starting where the last ended). Segments

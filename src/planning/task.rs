@@ -1,12 +1,14 @@
 //! Planning one task: which start/goal pairs ([`pairs`]), and the dispatch between the kinds of
 //! task ([`plan_task`]): a plain open or close (every pair on the backend), a pick and place
 //! (`crate::planning::pick`: approach, carry on the backend, place), and grasp switching
-//! (`crate::planning::switch`) when no single grasp gives a valid trajectory.
+//! (`crate::planning::switch`) when no single grasp gives a valid trajectory; a failed pair
+//! is tried again through a switch half-way (`crate::planning::rescue`).
 
 use crate::base::rng::Rng;
 use crate::planning::ik::{Found, GraspSolutions, IkConfig};
 use crate::planning::pair::{Backend, PairJob};
 use crate::planning::problem::Problem;
+use crate::planning::rescue::Exact;
 use crate::planning::trajectory::Outcome;
 use crate::planning::trajopt::TrajConfig;
 use crate::planning::walk::{Branch, on_branch};
@@ -41,6 +43,7 @@ pub(crate) fn plan_task(
     settings: &TaskSettings,
     seed: u64,
     backend: &Backend<'_>,
+    exact: &Exact<'_>,
 ) -> Result<Outcome, String> {
     let weights = problems.first().map(|p| p.record.weights.clone()).unwrap_or_default();
     let todo = pairs(found.grasps, &weights, settings.max_pairs);
@@ -80,8 +83,25 @@ pub(crate) fn plan_task(
             t.pair = pair;
         }
     }
+    let mut rescue_iterations = 0;
+    if settings.grasp_switch {
+        // A failed pair tried again through a switch half-way.
+        let failed: Vec<usize> = (0..results.len()).filter(|&k| results[k].0.is_err()).collect();
+        let pairs: Vec<(usize, usize, usize)> = failed.iter().map(|&k| todo[k]).collect();
+        let rescue_seed = Rng::derive(seed, 0x2e5c7e).0;
+        let (rescued, mid) =
+            crate::planning::rescue::rescue(problems, found, &settings.ik, cfg, settings.seeds, &pairs, rescue_seed, exact);
+        rescue_iterations = mid;
+        for (k, (t, spent)) in failed.into_iter().zip(rescued) {
+            results[k].1 += spent;
+            if let Some(t) = t {
+                results[k].0 = Ok(t);
+            }
+        }
+    }
     let none_valid = results.iter().all(|r| r.0.is_err());
     let mut out = Outcome::of_pairs(todo.len(), results);
+    out.iterations += rescue_iterations;
     // No single grasp carried the object from start to goal: switch grasps on the way.
     if none_valid && settings.grasp_switch {
         let switch_seed = Rng::derive(seed, 0x5717c4).0;

@@ -19,7 +19,7 @@ use super::ik::{ESDF, IK_JSON, IkRecord, problems, problems_of};
 use super::{failed, input};
 use crate::engine::stage::{InputArtefact, Job, OutputDir, Stage, StageError, StageKind, TALLY_FILE};
 use crate::geometry::exact::mesh_solids;
-use crate::planning::certify::{Obstacle, SequenceCertifier, certify_sequence, certify_task};
+use crate::planning::certify::{Obstacle, SequenceCertifier, TaskCertifier, certify_sequence, certify_task};
 use crate::planning::gpu::{self, Gpu};
 use crate::planning::pair::{PairJob, plan_pair};
 use crate::planning::sequence::{self, Step};
@@ -190,8 +190,9 @@ impl Stage for Trajectories {
         // 2: grasp switching. 3: the exact-geometry certificate. 4: the f32 kernel. 5: the
         // optimiser stops at a 1e-3 relative decrease (was 1e-4). 6: seeds walked onto the
         // constraint, a goal on another branch replaced by its start's walk (`planning::walk`).
-        // 7: knots spaced per segment (`planning::postprocess::retime`).
-        7
+        // 7: knots spaced per segment (`planning::postprocess::retime`). 8: a failed pair
+        // tried again through a switch half-way (`planning::rescue`).
+        8
     }
     fn device_bound(&self) -> bool {
         self.gpu.is_some()
@@ -224,9 +225,15 @@ impl Stage for Trajectories {
             grasp_switch: st.grasp_switch,
             ik: ik.settings.config(problems.len()),
         };
-        let mut outcome = plan_task(&problems, ik.found(), &cfg, &settings, seed, &backend).map_err(failed)?;
         let obstacles = exact_obstacles(input(job, ESDF)?, true)?;
-        let record = certify_task(&mut outcome, &problems, obstacles).map_err(failed)?;
+        let certifier = TaskCertifier::new(&problems, obstacles).map_err(failed)?;
+        let exact = |t: &crate::planning::trajectory::Trajectory| certifier.as_ref().is_some_and(|c| c.holds(t));
+        let mut outcome = plan_task(&problems, ik.found(), &cfg, &settings, seed, &backend, &exact).map_err(failed)?;
+        let record = match &certifier {
+            Some(c) => c.certify(&mut outcome),
+            None => certify_task(&mut outcome, &problems, Vec::new()),
+        }
+        .map_err(failed)?;
         let mut set = TrajectorySet::of(ik.joints.clone(), cfg.dt_s, outcome, Vec::new());
         set.certificate = Some(record);
         write_set(out, &set, tally)

@@ -1,0 +1,118 @@
+//! A failed pair tried again through a grasp switch half-way (paper 4.3, offered per pair).
+//!
+//! A pair's single-grasp trajectory can fail where the pair is sound at both ends: the door's
+//! last swing runs into a base that stood in its sweep all along, or the arm cannot follow the
+//! whole arc from where the base stands. A person lets go half-way, steps round and takes the
+//! handle again. So a pair whose trajectory failed is planned once more as a switch
+//! ([`crate::planning::switch::switched`]): from the pair's start to a configuration at the
+//! intermediate state [`crate::planning::switch::FRACTIONS`]`[0]` with the pair's grasp, let
+//! go, move, take the handle with a grasp that reaches the goal (the same grasp from elsewhere,
+//! or another) and finish at the pair's goal (or, with another grasp, that grasp's goal
+//! nearest). Candidates are ranked by the summed weighted joint distance of the path
+//! (start, the two intermediate configurations, goal); the first [`TRIES`] are planned and the
+//! first that passes, and holds against the exact geometry (the task's certificate, asked
+//! before the pair is taken: the planner's spheres leave out the hand against the handle it
+//! just let go), is the pair's trajectory. A pair none rescues keeps its own rejection.
+//!
+//! Invariants: deterministic (candidates ordered by distance then indices, each planned from
+//! its own derived seed), and every rescued trajectory passes the checks a switch's does. The
+//! rescue runs on the CPU whatever the backend (as the task-level switch does).
+
+use crate::base::rng::Rng;
+use crate::planning::ik::{Found, IkConfig, dist2};
+use crate::planning::problem::Problem;
+use crate::planning::switch::{mid_solutions, switched};
+use crate::planning::trajectory::Trajectory;
+use crate::planning::trajopt::TrajConfig;
+use rayon::prelude::*;
+
+/// Whether a trajectory holds against the exact geometry (the task's certificate): a rescued
+/// pair is taken only if it does.
+pub(crate) type Exact<'a> = dyn Fn(&Trajectory) -> bool + Sync + 'a;
+
+/// Switches planned per failed pair, best ranked first.
+pub(crate) const TRIES: usize = 2;
+
+/// For each failed pair of `failed` (grasp, start cluster, goal cluster of `ik`), the rescued
+/// trajectory if one of its candidates passed, and the solver iterations its tries spent; with
+/// the iterations of the intermediate state's IK (shared by all pairs).
+pub(crate) fn rescue(
+    problems: &[Problem],
+    ik: Found<'_>,
+    ikcfg: &IkConfig,
+    cfg: &TrajConfig,
+    seeds: usize,
+    failed: &[(usize, usize, usize)],
+    seed: u64,
+    exact: &Exact<'_>,
+) -> (Vec<(Option<Trajectory>, usize)>, usize) {
+    let Some(first) = problems.first() else { return (Vec::new(), 0) };
+    if failed.is_empty() {
+        return (Vec::new(), 0);
+    }
+    let weights = &first.record.weights;
+    let robot = first.record.base + first.record.arm;
+    let lasts: Vec<usize> = ik.grasps.iter().filter(|g| !g.goal.clusters.is_empty()).map(|g| g.grasp).collect();
+    let grasps = failed.iter().map(|f| f.0).chain(lasts.iter().copied()).collect();
+    let (mids, mid_iterations) = mid_solutions(problems, &ik, ikcfg, 0, &grasps, seed);
+    let d = |a: &[f64], b: &[f64]| dist2(&a[..robot], &b[..robot], weights).sqrt();
+    let none: Vec<Vec<f64>> = Vec::new();
+    let at = |g: usize| mids.get(&g).unwrap_or(&none);
+    // Per failed pair its best candidates: (pair, g2, i1, i2, goal cluster of g2).
+    let tries: Vec<(usize, usize, usize, usize, usize)> = failed
+        .iter()
+        .enumerate()
+        .flat_map(|(k, &(g, i, j))| {
+            let sols = ik.of(g).expect("pairs come from the record");
+            let start = &sols.start.clusters[i];
+            let mut c: Vec<(f64, usize, usize, usize, usize)> = Vec::new();
+            for (i1, m1) in at(g).iter().enumerate() {
+                for &g2 in &lasts {
+                    let goals = &ik.of(g2).expect("grasp").goal.clusters;
+                    for (i2, m2) in at(g2).iter().enumerate() {
+                        if g2 == g && i2 == i1 {
+                            continue;
+                        }
+                        let gi = if g2 == g {
+                            j
+                        } else {
+                            (0..goals.len()).min_by(|&a, &b| d(m2, &goals[a]).total_cmp(&d(m2, &goals[b]))).unwrap_or(0)
+                        };
+                        let length = d(start, m1) + d(m1, m2) + d(m2, &goals[gi]);
+                        c.push((length, g2, i1, i2, gi));
+                    }
+                }
+            }
+            c.sort_by(|a, b| a.0.total_cmp(&b.0).then((a.1, a.2, a.3, a.4).cmp(&(b.1, b.2, b.3, b.4))));
+            c.into_iter().take(TRIES).map(move |(_, g2, i1, i2, gi)| (k, g2, i1, i2, gi))
+        })
+        .collect();
+    let by_grasp = |g: usize| problems.iter().find(|p| p.grasp == g).expect("grasp");
+    let plan = |t: usize| {
+        let (k, g2, i1, i2, gi) = tries[t];
+        let (g, i, _) = failed[k];
+        let start = &ik.of(g).expect("grasp").start.clusters[i];
+        let goal = &ik.of(g2).expect("grasp").goal.clusters[gi];
+        let ends = [&start[..], &at(g)[i1][..], &at(g2)[i2][..], &goal[..]];
+        let (r, spent) =
+            switched([(by_grasp(g), g), (by_grasp(g2), g2)], ends, [i, gi], cfg, seeds, Rng::derive(seed, t as u64).0);
+        (r.ok().filter(|t| exact(t)), spent)
+    };
+    // Round r plans each pair's r-th candidate if none before it passed.
+    let mut out: Vec<(Option<Trajectory>, usize)> = vec![(None, 0); failed.len()];
+    for round in 0..TRIES {
+        let todo: Vec<usize> = (0..tries.len())
+            .filter(|&t| {
+                let k = tries[t].0;
+                out[k].0.is_none() && tries[..t].iter().filter(|c| c.0 == k).count() == round
+            })
+            .collect();
+        let planned: Vec<(Option<Trajectory>, usize)> = todo.par_iter().map(|&t| plan(t)).collect();
+        for (t, (r, spent)) in todo.into_iter().zip(planned) {
+            let k = tries[t].0;
+            out[k].1 += spent;
+            out[k].0 = r;
+        }
+    }
+    (out, mid_iterations)
+}
