@@ -19,11 +19,12 @@
 //! rescue runs on the CPU whatever the backend (as the task-level switch does).
 
 use crate::base::rng::Rng;
-use crate::planning::ik::{Found, IkConfig, dist2};
+use crate::planning::ik::{Found, IkConfig, aimed, dist2, object_state, solve_seeds};
 use crate::planning::problem::Problem;
-use crate::planning::switch::{mid_solutions, switched};
+use crate::planning::switch::{FRACTIONS, mid_solutions, switched};
 use crate::planning::trajectory::Trajectory;
-use crate::planning::trajopt::TrajConfig;
+use crate::planning::trajopt::{TrajConfig, initial};
+use crate::planning::walk::project;
 use rayon::prelude::*;
 
 /// Whether a trajectory holds against the exact geometry (the task's certificate): a rescued
@@ -58,7 +59,17 @@ pub(crate) fn rescue(
     let d = |a: &[f64], b: &[f64]| dist2(&a[..robot], &b[..robot], weights).sqrt();
     let none: Vec<Vec<f64>> = Vec::new();
     let at = |g: usize| mids.get(&g).unwrap_or(&none);
-    // Per failed pair its best candidates: (pair, g2, i1, i2, goal cluster of g2).
+    let by_grasp = |g: usize| problems.iter().find(|p| p.grasp == g).expect("grasp");
+    // Per failed pair, where to let go: where its start's walk stands half-way (on the start's
+    // branch, solved there as IK solves), then the grasp's own solutions there.
+    let firsts: Vec<Vec<Vec<f64>>> = failed
+        .par_iter()
+        .map(|&(g, i, j)| {
+            let walked = half_way(by_grasp(g), &ik, ikcfg, cfg, (g, i, j));
+            walked.into_iter().chain(at(g).iter().cloned()).collect()
+        })
+        .collect();
+    // Per failed pair its best candidates: (pair, g2, i1 into its firsts, i2, goal cluster of g2).
     let tries: Vec<(usize, usize, usize, usize, usize)> = failed
         .iter()
         .enumerate()
@@ -66,11 +77,11 @@ pub(crate) fn rescue(
             let sols = ik.of(g).expect("pairs come from the record");
             let start = &sols.start.clusters[i];
             let mut c: Vec<(f64, usize, usize, usize, usize)> = Vec::new();
-            for (i1, m1) in at(g).iter().enumerate() {
+            for (i1, m1) in firsts[k].iter().enumerate() {
                 for &g2 in &lasts {
                     let goals = &ik.of(g2).expect("grasp").goal.clusters;
                     for (i2, m2) in at(g2).iter().enumerate() {
-                        if g2 == g && i2 == i1 {
+                        if g2 == g && m1 == m2 {
                             continue;
                         }
                         let gi = if g2 == g {
@@ -87,13 +98,12 @@ pub(crate) fn rescue(
             c.into_iter().take(TRIES).map(move |(_, g2, i1, i2, gi)| (k, g2, i1, i2, gi))
         })
         .collect();
-    let by_grasp = |g: usize| problems.iter().find(|p| p.grasp == g).expect("grasp");
     let plan = |t: usize| {
         let (k, g2, i1, i2, gi) = tries[t];
         let (g, i, _) = failed[k];
         let start = &ik.of(g).expect("grasp").start.clusters[i];
         let goal = &ik.of(g2).expect("grasp").goal.clusters[gi];
-        let ends = [&start[..], &at(g)[i1][..], &at(g2)[i2][..], &goal[..]];
+        let ends = [&start[..], &firsts[k][i1][..], &at(g2)[i2][..], &goal[..]];
         let (r, spent) =
             switched([(by_grasp(g), g), (by_grasp(g2), g2)], ends, [i, gi], cfg, seeds, Rng::derive(seed, t as u64).0);
         (r.ok().filter(|t| exact(t)), spent)
@@ -115,4 +125,28 @@ pub(crate) fn rescue(
         }
     }
     (out, mid_iterations)
+}
+
+/// Waypoints of the walk whose middle one sits at the intermediate state (0.5 of the way).
+const WALK_STEPS: usize = 33;
+
+/// Where pair `(g, i, j)`'s start walks to half-way along its line to the goal
+/// ([`crate::planning::walk::project`]), solved there as IK solves (tip, then tip and
+/// collision); None unless valid as IK's solutions are.
+fn half_way(
+    p: &Problem,
+    ik: &Found<'_>,
+    ikcfg: &IkConfig,
+    cfg: &TrajConfig,
+    pair: (usize, usize, usize),
+) -> Option<Vec<f64>> {
+    debug_assert_eq!(FRACTIONS[0], 0.5);
+    let (g, i, j) = pair;
+    let sols = ik.of(g)?;
+    let q = object_state(p, ik.joint, ik.start + (ik.goal - ik.start) * FRACTIONS[0]).ok()?;
+    let mut w = initial(p, &sols.start.clusters[i], &sols.goal.clusters[j], WALK_STEPS, None);
+    project(p, &mut w, cfg);
+    let mut x = w[WALK_STEPS / 2].clone();
+    x[p.object_dofs.clone()].copy_from_slice(&q);
+    solve_seeds(&aimed(p, &q), ikcfg, &q, vec![x]).pop().filter(|o| o.valid).map(|o| o.x)
 }

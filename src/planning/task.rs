@@ -89,8 +89,16 @@ pub(crate) fn plan_task(
         let failed: Vec<usize> = (0..results.len()).filter(|&k| results[k].0.is_err()).collect();
         let pairs: Vec<(usize, usize, usize)> = failed.iter().map(|&k| todo[k]).collect();
         let rescue_seed = Rng::derive(seed, 0x2e5c7e).0;
-        let (rescued, mid) =
-            crate::planning::rescue::rescue(problems, found, &settings.ik, cfg, settings.seeds, &pairs, rescue_seed, exact);
+        let (rescued, mid) = crate::planning::rescue::rescue(
+            problems,
+            found,
+            &settings.ik,
+            cfg,
+            settings.seeds,
+            &pairs,
+            rescue_seed,
+            exact,
+        );
         rescue_iterations = mid;
         for (k, (t, spent)) in failed.into_iter().zip(rescued) {
             results[k].1 += spent;
