@@ -37,6 +37,7 @@ pub(crate) const TRIES: usize = 2;
 /// For each failed pair of `failed` (grasp, start cluster, goal cluster of `ik`), the rescued
 /// trajectory if one of its candidates passed, and the solver iterations its tries spent; with
 /// the iterations of the intermediate state's IK (shared by all pairs).
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn rescue(
     problems: &[Problem],
     ik: Found<'_>,
