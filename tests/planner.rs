@@ -383,10 +383,11 @@ clusters = 4
 [trajopt]
 max_pairs = 16
 seeds_per_pair = 2
+# Every 150th step and the last: at least 4 frames a camera of each sequence (checked below).
 [render]
 width = 64
 height = 48
-stride = 400
+stride = 150
 points = 64
 [dataset]
 formats = ["parquet", "lerobot", "mcap"]
@@ -585,7 +586,7 @@ fn a_cabinet_door_is_opened_then_the_can_inside_is_picked_and_placed() {
             "[scenes.pantry]\nfile = \"pantry.toml\"",
         )
         .replace("scene = \"k\"", "scene = \"pantry\"")
-        .replace("[render]\nwidth = 64\nheight = 48\nstride = 400\npoints = 64", "[render]\nenabled = false")
+        .replace("[render]\nwidth = 64\nheight = 48\nstride = 150\npoints = 64", "[render]\nenabled = false")
         .replace("output = \"out\"", "output = \"out-renamed\"");
     assert!(renamed.contains("pantry.toml") && renamed.contains("enabled = false"));
     std::fs::write(dir.join("p.toml"), renamed).unwrap();

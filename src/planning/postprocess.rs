@@ -39,9 +39,10 @@ pub(crate) fn retime(p: &Problem, w: &[Vec<f64>], dt: f64) -> Option<Vec<Vec<f64
         let spline = Spline::new(w, &knots);
         // The spline may overshoot a limit that a waypoint touches by a hair: clamp (the
         // velocity and acceleration checks below see the clamped samples).
+        // The last sample is the goal itself (the summed spacings may miss it by an ulp).
         let out: Vec<Vec<f64>> = (0..samples)
             .map(|k| {
-                let mut x = spline.at(k as f64 * dt);
+                let mut x = if k + 1 == samples { w[w.len() - 1].clone() } else { spline.at(k as f64 * dt) };
                 p.clamp(&mut x);
                 x
             })
@@ -351,7 +352,7 @@ mod tests {
         let dt = 0.05;
         let x = retime(&q, &w, dt).expect("timed");
         assert!(within_limits_at_rest(&x, dt, &q.record.velocity, &q.record.acceleration));
-        assert!((x[0][0] - 0.0).abs() < 1e-12 && (x.last().unwrap()[0] - 2.0).abs() < 1e-12);
+        assert_eq!((x[0][0], x.last().unwrap()[0]), (0.0, 2.0), "the ends are the waypoints' own");
         let duration = (x.len() - 1) as f64 * dt;
         // Uniform knots would need sqrt(6 * (2 / 31) / 2) = 0.44 s a segment: 13.6 s.
         assert!(duration > 2.5 && duration < 5.0, "{duration} s");
