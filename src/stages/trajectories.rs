@@ -191,8 +191,9 @@ impl Stage for Trajectories {
         // optimiser stops at a 1e-3 relative decrease (was 1e-4). 6: seeds walked onto the
         // constraint, a goal on another branch replaced by its start's walk (`planning::walk`).
         // 7: knots spaced per segment (`planning::postprocess::retime`). 8: a failed pair
-        // tried again through a switch half-way (`planning::rescue`).
-        8
+        // tried again through a switch half-way (`planning::rescue`). 9: so is a pair whose
+        // trajectory the exact geometry rejects.
+        9
     }
     fn device_bound(&self) -> bool {
         self.gpu.is_some()
