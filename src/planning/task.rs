@@ -25,7 +25,8 @@ pub(crate) struct TaskSettings {
     pub(crate) max_pairs: usize,
     /// Optimiser seeds per pair (and per segment of a grasp switch).
     pub(crate) seeds: usize,
-    /// Switch grasps on the way when no single grasp reaches from start to goal.
+    /// Switch grasps on the way when no single grasp reaches from start to goal, and try a failed
+    /// pair again through a switch half-way (`crate::planning::rescue`).
     pub(crate) grasp_switch: bool,
     /// The task's IK settings: for a grasp switch's intermediate object states and a goal
     /// walked onto its start's branch ([`crate::planning::walk`]).

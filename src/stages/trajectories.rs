@@ -83,7 +83,8 @@ pub(crate) struct TrajoptSettings {
     /// artefact: what ran enters the key as the stage's backend fingerprint instead.
     #[serde(skip_serializing)]
     pub(crate) backend: Backend,
-    /// Switch grasps on the way when no single grasp reaches from start to goal (paper 4.3).
+    /// Switch grasps on the way when no single grasp reaches from start to goal, and try a failed
+    /// pair again through a switch half-way (paper 4.3; `planning::rescue`).
     pub(crate) grasp_switch: bool,
     /// The CPU backend's evaluation: `kernel` (blocked f32) or `reference` (f64).
     pub(crate) evaluator: Evaluator,
