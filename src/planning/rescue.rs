@@ -3,16 +3,18 @@
 //! A pair's single-grasp trajectory can fail where the pair is sound at both ends: the door's
 //! last swing runs into a base that stood in its sweep all along, or the arm cannot follow the
 //! whole arc from where the base stands. A person lets go half-way, steps round and takes the
-//! handle again. So a pair whose trajectory failed is planned once more as a switch
-//! ([`crate::planning::switch::switched`]): from the pair's start to a configuration at the
-//! intermediate state [`crate::planning::switch::FRACTIONS`]`[0]` with the pair's grasp, let
-//! go, move, take the handle with a grasp that reaches the goal (the same grasp from elsewhere,
-//! or another) and finish at the pair's goal (or, with another grasp, that grasp's goal
-//! nearest). Candidates are ranked by the summed weighted joint distance of the path
-//! (start, the two intermediate configurations, goal); the first [`TRIES`] are planned and the
-//! first that passes, and holds against the exact geometry (the task's certificate, asked
-//! before the pair is taken: the planner's spheres leave out the hand against the handle it
-//! just let go), is the pair's trajectory. A pair none rescues keeps its own rejection.
+//! handle again. So a pair whose trajectory failed (in planning, or against the exact geometry)
+//! is planned once more as a switch ([`crate::planning::switch::switched`]): from the pair's
+//! start to a configuration at the intermediate state [`crate::planning::switch::FRACTIONS`]`[0]`
+//! with the pair's grasp (where the start's walk along its line to the goal stands half-way,
+//! [`half_way`], else one of the grasp's IK solutions there), let go, move, take the handle with
+//! a grasp that reaches the goal (the same grasp from elsewhere, or another) and finish at the
+//! pair's goal (or, with another grasp, that grasp's goal nearest). Candidates are ranked by the
+//! summed weighted joint distance of the path (start, the two intermediate configurations,
+//! goal); the first [`TRIES`] are planned in turn and the first that passes, and holds against
+//! the exact geometry (the task's certificate, asked before the pair is taken: the planner's
+//! spheres leave out the hand against the handle it just let go), is the pair's trajectory. A
+//! pair none rescues keeps its own outcome.
 //!
 //! Invariants: deterministic (candidates ordered by distance then indices, each planned from
 //! its own derived seed), and every rescued trajectory passes the checks a switch's does. The
@@ -107,7 +109,7 @@ pub(crate) fn rescue(
         let ends = [&start[..], &firsts[k][i1][..], &at(g2)[i2][..], &goal[..]];
         let (r, spent) =
             switched([(by_grasp(g), g), (by_grasp(g2), g2)], ends, [i, gi], cfg, seeds, Rng::derive(seed, t as u64).0);
-        (r.ok().filter(|t| exact(t)), spent)
+        (r.ok().filter(|traj| exact(traj)), spent)
     };
     // Round r plans each pair's r-th candidate if none before it passed.
     let mut out: Vec<(Option<Trajectory>, usize)> = vec![(None, 0); failed.len()];
