@@ -495,22 +495,19 @@ pub fn certify_trajectory(c: &Certifier, models: &BTreeMap<usize, Model>, t: &Tr
     Ok(c.certify(&dense, &held, &s))
 }
 
-/// Certifies every trajectory of a task's `outcome` (planned over `problems`, one per grasp)
-/// among `obstacles`.
-pub(crate) fn certify_task(
-    outcome: &mut Outcome,
-    problems: &[crate::planning::problem::Problem],
-    obstacles: Vec<Obstacle>,
-) -> Result<CertificateRecord, String> {
-    match TaskCertifier::new(problems, obstacles)? {
+/// Certifies every trajectory of a task's `outcome` with `c` (a task without a problem has no
+/// trajectory to certify).
+pub(crate) fn certify_task(outcome: &mut Outcome, c: Option<&TaskCertifier>) -> Result<CertificateRecord, String> {
+    match c {
         Some(c) => c.certify(outcome),
         None => certify_outcome(outcome, Vec::new(), &|_| unreachable_check()),
     }
 }
 
 /// The certifier of one task's trajectories: its links by [`task_links`], its AKR models by
-/// grasp, among the scene's obstacles. Planning asks it of a rescued pair before taking it
-/// (`crate::planning::rescue`); the task's trajectories are then certified whole.
+/// grasp, among the scene's obstacles. Planning asks it of a pair's trajectory before rescuing
+/// the pair or taking a rescue (`crate::planning::rescue`); the task's trajectories are then
+/// certified whole, each certificate found in planning kept.
 pub(crate) struct TaskCertifier {
     c: Certifier,
     models: BTreeMap<usize, Model>,
@@ -532,14 +529,25 @@ impl TaskCertifier {
         Ok(Some(TaskCertifier { c, models }))
     }
 
-    /// Whether trajectory `t` holds against the exact geometry.
-    pub(crate) fn holds(&self, t: &Trajectory) -> bool {
-        matches!(certify_trajectory(&self.c, &self.models, t), Ok(Ok(_)))
+    /// Whether trajectory `t` holds against the exact geometry; if it does, its certificate is
+    /// `t.exact` from now on (so [`TaskCertifier::certify`] does not check it again).
+    pub(crate) fn holds(&self, t: &mut Trajectory) -> bool {
+        match certify_trajectory(&self.c, &self.models, t) {
+            Ok(Ok(cert)) => {
+                t.exact = Some(cert);
+                true
+            }
+            _ => false,
+        }
     }
 
-    /// Certifies every trajectory of the task's `outcome` ([`certify_outcome`]).
+    /// Certifies every trajectory of the task's `outcome` ([`certify_outcome`]); one that
+    /// [`TaskCertifier::holds`] already certified keeps its certificate.
     pub(crate) fn certify(&self, outcome: &mut Outcome) -> Result<CertificateRecord, String> {
-        certify_outcome(outcome, self.c.excused.clone(), &|t| certify_trajectory(&self.c, &self.models, t))
+        certify_outcome(outcome, self.c.excused.clone(), &|t| match &t.exact {
+            Some(cert) => Ok(Ok(cert.clone())),
+            None => certify_trajectory(&self.c, &self.models, t),
+        })
     }
 }
 

@@ -108,22 +108,20 @@ fn even_out(h: &mut [f64]) {
     }
 }
 
-/// The samples of `x` (at rest before and after, as [`within_limits_at_rest`]) where a velocity
-/// (to the next sample) or an acceleration breaks its limit, as indices into `x`.
+/// The samples of `x` (non-empty; at rest before the first and after the last) where a
+/// velocity (to the next sample) or an acceleration breaks its limit, as indices into `x`.
 fn broken_samples(x: &[Vec<f64>], dt: f64, vel: &[f64], acc: &[f64]) -> Vec<usize> {
-    let at = |k: isize| &x[k.clamp(0, x.len() as isize - 1) as usize];
-    let mut out = Vec::new();
-    for k in -1..x.len() as isize {
-        let (a, b, c) = (at(k - 1), at(k), at(k + 1));
-        let fast = (0..vel.len()).any(|d| {
-            (c[d] - b[d]).abs() / dt > vel[d] * (1.0 + 1e-9)
-                || (c[d] - 2.0 * b[d] + a[d]).abs() / (dt * dt) > acc[d] * (1.0 + 1e-9)
-        });
-        if fast {
-            out.push(k.clamp(0, x.len() as isize - 1) as usize);
-        }
-    }
-    out
+    let last = x.len() - 1;
+    let at = |k: usize| &x[k.min(last)];
+    (0..x.len())
+        .filter(|&k| {
+            let (a, b, c) = (&x[k.saturating_sub(1)], &x[k], at(k + 1));
+            (0..vel.len()).any(|d| {
+                (c[d] - b[d]).abs() / dt > vel[d] * (1.0 + 1e-9)
+                    || (c[d] - 2.0 * b[d] + a[d]).abs() / (dt * dt) > acc[d] * (1.0 + 1e-9)
+            })
+        })
+        .collect()
 }
 
 /// A cubic Hermite spline through waypoints with its own duration per segment: tangents from
@@ -187,12 +185,7 @@ impl<'a> Spline<'a> {
 /// [`within_limits`] with the robot at rest before the first sample and after the last (each
 /// end sample held one step more): a trajectory that starts or stops may not jump.
 pub(crate) fn within_limits_at_rest(x: &[Vec<f64>], dt: f64, vel: &[f64], acc: &[f64]) -> bool {
-    let (Some(first), Some(last)) = (x.first(), x.last()) else { return true };
-    let mut padded = Vec::with_capacity(x.len() + 2);
-    padded.push(first.clone());
-    padded.extend_from_slice(x);
-    padded.push(last.clone());
-    within_limits(&padded, dt, vel, acc)
+    x.is_empty() || broken_samples(x, dt, vel, acc).is_empty()
 }
 
 pub(crate) fn within_limits(x: &[Vec<f64>], dt: f64, vel: &[f64], acc: &[f64]) -> bool {

@@ -29,9 +29,9 @@ use crate::planning::trajopt::{TrajConfig, initial};
 use crate::planning::walk::project;
 use rayon::prelude::*;
 
-/// Whether a trajectory holds against the exact geometry (the task's certificate): a rescued
-/// pair is taken only if it does.
-pub(crate) type Exact<'a> = dyn Fn(&Trajectory) -> bool + Sync + 'a;
+/// Whether a trajectory holds against the exact geometry (the task's certificate, which it
+/// then carries in `exact`): a rescued pair is taken only if it does.
+pub(crate) type Exact<'a> = dyn Fn(&mut Trajectory) -> bool + Sync + 'a;
 
 /// Switches planned per failed pair, best ranked first.
 pub(crate) const TRIES: usize = 2;
@@ -109,17 +109,19 @@ pub(crate) fn rescue(
         let ends = [&start[..], &firsts[k][i1][..], &at(g2)[i2][..], &goal[..]];
         let (r, spent) =
             switched([(by_grasp(g), g), (by_grasp(g2), g2)], ends, [i, gi], cfg, seeds, Rng::derive(seed, t as u64).0);
-        (r.ok().filter(|traj| exact(traj)), spent)
+        (r.ok().and_then(|mut traj| exact(&mut traj).then_some(traj)), spent)
     };
+    // Each try's place among its pair's (a pair's tries are consecutive, best first).
+    let mut rank = vec![0; tries.len()];
+    for t in 1..tries.len() {
+        if tries[t - 1].0 == tries[t].0 {
+            rank[t] = rank[t - 1] + 1;
+        }
+    }
     // Round r plans each pair's r-th candidate if none before it passed.
     let mut out: Vec<(Option<Trajectory>, usize)> = vec![(None, 0); failed.len()];
     for round in 0..TRIES {
-        let todo: Vec<usize> = (0..tries.len())
-            .filter(|&t| {
-                let k = tries[t].0;
-                out[k].0.is_none() && tries[..t].iter().filter(|c| c.0 == k).count() == round
-            })
-            .collect();
+        let todo: Vec<usize> = (0..tries.len()).filter(|&t| rank[t] == round && out[tries[t].0].0.is_none()).collect();
         let planned: Vec<(Option<Trajectory>, usize)> = todo.par_iter().map(|&t| plan(t)).collect();
         for (t, (r, spent)) in todo.into_iter().zip(planned) {
             let k = tries[t].0;

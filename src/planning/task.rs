@@ -88,7 +88,7 @@ pub(crate) fn plan_task(
     if settings.grasp_switch {
         // A failed pair tried again through a switch half-way; so is one whose trajectory the
         // exact geometry rejects (kept if no switch holds: the certificate records it).
-        let holds: Vec<bool> = results.par_iter().map(|r| r.0.as_ref().is_ok_and(exact)).collect();
+        let holds: Vec<bool> = results.par_iter_mut().map(|r| r.0.as_mut().is_ok_and(exact)).collect();
         let failed: Vec<usize> = (0..results.len()).filter(|&k| !holds[k]).collect();
         let pairs: Vec<(usize, usize, usize)> = failed.iter().map(|&k| todo[k]).collect();
         let rescue_seed = Rng::derive(seed, 0x2e5c7e).0;

@@ -229,13 +229,9 @@ impl Stage for Trajectories {
         };
         let obstacles = exact_obstacles(input(job, ESDF)?, true)?;
         let certifier = TaskCertifier::new(&problems, obstacles).map_err(failed)?;
-        let exact = |t: &crate::planning::trajectory::Trajectory| certifier.as_ref().is_some_and(|c| c.holds(t));
+        let exact = |t: &mut crate::planning::trajectory::Trajectory| certifier.as_ref().is_some_and(|c| c.holds(t));
         let mut outcome = plan_task(&problems, ik.found(), &cfg, &settings, seed, &backend, &exact).map_err(failed)?;
-        let record = match &certifier {
-            Some(c) => c.certify(&mut outcome),
-            None => certify_task(&mut outcome, &problems, Vec::new()),
-        }
-        .map_err(failed)?;
+        let record = certify_task(&mut outcome, certifier.as_ref()).map_err(failed)?;
         let mut set = TrajectorySet::of(ik.joints.clone(), cfg.dt_s, outcome, Vec::new());
         set.certificate = Some(record);
         write_set(out, &set, tally)
