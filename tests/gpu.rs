@@ -1,9 +1,11 @@
 //! The GPU backend's kernel against the CPU backend on a real problem (summit_franka holding the
 //! Sektion door's knob in the demo's open kitchen): cost, gradient and Gauss-Newton matrix per
 //! configuration agree to f32 tolerance, and both backends plan valid trajectories for the same
-//! start/goal pairs. Runs on whatever adapter wgpu finds; on a machine
+//! start/goal pairs; a sequence's join on the GPU backend against the CPU's. Runs on whatever
+//! adapter wgpu finds; on a machine
 //! without a GPU that is Mesa's software adapter (llvmpipe or lavapipe), which CI provides.
 
+use automoma::engine::stage::{Job, OutputDir, Stage, StageError, StageKind};
 use automoma::geometry::collision::Posed;
 use automoma::planning::gpu::{Evaluator, plan_pairs_on};
 use automoma::planning::pair::{PairJob, plan_pair};
@@ -11,6 +13,7 @@ use automoma::planning::problem::{Gn, Scales};
 use automoma::planning::task::pairs;
 use automoma::planning::trajectory::Planned;
 use automoma::stages::ik::{IkRecord, problems_of};
+use std::sync::Arc;
 
 mod common;
 use common::{Built, scratch};
@@ -196,5 +199,118 @@ fn gpu_kernel_matches_the_cpu_backend() {
     let again = plan_pairs_on(&gpu, &jobs, &cfg, 1).unwrap();
     assert_eq!(again, on_gpu, "the GPU backend repeats itself");
     drop(built);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A two-step sequence in the cabinet scene: open the Sektion's door, take the can to the table.
+const SEQUENCE: &str = r#"
+[robots.summit_franka]
+description = "../../../assets/robots/summit_franka.toml"
+[objects.sektion]
+urdf = "../../../../shared/assets/objects/sektion_cabinet/sektion_cabinet.urdf"
+[objects.soup_can]
+generator = "can"
+seed = 1
+[scenes.k]
+file = "../../../assets/scenes/cabinet_pick.toml"
+[[tasks]]
+name = "fetch"
+kind = "sequence"
+robot = "summit_franka"
+scene = "k"
+[[tasks.steps]]
+kind = "open"
+object = "sektion"
+joint = "door_right_joint"
+handle = "door_right_nob_link"
+goal = 1.5
+[[tasks.steps]]
+kind = "pick_place"
+object = "soup_can"
+to = "table_top"
+[ik]
+seeds = 400
+clusters = 3
+[trajopt]
+max_pairs = 4
+seeds_per_pair = 1
+[render]
+enabled = false
+"#;
+
+/// The planner stage with its steps on the CPU and a sequence's join (the artefacts with a
+/// `steps` parameter) on the device: the join's transitions alone go to the software adapter,
+/// which keeps the test short. Its backend is the device's, so its keys are its own.
+struct JoinOnDevice {
+    cpu: Arc<dyn Stage>,
+    device: Arc<dyn Stage>,
+}
+
+impl Stage for JoinOnDevice {
+    fn kind(&self) -> StageKind {
+        self.cpu.kind()
+    }
+    fn version(&self) -> u32 {
+        self.cpu.version()
+    }
+    fn device_bound(&self) -> bool {
+        true
+    }
+    fn backend(&self) -> Option<String> {
+        self.device.backend()
+    }
+    fn run(&self, job: &Job<'_>, out: &OutputDir) -> Result<(), StageError> {
+        match job.params.get("steps") {
+            Some(_) => self.device.run(job, out),
+            None => self.cpu.run(job, out),
+        }
+    }
+    fn tally(&self) -> Option<&'static str> {
+        self.cpu.tally()
+    }
+}
+
+#[test]
+fn a_sequence_is_joined_on_the_gpu_backend() {
+    let Some(gpu) = common::gpu() else { return };
+    let dir = scratch("gpu-join");
+    std::fs::write(dir.join("p.toml"), common::pipeline("gpu-join", 5, &[SEQUENCE])).unwrap();
+    let cpu = Built::run(&dir.join("p.toml"), &dir.join("cpu"));
+    let registry = automoma::stages::registry().with(Arc::new(JoinOnDevice {
+        cpu: automoma::stages::trajectories::stage(),
+        device: automoma::stages::trajectories::on(Arc::new(gpu)),
+    }));
+    let on_device = Built::run_with(&dir.join("p.toml"), &dir.join("gpu"), &registry);
+    let id = "trajectories/fetch/summit_franka/k";
+    let read = |b: &Built| automoma::stages::trajectories::read_set(&b.input("trajectories", id)).unwrap();
+    let (c, g) = (read(&cpu), read(&on_device));
+    eprintln!(
+        "chains: CPU {} of {} ({:?}), device {} of {} ({:?})",
+        c.valid, c.attempted, c.rejected, g.valid, g.attempted, g.rejected
+    );
+    // The same steps (on the CPU both times) give the same chains to join.
+    assert_eq!(c.attempted, g.attempted);
+    assert!(g.valid > 0 && g.valid.abs_diff(c.valid) <= 1, "joined: CPU {}, device {}", c.valid, g.valid);
+    // Every chain the device joined holds against the exact geometry (the join asks before it
+    // takes a transition; the certificate records what it found).
+    let cert = g.certificate.as_ref().expect("a certificate");
+    assert!(cert.penetrations.is_empty(), "{:?}", cert.penetrations);
+    // The transitions ran on the device: f32 on the device and on the CPU's kernel round
+    // differently, so a joined path differs in its bits, and only slightly.
+    let (mut worst, mut compared, mut differ) = (0.0f64, 0, false);
+    for a in &c.trajectories {
+        let Some(b) = g.trajectories.iter().find(|b| b.pair == a.pair && b.positions.len() == a.positions.len()) else {
+            continue;
+        };
+        compared += 1;
+        differ |= a.positions != b.positions;
+        for (x, y) in a.positions.iter().zip(&b.positions) {
+            worst = x.iter().zip(y).map(|(u, v)| (u - v).abs()).fold(worst, f64::max);
+        }
+    }
+    eprintln!("{compared} chains of the same length compared; worst sample difference {worst:.3e} (m or rad)");
+    assert!(compared > 0 && differ, "{compared} compared; the device's paths differ: {differ}");
+    assert!(worst < 0.1, "joined paths differ by {worst}");
+    drop((cpu, on_device));
     let _ = std::fs::remove_dir_all(&dir);
 }

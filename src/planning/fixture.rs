@@ -123,6 +123,7 @@ pub(crate) fn traj_config(steps: usize, iterations: usize) -> crate::planning::t
         max_tip_translation_m: 0.01,
         max_tip_rotation_rad: 0.05,
         evaluator: Default::default(),
+        device: None,
     }
 }
 

@@ -18,7 +18,10 @@
 //!
 //! [`Evaluator`] implements [`crate::planning::trajopt::Evaluate`]: the trajectory optimiser's batches
 //! (every waypoint and midpoint of every pair in a round) run here under `--backend gpu`.
-//! Problems with frozen links (grasp switching's transitions) are refused: the CPU plans those.
+//! A problem with frozen links (an object left standing, `Problem::freeze`) is an ordinary model
+//! here too. [`Run`] is a stage's device for `crate::planning::trajopt::TrajConfig::device`: the
+//! single optimisations of grasp switching, rescues, pick and place and a sequence's join run on
+//! it one at a time, the kernel's pipelines compiled once per [`Gpu`].
 //!
 //! Invariants: the problem's tables (joints, links, spheres, pairs, the field) are uploaded once
 //! per [`Evaluator`] and stay on the device, as do the batch buffers (grown when a batch needs
@@ -84,6 +87,18 @@ pub struct Gpu {
     /// The adapter's name and backend, e.g. `llvmpipe (LLVM 15.0.6, 256 bits) (Gl, Cpu)`.
     pub adapter: String,
     pub software: bool,
+    /// The planner's compiled kernel, built by the first [`Evaluator`] and shared by all.
+    kernels: Arc<std::sync::OnceLock<Kernels>>,
+}
+
+/// The planner kernel's pipelines and their bind group layout (they depend on [`SHADER`]
+/// alone, not on a problem).
+#[derive(Clone)]
+struct Kernels {
+    layout: wgpu::BindGroupLayout,
+    pipeline: wgpu::ComputePipeline,
+    pairs_pipeline: wgpu::ComputePipeline,
+    reduce_pipeline: wgpu::ComputePipeline,
 }
 
 impl Gpu {
@@ -129,7 +144,62 @@ impl Gpu {
         device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
             sink.lock().unwrap_or_else(|p| p.into_inner()).push(e.to_string());
         }));
-        Ok(Gpu { handle: adapter, device, queue, uncaptured, adapter: name, software })
+        let kernels = Arc::new(std::sync::OnceLock::new());
+        Ok(Gpu { handle: adapter, device, queue, uncaptured, adapter: name, software, kernels })
+    }
+
+    /// The planner's kernel, compiled on first use (under its own error scope, so a failed
+    /// compilation is an error and is not kept).
+    fn kernels(&self) -> Result<Kernels, GpuError> {
+        if let Some(k) = self.kernels.get() {
+            return Ok(k.clone());
+        }
+        let k = self.checked("compiling the planner's kernel", || self.compile())?;
+        Ok(self.kernels.get_or_init(|| k).clone())
+    }
+
+    fn compile(&self) -> Kernels {
+        let d = &self.device;
+        let module = d.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("akr_eval"),
+            source: wgpu::ShaderSource::Wgsl(SHADER.into()),
+        });
+        let entry = |binding: u32, ty: wgpu::BufferBindingType| wgpu::BindGroupLayoutEntry {
+            binding,
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty: wgpu::BindingType::Buffer { ty, has_dynamic_offset: false, min_binding_size: None },
+            count: None,
+        };
+        let mut entries = vec![entry(0, wgpu::BufferBindingType::Uniform)];
+        for b in 1..=9 {
+            entries.push(entry(b, wgpu::BufferBindingType::Storage { read_only: true }));
+        }
+        entries.push(entry(10, wgpu::BufferBindingType::Storage { read_only: false }));
+        entries.push(entry(11, wgpu::BufferBindingType::Storage { read_only: false }));
+        entries.push(entry(12, wgpu::BufferBindingType::Storage { read_only: false }));
+        let layout =
+            d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: Some("akr_eval"), entries: &entries });
+        let pl = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("akr_eval"),
+            bind_group_layouts: &[Some(&layout)],
+            immediate_size: 0,
+        });
+        let compute = |label: &str, entry: &str| {
+            d.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(label),
+                layout: Some(&pl),
+                module: &module,
+                entry_point: Some(entry),
+                compilation_options: Default::default(),
+                cache: None,
+            })
+        };
+        Kernels {
+            pipeline: compute("akr_eval", "main"),
+            pairs_pipeline: compute("akr_eval_pairs", "pairs_main"),
+            reduce_pipeline: compute("akr_eval_reduce", "reduce_main"),
+            layout,
+        }
     }
 
     /// Whether the adapter can draw into `format` (GL and GLES cannot draw into `R32Float`).
@@ -322,11 +392,6 @@ impl<'g> Evaluator<'g> {
             };
             ju.extend([j.parent as u32, j.child as u32, if col == u32::MAX { 0 } else { kind }, col]);
         }
-        if p.has_frozen_links() {
-            return Err(GpuError::TooLarge(
-                "the problem holds frozen links (grasp switching's transitions run on the CPU backend)".into(),
-            ));
-        }
         let crate::geometry::collision::BodyTables { links, spheres, pairs } = p.body.tables();
         if gpu.software {
             let spheres = links.iter().map(|l| l.1).collect();
@@ -382,43 +447,7 @@ impl<'g> Evaluator<'g> {
             storage(d, "pairs", bytemuck::cast_slice(&pr)),
             storage(d, "field", bytemuck::cast_slice(&field.dist)),
         ];
-        let module = d.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("akr_eval"),
-            source: wgpu::ShaderSource::Wgsl(SHADER.into()),
-        });
-        let entry = |binding: u32, ty: wgpu::BufferBindingType| wgpu::BindGroupLayoutEntry {
-            binding,
-            visibility: wgpu::ShaderStages::COMPUTE,
-            ty: wgpu::BindingType::Buffer { ty, has_dynamic_offset: false, min_binding_size: None },
-            count: None,
-        };
-        let mut entries = vec![entry(0, wgpu::BufferBindingType::Uniform)];
-        for b in 1..=9 {
-            entries.push(entry(b, wgpu::BufferBindingType::Storage { read_only: true }));
-        }
-        entries.push(entry(10, wgpu::BufferBindingType::Storage { read_only: false }));
-        entries.push(entry(11, wgpu::BufferBindingType::Storage { read_only: false }));
-        entries.push(entry(12, wgpu::BufferBindingType::Storage { read_only: false }));
-        let layout =
-            d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: Some("akr_eval"), entries: &entries });
-        let pl = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("akr_eval"),
-            bind_group_layouts: &[Some(&layout)],
-            immediate_size: 0,
-        });
-        let compute = |label: &str, entry: &str| {
-            d.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                label: Some(label),
-                layout: Some(&pl),
-                module: &module,
-                entry_point: Some(entry),
-                compilation_options: Default::default(),
-                cache: None,
-            })
-        };
-        let pipeline = compute("akr_eval", "main");
-        let pairs_pipeline = compute("akr_eval_pairs", "pairs_main");
-        let reduce_pipeline = compute("akr_eval_reduce", "reduce_main");
+        let Kernels { layout, pipeline, pairs_pipeline, reduce_pipeline } = gpu.kernels()?;
         let stride = 1 + p.n + p.n * p.n;
         let np = pairs.len().max(1) * PAIR_CHUNKS;
         let budget = PAIR_BUDGET_BYTES.min(d.limits().max_storage_buffer_binding_size);
@@ -566,6 +595,43 @@ impl Evaluate for Evaluator<'_> {
     }
 }
 
+/// A stage's run on a device: every optimisation of a [`TrajConfig`] whose `device` it is runs
+/// on `gpu` (the batched pairs through [`plan_pairs_on`], and the single segments and transitions
+/// of grasp switching, rescues, pick and place and a sequence's join through
+/// [`crate::planning::trajopt::optimise`]), and the first failure is kept for the stage to
+/// fail on ([`Run::failure`]).
+#[derive(Debug)]
+pub struct Run {
+    gpu: Arc<Gpu>,
+    failure: Mutex<Option<String>>,
+}
+
+impl Run {
+    pub fn new(gpu: Arc<Gpu>) -> Run {
+        Run { gpu, failure: Mutex::new(None) }
+    }
+
+    /// The first evaluation that failed on the device, if any did.
+    pub fn failure(&self) -> Option<String> {
+        self.failure.lock().unwrap_or_else(|p| p.into_inner()).clone()
+    }
+}
+
+impl std::fmt::Debug for Gpu {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Gpu").field("adapter", &self.adapter).finish_non_exhaustive()
+    }
+}
+
+impl crate::planning::trajopt::Device for Run {
+    fn evaluator<'a>(&'a self, p: &Problem, s: &Scales) -> Result<Box<dyn Evaluate + 'a>, EvalError> {
+        Ok(Box::new(Evaluator::new(&self.gpu, p, s)?))
+    }
+    fn failed(&self, e: EvalError) {
+        self.failure.lock().unwrap_or_else(|p| p.into_inner()).get_or_insert(e.0);
+    }
+}
+
 /// [`crate::planning::pair::plan_pair`] for many pairs at once on a device: per problem (grasp) and seed round, every
 /// pair still without a valid trajectory is optimised in one [`optimise_batch`] on a
 /// [`Evaluator`] (the problem's tables uploaded once), then timed and checked on
@@ -625,58 +691,5 @@ pub fn plan_pairs_on(
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_loop_bound_counts_spheres_pairs_and_ancestors() {
-        // A mobile manipulator holding a cabinet's handle: 11 DoF, 40 joints, a 136-sphere
-        // chassis paired with a 64-sphere cabinet body, a few hundred spheres in all.
-        let mut spheres = vec![8; 40];
-        spheres[4] = 136;
-        spheres[37] = 64;
-        let shape = |spheres: Vec<usize>, pairs| Shape {
-            dof: 11,
-            joints: 40,
-            above: (0..spheres.len()).map(|l| l.min(11)).collect(),
-            spheres,
-            pairs,
-        };
-        let held = shape(spheres.clone(), vec![(4, 37), (8, 37), (4, 27)]);
-        let n = held.loop_iterations();
-        // main: 40 + 80 + 133 + 6 * (16 + 11 + 132) + sum over links (4 + 4 s + a + a^2).
-        let world: usize = (0..40).map(|l| 4 + 4 * spheres[l] + l.min(11) + l.min(11).pow(2)).sum();
-        assert_eq!(n, 40 + 80 + 133 + 954 + world);
-        assert!(n < SOFTWARE_LOOP_LIMIT / 4, "{n}");
-        // Two 800-sphere links paired: one chunk of one against the other passes the limit.
-        let mut big = spheres;
-        big[4] = 800;
-        big[37] = 800;
-        let n = shape(big, vec![(4, 37)]).loop_iterations();
-        assert_eq!(n, 200 * 801 + 133 + 22 + 22 + 22 * 22);
-        assert!(n > SOFTWARE_LOOP_LIMIT);
-    }
-
-    #[test]
-    fn what_wgpu_refuses_is_an_error_not_a_panic() {
-        let gpu = Gpu::new(true).expect("a wgpu adapter (Mesa's software ones will do)");
-        let e = gpu
-            .checked("compiling a broken shader", || {
-                gpu.device().create_shader_module(wgpu::ShaderModuleDescriptor {
-                    label: Some("broken"),
-                    source: wgpu::ShaderSource::Wgsl("fn main( {".into()),
-                })
-            })
-            .expect_err("the shader is refused");
-        let text = e.to_string();
-        assert!(text.contains("compiling a broken shader") && text.contains(&gpu.adapter), "{text}");
-        // The device is still usable: a valid shader compiles without error.
-        gpu.checked("compiling a shader", || {
-            gpu.device().create_shader_module(wgpu::ShaderModuleDescriptor {
-                label: Some("ok"),
-                source: wgpu::ShaderSource::Wgsl("@compute @workgroup_size(1) fn main() {}".into()),
-            })
-        })
-        .expect("a valid shader");
-    }
-}
+#[path = "gpu_tests.rs"]
+mod tests;

@@ -21,7 +21,8 @@
 //! released ones with the object frozen where it stands); segments meet at rest
 //! (`switch::concat`); the grasp is recorded per sample (`None` while released), so
 //! the dataset poses the object at its start, on the grasp, then at its placement. Carries run
-//! on the stage's backend (batched on a GPU); approach and place on the CPU (frozen links).
+//! on the stage's backend (batched on a GPU), approach and place too (one at a time,
+//! `TrajConfig::device`).
 //!
 //! Units: metres, radians, seconds.
 

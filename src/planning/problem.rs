@@ -143,8 +143,6 @@ pub struct Problem {
     above: Vec<Vec<usize>>,
     /// Object DoF range in `x`.
     pub(crate) object_dofs: std::ops::Range<usize>,
-    /// Links held at fixed world poses whatever `x` is (see [`Problem::freeze`]).
-    frozen: Vec<(usize, Isometry3<f64>)>,
 }
 
 /// The position error (m) and rotation vector of `R_t R_r^T` (rad) of pose `t` against `r`.
@@ -260,7 +258,6 @@ impl Problem {
             joints,
             above,
             object_dofs,
-            frozen: Vec::new(),
         })
     }
 
@@ -282,9 +279,6 @@ impl Problem {
         for (ji, j) in m.joints.iter().enumerate() {
             out.poses[j.child] = out.poses[j.parent] * j.origin * j.motion(m.joint_value(ji, x));
         }
-        for (l, p) in &self.frozen {
-            out.poses[*l] = *p;
-        }
         self.body.place(&out.poses, &mut out.centres, &mut out.bounds);
         out.axis.clear();
         out.anchor.clear();
@@ -297,13 +291,25 @@ impl Problem {
     }
 
     /// Holds the links in `frozen` (link index, world pose) where they are given, whatever `x`
-    /// is: the object left standing while the robot moves without it (grasp switching). Their
-    /// Jacobian rows are zero: no DoF moves them.
+    /// is: the object left standing while the robot moves without it (grasp switching, a
+    /// sequence's transitions). The model itself changes: each frozen link's joint is made a
+    /// fixed joint from the root whose origin is the link's pose, so every evaluator (the f64
+    /// reference, the f32 kernel, the GPU's tables) sees an ordinary model with those links on
+    /// the world, and their Jacobian rows are zero: no DoF moves them. The DoFs that moved them
+    /// stay in `x` and move nothing. A frozen link with a descendant that is not frozen would
+    /// carry it along; [`crate::planning::switch::frozen_at`] freezes a whole object.
     pub(crate) fn freeze(&mut self, frozen: Vec<(usize, Isometry3<f64>)>) {
-        for (l, _) in &frozen {
-            self.above[*l].clear();
+        let root = self.model.root;
+        for (l, pose) in frozen {
+            // The root has no joint and sits at the identity; an AKR's root is the virtual
+            // base's world link, never an object link.
+            let Some(j) = self.model.links[l].parent_joint else { continue };
+            let joint = &mut self.model.joints[j];
+            joint.parent = root;
+            joint.origin = pose;
+            joint.kind = JointKind::Fixed;
+            self.above[l].clear();
         }
-        self.frozen = frozen;
     }
 
     /// The problem with its tip reference (and pose target) at `tip_ref`, the tip constraint
@@ -314,11 +320,6 @@ impl Problem {
         p.target = (p.tip, tip_ref);
         p.constraint = Constraint::Fixed;
         p
-    }
-
-    /// Whether [`Problem::freeze`] holds any link.
-    pub(crate) fn has_frozen_links(&self) -> bool {
-        !self.frozen.is_empty()
     }
 
     /// `row += d(g . p)/dx` for the world point `p` fixed on link `l`.
@@ -364,13 +365,10 @@ impl Problem {
     /// along its path, the same products as [`Problem::pose`], so the same bits).
     pub(crate) fn target_error_at(&self, x: &[f64]) -> TipError {
         let (l, r) = &self.target;
-        let t = match self.frozen.iter().find(|(f, _)| f == l) {
-            Some((_, pose)) => *pose,
-            None => self.model.path_to(*l).into_iter().fold(Isometry3::identity(), |t, ji| {
-                let j = &self.model.joints[ji];
-                t * j.origin * j.motion(self.model.joint_value(ji, x))
-            }),
-        };
+        let t = self.model.path_to(*l).into_iter().fold(Isometry3::identity(), |t, ji| {
+            let j = &self.model.joints[ji];
+            t * j.origin * j.motion(self.model.joint_value(ji, x))
+        });
         let (dp, dr) = pose_residual(&t, r);
         TipError { position_m: dp.norm(), rotation_rad: dr.norm() }
     }

@@ -18,7 +18,8 @@
 //!
 //! Invariants: deterministic (candidates ordered by distance then indices, each planned from
 //! its own derived seed), and every rescued trajectory passes the checks a switch's does. The
-//! rescue runs on the CPU whatever the backend (as the task-level switch does).
+//! rescue's segments and transitions are optimised on the stage's backend (`TrajConfig::device`,
+//! one trajectory at a time; IK on the CPU).
 
 use crate::base::rng::Rng;
 use crate::planning::ik::{Found, IkConfig, aimed, dist2, object_state, solve_seeds};

@@ -18,9 +18,9 @@
 //!
 //! Backends: the per-configuration terms (tip, collision) come from an [`Evaluate`]: on the
 //! CPU (one pair per rayon task) the blocked f32 kernel ([`crate::planning::kernel::Kernel`],
-//! [`Evaluator::Kernel`], the default) or the f64 reference [`CpuEval`] (problems with frozen links
-//! always), or the wgpu kernel ([`crate::planning::gpu::Evaluator`],
-//! f32, every pair of a grasp in one lock-step batch, `crate::planning::gpu::plan_pairs_on`). The banded solve,
+//! [`Evaluator::Kernel`], the default) or the f64 reference [`CpuEval`], or the wgpu kernel
+//! ([`crate::planning::gpu::Evaluator`], f32, every pair of a grasp in one lock-step batch,
+//! `crate::planning::gpu::plan_pairs_on`; every other optimisation through [`TrajConfig::device`]). The banded solve,
 //! timing and post-processing are the same f64 code for both, so a trajectory either backend
 //! returns has passed the same checks.
 //!
@@ -47,6 +47,19 @@ pub struct TrajConfig {
     pub max_tip_rotation_rad: f64,
     /// What evaluates the per-configuration terms on the CPU.
     pub evaluator: Evaluator,
+    /// The device every optimisation of this configuration runs on instead of the CPU (the
+    /// stage's `--backend gpu`): transitions and single segments as well as the batched pairs.
+    pub device: Option<std::sync::Arc<dyn Device>>,
+}
+
+/// A device the optimiser can run on ([`crate::planning::gpu::Run`]). A device can fail where
+/// the CPU cannot: a failure is recorded on the device (the optimisation that met it returns
+/// its waypoints unchanged) and whoever set the device up fails its work on it.
+pub trait Device: Send + Sync + std::fmt::Debug {
+    /// An evaluator of `p`'s terms under scales `s`, its tables resident on the device.
+    fn evaluator<'a>(&'a self, p: &Problem, s: &Scales) -> Result<Box<dyn Evaluate + 'a>, EvalError>;
+    /// Records that an evaluation failed.
+    fn failed(&self, e: EvalError);
 }
 
 /// The CPU code that evaluates the per-configuration terms: the blocked f32 kernel
@@ -162,7 +175,7 @@ pub struct EvalError(pub(crate) String);
 /// residual, collision hinges) for a batch of configurations. [`CpuEval`] computes them in f64
 /// on the calling thread; [`crate::planning::gpu::Evaluator`] in f32 with the problem resident on a device.
 /// Only a device can fail (the CPU backend never does).
-pub(crate) trait Evaluate {
+pub trait Evaluate {
     /// Cost of every configuration, in order.
     fn costs(&self, configs: &[Vec<f64>]) -> Result<Vec<f64>, EvalError>;
     /// Cost, gradient `g` (n) and Gauss-Newton matrix `H` (n x n, row major) of every
@@ -171,7 +184,7 @@ pub(crate) trait Evaluate {
 }
 
 /// Receives one configuration's terms: index, cost, `g`, `H`.
-pub(crate) type TermSink<'a> = dyn FnMut(usize, f64, &[f64], &[f64]) + 'a;
+pub type TermSink<'a> = dyn FnMut(usize, f64, &[f64], &[f64]) + 'a;
 
 /// The CPU backend: [`Problem::cost`] and [`Problem::accumulate`] per configuration.
 pub(crate) struct CpuEval<'a> {
@@ -275,10 +288,27 @@ impl Evaluate for Kernel {
     }
 }
 
-/// Optimises waypoints in place on the CPU (on the kernel where `cfg.evaluator` asks for it and
-/// the problem allows it); returns the iterations used.
+/// Optimises waypoints in place: on `cfg.device` where there is one, otherwise on the CPU (on
+/// the kernel where `cfg.evaluator` asks for it and the problem allows it); returns the
+/// iterations used.
 pub(crate) fn optimise(p: &Problem, w: &mut Vec<Vec<f64>>, cfg: &TrajConfig) -> usize {
     let s = scales(cfg);
+    if let Some(device) = &cfg.device {
+        let mut tried = w.clone();
+        let done = device
+            .evaluator(p, &s)
+            .and_then(|ev| optimise_batch(ev.as_ref(), p, std::slice::from_mut(&mut tried), cfg));
+        return match done {
+            Ok(it) => {
+                *w = tried;
+                it[0]
+            }
+            Err(e) => {
+                device.failed(e);
+                0
+            }
+        };
+    }
     let kernel = match cfg.evaluator {
         Evaluator::Kernel => Kernel::new(p, &s),
         Evaluator::Reference => None,

@@ -10,8 +10,10 @@
 //! in order [`STEP_TRAJECTORIES`], [`STEP_AKR`], [`STEP_AKR_SPHERES`] and [`STEP_ESDF`]; its joint
 //! names are `step<k>/<AKR joint>` for the objects' DoFs.
 //!
-//! With a device ([`on`]) the start/goal pairs are optimised in batches on it and the key carries
-//! the device's fingerprint; transitions that freeze object links stay on the CPU.
+//! With a device ([`on`]) the start/goal pairs are optimised in batches on it, every other
+//! optimisation (grasp switching's and a rescue's segments and transitions, pick and place's
+//! approach and place, a sequence's join) one at a time on it (`gpu::Run`), and the key carries
+//! the device's fingerprint; a failure on the device fails the artefact.
 
 use super::akr::{AKR_JSON, AkrRecord};
 use super::esdf::read_obstacles;
@@ -145,6 +147,7 @@ impl TrajoptSettings {
             max_tip_translation_m: self.max_tip_translation_m,
             max_tip_rotation_rad: self.max_tip_rotation_rad,
             evaluator: self.evaluator,
+            device: None,
         }
     }
 }
@@ -170,12 +173,12 @@ pub fn read_set(input: &InputArtefact) -> Result<TrajectorySet, StageError> {
 }
 
 /// The CPU backend.
-pub(crate) fn stage() -> Arc<dyn Stage> {
+pub fn stage() -> Arc<dyn Stage> {
     Arc::new(Trajectories { gpu: None })
 }
 
 /// The stage on the GPU backend `gpu`.
-pub(crate) fn on(gpu: Arc<Gpu>) -> Arc<dyn Stage> {
+pub fn on(gpu: Arc<Gpu>) -> Arc<dyn Stage> {
     Arc::new(Trajectories { gpu: Some(gpu) })
 }
 
@@ -193,8 +196,9 @@ impl Stage for Trajectories {
         // constraint, a goal on another branch replaced by its start's walk (`planning::walk`).
         // 7: knots spaced per segment (`planning::postprocess::retime`). 8: a failed pair
         // tried again through a switch half-way (`planning::rescue`). 9: so is a pair whose
-        // trajectory the exact geometry rejects.
-        9
+        // trajectory the exact geometry rejects. 10: an object left standing is frozen into the
+        // model, so transitions run on the f32 kernel (were f64) and on the device.
+        10
     }
     fn device_bound(&self) -> bool {
         self.gpu.is_some()
@@ -204,10 +208,20 @@ impl Stage for Trajectories {
     }
     fn run(&self, job: &Job<'_>, out: &OutputDir) -> Result<(), StageError> {
         let st: TrajoptSettings = job.param("settings")?;
-        let cfg = st.config();
+        let mut cfg = st.config();
+        // On a device every optimisation runs there: the batched pairs and the single segments
+        // and transitions (switches, rescues, pick and place, a sequence's join) alike.
+        let run = self.gpu.as_ref().map(|g| Arc::new(gpu::Run::new(Arc::clone(g))));
+        cfg.device = run.clone().map(|r| r as Arc<dyn crate::planning::trajopt::Device>);
+        let device_failed = || match run.as_ref().and_then(|r| r.failure()) {
+            Some(e) => Err(StageError::Failed(format!("the GPU backend: {e}"))),
+            None => Ok(()),
+        };
         if let Some(steps) = job.param_opt::<usize>("steps")? {
-            // A sequence: its steps' trajectories joined (on the CPU: transitions freeze links).
-            return join_sequence(job, out, steps, &cfg);
+            // A sequence: its steps' trajectories joined.
+            let joined = join_sequence(job, out, steps, &cfg);
+            device_failed()?;
+            return joined;
         }
         let seed: u64 = job.param("seed")?;
         // A sequence's step tallies nothing; its sequence does.
@@ -231,6 +245,7 @@ impl Stage for Trajectories {
         let certifier = TaskCertifier::new(&problems, obstacles).map_err(failed)?;
         let exact = |t: &mut crate::planning::trajectory::Trajectory| certifier.as_ref().is_some_and(|c| c.holds(t));
         let mut outcome = plan_task(&problems, ik.found(), &cfg, &settings, seed, &backend, &exact).map_err(failed)?;
+        device_failed()?;
         let record = certify_task(&mut outcome, certifier.as_ref()).map_err(failed)?;
         let mut set = TrajectorySet::of(ik.joints.clone(), cfg.dt_s, outcome, Vec::new());
         set.certificate = Some(record);

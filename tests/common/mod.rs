@@ -356,11 +356,15 @@ pub struct Built {
 impl Built {
     /// Expands and builds pipeline `file` into the cache at `cache` with 2 jobs.
     pub fn run(file: &Path, cache: &Path) -> Built {
+        Built::run_with(file, cache, &stages::registry())
+    }
+
+    /// [`Built::run`] with the stages of `registry`.
+    pub fn run_with(file: &Path, cache: &Path, registry: &Registry) -> Built {
         let spec = Spec::load(file).unwrap();
         let graph = plan::expand(&spec).unwrap();
         let cache = Cache::open(cache, Access::Build).unwrap();
-        let report =
-            exec::run(&graph, &stages::registry(), &cache, &RunOptions { jobs: 2, export_to: None }, &Silent).unwrap();
+        let report = exec::run(&graph, registry, &cache, &RunOptions { jobs: 2, export_to: None }, &Silent).unwrap();
         Built { cache, report, views: Default::default() }
     }
 

@@ -22,9 +22,11 @@
 //!   two bodies: each sums its own wrench, and the pair's cross term `w_a w_b^T` is summed per
 //!   body pair and enters as `J_a C J_b^T` plus its transpose.
 //!
+//! A frozen link (an object left standing while the robot moves, [`Problem::freeze`]) is a
+//! link on the root body like any other world-fixed one.
+//!
 //! Deliberately absent: finite differences, allocation per block (the scratch is allocated once
-//! per call), problems with frozen links (grasp switching's object left standing; those use the
-//! f64 path). f32 is for optimisation only: every emitted trajectory is judged by the f64 checks
+//! per call). f32 is for optimisation only: every emitted trajectory is judged by the f64 checks
 //! of `crate::planning::postprocess` and `crate::planning::certify`.
 
 mod block;
@@ -108,16 +110,12 @@ fn rows(m: &Matrix3<f64>) -> [f32; 9] {
 }
 
 impl Kernel {
-    /// The kernel of `p` under scales `s`; `None` where the kernel does not apply (frozen links,
-    /// a field one voxel thick or of more than 2^32 voxels).
+    /// The kernel of `p` under scales `s`; `None` where the kernel does not apply (a field one
+    /// voxel thick or of more than 2^32 voxels).
     pub fn new(p: &Problem, s: &Scales) -> Option<Kernel> {
         let grid = &p.world.field.grid;
         let voxels = grid.dims.iter().product::<usize>();
-        if p.has_frozen_links()
-            || grid.dims.iter().any(|&d| d < 2)
-            || p.world.field.dist.len() != voxels
-            || voxels > u32::MAX as usize
-        {
+        if grid.dims.iter().any(|&d| d < 2) || p.world.field.dist.len() != voxels || voxels > u32::MAX as usize {
             return None;
         }
         let chain = Chain::new(&p.model);

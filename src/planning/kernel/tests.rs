@@ -94,6 +94,33 @@ fn sphere_pairs_between_bodies_and_on_one_body_match_the_reference() {
 }
 
 #[test]
+fn a_problem_with_its_object_frozen_matches_the_reference() {
+    // The pairs fixture's handle (an object link the hinge moves) left standing where the hinge
+    // held it at 0.4 rad, as grasp switching and a sequence's transitions leave an object: the
+    // kernel compiles the frozen links onto the root body and gives the reference's terms.
+    let mut robot = spheres(&[("base", [0.3, 0.0, 0.45, 0.15]), ("pitch", [0.2, 0.0, 0.0, 0.08])]);
+    robot.pairs = vec![Vec::new()];
+    let p = problem_with(&[0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], robot);
+    let held = [0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.4];
+    let frozen = crate::planning::switch::frozen_at(&p, &p, &held);
+    let k = Kernel::new(&frozen, &SCALES).expect("a frozen problem compiles");
+    // The hinge moves nothing now: one joint fewer on the chain.
+    assert_eq!(k.chain_joints(), 6);
+    let xs = configs(&frozen, 2000);
+    let hits = xs.iter().filter(|x| reference(&frozen, x, &SCALES).0 > 1e-6).count();
+    assert!(hits > 50, "{hits} configurations with contacts (70 when written)");
+    let [c, g, h] = worst(&frozen, &k, &xs, &SCALES);
+    eprintln!("frozen, worst relative: cost {c:e}, gradient {g:e}, H {h:e}");
+    assert!(c < 1e-4 && g < 1e-3 && h < 1e-3, "cost {c:e}, gradient {g:e}, H {h:e}");
+    // The frozen handle stands where the hinge put it, whatever the hinge's DoF says.
+    let handle = p.model.link("object/handle").unwrap();
+    let (mut a, mut b) = (Posed::default(), Posed::default());
+    p.pose(&held, &mut a);
+    frozen.pose(&[0.5, 0.0, 0.0, 0.0, 0.0, 0.0, -0.3], &mut b);
+    assert_eq!(a.poses[handle], b.poses[handle]);
+}
+
+#[test]
 fn the_kernels_copies_give_the_same_bits() {
     let p = problem(&[0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
     let k = Kernel::new(&p, &SCALES).unwrap();
