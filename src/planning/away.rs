@@ -54,10 +54,26 @@ pub(crate) fn first_away(
     cfg: &TrajConfig,
     via: &dyn Fn(Vec<f64>) -> Vec<Vec<f64>>,
 ) -> Result<Released, Option<Reason>> {
+    first_away_where(standing, x, cfg, via, &|_| Ok(()))
+}
+
+/// Whether a released path may be taken (`Err`: why not).
+pub(crate) type Accept<'a> = dyn Fn(&[Vec<f64>]) -> Result<(), Reason> + 'a;
+
+/// [`first_away`], a move taken only when its path also passes `accept` (a sequence's release:
+/// the exact geometry, which sees a finger graze what the hand let go where the planner's
+/// spheres cannot); a move `accept` refuses gives way to the next.
+pub(crate) fn first_away_where(
+    standing: &Problem,
+    x: &[f64],
+    cfg: &TrajConfig,
+    via: &dyn Fn(Vec<f64>) -> Vec<Vec<f64>>,
+    accept: &Accept<'_>,
+) -> Result<Released, Option<Reason>> {
     let mut why = None;
     for away in AWAY {
         let Some(far) = backed_off(standing, x, cfg.margin_m, away) else { continue };
-        match path_through(standing, &via(far), cfg) {
+        match path_through(standing, &via(far), cfg).and_then(|r| accept(&r.0).map(|()| r)) {
             Ok((path, clear, it)) => return Ok((path, clear, it, away)),
             Err(r) => {
                 why.get_or_insert(r);
@@ -109,6 +125,29 @@ mod tests {
         let release = |far: Vec<f64>| vec![low.to_vec(), far];
         let (path, _, _, away) = first_away(&p, &low, &cfg, &release).unwrap();
         assert_eq!((away, path[0].clone()), (Away::Up(0.10), low.to_vec()));
+    }
+
+    #[test]
+    fn a_move_its_acceptance_refuses_gives_way_to_the_next() {
+        let cfg = traj_config(12, 40);
+        let x = [0.2, -0.1, 0.3, 0.0, 0.0, 0.0, 0.0];
+        let p = standing(&x);
+        let release = |far: Vec<f64>| vec![x.to_vec(), far];
+        // Refuse any path whose hand ends more than 8 cm from the grasp (the exact geometry's
+        // place in a sequence's release): the 10 cm back-off gives way to the 7 cm one.
+        let tcp = |y: &[f64]| {
+            let mut posed = Posed::default();
+            p.pose(y, &mut posed);
+            posed.poses[p.tcp].translation.vector
+        };
+        let near = |path: &[Vec<f64>]| -> Result<(), Reason> {
+            if (tcp(path.last().unwrap()) - tcp(&x)).norm() > 0.08 { Err("too_far") } else { Ok(()) }
+        };
+        let (_, _, _, away) = first_away_where(&p, &x, &cfg, &release, &near).expect("the 7 cm move");
+        assert_eq!(away, Away::Axis(0.07));
+        // Refusing every path reports the acceptance's reason.
+        let never = |_: &[Vec<f64>]| -> Result<(), Reason> { Err("refused") };
+        assert_eq!(first_away_where(&p, &x, &cfg, &release, &never).unwrap_err(), Some("refused"));
     }
 
     #[test]

@@ -8,7 +8,8 @@
 //! - to go on to step `k`, a chain tries the [`CANDIDATES`] trajectories of step `k` whose first
 //!   robot configuration is nearest its last (weighted joint distance); each try is a
 //!   transition: release and back off (when the last step ended holding its object; the object
-//!   frozen where it was left), then a move to the trajectory's start (backed off and
+//!   frozen where it was left; each back-off taken only if it holds against the exact geometry
+//!   of the steps so far, so a release that grazes what the hand let go tries the next), then a move to the trajectory's start (backed off and
 //!   approaching when the trajectory starts holding; both back-offs the first of
 //!   [`crate::planning::away::AWAY`] that holds), optimised on step
 //!   `k`'s problem with its object frozen where it rests and every earlier object in the field
@@ -29,8 +30,8 @@
 //! Deterministic: candidates are ordered by (distance, chain, trajectory) and transitions use no
 //! random numbers. Units: metres, radians, seconds.
 
-use crate::planning::away::first_away;
-use crate::planning::postprocess::Metrics;
+use crate::planning::away::{first_away, first_away_where};
+use crate::planning::postprocess::{Metrics, Reason};
 use crate::planning::problem::Problem;
 use crate::planning::switch::{Part, concat_parts, effort, frozen_at, path_through};
 use crate::planning::trajectory::{Outcome, StepLabel, StepLayout, Trajectory};
@@ -42,8 +43,9 @@ use rayon::prelude::*;
 /// 2: a transition's release and approach search around a blocked back-off
 /// ([`crate::planning::away`]; was one fixed back-off, the base held). 3: a transition that
 /// fails the exact-geometry check is not taken (the chain tries its next candidate). 4: a move
-/// between steps that fails is tried again through the arm at home half-way.
-pub(crate) const VERSION: u32 = 4;
+/// between steps that fails is tried again through the arm at home half-way. 5: each back-off
+/// of a release is asked of the exact geometry before it is taken.
+pub(crate) const VERSION: u32 = 5;
 
 /// How many of a step's trajectories a chain tries to join, nearest first: the nearest
 /// [`FIRST_CANDIDATES`] always, the others only when none of those joined.
@@ -144,8 +146,19 @@ fn transition(
         let p = prev.problems.get(g).ok_or_else(|| reason("release", "no_problem"))?;
         let x = prev.layout.project(&end);
         let via = |far: Vec<f64>| vec![x.clone(), far];
-        let (samples, c, it, _) =
-            first_away(&frozen_at(p, p, &x), &x, cfg, &via).map_err(|why| reason("release", why.unwrap_or("ik")))?;
+        // Each back-off is asked of the exact geometry as it is tried (among the steps so far:
+        // step `k`'s object is posed from its first grasp on, which the chain has not reached;
+        // the whole transition is checked among all of them below): a release that grazes what
+        // the hand let go would fail every candidate of the next step alike.
+        let (chain_x, chain_labels) = flattened(&chain.stretches);
+        let accept = |samples: &[Vec<f64>]| -> Result<(), Reason> {
+            let (mut x, mut labels) = (chain_x.clone(), chain_labels.clone());
+            x.extend(samples.iter().map(|y| prev.layout.lift(&end, y)));
+            labels.resize(x.len(), (k - 1, None));
+            exact(k - 1, &x, &labels, chain_x.len()..x.len()).map_err(|_| "exact_penetration")
+        };
+        let (samples, c, it, _) = first_away_where(&frozen_at(p, p, &x), &x, cfg, &via, &accept)
+            .map_err(|why| reason("release", why.unwrap_or("ik")))?;
         from = prev.layout.lift(&end, samples.last().expect("samples"));
         out.push((samples.iter().map(|y| prev.layout.lift(&end, y)).collect(), None, k - 1));
         clear = clear.min(c);
@@ -201,6 +214,11 @@ fn transition(
         chain.stretches.iter().chain(&out).flat_map(|(x, g, s)| x.iter().map(move |y| (y.clone(), (*s, *g)))).unzip();
     exact(k, &x, &labels, before..before + transition).map_err(|why| reason("transition", why))?;
     Ok((out, clear, iterations))
+}
+
+/// The samples of `stretches` in order, each with its label.
+fn flattened(stretches: &[Stretch]) -> (Vec<Vec<f64>>, Vec<StepLabel>) {
+    stretches.iter().flat_map(|(x, g, s)| x.iter().map(move |y| (y.clone(), (*s, *g)))).unzip()
 }
 
 /// Joins the steps' trajectories into sequences (see the module doc). `vel`, `acc`: the
