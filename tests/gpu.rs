@@ -276,10 +276,11 @@ fn a_sequence_is_joined_on_the_gpu_backend() {
     let dir = scratch("gpu-join");
     std::fs::write(dir.join("p.toml"), common::pipeline("gpu-join", 5, &[SEQUENCE])).unwrap();
     let cpu = Built::run(&dir.join("p.toml"), &dir.join("cpu"));
-    let registry = automoma::stages::registry().with(Arc::new(JoinOnDevice {
-        cpu: automoma::stages::trajectories::stage(),
-        device: automoma::stages::trajectories::on(Arc::new(gpu)),
-    }));
+    let stages = automoma::stages::registry();
+    let kind = stages.kind("trajectories").expect("the planner stage");
+    let cpu_stage = Arc::clone(stages.get(kind).expect("registered"));
+    let registry = stages
+        .with(Arc::new(JoinOnDevice { cpu: cpu_stage, device: automoma::stages::trajectories::on(Arc::new(gpu)) }));
     let on_device = Built::run_with(&dir.join("p.toml"), &dir.join("gpu"), &registry);
     let id = "trajectories/fetch/summit_franka/k";
     let read = |b: &Built| automoma::stages::trajectories::read_set(&b.input("trajectories", id)).unwrap();

@@ -257,7 +257,8 @@ impl Registry {
         self
     }
 
-    pub(crate) fn get(&self, kind: StageKind) -> Option<&Arc<dyn Stage>> {
+    /// The implementation of `kind`.
+    pub fn get(&self, kind: StageKind) -> Option<&Arc<dyn Stage>> {
         self.stages.get(&kind)
     }
 

@@ -13,7 +13,7 @@
 
 use crate::planning::postprocess::Reason;
 use crate::planning::problem::Problem;
-use crate::planning::switch::{RETREAT_M, path_through, tcp_moved};
+use crate::planning::switch::{RETREAT_M, path_along, path_through, tcp_moved};
 use crate::planning::trajopt::TrajConfig;
 use nalgebra::Translation3;
 
@@ -41,18 +41,57 @@ fn backed_off(standing: &Problem, x: &[f64], margin: f64, away: Away) -> Option<
     }
 }
 
+/// Fractions of a move at which the hand is also placed on the move's straight line, so a path
+/// along the via points follows the line out of the grasp, not the joint-space chord between
+/// its ends.
+const ALONG: [f64; 3] = [0.25, 0.5, 0.75];
+
+impl Away {
+    fn scaled(self, f: f64) -> Away {
+        match self {
+            Away::Axis(d) => Away::Axis(d * f),
+            Away::Up(d) => Away::Up(d * f),
+        }
+    }
+}
+
+/// The configurations along `away` from the grasp at `x` out to the backed-off one (last): each
+/// of [`ALONG`] that holds, then the whole move, which must; None when it does not.
+fn line_out(standing: &Problem, x: &[f64], margin: f64, away: Away) -> Option<Vec<Vec<f64>>> {
+    let far = backed_off(standing, x, margin, away)?;
+    let mut line: Vec<Vec<f64>> =
+        ALONG.iter().filter_map(|&f| backed_off(standing, x, margin, away.scaled(f))).collect();
+    line.push(far);
+    Some(line)
+}
+
 /// A released path: its samples, its smallest clearance (m), its iterations, and the move taken.
 pub(crate) type Released = (Vec<Vec<f64>>, f64, usize, Away);
 
-/// The first move of [`AWAY`] from the grasp at `x` whose backed-off configuration `far` holds
-/// and whose path through `via(far)` holds (on `standing`), with that path. Fails with the
+/// Where a released path goes given its move's line out of the grasp (from just off the grasp
+/// to the backed-off configuration, last): a release starts at the grasp and follows it out, an
+/// approach follows it back in.
+pub(crate) type Via<'a> = dyn Fn(&[Vec<f64>]) -> Vec<Vec<f64>> + 'a;
+
+/// A release's via points: from the grasp at `x` out along `line`.
+pub(crate) fn out_from(x: &[f64], line: &[Vec<f64>]) -> Vec<Vec<f64>> {
+    std::iter::once(x.to_vec()).chain(line.iter().cloned()).collect()
+}
+
+/// An approach's via points: in along `line` to the grasp at `x`.
+pub(crate) fn back_to(line: &[Vec<f64>], x: &[f64]) -> Vec<Vec<f64>> {
+    line.iter().rev().cloned().chain(std::iter::once(x.to_vec())).collect()
+}
+
+/// The first move of [`AWAY`] from the grasp at `x` whose backed-off configuration holds and
+/// whose path through `via(line)` (the move's line out of the grasp, [`line_out`]) holds (on `standing`), with that path. Fails with the
 /// reason of the most preferred move whose path failed, or None when no move's configuration
 /// held at all.
 pub(crate) fn first_away(
     standing: &Problem,
     x: &[f64],
     cfg: &TrajConfig,
-    via: &dyn Fn(Vec<f64>) -> Vec<Vec<f64>>,
+    via: &Via<'_>,
 ) -> Result<Released, Option<Reason>> {
     first_away_where(standing, x, cfg, via, &|_| Ok(()))
 }
@@ -67,13 +106,20 @@ pub(crate) fn first_away_where(
     standing: &Problem,
     x: &[f64],
     cfg: &TrajConfig,
-    via: &dyn Fn(Vec<f64>) -> Vec<Vec<f64>>,
+    via: &Via<'_>,
     accept: &Accept<'_>,
 ) -> Result<Released, Option<Reason>> {
     let mut why = None;
     for away in AWAY {
-        let Some(far) = backed_off(standing, x, cfg.margin_m, away) else { continue };
-        match path_through(standing, &via(far), cfg).and_then(|r| accept(&r.0).map(|()| r)) {
+        let Some(line) = line_out(standing, x, cfg.margin_m, away) else { continue };
+        let via = via(&line);
+        // The via points as they are first (the hand on the move's line), optimised only when
+        // that fails: the optimiser cannot see the gripper against what it holds or just let
+        // go, and its smoothing bent releases a finger's width into a door panel.
+        let taken = path_along(standing, &via, cfg)
+            .and_then(|r| accept(&r.0).map(|()| r))
+            .or_else(|_| path_through(standing, &via, cfg).and_then(|r| accept(&r.0).map(|()| r)));
+        match taken {
             Ok((path, clear, it)) => return Ok((path, clear, it, away)),
             Err(r) => {
                 why.get_or_insert(r);
@@ -104,7 +150,7 @@ mod tests {
         // TCP vertically: with room below, the full back-off along the axis is taken.
         let x = [0.2, -0.1, 0.3, 0.0, 0.0, 0.0, 0.0];
         let p = standing(&x);
-        let approach = |far: Vec<f64>| vec![far, x.to_vec()];
+        let approach = |line: &[Vec<f64>]| back_to(line, &x);
         let (path, _, _, away) = first_away(&p, &x, &cfg, &approach).expect("room to back off");
         assert_eq!(away, Away::Axis(RETREAT_M));
         assert_eq!(path.last().unwrap(), &x.to_vec(), "the approach ends at the grasp");
@@ -113,7 +159,7 @@ mod tests {
         // instead, and the path ends at the grasp as before.
         let low = [0.2, -0.1, 0.3, -0.3, 0.0, 0.0, 0.0];
         let p = standing(&low);
-        let approach = |far: Vec<f64>| vec![far, low.to_vec()];
+        let approach = |line: &[Vec<f64>]| back_to(line, &low);
         let (path, _, _, away) = first_away(&p, &low, &cfg, &approach).expect("the hand can come from above");
         assert_eq!(away, Away::Up(0.10));
         let (mut a, mut b) = (Posed::default(), Posed::default());
@@ -122,9 +168,36 @@ mod tests {
         let up = a.poses[p.tcp].translation.vector - b.poses[p.tcp].translation.vector;
         assert!((up - nalgebra::Vector3::new(0.0, 0.0, 0.10)).norm() < 0.005, "{up}");
         // A release leaves the same way, from the grasp.
-        let release = |far: Vec<f64>| vec![low.to_vec(), far];
+        let release = |line: &[Vec<f64>]| out_from(&low, line);
         let (path, _, _, away) = first_away(&p, &low, &cfg, &release).unwrap();
         assert_eq!((away, path[0].clone()), (Away::Up(0.10), low.to_vec()));
+    }
+
+    #[test]
+    fn a_release_follows_its_moves_line_out_of_the_grasp() {
+        let cfg = traj_config(12, 40);
+        let x = [0.2, -0.1, 0.3, 0.0, 0.0, 0.0, 0.0];
+        let p = standing(&x);
+        let release = |line: &[Vec<f64>]| out_from(&x, line);
+        let (path, _, iterations, away) = first_away(&p, &x, &cfg, &release).expect("room to back off");
+        assert_eq!((away, iterations), (Away::Axis(RETREAT_M), 0), "the line itself, not optimised");
+        // Every sample's TCP on the straight 10 cm line back along the approach axis, in order.
+        let tcp = |y: &[f64]| {
+            let mut posed = Posed::default();
+            p.pose(y, &mut posed);
+            posed.poses[p.tcp].translation.vector
+        };
+        let (a, b) = (tcp(&x), tcp(path.last().unwrap()));
+        assert!(((b - a).norm() - RETREAT_M).abs() < 2e-3, "{}", (b - a).norm());
+        let dir = (b - a).normalize();
+        let mut last = 0.0;
+        for y in &path {
+            let v = tcp(y) - a;
+            let along = v.dot(&dir);
+            assert!((v - dir * along).norm() < 1e-3, "off the line by {}", (v - dir * along).norm());
+            assert!(along >= last - 1e-6, "backwards at {along}");
+            last = along;
+        }
     }
 
     #[test]
@@ -132,7 +205,7 @@ mod tests {
         let cfg = traj_config(12, 40);
         let x = [0.2, -0.1, 0.3, 0.0, 0.0, 0.0, 0.0];
         let p = standing(&x);
-        let release = |far: Vec<f64>| vec![x.to_vec(), far];
+        let release = |line: &[Vec<f64>]| out_from(&x, line);
         // Refuse any path whose hand ends more than 8 cm from the grasp (the exact geometry's
         // place in a sequence's release): the 10 cm back-off gives way to the 7 cm one.
         let tcp = |y: &[f64]| {
@@ -158,7 +231,7 @@ mod tests {
         // Every move's configuration holds, but every path goes on to a base 50 m away, far
         // outside the fixture's field, and fails its checks.
         let far_away = [50.0, -0.1, 0.3, 0.0, 0.0, 0.0, 0.0];
-        let via = |far: Vec<f64>| vec![x.to_vec(), far, far_away.to_vec()];
+        let via = |line: &[Vec<f64>]| [out_from(&x, line), vec![far_away.to_vec()]].concat();
         let why = first_away(&p, &x, &cfg, &via).expect_err("no path holds");
         assert!(why.is_some(), "the path's reason, not None (an IK miss): {why:?}");
     }

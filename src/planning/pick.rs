@@ -26,7 +26,7 @@
 //!
 //! Units: metres, radians, seconds.
 
-use crate::planning::away::{Released, first_away};
+use crate::planning::away::{Released, back_to, first_away, out_from};
 use crate::planning::ik::Found;
 use crate::planning::pair::{Backend, PairJob};
 use crate::planning::postprocess::{Metrics, Reason};
@@ -44,8 +44,9 @@ use rayon::prelude::*;
 /// [`crate::planning::ik::ABANDON_DEPTH_RESTING_M`] deep; a can's, bottle's or bowl's goal yaw
 /// is free ([`crate::planning::ik::solve_turned`]). 3: IK converges on a pick's ends ten times
 /// tighter ([`crate::planning::ik::RESTING_TIGHTNESS`]). 4: the carry's second seed is tucked
-/// ([`crate::planning::pair::seeded`]).
-pub(crate) const VERSION: u32 = 4;
+/// ([`crate::planning::pair::seeded`]). 5: the approach and retreat follow their move's straight
+/// line, optimised only when it fails (`crate::planning::away::first_away`).
+pub(crate) const VERSION: u32 = 5;
 
 /// How far the object is lifted off its support before it is carried, and set down after,
 /// metres (straight up in the world; base and arm together).
@@ -145,7 +146,7 @@ fn lifted(p: &Problem, x: &[f64], margin: f64) -> Option<Vec<f64>> {
 fn released(standing: &Problem, x: &[f64], to_grasp: bool, cfg: &TrajConfig) -> Result<Released, Reason> {
     let (phase, no_ik) =
         if to_grasp { ("pick_approach", "pick_approach_ik") } else { ("place_retreat", "place_retreat_ik") };
-    let via = |far: Vec<f64>| if to_grasp { vec![far, x.to_vec()] } else { vec![x.to_vec(), far] };
+    let via = |line: &[Vec<f64>]| if to_grasp { back_to(line, x) } else { out_from(x, line) };
     first_away(standing, x, cfg, &via).map_err(|why| why.map_or(no_ik, |r| prefixed(phase, r)))
 }
 

@@ -30,7 +30,7 @@
 //! Deterministic: candidates are ordered by (distance, chain, trajectory) and transitions use no
 //! random numbers. Units: metres, radians, seconds.
 
-use crate::planning::away::{first_away, first_away_where};
+use crate::planning::away::{back_to, first_away, first_away_where, out_from};
 use crate::planning::postprocess::{Metrics, Reason};
 use crate::planning::problem::Problem;
 use crate::planning::switch::{Part, concat_parts, effort, frozen_at, path_through};
@@ -44,7 +44,8 @@ use rayon::prelude::*;
 /// ([`crate::planning::away`]; was one fixed back-off, the base held). 3: a transition that
 /// fails the exact-geometry check is not taken (the chain tries its next candidate). 4: a move
 /// between steps that fails is tried again through the arm at home half-way. 5: each back-off
-/// of a release is asked of the exact geometry before it is taken.
+/// of a release is asked of the exact geometry before it is taken; releases and approaches
+/// follow their move's straight line, optimised only when it fails.
 pub(crate) const VERSION: u32 = 5;
 
 /// How many of a step's trajectories a chain tries to join, nearest first: the nearest
@@ -145,7 +146,7 @@ fn transition(
     if let Some(g) = chain.stretches.last().and_then(|s| s.1) {
         let p = prev.problems.get(g).ok_or_else(|| reason("release", "no_problem"))?;
         let x = prev.layout.project(&end);
-        let via = |far: Vec<f64>| vec![x.clone(), far];
+        let via = |line: &[Vec<f64>]| out_from(&x, line);
         // Each back-off is asked of the exact geometry as it is tried (among the steps so far:
         // step `k`'s object is posed from its first grasp on, which the chain has not reached;
         // the whole transition is checked among all of them below): a release that grazes what
@@ -183,8 +184,11 @@ fn transition(
     // drawn in over the base rather than swept through the cabinet).
     let (samples, c, it) = if parts[0].1.is_some() {
         // `t` starts holding: move to a backed-off hand, then approach the grasp.
-        let straight = |far: Vec<f64>| vec![start.clone(), far, first.clone()];
-        let drawn_in = |far: Vec<f64>| vec![start.clone(), arm_home_between(p, &start, &far), far, first.clone()];
+        let straight = |line: &[Vec<f64>]| [vec![start.clone()], back_to(line, &first)].concat();
+        let drawn_in = |line: &[Vec<f64>]| {
+            let far = line.last().expect("a line ends backed off");
+            [vec![start.clone(), arm_home_between(p, &start, far)], back_to(line, &first)].concat()
+        };
         let (samples, c, it, _) = first_away(&frozen, &first, cfg, &straight)
             .or_else(|why| first_away(&frozen, &first, cfg, &drawn_in).map_err(|_| why))
             .map_err(|why| match why {

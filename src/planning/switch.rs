@@ -149,11 +149,37 @@ pub(crate) fn path_through(
     via: &[Vec<f64>],
     cfg: &TrajConfig,
 ) -> Result<(Vec<Vec<f64>>, f64, usize), Reason> {
+    let mut w = spaced(p, via, cfg.steps.max(4));
+    let it = crate::planning::trajopt::optimise(p, &mut w, cfg);
+    finished(p, &w, cfg).map(|(x, clear)| (x, clear, it))
+}
+
+/// [`path_through`] without the optimiser: the polyline through `via` itself, timed and checked
+/// (a short move out of a grasp along its line, which the optimiser's smoothing would bend
+/// towards what the hand just let go, unseen by its spheres).
+pub(crate) fn path_along(
+    p: &Problem,
+    via: &[Vec<f64>],
+    cfg: &TrajConfig,
+) -> Result<(Vec<Vec<f64>>, f64, usize), Reason> {
+    finished(p, &spaced(p, via, cfg.steps.max(4)), cfg).map(|(x, clear)| (x, clear, 0))
+}
+
+/// Waypoints `w` timed at the fixed dt and checked, with their smallest world clearance.
+fn finished(p: &Problem, w: &[Vec<f64>], cfg: &TrajConfig) -> Result<(Vec<Vec<f64>>, f64), Reason> {
+    let x = retime(p, w, cfg.dt_s).ok_or("retime")?;
+    // With the tip constraint off and the object frozen, the post-processing checks are the
+    // transition's: limits, velocity, acceleration, collision at samples and sub-steps.
+    let clear = crate::planning::postprocess::check(p, &x, cfg)?.min_clearance_m;
+    Ok((x, clear))
+}
+
+/// `steps` waypoints along the polyline through `via`, spaced by weighted joint distance.
+fn spaced(p: &Problem, via: &[Vec<f64>], steps: usize) -> Vec<Vec<f64>> {
     let w8 = &p.record.weights;
     let len: Vec<f64> = via.windows(2).map(|v| dist2(&v[0], &v[1], w8).sqrt().max(1e-9)).collect();
     let total: f64 = len.iter().sum();
-    let steps = cfg.steps.max(4);
-    let mut w: Vec<Vec<f64>> = (0..steps)
+    (0..steps)
         .map(|i| {
             let mut s = total * i as f64 / (steps - 1) as f64;
             let mut k = 0;
@@ -164,13 +190,7 @@ pub(crate) fn path_through(
             let u = (s / len[k]).clamp(0.0, 1.0);
             via[k].iter().zip(&via[k + 1]).map(|(a, b)| a + (b - a) * u).collect()
         })
-        .collect();
-    let it = crate::planning::trajopt::optimise(p, &mut w, cfg);
-    let x = retime(p, &w, cfg.dt_s).ok_or("retime")?;
-    // With the tip constraint off and the object frozen, the post-processing checks are the
-    // transition's: limits, velocity, acceleration, collision at samples and sub-steps.
-    let clear = crate::planning::postprocess::check(p, &x, cfg)?.min_clearance_m;
-    Ok((x, clear, it))
+        .collect()
 }
 
 /// Plans grasp-switching trajectories for a task whose IK record `ik` has grasps reaching the

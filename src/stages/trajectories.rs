@@ -173,7 +173,7 @@ pub fn read_set(input: &InputArtefact) -> Result<TrajectorySet, StageError> {
 }
 
 /// The CPU backend.
-pub fn stage() -> Arc<dyn Stage> {
+pub(crate) fn stage() -> Arc<dyn Stage> {
     Arc::new(Trajectories { gpu: None })
 }
 
