@@ -84,9 +84,9 @@ pub(crate) fn back_to(line: &[Vec<f64>], x: &[f64]) -> Vec<Vec<f64>> {
 }
 
 /// The first move of [`AWAY`] from the grasp at `x` whose backed-off configuration holds and
-/// whose path through `via(line)` (the move's line out of the grasp, [`line_out`]) holds (on `standing`), with that path. Fails with the
-/// reason of the most preferred move whose path failed, or None when no move's configuration
-/// held at all.
+/// whose path through `via(line)` (the move's line out of the grasp, [`line_out`]) holds (on
+/// `standing`), with that path. Fails with the reason of the most preferred move whose path
+/// failed, or None when no move's configuration held at all.
 pub(crate) fn first_away(
     standing: &Problem,
     x: &[f64],

@@ -9,8 +9,9 @@
 //!   robot configuration is nearest its last (weighted joint distance); each try is a
 //!   transition: release and back off (when the last step ended holding its object; the object
 //!   frozen where it was left; each back-off taken only if it holds against the exact geometry
-//!   of the steps so far, so a release that grazes what the hand let go tries the next), then a move to the trajectory's start (backed off and
-//!   approaching when the trajectory starts holding; both back-offs the first of
+//!   of the steps so far, so a release that grazes what the hand let go tries the next), then a
+//!   move to the trajectory's start (backed off and approaching when the trajectory starts
+//!   holding; both back-offs the first of
 //!   [`crate::planning::away::AWAY`] that holds), optimised on step
 //!   `k`'s problem with its object frozen where it rests and every earlier object in the field
 //!   (straight, or when that fails through the arm at home half-way),
