@@ -20,9 +20,9 @@
 //! CPU (one pair per rayon task) the blocked f32 kernel ([`crate::planning::kernel::Kernel`],
 //! [`Evaluator::Kernel`], the default) or the f64 reference [`CpuEval`], or the wgpu kernel
 //! ([`crate::planning::gpu::Evaluator`], f32, every pair of a grasp in one lock-step batch,
-//! `crate::planning::gpu::plan_pairs_on`; every other optimisation through [`TrajConfig::device`]). The banded solve,
-//! timing and post-processing are the same f64 code for both, so a trajectory either backend
-//! returns has passed the same checks.
+//! `crate::planning::gpu::plan_pairs_on`; every other optimisation through
+//! [`TrajConfig::device`]). The banded solve, timing and post-processing are the same f64 code
+//! for both, so a trajectory either backend returns has passed the same checks.
 //!
 //! Units: metres, radians, seconds. Invariants: a trajectory depends only on its problem, its
 //! endpoints, its seed and the backend (no shared state), so results are identical on any
