@@ -598,7 +598,7 @@ impl Evaluate for Evaluator<'_> {
 /// A stage's run on a device: every optimisation of a [`TrajConfig`] whose `device` it is runs
 /// on `gpu` (the batched pairs through [`plan_pairs_on`], and the single segments and transitions
 /// of grasp switching, rescues, pick and place and a sequence's join through
-/// [`crate::planning::trajopt::optimise`]), and the first failure is kept for the stage to
+/// `crate::planning::trajopt::optimise`), and the first failure is kept for the stage to
 /// fail on ([`Run::failure`]).
 #[derive(Debug)]
 pub struct Run {

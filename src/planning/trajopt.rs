@@ -172,7 +172,7 @@ pub(crate) fn scales(cfg: &TrajConfig) -> Scales {
 pub struct EvalError(pub(crate) String);
 
 /// What the optimiser needs from a backend: the per-configuration terms of a [`Problem`] (tip
-/// residual, collision hinges) for a batch of configurations. [`CpuEval`] computes them in f64
+/// residual, collision hinges) for a batch of configurations. `CpuEval` computes them in f64
 /// on the calling thread; [`crate::planning::gpu::Evaluator`] in f32 with the problem resident on a device.
 /// Only a device can fail (the CPU backend never does).
 pub trait Evaluate {
