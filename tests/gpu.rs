@@ -202,32 +202,8 @@ fn gpu_kernel_matches_the_cpu_backend() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// A two-step sequence in the cabinet scene: open the Sektion's door, take the can to the table.
-const SEQUENCE: &str = r#"
-[robots.summit_franka]
-description = "../../../assets/robots/summit_franka.toml"
-[objects.sektion]
-urdf = "../../../../shared/assets/objects/sektion_cabinet/sektion_cabinet.urdf"
-[objects.soup_can]
-generator = "can"
-seed = 1
-[scenes.k]
-file = "../../../assets/scenes/cabinet_pick.toml"
-[[tasks]]
-name = "fetch"
-kind = "sequence"
-robot = "summit_franka"
-scene = "k"
-[[tasks.steps]]
-kind = "open"
-object = "sektion"
-joint = "door_right_joint"
-handle = "door_right_nob_link"
-goal = 1.5
-[[tasks.steps]]
-kind = "pick_place"
-object = "soup_can"
-to = "table_top"
+/// The cabinet fetch's settings (`common::FETCH_TASK`): a few pairs a step, no renders.
+const FETCH_SETTINGS: &str = r#"
 [ik]
 seeds = 400
 clusters = 3
@@ -274,7 +250,15 @@ impl Stage for JoinOnDevice {
 fn a_sequence_is_joined_on_the_gpu_backend() {
     let Some(gpu) = common::gpu() else { return };
     let dir = scratch("gpu-join");
-    std::fs::write(dir.join("p.toml"), common::pipeline("gpu-join", 5, &[SEQUENCE])).unwrap();
+    std::fs::write(
+        dir.join("p.toml"),
+        common::pipeline(
+            "gpu-join",
+            5,
+            &[common::SUMMIT_AND_SEKTION, common::CABINET_WITH_CAN, common::FETCH_TASK, FETCH_SETTINGS],
+        ),
+    )
+    .unwrap();
     let cpu = Built::run(&dir.join("p.toml"), &dir.join("cpu"));
     let stages = automoma::stages::registry();
     let kind = stages.kind("trajectories").expect("the planner stage");

@@ -344,37 +344,18 @@ enabled = false
 formats = ["parquet", "mcap"]
 "#;
 
-/// The dishwasher's bottom-hinged door, opened to 1.2 rad: no single grasp reaches both the
-/// closed and the open door (IK finds grasps for each, none for both), so the planner switches
-/// grasps on the way. Checked independently through the AKR URDFs and the field on disk.
-const SEQUENCE: &str = r#"[pipeline]
-name = "sequence"
-seed = 5
-output = "out"
-[robots.summit_franka]
-description = "../../../assets/robots/summit_franka.toml"
-[objects.sektion]
-urdf = "../../../../shared/assets/objects/sektion_cabinet/sektion_cabinet.urdf"
-[objects.soup_can]
-generator = "can"
-seed = 1
-[scenes.k]
-file = "../../../assets/scenes/cabinet_pick.toml"
-[[tasks]]
-name = "fetch"
-kind = "sequence"
-robot = "summit_franka"
-scene = "k"
-[[tasks.steps]]
-kind = "open"
-object = "sektion"
-joint = "door_right_joint"
-handle = "door_right_nob_link"
-goal = 1.5
-[[tasks.steps]]
-kind = "pick_place"
-object = "soup_can"
-to = "table_top"
+/// The cabinet fetch (`common::FETCH_TASK`: open the Sektion's door, take the can inside to the
+/// table), rendered and exported in three formats.
+fn sequence() -> String {
+    common::pipeline(
+        "sequence",
+        5,
+        &[common::SUMMIT_AND_SEKTION, common::CABINET_WITH_CAN, common::FETCH_TASK, SEQUENCE_SETTINGS],
+    )
+}
+
+/// The cabinet fetch's settings.
+const SEQUENCE_SETTINGS: &str = r#"
 [ik]
 seeds = 600
 clusters = 4
@@ -396,7 +377,7 @@ formats = ["parquet", "lerobot", "mcap"]
 #[test]
 fn a_cabinet_door_is_opened_then_the_can_inside_is_picked_and_placed() {
     let dir = scratch("sequence");
-    std::fs::write(dir.join("p.toml"), SEQUENCE).unwrap();
+    std::fs::write(dir.join("p.toml"), sequence()).unwrap();
     let r = run(&dir, "cache", "2");
     let set: automoma::stages::trajectories::TrajectorySet =
         json(&files(&dir, "cache", &r, "trajectories/fetch/summit_franka/k")["trajectories.json"]);
@@ -579,7 +560,7 @@ fn a_cabinet_door_is_opened_then_the_can_inside_is_picked_and_placed() {
         .unwrap()
         .replace("\"soup_can\"", "\"tin\"");
     std::fs::write(dir.join("pantry.toml"), scene).unwrap();
-    let renamed = SEQUENCE
+    let renamed = sequence()
         .replace("soup_can", "tin")
         .replace(
             "[scenes.k]\nfile = \"../../../assets/scenes/cabinet_pick.toml\"",

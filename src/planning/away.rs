@@ -116,9 +116,8 @@ pub(crate) fn first_away_where(
         // The via points as they are first (the hand on the move's line), optimised only when
         // that fails: the optimiser cannot see the gripper against what it holds or just let
         // go, and its smoothing bent releases a finger's width into a door panel.
-        let taken = path_along(standing, &via, cfg)
-            .and_then(|r| accept(&r.0).map(|()| r))
-            .or_else(|_| path_through(standing, &via, cfg).and_then(|r| accept(&r.0).map(|()| r)));
+        let accepted = |r: Result<_, Reason>| r.and_then(|r: (Vec<Vec<f64>>, f64, usize)| accept(&r.0).map(|()| r));
+        let taken = accepted(path_along(standing, &via, cfg)).or_else(|_| accepted(path_through(standing, &via, cfg)));
         match taken {
             Ok((path, clear, it)) => return Ok((path, clear, it, away)),
             Err(r) => {
@@ -135,6 +134,13 @@ mod tests {
     use crate::geometry::collision::Posed;
     use crate::planning::fixture::{problem, traj_config};
     use crate::planning::problem::Constraint;
+
+    /// The TCP's world position at `y`.
+    fn tcp_at(p: &Problem, y: &[f64]) -> nalgebra::Vector3<f64> {
+        let mut posed = Posed::default();
+        p.pose(y, &mut posed);
+        posed.poses[p.tcp].translation.vector
+    }
 
     /// The fixture at `x` with its tip free (the hand moves, the object stands).
     fn standing(x: &[f64]) -> Problem {
@@ -162,10 +168,7 @@ mod tests {
         let approach = |line: &[Vec<f64>]| back_to(line, &low);
         let (path, _, _, away) = first_away(&p, &low, &cfg, &approach).expect("the hand can come from above");
         assert_eq!(away, Away::Up(0.10));
-        let (mut a, mut b) = (Posed::default(), Posed::default());
-        p.pose(&path[0], &mut a);
-        p.pose(&low, &mut b);
-        let up = a.poses[p.tcp].translation.vector - b.poses[p.tcp].translation.vector;
+        let up = tcp_at(&p, &path[0]) - tcp_at(&p, &low);
         assert!((up - nalgebra::Vector3::new(0.0, 0.0, 0.10)).norm() < 0.005, "{up}");
         // A release leaves the same way, from the grasp.
         let release = |line: &[Vec<f64>]| out_from(&low, line);
@@ -182,11 +185,7 @@ mod tests {
         let (path, _, iterations, away) = first_away(&p, &x, &cfg, &release).expect("room to back off");
         assert_eq!((away, iterations), (Away::Axis(RETREAT_M), 0), "the line itself, not optimised");
         // Every sample's TCP on the straight 10 cm line back along the approach axis, in order.
-        let tcp = |y: &[f64]| {
-            let mut posed = Posed::default();
-            p.pose(y, &mut posed);
-            posed.poses[p.tcp].translation.vector
-        };
+        let tcp = |y: &[f64]| tcp_at(&p, y);
         let (a, b) = (tcp(&x), tcp(path.last().unwrap()));
         assert!(((b - a).norm() - RETREAT_M).abs() < 2e-3, "{}", (b - a).norm());
         let dir = (b - a).normalize();
@@ -208,11 +207,7 @@ mod tests {
         let release = |line: &[Vec<f64>]| out_from(&x, line);
         // Refuse any path whose hand ends more than 8 cm from the grasp (the exact geometry's
         // place in a sequence's release): the 10 cm back-off gives way to the 7 cm one.
-        let tcp = |y: &[f64]| {
-            let mut posed = Posed::default();
-            p.pose(y, &mut posed);
-            posed.poses[p.tcp].translation.vector
-        };
+        let tcp = |y: &[f64]| tcp_at(&p, y);
         let near = |path: &[Vec<f64>]| -> Result<(), Reason> {
             if (tcp(path.last().unwrap()) - tcp(&x)).norm() > 0.08 { Err("too_far") } else { Ok(()) }
         };

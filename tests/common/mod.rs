@@ -107,6 +107,36 @@ handle = "drawer_handle_top"
 goal = 0.3
 "#;
 
+/// `[objects.soup_can]` (a generated can) and `[scenes.k]`: the cabinet scene, the can behind the
+/// Sektion's right door.
+pub const CABINET_WITH_CAN: &str = r#"
+[objects.soup_can]
+generator = "can"
+seed = 1
+[scenes.k]
+file = "../../../assets/scenes/cabinet_pick.toml"
+"#;
+
+/// The two-step sequence `fetch` in scene `k`: open the Sektion's right door to 1.5 rad, then
+/// take the can inside to the table top.
+pub const FETCH_TASK: &str = r#"
+[[tasks]]
+name = "fetch"
+kind = "sequence"
+robot = "summit_franka"
+scene = "k"
+[[tasks.steps]]
+kind = "open"
+object = "sektion"
+joint = "door_right_joint"
+handle = "door_right_nob_link"
+goal = 1.5
+[[tasks.steps]]
+kind = "pick_place"
+object = "soup_can"
+to = "table_top"
+"#;
+
 /// A pipeline named `name` with `seed`, exported to `out/`, made of `parts` (tables above and the
 /// test's own) in order.
 pub fn pipeline(name: &str, seed: u64, parts: &[&str]) -> String {
