@@ -2,9 +2,9 @@
 //! planner makes of them.
 //!
 //! Build: (1) mark *surface* voxels, those whose centre lies within half a voxel diagonal of a
-//! triangle; (2) an exact Euclidean distance transform of the surface voxels (Felzenszwalb and
-//! Huttenlocher's lower envelope of parabolas, one pass per axis, linear in the voxel count,
-//! lines in parallel); (3) the sign from ray parity along z through each voxel column, with
+//! triangle; (2) an exact Euclidean distance transform of the surface voxels, linear in the voxel
+//! count: along z by two sweeps over whole slabs, then along y and x per slab by Felzenszwalb and
+//! Huttenlocher's lower envelope of parabolas, slabs in parallel; (3) the sign from ray parity along z through each voxel column, with
 //! triangles binned by their xy bounds and the ray nudged off lattice lines so shared edges are
 //! not counted twice. Distances are to the nearest surface-voxel centre, so they are within one
 //! voxel of the exact distance to the mesh.
@@ -159,7 +159,11 @@ fn edt_1d(f: &mut [f32], v: &mut Vec<usize>, z: &mut Vec<f32>, d: &mut Vec<f32>)
 impl Esdf {
     /// The values as little-endian `f32`, x fastest (the form `esdf.f32` stores).
     pub(crate) fn to_bytes(&self) -> Vec<u8> {
-        self.dist.iter().flat_map(|v| v.to_le_bytes()).collect()
+        let mut bytes = Vec::with_capacity(4 * self.dist.len());
+        for v in &self.dist {
+            bytes.extend_from_slice(&v.to_le_bytes());
+        }
+        bytes
     }
 
     /// The field of `grid` from its values as [`Esdf::to_bytes`] wrote them (`None` when their
@@ -191,41 +195,31 @@ impl Esdf {
         let surface = surface_voxels(&grid, &tris);
 
         let inside = column_signs(&grid, &tris, &solid_of, meshes.len());
+        let plane = nx * ny;
         // Seeds are surface voxels on the union's boundary: a surface voxel deep inside the union
-        // (it and its six neighbours inside) is an internal face of overlapping solids.
-        let inside_at = |i: usize, j: usize, k: usize| inside[j * nx + i][k];
-        let surface: Vec<bool> = (0..grid.len())
-            .into_par_iter()
-            .map(|idx| {
-                if !surface[idx] {
-                    return false;
+        // (it and its in-grid neighbours inside) is an internal face of overlapping solids.
+        let mut surface = surface;
+        surface.par_chunks_mut(plane).enumerate().for_each(|(k, slab)| {
+            for (col, seed) in slab.iter_mut().enumerate() {
+                if !*seed || !inside.at(col, k) {
+                    continue;
                 }
-                let (i, j, k) = (idx % nx, (idx / nx) % ny, idx / (nx * ny));
-                if !inside_at(i, j, k) {
-                    return true;
-                }
-                let nb = [
-                    (i.wrapping_sub(1), j, k),
-                    (i + 1, j, k),
-                    (i, j.wrapping_sub(1), k),
-                    (i, j + 1, k),
-                    (i, j, k.wrapping_sub(1)),
-                    (i, j, k + 1),
-                ];
-                nb.iter().any(|&(a, b, c)| a < nx && b < ny && c < nz && !inside_at(a, b, c))
-            })
-            .collect();
+                let (i, j) = (col % nx, col / nx);
+                let outside_beside = (i > 0 && !inside.at(col - 1, k))
+                    || (i + 1 < nx && !inside.at(col + 1, k))
+                    || (j > 0 && !inside.at(col - nx, k))
+                    || (j + 1 < ny && !inside.at(col + nx, k))
+                    || (k > 0 && !inside.at(col, k - 1))
+                    || (k + 1 < nz && !inside.at(col, k + 1));
+                *seed = outside_beside;
+            }
+        });
 
-        let d2 = squared_edt(&grid, &surface);
-
-        let mut dist = vec![0.0f32; grid.len()];
-        dist.par_chunks_mut(nx * ny).enumerate().for_each(|(k, slab)| {
-            for j in 0..ny {
-                for i in 0..nx {
-                    let idx = j * nx + i;
-                    let d = d2[(k * ny + j) * nx + i].sqrt() * h as f32;
-                    slab[idx] = if inside[j * nx + i][k] { -d } else { d };
-                }
+        let mut dist = squared_edt(&grid, &surface);
+        dist.par_chunks_mut(plane).enumerate().for_each(|(k, slab)| {
+            for (col, x) in slab.iter_mut().enumerate() {
+                let d = x.sqrt() * h as f32;
+                *x = if inside.at(col, k) { -d } else { d };
             }
         });
         Esdf { grid, dist }
@@ -355,9 +349,22 @@ fn surface_voxels(grid: &Grid, tris: &[[Point3<f64>; 3]]) -> Vec<bool> {
     surface
 }
 
-/// (2) Inside flags per column (`[j * nx + i][k]`): ray parity along +z per solid (a point is
-/// inside when it is inside any solid, so overlapping solids are fine), triangles binned by xy.
-fn column_signs(grid: &Grid, tris: &[[Point3<f64>; 3]], solid_of: &[u32], solids: usize) -> Vec<Vec<bool>> {
+/// Which voxels lie inside a solid: a bit per voxel, each column's `nz` bits in consecutive
+/// words (column `j * nx + i`, bit `k`).
+struct Inside {
+    words_per_column: usize,
+    bits: Vec<u64>,
+}
+
+impl Inside {
+    fn at(&self, col: usize, k: usize) -> bool {
+        self.bits[col * self.words_per_column + k / 64] >> (k % 64) & 1 == 1
+    }
+}
+
+/// (2) Inside flags per column: ray parity along +z per solid (a point is inside when it is
+/// inside any solid, so overlapping solids are fine), triangles binned by xy.
+fn column_signs(grid: &Grid, tris: &[[Point3<f64>; 3]], solid_of: &[u32], solids: usize) -> Inside {
     let [nx, ny, nz] = grid.dims;
     let h = grid.voxel;
     let cell = |x: f64, a: usize| grid.cell_of(x, a);
@@ -378,12 +385,14 @@ fn column_signs(grid: &Grid, tris: &[[Point3<f64>; 3]], solid_of: &[u32], solids
     }
     // A nudge off the lattice (irrational fractions of a voxel) so rays miss shared edges.
     let (ex, ey) = (h * 1.234_567e-4, h * 7.654_321e-5);
-    (0..nx * ny)
-        .into_par_iter()
-        .map(|col| {
+    let words_per_column = nz.div_ceil(64);
+    let mut bits = vec![0u64; nx * ny * words_per_column];
+    bits.par_chunks_mut(words_per_column).enumerate().for_each_init(
+        || (Vec::new(), vec![false; solids]),
+        |(hits, odd), (col, flags)| {
             let (i, j) = (col % nx, col / nx);
             let (x, y) = (grid.origin.x + (i as f64 + 0.5) * h + ex, grid.origin.y + (j as f64 + 0.5) * h + ey);
-            let mut hits: Vec<(f64, u32)> = Vec::new();
+            hits.clear();
             for &ti in &bins[(j / 16) * bx + i / 16] {
                 let [a, b, c] = &tris[ti];
                 // Barycentric test in xy, then the plane's z at (x, y).
@@ -399,11 +408,10 @@ fn column_signs(grid: &Grid, tris: &[[Point3<f64>; 3]], solid_of: &[u32], solids
                 }
             }
             hits.sort_by(|p, q| p.0.total_cmp(&q.0));
-            let mut odd = vec![false; solids];
+            odd.fill(false);
             let mut odd_count = 0usize;
-            let mut flags = vec![false; nz];
             let mut crossed = 0usize;
-            for (k, f) in flags.iter_mut().enumerate() {
+            for k in 0..nz {
                 let zc = grid.origin.z + (k as f64 + 0.5) * h;
                 while crossed < hits.len() && hits[crossed].0 < zc {
                     let s = hits[crossed].1 as usize;
@@ -415,55 +423,61 @@ fn column_signs(grid: &Grid, tris: &[[Point3<f64>; 3]], solid_of: &[u32], solids
                     }
                     crossed += 1;
                 }
-                *f = odd_count > 0;
-            }
-            flags
-        })
-        .collect()
-}
-
-/// (3) Exact squared EDT to surface-voxel centres, axis by axis, in voxels^2.
-fn squared_edt(grid: &Grid, surface: &[bool]) -> Vec<f32> {
-    let [nx, ny, nz] = grid.dims;
-    let mut d2: Vec<f32> = surface.iter().map(|&s| if s { 0.0 } else { f32::INFINITY }).collect();
-    // x lines are contiguous.
-    d2.par_chunks_mut(nx)
-        .for_each_init(|| (Vec::new(), Vec::new(), Vec::new()), |(v, z, d), line| edt_1d(line, v, z, d));
-    // y and z lines: gather, transform, scatter (per z slab for y; per y row for z).
-    d2.par_chunks_mut(nx * ny).for_each_init(
-        || (Vec::new(), Vec::new(), Vec::new(), vec![0.0f32; ny]),
-        |(v, z, d, line), slab| {
-            for i in 0..nx {
-                for j in 0..ny {
-                    line[j] = slab[j * nx + i];
-                }
-                edt_1d(line, v, z, d);
-                for j in 0..ny {
-                    slab[j * nx + i] = line[j];
+                if odd_count > 0 {
+                    flags[k / 64] |= 1 << (k % 64);
                 }
             }
         },
     );
-    {
-        let cols: Vec<(usize, usize)> = (0..ny).flat_map(|j| (0..nx).map(move |i| (i, j))).collect();
-        let results: Vec<Vec<f32>> = cols
-            .par_iter()
-            .map_init(
-                || (Vec::new(), Vec::new(), Vec::new()),
-                |(v, z, d), &(i, j)| {
-                    let mut line: Vec<f32> = (0..nz).map(|k| d2[(k * ny + j) * nx + i]).collect();
-                    edt_1d(&mut line, v, z, d);
-                    line
-                },
-            )
-            .collect();
-        for ((i, j), line) in cols.iter().zip(results) {
-            for (k, x) in line.into_iter().enumerate() {
-                d2[(k * ny + j) * nx + i] = x;
+    Inside { words_per_column, bits }
+}
+
+/// (3) Exact squared EDT to surface-voxel centres, in voxels^2. Along z first, where the input is
+/// binary: two sweeps over whole slabs (slab k from slab k - 1, then from slab k + 1) give each
+/// voxel its distance to the nearest surface voxel of its column. Then per z slab, in parallel,
+/// the lower envelope of parabolas along y and along x. Every value is an integer below 2^24, so
+/// f32 holds it exactly and the result does not depend on the order of the passes.
+fn squared_edt(grid: &Grid, surface: &[bool]) -> Vec<f32> {
+    const LANES: usize = 4096;
+    let [nx, ny, nz] = grid.dims;
+    let plane = nx * ny;
+    let mut d: Vec<f32> = surface.par_iter().map(|&s| if s { 0.0 } else { f32::INFINITY }).collect();
+    let step = |slab: &mut [f32], from: &[f32]| {
+        slab.par_chunks_mut(LANES).zip(from.par_chunks(LANES)).for_each(|(to, from)| {
+            for (x, &f) in to.iter_mut().zip(from) {
+                *x = x.min(f + 1.0);
             }
-        }
+        })
+    };
+    for k in 1..nz {
+        let (below, rest) = d.split_at_mut(k * plane);
+        step(&mut rest[..plane], &below[(k - 1) * plane..]);
     }
-    d2
+    for k in (0..nz.saturating_sub(1)).rev() {
+        let (upto, above) = d.split_at_mut((k + 1) * plane);
+        step(&mut upto[k * plane..], &above[..plane]);
+    }
+    d.par_chunks_mut(plane).for_each_init(
+        || (Vec::new(), Vec::new(), Vec::new(), vec![0.0f32; ny]),
+        |(v, z, scratch, line), slab| {
+            for x in slab.iter_mut() {
+                *x *= *x;
+            }
+            for i in 0..nx {
+                for (j, y) in line.iter_mut().enumerate() {
+                    *y = slab[j * nx + i];
+                }
+                edt_1d(line, v, z, scratch);
+                for (j, y) in line.iter().enumerate() {
+                    slab[j * nx + i] = *y;
+                }
+            }
+            for row in slab.chunks_mut(nx) {
+                edt_1d(row, v, z, scratch);
+            }
+        },
+    );
+    d
 }
 
 #[cfg(test)]
@@ -490,6 +504,30 @@ mod tests {
         let mut none = vec![f32::INFINITY; 4];
         edt_1d(&mut none, &mut Vec::new(), &mut Vec::new(), &mut Vec::new());
         assert!(none.iter().all(|x| x.is_infinite()));
+    }
+
+    #[test]
+    fn the_squared_edt_is_the_brute_force_minimum() {
+        let grid = Grid { origin: Point3::origin(), voxel: 1.0, dims: [13, 7, 9] };
+        let mut rng = crate::base::rng::Rng::derive(7, 0);
+        for density in [0.0, 0.002, 0.03, 0.3] {
+            let surface: Vec<bool> = (0..grid.len()).map(|_| rng.next_f64() < density).collect();
+            let d2 = squared_edt(&grid, &surface);
+            let [nx, ny, nz] = grid.dims;
+            for k in 0..nz {
+                for j in 0..ny {
+                    for i in 0..nx {
+                        let mut best = f32::INFINITY;
+                        for (s, _) in surface.iter().enumerate().filter(|(_, s)| **s) {
+                            let (a, b, c) = (s % nx, (s / nx) % ny, s / (nx * ny));
+                            let sq = |p: usize, q: usize| (p as f32 - q as f32).powi(2);
+                            best = best.min(sq(a, i) + sq(b, j) + sq(c, k));
+                        }
+                        assert_eq!(d2[grid.index(i, j, k)], best, "density {density} at ({i}, {j}, {k})");
+                    }
+                }
+            }
+        }
     }
 
     #[test]
