@@ -109,31 +109,57 @@ impl Band {
     fn get(&self, i: usize, j: usize) -> f64 {
         self.a[i * (self.b + 1) + (j + self.b - i)]
     }
+    /// Entry `(i, j)` (`j <= i`) of the Cholesky factor, in place, from the entries of rows `i`
+    /// and `j` left of column `j`; false if `(i, i)`'s pivot is not positive.
+    #[inline(always)]
+    fn factor(&mut self, i: usize, j: usize) -> bool {
+        let b = self.b;
+        let w = b + 1;
+        // Row i holds columns i-b..=i at offsets 0..=b; column j of row i is at j + b - i.
+        let lo = i.saturating_sub(b).max(j.saturating_sub(b));
+        let (ri, rj) = (&self.a[i * w..(i + 1) * w], &self.a[j * w..(j + 1) * w]);
+        let li = &ri[lo + b - i..j + b - i];
+        let lj = &rj[lo + b - j..b];
+        let mut s = ri[j + b - i];
+        for (x, y) in li.iter().zip(lj) {
+            s -= x * y;
+        }
+        if i == j {
+            if s <= 0.0 || !s.is_finite() {
+                return false;
+            }
+            self.a[i * w + b] = s.sqrt();
+        } else {
+            self.a[i * w + j + b - i] = s / rj[b];
+        }
+        true
+    }
+
     /// Solves `A x = rhs` in place by banded Cholesky; false if `A` is not positive definite.
     /// Sums run over contiguous row slices (no per-element index checks), in the textbook order.
+    /// Rows are factored two at a time, their entries interleaved column by column: each entry
+    /// ends in a division by the pivot and the next entry of its row waits for it, so two
+    /// independent rows keep the divider busy. Every entry is the same sum in the same order as
+    /// row by row, so the bits are too.
     fn solve(mut self, rhs: &mut [f64]) -> bool {
         let (n, b) = (self.n, self.b);
         let w = b + 1;
-        // Row i holds columns i-b..=i at offsets 0..=b; column j of row i is at j + b - i.
-        for i in 0..n {
+        let mut i = 0;
+        while i < n {
+            let pair = i + 1 < n;
             for j in i.saturating_sub(b)..=i {
-                let lo = i.saturating_sub(b).max(j.saturating_sub(b));
-                let (ri, rj) = (&self.a[i * w..(i + 1) * w], &self.a[j * w..(j + 1) * w]);
-                let li = &ri[lo + b - i..j + b - i];
-                let lj = &rj[lo + b - j..b];
-                let mut s = ri[j + b - i];
-                for (x, y) in li.iter().zip(lj) {
-                    s -= x * y;
+                if !self.factor(i, j) {
+                    return false;
                 }
-                if i == j {
-                    if s <= 0.0 || !s.is_finite() {
-                        return false;
-                    }
-                    self.a[i * w + b] = s.sqrt();
-                } else {
-                    self.a[i * w + j + b - i] = s / rj[b];
+                // Row i + 1's entry j needs row j up to column j - 1, and (j = i) row i's pivot.
+                if pair && j >= (i + 1).saturating_sub(b) && !self.factor(i + 1, j) {
+                    return false;
                 }
             }
+            if pair && !self.factor(i + 1, i + 1) {
+                return false;
+            }
+            i += if pair { 2 } else { 1 };
         }
         for i in 0..n {
             let lo = i.saturating_sub(b);
