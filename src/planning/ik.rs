@@ -409,6 +409,13 @@ pub(crate) enum GoalYaw {
     Free,
 }
 
+/// A task's two ends for one grasp: a pick and place's goal placement (the start is where the
+/// object rests), or the object joint's values at the start and goal states.
+enum Ends {
+    Placed(Isometry3<f64>),
+    States(Vec<f64>, Vec<f64>),
+}
+
 /// What IK found for a task: per grasp, the solutions at the `start` and `goal` states of the
 /// object joint `joint` (empty for a pick and place, whose ends are the object's placements).
 #[derive(Clone, Copy, Debug)]
@@ -438,26 +445,37 @@ pub(crate) fn solve_task(
     goal_yaw: GoalYaw,
     seed: u64,
 ) -> Result<Vec<GraspSolutions>, String> {
-    let mut grasps = Vec::new();
-    for p in problems {
-        let base = Rng::derive(seed, p.grasp as u64).0;
-        let (start, goal) = match (p.goal_ref, goal_yaw) {
-            // Pick and place: the object where it rests, then at its goal placement.
-            (Some(goal_ref), GoalYaw::Kept) => {
-                (solve_state(p, cfg, &[], base ^ 1), solve_state(&p.at_tip(goal_ref), cfg, &[], base ^ 2))
-            }
-            (Some(goal_ref), GoalYaw::Free) => {
-                (solve_state(p, cfg, &[], base ^ 1), solve_turned(p, goal_ref, cfg, base ^ 2))
-            }
-            (None, _) => {
-                let qs = object_state(p, joint, start)?;
-                let qg = object_state(p, joint, goal)?;
-                (solve_state(p, cfg, &qs, base ^ 1), solve_state(p, cfg, &qg, base ^ 2))
-            }
-        };
-        grasps.push(GraspSolutions { grasp: p.grasp, start, goal });
-    }
-    Ok(grasps)
+    // The object's states first, in grasp order (so an error is the first grasp's), then every
+    // grasp's two ends at once: each end's result depends on its seeds only, not on what runs
+    // beside it, and ends of unequal cost keep both threads busy.
+    let ends: Vec<Ends> = problems
+        .iter()
+        .map(|p| match p.goal_ref {
+            Some(goal_ref) => Ok(Ends::Placed(goal_ref)),
+            None => Ok(Ends::States(object_state(p, joint, start)?, object_state(p, joint, goal)?)),
+        })
+        .collect::<Result<_, String>>()?;
+    Ok(problems
+        .par_iter()
+        .zip(&ends)
+        .map(|(p, ends)| {
+            let base = Rng::derive(seed, p.grasp as u64).0;
+            let (start, goal) = match (ends, goal_yaw) {
+                // Pick and place: the object where it rests, then at its goal placement.
+                (Ends::Placed(goal_ref), GoalYaw::Kept) => rayon::join(
+                    || solve_state(p, cfg, &[], base ^ 1),
+                    || solve_state(&p.at_tip(*goal_ref), cfg, &[], base ^ 2),
+                ),
+                (Ends::Placed(goal_ref), GoalYaw::Free) => {
+                    rayon::join(|| solve_state(p, cfg, &[], base ^ 1), || solve_turned(p, *goal_ref, cfg, base ^ 2))
+                }
+                (Ends::States(qs, qg), _) => {
+                    rayon::join(|| solve_state(p, cfg, qs, base ^ 1), || solve_state(p, cfg, qg, base ^ 2))
+                }
+            };
+            GraspSolutions { grasp: p.grasp, start, goal }
+        })
+        .collect())
 }
 
 #[cfg(test)]
