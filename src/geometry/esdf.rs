@@ -4,10 +4,10 @@
 //! Build: (1) mark *surface* voxels, those whose centre lies within half a voxel diagonal of a
 //! triangle; (2) an exact Euclidean distance transform of the surface voxels, linear in the voxel
 //! count: along z by two sweeps over whole slabs, then along y and x per slab by Felzenszwalb and
-//! Huttenlocher's lower envelope of parabolas, slabs in parallel; (3) the sign from ray parity along z through each voxel column, with
-//! triangles binned by their xy bounds and the ray nudged off lattice lines so shared edges are
-//! not counted twice. Distances are to the nearest surface-voxel centre, so they are within one
-//! voxel of the exact distance to the mesh.
+//! Huttenlocher's lower envelope of parabolas, slabs in parallel; (3) the sign from ray parity
+//! along z through each voxel column, with triangles binned by their xy bounds and the ray nudged
+//! off lattice lines so shared edges are not counted twice. Distances are to the nearest
+//! surface-voxel centre, so they are within one voxel of the exact distance to the mesh.
 //!
 //! Conventions: metres; negative inside solids; voxel `(i, j, k)` has its centre at
 //! `origin + (i + 0.5, j + 0.5, k + 0.5) * voxel`; values are stored x fastest
@@ -435,15 +435,17 @@ fn column_signs(grid: &Grid, tris: &[[Point3<f64>; 3]], solid_of: &[u32], solids
 /// (3) Exact squared EDT to surface-voxel centres, in voxels^2. Along z first, where the input is
 /// binary: two sweeps over whole slabs (slab k from slab k - 1, then from slab k + 1) give each
 /// voxel its distance to the nearest surface voxel of its column. Then per z slab, in parallel,
-/// the lower envelope of parabolas along y and along x. Every value is an integer below 2^24, so
-/// f32 holds it exactly and the result does not depend on the order of the passes.
+/// the lower envelope of parabolas along y and along x. Every value is an integer, below 2^24
+/// wherever the nearest surface voxel is closer than 4,096 voxels, so f32 holds it exactly and
+/// the result does not depend on the order of the passes.
 fn squared_edt(grid: &Grid, surface: &[bool]) -> Vec<f32> {
-    const LANES: usize = 4096;
+    /// Values per parallel task of a sweep's slab.
+    const CHUNK: usize = 4096;
     let [nx, ny, nz] = grid.dims;
     let plane = nx * ny;
     let mut d: Vec<f32> = surface.par_iter().map(|&s| if s { 0.0 } else { f32::INFINITY }).collect();
     let step = |slab: &mut [f32], from: &[f32]| {
-        slab.par_chunks_mut(LANES).zip(from.par_chunks(LANES)).for_each(|(to, from)| {
+        slab.par_chunks_mut(CHUNK).zip(from.par_chunks(CHUNK)).for_each(|(to, from)| {
             for (x, &f) in to.iter_mut().zip(from) {
                 *x = x.min(f + 1.0);
             }
