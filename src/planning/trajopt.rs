@@ -135,15 +135,10 @@ impl Band {
         true
     }
 
-    /// Solves `A x = rhs` in place by banded Cholesky; false if `A` is not positive definite.
-    /// Sums run over contiguous row slices (no per-element index checks), in the textbook order.
-    /// Rows are factored two at a time, their entries interleaved column by column: each entry
-    /// ends in a division by the pivot and the next entry of its row waits for it, so two
-    /// independent rows keep the divider busy. Every entry is the same sum in the same order as
-    /// row by row, so the bits are too.
-    fn solve(mut self, rhs: &mut [f64]) -> bool {
+    /// The Cholesky factor in place, rows two at a time (see [`Band::solve`]); false if `A` is
+    /// not positive definite.
+    fn factorise(&mut self) -> bool {
         let (n, b) = (self.n, self.b);
-        let w = b + 1;
         let mut i = 0;
         while i < n {
             let pair = i + 1 < n;
@@ -161,6 +156,21 @@ impl Band {
             }
             i += if pair { 2 } else { 1 };
         }
+        true
+    }
+
+    /// Solves `A x = rhs` in place by banded Cholesky; false if `A` is not positive definite.
+    /// Sums run over contiguous row slices (no per-element index checks), in the textbook order.
+    /// Rows are factored two at a time, their entries interleaved column by column: each entry
+    /// ends in a division by the pivot and the next entry of its row waits for it, so two
+    /// independent rows keep the divider busy. Every entry is the same sum in the same order as
+    /// row by row, so the bits are too.
+    fn solve(mut self, rhs: &mut [f64]) -> bool {
+        if !self.factorise() {
+            return false;
+        }
+        let (n, b) = (self.n, self.b);
+        let w = b + 1;
         for i in 0..n {
             let lo = i.saturating_sub(b);
             let row = &self.a[i * w..(i + 1) * w];
@@ -579,26 +589,50 @@ mod tests {
     use super::*;
 
     #[test]
-    fn banded_cholesky_matches_a_dense_solve() {
-        let n = 12;
-        let b = 3;
-        let mut band = Band::new(n, b);
-        let mut dense = nalgebra::DMatrix::<f64>::zeros(n, n);
-        let mut rng = Rng::derive(1, 2);
-        for i in 0..n {
-            for j in i.saturating_sub(b)..=i {
-                let v = if i == j { 10.0 + rng.next_f64() } else { rng.next_f64() - 0.5 };
-                *band.at(i, j) = v;
-                dense[(i, j)] = v;
-                dense[(j, i)] = v;
+    fn factoring_two_rows_at_a_time_gives_the_row_by_rows_bits() {
+        for (n, b) in [(37, 5), (36, 5), (9, 12)] {
+            let mut rng = Rng::derive(4, n as u64);
+            let mut pairs = Band::new(n, b);
+            for i in 0..n {
+                for j in i.saturating_sub(b)..=i {
+                    *pairs.at(i, j) = if i == j { 4.0 + b as f64 + rng.next_f64() } else { rng.next_f64() - 0.5 };
+                }
             }
+            let mut rows = Band { n, b, a: pairs.a.clone() };
+            assert!(pairs.factorise());
+            for i in 0..n {
+                for j in i.saturating_sub(b)..=i {
+                    assert!(rows.factor(i, j));
+                }
+            }
+            let bits = |m: &Band| m.a.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&pairs), bits(&rows), "n {n}, b {b}");
         }
-        let rhs: Vec<f64> = (0..n).map(|i| i as f64 - 3.0).collect();
-        let mut x = rhs.clone();
-        assert!(band.solve(&mut x));
-        let want = dense.cholesky().unwrap().solve(&nalgebra::DVector::from_vec(rhs));
-        for i in 0..n {
-            assert!((x[i] - want[i]).abs() < 1e-12);
+    }
+
+    #[test]
+    fn banded_cholesky_matches_a_dense_solve() {
+        // An even and an odd size: rows are factored in pairs, the last one alone.
+        for n in [12, 13] {
+            let b = 3;
+            let mut band = Band::new(n, b);
+            let mut dense = nalgebra::DMatrix::<f64>::zeros(n, n);
+            let mut rng = Rng::derive(1, 2);
+            for i in 0..n {
+                for j in i.saturating_sub(b)..=i {
+                    let v = if i == j { 10.0 + rng.next_f64() } else { rng.next_f64() - 0.5 };
+                    *band.at(i, j) = v;
+                    dense[(i, j)] = v;
+                    dense[(j, i)] = v;
+                }
+            }
+            let rhs: Vec<f64> = (0..n).map(|i| i as f64 - 3.0).collect();
+            let mut x = rhs.clone();
+            assert!(band.solve(&mut x));
+            let want = dense.cholesky().unwrap().solve(&nalgebra::DVector::from_vec(rhs));
+            for i in 0..n {
+                assert!((x[i] - want[i]).abs() < 1e-12, "n {n}, row {i}");
+            }
         }
     }
 }
