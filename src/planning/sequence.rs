@@ -1,9 +1,9 @@
 //! Multi-step tasks (paper 4.3): a task may chain steps (open a cabinet, then pick from it).
 //! Each step is planned as a task of its own (IK, trajectories, on its own AKR), in a world
 //! where the sequence's other objects stand as the step finds them: earlier steps' objects at
-//! their goal states, later steps' at their start states (`crate::geometry::esdf`'s `others`; every step's
-//! field also covers every object of the sequence, so transitions stay inside it). Here the
-//! steps' trajectories are joined into one trajectory per *chain*:
+//! their goal states, later steps' at their start states (`crate::geometry::esdf`'s `others`;
+//! every step's field also covers every object of the sequence, so transitions stay inside it).
+//! Here the steps' trajectories are joined into one trajectory per *chain*:
 //! - a chain starts as one trajectory of the first step;
 //! - to go on to step `k`, a chain tries the [`CANDIDATES`] trajectories of step `k` whose first
 //!   robot configuration is nearest its last (weighted joint distance); each try is a
@@ -11,22 +11,21 @@
 //!   frozen where it was left; each back-off taken only if it holds against the exact geometry
 //!   of the steps so far, so a release that grazes what the hand let go tries the next), then a
 //!   move to the trajectory's start (backed off and approaching when the trajectory starts
-//!   holding; both back-offs the first of
-//!   [`crate::planning::away::AWAY`] that holds), optimised on step
-//!   `k`'s problem with its object frozen where it rests and every earlier object in the field
-//!   (straight, or when that fails through the arm at home half-way),
-//!   and taken only if its samples hold against the exact geometry (the planner's problem leaves
-//!   out the gripper against the object it just let go);
+//!   holding; both back-offs the first of [`crate::planning::away::AWAY`] that holds),
+//!   optimised on step `k`'s problem with its object frozen where it rests and every earlier
+//!   object in the field (straight, or when that fails through the arm at home half-way), and
+//!   taken only if its samples hold against the exact geometry (the planner's problem leaves out
+//!   the gripper against the object it just let go);
 //! - chains and trajectories are matched greedily by distance, each trajectory to one chain
 //!   first; a chain with no match of its own then takes its nearest trajectory that joined.
 //!
 //! The joined state is the robot's DoFs, then every step's object DoFs in step order
-//! ([`crate::planning::trajectory::StepLayout`]); an object not being moved keeps its state. Every segment
-//! records its step and that step's grasp (None while released; a transition's release and
-//! back-off belong to the step it ends, its move to the step it leads to), and every sample
-//! passes its own step's checks (the step trajectories
-//! their stage's, the transitions [`crate::planning::postprocess::check`] on a frozen problem); junctions meet
-//! at rest (`switch::concat_parts`).
+//! ([`crate::planning::trajectory::StepLayout`]); an object not being moved keeps its state.
+//! Every segment records its step and that step's grasp (None while released; a transition's
+//! release and back-off belong to the step it ends, its move to the step it leads to), and
+//! every sample passes its own step's checks (the step trajectories their stage's, the
+//! transitions [`crate::planning::postprocess::check`] on a frozen problem); junctions meet at
+//! rest (`switch::concat_parts`).
 //!
 //! Deterministic: candidates are ordered by (distance, chain, trajectory) and transitions use no
 //! random numbers. Units: metres, radians, seconds.

@@ -142,8 +142,8 @@ pub(crate) fn frozen_at(held_by: &Problem, p: &Problem, held: &[f64]) -> Problem
 
 /// A path through `via` on a problem whose object is frozen ([`frozen_at`]): waypoints spaced by
 /// weighted joint distance, optimised (on `cfg.device` where there is one), timed at the fixed
-/// dt and checked (limits, velocity, acceleration, collision at samples and sub-steps). Returns the samples, their
-/// smallest world clearance and the solver iterations.
+/// dt and checked (limits, velocity, acceleration, collision at samples and sub-steps). Returns
+/// the samples, their smallest world clearance and the solver iterations.
 pub(crate) fn path_through(
     p: &Problem,
     via: &[Vec<f64>],

@@ -135,8 +135,12 @@ impl Band {
         true
     }
 
-    /// The Cholesky factor in place, rows two at a time (see [`Band::solve`]); false if `A` is
-    /// not positive definite.
+    /// The Cholesky factor in place; false if `A` is not positive definite. Sums run over
+    /// contiguous row slices (no per-element index checks), in the textbook order. Rows are
+    /// factored two at a time, their entries interleaved column by column: each entry ends in a
+    /// division by the pivot and the next entry of its row waits for it, so two independent rows
+    /// keep the divider busy. Every entry is the same sum in the same order as row by row, so the
+    /// bits are too.
     fn factorise(&mut self) -> bool {
         let (n, b) = (self.n, self.b);
         let mut i = 0;
@@ -159,12 +163,8 @@ impl Band {
         true
     }
 
-    /// Solves `A x = rhs` in place by banded Cholesky; false if `A` is not positive definite.
-    /// Sums run over contiguous row slices (no per-element index checks), in the textbook order.
-    /// Rows are factored two at a time, their entries interleaved column by column: each entry
-    /// ends in a division by the pivot and the next entry of its row waits for it, so two
-    /// independent rows keep the divider busy. Every entry is the same sum in the same order as
-    /// row by row, so the bits are too.
+    /// Solves `A x = rhs` in place by banded Cholesky ([`Band::factorise`], then forward and
+    /// back substitution); false if `A` is not positive definite.
     fn solve(mut self, rhs: &mut [f64]) -> bool {
         if !self.factorise() {
             return false;
